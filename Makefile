@@ -1,0 +1,47 @@
+# gtau: geometry -> codegen (SymPy) -> templates -> generated/ -> gtau_runtime -> users.
+# Every target creates the project's virtual environment (.venv) first if needed.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+GEOMETRY ?= geometry/gantry_tau.toml
+
+.PHONY: all venv generate check-generated test bench demo lint clean
+
+all: generate test
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+venv: $(VENV)/.installed
+
+## generate: regenerate generated/<geometry>/ from $(GEOMETRY) and templates/, then build its C library
+generate: venv
+	$(PY) -m codegen generate --geometry $(GEOMETRY)
+	$(PY) -m gtau_runtime build-c --geometry $(GEOMETRY)
+
+## check-generated: regenerate into a temporary folder and diff with generated/ (non-zero when stale)
+check-generated: venv
+	$(PY) -m codegen check
+
+## test: the test suite
+test: venv
+	$(PY) -m pytest
+
+## bench: speed figures (medians over repeated runs, ratios to baselines run in the same process)
+bench: venv
+	$(PY) bench/bench.py
+
+## demo: inverse kinematics and dynamics along the thesis's multisine; summary and a PNG plot
+demo: venv
+	$(PY) examples/demo.py
+
+lint: venv
+	$(PY) -m ruff check codegen src tests bench examples
+	$(PY) -m ruff format --check codegen src tests bench examples
+
+clean:
+	rm -rf build .pytest_cache

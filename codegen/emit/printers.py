@@ -1,0 +1,80 @@
+"""Code printers: the math of the emitted code (templates hold its structure).
+
+Both printers print every number as a correctly rounded double literal (a geometry constant
+``7/20`` becomes ``0.35``), small integer powers as products, and square roots directly, so
+the Numba and C kernels evaluate the same operations in the same order.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.pycode import PythonCodePrinter
+
+
+def float_literal(value: sp.Expr) -> str:
+    """The shortest literal that rounds to the double nearest ``value``."""
+    text = repr(float(value))
+    if "e" not in text and "." not in text and "inf" not in text and "nan" not in text:
+        text += ".0"
+    return text
+
+
+class _ExactMathMixin:
+    """Shared printing rules; ``_sqrt`` names the square root of the target language."""
+
+    _sqrt = "sqrt"
+
+    def parenthesize(self, item, level, strict=False) -> str:
+        if isinstance(item, sp.Rational) and item >= 0:
+            return self._print(item)  # printed as a double literal, an atom
+        return super().parenthesize(item, level, strict)
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        return float_literal(expr)
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        return float_literal(expr)
+
+    def _print_Float(self, expr: sp.Float) -> str:
+        return float_literal(expr)
+
+    def _print_Half(self, expr) -> str:
+        return "0.5"
+
+    def _print_One(self, expr) -> str:
+        return "1.0"
+
+    def _print_NegativeOne(self, expr) -> str:
+        return "-1.0"
+
+    def _print_Zero(self, expr) -> str:
+        return "0.0"
+
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:
+        base, exp = expr.as_base_exp()
+        b = self.parenthesize(base, sp.printing.precedence.PRECEDENCE["Mul"] + 1)
+        if exp == sp.S.Half:
+            return f"{self._sqrt}({self._print(base)})"
+        if exp == -sp.S.Half:
+            return f"(1.0/{self._sqrt}({self._print(base)}))"
+        if exp.is_Integer and 1 <= abs(int(exp)) <= 4:
+            product = "*".join([b] * abs(int(exp)))
+            return f"({product})" if exp > 0 else f"(1.0/({product}))"
+        raise ValueError(f"power {expr} has no exact printing rule")
+
+
+class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
+    """Python for ``numba.njit``: ``math`` functions, double literals."""
+
+    _sqrt = "math.sqrt"
+
+    def __init__(self) -> None:
+        super().__init__({"fully_qualified_modules": True, "standard": "python3"})
+
+
+class CPrinter(_ExactMathMixin, C99CodePrinter):
+    """C99: ``<math.h>`` functions, double literals."""
+
+    def __init__(self) -> None:
+        super().__init__({"math_macros": {}})

@@ -1,0 +1,261 @@
+"""Geometry files: load, validate and hold a Gantry-Tau geometry exactly.
+
+A geometry file (TOML, SI units) describes the six links A–F, the nominal workspace and the
+nominal inertial parameters; see ``geometry/gantry_tau.toml``. Every number is read as an
+exact decimal and held as a SymPy ``Rational``, so that geometric relations the derivation
+relies on (a pair of links translated along Y, say) hold exactly and the generated code folds
+them into the same constants.
+
+Frames: the world frame has X along the tracks, Z up (gravity along -Z). A link's carriage
+joint is ``(q[track], Y, Z)``; its platform joint is given in the TCP frame of the unrotated
+platform.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tomllib
+from dataclasses import dataclass
+from decimal import Decimal
+from pathlib import Path
+
+import sympy as sp
+
+LINK_TRACKS = {"A": 2, "B": 2, "C": 3, "D": 3, "E": 3, "F": 1}
+"""Link name -> the track (1, 2, 3) its carriage runs on."""
+
+BODY_PARAMETERS = {
+    "long": ("ml", "Ilxx", "Ilyy", "Ilzz"),
+    "short": ("ms", "Isxx", "Isyy", "Iszz"),
+    "telescopic": ("mt", "Itxx", "Ityy", "Itzz"),
+}
+"""Body type -> (mass, Ixx, Iyy, Izz) parameter names; inertia about the centre of mass in
+the link frame (z along the link)."""
+
+PLATFORM_PARAMETERS = ("mp", "mpcx", "mpcy", "mpcz", "Ipxx", "Ipyy", "Ipzz")
+
+INERTIAL_PARAMETERS = (
+    PLATFORM_PARAMETERS + BODY_PARAMETERS["short"] + BODY_PARAMETERS["long"] + (BODY_PARAMETERS["telescopic"])
+)
+"""The 19 inertial parameters, in the order of ``[inertial]`` and of the regressor columns."""
+
+WORKSPACE_AXES = ("x", "y", "z", "rx", "rz")
+TOP_LEVEL_KEYS = {"name", "gravity", "workspace", "links", "inertial", "metadata", "description"}
+LINK_KEYS = {"track", "carriage", "platform", "length", "body"}
+
+
+class GeometryError(ValueError):
+    """A geometry file is malformed or describes a machine the pipeline cannot model."""
+
+
+@dataclass(frozen=True)
+class Link:
+    """One link: carriage joint (Y, Z) in m, platform joint (x, y, z) in m (TCP frame)."""
+
+    name: str
+    track: int
+    carriage: tuple[sp.Rational, sp.Rational]
+    platform: tuple[sp.Rational, sp.Rational, sp.Rational]
+    length: sp.Rational
+    body: str
+
+    @property
+    def body_parameters(self) -> tuple[str, str, str, str]:
+        """Names of (mass, Ixx, Iyy, Izz) of this link's body type."""
+        return BODY_PARAMETERS[self.body]
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """A validated geometry, every number an exact ``Rational``."""
+
+    name: str
+    path: Path
+    sha256: str
+    gravity: sp.Rational
+    workspace: dict[str, tuple[float, float]]
+    links: dict[str, Link]
+    inertial: dict[str, sp.Rational]
+
+    @property
+    def stem(self) -> str:
+        """File name without suffix: names the folder of generated code for this geometry."""
+        return self.path.stem
+
+    def link(self, name: str) -> Link:
+        return self.links[name]
+
+
+def _number(value: object, where: str, *, positive: bool = False, nonnegative: bool = False):
+    if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
+        raise GeometryError(f"{where}: expected a number, got {value!r}")
+    if isinstance(value, Decimal) and not value.is_finite():
+        raise GeometryError(f"{where}: must be finite, got {value}")
+    if positive and not value > 0:
+        raise GeometryError(f"{where}: must be positive, got {value}")
+    if nonnegative and not value >= 0:
+        raise GeometryError(f"{where}: must not be negative, got {value}")
+    return sp.Rational(str(value))
+
+
+def _vector(value: object, n: int, where: str) -> tuple:
+    if not isinstance(value, list) or len(value) != n:
+        raise GeometryError(f"{where}: expected a list of {n} numbers, got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _table(data: dict, key: str, where: str) -> dict:
+    if key not in data:
+        raise GeometryError(f"{where}: missing field '{key}'")
+    value = data[key]
+    if not isinstance(value, dict):
+        raise GeometryError(f"{where}.{key}: expected a table")
+    return value
+
+
+def _reject_unknown(table: dict, known: set, where: str) -> None:
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise GeometryError(f"{where}: unknown field(s) {', '.join(unknown)}")
+
+
+def _parse_link(name: str, data: dict) -> Link:
+    where = f"links.{name}"
+    _reject_unknown(data, LINK_KEYS, where)
+    for key in sorted(LINK_KEYS):
+        if key not in data:
+            raise GeometryError(f"{where}: missing field '{key}'")
+    track = data["track"]
+    if isinstance(track, bool) or not isinstance(track, int) or track != LINK_TRACKS[name]:
+        raise GeometryError(f"{where}.track: link {name} runs on track {LINK_TRACKS[name]}, got {track!r}")
+    body = data["body"]
+    if body not in BODY_PARAMETERS:
+        known = ", ".join(sorted(BODY_PARAMETERS))
+        raise GeometryError(f"{where}.body: unknown body type {body!r} (known: {known})")
+    return Link(
+        name=name,
+        track=track,
+        carriage=_vector(data["carriage"], 2, f"{where}.carriage"),
+        platform=_vector(data["platform"], 3, f"{where}.platform"),
+        length=_number(data["length"], f"{where}.length", positive=True),
+        body=body,
+    )
+
+
+def parse_geometry(text: str, path: Path) -> Geometry:
+    """Parse and validate geometry TOML ``text`` (read from ``path``)."""
+    try:
+        data = tomllib.loads(text, parse_float=Decimal)
+    except tomllib.TOMLDecodeError as err:
+        raise GeometryError(f"{path}: not valid TOML: {err}") from None
+    _reject_unknown(data, TOP_LEVEL_KEYS, str(path.name))
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        raise GeometryError("name: missing or not a string")
+    if "gravity" not in data:
+        raise GeometryError("gravity: missing field")
+    gravity = _number(data["gravity"], "gravity", nonnegative=True)
+
+    workspace_table = _table(data, "workspace", "geometry")
+    _reject_unknown(workspace_table, set(WORKSPACE_AXES), "workspace")
+    workspace = {}
+    for axis in WORKSPACE_AXES:
+        if axis not in workspace_table:
+            raise GeometryError(f"workspace: missing field '{axis}'")
+        lo, hi = _vector(workspace_table[axis], 2, f"workspace.{axis}")
+        if not lo < hi:
+            raise GeometryError(f"workspace.{axis}: lower bound {lo} must be below upper bound {hi}")
+        workspace[axis] = (float(lo), float(hi))
+
+    links_table = _table(data, "links", "geometry")
+    _reject_unknown(links_table, set(LINK_TRACKS), "links")
+    links = {}
+    for link_name in LINK_TRACKS:
+        if link_name not in links_table:
+            raise GeometryError(f"links: missing link '{link_name}'")
+        if not isinstance(links_table[link_name], dict):
+            raise GeometryError(f"links.{link_name}: expected a table")
+        links[link_name] = _parse_link(link_name, links_table[link_name])
+
+    inertial_table = _table(data, "inertial", "geometry")
+    _reject_unknown(inertial_table, set(INERTIAL_PARAMETERS), "inertial")
+    masses = {"mp", "ms", "ml", "mt"}
+    first_moments = {"mpcx", "mpcy", "mpcz"}
+    inertial = {}
+    for key in INERTIAL_PARAMETERS:
+        if key not in inertial_table:
+            raise GeometryError(f"inertial: missing field '{key}'")
+        inertial[key] = _number(
+            inertial_table[key],
+            f"inertial.{key}",
+            positive=key in masses,
+            nonnegative=key not in masses | first_moments,
+        )
+
+    return Geometry(
+        name=name,
+        path=path,
+        sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(),
+        gravity=gravity,
+        workspace=workspace,
+        links=links,
+        inertial=inertial,
+    )
+
+
+def load_geometry(path: str | Path) -> Geometry:
+    """Read and validate the geometry file at ``path``; raises ``GeometryError``."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise GeometryError(f"{path}: cannot read geometry file: {err.strerror}") from None
+    return parse_geometry(raw.decode("utf-8"), path)
+
+
+def _translated_pair(geometry: Geometry, first: str, second: str) -> list[str]:
+    """Conditions for link ``second`` to be link ``first`` translated along Y."""
+    a, b = geometry.links[first], geometry.links[second]
+    problems = []
+    dy_carriage = b.carriage[0] - a.carriage[0]
+    if b.carriage[1] != a.carriage[1]:
+        problems.append(f"links {first}/{second}: carriage joints must be at one Z (a pair translated along Y)")
+    if (b.platform[0], b.platform[2]) != (a.platform[0], a.platform[2]):
+        problems.append(f"links {first}/{second}: platform joints must differ in y only (a pair translated along Y)")
+    elif b.platform[1] - a.platform[1] != dy_carriage:
+        problems.append(
+            f"links {first}/{second}: platform joints must be translated along Y by the carriage offset {dy_carriage}"
+        )
+    if a.length != b.length:
+        problems.append(f"links {first}/{second}: lengths must be equal")
+    return problems
+
+
+def closed_form_violations(geometry: Geometry) -> list[str]:
+    """The structural conditions of the 3-DOF closed-form inverse kinematics that ``geometry`` breaks.
+
+    The closed form (thesis ch. 4.3.1) needs A/B and C/D to be pairs translated along Y (so the
+    stiff links of a pair stay parallel when rX = rZ = 0), and C and E to share one carriage
+    joint and sit mirror-symmetric about the platform's y-z plane (x_E = -x_C) at one y and one
+    height, with equal lengths: then the carriage joint lies in the plane bisecting C–E.
+    """
+    problems = _translated_pair(geometry, "A", "B") + _translated_pair(geometry, "C", "D")
+    c, e = geometry.links["C"], geometry.links["E"]
+    if c.carriage != e.carriage:
+        problems.append("links C/E: must share one carriage joint")
+    if c.platform[0] == 0 or e.platform[0] != -c.platform[0]:
+        problems.append("links C/E: platform joints must be symmetric about the platform's z axis (x_E = -x_C != 0)")
+    if e.platform[1] != c.platform[1] or e.platform[2] != c.platform[2]:
+        problems.append("links C/E: platform joints must be at one y and one height")
+    if c.length != e.length:
+        problems.append("links C/E: lengths must be equal")
+    return problems
+
+
+def require_closed_form(geometry: Geometry) -> None:
+    """Refuse a geometry the 3-DOF closed-form inverse kinematics does not hold for."""
+    problems = closed_form_violations(geometry)
+    if problems:
+        raise GeometryError(
+            f"{geometry.path.name}: the 3-DOF closed-form inverse kinematics does not apply: " + "; ".join(problems)
+        )

@@ -1,0 +1,278 @@
+"""The staged expression graph every derivation stage writes into.
+
+A derivation never builds one monolithic expression. Each intermediate quantity (a platform
+point, a link's unit vector, a rate, a link force, ...) becomes a *node*: a named symbol with a
+small defining expression in terms of earlier nodes and of *leaves* (kernel inputs: the pose,
+its rates, the inertial parameters). Nodes carry the name of the derivation *stage* that made
+them, so the emitted code reads stage by stage.
+
+Derivatives are taken on the graph, not on expanded expressions: the directional derivative
+of a node along a ``Tangent`` is the chain rule over its defining expression (forward mode),
+memoised as a new node. The time derivative is the tangent ``x -> xd -> xdd``; a partial
+derivative is a unit tangent; a regressor column is the tangent of one inertial parameter.
+A node may carry its own derivative rule where algebra beats differentiating its value
+expression (an angle whose rate follows from its unit vector, a closed-form cosine whose rate
+goes through the angle).
+
+Identical expressions are defined once (hash-consing), and a new expression that contains the
+defining expression of an existing node refers to that node instead: the derivative of
+``sqrt(a)`` reuses the node holding ``sqrt(a)``.
+
+Everything is ordered by creation, never by hashing, so the graph and the code emitted from
+it do not depend on ``PYTHONHASHSEED``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+DerivativeRule = Callable[[Callable[[sp.Expr], sp.Expr]], sp.Expr]
+"""A custom derivative: called with the tangent's derivative operator, returns the derivative."""
+
+GUARD_CONDITIONS = {
+    "nonnegative": ">= 0.0",
+    "positive": "> 0.0",
+    "negative": "< 0.0",
+    "nonzero": "!= 0.0",
+}
+
+
+@dataclass(frozen=True)
+class Guard:
+    """A domain check on a node: the kernel stops with ``code`` when ``node <condition>`` fails
+    (a NaN fails every condition)."""
+
+    code: int
+    node: sp.Symbol
+    condition: str
+    message: str
+
+    @property
+    def test(self) -> str:
+        return GUARD_CONDITIONS[self.condition]
+
+
+@dataclass
+class Node:
+    symbol: sp.Symbol
+    expr: sp.Expr
+    stage: str
+    index: int
+    leaves: frozenset
+    rule: DerivativeRule | None = None
+    guard: Guard | None = None
+
+
+@dataclass(frozen=True)
+class Tangent:
+    """A direction of differentiation, given by the derivative of each leaf it moves.
+
+    ``seeds`` maps a leaf to its derivative; leaves not in ``seeds`` are constant along the
+    tangent, except those in ``undefined``, whose derivative is not available (asking for it
+    is a derivation bug). ``suffix`` names derivative nodes: ``p_x`` -> ``p_x_dot``.
+    """
+
+    key: str
+    seeds: Mapping[sp.Symbol, sp.Expr]
+    suffix: str
+    undefined: frozenset = field(default_factory=frozenset)
+
+    def node_name(self, name: str) -> str:
+        if self.suffix == "_dot" and name.endswith("_dot"):
+            return name[: -len("_dot")] + "_ddot"
+        return name + self.suffix
+
+
+class Graph:
+    """Nodes in creation order, leaves, guards and memoised derivatives of one machine model."""
+
+    def __init__(self) -> None:
+        self.nodes: dict[sp.Symbol, Node] = {}
+        self.leaves: dict[sp.Symbol, int] = {}
+        self.guards: list[Guard] = []
+        self._by_expr: dict[sp.Expr, sp.Symbol] = {}
+        self._roots: dict[sp.Expr, sp.Symbol] = {}
+        self._names: set[str] = set()
+        self._derivatives: dict[tuple[str, sp.Symbol], sp.Expr] = {}
+        self._stage = "inputs"
+
+    # -- building -------------------------------------------------------------------------
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        """Nodes defined inside the ``with`` block belong to derivation stage ``name``."""
+        previous, self._stage = self._stage, name
+        try:
+            yield
+        finally:
+            self._stage = previous
+
+    def leaf(self, name: str) -> sp.Symbol:
+        """A kernel input (or an input-like quantity such as an inertial parameter)."""
+        self._claim(name)
+        symbol = sp.Symbol(name, real=True)
+        self.leaves[symbol] = len(self.leaves)
+        return symbol
+
+    def leaf_vector(self, names: Sequence[str]) -> sp.Matrix:
+        return sp.Matrix([self.leaf(n) for n in names])
+
+    def define(
+        self,
+        name: str,
+        expr: sp.Expr,
+        *,
+        rule: DerivativeRule | None = None,
+        guard: tuple[str, str] | None = None,
+    ) -> sp.Expr:
+        """Define node ``name`` = ``expr`` in the current stage and return its symbol.
+
+        A number or a bare symbol is returned as it is (unless guarded), and an expression
+        already held by a node returns that node (which takes over a ``guard`` if it has none:
+        the check is the same). A node with a custom derivative ``rule`` is always new. A
+        ``guard`` is ``(condition, message)``, see ``GUARD_CONDITIONS``.
+        """
+        expr = self._reuse_roots(sp.sympify(expr).xreplace(self._by_expr))
+        if rule is None:
+            if expr.is_Atom and (guard is None or expr in self.nodes):
+                if guard is not None and self.nodes[expr].guard is None:
+                    self._attach_guard(self.nodes[expr], guard)
+                return expr
+            existing = self._by_expr.get(expr)
+            if existing is not None:
+                if guard is not None and self.nodes[existing].guard is None:
+                    self._attach_guard(self.nodes[existing], guard)
+                return existing
+        self._claim(name)
+        symbol = sp.Symbol(name, real=True)
+        node = Node(
+            symbol=symbol,
+            expr=expr,
+            stage=self._stage,
+            index=len(self.nodes),
+            leaves=self._leaves_of(expr),
+            rule=rule,
+        )
+        self.nodes[symbol] = node
+        if rule is None:
+            self._by_expr.setdefault(expr, symbol)
+            if expr.is_Pow and expr.exp == sp.S.Half:
+                self._roots.setdefault(expr.base, symbol)
+        if guard is not None:
+            self._attach_guard(node, guard)
+        return symbol
+
+    def _attach_guard(self, node: Node, guard: tuple[str, str]) -> None:
+        condition, message = guard
+        if condition not in GUARD_CONDITIONS:
+            raise ValueError(f"unknown guard condition {condition!r}")
+        node.guard = Guard(len(self.guards) + 1, node.symbol, condition, message)
+        self.guards.append(node.guard)
+
+    def _reuse_roots(self, expr: sp.Expr) -> sp.Expr:
+        """Write ``b**(k/2)`` as ``r**k`` where node ``r`` holds ``sqrt(b)``."""
+        if not self._roots:
+            return expr
+        return expr.replace(
+            lambda e: e.is_Pow and e.exp.is_Rational and e.exp.q == 2 and e.base in self._roots,
+            lambda e: self._roots[e.base] ** e.exp.p,
+        )
+
+    def define_matrix(self, name: str, matrix: sp.Matrix) -> sp.Matrix:
+        """Define each entry of ``matrix`` as node ``name_i`` (vectors) or ``name_i_j``."""
+        rows, cols = matrix.shape
+        if cols == 1:
+            return sp.Matrix([self.define(f"{name}_{i}", matrix[i]) for i in range(rows)])
+        return sp.Matrix(
+            rows, cols, [self.define(f"{name}_{i}_{j}", matrix[i, j]) for i in range(rows) for j in range(cols)]
+        )
+
+    def define_xyz(self, name: str, vector: sp.Matrix, suffix: str = "") -> sp.Matrix:
+        """Define a 3-vector as nodes ``name_x``, ``name_y``, ``name_z`` (each + ``suffix``)."""
+        return sp.Matrix([self.define(f"{name}_{axis}{suffix}", vector[i]) for i, axis in enumerate("xyz")])
+
+    # -- derivatives ----------------------------------------------------------------------
+    def derivative(self, expr: sp.Expr, tangent: Tangent) -> sp.Expr:
+        """Directional derivative of ``expr`` along ``tangent`` (chain rule over the graph)."""
+        expr = sp.sympify(expr)
+        total = sp.S.Zero
+        for symbol in sorted(expr.free_symbols, key=self._order):
+            d_symbol = self._symbol_derivative(symbol, tangent)
+            if d_symbol != 0:
+                total += sp.diff(expr, symbol) * d_symbol
+        return total
+
+    def derivative_matrix(self, matrix: sp.Matrix, tangent: Tangent) -> sp.Matrix:
+        return matrix.applyfunc(lambda e: self.derivative(e, tangent))
+
+    def _symbol_derivative(self, symbol: sp.Symbol, tangent: Tangent) -> sp.Expr:
+        if symbol in self.leaves:
+            if symbol in tangent.undefined:
+                raise ValueError(f"derivative of {symbol} along {tangent.key} is not available")
+            return tangent.seeds.get(symbol, sp.S.Zero)
+        node = self.nodes[symbol]
+        key = (tangent.key, symbol)
+        if key in self._derivatives:
+            return self._derivatives[key]
+        if not any(leaf in tangent.seeds or leaf in tangent.undefined for leaf in node.leaves):
+            result = sp.S.Zero
+        else:
+            if node.rule is not None:
+                d_expr = node.rule(lambda e: self.derivative(e, tangent))
+            else:
+                d_expr = self.derivative(node.expr, tangent)
+            result = self.define(tangent.node_name(symbol.name), d_expr)
+        self._derivatives[key] = result
+        return result
+
+    # -- queries --------------------------------------------------------------------------
+    def dependencies(self, exprs: Sequence[sp.Expr]) -> list[Node]:
+        """The nodes ``exprs`` need, in creation order."""
+        needed: set[sp.Symbol] = set()
+        stack = [s for e in exprs for s in sp.sympify(e).free_symbols if s in self.nodes]
+        while stack:
+            symbol = stack.pop()
+            if symbol in needed:
+                continue
+            needed.add(symbol)
+            stack.extend(s for s in self.nodes[symbol].expr.free_symbols if s in self.nodes)
+        return sorted((self.nodes[s] for s in needed), key=lambda n: n.index)
+
+    def inline(self, expr: sp.Expr) -> sp.Expr:
+        """``expr`` with every node replaced by its definition, recursively (for checks only)."""
+        cache: dict[sp.Symbol, sp.Expr] = {}
+
+        def value(symbol: sp.Symbol) -> sp.Expr:
+            if symbol not in cache:
+                node = self.nodes[symbol]
+                cache[symbol] = node.expr.xreplace({s: value(s) for s in node.expr.free_symbols if s in self.nodes})
+            return cache[symbol]
+
+        expr = sp.sympify(expr)
+        return expr.xreplace({s: value(s) for s in expr.free_symbols if s in self.nodes})
+
+    def _order(self, symbol: sp.Symbol) -> tuple[int, int]:
+        if symbol in self.leaves:
+            return (0, self.leaves[symbol])
+        return (1, self.nodes[symbol].index)
+
+    def _leaves_of(self, expr: sp.Expr) -> frozenset:
+        leaves: set[sp.Symbol] = set()
+        for symbol in expr.free_symbols:
+            if symbol in self.leaves:
+                leaves.add(symbol)
+            elif symbol in self.nodes:
+                leaves |= self.nodes[symbol].leaves
+            else:
+                raise ValueError(f"expression refers to {symbol}, which is neither a leaf nor a node")
+        return frozenset(leaves)
+
+    def _claim(self, name: str) -> None:
+        if not name.isidentifier():
+            raise ValueError(f"node name {name!r} is not an identifier")
+        if name in self._names:
+            raise ValueError(f"node name {name!r} is defined twice")
+        self._names.add(name)

@@ -1,0 +1,51 @@
+"""The model a derivation fills in: kernel inputs, tangents, and the results of each stage.
+
+The inputs are the task coordinates ``x`` (m, and rad for rotations) with their rates ``xd``
+and accelerations ``xdd``, and the inertial parameters ``theta`` (names of ``[inertial]``).
+Geometry enters as exact numbers, never as inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from codegen.geometry import INERTIAL_PARAMETERS, Geometry
+from codegen.graph import Graph, Tangent
+
+
+@dataclass
+class MachineModel:
+    """Graph, inputs and tangents of one machine on one geometry; stages add their results."""
+
+    geometry: Geometry
+    coordinate_names: tuple[str, ...]
+    graph: Graph = field(default_factory=Graph)
+    results: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        g = self.graph
+        names = self.coordinate_names
+        self.x = g.leaf_vector(names)
+        self.xd = g.leaf_vector([f"{n}_dot" for n in names])
+        self.xdd = g.leaf_vector([f"{n}_ddot" for n in names])
+        self.theta = {name: g.leaf(name) for name in INERTIAL_PARAMETERS}
+        seeds = {**dict(zip(self.x, self.xd)), **dict(zip(self.xd, self.xdd))}
+        self.time = Tangent("time", seeds, "_dot", undefined=frozenset(self.xdd))
+        """d/dt along the motion: x -> xd -> xdd."""
+        self.partials = [Tangent(f"d{n}", {xi: sp.S.One}, f"_d{n}") for n, xi in zip(names, self.x)]
+        """d/dx_i for each task coordinate, the other coordinates held."""
+        self.parameter_tangents = {
+            name: Tangent(f"d{name}", {symbol: sp.S.One}, f"_d{name}") for name, symbol in self.theta.items()
+        }
+        """d/dtheta_p for each inertial parameter (regressor columns)."""
+
+    @property
+    def dof(self) -> int:
+        return len(self.coordinate_names)
+
+    @property
+    def tcp(self) -> sp.Matrix:
+        """TCP position (X, Y, Z) in m, world frame."""
+        return sp.Matrix(self.x[:3])

@@ -1,0 +1,86 @@
+"""The platform: angular velocity from its rotation, and its Newton–Euler wrench (eq. 6.2).
+
+The platform rotation is ``R = Rx(rX)·Rz(rZ)·Ry(rY)``. Its angular velocity (world frame)
+follows from ``hat(w) = Rd·R^T``, simplified once symbolically into ``w = W(rX, rZ)·(rX_dot,
+rZ_dot, rY_dot)``. The wrench is the full Newton–Euler one about the TCP (the thesis's eq. 6.17
+drops the rotational part for the 3-DOF machine; we don't):
+
+    f = mp·a + alpha × MS + w × (w × MS) - mp·gvec
+    n = I·alpha + w × (I·w) + MS × a - MS × gvec
+
+with ``a`` the TCP acceleration, ``MS = R·(mpcx, mpcy, mpcz)`` the first moments and
+``I = R·diag(Ipxx, Ipyy, Ipzz)·R^T`` the inertia about the TCP, ``gvec = (0, 0, -g)``.
+Stage ``platform_wrench``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import sympy as sp
+
+from codegen.model import MachineModel
+from codegen.rotations import rot_x, rot_y, rot_z, vee
+
+ANGLES = sp.symbols("r_X r_Z r_Y", real=True)
+RATES = sp.symbols("r_X_dot r_Z_dot r_Y_dot", real=True)
+
+
+@cache
+def angular_velocity_map() -> sp.Matrix:
+    """``W`` with ``w = W·(rX_dot, rZ_dot, rY_dot)`` for ``R = Rx(rX)·Rz(rZ)·Ry(rY)``."""
+    rx, rz, ry = ANGLES
+    t = sp.Symbol("t")
+    angles_t = [sp.Function(f"a{i}")(t) for i in range(3)]
+    rotation = rot_x(angles_t[0]) * rot_z(angles_t[1]) * rot_y(angles_t[2])
+    omega = vee(sp.simplify(rotation.diff(t) * rotation.T))
+    omega = omega.xreplace({a.diff(t): r for a, r in zip(angles_t, RATES)}).xreplace(dict(zip(angles_t, ANGLES)))
+    return sp.Matrix([[sp.simplify(w.diff(r)) for r in RATES] for w in omega])
+
+
+@dataclass
+class PlatformAngles:
+    """The platform angles as graph expressions: their cosines, sines and derivative operator."""
+
+    values: tuple[sp.Expr, sp.Expr, sp.Expr]
+    cosines: tuple[sp.Expr, sp.Expr, sp.Expr]
+    sines: tuple[sp.Expr, sp.Expr, sp.Expr]
+
+    def rotation(self) -> sp.Matrix:
+        c, s = self.cosines, self.sines
+        return rot_x(None, c[0], s[0]) * rot_z(None, c[1], s[1]) * rot_y(None, c[2], s[2])
+
+    def angular_velocity(self, model: MachineModel, tangent) -> sp.Matrix:
+        """``w`` along ``tangent`` (the angular velocity for the time tangent, a column of the
+        angular-velocity Jacobian for a partial derivative)."""
+        rates = [model.graph.derivative(a, tangent) for a in self.values]
+        trig = {}
+        for angle, c, s in zip(ANGLES, self.cosines, self.sines):
+            trig[sp.cos(angle)] = c
+            trig[sp.sin(angle)] = s
+        w = angular_velocity_map().xreplace(trig) * sp.Matrix(rates)
+        return w.applyfunc(sp.expand)
+
+
+def platform_wrench(model: MachineModel, angles: PlatformAngles, omega: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
+    """Newton–Euler force (N) and moment about the TCP (N·m), world frame, for the motion."""
+    g = model.graph
+    th = model.theta
+    rotation = angles.rotation()
+    with g.stage("platform_wrench"):
+        omega = g.define_xyz("omega", omega)
+        alpha = g.define_xyz("alpha", g.derivative_matrix(omega, model.time))
+        accel = sp.Matrix(model.xdd[:3])
+        first_moment = g.define_xyz("MS", rotation * sp.Matrix([th["mpcx"], th["mpcy"], th["mpcz"]]))
+        # inertia about the TCP, applied in the platform frame: I·v = R·Ip·R^T·v
+        inertia_body = sp.diag(th["Ipxx"], th["Ipyy"], th["Ipzz"])
+        omega_body = g.define_xyz("omega_body", rotation.T * omega)
+        alpha_body = g.define_xyz("alpha_body", rotation.T * alpha)
+        gvec = sp.Matrix([0, 0, -model.geometry.gravity])
+        momentum_rate_body = inertia_body * alpha_body + omega_body.cross(inertia_body * omega_body)
+        force = th["mp"] * (accel - gvec) + alpha.cross(first_moment) + omega.cross(omega.cross(first_moment))
+        moment = rotation * momentum_rate_body + first_moment.cross(accel - gvec)
+        force = g.define_xyz("f_platform", force.applyfunc(sp.expand))
+        moment = g.define_xyz("n_platform", moment.applyfunc(sp.expand))
+    return force, moment

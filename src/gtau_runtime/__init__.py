@@ -1,0 +1,13 @@
+"""gtau_runtime: fast inverse kinematics and dynamics of the Gantry-Tau from generated kernels.
+
+import gtau_runtime as gt
+m = gt.Gantry3()                        # kernels of geometry/gantry_tau.toml
+q = m.inverse_kinematics(x)             # x (N, 3) TCP position in m -> q (N, 3) in m
+tau = m.inverse_dynamics(x, xd, xdd)    # -> actuator forces (N, 3) in N
+"""
+
+from gtau_runtime.machine import Gantry3, GantryMachine, InverseKinematics, Jacobians
+from gtau_runtime.trajectories import Trajectory, multisine
+
+__all__ = ["Gantry3", "GantryMachine", "InverseKinematics", "Jacobians", "Trajectory", "multisine"]
+__version__ = "0.1.0"

@@ -1,0 +1,212 @@
+"""The machines' Python API: batch (or single-sample) calls with checked inputs.
+
+Model and data are separate: a machine object holds the constant model (its geometry's
+generated kernels, nominal parameters); every call allocates its own outputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from gtau_runtime import _generated
+from gtau_runtime._backends import BACKENDS
+
+
+class InverseKinematics(NamedTuple):
+    """Full inverse kinematics: actuator positions, platform rotation and passive angles.
+
+    ``q`` (N, n) in m; ``rY`` (N,) in rad; ``phi`` and ``theta`` (N, 6) in rad, links A..F, the
+    angles of ``R_k = Rx(theta)·Ry(phi)``. Unbatched (no leading N) for a single sample.
+    """
+
+    q: np.ndarray
+    rY: np.ndarray
+    phi: np.ndarray
+    theta: np.ndarray
+
+    @property
+    def passive(self) -> np.ndarray:
+        """(N, 6, 2): (phi, theta) of links A..F."""
+        return np.stack([self.phi, self.theta], axis=-1)
+
+
+@dataclass(frozen=True)
+class Jacobians:
+    """Jacobians at a pose (unbatched for a single sample).
+
+    robot: dx/dq (N, n, n); inverse_robot: dq/dx; platform_point: dp_k/dx (N, 6, 3, n) of links
+    A..F; leg: J'_k = dp_k/d(s, phi, theta) (N, 6, 3, 3); inverse_leg: J'_k^-1; ry_gradient:
+    drY/dx (N, n).
+    """
+
+    robot: np.ndarray
+    inverse_robot: np.ndarray
+    platform_point: np.ndarray
+    leg: np.ndarray
+    inverse_leg: np.ndarray
+    ry_gradient: np.ndarray
+
+
+def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
+    """``value`` as a C-contiguous (N, n) float64 array; True when it was a single sample."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"{name}: expected real numbers, got dtype {array.dtype}")
+    single = array.ndim == 1
+    if single:
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != n or array.shape[0] == 0:
+        raise ValueError(f"{name}: expected shape ({n},) or (N, {n}) with N >= 1, got {np.shape(value)}")
+    array = np.ascontiguousarray(array, dtype=np.float64)
+    bad = ~np.isfinite(array).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{name}: sample {i} is not finite: {array[i].tolist()}")
+    return array, single
+
+
+class GantryMachine:
+    """Common API of the generated machines; subclasses name the machine."""
+
+    machine: str = ""
+
+    def __init__(self, geometry: str | Path | None = None, backend: str = "numba") -> None:
+        """Load the kernels generated for ``geometry`` (a geometry file; default
+        ``geometry/gantry_tau.toml``) and run them with ``backend``: ``"numba"`` or ``"c"``."""
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        folder, geometry_file = _generated.kernel_folder(geometry)
+        manifest = _generated.load_manifest(folder)
+        _generated.check_geometry_hash(manifest, geometry_file, folder)
+        if self.machine not in manifest["machines"]:
+            raise ValueError(f"geometry: {folder.name} has no generated kernels for {self.machine}")
+        self.folder = folder
+        self.manifest = manifest
+        self.model = manifest["machines"][self.machine]
+        self.geometry_name = manifest["geometry"]["name"]
+        self.workspace = {k: tuple(v) for k, v in manifest["geometry"]["workspace"].items()}
+        self.coordinates = tuple(self.model["coordinates"])
+        self.actuators = tuple(self.model["actuators"])
+        self.links = tuple(self.model["links"])
+        self._status = {int(k): v for k, v in self.model["status"].items()}
+        self._nominal = {p["name"]: p["nominal"] for p in self.model["parameters"]}
+        for spec in self.model["kernels"].values():
+            for arg in spec["inputs"]:
+                if arg["name"] == "theta" and arg["entries"] != list(self._nominal):
+                    raise ValueError(f"{folder}: manifest parameter order does not match the kernels' theta")
+        self.backend_name = backend
+        self._backend = BACKENDS[backend](folder, self.machine, self.model)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(geometry={self.folder.name!r}, backend={self.backend_name!r})"
+
+    # -- model ------------------------------------------------------------------------------
+    @property
+    def dof(self) -> int:
+        return len(self.coordinates)
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Inertial parameters, ordered as ``[inertial]`` and the regressor columns -> nominal value."""
+        return dict(self._nominal)
+
+    @property
+    def numba_kernels(self):
+        """The generated Numba module: njit single-sample kernels to call from your own njit code."""
+        return _generated.load_numba_module(self.folder, self.machine)
+
+    def parameter_vector(self, params: Mapping[str, float] | Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+        """θ in ``params`` order: nominal values overridden by a mapping, or a full vector."""
+        theta = np.array(list(self._nominal.values()), dtype=np.float64)
+        if params is None:
+            return theta
+        if isinstance(params, Mapping):
+            names = list(self._nominal)
+            for key, value in params.items():
+                if key not in self._nominal:
+                    raise ValueError(f"params: unknown parameter {key!r} (known: {', '.join(names)})")
+                value = float(value)
+                if not np.isfinite(value):
+                    raise ValueError(f"params: {key} is not finite: {value}")
+                theta[names.index(key)] = value
+            return theta
+        vector = np.asarray(params)
+        if vector.dtype.kind not in "iuf" or vector.shape != theta.shape:
+            raise ValueError(
+                f"params: expected a mapping or {theta.size} real numbers, got {vector.shape} {vector.dtype}"
+            )
+        if not np.isfinite(vector).all():
+            raise ValueError(f"params: entry {int(np.argmax(~np.isfinite(vector)))} is not finite")
+        return vector.astype(np.float64)
+
+    # -- kernels ----------------------------------------------------------------------------
+    def _run(self, kernel: str, inputs: dict[str, np.ndarray], blame: str) -> dict[str, np.ndarray]:
+        spec = self.model["kernels"][kernel]
+        n = next(v.shape[0] for k, v in inputs.items() if k not in spec["batch_shared"])
+        outputs = {o["name"]: np.empty((n, *o["shape"]), dtype=np.float64) for o in spec["outputs"]}
+        status = np.zeros(n, dtype=np.int32)
+        arrays = [inputs[a["name"]] for a in spec["inputs"]] + [outputs[o["name"]] for o in spec["outputs"]]
+        self._backend.run(kernel, arrays, status)
+        failed = np.flatnonzero(status)
+        if failed.size:
+            i = int(failed[0])
+            code = int(status[i])
+            raise ValueError(f"{blame}: sample {i} cannot be handled: {self._status.get(code, f'status {code}')}")
+        for name, value in outputs.items():
+            bad = ~np.isfinite(value.reshape(n, -1)).all(axis=1)
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(f"{blame}: sample {i}: non-finite {name} (a numerically singular pose or overflow)")
+        return outputs
+
+    def _motion(self, x, xd, xdd) -> tuple[dict[str, np.ndarray], bool]:
+        x, single = _as_samples("x", x, self.dof)
+        xd, single_d = _as_samples("xd", xd, self.dof)
+        xdd, single_dd = _as_samples("xdd", xdd, self.dof)
+        if not (xd.shape == x.shape and xdd.shape == x.shape and single == single_d == single_dd):
+            raise ValueError(f"xd, xdd: shapes {np.shape(xd)} and {np.shape(xdd)} must match x's {np.shape(x)}")
+        return {"x": x, "xd": xd, "xdd": xdd}, single
+
+    def inverse_kinematics(self, x, full: bool = False) -> np.ndarray | InverseKinematics:
+        """Actuator positions q (N, n) in m for task coordinates x (N, n); ``full=True`` also
+        returns rY and the passive joint angles (``InverseKinematics``)."""
+        x, single = _as_samples("x", x, self.dof)
+        out = self._run("ik", {"x": x}, "x")
+        result = InverseKinematics(out["q"], out["ry"][:, 0], out["phi"], out["theta"])
+        if single:
+            result = InverseKinematics(result.q[0], float(result.rY[0]), result.phi[0], result.theta[0])
+        return result if full else result.q
+
+    def jacobians(self, x) -> Jacobians:
+        """Robot, platform-point and leg Jacobians at x (see ``Jacobians``)."""
+        x, single = _as_samples("x", x, self.dof)
+        out = self._run("jacobians", {"x": x}, "x")
+        if single:
+            out = {k: v[0] for k, v in out.items()}
+        return Jacobians(**out)
+
+    def inverse_dynamics(self, x, xd, xdd, params=None) -> np.ndarray:
+        """Actuator forces Γ (N, n) in N for the motion (x, xd, xdd), each (N, n) in SI units;
+        ``params`` overrides nominal inertial parameters by name (or gives all of them)."""
+        inputs, single = self._motion(x, xd, xdd)
+        inputs["theta"] = self.parameter_vector(params)
+        tau = self._run("inverse_dynamics", inputs, "x")["tau"]
+        return tau[0] if single else tau
+
+    def regressor(self, x, xd, xdd) -> np.ndarray:
+        """Φ (N, n, P) with Γ = Φ @ θ, θ ordered as ``params``."""
+        inputs, single = self._motion(x, xd, xdd)
+        phi = self._run("regressor", inputs, "x")["phi"]
+        return phi[0] if single else phi
+
+
+class Gantry3(GantryMachine):
+    """The 3-DOF Gantry-Tau: x = (X, Y, Z) in m, q = (q1, q2, q3) in m; telescopic links B and D
+    locked at their lengths; rX = rZ = 0 and rY follows from the pose."""
+
+    machine = "gantry3"

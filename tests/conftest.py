@@ -1,0 +1,65 @@
+"""Shared fixtures: the runtime machines, random workspace samples, and the codegen derivation
+(for the SymPy reference)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # codegen/ is build-time tooling at the top level, not installed
+    sys.path.insert(0, str(ROOT))
+
+import gtau_runtime as gt  # noqa: E402
+
+DEFAULT_GEOMETRY = ROOT / "geometry" / "gantry_tau.toml"
+
+
+def workspace_poses(machine: gt.GantryMachine, n: int, seed: int, margin: float = 0.0) -> np.ndarray:
+    """``n`` uniform random task poses in the nominal workspace box (m, rad)."""
+    rng = np.random.default_rng(seed)
+    axes = ["x", "y", "z", "rx", "rz"][: machine.dof]
+    columns = []
+    for axis in axes:
+        lo, hi = machine.workspace[axis]
+        columns.append(rng.uniform(lo + margin, hi - margin, n))
+    return np.column_stack(columns)
+
+
+def random_motion(machine: gt.GantryMachine, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses in the workspace with random rates (~0.5 m/s) and accelerations (~5 m/s^2)."""
+    rng = np.random.default_rng(seed + 1000)
+    x = workspace_poses(machine, n, seed)
+    return x, 0.5 * rng.standard_normal(x.shape), 5.0 * rng.standard_normal(x.shape)
+
+
+def random_parameters(machine: gt.GantryMachine, seed: int) -> np.ndarray:
+    """A random parameter vector: positive masses and inertias, first moments of either sign."""
+    rng = np.random.default_rng(seed)
+    theta = machine.parameter_vector() * rng.uniform(0.5, 1.5, len(machine.params))
+    names = list(machine.params)
+    for name in ("mpcx", "mpcy", "mpcz"):
+        theta[names.index(name)] = rng.uniform(-0.5, 0.5)
+    return theta
+
+
+@pytest.fixture(scope="session")
+def gantry3() -> gt.Gantry3:
+    return gt.Gantry3()
+
+
+@pytest.fixture(scope="session")
+def gantry3_c() -> gt.Gantry3:
+    return gt.Gantry3(backend="c")
+
+
+@pytest.fixture(scope="session")
+def derived_gantry3():
+    """The codegen derivation of the default geometry (for the SymPy reference)."""
+    from codegen.geometry import load_geometry
+    from codegen.machines import derive_gantry3
+
+    return derive_gantry3(load_geometry(DEFAULT_GEOMETRY))

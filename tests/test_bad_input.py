@@ -1,0 +1,119 @@
+"""Bad input gets a ValueError naming the argument (and the first bad sample), never a NaN."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from conftest import DEFAULT_GEOMETRY, random_motion
+
+import gtau_runtime as gt
+
+GOOD = np.array([1.0, 0.3, 1.0])
+
+
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        (np.zeros(4), r"x: expected shape \(3,\) or \(N, 3\)"),
+        (np.zeros((2, 2)), r"x: expected shape"),
+        (np.zeros((0, 3)), r"x: expected shape"),
+        (np.zeros((2, 3, 1)), r"x: expected shape"),
+        (np.array(["a", "b", "c"]), r"x: expected real numbers, got dtype <U1"),
+        (np.array([1 + 1j, 0, 1]), r"x: expected real numbers, got dtype complex"),
+        (np.array([True, False, True]), r"x: expected real numbers, got dtype bool"),
+    ],
+)
+def test_shape_and_dtype(gantry3, value, message):
+    with pytest.raises(ValueError, match=message):
+        gantry3.inverse_kinematics(value)
+
+
+def test_integer_input_is_accepted(gantry3):
+    np.testing.assert_allclose(
+        gantry3.inverse_kinematics(np.array([1, 0, 1])), gantry3.inverse_kinematics(np.array([1.0, 0.0, 1.0]))
+    )
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_names_argument_and_sample(gantry3, bad):
+    x, xd, xdd = random_motion(gantry3, 10, seed=41)
+    x[7, 1] = bad
+    with pytest.raises(ValueError, match=r"^x: sample 7 is not finite"):
+        gantry3.inverse_kinematics(x)
+    x[7, 1] = 0.3
+    xdd[3, 2] = bad
+    with pytest.raises(ValueError, match=r"^xdd: sample 3 is not finite"):
+        gantry3.inverse_dynamics(x, xd, xdd)
+
+
+def test_mismatched_motion_shapes(gantry3):
+    x, xd, xdd = random_motion(gantry3, 10, seed=42)
+    with pytest.raises(ValueError, match=r"xd, xdd: shapes"):
+        gantry3.inverse_dynamics(x, xd[:5], xdd)
+    with pytest.raises(ValueError, match=r"xd, xdd: shapes"):
+        gantry3.regressor(x[0], xd, xdd)
+
+
+@pytest.mark.parametrize(
+    "pose, reason",
+    [
+        ([1.0, 0.3, 3.0], r"\|cos rY\| >= 1"),  # far above the platform range
+        ([1.0, 3.0, 1.0], "cannot reach"),  # far beside them
+        ([1.0, 0.3, -0.5], r"rY below -pi/2|no solution|cannot reach"),  # below track 3
+    ],
+)
+@pytest.mark.parametrize("backend", ["gantry3", "gantry3_c"])
+def test_unreachable_pose_names_sample_and_reason(request, backend, pose, reason):
+    machine = request.getfixturevalue(backend)
+    x = np.tile(GOOD, (6, 1))
+    x[4] = pose
+    with pytest.raises(ValueError, match=rf"^x: sample 4 cannot be handled: .*({reason})"):
+        machine.inverse_kinematics(x)
+    with pytest.raises(ValueError, match=r"^x: sample 4 cannot be handled"):
+        machine.inverse_dynamics(x, np.zeros_like(x), np.zeros_like(x))
+    with pytest.raises(ValueError, match=r"^x: sample 0 cannot be handled"):
+        machine.jacobians(np.array(pose))
+
+
+def test_bad_params(gantry3):
+    x, xd, xdd = random_motion(gantry3, 3, seed=43)
+    with pytest.raises(ValueError, match=r"params: unknown parameter 'mass'"):
+        gantry3.inverse_dynamics(x, xd, xdd, params={"mass": 1.0})
+    with pytest.raises(ValueError, match=r"params: mp is not finite"):
+        gantry3.inverse_dynamics(x, xd, xdd, params={"mp": np.nan})
+    with pytest.raises(ValueError, match=r"params: expected a mapping or 19 real numbers"):
+        gantry3.inverse_dynamics(x, xd, xdd, params=np.ones(5))
+    with pytest.raises(ValueError, match=r"params: entry 2 is not finite"):
+        gantry3.inverse_dynamics(x, xd, xdd, params=np.r_[1.0, 1.0, np.inf, np.ones(16)])
+
+
+def test_overflowing_rates_are_not_returned_as_nan(gantry3):
+    x, xd, xdd = random_motion(gantry3, 3, seed=44)
+    xd[1] = 1e200
+    with pytest.raises(ValueError, match=r"sample 1: non-finite tau"):
+        gantry3.inverse_dynamics(x, xd, xdd)
+
+
+def test_bad_backend_and_geometry(tmp_path):
+    with pytest.raises(ValueError, match=r"backend: expected one of numba, c"):
+        gt.Gantry3(backend="fortran")
+    with pytest.raises(ValueError, match=r"geometry: no such file"):
+        gt.Gantry3(geometry=tmp_path / "missing.toml")
+    other = tmp_path / "never_generated.toml"
+    shutil.copy(DEFAULT_GEOMETRY, other)
+    with pytest.raises(ValueError, match=r"geometry: no generated kernels for never_generated.toml"):
+        gt.Gantry3(geometry=other)
+
+
+def test_changed_geometry_file_is_refused(tmp_path, monkeypatch):
+    """Kernels generated from another version of a geometry file are not loaded silently."""
+    generated = tmp_path / "generated"
+    shutil.copytree(DEFAULT_GEOMETRY.parents[1] / "generated" / "gantry_tau", generated / "gantry_tau")
+    edited = tmp_path / "gantry_tau.toml"
+    edited.write_text(DEFAULT_GEOMETRY.read_text().replace("length = 1.09", "length = 1.10"))
+    monkeypatch.setenv("GTAU_GENERATED", str(generated))
+    with pytest.raises(ValueError, match=r"has changed since the kernels .* were generated"):
+        gt.Gantry3(geometry=edited)
+    assert gt.Gantry3(geometry=DEFAULT_GEOMETRY).folder == generated / "gantry_tau"

@@ -1,0 +1,46 @@
+"""The C library from a plain C program: compile examples/c/example.c, run it, compare."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+GENERATED = ROOT / "generated" / "gantry_tau"
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("no C compiler on this machine: the C library cannot be checked")
+    exe = tmp_path_factory.mktemp("c") / "example"
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-ffp-contract=off"]
+    sources = [str(ROOT / "examples" / "c" / "example.c"), str(GENERATED / "gantry3.c")]
+    subprocess.run([cc, *flags, "-I", str(GENERATED), *sources, "-o", str(exe), "-lm"], check=True)
+    return exe
+
+
+def _run(exe, *args) -> dict[str, np.ndarray]:
+    done = subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True)
+    if done.returncode:
+        return {"error": done.stderr.strip()}
+    return {line.split()[0]: np.array([float(v) for v in line.split()[1:]]) for line in done.stdout.splitlines()}
+
+
+def test_example_matches_the_runtime(example, gantry3):
+    for pose in ([1.0, 0.3, 1.0], [0.4, 0.05, 0.9], [1.7, 0.55, 1.15]):
+        out = _run(example, *pose)
+        sol = gantry3.inverse_kinematics(np.array(pose), full=True)
+        np.testing.assert_allclose(out["q"], sol.q, rtol=1e-15)
+        np.testing.assert_allclose(out["rY"], [sol.rY], rtol=1e-15)
+        tau = gantry3.inverse_dynamics(np.array(pose), np.zeros(3), np.zeros(3))
+        np.testing.assert_allclose(out["tau"], tau, rtol=1e-12, atol=1e-12)
+
+
+def test_example_reports_unreachable_pose(example):
+    out = _run(example, 1.0, 0.3, 3.0)
+    assert out["error"].startswith("inverse kinematics failed: platform rotation out of range")

@@ -1,0 +1,106 @@
+"""The geometry loader validates before any derivation and names the field or link."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from conftest import DEFAULT_GEOMETRY
+
+from codegen.geometry import GeometryError, closed_form_violations, load_geometry, parse_geometry, require_closed_form
+
+TEXT = DEFAULT_GEOMETRY.read_text()
+
+
+def edited(old: str, new: str, count: int = 1) -> str:
+    assert TEXT.count(old) >= count, old
+    return TEXT.replace(old, new, count)
+
+
+def link_block(name: str) -> tuple[int, int]:
+    start = TEXT.index(f"[links.{name}]")
+    end = TEXT.index("\n[", start + 1)
+    return start, end
+
+
+def edited_link(name: str, old: str, new: str) -> str:
+    start, end = link_block(name)
+    block = TEXT[start:end]
+    assert old in block, (name, old)
+    return TEXT[:start] + block.replace(old, new, 1) + TEXT[end:]
+
+
+def test_default_geometry_loads_exactly():
+    geometry = load_geometry(DEFAULT_GEOMETRY)
+    assert geometry.links["A"].carriage[0] == pytest.approx(-0.45) and str(geometry.links["A"].carriage[0]) == "-9/20"
+    assert list(geometry.inertial)[:2] == ["mp", "mpcx"] and len(geometry.inertial) == 19
+    assert closed_form_violations(geometry) == []
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (edited("gravity = 9.81", "gravity = nan"), r"gravity: must be finite"),
+        (edited("mp = 11.790", "mp = inf"), r"inertial.mp: must be finite"),
+        (edited("mp = 11.790", "mp = -1.0"), r"inertial.mp: must be positive"),
+        (edited("Ipxx = 0.0614", "Ipxx = -0.1"), r"inertial.Ipxx: must not be negative"),
+        (edited("mp = 11.790\n", ""), r"inertial: missing field 'mp'"),
+        (edited("mp = 11.790", "mp = 11.790\nmass = 1.0"), r"inertial: unknown field\(s\) mass"),
+        (edited("gravity = 9.81", "gravty = 9.81"), r"unknown field\(s\) gravty"),
+        (edited_link("F", "length = 1.09", "length = 0.0"), r"links.F.length: must be positive"),
+        (edited_link("F", "length = 1.09", "length = -1.09"), r"links.F.length: must be positive"),
+        (edited_link("F", "length = 1.09", 'length = "long"'), r"links.F.length: expected a number"),
+        (edited_link("C", "track = 3", "track = 2"), r"links.C.track: link C runs on track 3"),
+        (edited_link("D", 'body = "telescopic"', 'body = "rubber"'), r"links.D.body: unknown body type 'rubber'"),
+        (
+            edited_link("A", "carriage = [-0.45, 1.60]", "carriage = [-0.45]"),
+            r"links.A.carriage: expected a list of 2 numbers",
+        ),
+        (
+            edited_link("A", "platform = [0.00, -0.10, 0.08]", "platform = [0.00, nan, 0.08]"),
+            r"links.A.platform\[1\]: must be finite",
+        ),
+        (edited_link("E", "length = 1.25\n", ""), r"links.E: missing field 'length'"),
+        (edited("[links.F]", "[links.G]"), r"links: unknown field\(s\) G"),
+        (edited("x = [0.20, 1.80]", "x = [1.80, 0.20]"), r"workspace.x: lower bound"),
+        (edited("rz = [-0.15, 0.15]\n", ""), r"workspace: missing field 'rz'"),
+        ("name = [", r"not valid TOML"),
+    ],
+)
+def test_bad_fields_are_named(text, message):
+    with pytest.raises(GeometryError, match=message):
+        parse_geometry(text, DEFAULT_GEOMETRY)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            edited_link("B", "carriage = [-0.25, 1.60]", "carriage = [-0.25, 1.50]"),
+            "links A/B: carriage joints must be at one Z",
+        ),
+        (
+            edited_link("B", "platform = [0.00, 0.10, 0.08]", "platform = [0.00, 0.12, 0.08]"),
+            "links A/B: platform joints must be translated along Y by the carriage offset",
+        ),
+        (edited_link("D", "length = 1.25", "length = 1.30"), "links C/D: lengths must be equal"),
+        (
+            edited_link("E", "carriage = [0.25, 0.00]", "carriage = [0.20, 0.00]"),
+            "links C/E: must share one carriage joint",
+        ),
+        (
+            edited_link("E", "platform = [-0.12, 0.00, -0.10]", "platform = [-0.10, 0.00, -0.10]"),
+            "links C/E: platform joints must be symmetric",
+        ),
+        (
+            edited_link("E", "platform = [-0.12, 0.00, -0.10]", "platform = [-0.12, 0.00, -0.12]"),
+            "links C/E: platform joints must be at one y and one height",
+        ),
+    ],
+)
+def test_closed_form_conditions_are_named(text, message):
+    geometry = parse_geometry(text, DEFAULT_GEOMETRY)
+    with pytest.raises(
+        GeometryError, match="the 3-DOF closed-form inverse kinematics does not apply: .*" + re.escape(message)
+    ):
+        require_closed_form(geometry)
