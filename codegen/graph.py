@@ -71,9 +71,11 @@ class Node:
 class Tangent:
     """A direction of differentiation, given by the derivative of each leaf it moves.
 
-    ``seeds`` maps a leaf to its derivative; leaves not in ``seeds`` are constant along the
-    tangent, except those in ``undefined``, whose derivative is not available (asking for it
-    is a derivation bug). ``suffix`` names derivative nodes: ``p_x`` -> ``p_x_dot``.
+    ``seeds`` maps a leaf, or a node with a derivative rule (a *pivot*), to its derivative
+    along the tangent: seeding pivots gives partial derivatives in other coordinates (rY held,
+    or rY alone moved). Leaves not in ``seeds`` are constant along the tangent, except those
+    in ``undefined``, whose derivative is not available (asking for it is a derivation bug).
+    ``suffix`` names derivative nodes: ``p_x`` -> ``p_x_dot``.
     """
 
     key: str
@@ -96,6 +98,7 @@ class Graph:
         self.guards: list[Guard] = []
         self._by_expr: dict[sp.Expr, sp.Symbol] = {}
         self._roots: dict[sp.Expr, sp.Symbol] = {}
+        self._reciprocals: dict[sp.Symbol, sp.Symbol] = {}
         self._names: set[str] = set()
         self._derivatives: dict[tuple[str, sp.Symbol], sp.Expr] = {}
         self._stage = "inputs"
@@ -161,6 +164,8 @@ class Graph:
             self._by_expr.setdefault(expr, symbol)
             if expr.is_Pow and expr.exp == sp.S.Half:
                 self._roots.setdefault(expr.base, symbol)
+            if expr.is_Pow and expr.exp == -1 and expr.base in self.nodes:
+                self._reciprocals.setdefault(expr.base, symbol)
         if guard is not None:
             self._attach_guard(node, guard)
         return symbol
@@ -173,13 +178,27 @@ class Graph:
         self.guards.append(node.guard)
 
     def _reuse_roots(self, expr: sp.Expr) -> sp.Expr:
-        """Write ``b**(k/2)`` as ``r**k`` where node ``r`` holds ``sqrt(b)``."""
-        if not self._roots:
+        """Write ``b**(k/2)`` as ``r**k`` where node ``r`` holds ``sqrt(b)``, and divide by a node
+        through its reciprocal node: ``n**-k`` -> ``inv_n**k`` (one division per node)."""
+        if self._roots:
+            expr = expr.replace(
+                lambda e: e.is_Pow and e.exp.is_Rational and e.exp.q == 2 and e.base in self._roots,
+                lambda e: self._roots[e.base] ** e.exp.p,
+            )
+        powers = [
+            e for e in expr.atoms(sp.Pow) if e.exp.is_Integer and e.exp < 0 and e.base in self.nodes and e != expr
+        ]
+        if not powers and not (expr.is_Pow and expr.exp.is_Integer and expr.exp < -1 and expr.base in self.nodes):
             return expr
-        return expr.replace(
-            lambda e: e.is_Pow and e.exp.is_Rational and e.exp.q == 2 and e.base in self._roots,
-            lambda e: self._roots[e.base] ** e.exp.p,
-        )
+        if expr.is_Pow and expr.exp.is_Integer and expr.exp < -1:
+            powers.append(expr)
+        replacements = {}
+        for power in sorted(powers, key=lambda e: (self.nodes[e.base].index, -int(e.exp))):
+            base = power.base
+            if base not in self._reciprocals:
+                self.define(f"inv_{base.name}", 1 / base)
+            replacements[power] = self._reciprocals[base] ** (-int(power.exp))
+        return expr.xreplace(replacements)
 
     def define_matrix(self, name: str, matrix: sp.Matrix) -> sp.Matrix:
         """Define each entry of ``matrix`` as node ``name_i`` (vectors) or ``name_i_j``."""
@@ -209,6 +228,8 @@ class Graph:
         return matrix.applyfunc(lambda e: self.derivative(e, tangent))
 
     def _symbol_derivative(self, symbol: sp.Symbol, tangent: Tangent) -> sp.Expr:
+        if symbol in tangent.seeds:
+            return tangent.seeds[symbol]
         if symbol in self.leaves:
             if symbol in tangent.undefined:
                 raise ValueError(f"derivative of {symbol} along {tangent.key} is not available")
@@ -260,12 +281,15 @@ class Graph:
         return (1, self.nodes[symbol].index)
 
     def _leaves_of(self, expr: sp.Expr) -> frozenset:
+        """Leaves and pivot nodes (nodes with a derivative rule) ``expr`` depends on."""
         leaves: set[sp.Symbol] = set()
         for symbol in expr.free_symbols:
             if symbol in self.leaves:
                 leaves.add(symbol)
             elif symbol in self.nodes:
                 leaves |= self.nodes[symbol].leaves
+                if self.nodes[symbol].rule is not None:
+                    leaves.add(symbol)
             else:
                 raise ValueError(f"expression refers to {symbol}, which is neither a leaf nor a node")
         return frozenset(leaves)

@@ -19,11 +19,14 @@ from codegen.rotations import rot_y
 
 @dataclass
 class PlatformPose:
-    """Platform pose: TCP position (m), rotation platform -> world, and the angle rY (rad)."""
+    """Platform pose: TCP position (m), rotation platform -> world, the dependent angle rY (rad)
+    and the nodes holding its cosine and sine."""
 
     position: sp.Matrix
     rotation: sp.Matrix
     ry: sp.Expr
+    cos_ry: sp.Expr
+    sin_ry: sp.Expr
 
 
 @dataclass
@@ -89,7 +92,7 @@ def closed_form_rotation(model: MachineModel) -> tuple[PlatformPose, sp.Expr]:
         s_ry = g.define("s_rY", -sp.sqrt(sin_arg), rule=lambda d: c_ry * d(ry))
         ry = g.define("rY", sp.atan2(s_ry, c_ry), rule=lambda d: -d(cos_value) / s_ry)
         q3 = g.define("q3", X + mu * s_ry)
-    pose = PlatformPose(position=model.tcp, rotation=rot_y(None, c_ry, s_ry), ry=ry)
+    pose = PlatformPose(position=model.tcp, rotation=rot_y(None, c_ry, s_ry), ry=ry, cos_ry=c_ry, sin_ry=s_ry)
     return pose, q3
 
 

@@ -110,5 +110,7 @@ def leg_kinematics(telescopic: bool) -> LegKinematics:
         coordinates=coords,
         jacobian=jacobian.applyfunc(algebraic),
         inverse=inverse.applyfunc(algebraic),
-        velocity_product=velocity_product.applyfunc(lambda e: algebraic(sp.expand(e))),
+        velocity_product=velocity_product.applyfunc(
+            lambda e: sp.collect(sp.expand(algebraic(sp.expand(e))), [uy, uz, ux], sp.factor_terms)
+        ),
     )

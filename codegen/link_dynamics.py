@@ -17,11 +17,12 @@ dM_ij/dQ_k)``) and gravity from the potential ``V = m·g·z_com`` (eq. 6.13). ``
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import cache
 
 import sympy as sp
 
-from codegen.leg import Y0, Z0, LegCoordinates, algebraic, ell, link_rotation, s
+from codegen.leg import Y0, Z0, LegCoordinates, algebraic, cphi, ell, link_rotation, s, ux, uy, uz
 from codegen.rotations import vee
 
 mass, Ixx, Iyy, Izz, gravity = sp.symbols("m I_xx I_yy I_zz g", real=True)
@@ -63,12 +64,58 @@ def gravity_vector(coords: LegCoordinates) -> sp.Matrix:
     return sp.Matrix([sp.simplify(potential.diff(v)) for v in coords.q])
 
 
+@dataclass(frozen=True)
+class LinkDynamics:
+    """``H`` as sums of (parameter combination) × (kinematic monomial).
+
+    ``h`` is written in the combination symbols ``K_j``; ``combinations`` maps each to its
+    linear form in ``(m, I_xx, I_yy, I_zz)`` (and ``ell``). A combination such as
+    ``I_xx - I_zz + m·ell^2/4`` is evaluated once and shared by every term it multiplies.
+    """
+
+    h: sp.Matrix
+    combinations: dict[sp.Symbol, sp.Expr]
+
+
+NORMALIZE_ORDER = (Ixx, Iyy, Izz, mass)
+"""A combination is scaled so that its first parameter in this order has coefficient 1."""
+
+
+def _split_combination(coefficient: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+    """``coefficient = scale · combination`` with the combination normalized."""
+    linear = sp.expand(coefficient)
+    lead = next(p for p in NORMALIZE_ORDER if linear.coeff(p) != 0)
+    scale = linear.coeff(lead)
+    return scale, sp.expand(linear / scale)
+
+
+def by_kinematic_monomials(h: sp.Matrix, coords: LegCoordinates) -> LinkDynamics:
+    """Rewrite each component of ``h`` by kinematic monomials with shared parameter combinations."""
+    inverse_cphi = sp.Symbol("inverse_cphi", positive=True)
+    variables = [ux, uy, uz, cphi, inverse_cphi, *coords.qd, *coords.qdd]
+    if coords.telescopic:
+        variables.append(ell)
+    combinations: dict[sp.Expr, sp.Symbol] = {}
+    rows = []
+    for component in h:
+        expanded = sp.expand(sp.expand(component).xreplace({cphi**-1: inverse_cphi}))
+        terms = []
+        for monomial, coefficient in sp.Poly(expanded, *variables).terms():
+            scale, combination = _split_combination(coefficient)
+            if combination not in combinations:
+                combinations[combination] = sp.Symbol(f"K{len(combinations)}", real=True)
+            product = sp.Mul(*[v**k for v, k in zip(variables, monomial)])
+            terms.append(scale * combinations[combination] * product)
+        rows.append(sp.Add(*terms).xreplace({inverse_cphi: 1 / cphi}))
+    return LinkDynamics(sp.Matrix(rows), {k: c for c, k in combinations.items()})
+
+
 @cache
-def link_dynamics(telescopic: bool) -> sp.Matrix:
+def link_dynamics(telescopic: bool) -> LinkDynamics:
     """``H(Q, Qd, Qdd)`` of eq. 6.6 in algebraic form, linear in ``(m, I_xx, I_yy, I_zz)``."""
     coords = LegCoordinates(telescopic)
     inertia = inertia_matrix(coords)
     coriolis = christoffel_coriolis(inertia, coords)
     grav = gravity_vector(coords)
     h = inertia * sp.Matrix(coords.qdd) + coriolis + grav
-    return h.applyfunc(lambda e: sp.collect(algebraic(sp.expand(e)), BODY_SYMBOLS))
+    return by_kinematic_monomials(h.applyfunc(lambda e: algebraic(sp.expand(e))), coords)

@@ -55,29 +55,35 @@ def derive_gantry3(geometry: Geometry) -> Machine:
     legs = {k: kinematics.leg_state(model, pose, links[k], q[links[k].track - 1]) for k in LINKS}
     angles = {k: kinematics.passive_joint_angles(model, legs[k]) for k in LINKS}
 
-    point_jac = {k: jacobians.platform_point_jacobian(model, legs[k]) for k in LINKS}
+    xi = jacobians.extended_partials(model, pose)
+    extended_point_jac = {k: jacobians.platform_point_jacobian(model, legs[k], xi) for k in LINKS}
     leg_jac = {k: jacobians.leg_jacobian(model, legs[k]) for k in LINKS}
     inv_leg_jac = {k: jacobians.inverse_leg_jacobian(model, legs[k]) for k in LINKS}
-    inverse_robot = jacobians.inverse_robot_jacobian(model, sp.Matrix(q))
-    robot = jacobians.robot_jacobian(model, inverse_robot)
     with g.stage("jacobians"):
         ry_gradient = [
             g.define(f"drY_d{n}", g.derivative(pose.ry, t)) for n, t in zip(model.coordinate_names, model.partials)
         ]
+    carriage_legs = [DEFINING_LINK[1], DEFINING_LINK[2], "C"]
+    inverse_robot = jacobians.inverse_robot_jacobian(
+        model, [(inv_leg_jac[k][0, :], extended_point_jac[k]) for k in carriage_legs], ry_gradient
+    )
+    robot = jacobians.robot_jacobian(model, inverse_robot)
 
     motion = {k: leg_motion(model, legs[k], inv_leg_jac[k]) for k in LINKS}
-    link_forces = {k: assembly.link_generalized_force(model, legs[k], motion[k]) for k in LINKS}
-    leg_terms = assembly.leg_forces(model, [legs[k] for k in LINKS], link_forces, inv_leg_jac, point_jac)
+    groups = assembly.leg_groups([legs[k] for k in LINKS], motion, inv_leg_jac, extended_point_jac)
+    leg_terms = []
+    for group in groups:
+        h = assembly.link_generalized_force(model, group)
+        leg_terms.append((group.point_jacobian, assembly.leg_force(model, group, h)))
 
-    platform_angles = PlatformAngles(
-        values=(0, 0, pose.ry), cosines=(1, 1, pose.rotation[0, 0]), sines=(0, 0, pose.rotation[0, 2])
-    )
+    platform_angles = PlatformAngles(values=(0, 0, pose.ry), cosines=(1, 1, pose.cos_ry), sines=(0, 0, pose.sin_ry))
     omega = platform_angles.angular_velocity(model, model.time)
-    omega_jacobian = sp.Matrix.hstack(*[platform_angles.angular_velocity(model, t) for t in model.partials])
+    omega_jacobian = sp.Matrix.hstack(*[platform_angles.angular_velocity(model, t) for t in xi])
     force, moment = platform_wrench(model, platform_angles, omega)
 
-    generalized = assembly.generalized_force(model, leg_terms, force, moment, omega_jacobian)
+    generalized = assembly.generalized_force(model, xi, leg_terms, force, moment, omega_jacobian, ry_gradient)
     gamma = assembly.actuator_forces(model, robot, generalized)
+    point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
     regressor = _regressor(model, gamma)
 
     theta = Argument.of(
