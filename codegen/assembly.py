@@ -21,9 +21,9 @@ import sympy as sp
 
 from codegen import leg as leg_model
 from codegen import link_dynamics as ld
-from codegen.graph import Tangent
-from codegen.jacobians import leg_substitution
+from codegen.jacobians import PlatformTwists, leg_substitution
 from codegen.kinematics import LegState
+from codegen.linear_solve import LUFactors, lu_solve
 from codegen.model import MachineModel
 from codegen.rates import LegMotion
 
@@ -48,6 +48,7 @@ def leg_groups(
         name = leg.link.name
         motion = motions[name]
         key = (
+            leg.telescopic,
             tuple(leg.unit),
             leg.cphi,
             leg.length,
@@ -65,15 +66,15 @@ def leg_groups(
 
 
 def link_generalized_force(model: MachineModel, group: LegGroup) -> sp.Matrix:
-    """``H`` (N for the carriage coordinate, N·m for the angles) of the group's links."""
+    """``H`` (N for the carriage and length coordinates, N·m for the angles) of the group's links."""
     g = model.graph
-    kin = leg_model.leg_kinematics(False)
     leg = group.legs[0]
+    kin = leg_model.leg_kinematics(leg.telescopic)
     body = [sum(model.theta[leg.link.body_parameters[i]] for leg in group.legs) for i in range(4)]
     subs = leg_substitution(leg) | dict(zip(kin.coordinates.qd, group.motion.rates))
     subs |= dict(zip(kin.coordinates.qdd, group.motion.accelerations))
     subs |= {ld.gravity: model.geometry.gravity}
-    dynamics = ld.link_dynamics(False)
+    dynamics = ld.link_dynamics(leg.telescopic)
     body_subs = dict(zip(ld.BODY_SYMBOLS, body)) | {leg_model.ell: leg.length}
     with g.stage("link_dynamics"):
         for symbol, combination in dynamics.combinations.items():
@@ -82,30 +83,64 @@ def link_generalized_force(model: MachineModel, group: LegGroup) -> sp.Matrix:
         return sp.Matrix([g.define(f"H_{group.name}_{v.name}", h[i]) for i, v in enumerate(kin.coordinates.q)])
 
 
-def leg_force(model: MachineModel, group: LegGroup, h: sp.Matrix) -> sp.Matrix:
-    """``f = J'^-T·H``: the force (N, world frame) the group's links need at the platform joint."""
-    with model.graph.stage("leg_forces"):
-        return model.graph.define_xyz(f"f_leg_{group.name}", group.inverse_leg_jacobian.T * h)
+def leg_terms(
+    model: MachineModel, groups: list[LegGroup], defining: dict[int, str]
+) -> list[tuple[LegState, sp.Matrix]]:
+    """``(first leg, f)`` per group, ``f = J'^-T·H`` the force the links need at their platform joint
+    (stage ``leg_forces``).
+
+    A telescopic link's carriage coordinate is not its own: with ``f = J'_red^-T·H_(phi,theta,ell)``
+    its virtual work is ``f·dp + (H_s - f_x)·ds``, and ``ds`` is the carriage's, positioned by
+    the stiff leg ``defining[track]``: the load ``H_s - f_x`` joins that leg's ``H_s``.
+    """
+    g = model.graph
+    forces = {id(group): link_generalized_force(model, group) for group in groups}
+    loads: dict[int, sp.Expr] = {}
+    terms = []
+    with g.stage("leg_forces"):
+        for group in groups:
+            if group.legs[0].telescopic:
+                h = forces[id(group)]
+                force = g.define_xyz(f"f_leg_{group.name}", group.inverse_leg_jacobian.T * h[1:, 0])
+                track = group.legs[0].link.track
+                loads[track] = loads.get(track, sp.S.Zero) + h[0] - force[0]
+                terms.append((group.legs[0], force))
+        for group in groups:
+            if not group.legs[0].telescopic:
+                h = sp.Matrix(forces[id(group)])
+                for track, load in loads.items():
+                    if any(leg.link.name == defining[track] for leg in group.legs):
+                        h[0] += load
+                force = g.define_xyz(f"f_leg_{group.name}", group.inverse_leg_jacobian.T * h)
+                terms.append((group.legs[0], force))
+    return terms
 
 
 def generalized_force(
     model: MachineModel,
-    partials: list[Tangent],
-    leg_terms: list[tuple[sp.Matrix, sp.Matrix]],
+    twists: PlatformTwists,
+    leg_terms: list[tuple[LegState, sp.Matrix]],
     platform_force: sp.Matrix,
     platform_moment: sp.Matrix,
-    angular_velocity_jacobian: sp.Matrix,
     ry_gradient: list,
 ) -> sp.Matrix:
-    """``F_x`` (N, N·m) from the legs' ``(dp/dxi, f)`` and the platform wrench, via ``F_xi``."""
+    """``F_x`` (N, N·m): eq. 6.1's ``Fp + sum_k (dp_k/dxi)^T·f_k`` in wrench form.
+
+    Each leg force acts at its platform joint ``r_k`` from the TCP, so ``sum_k (dp_k/dxi_j)^T·f_k
+    = v_j·sum_k f_k + w_j·sum_k r_k × f_k`` with ``(v_j, w_j)`` the twist of ``xi_j``. (A group's
+    force is applied at its first member's joint: the members' point Jacobians are identical,
+    so the projections are exact.) Then ``F_x = F_xi[x] + drY/dx·F_xi[rY]``.
+    """
     g = model.graph
-    tcp_jacobian = sp.Matrix.hstack(*[g.derivative_matrix(model.tcp, t) for t in partials])
-    extended = tcp_jacobian.T * platform_force + angular_velocity_jacobian.T * platform_moment
-    for point_jacobian, force in leg_terms:
-        extended += point_jacobian.T * force
     with g.stage("assembly"):
+        force = platform_force + sum((f for _, f in leg_terms), sp.zeros(3, 1))
+        moment = platform_moment + sum((leg.offset.cross(f) for leg, f in leg_terms), sp.zeros(3, 1))
+        force = g.define_xyz("total_force", force)
+        moment = g.define_xyz("total_moment", moment)
         names = [*model.coordinate_names, "rY"]
-        extended = sp.Matrix([g.define(f"F_xi_{n}", extended[i]) for i, n in enumerate(names)])
+        extended = [
+            g.define(f"F_xi_{n}", force.dot(v) + moment.dot(w)) for n, v, w in zip(names, twists.linear, twists.angular)
+        ]
         return sp.Matrix(
             [
                 g.define(f"F_{n}", extended[i] + ry_gradient[i] * extended[-1])
@@ -114,9 +149,8 @@ def generalized_force(
         )
 
 
-def actuator_forces(model: MachineModel, robot_jacobian: sp.Matrix, force: sp.Matrix) -> sp.Matrix:
-    """``Gamma = Jr^T·F`` (N along +X for the carriages)."""
-    g = model.graph
-    gamma = robot_jacobian.T * force
-    with g.stage("assembly"):
-        return sp.Matrix([g.define(f"Gamma_{i + 1}", gamma[i]) for i in range(gamma.shape[0])])
+def actuator_forces(model: MachineModel, factors: LUFactors, force: sp.Matrix) -> sp.Matrix:
+    """``Gamma = Jr^T·F``, solved as ``(dq/dx)^T·Gamma = F`` (N along +X for the carriages, N
+    along the extension of a telescopic link)."""
+    with model.graph.stage("assembly"):
+        return lu_solve(model.graph, factors, force, "Gamma")

@@ -231,15 +231,22 @@ def _translated_pair(geometry: Geometry, first: str, second: str) -> list[str]:
     return problems
 
 
-def closed_form_violations(geometry: Geometry) -> list[str]:
-    """The structural conditions of the 3-DOF closed-form inverse kinematics that ``geometry`` breaks.
+def pair_violations(geometry: Geometry) -> list[str]:
+    """What breaks the 3-DOF machine's locked links: A/B and C/D must be pairs translated along
+    Y (carriage and platform joints alike, equal lengths), so that with rX = rZ = 0 each locked
+    link stays parallel to its partner and the six constraints leave three degrees of freedom."""
+    return _translated_pair(geometry, "A", "B") + _translated_pair(geometry, "C", "D")
 
-    The closed form (thesis ch. 4.3.1) needs A/B and C/D to be pairs translated along Y (so the
-    stiff links of a pair stay parallel when rX = rZ = 0), and C and E to share one carriage
-    joint and sit mirror-symmetric about the platform's y-z plane (x_E = -x_C) at one y and one
-    height, with equal lengths: then the carriage joint lies in the plane bisecting C–E.
+
+def closed_form_violations(geometry: Geometry) -> list[str]:
+    """The conditions of the 3-DOF closed-form rY (thesis ch. 4.3.1) that ``geometry`` breaks.
+
+    C and E must share one carriage joint and sit mirror-symmetric about the platform's y-z
+    plane (x_E = -x_C, the z axis between them) at one y and one height, with equal lengths:
+    then the carriage joint lies in the plane bisecting C–E. Otherwise rY comes from the
+    polynomial solver (``codegen.ry_solver``).
     """
-    problems = _translated_pair(geometry, "A", "B") + _translated_pair(geometry, "C", "D")
+    problems = []
     c, e = geometry.links["C"], geometry.links["E"]
     if c.carriage != e.carriage:
         problems.append("links C/E: must share one carriage joint")
@@ -250,12 +257,3 @@ def closed_form_violations(geometry: Geometry) -> list[str]:
     if c.length != e.length:
         problems.append("links C/E: lengths must be equal")
     return problems
-
-
-def require_closed_form(geometry: Geometry) -> None:
-    """Refuse a geometry the 3-DOF closed-form inverse kinematics does not hold for."""
-    problems = closed_form_violations(geometry)
-    if problems:
-        raise GeometryError(
-            f"{geometry.path.name}: the 3-DOF closed-form inverse kinematics does not apply: " + "; ".join(problems)
-        )

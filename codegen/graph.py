@@ -30,15 +30,28 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-DerivativeRule = Callable[[Callable[[sp.Expr], sp.Expr]], sp.Expr]
-"""A custom derivative: called with the tangent's derivative operator, returns the derivative."""
+DerivativeRule = Callable[[Callable[[sp.Expr], sp.Expr], "Tangent"], sp.Expr]
+"""A custom derivative: called with the tangent's derivative operator and the tangent itself,
+returns the node's derivative along it."""
 
 GUARD_CONDITIONS = {
-    "nonnegative": ">= 0.0",
-    "positive": "> 0.0",
-    "negative": "< 0.0",
-    "nonzero": "!= 0.0",
+    "nonnegative": "{0} >= 0.0",
+    "positive": "{0} > 0.0",
+    "negative": "{0} < 0.0",
+    "nonpositive": "{0} <= 0.0",
+    "nonzero": "{0} != 0.0",
+    "found": "{0} == {0}",
 }
+"""Condition -> the test that must hold (in C and Python alike); ``found`` rejects NaN."""
+CONSTANT_CHECKS = {
+    "nonnegative": lambda v: v >= 0.0,
+    "positive": lambda v: v > 0.0,
+    "negative": lambda v: v < 0.0,
+    "nonpositive": lambda v: v <= 0.0,
+    "nonzero": lambda v: v != 0.0,
+    "found": lambda v: v == v,
+}
+"""The same conditions, checked at derivation time on a node that is a constant."""
 
 
 @dataclass(frozen=True)
@@ -53,7 +66,7 @@ class Guard:
 
     @property
     def test(self) -> str:
-        return GUARD_CONDITIONS[self.condition]
+        return GUARD_CONDITIONS[self.condition].format(self.node.name)
 
 
 @dataclass
@@ -139,6 +152,10 @@ class Graph:
         ``guard`` is ``(condition, message)``, see ``GUARD_CONDITIONS``.
         """
         expr = self._reuse_roots(sp.sympify(expr).xreplace(self._by_expr))
+        if rule is None and guard is not None and expr.is_Number:
+            if not CONSTANT_CHECKS[guard[0]](float(expr)):  # degenerate everywhere: a derivation error
+                raise ValueError(f"{name} = {expr} always fails its check: {guard[1]}")
+            return expr
         if rule is None:
             if expr.is_Atom and (guard is None or expr in self.nodes):
                 if guard is not None and self.nodes[expr].guard is None:
@@ -242,7 +259,7 @@ class Graph:
             result = sp.S.Zero
         else:
             if node.rule is not None:
-                d_expr = node.rule(lambda e: self.derivative(e, tangent))
+                d_expr = node.rule(lambda e: self.derivative(e, tangent), tangent)
             else:
                 d_expr = self.derivative(node.expr, tangent)
             result = self.define(tangent.node_name(symbol.name), d_expr)

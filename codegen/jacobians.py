@@ -6,11 +6,14 @@ dependence of the platform rotation on ``x`` (through rY). Stage ``jacobians``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import sympy as sp
 
 from codegen import leg as leg_model
 from codegen.graph import Tangent
 from codegen.kinematics import LegState, PlatformPose
+from codegen.linear_solve import LUFactors, lu_factor, lu_solve
 from codegen.model import MachineModel
 
 
@@ -28,10 +31,11 @@ def leg_substitution(leg: LegState) -> dict:
 def extended_partials(model: MachineModel, pose: PlatformPose) -> list[Tangent]:
     """Partial derivatives in the extended coordinates ``xi = (x, rY)``, rY held independent
     (the thesis's eq. 5.14 with its extra rY column): ``d/dx_i`` at fixed rY, then ``d/drY``."""
-    hold = {pose.ry: sp.S.Zero, pose.cos_ry: sp.S.Zero, pose.sin_ry: sp.S.Zero}
-    tangents = [Tangent(f"xi_{n}", {**hold, xi: sp.S.One}, f"_p{n}") for n, xi in zip(model.coordinate_names, model.x)]
-    turn = {pose.ry: sp.S.One, pose.cos_ry: -pose.sin_ry, pose.sin_ry: pose.cos_ry}
-    tangents.append(Tangent("xi_rY", {**turn, **{s: sp.S.Zero for s in model.x}}, "_prY"))
+    tangents = [
+        Tangent(f"xi_{n}", {**pose.hold_ry, xi: sp.S.One}, f"_p{n}") for n, xi in zip(model.coordinate_names, model.x)
+    ]
+    turn = {**pose.turn_ry, **{xi: sp.S.Zero for xi in model.x}}
+    tangents.append(Tangent("xi_rY", turn, "_prY"))
     return tangents
 
 
@@ -60,36 +64,74 @@ def total_point_jacobian(model: MachineModel, leg: LegState, extended: sp.Matrix
 
 
 def leg_jacobian(model: MachineModel, leg: LegState) -> sp.Matrix:
-    """``J'_k = dp_k/dQ_k`` (eq. 5.7) at the leg's current state."""
+    """``J'_k = dp_k/dQ_k`` (eq. 5.7; 3 x 4 with the length column for a telescopic leg)."""
     g = model.graph
-    jac = leg_model.leg_kinematics(False).jacobian.xreplace(leg_substitution(leg))
+    jac = leg_model.leg_kinematics(leg.telescopic).jacobian.xreplace(leg_substitution(leg))
     with g.stage("jacobians"):
         return g.define_matrix(f"leg_jac_{leg.link.name}", jac)
 
 
 def inverse_leg_jacobian(model: MachineModel, leg: LegState) -> sp.Matrix:
-    """``J'_k^-1`` (3 x 3): platform joint velocity -> (s_dot, phi_dot, theta_dot), exact."""
+    """The exact inverse leg Jacobian (3 x 3): platform joint velocity -> (s_dot, phi_dot,
+    theta_dot) for a fixed-length leg; for a telescopic leg, the velocity relative to its
+    carriage, ``pd - s_dot·e_x`` -> (phi_dot, theta_dot, ell_dot) (its carriage rate is set by
+    the stiff leg on the same carriage)."""
     g = model.graph
-    inverse = leg_model.leg_kinematics(False).inverse.xreplace(leg_substitution(leg))
+    inverse = leg_model.leg_kinematics(leg.telescopic).inverse.xreplace(leg_substitution(leg))
     with g.stage("jacobians"):
         return g.define_matrix(f"inv_leg_jac_{leg.link.name}", inverse)
 
 
-def inverse_robot_jacobian(
-    model: MachineModel, carriage_rows: list[tuple[sp.Matrix, sp.Matrix]], ry_gradient: list
-) -> sp.Matrix:
-    """``dq/dx`` (dof x dof), one row per actuator from the leg that positions it.
+@dataclass(frozen=True)
+class PlatformTwists:
+    """Per extended coordinate ``xi_j``: the TCP velocity ``v_j`` and platform angular velocity
+    ``w_j`` it causes (world frame). A platform point's partial is ``v_j + w_j × r_k``, so a
+    covector ``c`` applied to it is ``c·v_j + (r_k × c)·w_j``: no point Jacobian is formed."""
 
-    A carriage's rate is the first leg variable's rate: ``q_dot = (J'^-1·pd)_0`` (ch. 5.2.1 does
-    the same by differentiating eq. 4.11–4.13). ``carriage_rows`` holds, per actuator, that row
-    of the inverse leg Jacobian and the leg's ``dp/dxi``; rY's dependence enters through its
-    gradient.
-    """
+    linear: list[sp.Matrix]
+    angular: list[sp.Matrix]
+
+    def apply(self, covector: sp.Matrix, offset: sp.Matrix) -> sp.Matrix:
+        """``c·dp/dxi`` (1 x (dof + 1)) for the platform point at ``offset`` from the TCP."""
+        c = sp.Matrix(covector).reshape(3, 1)
+        moment = offset.cross(c)
+        return sp.Matrix([[c.dot(v) + moment.dot(w) for v, w in zip(self.linear, self.angular)]])
+
+
+def platform_twists(model: MachineModel, partials: list[Tangent], angles) -> PlatformTwists:
+    """The twists of the extended coordinates (``partials`` of ``extended_partials``)."""
+    g = model.graph
+    with g.stage("jacobians"):
+        linear = [g.derivative_matrix(model.tcp, t) for t in partials]
+        angular = [
+            g.define_xyz(f"axis_{name}", angles.angular_velocity(model, t))
+            for name, t in zip([*model.coordinate_names, "rY"], partials)
+        ]
+    return PlatformTwists(linear, angular)
+
+
+def carriage_rate_row(inverse_leg_jacobian: sp.Matrix, twists: PlatformTwists, leg: LegState) -> sp.Matrix:
+    """``ds/dxi`` (1 x (dof + 1)) of the carriage positioned by a fixed-length leg: a carriage
+    rate is the leg's first variable's rate, ``s_dot = (J'^-1·pd)_0`` (ch. 5.2.1 gets the same by
+    differentiating eq. 4.11–4.13)."""
+    return twists.apply(inverse_leg_jacobian[0, :], leg.offset)
+
+
+def length_rate_row(
+    inverse_leg_jacobian: sp.Matrix, twists: PlatformTwists, leg: LegState, carriage_row: sp.Matrix
+) -> sp.Matrix:
+    """``d ell/dxi`` of a telescopic leg: ``ell_dot = (J'_red^-1·(pd - s_dot·e_x))_2``."""
+    row = inverse_leg_jacobian[2, :]
+    return twists.apply(row, leg.offset) - row[0] * carriage_row
+
+
+def inverse_robot_jacobian(model: MachineModel, rows_along_xi: list[sp.Matrix], ry_gradient: list) -> sp.Matrix:
+    """``dq/dx`` (dof x dof) from each actuator's derivative along ``xi = (x, rY)``, rY's
+    dependence entering through its gradient."""
     g = model.graph
     with g.stage("jacobians"):
         rows = []
-        for i, (row, extended) in enumerate(carriage_rows):
-            along_xi = row * extended
+        for i, along_xi in enumerate(rows_along_xi):
             rows.append(
                 [
                     g.define(f"dq{i + 1}_d{coordinate}", along_xi[j] + along_xi[-1] * ry_gradient[j])
@@ -99,20 +141,18 @@ def inverse_robot_jacobian(
     return sp.Matrix(rows)
 
 
-def robot_jacobian(model: MachineModel, inverse_robot: sp.Matrix) -> sp.Matrix:
-    """``dx/dq``, the inverse of ``dq/dx`` by its adjugate; a singular pose stops the kernel."""
-    g = model.graph
-    n = inverse_robot.shape[0]
-    with g.stage("jacobians"):
-        det = g.define(
-            "det_inverse_robot_jacobian",
-            inverse_robot.det(method="berkowitz") if n > 3 else inverse_robot.det(),
-            guard=("nonzero", "singular pose (the robot Jacobian does not exist)"),
-        )
-        inv_det = g.define("inv_det_inverse_robot_jacobian", 1 / det)
-        adjugate = inverse_robot.adjugate()
-        entries = []
-        for i in range(n):
-            for j in range(n):
-                entries.append(g.define(f"d{model.coordinate_names[i]}_dq{j + 1}", adjugate[i, j] * inv_det))
-    return sp.Matrix(n, n, entries)
+def robot_factors(model: MachineModel, inverse_robot: sp.Matrix) -> LUFactors:
+    """LU factors of ``(dq/dx)^T``: what ``Gamma = Jr^T·F`` and ``Jr = dx/dq`` are solved with."""
+    with model.graph.stage("jacobians"):
+        return lu_factor(model.graph, "robot_lu", inverse_robot.T, "singular pose (the robot Jacobian does not exist)")
+
+
+def robot_jacobian(model: MachineModel, factors: LUFactors) -> sp.Matrix:
+    """``Jr = dx/dq``, row ``j`` (``dx_j/dq``) solved from ``(dq/dx)^T·r = e_j``."""
+    n = factors.n
+    with model.graph.stage("jacobians"):
+        columns = [
+            lu_solve(model.graph, factors, sp.eye(n)[:, j], f"d{coordinate}_dq")
+            for j, coordinate in enumerate(model.coordinate_names)
+        ]
+    return sp.Matrix.hstack(*columns).T

@@ -1,7 +1,12 @@
 """The machines: each derivation runs the stages top-down and declares its kernels.
 
-geometry -> inverse_kinematics -> passive_joint_angles -> jacobians -> rates ->
-accelerations -> link_dynamics -> leg_forces -> platform_wrench -> assembly -> regressor
+    geometry -> [ry_solve] -> inverse_kinematics -> passive_joint_angles -> jacobians -> rates ->
+    accelerations -> link_dynamics -> leg_forces -> platform_wrench -> assembly -> regressor
+
+The 3-DOF machine (x = (X, Y, Z), telescopic links locked) and the 5-DOF machine (x = (X, Y,
+Z, rX, rZ), q4 = |B| and q5 = |D| actuated) share every stage; they differ in the platform
+angles, in how rY is found (closed form when the geometry allows it, else the polynomial
+solver) and in whether B and D are telescopic legs.
 """
 
 from __future__ import annotations
@@ -11,15 +16,23 @@ from dataclasses import dataclass
 import sympy as sp
 
 from codegen import assembly, jacobians, kinematics
-from codegen.geometry import INERTIAL_PARAMETERS, LINK_TRACKS, Geometry, require_closed_form
+from codegen.geometry import (
+    INERTIAL_PARAMETERS,
+    LINK_TRACKS,
+    Geometry,
+    GeometryError,
+    closed_form_violations,
+    pair_violations,
+)
 from codegen.kernel import Argument, KernelSpec
 from codegen.model import MachineModel
-from codegen.platform import PlatformAngles, platform_wrench
-from codegen.rates import leg_motion
+from codegen.platform import PlatformAngles, platform_angular_acceleration, platform_angular_velocity, platform_wrench
+from codegen.rates import leg_accelerations, leg_rates
 
 LINKS = tuple(LINK_TRACKS)
-DEFINING_LINK = {1: "F", 2: "A"}
-"""The stiff link whose constraint gives each base actuator's position (track 3: C and E)."""
+DEFINING_LINK = {1: "F", 2: "A", 3: "C"}
+"""The stiff link whose leg positions each carriage (track 3: C, with E on the same carriage)."""
+TELESCOPIC = ("B", "D")
 
 
 @dataclass
@@ -31,6 +44,7 @@ class Machine:
     model: MachineModel
     actuators: tuple[str, ...]
     kernels: tuple[KernelSpec, ...]
+    ry_method: str
 
 
 def _state_inputs(model: MachineModel, with_rates: bool) -> list[Argument]:
@@ -43,19 +57,55 @@ def _state_inputs(model: MachineModel, with_rates: bool) -> list[Argument]:
     return args
 
 
-def derive_gantry3(geometry: Geometry) -> Machine:
-    """The 3-DOF Gantry-Tau: x = (X, Y, Z), q = (q1, q2, q3), B and D locked at their lengths."""
-    require_closed_form(geometry)
-    model = MachineModel(geometry, ("X", "Y", "Z"))
+def _platform_angles_xz(model: MachineModel, five_dof: bool) -> PlatformAngles:
+    """rX, rZ (inputs of the 5-DOF machine, zero on the 3-DOF one) with their cosines and sines
+    as nodes; rY not yet known (zero)."""
+    if not five_dof:
+        return PlatformAngles(values=(0, 0, 0), cosines=(1, 1, 1), sines=(0, 0, 0))
+    g = model.graph
+    rx, rz = model.x[3], model.x[4]
+    with g.stage("inverse_kinematics"):
+        cosines = (g.define("c_rX", sp.cos(rx)), g.define("c_rZ", sp.cos(rz)))
+        sines = (g.define("s_rX", sp.sin(rx)), g.define("s_rZ", sp.sin(rz)))
+    return PlatformAngles(values=(rx, rz, 0), cosines=(*cosines, 1), sines=(*sines, 0))
+
+
+def derive(geometry: Geometry, five_dof: bool) -> Machine:
+    """Derive the 3-DOF (``five_dof=False``) or 5-DOF machine of ``geometry``."""
+    name = "gantry5" if five_dof else "gantry3"
+    if not five_dof and pair_violations(geometry):
+        raise GeometryError(
+            f"{geometry.path.name}: the 3-DOF machine needs its locked links to stay parallel: "
+            + "; ".join(pair_violations(geometry))
+        )
+    if five_dof:
+        wrong = [k for k in TELESCOPIC if geometry.links[k].body != "telescopic"]
+        if wrong:
+            raise GeometryError(
+                f"{geometry.path.name}: the 5-DOF machine needs telescopic links B and D (links.{wrong[0]}.body)"
+            )
+    coordinates = ("X", "Y", "Z", "rX", "rZ") if five_dof else ("X", "Y", "Z")
+    model = MachineModel(geometry, coordinates)
     g = model.graph
     links = geometry.links
 
-    pose, q3 = kinematics.closed_form_rotation(model)
-    q = [kinematics.track_position(model, pose, links[DEFINING_LINK[t]]) for t in (1, 2)] + [q3]
-    legs = {k: kinematics.leg_state(model, pose, links[k], q[links[k].track - 1]) for k in LINKS}
+    if not five_dof and not closed_form_violations(geometry):
+        pose, q3 = kinematics.closed_form_rotation(model)
+        ry_method = "closed form (ch. 4.3.1)"
+    else:
+        pose, q3 = kinematics.solved_rotation(model, _platform_angles_xz(model, five_dof))
+        ry_method = "polynomial root (ch. 4.3.2)"
+    q_base = [kinematics.track_position(model, pose, links[DEFINING_LINK[t]]) for t in (1, 2)] + [q3]
+    telescopic = TELESCOPIC if five_dof else ()
+    legs = {
+        k: kinematics.leg_state(model, pose, links[k], q_base[links[k].track - 1], telescopic=k in telescopic)
+        for k in LINKS
+    }
+    q = q_base + [legs[k].length for k in telescopic]
     angles = {k: kinematics.passive_joint_angles(model, legs[k]) for k in LINKS}
 
     xi = jacobians.extended_partials(model, pose)
+    twists = jacobians.platform_twists(model, xi, pose.angles)
     extended_point_jac = {k: jacobians.platform_point_jacobian(model, legs[k], xi) for k in LINKS}
     leg_jac = {k: jacobians.leg_jacobian(model, legs[k]) for k in LINKS}
     inv_leg_jac = {k: jacobians.inverse_leg_jacobian(model, legs[k]) for k in LINKS}
@@ -63,34 +113,50 @@ def derive_gantry3(geometry: Geometry) -> Machine:
         ry_gradient = [
             g.define(f"drY_d{n}", g.derivative(pose.ry, t)) for n, t in zip(model.coordinate_names, model.partials)
         ]
-    carriage_legs = [DEFINING_LINK[1], DEFINING_LINK[2], "C"]
-    inverse_robot = jacobians.inverse_robot_jacobian(
-        model, [(inv_leg_jac[k][0, :], extended_point_jac[k]) for k in carriage_legs], ry_gradient
-    )
-    robot = jacobians.robot_jacobian(model, inverse_robot)
+        carriage_rows = {
+            t: jacobians.carriage_rate_row(inv_leg_jac[DEFINING_LINK[t]], twists, legs[DEFINING_LINK[t]])
+            for t in (1, 2, 3)
+        }
+        rows = [carriage_rows[t] for t in (1, 2, 3)] + [
+            jacobians.length_rate_row(inv_leg_jac[k], twists, legs[k], carriage_rows[links[k].track])
+            for k in telescopic
+        ]
+    inverse_robot = jacobians.inverse_robot_jacobian(model, rows, ry_gradient)
+    factors = jacobians.robot_factors(model, inverse_robot)
 
-    motion = {k: leg_motion(model, legs[k], inv_leg_jac[k]) for k in LINKS}
+    omega = platform_angular_velocity(model, pose.angles)
+    order = sorted(LINKS, key=lambda k: k in telescopic)  # stiff legs first: they carry the carriages
+    rates, turning = {}, {}
+    for k in order:
+        carriage = rates[DEFINING_LINK[links[k].track]] if k in telescopic else None
+        rates[k], turning[k] = leg_rates(model, legs[k], inv_leg_jac[k], omega, carriage)
+    alpha = platform_angular_acceleration(model, omega)
+    motion = {}
+    for k in order:
+        carriage = motion[DEFINING_LINK[links[k].track]] if k in telescopic else None
+        motion[k] = leg_accelerations(model, legs[k], inv_leg_jac[k], rates[k], turning[k], omega, alpha, carriage)
     groups = assembly.leg_groups([legs[k] for k in LINKS], motion, inv_leg_jac, extended_point_jac)
-    leg_terms = []
-    for group in groups:
-        h = assembly.link_generalized_force(model, group)
-        leg_terms.append((group.point_jacobian, assembly.leg_force(model, group, h)))
+    terms = assembly.leg_terms(model, groups, DEFINING_LINK)
 
-    platform_angles = PlatformAngles(values=(0, 0, pose.ry), cosines=(1, 1, pose.cos_ry), sines=(0, 0, pose.sin_ry))
-    omega = platform_angles.angular_velocity(model, model.time)
-    omega_jacobian = sp.Matrix.hstack(*[platform_angles.angular_velocity(model, t) for t in xi])
-    force, moment = platform_wrench(model, platform_angles, omega)
+    force, moment = platform_wrench(model, pose.rotation, omega, alpha)
 
-    generalized = assembly.generalized_force(model, xi, leg_terms, force, moment, omega_jacobian, ry_gradient)
-    gamma = assembly.actuator_forces(model, robot, generalized)
-    point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
+    generalized = assembly.generalized_force(model, twists, terms, force, moment, ry_gradient)
+    gamma = assembly.actuator_forces(model, factors, generalized)
     regressor = _regressor(model, gamma)
+    robot = jacobians.robot_jacobian(model, factors)
+    point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
 
+    n = model.dof
+    actuators = tuple(f"q{i + 1}" for i in range(n))
     theta = Argument.of(
         "theta",
-        [model.theta[n] for n in INERTIAL_PARAMETERS],
+        [model.theta[p] for p in INERTIAL_PARAMETERS],
         (len(INERTIAL_PARAMETERS),),
         "inertial parameters, order of [inertial]",
+    )
+    q_doc = "carriage positions q1..q3 along X" + ("; lengths q4 = |B|, q5 = |D|" if five_dof else "") + "; m"
+    tau_doc = (
+        "carriage forces Gamma_1..Gamma_3 along +X" + ("; Gamma_4, Gamma_5 along B, D" if five_dof else "") + "; N"
     )
     kernels = (
         KernelSpec(
@@ -98,7 +164,7 @@ def derive_gantry3(geometry: Geometry) -> Machine:
             "Inverse kinematics: actuator positions, platform rotation rY and passive joint angles.",
             tuple(_state_inputs(model, False)),
             (
-                Argument.of("q", q, (3,), "carriage positions q1..q3 along X; m"),
+                Argument.of("q", q, (n,), q_doc),
                 Argument.of("ry", [pose.ry], (1,), "platform rotation rY; rad"),
                 Argument.of("phi", [angles[k][0] for k in LINKS], (6,), "passive angle phi of links A..F; rad"),
                 Argument.of("theta", [angles[k][1] for k in LINKS], (6,), "passive angle theta of links A..F; rad"),
@@ -109,29 +175,37 @@ def derive_gantry3(geometry: Geometry) -> Machine:
             "Robot, platform-point and leg Jacobians, and the gradient of rY.",
             tuple(_state_inputs(model, False)),
             (
-                Argument.of("robot", robot, (3, 3), "robot Jacobian dx/dq"),
-                Argument.of("inverse_robot", inverse_robot, (3, 3), "inverse robot Jacobian dq/dx"),
-                Argument.of("platform_point", [list(point_jac[k]) for k in LINKS], (6, 3, 3), "dp_k/dx of links A..F"),
-                Argument.of("leg", [list(leg_jac[k]) for k in LINKS], (6, 3, 3), "leg Jacobians dp_k/d(s, phi, theta)"),
-                Argument.of("inverse_leg", [list(inv_leg_jac[k]) for k in LINKS], (6, 3, 3), "inverse leg Jacobians"),
-                Argument.of("ry_gradient", ry_gradient, (3,), "drY/dx; rad/m"),
+                Argument.of("robot", robot, (n, n), "robot Jacobian dx/dq"),
+                Argument.of("inverse_robot", inverse_robot, (n, n), "inverse robot Jacobian dq/dx"),
+                Argument.of("platform_point", [list(point_jac[k]) for k in LINKS], (6, 3, n), "dp_k/dx of links A..F"),
+                Argument.of(
+                    "leg", [list(leg_jac[k][:, :3]) for k in LINKS], (6, 3, 3), "leg Jacobians dp_k/d(s, phi, theta)"
+                ),
+                Argument.of(
+                    "inverse_leg",
+                    [list(inv_leg_jac[k]) for k in LINKS],
+                    (6, 3, 3),
+                    "inverse leg Jacobians (telescopic: of pd - s_dot e_x, to phi, theta, ell rates)",
+                ),
+                Argument.of("ry_gradient", ry_gradient, (n,), "drY/dx; rad/m, rad/rad"),
             ),
         ),
         KernelSpec(
             "inverse_dynamics",
-            "Actuator forces Gamma (N, along +X) for the motion (x, xd, xdd) and parameters theta.",
+            "Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.",
             (*_state_inputs(model, True), theta),
-            (Argument.of("tau", gamma, (3,), "actuator forces Gamma_1..Gamma_3; N"),),
+            (Argument.of("tau", gamma, (n,), tau_doc),),
             batch_shared=("theta",),
         ),
         KernelSpec(
             "regressor",
             "Regressor Phi with Gamma = Phi·theta.",
             tuple(_state_inputs(model, True)),
-            (Argument.of("phi", regressor, (3, len(INERTIAL_PARAMETERS)), "dGamma/dtheta"),),
+            (Argument.of("phi", regressor, (n, len(INERTIAL_PARAMETERS)), "dGamma/dtheta"),),
         ),
     )
-    return Machine("gantry3", "3-DOF Gantry-Tau", model, ("q1", "q2", "q3"), kernels)
+    title = "5-DOF Gantry-Tau" if five_dof else "3-DOF Gantry-Tau"
+    return Machine(name, title, model, actuators, kernels, ry_method)
 
 
 def _regressor(model: MachineModel, gamma: sp.Matrix) -> sp.Matrix:
@@ -142,4 +216,14 @@ def _regressor(model: MachineModel, gamma: sp.Matrix) -> sp.Matrix:
     return sp.Matrix.hstack(*columns)
 
 
-MACHINES = {"gantry3": derive_gantry3}
+def derive_gantry3(geometry: Geometry) -> Machine:
+    """The 3-DOF Gantry-Tau: x = (X, Y, Z), q = (q1, q2, q3), B and D locked at their lengths."""
+    return derive(geometry, five_dof=False)
+
+
+def derive_gantry5(geometry: Geometry) -> Machine:
+    """The 5-DOF Gantry-Tau: x = (X, Y, Z, rX, rZ), q = (q1, q2, q3, q4 = |B|, q5 = |D|)."""
+    return derive(geometry, five_dof=True)
+
+
+MACHINES = {"gantry3": derive_gantry3, "gantry5": derive_gantry5}

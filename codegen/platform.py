@@ -47,6 +47,14 @@ class PlatformAngles:
     cosines: tuple[sp.Expr, sp.Expr, sp.Expr]
     sines: tuple[sp.Expr, sp.Expr, sp.Expr]
 
+    def trig(self) -> dict:
+        """cos/sin of the symbolic angles of ``angular_velocity_map`` -> these expressions."""
+        trig = {}
+        for angle, c, s in zip(ANGLES, self.cosines, self.sines):
+            trig[sp.cos(angle)] = c
+            trig[sp.sin(angle)] = s
+        return trig
+
     def rotation(self) -> sp.Matrix:
         c, s = self.cosines, self.sines
         return rot_x(None, c[0], s[0]) * rot_z(None, c[1], s[1]) * rot_y(None, c[2], s[2])
@@ -55,32 +63,41 @@ class PlatformAngles:
         """``w`` along ``tangent`` (the angular velocity for the time tangent, a column of the
         angular-velocity Jacobian for a partial derivative)."""
         rates = [model.graph.derivative(a, tangent) for a in self.values]
-        trig = {}
-        for angle, c, s in zip(ANGLES, self.cosines, self.sines):
-            trig[sp.cos(angle)] = c
-            trig[sp.sin(angle)] = s
-        w = angular_velocity_map().xreplace(trig) * sp.Matrix(rates)
+        w = angular_velocity_map().xreplace(self.trig()) * sp.Matrix(rates)
         return w.applyfunc(sp.expand)
 
 
-def platform_wrench(model: MachineModel, angles: PlatformAngles, omega: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
-    """Newton–Euler force (N) and moment about the TCP (N·m), world frame, for the motion."""
+def platform_angular_velocity(model: MachineModel, angles: PlatformAngles) -> sp.Matrix:
+    """Angular velocity of the platform (rad/s, world frame; stage ``rates``)."""
+    with model.graph.stage("rates"):
+        return model.graph.define_xyz("omega", angles.angular_velocity(model, model.time))
+
+
+def platform_angular_acceleration(model: MachineModel, omega: sp.Matrix) -> sp.Matrix:
+    """Angular acceleration of the platform (rad/s^2, world frame; stage ``accelerations``)."""
+    with model.graph.stage("accelerations"):
+        return model.graph.define_xyz("alpha", model.graph.derivative_matrix(omega, model.time))
+
+
+def platform_wrench(
+    model: MachineModel, rotation: sp.Matrix, omega: sp.Matrix, alpha: sp.Matrix
+) -> tuple[sp.Matrix, sp.Matrix]:
+    """Newton–Euler force (N) and moment about the TCP (N·m), world frame, for the motion of
+    the platform with rotation ``rotation`` (platform -> world)."""
     g = model.graph
     th = model.theta
-    rotation = angles.rotation()
     with g.stage("platform_wrench"):
-        omega = g.define_xyz("omega", omega)
-        alpha = g.define_xyz("alpha", g.derivative_matrix(omega, model.time))
-        accel = sp.Matrix(model.xdd[:3])
+        accel = sp.Matrix(model.xdd[:3]) - sp.Matrix([0, 0, -model.geometry.gravity])  # a - gvec
         first_moment = g.define_xyz("MS", rotation * sp.Matrix([th["mpcx"], th["mpcy"], th["mpcz"]]))
         # inertia about the TCP, applied in the platform frame: I·v = R·Ip·R^T·v
         inertia_body = sp.diag(th["Ipxx"], th["Ipyy"], th["Ipzz"])
         omega_body = g.define_xyz("omega_body", rotation.T * omega)
         alpha_body = g.define_xyz("alpha_body", rotation.T * alpha)
-        gvec = sp.Matrix([0, 0, -model.geometry.gravity])
-        momentum_rate_body = inertia_body * alpha_body + omega_body.cross(inertia_body * omega_body)
-        force = th["mp"] * (accel - gvec) + alpha.cross(first_moment) + omega.cross(omega.cross(first_moment))
-        moment = rotation * momentum_rate_body + first_moment.cross(accel - gvec)
-        force = g.define_xyz("f_platform", force.applyfunc(sp.expand))
-        moment = g.define_xyz("n_platform", moment.applyfunc(sp.expand))
+        momentum_rate = g.define_xyz(
+            "momentum_rate_body", inertia_body * alpha_body + omega_body.cross(inertia_body * omega_body)
+        )
+        force = th["mp"] * accel + alpha.cross(first_moment) + omega.cross(omega.cross(first_moment))
+        moment = rotation * momentum_rate + first_moment.cross(accel)
+        force = g.define_xyz("f_platform", force)
+        moment = g.define_xyz("n_platform", moment)
     return force, moment

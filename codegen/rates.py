@@ -1,9 +1,12 @@
 """Rates and accelerations of the legs' joint variables from the task-space motion.
 
-Stages ``rates`` and ``accelerations``. A platform joint moves with ``pd = dp/dt`` and
-``pdd`` (taken on the graph, so the rate of rY is exact). The leg's joint variables follow
+Stages ``rates`` and ``accelerations``. A platform joint moves rigidly with the platform:
+``pd = v + w × r`` and ``pdd = a + alpha × r + w × (w × r)`` (``r = R·b``; ``w`` and ``alpha``
+from the platform rotation, with the exact rates of rY). The leg's joint variables follow
 from the exact inverse leg Jacobian: ``Qd = J'^-1·pd`` and, from ``pdd = J'·Qdd + dJ'/dt·Qd``,
-``Qdd = J'^-1·(pdd - dJ'/dt·Qd)``.
+``Qdd = J'^-1·(pdd - dJ'/dt·Qd)``. A telescopic leg has four variables for a 3-D point, but its
+carriage moves with the stiff leg on the same carriage: its other three follow exactly from
+``pd - s_dot·e_x`` (no pseudo-inverse).
 """
 
 from __future__ import annotations
@@ -20,25 +23,61 @@ from codegen.model import MachineModel
 
 @dataclass
 class LegMotion:
-    """Joint variables' rates and accelerations of one leg, ``(s, phi, theta)`` order."""
+    """Joint variables' rates and accelerations of one leg, ``(s, phi, theta[, ell])`` order."""
 
     rates: sp.Matrix
     accelerations: sp.Matrix
 
 
-def leg_motion(model: MachineModel, leg: LegState, inverse_leg_jacobian: sp.Matrix) -> LegMotion:
-    """``Qd`` and ``Qdd`` of a fixed-length leg."""
+def leg_rates(
+    model: MachineModel,
+    leg: LegState,
+    inverse_leg_jacobian: sp.Matrix,
+    omega: sp.Matrix,
+    carriage: sp.Matrix | None = None,
+) -> tuple[sp.Matrix, sp.Matrix]:
+    """(``Qd``, ``w × r``) of a leg whose platform joint moves rigidly with the platform
+    (angular velocity ``omega``, world frame); a telescopic leg takes its carriage rate from
+    ``carriage``, the rates of the stiff leg positioning the same carriage."""
     g = model.graph
     name = leg.link.name
-    kin = leg_model.leg_kinematics(False)
+    kin = leg_model.leg_kinematics(leg.telescopic)
+    names = [v.name for v in kin.coordinates.q]
     with g.stage("rates"):
-        pd = g.define_xyz(f"p_{name}", g.derivative_matrix(leg.platform_joint, model.time), suffix="_dot")
+        turning = g.define_xyz(f"w_x_r_{name}", omega.cross(leg.offset))
+        pd = g.define_xyz(f"p_{name}", sp.Matrix(model.xd[:3]) + turning, suffix="_dot")
+        if leg.telescopic:
+            relative = inverse_leg_jacobian * (pd - sp.Matrix([carriage[0], 0, 0]))
+            solved = [g.define(f"{v}_dot_{name}", relative[i]) for i, v in enumerate(names[1:])]
+            return sp.Matrix([carriage[0], *solved]), turning
         qd = inverse_leg_jacobian * pd
-        rates = sp.Matrix([g.define(f"{v.name}_dot_{name}", qd[i]) for i, v in enumerate(kin.coordinates.q)])
+        return sp.Matrix([g.define(f"{v}_dot_{name}", qd[i]) for i, v in enumerate(names)]), turning
+
+
+def leg_accelerations(
+    model: MachineModel,
+    leg: LegState,
+    inverse_leg_jacobian: sp.Matrix,
+    rates: sp.Matrix,
+    turning: sp.Matrix,
+    omega: sp.Matrix,
+    alpha: sp.Matrix,
+    carriage: LegMotion | None = None,
+) -> LegMotion:
+    """``Qdd`` of a leg (``pdd = a + alpha × r + w × (w × r)``), with its rates: the leg's motion."""
+    g = model.graph
+    name = leg.link.name
+    kin = leg_model.leg_kinematics(leg.telescopic)
+    names = [v.name for v in kin.coordinates.q]
     with g.stage("accelerations"):
-        pdd = g.derivative_matrix(pd, model.time)
+        pdd = sp.Matrix(model.xdd[:3]) + alpha.cross(leg.offset) + omega.cross(turning)
         subs = leg_substitution(leg) | dict(zip(kin.coordinates.qd, rates))
         product = g.define_xyz(f"velocity_product_{name}", kin.velocity_product.xreplace(subs))
-        qdd = inverse_leg_jacobian * (pdd - product)
-        accelerations = sp.Matrix([g.define(f"{v.name}_ddot_{name}", qdd[i]) for i, v in enumerate(kin.coordinates.q)])
+        if leg.telescopic:
+            relative = inverse_leg_jacobian * (pdd - product - sp.Matrix([carriage.accelerations[0], 0, 0]))
+            solved = [g.define(f"{v}_ddot_{name}", relative[i]) for i, v in enumerate(names[1:])]
+            accelerations = sp.Matrix([carriage.accelerations[0], *solved])
+        else:
+            qdd = inverse_leg_jacobian * (pdd - product)
+            accelerations = sp.Matrix([g.define(f"{v}_ddot_{name}", qdd[i]) for i, v in enumerate(names)])
     return LegMotion(rates=rates, accelerations=accelerations)

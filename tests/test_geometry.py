@@ -7,7 +7,8 @@ import re
 import pytest
 from conftest import DEFAULT_GEOMETRY
 
-from codegen.geometry import GeometryError, closed_form_violations, load_geometry, parse_geometry, require_closed_form
+from codegen.geometry import GeometryError, closed_form_violations, load_geometry, pair_violations, parse_geometry
+from codegen.machines import derive_gantry3, derive_gantry5
 
 TEXT = DEFAULT_GEOMETRY.read_text()
 
@@ -72,35 +73,57 @@ def test_bad_fields_are_named(text, message):
         parse_geometry(text, DEFAULT_GEOMETRY)
 
 
-@pytest.mark.parametrize(
-    "text, message",
-    [
-        (
-            edited_link("B", "carriage = [-0.25, 1.60]", "carriage = [-0.25, 1.50]"),
-            "links A/B: carriage joints must be at one Z",
-        ),
-        (
-            edited_link("B", "platform = [0.00, 0.10, 0.08]", "platform = [0.00, 0.12, 0.08]"),
-            "links A/B: platform joints must be translated along Y by the carriage offset",
-        ),
-        (edited_link("D", "length = 1.25", "length = 1.30"), "links C/D: lengths must be equal"),
-        (
-            edited_link("E", "carriage = [0.25, 0.00]", "carriage = [0.20, 0.00]"),
-            "links C/E: must share one carriage joint",
-        ),
-        (
-            edited_link("E", "platform = [-0.12, 0.00, -0.10]", "platform = [-0.10, 0.00, -0.10]"),
-            "links C/E: platform joints must be symmetric",
-        ),
-        (
-            edited_link("E", "platform = [-0.12, 0.00, -0.10]", "platform = [-0.12, 0.00, -0.12]"),
-            "links C/E: platform joints must be at one y and one height",
-        ),
-    ],
-)
-def test_closed_form_conditions_are_named(text, message):
+PAIR_CASES = [
+    (
+        edited_link("B", "carriage = [-0.25, 1.60]", "carriage = [-0.25, 1.50]"),
+        "links A/B: carriage joints must be at one Z",
+    ),
+    (
+        edited_link("B", "platform = [0.00, 0.10, 0.08]", "platform = [0.00, 0.12, 0.08]"),
+        "links A/B: platform joints must be translated along Y by the carriage offset",
+    ),
+    (edited_link("D", "length = 1.25", "length = 1.30"), "links C/D: lengths must be equal"),
+]
+CLOSED_FORM_CASES = [
+    (
+        edited_link("E", "carriage = [0.25, 0.00]", "carriage = [0.20, 0.00]"),
+        "links C/E: must share one carriage joint",
+    ),
+    (
+        edited_link("E", "platform = [-0.12, 0.00, -0.10]", "platform = [-0.10, 0.00, -0.10]"),
+        "links C/E: platform joints must be symmetric",
+    ),
+    (
+        edited_link("E", "platform = [-0.12, 0.00, -0.10]", "platform = [-0.12, 0.00, -0.12]"),
+        "links C/E: platform joints must be at one y and one height",
+    ),
+]
+
+
+@pytest.mark.parametrize("text, message", PAIR_CASES)
+def test_locked_link_pairs_are_named(text, message):
+    """The 3-DOF machine's locked links B and D must stay parallel to A and C."""
     geometry = parse_geometry(text, DEFAULT_GEOMETRY)
-    with pytest.raises(
-        GeometryError, match="the 3-DOF closed-form inverse kinematics does not apply: .*" + re.escape(message)
-    ):
-        require_closed_form(geometry)
+    assert any(message in problem for problem in pair_violations(geometry))
+    assert closed_form_violations(geometry) == []
+
+
+def test_the_3dof_machine_refuses_broken_pairs_before_deriving():
+    geometry = parse_geometry(PAIR_CASES[0][0], DEFAULT_GEOMETRY)
+    expected = "3-DOF machine needs its locked links to stay parallel: .*" + re.escape(PAIR_CASES[0][1])
+    with pytest.raises(GeometryError, match=expected):
+        derive_gantry3(geometry)
+
+
+@pytest.mark.parametrize("text, message", CLOSED_FORM_CASES)
+def test_closed_form_conditions_are_named(text, message):
+    """Where the closed form does not hold, rY comes from the polynomial solver instead."""
+    geometry = parse_geometry(text, DEFAULT_GEOMETRY)
+    assert any(message in problem for problem in closed_form_violations(geometry))
+    assert pair_violations(geometry) == []
+
+
+def test_the_5dof_machine_needs_telescopic_links():
+    geometry = parse_geometry(edited_link("D", 'body = "telescopic"', 'body = "long"'), DEFAULT_GEOMETRY)
+    with pytest.raises(GeometryError, match=r"5-DOF machine needs telescopic links B and D \(links.D.body\)"):
+        derive_gantry5(geometry)

@@ -16,6 +16,7 @@ import numpy as np
 
 from codegen.emit.lower import LoweredKernel
 from codegen.emit.printers import CPrinter, NumbaPrinter
+from codegen.ry_solver import RootInInterval
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 
@@ -121,6 +122,7 @@ def render_backend(backend: Backend, context: dict, kernels: list[LoweredKernel]
     machine = context["machine"]["name"]
     ctx = dict(context)
     ctx["kernels"] = [kernel_context(k, printer) for k in kernels]
+    ctx["uses_root"] = any(st.expr is not None and st.expr.has(RootInInterval) for k in kernels for st in k.statements)
     ctx["prefix"] = machine
     ctx["header_file"] = f"{machine}.h"
     ctx["guard_macro"] = f"GTAU_{machine.upper()}_H"

@@ -64,10 +64,22 @@ class _ExactMathMixin:
         raise ValueError(f"power {expr} has no exact printing rule")
 
 
+def _root_arguments(printer, expr) -> tuple[int, str, str, str, str, str]:
+    lo, hi, guess, n = expr.args[:4]
+    n = int(n)
+    coefficients = ", ".join(printer._print(a) for a in expr.args[4 : 5 + n])
+    descartes = ", ".join(printer._print(a) for a in expr.args[5 + n :])
+    return n, coefficients, descartes, printer._print(lo), printer._print(hi), printer._print(guess)
+
+
 class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
     """Python for ``numba.njit``: ``math`` functions, double literals."""
 
     _sqrt = "math.sqrt"
+
+    def _print_RootInInterval(self, expr) -> str:
+        n, coefficients, descartes, lo, hi, guess = _root_arguments(self, expr)
+        return f"_root_in_interval(({coefficients}), ({descartes}), {lo}, {hi}, {guess})"
 
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": True, "standard": "python3"})
@@ -75,6 +87,13 @@ class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
 
 class CPrinter(_ExactMathMixin, C99CodePrinter):
     """C99: ``<math.h>`` functions, double literals."""
+
+    def _print_RootInInterval(self, expr) -> str:
+        n, coefficients, descartes, lo, hi, guess = _root_arguments(self, expr)
+        return (
+            f"root_in_interval({n}, (const double[]){{{coefficients}}}, (const double[]){{{descartes}}},"
+            f" {lo}, {hi}, {guess})"
+        )
 
     def __init__(self) -> None:
         super().__init__({"math_macros": {}})

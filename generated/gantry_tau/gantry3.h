@@ -41,6 +41,7 @@ extern "C" {
 #define GANTRY3_STATUS_13 13 /* link F: its carriage must be ahead of its platform joint in +X */
 #define GANTRY3_STATUS_14 14 /* link F is parallel to its track (singular leg) */
 #define GANTRY3_STATUS_15 15 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY3_STATUS_16 16 /* singular pose (the robot Jacobian does not exist) */
 
 /* The message of a status code returned by a kernel ("ok" for 0). */
 const char *gantry3_status_message(int status);
@@ -61,18 +62,18 @@ size_t gantry3_ik_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RE
  *   inverse_robot: (3, 3) inverse robot Jacobian dq/dx [out]
  *   platform_point: (6, 3, 3) dp_k/dx of links A..F [out]
  *   leg: (6, 3, 3) leg Jacobians dp_k/d(s, phi, theta) [out]
- *   inverse_leg: (6, 3, 3) inverse leg Jacobians [out]
- *   ry_gradient: (3,) drY/dx; rad/m [out]
+ *   inverse_leg: (6, 3, 3) inverse leg Jacobians (telescopic: of pd - s_dot e_x, to phi, theta, ell rates) [out]
+ *   ry_gradient: (3,) drY/dx; rad/m, rad/rad [out]
  */
 int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot, double *GTAU_RESTRICT inverse_robot, double *GTAU_RESTRICT platform_point, double *GTAU_RESTRICT leg, double *GTAU_RESTRICT inverse_leg, double *GTAU_RESTRICT ry_gradient);
 size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot, double *GTAU_RESTRICT inverse_robot, double *GTAU_RESTRICT platform_point, double *GTAU_RESTRICT leg, double *GTAU_RESTRICT inverse_leg, double *GTAU_RESTRICT ry_gradient, int *GTAU_RESTRICT status);
 
-/* Actuator forces Gamma (N, along +X) for the motion (x, xd, xdd) and parameters theta.
+/* Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
  *   xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
  *   theta: (19,) inertial parameters, order of [inertial] [in]
- *   tau: (3,) actuator forces Gamma_1..Gamma_3; N [out]
+ *   tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
  */
 int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau);
 size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau, int *GTAU_RESTRICT status);

@@ -6,8 +6,8 @@ q = m.inverse_kinematics(x)             # x (N, 3) TCP position in m -> q (N, 3)
 tau = m.inverse_dynamics(x, xd, xdd)    # -> actuator forces (N, 3) in N
 """
 
-from gtau_runtime.machine import Gantry3, GantryMachine, InverseKinematics, Jacobians
+from gtau_runtime.machine import Gantry3, Gantry5, GantryMachine, InverseKinematics, Jacobians
 from gtau_runtime.trajectories import Trajectory, multisine
 
-__all__ = ["Gantry3", "GantryMachine", "InverseKinematics", "Jacobians", "Trajectory", "multisine"]
+__all__ = ["Gantry3", "Gantry5", "GantryMachine", "InverseKinematics", "Jacobians", "Trajectory", "multisine"]
 __version__ = "0.1.0"

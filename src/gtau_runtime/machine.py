@@ -210,3 +210,10 @@ class Gantry3(GantryMachine):
     locked at their lengths; rX = rZ = 0 and rY follows from the pose."""
 
     machine = "gantry3"
+
+
+class Gantry5(GantryMachine):
+    """The 5-DOF Gantry-Tau: x = (X, Y, Z, rX, rZ) in m and rad, q = (q1, q2, q3, q4 = |B|,
+    q5 = |D|) in m; rY follows from the pose (a polynomial root); Γ4, Γ5 act along B and D."""
+
+    machine = "gantry5"

@@ -185,8 +185,8 @@ def solve_pose(
 ) -> Pose:
     """Solve rY and the carriage positions for TCP positions (X, Y, Z) and rotations rX, rZ.
 
-    (rY, q3) come from Newton's method on the squared-length residuals of links C and E (one
-    shared carriage joint on track 3), started at rY = ``rY0`` and iterated until the step stops
+    (rY, q3) come from Newton's method on the squared-length residuals of links C and E (on one
+    carriage of track 3, at their own carriage joints), started at rY = ``rY0`` and iterated until the step stops
     shrinking (machine precision); then q1 from link F and q2 from link A. ``lengths`` overrides
     the file's link lengths by name. With ``telescopic`` the lengths of B and D are not
     constraints but outputs, appended to q as q4, q5. Unless ``check`` is None, every length
@@ -200,9 +200,8 @@ def solve_pose(
         L.update({k: float(v) for k, v in lengths.items()})
     RxRz = rot_x(rX) @ rot_z(rZ)
     C, E = geom.links["C"], geom.links["E"]
-    a_yz = np.array(C.carriage)  # shared carriage joint (Y, Z) of C and E
-    if tuple(E.carriage) != tuple(C.carriage) or E.track != C.track:
-        raise ValueError("links C and E must share one carriage joint")
+    if E.track != C.track:
+        raise ValueError("links C and E must share one carriage")
     bC, bE = np.array(C.platform), np.array(E.platform)
 
     def points(rY):
@@ -216,8 +215,9 @@ def solve_pose(
     for _ in range(100):
         pC, pE = points(rY)
         dR = RxRz @ d_rot_y(rY)
-        a = np.stack([q3, np.full_like(q3, a_yz[0]), np.full_like(q3, a_yz[1])], -1)
-        dC, dE = pC - a, pE - a
+        aC = np.stack([q3, np.full_like(q3, C.carriage[0]), np.full_like(q3, C.carriage[1])], -1)
+        aE = np.stack([q3, np.full_like(q3, E.carriage[0]), np.full_like(q3, E.carriage[1])], -1)
+        dC, dE = pC - aC, pE - aE
         r = np.stack([np.sum(dC * dC, -1) - L["C"] ** 2, np.sum(dE * dE, -1) - L["E"] ** 2], -1)
         J = np.empty(X.shape + (2, 2))
         J[..., 0, 0] = 2 * np.sum(dC * (dR @ bC), -1)
