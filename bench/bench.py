@@ -47,16 +47,16 @@ def median_time(function, runs: int) -> tuple[float, list[float]]:
 
 def workspace_motion(machine, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    x = np.column_stack([rng.uniform(*machine.workspace[a], n) for a in "xyz"])
+    x = np.column_stack([rng.uniform(*machine.workspace[a], n) for a in ("x", "y", "z", "rx", "rz")[: machine.dof]])
     return x, 0.5 * rng.standard_normal(x.shape), 5.0 * rng.standard_normal(x.shape)
 
 
 def bench_generate() -> None:
-    print("make generate (all 3-DOF kernels, fresh interpreter, into a temporary folder):")
+    print("make generate (both machines, default geometry, fresh interpreter, into a temporary folder):")
     with tempfile.TemporaryDirectory() as out:
         command = [sys.executable, "-m", "codegen", "generate", "--out", out]
         seconds, _ = median_time(lambda: subprocess.run(command, cwd=ROOT, check=True, capture_output=True), 3)
-    report("generate: median of 3", f"{seconds:.1f} s", target(seconds, 30.0))
+    report("generate gantry3 + gantry5: median of 3", f"{seconds:.1f} s", target(seconds, 60.0))
 
 
 def bench_import() -> None:
@@ -74,8 +74,8 @@ def bench_import() -> None:
     report("... + first inverse_dynamics call (cache load): median of 5", f"{seconds:.2f} s", target(seconds, 2.0))
 
 
-def bench_numba(machine, n: int) -> float:
-    print(f"Numba batch inverse dynamics, N = {n:.0e} samples in the nominal workspace:")
+def bench_numba(machine, n: int, limit: float) -> float:
+    print(f"{machine.machine}: Numba batch inverse dynamics, N = {n:.0e} samples in the nominal workspace:")
     x, xd, xdd = workspace_motion(machine, n)
     theta = machine.parameter_vector()
     tau = np.empty_like(x)
@@ -88,7 +88,7 @@ def bench_numba(machine, n: int) -> float:
         seconds, times = median_time(lambda: kernel(x, xd, xdd, theta, tau, status), 7)
         per_sample[threads] = seconds / n * 1e9
         spread = f"[{min(times) / n * 1e9:.0f}..{max(times) / n * 1e9:.0f}]"
-        verdict = target(per_sample[threads], 150.0) if threads == 1 else ""
+        verdict = target(per_sample[threads], limit) if threads == 1 else ""
         report(f"{threads} thread(s): ns per sample, median of 7 {spread}", f"{per_sample[threads]:.1f} ns", verdict)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     assert (status == 0).all()
@@ -100,21 +100,19 @@ def bench_numba(machine, n: int) -> float:
             f"{speedup:.2f}x",
             f"efficiency {speedup / threads:.0%}",
         )
-    # the public API's overhead on top of the kernel (input checks, output allocation and checks)
     seconds, _ = median_time(lambda: machine.inverse_dynamics(x, xd, xdd), 5)
-    report("gt.Gantry3().inverse_dynamics, same batch, all threads", f"{seconds / n * 1e9:.1f} ns", "")
+    report(f"{type(machine).__name__}().inverse_dynamics, same batch, all threads", f"{seconds / n * 1e9:.1f} ns", "")
     return per_sample[1]
 
 
 def bench_lambdify(machine, numba_ns: float, n: int) -> None:
-    print(f"baseline: sympy.lambdify of the same staged expressions over numpy arrays (N = {n:.0e}):")
+    print(f"{machine.machine}: baseline sympy.lambdify of the same staged expressions over numpy arrays (N = {n:.0e}):")
     from codegen.geometry import load_geometry
-    from codegen.machines import derive_gantry3
+    from codegen.machines import MACHINES
     from codegen.reference import lambdify_kernel
 
-    reference = lambdify_kernel(
-        derive_gantry3(load_geometry(ROOT / "geometry" / "gantry_tau.toml")), "inverse_dynamics"
-    )
+    derived = MACHINES[machine.machine](load_geometry(ROOT / "geometry" / "gantry_tau.toml"))
+    reference = lambdify_kernel(derived, "inverse_dynamics")
     x, xd, xdd = workspace_motion(machine, n, seed=1)
     theta = machine.parameter_vector()
     seconds, _ = median_time(lambda: reference(x=x, xd=xd, xdd=xdd, theta=theta), 5)
@@ -123,37 +121,61 @@ def bench_lambdify(machine, numba_ns: float, n: int) -> None:
     report("ratio lambdify / Numba (1 thread)", f"{lambdify_ns / numba_ns:.1f}x", "")
 
 
-def bench_c(machine) -> None:
-    print("C single-sample call (plain C program, library flags -O2 -fno-math-errno -ffp-contract=off):")
+def bench_c(machine, limit: float) -> None:
+    print(f"{machine.machine}: C single-sample call (plain C program, flags -O2 -fno-math-errno -ffp-contract=off):")
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    folder = ROOT / "generated" / "gantry_tau"
+    folder = machine.folder
+    name = machine.machine
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "c_bench"
-        flags = ["-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=off"]
-        sources = [str(ROOT / "bench" / "c_bench.c"), str(folder / "gantry3.c")]
+        flags = ["-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=off", f"-DGTAU_MACHINE={name}"]
+        flags += [f"-DGTAU_MACHINE_UPPER={name.upper()}", f"-DGTAU_DOF={machine.dof}", "-include", f"{name}.h"]
+        sources = [str(ROOT / "bench" / "c_bench.c"), str(folder / f"{name}.c")]
         subprocess.run([cc, *flags, "-I", str(folder), *sources, "-o", str(exe), "-lm"], check=True)
-        box = [str(v) for a in "xyz" for v in machine.workspace[a]]
-        done = subprocess.run([str(exe), "4096", "2000000", "7", *box], check=True, capture_output=True, text=True)
+        box = [str(v) for a in ("x", "y", "z", "rx", "rz")[: machine.dof] for v in machine.workspace[a]]
+        done = subprocess.run([str(exe), "4096", "1000000", "7", *box], check=True, capture_output=True, text=True)
     values = [float(line.split()[1]) for line in done.stdout.splitlines() if line.startswith("ns_per_call")]
     value = statistics.median(values)
-    report(f"ns per call, median of 7 [{min(values):.0f}..{max(values):.0f}]", f"{value:.1f} ns", target(value, 300.0))
+    report(f"ns per call, median of 7 [{min(values):.0f}..{max(values):.0f}]", f"{value:.1f} ns", target(value, limit))
 
 
 def bench_operations(machine) -> None:
-    print("operations per sample (manifest, after CSE):")
+    print(f"{machine.machine}: operations per sample (manifest, after CSE):")
     manifest = json.loads((machine.folder / "manifest.json").read_text())
-    for name, kernel in manifest["machines"]["gantry3"]["kernels"].items():
-        report(f"gantry3.{name}", f"{kernel['operations']} ops", "")
+    for name, kernel in manifest["machines"][machine.machine]["kernels"].items():
+        report(f"{machine.machine}.{name}", f"{kernel['operations']} ops", "")
+
+
+def bench_generate_3dof() -> None:
+    print("3-DOF kernels alone (derivation, CSE and emission in-process):")
+    from codegen.emit.backends import BACKENDS, render_backend
+    from codegen.emit.lower import lower
+    from codegen.generate import _header, _machine_context
+    from codegen.geometry import load_geometry
+    from codegen.machines import derive_gantry3
+
+    def run():
+        geometry = load_geometry(ROOT / "geometry" / "gantry_tau.toml")
+        machine = derive_gantry3(geometry)
+        lowered = [lower(machine.model.graph, spec) for spec in machine.kernels]
+        context = {"header": _header(geometry), "geometry": {"name": "", "file": "", "sha256": ""}}
+        context["machine"] = _machine_context(geometry, machine)
+        for backend in BACKENDS:
+            render_backend(backend, context, lowered)
+
+    seconds, _ = median_time(run, 3)
+    report("derive + lower + render gantry3: median of 3", f"{seconds:.1f} s", target(seconds, 30.0))
 
 
 def main() -> int:
     print(f"gtau bench on {os.cpu_count()} cores; Numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
-    machine = gt.Gantry3()
-    bench_operations(machine)
-    numba_ns = bench_numba(machine, 1_000_000)
-    bench_lambdify(machine, numba_ns, 100_000)
-    bench_c(machine)
+    for machine, numba_limit, c_limit in ((gt.Gantry3(), 150.0, 300.0), (gt.Gantry5(), 400.0, 800.0)):
+        bench_operations(machine)
+        numba_ns = bench_numba(machine, 1_000_000, numba_limit)
+        bench_lambdify(machine, numba_ns, 50_000)
+        bench_c(machine, c_limit)
     bench_import()
+    bench_generate_3dof()
     bench_generate()
     missed = [r for r in RESULTS if "MISSED" in r[2]]
     print(f"{len(missed)} target(s) missed" if missed else "all targets met")

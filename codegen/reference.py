@@ -15,6 +15,21 @@ import sympy as sp
 from codegen.machines import Machine
 
 
+def root_in_interval(lo, hi, guess, n, *args) -> np.ndarray:
+    """Reference for ``RootInInterval``: all roots by companion-matrix eigenvalues
+    (``numpy.roots``), the largest real one in [lo, hi]; NaN where there is none."""
+    n = int(n)
+    coefficients = np.broadcast_arrays(*[np.asarray(a, dtype=np.float64) for a in args[: n + 1]])
+    result = np.full(coefficients[0].shape, np.nan)
+    for index in np.ndindex(result.shape):
+        roots = np.roots([c[index] for c in reversed(coefficients)])
+        real = roots.real[np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots))]
+        inside = real[(real >= lo - 1e-12) & (real <= hi + 1e-12)]
+        if inside.size:
+            result[index] = inside.max()
+    return result
+
+
 def lambdify_kernel(machine: Machine, kernel: str) -> Callable[..., dict[str, np.ndarray]]:
     """``f(**inputs) -> outputs`` for kernel ``kernel`` of ``machine``; inputs batched (N, ...)
     like the runtime's (shared inputs without the sample axis), outputs (N, ...)."""
@@ -28,7 +43,7 @@ def lambdify_kernel(machine: Machine, kernel: str) -> Callable[..., dict[str, np
     def sequential(exprs):
         return assignments, list(exprs)
 
-    function = sp.lambdify(leaves, outputs, modules="numpy", cse=sequential)
+    function = sp.lambdify(leaves, outputs, modules=[{"RootInInterval": root_in_interval}, "numpy"], cse=sequential)
 
     def evaluate(**inputs: np.ndarray) -> dict[str, np.ndarray]:
         n = next(np.shape(inputs[a.name])[0] for a in spec.inputs if a.name not in spec.batch_shared)

@@ -16,6 +16,15 @@ if str(ROOT) not in sys.path:  # codegen/ is build-time tooling at the top level
 import gtau_runtime as gt  # noqa: E402
 
 DEFAULT_GEOMETRY = ROOT / "geometry" / "gantry_tau.toml"
+CLASSES = {"gantry3": gt.Gantry3, "gantry5": gt.Gantry5}
+VARIANTS = [
+    ("gantry3", "gantry_tau"),
+    ("gantry5", "gantry_tau"),
+    ("gantry3", "distinct_ce"),
+    ("gantry5", "distinct_ce"),
+]
+"""Every machine on every committed geometry: the checks that hold for all of them run on each."""
+_DERIVED: dict = {}
 
 
 def workspace_poses(machine: gt.GantryMachine, n: int, seed: int, margin: float = 0.0) -> np.ndarray:
@@ -63,3 +72,32 @@ def derived_gantry3():
     from codegen.machines import derive_gantry3
 
     return derive_gantry3(load_geometry(DEFAULT_GEOMETRY))
+
+
+def geometry_file(stem: str) -> Path:
+    return ROOT / "geometry" / f"{stem}.toml"
+
+
+@pytest.fixture(scope="session", params=VARIANTS, ids=[f"{m}-{g}" for m, g in VARIANTS])
+def machine(request) -> gt.GantryMachine:
+    """Each machine on each committed geometry (Numba backend)."""
+    name, stem = request.param
+    return CLASSES[name](geometry=geometry_file(stem))
+
+
+@pytest.fixture(scope="session")
+def machine_c(machine) -> gt.GantryMachine:
+    """The same machine and geometry from the C library."""
+    return type(machine)(geometry=geometry_file(machine.folder.name), backend="c")
+
+
+@pytest.fixture(scope="session")
+def derived(machine):
+    """The codegen derivation behind ``machine`` (for the SymPy reference)."""
+    from codegen.geometry import load_geometry
+    from codegen.machines import MACHINES
+
+    key = (machine.machine, machine.folder.name)
+    if key not in _DERIVED:
+        _DERIVED[key] = MACHINES[machine.machine](load_geometry(geometry_file(machine.folder.name)))
+    return _DERIVED[key]

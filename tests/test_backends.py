@@ -17,18 +17,18 @@ def _relative(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.fixture(scope="module")
-def motion(gantry3):
-    return random_motion(gantry3, 400, seed=31)
+def motion(machine):
+    return random_motion(machine, 400, seed=31)
 
 
-def test_ik_and_jacobians(gantry3, gantry3_c, derived_gantry3, motion):
+def test_ik_and_jacobians(machine, machine_c, derived, motion):
     x = motion[0]
     for kernel, method in (
         ("ik", lambda m: m.inverse_kinematics(x, full=True)._asdict()),
         ("jacobians", lambda m: vars(m.jacobians(x))),
     ):
-        numba_out, c_out = method(gantry3), method(gantry3_c)
-        reference = lambdify_kernel(derived_gantry3, kernel)(x=x)
+        numba_out, c_out = method(machine), method(machine_c)
+        reference = lambdify_kernel(derived, kernel)(x=x)
         rename = {"ry": "rY"}
         for name, value in reference.items():
             key = rename.get(name, name)
@@ -37,17 +37,17 @@ def test_ik_and_jacobians(gantry3, gantry3_c, derived_gantry3, motion):
             assert _relative(c_out[key], numba_out[key]) < TOLERANCE, f"{kernel}.{name}: c vs numba"
 
 
-def test_inverse_dynamics_and_regressor(gantry3, gantry3_c, derived_gantry3, motion):
+def test_inverse_dynamics_and_regressor(machine, machine_c, derived, motion):
     x, xd, xdd = motion
-    theta = random_parameters(gantry3, 3)
-    tau = gantry3.inverse_dynamics(x, xd, xdd, params=theta)
-    reference = lambdify_kernel(derived_gantry3, "inverse_dynamics")(x=x, xd=xd, xdd=xdd, theta=theta)["tau"]
+    theta = random_parameters(machine, 3)
+    tau = machine.inverse_dynamics(x, xd, xdd, params=theta)
+    reference = lambdify_kernel(derived, "inverse_dynamics")(x=x, xd=xd, xdd=xdd, theta=theta)["tau"]
     assert _relative(tau, reference) < TOLERANCE
-    assert _relative(gantry3_c.inverse_dynamics(x, xd, xdd, params=theta), tau) < TOLERANCE
-    phi = gantry3.regressor(x, xd, xdd)
-    reference = lambdify_kernel(derived_gantry3, "regressor")(x=x, xd=xd, xdd=xdd)["phi"]
+    assert _relative(machine_c.inverse_dynamics(x, xd, xdd, params=theta), tau) < TOLERANCE
+    phi = machine.regressor(x, xd, xdd)
+    reference = lambdify_kernel(derived, "regressor")(x=x, xd=xd, xdd=xdd)["phi"]
     assert _relative(phi, reference) < TOLERANCE
-    assert _relative(gantry3_c.regressor(x, xd, xdd), phi) < TOLERANCE
+    assert _relative(machine_c.regressor(x, xd, xdd), phi) < TOLERANCE
 
 
 def test_numba_single_sample_kernels_are_callable_from_user_njit_code(gantry3):
@@ -80,3 +80,19 @@ def test_batch_status_marks_only_failed_samples(gantry3):
     kernels.ik_batch(x, q, ry, phi, theta, status)
     assert status[4] != 0 and (np.delete(status, 4) == 0).all()
     assert kernels.STATUS[int(status[4])]
+
+
+def test_raw_numba_kernels_refuse_wrongly_shaped_arrays(machine):
+    """The unchecked fast path still never reads or writes out of bounds."""
+    kernels, n = machine.numba_kernels, machine.dof
+    theta = machine.parameter_vector()
+    with pytest.raises(ValueError, match=rf"inverse_dynamics: x must have shape \({n},\)"):
+        kernels.inverse_dynamics(np.zeros(n + 1), np.zeros(n), np.zeros(n), theta, np.zeros(n))
+    with pytest.raises(ValueError, match=rf"inverse_dynamics_batch: tau must have shape \(N, {n}\)"):
+        kernels.inverse_dynamics_batch(
+            *(np.zeros((4, n)),) * 3, theta, np.zeros((4, 3 if n == 5 else 5)), np.zeros(4, np.int32)
+        )
+    with pytest.raises(ValueError, match=r"inverse_dynamics_batch: x must have shape"):
+        kernels.inverse_dynamics_batch(
+            np.zeros((3, n)), *(np.zeros((4, n)),) * 2, theta, np.zeros((4, n)), np.zeros(4, np.int32)
+        )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import numpy as np
@@ -30,6 +31,11 @@ def test_shape_and_dtype(gantry3, value, message):
         gantry3.inverse_kinematics(value)
 
 
+def test_shape_names_the_machine_dimension():
+    with pytest.raises(ValueError, match=r"x: expected shape \(5,\) or \(N, 5\)"):
+        gt.Gantry5().inverse_kinematics(np.zeros(3))
+
+
 def test_integer_input_is_accepted(gantry3):
     np.testing.assert_allclose(
         gantry3.inverse_kinematics(np.array([1, 0, 1])), gantry3.inverse_kinematics(np.array([1.0, 0.0, 1.0]))
@@ -37,63 +43,81 @@ def test_integer_input_is_accepted(gantry3):
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_non_finite_names_argument_and_sample(gantry3, bad):
-    x, xd, xdd = random_motion(gantry3, 10, seed=41)
+def test_non_finite_names_argument_and_sample(machine, bad):
+    x, xd, xdd = random_motion(machine, 10, seed=41)
     x[7, 1] = bad
     with pytest.raises(ValueError, match=r"^x: sample 7 is not finite"):
-        gantry3.inverse_kinematics(x)
+        machine.inverse_kinematics(x)
     x[7, 1] = 0.3
     xdd[3, 2] = bad
     with pytest.raises(ValueError, match=r"^xdd: sample 3 is not finite"):
-        gantry3.inverse_dynamics(x, xd, xdd)
+        machine.inverse_dynamics(x, xd, xdd)
 
 
-def test_mismatched_motion_shapes(gantry3):
-    x, xd, xdd = random_motion(gantry3, 10, seed=42)
+def test_mismatched_motion_shapes(machine):
+    x, xd, xdd = random_motion(machine, 10, seed=42)
     with pytest.raises(ValueError, match=r"xd, xdd: shapes"):
-        gantry3.inverse_dynamics(x, xd[:5], xdd)
+        machine.inverse_dynamics(x, xd[:5], xdd)
     with pytest.raises(ValueError, match=r"xd, xdd: shapes"):
-        gantry3.regressor(x[0], xd, xdd)
+        machine.regressor(x[0], xd, xdd)
 
 
-@pytest.mark.parametrize(
-    "pose, reason",
-    [
-        ([1.0, 0.3, 3.0], r"\|cos rY\| >= 1"),  # far above the platform range
-        ([1.0, 3.0, 1.0], "cannot reach"),  # far beside them
-        ([1.0, 0.3, -0.5], r"rY below -pi/2|no solution|cannot reach"),  # below track 3
-    ],
-)
-@pytest.mark.parametrize("backend", ["gantry3", "gantry3_c"])
-def test_unreachable_pose_names_sample_and_reason(request, backend, pose, reason):
-    machine = request.getfixturevalue(backend)
-    x = np.tile(GOOD, (6, 1))
+UNREACHABLE = {
+    "far above the platform range": [1.0, 0.3, 3.0],
+    "far beside the tracks": [1.0, 3.0, 1.0],
+    "below track 3": [1.0, 0.3, -0.5],
+}
+
+
+@pytest.mark.parametrize("case", sorted(UNREACHABLE))
+@pytest.mark.parametrize("backend", ["numba", "c"])
+def test_unreachable_pose_names_sample_and_reason(machine, machine_c, backend, case):
+    m = machine if backend == "numba" else machine_c
+    pose = UNREACHABLE[case] + [0.0] * (m.dof - 3)
+    good = [1.0, 0.3, 1.0] + [0.05] * (m.dof - 3)
+    x = np.tile(good, (6, 1))
     x[4] = pose
-    with pytest.raises(ValueError, match=rf"^x: sample 4 cannot be handled: .*({reason})"):
-        machine.inverse_kinematics(x)
+    reasons = "|".join(re.escape(message) for code, message in m.numba_kernels.STATUS.items() if code)
+    with pytest.raises(ValueError, match=rf"^x: sample 4 cannot be handled: ({reasons})$"):
+        m.inverse_kinematics(x)
     with pytest.raises(ValueError, match=r"^x: sample 4 cannot be handled"):
-        machine.inverse_dynamics(x, np.zeros_like(x), np.zeros_like(x))
+        m.inverse_dynamics(x, np.zeros_like(x), np.zeros_like(x))
     with pytest.raises(ValueError, match=r"^x: sample 0 cannot be handled"):
-        machine.jacobians(np.array(pose))
+        m.jacobians(np.array(pose))
 
 
-def test_bad_params(gantry3):
-    x, xd, xdd = random_motion(gantry3, 3, seed=43)
+def test_unreachable_reasons_of_the_3dof_closed_form(gantry3):
+    for pose, reason in (
+        (UNREACHABLE["far above the platform range"], r"\|cos rY\| >= 1"),
+        (UNREACHABLE["far beside the tracks"], "cannot reach"),
+    ):
+        with pytest.raises(ValueError, match=reason):
+            gantry3.inverse_kinematics(np.array(pose))
+
+
+def test_a_platform_turned_too_far_is_unreachable():
+    machine = gt.Gantry5()
+    with pytest.raises(ValueError, match=r"^x: sample 0 cannot be handled: "):
+        machine.inverse_kinematics(np.array([1.0, 0.3, 1.0, 2.0, 0.0]))
+
+
+def test_bad_params(machine):
+    x, xd, xdd = random_motion(machine, 3, seed=43)
     with pytest.raises(ValueError, match=r"params: unknown parameter 'mass'"):
-        gantry3.inverse_dynamics(x, xd, xdd, params={"mass": 1.0})
+        machine.inverse_dynamics(x, xd, xdd, params={"mass": 1.0})
     with pytest.raises(ValueError, match=r"params: mp is not finite"):
-        gantry3.inverse_dynamics(x, xd, xdd, params={"mp": np.nan})
+        machine.inverse_dynamics(x, xd, xdd, params={"mp": np.nan})
     with pytest.raises(ValueError, match=r"params: expected a mapping or 19 real numbers"):
-        gantry3.inverse_dynamics(x, xd, xdd, params=np.ones(5))
+        machine.inverse_dynamics(x, xd, xdd, params=np.ones(5))
     with pytest.raises(ValueError, match=r"params: entry 2 is not finite"):
-        gantry3.inverse_dynamics(x, xd, xdd, params=np.r_[1.0, 1.0, np.inf, np.ones(16)])
+        machine.inverse_dynamics(x, xd, xdd, params=np.r_[1.0, 1.0, np.inf, np.ones(16)])
 
 
-def test_overflowing_rates_are_not_returned_as_nan(gantry3):
-    x, xd, xdd = random_motion(gantry3, 3, seed=44)
+def test_overflowing_rates_are_not_returned_as_nan(machine):
+    x, xd, xdd = random_motion(machine, 3, seed=44)
     xd[1] = 1e200
     with pytest.raises(ValueError, match=r"sample 1: non-finite tau"):
-        gantry3.inverse_dynamics(x, xd, xdd)
+        machine.inverse_dynamics(x, xd, xdd)
 
 
 def test_bad_backend_and_geometry(tmp_path):

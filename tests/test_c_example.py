@@ -44,3 +44,13 @@ def test_example_matches_the_runtime(example, gantry3):
 def test_example_reports_unreachable_pose(example):
     out = _run(example, 1.0, 0.3, 3.0)
     assert out["error"].startswith("inverse kinematics failed: platform rotation out of range")
+
+
+@pytest.mark.parametrize("stem", ["gantry_tau", "distinct_ce"])
+@pytest.mark.parametrize("machine", ["gantry3", "gantry5"])
+def test_every_generated_library_compiles_warning_free(tmp_path, stem, machine):
+    """Strict C99: every generated library compiles with -Wall -Wextra -pedantic -Werror."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    folder = ROOT / "generated" / stem
+    flags = ["-std=c99", "-O1", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c"]
+    subprocess.run([cc, *flags, str(folder / f"{machine}.c"), "-o", str(tmp_path / "k.o")], check=True)

@@ -15,8 +15,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import gtau_runtime as gt
-
 try:  # tests/ is on sys.path under pytest's default (prepend) import mode
     from reference import mechanics as mech
 except ImportError:  # run from the repository root, or tests/ is a package
@@ -37,13 +35,8 @@ def geom():
 
 
 @pytest.fixture(scope="module")
-def machine():
-    return gt.Gantry3()
-
-
-@pytest.fixture(scope="module")
-def nominal(machine, geom):
-    params = machine.params
+def nominal(gantry3, geom):
+    params = gantry3.params
     assert set(params) == set(mech.PARAMETERS)
     assert params == geom.inertial
     return params
@@ -74,16 +67,16 @@ def trajectory(geom, seed: int) -> mech.SineTrajectory:
     return mech.SineTrajectory.random(np.random.default_rng(seed), [ws["x"], ws["y"], ws["z"]])
 
 
-def model_gamma(machine, traj, params=None, t=TIMES):
-    return machine.inverse_dynamics(traj.position(t), traj.velocity(t), traj.acceleration(t), params=params)
+def model_gamma(gantry3, traj, params=None, t=TIMES):
+    return gantry3.inverse_dynamics(traj.position(t), traj.velocity(t), traj.acceleration(t), params=params)
 
 
-def as_vector(machine, params: dict[str, float]) -> np.ndarray:
-    return np.array([params[name] for name in machine.params])
+def as_vector(gantry3, params: dict[str, float]) -> np.ndarray:
+    return np.array([params[name] for name in gantry3.params])
 
 
 # -- the reference itself --------------------------------------------------------------------
-def test_reference_pose_matches_constraints_and_model_ik(geom, machine):
+def test_reference_pose_matches_constraints_and_model_ik(geom, gantry3):
     """Own IK: all six lengths hold (asserted inside solve_pose) and agree with the model's IK."""
     ws = geom.workspace
     rng = np.random.default_rng(7)
@@ -92,7 +85,7 @@ def test_reference_pose_matches_constraints_and_model_ik(geom, machine):
     for k in mech.LINKS:
         np.testing.assert_allclose(pose.length[k], geom.links[k].length, rtol=0, atol=1e-12)
     assert np.all((pose.rY >= -np.pi / 2) & (pose.rY <= 0))
-    ik = machine.inverse_kinematics(x, full=True)  # cross-check only; never used in the reference
+    ik = gantry3.inverse_kinematics(x, full=True)  # cross-check only; never used in the reference
     np.testing.assert_allclose(pose.q, ik.q, rtol=0, atol=1e-11)
     np.testing.assert_allclose(pose.rY, ik.rY, rtol=0, atol=1e-11)
 
@@ -156,14 +149,14 @@ def test_step_size_is_converged(geom):
 # -- the model under test ----------------------------------------------------------------------
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("which", ["nominal", "random"])
-def test_power_balance(geom, machine, nominal, seed, which):
+def test_power_balance(geom, gantry3, nominal, seed, which):
     traj = trajectory(geom, seed)
     if which == "nominal":
         params, model_params = nominal, None
     else:
         params = random_params(seed)
-        model_params = as_vector(machine, params)  # the full-vector form of ``params``
-    pb = mech.power_balance(geom, params, traj, TIMES, model_gamma(machine, traj, model_params), H)
+        model_params = as_vector(gantry3, params)  # the full-vector form of ``params``
+    pb = mech.power_balance(geom, params, traj, TIMES, model_gamma(gantry3, traj, model_params), H)
     print(f"{which} seed {seed}: rel error {pb.rel_error:.3e}, max|dE/dt| = {np.max(np.abs(pb.dEdt)):.3g} W")
     assert pb.rel_error < TOLERANCE, (
         f"{which} params, seed {seed}: max|Γ·q̇ - dE/dt| / max|dE/dt| = {pb.rel_error:.3e} "
@@ -172,37 +165,37 @@ def test_power_balance(geom, machine, nominal, seed, which):
 
 
 @pytest.mark.parametrize("name", [p for p in mech.PARAMETERS if p not in INVISIBLE_3DOF])
-def test_power_balance_per_parameter(geom, machine, name):
+def test_power_balance_per_parameter(geom, gantry3, name):
     """Each parameter alone (all others zero): isolates the platform and each body type's terms."""
     params = {p: 0.0 for p in mech.PARAMETERS} | {name: 1.0}
     worst = 0.0
     for seed in SEEDS:
         traj = trajectory(geom, seed)
-        pb = mech.power_balance(geom, params, traj, TIMES, model_gamma(machine, traj, params), H)
+        pb = mech.power_balance(geom, params, traj, TIMES, model_gamma(gantry3, traj, params), H)
         worst = max(worst, pb.rel_error)
     print(f"only {name} = 1: rel error {worst:.3e}")
     assert worst < TOLERANCE, f"only {name} = 1: relative power error {worst:.3e}"
 
 
 @pytest.mark.parametrize("name", INVISIBLE_3DOF)
-def test_invisible_parameters_do_not_enter(geom, machine, name):
-    """Ipxx, Ipzz, mpcy carry no energy in the 3-DOF machine, so Γ must not depend on them."""
+def test_invisible_parameters_do_not_enter(geom, gantry3, name):
+    """Ipxx, Ipzz, mpcy carry no energy in the 3-DOF gantry3, so Γ must not depend on them."""
     params = {p: 0.0 for p in mech.PARAMETERS} | {name: 1.0}
     traj = trajectory(geom, 0)
     _, dEdt = mech.reference_power(geom, params, traj, TIMES, H)
     assert np.max(np.abs(dEdt)) < 1e-12
-    gamma = model_gamma(machine, traj, params)
+    gamma = model_gamma(gantry3, traj, params)
     assert np.max(np.abs(gamma)) < 1e-9, f"only {name} = 1 gives max|Γ| = {np.max(np.abs(gamma)):.3e} N"
 
 
 # -- the check has teeth -----------------------------------------------------------------------
 @pytest.mark.parametrize("name", [p for p in mech.PARAMETERS if p not in INVISIBLE_3DOF])
-def test_teeth_reference_perturbed(geom, machine, nominal, name):
+def test_teeth_reference_perturbed(geom, gantry3, nominal, name):
     """Changing one parameter in the reference only, by 1% of its body's scale (mass: 1% of it;
     first moment: 1 mm·mp; inertia: 1% of the body's largest principal inertia), breaks the
     balance by far more than the tolerance."""
     traj = trajectory(geom, 0)
-    gamma = model_gamma(machine, traj)
+    gamma = model_gamma(gantry3, traj)
     if name.startswith("mpc"):
         delta = 1e-3 * nominal["mp"]
     elif name.startswith("I"):
@@ -215,7 +208,7 @@ def test_teeth_reference_perturbed(geom, machine, nominal, name):
     assert rel > 30 * TOLERANCE, f"{name} + {delta:.3g} in the reference only: relative error just {rel:.3e}"
 
 
-def test_teeth_swapped_inertias_in_model(geom, machine):
+def test_teeth_swapped_inertias_in_model(geom, gantry3):
     """Random parameters; the model gets each link type's Ixx and Iyy swapped: the balance must
     break by orders of magnitude (the full link angular velocity matters, not just its axis)."""
     params = random_params(1)
@@ -223,17 +216,45 @@ def test_teeth_swapped_inertias_in_model(geom, machine):
     for a, b in (("Ilxx", "Ilyy"), ("Isxx", "Isyy"), ("Itxx", "Ityy")):
         swapped[a], swapped[b] = params[b], params[a]
     traj = trajectory(geom, 1)
-    good = mech.power_balance(geom, params, traj, TIMES, model_gamma(machine, traj, params), H).rel_error
-    bad = mech.power_balance(geom, params, traj, TIMES, model_gamma(machine, traj, swapped), H).rel_error
+    good = mech.power_balance(geom, params, traj, TIMES, model_gamma(gantry3, traj, params), H).rel_error
+    bad = mech.power_balance(geom, params, traj, TIMES, model_gamma(gantry3, traj, swapped), H).rel_error
     assert good < TOLERANCE
     print(f"teeth: Ixx/Iyy swapped in the model only -> rel error {bad:.3e} (correct model: {good:.3e})")
     assert bad > 1e3 * TOLERANCE, f"swapping Ixx/Iyy in the model only gives a relative error of just {bad:.3e}"
 
 
-def test_teeth_mass_in_model(geom, machine, nominal):
+def test_teeth_mass_in_model(geom, gantry3, nominal):
     """0.1% more platform mass in the model only: error far above the tolerance."""
     traj = trajectory(geom, 2)
-    gamma = model_gamma(machine, traj, {"mp": nominal["mp"] * 1.001})
+    gamma = model_gamma(gantry3, traj, {"mp": nominal["mp"] * 1.001})
     rel = mech.power_balance(geom, nominal, traj, TIMES, gamma, H).rel_error
     print(f"teeth: mp * 1.001 in the model only -> rel error {rel:.3e}")
     assert rel > 1e3 * TOLERANCE, f"mp * 1.001 in the model only gives a relative error of just {rel:.3e}"
+
+
+# -- every machine on every committed geometry ---------------------------------------------------
+@pytest.mark.parametrize("seed", SEEDS[:2])
+def test_power_balance_all_machines(machine, seed):
+    """The same independent check for the 5-DOF machine (q4 = |B|, q5 = |D| actuated, rX and rZ
+    moving) and for both machines on the distinct-carriage geometry (rY from the solver)."""
+    geometry = mech.Geometry.load(machine.folder.parent.parent / "geometry" / f"{machine.folder.name}.toml")
+    ws = geometry.workspace
+    box = [ws[a] for a in ("x", "y", "z", "rx", "rz")[: machine.dof]]
+    traj = mech.SineTrajectory.random(np.random.default_rng(seed), box)
+    for params in (machine.params, random_params(seed)):
+        gamma = model_gamma(machine, traj, params=as_vector(machine, params))
+        pb = mech.power_balance(geometry, params, traj, TIMES, gamma, h=H, telescopic=machine.dof == 5)
+        assert pb.rel_error < TOLERANCE, f"{machine!r}: relative error {pb.rel_error:.2e}"
+
+
+def test_power_balance_all_machines_has_teeth(machine):
+    """A 1 % error in the platform mass, in the model only, breaks the balance by far."""
+    geometry = mech.Geometry.load(machine.folder.parent.parent / "geometry" / f"{machine.folder.name}.toml")
+    ws = geometry.workspace
+    traj = mech.SineTrajectory.random(
+        np.random.default_rng(9), [ws[a] for a in ("x", "y", "z", "rx", "rz")[: machine.dof]]
+    )
+    wrong = dict(machine.params, mp=machine.params["mp"] * 1.01)
+    gamma = model_gamma(machine, traj, params=as_vector(machine, wrong))
+    pb = mech.power_balance(geometry, machine.params, traj, TIMES, gamma, h=H, telescopic=machine.dof == 5)
+    assert pb.rel_error > 100 * TOLERANCE, f"relative error only {pb.rel_error:.2e}"

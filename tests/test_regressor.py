@@ -6,27 +6,27 @@ import numpy as np
 from conftest import random_motion, random_parameters
 
 
-def test_regressor_times_theta_is_inverse_dynamics(gantry3):
-    x, xd, xdd = random_motion(gantry3, 500, seed=21)
-    phi = gantry3.regressor(x, xd, xdd)
-    assert phi.shape == (500, 3, len(gantry3.params))
+def test_regressor_times_theta_is_inverse_dynamics(machine):
+    x, xd, xdd = random_motion(machine, 500, seed=21)
+    phi = machine.regressor(x, xd, xdd)
+    assert phi.shape == (500, machine.dof, len(machine.params))
     for seed in range(5):
-        theta = random_parameters(gantry3, seed)
-        tau = gantry3.inverse_dynamics(x, xd, xdd, params=theta)
+        theta = random_parameters(machine, seed)
+        tau = machine.inverse_dynamics(x, xd, xdd, params=theta)
         error = np.abs(phi @ theta - tau).max() / np.abs(tau).max()
         assert error < 1e-12, f"seed {seed}: relative error {error:.2e}"
 
 
-def test_regressor_columns_are_unit_parameter_responses(gantry3):
+def test_regressor_columns_are_unit_parameter_responses(machine):
     """Column p of Φ is Γ for θ = e_p (the model is linear in θ, with no constant part)."""
-    x, xd, xdd = random_motion(gantry3, 50, seed=22)
-    phi = gantry3.regressor(x, xd, xdd)
-    names = list(gantry3.params)
+    x, xd, xdd = random_motion(machine, 50, seed=22)
+    phi = machine.regressor(x, xd, xdd)
+    names = list(machine.params)
     for p in (0, 5, 11, 18):
         theta = np.zeros(len(names))
         theta[p] = 1.0
         np.testing.assert_allclose(
-            gantry3.inverse_dynamics(x, xd, xdd, params=theta), phi[:, :, p], atol=1e-12, err_msg=names[p]
+            machine.inverse_dynamics(x, xd, xdd, params=theta), phi[:, :, p], atol=1e-12, err_msg=names[p]
         )
 
 

@@ -62,7 +62,14 @@ def kernel_context(kernel: LoweredKernel, printer) -> KernelContext:
     spec = kernel.spec
     shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
     args = [
-        {"name": a.name, "shape_text": _shape_text(a.shape), "doc": a.doc, "direction": direction, "size": a.size}
+        {
+            "name": a.name,
+            "shape_text": _shape_text(a.shape),
+            "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
+            "doc": a.doc,
+            "direction": direction,
+            "size": a.size,
+        }
         for direction, group in (("in", spec.inputs), ("out", spec.outputs))
         for a in group
     ]

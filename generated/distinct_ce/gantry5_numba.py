@@ -74,7 +74,7 @@ def _sign_changes(q):
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _bracketed_root(c, a, b, fa, fb, guess):
     """The root in (a, b) of a polynomial that changes sign once there (P(a) = fa, P(b) = fb),
-    to about 1e-14 (the caller polishes it): Newton from ``guess`` (else the secant point), kept
+    to about 1e-12 (the caller polishes it): Newton from ``guess`` (else the secant point), kept
     inside the shrinking bracket, bisection when a step leaves it."""
     x = guess
     if not (a < x < b):
@@ -91,9 +91,9 @@ def _bracketed_root(c, a, b, fa, fb, guess):
             b = x
         step = x - f / slope if slope != 0.0 else a
         if not (a < step < b):
-            step = 0.5 * (a + b)
-        if abs(step - x) <= 1e-4 * (1.0 + abs(x)):
-            return step
+            step = 0.5 * (a + b)  # bisection: never the last step
+        elif abs(step - x) <= 1e-6 * (1.0 + abs(x)):
+            return step  # a small Newton step: the error is now of its square
         x = step
     return x
 
@@ -179,8 +179,18 @@ def ik(x, q, ry, phi, theta):
     ry: (1,) platform rotation rY; rad [out]
     phi: (6,) passive angle phi of links A..F; rad [out]
     theta: (6,) passive angle theta of links A..F; rad [out]
-    Returns the status (0: ok).
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
+    if x.shape != (5,):
+        raise ValueError("ik: x must have shape (5,)")
+    if q.shape != (5,):
+        raise ValueError("ik: q must have shape (5,)")
+    if ry.shape != (1,):
+        raise ValueError("ik: ry must have shape (1,)")
+    if phi.shape != (6,):
+        raise ValueError("ik: phi must have shape (6,)")
+    if theta.shape != (6,):
+        raise ValueError("ik: theta must have shape (6,)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -457,6 +467,16 @@ def ik(x, q, ry, phi, theta):
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def ik_batch(x, q, ry, phi, theta, status):
     """``ik`` over the first axis of x, q, ry, phi, theta; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("ik_batch: x must have shape (N, 5), status (N,)")
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (5,):
+        raise ValueError("ik_batch: q must have shape (N, 5), status (N,)")
+    if ry.shape[0] != status.shape[0] or ry.shape[1:] != (1,):
+        raise ValueError("ik_batch: ry must have shape (N, 1), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (6,):
+        raise ValueError("ik_batch: phi must have shape (N, 6), status (N,)")
+    if theta.shape[0] != status.shape[0] or theta.shape[1:] != (6,):
+        raise ValueError("ik_batch: theta must have shape (N, 6), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = ik(x[i], q[i], ry[i], phi[i], theta[i])
 
@@ -473,8 +493,22 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     leg: (6, 3, 3) leg Jacobians dp_k/d(s, phi, theta) [out]
     inverse_leg: (6, 3, 3) inverse leg Jacobians (telescopic: of pd - s_dot e_x, to phi, theta, ell rates) [out]
     ry_gradient: (5,) drY/dx; rad/m, rad/rad [out]
-    Returns the status (0: ok).
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
+    if x.shape != (5,):
+        raise ValueError("jacobians: x must have shape (5,)")
+    if robot.shape != (5, 5):
+        raise ValueError("jacobians: robot must have shape (5, 5)")
+    if inverse_robot.shape != (5, 5):
+        raise ValueError("jacobians: inverse_robot must have shape (5, 5)")
+    if platform_point.shape != (6, 3, 5):
+        raise ValueError("jacobians: platform_point must have shape (6, 3, 5)")
+    if leg.shape != (6, 3, 3):
+        raise ValueError("jacobians: leg must have shape (6, 3, 3)")
+    if inverse_leg.shape != (6, 3, 3):
+        raise ValueError("jacobians: inverse_leg must have shape (6, 3, 3)")
+    if ry_gradient.shape != (5,):
+        raise ValueError("jacobians: ry_gradient must have shape (5,)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -1381,6 +1415,20 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def jacobians_batch(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_gradient, status):
     """``jacobians`` over the first axis of x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_gradient; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("jacobians_batch: x must have shape (N, 5), status (N,)")
+    if robot.shape[0] != status.shape[0] or robot.shape[1:] != (5, 5):
+        raise ValueError("jacobians_batch: robot must have shape (N, 5, 5), status (N,)")
+    if inverse_robot.shape[0] != status.shape[0] or inverse_robot.shape[1:] != (5, 5):
+        raise ValueError("jacobians_batch: inverse_robot must have shape (N, 5, 5), status (N,)")
+    if platform_point.shape[0] != status.shape[0] or platform_point.shape[1:] != (6, 3, 5):
+        raise ValueError("jacobians_batch: platform_point must have shape (N, 6, 3, 5), status (N,)")
+    if leg.shape[0] != status.shape[0] or leg.shape[1:] != (6, 3, 3):
+        raise ValueError("jacobians_batch: leg must have shape (N, 6, 3, 3), status (N,)")
+    if inverse_leg.shape[0] != status.shape[0] or inverse_leg.shape[1:] != (6, 3, 3):
+        raise ValueError("jacobians_batch: inverse_leg must have shape (N, 6, 3, 3), status (N,)")
+    if ry_gradient.shape[0] != status.shape[0] or ry_gradient.shape[1:] != (5,):
+        raise ValueError("jacobians_batch: ry_gradient must have shape (N, 5), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = jacobians(x[i], robot[i], inverse_robot[i], platform_point[i], leg[i], inverse_leg[i], ry_gradient[i])
 
@@ -1395,8 +1443,18 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     xdd: (5,) their accelerations; m/s^2, rad/s^2 [in]
     theta: (19,) inertial parameters, order of [inertial] [in]
     tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [out]
-    Returns the status (0: ok).
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
+    if x.shape != (5,):
+        raise ValueError("inverse_dynamics: x must have shape (5,)")
+    if xd.shape != (5,):
+        raise ValueError("inverse_dynamics: xd must have shape (5,)")
+    if xdd.shape != (5,):
+        raise ValueError("inverse_dynamics: xdd must have shape (5,)")
+    if theta.shape != (19,):
+        raise ValueError("inverse_dynamics: theta must have shape (19,)")
+    if tau.shape != (5,):
+        raise ValueError("inverse_dynamics: tau must have shape (5,)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -2137,6 +2195,16 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def inverse_dynamics_batch(x, xd, xdd, theta, tau, status):
     """``inverse_dynamics`` over the first axis of x, xd, xdd, tau (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_batch: x must have shape (N, 5), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_batch: xd must have shape (N, 5), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_batch: xdd must have shape (N, 5), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("inverse_dynamics_batch: theta must have shape (19,)")
+    if tau.shape[0] != status.shape[0] or tau.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_batch: tau must have shape (N, 5), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = inverse_dynamics(x[i], xd[i], xdd[i], theta, tau[i])
 
@@ -2150,8 +2218,16 @@ def regressor(x, xd, xdd, phi):
     xd: (5,) their rates; m/s, rad/s [in]
     xdd: (5,) their accelerations; m/s^2, rad/s^2 [in]
     phi: (5, 19) dGamma/dtheta [out]
-    Returns the status (0: ok).
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
+    if x.shape != (5,):
+        raise ValueError("regressor: x must have shape (5,)")
+    if xd.shape != (5,):
+        raise ValueError("regressor: xd must have shape (5,)")
+    if xdd.shape != (5,):
+        raise ValueError("regressor: xdd must have shape (5,)")
+    if phi.shape != (5, 19):
+        raise ValueError("regressor: phi must have shape (5, 19)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -3397,6 +3473,14 @@ def regressor(x, xd, xdd, phi):
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def regressor_batch(x, xd, xdd, phi, status):
     """``regressor`` over the first axis of x, xd, xdd, phi; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("regressor_batch: x must have shape (N, 5), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (5,):
+        raise ValueError("regressor_batch: xd must have shape (N, 5), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (5,):
+        raise ValueError("regressor_batch: xdd must have shape (N, 5), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (5, 19):
+        raise ValueError("regressor_batch: phi must have shape (N, 5, 19), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
 

@@ -34,7 +34,7 @@ static int sign_changes(int n, const double *q)
 }
 
 /* The root in (a, b) of a polynomial that changes sign once there (P(a) = fa, P(b) = fb), to
- * about 1e-14 (the caller polishes it): Newton from guess (else the secant point), kept inside
+ * about 1e-12 (the caller polishes it): Newton from guess (else the secant point), kept inside
  * the shrinking bracket, bisection when a step leaves it. */
 static double bracketed_root(int n, const double *c, double a, double b, double fa, double fb, double guess)
 {
@@ -52,8 +52,10 @@ static double bracketed_root(int n, const double *c, double a, double b, double 
             b = x;
         }
         double step = slope != 0.0 ? x - f / slope : a;
-        if (!(a < step && step < b)) step = 0.5 * (a + b);
-        if (fabs(step - x) <= 1e-4 * (1.0 + fabs(x))) return step;
+        if (!(a < step && step < b))
+            step = 0.5 * (a + b); /* bisection: never the last step */
+        else if (fabs(step - x) <= 1e-6 * (1.0 + fabs(x)))
+            return step; /* a small Newton step: the error is now of its square */
         x = step;
     }
     return x;

@@ -1,0 +1,111 @@
+"""The 5-DOF machine and the rY solver: reduction to the 3-DOF machine, continuity of the chosen
+root, and the root isolation itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.polynomial.polynomial as npoly
+import pytest
+from conftest import geometry_file, random_motion, random_parameters, workspace_poses
+
+import gtau_runtime as gt
+
+try:
+    from reference import mechanics as mech
+except ImportError:  # pragma: no cover
+    from tests.reference import mechanics as mech
+
+
+def test_reduction_to_the_3dof_machine():
+    """At rX = rZ = 0 with zero rX/rZ rates, the 5-DOF machine moves like the 3-DOF one: q4 = L2,
+    q5 = L3, and its carriage forces are the 3-DOF machine's (virtual work on the sub-manifold)."""
+    m3, m5 = gt.Gantry3(), gt.Gantry5()
+    x, xd, xdd = random_motion(m3, 500, seed=51)
+    pad = np.zeros((len(x), 2))
+    x5, xd5, xdd5 = (np.hstack([a, pad]) for a in (x, xd, xdd))
+    q5 = m5.inverse_kinematics(x5)
+    np.testing.assert_allclose(q5[:, :3], m3.inverse_kinematics(x), atol=1e-12)
+    np.testing.assert_allclose(q5[:, 3:], np.broadcast_to([1.25, 1.25], (len(x), 2)), atol=1e-12)
+    for params in (None, random_parameters(m3, 5)):
+        tau3 = m3.inverse_dynamics(x, xd, xdd, params=params)
+        tau5 = m5.inverse_dynamics(x5, xd5, xdd5, params=params)
+        error = np.abs(tau5[:, :3] - tau3).max() / np.abs(tau3).max()
+        assert error < 1e-10, f"relative difference {error:.2e}"
+
+
+def _sweep(machine, n: int, seed: int) -> np.ndarray:
+    """A trajectory through the workspace: straight segments between random poses, n samples."""
+    corners = workspace_poses(machine, 8, seed=seed)
+    s = np.linspace(0.0, len(corners) - 1, n)
+    k = np.minimum(s.astype(int), len(corners) - 2)
+    f = (s - k)[:, None]
+    return (1 - f) * corners[k] + f * corners[k + 1]
+
+
+@pytest.mark.parametrize("stem", ["gantry_tau", "distinct_ce"])
+@pytest.mark.parametrize("cls", [gt.Gantry3, gt.Gantry5])
+def test_the_chosen_root_is_continuous_along_sweeps(cls, stem):
+    """No branch jumps: each step of rY along a dense sweep is what its gradient predicts, and rY
+    follows the independent reference solver (Newton continued from the previous sample)."""
+    machine = cls(geometry=geometry_file(stem))
+    x = _sweep(machine, 20_000, seed=52)
+    ry = machine.inverse_kinematics(x, full=True).rY
+    gradient = machine.jacobians(x).ry_gradient
+    predicted = 0.5 * np.einsum("ni,ni->n", gradient[1:] + gradient[:-1], np.diff(x, axis=0))
+    assert np.abs(np.diff(ry) - predicted).max() < 1e-8
+    geometry = mech.Geometry.load(geometry_file(stem))
+    rx, rz = (x[:, 3], x[:, 4]) if machine.dof == 5 else (0.0, 0.0)
+    reference = mech.solve_pose(geometry, x[:, 0], x[:, 1], x[:, 2], rx, rz, telescopic=machine.dof == 5)
+    np.testing.assert_allclose(ry, reference.rY, atol=1e-12)
+
+
+# -- the root isolation (generated helper) -----------------------------------------------------
+def _descartes(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Coefficients of (1 + t)^n P((lo + hi t)/(1 + t)), computed independently of the kernels."""
+    n = len(c) - 1
+    total = np.zeros(n + 1)
+    for k, ck in enumerate(c):
+        term = ck * npoly.polymul(npoly.polypow([lo, hi], k), npoly.polypow([1.0, 1.0], n - k))
+        total[: len(term)] += term
+    return total
+
+
+def _root(kernels, roots, scale: float = 1.0, lo: float = -1.0, hi: float = 0.0, guess: float = np.nan):
+    c = scale * np.real(npoly.polyfromroots(roots))
+    return kernels._root_in_interval(tuple(c), tuple(_descartes(c, lo, hi)), lo, hi, guess)
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    return gt.Gantry5().numba_kernels
+
+
+def test_root_isolation_known_cases(kernels):
+    assert _root(kernels, [-0.3, 0.8, 2.5, -3.0]) == pytest.approx(-0.3, abs=1e-9)
+    assert _root(kernels, [-0.3, -0.7, 2.5, -3.0]) == pytest.approx(-0.3, abs=1e-9)  # the largest of two
+    assert _root(kernels, [-0.7, -0.3, -0.31, 5.0]) == pytest.approx(-0.3, abs=1e-9)  # close roots
+    assert np.isnan(_root(kernels, [0.3, 0.8, 2.5, -3.0]))  # none in [-1, 0]
+    assert _root(kernels, [0.0, 0.8, 2.5, -3.0]) == 0.0  # at the upper end
+    assert _root(kernels, [-1.0, 0.8, 2.5, -3.0]) == -1.0  # at the lower end
+    assert _root(kernels, [-0.5, -0.5, 2.0, 3.0]) == pytest.approx(-0.5, abs=1e-6)  # a double root
+    assert _root(kernels, [-0.3, 0.8, 2.5, -3.0], guess=-0.9) == pytest.approx(-0.3, abs=1e-9)  # bad guess
+    assert _root(kernels, [-0.3, 0.2 + 1j, 0.2 - 1j, 4.0, -2.0, 6.0]) == pytest.approx(-0.3, abs=1e-9)  # sextic
+
+
+def test_root_isolation_against_companion_eigenvalues(kernels):
+    rng = np.random.default_rng(53)
+    checked = 0
+    for _ in range(2000):
+        roots = rng.uniform(-1.5, 1.0, rng.integers(2, 7))
+        if np.min(np.abs(roots[:, None] - roots[None, :]) + 10 * np.eye(len(roots))) < 1e-3:
+            continue  # nearly multiple roots: conditioning, not isolation, limits the accuracy
+        if np.any(np.abs(roots) < 1e-6) or np.any(np.abs(roots + 1) < 1e-6):
+            continue
+        inside = roots[(roots >= -1.0) & (roots <= 0.0)]
+        found = _root(kernels, roots, scale=rng.uniform(0.1, 10.0))
+        if inside.size == 0:
+            assert np.isnan(found), roots
+        else:
+            assert found == pytest.approx(inside.max(), abs=1e-7), roots
+        checked += 1
+    assert checked > 1500
