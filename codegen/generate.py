@@ -41,7 +41,7 @@ class Report:
 
     def print(self, stream=sys.stdout) -> None:
         for stage, seconds in self.stages:
-            print(f"  {stage:<34s} {seconds:7.2f} s", file=stream)
+            print(f"  {stage:<72s} {seconds:7.2f} s", file=stream)
         print(f"  {'machine':<10s} {'kernel':<18s} {'operations':>10s} {'seconds':>8s}", file=stream)
         for machine, kernel, ops, seconds in self.rows:
             print(f"  {machine:<10s} {kernel:<18s} {ops:>10d} {seconds:>8.2f}", file=stream)
@@ -92,6 +92,7 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         }
     return {
         "title": machine.title,
+        "ry_method": machine.ry_method,
         "coordinates": list(machine.model.coordinate_names),
         "actuators": list(machine.actuators),
         "links": list(LINKS),
@@ -123,7 +124,10 @@ def render(geometry_path: Path, report: Report | None = None) -> dict[str, str]:
     for name, derive in MACHINES.items():
         t0 = time.perf_counter()
         machine = derive(geometry)
-        report.stages.append((f"{name}: derivation", time.perf_counter() - t0))
+        method = machine.ry_method.split(" (")[0]
+        report.stages.append((f"{name}: derivation, rY by {method}", time.perf_counter() - t0))
+        for stage, seconds in machine.model.graph.stage_seconds.items():
+            report.stages.append((f"    {stage}", seconds))
         lowered = []
         for spec in machine.kernels:
             t1 = time.perf_counter()

@@ -24,6 +24,7 @@ it do not depend on ``PYTHONHASHSEED``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -115,16 +116,27 @@ class Graph:
         self._names: set[str] = set()
         self._derivatives: dict[tuple[str, sp.Symbol], sp.Expr] = {}
         self._stage = "inputs"
+        self._nested: list[float] = []
+        self.stage_seconds: dict[str, float] = {}
+        """Derivation time per stage (s), for the generation report; never in generated text."""
 
     # -- building -------------------------------------------------------------------------
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
-        """Nodes defined inside the ``with`` block belong to derivation stage ``name``."""
+        """Nodes defined inside the ``with`` block belong to derivation stage ``name``; the time
+        spent in it (nested stages excluded) adds to ``stage_seconds[name]``."""
         previous, self._stage = self._stage, name
+        start = time.perf_counter()
+        self._nested.append(0.0)
         try:
             yield
         finally:
             self._stage = previous
+            elapsed = time.perf_counter() - start
+            nested = self._nested.pop()
+            self.stage_seconds[name] = self.stage_seconds.get(name, 0.0) + elapsed - nested
+            if self._nested:
+                self._nested[-1] += elapsed
 
     def leaf(self, name: str) -> sp.Symbol:
         """A kernel input (or an input-like quantity such as an inertial parameter)."""

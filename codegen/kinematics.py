@@ -35,6 +35,8 @@ class PlatformPose:
     """Tangent seeds that move rY alone at unit rate."""
     angles: PlatformAngles
     """The rotation angles (rX, rZ, rY): values, cosines, sines."""
+    ry_method: str
+    """How rY is found (for the manifest)."""
 
 
 @dataclass
@@ -116,6 +118,7 @@ def closed_form_rotation(model: MachineModel) -> tuple[PlatformPose, sp.Expr]:
         hold_ry={ry: sp.S.Zero, c_ry: sp.S.Zero, s_ry: sp.S.Zero},
         turn_ry={ry: sp.S.One, c_ry: -s_ry, s_ry: c_ry},
         angles=PlatformAngles(values=(0, 0, ry), cosines=(1, 1, c_ry), sines=(0, 0, s_ry)),
+        ry_method="closed form (thesis ch. 4.3.1)",
     )
     return pose, q3
 
@@ -161,6 +164,7 @@ def solved_rotation(model: MachineModel, angles_xz: PlatformAngles) -> tuple[Pla
         hold_ry={ry: sp.S.Zero, c_ry: sp.S.Zero, s_ry: sp.S.Zero},
         turn_ry={ry: sp.S.One, c_ry: -s_ry, s_ry: c_ry},
         angles=angles,
+        ry_method=f"root of a degree-{solution.degree} polynomial in tan(rY/2) (thesis ch. 4.3.2)",
     )
     legs = {name: leg_state(model, pose, geometry.links[name], q3) for name in ("C", "E")}
     axis = sp.Matrix(angular_velocity_map()[:, 2]).xreplace(angles.trig())  # e'_y, world frame

@@ -25,6 +25,8 @@ from codegen.geometry import (
     pair_violations,
 )
 from codegen.kernel import Argument, KernelSpec
+from codegen.leg import leg_kinematics
+from codegen.link_dynamics import link_dynamics
 from codegen.model import MachineModel
 from codegen.platform import PlatformAngles, platform_angular_acceleration, platform_angular_velocity, platform_wrench
 from codegen.rates import leg_accelerations, leg_rates
@@ -88,13 +90,15 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     model = MachineModel(geometry, coordinates)
     g = model.graph
     links = geometry.links
+    with g.stage("leg_models"):  # symbolic, leg-local (cached): Jacobians and link dynamics
+        for telescopic_leg in (False, True) if five_dof else (False,):
+            leg_kinematics(telescopic_leg)
+            link_dynamics(telescopic_leg)
 
     if not five_dof and not closed_form_violations(geometry):
         pose, q3 = kinematics.closed_form_rotation(model)
-        ry_method = "closed form (ch. 4.3.1)"
     else:
         pose, q3 = kinematics.solved_rotation(model, _platform_angles_xz(model, five_dof))
-        ry_method = "polynomial root (ch. 4.3.2)"
     q_base = [kinematics.track_position(model, pose, links[DEFINING_LINK[t]]) for t in (1, 2)] + [q3]
     telescopic = TELESCOPIC if five_dof else ()
     legs = {
@@ -205,7 +209,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
         ),
     )
     title = "5-DOF Gantry-Tau" if five_dof else "3-DOF Gantry-Tau"
-    return Machine(name, title, model, actuators, kernels, ry_method)
+    return Machine(name, title, model, actuators, kernels, pose.ry_method)
 
 
 def _regressor(model: MachineModel, gamma: sp.Matrix) -> sp.Matrix:
