@@ -117,7 +117,8 @@ def bench_lambdify(machine, numba_ns: float, n: int) -> None:
     theta = machine.parameter_vector()
     seconds, _ = median_time(lambda: reference(x=x, xd=xd, xdd=xdd, theta=theta), 5)
     lambdify_ns = seconds / n * 1e9
-    report("lambdify (numpy): ns per sample, median of 5", f"{lambdify_ns:.1f} ns", "")
+    note = " (its rY root: numpy.roots per sample)" if machine.machine == "gantry5" else ""
+    report(f"lambdify (numpy){note}: ns per sample, median of 5", f"{lambdify_ns:.1f} ns", "")
     report("ratio lambdify / Numba (1 thread)", f"{lambdify_ns / numba_ns:.1f}x", "")
 
 
@@ -152,9 +153,13 @@ def bench_generate_3dof() -> None:
     from codegen.emit.lower import lower
     from codegen.generate import _header, _machine_context
     from codegen.geometry import load_geometry
+    from codegen.leg import leg_kinematics
+    from codegen.link_dynamics import link_dynamics
     from codegen.machines import derive_gantry3
 
     def run():
+        leg_kinematics.cache_clear()  # every run derives the leg models again
+        link_dynamics.cache_clear()
         geometry = load_geometry(ROOT / "geometry" / "gantry_tau.toml")
         machine = derive_gantry3(geometry)
         lowered = [lower(machine.model.graph, spec) for spec in machine.kernels]

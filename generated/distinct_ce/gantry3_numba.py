@@ -2,6 +2,9 @@
 # Geometry distinct_ce.toml, sha256 f9a0effb4c9cfde63e58d882be8daf51f45688fe394005b3983212263ac1c381. Regenerate with `make generate`.
 """3-DOF Gantry-Tau: Numba kernels for geometry "gantry-tau-distinct-ce" (distinct_ce.toml).
 
+Kernels may fuse a multiply and an add (``fastmath={"contract"}``: FMA, one rounding instead of
+two); nothing else of fast-math, so a NaN still fails every domain check.
+
 Single-sample kernels are ``numba.njit`` functions that other njit code can call: they read
 their inputs from 1-D arrays, write their outputs into the arrays passed, and return a status,
 0 on success or the code of the first failed domain check (see ``STATUS``); on failure the
@@ -163,7 +166,7 @@ def _root_in_interval(c, q, lo, hi, guess):
     return _subdivided_root(c, lo, hi, guess)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def ik(x, q, ry, phi, theta):
     """Inverse kinematics: actuator positions, platform rotation rY and passive joint angles.
 
@@ -352,7 +355,7 @@ def ik(x, q, ry, phi, theta):
     return 0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
 def ik_batch(x, q, ry, phi, theta, status):
     """``ik`` over the first axis of x, q, ry, phi, theta; ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
@@ -369,7 +372,7 @@ def ik_batch(x, q, ry, phi, theta, status):
         status[i] = ik(x[i], q[i], ry[i], phi[i], theta[i])
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_gradient):
     """Robot, platform-point and leg Jacobians, and the gradient of rY.
 
@@ -866,7 +869,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     return 0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
 def jacobians_batch(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_gradient, status):
     """``jacobians`` over the first axis of x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_gradient; ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
@@ -887,7 +890,7 @@ def jacobians_batch(x, robot, inverse_robot, platform_point, leg, inverse_leg, r
         status[i] = jacobians(x[i], robot[i], inverse_robot[i], platform_point[i], leg[i], inverse_leg[i], ry_gradient[i])
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def inverse_dynamics(x, xd, xdd, theta, tau):
     """Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.
 
@@ -1306,7 +1309,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     return 0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
 def inverse_dynamics_batch(x, xd, xdd, theta, tau, status):
     """``inverse_dynamics`` over the first axis of x, xd, xdd, tau (theta shared by all samples); ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
@@ -1323,7 +1326,7 @@ def inverse_dynamics_batch(x, xd, xdd, theta, tau, status):
         status[i] = inverse_dynamics(x[i], xd[i], xdd[i], theta, tau[i])
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def regressor(x, xd, xdd, phi):
     """Regressor Phi with Gamma = Phi·theta.
 
@@ -1947,7 +1950,7 @@ def regressor(x, xd, xdd, phi):
     return 0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
 def regressor_batch(x, xd, xdd, phi, status):
     """``regressor`` over the first axis of x, xd, xdd, phi; ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
