@@ -15,11 +15,12 @@ import sympy as sp
 from codegen.machines import Machine
 
 
-def root_in_interval(lo, hi, guess, n, *args) -> np.ndarray:
+def root_in_interval(lo, hi, guess, candidate, step, n, *args) -> np.ndarray:
     """Reference for ``RootInInterval``: all roots by companion-matrix eigenvalues
-    (``numpy.roots``), the largest real one in [lo, hi]; NaN where there is none."""
+    (``numpy.roots``), the largest real one in [lo, hi]; NaN where there is none (the guess and
+    the Newton candidate are ignored)."""
     n = int(n)
-    coefficients = np.broadcast_arrays(*[np.asarray(a, dtype=np.float64) for a in args[: n + 1]])
+    coefficients = np.broadcast_arrays(*[np.asarray(a, dtype=np.float64) for a in args[: n + 1]], np.asarray(lo))[:-1]
     result = np.full(coefficients[0].shape, np.nan)
     for index in np.ndindex(result.shape):
         roots = np.roots([c[index] for c in reversed(coefficients)])

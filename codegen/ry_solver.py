@@ -36,10 +36,13 @@ LO, HI = sp.Integer(-1), sp.Integer(0)
 
 
 class RootInInterval(sp.Function):
-    """``RootInInterval(lo, hi, guess, n, c_0..c_n, q_0..q_n)``: the largest real root in [lo, hi]
-    of ``sum c_k W^k`` (NaN when there is none); ``q`` are the coefficients of ``(1 + t)^n·P((lo +
-    hi·t)/(1 + t))``, whose sign changes bound the number of roots in the interval (Descartes);
-    ``guess`` starts the search. Printed as a call of the backends' helper; never differentiated."""
+    """``RootInInterval(lo, hi, guess, candidate, step, n, c_0..c_n, q_0..q_n)``: the largest real
+    root in [lo, hi] of ``sum c_k W^k`` (NaN when there is none); ``q`` are the coefficients of
+    ``(1 + t)^n·P((lo + hi·t)/(1 + t))``, whose sign changes bound the number of roots in the
+    interval (Descartes). ``candidate`` came from Newton steps (the last one ``step``) started at
+    ``guess``: it is taken when the interval holds exactly one root, it lies inside and the step
+    was tiny; otherwise the search starts from ``guess``. Printed as a call of the backends'
+    helper; never differentiated."""
 
     is_real = True
 
@@ -169,9 +172,19 @@ def solve_ry(graph: Graph, geometry: Geometry, tcp: sp.Matrix, rotation_xz: sp.M
         descartes = [graph.define(f"ry_descartes{j}", e) for j, e in enumerate(_descartes_coefficients(coefficients))]
         n = len(coefficients) - 1
         guess = _initial_guess(graph, geometry, tcp, coefficients)
+        # the common case inline: two Newton steps on P from the guess; the helper accepts the
+        # result when the interval holds one root and the last step was tiny, else searches
+        candidate, last_step = guess, sp.S.Zero
+        for step in (1, 2):
+            value, slope = coefficients[n], sp.S.Zero
+            for c in reversed(coefficients[:n]):  # Horner: P and P' at the candidate
+                slope = slope * candidate + value
+                value = value * candidate + c
+            last_step = graph.define(f"ry_guess_step{step}", value / slope)
+            candidate = graph.define(f"ry_guess_newton{step}", candidate - last_step)
         root = graph.define(
             "ry_root",
-            RootInInterval(LO, HI, guess, n, *coefficients, *descartes),
+            RootInInterval(LO, HI, guess, candidate, last_step, n, *coefficients, *descartes),
             guard=("found", "no solution of the C/E constraints with rY in [-pi/2, 0] (unreachable pose)"),
         )
 

@@ -70,9 +70,9 @@ def _descartes(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return total
 
 
-def _root(kernels, roots, scale: float = 1.0, lo: float = -1.0, hi: float = 0.0, guess: float = np.nan):
+def _root(kernels, roots, scale=1.0, lo=-1.0, hi=0.0, guess=np.nan, candidate=np.nan, step=np.nan):
     c = scale * np.real(npoly.polyfromroots(roots))
-    return kernels._root_in_interval(tuple(c), tuple(_descartes(c, lo, hi)), lo, hi, guess)
+    return kernels._root_in_interval(tuple(c), tuple(_descartes(c, lo, hi)), lo, hi, guess, candidate, step)
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +90,11 @@ def test_root_isolation_known_cases(kernels):
     assert _root(kernels, [-0.5, -0.5, 2.0, 3.0]) == pytest.approx(-0.5, abs=1e-6)  # a double root
     assert _root(kernels, [-0.3, 0.8, 2.5, -3.0], guess=-0.9) == pytest.approx(-0.3, abs=1e-9)  # bad guess
     assert _root(kernels, [-0.3, 0.2 + 1j, 0.2 - 1j, 4.0, -2.0, 6.0]) == pytest.approx(-0.3, abs=1e-9)  # sextic
+    # a converged Newton candidate is taken only where it is the interval's one root
+    assert _root(kernels, [-0.3, 0.8, 2.5, -3.0], candidate=-0.3 + 1e-13, step=1e-9) == -0.3 + 1e-13
+    assert _root(kernels, [-0.3, 0.8, 2.5, -3.0], candidate=-0.25, step=1e-2) == pytest.approx(-0.3, abs=1e-9)
+    assert _root(kernels, [-0.3, -0.7, 2.5, -3.0], candidate=-0.7, step=1e-12) == pytest.approx(-0.3, abs=1e-9)
+    assert np.isnan(_root(kernels, [0.3, 0.8, 2.5, -3.0], candidate=0.3, step=0.0))
 
 
 def test_root_isolation_against_companion_eigenvalues(kernels):

@@ -64,12 +64,14 @@ class _ExactMathMixin:
         raise ValueError(f"power {expr} has no exact printing rule")
 
 
-def _root_arguments(printer, expr) -> tuple[int, str, str, str, str, str]:
-    lo, hi, guess, n = expr.args[:4]
+def _root_arguments(printer, expr) -> tuple[int, str, str, str]:
+    """(degree, coefficients, Descartes coefficients, the scalar arguments) of a RootInInterval."""
+    lo, hi, guess, candidate, step, n = expr.args[:6]
     n = int(n)
-    coefficients = ", ".join(printer._print(a) for a in expr.args[4 : 5 + n])
-    descartes = ", ".join(printer._print(a) for a in expr.args[5 + n :])
-    return n, coefficients, descartes, printer._print(lo), printer._print(hi), printer._print(guess)
+    coefficients = ", ".join(printer._print(a) for a in expr.args[6 : 7 + n])
+    descartes = ", ".join(printer._print(a) for a in expr.args[7 + n :])
+    scalars = ", ".join(printer._print(a) for a in (lo, hi, guess, candidate, step))
+    return n, coefficients, descartes, scalars
 
 
 class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
@@ -78,8 +80,8 @@ class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
     _sqrt = "math.sqrt"
 
     def _print_RootInInterval(self, expr) -> str:
-        n, coefficients, descartes, lo, hi, guess = _root_arguments(self, expr)
-        return f"_root_in_interval(({coefficients}), ({descartes}), {lo}, {hi}, {guess})"
+        n, coefficients, descartes, scalars = _root_arguments(self, expr)
+        return f"_root_in_interval(({coefficients}), ({descartes}), {scalars})"
 
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": True, "standard": "python3"})
@@ -89,11 +91,8 @@ class CPrinter(_ExactMathMixin, C99CodePrinter):
     """C99: ``<math.h>`` functions, double literals."""
 
     def _print_RootInInterval(self, expr) -> str:
-        n, coefficients, descartes, lo, hi, guess = _root_arguments(self, expr)
-        return (
-            f"root_in_interval({n}, (const double[]){{{coefficients}}}, (const double[]){{{descartes}}},"
-            f" {lo}, {hi}, {guess})"
-        )
+        n, coefficients, descartes, scalars = _root_arguments(self, expr)
+        return f"root_in_interval({n}, (const double[]){{{coefficients}}}, (const double[]){{{descartes}}}, {scalars})"
 
     def __init__(self) -> None:
         super().__init__({"math_macros": {}})
