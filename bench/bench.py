@@ -147,28 +147,29 @@ def bench_operations(machine) -> None:
         report(f"{machine.machine}.{name}", f"{kernel['operations']} ops", "")
 
 
+THREE_DOF_ONLY = """
+import sys
+sys.path.insert(0, {root!r})
+from pathlib import Path
+from codegen.emit.backends import BACKENDS, render_backend
+from codegen.emit.lower import lower
+from codegen.generate import _header, _machine_context
+from codegen.geometry import load_geometry
+from codegen.machines import derive_gantry3
+geometry = load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml")
+machine = derive_gantry3(geometry)
+lowered = [lower(machine.model.graph, spec) for spec in machine.kernels]
+context = {{"header": _header(geometry), "geometry": {{"name": "", "file": "", "sha256": ""}}}}
+context["machine"] = _machine_context(geometry, machine)
+for backend in BACKENDS:
+    render_backend(backend, context, lowered)
+"""
+
+
 def bench_generate_3dof() -> None:
-    print("3-DOF kernels alone (derivation, CSE and emission in-process):")
-    from codegen.emit.backends import BACKENDS, render_backend
-    from codegen.emit.lower import lower
-    from codegen.generate import _header, _machine_context
-    from codegen.geometry import load_geometry
-    from codegen.leg import leg_kinematics
-    from codegen.link_dynamics import link_dynamics
-    from codegen.machines import derive_gantry3
-
-    def run():
-        leg_kinematics.cache_clear()  # every run derives the leg models again
-        link_dynamics.cache_clear()
-        geometry = load_geometry(ROOT / "geometry" / "gantry_tau.toml")
-        machine = derive_gantry3(geometry)
-        lowered = [lower(machine.model.graph, spec) for spec in machine.kernels]
-        context = {"header": _header(geometry), "geometry": {"name": "", "file": "", "sha256": ""}}
-        context["machine"] = _machine_context(geometry, machine)
-        for backend in BACKENDS:
-            render_backend(backend, context, lowered)
-
-    seconds, _ = median_time(run, 3)
+    print("3-DOF kernels alone (derivation, CSE, emission; fresh interpreter each run):")
+    command = [sys.executable, "-c", THREE_DOF_ONLY.format(root=str(ROOT))]
+    seconds, _ = median_time(lambda: subprocess.run(command, check=True, capture_output=True), 3)
     report("derive + lower + render gantry3: median of 3", f"{seconds:.1f} s", target(seconds, 30.0))
 
 
