@@ -44,10 +44,6 @@ class CBackend:
             function.restype = ctypes.c_size_t
             function.argtypes = [ctypes.c_size_t] + [_DOUBLE_P] * n_args + [_INT_P]
             self._batch[kernel] = function
-        message = getattr(self.library, f"{machine}_status_message")
-        message.restype = ctypes.c_char_p
-        message.argtypes = [ctypes.c_int]
-        self.status_message = lambda code: message(code).decode()
 
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
         pointers = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]
