@@ -46,10 +46,6 @@ class RootInInterval(sp.Function):
 
     is_real = True
 
-    @classmethod
-    def eval(cls, *args):
-        return None
-
 
 @dataclass
 class RySolution:
