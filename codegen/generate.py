@@ -24,6 +24,7 @@ from codegen import __version__
 from codegen.emit.backends import BACKENDS, render_backend, render_manifest
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
+from codegen.forward_kinematics import CHUNK, COMPOSITES, RESIDUAL_TOLERANCE, ROUND_TRIP_TOLERANCE, SOLVER_STATUS
 from codegen.geometry import INERTIAL_PARAMETERS, Geometry, load_geometry
 from codegen.machines import LINKS, MACHINES, Machine
 
@@ -42,9 +43,9 @@ class Report:
     def print(self, stream=sys.stdout) -> None:
         for stage, seconds in self.stages:
             print(f"  {stage:<72s} {seconds:7.2f} s", file=stream)
-        print(f"  {'machine':<10s} {'kernel':<18s} {'operations':>10s} {'seconds':>8s}", file=stream)
+        print(f"  {'machine':<10s} {'kernel':<22s} {'operations':>10s} {'seconds':>8s}", file=stream)
         for machine, kernel, ops, seconds in self.rows:
-            print(f"  {machine:<10s} {kernel:<18s} {ops:>10d} {seconds:>8.2f}", file=stream)
+            print(f"  {machine:<10s} {kernel:<22s} {ops:>10d} {seconds:>8.2f}", file=stream)
 
 
 def generator_versions() -> dict[str, str]:
@@ -69,9 +70,18 @@ def _machine_context(geometry: Geometry, machine: Machine) -> dict:
         "name": machine.name,
         "title": machine.title,
         "guards": machine.model.graph.guards,
+        "statuses": statuses(machine),
         "parameters": list(INERTIAL_PARAMETERS),
         "nominal": [float_literal(geometry.inertial[name]) for name in INERTIAL_PARAMETERS],
     }
+
+
+def statuses(machine: Machine) -> list[dict]:
+    """Every status a machine's kernels return: domain checks, then the solver's."""
+    guards = [{"code": g.code, "message": g.message} for g in machine.model.graph.guards]
+    if any(g["code"] in SOLVER_STATUS for g in guards):
+        raise ValueError(f"{machine.name}: domain-check codes collide with the solver's {sorted(SOLVER_STATUS)}")
+    return guards + [{"code": code, "message": message} for code, message in SOLVER_STATUS.items()]
 
 
 def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredKernel], files: list[str]) -> dict:
@@ -97,7 +107,17 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         "actuators": list(machine.actuators),
         "links": list(LINKS),
         "parameters": [{"name": name, "nominal": float(geometry.inertial[name])} for name in INERTIAL_PARAMETERS],
-        "status": {str(g.code): g.message for g in machine.model.graph.guards},
+        "status": {str(s["code"]): s["message"] for s in statuses(machine)},
+        "forward_kinematics": {
+            "pose": list(machine.forward_kinematics.pose_names),
+            "newton_rows": [LINKS[i] for i in machine.forward_kinematics.newton_rows],
+            "search_bounds": [list(b) for b in zip(machine.forward_kinematics.lower, machine.forward_kinematics.upper)],
+            "seeds": [list(s) for s in machine.forward_kinematics.seeds],
+            "residual_tolerance": RESIDUAL_TOLERANCE,
+            "round_trip_tolerance": ROUND_TRIP_TOLERANCE,
+            "chunk": CHUNK,
+            "composites": {c.name: c.kernel for c in COMPOSITES},
+        },
         "kernels": kernels,
         "files": files,
     }
@@ -131,13 +151,14 @@ def render(geometry_path: Path, report: Report | None = None) -> dict[str, str]:
         lowered = []
         for spec in machine.kernels:
             t1 = time.perf_counter()
-            lowered.append(lower(machine.model.graph, spec))
+            lowered.append(lower(spec.graph or machine.model.graph, spec))
             report.rows.append((name, spec.name, lowered[-1].operations, time.perf_counter() - t1))
         t2 = time.perf_counter()
         context = {
             "header": _header(geometry),
             "geometry": manifest["geometry"],
             "machine": _machine_context(geometry, machine),
+            "fk": machine.forward_kinematics.context(),
         }
         machine_files: dict[str, str] = {}
         for backend in BACKENDS:

@@ -14,6 +14,7 @@ platform.
 from __future__ import annotations
 
 import hashlib
+import math
 import tomllib
 from dataclasses import dataclass
 from decimal import Decimal
@@ -40,7 +41,18 @@ INERTIAL_PARAMETERS = (
 """The 19 inertial parameters, in the order of ``[inertial]`` and of the regressor columns."""
 
 WORKSPACE_AXES = ("x", "y", "z", "rx", "rz")
-TOP_LEVEL_KEYS = {"name", "gravity", "workspace", "links", "inertial", "metadata", "description"}
+SEARCH_AXES = ("x", "y", "z", "rx", "rz", "ry")
+DEFAULT_SEARCH_BOUNDS = {
+    "x": (-1.0, 2.0),
+    "y": (-1.0, 1.0),
+    "z": (0.0, 1.5),
+    "rx": (-math.pi / 6, math.pi / 6),
+    "rz": (-math.pi / 6, math.pi / 6),
+    "ry": (-math.pi / 2, 0.0),
+}
+"""Bounds of the forward-kinematics search: the TCP box of eq. 4.3 and the rotations of eq. 4.2
+(m, rad). A geometry file may replace any of them in an optional ``[search_bounds]`` table."""
+TOP_LEVEL_KEYS = {"name", "gravity", "workspace", "search_bounds", "links", "inertial", "metadata", "description"}
 LINK_KEYS = {"track", "carriage", "platform", "length", "body"}
 
 
@@ -76,6 +88,8 @@ class Geometry:
     workspace: dict[str, tuple[float, float]]
     links: dict[str, Link]
     inertial: dict[str, sp.Rational]
+    search_bounds: dict[str, tuple[float, float]]
+    """Forward-kinematics search box (eq. 4.2–4.3 unless the file says otherwise), m and rad."""
 
     @property
     def stem(self) -> str:
@@ -167,6 +181,8 @@ def parse_geometry(text: str, path: Path) -> Geometry:
             raise GeometryError(f"workspace.{axis}: lower bound {lo} must be below upper bound {hi}")
         workspace[axis] = (float(lo), float(hi))
 
+    search_bounds = _search_bounds(data.get("search_bounds", {}), workspace)
+
     links_table = _table(data, "links", "geometry")
     _reject_unknown(links_table, set(LINK_TRACKS), "links")
     links = {}
@@ -200,7 +216,27 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         workspace=workspace,
         links=links,
         inertial=inertial,
+        search_bounds=search_bounds,
     )
+
+
+def _search_bounds(table: object, workspace: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    """The ``[search_bounds]`` table over the defaults; each must hold the nominal workspace."""
+    if not isinstance(table, dict):
+        raise GeometryError("search_bounds: expected a table")
+    _reject_unknown(table, set(SEARCH_AXES), "search_bounds")
+    bounds = dict(DEFAULT_SEARCH_BOUNDS)
+    for axis in SEARCH_AXES:
+        if axis in table:
+            lo, hi = _vector(table[axis], 2, f"search_bounds.{axis}")
+            if not lo < hi:
+                raise GeometryError(f"search_bounds.{axis}: lower bound {lo} must be below upper bound {hi}")
+            bounds[axis] = (float(lo), float(hi))
+        if axis in workspace and not (bounds[axis][0] <= workspace[axis][0] and workspace[axis][1] <= bounds[axis][1]):
+            raise GeometryError(
+                f"search_bounds.{axis}: {list(bounds[axis])} must contain the workspace's {list(workspace[axis])}"
+            )
+    return bounds
 
 
 def load_geometry(path: str | Path) -> Geometry:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
@@ -43,3 +43,5 @@ class KernelSpec:
     outputs: tuple[Argument, ...]
     batch_shared: tuple[str, ...] = ()
     """Inputs shared by all samples of a batch call (the inertial parameters)."""
+    graph: object = field(default=None, compare=False)
+    """The graph the outputs live in, when not the machine model's (``codegen.graph.Graph``)."""

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from codegen import assembly, jacobians, kinematics
+from codegen.forward_kinematics import ForwardKinematicsSolver, constraint_kernel
 from codegen.geometry import (
     INERTIAL_PARAMETERS,
     LINK_TRACKS,
@@ -24,6 +25,7 @@ from codegen.geometry import (
     closed_form_violations,
     pair_violations,
 )
+from codegen.joint_space import joint_motion
 from codegen.kernel import Argument, KernelSpec
 from codegen.leg import leg_kinematics
 from codegen.link_dynamics import link_dynamics
@@ -47,6 +49,7 @@ class Machine:
     actuators: tuple[str, ...]
     kernels: tuple[KernelSpec, ...]
     ry_method: str
+    forward_kinematics: ForwardKinematicsSolver
 
 
 def _state_inputs(model: MachineModel, with_rates: bool) -> list[Argument]:
@@ -149,6 +152,8 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     regressor = _regressor(model, gamma)
     robot = jacobians.robot_jacobian(model, factors)
     point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
+    qd, qdd, joint_xd, joint_xdd = joint_motion(model, robot, inverse_robot)
+    constraints, fk_solver = constraint_kernel(geometry, five_dof)
 
     n = model.dof
     actuators = tuple(f"q{i + 1}" for i in range(n))
@@ -174,6 +179,22 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
                 Argument.of("theta", [angles[k][1] for k in LINKS], (6,), "passive angle theta of links A..F; rad"),
             ),
         ),
+        KernelSpec(
+            "actuator_positions",
+            "Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.",
+            tuple(_state_inputs(model, False)),
+            (
+                Argument.of("q", q, (n,), q_doc),
+                Argument.of("ry", [pose.ry], (1,), "platform rotation rY; rad"),
+                Argument.of(
+                    "link_x",
+                    [legs[k].vector[0] for k in LINKS],
+                    (6,),
+                    "X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m",
+                ),
+            ),
+        ),
+        constraints,
         KernelSpec(
             "jacobians",
             "Robot, platform-point and leg Jacobians, and the gradient of rY.",
@@ -207,9 +228,22 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
             tuple(_state_inputs(model, True)),
             (Argument.of("phi", regressor, (n, len(INERTIAL_PARAMETERS)), "dGamma/dtheta"),),
         ),
+        KernelSpec(
+            "joint_motion",
+            "Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).",
+            (
+                *_state_inputs(model, False),
+                Argument.of("qd", qd, (n,), "actuator rates; m/s"),
+                Argument.of("qdd", qdd, (n,), "actuator accelerations; m/s^2"),
+            ),
+            (
+                Argument.of("xd", joint_xd, (n,), "task rates; m/s, rad/s"),
+                Argument.of("xdd", joint_xdd, (n,), "task accelerations; m/s^2, rad/s^2"),
+            ),
+        ),
     )
     title = "5-DOF Gantry-Tau" if five_dof else "3-DOF Gantry-Tau"
-    return Machine(name, title, model, actuators, kernels, pose.ry_method)
+    return Machine(name, title, model, actuators, kernels, pose.ry_method, fk_solver)
 
 
 def _regressor(model: MachineModel, gamma: sp.Matrix) -> sp.Matrix:

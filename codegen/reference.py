@@ -35,7 +35,7 @@ def lambdify_kernel(machine: Machine, kernel: str) -> Callable[..., dict[str, np
     """``f(**inputs) -> outputs`` for kernel ``kernel`` of ``machine``; inputs batched (N, ...)
     like the runtime's (shared inputs without the sample axis), outputs (N, ...)."""
     spec = next(k for k in machine.kernels if k.name == kernel)
-    graph = machine.model.graph
+    graph = spec.graph or machine.model.graph
     outputs = [e for arg in spec.outputs for e in arg.entries]
     nodes = graph.dependencies(outputs)
     leaves = [s for arg in spec.inputs for s in arg.entries]

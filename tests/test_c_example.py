@@ -37,6 +37,7 @@ def test_example_matches_the_runtime(example, gantry3):
         sol = gantry3.inverse_kinematics(np.array(pose), full=True)
         np.testing.assert_allclose(out["q"], sol.q, rtol=1e-15)
         np.testing.assert_allclose(out["rY"], [sol.rY], rtol=1e-15)
+        np.testing.assert_allclose(out["x_fk"], pose, rtol=0, atol=1e-12)
         tau = gantry3.inverse_dynamics(np.array(pose), np.zeros(3), np.zeros(3))
         np.testing.assert_allclose(out["tau"], tau, rtol=1e-12, atol=1e-12)
 

@@ -127,3 +127,25 @@ def test_the_5dof_machine_needs_telescopic_links():
     geometry = parse_geometry(edited_link("D", 'body = "telescopic"', 'body = "long"'), DEFAULT_GEOMETRY)
     with pytest.raises(GeometryError, match=r"5-DOF machine needs telescopic links B and D \(links.D.body\)"):
         derive_gantry5(geometry)
+
+
+def test_search_bounds_default_to_the_thesis_and_can_be_replaced():
+    geometry = load_geometry(DEFAULT_GEOMETRY)
+    assert geometry.search_bounds["x"] == (-1.0, 2.0) and geometry.search_bounds["z"] == (0.0, 1.5)
+    assert geometry.search_bounds["ry"] == pytest.approx((-3.141592653589793 / 2, 0.0))
+    text = edited("[workspace]", "[search_bounds]\nx = [-0.5, 2.5]\n\n[workspace]")
+    assert parse_geometry(text, DEFAULT_GEOMETRY).search_bounds["x"] == (-0.5, 2.5)
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ("x = [0.5, 2.5]", "search_bounds.x: [0.5, 2.5] must contain the workspace's [0.2, 1.8]"),
+        ("w = [0, 1]", "search_bounds: unknown field(s) w"),
+        ("ry = [0.1, -0.1]", "search_bounds.ry: lower bound 1/10 must be below upper bound -1/10"),
+    ],
+)
+def test_bad_search_bounds_are_named(table, message):
+    text = edited("[workspace]", f"[search_bounds]\n{table}\n\n[workspace]")
+    with pytest.raises(GeometryError, match=re.escape(message)):
+        parse_geometry(text, DEFAULT_GEOMETRY)

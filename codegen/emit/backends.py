@@ -16,6 +16,7 @@ import numpy as np
 
 from codegen.emit.lower import LoweredKernel
 from codegen.emit.printers import CPrinter, NumbaPrinter
+from codegen.forward_kinematics import COMPOSITES
 from codegen.ry_solver import RootInInterval
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
@@ -29,6 +30,7 @@ def environment() -> jinja2.Environment:
         autoescape=False,
     )
     env.filters["pyrepr"] = repr
+    env.filters["pytuple"] = lambda values: repr(tuple(values))
     return env
 
 
@@ -108,6 +110,35 @@ def kernel_context(kernel: LoweredKernel, printer) -> KernelContext:
     )
 
 
+def composite_context(kernels: list[LoweredKernel]) -> list[dict]:
+    """The joint-space composites (forward kinematics -> joint_motion -> kernel) of a machine."""
+    specs = {k.spec.name: k.spec for k in kernels}
+    result = []
+    for composite in COMPOSITES:
+        spec = specs[composite.kernel]
+        extra = [a for a in spec.inputs if a.name not in ("x", "xd", "xdd")]
+        result.append(
+            {
+                "name": composite.name,
+                "kernel": composite.kernel,
+                "doc": composite.doc,
+                "extra": [a.name for a in extra],
+                "extra_docs": [f"{a.name}: {_shape_text(a.shape)} {a.doc}" for a in extra],
+                "outputs": [
+                    {
+                        "name": a.name,
+                        "shape_text": _shape_text(a.shape),
+                        "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
+                        "doc": a.doc,
+                        "size": a.size,
+                    }
+                    for a in spec.outputs
+                ],
+            }
+        )
+    return result
+
+
 @dataclass(frozen=True)
 class Backend:
     """A language: its printer and the templates of the files it emits (name -> template)."""
@@ -129,6 +160,7 @@ def render_backend(backend: Backend, context: dict, kernels: list[LoweredKernel]
     machine = context["machine"]["name"]
     ctx = dict(context)
     ctx["kernels"] = [kernel_context(k, printer) for k in kernels]
+    ctx["composites"] = composite_context(kernels)
     ctx["uses_root"] = any(st.expr is not None and st.expr.has(RootInInterval) for k in kernels for st in k.statements)
     ctx["prefix"] = machine
     ctx["header_file"] = f"{machine}.h"

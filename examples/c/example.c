@@ -4,8 +4,10 @@
  *   ./a.out 1.0 0.3 1.0
  *
  * Prints the actuator positions q (m) and the actuator forces (N) at rest at the given TCP
- * position (default 1.0 0.3 1.0 m), with the geometry's nominal inertial parameters.
+ * position (default 1.0 0.3 1.0 m), with the geometry's nominal inertial parameters, and the
+ * TCP position the forward kinematics finds back from q (as from encoder readings).
  */
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 
@@ -32,7 +34,15 @@ int main(int argc, char **argv)
         fprintf(stderr, "inverse dynamics failed: %s\n", gantry3_status_message(status));
         return 1;
     }
+    double pose[4] = {NAN, NAN, NAN, NAN}; /* NaN: cold start; in a loop, keep the last pose */
+    double residual[6], iterations[1];
+    status = gantry3_forward_kinematics(q, pose, residual, iterations);
+    if (status != 0) {
+        fprintf(stderr, "forward kinematics failed: %s\n", gantry3_status_message(status));
+        return 1;
+    }
     printf("q %.17g %.17g %.17g\n", q[0], q[1], q[2]);
+    printf("x_fk %.17g %.17g %.17g\n", pose[0], pose[1], pose[2]);
     printf("rY %.17g\n", ry[0]);
     printf("tau %.17g %.17g %.17g\n", tau[0], tau[1], tau[2]);
     return 0;

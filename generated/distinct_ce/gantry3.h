@@ -43,6 +43,8 @@ extern "C" {
 #define GANTRY3_STATUS_15 15 /* link F is parallel to its track (singular leg) */
 #define GANTRY3_STATUS_16 16 /* singular pose (the robot Jacobian does not exist) */
 #define GANTRY3_STATUS_17 17 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY3_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
+#define GANTRY3_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 
 /* The message of a status code returned by a kernel ("ok" for 0). */
 const char *gantry3_status_message(int status);
@@ -56,6 +58,24 @@ const char *gantry3_status_message(int status);
  */
 int gantry3_ik(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT phi, double *GTAU_RESTRICT theta);
 size_t gantry3_ik_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT phi, double *GTAU_RESTRICT theta, int *GTAU_RESTRICT status);
+
+/* Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
+ *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
+ *   q: (3,) carriage positions q1..q3 along X; m [out]
+ *   ry: (1,) platform rotation rY; rad [out]
+ *   link_x: (6,) X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m [out]
+ */
+int gantry3_actuator_positions(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x);
+size_t gantry3_actuator_positions_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x, int *GTAU_RESTRICT status);
+
+/* Loop-closure residuals |p_k - a_k|^2 - L_k^2 of links A..F (eq. 4.1) and their Jacobian in the pose.
+ *   q: (3,) actuator positions (as the inverse kinematics returns them); m [in]
+ *   pose: (4,) platform pose (X, Y, Z, rY); m, rad [in]
+ *   residual: (6,) constraint residuals of links A..F; m^2 [out]
+ *   jacobian: (6, 4) d residual / d pose; m, m^2/rad [out]
+ */
+int gantry3_constraint_residuals(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian);
+size_t gantry3_constraint_residuals_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian, int *GTAU_RESTRICT status);
 
 /* Robot, platform-point and leg Jacobians, and the gradient of rY.
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
@@ -87,6 +107,47 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  */
 int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
+
+/* Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
+ *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
+ *   qd: (3,) actuator rates; m/s [in]
+ *   qdd: (3,) actuator accelerations; m/s^2 [in]
+ *   xd: (3,) task rates; m/s, rad/s [out]
+ *   xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+ */
+int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd);
+size_t gantry3_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status);
+
+/* Forward kinematics: the pose (X, Y, Z, rY; m, rad) of actuator positions q
+ * (3,) by damped Newton on the six loop-closure constraints (eq. 4.1).
+ *   pose: (4,) on entry a guess (warm start) or NaN in pose[0] (cold start); on exit the
+ *         pose, NaN when the solve failed [in/out]
+ *   residual: (6,) loop-closure residuals of links A..F at the pose; m^2 [out]
+ *   iterations: (1,) Newton iterations spent [out]
+ * Returns 0, 101 (no pose within the search bounds reproduces q) or 102 (another
+ * assembly mode). The batch call warm-starts each sample from the previous one when warm != 0. */
+int gantry3_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
+                                    double *GTAU_RESTRICT iterations);
+size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
+                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, int warm,
+                                          int *GTAU_RESTRICT status);
+
+/* Actuator forces Gamma for the actuator motion (q, qd, qdd).
+ *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+ *   tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
+ */
+int gantry3_inverse_dynamics_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau);
+size_t gantry3_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau, int warm, int *GTAU_RESTRICT status);
+
+/* Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd).
+ *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+ *   pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+ *   phi: (3, 19) dGamma/dtheta [out]
+ */
+int gantry3_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
+size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
 
 #ifdef __cplusplus
 }

@@ -176,6 +176,10 @@ const char *gantry5_status_message(int status)
         return "singular pose (the robot Jacobian does not exist)";
     case 23:
         return "singular pose (the robot Jacobian does not exist)";
+    case 101:
+        return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
+    case 102:
+        return "forward kinematics: q is only reached in another assembly mode than the machine's";
     default:
         return "unknown status";
     }
@@ -454,6 +458,498 @@ size_t gantry5_ik_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RE
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
         status[i] = gantry5_ik(x + 5 * i, q + 5 * i, ry + 1 * i, phi + 6 * i, theta + 6 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_actuator_positions(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x)
+{
+    const double X = x[0];
+    const double Y = x[1];
+    const double Z = x[2];
+    const double rX = x[3];
+    const double rZ = x[4];
+
+    /* -- inverse_kinematics -- */
+    const double c_rX = cos(rX);
+    const double c_rZ = cos(rZ);
+    const double s_rX = sin(rX);
+    const double s_rZ = sin(rZ);
+
+    /* -- ry_solve -- */
+    const double ry_hc = -0.48*c_rZ;
+    const double t0 = 0.2*Y;
+    const double ry_k0 = 0.05 - t0;
+    const double t1 = c_rX*s_rZ;
+    const double t2 = Y*t1;
+    const double t3 = Z*s_rX*s_rZ;
+    const double ry_kc = -0.02*s_rX - 0.12*t1 + 0.48*t2 + 0.48*t3;
+    const double t4 = Z*c_rX;
+    const double ry_ks = 0.48*Y*s_rX - 0.12*s_rX + 0.02*t1 - 0.48*t4;
+    const double ry_mc = -0.24*c_rZ;
+    const double ry_ms = 0.2*c_rZ;
+    const double ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481;
+    const double ry_nc = s_rX*t0 - 0.06*s_rX - 0.072*t1 + 0.24*t2 + 0.24*t3 - 0.2*t4;
+    const double ry_ns = 0.24*Y*s_rX + 0.06*c_rX*s_rZ - 0.072*s_rX - t0*t1 - 0.2*t3 - 0.24*t4;
+    const double t5 = 0.5*(ry_ks*ry_ks);
+    const double t6 = (ry_hc*ry_hc);
+    const double t7 = ry_hc*ry_mc;
+    const double t8 = 0.5*ry_k0;
+    const double t9 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t6 - t7*t8;
+    const double ry_a0 = (ry_k0*ry_k0) + t5 + t9;
+    const double t10 = 2.0*ry_k0;
+    const double t11 = ry_kc*t7;
+    const double t12 = 0.25*ry_ks;
+    const double t13 = ry_hc*ry_ms;
+    const double t14 = t12*t13;
+    const double t15 = ry_nc*t6;
+    const double ry_a1 = ry_kc*t10 - 0.75*t11 - t14 + 0.75*t15;
+    const double ry_a2 = -t5 + t9;
+    const double ry_a3 = -0.25*t11 + t14 + 0.25*t15;
+    const double t16 = 0.25*ry_kc*t13;
+    const double t17 = t12*t7;
+    const double ry_b1 = ry_ks*t10 + 0.25*ry_ns*t6 - t16 - t17;
+    const double ry_b2 = ry_kc*ry_ks - t13*t8;
+    const double ry_b3 = 0.25*ry_ns*t6 - t16 - t17;
+    const double t18 = ry_a0 + ry_a2;
+    const double ry_poly0 = ry_a1 + ry_a3 + t18;
+    const double t19 = 4.0*ry_b2;
+    const double t20 = 2.0*ry_b1 + 6.0*ry_b3;
+    const double ry_poly1 = t19 + t20;
+    const double t21 = 15.0*ry_a3;
+    const double t22 = 3.0*ry_a0 - 5.0*ry_a2;
+    const double ry_poly2 = ry_a1 - t21 + t22;
+    const double ry_poly3 = 4.0*ry_b1 - 20.0*ry_b3;
+    const double t23 = -ry_a1;
+    const double ry_poly4 = t21 + t22 + t23;
+    const double ry_poly5 = -t19 + t20;
+    const double ry_poly6 = -ry_a3 + t18 + t23;
+    const double t24 = -ry_poly1;
+    const double t25 = -ry_poly3;
+    const double t26 = -ry_poly5;
+    const double ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + ry_poly6 + t24 + t25 + t26;
+    const double t27 = 6.0*ry_poly0;
+    const double t28 = -5.0*ry_poly1;
+    const double t29 = 4.0*ry_poly2;
+    const double t30 = -3.0*ry_poly3;
+    const double ry_descartes1 = 2.0*ry_poly4 + t26 + t27 + t28 + t29 + t30;
+    const double t31 = 15.0*ry_poly0;
+    const double t32 = -10.0*ry_poly1;
+    const double ry_descartes2 = 6.0*ry_poly2 + ry_poly4 + t30 + t31 + t32;
+    const double ry_descartes3 = 20.0*ry_poly0 + t25 + t29 + t32;
+    const double ry_descartes4 = ry_poly2 + t28 + t31;
+    const double ry_descartes5 = t24 + t27;
+    const double ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4 - 0.007404407606748319*ry_poly5 + 0.002775801345655844*ry_poly6)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4 + 0.09875571984406309*ry_poly5 - 0.04442644564048991*ry_poly6);
+    const double ry_guess_newton1 = -ry_guess_step1 - 0.374885;
+    const double t33 = ry_guess_newton1*ry_poly6;
+    const double t34 = ry_guess_newton1*(ry_poly5 + t33) + ry_poly4;
+    const double t35 = ry_guess_newton1*t34 + ry_poly3;
+    const double t36 = ry_guess_newton1*t35 + ry_poly2;
+    const double t37 = ry_guess_newton1*t36 + ry_poly1;
+    const double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
+    const double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
+    const double ry_root = root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    if (!(ry_root == ry_root)) return 1;
+    const double t38 = (ry_root*ry_root);
+    const double t39 = t38 + 1.0;
+    const double ry_polish_inv = (1.0/(t39));
+    const double ry_polish_c = ry_polish_inv*(1.0 - t38);
+    const double ry_polish_s = 2.0*ry_polish_inv*ry_root;
+    const double ry_polish_h = ry_hc*ry_polish_c;
+    const double ry_polish_k = ry_k0 + ry_kc*ry_polish_c + ry_ks*ry_polish_s;
+    const double ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s;
+    const double ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s;
+    const double t40 = (ry_polish_h*ry_polish_h);
+    const double t41 = ry_polish_h*ry_polish_m;
+    const double ry_newton1 = ry_root - t39*((ry_polish_k*ry_polish_k) - ry_polish_k*t41 + ry_polish_n*t40)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t40*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t41)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c));
+
+    /* -- inverse_kinematics -- */
+    const double t42 = (ry_newton1*ry_newton1);
+    const double inv_one_plus_W2 = (1.0/((t42 + 1.0)));
+    const double c_rY = inv_one_plus_W2*(1.0 - t42);
+    const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
+    const double ry_h = c_rY*ry_hc;
+    if (!(ry_h != 0.0)) return 4;
+    const double inv_ry_h = (1.0/(ry_h));
+    const double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
+    const double rY = 2.0*atan(ry_newton1);
+    const double R_0_0 = c_rY*c_rZ;
+    const double R_0_1 = -s_rZ;
+    const double R_0_2 = c_rZ*s_rY;
+    const double t43 = s_rX*s_rY;
+    const double t44 = c_rX*c_rY;
+    const double R_1_0 = s_rZ*t44 + t43;
+    const double R_1_1 = c_rX*c_rZ;
+    const double t45 = c_rX*s_rY;
+    const double R_1_2 = -c_rY*s_rX + s_rZ*t45;
+    const double R_2_0 = c_rY*s_rX*s_rZ - t45;
+    const double R_2_1 = c_rZ*s_rX;
+    const double R_2_2 = s_rZ*t43 + t44;
+    const double t46 = 0.12*R_0_0;
+    const double t47 = 0.1*R_0_2;
+    const double r_C_x = t46 - t47;
+    const double t48 = X - q3;
+    const double d_C_x = r_C_x + t48;
+    if (!(d_C_x < 0.0)) return 5;
+    const double r_E_x = -t46 - t47;
+    const double d_E_x = r_E_x + t48;
+    if (!(d_E_x < 0.0)) return 7;
+    const double t49 = 0.2*R_1_1;
+    const double t50 = 0.08*R_1_2;
+    const double t51 = Y + t50;
+    const double t52 = 0.08*R_2_2;
+    const double t53 = 0.2*R_2_1;
+    const double t54 = Z - 1.6;
+    const double reach_arg_F = -((0.08*R_1_0 + t49 + t51 - 0.95)*(0.08*R_1_0 + t49 + t51 - 0.95)) - ((0.08*R_2_0 + t52 + t53 + t54)*(0.08*R_2_0 + t52 + t53 + t54)) + 1.1881;
+    if (!(reach_arg_F >= 0.0)) return 10;
+    const double reach_F = sqrt(reach_arg_F);
+    const double t55 = 0.2*R_0_1;
+    const double t56 = 0.08*R_0_2;
+    const double t57 = 0.08*R_0_0 + t55 + t56;
+    const double q1 = X + reach_F + t57;
+    const double t58 = 0.1*R_1_1;
+    const double t59 = 0.1*R_2_1;
+    const double reach_arg_A = -((t51 - t58 + 0.45)*(t51 - t58 + 0.45)) - ((0.08*R_2_2 + Z - t59 - 1.6)*(0.08*R_2_2 + Z - t59 - 1.6)) + 1.5625;
+    if (!(reach_arg_A >= 0.0)) return 11;
+    const double reach_A = sqrt(reach_arg_A);
+    const double t60 = 0.1*R_0_1;
+    const double q2 = X + reach_A + t56 - t60;
+    const double r_A_x = 0.08*R_0_2 - t60;
+    const double t61 = X - q2;
+    const double d_A_x = r_A_x + t61;
+    if (!(d_A_x < 0.0)) return 12;
+    const double r_B_x = t56 + t60;
+    const double r_B_y = t50 + t58;
+    const double r_B_z = t52 + t59;
+    const double d_B_x = r_B_x + t61;
+    if (!(d_B_x < 0.0)) return 14;
+    const double d_B_y = Y + r_B_y + 0.25;
+    const double d_B_z = r_B_z + t54;
+    const double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
+    const double r_D_x = t46 - t47 - t55;
+    const double r_D_y = 0.12*R_1_0 - 0.1*R_1_2 - t49;
+    const double r_D_z = 0.12*R_2_0 - 0.1*R_2_2 - t53;
+    const double d_D_x = r_D_x + t48;
+    if (!(d_D_x < 0.0)) return 16;
+    const double d_D_y = Y + r_D_y - 0.1;
+    const double d_D_z = Z + r_D_z;
+    const double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
+    const double r_F_x = t57;
+    const double d_F_x = X - q1 + r_F_x;
+    if (!(d_F_x < 0.0)) return 18;
+
+    /* -- outputs -- */
+    q[0] = q1;
+    q[1] = q2;
+    q[2] = q3;
+    q[3] = length_B;
+    q[4] = length_D;
+    ry[0] = rY;
+    link_x[0] = d_A_x;
+    link_x[1] = d_B_x;
+    link_x[2] = d_C_x;
+    link_x[3] = d_D_x;
+    link_x[4] = d_E_x;
+    link_x[5] = d_F_x;
+    return 0;
+}
+
+size_t gantry5_actuator_positions_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry5_actuator_positions(x + 5 * i, q + 5 * i, ry + 1 * i, link_x + 6 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_constraint_residuals(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian)
+{
+    const double q1 = q[0];
+    const double q2 = q[1];
+    const double q3 = q[2];
+    const double q4 = q[3];
+    const double q5 = q[4];
+    const double X = pose[0];
+    const double Y = pose[1];
+    const double Z = pose[2];
+    const double rX = pose[3];
+    const double rZ = pose[4];
+    const double rY = pose[5];
+
+    /* -- constraint_residuals -- */
+    const double c_rX = cos(rX);
+    const double s_rX = sin(rX);
+    const double c_rZ = cos(rZ);
+    const double s_rZ = sin(rZ);
+    const double c_rY = cos(rY);
+    const double s_rY = sin(rY);
+    const double R_0_0 = c_rY*c_rZ;
+    const double R_0_1 = -s_rZ;
+    const double R_0_2 = c_rZ*s_rY;
+    const double t0 = s_rX*s_rY;
+    const double t1 = c_rX*c_rY;
+    const double R_1_0 = s_rZ*t1 + t0;
+    const double R_1_1 = c_rX*c_rZ;
+    const double t2 = c_rX*s_rY;
+    const double R_1_2 = -c_rY*s_rX + s_rZ*t2;
+    const double R_2_0 = c_rY*s_rX*s_rZ - t2;
+    const double R_2_1 = c_rZ*s_rX;
+    const double R_2_2 = s_rZ*t0 + t1;
+    const double t3 = 0.1*R_0_1;
+    const double t4 = -X;
+    const double d_A_x = 0.08*R_0_2 - q2 - t3 - t4;
+    const double t5 = 0.1*R_1_1;
+    const double t6 = 0.08*R_1_2 + Y;
+    const double d_A_y = -t5 + t6 + 0.45;
+    const double t7 = 0.1*R_2_1;
+    const double t8 = -Z;
+    const double d_A_z = 0.08*R_2_2 - t7 - t8 - 1.6;
+    const double residual_A = (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z) - 1.5625;
+    const double t9 = 0.08*R_0_2 + X;
+    const double d_B_x = -q2 + t3 + t9;
+    const double d_B_y = t5 + t6 + 0.25;
+    const double t10 = 0.08*R_2_2 + Z - 1.6;
+    const double d_B_z = t10 + t7;
+    const double residual_B = (d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z) - (q4*q4);
+    const double t11 = 0.12*R_0_0;
+    const double t12 = 0.1*R_0_2;
+    const double d_C_x = X - q3 + t11 - t12;
+    const double t13 = 0.12*R_1_0;
+    const double t14 = 0.1*R_1_2;
+    const double d_C_y = Y + t13 - t14 - 0.3;
+    const double t15 = 0.12*R_2_0;
+    const double t16 = 0.1*R_2_2;
+    const double t17 = Z + t15 - t16;
+    const double d_C_z = t17;
+    const double residual_C = (d_C_x*d_C_x) + (d_C_y*d_C_y) + (d_C_z*d_C_z) - 1.5625;
+    const double t18 = 0.2*R_0_1;
+    const double t19 = q3 + t12 + t4;
+    const double d_D_x = t11 - t18 - t19;
+    const double t20 = 0.2*R_1_1;
+    const double t21 = -Y + t14;
+    const double d_D_y = t13 - t20 - t21 - 0.1;
+    const double t22 = 0.2*R_2_1;
+    const double d_D_z = t17 - t22;
+    const double residual_D = (d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z) - (q5*q5);
+    const double d_E_x = -t11 - t19;
+    const double d_E_y = -t13 - t21 - 0.2;
+    const double d_E_z = -t15 - t16 - t8;
+    const double residual_E = (d_E_x*d_E_x) + (d_E_y*d_E_y) + (d_E_z*d_E_z) - 1.5625;
+    const double d_F_x = 0.08*R_0_0 - q1 + t18 + t9;
+    const double d_F_y = 0.08*R_1_0 + t20 + t6 - 0.95;
+    const double d_F_z = 0.08*R_2_0 + t10 + t22;
+    const double residual_F = (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z) - 1.1881;
+
+    /* -- constraint_jacobian -- */
+    const double t23 = 2.0*d_A_x;
+    const double residual_A_dX = t23;
+    const double t24 = 2.0*d_A_y;
+    const double residual_A_dY = t24;
+    const double t25 = 2.0*d_A_z;
+    const double residual_A_dZ = t25;
+    const double c_rX_drX = -s_rX;
+    const double R_1_1_drX = c_rX_drX*c_rZ;
+    const double t26 = c_rX*c_rY;
+    const double R_1_2_drX = c_rX_drX*s_rY*s_rZ - t26;
+    const double t27 = 0.1*R_1_1_drX;
+    const double d_A_y_drX = 0.08*R_1_2_drX - t27;
+    const double t28 = c_rX_drX*c_rY;
+    const double t29 = c_rX*s_rY;
+    const double R_2_2_drX = s_rZ*t29 + t28;
+    const double t30 = 0.1*R_1_1;
+    const double d_A_z_drX = 0.08*R_2_2_drX - t30;
+    const double residual_A_drX = d_A_y_drX*t24 + d_A_z_drX*t25;
+    const double R_0_1_drZ = -c_rZ;
+    const double R_0_2_drZ = R_0_1*s_rY;
+    const double t31 = 0.1*R_0_1_drZ;
+    const double d_A_x_drZ = 0.08*R_0_2_drZ - t31;
+    const double R_1_1_drZ = R_0_1*c_rX;
+    const double R_1_2_drZ = c_rZ*t29;
+    const double t32 = 0.1*R_1_1_drZ;
+    const double d_A_y_drZ = 0.08*R_1_2_drZ - t32;
+    const double R_2_1_drZ = R_0_1*s_rX;
+    const double R_2_2_drZ = c_rZ*s_rX*s_rY;
+    const double t33 = 0.1*R_2_1_drZ;
+    const double d_A_z_drZ = 0.08*R_2_2_drZ - t33;
+    const double residual_A_drZ = d_A_x_drZ*t23 + d_A_y_drZ*t24 + d_A_z_drZ*t25;
+    const double d_A_x_drY = 0.08*R_0_0;
+    const double c_rY_drY = -s_rY;
+    const double t34 = s_rZ*t26;
+    const double R_1_2_drY = -c_rY_drY*s_rX + t34;
+    const double d_A_y_drY = 0.08*R_1_2_drY;
+    const double t35 = c_rX*c_rY_drY;
+    const double t36 = c_rY*s_rX;
+    const double R_2_2_drY = s_rZ*t36 + t35;
+    const double d_A_z_drY = 0.08*R_2_2_drY;
+    const double residual_A_drY = d_A_x_drY*t23 + d_A_y_drY*t24 + d_A_z_drY*t25;
+    const double t37 = 2.0*d_B_x;
+    const double residual_B_dX = t37;
+    const double t38 = 2.0*d_B_y;
+    const double residual_B_dY = t38;
+    const double t39 = 2.0*d_B_z;
+    const double residual_B_dZ = t39;
+    const double t40 = 0.08*R_1_2_drX;
+    const double d_B_y_drX = t27 + t40;
+    const double t41 = 0.08*R_2_2_drX;
+    const double d_B_z_drX = t30 + t41;
+    const double residual_B_drX = d_B_y_drX*t38 + d_B_z_drX*t39;
+    const double t42 = 0.08*R_0_2_drZ;
+    const double d_B_x_drZ = t31 + t42;
+    const double t43 = 0.08*R_1_2_drZ;
+    const double d_B_y_drZ = t32 + t43;
+    const double t44 = 0.08*R_2_2_drZ;
+    const double d_B_z_drZ = t33 + t44;
+    const double residual_B_drZ = d_B_x_drZ*t37 + d_B_y_drZ*t38 + d_B_z_drZ*t39;
+    const double residual_B_drY = d_A_x_drY*t37 + d_A_y_drY*t38 + d_A_z_drY*t39;
+    const double t45 = 2.0*d_C_x;
+    const double residual_C_dX = t45;
+    const double t46 = 2.0*d_C_y;
+    const double residual_C_dY = t46;
+    const double t47 = 2.0*d_C_z;
+    const double residual_C_dZ = t47;
+    const double R_1_0_drX = s_rZ*t28 + t29;
+    const double t48 = 0.12*R_1_0_drX;
+    const double t49 = 0.1*R_1_2_drX;
+    const double d_C_y_drX = t48 - t49;
+    const double R_2_0_drX = -c_rX_drX*s_rY + t34;
+    const double t50 = 0.12*R_2_0_drX;
+    const double t51 = 0.1*R_2_2_drX;
+    const double d_C_z_drX = t50 - t51;
+    const double residual_C_drX = d_C_y_drX*t46 + d_C_z_drX*t47;
+    const double R_0_0_drZ = R_0_1*c_rY;
+    const double t52 = 0.12*R_0_0_drZ;
+    const double t53 = 0.1*R_0_2_drZ;
+    const double d_C_x_drZ = t52 - t53;
+    const double R_1_0_drZ = c_rZ*t26;
+    const double t54 = 0.12*R_1_0_drZ;
+    const double t55 = 0.1*R_1_2_drZ;
+    const double d_C_y_drZ = t54 - t55;
+    const double R_2_0_drZ = c_rZ*t36;
+    const double t56 = 0.12*R_2_0_drZ;
+    const double t57 = 0.1*R_2_2_drZ;
+    const double d_C_z_drZ = t56 - t57;
+    const double residual_C_drZ = d_C_x_drZ*t45 + d_C_y_drZ*t46 + d_C_z_drZ*t47;
+    const double R_0_0_drY = c_rY_drY*c_rZ;
+    const double t58 = 0.1*R_0_0;
+    const double t59 = 0.12*R_0_0_drY;
+    const double d_C_x_drY = -t58 + t59;
+    const double R_1_0_drY = s_rZ*t35 + t36;
+    const double t60 = 0.12*R_1_0_drY;
+    const double t61 = 0.1*R_1_2_drY;
+    const double d_C_y_drY = t60 - t61;
+    const double R_2_0_drY = c_rY_drY*s_rX*s_rZ - t26;
+    const double t62 = 0.12*R_2_0_drY;
+    const double t63 = 0.1*R_2_2_drY;
+    const double d_C_z_drY = t62 - t63;
+    const double residual_C_drY = d_C_x_drY*t45 + d_C_y_drY*t46 + d_C_z_drY*t47;
+    const double t64 = 2.0*d_D_x;
+    const double residual_D_dX = t64;
+    const double t65 = 2.0*d_D_y;
+    const double residual_D_dY = t65;
+    const double t66 = 2.0*d_D_z;
+    const double residual_D_dZ = t66;
+    const double t67 = 0.2*R_1_1_drX;
+    const double d_D_y_drX = t48 - t49 - t67;
+    const double t68 = 0.2*R_1_1;
+    const double d_D_z_drX = t50 - t51 - t68;
+    const double residual_D_drX = d_D_y_drX*t65 + d_D_z_drX*t66;
+    const double t69 = 0.2*R_0_1_drZ;
+    const double d_D_x_drZ = t52 - t53 - t69;
+    const double t70 = 0.2*R_1_1_drZ;
+    const double d_D_y_drZ = t54 - t55 - t70;
+    const double t71 = 0.2*R_2_1_drZ;
+    const double d_D_z_drZ = t56 - t57 - t71;
+    const double residual_D_drZ = d_D_x_drZ*t64 + d_D_y_drZ*t65 + d_D_z_drZ*t66;
+    const double residual_D_drY = d_C_x_drY*t64 + d_C_y_drY*t65 + d_C_z_drY*t66;
+    const double t72 = 2.0*d_E_x;
+    const double residual_E_dX = t72;
+    const double t73 = 2.0*d_E_y;
+    const double residual_E_dY = t73;
+    const double t74 = 2.0*d_E_z;
+    const double residual_E_dZ = t74;
+    const double d_E_y_drX = -t48 - t49;
+    const double d_E_z_drX = -t50 - t51;
+    const double residual_E_drX = d_E_y_drX*t73 + d_E_z_drX*t74;
+    const double d_E_x_drZ = -t52 - t53;
+    const double d_E_y_drZ = -t54 - t55;
+    const double d_E_z_drZ = -t56 - t57;
+    const double residual_E_drZ = d_E_x_drZ*t72 + d_E_y_drZ*t73 + d_E_z_drZ*t74;
+    const double d_E_x_drY = -t58 - t59;
+    const double d_E_y_drY = -t60 - t61;
+    const double d_E_z_drY = -t62 - t63;
+    const double residual_E_drY = d_E_x_drY*t72 + d_E_y_drY*t73 + d_E_z_drY*t74;
+    const double t75 = 2.0*d_F_x;
+    const double residual_F_dX = t75;
+    const double t76 = 2.0*d_F_y;
+    const double residual_F_dY = t76;
+    const double t77 = 2.0*d_F_z;
+    const double residual_F_dZ = t77;
+    const double d_F_y_drX = 0.08*R_1_0_drX + t40 + t67;
+    const double d_F_z_drX = 0.08*R_2_0_drX + t41 + t68;
+    const double residual_F_drX = d_F_y_drX*t76 + d_F_z_drX*t77;
+    const double d_F_x_drZ = 0.08*R_0_0_drZ + t42 + t69;
+    const double d_F_y_drZ = 0.08*R_1_0_drZ + t43 + t70;
+    const double d_F_z_drZ = 0.08*R_2_0_drZ + t44 + t71;
+    const double residual_F_drZ = d_F_x_drZ*t75 + d_F_y_drZ*t76 + d_F_z_drZ*t77;
+    const double d_F_x_drY = 0.08*R_0_0_drY + d_A_x_drY;
+    const double d_F_y_drY = 0.08*R_1_0_drY + d_A_y_drY;
+    const double d_F_z_drY = 0.08*R_2_0_drY + d_A_z_drY;
+    const double residual_F_drY = d_F_x_drY*t75 + d_F_y_drY*t76 + d_F_z_drY*t77;
+
+    /* -- outputs -- */
+    residual[0] = residual_A;
+    residual[1] = residual_B;
+    residual[2] = residual_C;
+    residual[3] = residual_D;
+    residual[4] = residual_E;
+    residual[5] = residual_F;
+    jacobian[0] = residual_A_dX;
+    jacobian[1] = residual_A_dY;
+    jacobian[2] = residual_A_dZ;
+    jacobian[3] = residual_A_drX;
+    jacobian[4] = residual_A_drZ;
+    jacobian[5] = residual_A_drY;
+    jacobian[6] = residual_B_dX;
+    jacobian[7] = residual_B_dY;
+    jacobian[8] = residual_B_dZ;
+    jacobian[9] = residual_B_drX;
+    jacobian[10] = residual_B_drZ;
+    jacobian[11] = residual_B_drY;
+    jacobian[12] = residual_C_dX;
+    jacobian[13] = residual_C_dY;
+    jacobian[14] = residual_C_dZ;
+    jacobian[15] = residual_C_drX;
+    jacobian[16] = residual_C_drZ;
+    jacobian[17] = residual_C_drY;
+    jacobian[18] = residual_D_dX;
+    jacobian[19] = residual_D_dY;
+    jacobian[20] = residual_D_dZ;
+    jacobian[21] = residual_D_drX;
+    jacobian[22] = residual_D_drZ;
+    jacobian[23] = residual_D_drY;
+    jacobian[24] = residual_E_dX;
+    jacobian[25] = residual_E_dY;
+    jacobian[26] = residual_E_dZ;
+    jacobian[27] = residual_E_drX;
+    jacobian[28] = residual_E_drZ;
+    jacobian[29] = residual_E_drY;
+    jacobian[30] = residual_F_dX;
+    jacobian[31] = residual_F_dY;
+    jacobian[32] = residual_F_dZ;
+    jacobian[33] = residual_F_drX;
+    jacobian[34] = residual_F_drZ;
+    jacobian[35] = residual_F_drY;
+    return 0;
+}
+
+size_t gantry5_constraint_residuals_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry5_constraint_residuals(q + 5 * i, pose + 6 * i, residual + 6 * i, jacobian + 36 * i);
         failed += status[i] != 0;
     }
     return failed;
@@ -3336,6 +3832,969 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
         status[i] = gantry5_regressor(x + 5 * i, xd + 5 * i, xdd + 5 * i, phi + 95 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
+{
+    const double X = x[0];
+    const double Y = x[1];
+    const double Z = x[2];
+    const double rX = x[3];
+    const double rZ = x[4];
+    const double qd1 = qd[0];
+    const double qd2 = qd[1];
+    const double qd3 = qd[2];
+    const double qd4 = qd[3];
+    const double qd5 = qd[4];
+    const double qdd1 = qdd[0];
+    const double qdd2 = qdd[1];
+    const double qdd3 = qdd[2];
+    const double qdd4 = qdd[3];
+    const double qdd5 = qdd[4];
+
+    /* -- inverse_kinematics -- */
+    const double c_rX = cos(rX);
+    const double c_rZ = cos(rZ);
+    const double s_rX = sin(rX);
+    const double s_rZ = sin(rZ);
+
+    /* -- ry_solve -- */
+    const double ry_hc = -0.48*c_rZ;
+    const double t0 = 0.2*Y;
+    const double ry_k0 = 0.05 - t0;
+    const double t1 = c_rX*s_rZ;
+    const double t2 = Y*t1;
+    const double t3 = Z*s_rX*s_rZ;
+    const double ry_kc = -0.02*s_rX - 0.12*t1 + 0.48*t2 + 0.48*t3;
+    const double t4 = Z*c_rX;
+    const double ry_ks = 0.48*Y*s_rX - 0.12*s_rX + 0.02*t1 - 0.48*t4;
+    const double ry_mc = -0.24*c_rZ;
+    const double ry_ms = 0.2*c_rZ;
+    const double ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481;
+    const double ry_nc = s_rX*t0 - 0.06*s_rX - 0.072*t1 + 0.24*t2 + 0.24*t3 - 0.2*t4;
+    const double ry_ns = 0.24*Y*s_rX + 0.06*c_rX*s_rZ - 0.072*s_rX - t0*t1 - 0.2*t3 - 0.24*t4;
+    const double t5 = 0.5*(ry_ks*ry_ks);
+    const double t6 = (ry_hc*ry_hc);
+    const double t7 = ry_hc*ry_mc;
+    const double t8 = 0.5*ry_k0;
+    const double t9 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t6 - t7*t8;
+    const double ry_a0 = (ry_k0*ry_k0) + t5 + t9;
+    const double t10 = 2.0*ry_k0;
+    const double t11 = ry_kc*t7;
+    const double t12 = 0.25*ry_ks;
+    const double t13 = ry_hc*ry_ms;
+    const double t14 = t12*t13;
+    const double t15 = ry_nc*t6;
+    const double ry_a1 = ry_kc*t10 - 0.75*t11 - t14 + 0.75*t15;
+    const double ry_a2 = -t5 + t9;
+    const double ry_a3 = -0.25*t11 + t14 + 0.25*t15;
+    const double t16 = 0.25*ry_kc*t13;
+    const double t17 = t12*t7;
+    const double ry_b1 = ry_ks*t10 + 0.25*ry_ns*t6 - t16 - t17;
+    const double ry_b2 = ry_kc*ry_ks - t13*t8;
+    const double ry_b3 = 0.25*ry_ns*t6 - t16 - t17;
+    const double t18 = ry_a0 + ry_a2;
+    const double ry_poly0 = ry_a1 + ry_a3 + t18;
+    const double t19 = 4.0*ry_b2;
+    const double t20 = 2.0*ry_b1 + 6.0*ry_b3;
+    const double ry_poly1 = t19 + t20;
+    const double t21 = 15.0*ry_a3;
+    const double t22 = 3.0*ry_a0 - 5.0*ry_a2;
+    const double ry_poly2 = ry_a1 - t21 + t22;
+    const double ry_poly3 = 4.0*ry_b1 - 20.0*ry_b3;
+    const double t23 = -ry_a1;
+    const double ry_poly4 = t21 + t22 + t23;
+    const double ry_poly5 = -t19 + t20;
+    const double ry_poly6 = -ry_a3 + t18 + t23;
+    const double t24 = -ry_poly1;
+    const double t25 = -ry_poly3;
+    const double t26 = -ry_poly5;
+    const double ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + ry_poly6 + t24 + t25 + t26;
+    const double t27 = 6.0*ry_poly0;
+    const double t28 = -5.0*ry_poly1;
+    const double t29 = 4.0*ry_poly2;
+    const double t30 = -3.0*ry_poly3;
+    const double ry_descartes1 = 2.0*ry_poly4 + t26 + t27 + t28 + t29 + t30;
+    const double t31 = 15.0*ry_poly0;
+    const double t32 = -10.0*ry_poly1;
+    const double ry_descartes2 = 6.0*ry_poly2 + ry_poly4 + t30 + t31 + t32;
+    const double ry_descartes3 = 20.0*ry_poly0 + t25 + t29 + t32;
+    const double ry_descartes4 = ry_poly2 + t28 + t31;
+    const double ry_descartes5 = t24 + t27;
+    const double ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4 - 0.007404407606748319*ry_poly5 + 0.002775801345655844*ry_poly6)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4 + 0.09875571984406309*ry_poly5 - 0.04442644564048991*ry_poly6);
+    const double ry_guess_newton1 = -ry_guess_step1 - 0.374885;
+    const double t33 = ry_guess_newton1*ry_poly6;
+    const double t34 = ry_guess_newton1*(ry_poly5 + t33) + ry_poly4;
+    const double t35 = ry_guess_newton1*t34 + ry_poly3;
+    const double t36 = ry_guess_newton1*t35 + ry_poly2;
+    const double t37 = ry_guess_newton1*t36 + ry_poly1;
+    const double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
+    const double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
+    const double ry_root = root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    if (!(ry_root == ry_root)) return 1;
+    const double t38 = (ry_root*ry_root);
+    const double t39 = t38 + 1.0;
+    const double ry_polish_inv = (1.0/(t39));
+    const double ry_polish_c = ry_polish_inv*(1.0 - t38);
+    const double ry_polish_s = 2.0*ry_polish_inv*ry_root;
+    const double ry_polish_h = ry_hc*ry_polish_c;
+    const double ry_polish_k = ry_k0 + ry_kc*ry_polish_c + ry_ks*ry_polish_s;
+    const double ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s;
+    const double ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s;
+    const double t40 = (ry_polish_h*ry_polish_h);
+    const double t41 = ry_polish_h*ry_polish_m;
+    const double ry_newton1 = ry_root - t39*((ry_polish_k*ry_polish_k) - ry_polish_k*t41 + ry_polish_n*t40)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t40*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t41)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c));
+
+    /* -- inverse_kinematics -- */
+    const double t42 = (ry_newton1*ry_newton1);
+    const double inv_one_plus_W2 = (1.0/((t42 + 1.0)));
+    const double c_rY = inv_one_plus_W2*(1.0 - t42);
+    const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
+    const double ry_h = c_rY*ry_hc;
+    if (!(ry_h != 0.0)) return 4;
+    const double inv_ry_h = (1.0/(ry_h));
+    const double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
+    const double R_0_0 = c_rY*c_rZ;
+    const double R_0_1 = -s_rZ;
+    const double R_0_2 = c_rZ*s_rY;
+    const double t43 = s_rX*s_rY;
+    const double t44 = c_rX*c_rY;
+    const double R_1_0 = s_rZ*t44 + t43;
+    const double t45 = c_rX*c_rZ;
+    const double R_1_1 = t45;
+    const double t46 = c_rX*s_rY;
+    const double R_1_2 = -c_rY*s_rX + s_rZ*t46;
+    const double R_2_0 = c_rY*s_rX*s_rZ - t46;
+    const double t47 = c_rZ*s_rX;
+    const double R_2_1 = t47;
+    const double R_2_2 = s_rZ*t43 + t44;
+    const double t48 = 0.12*R_0_0;
+    const double t49 = 0.1*R_0_2;
+    const double r_C_x = t48 - t49;
+    const double t50 = 0.12*R_1_0;
+    const double t51 = 0.1*R_1_2;
+    const double r_C_y = t50 - t51;
+    const double t52 = 0.12*R_2_0;
+    const double t53 = 0.1*R_2_2;
+    const double r_C_z = t52 - t53;
+    const double t54 = X - q3;
+    const double d_C_x = r_C_x + t54;
+    if (!(d_C_x < 0.0)) return 5;
+    const double d_C_y = Y + r_C_y - 0.3;
+    const double d_C_z = Z + r_C_z;
+    const double u_C_x = 0.8*d_C_x;
+    const double u_C_y = 0.8*d_C_y;
+    const double u_C_z = 0.8*d_C_z;
+    const double r_E_x = -t48 - t49;
+    const double r_E_y = -t50 - t51;
+    const double r_E_z = -t52 - t53;
+    const double d_E_x = r_E_x + t54;
+    if (!(d_E_x < 0.0)) return 7;
+    const double d_E_y = Y + r_E_y - 0.2;
+    const double d_E_z = Z + r_E_z;
+    const double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ);
+    const double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ);
+    const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
+    if (!(ry_rate_det != 0.0)) return 9;
+    const double t55 = 0.2*R_1_1;
+    const double t56 = 0.08*R_1_2;
+    const double t57 = 0.08*R_1_0 + t55 + t56;
+    const double t58 = Y - 0.95;
+    const double t59 = Z - 1.6;
+    const double t60 = 0.2*R_2_1;
+    const double t61 = 0.08*R_2_2;
+    const double t62 = 0.08*R_2_0 + t60 + t61;
+    const double reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881;
+    if (!(reach_arg_F >= 0.0)) return 10;
+    const double reach_F = sqrt(reach_arg_F);
+    const double t63 = 0.2*R_0_1;
+    const double t64 = 0.08*R_0_2;
+    const double t65 = 0.08*R_0_0 + t63 + t64;
+    const double q1 = X + reach_F + t65;
+    const double t66 = 0.1*R_1_1;
+    const double t67 = Y + 0.45;
+    const double t68 = 0.1*R_2_1;
+    const double t69 = -0.08*R_2_2 + t68;
+    const double reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625;
+    if (!(reach_arg_A >= 0.0)) return 11;
+    const double reach_A = sqrt(reach_arg_A);
+    const double t70 = 0.1*R_0_1;
+    const double q2 = X + reach_A + t64 - t70;
+    const double r_A_x = 0.08*R_0_2 - t70;
+    const double r_A_y = 0.08*R_1_2 - t66;
+    const double r_A_z = -t69;
+    const double t71 = X - q2;
+    const double d_A_x = r_A_x + t71;
+    if (!(d_A_x < 0.0)) return 12;
+    const double d_A_y = r_A_y + t67;
+    const double d_A_z = r_A_z + t59;
+    const double u_A_x = 0.8*d_A_x;
+    const double u_A_y = 0.8*d_A_y;
+    const double u_A_z = 0.8*d_A_z;
+    const double r_B_x = t64 + t70;
+    const double r_B_y = t56 + t66;
+    const double r_B_z = t61 + t68;
+    const double d_B_x = r_B_x + t71;
+    if (!(d_B_x < 0.0)) return 14;
+    const double d_B_y = Y + r_B_y + 0.25;
+    const double d_B_z = r_B_z + t59;
+    const double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
+    const double inv_length_B = (1.0/(length_B));
+    const double u_B_x = d_B_x*inv_length_B;
+    const double u_B_y = d_B_y*inv_length_B;
+    const double u_B_z = d_B_z*inv_length_B;
+    const double r_D_x = t48 - t49 - t63;
+    const double r_D_y = t50 - t51 - t55;
+    const double r_D_z = t52 - t53 - t60;
+    const double d_D_x = r_D_x + t54;
+    if (!(d_D_x < 0.0)) return 16;
+    const double d_D_y = Y + r_D_y - 0.1;
+    const double d_D_z = Z + r_D_z;
+    const double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
+    const double inv_length_D = (1.0/(length_D));
+    const double u_D_x = d_D_x*inv_length_D;
+    const double u_D_y = d_D_y*inv_length_D;
+    const double u_D_z = d_D_z*inv_length_D;
+    const double r_F_x = t65;
+    const double r_F_y = t57;
+    const double r_F_z = t62;
+    const double d_F_x = X - q1 + r_F_x;
+    if (!(d_F_x < 0.0)) return 18;
+    const double d_F_y = r_F_y + t58;
+    const double d_F_z = r_F_z + t59;
+    const double u_F_x = 0.9174311926605505*d_F_x;
+    const double u_F_y = 0.9174311926605505*d_F_y;
+    const double u_F_z = 0.9174311926605505*d_F_z;
+
+    /* -- jacobians -- */
+    const double axis_rZ_y = -s_rX;
+    const double axis_rY_x = -s_rZ;
+    const double axis_rY_y = c_rX*c_rZ;
+    const double axis_rY_z = c_rZ*s_rX;
+    const double inv_u_A_x = (1.0/(u_A_x));
+    const double inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y;
+    const double inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z;
+    const double inv_u_C_x = (1.0/(u_C_x));
+    const double inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y;
+    const double inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z;
+    const double inv_u_F_x = (1.0/(u_F_x));
+    const double inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y;
+    const double inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z;
+    const double inv_ry_rate_det = (1.0/(ry_rate_det));
+    const double rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x);
+    const double rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x);
+    const double rY_drX = inv_ry_rate_det*(-d_C_x*(d_E_y*r_E_z - d_E_z*r_E_y) + d_E_x*(d_C_y*r_C_z - d_C_z*r_C_y));
+    const double rY_drZ = inv_ry_rate_det*(-d_C_x*(-c_rX*d_E_y*r_E_x - d_E_x*(-c_rX*r_E_y - r_E_z*s_rX) - d_E_z*r_E_x*s_rX) + d_E_x*(-c_rX*d_C_y*r_C_x - d_C_x*(-c_rX*r_C_y - r_C_z*s_rX) - d_C_z*r_C_x*s_rX));
+    const double t72 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
+    const double t73 = inv_leg_jac_F_0_1*r_F_x - r_F_y;
+    const double t74 = inv_leg_jac_F_0_1*r_F_z;
+    const double t75 = axis_rY_x*(inv_leg_jac_F_0_2*r_F_y - t74) + axis_rY_y*t72 + axis_rY_z*t73;
+    const double dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t75;
+    const double dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t75;
+    const double dq1_drX = inv_leg_jac_F_0_2*r_F_y + rY_drX*t75 - t74;
+    const double dq1_drZ = axis_rZ_y*t72 + c_rX*t73 + rY_drZ*t75;
+    const double t76 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double t77 = inv_leg_jac_A_0_1*r_A_x - r_A_y;
+    const double t78 = inv_leg_jac_A_0_1*r_A_z;
+    const double t79 = inv_leg_jac_A_0_2*r_A_y - t78;
+    const double t80 = axis_rY_x*t79 + axis_rY_y*t76 + axis_rY_z*t77;
+    const double dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t80;
+    const double dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t80;
+    const double dq2_drX = inv_leg_jac_A_0_2*r_A_y + rY_drX*t80 - t78;
+    const double t81 = axis_rZ_y*t76 + c_rX*t77;
+    const double dq2_drZ = rY_drZ*t80 + t81;
+    const double t82 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double t83 = inv_leg_jac_C_0_1*r_C_x - r_C_y;
+    const double t84 = inv_leg_jac_C_0_1*r_C_z;
+    const double t85 = inv_leg_jac_C_0_2*r_C_y - t84;
+    const double t86 = axis_rY_x*t85 + axis_rY_y*t82 + axis_rY_z*t83;
+    const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t86;
+    const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t86;
+    const double dq3_drX = inv_leg_jac_C_0_2*r_C_y + rY_drX*t86 - t84;
+    const double t87 = axis_rZ_y*t82 + c_rX*t83;
+    const double dq3_drZ = rY_drZ*t86 + t87;
+    const double t88 = r_B_y*u_B_z - r_B_z*u_B_y;
+    const double t89 = -r_B_x*u_B_z + r_B_z*u_B_x;
+    const double t90 = r_B_x*u_B_y - r_B_y*u_B_x;
+    const double t91 = axis_rY_x*t88 + axis_rY_y*t89 + axis_rY_z*t90 - t80*u_B_x;
+    const double dq4_dY = -inv_leg_jac_A_0_1*u_B_x + rY_dY*t91 + u_B_y;
+    const double dq4_dZ = -inv_leg_jac_A_0_2*u_B_x + rY_dZ*t91 + u_B_z;
+    const double dq4_drX = rY_drX*t91 - t79*u_B_x + t88;
+    const double dq4_drZ = axis_rZ_y*t89 + c_rX*t90 + rY_drZ*t91 - t81*u_B_x;
+    const double t92 = r_D_y*u_D_z - r_D_z*u_D_y;
+    const double t93 = -r_D_x*u_D_z + r_D_z*u_D_x;
+    const double t94 = r_D_x*u_D_y - r_D_y*u_D_x;
+    const double t95 = axis_rY_x*t92 + axis_rY_y*t93 + axis_rY_z*t94 - t86*u_D_x;
+    const double dq5_dY = -inv_leg_jac_C_0_1*u_D_x + rY_dY*t95 + u_D_y;
+    const double dq5_dZ = -inv_leg_jac_C_0_2*u_D_x + rY_dZ*t95 + u_D_z;
+    const double dq5_drX = rY_drX*t95 - t85*u_D_x + t92;
+    const double dq5_drZ = axis_rZ_y*t93 + c_rX*t94 + rY_drZ*t95 - t87*u_D_x;
+    const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
+    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
+    const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
+    const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
+    const double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
+    const double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
+    const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
+    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
+    const double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
+    const double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
+    const double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
+    if (!(robot_lu_U_3_3 != 0.0)) return 22;
+    const double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
+    const double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
+    const double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
+    const double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
+    if (!(robot_lu_U_4_4 != 0.0)) return 23;
+
+    /* -- assembly -- */
+    const double inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4));
+
+    /* -- jacobians -- */
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
+    const double dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ;
+    const double dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3);
+    const double dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2);
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1;
+    const double dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1;
+    const double dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3);
+    const double dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2);
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_fwd_3 = -robot_lu_L_3_2;
+    const double dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2;
+    const double dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3);
+    const double dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0);
+    const double dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY);
+    const double dZ_dq_0 = -dZ_dq_1 - dZ_dq_2;
+    const double drX_dq_fwd_4 = -robot_lu_L_4_3;
+    const double drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0);
+    const double drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4);
+    const double drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2);
+    const double drX_dq_0 = -drX_dq_1 - drX_dq_2;
+    const double drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4;
+    const double drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4);
+    const double drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2);
+    const double drZ_dq_0 = -drZ_dq_1 - drZ_dq_2;
+
+    /* -- joint_rates -- */
+    const double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5;
+    const double Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3 + dY_dq_3*qd4 + dY_dq_4*qd5;
+    const double Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + dZ_dq_2*qd3 + dZ_dq_3*qd4 + dZ_dq_4*qd5;
+    const double rX_rate = drX_dq_0*qd1 + drX_dq_1*qd2 + drX_dq_2*qd3 + drX_dq_3*qd4 + drX_dq_4*qd5;
+    const double rZ_rate = drZ_dq_0*qd1 + drZ_dq_1*qd2 + drZ_dq_2*qd3 + drZ_dq_3*qd4 + inv_robot_lu_U_4_4*qd5;
+
+    /* -- joint_accelerations -- */
+    const double t96 = rZ_rate*s_rX;
+    const double t97 = c_rX*rZ_rate;
+    const double t98 = -X_rate;
+    const double t99 = -d_E_x*(-r_E_y*t97 - r_E_z*t96 - t98) - d_E_y*(Y_rate - rX_rate*r_E_z + r_E_x*t97) - d_E_z*(Z_rate + rX_rate*r_E_y + r_E_x*t96);
+    const double t100 = -d_C_x*(-r_C_y*t97 - r_C_z*t96 - t98) - d_C_y*(Y_rate - rX_rate*r_C_z + r_C_x*t97) - d_C_z*(Z_rate + rX_rate*r_C_y + r_C_x*t96);
+    const double rY_jdot = inv_ry_rate_det*(-d_C_x*t99 + d_E_x*t100);
+    const double t101 = c_rZ*rY_jdot;
+    const double t102 = c_rX*t101 - t96;
+    const double t103 = s_rX*t101 + t97;
+    const double t104 = -t103;
+    const double R_0_0_jdot = R_1_0*t104 + R_2_0*t102;
+    const double R_0_1_jdot = R_1_1*t104 + R_2_1*t102;
+    const double R_0_2_jdot = R_1_2*t104 + R_2_2*t102;
+    const double t105 = 0.2*R_0_1_jdot;
+    const double t106 = 0.08*R_0_2_jdot;
+    const double t107 = 0.08*R_0_0_jdot + t105 + t106;
+    const double r_F_x_jdot = t107;
+    const double t108 = rX_rate - rY_jdot*s_rZ;
+    const double t109 = -t108;
+    const double R_1_0_jdot = R_0_0*t103 + R_2_0*t109;
+    const double R_1_1_jdot = R_0_1*t103 + R_2_1*t109;
+    const double R_1_2_jdot = R_0_2*t103 + R_2_2*t109;
+    const double t110 = 0.2*R_1_1_jdot;
+    const double t111 = 0.08*R_1_2_jdot;
+    const double r_F_y_jdot = 0.08*R_1_0_jdot + t110 + t111;
+    const double t112 = -t102;
+    const double R_2_0_jdot = R_0_0*t112 + R_1_0*t108;
+    const double R_2_1_jdot = R_0_1*t112 + R_1_1*t108;
+    const double R_2_2_jdot = R_0_2*t112 + R_1_2*t108;
+    const double t113 = 0.2*R_2_1_jdot;
+    const double t114 = 0.08*R_2_2_jdot;
+    const double r_F_z_jdot = 0.08*R_2_0_jdot + t113 + t114;
+    const double s_rZ_jdot = c_rZ*rZ_rate;
+    const double axis_rY_x_jdot = -s_rZ_jdot;
+    const double c_rX_jdot = -rX_rate*s_rX;
+    const double c_rZ_jdot = -rZ_rate*s_rZ;
+    const double axis_rY_y_jdot = c_rX*c_rZ_jdot + c_rX_jdot*c_rZ;
+    const double s_rX_jdot = c_rX*rX_rate;
+    const double axis_rY_z_jdot = c_rZ*s_rX_jdot + c_rZ_jdot*s_rX;
+    const double d_F_y_jdot = Y_rate + r_F_y_jdot;
+    const double u_F_y_jdot = 0.9174311926605505*d_F_y_jdot;
+    const double t115 = 0.0128*R_1_2 + 0.16*Y;
+    const double t116 = -0.0128*R_1_0 - 0.032*R_1_1 - t115 + 0.152;
+    const double t117 = 0.0128*R_2_2;
+    const double t118 = 0.16*Z;
+    const double t119 = -0.0128*R_2_0 - 0.032*R_2_1 - t117 - t118 + 0.256;
+    const double t120 = 0.16*R_1_2 + 2.0*Y;
+    const double t121 = 0.16*R_2_2;
+    const double t122 = 2.0*Z;
+    const double reach_arg_F_jdot = R_1_0_jdot*t116 + R_1_1_jdot*(-0.032*R_1_0 - 0.08*R_1_1 - 0.032*R_1_2 - 0.4*Y + 0.38) + R_1_2_jdot*t116 + R_2_0_jdot*t119 + R_2_1_jdot*(-0.032*R_2_0 - 0.08*R_2_1 - 0.032*R_2_2 - 0.4*Z + 0.64) + R_2_2_jdot*t119 + Y_rate*(-0.16*R_1_0 - 0.4*R_1_1 - t120 + 1.9) + Z_rate*(-0.16*R_2_0 - 0.4*R_2_1 - t121 - t122 + 3.2);
+    const double inv_reach_F = (1.0/(reach_F));
+    const double reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot;
+    const double q1_jdot = X_rate + reach_F_jdot + t107;
+    const double d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot;
+    const double u_F_x_jdot = 0.9174311926605505*d_F_x_jdot;
+    const double inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot;
+    const double inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y;
+    const double d_F_z_jdot = Z_rate + r_F_z_jdot;
+    const double u_F_z_jdot = 0.9174311926605505*d_F_z_jdot;
+    const double inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z;
+    const double q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t99 + ry_dE_dot_axis_x_r*t100);
+    const double t123 = 0.12*R_0_0_jdot;
+    const double t124 = 0.1*R_0_2_jdot;
+    const double r_C_x_jdot = t123 - t124;
+    const double t125 = X_rate - q3_jdot;
+    const double d_C_x_jdot = r_C_x_jdot + t125;
+    const double t126 = 0.12*R_1_0_jdot;
+    const double t127 = 0.1*R_1_2_jdot;
+    const double r_C_y_jdot = t126 - t127;
+    const double d_C_y_jdot = Y_rate + r_C_y_jdot;
+    const double r_E_x_jdot = -t123 - t124;
+    const double d_E_x_jdot = r_E_x_jdot + t125;
+    const double r_E_y_jdot = -t126 - t127;
+    const double d_E_y_jdot = Y_rate + r_E_y_jdot;
+    const double t128 = 0.12*R_2_0_jdot;
+    const double t129 = 0.1*R_2_2_jdot;
+    const double r_C_z_jdot = t128 - t129;
+    const double d_C_z_jdot = Z_rate + r_C_z_jdot;
+    const double t130 = c_rZ*s_rX;
+    const double t131 = c_rX*c_rZ;
+    const double t132 = d_C_y*r_C_z - d_C_z*r_C_y;
+    const double t133 = d_C_x*r_C_z;
+    const double t134 = d_C_z*r_C_x;
+    const double t135 = c_rX*r_C_z;
+    const double t136 = r_C_y*s_rX;
+    const double t137 = c_rX*r_C_x;
+    const double t138 = d_C_x*r_C_y;
+    const double t139 = d_C_y*r_C_x;
+    const double ry_dC_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t133 - c_rZ*t134) + c_rZ_jdot*(-c_rX*t134 + d_C_x*(t135 - t136) + s_rX*t139) + d_C_x_jdot*(c_rZ*t135 - c_rZ*t136) + d_C_y_jdot*(r_C_x*t130 + r_C_z*s_rZ) + d_C_z_jdot*(-c_rZ*t137 - r_C_y*s_rZ) + r_C_x_jdot*(c_rZ*d_C_y*s_rX - d_C_z*t131) + r_C_y_jdot*(-d_C_x*t130 - d_C_z*s_rZ) + r_C_z_jdot*(d_C_x*t131 + d_C_y*s_rZ) + s_rX_jdot*(c_rZ*d_C_y*r_C_x - c_rZ*t138) + s_rZ_jdot*t132;
+    const double r_E_z_jdot = -t128 - t129;
+    const double d_E_z_jdot = Z_rate + r_E_z_jdot;
+    const double t140 = d_E_y*r_E_z - d_E_z*r_E_y;
+    const double t141 = d_E_x*r_E_z;
+    const double t142 = d_E_z*r_E_x;
+    const double t143 = c_rX*r_E_z;
+    const double t144 = r_E_y*s_rX;
+    const double t145 = d_E_x*r_E_y;
+    const double t146 = d_E_y*r_E_x;
+    const double ry_dE_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t141 - c_rZ*t142) + c_rZ_jdot*(-c_rX*t142 + d_E_x*(t143 - t144) + s_rX*t146) + d_E_x_jdot*(c_rZ*t143 - c_rZ*t144) + d_E_y_jdot*(r_E_x*t130 + r_E_z*s_rZ) + d_E_z_jdot*(-r_E_x*t131 - r_E_y*s_rZ) + r_E_x_jdot*(c_rZ*d_E_y*s_rX - d_E_z*t131) + r_E_y_jdot*(-d_E_x*t130 - d_E_z*s_rZ) + r_E_z_jdot*(d_E_x*t131 + d_E_y*s_rZ) + s_rX_jdot*(c_rZ*d_E_y*r_E_x - c_rZ*t145) + s_rZ_jdot*t140;
+    const double ry_rate_det_jdot = -d_C_x*ry_dE_dot_axis_x_r_jdot - d_C_x_jdot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_jdot + d_E_x_jdot*ry_dC_dot_axis_x_r;
+    const double inv_ry_rate_det_jdot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_jdot;
+    const double t147 = d_C_x*inv_ry_rate_det;
+    const double t148 = d_E_y_jdot*t147;
+    const double t149 = d_C_x_jdot*inv_ry_rate_det;
+    const double t150 = d_E_x_jdot*inv_ry_rate_det;
+    const double t151 = d_E_x*inv_ry_rate_det;
+    const double t152 = d_C_y_jdot*t151;
+    const double t153 = d_C_x*d_E_y;
+    const double t154 = d_C_y*d_E_x;
+    const double rY_dY_jdot = -d_C_y*t150 + d_E_y*t149 + inv_ry_rate_det_jdot*(t153 - t154) + t148 - t152;
+    const double t155 = -r_F_z;
+    const double t156 = -inv_leg_jac_F_0_2*r_F_x - t155;
+    const double t157 = axis_rY_y_jdot*t156;
+    const double t158 = -axis_rY_y;
+    const double t159 = -axis_rY_x*inv_leg_jac_F_0_1 - t158;
+    const double t160 = r_F_z_jdot*t159;
+    const double t161 = inv_leg_jac_F_0_1*r_F_x - r_F_y;
+    const double t162 = axis_rY_z_jdot*t161;
+    const double t163 = -axis_rY_z;
+    const double t164 = axis_rY_x*inv_leg_jac_F_0_2 + t163;
+    const double t165 = r_F_y_jdot*t164;
+    const double t166 = -inv_leg_jac_F_0_1*r_F_z + inv_leg_jac_F_0_2*r_F_y;
+    const double t167 = axis_rY_x_jdot*t166;
+    const double t168 = axis_rY_x*r_F_y - axis_rY_y*r_F_x;
+    const double t169 = -axis_rY_y*inv_leg_jac_F_0_2 + axis_rY_z*inv_leg_jac_F_0_1;
+    const double t170 = r_F_x_jdot*t169;
+    const double t171 = -axis_rY_x*r_F_z + axis_rY_z*r_F_x;
+    const double t172 = axis_rY_x*t166 + axis_rY_y*t156 + axis_rY_z*t161;
+    const double dq1_dY_jdot = inv_leg_jac_F_0_1_jdot*(rY_dY*t171 + 1.0) + inv_leg_jac_F_0_2_jdot*rY_dY*t168 + rY_dY*t157 + rY_dY*t160 + rY_dY*t162 + rY_dY*t165 + rY_dY*t167 + rY_dY*t170 + rY_dY_jdot*t172;
+    const double t173 = d_E_z_jdot*t147;
+    const double t174 = d_C_z_jdot*t151;
+    const double t175 = d_C_x*d_E_z;
+    const double t176 = d_C_z*d_E_x;
+    const double rY_dZ_jdot = -d_C_z*t150 + d_E_z*t149 + inv_ry_rate_det_jdot*(t175 - t176) + t173 - t174;
+    const double dq1_dZ_jdot = inv_leg_jac_F_0_1_jdot*rY_dZ*t171 + inv_leg_jac_F_0_2_jdot*(rY_dZ*t168 + 1.0) + rY_dZ*t157 + rY_dZ*t160 + rY_dZ*t162 + rY_dZ*t165 + rY_dZ*t167 + rY_dZ*t170 + rY_dZ_jdot*t172;
+    const double rY_drX_jdot = -inv_ry_rate_det*r_C_y_jdot*t176 + inv_ry_rate_det*r_C_z_jdot*t154 + inv_ry_rate_det*r_E_y_jdot*t175 - inv_ry_rate_det*r_E_z_jdot*t153 + inv_ry_rate_det_jdot*(-d_C_x*t140 + d_E_x*t132) - r_C_y*t174 + r_C_z*t152 + r_E_y*t173 - r_E_z*t148 + t132*t150 - t140*t149;
+    const double dq1_drX_jdot = inv_leg_jac_F_0_1_jdot*(rY_drX*t171 + t155) + inv_leg_jac_F_0_2_jdot*(rY_drX*t168 + r_F_y) + rY_drX*t157 + rY_drX*t162 + rY_drX*t167 + rY_drX*t170 + rY_drX_jdot*t172 + r_F_y_jdot*(inv_leg_jac_F_0_2 + rY_drX*t164) + r_F_z_jdot*(-inv_leg_jac_F_0_1 + rY_drX*t159);
+    const double axis_rZ_y_jdot = -s_rX_jdot;
+    const double t177 = d_E_x*t147;
+    const double t178 = c_rX*t177;
+    const double t179 = s_rX*t177;
+    const double t180 = c_rX*r_C_y + r_C_z*s_rX;
+    const double t181 = c_rX*r_E_y + r_E_z*s_rX;
+    const double t182 = c_rX*t146 - d_E_x*t181 + s_rX*t142;
+    const double t183 = c_rX*t139 - d_C_x*t180 + s_rX*t134;
+    const double rY_drZ_jdot = c_rX*r_E_x*t148 + c_rX_jdot*inv_ry_rate_det*(-d_C_x*(t145 - t146) + d_E_x*(t138 - t139)) + inv_ry_rate_det*s_rX_jdot*(-d_C_x*(t141 - t142) + d_E_x*(t133 - t134)) + inv_ry_rate_det_jdot*(d_C_x*t182 - d_E_x*t183) - r_C_x*s_rX*t174 + r_C_x_jdot*t151*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_jdot*t178 + r_C_z_jdot*t179 + r_E_x*s_rX*t173 - r_E_x_jdot*t147*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_jdot*t178 - r_E_z_jdot*t179 - t137*t152 + t149*(d_E_x*t180 + t182) + t150*(-d_C_x*t181 - t183);
+    const double dq1_drZ_jdot = axis_rZ_y_jdot*t156 + c_rX_jdot*t161 + inv_leg_jac_F_0_1_jdot*(c_rX*r_F_x + rY_drZ*t171) + inv_leg_jac_F_0_2_jdot*(-axis_rZ_y*r_F_x + rY_drZ*t168) + rY_drZ*t157 + rY_drZ*t162 + rY_drZ*t167 + rY_drZ_jdot*t172 + r_F_x_jdot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t169) + r_F_y_jdot*(-c_rX + rY_drZ*t164) + r_F_z_jdot*(axis_rZ_y + rY_drZ*t159);
+    const double t184 = 0.1*R_0_1_jdot;
+    const double r_A_x_jdot = 0.08*R_0_2_jdot - t184;
+    const double t185 = 0.1*R_1_1_jdot;
+    const double r_A_y_jdot = 0.08*R_1_2_jdot - t185;
+    const double t186 = 0.1*R_2_1_jdot;
+    const double r_A_z_jdot = 0.08*R_2_2_jdot - t186;
+    const double d_A_y_jdot = Y_rate + r_A_y_jdot;
+    const double u_A_y_jdot = 0.8*d_A_y_jdot;
+    const double reach_arg_A_jdot = R_1_1_jdot*(-0.02*R_1_1 + 0.016*R_1_2 + 0.2*Y + 0.09) + R_1_2_jdot*(0.016*R_1_1 - t115 - 0.072) + R_2_1_jdot*(-0.02*R_2_1 + 0.016*R_2_2 + 0.2*Z - 0.32) + R_2_2_jdot*(0.016*R_2_1 - t117 - t118 + 0.256) + Y_rate*(0.2*R_1_1 - t120 - 0.9) + Z_rate*(0.2*R_2_1 - t121 - t122 + 3.2);
+    const double inv_reach_A = (1.0/(reach_A));
+    const double reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot;
+    const double q2_jdot = X_rate + reach_A_jdot + t106 - t184;
+    const double t187 = X_rate - q2_jdot;
+    const double d_A_x_jdot = r_A_x_jdot + t187;
+    const double u_A_x_jdot = 0.8*d_A_x_jdot;
+    const double inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot;
+    const double inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y;
+    const double d_A_z_jdot = Z_rate + r_A_z_jdot;
+    const double u_A_z_jdot = 0.8*d_A_z_jdot;
+    const double inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z;
+    const double t188 = -r_A_z;
+    const double t189 = -inv_leg_jac_A_0_2*r_A_x - t188;
+    const double t190 = axis_rY_y_jdot*t189;
+    const double t191 = -axis_rY_x*inv_leg_jac_A_0_1 - t158;
+    const double t192 = r_A_z_jdot*t191;
+    const double t193 = rY_dY*t192;
+    const double t194 = inv_leg_jac_A_0_1*r_A_x - r_A_y;
+    const double t195 = axis_rY_z_jdot*t194;
+    const double t196 = axis_rY_x*inv_leg_jac_A_0_2 + t163;
+    const double t197 = r_A_y_jdot*t196;
+    const double t198 = rY_dY*t197;
+    const double t199 = inv_leg_jac_A_0_1*r_A_z - inv_leg_jac_A_0_2*r_A_y;
+    const double t200 = -t199;
+    const double t201 = axis_rY_x_jdot*t200;
+    const double t202 = axis_rY_x*r_A_y - axis_rY_y*r_A_x;
+    const double t203 = inv_leg_jac_A_0_2_jdot*rY_dY*t202;
+    const double t204 = -axis_rY_y*inv_leg_jac_A_0_2 + axis_rY_z*inv_leg_jac_A_0_1;
+    const double t205 = r_A_x_jdot*t204;
+    const double t206 = rY_dY*t205;
+    const double t207 = -axis_rY_x*r_A_z + axis_rY_z*r_A_x;
+    const double t208 = rY_dY*t207;
+    const double t209 = axis_rY_x*t200 + axis_rY_y*t189 + axis_rY_z*t194;
+    const double dq2_dY_jdot = inv_leg_jac_A_0_1_jdot*(t208 + 1.0) + rY_dY*t190 + rY_dY*t195 + rY_dY*t201 + rY_dY_jdot*t209 + t193 + t198 + t203 + t206;
+    const double t210 = rY_dZ*t192;
+    const double t211 = rY_dZ*t197;
+    const double t212 = inv_leg_jac_A_0_1_jdot*rY_dZ*t207;
+    const double t213 = rY_dZ*t205;
+    const double t214 = rY_dZ*t202;
+    const double dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(t214 + 1.0) + rY_dZ*t190 + rY_dZ*t195 + rY_dZ*t201 + rY_dZ_jdot*t209 + t210 + t211 + t212 + t213;
+    const double t215 = rY_drX*t205;
+    const double t216 = rY_drX*t196;
+    const double t217 = rY_drX*t202;
+    const double t218 = rY_drX*t207;
+    const double dq2_drX_jdot = inv_leg_jac_A_0_1_jdot*(t188 + t218) + inv_leg_jac_A_0_2_jdot*(r_A_y + t217) + rY_drX*t190 + rY_drX*t195 + rY_drX*t201 + rY_drX_jdot*t209 + r_A_y_jdot*(inv_leg_jac_A_0_2 + t216) + r_A_z_jdot*(-inv_leg_jac_A_0_1 + rY_drX*t191) + t215;
+    const double t219 = rY_drZ*t191;
+    const double t220 = c_rX*r_A_x;
+    const double t221 = rY_drZ*t207;
+    const double t222 = axis_rZ_y*r_A_x;
+    const double t223 = axis_rZ_y*inv_leg_jac_A_0_2;
+    const double t224 = rY_drZ*t204;
+    const double dq2_drZ_jdot = axis_rZ_y_jdot*t189 + c_rX_jdot*t194 + inv_leg_jac_A_0_1_jdot*(t220 + t221) + inv_leg_jac_A_0_2_jdot*(rY_drZ*t202 - t222) + rY_drZ*t190 + rY_drZ*t195 + rY_drZ*t201 + rY_drZ_jdot*t209 + r_A_x_jdot*(c_rX*inv_leg_jac_A_0_1 - t223 + t224) + r_A_y_jdot*(-c_rX + rY_drZ*t196) + r_A_z_jdot*(axis_rZ_y + t219);
+    const double u_C_y_jdot = 0.8*d_C_y_jdot;
+    const double u_C_x_jdot = 0.8*d_C_x_jdot;
+    const double inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot;
+    const double inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_C_y_jdot + inv_u_C_x_jdot*u_C_y;
+    const double u_C_z_jdot = 0.8*d_C_z_jdot;
+    const double inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z;
+    const double t225 = -r_C_z;
+    const double t226 = -inv_leg_jac_C_0_2*r_C_x - t225;
+    const double t227 = axis_rY_y_jdot*t226;
+    const double t228 = -axis_rY_x*inv_leg_jac_C_0_1 - t158;
+    const double t229 = r_C_z_jdot*t228;
+    const double t230 = rY_dY*t229;
+    const double t231 = inv_leg_jac_C_0_1*r_C_x - r_C_y;
+    const double t232 = axis_rY_z_jdot*t231;
+    const double t233 = axis_rY_x*inv_leg_jac_C_0_2 + t163;
+    const double t234 = r_C_y_jdot*t233;
+    const double t235 = rY_dY*t234;
+    const double t236 = inv_leg_jac_C_0_1*r_C_z - inv_leg_jac_C_0_2*r_C_y;
+    const double t237 = -t236;
+    const double t238 = axis_rY_x_jdot*t237;
+    const double t239 = axis_rY_x*r_C_y - axis_rY_y*r_C_x;
+    const double t240 = inv_leg_jac_C_0_2_jdot*rY_dY*t239;
+    const double t241 = -axis_rY_y*inv_leg_jac_C_0_2 + axis_rY_z*inv_leg_jac_C_0_1;
+    const double t242 = r_C_x_jdot*t241;
+    const double t243 = rY_dY*t242;
+    const double t244 = -axis_rY_x*r_C_z + axis_rY_z*r_C_x;
+    const double t245 = rY_dY*t244;
+    const double t246 = axis_rY_x*t237 + axis_rY_y*t226 + axis_rY_z*t231;
+    const double dq3_dY_jdot = inv_leg_jac_C_0_1_jdot*(t245 + 1.0) + rY_dY*t227 + rY_dY*t232 + rY_dY*t238 + rY_dY_jdot*t246 + t230 + t235 + t240 + t243;
+    const double t247 = rY_dZ*t229;
+    const double t248 = rY_dZ*t234;
+    const double t249 = inv_leg_jac_C_0_1_jdot*rY_dZ*t244;
+    const double t250 = rY_dZ*t242;
+    const double t251 = rY_dZ*t239;
+    const double dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(t251 + 1.0) + rY_dZ*t227 + rY_dZ*t232 + rY_dZ*t238 + rY_dZ_jdot*t246 + t247 + t248 + t249 + t250;
+    const double t252 = rY_drX*t242;
+    const double t253 = rY_drX*t233;
+    const double t254 = rY_drX*t239;
+    const double t255 = rY_drX*t244;
+    const double dq3_drX_jdot = inv_leg_jac_C_0_1_jdot*(t225 + t255) + inv_leg_jac_C_0_2_jdot*(r_C_y + t254) + rY_drX*t227 + rY_drX*t232 + rY_drX*t238 + rY_drX_jdot*t246 + r_C_y_jdot*(inv_leg_jac_C_0_2 + t253) + r_C_z_jdot*(-inv_leg_jac_C_0_1 + rY_drX*t228) + t252;
+    const double t256 = rY_drZ*t228;
+    const double t257 = rY_drZ*t244;
+    const double t258 = axis_rZ_y*r_C_x;
+    const double t259 = axis_rZ_y*inv_leg_jac_C_0_2;
+    const double t260 = rY_drZ*t241;
+    const double dq3_drZ_jdot = axis_rZ_y_jdot*t226 + c_rX_jdot*t231 + inv_leg_jac_C_0_1_jdot*(t137 + t257) + inv_leg_jac_C_0_2_jdot*(rY_drZ*t239 - t258) + rY_drZ*t227 + rY_drZ*t232 + rY_drZ*t238 + rY_drZ_jdot*t246 + r_C_x_jdot*(c_rX*inv_leg_jac_C_0_1 - t259 + t260) + r_C_y_jdot*(-c_rX + rY_drZ*t233) + r_C_z_jdot*(axis_rZ_y + t256);
+    const double r_B_x_jdot = t106 + t184;
+    const double r_B_y_jdot = t111 + t185;
+    const double r_B_z_jdot = t114 + t186;
+    const double d_B_x_jdot = r_B_x_jdot + t187;
+    const double d_B_y_jdot = Y_rate + r_B_y_jdot;
+    const double d_B_z_jdot = Z_rate + r_B_z_jdot;
+    const double t261 = d_B_x_jdot*inv_length_B;
+    const double t262 = d_B_y_jdot*inv_length_B;
+    const double t263 = d_B_z_jdot*inv_length_B;
+    const double length_B_jdot = d_B_x*t261 + d_B_y*t262 + d_B_z*t263;
+    const double inv_length_B_jdot = -(inv_length_B*inv_length_B)*length_B_jdot;
+    const double u_B_x_jdot = d_B_x*inv_length_B_jdot + t261;
+    const double u_B_y_jdot = d_B_y*inv_length_B_jdot + t262;
+    const double u_B_z_jdot = d_B_z*inv_length_B_jdot + t263;
+    const double t264 = -axis_rY_y*u_B_z + axis_rY_z*u_B_y;
+    const double t265 = r_B_x_jdot*t264;
+    const double t266 = axis_rY_x*u_B_z - axis_rY_z*u_B_x;
+    const double t267 = r_B_y_jdot*t266;
+    const double t268 = -axis_rY_x*u_B_y + axis_rY_y*u_B_x;
+    const double t269 = r_B_z_jdot*t268;
+    const double t270 = axis_rY_x*r_B_y - axis_rY_y*r_B_x;
+    const double t271 = -axis_rY_x*r_B_z + axis_rY_z*r_B_x;
+    const double t272 = r_B_x*u_B_z - r_B_z*u_B_x;
+    const double t273 = -t189*u_B_x - t272;
+    const double t274 = axis_rY_y_jdot*t273;
+    const double t275 = r_B_y*u_B_x;
+    const double t276 = r_B_x*u_B_y - t194*u_B_x - t275;
+    const double t277 = axis_rY_z_jdot*t276;
+    const double t278 = r_B_z*u_B_y;
+    const double t279 = axis_rY_x_jdot*(r_B_y*u_B_z - t200*u_B_x - t278);
+    const double t280 = axis_rY_y*r_B_z - axis_rY_z*r_B_y - t209;
+    const double t281 = axis_rY_x*(r_B_y*u_B_z - t278) - axis_rY_y*t272 + axis_rY_z*(r_B_x*u_B_y - t275) - t209*u_B_x;
+    const double dq4_dY_jdot = inv_leg_jac_A_0_1_jdot*(-t208*u_B_x - u_B_x) + rY_dY*t265 + rY_dY*t267 + rY_dY*t269 + rY_dY*t270*u_B_z_jdot + rY_dY*t274 + rY_dY*t277 + rY_dY*t279 + rY_dY_jdot*t281 - t193*u_B_x - t198*u_B_x - t203*u_B_x - t206*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_1 + rY_dY*t280) + u_B_y_jdot*(rY_dY*t271 + 1.0);
+    const double dq4_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-t214*u_B_x - u_B_x) + rY_dZ*t265 + rY_dZ*t267 + rY_dZ*t269 + rY_dZ*t271*u_B_y_jdot + rY_dZ*t274 + rY_dZ*t277 + rY_dZ*t279 + rY_dZ_jdot*t281 - t210*u_B_x - t211*u_B_x - t212*u_B_x - t213*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_2 + rY_dZ*t280) + u_B_z_jdot*(rY_dZ*t270 + 1.0);
+    const double dq4_drX_jdot = inv_leg_jac_A_0_1_jdot*(r_A_z*u_B_x - t218*u_B_x) + inv_leg_jac_A_0_2_jdot*(-r_A_y*u_B_x - t217*u_B_x) + rY_drX*t265 + rY_drX*t274 + rY_drX*t277 + rY_drX*t279 + rY_drX_jdot*t281 + r_A_y_jdot*(-inv_leg_jac_A_0_2*u_B_x - t216*u_B_x) + r_A_z_jdot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t191*u_B_x) + r_B_y_jdot*(rY_drX*t266 + u_B_z) + r_B_z_jdot*(rY_drX*t268 - u_B_y) - t215*u_B_x + u_B_x_jdot*(rY_drX*t280 + t199) + u_B_y_jdot*(rY_drX*t271 - r_B_z) + u_B_z_jdot*(rY_drX*t270 + r_B_y);
+    const double t282 = axis_rZ_y*u_B_x;
+    const double t283 = c_rX*u_B_x;
+    const double dq4_drZ_jdot = axis_rZ_y_jdot*t273 + c_rX_jdot*t276 + inv_leg_jac_A_0_1_jdot*(-t220*u_B_x - t221*u_B_x) + inv_leg_jac_A_0_2_jdot*(-rY_drZ*t202*u_B_x + t222*u_B_x) + rY_drZ*t274 + rY_drZ*t277 + rY_drZ*t279 + rY_drZ_jdot*t281 + r_A_x_jdot*(-t224*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t223)) + r_A_y_jdot*(-rY_drZ*t196*u_B_x + t283) + r_A_z_jdot*(-t219*u_B_x - t282) + r_B_x_jdot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t264) + r_B_y_jdot*(rY_drZ*t266 - t283) + r_B_z_jdot*(rY_drZ*t268 + t282) + u_B_x_jdot*(axis_rZ_y*r_B_z - axis_rZ_y*t189 - c_rX*r_B_y - c_rX*t194 + rY_drZ*t280) + u_B_y_jdot*(c_rX*r_B_x + rY_drZ*t271) + u_B_z_jdot*(-axis_rZ_y*r_B_x + rY_drZ*t270);
+    const double r_D_x_jdot = -t105 + t123 - t124;
+    const double r_D_y_jdot = -t110 + t126 - t127;
+    const double r_D_z_jdot = -t113 + t128 - t129;
+    const double d_D_x_jdot = r_D_x_jdot + t125;
+    const double d_D_y_jdot = Y_rate + r_D_y_jdot;
+    const double d_D_z_jdot = Z_rate + r_D_z_jdot;
+    const double t284 = d_D_x_jdot*inv_length_D;
+    const double t285 = d_D_y_jdot*inv_length_D;
+    const double t286 = d_D_z_jdot*inv_length_D;
+    const double length_D_jdot = d_D_x*t284 + d_D_y*t285 + d_D_z*t286;
+    const double inv_length_D_jdot = -(inv_length_D*inv_length_D)*length_D_jdot;
+    const double u_D_x_jdot = d_D_x*inv_length_D_jdot + t284;
+    const double u_D_y_jdot = d_D_y*inv_length_D_jdot + t285;
+    const double u_D_z_jdot = d_D_z*inv_length_D_jdot + t286;
+    const double t287 = -axis_rY_y*u_D_z + axis_rY_z*u_D_y;
+    const double t288 = r_D_x_jdot*t287;
+    const double t289 = axis_rY_x*u_D_z - axis_rY_z*u_D_x;
+    const double t290 = r_D_y_jdot*t289;
+    const double t291 = -axis_rY_x*u_D_y + axis_rY_y*u_D_x;
+    const double t292 = r_D_z_jdot*t291;
+    const double t293 = axis_rY_x*r_D_y - axis_rY_y*r_D_x;
+    const double t294 = -axis_rY_x*r_D_z + axis_rY_z*r_D_x;
+    const double t295 = r_D_x*u_D_z - r_D_z*u_D_x;
+    const double t296 = -t226*u_D_x - t295;
+    const double t297 = axis_rY_y_jdot*t296;
+    const double t298 = r_D_y*u_D_x;
+    const double t299 = r_D_x*u_D_y - t231*u_D_x - t298;
+    const double t300 = axis_rY_z_jdot*t299;
+    const double t301 = r_D_z*u_D_y;
+    const double t302 = axis_rY_x_jdot*(r_D_y*u_D_z - t237*u_D_x - t301);
+    const double t303 = axis_rY_y*r_D_z - axis_rY_z*r_D_y - t246;
+    const double t304 = axis_rY_x*(r_D_y*u_D_z - t301) - axis_rY_y*t295 + axis_rY_z*(r_D_x*u_D_y - t298) - t246*u_D_x;
+    const double dq5_dY_jdot = inv_leg_jac_C_0_1_jdot*(-t245*u_D_x - u_D_x) + rY_dY*t288 + rY_dY*t290 + rY_dY*t292 + rY_dY*t293*u_D_z_jdot + rY_dY*t297 + rY_dY*t300 + rY_dY*t302 + rY_dY_jdot*t304 - t230*u_D_x - t235*u_D_x - t240*u_D_x - t243*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_1 + rY_dY*t303) + u_D_y_jdot*(rY_dY*t294 + 1.0);
+    const double dq5_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-t251*u_D_x - u_D_x) + rY_dZ*t288 + rY_dZ*t290 + rY_dZ*t292 + rY_dZ*t294*u_D_y_jdot + rY_dZ*t297 + rY_dZ*t300 + rY_dZ*t302 + rY_dZ_jdot*t304 - t247*u_D_x - t248*u_D_x - t249*u_D_x - t250*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_2 + rY_dZ*t303) + u_D_z_jdot*(rY_dZ*t293 + 1.0);
+    const double dq5_drX_jdot = inv_leg_jac_C_0_1_jdot*(r_C_z*u_D_x - t255*u_D_x) + inv_leg_jac_C_0_2_jdot*(-r_C_y*u_D_x - t254*u_D_x) + rY_drX*t288 + rY_drX*t297 + rY_drX*t300 + rY_drX*t302 + rY_drX_jdot*t304 + r_C_y_jdot*(-inv_leg_jac_C_0_2*u_D_x - t253*u_D_x) + r_C_z_jdot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t228*u_D_x) + r_D_y_jdot*(rY_drX*t289 + u_D_z) + r_D_z_jdot*(rY_drX*t291 - u_D_y) - t252*u_D_x + u_D_x_jdot*(rY_drX*t303 + t236) + u_D_y_jdot*(rY_drX*t294 - r_D_z) + u_D_z_jdot*(rY_drX*t293 + r_D_y);
+    const double t305 = axis_rZ_y*u_D_x;
+    const double t306 = c_rX*u_D_x;
+    const double dq5_drZ_jdot = axis_rZ_y_jdot*t296 + c_rX_jdot*t299 + inv_leg_jac_C_0_1_jdot*(-t137*u_D_x - t257*u_D_x) + inv_leg_jac_C_0_2_jdot*(-rY_drZ*t239*u_D_x + t258*u_D_x) + rY_drZ*t297 + rY_drZ*t300 + rY_drZ*t302 + rY_drZ_jdot*t304 + r_C_x_jdot*(-t260*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t259)) + r_C_y_jdot*(-rY_drZ*t233*u_D_x + t306) + r_C_z_jdot*(-t256*u_D_x - t305) + r_D_x_jdot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t287) + r_D_y_jdot*(rY_drZ*t289 - t306) + r_D_z_jdot*(rY_drZ*t291 + t305) + u_D_x_jdot*(axis_rZ_y*r_D_z - axis_rZ_y*t226 - c_rX*r_D_y - c_rX*t231 + rY_drZ*t303) + u_D_y_jdot*(c_rX*r_D_x + rY_drZ*t294) + u_D_z_jdot*(-axis_rZ_y*r_D_x + rY_drZ*t293);
+    const double qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot + dq1_drX_jdot*rX_rate + dq1_drZ_jdot*rZ_rate;
+    const double qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot + dq2_drX_jdot*rX_rate + dq2_drZ_jdot*rZ_rate;
+    const double qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot + dq3_drX_jdot*rX_rate + dq3_drZ_jdot*rZ_rate;
+    const double qdd_bias4 = Y_rate*dq4_dY_jdot + Z_rate*dq4_dZ_jdot + dq4_drX_jdot*rX_rate + dq4_drZ_jdot*rZ_rate;
+    const double qdd_bias5 = Y_rate*dq5_dY_jdot + Z_rate*dq5_dZ_jdot + dq5_drX_jdot*rX_rate + dq5_drZ_jdot*rZ_rate;
+    const double t307 = qdd1 - qdd_bias1;
+    const double t308 = qdd2 - qdd_bias2;
+    const double t309 = qdd3 - qdd_bias3;
+    const double t310 = qdd4 - qdd_bias4;
+    const double t311 = qdd5 - qdd_bias5;
+    const double X_accel = dX_dq_0*t307 + dX_dq_1*t308 + dX_dq_2*t309 + dX_dq_3*t310 + dX_dq_4*t311;
+    const double Y_accel = dY_dq_0*t307 + dY_dq_1*t308 + dY_dq_2*t309 + dY_dq_3*t310 + dY_dq_4*t311;
+    const double Z_accel = dZ_dq_0*t307 + dZ_dq_1*t308 + dZ_dq_2*t309 + dZ_dq_3*t310 + dZ_dq_4*t311;
+    const double rX_accel = drX_dq_0*t307 + drX_dq_1*t308 + drX_dq_2*t309 + drX_dq_3*t310 + drX_dq_4*t311;
+    const double rZ_accel = drZ_dq_0*t307 + drZ_dq_1*t308 + drZ_dq_2*t309 + drZ_dq_3*t310 + inv_robot_lu_U_4_4*t311;
+
+    /* -- outputs -- */
+    xd[0] = X_rate;
+    xd[1] = Y_rate;
+    xd[2] = Z_rate;
+    xd[3] = rX_rate;
+    xd[4] = rZ_rate;
+    xdd[0] = X_accel;
+    xdd[1] = Y_accel;
+    xdd[2] = Z_accel;
+    xdd[3] = rX_accel;
+    xdd[4] = rZ_accel;
+    return 0;
+}
+
+size_t gantry5_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry5_joint_motion(x + 5 * i, qd + 5 * i, qdd + 5 * i, xd + 5 * i, xdd + 5 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+
+/* -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) ----------
+ *
+ * The unknown is the pose (X, Y, Z, rX, rZ, rY); Newton solves the constraints of
+ * links A, B, C, D, E, F, each step halved until the squared residual decreases and
+ * clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when all six residuals are
+ * below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its task coordinates gives
+ * back q and rY (the machine's assembly mode: every carriage ahead of its platform joints). A warm start tries the guess first; a cold start
+ * tries fk_seeds in order, rY from the inverse kinematics of each. */
+
+#define FK_M 6
+#define FK_N 5
+#define FK_N_ROWS 6
+#define FK_N_SEEDS 9
+#define FK_CONVERGED 1e-14
+#define FK_RESIDUAL_TOLERANCE 1e-12
+#define FK_ROUND_TRIP_TOLERANCE 1e-08
+#define FK_MAX_ITERATIONS 40
+#define FK_MAX_HALVINGS 30
+
+static const int fk_rows[FK_N_ROWS] = {0, 1, 2, 3, 4, 5};
+static const double fk_lower[FK_M] = {-1.0, -1.0, 0.0, -0.5235987755982988, -0.5235987755982988, -1.5707963267948966};
+static const double fk_upper[FK_M] = {2.0, 1.0, 1.5, 0.5235987755982988, 0.5235987755982988, 0.0};
+static const double fk_seeds[FK_N_SEEDS][FK_N] = {
+    {1.0, 0.3, 1.025, 0.0, 0.0},
+    {0.2, 0.0, 0.85, 0.0, 0.0},
+    {1.8, 0.0, 0.85, 0.0, 0.0},
+    {0.2, 0.6, 0.85, 0.0, 0.0},
+    {1.8, 0.6, 0.85, 0.0, 0.0},
+    {0.2, 0.0, 1.2, 0.0, 0.0},
+    {1.8, 0.0, 1.2, 0.0, 0.0},
+    {0.2, 0.6, 1.2, 0.0, 0.0},
+    {1.8, 0.6, 1.2, 0.0, 0.0},
+};
+
+/* Solve a x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+ * 0 when a pivot vanishes (a singular Newton matrix). */
+static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
+{
+    for (int k = 0; k < FK_M; ++k) {
+        int p = k;
+        for (int i = k + 1; i < FK_M; ++i)
+            if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
+        if (!(fabs(a[p][k]) > 0.0)) return 0;
+        if (p != k) {
+            for (int j = 0; j < FK_M; ++j) {
+                const double t = a[k][j];
+                a[k][j] = a[p][j];
+                a[p][j] = t;
+            }
+            const double t = b[k];
+            b[k] = b[p];
+            b[p] = t;
+        }
+        for (int i = k + 1; i < FK_M; ++i) {
+            const double f = a[i][k] / a[k][k];
+            for (int j = k + 1; j < FK_M; ++j) a[i][j] -= f * a[k][j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (int k = FK_M - 1; k >= 0; --k) {
+        double s = b[k];
+        for (int j = k + 1; j < FK_M; ++j) s -= a[k][j] * b[j];
+        b[k] = s / a[k][k];
+    }
+    return 1;
+}
+
+/* Sum of squares of the residuals Newton solves; their largest magnitude in *worst. */
+static double solved_merit(const double *residual, double *worst)
+{
+    double merit = 0.0, w = 0.0;
+    for (int a = 0; a < FK_N_ROWS; ++a) {
+        const double r = residual[fk_rows[a]];
+        merit += r * r;
+        if (fabs(r) > w || r != r) w = fabs(r);
+    }
+    *worst = w;
+    return merit;
+}
+
+/* Damped Newton from pose (updated in place): 1 when converged. residual and jacobian hold
+ * their values at the final pose; *iterations counts the steps. */
+static int fk_newton(const double *q, double *pose, double *residual, double *jacobian, int *iterations)
+{
+    double trial[FK_M], trial_residual[6], trial_jacobian[6 * FK_M], matrix[FK_M][FK_M], step[FK_M], worst;
+    gantry5_constraint_residuals(q, pose, residual, jacobian);
+    double merit = solved_merit(residual, &worst);
+    for (int iteration = 0; iteration < FK_MAX_ITERATIONS; ++iteration) {
+        *iterations = iteration;
+        if (worst <= FK_CONVERGED) return 1;
+        for (int a = 0; a < FK_M; ++a) {
+            for (int j = 0; j < FK_M; ++j) matrix[a][j] = jacobian[fk_rows[a] * FK_M + j];
+            step[a] = -residual[fk_rows[a]];
+        }
+        if (!solve_in_place(matrix, step)) return 0;
+        double alpha = 1.0, trial_merit = 0.0, trial_worst = 0.0;
+        int accepted = 0;
+        for (int h = 0; h < FK_MAX_HALVINGS; ++h) {
+            for (int j = 0; j < FK_M; ++j) trial[j] = fmin(fmax(pose[j] + alpha * step[j], fk_lower[j]), fk_upper[j]);
+            gantry5_constraint_residuals(q, trial, trial_residual, trial_jacobian);
+            trial_merit = solved_merit(trial_residual, &trial_worst);
+            if (trial_merit <= (1.0 - 1e-4 * alpha) * merit) {
+                accepted = 1;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if (!accepted) return worst <= FK_RESIDUAL_TOLERANCE; /* no decrease left: rounding, or stuck */
+        for (int j = 0; j < FK_M; ++j) pose[j] = trial[j];
+        for (int k = 0; k < 6; ++k) residual[k] = trial_residual[k];
+        for (int k = 0; k < 6 * FK_M; ++k) jacobian[k] = trial_jacobian[k];
+        merit = trial_merit;
+        worst = trial_worst;
+    }
+    *iterations = FK_MAX_ITERATIONS;
+    return worst <= FK_CONVERGED;
+}
+
+/* 0 when all six residuals are small and the inverse kinematics of pose gives back q and rY. */
+static int fk_verify(const double *q, const double *pose, const double *residual)
+{
+    double q_check[FK_N], ry_check[1], link_x[6];
+    for (int k = 0; k < 6; ++k)
+        if (!(fabs(residual[k]) <= FK_RESIDUAL_TOLERANCE)) return 101;
+    if (gantry5_actuator_positions(pose, q_check, ry_check, link_x) != 0) return 102;
+    for (int i = 0; i < FK_N; ++i)
+        if (!(fabs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE)) return 102;
+    if (!(fabs(ry_check[0] - pose[FK_M - 1]) <= FK_ROUND_TRIP_TOLERANCE)) return 102;
+    return 0;
+}
+
+/* Forward kinematics into pose, warm from it when pose[0] is not NaN; a failed solve leaves
+ * pose NaN. */
+static int fk_solve(const double *q, double *pose, double *residual, int *total)
+{
+    double jacobian[6 * FK_M], q_check[FK_N], ry_check[1], link_x[6];
+    int iterations = 0, status = 101;
+    *total = 0;
+    if (pose[0] == pose[0]) {
+        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+        *total += iterations;
+        if (converged) {
+            status = fk_verify(q, pose, residual);
+            if (status == 0) return 0;
+        }
+    }
+    for (int s = 0; s < FK_N_SEEDS; ++s) {
+        for (int j = 0; j < FK_N; ++j) pose[j] = fk_seeds[s][j];
+        if (gantry5_actuator_positions(pose, q_check, ry_check, link_x) != 0) continue;
+        pose[FK_M - 1] = ry_check[0];
+        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+        *total += iterations;
+        if (converged) {
+            const int verdict = fk_verify(q, pose, residual);
+            if (verdict == 0) return 0;
+            if (verdict == 102) status = verdict;
+        }
+    }
+    for (int j = 0; j < FK_M; ++j) pose[j] = NAN;
+    return status;
+}
+
+int gantry5_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
+                                    double *GTAU_RESTRICT iterations)
+{
+    int total;
+    const int status = fk_solve(q, pose, residual, &total);
+    iterations[0] = total;
+    return status;
+}
+
+size_t gantry5_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
+                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, int warm,
+                                          int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry5_forward_kinematics(q + FK_N * i, pose + FK_M * i, residual + 6 * i, iterations + i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_inverse_dynamics_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau)
+{
+    double residual[6], xd[FK_N], xdd[FK_N];
+    int total;
+    int status = fk_solve(q, pose, residual, &total);
+    if (status != 0) return status;
+    status = gantry5_joint_motion(pose, qd, qdd, xd, xdd);
+    if (status != 0) return status;
+    return gantry5_inverse_dynamics(pose, xd, xdd, theta, tau);
+}
+
+size_t gantry5_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau, int warm, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry5_inverse_dynamics_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, theta, pose + FK_M * i, tau + 5 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi)
+{
+    double residual[6], xd[FK_N], xdd[FK_N];
+    int total;
+    int status = fk_solve(q, pose, residual, &total);
+    if (status != 0) return status;
+    status = gantry5_joint_motion(pose, qd, qdd, xd, xdd);
+    if (status != 0) return status;
+    return gantry5_regressor(pose, xd, xdd, phi);
+}
+
+size_t gantry5_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry5_regressor_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, pose + FK_M * i, phi + 95 * i);
         failed += status[i] != 0;
     }
     return failed;

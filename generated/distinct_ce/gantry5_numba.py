@@ -44,6 +44,8 @@ STATUS = {
     21: 'singular pose (the robot Jacobian does not exist)',
     22: 'singular pose (the robot Jacobian does not exist)',
     23: 'singular pose (the robot Jacobian does not exist)',
+    101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
+    102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
 
 
@@ -495,6 +497,552 @@ def ik_batch(x, q, ry, phi, theta, status):
         raise ValueError("ik_batch: theta must have shape (N, 6), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = ik(x[i], q[i], ry[i], phi[i], theta[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions(x, q, ry, link_x):
+    """Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
+
+    Arguments (single sample):
+    x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+    q: (5,) carriage positions q1..q3 along X; lengths q4 = |B|, q5 = |D|; m [out]
+    ry: (1,) platform rotation rY; rad [out]
+    link_x: (6,) X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (5,):
+        raise ValueError("actuator_positions: x must have shape (5,)")
+    if q.shape != (5,):
+        raise ValueError("actuator_positions: q must have shape (5,)")
+    if ry.shape != (1,):
+        raise ValueError("actuator_positions: ry must have shape (1,)")
+    if link_x.shape != (6,):
+        raise ValueError("actuator_positions: link_x must have shape (6,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    rX = x[3]
+    rZ = x[4]
+
+    # -- inverse_kinematics --
+    c_rX = math.cos(rX)
+    c_rZ = math.cos(rZ)
+    s_rX = math.sin(rX)
+    s_rZ = math.sin(rZ)
+
+    # -- ry_solve --
+    ry_hc = -0.48*c_rZ
+    t0 = 0.2*Y
+    ry_k0 = 0.05 - t0
+    t1 = c_rX*s_rZ
+    t2 = Y*t1
+    t3 = Z*s_rX*s_rZ
+    ry_kc = -0.02*s_rX - 0.12*t1 + 0.48*t2 + 0.48*t3
+    t4 = Z*c_rX
+    ry_ks = 0.48*Y*s_rX - 0.12*s_rX + 0.02*t1 - 0.48*t4
+    ry_mc = -0.24*c_rZ
+    ry_ms = 0.2*c_rZ
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = s_rX*t0 - 0.06*s_rX - 0.072*t1 + 0.24*t2 + 0.24*t3 - 0.2*t4
+    ry_ns = 0.24*Y*s_rX + 0.06*c_rX*s_rZ - 0.072*s_rX - t0*t1 - 0.2*t3 - 0.24*t4
+    t5 = 0.5*(ry_ks*ry_ks)
+    t6 = (ry_hc*ry_hc)
+    t7 = ry_hc*ry_mc
+    t8 = 0.5*ry_k0
+    t9 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t6 - t7*t8
+    ry_a0 = (ry_k0*ry_k0) + t5 + t9
+    t10 = 2.0*ry_k0
+    t11 = ry_kc*t7
+    t12 = 0.25*ry_ks
+    t13 = ry_hc*ry_ms
+    t14 = t12*t13
+    t15 = ry_nc*t6
+    ry_a1 = ry_kc*t10 - 0.75*t11 - t14 + 0.75*t15
+    ry_a2 = -t5 + t9
+    ry_a3 = -0.25*t11 + t14 + 0.25*t15
+    t16 = 0.25*ry_kc*t13
+    t17 = t12*t7
+    ry_b1 = ry_ks*t10 + 0.25*ry_ns*t6 - t16 - t17
+    ry_b2 = ry_kc*ry_ks - t13*t8
+    ry_b3 = 0.25*ry_ns*t6 - t16 - t17
+    t18 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + ry_a3 + t18
+    t19 = 4.0*ry_b2
+    t20 = 2.0*ry_b1 + 6.0*ry_b3
+    ry_poly1 = t19 + t20
+    t21 = 15.0*ry_a3
+    t22 = 3.0*ry_a0 - 5.0*ry_a2
+    ry_poly2 = ry_a1 - t21 + t22
+    ry_poly3 = 4.0*ry_b1 - 20.0*ry_b3
+    t23 = -ry_a1
+    ry_poly4 = t21 + t22 + t23
+    ry_poly5 = -t19 + t20
+    ry_poly6 = -ry_a3 + t18 + t23
+    t24 = -ry_poly1
+    t25 = -ry_poly3
+    t26 = -ry_poly5
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + ry_poly6 + t24 + t25 + t26
+    t27 = 6.0*ry_poly0
+    t28 = -5.0*ry_poly1
+    t29 = 4.0*ry_poly2
+    t30 = -3.0*ry_poly3
+    ry_descartes1 = 2.0*ry_poly4 + t26 + t27 + t28 + t29 + t30
+    t31 = 15.0*ry_poly0
+    t32 = -10.0*ry_poly1
+    ry_descartes2 = 6.0*ry_poly2 + ry_poly4 + t30 + t31 + t32
+    ry_descartes3 = 20.0*ry_poly0 + t25 + t29 + t32
+    ry_descartes4 = ry_poly2 + t28 + t31
+    ry_descartes5 = t24 + t27
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4 - 0.007404407606748319*ry_poly5 + 0.002775801345655844*ry_poly6)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4 + 0.09875571984406309*ry_poly5 - 0.04442644564048991*ry_poly6)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t33 = ry_guess_newton1*ry_poly6
+    t34 = ry_guess_newton1*(ry_poly5 + t33) + ry_poly4
+    t35 = ry_guess_newton1*t34 + ry_poly3
+    t36 = ry_guess_newton1*t35 + ry_poly2
+    t37 = ry_guess_newton1*t36 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t38 = (ry_root*ry_root)
+    t39 = t38 + 1.0
+    ry_polish_inv = (1.0/(t39))
+    ry_polish_c = ry_polish_inv*(1.0 - t38)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = ry_hc*ry_polish_c
+    ry_polish_k = ry_k0 + ry_kc*ry_polish_c + ry_ks*ry_polish_s
+    ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t40 = (ry_polish_h*ry_polish_h)
+    t41 = ry_polish_h*ry_polish_m
+    ry_newton1 = ry_root - t39*((ry_polish_k*ry_polish_k) - ry_polish_k*t41 + ry_polish_n*t40)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t40*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t41)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t42 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t42 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t42)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = c_rY*ry_hc
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
+    rY = 2.0*math.atan(ry_newton1)
+    R_0_0 = c_rY*c_rZ
+    R_0_1 = -s_rZ
+    R_0_2 = c_rZ*s_rY
+    t43 = s_rX*s_rY
+    t44 = c_rX*c_rY
+    R_1_0 = s_rZ*t44 + t43
+    R_1_1 = c_rX*c_rZ
+    t45 = c_rX*s_rY
+    R_1_2 = -c_rY*s_rX + s_rZ*t45
+    R_2_0 = c_rY*s_rX*s_rZ - t45
+    R_2_1 = c_rZ*s_rX
+    R_2_2 = s_rZ*t43 + t44
+    t46 = 0.12*R_0_0
+    t47 = 0.1*R_0_2
+    r_C_x = t46 - t47
+    t48 = X - q3
+    d_C_x = r_C_x + t48
+    if not (d_C_x < 0.0):
+        return 5
+    r_E_x = -t46 - t47
+    d_E_x = r_E_x + t48
+    if not (d_E_x < 0.0):
+        return 7
+    t49 = 0.2*R_1_1
+    t50 = 0.08*R_1_2
+    t51 = Y + t50
+    t52 = 0.08*R_2_2
+    t53 = 0.2*R_2_1
+    t54 = Z - 1.6
+    reach_arg_F = -((0.08*R_1_0 + t49 + t51 - 0.95)*(0.08*R_1_0 + t49 + t51 - 0.95)) - ((0.08*R_2_0 + t52 + t53 + t54)*(0.08*R_2_0 + t52 + t53 + t54)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t55 = 0.2*R_0_1
+    t56 = 0.08*R_0_2
+    t57 = 0.08*R_0_0 + t55 + t56
+    q1 = X + reach_F + t57
+    t58 = 0.1*R_1_1
+    t59 = 0.1*R_2_1
+    reach_arg_A = -((t51 - t58 + 0.45)*(t51 - t58 + 0.45)) - ((0.08*R_2_2 + Z - t59 - 1.6)*(0.08*R_2_2 + Z - t59 - 1.6)) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    t60 = 0.1*R_0_1
+    q2 = X + reach_A + t56 - t60
+    r_A_x = 0.08*R_0_2 - t60
+    t61 = X - q2
+    d_A_x = r_A_x + t61
+    if not (d_A_x < 0.0):
+        return 12
+    r_B_x = t56 + t60
+    r_B_y = t50 + t58
+    r_B_z = t52 + t59
+    d_B_x = r_B_x + t61
+    if not (d_B_x < 0.0):
+        return 14
+    d_B_y = Y + r_B_y + 0.25
+    d_B_z = r_B_z + t54
+    length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
+    r_D_x = t46 - t47 - t55
+    r_D_y = 0.12*R_1_0 - 0.1*R_1_2 - t49
+    r_D_z = 0.12*R_2_0 - 0.1*R_2_2 - t53
+    d_D_x = r_D_x + t48
+    if not (d_D_x < 0.0):
+        return 16
+    d_D_y = Y + r_D_y - 0.1
+    d_D_z = Z + r_D_z
+    length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
+    r_F_x = t57
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 18
+
+    # -- outputs --
+    q[0] = q1
+    q[1] = q2
+    q[2] = q3
+    q[3] = length_B
+    q[4] = length_D
+    ry[0] = rY
+    link_x[0] = d_A_x
+    link_x[1] = d_B_x
+    link_x[2] = d_C_x
+    link_x[3] = d_D_x
+    link_x[4] = d_E_x
+    link_x[5] = d_F_x
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_batch(x, q, ry, link_x, status):
+    """``actuator_positions`` over the first axis of x, q, ry, link_x; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("actuator_positions_batch: x must have shape (N, 5), status (N,)")
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (5,):
+        raise ValueError("actuator_positions_batch: q must have shape (N, 5), status (N,)")
+    if ry.shape[0] != status.shape[0] or ry.shape[1:] != (1,):
+        raise ValueError("actuator_positions_batch: ry must have shape (N, 1), status (N,)")
+    if link_x.shape[0] != status.shape[0] or link_x.shape[1:] != (6,):
+        raise ValueError("actuator_positions_batch: link_x must have shape (N, 6), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_positions(x[i], q[i], ry[i], link_x[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def constraint_residuals(q, pose, residual, jacobian):
+    """Loop-closure residuals |p_k - a_k|^2 - L_k^2 of links A..F (eq. 4.1) and their Jacobian in the pose.
+
+    Arguments (single sample):
+    q: (5,) actuator positions (as the inverse kinematics returns them); m [in]
+    pose: (6,) platform pose (X, Y, Z, rX, rZ, rY); m, rad [in]
+    residual: (6,) constraint residuals of links A..F; m^2 [out]
+    jacobian: (6, 6) d residual / d pose; m, m^2/rad [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if q.shape != (5,):
+        raise ValueError("constraint_residuals: q must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("constraint_residuals: pose must have shape (6,)")
+    if residual.shape != (6,):
+        raise ValueError("constraint_residuals: residual must have shape (6,)")
+    if jacobian.shape != (6, 6):
+        raise ValueError("constraint_residuals: jacobian must have shape (6, 6)")
+    q1 = q[0]
+    q2 = q[1]
+    q3 = q[2]
+    q4 = q[3]
+    q5 = q[4]
+    X = pose[0]
+    Y = pose[1]
+    Z = pose[2]
+    rX = pose[3]
+    rZ = pose[4]
+    rY = pose[5]
+
+    # -- constraint_residuals --
+    c_rX = math.cos(rX)
+    s_rX = math.sin(rX)
+    c_rZ = math.cos(rZ)
+    s_rZ = math.sin(rZ)
+    c_rY = math.cos(rY)
+    s_rY = math.sin(rY)
+    R_0_0 = c_rY*c_rZ
+    R_0_1 = -s_rZ
+    R_0_2 = c_rZ*s_rY
+    t0 = s_rX*s_rY
+    t1 = c_rX*c_rY
+    R_1_0 = s_rZ*t1 + t0
+    R_1_1 = c_rX*c_rZ
+    t2 = c_rX*s_rY
+    R_1_2 = -c_rY*s_rX + s_rZ*t2
+    R_2_0 = c_rY*s_rX*s_rZ - t2
+    R_2_1 = c_rZ*s_rX
+    R_2_2 = s_rZ*t0 + t1
+    t3 = 0.1*R_0_1
+    t4 = -X
+    d_A_x = 0.08*R_0_2 - q2 - t3 - t4
+    t5 = 0.1*R_1_1
+    t6 = 0.08*R_1_2 + Y
+    d_A_y = -t5 + t6 + 0.45
+    t7 = 0.1*R_2_1
+    t8 = -Z
+    d_A_z = 0.08*R_2_2 - t7 - t8 - 1.6
+    residual_A = (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z) - 1.5625
+    t9 = 0.08*R_0_2 + X
+    d_B_x = -q2 + t3 + t9
+    d_B_y = t5 + t6 + 0.25
+    t10 = 0.08*R_2_2 + Z - 1.6
+    d_B_z = t10 + t7
+    residual_B = (d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z) - (q4*q4)
+    t11 = 0.12*R_0_0
+    t12 = 0.1*R_0_2
+    d_C_x = X - q3 + t11 - t12
+    t13 = 0.12*R_1_0
+    t14 = 0.1*R_1_2
+    d_C_y = Y + t13 - t14 - 0.3
+    t15 = 0.12*R_2_0
+    t16 = 0.1*R_2_2
+    t17 = Z + t15 - t16
+    d_C_z = t17
+    residual_C = (d_C_x*d_C_x) + (d_C_y*d_C_y) + (d_C_z*d_C_z) - 1.5625
+    t18 = 0.2*R_0_1
+    t19 = q3 + t12 + t4
+    d_D_x = t11 - t18 - t19
+    t20 = 0.2*R_1_1
+    t21 = -Y + t14
+    d_D_y = t13 - t20 - t21 - 0.1
+    t22 = 0.2*R_2_1
+    d_D_z = t17 - t22
+    residual_D = (d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z) - (q5*q5)
+    d_E_x = -t11 - t19
+    d_E_y = -t13 - t21 - 0.2
+    d_E_z = -t15 - t16 - t8
+    residual_E = (d_E_x*d_E_x) + (d_E_y*d_E_y) + (d_E_z*d_E_z) - 1.5625
+    d_F_x = 0.08*R_0_0 - q1 + t18 + t9
+    d_F_y = 0.08*R_1_0 + t20 + t6 - 0.95
+    d_F_z = 0.08*R_2_0 + t10 + t22
+    residual_F = (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z) - 1.1881
+
+    # -- constraint_jacobian --
+    t23 = 2.0*d_A_x
+    residual_A_dX = t23
+    t24 = 2.0*d_A_y
+    residual_A_dY = t24
+    t25 = 2.0*d_A_z
+    residual_A_dZ = t25
+    c_rX_drX = -s_rX
+    R_1_1_drX = c_rX_drX*c_rZ
+    t26 = c_rX*c_rY
+    R_1_2_drX = c_rX_drX*s_rY*s_rZ - t26
+    t27 = 0.1*R_1_1_drX
+    d_A_y_drX = 0.08*R_1_2_drX - t27
+    t28 = c_rX_drX*c_rY
+    t29 = c_rX*s_rY
+    R_2_2_drX = s_rZ*t29 + t28
+    t30 = 0.1*R_1_1
+    d_A_z_drX = 0.08*R_2_2_drX - t30
+    residual_A_drX = d_A_y_drX*t24 + d_A_z_drX*t25
+    R_0_1_drZ = -c_rZ
+    R_0_2_drZ = R_0_1*s_rY
+    t31 = 0.1*R_0_1_drZ
+    d_A_x_drZ = 0.08*R_0_2_drZ - t31
+    R_1_1_drZ = R_0_1*c_rX
+    R_1_2_drZ = c_rZ*t29
+    t32 = 0.1*R_1_1_drZ
+    d_A_y_drZ = 0.08*R_1_2_drZ - t32
+    R_2_1_drZ = R_0_1*s_rX
+    R_2_2_drZ = c_rZ*s_rX*s_rY
+    t33 = 0.1*R_2_1_drZ
+    d_A_z_drZ = 0.08*R_2_2_drZ - t33
+    residual_A_drZ = d_A_x_drZ*t23 + d_A_y_drZ*t24 + d_A_z_drZ*t25
+    d_A_x_drY = 0.08*R_0_0
+    c_rY_drY = -s_rY
+    t34 = s_rZ*t26
+    R_1_2_drY = -c_rY_drY*s_rX + t34
+    d_A_y_drY = 0.08*R_1_2_drY
+    t35 = c_rX*c_rY_drY
+    t36 = c_rY*s_rX
+    R_2_2_drY = s_rZ*t36 + t35
+    d_A_z_drY = 0.08*R_2_2_drY
+    residual_A_drY = d_A_x_drY*t23 + d_A_y_drY*t24 + d_A_z_drY*t25
+    t37 = 2.0*d_B_x
+    residual_B_dX = t37
+    t38 = 2.0*d_B_y
+    residual_B_dY = t38
+    t39 = 2.0*d_B_z
+    residual_B_dZ = t39
+    t40 = 0.08*R_1_2_drX
+    d_B_y_drX = t27 + t40
+    t41 = 0.08*R_2_2_drX
+    d_B_z_drX = t30 + t41
+    residual_B_drX = d_B_y_drX*t38 + d_B_z_drX*t39
+    t42 = 0.08*R_0_2_drZ
+    d_B_x_drZ = t31 + t42
+    t43 = 0.08*R_1_2_drZ
+    d_B_y_drZ = t32 + t43
+    t44 = 0.08*R_2_2_drZ
+    d_B_z_drZ = t33 + t44
+    residual_B_drZ = d_B_x_drZ*t37 + d_B_y_drZ*t38 + d_B_z_drZ*t39
+    residual_B_drY = d_A_x_drY*t37 + d_A_y_drY*t38 + d_A_z_drY*t39
+    t45 = 2.0*d_C_x
+    residual_C_dX = t45
+    t46 = 2.0*d_C_y
+    residual_C_dY = t46
+    t47 = 2.0*d_C_z
+    residual_C_dZ = t47
+    R_1_0_drX = s_rZ*t28 + t29
+    t48 = 0.12*R_1_0_drX
+    t49 = 0.1*R_1_2_drX
+    d_C_y_drX = t48 - t49
+    R_2_0_drX = -c_rX_drX*s_rY + t34
+    t50 = 0.12*R_2_0_drX
+    t51 = 0.1*R_2_2_drX
+    d_C_z_drX = t50 - t51
+    residual_C_drX = d_C_y_drX*t46 + d_C_z_drX*t47
+    R_0_0_drZ = R_0_1*c_rY
+    t52 = 0.12*R_0_0_drZ
+    t53 = 0.1*R_0_2_drZ
+    d_C_x_drZ = t52 - t53
+    R_1_0_drZ = c_rZ*t26
+    t54 = 0.12*R_1_0_drZ
+    t55 = 0.1*R_1_2_drZ
+    d_C_y_drZ = t54 - t55
+    R_2_0_drZ = c_rZ*t36
+    t56 = 0.12*R_2_0_drZ
+    t57 = 0.1*R_2_2_drZ
+    d_C_z_drZ = t56 - t57
+    residual_C_drZ = d_C_x_drZ*t45 + d_C_y_drZ*t46 + d_C_z_drZ*t47
+    R_0_0_drY = c_rY_drY*c_rZ
+    t58 = 0.1*R_0_0
+    t59 = 0.12*R_0_0_drY
+    d_C_x_drY = -t58 + t59
+    R_1_0_drY = s_rZ*t35 + t36
+    t60 = 0.12*R_1_0_drY
+    t61 = 0.1*R_1_2_drY
+    d_C_y_drY = t60 - t61
+    R_2_0_drY = c_rY_drY*s_rX*s_rZ - t26
+    t62 = 0.12*R_2_0_drY
+    t63 = 0.1*R_2_2_drY
+    d_C_z_drY = t62 - t63
+    residual_C_drY = d_C_x_drY*t45 + d_C_y_drY*t46 + d_C_z_drY*t47
+    t64 = 2.0*d_D_x
+    residual_D_dX = t64
+    t65 = 2.0*d_D_y
+    residual_D_dY = t65
+    t66 = 2.0*d_D_z
+    residual_D_dZ = t66
+    t67 = 0.2*R_1_1_drX
+    d_D_y_drX = t48 - t49 - t67
+    t68 = 0.2*R_1_1
+    d_D_z_drX = t50 - t51 - t68
+    residual_D_drX = d_D_y_drX*t65 + d_D_z_drX*t66
+    t69 = 0.2*R_0_1_drZ
+    d_D_x_drZ = t52 - t53 - t69
+    t70 = 0.2*R_1_1_drZ
+    d_D_y_drZ = t54 - t55 - t70
+    t71 = 0.2*R_2_1_drZ
+    d_D_z_drZ = t56 - t57 - t71
+    residual_D_drZ = d_D_x_drZ*t64 + d_D_y_drZ*t65 + d_D_z_drZ*t66
+    residual_D_drY = d_C_x_drY*t64 + d_C_y_drY*t65 + d_C_z_drY*t66
+    t72 = 2.0*d_E_x
+    residual_E_dX = t72
+    t73 = 2.0*d_E_y
+    residual_E_dY = t73
+    t74 = 2.0*d_E_z
+    residual_E_dZ = t74
+    d_E_y_drX = -t48 - t49
+    d_E_z_drX = -t50 - t51
+    residual_E_drX = d_E_y_drX*t73 + d_E_z_drX*t74
+    d_E_x_drZ = -t52 - t53
+    d_E_y_drZ = -t54 - t55
+    d_E_z_drZ = -t56 - t57
+    residual_E_drZ = d_E_x_drZ*t72 + d_E_y_drZ*t73 + d_E_z_drZ*t74
+    d_E_x_drY = -t58 - t59
+    d_E_y_drY = -t60 - t61
+    d_E_z_drY = -t62 - t63
+    residual_E_drY = d_E_x_drY*t72 + d_E_y_drY*t73 + d_E_z_drY*t74
+    t75 = 2.0*d_F_x
+    residual_F_dX = t75
+    t76 = 2.0*d_F_y
+    residual_F_dY = t76
+    t77 = 2.0*d_F_z
+    residual_F_dZ = t77
+    d_F_y_drX = 0.08*R_1_0_drX + t40 + t67
+    d_F_z_drX = 0.08*R_2_0_drX + t41 + t68
+    residual_F_drX = d_F_y_drX*t76 + d_F_z_drX*t77
+    d_F_x_drZ = 0.08*R_0_0_drZ + t42 + t69
+    d_F_y_drZ = 0.08*R_1_0_drZ + t43 + t70
+    d_F_z_drZ = 0.08*R_2_0_drZ + t44 + t71
+    residual_F_drZ = d_F_x_drZ*t75 + d_F_y_drZ*t76 + d_F_z_drZ*t77
+    d_F_x_drY = 0.08*R_0_0_drY + d_A_x_drY
+    d_F_y_drY = 0.08*R_1_0_drY + d_A_y_drY
+    d_F_z_drY = 0.08*R_2_0_drY + d_A_z_drY
+    residual_F_drY = d_F_x_drY*t75 + d_F_y_drY*t76 + d_F_z_drY*t77
+
+    # -- outputs --
+    residual[0] = residual_A
+    residual[1] = residual_B
+    residual[2] = residual_C
+    residual[3] = residual_D
+    residual[4] = residual_E
+    residual[5] = residual_F
+    jacobian[0, 0] = residual_A_dX
+    jacobian[0, 1] = residual_A_dY
+    jacobian[0, 2] = residual_A_dZ
+    jacobian[0, 3] = residual_A_drX
+    jacobian[0, 4] = residual_A_drZ
+    jacobian[0, 5] = residual_A_drY
+    jacobian[1, 0] = residual_B_dX
+    jacobian[1, 1] = residual_B_dY
+    jacobian[1, 2] = residual_B_dZ
+    jacobian[1, 3] = residual_B_drX
+    jacobian[1, 4] = residual_B_drZ
+    jacobian[1, 5] = residual_B_drY
+    jacobian[2, 0] = residual_C_dX
+    jacobian[2, 1] = residual_C_dY
+    jacobian[2, 2] = residual_C_dZ
+    jacobian[2, 3] = residual_C_drX
+    jacobian[2, 4] = residual_C_drZ
+    jacobian[2, 5] = residual_C_drY
+    jacobian[3, 0] = residual_D_dX
+    jacobian[3, 1] = residual_D_dY
+    jacobian[3, 2] = residual_D_dZ
+    jacobian[3, 3] = residual_D_drX
+    jacobian[3, 4] = residual_D_drZ
+    jacobian[3, 5] = residual_D_drY
+    jacobian[4, 0] = residual_E_dX
+    jacobian[4, 1] = residual_E_dY
+    jacobian[4, 2] = residual_E_dZ
+    jacobian[4, 3] = residual_E_drX
+    jacobian[4, 4] = residual_E_drZ
+    jacobian[4, 5] = residual_E_drY
+    jacobian[5, 0] = residual_F_dX
+    jacobian[5, 1] = residual_F_dY
+    jacobian[5, 2] = residual_F_dZ
+    jacobian[5, 3] = residual_F_drX
+    jacobian[5, 4] = residual_F_drZ
+    jacobian[5, 5] = residual_F_drY
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def constraint_residuals_batch(q, pose, residual, jacobian, status):
+    """``constraint_residuals`` over the first axis of q, pose, residual, jacobian; ``status[i]`` per sample."""
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (5,):
+        raise ValueError("constraint_residuals_batch: q must have shape (N, 5), status (N,)")
+    if pose.shape[0] != status.shape[0] or pose.shape[1:] != (6,):
+        raise ValueError("constraint_residuals_batch: pose must have shape (N, 6), status (N,)")
+    if residual.shape[0] != status.shape[0] or residual.shape[1:] != (6,):
+        raise ValueError("constraint_residuals_batch: residual must have shape (N, 6), status (N,)")
+    if jacobian.shape[0] != status.shape[0] or jacobian.shape[1:] != (6, 6):
+        raise ValueError("constraint_residuals_batch: jacobian must have shape (N, 6, 6), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = constraint_residuals(q[i], pose[i], residual[i], jacobian[i])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3526,4 +4074,1116 @@ def regressor_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_batch: phi must have shape (N, 5, 19), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def joint_motion(x, qd, qdd, xd, xdd):
+    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
+
+    Arguments (single sample):
+    x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+    qd: (5,) actuator rates; m/s [in]
+    qdd: (5,) actuator accelerations; m/s^2 [in]
+    xd: (5,) task rates; m/s, rad/s [out]
+    xdd: (5,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (5,):
+        raise ValueError("joint_motion: x must have shape (5,)")
+    if qd.shape != (5,):
+        raise ValueError("joint_motion: qd must have shape (5,)")
+    if qdd.shape != (5,):
+        raise ValueError("joint_motion: qdd must have shape (5,)")
+    if xd.shape != (5,):
+        raise ValueError("joint_motion: xd must have shape (5,)")
+    if xdd.shape != (5,):
+        raise ValueError("joint_motion: xdd must have shape (5,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    rX = x[3]
+    rZ = x[4]
+    qd1 = qd[0]
+    qd2 = qd[1]
+    qd3 = qd[2]
+    qd4 = qd[3]
+    qd5 = qd[4]
+    qdd1 = qdd[0]
+    qdd2 = qdd[1]
+    qdd3 = qdd[2]
+    qdd4 = qdd[3]
+    qdd5 = qdd[4]
+
+    # -- inverse_kinematics --
+    c_rX = math.cos(rX)
+    c_rZ = math.cos(rZ)
+    s_rX = math.sin(rX)
+    s_rZ = math.sin(rZ)
+
+    # -- ry_solve --
+    ry_hc = -0.48*c_rZ
+    t0 = 0.2*Y
+    ry_k0 = 0.05 - t0
+    t1 = c_rX*s_rZ
+    t2 = Y*t1
+    t3 = Z*s_rX*s_rZ
+    ry_kc = -0.02*s_rX - 0.12*t1 + 0.48*t2 + 0.48*t3
+    t4 = Z*c_rX
+    ry_ks = 0.48*Y*s_rX - 0.12*s_rX + 0.02*t1 - 0.48*t4
+    ry_mc = -0.24*c_rZ
+    ry_ms = 0.2*c_rZ
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = s_rX*t0 - 0.06*s_rX - 0.072*t1 + 0.24*t2 + 0.24*t3 - 0.2*t4
+    ry_ns = 0.24*Y*s_rX + 0.06*c_rX*s_rZ - 0.072*s_rX - t0*t1 - 0.2*t3 - 0.24*t4
+    t5 = 0.5*(ry_ks*ry_ks)
+    t6 = (ry_hc*ry_hc)
+    t7 = ry_hc*ry_mc
+    t8 = 0.5*ry_k0
+    t9 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t6 - t7*t8
+    ry_a0 = (ry_k0*ry_k0) + t5 + t9
+    t10 = 2.0*ry_k0
+    t11 = ry_kc*t7
+    t12 = 0.25*ry_ks
+    t13 = ry_hc*ry_ms
+    t14 = t12*t13
+    t15 = ry_nc*t6
+    ry_a1 = ry_kc*t10 - 0.75*t11 - t14 + 0.75*t15
+    ry_a2 = -t5 + t9
+    ry_a3 = -0.25*t11 + t14 + 0.25*t15
+    t16 = 0.25*ry_kc*t13
+    t17 = t12*t7
+    ry_b1 = ry_ks*t10 + 0.25*ry_ns*t6 - t16 - t17
+    ry_b2 = ry_kc*ry_ks - t13*t8
+    ry_b3 = 0.25*ry_ns*t6 - t16 - t17
+    t18 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + ry_a3 + t18
+    t19 = 4.0*ry_b2
+    t20 = 2.0*ry_b1 + 6.0*ry_b3
+    ry_poly1 = t19 + t20
+    t21 = 15.0*ry_a3
+    t22 = 3.0*ry_a0 - 5.0*ry_a2
+    ry_poly2 = ry_a1 - t21 + t22
+    ry_poly3 = 4.0*ry_b1 - 20.0*ry_b3
+    t23 = -ry_a1
+    ry_poly4 = t21 + t22 + t23
+    ry_poly5 = -t19 + t20
+    ry_poly6 = -ry_a3 + t18 + t23
+    t24 = -ry_poly1
+    t25 = -ry_poly3
+    t26 = -ry_poly5
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + ry_poly6 + t24 + t25 + t26
+    t27 = 6.0*ry_poly0
+    t28 = -5.0*ry_poly1
+    t29 = 4.0*ry_poly2
+    t30 = -3.0*ry_poly3
+    ry_descartes1 = 2.0*ry_poly4 + t26 + t27 + t28 + t29 + t30
+    t31 = 15.0*ry_poly0
+    t32 = -10.0*ry_poly1
+    ry_descartes2 = 6.0*ry_poly2 + ry_poly4 + t30 + t31 + t32
+    ry_descartes3 = 20.0*ry_poly0 + t25 + t29 + t32
+    ry_descartes4 = ry_poly2 + t28 + t31
+    ry_descartes5 = t24 + t27
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4 - 0.007404407606748319*ry_poly5 + 0.002775801345655844*ry_poly6)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4 + 0.09875571984406309*ry_poly5 - 0.04442644564048991*ry_poly6)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t33 = ry_guess_newton1*ry_poly6
+    t34 = ry_guess_newton1*(ry_poly5 + t33) + ry_poly4
+    t35 = ry_guess_newton1*t34 + ry_poly3
+    t36 = ry_guess_newton1*t35 + ry_poly2
+    t37 = ry_guess_newton1*t36 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t38 = (ry_root*ry_root)
+    t39 = t38 + 1.0
+    ry_polish_inv = (1.0/(t39))
+    ry_polish_c = ry_polish_inv*(1.0 - t38)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = ry_hc*ry_polish_c
+    ry_polish_k = ry_k0 + ry_kc*ry_polish_c + ry_ks*ry_polish_s
+    ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t40 = (ry_polish_h*ry_polish_h)
+    t41 = ry_polish_h*ry_polish_m
+    ry_newton1 = ry_root - t39*((ry_polish_k*ry_polish_k) - ry_polish_k*t41 + ry_polish_n*t40)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t40*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t41)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t42 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t42 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t42)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = c_rY*ry_hc
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
+    R_0_0 = c_rY*c_rZ
+    R_0_1 = -s_rZ
+    R_0_2 = c_rZ*s_rY
+    t43 = s_rX*s_rY
+    t44 = c_rX*c_rY
+    R_1_0 = s_rZ*t44 + t43
+    t45 = c_rX*c_rZ
+    R_1_1 = t45
+    t46 = c_rX*s_rY
+    R_1_2 = -c_rY*s_rX + s_rZ*t46
+    R_2_0 = c_rY*s_rX*s_rZ - t46
+    t47 = c_rZ*s_rX
+    R_2_1 = t47
+    R_2_2 = s_rZ*t43 + t44
+    t48 = 0.12*R_0_0
+    t49 = 0.1*R_0_2
+    r_C_x = t48 - t49
+    t50 = 0.12*R_1_0
+    t51 = 0.1*R_1_2
+    r_C_y = t50 - t51
+    t52 = 0.12*R_2_0
+    t53 = 0.1*R_2_2
+    r_C_z = t52 - t53
+    t54 = X - q3
+    d_C_x = r_C_x + t54
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y + r_C_y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    r_E_x = -t48 - t49
+    r_E_y = -t50 - t51
+    r_E_z = -t52 - t53
+    d_E_x = r_E_x + t54
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y + r_E_y - 0.2
+    d_E_z = Z + r_E_z
+    ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
+    ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t55 = 0.2*R_1_1
+    t56 = 0.08*R_1_2
+    t57 = 0.08*R_1_0 + t55 + t56
+    t58 = Y - 0.95
+    t59 = Z - 1.6
+    t60 = 0.2*R_2_1
+    t61 = 0.08*R_2_2
+    t62 = 0.08*R_2_0 + t60 + t61
+    reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t63 = 0.2*R_0_1
+    t64 = 0.08*R_0_2
+    t65 = 0.08*R_0_0 + t63 + t64
+    q1 = X + reach_F + t65
+    t66 = 0.1*R_1_1
+    t67 = Y + 0.45
+    t68 = 0.1*R_2_1
+    t69 = -0.08*R_2_2 + t68
+    reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    t70 = 0.1*R_0_1
+    q2 = X + reach_A + t64 - t70
+    r_A_x = 0.08*R_0_2 - t70
+    r_A_y = 0.08*R_1_2 - t66
+    r_A_z = -t69
+    t71 = X - q2
+    d_A_x = r_A_x + t71
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = r_A_y + t67
+    d_A_z = r_A_z + t59
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    r_B_x = t64 + t70
+    r_B_y = t56 + t66
+    r_B_z = t61 + t68
+    d_B_x = r_B_x + t71
+    if not (d_B_x < 0.0):
+        return 14
+    d_B_y = Y + r_B_y + 0.25
+    d_B_z = r_B_z + t59
+    length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
+    inv_length_B = (1.0/(length_B))
+    u_B_x = d_B_x*inv_length_B
+    u_B_y = d_B_y*inv_length_B
+    u_B_z = d_B_z*inv_length_B
+    r_D_x = t48 - t49 - t63
+    r_D_y = t50 - t51 - t55
+    r_D_z = t52 - t53 - t60
+    d_D_x = r_D_x + t54
+    if not (d_D_x < 0.0):
+        return 16
+    d_D_y = Y + r_D_y - 0.1
+    d_D_z = Z + r_D_z
+    length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
+    inv_length_D = (1.0/(length_D))
+    u_D_x = d_D_x*inv_length_D
+    u_D_y = d_D_y*inv_length_D
+    u_D_z = d_D_z*inv_length_D
+    r_F_x = t65
+    r_F_y = t57
+    r_F_z = t62
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 18
+    d_F_y = r_F_y + t58
+    d_F_z = r_F_z + t59
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+
+    # -- jacobians --
+    axis_rZ_y = -s_rX
+    axis_rY_x = -s_rZ
+    axis_rY_y = c_rX*c_rZ
+    axis_rY_z = c_rZ*s_rX
+    inv_u_A_x = (1.0/(u_A_x))
+    inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z
+    inv_u_C_x = (1.0/(u_C_x))
+    inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z
+    inv_u_F_x = (1.0/(u_F_x))
+    inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    rY_drX = inv_ry_rate_det*(-d_C_x*(d_E_y*r_E_z - d_E_z*r_E_y) + d_E_x*(d_C_y*r_C_z - d_C_z*r_C_y))
+    rY_drZ = inv_ry_rate_det*(-d_C_x*(-c_rX*d_E_y*r_E_x - d_E_x*(-c_rX*r_E_y - r_E_z*s_rX) - d_E_z*r_E_x*s_rX) + d_E_x*(-c_rX*d_C_y*r_C_x - d_C_x*(-c_rX*r_C_y - r_C_z*s_rX) - d_C_z*r_C_x*s_rX))
+    t72 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    t73 = inv_leg_jac_F_0_1*r_F_x - r_F_y
+    t74 = inv_leg_jac_F_0_1*r_F_z
+    t75 = axis_rY_x*(inv_leg_jac_F_0_2*r_F_y - t74) + axis_rY_y*t72 + axis_rY_z*t73
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t75
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t75
+    dq1_drX = inv_leg_jac_F_0_2*r_F_y + rY_drX*t75 - t74
+    dq1_drZ = axis_rZ_y*t72 + c_rX*t73 + rY_drZ*t75
+    t76 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    t77 = inv_leg_jac_A_0_1*r_A_x - r_A_y
+    t78 = inv_leg_jac_A_0_1*r_A_z
+    t79 = inv_leg_jac_A_0_2*r_A_y - t78
+    t80 = axis_rY_x*t79 + axis_rY_y*t76 + axis_rY_z*t77
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t80
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t80
+    dq2_drX = inv_leg_jac_A_0_2*r_A_y + rY_drX*t80 - t78
+    t81 = axis_rZ_y*t76 + c_rX*t77
+    dq2_drZ = rY_drZ*t80 + t81
+    t82 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    t83 = inv_leg_jac_C_0_1*r_C_x - r_C_y
+    t84 = inv_leg_jac_C_0_1*r_C_z
+    t85 = inv_leg_jac_C_0_2*r_C_y - t84
+    t86 = axis_rY_x*t85 + axis_rY_y*t82 + axis_rY_z*t83
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t86
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t86
+    dq3_drX = inv_leg_jac_C_0_2*r_C_y + rY_drX*t86 - t84
+    t87 = axis_rZ_y*t82 + c_rX*t83
+    dq3_drZ = rY_drZ*t86 + t87
+    t88 = r_B_y*u_B_z - r_B_z*u_B_y
+    t89 = -r_B_x*u_B_z + r_B_z*u_B_x
+    t90 = r_B_x*u_B_y - r_B_y*u_B_x
+    t91 = axis_rY_x*t88 + axis_rY_y*t89 + axis_rY_z*t90 - t80*u_B_x
+    dq4_dY = -inv_leg_jac_A_0_1*u_B_x + rY_dY*t91 + u_B_y
+    dq4_dZ = -inv_leg_jac_A_0_2*u_B_x + rY_dZ*t91 + u_B_z
+    dq4_drX = rY_drX*t91 - t79*u_B_x + t88
+    dq4_drZ = axis_rZ_y*t89 + c_rX*t90 + rY_drZ*t91 - t81*u_B_x
+    t92 = r_D_y*u_D_z - r_D_z*u_D_y
+    t93 = -r_D_x*u_D_z + r_D_z*u_D_x
+    t94 = r_D_x*u_D_y - r_D_y*u_D_x
+    t95 = axis_rY_x*t92 + axis_rY_y*t93 + axis_rY_z*t94 - t86*u_D_x
+    dq5_dY = -inv_leg_jac_C_0_1*u_D_x + rY_dY*t95 + u_D_y
+    dq5_dZ = -inv_leg_jac_C_0_2*u_D_x + rY_dZ*t95 + u_D_z
+    dq5_drX = rY_drX*t95 - t85*u_D_x + t92
+    dq5_drZ = axis_rZ_y*t93 + c_rX*t94 + rY_drZ*t95 - t87*u_D_x
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 20
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
+    robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 21
+    robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
+    robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
+    robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
+    robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
+    if not (robot_lu_U_3_3 != 0.0):
+        return 22
+    robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
+    inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
+    robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
+    robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
+    if not (robot_lu_U_4_4 != 0.0):
+        return 23
+
+    # -- assembly --
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- joint_rates --
+    X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5
+    Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3 + dY_dq_3*qd4 + dY_dq_4*qd5
+    Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + dZ_dq_2*qd3 + dZ_dq_3*qd4 + dZ_dq_4*qd5
+    rX_rate = drX_dq_0*qd1 + drX_dq_1*qd2 + drX_dq_2*qd3 + drX_dq_3*qd4 + drX_dq_4*qd5
+    rZ_rate = drZ_dq_0*qd1 + drZ_dq_1*qd2 + drZ_dq_2*qd3 + drZ_dq_3*qd4 + inv_robot_lu_U_4_4*qd5
+
+    # -- joint_accelerations --
+    t96 = rZ_rate*s_rX
+    t97 = c_rX*rZ_rate
+    t98 = -X_rate
+    t99 = -d_E_x*(-r_E_y*t97 - r_E_z*t96 - t98) - d_E_y*(Y_rate - rX_rate*r_E_z + r_E_x*t97) - d_E_z*(Z_rate + rX_rate*r_E_y + r_E_x*t96)
+    t100 = -d_C_x*(-r_C_y*t97 - r_C_z*t96 - t98) - d_C_y*(Y_rate - rX_rate*r_C_z + r_C_x*t97) - d_C_z*(Z_rate + rX_rate*r_C_y + r_C_x*t96)
+    rY_jdot = inv_ry_rate_det*(-d_C_x*t99 + d_E_x*t100)
+    t101 = c_rZ*rY_jdot
+    t102 = c_rX*t101 - t96
+    t103 = s_rX*t101 + t97
+    t104 = -t103
+    R_0_0_jdot = R_1_0*t104 + R_2_0*t102
+    R_0_1_jdot = R_1_1*t104 + R_2_1*t102
+    R_0_2_jdot = R_1_2*t104 + R_2_2*t102
+    t105 = 0.2*R_0_1_jdot
+    t106 = 0.08*R_0_2_jdot
+    t107 = 0.08*R_0_0_jdot + t105 + t106
+    r_F_x_jdot = t107
+    t108 = rX_rate - rY_jdot*s_rZ
+    t109 = -t108
+    R_1_0_jdot = R_0_0*t103 + R_2_0*t109
+    R_1_1_jdot = R_0_1*t103 + R_2_1*t109
+    R_1_2_jdot = R_0_2*t103 + R_2_2*t109
+    t110 = 0.2*R_1_1_jdot
+    t111 = 0.08*R_1_2_jdot
+    r_F_y_jdot = 0.08*R_1_0_jdot + t110 + t111
+    t112 = -t102
+    R_2_0_jdot = R_0_0*t112 + R_1_0*t108
+    R_2_1_jdot = R_0_1*t112 + R_1_1*t108
+    R_2_2_jdot = R_0_2*t112 + R_1_2*t108
+    t113 = 0.2*R_2_1_jdot
+    t114 = 0.08*R_2_2_jdot
+    r_F_z_jdot = 0.08*R_2_0_jdot + t113 + t114
+    s_rZ_jdot = c_rZ*rZ_rate
+    axis_rY_x_jdot = -s_rZ_jdot
+    c_rX_jdot = -rX_rate*s_rX
+    c_rZ_jdot = -rZ_rate*s_rZ
+    axis_rY_y_jdot = c_rX*c_rZ_jdot + c_rX_jdot*c_rZ
+    s_rX_jdot = c_rX*rX_rate
+    axis_rY_z_jdot = c_rZ*s_rX_jdot + c_rZ_jdot*s_rX
+    d_F_y_jdot = Y_rate + r_F_y_jdot
+    u_F_y_jdot = 0.9174311926605505*d_F_y_jdot
+    t115 = 0.0128*R_1_2 + 0.16*Y
+    t116 = -0.0128*R_1_0 - 0.032*R_1_1 - t115 + 0.152
+    t117 = 0.0128*R_2_2
+    t118 = 0.16*Z
+    t119 = -0.0128*R_2_0 - 0.032*R_2_1 - t117 - t118 + 0.256
+    t120 = 0.16*R_1_2 + 2.0*Y
+    t121 = 0.16*R_2_2
+    t122 = 2.0*Z
+    reach_arg_F_jdot = R_1_0_jdot*t116 + R_1_1_jdot*(-0.032*R_1_0 - 0.08*R_1_1 - 0.032*R_1_2 - 0.4*Y + 0.38) + R_1_2_jdot*t116 + R_2_0_jdot*t119 + R_2_1_jdot*(-0.032*R_2_0 - 0.08*R_2_1 - 0.032*R_2_2 - 0.4*Z + 0.64) + R_2_2_jdot*t119 + Y_rate*(-0.16*R_1_0 - 0.4*R_1_1 - t120 + 1.9) + Z_rate*(-0.16*R_2_0 - 0.4*R_2_1 - t121 - t122 + 3.2)
+    inv_reach_F = (1.0/(reach_F))
+    reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot
+    q1_jdot = X_rate + reach_F_jdot + t107
+    d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot
+    u_F_x_jdot = 0.9174311926605505*d_F_x_jdot
+    inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot
+    inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y
+    d_F_z_jdot = Z_rate + r_F_z_jdot
+    u_F_z_jdot = 0.9174311926605505*d_F_z_jdot
+    inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z
+    q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t99 + ry_dE_dot_axis_x_r*t100)
+    t123 = 0.12*R_0_0_jdot
+    t124 = 0.1*R_0_2_jdot
+    r_C_x_jdot = t123 - t124
+    t125 = X_rate - q3_jdot
+    d_C_x_jdot = r_C_x_jdot + t125
+    t126 = 0.12*R_1_0_jdot
+    t127 = 0.1*R_1_2_jdot
+    r_C_y_jdot = t126 - t127
+    d_C_y_jdot = Y_rate + r_C_y_jdot
+    r_E_x_jdot = -t123 - t124
+    d_E_x_jdot = r_E_x_jdot + t125
+    r_E_y_jdot = -t126 - t127
+    d_E_y_jdot = Y_rate + r_E_y_jdot
+    t128 = 0.12*R_2_0_jdot
+    t129 = 0.1*R_2_2_jdot
+    r_C_z_jdot = t128 - t129
+    d_C_z_jdot = Z_rate + r_C_z_jdot
+    t130 = c_rZ*s_rX
+    t131 = c_rX*c_rZ
+    t132 = d_C_y*r_C_z - d_C_z*r_C_y
+    t133 = d_C_x*r_C_z
+    t134 = d_C_z*r_C_x
+    t135 = c_rX*r_C_z
+    t136 = r_C_y*s_rX
+    t137 = c_rX*r_C_x
+    t138 = d_C_x*r_C_y
+    t139 = d_C_y*r_C_x
+    ry_dC_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t133 - c_rZ*t134) + c_rZ_jdot*(-c_rX*t134 + d_C_x*(t135 - t136) + s_rX*t139) + d_C_x_jdot*(c_rZ*t135 - c_rZ*t136) + d_C_y_jdot*(r_C_x*t130 + r_C_z*s_rZ) + d_C_z_jdot*(-c_rZ*t137 - r_C_y*s_rZ) + r_C_x_jdot*(c_rZ*d_C_y*s_rX - d_C_z*t131) + r_C_y_jdot*(-d_C_x*t130 - d_C_z*s_rZ) + r_C_z_jdot*(d_C_x*t131 + d_C_y*s_rZ) + s_rX_jdot*(c_rZ*d_C_y*r_C_x - c_rZ*t138) + s_rZ_jdot*t132
+    r_E_z_jdot = -t128 - t129
+    d_E_z_jdot = Z_rate + r_E_z_jdot
+    t140 = d_E_y*r_E_z - d_E_z*r_E_y
+    t141 = d_E_x*r_E_z
+    t142 = d_E_z*r_E_x
+    t143 = c_rX*r_E_z
+    t144 = r_E_y*s_rX
+    t145 = d_E_x*r_E_y
+    t146 = d_E_y*r_E_x
+    ry_dE_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t141 - c_rZ*t142) + c_rZ_jdot*(-c_rX*t142 + d_E_x*(t143 - t144) + s_rX*t146) + d_E_x_jdot*(c_rZ*t143 - c_rZ*t144) + d_E_y_jdot*(r_E_x*t130 + r_E_z*s_rZ) + d_E_z_jdot*(-r_E_x*t131 - r_E_y*s_rZ) + r_E_x_jdot*(c_rZ*d_E_y*s_rX - d_E_z*t131) + r_E_y_jdot*(-d_E_x*t130 - d_E_z*s_rZ) + r_E_z_jdot*(d_E_x*t131 + d_E_y*s_rZ) + s_rX_jdot*(c_rZ*d_E_y*r_E_x - c_rZ*t145) + s_rZ_jdot*t140
+    ry_rate_det_jdot = -d_C_x*ry_dE_dot_axis_x_r_jdot - d_C_x_jdot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_jdot + d_E_x_jdot*ry_dC_dot_axis_x_r
+    inv_ry_rate_det_jdot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_jdot
+    t147 = d_C_x*inv_ry_rate_det
+    t148 = d_E_y_jdot*t147
+    t149 = d_C_x_jdot*inv_ry_rate_det
+    t150 = d_E_x_jdot*inv_ry_rate_det
+    t151 = d_E_x*inv_ry_rate_det
+    t152 = d_C_y_jdot*t151
+    t153 = d_C_x*d_E_y
+    t154 = d_C_y*d_E_x
+    rY_dY_jdot = -d_C_y*t150 + d_E_y*t149 + inv_ry_rate_det_jdot*(t153 - t154) + t148 - t152
+    t155 = -r_F_z
+    t156 = -inv_leg_jac_F_0_2*r_F_x - t155
+    t157 = axis_rY_y_jdot*t156
+    t158 = -axis_rY_y
+    t159 = -axis_rY_x*inv_leg_jac_F_0_1 - t158
+    t160 = r_F_z_jdot*t159
+    t161 = inv_leg_jac_F_0_1*r_F_x - r_F_y
+    t162 = axis_rY_z_jdot*t161
+    t163 = -axis_rY_z
+    t164 = axis_rY_x*inv_leg_jac_F_0_2 + t163
+    t165 = r_F_y_jdot*t164
+    t166 = -inv_leg_jac_F_0_1*r_F_z + inv_leg_jac_F_0_2*r_F_y
+    t167 = axis_rY_x_jdot*t166
+    t168 = axis_rY_x*r_F_y - axis_rY_y*r_F_x
+    t169 = -axis_rY_y*inv_leg_jac_F_0_2 + axis_rY_z*inv_leg_jac_F_0_1
+    t170 = r_F_x_jdot*t169
+    t171 = -axis_rY_x*r_F_z + axis_rY_z*r_F_x
+    t172 = axis_rY_x*t166 + axis_rY_y*t156 + axis_rY_z*t161
+    dq1_dY_jdot = inv_leg_jac_F_0_1_jdot*(rY_dY*t171 + 1.0) + inv_leg_jac_F_0_2_jdot*rY_dY*t168 + rY_dY*t157 + rY_dY*t160 + rY_dY*t162 + rY_dY*t165 + rY_dY*t167 + rY_dY*t170 + rY_dY_jdot*t172
+    t173 = d_E_z_jdot*t147
+    t174 = d_C_z_jdot*t151
+    t175 = d_C_x*d_E_z
+    t176 = d_C_z*d_E_x
+    rY_dZ_jdot = -d_C_z*t150 + d_E_z*t149 + inv_ry_rate_det_jdot*(t175 - t176) + t173 - t174
+    dq1_dZ_jdot = inv_leg_jac_F_0_1_jdot*rY_dZ*t171 + inv_leg_jac_F_0_2_jdot*(rY_dZ*t168 + 1.0) + rY_dZ*t157 + rY_dZ*t160 + rY_dZ*t162 + rY_dZ*t165 + rY_dZ*t167 + rY_dZ*t170 + rY_dZ_jdot*t172
+    rY_drX_jdot = -inv_ry_rate_det*r_C_y_jdot*t176 + inv_ry_rate_det*r_C_z_jdot*t154 + inv_ry_rate_det*r_E_y_jdot*t175 - inv_ry_rate_det*r_E_z_jdot*t153 + inv_ry_rate_det_jdot*(-d_C_x*t140 + d_E_x*t132) - r_C_y*t174 + r_C_z*t152 + r_E_y*t173 - r_E_z*t148 + t132*t150 - t140*t149
+    dq1_drX_jdot = inv_leg_jac_F_0_1_jdot*(rY_drX*t171 + t155) + inv_leg_jac_F_0_2_jdot*(rY_drX*t168 + r_F_y) + rY_drX*t157 + rY_drX*t162 + rY_drX*t167 + rY_drX*t170 + rY_drX_jdot*t172 + r_F_y_jdot*(inv_leg_jac_F_0_2 + rY_drX*t164) + r_F_z_jdot*(-inv_leg_jac_F_0_1 + rY_drX*t159)
+    axis_rZ_y_jdot = -s_rX_jdot
+    t177 = d_E_x*t147
+    t178 = c_rX*t177
+    t179 = s_rX*t177
+    t180 = c_rX*r_C_y + r_C_z*s_rX
+    t181 = c_rX*r_E_y + r_E_z*s_rX
+    t182 = c_rX*t146 - d_E_x*t181 + s_rX*t142
+    t183 = c_rX*t139 - d_C_x*t180 + s_rX*t134
+    rY_drZ_jdot = c_rX*r_E_x*t148 + c_rX_jdot*inv_ry_rate_det*(-d_C_x*(t145 - t146) + d_E_x*(t138 - t139)) + inv_ry_rate_det*s_rX_jdot*(-d_C_x*(t141 - t142) + d_E_x*(t133 - t134)) + inv_ry_rate_det_jdot*(d_C_x*t182 - d_E_x*t183) - r_C_x*s_rX*t174 + r_C_x_jdot*t151*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_jdot*t178 + r_C_z_jdot*t179 + r_E_x*s_rX*t173 - r_E_x_jdot*t147*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_jdot*t178 - r_E_z_jdot*t179 - t137*t152 + t149*(d_E_x*t180 + t182) + t150*(-d_C_x*t181 - t183)
+    dq1_drZ_jdot = axis_rZ_y_jdot*t156 + c_rX_jdot*t161 + inv_leg_jac_F_0_1_jdot*(c_rX*r_F_x + rY_drZ*t171) + inv_leg_jac_F_0_2_jdot*(-axis_rZ_y*r_F_x + rY_drZ*t168) + rY_drZ*t157 + rY_drZ*t162 + rY_drZ*t167 + rY_drZ_jdot*t172 + r_F_x_jdot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t169) + r_F_y_jdot*(-c_rX + rY_drZ*t164) + r_F_z_jdot*(axis_rZ_y + rY_drZ*t159)
+    t184 = 0.1*R_0_1_jdot
+    r_A_x_jdot = 0.08*R_0_2_jdot - t184
+    t185 = 0.1*R_1_1_jdot
+    r_A_y_jdot = 0.08*R_1_2_jdot - t185
+    t186 = 0.1*R_2_1_jdot
+    r_A_z_jdot = 0.08*R_2_2_jdot - t186
+    d_A_y_jdot = Y_rate + r_A_y_jdot
+    u_A_y_jdot = 0.8*d_A_y_jdot
+    reach_arg_A_jdot = R_1_1_jdot*(-0.02*R_1_1 + 0.016*R_1_2 + 0.2*Y + 0.09) + R_1_2_jdot*(0.016*R_1_1 - t115 - 0.072) + R_2_1_jdot*(-0.02*R_2_1 + 0.016*R_2_2 + 0.2*Z - 0.32) + R_2_2_jdot*(0.016*R_2_1 - t117 - t118 + 0.256) + Y_rate*(0.2*R_1_1 - t120 - 0.9) + Z_rate*(0.2*R_2_1 - t121 - t122 + 3.2)
+    inv_reach_A = (1.0/(reach_A))
+    reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot
+    q2_jdot = X_rate + reach_A_jdot + t106 - t184
+    t187 = X_rate - q2_jdot
+    d_A_x_jdot = r_A_x_jdot + t187
+    u_A_x_jdot = 0.8*d_A_x_jdot
+    inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot
+    inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y
+    d_A_z_jdot = Z_rate + r_A_z_jdot
+    u_A_z_jdot = 0.8*d_A_z_jdot
+    inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z
+    t188 = -r_A_z
+    t189 = -inv_leg_jac_A_0_2*r_A_x - t188
+    t190 = axis_rY_y_jdot*t189
+    t191 = -axis_rY_x*inv_leg_jac_A_0_1 - t158
+    t192 = r_A_z_jdot*t191
+    t193 = rY_dY*t192
+    t194 = inv_leg_jac_A_0_1*r_A_x - r_A_y
+    t195 = axis_rY_z_jdot*t194
+    t196 = axis_rY_x*inv_leg_jac_A_0_2 + t163
+    t197 = r_A_y_jdot*t196
+    t198 = rY_dY*t197
+    t199 = inv_leg_jac_A_0_1*r_A_z - inv_leg_jac_A_0_2*r_A_y
+    t200 = -t199
+    t201 = axis_rY_x_jdot*t200
+    t202 = axis_rY_x*r_A_y - axis_rY_y*r_A_x
+    t203 = inv_leg_jac_A_0_2_jdot*rY_dY*t202
+    t204 = -axis_rY_y*inv_leg_jac_A_0_2 + axis_rY_z*inv_leg_jac_A_0_1
+    t205 = r_A_x_jdot*t204
+    t206 = rY_dY*t205
+    t207 = -axis_rY_x*r_A_z + axis_rY_z*r_A_x
+    t208 = rY_dY*t207
+    t209 = axis_rY_x*t200 + axis_rY_y*t189 + axis_rY_z*t194
+    dq2_dY_jdot = inv_leg_jac_A_0_1_jdot*(t208 + 1.0) + rY_dY*t190 + rY_dY*t195 + rY_dY*t201 + rY_dY_jdot*t209 + t193 + t198 + t203 + t206
+    t210 = rY_dZ*t192
+    t211 = rY_dZ*t197
+    t212 = inv_leg_jac_A_0_1_jdot*rY_dZ*t207
+    t213 = rY_dZ*t205
+    t214 = rY_dZ*t202
+    dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(t214 + 1.0) + rY_dZ*t190 + rY_dZ*t195 + rY_dZ*t201 + rY_dZ_jdot*t209 + t210 + t211 + t212 + t213
+    t215 = rY_drX*t205
+    t216 = rY_drX*t196
+    t217 = rY_drX*t202
+    t218 = rY_drX*t207
+    dq2_drX_jdot = inv_leg_jac_A_0_1_jdot*(t188 + t218) + inv_leg_jac_A_0_2_jdot*(r_A_y + t217) + rY_drX*t190 + rY_drX*t195 + rY_drX*t201 + rY_drX_jdot*t209 + r_A_y_jdot*(inv_leg_jac_A_0_2 + t216) + r_A_z_jdot*(-inv_leg_jac_A_0_1 + rY_drX*t191) + t215
+    t219 = rY_drZ*t191
+    t220 = c_rX*r_A_x
+    t221 = rY_drZ*t207
+    t222 = axis_rZ_y*r_A_x
+    t223 = axis_rZ_y*inv_leg_jac_A_0_2
+    t224 = rY_drZ*t204
+    dq2_drZ_jdot = axis_rZ_y_jdot*t189 + c_rX_jdot*t194 + inv_leg_jac_A_0_1_jdot*(t220 + t221) + inv_leg_jac_A_0_2_jdot*(rY_drZ*t202 - t222) + rY_drZ*t190 + rY_drZ*t195 + rY_drZ*t201 + rY_drZ_jdot*t209 + r_A_x_jdot*(c_rX*inv_leg_jac_A_0_1 - t223 + t224) + r_A_y_jdot*(-c_rX + rY_drZ*t196) + r_A_z_jdot*(axis_rZ_y + t219)
+    u_C_y_jdot = 0.8*d_C_y_jdot
+    u_C_x_jdot = 0.8*d_C_x_jdot
+    inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot
+    inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_C_y_jdot + inv_u_C_x_jdot*u_C_y
+    u_C_z_jdot = 0.8*d_C_z_jdot
+    inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z
+    t225 = -r_C_z
+    t226 = -inv_leg_jac_C_0_2*r_C_x - t225
+    t227 = axis_rY_y_jdot*t226
+    t228 = -axis_rY_x*inv_leg_jac_C_0_1 - t158
+    t229 = r_C_z_jdot*t228
+    t230 = rY_dY*t229
+    t231 = inv_leg_jac_C_0_1*r_C_x - r_C_y
+    t232 = axis_rY_z_jdot*t231
+    t233 = axis_rY_x*inv_leg_jac_C_0_2 + t163
+    t234 = r_C_y_jdot*t233
+    t235 = rY_dY*t234
+    t236 = inv_leg_jac_C_0_1*r_C_z - inv_leg_jac_C_0_2*r_C_y
+    t237 = -t236
+    t238 = axis_rY_x_jdot*t237
+    t239 = axis_rY_x*r_C_y - axis_rY_y*r_C_x
+    t240 = inv_leg_jac_C_0_2_jdot*rY_dY*t239
+    t241 = -axis_rY_y*inv_leg_jac_C_0_2 + axis_rY_z*inv_leg_jac_C_0_1
+    t242 = r_C_x_jdot*t241
+    t243 = rY_dY*t242
+    t244 = -axis_rY_x*r_C_z + axis_rY_z*r_C_x
+    t245 = rY_dY*t244
+    t246 = axis_rY_x*t237 + axis_rY_y*t226 + axis_rY_z*t231
+    dq3_dY_jdot = inv_leg_jac_C_0_1_jdot*(t245 + 1.0) + rY_dY*t227 + rY_dY*t232 + rY_dY*t238 + rY_dY_jdot*t246 + t230 + t235 + t240 + t243
+    t247 = rY_dZ*t229
+    t248 = rY_dZ*t234
+    t249 = inv_leg_jac_C_0_1_jdot*rY_dZ*t244
+    t250 = rY_dZ*t242
+    t251 = rY_dZ*t239
+    dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(t251 + 1.0) + rY_dZ*t227 + rY_dZ*t232 + rY_dZ*t238 + rY_dZ_jdot*t246 + t247 + t248 + t249 + t250
+    t252 = rY_drX*t242
+    t253 = rY_drX*t233
+    t254 = rY_drX*t239
+    t255 = rY_drX*t244
+    dq3_drX_jdot = inv_leg_jac_C_0_1_jdot*(t225 + t255) + inv_leg_jac_C_0_2_jdot*(r_C_y + t254) + rY_drX*t227 + rY_drX*t232 + rY_drX*t238 + rY_drX_jdot*t246 + r_C_y_jdot*(inv_leg_jac_C_0_2 + t253) + r_C_z_jdot*(-inv_leg_jac_C_0_1 + rY_drX*t228) + t252
+    t256 = rY_drZ*t228
+    t257 = rY_drZ*t244
+    t258 = axis_rZ_y*r_C_x
+    t259 = axis_rZ_y*inv_leg_jac_C_0_2
+    t260 = rY_drZ*t241
+    dq3_drZ_jdot = axis_rZ_y_jdot*t226 + c_rX_jdot*t231 + inv_leg_jac_C_0_1_jdot*(t137 + t257) + inv_leg_jac_C_0_2_jdot*(rY_drZ*t239 - t258) + rY_drZ*t227 + rY_drZ*t232 + rY_drZ*t238 + rY_drZ_jdot*t246 + r_C_x_jdot*(c_rX*inv_leg_jac_C_0_1 - t259 + t260) + r_C_y_jdot*(-c_rX + rY_drZ*t233) + r_C_z_jdot*(axis_rZ_y + t256)
+    r_B_x_jdot = t106 + t184
+    r_B_y_jdot = t111 + t185
+    r_B_z_jdot = t114 + t186
+    d_B_x_jdot = r_B_x_jdot + t187
+    d_B_y_jdot = Y_rate + r_B_y_jdot
+    d_B_z_jdot = Z_rate + r_B_z_jdot
+    t261 = d_B_x_jdot*inv_length_B
+    t262 = d_B_y_jdot*inv_length_B
+    t263 = d_B_z_jdot*inv_length_B
+    length_B_jdot = d_B_x*t261 + d_B_y*t262 + d_B_z*t263
+    inv_length_B_jdot = -(inv_length_B*inv_length_B)*length_B_jdot
+    u_B_x_jdot = d_B_x*inv_length_B_jdot + t261
+    u_B_y_jdot = d_B_y*inv_length_B_jdot + t262
+    u_B_z_jdot = d_B_z*inv_length_B_jdot + t263
+    t264 = -axis_rY_y*u_B_z + axis_rY_z*u_B_y
+    t265 = r_B_x_jdot*t264
+    t266 = axis_rY_x*u_B_z - axis_rY_z*u_B_x
+    t267 = r_B_y_jdot*t266
+    t268 = -axis_rY_x*u_B_y + axis_rY_y*u_B_x
+    t269 = r_B_z_jdot*t268
+    t270 = axis_rY_x*r_B_y - axis_rY_y*r_B_x
+    t271 = -axis_rY_x*r_B_z + axis_rY_z*r_B_x
+    t272 = r_B_x*u_B_z - r_B_z*u_B_x
+    t273 = -t189*u_B_x - t272
+    t274 = axis_rY_y_jdot*t273
+    t275 = r_B_y*u_B_x
+    t276 = r_B_x*u_B_y - t194*u_B_x - t275
+    t277 = axis_rY_z_jdot*t276
+    t278 = r_B_z*u_B_y
+    t279 = axis_rY_x_jdot*(r_B_y*u_B_z - t200*u_B_x - t278)
+    t280 = axis_rY_y*r_B_z - axis_rY_z*r_B_y - t209
+    t281 = axis_rY_x*(r_B_y*u_B_z - t278) - axis_rY_y*t272 + axis_rY_z*(r_B_x*u_B_y - t275) - t209*u_B_x
+    dq4_dY_jdot = inv_leg_jac_A_0_1_jdot*(-t208*u_B_x - u_B_x) + rY_dY*t265 + rY_dY*t267 + rY_dY*t269 + rY_dY*t270*u_B_z_jdot + rY_dY*t274 + rY_dY*t277 + rY_dY*t279 + rY_dY_jdot*t281 - t193*u_B_x - t198*u_B_x - t203*u_B_x - t206*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_1 + rY_dY*t280) + u_B_y_jdot*(rY_dY*t271 + 1.0)
+    dq4_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-t214*u_B_x - u_B_x) + rY_dZ*t265 + rY_dZ*t267 + rY_dZ*t269 + rY_dZ*t271*u_B_y_jdot + rY_dZ*t274 + rY_dZ*t277 + rY_dZ*t279 + rY_dZ_jdot*t281 - t210*u_B_x - t211*u_B_x - t212*u_B_x - t213*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_2 + rY_dZ*t280) + u_B_z_jdot*(rY_dZ*t270 + 1.0)
+    dq4_drX_jdot = inv_leg_jac_A_0_1_jdot*(r_A_z*u_B_x - t218*u_B_x) + inv_leg_jac_A_0_2_jdot*(-r_A_y*u_B_x - t217*u_B_x) + rY_drX*t265 + rY_drX*t274 + rY_drX*t277 + rY_drX*t279 + rY_drX_jdot*t281 + r_A_y_jdot*(-inv_leg_jac_A_0_2*u_B_x - t216*u_B_x) + r_A_z_jdot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t191*u_B_x) + r_B_y_jdot*(rY_drX*t266 + u_B_z) + r_B_z_jdot*(rY_drX*t268 - u_B_y) - t215*u_B_x + u_B_x_jdot*(rY_drX*t280 + t199) + u_B_y_jdot*(rY_drX*t271 - r_B_z) + u_B_z_jdot*(rY_drX*t270 + r_B_y)
+    t282 = axis_rZ_y*u_B_x
+    t283 = c_rX*u_B_x
+    dq4_drZ_jdot = axis_rZ_y_jdot*t273 + c_rX_jdot*t276 + inv_leg_jac_A_0_1_jdot*(-t220*u_B_x - t221*u_B_x) + inv_leg_jac_A_0_2_jdot*(-rY_drZ*t202*u_B_x + t222*u_B_x) + rY_drZ*t274 + rY_drZ*t277 + rY_drZ*t279 + rY_drZ_jdot*t281 + r_A_x_jdot*(-t224*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t223)) + r_A_y_jdot*(-rY_drZ*t196*u_B_x + t283) + r_A_z_jdot*(-t219*u_B_x - t282) + r_B_x_jdot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t264) + r_B_y_jdot*(rY_drZ*t266 - t283) + r_B_z_jdot*(rY_drZ*t268 + t282) + u_B_x_jdot*(axis_rZ_y*r_B_z - axis_rZ_y*t189 - c_rX*r_B_y - c_rX*t194 + rY_drZ*t280) + u_B_y_jdot*(c_rX*r_B_x + rY_drZ*t271) + u_B_z_jdot*(-axis_rZ_y*r_B_x + rY_drZ*t270)
+    r_D_x_jdot = -t105 + t123 - t124
+    r_D_y_jdot = -t110 + t126 - t127
+    r_D_z_jdot = -t113 + t128 - t129
+    d_D_x_jdot = r_D_x_jdot + t125
+    d_D_y_jdot = Y_rate + r_D_y_jdot
+    d_D_z_jdot = Z_rate + r_D_z_jdot
+    t284 = d_D_x_jdot*inv_length_D
+    t285 = d_D_y_jdot*inv_length_D
+    t286 = d_D_z_jdot*inv_length_D
+    length_D_jdot = d_D_x*t284 + d_D_y*t285 + d_D_z*t286
+    inv_length_D_jdot = -(inv_length_D*inv_length_D)*length_D_jdot
+    u_D_x_jdot = d_D_x*inv_length_D_jdot + t284
+    u_D_y_jdot = d_D_y*inv_length_D_jdot + t285
+    u_D_z_jdot = d_D_z*inv_length_D_jdot + t286
+    t287 = -axis_rY_y*u_D_z + axis_rY_z*u_D_y
+    t288 = r_D_x_jdot*t287
+    t289 = axis_rY_x*u_D_z - axis_rY_z*u_D_x
+    t290 = r_D_y_jdot*t289
+    t291 = -axis_rY_x*u_D_y + axis_rY_y*u_D_x
+    t292 = r_D_z_jdot*t291
+    t293 = axis_rY_x*r_D_y - axis_rY_y*r_D_x
+    t294 = -axis_rY_x*r_D_z + axis_rY_z*r_D_x
+    t295 = r_D_x*u_D_z - r_D_z*u_D_x
+    t296 = -t226*u_D_x - t295
+    t297 = axis_rY_y_jdot*t296
+    t298 = r_D_y*u_D_x
+    t299 = r_D_x*u_D_y - t231*u_D_x - t298
+    t300 = axis_rY_z_jdot*t299
+    t301 = r_D_z*u_D_y
+    t302 = axis_rY_x_jdot*(r_D_y*u_D_z - t237*u_D_x - t301)
+    t303 = axis_rY_y*r_D_z - axis_rY_z*r_D_y - t246
+    t304 = axis_rY_x*(r_D_y*u_D_z - t301) - axis_rY_y*t295 + axis_rY_z*(r_D_x*u_D_y - t298) - t246*u_D_x
+    dq5_dY_jdot = inv_leg_jac_C_0_1_jdot*(-t245*u_D_x - u_D_x) + rY_dY*t288 + rY_dY*t290 + rY_dY*t292 + rY_dY*t293*u_D_z_jdot + rY_dY*t297 + rY_dY*t300 + rY_dY*t302 + rY_dY_jdot*t304 - t230*u_D_x - t235*u_D_x - t240*u_D_x - t243*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_1 + rY_dY*t303) + u_D_y_jdot*(rY_dY*t294 + 1.0)
+    dq5_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-t251*u_D_x - u_D_x) + rY_dZ*t288 + rY_dZ*t290 + rY_dZ*t292 + rY_dZ*t294*u_D_y_jdot + rY_dZ*t297 + rY_dZ*t300 + rY_dZ*t302 + rY_dZ_jdot*t304 - t247*u_D_x - t248*u_D_x - t249*u_D_x - t250*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_2 + rY_dZ*t303) + u_D_z_jdot*(rY_dZ*t293 + 1.0)
+    dq5_drX_jdot = inv_leg_jac_C_0_1_jdot*(r_C_z*u_D_x - t255*u_D_x) + inv_leg_jac_C_0_2_jdot*(-r_C_y*u_D_x - t254*u_D_x) + rY_drX*t288 + rY_drX*t297 + rY_drX*t300 + rY_drX*t302 + rY_drX_jdot*t304 + r_C_y_jdot*(-inv_leg_jac_C_0_2*u_D_x - t253*u_D_x) + r_C_z_jdot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t228*u_D_x) + r_D_y_jdot*(rY_drX*t289 + u_D_z) + r_D_z_jdot*(rY_drX*t291 - u_D_y) - t252*u_D_x + u_D_x_jdot*(rY_drX*t303 + t236) + u_D_y_jdot*(rY_drX*t294 - r_D_z) + u_D_z_jdot*(rY_drX*t293 + r_D_y)
+    t305 = axis_rZ_y*u_D_x
+    t306 = c_rX*u_D_x
+    dq5_drZ_jdot = axis_rZ_y_jdot*t296 + c_rX_jdot*t299 + inv_leg_jac_C_0_1_jdot*(-t137*u_D_x - t257*u_D_x) + inv_leg_jac_C_0_2_jdot*(-rY_drZ*t239*u_D_x + t258*u_D_x) + rY_drZ*t297 + rY_drZ*t300 + rY_drZ*t302 + rY_drZ_jdot*t304 + r_C_x_jdot*(-t260*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t259)) + r_C_y_jdot*(-rY_drZ*t233*u_D_x + t306) + r_C_z_jdot*(-t256*u_D_x - t305) + r_D_x_jdot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t287) + r_D_y_jdot*(rY_drZ*t289 - t306) + r_D_z_jdot*(rY_drZ*t291 + t305) + u_D_x_jdot*(axis_rZ_y*r_D_z - axis_rZ_y*t226 - c_rX*r_D_y - c_rX*t231 + rY_drZ*t303) + u_D_y_jdot*(c_rX*r_D_x + rY_drZ*t294) + u_D_z_jdot*(-axis_rZ_y*r_D_x + rY_drZ*t293)
+    qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot + dq1_drX_jdot*rX_rate + dq1_drZ_jdot*rZ_rate
+    qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot + dq2_drX_jdot*rX_rate + dq2_drZ_jdot*rZ_rate
+    qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot + dq3_drX_jdot*rX_rate + dq3_drZ_jdot*rZ_rate
+    qdd_bias4 = Y_rate*dq4_dY_jdot + Z_rate*dq4_dZ_jdot + dq4_drX_jdot*rX_rate + dq4_drZ_jdot*rZ_rate
+    qdd_bias5 = Y_rate*dq5_dY_jdot + Z_rate*dq5_dZ_jdot + dq5_drX_jdot*rX_rate + dq5_drZ_jdot*rZ_rate
+    t307 = qdd1 - qdd_bias1
+    t308 = qdd2 - qdd_bias2
+    t309 = qdd3 - qdd_bias3
+    t310 = qdd4 - qdd_bias4
+    t311 = qdd5 - qdd_bias5
+    X_accel = dX_dq_0*t307 + dX_dq_1*t308 + dX_dq_2*t309 + dX_dq_3*t310 + dX_dq_4*t311
+    Y_accel = dY_dq_0*t307 + dY_dq_1*t308 + dY_dq_2*t309 + dY_dq_3*t310 + dY_dq_4*t311
+    Z_accel = dZ_dq_0*t307 + dZ_dq_1*t308 + dZ_dq_2*t309 + dZ_dq_3*t310 + dZ_dq_4*t311
+    rX_accel = drX_dq_0*t307 + drX_dq_1*t308 + drX_dq_2*t309 + drX_dq_3*t310 + drX_dq_4*t311
+    rZ_accel = drZ_dq_0*t307 + drZ_dq_1*t308 + drZ_dq_2*t309 + drZ_dq_3*t310 + inv_robot_lu_U_4_4*t311
+
+    # -- outputs --
+    xd[0] = X_rate
+    xd[1] = Y_rate
+    xd[2] = Z_rate
+    xd[3] = rX_rate
+    xd[4] = rZ_rate
+    xdd[0] = X_accel
+    xdd[1] = Y_accel
+    xdd[2] = Z_accel
+    xdd[3] = rX_accel
+    xdd[4] = rZ_accel
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_batch(x, qd, qdd, xd, xdd, status):
+    """``joint_motion`` over the first axis of x, qd, qdd, xd, xdd; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: x must have shape (N, 5), status (N,)")
+    if qd.shape[0] != status.shape[0] or qd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: qd must have shape (N, 5), status (N,)")
+    if qdd.shape[0] != status.shape[0] or qdd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: qdd must have shape (N, 5), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: xd must have shape (N, 5), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: xdd must have shape (N, 5), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = joint_motion(x[i], qd[i], qdd[i], xd[i], xdd[i])
+
+
+
+# -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
+#
+# The unknown is the pose (X, Y, Z, rX, rZ, rY); Newton solves the constraints of
+# links A, B, C, D, E, F (row indices FK_ROWS), each step halved until the squared
+# residual decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when
+# all six residuals are below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its
+# task coordinates holds (every carriage ahead of its platform joints) and gives back q and rY:
+# the machine's assembly mode. A warm start tries the
+# guess first; a cold start tries FK_SEEDS in order, rY from the inverse kinematics of each.
+
+FK_POSE = ('X', 'Y', 'Z', 'rX', 'rZ', 'rY')
+FK_ROWS = (0, 1, 2, 3, 4, 5)
+FK_LOWER = np.array([-1.0, -1.0, 0.0, -0.5235987755982988, -0.5235987755982988, -1.5707963267948966])
+FK_UPPER = np.array([2.0, 1.0, 1.5, 0.5235987755982988, 0.5235987755982988, 0.0])
+FK_SEEDS = np.array(
+    [
+        [1.0, 0.3, 1.025, 0.0, 0.0],
+        [0.2, 0.0, 0.85, 0.0, 0.0],
+        [1.8, 0.0, 0.85, 0.0, 0.0],
+        [0.2, 0.6, 0.85, 0.0, 0.0],
+        [1.8, 0.6, 0.85, 0.0, 0.0],
+        [0.2, 0.0, 1.2, 0.0, 0.0],
+        [1.8, 0.0, 1.2, 0.0, 0.0],
+        [0.2, 0.6, 1.2, 0.0, 0.0],
+        [1.8, 0.6, 1.2, 0.0, 0.0],
+    ]
+)
+FK_CONVERGED = 1e-14
+FK_RESIDUAL_TOLERANCE = 1e-12
+FK_ROUND_TRIP_TOLERANCE = 1e-08
+FK_MAX_ITERATIONS = 40
+FK_MAX_HALVINGS = 30
+FK_CHUNK = 1024
+STATUS_NOT_CONVERGED = 101
+STATUS_OTHER_ASSEMBLY = 102
+_M = 6
+_N = 5
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fk_workspace():
+    """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
+    jacobian, Newton matrix, step, and q, rY, link X extents of the inverse kinematics."""
+    return (
+        np.empty(6),
+        np.empty((6, _M)),
+        np.empty(_M),
+        np.empty(6),
+        np.empty((6, _M)),
+        np.empty((_M, _M)),
+        np.empty(_M),
+        np.empty(_N),
+        np.empty(1),
+        np.empty(6),
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve_in_place(a, b):
+    """Solve a·x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+    False when a pivot vanishes (a singular Newton matrix)."""
+    m = b.shape[0]
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if not abs(a[p, k]) > 0.0:
+            return False
+        if p != k:
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, m):
+            f = a[i, k] / a[k, k]
+            for j in range(k + 1, m):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(m - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, m):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solved_merit(residual):
+    """Sum of squares and largest magnitude of the residuals Newton solves."""
+    merit = 0.0
+    worst = 0.0
+    for i in FK_ROWS:
+        merit += residual[i] * residual[i]
+        worst = max(worst, abs(residual[i]))
+    return merit, worst
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_newton(q, pose, work):
+    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations); the
+    residual and jacobian of ``work`` hold their values at the final pose."""
+    residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
+    constraint_residuals(q, pose, residual, jacobian)
+    merit, worst = _solved_merit(residual)
+    for iteration in range(FK_MAX_ITERATIONS):
+        if worst <= FK_CONVERGED:
+            return True, iteration
+        for a in range(_M):
+            for j in range(_M):
+                matrix[a, j] = jacobian[FK_ROWS[a], j]
+            step[a] = -residual[FK_ROWS[a]]
+        if not _solve_in_place(matrix, step):
+            return False, iteration
+        alpha = 1.0
+        accepted = False
+        for _ in range(FK_MAX_HALVINGS):
+            for j in range(_M):
+                trial[j] = min(max(pose[j] + alpha * step[j], FK_LOWER[j]), FK_UPPER[j])
+            constraint_residuals(q, trial, trial_residual, trial_jacobian)
+            trial_merit, trial_worst = _solved_merit(trial_residual)
+            if trial_merit <= (1.0 - 1e-4 * alpha) * merit:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:  # no decrease left: converged to rounding, or stuck
+            return worst <= FK_RESIDUAL_TOLERANCE, iteration
+        pose[:] = trial
+        residual[:] = trial_residual
+        jacobian[:, :] = trial_jacobian
+        merit, worst = trial_merit, trial_worst
+    return worst <= FK_CONVERGED, FK_MAX_ITERATIONS
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_verify(q, pose, work):
+    """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
+    and rY; else the status."""
+    residual = work[0]
+    for k in range(6):
+        if not abs(residual[k]) <= FK_RESIDUAL_TOLERANCE:
+            return STATUS_NOT_CONVERGED
+    q_check, ry_check = work[7], work[8]
+    if actuator_positions(pose[:_N], q_check, ry_check, work[9]) != 0:
+        return STATUS_OTHER_ASSEMBLY
+    for i in range(_N):
+        if not abs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE:
+            return STATUS_OTHER_ASSEMBLY
+    if not abs(ry_check[0] - pose[_M - 1]) <= FK_ROUND_TRIP_TOLERANCE:
+        return STATUS_OTHER_ASSEMBLY
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_solve(q, pose, work):
+    """Forward kinematics into ``pose``, warm from it when its first entry is not NaN. Returns
+    (status, iterations); a failed solve leaves ``pose`` NaN."""
+    total = 0
+    status = STATUS_NOT_CONVERGED
+    if pose[0] == pose[0]:
+        converged, iterations = _fk_newton(q, pose, work)
+        total += iterations
+        if converged:
+            status = _fk_verify(q, pose, work)
+            if status == 0:
+                return 0, total
+    for s in range(FK_SEEDS.shape[0]):
+        for j in range(_N):
+            pose[j] = FK_SEEDS[s, j]
+        if actuator_positions(pose[:_N], work[7], work[8], work[9]) != 0:
+            continue
+        pose[_M - 1] = work[8][0]
+        converged, iterations = _fk_newton(q, pose, work)
+        total += iterations
+        if converged:
+            verdict = _fk_verify(q, pose, work)
+            if verdict == 0:
+                return 0, total
+            if verdict == STATUS_OTHER_ASSEMBLY:
+                status = verdict
+    pose[:] = math.nan
+    return status, total
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics(q, pose, residual, iterations):
+    """Forward kinematics: the pose (X, Y, Z, rX, rZ, rY) of actuator positions q.
+
+    Arguments (single sample):
+    q: (5,) actuator positions; m [in]
+    pose: (6,) on entry a guess (warm start) or NaN (cold start); on exit the pose
+        (X, Y, Z, rX, rZ, rY); m, rad; NaN when the solve failed [in/out]
+    residual: (6,) loop-closure residuals of links A..F at the pose; m^2 [out]
+    iterations: (1,) Newton iterations spent [out]
+    Returns the status: 0, STATUS_NOT_CONVERGED or STATUS_OTHER_ASSEMBLY.
+    """
+    if q.shape != (5,):
+        raise ValueError("forward_kinematics: q must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("forward_kinematics: pose must have shape (6,)")
+    if residual.shape != (6,) or iterations.shape != (1,):
+        raise ValueError("forward_kinematics: residual must have shape (6,), iterations (1,)")
+    work = _fk_workspace()
+    status, total = _fk_solve(q, pose, work)
+    residual[:] = work[0]
+    iterations[0] = total
+    return status
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics_batch(q, pose, residual, iterations, status, warm):
+    """``forward_kinematics`` over the first axis: q (N, 5) in; pose (N, 6),
+    residual (N, 6), iterations (N, 1), status (N,) out. With ``warm`` each sample starts from
+    the previous one's pose (within chunks of FK_CHUNK samples, run in parallel), else cold."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or pose.shape != (n, 6):
+        raise ValueError("forward_kinematics_batch: q must have shape (N, 5), pose (N, 6)")
+    if residual.shape != (n, 6) or iterations.shape != (n, 1):
+        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6), iterations (N, 1)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i], total = _fk_solve(q[i], pose[i], work)
+            residual[i, :] = work[0]
+            iterations[i, 0] = total
+            guess[:] = pose[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return inverse_dynamics(pose[:_N], xd, xdd, theta, tau)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
+    """Actuator forces Gamma for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
+        raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("inverse_dynamics_joint: pose must have shape (6,)")
+    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
+    """``inverse_dynamics_joint`` over the first axis of q, qd, qdd, pose, tau (theta shared); the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
+        raise ValueError("inverse_dynamics_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
+    if tau.shape[0] != n or tau.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_joint_batch: tau must have shape (N, 5)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, xd, xdd)
+            guess[:] = pose[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_joint(q, qd, qdd, pose, phi, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return regressor(pose[:_N], xd, xdd, phi)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint(q, qd, qdd, pose, phi):
+    """Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    phi: (5, 19) dGamma/dtheta [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
+        raise ValueError("regressor_joint: q, qd, qdd must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("regressor_joint: pose must have shape (6,)")
+    return _regressor_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
+        raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
+    if phi.shape[0] != n or phi.shape[1:] != (5, 19):
+        raise ValueError("regressor_joint_batch: phi must have shape (N, 5, 19)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
+            guess[:] = pose[i]
 

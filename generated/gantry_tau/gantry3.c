@@ -42,6 +42,10 @@ const char *gantry3_status_message(int status)
         return "singular pose (the robot Jacobian does not exist)";
     case 16:
         return "singular pose (the robot Jacobian does not exist)";
+    case 101:
+        return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
+    case 102:
+        return "forward kinematics: q is only reached in another assembly mode than the machine's";
     default:
         return "unknown status";
     }
@@ -169,6 +173,200 @@ size_t gantry3_ik_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RE
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
         status[i] = gantry3_ik(x + 3 * i, q + 3 * i, ry + 1 * i, phi + 6 * i, theta + 6 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry3_actuator_positions(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x)
+{
+    const double X = x[0];
+    const double Y = x[1];
+    const double Z = x[2];
+
+    /* -- inverse_kinematics -- */
+    const double ry_reach_arg = 1.5481 - ((0.25 - Y)*(0.25 - Y));
+    if (!(ry_reach_arg >= 0.0)) return 1;
+    const double ry_reach = sqrt(ry_reach_arg);
+    const double ry_mu = -ry_reach - 0.1;
+    if (!(ry_mu < 0.0)) return 2;
+    const double inv_ry_mu = (1.0/(ry_mu));
+    const double c_rY = -Z*inv_ry_mu;
+    if (!(c_rY >= 0.0)) return 3;
+    const double s_rY_arg = 1.0 - (c_rY*c_rY);
+    if (!(s_rY_arg > 0.0)) return 4;
+    const double s_rY = -sqrt(s_rY_arg);
+    const double rY = atan2(s_rY, c_rY);
+    const double q3 = X + ry_mu*s_rY;
+    const double t0 = 0.08*s_rY;
+    const double t1 = 0.08*c_rY;
+    const double t2 = Z + t1 - 1.6;
+    const double reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t0 + t2)*(-t0 + t2)) + 1.1881;
+    if (!(reach_arg_F >= 0.0)) return 5;
+    const double reach_F = sqrt(reach_arg_F);
+    const double t3 = X + t0;
+    const double q1 = reach_F + t1 + t3;
+    const double reach_arg_A = -(t2*t2) - ((Y + 0.35)*(Y + 0.35)) + 1.5625;
+    if (!(reach_arg_A >= 0.0)) return 6;
+    const double reach_A = sqrt(reach_arg_A);
+    const double q2 = reach_A + t3;
+    const double r_A_x = t0;
+    const double r_A_z = t1;
+    const double d_A_x = X - q2 + r_A_x;
+    if (!(d_A_x < 0.0)) return 7;
+    const double t4 = 0.12*c_rY;
+    const double t5 = 0.1*s_rY;
+    const double r_C_x = t4 - t5;
+    const double t6 = X - q3;
+    const double d_C_x = r_C_x + t6;
+    if (!(d_C_x < 0.0)) return 9;
+    const double r_E_x = -t4 - t5;
+    const double d_E_x = r_E_x + t6;
+    if (!(d_E_x < 0.0)) return 11;
+    const double r_F_x = r_A_x + r_A_z;
+    const double d_F_x = X - q1 + r_F_x;
+    if (!(d_F_x < 0.0)) return 13;
+
+    /* -- outputs -- */
+    q[0] = q1;
+    q[1] = q2;
+    q[2] = q3;
+    ry[0] = rY;
+    link_x[0] = d_A_x;
+    link_x[1] = d_A_x;
+    link_x[2] = d_C_x;
+    link_x[3] = d_C_x;
+    link_x[4] = d_E_x;
+    link_x[5] = d_F_x;
+    return 0;
+}
+
+size_t gantry3_actuator_positions_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry3_actuator_positions(x + 3 * i, q + 3 * i, ry + 1 * i, link_x + 6 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry3_constraint_residuals(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian)
+{
+    const double q1 = q[0];
+    const double q2 = q[1];
+    const double q3 = q[2];
+    const double X = pose[0];
+    const double Y = pose[1];
+    const double Z = pose[2];
+    const double rY = pose[3];
+
+    /* -- constraint_residuals -- */
+    const double c_rY = cos(rY);
+    const double s_rY = sin(rY);
+    const double t0 = 0.08*s_rY;
+    const double t1 = X + t0;
+    const double d_A_x = -q2 + t1;
+    const double d_A_y = Y + 0.35;
+    const double t2 = 0.08*c_rY;
+    const double t3 = Z + t2 - 1.6;
+    const double d_A_z = t3;
+    const double residual_A = (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z) - 1.5625;
+    const double t4 = 0.12*c_rY;
+    const double t5 = 0.1*s_rY;
+    const double d_C_x = X - q3 + t4 - t5;
+    const double d_C_y = Y - 0.25;
+    const double t6 = 0.1*c_rY;
+    const double t7 = 0.12*s_rY;
+    const double d_C_z = Z - t6 - t7;
+    const double t8 = (d_C_y*d_C_y) - 1.5625;
+    const double residual_C = (d_C_x*d_C_x) + (d_C_z*d_C_z) + t8;
+    const double d_E_x = X - q3 - t4 - t5;
+    const double d_E_z = Z - t6 + t7;
+    const double residual_E = (d_E_x*d_E_x) + (d_E_z*d_E_z) + t8;
+    const double d_F_x = -q1 + t1 + t2;
+    const double d_F_y = Y - 0.75;
+    const double d_F_z = -t0 + t3;
+    const double residual_F = (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z) - 1.1881;
+
+    /* -- constraint_jacobian -- */
+    const double t9 = 2.0*d_A_x;
+    const double residual_A_dX = t9;
+    const double residual_A_dY = 2.0*d_A_y;
+    const double t10 = 2.0*d_A_z;
+    const double residual_A_dZ = t10;
+    const double t11 = 0.08*c_rY;
+    const double d_A_x_drY = t11;
+    const double c_rY_drY = -s_rY;
+    const double d_A_z_drY = 0.08*c_rY_drY;
+    const double residual_A_drY = d_A_x_drY*t9 + d_A_z_drY*t10;
+    const double t12 = 2.0*d_C_x;
+    const double residual_C_dX = t12;
+    const double residual_C_dY = 2.0*d_C_y;
+    const double t13 = 2.0*d_C_z;
+    const double residual_C_dZ = t13;
+    const double t14 = 0.1*c_rY;
+    const double t15 = 0.12*c_rY_drY;
+    const double d_C_x_drY = -t14 + t15;
+    const double t16 = 0.12*c_rY;
+    const double t17 = 0.1*c_rY_drY;
+    const double d_C_z_drY = -t16 - t17;
+    const double residual_C_drY = d_C_x_drY*t12 + d_C_z_drY*t13;
+    const double t18 = 2.0*d_E_x;
+    const double residual_E_dX = t18;
+    const double t19 = 2.0*d_E_z;
+    const double residual_E_dZ = t19;
+    const double d_E_x_drY = -t14 - t15;
+    const double d_E_z_drY = t16 - t17;
+    const double residual_E_drY = d_E_x_drY*t18 + d_E_z_drY*t19;
+    const double t20 = 2.0*d_F_x;
+    const double residual_F_dX = t20;
+    const double residual_F_dY = 2.0*d_F_y;
+    const double t21 = 2.0*d_F_z;
+    const double residual_F_dZ = t21;
+    const double d_F_x_drY = d_A_x_drY + d_A_z_drY;
+    const double d_F_z_drY = d_A_z_drY - t11;
+    const double residual_F_drY = d_F_x_drY*t20 + d_F_z_drY*t21;
+
+    /* -- outputs -- */
+    residual[0] = residual_A;
+    residual[1] = residual_A;
+    residual[2] = residual_C;
+    residual[3] = residual_C;
+    residual[4] = residual_E;
+    residual[5] = residual_F;
+    jacobian[0] = residual_A_dX;
+    jacobian[1] = residual_A_dY;
+    jacobian[2] = residual_A_dZ;
+    jacobian[3] = residual_A_drY;
+    jacobian[4] = residual_A_dX;
+    jacobian[5] = residual_A_dY;
+    jacobian[6] = residual_A_dZ;
+    jacobian[7] = residual_A_drY;
+    jacobian[8] = residual_C_dX;
+    jacobian[9] = residual_C_dY;
+    jacobian[10] = residual_C_dZ;
+    jacobian[11] = residual_C_drY;
+    jacobian[12] = residual_C_dX;
+    jacobian[13] = residual_C_dY;
+    jacobian[14] = residual_C_dZ;
+    jacobian[15] = residual_C_drY;
+    jacobian[16] = residual_E_dX;
+    jacobian[17] = residual_C_dY;
+    jacobian[18] = residual_E_dZ;
+    jacobian[19] = residual_E_drY;
+    jacobian[20] = residual_F_dX;
+    jacobian[21] = residual_F_dY;
+    jacobian[22] = residual_F_dZ;
+    jacobian[23] = residual_F_drY;
+    return 0;
+}
+
+size_t gantry3_constraint_residuals_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry3_constraint_residuals(q + 3 * i, pose + 4 * i, residual + 6 * i, jacobian + 24 * i);
         failed += status[i] != 0;
     }
     return failed;
@@ -1513,6 +1711,468 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
         status[i] = gantry3_regressor(x + 3 * i, xd + 3 * i, xdd + 3 * i, phi + 57 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
+{
+    const double X = x[0];
+    const double Y = x[1];
+    const double Z = x[2];
+    const double qd1 = qd[0];
+    const double qd2 = qd[1];
+    const double qd3 = qd[2];
+    const double qdd1 = qdd[0];
+    const double qdd2 = qdd[1];
+    const double qdd3 = qdd[2];
+
+    /* -- inverse_kinematics -- */
+    const double t0 = Y - 0.25;
+    const double ry_reach_arg = 1.5481 - (t0*t0);
+    if (!(ry_reach_arg >= 0.0)) return 1;
+    const double ry_reach = sqrt(ry_reach_arg);
+    const double ry_mu = -ry_reach - 0.1;
+    if (!(ry_mu < 0.0)) return 2;
+    const double inv_ry_mu = (1.0/(ry_mu));
+    const double c_rY = -Z*inv_ry_mu;
+    if (!(c_rY >= 0.0)) return 3;
+    const double s_rY_arg = 1.0 - (c_rY*c_rY);
+    if (!(s_rY_arg > 0.0)) return 4;
+    const double s_rY = -sqrt(s_rY_arg);
+    const double q3 = X + ry_mu*s_rY;
+    const double t1 = Y - 0.75;
+    const double t2 = 0.08*s_rY;
+    const double t3 = -t2;
+    const double t4 = 0.08*c_rY;
+    const double t5 = Z - 1.6;
+    const double t6 = t4 + t5;
+    const double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
+    if (!(reach_arg_F >= 0.0)) return 5;
+    const double reach_F = sqrt(reach_arg_F);
+    const double t7 = X + t2;
+    const double q1 = reach_F + t4 + t7;
+    const double t8 = Y + 0.35;
+    const double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
+    if (!(reach_arg_A >= 0.0)) return 6;
+    const double reach_A = sqrt(reach_arg_A);
+    const double q2 = reach_A + t7;
+    const double r_A_x = t2;
+    const double r_A_z = t4;
+    const double d_A_x = X - q2 + r_A_x;
+    if (!(d_A_x < 0.0)) return 7;
+    const double d_A_y = t8;
+    const double d_A_z = r_A_z + t5;
+    const double u_A_x = 0.8*d_A_x;
+    const double u_A_y = 0.8*d_A_y;
+    const double u_A_z = 0.8*d_A_z;
+    const double r_C_x = 0.12*c_rY - 0.1*s_rY;
+    const double r_C_z = -0.1*c_rY - 0.12*s_rY;
+    const double d_C_x = X - q3 + r_C_x;
+    if (!(d_C_x < 0.0)) return 9;
+    const double d_C_y = t0;
+    const double d_C_z = Z + r_C_z;
+    const double u_C_x = 0.8*d_C_x;
+    const double u_C_y = 0.8*d_C_y;
+    const double u_C_z = 0.8*d_C_z;
+    const double r_F_x = r_A_x + r_A_z;
+    const double r_F_z = r_A_z + t3;
+    const double d_F_x = X - q1 + r_F_x;
+    if (!(d_F_x < 0.0)) return 13;
+    const double d_F_y = t1;
+    const double d_F_z = r_F_z + t5;
+    const double u_F_x = 0.9174311926605505*d_F_x;
+    const double u_F_y = 0.9174311926605505*d_F_y;
+    const double u_F_z = 0.9174311926605505*d_F_z;
+
+    /* -- jacobians -- */
+    const double inv_u_A_x = (1.0/(u_A_x));
+    const double inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y;
+    const double inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z;
+    const double inv_u_C_x = (1.0/(u_C_x));
+    const double inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y;
+    const double inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z;
+    const double inv_u_F_x = (1.0/(u_F_x));
+    const double inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y;
+    const double inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z;
+    const double ry_reach_arg_dY = 0.5 - 2.0*Y;
+    const double inv_ry_reach = (1.0/(ry_reach));
+    const double ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY;
+    const double ry_mu_dY = -ry_reach_dY;
+    const double inv_s_rY = (1.0/(s_rY));
+    const double rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY;
+    const double rY_dZ = inv_ry_mu*inv_s_rY;
+    const double t9 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
+    const double dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t9;
+    const double dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t9;
+    const double t10 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t10;
+    const double dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t10;
+    const double t11 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11;
+    const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11;
+    const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
+    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
+    const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
+    const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
+    const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
+    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+
+    /* -- assembly -- */
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+
+    /* -- jacobians -- */
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- joint_rates -- */
+    const double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;
+    const double Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3;
+    const double Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3;
+
+    /* -- joint_accelerations -- */
+    const double ry_reach_arg_jdot = Y_rate*ry_reach_arg_dY;
+    const double t12 = 0.5*inv_ry_reach;
+    const double ry_reach_jdot = ry_reach_arg_jdot*t12;
+    const double ry_mu_jdot = -ry_reach_jdot;
+    const double t13 = (inv_ry_mu*inv_ry_mu);
+    const double t14 = ry_mu_jdot*t13;
+    const double rY_jdot = inv_s_rY*(-Z*t14 + Z_rate*inv_ry_mu);
+    const double s_rY_jdot = c_rY*rY_jdot;
+    const double t15 = 0.08*s_rY_jdot;
+    const double r_A_x_jdot = t15;
+    const double c_rY_jdot = -rY_jdot*s_rY;
+    const double r_A_z_jdot = 0.08*c_rY_jdot;
+    const double t16 = r_A_x_jdot + r_A_z_jdot;
+    const double r_F_x_jdot = t16;
+    const double r_F_z_jdot = r_A_z_jdot - t15;
+    const double u_F_y_jdot = 0.9174311926605505*Y_rate;
+    const double t17 = 2.0*Y;
+    const double t18 = 2.0*Z;
+    const double t19 = 0.16*c_rY + t18 - 3.2;
+    const double t20 = 0.16*Z + 0.0128*c_rY - 0.256;
+    const double t21 = -0.0128*s_rY + t20;
+    const double reach_arg_F_jdot = Y_rate*(1.5 - t17) + Z_rate*(0.16*s_rY - t19) - c_rY_jdot*t21 + s_rY_jdot*t21;
+    const double inv_reach_F = (1.0/(reach_F));
+    const double reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot;
+    const double q1_jdot = X_rate + reach_F_jdot + t16;
+    const double d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot;
+    const double u_F_x_jdot = 0.9174311926605505*d_F_x_jdot;
+    const double inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot;
+    const double inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y;
+    const double d_F_z_jdot = Z_rate + r_F_z_jdot;
+    const double u_F_z_jdot = 0.9174311926605505*d_F_z_jdot;
+    const double inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z;
+    const double inv_ry_mu_jdot = -t14;
+    const double ry_reach_arg_dY_jdot = -2.0*Y_rate;
+    const double inv_ry_reach_jdot = -(inv_ry_reach*inv_ry_reach)*ry_reach_jdot;
+    const double ry_reach_dY_jdot = 0.5*inv_ry_reach_jdot*ry_reach_arg_dY + ry_reach_arg_dY_jdot*t12;
+    const double ry_mu_dY_jdot = -ry_reach_dY_jdot;
+    const double inv_s_rY_jdot = -(inv_s_rY*inv_s_rY)*s_rY_jdot;
+    const double t22 = Z*t13;
+    const double t23 = inv_ry_mu_jdot*inv_s_rY;
+    const double rY_dY_jdot = -Z_rate*inv_s_rY*ry_mu_dY*t13 - inv_ry_mu*ry_mu_dY*t18*t23 - inv_s_rY*ry_mu_dY_jdot*t22 - inv_s_rY_jdot*ry_mu_dY*t22;
+    const double t24 = inv_leg_jac_F_0_2*r_F_x_jdot;
+    const double t25 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
+    const double dq1_dY_jdot = inv_leg_jac_F_0_1_jdot - inv_leg_jac_F_0_2_jdot*rY_dY*r_F_x + rY_dY*r_F_z_jdot - rY_dY*t24 + rY_dY_jdot*t25;
+    const double rY_dZ_jdot = inv_ry_mu*inv_s_rY_jdot + t23;
+    const double dq1_dZ_jdot = inv_leg_jac_F_0_2_jdot*(-rY_dZ*r_F_x + 1.0) + rY_dZ*r_F_z_jdot - rY_dZ*t24 + rY_dZ_jdot*t25;
+    const double u_A_y_jdot = 0.8*Y_rate;
+    const double reach_arg_A_jdot = Y_rate*(-t17 - 0.7) - Z_rate*t19 - c_rY_jdot*t20;
+    const double inv_reach_A = (1.0/(reach_A));
+    const double reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot;
+    const double t26 = X_rate + r_A_x_jdot;
+    const double q2_jdot = reach_A_jdot + t26;
+    const double d_A_x_jdot = -q2_jdot + t26;
+    const double u_A_x_jdot = 0.8*d_A_x_jdot;
+    const double inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot;
+    const double inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y;
+    const double d_A_z_jdot = Z_rate + r_A_z_jdot;
+    const double u_A_z_jdot = 0.8*d_A_z_jdot;
+    const double inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z;
+    const double t27 = inv_leg_jac_A_0_2*r_A_x_jdot;
+    const double t28 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double dq2_dY_jdot = inv_leg_jac_A_0_1_jdot - inv_leg_jac_A_0_2_jdot*rY_dY*r_A_x + rY_dY*r_A_z_jdot - rY_dY*t27 + rY_dY_jdot*t28;
+    const double dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-rY_dZ*r_A_x + 1.0) + rY_dZ*r_A_z_jdot - rY_dZ*t27 + rY_dZ_jdot*t28;
+    const double r_C_x_jdot = 0.12*c_rY_jdot - 0.1*s_rY_jdot;
+    const double r_C_z_jdot = -0.1*c_rY_jdot - 0.12*s_rY_jdot;
+    const double q3_jdot = X_rate + ry_mu*s_rY_jdot + ry_mu_jdot*s_rY;
+    const double d_C_x_jdot = X_rate - q3_jdot + r_C_x_jdot;
+    const double u_C_x_jdot = 0.8*d_C_x_jdot;
+    const double inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot;
+    const double inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_A_y_jdot + inv_u_C_x_jdot*u_C_y;
+    const double d_C_z_jdot = Z_rate + r_C_z_jdot;
+    const double u_C_z_jdot = 0.8*d_C_z_jdot;
+    const double inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z;
+    const double t29 = inv_leg_jac_C_0_2*r_C_x_jdot;
+    const double t30 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double dq3_dY_jdot = inv_leg_jac_C_0_1_jdot - inv_leg_jac_C_0_2_jdot*rY_dY*r_C_x + rY_dY*r_C_z_jdot - rY_dY*t29 + rY_dY_jdot*t30;
+    const double dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-rY_dZ*r_C_x + 1.0) + rY_dZ*r_C_z_jdot - rY_dZ*t29 + rY_dZ_jdot*t30;
+    const double qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot;
+    const double qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot;
+    const double qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot;
+    const double t31 = qdd1 - qdd_bias1;
+    const double t32 = qdd2 - qdd_bias2;
+    const double t33 = qdd3 - qdd_bias3;
+    const double X_accel = dX_dq_0*t31 + dX_dq_1*t32 + dX_dq_2*t33;
+    const double Y_accel = dY_dq_0*t31 + dY_dq_1*t32 + dY_dq_2*t33;
+    const double Z_accel = dZ_dq_0*t31 + dZ_dq_1*t32 + inv_robot_lu_U_2_2*t33;
+
+    /* -- outputs -- */
+    xd[0] = X_rate;
+    xd[1] = Y_rate;
+    xd[2] = Z_rate;
+    xdd[0] = X_accel;
+    xdd[1] = Y_accel;
+    xdd[2] = Z_accel;
+    return 0;
+}
+
+size_t gantry3_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry3_joint_motion(x + 3 * i, qd + 3 * i, qdd + 3 * i, xd + 3 * i, xdd + 3 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+
+/* -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) ----------
+ *
+ * The unknown is the pose (X, Y, Z, rY); Newton solves the constraints of
+ * links A, C, E, F, each step halved until the squared residual decreases and
+ * clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when all six residuals are
+ * below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its task coordinates gives
+ * back q and rY (the machine's assembly mode: every carriage ahead of its platform joints). A warm start tries the guess first; a cold start
+ * tries fk_seeds in order, rY from the inverse kinematics of each. */
+
+#define FK_M 4
+#define FK_N 3
+#define FK_N_ROWS 4
+#define FK_N_SEEDS 9
+#define FK_CONVERGED 1e-14
+#define FK_RESIDUAL_TOLERANCE 1e-12
+#define FK_ROUND_TRIP_TOLERANCE 1e-08
+#define FK_MAX_ITERATIONS 40
+#define FK_MAX_HALVINGS 30
+
+static const int fk_rows[FK_N_ROWS] = {0, 2, 4, 5};
+static const double fk_lower[FK_M] = {-1.0, -1.0, 0.0, -1.5707963267948966};
+static const double fk_upper[FK_M] = {2.0, 1.0, 1.5, 0.0};
+static const double fk_seeds[FK_N_SEEDS][FK_N] = {
+    {1.0, 0.3, 1.025},
+    {0.2, 0.0, 0.85},
+    {1.8, 0.0, 0.85},
+    {0.2, 0.6, 0.85},
+    {1.8, 0.6, 0.85},
+    {0.2, 0.0, 1.2},
+    {1.8, 0.0, 1.2},
+    {0.2, 0.6, 1.2},
+    {1.8, 0.6, 1.2},
+};
+
+/* Solve a x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+ * 0 when a pivot vanishes (a singular Newton matrix). */
+static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
+{
+    for (int k = 0; k < FK_M; ++k) {
+        int p = k;
+        for (int i = k + 1; i < FK_M; ++i)
+            if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
+        if (!(fabs(a[p][k]) > 0.0)) return 0;
+        if (p != k) {
+            for (int j = 0; j < FK_M; ++j) {
+                const double t = a[k][j];
+                a[k][j] = a[p][j];
+                a[p][j] = t;
+            }
+            const double t = b[k];
+            b[k] = b[p];
+            b[p] = t;
+        }
+        for (int i = k + 1; i < FK_M; ++i) {
+            const double f = a[i][k] / a[k][k];
+            for (int j = k + 1; j < FK_M; ++j) a[i][j] -= f * a[k][j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (int k = FK_M - 1; k >= 0; --k) {
+        double s = b[k];
+        for (int j = k + 1; j < FK_M; ++j) s -= a[k][j] * b[j];
+        b[k] = s / a[k][k];
+    }
+    return 1;
+}
+
+/* Sum of squares of the residuals Newton solves; their largest magnitude in *worst. */
+static double solved_merit(const double *residual, double *worst)
+{
+    double merit = 0.0, w = 0.0;
+    for (int a = 0; a < FK_N_ROWS; ++a) {
+        const double r = residual[fk_rows[a]];
+        merit += r * r;
+        if (fabs(r) > w || r != r) w = fabs(r);
+    }
+    *worst = w;
+    return merit;
+}
+
+/* Damped Newton from pose (updated in place): 1 when converged. residual and jacobian hold
+ * their values at the final pose; *iterations counts the steps. */
+static int fk_newton(const double *q, double *pose, double *residual, double *jacobian, int *iterations)
+{
+    double trial[FK_M], trial_residual[6], trial_jacobian[6 * FK_M], matrix[FK_M][FK_M], step[FK_M], worst;
+    gantry3_constraint_residuals(q, pose, residual, jacobian);
+    double merit = solved_merit(residual, &worst);
+    for (int iteration = 0; iteration < FK_MAX_ITERATIONS; ++iteration) {
+        *iterations = iteration;
+        if (worst <= FK_CONVERGED) return 1;
+        for (int a = 0; a < FK_M; ++a) {
+            for (int j = 0; j < FK_M; ++j) matrix[a][j] = jacobian[fk_rows[a] * FK_M + j];
+            step[a] = -residual[fk_rows[a]];
+        }
+        if (!solve_in_place(matrix, step)) return 0;
+        double alpha = 1.0, trial_merit = 0.0, trial_worst = 0.0;
+        int accepted = 0;
+        for (int h = 0; h < FK_MAX_HALVINGS; ++h) {
+            for (int j = 0; j < FK_M; ++j) trial[j] = fmin(fmax(pose[j] + alpha * step[j], fk_lower[j]), fk_upper[j]);
+            gantry3_constraint_residuals(q, trial, trial_residual, trial_jacobian);
+            trial_merit = solved_merit(trial_residual, &trial_worst);
+            if (trial_merit <= (1.0 - 1e-4 * alpha) * merit) {
+                accepted = 1;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if (!accepted) return worst <= FK_RESIDUAL_TOLERANCE; /* no decrease left: rounding, or stuck */
+        for (int j = 0; j < FK_M; ++j) pose[j] = trial[j];
+        for (int k = 0; k < 6; ++k) residual[k] = trial_residual[k];
+        for (int k = 0; k < 6 * FK_M; ++k) jacobian[k] = trial_jacobian[k];
+        merit = trial_merit;
+        worst = trial_worst;
+    }
+    *iterations = FK_MAX_ITERATIONS;
+    return worst <= FK_CONVERGED;
+}
+
+/* 0 when all six residuals are small and the inverse kinematics of pose gives back q and rY. */
+static int fk_verify(const double *q, const double *pose, const double *residual)
+{
+    double q_check[FK_N], ry_check[1], link_x[6];
+    for (int k = 0; k < 6; ++k)
+        if (!(fabs(residual[k]) <= FK_RESIDUAL_TOLERANCE)) return 101;
+    if (gantry3_actuator_positions(pose, q_check, ry_check, link_x) != 0) return 102;
+    for (int i = 0; i < FK_N; ++i)
+        if (!(fabs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE)) return 102;
+    if (!(fabs(ry_check[0] - pose[FK_M - 1]) <= FK_ROUND_TRIP_TOLERANCE)) return 102;
+    return 0;
+}
+
+/* Forward kinematics into pose, warm from it when pose[0] is not NaN; a failed solve leaves
+ * pose NaN. */
+static int fk_solve(const double *q, double *pose, double *residual, int *total)
+{
+    double jacobian[6 * FK_M], q_check[FK_N], ry_check[1], link_x[6];
+    int iterations = 0, status = 101;
+    *total = 0;
+    if (pose[0] == pose[0]) {
+        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+        *total += iterations;
+        if (converged) {
+            status = fk_verify(q, pose, residual);
+            if (status == 0) return 0;
+        }
+    }
+    for (int s = 0; s < FK_N_SEEDS; ++s) {
+        for (int j = 0; j < FK_N; ++j) pose[j] = fk_seeds[s][j];
+        if (gantry3_actuator_positions(pose, q_check, ry_check, link_x) != 0) continue;
+        pose[FK_M - 1] = ry_check[0];
+        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+        *total += iterations;
+        if (converged) {
+            const int verdict = fk_verify(q, pose, residual);
+            if (verdict == 0) return 0;
+            if (verdict == 102) status = verdict;
+        }
+    }
+    for (int j = 0; j < FK_M; ++j) pose[j] = NAN;
+    return status;
+}
+
+int gantry3_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
+                                    double *GTAU_RESTRICT iterations)
+{
+    int total;
+    const int status = fk_solve(q, pose, residual, &total);
+    iterations[0] = total;
+    return status;
+}
+
+size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
+                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, int warm,
+                                          int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry3_forward_kinematics(q + FK_N * i, pose + FK_M * i, residual + 6 * i, iterations + i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry3_inverse_dynamics_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau)
+{
+    double residual[6], xd[FK_N], xdd[FK_N];
+    int total;
+    int status = fk_solve(q, pose, residual, &total);
+    if (status != 0) return status;
+    status = gantry3_joint_motion(pose, qd, qdd, xd, xdd);
+    if (status != 0) return status;
+    return gantry3_inverse_dynamics(pose, xd, xdd, theta, tau);
+}
+
+size_t gantry3_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau, int warm, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry3_inverse_dynamics_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, theta, pose + FK_M * i, tau + 3 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry3_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi)
+{
+    double residual[6], xd[FK_N], xdd[FK_N];
+    int total;
+    int status = fk_solve(q, pose, residual, &total);
+    if (status != 0) return status;
+    status = gantry3_joint_motion(pose, qd, qdd, xd, xdd);
+    if (status != 0) return status;
+    return gantry3_regressor(pose, xd, xdd, phi);
+}
+
+size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry3_regressor_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, pose + FK_M * i, phi + 57 * i);
         failed += status[i] != 0;
     }
     return failed;

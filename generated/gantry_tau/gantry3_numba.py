@@ -15,6 +15,7 @@ of every argument with ``numba.prange`` and write one status per sample.
 import math
 
 import numba
+import numpy as np
 
 MACHINE = "gantry3"
 GEOMETRY_SHA256 = "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
@@ -36,6 +37,8 @@ STATUS = {
     14: 'link F is parallel to its track (singular leg)',
     15: 'singular pose (the robot Jacobian does not exist)',
     16: 'singular pose (the robot Jacobian does not exist)',
+    101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
+    102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
 
 
@@ -205,6 +208,254 @@ def ik_batch(x, q, ry, phi, theta, status):
         raise ValueError("ik_batch: theta must have shape (N, 6), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = ik(x[i], q[i], ry[i], phi[i], theta[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions(x, q, ry, link_x):
+    """Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    q: (3,) carriage positions q1..q3 along X; m [out]
+    ry: (1,) platform rotation rY; rad [out]
+    link_x: (6,) X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_positions: x must have shape (3,)")
+    if q.shape != (3,):
+        raise ValueError("actuator_positions: q must have shape (3,)")
+    if ry.shape != (1,):
+        raise ValueError("actuator_positions: ry must have shape (1,)")
+    if link_x.shape != (6,):
+        raise ValueError("actuator_positions: link_x must have shape (6,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+
+    # -- inverse_kinematics --
+    ry_reach_arg = 1.5481 - ((0.25 - Y)*(0.25 - Y))
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    rY = math.atan2(s_rY, c_rY)
+    q3 = X + ry_mu*s_rY
+    t0 = 0.08*s_rY
+    t1 = 0.08*c_rY
+    t2 = Z + t1 - 1.6
+    reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t0 + t2)*(-t0 + t2)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t3 = X + t0
+    q1 = reach_F + t1 + t3
+    reach_arg_A = -(t2*t2) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t3
+    r_A_x = t0
+    r_A_z = t1
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    t4 = 0.12*c_rY
+    t5 = 0.1*s_rY
+    r_C_x = t4 - t5
+    t6 = X - q3
+    d_C_x = r_C_x + t6
+    if not (d_C_x < 0.0):
+        return 9
+    r_E_x = -t4 - t5
+    d_E_x = r_E_x + t6
+    if not (d_E_x < 0.0):
+        return 11
+    r_F_x = r_A_x + r_A_z
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+
+    # -- outputs --
+    q[0] = q1
+    q[1] = q2
+    q[2] = q3
+    ry[0] = rY
+    link_x[0] = d_A_x
+    link_x[1] = d_A_x
+    link_x[2] = d_C_x
+    link_x[3] = d_C_x
+    link_x[4] = d_E_x
+    link_x[5] = d_F_x
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_batch(x, q, ry, link_x, status):
+    """``actuator_positions`` over the first axis of x, q, ry, link_x; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("actuator_positions_batch: x must have shape (N, 3), status (N,)")
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (3,):
+        raise ValueError("actuator_positions_batch: q must have shape (N, 3), status (N,)")
+    if ry.shape[0] != status.shape[0] or ry.shape[1:] != (1,):
+        raise ValueError("actuator_positions_batch: ry must have shape (N, 1), status (N,)")
+    if link_x.shape[0] != status.shape[0] or link_x.shape[1:] != (6,):
+        raise ValueError("actuator_positions_batch: link_x must have shape (N, 6), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_positions(x[i], q[i], ry[i], link_x[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def constraint_residuals(q, pose, residual, jacobian):
+    """Loop-closure residuals |p_k - a_k|^2 - L_k^2 of links A..F (eq. 4.1) and their Jacobian in the pose.
+
+    Arguments (single sample):
+    q: (3,) actuator positions (as the inverse kinematics returns them); m [in]
+    pose: (4,) platform pose (X, Y, Z, rY); m, rad [in]
+    residual: (6,) constraint residuals of links A..F; m^2 [out]
+    jacobian: (6, 4) d residual / d pose; m, m^2/rad [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if q.shape != (3,):
+        raise ValueError("constraint_residuals: q must have shape (3,)")
+    if pose.shape != (4,):
+        raise ValueError("constraint_residuals: pose must have shape (4,)")
+    if residual.shape != (6,):
+        raise ValueError("constraint_residuals: residual must have shape (6,)")
+    if jacobian.shape != (6, 4):
+        raise ValueError("constraint_residuals: jacobian must have shape (6, 4)")
+    q1 = q[0]
+    q2 = q[1]
+    q3 = q[2]
+    X = pose[0]
+    Y = pose[1]
+    Z = pose[2]
+    rY = pose[3]
+
+    # -- constraint_residuals --
+    c_rY = math.cos(rY)
+    s_rY = math.sin(rY)
+    t0 = 0.08*s_rY
+    t1 = X + t0
+    d_A_x = -q2 + t1
+    d_A_y = Y + 0.35
+    t2 = 0.08*c_rY
+    t3 = Z + t2 - 1.6
+    d_A_z = t3
+    residual_A = (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z) - 1.5625
+    t4 = 0.12*c_rY
+    t5 = 0.1*s_rY
+    d_C_x = X - q3 + t4 - t5
+    d_C_y = Y - 0.25
+    t6 = 0.1*c_rY
+    t7 = 0.12*s_rY
+    d_C_z = Z - t6 - t7
+    t8 = (d_C_y*d_C_y) - 1.5625
+    residual_C = (d_C_x*d_C_x) + (d_C_z*d_C_z) + t8
+    d_E_x = X - q3 - t4 - t5
+    d_E_z = Z - t6 + t7
+    residual_E = (d_E_x*d_E_x) + (d_E_z*d_E_z) + t8
+    d_F_x = -q1 + t1 + t2
+    d_F_y = Y - 0.75
+    d_F_z = -t0 + t3
+    residual_F = (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z) - 1.1881
+
+    # -- constraint_jacobian --
+    t9 = 2.0*d_A_x
+    residual_A_dX = t9
+    residual_A_dY = 2.0*d_A_y
+    t10 = 2.0*d_A_z
+    residual_A_dZ = t10
+    t11 = 0.08*c_rY
+    d_A_x_drY = t11
+    c_rY_drY = -s_rY
+    d_A_z_drY = 0.08*c_rY_drY
+    residual_A_drY = d_A_x_drY*t9 + d_A_z_drY*t10
+    t12 = 2.0*d_C_x
+    residual_C_dX = t12
+    residual_C_dY = 2.0*d_C_y
+    t13 = 2.0*d_C_z
+    residual_C_dZ = t13
+    t14 = 0.1*c_rY
+    t15 = 0.12*c_rY_drY
+    d_C_x_drY = -t14 + t15
+    t16 = 0.12*c_rY
+    t17 = 0.1*c_rY_drY
+    d_C_z_drY = -t16 - t17
+    residual_C_drY = d_C_x_drY*t12 + d_C_z_drY*t13
+    t18 = 2.0*d_E_x
+    residual_E_dX = t18
+    t19 = 2.0*d_E_z
+    residual_E_dZ = t19
+    d_E_x_drY = -t14 - t15
+    d_E_z_drY = t16 - t17
+    residual_E_drY = d_E_x_drY*t18 + d_E_z_drY*t19
+    t20 = 2.0*d_F_x
+    residual_F_dX = t20
+    residual_F_dY = 2.0*d_F_y
+    t21 = 2.0*d_F_z
+    residual_F_dZ = t21
+    d_F_x_drY = d_A_x_drY + d_A_z_drY
+    d_F_z_drY = d_A_z_drY - t11
+    residual_F_drY = d_F_x_drY*t20 + d_F_z_drY*t21
+
+    # -- outputs --
+    residual[0] = residual_A
+    residual[1] = residual_A
+    residual[2] = residual_C
+    residual[3] = residual_C
+    residual[4] = residual_E
+    residual[5] = residual_F
+    jacobian[0, 0] = residual_A_dX
+    jacobian[0, 1] = residual_A_dY
+    jacobian[0, 2] = residual_A_dZ
+    jacobian[0, 3] = residual_A_drY
+    jacobian[1, 0] = residual_A_dX
+    jacobian[1, 1] = residual_A_dY
+    jacobian[1, 2] = residual_A_dZ
+    jacobian[1, 3] = residual_A_drY
+    jacobian[2, 0] = residual_C_dX
+    jacobian[2, 1] = residual_C_dY
+    jacobian[2, 2] = residual_C_dZ
+    jacobian[2, 3] = residual_C_drY
+    jacobian[3, 0] = residual_C_dX
+    jacobian[3, 1] = residual_C_dY
+    jacobian[3, 2] = residual_C_dZ
+    jacobian[3, 3] = residual_C_drY
+    jacobian[4, 0] = residual_E_dX
+    jacobian[4, 1] = residual_C_dY
+    jacobian[4, 2] = residual_E_dZ
+    jacobian[4, 3] = residual_E_drY
+    jacobian[5, 0] = residual_F_dX
+    jacobian[5, 1] = residual_F_dY
+    jacobian[5, 2] = residual_F_dZ
+    jacobian[5, 3] = residual_F_drY
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def constraint_residuals_batch(q, pose, residual, jacobian, status):
+    """``constraint_residuals`` over the first axis of q, pose, residual, jacobian; ``status[i]`` per sample."""
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (3,):
+        raise ValueError("constraint_residuals_batch: q must have shape (N, 3), status (N,)")
+    if pose.shape[0] != status.shape[0] or pose.shape[1:] != (4,):
+        raise ValueError("constraint_residuals_batch: pose must have shape (N, 4), status (N,)")
+    if residual.shape[0] != status.shape[0] or residual.shape[1:] != (6,):
+        raise ValueError("constraint_residuals_batch: residual must have shape (N, 6), status (N,)")
+    if jacobian.shape[0] != status.shape[0] or jacobian.shape[1:] != (6, 4):
+        raise ValueError("constraint_residuals_batch: jacobian must have shape (N, 6, 4), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = constraint_residuals(q[i], pose[i], residual[i], jacobian[i])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1683,4 +1934,611 @@ def regressor_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_batch: phi must have shape (N, 3, 19), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def joint_motion(x, qd, qdd, xd, xdd):
+    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    qd: (3,) actuator rates; m/s [in]
+    qdd: (3,) actuator accelerations; m/s^2 [in]
+    xd: (3,) task rates; m/s, rad/s [out]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("joint_motion: x must have shape (3,)")
+    if qd.shape != (3,):
+        raise ValueError("joint_motion: qd must have shape (3,)")
+    if qdd.shape != (3,):
+        raise ValueError("joint_motion: qdd must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("joint_motion: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("joint_motion: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    qd1 = qd[0]
+    qd2 = qd[1]
+    qd3 = qd[2]
+    qdd1 = qdd[0]
+    qdd2 = qdd[1]
+    qdd3 = qdd[2]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    r_C_x = 0.12*c_rY - 0.1*s_rY
+    r_C_z = -0.1*c_rY - 0.12*s_rY
+    d_C_x = X - q3 + r_C_x
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+
+    # -- jacobians --
+    inv_u_A_x = (1.0/(u_A_x))
+    inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z
+    inv_u_C_x = (1.0/(u_C_x))
+    inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z
+    inv_u_F_x = (1.0/(u_F_x))
+    inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t9 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t9
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t9
+    t10 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t10
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t10
+    t11 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 15
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 16
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- joint_rates --
+    X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3
+    Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3
+    Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3
+
+    # -- joint_accelerations --
+    ry_reach_arg_jdot = Y_rate*ry_reach_arg_dY
+    t12 = 0.5*inv_ry_reach
+    ry_reach_jdot = ry_reach_arg_jdot*t12
+    ry_mu_jdot = -ry_reach_jdot
+    t13 = (inv_ry_mu*inv_ry_mu)
+    t14 = ry_mu_jdot*t13
+    rY_jdot = inv_s_rY*(-Z*t14 + Z_rate*inv_ry_mu)
+    s_rY_jdot = c_rY*rY_jdot
+    t15 = 0.08*s_rY_jdot
+    r_A_x_jdot = t15
+    c_rY_jdot = -rY_jdot*s_rY
+    r_A_z_jdot = 0.08*c_rY_jdot
+    t16 = r_A_x_jdot + r_A_z_jdot
+    r_F_x_jdot = t16
+    r_F_z_jdot = r_A_z_jdot - t15
+    u_F_y_jdot = 0.9174311926605505*Y_rate
+    t17 = 2.0*Y
+    t18 = 2.0*Z
+    t19 = 0.16*c_rY + t18 - 3.2
+    t20 = 0.16*Z + 0.0128*c_rY - 0.256
+    t21 = -0.0128*s_rY + t20
+    reach_arg_F_jdot = Y_rate*(1.5 - t17) + Z_rate*(0.16*s_rY - t19) - c_rY_jdot*t21 + s_rY_jdot*t21
+    inv_reach_F = (1.0/(reach_F))
+    reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot
+    q1_jdot = X_rate + reach_F_jdot + t16
+    d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot
+    u_F_x_jdot = 0.9174311926605505*d_F_x_jdot
+    inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot
+    inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y
+    d_F_z_jdot = Z_rate + r_F_z_jdot
+    u_F_z_jdot = 0.9174311926605505*d_F_z_jdot
+    inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z
+    inv_ry_mu_jdot = -t14
+    ry_reach_arg_dY_jdot = -2.0*Y_rate
+    inv_ry_reach_jdot = -(inv_ry_reach*inv_ry_reach)*ry_reach_jdot
+    ry_reach_dY_jdot = 0.5*inv_ry_reach_jdot*ry_reach_arg_dY + ry_reach_arg_dY_jdot*t12
+    ry_mu_dY_jdot = -ry_reach_dY_jdot
+    inv_s_rY_jdot = -(inv_s_rY*inv_s_rY)*s_rY_jdot
+    t22 = Z*t13
+    t23 = inv_ry_mu_jdot*inv_s_rY
+    rY_dY_jdot = -Z_rate*inv_s_rY*ry_mu_dY*t13 - inv_ry_mu*ry_mu_dY*t18*t23 - inv_s_rY*ry_mu_dY_jdot*t22 - inv_s_rY_jdot*ry_mu_dY*t22
+    t24 = inv_leg_jac_F_0_2*r_F_x_jdot
+    t25 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY_jdot = inv_leg_jac_F_0_1_jdot - inv_leg_jac_F_0_2_jdot*rY_dY*r_F_x + rY_dY*r_F_z_jdot - rY_dY*t24 + rY_dY_jdot*t25
+    rY_dZ_jdot = inv_ry_mu*inv_s_rY_jdot + t23
+    dq1_dZ_jdot = inv_leg_jac_F_0_2_jdot*(-rY_dZ*r_F_x + 1.0) + rY_dZ*r_F_z_jdot - rY_dZ*t24 + rY_dZ_jdot*t25
+    u_A_y_jdot = 0.8*Y_rate
+    reach_arg_A_jdot = Y_rate*(-t17 - 0.7) - Z_rate*t19 - c_rY_jdot*t20
+    inv_reach_A = (1.0/(reach_A))
+    reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot
+    t26 = X_rate + r_A_x_jdot
+    q2_jdot = reach_A_jdot + t26
+    d_A_x_jdot = -q2_jdot + t26
+    u_A_x_jdot = 0.8*d_A_x_jdot
+    inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot
+    inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y
+    d_A_z_jdot = Z_rate + r_A_z_jdot
+    u_A_z_jdot = 0.8*d_A_z_jdot
+    inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z
+    t27 = inv_leg_jac_A_0_2*r_A_x_jdot
+    t28 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY_jdot = inv_leg_jac_A_0_1_jdot - inv_leg_jac_A_0_2_jdot*rY_dY*r_A_x + rY_dY*r_A_z_jdot - rY_dY*t27 + rY_dY_jdot*t28
+    dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-rY_dZ*r_A_x + 1.0) + rY_dZ*r_A_z_jdot - rY_dZ*t27 + rY_dZ_jdot*t28
+    r_C_x_jdot = 0.12*c_rY_jdot - 0.1*s_rY_jdot
+    r_C_z_jdot = -0.1*c_rY_jdot - 0.12*s_rY_jdot
+    q3_jdot = X_rate + ry_mu*s_rY_jdot + ry_mu_jdot*s_rY
+    d_C_x_jdot = X_rate - q3_jdot + r_C_x_jdot
+    u_C_x_jdot = 0.8*d_C_x_jdot
+    inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot
+    inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_A_y_jdot + inv_u_C_x_jdot*u_C_y
+    d_C_z_jdot = Z_rate + r_C_z_jdot
+    u_C_z_jdot = 0.8*d_C_z_jdot
+    inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z
+    t29 = inv_leg_jac_C_0_2*r_C_x_jdot
+    t30 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY_jdot = inv_leg_jac_C_0_1_jdot - inv_leg_jac_C_0_2_jdot*rY_dY*r_C_x + rY_dY*r_C_z_jdot - rY_dY*t29 + rY_dY_jdot*t30
+    dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-rY_dZ*r_C_x + 1.0) + rY_dZ*r_C_z_jdot - rY_dZ*t29 + rY_dZ_jdot*t30
+    qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot
+    qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot
+    qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot
+    t31 = qdd1 - qdd_bias1
+    t32 = qdd2 - qdd_bias2
+    t33 = qdd3 - qdd_bias3
+    X_accel = dX_dq_0*t31 + dX_dq_1*t32 + dX_dq_2*t33
+    Y_accel = dY_dq_0*t31 + dY_dq_1*t32 + dY_dq_2*t33
+    Z_accel = dZ_dq_0*t31 + dZ_dq_1*t32 + inv_robot_lu_U_2_2*t33
+
+    # -- outputs --
+    xd[0] = X_rate
+    xd[1] = Y_rate
+    xd[2] = Z_rate
+    xdd[0] = X_accel
+    xdd[1] = Y_accel
+    xdd[2] = Z_accel
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_batch(x, qd, qdd, xd, xdd, status):
+    """``joint_motion`` over the first axis of x, qd, qdd, xd, xdd; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("joint_motion_batch: x must have shape (N, 3), status (N,)")
+    if qd.shape[0] != status.shape[0] or qd.shape[1:] != (3,):
+        raise ValueError("joint_motion_batch: qd must have shape (N, 3), status (N,)")
+    if qdd.shape[0] != status.shape[0] or qdd.shape[1:] != (3,):
+        raise ValueError("joint_motion_batch: qdd must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("joint_motion_batch: xd must have shape (N, 3), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
+        raise ValueError("joint_motion_batch: xdd must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = joint_motion(x[i], qd[i], qdd[i], xd[i], xdd[i])
+
+
+
+# -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
+#
+# The unknown is the pose (X, Y, Z, rY); Newton solves the constraints of
+# links A, C, E, F (row indices FK_ROWS), each step halved until the squared
+# residual decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when
+# all six residuals are below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its
+# task coordinates holds (every carriage ahead of its platform joints) and gives back q and rY:
+# the machine's assembly mode. A warm start tries the
+# guess first; a cold start tries FK_SEEDS in order, rY from the inverse kinematics of each.
+
+FK_POSE = ('X', 'Y', 'Z', 'rY')
+FK_ROWS = (0, 2, 4, 5)
+FK_LOWER = np.array([-1.0, -1.0, 0.0, -1.5707963267948966])
+FK_UPPER = np.array([2.0, 1.0, 1.5, 0.0])
+FK_SEEDS = np.array(
+    [
+        [1.0, 0.3, 1.025],
+        [0.2, 0.0, 0.85],
+        [1.8, 0.0, 0.85],
+        [0.2, 0.6, 0.85],
+        [1.8, 0.6, 0.85],
+        [0.2, 0.0, 1.2],
+        [1.8, 0.0, 1.2],
+        [0.2, 0.6, 1.2],
+        [1.8, 0.6, 1.2],
+    ]
+)
+FK_CONVERGED = 1e-14
+FK_RESIDUAL_TOLERANCE = 1e-12
+FK_ROUND_TRIP_TOLERANCE = 1e-08
+FK_MAX_ITERATIONS = 40
+FK_MAX_HALVINGS = 30
+FK_CHUNK = 1024
+STATUS_NOT_CONVERGED = 101
+STATUS_OTHER_ASSEMBLY = 102
+_M = 4
+_N = 3
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fk_workspace():
+    """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
+    jacobian, Newton matrix, step, and q, rY, link X extents of the inverse kinematics."""
+    return (
+        np.empty(6),
+        np.empty((6, _M)),
+        np.empty(_M),
+        np.empty(6),
+        np.empty((6, _M)),
+        np.empty((_M, _M)),
+        np.empty(_M),
+        np.empty(_N),
+        np.empty(1),
+        np.empty(6),
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve_in_place(a, b):
+    """Solve a·x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+    False when a pivot vanishes (a singular Newton matrix)."""
+    m = b.shape[0]
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if not abs(a[p, k]) > 0.0:
+            return False
+        if p != k:
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, m):
+            f = a[i, k] / a[k, k]
+            for j in range(k + 1, m):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(m - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, m):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solved_merit(residual):
+    """Sum of squares and largest magnitude of the residuals Newton solves."""
+    merit = 0.0
+    worst = 0.0
+    for i in FK_ROWS:
+        merit += residual[i] * residual[i]
+        worst = max(worst, abs(residual[i]))
+    return merit, worst
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_newton(q, pose, work):
+    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations); the
+    residual and jacobian of ``work`` hold their values at the final pose."""
+    residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
+    constraint_residuals(q, pose, residual, jacobian)
+    merit, worst = _solved_merit(residual)
+    for iteration in range(FK_MAX_ITERATIONS):
+        if worst <= FK_CONVERGED:
+            return True, iteration
+        for a in range(_M):
+            for j in range(_M):
+                matrix[a, j] = jacobian[FK_ROWS[a], j]
+            step[a] = -residual[FK_ROWS[a]]
+        if not _solve_in_place(matrix, step):
+            return False, iteration
+        alpha = 1.0
+        accepted = False
+        for _ in range(FK_MAX_HALVINGS):
+            for j in range(_M):
+                trial[j] = min(max(pose[j] + alpha * step[j], FK_LOWER[j]), FK_UPPER[j])
+            constraint_residuals(q, trial, trial_residual, trial_jacobian)
+            trial_merit, trial_worst = _solved_merit(trial_residual)
+            if trial_merit <= (1.0 - 1e-4 * alpha) * merit:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:  # no decrease left: converged to rounding, or stuck
+            return worst <= FK_RESIDUAL_TOLERANCE, iteration
+        pose[:] = trial
+        residual[:] = trial_residual
+        jacobian[:, :] = trial_jacobian
+        merit, worst = trial_merit, trial_worst
+    return worst <= FK_CONVERGED, FK_MAX_ITERATIONS
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_verify(q, pose, work):
+    """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
+    and rY; else the status."""
+    residual = work[0]
+    for k in range(6):
+        if not abs(residual[k]) <= FK_RESIDUAL_TOLERANCE:
+            return STATUS_NOT_CONVERGED
+    q_check, ry_check = work[7], work[8]
+    if actuator_positions(pose[:_N], q_check, ry_check, work[9]) != 0:
+        return STATUS_OTHER_ASSEMBLY
+    for i in range(_N):
+        if not abs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE:
+            return STATUS_OTHER_ASSEMBLY
+    if not abs(ry_check[0] - pose[_M - 1]) <= FK_ROUND_TRIP_TOLERANCE:
+        return STATUS_OTHER_ASSEMBLY
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_solve(q, pose, work):
+    """Forward kinematics into ``pose``, warm from it when its first entry is not NaN. Returns
+    (status, iterations); a failed solve leaves ``pose`` NaN."""
+    total = 0
+    status = STATUS_NOT_CONVERGED
+    if pose[0] == pose[0]:
+        converged, iterations = _fk_newton(q, pose, work)
+        total += iterations
+        if converged:
+            status = _fk_verify(q, pose, work)
+            if status == 0:
+                return 0, total
+    for s in range(FK_SEEDS.shape[0]):
+        for j in range(_N):
+            pose[j] = FK_SEEDS[s, j]
+        if actuator_positions(pose[:_N], work[7], work[8], work[9]) != 0:
+            continue
+        pose[_M - 1] = work[8][0]
+        converged, iterations = _fk_newton(q, pose, work)
+        total += iterations
+        if converged:
+            verdict = _fk_verify(q, pose, work)
+            if verdict == 0:
+                return 0, total
+            if verdict == STATUS_OTHER_ASSEMBLY:
+                status = verdict
+    pose[:] = math.nan
+    return status, total
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics(q, pose, residual, iterations):
+    """Forward kinematics: the pose (X, Y, Z, rY) of actuator positions q.
+
+    Arguments (single sample):
+    q: (3,) actuator positions; m [in]
+    pose: (4,) on entry a guess (warm start) or NaN (cold start); on exit the pose
+        (X, Y, Z, rY); m, rad; NaN when the solve failed [in/out]
+    residual: (6,) loop-closure residuals of links A..F at the pose; m^2 [out]
+    iterations: (1,) Newton iterations spent [out]
+    Returns the status: 0, STATUS_NOT_CONVERGED or STATUS_OTHER_ASSEMBLY.
+    """
+    if q.shape != (3,):
+        raise ValueError("forward_kinematics: q must have shape (3,)")
+    if pose.shape != (4,):
+        raise ValueError("forward_kinematics: pose must have shape (4,)")
+    if residual.shape != (6,) or iterations.shape != (1,):
+        raise ValueError("forward_kinematics: residual must have shape (6,), iterations (1,)")
+    work = _fk_workspace()
+    status, total = _fk_solve(q, pose, work)
+    residual[:] = work[0]
+    iterations[0] = total
+    return status
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics_batch(q, pose, residual, iterations, status, warm):
+    """``forward_kinematics`` over the first axis: q (N, 3) in; pose (N, 4),
+    residual (N, 6), iterations (N, 1), status (N,) out. With ``warm`` each sample starts from
+    the previous one's pose (within chunks of FK_CHUNK samples, run in parallel), else cold."""
+    n = status.shape[0]
+    if q.shape != (n, 3) or pose.shape != (n, 4):
+        raise ValueError("forward_kinematics_batch: q must have shape (N, 3), pose (N, 4)")
+    if residual.shape != (n, 6) or iterations.shape != (n, 1):
+        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6), iterations (N, 1)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i], total = _fk_solve(q[i], pose[i], work)
+            residual[i, :] = work[0]
+            iterations[i, 0] = total
+            guess[:] = pose[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return inverse_dynamics(pose[:_N], xd, xdd, theta, tau)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
+    """Actuator forces Gamma for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
+        raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (3,)")
+    if pose.shape != (4,):
+        raise ValueError("inverse_dynamics_joint: pose must have shape (4,)")
+    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
+    """``inverse_dynamics_joint`` over the first axis of q, qd, qdd, pose, tau (theta shared); the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
+        raise ValueError("inverse_dynamics_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
+    if tau.shape[0] != n or tau.shape[1:] != (3,):
+        raise ValueError("inverse_dynamics_joint_batch: tau must have shape (N, 3)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, xd, xdd)
+            guess[:] = pose[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_joint(q, qd, qdd, pose, phi, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return regressor(pose[:_N], xd, xdd, phi)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint(q, qd, qdd, pose, phi):
+    """Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    phi: (3, 19) dGamma/dtheta [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
+        raise ValueError("regressor_joint: q, qd, qdd must have shape (3,)")
+    if pose.shape != (4,):
+        raise ValueError("regressor_joint: pose must have shape (4,)")
+    return _regressor_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
+        raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 19):
+        raise ValueError("regressor_joint_batch: phi must have shape (N, 3, 19)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
+            guess[:] = pose[i]
 

@@ -176,6 +176,10 @@ const char *gantry5_status_message(int status)
         return "singular pose (the robot Jacobian does not exist)";
     case 23:
         return "singular pose (the robot Jacobian does not exist)";
+    case 101:
+        return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
+    case 102:
+        return "forward kinematics: q is only reached in another assembly mode than the machine's";
     default:
         return "unknown status";
     }
@@ -437,6 +441,480 @@ size_t gantry5_ik_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RE
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
         status[i] = gantry5_ik(x + 5 * i, q + 5 * i, ry + 1 * i, phi + 6 * i, theta + 6 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_actuator_positions(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x)
+{
+    const double X = x[0];
+    const double Y = x[1];
+    const double Z = x[2];
+    const double rX = x[3];
+    const double rZ = x[4];
+
+    /* -- inverse_kinematics -- */
+    const double c_rX = cos(rX);
+    const double c_rZ = cos(rZ);
+    const double s_rX = sin(rX);
+    const double s_rZ = sin(rZ);
+
+    /* -- ry_solve -- */
+    const double ry_hc = -0.48*c_rZ;
+    const double t0 = c_rX*s_rZ;
+    const double t1 = Y*t0;
+    const double t2 = Z*s_rX*s_rZ;
+    const double ry_kc = -0.12*t0 + 0.48*t1 + 0.48*t2;
+    const double t3 = Z*c_rX;
+    const double ry_ks = 0.48*Y*s_rX - 0.12*s_rX - 0.48*t3;
+    const double ry_mc = -0.24*c_rZ;
+    const double ry_ms = 0.2*c_rZ;
+    const double ry_n0 = (Y*Y) - 0.5*Y + (Z*Z) - 1.4756;
+    const double ry_nc = 0.2*Y*s_rX - 0.05*s_rX - 0.06*t0 + 0.24*t1 + 0.24*t2 - 0.2*t3;
+    const double ry_ns = 0.24*Y*s_rX + 0.05*c_rX*s_rZ - 0.06*s_rX - 0.2*t1 - 0.2*t2 - 0.24*t3;
+    const double t4 = 0.5*(ry_ks*ry_ks);
+    const double t5 = (ry_hc*ry_hc);
+    const double t6 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t5;
+    const double ry_a0 = t4 + t6;
+    const double t7 = ry_hc*ry_kc;
+    const double t8 = 0.25*ry_ms;
+    const double t9 = ry_hc*ry_ks;
+    const double ry_a1 = -0.75*ry_mc*t7 + 0.75*ry_nc*t5 - t8*t9;
+    const double ry_a2 = -t4 + t6;
+    const double ry_b1 = -0.25*ry_mc*t9 + 0.25*ry_ns*t5 - t7*t8;
+    const double ry_b2 = ry_kc*ry_ks;
+    const double t10 = ry_a0 + ry_a2;
+    const double ry_poly0 = ry_a1 + t10;
+    const double t11 = 2.0*ry_b1;
+    const double t12 = 4.0*ry_b2;
+    const double ry_poly1 = t11 + t12;
+    const double ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2;
+    const double ry_poly3 = t11 - t12;
+    const double ry_poly4 = -ry_a1 + t10;
+    const double t13 = -ry_poly1;
+    const double t14 = -ry_poly3;
+    const double ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t13 + t14;
+    const double t15 = 4.0*ry_poly0;
+    const double t16 = -3.0*ry_poly1;
+    const double ry_descartes1 = 2.0*ry_poly2 + t14 + t15 + t16;
+    const double ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t16;
+    const double ry_descartes3 = t13 + t15;
+    const double ry_guess_reach = 1.5481 - ((0.25 - Y)*(0.25 - Y));
+    const double ry_guess_c = -Z/(-sqrt(ry_guess_reach) - 0.1);
+    const double ry_guess_s = -sqrt(1.0 - (ry_guess_c*ry_guess_c));
+    const double ry_guess = ry_guess_s/(ry_guess_c + 1.0);
+    const double t17 = ry_guess*ry_poly4;
+    const double t18 = ry_guess*(ry_poly3 + t17) + ry_poly2;
+    const double t19 = ry_guess*t18 + ry_poly1;
+    const double ry_guess_step1 = (ry_guess*t19 + ry_poly0)/(ry_guess*(ry_guess*(ry_poly3 + 2.0*t17) + t18) + t19);
+    const double ry_guess_newton1 = ry_guess - ry_guess_step1;
+    const double t20 = ry_guess_newton1*ry_poly4;
+    const double t21 = ry_guess_newton1*(ry_poly3 + t20) + ry_poly2;
+    const double t22 = ry_guess_newton1*t21 + ry_poly1;
+    const double ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22);
+    const double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
+    const double ry_root = root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2);
+    if (!(ry_root == ry_root)) return 1;
+    const double t23 = (ry_root*ry_root);
+    const double t24 = t23 + 1.0;
+    const double ry_polish_inv = (1.0/(t24));
+    const double ry_polish_c = ry_polish_inv*(1.0 - t23);
+    const double ry_polish_s = 2.0*ry_polish_inv*ry_root;
+    const double ry_polish_h = ry_hc*ry_polish_c;
+    const double ry_polish_k = ry_kc*ry_polish_c + ry_ks*ry_polish_s;
+    const double ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s;
+    const double ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s;
+    const double t25 = (ry_polish_h*ry_polish_h);
+    const double t26 = ry_polish_h*ry_polish_m;
+    const double ry_newton1 = ry_root - t24*((ry_polish_k*ry_polish_k) - ry_polish_k*t26 + ry_polish_n*t25)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t25*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t26)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c));
+
+    /* -- inverse_kinematics -- */
+    const double t27 = (ry_newton1*ry_newton1);
+    const double inv_one_plus_W2 = (1.0/((t27 + 1.0)));
+    const double c_rY = inv_one_plus_W2*(1.0 - t27);
+    const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
+    const double ry_h = c_rY*ry_hc;
+    if (!(ry_h != 0.0)) return 4;
+    const double inv_ry_h = (1.0/(ry_h));
+    const double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
+    const double rY = 2.0*atan(ry_newton1);
+    const double R_0_0 = c_rY*c_rZ;
+    const double R_0_1 = -s_rZ;
+    const double R_0_2 = c_rZ*s_rY;
+    const double t28 = s_rX*s_rY;
+    const double t29 = c_rX*c_rY;
+    const double R_1_0 = s_rZ*t29 + t28;
+    const double R_1_1 = c_rX*c_rZ;
+    const double t30 = c_rX*s_rY;
+    const double R_1_2 = -c_rY*s_rX + s_rZ*t30;
+    const double R_2_0 = c_rY*s_rX*s_rZ - t30;
+    const double R_2_1 = c_rZ*s_rX;
+    const double R_2_2 = s_rZ*t28 + t29;
+    const double t31 = 0.12*R_0_0;
+    const double t32 = 0.1*R_0_2;
+    const double r_C_x = t31 - t32;
+    const double t33 = X - q3;
+    const double d_C_x = r_C_x + t33;
+    if (!(d_C_x < 0.0)) return 5;
+    const double r_E_x = -t31 - t32;
+    const double d_E_x = r_E_x + t33;
+    if (!(d_E_x < 0.0)) return 7;
+    const double t34 = 0.2*R_1_1;
+    const double t35 = 0.08*R_1_2;
+    const double t36 = Y + t35;
+    const double t37 = 0.08*R_2_2;
+    const double t38 = 0.2*R_2_1;
+    const double t39 = Z - 1.6;
+    const double reach_arg_F = -((0.08*R_1_0 + t34 + t36 - 0.95)*(0.08*R_1_0 + t34 + t36 - 0.95)) - ((0.08*R_2_0 + t37 + t38 + t39)*(0.08*R_2_0 + t37 + t38 + t39)) + 1.1881;
+    if (!(reach_arg_F >= 0.0)) return 10;
+    const double reach_F = sqrt(reach_arg_F);
+    const double t40 = 0.2*R_0_1;
+    const double t41 = 0.08*R_0_2;
+    const double t42 = 0.08*R_0_0 + t40 + t41;
+    const double q1 = X + reach_F + t42;
+    const double t43 = 0.1*R_1_1;
+    const double t44 = 0.1*R_2_1;
+    const double reach_arg_A = -((t36 - t43 + 0.45)*(t36 - t43 + 0.45)) - ((0.08*R_2_2 + Z - t44 - 1.6)*(0.08*R_2_2 + Z - t44 - 1.6)) + 1.5625;
+    if (!(reach_arg_A >= 0.0)) return 11;
+    const double reach_A = sqrt(reach_arg_A);
+    const double t45 = 0.1*R_0_1;
+    const double q2 = X + reach_A + t41 - t45;
+    const double r_A_x = 0.08*R_0_2 - t45;
+    const double t46 = X - q2;
+    const double d_A_x = r_A_x + t46;
+    if (!(d_A_x < 0.0)) return 12;
+    const double r_B_x = t41 + t45;
+    const double r_B_y = t35 + t43;
+    const double r_B_z = t37 + t44;
+    const double d_B_x = r_B_x + t46;
+    if (!(d_B_x < 0.0)) return 14;
+    const double d_B_y = Y + r_B_y + 0.25;
+    const double d_B_z = r_B_z + t39;
+    const double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
+    const double r_D_x = t31 - t32 - t40;
+    const double r_D_y = 0.12*R_1_0 - 0.1*R_1_2 - t34;
+    const double r_D_z = 0.12*R_2_0 - 0.1*R_2_2 - t38;
+    const double d_D_x = r_D_x + t33;
+    if (!(d_D_x < 0.0)) return 16;
+    const double d_D_y = Y + r_D_y - 0.05;
+    const double d_D_z = Z + r_D_z;
+    const double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
+    const double r_F_x = t42;
+    const double d_F_x = X - q1 + r_F_x;
+    if (!(d_F_x < 0.0)) return 18;
+
+    /* -- outputs -- */
+    q[0] = q1;
+    q[1] = q2;
+    q[2] = q3;
+    q[3] = length_B;
+    q[4] = length_D;
+    ry[0] = rY;
+    link_x[0] = d_A_x;
+    link_x[1] = d_B_x;
+    link_x[2] = d_C_x;
+    link_x[3] = d_D_x;
+    link_x[4] = d_E_x;
+    link_x[5] = d_F_x;
+    return 0;
+}
+
+size_t gantry5_actuator_positions_batch(size_t n, const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *GTAU_RESTRICT ry, double *GTAU_RESTRICT link_x, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry5_actuator_positions(x + 5 * i, q + 5 * i, ry + 1 * i, link_x + 6 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_constraint_residuals(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian)
+{
+    const double q1 = q[0];
+    const double q2 = q[1];
+    const double q3 = q[2];
+    const double q4 = q[3];
+    const double q5 = q[4];
+    const double X = pose[0];
+    const double Y = pose[1];
+    const double Z = pose[2];
+    const double rX = pose[3];
+    const double rZ = pose[4];
+    const double rY = pose[5];
+
+    /* -- constraint_residuals -- */
+    const double c_rX = cos(rX);
+    const double s_rX = sin(rX);
+    const double c_rZ = cos(rZ);
+    const double s_rZ = sin(rZ);
+    const double c_rY = cos(rY);
+    const double s_rY = sin(rY);
+    const double R_0_0 = c_rY*c_rZ;
+    const double R_0_1 = -s_rZ;
+    const double R_0_2 = c_rZ*s_rY;
+    const double t0 = s_rX*s_rY;
+    const double t1 = c_rX*c_rY;
+    const double R_1_0 = s_rZ*t1 + t0;
+    const double R_1_1 = c_rX*c_rZ;
+    const double t2 = c_rX*s_rY;
+    const double R_1_2 = -c_rY*s_rX + s_rZ*t2;
+    const double R_2_0 = c_rY*s_rX*s_rZ - t2;
+    const double R_2_1 = c_rZ*s_rX;
+    const double R_2_2 = s_rZ*t0 + t1;
+    const double t3 = 0.1*R_0_1;
+    const double t4 = -X;
+    const double d_A_x = 0.08*R_0_2 - q2 - t3 - t4;
+    const double t5 = 0.1*R_1_1;
+    const double t6 = 0.08*R_1_2 + Y;
+    const double d_A_y = -t5 + t6 + 0.45;
+    const double t7 = 0.1*R_2_1;
+    const double t8 = -Z;
+    const double d_A_z = 0.08*R_2_2 - t7 - t8 - 1.6;
+    const double residual_A = (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z) - 1.5625;
+    const double t9 = 0.08*R_0_2 + X;
+    const double d_B_x = -q2 + t3 + t9;
+    const double d_B_y = t5 + t6 + 0.25;
+    const double t10 = 0.08*R_2_2 + Z - 1.6;
+    const double d_B_z = t10 + t7;
+    const double residual_B = (d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z) - (q4*q4);
+    const double t11 = 0.12*R_0_0;
+    const double t12 = 0.1*R_0_2;
+    const double d_C_x = X - q3 + t11 - t12;
+    const double t13 = 0.12*R_1_0;
+    const double t14 = 0.1*R_1_2;
+    const double d_C_y = Y + t13 - t14 - 0.25;
+    const double t15 = 0.12*R_2_0;
+    const double t16 = 0.1*R_2_2;
+    const double t17 = Z + t15 - t16;
+    const double d_C_z = t17;
+    const double residual_C = (d_C_x*d_C_x) + (d_C_y*d_C_y) + (d_C_z*d_C_z) - 1.5625;
+    const double t18 = 0.2*R_0_1;
+    const double t19 = q3 + t12 + t4;
+    const double d_D_x = t11 - t18 - t19;
+    const double t20 = 0.2*R_1_1;
+    const double t21 = -Y + t14;
+    const double d_D_y = t13 - t20 - t21 - 0.05;
+    const double t22 = 0.2*R_2_1;
+    const double d_D_z = t17 - t22;
+    const double residual_D = (d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z) - (q5*q5);
+    const double d_E_x = -t11 - t19;
+    const double d_E_y = -t13 - t21 - 0.25;
+    const double d_E_z = -t15 - t16 - t8;
+    const double residual_E = (d_E_x*d_E_x) + (d_E_y*d_E_y) + (d_E_z*d_E_z) - 1.5625;
+    const double d_F_x = 0.08*R_0_0 - q1 + t18 + t9;
+    const double d_F_y = 0.08*R_1_0 + t20 + t6 - 0.95;
+    const double d_F_z = 0.08*R_2_0 + t10 + t22;
+    const double residual_F = (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z) - 1.1881;
+
+    /* -- constraint_jacobian -- */
+    const double t23 = 2.0*d_A_x;
+    const double residual_A_dX = t23;
+    const double t24 = 2.0*d_A_y;
+    const double residual_A_dY = t24;
+    const double t25 = 2.0*d_A_z;
+    const double residual_A_dZ = t25;
+    const double c_rX_drX = -s_rX;
+    const double R_1_1_drX = c_rX_drX*c_rZ;
+    const double t26 = c_rX*c_rY;
+    const double R_1_2_drX = c_rX_drX*s_rY*s_rZ - t26;
+    const double t27 = 0.1*R_1_1_drX;
+    const double d_A_y_drX = 0.08*R_1_2_drX - t27;
+    const double t28 = c_rX_drX*c_rY;
+    const double t29 = c_rX*s_rY;
+    const double R_2_2_drX = s_rZ*t29 + t28;
+    const double t30 = 0.1*R_1_1;
+    const double d_A_z_drX = 0.08*R_2_2_drX - t30;
+    const double residual_A_drX = d_A_y_drX*t24 + d_A_z_drX*t25;
+    const double R_0_1_drZ = -c_rZ;
+    const double R_0_2_drZ = R_0_1*s_rY;
+    const double t31 = 0.1*R_0_1_drZ;
+    const double d_A_x_drZ = 0.08*R_0_2_drZ - t31;
+    const double R_1_1_drZ = R_0_1*c_rX;
+    const double R_1_2_drZ = c_rZ*t29;
+    const double t32 = 0.1*R_1_1_drZ;
+    const double d_A_y_drZ = 0.08*R_1_2_drZ - t32;
+    const double R_2_1_drZ = R_0_1*s_rX;
+    const double R_2_2_drZ = c_rZ*s_rX*s_rY;
+    const double t33 = 0.1*R_2_1_drZ;
+    const double d_A_z_drZ = 0.08*R_2_2_drZ - t33;
+    const double residual_A_drZ = d_A_x_drZ*t23 + d_A_y_drZ*t24 + d_A_z_drZ*t25;
+    const double d_A_x_drY = 0.08*R_0_0;
+    const double c_rY_drY = -s_rY;
+    const double t34 = s_rZ*t26;
+    const double R_1_2_drY = -c_rY_drY*s_rX + t34;
+    const double d_A_y_drY = 0.08*R_1_2_drY;
+    const double t35 = c_rX*c_rY_drY;
+    const double t36 = c_rY*s_rX;
+    const double R_2_2_drY = s_rZ*t36 + t35;
+    const double d_A_z_drY = 0.08*R_2_2_drY;
+    const double residual_A_drY = d_A_x_drY*t23 + d_A_y_drY*t24 + d_A_z_drY*t25;
+    const double t37 = 2.0*d_B_x;
+    const double residual_B_dX = t37;
+    const double t38 = 2.0*d_B_y;
+    const double residual_B_dY = t38;
+    const double t39 = 2.0*d_B_z;
+    const double residual_B_dZ = t39;
+    const double t40 = 0.08*R_1_2_drX;
+    const double d_B_y_drX = t27 + t40;
+    const double t41 = 0.08*R_2_2_drX;
+    const double d_B_z_drX = t30 + t41;
+    const double residual_B_drX = d_B_y_drX*t38 + d_B_z_drX*t39;
+    const double t42 = 0.08*R_0_2_drZ;
+    const double d_B_x_drZ = t31 + t42;
+    const double t43 = 0.08*R_1_2_drZ;
+    const double d_B_y_drZ = t32 + t43;
+    const double t44 = 0.08*R_2_2_drZ;
+    const double d_B_z_drZ = t33 + t44;
+    const double residual_B_drZ = d_B_x_drZ*t37 + d_B_y_drZ*t38 + d_B_z_drZ*t39;
+    const double residual_B_drY = d_A_x_drY*t37 + d_A_y_drY*t38 + d_A_z_drY*t39;
+    const double t45 = 2.0*d_C_x;
+    const double residual_C_dX = t45;
+    const double t46 = 2.0*d_C_y;
+    const double residual_C_dY = t46;
+    const double t47 = 2.0*d_C_z;
+    const double residual_C_dZ = t47;
+    const double R_1_0_drX = s_rZ*t28 + t29;
+    const double t48 = 0.12*R_1_0_drX;
+    const double t49 = 0.1*R_1_2_drX;
+    const double d_C_y_drX = t48 - t49;
+    const double R_2_0_drX = -c_rX_drX*s_rY + t34;
+    const double t50 = 0.12*R_2_0_drX;
+    const double t51 = 0.1*R_2_2_drX;
+    const double d_C_z_drX = t50 - t51;
+    const double residual_C_drX = d_C_y_drX*t46 + d_C_z_drX*t47;
+    const double R_0_0_drZ = R_0_1*c_rY;
+    const double t52 = 0.12*R_0_0_drZ;
+    const double t53 = 0.1*R_0_2_drZ;
+    const double d_C_x_drZ = t52 - t53;
+    const double R_1_0_drZ = c_rZ*t26;
+    const double t54 = 0.12*R_1_0_drZ;
+    const double t55 = 0.1*R_1_2_drZ;
+    const double d_C_y_drZ = t54 - t55;
+    const double R_2_0_drZ = c_rZ*t36;
+    const double t56 = 0.12*R_2_0_drZ;
+    const double t57 = 0.1*R_2_2_drZ;
+    const double d_C_z_drZ = t56 - t57;
+    const double residual_C_drZ = d_C_x_drZ*t45 + d_C_y_drZ*t46 + d_C_z_drZ*t47;
+    const double R_0_0_drY = c_rY_drY*c_rZ;
+    const double t58 = 0.1*R_0_0;
+    const double t59 = 0.12*R_0_0_drY;
+    const double d_C_x_drY = -t58 + t59;
+    const double R_1_0_drY = s_rZ*t35 + t36;
+    const double t60 = 0.12*R_1_0_drY;
+    const double t61 = 0.1*R_1_2_drY;
+    const double d_C_y_drY = t60 - t61;
+    const double R_2_0_drY = c_rY_drY*s_rX*s_rZ - t26;
+    const double t62 = 0.12*R_2_0_drY;
+    const double t63 = 0.1*R_2_2_drY;
+    const double d_C_z_drY = t62 - t63;
+    const double residual_C_drY = d_C_x_drY*t45 + d_C_y_drY*t46 + d_C_z_drY*t47;
+    const double t64 = 2.0*d_D_x;
+    const double residual_D_dX = t64;
+    const double t65 = 2.0*d_D_y;
+    const double residual_D_dY = t65;
+    const double t66 = 2.0*d_D_z;
+    const double residual_D_dZ = t66;
+    const double t67 = 0.2*R_1_1_drX;
+    const double d_D_y_drX = t48 - t49 - t67;
+    const double t68 = 0.2*R_1_1;
+    const double d_D_z_drX = t50 - t51 - t68;
+    const double residual_D_drX = d_D_y_drX*t65 + d_D_z_drX*t66;
+    const double t69 = 0.2*R_0_1_drZ;
+    const double d_D_x_drZ = t52 - t53 - t69;
+    const double t70 = 0.2*R_1_1_drZ;
+    const double d_D_y_drZ = t54 - t55 - t70;
+    const double t71 = 0.2*R_2_1_drZ;
+    const double d_D_z_drZ = t56 - t57 - t71;
+    const double residual_D_drZ = d_D_x_drZ*t64 + d_D_y_drZ*t65 + d_D_z_drZ*t66;
+    const double residual_D_drY = d_C_x_drY*t64 + d_C_y_drY*t65 + d_C_z_drY*t66;
+    const double t72 = 2.0*d_E_x;
+    const double residual_E_dX = t72;
+    const double t73 = 2.0*d_E_y;
+    const double residual_E_dY = t73;
+    const double t74 = 2.0*d_E_z;
+    const double residual_E_dZ = t74;
+    const double d_E_y_drX = -t48 - t49;
+    const double d_E_z_drX = -t50 - t51;
+    const double residual_E_drX = d_E_y_drX*t73 + d_E_z_drX*t74;
+    const double d_E_x_drZ = -t52 - t53;
+    const double d_E_y_drZ = -t54 - t55;
+    const double d_E_z_drZ = -t56 - t57;
+    const double residual_E_drZ = d_E_x_drZ*t72 + d_E_y_drZ*t73 + d_E_z_drZ*t74;
+    const double d_E_x_drY = -t58 - t59;
+    const double d_E_y_drY = -t60 - t61;
+    const double d_E_z_drY = -t62 - t63;
+    const double residual_E_drY = d_E_x_drY*t72 + d_E_y_drY*t73 + d_E_z_drY*t74;
+    const double t75 = 2.0*d_F_x;
+    const double residual_F_dX = t75;
+    const double t76 = 2.0*d_F_y;
+    const double residual_F_dY = t76;
+    const double t77 = 2.0*d_F_z;
+    const double residual_F_dZ = t77;
+    const double d_F_y_drX = 0.08*R_1_0_drX + t40 + t67;
+    const double d_F_z_drX = 0.08*R_2_0_drX + t41 + t68;
+    const double residual_F_drX = d_F_y_drX*t76 + d_F_z_drX*t77;
+    const double d_F_x_drZ = 0.08*R_0_0_drZ + t42 + t69;
+    const double d_F_y_drZ = 0.08*R_1_0_drZ + t43 + t70;
+    const double d_F_z_drZ = 0.08*R_2_0_drZ + t44 + t71;
+    const double residual_F_drZ = d_F_x_drZ*t75 + d_F_y_drZ*t76 + d_F_z_drZ*t77;
+    const double d_F_x_drY = 0.08*R_0_0_drY + d_A_x_drY;
+    const double d_F_y_drY = 0.08*R_1_0_drY + d_A_y_drY;
+    const double d_F_z_drY = 0.08*R_2_0_drY + d_A_z_drY;
+    const double residual_F_drY = d_F_x_drY*t75 + d_F_y_drY*t76 + d_F_z_drY*t77;
+
+    /* -- outputs -- */
+    residual[0] = residual_A;
+    residual[1] = residual_B;
+    residual[2] = residual_C;
+    residual[3] = residual_D;
+    residual[4] = residual_E;
+    residual[5] = residual_F;
+    jacobian[0] = residual_A_dX;
+    jacobian[1] = residual_A_dY;
+    jacobian[2] = residual_A_dZ;
+    jacobian[3] = residual_A_drX;
+    jacobian[4] = residual_A_drZ;
+    jacobian[5] = residual_A_drY;
+    jacobian[6] = residual_B_dX;
+    jacobian[7] = residual_B_dY;
+    jacobian[8] = residual_B_dZ;
+    jacobian[9] = residual_B_drX;
+    jacobian[10] = residual_B_drZ;
+    jacobian[11] = residual_B_drY;
+    jacobian[12] = residual_C_dX;
+    jacobian[13] = residual_C_dY;
+    jacobian[14] = residual_C_dZ;
+    jacobian[15] = residual_C_drX;
+    jacobian[16] = residual_C_drZ;
+    jacobian[17] = residual_C_drY;
+    jacobian[18] = residual_D_dX;
+    jacobian[19] = residual_D_dY;
+    jacobian[20] = residual_D_dZ;
+    jacobian[21] = residual_D_drX;
+    jacobian[22] = residual_D_drZ;
+    jacobian[23] = residual_D_drY;
+    jacobian[24] = residual_E_dX;
+    jacobian[25] = residual_E_dY;
+    jacobian[26] = residual_E_dZ;
+    jacobian[27] = residual_E_drX;
+    jacobian[28] = residual_E_drZ;
+    jacobian[29] = residual_E_drY;
+    jacobian[30] = residual_F_dX;
+    jacobian[31] = residual_F_dY;
+    jacobian[32] = residual_F_dZ;
+    jacobian[33] = residual_F_drX;
+    jacobian[34] = residual_F_drZ;
+    jacobian[35] = residual_F_drY;
+    return 0;
+}
+
+size_t gantry5_constraint_residuals_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT jacobian, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry5_constraint_residuals(q + 5 * i, pose + 6 * i, residual + 6 * i, jacobian + 36 * i);
         failed += status[i] != 0;
     }
     return failed;
@@ -3268,6 +3746,952 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
         status[i] = gantry5_regressor(x + 5 * i, xd + 5 * i, xdd + 5 * i, phi + 95 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
+{
+    const double X = x[0];
+    const double Y = x[1];
+    const double Z = x[2];
+    const double rX = x[3];
+    const double rZ = x[4];
+    const double qd1 = qd[0];
+    const double qd2 = qd[1];
+    const double qd3 = qd[2];
+    const double qd4 = qd[3];
+    const double qd5 = qd[4];
+    const double qdd1 = qdd[0];
+    const double qdd2 = qdd[1];
+    const double qdd3 = qdd[2];
+    const double qdd4 = qdd[3];
+    const double qdd5 = qdd[4];
+
+    /* -- inverse_kinematics -- */
+    const double c_rX = cos(rX);
+    const double c_rZ = cos(rZ);
+    const double s_rX = sin(rX);
+    const double s_rZ = sin(rZ);
+
+    /* -- ry_solve -- */
+    const double ry_hc = -0.48*c_rZ;
+    const double t0 = c_rX*s_rZ;
+    const double t1 = Y*t0;
+    const double t2 = Z*s_rX*s_rZ;
+    const double ry_kc = -0.12*t0 + 0.48*t1 + 0.48*t2;
+    const double t3 = Z*c_rX;
+    const double ry_ks = 0.48*Y*s_rX - 0.12*s_rX - 0.48*t3;
+    const double ry_mc = -0.24*c_rZ;
+    const double ry_ms = 0.2*c_rZ;
+    const double ry_n0 = (Y*Y) - 0.5*Y + (Z*Z) - 1.4756;
+    const double ry_nc = 0.2*Y*s_rX - 0.05*s_rX - 0.06*t0 + 0.24*t1 + 0.24*t2 - 0.2*t3;
+    const double ry_ns = 0.24*Y*s_rX + 0.05*c_rX*s_rZ - 0.06*s_rX - 0.2*t1 - 0.2*t2 - 0.24*t3;
+    const double t4 = 0.5*(ry_ks*ry_ks);
+    const double t5 = (ry_hc*ry_hc);
+    const double t6 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t5;
+    const double ry_a0 = t4 + t6;
+    const double t7 = ry_hc*ry_kc;
+    const double t8 = 0.25*ry_ms;
+    const double t9 = ry_hc*ry_ks;
+    const double ry_a1 = -0.75*ry_mc*t7 + 0.75*ry_nc*t5 - t8*t9;
+    const double ry_a2 = -t4 + t6;
+    const double ry_b1 = -0.25*ry_mc*t9 + 0.25*ry_ns*t5 - t7*t8;
+    const double ry_b2 = ry_kc*ry_ks;
+    const double t10 = ry_a0 + ry_a2;
+    const double ry_poly0 = ry_a1 + t10;
+    const double t11 = 2.0*ry_b1;
+    const double t12 = 4.0*ry_b2;
+    const double ry_poly1 = t11 + t12;
+    const double ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2;
+    const double ry_poly3 = t11 - t12;
+    const double ry_poly4 = -ry_a1 + t10;
+    const double t13 = -ry_poly1;
+    const double t14 = -ry_poly3;
+    const double ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t13 + t14;
+    const double t15 = 4.0*ry_poly0;
+    const double t16 = -3.0*ry_poly1;
+    const double ry_descartes1 = 2.0*ry_poly2 + t14 + t15 + t16;
+    const double ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t16;
+    const double ry_descartes3 = t13 + t15;
+    const double ry_guess_reach = 1.5481 - ((0.25 - Y)*(0.25 - Y));
+    const double ry_guess_c = -Z/(-sqrt(ry_guess_reach) - 0.1);
+    const double ry_guess_s = -sqrt(1.0 - (ry_guess_c*ry_guess_c));
+    const double ry_guess = ry_guess_s/(ry_guess_c + 1.0);
+    const double t17 = ry_guess*ry_poly4;
+    const double t18 = ry_guess*(ry_poly3 + t17) + ry_poly2;
+    const double t19 = ry_guess*t18 + ry_poly1;
+    const double ry_guess_step1 = (ry_guess*t19 + ry_poly0)/(ry_guess*(ry_guess*(ry_poly3 + 2.0*t17) + t18) + t19);
+    const double ry_guess_newton1 = ry_guess - ry_guess_step1;
+    const double t20 = ry_guess_newton1*ry_poly4;
+    const double t21 = ry_guess_newton1*(ry_poly3 + t20) + ry_poly2;
+    const double t22 = ry_guess_newton1*t21 + ry_poly1;
+    const double ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22);
+    const double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
+    const double ry_root = root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2);
+    if (!(ry_root == ry_root)) return 1;
+    const double t23 = (ry_root*ry_root);
+    const double t24 = t23 + 1.0;
+    const double ry_polish_inv = (1.0/(t24));
+    const double ry_polish_c = ry_polish_inv*(1.0 - t23);
+    const double ry_polish_s = 2.0*ry_polish_inv*ry_root;
+    const double ry_polish_h = ry_hc*ry_polish_c;
+    const double ry_polish_k = ry_kc*ry_polish_c + ry_ks*ry_polish_s;
+    const double ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s;
+    const double ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s;
+    const double t25 = (ry_polish_h*ry_polish_h);
+    const double t26 = ry_polish_h*ry_polish_m;
+    const double ry_newton1 = ry_root - t24*((ry_polish_k*ry_polish_k) - ry_polish_k*t26 + ry_polish_n*t25)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t25*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t26)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c));
+
+    /* -- inverse_kinematics -- */
+    const double t27 = (ry_newton1*ry_newton1);
+    const double inv_one_plus_W2 = (1.0/((t27 + 1.0)));
+    const double c_rY = inv_one_plus_W2*(1.0 - t27);
+    const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
+    const double ry_h = c_rY*ry_hc;
+    if (!(ry_h != 0.0)) return 4;
+    const double inv_ry_h = (1.0/(ry_h));
+    const double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
+    const double R_0_0 = c_rY*c_rZ;
+    const double R_0_1 = -s_rZ;
+    const double R_0_2 = c_rZ*s_rY;
+    const double t28 = s_rX*s_rY;
+    const double t29 = c_rX*c_rY;
+    const double R_1_0 = s_rZ*t29 + t28;
+    const double t30 = c_rX*c_rZ;
+    const double R_1_1 = t30;
+    const double t31 = c_rX*s_rY;
+    const double R_1_2 = -c_rY*s_rX + s_rZ*t31;
+    const double R_2_0 = c_rY*s_rX*s_rZ - t31;
+    const double t32 = c_rZ*s_rX;
+    const double R_2_1 = t32;
+    const double R_2_2 = s_rZ*t28 + t29;
+    const double t33 = 0.12*R_0_0;
+    const double t34 = 0.1*R_0_2;
+    const double r_C_x = t33 - t34;
+    const double t35 = 0.12*R_1_0;
+    const double t36 = 0.1*R_1_2;
+    const double r_C_y = t35 - t36;
+    const double t37 = 0.12*R_2_0;
+    const double t38 = 0.1*R_2_2;
+    const double r_C_z = t37 - t38;
+    const double t39 = X - q3;
+    const double d_C_x = r_C_x + t39;
+    if (!(d_C_x < 0.0)) return 5;
+    const double t40 = Y - 0.25;
+    const double d_C_y = r_C_y + t40;
+    const double d_C_z = Z + r_C_z;
+    const double u_C_x = 0.8*d_C_x;
+    const double u_C_y = 0.8*d_C_y;
+    const double u_C_z = 0.8*d_C_z;
+    const double r_E_x = -t33 - t34;
+    const double r_E_y = -t35 - t36;
+    const double r_E_z = -t37 - t38;
+    const double d_E_x = r_E_x + t39;
+    if (!(d_E_x < 0.0)) return 7;
+    const double d_E_y = r_E_y + t40;
+    const double d_E_z = Z + r_E_z;
+    const double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ);
+    const double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ);
+    const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
+    if (!(ry_rate_det != 0.0)) return 9;
+    const double t41 = 0.2*R_1_1;
+    const double t42 = 0.08*R_1_2;
+    const double t43 = 0.08*R_1_0 + t41 + t42;
+    const double t44 = Y - 0.95;
+    const double t45 = Z - 1.6;
+    const double t46 = 0.2*R_2_1;
+    const double t47 = 0.08*R_2_2;
+    const double t48 = 0.08*R_2_0 + t46 + t47;
+    const double reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881;
+    if (!(reach_arg_F >= 0.0)) return 10;
+    const double reach_F = sqrt(reach_arg_F);
+    const double t49 = 0.2*R_0_1;
+    const double t50 = 0.08*R_0_2;
+    const double t51 = 0.08*R_0_0 + t49 + t50;
+    const double q1 = X + reach_F + t51;
+    const double t52 = 0.1*R_1_1;
+    const double t53 = Y + 0.45;
+    const double t54 = 0.1*R_2_1;
+    const double t55 = -0.08*R_2_2 + t54;
+    const double reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625;
+    if (!(reach_arg_A >= 0.0)) return 11;
+    const double reach_A = sqrt(reach_arg_A);
+    const double t56 = 0.1*R_0_1;
+    const double q2 = X + reach_A + t50 - t56;
+    const double r_A_x = 0.08*R_0_2 - t56;
+    const double r_A_y = 0.08*R_1_2 - t52;
+    const double r_A_z = -t55;
+    const double t57 = X - q2;
+    const double d_A_x = r_A_x + t57;
+    if (!(d_A_x < 0.0)) return 12;
+    const double d_A_y = r_A_y + t53;
+    const double d_A_z = r_A_z + t45;
+    const double u_A_x = 0.8*d_A_x;
+    const double u_A_y = 0.8*d_A_y;
+    const double u_A_z = 0.8*d_A_z;
+    const double r_B_x = t50 + t56;
+    const double r_B_y = t42 + t52;
+    const double r_B_z = t47 + t54;
+    const double d_B_x = r_B_x + t57;
+    if (!(d_B_x < 0.0)) return 14;
+    const double d_B_y = Y + r_B_y + 0.25;
+    const double d_B_z = r_B_z + t45;
+    const double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
+    const double inv_length_B = (1.0/(length_B));
+    const double u_B_x = d_B_x*inv_length_B;
+    const double u_B_y = d_B_y*inv_length_B;
+    const double u_B_z = d_B_z*inv_length_B;
+    const double r_D_x = t33 - t34 - t49;
+    const double r_D_y = t35 - t36 - t41;
+    const double r_D_z = t37 - t38 - t46;
+    const double d_D_x = r_D_x + t39;
+    if (!(d_D_x < 0.0)) return 16;
+    const double d_D_y = Y + r_D_y - 0.05;
+    const double d_D_z = Z + r_D_z;
+    const double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
+    const double inv_length_D = (1.0/(length_D));
+    const double u_D_x = d_D_x*inv_length_D;
+    const double u_D_y = d_D_y*inv_length_D;
+    const double u_D_z = d_D_z*inv_length_D;
+    const double r_F_x = t51;
+    const double r_F_y = t43;
+    const double r_F_z = t48;
+    const double d_F_x = X - q1 + r_F_x;
+    if (!(d_F_x < 0.0)) return 18;
+    const double d_F_y = r_F_y + t44;
+    const double d_F_z = r_F_z + t45;
+    const double u_F_x = 0.9174311926605505*d_F_x;
+    const double u_F_y = 0.9174311926605505*d_F_y;
+    const double u_F_z = 0.9174311926605505*d_F_z;
+
+    /* -- jacobians -- */
+    const double axis_rZ_y = -s_rX;
+    const double axis_rY_x = -s_rZ;
+    const double axis_rY_y = c_rX*c_rZ;
+    const double axis_rY_z = c_rZ*s_rX;
+    const double inv_u_A_x = (1.0/(u_A_x));
+    const double inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y;
+    const double inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z;
+    const double inv_u_C_x = (1.0/(u_C_x));
+    const double inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y;
+    const double inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z;
+    const double inv_u_F_x = (1.0/(u_F_x));
+    const double inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y;
+    const double inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z;
+    const double inv_ry_rate_det = (1.0/(ry_rate_det));
+    const double rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x);
+    const double rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x);
+    const double rY_drX = inv_ry_rate_det*(-d_C_x*(d_E_y*r_E_z - d_E_z*r_E_y) + d_E_x*(d_C_y*r_C_z - d_C_z*r_C_y));
+    const double rY_drZ = inv_ry_rate_det*(-d_C_x*(-c_rX*d_E_y*r_E_x - d_E_x*(-c_rX*r_E_y - r_E_z*s_rX) - d_E_z*r_E_x*s_rX) + d_E_x*(-c_rX*d_C_y*r_C_x - d_C_x*(-c_rX*r_C_y - r_C_z*s_rX) - d_C_z*r_C_x*s_rX));
+    const double t58 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
+    const double t59 = inv_leg_jac_F_0_1*r_F_x - r_F_y;
+    const double t60 = inv_leg_jac_F_0_1*r_F_z;
+    const double t61 = axis_rY_x*(inv_leg_jac_F_0_2*r_F_y - t60) + axis_rY_y*t58 + axis_rY_z*t59;
+    const double dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t61;
+    const double dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t61;
+    const double dq1_drX = inv_leg_jac_F_0_2*r_F_y + rY_drX*t61 - t60;
+    const double dq1_drZ = axis_rZ_y*t58 + c_rX*t59 + rY_drZ*t61;
+    const double t62 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double t63 = inv_leg_jac_A_0_1*r_A_x - r_A_y;
+    const double t64 = inv_leg_jac_A_0_1*r_A_z;
+    const double t65 = inv_leg_jac_A_0_2*r_A_y - t64;
+    const double t66 = axis_rY_x*t65 + axis_rY_y*t62 + axis_rY_z*t63;
+    const double dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t66;
+    const double dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t66;
+    const double dq2_drX = inv_leg_jac_A_0_2*r_A_y + rY_drX*t66 - t64;
+    const double t67 = axis_rZ_y*t62 + c_rX*t63;
+    const double dq2_drZ = rY_drZ*t66 + t67;
+    const double t68 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double t69 = inv_leg_jac_C_0_1*r_C_x - r_C_y;
+    const double t70 = inv_leg_jac_C_0_1*r_C_z;
+    const double t71 = inv_leg_jac_C_0_2*r_C_y - t70;
+    const double t72 = axis_rY_x*t71 + axis_rY_y*t68 + axis_rY_z*t69;
+    const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t72;
+    const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t72;
+    const double dq3_drX = inv_leg_jac_C_0_2*r_C_y + rY_drX*t72 - t70;
+    const double t73 = axis_rZ_y*t68 + c_rX*t69;
+    const double dq3_drZ = rY_drZ*t72 + t73;
+    const double t74 = r_B_y*u_B_z - r_B_z*u_B_y;
+    const double t75 = -r_B_x*u_B_z + r_B_z*u_B_x;
+    const double t76 = r_B_x*u_B_y - r_B_y*u_B_x;
+    const double t77 = axis_rY_x*t74 + axis_rY_y*t75 + axis_rY_z*t76 - t66*u_B_x;
+    const double dq4_dY = -inv_leg_jac_A_0_1*u_B_x + rY_dY*t77 + u_B_y;
+    const double dq4_dZ = -inv_leg_jac_A_0_2*u_B_x + rY_dZ*t77 + u_B_z;
+    const double dq4_drX = rY_drX*t77 - t65*u_B_x + t74;
+    const double dq4_drZ = axis_rZ_y*t75 + c_rX*t76 + rY_drZ*t77 - t67*u_B_x;
+    const double t78 = r_D_y*u_D_z - r_D_z*u_D_y;
+    const double t79 = -r_D_x*u_D_z + r_D_z*u_D_x;
+    const double t80 = r_D_x*u_D_y - r_D_y*u_D_x;
+    const double t81 = axis_rY_x*t78 + axis_rY_y*t79 + axis_rY_z*t80 - t72*u_D_x;
+    const double dq5_dY = -inv_leg_jac_C_0_1*u_D_x + rY_dY*t81 + u_D_y;
+    const double dq5_dZ = -inv_leg_jac_C_0_2*u_D_x + rY_dZ*t81 + u_D_z;
+    const double dq5_drX = rY_drX*t81 - t71*u_D_x + t78;
+    const double dq5_drZ = axis_rZ_y*t79 + c_rX*t80 + rY_drZ*t81 - t73*u_D_x;
+    const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
+    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
+    const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
+    const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
+    const double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
+    const double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
+    const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
+    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
+    const double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
+    const double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
+    const double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
+    if (!(robot_lu_U_3_3 != 0.0)) return 22;
+    const double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
+    const double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
+    const double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
+    const double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
+    if (!(robot_lu_U_4_4 != 0.0)) return 23;
+
+    /* -- assembly -- */
+    const double inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4));
+
+    /* -- jacobians -- */
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
+    const double dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ;
+    const double dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3);
+    const double dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2);
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1;
+    const double dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1;
+    const double dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3);
+    const double dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2);
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_fwd_3 = -robot_lu_L_3_2;
+    const double dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2;
+    const double dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3);
+    const double dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0);
+    const double dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY);
+    const double dZ_dq_0 = -dZ_dq_1 - dZ_dq_2;
+    const double drX_dq_fwd_4 = -robot_lu_L_4_3;
+    const double drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4;
+    const double drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0);
+    const double drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4);
+    const double drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2);
+    const double drX_dq_0 = -drX_dq_1 - drX_dq_2;
+    const double drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4;
+    const double drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4);
+    const double drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2);
+    const double drZ_dq_0 = -drZ_dq_1 - drZ_dq_2;
+
+    /* -- joint_rates -- */
+    const double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5;
+    const double Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3 + dY_dq_3*qd4 + dY_dq_4*qd5;
+    const double Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + dZ_dq_2*qd3 + dZ_dq_3*qd4 + dZ_dq_4*qd5;
+    const double rX_rate = drX_dq_0*qd1 + drX_dq_1*qd2 + drX_dq_2*qd3 + drX_dq_3*qd4 + drX_dq_4*qd5;
+    const double rZ_rate = drZ_dq_0*qd1 + drZ_dq_1*qd2 + drZ_dq_2*qd3 + drZ_dq_3*qd4 + inv_robot_lu_U_4_4*qd5;
+
+    /* -- joint_accelerations -- */
+    const double t82 = rZ_rate*s_rX;
+    const double t83 = c_rX*rZ_rate;
+    const double t84 = -X_rate;
+    const double t85 = -d_E_x*(-r_E_y*t83 - r_E_z*t82 - t84) - d_E_y*(Y_rate - rX_rate*r_E_z + r_E_x*t83) - d_E_z*(Z_rate + rX_rate*r_E_y + r_E_x*t82);
+    const double t86 = -d_C_x*(-r_C_y*t83 - r_C_z*t82 - t84) - d_C_y*(Y_rate - rX_rate*r_C_z + r_C_x*t83) - d_C_z*(Z_rate + rX_rate*r_C_y + r_C_x*t82);
+    const double rY_jdot = inv_ry_rate_det*(-d_C_x*t85 + d_E_x*t86);
+    const double t87 = c_rZ*rY_jdot;
+    const double t88 = c_rX*t87 - t82;
+    const double t89 = s_rX*t87 + t83;
+    const double t90 = -t89;
+    const double R_0_0_jdot = R_1_0*t90 + R_2_0*t88;
+    const double R_0_1_jdot = R_1_1*t90 + R_2_1*t88;
+    const double R_0_2_jdot = R_1_2*t90 + R_2_2*t88;
+    const double t91 = 0.2*R_0_1_jdot;
+    const double t92 = 0.08*R_0_2_jdot;
+    const double t93 = 0.08*R_0_0_jdot + t91 + t92;
+    const double r_F_x_jdot = t93;
+    const double t94 = rX_rate - rY_jdot*s_rZ;
+    const double t95 = -t94;
+    const double R_1_0_jdot = R_0_0*t89 + R_2_0*t95;
+    const double R_1_1_jdot = R_0_1*t89 + R_2_1*t95;
+    const double R_1_2_jdot = R_0_2*t89 + R_2_2*t95;
+    const double t96 = 0.2*R_1_1_jdot;
+    const double t97 = 0.08*R_1_2_jdot;
+    const double r_F_y_jdot = 0.08*R_1_0_jdot + t96 + t97;
+    const double t98 = -t88;
+    const double R_2_0_jdot = R_0_0*t98 + R_1_0*t94;
+    const double R_2_1_jdot = R_0_1*t98 + R_1_1*t94;
+    const double R_2_2_jdot = R_0_2*t98 + R_1_2*t94;
+    const double t99 = 0.2*R_2_1_jdot;
+    const double t100 = 0.08*R_2_2_jdot;
+    const double r_F_z_jdot = 0.08*R_2_0_jdot + t100 + t99;
+    const double s_rZ_jdot = c_rZ*rZ_rate;
+    const double axis_rY_x_jdot = -s_rZ_jdot;
+    const double c_rX_jdot = -rX_rate*s_rX;
+    const double c_rZ_jdot = -rZ_rate*s_rZ;
+    const double axis_rY_y_jdot = c_rX*c_rZ_jdot + c_rX_jdot*c_rZ;
+    const double s_rX_jdot = c_rX*rX_rate;
+    const double axis_rY_z_jdot = c_rZ*s_rX_jdot + c_rZ_jdot*s_rX;
+    const double d_F_y_jdot = Y_rate + r_F_y_jdot;
+    const double u_F_y_jdot = 0.9174311926605505*d_F_y_jdot;
+    const double t101 = 0.0128*R_1_2 + 0.16*Y;
+    const double t102 = -0.0128*R_1_0 - 0.032*R_1_1 - t101 + 0.152;
+    const double t103 = 0.0128*R_2_2;
+    const double t104 = 0.16*Z;
+    const double t105 = -0.0128*R_2_0 - 0.032*R_2_1 - t103 - t104 + 0.256;
+    const double t106 = 0.16*R_1_2 + 2.0*Y;
+    const double t107 = 0.16*R_2_2;
+    const double t108 = 2.0*Z;
+    const double reach_arg_F_jdot = R_1_0_jdot*t102 + R_1_1_jdot*(-0.032*R_1_0 - 0.08*R_1_1 - 0.032*R_1_2 - 0.4*Y + 0.38) + R_1_2_jdot*t102 + R_2_0_jdot*t105 + R_2_1_jdot*(-0.032*R_2_0 - 0.08*R_2_1 - 0.032*R_2_2 - 0.4*Z + 0.64) + R_2_2_jdot*t105 + Y_rate*(-0.16*R_1_0 - 0.4*R_1_1 - t106 + 1.9) + Z_rate*(-0.16*R_2_0 - 0.4*R_2_1 - t107 - t108 + 3.2);
+    const double inv_reach_F = (1.0/(reach_F));
+    const double reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot;
+    const double q1_jdot = X_rate + reach_F_jdot + t93;
+    const double d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot;
+    const double u_F_x_jdot = 0.9174311926605505*d_F_x_jdot;
+    const double inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot;
+    const double inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y;
+    const double d_F_z_jdot = Z_rate + r_F_z_jdot;
+    const double u_F_z_jdot = 0.9174311926605505*d_F_z_jdot;
+    const double inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z;
+    const double q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t85 + ry_dE_dot_axis_x_r*t86);
+    const double t109 = 0.12*R_0_0_jdot;
+    const double t110 = 0.1*R_0_2_jdot;
+    const double r_C_x_jdot = t109 - t110;
+    const double t111 = X_rate - q3_jdot;
+    const double d_C_x_jdot = r_C_x_jdot + t111;
+    const double t112 = 0.12*R_1_0_jdot;
+    const double t113 = 0.1*R_1_2_jdot;
+    const double r_C_y_jdot = t112 - t113;
+    const double d_C_y_jdot = Y_rate + r_C_y_jdot;
+    const double r_E_x_jdot = -t109 - t110;
+    const double d_E_x_jdot = r_E_x_jdot + t111;
+    const double r_E_y_jdot = -t112 - t113;
+    const double d_E_y_jdot = Y_rate + r_E_y_jdot;
+    const double t114 = 0.12*R_2_0_jdot;
+    const double t115 = 0.1*R_2_2_jdot;
+    const double r_C_z_jdot = t114 - t115;
+    const double d_C_z_jdot = Z_rate + r_C_z_jdot;
+    const double t116 = c_rZ*s_rX;
+    const double t117 = c_rX*c_rZ;
+    const double t118 = d_C_y*r_C_z - d_C_z*r_C_y;
+    const double t119 = d_C_x*r_C_z;
+    const double t120 = d_C_z*r_C_x;
+    const double t121 = c_rX*r_C_z;
+    const double t122 = r_C_y*s_rX;
+    const double t123 = c_rX*r_C_x;
+    const double t124 = d_C_x*r_C_y;
+    const double t125 = d_C_y*r_C_x;
+    const double ry_dC_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t119 - c_rZ*t120) + c_rZ_jdot*(-c_rX*t120 + d_C_x*(t121 - t122) + s_rX*t125) + d_C_x_jdot*(c_rZ*t121 - c_rZ*t122) + d_C_y_jdot*(r_C_x*t116 + r_C_z*s_rZ) + d_C_z_jdot*(-c_rZ*t123 - r_C_y*s_rZ) + r_C_x_jdot*(c_rZ*d_C_y*s_rX - d_C_z*t117) + r_C_y_jdot*(-d_C_x*t116 - d_C_z*s_rZ) + r_C_z_jdot*(d_C_x*t117 + d_C_y*s_rZ) + s_rX_jdot*(c_rZ*d_C_y*r_C_x - c_rZ*t124) + s_rZ_jdot*t118;
+    const double r_E_z_jdot = -t114 - t115;
+    const double d_E_z_jdot = Z_rate + r_E_z_jdot;
+    const double t126 = d_E_y*r_E_z - d_E_z*r_E_y;
+    const double t127 = d_E_x*r_E_z;
+    const double t128 = d_E_z*r_E_x;
+    const double t129 = c_rX*r_E_z;
+    const double t130 = r_E_y*s_rX;
+    const double t131 = d_E_x*r_E_y;
+    const double t132 = d_E_y*r_E_x;
+    const double ry_dE_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t127 - c_rZ*t128) + c_rZ_jdot*(-c_rX*t128 + d_E_x*(t129 - t130) + s_rX*t132) + d_E_x_jdot*(c_rZ*t129 - c_rZ*t130) + d_E_y_jdot*(r_E_x*t116 + r_E_z*s_rZ) + d_E_z_jdot*(-r_E_x*t117 - r_E_y*s_rZ) + r_E_x_jdot*(c_rZ*d_E_y*s_rX - d_E_z*t117) + r_E_y_jdot*(-d_E_x*t116 - d_E_z*s_rZ) + r_E_z_jdot*(d_E_x*t117 + d_E_y*s_rZ) + s_rX_jdot*(c_rZ*d_E_y*r_E_x - c_rZ*t131) + s_rZ_jdot*t126;
+    const double ry_rate_det_jdot = -d_C_x*ry_dE_dot_axis_x_r_jdot - d_C_x_jdot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_jdot + d_E_x_jdot*ry_dC_dot_axis_x_r;
+    const double inv_ry_rate_det_jdot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_jdot;
+    const double t133 = d_C_x*inv_ry_rate_det;
+    const double t134 = d_E_y_jdot*t133;
+    const double t135 = d_C_x_jdot*inv_ry_rate_det;
+    const double t136 = d_E_x_jdot*inv_ry_rate_det;
+    const double t137 = d_E_x*inv_ry_rate_det;
+    const double t138 = d_C_y_jdot*t137;
+    const double t139 = d_C_x*d_E_y;
+    const double t140 = d_C_y*d_E_x;
+    const double rY_dY_jdot = -d_C_y*t136 + d_E_y*t135 + inv_ry_rate_det_jdot*(t139 - t140) + t134 - t138;
+    const double t141 = -r_F_z;
+    const double t142 = -inv_leg_jac_F_0_2*r_F_x - t141;
+    const double t143 = axis_rY_y_jdot*t142;
+    const double t144 = -axis_rY_y;
+    const double t145 = -axis_rY_x*inv_leg_jac_F_0_1 - t144;
+    const double t146 = r_F_z_jdot*t145;
+    const double t147 = inv_leg_jac_F_0_1*r_F_x - r_F_y;
+    const double t148 = axis_rY_z_jdot*t147;
+    const double t149 = -axis_rY_z;
+    const double t150 = axis_rY_x*inv_leg_jac_F_0_2 + t149;
+    const double t151 = r_F_y_jdot*t150;
+    const double t152 = -inv_leg_jac_F_0_1*r_F_z + inv_leg_jac_F_0_2*r_F_y;
+    const double t153 = axis_rY_x_jdot*t152;
+    const double t154 = axis_rY_x*r_F_y - axis_rY_y*r_F_x;
+    const double t155 = -axis_rY_y*inv_leg_jac_F_0_2 + axis_rY_z*inv_leg_jac_F_0_1;
+    const double t156 = r_F_x_jdot*t155;
+    const double t157 = -axis_rY_x*r_F_z + axis_rY_z*r_F_x;
+    const double t158 = axis_rY_x*t152 + axis_rY_y*t142 + axis_rY_z*t147;
+    const double dq1_dY_jdot = inv_leg_jac_F_0_1_jdot*(rY_dY*t157 + 1.0) + inv_leg_jac_F_0_2_jdot*rY_dY*t154 + rY_dY*t143 + rY_dY*t146 + rY_dY*t148 + rY_dY*t151 + rY_dY*t153 + rY_dY*t156 + rY_dY_jdot*t158;
+    const double t159 = d_E_z_jdot*t133;
+    const double t160 = d_C_z_jdot*t137;
+    const double t161 = d_C_x*d_E_z;
+    const double t162 = d_C_z*d_E_x;
+    const double rY_dZ_jdot = -d_C_z*t136 + d_E_z*t135 + inv_ry_rate_det_jdot*(t161 - t162) + t159 - t160;
+    const double dq1_dZ_jdot = inv_leg_jac_F_0_1_jdot*rY_dZ*t157 + inv_leg_jac_F_0_2_jdot*(rY_dZ*t154 + 1.0) + rY_dZ*t143 + rY_dZ*t146 + rY_dZ*t148 + rY_dZ*t151 + rY_dZ*t153 + rY_dZ*t156 + rY_dZ_jdot*t158;
+    const double rY_drX_jdot = -inv_ry_rate_det*r_C_y_jdot*t162 + inv_ry_rate_det*r_C_z_jdot*t140 + inv_ry_rate_det*r_E_y_jdot*t161 - inv_ry_rate_det*r_E_z_jdot*t139 + inv_ry_rate_det_jdot*(-d_C_x*t126 + d_E_x*t118) - r_C_y*t160 + r_C_z*t138 + r_E_y*t159 - r_E_z*t134 + t118*t136 - t126*t135;
+    const double dq1_drX_jdot = inv_leg_jac_F_0_1_jdot*(rY_drX*t157 + t141) + inv_leg_jac_F_0_2_jdot*(rY_drX*t154 + r_F_y) + rY_drX*t143 + rY_drX*t148 + rY_drX*t153 + rY_drX*t156 + rY_drX_jdot*t158 + r_F_y_jdot*(inv_leg_jac_F_0_2 + rY_drX*t150) + r_F_z_jdot*(-inv_leg_jac_F_0_1 + rY_drX*t145);
+    const double axis_rZ_y_jdot = -s_rX_jdot;
+    const double t163 = d_E_x*t133;
+    const double t164 = c_rX*t163;
+    const double t165 = s_rX*t163;
+    const double t166 = c_rX*r_C_y + r_C_z*s_rX;
+    const double t167 = c_rX*r_E_y + r_E_z*s_rX;
+    const double t168 = c_rX*t132 - d_E_x*t167 + s_rX*t128;
+    const double t169 = c_rX*t125 - d_C_x*t166 + s_rX*t120;
+    const double rY_drZ_jdot = c_rX*r_E_x*t134 + c_rX_jdot*inv_ry_rate_det*(-d_C_x*(t131 - t132) + d_E_x*(t124 - t125)) + inv_ry_rate_det*s_rX_jdot*(-d_C_x*(t127 - t128) + d_E_x*(t119 - t120)) + inv_ry_rate_det_jdot*(d_C_x*t168 - d_E_x*t169) - r_C_x*s_rX*t160 + r_C_x_jdot*t137*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_jdot*t164 + r_C_z_jdot*t165 + r_E_x*s_rX*t159 - r_E_x_jdot*t133*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_jdot*t164 - r_E_z_jdot*t165 - t123*t138 + t135*(d_E_x*t166 + t168) + t136*(-d_C_x*t167 - t169);
+    const double dq1_drZ_jdot = axis_rZ_y_jdot*t142 + c_rX_jdot*t147 + inv_leg_jac_F_0_1_jdot*(c_rX*r_F_x + rY_drZ*t157) + inv_leg_jac_F_0_2_jdot*(-axis_rZ_y*r_F_x + rY_drZ*t154) + rY_drZ*t143 + rY_drZ*t148 + rY_drZ*t153 + rY_drZ_jdot*t158 + r_F_x_jdot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t155) + r_F_y_jdot*(-c_rX + rY_drZ*t150) + r_F_z_jdot*(axis_rZ_y + rY_drZ*t145);
+    const double t170 = 0.1*R_0_1_jdot;
+    const double r_A_x_jdot = 0.08*R_0_2_jdot - t170;
+    const double t171 = 0.1*R_1_1_jdot;
+    const double r_A_y_jdot = 0.08*R_1_2_jdot - t171;
+    const double t172 = 0.1*R_2_1_jdot;
+    const double r_A_z_jdot = 0.08*R_2_2_jdot - t172;
+    const double d_A_y_jdot = Y_rate + r_A_y_jdot;
+    const double u_A_y_jdot = 0.8*d_A_y_jdot;
+    const double reach_arg_A_jdot = R_1_1_jdot*(-0.02*R_1_1 + 0.016*R_1_2 + 0.2*Y + 0.09) + R_1_2_jdot*(0.016*R_1_1 - t101 - 0.072) + R_2_1_jdot*(-0.02*R_2_1 + 0.016*R_2_2 + 0.2*Z - 0.32) + R_2_2_jdot*(0.016*R_2_1 - t103 - t104 + 0.256) + Y_rate*(0.2*R_1_1 - t106 - 0.9) + Z_rate*(0.2*R_2_1 - t107 - t108 + 3.2);
+    const double inv_reach_A = (1.0/(reach_A));
+    const double reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot;
+    const double q2_jdot = X_rate + reach_A_jdot - t170 + t92;
+    const double t173 = X_rate - q2_jdot;
+    const double d_A_x_jdot = r_A_x_jdot + t173;
+    const double u_A_x_jdot = 0.8*d_A_x_jdot;
+    const double inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot;
+    const double inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y;
+    const double d_A_z_jdot = Z_rate + r_A_z_jdot;
+    const double u_A_z_jdot = 0.8*d_A_z_jdot;
+    const double inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z;
+    const double t174 = -r_A_z;
+    const double t175 = -inv_leg_jac_A_0_2*r_A_x - t174;
+    const double t176 = axis_rY_y_jdot*t175;
+    const double t177 = -axis_rY_x*inv_leg_jac_A_0_1 - t144;
+    const double t178 = r_A_z_jdot*t177;
+    const double t179 = rY_dY*t178;
+    const double t180 = inv_leg_jac_A_0_1*r_A_x - r_A_y;
+    const double t181 = axis_rY_z_jdot*t180;
+    const double t182 = axis_rY_x*inv_leg_jac_A_0_2 + t149;
+    const double t183 = r_A_y_jdot*t182;
+    const double t184 = rY_dY*t183;
+    const double t185 = inv_leg_jac_A_0_1*r_A_z - inv_leg_jac_A_0_2*r_A_y;
+    const double t186 = -t185;
+    const double t187 = axis_rY_x_jdot*t186;
+    const double t188 = axis_rY_x*r_A_y - axis_rY_y*r_A_x;
+    const double t189 = inv_leg_jac_A_0_2_jdot*rY_dY*t188;
+    const double t190 = -axis_rY_y*inv_leg_jac_A_0_2 + axis_rY_z*inv_leg_jac_A_0_1;
+    const double t191 = r_A_x_jdot*t190;
+    const double t192 = rY_dY*t191;
+    const double t193 = -axis_rY_x*r_A_z + axis_rY_z*r_A_x;
+    const double t194 = rY_dY*t193;
+    const double t195 = axis_rY_x*t186 + axis_rY_y*t175 + axis_rY_z*t180;
+    const double dq2_dY_jdot = inv_leg_jac_A_0_1_jdot*(t194 + 1.0) + rY_dY*t176 + rY_dY*t181 + rY_dY*t187 + rY_dY_jdot*t195 + t179 + t184 + t189 + t192;
+    const double t196 = rY_dZ*t178;
+    const double t197 = rY_dZ*t183;
+    const double t198 = inv_leg_jac_A_0_1_jdot*rY_dZ*t193;
+    const double t199 = rY_dZ*t191;
+    const double t200 = rY_dZ*t188;
+    const double dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(t200 + 1.0) + rY_dZ*t176 + rY_dZ*t181 + rY_dZ*t187 + rY_dZ_jdot*t195 + t196 + t197 + t198 + t199;
+    const double t201 = rY_drX*t191;
+    const double t202 = rY_drX*t182;
+    const double t203 = rY_drX*t188;
+    const double t204 = rY_drX*t193;
+    const double dq2_drX_jdot = inv_leg_jac_A_0_1_jdot*(t174 + t204) + inv_leg_jac_A_0_2_jdot*(r_A_y + t203) + rY_drX*t176 + rY_drX*t181 + rY_drX*t187 + rY_drX_jdot*t195 + r_A_y_jdot*(inv_leg_jac_A_0_2 + t202) + r_A_z_jdot*(-inv_leg_jac_A_0_1 + rY_drX*t177) + t201;
+    const double t205 = rY_drZ*t177;
+    const double t206 = c_rX*r_A_x;
+    const double t207 = rY_drZ*t193;
+    const double t208 = axis_rZ_y*r_A_x;
+    const double t209 = axis_rZ_y*inv_leg_jac_A_0_2;
+    const double t210 = rY_drZ*t190;
+    const double dq2_drZ_jdot = axis_rZ_y_jdot*t175 + c_rX_jdot*t180 + inv_leg_jac_A_0_1_jdot*(t206 + t207) + inv_leg_jac_A_0_2_jdot*(rY_drZ*t188 - t208) + rY_drZ*t176 + rY_drZ*t181 + rY_drZ*t187 + rY_drZ_jdot*t195 + r_A_x_jdot*(c_rX*inv_leg_jac_A_0_1 - t209 + t210) + r_A_y_jdot*(-c_rX + rY_drZ*t182) + r_A_z_jdot*(axis_rZ_y + t205);
+    const double u_C_y_jdot = 0.8*d_C_y_jdot;
+    const double u_C_x_jdot = 0.8*d_C_x_jdot;
+    const double inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot;
+    const double inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_C_y_jdot + inv_u_C_x_jdot*u_C_y;
+    const double u_C_z_jdot = 0.8*d_C_z_jdot;
+    const double inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z;
+    const double t211 = -r_C_z;
+    const double t212 = -inv_leg_jac_C_0_2*r_C_x - t211;
+    const double t213 = axis_rY_y_jdot*t212;
+    const double t214 = -axis_rY_x*inv_leg_jac_C_0_1 - t144;
+    const double t215 = r_C_z_jdot*t214;
+    const double t216 = rY_dY*t215;
+    const double t217 = inv_leg_jac_C_0_1*r_C_x - r_C_y;
+    const double t218 = axis_rY_z_jdot*t217;
+    const double t219 = axis_rY_x*inv_leg_jac_C_0_2 + t149;
+    const double t220 = r_C_y_jdot*t219;
+    const double t221 = rY_dY*t220;
+    const double t222 = inv_leg_jac_C_0_1*r_C_z - inv_leg_jac_C_0_2*r_C_y;
+    const double t223 = -t222;
+    const double t224 = axis_rY_x_jdot*t223;
+    const double t225 = axis_rY_x*r_C_y - axis_rY_y*r_C_x;
+    const double t226 = inv_leg_jac_C_0_2_jdot*rY_dY*t225;
+    const double t227 = -axis_rY_y*inv_leg_jac_C_0_2 + axis_rY_z*inv_leg_jac_C_0_1;
+    const double t228 = r_C_x_jdot*t227;
+    const double t229 = rY_dY*t228;
+    const double t230 = -axis_rY_x*r_C_z + axis_rY_z*r_C_x;
+    const double t231 = rY_dY*t230;
+    const double t232 = axis_rY_x*t223 + axis_rY_y*t212 + axis_rY_z*t217;
+    const double dq3_dY_jdot = inv_leg_jac_C_0_1_jdot*(t231 + 1.0) + rY_dY*t213 + rY_dY*t218 + rY_dY*t224 + rY_dY_jdot*t232 + t216 + t221 + t226 + t229;
+    const double t233 = rY_dZ*t215;
+    const double t234 = rY_dZ*t220;
+    const double t235 = inv_leg_jac_C_0_1_jdot*rY_dZ*t230;
+    const double t236 = rY_dZ*t228;
+    const double t237 = rY_dZ*t225;
+    const double dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(t237 + 1.0) + rY_dZ*t213 + rY_dZ*t218 + rY_dZ*t224 + rY_dZ_jdot*t232 + t233 + t234 + t235 + t236;
+    const double t238 = rY_drX*t228;
+    const double t239 = rY_drX*t219;
+    const double t240 = rY_drX*t225;
+    const double t241 = rY_drX*t230;
+    const double dq3_drX_jdot = inv_leg_jac_C_0_1_jdot*(t211 + t241) + inv_leg_jac_C_0_2_jdot*(r_C_y + t240) + rY_drX*t213 + rY_drX*t218 + rY_drX*t224 + rY_drX_jdot*t232 + r_C_y_jdot*(inv_leg_jac_C_0_2 + t239) + r_C_z_jdot*(-inv_leg_jac_C_0_1 + rY_drX*t214) + t238;
+    const double t242 = rY_drZ*t214;
+    const double t243 = rY_drZ*t230;
+    const double t244 = axis_rZ_y*r_C_x;
+    const double t245 = axis_rZ_y*inv_leg_jac_C_0_2;
+    const double t246 = rY_drZ*t227;
+    const double dq3_drZ_jdot = axis_rZ_y_jdot*t212 + c_rX_jdot*t217 + inv_leg_jac_C_0_1_jdot*(t123 + t243) + inv_leg_jac_C_0_2_jdot*(rY_drZ*t225 - t244) + rY_drZ*t213 + rY_drZ*t218 + rY_drZ*t224 + rY_drZ_jdot*t232 + r_C_x_jdot*(c_rX*inv_leg_jac_C_0_1 - t245 + t246) + r_C_y_jdot*(-c_rX + rY_drZ*t219) + r_C_z_jdot*(axis_rZ_y + t242);
+    const double r_B_x_jdot = t170 + t92;
+    const double r_B_y_jdot = t171 + t97;
+    const double r_B_z_jdot = t100 + t172;
+    const double d_B_x_jdot = r_B_x_jdot + t173;
+    const double d_B_y_jdot = Y_rate + r_B_y_jdot;
+    const double d_B_z_jdot = Z_rate + r_B_z_jdot;
+    const double t247 = d_B_x_jdot*inv_length_B;
+    const double t248 = d_B_y_jdot*inv_length_B;
+    const double t249 = d_B_z_jdot*inv_length_B;
+    const double length_B_jdot = d_B_x*t247 + d_B_y*t248 + d_B_z*t249;
+    const double inv_length_B_jdot = -(inv_length_B*inv_length_B)*length_B_jdot;
+    const double u_B_x_jdot = d_B_x*inv_length_B_jdot + t247;
+    const double u_B_y_jdot = d_B_y*inv_length_B_jdot + t248;
+    const double u_B_z_jdot = d_B_z*inv_length_B_jdot + t249;
+    const double t250 = -axis_rY_y*u_B_z + axis_rY_z*u_B_y;
+    const double t251 = r_B_x_jdot*t250;
+    const double t252 = axis_rY_x*u_B_z - axis_rY_z*u_B_x;
+    const double t253 = r_B_y_jdot*t252;
+    const double t254 = -axis_rY_x*u_B_y + axis_rY_y*u_B_x;
+    const double t255 = r_B_z_jdot*t254;
+    const double t256 = axis_rY_x*r_B_y - axis_rY_y*r_B_x;
+    const double t257 = -axis_rY_x*r_B_z + axis_rY_z*r_B_x;
+    const double t258 = r_B_x*u_B_z - r_B_z*u_B_x;
+    const double t259 = -t175*u_B_x - t258;
+    const double t260 = axis_rY_y_jdot*t259;
+    const double t261 = r_B_y*u_B_x;
+    const double t262 = r_B_x*u_B_y - t180*u_B_x - t261;
+    const double t263 = axis_rY_z_jdot*t262;
+    const double t264 = r_B_z*u_B_y;
+    const double t265 = axis_rY_x_jdot*(r_B_y*u_B_z - t186*u_B_x - t264);
+    const double t266 = axis_rY_y*r_B_z - axis_rY_z*r_B_y - t195;
+    const double t267 = axis_rY_x*(r_B_y*u_B_z - t264) - axis_rY_y*t258 + axis_rY_z*(r_B_x*u_B_y - t261) - t195*u_B_x;
+    const double dq4_dY_jdot = inv_leg_jac_A_0_1_jdot*(-t194*u_B_x - u_B_x) + rY_dY*t251 + rY_dY*t253 + rY_dY*t255 + rY_dY*t256*u_B_z_jdot + rY_dY*t260 + rY_dY*t263 + rY_dY*t265 + rY_dY_jdot*t267 - t179*u_B_x - t184*u_B_x - t189*u_B_x - t192*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_1 + rY_dY*t266) + u_B_y_jdot*(rY_dY*t257 + 1.0);
+    const double dq4_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-t200*u_B_x - u_B_x) + rY_dZ*t251 + rY_dZ*t253 + rY_dZ*t255 + rY_dZ*t257*u_B_y_jdot + rY_dZ*t260 + rY_dZ*t263 + rY_dZ*t265 + rY_dZ_jdot*t267 - t196*u_B_x - t197*u_B_x - t198*u_B_x - t199*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_2 + rY_dZ*t266) + u_B_z_jdot*(rY_dZ*t256 + 1.0);
+    const double dq4_drX_jdot = inv_leg_jac_A_0_1_jdot*(r_A_z*u_B_x - t204*u_B_x) + inv_leg_jac_A_0_2_jdot*(-r_A_y*u_B_x - t203*u_B_x) + rY_drX*t251 + rY_drX*t260 + rY_drX*t263 + rY_drX*t265 + rY_drX_jdot*t267 + r_A_y_jdot*(-inv_leg_jac_A_0_2*u_B_x - t202*u_B_x) + r_A_z_jdot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t177*u_B_x) + r_B_y_jdot*(rY_drX*t252 + u_B_z) + r_B_z_jdot*(rY_drX*t254 - u_B_y) - t201*u_B_x + u_B_x_jdot*(rY_drX*t266 + t185) + u_B_y_jdot*(rY_drX*t257 - r_B_z) + u_B_z_jdot*(rY_drX*t256 + r_B_y);
+    const double t268 = axis_rZ_y*u_B_x;
+    const double t269 = c_rX*u_B_x;
+    const double dq4_drZ_jdot = axis_rZ_y_jdot*t259 + c_rX_jdot*t262 + inv_leg_jac_A_0_1_jdot*(-t206*u_B_x - t207*u_B_x) + inv_leg_jac_A_0_2_jdot*(-rY_drZ*t188*u_B_x + t208*u_B_x) + rY_drZ*t260 + rY_drZ*t263 + rY_drZ*t265 + rY_drZ_jdot*t267 + r_A_x_jdot*(-t210*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t209)) + r_A_y_jdot*(-rY_drZ*t182*u_B_x + t269) + r_A_z_jdot*(-t205*u_B_x - t268) + r_B_x_jdot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t250) + r_B_y_jdot*(rY_drZ*t252 - t269) + r_B_z_jdot*(rY_drZ*t254 + t268) + u_B_x_jdot*(axis_rZ_y*r_B_z - axis_rZ_y*t175 - c_rX*r_B_y - c_rX*t180 + rY_drZ*t266) + u_B_y_jdot*(c_rX*r_B_x + rY_drZ*t257) + u_B_z_jdot*(-axis_rZ_y*r_B_x + rY_drZ*t256);
+    const double r_D_x_jdot = t109 - t110 - t91;
+    const double r_D_y_jdot = t112 - t113 - t96;
+    const double r_D_z_jdot = t114 - t115 - t99;
+    const double d_D_x_jdot = r_D_x_jdot + t111;
+    const double d_D_y_jdot = Y_rate + r_D_y_jdot;
+    const double d_D_z_jdot = Z_rate + r_D_z_jdot;
+    const double t270 = d_D_x_jdot*inv_length_D;
+    const double t271 = d_D_y_jdot*inv_length_D;
+    const double t272 = d_D_z_jdot*inv_length_D;
+    const double length_D_jdot = d_D_x*t270 + d_D_y*t271 + d_D_z*t272;
+    const double inv_length_D_jdot = -(inv_length_D*inv_length_D)*length_D_jdot;
+    const double u_D_x_jdot = d_D_x*inv_length_D_jdot + t270;
+    const double u_D_y_jdot = d_D_y*inv_length_D_jdot + t271;
+    const double u_D_z_jdot = d_D_z*inv_length_D_jdot + t272;
+    const double t273 = -axis_rY_y*u_D_z + axis_rY_z*u_D_y;
+    const double t274 = r_D_x_jdot*t273;
+    const double t275 = axis_rY_x*u_D_z - axis_rY_z*u_D_x;
+    const double t276 = r_D_y_jdot*t275;
+    const double t277 = -axis_rY_x*u_D_y + axis_rY_y*u_D_x;
+    const double t278 = r_D_z_jdot*t277;
+    const double t279 = axis_rY_x*r_D_y - axis_rY_y*r_D_x;
+    const double t280 = -axis_rY_x*r_D_z + axis_rY_z*r_D_x;
+    const double t281 = r_D_x*u_D_z - r_D_z*u_D_x;
+    const double t282 = -t212*u_D_x - t281;
+    const double t283 = axis_rY_y_jdot*t282;
+    const double t284 = r_D_y*u_D_x;
+    const double t285 = r_D_x*u_D_y - t217*u_D_x - t284;
+    const double t286 = axis_rY_z_jdot*t285;
+    const double t287 = r_D_z*u_D_y;
+    const double t288 = axis_rY_x_jdot*(r_D_y*u_D_z - t223*u_D_x - t287);
+    const double t289 = axis_rY_y*r_D_z - axis_rY_z*r_D_y - t232;
+    const double t290 = axis_rY_x*(r_D_y*u_D_z - t287) - axis_rY_y*t281 + axis_rY_z*(r_D_x*u_D_y - t284) - t232*u_D_x;
+    const double dq5_dY_jdot = inv_leg_jac_C_0_1_jdot*(-t231*u_D_x - u_D_x) + rY_dY*t274 + rY_dY*t276 + rY_dY*t278 + rY_dY*t279*u_D_z_jdot + rY_dY*t283 + rY_dY*t286 + rY_dY*t288 + rY_dY_jdot*t290 - t216*u_D_x - t221*u_D_x - t226*u_D_x - t229*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_1 + rY_dY*t289) + u_D_y_jdot*(rY_dY*t280 + 1.0);
+    const double dq5_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-t237*u_D_x - u_D_x) + rY_dZ*t274 + rY_dZ*t276 + rY_dZ*t278 + rY_dZ*t280*u_D_y_jdot + rY_dZ*t283 + rY_dZ*t286 + rY_dZ*t288 + rY_dZ_jdot*t290 - t233*u_D_x - t234*u_D_x - t235*u_D_x - t236*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_2 + rY_dZ*t289) + u_D_z_jdot*(rY_dZ*t279 + 1.0);
+    const double dq5_drX_jdot = inv_leg_jac_C_0_1_jdot*(r_C_z*u_D_x - t241*u_D_x) + inv_leg_jac_C_0_2_jdot*(-r_C_y*u_D_x - t240*u_D_x) + rY_drX*t274 + rY_drX*t283 + rY_drX*t286 + rY_drX*t288 + rY_drX_jdot*t290 + r_C_y_jdot*(-inv_leg_jac_C_0_2*u_D_x - t239*u_D_x) + r_C_z_jdot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t214*u_D_x) + r_D_y_jdot*(rY_drX*t275 + u_D_z) + r_D_z_jdot*(rY_drX*t277 - u_D_y) - t238*u_D_x + u_D_x_jdot*(rY_drX*t289 + t222) + u_D_y_jdot*(rY_drX*t280 - r_D_z) + u_D_z_jdot*(rY_drX*t279 + r_D_y);
+    const double t291 = axis_rZ_y*u_D_x;
+    const double t292 = c_rX*u_D_x;
+    const double dq5_drZ_jdot = axis_rZ_y_jdot*t282 + c_rX_jdot*t285 + inv_leg_jac_C_0_1_jdot*(-t123*u_D_x - t243*u_D_x) + inv_leg_jac_C_0_2_jdot*(-rY_drZ*t225*u_D_x + t244*u_D_x) + rY_drZ*t283 + rY_drZ*t286 + rY_drZ*t288 + rY_drZ_jdot*t290 + r_C_x_jdot*(-t246*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t245)) + r_C_y_jdot*(-rY_drZ*t219*u_D_x + t292) + r_C_z_jdot*(-t242*u_D_x - t291) + r_D_x_jdot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t273) + r_D_y_jdot*(rY_drZ*t275 - t292) + r_D_z_jdot*(rY_drZ*t277 + t291) + u_D_x_jdot*(axis_rZ_y*r_D_z - axis_rZ_y*t212 - c_rX*r_D_y - c_rX*t217 + rY_drZ*t289) + u_D_y_jdot*(c_rX*r_D_x + rY_drZ*t280) + u_D_z_jdot*(-axis_rZ_y*r_D_x + rY_drZ*t279);
+    const double qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot + dq1_drX_jdot*rX_rate + dq1_drZ_jdot*rZ_rate;
+    const double qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot + dq2_drX_jdot*rX_rate + dq2_drZ_jdot*rZ_rate;
+    const double qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot + dq3_drX_jdot*rX_rate + dq3_drZ_jdot*rZ_rate;
+    const double qdd_bias4 = Y_rate*dq4_dY_jdot + Z_rate*dq4_dZ_jdot + dq4_drX_jdot*rX_rate + dq4_drZ_jdot*rZ_rate;
+    const double qdd_bias5 = Y_rate*dq5_dY_jdot + Z_rate*dq5_dZ_jdot + dq5_drX_jdot*rX_rate + dq5_drZ_jdot*rZ_rate;
+    const double t293 = qdd1 - qdd_bias1;
+    const double t294 = qdd2 - qdd_bias2;
+    const double t295 = qdd3 - qdd_bias3;
+    const double t296 = qdd4 - qdd_bias4;
+    const double t297 = qdd5 - qdd_bias5;
+    const double X_accel = dX_dq_0*t293 + dX_dq_1*t294 + dX_dq_2*t295 + dX_dq_3*t296 + dX_dq_4*t297;
+    const double Y_accel = dY_dq_0*t293 + dY_dq_1*t294 + dY_dq_2*t295 + dY_dq_3*t296 + dY_dq_4*t297;
+    const double Z_accel = dZ_dq_0*t293 + dZ_dq_1*t294 + dZ_dq_2*t295 + dZ_dq_3*t296 + dZ_dq_4*t297;
+    const double rX_accel = drX_dq_0*t293 + drX_dq_1*t294 + drX_dq_2*t295 + drX_dq_3*t296 + drX_dq_4*t297;
+    const double rZ_accel = drZ_dq_0*t293 + drZ_dq_1*t294 + drZ_dq_2*t295 + drZ_dq_3*t296 + inv_robot_lu_U_4_4*t297;
+
+    /* -- outputs -- */
+    xd[0] = X_rate;
+    xd[1] = Y_rate;
+    xd[2] = Z_rate;
+    xd[3] = rX_rate;
+    xd[4] = rZ_rate;
+    xdd[0] = X_accel;
+    xdd[1] = Y_accel;
+    xdd[2] = Z_accel;
+    xdd[3] = rX_accel;
+    xdd[4] = rZ_accel;
+    return 0;
+}
+
+size_t gantry5_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        status[i] = gantry5_joint_motion(x + 5 * i, qd + 5 * i, qdd + 5 * i, xd + 5 * i, xdd + 5 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+
+/* -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) ----------
+ *
+ * The unknown is the pose (X, Y, Z, rX, rZ, rY); Newton solves the constraints of
+ * links A, B, C, D, E, F, each step halved until the squared residual decreases and
+ * clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when all six residuals are
+ * below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its task coordinates gives
+ * back q and rY (the machine's assembly mode: every carriage ahead of its platform joints). A warm start tries the guess first; a cold start
+ * tries fk_seeds in order, rY from the inverse kinematics of each. */
+
+#define FK_M 6
+#define FK_N 5
+#define FK_N_ROWS 6
+#define FK_N_SEEDS 9
+#define FK_CONVERGED 1e-14
+#define FK_RESIDUAL_TOLERANCE 1e-12
+#define FK_ROUND_TRIP_TOLERANCE 1e-08
+#define FK_MAX_ITERATIONS 40
+#define FK_MAX_HALVINGS 30
+
+static const int fk_rows[FK_N_ROWS] = {0, 1, 2, 3, 4, 5};
+static const double fk_lower[FK_M] = {-1.0, -1.0, 0.0, -0.5235987755982988, -0.5235987755982988, -1.5707963267948966};
+static const double fk_upper[FK_M] = {2.0, 1.0, 1.5, 0.5235987755982988, 0.5235987755982988, 0.0};
+static const double fk_seeds[FK_N_SEEDS][FK_N] = {
+    {1.0, 0.3, 1.025, 0.0, 0.0},
+    {0.2, 0.0, 0.85, 0.0, 0.0},
+    {1.8, 0.0, 0.85, 0.0, 0.0},
+    {0.2, 0.6, 0.85, 0.0, 0.0},
+    {1.8, 0.6, 0.85, 0.0, 0.0},
+    {0.2, 0.0, 1.2, 0.0, 0.0},
+    {1.8, 0.0, 1.2, 0.0, 0.0},
+    {0.2, 0.6, 1.2, 0.0, 0.0},
+    {1.8, 0.6, 1.2, 0.0, 0.0},
+};
+
+/* Solve a x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+ * 0 when a pivot vanishes (a singular Newton matrix). */
+static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
+{
+    for (int k = 0; k < FK_M; ++k) {
+        int p = k;
+        for (int i = k + 1; i < FK_M; ++i)
+            if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
+        if (!(fabs(a[p][k]) > 0.0)) return 0;
+        if (p != k) {
+            for (int j = 0; j < FK_M; ++j) {
+                const double t = a[k][j];
+                a[k][j] = a[p][j];
+                a[p][j] = t;
+            }
+            const double t = b[k];
+            b[k] = b[p];
+            b[p] = t;
+        }
+        for (int i = k + 1; i < FK_M; ++i) {
+            const double f = a[i][k] / a[k][k];
+            for (int j = k + 1; j < FK_M; ++j) a[i][j] -= f * a[k][j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (int k = FK_M - 1; k >= 0; --k) {
+        double s = b[k];
+        for (int j = k + 1; j < FK_M; ++j) s -= a[k][j] * b[j];
+        b[k] = s / a[k][k];
+    }
+    return 1;
+}
+
+/* Sum of squares of the residuals Newton solves; their largest magnitude in *worst. */
+static double solved_merit(const double *residual, double *worst)
+{
+    double merit = 0.0, w = 0.0;
+    for (int a = 0; a < FK_N_ROWS; ++a) {
+        const double r = residual[fk_rows[a]];
+        merit += r * r;
+        if (fabs(r) > w || r != r) w = fabs(r);
+    }
+    *worst = w;
+    return merit;
+}
+
+/* Damped Newton from pose (updated in place): 1 when converged. residual and jacobian hold
+ * their values at the final pose; *iterations counts the steps. */
+static int fk_newton(const double *q, double *pose, double *residual, double *jacobian, int *iterations)
+{
+    double trial[FK_M], trial_residual[6], trial_jacobian[6 * FK_M], matrix[FK_M][FK_M], step[FK_M], worst;
+    gantry5_constraint_residuals(q, pose, residual, jacobian);
+    double merit = solved_merit(residual, &worst);
+    for (int iteration = 0; iteration < FK_MAX_ITERATIONS; ++iteration) {
+        *iterations = iteration;
+        if (worst <= FK_CONVERGED) return 1;
+        for (int a = 0; a < FK_M; ++a) {
+            for (int j = 0; j < FK_M; ++j) matrix[a][j] = jacobian[fk_rows[a] * FK_M + j];
+            step[a] = -residual[fk_rows[a]];
+        }
+        if (!solve_in_place(matrix, step)) return 0;
+        double alpha = 1.0, trial_merit = 0.0, trial_worst = 0.0;
+        int accepted = 0;
+        for (int h = 0; h < FK_MAX_HALVINGS; ++h) {
+            for (int j = 0; j < FK_M; ++j) trial[j] = fmin(fmax(pose[j] + alpha * step[j], fk_lower[j]), fk_upper[j]);
+            gantry5_constraint_residuals(q, trial, trial_residual, trial_jacobian);
+            trial_merit = solved_merit(trial_residual, &trial_worst);
+            if (trial_merit <= (1.0 - 1e-4 * alpha) * merit) {
+                accepted = 1;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if (!accepted) return worst <= FK_RESIDUAL_TOLERANCE; /* no decrease left: rounding, or stuck */
+        for (int j = 0; j < FK_M; ++j) pose[j] = trial[j];
+        for (int k = 0; k < 6; ++k) residual[k] = trial_residual[k];
+        for (int k = 0; k < 6 * FK_M; ++k) jacobian[k] = trial_jacobian[k];
+        merit = trial_merit;
+        worst = trial_worst;
+    }
+    *iterations = FK_MAX_ITERATIONS;
+    return worst <= FK_CONVERGED;
+}
+
+/* 0 when all six residuals are small and the inverse kinematics of pose gives back q and rY. */
+static int fk_verify(const double *q, const double *pose, const double *residual)
+{
+    double q_check[FK_N], ry_check[1], link_x[6];
+    for (int k = 0; k < 6; ++k)
+        if (!(fabs(residual[k]) <= FK_RESIDUAL_TOLERANCE)) return 101;
+    if (gantry5_actuator_positions(pose, q_check, ry_check, link_x) != 0) return 102;
+    for (int i = 0; i < FK_N; ++i)
+        if (!(fabs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE)) return 102;
+    if (!(fabs(ry_check[0] - pose[FK_M - 1]) <= FK_ROUND_TRIP_TOLERANCE)) return 102;
+    return 0;
+}
+
+/* Forward kinematics into pose, warm from it when pose[0] is not NaN; a failed solve leaves
+ * pose NaN. */
+static int fk_solve(const double *q, double *pose, double *residual, int *total)
+{
+    double jacobian[6 * FK_M], q_check[FK_N], ry_check[1], link_x[6];
+    int iterations = 0, status = 101;
+    *total = 0;
+    if (pose[0] == pose[0]) {
+        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+        *total += iterations;
+        if (converged) {
+            status = fk_verify(q, pose, residual);
+            if (status == 0) return 0;
+        }
+    }
+    for (int s = 0; s < FK_N_SEEDS; ++s) {
+        for (int j = 0; j < FK_N; ++j) pose[j] = fk_seeds[s][j];
+        if (gantry5_actuator_positions(pose, q_check, ry_check, link_x) != 0) continue;
+        pose[FK_M - 1] = ry_check[0];
+        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+        *total += iterations;
+        if (converged) {
+            const int verdict = fk_verify(q, pose, residual);
+            if (verdict == 0) return 0;
+            if (verdict == 102) status = verdict;
+        }
+    }
+    for (int j = 0; j < FK_M; ++j) pose[j] = NAN;
+    return status;
+}
+
+int gantry5_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
+                                    double *GTAU_RESTRICT iterations)
+{
+    int total;
+    const int status = fk_solve(q, pose, residual, &total);
+    iterations[0] = total;
+    return status;
+}
+
+size_t gantry5_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
+                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, int warm,
+                                          int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry5_forward_kinematics(q + FK_N * i, pose + FK_M * i, residual + 6 * i, iterations + i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_inverse_dynamics_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau)
+{
+    double residual[6], xd[FK_N], xdd[FK_N];
+    int total;
+    int status = fk_solve(q, pose, residual, &total);
+    if (status != 0) return status;
+    status = gantry5_joint_motion(pose, qd, qdd, xd, xdd);
+    if (status != 0) return status;
+    return gantry5_inverse_dynamics(pose, xd, xdd, theta, tau);
+}
+
+size_t gantry5_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau, int warm, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry5_inverse_dynamics_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, theta, pose + FK_M * i, tau + 5 * i);
+        failed += status[i] != 0;
+    }
+    return failed;
+}
+
+int gantry5_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi)
+{
+    double residual[6], xd[FK_N], xdd[FK_N];
+    int total;
+    int status = fk_solve(q, pose, residual, &total);
+    if (status != 0) return status;
+    status = gantry5_joint_motion(pose, qd, qdd, xd, xdd);
+    if (status != 0) return status;
+    return gantry5_regressor(pose, xd, xdd, phi);
+}
+
+size_t gantry5_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status)
+{
+    size_t failed = 0;
+    for (size_t i = 0; i < n; ++i) {
+        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry5_regressor_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, pose + FK_M * i, phi + 95 * i);
         failed += status[i] != 0;
     }
     return failed;

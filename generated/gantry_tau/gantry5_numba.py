@@ -44,6 +44,8 @@ STATUS = {
     21: 'singular pose (the robot Jacobian does not exist)',
     22: 'singular pose (the robot Jacobian does not exist)',
     23: 'singular pose (the robot Jacobian does not exist)',
+    101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
+    102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
 
 
@@ -478,6 +480,534 @@ def ik_batch(x, q, ry, phi, theta, status):
         raise ValueError("ik_batch: theta must have shape (N, 6), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = ik(x[i], q[i], ry[i], phi[i], theta[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions(x, q, ry, link_x):
+    """Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
+
+    Arguments (single sample):
+    x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+    q: (5,) carriage positions q1..q3 along X; lengths q4 = |B|, q5 = |D|; m [out]
+    ry: (1,) platform rotation rY; rad [out]
+    link_x: (6,) X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (5,):
+        raise ValueError("actuator_positions: x must have shape (5,)")
+    if q.shape != (5,):
+        raise ValueError("actuator_positions: q must have shape (5,)")
+    if ry.shape != (1,):
+        raise ValueError("actuator_positions: ry must have shape (1,)")
+    if link_x.shape != (6,):
+        raise ValueError("actuator_positions: link_x must have shape (6,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    rX = x[3]
+    rZ = x[4]
+
+    # -- inverse_kinematics --
+    c_rX = math.cos(rX)
+    c_rZ = math.cos(rZ)
+    s_rX = math.sin(rX)
+    s_rZ = math.sin(rZ)
+
+    # -- ry_solve --
+    ry_hc = -0.48*c_rZ
+    t0 = c_rX*s_rZ
+    t1 = Y*t0
+    t2 = Z*s_rX*s_rZ
+    ry_kc = -0.12*t0 + 0.48*t1 + 0.48*t2
+    t3 = Z*c_rX
+    ry_ks = 0.48*Y*s_rX - 0.12*s_rX - 0.48*t3
+    ry_mc = -0.24*c_rZ
+    ry_ms = 0.2*c_rZ
+    ry_n0 = (Y*Y) - 0.5*Y + (Z*Z) - 1.4756
+    ry_nc = 0.2*Y*s_rX - 0.05*s_rX - 0.06*t0 + 0.24*t1 + 0.24*t2 - 0.2*t3
+    ry_ns = 0.24*Y*s_rX + 0.05*c_rX*s_rZ - 0.06*s_rX - 0.2*t1 - 0.2*t2 - 0.24*t3
+    t4 = 0.5*(ry_ks*ry_ks)
+    t5 = (ry_hc*ry_hc)
+    t6 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t5
+    ry_a0 = t4 + t6
+    t7 = ry_hc*ry_kc
+    t8 = 0.25*ry_ms
+    t9 = ry_hc*ry_ks
+    ry_a1 = -0.75*ry_mc*t7 + 0.75*ry_nc*t5 - t8*t9
+    ry_a2 = -t4 + t6
+    ry_b1 = -0.25*ry_mc*t9 + 0.25*ry_ns*t5 - t7*t8
+    ry_b2 = ry_kc*ry_ks
+    t10 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t10
+    t11 = 2.0*ry_b1
+    t12 = 4.0*ry_b2
+    ry_poly1 = t11 + t12
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t11 - t12
+    ry_poly4 = -ry_a1 + t10
+    t13 = -ry_poly1
+    t14 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t13 + t14
+    t15 = 4.0*ry_poly0
+    t16 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t14 + t15 + t16
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t16
+    ry_descartes3 = t13 + t15
+    ry_guess_reach = 1.5481 - ((0.25 - Y)*(0.25 - Y))
+    ry_guess_c = -Z/(-math.sqrt(ry_guess_reach) - 0.1)
+    ry_guess_s = -math.sqrt(1.0 - (ry_guess_c*ry_guess_c))
+    ry_guess = ry_guess_s/(ry_guess_c + 1.0)
+    t17 = ry_guess*ry_poly4
+    t18 = ry_guess*(ry_poly3 + t17) + ry_poly2
+    t19 = ry_guess*t18 + ry_poly1
+    ry_guess_step1 = (ry_guess*t19 + ry_poly0)/(ry_guess*(ry_guess*(ry_poly3 + 2.0*t17) + t18) + t19)
+    ry_guess_newton1 = ry_guess - ry_guess_step1
+    t20 = ry_guess_newton1*ry_poly4
+    t21 = ry_guess_newton1*(ry_poly3 + t20) + ry_poly2
+    t22 = ry_guess_newton1*t21 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t23 = (ry_root*ry_root)
+    t24 = t23 + 1.0
+    ry_polish_inv = (1.0/(t24))
+    ry_polish_c = ry_polish_inv*(1.0 - t23)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = ry_hc*ry_polish_c
+    ry_polish_k = ry_kc*ry_polish_c + ry_ks*ry_polish_s
+    ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t25 = (ry_polish_h*ry_polish_h)
+    t26 = ry_polish_h*ry_polish_m
+    ry_newton1 = ry_root - t24*((ry_polish_k*ry_polish_k) - ry_polish_k*t26 + ry_polish_n*t25)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t25*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t26)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t27 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t27 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t27)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = c_rY*ry_hc
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
+    rY = 2.0*math.atan(ry_newton1)
+    R_0_0 = c_rY*c_rZ
+    R_0_1 = -s_rZ
+    R_0_2 = c_rZ*s_rY
+    t28 = s_rX*s_rY
+    t29 = c_rX*c_rY
+    R_1_0 = s_rZ*t29 + t28
+    R_1_1 = c_rX*c_rZ
+    t30 = c_rX*s_rY
+    R_1_2 = -c_rY*s_rX + s_rZ*t30
+    R_2_0 = c_rY*s_rX*s_rZ - t30
+    R_2_1 = c_rZ*s_rX
+    R_2_2 = s_rZ*t28 + t29
+    t31 = 0.12*R_0_0
+    t32 = 0.1*R_0_2
+    r_C_x = t31 - t32
+    t33 = X - q3
+    d_C_x = r_C_x + t33
+    if not (d_C_x < 0.0):
+        return 5
+    r_E_x = -t31 - t32
+    d_E_x = r_E_x + t33
+    if not (d_E_x < 0.0):
+        return 7
+    t34 = 0.2*R_1_1
+    t35 = 0.08*R_1_2
+    t36 = Y + t35
+    t37 = 0.08*R_2_2
+    t38 = 0.2*R_2_1
+    t39 = Z - 1.6
+    reach_arg_F = -((0.08*R_1_0 + t34 + t36 - 0.95)*(0.08*R_1_0 + t34 + t36 - 0.95)) - ((0.08*R_2_0 + t37 + t38 + t39)*(0.08*R_2_0 + t37 + t38 + t39)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t40 = 0.2*R_0_1
+    t41 = 0.08*R_0_2
+    t42 = 0.08*R_0_0 + t40 + t41
+    q1 = X + reach_F + t42
+    t43 = 0.1*R_1_1
+    t44 = 0.1*R_2_1
+    reach_arg_A = -((t36 - t43 + 0.45)*(t36 - t43 + 0.45)) - ((0.08*R_2_2 + Z - t44 - 1.6)*(0.08*R_2_2 + Z - t44 - 1.6)) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    t45 = 0.1*R_0_1
+    q2 = X + reach_A + t41 - t45
+    r_A_x = 0.08*R_0_2 - t45
+    t46 = X - q2
+    d_A_x = r_A_x + t46
+    if not (d_A_x < 0.0):
+        return 12
+    r_B_x = t41 + t45
+    r_B_y = t35 + t43
+    r_B_z = t37 + t44
+    d_B_x = r_B_x + t46
+    if not (d_B_x < 0.0):
+        return 14
+    d_B_y = Y + r_B_y + 0.25
+    d_B_z = r_B_z + t39
+    length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
+    r_D_x = t31 - t32 - t40
+    r_D_y = 0.12*R_1_0 - 0.1*R_1_2 - t34
+    r_D_z = 0.12*R_2_0 - 0.1*R_2_2 - t38
+    d_D_x = r_D_x + t33
+    if not (d_D_x < 0.0):
+        return 16
+    d_D_y = Y + r_D_y - 0.05
+    d_D_z = Z + r_D_z
+    length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
+    r_F_x = t42
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 18
+
+    # -- outputs --
+    q[0] = q1
+    q[1] = q2
+    q[2] = q3
+    q[3] = length_B
+    q[4] = length_D
+    ry[0] = rY
+    link_x[0] = d_A_x
+    link_x[1] = d_B_x
+    link_x[2] = d_C_x
+    link_x[3] = d_D_x
+    link_x[4] = d_E_x
+    link_x[5] = d_F_x
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_batch(x, q, ry, link_x, status):
+    """``actuator_positions`` over the first axis of x, q, ry, link_x; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("actuator_positions_batch: x must have shape (N, 5), status (N,)")
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (5,):
+        raise ValueError("actuator_positions_batch: q must have shape (N, 5), status (N,)")
+    if ry.shape[0] != status.shape[0] or ry.shape[1:] != (1,):
+        raise ValueError("actuator_positions_batch: ry must have shape (N, 1), status (N,)")
+    if link_x.shape[0] != status.shape[0] or link_x.shape[1:] != (6,):
+        raise ValueError("actuator_positions_batch: link_x must have shape (N, 6), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_positions(x[i], q[i], ry[i], link_x[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def constraint_residuals(q, pose, residual, jacobian):
+    """Loop-closure residuals |p_k - a_k|^2 - L_k^2 of links A..F (eq. 4.1) and their Jacobian in the pose.
+
+    Arguments (single sample):
+    q: (5,) actuator positions (as the inverse kinematics returns them); m [in]
+    pose: (6,) platform pose (X, Y, Z, rX, rZ, rY); m, rad [in]
+    residual: (6,) constraint residuals of links A..F; m^2 [out]
+    jacobian: (6, 6) d residual / d pose; m, m^2/rad [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if q.shape != (5,):
+        raise ValueError("constraint_residuals: q must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("constraint_residuals: pose must have shape (6,)")
+    if residual.shape != (6,):
+        raise ValueError("constraint_residuals: residual must have shape (6,)")
+    if jacobian.shape != (6, 6):
+        raise ValueError("constraint_residuals: jacobian must have shape (6, 6)")
+    q1 = q[0]
+    q2 = q[1]
+    q3 = q[2]
+    q4 = q[3]
+    q5 = q[4]
+    X = pose[0]
+    Y = pose[1]
+    Z = pose[2]
+    rX = pose[3]
+    rZ = pose[4]
+    rY = pose[5]
+
+    # -- constraint_residuals --
+    c_rX = math.cos(rX)
+    s_rX = math.sin(rX)
+    c_rZ = math.cos(rZ)
+    s_rZ = math.sin(rZ)
+    c_rY = math.cos(rY)
+    s_rY = math.sin(rY)
+    R_0_0 = c_rY*c_rZ
+    R_0_1 = -s_rZ
+    R_0_2 = c_rZ*s_rY
+    t0 = s_rX*s_rY
+    t1 = c_rX*c_rY
+    R_1_0 = s_rZ*t1 + t0
+    R_1_1 = c_rX*c_rZ
+    t2 = c_rX*s_rY
+    R_1_2 = -c_rY*s_rX + s_rZ*t2
+    R_2_0 = c_rY*s_rX*s_rZ - t2
+    R_2_1 = c_rZ*s_rX
+    R_2_2 = s_rZ*t0 + t1
+    t3 = 0.1*R_0_1
+    t4 = -X
+    d_A_x = 0.08*R_0_2 - q2 - t3 - t4
+    t5 = 0.1*R_1_1
+    t6 = 0.08*R_1_2 + Y
+    d_A_y = -t5 + t6 + 0.45
+    t7 = 0.1*R_2_1
+    t8 = -Z
+    d_A_z = 0.08*R_2_2 - t7 - t8 - 1.6
+    residual_A = (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z) - 1.5625
+    t9 = 0.08*R_0_2 + X
+    d_B_x = -q2 + t3 + t9
+    d_B_y = t5 + t6 + 0.25
+    t10 = 0.08*R_2_2 + Z - 1.6
+    d_B_z = t10 + t7
+    residual_B = (d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z) - (q4*q4)
+    t11 = 0.12*R_0_0
+    t12 = 0.1*R_0_2
+    d_C_x = X - q3 + t11 - t12
+    t13 = 0.12*R_1_0
+    t14 = 0.1*R_1_2
+    d_C_y = Y + t13 - t14 - 0.25
+    t15 = 0.12*R_2_0
+    t16 = 0.1*R_2_2
+    t17 = Z + t15 - t16
+    d_C_z = t17
+    residual_C = (d_C_x*d_C_x) + (d_C_y*d_C_y) + (d_C_z*d_C_z) - 1.5625
+    t18 = 0.2*R_0_1
+    t19 = q3 + t12 + t4
+    d_D_x = t11 - t18 - t19
+    t20 = 0.2*R_1_1
+    t21 = -Y + t14
+    d_D_y = t13 - t20 - t21 - 0.05
+    t22 = 0.2*R_2_1
+    d_D_z = t17 - t22
+    residual_D = (d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z) - (q5*q5)
+    d_E_x = -t11 - t19
+    d_E_y = -t13 - t21 - 0.25
+    d_E_z = -t15 - t16 - t8
+    residual_E = (d_E_x*d_E_x) + (d_E_y*d_E_y) + (d_E_z*d_E_z) - 1.5625
+    d_F_x = 0.08*R_0_0 - q1 + t18 + t9
+    d_F_y = 0.08*R_1_0 + t20 + t6 - 0.95
+    d_F_z = 0.08*R_2_0 + t10 + t22
+    residual_F = (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z) - 1.1881
+
+    # -- constraint_jacobian --
+    t23 = 2.0*d_A_x
+    residual_A_dX = t23
+    t24 = 2.0*d_A_y
+    residual_A_dY = t24
+    t25 = 2.0*d_A_z
+    residual_A_dZ = t25
+    c_rX_drX = -s_rX
+    R_1_1_drX = c_rX_drX*c_rZ
+    t26 = c_rX*c_rY
+    R_1_2_drX = c_rX_drX*s_rY*s_rZ - t26
+    t27 = 0.1*R_1_1_drX
+    d_A_y_drX = 0.08*R_1_2_drX - t27
+    t28 = c_rX_drX*c_rY
+    t29 = c_rX*s_rY
+    R_2_2_drX = s_rZ*t29 + t28
+    t30 = 0.1*R_1_1
+    d_A_z_drX = 0.08*R_2_2_drX - t30
+    residual_A_drX = d_A_y_drX*t24 + d_A_z_drX*t25
+    R_0_1_drZ = -c_rZ
+    R_0_2_drZ = R_0_1*s_rY
+    t31 = 0.1*R_0_1_drZ
+    d_A_x_drZ = 0.08*R_0_2_drZ - t31
+    R_1_1_drZ = R_0_1*c_rX
+    R_1_2_drZ = c_rZ*t29
+    t32 = 0.1*R_1_1_drZ
+    d_A_y_drZ = 0.08*R_1_2_drZ - t32
+    R_2_1_drZ = R_0_1*s_rX
+    R_2_2_drZ = c_rZ*s_rX*s_rY
+    t33 = 0.1*R_2_1_drZ
+    d_A_z_drZ = 0.08*R_2_2_drZ - t33
+    residual_A_drZ = d_A_x_drZ*t23 + d_A_y_drZ*t24 + d_A_z_drZ*t25
+    d_A_x_drY = 0.08*R_0_0
+    c_rY_drY = -s_rY
+    t34 = s_rZ*t26
+    R_1_2_drY = -c_rY_drY*s_rX + t34
+    d_A_y_drY = 0.08*R_1_2_drY
+    t35 = c_rX*c_rY_drY
+    t36 = c_rY*s_rX
+    R_2_2_drY = s_rZ*t36 + t35
+    d_A_z_drY = 0.08*R_2_2_drY
+    residual_A_drY = d_A_x_drY*t23 + d_A_y_drY*t24 + d_A_z_drY*t25
+    t37 = 2.0*d_B_x
+    residual_B_dX = t37
+    t38 = 2.0*d_B_y
+    residual_B_dY = t38
+    t39 = 2.0*d_B_z
+    residual_B_dZ = t39
+    t40 = 0.08*R_1_2_drX
+    d_B_y_drX = t27 + t40
+    t41 = 0.08*R_2_2_drX
+    d_B_z_drX = t30 + t41
+    residual_B_drX = d_B_y_drX*t38 + d_B_z_drX*t39
+    t42 = 0.08*R_0_2_drZ
+    d_B_x_drZ = t31 + t42
+    t43 = 0.08*R_1_2_drZ
+    d_B_y_drZ = t32 + t43
+    t44 = 0.08*R_2_2_drZ
+    d_B_z_drZ = t33 + t44
+    residual_B_drZ = d_B_x_drZ*t37 + d_B_y_drZ*t38 + d_B_z_drZ*t39
+    residual_B_drY = d_A_x_drY*t37 + d_A_y_drY*t38 + d_A_z_drY*t39
+    t45 = 2.0*d_C_x
+    residual_C_dX = t45
+    t46 = 2.0*d_C_y
+    residual_C_dY = t46
+    t47 = 2.0*d_C_z
+    residual_C_dZ = t47
+    R_1_0_drX = s_rZ*t28 + t29
+    t48 = 0.12*R_1_0_drX
+    t49 = 0.1*R_1_2_drX
+    d_C_y_drX = t48 - t49
+    R_2_0_drX = -c_rX_drX*s_rY + t34
+    t50 = 0.12*R_2_0_drX
+    t51 = 0.1*R_2_2_drX
+    d_C_z_drX = t50 - t51
+    residual_C_drX = d_C_y_drX*t46 + d_C_z_drX*t47
+    R_0_0_drZ = R_0_1*c_rY
+    t52 = 0.12*R_0_0_drZ
+    t53 = 0.1*R_0_2_drZ
+    d_C_x_drZ = t52 - t53
+    R_1_0_drZ = c_rZ*t26
+    t54 = 0.12*R_1_0_drZ
+    t55 = 0.1*R_1_2_drZ
+    d_C_y_drZ = t54 - t55
+    R_2_0_drZ = c_rZ*t36
+    t56 = 0.12*R_2_0_drZ
+    t57 = 0.1*R_2_2_drZ
+    d_C_z_drZ = t56 - t57
+    residual_C_drZ = d_C_x_drZ*t45 + d_C_y_drZ*t46 + d_C_z_drZ*t47
+    R_0_0_drY = c_rY_drY*c_rZ
+    t58 = 0.1*R_0_0
+    t59 = 0.12*R_0_0_drY
+    d_C_x_drY = -t58 + t59
+    R_1_0_drY = s_rZ*t35 + t36
+    t60 = 0.12*R_1_0_drY
+    t61 = 0.1*R_1_2_drY
+    d_C_y_drY = t60 - t61
+    R_2_0_drY = c_rY_drY*s_rX*s_rZ - t26
+    t62 = 0.12*R_2_0_drY
+    t63 = 0.1*R_2_2_drY
+    d_C_z_drY = t62 - t63
+    residual_C_drY = d_C_x_drY*t45 + d_C_y_drY*t46 + d_C_z_drY*t47
+    t64 = 2.0*d_D_x
+    residual_D_dX = t64
+    t65 = 2.0*d_D_y
+    residual_D_dY = t65
+    t66 = 2.0*d_D_z
+    residual_D_dZ = t66
+    t67 = 0.2*R_1_1_drX
+    d_D_y_drX = t48 - t49 - t67
+    t68 = 0.2*R_1_1
+    d_D_z_drX = t50 - t51 - t68
+    residual_D_drX = d_D_y_drX*t65 + d_D_z_drX*t66
+    t69 = 0.2*R_0_1_drZ
+    d_D_x_drZ = t52 - t53 - t69
+    t70 = 0.2*R_1_1_drZ
+    d_D_y_drZ = t54 - t55 - t70
+    t71 = 0.2*R_2_1_drZ
+    d_D_z_drZ = t56 - t57 - t71
+    residual_D_drZ = d_D_x_drZ*t64 + d_D_y_drZ*t65 + d_D_z_drZ*t66
+    residual_D_drY = d_C_x_drY*t64 + d_C_y_drY*t65 + d_C_z_drY*t66
+    t72 = 2.0*d_E_x
+    residual_E_dX = t72
+    t73 = 2.0*d_E_y
+    residual_E_dY = t73
+    t74 = 2.0*d_E_z
+    residual_E_dZ = t74
+    d_E_y_drX = -t48 - t49
+    d_E_z_drX = -t50 - t51
+    residual_E_drX = d_E_y_drX*t73 + d_E_z_drX*t74
+    d_E_x_drZ = -t52 - t53
+    d_E_y_drZ = -t54 - t55
+    d_E_z_drZ = -t56 - t57
+    residual_E_drZ = d_E_x_drZ*t72 + d_E_y_drZ*t73 + d_E_z_drZ*t74
+    d_E_x_drY = -t58 - t59
+    d_E_y_drY = -t60 - t61
+    d_E_z_drY = -t62 - t63
+    residual_E_drY = d_E_x_drY*t72 + d_E_y_drY*t73 + d_E_z_drY*t74
+    t75 = 2.0*d_F_x
+    residual_F_dX = t75
+    t76 = 2.0*d_F_y
+    residual_F_dY = t76
+    t77 = 2.0*d_F_z
+    residual_F_dZ = t77
+    d_F_y_drX = 0.08*R_1_0_drX + t40 + t67
+    d_F_z_drX = 0.08*R_2_0_drX + t41 + t68
+    residual_F_drX = d_F_y_drX*t76 + d_F_z_drX*t77
+    d_F_x_drZ = 0.08*R_0_0_drZ + t42 + t69
+    d_F_y_drZ = 0.08*R_1_0_drZ + t43 + t70
+    d_F_z_drZ = 0.08*R_2_0_drZ + t44 + t71
+    residual_F_drZ = d_F_x_drZ*t75 + d_F_y_drZ*t76 + d_F_z_drZ*t77
+    d_F_x_drY = 0.08*R_0_0_drY + d_A_x_drY
+    d_F_y_drY = 0.08*R_1_0_drY + d_A_y_drY
+    d_F_z_drY = 0.08*R_2_0_drY + d_A_z_drY
+    residual_F_drY = d_F_x_drY*t75 + d_F_y_drY*t76 + d_F_z_drY*t77
+
+    # -- outputs --
+    residual[0] = residual_A
+    residual[1] = residual_B
+    residual[2] = residual_C
+    residual[3] = residual_D
+    residual[4] = residual_E
+    residual[5] = residual_F
+    jacobian[0, 0] = residual_A_dX
+    jacobian[0, 1] = residual_A_dY
+    jacobian[0, 2] = residual_A_dZ
+    jacobian[0, 3] = residual_A_drX
+    jacobian[0, 4] = residual_A_drZ
+    jacobian[0, 5] = residual_A_drY
+    jacobian[1, 0] = residual_B_dX
+    jacobian[1, 1] = residual_B_dY
+    jacobian[1, 2] = residual_B_dZ
+    jacobian[1, 3] = residual_B_drX
+    jacobian[1, 4] = residual_B_drZ
+    jacobian[1, 5] = residual_B_drY
+    jacobian[2, 0] = residual_C_dX
+    jacobian[2, 1] = residual_C_dY
+    jacobian[2, 2] = residual_C_dZ
+    jacobian[2, 3] = residual_C_drX
+    jacobian[2, 4] = residual_C_drZ
+    jacobian[2, 5] = residual_C_drY
+    jacobian[3, 0] = residual_D_dX
+    jacobian[3, 1] = residual_D_dY
+    jacobian[3, 2] = residual_D_dZ
+    jacobian[3, 3] = residual_D_drX
+    jacobian[3, 4] = residual_D_drZ
+    jacobian[3, 5] = residual_D_drY
+    jacobian[4, 0] = residual_E_dX
+    jacobian[4, 1] = residual_E_dY
+    jacobian[4, 2] = residual_E_dZ
+    jacobian[4, 3] = residual_E_drX
+    jacobian[4, 4] = residual_E_drZ
+    jacobian[4, 5] = residual_E_drY
+    jacobian[5, 0] = residual_F_dX
+    jacobian[5, 1] = residual_F_dY
+    jacobian[5, 2] = residual_F_dZ
+    jacobian[5, 3] = residual_F_drX
+    jacobian[5, 4] = residual_F_drZ
+    jacobian[5, 5] = residual_F_drY
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def constraint_residuals_batch(q, pose, residual, jacobian, status):
+    """``constraint_residuals`` over the first axis of q, pose, residual, jacobian; ``status[i]`` per sample."""
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (5,):
+        raise ValueError("constraint_residuals_batch: q must have shape (N, 5), status (N,)")
+    if pose.shape[0] != status.shape[0] or pose.shape[1:] != (6,):
+        raise ValueError("constraint_residuals_batch: pose must have shape (N, 6), status (N,)")
+    if residual.shape[0] != status.shape[0] or residual.shape[1:] != (6,):
+        raise ValueError("constraint_residuals_batch: residual must have shape (N, 6), status (N,)")
+    if jacobian.shape[0] != status.shape[0] or jacobian.shape[1:] != (6, 6):
+        raise ValueError("constraint_residuals_batch: jacobian must have shape (N, 6, 6), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = constraint_residuals(q[i], pose[i], residual[i], jacobian[i])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3458,4 +3988,1099 @@ def regressor_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_batch: phi must have shape (N, 5, 19), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def joint_motion(x, qd, qdd, xd, xdd):
+    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
+
+    Arguments (single sample):
+    x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+    qd: (5,) actuator rates; m/s [in]
+    qdd: (5,) actuator accelerations; m/s^2 [in]
+    xd: (5,) task rates; m/s, rad/s [out]
+    xdd: (5,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (5,):
+        raise ValueError("joint_motion: x must have shape (5,)")
+    if qd.shape != (5,):
+        raise ValueError("joint_motion: qd must have shape (5,)")
+    if qdd.shape != (5,):
+        raise ValueError("joint_motion: qdd must have shape (5,)")
+    if xd.shape != (5,):
+        raise ValueError("joint_motion: xd must have shape (5,)")
+    if xdd.shape != (5,):
+        raise ValueError("joint_motion: xdd must have shape (5,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    rX = x[3]
+    rZ = x[4]
+    qd1 = qd[0]
+    qd2 = qd[1]
+    qd3 = qd[2]
+    qd4 = qd[3]
+    qd5 = qd[4]
+    qdd1 = qdd[0]
+    qdd2 = qdd[1]
+    qdd3 = qdd[2]
+    qdd4 = qdd[3]
+    qdd5 = qdd[4]
+
+    # -- inverse_kinematics --
+    c_rX = math.cos(rX)
+    c_rZ = math.cos(rZ)
+    s_rX = math.sin(rX)
+    s_rZ = math.sin(rZ)
+
+    # -- ry_solve --
+    ry_hc = -0.48*c_rZ
+    t0 = c_rX*s_rZ
+    t1 = Y*t0
+    t2 = Z*s_rX*s_rZ
+    ry_kc = -0.12*t0 + 0.48*t1 + 0.48*t2
+    t3 = Z*c_rX
+    ry_ks = 0.48*Y*s_rX - 0.12*s_rX - 0.48*t3
+    ry_mc = -0.24*c_rZ
+    ry_ms = 0.2*c_rZ
+    ry_n0 = (Y*Y) - 0.5*Y + (Z*Z) - 1.4756
+    ry_nc = 0.2*Y*s_rX - 0.05*s_rX - 0.06*t0 + 0.24*t1 + 0.24*t2 - 0.2*t3
+    ry_ns = 0.24*Y*s_rX + 0.05*c_rX*s_rZ - 0.06*s_rX - 0.2*t1 - 0.2*t2 - 0.24*t3
+    t4 = 0.5*(ry_ks*ry_ks)
+    t5 = (ry_hc*ry_hc)
+    t6 = 0.5*(ry_kc*ry_kc) + 0.5*ry_n0*t5
+    ry_a0 = t4 + t6
+    t7 = ry_hc*ry_kc
+    t8 = 0.25*ry_ms
+    t9 = ry_hc*ry_ks
+    ry_a1 = -0.75*ry_mc*t7 + 0.75*ry_nc*t5 - t8*t9
+    ry_a2 = -t4 + t6
+    ry_b1 = -0.25*ry_mc*t9 + 0.25*ry_ns*t5 - t7*t8
+    ry_b2 = ry_kc*ry_ks
+    t10 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t10
+    t11 = 2.0*ry_b1
+    t12 = 4.0*ry_b2
+    ry_poly1 = t11 + t12
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t11 - t12
+    ry_poly4 = -ry_a1 + t10
+    t13 = -ry_poly1
+    t14 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t13 + t14
+    t15 = 4.0*ry_poly0
+    t16 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t14 + t15 + t16
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t16
+    ry_descartes3 = t13 + t15
+    ry_guess_reach = 1.5481 - ((0.25 - Y)*(0.25 - Y))
+    ry_guess_c = -Z/(-math.sqrt(ry_guess_reach) - 0.1)
+    ry_guess_s = -math.sqrt(1.0 - (ry_guess_c*ry_guess_c))
+    ry_guess = ry_guess_s/(ry_guess_c + 1.0)
+    t17 = ry_guess*ry_poly4
+    t18 = ry_guess*(ry_poly3 + t17) + ry_poly2
+    t19 = ry_guess*t18 + ry_poly1
+    ry_guess_step1 = (ry_guess*t19 + ry_poly0)/(ry_guess*(ry_guess*(ry_poly3 + 2.0*t17) + t18) + t19)
+    ry_guess_newton1 = ry_guess - ry_guess_step1
+    t20 = ry_guess_newton1*ry_poly4
+    t21 = ry_guess_newton1*(ry_poly3 + t20) + ry_poly2
+    t22 = ry_guess_newton1*t21 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t23 = (ry_root*ry_root)
+    t24 = t23 + 1.0
+    ry_polish_inv = (1.0/(t24))
+    ry_polish_c = ry_polish_inv*(1.0 - t23)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = ry_hc*ry_polish_c
+    ry_polish_k = ry_kc*ry_polish_c + ry_ks*ry_polish_s
+    ry_polish_m = ry_mc*ry_polish_c + ry_ms*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t25 = (ry_polish_h*ry_polish_h)
+    t26 = ry_polish_h*ry_polish_m
+    ry_newton1 = ry_root - t24*((ry_polish_k*ry_polish_k) - ry_polish_k*t26 + ry_polish_n*t25)/(-2.0*ry_hc*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - ry_polish_k*ry_polish_m) - 2.0*ry_polish_h*ry_polish_k*(-ry_mc*ry_polish_s + ry_ms*ry_polish_c) + 2.0*t25*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c) + 2.0*(2.0*ry_polish_k - t26)*(-ry_kc*ry_polish_s + ry_ks*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t27 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t27 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t27)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = c_rY*ry_hc
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
+    R_0_0 = c_rY*c_rZ
+    R_0_1 = -s_rZ
+    R_0_2 = c_rZ*s_rY
+    t28 = s_rX*s_rY
+    t29 = c_rX*c_rY
+    R_1_0 = s_rZ*t29 + t28
+    t30 = c_rX*c_rZ
+    R_1_1 = t30
+    t31 = c_rX*s_rY
+    R_1_2 = -c_rY*s_rX + s_rZ*t31
+    R_2_0 = c_rY*s_rX*s_rZ - t31
+    t32 = c_rZ*s_rX
+    R_2_1 = t32
+    R_2_2 = s_rZ*t28 + t29
+    t33 = 0.12*R_0_0
+    t34 = 0.1*R_0_2
+    r_C_x = t33 - t34
+    t35 = 0.12*R_1_0
+    t36 = 0.1*R_1_2
+    r_C_y = t35 - t36
+    t37 = 0.12*R_2_0
+    t38 = 0.1*R_2_2
+    r_C_z = t37 - t38
+    t39 = X - q3
+    d_C_x = r_C_x + t39
+    if not (d_C_x < 0.0):
+        return 5
+    t40 = Y - 0.25
+    d_C_y = r_C_y + t40
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    r_E_x = -t33 - t34
+    r_E_y = -t35 - t36
+    r_E_z = -t37 - t38
+    d_E_x = r_E_x + t39
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = r_E_y + t40
+    d_E_z = Z + r_E_z
+    ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
+    ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t41 = 0.2*R_1_1
+    t42 = 0.08*R_1_2
+    t43 = 0.08*R_1_0 + t41 + t42
+    t44 = Y - 0.95
+    t45 = Z - 1.6
+    t46 = 0.2*R_2_1
+    t47 = 0.08*R_2_2
+    t48 = 0.08*R_2_0 + t46 + t47
+    reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t49 = 0.2*R_0_1
+    t50 = 0.08*R_0_2
+    t51 = 0.08*R_0_0 + t49 + t50
+    q1 = X + reach_F + t51
+    t52 = 0.1*R_1_1
+    t53 = Y + 0.45
+    t54 = 0.1*R_2_1
+    t55 = -0.08*R_2_2 + t54
+    reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    t56 = 0.1*R_0_1
+    q2 = X + reach_A + t50 - t56
+    r_A_x = 0.08*R_0_2 - t56
+    r_A_y = 0.08*R_1_2 - t52
+    r_A_z = -t55
+    t57 = X - q2
+    d_A_x = r_A_x + t57
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = r_A_y + t53
+    d_A_z = r_A_z + t45
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    r_B_x = t50 + t56
+    r_B_y = t42 + t52
+    r_B_z = t47 + t54
+    d_B_x = r_B_x + t57
+    if not (d_B_x < 0.0):
+        return 14
+    d_B_y = Y + r_B_y + 0.25
+    d_B_z = r_B_z + t45
+    length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
+    inv_length_B = (1.0/(length_B))
+    u_B_x = d_B_x*inv_length_B
+    u_B_y = d_B_y*inv_length_B
+    u_B_z = d_B_z*inv_length_B
+    r_D_x = t33 - t34 - t49
+    r_D_y = t35 - t36 - t41
+    r_D_z = t37 - t38 - t46
+    d_D_x = r_D_x + t39
+    if not (d_D_x < 0.0):
+        return 16
+    d_D_y = Y + r_D_y - 0.05
+    d_D_z = Z + r_D_z
+    length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
+    inv_length_D = (1.0/(length_D))
+    u_D_x = d_D_x*inv_length_D
+    u_D_y = d_D_y*inv_length_D
+    u_D_z = d_D_z*inv_length_D
+    r_F_x = t51
+    r_F_y = t43
+    r_F_z = t48
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 18
+    d_F_y = r_F_y + t44
+    d_F_z = r_F_z + t45
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+
+    # -- jacobians --
+    axis_rZ_y = -s_rX
+    axis_rY_x = -s_rZ
+    axis_rY_y = c_rX*c_rZ
+    axis_rY_z = c_rZ*s_rX
+    inv_u_A_x = (1.0/(u_A_x))
+    inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z
+    inv_u_C_x = (1.0/(u_C_x))
+    inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z
+    inv_u_F_x = (1.0/(u_F_x))
+    inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    rY_drX = inv_ry_rate_det*(-d_C_x*(d_E_y*r_E_z - d_E_z*r_E_y) + d_E_x*(d_C_y*r_C_z - d_C_z*r_C_y))
+    rY_drZ = inv_ry_rate_det*(-d_C_x*(-c_rX*d_E_y*r_E_x - d_E_x*(-c_rX*r_E_y - r_E_z*s_rX) - d_E_z*r_E_x*s_rX) + d_E_x*(-c_rX*d_C_y*r_C_x - d_C_x*(-c_rX*r_C_y - r_C_z*s_rX) - d_C_z*r_C_x*s_rX))
+    t58 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    t59 = inv_leg_jac_F_0_1*r_F_x - r_F_y
+    t60 = inv_leg_jac_F_0_1*r_F_z
+    t61 = axis_rY_x*(inv_leg_jac_F_0_2*r_F_y - t60) + axis_rY_y*t58 + axis_rY_z*t59
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t61
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t61
+    dq1_drX = inv_leg_jac_F_0_2*r_F_y + rY_drX*t61 - t60
+    dq1_drZ = axis_rZ_y*t58 + c_rX*t59 + rY_drZ*t61
+    t62 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    t63 = inv_leg_jac_A_0_1*r_A_x - r_A_y
+    t64 = inv_leg_jac_A_0_1*r_A_z
+    t65 = inv_leg_jac_A_0_2*r_A_y - t64
+    t66 = axis_rY_x*t65 + axis_rY_y*t62 + axis_rY_z*t63
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t66
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t66
+    dq2_drX = inv_leg_jac_A_0_2*r_A_y + rY_drX*t66 - t64
+    t67 = axis_rZ_y*t62 + c_rX*t63
+    dq2_drZ = rY_drZ*t66 + t67
+    t68 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    t69 = inv_leg_jac_C_0_1*r_C_x - r_C_y
+    t70 = inv_leg_jac_C_0_1*r_C_z
+    t71 = inv_leg_jac_C_0_2*r_C_y - t70
+    t72 = axis_rY_x*t71 + axis_rY_y*t68 + axis_rY_z*t69
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t72
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t72
+    dq3_drX = inv_leg_jac_C_0_2*r_C_y + rY_drX*t72 - t70
+    t73 = axis_rZ_y*t68 + c_rX*t69
+    dq3_drZ = rY_drZ*t72 + t73
+    t74 = r_B_y*u_B_z - r_B_z*u_B_y
+    t75 = -r_B_x*u_B_z + r_B_z*u_B_x
+    t76 = r_B_x*u_B_y - r_B_y*u_B_x
+    t77 = axis_rY_x*t74 + axis_rY_y*t75 + axis_rY_z*t76 - t66*u_B_x
+    dq4_dY = -inv_leg_jac_A_0_1*u_B_x + rY_dY*t77 + u_B_y
+    dq4_dZ = -inv_leg_jac_A_0_2*u_B_x + rY_dZ*t77 + u_B_z
+    dq4_drX = rY_drX*t77 - t65*u_B_x + t74
+    dq4_drZ = axis_rZ_y*t75 + c_rX*t76 + rY_drZ*t77 - t67*u_B_x
+    t78 = r_D_y*u_D_z - r_D_z*u_D_y
+    t79 = -r_D_x*u_D_z + r_D_z*u_D_x
+    t80 = r_D_x*u_D_y - r_D_y*u_D_x
+    t81 = axis_rY_x*t78 + axis_rY_y*t79 + axis_rY_z*t80 - t72*u_D_x
+    dq5_dY = -inv_leg_jac_C_0_1*u_D_x + rY_dY*t81 + u_D_y
+    dq5_dZ = -inv_leg_jac_C_0_2*u_D_x + rY_dZ*t81 + u_D_z
+    dq5_drX = rY_drX*t81 - t71*u_D_x + t78
+    dq5_drZ = axis_rZ_y*t79 + c_rX*t80 + rY_drZ*t81 - t73*u_D_x
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 20
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
+    robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 21
+    robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
+    robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
+    robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
+    robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
+    if not (robot_lu_U_3_3 != 0.0):
+        return 22
+    robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
+    inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
+    robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
+    robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
+    if not (robot_lu_U_4_4 != 0.0):
+        return 23
+
+    # -- assembly --
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- joint_rates --
+    X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5
+    Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3 + dY_dq_3*qd4 + dY_dq_4*qd5
+    Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + dZ_dq_2*qd3 + dZ_dq_3*qd4 + dZ_dq_4*qd5
+    rX_rate = drX_dq_0*qd1 + drX_dq_1*qd2 + drX_dq_2*qd3 + drX_dq_3*qd4 + drX_dq_4*qd5
+    rZ_rate = drZ_dq_0*qd1 + drZ_dq_1*qd2 + drZ_dq_2*qd3 + drZ_dq_3*qd4 + inv_robot_lu_U_4_4*qd5
+
+    # -- joint_accelerations --
+    t82 = rZ_rate*s_rX
+    t83 = c_rX*rZ_rate
+    t84 = -X_rate
+    t85 = -d_E_x*(-r_E_y*t83 - r_E_z*t82 - t84) - d_E_y*(Y_rate - rX_rate*r_E_z + r_E_x*t83) - d_E_z*(Z_rate + rX_rate*r_E_y + r_E_x*t82)
+    t86 = -d_C_x*(-r_C_y*t83 - r_C_z*t82 - t84) - d_C_y*(Y_rate - rX_rate*r_C_z + r_C_x*t83) - d_C_z*(Z_rate + rX_rate*r_C_y + r_C_x*t82)
+    rY_jdot = inv_ry_rate_det*(-d_C_x*t85 + d_E_x*t86)
+    t87 = c_rZ*rY_jdot
+    t88 = c_rX*t87 - t82
+    t89 = s_rX*t87 + t83
+    t90 = -t89
+    R_0_0_jdot = R_1_0*t90 + R_2_0*t88
+    R_0_1_jdot = R_1_1*t90 + R_2_1*t88
+    R_0_2_jdot = R_1_2*t90 + R_2_2*t88
+    t91 = 0.2*R_0_1_jdot
+    t92 = 0.08*R_0_2_jdot
+    t93 = 0.08*R_0_0_jdot + t91 + t92
+    r_F_x_jdot = t93
+    t94 = rX_rate - rY_jdot*s_rZ
+    t95 = -t94
+    R_1_0_jdot = R_0_0*t89 + R_2_0*t95
+    R_1_1_jdot = R_0_1*t89 + R_2_1*t95
+    R_1_2_jdot = R_0_2*t89 + R_2_2*t95
+    t96 = 0.2*R_1_1_jdot
+    t97 = 0.08*R_1_2_jdot
+    r_F_y_jdot = 0.08*R_1_0_jdot + t96 + t97
+    t98 = -t88
+    R_2_0_jdot = R_0_0*t98 + R_1_0*t94
+    R_2_1_jdot = R_0_1*t98 + R_1_1*t94
+    R_2_2_jdot = R_0_2*t98 + R_1_2*t94
+    t99 = 0.2*R_2_1_jdot
+    t100 = 0.08*R_2_2_jdot
+    r_F_z_jdot = 0.08*R_2_0_jdot + t100 + t99
+    s_rZ_jdot = c_rZ*rZ_rate
+    axis_rY_x_jdot = -s_rZ_jdot
+    c_rX_jdot = -rX_rate*s_rX
+    c_rZ_jdot = -rZ_rate*s_rZ
+    axis_rY_y_jdot = c_rX*c_rZ_jdot + c_rX_jdot*c_rZ
+    s_rX_jdot = c_rX*rX_rate
+    axis_rY_z_jdot = c_rZ*s_rX_jdot + c_rZ_jdot*s_rX
+    d_F_y_jdot = Y_rate + r_F_y_jdot
+    u_F_y_jdot = 0.9174311926605505*d_F_y_jdot
+    t101 = 0.0128*R_1_2 + 0.16*Y
+    t102 = -0.0128*R_1_0 - 0.032*R_1_1 - t101 + 0.152
+    t103 = 0.0128*R_2_2
+    t104 = 0.16*Z
+    t105 = -0.0128*R_2_0 - 0.032*R_2_1 - t103 - t104 + 0.256
+    t106 = 0.16*R_1_2 + 2.0*Y
+    t107 = 0.16*R_2_2
+    t108 = 2.0*Z
+    reach_arg_F_jdot = R_1_0_jdot*t102 + R_1_1_jdot*(-0.032*R_1_0 - 0.08*R_1_1 - 0.032*R_1_2 - 0.4*Y + 0.38) + R_1_2_jdot*t102 + R_2_0_jdot*t105 + R_2_1_jdot*(-0.032*R_2_0 - 0.08*R_2_1 - 0.032*R_2_2 - 0.4*Z + 0.64) + R_2_2_jdot*t105 + Y_rate*(-0.16*R_1_0 - 0.4*R_1_1 - t106 + 1.9) + Z_rate*(-0.16*R_2_0 - 0.4*R_2_1 - t107 - t108 + 3.2)
+    inv_reach_F = (1.0/(reach_F))
+    reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot
+    q1_jdot = X_rate + reach_F_jdot + t93
+    d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot
+    u_F_x_jdot = 0.9174311926605505*d_F_x_jdot
+    inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot
+    inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y
+    d_F_z_jdot = Z_rate + r_F_z_jdot
+    u_F_z_jdot = 0.9174311926605505*d_F_z_jdot
+    inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z
+    q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t85 + ry_dE_dot_axis_x_r*t86)
+    t109 = 0.12*R_0_0_jdot
+    t110 = 0.1*R_0_2_jdot
+    r_C_x_jdot = t109 - t110
+    t111 = X_rate - q3_jdot
+    d_C_x_jdot = r_C_x_jdot + t111
+    t112 = 0.12*R_1_0_jdot
+    t113 = 0.1*R_1_2_jdot
+    r_C_y_jdot = t112 - t113
+    d_C_y_jdot = Y_rate + r_C_y_jdot
+    r_E_x_jdot = -t109 - t110
+    d_E_x_jdot = r_E_x_jdot + t111
+    r_E_y_jdot = -t112 - t113
+    d_E_y_jdot = Y_rate + r_E_y_jdot
+    t114 = 0.12*R_2_0_jdot
+    t115 = 0.1*R_2_2_jdot
+    r_C_z_jdot = t114 - t115
+    d_C_z_jdot = Z_rate + r_C_z_jdot
+    t116 = c_rZ*s_rX
+    t117 = c_rX*c_rZ
+    t118 = d_C_y*r_C_z - d_C_z*r_C_y
+    t119 = d_C_x*r_C_z
+    t120 = d_C_z*r_C_x
+    t121 = c_rX*r_C_z
+    t122 = r_C_y*s_rX
+    t123 = c_rX*r_C_x
+    t124 = d_C_x*r_C_y
+    t125 = d_C_y*r_C_x
+    ry_dC_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t119 - c_rZ*t120) + c_rZ_jdot*(-c_rX*t120 + d_C_x*(t121 - t122) + s_rX*t125) + d_C_x_jdot*(c_rZ*t121 - c_rZ*t122) + d_C_y_jdot*(r_C_x*t116 + r_C_z*s_rZ) + d_C_z_jdot*(-c_rZ*t123 - r_C_y*s_rZ) + r_C_x_jdot*(c_rZ*d_C_y*s_rX - d_C_z*t117) + r_C_y_jdot*(-d_C_x*t116 - d_C_z*s_rZ) + r_C_z_jdot*(d_C_x*t117 + d_C_y*s_rZ) + s_rX_jdot*(c_rZ*d_C_y*r_C_x - c_rZ*t124) + s_rZ_jdot*t118
+    r_E_z_jdot = -t114 - t115
+    d_E_z_jdot = Z_rate + r_E_z_jdot
+    t126 = d_E_y*r_E_z - d_E_z*r_E_y
+    t127 = d_E_x*r_E_z
+    t128 = d_E_z*r_E_x
+    t129 = c_rX*r_E_z
+    t130 = r_E_y*s_rX
+    t131 = d_E_x*r_E_y
+    t132 = d_E_y*r_E_x
+    ry_dE_dot_axis_x_r_jdot = c_rX_jdot*(c_rZ*t127 - c_rZ*t128) + c_rZ_jdot*(-c_rX*t128 + d_E_x*(t129 - t130) + s_rX*t132) + d_E_x_jdot*(c_rZ*t129 - c_rZ*t130) + d_E_y_jdot*(r_E_x*t116 + r_E_z*s_rZ) + d_E_z_jdot*(-r_E_x*t117 - r_E_y*s_rZ) + r_E_x_jdot*(c_rZ*d_E_y*s_rX - d_E_z*t117) + r_E_y_jdot*(-d_E_x*t116 - d_E_z*s_rZ) + r_E_z_jdot*(d_E_x*t117 + d_E_y*s_rZ) + s_rX_jdot*(c_rZ*d_E_y*r_E_x - c_rZ*t131) + s_rZ_jdot*t126
+    ry_rate_det_jdot = -d_C_x*ry_dE_dot_axis_x_r_jdot - d_C_x_jdot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_jdot + d_E_x_jdot*ry_dC_dot_axis_x_r
+    inv_ry_rate_det_jdot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_jdot
+    t133 = d_C_x*inv_ry_rate_det
+    t134 = d_E_y_jdot*t133
+    t135 = d_C_x_jdot*inv_ry_rate_det
+    t136 = d_E_x_jdot*inv_ry_rate_det
+    t137 = d_E_x*inv_ry_rate_det
+    t138 = d_C_y_jdot*t137
+    t139 = d_C_x*d_E_y
+    t140 = d_C_y*d_E_x
+    rY_dY_jdot = -d_C_y*t136 + d_E_y*t135 + inv_ry_rate_det_jdot*(t139 - t140) + t134 - t138
+    t141 = -r_F_z
+    t142 = -inv_leg_jac_F_0_2*r_F_x - t141
+    t143 = axis_rY_y_jdot*t142
+    t144 = -axis_rY_y
+    t145 = -axis_rY_x*inv_leg_jac_F_0_1 - t144
+    t146 = r_F_z_jdot*t145
+    t147 = inv_leg_jac_F_0_1*r_F_x - r_F_y
+    t148 = axis_rY_z_jdot*t147
+    t149 = -axis_rY_z
+    t150 = axis_rY_x*inv_leg_jac_F_0_2 + t149
+    t151 = r_F_y_jdot*t150
+    t152 = -inv_leg_jac_F_0_1*r_F_z + inv_leg_jac_F_0_2*r_F_y
+    t153 = axis_rY_x_jdot*t152
+    t154 = axis_rY_x*r_F_y - axis_rY_y*r_F_x
+    t155 = -axis_rY_y*inv_leg_jac_F_0_2 + axis_rY_z*inv_leg_jac_F_0_1
+    t156 = r_F_x_jdot*t155
+    t157 = -axis_rY_x*r_F_z + axis_rY_z*r_F_x
+    t158 = axis_rY_x*t152 + axis_rY_y*t142 + axis_rY_z*t147
+    dq1_dY_jdot = inv_leg_jac_F_0_1_jdot*(rY_dY*t157 + 1.0) + inv_leg_jac_F_0_2_jdot*rY_dY*t154 + rY_dY*t143 + rY_dY*t146 + rY_dY*t148 + rY_dY*t151 + rY_dY*t153 + rY_dY*t156 + rY_dY_jdot*t158
+    t159 = d_E_z_jdot*t133
+    t160 = d_C_z_jdot*t137
+    t161 = d_C_x*d_E_z
+    t162 = d_C_z*d_E_x
+    rY_dZ_jdot = -d_C_z*t136 + d_E_z*t135 + inv_ry_rate_det_jdot*(t161 - t162) + t159 - t160
+    dq1_dZ_jdot = inv_leg_jac_F_0_1_jdot*rY_dZ*t157 + inv_leg_jac_F_0_2_jdot*(rY_dZ*t154 + 1.0) + rY_dZ*t143 + rY_dZ*t146 + rY_dZ*t148 + rY_dZ*t151 + rY_dZ*t153 + rY_dZ*t156 + rY_dZ_jdot*t158
+    rY_drX_jdot = -inv_ry_rate_det*r_C_y_jdot*t162 + inv_ry_rate_det*r_C_z_jdot*t140 + inv_ry_rate_det*r_E_y_jdot*t161 - inv_ry_rate_det*r_E_z_jdot*t139 + inv_ry_rate_det_jdot*(-d_C_x*t126 + d_E_x*t118) - r_C_y*t160 + r_C_z*t138 + r_E_y*t159 - r_E_z*t134 + t118*t136 - t126*t135
+    dq1_drX_jdot = inv_leg_jac_F_0_1_jdot*(rY_drX*t157 + t141) + inv_leg_jac_F_0_2_jdot*(rY_drX*t154 + r_F_y) + rY_drX*t143 + rY_drX*t148 + rY_drX*t153 + rY_drX*t156 + rY_drX_jdot*t158 + r_F_y_jdot*(inv_leg_jac_F_0_2 + rY_drX*t150) + r_F_z_jdot*(-inv_leg_jac_F_0_1 + rY_drX*t145)
+    axis_rZ_y_jdot = -s_rX_jdot
+    t163 = d_E_x*t133
+    t164 = c_rX*t163
+    t165 = s_rX*t163
+    t166 = c_rX*r_C_y + r_C_z*s_rX
+    t167 = c_rX*r_E_y + r_E_z*s_rX
+    t168 = c_rX*t132 - d_E_x*t167 + s_rX*t128
+    t169 = c_rX*t125 - d_C_x*t166 + s_rX*t120
+    rY_drZ_jdot = c_rX*r_E_x*t134 + c_rX_jdot*inv_ry_rate_det*(-d_C_x*(t131 - t132) + d_E_x*(t124 - t125)) + inv_ry_rate_det*s_rX_jdot*(-d_C_x*(t127 - t128) + d_E_x*(t119 - t120)) + inv_ry_rate_det_jdot*(d_C_x*t168 - d_E_x*t169) - r_C_x*s_rX*t160 + r_C_x_jdot*t137*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_jdot*t164 + r_C_z_jdot*t165 + r_E_x*s_rX*t159 - r_E_x_jdot*t133*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_jdot*t164 - r_E_z_jdot*t165 - t123*t138 + t135*(d_E_x*t166 + t168) + t136*(-d_C_x*t167 - t169)
+    dq1_drZ_jdot = axis_rZ_y_jdot*t142 + c_rX_jdot*t147 + inv_leg_jac_F_0_1_jdot*(c_rX*r_F_x + rY_drZ*t157) + inv_leg_jac_F_0_2_jdot*(-axis_rZ_y*r_F_x + rY_drZ*t154) + rY_drZ*t143 + rY_drZ*t148 + rY_drZ*t153 + rY_drZ_jdot*t158 + r_F_x_jdot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t155) + r_F_y_jdot*(-c_rX + rY_drZ*t150) + r_F_z_jdot*(axis_rZ_y + rY_drZ*t145)
+    t170 = 0.1*R_0_1_jdot
+    r_A_x_jdot = 0.08*R_0_2_jdot - t170
+    t171 = 0.1*R_1_1_jdot
+    r_A_y_jdot = 0.08*R_1_2_jdot - t171
+    t172 = 0.1*R_2_1_jdot
+    r_A_z_jdot = 0.08*R_2_2_jdot - t172
+    d_A_y_jdot = Y_rate + r_A_y_jdot
+    u_A_y_jdot = 0.8*d_A_y_jdot
+    reach_arg_A_jdot = R_1_1_jdot*(-0.02*R_1_1 + 0.016*R_1_2 + 0.2*Y + 0.09) + R_1_2_jdot*(0.016*R_1_1 - t101 - 0.072) + R_2_1_jdot*(-0.02*R_2_1 + 0.016*R_2_2 + 0.2*Z - 0.32) + R_2_2_jdot*(0.016*R_2_1 - t103 - t104 + 0.256) + Y_rate*(0.2*R_1_1 - t106 - 0.9) + Z_rate*(0.2*R_2_1 - t107 - t108 + 3.2)
+    inv_reach_A = (1.0/(reach_A))
+    reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot
+    q2_jdot = X_rate + reach_A_jdot - t170 + t92
+    t173 = X_rate - q2_jdot
+    d_A_x_jdot = r_A_x_jdot + t173
+    u_A_x_jdot = 0.8*d_A_x_jdot
+    inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot
+    inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y
+    d_A_z_jdot = Z_rate + r_A_z_jdot
+    u_A_z_jdot = 0.8*d_A_z_jdot
+    inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z
+    t174 = -r_A_z
+    t175 = -inv_leg_jac_A_0_2*r_A_x - t174
+    t176 = axis_rY_y_jdot*t175
+    t177 = -axis_rY_x*inv_leg_jac_A_0_1 - t144
+    t178 = r_A_z_jdot*t177
+    t179 = rY_dY*t178
+    t180 = inv_leg_jac_A_0_1*r_A_x - r_A_y
+    t181 = axis_rY_z_jdot*t180
+    t182 = axis_rY_x*inv_leg_jac_A_0_2 + t149
+    t183 = r_A_y_jdot*t182
+    t184 = rY_dY*t183
+    t185 = inv_leg_jac_A_0_1*r_A_z - inv_leg_jac_A_0_2*r_A_y
+    t186 = -t185
+    t187 = axis_rY_x_jdot*t186
+    t188 = axis_rY_x*r_A_y - axis_rY_y*r_A_x
+    t189 = inv_leg_jac_A_0_2_jdot*rY_dY*t188
+    t190 = -axis_rY_y*inv_leg_jac_A_0_2 + axis_rY_z*inv_leg_jac_A_0_1
+    t191 = r_A_x_jdot*t190
+    t192 = rY_dY*t191
+    t193 = -axis_rY_x*r_A_z + axis_rY_z*r_A_x
+    t194 = rY_dY*t193
+    t195 = axis_rY_x*t186 + axis_rY_y*t175 + axis_rY_z*t180
+    dq2_dY_jdot = inv_leg_jac_A_0_1_jdot*(t194 + 1.0) + rY_dY*t176 + rY_dY*t181 + rY_dY*t187 + rY_dY_jdot*t195 + t179 + t184 + t189 + t192
+    t196 = rY_dZ*t178
+    t197 = rY_dZ*t183
+    t198 = inv_leg_jac_A_0_1_jdot*rY_dZ*t193
+    t199 = rY_dZ*t191
+    t200 = rY_dZ*t188
+    dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(t200 + 1.0) + rY_dZ*t176 + rY_dZ*t181 + rY_dZ*t187 + rY_dZ_jdot*t195 + t196 + t197 + t198 + t199
+    t201 = rY_drX*t191
+    t202 = rY_drX*t182
+    t203 = rY_drX*t188
+    t204 = rY_drX*t193
+    dq2_drX_jdot = inv_leg_jac_A_0_1_jdot*(t174 + t204) + inv_leg_jac_A_0_2_jdot*(r_A_y + t203) + rY_drX*t176 + rY_drX*t181 + rY_drX*t187 + rY_drX_jdot*t195 + r_A_y_jdot*(inv_leg_jac_A_0_2 + t202) + r_A_z_jdot*(-inv_leg_jac_A_0_1 + rY_drX*t177) + t201
+    t205 = rY_drZ*t177
+    t206 = c_rX*r_A_x
+    t207 = rY_drZ*t193
+    t208 = axis_rZ_y*r_A_x
+    t209 = axis_rZ_y*inv_leg_jac_A_0_2
+    t210 = rY_drZ*t190
+    dq2_drZ_jdot = axis_rZ_y_jdot*t175 + c_rX_jdot*t180 + inv_leg_jac_A_0_1_jdot*(t206 + t207) + inv_leg_jac_A_0_2_jdot*(rY_drZ*t188 - t208) + rY_drZ*t176 + rY_drZ*t181 + rY_drZ*t187 + rY_drZ_jdot*t195 + r_A_x_jdot*(c_rX*inv_leg_jac_A_0_1 - t209 + t210) + r_A_y_jdot*(-c_rX + rY_drZ*t182) + r_A_z_jdot*(axis_rZ_y + t205)
+    u_C_y_jdot = 0.8*d_C_y_jdot
+    u_C_x_jdot = 0.8*d_C_x_jdot
+    inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot
+    inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_C_y_jdot + inv_u_C_x_jdot*u_C_y
+    u_C_z_jdot = 0.8*d_C_z_jdot
+    inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z
+    t211 = -r_C_z
+    t212 = -inv_leg_jac_C_0_2*r_C_x - t211
+    t213 = axis_rY_y_jdot*t212
+    t214 = -axis_rY_x*inv_leg_jac_C_0_1 - t144
+    t215 = r_C_z_jdot*t214
+    t216 = rY_dY*t215
+    t217 = inv_leg_jac_C_0_1*r_C_x - r_C_y
+    t218 = axis_rY_z_jdot*t217
+    t219 = axis_rY_x*inv_leg_jac_C_0_2 + t149
+    t220 = r_C_y_jdot*t219
+    t221 = rY_dY*t220
+    t222 = inv_leg_jac_C_0_1*r_C_z - inv_leg_jac_C_0_2*r_C_y
+    t223 = -t222
+    t224 = axis_rY_x_jdot*t223
+    t225 = axis_rY_x*r_C_y - axis_rY_y*r_C_x
+    t226 = inv_leg_jac_C_0_2_jdot*rY_dY*t225
+    t227 = -axis_rY_y*inv_leg_jac_C_0_2 + axis_rY_z*inv_leg_jac_C_0_1
+    t228 = r_C_x_jdot*t227
+    t229 = rY_dY*t228
+    t230 = -axis_rY_x*r_C_z + axis_rY_z*r_C_x
+    t231 = rY_dY*t230
+    t232 = axis_rY_x*t223 + axis_rY_y*t212 + axis_rY_z*t217
+    dq3_dY_jdot = inv_leg_jac_C_0_1_jdot*(t231 + 1.0) + rY_dY*t213 + rY_dY*t218 + rY_dY*t224 + rY_dY_jdot*t232 + t216 + t221 + t226 + t229
+    t233 = rY_dZ*t215
+    t234 = rY_dZ*t220
+    t235 = inv_leg_jac_C_0_1_jdot*rY_dZ*t230
+    t236 = rY_dZ*t228
+    t237 = rY_dZ*t225
+    dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(t237 + 1.0) + rY_dZ*t213 + rY_dZ*t218 + rY_dZ*t224 + rY_dZ_jdot*t232 + t233 + t234 + t235 + t236
+    t238 = rY_drX*t228
+    t239 = rY_drX*t219
+    t240 = rY_drX*t225
+    t241 = rY_drX*t230
+    dq3_drX_jdot = inv_leg_jac_C_0_1_jdot*(t211 + t241) + inv_leg_jac_C_0_2_jdot*(r_C_y + t240) + rY_drX*t213 + rY_drX*t218 + rY_drX*t224 + rY_drX_jdot*t232 + r_C_y_jdot*(inv_leg_jac_C_0_2 + t239) + r_C_z_jdot*(-inv_leg_jac_C_0_1 + rY_drX*t214) + t238
+    t242 = rY_drZ*t214
+    t243 = rY_drZ*t230
+    t244 = axis_rZ_y*r_C_x
+    t245 = axis_rZ_y*inv_leg_jac_C_0_2
+    t246 = rY_drZ*t227
+    dq3_drZ_jdot = axis_rZ_y_jdot*t212 + c_rX_jdot*t217 + inv_leg_jac_C_0_1_jdot*(t123 + t243) + inv_leg_jac_C_0_2_jdot*(rY_drZ*t225 - t244) + rY_drZ*t213 + rY_drZ*t218 + rY_drZ*t224 + rY_drZ_jdot*t232 + r_C_x_jdot*(c_rX*inv_leg_jac_C_0_1 - t245 + t246) + r_C_y_jdot*(-c_rX + rY_drZ*t219) + r_C_z_jdot*(axis_rZ_y + t242)
+    r_B_x_jdot = t170 + t92
+    r_B_y_jdot = t171 + t97
+    r_B_z_jdot = t100 + t172
+    d_B_x_jdot = r_B_x_jdot + t173
+    d_B_y_jdot = Y_rate + r_B_y_jdot
+    d_B_z_jdot = Z_rate + r_B_z_jdot
+    t247 = d_B_x_jdot*inv_length_B
+    t248 = d_B_y_jdot*inv_length_B
+    t249 = d_B_z_jdot*inv_length_B
+    length_B_jdot = d_B_x*t247 + d_B_y*t248 + d_B_z*t249
+    inv_length_B_jdot = -(inv_length_B*inv_length_B)*length_B_jdot
+    u_B_x_jdot = d_B_x*inv_length_B_jdot + t247
+    u_B_y_jdot = d_B_y*inv_length_B_jdot + t248
+    u_B_z_jdot = d_B_z*inv_length_B_jdot + t249
+    t250 = -axis_rY_y*u_B_z + axis_rY_z*u_B_y
+    t251 = r_B_x_jdot*t250
+    t252 = axis_rY_x*u_B_z - axis_rY_z*u_B_x
+    t253 = r_B_y_jdot*t252
+    t254 = -axis_rY_x*u_B_y + axis_rY_y*u_B_x
+    t255 = r_B_z_jdot*t254
+    t256 = axis_rY_x*r_B_y - axis_rY_y*r_B_x
+    t257 = -axis_rY_x*r_B_z + axis_rY_z*r_B_x
+    t258 = r_B_x*u_B_z - r_B_z*u_B_x
+    t259 = -t175*u_B_x - t258
+    t260 = axis_rY_y_jdot*t259
+    t261 = r_B_y*u_B_x
+    t262 = r_B_x*u_B_y - t180*u_B_x - t261
+    t263 = axis_rY_z_jdot*t262
+    t264 = r_B_z*u_B_y
+    t265 = axis_rY_x_jdot*(r_B_y*u_B_z - t186*u_B_x - t264)
+    t266 = axis_rY_y*r_B_z - axis_rY_z*r_B_y - t195
+    t267 = axis_rY_x*(r_B_y*u_B_z - t264) - axis_rY_y*t258 + axis_rY_z*(r_B_x*u_B_y - t261) - t195*u_B_x
+    dq4_dY_jdot = inv_leg_jac_A_0_1_jdot*(-t194*u_B_x - u_B_x) + rY_dY*t251 + rY_dY*t253 + rY_dY*t255 + rY_dY*t256*u_B_z_jdot + rY_dY*t260 + rY_dY*t263 + rY_dY*t265 + rY_dY_jdot*t267 - t179*u_B_x - t184*u_B_x - t189*u_B_x - t192*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_1 + rY_dY*t266) + u_B_y_jdot*(rY_dY*t257 + 1.0)
+    dq4_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-t200*u_B_x - u_B_x) + rY_dZ*t251 + rY_dZ*t253 + rY_dZ*t255 + rY_dZ*t257*u_B_y_jdot + rY_dZ*t260 + rY_dZ*t263 + rY_dZ*t265 + rY_dZ_jdot*t267 - t196*u_B_x - t197*u_B_x - t198*u_B_x - t199*u_B_x + u_B_x_jdot*(-inv_leg_jac_A_0_2 + rY_dZ*t266) + u_B_z_jdot*(rY_dZ*t256 + 1.0)
+    dq4_drX_jdot = inv_leg_jac_A_0_1_jdot*(r_A_z*u_B_x - t204*u_B_x) + inv_leg_jac_A_0_2_jdot*(-r_A_y*u_B_x - t203*u_B_x) + rY_drX*t251 + rY_drX*t260 + rY_drX*t263 + rY_drX*t265 + rY_drX_jdot*t267 + r_A_y_jdot*(-inv_leg_jac_A_0_2*u_B_x - t202*u_B_x) + r_A_z_jdot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t177*u_B_x) + r_B_y_jdot*(rY_drX*t252 + u_B_z) + r_B_z_jdot*(rY_drX*t254 - u_B_y) - t201*u_B_x + u_B_x_jdot*(rY_drX*t266 + t185) + u_B_y_jdot*(rY_drX*t257 - r_B_z) + u_B_z_jdot*(rY_drX*t256 + r_B_y)
+    t268 = axis_rZ_y*u_B_x
+    t269 = c_rX*u_B_x
+    dq4_drZ_jdot = axis_rZ_y_jdot*t259 + c_rX_jdot*t262 + inv_leg_jac_A_0_1_jdot*(-t206*u_B_x - t207*u_B_x) + inv_leg_jac_A_0_2_jdot*(-rY_drZ*t188*u_B_x + t208*u_B_x) + rY_drZ*t260 + rY_drZ*t263 + rY_drZ*t265 + rY_drZ_jdot*t267 + r_A_x_jdot*(-t210*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t209)) + r_A_y_jdot*(-rY_drZ*t182*u_B_x + t269) + r_A_z_jdot*(-t205*u_B_x - t268) + r_B_x_jdot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t250) + r_B_y_jdot*(rY_drZ*t252 - t269) + r_B_z_jdot*(rY_drZ*t254 + t268) + u_B_x_jdot*(axis_rZ_y*r_B_z - axis_rZ_y*t175 - c_rX*r_B_y - c_rX*t180 + rY_drZ*t266) + u_B_y_jdot*(c_rX*r_B_x + rY_drZ*t257) + u_B_z_jdot*(-axis_rZ_y*r_B_x + rY_drZ*t256)
+    r_D_x_jdot = t109 - t110 - t91
+    r_D_y_jdot = t112 - t113 - t96
+    r_D_z_jdot = t114 - t115 - t99
+    d_D_x_jdot = r_D_x_jdot + t111
+    d_D_y_jdot = Y_rate + r_D_y_jdot
+    d_D_z_jdot = Z_rate + r_D_z_jdot
+    t270 = d_D_x_jdot*inv_length_D
+    t271 = d_D_y_jdot*inv_length_D
+    t272 = d_D_z_jdot*inv_length_D
+    length_D_jdot = d_D_x*t270 + d_D_y*t271 + d_D_z*t272
+    inv_length_D_jdot = -(inv_length_D*inv_length_D)*length_D_jdot
+    u_D_x_jdot = d_D_x*inv_length_D_jdot + t270
+    u_D_y_jdot = d_D_y*inv_length_D_jdot + t271
+    u_D_z_jdot = d_D_z*inv_length_D_jdot + t272
+    t273 = -axis_rY_y*u_D_z + axis_rY_z*u_D_y
+    t274 = r_D_x_jdot*t273
+    t275 = axis_rY_x*u_D_z - axis_rY_z*u_D_x
+    t276 = r_D_y_jdot*t275
+    t277 = -axis_rY_x*u_D_y + axis_rY_y*u_D_x
+    t278 = r_D_z_jdot*t277
+    t279 = axis_rY_x*r_D_y - axis_rY_y*r_D_x
+    t280 = -axis_rY_x*r_D_z + axis_rY_z*r_D_x
+    t281 = r_D_x*u_D_z - r_D_z*u_D_x
+    t282 = -t212*u_D_x - t281
+    t283 = axis_rY_y_jdot*t282
+    t284 = r_D_y*u_D_x
+    t285 = r_D_x*u_D_y - t217*u_D_x - t284
+    t286 = axis_rY_z_jdot*t285
+    t287 = r_D_z*u_D_y
+    t288 = axis_rY_x_jdot*(r_D_y*u_D_z - t223*u_D_x - t287)
+    t289 = axis_rY_y*r_D_z - axis_rY_z*r_D_y - t232
+    t290 = axis_rY_x*(r_D_y*u_D_z - t287) - axis_rY_y*t281 + axis_rY_z*(r_D_x*u_D_y - t284) - t232*u_D_x
+    dq5_dY_jdot = inv_leg_jac_C_0_1_jdot*(-t231*u_D_x - u_D_x) + rY_dY*t274 + rY_dY*t276 + rY_dY*t278 + rY_dY*t279*u_D_z_jdot + rY_dY*t283 + rY_dY*t286 + rY_dY*t288 + rY_dY_jdot*t290 - t216*u_D_x - t221*u_D_x - t226*u_D_x - t229*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_1 + rY_dY*t289) + u_D_y_jdot*(rY_dY*t280 + 1.0)
+    dq5_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-t237*u_D_x - u_D_x) + rY_dZ*t274 + rY_dZ*t276 + rY_dZ*t278 + rY_dZ*t280*u_D_y_jdot + rY_dZ*t283 + rY_dZ*t286 + rY_dZ*t288 + rY_dZ_jdot*t290 - t233*u_D_x - t234*u_D_x - t235*u_D_x - t236*u_D_x + u_D_x_jdot*(-inv_leg_jac_C_0_2 + rY_dZ*t289) + u_D_z_jdot*(rY_dZ*t279 + 1.0)
+    dq5_drX_jdot = inv_leg_jac_C_0_1_jdot*(r_C_z*u_D_x - t241*u_D_x) + inv_leg_jac_C_0_2_jdot*(-r_C_y*u_D_x - t240*u_D_x) + rY_drX*t274 + rY_drX*t283 + rY_drX*t286 + rY_drX*t288 + rY_drX_jdot*t290 + r_C_y_jdot*(-inv_leg_jac_C_0_2*u_D_x - t239*u_D_x) + r_C_z_jdot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t214*u_D_x) + r_D_y_jdot*(rY_drX*t275 + u_D_z) + r_D_z_jdot*(rY_drX*t277 - u_D_y) - t238*u_D_x + u_D_x_jdot*(rY_drX*t289 + t222) + u_D_y_jdot*(rY_drX*t280 - r_D_z) + u_D_z_jdot*(rY_drX*t279 + r_D_y)
+    t291 = axis_rZ_y*u_D_x
+    t292 = c_rX*u_D_x
+    dq5_drZ_jdot = axis_rZ_y_jdot*t282 + c_rX_jdot*t285 + inv_leg_jac_C_0_1_jdot*(-t123*u_D_x - t243*u_D_x) + inv_leg_jac_C_0_2_jdot*(-rY_drZ*t225*u_D_x + t244*u_D_x) + rY_drZ*t283 + rY_drZ*t286 + rY_drZ*t288 + rY_drZ_jdot*t290 + r_C_x_jdot*(-t246*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t245)) + r_C_y_jdot*(-rY_drZ*t219*u_D_x + t292) + r_C_z_jdot*(-t242*u_D_x - t291) + r_D_x_jdot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t273) + r_D_y_jdot*(rY_drZ*t275 - t292) + r_D_z_jdot*(rY_drZ*t277 + t291) + u_D_x_jdot*(axis_rZ_y*r_D_z - axis_rZ_y*t212 - c_rX*r_D_y - c_rX*t217 + rY_drZ*t289) + u_D_y_jdot*(c_rX*r_D_x + rY_drZ*t280) + u_D_z_jdot*(-axis_rZ_y*r_D_x + rY_drZ*t279)
+    qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot + dq1_drX_jdot*rX_rate + dq1_drZ_jdot*rZ_rate
+    qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot + dq2_drX_jdot*rX_rate + dq2_drZ_jdot*rZ_rate
+    qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot + dq3_drX_jdot*rX_rate + dq3_drZ_jdot*rZ_rate
+    qdd_bias4 = Y_rate*dq4_dY_jdot + Z_rate*dq4_dZ_jdot + dq4_drX_jdot*rX_rate + dq4_drZ_jdot*rZ_rate
+    qdd_bias5 = Y_rate*dq5_dY_jdot + Z_rate*dq5_dZ_jdot + dq5_drX_jdot*rX_rate + dq5_drZ_jdot*rZ_rate
+    t293 = qdd1 - qdd_bias1
+    t294 = qdd2 - qdd_bias2
+    t295 = qdd3 - qdd_bias3
+    t296 = qdd4 - qdd_bias4
+    t297 = qdd5 - qdd_bias5
+    X_accel = dX_dq_0*t293 + dX_dq_1*t294 + dX_dq_2*t295 + dX_dq_3*t296 + dX_dq_4*t297
+    Y_accel = dY_dq_0*t293 + dY_dq_1*t294 + dY_dq_2*t295 + dY_dq_3*t296 + dY_dq_4*t297
+    Z_accel = dZ_dq_0*t293 + dZ_dq_1*t294 + dZ_dq_2*t295 + dZ_dq_3*t296 + dZ_dq_4*t297
+    rX_accel = drX_dq_0*t293 + drX_dq_1*t294 + drX_dq_2*t295 + drX_dq_3*t296 + drX_dq_4*t297
+    rZ_accel = drZ_dq_0*t293 + drZ_dq_1*t294 + drZ_dq_2*t295 + drZ_dq_3*t296 + inv_robot_lu_U_4_4*t297
+
+    # -- outputs --
+    xd[0] = X_rate
+    xd[1] = Y_rate
+    xd[2] = Z_rate
+    xd[3] = rX_rate
+    xd[4] = rZ_rate
+    xdd[0] = X_accel
+    xdd[1] = Y_accel
+    xdd[2] = Z_accel
+    xdd[3] = rX_accel
+    xdd[4] = rZ_accel
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_batch(x, qd, qdd, xd, xdd, status):
+    """``joint_motion`` over the first axis of x, qd, qdd, xd, xdd; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: x must have shape (N, 5), status (N,)")
+    if qd.shape[0] != status.shape[0] or qd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: qd must have shape (N, 5), status (N,)")
+    if qdd.shape[0] != status.shape[0] or qdd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: qdd must have shape (N, 5), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: xd must have shape (N, 5), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (5,):
+        raise ValueError("joint_motion_batch: xdd must have shape (N, 5), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = joint_motion(x[i], qd[i], qdd[i], xd[i], xdd[i])
+
+
+
+# -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
+#
+# The unknown is the pose (X, Y, Z, rX, rZ, rY); Newton solves the constraints of
+# links A, B, C, D, E, F (row indices FK_ROWS), each step halved until the squared
+# residual decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when
+# all six residuals are below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its
+# task coordinates holds (every carriage ahead of its platform joints) and gives back q and rY:
+# the machine's assembly mode. A warm start tries the
+# guess first; a cold start tries FK_SEEDS in order, rY from the inverse kinematics of each.
+
+FK_POSE = ('X', 'Y', 'Z', 'rX', 'rZ', 'rY')
+FK_ROWS = (0, 1, 2, 3, 4, 5)
+FK_LOWER = np.array([-1.0, -1.0, 0.0, -0.5235987755982988, -0.5235987755982988, -1.5707963267948966])
+FK_UPPER = np.array([2.0, 1.0, 1.5, 0.5235987755982988, 0.5235987755982988, 0.0])
+FK_SEEDS = np.array(
+    [
+        [1.0, 0.3, 1.025, 0.0, 0.0],
+        [0.2, 0.0, 0.85, 0.0, 0.0],
+        [1.8, 0.0, 0.85, 0.0, 0.0],
+        [0.2, 0.6, 0.85, 0.0, 0.0],
+        [1.8, 0.6, 0.85, 0.0, 0.0],
+        [0.2, 0.0, 1.2, 0.0, 0.0],
+        [1.8, 0.0, 1.2, 0.0, 0.0],
+        [0.2, 0.6, 1.2, 0.0, 0.0],
+        [1.8, 0.6, 1.2, 0.0, 0.0],
+    ]
+)
+FK_CONVERGED = 1e-14
+FK_RESIDUAL_TOLERANCE = 1e-12
+FK_ROUND_TRIP_TOLERANCE = 1e-08
+FK_MAX_ITERATIONS = 40
+FK_MAX_HALVINGS = 30
+FK_CHUNK = 1024
+STATUS_NOT_CONVERGED = 101
+STATUS_OTHER_ASSEMBLY = 102
+_M = 6
+_N = 5
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fk_workspace():
+    """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
+    jacobian, Newton matrix, step, and q, rY, link X extents of the inverse kinematics."""
+    return (
+        np.empty(6),
+        np.empty((6, _M)),
+        np.empty(_M),
+        np.empty(6),
+        np.empty((6, _M)),
+        np.empty((_M, _M)),
+        np.empty(_M),
+        np.empty(_N),
+        np.empty(1),
+        np.empty(6),
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve_in_place(a, b):
+    """Solve a·x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+    False when a pivot vanishes (a singular Newton matrix)."""
+    m = b.shape[0]
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if not abs(a[p, k]) > 0.0:
+            return False
+        if p != k:
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, m):
+            f = a[i, k] / a[k, k]
+            for j in range(k + 1, m):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(m - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, m):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solved_merit(residual):
+    """Sum of squares and largest magnitude of the residuals Newton solves."""
+    merit = 0.0
+    worst = 0.0
+    for i in FK_ROWS:
+        merit += residual[i] * residual[i]
+        worst = max(worst, abs(residual[i]))
+    return merit, worst
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_newton(q, pose, work):
+    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations); the
+    residual and jacobian of ``work`` hold their values at the final pose."""
+    residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
+    constraint_residuals(q, pose, residual, jacobian)
+    merit, worst = _solved_merit(residual)
+    for iteration in range(FK_MAX_ITERATIONS):
+        if worst <= FK_CONVERGED:
+            return True, iteration
+        for a in range(_M):
+            for j in range(_M):
+                matrix[a, j] = jacobian[FK_ROWS[a], j]
+            step[a] = -residual[FK_ROWS[a]]
+        if not _solve_in_place(matrix, step):
+            return False, iteration
+        alpha = 1.0
+        accepted = False
+        for _ in range(FK_MAX_HALVINGS):
+            for j in range(_M):
+                trial[j] = min(max(pose[j] + alpha * step[j], FK_LOWER[j]), FK_UPPER[j])
+            constraint_residuals(q, trial, trial_residual, trial_jacobian)
+            trial_merit, trial_worst = _solved_merit(trial_residual)
+            if trial_merit <= (1.0 - 1e-4 * alpha) * merit:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:  # no decrease left: converged to rounding, or stuck
+            return worst <= FK_RESIDUAL_TOLERANCE, iteration
+        pose[:] = trial
+        residual[:] = trial_residual
+        jacobian[:, :] = trial_jacobian
+        merit, worst = trial_merit, trial_worst
+    return worst <= FK_CONVERGED, FK_MAX_ITERATIONS
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_verify(q, pose, work):
+    """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
+    and rY; else the status."""
+    residual = work[0]
+    for k in range(6):
+        if not abs(residual[k]) <= FK_RESIDUAL_TOLERANCE:
+            return STATUS_NOT_CONVERGED
+    q_check, ry_check = work[7], work[8]
+    if actuator_positions(pose[:_N], q_check, ry_check, work[9]) != 0:
+        return STATUS_OTHER_ASSEMBLY
+    for i in range(_N):
+        if not abs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE:
+            return STATUS_OTHER_ASSEMBLY
+    if not abs(ry_check[0] - pose[_M - 1]) <= FK_ROUND_TRIP_TOLERANCE:
+        return STATUS_OTHER_ASSEMBLY
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_solve(q, pose, work):
+    """Forward kinematics into ``pose``, warm from it when its first entry is not NaN. Returns
+    (status, iterations); a failed solve leaves ``pose`` NaN."""
+    total = 0
+    status = STATUS_NOT_CONVERGED
+    if pose[0] == pose[0]:
+        converged, iterations = _fk_newton(q, pose, work)
+        total += iterations
+        if converged:
+            status = _fk_verify(q, pose, work)
+            if status == 0:
+                return 0, total
+    for s in range(FK_SEEDS.shape[0]):
+        for j in range(_N):
+            pose[j] = FK_SEEDS[s, j]
+        if actuator_positions(pose[:_N], work[7], work[8], work[9]) != 0:
+            continue
+        pose[_M - 1] = work[8][0]
+        converged, iterations = _fk_newton(q, pose, work)
+        total += iterations
+        if converged:
+            verdict = _fk_verify(q, pose, work)
+            if verdict == 0:
+                return 0, total
+            if verdict == STATUS_OTHER_ASSEMBLY:
+                status = verdict
+    pose[:] = math.nan
+    return status, total
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics(q, pose, residual, iterations):
+    """Forward kinematics: the pose (X, Y, Z, rX, rZ, rY) of actuator positions q.
+
+    Arguments (single sample):
+    q: (5,) actuator positions; m [in]
+    pose: (6,) on entry a guess (warm start) or NaN (cold start); on exit the pose
+        (X, Y, Z, rX, rZ, rY); m, rad; NaN when the solve failed [in/out]
+    residual: (6,) loop-closure residuals of links A..F at the pose; m^2 [out]
+    iterations: (1,) Newton iterations spent [out]
+    Returns the status: 0, STATUS_NOT_CONVERGED or STATUS_OTHER_ASSEMBLY.
+    """
+    if q.shape != (5,):
+        raise ValueError("forward_kinematics: q must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("forward_kinematics: pose must have shape (6,)")
+    if residual.shape != (6,) or iterations.shape != (1,):
+        raise ValueError("forward_kinematics: residual must have shape (6,), iterations (1,)")
+    work = _fk_workspace()
+    status, total = _fk_solve(q, pose, work)
+    residual[:] = work[0]
+    iterations[0] = total
+    return status
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics_batch(q, pose, residual, iterations, status, warm):
+    """``forward_kinematics`` over the first axis: q (N, 5) in; pose (N, 6),
+    residual (N, 6), iterations (N, 1), status (N,) out. With ``warm`` each sample starts from
+    the previous one's pose (within chunks of FK_CHUNK samples, run in parallel), else cold."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or pose.shape != (n, 6):
+        raise ValueError("forward_kinematics_batch: q must have shape (N, 5), pose (N, 6)")
+    if residual.shape != (n, 6) or iterations.shape != (n, 1):
+        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6), iterations (N, 1)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i], total = _fk_solve(q[i], pose[i], work)
+            residual[i, :] = work[0]
+            iterations[i, 0] = total
+            guess[:] = pose[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return inverse_dynamics(pose[:_N], xd, xdd, theta, tau)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
+    """Actuator forces Gamma for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
+        raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("inverse_dynamics_joint: pose must have shape (6,)")
+    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
+    """``inverse_dynamics_joint`` over the first axis of q, qd, qdd, pose, tau (theta shared); the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
+        raise ValueError("inverse_dynamics_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
+    if tau.shape[0] != n or tau.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_joint_batch: tau must have shape (N, 5)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, xd, xdd)
+            guess[:] = pose[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_joint(q, qd, qdd, pose, phi, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return regressor(pose[:_N], xd, xdd, phi)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint(q, qd, qdd, pose, phi):
+    """Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    phi: (5, 19) dGamma/dtheta [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
+        raise ValueError("regressor_joint: q, qd, qdd must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("regressor_joint: pose must have shape (6,)")
+    return _regressor_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
+        raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
+    if phi.shape[0] != n or phi.shape[1:] != (5, 19):
+        raise ValueError("regressor_joint_batch: phi must have shape (N, 5, 19)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            if warm:
+                pose[i, :] = guess
+            else:
+                pose[i, :] = math.nan
+            status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
+            guess[:] = pose[i]
 

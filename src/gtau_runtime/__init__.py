@@ -4,10 +4,28 @@ import gtau_runtime as gt
 m = gt.Gantry3()                        # kernels of geometry/gantry_tau.toml
 q = m.inverse_kinematics(x)             # x (N, 3) TCP position in m -> q (N, 3) in m
 tau = m.inverse_dynamics(x, xd, xdd)    # -> actuator forces (N, 3) in N
+x = m.forward_kinematics(q)             # encoder readings q (N, 3) -> x (N, 3)
+tau = m.inverse_dynamics_joint(q, qd, qdd)   # from actuator data directly
 """
 
-from gtau_runtime.machine import Gantry3, Gantry5, GantryMachine, InverseKinematics, Jacobians
+from gtau_runtime.machine import (
+    ForwardKinematics,
+    Gantry3,
+    Gantry5,
+    GantryMachine,
+    InverseKinematics,
+    Jacobians,
+)
 from gtau_runtime.trajectories import Trajectory, multisine
 
-__all__ = ["Gantry3", "Gantry5", "GantryMachine", "InverseKinematics", "Jacobians", "Trajectory", "multisine"]
+__all__ = [
+    "ForwardKinematics",
+    "Gantry3",
+    "Gantry5",
+    "GantryMachine",
+    "InverseKinematics",
+    "Jacobians",
+    "Trajectory",
+    "multisine",
+]
 __version__ = "0.1.0"

@@ -28,6 +28,10 @@ class NumbaBackend:
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
         getattr(self.module, f"{kernel}_batch")(*arrays, status)
 
+    def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
+        """A forward-kinematics function (``forward_kinematics`` or a joint-space composite)."""
+        getattr(self.module, f"{function}_batch")(*arrays, status, warm)
+
 
 class CBackend:
     """Batch calls into the C library, compiled on first use (``make generate`` prebuilds it)."""
@@ -44,6 +48,22 @@ class CBackend:
             function.restype = ctypes.c_size_t
             function.argtypes = [ctypes.c_size_t] + [_DOUBLE_P] * n_args + [_INT_P]
             self._batch[kernel] = function
+        fk = manifest["forward_kinematics"]
+        solvers = {"forward_kinematics": 4}
+        for composite, kernel in fk["composites"].items():
+            spec = manifest["kernels"][kernel]
+            extra = [a for a in spec["inputs"] if a["name"] not in ("x", "xd", "xdd")]
+            solvers[composite] = 3 + len(extra) + 1 + len(spec["outputs"])
+        self._solvers = {}
+        for name, n_args in solvers.items():
+            function = getattr(self.library, f"{machine}_{name}_batch")
+            function.restype = ctypes.c_size_t
+            function.argtypes = [ctypes.c_size_t] + [_DOUBLE_P] * n_args + [ctypes.c_int, _INT_P]
+            self._solvers[name] = function
+
+    def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
+        pointers = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]
+        self._solvers[function](status.shape[0], *pointers, int(bool(warm)), status.ctypes.data_as(_INT_P))
 
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
         pointers = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]

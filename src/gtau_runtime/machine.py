@@ -35,6 +35,22 @@ class InverseKinematics(NamedTuple):
         return np.stack([self.phi, self.theta], axis=-1)
 
 
+class ForwardKinematics(NamedTuple):
+    """Full forward kinematics of actuator positions q (N, n).
+
+    ``x`` (N, n) task coordinates in m, rad; ``rY`` (N,) in rad; ``residual`` (N, 6) the
+    loop-closure residuals |p_k - a_k|^2 - L_k^2 of links A..F in m^2; ``iterations`` (N,) the
+    Newton iterations spent; ``ok`` (N,) True where the pose was found (elsewhere x and rY are
+    NaN; only with ``errors="mask"``). Unbatched for a single sample.
+    """
+
+    x: np.ndarray
+    rY: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    ok: np.ndarray
+
+
 @dataclass(frozen=True)
 class Jacobians:
     """Jacobians at a pose (unbatched for a single sample).
@@ -171,6 +187,107 @@ class GantryMachine:
         if not (xd.shape == x.shape and xdd.shape == x.shape and single == single_d == single_dd):
             raise ValueError(f"xd, xdd: shapes {np.shape(xd)} and {np.shape(xdd)} must match x's {np.shape(x)}")
         return {"x": x, "xd": xd, "xdd": xdd}, single
+
+    def _joint_motion(self, q, qd, qdd) -> tuple[dict[str, np.ndarray], bool]:
+        q, single = _as_samples("q", q, self.dof)
+        qd, single_d = _as_samples("qd", qd, self.dof)
+        qdd, single_dd = _as_samples("qdd", qdd, self.dof)
+        if not (qd.shape == q.shape and qdd.shape == q.shape and single == single_d == single_dd):
+            raise ValueError(f"qd, qdd: shapes {np.shape(qd)} and {np.shape(qdd)} must match q's {np.shape(q)}")
+        return {"q": q, "qd": qd, "qdd": qdd}, single
+
+    def _solve(self, function: str, inputs: list[np.ndarray], outputs: dict[str, np.ndarray], warm_start: bool):
+        """Run a forward-kinematics function; returns (pose (N, m), status (N,))."""
+        n = inputs[0].shape[0]
+        pose = np.empty((n, self.dof + 1), dtype=np.float64)
+        status = np.zeros(n, dtype=np.int32)
+        self._backend.run_solver(function, [*inputs, pose, *outputs.values()], status, warm_start)
+        return pose, status
+
+    def _failure(self, blame: str, status: np.ndarray, values: np.ndarray) -> None:
+        failed = np.flatnonzero(status)
+        if failed.size:
+            i = int(failed[0])
+            code = int(status[i])
+            reason = self._status.get(code, f"status {code}")
+            more = f" ({failed.size} samples fail)" if failed.size > 1 else ""
+            raise ValueError(f"{blame}: sample {i} = {values[i].tolist()} cannot be handled: {reason}{more}")
+
+    def forward_kinematics(
+        self, q, full: bool = False, errors: str = "raise", warm_start: bool = True
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray] | ForwardKinematics:
+        """Task coordinates x (N, n) in m, rad of actuator positions q (N, n) in m.
+
+        Damped Newton on the six loop-closure constraints (eq. 4.1) inside the kernel; every
+        result is verified (all residuals < 1e-12 m^2, and the inverse kinematics of x gives
+        back q: the machine's assembly mode). With ``warm_start`` each sample starts from the
+        previous one's pose (a trajectory), else from the cold-start seeds.
+
+        ``errors="raise"`` raises a ``ValueError`` naming the first sample without a pose;
+        ``errors="mask"`` returns ``(x, ok)`` instead, x NaN where ``ok`` is False. ``full=True``
+        returns a ``ForwardKinematics`` (rY, residuals, iterations and ``ok`` too).
+        """
+        if errors not in ("raise", "mask"):
+            raise ValueError(f"errors: expected 'raise' or 'mask', got {errors!r}")
+        q, single = _as_samples("q", q, self.dof)
+        n = q.shape[0]
+        residual = np.empty((n, 6), dtype=np.float64)
+        iterations = np.empty((n, 1), dtype=np.float64)
+        pose, status = self._solve(
+            "forward_kinematics", [q], {"residual": residual, "iterations": iterations}, warm_start
+        )
+        if errors == "raise":
+            self._failure("q", status, q)
+        ok = status == 0
+        x = np.ascontiguousarray(pose[:, : self.dof])
+        result = ForwardKinematics(x, pose[:, -1].copy(), residual, iterations[:, 0].astype(np.int64), ok)
+        if single:
+            result = ForwardKinematics(
+                result.x[0], float(result.rY[0]), result.residual[0], int(result.iterations[0]), bool(ok[0])
+            )
+        if full:
+            return result
+        return (result.x, result.ok) if errors == "mask" else result.x
+
+    def task_motion(self, q, qd, qdd, warm_start: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, xd, xdd) of the actuator motion (q, qd, qdd), each (N, n) in SI units:
+        forward kinematics, then ``xd = J·qd`` and ``xdd = J·qdd + Jd·qd``."""
+        inputs, single = self._joint_motion(q, qd, qdd)
+        x = self.forward_kinematics(inputs["q"], warm_start=warm_start)
+        out = self._run("joint_motion", {"x": x, "qd": inputs["qd"], "qdd": inputs["qdd"]}, "q")
+        result = (x, out["xd"], out["xdd"])
+        return tuple(r[0] for r in result) if single else result
+
+    def _joint_composite(self, composite: str, inputs: dict, extra: dict, warm_start: bool) -> np.ndarray:
+        kernel = self.model["forward_kinematics"]["composites"][composite]
+        spec = self.model["kernels"][kernel]
+        n = inputs["q"].shape[0]
+        outputs = {o["name"]: np.empty((n, *o["shape"]), dtype=np.float64) for o in spec["outputs"]}
+        arrays = [inputs["q"], inputs["qd"], inputs["qdd"], *extra.values()]
+        _, status = self._solve(composite, arrays, outputs, warm_start)
+        self._failure("q", status, inputs["q"])
+        (value,) = outputs.values()
+        bad = ~np.isfinite(value.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"q: sample {i}: non-finite {composite} (a numerically singular pose or overflow)")
+        return value
+
+    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True) -> np.ndarray:
+        """Actuator forces Γ (N, n) in N for the actuator motion (q, qd, qdd), each (N, n) in m,
+        m/s, m/s^2 (as measured by the encoders): forward kinematics, ``joint_motion``, then the
+        inverse dynamics, in one compiled call."""
+        inputs, single = self._joint_motion(q, qd, qdd)
+        tau = self._joint_composite(
+            "inverse_dynamics_joint", inputs, {"theta": self.parameter_vector(params)}, warm_start
+        )
+        return tau[0] if single else tau
+
+    def regressor_joint(self, q, qd, qdd, warm_start: bool = True) -> np.ndarray:
+        """Φ (N, n, P) with Γ = Φ @ θ for the actuator motion (q, qd, qdd)."""
+        inputs, single = self._joint_motion(q, qd, qdd)
+        phi = self._joint_composite("regressor_joint", inputs, {}, warm_start)
+        return phi[0] if single else phi
 
     def inverse_kinematics(self, x, full: bool = False) -> np.ndarray | InverseKinematics:
         """Actuator positions q (N, n) in m for task coordinates x (N, n); ``full=True`` also
