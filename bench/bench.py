@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 import gtau_runtime as gt  # noqa: E402
 
 RESULTS: list[tuple[str, str, str]] = []
+AXES = ("x", "y", "z", "rx", "rz")
 
 
 def report(name: str, value: str, verdict: str = "") -> None:
@@ -45,9 +46,13 @@ def median_time(function, runs: int) -> tuple[float, list[float]]:
     return statistics.median(times), times
 
 
+def goal(value: float, minimum: float) -> str:
+    return f"goal >= {minimum:g}x: {'met' if value >= minimum else 'MISSED'}"
+
+
 def workspace_motion(machine, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    x = np.column_stack([rng.uniform(*machine.workspace[a], n) for a in ("x", "y", "z", "rx", "rz")[: machine.dof]])
+    x = np.column_stack([rng.uniform(*machine.workspace[a], n) for a in AXES[: machine.dof]])
     return x, 0.5 * rng.standard_normal(x.shape), 5.0 * rng.standard_normal(x.shape)
 
 
@@ -133,11 +138,143 @@ def bench_c(machine, limit: float) -> None:
         flags += [f"-DGTAU_MACHINE_UPPER={name.upper()}", f"-DGTAU_DOF={machine.dof}", "-include", f"{name}.h"]
         sources = [str(ROOT / "bench" / "c_bench.c"), str(folder / f"{name}.c")]
         subprocess.run([cc, *flags, "-I", str(folder), *sources, "-o", str(exe), "-lm"], check=True)
-        box = [str(v) for a in ("x", "y", "z", "rx", "rz")[: machine.dof] for v in machine.workspace[a]]
+        box = [str(v) for a in AXES[: machine.dof] for v in machine.workspace[a]]
         done = subprocess.run([str(exe), "4096", "1000000", "7", *box], check=True, capture_output=True, text=True)
-    values = [float(line.split()[1]) for line in done.stdout.splitlines() if line.startswith("ns_per_call")]
-    value = statistics.median(values)
-    report(f"ns per call, median of 7 [{min(values):.0f}..{max(values):.0f}]", f"{value:.1f} ns", target(value, limit))
+    lines = [line.split() for line in done.stdout.splitlines()]
+    figures = (
+        ("ns_per_call", "ns per call", limit),
+        ("fk_ns_per_call", "FK warm on the 1 kHz path: ns per call", None),
+    )
+    for key, name, key_limit in figures:
+        values = [float(value) for first, value, *_ in lines if first == key]
+        value = statistics.median(values)
+        verdict = target(value, key_limit) if key_limit else ""
+        report(f"{name}, median of 7 [{min(values):.0f}..{max(values):.0f}]", f"{value:.1f} ns", verdict)
+
+
+def smooth_trajectory(machine, n: int, rate: float = 1000.0) -> np.ndarray:
+    """A smooth periodic path x (n, dof) inside the nominal workspace box, sampled at ``rate`` Hz:
+    per axis the box centre plus sines of 0.1, 0.2 and 0.3 Hz (weights 0.5, 0.3, 0.2, phases
+    (j + 1)(k + 1)) scaled to 40% of the half-range (as bench/c_bench.c builds it)."""
+    t = np.arange(n) / rate
+    columns = []
+    for k, axis in enumerate(AXES[: machine.dof]):
+        lo, hi = machine.workspace[axis]
+        wave = sum(
+            w * np.sin(2 * np.pi * f * t + (j + 1) * (k + 1))
+            for j, (w, f) in enumerate(((0.5, 0.1), (0.3, 0.2), (0.2, 0.3)))
+        )
+        columns.append(0.5 * (lo + hi) + 0.4 * 0.5 * (hi - lo) * wave)
+    return np.column_stack(columns)
+
+
+def fk_batch(machine, q: np.ndarray, warm: bool):
+    """The raw Numba batch forward kinematics on q, outputs allocated once: (call, pose, iterations, status)."""
+    n = q.shape[0]
+    pose = np.empty((n, machine.dof + 1))
+    residual = np.empty((n, 6))
+    iterations = np.empty((n, 1))
+    status = np.zeros(n, dtype=np.int32)
+    kernel = machine.numba_kernels.forward_kinematics_batch
+
+    def call() -> None:
+        kernel(q, pose, residual, iterations, status, warm)
+
+    return call, pose, iterations, status
+
+
+def time_fk(name: str, call, n: int, limit: float | None, runs: int = 7) -> float:
+    """Report the median ns per sample of ``call`` over ``runs`` runs of n samples."""
+    seconds, times = median_time(call, runs)
+    value = seconds / n * 1e9
+    spread = f"[{min(times) / n * 1e9:.0f}..{max(times) / n * 1e9:.0f}]"
+    report(f"{name}, median of {runs} {spread}", f"{value:.1f} ns", target(value, limit) if limit else "")
+    return value
+
+
+def bench_forward_kinematics(machine, warm_limit: float, cold_limit: float | None, goal_ratio: float | None) -> None:
+    """Forward kinematics, one thread: warm-started along a smooth 1 kHz path (what a control loop
+    does) and cold from the seeds on random poses; then the thesis's approach as the baseline."""
+    n_path, n_random = 1_000_000, 100_000
+    print(
+        f"{machine.machine}: Numba batch forward kinematics, warm along a {n_path:.0e}-sample 1 kHz path,"
+        f" cold on {n_random:.0e} random poses in the nominal workspace:"
+    )
+    x_path = smooth_trajectory(machine, n_path)
+    q_path = machine.inverse_kinematics(x_path)
+    x_random = workspace_motion(machine, n_random, seed=2)[0]
+    q_random = machine.inverse_kinematics(x_random)
+    warm, warm_pose, warm_iterations, warm_status = fk_batch(machine, q_path, True)
+    cold, cold_pose, cold_iterations, cold_status = fk_batch(machine, q_random, False)
+    fk_batch(machine, q_path[:8], True)[0]()  # compile, or load from the cache
+    all_threads = numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(1)
+    warm_ns = time_fk("warm, 1 thread: ns per sample", warm, n_path, warm_limit)
+    cold_ns = time_fk("cold (seeds), 1 thread: ns per sample", cold, n_random, cold_limit)
+    numba.set_num_threads(all_threads)
+    if all_threads > 1:
+        time_fk(f"warm, {all_threads} threads: ns per sample", warm, n_path, None)
+    assert (warm_status == 0).all() and (cold_status == 0).all()
+    raw = max(abs(warm_pose[:, : machine.dof] - x_path).max(), abs(cold_pose[:, : machine.dof] - x_random).max())
+    assert raw < 1e-10, raw
+    report(
+        "mean Newton iterations per sample: warm, cold",
+        f"{warm_iterations.mean():.2f}, {cold_iterations.mean():.2f}",
+        "",
+    )
+    warm_error = abs(machine.forward_kinematics(q_path) - x_path).max()
+    cold_error = abs(machine.forward_kinematics(q_random, warm_start=False) - x_random).max()
+    report("forward_kinematics max |x_fk - x|: warm path, cold random", f"{warm_error:.1e}, {cold_error:.1e}", "")
+    bench_fk_baseline(machine, q_random[:200], x_random[:200], warm_ns, cold_ns, goal_ratio)
+
+
+def bench_fk_baseline(
+    machine, q: np.ndarray, x: np.ndarray, warm_ns: float, cold_ns: float, goal_ratio: float | None
+) -> None:
+    """The thesis's approach (Matlab lsqnonlin from a good start): scipy least_squares per sample on
+    the same residuals with their analytic Jacobian, from the workspace-centre seed."""
+    from scipy.optimize import least_squares
+
+    n = q.shape[0]
+    print(
+        f"{machine.machine}: baseline, the thesis's approach: scipy.optimize.least_squares (trf) per sample on the same"
+        f" residuals, analytic Jacobian, from the workspace-centre seed, ftol = xtol = gtol = 1e-15 (N = {n}):"
+    )
+    kernels = machine.numba_kernels
+    seed = kernels.FK_SEEDS[0]
+    start = np.append(seed, machine.inverse_kinematics(seed, full=True).rY)
+    residual, jacobian = np.empty(6), np.empty((6, machine.dof + 1))
+
+    def fun(pose: np.ndarray, qi: np.ndarray) -> np.ndarray:
+        kernels.constraint_residuals(qi, pose, residual, jacobian)
+        return residual.copy()
+
+    def jac(pose: np.ndarray, qi: np.ndarray) -> np.ndarray:
+        kernels.constraint_residuals(qi, pose, residual, jacobian)
+        return jacobian.copy()
+
+    solutions = []
+
+    def solve_all() -> None:
+        solutions[:] = [least_squares(fun, start, jac=jac, args=(qi,), ftol=1e-15, xtol=1e-15, gtol=1e-15) for qi in q]
+
+    solve_all()  # compile constraint_residuals
+    seconds, times = median_time(solve_all, 5)
+    value = seconds / n * 1e6
+    spread = f"[{min(times) / n * 1e6:.0f}..{max(times) / n * 1e6:.0f}]"
+    assert all(s.status > 0 for s in solutions)
+    error = max(abs(s.x[: machine.dof] - xi).max() for s, xi in zip(solutions, x))
+    evaluations = np.mean([s.nfev for s in solutions])
+    report(f"least_squares: µs per sample, median of 5 {spread}", f"{value:.0f} µs", "")
+    accuracy = f"accuracy <= 1e-10: {'met' if error <= 1e-10 else 'MISSED'}"
+    report("... max |x - x_true|; mean residual evaluations", f"{error:.1e}; {evaluations:.1f}", accuracy)
+    for name, ns in (("cold", cold_ns), ("warm", warm_ns)):
+        ratio = value * 1e3 / ns
+        report(
+            f"ratio least_squares / gtau {name} (1 thread)",
+            f"{ratio:.0f}x",
+            goal(ratio, goal_ratio) if goal_ratio else "",
+        )
 
 
 def bench_operations(machine) -> None:
@@ -158,9 +295,10 @@ from codegen.geometry import load_geometry
 from codegen.machines import derive_gantry3
 geometry = load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml")
 machine = derive_gantry3(geometry)
-lowered = [lower(machine.model.graph, spec) for spec in machine.kernels]
+lowered = [lower(spec.graph or machine.model.graph, spec) for spec in machine.kernels]
 context = {{"header": _header(geometry), "geometry": {{"name": "", "file": "", "sha256": ""}}}}
 context["machine"] = _machine_context(geometry, machine)
+context["fk"] = machine.forward_kinematics.context()
 for backend in BACKENDS:
     render_backend(backend, context, lowered)
 """
@@ -175,11 +313,16 @@ def bench_generate_3dof() -> None:
 
 def main() -> int:
     print(f"gtau bench on {os.cpu_count()} cores; Numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
-    for machine, numba_limit, c_limit in ((gt.Gantry3(), 150.0, 300.0), (gt.Gantry5(), 400.0, 800.0)):
+    machines = (
+        (gt.Gantry3(), 150.0, 300.0, (1000.0, 5000.0, 100.0)),
+        (gt.Gantry5(), 400.0, 800.0, (3000.0, None, None)),
+    )
+    for machine, numba_limit, c_limit, fk_limits in machines:
         bench_operations(machine)
         numba_ns = bench_numba(machine, 1_000_000, numba_limit)
         bench_lambdify(machine, numba_ns, 50_000)
         bench_c(machine, c_limit)
+        bench_forward_kinematics(machine, *fk_limits)
     bench_import()
     bench_generate_3dof()
     bench_generate()

@@ -1,10 +1,14 @@
-/* Single-sample C call of the generated inverse dynamics, as a control loop makes it.
+/* Single-sample C calls of the generated inverse dynamics and forward kinematics, as a control
+ * loop makes them.
  *
  * Build with -DGTAU_MACHINE=gantry3 (or gantry5) -DGTAU_DOF=3 (or 5) and -include <machine>.h.
  * Usage: c_bench SAMPLES CALLS RUNS LO HI ... (one LO HI pair per task coordinate: the box
- * the poses are drawn from). Prints one line per run: "ns_per_call <value>".
+ * the poses are drawn from). Prints one line per run: "ns_per_call <value>" (inverse dynamics
+ * on SAMPLES random poses), then one per run: "fk_ns_per_call <value>" (forward kinematics,
+ * each call warm-started from the previous pose along the smooth 1 kHz path of bench.py).
  */
 #define _POSIX_C_SOURCE 199309L
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -14,11 +18,29 @@
 #define KERNEL GTAU_CAT(GTAU_MACHINE, _inverse_dynamics)
 #define N_PARAMETERS GTAU_CAT(GTAU_MACHINE_UPPER, _N_PARAMETERS)
 #define NOMINAL_PARAMETERS GTAU_CAT(GTAU_MACHINE_UPPER, _NOMINAL_PARAMETERS)
+#define INVERSE_KINEMATICS GTAU_CAT(GTAU_MACHINE, _ik)
+#define FORWARD_KINEMATICS GTAU_CAT(GTAU_MACHINE, _forward_kinematics)
+
+/* One period of bench.py's smooth_trajectory: 10 s at 1 kHz. */
+enum { PATH_SAMPLES = 10000 };
 
 static double uniform(unsigned long long *state, double lo, double hi)
 {
     *state = *state * 6364136223846793005ULL + 1442695040888963407ULL;
     return lo + (hi - lo) * (double)(*state >> 11) / 9007199254740992.0;
+}
+
+/* Sample i of bench.py's smooth_trajectory: per axis the box centre plus sines of 0.1, 0.2 and
+ * 0.3 Hz (weights 0.5, 0.3, 0.2, phases (j + 1)(k + 1)) at 40% of the half-range. */
+static void smooth_path(const double *box, size_t i, double *x)
+{
+    static const double weight[3] = {0.5, 0.3, 0.2}, frequency[3] = {0.1, 0.2, 0.3};
+    const double t = (double)i / 1000.0, two_pi = 6.283185307179586;
+    for (int k = 0; k < GTAU_DOF; ++k) {
+        double wave = 0.0;
+        for (int j = 0; j < 3; ++j) wave += weight[j] * sin(two_pi * frequency[j] * t + (j + 1) * (k + 1));
+        x[k] = 0.5 * (box[2 * k] + box[2 * k + 1]) + 0.4 * 0.5 * (box[2 * k + 1] - box[2 * k]) * wave;
+    }
 }
 
 static double now(void)
@@ -63,7 +85,24 @@ int main(int argc, char **argv)
         }
         printf("ns_per_call %.3f\n", 1e9 * (now() - start) / (double)calls);
     }
+    double *q = malloc(n_dof * PATH_SAMPLES * sizeof *q);
+    if (q == NULL) return 1;
+    double pose[n_dof + 1], residual[6], iterations[1], ry[1], phi[6], angle[6];
+    for (size_t i = 0; i < PATH_SAMPLES; ++i) {
+        smooth_path(box, i, pose);
+        failures += INVERSE_KINEMATICS(pose, q + n_dof * i, ry, phi, angle) != 0;
+    }
+    pose[0] = NAN; /* the first call starts cold, every later one from the previous pose */
+    for (int r = 0; r < runs; ++r) {
+        const double start = now();
+        for (size_t c = 0; c < calls; ++c) {
+            failures += FORWARD_KINEMATICS(q + n_dof * (c % PATH_SAMPLES), pose, residual, iterations) != 0;
+            sink += pose[0];
+        }
+        printf("fk_ns_per_call %.3f\n", 1e9 * (now() - start) / (double)calls);
+    }
     printf("failures %d sink %g\n", failures, sink);
+    free(q);
     free(x);
     return failures != 0;
 }
