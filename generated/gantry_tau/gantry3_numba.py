@@ -2334,9 +2334,12 @@ def _fk_newton(q, pose, work):
             alpha *= 0.5
         if not accepted:  # no decrease left: converged to rounding, or stuck
             return worst <= FK_RESIDUAL_TOLERANCE, iteration
-        pose[:] = trial
-        residual[:] = trial_residual
-        jacobian[:, :] = trial_jacobian
+        for j in range(_M):
+            pose[j] = trial[j]
+        for k in range(6):
+            residual[k] = trial_residual[k]
+            for j in range(_M):
+                jacobian[k, j] = trial_jacobian[k, j]
         merit, worst = trial_merit, trial_worst
     return worst <= FK_CONVERGED, FK_MAX_ITERATIONS
 
@@ -2430,14 +2433,14 @@ def forward_kinematics_batch(q, pose, residual, iterations, status, warm):
         work = _fk_workspace()
         guess = np.full(_M, math.nan)
         for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
-            if warm:
-                pose[i, :] = guess
-            else:
-                pose[i, :] = math.nan
+            for j in range(_M):
+                pose[i, j] = guess[j] if warm else math.nan
             status[i], total = _fk_solve(q[i], pose[i], work)
-            residual[i, :] = work[0]
+            for k in range(6):
+                residual[i, k] = work[0][k]
             iterations[i, 0] = total
-            guess[:] = pose[i]
+            for j in range(_M):
+                guess[j] = pose[i, j]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2484,12 +2487,11 @@ def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
         xdd = np.empty(_N)
         guess = np.full(_M, math.nan)
         for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
-            if warm:
-                pose[i, :] = guess
-            else:
-                pose[i, :] = math.nan
+            for j in range(_M):
+                pose[i, j] = guess[j] if warm else math.nan
             status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, xd, xdd)
-            guess[:] = pose[i]
+            for j in range(_M):
+                guess[j] = pose[i, j]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2535,10 +2537,9 @@ def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
         xdd = np.empty(_N)
         guess = np.full(_M, math.nan)
         for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
-            if warm:
-                pose[i, :] = guess
-            else:
-                pose[i, :] = math.nan
+            for j in range(_M):
+                pose[i, j] = guess[j] if warm else math.nan
             status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
-            guess[:] = pose[i]
+            for j in range(_M):
+                guess[j] = pose[i, j]
 
