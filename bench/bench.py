@@ -288,19 +288,9 @@ THREE_DOF_ONLY = """
 import sys
 sys.path.insert(0, {root!r})
 from pathlib import Path
-from codegen.emit.backends import BACKENDS, render_backend
-from codegen.emit.lower import lower
-from codegen.generate import _header, _machine_context
+from codegen.generate import Report, render_machine
 from codegen.geometry import load_geometry
-from codegen.machines import derive_gantry3
-geometry = load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml")
-machine = derive_gantry3(geometry)
-lowered = [lower(spec.graph or machine.model.graph, spec) for spec in machine.kernels]
-context = {{"header": _header(geometry), "geometry": {{"name": "", "file": "", "sha256": ""}}}}
-context["machine"] = _machine_context(geometry, machine)
-context["fk"] = machine.forward_kinematics.context()
-for backend in BACKENDS:
-    render_backend(backend, context, lowered)
+render_machine(load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml"), "gantry3", Report())
 """
 
 

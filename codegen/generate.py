@@ -123,6 +123,44 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
     }
 
 
+def _geometry_entry(geometry: Geometry) -> dict:
+    return {
+        "file": geometry.path.name,
+        "name": geometry.name,
+        "sha256": geometry.sha256,
+        "gravity": float(geometry.gravity),
+        "workspace": {k: list(v) for k, v in geometry.workspace.items()},
+    }
+
+
+def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[str, str], dict]:
+    """Derive, lower and render machine ``name`` of ``geometry``: (file name -> text, its
+    manifest entry)."""
+    t0 = time.perf_counter()
+    machine = MACHINES[name](geometry)
+    method = machine.ry_method.split(" (")[0]
+    report.stages.append((f"{name}: derivation, rY by {method}", time.perf_counter() - t0))
+    for stage, seconds in machine.model.graph.stage_seconds.items():
+        report.stages.append((f"    {stage}", seconds))
+    lowered = []
+    for spec in machine.kernels:
+        t1 = time.perf_counter()
+        lowered.append(lower(spec.graph or machine.model.graph, spec))
+        report.rows.append((name, spec.name, lowered[-1].operations, time.perf_counter() - t1))
+    t2 = time.perf_counter()
+    context = {
+        "header": _header(geometry),
+        "geometry": _geometry_entry(geometry),
+        "machine": _machine_context(geometry, machine),
+        "fk": machine.forward_kinematics.context(),
+    }
+    files: dict[str, str] = {}
+    for backend in BACKENDS:
+        files.update(render_backend(backend, context, lowered))
+    report.stages.append((f"{name}: emission", time.perf_counter() - t2))
+    return files, _manifest_entry(geometry, machine, lowered, sorted(files))
+
+
 def render(geometry_path: Path, report: Report | None = None) -> dict[str, str]:
     """Derive, lower and render every machine of a geometry: file name -> text."""
     report = report if report is not None else Report()
@@ -130,42 +168,10 @@ def render(geometry_path: Path, report: Report | None = None) -> dict[str, str]:
     geometry = load_geometry(geometry_path)
     report.stages.append(("load and validate geometry", time.perf_counter() - start))
     files: dict[str, str] = {}
-    manifest = {
-        "generator": generator_versions(),
-        "geometry": {
-            "file": geometry.path.name,
-            "name": geometry.name,
-            "sha256": geometry.sha256,
-            "gravity": float(geometry.gravity),
-            "workspace": {k: list(v) for k, v in geometry.workspace.items()},
-        },
-        "machines": {},
-    }
-    for name, derive in MACHINES.items():
-        t0 = time.perf_counter()
-        machine = derive(geometry)
-        method = machine.ry_method.split(" (")[0]
-        report.stages.append((f"{name}: derivation, rY by {method}", time.perf_counter() - t0))
-        for stage, seconds in machine.model.graph.stage_seconds.items():
-            report.stages.append((f"    {stage}", seconds))
-        lowered = []
-        for spec in machine.kernels:
-            t1 = time.perf_counter()
-            lowered.append(lower(spec.graph or machine.model.graph, spec))
-            report.rows.append((name, spec.name, lowered[-1].operations, time.perf_counter() - t1))
-        t2 = time.perf_counter()
-        context = {
-            "header": _header(geometry),
-            "geometry": manifest["geometry"],
-            "machine": _machine_context(geometry, machine),
-            "fk": machine.forward_kinematics.context(),
-        }
-        machine_files: dict[str, str] = {}
-        for backend in BACKENDS:
-            machine_files.update(render_backend(backend, context, lowered))
-        report.stages.append((f"{name}: emission", time.perf_counter() - t2))
+    manifest = {"generator": generator_versions(), "geometry": _geometry_entry(geometry), "machines": {}}
+    for name in MACHINES:
+        machine_files, manifest["machines"][name] = render_machine(geometry, name, report)
         files.update(machine_files)
-        manifest["machines"][name] = _manifest_entry(geometry, machine, lowered, sorted(machine_files))
     files["manifest.json"] = render_manifest(manifest)
     return files
 
