@@ -22,12 +22,12 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from codegen.geometry import Geometry
+from codegen.geometry import LINK_TRACKS, Geometry
 from codegen.graph import Graph, Tangent
 from codegen.kernel import Argument, KernelSpec
 from codegen.rotations import rot_x, rot_y, rot_z
 
-LINK_ORDER = ("A", "B", "C", "D", "E", "F")
+LINK_ORDER = tuple(LINK_TRACKS)
 TELESCOPIC_ACTUATOR = {"B": 3, "D": 4}
 """5-DOF machine: the index into q of the length of each telescopic link (q4 = |B|, q5 = |D|)."""
 
@@ -58,6 +58,10 @@ class Composite:
     name: str
     kernel: str
     doc: str
+
+    def extra_inputs(self, spec: KernelSpec) -> list[Argument]:
+        """The inputs of ``kernel`` besides the motion (x, xd, xdd): passed through as they are."""
+        return [a for a in spec.inputs if a.name not in ("x", "xd", "xdd")]
 
 
 COMPOSITES = (

@@ -86,6 +86,7 @@ def statuses(machine: Machine) -> list[dict]:
 
 def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredKernel], files: list[str]) -> dict:
     kernels = {}
+    specs = {spec.name: spec for spec in machine.kernels}
     for k in lowered:
         kernels[k.spec.name] = {
             "doc": k.spec.doc,
@@ -116,7 +117,10 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
             "residual_tolerance": RESIDUAL_TOLERANCE,
             "round_trip_tolerance": ROUND_TRIP_TOLERANCE,
             "chunk": CHUNK,
-            "composites": {c.name: c.kernel for c in COMPOSITES},
+            "composites": {
+                c.name: {"kernel": c.kernel, "extra": [a.name for a in c.extra_inputs(specs[c.kernel])]}
+                for c in COMPOSITES
+            },
         },
         "kernels": kernels,
         "files": files,

@@ -17,6 +17,7 @@ import numpy as np
 from codegen.emit.lower import LoweredKernel
 from codegen.emit.printers import CPrinter, NumbaPrinter
 from codegen.forward_kinematics import COMPOSITES
+from codegen.kernel import Argument
 from codegen.ry_solver import RootInInterval
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
@@ -60,18 +61,22 @@ class KernelContext:
     stores: list[dict]
 
 
+def _argument_context(a: Argument, direction: str) -> dict:
+    return {
+        "name": a.name,
+        "shape_text": _shape_text(a.shape),
+        "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
+        "doc": a.doc,
+        "direction": direction,
+        "size": a.size,
+    }
+
+
 def kernel_context(kernel: LoweredKernel, printer) -> KernelContext:
     spec = kernel.spec
     shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
     args = [
-        {
-            "name": a.name,
-            "shape_text": _shape_text(a.shape),
-            "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
-            "doc": a.doc,
-            "direction": direction,
-            "size": a.size,
-        }
+        _argument_context(a, direction)
         for direction, group in (("in", spec.inputs), ("out", spec.outputs))
         for a in group
     ]
@@ -116,7 +121,7 @@ def composite_context(kernels: list[LoweredKernel]) -> list[dict]:
     result = []
     for composite in COMPOSITES:
         spec = specs[composite.kernel]
-        extra = [a for a in spec.inputs if a.name not in ("x", "xd", "xdd")]
+        extra = composite.extra_inputs(spec)
         result.append(
             {
                 "name": composite.name,
@@ -124,16 +129,7 @@ def composite_context(kernels: list[LoweredKernel]) -> list[dict]:
                 "doc": composite.doc,
                 "extra": [a.name for a in extra],
                 "extra_docs": [f"{a.name}: {_shape_text(a.shape)} {a.doc}" for a in extra],
-                "outputs": [
-                    {
-                        "name": a.name,
-                        "shape_text": _shape_text(a.shape),
-                        "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
-                        "doc": a.doc,
-                        "size": a.size,
-                    }
-                    for a in spec.outputs
-                ],
+                "outputs": [_argument_context(a, "out") for a in spec.outputs],
             }
         )
     return result

@@ -48,12 +48,10 @@ class CBackend:
             function.restype = ctypes.c_size_t
             function.argtypes = [ctypes.c_size_t] + [_DOUBLE_P] * n_args + [_INT_P]
             self._batch[kernel] = function
-        fk = manifest["forward_kinematics"]
-        solvers = {"forward_kinematics": 4}
-        for composite, kernel in fk["composites"].items():
-            spec = manifest["kernels"][kernel]
-            extra = [a for a in spec["inputs"] if a["name"] not in ("x", "xd", "xdd")]
-            solvers[composite] = 3 + len(extra) + 1 + len(spec["outputs"])
+        solvers = {"forward_kinematics": 4}  # q, pose, residual, iterations
+        for composite, entry in manifest["forward_kinematics"]["composites"].items():
+            outputs = manifest["kernels"][entry["kernel"]]["outputs"]
+            solvers[composite] = 3 + len(entry["extra"]) + 1 + len(outputs)  # q, qd, qdd, extra, pose, outputs
         self._solvers = {}
         for name, n_args in solvers.items():
             function = getattr(self.library, f"{machine}_{name}_batch")

@@ -168,33 +168,45 @@ class GantryMachine:
         status = np.zeros(n, dtype=np.int32)
         arrays = [inputs[a["name"]] for a in spec["inputs"]] + [outputs[o["name"]] for o in spec["outputs"]]
         self._backend.run(kernel, arrays, status)
+        self._failure(blame, status)
+        self._check_finite(blame, outputs)
+        return outputs
+
+    def _failure(self, blame: str, status: np.ndarray, values: np.ndarray | None = None) -> None:
+        """Raise for the first sample with a nonzero status (its values quoted when given)."""
         failed = np.flatnonzero(status)
         if failed.size:
             i = int(failed[0])
             code = int(status[i])
-            raise ValueError(f"{blame}: sample {i} cannot be handled: {self._status.get(code, f'status {code}')}")
+            reason = self._status.get(code, f"status {code}")
+            if values is None:
+                raise ValueError(f"{blame}: sample {i} cannot be handled: {reason}")
+            more = f" ({failed.size} samples fail)" if failed.size > 1 else ""
+            raise ValueError(f"{blame}: sample {i} = {values[i].tolist()} cannot be handled: {reason}{more}")
+
+    @staticmethod
+    def _check_finite(blame: str, outputs: dict[str, np.ndarray]) -> None:
         for name, value in outputs.items():
-            bad = ~np.isfinite(value.reshape(n, -1)).all(axis=1)
+            bad = ~np.isfinite(value.reshape(value.shape[0], -1)).all(axis=1)
             if bad.any():
                 i = int(np.argmax(bad))
                 raise ValueError(f"{blame}: sample {i}: non-finite {name} (a numerically singular pose or overflow)")
-        return outputs
+
+    def _samples_of(self, names: tuple[str, str, str], values) -> tuple[dict[str, np.ndarray], bool]:
+        """Three matching (N, n) arrays (a motion: x, xd, xdd or q, qd, qdd)."""
+        arrays, singles = zip(*(_as_samples(name, value, self.dof) for name, value in zip(names, values)))
+        if not (arrays[1].shape == arrays[0].shape == arrays[2].shape and len(set(singles)) == 1):
+            raise ValueError(
+                f"{names[1]}, {names[2]}: shapes {np.shape(values[1])} and {np.shape(values[2])} "
+                f"must match {names[0]}'s {np.shape(values[0])}"
+            )
+        return dict(zip(names, arrays)), singles[0]
 
     def _motion(self, x, xd, xdd) -> tuple[dict[str, np.ndarray], bool]:
-        x, single = _as_samples("x", x, self.dof)
-        xd, single_d = _as_samples("xd", xd, self.dof)
-        xdd, single_dd = _as_samples("xdd", xdd, self.dof)
-        if not (xd.shape == x.shape and xdd.shape == x.shape and single == single_d == single_dd):
-            raise ValueError(f"xd, xdd: shapes {np.shape(xd)} and {np.shape(xdd)} must match x's {np.shape(x)}")
-        return {"x": x, "xd": xd, "xdd": xdd}, single
+        return self._samples_of(("x", "xd", "xdd"), (x, xd, xdd))
 
     def _joint_motion(self, q, qd, qdd) -> tuple[dict[str, np.ndarray], bool]:
-        q, single = _as_samples("q", q, self.dof)
-        qd, single_d = _as_samples("qd", qd, self.dof)
-        qdd, single_dd = _as_samples("qdd", qdd, self.dof)
-        if not (qd.shape == q.shape and qdd.shape == q.shape and single == single_d == single_dd):
-            raise ValueError(f"qd, qdd: shapes {np.shape(qd)} and {np.shape(qdd)} must match q's {np.shape(q)}")
-        return {"q": q, "qd": qd, "qdd": qdd}, single
+        return self._samples_of(("q", "qd", "qdd"), (q, qd, qdd))
 
     def _solve(self, function: str, inputs: list[np.ndarray], outputs: dict[str, np.ndarray], warm_start: bool):
         """Run a forward-kinematics function; returns (pose (N, m), status (N,))."""
@@ -203,15 +215,6 @@ class GantryMachine:
         status = np.zeros(n, dtype=np.int32)
         self._backend.run_solver(function, [*inputs, pose, *outputs.values()], status, warm_start)
         return pose, status
-
-    def _failure(self, blame: str, status: np.ndarray, values: np.ndarray) -> None:
-        failed = np.flatnonzero(status)
-        if failed.size:
-            i = int(failed[0])
-            code = int(status[i])
-            reason = self._status.get(code, f"status {code}")
-            more = f" ({failed.size} samples fail)" if failed.size > 1 else ""
-            raise ValueError(f"{blame}: sample {i} = {values[i].tolist()} cannot be handled: {reason}{more}")
 
     def forward_kinematics(
         self, q, full: bool = False, errors: str = "raise", warm_start: bool = True
@@ -259,18 +262,15 @@ class GantryMachine:
         return tuple(r[0] for r in result) if single else result
 
     def _joint_composite(self, composite: str, inputs: dict, extra: dict, warm_start: bool) -> np.ndarray:
-        kernel = self.model["forward_kinematics"]["composites"][composite]
-        spec = self.model["kernels"][kernel]
+        entry = self.model["forward_kinematics"]["composites"][composite]
+        spec = self.model["kernels"][entry["kernel"]]
         n = inputs["q"].shape[0]
         outputs = {o["name"]: np.empty((n, *o["shape"]), dtype=np.float64) for o in spec["outputs"]}
-        arrays = [inputs["q"], inputs["qd"], inputs["qdd"], *extra.values()]
+        arrays = [inputs["q"], inputs["qd"], inputs["qdd"], *(extra[name] for name in entry["extra"])]
         _, status = self._solve(composite, arrays, outputs, warm_start)
         self._failure("q", status, inputs["q"])
+        self._check_finite("q", outputs)
         (value,) = outputs.values()
-        bad = ~np.isfinite(value.reshape(n, -1)).all(axis=1)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise ValueError(f"q: sample {i}: non-finite {composite} (a numerically singular pose or overflow)")
         return value
 
     def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True) -> np.ndarray:
