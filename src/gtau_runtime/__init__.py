@@ -26,6 +26,18 @@ __all__ = [
     "InverseKinematics",
     "Jacobians",
     "Trajectory",
+    "identification",
+    "identify",
     "multisine",
 ]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """``identification`` and ``identify`` load on first use (scipy, cvxpy: not needed for control)."""
+    if name in ("identification", "identify"):
+        import importlib
+
+        module = importlib.import_module("gtau_runtime.identification")
+        return module if name == "identification" else module.identify
+    raise AttributeError(f"module 'gtau_runtime' has no attribute {name!r}")

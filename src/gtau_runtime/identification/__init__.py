@@ -1,9 +1,42 @@
-"""Parameter identification (issue 5, in progress): so far the identifiability analysis.
+"""Parameter identification of the Gantry-Tau (issue 5, in progress).
 
-``base_parameters(phi, names)`` reduces a stacked regressor to its base parameters (rank,
-parameters identifiable alone, combinations, parameters with no effect).
+    result = gt.identify(model, data, method="ols" | "wls" | "physical", friction=None | "viscous" | ...)
+    result.params, result.std, result.fit, result.base.expressions(), result.report()
+
+``data``: an ``Experiment`` (q, qd, qdd, tau), measurements (t, q, tau) filtered and
+differentiated (``Experiment.from_measurements``, ``load_experiment`` for CSV/NPZ), or a
+``Regression`` built once with ``regression(model, experiment, friction)``. Base parameters come
+from ``structural_base`` (column-pivoted QR, ``base_parameters``).
 """
 
 from gtau_runtime.identification.base import BaseParameters, base_parameters
+from gtau_runtime.identification.data import CUTOFF_HZ, Experiment, load_experiment
+from gtau_runtime.identification.estimate import (
+    IdentificationResult,
+    fit,
+    identify,
+    physical_margin,
+    pseudo_inertias,
+    structural_base,
+)
+from gtau_runtime.identification.regression import COULOMB_VELOCITY, Regression, regression
+from gtau_runtime.identification.synthetic import actuator_motion, simulate
 
-__all__ = ["BaseParameters", "base_parameters"]
+__all__ = [
+    "COULOMB_VELOCITY",
+    "CUTOFF_HZ",
+    "BaseParameters",
+    "Experiment",
+    "IdentificationResult",
+    "Regression",
+    "actuator_motion",
+    "base_parameters",
+    "fit",
+    "identify",
+    "load_experiment",
+    "physical_margin",
+    "pseudo_inertias",
+    "regression",
+    "simulate",
+    "structural_base",
+]

@@ -1,0 +1,85 @@
+"""The identification regression: inertial columns from the generated kernels, friction columns.
+
+    Γ_i = Φ_i(q, q̇, q̈)·θ + Fv_i·q̇_i + Fc_i·sgn_s(q̇_i) + Fo_i
+
+with the smooth sign ``sgn_s(v) = tanh(v / COULOMB_VELOCITY)`` near zero velocity (a Coulomb
+force that changes direction over ±``COULOMB_VELOCITY``, not in one sample), and the offset
+``Fo_i`` a constant force (gravity compensation springs, sensor bias). Friction is per
+actuator and its columns come after the 19 inertial ones, named ``Fv1``, ``Fc1``, ``Fo1``, ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gtau_runtime.identification.data import Experiment
+
+COULOMB_VELOCITY = 1e-3
+"""m/s: the width of the smooth sign of the Coulomb friction."""
+FRICTION_TERMS = {"viscous": "Fv", "coulomb": "Fc", "offset": "Fo"}
+
+
+def friction_terms(friction: str | None) -> tuple[str, ...]:
+    """``None`` or terms joined by ``+`` (e.g. ``"coulomb+viscous"``) -> term names, fixed order."""
+    if friction is None or friction == "":
+        return ()
+    terms = [t.strip() for t in str(friction).split("+")]
+    unknown = [t for t in terms if t not in FRICTION_TERMS]
+    if unknown:
+        raise ValueError(f"friction: unknown term(s) {', '.join(unknown)} (known: {', '.join(FRICTION_TERMS)})")
+    return tuple(t for t in FRICTION_TERMS if t in terms)
+
+
+def friction_names(terms: tuple[str, ...], dof: int) -> list[str]:
+    return [f"{FRICTION_TERMS[t]}{i + 1}" for t in terms for i in range(dof)]
+
+
+def friction_columns(qd: np.ndarray, terms: tuple[str, ...]) -> np.ndarray:
+    """(N, n, len(terms)·n): friction regressor, block-diagonal per actuator."""
+    n_samples, dof = qd.shape
+    out = np.zeros((n_samples, dof, len(terms) * dof))
+    for k, term in enumerate(terms):
+        if term == "viscous":
+            value = qd
+        elif term == "coulomb":
+            value = np.tanh(qd / COULOMB_VELOCITY)
+        else:
+            value = np.ones_like(qd)
+        for i in range(dof):
+            out[:, i, k * dof + i] = value[:, i]
+    return out
+
+
+@dataclass(frozen=True)
+class Regression:
+    """Stacked regression ``tau = Y·θ`` of one experiment: Y (N, n, P), tau (N, n), names (P)."""
+
+    Y: np.ndarray
+    tau: np.ndarray
+    names: tuple[str, ...]
+    friction: tuple[str, ...]
+
+    @property
+    def dof(self) -> int:
+        return self.tau.shape[1]
+
+    def with_forces(self, tau: np.ndarray) -> Regression:
+        """The same regressor with other measured forces."""
+        tau = np.asarray(tau, dtype=np.float64)
+        if tau.shape != self.tau.shape:
+            raise ValueError(f"tau: expected shape {self.tau.shape}, got {tau.shape}")
+        return Regression(self.Y, tau, self.names, self.friction)
+
+
+def regression(model, data: Experiment, friction: str | None = None) -> Regression:
+    """The regression of ``data`` for machine ``model`` (``Gantry3`` or ``Gantry5``): inertial
+    columns by the joint-space regressor kernel (forward kinematics inside), then friction."""
+    terms = friction_terms(friction)
+    if data.q.shape[1] != model.dof:
+        raise ValueError(f"data: {data.q.shape[1]} actuators, the machine has {model.dof}")
+    inertial = model.regressor_joint(data.q, data.qd, data.qdd)
+    Y = np.concatenate([inertial, friction_columns(data.qd, terms)], axis=2)
+    names = (*model.params, *friction_names(terms, model.dof))
+    return Regression(Y, data.tau, names, terms)

@@ -1,0 +1,197 @@
+"""Identification on synthetic data with a known truth (fixed seeds): issue 5's acceptance
+criteria 1, 2, 4 and 5, and the experiment files. Forces come from the task-space inverse
+dynamics (``simulate``), the estimate from the joint-space regressor: two routes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import gtau_runtime as gt
+from gtau_runtime import identification as gid
+
+FRICTION = "coulomb+viscous"
+
+
+def _truth(machine, seed: int = 0) -> dict[str, float]:
+    """Nominal parameters, each off by up to ±20 %, plus platform first moments."""
+    rng = np.random.default_rng(seed)
+    truth = {k: v * rng.uniform(0.8, 1.2) for k, v in machine.params.items()}
+    truth.update(mpcx=0.05, mpcz=-0.1)
+    return truth
+
+
+def _friction(dof: int) -> dict[str, float]:
+    return {**{f"Fv{i + 1}": 20.0 + 5 * i for i in range(dof)}, **{f"Fc{i + 1}": 5.0 + i for i in range(dof)}}
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """A 20 s multisine experiment of the 3-DOF machine (large amplitudes), its regression and
+    the structural base parameters."""
+    m = gt.Gantry3()
+    t = np.arange(0.0, 20.0, 2e-3)
+    centre = [0.5 * sum(m.workspace[a]) for a in "xyz"]
+    path = gt.multisine(t, centre, (0.5, 0.2, 0.12))
+    truth, friction = _truth(m), _friction(3)
+    clean = gid.simulate(m, path.x, path.xd, path.xdd, truth, friction, t=t)
+    regression = gid.regression(m, clean, FRICTION)
+    base = gid.structural_base(m, FRICTION)
+    true_base = base.values([{**truth, **friction}[n] for n in base.names])
+    return m, path, truth, friction, clean, regression, base, true_base
+
+
+def _noisy(setup, seed: int, noise: float = 0.01) -> np.ndarray:
+    m, path, truth, friction, clean, *_ = setup
+    rms = np.sqrt(np.mean(clean.tau**2, axis=0))
+    return clean.tau + noise * rms * np.random.default_rng(seed).standard_normal(clean.tau.shape)
+
+
+def test_noise_free_data_recovers_the_base_parameters(setup):
+    m, *_, regression, base, true_base = setup
+    result = gid.identify(m, regression, friction=FRICTION, base=base)
+    assert np.abs(result.base_values - true_base).max() / np.abs(true_base).min() < 1e-8
+    assert min(result.fit.values()) > 99.999999
+
+
+def test_one_percent_noise(setup):
+    """Confident parameters are right, the held-out fit is high, σ is what Monte Carlo says."""
+    m, path, truth, friction, clean, regression, base, true_base = setup
+    noisy = regression.with_forces(_noisy(setup, 1))
+    half = len(clean.q) * 7 // 10
+    train = gid.Regression(noisy.Y[:half], noisy.tau[:half], noisy.names, noisy.friction)
+    test = gid.Regression(noisy.Y[half:], noisy.tau[half:], noisy.names, noisy.friction)
+    result = gid.identify(m, train, friction=FRICTION, base=base)
+    confident = result.relative_std < 10
+    assert confident.sum() >= 10
+    error = np.abs(result.base_values - true_base) / np.abs(true_base)
+    assert (error[confident] < 0.05).all(), dict(zip(np.array(base.expressions())[confident], error[confident]))
+    assert min(result.validate(test).values()) >= 95.0
+    estimates = np.array(
+        [
+            gid.identify(m, regression.with_forces(_noisy(setup, 100 + k)), friction=FRICTION, base=base).base_values
+            for k in range(50)
+        ]
+    )
+    predicted = gid.identify(m, regression.with_forces(_noisy(setup, 99)), friction=FRICTION, base=base).base_std
+    ratio = estimates.std(axis=0, ddof=1) / predicted
+    assert ((ratio > 0.75) & (ratio < 1.25)).all(), dict(zip(base.expressions(), ratio.round(3)))
+
+
+def test_weighted_least_squares_weights_each_actuator(setup):
+    m, *_, regression, base, true_base = setup
+    tau = _noisy(setup, 2)
+    tau[:, 2] += 0.05 * np.sqrt(np.mean(tau[:, 2] ** 2)) * np.random.default_rng(3).standard_normal(len(tau))
+    ols = gid.identify(m, regression.with_forces(tau), friction=FRICTION, base=base)
+    wls = gid.identify(m, regression.with_forces(tau), method="wls", friction=FRICTION, base=base)
+    # the noisy third actuator weighs less: the estimate's spread (trace of the covariance,
+    # scaled per parameter) shrinks
+    assert np.sum(wls.base_std / np.abs(true_base)) < np.sum(ols.base_std / np.abs(true_base))
+
+
+def test_physically_consistent_estimate(setup):
+    m, *_, regression, base, _ = setup
+    noisy = regression.with_forces(_noisy(setup, 4))
+    ols = gid.identify(m, noisy, friction=FRICTION, base=base)
+    physical = gid.identify(m, noisy, method="physical", friction=FRICTION, base=base)
+    assert set(physical.params) == set(regression.names)
+    assert min(physical.margins.values()) >= -1e-9
+    assert all(physical.params[k] > 0 for k in ("mp", "ms", "ml", "mt"))
+    for actuator in ols.fit:
+        assert physical.fit[actuator] > ols.fit[actuator] - 1.0
+    for body, j in gid.pseudo_inertias(physical.params).items():
+        assert np.linalg.eigvalsh(j).min() >= -1e-9, body
+
+
+def test_regularization_pulls_unseen_parameters_to_nominal(setup):
+    m, *_, regression, base, _ = setup
+    physical = gid.identify(
+        m,
+        regression.with_forces(_noisy(setup, 5)),
+        method="physical",
+        friction=FRICTION,
+        base=base,
+        regularization=1e-3,
+    )
+    # invisible to the data, the regularization sets them: at their nominal values unless the
+    # body's consistency constraint holds them off (then it is active: a zero eigenvalue)
+    body_of = {
+        k: body
+        for body, (mass, moments, inertia) in gid.estimate.BODIES.items()
+        for k in (mass, *(moments or ()), *inertia)
+    }
+    for name in base.no_effect:
+        at_nominal = physical.params[name] == pytest.approx(m.params[name], rel=1e-3, abs=1e-6)
+        assert at_nominal or abs(physical.margins[body_of[name]]) < 1e-5, name  # kg m^2, solver accuracy
+
+
+def test_friction_is_recovered_and_leaving_it_out_shows(setup):
+    m, *_, regression, base, true_base = setup
+    tau = _noisy(setup, 6)
+    result = gid.identify(m, regression.with_forces(tau), friction=FRICTION, base=base)
+    friction = _friction(3)
+    for name, value in friction.items():
+        k = base.names.index(name)
+        assert k in base.base
+        estimate = result.base_values[base.base.index(k)]
+        assert abs(estimate - value) < 0.05 * value, name
+    clean = setup[4]
+    without = gid.identify(m, gid.regression(m, clean.with_forces(tau)), base=gid.structural_base(m))
+    assert max(without.fit.values()) < min(result.fit.values()) - 1.0
+
+
+def test_report_lists_base_parameters_and_the_unseen_ones(setup):
+    m, *_, regression, base, _ = setup
+    result = gid.identify(m, regression.with_forces(_noisy(setup, 7)), friction=FRICTION, base=base)
+    report = result.report()
+    assert report.startswith("# Identification (ols, friction viscous+coulomb)")
+    assert report.count("\n| ") == 1 + base.rank  # the header and one row per base parameter
+    assert "not identifiable at all): mpcy, Ipxx, Ipzz" in report
+
+
+# -- experiments from data ----------------------------------------------------------------------
+def test_filtered_rates_match_the_exact_ones(setup):
+    m, path, truth, friction, clean, *_ = setup
+    measured = gid.Experiment.from_measurements(clean.t, clean.q, clean.tau, cutoff=20.0)
+    interior = slice(500, -500)  # away from the filter's end effects
+    assert np.abs(measured.qd - clean.qd)[interior].max() < 1e-3 * np.abs(clean.qd).max()
+    assert np.abs(measured.qdd - clean.qdd)[interior].max() < 1e-2 * np.abs(clean.qdd).max()
+
+
+def test_csv_and_npz_round_trip(tmp_path, setup):
+    clean = setup[4]
+    header = ["t", *[f"q{i}" for i in (1, 2, 3)], *[f"tau{i}" for i in (1, 2, 3)]]
+    path = tmp_path / "run.csv"
+    np.savetxt(
+        path, np.column_stack([clean.t, clean.q, clean.tau]), delimiter=",", header=",".join(header), comments=""
+    )
+    from_csv = gid.load_experiment(path, 3)
+    np.savez(tmp_path / "run.npz", t=clean.t, q=clean.q, tau=clean.tau)
+    from_npz = gid.load_experiment(tmp_path / "run.npz", 3)
+    np.testing.assert_allclose(from_csv.qd, from_npz.qd, rtol=0, atol=1e-9)
+    direct = gid.Experiment.from_measurements(clean.t, clean.q, clean.tau)
+    np.testing.assert_allclose(from_npz.qdd, direct.qdd)
+
+
+def test_bad_experiment_files_are_named(tmp_path, setup):
+    clean = setup[4]
+    path = tmp_path / "bad.csv"
+    np.savetxt(
+        path,
+        np.column_stack([clean.t, clean.q[:, :2], clean.tau]),
+        delimiter=",",
+        header="t,q1,q2,tau1,tau2,tau3",
+        comments="",
+    )
+    with pytest.raises(ValueError, match=r"missing column\(s\) q3"):
+        gid.load_experiment(path, 3)
+    t = clean.t.copy()
+    t[10] = t[9]
+    with pytest.raises(ValueError, match=r"^t: not increasing at sample 10"):
+        gid.Experiment.from_measurements(t, clean.q, clean.tau)
+    with pytest.raises(ValueError, match=r"^cutoff: 400.0 Hz must lie below the Nyquist frequency 250 Hz"):
+        gid.Experiment.from_measurements(clean.t, clean.q, clean.tau, cutoff=400.0)
+    with pytest.raises(ValueError, match=r"^friction: unknown term\(s\) stiction"):
+        gid.identify(gt.Gantry3(), clean, friction="stiction")
+    with pytest.raises(ValueError, match=r"^method: expected one of ols, wls, physical"):
+        gid.identify(gt.Gantry3(), clean, method="ml")
