@@ -195,3 +195,65 @@ def test_bad_experiment_files_are_named(tmp_path, setup):
         gid.identify(gt.Gantry3(), clean, friction="stiction")
     with pytest.raises(ValueError, match=r"^method: expected one of ols, wls, physical"):
         gid.identify(gt.Gantry3(), clean, method="ml")
+
+
+# -- excitation design -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def excitation():
+    m = gt.Gantry3()
+    return m, gid.excitation.optimize(m, velocity=1.0, acceleration=10.0, seed=0)
+
+
+def test_optimized_excitation_is_well_conditioned_and_feasible(excitation):
+    """Acceptance 3: scaled condition number ≤ 100 and ≥ 5x below the thesis's 10 mm multisine,
+    both recomputed here on a 1 kHz grid; limits hold and the IK is feasible on that grid."""
+    m, trajectory = excitation
+    base = gid.structural_base(m)
+    t = np.arange(0.0, trajectory.period, 1e-3)
+    x, xd, xdd = trajectory.task(t)
+    optimized = gid.excitation.scaled_condition(base.reduce(m.regressor(x, xd, xdd)))
+    centre = [0.5 * sum(m.workspace[a]) for a in "xyz"]
+    thesis = gt.multisine(np.arange(0.0, 20.0, 1e-3), centre, (0.01, 0.01, 0.01))
+    reference = gid.excitation.scaled_condition(base.reduce(m.regressor(thesis.x, thesis.xd, thesis.xdd)))
+    assert optimized <= 100.0
+    assert optimized * 5 <= reference
+    assert abs(optimized / trajectory.condition - 1) < 0.2  # the optimiser's grid saw the same
+    assert np.abs(xd).max() <= 1.0 and np.abs(xdd).max() <= 10.0
+    box = np.array([m.workspace[a] for a in "xyz"])
+    assert (x >= box[:, 0]).all() and (x <= box[:, 1]).all()
+    q, qd, qdd = trajectory.sample(t)
+    np.testing.assert_allclose(m.forward_kinematics(q), x, atol=1e-10)
+    # periodic: the end joins the start
+    x_end, xd_end, _ = trajectory.task(np.array([trajectory.period]))
+    np.testing.assert_allclose(x_end[0], x[0], atol=1e-12)
+    np.testing.assert_allclose(xd_end[0], xd[0], atol=1e-12)
+
+
+def test_optimized_excitation_identifies_far_more_than_the_thesis_multisine(excitation):
+    """With 1 % noise, the optimized trajectory identifies far more base parameters confidently
+    (%σ < 10, each within 5 % of the truth) than the thesis's 10 mm multisine, which leaves
+    most above 100 %σ; the inertias about the link axes stay weak (tiny forces)."""
+    m, trajectory = excitation
+    t = np.arange(0.0, 4 * trajectory.period, 2e-3)
+    truth = _truth(m, 1)
+    experiment = gid.simulate(m, *trajectory.task(t), truth, noise=0.01, seed=3, t=t)
+    result = gid.identify(m, experiment)
+    true_base = result.base.values([truth[n] for n in result.base.names])
+    confident = result.relative_std < 10
+    assert (np.abs(result.base_values - true_base) < 0.05 * np.abs(true_base))[confident].all()
+    centre = [0.5 * sum(m.workspace[a]) for a in "xyz"]
+    thesis = gt.multisine(t, centre, (0.01, 0.01, 0.01))
+    weak = gid.identify(m, gid.simulate(m, thesis.x, thesis.xd, thesis.xdd, truth, noise=0.01, seed=3, t=t))
+    assert (weak.relative_std > 100).sum() >= 8
+    assert confident.sum() >= 3 * max(1, (weak.relative_std < 10).sum())
+    assert np.median(weak.relative_std) > 20 * np.median(result.relative_std)
+    report = weak.report()
+    assert "Not identifiable (alone) from these data" in report and "Ipyy (%σ" in report
+
+
+def test_bad_excitation_limits_are_named(excitation):
+    m, _ = excitation
+    with pytest.raises(ValueError, match=r"^velocity: expected positive limits"):
+        gid.excitation.optimize(m, velocity=-1.0)
+    with pytest.raises(ValueError, match=r"^margin: 1.0 leaves no room"):
+        gid.excitation.optimize(m, margin=1.0)

@@ -26,6 +26,7 @@ __all__ = [
     "InverseKinematics",
     "Jacobians",
     "Trajectory",
+    "excitation",
     "identification",
     "identify",
     "multisine",
@@ -34,10 +35,10 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str):
-    """``identification`` and ``identify`` load on first use (scipy, cvxpy: not needed for control)."""
-    if name in ("identification", "identify"):
+    """``identification``, ``identify`` and ``excitation`` load on first use (scipy, cvxpy: not needed for control)."""
+    if name in ("identification", "identify", "excitation"):
         import importlib
 
         module = importlib.import_module("gtau_runtime.identification")
-        return module if name == "identification" else module.identify
+        return module if name == "identification" else getattr(module, name)
     raise AttributeError(f"module 'gtau_runtime' has no attribute {name!r}")

@@ -9,6 +9,7 @@ differentiated (``Experiment.from_measurements``, ``load_experiment`` for CSV/NP
 from ``structural_base`` (column-pivoted QR, ``base_parameters``).
 """
 
+from gtau_runtime.identification import excitation
 from gtau_runtime.identification.base import BaseParameters, base_parameters
 from gtau_runtime.identification.data import CUTOFF_HZ, Experiment, load_experiment
 from gtau_runtime.identification.estimate import (
@@ -31,6 +32,7 @@ __all__ = [
     "Regression",
     "actuator_motion",
     "base_parameters",
+    "excitation",
     "fit",
     "identify",
     "load_experiment",

@@ -34,6 +34,8 @@ from gtau_runtime.identification.regression import (
 )
 
 METHODS = ("ols", "wls", "physical")
+POOR_STD = 10.0
+"""%σ from which the report calls a base parameter not identifiable from the data at hand."""
 MIN_MASS = 1e-6
 """kg: the physically consistent estimate keeps every mass at least this."""
 BODIES = {
@@ -114,6 +116,9 @@ class IdentificationResult:
         """%σ = 100·σ/|θ| of each base parameter."""
         return 100.0 * self.base_std / np.abs(self.base_values)
 
+    def _why(self, k: int) -> str:
+        return _poor_reason(self, k)
+
     def predict(self, data: Regression) -> np.ndarray:
         """Model forces (N, n) for a regression (``regression(model, experiment, friction)``)."""
         return self.base.reduce(data.Y) @ self.base_values
@@ -133,11 +138,20 @@ class IdentificationResult:
         for k, expression in enumerate(self.base.expressions()):
             row = f"| {expression} | {self.base_values[k]:.6g} | {self.base_std[k]:.3g} | {self.relative_std[k]:.3g} |"
             if truth:
-                error = 100.0 * (self.base_values[k] - true_base[k]) / abs(true_base[k])
-                row += f" {true_base[k]:.6g} | {error:+.2f} |"
+                if true_base[k] != 0:
+                    error = f"{100.0 * (self.base_values[k] - true_base[k]) / abs(true_base[k]):+.2f}"
+                else:
+                    error = "(true 0)"
+                row += f" {true_base[k]:.6g} | {error} |"
             lines.append(row)
         lines.append("")
         lines.append("Fit (eq. 6.15): " + ", ".join(f"{a} {v:.2f} %" for a, v in self.fit.items()))
+        weak = [k for k in range(self.base.rank) if not self.relative_std[k] < POOR_STD]
+        if weak:
+            lines.append("")
+            lines.append(f"Not identifiable (alone) from these data, %σ ≥ {POOR_STD:g}:")
+            for k in weak:
+                lines.append(f"- {self._why(k)}")
         if self.base.no_effect:
             lines.append("")
             lines.append(f"No effect on the forces (not identifiable at all): {', '.join(self.base.no_effect)}.")
@@ -148,6 +162,22 @@ class IdentificationResult:
                 + ", ".join(f"{b} {v:.3g}" for b, v in self.margins.items())
             )
         return "\n".join(lines) + "\n"
+
+
+def _poor_reason(result: IdentificationResult, k: int) -> str:
+    expressions = result.base.expressions()
+    std = result.base_std
+    correlation = result.covariance / np.outer(std, std)
+    np.fill_diagonal(correlation, 0.0)
+    partner = int(np.argmax(np.abs(correlation[k])))
+    rho = correlation[k, partner]
+    name = expressions[k]
+    if abs(rho) >= 0.9:
+        return (
+            f"{name} (%σ {result.relative_std[k]:.3g}): its effect is almost that of {expressions[partner]} "
+            f"(correlation {rho:+.3f}): the data move them together"
+        )
+    return f"{name} (%σ {result.relative_std[k]:.3g}): too little excited, its forces are small next to the noise"
 
 
 def _weights(residual: np.ndarray) -> np.ndarray:
