@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 GEOMETRY ?= geometry/gantry_tau.toml
 
-.PHONY: all venv generate check-generated test bench demo lint clean
+.PHONY: all venv generate check-generated test bench demo identify-demo lint clean
 
 all: generate test
 
@@ -38,6 +38,10 @@ bench: venv
 ## demo: inverse kinematics and dynamics along the thesis's multisine; summary and a PNG plot
 demo: venv
 	$(PY) examples/demo.py
+
+## identify-demo: identification on synthetic data, the thesis's way and the toolkit's; Markdown report
+identify-demo: venv
+	$(PY) examples/identify_demo.py
 
 lint: venv
 	$(PY) -m ruff check codegen src tests bench examples

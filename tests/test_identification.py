@@ -257,3 +257,24 @@ def test_bad_excitation_limits_are_named(excitation):
         gid.excitation.optimize(m, velocity=-1.0)
     with pytest.raises(ValueError, match=r"^margin: 1.0 leaves no room"):
         gid.excitation.optimize(m, margin=1.0)
+
+
+def test_identify_demo_runs_and_writes_its_report(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "report.md"
+    done = subprocess.run(
+        [sys.executable, str(root / "examples" / "identify_demo.py"), "--starts", "1", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    text = out.read_text()
+    assert "## 1. The thesis's way" in text and "## 2. The toolkit's way" in text
+    assert "Negative masses or inertias in the OLS estimate:" in text
+    assert "Not identifiable (alone) from these data" in text
+    assert "Held-out fit (another trajectory)" in text

@@ -9,9 +9,11 @@
   Clarabel): the WLS objective subject to every body's pseudo-inertia
   ``J = [[tr(I)/2·1 − I, h], [hᵀ, m]]`` positive semidefinite (Wensing, Kim & Slotine 2017),
   masses ≥ ``MIN_MASS``, viscous and Coulomb friction ≥ 0; optionally plus
-  ``regularization·‖(θ − θ_nominal)/scale‖²``, which also fixes the parameters the data cannot
-  see. The bodies: the platform (first moments and inertia about the TCP, platform frame) and
-  the three link types (inertia about the centre of mass, link frame).
+  ``regularization·‖(θ − θ_nominal)/scale‖²`` over the inertial parameters (scale: each
+  nominal magnitude, at least 1e-3 of the largest; friction is not regularized), which also
+  fixes the parameters the data cannot see. The bodies: the platform (first moments and
+  inertia about the TCP, platform frame) and the three link types (inertia about the centre of
+  mass, link frame).
 
 The base parameters come from the machine's structure, not from one experiment: a column-pivoted
 QR of the regressor over random workspace motion (``structural_base``).
@@ -297,9 +299,11 @@ def _physical(reg: Regression, weights: np.ndarray, regularization: float, nomin
     theta = cp.Variable(len(reg.names))
     index = {name: k for k, name in enumerate(reg.names)}
     objective = cp.sum_squares(R @ cp.multiply(column_scale, theta) - Q.T @ b)
-    if regularization > 0:
-        scale = np.maximum(np.abs(nominal), 1e-3)
-        objective = objective + regularization * cp.sum_squares(cp.multiply(1.0 / scale, theta - nominal))
+    if regularization > 0:  # inertial parameters only, each relative to its nominal size
+        inertial = np.array([not n.startswith(("Fv", "Fc", "Fo")) for n in reg.names])
+        scale = np.maximum(np.abs(nominal), 1e-3 * np.abs(nominal[inertial]).max())
+        weight = np.where(inertial, 1.0 / scale, 0.0)
+        objective = objective + regularization * cp.sum_squares(cp.multiply(weight, theta - nominal))
     constraints = []
     for mass, moments, inertia in BODIES.values():
         i = [theta[index[k]] for k in inertia]
