@@ -34,10 +34,10 @@ def true_machine(machine, seed: int) -> tuple[dict[str, float], dict[str, float]
 def error_table(result: gid.IdentificationResult, wls: gid.IdentificationResult, truth: dict[str, float]) -> list[str]:
     """Each named parameter of a physical estimate against the truth, with the WLS %σ of the
     base parameter it is (the confidence the data give it); the identifiable ones first."""
-    identifiable = [result.base.names[k] for k in result.base.base]
+    identifiable = [result.structure.names[k] for k in result.structure.base]
     confidence = dict(zip(identifiable, wls.relative_std))
     rows = ["| parameter | WLS %σ | true | estimate | error % |", "|---|---:|---:|---:|---:|"]
-    for name in sorted(result.params, key=lambda n: (n not in identifiable, result.base.names.index(n))):
+    for name in sorted(result.params, key=lambda n: (n not in identifiable, result.structure.names.index(n))):
         true, estimate = truth[name], result.params[name]
         error = f"{100 * (estimate - true) / abs(true):+.2f}" if true else "(true 0)"
         sigma = f"{confidence[name]:.3g}" if name in confidence else "not identifiable"

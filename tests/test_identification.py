@@ -144,6 +144,7 @@ def test_report_lists_base_parameters_and_the_unseen_ones(setup):
     m, *_, regression, base, _ = setup
     result = gid.identify(m, regression.with_forces(_noisy(setup, 7)), friction=FRICTION, base=base)
     report = result.report()
+    assert result.base == base.expressions() and all(isinstance(e, str) for e in result.base)
     assert report.startswith("# Identification (ols, friction viscous+coulomb)")
     assert report.count("\n| ") == 1 + base.rank  # the header and one row per base parameter
     assert "not identifiable at all): mpcy, Ipxx, Ipzz" in report
@@ -238,7 +239,7 @@ def test_optimized_excitation_identifies_far_more_than_the_thesis_multisine(exci
     truth = _truth(m, 1)
     experiment = gid.simulate(m, *trajectory.task(t), truth, noise=0.01, seed=3, t=t)
     result = gid.identify(m, experiment)
-    true_base = result.base.values([truth[n] for n in result.base.names])
+    true_base = result.structure.values([truth[n] for n in result.structure.names])
     confident = result.relative_std < 10
     assert (np.abs(result.base_values - true_base) < 0.05 * np.abs(true_base))[confident].all()
     centre = [0.5 * sum(m.workspace[a]) for a in "xyz"]
@@ -278,3 +279,24 @@ def test_identify_demo_runs_and_writes_its_report(tmp_path):
     assert "Negative masses or inertias in the OLS estimate:" in text
     assert "Not identifiable (alone) from these data" in text
     assert "Held-out fit (another trajectory)" in text
+
+
+def test_the_5dof_machine_is_identified_from_noise_free_data():
+    """All 19 named parameters (and friction) of the 5-DOF machine from a smooth 5-axis path."""
+    m = gt.Gantry5()
+    t = np.arange(0.0, 20.0, 5e-3)
+    box = np.array([m.workspace[a] for a in ("x", "y", "z", "rx", "rz")])
+    centre, half = box.mean(axis=1), 0.5 * (box[:, 1] - box[:, 0])
+    w = 2 * np.pi * np.array([[0.11, 0.37], [0.13, 0.41], [0.17, 0.29], [0.19, 0.43], [0.23, 0.31]])
+    amplitude = 0.4 * half[:, None] * np.array([0.6, 0.4])
+    arg = w[None] * t[:, None, None]
+    x = centre + np.sum(amplitude * np.sin(arg), axis=2)
+    xd = np.sum(amplitude * w * np.cos(arg), axis=2)
+    xdd = -np.sum(amplitude * w**2 * np.sin(arg), axis=2)
+    truth, friction = _truth(m, 2), _friction(5)
+    truth.update(mpcy=0.03)
+    base = gid.structural_base(m, FRICTION)
+    assert base.rank == 19 + 10 and not base.no_effect
+    result = gid.identify(m, gid.simulate(m, x, xd, xdd, truth, friction, t=t), friction=FRICTION, base=base)
+    true_base = base.values([{**truth, **friction}[n] for n in base.names])
+    assert np.abs(result.base_values - true_base).max() / np.abs(true_base).min() < 1e-8

@@ -1,7 +1,7 @@
 """Parameter identification of the Gantry-Tau (issue 5, in progress).
 
     result = gt.identify(model, data, method="ols" | "wls" | "physical", friction=None | "viscous" | ...)
-    result.params, result.std, result.fit, result.base.expressions(), result.report()
+    result.params, result.std, result.fit, result.base (expressions), result.report()
 
 ``data``: an ``Experiment`` (q, qd, qdd, tau), measurements (t, q, tau) filtered and
 differentiated (``Experiment.from_measurements``, ``load_experiment`` for CSV/NPZ), or a

@@ -97,11 +97,13 @@ class IdentificationResult:
     ``params``: name -> estimate (for ``ols``/``wls`` the base parameters, keyed by their
     expressions; for ``physical`` every named parameter); ``std``: the same keys -> σ (NaN
     where no covariance applies); ``fit``: actuator -> eq. 6.15 fit in % on the estimation data;
-    ``base``: the base parameters; ``base_values``, ``base_std``: θ_b and its σ.
+    ``base``: the base parameters as expressions in the named ones; ``base_values``,
+    ``base_std``: θ_b and its σ, in the order of ``base``.
     """
 
     method: str
-    base: BaseParameters
+    structure: BaseParameters
+    """The base-parameter structure (indices, combinations, parameters without effect)."""
     friction: tuple[str, ...]
     params: dict[str, float]
     std: dict[str, float]
@@ -114,6 +116,11 @@ class IdentificationResult:
     margins: dict[str, float] = field(default_factory=dict)
 
     @property
+    def base(self) -> list[str]:
+        """The base parameters as linear expressions in the named parameters."""
+        return self.structure.expressions()
+
+    @property
     def relative_std(self) -> np.ndarray:
         """%σ = 100·σ/|θ| of each base parameter."""
         return 100.0 * self.base_std / np.abs(self.base_values)
@@ -123,7 +130,7 @@ class IdentificationResult:
 
     def predict(self, data: Regression) -> np.ndarray:
         """Model forces (N, n) for a regression (``regression(model, experiment, friction)``)."""
-        return self.base.reduce(data.Y) @ self.base_values
+        return self.structure.reduce(data.Y) @ self.base_values
 
     def validate(self, data: Regression) -> dict[str, float]:
         """Eq. 6.15 fit per actuator on other (held-out) data."""
@@ -136,8 +143,8 @@ class IdentificationResult:
         lines.append("")
         lines.append("| base parameter | estimate | σ | %σ |" + (" true | error % |" if truth else ""))
         lines.append("|---|---:|---:|---:|" + ("---:|---:|" if truth else ""))
-        true_base = self.base.values([truth[n] for n in self.base.names]) if truth else None
-        for k, expression in enumerate(self.base.expressions()):
+        true_base = self.structure.values([truth[n] for n in self.structure.names]) if truth else None
+        for k, expression in enumerate(self.structure.expressions()):
             row = f"| {expression} | {self.base_values[k]:.6g} | {self.base_std[k]:.3g} | {self.relative_std[k]:.3g} |"
             if truth:
                 if true_base[k] != 0:
@@ -148,15 +155,15 @@ class IdentificationResult:
             lines.append(row)
         lines.append("")
         lines.append("Fit (eq. 6.15): " + ", ".join(f"{a} {v:.2f} %" for a, v in self.fit.items()))
-        weak = [k for k in range(self.base.rank) if not self.relative_std[k] < POOR_STD]
+        weak = [k for k in range(self.structure.rank) if not self.relative_std[k] < POOR_STD]
         if weak:
             lines.append("")
             lines.append(f"Not identifiable (alone) from these data, %σ ≥ {POOR_STD:g}:")
             for k in weak:
                 lines.append(f"- {self._why(k)}")
-        if self.base.no_effect:
+        if self.structure.no_effect:
             lines.append("")
-            lines.append(f"No effect on the forces (not identifiable at all): {', '.join(self.base.no_effect)}.")
+            lines.append(f"No effect on the forces (not identifiable at all): {', '.join(self.structure.no_effect)}.")
         if self.margins:
             lines.append("")
             lines.append(
@@ -167,7 +174,7 @@ class IdentificationResult:
 
 
 def _poor_reason(result: IdentificationResult, k: int) -> str:
-    expressions = result.base.expressions()
+    expressions = result.structure.expressions()
     std = result.base_std
     correlation = result.covariance / np.outer(std, std)
     np.fill_diagonal(correlation, 0.0)
@@ -248,7 +255,7 @@ def identify(
     actuators = tuple(model.actuators)
     return IdentificationResult(
         method=method,
-        base=base,
+        structure=base,
         friction=reg.friction,
         params=params,
         std=stds,
