@@ -300,3 +300,23 @@ def test_the_5dof_machine_is_identified_from_noise_free_data():
     result = gid.identify(m, gid.simulate(m, x, xd, xdd, truth, friction, t=t), friction=FRICTION, base=base)
     true_base = base.values([{**truth, **friction}[n] for n in base.names])
     assert np.abs(result.base_values - true_base).max() / np.abs(true_base).min() < 1e-8
+
+
+def test_identification_from_a_measured_file(tmp_path, excitation):
+    """The whole path from a recording: t, encoder q (1 µm quantization) and noisy τ at 1 kHz in
+    a CSV file, filtered and differentiated on loading, then identified: the estimate is the one
+    the exact rates give, to a fifth of its σ, and the fit is above 95 %."""
+    m, trajectory = excitation
+    t = np.arange(0.0, 4 * trajectory.period, 1e-3)
+    truth, friction = _truth(m, 4), _friction(3)
+    exact = gid.simulate(m, *trajectory.task(t), truth, friction, noise=0.01, seed=8, t=t)
+    q = np.round(exact.q / 1e-6) * 1e-6
+    header = ",".join(["t", "q1", "q2", "q3", "tau1", "tau2", "tau3"])
+    path = tmp_path / "recording.csv"
+    np.savetxt(path, np.column_stack([t, q, exact.tau]), delimiter=",", header=header, comments="", fmt="%.10g")
+    measured = gid.load_experiment(path, 3)
+    ends = slice(200, -200)  # the filter's start-up at both ends
+    result = gid.identify(m, measured.select(ends), friction=FRICTION)
+    reference = gid.identify(m, exact.select(ends), friction=FRICTION)
+    assert (np.abs(result.base_values - reference.base_values) < 0.2 * reference.base_std).all()
+    assert min(result.fit.values()) > 95.0

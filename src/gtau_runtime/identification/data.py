@@ -4,10 +4,13 @@ An experiment holds, per sample, the actuator positions ``q`` (m), rates ``qd`` 
 accelerations ``qdd`` (m/s^2) and forces ``tau`` (N), each (N, n), and optionally the time
 ``t`` (N,) in s.
 
-From measurements (t, q, tau) the rates and accelerations are estimated as the thesis's data
-would need them: q and tau are low-pass filtered with the same zero-phase Butterworth filter
-(order 4, run forwards and backwards: no phase lag, so forces and motion stay aligned; default
-cutoff ``CUTOFF_HZ``), then q is differentiated twice by second-order central differences.
+From measurements (t, q, tau) the rates and accelerations are estimated: q is low-pass
+filtered by a zero-phase Butterworth filter (order 4, run forwards and backwards: no phase lag,
+so motion and forces stay aligned; default cutoff ``CUTOFF_HZ``), then differentiated twice by
+second-order central differences. The forces are left as measured unless ``filter_forces``:
+least squares averages their white noise anyway, and a filtered force no longer matches a
+regressor computed from the filtered motion where the force changes fast (the sign of Coulomb
+friction at a velocity reversal) — filtering them alone biases the estimate.
 
 Files:
 
@@ -76,8 +79,9 @@ class Experiment:
         return self.select(slice(0, k)), self.select(slice(k, None))
 
     @classmethod
-    def from_measurements(cls, t, q, tau, cutoff: float = CUTOFF_HZ) -> Experiment:
-        """Filter measured q and tau (zero-phase Butterworth, ``cutoff`` Hz) and differentiate q."""
+    def from_measurements(cls, t, q, tau, cutoff: float = CUTOFF_HZ, filter_forces: bool = False) -> Experiment:
+        """Filter measured q (zero-phase Butterworth, ``cutoff`` Hz; tau too with
+        ``filter_forces``) and differentiate q."""
         q = np.asarray(q, dtype=np.float64)
         tau = np.asarray(tau, dtype=np.float64)
         if q.ndim != 2 or tau.shape != q.shape:
@@ -93,7 +97,7 @@ class Experiment:
             raise ValueError(f"q: {q.shape[0]} samples are too few to filter")
         sos = scipy.signal.butter(FILTER_ORDER, cutoff, fs=rate, output="sos")
         q_f = scipy.signal.sosfiltfilt(sos, q, axis=0)
-        tau_f = scipy.signal.sosfiltfilt(sos, tau, axis=0)
+        tau_f = scipy.signal.sosfiltfilt(sos, tau, axis=0) if filter_forces else tau
         qd = np.gradient(q_f, t, axis=0)
         qdd = np.gradient(qd, t, axis=0)
         return cls(q_f, qd, qdd, tau_f, t)
@@ -111,7 +115,7 @@ def _time(t, n: int) -> np.ndarray:
     return t
 
 
-def load_experiment(path: str | Path, dof: int, cutoff: float = CUTOFF_HZ) -> Experiment:
+def load_experiment(path: str | Path, dof: int, cutoff: float = CUTOFF_HZ, filter_forces: bool = False) -> Experiment:
     """Read an experiment from CSV or NPZ (columns and units: see the module docstring)."""
     path = Path(path)
     if not path.is_file():
@@ -147,4 +151,4 @@ def load_experiment(path: str | Path, dof: int, cutoff: float = CUTOFF_HZ) -> Ex
         return Experiment(stacked["q"], stacked["qd"], stacked["qdd"], stacked["tau"], stacked.get("t"))
     if "t" not in stacked:
         raise ValueError(f"{path}: without qd and qdd columns, a time column t (s) is needed to differentiate q")
-    return Experiment.from_measurements(stacked["t"], stacked["q"], stacked["tau"], cutoff)
+    return Experiment.from_measurements(stacked["t"], stacked["q"], stacked["tau"], cutoff, filter_forces)
