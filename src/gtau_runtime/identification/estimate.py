@@ -30,9 +30,9 @@ from gtau_runtime.identification.data import Experiment
 from gtau_runtime.identification.regression import (
     Regression,
     friction_columns,
-    friction_names,
     friction_terms,
     regression,
+    regression_names,
 )
 
 METHODS = ("ols", "wls", "physical")
@@ -66,12 +66,7 @@ def structural_base(model, friction: str | None = None, samples: int = 400, seed
     qd = np.einsum("nij,nj->ni", model.jacobians(x).inverse_robot, xd)
     terms = friction_terms(friction)
     Y = np.concatenate([model.regressor(x, xd, xdd), friction_columns(qd, terms)], axis=2)
-    names = regression_names(model, terms)
-    return base_parameters(Y, names)
-
-
-def regression_names(model, terms: tuple[str, ...]) -> list[str]:
-    return [*model.params, *friction_names(terms, model.dof)]
+    return base_parameters(Y, regression_names(model, terms))
 
 
 def pseudo_inertias(params: dict[str, float]) -> dict[str, np.ndarray]:
@@ -125,9 +120,6 @@ class IdentificationResult:
         """%σ = 100·σ/|θ| of each base parameter."""
         return 100.0 * self.base_std / np.abs(self.base_values)
 
-    def _why(self, k: int) -> str:
-        return _poor_reason(self, k)
-
     def predict(self, data: Regression) -> np.ndarray:
         """Model forces (N, n) for a regression (``regression(model, experiment, friction)``)."""
         return self.structure.reduce(data.Y) @ self.base_values
@@ -160,7 +152,7 @@ class IdentificationResult:
             lines.append("")
             lines.append(f"Not identifiable (alone) from these data, %σ ≥ {POOR_STD:g}:")
             for k in weak:
-                lines.append(f"- {self._why(k)}")
+                lines.append(f"- {_poor_reason(self, k)}")
         if self.structure.no_effect:
             lines.append("")
             lines.append(f"No effect on the forces (not identifiable at all): {', '.join(self.structure.no_effect)}.")

@@ -36,6 +36,11 @@ def friction_names(terms: tuple[str, ...], dof: int) -> list[str]:
     return [f"{FRICTION_TERMS[t]}{i + 1}" for t in terms for i in range(dof)]
 
 
+def regression_names(model, terms: tuple[str, ...]) -> list[str]:
+    """The regression's columns: the machine's named parameters, then the friction terms."""
+    return [*model.params, *friction_names(terms, model.dof)]
+
+
 def friction_columns(qd: np.ndarray, terms: tuple[str, ...]) -> np.ndarray:
     """(N, n, len(terms)·n): friction regressor, block-diagonal per actuator."""
     n_samples, dof = qd.shape
@@ -81,5 +86,4 @@ def regression(model, data: Experiment, friction: str | None = None) -> Regressi
         raise ValueError(f"data: {data.q.shape[1]} actuators, the machine has {model.dof}")
     inertial = model.regressor_joint(data.q, data.qd, data.qdd)
     Y = np.concatenate([inertial, friction_columns(data.qd, terms)], axis=2)
-    names = (*model.params, *friction_names(terms, model.dof))
-    return Regression(Y, data.tau, names, terms)
+    return Regression(Y, data.tau, tuple(regression_names(model, terms)), terms)
