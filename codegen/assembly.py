@@ -11,6 +11,9 @@ thesis's 5-DOF formulation, eq. 5.14), then projected exactly through rY's depen
 ``F_x = F_xi[x] + drY/dx · F_xi[rY]``. Links whose leg kinematics are identical node for node
 (a pair translated along Y, in the 3-DOF machine) form one group: ``H`` is linear in the body
 parameters, so the group's ``H`` is that of one link with the members' parameters summed.
+
+The same assembly runs once per parameterization of the bodies (``LinkParameters``): the named
+parameters of ``[inertial]`` and the barycentric ones, whose nodes carry the prefix ``bary_``.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from codegen import barycentric
 from codegen import leg as leg_model
 from codegen import link_dynamics as ld
 from codegen.jacobians import PlatformTwists, leg_substitution
@@ -65,26 +69,54 @@ def leg_groups(
     return list(groups.values())
 
 
-def link_generalized_force(model: MachineModel, group: LegGroup) -> sp.Matrix:
+@dataclass(frozen=True)
+class LinkParameters:
+    """A parameterization of the links: its leg-local dynamics, and the graph leaves a link's
+    leg-local body parameters stand for. ``tag`` prefixes its node names."""
+
+    tag: str
+    barycentric: bool
+
+    def dynamics(self, telescopic: bool) -> ld.LinkDynamics:
+        return ld.barycentric_link_dynamics(telescopic) if self.barycentric else ld.link_dynamics(telescopic)
+
+    def leaves(self, model: MachineModel, leg: LegState) -> list[sp.Expr]:
+        """Leaves of ``leg``'s body parameters, in the order of ``dynamics(...).parameters``."""
+        if not self.barycentric:
+            return [model.theta[name] for name in leg.link.body_parameters]
+        return [
+            model.barycentric[f"{barycentric.link_body(leg.link.name, role)}_{field}"]
+            for role in ld.link_bodies(leg.telescopic)
+            for field in ld.BARYCENTRIC_FIELDS
+        ]
+
+
+NAMED = LinkParameters("", barycentric=False)
+BARYCENTRIC = LinkParameters("bary_", barycentric=True)
+
+
+def link_generalized_force(model: MachineModel, group: LegGroup, parameters: LinkParameters = NAMED) -> sp.Matrix:
     """``H`` (N for the carriage and length coordinates, N·m for the angles) of the group's links."""
     g = model.graph
     leg = group.legs[0]
     kin = leg_model.leg_kinematics(leg.telescopic)
-    body = [sum(model.theta[leg.link.body_parameters[i]] for leg in group.legs) for i in range(4)]
+    dynamics = parameters.dynamics(leg.telescopic)
+    members = [parameters.leaves(model, member) for member in group.legs]
+    body = [sum(values[i] for values in members) for i in range(len(dynamics.parameters))]
     subs = leg_substitution(leg) | dict(zip(kin.coordinates.qd, group.motion.rates))
     subs |= dict(zip(kin.coordinates.qdd, group.motion.accelerations))
     subs |= {ld.gravity: model.geometry.gravity}
-    dynamics = ld.link_dynamics(leg.telescopic)
-    body_subs = dict(zip(ld.BODY_SYMBOLS, body)) | {leg_model.ell: leg.length}
+    body_subs = dict(zip(dynamics.parameters, body)) | {leg_model.ell: leg.length}
+    tag = parameters.tag
     with g.stage("link_dynamics"):
         for symbol, combination in dynamics.combinations.items():
-            subs[symbol] = g.define(f"{symbol.name}_{group.name}", combination.xreplace(body_subs))
+            subs[symbol] = g.define(f"{tag}{symbol.name}_{group.name}", combination.xreplace(body_subs))
         h = dynamics.h.xreplace(subs)
-        return sp.Matrix([g.define(f"H_{group.name}_{v.name}", h[i]) for i, v in enumerate(kin.coordinates.q)])
+        return sp.Matrix([g.define(f"{tag}H_{group.name}_{v.name}", h[i]) for i, v in enumerate(kin.coordinates.q)])
 
 
 def leg_terms(
-    model: MachineModel, groups: list[LegGroup], defining: dict[int, str]
+    model: MachineModel, groups: list[LegGroup], defining: dict[int, str], parameters: LinkParameters = NAMED
 ) -> list[tuple[LegState, sp.Matrix]]:
     """``(first leg, f)`` per group, ``f = J'^-T·H`` the force the links need at their platform joint
     (stage ``leg_forces``).
@@ -94,14 +126,15 @@ def leg_terms(
     the stiff leg ``defining[track]``: the load ``H_s - f_x`` joins that leg's ``H_s``.
     """
     g = model.graph
-    forces = {id(group): link_generalized_force(model, group) for group in groups}
+    forces = {id(group): link_generalized_force(model, group, parameters) for group in groups}
+    tag = parameters.tag
     loads: dict[int, sp.Expr] = {}
     terms = []
     with g.stage("leg_forces"):
         for group in groups:
             if group.legs[0].telescopic:
                 h = forces[id(group)]
-                force = g.define_xyz(f"f_leg_{group.name}", group.inverse_leg_jacobian.T * h[1:, 0])
+                force = g.define_xyz(f"{tag}f_leg_{group.name}", group.inverse_leg_jacobian.T * h[1:, 0])
                 track = group.legs[0].link.track
                 loads[track] = loads.get(track, sp.S.Zero) + h[0] - force[0]
                 terms.append((group.legs[0], force))
@@ -111,7 +144,7 @@ def leg_terms(
                 for track, load in loads.items():
                     if any(leg.link.name == defining[track] for leg in group.legs):
                         h[0] += load
-                force = g.define_xyz(f"f_leg_{group.name}", group.inverse_leg_jacobian.T * h)
+                force = g.define_xyz(f"{tag}f_leg_{group.name}", group.inverse_leg_jacobian.T * h)
                 terms.append((group.legs[0], force))
     return terms
 
@@ -123,6 +156,7 @@ def generalized_force(
     platform_force: sp.Matrix,
     platform_moment: sp.Matrix,
     ry_gradient: list,
+    tag: str = "",
 ) -> sp.Matrix:
     """``F_x`` (N, N·m): eq. 6.1's ``Fp + sum_k (dp_k/dxi)^T·f_k`` in wrench form.
 
@@ -135,22 +169,23 @@ def generalized_force(
     with g.stage("assembly"):
         force = platform_force + sum((f for _, f in leg_terms), sp.zeros(3, 1))
         moment = platform_moment + sum((leg.offset.cross(f) for leg, f in leg_terms), sp.zeros(3, 1))
-        force = g.define_xyz("total_force", force)
-        moment = g.define_xyz("total_moment", moment)
+        force = g.define_xyz(f"{tag}total_force", force)
+        moment = g.define_xyz(f"{tag}total_moment", moment)
         names = [*model.coordinate_names, "rY"]
         extended = [
-            g.define(f"F_xi_{n}", force.dot(v) + moment.dot(w)) for n, v, w in zip(names, twists.linear, twists.angular)
+            g.define(f"{tag}F_xi_{n}", force.dot(v) + moment.dot(w))
+            for n, v, w in zip(names, twists.linear, twists.angular)
         ]
         return sp.Matrix(
             [
-                g.define(f"F_{n}", extended[i] + ry_gradient[i] * extended[-1])
+                g.define(f"{tag}F_{n}", extended[i] + ry_gradient[i] * extended[-1])
                 for i, n in enumerate(model.coordinate_names)
             ]
         )
 
 
-def actuator_forces(model: MachineModel, factors: LUFactors, force: sp.Matrix) -> sp.Matrix:
+def actuator_forces(model: MachineModel, factors: LUFactors, force: sp.Matrix, tag: str = "") -> sp.Matrix:
     """``Gamma = Jr^T·F``, solved as ``(dq/dx)^T·Gamma = F`` (N along +X for the carriages, N
     along the extension of a telescopic link)."""
     with model.graph.stage("assembly"):
-        return lu_solve(model.graph, factors, force, "Gamma")
+        return lu_solve(model.graph, factors, force, f"{tag}Gamma")

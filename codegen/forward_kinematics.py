@@ -71,6 +71,11 @@ COMPOSITES = (
     Composite(
         "regressor_joint", "regressor", "Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd)."
     ),
+    Composite(
+        "regressor_barycentric_joint",
+        "regressor_barycentric",
+        "Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).",
+    ),
 )
 
 

@@ -20,12 +20,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from codegen import __version__
+import sympy as sp
+
+from codegen import __version__, barycentric
 from codegen.emit.backends import BACKENDS, render_backend, render_manifest
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import CHUNK, COMPOSITES, RESIDUAL_TOLERANCE, ROUND_TRIP_TOLERANCE, SOLVER_STATUS
 from codegen.geometry import INERTIAL_PARAMETERS, Geometry, load_geometry
+from codegen.link_dynamics import BARYCENTRIC_FIELDS
 from codegen.machines import LINKS, MACHINES, Machine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -108,6 +111,7 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         "actuators": list(machine.actuators),
         "links": list(LINKS),
         "parameters": [{"name": name, "nominal": float(geometry.inertial[name])} for name in INERTIAL_PARAMETERS],
+        "barycentric": _barycentric_entry(geometry, machine),
         "status": {str(s["code"]): s["message"] for s in statuses(machine)},
         "forward_kinematics": {
             "pose": list(machine.forward_kinematics.pose_names),
@@ -124,6 +128,24 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         },
         "kernels": kernels,
         "files": files,
+    }
+
+
+def _barycentric_entry(geometry: Geometry, machine: Machine) -> dict:
+    """The barycentric parameters: bodies with their frames, names, and the map from the named ones."""
+    five_dof = machine.model.dof == 5
+    mapping = barycentric.from_named(geometry, five_dof)
+    nominal = mapping * sp.Matrix([geometry.inertial[name] for name in INERTIAL_PARAMETERS])
+    return {
+        "bodies": [
+            {"name": body, "frame": frame, "parameters": [f"{body}_{f}" for f in BARYCENTRIC_FIELDS]}
+            for body, frame in barycentric.body_frames(five_dof).items()
+        ],
+        "parameters": [
+            {"name": name, "nominal": float(value)}
+            for name, value in zip(barycentric.parameter_names(five_dof), nominal)
+        ],
+        "from_named": [[float(v) for v in mapping.row(i)] for i in range(mapping.rows)],
     }
 
 

@@ -28,9 +28,15 @@ from codegen.geometry import (
 from codegen.joint_space import joint_motion
 from codegen.kernel import Argument, KernelSpec
 from codegen.leg import leg_kinematics
-from codegen.link_dynamics import link_dynamics
+from codegen.link_dynamics import barycentric_link_dynamics, link_dynamics
 from codegen.model import MachineModel
-from codegen.platform import PlatformAngles, platform_angular_acceleration, platform_angular_velocity, platform_wrench
+from codegen.platform import (
+    PlatformAngles,
+    barycentric_platform,
+    platform_angular_acceleration,
+    platform_angular_velocity,
+    platform_wrench,
+)
 from codegen.rates import leg_accelerations, leg_rates
 
 LINKS = tuple(LINK_TRACKS)
@@ -97,6 +103,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
         for telescopic_leg in (False, True) if five_dof else (False,):
             leg_kinematics(telescopic_leg)
             link_dynamics(telescopic_leg)
+            barycentric_link_dynamics(telescopic_leg)
 
     if not five_dof and not closed_form_violations(geometry):
         pose, q3 = kinematics.closed_form_rotation(model)
@@ -154,6 +161,14 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
     qd, qdd, joint_xd, joint_xdd = joint_motion(model, robot, inverse_robot)
     constraints, fk_solver = constraint_kernel(geometry, five_dof)
+
+    # the same dynamics in the barycentric parameters (last, so the named kernels stay as they are)
+    tag = assembly.BARYCENTRIC.tag
+    bary_terms = assembly.leg_terms(model, groups, DEFINING_LINK, assembly.BARYCENTRIC)
+    bary_force, bary_moment = platform_wrench(model, pose.rotation, omega, alpha, barycentric_platform(model), tag)
+    bary_generalized = assembly.generalized_force(model, twists, bary_terms, bary_force, bary_moment, ry_gradient, tag)
+    bary_gamma = assembly.actuator_forces(model, factors, bary_generalized, tag)
+    bary_regressor = _regressor(model, bary_gamma, model.barycentric_tangents)
 
     n = model.dof
     actuators = tuple(f"q{i + 1}" for i in range(n))
@@ -229,6 +244,19 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
             (Argument.of("phi", regressor, (n, len(INERTIAL_PARAMETERS)), "dGamma/dtheta"),),
         ),
         KernelSpec(
+            "regressor_barycentric",
+            "Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).",
+            tuple(_state_inputs(model, True)),
+            (
+                Argument.of(
+                    "phi",
+                    bary_regressor,
+                    (n, len(model.barycentric)),
+                    "dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters",
+                ),
+            ),
+        ),
+        KernelSpec(
             "joint_motion",
             "Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).",
             (
@@ -246,11 +274,13 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     return Machine(name, title, model, actuators, kernels, pose.ry_method, fk_solver)
 
 
-def _regressor(model: MachineModel, gamma: sp.Matrix) -> sp.Matrix:
-    """``Phi[i, p] = dGamma_i/dtheta_p`` (Gamma is linear in theta). Stage ``regressor``."""
+def _regressor(model: MachineModel, gamma: sp.Matrix, tangents: dict | None = None) -> sp.Matrix:
+    """``Phi[i, p] = dGamma_i/dtheta_p`` (Gamma is linear in theta) for the parameters of
+    ``tangents`` (default: the named ones). Stage ``regressor``."""
     g = model.graph
+    tangents = tangents if tangents is not None else model.parameter_tangents
     with g.stage("regressor"):
-        columns = [g.derivative_matrix(gamma, model.parameter_tangents[n]) for n in INERTIAL_PARAMETERS]
+        columns = [g.derivative_matrix(gamma, tangent) for tangent in tangents.values()]
     return sp.Matrix.hstack(*columns)
 
 

@@ -1,7 +1,8 @@
 """The model a derivation fills in: kernel inputs, tangents, and the results of each stage.
 
 The inputs are the task coordinates ``x`` (m, and rad for rotations) with their rates ``xd``
-and accelerations ``xdd``, and the inertial parameters ``theta`` (names of ``[inertial]``).
+and accelerations ``xdd``, the inertial parameters ``theta`` (names of ``[inertial]``) and the
+barycentric parameters (``codegen.barycentric``).
 Geometry enters as exact numbers, never as inputs.
 """
 
@@ -11,6 +12,7 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
+from codegen import barycentric
 from codegen.geometry import INERTIAL_PARAMETERS, Geometry
 from codegen.graph import Graph, Tangent
 
@@ -40,6 +42,11 @@ class MachineModel:
             name: Tangent(f"d{name}", {symbol: sp.S.One}, f"_d{name}") for name, symbol in self.theta.items()
         }
         """d/dtheta_p for each inertial parameter (regressor columns)."""
+        self.barycentric = {name: g.leaf(name) for name in barycentric.parameter_names(self.dof == 5)}
+        self.barycentric_tangents = {
+            name: Tangent(f"d{name}", {symbol: sp.S.One}, f"_d{name}") for name, symbol in self.barycentric.items()
+        }
+        """d/dtheta_p for each barycentric parameter (barycentric regressor columns)."""
 
     @property
     def dof(self) -> int:

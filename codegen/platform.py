@@ -9,7 +9,8 @@ drops the rotational part for the 3-DOF machine; we don't):
     n = I·alpha + w × (I·w) + MS × a - MS × gvec
 
 with ``a`` the TCP acceleration, ``MS = R·(mpcx, mpcy, mpcz)`` the first moments and
-``I = R·diag(Ipxx, Ipyy, Ipzz)·R^T`` the inertia about the TCP, ``gvec = (0, 0, -g)``.
+``I = R·diag(Ipxx, Ipyy, Ipzz)·R^T`` the inertia about the TCP, ``gvec = (0, 0, -g)`` (in the
+barycentric parameterization the inertia about the TCP is a full symmetric tensor).
 Stage ``platform_wrench``.
 """
 
@@ -79,25 +80,57 @@ def platform_angular_acceleration(model: MachineModel, omega: sp.Matrix) -> sp.M
         return model.graph.define_xyz("alpha", model.graph.derivative_matrix(omega, model.time))
 
 
+@dataclass(frozen=True)
+class PlatformBody:
+    """The platform's inertial parameters as graph expressions: mass (kg), first moments
+    ``mp·c`` (kg·m) and inertia about the TCP (kg·m^2), both in the platform frame."""
+
+    mass: sp.Expr
+    first_moments: sp.Matrix
+    inertia: sp.Matrix
+
+
+def named_platform(model: MachineModel) -> PlatformBody:
+    """The platform of ``[inertial]``: ``mp``, ``(mpcx, mpcy, mpcz)``, ``diag(Ipxx, Ipyy, Ipzz)``."""
+    th = model.theta
+    moments = sp.Matrix([th["mpcx"], th["mpcy"], th["mpcz"]])
+    return PlatformBody(th["mp"], moments, sp.diag(th["Ipxx"], th["Ipyy"], th["Ipzz"]))
+
+
+def barycentric_platform(model: MachineModel) -> PlatformBody:
+    """The platform's ten barycentric parameters (full inertia tensor about the TCP)."""
+    p = {name.removeprefix("platform_"): v for name, v in model.barycentric.items() if name.startswith("platform_")}
+    inertia = sp.Matrix(
+        [[p["Ixx"], p["Ixy"], p["Ixz"]], [p["Ixy"], p["Iyy"], p["Iyz"]], [p["Ixz"], p["Iyz"], p["Izz"]]]
+    )
+    return PlatformBody(p["m"], sp.Matrix([p["mx"], p["my"], p["mz"]]), inertia)
+
+
 def platform_wrench(
-    model: MachineModel, rotation: sp.Matrix, omega: sp.Matrix, alpha: sp.Matrix
+    model: MachineModel,
+    rotation: sp.Matrix,
+    omega: sp.Matrix,
+    alpha: sp.Matrix,
+    body: PlatformBody | None = None,
+    tag: str = "",
 ) -> tuple[sp.Matrix, sp.Matrix]:
     """Newton–Euler force (N) and moment about the TCP (N·m), world frame, for the motion of
-    the platform with rotation ``rotation`` (platform -> world)."""
+    the platform with rotation ``rotation`` (platform -> world); ``body`` defaults to the named
+    parameters, ``tag`` prefixes the node names."""
     g = model.graph
-    th = model.theta
+    body = body if body is not None else named_platform(model)
     with g.stage("platform_wrench"):
         accel = sp.Matrix(model.xdd[:3]) - sp.Matrix([0, 0, -model.geometry.gravity])  # a - gvec
-        first_moment = g.define_xyz("MS", rotation * sp.Matrix([th["mpcx"], th["mpcy"], th["mpcz"]]))
+        first_moment = g.define_xyz(f"{tag}MS", rotation * body.first_moments)
         # inertia about the TCP, applied in the platform frame: I·v = R·Ip·R^T·v
-        inertia_body = sp.diag(th["Ipxx"], th["Ipyy"], th["Ipzz"])
+        inertia_body = body.inertia
         omega_body = g.define_xyz("omega_body", rotation.T * omega)
         alpha_body = g.define_xyz("alpha_body", rotation.T * alpha)
         momentum_rate = g.define_xyz(
-            "momentum_rate_body", inertia_body * alpha_body + omega_body.cross(inertia_body * omega_body)
+            f"{tag}momentum_rate_body", inertia_body * alpha_body + omega_body.cross(inertia_body * omega_body)
         )
-        force = th["mp"] * accel + alpha.cross(first_moment) + omega.cross(omega.cross(first_moment))
+        force = body.mass * accel + alpha.cross(first_moment) + omega.cross(omega.cross(first_moment))
         moment = rotation * momentum_rate + first_moment.cross(accel)
-        force = g.define_xyz("f_platform", force)
-        moment = g.define_xyz("n_platform", moment)
+        force = g.define_xyz(f"{tag}f_platform", force)
+        moment = g.define_xyz(f"{tag}n_platform", moment)
     return force, moment

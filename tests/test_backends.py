@@ -50,6 +50,17 @@ def test_inverse_dynamics_and_regressor(machine, machine_c, derived, motion):
     assert _relative(machine_c.regressor(x, xd, xdd), phi) < TOLERANCE
 
 
+def test_barycentric_regressor(machine, machine_c, derived, motion):
+    """C against SymPy on every geometry; Numba too on the default one (its compilation of this
+    large kernel takes seconds, the other geometries add nothing the C check does not)."""
+    x, xd, xdd = motion
+    reference = lambdify_kernel(derived, "regressor_barycentric")(x=x, xd=xd, xdd=xdd)["phi"]
+    phi = machine_c.regressor(x, xd, xdd, parameterization="barycentric")
+    assert _relative(phi, reference) < TOLERANCE
+    if machine.folder.name == "gantry_tau":
+        assert _relative(machine.regressor(x, xd, xdd, parameterization="barycentric"), phi) < TOLERANCE
+
+
 def test_numba_single_sample_kernels_are_callable_from_user_njit_code(gantry3):
     """What a control loop does: call the njit single-sample kernel from its own njit code."""
     kernels = gantry3.numba_kernels

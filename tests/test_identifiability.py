@@ -37,6 +37,22 @@ def test_regressor_is_rebuilt_from_its_base(machine):
     assert np.allclose(base.reduce(phi) @ base.values(theta), phi @ theta, rtol=1e-12, atol=1e-9)
 
 
+def test_barycentric_regressor_is_rebuilt_from_its_base(machine_c):
+    """The same for the ten-per-body parameterization (C backend)."""
+    x, xd, xdd = random_motion(machine_c, 400, seed=13)
+    names = list(machine_c.barycentric_params)
+    phi = machine_c.regressor(x, xd, xdd, parameterization="barycentric").reshape(-1, len(names))
+    base = base_parameters(phi, names)
+    assert base.rank == np.linalg.matrix_rank(phi) == (39 if machine_c.dof == 3 else 69)
+    rebuilt = phi[:, list(base.base)] @ base.combination
+    assert np.abs(rebuilt - phi[:, list(base.dependent)]).max() < 1e-9 * np.abs(phi).max()
+    if machine_c.dof == 3:  # the platform turns about Y only: what needs another rotation is unseen
+        expected = ("platform_my", "platform_Ixx", "platform_Ixy", "platform_Ixz", "platform_Iyz", "platform_Izz")
+        assert base.no_effect == expected
+    else:
+        assert base.no_effect == ()
+
+
 def test_the_3dof_machine_cannot_see_three_platform_parameters(gantry3):
     x, xd, xdd = random_motion(gantry3, 400, seed=2)
     base = base_parameters(gantry3.regressor(x, xd, xdd), list(gantry3.params))

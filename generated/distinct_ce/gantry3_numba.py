@@ -2295,6 +2295,1129 @@ def regressor_batch(x, xd, xdd, phi, status):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric(x, xd, xdd, phi):
+    """Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("regressor_barycentric: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("regressor_barycentric: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("regressor_barycentric: xdd must have shape (3,)")
+    if phi.shape != (3, 70):
+        raise ValueError("regressor_barycentric: phi must have shape (3, 70)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 16
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 17
+
+    # -- rates --
+    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    t52 = (Y_dot*Y_dot)
+    t53 = X_ddot + rY_dot*w_x_r_E_z
+    t54 = rY_dot*w_x_r_E_x
+    t55 = X_dot - q3_dot
+    t56 = X_ddot + rY_dot*w_x_r_C_z
+    t57 = rY_dot*w_x_r_C_x
+    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
+    t58 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t58*u_A_x
+    t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t59*u_A_z - t60*u_A_y
+    velocity_product_A_z = -t59*u_A_y - t60*u_A_z
+    t61 = Y_ddot - velocity_product_A_y
+    t62 = -Z_ddot
+    t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
+    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
+    theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
+    t64 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t64*u_C_x
+    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t65*u_C_z - t66*u_C_y
+    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
+    t67 = Y_ddot - velocity_product_C_y
+    t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
+    s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
+    phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
+    theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
+    t69 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t69*u_E_x
+    t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t70*u_E_z - t71*u_E_y
+    velocity_product_E_z = -t70*u_E_y - t71*u_E_z
+    t72 = Y_ddot - velocity_product_E_y
+    t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
+    s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
+    phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
+    theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
+    t74 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t74*u_F_x
+    t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t75*u_F_z - t76*u_F_y
+    velocity_product_F_z = -t75*u_F_y - t76*u_F_z
+    t77 = Y_ddot - velocity_product_F_y
+    t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
+    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
+    theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- regressor --
+    f_platform_z_dmp = Z_ddot + 9.81
+    Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
+    Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
+    Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
+    t79 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    Gamma_1_dmp = -Gamma_2_dmp*t79 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
+    Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
+    MS_z_dmpcx = -s_rY
+    t80 = (rY_dot*rY_dot)
+    t81 = c_rY*t80
+    f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t81
+    t82 = c_rY*rY_ddot
+    f_platform_z_dmpcx = -MS_z_dmpcx*t80 - t82
+    f_platform_x_dmpcz = -s_rY*t80 + t82
+    f_platform_z_dmpcz = -rY_ddot*s_rY - t81
+    F_Z_dIpyy = rY_dZ*rY_ddot
+    F_Y_dIpyy = rY_dY*rY_ddot
+    Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
+    Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
+    Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t79
+    Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
+    t83 = (theta_dot_F*theta_dot_F)
+    t84 = cphi_F*u_F_x
+    t85 = t83*t84
+    H_F_phi_dIsxx = t85
+    t86 = (cphi_F*cphi_F)
+    t87 = phi_dot_F*theta_dot_F
+    t88 = 2.0*t87
+    t89 = t84*t88
+    H_F_theta_dIsxx = t86*theta_ddot_F - t89
+    f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
+    total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
+    F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
+    f_leg_F_y_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_1 + H_F_theta_dIsxx*inv_leg_jac_F_2_1
+    F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
+    Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
+    Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
+    Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t79
+    Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
+    H_F_phi_dIszz = -t85
+    t90 = (theta_dot_A*theta_dot_A)
+    t91 = cphi_A*u_A_x
+    t92 = t90*t91
+    H_AB_phi_dIlxx = t92
+    t93 = (cphi_A*cphi_A)
+    t94 = phi_dot_A*theta_dot_A
+    t95 = 2.0*t94
+    t96 = t91*t95
+    H_AB_theta_dIlxx = t93*theta_ddot_A - t96
+    f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
+    t97 = (theta_dot_C*theta_dot_C)
+    t98 = cphi_C*u_C_x
+    t99 = t97*t98
+    H_CD_phi_dIlxx = t99
+    t100 = (cphi_C*cphi_C)
+    t101 = phi_dot_C*theta_dot_C
+    t102 = 2.0*t101
+    t103 = t102*t98
+    H_CD_theta_dIlxx = t100*theta_ddot_C - t103
+    f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
+    t104 = (theta_dot_E*theta_dot_E)
+    t105 = cphi_E*u_E_x
+    t106 = t104*t105
+    H_E_phi_dIlxx = t106
+    t107 = (cphi_E*cphi_E)
+    t108 = phi_dot_E*theta_dot_E
+    t109 = 2.0*t108
+    t110 = t105*t109
+    H_E_theta_dIlxx = t107*theta_ddot_E - t110
+    f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
+    f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
+    f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
+    f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
+    H_AB_phi_dIlzz = -t92
+    H_CD_phi_dIlzz = -t99
+    H_E_phi_dIlzz = -t106
+    bary_n_platform_y_dplatform_mx = MS_z_dmpcx*X_ddot - c_rY*f_platform_z_dmp
+    bary_F_Z_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dZ + f_platform_z_dmpcx
+    bary_F_Y_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dY
+    bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx
+    bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
+    bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t79 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx
+    bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY
+    bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz
+    bary_F_Y_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dY
+    bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz
+    bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
+    bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t79 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz
+    bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A
+    bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A
+    bary_F_Z_dA_m = bary_f_leg_AB_z_dA_m + bary_total_moment_y_dA_m*rY_dZ
+    bary_f_leg_AB_y_dA_m = inv_leg_jac_A_0_1*s_ddot_A
+    bary_F_Y_dA_m = bary_f_leg_AB_y_dA_m + bary_total_moment_y_dA_m*rY_dY
+    bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A
+    bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A
+    bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t79 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A
+    t111 = (phi_dot_A*phi_dot_A)
+    t112 = (u_A_y*u_A_y)
+    t113 = (inv_cphi_A*inv_cphi_A)*u_A_x
+    t114 = phi_ddot_A*t113
+    t115 = (u_A_z*u_A_z)
+    t116 = cphi_A*t111 + t112*t114 + t114*t115
+    bary_H_AB_s_dA_mx = -t116
+    t117 = 9.81*u_A_z
+    t118 = s_ddot_A*t113
+    bary_H_AB_phi_dA_mx = -t112*t118 - t115*t118 - t117
+    t119 = 9.81*u_A_y
+    bary_H_AB_theta_dA_mx = -inv_cphi_A*t119*u_A_x
+    bary_f_leg_AB_z_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_mx = bary_H_AB_s_dA_mx*r_A_z - bary_f_leg_AB_z_dA_mx*r_A_x
+    bary_F_Z_dA_mx = bary_f_leg_AB_z_dA_mx + bary_total_moment_y_dA_mx*rY_dZ
+    bary_f_leg_AB_y_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_1
+    bary_F_Y_dA_mx = bary_f_leg_AB_y_dA_mx + bary_total_moment_y_dA_mx*rY_dY
+    bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY
+    bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ
+    bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t79 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx
+    t120 = inv_cphi_A*t117
+    bary_H_AB_theta_dA_my = t120
+    bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_my = -bary_f_leg_AB_z_dA_my*r_A_x
+    bary_F_Z_dA_my = bary_f_leg_AB_z_dA_my + bary_total_moment_y_dA_my*rY_dZ
+    bary_f_leg_AB_y_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_1
+    bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY
+    bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my
+    bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t79
+    bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my
+    t121 = inv_cphi_A*phi_ddot_A
+    bary_H_AB_s_dA_mz = -t111*u_A_x + t112*t121 + t115*t121
+    t122 = inv_cphi_A*s_ddot_A
+    bary_H_AB_phi_dA_mz = t112*t122 + t115*t122 - t120*u_A_x
+    bary_H_AB_theta_dA_mz = t119
+    bary_f_leg_AB_z_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_mz = bary_H_AB_s_dA_mz*r_A_z - bary_f_leg_AB_z_dA_mz*r_A_x
+    bary_F_Z_dA_mz = bary_f_leg_AB_z_dA_mz + bary_total_moment_y_dA_mz*rY_dZ
+    bary_f_leg_AB_y_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_mz = bary_f_leg_AB_y_dA_mz + bary_total_moment_y_dA_mz*rY_dY
+    bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY
+    bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ
+    bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t79 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz
+    bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x
+    bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx
+    bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx
+    bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx
+    bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t79
+    bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx
+    t123 = inv_cphi_A*theta_ddot_A
+    bary_H_AB_phi_dA_Ixy = t112*t123 + t115*t123
+    bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Ixy = -bary_f_leg_AB_z_dA_Ixy*r_A_x
+    bary_F_Z_dA_Ixy = bary_f_leg_AB_z_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dZ
+    bary_f_leg_AB_y_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY
+    bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy
+    bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t79
+    bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy
+    bary_H_AB_phi_dA_Ixz = -2.0*t90*t93 + t90
+    bary_H_AB_theta_dA_Ixz = 2.0*t91*theta_ddot_A + 4.0*t93*t94 - t95
+    bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Ixz = -bary_f_leg_AB_z_dA_Ixz*r_A_x
+    bary_F_Z_dA_Ixz = bary_f_leg_AB_z_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dZ
+    bary_f_leg_AB_y_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY
+    bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz
+    bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t79
+    bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz
+    t124 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A
+    bary_H_AB_phi_dA_Iyy = 2.0*t112*t115*t124 + t124*(u_A_y*u_A_y*u_A_y*u_A_y) + t124*(u_A_z*u_A_z*u_A_z*u_A_z)
+    bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2
+    bary_total_moment_y_dA_Iyy = -bary_f_leg_AB_z_dA_Iyy*r_A_x
+    bary_F_Z_dA_Iyy = bary_f_leg_AB_z_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dZ
+    bary_f_leg_AB_y_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_1
+    bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY
+    bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy
+    bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t79
+    bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy
+    t125 = t113*theta_ddot_A
+    bary_H_AB_phi_dA_Iyz = t112*t125 + t115*t125
+    bary_H_AB_theta_dA_Iyz = t116
+    bary_f_leg_AB_z_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Iyz = -bary_f_leg_AB_z_dA_Iyz*r_A_x
+    bary_F_Z_dA_Iyz = bary_f_leg_AB_z_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dZ
+    bary_f_leg_AB_y_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY
+    bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz
+    bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t79
+    bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz
+    bary_H_AB_theta_dA_Izz = t96 + theta_ddot_A*(u_A_x*u_A_x)
+    bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x
+    bary_F_Z_dA_Izz = bary_f_leg_AB_z_dA_Izz + bary_total_moment_y_dA_Izz*rY_dZ
+    bary_f_leg_AB_y_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY
+    bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz
+    bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t79
+    bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz
+    bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C
+    bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C
+    bary_F_Z_dC_m = bary_f_leg_CD_z_dC_m + bary_total_moment_y_dC_m*rY_dZ
+    bary_f_leg_CD_y_dC_m = inv_leg_jac_C_0_1*s_ddot_C
+    bary_F_Y_dC_m = bary_f_leg_CD_y_dC_m + bary_total_moment_y_dC_m*rY_dY
+    bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C
+    bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C
+    bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t79 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C
+    t126 = (phi_dot_C*phi_dot_C)
+    t127 = (u_C_y*u_C_y)
+    t128 = (inv_cphi_C*inv_cphi_C)*u_C_x
+    t129 = phi_ddot_C*t128
+    t130 = (u_C_z*u_C_z)
+    t131 = cphi_C*t126 + t127*t129 + t129*t130
+    bary_H_CD_s_dC_mx = -t131
+    t132 = 9.81*u_C_z
+    t133 = s_ddot_C*t128
+    bary_H_CD_phi_dC_mx = -t127*t133 - t130*t133 - t132
+    t134 = 9.81*u_C_y
+    bary_H_CD_theta_dC_mx = -inv_cphi_C*t134*u_C_x
+    bary_f_leg_CD_z_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_mx = bary_H_CD_s_dC_mx*r_C_z - bary_f_leg_CD_z_dC_mx*r_C_x
+    bary_F_Z_dC_mx = bary_f_leg_CD_z_dC_mx + bary_total_moment_y_dC_mx*rY_dZ
+    bary_f_leg_CD_y_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_1
+    bary_F_Y_dC_mx = bary_f_leg_CD_y_dC_mx + bary_total_moment_y_dC_mx*rY_dY
+    bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY
+    bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ
+    bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t79 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx
+    t135 = inv_cphi_C*t132
+    bary_H_CD_theta_dC_my = t135
+    bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_my = -bary_f_leg_CD_z_dC_my*r_C_x
+    bary_F_Z_dC_my = bary_f_leg_CD_z_dC_my + bary_total_moment_y_dC_my*rY_dZ
+    bary_f_leg_CD_y_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_1
+    bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY
+    bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my
+    bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t79
+    bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my
+    t136 = inv_cphi_C*phi_ddot_C
+    bary_H_CD_s_dC_mz = -t126*u_C_x + t127*t136 + t130*t136
+    t137 = inv_cphi_C*s_ddot_C
+    bary_H_CD_phi_dC_mz = t127*t137 + t130*t137 - t135*u_C_x
+    bary_H_CD_theta_dC_mz = t134
+    bary_f_leg_CD_z_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_mz = bary_H_CD_s_dC_mz*r_C_z - bary_f_leg_CD_z_dC_mz*r_C_x
+    bary_F_Z_dC_mz = bary_f_leg_CD_z_dC_mz + bary_total_moment_y_dC_mz*rY_dZ
+    bary_f_leg_CD_y_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_mz = bary_f_leg_CD_y_dC_mz + bary_total_moment_y_dC_mz*rY_dY
+    bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY
+    bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ
+    bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t79 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz
+    bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x
+    bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx
+    bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx
+    bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx
+    bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t79
+    bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx
+    t138 = inv_cphi_C*theta_ddot_C
+    bary_H_CD_phi_dC_Ixy = t127*t138 + t130*t138
+    bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Ixy = -bary_f_leg_CD_z_dC_Ixy*r_C_x
+    bary_F_Z_dC_Ixy = bary_f_leg_CD_z_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dZ
+    bary_f_leg_CD_y_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY
+    bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy
+    bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t79
+    bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy
+    bary_H_CD_phi_dC_Ixz = -2.0*t100*t97 + t97
+    bary_H_CD_theta_dC_Ixz = 4.0*t100*t101 - t102 + 2.0*t98*theta_ddot_C
+    bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Ixz = -bary_f_leg_CD_z_dC_Ixz*r_C_x
+    bary_F_Z_dC_Ixz = bary_f_leg_CD_z_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dZ
+    bary_f_leg_CD_y_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY
+    bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz
+    bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t79
+    bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz
+    t139 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C
+    bary_H_CD_phi_dC_Iyy = 2.0*t127*t130*t139 + t139*(u_C_y*u_C_y*u_C_y*u_C_y) + t139*(u_C_z*u_C_z*u_C_z*u_C_z)
+    bary_f_leg_CD_z_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_2
+    bary_total_moment_y_dC_Iyy = -bary_f_leg_CD_z_dC_Iyy*r_C_x
+    bary_F_Z_dC_Iyy = bary_f_leg_CD_z_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dZ
+    bary_f_leg_CD_y_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_1
+    bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY
+    bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy
+    bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t79
+    bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy
+    t140 = t128*theta_ddot_C
+    bary_H_CD_phi_dC_Iyz = t127*t140 + t130*t140
+    bary_H_CD_theta_dC_Iyz = t131
+    bary_f_leg_CD_z_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Iyz = -bary_f_leg_CD_z_dC_Iyz*r_C_x
+    bary_F_Z_dC_Iyz = bary_f_leg_CD_z_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dZ
+    bary_f_leg_CD_y_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY
+    bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz
+    bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t79
+    bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz
+    bary_H_CD_theta_dC_Izz = t103 + theta_ddot_C*(u_C_x*u_C_x)
+    bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x
+    bary_F_Z_dC_Izz = bary_f_leg_CD_z_dC_Izz + bary_total_moment_y_dC_Izz*rY_dZ
+    bary_f_leg_CD_y_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY
+    bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz
+    bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t79
+    bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz
+    bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E
+    bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E
+    bary_F_Z_dE_m = bary_f_leg_E_z_dE_m + bary_total_moment_y_dE_m*rY_dZ
+    bary_f_leg_E_y_dE_m = inv_leg_jac_E_0_1*s_ddot_E
+    bary_F_Y_dE_m = bary_f_leg_E_y_dE_m + bary_total_moment_y_dE_m*rY_dY
+    bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E
+    bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E
+    bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t79 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E
+    t141 = (phi_dot_E*phi_dot_E)
+    t142 = (u_E_y*u_E_y)
+    t143 = (inv_cphi_E*inv_cphi_E)*u_E_x
+    t144 = phi_ddot_E*t143
+    t145 = (u_E_z*u_E_z)
+    t146 = cphi_E*t141 + t142*t144 + t144*t145
+    bary_H_E_s_dE_mx = -t146
+    t147 = 9.81*u_E_z
+    t148 = s_ddot_E*t143
+    bary_H_E_phi_dE_mx = -t142*t148 - t145*t148 - t147
+    t149 = 9.81*u_E_y
+    bary_H_E_theta_dE_mx = -inv_cphi_E*t149*u_E_x
+    bary_f_leg_E_z_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_mx = bary_H_E_s_dE_mx*r_E_z - bary_f_leg_E_z_dE_mx*r_E_x
+    bary_F_Z_dE_mx = bary_f_leg_E_z_dE_mx + bary_total_moment_y_dE_mx*rY_dZ
+    bary_f_leg_E_y_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_1 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_1
+    bary_F_Y_dE_mx = bary_f_leg_E_y_dE_mx + bary_total_moment_y_dE_mx*rY_dY
+    bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY
+    bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ
+    bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t79 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx
+    t150 = inv_cphi_E*t147
+    bary_H_E_theta_dE_my = t150
+    bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_my = -bary_f_leg_E_z_dE_my*r_E_x
+    bary_F_Z_dE_my = bary_f_leg_E_z_dE_my + bary_total_moment_y_dE_my*rY_dZ
+    bary_f_leg_E_y_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_1
+    bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY
+    bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my
+    bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t79
+    bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my
+    t151 = inv_cphi_E*phi_ddot_E
+    bary_H_E_s_dE_mz = -t141*u_E_x + t142*t151 + t145*t151
+    t152 = inv_cphi_E*s_ddot_E
+    bary_H_E_phi_dE_mz = t142*t152 + t145*t152 - t150*u_E_x
+    bary_H_E_theta_dE_mz = t149
+    bary_f_leg_E_z_dE_mz = bary_H_E_phi_dE_mz*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_mz = bary_H_E_s_dE_mz*r_E_z - bary_f_leg_E_z_dE_mz*r_E_x
+    bary_F_Z_dE_mz = bary_f_leg_E_z_dE_mz + bary_total_moment_y_dE_mz*rY_dZ
+    bary_f_leg_E_y_dE_mz = bary_H_E_phi_dE_mz*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_1 + bary_H_E_theta_dE_mz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_mz = bary_f_leg_E_y_dE_mz + bary_total_moment_y_dE_mz*rY_dY
+    bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY
+    bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ
+    bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t79 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz
+    bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x
+    bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx
+    bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx
+    bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx
+    bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t79
+    bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx
+    t153 = inv_cphi_E*theta_ddot_E
+    bary_H_E_phi_dE_Ixy = t142*t153 + t145*t153
+    bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Ixy = -bary_f_leg_E_z_dE_Ixy*r_E_x
+    bary_F_Z_dE_Ixy = bary_f_leg_E_z_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dZ
+    bary_f_leg_E_y_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY
+    bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy
+    bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t79
+    bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy
+    bary_H_E_phi_dE_Ixz = -2.0*t104*t107 + t104
+    bary_H_E_theta_dE_Ixz = 2.0*t105*theta_ddot_E + 4.0*t107*t108 - t109
+    bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Ixz = -bary_f_leg_E_z_dE_Ixz*r_E_x
+    bary_F_Z_dE_Ixz = bary_f_leg_E_z_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dZ
+    bary_f_leg_E_y_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY
+    bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz
+    bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t79
+    bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz
+    t154 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E
+    bary_H_E_phi_dE_Iyy = 2.0*t142*t145*t154 + t154*(u_E_y*u_E_y*u_E_y*u_E_y) + t154*(u_E_z*u_E_z*u_E_z*u_E_z)
+    bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2
+    bary_total_moment_y_dE_Iyy = -bary_f_leg_E_z_dE_Iyy*r_E_x
+    bary_F_Z_dE_Iyy = bary_f_leg_E_z_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dZ
+    bary_f_leg_E_y_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_1
+    bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY
+    bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy
+    bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t79
+    bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy
+    t155 = t143*theta_ddot_E
+    bary_H_E_phi_dE_Iyz = t142*t155 + t145*t155
+    bary_H_E_theta_dE_Iyz = t146
+    bary_f_leg_E_z_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Iyz = -bary_f_leg_E_z_dE_Iyz*r_E_x
+    bary_F_Z_dE_Iyz = bary_f_leg_E_z_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dZ
+    bary_f_leg_E_y_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY
+    bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz
+    bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t79
+    bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz
+    bary_H_E_theta_dE_Izz = t110 + theta_ddot_E*(u_E_x*u_E_x)
+    bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x
+    bary_F_Z_dE_Izz = bary_f_leg_E_z_dE_Izz + bary_total_moment_y_dE_Izz*rY_dZ
+    bary_f_leg_E_y_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY
+    bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz
+    bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t79
+    bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz
+    bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F
+    bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F
+    bary_F_Z_dF_m = bary_f_leg_F_z_dF_m + bary_total_moment_y_dF_m*rY_dZ
+    bary_f_leg_F_y_dF_m = inv_leg_jac_F_0_1*s_ddot_F
+    bary_F_Y_dF_m = bary_f_leg_F_y_dF_m + bary_total_moment_y_dF_m*rY_dY
+    bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F
+    bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F
+    bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t79 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F
+    t156 = (phi_dot_F*phi_dot_F)
+    t157 = (u_F_y*u_F_y)
+    t158 = (inv_cphi_F*inv_cphi_F)*u_F_x
+    t159 = phi_ddot_F*t158
+    t160 = (u_F_z*u_F_z)
+    t161 = cphi_F*t156 + t157*t159 + t159*t160
+    bary_H_F_s_dF_mx = -t161
+    t162 = 9.81*u_F_z
+    t163 = s_ddot_F*t158
+    bary_H_F_phi_dF_mx = -t157*t163 - t160*t163 - t162
+    t164 = 9.81*u_F_y
+    bary_H_F_theta_dF_mx = -inv_cphi_F*t164*u_F_x
+    bary_f_leg_F_z_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_mx = bary_H_F_s_dF_mx*r_F_z - bary_f_leg_F_z_dF_mx*r_F_x
+    bary_F_Z_dF_mx = bary_f_leg_F_z_dF_mx + bary_total_moment_y_dF_mx*rY_dZ
+    bary_f_leg_F_y_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_1
+    bary_F_Y_dF_mx = bary_f_leg_F_y_dF_mx + bary_total_moment_y_dF_mx*rY_dY
+    bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY
+    bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ
+    bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t79 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx
+    t165 = inv_cphi_F*t162
+    bary_H_F_theta_dF_my = t165
+    bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_my = -bary_f_leg_F_z_dF_my*r_F_x
+    bary_F_Z_dF_my = bary_f_leg_F_z_dF_my + bary_total_moment_y_dF_my*rY_dZ
+    bary_f_leg_F_y_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_1
+    bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY
+    bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my
+    bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t79
+    bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my
+    t166 = inv_cphi_F*phi_ddot_F
+    bary_H_F_s_dF_mz = -t156*u_F_x + t157*t166 + t160*t166
+    t167 = inv_cphi_F*s_ddot_F
+    bary_H_F_phi_dF_mz = t157*t167 + t160*t167 - t165*u_F_x
+    bary_H_F_theta_dF_mz = t164
+    bary_f_leg_F_z_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_mz = bary_H_F_s_dF_mz*r_F_z - bary_f_leg_F_z_dF_mz*r_F_x
+    bary_F_Z_dF_mz = bary_f_leg_F_z_dF_mz + bary_total_moment_y_dF_mz*rY_dZ
+    bary_f_leg_F_y_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_mz = bary_f_leg_F_y_dF_mz + bary_total_moment_y_dF_mz*rY_dY
+    bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY
+    bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ
+    bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t79 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz
+    t168 = inv_cphi_F*theta_ddot_F
+    bary_H_F_phi_dF_Ixy = t157*t168 + t160*t168
+    bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Ixy = -bary_f_leg_F_z_dF_Ixy*r_F_x
+    bary_F_Z_dF_Ixy = bary_f_leg_F_z_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dZ
+    bary_f_leg_F_y_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY
+    bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy
+    bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t79
+    bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy
+    bary_H_F_phi_dF_Ixz = -2.0*t83*t86 + t83
+    bary_H_F_theta_dF_Ixz = 2.0*t84*theta_ddot_F + 4.0*t86*t87 - t88
+    bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Ixz = -bary_f_leg_F_z_dF_Ixz*r_F_x
+    bary_F_Z_dF_Ixz = bary_f_leg_F_z_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dZ
+    bary_f_leg_F_y_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY
+    bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz
+    bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t79
+    bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz
+    t169 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F
+    bary_H_F_phi_dF_Iyy = 2.0*t157*t160*t169 + t169*(u_F_y*u_F_y*u_F_y*u_F_y) + t169*(u_F_z*u_F_z*u_F_z*u_F_z)
+    bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2
+    bary_total_moment_y_dF_Iyy = -bary_f_leg_F_z_dF_Iyy*r_F_x
+    bary_F_Z_dF_Iyy = bary_f_leg_F_z_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dZ
+    bary_f_leg_F_y_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_1
+    bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY
+    bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy
+    bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t79
+    bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy
+    t170 = t158*theta_ddot_F
+    bary_H_F_phi_dF_Iyz = t157*t170 + t160*t170
+    bary_H_F_theta_dF_Iyz = t161
+    bary_f_leg_F_z_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Iyz = -bary_f_leg_F_z_dF_Iyz*r_F_x
+    bary_F_Z_dF_Iyz = bary_f_leg_F_z_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dZ
+    bary_f_leg_F_y_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY
+    bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz
+    bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t79
+    bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz
+    bary_H_F_theta_dF_Izz = t89 + theta_ddot_F*(u_F_x*u_F_x)
+    bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x
+    bary_F_Z_dF_Izz = bary_f_leg_F_z_dF_Izz + bary_total_moment_y_dF_Izz*rY_dZ
+    bary_f_leg_F_y_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY
+    bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz
+    bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t79
+    bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
+
+    # -- outputs --
+    phi[0, 0] = Gamma_0_dmp
+    phi[0, 1] = bary_Gamma_0_dplatform_mx
+    phi[0, 2] = 0.0
+    phi[0, 3] = bary_Gamma_0_dplatform_mz
+    phi[0, 4] = 0.0
+    phi[0, 5] = 0.0
+    phi[0, 6] = 0.0
+    phi[0, 7] = Gamma_0_dIpyy
+    phi[0, 8] = 0.0
+    phi[0, 9] = 0.0
+    phi[0, 10] = bary_Gamma_0_dA_m
+    phi[0, 11] = bary_Gamma_0_dA_mx
+    phi[0, 12] = bary_Gamma_0_dA_my
+    phi[0, 13] = bary_Gamma_0_dA_mz
+    phi[0, 14] = bary_Gamma_0_dA_Ixx
+    phi[0, 15] = bary_Gamma_0_dA_Ixy
+    phi[0, 16] = bary_Gamma_0_dA_Ixz
+    phi[0, 17] = bary_Gamma_0_dA_Iyy
+    phi[0, 18] = bary_Gamma_0_dA_Iyz
+    phi[0, 19] = bary_Gamma_0_dA_Izz
+    phi[0, 20] = bary_Gamma_0_dA_m
+    phi[0, 21] = bary_Gamma_0_dA_mx
+    phi[0, 22] = bary_Gamma_0_dA_my
+    phi[0, 23] = bary_Gamma_0_dA_mz
+    phi[0, 24] = bary_Gamma_0_dA_Ixx
+    phi[0, 25] = bary_Gamma_0_dA_Ixy
+    phi[0, 26] = bary_Gamma_0_dA_Ixz
+    phi[0, 27] = bary_Gamma_0_dA_Iyy
+    phi[0, 28] = bary_Gamma_0_dA_Iyz
+    phi[0, 29] = bary_Gamma_0_dA_Izz
+    phi[0, 30] = bary_Gamma_0_dC_m
+    phi[0, 31] = bary_Gamma_0_dC_mx
+    phi[0, 32] = bary_Gamma_0_dC_my
+    phi[0, 33] = bary_Gamma_0_dC_mz
+    phi[0, 34] = bary_Gamma_0_dC_Ixx
+    phi[0, 35] = bary_Gamma_0_dC_Ixy
+    phi[0, 36] = bary_Gamma_0_dC_Ixz
+    phi[0, 37] = bary_Gamma_0_dC_Iyy
+    phi[0, 38] = bary_Gamma_0_dC_Iyz
+    phi[0, 39] = bary_Gamma_0_dC_Izz
+    phi[0, 40] = bary_Gamma_0_dC_m
+    phi[0, 41] = bary_Gamma_0_dC_mx
+    phi[0, 42] = bary_Gamma_0_dC_my
+    phi[0, 43] = bary_Gamma_0_dC_mz
+    phi[0, 44] = bary_Gamma_0_dC_Ixx
+    phi[0, 45] = bary_Gamma_0_dC_Ixy
+    phi[0, 46] = bary_Gamma_0_dC_Ixz
+    phi[0, 47] = bary_Gamma_0_dC_Iyy
+    phi[0, 48] = bary_Gamma_0_dC_Iyz
+    phi[0, 49] = bary_Gamma_0_dC_Izz
+    phi[0, 50] = bary_Gamma_0_dE_m
+    phi[0, 51] = bary_Gamma_0_dE_mx
+    phi[0, 52] = bary_Gamma_0_dE_my
+    phi[0, 53] = bary_Gamma_0_dE_mz
+    phi[0, 54] = bary_Gamma_0_dE_Ixx
+    phi[0, 55] = bary_Gamma_0_dE_Ixy
+    phi[0, 56] = bary_Gamma_0_dE_Ixz
+    phi[0, 57] = bary_Gamma_0_dE_Iyy
+    phi[0, 58] = bary_Gamma_0_dE_Iyz
+    phi[0, 59] = bary_Gamma_0_dE_Izz
+    phi[0, 60] = bary_Gamma_0_dF_m
+    phi[0, 61] = bary_Gamma_0_dF_mx
+    phi[0, 62] = bary_Gamma_0_dF_my
+    phi[0, 63] = bary_Gamma_0_dF_mz
+    phi[0, 64] = Gamma_0_dIsxx
+    phi[0, 65] = bary_Gamma_0_dF_Ixy
+    phi[0, 66] = bary_Gamma_0_dF_Ixz
+    phi[0, 67] = bary_Gamma_0_dF_Iyy
+    phi[0, 68] = bary_Gamma_0_dF_Iyz
+    phi[0, 69] = bary_Gamma_0_dF_Izz
+    phi[1, 0] = Gamma_1_dmp
+    phi[1, 1] = bary_Gamma_1_dplatform_mx
+    phi[1, 2] = 0.0
+    phi[1, 3] = bary_Gamma_1_dplatform_mz
+    phi[1, 4] = 0.0
+    phi[1, 5] = 0.0
+    phi[1, 6] = 0.0
+    phi[1, 7] = Gamma_1_dIpyy
+    phi[1, 8] = 0.0
+    phi[1, 9] = 0.0
+    phi[1, 10] = bary_Gamma_1_dA_m
+    phi[1, 11] = bary_Gamma_1_dA_mx
+    phi[1, 12] = bary_Gamma_1_dA_my
+    phi[1, 13] = bary_Gamma_1_dA_mz
+    phi[1, 14] = bary_Gamma_1_dA_Ixx
+    phi[1, 15] = bary_Gamma_1_dA_Ixy
+    phi[1, 16] = bary_Gamma_1_dA_Ixz
+    phi[1, 17] = bary_Gamma_1_dA_Iyy
+    phi[1, 18] = bary_Gamma_1_dA_Iyz
+    phi[1, 19] = bary_Gamma_1_dA_Izz
+    phi[1, 20] = bary_Gamma_1_dA_m
+    phi[1, 21] = bary_Gamma_1_dA_mx
+    phi[1, 22] = bary_Gamma_1_dA_my
+    phi[1, 23] = bary_Gamma_1_dA_mz
+    phi[1, 24] = bary_Gamma_1_dA_Ixx
+    phi[1, 25] = bary_Gamma_1_dA_Ixy
+    phi[1, 26] = bary_Gamma_1_dA_Ixz
+    phi[1, 27] = bary_Gamma_1_dA_Iyy
+    phi[1, 28] = bary_Gamma_1_dA_Iyz
+    phi[1, 29] = bary_Gamma_1_dA_Izz
+    phi[1, 30] = bary_Gamma_1_dC_m
+    phi[1, 31] = bary_Gamma_1_dC_mx
+    phi[1, 32] = bary_Gamma_1_dC_my
+    phi[1, 33] = bary_Gamma_1_dC_mz
+    phi[1, 34] = bary_Gamma_1_dC_Ixx
+    phi[1, 35] = bary_Gamma_1_dC_Ixy
+    phi[1, 36] = bary_Gamma_1_dC_Ixz
+    phi[1, 37] = bary_Gamma_1_dC_Iyy
+    phi[1, 38] = bary_Gamma_1_dC_Iyz
+    phi[1, 39] = bary_Gamma_1_dC_Izz
+    phi[1, 40] = bary_Gamma_1_dC_m
+    phi[1, 41] = bary_Gamma_1_dC_mx
+    phi[1, 42] = bary_Gamma_1_dC_my
+    phi[1, 43] = bary_Gamma_1_dC_mz
+    phi[1, 44] = bary_Gamma_1_dC_Ixx
+    phi[1, 45] = bary_Gamma_1_dC_Ixy
+    phi[1, 46] = bary_Gamma_1_dC_Ixz
+    phi[1, 47] = bary_Gamma_1_dC_Iyy
+    phi[1, 48] = bary_Gamma_1_dC_Iyz
+    phi[1, 49] = bary_Gamma_1_dC_Izz
+    phi[1, 50] = bary_Gamma_1_dE_m
+    phi[1, 51] = bary_Gamma_1_dE_mx
+    phi[1, 52] = bary_Gamma_1_dE_my
+    phi[1, 53] = bary_Gamma_1_dE_mz
+    phi[1, 54] = bary_Gamma_1_dE_Ixx
+    phi[1, 55] = bary_Gamma_1_dE_Ixy
+    phi[1, 56] = bary_Gamma_1_dE_Ixz
+    phi[1, 57] = bary_Gamma_1_dE_Iyy
+    phi[1, 58] = bary_Gamma_1_dE_Iyz
+    phi[1, 59] = bary_Gamma_1_dE_Izz
+    phi[1, 60] = bary_Gamma_1_dF_m
+    phi[1, 61] = bary_Gamma_1_dF_mx
+    phi[1, 62] = bary_Gamma_1_dF_my
+    phi[1, 63] = bary_Gamma_1_dF_mz
+    phi[1, 64] = Gamma_1_dIsxx
+    phi[1, 65] = bary_Gamma_1_dF_Ixy
+    phi[1, 66] = bary_Gamma_1_dF_Ixz
+    phi[1, 67] = bary_Gamma_1_dF_Iyy
+    phi[1, 68] = bary_Gamma_1_dF_Iyz
+    phi[1, 69] = bary_Gamma_1_dF_Izz
+    phi[2, 0] = Gamma_2_dmp
+    phi[2, 1] = bary_Gamma_2_dplatform_mx
+    phi[2, 2] = 0.0
+    phi[2, 3] = bary_Gamma_2_dplatform_mz
+    phi[2, 4] = 0.0
+    phi[2, 5] = 0.0
+    phi[2, 6] = 0.0
+    phi[2, 7] = Gamma_2_dIpyy
+    phi[2, 8] = 0.0
+    phi[2, 9] = 0.0
+    phi[2, 10] = bary_Gamma_2_dA_m
+    phi[2, 11] = bary_Gamma_2_dA_mx
+    phi[2, 12] = bary_Gamma_2_dA_my
+    phi[2, 13] = bary_Gamma_2_dA_mz
+    phi[2, 14] = bary_Gamma_2_dA_Ixx
+    phi[2, 15] = bary_Gamma_2_dA_Ixy
+    phi[2, 16] = bary_Gamma_2_dA_Ixz
+    phi[2, 17] = bary_Gamma_2_dA_Iyy
+    phi[2, 18] = bary_Gamma_2_dA_Iyz
+    phi[2, 19] = bary_Gamma_2_dA_Izz
+    phi[2, 20] = bary_Gamma_2_dA_m
+    phi[2, 21] = bary_Gamma_2_dA_mx
+    phi[2, 22] = bary_Gamma_2_dA_my
+    phi[2, 23] = bary_Gamma_2_dA_mz
+    phi[2, 24] = bary_Gamma_2_dA_Ixx
+    phi[2, 25] = bary_Gamma_2_dA_Ixy
+    phi[2, 26] = bary_Gamma_2_dA_Ixz
+    phi[2, 27] = bary_Gamma_2_dA_Iyy
+    phi[2, 28] = bary_Gamma_2_dA_Iyz
+    phi[2, 29] = bary_Gamma_2_dA_Izz
+    phi[2, 30] = bary_Gamma_2_dC_m
+    phi[2, 31] = bary_Gamma_2_dC_mx
+    phi[2, 32] = bary_Gamma_2_dC_my
+    phi[2, 33] = bary_Gamma_2_dC_mz
+    phi[2, 34] = bary_Gamma_2_dC_Ixx
+    phi[2, 35] = bary_Gamma_2_dC_Ixy
+    phi[2, 36] = bary_Gamma_2_dC_Ixz
+    phi[2, 37] = bary_Gamma_2_dC_Iyy
+    phi[2, 38] = bary_Gamma_2_dC_Iyz
+    phi[2, 39] = bary_Gamma_2_dC_Izz
+    phi[2, 40] = bary_Gamma_2_dC_m
+    phi[2, 41] = bary_Gamma_2_dC_mx
+    phi[2, 42] = bary_Gamma_2_dC_my
+    phi[2, 43] = bary_Gamma_2_dC_mz
+    phi[2, 44] = bary_Gamma_2_dC_Ixx
+    phi[2, 45] = bary_Gamma_2_dC_Ixy
+    phi[2, 46] = bary_Gamma_2_dC_Ixz
+    phi[2, 47] = bary_Gamma_2_dC_Iyy
+    phi[2, 48] = bary_Gamma_2_dC_Iyz
+    phi[2, 49] = bary_Gamma_2_dC_Izz
+    phi[2, 50] = bary_Gamma_2_dE_m
+    phi[2, 51] = bary_Gamma_2_dE_mx
+    phi[2, 52] = bary_Gamma_2_dE_my
+    phi[2, 53] = bary_Gamma_2_dE_mz
+    phi[2, 54] = bary_Gamma_2_dE_Ixx
+    phi[2, 55] = bary_Gamma_2_dE_Ixy
+    phi[2, 56] = bary_Gamma_2_dE_Ixz
+    phi[2, 57] = bary_Gamma_2_dE_Iyy
+    phi[2, 58] = bary_Gamma_2_dE_Iyz
+    phi[2, 59] = bary_Gamma_2_dE_Izz
+    phi[2, 60] = bary_Gamma_2_dF_m
+    phi[2, 61] = bary_Gamma_2_dF_mx
+    phi[2, 62] = bary_Gamma_2_dF_my
+    phi[2, 63] = bary_Gamma_2_dF_mz
+    phi[2, 64] = Gamma_2_dIsxx
+    phi[2, 65] = bary_Gamma_2_dF_Ixy
+    phi[2, 66] = bary_Gamma_2_dF_Ixz
+    phi[2, 67] = bary_Gamma_2_dF_Iyy
+    phi[2, 68] = bary_Gamma_2_dF_Iyz
+    phi[2, 69] = bary_Gamma_2_dF_Izz
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_batch(x, xd, xdd, phi, status):
+    """``regressor_barycentric`` over the first axis of x, xd, xdd, phi; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("regressor_barycentric_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("regressor_barycentric_batch: xd must have shape (N, 3), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
+        raise ValueError("regressor_barycentric_batch: xdd must have shape (N, 3), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 70):
+        raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 70), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = regressor_barycentric(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def joint_motion(x, qd, qdd, xd, xdd):
     """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
 
@@ -2959,6 +4082,56 @@ def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
             for j in range(_M):
                 pose[i, j] = guess[j] if warm else math.nan
             status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
+            for j in range(_M):
+                guess[j] = pose[i, j]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return regressor_barycentric(pose[:_N], xd, xdd, phi)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_joint(q, qd, qdd, pose, phi):
+    """Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
+        raise ValueError("regressor_barycentric_joint: q, qd, qdd must have shape (3,)")
+    if pose.shape != (4,):
+        raise ValueError("regressor_barycentric_joint: pose must have shape (4,)")
+    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_joint_batch(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_barycentric_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
+        raise ValueError("regressor_barycentric_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 70):
+        raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 3, 70)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            for j in range(_M):
+                pose[i, j] = guess[j] if warm else math.nan
+            status[i] = _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
             for j in range(_M):
                 guess[j] = pose[i, j]
 

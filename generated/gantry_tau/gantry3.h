@@ -107,6 +107,15 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
 
+/* Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
+ *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
+ *   xd: (3,) their rates; m/s, rad/s [in]
+ *   xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+ *   phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ */
+int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
+size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
+
 /* Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   qd: (3,) actuator rates; m/s [in]
@@ -147,6 +156,14 @@ size_t gantry3_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRIC
  */
 int gantry3_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
+
+/* Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).
+ *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+ *   pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+ *   phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ */
+int gantry3_regressor_barycentric_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
+size_t gantry3_regressor_barycentric_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
 
 #ifdef __cplusplus
 }

@@ -1937,6 +1937,1084 @@ def regressor_batch(x, xd, xdd, phi, status):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric(x, xd, xdd, phi):
+    """Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("regressor_barycentric: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("regressor_barycentric: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("regressor_barycentric: xdd must have shape (3,)")
+    if phi.shape != (3, 70):
+        raise ValueError("regressor_barycentric: phi must have shape (3, 70)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 15
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 16
+
+    # -- rates --
+    ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
+    ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
+    ry_mu_dot = -ry_reach_dot
+    rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    t34 = (inv_ry_mu*inv_ry_mu)
+    t35 = ry_mu_dot*t34
+    inv_ry_mu_dot = -t35
+    s_rY_dot = c_rY*rY_dot
+    inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
+    inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
+    ry_reach_arg_dY_dot = -2.0*Y_dot
+    ry_reach_arg_ddot = Y_ddot*ry_reach_arg_dY + Y_dot*ry_reach_arg_dY_dot
+    ry_reach_ddot = 0.5*inv_ry_reach*ry_reach_arg_ddot + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
+    ry_mu_ddot = -ry_reach_ddot
+    rY_ddot = -Z*inv_s_rY*ry_mu_ddot*t34 + Z_ddot*inv_ry_mu*inv_s_rY - Z_dot*inv_s_rY*t35 + inv_ry_mu_dot*inv_s_rY*(-2.0*Z*inv_ry_mu*ry_mu_dot + Z_dot) + inv_s_rY_dot*(-Z*t35 + Z_dot*inv_ry_mu)
+    t36 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t36*u_A_x
+    t37 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t38 = 1.25*t36 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t37*u_A_z - t38*u_A_y
+    velocity_product_A_z = -t37*u_A_y - t38*u_A_z
+    t39 = Y_ddot - velocity_product_A_y
+    t40 = -Z_ddot
+    t41 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t40 - velocity_product_A_z
+    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t39 + inv_leg_jac_A_0_2*t41 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A = inv_leg_jac_A_1_1*t39 + inv_leg_jac_A_1_2*t41
+    theta_ddot_A = inv_leg_jac_A_2_1*t39 + inv_leg_jac_A_2_2*t41
+    t42 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t42*u_C_x
+    t43 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t44 = 1.25*t42 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t43*u_C_z - t44*u_C_y
+    velocity_product_C_z = -t43*u_C_y - t44*u_C_z
+    t45 = Y_ddot - velocity_product_C_y
+    t46 = -rY_ddot*r_C_x - rY_dot*w_x_r_C_x - t40 - velocity_product_C_z
+    s_ddot_C = X_ddot + inv_leg_jac_C_0_1*t45 + inv_leg_jac_C_0_2*t46 + rY_ddot*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
+    phi_ddot_C = inv_leg_jac_C_1_1*t45 + inv_leg_jac_C_1_2*t46
+    theta_ddot_C = inv_leg_jac_C_2_1*t45 + inv_leg_jac_C_2_2*t46
+    t47 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t47*u_E_x
+    t48 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t49 = 1.25*t47 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t48*u_E_z - t49*u_C_y
+    velocity_product_E_z = -t48*u_C_y - t49*u_E_z
+    t50 = Y_ddot - velocity_product_E_y
+    t51 = -rY_ddot*r_E_x - rY_dot*w_x_r_E_x - t40 - velocity_product_E_z
+    s_ddot_E = X_ddot + inv_leg_jac_E_0_1*t50 + inv_leg_jac_E_0_2*t51 + rY_ddot*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
+    phi_ddot_E = inv_leg_jac_E_1_1*t50 + inv_leg_jac_E_1_2*t51
+    theta_ddot_E = inv_leg_jac_E_2_1*t50 + inv_leg_jac_E_2_2*t51
+    t52 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t52*u_F_x
+    t53 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t54 = 1.09*t52 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t53*u_F_z - t54*u_F_y
+    velocity_product_F_z = -t53*u_F_y - t54*u_F_z
+    t55 = Y_ddot - velocity_product_F_y
+    t56 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t40 - velocity_product_F_z
+    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56
+    theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- regressor --
+    f_platform_z_dmp = Z_ddot + 9.81
+    Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
+    Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
+    Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
+    t57 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    Gamma_1_dmp = -Gamma_2_dmp*t57 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
+    Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
+    MS_z_dmpcx = -s_rY
+    t58 = (rY_dot*rY_dot)
+    t59 = c_rY*t58
+    f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t59
+    t60 = c_rY*rY_ddot
+    f_platform_z_dmpcx = -MS_z_dmpcx*t58 - t60
+    f_platform_x_dmpcz = -s_rY*t58 + t60
+    f_platform_z_dmpcz = -rY_ddot*s_rY - t59
+    F_Z_dIpyy = rY_dZ*rY_ddot
+    F_Y_dIpyy = rY_dY*rY_ddot
+    Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
+    Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
+    Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t57
+    Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
+    t61 = (theta_dot_F*theta_dot_F)
+    t62 = cphi_F*u_F_x
+    t63 = t61*t62
+    H_F_phi_dIsxx = t63
+    t64 = (cphi_F*cphi_F)
+    t65 = phi_dot_F*theta_dot_F
+    t66 = 2.0*t65
+    t67 = t62*t66
+    H_F_theta_dIsxx = t64*theta_ddot_F - t67
+    f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
+    total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
+    F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
+    f_leg_F_y_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_1 + H_F_theta_dIsxx*inv_leg_jac_F_2_1
+    F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
+    Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
+    Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
+    Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t57
+    Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
+    H_F_phi_dIszz = -t63
+    t68 = (theta_dot_A*theta_dot_A)
+    t69 = cphi_A*u_A_x
+    t70 = t68*t69
+    H_AB_phi_dIlxx = t70
+    t71 = (cphi_A*cphi_A)
+    t72 = phi_dot_A*theta_dot_A
+    t73 = 2.0*t72
+    t74 = t69*t73
+    H_AB_theta_dIlxx = t71*theta_ddot_A - t74
+    f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
+    t75 = (theta_dot_C*theta_dot_C)
+    t76 = cphi_C*u_C_x
+    t77 = t75*t76
+    H_CD_phi_dIlxx = t77
+    t78 = (cphi_C*cphi_C)
+    t79 = phi_dot_C*theta_dot_C
+    t80 = 2.0*t79
+    t81 = t76*t80
+    H_CD_theta_dIlxx = t78*theta_ddot_C - t81
+    f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
+    t82 = (theta_dot_E*theta_dot_E)
+    t83 = cphi_E*u_E_x
+    t84 = t82*t83
+    H_E_phi_dIlxx = t84
+    t85 = (cphi_E*cphi_E)
+    t86 = phi_dot_E*theta_dot_E
+    t87 = 2.0*t86
+    t88 = t83*t87
+    H_E_theta_dIlxx = t85*theta_ddot_E - t88
+    f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
+    f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
+    f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
+    f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
+    H_AB_phi_dIlzz = -t70
+    H_CD_phi_dIlzz = -t77
+    H_E_phi_dIlzz = -t84
+    bary_n_platform_y_dplatform_mx = MS_z_dmpcx*X_ddot - c_rY*f_platform_z_dmp
+    bary_F_Z_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dZ + f_platform_z_dmpcx
+    bary_F_Y_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dY
+    bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx
+    bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
+    bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t57 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx
+    bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY
+    bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz
+    bary_F_Y_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dY
+    bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz
+    bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
+    bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t57 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz
+    bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A
+    bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A
+    bary_F_Z_dA_m = bary_f_leg_AB_z_dA_m + bary_total_moment_y_dA_m*rY_dZ
+    bary_f_leg_AB_y_dA_m = inv_leg_jac_A_0_1*s_ddot_A
+    bary_F_Y_dA_m = bary_f_leg_AB_y_dA_m + bary_total_moment_y_dA_m*rY_dY
+    bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A
+    bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A
+    bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t57 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A
+    t89 = (phi_dot_A*phi_dot_A)
+    t90 = (u_A_y*u_A_y)
+    t91 = (inv_cphi_A*inv_cphi_A)*u_A_x
+    t92 = phi_ddot_A*t91
+    t93 = (u_A_z*u_A_z)
+    t94 = cphi_A*t89 + t90*t92 + t92*t93
+    bary_H_AB_s_dA_mx = -t94
+    t95 = 9.81*u_A_z
+    t96 = s_ddot_A*t91
+    bary_H_AB_phi_dA_mx = -t90*t96 - t93*t96 - t95
+    t97 = 9.81*u_A_y
+    bary_H_AB_theta_dA_mx = -inv_cphi_A*t97*u_A_x
+    bary_f_leg_AB_z_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_mx = bary_H_AB_s_dA_mx*r_A_z - bary_f_leg_AB_z_dA_mx*r_A_x
+    bary_F_Z_dA_mx = bary_f_leg_AB_z_dA_mx + bary_total_moment_y_dA_mx*rY_dZ
+    bary_f_leg_AB_y_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_1
+    bary_F_Y_dA_mx = bary_f_leg_AB_y_dA_mx + bary_total_moment_y_dA_mx*rY_dY
+    bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY
+    bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ
+    bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t57 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx
+    t98 = inv_cphi_A*t95
+    bary_H_AB_theta_dA_my = t98
+    bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_my = -bary_f_leg_AB_z_dA_my*r_A_x
+    bary_F_Z_dA_my = bary_f_leg_AB_z_dA_my + bary_total_moment_y_dA_my*rY_dZ
+    bary_f_leg_AB_y_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_1
+    bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY
+    bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my
+    bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t57
+    bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my
+    t99 = inv_cphi_A*phi_ddot_A
+    bary_H_AB_s_dA_mz = -t89*u_A_x + t90*t99 + t93*t99
+    t100 = inv_cphi_A*s_ddot_A
+    bary_H_AB_phi_dA_mz = t100*t90 + t100*t93 - t98*u_A_x
+    bary_H_AB_theta_dA_mz = t97
+    bary_f_leg_AB_z_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_mz = bary_H_AB_s_dA_mz*r_A_z - bary_f_leg_AB_z_dA_mz*r_A_x
+    bary_F_Z_dA_mz = bary_f_leg_AB_z_dA_mz + bary_total_moment_y_dA_mz*rY_dZ
+    bary_f_leg_AB_y_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_mz = bary_f_leg_AB_y_dA_mz + bary_total_moment_y_dA_mz*rY_dY
+    bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY
+    bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ
+    bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t57 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz
+    bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x
+    bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx
+    bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx
+    bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx
+    bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t57
+    bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx
+    t101 = inv_cphi_A*theta_ddot_A
+    bary_H_AB_phi_dA_Ixy = t101*t90 + t101*t93
+    bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Ixy = -bary_f_leg_AB_z_dA_Ixy*r_A_x
+    bary_F_Z_dA_Ixy = bary_f_leg_AB_z_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dZ
+    bary_f_leg_AB_y_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY
+    bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy
+    bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t57
+    bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy
+    bary_H_AB_phi_dA_Ixz = -2.0*t68*t71 + t68
+    bary_H_AB_theta_dA_Ixz = 2.0*t69*theta_ddot_A + 4.0*t71*t72 - t73
+    bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Ixz = -bary_f_leg_AB_z_dA_Ixz*r_A_x
+    bary_F_Z_dA_Ixz = bary_f_leg_AB_z_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dZ
+    bary_f_leg_AB_y_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY
+    bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz
+    bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t57
+    bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz
+    t102 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A
+    bary_H_AB_phi_dA_Iyy = 2.0*t102*t90*t93 + t102*(u_A_y*u_A_y*u_A_y*u_A_y) + t102*(u_A_z*u_A_z*u_A_z*u_A_z)
+    bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2
+    bary_total_moment_y_dA_Iyy = -bary_f_leg_AB_z_dA_Iyy*r_A_x
+    bary_F_Z_dA_Iyy = bary_f_leg_AB_z_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dZ
+    bary_f_leg_AB_y_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_1
+    bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY
+    bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy
+    bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t57
+    bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy
+    t103 = t91*theta_ddot_A
+    bary_H_AB_phi_dA_Iyz = t103*t90 + t103*t93
+    bary_H_AB_theta_dA_Iyz = t94
+    bary_f_leg_AB_z_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Iyz = -bary_f_leg_AB_z_dA_Iyz*r_A_x
+    bary_F_Z_dA_Iyz = bary_f_leg_AB_z_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dZ
+    bary_f_leg_AB_y_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY
+    bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz
+    bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t57
+    bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz
+    bary_H_AB_theta_dA_Izz = t74 + theta_ddot_A*(u_A_x*u_A_x)
+    bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2
+    bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x
+    bary_F_Z_dA_Izz = bary_f_leg_AB_z_dA_Izz + bary_total_moment_y_dA_Izz*rY_dZ
+    bary_f_leg_AB_y_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_1
+    bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY
+    bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz
+    bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t57
+    bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz
+    bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C
+    bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C
+    bary_F_Z_dC_m = bary_f_leg_CD_z_dC_m + bary_total_moment_y_dC_m*rY_dZ
+    bary_f_leg_CD_y_dC_m = inv_leg_jac_C_0_1*s_ddot_C
+    bary_F_Y_dC_m = bary_f_leg_CD_y_dC_m + bary_total_moment_y_dC_m*rY_dY
+    bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C
+    bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C
+    bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t57 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C
+    t104 = (phi_dot_C*phi_dot_C)
+    t105 = (u_C_y*u_C_y)
+    t106 = (inv_cphi_C*inv_cphi_C)*u_C_x
+    t107 = phi_ddot_C*t106
+    t108 = (u_C_z*u_C_z)
+    t109 = cphi_C*t104 + t105*t107 + t107*t108
+    bary_H_CD_s_dC_mx = -t109
+    t110 = 9.81*u_C_z
+    t111 = s_ddot_C*t106
+    bary_H_CD_phi_dC_mx = -t105*t111 - t108*t111 - t110
+    t112 = 9.81*u_C_y
+    bary_H_CD_theta_dC_mx = -inv_cphi_C*t112*u_C_x
+    bary_f_leg_CD_z_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_mx = bary_H_CD_s_dC_mx*r_C_z - bary_f_leg_CD_z_dC_mx*r_C_x
+    bary_F_Z_dC_mx = bary_f_leg_CD_z_dC_mx + bary_total_moment_y_dC_mx*rY_dZ
+    bary_f_leg_CD_y_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_1
+    bary_F_Y_dC_mx = bary_f_leg_CD_y_dC_mx + bary_total_moment_y_dC_mx*rY_dY
+    bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY
+    bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ
+    bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t57 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx
+    t113 = inv_cphi_C*t110
+    bary_H_CD_theta_dC_my = t113
+    bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_my = -bary_f_leg_CD_z_dC_my*r_C_x
+    bary_F_Z_dC_my = bary_f_leg_CD_z_dC_my + bary_total_moment_y_dC_my*rY_dZ
+    bary_f_leg_CD_y_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_1
+    bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY
+    bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my
+    bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t57
+    bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my
+    t114 = inv_cphi_C*phi_ddot_C
+    bary_H_CD_s_dC_mz = -t104*u_C_x + t105*t114 + t108*t114
+    t115 = inv_cphi_C*s_ddot_C
+    bary_H_CD_phi_dC_mz = t105*t115 + t108*t115 - t113*u_C_x
+    bary_H_CD_theta_dC_mz = t112
+    bary_f_leg_CD_z_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_mz = bary_H_CD_s_dC_mz*r_C_z - bary_f_leg_CD_z_dC_mz*r_C_x
+    bary_F_Z_dC_mz = bary_f_leg_CD_z_dC_mz + bary_total_moment_y_dC_mz*rY_dZ
+    bary_f_leg_CD_y_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_mz = bary_f_leg_CD_y_dC_mz + bary_total_moment_y_dC_mz*rY_dY
+    bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY
+    bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ
+    bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t57 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz
+    bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x
+    bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx
+    bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx
+    bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx
+    bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t57
+    bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx
+    t116 = inv_cphi_C*theta_ddot_C
+    bary_H_CD_phi_dC_Ixy = t105*t116 + t108*t116
+    bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Ixy = -bary_f_leg_CD_z_dC_Ixy*r_C_x
+    bary_F_Z_dC_Ixy = bary_f_leg_CD_z_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dZ
+    bary_f_leg_CD_y_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY
+    bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy
+    bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t57
+    bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy
+    bary_H_CD_phi_dC_Ixz = -2.0*t75*t78 + t75
+    bary_H_CD_theta_dC_Ixz = 2.0*t76*theta_ddot_C + 4.0*t78*t79 - t80
+    bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Ixz = -bary_f_leg_CD_z_dC_Ixz*r_C_x
+    bary_F_Z_dC_Ixz = bary_f_leg_CD_z_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dZ
+    bary_f_leg_CD_y_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY
+    bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz
+    bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t57
+    bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz
+    t117 = (u_C_y*u_C_y*u_C_y*u_C_y)
+    t118 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C
+    t119 = 2.0*t105
+    bary_H_CD_phi_dC_Iyy = t108*t118*t119 + t117*t118 + t118*(u_C_z*u_C_z*u_C_z*u_C_z)
+    bary_f_leg_CD_z_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_2
+    bary_total_moment_y_dC_Iyy = -bary_f_leg_CD_z_dC_Iyy*r_C_x
+    bary_F_Z_dC_Iyy = bary_f_leg_CD_z_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dZ
+    bary_f_leg_CD_y_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_1
+    bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY
+    bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy
+    bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t57
+    bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy
+    t120 = t106*theta_ddot_C
+    bary_H_CD_phi_dC_Iyz = t105*t120 + t108*t120
+    bary_H_CD_theta_dC_Iyz = t109
+    bary_f_leg_CD_z_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Iyz = -bary_f_leg_CD_z_dC_Iyz*r_C_x
+    bary_F_Z_dC_Iyz = bary_f_leg_CD_z_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dZ
+    bary_f_leg_CD_y_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY
+    bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz
+    bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t57
+    bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz
+    bary_H_CD_theta_dC_Izz = t81 + theta_ddot_C*(u_C_x*u_C_x)
+    bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2
+    bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x
+    bary_F_Z_dC_Izz = bary_f_leg_CD_z_dC_Izz + bary_total_moment_y_dC_Izz*rY_dZ
+    bary_f_leg_CD_y_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_1
+    bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY
+    bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz
+    bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t57
+    bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz
+    bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E
+    bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E
+    bary_F_Z_dE_m = bary_f_leg_E_z_dE_m + bary_total_moment_y_dE_m*rY_dZ
+    bary_f_leg_E_y_dE_m = inv_leg_jac_E_0_1*s_ddot_E
+    bary_F_Y_dE_m = bary_f_leg_E_y_dE_m + bary_total_moment_y_dE_m*rY_dY
+    bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E
+    bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E
+    bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t57 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E
+    t121 = (phi_dot_E*phi_dot_E)
+    t122 = (inv_cphi_E*inv_cphi_E)*u_E_x
+    t123 = phi_ddot_E*t122
+    t124 = (u_E_z*u_E_z)
+    t125 = cphi_E*t121 + t105*t123 + t123*t124
+    bary_H_E_s_dE_mx = -t125
+    t126 = 9.81*u_E_z
+    t127 = s_ddot_E*t122
+    bary_H_E_phi_dE_mx = -t105*t127 - t124*t127 - t126
+    bary_H_E_theta_dE_mx = -inv_cphi_E*t112*u_E_x
+    bary_f_leg_E_z_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_mx = bary_H_E_s_dE_mx*r_E_z - bary_f_leg_E_z_dE_mx*r_E_x
+    bary_F_Z_dE_mx = bary_f_leg_E_z_dE_mx + bary_total_moment_y_dE_mx*rY_dZ
+    bary_f_leg_E_y_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_1 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_1
+    bary_F_Y_dE_mx = bary_f_leg_E_y_dE_mx + bary_total_moment_y_dE_mx*rY_dY
+    bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY
+    bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ
+    bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t57 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx
+    t128 = inv_cphi_E*t126
+    bary_H_E_theta_dE_my = t128
+    bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_my = -bary_f_leg_E_z_dE_my*r_E_x
+    bary_F_Z_dE_my = bary_f_leg_E_z_dE_my + bary_total_moment_y_dE_my*rY_dZ
+    bary_f_leg_E_y_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_1
+    bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY
+    bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my
+    bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t57
+    bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my
+    t129 = inv_cphi_E*phi_ddot_E
+    bary_H_E_s_dE_mz = t105*t129 - t121*u_E_x + t124*t129
+    t130 = inv_cphi_E*s_ddot_E
+    bary_H_E_phi_dE_mz = t105*t130 + t124*t130 - t128*u_E_x
+    bary_f_leg_E_z_dE_mz = bary_H_CD_theta_dC_mz*inv_leg_jac_E_2_2 + bary_H_E_phi_dE_mz*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_2
+    bary_total_moment_y_dE_mz = bary_H_E_s_dE_mz*r_E_z - bary_f_leg_E_z_dE_mz*r_E_x
+    bary_F_Z_dE_mz = bary_f_leg_E_z_dE_mz + bary_total_moment_y_dE_mz*rY_dZ
+    bary_f_leg_E_y_dE_mz = bary_H_CD_theta_dC_mz*inv_leg_jac_E_2_1 + bary_H_E_phi_dE_mz*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_1
+    bary_F_Y_dE_mz = bary_f_leg_E_y_dE_mz + bary_total_moment_y_dE_mz*rY_dY
+    bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY
+    bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ
+    bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t57 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz
+    bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x
+    bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx
+    bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx
+    bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx
+    bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t57
+    bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx
+    t131 = inv_cphi_E*theta_ddot_E
+    bary_H_E_phi_dE_Ixy = t105*t131 + t124*t131
+    bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Ixy = -bary_f_leg_E_z_dE_Ixy*r_E_x
+    bary_F_Z_dE_Ixy = bary_f_leg_E_z_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dZ
+    bary_f_leg_E_y_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY
+    bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy
+    bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t57
+    bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy
+    bary_H_E_phi_dE_Ixz = -2.0*t82*t85 + t82
+    bary_H_E_theta_dE_Ixz = 2.0*t83*theta_ddot_E + 4.0*t85*t86 - t87
+    bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Ixz = -bary_f_leg_E_z_dE_Ixz*r_E_x
+    bary_F_Z_dE_Ixz = bary_f_leg_E_z_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dZ
+    bary_f_leg_E_y_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY
+    bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz
+    bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t57
+    bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz
+    t132 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E
+    bary_H_E_phi_dE_Iyy = t117*t132 + t119*t124*t132 + t132*(u_E_z*u_E_z*u_E_z*u_E_z)
+    bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2
+    bary_total_moment_y_dE_Iyy = -bary_f_leg_E_z_dE_Iyy*r_E_x
+    bary_F_Z_dE_Iyy = bary_f_leg_E_z_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dZ
+    bary_f_leg_E_y_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_1
+    bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY
+    bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy
+    bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t57
+    bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy
+    t133 = t122*theta_ddot_E
+    bary_H_E_phi_dE_Iyz = t105*t133 + t124*t133
+    bary_H_E_theta_dE_Iyz = t125
+    bary_f_leg_E_z_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Iyz = -bary_f_leg_E_z_dE_Iyz*r_E_x
+    bary_F_Z_dE_Iyz = bary_f_leg_E_z_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dZ
+    bary_f_leg_E_y_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY
+    bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz
+    bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t57
+    bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz
+    bary_H_E_theta_dE_Izz = t88 + theta_ddot_E*(u_E_x*u_E_x)
+    bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2
+    bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x
+    bary_F_Z_dE_Izz = bary_f_leg_E_z_dE_Izz + bary_total_moment_y_dE_Izz*rY_dZ
+    bary_f_leg_E_y_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_1
+    bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY
+    bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz
+    bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t57
+    bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz
+    bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F
+    bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F
+    bary_F_Z_dF_m = bary_f_leg_F_z_dF_m + bary_total_moment_y_dF_m*rY_dZ
+    bary_f_leg_F_y_dF_m = inv_leg_jac_F_0_1*s_ddot_F
+    bary_F_Y_dF_m = bary_f_leg_F_y_dF_m + bary_total_moment_y_dF_m*rY_dY
+    bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F
+    bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F
+    bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t57 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1
+    bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F
+    t134 = (phi_dot_F*phi_dot_F)
+    t135 = (u_F_y*u_F_y)
+    t136 = (inv_cphi_F*inv_cphi_F)*u_F_x
+    t137 = phi_ddot_F*t136
+    t138 = (u_F_z*u_F_z)
+    t139 = cphi_F*t134 + t135*t137 + t137*t138
+    bary_H_F_s_dF_mx = -t139
+    t140 = 9.81*u_F_z
+    t141 = s_ddot_F*t136
+    bary_H_F_phi_dF_mx = -t135*t141 - t138*t141 - t140
+    t142 = 9.81*u_F_y
+    bary_H_F_theta_dF_mx = -inv_cphi_F*t142*u_F_x
+    bary_f_leg_F_z_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_mx = bary_H_F_s_dF_mx*r_F_z - bary_f_leg_F_z_dF_mx*r_F_x
+    bary_F_Z_dF_mx = bary_f_leg_F_z_dF_mx + bary_total_moment_y_dF_mx*rY_dZ
+    bary_f_leg_F_y_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_1
+    bary_F_Y_dF_mx = bary_f_leg_F_y_dF_mx + bary_total_moment_y_dF_mx*rY_dY
+    bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY
+    bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ
+    bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t57 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1
+    bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx
+    t143 = inv_cphi_F*t140
+    bary_H_F_theta_dF_my = t143
+    bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_my = -bary_f_leg_F_z_dF_my*r_F_x
+    bary_F_Z_dF_my = bary_f_leg_F_z_dF_my + bary_total_moment_y_dF_my*rY_dZ
+    bary_f_leg_F_y_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_1
+    bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY
+    bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my
+    bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t57
+    bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my
+    t144 = inv_cphi_F*phi_ddot_F
+    bary_H_F_s_dF_mz = -t134*u_F_x + t135*t144 + t138*t144
+    t145 = inv_cphi_F*s_ddot_F
+    bary_H_F_phi_dF_mz = t135*t145 + t138*t145 - t143*u_F_x
+    bary_H_F_theta_dF_mz = t142
+    bary_f_leg_F_z_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_mz = bary_H_F_s_dF_mz*r_F_z - bary_f_leg_F_z_dF_mz*r_F_x
+    bary_F_Z_dF_mz = bary_f_leg_F_z_dF_mz + bary_total_moment_y_dF_mz*rY_dZ
+    bary_f_leg_F_y_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_mz = bary_f_leg_F_y_dF_mz + bary_total_moment_y_dF_mz*rY_dY
+    bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY
+    bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ
+    bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t57 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1
+    bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz
+    t146 = inv_cphi_F*theta_ddot_F
+    bary_H_F_phi_dF_Ixy = t135*t146 + t138*t146
+    bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Ixy = -bary_f_leg_F_z_dF_Ixy*r_F_x
+    bary_F_Z_dF_Ixy = bary_f_leg_F_z_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dZ
+    bary_f_leg_F_y_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY
+    bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy
+    bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t57
+    bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy
+    bary_H_F_phi_dF_Ixz = -2.0*t61*t64 + t61
+    bary_H_F_theta_dF_Ixz = 2.0*t62*theta_ddot_F + 4.0*t64*t65 - t66
+    bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Ixz = -bary_f_leg_F_z_dF_Ixz*r_F_x
+    bary_F_Z_dF_Ixz = bary_f_leg_F_z_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dZ
+    bary_f_leg_F_y_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY
+    bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz
+    bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t57
+    bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz
+    t147 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F
+    bary_H_F_phi_dF_Iyy = 2.0*t135*t138*t147 + t147*(u_F_y*u_F_y*u_F_y*u_F_y) + t147*(u_F_z*u_F_z*u_F_z*u_F_z)
+    bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2
+    bary_total_moment_y_dF_Iyy = -bary_f_leg_F_z_dF_Iyy*r_F_x
+    bary_F_Z_dF_Iyy = bary_f_leg_F_z_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dZ
+    bary_f_leg_F_y_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_1
+    bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY
+    bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy
+    bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t57
+    bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy
+    t148 = t136*theta_ddot_F
+    bary_H_F_phi_dF_Iyz = t135*t148 + t138*t148
+    bary_H_F_theta_dF_Iyz = t139
+    bary_f_leg_F_z_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Iyz = -bary_f_leg_F_z_dF_Iyz*r_F_x
+    bary_F_Z_dF_Iyz = bary_f_leg_F_z_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dZ
+    bary_f_leg_F_y_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY
+    bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz
+    bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t57
+    bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz
+    bary_H_F_theta_dF_Izz = t67 + theta_ddot_F*(u_F_x*u_F_x)
+    bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2
+    bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x
+    bary_F_Z_dF_Izz = bary_f_leg_F_z_dF_Izz + bary_total_moment_y_dF_Izz*rY_dZ
+    bary_f_leg_F_y_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_1
+    bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY
+    bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz
+    bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2
+    bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t57
+    bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
+
+    # -- outputs --
+    phi[0, 0] = Gamma_0_dmp
+    phi[0, 1] = bary_Gamma_0_dplatform_mx
+    phi[0, 2] = 0.0
+    phi[0, 3] = bary_Gamma_0_dplatform_mz
+    phi[0, 4] = 0.0
+    phi[0, 5] = 0.0
+    phi[0, 6] = 0.0
+    phi[0, 7] = Gamma_0_dIpyy
+    phi[0, 8] = 0.0
+    phi[0, 9] = 0.0
+    phi[0, 10] = bary_Gamma_0_dA_m
+    phi[0, 11] = bary_Gamma_0_dA_mx
+    phi[0, 12] = bary_Gamma_0_dA_my
+    phi[0, 13] = bary_Gamma_0_dA_mz
+    phi[0, 14] = bary_Gamma_0_dA_Ixx
+    phi[0, 15] = bary_Gamma_0_dA_Ixy
+    phi[0, 16] = bary_Gamma_0_dA_Ixz
+    phi[0, 17] = bary_Gamma_0_dA_Iyy
+    phi[0, 18] = bary_Gamma_0_dA_Iyz
+    phi[0, 19] = bary_Gamma_0_dA_Izz
+    phi[0, 20] = bary_Gamma_0_dA_m
+    phi[0, 21] = bary_Gamma_0_dA_mx
+    phi[0, 22] = bary_Gamma_0_dA_my
+    phi[0, 23] = bary_Gamma_0_dA_mz
+    phi[0, 24] = bary_Gamma_0_dA_Ixx
+    phi[0, 25] = bary_Gamma_0_dA_Ixy
+    phi[0, 26] = bary_Gamma_0_dA_Ixz
+    phi[0, 27] = bary_Gamma_0_dA_Iyy
+    phi[0, 28] = bary_Gamma_0_dA_Iyz
+    phi[0, 29] = bary_Gamma_0_dA_Izz
+    phi[0, 30] = bary_Gamma_0_dC_m
+    phi[0, 31] = bary_Gamma_0_dC_mx
+    phi[0, 32] = bary_Gamma_0_dC_my
+    phi[0, 33] = bary_Gamma_0_dC_mz
+    phi[0, 34] = bary_Gamma_0_dC_Ixx
+    phi[0, 35] = bary_Gamma_0_dC_Ixy
+    phi[0, 36] = bary_Gamma_0_dC_Ixz
+    phi[0, 37] = bary_Gamma_0_dC_Iyy
+    phi[0, 38] = bary_Gamma_0_dC_Iyz
+    phi[0, 39] = bary_Gamma_0_dC_Izz
+    phi[0, 40] = bary_Gamma_0_dC_m
+    phi[0, 41] = bary_Gamma_0_dC_mx
+    phi[0, 42] = bary_Gamma_0_dC_my
+    phi[0, 43] = bary_Gamma_0_dC_mz
+    phi[0, 44] = bary_Gamma_0_dC_Ixx
+    phi[0, 45] = bary_Gamma_0_dC_Ixy
+    phi[0, 46] = bary_Gamma_0_dC_Ixz
+    phi[0, 47] = bary_Gamma_0_dC_Iyy
+    phi[0, 48] = bary_Gamma_0_dC_Iyz
+    phi[0, 49] = bary_Gamma_0_dC_Izz
+    phi[0, 50] = bary_Gamma_0_dE_m
+    phi[0, 51] = bary_Gamma_0_dE_mx
+    phi[0, 52] = bary_Gamma_0_dE_my
+    phi[0, 53] = bary_Gamma_0_dE_mz
+    phi[0, 54] = bary_Gamma_0_dE_Ixx
+    phi[0, 55] = bary_Gamma_0_dE_Ixy
+    phi[0, 56] = bary_Gamma_0_dE_Ixz
+    phi[0, 57] = bary_Gamma_0_dE_Iyy
+    phi[0, 58] = bary_Gamma_0_dE_Iyz
+    phi[0, 59] = bary_Gamma_0_dE_Izz
+    phi[0, 60] = bary_Gamma_0_dF_m
+    phi[0, 61] = bary_Gamma_0_dF_mx
+    phi[0, 62] = bary_Gamma_0_dF_my
+    phi[0, 63] = bary_Gamma_0_dF_mz
+    phi[0, 64] = Gamma_0_dIsxx
+    phi[0, 65] = bary_Gamma_0_dF_Ixy
+    phi[0, 66] = bary_Gamma_0_dF_Ixz
+    phi[0, 67] = bary_Gamma_0_dF_Iyy
+    phi[0, 68] = bary_Gamma_0_dF_Iyz
+    phi[0, 69] = bary_Gamma_0_dF_Izz
+    phi[1, 0] = Gamma_1_dmp
+    phi[1, 1] = bary_Gamma_1_dplatform_mx
+    phi[1, 2] = 0.0
+    phi[1, 3] = bary_Gamma_1_dplatform_mz
+    phi[1, 4] = 0.0
+    phi[1, 5] = 0.0
+    phi[1, 6] = 0.0
+    phi[1, 7] = Gamma_1_dIpyy
+    phi[1, 8] = 0.0
+    phi[1, 9] = 0.0
+    phi[1, 10] = bary_Gamma_1_dA_m
+    phi[1, 11] = bary_Gamma_1_dA_mx
+    phi[1, 12] = bary_Gamma_1_dA_my
+    phi[1, 13] = bary_Gamma_1_dA_mz
+    phi[1, 14] = bary_Gamma_1_dA_Ixx
+    phi[1, 15] = bary_Gamma_1_dA_Ixy
+    phi[1, 16] = bary_Gamma_1_dA_Ixz
+    phi[1, 17] = bary_Gamma_1_dA_Iyy
+    phi[1, 18] = bary_Gamma_1_dA_Iyz
+    phi[1, 19] = bary_Gamma_1_dA_Izz
+    phi[1, 20] = bary_Gamma_1_dA_m
+    phi[1, 21] = bary_Gamma_1_dA_mx
+    phi[1, 22] = bary_Gamma_1_dA_my
+    phi[1, 23] = bary_Gamma_1_dA_mz
+    phi[1, 24] = bary_Gamma_1_dA_Ixx
+    phi[1, 25] = bary_Gamma_1_dA_Ixy
+    phi[1, 26] = bary_Gamma_1_dA_Ixz
+    phi[1, 27] = bary_Gamma_1_dA_Iyy
+    phi[1, 28] = bary_Gamma_1_dA_Iyz
+    phi[1, 29] = bary_Gamma_1_dA_Izz
+    phi[1, 30] = bary_Gamma_1_dC_m
+    phi[1, 31] = bary_Gamma_1_dC_mx
+    phi[1, 32] = bary_Gamma_1_dC_my
+    phi[1, 33] = bary_Gamma_1_dC_mz
+    phi[1, 34] = bary_Gamma_1_dC_Ixx
+    phi[1, 35] = bary_Gamma_1_dC_Ixy
+    phi[1, 36] = bary_Gamma_1_dC_Ixz
+    phi[1, 37] = bary_Gamma_1_dC_Iyy
+    phi[1, 38] = bary_Gamma_1_dC_Iyz
+    phi[1, 39] = bary_Gamma_1_dC_Izz
+    phi[1, 40] = bary_Gamma_1_dC_m
+    phi[1, 41] = bary_Gamma_1_dC_mx
+    phi[1, 42] = bary_Gamma_1_dC_my
+    phi[1, 43] = bary_Gamma_1_dC_mz
+    phi[1, 44] = bary_Gamma_1_dC_Ixx
+    phi[1, 45] = bary_Gamma_1_dC_Ixy
+    phi[1, 46] = bary_Gamma_1_dC_Ixz
+    phi[1, 47] = bary_Gamma_1_dC_Iyy
+    phi[1, 48] = bary_Gamma_1_dC_Iyz
+    phi[1, 49] = bary_Gamma_1_dC_Izz
+    phi[1, 50] = bary_Gamma_1_dE_m
+    phi[1, 51] = bary_Gamma_1_dE_mx
+    phi[1, 52] = bary_Gamma_1_dE_my
+    phi[1, 53] = bary_Gamma_1_dE_mz
+    phi[1, 54] = bary_Gamma_1_dE_Ixx
+    phi[1, 55] = bary_Gamma_1_dE_Ixy
+    phi[1, 56] = bary_Gamma_1_dE_Ixz
+    phi[1, 57] = bary_Gamma_1_dE_Iyy
+    phi[1, 58] = bary_Gamma_1_dE_Iyz
+    phi[1, 59] = bary_Gamma_1_dE_Izz
+    phi[1, 60] = bary_Gamma_1_dF_m
+    phi[1, 61] = bary_Gamma_1_dF_mx
+    phi[1, 62] = bary_Gamma_1_dF_my
+    phi[1, 63] = bary_Gamma_1_dF_mz
+    phi[1, 64] = Gamma_1_dIsxx
+    phi[1, 65] = bary_Gamma_1_dF_Ixy
+    phi[1, 66] = bary_Gamma_1_dF_Ixz
+    phi[1, 67] = bary_Gamma_1_dF_Iyy
+    phi[1, 68] = bary_Gamma_1_dF_Iyz
+    phi[1, 69] = bary_Gamma_1_dF_Izz
+    phi[2, 0] = Gamma_2_dmp
+    phi[2, 1] = bary_Gamma_2_dplatform_mx
+    phi[2, 2] = 0.0
+    phi[2, 3] = bary_Gamma_2_dplatform_mz
+    phi[2, 4] = 0.0
+    phi[2, 5] = 0.0
+    phi[2, 6] = 0.0
+    phi[2, 7] = Gamma_2_dIpyy
+    phi[2, 8] = 0.0
+    phi[2, 9] = 0.0
+    phi[2, 10] = bary_Gamma_2_dA_m
+    phi[2, 11] = bary_Gamma_2_dA_mx
+    phi[2, 12] = bary_Gamma_2_dA_my
+    phi[2, 13] = bary_Gamma_2_dA_mz
+    phi[2, 14] = bary_Gamma_2_dA_Ixx
+    phi[2, 15] = bary_Gamma_2_dA_Ixy
+    phi[2, 16] = bary_Gamma_2_dA_Ixz
+    phi[2, 17] = bary_Gamma_2_dA_Iyy
+    phi[2, 18] = bary_Gamma_2_dA_Iyz
+    phi[2, 19] = bary_Gamma_2_dA_Izz
+    phi[2, 20] = bary_Gamma_2_dA_m
+    phi[2, 21] = bary_Gamma_2_dA_mx
+    phi[2, 22] = bary_Gamma_2_dA_my
+    phi[2, 23] = bary_Gamma_2_dA_mz
+    phi[2, 24] = bary_Gamma_2_dA_Ixx
+    phi[2, 25] = bary_Gamma_2_dA_Ixy
+    phi[2, 26] = bary_Gamma_2_dA_Ixz
+    phi[2, 27] = bary_Gamma_2_dA_Iyy
+    phi[2, 28] = bary_Gamma_2_dA_Iyz
+    phi[2, 29] = bary_Gamma_2_dA_Izz
+    phi[2, 30] = bary_Gamma_2_dC_m
+    phi[2, 31] = bary_Gamma_2_dC_mx
+    phi[2, 32] = bary_Gamma_2_dC_my
+    phi[2, 33] = bary_Gamma_2_dC_mz
+    phi[2, 34] = bary_Gamma_2_dC_Ixx
+    phi[2, 35] = bary_Gamma_2_dC_Ixy
+    phi[2, 36] = bary_Gamma_2_dC_Ixz
+    phi[2, 37] = bary_Gamma_2_dC_Iyy
+    phi[2, 38] = bary_Gamma_2_dC_Iyz
+    phi[2, 39] = bary_Gamma_2_dC_Izz
+    phi[2, 40] = bary_Gamma_2_dC_m
+    phi[2, 41] = bary_Gamma_2_dC_mx
+    phi[2, 42] = bary_Gamma_2_dC_my
+    phi[2, 43] = bary_Gamma_2_dC_mz
+    phi[2, 44] = bary_Gamma_2_dC_Ixx
+    phi[2, 45] = bary_Gamma_2_dC_Ixy
+    phi[2, 46] = bary_Gamma_2_dC_Ixz
+    phi[2, 47] = bary_Gamma_2_dC_Iyy
+    phi[2, 48] = bary_Gamma_2_dC_Iyz
+    phi[2, 49] = bary_Gamma_2_dC_Izz
+    phi[2, 50] = bary_Gamma_2_dE_m
+    phi[2, 51] = bary_Gamma_2_dE_mx
+    phi[2, 52] = bary_Gamma_2_dE_my
+    phi[2, 53] = bary_Gamma_2_dE_mz
+    phi[2, 54] = bary_Gamma_2_dE_Ixx
+    phi[2, 55] = bary_Gamma_2_dE_Ixy
+    phi[2, 56] = bary_Gamma_2_dE_Ixz
+    phi[2, 57] = bary_Gamma_2_dE_Iyy
+    phi[2, 58] = bary_Gamma_2_dE_Iyz
+    phi[2, 59] = bary_Gamma_2_dE_Izz
+    phi[2, 60] = bary_Gamma_2_dF_m
+    phi[2, 61] = bary_Gamma_2_dF_mx
+    phi[2, 62] = bary_Gamma_2_dF_my
+    phi[2, 63] = bary_Gamma_2_dF_mz
+    phi[2, 64] = Gamma_2_dIsxx
+    phi[2, 65] = bary_Gamma_2_dF_Ixy
+    phi[2, 66] = bary_Gamma_2_dF_Ixz
+    phi[2, 67] = bary_Gamma_2_dF_Iyy
+    phi[2, 68] = bary_Gamma_2_dF_Iyz
+    phi[2, 69] = bary_Gamma_2_dF_Izz
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_batch(x, xd, xdd, phi, status):
+    """``regressor_barycentric`` over the first axis of x, xd, xdd, phi; ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("regressor_barycentric_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("regressor_barycentric_batch: xd must have shape (N, 3), status (N,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
+        raise ValueError("regressor_barycentric_batch: xdd must have shape (N, 3), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 70):
+        raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 70), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = regressor_barycentric(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def joint_motion(x, qd, qdd, xd, xdd):
     """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
 
@@ -2540,6 +3618,56 @@ def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
             for j in range(_M):
                 pose[i, j] = guess[j] if warm else math.nan
             status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
+            for j in range(_M):
+                guess[j] = pose[i, j]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, xd, xdd):
+    status = _fk_solve(q, pose, work)[0]
+    if status != 0:
+        return status
+    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    if status != 0:
+        return status
+    return regressor_barycentric(pose[:_N], xd, xdd, phi)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_joint(q, qd, qdd, pose, phi):
+    """Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).
+
+    Arguments (single sample):
+    q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+    pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    Returns the status (0: ok).
+    """
+    if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
+        raise ValueError("regressor_barycentric_joint: q, qd, qdd must have shape (3,)")
+    if pose.shape != (4,):
+        raise ValueError("regressor_barycentric_joint: pose must have shape (4,)")
+    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_joint_batch(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_barycentric_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
+    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    n = status.shape[0]
+    if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
+        raise ValueError("regressor_barycentric_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 70):
+        raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 3, 70)")
+    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+        work = _fk_workspace()
+        xd = np.empty(_N)
+        xdd = np.empty(_N)
+        guess = np.full(_M, math.nan)
+        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+            for j in range(_M):
+                pose[i, j] = guess[j] if warm else math.nan
+            status[i] = _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
             for j in range(_M):
                 guess[j] = pose[i, j]
 

@@ -114,6 +114,15 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
 
+/* Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   xd: (5,) their rates; m/s, rad/s [in]
+ *   xdd: (5,) their accelerations; m/s^2, rad/s^2 [in]
+ *   phi: (5, 90) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ */
+int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
+size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
+
 /* Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   qd: (5,) actuator rates; m/s [in]
@@ -154,6 +163,14 @@ size_t gantry5_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRIC
  */
 int gantry5_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
+
+/* Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).
+ *   q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
+ *   pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
+ *   phi: (5, 90) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ */
+int gantry5_regressor_barycentric_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
+size_t gantry5_regressor_barycentric_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
 
 #ifdef __cplusplus
 }

@@ -111,6 +111,8 @@ class GantryMachine:
         self.links = tuple(self.model["links"])
         self._status = {int(k): v for k, v in self.model["status"].items()}
         self._nominal = {p["name"]: p["nominal"] for p in self.model["parameters"]}
+        self._barycentric = {p["name"]: p["nominal"] for p in self.model["barycentric"]["parameters"]}
+        self._from_named = np.array(self.model["barycentric"]["from_named"], dtype=np.float64)
         for spec in self.model["kernels"].values():
             for arg in spec["inputs"]:
                 if arg["name"] == "theta" and arg["entries"] != list(self._nominal):
@@ -136,20 +138,49 @@ class GantryMachine:
         """The generated Numba module: njit single-sample kernels to call from your own njit code."""
         return _generated.load_numba_module(self.folder, self.machine)
 
-    def parameter_vector(self, params: Mapping[str, float] | Sequence[float] | np.ndarray | None = None) -> np.ndarray:
-        """θ in ``params`` order: nominal values overridden by a mapping, or a full vector."""
-        theta = np.array(list(self._nominal.values()), dtype=np.float64)
+    @property
+    def barycentric_params(self) -> dict[str, float]:
+        """Barycentric parameters (ten per rigid body: ``{body}_m`` kg, ``{body}_mx, _my, _mz`` kg·m,
+        ``{body}_Ixx, _Ixy, _Ixz, _Iyy, _Iyz, _Izz`` kg·m^2 about the body frame's origin, in the
+        body frame; ``barycentric_bodies`` says where each frame is) -> the nominal value mapped
+        from ``params`` (``barycentric_from_named``)."""
+        return dict(self._barycentric)
+
+    @property
+    def barycentric_bodies(self) -> dict[str, str]:
+        """Rigid body -> its frame (the platform's TCP frame, the links' carriage- or platform-joint frames)."""
+        return {b["name"]: b["frame"] for b in self.model["barycentric"]["bodies"]}
+
+    def barycentric_from_named(self, params: Mapping[str, float] | Sequence[float] | None = None) -> dict[str, float]:
+        """The barycentric parameters of the named ones (nominal values overridden as in
+        ``parameter_vector``). Exact for every rigid body; the named model's telescopic link of
+        the 5-DOF machine (centre of mass at half its current length) is given to the tube, rigid
+        at its geometry length."""
+        values = self._from_named @ self.parameter_vector(params)
+        return dict(zip(self._barycentric, values.tolist()))
+
+    def parameter_vector(
+        self,
+        params: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
+        parameterization: str = "named",
+    ) -> np.ndarray:
+        """θ in ``params`` (or ``barycentric_params``) order: nominal values overridden by a
+        mapping, or a full vector."""
+        nominal = self._parameter_set(parameterization)
+        theta = np.array(list(nominal.values()), dtype=np.float64)
         if params is None:
             return theta
         if isinstance(params, Mapping):
-            names = list(self._nominal)
+            index = {name: k for k, name in enumerate(nominal)}
             for key, value in params.items():
-                if key not in self._nominal:
-                    raise ValueError(f"params: unknown parameter {key!r} (known: {', '.join(names)})")
+                if key not in index:
+                    known = ", ".join(list(nominal)[:12]) + (", ..." if len(nominal) > 12 else "")
+                    kind = "barycentric parameter" if parameterization == "barycentric" else "parameter"
+                    raise ValueError(f"params: unknown {kind} {key!r} (known: {known})")
                 value = float(value)
                 if not np.isfinite(value):
                     raise ValueError(f"params: {key} is not finite: {value}")
-                theta[names.index(key)] = value
+                theta[index[key]] = value
             return theta
         vector = np.asarray(params)
         if vector.dtype.kind not in "iuf" or vector.shape != theta.shape:
@@ -159,6 +190,17 @@ class GantryMachine:
         if not np.isfinite(vector).all():
             raise ValueError(f"params: entry {int(np.argmax(~np.isfinite(vector)))} is not finite")
         return vector.astype(np.float64)
+
+    def _parameterization(self, parameterization: str) -> str:
+        self._parameter_set(parameterization)
+        return parameterization
+
+    def _parameter_set(self, parameterization: str) -> dict[str, float]:
+        if parameterization == "named":
+            return self._nominal
+        if parameterization == "barycentric":
+            return self._barycentric
+        raise ValueError(f"parameterization: expected 'named' or 'barycentric', got {parameterization!r}")
 
     # -- kernels ----------------------------------------------------------------------------
     def _run(self, kernel: str, inputs: dict[str, np.ndarray], blame: str) -> dict[str, np.ndarray]:
@@ -283,10 +325,14 @@ class GantryMachine:
         )
         return tau[0] if single else tau
 
-    def regressor_joint(self, q, qd, qdd, warm_start: bool = True) -> np.ndarray:
-        """Φ (N, n, P) with Γ = Φ @ θ for the actuator motion (q, qd, qdd)."""
+    def regressor_joint(self, q, qd, qdd, warm_start: bool = True, parameterization: str = "named") -> np.ndarray:
+        """Φ (N, n, P) with Γ = Φ @ θ for the actuator motion (q, qd, qdd); θ ordered as
+        ``params`` or, with ``parameterization="barycentric"``, as ``barycentric_params``."""
+        composite = (
+            "regressor_joint" if self._parameterization(parameterization) == "named" else "regressor_barycentric_joint"
+        )
         inputs, single = self._joint_motion(q, qd, qdd)
-        phi = self._joint_composite("regressor_joint", inputs, {}, warm_start)
+        phi = self._joint_composite(composite, inputs, {}, warm_start)
         return phi[0] if single else phi
 
     def inverse_kinematics(self, x, full: bool = False) -> np.ndarray | InverseKinematics:
@@ -307,18 +353,25 @@ class GantryMachine:
             out = {k: v[0] for k, v in out.items()}
         return Jacobians(**out)
 
-    def inverse_dynamics(self, x, xd, xdd, params=None) -> np.ndarray:
+    def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named") -> np.ndarray:
         """Actuator forces Γ (N, n) in N for the motion (x, xd, xdd), each (N, n) in SI units;
-        ``params`` overrides nominal inertial parameters by name (or gives all of them)."""
+        ``params`` overrides nominal inertial parameters by name (or gives all of them). With
+        ``parameterization="barycentric"`` the parameters are ``barycentric_params`` and Γ is
+        evaluated as Φ_b·θ_b by the barycentric regressor kernel."""
+        if self._parameterization(parameterization) == "barycentric":
+            theta = self.parameter_vector(params, parameterization)
+            return self.regressor(x, xd, xdd, parameterization) @ theta
         inputs, single = self._motion(x, xd, xdd)
         inputs["theta"] = self.parameter_vector(params)
         tau = self._run("inverse_dynamics", inputs, "x")["tau"]
         return tau[0] if single else tau
 
-    def regressor(self, x, xd, xdd) -> np.ndarray:
-        """Φ (N, n, P) with Γ = Φ @ θ, θ ordered as ``params``."""
+    def regressor(self, x, xd, xdd, parameterization: str = "named") -> np.ndarray:
+        """Φ (N, n, P) with Γ = Φ @ θ, θ ordered as ``params`` or, with
+        ``parameterization="barycentric"``, as ``barycentric_params`` (P = 10 per rigid body)."""
+        kernel = "regressor" if self._parameterization(parameterization) == "named" else "regressor_barycentric"
         inputs, single = self._motion(x, xd, xdd)
-        phi = self._run("regressor", inputs, "x")["phi"]
+        phi = self._run(kernel, inputs, "x")["phi"]
         return phi[0] if single else phi
 
 

@@ -270,14 +270,20 @@ def solve_trajectory(geom: Geometry, trajectory, t, **kwargs) -> Pose:
 
 
 # -- bodies ------------------------------------------------------------------------------------
-def link_frames(pose: Pose) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Link name -> (centre of mass (N, 3), R_K = Rx(θ)·Ry(φ) (N, 3, 3))."""
+def link_frames(pose: Pose, origin: str = "com") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Link name -> (frame origin (N, 3), R_K = Rx(θ)·Ry(φ) (N, 3, 3)); the origin is the centre
+    of mass (``"com"``, the midpoint of a and p), the carriage joint a or the platform joint p."""
     out = {}
     for k in LINKS:
         d = pose.platform[k] - pose.carriage[k]
         u = d / np.linalg.norm(d, axis=-1, keepdims=True)
         phi, theta = link_angles(u)
-        out[k] = (0.5 * (pose.carriage[k] + pose.platform[k]), rot_x(theta) @ rot_y(phi))
+        point = {
+            "com": 0.5 * (pose.carriage[k] + pose.platform[k]),
+            "carriage": pose.carriage[k],
+            "platform": pose.platform[k],
+        }[origin]
+        out[k] = (point, rot_x(theta) @ rot_y(phi))
     return out
 
 
@@ -286,12 +292,15 @@ def time_derivative(samples: np.ndarray, h: float) -> np.ndarray:
     return np.tensordot(STENCIL_WEIGHTS, samples, axes=(0, 0)) / h
 
 
-def body_states(geom: Geometry, trajectory, t, h: float, telescopic: bool = False, lengths=None) -> dict:
+def body_states(
+    geom: Geometry, trajectory, t, h: float, telescopic: bool = False, lengths=None, link_origin: str = "com"
+) -> dict:
     """Positions, rotations and finite-difference velocities of all bodies at the times t (N,).
 
     Returns a dict: "q", "qd" (N, n); "platform": (tcp, R, v, ω world, ω body); link name ->
-    (com, R_K, v_com, ω world, ω body). Velocities are 8th-order central differences in time with
-    step h of the solved positions; ω_b from the vee of Rᵀ·Ṙ, ω = R·ω_b.
+    (origin, R_K, v_origin, ω world, ω body) with the link frame's origin at ``link_origin``
+    (see ``link_frames``). Velocities are 8th-order central differences in time with step h of
+    the solved positions; ω_b from the vee of Rᵀ·Ṙ, ω = R·ω_b.
     """
     t = np.asarray(t, dtype=float)
     times = t[None, :] + h * STENCIL_OFFSETS[:, None]  # (9, N)
@@ -307,8 +316,8 @@ def body_states(geom: Geometry, trajectory, t, h: float, telescopic: bool = Fals
         return x[mid], Rm, v, w, w_body
 
     out = {"q": pose.q[mid], "qd": time_derivative(pose.q, h), "platform": state(pose.tcp, pose.R)}
-    for k, (com, RK) in link_frames(pose).items():
-        out[k] = state(com, RK)
+    for k, (origin, RK) in link_frames(pose, link_origin).items():
+        out[k] = state(origin, RK)
     return out
 
 
@@ -342,6 +351,52 @@ def energies(geom: Geometry, params: dict[str, float], trajectory, t, h: float =
     return T, V
 
 
+BARYCENTRIC_FIELDS = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
+
+
+def barycentric_bodies(telescopic: bool) -> dict[str, tuple[str, str]]:
+    """Rigid body -> (its link, or "platform"; where its frame origin is). A telescopic link is a
+    tube (frame at the carriage joint) and a rod (frame at the platform joint)."""
+    out = {"platform": ("platform", "tcp")}
+    for k in LINKS:
+        if telescopic and k in TELESCOPIC_LINKS:
+            out[f"{k}_tube"] = (k, "carriage")
+            out[f"{k}_rod"] = (k, "platform")
+        else:
+            out[k] = (k, "carriage")
+    return out
+
+
+def rigid_body_energy(params: dict[str, float], body: str, state, g: float):
+    """(T, V) of a rigid body with the ten standard parameters ``{body}_{field}`` (first moments
+    and inertia about its frame origin, body frame) in the state (origin, R, v, ω, ω_b):
+    T = ½ m |v|² + v·(ω × R·h) + ½ ω_bᵀ I_O ω_b, V = g (m z + (R·h)_z)."""
+    p = {f: params[f"{body}_{f}"] for f in BARYCENTRIC_FIELDS}
+    origin, R, v, w, wb = state
+    h = np.array([p["mx"], p["my"], p["mz"]])
+    inertia = np.array([[p["Ixx"], p["Ixy"], p["Ixz"]], [p["Ixy"], p["Iyy"], p["Iyz"]], [p["Ixz"], p["Iyz"], p["Izz"]]])
+    Rh = R @ h
+    T = 0.5 * p["m"] * np.sum(v * v, -1) + np.sum(v * np.cross(w, Rh), -1)
+    T = T + 0.5 * np.einsum("...i,ij,...j->...", wb, inertia, wb)
+    V = g * (p["m"] * origin[..., 2] + Rh[..., 2])
+    return T, V
+
+
+def barycentric_energies(geom: Geometry, params: dict[str, float], trajectory, t, h: float = 1e-3, **kwargs):
+    """(T, V), each (N,), of every rigid body with its ten standard parameters (see
+    ``barycentric_bodies``, ``rigid_body_energy``); velocities by finite differences."""
+    telescopic = kwargs.get("telescopic", False)
+    states = {
+        origin: body_states(geom, trajectory, t, h, link_origin=origin, **kwargs) for origin in ("carriage", "platform")
+    }
+    T = V = 0.0
+    for body, (part, origin) in barycentric_bodies(telescopic).items():
+        state = states["carriage"]["platform"] if part == "platform" else states[origin][part]
+        Tb, Vb = rigid_body_energy(params, body, state, geom.gravity)
+        T, V = T + Tb, V + Vb
+    return T, V
+
+
 @dataclass
 class PowerBalance:
     """Γ·q̇ against dE/dt at the times t (N,); rel_error = max|residual| / max|dE/dt|."""
@@ -355,10 +410,12 @@ class PowerBalance:
 
 
 def reference_power(geom: Geometry, params: dict[str, float], trajectory, t, h: float = 1e-3, **kwargs):
-    """(q̇ (N, n), dE/dt (N,)) at times t, everything by finite differences with step h."""
+    """(q̇ (N, n), dE/dt (N,)) at times t, everything by finite differences with step h. Parameters
+    named as ``PARAMETERS`` or barycentric (``{body}_m``, ... of ``barycentric_bodies``)."""
     t = np.asarray(t, dtype=float)
     times = t[None, :] + h * STENCIL_OFFSETS[:, None]  # (9, N)
-    T, V = energies(geom, params, trajectory, times.ravel(), h, **kwargs)
+    energy = barycentric_energies if "platform_m" in params else energies
+    T, V = energy(geom, params, trajectory, times.ravel(), h, **kwargs)
     E = (T + V).reshape(times.shape)
     dEdt = time_derivative(E, h)
     qd = body_states(geom, trajectory, t, h, **kwargs)["qd"]

@@ -5,15 +5,16 @@
 * ``wls``: the same with each actuator's rows weighted by 1/σ_i, σ_i the standard deviation of
   that actuator's OLS residual (actuators differ in force scale and noise); covariance
   (Y_bᵀ·W·Y_b)⁻¹.
-* ``physical``: all named parameters (not only the base ones) by convex optimisation (cvxpy,
+* ``physical``: all inertial parameters (not only the base ones) by convex optimisation (cvxpy,
   Clarabel): the WLS objective subject to every body's pseudo-inertia
   ``J = [[tr(I)/2·1 − I, h], [hᵀ, m]]`` positive semidefinite (Wensing, Kim & Slotine 2017),
   masses ≥ ``MIN_MASS``, viscous and Coulomb friction ≥ 0; optionally plus
   ``regularization·‖(θ − θ_nominal)/scale‖²`` over the inertial parameters (scale: each
   nominal magnitude, at least 1e-3 of the largest; friction is not regularized), which also
-  fixes the parameters the data cannot see. The bodies: the platform (first moments and
-  inertia about the TCP, platform frame) and the three link types (inertia about the centre of
-  mass, link frame).
+  fixes the parameters the data cannot see. The bodies of the named parameters: the platform
+  (first moments and inertia about the TCP, platform frame) and the three link types (inertia
+  about the centre of mass, link frame); of the barycentric ones: every rigid body, with its
+  full inertia tensor about its frame's origin.
 
 The base parameters come from the machine's structure, not from one experiment: a column-pivoted
 QR of the regressor over random workspace motion (``structural_base``).
@@ -46,7 +47,35 @@ BODIES = {
     "long links": ("ml", None, ("Ilxx", "Ilyy", "Ilzz")),
     "telescopic links": ("mt", None, ("Itxx", "Ityy", "Itzz")),
 }
-"""Body -> (mass, first moments or None (about the centre of mass), diagonal inertia)."""
+"""Bodies of the named parameters -> (mass, first moments or None (about the centre of mass),
+diagonal inertia)."""
+BARYCENTRIC_INERTIA = ("Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
+
+
+def bodies(names) -> dict[str, tuple[str, tuple[str, ...] | None, tuple[str, ...]]]:
+    """The rigid bodies among parameter ``names``: ``BODIES`` for the named parameters; for the
+    barycentric ones every ``{body}_m`` with its first moments and full inertia (``Ixx, Ixy, Ixz,
+    Iyy, Iyz, Izz``, about the body frame's origin)."""
+    names = set(names)
+    if "mp" in names:
+        return BODIES
+    out = {}
+    for name in sorted(n for n in names if n.endswith("_m")):
+        body = name[: -len("_m")]
+        out[body] = (
+            name,
+            tuple(f"{body}_{f}" for f in ("mx", "my", "mz")),
+            tuple(f"{body}_{f}" for f in BARYCENTRIC_INERTIA),
+        )
+    return out
+
+
+def _inertia_tensor(values: list) -> list[list]:
+    """3 x 3 inertia from (Ixx, Iyy, Izz) or (Ixx, Ixy, Ixz, Iyy, Iyz, Izz)."""
+    if len(values) == 3:
+        return [[values[0], 0.0, 0.0], [0.0, values[1], 0.0], [0.0, 0.0, values[2]]]
+    xx, xy, xz, yy, yz, zz = values
+    return [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
 
 
 def fit(measured: np.ndarray, predicted: np.ndarray) -> np.ndarray:
@@ -55,9 +84,13 @@ def fit(measured: np.ndarray, predicted: np.ndarray) -> np.ndarray:
     return 100.0 * (1.0 - np.linalg.norm(measured - predicted, axis=0) / spread)
 
 
-def structural_base(model, friction: str | None = None, samples: int = 400, seed: int = 0) -> BaseParameters:
-    """Base parameters of ``model`` with ``friction`` columns, from its regressor over random
-    workspace poses with random rates (~0.5 m/s) and accelerations (~5 m/s^2)."""
+def structural_base(
+    model, friction: str | None = None, samples: int = 400, seed: int = 0, parameterization: str = "named"
+) -> BaseParameters:
+    """Base parameters of ``model`` with ``friction`` columns, from its regressor (named or
+    barycentric) over random workspace poses with random rates (~0.5 m/s) and accelerations
+    (~5 m/s^2)."""
+    names = regression_names(model, friction_terms(friction), parameterization)
     rng = np.random.default_rng(seed)
     axes = ("x", "y", "z", "rx", "rz")[: model.dof]
     x = np.column_stack([rng.uniform(*model.workspace[a], samples) for a in axes])
@@ -65,16 +98,18 @@ def structural_base(model, friction: str | None = None, samples: int = 400, seed
     xdd = 5.0 * rng.standard_normal(x.shape)
     qd = np.einsum("nij,nj->ni", model.jacobians(x).inverse_robot, xd)
     terms = friction_terms(friction)
-    Y = np.concatenate([model.regressor(x, xd, xdd), friction_columns(qd, terms)], axis=2)
-    return base_parameters(Y, regression_names(model, terms))
+    inertial = model.regressor(x, xd, xdd, parameterization=parameterization)
+    Y = np.concatenate([inertial, friction_columns(qd, terms)], axis=2)
+    return base_parameters(Y, names)
 
 
 def pseudo_inertias(params: dict[str, float]) -> dict[str, np.ndarray]:
-    """Body -> its 4 x 4 pseudo-inertia from named parameter values."""
+    """Body -> its 4 x 4 pseudo-inertia ``[[tr(I)/2·1 − I, h], [hᵀ, m]]`` from parameter values
+    (named or barycentric, see ``bodies``)."""
     out = {}
-    for body, (mass, moments, inertia) in BODIES.items():
-        i = np.array([params[k] for k in inertia])
-        sigma = np.diag(0.5 * i.sum() - i)
+    for body, (mass, moments, inertia) in bodies(params).items():
+        i = np.array(_inertia_tensor([params[k] for k in inertia]))
+        sigma = 0.5 * np.trace(i) * np.eye(3) - i
         h = np.zeros(3) if moments is None else np.array([params[k] for k in moments])
         out[body] = np.block([[sigma, h[:, None]], [h[None, :], np.array([[params[mass]]])]])
     return out
@@ -208,6 +243,7 @@ def identify(
     regularization: float = 0.0,
     nominal: dict[str, float] | None = None,
     base: BaseParameters | None = None,
+    parameterization: str = "named",
 ) -> IdentificationResult:
     """Identify ``model``'s parameters from ``data``.
 
@@ -215,14 +251,16 @@ def identify(
     or (t, q, tau) (filtered and differentiated, see ``Experiment.from_measurements``).
     ``method``: ``"ols"``, ``"wls"`` or ``"physical"``; ``friction``: None or terms joined by
     ``+`` from ``viscous``, ``coulomb``, ``offset``. ``regularization`` and ``nominal`` (default
-    the machine's nominal parameters, friction 0) apply to ``physical``.
+    the machine's nominal parameters, friction 0) apply to ``physical``. ``parameterization``:
+    the 19 ``"named"`` parameters of ``[inertial]`` or ``"barycentric"`` (ten per rigid body,
+    no symmetry assumed; ``model.barycentric_params``).
     """
     if method not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     if not (np.isfinite(regularization) and regularization >= 0):
         raise ValueError(f"regularization: expected a number >= 0, got {regularization}")
-    reg = _as_regression(model, data, friction)
-    base = base if base is not None else structural_base(model, friction)
+    reg = _as_regression(model, data, friction, parameterization)
+    base = base if base is not None else structural_base(model, friction, parameterization=parameterization)
     if list(base.names) != list(reg.names):
         raise ValueError("base: computed for other parameters than this regression's")
     Yb = base.reduce(reg.Y)
@@ -238,9 +276,9 @@ def identify(
     if method == "physical":
         weights = _weights(residual)
         full = _physical(reg, weights, regularization, _nominal(model, reg, nominal))
-        named = dict(zip(reg.names, full.tolist()))
-        margins = physical_margin(named)
-        params = named
+        estimate = dict(zip(reg.names, full.tolist()))
+        margins = physical_margin(estimate)
+        params = estimate
         stds = {name: float("nan") for name in reg.names}
         theta = base.values(full)
         residual = reg.tau - Yb @ theta
@@ -261,23 +299,25 @@ def identify(
     )
 
 
-def _as_regression(model, data, friction: str | None) -> Regression:
+def _as_regression(model, data, friction: str | None, parameterization: str) -> Regression:
     if isinstance(data, Regression):
         if data.friction != friction_terms(friction):
             raise ValueError(f"friction: the regression was built with {'+'.join(data.friction) or 'none'}")
+        if data.parameterization != parameterization:
+            raise ValueError(f"parameterization: the regression was built with {data.parameterization!r}")
         return data
     if isinstance(data, Experiment):
-        return regression(model, data, friction)
+        return regression(model, data, friction, parameterization)
     if isinstance(data, (tuple, list)) and len(data) == 4:
-        return regression(model, Experiment(*data), friction)
+        return regression(model, Experiment(*data), friction, parameterization)
     if isinstance(data, (tuple, list)) and len(data) == 3:
-        return regression(model, Experiment.from_measurements(*data), friction)
+        return regression(model, Experiment.from_measurements(*data), friction, parameterization)
     raise ValueError("data: expected an Experiment, a Regression, (q, qd, qdd, tau) or (t, q, tau)")
 
 
 def _nominal(model, reg: Regression, nominal: dict[str, float] | None) -> np.ndarray:
     values = dict.fromkeys(reg.names, 0.0)
-    values.update(model.params)
+    values.update(model.params if reg.parameterization == "named" else model.barycentric_params)
     if nominal:
         unknown = sorted(set(nominal) - set(values))
         if unknown:
@@ -304,19 +344,13 @@ def _physical(reg: Regression, weights: np.ndarray, regularization: float, nomin
         weight = np.where(inertial, 1.0 / scale, 0.0)
         objective = objective + regularization * cp.sum_squares(cp.multiply(weight, theta - nominal))
     constraints = []
-    for mass, moments, inertia in BODIES.values():
-        i = [theta[index[k]] for k in inertia]
-        trace = 0.5 * (i[0] + i[1] + i[2])
+    for mass, moments, inertia in bodies(reg.names).values():
+        i = _inertia_tensor([theta[index[k]] for k in inertia])
+        trace = 0.5 * (i[0][0] + i[1][1] + i[2][2])
         h = [theta[index[k]] for k in moments] if moments else [0.0, 0.0, 0.0]
         m = theta[index[mass]]
-        J = cp.bmat(
-            [
-                [trace - i[0], 0.0, 0.0, h[0]],
-                [0.0, trace - i[1], 0.0, h[1]],
-                [0.0, 0.0, trace - i[2], h[2]],
-                [h[0], h[1], h[2], m],
-            ]
-        )
+        sigma = [[(trace if r == c else 0.0) - i[r][c] for c in range(3)] for r in range(3)]
+        J = cp.bmat([[*sigma[r], h[r]] for r in range(3)] + [[h[0], h[1], h[2], m]])
         constraints += [(J + J.T) / 2 >> 0, m >= MIN_MASS]
     for name in reg.names:
         if name.startswith(("Fv", "Fc")):

@@ -5,7 +5,10 @@
 with the smooth sign ``sgn_s(v) = tanh(v / COULOMB_VELOCITY)`` near zero velocity (a Coulomb
 force that changes direction over ±``COULOMB_VELOCITY``, not in one sample), and the offset
 ``Fo_i`` a constant force (gravity compensation springs, sensor bias). Friction is per
-actuator and its columns come after the 19 inertial ones, named ``Fv1``, ``Fc1``, ``Fo1``, ...
+actuator and its columns come after the inertial ones, named ``Fv1``, ``Fc1``, ``Fo1``, ...
+The inertial columns are the 19 named parameters of ``[inertial]`` or, with
+``parameterization="barycentric"``, the ten standard parameters of every rigid body
+(``model.barycentric_params``).
 """
 
 from __future__ import annotations
@@ -36,9 +39,19 @@ def friction_names(terms: tuple[str, ...], dof: int) -> list[str]:
     return [f"{FRICTION_TERMS[t]}{i + 1}" for t in terms for i in range(dof)]
 
 
-def regression_names(model, terms: tuple[str, ...]) -> list[str]:
-    """The regression's columns: the machine's named parameters, then the friction terms."""
-    return [*model.params, *friction_names(terms, model.dof)]
+PARAMETERIZATIONS = ("named", "barycentric")
+
+
+def inertial_names(model, parameterization: str = "named") -> list[str]:
+    """The machine's inertial parameters: named (``model.params``) or barycentric."""
+    if parameterization not in PARAMETERIZATIONS:
+        raise ValueError(f"parameterization: expected one of {', '.join(PARAMETERIZATIONS)}, got {parameterization!r}")
+    return list(model.params if parameterization == "named" else model.barycentric_params)
+
+
+def regression_names(model, terms: tuple[str, ...], parameterization: str = "named") -> list[str]:
+    """The regression's columns: the machine's inertial parameters, then the friction terms."""
+    return [*inertial_names(model, parameterization), *friction_names(terms, model.dof)]
 
 
 def friction_columns(qd: np.ndarray, terms: tuple[str, ...]) -> np.ndarray:
@@ -65,6 +78,7 @@ class Regression:
     tau: np.ndarray
     names: tuple[str, ...]
     friction: tuple[str, ...]
+    parameterization: str = "named"
 
     @property
     def dof(self) -> int:
@@ -75,15 +89,16 @@ class Regression:
         tau = np.asarray(tau, dtype=np.float64)
         if tau.shape != self.tau.shape:
             raise ValueError(f"tau: expected shape {self.tau.shape}, got {tau.shape}")
-        return Regression(self.Y, tau, self.names, self.friction)
+        return Regression(self.Y, tau, self.names, self.friction, self.parameterization)
 
 
-def regression(model, data: Experiment, friction: str | None = None) -> Regression:
+def regression(model, data: Experiment, friction: str | None = None, parameterization: str = "named") -> Regression:
     """The regression of ``data`` for machine ``model`` (``Gantry3`` or ``Gantry5``): inertial
     columns by the joint-space regressor kernel (forward kinematics inside), then friction."""
     terms = friction_terms(friction)
+    names = regression_names(model, terms, parameterization)
     if data.q.shape[1] != model.dof:
         raise ValueError(f"data: {data.q.shape[1]} actuators, the machine has {model.dof}")
-    inertial = model.regressor_joint(data.q, data.qd, data.qdd)
+    inertial = model.regressor_joint(data.q, data.qd, data.qdd, parameterization=parameterization)
     Y = np.concatenate([inertial, friction_columns(data.qd, terms)], axis=2)
-    return Regression(Y, data.tau, tuple(regression_names(model, terms)), terms)
+    return Regression(Y, data.tau, tuple(names), terms, parameterization)

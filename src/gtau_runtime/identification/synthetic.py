@@ -35,11 +35,13 @@ def simulate(
     noise: float = 0.0,
     seed: int = 0,
     t=None,
+    parameterization: str = "named",
 ) -> Experiment:
-    """An experiment along (x, ẋ, ẍ) with inertial ``params`` (names of ``model.params``) and
-    friction coefficients named as the regression's (``Fv1``, ``Fc2``, ``Fo3``, ...)."""
+    """An experiment along (x, ẋ, ẍ) with inertial ``params`` (names of ``model.params``, or of
+    ``model.barycentric_params`` with ``parameterization="barycentric"``) and friction
+    coefficients named as the regression's (``Fv1``, ``Fc2``, ``Fo3``, ...)."""
     q, qd, qdd = actuator_motion(model, x, xd, xdd)
-    tau = model.inverse_dynamics(x, xd, xdd, params=params)
+    tau = model.inverse_dynamics(x, xd, xdd, params=params, parameterization=parameterization)
     if friction:
         terms = tuple(t for t, prefix in FRICTION_TERMS.items() if any(k.startswith(prefix) for k in friction))
         names = friction_names(terms, model.dof)
