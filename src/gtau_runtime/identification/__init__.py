@@ -1,12 +1,14 @@
-"""Parameter identification of the Gantry-Tau (issue 5, in progress).
+"""Parameter identification of the Gantry-Tau.
 
-    result = gt.identify(model, data, method="ols" | "wls" | "physical", friction=None | "viscous" | ...)
+    result = gt.identify(model, data, method="ols" | "wls" | "physical", friction=None | "viscous" | ...,
+                         parameterization="named" | "barycentric")
     result.params, result.std, result.fit, result.base (expressions), result.report()
 
 ``data``: an ``Experiment`` (q, qd, qdd, tau), measurements (t, q, tau) filtered and
 differentiated (``Experiment.from_measurements``, ``load_experiment`` for CSV/NPZ), or a
 ``Regression`` built once with ``regression(model, experiment, friction)``. Base parameters come
-from ``structural_base`` (column-pivoted QR, ``base_parameters``).
+from ``structural_base`` (column-pivoted QR, ``base_parameters``). The inertial parameters are the
+19 named ones of ``[inertial]`` or the barycentric ones (ten per rigid body, no symmetry assumed).
 """
 
 from gtau_runtime.identification import excitation
