@@ -17,6 +17,7 @@ import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import CHUNK, COMPOSITES, RESIDUAL_TOLERANCE, ROUND_TRIP_TOLERANCE, SOLVER_STATUS
 from codegen.geometry import INERTIAL_PARAMETERS, Geometry, load_geometry
+from codegen.graph import stage_listener
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
 from codegen.machines import LINKS, MACHINES, Machine
 
@@ -42,6 +44,13 @@ class Report:
 
     rows: list[tuple[str, str, int, float]] = field(default_factory=list)
     stages: list[tuple[str, float]] = field(default_factory=list)
+    progress: Callable[[str, str, float | None], None] | None = None
+    """Live display: called with (machine, step, None) when a step starts and (machine, step,
+    seconds) when it ends; steps are the derivation stages, each kernel's lowering, emission."""
+
+    def notify(self, machine: str, step: str, seconds: float | None = None) -> None:
+        if self.progress is not None:
+            self.progress(machine, step, seconds)
 
     def print(self, stream=sys.stdout) -> None:
         for stage, seconds in self.stages:
@@ -156,6 +165,16 @@ def _geometry_entry(geometry: Geometry) -> dict:
         "sha256": geometry.sha256,
         "gravity": float(geometry.gravity),
         "workspace": {k: list(v) for k, v in geometry.workspace.items()},
+        "links": {
+            name: {
+                "track": link.track,
+                "carriage": [float(v) for v in link.carriage],
+                "platform": [float(v) for v in link.platform],
+                "length": float(link.length),
+                "body": link.body,
+            }
+            for name, link in sorted(geometry.links.items())
+        },
     }
 
 
@@ -163,7 +182,8 @@ def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[
     """Derive, lower and render machine ``name`` of ``geometry``: (file name -> text, its
     manifest entry)."""
     t0 = time.perf_counter()
-    machine = MACHINES[name](geometry)
+    with stage_listener(lambda event, stage, seconds: report.notify(name, stage, seconds)):
+        machine = MACHINES[name](geometry)
     method = machine.ry_method.split(" (")[0]
     report.stages.append((f"{name}: derivation, rY by {method}", time.perf_counter() - t0))
     for stage, seconds in machine.model.graph.stage_seconds.items():
@@ -171,9 +191,12 @@ def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[
     lowered = []
     for spec in machine.kernels:
         t1 = time.perf_counter()
+        report.notify(name, f"lower {spec.name}")
         lowered.append(lower(spec.graph or machine.model.graph, spec))
         report.rows.append((name, spec.name, lowered[-1].operations, time.perf_counter() - t1))
+        report.notify(name, f"lower {spec.name}", report.rows[-1][3])
     t2 = time.perf_counter()
+    report.notify(name, "emission")
     context = {
         "header": _header(geometry),
         "geometry": _geometry_entry(geometry),
@@ -184,6 +207,7 @@ def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[
     for backend in BACKENDS:
         files.update(render_backend(backend, context, lowered))
     report.stages.append((f"{name}: emission", time.perf_counter() - t2))
+    report.notify(name, "emission", report.stages[-1][1])
     return files, _manifest_entry(geometry, machine, lowered, sorted(files))
 
 
@@ -222,9 +246,10 @@ def write_folder(files: dict[str, str], folder: Path) -> None:
         raise
 
 
-def generate(geometry_path: Path, out: Path, verbose: bool = True) -> Path:
-    """Regenerate ``out/<geometry stem>/``; returns that folder."""
-    report = Report()
+def generate(geometry_path: Path, out: Path, verbose: bool = True, report: Report | None = None) -> Path:
+    """Regenerate ``out/<geometry stem>/``; returns that folder. ``report`` collects timings
+    (and may carry a live ``progress`` display)."""
+    report = report if report is not None else Report()
     start = time.perf_counter()
     files = render(geometry_path, report)
     folder = out / Path(geometry_path).stem

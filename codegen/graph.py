@@ -31,6 +31,22 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
+StageListener = Callable[[str, str, float | None], None]
+"""Called with ("start", stage, None) and ("end", stage, seconds) around every derivation stage."""
+_STAGE_LISTENERS: list[StageListener] = []
+
+
+@contextmanager
+def stage_listener(listener: StageListener) -> Iterator[None]:
+    """Within the ``with`` block, ``listener`` hears every graph's stages start and end (for a
+    live progress display; it never changes what is derived)."""
+    _STAGE_LISTENERS.append(listener)
+    try:
+        yield
+    finally:
+        _STAGE_LISTENERS.remove(listener)
+
+
 DerivativeRule = Callable[[Callable[[sp.Expr], sp.Expr], "Tangent"], sp.Expr]
 """A custom derivative: called with the tangent's derivative operator and the tangent itself,
 returns the node's derivative along it."""
@@ -126,6 +142,8 @@ class Graph:
         """Nodes defined inside the ``with`` block belong to derivation stage ``name``; the time
         spent in it (nested stages excluded) adds to ``stage_seconds[name]``."""
         previous, self._stage = self._stage, name
+        for listener in _STAGE_LISTENERS:
+            listener("start", name, None)
         start = time.perf_counter()
         self._nested.append(0.0)
         try:
@@ -137,6 +155,8 @@ class Graph:
             self.stage_seconds[name] = self.stage_seconds.get(name, 0.0) + elapsed - nested
             if self._nested:
                 self._nested[-1] += elapsed
+            for listener in _STAGE_LISTENERS:
+                listener("end", name, elapsed - nested)
 
     def leaf(self, name: str) -> sp.Symbol:
         """A kernel input (or an input-like quantity such as an inertial parameter)."""

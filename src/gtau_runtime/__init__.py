@@ -15,6 +15,7 @@ from gtau_runtime.machine import (
     GantryMachine,
     InverseKinematics,
     Jacobians,
+    LinkGeometry,
 )
 from gtau_runtime.trajectories import Trajectory, multisine
 
@@ -25,6 +26,7 @@ __all__ = [
     "GantryMachine",
     "InverseKinematics",
     "Jacobians",
+    "LinkGeometry",
     "Trajectory",
     "excitation",
     "identification",

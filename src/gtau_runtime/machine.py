@@ -51,6 +51,18 @@ class ForwardKinematics(NamedTuple):
     ok: np.ndarray
 
 
+class LinkGeometry(NamedTuple):
+    """One link of the geometry file: ``track`` (1..3), ``carriage`` (Y, Z) of its carriage joint
+    in m (its X is the carriage position), ``platform`` (x, y, z) of its platform joint in the
+    TCP frame in m, ``length`` in m (nominal, for telescopic links), ``body`` type."""
+
+    track: int
+    carriage: tuple[float, float]
+    platform: tuple[float, float, float]
+    length: float
+    body: str
+
+
 @dataclass(frozen=True)
 class Jacobians:
     """Jacobians at a pose (unbatched for a single sample).
@@ -102,6 +114,7 @@ class GantryMachine:
         if self.machine not in manifest["machines"]:
             raise ValueError(f"geometry: {folder.name} has no generated kernels for {self.machine}")
         self.folder = folder
+        self.geometry_file = geometry_file.resolve() if geometry_file is not None else None
         self.manifest = manifest
         self.model = manifest["machines"][self.machine]
         self.geometry_name = manifest["geometry"]["name"]
@@ -122,6 +135,22 @@ class GantryMachine:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(geometry={self.folder.name!r}, backend={self.backend_name!r})"
+
+    def __reduce__(self):
+        """Pickled as (class, geometry, backend): a worker process loads the same kernels."""
+        source = str(self.geometry_file) if self.geometry_file is not None else self.folder.name
+        return (type(self), (source, self.backend_name))
+
+    @property
+    def link_geometry(self) -> dict[str, LinkGeometry]:
+        """Links A..F of the geometry file (see ``LinkGeometry``)."""
+        links = self.manifest["geometry"]["links"]
+        return {
+            name: LinkGeometry(
+                int(v["track"]), tuple(v["carriage"]), tuple(v["platform"]), float(v["length"]), v["body"]
+            )
+            for name, v in sorted(links.items())
+        }
 
     # -- model ------------------------------------------------------------------------------
     @property
@@ -203,13 +232,18 @@ class GantryMachine:
         raise ValueError(f"parameterization: expected 'named' or 'barycentric', got {parameterization!r}")
 
     # -- kernels ----------------------------------------------------------------------------
-    def _run(self, kernel: str, inputs: dict[str, np.ndarray], blame: str) -> dict[str, np.ndarray]:
+    def _execute(self, kernel: str, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Run a batch kernel: (outputs, status (N,))."""
         spec = self.model["kernels"][kernel]
         n = next(v.shape[0] for k, v in inputs.items() if k not in spec["batch_shared"])
         outputs = {o["name"]: np.empty((n, *o["shape"]), dtype=np.float64) for o in spec["outputs"]}
         status = np.zeros(n, dtype=np.int32)
         arrays = [inputs[a["name"]] for a in spec["inputs"]] + [outputs[o["name"]] for o in spec["outputs"]]
         self._backend.run(kernel, arrays, status)
+        return outputs, status
+
+    def _run(self, kernel: str, inputs: dict[str, np.ndarray], blame: str) -> dict[str, np.ndarray]:
+        outputs, status = self._execute(kernel, inputs)
         self._failure(blame, status)
         self._check_finite(blame, outputs)
         return outputs
@@ -335,15 +369,35 @@ class GantryMachine:
         phi = self._joint_composite(composite, inputs, {}, warm_start)
         return phi[0] if single else phi
 
-    def inverse_kinematics(self, x, full: bool = False) -> np.ndarray | InverseKinematics:
+    def inverse_kinematics(self, x, full: bool = False, errors: str = "raise"):
         """Actuator positions q (N, n) in m for task coordinates x (N, n); ``full=True`` also
-        returns rY and the passive joint angles (``InverseKinematics``)."""
+        returns rY and the passive joint angles (``InverseKinematics``). Unreachable poses raise
+        a ValueError naming the first one, or with ``errors="mask"`` give NaN rows and the
+        result comes with ``ok`` (N,) bool: ``(q, ok)`` or ``(InverseKinematics, ok)``."""
+        if errors not in ("raise", "mask"):
+            raise ValueError(f"errors: expected 'raise' or 'mask', got {errors!r}")
         x, single = _as_samples("x", x, self.dof)
-        out = self._run("ik", {"x": x}, "x")
+        if errors == "raise":
+            out = self._run("ik", {"x": x}, "x")
+            ok = np.ones(x.shape[0], dtype=bool)
+        else:
+            out, ok = self._run_masked("ik", {"x": x})
         result = InverseKinematics(out["q"], out["ry"][:, 0], out["phi"], out["theta"])
         if single:
             result = InverseKinematics(result.q[0], float(result.rY[0]), result.phi[0], result.theta[0])
-        return result if full else result.q
+            ok = bool(ok[0])
+        value = result if full else result.q
+        return (value, ok) if errors == "mask" else value
+
+    def _run_masked(self, kernel: str, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Run ``kernel``; failed or non-finite samples become NaN rows, ``ok`` marks the rest."""
+        outputs, status = self._execute(kernel, inputs)
+        ok = status == 0
+        for value in outputs.values():
+            ok &= np.isfinite(value.reshape(status.size, -1)).all(axis=1)
+        for value in outputs.values():
+            value[~ok] = np.nan
+        return outputs, ok
 
     def jacobians(self, x) -> Jacobians:
         """Robot, platform-point and leg Jacobians at x (see ``Jacobians``)."""
@@ -352,6 +406,16 @@ class GantryMachine:
         if single:
             out = {k: v[0] for k, v in out.items()}
         return Jacobians(**out)
+
+    def condition_number(self, x) -> np.ndarray:
+        """2-norm condition number of the robot Jacobian dx/dq (N,) at poses x (N, n); NaN where
+        the pose is unreachable. (Mixed units on the 5-DOF machine: m and rad.)"""
+        x, single = _as_samples("x", x, self.dof)
+        out, ok = self._run_masked("jacobians", {"x": x})
+        cond = np.full(x.shape[0], np.nan)
+        if ok.any():
+            cond[ok] = np.linalg.cond(out["robot"][ok])
+        return float(cond[0]) if single else cond
 
     def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named") -> np.ndarray:
         """Actuator forces Γ (N, n) in N for the motion (x, xd, xdd), each (N, n) in SI units;

@@ -12,12 +12,13 @@ least squares averages their white noise anyway, and a filtered force no longer 
 regressor computed from the filtered motion where the force changes fast (the sign of Coulomb
 friction at a velocity reversal) — filtering them alone biases the estimate.
 
-Files:
+Files (``gtau_runtime.tables``: CSV, Parquet or NPZ; a header may carry its unit, ``q1 [m]``,
+and a unit other than the SI one below is an error):
 
-* CSV, one header line, columns ``t`` (s), ``q1`` .. ``qn`` (m), ``tau1`` .. ``taun`` (N), and
-  optionally ``qd1`` .. ``qdn`` (m/s), ``qdd1`` .. ``qddn`` (m/s^2); without them, the rates
-  come from filtering as above.
-* NPZ with arrays ``t`` (N,), ``q`` (N, n), ``tau`` (N, n), optionally ``qd``, ``qdd``.
+* columns ``t`` (s), ``q1`` .. ``qn`` (m), ``tau1`` .. ``taun`` (N), and optionally ``qd1`` ..
+  ``qdn`` (m/s), ``qdd1`` .. ``qddn`` (m/s^2); without them, the rates come from filtering as
+  above (and ``t`` is required).
+* NPZ may also hold the stacked arrays ``t`` (N,), ``q`` (N, n), ``tau`` (N, n), ``qd``, ``qdd``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 import scipy.signal
+
+from gtau_runtime.tables import read_columns, vector_columns
 
 CUTOFF_HZ = 20.0
 """Default low-pass cutoff for measured q and tau (Hz)."""
@@ -115,40 +118,34 @@ def _time(t, n: int) -> np.ndarray:
     return t
 
 
+EXPERIMENT_UNITS = {"q": "m", "qd": "m/s", "qdd": "m/s^2", "tau": "N"}
+"""Column group -> SI unit of an experiment file (``t`` in s)."""
+
+
+def experiment_columns(dof: int) -> dict[str, str]:
+    """Every column an experiment file may have -> its unit."""
+    columns = {"t": "s"}
+    for group, unit in EXPERIMENT_UNITS.items():
+        columns.update(dict.fromkeys(vector_columns(group, dof), unit))
+    return columns
+
+
 def load_experiment(path: str | Path, dof: int, cutoff: float = CUTOFF_HZ, filter_forces: bool = False) -> Experiment:
-    """Read an experiment from CSV or NPZ (columns and units: see the module docstring)."""
+    """Read an experiment from CSV, Parquet or NPZ (columns and units: see the module docstring)."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such file")
-    if path.suffix == ".npz":
-        with np.load(path) as data:
-            columns = {k: data[k] for k in data.files}
-        stacked = {k: v for k, v in columns.items() if k in ("t", "q", "qd", "qdd", "tau")}
-    elif path.suffix == ".csv":
-        header = path.read_text(encoding="utf-8").splitlines()[0].split(",")
-        names = [h.strip() for h in header]
-        values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        if values.shape[1] != len(names):
-            raise ValueError(f"{path}: {len(names)} header columns but {values.shape[1]} values per row")
-        table = dict(zip(names, values.T))
-        stacked = {"t": table["t"]} if "t" in table else {}
-        for group in ("q", "qd", "qdd", "tau"):
-            wanted = [f"{group}{i + 1}" for i in range(dof)]
-            present = [w for w in wanted if w in table]
-            if present and len(present) < dof:
-                raise ValueError(f"{path}: missing column(s) {', '.join(w for w in wanted if w not in table)}")
-            if present:
-                stacked[group] = np.column_stack([table[w] for w in wanted])
-    else:
-        raise ValueError(f"{path}: expected a .csv or .npz file")
-    missing = [k for k in ("q", "tau") if k not in stacked]
-    if missing:
-        raise ValueError(f"{path}: missing {' and '.join(missing)} (columns q1..q{dof}, tau1..tau{dof})")
-    for key in ("q", "qd", "qdd", "tau"):
-        if key in stacked and np.shape(stacked[key])[-1] != dof:
-            raise ValueError(f"{path}: {key} has {np.shape(stacked[key])[-1]} columns, the machine {dof}")
-    if "qd" in stacked and "qdd" in stacked:
-        return Experiment(stacked["q"], stacked["qd"], stacked["qdd"], stacked["tau"], stacked.get("t"))
-    if "t" not in stacked:
+    units = experiment_columns(dof)
+    required = {name: units[name] for group in ("q", "tau") for name in vector_columns(group, dof)}
+    columns = read_columns(path, required, units)
+    groups = {}
+    for group in EXPERIMENT_UNITS:
+        names = vector_columns(group, dof)
+        present = [n for n in names if n in columns]
+        if present and len(present) < dof:
+            raise ValueError(f"{path}: missing column(s) {', '.join(n for n in names if n not in columns)}")
+        if present:
+            groups[group] = np.column_stack([columns[n] for n in names])
+    if "qd" in groups and "qdd" in groups:
+        return Experiment(groups["q"], groups["qd"], groups["qdd"], groups["tau"], columns.get("t"))
+    if "t" not in columns:
         raise ValueError(f"{path}: without qd and qdd columns, a time column t (s) is needed to differentiate q")
-    return Experiment.from_measurements(stacked["t"], stacked["q"], stacked["tau"], cutoff, filter_forces)
+    return Experiment.from_measurements(columns["t"], groups["q"], groups["tau"], cutoff, filter_forces)

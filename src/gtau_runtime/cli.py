@@ -1,0 +1,508 @@
+"""The gtau command line: generation, the kernels on data files, identification, plots.
+
+    gtau generate [--geometry FILE] [--out DIR]     derive and emit the kernels (live stage display)
+    gtau check [--geometry FILE ...] [--out DIR]    fail (exit 1) when generated/ is stale
+    gtau ik FILE -o OUT                             task poses -> actuator positions
+    gtau fk FILE -o OUT                             actuator positions -> task poses
+    gtau id FILE -o OUT                             motion -> actuator forces (inverse dynamics)
+    gtau identify DATA [-o REPORT]                  identification report (Markdown)
+    gtau excite -o OUT                              an optimized excitation trajectory
+    gtau workspace [-o OUT]                         reachability and conditioning over a grid
+    gtau plot forces|estimates|workspace|machine    figures (PNG or SVG)
+
+Data files are CSV, Parquet or NPZ (``gtau_runtime.tables``): columns named as below, each
+header optionally with its unit in brackets (``q1 [m]``); SI units only.
+
+* task poses: ``X, Y, Z`` (m) and on the 5-DOF machine ``rX, rZ`` (rad); rates ``Xd, Yd, Zd,
+  rXd, rZd`` (m/s, rad/s); accelerations ``Xdd, ..., rZdd`` (m/s^2, rad/s^2);
+* actuators: ``q1..qn`` (m), ``qd1..qdn`` (m/s), ``qdd1..qddn`` (m/s^2), forces ``tau1..taun`` (N);
+* ``rY`` (rad) the platform rotation, ``ok`` (1 or 0) with ``--errors mask``, ``t`` (s) passed through.
+
+Bad usage and bad input exit with status 2 and a one-line reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from gtau_runtime import _generated
+from gtau_runtime.tables import read_columns, vector_columns, write_table
+
+MACHINES = ("gantry3", "gantry5")
+TASK_UNITS = {"X": "m", "Y": "m", "Z": "m", "rX": "rad", "rZ": "rad"}
+RATE_UNITS = {"m": ("m/s", "m/s^2"), "rad": ("rad/s", "rad/s^2")}
+
+
+class UsageError(Exception):
+    """Bad usage: printed as one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``gtau ik: error: ... (see gtau ik --help)``) and exit 2."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
+# -- helpers --------------------------------------------------------------------------------
+def _machine(args):
+    import gtau_runtime as gt
+
+    cls = gt.Gantry3 if args.machine == "gantry3" else gt.Gantry5
+    return cls(geometry=args.geometry, backend=args.backend)
+
+
+def task_units(dof: int) -> dict[str, str]:
+    """Task coordinate columns of a machine -> unit."""
+    return dict(list(TASK_UNITS.items())[:dof])
+
+
+def task_rate_units(dof: int, order: int) -> dict[str, str]:
+    """``Xd``.. (order 1) or ``Xdd``.. (order 2) -> unit."""
+    suffix = "d" * order
+    return {f"{name}{suffix}": RATE_UNITS[unit][order - 1] for name, unit in task_units(dof).items()}
+
+
+def _stack(columns: dict[str, np.ndarray], names) -> np.ndarray:
+    return np.column_stack([columns[n] for n in names])
+
+
+def _with_time(columns: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    if "t" in columns:
+        return {"t": columns["t"]}, {"t": "s"}
+    return {}, {}
+
+
+def _output(args, out: dict[str, np.ndarray], units: dict[str, str]) -> int:
+    path = write_table(args.output, out, units)
+    rows = len(next(iter(out.values())))
+    print(f"wrote {path}: {rows} rows, columns {', '.join(out)}")
+    return 0
+
+
+def _read_parameters(path: str | None) -> dict[str, float] | None:
+    """``--params FILE``: a TOML or JSON table name -> value (SI units)."""
+    if path is None:
+        return None
+    file = Path(path)
+    if not file.is_file():
+        raise ValueError(f"--params: no such file {file}")
+    try:
+        data = tomllib.loads(file.read_text()) if file.suffix == ".toml" else json.loads(file.read_text())
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"--params: {file} is not valid {file.suffix[1:] or 'JSON'}: {err}") from None
+    if not isinstance(data, dict) or not all(isinstance(v, (int, float)) for v in data.values()):
+        raise ValueError(f"--params: {file} must map parameter names to numbers")
+    return {str(k): float(v) for k, v in data.items()}
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` atomically (temporary file next to ``path``, then rename)."""
+    import os
+    import tempfile
+
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise ValueError(f"{path}: directory {path.parent} does not exist")
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return path
+
+
+# -- generate, check ------------------------------------------------------------------------
+def _codegen():
+    """The build-time pipeline, from the source tree this runtime belongs to."""
+    root = _generated.SOURCE_ROOT
+    if not (root / "codegen" / "generate.py").is_file():
+        raise UsageError(f"gtau generate: the source tree (codegen/, templates/) is not at {root}")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    try:
+        import codegen.generate as generate
+    except ImportError as err:
+        raise UsageError(
+            f"gtau generate: {err.name} is missing: install the codegen extras (pip install -e '.[dev]')"
+        ) from None
+    return generate
+
+
+class StageDisplay:
+    """Live progress of a generation: the running step on one rewritten line (on a terminal),
+    and a line per finished step with its time."""
+
+    def __init__(self, stream=None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.live = self.stream.isatty()
+
+    def __call__(self, machine: str, step: str, seconds: float | None) -> None:
+        clear = "\r\x1b[K" if self.live else ""
+        if seconds is None:
+            if self.live:
+                self.stream.write(f"{clear}  {machine:<8s} {step} ...")
+        else:
+            self.stream.write(f"{clear}  {machine:<8s} {step:<40s} {seconds:8.2f} s\n")
+        self.stream.flush()
+
+
+def run_generate(args) -> int:
+    generate = _codegen()
+    geometry = Path(args.geometry) if args.geometry else generate.DEFAULT_GEOMETRY
+    out = Path(args.out) if args.out else generate.DEFAULT_OUT
+    report = generate.Report(progress=StageDisplay())
+    start = time.perf_counter()
+    folder = generate.generate(geometry, out, verbose=False, report=report)
+    total = time.perf_counter() - start
+    print(f"{'machine':<10s} {'kernel':<30s} {'operations':>10s} {'seconds':>8s}")
+    for machine, kernel, operations, seconds in report.rows:
+        print(f"{machine:<10s} {kernel:<30s} {operations:>10d} {seconds:>8.2f}")
+    kernels, operations = len(report.rows), sum(r[2] for r in report.rows)
+    print(f"{'total':<10s} {f'{kernels} kernels':<30s} {operations:>10d} {total:>8.2f}")
+    print(f"generated {folder} from {geometry}")
+    return 0
+
+
+def run_check(args) -> int:
+    generate = _codegen()
+    out = Path(args.out) if args.out else generate.DEFAULT_OUT
+    paths = [Path(p) for p in args.geometry] if args.geometry else None
+    paths = paths or generate.committed_geometries(out, generate.ROOT / "geometry")
+    return generate.check(paths, out)
+
+
+# -- kernels on files -------------------------------------------------------------------------
+def run_ik(args) -> int:
+    m = _machine(args)
+    units = task_units(m.dof)
+    columns = read_columns(args.file, units, {"t": "s"})
+    x = _stack(columns, units)
+    if args.errors == "mask":
+        ik, ok = m.inverse_kinematics(x, full=True, errors="mask")
+    else:
+        ik, ok = m.inverse_kinematics(x, full=True), None
+    out, out_units = _with_time(columns)
+    for i, name in enumerate(vector_columns("q", m.dof)):
+        out[name], out_units[name] = ik.q[:, i], "m"
+    out["rY"], out_units["rY"] = ik.rY, "rad"
+    if args.full:
+        for angle, values in (("phi", ik.phi), ("theta", ik.theta)):
+            for k, link in enumerate(m.links):
+                out[f"{angle}_{link}"], out_units[f"{angle}_{link}"] = values[:, k], "rad"
+    if ok is not None:
+        out["ok"], out_units["ok"] = ok.astype(np.float64), "1"
+    return _output(args, out, out_units)
+
+
+def run_fk(args) -> int:
+    m = _machine(args)
+    names = vector_columns("q", m.dof)
+    columns = read_columns(args.file, dict.fromkeys(names, "m"), {"t": "s"})
+    q = _stack(columns, names)
+    fk = m.forward_kinematics(q, full=True, errors=args.errors, warm_start=not args.cold)
+    out, out_units = _with_time(columns)
+    for i, (name, unit) in enumerate(task_units(m.dof).items()):
+        out[name], out_units[name] = fk.x[:, i], unit
+    out["rY"], out_units["rY"] = fk.rY, "rad"
+    if args.errors == "mask":
+        out["ok"], out_units["ok"] = fk.ok.astype(np.float64), "1"
+    return _output(args, out, out_units)
+
+
+def run_id(args) -> int:
+    m = _machine(args)
+    params = _read_parameters(args.params)
+    table_units = {
+        **task_units(m.dof),
+        **task_rate_units(m.dof, 1),
+        **task_rate_units(m.dof, 2),
+        **{n: "m" for n in vector_columns("q", m.dof)},
+        **{n: "m/s" for n in vector_columns("qd", m.dof)},
+        **{n: "m/s^2" for n in vector_columns("qdd", m.dof)},
+    }
+    columns = read_columns(args.file, {}, {"t": "s", **table_units})
+    joint = [vector_columns(g, m.dof) for g in ("q", "qd", "qdd")]
+    task = [list(task_units(m.dof)), list(task_rate_units(m.dof, 1)), list(task_rate_units(m.dof, 2))]
+    if all(n in columns for group in task for n in group):
+        x, xd, xdd = (_stack(columns, group) for group in task)
+        tau = m.inverse_dynamics(x, xd, xdd, params=params, parameterization=args.parameterization)
+    elif all(n in columns for group in joint for n in group):
+        if args.parameterization != "named":
+            raise ValueError("--parameterization barycentric needs the task motion columns (X.., Xd.., Xdd..)")
+        tau = m.inverse_dynamics_joint(*(_stack(columns, group) for group in joint), params=params)
+    else:
+        wanted = ", ".join(task[0] + task[1] + task[2])
+        raise ValueError(
+            f"{args.file}: needs the task motion ({wanted}) or the actuator motion (q, qd, qdd 1..{m.dof})"
+        )
+    out, out_units = _with_time(columns)
+    for i, name in enumerate(vector_columns("tau", m.dof)):
+        out[name], out_units[name] = tau[:, i], "N"
+    return _output(args, out, out_units)
+
+
+# -- identification -----------------------------------------------------------------------------
+def _identification(args):
+    """(machine, estimation experiment, held-out experiment or None, result)."""
+    from gtau_runtime import identification as gid
+
+    m = _machine(args)
+    if not 0.0 <= args.holdout < 1.0:
+        raise UsageError(f"gtau {args.command}: error: --holdout must lie in [0, 1), got {args.holdout}")
+    data = gid.load_experiment(args.data, m.dof, cutoff=args.cutoff)
+    held_out = None
+    if args.holdout:
+        data, held_out = data.split(1.0 - args.holdout)
+    result = gid.identify(
+        m,
+        data,
+        method=args.method,
+        friction=args.friction,
+        parameterization=args.parameterization,
+        regularization=args.regularization,
+    )
+    return m, data, held_out, result
+
+
+def run_identify(args) -> int:
+    from gtau_runtime import identification as gid
+
+    m, data, held_out, result = _identification(args)
+    text = result.report()
+    if held_out is not None:
+        validation = result.validate(gid.regression(m, held_out, args.friction, args.parameterization))
+        text += "\nHeld-out fit (last {:.0%} of the samples): {}\n".format(
+            args.holdout, ", ".join(f"{a} {v:.2f} %" for a, v in validation.items())
+        )
+    if args.output:
+        print(f"wrote {write_text(args.output, text)}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def run_excite(args) -> int:
+    from gtau_runtime import identification as gid
+
+    m = _machine(args)
+    trajectory = gid.excitation.optimize(
+        m,
+        period=args.period,
+        harmonics=args.harmonics,
+        velocity=args.velocity,
+        acceleration=args.acceleration,
+        margin=args.margin,
+        friction=args.friction,
+        starts=args.starts,
+        seed=args.seed,
+    )
+    t = np.arange(0.0, trajectory.period, 1.0 / args.rate)
+    x, xd, xdd = trajectory.task(t)
+    q, qd, qdd = trajectory.sample(t)
+    out, units = {"t": t}, {"t": "s"}
+    for group, values, unit in (("q", q, "m"), ("qd", qd, "m/s"), ("qdd", qdd, "m/s^2")):
+        for i, name in enumerate(vector_columns(group, m.dof)):
+            out[name], units[name] = values[:, i], unit
+    for names, values in ((task_units(m.dof), x), (task_rate_units(m.dof, 1), xd), (task_rate_units(m.dof, 2), xdd)):
+        for i, (name, unit) in enumerate(names.items()):
+            out[name], units[name] = values[:, i], unit
+    print(f"scaled condition number of the base regressor: {trajectory.condition:.1f}")
+    return _output(args, out, units)
+
+
+# -- workspace ------------------------------------------------------------------------------------
+def workspace_grid(m, resolution: int, bounds: dict | None = None, rx: float = 0.0, rz: float = 0.0) -> np.ndarray:
+    """Task poses (resolution³, n) on a grid over the X, Y, Z search bounds (or ``bounds``)."""
+    search = m.model["forward_kinematics"]["search_bounds"]
+    box = {axis: tuple(search[i]) for i, axis in enumerate("xyz")}
+    box.update(bounds or {})
+    axes = [np.linspace(*box[a], resolution) for a in "xyz"]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    if m.dof == 5:
+        grid = np.column_stack([grid, np.full(len(grid), rx), np.full(len(grid), rz)])
+    return grid
+
+
+def run_workspace(args) -> int:
+    m = _machine(args)
+    if args.resolution < 2:
+        raise UsageError(f"gtau workspace: error: --resolution must be at least 2, got {args.resolution}")
+    x = workspace_grid(m, args.resolution, rx=args.rx, rz=args.rz)
+    condition = m.condition_number(x)
+    reachable = np.isfinite(condition)
+    print(f"grid: {len(x)} poses ({args.resolution} per axis over the search bounds)")
+    print(f"reachable: {int(reachable.sum())} ({100.0 * reachable.mean():.1f} %)")
+    if reachable.any():
+        c = condition[reachable]
+        best = x[reachable][int(np.argmin(c))]
+        print(f"condition number of dx/dq: min {c.min():.3g}, median {np.median(c):.3g}, max {c.max():.3g}")
+        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in best)}")
+    if args.output:
+        out, units = {}, {}
+        for i, (name, unit) in enumerate(task_units(m.dof).items()):
+            out[name], units[name] = x[:, i], unit
+        out["reachable"], units["reachable"] = reachable.astype(np.float64), "1"
+        out["condition"], units["condition"] = condition, "1"
+        return _output(args, out, units)
+    return 0
+
+
+# -- plots ------------------------------------------------------------------------------------------
+def run_plot(args) -> int:
+    from gtau_runtime import plots
+
+    if args.figure == "forces":
+        from gtau_runtime import identification as gid
+
+        m, data, _, result = _identification(args)
+        model = result.predict(gid.regression(m, data, args.friction, args.parameterization))
+        t = data.t if data.t is not None else np.arange(data.samples, dtype=float)
+        figure = plots.forces(t, data.tau, model, actuators=m.actuators, title=f"{m!r}: {args.method}")
+    elif args.figure == "estimates":
+        _, _, _, result = _identification(args)
+        figure = plots.estimates(result)
+    elif args.figure == "workspace":
+        figure = plots.workspace(_machine(args), plane=args.plane, at=args.at, resolution=args.resolution)
+    else:
+        m = _machine(args)
+        if len(args.pose) != m.dof:
+            raise UsageError(f"gtau plot machine: error: --pose needs {m.dof} numbers ({', '.join(task_units(m.dof))})")
+        figure = plots.machine(m, np.array(args.pose, dtype=float))
+    print(f"wrote {plots.save(figure, args.output)}")
+    return 0
+
+
+# -- parser -------------------------------------------------------------------------------------------
+def _machine_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--machine", choices=MACHINES, default="gantry3", help="3-DOF or 5-DOF (default gantry3)")
+    parser.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
+    parser.add_argument("--backend", choices=("numba", "c"), default="numba", help="kernel backend (default numba)")
+
+
+def _identification_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data", help="experiment file: t, q1..qn, tau1..taun (CSV, Parquet, NPZ)")
+    parser.add_argument("--method", choices=("ols", "wls", "physical"), default="wls")
+    parser.add_argument("--friction", default=None, help="e.g. coulomb+viscous (terms: viscous, coulomb, offset)")
+    parser.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
+    parser.add_argument("--regularization", type=float, default=0.0, help="toward nominal (physical only)")
+    parser.add_argument("--cutoff", type=float, default=20.0, help="low-pass cutoff for q in Hz (default 20)")
+    parser.add_argument("--holdout", type=float, default=0.0, help="fraction of the samples held out (0..1)")
+
+
+def build_parser() -> Parser:
+    parser = Parser(prog="gtau", description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
+    parser.epilog = "\n".join(__doc__.splitlines()[2:12])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+
+    p = sub.add_parser("generate", help="derive and emit the kernels of a geometry")
+    p.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
+    p.add_argument("--out", default=None, help="output folder (default generated/)")
+    p.set_defaults(run=run_generate)
+
+    p = sub.add_parser("check", help="exit 1 with a diff when the committed kernels are stale")
+    p.add_argument("--geometry", action="append", help="geometry file(s) (default: every geometry/*.toml)")
+    p.add_argument("--out", default=None, help="folder of the committed kernels (default generated/)")
+    p.set_defaults(run=run_check)
+
+    for name, help_text, run in (
+        ("ik", "inverse kinematics: X, Y, Z[, rX, rZ] -> q1..qn, rY", run_ik),
+        ("fk", "forward kinematics: q1..qn -> X, Y, Z[, rX, rZ], rY", run_fk),
+        ("id", "inverse dynamics: task (X.., Xd.., Xdd..) or actuator (q, qd, qdd) motion -> tau1..taun", run_id),
+    ):
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("file", help="input table (CSV, Parquet or NPZ)")
+        p.add_argument("-o", "--output", required=True, help="output table (.csv, .parquet or .npz)")
+        _machine_options(p)
+        if name in ("ik", "fk"):
+            p.add_argument("--errors", choices=("raise", "mask"), default="raise", help="mask: NaN rows and ok = 0")
+        if name == "ik":
+            p.add_argument("--full", action="store_true", help="also the passive angles phi_A.., theta_A..")
+        if name == "fk":
+            p.add_argument("--cold", action="store_true", help="no warm start (unordered poses)")
+        if name == "id":
+            p.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides)")
+            p.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
+        p.set_defaults(run=run)
+
+    p = sub.add_parser("identify", help="identify the parameters from an experiment; Markdown report")
+    _identification_options(p)
+    p.add_argument("-o", "--output", default=None, help="report file (default: standard output)")
+    _machine_options(p)
+    p.set_defaults(run=run_identify)
+
+    p = sub.add_parser("excite", help="optimize a periodic excitation trajectory (Fourier series)")
+    p.add_argument("-o", "--output", required=True, help="trajectory table: t, q, qd, qdd, X.., Xd.., Xdd..")
+    p.add_argument("--period", type=float, default=5.0, help="s (default 5)")
+    p.add_argument("--harmonics", type=int, default=5)
+    p.add_argument("--velocity", type=float, default=1.0, help="limit per task axis, m/s (default 1)")
+    p.add_argument("--acceleration", type=float, default=10.0, help="limit per task axis, m/s^2 (default 10)")
+    p.add_argument("--margin", type=float, default=0.03, help="inside the workspace box, m (default 0.03)")
+    p.add_argument("--friction", default=None, help="friction columns in the regressor, e.g. coulomb+viscous")
+    p.add_argument("--starts", type=int, default=3, help="random starts of the optimizer")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=1000.0, help="output sample rate, Hz (default 1000)")
+    _machine_options(p)
+    p.set_defaults(run=run_excite)
+
+    p = sub.add_parser("workspace", help="reachability and Jacobian conditioning over an X, Y, Z grid")
+    p.add_argument("-o", "--output", default=None, help="table of the grid: X, Y, Z, reachable, condition")
+    p.add_argument("--resolution", type=int, default=21, help="grid points per axis (default 21)")
+    p.add_argument("--rx", type=float, default=0.0, help="rX of the 5-DOF machine, rad")
+    p.add_argument("--rz", type=float, default=0.0, help="rZ of the 5-DOF machine, rad")
+    _machine_options(p)
+    p.set_defaults(run=run_workspace)
+
+    p = sub.add_parser("plot", help="figures: forces, estimates, workspace, machine")
+    plot = p.add_subparsers(dest="figure", required=True, parser_class=Parser)
+    for figure, help_text in (
+        ("forces", "measured vs model actuator forces (thesis Fig. 6.2), the fit in the legend"),
+        ("estimates", "identified base parameters with 95 %% confidence intervals"),
+    ):
+        q = plot.add_parser(figure, help=help_text, description=help_text)
+        _identification_options(q)
+        q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
+        _machine_options(q)
+        q.set_defaults(run=run_plot)
+    q = plot.add_parser("workspace", help="workspace cross-section coloured by the Jacobian's condition number")
+    q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
+    q.add_argument("--plane", choices=("yz", "xz", "xy"), default="yz")
+    q.add_argument("--at", type=float, default=None, help="the third coordinate (default: workspace middle)")
+    q.add_argument("--resolution", type=int, default=100)
+    _machine_options(q)
+    q.set_defaults(run=run_plot)
+    q = plot.add_parser("machine", help="3-D drawing of the machine at a pose (thesis Fig. 3.1)")
+    q.add_argument("--pose", type=float, nargs="+", required=True, help="X Y Z [rX rZ] in m, rad")
+    q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
+    _machine_options(q)
+    q.set_defaults(run=run_plot)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``gtau``; returns the exit status (0 ok, 1 stale kernels, 2 bad usage or input)."""
+    parser = build_parser()
+    args = None
+    try:
+        args = parser.parse_args(argv)
+        return args.run(args)
+    except UsageError as err:
+        print(err, file=sys.stderr)
+        return 2
+    except ValueError as err:
+        print(f"gtau {getattr(args, 'command', '')}: error: {err}".replace("  ", " "), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
