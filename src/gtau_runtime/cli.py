@@ -48,6 +48,7 @@ class Parser(argparse.ArgumentParser):
     """argparse with a one-line error (``gtau ik: error: ... (see gtau ik --help)``) and exit 2."""
 
     def error(self, message: str):
+        """Raise the one-line ``UsageError`` instead of printing the usage and exiting."""
         raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
 
 
@@ -158,6 +159,7 @@ class StageDisplay:
 
 
 def run_generate(args) -> int:
+    """``gtau generate``: derive and emit, with the live stage display and the kernel table."""
     generate = _codegen()
     geometry = Path(args.geometry) if args.geometry else generate.DEFAULT_GEOMETRY
     out = Path(args.out) if args.out else generate.DEFAULT_OUT
@@ -175,6 +177,7 @@ def run_generate(args) -> int:
 
 
 def run_check(args) -> int:
+    """``gtau check``: 0 when generated/ matches the generator, 1 (with a diff) when stale."""
     generate = _codegen()
     out = Path(args.out) if args.out else generate.DEFAULT_OUT
     paths = [Path(p) for p in args.geometry] if args.geometry else None
@@ -184,6 +187,7 @@ def run_check(args) -> int:
 
 # -- kernels on files -------------------------------------------------------------------------
 def run_ik(args) -> int:
+    """``gtau ik``: X, Y, Z[, rX, rZ] (m, rad) -> q1..qn (m), rY (rad)[, phi_*, theta_* (rad)][, ok]."""
     m = _machine(args)
     units = task_units(m.dof)
     columns = read_columns(args.file, units, {"t": "s"})
@@ -206,6 +210,7 @@ def run_ik(args) -> int:
 
 
 def run_fk(args) -> int:
+    """``gtau fk``: q1..qn (m) -> X, Y, Z[, rX, rZ] (m, rad), rY (rad)[, ok]."""
     m = _machine(args)
     names = vector_columns("q", m.dof)
     columns = read_columns(args.file, dict.fromkeys(names, "m"), {"t": "s"})
@@ -221,6 +226,7 @@ def run_fk(args) -> int:
 
 
 def run_id(args) -> int:
+    """``gtau id``: task motion (X.., Xd.., Xdd..) or actuator motion (q, qd, qdd) -> tau1..taun (N)."""
     m = _machine(args)
     params = _read_parameters(args.params)
     table_units = {
@@ -276,6 +282,7 @@ def _identification(args):
 
 
 def run_identify(args) -> int:
+    """``gtau identify``: the Markdown identification report (and the held-out fit)."""
     from gtau_runtime import identification as gid
 
     m, data, held_out, result = _identification(args)
@@ -293,6 +300,7 @@ def run_identify(args) -> int:
 
 
 def run_excite(args) -> int:
+    """``gtau excite``: one period of an optimized Fourier excitation, task and actuator motion."""
     from gtau_runtime import identification as gid
 
     m = _machine(args)
@@ -335,6 +343,7 @@ def workspace_grid(m, resolution: int, bounds: dict | None = None, rx: float = 0
 
 
 def run_workspace(args) -> int:
+    """``gtau workspace``: reachable share and cond(dx/dq) over an X, Y, Z grid; the grid table."""
     m = _machine(args)
     if args.resolution < 2:
         raise UsageError(f"gtau workspace: error: --resolution must be at least 2, got {args.resolution}")
@@ -360,6 +369,7 @@ def run_workspace(args) -> int:
 
 # -- plots ------------------------------------------------------------------------------------------
 def run_plot(args) -> int:
+    """``gtau plot forces|estimates|workspace|machine``: a PNG or SVG figure."""
     from gtau_runtime import plots
 
     if args.figure == "forces":
@@ -401,6 +411,7 @@ def _identification_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> Parser:
+    """The argument parser of every command."""
     parser = Parser(prog="gtau", description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
     parser.epilog = "\n".join(__doc__.splitlines()[2:12])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)

@@ -155,6 +155,7 @@ class GantryMachine:
     # -- model ------------------------------------------------------------------------------
     @property
     def dof(self) -> int:
+        """Degrees of freedom: 3 (X, Y, Z) or 5 (X, Y, Z, rX, rZ); also the number of actuators."""
         return len(self.coordinates)
 
     @property

@@ -168,6 +168,6 @@ def _write(path: Path, kind: str, names: Sequence[str], arrays: Sequence[np.ndar
 
     frame = pd.DataFrame({f"{n} [{units[n]}]": a for n, a in zip(names, arrays)})
     if kind == ".csv":
-        frame.to_csv(path, index=False, float_format="%.17g")
+        frame.to_csv(path, index=False)
     else:
         frame.to_parquet(path, index=False)

@@ -58,6 +58,7 @@ class BaseParameters:
 
     @property
     def no_effect(self) -> tuple[str, ...]:
+        """Parameters whose regressor column is zero: no effect on the forces at all."""
         return tuple(self.names[j] for j in self.zero)
 
     def expressions(self, digits: int = 6) -> list[str]:

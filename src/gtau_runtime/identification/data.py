@@ -61,6 +61,7 @@ class Experiment:
 
     @property
     def samples(self) -> int:
+        """Number of samples N."""
         return self.q.shape[0]
 
     def with_forces(self, tau: np.ndarray) -> Experiment:

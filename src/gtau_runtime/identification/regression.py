@@ -36,6 +36,7 @@ def friction_terms(friction: str | None) -> tuple[str, ...]:
 
 
 def friction_names(terms: tuple[str, ...], dof: int) -> list[str]:
+    """Friction columns: ``Fv1..Fvn``, ``Fc1..``, ``Fo1..`` for the ``terms``, in that order."""
     return [f"{FRICTION_TERMS[t]}{i + 1}" for t in terms for i in range(dof)]
 
 
@@ -82,6 +83,7 @@ class Regression:
 
     @property
     def dof(self) -> int:
+        """Number of actuators n."""
         return self.tau.shape[1]
 
     def with_forces(self, tau: np.ndarray) -> Regression:
