@@ -284,6 +284,67 @@ def bench_operations(machine) -> None:
         report(f"{machine.machine}.{name}", f"{kernel['operations']} ops", "")
 
 
+def bench_dask(n: int = 2**21, chunk: int = 2**17, runs: int = 5) -> None:
+    """gtau_runtime.dask inverse dynamics on a LocalCluster of 2 worker processes (one dask thread and
+    one Numba thread each) against the in-memory call in this process (all Numba threads)."""
+    import logging
+    import warnings
+
+    import dask
+    import dask.array as da
+    import distributed
+
+    import gtau_runtime.dask as gd
+
+    machine = gt.Gantry3()
+    print(
+        f"{machine.machine}: dask inverse dynamics, N = {n:.1e} samples in blocks of {chunk}, on a LocalCluster of"
+        " 2 worker processes (1 dask thread, NUMBA_NUM_THREADS=1 each), vs in memory in this process:"
+    )
+    x, xd, xdd = workspace_motion(machine, n, seed=4)
+    expected = machine.inverse_dynamics(x, xd, xdd)
+    seconds, _ = median_time(lambda: machine.inverse_dynamics(x, xd, xdd), runs)
+    in_memory = n / seconds
+    report(
+        f"in memory, {numba.config.NUMBA_NUM_THREADS} Numba threads: median of {runs}",
+        f"{in_memory / 1e6:.2f} M samples/s",
+    )
+    cluster = distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+        env={"NUMBA_NUM_THREADS": "1"},
+    )
+    with cluster, distributed.Client(cluster, set_as_default=False) as client, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Sending large graph", UserWarning)  # numpy in the graph, as meant here
+        motion = client.persist([da.from_array(v, chunks=(chunk, machine.dof)) for v in (x, xd, xdd)])
+        with client.as_current():
+            distributed.wait(distributed.futures_of(motion))
+        peak = abs(gd.inverse_dynamics(machine, *motion)).max(axis=0)
+        assert np.array_equal(dask.compute(peak, scheduler=client)[0], abs(expected).max(axis=0))  # warm the workers
+        seconds, _ = median_time(lambda: dask.compute(peak, scheduler=client), runs)
+        report(f"dask, inputs on the workers -> peak |tau|: median of {runs}", f"{n / seconds / 1e6:.2f} M samples/s")
+        report("... ratio dask / in memory", f"{n / seconds / in_memory:.2f}x", "")
+
+        def end_to_end():
+            return dask.compute(gd.inverse_dynamics(machine, x, xd, xdd), scheduler=client)[0]
+
+        assert np.array_equal(end_to_end(), expected)
+        seconds, _ = median_time(end_to_end, runs)
+        report(
+            f"dask, numpy in -> numpy out (blocks {gd.DEFAULT_CHUNK}): median of {runs}",
+            f"{n / seconds / 1e6:.2f} M samples/s",
+        )
+        report("... ratio dask / in memory", f"{n / seconds / in_memory:.2f}x", "")
+        side = 128  # a workspace sweep of 128^3 = 2.1e6 grid poses: reachability and condition number
+        swept = gd.workspace_sweep(machine, resolution=side, client=client, chunk=2**18)
+        seconds, _ = median_time(lambda: gd.workspace_sweep(machine, resolution=side, client=client, chunk=2**18), 3)
+        report(f"workspace_sweep {side}^3 poses in slabs of 2^18: median of 3", f"{swept.points / seconds:.3g} poses/s")
+        report("... so 1e9 poses on these 2 workers", f"{1e9 / (swept.points / seconds) / 60:.0f} min", "")
+
+
 THREE_DOF_ONLY = """
 import sys
 sys.path.insert(0, {root!r})
@@ -313,6 +374,7 @@ def main() -> int:
         bench_lambdify(machine, numba_ns, 50_000)
         bench_c(machine, c_limit)
         bench_forward_kinematics(machine, *fk_limits)
+    bench_dask()
     bench_import()
     bench_generate_3dof()
     bench_generate()

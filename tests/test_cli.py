@@ -193,6 +193,16 @@ def test_plot_commands_write_figures(tmp_path, capsys, experiment_file, argv, su
     assert len(content) > 5000 and f"wrote {figure}" in out
 
 
+def test_workspace_on_a_local_cluster_agrees(capsys):
+    code, out, _ = run(capsys, "workspace", "--resolution", "6", "--workers", "2")
+    _, memory, _ = run(capsys, "workspace", "--resolution", "6")
+    assert code == 0
+    for line in ("reachable:", "best conditioned pose:"):
+        assert next(k for k in out.splitlines() if k.startswith(line)) == next(
+            k for k in memory.splitlines() if k.startswith(line)
+        )
+
+
 def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp_path, capsys):
     code, out, err = run(capsys, "generate", "--out", str(tmp_path))
     assert code == 0

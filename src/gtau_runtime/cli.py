@@ -347,6 +347,8 @@ def run_workspace(args) -> int:
     m = _machine(args)
     if args.resolution < 2:
         raise UsageError(f"gtau workspace: error: --resolution must be at least 2, got {args.resolution}")
+    if args.workers:
+        return _workspace_on_cluster(m, args)
     x = workspace_grid(m, args.resolution, rx=args.rx, rz=args.rz)
     condition = m.condition_number(x)
     reachable = np.isfinite(condition)
@@ -364,6 +366,39 @@ def run_workspace(args) -> int:
         out["reachable"], units["reachable"] = reachable.astype(np.float64), "1"
         out["condition"], units["condition"] = condition, "1"
         return _output(args, out, units)
+    return 0
+
+
+def _workspace_on_cluster(m, args) -> int:
+    """``gtau workspace --workers N``: the same grid swept on a local dask.distributed cluster;
+    only reductions come back (no table), the median from the log10 histogram (0.01 decades)."""
+    if args.output:
+        raise UsageError("gtau workspace: error: --workers returns statistics only; leave out -o")
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    import gtau_runtime.dask as gd
+
+    search = m.model["forward_kinematics"]["search_bounds"]
+    bounds = {axis: tuple(search[i]) for i, axis in enumerate("xyz")}
+    resolution = [args.resolution] * 3
+    if m.dof == 5:
+        bounds |= {"rx": (args.rx, args.rx), "rz": (args.rz, args.rz)}
+        resolution += [1, 1]
+    cluster = LocalCluster(
+        n_workers=args.workers, threads_per_worker=1, dashboard_address=None, silence_logs=logging.ERROR
+    )
+    with cluster, Client(cluster) as client:
+        stats = gd.workspace_sweep(m, bounds=bounds, resolution=resolution, client=client)
+    print(f"grid: {stats.points} poses ({args.resolution} per axis over the search bounds), {args.workers} workers")
+    print(f"reachable: {stats.reachable} ({100.0 * stats.reachable_fraction:.1f} %)")
+    if stats.conditioned:
+        print(
+            f"condition number of dx/dq: min {stats.condition_min:.3g}, median {stats.quantile(0.5):.3g} "
+            f"(histogram), max {stats.condition_max:.3g}"
+        )
+        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in stats.best_pose)}")
     return 0
 
 
@@ -471,6 +506,7 @@ def build_parser() -> Parser:
     p.add_argument("--resolution", type=int, default=21, help="grid points per axis (default 21)")
     p.add_argument("--rx", type=float, default=0.0, help="rX of the 5-DOF machine, rad")
     p.add_argument("--rz", type=float, default=0.0, help="rZ of the 5-DOF machine, rad")
+    p.add_argument("--workers", type=int, default=0, help="sweep on a local dask cluster of N workers (large grids)")
     _machine_options(p)
     p.set_defaults(run=run_workspace)
 
