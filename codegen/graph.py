@@ -131,6 +131,7 @@ class Graph:
         self._reciprocals: dict[sp.Symbol, sp.Symbol] = {}
         self._names: set[str] = set()
         self._derivatives: dict[tuple[str, sp.Symbol], sp.Expr] = {}
+        self._specialized: dict[tuple[str, sp.Symbol], sp.Expr] = {}
         self._stage = "inputs"
         self._nested: list[float] = []
         self.stage_seconds: dict[str, float] = {}
@@ -297,6 +298,28 @@ class Graph:
             result = self.define(tangent.node_name(symbol.name), d_expr)
         self._derivatives[key] = result
         return result
+
+    # -- specialization -------------------------------------------------------------------
+    def specialize(self, exprs: Sequence[sp.Expr], zeros: Sequence[sp.Symbol], suffix: str) -> list[sp.Expr]:
+        """``exprs`` with the leaves ``zeros`` set to zero: every node that depends on them is
+        defined again (named ``name + suffix``, in its own stage) with its inputs specialized;
+        the others are shared. (The gravity vector is the generalized force at rest: zero rates
+        and accelerations.) Specialized nodes carry no derivative rule: they are values only."""
+        zero_set = frozenset(zeros)
+        memo: dict[sp.Symbol, sp.Expr] = {z: sp.S.Zero for z in zero_set}
+        previous = self._stage
+        for node in self.dependencies(exprs):
+            if not node.leaves & zero_set:
+                continue
+            key = (suffix, node.symbol)
+            if key not in self._specialized:
+                expr = node.expr.xreplace({s: memo[s] for s in node.expr.free_symbols if s in memo})
+                self._stage = node.stage
+                guard = (node.guard.condition, node.guard.message) if node.guard else None
+                self._specialized[key] = self.define(node.symbol.name + suffix, expr, guard=guard)
+            memo[node.symbol] = self._specialized[key]
+        self._stage = previous
+        return [sp.sympify(e).xreplace({s: memo[s] for s in sp.sympify(e).free_symbols if s in memo}) for e in exprs]
 
     # -- queries --------------------------------------------------------------------------
     def dependencies(self, exprs: Sequence[sp.Expr]) -> list[Node]:

@@ -199,9 +199,16 @@ def solved_rotation(model: MachineModel, angles_xz: PlatformAngles) -> tuple[Pla
             }
             rates = solve_pair(rhs)
             if tangent is model.time:
+                values = rates
+
+                def rule(k: int):
+                    # along the motion: the acceleration-level system; along a direction of the
+                    # rates alone (xd moves, x held): the rate is linear in xd, differentiate it
+                    return lambda d2, t2: acceleration_system(t2)[k] if t2 is model.time else d2(values[k])
+
                 with g.stage("rates"):
-                    ry_dot = g.define("rY_dot", rates[0], rule=lambda d2, t2: acceleration_system(t2)[0])
-                    q3_dot = g.define("q3_dot", rates[1], rule=lambda d2, t2: acceleration_system(t2)[1])
+                    ry_dot = g.define("rY_dot", rates[0], rule=rule(0))
+                    q3_dot = g.define("q3_dot", rates[1], rule=rule(1))
                 rates = (ry_dot, q3_dot)
             cache[tangent.key] = rates
         return cache[tangent.key]
@@ -211,7 +218,7 @@ def solved_rotation(model: MachineModel, angles_xz: PlatformAngles) -> tuple[Pla
         ``rhs_k = -d_k·pdd_k|rY - |dd_k|^2`` with ``pdd|rY = a + alpha_0 × r + w × (w × r)``
         (alpha_0: the angular acceleration without rY's)."""
         if tangent is not model.time:
-            raise ValueError("rY_dot and q3_dot are differentiated along the motion only")
+            raise ValueError("rY_dot and q3_dot have an acceleration system along the motion only")
         if "acceleration" not in cache:
             ry_dot, q3_dot = velocity_system(None, model.time)
             rates = [g.derivative(v, model.time) for v in angles.values]

@@ -38,6 +38,7 @@ from codegen.platform import (
     platform_wrench,
 )
 from codegen.rates import leg_accelerations, leg_rates
+from codegen.standard_form import actuator_form, forward_dynamics, standard_form
 
 LINKS = tuple(LINK_TRACKS)
 DEFINING_LINK = {1: "F", 2: "A", 3: "C"}
@@ -170,6 +171,12 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     bary_gamma = assembly.actuator_forces(model, factors, bary_generalized, tag)
     bary_regressor = _regressor(model, bary_gamma, model.barycentric_tangents)
 
+    # the standard form M(x), C(x, xd), g(x) of the generalized force, and forward dynamics
+    form = standard_form(model, generalized)
+    actuator = actuator_form(model, form, robot, inverse_robot)
+    tau_in = g.leaf_vector([f"tau{i + 1}" for i in range(model.dof)])
+    accelerations = forward_dynamics(model, form, inverse_robot, tau_in)
+
     n = model.dof
     actuators = tuple(f"q{i + 1}" for i in range(n))
     theta = Argument.of(
@@ -255,6 +262,67 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
                     "dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters",
                 ),
             ),
+        ),
+        KernelSpec(
+            "mass_matrix",
+            "Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).",
+            (*_state_inputs(model, False), theta),
+            (Argument.of("mass", form.mass, (n, n), "M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2"),),
+            batch_shared=("theta",),
+        ),
+        KernelSpec(
+            "coriolis_matrix",
+            "Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).",
+            (*_state_inputs(model, True)[:2], theta),
+            (Argument.of("coriolis", form.coriolis, (n, n), "C; C·xd in N, N·m"),),
+            batch_shared=("theta",),
+        ),
+        KernelSpec(
+            "gravity",
+            "Gravity vector g(x): the generalized force at rest.",
+            (*_state_inputs(model, False), theta),
+            (Argument.of("g", form.gravity, (n,), "g; N, N·m"),),
+            batch_shared=("theta",),
+        ),
+        KernelSpec(
+            "dynamics_terms",
+            "M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.",
+            (*_state_inputs(model, True)[:2], theta),
+            (
+                Argument.of("mass", form.mass, (n, n), "M; kg, kg·m, kg·m^2"),
+                Argument.of("velocity_force", form.velocity_force, (n,), "c = C·xd; N, N·m"),
+                Argument.of("gravity", form.gravity, (n,), "g; N, N·m"),
+            ),
+            batch_shared=("theta",),
+        ),
+        KernelSpec(
+            "actuator_dynamics",
+            "Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).",
+            (*_state_inputs(model, True)[:2], theta),
+            (
+                Argument.of("mass", actuator.mass, (n, n), "M_q; kg"),
+                Argument.of("velocity_force", actuator.velocity_force, (n,), "c_q = C_q·qd; N"),
+                Argument.of("gravity", actuator.gravity, (n,), "g_q; N"),
+            ),
+            batch_shared=("theta",),
+        ),
+        KernelSpec(
+            "actuator_coriolis_matrix",
+            "Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).",
+            (*_state_inputs(model, True)[:2], theta),
+            (Argument.of("coriolis", actuator.coriolis, (n, n), "C_q; C_q·qd in N"),),
+            batch_shared=("theta",),
+        ),
+        KernelSpec(
+            "forward_dynamics",
+            "Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.",
+            (
+                *_state_inputs(model, True)[:2],
+                Argument.of("tau", tau_in, (n,), tau_doc),
+                theta,
+            ),
+            (Argument.of("xdd", accelerations, (n,), "task accelerations; m/s^2, rad/s^2"),),
+            batch_shared=("theta",),
         ),
         KernelSpec(
             "joint_motion",

@@ -38,6 +38,9 @@ STATUS = {
     15: 'link F is parallel to its track (singular leg)',
     16: 'singular pose (the robot Jacobian does not exist)',
     17: 'singular pose (the robot Jacobian does not exist)',
+    18: 'mass matrix singular (a numerically degenerate pose)',
+    19: 'mass matrix singular (a numerically degenerate pose)',
+    20: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -3415,6 +3418,4152 @@ def regressor_barycentric_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 70), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor_barycentric(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix(x, theta, mass):
+    """Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("mass_matrix: x must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("mass_matrix: theta must have shape (19,)")
+    if mass.shape != (3, 3):
+        raise ValueError("mass_matrix: mass must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t50 = 0.390625*mt
+    t51 = 0.390625*ml
+    t52 = Ilxx - Ilzz + t51
+    K1_AB = Itxx - Itzz + t50 + t52
+    t53 = Ilyy + t51
+    K2_AB = Ityy + t50 + t53
+    K3_AB = Ilzz + Itzz
+    K1_E = t52
+    K2_E = t53
+    t54 = 0.297025*ms
+    K1_F = Isxx - Iszz + t54
+    K2_F = Isyy + t54
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 18
+    t55 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
+    t56 = K0_AB*dq2_dY
+    t57 = 0.625*K0_AB
+    t58 = cphi_A*t57
+    H_AB_s_dddY = phi_ddot_A_dddY*t58 + t56
+    t59 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t59
+    t60 = K0_AB*dq3_dY
+    t61 = cphi_C*t57
+    H_CD_s_dddY = phi_ddot_C_dddY*t61 + t60
+    t62 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t62
+    t63 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t63
+    t64 = ml*s_ddot_E_dddY
+    t65 = 0.625*cphi_E
+    t66 = ml*t65
+    H_E_s_dddY = phi_ddot_E_dddY*t66 + t64
+    t67 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t67
+    t68 = dq1_dY*ms
+    t69 = 0.545*cphi_F
+    t70 = ms*t69
+    H_F_s_dddY = phi_ddot_F_dddY*t70 + t68
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t71 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t56*t71
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t55
+    t72 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t72*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t73 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t60*t73
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t59
+    t74 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t74*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t64*t65
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t63
+    t75 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t75*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t68*t69
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t67
+    t76 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t76*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t77 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t77 + inv_leg_jac_A_1_2
+    t78 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t58 + t78
+    t79 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t79 + inv_leg_jac_C_1_2
+    t80 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t61 + t80
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t62
+    t81 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t81 + inv_leg_jac_E_1_2
+    t82 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t66 + t82
+    t83 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t83 + inv_leg_jac_F_1_2
+    t84 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t70 + t84
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t71*t78
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t77 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t72*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t73*t80
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t79 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t74*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t65*t82
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t81 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t75*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t69*t84
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t83 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t76*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- outputs --
+    mass[0, 0] = total_force_x_dddX
+    mass[0, 1] = total_force_x_dddY
+    mass[0, 2] = total_force_x_dddZ
+    mass[1, 0] = total_force_x_dddY
+    mass[1, 1] = F_Y_dddY
+    mass[1, 2] = F_Y_dddZ
+    mass[2, 0] = total_force_x_dddZ
+    mass[2, 1] = F_Y_dddZ
+    mass[2, 2] = F_Z_dddZ
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_batch(x, theta, mass, status):
+    """``mass_matrix`` over the first axis of x, mass (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("mass_matrix_batch: x must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("mass_matrix_batch: theta must have shape (19,)")
+    if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
+        raise ValueError("mass_matrix_batch: mass must have shape (N, 3, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = mass_matrix(x[i], theta, mass[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix(x, xd, theta, coriolis):
+    """Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    coriolis: (3, 3) C; C·xd in N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("coriolis_matrix: theta must have shape (19,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+
+    # -- rates --
+    t47 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t48 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t47 + d_E_x*t48)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t47 + ry_dE_dot_axis_x_r*t48)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t49 = 0.390625*mt
+    t50 = 0.390625*ml
+    t51 = Ilxx - Ilzz + t50
+    K1_AB = Itxx - Itzz + t49 + t51
+    t52 = Ilyy + t50
+    K2_AB = Ityy + t49 + t52
+    K3_AB = Ilzz + Itzz
+    K1_E = t51
+    K2_E = t52
+    t53 = 0.297025*ms
+    K1_F = Isxx - Iszz + t53
+    K2_F = Isyy + t53
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- jacobians --
+    total_dp_A_0_1 = rY_dY*r_A_z
+    total_dp_A_0_2 = rY_dZ*r_A_z
+    total_dp_C_0_1 = rY_dY*r_C_z
+    total_dp_C_0_2 = rY_dZ*r_C_z
+    total_dp_E_0_1 = rY_dY*r_E_z
+    total_dp_E_0_2 = rY_dZ*r_E_z
+
+    # -- standard_form --
+    q3_dot_dvX = inv_ry_rate_det*ry_rate_det
+    t54 = 2.0*X_dot - 2.0*q3_dot
+    t55 = t54 + 2.0*w_x_r_E_x
+    t56 = t54 + 2.0*w_x_r_C_x
+    t57 = inv_ry_rate_det*(-d_C_x*t55 + d_E_x*t56)
+    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t55 - d_E_x*t56) + q3_dot_dvX*t57
+    t58 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t58
+    t59 = rY_ddot_coast_dvX*r_A_x
+    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t59
+    t60 = K0_AB*s_ddot_A_coast_dvX
+    t61 = 0.625*K0_AB
+    t62 = cphi_A*t61
+    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t62 + t60
+    t63 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t63
+    t64 = rY_ddot_coast_dvX*r_C_x
+    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t64
+    t65 = K0_AB*s_ddot_C_coast_dvX
+    t66 = cphi_C*t61
+    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t66 + t65
+    t67 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t67
+    t68 = rY_ddot_coast_dvX*r_E_x
+    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t68
+    t69 = ml*s_ddot_E_coast_dvX
+    t70 = 0.625*cphi_E
+    t71 = ml*t70
+    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t71 + t69
+    t72 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t72
+    t73 = rY_ddot_coast_dvX*r_F_x
+    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t73
+    t74 = ms*s_ddot_F_coast_dvX
+    t75 = 0.545*cphi_F
+    t76 = ms*t75
+    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t76 + t74
+    f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
+    total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
+    t77 = 0.625*cphi_A
+    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t60*t77
+    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t59
+    t78 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_coast_dvX = t78*theta_ddot_A_coast_dvX
+    f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
+    t79 = 0.625*cphi_C
+    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t65*t79
+    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t64
+    t80 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_coast_dvX = t80*theta_ddot_C_coast_dvX
+    f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
+    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t69*t70
+    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t68
+    t81 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_coast_dvX = t81*theta_ddot_E_coast_dvX
+    f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
+    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t74*t75
+    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t73
+    t82 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_coast_dvX = t82*theta_ddot_F_coast_dvX
+    f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
+    total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
+    f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_2 + H_CD_s_coast_dvX*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_2 + H_E_s_coast_dvX*inv_leg_jac_E_0_2 + H_E_theta_coast_dvX*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_2 + H_F_s_coast_dvX*inv_leg_jac_F_0_2 + H_F_theta_coast_dvX*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvX = Ipyy*rY_ddot_coast_dvX
+    total_moment_y_coast_dvX = H_AB_s_coast_dvX*r_A_z + H_CD_s_coast_dvX*r_C_z + H_E_s_coast_dvX*r_E_z + H_F_s_coast_dvX*r_F_z - f_leg_AB_z_coast_dvX*r_A_x - f_leg_CD_z_coast_dvX*r_C_x - f_leg_E_z_coast_dvX*r_E_x - f_leg_F_z_coast_dvX*r_F_x + momentum_rate_body_y_coast_dvX
+    F_Y_coast_dvX = rY_dY*total_moment_y_coast_dvX + total_force_y_coast_dvX
+    f_platform_z_coast_dvX = -MS_x*rY_ddot_coast_dvX
+    total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
+    F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
+    w_x_r_A_z_dvY = -rY_dY*r_A_x
+    phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
+    t83 = phi_dot_A*u_A_x
+    t84 = 2.5*t83
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t84
+    theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
+    t85 = 2.5*u_A_y
+    t86 = phi_dot_A*t85
+    t87 = 2.5*u_A_z
+    t88 = t87*theta_dot_A
+    t89 = inv_cphi_A*u_A_x
+    t90 = -t86 + t88*t89
+    t91 = t85*theta_dot_A
+    t92 = phi_dot_A*t87
+    t93 = t89*t92 - t91
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t90 + t93*theta_dot_A_dvY
+    t94 = -t89*t91 - t92
+    t95 = -t86*t89 - t88
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t94 + t95*theta_dot_A_dvY
+    q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
+    w_x_r_C_z_dvY = -rY_dY*r_C_x
+    w_x_r_E_z_dvY = -rY_dY*r_E_x
+    t96 = d_C_x*inv_ry_rate_det
+    t97 = 2.0*p_E_z_dot*t96
+    t98 = d_E_x*inv_ry_rate_det
+    t99 = 2.0*p_C_z_dot*t98
+    t100 = d_C_x*t98
+    t101 = 2.0*Y_dot
+    t102 = t98*(d_C_z*rY_dot - t56)
+    t103 = t96*(d_E_z*rY_dot - t55)
+    t104 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
+    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t101 - d_E_x*t101) + q3_dot_dvY*t57 + rY_dY*t104 - rY_dot*t100*w_x_r_C_z_dvY + rY_dot*t100*w_x_r_E_z_dvY + t102*total_dp_C_0_1 - t103*total_dp_E_0_1 + t97*w_x_r_E_z_dvY - t99*w_x_r_C_z_dvY
+    t105 = rY_dot*total_dp_A_0_1
+    t106 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t105 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t106 + rY_ddot_coast_dvY*t58 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t107 = rY_dY*w_x_r_A_x
+    t108 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t105 - inv_leg_jac_A_1_2*t107 - inv_leg_jac_A_1_2*t108 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t109 = K0_AB*s_ddot_A_coast_dvY
+    t110 = 1.25*K0_AB
+    t111 = t110*t83
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t62 - phi_dot_A_dvY*t111 + t109
+    phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
+    t112 = phi_dot_C*u_C_x
+    t113 = 2.5*t112
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t113
+    theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
+    t114 = 2.5*u_C_y
+    t115 = phi_dot_C*t114
+    t116 = 2.5*u_C_z
+    t117 = t116*theta_dot_C
+    t118 = inv_cphi_C*u_C_x
+    t119 = -t115 + t117*t118
+    t120 = t114*theta_dot_C
+    t121 = phi_dot_C*t116
+    t122 = t118*t121 - t120
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t119 + t122*theta_dot_C_dvY
+    t123 = -t118*t120 - t121
+    t124 = -t115*t118 - t117
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t123 + t124*theta_dot_C_dvY
+    t125 = rY_dot*total_dp_C_0_1
+    t126 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t125 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t126 + rY_ddot_coast_dvY*t63 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t127 = rY_dY*w_x_r_C_x
+    t128 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t125 - inv_leg_jac_C_1_2*t127 - inv_leg_jac_C_1_2*t128 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t129 = K0_AB*s_ddot_C_coast_dvY
+    t130 = t110*t112
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t66 - phi_dot_C_dvY*t130 + t129
+    phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
+    t131 = phi_dot_E*u_E_x
+    t132 = 2.5*t131
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t132
+    theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
+    t133 = 2.5*u_E_y
+    t134 = phi_dot_E*t133
+    t135 = 2.5*u_E_z
+    t136 = t135*theta_dot_E
+    t137 = inv_cphi_E*u_E_x
+    t138 = -t134 + t136*t137
+    t139 = t133*theta_dot_E
+    t140 = phi_dot_E*t135
+    t141 = t137*t140 - t139
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t138 + t141*theta_dot_E_dvY
+    t142 = -t137*t139 - t140
+    t143 = -t134*t137 - t136
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t142 + t143*theta_dot_E_dvY
+    t144 = rY_dot*total_dp_E_0_1
+    t145 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t144 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t145 + rY_ddot_coast_dvY*t67 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t146 = rY_dY*w_x_r_E_x
+    t147 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t144 - inv_leg_jac_E_1_2*t146 - inv_leg_jac_E_1_2*t147 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t148 = ml*s_ddot_E_coast_dvY
+    t149 = 1.25*ml*t131
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t71 - phi_dot_E_dvY*t149 + t148
+    w_x_r_F_z_dvY = -rY_dY*r_F_x
+    phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
+    w_x_r_F_x_dvY = rY_dY*r_F_z
+    t150 = phi_dot_F*u_F_x
+    t151 = 2.18*t150
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t151
+    theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
+    t152 = 2.18*u_F_y
+    t153 = phi_dot_F*t152
+    t154 = 2.18*u_F_z
+    t155 = t154*theta_dot_F
+    t156 = inv_cphi_F*u_F_x
+    t157 = -t153 + t155*t156
+    t158 = t152*theta_dot_F
+    t159 = phi_dot_F*t154
+    t160 = t156*t159 - t158
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t157 + t160*theta_dot_F_dvY
+    t161 = -t156*t158 - t159
+    t162 = -t153*t156 - t155
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t161 + t162*theta_dot_F_dvY
+    t163 = rY_dot*w_x_r_F_x_dvY
+    t164 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t163 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t164 + rY_ddot_coast_dvY*t72 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t165 = rY_dY*w_x_r_F_x
+    t166 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t163 - inv_leg_jac_F_1_2*t165 - inv_leg_jac_F_1_2*t166 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t167 = ms*s_ddot_F_coast_dvY
+    t168 = 1.09*ms*t150
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t76 - phi_dot_F_dvY*t168 + t167
+    t169 = 2.0*rY_dot
+    t170 = rY_dY*t169
+    f_platform_x_coast_dvY = -MS_x*t170 + MS_z*rY_ddot_coast_dvY
+    total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
+    t171 = 2.0*K1_AB
+    t172 = cphi_A*t171
+    t173 = t172*theta_dot_A_dvY
+    t174 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t109*t77 + t173*t174
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t105 - inv_leg_jac_A_2_2*t107 - inv_leg_jac_A_2_2*t108 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t175 = t172*t174
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t175 - t173*t83 + t78*theta_ddot_A_coast_dvY
+    f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
+    t176 = cphi_C*t171
+    t177 = t176*theta_dot_C_dvY
+    t178 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t129*t79 + t177*t178
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t125 - inv_leg_jac_C_2_2*t127 - inv_leg_jac_C_2_2*t128 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t179 = t176*t178
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t179 - t112*t177 + t80*theta_ddot_C_coast_dvY
+    f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
+    t180 = 2.0*K1_E*cphi_E
+    t181 = t180*theta_dot_E_dvY
+    t182 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t148*t70 + t181*t182
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t144 - inv_leg_jac_E_2_2*t146 - inv_leg_jac_E_2_2*t147 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t183 = t180*t182
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t183 - t131*t181 + t81*theta_ddot_E_coast_dvY
+    f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
+    t184 = 2.0*K1_F*cphi_F
+    t185 = t184*theta_dot_F_dvY
+    t186 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t167*t75 + t185*t186
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t163 - inv_leg_jac_F_2_2*t165 - inv_leg_jac_F_2_2*t166 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t187 = t184*t186
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t187 - t150*t185 + t82*theta_ddot_F_coast_dvY
+    f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
+    total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
+    f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
+    total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
+    F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t170
+    total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
+    F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    w_x_r_A_z_dvZ = -rY_dZ*r_A_x
+    p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
+    phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t84
+    theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t90 + t93*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t94 + t95*theta_dot_A_dvZ
+    q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
+    w_x_r_C_z_dvZ = -rY_dZ*r_C_x
+    p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
+    w_x_r_E_z_dvZ = -rY_dZ*r_E_x
+    p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
+    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t99 + p_E_z_dot_dvZ*t97 + q3_dot_dvZ*t57 + rY_dZ*t104 - rY_dot*t100*w_x_r_C_z_dvZ + rY_dot*t100*w_x_r_E_z_dvZ + t102*total_dp_C_0_2 - t103*total_dp_E_0_2
+    t188 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t188 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t106 + rY_ddot_coast_dvZ*t58 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t189 = rY_dZ*w_x_r_A_x
+    t190 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t188 - inv_leg_jac_A_1_2*t189 - inv_leg_jac_A_1_2*t190 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t191 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t62 - phi_dot_A_dvZ*t111 + t191
+    phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t113
+    theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t119 + t122*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t123 + t124*theta_dot_C_dvZ
+    t192 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t192 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t126 + rY_ddot_coast_dvZ*t63 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t193 = rY_dZ*w_x_r_C_x
+    t194 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t192 - inv_leg_jac_C_1_2*t193 - inv_leg_jac_C_1_2*t194 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t195 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t66 - phi_dot_C_dvZ*t130 + t195
+    phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t132
+    theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t138 + t141*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t142 + t143*theta_dot_E_dvZ
+    t196 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t196 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t145 + rY_ddot_coast_dvZ*t67 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t197 = rY_dZ*w_x_r_E_x
+    t198 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t196 - inv_leg_jac_E_1_2*t197 - inv_leg_jac_E_1_2*t198 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t199 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t71 - phi_dot_E_dvZ*t149 + t199
+    w_x_r_F_z_dvZ = -rY_dZ*r_F_x
+    p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
+    phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
+    w_x_r_F_x_dvZ = rY_dZ*r_F_z
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t151
+    theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t157 + t160*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t161 + t162*theta_dot_F_dvZ
+    t200 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t200 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t164 + rY_ddot_coast_dvZ*t72 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t201 = rY_dZ*w_x_r_F_x
+    t202 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t200 - inv_leg_jac_F_1_2*t201 - inv_leg_jac_F_1_2*t202 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t203 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t76 - phi_dot_F_dvZ*t168 + t203
+    t204 = rY_dZ*t169
+    f_platform_x_coast_dvZ = -MS_x*t204 + MS_z*rY_ddot_coast_dvZ
+    total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t175*theta_dot_A_dvZ + t191*t77
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t188 - inv_leg_jac_A_2_2*t189 - inv_leg_jac_A_2_2*t190 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t175 - t172*t83*theta_dot_A_dvZ + t78*theta_ddot_A_coast_dvZ
+    f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t179*theta_dot_C_dvZ + t195*t79
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t192 - inv_leg_jac_C_2_2*t193 - inv_leg_jac_C_2_2*t194 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t179 - t112*t176*theta_dot_C_dvZ + t80*theta_ddot_C_coast_dvZ
+    f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t183*theta_dot_E_dvZ + t199*t70
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t196 - inv_leg_jac_E_2_2*t197 - inv_leg_jac_E_2_2*t198 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t183 - t131*t180*theta_dot_E_dvZ + t81*theta_ddot_E_coast_dvZ
+    f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t187*theta_dot_F_dvZ + t203*t75
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t200 - inv_leg_jac_F_2_2*t201 - inv_leg_jac_F_2_2*t202 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t187 - t150*t184*theta_dot_F_dvZ + t82*theta_ddot_F_coast_dvZ
+    f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
+    total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
+    f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
+    total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
+    F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t204
+    total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
+    F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
+    C_0_0 = 0.5*total_force_x_coast_dvX
+    C_0_1 = 0.5*total_force_x_coast_dvY
+    C_0_2 = 0.5*total_force_x_coast_dvZ
+    C_1_0 = 0.5*F_Y_coast_dvX
+    C_1_1 = 0.5*F_Y_coast_dvY
+    C_1_2 = 0.5*F_Y_coast_dvZ
+    C_2_0 = 0.5*F_Z_coast_dvX
+    C_2_1 = 0.5*F_Z_coast_dvY
+    C_2_2 = 0.5*F_Z_coast_dvZ
+
+    # -- outputs --
+    coriolis[0, 0] = C_0_0
+    coriolis[0, 1] = C_0_1
+    coriolis[0, 2] = C_0_2
+    coriolis[1, 0] = C_1_0
+    coriolis[1, 1] = C_1_1
+    coriolis[1, 2] = C_1_2
+    coriolis[2, 0] = C_2_0
+    coriolis[2, 1] = C_2_1
+    coriolis[2, 2] = C_2_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_batch(x, xd, theta, coriolis, status):
+    """``coriolis_matrix`` over the first axis of x, xd, coriolis (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("coriolis_matrix_batch: theta must have shape (19,)")
+    if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
+        raise ValueError("coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = coriolis_matrix(x[i], xd[i], theta, coriolis[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def gravity(x, theta, g):
+    """Gravity vector g(x): the generalized force at rest.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    g: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("gravity: x must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("gravity: theta must have shape (19,)")
+    if g.shape != (3,):
+        raise ValueError("gravity: g must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    ms = theta[7]
+    ml = theta[11]
+    mt = theta[15]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = 0.8*inv_cphi_A*inv_u_A_x
+    inv_leg_jac_A_1_1 = -t31*u_A_y
+    inv_leg_jac_A_1_2 = -t31*u_A_z
+    t32 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t32*u_A_z
+    inv_leg_jac_A_2_2 = t32*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t33 = 0.8*inv_cphi_C*inv_u_C_x
+    inv_leg_jac_C_1_1 = -t33*u_C_y
+    inv_leg_jac_C_1_2 = -t33*u_C_z
+    t34 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t34*u_C_z
+    inv_leg_jac_C_2_2 = t34*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t35 = 0.8*inv_cphi_E*inv_u_E_x
+    inv_leg_jac_E_1_1 = -t35*u_E_y
+    inv_leg_jac_E_1_2 = -t35*u_E_z
+    t36 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t36*u_E_z
+    inv_leg_jac_E_2_2 = t36*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t37 = 0.9174311926605505*inv_cphi_F*inv_u_F_x
+    inv_leg_jac_F_1_1 = -t37*u_F_y
+    inv_leg_jac_F_1_2 = -t37*u_F_z
+    t38 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t38*u_F_z
+    inv_leg_jac_F_2_2 = t38*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+
+    # -- link_dynamics --
+    t39 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t39*u_A_x*u_A_z
+    H_AB_theta_rest = t39*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t39*u_C_x*u_C_z
+    H_CD_theta_rest = t39*u_C_y
+    t40 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t40*u_E_x*u_E_z
+    H_E_theta_rest = t40*u_E_y
+    t41 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t41*u_F_x*u_F_z
+    H_F_theta_rest = t41*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- outputs --
+    g[0] = 0.0
+    g[1] = F_Y_rest
+    g[2] = F_Z_rest
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def gravity_batch(x, theta, g, status):
+    """``gravity`` over the first axis of x, g (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("gravity_batch: x must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("gravity_batch: theta must have shape (19,)")
+    if g.shape[0] != status.shape[0] or g.shape[1:] != (3,):
+        raise ValueError("gravity_batch: g must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = gravity(x[i], theta, g[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
+    """M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
+    velocity_force: (3,) c = C·xd; N, N·m [out]
+    gravity: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("dynamics_terms: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("dynamics_terms: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("dynamics_terms: theta must have shape (19,)")
+    if mass.shape != (3, 3):
+        raise ValueError("dynamics_terms: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("dynamics_terms: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("dynamics_terms: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+
+    # -- rates --
+    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    t52 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t52*u_A_x
+    t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t53*u_A_z - t54*u_A_y
+    velocity_product_A_z = -t53*u_A_y - t54*u_A_z
+    t55 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t55*u_C_x
+    t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t56*u_C_z - t57*u_C_y
+    velocity_product_C_z = -t56*u_C_y - t57*u_C_z
+    t58 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t58*u_E_x
+    t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t59*u_E_z - t60*u_E_y
+    velocity_product_E_z = -t59*u_E_y - t60*u_E_z
+    t61 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t61*u_F_x
+    t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t62*u_F_z - t63*u_F_y
+    velocity_product_F_z = -t62*u_F_y - t63*u_F_z
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t64 = 0.390625*mt
+    t65 = 0.390625*ml
+    t66 = Ilxx - Ilzz + t65
+    K1_AB = Itxx - Itzz + t64 + t66
+    t67 = Ilyy + t65
+    K2_AB = Ityy + t64 + t67
+    K3_AB = Ilzz + Itzz
+    K1_E = t66
+    K2_E = t67
+    t68 = 0.297025*ms
+    K1_F = Isxx - Iszz + t68
+    K2_F = Isyy + t68
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 18
+    t69 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
+    t70 = K0_AB*dq2_dY
+    t71 = 0.625*K0_AB
+    t72 = cphi_A*t71
+    H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
+    t73 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
+    t74 = K0_AB*dq3_dY
+    t75 = cphi_C*t71
+    H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
+    t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
+    t77 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
+    t78 = ml*s_ddot_E_dddY
+    t79 = 0.625*cphi_E
+    t80 = ml*t79
+    H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
+    t81 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
+    t82 = dq1_dY*ms
+    t83 = 0.545*cphi_F
+    t84 = ms*t83
+    H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t85 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
+    t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t86*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t87 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
+    t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t88*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
+    t89 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t89*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
+    t90 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t90*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t91 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
+    t92 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
+    t93 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
+    t94 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
+    t95 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
+    t96 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
+    t97 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
+    t98 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t89*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t90*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- link_dynamics --
+    t99 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
+    H_AB_theta_rest = t99*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
+    H_CD_theta_rest = t99*u_C_y
+    t100 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
+    H_E_theta_rest = t100*u_E_y
+    t101 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
+    H_F_theta_rest = t101*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- accelerations --
+    t102 = (Y_dot*Y_dot)
+    t103 = rY_dot*w_x_r_E_z
+    t104 = X_dot - q3_dot
+    t105 = rY_dot*w_x_r_C_z
+    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
+    t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
+    t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
+    t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
+    t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
+
+    # -- link_dynamics --
+    t110 = K0_AB*s_ddot_A_coast
+    t111 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
+    t112 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
+    t113 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
+    t114 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
+    t115 = ml*s_ddot_E_coast
+    t116 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
+    t117 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
+    t118 = ms*s_ddot_F_coast
+    t119 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
+    t120 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
+
+    # -- leg_forces --
+    f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
+    f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
+    f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
+    f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
+    f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
+    f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
+    f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
+    f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
+    t121 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
+    n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
+
+    # -- assembly --
+    total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
+    total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
+    total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
+    total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
+    F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
+    F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
+
+    # -- standard_form --
+    velocity_force_Y = F_Y_coast - F_Y_rest
+    velocity_force_Z = F_Z_coast - F_Z_rest
+
+    # -- outputs --
+    mass[0, 0] = total_force_x_dddX
+    mass[0, 1] = total_force_x_dddY
+    mass[0, 2] = total_force_x_dddZ
+    mass[1, 0] = total_force_x_dddY
+    mass[1, 1] = F_Y_dddY
+    mass[1, 2] = F_Y_dddZ
+    mass[2, 0] = total_force_x_dddZ
+    mass[2, 1] = F_Y_dddZ
+    mass[2, 2] = F_Z_dddZ
+    velocity_force[0] = total_force_x_coast
+    velocity_force[1] = velocity_force_Y
+    velocity_force[2] = velocity_force_Z
+    gravity[0] = 0.0
+    gravity[1] = F_Y_rest
+    gravity[2] = F_Z_rest
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_batch(x, xd, theta, mass, velocity_force, gravity, status):
+    """``dynamics_terms`` over the first axis of x, xd, mass, velocity_force, gravity (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("dynamics_terms_batch: theta must have shape (19,)")
+    if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
+        raise ValueError("dynamics_terms_batch: mass must have shape (N, 3, 3), status (N,)")
+    if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: velocity_force must have shape (N, 3), status (N,)")
+    if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: gravity must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = dynamics_terms(x[i], xd[i], theta, mass[i], velocity_force[i], gravity[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
+    """Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    mass: (3, 3) M_q; kg [out]
+    velocity_force: (3,) c_q = C_q·qd; N [out]
+    gravity: (3,) g_q; N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_dynamics: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_dynamics: theta must have shape (19,)")
+    if mass.shape != (3, 3):
+        raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("actuator_dynamics: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("actuator_dynamics: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 16
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 17
+
+    # -- rates --
+    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    t52 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t52*u_A_x
+    t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t53*u_A_z - t54*u_A_y
+    velocity_product_A_z = -t53*u_A_y - t54*u_A_z
+    t55 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t55*u_C_x
+    t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t56*u_C_z - t57*u_C_y
+    velocity_product_C_z = -t56*u_C_y - t57*u_C_z
+    t58 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t58*u_E_x
+    t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t59*u_E_z - t60*u_E_y
+    velocity_product_E_z = -t59*u_E_y - t60*u_E_z
+    t61 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t61*u_F_x
+    t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t62*u_F_z - t63*u_F_y
+    velocity_product_F_z = -t62*u_F_y - t63*u_F_z
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t64 = 0.390625*mt
+    t65 = 0.390625*ml
+    t66 = Ilxx - Ilzz + t65
+    K1_AB = Itxx - Itzz + t64 + t66
+    t67 = Ilyy + t65
+    K2_AB = Ityy + t64 + t67
+    K3_AB = Ilzz + Itzz
+    K1_E = t66
+    K2_E = t67
+    t68 = 0.297025*ms
+    K1_F = Isxx - Iszz + t68
+    K2_F = Isyy + t68
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- joint_accelerations --
+    inv_reach_F = (1.0/(reach_F))
+    inv_reach_A = (1.0/(reach_A))
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 18
+    t69 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
+    t70 = K0_AB*dq2_dY
+    t71 = 0.625*K0_AB
+    t72 = cphi_A*t71
+    H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
+    t73 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
+    t74 = K0_AB*dq3_dY
+    t75 = cphi_C*t71
+    H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
+    t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
+    t77 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
+    t78 = ml*s_ddot_E_dddY
+    t79 = 0.625*cphi_E
+    t80 = ml*t79
+    H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
+    t81 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
+    t82 = dq1_dY*ms
+    t83 = 0.545*cphi_F
+    t84 = ms*t83
+    H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t85 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
+    t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t86*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t87 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
+    t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t88*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
+    t89 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t89*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
+    t90 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t90*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t91 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
+    t92 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
+    t93 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
+    t94 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
+    t95 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
+    t96 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
+    t97 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
+    t98 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t89*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t90*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- link_dynamics --
+    t99 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
+    H_AB_theta_rest = t99*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
+    H_CD_theta_rest = t99*u_C_y
+    t100 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
+    H_E_theta_rest = t100*u_E_y
+    t101 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
+    H_F_theta_rest = t101*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- accelerations --
+    t102 = (Y_dot*Y_dot)
+    t103 = rY_dot*w_x_r_E_z
+    t104 = X_dot - q3_dot
+    t105 = rY_dot*w_x_r_C_z
+    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
+    t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
+    t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
+    t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
+    t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
+
+    # -- link_dynamics --
+    t110 = K0_AB*s_ddot_A_coast
+    t111 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
+    t112 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
+    t113 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
+    t114 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
+    t115 = ml*s_ddot_E_coast
+    t116 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
+    t117 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
+    t118 = ms*s_ddot_F_coast
+    t119 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
+    t120 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
+
+    # -- leg_forces --
+    f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
+    f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
+    f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
+    f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
+    f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
+    f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
+    f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
+    f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
+    t121 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
+    n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
+
+    # -- assembly --
+    total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
+    total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
+    total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
+    total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
+    F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
+    F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
+
+    # -- standard_form --
+    velocity_force_Y = F_Y_coast - F_Y_rest
+    velocity_force_Z = F_Z_coast - F_Z_rest
+    w_x_r_A_z_dvZ = -rY_dZ*r_A_x
+    w_x_r_C_z_dvZ = -rY_dZ*r_C_x
+    w_x_r_F_z_dvZ = -rY_dZ*r_F_x
+
+    # -- actuator_form --
+    s_rY_dot = c_rY*rY_dot
+    t122 = 0.08*s_rY_dot
+    r_A_x_dot = t122
+    c_rY_dot = -rY_dot*s_rY
+    r_A_z_dot = 0.08*c_rY_dot
+    t123 = r_A_x_dot + r_A_z_dot
+    r_F_x_dot = t123
+    r_F_z_dot = r_A_z_dot - t122
+    d_F_z_dot = Z_dot + r_F_z_dot
+    u_F_z_dot = 0.9174311926605505*d_F_z_dot
+    t124 = 2.0*Y
+    t125 = 2.0*Z + 0.16*c_rY - 3.2
+    t126 = 0.16*Z + 0.0128*c_rY - 0.256
+    t127 = -0.0128*s_rY + t126
+    reach_arg_F_dot = Y_dot*(1.5 - t124) + Z_dot*(0.16*s_rY - t125) - c_rY_dot*t127 + s_rY_dot*t127
+    reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
+    q1_dot = X_dot + reach_F_dot + t123
+    d_F_x_dot = X_dot - q1_dot + r_F_x_dot
+    u_F_x_dot = 0.9174311926605505*d_F_x_dot
+    inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
+    inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
+    t128 = 0.12*c_rY_dot
+    t129 = 0.1*s_rY_dot
+    r_C_x_dot = t128 - t129
+    t130 = X_dot - q3_dot
+    d_C_x_dot = r_C_x_dot + t130
+    t131 = 0.1*c_rY_dot
+    t132 = 0.12*s_rY_dot
+    r_C_z_dot = -t131 - t132
+    d_C_z_dot = Z_dot + r_C_z_dot
+    r_E_x_dot = -t128 - t129
+    d_E_x_dot = r_E_x_dot + t130
+    r_E_z_dot = -t131 + t132
+    d_E_z_dot = Z_dot + r_E_z_dot
+    ry_dC_dot_axis_x_r_dot = d_C_x*r_C_z_dot + d_C_x_dot*r_C_z - d_C_z*r_C_x_dot - d_C_z_dot*r_C_x
+    ry_dE_dot_axis_x_r_dot = d_E_x*r_E_z_dot + d_E_x_dot*r_E_z - d_E_z*r_E_x_dot - d_E_z_dot*r_E_x
+    ry_rate_det_dot = -d_C_x*ry_dE_dot_axis_x_r_dot - d_C_x_dot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_dot + d_E_x_dot*ry_dC_dot_axis_x_r
+    inv_ry_rate_det_dot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_dot
+    t133 = d_C_x*inv_ry_rate_det
+    t134 = d_C_x_dot*inv_ry_rate_det
+    t135 = d_E_x_dot*inv_ry_rate_det
+    t136 = d_E_x*inv_ry_rate_det
+    rY_dZ_dot = -d_C_z*t135 - d_C_z_dot*t136 + d_E_z*t134 + d_E_z_dot*t133 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t137 = inv_leg_jac_F_0_2*r_F_x_dot
+    t138 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t137 + rY_dZ_dot*t138
+    u_C_z_dot = 0.8*d_C_z_dot
+    u_C_x_dot = 0.8*d_C_x_dot
+    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
+    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
+    t139 = inv_leg_jac_C_0_2*r_C_x_dot
+    t140 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t139 + rY_dZ_dot*t140
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138
+    u_C_y_dot = 0.8*Y_dot
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t139 + rY_dY_dot*t140
+    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
+    d_A_z_dot = Z_dot + r_A_z_dot
+    u_A_z_dot = 0.8*d_A_z_dot
+    reach_arg_A_dot = Y_dot*(-t124 - 0.7) - Z_dot*t125 - c_rY_dot*t126
+    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
+    t141 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t141
+    d_A_x_dot = -q2_dot + t141
+    u_A_x_dot = 0.8*d_A_x_dot
+    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
+    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
+    t142 = inv_leg_jac_A_0_2*r_A_x_dot
+    t143 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t142 + rY_dZ_dot*t143
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t142 + rY_dY_dot*t143
+    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
+    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
+    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
+    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
+    dX_dq_fwd_1_dot = -dq1_dY_dot
+    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
+    dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    t144 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t145 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    dX_dq_1_dot = -dX_dq_2*t144 - dX_dq_2_dot*t145 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
+    dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
+    dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    dY_dq_1_dot = -dY_dq_2*t144 - dY_dq_2_dot*t145 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
+    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t144 - inv_robot_lu_U_2_2_dot*t145
+    dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
+    t146 = dX_dq_0*total_force_x_dddX + dY_dq_0*total_force_x_dddY + dZ_dq_0*total_force_x_dddZ
+    t147 = F_Y_dddY*dY_dq_0 + F_Y_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddY
+    t148 = F_Y_dddZ*dY_dq_0 + F_Z_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddZ
+    Mq_0_0 = dX_dq_0*t146 + dY_dq_0*t147 + dZ_dq_0*t148
+    Mq_0_1 = dX_dq_1*t146 + dY_dq_1*t147 + dZ_dq_1*t148
+    Mq_0_2 = dX_dq_2*t146 + dY_dq_2*t147 + inv_robot_lu_U_2_2*t148
+    t149 = dX_dq_1*total_force_x_dddX + dY_dq_1*total_force_x_dddY + dZ_dq_1*total_force_x_dddZ
+    t150 = F_Y_dddY*dY_dq_1 + F_Y_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddY
+    t151 = F_Y_dddZ*dY_dq_1 + F_Z_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddZ
+    Mq_1_1 = dX_dq_1*t149 + dY_dq_1*t150 + dZ_dq_1*t151
+    Mq_1_2 = dX_dq_2*t149 + dY_dq_2*t150 + inv_robot_lu_U_2_2*t151
+    Mq_2_2 = dX_dq_2*(dX_dq_2*total_force_x_dddX + dY_dq_2*total_force_x_dddY + inv_robot_lu_U_2_2*total_force_x_dddZ) + dY_dq_2*(F_Y_dddY*dY_dq_2 + F_Y_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddY) + inv_robot_lu_U_2_2*(F_Y_dddZ*dY_dq_2 + F_Z_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddZ)
+    gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
+    gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
+    gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2
+    qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
+    qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
+    qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
+    t152 = qd_of_xd_0*(dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ) + total_force_x_coast
+    t153 = qd_of_xd_0*(F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY) + qd_of_xd_1*(F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY) + qd_of_xd_2*(F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY) + velocity_force_Y
+    t154 = qd_of_xd_0*(F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ) + velocity_force_Z
+    cq_0 = dX_dq_0*t152 + dY_dq_0*t153 + dZ_dq_0*t154
+    cq_1 = dX_dq_1*t152 + dY_dq_1*t153 + dZ_dq_1*t154
+    cq_2 = dX_dq_2*t152 + dY_dq_2*t153 + inv_robot_lu_U_2_2*t154
+
+    # -- outputs --
+    mass[0, 0] = Mq_0_0
+    mass[0, 1] = Mq_0_1
+    mass[0, 2] = Mq_0_2
+    mass[1, 0] = Mq_0_1
+    mass[1, 1] = Mq_1_1
+    mass[1, 2] = Mq_1_2
+    mass[2, 0] = Mq_0_2
+    mass[2, 1] = Mq_1_2
+    mass[2, 2] = Mq_2_2
+    velocity_force[0] = cq_0
+    velocity_force[1] = cq_1
+    velocity_force[2] = cq_2
+    gravity[0] = gq_0
+    gravity[1] = gq_1
+    gravity[2] = gq_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_batch(x, xd, theta, mass, velocity_force, gravity, status):
+    """``actuator_dynamics`` over the first axis of x, xd, mass, velocity_force, gravity (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_dynamics_batch: theta must have shape (19,)")
+    if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
+        raise ValueError("actuator_dynamics_batch: mass must have shape (N, 3, 3), status (N,)")
+    if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: velocity_force must have shape (N, 3), status (N,)")
+    if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: gravity must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_dynamics(x[i], xd[i], theta, mass[i], velocity_force[i], gravity[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix(x, xd, theta, coriolis):
+    """Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    coriolis: (3, 3) C_q; C_q·qd in N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_coriolis_matrix: theta must have shape (19,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 16
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 17
+
+    # -- rates --
+    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t52 = 0.390625*mt
+    t53 = 0.390625*ml
+    t54 = Ilxx - Ilzz + t53
+    K1_AB = Itxx - Itzz + t52 + t54
+    t55 = Ilyy + t53
+    K2_AB = Ityy + t52 + t55
+    K3_AB = Ilzz + Itzz
+    K1_E = t54
+    K2_E = t55
+    t56 = 0.297025*ms
+    K1_F = Isxx - Iszz + t56
+    K2_F = Isyy + t56
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+    total_dp_A_0_1 = rY_dY*r_A_z
+    total_dp_A_0_2 = rY_dZ*r_A_z
+    total_dp_C_0_1 = rY_dY*r_C_z
+    total_dp_C_0_2 = rY_dZ*r_C_z
+    total_dp_E_0_1 = rY_dY*r_E_z
+    total_dp_E_0_2 = rY_dZ*r_E_z
+
+    # -- joint_accelerations --
+    inv_reach_F = (1.0/(reach_F))
+    inv_reach_A = (1.0/(reach_A))
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 18
+    t57 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
+    t58 = K0_AB*dq2_dY
+    t59 = 0.625*K0_AB
+    t60 = cphi_A*t59
+    H_AB_s_dddY = phi_ddot_A_dddY*t60 + t58
+    t61 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t61
+    t62 = K0_AB*dq3_dY
+    t63 = cphi_C*t59
+    H_CD_s_dddY = phi_ddot_C_dddY*t63 + t62
+    t64 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t64
+    t65 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t65
+    t66 = ml*s_ddot_E_dddY
+    t67 = 0.625*cphi_E
+    t68 = ml*t67
+    H_E_s_dddY = phi_ddot_E_dddY*t68 + t66
+    t69 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t69
+    t70 = dq1_dY*ms
+    t71 = 0.545*cphi_F
+    t72 = ms*t71
+    H_F_s_dddY = phi_ddot_F_dddY*t72 + t70
+    t73 = MS_z*rY_dY
+    f_platform_x_dddY = t73
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t74 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t58*t74
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t57
+    t75 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t75*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t76 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t62*t76
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t61
+    t77 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t77*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t66*t67
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t65
+    t78 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t78*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t70*t71
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t69
+    t79 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t79*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t80 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t80 + inv_leg_jac_A_1_2
+    t81 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t60 + t81
+    t82 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t82 + inv_leg_jac_C_1_2
+    t83 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t63 + t83
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t64
+    t84 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t84 + inv_leg_jac_E_1_2
+    t85 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t68 + t85
+    t86 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t86 + inv_leg_jac_F_1_2
+    t87 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t72 + t87
+    t88 = MS_z*rY_dZ
+    f_platform_x_dddZ = t88
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t74*t81
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t80 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t75*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t76*t83
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t82 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t77*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t67*t85
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t84 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t78*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t71*t87
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t86 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t79*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    t89 = MS_x*rY_dZ
+    f_platform_z_dddZ = mp - t89
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    q3_dot_dvX = inv_ry_rate_det*ry_rate_det
+    t90 = 2.0*X_dot - 2.0*q3_dot
+    t91 = t90 + 2.0*w_x_r_E_x
+    t92 = t90 + 2.0*w_x_r_C_x
+    t93 = inv_ry_rate_det*(-d_C_x*t91 + d_E_x*t92)
+    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t91 - d_E_x*t92) + q3_dot_dvX*t93
+    t94 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t94
+    t95 = rY_ddot_coast_dvX*r_A_x
+    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t95
+    t96 = K0_AB*s_ddot_A_coast_dvX
+    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t60 + t96
+    t97 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t97
+    t98 = rY_ddot_coast_dvX*r_C_x
+    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t98
+    t99 = K0_AB*s_ddot_C_coast_dvX
+    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t63 + t99
+    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t64
+    t100 = rY_ddot_coast_dvX*r_E_x
+    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t100
+    t101 = ml*s_ddot_E_coast_dvX
+    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t68 + t101
+    t102 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t102
+    t103 = rY_ddot_coast_dvX*r_F_x
+    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t103
+    t104 = ms*s_ddot_F_coast_dvX
+    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t72 + t104
+    f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
+    total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
+    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t74*t96
+    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t95
+    H_AB_theta_coast_dvX = t75*theta_ddot_A_coast_dvX
+    f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
+    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t76*t99
+    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t98
+    H_CD_theta_coast_dvX = t77*theta_ddot_C_coast_dvX
+    f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
+    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t101*t67
+    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t100
+    H_E_theta_coast_dvX = t78*theta_ddot_E_coast_dvX
+    f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
+    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t104*t71
+    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t103
+    H_F_theta_coast_dvX = t79*theta_ddot_F_coast_dvX
+    f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
+    total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
+    f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_2 + H_CD_s_coast_dvX*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_2 + H_E_s_coast_dvX*inv_leg_jac_E_0_2 + H_E_theta_coast_dvX*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_2 + H_F_s_coast_dvX*inv_leg_jac_F_0_2 + H_F_theta_coast_dvX*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvX = Ipyy*rY_ddot_coast_dvX
+    total_moment_y_coast_dvX = H_AB_s_coast_dvX*r_A_z + H_CD_s_coast_dvX*r_C_z + H_E_s_coast_dvX*r_E_z + H_F_s_coast_dvX*r_F_z - f_leg_AB_z_coast_dvX*r_A_x - f_leg_CD_z_coast_dvX*r_C_x - f_leg_E_z_coast_dvX*r_E_x - f_leg_F_z_coast_dvX*r_F_x + momentum_rate_body_y_coast_dvX
+    F_Y_coast_dvX = rY_dY*total_moment_y_coast_dvX + total_force_y_coast_dvX
+    f_platform_z_coast_dvX = -MS_x*rY_ddot_coast_dvX
+    total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
+    F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
+    w_x_r_A_z_dvY = -t57
+    phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
+    t105 = phi_dot_A*u_A_x
+    t106 = 2.5*t105
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t106
+    theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
+    t107 = 2.5*u_A_y
+    t108 = phi_dot_A*t107
+    t109 = 2.5*u_A_z
+    t110 = t109*theta_dot_A
+    t111 = inv_cphi_A*u_A_x
+    t112 = -t108 + t110*t111
+    t113 = t107*theta_dot_A
+    t114 = phi_dot_A*t109
+    t115 = t111*t114 - t113
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t112 + t115*theta_dot_A_dvY
+    t116 = -t111*t113 - t114
+    t117 = -t108*t111 - t110
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t116 + t117*theta_dot_A_dvY
+    q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
+    w_x_r_C_z_dvY = -t61
+    w_x_r_E_z_dvY = -t65
+    t118 = d_C_x*inv_ry_rate_det
+    t119 = 2.0*p_E_z_dot*t118
+    t120 = d_E_x*inv_ry_rate_det
+    t121 = 2.0*p_C_z_dot*t120
+    t122 = d_C_x*t120
+    t123 = 2.0*Y_dot
+    t124 = t120*(d_C_z*rY_dot - t92)
+    t125 = t118*(d_E_z*rY_dot - t91)
+    t126 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
+    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t123 - d_E_x*t123) + q3_dot_dvY*t93 + rY_dY*t126 - rY_dot*t122*w_x_r_C_z_dvY + rY_dot*t122*w_x_r_E_z_dvY + t119*w_x_r_E_z_dvY - t121*w_x_r_C_z_dvY + t124*total_dp_C_0_1 - t125*total_dp_E_0_1
+    t127 = rY_dot*total_dp_A_0_1
+    t128 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t127 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t128 + rY_ddot_coast_dvY*t94 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t129 = rY_dY*w_x_r_A_x
+    t130 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t127 - inv_leg_jac_A_1_2*t129 - inv_leg_jac_A_1_2*t130 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t131 = K0_AB*s_ddot_A_coast_dvY
+    t132 = 1.25*K0_AB
+    t133 = t105*t132
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t60 - phi_dot_A_dvY*t133 + t131
+    phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
+    t134 = phi_dot_C*u_C_x
+    t135 = 2.5*t134
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t135
+    theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
+    t136 = 2.5*u_C_y
+    t137 = phi_dot_C*t136
+    t138 = 2.5*u_C_z
+    t139 = t138*theta_dot_C
+    t140 = inv_cphi_C*u_C_x
+    t141 = -t137 + t139*t140
+    t142 = t136*theta_dot_C
+    t143 = phi_dot_C*t138
+    t144 = t140*t143 - t142
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t141 + t144*theta_dot_C_dvY
+    t145 = -t140*t142 - t143
+    t146 = -t137*t140 - t139
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t145 + t146*theta_dot_C_dvY
+    t147 = rY_dot*total_dp_C_0_1
+    t148 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t147 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t148 + rY_ddot_coast_dvY*t97 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t149 = rY_dY*w_x_r_C_x
+    t150 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t147 - inv_leg_jac_C_1_2*t149 - inv_leg_jac_C_1_2*t150 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t151 = K0_AB*s_ddot_C_coast_dvY
+    t152 = t132*t134
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t63 - phi_dot_C_dvY*t152 + t151
+    phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
+    t153 = phi_dot_E*u_E_x
+    t154 = 2.5*t153
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t154
+    theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
+    t155 = 2.5*u_E_y
+    t156 = phi_dot_E*t155
+    t157 = 2.5*u_E_z
+    t158 = t157*theta_dot_E
+    t159 = inv_cphi_E*u_E_x
+    t160 = -t156 + t158*t159
+    t161 = t155*theta_dot_E
+    t162 = phi_dot_E*t157
+    t163 = t159*t162 - t161
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t160 + t163*theta_dot_E_dvY
+    t164 = -t159*t161 - t162
+    t165 = -t156*t159 - t158
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t164 + t165*theta_dot_E_dvY
+    t166 = rY_dot*total_dp_E_0_1
+    t167 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t166 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t167 + rY_ddot_coast_dvY*t64 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t168 = rY_dY*w_x_r_E_x
+    t169 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t166 - inv_leg_jac_E_1_2*t168 - inv_leg_jac_E_1_2*t169 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t170 = ml*s_ddot_E_coast_dvY
+    t171 = 1.25*ml*t153
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t68 - phi_dot_E_dvY*t171 + t170
+    w_x_r_F_z_dvY = -t69
+    phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
+    w_x_r_F_x_dvY = rY_dY*r_F_z
+    t172 = phi_dot_F*u_F_x
+    t173 = 2.18*t172
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t173
+    theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
+    t174 = 2.18*u_F_y
+    t175 = phi_dot_F*t174
+    t176 = 2.18*u_F_z
+    t177 = t176*theta_dot_F
+    t178 = inv_cphi_F*u_F_x
+    t179 = -t175 + t177*t178
+    t180 = t174*theta_dot_F
+    t181 = phi_dot_F*t176
+    t182 = t178*t181 - t180
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t179 + t182*theta_dot_F_dvY
+    t183 = -t178*t180 - t181
+    t184 = -t175*t178 - t177
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t183 + t184*theta_dot_F_dvY
+    t185 = rY_dot*w_x_r_F_x_dvY
+    t186 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t185 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t186 + rY_ddot_coast_dvY*t102 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t187 = rY_dY*w_x_r_F_x
+    t188 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t185 - inv_leg_jac_F_1_2*t187 - inv_leg_jac_F_1_2*t188 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t189 = ms*s_ddot_F_coast_dvY
+    t190 = 1.09*ms*t172
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t72 - phi_dot_F_dvY*t190 + t189
+    t191 = 2.0*rY_dot
+    f_platform_x_coast_dvY = -MS_x*rY_dY*t191 + MS_z*rY_ddot_coast_dvY
+    total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
+    t192 = 2.0*K1_AB
+    t193 = cphi_A*t192
+    t194 = t193*theta_dot_A_dvY
+    t195 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t131*t74 + t194*t195
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t127 - inv_leg_jac_A_2_2*t129 - inv_leg_jac_A_2_2*t130 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t196 = t193*t195
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t196 - t105*t194 + t75*theta_ddot_A_coast_dvY
+    f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
+    t197 = cphi_C*t192
+    t198 = t197*theta_dot_C_dvY
+    t199 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t151*t76 + t198*t199
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t147 - inv_leg_jac_C_2_2*t149 - inv_leg_jac_C_2_2*t150 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t200 = t197*t199
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t200 - t134*t198 + t77*theta_ddot_C_coast_dvY
+    f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
+    t201 = 2.0*K1_E*cphi_E
+    t202 = t201*theta_dot_E_dvY
+    t203 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t170*t67 + t202*t203
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t166 - inv_leg_jac_E_2_2*t168 - inv_leg_jac_E_2_2*t169 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t204 = t201*t203
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t204 - t153*t202 + t78*theta_ddot_E_coast_dvY
+    f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
+    t205 = 2.0*K1_F*cphi_F
+    t206 = t205*theta_dot_F_dvY
+    t207 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t189*t71 + t206*t207
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t185 - inv_leg_jac_F_2_2*t187 - inv_leg_jac_F_2_2*t188 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t208 = t205*t207
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t208 - t172*t206 + t79*theta_ddot_F_coast_dvY
+    f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
+    total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
+    f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
+    total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
+    F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t191*t73
+    total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
+    F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    w_x_r_A_z_dvZ = -t80
+    p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
+    phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t106
+    theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t112 + t115*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t116 + t117*theta_dot_A_dvZ
+    q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
+    w_x_r_C_z_dvZ = -t82
+    p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
+    w_x_r_E_z_dvZ = -t84
+    p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
+    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t121 + p_E_z_dot_dvZ*t119 + q3_dot_dvZ*t93 + rY_dZ*t126 - rY_dot*t122*w_x_r_C_z_dvZ + rY_dot*t122*w_x_r_E_z_dvZ + t124*total_dp_C_0_2 - t125*total_dp_E_0_2
+    t209 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t209 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t128 + rY_ddot_coast_dvZ*t94 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t210 = rY_dZ*w_x_r_A_x
+    t211 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t209 - inv_leg_jac_A_1_2*t210 - inv_leg_jac_A_1_2*t211 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t212 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t60 - phi_dot_A_dvZ*t133 + t212
+    phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t135
+    theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t141 + t144*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t145 + t146*theta_dot_C_dvZ
+    t213 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t213 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t148 + rY_ddot_coast_dvZ*t97 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t214 = rY_dZ*w_x_r_C_x
+    t215 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t213 - inv_leg_jac_C_1_2*t214 - inv_leg_jac_C_1_2*t215 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t216 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t63 - phi_dot_C_dvZ*t152 + t216
+    phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t154
+    theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t160 + t163*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t164 + t165*theta_dot_E_dvZ
+    t217 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t217 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t167 + rY_ddot_coast_dvZ*t64 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t218 = rY_dZ*w_x_r_E_x
+    t219 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t217 - inv_leg_jac_E_1_2*t218 - inv_leg_jac_E_1_2*t219 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t220 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t68 - phi_dot_E_dvZ*t171 + t220
+    w_x_r_F_z_dvZ = -t86
+    p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
+    phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
+    w_x_r_F_x_dvZ = rY_dZ*r_F_z
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t173
+    theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t179 + t182*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t183 + t184*theta_dot_F_dvZ
+    t221 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t221 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t186 + rY_ddot_coast_dvZ*t102 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t222 = rY_dZ*w_x_r_F_x
+    t223 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t221 - inv_leg_jac_F_1_2*t222 - inv_leg_jac_F_1_2*t223 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t224 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t72 - phi_dot_F_dvZ*t190 + t224
+    f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t191*t89
+    total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t196*theta_dot_A_dvZ + t212*t74
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t209 - inv_leg_jac_A_2_2*t210 - inv_leg_jac_A_2_2*t211 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t196 - t105*t193*theta_dot_A_dvZ + t75*theta_ddot_A_coast_dvZ
+    f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t200*theta_dot_C_dvZ + t216*t76
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t213 - inv_leg_jac_C_2_2*t214 - inv_leg_jac_C_2_2*t215 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t200 - t134*t197*theta_dot_C_dvZ + t77*theta_ddot_C_coast_dvZ
+    f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t204*theta_dot_E_dvZ + t220*t67
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t217 - inv_leg_jac_E_2_2*t218 - inv_leg_jac_E_2_2*t219 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t204 - t153*t201*theta_dot_E_dvZ + t78*theta_ddot_E_coast_dvZ
+    f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t208*theta_dot_F_dvZ + t224*t71
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t221 - inv_leg_jac_F_2_2*t222 - inv_leg_jac_F_2_2*t223 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t208 - t172*t205*theta_dot_F_dvZ + t79*theta_ddot_F_coast_dvZ
+    f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
+    total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
+    f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
+    total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
+    F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t191*t88
+    total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
+    F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
+    C_0_0 = 0.5*total_force_x_coast_dvX
+    C_0_1 = 0.5*total_force_x_coast_dvY
+    C_0_2 = 0.5*total_force_x_coast_dvZ
+    C_1_0 = 0.5*F_Y_coast_dvX
+    C_1_1 = 0.5*F_Y_coast_dvY
+    C_1_2 = 0.5*F_Y_coast_dvZ
+    C_2_0 = 0.5*F_Z_coast_dvX
+    C_2_1 = 0.5*F_Z_coast_dvY
+    C_2_2 = 0.5*F_Z_coast_dvZ
+
+    # -- actuator_form --
+    s_rY_dot = c_rY*rY_dot
+    t225 = 0.08*s_rY_dot
+    r_A_x_dot = t225
+    c_rY_dot = -rY_dot*s_rY
+    r_A_z_dot = 0.08*c_rY_dot
+    t226 = r_A_x_dot + r_A_z_dot
+    r_F_x_dot = t226
+    r_F_z_dot = r_A_z_dot - t225
+    d_F_z_dot = Z_dot + r_F_z_dot
+    u_F_z_dot = 0.9174311926605505*d_F_z_dot
+    t227 = 2.0*Y
+    t228 = 2.0*Z + 0.16*c_rY - 3.2
+    t229 = 0.16*Z + 0.0128*c_rY - 0.256
+    t230 = -0.0128*s_rY + t229
+    reach_arg_F_dot = Y_dot*(1.5 - t227) + Z_dot*(0.16*s_rY - t228) - c_rY_dot*t230 + s_rY_dot*t230
+    reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
+    q1_dot = X_dot + reach_F_dot + t226
+    d_F_x_dot = X_dot - q1_dot + r_F_x_dot
+    u_F_x_dot = 0.9174311926605505*d_F_x_dot
+    inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
+    inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
+    t231 = 0.12*c_rY_dot
+    t232 = 0.1*s_rY_dot
+    r_C_x_dot = t231 - t232
+    t233 = X_dot - q3_dot
+    d_C_x_dot = r_C_x_dot + t233
+    t234 = 0.1*c_rY_dot
+    t235 = 0.12*s_rY_dot
+    r_C_z_dot = -t234 - t235
+    d_C_z_dot = Z_dot + r_C_z_dot
+    r_E_x_dot = -t231 - t232
+    d_E_x_dot = r_E_x_dot + t233
+    r_E_z_dot = -t234 + t235
+    d_E_z_dot = Z_dot + r_E_z_dot
+    ry_dC_dot_axis_x_r_dot = d_C_x*r_C_z_dot + d_C_x_dot*r_C_z - d_C_z*r_C_x_dot - d_C_z_dot*r_C_x
+    ry_dE_dot_axis_x_r_dot = d_E_x*r_E_z_dot + d_E_x_dot*r_E_z - d_E_z*r_E_x_dot - d_E_z_dot*r_E_x
+    ry_rate_det_dot = -d_C_x*ry_dE_dot_axis_x_r_dot - d_C_x_dot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_dot + d_E_x_dot*ry_dC_dot_axis_x_r
+    inv_ry_rate_det_dot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_dot
+    t236 = d_C_x*inv_ry_rate_det
+    t237 = d_C_x_dot*inv_ry_rate_det
+    t238 = d_E_x_dot*inv_ry_rate_det
+    t239 = d_E_x*inv_ry_rate_det
+    rY_dZ_dot = -d_C_z*t238 - d_C_z_dot*t239 + d_E_z*t237 + d_E_z_dot*t236 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t240 = inv_leg_jac_F_0_2*r_F_x_dot
+    t241 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t240 + rY_dZ_dot*t241
+    u_C_z_dot = 0.8*d_C_z_dot
+    u_C_x_dot = 0.8*d_C_x_dot
+    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
+    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
+    t242 = inv_leg_jac_C_0_2*r_C_x_dot
+    t243 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t242 + rY_dZ_dot*t243
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241
+    u_C_y_dot = 0.8*Y_dot
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t242 + rY_dY_dot*t243
+    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
+    d_A_z_dot = Z_dot + r_A_z_dot
+    u_A_z_dot = 0.8*d_A_z_dot
+    reach_arg_A_dot = Y_dot*(-t227 - 0.7) - Z_dot*t228 - c_rY_dot*t229
+    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
+    t244 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t244
+    d_A_x_dot = -q2_dot + t244
+    u_A_x_dot = 0.8*d_A_x_dot
+    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
+    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
+    t245 = inv_leg_jac_A_0_2*r_A_x_dot
+    t246 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t245 + rY_dZ_dot*t246
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t245 + rY_dY_dot*t246
+    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
+    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
+    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
+    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
+    dX_dq_fwd_1_dot = -dq1_dY_dot
+    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
+    dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    t247 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t248 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    dX_dq_1_dot = -dX_dq_2*t247 - dX_dq_2_dot*t248 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
+    dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
+    dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    dY_dq_1_dot = -dY_dq_2*t247 - dY_dq_2_dot*t248 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
+    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t247 - inv_robot_lu_U_2_2_dot*t248
+    dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
+    t249 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ
+    t250 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY
+    t251 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ
+    Cq_0_0 = dX_dq_0*t249 + dY_dq_0*t250 + dZ_dq_0*t251
+    t252 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ
+    t253 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY
+    t254 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ
+    Cq_0_1 = dX_dq_0*t252 + dY_dq_0*t253 + dZ_dq_0*t254
+    t255 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ
+    t256 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY
+    t257 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ
+    Cq_0_2 = dX_dq_0*t255 + dY_dq_0*t256 + dZ_dq_0*t257
+    Cq_1_0 = dX_dq_1*t249 + dY_dq_1*t250 + dZ_dq_1*t251
+    Cq_1_1 = dX_dq_1*t252 + dY_dq_1*t253 + dZ_dq_1*t254
+    Cq_1_2 = dX_dq_1*t255 + dY_dq_1*t256 + dZ_dq_1*t257
+    Cq_2_0 = dX_dq_2*t249 + dY_dq_2*t250 + inv_robot_lu_U_2_2*t251
+    Cq_2_1 = dX_dq_2*t252 + dY_dq_2*t253 + inv_robot_lu_U_2_2*t254
+    Cq_2_2 = dX_dq_2*t255 + dY_dq_2*t256 + inv_robot_lu_U_2_2*t257
+
+    # -- outputs --
+    coriolis[0, 0] = Cq_0_0
+    coriolis[0, 1] = Cq_0_1
+    coriolis[0, 2] = Cq_0_2
+    coriolis[1, 0] = Cq_1_0
+    coriolis[1, 1] = Cq_1_1
+    coriolis[1, 2] = Cq_1_2
+    coriolis[2, 0] = Cq_2_0
+    coriolis[2, 1] = Cq_2_1
+    coriolis[2, 2] = Cq_2_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_batch(x, xd, theta, coriolis, status):
+    """``actuator_coriolis_matrix`` over the first axis of x, xd, coriolis (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("actuator_coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("actuator_coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_coriolis_matrix_batch: theta must have shape (19,)")
+    if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
+        raise ValueError("actuator_coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_coriolis_matrix(x[i], xd[i], theta, coriolis[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics(x, xd, tau, theta, xdd):
+    """Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("forward_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("forward_dynamics: xd must have shape (3,)")
+    if tau.shape != (3,):
+        raise ValueError("forward_dynamics: tau must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("forward_dynamics: theta must have shape (19,)")
+    if xdd.shape != (3,):
+        raise ValueError("forward_dynamics: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    tau1 = tau[0]
+    tau2 = tau[1]
+    tau3 = tau[2]
+
+    # -- ry_solve --
+    ry_k0 = 0.05 - 0.2*Y
+    ry_ks = -0.48*Z
+    ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
+    ry_nc = -0.2*Z
+    ry_ns = -0.24*Z
+    t0 = 0.0576*ry_k0
+    t1 = 0.5*(ry_ks*ry_ks)
+    ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
+    ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
+    ry_a2 = 0.1152*ry_n0 - t0 - t1
+    t2 = 2.0*ry_ks
+    ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
+    ry_b2 = 0.048*ry_k0
+    t3 = ry_a0 + ry_a2
+    ry_poly0 = ry_a1 + t3
+    t4 = 2.0*ry_b1
+    t5 = 4.0*ry_b2
+    ry_poly1 = t4 + t5
+    ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
+    ry_poly3 = t4 - t5
+    ry_poly4 = -ry_a1 + t3
+    t6 = -ry_poly1
+    t7 = -ry_poly3
+    ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
+    t8 = 4.0*ry_poly0
+    t9 = -3.0*ry_poly1
+    ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
+    ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
+    ry_descartes3 = t6 + t8
+    ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
+    ry_guess_newton1 = -ry_guess_step1 - 0.374885
+    t10 = ry_guess_newton1*ry_poly4
+    t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
+    t12 = ry_guess_newton1*t11 + ry_poly1
+    ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
+    ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    if not (ry_root == ry_root):
+        return 1
+    t13 = (ry_root*ry_root)
+    t14 = t13 + 1.0
+    ry_polish_inv = (1.0/(t14))
+    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    ry_polish_s = 2.0*ry_polish_inv*ry_root
+    ry_polish_h = -0.48*ry_polish_c
+    ry_polish_k = ry_k0 + ry_ks*ry_polish_s
+    ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
+    ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
+    t15 = (ry_polish_h*ry_polish_h)
+    t16 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+
+    # -- inverse_kinematics --
+    t17 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t17)
+    s_rY = 2.0*inv_one_plus_W2*ry_newton1
+    ry_h = -0.48*c_rY
+    if not (ry_h != 0.0):
+        return 4
+    inv_ry_h = (1.0/(ry_h))
+    q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
+    t18 = 0.12*c_rY
+    t19 = 0.1*s_rY
+    r_C_x = t18 - t19
+    t20 = 0.1*c_rY
+    t21 = 0.12*s_rY
+    r_C_z = -t20 - t21
+    t22 = X - q3
+    d_C_x = r_C_x + t22
+    if not (d_C_x < 0.0):
+        return 5
+    d_C_y = Y - 0.3
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 6
+    r_E_x = -t18 - t19
+    r_E_z = -t20 + t21
+    d_E_x = r_E_x + t22
+    if not (d_E_x < 0.0):
+        return 7
+    d_E_y = Y - 0.2
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_y = 0.8*d_E_y
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 8
+    ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
+    ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
+    ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
+    if not (ry_rate_det != 0.0):
+        return 9
+    t23 = Y - 0.75
+    t24 = 0.08*s_rY
+    t25 = -t24
+    t26 = 0.08*c_rY
+    t27 = Z - 1.6
+    t28 = t26 + t27
+    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 10
+    reach_F = math.sqrt(reach_arg_F)
+    t29 = X + t24
+    q1 = reach_F + t26 + t29
+    t30 = Y + 0.35
+    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 11
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t29
+    r_A_x = t24
+    r_A_z = t26
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 12
+    d_A_y = t30
+    d_A_z = r_A_z + t27
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 13
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t25
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 14
+    d_F_y = t23
+    d_F_z = r_F_z + t27
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 15
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t31 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t31
+    t32 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t32
+    t33 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t31*t33
+    inv_leg_jac_A_1_2 = -t32*t33
+    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t34*u_A_z
+    inv_leg_jac_A_2_2 = t34*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t35 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t35
+    t36 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t36
+    t37 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t35*t37
+    inv_leg_jac_C_1_2 = -t36*t37
+    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t38*u_C_z
+    inv_leg_jac_C_2_2 = t38*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t39 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t39
+    t40 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t40
+    t41 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t39*t41
+    inv_leg_jac_E_1_2 = -t40*t41
+    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t42*u_E_z
+    inv_leg_jac_E_2_2 = t42*u_E_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t43 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t43
+    t44 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t44
+    t45 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t43*t45
+    inv_leg_jac_F_1_2 = -t44*t45
+    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t46*u_F_z
+    inv_leg_jac_F_2_2 = t46*u_F_y
+    inv_ry_rate_det = (1.0/(ry_rate_det))
+    rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
+    rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+
+    # -- rates --
+    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    t52 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t52*u_A_x
+    t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t53*u_A_z - t54*u_A_y
+    velocity_product_A_z = -t53*u_A_y - t54*u_A_z
+    t55 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t55*u_C_x
+    t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t56*u_C_z - t57*u_C_y
+    velocity_product_C_z = -t56*u_C_y - t57*u_C_z
+    t58 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t58*u_E_x
+    t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t59*u_E_z - t60*u_E_y
+    velocity_product_E_z = -t59*u_E_y - t60*u_E_z
+    t61 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t61*u_F_x
+    t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t62*u_F_z - t63*u_F_y
+    velocity_product_F_z = -t62*u_F_y - t63*u_F_z
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t64 = 0.390625*mt
+    t65 = 0.390625*ml
+    t66 = Ilxx - Ilzz + t65
+    K1_AB = Itxx - Itzz + t64 + t66
+    t67 = Ilyy + t65
+    K2_AB = Ityy + t64 + t67
+    K3_AB = Ilzz + Itzz
+    K1_E = t66
+    K2_E = t67
+    t68 = 0.297025*ms
+    K1_F = Isxx - Iszz + t68
+    K2_F = Isyy + t68
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 18
+    t69 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
+    t70 = K0_AB*dq2_dY
+    t71 = 0.625*K0_AB
+    t72 = cphi_A*t71
+    H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
+    t73 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
+    t74 = K0_AB*dq3_dY
+    t75 = cphi_C*t71
+    H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
+    t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
+    t77 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
+    t78 = ml*s_ddot_E_dddY
+    t79 = 0.625*cphi_E
+    t80 = ml*t79
+    H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
+    t81 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
+    t82 = dq1_dY*ms
+    t83 = 0.545*cphi_F
+    t84 = ms*t83
+    H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t85 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
+    t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t86*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t87 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
+    t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t88*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
+    t89 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t89*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
+    t90 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t90*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t91 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
+    t92 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
+    t93 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
+    t94 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
+    t95 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
+    t96 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
+    t97 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
+    t98 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t89*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t90*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- link_dynamics --
+    t99 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
+    H_AB_theta_rest = t99*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
+    H_CD_theta_rest = t99*u_C_y
+    t100 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
+    H_E_theta_rest = t100*u_E_y
+    t101 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
+    H_F_theta_rest = t101*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- accelerations --
+    t102 = (Y_dot*Y_dot)
+    t103 = rY_dot*w_x_r_E_z
+    t104 = X_dot - q3_dot
+    t105 = rY_dot*w_x_r_C_z
+    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
+    t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
+    t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
+    t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
+    t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
+
+    # -- link_dynamics --
+    t110 = K0_AB*s_ddot_A_coast
+    t111 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
+    t112 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
+    t113 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
+    t114 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
+    t115 = ml*s_ddot_E_coast
+    t116 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
+    t117 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
+    t118 = ms*s_ddot_F_coast
+    t119 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
+    t120 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
+
+    # -- leg_forces --
+    f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
+    f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
+    f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
+    f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
+    f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
+    f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
+    f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
+    f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
+    t121 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
+    n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
+
+    # -- assembly --
+    total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
+    total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
+    total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
+    total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
+    F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
+    F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
+
+    # -- standard_form --
+    velocity_force_Y = F_Y_coast - F_Y_rest
+    velocity_force_Z = F_Z_coast - F_Z_rest
+
+    # -- forward_dynamics --
+    fd_rhs_0 = tau1 + tau2 + tau3 - total_force_x_coast
+    fd_rhs_1 = -F_Y_rest + dq1_dY*tau1 + dq2_dY*tau2 + dq3_dY*tau3 - velocity_force_Y
+    fd_rhs_2 = -F_Z_rest + dq1_dZ*tau1 + dq2_dZ*tau2 + dq3_dZ*tau3 - velocity_force_Z
+    inv_total_force_x_dddX = (1.0/(total_force_x_dddX))
+    M_L_1_0 = inv_total_force_x_dddX*total_force_x_dddY
+    M_L_2_0 = inv_total_force_x_dddX*total_force_x_dddZ
+    M_U_1_1 = F_Y_dddY - M_L_1_0*total_force_x_dddY
+    if not (M_U_1_1 != 0.0):
+        return 19
+    M_U_1_2 = F_Y_dddZ - M_L_1_0*total_force_x_dddZ
+    inv_M_U_1_1 = (1.0/(M_U_1_1))
+    M_L_2_1 = inv_M_U_1_1*(F_Y_dddZ - M_L_2_0*total_force_x_dddY)
+    M_U_2_2 = F_Z_dddZ - M_L_2_0*total_force_x_dddZ - M_L_2_1*M_U_1_2
+    if not (M_U_2_2 != 0.0):
+        return 20
+    xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
+    xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
+    inv_M_U_2_2 = (1.0/(M_U_2_2))
+    xdd_2 = inv_M_U_2_2*xdd_fwd_2
+    xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1)
+    xdd_0 = inv_total_force_x_dddX*(fd_rhs_0 - total_force_x_dddY*xdd_1 - total_force_x_dddZ*xdd_2)
+
+    # -- outputs --
+    xdd[0] = xdd_0
+    xdd[1] = xdd_1
+    xdd[2] = xdd_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_batch(x, xd, tau, theta, xdd, status):
+    """``forward_dynamics`` over the first axis of x, xd, tau, xdd (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: xd must have shape (N, 3), status (N,)")
+    if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: tau must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("forward_dynamics_batch: theta must have shape (19,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: xdd must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = forward_dynamics(x[i], xd[i], tau[i], theta, xdd[i])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -37,6 +37,9 @@ STATUS = {
     14: 'link F is parallel to its track (singular leg)',
     15: 'singular pose (the robot Jacobian does not exist)',
     16: 'singular pose (the robot Jacobian does not exist)',
+    17: 'mass matrix singular (a numerically degenerate pose)',
+    18: 'mass matrix singular (a numerically degenerate pose)',
+    19: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -3012,6 +3015,3726 @@ def regressor_barycentric_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 70), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor_barycentric(x[i], xd[i], xdd[i], phi[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix(x, theta, mass):
+    """Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("mass_matrix: x must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("mass_matrix: theta must have shape (19,)")
+    if mass.shape != (3, 3):
+        raise ValueError("mass_matrix: mass must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t34 = 0.390625*mt
+    t35 = 0.390625*ml
+    t36 = Ilxx - Ilzz + t35
+    K1_AB = Itxx - Itzz + t34 + t36
+    t37 = Ilyy + t35
+    K2_AB = Ityy + t34 + t37
+    K3_AB = Ilzz + Itzz
+    K1_E = t36
+    K2_E = t37
+    t38 = 0.297025*ms
+    K1_F = Isxx - Iszz + t38
+    K2_F = Isyy + t38
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 17
+    t39 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
+    t40 = K0_AB*dq2_dY
+    t41 = 0.625*K0_AB
+    t42 = cphi_A*t41
+    H_AB_s_dddY = phi_ddot_A_dddY*t42 + t40
+    t43 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t43
+    t44 = K0_AB*dq3_dY
+    t45 = cphi_C*t41
+    H_CD_s_dddY = phi_ddot_C_dddY*t45 + t44
+    t46 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t46
+    t47 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t47
+    t48 = ml*s_ddot_E_dddY
+    t49 = 0.625*cphi_E
+    t50 = ml*t49
+    H_E_s_dddY = phi_ddot_E_dddY*t50 + t48
+    t51 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t51
+    t52 = dq1_dY*ms
+    t53 = 0.545*cphi_F
+    t54 = ms*t53
+    H_F_s_dddY = phi_ddot_F_dddY*t54 + t52
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t55 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t55
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39
+    t56 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t56*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t57 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t44*t57
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t43
+    t58 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t58*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t48*t49
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t47
+    t59 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t59*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t52*t53
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t51
+    t60 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t60*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t61 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t61 + inv_leg_jac_A_1_2
+    t62 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t42 + t62
+    t63 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t63 + inv_leg_jac_C_1_2
+    t64 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t45 + t64
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t46
+    t65 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t65 + inv_leg_jac_E_1_2
+    t66 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t50 + t66
+    t67 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t67 + inv_leg_jac_F_1_2
+    t68 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t54 + t68
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t55*t62
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t61 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t56*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t57*t64
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t63 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t58*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t49*t66
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t65 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t59*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t53*t68
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t67 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t60*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- outputs --
+    mass[0, 0] = total_force_x_dddX
+    mass[0, 1] = total_force_x_dddY
+    mass[0, 2] = total_force_x_dddZ
+    mass[1, 0] = total_force_x_dddY
+    mass[1, 1] = F_Y_dddY
+    mass[1, 2] = F_Y_dddZ
+    mass[2, 0] = total_force_x_dddZ
+    mass[2, 1] = F_Y_dddZ
+    mass[2, 2] = F_Z_dddZ
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_batch(x, theta, mass, status):
+    """``mass_matrix`` over the first axis of x, mass (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("mass_matrix_batch: x must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("mass_matrix_batch: theta must have shape (19,)")
+    if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
+        raise ValueError("mass_matrix_batch: mass must have shape (N, 3, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = mass_matrix(x[i], theta, mass[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix(x, xd, theta, coriolis):
+    """Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    coriolis: (3, 3) C; C·xd in N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("coriolis_matrix: theta must have shape (19,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+
+    # -- rates --
+    ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
+    ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
+    ry_mu_dot = -ry_reach_dot
+    rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
+    s_rY_dot = c_rY*rY_dot
+    inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
+    inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
+    ry_reach_arg_dY_dot = -2.0*Y_dot
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t31 = 0.390625*mt
+    t32 = 0.390625*ml
+    t33 = Ilxx - Ilzz + t32
+    K1_AB = Itxx - Itzz + t31 + t33
+    t34 = Ilyy + t32
+    K2_AB = Ityy + t31 + t34
+    K3_AB = Ilzz + Itzz
+    K1_E = t33
+    K2_E = t34
+    t35 = 0.297025*ms
+    K1_F = Isxx - Iszz + t35
+    K2_F = Isyy + t35
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- jacobians --
+    total_dp_A_0_1 = rY_dY*r_A_z
+    total_dp_A_0_2 = rY_dZ*r_A_z
+    total_dp_C_0_1 = rY_dY*r_C_z
+    total_dp_C_0_2 = rY_dZ*r_C_z
+    total_dp_E_0_1 = rY_dY*r_E_z
+    total_dp_E_0_2 = rY_dZ*r_E_z
+
+    # -- standard_form --
+    w_x_r_A_z_dvY = -rY_dY*r_A_x
+    phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
+    t36 = phi_dot_A*u_A_x
+    t37 = 2.5*t36
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t37
+    theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
+    t38 = 2.5*u_A_y
+    t39 = phi_dot_A*t38
+    t40 = 2.5*u_A_z
+    t41 = t40*theta_dot_A
+    t42 = inv_cphi_A*u_A_x
+    t43 = -t39 + t41*t42
+    t44 = t38*theta_dot_A
+    t45 = phi_dot_A*t40
+    t46 = t42*t45 - t44
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t43 + t46*theta_dot_A_dvY
+    t47 = -t42*t44 - t45
+    t48 = -t39*t42 - t41
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t47 + t48*theta_dot_A_dvY
+    t49 = (inv_ry_mu*inv_ry_mu)
+    inv_ry_mu_dot_dvY = -ry_mu_dY*t49
+    s_rY_dot_dvY = c_rY*rY_dY
+    t50 = (inv_s_rY*inv_s_rY)
+    inv_s_rY_dot_dvY = -s_rY_dot_dvY*t50
+    inv_ry_reach_dot_dvY = -(inv_ry_reach*inv_ry_reach)*ry_reach_dY
+    ry_reach_arg_ddot_coast_dvY = 2.0*ry_reach_arg_dY_dot
+    ry_reach_ddot_coast_dvY = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast_dvY + 0.5*inv_ry_reach_dot*ry_reach_arg_dY + 0.5*inv_ry_reach_dot_dvY*ry_reach_arg_dot
+    ry_mu_ddot_coast_dvY = -ry_reach_ddot_coast_dvY
+    t51 = Z*t49
+    t52 = 2.0*Z*inv_ry_mu
+    t53 = Z_dot*inv_ry_mu - ry_mu_dot*t51
+    t54 = inv_s_rY*t49
+    t55 = inv_ry_mu_dot*inv_s_rY
+    rY_ddot_coast_dvY = inv_ry_mu_dot_dvY*inv_s_rY*(Z_dot - ry_mu_dot*t52) - inv_s_rY*ry_mu_ddot_coast_dvY*t51 + inv_s_rY_dot_dvY*t53 + ry_mu_dY*(-Z_dot*t54 - inv_s_rY_dot*t51 - t52*t55)
+    t56 = rY_dot*total_dp_A_0_1
+    t57 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    t58 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t56 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t57 + rY_ddot_coast_dvY*t58 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t59 = rY_dY*w_x_r_A_x
+    t60 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t56 - inv_leg_jac_A_1_2*t59 - inv_leg_jac_A_1_2*t60 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t61 = K0_AB*s_ddot_A_coast_dvY
+    t62 = 0.625*K0_AB
+    t63 = cphi_A*t62
+    t64 = 1.25*K0_AB
+    t65 = t36*t64
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t63 - phi_dot_A_dvY*t65 + t61
+    w_x_r_C_z_dvY = -rY_dY*r_C_x
+    phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
+    t66 = phi_dot_C*u_C_x
+    t67 = 2.5*t66
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t67
+    theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
+    t68 = 2.5*u_C_y
+    t69 = phi_dot_C*t68
+    t70 = 2.5*u_C_z
+    t71 = t70*theta_dot_C
+    t72 = inv_cphi_C*u_C_x
+    t73 = -t69 + t71*t72
+    t74 = t68*theta_dot_C
+    t75 = phi_dot_C*t70
+    t76 = t72*t75 - t74
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t73 + t76*theta_dot_C_dvY
+    t77 = -t72*t74 - t75
+    t78 = -t69*t72 - t71
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t77 + t78*theta_dot_C_dvY
+    t79 = rY_dot*total_dp_C_0_1
+    t80 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    t81 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t79 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t80 + rY_ddot_coast_dvY*t81 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t82 = rY_dY*w_x_r_C_x
+    t83 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t79 - inv_leg_jac_C_1_2*t82 - inv_leg_jac_C_1_2*t83 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t84 = K0_AB*s_ddot_C_coast_dvY
+    t85 = cphi_C*t62
+    t86 = t64*t66
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t85 - phi_dot_C_dvY*t86 + t84
+    w_x_r_E_z_dvY = -rY_dY*r_E_x
+    phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
+    t87 = phi_dot_E*u_E_x
+    t88 = 2.5*t87
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t88
+    theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
+    t89 = phi_dot_E*t68
+    t90 = 2.5*u_E_z
+    t91 = t90*theta_dot_E
+    t92 = inv_cphi_E*u_E_x
+    t93 = -t89 + t91*t92
+    t94 = t68*theta_dot_E
+    t95 = phi_dot_E*t90
+    t96 = t92*t95 - t94
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t93 + t96*theta_dot_E_dvY
+    t97 = -t92*t94 - t95
+    t98 = -t89*t92 - t91
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t97 + t98*theta_dot_E_dvY
+    t99 = rY_dot*total_dp_E_0_1
+    t100 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    t101 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t99 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t100 + rY_ddot_coast_dvY*t101 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t102 = rY_dY*w_x_r_E_x
+    t103 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t102 - inv_leg_jac_E_1_2*t103 - inv_leg_jac_E_1_2*t99 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t104 = ml*s_ddot_E_coast_dvY
+    t105 = 0.625*cphi_E
+    t106 = ml*t105
+    t107 = 1.25*ml*t87
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t106 - phi_dot_E_dvY*t107 + t104
+    w_x_r_F_z_dvY = -rY_dY*r_F_x
+    phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
+    w_x_r_F_x_dvY = rY_dY*r_F_z
+    t108 = phi_dot_F*u_F_x
+    t109 = 2.18*t108
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t109
+    theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
+    t110 = 2.18*u_F_y
+    t111 = phi_dot_F*t110
+    t112 = 2.18*u_F_z
+    t113 = t112*theta_dot_F
+    t114 = inv_cphi_F*u_F_x
+    t115 = -t111 + t113*t114
+    t116 = t110*theta_dot_F
+    t117 = phi_dot_F*t112
+    t118 = t114*t117 - t116
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t115 + t118*theta_dot_F_dvY
+    t119 = -t114*t116 - t117
+    t120 = -t111*t114 - t113
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t119 + t120*theta_dot_F_dvY
+    t121 = rY_dot*w_x_r_F_x_dvY
+    t122 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    t123 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t121 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t122 + rY_ddot_coast_dvY*t123 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t124 = rY_dY*w_x_r_F_x
+    t125 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t121 - inv_leg_jac_F_1_2*t124 - inv_leg_jac_F_1_2*t125 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t126 = ms*s_ddot_F_coast_dvY
+    t127 = 0.545*cphi_F
+    t128 = ms*t127
+    t129 = 1.09*ms*t108
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t128 - phi_dot_F_dvY*t129 + t126
+    t130 = 2.0*rY_dot
+    t131 = rY_dY*t130
+    f_platform_x_coast_dvY = -MS_x*t131 + MS_z*rY_ddot_coast_dvY
+    total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
+    t132 = 0.625*cphi_A
+    t133 = 2.0*K1_AB
+    t134 = cphi_A*t133
+    t135 = t134*theta_dot_A_dvY
+    t136 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t132*t61 + t135*t136
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t56 - inv_leg_jac_A_2_2*t59 - inv_leg_jac_A_2_2*t60 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t137 = t134*t136
+    t138 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t137 - t135*t36 + t138*theta_ddot_A_coast_dvY
+    f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
+    t139 = 0.625*cphi_C
+    t140 = cphi_C*t133
+    t141 = t140*theta_dot_C_dvY
+    t142 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t139*t84 + t141*t142
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t79 - inv_leg_jac_C_2_2*t82 - inv_leg_jac_C_2_2*t83 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t143 = t140*t142
+    t144 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t143 - t141*t66 + t144*theta_ddot_C_coast_dvY
+    f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
+    t145 = 2.0*K1_E*cphi_E
+    t146 = t145*theta_dot_E_dvY
+    t147 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t104*t105 + t146*t147
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t102 - inv_leg_jac_E_2_2*t103 - inv_leg_jac_E_2_2*t99 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t148 = t145*t147
+    t149 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t148 - t146*t87 + t149*theta_ddot_E_coast_dvY
+    f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
+    t150 = 2.0*K1_F*cphi_F
+    t151 = t150*theta_dot_F_dvY
+    t152 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t126*t127 + t151*t152
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t121 - inv_leg_jac_F_2_2*t124 - inv_leg_jac_F_2_2*t125 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t153 = t150*t152
+    t154 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t153 - t108*t151 + t154*theta_ddot_F_coast_dvY
+    f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
+    total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
+    f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
+    total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
+    F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t131
+    total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
+    F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    w_x_r_A_z_dvZ = -rY_dZ*r_A_x
+    p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
+    phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t37
+    theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t43 + t46*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t47 + t48*theta_dot_A_dvZ
+    s_rY_dot_dvZ = c_rY*rY_dZ
+    inv_s_rY_dot_dvZ = -s_rY_dot_dvZ*t50
+    rY_ddot_coast_dvZ = inv_ry_mu*inv_s_rY_dot + inv_s_rY_dot_dvZ*t53 - ry_mu_dot*t54 + t55
+    t155 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t155 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t57 + rY_ddot_coast_dvZ*t58 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t156 = rY_dZ*w_x_r_A_x
+    t157 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t155 - inv_leg_jac_A_1_2*t156 - inv_leg_jac_A_1_2*t157 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t158 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t63 - phi_dot_A_dvZ*t65 + t158
+    w_x_r_C_z_dvZ = -rY_dZ*r_C_x
+    p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
+    phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t67
+    theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t73 + t76*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t77 + t78*theta_dot_C_dvZ
+    t159 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t159 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t80 + rY_ddot_coast_dvZ*t81 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t160 = rY_dZ*w_x_r_C_x
+    t161 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t159 - inv_leg_jac_C_1_2*t160 - inv_leg_jac_C_1_2*t161 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t162 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t85 - phi_dot_C_dvZ*t86 + t162
+    w_x_r_E_z_dvZ = -rY_dZ*r_E_x
+    p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
+    phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t88
+    theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t93 + t96*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t97 + t98*theta_dot_E_dvZ
+    t163 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t163 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t100 + rY_ddot_coast_dvZ*t101 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t164 = rY_dZ*w_x_r_E_x
+    t165 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t163 - inv_leg_jac_E_1_2*t164 - inv_leg_jac_E_1_2*t165 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t166 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t106 - phi_dot_E_dvZ*t107 + t166
+    w_x_r_F_z_dvZ = -rY_dZ*r_F_x
+    p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
+    phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
+    w_x_r_F_x_dvZ = rY_dZ*r_F_z
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t109
+    theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t115 + t118*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t119 + t120*theta_dot_F_dvZ
+    t167 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t167 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t122 + rY_ddot_coast_dvZ*t123 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t168 = rY_dZ*w_x_r_F_x
+    t169 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t167 - inv_leg_jac_F_1_2*t168 - inv_leg_jac_F_1_2*t169 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t170 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t128 - phi_dot_F_dvZ*t129 + t170
+    t171 = rY_dZ*t130
+    f_platform_x_coast_dvZ = -MS_x*t171 + MS_z*rY_ddot_coast_dvZ
+    total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t132*t158 + t137*theta_dot_A_dvZ
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t155 - inv_leg_jac_A_2_2*t156 - inv_leg_jac_A_2_2*t157 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t137 - t134*t36*theta_dot_A_dvZ + t138*theta_ddot_A_coast_dvZ
+    f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t139*t162 + t143*theta_dot_C_dvZ
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t159 - inv_leg_jac_C_2_2*t160 - inv_leg_jac_C_2_2*t161 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t143 - t140*t66*theta_dot_C_dvZ + t144*theta_ddot_C_coast_dvZ
+    f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t105*t166 + t148*theta_dot_E_dvZ
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t163 - inv_leg_jac_E_2_2*t164 - inv_leg_jac_E_2_2*t165 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t148 - t145*t87*theta_dot_E_dvZ + t149*theta_ddot_E_coast_dvZ
+    f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t127*t170 + t153*theta_dot_F_dvZ
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t167 - inv_leg_jac_F_2_2*t168 - inv_leg_jac_F_2_2*t169 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t153 - t108*t150*theta_dot_F_dvZ + t154*theta_ddot_F_coast_dvZ
+    f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
+    total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
+    f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
+    total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
+    F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t171
+    total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
+    F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
+    C_0_1 = 0.5*total_force_x_coast_dvY
+    C_0_2 = 0.5*total_force_x_coast_dvZ
+    C_1_1 = 0.5*F_Y_coast_dvY
+    C_1_2 = 0.5*F_Y_coast_dvZ
+    C_2_1 = 0.5*F_Z_coast_dvY
+    C_2_2 = 0.5*F_Z_coast_dvZ
+
+    # -- outputs --
+    coriolis[0, 0] = 0.0
+    coriolis[0, 1] = C_0_1
+    coriolis[0, 2] = C_0_2
+    coriolis[1, 0] = 0.0
+    coriolis[1, 1] = C_1_1
+    coriolis[1, 2] = C_1_2
+    coriolis[2, 0] = 0.0
+    coriolis[2, 1] = C_2_1
+    coriolis[2, 2] = C_2_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_batch(x, xd, theta, coriolis, status):
+    """``coriolis_matrix`` over the first axis of x, xd, coriolis (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("coriolis_matrix_batch: theta must have shape (19,)")
+    if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
+        raise ValueError("coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = coriolis_matrix(x[i], xd[i], theta, coriolis[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def gravity(x, theta, g):
+    """Gravity vector g(x): the generalized force at rest.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    g: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("gravity: x must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("gravity: theta must have shape (19,)")
+    if g.shape != (3,):
+        raise ValueError("gravity: g must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    ms = theta[7]
+    ml = theta[11]
+    mt = theta[15]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = 0.8*inv_cphi_A*inv_u_A_x
+    inv_leg_jac_A_1_1 = -t15*u_A_y
+    inv_leg_jac_A_1_2 = -t15*u_A_z
+    t16 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t16*u_A_z
+    inv_leg_jac_A_2_2 = t16*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t17 = 0.8*u_C_y
+    t18 = inv_cphi_C*inv_u_C_x
+    inv_leg_jac_C_1_1 = -t17*t18
+    inv_leg_jac_C_1_2 = -0.8*t18*u_C_z
+    t19 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t19*u_C_z
+    inv_leg_jac_C_2_2 = t19*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t20 = inv_cphi_E*inv_u_E_x
+    inv_leg_jac_E_1_1 = -t17*t20
+    inv_leg_jac_E_1_2 = -0.8*t20*u_E_z
+    t21 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t21*u_E_z
+    inv_leg_jac_E_2_2 = t21*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t22 = 0.9174311926605505*inv_cphi_F*inv_u_F_x
+    inv_leg_jac_F_1_1 = -t22*u_F_y
+    inv_leg_jac_F_1_2 = -t22*u_F_z
+    t23 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t23*u_F_z
+    inv_leg_jac_F_2_2 = t23*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+
+    # -- link_dynamics --
+    t24 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t24*u_A_x*u_A_z
+    H_AB_theta_rest = t24*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t24*u_C_x*u_C_z
+    H_CD_theta_rest = t24*u_C_y
+    t25 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t25*u_E_x*u_E_z
+    H_E_theta_rest = t25*u_C_y
+    t26 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t26*u_F_x*u_F_z
+    H_F_theta_rest = t26*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- outputs --
+    g[0] = 0.0
+    g[1] = F_Y_rest
+    g[2] = F_Z_rest
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def gravity_batch(x, theta, g, status):
+    """``gravity`` over the first axis of x, g (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("gravity_batch: x must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("gravity_batch: theta must have shape (19,)")
+    if g.shape[0] != status.shape[0] or g.shape[1:] != (3,):
+        raise ValueError("gravity_batch: g must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = gravity(x[i], theta, g[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
+    """M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
+    velocity_force: (3,) c = C·xd; N, N·m [out]
+    gravity: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("dynamics_terms: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("dynamics_terms: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("dynamics_terms: theta must have shape (19,)")
+    if mass.shape != (3, 3):
+        raise ValueError("dynamics_terms: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("dynamics_terms: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("dynamics_terms: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+
+    # -- rates --
+    ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
+    ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
+    ry_mu_dot = -ry_reach_dot
+    rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
+    s_rY_dot = c_rY*rY_dot
+    inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
+    inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
+    ry_reach_arg_dY_dot = -2.0*Y_dot
+    t34 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t34*u_A_x
+    t35 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t36 = 1.25*t34 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t35*u_A_z - t36*u_A_y
+    velocity_product_A_z = -t35*u_A_y - t36*u_A_z
+    t37 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t37*u_C_x
+    t38 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t39 = 1.25*t37 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t38*u_C_z - t39*u_C_y
+    velocity_product_C_z = -t38*u_C_y - t39*u_C_z
+    t40 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t40*u_E_x
+    t41 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t42 = 1.25*t40 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t41*u_E_z - t42*u_C_y
+    velocity_product_E_z = -t41*u_C_y - t42*u_E_z
+    t43 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t43*u_F_x
+    t44 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t45 = 1.09*t43 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t44*u_F_z - t45*u_F_y
+    velocity_product_F_z = -t44*u_F_y - t45*u_F_z
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t46 = 0.390625*mt
+    t47 = 0.390625*ml
+    t48 = Ilxx - Ilzz + t47
+    K1_AB = Itxx - Itzz + t46 + t48
+    t49 = Ilyy + t47
+    K2_AB = Ityy + t46 + t49
+    K3_AB = Ilzz + Itzz
+    K1_E = t48
+    K2_E = t49
+    t50 = 0.297025*ms
+    K1_F = Isxx - Iszz + t50
+    K2_F = Isyy + t50
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 17
+    t51 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
+    t52 = K0_AB*dq2_dY
+    t53 = 0.625*K0_AB
+    t54 = cphi_A*t53
+    H_AB_s_dddY = phi_ddot_A_dddY*t54 + t52
+    t55 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t55
+    t56 = K0_AB*dq3_dY
+    t57 = cphi_C*t53
+    H_CD_s_dddY = phi_ddot_C_dddY*t57 + t56
+    t58 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t58
+    t59 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t59
+    t60 = ml*s_ddot_E_dddY
+    t61 = 0.625*cphi_E
+    t62 = ml*t61
+    H_E_s_dddY = phi_ddot_E_dddY*t62 + t60
+    t63 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t63
+    t64 = dq1_dY*ms
+    t65 = 0.545*cphi_F
+    t66 = ms*t65
+    H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t67 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
+    t68 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t68*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t69 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t56*t69
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t55
+    t70 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t70*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t60*t61
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t59
+    t71 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t71*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t64*t65
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t63
+    t72 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t72*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t73 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
+    t74 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t54 + t74
+    t75 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t75 + inv_leg_jac_C_1_2
+    t76 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t57 + t76
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t58
+    t77 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t77 + inv_leg_jac_E_1_2
+    t78 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t62 + t78
+    t79 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t79 + inv_leg_jac_F_1_2
+    t80 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t69*t76
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t75 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t70*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t61*t78
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t77 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t71*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t65*t80
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t79 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t72*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- link_dynamics --
+    t81 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t81*u_A_x*u_A_z
+    H_AB_theta_rest = t81*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t81*u_C_x*u_C_z
+    H_CD_theta_rest = t81*u_C_y
+    t82 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t82*u_E_x*u_E_z
+    H_E_theta_rest = t82*u_C_y
+    t83 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t83*u_F_x*u_F_z
+    H_F_theta_rest = t83*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- accelerations --
+    ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot
+    ry_reach_ddot_coast = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
+    ry_mu_ddot_coast = -ry_reach_ddot_coast
+    t84 = (inv_ry_mu*inv_ry_mu)
+    t85 = inv_s_rY*t84
+    t86 = Z*ry_mu_dot
+    rY_ddot_coast = -Z*ry_mu_ddot_coast*t85 - Z_dot*ry_mu_dot*t85 + inv_ry_mu_dot*inv_s_rY*(Z_dot - 2.0*inv_ry_mu*t86) + inv_s_rY_dot*(Z_dot*inv_ry_mu - t84*t86)
+    t87 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t87 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t87
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t87
+    t88 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t88 + rY_ddot_coast*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t88
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t88
+    t89 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t89 + rY_ddot_coast*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t89
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t89
+    t90 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t90 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t90
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t90
+
+    # -- link_dynamics --
+    t91 = K0_AB*s_ddot_A_coast
+    t92 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t92 - (phi_dot_A*phi_dot_A)*t92*u_A_x + t91
+    t93 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t91 + t93*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t93*theta_dot_A
+    t94 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t92 - (phi_dot_C*phi_dot_C)*t92*u_C_x + t94
+    t95 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t94 + t95*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t95*theta_dot_C
+    t96 = ml*s_ddot_E_coast
+    t97 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t97 - (phi_dot_E*phi_dot_E)*t97*u_E_x + t96
+    t98 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t96 + t98*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t98*theta_dot_E
+    t99 = ms*s_ddot_F_coast
+    t100 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t100 - (phi_dot_F*phi_dot_F)*t100*u_F_x + t99
+    t101 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t99 + t101*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t101*theta_dot_F
+
+    # -- leg_forces --
+    f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
+    f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
+    f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
+    f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
+    f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
+    f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
+    f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
+    f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
+    t102 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t102 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t102 + f_platform_z_rest
+    n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
+
+    # -- assembly --
+    total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
+    total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
+    total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
+    total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
+    F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
+    F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
+
+    # -- standard_form --
+    velocity_force_Y = F_Y_coast - F_Y_rest
+    velocity_force_Z = F_Z_coast - F_Z_rest
+
+    # -- outputs --
+    mass[0, 0] = total_force_x_dddX
+    mass[0, 1] = total_force_x_dddY
+    mass[0, 2] = total_force_x_dddZ
+    mass[1, 0] = total_force_x_dddY
+    mass[1, 1] = F_Y_dddY
+    mass[1, 2] = F_Y_dddZ
+    mass[2, 0] = total_force_x_dddZ
+    mass[2, 1] = F_Y_dddZ
+    mass[2, 2] = F_Z_dddZ
+    velocity_force[0] = total_force_x_coast
+    velocity_force[1] = velocity_force_Y
+    velocity_force[2] = velocity_force_Z
+    gravity[0] = 0.0
+    gravity[1] = F_Y_rest
+    gravity[2] = F_Z_rest
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_batch(x, xd, theta, mass, velocity_force, gravity, status):
+    """``dynamics_terms`` over the first axis of x, xd, mass, velocity_force, gravity (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("dynamics_terms_batch: theta must have shape (19,)")
+    if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
+        raise ValueError("dynamics_terms_batch: mass must have shape (N, 3, 3), status (N,)")
+    if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: velocity_force must have shape (N, 3), status (N,)")
+    if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
+        raise ValueError("dynamics_terms_batch: gravity must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = dynamics_terms(x[i], xd[i], theta, mass[i], velocity_force[i], gravity[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
+    """Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    mass: (3, 3) M_q; kg [out]
+    velocity_force: (3,) c_q = C_q·qd; N [out]
+    gravity: (3,) g_q; N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_dynamics: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_dynamics: theta must have shape (19,)")
+    if mass.shape != (3, 3):
+        raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("actuator_dynamics: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("actuator_dynamics: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 15
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 16
+
+    # -- rates --
+    ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
+    ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
+    ry_mu_dot = -ry_reach_dot
+    rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
+    s_rY_dot = c_rY*rY_dot
+    inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
+    inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
+    ry_reach_arg_dY_dot = -2.0*Y_dot
+    t34 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t34*u_A_x
+    t35 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t36 = 1.25*t34 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t35*u_A_z - t36*u_A_y
+    velocity_product_A_z = -t35*u_A_y - t36*u_A_z
+    t37 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t37*u_C_x
+    t38 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t39 = 1.25*t37 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t38*u_C_z - t39*u_C_y
+    velocity_product_C_z = -t38*u_C_y - t39*u_C_z
+    t40 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t40*u_E_x
+    t41 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t42 = 1.25*t40 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t41*u_E_z - t42*u_C_y
+    velocity_product_E_z = -t41*u_C_y - t42*u_E_z
+    t43 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t43*u_F_x
+    t44 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t45 = 1.09*t43 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t44*u_F_z - t45*u_F_y
+    velocity_product_F_z = -t44*u_F_y - t45*u_F_z
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t46 = 0.390625*mt
+    t47 = 0.390625*ml
+    t48 = Ilxx - Ilzz + t47
+    K1_AB = Itxx - Itzz + t46 + t48
+    t49 = Ilyy + t47
+    K2_AB = Ityy + t46 + t49
+    K3_AB = Ilzz + Itzz
+    K1_E = t48
+    K2_E = t49
+    t50 = 0.297025*ms
+    K1_F = Isxx - Iszz + t50
+    K2_F = Isyy + t50
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- joint_accelerations --
+    inv_reach_F = (1.0/(reach_F))
+    inv_reach_A = (1.0/(reach_A))
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 17
+    t51 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
+    t52 = K0_AB*dq2_dY
+    t53 = 0.625*K0_AB
+    t54 = cphi_A*t53
+    H_AB_s_dddY = phi_ddot_A_dddY*t54 + t52
+    t55 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t55
+    t56 = K0_AB*dq3_dY
+    t57 = cphi_C*t53
+    H_CD_s_dddY = phi_ddot_C_dddY*t57 + t56
+    t58 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t58
+    t59 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t59
+    t60 = ml*s_ddot_E_dddY
+    t61 = 0.625*cphi_E
+    t62 = ml*t61
+    H_E_s_dddY = phi_ddot_E_dddY*t62 + t60
+    t63 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t63
+    t64 = dq1_dY*ms
+    t65 = 0.545*cphi_F
+    t66 = ms*t65
+    H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t67 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
+    t68 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t68*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t69 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t56*t69
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t55
+    t70 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t70*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t60*t61
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t59
+    t71 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t71*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t64*t65
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t63
+    t72 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t72*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t73 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
+    t74 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t54 + t74
+    t75 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t75 + inv_leg_jac_C_1_2
+    t76 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t57 + t76
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t58
+    t77 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t77 + inv_leg_jac_E_1_2
+    t78 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t62 + t78
+    t79 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t79 + inv_leg_jac_F_1_2
+    t80 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t69*t76
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t75 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t70*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t61*t78
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t77 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t71*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t65*t80
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t79 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t72*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- link_dynamics --
+    t81 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t81*u_A_x*u_A_z
+    H_AB_theta_rest = t81*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t81*u_C_x*u_C_z
+    H_CD_theta_rest = t81*u_C_y
+    t82 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t82*u_E_x*u_E_z
+    H_E_theta_rest = t82*u_C_y
+    t83 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t83*u_F_x*u_F_z
+    H_F_theta_rest = t83*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- accelerations --
+    ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot
+    ry_reach_ddot_coast = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
+    ry_mu_ddot_coast = -ry_reach_ddot_coast
+    t84 = (inv_ry_mu*inv_ry_mu)
+    t85 = inv_s_rY*t84
+    t86 = Z*ry_mu_dot
+    rY_ddot_coast = -Z*ry_mu_ddot_coast*t85 - Z_dot*ry_mu_dot*t85 + inv_ry_mu_dot*inv_s_rY*(Z_dot - 2.0*inv_ry_mu*t86) + inv_s_rY_dot*(Z_dot*inv_ry_mu - t84*t86)
+    t87 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t87 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t87
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t87
+    t88 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t88 + rY_ddot_coast*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t88
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t88
+    t89 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t89 + rY_ddot_coast*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t89
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t89
+    t90 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t90 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t90
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t90
+
+    # -- link_dynamics --
+    t91 = K0_AB*s_ddot_A_coast
+    t92 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t92 - (phi_dot_A*phi_dot_A)*t92*u_A_x + t91
+    t93 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t91 + t93*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t93*theta_dot_A
+    t94 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t92 - (phi_dot_C*phi_dot_C)*t92*u_C_x + t94
+    t95 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t94 + t95*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t95*theta_dot_C
+    t96 = ml*s_ddot_E_coast
+    t97 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t97 - (phi_dot_E*phi_dot_E)*t97*u_E_x + t96
+    t98 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t96 + t98*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t98*theta_dot_E
+    t99 = ms*s_ddot_F_coast
+    t100 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t100 - (phi_dot_F*phi_dot_F)*t100*u_F_x + t99
+    t101 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t99 + t101*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t101*theta_dot_F
+
+    # -- leg_forces --
+    f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
+    f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
+    f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
+    f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
+    f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
+    f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
+    f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
+    f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
+    t102 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t102 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t102 + f_platform_z_rest
+    n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
+
+    # -- assembly --
+    total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
+    total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
+    total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
+    total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
+    F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
+    F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
+
+    # -- standard_form --
+    velocity_force_Y = F_Y_coast - F_Y_rest
+    velocity_force_Z = F_Z_coast - F_Z_rest
+    w_x_r_A_z_dvZ = -rY_dZ*r_A_x
+    w_x_r_C_z_dvZ = -rY_dZ*r_C_x
+    w_x_r_F_z_dvZ = -rY_dZ*r_F_x
+
+    # -- actuator_form --
+    t103 = 0.08*s_rY_dot
+    r_A_x_dot = t103
+    c_rY_dot = -rY_dot*s_rY
+    r_A_z_dot = 0.08*c_rY_dot
+    t104 = r_A_x_dot + r_A_z_dot
+    r_F_x_dot = t104
+    r_F_z_dot = r_A_z_dot - t103
+    d_F_z_dot = Z_dot + r_F_z_dot
+    u_F_z_dot = 0.9174311926605505*d_F_z_dot
+    t105 = 2.0*Y
+    t106 = 2.0*Z
+    t107 = 0.16*c_rY + t106 - 3.2
+    t108 = 0.16*Z + 0.0128*c_rY - 0.256
+    t109 = -0.0128*s_rY + t108
+    reach_arg_F_dot = Y_dot*(1.5 - t105) + Z_dot*(0.16*s_rY - t107) - c_rY_dot*t109 + s_rY_dot*t109
+    reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
+    q1_dot = X_dot + reach_F_dot + t104
+    d_F_x_dot = X_dot - q1_dot + r_F_x_dot
+    u_F_x_dot = 0.9174311926605505*d_F_x_dot
+    inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
+    inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
+    t110 = inv_ry_mu_dot*inv_s_rY
+    rY_dZ_dot = inv_ry_mu*inv_s_rY_dot + t110
+    t111 = inv_leg_jac_F_0_2*r_F_x_dot
+    t112 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t111 + rY_dZ_dot*t112
+    r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot
+    r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot
+    d_C_z_dot = Z_dot + r_C_z_dot
+    u_C_z_dot = 0.8*d_C_z_dot
+    q3_dot = X_dot + ry_mu*s_rY_dot + ry_mu_dot*s_rY
+    d_C_x_dot = X_dot - q3_dot + r_C_x_dot
+    u_C_x_dot = 0.8*d_C_x_dot
+    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
+    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
+    t113 = inv_leg_jac_C_0_2*r_C_x_dot
+    t114 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t113 + rY_dZ_dot*t114
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
+    ry_mu_dY_dot = -ry_reach_dY_dot
+    t115 = (inv_ry_mu*inv_ry_mu)
+    t116 = Z*t115
+    rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t115 - inv_ry_mu*ry_mu_dY*t106*t110 - inv_s_rY*ry_mu_dY_dot*t116 - inv_s_rY_dot*ry_mu_dY*t116
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t111 + rY_dY_dot*t112
+    u_C_y_dot = 0.8*Y_dot
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t113 + rY_dY_dot*t114
+    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
+    d_A_z_dot = Z_dot + r_A_z_dot
+    u_A_z_dot = 0.8*d_A_z_dot
+    reach_arg_A_dot = Y_dot*(-t105 - 0.7) - Z_dot*t107 - c_rY_dot*t108
+    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
+    t117 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t117
+    d_A_x_dot = -q2_dot + t117
+    u_A_x_dot = 0.8*d_A_x_dot
+    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
+    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
+    t118 = inv_leg_jac_A_0_2*r_A_x_dot
+    t119 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t118 + rY_dZ_dot*t119
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t118 + rY_dY_dot*t119
+    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
+    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
+    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
+    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
+    dX_dq_fwd_1_dot = -dq1_dY_dot
+    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
+    dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    t120 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t121 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    dX_dq_1_dot = -dX_dq_2*t120 - dX_dq_2_dot*t121 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
+    dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
+    dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    dY_dq_1_dot = -dY_dq_2*t120 - dY_dq_2_dot*t121 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
+    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t120 - inv_robot_lu_U_2_2_dot*t121
+    dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
+    t122 = dX_dq_0*total_force_x_dddX + dY_dq_0*total_force_x_dddY + dZ_dq_0*total_force_x_dddZ
+    t123 = F_Y_dddY*dY_dq_0 + F_Y_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddY
+    t124 = F_Y_dddZ*dY_dq_0 + F_Z_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddZ
+    Mq_0_0 = dX_dq_0*t122 + dY_dq_0*t123 + dZ_dq_0*t124
+    Mq_0_1 = dX_dq_1*t122 + dY_dq_1*t123 + dZ_dq_1*t124
+    Mq_0_2 = dX_dq_2*t122 + dY_dq_2*t123 + inv_robot_lu_U_2_2*t124
+    t125 = dX_dq_1*total_force_x_dddX + dY_dq_1*total_force_x_dddY + dZ_dq_1*total_force_x_dddZ
+    t126 = F_Y_dddY*dY_dq_1 + F_Y_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddY
+    t127 = F_Y_dddZ*dY_dq_1 + F_Z_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddZ
+    Mq_1_1 = dX_dq_1*t125 + dY_dq_1*t126 + dZ_dq_1*t127
+    Mq_1_2 = dX_dq_2*t125 + dY_dq_2*t126 + inv_robot_lu_U_2_2*t127
+    Mq_2_2 = dX_dq_2*(dX_dq_2*total_force_x_dddX + dY_dq_2*total_force_x_dddY + inv_robot_lu_U_2_2*total_force_x_dddZ) + dY_dq_2*(F_Y_dddY*dY_dq_2 + F_Y_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddY) + inv_robot_lu_U_2_2*(F_Y_dddZ*dY_dq_2 + F_Z_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddZ)
+    gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
+    gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
+    gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2
+    qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
+    qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
+    qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
+    t128 = qd_of_xd_0*(dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ) + total_force_x_coast
+    t129 = qd_of_xd_0*(F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY) + qd_of_xd_1*(F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY) + qd_of_xd_2*(F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY) + velocity_force_Y
+    t130 = qd_of_xd_0*(F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ) + velocity_force_Z
+    cq_0 = dX_dq_0*t128 + dY_dq_0*t129 + dZ_dq_0*t130
+    cq_1 = dX_dq_1*t128 + dY_dq_1*t129 + dZ_dq_1*t130
+    cq_2 = dX_dq_2*t128 + dY_dq_2*t129 + inv_robot_lu_U_2_2*t130
+
+    # -- outputs --
+    mass[0, 0] = Mq_0_0
+    mass[0, 1] = Mq_0_1
+    mass[0, 2] = Mq_0_2
+    mass[1, 0] = Mq_0_1
+    mass[1, 1] = Mq_1_1
+    mass[1, 2] = Mq_1_2
+    mass[2, 0] = Mq_0_2
+    mass[2, 1] = Mq_1_2
+    mass[2, 2] = Mq_2_2
+    velocity_force[0] = cq_0
+    velocity_force[1] = cq_1
+    velocity_force[2] = cq_2
+    gravity[0] = gq_0
+    gravity[1] = gq_1
+    gravity[2] = gq_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_batch(x, xd, theta, mass, velocity_force, gravity, status):
+    """``actuator_dynamics`` over the first axis of x, xd, mass, velocity_force, gravity (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_dynamics_batch: theta must have shape (19,)")
+    if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
+        raise ValueError("actuator_dynamics_batch: mass must have shape (N, 3, 3), status (N,)")
+    if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: velocity_force must have shape (N, 3), status (N,)")
+    if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
+        raise ValueError("actuator_dynamics_batch: gravity must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_dynamics(x[i], xd[i], theta, mass[i], velocity_force[i], gravity[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix(x, xd, theta, coriolis):
+    """Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    coriolis: (3, 3) C_q; C_q·qd in N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_coriolis_matrix: theta must have shape (19,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+    robot_lu_U_1_1 = -dq1_dY + dq2_dY
+    if not (robot_lu_U_1_1 != 0.0):
+        return 15
+    robot_lu_U_1_2 = -dq1_dY + dq3_dY
+    inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
+    robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
+    if not (robot_lu_U_2_2 != 0.0):
+        return 16
+
+    # -- rates --
+    ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
+    ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
+    ry_mu_dot = -ry_reach_dot
+    rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
+    s_rY_dot = c_rY*rY_dot
+    inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
+    inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
+    ry_reach_arg_dY_dot = -2.0*Y_dot
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t34 = 0.390625*mt
+    t35 = 0.390625*ml
+    t36 = Ilxx - Ilzz + t35
+    K1_AB = Itxx - Itzz + t34 + t36
+    t37 = Ilyy + t35
+    K2_AB = Ityy + t34 + t37
+    K3_AB = Ilzz + Itzz
+    K1_E = t36
+    K2_E = t37
+    t38 = 0.297025*ms
+    K1_F = Isxx - Iszz + t38
+    K2_F = Isyy + t38
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- assembly --
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+
+    # -- jacobians --
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+    total_dp_A_0_1 = rY_dY*r_A_z
+    total_dp_A_0_2 = rY_dZ*r_A_z
+    total_dp_C_0_1 = rY_dY*r_C_z
+    total_dp_C_0_2 = rY_dZ*r_C_z
+    total_dp_E_0_1 = rY_dY*r_E_z
+    total_dp_E_0_2 = rY_dZ*r_E_z
+
+    # -- joint_accelerations --
+    inv_reach_F = (1.0/(reach_F))
+    inv_reach_A = (1.0/(reach_A))
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 17
+    t39 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
+    t40 = K0_AB*dq2_dY
+    t41 = 0.625*K0_AB
+    t42 = cphi_A*t41
+    H_AB_s_dddY = phi_ddot_A_dddY*t42 + t40
+    t43 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t43
+    t44 = K0_AB*dq3_dY
+    t45 = cphi_C*t41
+    H_CD_s_dddY = phi_ddot_C_dddY*t45 + t44
+    t46 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t46
+    t47 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t47
+    t48 = ml*s_ddot_E_dddY
+    t49 = 0.625*cphi_E
+    t50 = ml*t49
+    H_E_s_dddY = phi_ddot_E_dddY*t50 + t48
+    t51 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t51
+    t52 = dq1_dY*ms
+    t53 = 0.545*cphi_F
+    t54 = ms*t53
+    H_F_s_dddY = phi_ddot_F_dddY*t54 + t52
+    t55 = MS_z*rY_dY
+    f_platform_x_dddY = t55
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t56 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t56
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39
+    t57 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t57*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t58 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t44*t58
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t43
+    t59 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t59*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t48*t49
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t47
+    t60 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t60*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t52*t53
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t51
+    t61 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t61*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t62 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t62 + inv_leg_jac_A_1_2
+    t63 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t42 + t63
+    t64 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t64 + inv_leg_jac_C_1_2
+    t65 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t45 + t65
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t46
+    t66 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t66 + inv_leg_jac_E_1_2
+    t67 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t50 + t67
+    t68 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t68 + inv_leg_jac_F_1_2
+    t69 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t54 + t69
+    t70 = MS_z*rY_dZ
+    f_platform_x_dddZ = t70
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t56*t63
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t62 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t57*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t58*t65
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t64 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t59*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t49*t67
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t66 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t60*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t53*t69
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t68 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t61*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    t71 = MS_x*rY_dZ
+    f_platform_z_dddZ = mp - t71
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    w_x_r_A_z_dvY = -t39
+    phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
+    t72 = phi_dot_A*u_A_x
+    t73 = 2.5*t72
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t73
+    theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
+    t74 = 2.5*u_A_y
+    t75 = phi_dot_A*t74
+    t76 = 2.5*u_A_z
+    t77 = t76*theta_dot_A
+    t78 = inv_cphi_A*u_A_x
+    t79 = -t75 + t77*t78
+    t80 = t74*theta_dot_A
+    t81 = phi_dot_A*t76
+    t82 = t78*t81 - t80
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t79 + t82*theta_dot_A_dvY
+    t83 = -t78*t80 - t81
+    t84 = -t75*t78 - t77
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t83 + t84*theta_dot_A_dvY
+    t85 = (inv_ry_mu*inv_ry_mu)
+    inv_ry_mu_dot_dvY = -ry_mu_dY*t85
+    s_rY_dot_dvY = c_rY*rY_dY
+    t86 = (inv_s_rY*inv_s_rY)
+    inv_s_rY_dot_dvY = -s_rY_dot_dvY*t86
+    inv_ry_reach_dot_dvY = -(inv_ry_reach*inv_ry_reach)*ry_reach_dY
+    ry_reach_arg_ddot_coast_dvY = 2.0*ry_reach_arg_dY_dot
+    ry_reach_ddot_coast_dvY = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast_dvY + 0.5*inv_ry_reach_dot*ry_reach_arg_dY + 0.5*inv_ry_reach_dot_dvY*ry_reach_arg_dot
+    ry_mu_ddot_coast_dvY = -ry_reach_ddot_coast_dvY
+    t87 = Z*t85
+    t88 = 2.0*Z*inv_ry_mu
+    t89 = Z_dot*inv_ry_mu - ry_mu_dot*t87
+    t90 = inv_s_rY*t85
+    t91 = inv_ry_mu_dot*inv_s_rY
+    rY_ddot_coast_dvY = inv_ry_mu_dot_dvY*inv_s_rY*(Z_dot - ry_mu_dot*t88) - inv_s_rY*ry_mu_ddot_coast_dvY*t87 + inv_s_rY_dot_dvY*t89 + ry_mu_dY*(-Z_dot*t90 - inv_s_rY_dot*t87 - t88*t91)
+    t92 = rY_dot*total_dp_A_0_1
+    t93 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    t94 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t92 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t93 + rY_ddot_coast_dvY*t94 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t95 = rY_dY*w_x_r_A_x
+    t96 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t92 - inv_leg_jac_A_1_2*t95 - inv_leg_jac_A_1_2*t96 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t97 = K0_AB*s_ddot_A_coast_dvY
+    t98 = 1.25*K0_AB
+    t99 = t72*t98
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t42 - phi_dot_A_dvY*t99 + t97
+    w_x_r_C_z_dvY = -t43
+    phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
+    t100 = phi_dot_C*u_C_x
+    t101 = 2.5*t100
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t101
+    theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
+    t102 = 2.5*u_C_y
+    t103 = phi_dot_C*t102
+    t104 = 2.5*u_C_z
+    t105 = t104*theta_dot_C
+    t106 = inv_cphi_C*u_C_x
+    t107 = -t103 + t105*t106
+    t108 = t102*theta_dot_C
+    t109 = phi_dot_C*t104
+    t110 = t106*t109 - t108
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t107 + t110*theta_dot_C_dvY
+    t111 = -t106*t108 - t109
+    t112 = -t103*t106 - t105
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t111 + t112*theta_dot_C_dvY
+    t113 = rY_dot*total_dp_C_0_1
+    t114 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    t115 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t113 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t114 + rY_ddot_coast_dvY*t115 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t116 = rY_dY*w_x_r_C_x
+    t117 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t113 - inv_leg_jac_C_1_2*t116 - inv_leg_jac_C_1_2*t117 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t118 = K0_AB*s_ddot_C_coast_dvY
+    t119 = t100*t98
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t45 - phi_dot_C_dvY*t119 + t118
+    w_x_r_E_z_dvY = -t47
+    phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
+    t120 = phi_dot_E*u_E_x
+    t121 = 2.5*t120
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t121
+    theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
+    t122 = phi_dot_E*t102
+    t123 = 2.5*u_E_z
+    t124 = t123*theta_dot_E
+    t125 = inv_cphi_E*u_E_x
+    t126 = -t122 + t124*t125
+    t127 = t102*theta_dot_E
+    t128 = phi_dot_E*t123
+    t129 = t125*t128 - t127
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t126 + t129*theta_dot_E_dvY
+    t130 = -t125*t127 - t128
+    t131 = -t122*t125 - t124
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t130 + t131*theta_dot_E_dvY
+    t132 = rY_dot*total_dp_E_0_1
+    t133 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t132 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t133 + rY_ddot_coast_dvY*t46 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t134 = rY_dY*w_x_r_E_x
+    t135 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t132 - inv_leg_jac_E_1_2*t134 - inv_leg_jac_E_1_2*t135 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t136 = ml*s_ddot_E_coast_dvY
+    t137 = 1.25*ml*t120
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t50 - phi_dot_E_dvY*t137 + t136
+    w_x_r_F_z_dvY = -t51
+    phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
+    w_x_r_F_x_dvY = rY_dY*r_F_z
+    t138 = phi_dot_F*u_F_x
+    t139 = 2.18*t138
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t139
+    theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
+    t140 = 2.18*u_F_y
+    t141 = phi_dot_F*t140
+    t142 = 2.18*u_F_z
+    t143 = t142*theta_dot_F
+    t144 = inv_cphi_F*u_F_x
+    t145 = -t141 + t143*t144
+    t146 = t140*theta_dot_F
+    t147 = phi_dot_F*t142
+    t148 = t144*t147 - t146
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t145 + t148*theta_dot_F_dvY
+    t149 = -t144*t146 - t147
+    t150 = -t141*t144 - t143
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t149 + t150*theta_dot_F_dvY
+    t151 = rY_dot*w_x_r_F_x_dvY
+    t152 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    t153 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t151 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t152 + rY_ddot_coast_dvY*t153 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t154 = rY_dY*w_x_r_F_x
+    t155 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t151 - inv_leg_jac_F_1_2*t154 - inv_leg_jac_F_1_2*t155 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t156 = ms*s_ddot_F_coast_dvY
+    t157 = 1.09*ms*t138
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t54 - phi_dot_F_dvY*t157 + t156
+    t158 = 2.0*rY_dot
+    f_platform_x_coast_dvY = -MS_x*rY_dY*t158 + MS_z*rY_ddot_coast_dvY
+    total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
+    t159 = 2.0*K1_AB
+    t160 = cphi_A*t159
+    t161 = t160*theta_dot_A_dvY
+    t162 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t161*t162 + t56*t97
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t92 - inv_leg_jac_A_2_2*t95 - inv_leg_jac_A_2_2*t96 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t163 = t160*t162
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t163 - t161*t72 + t57*theta_ddot_A_coast_dvY
+    f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
+    t164 = cphi_C*t159
+    t165 = t164*theta_dot_C_dvY
+    t166 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t118*t58 + t165*t166
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t113 - inv_leg_jac_C_2_2*t116 - inv_leg_jac_C_2_2*t117 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t167 = t164*t166
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t167 - t100*t165 + t59*theta_ddot_C_coast_dvY
+    f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
+    t168 = 2.0*K1_E*cphi_E
+    t169 = t168*theta_dot_E_dvY
+    t170 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t136*t49 + t169*t170
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t132 - inv_leg_jac_E_2_2*t134 - inv_leg_jac_E_2_2*t135 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t171 = t168*t170
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t171 - t120*t169 + t60*theta_ddot_E_coast_dvY
+    f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
+    t172 = 2.0*K1_F*cphi_F
+    t173 = t172*theta_dot_F_dvY
+    t174 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t156*t53 + t173*t174
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t151 - inv_leg_jac_F_2_2*t154 - inv_leg_jac_F_2_2*t155 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t175 = t172*t174
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t175 - t138*t173 + t61*theta_ddot_F_coast_dvY
+    f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
+    total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
+    f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
+    total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
+    F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t158*t55
+    total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
+    F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    w_x_r_A_z_dvZ = -t62
+    p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
+    phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t73
+    theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t79 + t82*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t83 + t84*theta_dot_A_dvZ
+    s_rY_dot_dvZ = c_rY*rY_dZ
+    inv_s_rY_dot_dvZ = -s_rY_dot_dvZ*t86
+    rY_ddot_coast_dvZ = inv_ry_mu*inv_s_rY_dot + inv_s_rY_dot_dvZ*t89 - ry_mu_dot*t90 + t91
+    t176 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t176 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t93 + rY_ddot_coast_dvZ*t94 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t177 = rY_dZ*w_x_r_A_x
+    t178 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t176 - inv_leg_jac_A_1_2*t177 - inv_leg_jac_A_1_2*t178 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t179 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t42 - phi_dot_A_dvZ*t99 + t179
+    w_x_r_C_z_dvZ = -t64
+    p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
+    phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t101
+    theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t107 + t110*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t111 + t112*theta_dot_C_dvZ
+    t180 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t180 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t114 + rY_ddot_coast_dvZ*t115 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t181 = rY_dZ*w_x_r_C_x
+    t182 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t180 - inv_leg_jac_C_1_2*t181 - inv_leg_jac_C_1_2*t182 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t183 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t45 - phi_dot_C_dvZ*t119 + t183
+    w_x_r_E_z_dvZ = -t66
+    p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
+    phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t121
+    theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t126 + t129*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t130 + t131*theta_dot_E_dvZ
+    t184 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t184 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t133 + rY_ddot_coast_dvZ*t46 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t185 = rY_dZ*w_x_r_E_x
+    t186 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t184 - inv_leg_jac_E_1_2*t185 - inv_leg_jac_E_1_2*t186 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t187 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t50 - phi_dot_E_dvZ*t137 + t187
+    w_x_r_F_z_dvZ = -t68
+    p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
+    phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
+    w_x_r_F_x_dvZ = rY_dZ*r_F_z
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t139
+    theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t145 + t148*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t149 + t150*theta_dot_F_dvZ
+    t188 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t188 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t152 + rY_ddot_coast_dvZ*t153 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t189 = rY_dZ*w_x_r_F_x
+    t190 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t188 - inv_leg_jac_F_1_2*t189 - inv_leg_jac_F_1_2*t190 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t191 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t54 - phi_dot_F_dvZ*t157 + t191
+    f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t158*t71
+    total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t163*theta_dot_A_dvZ + t179*t56
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t176 - inv_leg_jac_A_2_2*t177 - inv_leg_jac_A_2_2*t178 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t163 - t160*t72*theta_dot_A_dvZ + t57*theta_ddot_A_coast_dvZ
+    f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t167*theta_dot_C_dvZ + t183*t58
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t180 - inv_leg_jac_C_2_2*t181 - inv_leg_jac_C_2_2*t182 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t167 - t100*t164*theta_dot_C_dvZ + t59*theta_ddot_C_coast_dvZ
+    f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t171*theta_dot_E_dvZ + t187*t49
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t184 - inv_leg_jac_E_2_2*t185 - inv_leg_jac_E_2_2*t186 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t171 - t120*t168*theta_dot_E_dvZ + t60*theta_ddot_E_coast_dvZ
+    f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t175*theta_dot_F_dvZ + t191*t53
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t188 - inv_leg_jac_F_2_2*t189 - inv_leg_jac_F_2_2*t190 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t175 - t138*t172*theta_dot_F_dvZ + t61*theta_ddot_F_coast_dvZ
+    f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
+    total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
+    f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
+    f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
+    f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
+    total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
+    F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t158*t70
+    total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
+    F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
+    C_0_1 = 0.5*total_force_x_coast_dvY
+    C_0_2 = 0.5*total_force_x_coast_dvZ
+    C_1_1 = 0.5*F_Y_coast_dvY
+    C_1_2 = 0.5*F_Y_coast_dvZ
+    C_2_1 = 0.5*F_Z_coast_dvY
+    C_2_2 = 0.5*F_Z_coast_dvZ
+
+    # -- actuator_form --
+    t192 = 0.08*s_rY_dot
+    r_A_x_dot = t192
+    c_rY_dot = -rY_dot*s_rY
+    r_A_z_dot = 0.08*c_rY_dot
+    t193 = r_A_x_dot + r_A_z_dot
+    r_F_x_dot = t193
+    r_F_z_dot = r_A_z_dot - t192
+    d_F_z_dot = Z_dot + r_F_z_dot
+    u_F_z_dot = 0.9174311926605505*d_F_z_dot
+    t194 = 2.0*Y
+    t195 = 2.0*Z
+    t196 = 0.16*c_rY + t195 - 3.2
+    t197 = 0.16*Z + 0.0128*c_rY - 0.256
+    t198 = -0.0128*s_rY + t197
+    reach_arg_F_dot = Y_dot*(1.5 - t194) + Z_dot*(0.16*s_rY - t196) - c_rY_dot*t198 + s_rY_dot*t198
+    reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
+    q1_dot = X_dot + reach_F_dot + t193
+    d_F_x_dot = X_dot - q1_dot + r_F_x_dot
+    u_F_x_dot = 0.9174311926605505*d_F_x_dot
+    inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
+    inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
+    t199 = inv_ry_mu_dot*inv_s_rY
+    rY_dZ_dot = inv_ry_mu*inv_s_rY_dot + t199
+    t200 = inv_leg_jac_F_0_2*r_F_x_dot
+    t201 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t200 + rY_dZ_dot*t201
+    r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot
+    r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot
+    d_C_z_dot = Z_dot + r_C_z_dot
+    u_C_z_dot = 0.8*d_C_z_dot
+    q3_dot = X_dot + ry_mu*s_rY_dot + ry_mu_dot*s_rY
+    d_C_x_dot = X_dot - q3_dot + r_C_x_dot
+    u_C_x_dot = 0.8*d_C_x_dot
+    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
+    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
+    t202 = inv_leg_jac_C_0_2*r_C_x_dot
+    t203 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t202 + rY_dZ_dot*t203
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
+    ry_mu_dY_dot = -ry_reach_dY_dot
+    t204 = (inv_ry_mu*inv_ry_mu)
+    t205 = Z*t204
+    rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t204 - inv_ry_mu*ry_mu_dY*t195*t199 - inv_s_rY*ry_mu_dY_dot*t205 - inv_s_rY_dot*ry_mu_dY*t205
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t200 + rY_dY_dot*t201
+    u_C_y_dot = 0.8*Y_dot
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t202 + rY_dY_dot*t203
+    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
+    d_A_z_dot = Z_dot + r_A_z_dot
+    u_A_z_dot = 0.8*d_A_z_dot
+    reach_arg_A_dot = Y_dot*(-t194 - 0.7) - Z_dot*t196 - c_rY_dot*t197
+    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
+    t206 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t206
+    d_A_x_dot = -q2_dot + t206
+    u_A_x_dot = 0.8*d_A_x_dot
+    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
+    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
+    t207 = inv_leg_jac_A_0_2*r_A_x_dot
+    t208 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t207 + rY_dZ_dot*t208
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t207 + rY_dY_dot*t208
+    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
+    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
+    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
+    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
+    dX_dq_fwd_1_dot = -dq1_dY_dot
+    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
+    dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    t209 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t210 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    dX_dq_1_dot = -dX_dq_2*t209 - dX_dq_2_dot*t210 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
+    dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
+    dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
+    dY_dq_1_dot = -dY_dq_2*t209 - dY_dq_2_dot*t210 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
+    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t209 - inv_robot_lu_U_2_2_dot*t210
+    dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
+    t211 = C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ
+    t212 = C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY
+    t213 = C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ
+    Cq_0_0 = dX_dq_0*t211 + dY_dq_0*t212 + dZ_dq_0*t213
+    t214 = C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ
+    t215 = C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY
+    t216 = C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ
+    Cq_0_1 = dX_dq_0*t214 + dY_dq_0*t215 + dZ_dq_0*t216
+    t217 = C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ
+    t218 = C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY
+    t219 = C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ
+    Cq_0_2 = dX_dq_0*t217 + dY_dq_0*t218 + dZ_dq_0*t219
+    Cq_1_0 = dX_dq_1*t211 + dY_dq_1*t212 + dZ_dq_1*t213
+    Cq_1_1 = dX_dq_1*t214 + dY_dq_1*t215 + dZ_dq_1*t216
+    Cq_1_2 = dX_dq_1*t217 + dY_dq_1*t218 + dZ_dq_1*t219
+    Cq_2_0 = dX_dq_2*t211 + dY_dq_2*t212 + inv_robot_lu_U_2_2*t213
+    Cq_2_1 = dX_dq_2*t214 + dY_dq_2*t215 + inv_robot_lu_U_2_2*t216
+    Cq_2_2 = dX_dq_2*t217 + dY_dq_2*t218 + inv_robot_lu_U_2_2*t219
+
+    # -- outputs --
+    coriolis[0, 0] = Cq_0_0
+    coriolis[0, 1] = Cq_0_1
+    coriolis[0, 2] = Cq_0_2
+    coriolis[1, 0] = Cq_1_0
+    coriolis[1, 1] = Cq_1_1
+    coriolis[1, 2] = Cq_1_2
+    coriolis[2, 0] = Cq_2_0
+    coriolis[2, 1] = Cq_2_1
+    coriolis[2, 2] = Cq_2_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_batch(x, xd, theta, coriolis, status):
+    """``actuator_coriolis_matrix`` over the first axis of x, xd, coriolis (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("actuator_coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("actuator_coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("actuator_coriolis_matrix_batch: theta must have shape (19,)")
+    if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
+        raise ValueError("actuator_coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = actuator_coriolis_matrix(x[i], xd[i], theta, coriolis[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics(x, xd, tau, theta, xdd):
+    """Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
+    theta: (19,) inertial parameters, order of [inertial] [in]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("forward_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("forward_dynamics: xd must have shape (3,)")
+    if tau.shape != (3,):
+        raise ValueError("forward_dynamics: tau must have shape (3,)")
+    if theta.shape != (19,):
+        raise ValueError("forward_dynamics: theta must have shape (19,)")
+    if xdd.shape != (3,):
+        raise ValueError("forward_dynamics: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    tau1 = tau[0]
+    tau2 = tau[1]
+    tau3 = tau[2]
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    if not (ry_reach_arg >= 0.0):
+        return 1
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    if not (ry_mu < 0.0):
+        return 2
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    if not (c_rY >= 0.0):
+        return 3
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    if not (s_rY_arg > 0.0):
+        return 4
+    s_rY = -math.sqrt(s_rY_arg)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    if not (reach_arg_F >= 0.0):
+        return 5
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    if not (reach_arg_A >= 0.0):
+        return 6
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    if not (d_A_x < 0.0):
+        return 7
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    if not (cphi_A > 0.0):
+        return 8
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    if not (d_C_x < 0.0):
+        return 9
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    if not (cphi_C > 0.0):
+        return 10
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    if not (d_E_x < 0.0):
+        return 11
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    if not (cphi_E > 0.0):
+        return 12
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    if not (d_F_x < 0.0):
+        return 13
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    if not (cphi_F > 0.0):
+        return 14
+
+    # -- jacobians --
+    inv_cphi_A = (1.0/(cphi_A))
+    inv_cphi_C = (1.0/(cphi_C))
+    inv_cphi_E = (1.0/(cphi_E))
+    inv_cphi_F = (1.0/(cphi_F))
+    inv_u_A_x = (1.0/(u_A_x))
+    t15 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t15
+    t16 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t16
+    t17 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t15*t17
+    inv_leg_jac_A_1_2 = -t16*t17
+    t18 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t18*u_A_z
+    inv_leg_jac_A_2_2 = t18*u_A_y
+    inv_u_C_x = (1.0/(u_C_x))
+    t19 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t19
+    t20 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t20
+    t21 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t19*t21
+    inv_leg_jac_C_1_2 = -t20*t21
+    t22 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t22*u_C_z
+    inv_leg_jac_C_2_2 = t22*u_C_y
+    inv_u_E_x = (1.0/(u_E_x))
+    t23 = inv_u_E_x*u_C_y
+    inv_leg_jac_E_0_1 = t23
+    t24 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t24
+    t25 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t23*t25
+    inv_leg_jac_E_1_2 = -t24*t25
+    t26 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t26*u_E_z
+    inv_leg_jac_E_2_2 = t26*u_C_y
+    inv_u_F_x = (1.0/(u_F_x))
+    t27 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t27
+    t28 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t28
+    t29 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t27*t29
+    inv_leg_jac_F_1_2 = -t28*t29
+    t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t30*u_F_z
+    inv_leg_jac_F_2_2 = t30*u_F_y
+    ry_reach_arg_dY = 0.5 - 2.0*Y
+    inv_ry_reach = (1.0/(ry_reach))
+    ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
+    ry_mu_dY = -ry_reach_dY
+    inv_s_rY = (1.0/(s_rY))
+    rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
+    rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+
+    # -- rates --
+    ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
+    ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
+    ry_mu_dot = -ry_reach_dot
+    rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
+    w_x_r_A_x = rY_dot*r_A_z
+    w_x_r_A_z = -rY_dot*r_A_x
+    p_A_z_dot = Z_dot + w_x_r_A_z
+    phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
+    theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
+    w_x_r_C_x = rY_dot*r_C_z
+    w_x_r_C_z = -rY_dot*r_C_x
+    p_C_z_dot = Z_dot + w_x_r_C_z
+    phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
+    theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
+    w_x_r_E_x = rY_dot*r_E_z
+    w_x_r_E_z = -rY_dot*r_E_x
+    p_E_z_dot = Z_dot + w_x_r_E_z
+    phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
+    theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
+    w_x_r_F_x = rY_dot*r_F_z
+    w_x_r_F_z = -rY_dot*r_F_x
+    p_F_z_dot = Z_dot + w_x_r_F_z
+    phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
+    theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
+
+    # -- accelerations --
+    inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
+    s_rY_dot = c_rY*rY_dot
+    inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
+    inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
+    ry_reach_arg_dY_dot = -2.0*Y_dot
+    t34 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t34*u_A_x
+    t35 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t36 = 1.25*t34 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t35*u_A_z - t36*u_A_y
+    velocity_product_A_z = -t35*u_A_y - t36*u_A_z
+    t37 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t37*u_C_x
+    t38 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t39 = 1.25*t37 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t38*u_C_z - t39*u_C_y
+    velocity_product_C_z = -t38*u_C_y - t39*u_C_z
+    t40 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t40*u_E_x
+    t41 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t42 = 1.25*t40 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t41*u_E_z - t42*u_C_y
+    velocity_product_E_z = -t41*u_C_y - t42*u_E_z
+    t43 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t43*u_F_x
+    t44 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t45 = 1.09*t43 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t44*u_F_z - t45*u_F_y
+    velocity_product_F_z = -t44*u_F_y - t45*u_F_z
+
+    # -- link_dynamics --
+    K0_AB = ml + mt
+    t46 = 0.390625*mt
+    t47 = 0.390625*ml
+    t48 = Ilxx - Ilzz + t47
+    K1_AB = Itxx - Itzz + t46 + t48
+    t49 = Ilyy + t47
+    K2_AB = Ityy + t46 + t49
+    K3_AB = Ilzz + Itzz
+    K1_E = t48
+    K2_E = t49
+    t50 = 0.297025*ms
+    K1_F = Isxx - Iszz + t50
+    K2_F = Isyy + t50
+
+    # -- platform_wrench --
+    MS_x = c_rY*mpcx + mpcz*s_rY
+    MS_z = c_rY*mpcz - mpcx*s_rY
+
+    # -- standard_form --
+    total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
+    if not (total_force_x_dddX != 0.0):
+        return 17
+    t51 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
+    t52 = K0_AB*dq2_dY
+    t53 = 0.625*K0_AB
+    t54 = cphi_A*t53
+    H_AB_s_dddY = phi_ddot_A_dddY*t54 + t52
+    t55 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t55
+    t56 = K0_AB*dq3_dY
+    t57 = cphi_C*t53
+    H_CD_s_dddY = phi_ddot_C_dddY*t57 + t56
+    t58 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t58
+    t59 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t59
+    t60 = ml*s_ddot_E_dddY
+    t61 = 0.625*cphi_E
+    t62 = ml*t61
+    H_E_s_dddY = phi_ddot_E_dddY*t62 + t60
+    t63 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t63
+    t64 = dq1_dY*ms
+    t65 = 0.545*cphi_F
+    t66 = ms*t65
+    H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
+    f_platform_x_dddY = MS_z*rY_dY
+    total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    t67 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
+    t68 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t68*theta_ddot_A_dddY
+    f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
+    t69 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t56*t69
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t55
+    t70 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t70*theta_ddot_C_dddY
+    f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t60*t61
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t59
+    t71 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t71*theta_ddot_E_dddY
+    f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t64*t65
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t63
+    t72 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t72*theta_ddot_F_dddY
+    f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
+    total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
+    f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
+    f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
+    f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddY = Ipyy*rY_dY
+    total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
+    F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    t73 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
+    t74 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t54 + t74
+    t75 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t75 + inv_leg_jac_C_1_2
+    t76 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t57 + t76
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t58
+    t77 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t77 + inv_leg_jac_E_1_2
+    t78 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t62 + t78
+    t79 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t79 + inv_leg_jac_F_1_2
+    t80 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
+    f_platform_x_dddZ = MS_z*rY_dZ
+    total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
+    f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t69*t76
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t75 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t70*theta_ddot_C_dddZ
+    f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t61*t78
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t77 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t71*theta_ddot_E_dddZ
+    f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t65*t80
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t79 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t72*theta_ddot_F_dddZ
+    f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
+    total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
+    f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
+    f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
+    f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
+    f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
+    momentum_rate_body_y_dddZ = Ipyy*rY_dZ
+    n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
+    total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
+    F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    f_platform_z_dddZ = -MS_x*rY_dZ + mp
+    total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
+    F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+
+    # -- link_dynamics --
+    t81 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t81*u_A_x*u_A_z
+    H_AB_theta_rest = t81*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t81*u_C_x*u_C_z
+    H_CD_theta_rest = t81*u_C_y
+    t82 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t82*u_E_x*u_E_z
+    H_E_theta_rest = t82*u_C_y
+    t83 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t83*u_F_x*u_F_z
+    H_F_theta_rest = t83*u_F_y
+
+    # -- leg_forces --
+    f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
+    f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
+    f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
+    f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
+    f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
+    f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
+    f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
+    f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    f_platform_z_rest = 9.81*mp
+    n_platform_y_rest = -9.81*MS_x
+
+    # -- assembly --
+    total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
+    total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
+    total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
+    F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
+    F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
+
+    # -- accelerations --
+    ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot
+    ry_reach_ddot_coast = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
+    ry_mu_ddot_coast = -ry_reach_ddot_coast
+    t84 = (inv_ry_mu*inv_ry_mu)
+    t85 = inv_s_rY*t84
+    t86 = Z*ry_mu_dot
+    rY_ddot_coast = -Z*ry_mu_ddot_coast*t85 - Z_dot*ry_mu_dot*t85 + inv_ry_mu_dot*inv_s_rY*(Z_dot - 2.0*inv_ry_mu*t86) + inv_s_rY_dot*(Z_dot*inv_ry_mu - t84*t86)
+    t87 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t87 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t87
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t87
+    t88 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t88 + rY_ddot_coast*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t88
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t88
+    t89 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t89 + rY_ddot_coast*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t89
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t89
+    t90 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t90 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t90
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t90
+
+    # -- link_dynamics --
+    t91 = K0_AB*s_ddot_A_coast
+    t92 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t92 - (phi_dot_A*phi_dot_A)*t92*u_A_x + t91
+    t93 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t91 + t93*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t93*theta_dot_A
+    t94 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t92 - (phi_dot_C*phi_dot_C)*t92*u_C_x + t94
+    t95 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t94 + t95*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t95*theta_dot_C
+    t96 = ml*s_ddot_E_coast
+    t97 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t97 - (phi_dot_E*phi_dot_E)*t97*u_E_x + t96
+    t98 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t96 + t98*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t98*theta_dot_E
+    t99 = ms*s_ddot_F_coast
+    t100 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t100 - (phi_dot_F*phi_dot_F)*t100*u_F_x + t99
+    t101 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t99 + t101*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t101*theta_dot_F
+
+    # -- leg_forces --
+    f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
+    f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
+    f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
+    f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
+    f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
+    f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
+    f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
+    f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
+
+    # -- platform_wrench --
+    momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
+    t102 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t102 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t102 + f_platform_z_rest
+    n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
+
+    # -- assembly --
+    total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
+    total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
+    total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
+    total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
+    F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
+    F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
+
+    # -- standard_form --
+    velocity_force_Y = F_Y_coast - F_Y_rest
+    velocity_force_Z = F_Z_coast - F_Z_rest
+
+    # -- forward_dynamics --
+    fd_rhs_0 = tau1 + tau2 + tau3 - total_force_x_coast
+    fd_rhs_1 = -F_Y_rest + dq1_dY*tau1 + dq2_dY*tau2 + dq3_dY*tau3 - velocity_force_Y
+    fd_rhs_2 = -F_Z_rest + dq1_dZ*tau1 + dq2_dZ*tau2 + dq3_dZ*tau3 - velocity_force_Z
+    inv_total_force_x_dddX = (1.0/(total_force_x_dddX))
+    M_L_1_0 = inv_total_force_x_dddX*total_force_x_dddY
+    M_L_2_0 = inv_total_force_x_dddX*total_force_x_dddZ
+    M_U_1_1 = F_Y_dddY - M_L_1_0*total_force_x_dddY
+    if not (M_U_1_1 != 0.0):
+        return 18
+    M_U_1_2 = F_Y_dddZ - M_L_1_0*total_force_x_dddZ
+    inv_M_U_1_1 = (1.0/(M_U_1_1))
+    M_L_2_1 = inv_M_U_1_1*(F_Y_dddZ - M_L_2_0*total_force_x_dddY)
+    M_U_2_2 = F_Z_dddZ - M_L_2_0*total_force_x_dddZ - M_L_2_1*M_U_1_2
+    if not (M_U_2_2 != 0.0):
+        return 19
+    xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
+    xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
+    inv_M_U_2_2 = (1.0/(M_U_2_2))
+    xdd_2 = inv_M_U_2_2*xdd_fwd_2
+    xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1)
+    xdd_0 = inv_total_force_x_dddX*(fd_rhs_0 - total_force_x_dddY*xdd_1 - total_force_x_dddZ*xdd_2)
+
+    # -- outputs --
+    xdd[0] = xdd_0
+    xdd[1] = xdd_1
+    xdd[2] = xdd_2
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_batch(x, xd, tau, theta, xdd, status):
+    """``forward_dynamics`` over the first axis of x, xd, tau, xdd (theta shared by all samples); ``status[i]`` per sample."""
+    if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: x must have shape (N, 3), status (N,)")
+    if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: xd must have shape (N, 3), status (N,)")
+    if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: tau must have shape (N, 3), status (N,)")
+    if theta.shape != (19,):
+        raise ValueError("forward_dynamics_batch: theta must have shape (19,)")
+    if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
+        raise ValueError("forward_dynamics_batch: xdd must have shape (N, 3), status (N,)")
+    for i in numba.prange(status.shape[0]):
+        status[i] = forward_dynamics(x[i], xd[i], tau[i], theta, xdd[i])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -49,6 +49,11 @@ extern "C" {
 #define GANTRY5_STATUS_21 21 /* singular pose (the robot Jacobian does not exist) */
 #define GANTRY5_STATUS_22 22 /* singular pose (the robot Jacobian does not exist) */
 #define GANTRY5_STATUS_23 23 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY5_STATUS_24 24 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_25 25 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_26 26 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_27 27 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_28 28 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY5_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 
@@ -122,6 +127,72 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  */
 int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
+
+/* Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   mass: (5, 5) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
+ */
+int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass);
+size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, int *GTAU_RESTRICT status);
+
+/* Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   xd: (5,) their rates; m/s, rad/s [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   coriolis: (5, 5) C; C·xd in N, N·m [out]
+ */
+int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis);
+size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status);
+
+/* Gravity vector g(x): the generalized force at rest.
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   g: (5,) g; N, N·m [out]
+ */
+int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g);
+size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g, int *GTAU_RESTRICT status);
+
+/* M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   xd: (5,) their rates; m/s, rad/s [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   mass: (5, 5) M; kg, kg·m, kg·m^2 [out]
+ *   velocity_force: (5,) c = C·xd; N, N·m [out]
+ *   gravity: (5,) g; N, N·m [out]
+ */
+int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity);
+size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status);
+
+/* Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   xd: (5,) their rates; m/s, rad/s [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   mass: (5, 5) M_q; kg [out]
+ *   velocity_force: (5,) c_q = C_q·qd; N [out]
+ *   gravity: (5,) g_q; N [out]
+ */
+int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity);
+size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status);
+
+/* Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   xd: (5,) their rates; m/s, rad/s [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   coriolis: (5, 5) C_q; C_q·qd in N [out]
+ */
+int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis);
+size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status);
+
+/* Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
+ *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
+ *   xd: (5,) their rates; m/s, rad/s [in]
+ *   tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [in]
+ *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   xdd: (5,) task accelerations; m/s^2, rad/s^2 [out]
+ */
+int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd);
+size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status);
 
 /* Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]

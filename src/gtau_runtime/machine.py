@@ -439,6 +439,66 @@ class GantryMachine:
         phi = self._run(kernel, inputs, "x")["phi"]
         return phi[0] if single else phi
 
+    # -- standard form, forward dynamics ----------------------------------------------------
+    def _dynamics(self, kernel: str, x, xd, params) -> dict[str, np.ndarray]:
+        """Run a standard-form kernel at poses x and rates xd (zero when None: terms of x only)."""
+        x, single = _as_samples("x", x, self.dof)
+        if xd is None:
+            xd = np.zeros_like(x)
+        else:
+            xd, single_xd = _as_samples("xd", xd, self.dof)
+            if xd.shape != x.shape or single_xd != single:
+                raise ValueError(f"xd: shape {xd.shape} must match x's {x.shape}")
+        inputs = {"x": x, "xd": xd, "theta": self.parameter_vector(params)}
+        used = {a["name"] for a in self.model["kernels"][kernel]["inputs"]}
+        out = self._run(kernel, {k: v for k, v in inputs.items() if k in used}, "x")
+        return {k: v[0] for k, v in out.items()} if single else out
+
+    @staticmethod
+    def _space(space: str) -> bool:
+        if space not in ("task", "actuator"):
+            raise ValueError(f"space: expected 'task' or 'actuator', got {space!r}")
+        return space == "actuator"
+
+    def mass_matrix(self, x, params=None, space: str = "task") -> np.ndarray:
+        """Inertia matrix (N, n, n) at poses x (N, n): task space M(x) (kg, kg·m, kg·m^2), with
+        J^T·Γ = M·ẍ + C·ẋ + g (J = dq/dx); ``space="actuator"``: M_q = J^-T·M·J^-1 (kg), with
+        Γ = M_q·q̈ + C_q·q̇ + g_q. Symmetric positive definite."""
+        if self._space(space):
+            return self._dynamics("actuator_dynamics", x, None, params)["mass"]
+        return self._dynamics("mass_matrix", x, None, params)["mass"]
+
+    def coriolis_matrix(self, x, xd, params=None, space: str = "task") -> np.ndarray:
+        """Coriolis matrix (N, n, n) from the Christoffel symbols of M at the motion (x, ẋ): C·ẋ
+        in N, N·m and Ṁ − 2C skew-symmetric; ``space="actuator"``: C_q (C_q·q̇ in N, q̇ = J·ẋ)."""
+        kernel = "actuator_coriolis_matrix" if self._space(space) else "coriolis_matrix"
+        return self._dynamics(kernel, x, xd, params)["coriolis"]
+
+    def gravity(self, x, params=None, space: str = "task") -> np.ndarray:
+        """Gravity vector (N, n) at poses x: g(x) in N, N·m (task) or g_q in N (actuator), the
+        forces that hold the machine at rest."""
+        if self._space(space):
+            return self._dynamics("actuator_dynamics", x, None, params)["gravity"]
+        return self._dynamics("gravity", x, None, params)["g"]
+
+    def dynamics_terms(self, x, xd, params=None, space: str = "task") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, c = C·ẋ, g) in one call: (N, n, n), (N, n), (N, n) (task, or actuator space)."""
+        kernel = "actuator_dynamics" if self._space(space) else "dynamics_terms"
+        out = self._dynamics(kernel, x, xd, params)
+        return out["mass"], out["velocity_force"], out["gravity"]
+
+    def forward_dynamics(self, x, xd, tau, params=None) -> np.ndarray:
+        """Task accelerations ẍ (N, n) in m/s^2, rad/s^2 of the state (x, ẋ) under actuator
+        forces tau (N, n) in N: M·ẍ = J^T·τ − C·ẋ − g."""
+        arrays, single = self._samples_of(("x", "xd", "tau"), (x, xd, tau))
+        inputs = {**arrays, "theta": self.parameter_vector(params)}
+        xdd = self._run("forward_dynamics", inputs, "x")["xdd"]
+        return xdd[0] if single else xdd
+
+    def status_message(self, code: int) -> str:
+        """What a kernel's nonzero status code means."""
+        return self._status.get(int(code), f"status {code}")
+
 
 class Gantry3(GantryMachine):
     """The 3-DOF Gantry-Tau: x = (X, Y, Z) in m, q = (q1, q2, q3) in m; telescopic links B and D

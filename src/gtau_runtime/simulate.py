@@ -1,0 +1,222 @@
+"""Simulate the machine under a controller: fixed-step RK4 or an adaptive integrator.
+
+    from gtau_runtime.simulate import simulate
+    run = simulate(m, controller, x0, xd0, duration=2.0, step=1e-3)             # RK4, control rate
+    run = simulate(m, controller, x0, xd0, 2.0, method="adaptive", rtol=1e-12)   # scipy solve_ivp
+    run.t, run.x, run.xd, run.q, run.qd, run.tau
+
+The state is the task pose x and its rate xd; the dynamics are the generated forward dynamics
+``xdd = M(x)^-1·(J^T·tau - C(x, xd)·xd - g(x))`` with the machine's parameters (``params``).
+``controller(t, x, xd) -> tau`` returns the actuator forces (n,) in N for the time t (s) and the
+state (n,) each.
+
+* ``method="rk4"``: classical Runge–Kutta with the fixed ``step`` (s) and the controller's
+  forces held over each step (a digital controller at the rate 1/step: zero-order hold). The
+  four stages of a step run in one compiled call (Numba).
+* ``method="adaptive"``: ``scipy.integrate.solve_ivp`` (``DOP853`` by default) with ``rtol``,
+  ``atol``; the controller is evaluated at every stage (a continuous-time controller); the
+  result is sampled every ``step``.
+
+The simulation stops with a ``ValueError`` naming the time and pose when the motion leaves the
+reachable workspace: a pose whose inverse kinematics has no solution in the machine's assembly
+mode, or outside the search bounds of the geometry (``m.model["forward_kinematics"]``), or a
+non-finite state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+Controller = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Time series of a simulation: ``t`` (N,) s; ``x``, ``xd`` (N, n) task pose (m, rad) and
+    rate (m/s, rad/s); ``q``, ``qd`` (N, n) actuator positions (m) and rates (m/s); ``tau`` (N, n)
+    the controller's forces (N) at each sample (RK4: held until the next sample)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+
+
+class LeftWorkspace(ValueError):
+    """The motion left the reachable workspace (``t`` in s, ``x`` the pose)."""
+
+    def __init__(self, t: float, x: np.ndarray, reason: str) -> None:
+        super().__init__(
+            f"simulate: left the reachable workspace at t = {t:.6g} s, x = {np.round(x, 6).tolist()}: {reason}"
+        )
+        self.t = t
+        self.x = x
+
+
+_STEPPERS: dict = {}
+
+
+def _rk4_stepper(kernel, reachable):
+    """An njit RK4 step around the generated single-sample ``forward_dynamics`` kernel; the new
+    pose is checked by ``reachable`` (the ``actuator_positions`` kernel: IK and its guards).
+    Returns 0, a stage's status, or ``-status`` when only the new pose fails."""
+    if kernel in _STEPPERS:
+        return _STEPPERS[kernel]
+    import numba
+
+    @numba.njit(nogil=True)
+    def step(x, xd, tau, theta, h, x_out, xd_out):  # pragma: no cover - compiled
+        n = x.shape[0]
+        k1x = xd.copy()
+        k1v = np.empty(n)
+        status = kernel(x, xd, tau, theta, k1v)
+        if status != 0:
+            return status
+        xs = x + 0.5 * h * k1x
+        vs = xd + 0.5 * h * k1v
+        k2x = vs.copy()
+        k2v = np.empty(n)
+        status = kernel(xs, vs, tau, theta, k2v)
+        if status != 0:
+            return status
+        xs = x + 0.5 * h * k2x
+        vs = xd + 0.5 * h * k2v
+        k3x = vs.copy()
+        k3v = np.empty(n)
+        status = kernel(xs, vs, tau, theta, k3v)
+        if status != 0:
+            return status
+        xs = x + h * k3x
+        vs = xd + h * k3v
+        k4v = np.empty(n)
+        status = kernel(xs, vs, tau, theta, k4v)
+        if status != 0:
+            return status
+        for i in range(n):
+            x_out[i] = x[i] + h / 6.0 * (k1x[i] + 2.0 * k2x[i] + 2.0 * k3x[i] + vs[i])
+            xd_out[i] = xd[i] + h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+        status = reachable(x_out, np.empty(n), np.empty(1), np.empty(6))
+        return -status
+
+    _STEPPERS[kernel] = step
+    return step
+
+
+def _bounds(machine) -> tuple[np.ndarray, np.ndarray]:
+    bounds = np.array(machine.model["forward_kinematics"]["search_bounds"][: machine.dof], dtype=float)
+    return bounds[:, 0], bounds[:, 1]
+
+
+def _check_state(machine, t: float, x: np.ndarray, xd: np.ndarray, lower, upper) -> None:
+    if not (np.isfinite(x).all() and np.isfinite(xd).all()):
+        raise LeftWorkspace(t, x, "the state is not finite")
+    outside = (x < lower) | (x > upper)
+    if outside.any():
+        axis = machine.coordinates[int(np.argmax(outside))]
+        raise LeftWorkspace(
+            t, x, f"{axis} is outside the search bounds [{lower[np.argmax(outside)]}, {upper[np.argmax(outside)]}]"
+        )
+
+
+def _forces(controller: Controller, t: float, x: np.ndarray, xd: np.ndarray, n: int) -> np.ndarray:
+    tau = np.asarray(controller(t, x.copy(), xd.copy()), dtype=np.float64)
+    if tau.shape != (n,) or not np.isfinite(tau).all():
+        raise ValueError(f"controller: at t = {t:.6g} s returned {tau!r}, expected {n} finite forces (N)")
+    return tau
+
+
+def simulate(
+    machine,
+    controller: Controller,
+    x0,
+    xd0,
+    duration: float,
+    step: float = 1e-3,
+    method: str = "rk4",
+    params=None,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+    integrator: str = "DOP853",
+) -> Simulation:
+    """Integrate ``machine`` (``Gantry3``/``Gantry5``) from (x0, xd0) for ``duration`` s under
+    ``controller`` (see the module docstring); samples every ``step`` s."""
+    n = machine.dof
+    x0 = np.asarray(x0, dtype=np.float64)
+    xd0 = np.asarray(xd0, dtype=np.float64)
+    for name, value in (("x0", x0), ("xd0", xd0)):
+        if value.shape != (n,) or not np.isfinite(value).all():
+            raise ValueError(f"{name}: expected {n} finite numbers, got {value.tolist()}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
+    if not (np.isfinite(step) and 0 < step <= duration):
+        raise ValueError(f"step: expected 0 < step <= duration, got {step}")
+    if method not in ("rk4", "adaptive"):
+        raise ValueError(f"method: expected 'rk4' or 'adaptive', got {method!r}")
+    theta = machine.parameter_vector(params)
+    lower, upper = _bounds(machine)
+    machine.inverse_kinematics(x0, errors="raise")  # the start must be reachable
+    steps = int(round(duration / step))
+    t = np.arange(steps + 1) * step
+    if method == "rk4":
+        x, xd, tau = _run_rk4(machine, controller, x0, xd0, t, step, theta, lower, upper)
+    else:
+        x, xd, tau = _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, integrator)
+    q = machine.inverse_kinematics(x)
+    qd = np.einsum("nij,nj->ni", machine.jacobians(x).inverse_robot, xd)
+    return Simulation(t, x, xd, q, qd, tau)
+
+
+def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
+    n = machine.dof
+    kernels = machine.numba_kernels
+    stepper = _rk4_stepper(kernels.forward_dynamics, kernels.actuator_positions)
+    x = np.empty((t.size, n))
+    xd = np.empty_like(x)
+    tau = np.empty_like(x)
+    x[0], xd[0] = x0, xd0
+    for k in range(t.size - 1):
+        tau[k] = _forces(controller, t[k], x[k], xd[k], n)
+        status = stepper(x[k], xd[k], tau[k], theta, h, x[k + 1], xd[k + 1])
+        if status > 0:
+            raise LeftWorkspace(
+                t[k], x[k], f"during the step to t = {t[k + 1]:.6g} s: {machine.status_message(status)}"
+            )
+        if status < 0:
+            raise LeftWorkspace(t[k + 1], x[k + 1], machine.status_message(-status))
+        _check_state(machine, t[k + 1], x[k + 1], xd[k + 1], lower, upper)
+    tau[-1] = _forces(controller, t[-1], x[-1], xd[-1], n)
+    return x, xd, tau
+
+
+def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, integrator):
+    import scipy.integrate
+
+    n = machine.dof
+    kernel = machine.numba_kernels.forward_dynamics
+    reachable = machine.numba_kernels.actuator_positions
+
+    def rhs(time, state):
+        x, xd = state[:n], state[n:]
+        _check_state(machine, time, x, xd, lower, upper)
+        status = reachable(x.copy(), np.empty(n), np.empty(1), np.empty(6))
+        if status != 0:
+            raise LeftWorkspace(time, x, machine.status_message(status))
+        xdd = np.empty(n)
+        status = kernel(x.copy(), xd.copy(), _forces(controller, time, x, xd, n), theta, xdd)
+        if status != 0:
+            raise LeftWorkspace(time, x, machine.status_message(status))
+        return np.concatenate([xd, xdd])
+
+    solution = scipy.integrate.solve_ivp(
+        rhs, (t[0], t[-1]), np.concatenate([x0, xd0]), method=integrator, t_eval=t, rtol=rtol, atol=atol
+    )
+    if solution.status != 0:
+        raise ValueError(f"simulate: the integrator stopped: {solution.message}")
+    x, xd = solution.y[:n].T.copy(), solution.y[n:].T.copy()
+    tau = np.array([_forces(controller, ti, xi, vi, n) for ti, xi, vi in zip(t, x, xd)])
+    return x, xd, tau
