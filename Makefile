@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 GEOMETRY ?= geometry/gantry_tau.toml
 
-.PHONY: all venv generate check-generated test bench demo identify-demo lint clean
+.PHONY: all venv generate check-generated test bench demo identify-demo sim-demo lint clean
 
 all: generate test
 
@@ -42,6 +42,10 @@ demo: venv
 ## identify-demo: identification on synthetic data, the thesis's way and the toolkit's; Markdown report
 identify-demo: venv
 	$(PY) examples/identify_demo.py
+
+## sim-demo: computed-torque control of the simulated machine with a ±10 % model; tracking-error plot
+sim-demo: venv
+	$(PY) examples/sim_demo.py
 
 lint: venv
 	$(PY) -m ruff check codegen src tests bench examples

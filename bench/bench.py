@@ -355,6 +355,61 @@ render_machine(load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml"), "
 """
 
 
+def bench_standard_form(machine, n: int = 200_000, runs: int = 7) -> None:
+    """M, C·ẋ and g together (the ``dynamics_terms`` kernel) against one inverse dynamics, both
+    Numba batches on one thread in this process; the ratio of the medians (target <= 2)."""
+    print(
+        f"{machine.machine}: M(x), C(x, xd)·xd and g(x) in one kernel vs the inverse dynamics (1 thread, N = {n:.0e}):"
+    )
+    x, xd, xdd = workspace_motion(machine, n, seed=3)
+    theta = machine.parameter_vector()
+    k = machine.numba_kernels
+    tau, status = np.empty_like(x), np.zeros(n, dtype=np.int32)
+    mass, force, gravity = np.empty((n, machine.dof, machine.dof)), np.empty_like(x), np.empty_like(x)
+    inverse = lambda: k.inverse_dynamics_batch(x, xd, xdd, theta, tau, status)  # noqa: E731
+    terms = lambda: k.dynamics_terms_batch(x, xd, theta, mass, force, gravity, status)  # noqa: E731
+    coriolis_out = np.empty((n, machine.dof, machine.dof))
+    coriolis = lambda: k.coriolis_matrix_batch(x, xd, theta, coriolis_out, status)  # noqa: E731
+    fd_out = np.empty_like(x)
+    forward = lambda: k.forward_dynamics_batch(x, xd, tau, theta, fd_out, status)  # noqa: E731
+    numba.set_num_threads(1)
+    for call in (inverse, terms, coriolis, forward):
+        call()
+    id_s, _ = median_time(inverse, runs)
+    terms_s, _ = median_time(terms, runs)
+    coriolis_s, _ = median_time(coriolis, runs)
+    forward_s, _ = median_time(forward, runs)
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    report(f"inverse dynamics: ns per sample, median of {runs}", f"{id_s / n * 1e9:.1f} ns", "")
+    report(f"M, C·xd, g (dynamics_terms): ns per sample, median of {runs}", f"{terms_s / n * 1e9:.1f} ns", "")
+    report("ratio (M, C·xd, g) / inverse dynamics", f"{terms_s / id_s:.2f}x", target(terms_s / id_s, 2.0))
+    report(f"Coriolis matrix C(x, xd): ns per sample, median of {runs}", f"{coriolis_s / n * 1e9:.1f} ns", "")
+    report(f"forward dynamics: ns per sample, median of {runs}", f"{forward_s / n * 1e9:.1f} ns", "")
+
+
+def bench_rk4(machine, steps: int = 2_000, runs: int = 7) -> None:
+    """One RK4 step of the simulator (four forward dynamics in one compiled call, the new pose
+    checked), with the Python loop around it and a controller that returns held forces."""
+    from gtau_runtime.simulate import simulate
+
+    print(f"{machine.machine}: simulator, RK4 at 1 kHz with a constant-force controller ({steps} steps):")
+    centre = np.array([0.5 * sum(machine.workspace[a]) for a in AXES[: machine.dof]])
+    hold = machine.gravity(centre, space="actuator")
+    controller = lambda t, x, xd: hold  # noqa: E731
+    simulate(machine, controller, centre, np.zeros(machine.dof), 0.01, 1e-3)  # compile
+    seconds, times = median_time(
+        lambda: simulate(machine, controller, centre, np.zeros(machine.dof), steps * 1e-3, 1e-3), runs
+    )
+    value = seconds / steps * 1e6
+    spread = f"[{min(times) / steps * 1e6:.2f}..{max(times) / steps * 1e6:.2f}]"
+    limit = 5.0 if machine.dof == 3 else None
+    report(
+        f"µs per RK4 step (whole simulate call), median of {runs} {spread}",
+        f"{value:.2f} µs",
+        target(value, limit) if limit else "",
+    )
+
+
 def bench_generate_3dof() -> None:
     print("3-DOF kernels alone (derivation, CSE, emission; fresh interpreter each run):")
     command = [sys.executable, "-c", THREE_DOF_ONLY.format(root=str(ROOT))]
@@ -374,6 +429,8 @@ def main() -> int:
         bench_lambdify(machine, numba_ns, 50_000)
         bench_c(machine, c_limit)
         bench_forward_kinematics(machine, *fk_limits)
+        bench_standard_form(machine)
+        bench_rk4(machine)
     bench_dask()
     bench_import()
     bench_generate_3dof()

@@ -208,7 +208,9 @@ def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp
     assert code == 0
     for stage in ("inverse_kinematics", "link_dynamics", "regressor", "lower inverse_dynamics", "emission"):
         assert f"gantry3  {stage}" in err and f"gantry5  {stage}" in err, stage
-    assert "regressor_barycentric" in out and "16 kernels" in out
     committed = ROOT / "generated" / "gantry_tau"
+    manifest = json.loads((committed / "manifest.json").read_text())
+    kernels = sum(len(entry["kernels"]) for entry in manifest["machines"].values())
+    assert "regressor_barycentric" in out and f"{kernels} kernels" in out
     for file in sorted((tmp_path / "gantry_tau").iterdir()):
         assert file.read_text() == (committed / file.name).read_text(), file.name

@@ -67,8 +67,8 @@ def test_a_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
     path = tables.write_table(tmp_path / "run.parquet", _columns(), UNITS)
     before = path.read_bytes()
 
-    def broken(file, *args):
-        file.write_bytes(b"half a file")
+    def broken(stream, *args):
+        stream.write(b"half a file")
         raise OSError("disk full")
 
     monkeypatch.setattr(tables, "_write", broken)

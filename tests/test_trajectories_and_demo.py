@@ -43,3 +43,23 @@ def test_demo_runs_and_writes_a_plot(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "q1" in done.stdout and "plot:" in done.stdout
     assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sim_demo_tracks_better_with_the_feed_forward(tmp_path):
+    """`make sim-demo`, shortened: the computed-torque controller (model off by ±10 %) tracks the
+    multisine several times better than PD with gravity compensation, and the plot is written."""
+    out = tmp_path / "tracking.png"
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "sim_demo.py"), "--duration", "1", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    rms = {}
+    for line in done.stdout.splitlines():
+        if "tracking error: rms" in line:
+            name = line.split("tracking error")[0].strip()
+            rms[name] = float(line.split("rms")[1].split("mm")[0])
+    assert set(rms) == {"without feed-forward", "computed torque"}
+    assert rms["computed torque"] < 0.3 * rms["without feed-forward"], rms
+    assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

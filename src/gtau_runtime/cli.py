@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from gtau_runtime import _generated
-from gtau_runtime.tables import read_columns, vector_columns, write_table
+from gtau_runtime.tables import atomic_write, read_columns, vector_columns, write_table
 
 MACHINES = ("gantry3", "gantry5")
 TASK_UNITS = {"X": "m", "Y": "m", "Z": "m", "rX": "rad", "rZ": "rad"}
@@ -105,22 +105,8 @@ def _read_parameters(path: str | None) -> dict[str, float] | None:
 
 
 def write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` atomically (temporary file next to ``path``, then rename)."""
-    import os
-    import tempfile
-
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise ValueError(f"{path}: directory {path.parent} does not exist")
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``text`` (UTF-8) atomically (``tables.atomic_write``)."""
+    return atomic_write(path, lambda stream: stream.write(text.encode("utf-8")))
 
 
 # -- generate, check ------------------------------------------------------------------------

@@ -19,12 +19,13 @@ Frames and units: the world frame has X along the tracks; task coordinates x = (
 from __future__ import annotations
 
 import os
-import secrets
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from gtau_runtime.tables import atomic_write
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -511,13 +512,4 @@ def save(figure: Figure, path: str | os.PathLike) -> Path:
     if not isinstance(figure, Figure):
         raise ValueError(f"figure: expected a matplotlib Figure, got {type(figure).__name__}")
     target, fmt = _target(path)
-    temporary = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
-    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(descriptor, "wb") as stream:
-            figure.savefig(stream, format=fmt)
-        os.replace(temporary, target)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return target
+    return atomic_write(target, lambda stream: figure.savefig(stream, format=fmt))

@@ -61,50 +61,55 @@ class LeftWorkspace(ValueError):
 _STEPPERS: dict = {}
 
 
+OUTSIDE = 1 << 20
+"""Status of an RK4 step whose new state is not finite, or outside the search bounds."""
+BAD_FORCES = OUTSIDE + 1
+"""Status of an RK4 step whose held forces are not finite."""
+
+
 def _rk4_stepper(kernel, reachable):
-    """An njit RK4 step around the generated single-sample ``forward_dynamics`` kernel; the new
-    pose is checked by ``reachable`` (the ``actuator_positions`` kernel: IK and its guards).
-    Returns 0, a stage's status, or ``-status`` when only the new pose fails."""
+    """An njit RK4 step ``advance(x, xd, tau, k, theta, h, lower, upper)`` from sample k to k + 1
+    of the (N, n) state arrays, around the generated single-sample ``forward_dynamics`` kernel;
+    the new pose is checked by ``reachable`` (the ``actuator_positions`` kernel: IK and its
+    guards) and against the bounds. Returns 0, a stage's status, ``-status`` when only the new
+    pose fails, ``OUTSIDE`` or ``BAD_FORCES``."""
     if kernel in _STEPPERS:
         return _STEPPERS[kernel]
     import numba
 
-    @numba.njit(nogil=True)
-    def step(x, xd, tau, theta, h, x_out, xd_out):  # pragma: no cover - compiled
-        n = x.shape[0]
-        k1x = xd.copy()
-        k1v = np.empty(n)
-        status = kernel(x, xd, tau, theta, k1v)
-        if status != 0:
-            return status
-        xs = x + 0.5 * h * k1x
-        vs = xd + 0.5 * h * k1v
-        k2x = vs.copy()
-        k2v = np.empty(n)
-        status = kernel(xs, vs, tau, theta, k2v)
-        if status != 0:
-            return status
-        xs = x + 0.5 * h * k2x
-        vs = xd + 0.5 * h * k2v
-        k3x = vs.copy()
-        k3v = np.empty(n)
-        status = kernel(xs, vs, tau, theta, k3v)
-        if status != 0:
-            return status
-        xs = x + h * k3x
-        vs = xd + h * k3v
-        k4v = np.empty(n)
-        status = kernel(xs, vs, tau, theta, k4v)
-        if status != 0:
-            return status
-        for i in range(n):
-            x_out[i] = x[i] + h / 6.0 * (k1x[i] + 2.0 * k2x[i] + 2.0 * k3x[i] + vs[i])
-            xd_out[i] = xd[i] + h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
-        status = reachable(x_out, np.empty(n), np.empty(1), np.empty(6))
-        return -status
+    weights = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+    ahead = np.array([0.5, 0.5, 1.0])  # where the next stage evaluates, in steps
+    outside, bad_forces = OUTSIDE, BAD_FORCES
 
-    _STEPPERS[kernel] = step
-    return step
+    @numba.njit(nogil=True)
+    def advance(x, xd, tau, k, theta, h, lower, upper):  # pragma: no cover - compiled
+        n = x.shape[1]
+        force = tau[k]
+        for i in range(n):
+            if not np.isfinite(force[i]):
+                return bad_forces
+        xs, vs = x[k].copy(), xd[k].copy()  # the stage's state; its rates k_x = vs, k_v = the acceleration
+        acceleration = np.empty(n)
+        x_new, xd_new = x[k + 1], xd[k + 1]
+        x_new[:] = x[k]
+        xd_new[:] = xd[k]
+        for stage in range(4):
+            status = kernel(xs, vs, force, theta, acceleration)
+            if status != 0:
+                return status
+            for i in range(n):
+                x_new[i] += h * weights[stage] * vs[i]
+                xd_new[i] += h * weights[stage] * acceleration[i]
+                if stage < 3:
+                    xs[i] = x[k, i] + h * ahead[stage] * vs[i]
+                    vs[i] = xd[k, i] + h * ahead[stage] * acceleration[i]
+        for i in range(n):
+            if not (np.isfinite(x_new[i]) and np.isfinite(xd_new[i]) and lower[i] <= x_new[i] <= upper[i]):
+                return outside
+        return -reachable(x_new, np.empty(n), np.empty(1), np.empty(6))
+
+    _STEPPERS[kernel] = advance
+    return advance
 
 
 def _bounds(machine) -> tuple[np.ndarray, np.ndarray]:
@@ -174,21 +179,28 @@ def simulate(
 def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
     n = machine.dof
     kernels = machine.numba_kernels
-    stepper = _rk4_stepper(kernels.forward_dynamics, kernels.actuator_positions)
+    advance = _rk4_stepper(kernels.forward_dynamics, kernels.actuator_positions)
     x = np.empty((t.size, n))
     xd = np.empty_like(x)
     tau = np.empty_like(x)
     x[0], xd[0] = x0, xd0
     for k in range(t.size - 1):
-        tau[k] = _forces(controller, t[k], x[k], xd[k], n)
-        status = stepper(x[k], xd[k], tau[k], theta, h, x[k + 1], xd[k + 1])
+        forces = controller(t[k], x[k].copy(), xd[k].copy())
+        if np.shape(forces) != (n,):
+            _forces(controller, t[k], x[k], xd[k], n)  # raises, naming the controller
+        tau[k] = forces
+        status = advance(x, xd, tau, k, theta, h, lower, upper)
+        if status == 0:
+            continue
+        if status == BAD_FORCES:
+            _forces(controller, t[k], x[k], xd[k], n)
+        if status == OUTSIDE:
+            _check_state(machine, t[k + 1], x[k + 1], xd[k + 1], lower, upper)
         if status > 0:
             raise LeftWorkspace(
                 t[k], x[k], f"during the step to t = {t[k + 1]:.6g} s: {machine.status_message(status)}"
             )
-        if status < 0:
-            raise LeftWorkspace(t[k + 1], x[k + 1], machine.status_message(-status))
-        _check_state(machine, t[k + 1], x[k + 1], xd[k + 1], lower, upper)
+        raise LeftWorkspace(t[k + 1], x[k + 1], machine.status_message(-status))
     tau[-1] = _forces(controller, t[-1], x[-1], xd[-1], n)
     return x, xd, tau
 

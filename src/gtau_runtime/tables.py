@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
-from collections.abc import Mapping, Sequence
+import secrets
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -148,26 +149,37 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray], units: Mapp
     arrays = [np.asarray(columns[n], dtype=np.float64) for n in names]
     if any(a.ndim != 1 or a.shape != arrays[0].shape for a in arrays):
         raise ValueError(f"columns: expected 1-D arrays of one length, got {[a.shape for a in arrays]}")
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}-", suffix=kind, dir=path.parent)
-    os.close(handle)
+    atomic_write(path, lambda stream: _write(stream, kind, names, arrays, units))
+    return path
+
+
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+    """Call ``write(stream)`` on a new temporary file next to ``path`` (binary; permissions by the
+    umask), then rename it over ``path``. On any failure the temporary file is removed and an
+    existing ``path`` stays as it was. The directory must exist."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise ValueError(f"{path}: directory {path.parent} does not exist")
+    temporary = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
-        _write(Path(temporary), kind, names, arrays, units)
+        with os.fdopen(descriptor, "wb") as stream:
+            write(stream)
         os.replace(temporary, path)
     except BaseException:
-        Path(temporary).unlink(missing_ok=True)
+        temporary.unlink(missing_ok=True)
         raise
     return path
 
 
-def _write(path: Path, kind: str, names: Sequence[str], arrays: Sequence[np.ndarray], units: Mapping[str, str]):
+def _write(stream: BinaryIO, kind: str, names, arrays, units: Mapping[str, str]) -> None:
     if kind == ".npz":
-        with open(path, "wb") as f:
-            np.savez(f, **dict(zip(names, arrays)))
+        np.savez(stream, **dict(zip(names, arrays)))
         return
     import pandas as pd
 
     frame = pd.DataFrame({f"{n} [{units[n]}]": a for n, a in zip(names, arrays)})
     if kind == ".csv":
-        frame.to_csv(path, index=False)
+        frame.to_csv(stream, index=False, encoding="utf-8")
     else:
-        frame.to_parquet(path, index=False)
+        frame.to_parquet(stream, index=False)
