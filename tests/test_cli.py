@@ -5,6 +5,7 @@ line."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,14 +204,36 @@ def test_workspace_on_a_local_cluster_agrees(capsys):
         )
 
 
-def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp_path, capsys):
-    code, out, err = run(capsys, "generate", "--out", str(tmp_path))
-    assert code == 0
+def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp_path):
+    """`gtau generate` in a fresh interpreter under PYTHONHASHSEED=1: the live stage lines, the
+    kernel table, and output identical byte for byte to the committed kernels."""
+    import os
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "gtau_runtime.cli", "generate", "--out", str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
     for stage in ("inverse_kinematics", "link_dynamics", "regressor", "lower inverse_dynamics", "emission"):
-        assert f"gantry3  {stage}" in err and f"gantry5  {stage}" in err, stage
+        assert f"gantry3  {stage}" in done.stderr and f"gantry5  {stage}" in done.stderr, stage
     committed = ROOT / "generated" / "gantry_tau"
     manifest = json.loads((committed / "manifest.json").read_text())
     kernels = sum(len(entry["kernels"]) for entry in manifest["machines"].values())
-    assert "regressor_barycentric" in out and f"{kernels} kernels" in out
+    assert "regressor_barycentric" in done.stdout and f"{kernels} kernels" in done.stdout
     for file in sorted((tmp_path / "gantry_tau").iterdir()):
         assert file.read_text() == (committed / file.name).read_text(), file.name
+
+
+def test_check_runs_the_stale_check(capsys, monkeypatch):
+    """``gtau check`` hands its geometries and folder to ``codegen.generate.check`` and exits with
+    its status (the check itself: tests/test_generated.py, through `make check-generated`)."""
+    generate = cli._codegen()
+    calls = []
+    monkeypatch.setattr(generate, "check", lambda paths, out: calls.append((paths, out)) or 1)
+    code, _, _ = run(capsys, "check", "--geometry", "geometry/distinct_ce.toml", "--out", "elsewhere")
+    assert code == 1 and calls == [([Path("geometry/distinct_ce.toml")], Path("elsewhere"))]
+    code, _, _ = run(capsys, "check")
+    assert code == 1 and calls[1] == (
+        generate.committed_geometries(ROOT / "generated", ROOT / "geometry"),
+        ROOT / "generated",
+    )

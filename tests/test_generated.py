@@ -16,11 +16,12 @@ def _python_env(seed: str) -> dict[str, str]:
     return {**os.environ, "PYTHONHASHSEED": seed}
 
 
-@pytest.mark.parametrize("seed", ["1", "4242"])
-def test_committed_kernels_match_the_generator_for_any_hash_seed(seed):
-    done = subprocess.run(
-        [sys.executable, "-m", "codegen", "check"], cwd=ROOT, capture_output=True, text=True, env=_python_env(seed)
-    )
+@pytest.mark.parametrize("seed, geometry", [("4242", "distinct_ce")])
+def test_committed_kernels_match_the_generator_for_any_hash_seed(seed, geometry):
+    """A committed geometry under a fixed hash seed (both geometries under CI's random seed in
+    `make check-generated`; the default one under seed 1 in tests/test_cli.py's `gtau generate`)."""
+    command = [sys.executable, "-m", "codegen", "check", "--geometry", f"geometry/{geometry}.toml"]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, env=_python_env(seed))
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert "matches the generator" in done.stdout
 
@@ -32,6 +33,8 @@ def test_check_generated_fails_on_a_stale_file(tmp_path):
         shutil.copytree(ROOT / part, copy / part, ignore=shutil.ignore_patterns("__pycache__"))
     for part in ("Makefile", "pyproject.toml"):
         shutil.copy2(ROOT / part, copy / part)
+    os.remove(copy / "geometry" / "distinct_ce.toml")  # one geometry is enough to be stale
+    shutil.rmtree(copy / "generated" / "distinct_ce")
     geometry = copy / "geometry" / "gantry_tau.toml"
     geometry.write_text(geometry.read_text().replace("length = 1.09", "length = 1.10"))
     venv = ROOT / ".venv"

@@ -47,10 +47,12 @@ def machine(request):
 
 
 def test_gravity_compensation_conserves_the_kinetic_energy(machine):
-    """Γ = g_q: no net potential force, so T is constant along the coasting motion."""
+    """Γ = g_q: no net potential force, so T is constant along the coasting motion (the
+    controller's g_q from the C library, the simulator's forward dynamics from Numba)."""
     xd0 = np.array([0.25, -0.15, 0.1, 0.2, -0.1][: machine.dof])
+    model = type(machine)(backend="c")
     run = simulate(
-        machine, lambda t, x, xd: machine.gravity(x, space="actuator"), _centre(machine), xd0, 0.2, 0.02, **TIGHT
+        machine, lambda t, x, xd: model.gravity(x, space="actuator"), _centre(machine), xd0, 0.2, 0.02, **TIGHT
     )
     kinetic, _ = reference_energy(machine, run.x, run.xd)
     assert np.abs(run.x[-1] - run.x[0]).max() > 0.02  # it moved

@@ -17,7 +17,9 @@ from gtau_runtime import identification as gid
 
 @pytest.fixture
 def dyn(machine, machine_c):
-    return machine if machine.folder.name == "gantry_tau" else machine_c
+    """Numba for the 3-DOF machine on the default geometry, C elsewhere (the 5-DOF Numba kernels:
+    ``test_numba_and_c_agree``)."""
+    return machine if (machine.machine, machine.folder.name) == ("gantry3", "gantry_tau") else machine_c
 
 
 def _relative(a, b) -> float:
@@ -112,7 +114,7 @@ def test_numba_and_c_agree(machine, machine_c):
         pytest.skip("Numba's compilation of these kernels is tested on the default geometry")
     x, xd, xdd = random_motion(machine, 50, 25)
     tau = machine.inverse_dynamics(x, xd, xdd)
-    for call in (
+    calls = (
         lambda m: m.mass_matrix(x),
         lambda m: m.coriolis_matrix(x, xd),
         lambda m: m.gravity(x),
@@ -120,7 +122,10 @@ def test_numba_and_c_agree(machine, machine_c):
         lambda m: np.concatenate([a.reshape(len(x), -1) for a in m.dynamics_terms(x, xd, space="actuator")], axis=1),
         lambda m: m.coriolis_matrix(x, xd, space="actuator"),
         lambda m: m.forward_dynamics(x, xd, tau),
-    ):
+    )
+    # the 5-DOF machine: the kernels the simulator uses (the others come from the same template;
+    # each Numba compilation of the large 5-DOF kernels costs about ten seconds)
+    for call in calls if machine.dof == 3 else calls[3:4] + calls[-1:]:
         assert _relative(call(machine_c), call(machine)) < 1e-12
 
 
