@@ -338,13 +338,12 @@ def run_workspace(args) -> int:
     x = workspace_grid(m, args.resolution, rx=args.rx, rz=args.rz)
     condition = m.condition_number(x)
     reachable = np.isfinite(condition)
-    print(f"grid: {len(x)} poses ({args.resolution} per axis over the search bounds)")
-    print(f"reachable: {int(reachable.sum())} ({100.0 * reachable.mean():.1f} %)")
-    if reachable.any():
-        c = condition[reachable]
-        best = x[reachable][int(np.argmin(c))]
-        print(f"condition number of dx/dq: min {c.min():.3g}, median {np.median(c):.3g}, max {c.max():.3g}")
-        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in best)}")
+    c = condition[reachable]
+    best = x[reachable][int(np.argmin(c))] if c.size else None
+    summary = (c.min(), f"{np.median(c):.3g}", c.max(), best) if c.size else None
+    _print_workspace(
+        f"{len(x)} poses ({args.resolution} per axis over the search bounds)", int(reachable.sum()), len(x), summary
+    )
     if args.output:
         out, units = {}, {}
         for i, (name, unit) in enumerate(task_units(m.dof).items()):
@@ -377,15 +376,23 @@ def _workspace_on_cluster(m, args) -> int:
     )
     with cluster, Client(cluster) as client:
         stats = gd.workspace_sweep(m, bounds=bounds, resolution=resolution, client=client)
-    print(f"grid: {stats.points} poses ({args.resolution} per axis over the search bounds), {args.workers} workers")
-    print(f"reachable: {stats.reachable} ({100.0 * stats.reachable_fraction:.1f} %)")
+    summary = None
     if stats.conditioned:
-        print(
-            f"condition number of dx/dq: min {stats.condition_min:.3g}, median {stats.quantile(0.5):.3g} "
-            f"(histogram), max {stats.condition_max:.3g}"
-        )
-        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in stats.best_pose)}")
+        median = f"{stats.quantile(0.5):.3g} (histogram)"
+        summary = (stats.condition_min, median, stats.condition_max, stats.best_pose)
+    grid = f"{stats.points} poses ({args.resolution} per axis over the search bounds), {args.workers} workers"
+    _print_workspace(grid, stats.reachable, stats.points, summary)
     return 0
+
+
+def _print_workspace(grid: str, reachable: int, points: int, summary) -> None:
+    """The workspace summary; ``summary`` = (min, median text, max, best pose) of cond(dx/dq) or None."""
+    print(f"grid: {grid}")
+    print(f"reachable: {reachable} ({100.0 * reachable / points:.1f} %)")
+    if summary is not None:
+        low, median, high, best = summary
+        print(f"condition number of dx/dq: min {low:.3g}, median {median}, max {high:.3g}")
+        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in best)}")
 
 
 # -- plots ------------------------------------------------------------------------------------------

@@ -128,11 +128,16 @@ def _check_state(machine, t: float, x: np.ndarray, xd: np.ndarray, lower, upper)
         )
 
 
-def _forces(controller: Controller, t: float, x: np.ndarray, xd: np.ndarray, n: int) -> np.ndarray:
-    tau = np.asarray(controller(t, x.copy(), xd.copy()), dtype=np.float64)
+def _checked_forces(value, t: float, n: int) -> np.ndarray:
+    """The controller's return value as n finite forces (N), or a ValueError naming it."""
+    tau = np.asarray(value, dtype=np.float64)
     if tau.shape != (n,) or not np.isfinite(tau).all():
         raise ValueError(f"controller: at t = {t:.6g} s returned {tau!r}, expected {n} finite forces (N)")
     return tau
+
+
+def _forces(controller: Controller, t: float, x: np.ndarray, xd: np.ndarray, n: int) -> np.ndarray:
+    return _checked_forces(controller(t, x.copy(), xd.copy()), t, n)
 
 
 def simulate(
@@ -187,13 +192,13 @@ def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
     for k in range(t.size - 1):
         forces = controller(t[k], x[k].copy(), xd[k].copy())
         if np.shape(forces) != (n,):
-            _forces(controller, t[k], x[k], xd[k], n)  # raises, naming the controller
+            _checked_forces(forces, t[k], n)  # raises, naming the controller
         tau[k] = forces
         status = advance(x, xd, tau, k, theta, h, lower, upper)
         if status == 0:
             continue
         if status == BAD_FORCES:
-            _forces(controller, t[k], x[k], xd[k], n)
+            _checked_forces(tau[k], t[k], n)
         if status == OUTSIDE:
             _check_state(machine, t[k + 1], x[k + 1], xd[k + 1], lower, upper)
         if status > 0:
