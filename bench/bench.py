@@ -410,11 +410,53 @@ def bench_rk4(machine, steps: int = 2_000, runs: int = 7) -> None:
     )
 
 
+def bench_excitation(runs: int = 2) -> None:
+    """The excitation design with its defaults (5 s period, 5 harmonics, 3 starts), whole calls
+    (base parameters included); only two runs, each takes seconds (target <= 30 s)."""
+    from gtau_runtime.identification import excitation
+
+    machine = gt.Gantry3()
+    print(f"{machine.machine}: excitation.optimize with its defaults (5 s period, 5 harmonics, 3 starts):")
+    centre = np.array([[0.5 * sum(machine.workspace[a]) for a in AXES[: machine.dof]]])
+    machine.regressor(centre, 0 * centre, 0 * centre)  # load the kernels
+    results = []
+    seconds, times = median_time(lambda: results.append(excitation.optimize(machine)), runs)
+    spread = f"[{min(times):.1f}..{max(times):.1f}]"
+    label = f"optimize(Gantry3()): median of {runs} {spread}, cond {results[-1].condition:.1f}"
+    report(label, f"{seconds:.1f} s", target(seconds, 30.0))
+
+
 def bench_generate_3dof() -> None:
     print("3-DOF kernels alone (derivation, CSE, emission; fresh interpreter each run):")
     command = [sys.executable, "-c", THREE_DOF_ONLY.format(root=str(ROOT))]
     seconds, _ = median_time(lambda: subprocess.run(command, check=True, capture_output=True), 3)
     report("derive + lower + render gantry3: median of 3", f"{seconds:.1f} s", target(seconds, 30.0))
+
+
+def bench_identification(samples: int = 25_000, runs: int = 3) -> None:
+    """Identification from a recording (t, quantized q, noisy tau) of ``samples`` samples at 1 kHz:
+    rates by filtering, the joint-space regressor (forward kinematics inside), friction, and the
+    estimate; median of ``runs``. Target: a user waits seconds, not minutes."""
+    from gtau_runtime import identification as gid
+
+    print(f"identification of a {samples}-sample recording (1 kHz, 1 µm encoders, 2 % noise), 3-DOF:")
+    m = gt.Gantry3()
+    t = np.arange(samples) * 1e-3
+    excitation = gid.excitation.optimize(m, seed=0)
+    x, xd, xdd = excitation.task(t)
+    truth = {**m.params, "ma1": 5.4, "ma2": 6.1, "ma3": 6.8}
+    friction = {f"Fv{i}": 25.0 for i in (1, 2, 3)} | {f"Fc{i}": 7.0 for i in (1, 2, 3)}
+    clean = gid.simulate(m, x, xd, xdd, truth, friction, noise=0.02, seed=1, t=t)
+    q = np.round(clean.q / 1e-6) * 1e-6
+    for method, limit in (("ols", 10.0), ("wls", 10.0), ("physical", 20.0)):
+
+        def run(method=method):
+            data = gid.Experiment.from_measurements(t, q, clean.tau)
+            return gid.identify(m, data, method=method, friction="coulomb+viscous+offset")
+
+        seconds, times = median_time(run, runs)
+        spread = f"[{min(times):.2f}..{max(times):.2f}]"
+        report(f"{method}: median of {runs} {spread}", f"{seconds:.2f} s", target(seconds, limit))
 
 
 def main() -> int:
@@ -431,7 +473,9 @@ def main() -> int:
         bench_forward_kinematics(machine, *fk_limits)
         bench_standard_form(machine)
         bench_rk4(machine)
+    bench_identification()
     bench_dask()
+    bench_excitation()
     bench_import()
     bench_generate_3dof()
     bench_generate()

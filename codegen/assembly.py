@@ -4,7 +4,9 @@
 
 ``H_k`` is link k's generalized force in its own joint variables (``codegen.link_dynamics``),
 ``f_k = J'_k^-T·H_k`` the force the link needs at its platform joint (stage ``leg_forces``),
-``Fp`` the platform wrench mapped to the task coordinates, and ``Jr = dx/dq``.
+``Fp`` the platform wrench mapped to the task coordinates, and ``Jr = dx/dq``. Each actuator
+then adds the force on its own moving mass, ``ma_i·qdd_i`` (stage ``actuator_inertia``; the thesis
+leaves carriages out).
 
 The sum is formed in the extended coordinates ``xi = (x, rY)`` with rY held independent (the
 thesis's 5-DOF formulation, eq. 5.14), then projected exactly through rY's dependence:
@@ -184,8 +186,44 @@ def generalized_force(
         )
 
 
-def actuator_forces(model: MachineModel, factors: LUFactors, force: sp.Matrix, tag: str = "") -> sp.Matrix:
-    """``Gamma = Jr^T·F``, solved as ``(dq/dx)^T·Gamma = F`` (N along +X for the carriages, N
-    along the extension of a telescopic link)."""
-    with model.graph.stage("assembly"):
-        return lu_solve(model.graph, factors, force, f"{tag}Gamma")
+def actuator_loads(model: MachineModel, accelerations: list) -> list[sp.Expr]:
+    """``ma_i·qdd_i`` (N): the force actuator i spends on its own moving mass (carriage, drive;
+    kinetic energy ½·ma_i·qd_i²), ``accelerations`` the actuators' ``qdd`` as graph nodes."""
+    g = model.graph
+    with g.stage("actuator_inertia"):
+        return [
+            g.define(f"actuator_inertia_{i + 1}", mass * qdd)
+            for i, (mass, qdd) in enumerate(zip(model.actuator_masses, accelerations))
+        ]
+
+
+def with_actuator_inertia(
+    model: MachineModel, force: sp.Matrix, inverse_robot: sp.Matrix, loads: list[sp.Expr]
+) -> sp.Matrix:
+    """The whole machine's generalized force ``F_x + (dq/dx)^T·(ma ⊙ qdd)`` (N, N·m): the
+    structure's ``F_x`` plus the actuators' loads mapped to the task coordinates (the force the
+    standard form M, C, g is taken from)."""
+    g = model.graph
+    with g.stage("actuator_inertia"):
+        return sp.Matrix(
+            [
+                g.define(
+                    f"F_total_{n}",
+                    force[j] + sum((inverse_robot[i, j] * loads[i] for i in range(len(loads))), sp.S.Zero),
+                )
+                for j, n in enumerate(model.coordinate_names)
+            ]
+        )
+
+
+def actuator_forces(
+    model: MachineModel, factors: LUFactors, force: sp.Matrix, loads: list[sp.Expr], tag: str = ""
+) -> sp.Matrix:
+    """``Gamma = Jr^T·F + ma ⊙ qdd``: the structure's ``F`` solved as ``(dq/dx)^T·Gamma_s = F``,
+    plus each actuator's load on its own mass (N along +X for the carriages, N along the
+    extension of a telescopic link)."""
+    g = model.graph
+    with g.stage("assembly"):
+        structure = lu_solve(g, factors, force, f"{tag}Gamma")
+    with g.stage("actuator_inertia"):
+        return sp.Matrix([g.define(f"{tag}Gamma_total_{i}", structure[i] + load) for i, load in enumerate(loads)])

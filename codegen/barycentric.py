@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from codegen.geometry import INERTIAL_PARAMETERS, LINK_TRACKS, Geometry
+from codegen.geometry import LINK_TRACKS, Geometry, actuator_parameters, machine_parameters
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
 
 TELESCOPIC_LINKS = ("B", "D")
@@ -44,8 +44,14 @@ def bodies(five_dof: bool) -> tuple[str, ...]:
 
 
 def parameter_names(five_dof: bool) -> tuple[str, ...]:
-    """The barycentric parameters, body by body in ``bodies`` order, ``BARYCENTRIC_FIELDS`` within."""
+    """The bodies' barycentric parameters, body by body in ``bodies`` order, ``BARYCENTRIC_FIELDS`` within."""
     return tuple(f"{body}_{field}" for body in bodies(five_dof) for field in BARYCENTRIC_FIELDS)
+
+
+def regression_names(five_dof: bool) -> tuple[str, ...]:
+    """The barycentric regressor's columns: the bodies' parameters, then the actuator masses
+    ``ma1`` .. ``ma_n`` (shared with the named parameterization: an actuator is a point mass on its axis)."""
+    return parameter_names(five_dof) + actuator_parameters(5 if five_dof else 3)
 
 
 def body_frames(five_dof: bool) -> dict[str, str]:
@@ -62,13 +68,17 @@ def body_frames(five_dof: bool) -> dict[str, str]:
 
 
 def from_named(geometry: Geometry, five_dof: bool) -> sp.Matrix:
-    """The linear map (barycentric x named) of the named parameters of ``[inertial]`` to the
-    barycentric ones: a link of mass m and length L with its centre of mass at L/2 has first
-    moment m·L/2 along z and, about its carriage joint, ``Ixx + m·L²/4``, ``Iyy + m·L²/4``, ``Izz``."""
-    names = parameter_names(five_dof)
-    column = {name: k for k, name in enumerate(INERTIAL_PARAMETERS)}
+    """The linear map (``regression_names`` x named) of the named parameters (``[inertial]``'s 19,
+    then the actuator masses, which map to themselves) to the barycentric ones: a link of mass m
+    and length L with its centre of mass at L/2 has first moment m·L/2 along z and, about its
+    carriage joint, ``Ixx + m·L²/4``, ``Iyy + m·L²/4``, ``Izz``."""
+    names = regression_names(five_dof)
+    named = machine_parameters(5 if five_dof else 3)
+    column = {name: k for k, name in enumerate(named)}
     row = {name: k for k, name in enumerate(names)}
-    matrix = sp.zeros(len(names), len(INERTIAL_PARAMETERS))
+    matrix = sp.zeros(len(names), len(named))
+    for name in actuator_parameters(5 if five_dof else 3):
+        matrix[row[name], column[name]] = 1
     for field, named in (("m", "mp"), ("mx", "mpcx"), ("my", "mpcy"), ("mz", "mpcz")):
         matrix[row[f"{PLATFORM}_{field}"], column[named]] = 1
     for field, named in (("Ixx", "Ipxx"), ("Iyy", "Ipyy"), ("Izz", "Ipzz")):

@@ -28,7 +28,7 @@ from codegen.emit.backends import BACKENDS, render_backend, render_manifest
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import CHUNK, COMPOSITES, RESIDUAL_TOLERANCE, ROUND_TRIP_TOLERANCE, SOLVER_STATUS
-from codegen.geometry import INERTIAL_PARAMETERS, Geometry, load_geometry
+from codegen.geometry import Geometry, load_geometry
 from codegen.graph import stage_listener
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
 from codegen.machines import LINKS, MACHINES, Machine
@@ -83,8 +83,8 @@ def _machine_context(geometry: Geometry, machine: Machine) -> dict:
         "title": machine.title,
         "guards": machine.model.graph.guards,
         "statuses": statuses(machine),
-        "parameters": list(INERTIAL_PARAMETERS),
-        "nominal": [float_literal(geometry.inertial[name]) for name in INERTIAL_PARAMETERS],
+        "parameters": list(machine.model.parameter_names),
+        "nominal": [float_literal(geometry.inertial[name]) for name in machine.model.parameter_names],
     }
 
 
@@ -119,7 +119,9 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         "coordinates": list(machine.model.coordinate_names),
         "actuators": list(machine.actuators),
         "links": list(LINKS),
-        "parameters": [{"name": name, "nominal": float(geometry.inertial[name])} for name in INERTIAL_PARAMETERS],
+        "parameters": [
+            {"name": name, "nominal": float(geometry.inertial[name])} for name in machine.model.parameter_names
+        ],
         "barycentric": _barycentric_entry(geometry, machine),
         "status": {str(s["code"]): s["message"] for s in statuses(machine)},
         "forward_kinematics": {
@@ -144,7 +146,7 @@ def _barycentric_entry(geometry: Geometry, machine: Machine) -> dict:
     """The barycentric parameters: bodies with their frames, names, and the map from the named ones."""
     five_dof = machine.model.dof == 5
     mapping = barycentric.from_named(geometry, five_dof)
-    nominal = mapping * sp.Matrix([geometry.inertial[name] for name in INERTIAL_PARAMETERS])
+    nominal = mapping * sp.Matrix([geometry.inertial[name] for name in machine.model.parameter_names])
     return {
         "bodies": [
             {"name": body, "frame": frame, "parameters": [f"{body}_{f}" for f in BARYCENTRIC_FIELDS]}
@@ -152,7 +154,7 @@ def _barycentric_entry(geometry: Geometry, machine: Machine) -> dict:
         ],
         "parameters": [
             {"name": name, "nominal": float(value)}
-            for name, value in zip(barycentric.parameter_names(five_dof), nominal)
+            for name, value in zip(barycentric.regression_names(five_dof), nominal)
         ],
         "from_named": [[float(v) for v in mapping.row(i)] for i in range(mapping.rows)],
     }

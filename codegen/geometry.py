@@ -38,7 +38,24 @@ PLATFORM_PARAMETERS = ("mp", "mpcx", "mpcy", "mpcz", "Ipxx", "Ipyy", "Ipzz")
 INERTIAL_PARAMETERS = (
     PLATFORM_PARAMETERS + BODY_PARAMETERS["short"] + BODY_PARAMETERS["long"] + (BODY_PARAMETERS["telescopic"])
 )
-"""The 19 inertial parameters, in the order of ``[inertial]`` and of the regressor columns."""
+"""The 19 inertial parameters of the Tau structure, in the order of ``[inertial]`` and of the
+regressor columns."""
+
+ACTUATOR_PARAMETERS = ("ma1", "ma2", "ma3", "ma4", "ma5")
+"""Optional ``[inertial]`` fields: the reflected mass of actuator i's moving parts and drive (kg),
+kinetic energy ½·ma_i·q̇_i², so that actuator i adds ma_i·q̈_i to its force. ma1..ma3 move the
+carriages along X; ma4, ma5 (5-DOF machine) act along the telescopic links B and D. Absent: 0."""
+
+
+def actuator_parameters(dof: int) -> tuple[str, ...]:
+    """The actuator masses of a machine with ``dof`` actuators: ``ma1`` .. ``ma{dof}``."""
+    return ACTUATOR_PARAMETERS[:dof]
+
+
+def machine_parameters(dof: int) -> tuple[str, ...]:
+    """Every named parameter of a machine, in kernel order: the 19 inertial ones, then ma1..ma{dof}."""
+    return INERTIAL_PARAMETERS + actuator_parameters(dof)
+
 
 WORKSPACE_AXES = ("x", "y", "z", "rx", "rz")
 SEARCH_AXES = ("x", "y", "z", "rx", "rz", "ry")
@@ -88,6 +105,7 @@ class Geometry:
     workspace: dict[str, tuple[float, float]]
     links: dict[str, Link]
     inertial: dict[str, sp.Rational]
+    """Nominal parameters: the 19 of ``INERTIAL_PARAMETERS``, then ``ACTUATOR_PARAMETERS`` (0 where absent)."""
     search_bounds: dict[str, tuple[float, float]]
     """Forward-kinematics search box (eq. 4.2–4.3 unless the file says otherwise), m and rad."""
 
@@ -194,7 +212,7 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         links[link_name] = _parse_link(link_name, links_table[link_name])
 
     inertial_table = _table(data, "inertial", "geometry")
-    _reject_unknown(inertial_table, set(INERTIAL_PARAMETERS), "inertial")
+    _reject_unknown(inertial_table, set(INERTIAL_PARAMETERS) | set(ACTUATOR_PARAMETERS), "inertial")
     masses = {"mp", "ms", "ml", "mt"}
     first_moments = {"mpcx", "mpcy", "mpcz"}
     inertial = {}
@@ -207,6 +225,8 @@ def parse_geometry(text: str, path: Path) -> Geometry:
             positive=key in masses,
             nonnegative=key not in masses | first_moments,
         )
+    for key in ACTUATOR_PARAMETERS:
+        inertial[key] = _number(inertial_table.get(key, 0), f"inertial.{key}", nonnegative=True)
 
     return Geometry(
         name=name,

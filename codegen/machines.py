@@ -1,7 +1,8 @@
 """The machines: each derivation runs the stages top-down and declares its kernels.
 
     geometry -> [ry_solve] -> inverse_kinematics -> passive_joint_angles -> jacobians -> rates ->
-    accelerations -> link_dynamics -> leg_forces -> platform_wrench -> assembly -> regressor
+    accelerations -> link_dynamics -> leg_forces -> platform_wrench -> assembly -> actuator_inertia
+    -> regressor
 
 The 3-DOF machine (x = (X, Y, Z), telescopic links locked) and the 5-DOF machine (x = (X, Y,
 Z, rX, rZ), q4 = |B| and q5 = |D| actuated) share every stage; they differ in the platform
@@ -18,7 +19,6 @@ import sympy as sp
 from codegen import assembly, jacobians, kinematics
 from codegen.forward_kinematics import ForwardKinematicsSolver, constraint_kernel
 from codegen.geometry import (
-    INERTIAL_PARAMETERS,
     LINK_TRACKS,
     Geometry,
     GeometryError,
@@ -155,8 +155,13 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
 
     force, moment = platform_wrench(model, pose.rotation, omega, alpha)
 
-    generalized = assembly.generalized_force(model, twists, terms, force, moment, ry_gradient)
-    gamma = assembly.actuator_forces(model, factors, generalized)
+    structure = assembly.generalized_force(model, twists, terms, force, moment, ry_gradient)
+    # actuator i's moving mass: ma_i·qdd_i (qdd: the carriages' accelerations, then the telescopic lengths')
+    qdd_actuated = [motion[DEFINING_LINK[t]].accelerations[0] for t in (1, 2, 3)]
+    qdd_actuated += [motion[k].accelerations[3] for k in telescopic]
+    loads = assembly.actuator_loads(model, qdd_actuated)
+    generalized = assembly.with_actuator_inertia(model, structure, inverse_robot, loads)
+    gamma = assembly.actuator_forces(model, factors, structure, loads)
     regressor = _regressor(model, gamma)
     robot = jacobians.robot_jacobian(model, factors)
     point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
@@ -168,7 +173,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     bary_terms = assembly.leg_terms(model, groups, DEFINING_LINK, assembly.BARYCENTRIC)
     bary_force, bary_moment = platform_wrench(model, pose.rotation, omega, alpha, barycentric_platform(model), tag)
     bary_generalized = assembly.generalized_force(model, twists, bary_terms, bary_force, bary_moment, ry_gradient, tag)
-    bary_gamma = assembly.actuator_forces(model, factors, bary_generalized, tag)
+    bary_gamma = assembly.actuator_forces(model, factors, bary_generalized, loads, tag)
     bary_regressor = _regressor(model, bary_gamma, model.barycentric_tangents)
 
     # the standard form M(x), C(x, xd), g(x) of the generalized force, and forward dynamics
@@ -181,9 +186,9 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     actuators = tuple(f"q{i + 1}" for i in range(n))
     theta = Argument.of(
         "theta",
-        [model.theta[p] for p in INERTIAL_PARAMETERS],
-        (len(INERTIAL_PARAMETERS),),
-        "inertial parameters, order of [inertial]",
+        list(model.theta.values()),
+        (len(model.theta),),
+        f"named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma{n} (kg)",
     )
     q_doc = "carriage positions q1..q3 along X" + ("; lengths q4 = |B|, q5 = |D|" if five_dof else "") + "; m"
     tau_doc = (
@@ -248,7 +253,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
             "regressor",
             "Regressor Phi with Gamma = Phi·theta.",
             tuple(_state_inputs(model, True)),
-            (Argument.of("phi", regressor, (n, len(INERTIAL_PARAMETERS)), "dGamma/dtheta"),),
+            (Argument.of("phi", regressor, (n, len(model.theta)), "dGamma/dtheta"),),
         ),
         KernelSpec(
             "regressor_barycentric",
@@ -258,7 +263,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
                 Argument.of(
                     "phi",
                     bary_regressor,
-                    (n, len(model.barycentric)),
+                    (n, len(model.barycentric_tangents)),
                     "dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters",
                 ),
             ),

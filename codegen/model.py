@@ -1,8 +1,8 @@
 """The model a derivation fills in: kernel inputs, tangents, and the results of each stage.
 
 The inputs are the task coordinates ``x`` (m, and rad for rotations) with their rates ``xd``
-and accelerations ``xdd``, the inertial parameters ``theta`` (names of ``[inertial]``) and the
-barycentric parameters (``codegen.barycentric``).
+and accelerations ``xdd``, the named parameters ``theta`` (the 19 of ``[inertial]``, then the
+actuator masses ma1..ma_n) and the barycentric parameters (``codegen.barycentric``).
 Geometry enters as exact numbers, never as inputs.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from codegen import barycentric
-from codegen.geometry import INERTIAL_PARAMETERS, Geometry
+from codegen.geometry import Geometry, actuator_parameters, machine_parameters
 from codegen.graph import Graph, Tangent
 
 
@@ -32,7 +32,8 @@ class MachineModel:
         self.x = g.leaf_vector(names)
         self.xd = g.leaf_vector([f"{n}_dot" for n in names])
         self.xdd = g.leaf_vector([f"{n}_ddot" for n in names])
-        self.theta = {name: g.leaf(name) for name in INERTIAL_PARAMETERS}
+        self.theta = {name: g.leaf(name) for name in machine_parameters(self.dof)}
+        """The named parameters' leaves: the 19 of ``[inertial]``, then the actuator masses."""
         seeds = {**dict(zip(self.x, self.xd)), **dict(zip(self.xd, self.xdd))}
         self.time = Tangent("time", seeds, "_dot", undefined=frozenset(self.xdd))
         """d/dt along the motion: x -> xd -> xdd."""
@@ -45,8 +46,19 @@ class MachineModel:
         self.barycentric = {name: g.leaf(name) for name in barycentric.parameter_names(self.dof == 5)}
         self.barycentric_tangents = {
             name: Tangent(f"d{name}", {symbol: sp.S.One}, f"_d{name}") for name, symbol in self.barycentric.items()
-        }
-        """d/dtheta_p for each barycentric parameter (barycentric regressor columns)."""
+        } | {name: self.parameter_tangents[name] for name in actuator_parameters(self.dof)}
+        """d/dtheta_p for each barycentric parameter (barycentric regressor columns): the bodies'
+        ten each, then the actuator masses (the same leaves as the named ones)."""
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The named parameters in kernel order (``theta``)."""
+        return tuple(self.theta)
+
+    @property
+    def actuator_masses(self) -> list[sp.Symbol]:
+        """Leaves of ma1..ma_n (kg), one per actuator."""
+        return [self.theta[name] for name in actuator_parameters(self.dof)]
 
     @property
     def dof(self) -> int:

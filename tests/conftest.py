@@ -46,12 +46,16 @@ def random_motion(machine: gt.GantryMachine, n: int, seed: int) -> tuple[np.ndar
 
 
 def random_parameters(machine: gt.GantryMachine, seed: int) -> np.ndarray:
-    """A random parameter vector: positive masses and inertias, first moments of either sign."""
+    """A random parameter vector: positive masses and inertias, first moments of either sign,
+    actuator masses of 2-8 kg."""
     rng = np.random.default_rng(seed)
     theta = machine.parameter_vector() * rng.uniform(0.5, 1.5, len(machine.params))
     names = list(machine.params)
     for name in ("mpcx", "mpcy", "mpcz"):
         theta[names.index(name)] = rng.uniform(-0.5, 0.5)
+    for name in names:
+        if name.startswith("ma"):  # actuator masses (nominal 0): 2-8 kg
+            theta[names.index(name)] = rng.uniform(2.0, 8.0)
     return theta
 
 

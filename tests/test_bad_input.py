@@ -107,10 +107,13 @@ def test_bad_params(machine):
         machine.inverse_dynamics(x, xd, xdd, params={"mass": 1.0})
     with pytest.raises(ValueError, match=r"params: mp is not finite"):
         machine.inverse_dynamics(x, xd, xdd, params={"mp": np.nan})
-    with pytest.raises(ValueError, match=r"params: expected a mapping or 19 real numbers"):
+    count = 19 + machine.dof  # the 19 of [inertial], then ma1..ma_n
+    with pytest.raises(ValueError, match=rf"params: expected a mapping or {count} real numbers"):
         machine.inverse_dynamics(x, xd, xdd, params=np.ones(5))
     with pytest.raises(ValueError, match=r"params: entry 2 is not finite"):
-        machine.inverse_dynamics(x, xd, xdd, params=np.r_[1.0, 1.0, np.inf, np.ones(16)])
+        machine.inverse_dynamics(x, xd, xdd, params=np.r_[1.0, 1.0, np.inf, np.ones(count - 3)])
+    with pytest.raises(ValueError, match=r"params: unknown parameter 'ma6'"):
+        machine.inverse_dynamics(x, xd, xdd, params={"ma6": 1.0})
 
 
 def test_overflowing_rates_are_not_returned_as_nan(machine):

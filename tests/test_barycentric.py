@@ -42,6 +42,7 @@ def random_bodies(machine: gt.GantryMachine, seed: int) -> dict[str, float]:
         inertia = np.trace(sigma) * np.eye(3) - sigma + m * (c @ c * np.eye(3) - np.outer(c, c))
         values = [m, *(m * c), inertia[0, 0], inertia[0, 1], inertia[0, 2], inertia[1, 1], inertia[1, 2], inertia[2, 2]]
         params.update({f"{body}_{f}": v for f, v in zip(mech.BARYCENTRIC_FIELDS, values)})
+    params.update({name: rng.uniform(3.0, 8.0) for name in mech.actuator_parameters(machine.dof)})
     return params
 
 
@@ -53,7 +54,7 @@ def test_parameter_names_and_bodies(gantry3):
     five = gt.Gantry5()
     assert list(gantry3.barycentric_bodies) == list(mech.barycentric_bodies(False))
     assert list(five.barycentric_bodies) == list(mech.barycentric_bodies(True))
-    assert len(gantry3.barycentric_params) == 70 and len(five.barycentric_params) == 90
+    assert len(gantry3.barycentric_params) == 73 and len(five.barycentric_params) == 95
     assert list(gantry3.barycentric_params)[:10] == [f"platform_{f}" for f in mech.BARYCENTRIC_FIELDS]
 
 

@@ -144,7 +144,7 @@ def test_identify_writes_the_report(tmp_path, capsys, experiment_file):
     assert code == 0 and "wrote" in out
     expected = gid.identify(m, gid.load_experiment(data, 3).split(0.75)[0], method="ols").report()
     assert text.startswith(expected)
-    assert "Held-out fit (last 25% of the samples): q1 " in text
+    assert "Validation fit (last 25% of the samples): q1 " in text
 
 
 def test_excite_writes_a_consistent_trajectory(tmp_path, capsys):

@@ -26,9 +26,10 @@ def test_reduction_to_the_3dof_machine():
     q5 = m5.inverse_kinematics(x5)
     np.testing.assert_allclose(q5[:, :3], m3.inverse_kinematics(x), atol=1e-12)
     np.testing.assert_allclose(q5[:, 3:], np.broadcast_to([1.25, 1.25], (len(x), 2)), atol=1e-12)
-    for params in (None, random_parameters(m3, 5)):
+    for params in (None, dict(zip(m3.params, random_parameters(m3, 5)))):
         tau3 = m3.inverse_dynamics(x, xd, xdd, params=params)
-        tau5 = m5.inverse_dynamics(x5, xd5, xdd5, params=params)
+        # the telescopic actuators' masses do nothing while B and D keep their lengths
+        tau5 = m5.inverse_dynamics(x5, xd5, xdd5, params=params and params | {"ma4": 4.0, "ma5": 5.0})
         error = np.abs(tau5[:, :3] - tau3).max() / np.abs(tau3).max()
         assert error < 1e-10, f"relative difference {error:.2e}"
 

@@ -34,7 +34,8 @@ def edited_link(name: str, old: str, new: str) -> str:
 def test_default_geometry_loads_exactly():
     geometry = load_geometry(DEFAULT_GEOMETRY)
     assert geometry.links["A"].carriage[0] == pytest.approx(-0.45) and str(geometry.links["A"].carriage[0]) == "-9/20"
-    assert list(geometry.inertial)[:2] == ["mp", "mpcx"] and len(geometry.inertial) == 19
+    assert list(geometry.inertial)[:2] == ["mp", "mpcx"] and len(geometry.inertial) == 19 + 5
+    assert [geometry.inertial[f"ma{i}"] for i in range(1, 6)] == [0] * 5  # actuator masses: absent, 0
     assert closed_form_violations(geometry) == []
 
 

@@ -43,7 +43,7 @@ def test_barycentric_regressor_is_rebuilt_from_its_base(machine_c):
     names = list(machine_c.barycentric_params)
     phi = machine_c.regressor(x, xd, xdd, parameterization="barycentric").reshape(-1, len(names))
     base = base_parameters(phi, names)
-    assert base.rank == np.linalg.matrix_rank(phi) == (39 if machine_c.dof == 3 else 69)
+    assert base.rank == np.linalg.matrix_rank(phi) == (39 if machine_c.dof == 3 else 71)
     rebuilt = phi[:, list(base.base)] @ base.combination
     assert np.abs(rebuilt - phi[:, list(base.dependent)]).max() < 1e-9 * np.abs(phi).max()
     if machine_c.dof == 3:  # the platform turns about Y only: what needs another rotation is unseen

@@ -11,6 +11,9 @@ import gtau_runtime as gt
 from gtau_runtime import identification as gid
 
 FRICTION = "coulomb+viscous"
+NO_CARRIAGES = {"ma1": 0.0, "ma2": 0.0, "ma3": 0.0}
+"""The machine of these tests has no carriage inertia, and says so (the carriages' own tests are
+in test_identification_realistic.py)."""
 
 
 def _truth(machine, seed: int = 0) -> dict[str, float]:
@@ -36,7 +39,7 @@ def setup():
     truth, friction = _truth(m), _friction(3)
     clean = gid.simulate(m, path.x, path.xd, path.xdd, truth, friction, t=t)
     regression = gid.regression(m, clean, FRICTION)
-    base = gid.structural_base(m, FRICTION)
+    base = gid.structural_base(m, FRICTION, known=tuple(NO_CARRIAGES))
     true_base = base.values([{**truth, **friction}[n] for n in base.names])
     return m, path, truth, friction, clean, regression, base, true_base
 
@@ -49,7 +52,7 @@ def _noisy(setup, seed: int, noise: float = 0.01) -> np.ndarray:
 
 def test_noise_free_data_recovers_the_base_parameters(setup):
     m, *_, regression, base, true_base = setup
-    result = gid.identify(m, regression, friction=FRICTION, base=base)
+    result = gid.identify(m, regression, friction=FRICTION, base=base, known=NO_CARRIAGES)
     assert np.abs(result.base_values - true_base).max() / np.abs(true_base).min() < 1e-8
     assert min(result.fit.values()) > 99.999999
 
@@ -61,7 +64,7 @@ def test_one_percent_noise(setup):
     half = len(clean.q) * 7 // 10
     train = gid.Regression(noisy.Y[:half], noisy.tau[:half], noisy.names, noisy.friction)
     test = gid.Regression(noisy.Y[half:], noisy.tau[half:], noisy.names, noisy.friction)
-    result = gid.identify(m, train, friction=FRICTION, base=base)
+    result = gid.identify(m, train, friction=FRICTION, base=base, known=NO_CARRIAGES)
     confident = result.relative_std < 10
     assert confident.sum() >= 10
     error = np.abs(result.base_values - true_base) / np.abs(true_base)
@@ -69,11 +72,15 @@ def test_one_percent_noise(setup):
     assert min(result.validate(test).values()) >= 95.0
     estimates = np.array(
         [
-            gid.identify(m, regression.with_forces(_noisy(setup, 100 + k)), friction=FRICTION, base=base).base_values
+            gid.identify(
+                m, regression.with_forces(_noisy(setup, 100 + k)), friction=FRICTION, base=base, known=NO_CARRIAGES
+            ).base_values
             for k in range(50)
         ]
     )
-    predicted = gid.identify(m, regression.with_forces(_noisy(setup, 99)), friction=FRICTION, base=base).base_std
+    predicted = gid.identify(
+        m, regression.with_forces(_noisy(setup, 99)), friction=FRICTION, base=base, known=NO_CARRIAGES
+    ).base_std
     ratio = estimates.std(axis=0, ddof=1) / predicted
     assert ((ratio > 0.75) & (ratio < 1.25)).all(), dict(zip(base.expressions(), ratio.round(3)))
 
@@ -82,8 +89,8 @@ def test_weighted_least_squares_weights_each_actuator(setup):
     m, *_, regression, base, true_base = setup
     tau = _noisy(setup, 2)
     tau[:, 2] += 0.05 * np.sqrt(np.mean(tau[:, 2] ** 2)) * np.random.default_rng(3).standard_normal(len(tau))
-    ols = gid.identify(m, regression.with_forces(tau), friction=FRICTION, base=base)
-    wls = gid.identify(m, regression.with_forces(tau), method="wls", friction=FRICTION, base=base)
+    ols = gid.identify(m, regression.with_forces(tau), friction=FRICTION, base=base, known=NO_CARRIAGES)
+    wls = gid.identify(m, regression.with_forces(tau), method="wls", friction=FRICTION, base=base, known=NO_CARRIAGES)
     # the noisy third actuator weighs less: the estimate's spread (trace of the covariance,
     # scaled per parameter) shrinks
     assert np.sum(wls.base_std / np.abs(true_base)) < np.sum(ols.base_std / np.abs(true_base))
@@ -92,8 +99,8 @@ def test_weighted_least_squares_weights_each_actuator(setup):
 def test_physically_consistent_estimate(setup):
     m, *_, regression, base, _ = setup
     noisy = regression.with_forces(_noisy(setup, 4))
-    ols = gid.identify(m, noisy, friction=FRICTION, base=base)
-    physical = gid.identify(m, noisy, method="physical", friction=FRICTION, base=base)
+    ols = gid.identify(m, noisy, friction=FRICTION, base=base, known=NO_CARRIAGES)
+    physical = gid.identify(m, noisy, method="physical", friction=FRICTION, base=base, known=NO_CARRIAGES)
     assert set(physical.params) == set(regression.names)
     assert min(physical.margins.values()) >= -1e-9
     assert all(physical.params[k] > 0 for k in ("mp", "ms", "ml", "mt"))
@@ -111,6 +118,7 @@ def test_regularization_pulls_unseen_parameters_to_nominal(setup):
         method="physical",
         friction=FRICTION,
         base=base,
+        known=NO_CARRIAGES,
         regularization=1e-3,
     )
     # invisible to the data, the regularization sets them: at their nominal values unless the
@@ -128,7 +136,7 @@ def test_regularization_pulls_unseen_parameters_to_nominal(setup):
 def test_friction_is_recovered_and_leaving_it_out_shows(setup):
     m, *_, regression, base, true_base = setup
     tau = _noisy(setup, 6)
-    result = gid.identify(m, regression.with_forces(tau), friction=FRICTION, base=base)
+    result = gid.identify(m, regression.with_forces(tau), friction=FRICTION, base=base, known=NO_CARRIAGES)
     friction = _friction(3)
     for name, value in friction.items():
         k = base.names.index(name)
@@ -136,17 +144,20 @@ def test_friction_is_recovered_and_leaving_it_out_shows(setup):
         estimate = result.base_values[base.base.index(k)]
         assert abs(estimate - value) < 0.05 * value, name
     clean = setup[4]
-    without = gid.identify(m, gid.regression(m, clean.with_forces(tau)), base=gid.structural_base(m))
+    without = gid.identify(m, gid.regression(m, clean.with_forces(tau)), known=NO_CARRIAGES)
     assert max(without.fit.values()) < min(result.fit.values()) - 1.0
 
 
 def test_report_lists_base_parameters_and_the_unseen_ones(setup):
     m, *_, regression, base, _ = setup
-    result = gid.identify(m, regression.with_forces(_noisy(setup, 7)), friction=FRICTION, base=base)
+    result = gid.identify(m, regression.with_forces(_noisy(setup, 7)), friction=FRICTION, base=base, known=NO_CARRIAGES)
     report = result.report()
     assert result.base == base.expressions() and all(isinstance(e, str) for e in result.base)
     assert report.startswith("# Identification (ols, friction viscous+coulomb)")
-    assert report.count("\n| ") == 1 + base.rank  # the header and one row per base parameter
+    table = report.split("| base parameter |")[1].split("\n\n")[0]
+    assert table.count("\n| ") == base.rank  # one row per base parameter
+    assert "| mp | kg | 11.79 |" in table  # name, unit, nominal
+    assert "| run 1 | connected | 10000 |" in report
     assert "not identifiable at all): mpcy, Ipxx, Ipzz" in report
 
 
@@ -154,9 +165,11 @@ def test_report_lists_base_parameters_and_the_unseen_ones(setup):
 def test_filtered_rates_match_the_exact_ones(setup):
     m, path, truth, friction, clean, *_ = setup
     measured = gid.Experiment.from_measurements(clean.t, clean.q, clean.tau, cutoff=20.0)
-    interior = slice(500, -500)  # away from the filter's end effects
-    assert np.abs(measured.qd - clean.qd)[interior].max() < 1e-3 * np.abs(clean.qd).max()
-    assert np.abs(measured.qdd - clean.qdd)[interior].max() < 1e-2 * np.abs(clean.qdd).max()
+    kept = np.searchsorted(clean.t, measured.t)  # the filter's settling samples are dropped at both ends
+    settle = gid.data.settling_samples(500.0, 20.0)
+    np.testing.assert_array_equal(kept, np.arange(settle, len(clean.t) - settle))
+    assert np.abs(measured.qd - clean.qd[kept]).max() < 1e-3 * np.abs(clean.qd).max()
+    assert np.abs(measured.qdd - clean.qdd[kept]).max() < 1e-2 * np.abs(clean.qdd).max()
 
 
 def test_csv_and_npz_round_trip(tmp_path, setup):
@@ -201,15 +214,17 @@ def test_bad_experiment_files_are_named(tmp_path, setup):
 # -- excitation design -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def excitation():
+    """The excitation designed for this file's machine: no carriage inertia (its base parameters)."""
     m = gt.Gantry3()
-    return m, gid.excitation.optimize(m, velocity=1.0, acceleration=10.0, seed=0)
+    base = gid.structural_base(m, known=tuple(NO_CARRIAGES))
+    return m, gid.excitation.optimize(m, velocity=1.0, acceleration=10.0, seed=0, base=base)
 
 
 def test_optimized_excitation_is_well_conditioned_and_feasible(excitation):
     """Acceptance 3: scaled condition number ≤ 100 and ≥ 5x below the thesis's 10 mm multisine,
     both recomputed here on a 1 kHz grid; limits hold and the IK is feasible on that grid."""
     m, trajectory = excitation
-    base = gid.structural_base(m)
+    base = gid.structural_base(m, known=tuple(NO_CARRIAGES))
     t = np.arange(0.0, trajectory.period, 1e-3)
     x, xd, xdd = trajectory.task(t)
     optimized = gid.excitation.scaled_condition(base.reduce(m.regressor(x, xd, xdd)))
@@ -232,19 +247,24 @@ def test_optimized_excitation_is_well_conditioned_and_feasible(excitation):
 
 def test_optimized_excitation_identifies_far_more_than_the_thesis_multisine(excitation):
     """With 1 % noise, the optimized trajectory identifies far more base parameters confidently
-    (%σ < 10, each within 5 % of the truth) than the thesis's 10 mm multisine, which leaves
+    (%σ < 10, each within 5 % of the truth or 3σ) than the thesis's 10 mm multisine, which leaves
     most above 100 %σ; the inertias about the link axes stay weak (tiny forces)."""
     m, trajectory = excitation
     t = np.arange(0.0, 4 * trajectory.period, 2e-3)
     truth = _truth(m, 1)
     experiment = gid.simulate(m, *trajectory.task(t), truth, noise=0.01, seed=3, t=t)
-    result = gid.identify(m, experiment)
+    result = gid.identify(m, experiment, known=NO_CARRIAGES)
     true_base = result.structure.values([truth[n] for n in result.structure.names])
     confident = result.relative_std < 10
-    assert (np.abs(result.base_values - true_base) < 0.05 * np.abs(true_base))[confident].all()
+    # within 5 %, or within 3σ where σ itself is near the 10 % threshold (a 1σ miss is no fault)
+    allowed = np.maximum(0.05 * np.abs(true_base), 3 * result.base_std)
+    assert (np.abs(result.base_values - true_base) < allowed)[confident].all()
+    assert (np.abs(result.base_values - true_base) < 0.05 * np.abs(true_base))[result.relative_std < 1.5].all()
     centre = [0.5 * sum(m.workspace[a]) for a in "xyz"]
     thesis = gt.multisine(t, centre, (0.01, 0.01, 0.01))
-    weak = gid.identify(m, gid.simulate(m, thesis.x, thesis.xd, thesis.xdd, truth, noise=0.01, seed=3, t=t))
+    weak = gid.identify(
+        m, gid.simulate(m, thesis.x, thesis.xd, thesis.xdd, truth, noise=0.01, seed=3, t=t), known=NO_CARRIAGES
+    )
     assert (weak.relative_std > 100).sum() >= 8
     assert confident.sum() >= 3 * max(1, (weak.relative_std < 10).sum())
     assert np.median(weak.relative_std) > 20 * np.median(result.relative_std)
@@ -282,7 +302,7 @@ def test_identify_demo_runs_and_writes_its_report(tmp_path):
 
 
 def test_the_5dof_machine_is_identified_from_noise_free_data():
-    """All 19 named parameters (and friction) of the 5-DOF machine from a smooth 5-axis path."""
+    """All 24 named parameters (the 19 of [inertial], ma1..ma5) and friction of the 5-DOF machine from a smooth path."""
     m = gt.Gantry5()
     t = np.arange(0.0, 20.0, 5e-3)
     box = np.array([m.workspace[a] for a in ("x", "y", "z", "rx", "rz")])
@@ -294,12 +314,13 @@ def test_the_5dof_machine_is_identified_from_noise_free_data():
     xd = np.sum(amplitude * w * np.cos(arg), axis=2)
     xdd = -np.sum(amplitude * w**2 * np.sin(arg), axis=2)
     truth, friction = _truth(m, 2), _friction(5)
-    truth.update(mpcy=0.03)
+    truth.update(mpcy=0.03, ma1=5.5, ma2=6.1, ma3=6.7, ma4=2.2, ma5=2.6)
     base = gid.structural_base(m, FRICTION)
-    assert base.rank == 19 + 10 and not base.no_effect
+    assert base.rank == 19 + 5 + 10 and not base.no_effect  # the actuator masses too: the platform turns
     result = gid.identify(m, gid.simulate(m, x, xd, xdd, truth, friction, t=t), friction=FRICTION, base=base)
     true_base = base.values([{**truth, **friction}[n] for n in base.names])
-    assert np.abs(result.base_values - true_base).max() / np.abs(true_base).min() < 1e-8
+    # each base parameter to 1e-8 of its own size (mp = 10.7 kg and Itzz = 0.002 kg·m² alike)
+    assert (np.abs(result.base_values - true_base) / np.abs(true_base)).max() < 1e-8
 
 
 def test_identification_from_a_measured_file(tmp_path, excitation):
@@ -314,9 +335,9 @@ def test_identification_from_a_measured_file(tmp_path, excitation):
     header = ",".join(["t", "q1", "q2", "q3", "tau1", "tau2", "tau3"])
     path = tmp_path / "recording.csv"
     np.savetxt(path, np.column_stack([t, q, exact.tau]), delimiter=",", header=header, comments="", fmt="%.10g")
-    measured = gid.load_experiment(path, 3)
-    ends = slice(200, -200)  # the filter's start-up at both ends
-    result = gid.identify(m, measured.select(ends), friction=FRICTION)
-    reference = gid.identify(m, exact.select(ends), friction=FRICTION)
+    measured = gid.load_experiment(path, 3)  # the filter's settling samples dropped at both ends
+    result = gid.identify(m, measured, friction=FRICTION, known=NO_CARRIAGES)
+    same = exact.select(np.searchsorted(t, measured.t))
+    reference = gid.identify(m, same, friction=FRICTION, known=NO_CARRIAGES)
     assert (np.abs(result.base_values - reference.base_values) < 0.2 * reference.base_std).all()
     assert min(result.fit.values()) > 95.0

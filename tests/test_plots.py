@@ -100,6 +100,18 @@ def test_forces_lines_labels_and_fit_legend(experiment, tmp_path):
     _check_svg(plots.save(figure, tmp_path / "forces.svg"))
 
 
+def test_forces_with_the_residual(experiment):
+    """A validation recording: a third line per actuator, measured − model, its RMS in the legend."""
+    figure = plots.forces(experiment.t, experiment.measured, experiment.model, residual=True)
+    for i, ax in enumerate(figure.axes):
+        lines = ax.get_lines()
+        assert len(lines) == 3
+        residual = experiment.measured[:, i] - experiment.model[:, i]
+        np.testing.assert_allclose(lines[2].get_ydata(), residual)
+        legend = [text.get_text() for text in ax.get_legend().get_texts()]
+        assert legend[2] == f"residual, RMS {np.sqrt(np.mean(residual**2)):.3g} N"
+
+
 def test_forces_given_fit_and_names(experiment):
     fit = [91.234, 92.5, 93.0]
     figure = plots.forces(experiment.t, experiment.measured, experiment.model, actuators=("X1", "X2", "X3"), fit=fit)
@@ -234,7 +246,9 @@ def test_estimates_one_error_bar_per_base_parameter(experiment, tmp_path):
     segments = _errorbar_segments(figure)
     p = len(result.base)
     assert segments.shape == (p, 2, 2)
-    scale = np.abs(result.base_values)
+    nominal = result.nominal_base  # relative to the nominal values; rows with nominal 0 to their estimate
+    assert (nominal != 0).sum() >= 10
+    scale = np.where(nominal != 0, np.abs(nominal), np.abs(result.base_values))
     np.testing.assert_allclose(segments[:, 0, 0], result.base_values / scale - Z_90 * result.base_std / scale)
     np.testing.assert_allclose(segments[:, 1, 0], result.base_values / scale + Z_90 * result.base_std / scale)
     np.testing.assert_allclose(segments[:, 0, 1], np.arange(p))

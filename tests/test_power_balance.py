@@ -1,6 +1,7 @@
 """Power balance of the generated 3-DOF inverse dynamics against an independent reference.
 
-For a frictionless machine with massless carriages, along any smooth trajectory
+For a frictionless machine (carriages and drives of reflected mass ma_i, kinetic energy
+½·ma_i·q̇_i²), along any smooth trajectory
 
     Γ(t)·q̇(t) = d/dt (T + V)(t).
 
@@ -37,15 +38,17 @@ def geom():
 @pytest.fixture(scope="module")
 def nominal(gantry3, geom):
     params = gantry3.params
-    assert set(params) == set(mech.PARAMETERS)
-    assert params == geom.inertial
+    assert set(params) == {*mech.PARAMETERS, *mech.actuator_parameters(3)}
+    assert list(params)[-3:] == list(mech.actuator_parameters(3))  # after the 19 names
+    assert params == geom.inertial | dict.fromkeys(mech.actuator_parameters(3), 0.0)  # absent: 0
     return params
 
 
-def random_params(seed: int) -> dict[str, float]:
-    """Positive masses, distinct positive principal inertias, nonzero first moments."""
+def random_params(seed: int, dof: int = 3) -> dict[str, float]:
+    """Positive masses, distinct positive principal inertias, nonzero first moments, actuator
+    masses ma1..ma_dof of 2-8 kg."""
     rng = np.random.default_rng(1000 + seed)
-    p = {}
+    p = {name: rng.uniform(2.0, 8.0) for name in mech.actuator_parameters(dof)}
     for name in ("mp", "ml", "ms", "mt"):
         p[name] = rng.uniform(1.0, 15.0)
     for name in ("mpcx", "mpcy", "mpcz"):
@@ -164,7 +167,7 @@ def test_power_balance(geom, gantry3, nominal, seed, which):
     )
 
 
-@pytest.mark.parametrize("name", [p for p in mech.PARAMETERS if p not in INVISIBLE_3DOF])
+@pytest.mark.parametrize("name", [p for p in mech.PARAMETERS if p not in INVISIBLE_3DOF] + ["ma1", "ma2", "ma3"])
 def test_power_balance_per_parameter(geom, gantry3, name):
     """Each parameter alone (all others zero): isolates the platform and each body type's terms."""
     params = {p: 0.0 for p in mech.PARAMETERS} | {name: 1.0}
@@ -241,7 +244,7 @@ def test_power_balance_all_machines(machine, seed):
     ws = geometry.workspace
     box = [ws[a] for a in ("x", "y", "z", "rx", "rz")[: machine.dof]]
     traj = mech.SineTrajectory.random(np.random.default_rng(seed), box)
-    for params in (machine.params, random_params(seed)):
+    for params in (machine.params, random_params(seed, machine.dof)):
         gamma = model_gamma(machine, traj, params=as_vector(machine, params))
         pb = mech.power_balance(geometry, params, traj, TIMES, gamma, h=H, telescopic=machine.dof == 5)
         assert pb.rel_error < TOLERANCE, f"{machine!r}: relative error {pb.rel_error:.2e}"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gtau_runtime import tables
-from gtau_runtime.identification import Experiment, load_experiment
+from gtau_runtime.identification import Experiment, load_experiment, settling_samples
 
 UNITS = {"t": "s", "q1": "m", "qdd1": "m/s^2", "tau1": "N"}
 
@@ -83,13 +83,16 @@ def test_a_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
 
 
 def test_experiment_from_parquet_with_units(tmp_path):
-    n = 400
+    n = 1000
     t = np.arange(n) * 1e-3
     q = np.column_stack([0.5 + 0.01 * np.sin(2 * np.pi * t * k) for k in (1, 2, 3)])
     columns = {"t": t, **{f"q{i + 1}": q[:, i] for i in range(3)}, **{f"tau{i + 1}": q[:, i] * 10 for i in range(3)}}
     units = {"t": "s", **dict.fromkeys([f"q{i}" for i in (1, 2, 3)], "m"), **{f"tau{i}": "N" for i in (1, 2, 3)}}
     path = tables.write_table(tmp_path / "run.parquet", columns, units)
     experiment = load_experiment(path, 3)
-    assert experiment.samples == n and np.array_equal(experiment.tau[:, 0], q[:, 0] * 10)
+    settle = settling_samples(1000.0, 20.0)  # dropped at both ends
+    kept = slice(settle, n - settle)
+    assert experiment.samples == n - 2 * settle and np.array_equal(experiment.tau[:, 0], q[kept, 0] * 10)
+    np.testing.assert_array_equal(experiment.t, t[kept])
     direct = Experiment.from_measurements(t, q, q * 10)
     assert np.array_equal(experiment.qd, direct.qd) and np.array_equal(experiment.qdd, direct.qdd)

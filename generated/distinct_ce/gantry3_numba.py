@@ -1216,7 +1216,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -1226,8 +1226,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
         raise ValueError("inverse_dynamics: xd must have shape (3,)")
     if xdd.shape != (3,):
         raise ValueError("inverse_dynamics: xdd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("inverse_dynamics: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("inverse_dynamics: theta must have shape (22,)")
     if tau.shape != (3,):
         raise ValueError("inverse_dynamics: tau must have shape (3,)")
     X = x[0]
@@ -1255,6 +1255,9 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -1620,6 +1623,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     total_moment_y = H_AB_s*r_A_z + H_CD_s*r_C_z + H_E_s*r_E_z + H_F_s*r_F_z - f_leg_AB_z*r_A_x - f_leg_CD_z*r_C_x - f_leg_E_z*r_E_x - f_leg_F_z*r_F_x + n_platform_y
     F_Y = rY_dY*total_moment_y + total_force_y
     F_Z = rY_dZ*total_moment_y + total_force_z
+
+    # -- actuator_inertia --
+    actuator_inertia_1 = ma1*s_ddot_F
+    actuator_inertia_2 = ma2*s_ddot_A
+    actuator_inertia_3 = ma3*s_ddot_C
+
+    # -- assembly --
     Gamma_fwd_1 = F_Y - dq1_dY*total_force_x
     Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1627,10 +1637,15 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1)
     Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x
 
+    # -- actuator_inertia --
+    Gamma_total_0 = Gamma_0 + actuator_inertia_1
+    Gamma_total_1 = Gamma_1 + actuator_inertia_2
+    Gamma_total_2 = Gamma_2 + actuator_inertia_3
+
     # -- outputs --
-    tau[0] = Gamma_0
-    tau[1] = Gamma_1
-    tau[2] = Gamma_2
+    tau[0] = Gamma_total_0
+    tau[1] = Gamma_total_1
+    tau[2] = Gamma_total_2
     return 0
 
 
@@ -1643,8 +1658,8 @@ def inverse_dynamics_batch(x, xd, xdd, theta, tau, status):
         raise ValueError("inverse_dynamics_batch: xd must have shape (N, 3), status (N,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("inverse_dynamics_batch: xdd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("inverse_dynamics_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("inverse_dynamics_batch: theta must have shape (22,)")
     if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
         raise ValueError("inverse_dynamics_batch: tau must have shape (N, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -1659,7 +1674,7 @@ def regressor(x, xd, xdd, phi):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 19) dGamma/dtheta [out]
+    phi: (3, 22) dGamma/dtheta [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
@@ -1668,8 +1683,8 @@ def regressor(x, xd, xdd, phi):
         raise ValueError("regressor: xd must have shape (3,)")
     if xdd.shape != (3,):
         raise ValueError("regressor: xdd must have shape (3,)")
-    if phi.shape != (3, 19):
-        raise ValueError("regressor: phi must have shape (3, 19)")
+    if phi.shape != (3, 22):
+        raise ValueError("regressor: phi must have shape (3, 22)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -2241,6 +2256,9 @@ def regressor(x, xd, xdd, phi):
     phi[0, 16] = Gamma_0_dItxx
     phi[0, 17] = Gamma_0_dItyy
     phi[0, 18] = Gamma_0_dItzz
+    phi[0, 19] = s_ddot_F
+    phi[0, 20] = 0.0
+    phi[0, 21] = 0.0
     phi[1, 0] = Gamma_1_dmp
     phi[1, 1] = Gamma_1_dmpcx
     phi[1, 2] = 0.0
@@ -2260,6 +2278,9 @@ def regressor(x, xd, xdd, phi):
     phi[1, 16] = Gamma_1_dItxx
     phi[1, 17] = Gamma_1_dItyy
     phi[1, 18] = Gamma_1_dItzz
+    phi[1, 19] = 0.0
+    phi[1, 20] = s_ddot_A
+    phi[1, 21] = 0.0
     phi[2, 0] = Gamma_2_dmp
     phi[2, 1] = Gamma_2_dmpcx
     phi[2, 2] = 0.0
@@ -2279,6 +2300,9 @@ def regressor(x, xd, xdd, phi):
     phi[2, 16] = Gamma_2_dItxx
     phi[2, 17] = Gamma_2_dItyy
     phi[2, 18] = Gamma_2_dItzz
+    phi[2, 19] = 0.0
+    phi[2, 20] = 0.0
+    phi[2, 21] = s_ddot_C
     return 0
 
 
@@ -2291,8 +2315,8 @@ def regressor_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_batch: xd must have shape (N, 3), status (N,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("regressor_batch: xdd must have shape (N, 3), status (N,)")
-    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 19):
-        raise ValueError("regressor_batch: phi must have shape (N, 3, 19), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 22):
+        raise ValueError("regressor_batch: phi must have shape (N, 3, 22), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
 
@@ -2305,7 +2329,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
@@ -2314,8 +2338,8 @@ def regressor_barycentric(x, xd, xdd, phi):
         raise ValueError("regressor_barycentric: xd must have shape (3,)")
     if xdd.shape != (3,):
         raise ValueError("regressor_barycentric: xdd must have shape (3,)")
-    if phi.shape != (3, 70):
-        raise ValueError("regressor_barycentric: phi must have shape (3, 70)")
+    if phi.shape != (3, 73):
+        raise ValueError("regressor_barycentric: phi must have shape (3, 73)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -3262,6 +3286,9 @@ def regressor_barycentric(x, xd, xdd, phi):
     phi[0, 67] = bary_Gamma_0_dF_Iyy
     phi[0, 68] = bary_Gamma_0_dF_Iyz
     phi[0, 69] = bary_Gamma_0_dF_Izz
+    phi[0, 70] = s_ddot_F
+    phi[0, 71] = 0.0
+    phi[0, 72] = 0.0
     phi[1, 0] = Gamma_1_dmp
     phi[1, 1] = bary_Gamma_1_dplatform_mx
     phi[1, 2] = 0.0
@@ -3332,6 +3359,9 @@ def regressor_barycentric(x, xd, xdd, phi):
     phi[1, 67] = bary_Gamma_1_dF_Iyy
     phi[1, 68] = bary_Gamma_1_dF_Iyz
     phi[1, 69] = bary_Gamma_1_dF_Izz
+    phi[1, 70] = 0.0
+    phi[1, 71] = s_ddot_A
+    phi[1, 72] = 0.0
     phi[2, 0] = Gamma_2_dmp
     phi[2, 1] = bary_Gamma_2_dplatform_mx
     phi[2, 2] = 0.0
@@ -3402,6 +3432,9 @@ def regressor_barycentric(x, xd, xdd, phi):
     phi[2, 67] = bary_Gamma_2_dF_Iyy
     phi[2, 68] = bary_Gamma_2_dF_Iyz
     phi[2, 69] = bary_Gamma_2_dF_Izz
+    phi[2, 70] = 0.0
+    phi[2, 71] = 0.0
+    phi[2, 72] = s_ddot_C
     return 0
 
 
@@ -3414,8 +3447,8 @@ def regressor_barycentric_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_barycentric_batch: xd must have shape (N, 3), status (N,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("regressor_barycentric_batch: xdd must have shape (N, 3), status (N,)")
-    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 70):
-        raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 70), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 73):
+        raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 73), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor_barycentric(x[i], xd[i], xdd[i], phi[i])
 
@@ -3426,14 +3459,14 @@ def mass_matrix(x, theta, mass):
 
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
         raise ValueError("mass_matrix: x must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("mass_matrix: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("mass_matrix: theta must have shape (22,)")
     if mass.shape != (3, 3):
         raise ValueError("mass_matrix: mass must have shape (3, 3)")
     X = x[0]
@@ -3455,6 +3488,9 @@ def mass_matrix(x, theta, mass):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -3683,7 +3719,8 @@ def mass_matrix(x, theta, mass):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 18
     t55 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
@@ -3712,6 +3749,10 @@ def mass_matrix(x, theta, mass):
     H_F_s_dddY = phi_ddot_F_dddY*t70 + t68
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t71 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t56*t71
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t55
@@ -3742,6 +3783,7 @@ def mass_matrix(x, theta, mass):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t77 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t77 + inv_leg_jac_A_1_2
     t78 = K0_AB*dq2_dZ
@@ -3761,6 +3803,10 @@ def mass_matrix(x, theta, mass):
     H_F_s_dddZ = phi_ddot_F_dddZ*t70 + t84
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t71*t78
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t77 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t72*theta_ddot_A_dddZ
@@ -3786,20 +3832,22 @@ def mass_matrix(x, theta, mass):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- outputs --
-    mass[0, 0] = total_force_x_dddX
-    mass[0, 1] = total_force_x_dddY
-    mass[0, 2] = total_force_x_dddZ
-    mass[1, 0] = total_force_x_dddY
-    mass[1, 1] = F_Y_dddY
-    mass[1, 2] = F_Y_dddZ
-    mass[2, 0] = total_force_x_dddZ
-    mass[2, 1] = F_Y_dddZ
-    mass[2, 2] = F_Z_dddZ
+    mass[0, 0] = F_total_X_dddX
+    mass[0, 1] = F_total_X_dddY
+    mass[0, 2] = F_total_X_dddZ
+    mass[1, 0] = F_total_X_dddY
+    mass[1, 1] = F_total_Y_dddY
+    mass[1, 2] = F_total_Y_dddZ
+    mass[2, 0] = F_total_X_dddZ
+    mass[2, 1] = F_total_Y_dddZ
+    mass[2, 2] = F_total_Z_dddZ
     return 0
 
 
@@ -3808,8 +3856,8 @@ def mass_matrix_batch(x, theta, mass, status):
     """``mass_matrix`` over the first axis of x, mass (theta shared by all samples); ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
         raise ValueError("mass_matrix_batch: x must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("mass_matrix_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("mass_matrix_batch: theta must have shape (22,)")
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("mass_matrix_batch: mass must have shape (N, 3, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -3823,7 +3871,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     coriolis: (3, 3) C; C·xd in N, N·m [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -3831,8 +3879,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
         raise ValueError("coriolis_matrix: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("coriolis_matrix: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("coriolis_matrix: theta must have shape (22,)")
     if coriolis.shape != (3, 3):
         raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
     X = x[0]
@@ -3856,6 +3904,9 @@ def coriolis_matrix(x, xd, theta, coriolis):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -4053,12 +4104,21 @@ def coriolis_matrix(x, xd, theta, coriolis):
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
+    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
+    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
 
     # -- rates --
-    t47 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t48 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t47 + d_E_x*t48)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t47 + ry_dE_dot_axis_x_r*t48)
+    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -4082,18 +4142,18 @@ def coriolis_matrix(x, xd, theta, coriolis):
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t49 = 0.390625*mt
-    t50 = 0.390625*ml
-    t51 = Ilxx - Ilzz + t50
-    K1_AB = Itxx - Itzz + t49 + t51
-    t52 = Ilyy + t50
-    K2_AB = Ityy + t49 + t52
+    t52 = 0.390625*mt
+    t53 = 0.390625*ml
+    t54 = Ilxx - Ilzz + t53
+    K1_AB = Itxx - Itzz + t52 + t54
+    t55 = Ilyy + t53
+    K2_AB = Ityy + t52 + t55
     K3_AB = Ilzz + Itzz
-    K1_E = t51
-    K2_E = t52
-    t53 = 0.297025*ms
-    K1_F = Isxx - Iszz + t53
-    K2_F = Isyy + t53
+    K1_E = t54
+    K2_E = t55
+    t56 = 0.297025*ms
+    K1_F = Isxx - Iszz + t56
+    K2_F = Isyy + t56
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -4109,65 +4169,69 @@ def coriolis_matrix(x, xd, theta, coriolis):
 
     # -- standard_form --
     q3_dot_dvX = inv_ry_rate_det*ry_rate_det
-    t54 = 2.0*X_dot - 2.0*q3_dot
-    t55 = t54 + 2.0*w_x_r_E_x
-    t56 = t54 + 2.0*w_x_r_C_x
-    t57 = inv_ry_rate_det*(-d_C_x*t55 + d_E_x*t56)
-    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t55 - d_E_x*t56) + q3_dot_dvX*t57
-    t58 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t58
-    t59 = rY_ddot_coast_dvX*r_A_x
-    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t59
-    t60 = K0_AB*s_ddot_A_coast_dvX
-    t61 = 0.625*K0_AB
-    t62 = cphi_A*t61
-    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t62 + t60
-    t63 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t63
-    t64 = rY_ddot_coast_dvX*r_C_x
-    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t64
-    t65 = K0_AB*s_ddot_C_coast_dvX
-    t66 = cphi_C*t61
-    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t66 + t65
-    t67 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t67
-    t68 = rY_ddot_coast_dvX*r_E_x
-    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t68
-    t69 = ml*s_ddot_E_coast_dvX
-    t70 = 0.625*cphi_E
-    t71 = ml*t70
-    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t71 + t69
-    t72 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t72
-    t73 = rY_ddot_coast_dvX*r_F_x
-    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t73
-    t74 = ms*s_ddot_F_coast_dvX
-    t75 = 0.545*cphi_F
-    t76 = ms*t75
-    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t76 + t74
+    t57 = 2.0*X_dot - 2.0*q3_dot
+    t58 = t57 + 2.0*w_x_r_E_x
+    t59 = t57 + 2.0*w_x_r_C_x
+    t60 = inv_ry_rate_det*(-d_C_x*t58 + d_E_x*t59)
+    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t58 - d_E_x*t59) + q3_dot_dvX*t60
+    t61 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t61
+    t62 = rY_ddot_coast_dvX*r_A_x
+    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t62
+    t63 = K0_AB*s_ddot_A_coast_dvX
+    t64 = 0.625*K0_AB
+    t65 = cphi_A*t64
+    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t65 + t63
+    t66 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t66
+    t67 = rY_ddot_coast_dvX*r_C_x
+    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t67
+    t68 = K0_AB*s_ddot_C_coast_dvX
+    t69 = cphi_C*t64
+    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t69 + t68
+    t70 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t70
+    t71 = rY_ddot_coast_dvX*r_E_x
+    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t71
+    t72 = ml*s_ddot_E_coast_dvX
+    t73 = 0.625*cphi_E
+    t74 = ml*t73
+    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t74 + t72
+    t75 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t75
+    t76 = rY_ddot_coast_dvX*r_F_x
+    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t76
+    t77 = ms*s_ddot_F_coast_dvX
+    t78 = 0.545*cphi_F
+    t79 = ms*t78
+    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t79 + t77
     f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
     total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
-    t77 = 0.625*cphi_A
-    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t60*t77
-    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t59
-    t78 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_coast_dvX = t78*theta_ddot_A_coast_dvX
+    actuator_inertia_1_coast_dvX = ma1*s_ddot_F_coast_dvX
+    actuator_inertia_2_coast_dvX = ma2*s_ddot_A_coast_dvX
+    actuator_inertia_3_coast_dvX = ma3*s_ddot_C_coast_dvX
+    F_total_X_coast_dvX = actuator_inertia_1_coast_dvX + actuator_inertia_2_coast_dvX + actuator_inertia_3_coast_dvX + total_force_x_coast_dvX
+    t80 = 0.625*cphi_A
+    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t63*t80
+    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t62
+    t81 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_coast_dvX = t81*theta_ddot_A_coast_dvX
     f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
-    t79 = 0.625*cphi_C
-    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t65*t79
-    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t64
-    t80 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_coast_dvX = t80*theta_ddot_C_coast_dvX
+    t82 = 0.625*cphi_C
+    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t68*t82
+    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t67
+    t83 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_coast_dvX = t83*theta_ddot_C_coast_dvX
     f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t69*t70
-    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t68
-    t81 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_coast_dvX = t81*theta_ddot_E_coast_dvX
+    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t72*t73
+    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t71
+    t84 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_coast_dvX = t84*theta_ddot_E_coast_dvX
     f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t74*t75
-    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t73
-    t82 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_coast_dvX = t82*theta_ddot_F_coast_dvX
+    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t77*t78
+    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t76
+    t85 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_coast_dvX = t85*theta_ddot_F_coast_dvX
     f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
     total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
     f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
@@ -4177,170 +4241,176 @@ def coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvX = Ipyy*rY_ddot_coast_dvX
     total_moment_y_coast_dvX = H_AB_s_coast_dvX*r_A_z + H_CD_s_coast_dvX*r_C_z + H_E_s_coast_dvX*r_E_z + H_F_s_coast_dvX*r_F_z - f_leg_AB_z_coast_dvX*r_A_x - f_leg_CD_z_coast_dvX*r_C_x - f_leg_E_z_coast_dvX*r_E_x - f_leg_F_z_coast_dvX*r_F_x + momentum_rate_body_y_coast_dvX
     F_Y_coast_dvX = rY_dY*total_moment_y_coast_dvX + total_force_y_coast_dvX
+    F_total_Y_coast_dvX = F_Y_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dY + actuator_inertia_2_coast_dvX*dq2_dY + actuator_inertia_3_coast_dvX*dq3_dY
     f_platform_z_coast_dvX = -MS_x*rY_ddot_coast_dvX
     total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
     F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
+    F_total_Z_coast_dvX = F_Z_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dZ + actuator_inertia_2_coast_dvX*dq2_dZ + actuator_inertia_3_coast_dvX*dq3_dZ
     w_x_r_A_z_dvY = -rY_dY*r_A_x
     phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-    t83 = phi_dot_A*u_A_x
-    t84 = 2.5*t83
-    velocity_product_A_x_dvY = -phi_dot_A_dvY*t84
+    t86 = phi_dot_A*u_A_x
+    t87 = 2.5*t86
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t87
     theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-    t85 = 2.5*u_A_y
-    t86 = phi_dot_A*t85
-    t87 = 2.5*u_A_z
-    t88 = t87*theta_dot_A
-    t89 = inv_cphi_A*u_A_x
-    t90 = -t86 + t88*t89
-    t91 = t85*theta_dot_A
-    t92 = phi_dot_A*t87
-    t93 = t89*t92 - t91
-    velocity_product_A_y_dvY = phi_dot_A_dvY*t90 + t93*theta_dot_A_dvY
-    t94 = -t89*t91 - t92
-    t95 = -t86*t89 - t88
-    velocity_product_A_z_dvY = phi_dot_A_dvY*t94 + t95*theta_dot_A_dvY
+    t88 = 2.5*u_A_y
+    t89 = phi_dot_A*t88
+    t90 = 2.5*u_A_z
+    t91 = t90*theta_dot_A
+    t92 = inv_cphi_A*u_A_x
+    t93 = -t89 + t91*t92
+    t94 = t88*theta_dot_A
+    t95 = phi_dot_A*t90
+    t96 = t92*t95 - t94
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t93 + t96*theta_dot_A_dvY
+    t97 = -t92*t94 - t95
+    t98 = -t89*t92 - t91
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t97 + t98*theta_dot_A_dvY
     q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
     w_x_r_C_z_dvY = -rY_dY*r_C_x
     w_x_r_E_z_dvY = -rY_dY*r_E_x
-    t96 = d_C_x*inv_ry_rate_det
-    t97 = 2.0*p_E_z_dot*t96
-    t98 = d_E_x*inv_ry_rate_det
-    t99 = 2.0*p_C_z_dot*t98
-    t100 = d_C_x*t98
-    t101 = 2.0*Y_dot
-    t102 = t98*(d_C_z*rY_dot - t56)
-    t103 = t96*(d_E_z*rY_dot - t55)
-    t104 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
-    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t101 - d_E_x*t101) + q3_dot_dvY*t57 + rY_dY*t104 - rY_dot*t100*w_x_r_C_z_dvY + rY_dot*t100*w_x_r_E_z_dvY + t102*total_dp_C_0_1 - t103*total_dp_E_0_1 + t97*w_x_r_E_z_dvY - t99*w_x_r_C_z_dvY
-    t105 = rY_dot*total_dp_A_0_1
-    t106 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t105 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t106 + rY_ddot_coast_dvY*t58 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-    t107 = rY_dY*w_x_r_A_x
-    t108 = rY_ddot_coast_dvY*r_A_x
-    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t105 - inv_leg_jac_A_1_2*t107 - inv_leg_jac_A_1_2*t108 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-    t109 = K0_AB*s_ddot_A_coast_dvY
-    t110 = 1.25*K0_AB
-    t111 = t110*t83
-    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t62 - phi_dot_A_dvY*t111 + t109
+    t99 = d_C_x*inv_ry_rate_det
+    t100 = 2.0*p_E_z_dot*t99
+    t101 = d_E_x*inv_ry_rate_det
+    t102 = 2.0*p_C_z_dot*t101
+    t103 = d_C_x*t101
+    t104 = 2.0*Y_dot
+    t105 = t101*(d_C_z*rY_dot - t59)
+    t106 = t99*(d_E_z*rY_dot - t58)
+    t107 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
+    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t104 - d_E_x*t104) + q3_dot_dvY*t60 + rY_dY*t107 - rY_dot*t103*w_x_r_C_z_dvY + rY_dot*t103*w_x_r_E_z_dvY + t100*w_x_r_E_z_dvY - t102*w_x_r_C_z_dvY + t105*total_dp_C_0_1 - t106*total_dp_E_0_1
+    t108 = rY_dot*total_dp_A_0_1
+    t109 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t108 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t109 + rY_ddot_coast_dvY*t61 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t110 = rY_dY*w_x_r_A_x
+    t111 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t108 - inv_leg_jac_A_1_2*t110 - inv_leg_jac_A_1_2*t111 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t112 = K0_AB*s_ddot_A_coast_dvY
+    t113 = 1.25*K0_AB
+    t114 = t113*t86
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t65 - phi_dot_A_dvY*t114 + t112
     phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-    t112 = phi_dot_C*u_C_x
-    t113 = 2.5*t112
-    velocity_product_C_x_dvY = -phi_dot_C_dvY*t113
+    t115 = phi_dot_C*u_C_x
+    t116 = 2.5*t115
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t116
     theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-    t114 = 2.5*u_C_y
-    t115 = phi_dot_C*t114
-    t116 = 2.5*u_C_z
-    t117 = t116*theta_dot_C
-    t118 = inv_cphi_C*u_C_x
-    t119 = -t115 + t117*t118
-    t120 = t114*theta_dot_C
-    t121 = phi_dot_C*t116
-    t122 = t118*t121 - t120
-    velocity_product_C_y_dvY = phi_dot_C_dvY*t119 + t122*theta_dot_C_dvY
-    t123 = -t118*t120 - t121
-    t124 = -t115*t118 - t117
-    velocity_product_C_z_dvY = phi_dot_C_dvY*t123 + t124*theta_dot_C_dvY
-    t125 = rY_dot*total_dp_C_0_1
-    t126 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t125 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t126 + rY_ddot_coast_dvY*t63 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-    t127 = rY_dY*w_x_r_C_x
-    t128 = rY_ddot_coast_dvY*r_C_x
-    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t125 - inv_leg_jac_C_1_2*t127 - inv_leg_jac_C_1_2*t128 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-    t129 = K0_AB*s_ddot_C_coast_dvY
-    t130 = t110*t112
-    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t66 - phi_dot_C_dvY*t130 + t129
+    t117 = 2.5*u_C_y
+    t118 = phi_dot_C*t117
+    t119 = 2.5*u_C_z
+    t120 = t119*theta_dot_C
+    t121 = inv_cphi_C*u_C_x
+    t122 = -t118 + t120*t121
+    t123 = t117*theta_dot_C
+    t124 = phi_dot_C*t119
+    t125 = t121*t124 - t123
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t122 + t125*theta_dot_C_dvY
+    t126 = -t121*t123 - t124
+    t127 = -t118*t121 - t120
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t126 + t127*theta_dot_C_dvY
+    t128 = rY_dot*total_dp_C_0_1
+    t129 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t128 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t129 + rY_ddot_coast_dvY*t66 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t130 = rY_dY*w_x_r_C_x
+    t131 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t128 - inv_leg_jac_C_1_2*t130 - inv_leg_jac_C_1_2*t131 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t132 = K0_AB*s_ddot_C_coast_dvY
+    t133 = t113*t115
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t69 - phi_dot_C_dvY*t133 + t132
     phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-    t131 = phi_dot_E*u_E_x
-    t132 = 2.5*t131
-    velocity_product_E_x_dvY = -phi_dot_E_dvY*t132
+    t134 = phi_dot_E*u_E_x
+    t135 = 2.5*t134
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t135
     theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-    t133 = 2.5*u_E_y
-    t134 = phi_dot_E*t133
-    t135 = 2.5*u_E_z
-    t136 = t135*theta_dot_E
-    t137 = inv_cphi_E*u_E_x
-    t138 = -t134 + t136*t137
-    t139 = t133*theta_dot_E
-    t140 = phi_dot_E*t135
-    t141 = t137*t140 - t139
-    velocity_product_E_y_dvY = phi_dot_E_dvY*t138 + t141*theta_dot_E_dvY
-    t142 = -t137*t139 - t140
-    t143 = -t134*t137 - t136
-    velocity_product_E_z_dvY = phi_dot_E_dvY*t142 + t143*theta_dot_E_dvY
-    t144 = rY_dot*total_dp_E_0_1
-    t145 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t144 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t145 + rY_ddot_coast_dvY*t67 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-    t146 = rY_dY*w_x_r_E_x
-    t147 = rY_ddot_coast_dvY*r_E_x
-    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t144 - inv_leg_jac_E_1_2*t146 - inv_leg_jac_E_1_2*t147 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-    t148 = ml*s_ddot_E_coast_dvY
-    t149 = 1.25*ml*t131
-    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t71 - phi_dot_E_dvY*t149 + t148
+    t136 = 2.5*u_E_y
+    t137 = phi_dot_E*t136
+    t138 = 2.5*u_E_z
+    t139 = t138*theta_dot_E
+    t140 = inv_cphi_E*u_E_x
+    t141 = -t137 + t139*t140
+    t142 = t136*theta_dot_E
+    t143 = phi_dot_E*t138
+    t144 = t140*t143 - t142
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t141 + t144*theta_dot_E_dvY
+    t145 = -t140*t142 - t143
+    t146 = -t137*t140 - t139
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t145 + t146*theta_dot_E_dvY
+    t147 = rY_dot*total_dp_E_0_1
+    t148 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t147 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t148 + rY_ddot_coast_dvY*t70 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t149 = rY_dY*w_x_r_E_x
+    t150 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t147 - inv_leg_jac_E_1_2*t149 - inv_leg_jac_E_1_2*t150 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t151 = ml*s_ddot_E_coast_dvY
+    t152 = 1.25*ml*t134
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t74 - phi_dot_E_dvY*t152 + t151
     w_x_r_F_z_dvY = -rY_dY*r_F_x
     phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
     w_x_r_F_x_dvY = rY_dY*r_F_z
-    t150 = phi_dot_F*u_F_x
-    t151 = 2.18*t150
-    velocity_product_F_x_dvY = -phi_dot_F_dvY*t151
+    t153 = phi_dot_F*u_F_x
+    t154 = 2.18*t153
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t154
     theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-    t152 = 2.18*u_F_y
-    t153 = phi_dot_F*t152
-    t154 = 2.18*u_F_z
-    t155 = t154*theta_dot_F
-    t156 = inv_cphi_F*u_F_x
-    t157 = -t153 + t155*t156
-    t158 = t152*theta_dot_F
-    t159 = phi_dot_F*t154
-    t160 = t156*t159 - t158
-    velocity_product_F_y_dvY = phi_dot_F_dvY*t157 + t160*theta_dot_F_dvY
-    t161 = -t156*t158 - t159
-    t162 = -t153*t156 - t155
-    velocity_product_F_z_dvY = phi_dot_F_dvY*t161 + t162*theta_dot_F_dvY
-    t163 = rY_dot*w_x_r_F_x_dvY
-    t164 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t163 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t164 + rY_ddot_coast_dvY*t72 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-    t165 = rY_dY*w_x_r_F_x
-    t166 = rY_ddot_coast_dvY*r_F_x
-    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t163 - inv_leg_jac_F_1_2*t165 - inv_leg_jac_F_1_2*t166 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-    t167 = ms*s_ddot_F_coast_dvY
-    t168 = 1.09*ms*t150
-    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t76 - phi_dot_F_dvY*t168 + t167
-    t169 = 2.0*rY_dot
-    t170 = rY_dY*t169
-    f_platform_x_coast_dvY = -MS_x*t170 + MS_z*rY_ddot_coast_dvY
+    t155 = 2.18*u_F_y
+    t156 = phi_dot_F*t155
+    t157 = 2.18*u_F_z
+    t158 = t157*theta_dot_F
+    t159 = inv_cphi_F*u_F_x
+    t160 = -t156 + t158*t159
+    t161 = t155*theta_dot_F
+    t162 = phi_dot_F*t157
+    t163 = t159*t162 - t161
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t160 + t163*theta_dot_F_dvY
+    t164 = -t159*t161 - t162
+    t165 = -t156*t159 - t158
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t164 + t165*theta_dot_F_dvY
+    t166 = rY_dot*w_x_r_F_x_dvY
+    t167 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t166 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t167 + rY_ddot_coast_dvY*t75 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t168 = rY_dY*w_x_r_F_x
+    t169 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t166 - inv_leg_jac_F_1_2*t168 - inv_leg_jac_F_1_2*t169 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t170 = ms*s_ddot_F_coast_dvY
+    t171 = 1.09*ms*t153
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t79 - phi_dot_F_dvY*t171 + t170
+    t172 = 2.0*rY_dot
+    t173 = rY_dY*t172
+    f_platform_x_coast_dvY = -MS_x*t173 + MS_z*rY_ddot_coast_dvY
     total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
-    t171 = 2.0*K1_AB
-    t172 = cphi_A*t171
-    t173 = t172*theta_dot_A_dvY
-    t174 = theta_dot_A*u_A_x
-    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t109*t77 + t173*t174
-    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t105 - inv_leg_jac_A_2_2*t107 - inv_leg_jac_A_2_2*t108 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-    t175 = t172*t174
-    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t175 - t173*t83 + t78*theta_ddot_A_coast_dvY
+    actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
+    actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
+    actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
+    F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
+    t174 = 2.0*K1_AB
+    t175 = cphi_A*t174
+    t176 = t175*theta_dot_A_dvY
+    t177 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t112*t80 + t176*t177
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t108 - inv_leg_jac_A_2_2*t110 - inv_leg_jac_A_2_2*t111 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t178 = t175*t177
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t178 - t176*t86 + t81*theta_ddot_A_coast_dvY
     f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-    t176 = cphi_C*t171
-    t177 = t176*theta_dot_C_dvY
-    t178 = theta_dot_C*u_C_x
-    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t129*t79 + t177*t178
-    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t125 - inv_leg_jac_C_2_2*t127 - inv_leg_jac_C_2_2*t128 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-    t179 = t176*t178
-    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t179 - t112*t177 + t80*theta_ddot_C_coast_dvY
+    t179 = cphi_C*t174
+    t180 = t179*theta_dot_C_dvY
+    t181 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t132*t82 + t180*t181
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t128 - inv_leg_jac_C_2_2*t130 - inv_leg_jac_C_2_2*t131 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t182 = t179*t181
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t182 - t115*t180 + t83*theta_ddot_C_coast_dvY
     f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-    t180 = 2.0*K1_E*cphi_E
-    t181 = t180*theta_dot_E_dvY
-    t182 = theta_dot_E*u_E_x
-    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t148*t70 + t181*t182
-    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t144 - inv_leg_jac_E_2_2*t146 - inv_leg_jac_E_2_2*t147 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-    t183 = t180*t182
-    H_E_theta_coast_dvY = -phi_dot_E_dvY*t183 - t131*t181 + t81*theta_ddot_E_coast_dvY
+    t183 = 2.0*K1_E*cphi_E
+    t184 = t183*theta_dot_E_dvY
+    t185 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t151*t73 + t184*t185
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t147 - inv_leg_jac_E_2_2*t149 - inv_leg_jac_E_2_2*t150 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t186 = t183*t185
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t186 - t134*t184 + t84*theta_ddot_E_coast_dvY
     f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-    t184 = 2.0*K1_F*cphi_F
-    t185 = t184*theta_dot_F_dvY
-    t186 = theta_dot_F*u_F_x
-    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t167*t75 + t185*t186
-    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t163 - inv_leg_jac_F_2_2*t165 - inv_leg_jac_F_2_2*t166 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-    t187 = t184*t186
-    H_F_theta_coast_dvY = -phi_dot_F_dvY*t187 - t150*t185 + t82*theta_ddot_F_coast_dvY
+    t187 = 2.0*K1_F*cphi_F
+    t188 = t187*theta_dot_F_dvY
+    t189 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t170*t78 + t188*t189
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t166 - inv_leg_jac_F_2_2*t168 - inv_leg_jac_F_2_2*t169 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t190 = t187*t189
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t190 - t153*t188 + t85*theta_ddot_F_coast_dvY
     f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
     total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
     f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
@@ -4350,86 +4420,92 @@ def coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
     total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
     F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
-    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t170
+    F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t173
     total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
     F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
     w_x_r_A_z_dvZ = -rY_dZ*r_A_x
     p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
     phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t84
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t87
     theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t90 + t93*theta_dot_A_dvZ
-    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t94 + t95*theta_dot_A_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t93 + t96*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t97 + t98*theta_dot_A_dvZ
     q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
     w_x_r_C_z_dvZ = -rY_dZ*r_C_x
     p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
     w_x_r_E_z_dvZ = -rY_dZ*r_E_x
     p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t99 + p_E_z_dot_dvZ*t97 + q3_dot_dvZ*t57 + rY_dZ*t104 - rY_dot*t100*w_x_r_C_z_dvZ + rY_dot*t100*w_x_r_E_z_dvZ + t102*total_dp_C_0_2 - t103*total_dp_E_0_2
-    t188 = rY_dot*total_dp_A_0_2
-    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t188 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t106 + rY_ddot_coast_dvZ*t58 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-    t189 = rY_dZ*w_x_r_A_x
-    t190 = rY_ddot_coast_dvZ*r_A_x
-    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t188 - inv_leg_jac_A_1_2*t189 - inv_leg_jac_A_1_2*t190 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-    t191 = K0_AB*s_ddot_A_coast_dvZ
-    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t62 - phi_dot_A_dvZ*t111 + t191
+    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t102 + p_E_z_dot_dvZ*t100 + q3_dot_dvZ*t60 + rY_dZ*t107 - rY_dot*t103*w_x_r_C_z_dvZ + rY_dot*t103*w_x_r_E_z_dvZ + t105*total_dp_C_0_2 - t106*total_dp_E_0_2
+    t191 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t191 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t109 + rY_ddot_coast_dvZ*t61 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t192 = rY_dZ*w_x_r_A_x
+    t193 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t191 - inv_leg_jac_A_1_2*t192 - inv_leg_jac_A_1_2*t193 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t194 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t65 - phi_dot_A_dvZ*t114 + t194
     phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t113
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t116
     theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t119 + t122*theta_dot_C_dvZ
-    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t123 + t124*theta_dot_C_dvZ
-    t192 = rY_dot*total_dp_C_0_2
-    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t192 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t126 + rY_ddot_coast_dvZ*t63 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-    t193 = rY_dZ*w_x_r_C_x
-    t194 = rY_ddot_coast_dvZ*r_C_x
-    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t192 - inv_leg_jac_C_1_2*t193 - inv_leg_jac_C_1_2*t194 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-    t195 = K0_AB*s_ddot_C_coast_dvZ
-    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t66 - phi_dot_C_dvZ*t130 + t195
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t122 + t125*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t126 + t127*theta_dot_C_dvZ
+    t195 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t195 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t129 + rY_ddot_coast_dvZ*t66 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t196 = rY_dZ*w_x_r_C_x
+    t197 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t195 - inv_leg_jac_C_1_2*t196 - inv_leg_jac_C_1_2*t197 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t198 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t69 - phi_dot_C_dvZ*t133 + t198
     phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t132
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t135
     theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t138 + t141*theta_dot_E_dvZ
-    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t142 + t143*theta_dot_E_dvZ
-    t196 = rY_dot*total_dp_E_0_2
-    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t196 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t145 + rY_ddot_coast_dvZ*t67 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-    t197 = rY_dZ*w_x_r_E_x
-    t198 = rY_ddot_coast_dvZ*r_E_x
-    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t196 - inv_leg_jac_E_1_2*t197 - inv_leg_jac_E_1_2*t198 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-    t199 = ml*s_ddot_E_coast_dvZ
-    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t71 - phi_dot_E_dvZ*t149 + t199
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t141 + t144*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t145 + t146*theta_dot_E_dvZ
+    t199 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t199 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t148 + rY_ddot_coast_dvZ*t70 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t200 = rY_dZ*w_x_r_E_x
+    t201 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t199 - inv_leg_jac_E_1_2*t200 - inv_leg_jac_E_1_2*t201 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t202 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t74 - phi_dot_E_dvZ*t152 + t202
     w_x_r_F_z_dvZ = -rY_dZ*r_F_x
     p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
     phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
     w_x_r_F_x_dvZ = rY_dZ*r_F_z
-    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t151
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t154
     theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t157 + t160*theta_dot_F_dvZ
-    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t161 + t162*theta_dot_F_dvZ
-    t200 = rY_dot*w_x_r_F_x_dvZ
-    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t200 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t164 + rY_ddot_coast_dvZ*t72 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-    t201 = rY_dZ*w_x_r_F_x
-    t202 = rY_ddot_coast_dvZ*r_F_x
-    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t200 - inv_leg_jac_F_1_2*t201 - inv_leg_jac_F_1_2*t202 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-    t203 = ms*s_ddot_F_coast_dvZ
-    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t76 - phi_dot_F_dvZ*t168 + t203
-    t204 = rY_dZ*t169
-    f_platform_x_coast_dvZ = -MS_x*t204 + MS_z*rY_ddot_coast_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t160 + t163*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t164 + t165*theta_dot_F_dvZ
+    t203 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t203 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t167 + rY_ddot_coast_dvZ*t75 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t204 = rY_dZ*w_x_r_F_x
+    t205 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t203 - inv_leg_jac_F_1_2*t204 - inv_leg_jac_F_1_2*t205 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t206 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t79 - phi_dot_F_dvZ*t171 + t206
+    t207 = rY_dZ*t172
+    f_platform_x_coast_dvZ = -MS_x*t207 + MS_z*rY_ddot_coast_dvZ
     total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
-    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t175*theta_dot_A_dvZ + t191*t77
-    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t188 - inv_leg_jac_A_2_2*t189 - inv_leg_jac_A_2_2*t190 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t175 - t172*t83*theta_dot_A_dvZ + t78*theta_ddot_A_coast_dvZ
+    actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
+    actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
+    actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
+    F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t178*theta_dot_A_dvZ + t194*t80
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t191 - inv_leg_jac_A_2_2*t192 - inv_leg_jac_A_2_2*t193 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t178 - t175*t86*theta_dot_A_dvZ + t81*theta_ddot_A_coast_dvZ
     f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t179*theta_dot_C_dvZ + t195*t79
-    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t192 - inv_leg_jac_C_2_2*t193 - inv_leg_jac_C_2_2*t194 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t179 - t112*t176*theta_dot_C_dvZ + t80*theta_ddot_C_coast_dvZ
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t182*theta_dot_C_dvZ + t198*t82
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t195 - inv_leg_jac_C_2_2*t196 - inv_leg_jac_C_2_2*t197 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t182 - t115*t179*theta_dot_C_dvZ + t83*theta_ddot_C_coast_dvZ
     f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t183*theta_dot_E_dvZ + t199*t70
-    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t196 - inv_leg_jac_E_2_2*t197 - inv_leg_jac_E_2_2*t198 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t183 - t131*t180*theta_dot_E_dvZ + t81*theta_ddot_E_coast_dvZ
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t186*theta_dot_E_dvZ + t202*t73
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t199 - inv_leg_jac_E_2_2*t200 - inv_leg_jac_E_2_2*t201 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t186 - t134*t183*theta_dot_E_dvZ + t84*theta_ddot_E_coast_dvZ
     f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t187*theta_dot_F_dvZ + t203*t75
-    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t200 - inv_leg_jac_F_2_2*t201 - inv_leg_jac_F_2_2*t202 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t187 - t150*t184*theta_dot_F_dvZ + t82*theta_ddot_F_coast_dvZ
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t190*theta_dot_F_dvZ + t206*t78
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t203 - inv_leg_jac_F_2_2*t204 - inv_leg_jac_F_2_2*t205 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t190 - t153*t187*theta_dot_F_dvZ + t85*theta_ddot_F_coast_dvZ
     f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
     total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
     f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
@@ -4439,18 +4515,20 @@ def coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
     total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
     F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
-    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t204
+    F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t207
     total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
     F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-    C_0_0 = 0.5*total_force_x_coast_dvX
-    C_0_1 = 0.5*total_force_x_coast_dvY
-    C_0_2 = 0.5*total_force_x_coast_dvZ
-    C_1_0 = 0.5*F_Y_coast_dvX
-    C_1_1 = 0.5*F_Y_coast_dvY
-    C_1_2 = 0.5*F_Y_coast_dvZ
-    C_2_0 = 0.5*F_Z_coast_dvX
-    C_2_1 = 0.5*F_Z_coast_dvY
-    C_2_2 = 0.5*F_Z_coast_dvZ
+    F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
+    C_0_0 = 0.5*F_total_X_coast_dvX
+    C_0_1 = 0.5*F_total_X_coast_dvY
+    C_0_2 = 0.5*F_total_X_coast_dvZ
+    C_1_0 = 0.5*F_total_Y_coast_dvX
+    C_1_1 = 0.5*F_total_Y_coast_dvY
+    C_1_2 = 0.5*F_total_Y_coast_dvZ
+    C_2_0 = 0.5*F_total_Z_coast_dvX
+    C_2_1 = 0.5*F_total_Z_coast_dvY
+    C_2_2 = 0.5*F_total_Z_coast_dvZ
 
     # -- outputs --
     coriolis[0, 0] = C_0_0
@@ -4472,8 +4550,8 @@ def coriolis_matrix_batch(x, xd, theta, coriolis, status):
         raise ValueError("coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("coriolis_matrix_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("coriolis_matrix_batch: theta must have shape (22,)")
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -4486,14 +4564,14 @@ def gravity(x, theta, g):
 
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     g: (3,) g; N, N·m [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
         raise ValueError("gravity: x must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("gravity: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("gravity: theta must have shape (22,)")
     if g.shape != (3,):
         raise ValueError("gravity: g must have shape (3,)")
     X = x[0]
@@ -4739,8 +4817,8 @@ def gravity_batch(x, theta, g, status):
     """``gravity`` over the first axis of x, g (theta shared by all samples); ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
         raise ValueError("gravity_batch: x must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("gravity_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("gravity_batch: theta must have shape (22,)")
     if g.shape[0] != status.shape[0] or g.shape[1:] != (3,):
         raise ValueError("gravity_batch: g must have shape (N, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -4754,7 +4832,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
     velocity_force: (3,) c = C·xd; N, N·m [out]
     gravity: (3,) g; N, N·m [out]
@@ -4764,8 +4842,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
         raise ValueError("dynamics_terms: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("dynamics_terms: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("dynamics_terms: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("dynamics_terms: theta must have shape (22,)")
     if mass.shape != (3, 3):
         raise ValueError("dynamics_terms: mass must have shape (3, 3)")
     if velocity_force.shape != (3,):
@@ -4794,6 +4872,9 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -5074,7 +5155,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 18
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
@@ -5103,6 +5185,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t85 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
@@ -5133,6 +5219,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t91 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
     t92 = K0_AB*dq2_dZ
@@ -5152,6 +5239,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
@@ -5177,9 +5268,11 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
     t99 = 6.13125*K0_AB
@@ -5288,21 +5381,29 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
     F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
 
+    # -- actuator_inertia --
+    actuator_inertia_1_coast = ma1*s_ddot_F_coast
+    actuator_inertia_2_coast = ma2*s_ddot_A_coast
+    actuator_inertia_3_coast = ma3*s_ddot_C_coast
+    F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
+    F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
+    F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
+
     # -- standard_form --
-    velocity_force_Y = F_Y_coast - F_Y_rest
-    velocity_force_Z = F_Z_coast - F_Z_rest
+    velocity_force_Y = -F_Y_rest + F_total_Y_coast
+    velocity_force_Z = -F_Z_rest + F_total_Z_coast
 
     # -- outputs --
-    mass[0, 0] = total_force_x_dddX
-    mass[0, 1] = total_force_x_dddY
-    mass[0, 2] = total_force_x_dddZ
-    mass[1, 0] = total_force_x_dddY
-    mass[1, 1] = F_Y_dddY
-    mass[1, 2] = F_Y_dddZ
-    mass[2, 0] = total_force_x_dddZ
-    mass[2, 1] = F_Y_dddZ
-    mass[2, 2] = F_Z_dddZ
-    velocity_force[0] = total_force_x_coast
+    mass[0, 0] = F_total_X_dddX
+    mass[0, 1] = F_total_X_dddY
+    mass[0, 2] = F_total_X_dddZ
+    mass[1, 0] = F_total_X_dddY
+    mass[1, 1] = F_total_Y_dddY
+    mass[1, 2] = F_total_Y_dddZ
+    mass[2, 0] = F_total_X_dddZ
+    mass[2, 1] = F_total_Y_dddZ
+    mass[2, 2] = F_total_Z_dddZ
+    velocity_force[0] = F_total_X_coast
     velocity_force[1] = velocity_force_Y
     velocity_force[2] = velocity_force_Z
     gravity[0] = 0.0
@@ -5318,8 +5419,8 @@ def dynamics_terms_batch(x, xd, theta, mass, velocity_force, gravity, status):
         raise ValueError("dynamics_terms_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("dynamics_terms_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("dynamics_terms_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("dynamics_terms_batch: theta must have shape (22,)")
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("dynamics_terms_batch: mass must have shape (N, 3, 3), status (N,)")
     if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
@@ -5337,7 +5438,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     mass: (3, 3) M_q; kg [out]
     velocity_force: (3,) c_q = C_q·qd; N [out]
     gravity: (3,) g_q; N [out]
@@ -5347,8 +5448,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
         raise ValueError("actuator_dynamics: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("actuator_dynamics: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_dynamics: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_dynamics: theta must have shape (22,)")
     if mass.shape != (3, 3):
         raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
     if velocity_force.shape != (3,):
@@ -5377,6 +5478,9 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -5686,7 +5790,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 18
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
@@ -5715,6 +5820,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t85 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
@@ -5745,6 +5854,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t91 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
     t92 = K0_AB*dq2_dZ
@@ -5764,6 +5874,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
@@ -5789,9 +5903,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
     t99 = 6.13125*K0_AB
@@ -5900,9 +6016,17 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
     F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
 
+    # -- actuator_inertia --
+    actuator_inertia_1_coast = ma1*s_ddot_F_coast
+    actuator_inertia_2_coast = ma2*s_ddot_A_coast
+    actuator_inertia_3_coast = ma3*s_ddot_C_coast
+    F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
+    F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
+    F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
+
     # -- standard_form --
-    velocity_force_Y = F_Y_coast - F_Y_rest
-    velocity_force_Z = F_Z_coast - F_Z_rest
+    velocity_force_Y = -F_Y_rest + F_total_Y_coast
+    velocity_force_Z = -F_Z_rest + F_total_Z_coast
     w_x_r_A_z_dvZ = -rY_dZ*r_A_x
     w_x_r_C_z_dvZ = -rY_dZ*r_C_x
     w_x_r_F_z_dvZ = -rY_dZ*r_F_x
@@ -6002,27 +6126,27 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t144 - inv_robot_lu_U_2_2_dot*t145
     dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-    t146 = dX_dq_0*total_force_x_dddX + dY_dq_0*total_force_x_dddY + dZ_dq_0*total_force_x_dddZ
-    t147 = F_Y_dddY*dY_dq_0 + F_Y_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddY
-    t148 = F_Y_dddZ*dY_dq_0 + F_Z_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddZ
+    t146 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0
+    t147 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0
+    t148 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0
     Mq_0_0 = dX_dq_0*t146 + dY_dq_0*t147 + dZ_dq_0*t148
     Mq_0_1 = dX_dq_1*t146 + dY_dq_1*t147 + dZ_dq_1*t148
     Mq_0_2 = dX_dq_2*t146 + dY_dq_2*t147 + inv_robot_lu_U_2_2*t148
-    t149 = dX_dq_1*total_force_x_dddX + dY_dq_1*total_force_x_dddY + dZ_dq_1*total_force_x_dddZ
-    t150 = F_Y_dddY*dY_dq_1 + F_Y_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddY
-    t151 = F_Y_dddZ*dY_dq_1 + F_Z_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddZ
+    t149 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1
+    t150 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1
+    t151 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1
     Mq_1_1 = dX_dq_1*t149 + dY_dq_1*t150 + dZ_dq_1*t151
     Mq_1_2 = dX_dq_2*t149 + dY_dq_2*t150 + inv_robot_lu_U_2_2*t151
-    Mq_2_2 = dX_dq_2*(dX_dq_2*total_force_x_dddX + dY_dq_2*total_force_x_dddY + inv_robot_lu_U_2_2*total_force_x_dddZ) + dY_dq_2*(F_Y_dddY*dY_dq_2 + F_Y_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddY) + inv_robot_lu_U_2_2*(F_Y_dddZ*dY_dq_2 + F_Z_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddZ)
+    Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2)
     gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
     gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
     gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2
     qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
     qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
     qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
-    t152 = qd_of_xd_0*(dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ) + total_force_x_coast
-    t153 = qd_of_xd_0*(F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY) + qd_of_xd_1*(F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY) + qd_of_xd_2*(F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY) + velocity_force_Y
-    t154 = qd_of_xd_0*(F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ) + velocity_force_Z
+    t152 = F_total_X_coast + qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot)
+    t153 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y
+    t154 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z
     cq_0 = dX_dq_0*t152 + dY_dq_0*t153 + dZ_dq_0*t154
     cq_1 = dX_dq_1*t152 + dY_dq_1*t153 + dZ_dq_1*t154
     cq_2 = dX_dq_2*t152 + dY_dq_2*t153 + inv_robot_lu_U_2_2*t154
@@ -6053,8 +6177,8 @@ def actuator_dynamics_batch(x, xd, theta, mass, velocity_force, gravity, status)
         raise ValueError("actuator_dynamics_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("actuator_dynamics_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_dynamics_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_dynamics_batch: theta must have shape (22,)")
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("actuator_dynamics_batch: mass must have shape (N, 3, 3), status (N,)")
     if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
@@ -6072,7 +6196,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     coriolis: (3, 3) C_q; C_q·qd in N [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -6080,8 +6204,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
         raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_coriolis_matrix: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_coriolis_matrix: theta must have shape (22,)")
     if coriolis.shape != (3, 3):
         raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
     X = x[0]
@@ -6106,6 +6230,9 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -6395,7 +6522,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 18
     t57 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
@@ -6425,6 +6553,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t73 = MS_z*rY_dY
     f_platform_x_dddY = t73
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t74 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t58*t74
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t57
@@ -6455,6 +6587,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t80 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t80 + inv_leg_jac_A_1_2
     t81 = K0_AB*dq2_dZ
@@ -6475,6 +6608,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t88 = MS_z*rY_dZ
     f_platform_x_dddZ = t88
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t74*t81
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t80 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t75*theta_ddot_A_dddZ
@@ -6500,10 +6637,12 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     t89 = MS_x*rY_dZ
     f_platform_z_dddZ = mp - t89
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
     q3_dot_dvX = inv_ry_rate_det*ry_rate_det
     t90 = 2.0*X_dot - 2.0*q3_dot
     t91 = t90 + 2.0*w_x_r_E_x
@@ -6535,6 +6674,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t72 + t104
     f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
     total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
+    actuator_inertia_1_coast_dvX = ma1*s_ddot_F_coast_dvX
+    actuator_inertia_2_coast_dvX = ma2*s_ddot_A_coast_dvX
+    actuator_inertia_3_coast_dvX = ma3*s_ddot_C_coast_dvX
+    F_total_X_coast_dvX = actuator_inertia_1_coast_dvX + actuator_inertia_2_coast_dvX + actuator_inertia_3_coast_dvX + total_force_x_coast_dvX
     H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t74*t96
     theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t95
     H_AB_theta_coast_dvX = t75*theta_ddot_A_coast_dvX
@@ -6559,9 +6702,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvX = Ipyy*rY_ddot_coast_dvX
     total_moment_y_coast_dvX = H_AB_s_coast_dvX*r_A_z + H_CD_s_coast_dvX*r_C_z + H_E_s_coast_dvX*r_E_z + H_F_s_coast_dvX*r_F_z - f_leg_AB_z_coast_dvX*r_A_x - f_leg_CD_z_coast_dvX*r_C_x - f_leg_E_z_coast_dvX*r_E_x - f_leg_F_z_coast_dvX*r_F_x + momentum_rate_body_y_coast_dvX
     F_Y_coast_dvX = rY_dY*total_moment_y_coast_dvX + total_force_y_coast_dvX
+    F_total_Y_coast_dvX = F_Y_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dY + actuator_inertia_2_coast_dvX*dq2_dY + actuator_inertia_3_coast_dvX*dq3_dY
     f_platform_z_coast_dvX = -MS_x*rY_ddot_coast_dvX
     total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
     F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
+    F_total_Z_coast_dvX = F_Z_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dZ + actuator_inertia_2_coast_dvX*dq2_dZ + actuator_inertia_3_coast_dvX*dq3_dZ
     w_x_r_A_z_dvY = -t57
     phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
     t105 = phi_dot_A*u_A_x
@@ -6690,6 +6835,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t191 = 2.0*rY_dot
     f_platform_x_coast_dvY = -MS_x*rY_dY*t191 + MS_z*rY_ddot_coast_dvY
     total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
+    actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
+    actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
+    actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
+    F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
     t192 = 2.0*K1_AB
     t193 = cphi_A*t192
     t194 = t193*theta_dot_A_dvY
@@ -6731,9 +6880,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
     total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
     F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
+    F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
     f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t191*t73
     total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
     F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
     w_x_r_A_z_dvZ = -t80
     p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
     phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
@@ -6795,6 +6946,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t72 - phi_dot_F_dvZ*t190 + t224
     f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t191*t89
     total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
+    actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
+    actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
+    actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
+    F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
     H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t196*theta_dot_A_dvZ + t212*t74
     theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t209 - inv_leg_jac_A_2_2*t210 - inv_leg_jac_A_2_2*t211 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
     H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t196 - t105*t193*theta_dot_A_dvZ + t75*theta_ddot_A_coast_dvZ
@@ -6819,18 +6974,20 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
     total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
     F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
+    F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
     f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t191*t88
     total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
     F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-    C_0_0 = 0.5*total_force_x_coast_dvX
-    C_0_1 = 0.5*total_force_x_coast_dvY
-    C_0_2 = 0.5*total_force_x_coast_dvZ
-    C_1_0 = 0.5*F_Y_coast_dvX
-    C_1_1 = 0.5*F_Y_coast_dvY
-    C_1_2 = 0.5*F_Y_coast_dvZ
-    C_2_0 = 0.5*F_Z_coast_dvX
-    C_2_1 = 0.5*F_Z_coast_dvY
-    C_2_2 = 0.5*F_Z_coast_dvZ
+    F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
+    C_0_0 = 0.5*F_total_X_coast_dvX
+    C_0_1 = 0.5*F_total_X_coast_dvY
+    C_0_2 = 0.5*F_total_X_coast_dvZ
+    C_1_0 = 0.5*F_total_Y_coast_dvX
+    C_1_1 = 0.5*F_total_Y_coast_dvY
+    C_1_2 = 0.5*F_total_Y_coast_dvZ
+    C_2_0 = 0.5*F_total_Z_coast_dvX
+    C_2_1 = 0.5*F_total_Z_coast_dvY
+    C_2_2 = 0.5*F_total_Z_coast_dvZ
 
     # -- actuator_form --
     s_rY_dot = c_rY*rY_dot
@@ -6927,17 +7084,17 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t247 - inv_robot_lu_U_2_2_dot*t248
     dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-    t249 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ
-    t250 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY
-    t251 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ
+    t249 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot
+    t250 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot
+    t251 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot
     Cq_0_0 = dX_dq_0*t249 + dY_dq_0*t250 + dZ_dq_0*t251
-    t252 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ
-    t253 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY
-    t254 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ
+    t252 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot
+    t253 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot
+    t254 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot
     Cq_0_1 = dX_dq_0*t252 + dY_dq_0*t253 + dZ_dq_0*t254
-    t255 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ
-    t256 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY
-    t257 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ
+    t255 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot
+    t256 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot
+    t257 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot
     Cq_0_2 = dX_dq_0*t255 + dY_dq_0*t256 + dZ_dq_0*t257
     Cq_1_0 = dX_dq_1*t249 + dY_dq_1*t250 + dZ_dq_1*t251
     Cq_1_1 = dX_dq_1*t252 + dY_dq_1*t253 + dZ_dq_1*t254
@@ -6966,8 +7123,8 @@ def actuator_coriolis_matrix_batch(x, xd, theta, coriolis, status):
         raise ValueError("actuator_coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("actuator_coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_coriolis_matrix_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_coriolis_matrix_batch: theta must have shape (22,)")
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("actuator_coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -6982,7 +7139,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -6992,8 +7149,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
         raise ValueError("forward_dynamics: xd must have shape (3,)")
     if tau.shape != (3,):
         raise ValueError("forward_dynamics: tau must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("forward_dynamics: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("forward_dynamics: theta must have shape (22,)")
     if xdd.shape != (3,):
         raise ValueError("forward_dynamics: xdd must have shape (3,)")
     X = x[0]
@@ -7018,6 +7175,9 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
     tau1 = tau[0]
     tau2 = tau[1]
     tau3 = tau[2]
@@ -7301,7 +7461,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 18
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
@@ -7330,6 +7491,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t85 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
@@ -7360,6 +7525,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t91 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
     t92 = K0_AB*dq2_dZ
@@ -7379,6 +7545,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
@@ -7404,9 +7574,11 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
     t99 = 6.13125*K0_AB
@@ -7515,24 +7687,33 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
     F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
 
+    # -- actuator_inertia --
+    actuator_inertia_1_coast = ma1*s_ddot_F_coast
+    actuator_inertia_2_coast = ma2*s_ddot_A_coast
+    actuator_inertia_3_coast = ma3*s_ddot_C_coast
+    F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
+    F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
+    F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
+
     # -- standard_form --
-    velocity_force_Y = F_Y_coast - F_Y_rest
-    velocity_force_Z = F_Z_coast - F_Z_rest
+    velocity_force_Y = -F_Y_rest + F_total_Y_coast
+    velocity_force_Z = -F_Z_rest + F_total_Z_coast
 
     # -- forward_dynamics --
-    fd_rhs_0 = tau1 + tau2 + tau3 - total_force_x_coast
+    fd_rhs_0 = -F_total_X_coast + tau1 + tau2 + tau3
     fd_rhs_1 = -F_Y_rest + dq1_dY*tau1 + dq2_dY*tau2 + dq3_dY*tau3 - velocity_force_Y
     fd_rhs_2 = -F_Z_rest + dq1_dZ*tau1 + dq2_dZ*tau2 + dq3_dZ*tau3 - velocity_force_Z
-    inv_total_force_x_dddX = (1.0/(total_force_x_dddX))
-    M_L_1_0 = inv_total_force_x_dddX*total_force_x_dddY
-    M_L_2_0 = inv_total_force_x_dddX*total_force_x_dddZ
-    M_U_1_1 = F_Y_dddY - M_L_1_0*total_force_x_dddY
+    inv_F_total_X_dddX = (1.0/(F_total_X_dddX))
+    M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
+    M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
+    M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
         return 19
-    M_U_1_2 = F_Y_dddZ - M_L_1_0*total_force_x_dddZ
+    t122 = -F_total_Y_dddZ
+    M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
     inv_M_U_1_1 = (1.0/(M_U_1_1))
-    M_L_2_1 = inv_M_U_1_1*(F_Y_dddZ - M_L_2_0*total_force_x_dddY)
-    M_U_2_2 = F_Z_dddZ - M_L_2_0*total_force_x_dddZ - M_L_2_1*M_U_1_2
+    M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
+    M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
         return 20
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
@@ -7540,7 +7721,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     inv_M_U_2_2 = (1.0/(M_U_2_2))
     xdd_2 = inv_M_U_2_2*xdd_fwd_2
     xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1)
-    xdd_0 = inv_total_force_x_dddX*(fd_rhs_0 - total_force_x_dddY*xdd_1 - total_force_x_dddZ*xdd_2)
+    xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0)
 
     # -- outputs --
     xdd[0] = xdd_0
@@ -7558,8 +7739,8 @@ def forward_dynamics_batch(x, xd, tau, theta, xdd, status):
         raise ValueError("forward_dynamics_batch: xd must have shape (N, 3), status (N,)")
     if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
         raise ValueError("forward_dynamics_batch: tau must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("forward_dynamics_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("forward_dynamics_batch: theta must have shape (22,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("forward_dynamics_batch: xdd must have shape (N, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -8151,7 +8332,7 @@ def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
 
     Arguments (single sample):
     q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
     tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
     Returns the status (0: ok).
@@ -8203,7 +8384,7 @@ def regressor_joint(q, qd, qdd, pose, phi):
     Arguments (single sample):
     q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
     pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
-    phi: (3, 19) dGamma/dtheta [out]
+    phi: (3, 22) dGamma/dtheta [out]
     Returns the status (0: ok).
     """
     if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
@@ -8220,8 +8401,8 @@ def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
     n = status.shape[0]
     if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
         raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
-    if phi.shape[0] != n or phi.shape[1:] != (3, 19):
-        raise ValueError("regressor_joint_batch: phi must have shape (N, 3, 19)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 22):
+        raise ValueError("regressor_joint_batch: phi must have shape (N, 3, 22)")
     for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
         work = _fk_workspace()
         xd = np.empty(_N)
@@ -8253,7 +8434,7 @@ def regressor_barycentric_joint(q, qd, qdd, pose, phi):
     Arguments (single sample):
     q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
     pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
-    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
     Returns the status (0: ok).
     """
     if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
@@ -8270,8 +8451,8 @@ def regressor_barycentric_joint_batch(q, qd, qdd, pose, phi, status, warm):
     n = status.shape[0]
     if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
         raise ValueError("regressor_barycentric_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
-    if phi.shape[0] != n or phi.shape[1:] != (3, 70):
-        raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 3, 70)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 73):
+        raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 3, 73)")
     for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
         work = _fk_workspace()
         xd = np.empty(_N)

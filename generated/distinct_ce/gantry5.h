@@ -22,10 +22,10 @@ extern "C" {
 #endif
 
 #define GANTRY5_GEOMETRY_SHA256 "f9a0effb4c9cfde63e58d882be8daf51f45688fe394005b3983212263ac1c381"
-#define GANTRY5_N_PARAMETERS 19
-/* Nominal inertial parameters (mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz), an initializer:
+#define GANTRY5_N_PARAMETERS 24
+/* Nominal inertial parameters (mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5), an initializer:
  *   const double theta[GANTRY5_N_PARAMETERS] = GANTRY5_NOMINAL_PARAMETERS; */
-#define GANTRY5_NOMINAL_PARAMETERS {11.79, 0.0, 0.0, 0.0, 0.0614, 0.0614, 0.059, 3.97, 0.3931, 0.3931, 0.002, 4.22, 0.5495, 0.5495, 0.0021, 10.37, 1.3503, 1.3503, 0.0187}
+#define GANTRY5_NOMINAL_PARAMETERS {11.79, 0.0, 0.0, 0.0, 0.0614, 0.0614, 0.059, 3.97, 0.3931, 0.3931, 0.002, 4.22, 0.5495, 0.5495, 0.0021, 10.37, 1.3503, 1.3503, 0.0187, 0.0, 0.0, 0.0, 0.0, 0.0}
 #define GANTRY5_STATUS_1 1 /* no solution of the C/E constraints with rY in [-pi/2, 0] (unreachable pose) */
 #define GANTRY5_STATUS_2 2 /* platform rotation rY below -pi/2 */
 #define GANTRY5_STATUS_3 3 /* platform rotation rY above 0 */
@@ -104,7 +104,7 @@ size_t gantry5_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
  *   xdd: (5,) their accelerations; m/s^2, rad/s^2 [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [out]
  */
 int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau);
@@ -114,7 +114,7 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
  *   xdd: (5,) their accelerations; m/s^2, rad/s^2 [in]
- *   phi: (5, 19) dGamma/dtheta [out]
+ *   phi: (5, 24) dGamma/dtheta [out]
  */
 int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
@@ -123,14 +123,14 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
  *   xdd: (5,) their accelerations; m/s^2, rad/s^2 [in]
- *   phi: (5, 90) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ *   phi: (5, 95) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
  */
 int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
 
 /* Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   mass: (5, 5) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
  */
 int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass);
@@ -139,7 +139,7 @@ size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 /* Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   coriolis: (5, 5) C; C·xd in N, N·m [out]
  */
 int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis);
@@ -147,7 +147,7 @@ size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 
 /* Gravity vector g(x): the generalized force at rest.
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   g: (5,) g; N, N·m [out]
  */
 int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g);
@@ -156,7 +156,7 @@ size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 /* M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   mass: (5, 5) M; kg, kg·m, kg·m^2 [out]
  *   velocity_force: (5,) c = C·xd; N, N·m [out]
  *   gravity: (5,) g; N, N·m [out]
@@ -167,7 +167,7 @@ size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 /* Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   mass: (5, 5) M_q; kg [out]
  *   velocity_force: (5,) c_q = C_q·qd; N [out]
  *   gravity: (5,) g_q; N [out]
@@ -178,7 +178,7 @@ size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 /* Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   coriolis: (5, 5) C_q; C_q·qd in N [out]
  */
 int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis);
@@ -188,7 +188,7 @@ size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  *   x: (5,) task coordinates (X, Y, Z, rX, rZ); m, rad [in]
  *   xd: (5,) their rates; m/s, rad/s [in]
  *   tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   xdd: (5,) task accelerations; m/s^2, rad/s^2 [out]
  */
 int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd);
@@ -220,7 +220,7 @@ size_t gantry5_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q,
 
 /* Actuator forces Gamma for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (24,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma5 (kg) [in]
  *   pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
  *   tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [out]
  */
@@ -230,7 +230,7 @@ size_t gantry5_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRIC
 /* Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
  *   pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
- *   phi: (5, 19) dGamma/dtheta [out]
+ *   phi: (5, 24) dGamma/dtheta [out]
  */
 int gantry5_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
@@ -238,7 +238,7 @@ size_t gantry5_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, co
 /* Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
  *   pose: (6,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
- *   phi: (5, 90) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ *   phi: (5, 95) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
  */
 int gantry5_regressor_barycentric_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
 size_t gantry5_regressor_barycentric_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);

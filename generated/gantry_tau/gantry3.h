@@ -22,10 +22,10 @@ extern "C" {
 #endif
 
 #define GANTRY3_GEOMETRY_SHA256 "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
-#define GANTRY3_N_PARAMETERS 19
-/* Nominal inertial parameters (mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz), an initializer:
+#define GANTRY3_N_PARAMETERS 22
+/* Nominal inertial parameters (mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3), an initializer:
  *   const double theta[GANTRY3_N_PARAMETERS] = GANTRY3_NOMINAL_PARAMETERS; */
-#define GANTRY3_NOMINAL_PARAMETERS {11.79, 0.0, 0.0, 0.0, 0.0614, 0.0614, 0.059, 3.97, 0.3931, 0.3931, 0.002, 4.22, 0.5495, 0.5495, 0.0021, 10.37, 1.3503, 1.3503, 0.0187}
+#define GANTRY3_NOMINAL_PARAMETERS {11.79, 0.0, 0.0, 0.0, 0.0614, 0.0614, 0.059, 3.97, 0.3931, 0.3931, 0.002, 4.22, 0.5495, 0.5495, 0.0021, 10.37, 1.3503, 1.3503, 0.0187, 0.0, 0.0, 0.0}
 #define GANTRY3_STATUS_1 1 /* links C/E cannot reach track 3 (negative square-root argument) */
 #define GANTRY3_STATUS_2 2 /* links C/E: no solution with rY in [-pi/2, 0] and the carriage ahead in +X */
 #define GANTRY3_STATUS_3 3 /* platform rotation rY below -pi/2 (cos rY < 0) */
@@ -95,7 +95,7 @@ size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
  *   xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
  */
 int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau);
@@ -105,7 +105,7 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
  *   xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
- *   phi: (3, 19) dGamma/dtheta [out]
+ *   phi: (3, 22) dGamma/dtheta [out]
  */
 int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
@@ -114,14 +114,14 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
  *   xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
- *   phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ *   phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
  */
 int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status);
 
 /* Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
  */
 int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass);
@@ -130,7 +130,7 @@ size_t gantry3_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 /* Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   coriolis: (3, 3) C; C·xd in N, N·m [out]
  */
 int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis);
@@ -138,7 +138,7 @@ size_t gantry3_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 
 /* Gravity vector g(x): the generalized force at rest.
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   g: (3,) g; N, N·m [out]
  */
 int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g);
@@ -147,7 +147,7 @@ size_t gantry3_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 /* M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
  *   velocity_force: (3,) c = C·xd; N, N·m [out]
  *   gravity: (3,) g; N, N·m [out]
@@ -158,7 +158,7 @@ size_t gantry3_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 /* Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   mass: (3, 3) M_q; kg [out]
  *   velocity_force: (3,) c_q = C_q·qd; N [out]
  *   gravity: (3,) g_q; N [out]
@@ -169,7 +169,7 @@ size_t gantry3_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 /* Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   coriolis: (3, 3) C_q; C_q·qd in N [out]
  */
 int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis);
@@ -179,7 +179,7 @@ size_t gantry3_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  *   x: (3,) task coordinates (X, Y, Z); m, rad [in]
  *   xd: (3,) their rates; m/s, rad/s [in]
  *   tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
  */
 int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd);
@@ -211,7 +211,7 @@ size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q,
 
 /* Actuator forces Gamma for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
- *   theta: (19,) inertial parameters, order of [inertial] [in]
+ *   theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
  *   pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
  *   tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
  */
@@ -221,7 +221,7 @@ size_t gantry3_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRIC
 /* Regressor Phi (Gamma = Phi·theta) for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
  *   pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
- *   phi: (3, 19) dGamma/dtheta [out]
+ *   phi: (3, 22) dGamma/dtheta [out]
  */
 int gantry3_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);
@@ -229,7 +229,7 @@ size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, co
 /* Barycentric regressor Phi_b (Gamma = Phi_b·theta_b) for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
  *   pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
- *   phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+ *   phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
  */
 int gantry3_regressor_barycentric_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi);
 size_t gantry3_regressor_barycentric_joint_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi, int warm, int *GTAU_RESTRICT status);

@@ -945,7 +945,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -955,8 +955,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
         raise ValueError("inverse_dynamics: xd must have shape (3,)")
     if xdd.shape != (3,):
         raise ValueError("inverse_dynamics: xdd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("inverse_dynamics: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("inverse_dynamics: theta must have shape (22,)")
     if tau.shape != (3,):
         raise ValueError("inverse_dynamics: tau must have shape (3,)")
     X = x[0]
@@ -983,6 +983,9 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
@@ -1305,6 +1308,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     total_moment_y = H_AB_s*r_A_z + H_CD_s*r_C_z + H_E_s*r_E_z + H_F_s*r_F_z - f_leg_AB_z*r_A_x - f_leg_CD_z*r_C_x - f_leg_E_z*r_E_x - f_leg_F_z*r_F_x + n_platform_y
     F_Y = rY_dY*total_moment_y + total_force_y
     F_Z = rY_dZ*total_moment_y + total_force_z
+
+    # -- actuator_inertia --
+    actuator_inertia_1 = ma1*s_ddot_F
+    actuator_inertia_2 = ma2*s_ddot_A
+    actuator_inertia_3 = ma3*s_ddot_C
+
+    # -- assembly --
     Gamma_fwd_1 = F_Y - dq1_dY*total_force_x
     Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1312,10 +1322,15 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1)
     Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x
 
+    # -- actuator_inertia --
+    Gamma_total_0 = Gamma_0 + actuator_inertia_1
+    Gamma_total_1 = Gamma_1 + actuator_inertia_2
+    Gamma_total_2 = Gamma_2 + actuator_inertia_3
+
     # -- outputs --
-    tau[0] = Gamma_0
-    tau[1] = Gamma_1
-    tau[2] = Gamma_2
+    tau[0] = Gamma_total_0
+    tau[1] = Gamma_total_1
+    tau[2] = Gamma_total_2
     return 0
 
 
@@ -1328,8 +1343,8 @@ def inverse_dynamics_batch(x, xd, xdd, theta, tau, status):
         raise ValueError("inverse_dynamics_batch: xd must have shape (N, 3), status (N,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("inverse_dynamics_batch: xdd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("inverse_dynamics_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("inverse_dynamics_batch: theta must have shape (22,)")
     if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
         raise ValueError("inverse_dynamics_batch: tau must have shape (N, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -1344,7 +1359,7 @@ def regressor(x, xd, xdd, phi):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 19) dGamma/dtheta [out]
+    phi: (3, 22) dGamma/dtheta [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
@@ -1353,8 +1368,8 @@ def regressor(x, xd, xdd, phi):
         raise ValueError("regressor: xd must have shape (3,)")
     if xdd.shape != (3,):
         raise ValueError("regressor: xdd must have shape (3,)")
-    if phi.shape != (3, 19):
-        raise ValueError("regressor: phi must have shape (3, 19)")
+    if phi.shape != (3, 22):
+        raise ValueError("regressor: phi must have shape (3, 22)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -1883,6 +1898,9 @@ def regressor(x, xd, xdd, phi):
     phi[0, 16] = Gamma_0_dItxx
     phi[0, 17] = Gamma_0_dItyy
     phi[0, 18] = Gamma_0_dItzz
+    phi[0, 19] = s_ddot_F
+    phi[0, 20] = 0.0
+    phi[0, 21] = 0.0
     phi[1, 0] = Gamma_1_dmp
     phi[1, 1] = Gamma_1_dmpcx
     phi[1, 2] = 0.0
@@ -1902,6 +1920,9 @@ def regressor(x, xd, xdd, phi):
     phi[1, 16] = Gamma_1_dItxx
     phi[1, 17] = Gamma_1_dItyy
     phi[1, 18] = Gamma_1_dItzz
+    phi[1, 19] = 0.0
+    phi[1, 20] = s_ddot_A
+    phi[1, 21] = 0.0
     phi[2, 0] = Gamma_2_dmp
     phi[2, 1] = Gamma_2_dmpcx
     phi[2, 2] = 0.0
@@ -1921,6 +1942,9 @@ def regressor(x, xd, xdd, phi):
     phi[2, 16] = Gamma_2_dItxx
     phi[2, 17] = Gamma_2_dItyy
     phi[2, 18] = Gamma_2_dItzz
+    phi[2, 19] = 0.0
+    phi[2, 20] = 0.0
+    phi[2, 21] = s_ddot_C
     return 0
 
 
@@ -1933,8 +1957,8 @@ def regressor_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_batch: xd must have shape (N, 3), status (N,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("regressor_batch: xdd must have shape (N, 3), status (N,)")
-    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 19):
-        raise ValueError("regressor_batch: phi must have shape (N, 3, 19), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 22):
+        raise ValueError("regressor_batch: phi must have shape (N, 3, 22), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
 
@@ -1947,7 +1971,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
@@ -1956,8 +1980,8 @@ def regressor_barycentric(x, xd, xdd, phi):
         raise ValueError("regressor_barycentric: xd must have shape (3,)")
     if xdd.shape != (3,):
         raise ValueError("regressor_barycentric: xdd must have shape (3,)")
-    if phi.shape != (3, 70):
-        raise ValueError("regressor_barycentric: phi must have shape (3, 70)")
+    if phi.shape != (3, 73):
+        raise ValueError("regressor_barycentric: phi must have shape (3, 73)")
     X = x[0]
     Y = x[1]
     Z = x[2]
@@ -2859,6 +2883,9 @@ def regressor_barycentric(x, xd, xdd, phi):
     phi[0, 67] = bary_Gamma_0_dF_Iyy
     phi[0, 68] = bary_Gamma_0_dF_Iyz
     phi[0, 69] = bary_Gamma_0_dF_Izz
+    phi[0, 70] = s_ddot_F
+    phi[0, 71] = 0.0
+    phi[0, 72] = 0.0
     phi[1, 0] = Gamma_1_dmp
     phi[1, 1] = bary_Gamma_1_dplatform_mx
     phi[1, 2] = 0.0
@@ -2929,6 +2956,9 @@ def regressor_barycentric(x, xd, xdd, phi):
     phi[1, 67] = bary_Gamma_1_dF_Iyy
     phi[1, 68] = bary_Gamma_1_dF_Iyz
     phi[1, 69] = bary_Gamma_1_dF_Izz
+    phi[1, 70] = 0.0
+    phi[1, 71] = s_ddot_A
+    phi[1, 72] = 0.0
     phi[2, 0] = Gamma_2_dmp
     phi[2, 1] = bary_Gamma_2_dplatform_mx
     phi[2, 2] = 0.0
@@ -2999,6 +3029,9 @@ def regressor_barycentric(x, xd, xdd, phi):
     phi[2, 67] = bary_Gamma_2_dF_Iyy
     phi[2, 68] = bary_Gamma_2_dF_Iyz
     phi[2, 69] = bary_Gamma_2_dF_Izz
+    phi[2, 70] = 0.0
+    phi[2, 71] = 0.0
+    phi[2, 72] = s_ddot_C
     return 0
 
 
@@ -3011,8 +3044,8 @@ def regressor_barycentric_batch(x, xd, xdd, phi, status):
         raise ValueError("regressor_barycentric_batch: xd must have shape (N, 3), status (N,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("regressor_barycentric_batch: xdd must have shape (N, 3), status (N,)")
-    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 70):
-        raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 70), status (N,)")
+    if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 73):
+        raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 73), status (N,)")
     for i in numba.prange(status.shape[0]):
         status[i] = regressor_barycentric(x[i], xd[i], xdd[i], phi[i])
 
@@ -3023,14 +3056,14 @@ def mass_matrix(x, theta, mass):
 
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
         raise ValueError("mass_matrix: x must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("mass_matrix: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("mass_matrix: theta must have shape (22,)")
     if mass.shape != (3, 3):
         raise ValueError("mass_matrix: mass must have shape (3, 3)")
     X = x[0]
@@ -3052,6 +3085,9 @@ def mass_matrix(x, theta, mass):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
@@ -3233,7 +3269,8 @@ def mass_matrix(x, theta, mass):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 17
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
@@ -3262,6 +3299,10 @@ def mass_matrix(x, theta, mass):
     H_F_s_dddY = phi_ddot_F_dddY*t54 + t52
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t55 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t55
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39
@@ -3292,6 +3333,7 @@ def mass_matrix(x, theta, mass):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t61 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t61 + inv_leg_jac_A_1_2
     t62 = K0_AB*dq2_dZ
@@ -3311,6 +3353,10 @@ def mass_matrix(x, theta, mass):
     H_F_s_dddZ = phi_ddot_F_dddZ*t54 + t68
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t55*t62
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t61 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t56*theta_ddot_A_dddZ
@@ -3336,20 +3382,22 @@ def mass_matrix(x, theta, mass):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- outputs --
-    mass[0, 0] = total_force_x_dddX
-    mass[0, 1] = total_force_x_dddY
-    mass[0, 2] = total_force_x_dddZ
-    mass[1, 0] = total_force_x_dddY
-    mass[1, 1] = F_Y_dddY
-    mass[1, 2] = F_Y_dddZ
-    mass[2, 0] = total_force_x_dddZ
-    mass[2, 1] = F_Y_dddZ
-    mass[2, 2] = F_Z_dddZ
+    mass[0, 0] = F_total_X_dddX
+    mass[0, 1] = F_total_X_dddY
+    mass[0, 2] = F_total_X_dddZ
+    mass[1, 0] = F_total_X_dddY
+    mass[1, 1] = F_total_Y_dddY
+    mass[1, 2] = F_total_Y_dddZ
+    mass[2, 0] = F_total_X_dddZ
+    mass[2, 1] = F_total_Y_dddZ
+    mass[2, 2] = F_total_Z_dddZ
     return 0
 
 
@@ -3358,8 +3406,8 @@ def mass_matrix_batch(x, theta, mass, status):
     """``mass_matrix`` over the first axis of x, mass (theta shared by all samples); ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
         raise ValueError("mass_matrix_batch: x must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("mass_matrix_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("mass_matrix_batch: theta must have shape (22,)")
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("mass_matrix_batch: mass must have shape (N, 3, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -3373,7 +3421,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     coriolis: (3, 3) C; C·xd in N, N·m [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -3381,8 +3429,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
         raise ValueError("coriolis_matrix: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("coriolis_matrix: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("coriolis_matrix: theta must have shape (22,)")
     if coriolis.shape != (3, 3):
         raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
     X = x[0]
@@ -3405,6 +3453,9 @@ def coriolis_matrix(x, xd, theta, coriolis):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
@@ -3555,6 +3606,15 @@ def coriolis_matrix(x, xd, theta, coriolis):
     inv_s_rY = (1.0/(s_rY))
     rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
     rY_dZ = inv_ry_mu*inv_s_rY
+    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
+    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
+    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -3591,18 +3651,18 @@ def coriolis_matrix(x, xd, theta, coriolis):
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t31 = 0.390625*mt
-    t32 = 0.390625*ml
-    t33 = Ilxx - Ilzz + t32
-    K1_AB = Itxx - Itzz + t31 + t33
-    t34 = Ilyy + t32
-    K2_AB = Ityy + t31 + t34
+    t34 = 0.390625*mt
+    t35 = 0.390625*ml
+    t36 = Ilxx - Ilzz + t35
+    K1_AB = Itxx - Itzz + t34 + t36
+    t37 = Ilyy + t35
+    K2_AB = Ityy + t34 + t37
     K3_AB = Ilzz + Itzz
-    K1_E = t33
-    K2_E = t34
-    t35 = 0.297025*ms
-    K1_F = Isxx - Iszz + t35
-    K2_F = Isyy + t35
+    K1_E = t36
+    K2_E = t37
+    t38 = 0.297025*ms
+    K1_F = Isxx - Iszz + t38
+    K2_F = Isyy + t38
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -3619,185 +3679,189 @@ def coriolis_matrix(x, xd, theta, coriolis):
     # -- standard_form --
     w_x_r_A_z_dvY = -rY_dY*r_A_x
     phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-    t36 = phi_dot_A*u_A_x
-    t37 = 2.5*t36
-    velocity_product_A_x_dvY = -phi_dot_A_dvY*t37
+    t39 = phi_dot_A*u_A_x
+    t40 = 2.5*t39
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t40
     theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-    t38 = 2.5*u_A_y
-    t39 = phi_dot_A*t38
-    t40 = 2.5*u_A_z
-    t41 = t40*theta_dot_A
-    t42 = inv_cphi_A*u_A_x
-    t43 = -t39 + t41*t42
-    t44 = t38*theta_dot_A
-    t45 = phi_dot_A*t40
-    t46 = t42*t45 - t44
-    velocity_product_A_y_dvY = phi_dot_A_dvY*t43 + t46*theta_dot_A_dvY
-    t47 = -t42*t44 - t45
-    t48 = -t39*t42 - t41
-    velocity_product_A_z_dvY = phi_dot_A_dvY*t47 + t48*theta_dot_A_dvY
-    t49 = (inv_ry_mu*inv_ry_mu)
-    inv_ry_mu_dot_dvY = -ry_mu_dY*t49
+    t41 = 2.5*u_A_y
+    t42 = phi_dot_A*t41
+    t43 = 2.5*u_A_z
+    t44 = t43*theta_dot_A
+    t45 = inv_cphi_A*u_A_x
+    t46 = -t42 + t44*t45
+    t47 = t41*theta_dot_A
+    t48 = phi_dot_A*t43
+    t49 = t45*t48 - t47
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t46 + t49*theta_dot_A_dvY
+    t50 = -t45*t47 - t48
+    t51 = -t42*t45 - t44
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t50 + t51*theta_dot_A_dvY
+    t52 = (inv_ry_mu*inv_ry_mu)
+    inv_ry_mu_dot_dvY = -ry_mu_dY*t52
     s_rY_dot_dvY = c_rY*rY_dY
-    t50 = (inv_s_rY*inv_s_rY)
-    inv_s_rY_dot_dvY = -s_rY_dot_dvY*t50
+    t53 = (inv_s_rY*inv_s_rY)
+    inv_s_rY_dot_dvY = -s_rY_dot_dvY*t53
     inv_ry_reach_dot_dvY = -(inv_ry_reach*inv_ry_reach)*ry_reach_dY
     ry_reach_arg_ddot_coast_dvY = 2.0*ry_reach_arg_dY_dot
     ry_reach_ddot_coast_dvY = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast_dvY + 0.5*inv_ry_reach_dot*ry_reach_arg_dY + 0.5*inv_ry_reach_dot_dvY*ry_reach_arg_dot
     ry_mu_ddot_coast_dvY = -ry_reach_ddot_coast_dvY
-    t51 = Z*t49
-    t52 = 2.0*Z*inv_ry_mu
-    t53 = Z_dot*inv_ry_mu - ry_mu_dot*t51
-    t54 = inv_s_rY*t49
-    t55 = inv_ry_mu_dot*inv_s_rY
-    rY_ddot_coast_dvY = inv_ry_mu_dot_dvY*inv_s_rY*(Z_dot - ry_mu_dot*t52) - inv_s_rY*ry_mu_ddot_coast_dvY*t51 + inv_s_rY_dot_dvY*t53 + ry_mu_dY*(-Z_dot*t54 - inv_s_rY_dot*t51 - t52*t55)
-    t56 = rY_dot*total_dp_A_0_1
-    t57 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-    t58 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t56 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t57 + rY_ddot_coast_dvY*t58 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-    t59 = rY_dY*w_x_r_A_x
-    t60 = rY_ddot_coast_dvY*r_A_x
-    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t56 - inv_leg_jac_A_1_2*t59 - inv_leg_jac_A_1_2*t60 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-    t61 = K0_AB*s_ddot_A_coast_dvY
-    t62 = 0.625*K0_AB
-    t63 = cphi_A*t62
-    t64 = 1.25*K0_AB
-    t65 = t36*t64
-    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t63 - phi_dot_A_dvY*t65 + t61
+    t54 = Z*t52
+    t55 = 2.0*Z*inv_ry_mu
+    t56 = Z_dot*inv_ry_mu - ry_mu_dot*t54
+    t57 = inv_s_rY*t52
+    t58 = inv_ry_mu_dot*inv_s_rY
+    rY_ddot_coast_dvY = inv_ry_mu_dot_dvY*inv_s_rY*(Z_dot - ry_mu_dot*t55) - inv_s_rY*ry_mu_ddot_coast_dvY*t54 + inv_s_rY_dot_dvY*t56 + ry_mu_dY*(-Z_dot*t57 - inv_s_rY_dot*t54 - t55*t58)
+    t59 = rY_dot*total_dp_A_0_1
+    t60 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    t61 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t59 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t60 + rY_ddot_coast_dvY*t61 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t62 = rY_dY*w_x_r_A_x
+    t63 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t59 - inv_leg_jac_A_1_2*t62 - inv_leg_jac_A_1_2*t63 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t64 = K0_AB*s_ddot_A_coast_dvY
+    t65 = 0.625*K0_AB
+    t66 = cphi_A*t65
+    t67 = 1.25*K0_AB
+    t68 = t39*t67
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t66 - phi_dot_A_dvY*t68 + t64
     w_x_r_C_z_dvY = -rY_dY*r_C_x
     phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-    t66 = phi_dot_C*u_C_x
-    t67 = 2.5*t66
-    velocity_product_C_x_dvY = -phi_dot_C_dvY*t67
+    t69 = phi_dot_C*u_C_x
+    t70 = 2.5*t69
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t70
     theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-    t68 = 2.5*u_C_y
-    t69 = phi_dot_C*t68
-    t70 = 2.5*u_C_z
-    t71 = t70*theta_dot_C
-    t72 = inv_cphi_C*u_C_x
-    t73 = -t69 + t71*t72
-    t74 = t68*theta_dot_C
-    t75 = phi_dot_C*t70
-    t76 = t72*t75 - t74
-    velocity_product_C_y_dvY = phi_dot_C_dvY*t73 + t76*theta_dot_C_dvY
-    t77 = -t72*t74 - t75
-    t78 = -t69*t72 - t71
-    velocity_product_C_z_dvY = phi_dot_C_dvY*t77 + t78*theta_dot_C_dvY
-    t79 = rY_dot*total_dp_C_0_1
-    t80 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-    t81 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t79 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t80 + rY_ddot_coast_dvY*t81 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-    t82 = rY_dY*w_x_r_C_x
-    t83 = rY_ddot_coast_dvY*r_C_x
-    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t79 - inv_leg_jac_C_1_2*t82 - inv_leg_jac_C_1_2*t83 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-    t84 = K0_AB*s_ddot_C_coast_dvY
-    t85 = cphi_C*t62
-    t86 = t64*t66
-    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t85 - phi_dot_C_dvY*t86 + t84
+    t71 = 2.5*u_C_y
+    t72 = phi_dot_C*t71
+    t73 = 2.5*u_C_z
+    t74 = t73*theta_dot_C
+    t75 = inv_cphi_C*u_C_x
+    t76 = -t72 + t74*t75
+    t77 = t71*theta_dot_C
+    t78 = phi_dot_C*t73
+    t79 = t75*t78 - t77
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t76 + t79*theta_dot_C_dvY
+    t80 = -t75*t77 - t78
+    t81 = -t72*t75 - t74
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t80 + t81*theta_dot_C_dvY
+    t82 = rY_dot*total_dp_C_0_1
+    t83 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    t84 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t82 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t83 + rY_ddot_coast_dvY*t84 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t85 = rY_dY*w_x_r_C_x
+    t86 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t82 - inv_leg_jac_C_1_2*t85 - inv_leg_jac_C_1_2*t86 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t87 = K0_AB*s_ddot_C_coast_dvY
+    t88 = cphi_C*t65
+    t89 = t67*t69
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t88 - phi_dot_C_dvY*t89 + t87
     w_x_r_E_z_dvY = -rY_dY*r_E_x
     phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-    t87 = phi_dot_E*u_E_x
-    t88 = 2.5*t87
-    velocity_product_E_x_dvY = -phi_dot_E_dvY*t88
+    t90 = phi_dot_E*u_E_x
+    t91 = 2.5*t90
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t91
     theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-    t89 = phi_dot_E*t68
-    t90 = 2.5*u_E_z
-    t91 = t90*theta_dot_E
-    t92 = inv_cphi_E*u_E_x
-    t93 = -t89 + t91*t92
-    t94 = t68*theta_dot_E
-    t95 = phi_dot_E*t90
-    t96 = t92*t95 - t94
-    velocity_product_E_y_dvY = phi_dot_E_dvY*t93 + t96*theta_dot_E_dvY
-    t97 = -t92*t94 - t95
-    t98 = -t89*t92 - t91
-    velocity_product_E_z_dvY = phi_dot_E_dvY*t97 + t98*theta_dot_E_dvY
-    t99 = rY_dot*total_dp_E_0_1
-    t100 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-    t101 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t99 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t100 + rY_ddot_coast_dvY*t101 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-    t102 = rY_dY*w_x_r_E_x
-    t103 = rY_ddot_coast_dvY*r_E_x
-    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t102 - inv_leg_jac_E_1_2*t103 - inv_leg_jac_E_1_2*t99 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-    t104 = ml*s_ddot_E_coast_dvY
-    t105 = 0.625*cphi_E
-    t106 = ml*t105
-    t107 = 1.25*ml*t87
-    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t106 - phi_dot_E_dvY*t107 + t104
+    t92 = phi_dot_E*t71
+    t93 = 2.5*u_E_z
+    t94 = t93*theta_dot_E
+    t95 = inv_cphi_E*u_E_x
+    t96 = -t92 + t94*t95
+    t97 = t71*theta_dot_E
+    t98 = phi_dot_E*t93
+    t99 = t95*t98 - t97
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t96 + t99*theta_dot_E_dvY
+    t100 = -t95*t97 - t98
+    t101 = -t92*t95 - t94
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t100 + t101*theta_dot_E_dvY
+    t102 = rY_dot*total_dp_E_0_1
+    t103 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    t104 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t102 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t103 + rY_ddot_coast_dvY*t104 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t105 = rY_dY*w_x_r_E_x
+    t106 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t102 - inv_leg_jac_E_1_2*t105 - inv_leg_jac_E_1_2*t106 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t107 = ml*s_ddot_E_coast_dvY
+    t108 = 0.625*cphi_E
+    t109 = ml*t108
+    t110 = 1.25*ml*t90
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t109 - phi_dot_E_dvY*t110 + t107
     w_x_r_F_z_dvY = -rY_dY*r_F_x
     phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
     w_x_r_F_x_dvY = rY_dY*r_F_z
-    t108 = phi_dot_F*u_F_x
-    t109 = 2.18*t108
-    velocity_product_F_x_dvY = -phi_dot_F_dvY*t109
+    t111 = phi_dot_F*u_F_x
+    t112 = 2.18*t111
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t112
     theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-    t110 = 2.18*u_F_y
-    t111 = phi_dot_F*t110
-    t112 = 2.18*u_F_z
-    t113 = t112*theta_dot_F
-    t114 = inv_cphi_F*u_F_x
-    t115 = -t111 + t113*t114
-    t116 = t110*theta_dot_F
-    t117 = phi_dot_F*t112
-    t118 = t114*t117 - t116
-    velocity_product_F_y_dvY = phi_dot_F_dvY*t115 + t118*theta_dot_F_dvY
-    t119 = -t114*t116 - t117
-    t120 = -t111*t114 - t113
-    velocity_product_F_z_dvY = phi_dot_F_dvY*t119 + t120*theta_dot_F_dvY
-    t121 = rY_dot*w_x_r_F_x_dvY
-    t122 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-    t123 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t121 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t122 + rY_ddot_coast_dvY*t123 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-    t124 = rY_dY*w_x_r_F_x
-    t125 = rY_ddot_coast_dvY*r_F_x
-    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t121 - inv_leg_jac_F_1_2*t124 - inv_leg_jac_F_1_2*t125 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-    t126 = ms*s_ddot_F_coast_dvY
-    t127 = 0.545*cphi_F
-    t128 = ms*t127
-    t129 = 1.09*ms*t108
-    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t128 - phi_dot_F_dvY*t129 + t126
-    t130 = 2.0*rY_dot
-    t131 = rY_dY*t130
-    f_platform_x_coast_dvY = -MS_x*t131 + MS_z*rY_ddot_coast_dvY
+    t113 = 2.18*u_F_y
+    t114 = phi_dot_F*t113
+    t115 = 2.18*u_F_z
+    t116 = t115*theta_dot_F
+    t117 = inv_cphi_F*u_F_x
+    t118 = -t114 + t116*t117
+    t119 = t113*theta_dot_F
+    t120 = phi_dot_F*t115
+    t121 = t117*t120 - t119
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t118 + t121*theta_dot_F_dvY
+    t122 = -t117*t119 - t120
+    t123 = -t114*t117 - t116
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t122 + t123*theta_dot_F_dvY
+    t124 = rY_dot*w_x_r_F_x_dvY
+    t125 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    t126 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t124 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t125 + rY_ddot_coast_dvY*t126 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t127 = rY_dY*w_x_r_F_x
+    t128 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t124 - inv_leg_jac_F_1_2*t127 - inv_leg_jac_F_1_2*t128 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t129 = ms*s_ddot_F_coast_dvY
+    t130 = 0.545*cphi_F
+    t131 = ms*t130
+    t132 = 1.09*ms*t111
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t131 - phi_dot_F_dvY*t132 + t129
+    t133 = 2.0*rY_dot
+    t134 = rY_dY*t133
+    f_platform_x_coast_dvY = -MS_x*t134 + MS_z*rY_ddot_coast_dvY
     total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
-    t132 = 0.625*cphi_A
-    t133 = 2.0*K1_AB
-    t134 = cphi_A*t133
-    t135 = t134*theta_dot_A_dvY
-    t136 = theta_dot_A*u_A_x
-    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t132*t61 + t135*t136
-    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t56 - inv_leg_jac_A_2_2*t59 - inv_leg_jac_A_2_2*t60 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-    t137 = t134*t136
-    t138 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t137 - t135*t36 + t138*theta_ddot_A_coast_dvY
+    actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
+    actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
+    actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
+    F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
+    t135 = 0.625*cphi_A
+    t136 = 2.0*K1_AB
+    t137 = cphi_A*t136
+    t138 = t137*theta_dot_A_dvY
+    t139 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t135*t64 + t138*t139
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t59 - inv_leg_jac_A_2_2*t62 - inv_leg_jac_A_2_2*t63 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t140 = t137*t139
+    t141 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t140 - t138*t39 + t141*theta_ddot_A_coast_dvY
     f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-    t139 = 0.625*cphi_C
-    t140 = cphi_C*t133
-    t141 = t140*theta_dot_C_dvY
-    t142 = theta_dot_C*u_C_x
-    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t139*t84 + t141*t142
-    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t79 - inv_leg_jac_C_2_2*t82 - inv_leg_jac_C_2_2*t83 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-    t143 = t140*t142
-    t144 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t143 - t141*t66 + t144*theta_ddot_C_coast_dvY
+    t142 = 0.625*cphi_C
+    t143 = cphi_C*t136
+    t144 = t143*theta_dot_C_dvY
+    t145 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t142*t87 + t144*t145
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t82 - inv_leg_jac_C_2_2*t85 - inv_leg_jac_C_2_2*t86 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t146 = t143*t145
+    t147 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t146 - t144*t69 + t147*theta_ddot_C_coast_dvY
     f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-    t145 = 2.0*K1_E*cphi_E
-    t146 = t145*theta_dot_E_dvY
-    t147 = theta_dot_E*u_E_x
-    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t104*t105 + t146*t147
-    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t102 - inv_leg_jac_E_2_2*t103 - inv_leg_jac_E_2_2*t99 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-    t148 = t145*t147
-    t149 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_coast_dvY = -phi_dot_E_dvY*t148 - t146*t87 + t149*theta_ddot_E_coast_dvY
+    t148 = 2.0*K1_E*cphi_E
+    t149 = t148*theta_dot_E_dvY
+    t150 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t107*t108 + t149*t150
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t102 - inv_leg_jac_E_2_2*t105 - inv_leg_jac_E_2_2*t106 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t151 = t148*t150
+    t152 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t151 - t149*t90 + t152*theta_ddot_E_coast_dvY
     f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-    t150 = 2.0*K1_F*cphi_F
-    t151 = t150*theta_dot_F_dvY
-    t152 = theta_dot_F*u_F_x
-    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t126*t127 + t151*t152
-    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t121 - inv_leg_jac_F_2_2*t124 - inv_leg_jac_F_2_2*t125 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-    t153 = t150*t152
-    t154 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_coast_dvY = -phi_dot_F_dvY*t153 - t108*t151 + t154*theta_ddot_F_coast_dvY
+    t153 = 2.0*K1_F*cphi_F
+    t154 = t153*theta_dot_F_dvY
+    t155 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t129*t130 + t154*t155
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t124 - inv_leg_jac_F_2_2*t127 - inv_leg_jac_F_2_2*t128 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t156 = t153*t155
+    t157 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t156 - t111*t154 + t157*theta_ddot_F_coast_dvY
     f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
     total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
     f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
@@ -3807,87 +3871,93 @@ def coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
     total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
     F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
-    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t131
+    F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t134
     total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
     F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
     w_x_r_A_z_dvZ = -rY_dZ*r_A_x
     p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
     phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t37
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t40
     theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t43 + t46*theta_dot_A_dvZ
-    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t47 + t48*theta_dot_A_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t46 + t49*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t50 + t51*theta_dot_A_dvZ
     s_rY_dot_dvZ = c_rY*rY_dZ
-    inv_s_rY_dot_dvZ = -s_rY_dot_dvZ*t50
-    rY_ddot_coast_dvZ = inv_ry_mu*inv_s_rY_dot + inv_s_rY_dot_dvZ*t53 - ry_mu_dot*t54 + t55
-    t155 = rY_dot*total_dp_A_0_2
-    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t155 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t57 + rY_ddot_coast_dvZ*t58 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-    t156 = rY_dZ*w_x_r_A_x
-    t157 = rY_ddot_coast_dvZ*r_A_x
-    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t155 - inv_leg_jac_A_1_2*t156 - inv_leg_jac_A_1_2*t157 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-    t158 = K0_AB*s_ddot_A_coast_dvZ
-    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t63 - phi_dot_A_dvZ*t65 + t158
+    inv_s_rY_dot_dvZ = -s_rY_dot_dvZ*t53
+    rY_ddot_coast_dvZ = inv_ry_mu*inv_s_rY_dot + inv_s_rY_dot_dvZ*t56 - ry_mu_dot*t57 + t58
+    t158 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t158 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t60 + rY_ddot_coast_dvZ*t61 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t159 = rY_dZ*w_x_r_A_x
+    t160 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t158 - inv_leg_jac_A_1_2*t159 - inv_leg_jac_A_1_2*t160 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t161 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t66 - phi_dot_A_dvZ*t68 + t161
     w_x_r_C_z_dvZ = -rY_dZ*r_C_x
     p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
     phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t67
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t70
     theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t73 + t76*theta_dot_C_dvZ
-    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t77 + t78*theta_dot_C_dvZ
-    t159 = rY_dot*total_dp_C_0_2
-    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t159 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t80 + rY_ddot_coast_dvZ*t81 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-    t160 = rY_dZ*w_x_r_C_x
-    t161 = rY_ddot_coast_dvZ*r_C_x
-    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t159 - inv_leg_jac_C_1_2*t160 - inv_leg_jac_C_1_2*t161 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-    t162 = K0_AB*s_ddot_C_coast_dvZ
-    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t85 - phi_dot_C_dvZ*t86 + t162
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t76 + t79*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t80 + t81*theta_dot_C_dvZ
+    t162 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t162 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t83 + rY_ddot_coast_dvZ*t84 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t163 = rY_dZ*w_x_r_C_x
+    t164 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t162 - inv_leg_jac_C_1_2*t163 - inv_leg_jac_C_1_2*t164 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t165 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t88 - phi_dot_C_dvZ*t89 + t165
     w_x_r_E_z_dvZ = -rY_dZ*r_E_x
     p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
     phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t88
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t91
     theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t93 + t96*theta_dot_E_dvZ
-    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t97 + t98*theta_dot_E_dvZ
-    t163 = rY_dot*total_dp_E_0_2
-    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t163 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t100 + rY_ddot_coast_dvZ*t101 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-    t164 = rY_dZ*w_x_r_E_x
-    t165 = rY_ddot_coast_dvZ*r_E_x
-    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t163 - inv_leg_jac_E_1_2*t164 - inv_leg_jac_E_1_2*t165 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-    t166 = ml*s_ddot_E_coast_dvZ
-    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t106 - phi_dot_E_dvZ*t107 + t166
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t96 + t99*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t100 + t101*theta_dot_E_dvZ
+    t166 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t166 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t103 + rY_ddot_coast_dvZ*t104 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t167 = rY_dZ*w_x_r_E_x
+    t168 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t166 - inv_leg_jac_E_1_2*t167 - inv_leg_jac_E_1_2*t168 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t169 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t109 - phi_dot_E_dvZ*t110 + t169
     w_x_r_F_z_dvZ = -rY_dZ*r_F_x
     p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
     phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
     w_x_r_F_x_dvZ = rY_dZ*r_F_z
-    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t109
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t112
     theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t115 + t118*theta_dot_F_dvZ
-    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t119 + t120*theta_dot_F_dvZ
-    t167 = rY_dot*w_x_r_F_x_dvZ
-    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t167 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t122 + rY_ddot_coast_dvZ*t123 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-    t168 = rY_dZ*w_x_r_F_x
-    t169 = rY_ddot_coast_dvZ*r_F_x
-    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t167 - inv_leg_jac_F_1_2*t168 - inv_leg_jac_F_1_2*t169 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-    t170 = ms*s_ddot_F_coast_dvZ
-    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t128 - phi_dot_F_dvZ*t129 + t170
-    t171 = rY_dZ*t130
-    f_platform_x_coast_dvZ = -MS_x*t171 + MS_z*rY_ddot_coast_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t118 + t121*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t122 + t123*theta_dot_F_dvZ
+    t170 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t170 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t125 + rY_ddot_coast_dvZ*t126 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t171 = rY_dZ*w_x_r_F_x
+    t172 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t170 - inv_leg_jac_F_1_2*t171 - inv_leg_jac_F_1_2*t172 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t173 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t131 - phi_dot_F_dvZ*t132 + t173
+    t174 = rY_dZ*t133
+    f_platform_x_coast_dvZ = -MS_x*t174 + MS_z*rY_ddot_coast_dvZ
     total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
-    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t132*t158 + t137*theta_dot_A_dvZ
-    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t155 - inv_leg_jac_A_2_2*t156 - inv_leg_jac_A_2_2*t157 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t137 - t134*t36*theta_dot_A_dvZ + t138*theta_ddot_A_coast_dvZ
+    actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
+    actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
+    actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
+    F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t135*t161 + t140*theta_dot_A_dvZ
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t158 - inv_leg_jac_A_2_2*t159 - inv_leg_jac_A_2_2*t160 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t140 - t137*t39*theta_dot_A_dvZ + t141*theta_ddot_A_coast_dvZ
     f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t139*t162 + t143*theta_dot_C_dvZ
-    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t159 - inv_leg_jac_C_2_2*t160 - inv_leg_jac_C_2_2*t161 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t143 - t140*t66*theta_dot_C_dvZ + t144*theta_ddot_C_coast_dvZ
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t142*t165 + t146*theta_dot_C_dvZ
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t162 - inv_leg_jac_C_2_2*t163 - inv_leg_jac_C_2_2*t164 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t146 - t143*t69*theta_dot_C_dvZ + t147*theta_ddot_C_coast_dvZ
     f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t105*t166 + t148*theta_dot_E_dvZ
-    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t163 - inv_leg_jac_E_2_2*t164 - inv_leg_jac_E_2_2*t165 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t148 - t145*t87*theta_dot_E_dvZ + t149*theta_ddot_E_coast_dvZ
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t108*t169 + t151*theta_dot_E_dvZ
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t166 - inv_leg_jac_E_2_2*t167 - inv_leg_jac_E_2_2*t168 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t151 - t148*t90*theta_dot_E_dvZ + t152*theta_ddot_E_coast_dvZ
     f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t127*t170 + t153*theta_dot_F_dvZ
-    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t167 - inv_leg_jac_F_2_2*t168 - inv_leg_jac_F_2_2*t169 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t153 - t108*t150*theta_dot_F_dvZ + t154*theta_ddot_F_coast_dvZ
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t130*t173 + t156*theta_dot_F_dvZ
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t170 - inv_leg_jac_F_2_2*t171 - inv_leg_jac_F_2_2*t172 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t156 - t111*t153*theta_dot_F_dvZ + t157*theta_ddot_F_coast_dvZ
     f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
     total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
     f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
@@ -3897,15 +3967,17 @@ def coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
     total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
     F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
-    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t171
+    F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t174
     total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
     F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-    C_0_1 = 0.5*total_force_x_coast_dvY
-    C_0_2 = 0.5*total_force_x_coast_dvZ
-    C_1_1 = 0.5*F_Y_coast_dvY
-    C_1_2 = 0.5*F_Y_coast_dvZ
-    C_2_1 = 0.5*F_Z_coast_dvY
-    C_2_2 = 0.5*F_Z_coast_dvZ
+    F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
+    C_0_1 = 0.5*F_total_X_coast_dvY
+    C_0_2 = 0.5*F_total_X_coast_dvZ
+    C_1_1 = 0.5*F_total_Y_coast_dvY
+    C_1_2 = 0.5*F_total_Y_coast_dvZ
+    C_2_1 = 0.5*F_total_Z_coast_dvY
+    C_2_2 = 0.5*F_total_Z_coast_dvZ
 
     # -- outputs --
     coriolis[0, 0] = 0.0
@@ -3927,8 +3999,8 @@ def coriolis_matrix_batch(x, xd, theta, coriolis, status):
         raise ValueError("coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("coriolis_matrix_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("coriolis_matrix_batch: theta must have shape (22,)")
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -3941,14 +4013,14 @@ def gravity(x, theta, g):
 
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     g: (3,) g; N, N·m [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
     if x.shape != (3,):
         raise ValueError("gravity: x must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("gravity: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("gravity: theta must have shape (22,)")
     if g.shape != (3,):
         raise ValueError("gravity: g must have shape (3,)")
     X = x[0]
@@ -4148,8 +4220,8 @@ def gravity_batch(x, theta, g, status):
     """``gravity`` over the first axis of x, g (theta shared by all samples); ``status[i]`` per sample."""
     if x.shape[0] != status.shape[0] or x.shape[1:] != (3,):
         raise ValueError("gravity_batch: x must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("gravity_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("gravity_batch: theta must have shape (22,)")
     if g.shape[0] != status.shape[0] or g.shape[1:] != (3,):
         raise ValueError("gravity_batch: g must have shape (N, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -4163,7 +4235,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
     velocity_force: (3,) c = C·xd; N, N·m [out]
     gravity: (3,) g; N, N·m [out]
@@ -4173,8 +4245,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
         raise ValueError("dynamics_terms: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("dynamics_terms: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("dynamics_terms: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("dynamics_terms: theta must have shape (22,)")
     if mass.shape != (3, 3):
         raise ValueError("dynamics_terms: mass must have shape (3, 3)")
     if velocity_force.shape != (3,):
@@ -4202,6 +4274,9 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
@@ -4440,7 +4515,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 17
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
@@ -4469,6 +4545,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t67 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
@@ -4499,6 +4579,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t73 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
     t74 = K0_AB*dq2_dZ
@@ -4518,6 +4599,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
@@ -4543,9 +4628,11 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
     t81 = 6.13125*K0_AB
@@ -4656,21 +4743,29 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
     F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
 
+    # -- actuator_inertia --
+    actuator_inertia_1_coast = ma1*s_ddot_F_coast
+    actuator_inertia_2_coast = ma2*s_ddot_A_coast
+    actuator_inertia_3_coast = ma3*s_ddot_C_coast
+    F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
+    F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
+    F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
+
     # -- standard_form --
-    velocity_force_Y = F_Y_coast - F_Y_rest
-    velocity_force_Z = F_Z_coast - F_Z_rest
+    velocity_force_Y = -F_Y_rest + F_total_Y_coast
+    velocity_force_Z = -F_Z_rest + F_total_Z_coast
 
     # -- outputs --
-    mass[0, 0] = total_force_x_dddX
-    mass[0, 1] = total_force_x_dddY
-    mass[0, 2] = total_force_x_dddZ
-    mass[1, 0] = total_force_x_dddY
-    mass[1, 1] = F_Y_dddY
-    mass[1, 2] = F_Y_dddZ
-    mass[2, 0] = total_force_x_dddZ
-    mass[2, 1] = F_Y_dddZ
-    mass[2, 2] = F_Z_dddZ
-    velocity_force[0] = total_force_x_coast
+    mass[0, 0] = F_total_X_dddX
+    mass[0, 1] = F_total_X_dddY
+    mass[0, 2] = F_total_X_dddZ
+    mass[1, 0] = F_total_X_dddY
+    mass[1, 1] = F_total_Y_dddY
+    mass[1, 2] = F_total_Y_dddZ
+    mass[2, 0] = F_total_X_dddZ
+    mass[2, 1] = F_total_Y_dddZ
+    mass[2, 2] = F_total_Z_dddZ
+    velocity_force[0] = F_total_X_coast
     velocity_force[1] = velocity_force_Y
     velocity_force[2] = velocity_force_Z
     gravity[0] = 0.0
@@ -4686,8 +4781,8 @@ def dynamics_terms_batch(x, xd, theta, mass, velocity_force, gravity, status):
         raise ValueError("dynamics_terms_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("dynamics_terms_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("dynamics_terms_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("dynamics_terms_batch: theta must have shape (22,)")
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("dynamics_terms_batch: mass must have shape (N, 3, 3), status (N,)")
     if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
@@ -4705,7 +4800,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     mass: (3, 3) M_q; kg [out]
     velocity_force: (3,) c_q = C_q·qd; N [out]
     gravity: (3,) g_q; N [out]
@@ -4715,8 +4810,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
         raise ValueError("actuator_dynamics: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("actuator_dynamics: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_dynamics: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_dynamics: theta must have shape (22,)")
     if mass.shape != (3, 3):
         raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
     if velocity_force.shape != (3,):
@@ -4745,6 +4840,9 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
@@ -5012,7 +5110,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 17
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
@@ -5041,6 +5140,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t67 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
@@ -5071,6 +5174,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t73 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
     t74 = K0_AB*dq2_dZ
@@ -5090,6 +5194,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
@@ -5115,9 +5223,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
     t81 = 6.13125*K0_AB
@@ -5228,9 +5338,17 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
     F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
 
+    # -- actuator_inertia --
+    actuator_inertia_1_coast = ma1*s_ddot_F_coast
+    actuator_inertia_2_coast = ma2*s_ddot_A_coast
+    actuator_inertia_3_coast = ma3*s_ddot_C_coast
+    F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
+    F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
+    F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
+
     # -- standard_form --
-    velocity_force_Y = F_Y_coast - F_Y_rest
-    velocity_force_Z = F_Z_coast - F_Z_rest
+    velocity_force_Y = -F_Y_rest + F_total_Y_coast
+    velocity_force_Z = -F_Z_rest + F_total_Z_coast
     w_x_r_A_z_dvZ = -rY_dZ*r_A_x
     w_x_r_C_z_dvZ = -rY_dZ*r_C_x
     w_x_r_F_z_dvZ = -rY_dZ*r_F_x
@@ -5319,27 +5437,27 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t120 - inv_robot_lu_U_2_2_dot*t121
     dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-    t122 = dX_dq_0*total_force_x_dddX + dY_dq_0*total_force_x_dddY + dZ_dq_0*total_force_x_dddZ
-    t123 = F_Y_dddY*dY_dq_0 + F_Y_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddY
-    t124 = F_Y_dddZ*dY_dq_0 + F_Z_dddZ*dZ_dq_0 + dX_dq_0*total_force_x_dddZ
+    t122 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0
+    t123 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0
+    t124 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0
     Mq_0_0 = dX_dq_0*t122 + dY_dq_0*t123 + dZ_dq_0*t124
     Mq_0_1 = dX_dq_1*t122 + dY_dq_1*t123 + dZ_dq_1*t124
     Mq_0_2 = dX_dq_2*t122 + dY_dq_2*t123 + inv_robot_lu_U_2_2*t124
-    t125 = dX_dq_1*total_force_x_dddX + dY_dq_1*total_force_x_dddY + dZ_dq_1*total_force_x_dddZ
-    t126 = F_Y_dddY*dY_dq_1 + F_Y_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddY
-    t127 = F_Y_dddZ*dY_dq_1 + F_Z_dddZ*dZ_dq_1 + dX_dq_1*total_force_x_dddZ
+    t125 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1
+    t126 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1
+    t127 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1
     Mq_1_1 = dX_dq_1*t125 + dY_dq_1*t126 + dZ_dq_1*t127
     Mq_1_2 = dX_dq_2*t125 + dY_dq_2*t126 + inv_robot_lu_U_2_2*t127
-    Mq_2_2 = dX_dq_2*(dX_dq_2*total_force_x_dddX + dY_dq_2*total_force_x_dddY + inv_robot_lu_U_2_2*total_force_x_dddZ) + dY_dq_2*(F_Y_dddY*dY_dq_2 + F_Y_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddY) + inv_robot_lu_U_2_2*(F_Y_dddZ*dY_dq_2 + F_Z_dddZ*inv_robot_lu_U_2_2 + dX_dq_2*total_force_x_dddZ)
+    Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2)
     gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
     gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
     gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2
     qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
     qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
     qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
-    t128 = qd_of_xd_0*(dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ) + total_force_x_coast
-    t129 = qd_of_xd_0*(F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY) + qd_of_xd_1*(F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY) + qd_of_xd_2*(F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY) + velocity_force_Y
-    t130 = qd_of_xd_0*(F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ) + qd_of_xd_1*(F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ) + qd_of_xd_2*(F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ) + velocity_force_Z
+    t128 = F_total_X_coast + qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot)
+    t129 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y
+    t130 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z
     cq_0 = dX_dq_0*t128 + dY_dq_0*t129 + dZ_dq_0*t130
     cq_1 = dX_dq_1*t128 + dY_dq_1*t129 + dZ_dq_1*t130
     cq_2 = dX_dq_2*t128 + dY_dq_2*t129 + inv_robot_lu_U_2_2*t130
@@ -5370,8 +5488,8 @@ def actuator_dynamics_batch(x, xd, theta, mass, velocity_force, gravity, status)
         raise ValueError("actuator_dynamics_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("actuator_dynamics_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_dynamics_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_dynamics_batch: theta must have shape (22,)")
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("actuator_dynamics_batch: mass must have shape (N, 3, 3), status (N,)")
     if velocity_force.shape[0] != status.shape[0] or velocity_force.shape[1:] != (3,):
@@ -5389,7 +5507,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     Arguments (single sample):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     coriolis: (3, 3) C_q; C_q·qd in N [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -5397,8 +5515,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
         raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
     if xd.shape != (3,):
         raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_coriolis_matrix: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_coriolis_matrix: theta must have shape (22,)")
     if coriolis.shape != (3, 3):
         raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
     X = x[0]
@@ -5423,6 +5541,9 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
@@ -5672,7 +5793,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 17
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
@@ -5702,6 +5824,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t55 = MS_z*rY_dY
     f_platform_x_dddY = t55
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t56 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t56
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39
@@ -5732,6 +5858,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t62 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t62 + inv_leg_jac_A_1_2
     t63 = K0_AB*dq2_dZ
@@ -5752,6 +5879,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t70 = MS_z*rY_dZ
     f_platform_x_dddZ = t70
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t56*t63
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t62 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t57*theta_ddot_A_dddZ
@@ -5777,10 +5908,12 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     t71 = MS_x*rY_dZ
     f_platform_z_dddZ = mp - t71
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
     w_x_r_A_z_dvY = -t39
     phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
     t72 = phi_dot_A*u_A_x
@@ -5915,6 +6048,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t158 = 2.0*rY_dot
     f_platform_x_coast_dvY = -MS_x*rY_dY*t158 + MS_z*rY_ddot_coast_dvY
     total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
+    actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
+    actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
+    actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
+    F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
     t159 = 2.0*K1_AB
     t160 = cphi_A*t159
     t161 = t160*theta_dot_A_dvY
@@ -5956,9 +6093,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
     total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
     F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
+    F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
     f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t158*t55
     total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
     F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
+    F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
     w_x_r_A_z_dvZ = -t62
     p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
     phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
@@ -6021,6 +6160,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t54 - phi_dot_F_dvZ*t157 + t191
     f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t158*t71
     total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
+    actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
+    actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
+    actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
+    F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
     H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t163*theta_dot_A_dvZ + t179*t56
     theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t176 - inv_leg_jac_A_2_2*t177 - inv_leg_jac_A_2_2*t178 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
     H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t163 - t160*t72*theta_dot_A_dvZ + t57*theta_ddot_A_coast_dvZ
@@ -6045,15 +6188,17 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
     total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
     F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
+    F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
     f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t158*t70
     total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
     F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-    C_0_1 = 0.5*total_force_x_coast_dvY
-    C_0_2 = 0.5*total_force_x_coast_dvZ
-    C_1_1 = 0.5*F_Y_coast_dvY
-    C_1_2 = 0.5*F_Y_coast_dvZ
-    C_2_1 = 0.5*F_Z_coast_dvY
-    C_2_2 = 0.5*F_Z_coast_dvZ
+    F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
+    C_0_1 = 0.5*F_total_X_coast_dvY
+    C_0_2 = 0.5*F_total_X_coast_dvZ
+    C_1_1 = 0.5*F_total_Y_coast_dvY
+    C_1_2 = 0.5*F_total_Y_coast_dvZ
+    C_2_1 = 0.5*F_total_Z_coast_dvY
+    C_2_2 = 0.5*F_total_Z_coast_dvZ
 
     # -- actuator_form --
     t192 = 0.08*s_rY_dot
@@ -6139,17 +6284,17 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t209 - inv_robot_lu_U_2_2_dot*t210
     dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-    t211 = C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + dX_dq_0_dot*total_force_x_dddX + dY_dq_0_dot*total_force_x_dddY + dZ_dq_0_dot*total_force_x_dddZ
-    t212 = C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_Y_dddY*dY_dq_0_dot + F_Y_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddY
-    t213 = C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_Y_dddZ*dY_dq_0_dot + F_Z_dddZ*dZ_dq_0_dot + dX_dq_0_dot*total_force_x_dddZ
+    t211 = C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot
+    t212 = C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot
+    t213 = C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot
     Cq_0_0 = dX_dq_0*t211 + dY_dq_0*t212 + dZ_dq_0*t213
-    t214 = C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + dX_dq_1_dot*total_force_x_dddX + dY_dq_1_dot*total_force_x_dddY + dZ_dq_1_dot*total_force_x_dddZ
-    t215 = C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_Y_dddY*dY_dq_1_dot + F_Y_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddY
-    t216 = C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_Y_dddZ*dY_dq_1_dot + F_Z_dddZ*dZ_dq_1_dot + dX_dq_1_dot*total_force_x_dddZ
+    t214 = C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot
+    t215 = C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot
+    t216 = C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot
     Cq_0_1 = dX_dq_0*t214 + dY_dq_0*t215 + dZ_dq_0*t216
-    t217 = C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + dX_dq_2_dot*total_force_x_dddX + dY_dq_2_dot*total_force_x_dddY + inv_robot_lu_U_2_2_dot*total_force_x_dddZ
-    t218 = C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_Y_dddY*dY_dq_2_dot + F_Y_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddY
-    t219 = C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_Y_dddZ*dY_dq_2_dot + F_Z_dddZ*inv_robot_lu_U_2_2_dot + dX_dq_2_dot*total_force_x_dddZ
+    t217 = C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot
+    t218 = C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot
+    t219 = C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot
     Cq_0_2 = dX_dq_0*t217 + dY_dq_0*t218 + dZ_dq_0*t219
     Cq_1_0 = dX_dq_1*t211 + dY_dq_1*t212 + dZ_dq_1*t213
     Cq_1_1 = dX_dq_1*t214 + dY_dq_1*t215 + dZ_dq_1*t216
@@ -6178,8 +6323,8 @@ def actuator_coriolis_matrix_batch(x, xd, theta, coriolis, status):
         raise ValueError("actuator_coriolis_matrix_batch: x must have shape (N, 3), status (N,)")
     if xd.shape[0] != status.shape[0] or xd.shape[1:] != (3,):
         raise ValueError("actuator_coriolis_matrix_batch: xd must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("actuator_coriolis_matrix_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_coriolis_matrix_batch: theta must have shape (22,)")
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("actuator_coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -6194,7 +6339,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     x: (3,) task coordinates (X, Y, Z); m, rad [in]
     xd: (3,) their rates; m/s, rad/s [in]
     tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
     Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
     """
@@ -6204,8 +6349,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
         raise ValueError("forward_dynamics: xd must have shape (3,)")
     if tau.shape != (3,):
         raise ValueError("forward_dynamics: tau must have shape (3,)")
-    if theta.shape != (19,):
-        raise ValueError("forward_dynamics: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("forward_dynamics: theta must have shape (22,)")
     if xdd.shape != (3,):
         raise ValueError("forward_dynamics: xdd must have shape (3,)")
     X = x[0]
@@ -6229,6 +6374,9 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     Itxx = theta[16]
     Ityy = theta[17]
     Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
     tau1 = tau[0]
     tau2 = tau[1]
     tau3 = tau[2]
@@ -6470,7 +6618,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
 
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-    if not (total_force_x_dddX != 0.0):
+    F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
+    if not (F_total_X_dddX != 0.0):
         return 17
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
@@ -6499,6 +6648,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
+    actuator_inertia_1_dddY = dq1_dY*ma1
+    actuator_inertia_2_dddY = dq2_dY*ma2
+    actuator_inertia_3_dddY = dq3_dY*ma3
+    F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
     t67 = 0.625*cphi_A
     H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
     theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
@@ -6529,6 +6682,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     momentum_rate_body_y_dddY = Ipyy*rY_dY
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
+    F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
     t73 = rY_dZ*r_A_x
     phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
     t74 = K0_AB*dq2_dZ
@@ -6548,6 +6702,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
+    actuator_inertia_1_dddZ = dq1_dZ*ma1
+    actuator_inertia_2_dddZ = dq2_dZ*ma2
+    actuator_inertia_3_dddZ = dq3_dZ*ma3
+    F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
     H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
     theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
     H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
@@ -6573,9 +6731,11 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
+    F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
     f_platform_z_dddZ = -MS_x*rY_dZ + mp
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
+    F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
     t81 = 6.13125*K0_AB
@@ -6686,24 +6846,33 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
     F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
 
+    # -- actuator_inertia --
+    actuator_inertia_1_coast = ma1*s_ddot_F_coast
+    actuator_inertia_2_coast = ma2*s_ddot_A_coast
+    actuator_inertia_3_coast = ma3*s_ddot_C_coast
+    F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
+    F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
+    F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
+
     # -- standard_form --
-    velocity_force_Y = F_Y_coast - F_Y_rest
-    velocity_force_Z = F_Z_coast - F_Z_rest
+    velocity_force_Y = -F_Y_rest + F_total_Y_coast
+    velocity_force_Z = -F_Z_rest + F_total_Z_coast
 
     # -- forward_dynamics --
-    fd_rhs_0 = tau1 + tau2 + tau3 - total_force_x_coast
+    fd_rhs_0 = -F_total_X_coast + tau1 + tau2 + tau3
     fd_rhs_1 = -F_Y_rest + dq1_dY*tau1 + dq2_dY*tau2 + dq3_dY*tau3 - velocity_force_Y
     fd_rhs_2 = -F_Z_rest + dq1_dZ*tau1 + dq2_dZ*tau2 + dq3_dZ*tau3 - velocity_force_Z
-    inv_total_force_x_dddX = (1.0/(total_force_x_dddX))
-    M_L_1_0 = inv_total_force_x_dddX*total_force_x_dddY
-    M_L_2_0 = inv_total_force_x_dddX*total_force_x_dddZ
-    M_U_1_1 = F_Y_dddY - M_L_1_0*total_force_x_dddY
+    inv_F_total_X_dddX = (1.0/(F_total_X_dddX))
+    M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
+    M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
+    M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
         return 18
-    M_U_1_2 = F_Y_dddZ - M_L_1_0*total_force_x_dddZ
+    t103 = -F_total_Y_dddZ
+    M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103
     inv_M_U_1_1 = (1.0/(M_U_1_1))
-    M_L_2_1 = inv_M_U_1_1*(F_Y_dddZ - M_L_2_0*total_force_x_dddY)
-    M_U_2_2 = F_Z_dddZ - M_L_2_0*total_force_x_dddZ - M_L_2_1*M_U_1_2
+    M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103)
+    M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
         return 19
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
@@ -6711,7 +6880,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     inv_M_U_2_2 = (1.0/(M_U_2_2))
     xdd_2 = inv_M_U_2_2*xdd_fwd_2
     xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1)
-    xdd_0 = inv_total_force_x_dddX*(fd_rhs_0 - total_force_x_dddY*xdd_1 - total_force_x_dddZ*xdd_2)
+    xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0)
 
     # -- outputs --
     xdd[0] = xdd_0
@@ -6729,8 +6898,8 @@ def forward_dynamics_batch(x, xd, tau, theta, xdd, status):
         raise ValueError("forward_dynamics_batch: xd must have shape (N, 3), status (N,)")
     if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
         raise ValueError("forward_dynamics_batch: tau must have shape (N, 3), status (N,)")
-    if theta.shape != (19,):
-        raise ValueError("forward_dynamics_batch: theta must have shape (19,)")
+    if theta.shape != (22,):
+        raise ValueError("forward_dynamics_batch: theta must have shape (22,)")
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("forward_dynamics_batch: xdd must have shape (N, 3), status (N,)")
     for i in numba.prange(status.shape[0]):
@@ -7261,7 +7430,7 @@ def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
 
     Arguments (single sample):
     q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
-    theta: (19,) inertial parameters, order of [inertial] [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
     pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
     tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
     Returns the status (0: ok).
@@ -7313,7 +7482,7 @@ def regressor_joint(q, qd, qdd, pose, phi):
     Arguments (single sample):
     q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
     pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
-    phi: (3, 19) dGamma/dtheta [out]
+    phi: (3, 22) dGamma/dtheta [out]
     Returns the status (0: ok).
     """
     if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
@@ -7330,8 +7499,8 @@ def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
     n = status.shape[0]
     if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
         raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
-    if phi.shape[0] != n or phi.shape[1:] != (3, 19):
-        raise ValueError("regressor_joint_batch: phi must have shape (N, 3, 19)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 22):
+        raise ValueError("regressor_joint_batch: phi must have shape (N, 3, 22)")
     for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
         work = _fk_workspace()
         xd = np.empty(_N)
@@ -7363,7 +7532,7 @@ def regressor_barycentric_joint(q, qd, qdd, pose, phi):
     Arguments (single sample):
     q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]
     pose: (4,) forward-kinematics guess (NaN: cold start) in, the pose out [in/out]
-    phi: (3, 70) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
     Returns the status (0: ok).
     """
     if q.shape != (3,) or qd.shape != (3,) or qdd.shape != (3,):
@@ -7380,8 +7549,8 @@ def regressor_barycentric_joint_batch(q, qd, qdd, pose, phi, status, warm):
     n = status.shape[0]
     if q.shape != (n, 3) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 4):
         raise ValueError("regressor_barycentric_joint_batch: q, qd, qdd must have shape (N, 3), pose (N, 4)")
-    if phi.shape[0] != n or phi.shape[1:] != (3, 70):
-        raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 3, 70)")
+    if phi.shape[0] != n or phi.shape[1:] != (3, 73):
+        raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 3, 73)")
     for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
         work = _fk_workspace()
         xd = np.empty(_N)

@@ -5,7 +5,7 @@
     gtau ik FILE -o OUT                             task poses -> actuator positions
     gtau fk FILE -o OUT                             actuator positions -> task poses
     gtau id FILE -o OUT                             motion -> actuator forces (inverse dynamics)
-    gtau identify DATA [-o REPORT]                  identification report (Markdown)
+    gtau identify DATA... [--validate FILE] [--disconnected FILE] [--known FILE]   identification report
     gtau excite -o OUT                              an optimized excitation trajectory
     gtau workspace [-o OUT]                         reachability and conditioning over a grid
     gtau plot forces|estimates|workspace|machine    figures (PNG or SVG)
@@ -88,19 +88,25 @@ def _output(args, out: dict[str, np.ndarray], units: dict[str, str]) -> int:
     return 0
 
 
-def _read_parameters(path: str | None) -> dict[str, float] | None:
-    """``--params FILE``: a TOML or JSON table name -> value (SI units)."""
+def _read_parameters(path: str | None, option: str = "--params") -> dict[str, float] | None:
+    """``--params FILE`` (or ``option``): a TOML or JSON table name -> value (SI units); in TOML
+    the values may also sit in one table (``[known]``)."""
     if path is None:
         return None
     file = Path(path)
     if not file.is_file():
-        raise ValueError(f"--params: no such file {file}")
+        raise ValueError(f"{option}: no such file {file}")
     try:
         data = tomllib.loads(file.read_text()) if file.suffix == ".toml" else json.loads(file.read_text())
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"--params: {file} is not valid {file.suffix[1:] or 'JSON'}: {err}") from None
-    if not isinstance(data, dict) or not all(isinstance(v, (int, float)) for v in data.values()):
-        raise ValueError(f"--params: {file} must map parameter names to numbers")
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{option}: {file} is not valid {file.suffix[1:] or 'JSON'}: {err}") from None
+    if isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict):
+        data = next(iter(data.values()))
+    numbers = isinstance(data, dict) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in data.values()
+    )
+    if not numbers:
+        raise ValueError(f"{option}: {file} must map parameter names to numbers")
     return {str(k): float(v) for k, v in data.items()}
 
 
@@ -246,38 +252,41 @@ def run_id(args) -> int:
 
 # -- identification -----------------------------------------------------------------------------
 def _identification(args):
-    """(machine, estimation experiment, held-out experiment or None, result)."""
+    """(machine, estimation runs, validation experiment or None, result)."""
     from gtau_runtime import identification as gid
 
     m = _machine(args)
     if not 0.0 <= args.holdout < 1.0:
         raise UsageError(f"gtau {args.command}: error: --holdout must lie in [0, 1), got {args.holdout}")
-    data = gid.load_experiment(args.data, m.dof, cutoff=args.cutoff)
-    held_out = None
+    if args.holdout and args.validate:
+        raise UsageError(f"gtau {args.command}: error: --holdout and --validate exclude each other")
+    options = {"cutoff": args.cutoff, "period": args.period}
+    runs = [gid.load_experiment(path, m.dof, **options) for path in args.data]
+    runs += [gid.load_experiment(path, m.dof, disconnected=True, **options) for path in args.disconnected or ()]
+    validation = gid.load_experiment(args.validate, m.dof, **options) if args.validate else None
     if args.holdout:
-        data, held_out = data.split(1.0 - args.holdout)
+        runs[0], validation = runs[0].split(1.0 - args.holdout)
     result = gid.identify(
         m,
-        data,
+        runs,
         method=args.method,
         friction=args.friction,
         parameterization=args.parameterization,
         regularization=args.regularization,
+        known=_read_parameters(args.known, "--known"),
+        decimate=args.decimate,
     )
-    return m, data, held_out, result
+    return m, runs, validation, result
 
 
 def run_identify(args) -> int:
-    """``gtau identify``: the Markdown identification report (and the held-out fit)."""
-    from gtau_runtime import identification as gid
-
-    m, data, held_out, result = _identification(args)
+    """``gtau identify``: the Markdown identification report (and the fit on validation data)."""
+    m, runs, validation, result = _identification(args)
     text = result.report()
-    if held_out is not None:
-        validation = result.validate(gid.regression(m, held_out, args.friction, args.parameterization))
-        text += "\nHeld-out fit (last {:.0%} of the samples): {}\n".format(
-            args.holdout, ", ".join(f"{a} {v:.2f} %" for a, v in validation.items())
-        )
+    if validation is not None:
+        fits = ", ".join(f"{a} {v:.2f} %" for a, v in result.validate(validation).items())
+        where = f"last {args.holdout:.0%} of the samples" if args.holdout else f"{args.validate}"
+        text += f"\nValidation fit ({where}): {fits}\n"
     if args.output:
         print(f"wrote {write_text(args.output, text)}")
     else:
@@ -286,8 +295,27 @@ def run_identify(args) -> int:
 
 
 def run_excite(args) -> int:
-    """``gtau excite``: one period of an optimized Fourier excitation, task and actuator motion."""
+    """``gtau excite``: an optimized Fourier excitation, task and actuator motion: one period of
+    the periodic series (default), or with ``--periods N`` the run to command, from rest at the
+    centre: a ramp-in (``--ramp`` s, default automatic), N whole periods, a ramp-out to rest.
+    Progress of the optimization on standard error."""
     from gtau_runtime import identification as gid
+
+    if args.periods is not None and args.periods < 1:
+        raise UsageError(f"gtau excite: error: --periods must be at least 1, got {args.periods}")
+    if args.ramp is not None and not (np.isfinite(args.ramp) and args.ramp > 0):
+        raise UsageError(f"gtau excite: error: --ramp must be a positive number of seconds, got {args.ramp}")
+    if not (np.isfinite(args.rate) and args.rate > 0):
+        raise UsageError(f"gtau excite: error: --rate must be a positive number of Hz, got {args.rate}")
+
+    def progress(start: int, iteration: int, condition: float) -> None:
+        if iteration == 1 or iteration % 25 == 0:
+            print(
+                f"gtau excite: start {start + 1}/{args.starts}, iteration {iteration}: "
+                f"best scaled condition number {condition:.4g}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     m = _machine(args)
     trajectory = gid.excitation.optimize(
@@ -300,10 +328,22 @@ def run_excite(args) -> int:
         friction=args.friction,
         starts=args.starts,
         seed=args.seed,
+        progress=progress,
     )
-    t = np.arange(0.0, trajectory.period, 1.0 / args.rate)
-    x, xd, xdd = trajectory.task(t)
-    q, qd, qdd = trajectory.sample(t)
+    print(f"scaled condition number of the base regressor: {trajectory.condition:.1f}")
+    if args.periods is None and args.ramp is None:
+        motion = trajectory
+        t = np.arange(0.0, trajectory.period, 1.0 / args.rate)
+    else:
+        motion = trajectory.run(periods=args.periods or 1, ramp=args.ramp)
+        t = motion.times(args.rate)
+        start, end = motion.steady
+        print(
+            f"run from rest: ramp-in {motion.ramp:g} s, {motion.periods} period(s) over [{start:g}, {end:g}] s, "
+            f"ramp-out {motion.ramp:g} s; {motion.duration:g} s in all"
+        )
+    x, xd, xdd = motion.task(t)
+    q, qd, qdd = motion.sample(t)
     out, units = {"t": t}, {"t": "s"}
     for group, values, unit in (("q", q, "m"), ("qd", qd, "m/s"), ("qdd", qdd, "m/s^2")):
         for i, name in enumerate(vector_columns(group, m.dof)):
@@ -311,7 +351,6 @@ def run_excite(args) -> int:
     for names, values in ((task_units(m.dof), x), (task_rate_units(m.dof, 1), xd), (task_rate_units(m.dof, 2), xdd)):
         for i, (name, unit) in enumerate(names.items()):
             out[name], units[name] = values[:, i], unit
-    print(f"scaled condition number of the base regressor: {trajectory.condition:.1f}")
     return _output(args, out, units)
 
 
@@ -401,12 +440,12 @@ def run_plot(args) -> int:
     from gtau_runtime import plots
 
     if args.figure == "forces":
-        from gtau_runtime import identification as gid
-
-        m, data, _, result = _identification(args)
-        model = result.predict(gid.regression(m, data, args.friction, args.parameterization))
+        m, runs, validation, result = _identification(args)
+        data = validation if validation is not None else runs[0]
+        model = result.predict(data)
         t = data.t if data.t is not None else np.arange(data.samples, dtype=float)
-        figure = plots.forces(t, data.tau, model, actuators=m.actuators, title=f"{m!r}: {args.method}")
+        title = f"{m!r}: {args.method}" + (", validation run" if validation is not None else "")
+        figure = plots.forces(t, data.tau, model, actuators=m.actuators, title=title, residual=validation is not None)
     elif args.figure == "estimates":
         _, _, _, result = _identification(args)
         figure = plots.estimates(result)
@@ -429,7 +468,21 @@ def _machine_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _identification_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("data", help="experiment file: t, q1..qn, tau1..taun (CSV, Parquet, NPZ)")
+    parser.add_argument(
+        "data",
+        nargs="+",
+        help="experiment file(s): t, q1..qn, tau1..taun (CSV, Parquet, NPZ); several: one estimate",
+    )
+    parser.add_argument(
+        "--disconnected",
+        action="append",
+        metavar="FILE",
+        help="a run with the Tau structure disconnected (only the actuators move); repeatable",
+    )
+    parser.add_argument("--known", default=None, metavar="FILE", help="TOML/JSON name = value of parameters fixed")
+    parser.add_argument("--validate", default=None, metavar="FILE", help="another recording: its fit is reported")
+    parser.add_argument("--period", type=float, default=None, help="s: average whole periods of a periodic run")
+    parser.add_argument("--decimate", type=int, default=None, help="parallel filtering and decimation by this factor")
     parser.add_argument("--method", choices=("ols", "wls", "physical"), default="wls")
     parser.add_argument("--friction", default=None, help="e.g. coulomb+viscous (terms: viscous, coulomb, offset)")
     parser.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
@@ -491,6 +544,15 @@ def build_parser() -> Parser:
     p.add_argument("--starts", type=int, default=3, help="random starts of the optimizer")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=1000.0, help="output sample rate, Hz (default 1000)")
+    p.add_argument(
+        "--periods",
+        type=int,
+        default=None,
+        help="a run from rest: ramp-in, N whole periods, ramp-out to rest (default: one period, no ramps)",
+    )
+    p.add_argument(
+        "--ramp", type=float, default=None, help="ramp-in and ramp-out of a run, s (default automatic; alone: 1 period)"
+    )
     _machine_options(p)
     p.set_defaults(run=run_excite)
 

@@ -106,6 +106,7 @@ def forces(
     actuators: Sequence[str] | None = None,
     fit: Sequence[float] | Mapping[str, float] | None = None,
     title: str | None = None,
+    residual: bool = False,
 ) -> Figure:
     """Measured against model actuator forces, one subplot per actuator (thesis Figure 6.2).
 
@@ -113,9 +114,10 @@ def forces(
     tracks for q1..q3, along the telescopic links for q4, q5 of the 5-DOF machine); ``actuators``
     n names for the legends (default q1..qn); ``fit`` n values in % (a sequence, or a mapping such
     as ``IdentificationResult.fit`` in actuator order), default eq. 6.15
-    ``100·(1 − ‖y − ŷ‖/‖y − mean(y)‖)`` of ``measured`` and ``model``; ``title`` above the plots.
-    The subplots share the time axis; each has two lines, measured then model, and a legend
-    stating the fit.
+    ``100·(1 − ‖y − ŷ‖/‖y − mean(y)‖)`` of ``measured`` and ``model``; ``title`` above the plots;
+    ``residual``: also draw measured − model (for a validation recording: what the model misses).
+    The subplots share the time axis; each has two lines, measured then model (and the residual
+    third), and a legend stating the fit.
     """
     t, measured, model = _force_arrays(t, measured, model)
     n = measured.shape[1]
@@ -128,6 +130,9 @@ def forces(
     for i, ax in enumerate(axes):
         ax.plot(t, measured[:, i], color="tab:blue", linewidth=1.0, label="measured")
         ax.plot(t, model[:, i], color="tab:orange", linewidth=1.0, linestyle="--", label=f"model, fit {fits[i]:.2f} %")
+        if residual:
+            rms = float(np.sqrt(np.mean((measured[:, i] - model[:, i]) ** 2)))
+            ax.plot(t, measured[:, i] - model[:, i], color="tab:red", linewidth=0.8, label=f"residual, RMS {rms:.3g} N")
         ax.set_ylabel(f"Γ{i + 1} [N]")
         ax.legend(title=names[i], loc="upper right", fontsize="small", title_fontsize="small")
         ax.grid(True, alpha=0.3)
@@ -316,11 +321,12 @@ def _confidence_z(confidence) -> float:
 
 def _normalized_estimates(
     result: IdentificationResult, truth: Mapping[str, float] | None = None, confidence: float = 0.95
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
     """What ``estimates`` plots, per base parameter (P,): the estimate θ̂/|ref|, the interval's
-    half-width z·σ/|ref| (z the two-sided normal quantile of ``confidence``) and the truth
-    θ/|ref| (None without ``truth``); ref is the true base value where given and non-zero,
-    else the estimate. Dimensionless."""
+    half-width z·σ/|ref| (z the two-sided normal quantile of ``confidence``), the truth θ/|ref|
+    (None without ``truth``), and whether ref is a reference value (True) or, where that is 0,
+    the estimate itself (False). ref is the true base value with ``truth``, else the nominal one
+    (``result.nominal_base``). Dimensionless."""
     values = np.asarray(result.base_values, dtype=float)
     std = np.asarray(result.base_std, dtype=float)
     if values.shape != (len(result.base),) or std.shape != values.shape:
@@ -329,42 +335,72 @@ def _normalized_estimates(
         )
     z = _confidence_z(confidence)
     true = _true_base(result, truth) if truth is not None else None
-    reference = np.abs(values) if true is None else np.where(true != 0, np.abs(true), np.abs(values))
+    if true is not None:
+        chosen = true
+    else:
+        chosen = np.asarray(getattr(result, "nominal_base", np.zeros_like(values)), dtype=float)
+    referenced = chosen != 0
+    reference = np.where(referenced, np.abs(chosen), np.abs(values))
     with np.errstate(divide="ignore", invalid="ignore"):
-        return values / reference, z * std / reference, None if true is None else true / reference
+        out_true = None if true is None else true / reference
+        return values / reference, z * std / reference, out_true, referenced
 
 
 def estimates(
     result: IdentificationResult, truth: Mapping[str, float] | None = None, confidence: float = 0.95
 ) -> Figure:
-    """The base-parameter estimates of an identification with their ``confidence`` intervals.
+    """The base-parameter estimates of an identification with their ``confidence`` intervals,
+    relative to the nominal values.
 
     The values span orders of magnitude (kg, kg·m, kg·m², N·s/m, ...), so each row shows the
-    estimate normalized, θ̂/|ref|, with the interval ±z·σ/|ref| (σ the estimate's standard
-    deviation, z the two-sided normal quantile of ``confidence``); without ``truth`` ref is the
-    estimate (the points sit at ±1 and the bar is the relative uncertainty), with ``truth``
-    (named parameter values, ``result.structure.names``) ref is the true base value and the true
-    values are marked (at ±1, or 0 where the true value is 0 and ref falls back to the estimate).
-    One row per base parameter, its expression (truncated) as the tick label, top to bottom in the
-    order of ``result.base``.
+    estimate divided by its reference, θ̂/|ref|, with the interval ±z·σ/|ref| (σ the estimate's
+    standard deviation, z the two-sided normal quantile of ``confidence``). ref is the nominal
+    base value (``result.nominal_base``: 1 means "as nominal", 1.1 "10 % above"), or with
+    ``truth`` (named parameter values, ``result.structure.names``) the true one, whose values are
+    then marked. A row whose reference is 0 (friction, a first moment nominally 0) is divided by
+    its own estimate: it sits at ±1, drawn hollow, and its bar is its relative uncertainty.
+    Parameters the data determine alone (``result.identifiable``) are blue, the rest grey. One row
+    per base parameter, its expression (truncated) as the tick label, top to bottom in the order
+    of ``result.base``.
     """
-    value, half_width, true = _normalized_estimates(result, truth, confidence)
+    value, half_width, true, referenced = _normalized_estimates(result, truth, confidence)
     labels = [_truncate(e) for e in result.base]
     rows = np.arange(len(labels))
+    identified = set(getattr(result, "identifiable", ()))
+    names = getattr(getattr(result, "structure", None), "names", None)
+    base = getattr(getattr(result, "structure", None), "base", None)
+    alone = np.array([names is not None and names[j] in identified for j in (base or [])] or [False] * len(labels))
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=(8.0, 1.5 + 0.3 * len(labels)), layout="constrained")
     ax = figure.add_subplot()
-    ax.errorbar(
+    bars = ax.errorbar(
         value,
         rows,
         xerr=half_width,
-        fmt="o",
-        color="tab:blue",
-        markersize=4,
+        fmt="none",
+        ecolor="tab:gray",
         capsize=3,
         label=f"estimate, {100 * float(confidence):g} % interval",
     )
+    bars.lines[2][0].set_color(np.where(alone, "tab:blue", "tab:gray").tolist())
+    for mask, filled, label in (
+        (alone & referenced, True, "identified alone"),
+        (~alone & referenced, True, "combination or weak"),
+        (~referenced, False, "reference 0: relative to the estimate"),
+    ):
+        if mask.any():
+            colour = "tab:blue" if label == "identified alone" else "tab:gray"
+            ax.plot(
+                value[mask],
+                rows[mask],
+                linestyle="none",
+                marker="o",
+                markersize=4,
+                color=colour,
+                markerfacecolor=colour if filled else "none",
+                label=label,
+            )
     if true is not None:
         ax.plot(true, rows, linestyle="none", marker="x", color="tab:red", label="true value")
     ax.axvline(0.0, color="black", linewidth=0.8)
@@ -372,7 +408,7 @@ def estimates(
         ax.axvline(side, color="grey", linewidth=0.8, linestyle=":")
     ax.set_yticks(rows, labels, fontsize="small")
     ax.set_ylim(len(labels) - 0.5, -0.5)
-    reference = "true value" if truth is not None else "estimate"
+    reference = "true value" if truth is not None else "nominal value"
     ax.set_xlabel(f"estimate / |{reference}| [-]")
     ax.set_title(f"Base parameters ({result.method})")
     ax.grid(True, axis="x", alpha=0.3)

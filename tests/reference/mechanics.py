@@ -7,8 +7,11 @@ energies are the textbook rigid-body formulas. The intended use is the power bal
 
     Γ(t)·q̇(t) = d/dt (T + V)(t)
 
-of a frictionless machine with massless carriages, with Γ from the model under test and
-everything on the right-hand side (and q̇) from this module.
+of a frictionless machine, with Γ from the model under test and everything on the right-hand
+side (and q̇) from this module. :func:`inverse_dynamics` gives Γ itself, independently of the
+model under test (Kane's equations: Newton–Euler wrenches of every body, partial velocities by
+finite differences *in the task coordinates* of the solved pose), e.g. for synthetic recordings
+(``tests/reference/recording.py``).
 
 Conventions (SI units throughout):
 
@@ -23,6 +26,10 @@ Conventions (SI units throughout):
   centre of mass at the midpoint of a and p; inertia about it diagonal in the link frame.
 * Platform: mass ``mp``, first moments ``(mpcx, mpcy, mpcz)`` about the TCP in the platform frame,
   inertia ``diag(Ipxx, Ipyy, Ipzz)`` about the TCP in the platform frame.
+* Actuators (optional parameters ``ma1 .. man``, kg; absent means 0): the reflected mass of
+  actuator i (carriage and drive), kinetic energy ½·ma_i·q̇_i², force ma_i·q̈_i. For i = 1..3 it
+  moves along X with carriage i; on the 5-DOF machine ma4, ma5 act along the telescopic links
+  B, D (q4 = |B|, q5 = |D|).
 
 A task-space trajectory here is any callable ``t -> (N, 3)`` (X, Y, Z) or ``(N, 5)``
 (X, Y, Z, rX, rZ) array; :class:`SineTrajectory` is a ready-made one with exact derivatives.
@@ -31,6 +38,7 @@ A task-space trajectory here is any callable ``t -> (N, 3)`` (X, Y, Z) or ``(N, 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +60,30 @@ PARAMETERS = PLATFORM_PARAMETERS + tuple(p for names in BODY_PARAMETERS.values()
 # 8th-order central first-derivative stencil on offsets -4..4 (in units of the step h)
 STENCIL_OFFSETS = np.arange(-4, 5)
 STENCIL_WEIGHTS = np.array([1 / 280, -4 / 105, 1 / 5, -4 / 5, 0.0, 4 / 5, -1 / 5, 4 / 105, -1 / 280])
+# 8th-order central second-derivative stencil on the same offsets (in units of h²)
+STENCIL2_WEIGHTS = np.array([-1 / 560, 8 / 315, -1 / 5, 8 / 5, -205 / 72, 8 / 5, -1 / 5, 8 / 315, -1 / 560])
+ACTUATOR_MASS = re.compile(r"ma(\d+)")
+
+
+def actuator_parameters(dof: int) -> tuple[str, ...]:
+    """Names of the actuators' reflected masses (kg): ``("ma1", ..., f"ma{dof}")``."""
+    return tuple(f"ma{i}" for i in range(1, dof + 1))
+
+
+def actuator_masses(params: dict[str, float], dof: int) -> np.ndarray:
+    """(dof,) reflected actuator masses ma_i in kg from ``params`` (absent: 0). A name ``ma{i}``
+    with i > dof (or i = 0) is an error: it belongs to another machine."""
+    names = actuator_parameters(dof)
+    extra = sorted(k for k in params if ACTUATOR_MASS.fullmatch(k) and k not in names)
+    if extra:
+        raise ValueError(f"actuator mass(es) {extra} given for a machine with {dof} actuators")
+    return np.array([float(params.get(name, 0.0)) for name in names])
+
+
+def actuator_energy(params: dict[str, float], qd: np.ndarray) -> np.ndarray:
+    """½·Σ_i ma_i·q̇_i² (J) of actuator rates qd (..., n)."""
+    ma = actuator_masses(params, qd.shape[-1])
+    return 0.5 * np.sum(ma * qd * qd, -1)
 
 
 # -- geometry ----------------------------------------------------------------------------------
@@ -292,6 +324,11 @@ def time_derivative(samples: np.ndarray, h: float) -> np.ndarray:
     return np.tensordot(STENCIL_WEIGHTS, samples, axes=(0, 0)) / h
 
 
+def second_time_derivative(samples: np.ndarray, h: float) -> np.ndarray:
+    """8th-order central second difference: ``samples`` has the 9 stencil offsets -4..4 on axis 0."""
+    return np.tensordot(STENCIL2_WEIGHTS, samples, axes=(0, 0)) / h**2
+
+
 def body_states(
     geom: Geometry, trajectory, t, h: float, telescopic: bool = False, lengths=None, link_origin: str = "com"
 ) -> dict:
@@ -324,10 +361,12 @@ def body_states(
 def energies(geom: Geometry, params: dict[str, float], trajectory, t, h: float = 1e-3, **kwargs):
     """Kinetic and potential energy (T, V), each (N,), of the platform and the six links at times t.
 
-    params: all inertial parameters by name (see PARAMETERS). Velocities by finite differences
+    params: all inertial parameters by name (see PARAMETERS), optionally the actuator masses
+    ``ma1 ..`` (see ``actuator_parameters``; absent: 0). Velocities by finite differences
     (see body_states). Platform, about the TCP with first moments MS = (mpcx, mpcy, mpcz):
     T = ½ mp |v|² + v·(ω × R·MS) + ½ ω_bᵀ Ip ω_b, V = g (mp Z + (R·MS)_z).
     Link: T = ½ m |v_com|² + ½ ω_bᵀ diag(Ixx, Iyy, Izz) ω_b, V = m g z_com.
+    Actuators: T = ½ Σ ma_i q̇_i².
     """
     missing = [p for p in PARAMETERS if p not in params]
     if missing:
@@ -348,6 +387,7 @@ def energies(geom: Geometry, params: dict[str, float], trajectory, t, h: float =
         com, RK, vc, w, wb = s[k]
         T = T + 0.5 * m * np.sum(vc * vc, -1) + 0.5 * np.sum(inertia * wb * wb, -1)
         V = V + m * g * com[..., 2]
+    T = T + actuator_energy(params, s["qd"])
     return T, V
 
 
@@ -384,7 +424,8 @@ def rigid_body_energy(params: dict[str, float], body: str, state, g: float):
 
 def barycentric_energies(geom: Geometry, params: dict[str, float], trajectory, t, h: float = 1e-3, **kwargs):
     """(T, V), each (N,), of every rigid body with its ten standard parameters (see
-    ``barycentric_bodies``, ``rigid_body_energy``); velocities by finite differences."""
+    ``barycentric_bodies``, ``rigid_body_energy``), plus ½ Σ ma_i q̇_i² of the actuator masses
+    ``ma1 ..`` if given; velocities by finite differences."""
     telescopic = kwargs.get("telescopic", False)
     states = {
         origin: body_states(geom, trajectory, t, h, link_origin=origin, **kwargs) for origin in ("carriage", "platform")
@@ -394,6 +435,7 @@ def barycentric_energies(geom: Geometry, params: dict[str, float], trajectory, t
         state = states["carriage"]["platform"] if part == "platform" else states[origin][part]
         Tb, Vb = rigid_body_energy(params, body, state, geom.gravity)
         T, V = T + Tb, V + Vb
+    T = T + actuator_energy(params, states["carriage"]["qd"])
     return T, V
 
 
@@ -430,6 +472,174 @@ def power_balance(geom: Geometry, params: dict[str, float], trajectory, t, gamma
     worst, scale = float(np.max(np.abs(residual))), float(np.max(np.abs(dEdt)))
     rel = worst / scale if scale > 0 else (0.0 if worst == 0 else math.inf)
     return PowerBalance(np.asarray(t, dtype=float), power_in, dEdt, qd, residual, rel)
+
+
+# -- inverse dynamics --------------------------------------------------------------------------
+DELTA_X = 2e-3
+"""Default step (m, rad) of the 8th-order central differences in the task coordinates that give
+the partial velocities in ``inverse_dynamics``: halving it changes Γ by ~1e-12..2e-11 relative
+(round-off; the truncation error is far below)."""
+
+
+@dataclass
+class ReferenceMotion:
+    """Reference motion and frictionless actuator forces at the times t (N,), SI units.
+
+    x (N, n) task pose (X, Y, Z[, rX, rZ]) in m, rad; xd, xdd its rates (finite differences);
+    q, qd, qdd (N, n) actuator positions (m), rates (m/s), accelerations (m/s²); tau (N, n)
+    actuator forces (N) including ma_i·q̈_i; force (N, n) generalized task force F of the
+    bodies (N, N·m; without the actuator masses), with (∂q/∂x)ᵀ·(tau - ma·q̈) = F;
+    dq_dx (N, n, n) the inverse Jacobian, dq_dx[:, i, j] = ∂q_i/∂x_j.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    xdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    force: np.ndarray
+    dq_dx: np.ndarray
+
+
+def _body_kinematics(pos, R, h, delta, weights_x):
+    """Time derivatives (central sample's pose, velocity, acceleration, ω_b, α_b) and partials
+    (∂pos/∂x_j (n, M, 3), body-frame angular partial vee(Rᵀ·∂R/∂x_j) (n, M, 3)) of one body;
+    pos: ((9, M, 3) time stencil, (8, n, M, 3) task stencil), R likewise with (3, 3)."""
+    (pt, ps), (Rt, Rs) = pos, R
+    R0 = Rt[4]
+    R0T = np.swapaxes(R0, -1, -2)
+    v = time_derivative(pt, h)
+    a = second_time_derivative(pt, h)
+    wb = vee(R0T @ time_derivative(Rt, h))
+    # Rᵀ·R̈ = α̂_b + ω̂_b², and ω̂_b² is symmetric: the skew part of Rᵀ·R̈ is α̂_b
+    ab = vee(R0T @ second_time_derivative(Rt, h))
+    dpos = np.tensordot(weights_x, ps, axes=(0, 0)) / delta
+    dtheta = vee(R0T @ (np.tensordot(weights_x, Rs, axes=(0, 0)) / delta))
+    return pt[4], R0, v, a, wb, ab, dpos, dtheta
+
+
+def _inverse_dynamics_chunk(geom, params, trajectory, t, h, telescopic, lengths, delta, ma) -> ReferenceMotion:
+    n = len(ma)
+    m_samples = t.shape[0]
+    times = t[None, :] + h * STENCIL_OFFSETS[:, None]  # (9, M)
+    xt = np.asarray(trajectory(times), dtype=float)
+    if xt.shape != (9, m_samples, n):
+        raise ValueError(f"trajectory: expected {n} task coordinates per sample, got shape {xt.shape[2:]}")
+    nonzero = STENCIL_OFFSETS != 0
+    offsets, weights_x = STENCIL_OFFSETS[nonzero], STENCIL_WEIGHTS[nonzero]
+    # task stencil: x(t) + k·δ·e_j, (8, n, M, n)
+    xs = xt[4][None, None] + delta * offsets[:, None, None, None] * np.eye(n)[None, :, None, :]
+    allx = np.concatenate([xt.reshape(-1, n), xs.reshape(-1, n)])
+
+    def solve(x, **kwargs):
+        rX = x[:, 3] if n > 3 else 0.0
+        rZ = x[:, 4] if n > 4 else 0.0
+        return solve_pose(geom, x[:, 0], x[:, 1], x[:, 2], rX, rZ, lengths=lengths, telescopic=telescopic, **kwargs)
+
+    # Newton warm start: every stencil pose from the rY of its sample's central pose (solved cold)
+    rY = solve(xt[4], check=None).rY
+    pose = solve(allx, rY0=np.tile(rY, 9 + 8 * n))
+    nt = 9 * m_samples
+
+    def split(a):
+        return a[:nt].reshape((9, m_samples) + a.shape[1:]), a[nt:].reshape((8, n, m_samples) + a.shape[1:])
+
+    g = np.array([0.0, 0.0, geom.gravity])
+    force = np.zeros((m_samples, n))
+
+    def add_wrench(f, n_body, dpos, dtheta):
+        nonlocal force
+        force = force + np.einsum("jmk,mk->mj", dpos, f) + np.einsum("jmk,mk->mj", dtheta, n_body)
+
+    # platform: Newton–Euler about the TCP with the first moment MS (platform frame)
+    _, R0, _, a, wb, ab, dpos, dtheta = _body_kinematics(split(pose.tcp), split(pose.R), h, delta, weights_x)
+    mp = params["mp"]
+    MS = np.array([params["mpcx"], params["mpcy"], params["mpcz"]])
+    Ip = np.array([params["Ipxx"], params["Ipyy"], params["Ipzz"]])
+    ag_body = (np.swapaxes(R0, -1, -2) @ (a + g)[..., None])[..., 0]  # (a_O + g e_z) in the platform frame
+    f_body_moment = np.cross(ab, MS) + np.cross(wb, np.cross(wb, MS))
+    f = mp * (a + g) + (R0 @ f_body_moment[..., None])[..., 0]
+    n_body = Ip * ab + np.cross(wb, Ip * wb) + np.cross(MS, ag_body)
+    add_wrench(f, n_body, dpos, dtheta)
+    # links: a particle at the centre of mass and a rotor with the link-frame inertia about it
+    for k, (com, RK) in link_frames(pose, "com").items():
+        m_name, *i_names = BODY_PARAMETERS[geom.links[k].body]
+        m = params[m_name]
+        inertia = np.array([params[name] for name in i_names])
+        _, _, _, a, wb, ab, dpos, dtheta = _body_kinematics(split(com), split(RK), h, delta, weights_x)
+        add_wrench(m * (a + g), inertia * ab + np.cross(wb, inertia * wb), dpos, dtheta)
+
+    qt, qs = split(pose.q)
+    if qt.shape[-1] != n:
+        raise ValueError(f"trajectory: {n} task coordinates for a machine with {qt.shape[-1]} actuators")
+    qdd = second_time_derivative(qt, h)
+    dq_dx = np.moveaxis(np.tensordot(weights_x, qs, axes=(0, 0)) / delta, 0, -1)  # (M, n, n): ∂q_i/∂x_j
+    tau = np.linalg.solve(np.swapaxes(dq_dx, -1, -2), force[..., None])[..., 0] + ma * qdd
+    return ReferenceMotion(
+        t=t,
+        x=xt[4],
+        xd=time_derivative(xt, h),
+        xdd=second_time_derivative(xt, h),
+        q=qt[4],
+        qd=time_derivative(qt, h),
+        qdd=qdd,
+        tau=tau,
+        force=force,
+        dq_dx=dq_dx,
+    )
+
+
+def inverse_dynamics(
+    geom: Geometry,
+    params: dict[str, float],
+    trajectory,
+    t,
+    h: float = 2e-3,
+    telescopic: bool = False,
+    lengths: dict[str, float] | None = None,
+    delta: float = DELTA_X,
+    chunk: int = 2048,
+) -> ReferenceMotion:
+    """Actuator forces of the frictionless machine along ``trajectory`` at the times t (N,).
+
+    params: the 19 ``PARAMETERS`` by name, optionally the actuator masses ``ma1 ..`` (absent: 0).
+    trajectory: callable t -> (..., 3) (X, Y, Z), or (..., 5) (X, Y, Z, rX, rZ) with
+    ``telescopic`` (the 5-DOF machine: q4 = |B|, q5 = |D| actuated). Kane's equations:
+
+    * every body's pose from ``solve_pose``; its velocity, acceleration, ω and α (from Rᵀ·Ṙ and
+      the skew part of Rᵀ·R̈) by 8th-order central differences in time with step h (s), as are
+      q, q̇, q̈;
+    * partial velocities ∂o_b/∂x_j, vee(R_bᵀ·∂R_b/∂x_j) and ∂q/∂x by 8th-order central
+      differences in the task coordinates with step ``delta`` (m, rad);
+    * the Newton–Euler wrench (inertia plus gravity) of the platform about the TCP with its
+      first moments, and of each link (a particle at its centre of mass, the midpoint of its
+      joints, plus a rotor with its link-frame inertia; a telescopic link likewise at its
+      current length);
+    * F_j = Σ_b f_b·∂o_b/∂x_j + n_b·∂θ_b/∂x_j, then Γ from (∂q/∂x)ᵀ·Γ = F, plus ma_i·q̈_i.
+
+    Vectorized over samples, ``chunk`` samples at a time (memory). Accuracy: ~2e-11 relative
+    (round-off of the second differences at h = 2 ms) for smooth trajectories of a few Hz; the
+    trajectory must be smooth (C^10) over ±4h around every sample.
+    """
+    missing = [p for p in PARAMETERS if p not in params]
+    if missing:
+        raise ValueError(f"inverse_dynamics: missing parameters {missing}")
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    if t.ndim != 1:
+        raise ValueError(f"t: expected a 1-D array of times, got shape {t.shape}")
+    ma = actuator_masses(params, 5 if telescopic else 3)
+    parts = [
+        _inverse_dynamics_chunk(geom, params, trajectory, t[i : i + chunk], h, telescopic, lengths, delta, ma)
+        for i in range(0, t.shape[0], chunk)
+    ]
+    if len(parts) == 1:
+        return parts[0]
+    return ReferenceMotion(
+        **{name: np.concatenate([getattr(p, name) for p in parts]) for name in ReferenceMotion.__dataclass_fields__}
+    )
 
 
 # -- trajectories ------------------------------------------------------------------------------

@@ -40,6 +40,9 @@ class BaseParameters:
     combination: np.ndarray
     tolerance: float
     singular_values: np.ndarray
+    column_rms: np.ndarray | None = None
+    """RMS per row of each base column over the motion the structure was found on (``structural_base``:
+    random motion at ~0.5 m/s and ~5 m/s²), the scale against which a recording's excitation is judged."""
 
     @property
     def identifiable_alone(self) -> tuple[str, ...]:

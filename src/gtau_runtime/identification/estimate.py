@@ -1,14 +1,15 @@
 """Estimation: least squares on the base parameters, and physically consistent estimates.
 
-* ``ols``: θ_b = argmin ‖Y_b·θ_b − τ‖ over the stacked samples; covariance σ²·(Y_bᵀY_b)⁻¹ with
-  σ² = ‖residual‖²/(rows − rank); σ and %σ = 100·σ/|θ| per base parameter.
-* ``wls``: the same with each actuator's rows weighted by 1/σ_i, σ_i the standard deviation of
-  that actuator's OLS residual (actuators differ in force scale and noise); covariance
-  (Y_bᵀ·W·Y_b)⁻¹.
+* ``ols``: θ_b = argmin ‖Y_b·θ_b − τ‖ over the stacked samples of every run; covariance
+  σ²·(Y_bᵀY_b)⁻¹ with σ² = ‖residual‖²/(rows − rank) (by the SVD of the column-scaled Y_b, never
+  an inverse of a singular matrix); σ and %σ = 100·σ/|θ| per base parameter.
+* ``wls``: the same with the rows of each run and actuator weighted by 1/σ_ri, σ_ri the standard
+  deviation of that run's and actuator's OLS residual (actuators differ in force scale and noise,
+  runs in conditions); covariance (Y_bᵀ·W·Y_b)⁻¹.
 * ``physical``: all inertial parameters (not only the base ones) by convex optimisation (cvxpy,
   Clarabel): the WLS objective subject to every body's pseudo-inertia
   ``J = [[tr(I)/2·1 − I, h], [hᵀ, m]]`` positive semidefinite (Wensing, Kim & Slotine 2017),
-  masses ≥ ``MIN_MASS``, viscous and Coulomb friction ≥ 0; optionally plus
+  masses ≥ ``MIN_MASS``, actuator masses, viscous and Coulomb friction ≥ 0; optionally plus
   ``regularization·‖(θ − θ_nominal)/scale‖²`` over the inertial parameters (scale: each
   nominal magnitude, at least 1e-3 of the largest; friction is not regularized), which also
   fixes the parameters the data cannot see. The bodies of the named parameters: the platform
@@ -16,12 +17,22 @@
   about the centre of mass, link frame); of the barycentric ones: every rigid body, with its
   full inertia tensor about its frame's origin.
 
-The base parameters come from the machine's structure, not from one experiment: a column-pivoted
-QR of the regressor over random workspace motion (``structural_base``).
+Several runs make one estimate: the inertial parameters are shared, the friction of each kind of
+run (connected, disconnected) is its own. ``known`` parameters (weighed, from a datasheet) are
+not estimated: their columns times their values are subtracted from the forces.
+
+What the data determine. The base parameters come from the machine's structure, not from one
+experiment: a column-pivoted QR of the regressor over random motion of every kind of run in the
+data (``structural_base``). A parameter is *identifiable* when it is a base parameter by itself
+(no other parameter regroups with it) and its %σ is below ``POOR_STD``; everything else is a
+combination, or too weakly excited, and is reported as such. Data that do not excite the base
+parameters at all (a static, too short or degenerate recording) raise a ``ValueError`` naming
+the least excited combination, instead of returning confident nonsense.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,9 +40,14 @@ import numpy as np
 from gtau_runtime.identification.base import BaseParameters, base_parameters
 from gtau_runtime.identification.data import Experiment
 from gtau_runtime.identification.regression import (
+    KINDS,
     Regression,
+    actuator_mass_names,
     friction_columns,
+    friction_names,
     friction_terms,
+    inertial_names,
+    parallel_filter,
     regression,
     regression_names,
 )
@@ -84,23 +100,83 @@ def fit(measured: np.ndarray, predicted: np.ndarray) -> np.ndarray:
     return 100.0 * (1.0 - np.linalg.norm(measured - predicted, axis=0) / spread)
 
 
+EXCITATION_LIMIT = 1e10
+"""Scaled condition number of the data's base regressor above which the data do not determine
+the base parameters (a static, too short or degenerate recording): a ``ValueError``."""
+WEIGHT_FLOOR = 1e-6
+"""WLS: a run's residual σ is taken as at least this fraction of its RMS force."""
+UNEXCITED = 1e-6
+"""A base column whose RMS over a recording is below this fraction of its RMS over random
+motion is not excited by the recording (a machine at rest: only round-off in its rates)."""
+AT_BOUND = 1e-7
+"""Relative distance of a physically consistent estimate to its bound that counts as "at bound"."""
+
+
+def parameter_unit(name: str) -> str:
+    """SI unit of a parameter (named, barycentric or friction) by its name."""
+    base = name.split("_disconnected")[0]
+    if base.startswith("Fv"):
+        return "N·s/m"
+    if base.startswith(("Fc", "Fo")):
+        return "N"
+    field = base.rsplit("_", 1)[-1] if "_" in base else base
+    if field in ("m", "mp", "ms", "ml", "mt") or field.startswith("ma"):
+        return "kg"
+    if field.startswith("mpc") or field in ("mx", "my", "mz"):
+        return "kg·m"
+    if field.startswith("I"):
+        return "kg·m²"
+    return ""
+
+
+def _structural_rows(model, kind: str, rng: np.random.Generator, samples: int, names, terms, parameterization):
+    """Random motion of one kind of run, its regressor arranged as ``names``."""
+    if kind == "connected":
+        axes = ("x", "y", "z", "rx", "rz")[: model.dof]
+        x = np.column_stack([rng.uniform(*model.workspace[a], samples) for a in axes])
+        xd = 0.5 * rng.standard_normal(x.shape)
+        xdd = 5.0 * rng.standard_normal(x.shape)
+        qd = np.einsum("nij,nj->ni", model.jacobians(x).inverse_robot, xd)
+        inertial = model.regressor(x, xd, xdd, parameterization=parameterization)
+    else:
+        qd = 0.5 * rng.standard_normal((samples, model.dof))
+        inertial = np.zeros((samples, model.dof, len(inertial_names(model, parameterization))))
+        masses = actuator_mass_names(model.dof)
+        columns = inertial_names(model, parameterization)
+        qdd = 5.0 * rng.standard_normal(qd.shape)
+        for i, name in enumerate(masses):
+            inertial[:, i, columns.index(name)] = qdd[:, i]
+    Y = np.concatenate([inertial, friction_columns(qd, terms)], axis=2)
+    own = inertial_names(model, parameterization) + friction_names(terms, model.dof, kind)
+    return Regression(Y, np.zeros(Y.shape[:2]), tuple(own), terms, parameterization, kind).columns(names)
+
+
 def structural_base(
-    model, friction: str | None = None, samples: int = 400, seed: int = 0, parameterization: str = "named"
+    model,
+    friction: str | None = None,
+    samples: int = 400,
+    seed: int = 0,
+    parameterization: str = "named",
+    kinds: tuple[str, ...] = ("connected",),
+    known: tuple[str, ...] = (),
 ) -> BaseParameters:
     """Base parameters of ``model`` with ``friction`` columns, from its regressor (named or
-    barycentric) over random workspace poses with random rates (~0.5 m/s) and accelerations
-    (~5 m/s^2)."""
-    names = regression_names(model, friction_terms(friction), parameterization)
-    rng = np.random.default_rng(seed)
-    axes = ("x", "y", "z", "rx", "rz")[: model.dof]
-    x = np.column_stack([rng.uniform(*model.workspace[a], samples) for a in axes])
-    xd = 0.5 * rng.standard_normal(x.shape)
-    xdd = 5.0 * rng.standard_normal(x.shape)
-    qd = np.einsum("nij,nj->ni", model.jacobians(x).inverse_robot, xd)
+    barycentric) over random motion of each kind of run in ``kinds``: connected, random
+    workspace poses with random rates (~0.5 m/s) and accelerations (~5 m/s^2); disconnected,
+    random actuator rates and accelerations. Parameters in ``known`` are left out (fixed)."""
+    unknown_kinds = [k for k in kinds if k not in KINDS]
+    if unknown_kinds or not kinds:
+        raise ValueError(f"kinds: expected some of {', '.join(KINDS)}, got {kinds!r}")
     terms = friction_terms(friction)
-    inertial = model.regressor(x, xd, xdd, parameterization=parameterization)
-    Y = np.concatenate([inertial, friction_columns(qd, terms)], axis=2)
-    return base_parameters(Y, names)
+    names = regression_names(model, terms, parameterization, tuple(kinds))
+    rng = np.random.default_rng(seed)
+    Y = np.concatenate(
+        [_structural_rows(model, k, rng, samples, names, terms, parameterization) for k in KINDS if k in kinds]
+    )
+    free = [k for k, name in enumerate(names) if name not in known]
+    base = base_parameters(Y[..., free], [names[k] for k in free])
+    rms = np.sqrt(np.mean(base.reduce(Y[..., free]).reshape(-1, base.rank) ** 2, axis=0))
+    return dataclasses.replace(base, column_rms=rms)
 
 
 def pseudo_inertias(params: dict[str, float]) -> dict[str, np.ndarray]:
@@ -120,15 +196,30 @@ def physical_margin(params: dict[str, float]) -> dict[str, float]:
     return {body: float(np.linalg.eigvalsh(j).min()) for body, j in pseudo_inertias(params).items()}
 
 
+@dataclass(frozen=True)
+class RunFit:
+    """How the estimate fits one run: ``fit`` actuator -> eq. 6.15 fit (%), ``sigma`` actuator ->
+    the residual's standard deviation (N)."""
+
+    name: str
+    kind: str
+    samples: int
+    fit: dict[str, float]
+    sigma: dict[str, float]
+
+
 @dataclass
 class IdentificationResult:
     """An estimate and how far to trust it.
 
     ``params``: name -> estimate (for ``ols``/``wls`` the base parameters, keyed by their
-    expressions; for ``physical`` every named parameter); ``std``: the same keys -> σ (NaN
-    where no covariance applies); ``fit``: actuator -> eq. 6.15 fit in % on the estimation data;
-    ``base``: the base parameters as expressions in the named ones; ``base_values``,
-    ``base_std``: θ_b and its σ, in the order of ``base``.
+    expressions — a parameter identified alone is keyed by its own name; for ``physical`` every
+    parameter); ``std``: the same keys -> σ (NaN where no covariance applies); ``fit``: actuator
+    -> eq. 6.15 fit in % over all estimation samples; ``runs``: the fit and residual σ of each
+    run; ``known``: the parameters fixed by the caller; ``identifiable``: the parameters the data
+    determine alone; ``base``: the base parameters as expressions in the named ones;
+    ``base_values``, ``base_std``: θ_b and its σ (always of the least-squares estimate), in the
+    order of ``base``.
     """
 
     method: str
@@ -144,6 +235,17 @@ class IdentificationResult:
     actuators: tuple[str, ...]
     full: np.ndarray | None = None
     margins: dict[str, float] = field(default_factory=dict)
+    known: dict[str, float] = field(default_factory=dict)
+    runs: list[RunFit] = field(default_factory=list)
+    names: tuple[str, ...] = ()
+    """Every column of the estimate (known ones included), in regression order."""
+    nominal: dict[str, float] = field(default_factory=dict)
+    """Nominal values of ``names`` (friction 0): what the report measures deviations from."""
+    at_bound: tuple[str, ...] = ()
+    """Parameters the physically consistent estimate holds at a bound (a mass at its minimum,
+    friction at 0, a body's pseudo-inertia singular)."""
+    model: object = None
+    parameterization: str = "named"
 
     @property
     def base(self) -> list[str]:
@@ -153,44 +255,146 @@ class IdentificationResult:
     @property
     def relative_std(self) -> np.ndarray:
         """%σ = 100·σ/|θ| of each base parameter."""
-        return 100.0 * self.base_std / np.abs(self.base_values)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 100.0 * self.base_std / np.abs(self.base_values)
 
-    def predict(self, data: Regression) -> np.ndarray:
-        """Model forces (N, n) for a regression (``regression(model, experiment, friction)``)."""
-        return self.structure.reduce(data.Y) @ self.base_values
+    @property
+    def identifiable(self) -> tuple[str, ...]:
+        """The parameters the data determine alone: base parameters by themselves (nothing
+        regroups with them) whose %σ is below ``POOR_STD`` (known parameters are not identified)."""
+        alone = set(self.structure.identifiable_alone)
+        relative = self.relative_std
+        return tuple(
+            self.structure.names[j]
+            for k, j in enumerate(self.structure.base)
+            if self.structure.names[j] in alone and relative[k] < POOR_STD
+        )
 
-    def validate(self, data: Regression) -> dict[str, float]:
-        """Eq. 6.15 fit per actuator on other (held-out) data."""
+    @property
+    def nominal_base(self) -> np.ndarray:
+        """The base parameters' values at the nominal parameters (friction 0)."""
+        return self.structure.values([self.nominal.get(n, 0.0) for n in self.structure.names])
+
+    def _aligned(self, data) -> Regression:
+        if isinstance(data, Experiment):
+            if self.model is None:
+                raise ValueError("data: this result has no machine to build an experiment's regression")
+            data = regression(self.model, data, "+".join(self.friction) or None, self.parameterization)
+        if not isinstance(data, Regression):
+            raise ValueError("data: expected an Experiment or a Regression")
+        missing = [n for n in data.names if n not in self.names]
+        if missing:
+            raise ValueError(
+                f"data: the estimate has no {', '.join(missing)} (a {data.kind} run's friction was not estimated)"
+            )
+        return data
+
+    def predict(self, data) -> np.ndarray:
+        """Model forces (N, n) for an ``Experiment`` (its regression is built here, its kind's
+        friction used) or a ``Regression``."""
+        data = self._aligned(data)
+        Y = data.columns(self.names)
+        free = [k for k, n in enumerate(self.names) if n not in self.known]
+        fixed = [k for k, n in enumerate(self.names) if n in self.known]
+        tau = self.structure.reduce(Y[..., free]) @ self.base_values
+        if fixed:
+            tau = tau + Y[..., fixed] @ np.array([self.known[self.names[k]] for k in fixed])
+        return tau
+
+    def validate(self, data) -> dict[str, float]:
+        """Eq. 6.15 fit per actuator on other (held-out) data: an ``Experiment`` or a ``Regression``."""
+        data = self._aligned(data)
         return dict(zip(self.actuators, fit(data.tau, self.predict(data)).tolist()))
 
     def report(self, truth: dict[str, float] | None = None) -> str:
-        """A Markdown table of the base parameters: expression, estimate, σ, %σ (and the error
-        against ``truth``, named parameter values, when given)."""
-        lines = [f"# Identification ({self.method}{', friction ' + '+'.join(self.friction) if self.friction else ''})"]
-        lines.append("")
-        lines.append("| base parameter | estimate | σ | %σ |" + (" true | error % |" if truth else ""))
-        lines.append("|---|---:|---:|---:|" + ("---:|---:|" if truth else ""))
+        """Markdown: the runs and their fits, then one row per base parameter — its expression,
+        unit, nominal value, estimate, deviation from nominal, σ, %σ and what the data say of it
+        (identified alone, a combination, weak, at bound); with ``truth`` (named parameter
+        values) also the true value and the error. Then the weak ones and why, the parameters
+        without effect and the known ones."""
+        title = self.method + (", friction " + "+".join(self.friction) if self.friction else "")
+        lines = [f"# Identification ({title})", ""]
+        if self.runs:
+            lines.append("| run | kind | samples | fit per actuator (eq. 6.15) | residual σ per actuator |")
+            lines.append("|---|---|---:|---|---|")
+            for run in self.runs:
+                fits = ", ".join(f"{a} {v:.2f} %" for a, v in run.fit.items())
+                sigmas = ", ".join(f"{a} {v:.3g} N" for a, v in run.sigma.items())
+                lines.append(f"| {run.name} | {run.kind} | {run.samples} | {fits} | {sigmas} |")
+            lines.append("")
+        header = "| base parameter | unit | nominal | estimate | vs nominal | σ | %σ | status |"
+        rule = "|---|---|---:|---:|---:|---:|---:|---|"
+        if truth:
+            header += " true | error % |"
+            rule += "---:|---:|"
+        lines += [header, rule]
         true_base = self.structure.values([truth[n] for n in self.structure.names]) if truth else None
+        nominal = self.nominal_base
+        alone = set(self.structure.identifiable_alone)
+        identified = set(self.identifiable)
+        relative = self.relative_std
         for k, expression in enumerate(self.structure.expressions()):
-            row = f"| {expression} | {self.base_values[k]:.6g} | {self.base_std[k]:.3g} | {self.relative_std[k]:.3g} |"
+            name = self.structure.names[self.structure.base[k]]
+            involved = set(_involved(self.structure, k))
+            bound = bool(involved & set(self.at_bound))
+            if name in identified:
+                status = "identified"
+            elif name in alone:
+                status = f"weak (%σ ≥ {POOR_STD:g})"
+            else:
+                status = "combination" + ("" if relative[k] < POOR_STD else ", weak")
+            if bound:
+                status = "at bound"
+            deviation = f"{100.0 * (self.base_values[k] - nominal[k]) / abs(nominal[k]):+.1f} %" if nominal[k] else "—"
+            percent = "—" if bound else _percent(relative[k])
+            row = (
+                f"| {expression} | {parameter_unit(name)} | {nominal[k]:.6g} | {self.base_values[k]:.6g} | {deviation} "
+                f"| {self.base_std[k]:.3g} | {percent} | {status} |"
+            )
             if truth:
-                if true_base[k] != 0:
-                    error = f"{100.0 * (self.base_values[k] - true_base[k]) / abs(true_base[k]):+.2f}"
-                else:
-                    error = "(true 0)"
+                error = (
+                    f"{100.0 * (self.base_values[k] - true_base[k]) / abs(true_base[k]):+.2f}"
+                    if true_base[k] != 0
+                    else "(true 0)"
+                )
                 row += f" {true_base[k]:.6g} | {error} |"
             lines.append(row)
         lines.append("")
         lines.append("Fit (eq. 6.15): " + ", ".join(f"{a} {v:.2f} %" for a, v in self.fit.items()))
-        weak = [k for k in range(self.structure.rank) if not self.relative_std[k] < POOR_STD]
+        lines.append("")
+        lines.append(
+            "Identified alone (a base parameter by itself, %σ < {:g}): {}.".format(
+                POOR_STD, ", ".join(self.identifiable) or "none"
+            )
+        )
+        weak = [k for k in range(self.structure.rank) if not relative[k] < POOR_STD]
         if weak:
             lines.append("")
             lines.append(f"Not identifiable (alone) from these data, %σ ≥ {POOR_STD:g}:")
             for k in weak:
                 lines.append(f"- {_poor_reason(self, k)}")
+        regrouped = [n for n in actuator_mass_names(len(self.actuators)) if n in self.structure.in_combinations]
+        if regrouped:
+            lines.append("")
+            lines.append(
+                f"The actuator masses {', '.join(regrouped)} regroup with the masses of the links and the platform "
+                "(a carriage's mass moves exactly as part of the links on it do), so these data determine only the "
+                "combinations above, not the masses themselves. Record a run with the Tau structure disconnected "
+                "(`load_experiment(..., disconnected=True)`, thesis ch. 6) or give the actuator masses with `known=`."
+            )
         if self.structure.no_effect:
             lines.append("")
             lines.append(f"No effect on the forces (not identifiable at all): {', '.join(self.structure.no_effect)}.")
+        if self.known:
+            lines.append("")
+            lines.append(
+                "Known (fixed, not estimated): "
+                + ", ".join(f"{n} = {v:.6g} {parameter_unit(n)}".rstrip() for n, v in self.known.items())
+                + "."
+            )
+        if self.at_bound:
+            lines.append("")
+            lines.append(f"At a bound of the physically consistent estimate: {', '.join(self.at_bound)}.")
         if self.margins:
             lines.append("")
             lines.append(
@@ -200,39 +404,103 @@ class IdentificationResult:
         return "\n".join(lines) + "\n"
 
 
+def _percent(value: float) -> str:
+    if not np.isfinite(value):
+        return "∞"
+    return "> 1000" if value > 1000 else f"{value:.3g}"
+
+
+def _involved(structure: BaseParameters, k: int) -> list[str]:
+    """The named parameters in base parameter ``k``'s expression."""
+    names = [structure.names[structure.base[k]]]
+    for col, j in enumerate(structure.dependent):
+        if abs(structure.combination[k, col]) > 1e-10:
+            names.append(structure.names[j])
+    return names
+
+
 def _poor_reason(result: IdentificationResult, k: int) -> str:
     expressions = result.structure.expressions()
     std = result.base_std
-    correlation = result.covariance / np.outer(std, std)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        correlation = result.covariance / np.outer(std, std)
     np.fill_diagonal(correlation, 0.0)
+    correlation = np.nan_to_num(correlation)
     partner = int(np.argmax(np.abs(correlation[k])))
     rho = correlation[k, partner]
     name = expressions[k]
     if abs(rho) >= 0.9:
         return (
-            f"{name} (%σ {result.relative_std[k]:.3g}): its effect is almost that of {expressions[partner]} "
+            f"{name} (%σ {_percent(result.relative_std[k])}): its effect is almost that of {expressions[partner]} "
             f"(correlation {rho:+.3f}): the data move them together"
         )
-    return f"{name} (%σ {result.relative_std[k]:.3g}): too little excited, its forces are small next to the noise"
+    return f"{name} (%σ {_percent(result.relative_std[k])}): too little excited, its forces are small next to the noise"
 
 
-def _weights(residual: np.ndarray) -> np.ndarray:
-    std = residual.std(axis=0)
+def _weights(residual: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """1/σ per actuator of one run's OLS residual; σ at least ``WEIGHT_FLOOR`` of the actuator's
+    RMS force, so that a run fitted to rounding error does not outweigh the others by 1e12."""
+    floor = WEIGHT_FLOOR * np.sqrt(np.mean(tau**2, axis=0))
+    std = np.maximum(residual.std(axis=0), floor)
     if not (std > 0).all():
         return np.ones(residual.shape[1])
     return 1.0 / std
 
 
-def _least_squares(Yb: np.ndarray, tau: np.ndarray, weights: np.ndarray):
-    """Weighted least squares over stacked samples: (θ_b, covariance, residual (N, n))."""
-    A = (Yb * weights[None, :, None]).reshape(-1, Yb.shape[2])
-    b = (tau * weights[None, :]).reshape(-1)
-    theta, *_ = np.linalg.lstsq(A, b, rcond=None)
-    residual = tau - Yb @ theta
+def _stacked(blocks: list[np.ndarray], taus: list[np.ndarray], weights: list[np.ndarray]):
+    A = np.concatenate([(Y * w[None, :, None]).reshape(-1, Y.shape[2]) for Y, w in zip(blocks, weights)])
+    b = np.concatenate([(tau * w[None, :]).reshape(-1) for tau, w in zip(taus, weights)])
+    return A, b
+
+
+def _least_squares(blocks: list[np.ndarray], taus: list[np.ndarray], weights: list[np.ndarray]):
+    """Weighted least squares over the stacked samples of every run, by the SVD of the
+    column-scaled system: (θ_b, covariance, residual (N_r, n) per run)."""
+    A, b = _stacked(blocks, taus, weights)
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0] = 1.0
+    U, s, Vt = np.linalg.svd(A / scale, full_matrices=False)
+    theta = (Vt.T @ ((U.T @ b) / s)) / scale
+    residuals = [tau - Y @ theta for Y, tau in zip(blocks, taus)]
     dof = A.shape[0] - A.shape[1]
-    sigma2 = float(np.sum((residual * weights) ** 2) / dof) if dof > 0 else np.nan
-    covariance = sigma2 * np.linalg.inv(A.T @ A)
-    return theta, covariance, residual
+    weighted = sum(float(np.sum((r * w) ** 2)) for r, w in zip(residuals, weights))
+    sigma2 = weighted / dof if dof > 0 else np.nan
+    covariance = sigma2 * ((Vt.T / s**2) @ Vt) / np.outer(scale, scale)
+    return theta, covariance, residuals
+
+
+def _check_excitation(blocks: list[np.ndarray], base: BaseParameters) -> None:
+    """Refuse data that cannot determine the base parameters: a base column the recording does
+    not excite (its RMS below ``UNEXCITED`` of its RMS over the structure's random motion, or
+    zero), or a scaled condition number above ``EXCITATION_LIMIT`` (columns scaled by that same
+    structural RMS, so round-off in the rates of a machine at rest does not count as motion)."""
+    rows = sum(Y.shape[0] * Y.shape[1] for Y in blocks)
+    if rows <= base.rank:
+        raise ValueError(
+            f"data: {rows} equations (samples × actuators) for {base.rank} base parameters: the recording is too short"
+        )
+    A, _ = _stacked(blocks, [np.zeros(Y.shape[:2]) for Y in blocks], [np.ones(Y.shape[1]) for Y in blocks])
+    norms = np.linalg.norm(A, axis=0)
+    if base.column_rms is not None and base.column_rms.shape == norms.shape:
+        reference = base.column_rms * np.sqrt(A.shape[0])
+        norms = np.where(norms < UNEXCITED * reference, 0.0, reference)
+    expressions = base.expressions()
+    unseen = [expressions[k] for k in np.flatnonzero(norms == 0)]
+    if unseen:
+        raise ValueError(
+            f"data: these base parameters have no effect on the recorded forces: {', '.join(unseen)} — a static or "
+            "unexcited recording (move every actuator, e.g. along gt.excitation.optimize), or fix them with known="
+        )
+    _, s, Vt = np.linalg.svd(A / norms, full_matrices=False)
+    condition = s[0] / s[-1] if s[-1] > 0 else np.inf
+    if not condition < EXCITATION_LIMIT:
+        weakest = np.argsort(-np.abs(Vt[-1]))[:3]
+        raise ValueError(
+            f"data: the recording does not excite every base parameter (scaled condition number {condition:.3g}); "
+            f"the least excited combination involves {', '.join(expressions[k] for k in weakest)} — a static, too "
+            "short or too simple motion: record a richer excitation (gt.excitation.optimize), add runs, or fix "
+            "parameters with known="
+        )
 
 
 def identify(
@@ -244,119 +512,219 @@ def identify(
     nominal: dict[str, float] | None = None,
     base: BaseParameters | None = None,
     parameterization: str = "named",
+    known: dict[str, float] | None = None,
+    decimate: int | None = None,
 ) -> IdentificationResult:
     """Identify ``model``'s parameters from ``data``.
 
-    ``data``: an ``Experiment``, a ``Regression`` (reused regressor), a tuple (q, qd, qdd, tau)
-    or (t, q, tau) (filtered and differentiated, see ``Experiment.from_measurements``).
-    ``method``: ``"ols"``, ``"wls"`` or ``"physical"``; ``friction``: None or terms joined by
-    ``+`` from ``viscous``, ``coulomb``, ``offset``. ``regularization`` and ``nominal`` (default
-    the machine's nominal parameters, friction 0) apply to ``physical``. ``parameterization``:
-    the 19 ``"named"`` parameters of ``[inertial]`` or ``"barycentric"`` (ten per rigid body,
-    no symmetry assumed; ``model.barycentric_params``).
+    ``data``: one run or a list of runs, each an ``Experiment``, a ``Regression`` (reused
+    regressor), a tuple (q, qd, qdd, tau) or (t, q, tau) (filtered and differentiated, see
+    ``Experiment.from_measurements``). Runs may differ in trajectory and kind (a disconnected run:
+    ``Experiment(..., disconnected=True)``); the inertial parameters are shared, each kind's
+    friction is its own. ``method``: ``"ols"``, ``"wls"`` or ``"physical"``; ``friction``: None or
+    terms joined by ``+`` from ``viscous``, ``coulomb``, ``offset``. ``known``: parameter name ->
+    value fixed (not estimated). ``decimate``: parallel filtering and decimation of each run
+    (``regression``). ``regularization`` and ``nominal`` (default the machine's nominal
+    parameters, friction 0) apply to ``physical``. ``parameterization``: the ``"named"``
+    parameters (19 of ``[inertial]`` and the actuator masses) or ``"barycentric"`` (ten per rigid
+    body, no symmetry assumed, and the actuator masses; ``model.barycentric_params``).
     """
     if method not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     if not (np.isfinite(regularization) and regularization >= 0):
         raise ValueError(f"regularization: expected a number >= 0, got {regularization}")
-    reg = _as_regression(model, data, friction, parameterization)
-    base = base if base is not None else structural_base(model, friction, parameterization=parameterization)
-    if list(base.names) != list(reg.names):
+    runs = _as_regressions(model, data, friction, parameterization, decimate)
+    kinds = tuple(k for k in KINDS if any(r.kind == k for r in runs))
+    names = regression_names(model, friction_terms(friction), parameterization, kinds)
+    fixed = _known(known, names)
+    free = [k for k, n in enumerate(names) if n not in fixed]
+    fixed_index = [k for k, n in enumerate(names) if n in fixed]
+    fixed_values = np.array([fixed[names[k]] for k in fixed_index])
+    if base is None:
+        base = structural_base(model, friction, parameterization=parameterization, kinds=kinds, known=tuple(fixed))
+    if list(base.names) != [names[k] for k in free]:
         raise ValueError("base: computed for other parameters than this regression's")
-    Yb = base.reduce(reg.Y)
-    theta, covariance, residual = _least_squares(Yb, reg.tau, np.ones(reg.dof))
+    full_blocks = [r.columns(names) for r in runs]
+    taus = [r.tau - (Y[..., fixed_index] @ fixed_values if fixed_index else 0.0) for r, Y in zip(runs, full_blocks)]
+    blocks = [base.reduce(Y[..., free]) for Y in full_blocks]
+    _check_excitation(blocks, base)
+    ones = [np.ones(r.dof) for r in runs]
+    theta, covariance, residuals = _least_squares(blocks, taus, ones)
+    weights = ones
     if method != "ols":
-        theta, covariance, residual = _least_squares(Yb, reg.tau, _weights(residual))
-    std = np.sqrt(np.diag(covariance))
+        weights = [_weights(res, tau) for res, tau in zip(residuals, taus)]
+        theta, covariance, residuals = _least_squares(blocks, taus, weights)
+    std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+    nominal_values = _nominal(model, names, parameterization, nominal)
     full = None
     margins: dict[str, float] = {}
+    at_bound: tuple[str, ...] = ()
     expressions = base.expressions()
     params = dict(zip(expressions, theta.tolist()))
     stds = dict(zip(expressions, std.tolist()))
     if method == "physical":
-        weights = _weights(residual)
-        full = _physical(reg, weights, regularization, _nominal(model, reg, nominal))
-        estimate = dict(zip(reg.names, full.tolist()))
+        full = _physical(full_blocks, [r.tau for r in runs], weights, names, fixed, regularization, nominal_values)
+        estimate = dict(zip(names, full.tolist()))
         margins = physical_margin(estimate)
+        at_bound = _at_bound(estimate, margins, fixed)
         params = estimate
-        stds = {name: float("nan") for name in reg.names}
-        theta = base.values(full)
-        residual = reg.tau - Yb @ theta
+        stds = {name: float("nan") for name in names}
+        theta = base.values(full[free])
+        residuals = [tau - Yb @ theta for Yb, tau in zip(blocks, taus)]
     actuators = tuple(model.actuators)
+    measured = np.concatenate([r.tau for r in runs])
+    residual = np.concatenate(residuals)
+    run_fits = [
+        RunFit(
+            name=r.name or f"run {i + 1}",
+            kind=r.kind,
+            samples=r.samples,
+            fit=dict(zip(actuators, fit(r.tau, r.tau - res).tolist())),
+            sigma=dict(zip(actuators, res.std(axis=0).tolist())),
+        )
+        for i, (r, res) in enumerate(zip(runs, residuals))
+    ]
     return IdentificationResult(
         method=method,
         structure=base,
-        friction=reg.friction,
+        friction=runs[0].friction,
         params=params,
         std=stds,
-        fit=dict(zip(actuators, fit(reg.tau, reg.tau - residual).tolist())),
+        fit=dict(zip(actuators, fit(measured, measured - residual).tolist())),
         base_values=theta,
         base_std=std,
         covariance=covariance,
         actuators=actuators,
         full=full,
         margins=margins,
+        known=fixed,
+        runs=run_fits,
+        names=tuple(names),
+        nominal=dict(zip(names, nominal_values.tolist())),
+        at_bound=at_bound,
+        model=model,
+        parameterization=parameterization,
     )
 
 
-def _as_regression(model, data, friction: str | None, parameterization: str) -> Regression:
-    if isinstance(data, Regression):
-        if data.friction != friction_terms(friction):
-            raise ValueError(f"friction: the regression was built with {'+'.join(data.friction) or 'none'}")
-        if data.parameterization != parameterization:
-            raise ValueError(f"parameterization: the regression was built with {data.parameterization!r}")
-        return data
-    if isinstance(data, Experiment):
-        return regression(model, data, friction, parameterization)
-    if isinstance(data, (tuple, list)) and len(data) == 4:
-        return regression(model, Experiment(*data), friction, parameterization)
-    if isinstance(data, (tuple, list)) and len(data) == 3:
-        return regression(model, Experiment.from_measurements(*data), friction, parameterization)
-    raise ValueError("data: expected an Experiment, a Regression, (q, qd, qdd, tau) or (t, q, tau)")
+def _known(known: dict[str, float] | None, names: list[str]) -> dict[str, float]:
+    if known is None:
+        return {}
+    if not isinstance(known, dict):
+        raise ValueError(f"known: expected a mapping of parameter name -> value, got {type(known).__name__}")
+    unknown = sorted(set(known) - set(names))
+    if unknown:
+        raise ValueError(f"known: unknown parameter(s) {', '.join(map(str, unknown))} (known are: {', '.join(names)})")
+    out = {}
+    for name in names:  # regression order
+        if name in known:
+            value = known[name]
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"known.{name}: expected a number, got {value!r}")
+            if not np.isfinite(value):
+                raise ValueError(f"known.{name}: must be finite, got {value}")
+            out[name] = float(value)
+    return out
 
 
-def _nominal(model, reg: Regression, nominal: dict[str, float] | None) -> np.ndarray:
-    values = dict.fromkeys(reg.names, 0.0)
-    values.update(model.params if reg.parameterization == "named" else model.barycentric_params)
+def _as_regressions(model, data, friction: str | None, parameterization: str, decimate) -> list[Regression]:
+    """``data`` as a list of runs (see ``identify``)."""
+    if isinstance(data, (Experiment, Regression)):
+        runs = [data]
+    elif isinstance(data, (tuple, list)) and data and all(isinstance(d, (Experiment, Regression)) for d in data):
+        runs = list(data)
+    elif isinstance(data, (tuple, list)) and len(data) == 4:
+        runs = [Experiment(*data)]
+    elif isinstance(data, (tuple, list)) and len(data) == 3:
+        runs = [Experiment.from_measurements(*data)]
+    else:
+        raise ValueError("data: expected an Experiment, a Regression, (q, qd, qdd, tau), (t, q, tau) or a list of runs")
+    out = []
+    for run in runs:
+        if isinstance(run, Regression):
+            if run.friction != friction_terms(friction):
+                raise ValueError(f"friction: the regression was built with {'+'.join(run.friction) or 'none'}")
+            if run.parameterization != parameterization:
+                raise ValueError(f"parameterization: the regression was built with {run.parameterization!r}")
+            out.append(run if decimate is None else parallel_filter(run, decimate))
+        else:
+            out.append(regression(model, run, friction, parameterization, decimate))
+    return out
+
+
+def _nominal(model, names: list[str], parameterization: str, nominal: dict[str, float] | None) -> np.ndarray:
+    values = dict.fromkeys(names, 0.0)
+    values.update(model.params if parameterization == "named" else model.barycentric_params)
     if nominal:
         unknown = sorted(set(nominal) - set(values))
         if unknown:
             raise ValueError(f"nominal: unknown parameter(s) {', '.join(unknown)}")
         values.update(nominal)
-    return np.array([values[n] for n in reg.names])
+    return np.array([values[n] for n in names])
 
 
-def _physical(reg: Regression, weights: np.ndarray, regularization: float, nominal: np.ndarray) -> np.ndarray:
+def _lower_bounded(name: str) -> bool:
+    return name.startswith(("Fv", "Fc", "ma"))
+
+
+def _at_bound(estimate: dict[str, float], margins: dict[str, float], known: dict[str, float]) -> tuple[str, ...]:
+    """Parameters a physically consistent estimate holds at a bound (see ``AT_BOUND``)."""
+    scale = max((abs(v) for n, v in estimate.items() if parameter_unit(n) == "kg"), default=1.0)
+    out = []
+    for body, (mass, moments, inertia) in bodies(estimate).items():
+        members = [mass, *(moments or ()), *inertia]
+        if estimate[mass] <= MIN_MASS * (1 + 1e-3) or margins.get(body, 1.0) <= AT_BOUND * scale:
+            out += [n for n in members if n not in known]
+    out += [n for n, v in estimate.items() if _lower_bounded(n) and n not in known and v <= AT_BOUND * scale]
+    return tuple(n for n in estimate if n in set(out))
+
+
+def _physical(
+    blocks: list[np.ndarray],
+    taus: list[np.ndarray],
+    weights: list[np.ndarray],
+    names: list[str],
+    known: dict[str, float],
+    regularization: float,
+    nominal: np.ndarray,
+) -> np.ndarray:
     import cvxpy as cp
 
-    A = (reg.Y * weights[None, :, None]).reshape(-1, reg.Y.shape[2])
-    b = (reg.tau * weights[None, :]).reshape(-1)
+    A, b = _stacked(blocks, taus, weights)
     # ‖A·θ − b‖² = ‖R·θ − Qᵀb‖² + const: the QR keeps the problem small whatever N is
     column_scale = np.linalg.norm(A, axis=0)
     column_scale[column_scale == 0] = 1.0
     Q, R = np.linalg.qr(A / column_scale)
-    theta = cp.Variable(len(reg.names))
-    index = {name: k for k, name in enumerate(reg.names)}
+    theta = cp.Variable(len(names))
+    index = {name: k for k, name in enumerate(names)}
     objective = cp.sum_squares(R @ cp.multiply(column_scale, theta) - Q.T @ b)
     if regularization > 0:  # inertial parameters only, each relative to its nominal size
-        inertial = np.array([not n.startswith(("Fv", "Fc", "Fo")) for n in reg.names])
+        inertial = np.array([not n.startswith(("Fv", "Fc", "Fo")) for n in names])
         scale = np.maximum(np.abs(nominal), 1e-3 * np.abs(nominal[inertial]).max())
         weight = np.where(inertial, 1.0 / scale, 0.0)
         objective = objective + regularization * cp.sum_squares(cp.multiply(weight, theta - nominal))
     constraints = []
-    for mass, moments, inertia in bodies(reg.names).values():
+    for mass, moments, inertia in bodies(names).values():
         i = _inertia_tensor([theta[index[k]] for k in inertia])
         trace = 0.5 * (i[0][0] + i[1][1] + i[2][2])
         h = [theta[index[k]] for k in moments] if moments else [0.0, 0.0, 0.0]
         m = theta[index[mass]]
         sigma = [[(trace if r == c else 0.0) - i[r][c] for c in range(3)] for r in range(3)]
         J = cp.bmat([[*sigma[r], h[r]] for r in range(3)] + [[h[0], h[1], h[2], m]])
-        constraints += [(J + J.T) / 2 >> 0, m >= MIN_MASS]
-    for name in reg.names:
-        if name.startswith(("Fv", "Fc")):
+        constraints += [(J + J.T) / 2 >> 0]
+        if mass not in known:
+            constraints.append(m >= MIN_MASS)
+    for name in names:
+        if _lower_bounded(name) and name not in known:
             constraints.append(theta[index[name]] >= 0)
+    for name, value in known.items():
+        constraints.append(theta[index[name]] == value)
     problem = cp.Problem(cp.Minimize(objective), constraints)
-    problem.solve(solver=cp.CLARABEL)
+    try:
+        problem.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as err:
+        raise ValueError(f"physical: the convex solver failed ({err})") from None
     if problem.status not in ("optimal", "optimal_inaccurate") or theta.value is None:
-        raise ValueError(f"physical: the convex problem ended {problem.status}")
+        hint = " (are the known values physically consistent?)" if known else ""
+        raise ValueError(f"physical: the convex problem ended {problem.status}{hint}")
     return np.asarray(theta.value, dtype=np.float64)

@@ -6,9 +6,21 @@ with the smooth sign ``sgn_s(v) = tanh(v / COULOMB_VELOCITY)`` near zero velocit
 force that changes direction over ±``COULOMB_VELOCITY``, not in one sample), and the offset
 ``Fo_i`` a constant force (gravity compensation springs, sensor bias). Friction is per
 actuator and its columns come after the inertial ones, named ``Fv1``, ``Fc1``, ``Fo1``, ...
-The inertial columns are the 19 named parameters of ``[inertial]`` or, with
-``parameterization="barycentric"``, the ten standard parameters of every rigid body
-(``model.barycentric_params``).
+The inertial columns are the machine's named parameters (the 19 of ``[inertial]``, then the
+actuator masses ``ma1`` .. ``ma_n``) or, with ``parameterization="barycentric"``, the ten
+standard parameters of every rigid body and the actuator masses (``model.barycentric_params``).
+
+A *disconnected* run (the Tau structure taken off) has only the actuator-mass columns
+(``Γ_i = ma_i·q̈_i``) and friction of its own: an actuator's friction changes when the structure
+loads it (thesis ch. 6), so those columns are named ``Fv1_disconnected``, ... and estimated
+separately, while the inertial parameters are shared by every run.
+
+Parallel filtering (Gautier 1997): with ``decimate=k`` the regressor columns and the forces are
+filtered by one zero-phase low-pass filter (Butterworth, cutoff 0.8 × the decimated Nyquist
+frequency), the filter's settling samples are dropped at both ends, and every k-th sample is
+kept. The model is linear in θ, so filtering both sides alike keeps it exact while removing
+what lies above the band of the motion (noise, the unmodelled flexibility) and shrinking the
+regression k-fold.
 """
 
 from __future__ import annotations
@@ -16,12 +28,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.signal
 
-from gtau_runtime.identification.data import Experiment
+from gtau_runtime.identification.data import FILTER_ORDER, Experiment, settling_samples
 
 COULOMB_VELOCITY = 1e-3
 """m/s: the width of the smooth sign of the Coulomb friction."""
 FRICTION_TERMS = {"viscous": "Fv", "coulomb": "Fc", "offset": "Fo"}
+KINDS = ("connected", "disconnected")
+"""Kinds of run: with the Tau structure, or the actuators alone."""
+DECIMATION_CUTOFF = 0.8
+"""Parallel filtering's cutoff as a fraction of the decimated Nyquist frequency."""
 
 
 def friction_terms(friction: str | None) -> tuple[str, ...]:
@@ -35,9 +52,11 @@ def friction_terms(friction: str | None) -> tuple[str, ...]:
     return tuple(t for t in FRICTION_TERMS if t in terms)
 
 
-def friction_names(terms: tuple[str, ...], dof: int) -> list[str]:
-    """Friction columns: ``Fv1..Fvn``, ``Fc1..``, ``Fo1..`` for the ``terms``, in that order."""
-    return [f"{FRICTION_TERMS[t]}{i + 1}" for t in terms for i in range(dof)]
+def friction_names(terms: tuple[str, ...], dof: int, kind: str = "connected") -> list[str]:
+    """Friction columns: ``Fv1..Fvn``, ``Fc1..``, ``Fo1..`` for the ``terms``, in that order; a
+    disconnected run's carry the suffix ``_disconnected``."""
+    suffix = "" if kind == "connected" else f"_{kind}"
+    return [f"{FRICTION_TERMS[t]}{i + 1}{suffix}" for t in terms for i in range(dof)]
 
 
 PARAMETERIZATIONS = ("named", "barycentric")
@@ -50,9 +69,21 @@ def inertial_names(model, parameterization: str = "named") -> list[str]:
     return list(model.params if parameterization == "named" else model.barycentric_params)
 
 
-def regression_names(model, terms: tuple[str, ...], parameterization: str = "named") -> list[str]:
-    """The regression's columns: the machine's inertial parameters, then the friction terms."""
-    return [*inertial_names(model, parameterization), *friction_names(terms, model.dof)]
+def actuator_mass_names(dof: int) -> list[str]:
+    """``ma1`` .. ``ma{dof}``: the actuators' reflected masses (kg)."""
+    return [f"ma{i + 1}" for i in range(dof)]
+
+
+def regression_names(
+    model, terms: tuple[str, ...], parameterization: str = "named", kinds: tuple[str, ...] = ("connected",)
+) -> list[str]:
+    """The regression's columns: the machine's inertial parameters, then the friction terms of
+    each kind of run in ``kinds`` (connected first)."""
+    names = inertial_names(model, parameterization)
+    for kind in KINDS:
+        if kind in kinds:
+            names += friction_names(terms, model.dof, kind)
+    return names
 
 
 def friction_columns(qd: np.ndarray, terms: tuple[str, ...]) -> np.ndarray:
@@ -73,34 +104,110 @@ def friction_columns(qd: np.ndarray, terms: tuple[str, ...]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Regression:
-    """Stacked regression ``tau = Y·θ`` of one experiment: Y (N, n, P), tau (N, n), names (P)."""
+    """Stacked regression ``tau = Y·θ`` of one experiment: Y (N, n, P), tau (N, n), names (P).
+
+    ``kind``: ``"connected"`` or ``"disconnected"``; ``name``: the run's label; ``t``: the times of
+    the rows (s) where known."""
 
     Y: np.ndarray
     tau: np.ndarray
     names: tuple[str, ...]
     friction: tuple[str, ...]
     parameterization: str = "named"
+    kind: str = "connected"
+    name: str | None = None
+    t: np.ndarray | None = None
 
     @property
     def dof(self) -> int:
         """Number of actuators n."""
         return self.tau.shape[1]
 
+    @property
+    def samples(self) -> int:
+        return self.tau.shape[0]
+
     def with_forces(self, tau: np.ndarray) -> Regression:
         """The same regressor with other measured forces."""
         tau = np.asarray(tau, dtype=np.float64)
         if tau.shape != self.tau.shape:
             raise ValueError(f"tau: expected shape {self.tau.shape}, got {tau.shape}")
-        return Regression(self.Y, tau, self.names, self.friction, self.parameterization)
+        return Regression(self.Y, tau, self.names, self.friction, self.parameterization, self.kind, self.name, self.t)
+
+    def select(self, index) -> Regression:
+        """The rows ``index`` (a slice, mask or index array)."""
+        t = None if self.t is None else self.t[index]
+        return Regression(
+            self.Y[index], self.tau[index], self.names, self.friction, self.parameterization, self.kind, self.name, t
+        )
+
+    def columns(self, names) -> np.ndarray:
+        """Y with its columns arranged as ``names`` (N, n, len(names)); a column this run does not
+        have (another kind's friction) is zero."""
+        index = {name: k for k, name in enumerate(self.names)}
+        out = np.zeros(self.Y.shape[:2] + (len(names),))
+        for k, name in enumerate(names):
+            if name in index:
+                out[:, :, k] = self.Y[:, :, index[name]]
+        return out
 
 
-def regression(model, data: Experiment, friction: str | None = None, parameterization: str = "named") -> Regression:
-    """The regression of ``data`` for machine ``model`` (``Gantry3`` or ``Gantry5``): inertial
-    columns by the joint-space regressor kernel (forward kinematics inside), then friction."""
+def regression(
+    model,
+    data: Experiment,
+    friction: str | None = None,
+    parameterization: str = "named",
+    decimate: int | None = None,
+) -> Regression:
+    """The regression of ``data`` for machine ``model`` (``Gantry3`` or ``Gantry5``): for a
+    connected run the inertial columns by the joint-space regressor kernel (forward kinematics
+    inside), for a disconnected one the actuator masses' columns ``q̈_i`` alone; then friction
+    (the run's kind's). ``decimate``: parallel filtering and decimation by that factor (see the
+    module docstring; needs ``data.t``)."""
     terms = friction_terms(friction)
-    names = regression_names(model, terms, parameterization)
+    kind = data.kind
+    names = inertial_names(model, parameterization) + friction_names(terms, model.dof, kind)
     if data.q.shape[1] != model.dof:
         raise ValueError(f"data: {data.q.shape[1]} actuators, the machine has {model.dof}")
-    inertial = model.regressor_joint(data.q, data.qd, data.qdd, parameterization=parameterization)
+    if data.disconnected:
+        inertial = np.zeros((data.samples, model.dof, len(names) - len(terms) * model.dof))
+        for i, name in enumerate(actuator_mass_names(model.dof)):
+            inertial[:, i, names.index(name)] = data.qdd[:, i]
+    else:
+        inertial = model.regressor_joint(data.q, data.qd, data.qdd, parameterization=parameterization)
     Y = np.concatenate([inertial, friction_columns(data.qd, terms)], axis=2)
-    return Regression(Y, data.tau, tuple(names), terms, parameterization)
+    out = Regression(Y, data.tau, tuple(names), terms, parameterization, kind, data.name, data.t)
+    return out if decimate is None else parallel_filter(out, decimate)
+
+
+def parallel_filter(data: Regression, decimate: int) -> Regression:
+    """Filter Y and tau with one zero-phase Butterworth filter, drop its settling samples at both
+    ends and keep every ``decimate``-th row (see the module docstring)."""
+    if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:
+        raise ValueError(f"decimate: expected a whole number >= 1, got {decimate!r}")
+    if decimate == 1:
+        return data
+    if data.t is None:
+        raise ValueError("decimate: the run has no time stamps t (needed for the filter)")
+    steps = np.diff(data.t)
+    rate = 1.0 / float(np.median(steps))
+    if np.abs(steps * rate - 1.0).max() > 1e-3:
+        raise ValueError("decimate: the run's samples are not equally spaced")
+    cutoff = DECIMATION_CUTOFF * 0.5 * rate / decimate
+    settle = settling_samples(rate, cutoff)
+    if data.samples <= 2 * settle + decimate:
+        raise ValueError(f"decimate: {data.samples} samples are too few (the filter settles over {settle} per end)")
+    sos = scipy.signal.butter(FILTER_ORDER, cutoff, fs=rate, output="sos")
+    Y = scipy.signal.sosfiltfilt(sos, data.Y, axis=0)
+    tau = scipy.signal.sosfiltfilt(sos, data.tau, axis=0)
+    keep = slice(settle, data.samples - settle, decimate)
+    return Regression(
+        np.ascontiguousarray(Y[keep]),
+        np.ascontiguousarray(tau[keep]),
+        data.names,
+        data.friction,
+        data.parameterization,
+        data.kind,
+        data.name,
+        data.t[keep],
+    )
