@@ -45,24 +45,10 @@ def nominal(gantry3, geom):
 
 
 def random_params(seed: int, dof: int = 3) -> dict[str, float]:
-    """Positive masses, distinct positive principal inertias, nonzero first moments, actuator
-    masses ma1..ma_dof of 2-8 kg."""
+    """Positive masses, distinct positive principal inertias, nonzero first moments
+    (``mech.random_parameters``), actuator masses ma1..ma_dof of 2-8 kg."""
     rng = np.random.default_rng(1000 + seed)
-    p = {name: rng.uniform(2.0, 8.0) for name in mech.actuator_parameters(dof)}
-    for name in ("mp", "ml", "ms", "mt"):
-        p[name] = rng.uniform(1.0, 15.0)
-    for name in ("mpcx", "mpcy", "mpcz"):
-        p[name] = rng.choice([-1, 1]) * rng.uniform(0.05, 0.5)
-    for group in (
-        ("Ipxx", "Ipyy", "Ipzz"),
-        ("Ilxx", "Ilyy", "Ilzz"),
-        ("Isxx", "Isyy", "Iszz"),
-        ("Itxx", "Ityy", "Itzz"),
-    ):
-        values = np.sort(rng.uniform(0.005, 2.0, 3))
-        rng.shuffle(values)  # distinct, in random order: Ixx != Iyy != Izz
-        p.update(zip(group, values, strict=True))
-    return p
+    return mech.random_parameters(rng) | {name: rng.uniform(2.0, 8.0) for name in mech.actuator_parameters(dof)}
 
 
 def trajectory(geom, seed: int) -> mech.SineTrajectory:

@@ -54,21 +54,9 @@ def box(geom, dof: int) -> list[tuple[float, float]]:
 
 
 def random_params(seed: int, dof: int | None = None) -> dict[str, float]:
-    """Non-nominal inertial parameters: positive masses, distinct positive principal inertias,
-    nonzero first moments; with ``dof`` also the actuator masses ma1..ma{dof}."""
-    rng = np.random.default_rng(2000 + seed)
-    p = {name: rng.uniform(1.0, 15.0) for name in ("mp", "ml", "ms", "mt")}
-    for name in ("mpcx", "mpcy", "mpcz"):
-        p[name] = rng.choice([-1, 1]) * rng.uniform(0.05, 0.5)
-    for group in (
-        ("Ipxx", "Ipyy", "Ipzz"),
-        ("Ilxx", "Ilyy", "Ilzz"),
-        ("Isxx", "Isyy", "Iszz"),
-        ("Itxx", "Ityy", "Itzz"),
-    ):
-        values = np.sort(rng.uniform(0.005, 2.0, 3))
-        rng.shuffle(values)
-        p.update(zip(group, values.tolist(), strict=True))
+    """Non-nominal inertial parameters (``mech.random_parameters``); with ``dof`` also the
+    actuator masses ma1..ma{dof}."""
+    p = mech.random_parameters(np.random.default_rng(2000 + seed))
     if dof is not None:
         p.update({name: ACTUATOR_MASSES[name] for name in mech.actuator_parameters(dof)})
     return p

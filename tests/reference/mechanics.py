@@ -642,6 +642,26 @@ def inverse_dynamics(
     )
 
 
+# -- test parameters ---------------------------------------------------------------------------
+def random_parameters(rng: np.random.Generator) -> dict[str, float]:
+    """Non-nominal named parameters (the 19 of ``PARAMETERS``): masses of 1-15 kg, first moments
+    of either sign (0.05-0.5 kg·m), and per body three distinct principal inertias (0.005-2 kg·m²)
+    in random order, so that Ixx != Iyy != Izz."""
+    p = {name: rng.uniform(1.0, 15.0) for name in ("mp", "ml", "ms", "mt")}
+    for name in ("mpcx", "mpcy", "mpcz"):
+        p[name] = rng.choice([-1, 1]) * rng.uniform(0.05, 0.5)
+    for group in (
+        ("Ipxx", "Ipyy", "Ipzz"),
+        ("Ilxx", "Ilyy", "Ilzz"),
+        ("Isxx", "Isyy", "Iszz"),
+        ("Itxx", "Ityy", "Itzz"),
+    ):
+        values = np.sort(rng.uniform(0.005, 2.0, 3))
+        rng.shuffle(values)
+        p.update(zip(group, values.tolist(), strict=True))
+    return p
+
+
 # -- trajectories ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SineTrajectory:

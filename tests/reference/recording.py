@@ -267,25 +267,8 @@ def record(
     ``kwargs`` go to ``mechanics.inverse_dynamics`` (h, delta, lengths, chunk)."""
     t = sample_times(duration, rate)
     motion = mech.inverse_dynamics(geom, dict(params), trajectory, t, telescopic=telescopic, **kwargs)
-    tau_clean = motion.tau + friction_force(friction, motion.qd)
-    q, tau = _measure(motion.q, tau_clean, quantum, noise, seed)
-    return Recording(
-        t=t,
-        q=q,
-        tau=tau,
-        q_exact=motion.q,
-        qd=motion.qd,
-        qdd=motion.qdd,
-        tau_clean=tau_clean,
-        tau_rigid=motion.tau,
-        x=motion.x,
-        rate=float(rate),
-        quantum=float(quantum),
-        noise=float(noise),
-        seed=int(seed),
-        friction=dict(friction or {}),
-        params=dict(params),
-    )
+    exact = (motion.q, motion.qd, motion.qdd, motion.tau, motion.x)
+    return _recorded(t, *exact, params, friction, rate, quantum, noise, seed)
 
 
 def periodic_record(
@@ -311,19 +294,26 @@ def periodic_record(
         raise ValueError(f"period: {period} s must be a whole number of samples at {rate} Hz; periods >= 1")
     t = np.arange(per_period) / rate
     motion = mech.inverse_dynamics(geom, dict(params), trajectory, t, telescopic=telescopic, **kwargs)
-    tiled = {name: np.tile(getattr(motion, name), (periods, 1)) for name in ("q", "qd", "qdd", "tau", "x")}
-    tau_clean = tiled["tau"] + friction_force(friction, tiled["qd"])
-    q, tau = _measure(tiled["q"], tau_clean, quantum, noise, seed)
+    q, qd, qdd, tau, x = (np.tile(getattr(motion, name), (periods, 1)) for name in ("q", "qd", "qdd", "tau", "x"))
+    t = np.arange(per_period * periods) / rate
+    return _recorded(t, q, qd, qdd, tau, x, params, friction, rate, quantum, noise, seed)
+
+
+def _recorded(t, q_exact, qd, qdd, tau_rigid, x, params, friction, rate, quantum, noise, seed) -> Recording:
+    """The recording of an exact motion and its rigid-body forces: friction added, q quantized,
+    noise on the forces (see the module docstring)."""
+    tau_clean = tau_rigid + friction_force(friction, qd)
+    q, tau = _measure(q_exact, tau_clean, quantum, noise, seed)
     return Recording(
-        t=np.arange(per_period * periods) / rate,
+        t=t,
         q=q,
         tau=tau,
-        q_exact=tiled["q"],
-        qd=tiled["qd"],
-        qdd=tiled["qdd"],
+        q_exact=q_exact,
+        qd=qd,
+        qdd=qdd,
         tau_clean=tau_clean,
-        tau_rigid=tiled["tau"],
-        x=tiled["x"],
+        tau_rigid=tau_rigid,
+        x=x,
         rate=float(rate),
         quantum=float(quantum),
         noise=float(noise),
@@ -370,26 +360,7 @@ def disconnected_record(
         stencil = np.asarray(q_trajectory(t[None, :] + h * mech.STENCIL_OFFSETS[:, None]), dtype=float)
         qd = mech.time_derivative(stencil, h)
         qdd = mech.second_time_derivative(stencil, h)
-    tau_rigid = masses * qdd
-    tau_clean = tau_rigid + friction_force(friction, qd)
-    q, tau = _measure(q_exact, tau_clean, quantum, noise, seed)
-    return Recording(
-        t=t,
-        q=q,
-        tau=tau,
-        q_exact=q_exact,
-        qd=qd,
-        qdd=qdd,
-        tau_clean=tau_clean,
-        tau_rigid=tau_rigid,
-        x=None,
-        rate=float(rate),
-        quantum=float(quantum),
-        noise=float(noise),
-        seed=int(seed),
-        friction=dict(friction or {}),
-        params=params,
-    )
+    return _recorded(t, q_exact, qd, qdd, masses * qdd, None, params, friction, rate, quantum, noise, seed)
 
 
 def cut(recording: Recording, start_s: float, stop_s: float) -> Recording:
