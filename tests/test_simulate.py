@@ -18,7 +18,12 @@ except ImportError:  # run from the repository root, or tests/ is a package
 TIGHT = {"method": "adaptive", "rtol": 1e-12, "atol": 1e-13}
 
 
-def reference_energy(machine, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def with_carriages(machine) -> dict[str, float]:
+    """The nominal parameters with actuator masses of 4-8 kg (carriages and drives)."""
+    return machine.params | {f"ma{i + 1}": 4.0 + i for i in range(machine.dof)}
+
+
+def reference_energy(machine, x: np.ndarray, xd: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
     """(T, V) of each state from tests/reference/mechanics.py: body velocities by finite
     differences of its own IK along the line x + s·ẋ (the velocity J·ẋ at s = 0)."""
     geometry = mech.Geometry.load(machine.folder.parent.parent / "geometry" / f"{machine.folder.name}.toml")
@@ -26,7 +31,7 @@ def reference_energy(machine, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray
     for xi, vi in zip(x, xd):
         T, V = mech.energies(
             geometry,
-            machine.params,
+            params,
             lambda s, xi=xi, vi=vi: xi + np.asarray(s)[..., None] * vi,
             np.array([0.0]),
             h=1e-3,
@@ -51,20 +56,23 @@ def test_gravity_compensation_conserves_the_kinetic_energy(machine):
     controller's g_q from the C library, the simulator's forward dynamics from Numba)."""
     xd0 = np.array([0.25, -0.15, 0.1, 0.2, -0.1][: machine.dof])
     model = type(machine)(backend="c")
-    run = simulate(
-        machine, lambda t, x, xd: model.gravity(x, space="actuator"), _centre(machine), xd0, 0.2, 0.02, **TIGHT
-    )
-    kinetic, _ = reference_energy(machine, run.x, run.xd)
+    params = with_carriages(machine)
+
+    def controller(t, x, xd):
+        return model.gravity(x, space="actuator", params=params)
+
+    run = simulate(machine, controller, _centre(machine), xd0, 0.2, 0.02, params=params, **TIGHT)
+    kinetic, _ = reference_energy(machine, run.x, run.xd, params)
     assert np.abs(run.x[-1] - run.x[0]).max() > 0.02  # it moved
     assert np.ptp(kinetic) < 1e-8 * kinetic.mean(), np.ptp(kinetic) / kinetic.mean()
 
 
 def test_free_fall_conserves_the_total_energy(machine):
     """Γ = 0 for 0.1 s from rest: T + V constant while T grows from 0 (relative to the final T)."""
-    run = simulate(
-        machine, lambda t, x, xd: np.zeros(machine.dof), _centre(machine), np.zeros(machine.dof), 0.1, 0.01, **TIGHT
-    )
-    kinetic, potential = reference_energy(machine, run.x, run.xd)
+    params = with_carriages(machine)
+    zero = np.zeros(machine.dof)
+    run = simulate(machine, lambda t, x, xd: zero, _centre(machine), zero, 0.1, 0.01, params=params, **TIGHT)
+    kinetic, potential = reference_energy(machine, run.x, run.xd, params)
     energy = kinetic + potential
     assert kinetic[-1] > 1.0  # J: it fell
     assert np.abs(energy - energy[0]).max() < 1e-8 * kinetic[-1], np.abs(energy - energy[0]).max() / kinetic[-1]
@@ -77,7 +85,7 @@ def test_rk4_energy_drift_shrinks_as_h4(gantry3):
     drift, final = [], []
     for step in (0.02, 0.01, 0.005):
         run = simulate(gantry3, lambda t, x, xd: np.zeros(3), centre, rest, 0.2, step)
-        kinetic, potential = reference_energy(gantry3, run.x[[0, -1]], run.xd[[0, -1]])
+        kinetic, potential = reference_energy(gantry3, run.x[[0, -1]], run.xd[[0, -1]], gantry3.params)
         drift.append(abs((kinetic[1] + potential[1]) - (kinetic[0] + potential[0])))
         final.append(run.x[-1])
     ratios = [drift[0] / drift[1], drift[1] / drift[2]]
