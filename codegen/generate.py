@@ -28,10 +28,11 @@ from codegen.emit.backends import BACKENDS, render_backend, render_manifest
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import CHUNK, COMPOSITES, RESIDUAL_TOLERANCE, ROUND_TRIP_TOLERANCE, SOLVER_STATUS
-from codegen.geometry import Geometry, load_geometry
+from codegen.geometry import Geometry, GeometryError, load_geometry
 from codegen.graph import stage_listener
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
 from codegen.machines import LINKS, MACHINES, Machine
+from codegen.workspace_check import check_workspace
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_GEOMETRY = ROOT / "geometry" / "gantry_tau.toml"
@@ -44,6 +45,8 @@ class Report:
 
     rows: list[tuple[str, str, int, float]] = field(default_factory=list)
     stages: list[tuple[str, float]] = field(default_factory=list)
+    workspace: list[str] = field(default_factory=list)
+    """Per machine, what the generated IK makes of the ``[workspace]`` box (``workspace_check``)."""
     progress: Callable[[str, str, float | None], None] | None = None
     """Live display: called with (machine, step, None) when a step starts and (machine, step,
     seconds) when it ends; steps are the derivation stages, each kernel's lowering, emission."""
@@ -53,6 +56,8 @@ class Report:
             self.progress(machine, step, seconds)
 
     def print(self, stream=sys.stdout) -> None:
+        for line in self.workspace:
+            print(f"  {line}", file=sys.stderr if "unreachable" in line else stream)
         for stage, seconds in self.stages:
             print(f"  {stage:<72s} {seconds:7.2f} s", file=stream)
         print(f"  {'machine':<10s} {'kernel':<22s} {'operations':>10s} {'seconds':>8s}", file=stream)
@@ -225,6 +230,14 @@ def render(geometry_path: Path, report: Report | None = None) -> dict[str, str]:
         machine_files, manifest["machines"][name] = render_machine(geometry, name, report)
         files.update(machine_files)
     files["manifest.json"] = render_manifest(manifest)
+    start = time.perf_counter()
+    for name in MACHINES:
+        dof = len(manifest["machines"][name]["coordinates"])
+        found = check_workspace(name, files[f"{name}_numba.py"], geometry, dof)
+        report.workspace.append(found.summary())
+        if not found.reachable:
+            raise GeometryError(f"{geometry.path.name}: {found.summary()}; nothing to generate kernels for")
+    report.stages.append(("workspace check (generated IK at corners and a grid)", time.perf_counter() - start))
     return files
 
 

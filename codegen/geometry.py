@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
+import sys
 import tomllib
 from dataclasses import dataclass
 from decimal import Decimal
@@ -69,6 +71,10 @@ DEFAULT_SEARCH_BOUNDS = {
 }
 """Bounds of the forward-kinematics search: the TCP box of eq. 4.3 and the rotations of eq. 4.2
 (m, rad). A geometry file may replace any of them in an optional ``[search_bounds]`` table."""
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9 ._+()-]{0,79}")
+"""What a geometry may call itself: the name is written into generated comments and docstrings."""
+SAFE_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+"""What a geometry file's name (without ``.toml``) may be: it names the generated folder."""
 TOP_LEVEL_KEYS = {"name", "gravity", "workspace", "search_bounds", "links", "inertial", "metadata", "description"}
 LINK_KEYS = {"track", "carriage", "platform", "length", "body"}
 
@@ -119,10 +125,18 @@ class Geometry:
 
 
 def _number(value: object, where: str, *, positive: bool = False, nonnegative: bool = False):
+    """An exact ``Rational`` of a TOML number that round-trips to a finite, normal double (0 or
+    at least ``sys.float_info.min`` in magnitude: neither overflows nor silently becomes 0)."""
     if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
         raise GeometryError(f"{where}: expected a number, got {value!r}")
     if isinstance(value, Decimal) and not value.is_finite():
         raise GeometryError(f"{where}: must be finite, got {value}")
+    try:
+        double = float(value)
+    except OverflowError:
+        double = math.inf
+    if not math.isfinite(double) or (value != 0 and abs(double) < sys.float_info.min):
+        raise GeometryError(f"{where}: {value} is not a finite, normal double (magnitude 2.2e-308 .. 1.8e308)")
     if positive and not value > 0:
         raise GeometryError(f"{where}: must be positive, got {value}")
     if nonnegative and not value >= 0:
@@ -184,6 +198,16 @@ def parse_geometry(text: str, path: Path) -> Geometry:
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise GeometryError("name: missing or not a string")
+    if not SAFE_NAME.fullmatch(name):
+        raise GeometryError(
+            f"name: {name[:40]!r} may hold only letters, digits, spaces and . _ + - ( ), at most 80 characters "
+            "(it is written into the generated code)"
+        )
+    if not SAFE_STEM.fullmatch(path.stem):
+        raise GeometryError(
+            f"{path.name[:60]!r}: a geometry file's name may hold only letters, digits and _ . - (it names the folder "
+            "and modules of the generated code)"
+        )
     if "gravity" not in data:
         raise GeometryError("gravity: missing field")
     gravity = _number(data["gravity"], "gravity", nonnegative=True)

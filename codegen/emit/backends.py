@@ -16,6 +16,7 @@ import numpy as np
 
 from codegen.emit.lower import LoweredKernel
 from codegen.emit.printers import CPrinter, NumbaPrinter
+from codegen.emit.quoting import c_comment, c_string, py_comment, py_docstring
 from codegen.forward_kinematics import COMPOSITES
 from codegen.kernel import Argument
 from codegen.ry_solver import RootInInterval
@@ -31,6 +32,10 @@ def environment() -> jinja2.Environment:
         autoescape=False,
     )
     env.filters["pyrepr"] = repr
+    env.filters["pycomment"] = py_comment
+    env.filters["pydoc"] = py_docstring
+    env.filters["cstring"] = c_string
+    env.filters["ccomment"] = c_comment
     env.filters["pytuple"] = lambda values: repr(tuple(values))
     return env
 

@@ -7,15 +7,22 @@ the Numba and C kernels evaluate the same operations in the same order.
 
 from __future__ import annotations
 
+import math
+
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.pycode import PythonCodePrinter
 
 
 def float_literal(value: sp.Expr) -> str:
-    """The shortest literal that rounds to the double nearest ``value``."""
-    text = repr(float(value))
-    if "e" not in text and "." not in text and "inf" not in text and "nan" not in text:
+    """The shortest literal that rounds to the double nearest ``value``; a value that is not a
+    finite double, or a nonzero one that would round to 0, is refused (generated code never holds
+    an ``inf`` or ``nan`` literal, nor a constant silently lost)."""
+    number = float(value)
+    if not math.isfinite(number) or (number == 0.0 and value != 0):
+        raise ValueError(f"a constant of the derivation is not a finite, normal double: {sp.sstr(value)[:60]}")
+    text = repr(number)
+    if "e" not in text and "." not in text:
         text += ".0"
     return text
 

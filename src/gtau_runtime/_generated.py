@@ -35,19 +35,40 @@ def build_root() -> Path:
     return Path(os.environ.get("GTAU_BUILD", SOURCE_ROOT / "build"))
 
 
-def kernel_folder(geometry: str | Path | None) -> tuple[Path, Path | None]:
-    """(folder of generated kernels, geometry file or None) for a geometry path or stem."""
+def geometry_path(geometry: str | Path | None) -> Path:
+    """The one geometry file a ``geometry=`` argument names: a ``.toml`` path; a path without the
+    suffix (``.../gantry_tau`` means ``.../gantry_tau.toml``); or a bare name of a committed
+    geometry (``"distinct_ce"``: ``geometry/distinct_ce.toml``). Anything else is a ValueError
+    naming what was looked for: kernels are never loaded without their geometry file's hash."""
     if geometry is None:
-        geometry = DEFAULT_GEOMETRY
+        return DEFAULT_GEOMETRY
+    if not isinstance(geometry, (str, os.PathLike)) or not str(geometry):
+        raise ValueError(f"geometry: expected a geometry file path, got {geometry!r}")
     path = Path(geometry)
-    stem = path.stem if path.suffix == ".toml" else path.name
-    folder = generated_root() / stem
-    geometry_file = path if path.suffix == ".toml" else None
-    if geometry_file is not None and not geometry_file.is_file():
-        raise ValueError(f"geometry: no such file {geometry_file}")
+    if path.is_dir():
+        raise ValueError(f"geometry: {path} is a folder; give a geometry file (.toml)")
+    if path.suffix == ".toml":
+        if not path.is_file():
+            raise ValueError(f"geometry: no such file {path}")
+        return path
+    candidates = [path.with_name(path.name + ".toml")]
+    if path.parent == Path("."):
+        candidates.append(SOURCE_ROOT / "geometry" / f"{path.name}.toml")
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise ValueError(f"geometry: no geometry file {path} (looked for {', '.join(str(c) for c in candidates)})")
+
+
+def kernel_folder(geometry: str | Path | None) -> tuple[Path, Path]:
+    """(folder of generated kernels, the geometry file) for a ``geometry=`` argument (see
+    ``geometry_path``); the folder is ``generated/<file stem>``."""
+    geometry_file = geometry_path(geometry)
+    folder = generated_root() / geometry_file.stem
     if not (folder / "manifest.json").is_file():
         raise ValueError(
-            f"geometry: no generated kernels for {path.name} in {folder}; run `make generate GEOMETRY={path}`"
+            f"geometry: no generated kernels for {geometry_file.name} in {folder}; "
+            f"run `make generate GEOMETRY={geometry_file}`"
         )
     return folder, geometry_file
 
@@ -57,11 +78,12 @@ def load_manifest(folder: Path) -> dict:
     return json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
 
 
-def check_geometry_hash(manifest: dict, geometry_file: Path | None, folder: Path) -> None:
+def check_geometry_hash(manifest: dict, geometry_file: Path, folder: Path) -> None:
     """Refuse kernels generated from another version of the geometry file."""
-    if geometry_file is None:
-        return
-    digest = hashlib.sha256(geometry_file.read_bytes()).hexdigest()
+    try:
+        digest = hashlib.sha256(geometry_file.read_bytes()).hexdigest()
+    except OSError as err:
+        raise ValueError(f"geometry: cannot read {geometry_file}: {err.strerror}") from None
     if digest != manifest["geometry"]["sha256"]:
         raise ValueError(
             f"geometry: {geometry_file} has changed since the kernels in {folder} were generated; "
