@@ -188,3 +188,20 @@ def test_an_unreachable_workspace_is_reported_with_the_kernels_reason():
     wholly = check_workspace("gantry3", source, far, 3)
     assert wholly.reachable == 0
     assert all(np.isfinite(pose).all() for pose, _ in wholly.refused)
+
+
+# -- 8. identification on too little data -----------------------------------------------------------
+def test_identify_on_three_samples_names_what_is_missing():
+    """Not numpy's "Singular matrix": a ValueError saying the recording is too short, and no
+    RuntimeWarning on the way."""
+    import warnings
+
+    from gtau_runtime import identification as gid
+
+    m = gt.Gantry3()
+    x = np.array([[1.0, 0.3, 1.0], [1.1, 0.3, 1.0], [1.2, 0.3, 1.0]])
+    data = gid.simulate(m, x, np.full_like(x, 0.1), np.ones_like(x))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"^data: 9 equations \(samples × actuators\) for \d+ base parameters"):
+            gid.identify(m, data)
