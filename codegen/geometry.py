@@ -75,7 +75,23 @@ SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9 ._+()-]{0,79}")
 """What a geometry may call itself: the name is written into generated comments and docstrings."""
 SAFE_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 """What a geometry file's name (without ``.toml``) may be: it names the generated folder."""
-TOP_LEVEL_KEYS = {"name", "gravity", "workspace", "search_bounds", "links", "inertial", "metadata", "description"}
+TOP_LEVEL_KEYS = {
+    "name",
+    "gravity",
+    "workspace",
+    "search_bounds",
+    "limits",
+    "links",
+    "inertial",
+    "metadata",
+    "description",
+}
+LEG_CONDITION = 1e4
+"""Default ``[limits] leg_condition``: the largest condition number of a leg, 1/|u_x| with u_x the
+X component of the link's unit vector. Where a link turns perpendicular to its track (its reach
+limit, the "carriage ahead" boundary) the leg Jacobian becomes singular; the square root that
+places the carriage loses relative accuracy eps/(2·u_x²), so beyond 1e4 (u_x above -1e-4, within
+a few nanometres of the reach) rates and forces are rounding noise and the kernels refuse the pose."""
 LINK_KEYS = {"track", "carriage", "platform", "length", "body"}
 
 
@@ -114,6 +130,8 @@ class Geometry:
     """Nominal parameters: the 19 of ``INERTIAL_PARAMETERS``, then ``ACTUATOR_PARAMETERS`` (0 where absent)."""
     search_bounds: dict[str, tuple[float, float]]
     """Forward-kinematics search box (eq. 4.2–4.3 unless the file says otherwise), m and rad."""
+    leg_condition: float = LEG_CONDITION
+    """``[limits] leg_condition``: the largest leg condition number a kernel accepts (see ``LEG_CONDITION``)."""
 
     @property
     def stem(self) -> str:
@@ -224,6 +242,7 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         workspace[axis] = (float(lo), float(hi))
 
     search_bounds = _search_bounds(data.get("search_bounds", {}), workspace)
+    leg_condition = _limits(data.get("limits", {}))
 
     links_table = _table(data, "links", "geometry")
     _reject_unknown(links_table, set(LINK_TRACKS), "links")
@@ -261,7 +280,21 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         links=links,
         inertial=inertial,
         search_bounds=search_bounds,
+        leg_condition=leg_condition,
     )
+
+
+def _limits(table: object) -> float:
+    """The optional ``[limits]`` table: ``leg_condition`` (at least 10; default ``LEG_CONDITION``)."""
+    if not isinstance(table, dict):
+        raise GeometryError("limits: expected a table")
+    _reject_unknown(table, {"leg_condition"}, "limits")
+    if "leg_condition" not in table:
+        return LEG_CONDITION
+    value = _number(table["leg_condition"], "limits.leg_condition", positive=True)
+    if value < 10:
+        raise GeometryError(f"limits.leg_condition: must be at least 10, got {table['leg_condition']}")
+    return float(value)
 
 
 def _search_bounds(table: object, workspace: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:

@@ -24,6 +24,7 @@ it do not depend on ``PYTHONHASHSEED``.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -58,8 +59,10 @@ GUARD_CONDITIONS = {
     "nonpositive": "{0} <= 0.0",
     "nonzero": "{0} != 0.0",
     "found": "{0} == {0}",
+    "at_most": "{0} <= {1}",
 }
-"""Condition -> the test that must hold (in C and Python alike); ``found`` rejects NaN."""
+"""Condition -> the test that must hold (in C and Python alike); ``found`` rejects NaN;
+``at_most`` compares with the guard's ``bound``."""
 CONSTANT_CHECKS = {
     "nonnegative": lambda v: v >= 0.0,
     "positive": lambda v: v > 0.0,
@@ -67,6 +70,7 @@ CONSTANT_CHECKS = {
     "nonpositive": lambda v: v <= 0.0,
     "nonzero": lambda v: v != 0.0,
     "found": lambda v: v == v,
+    "at_most": lambda v, bound: v <= bound,
 }
 """The same conditions, checked at derivation time on a node that is a constant."""
 
@@ -80,10 +84,12 @@ class Guard:
     node: sp.Symbol
     condition: str
     message: str
+    bound: float | None = None
+    """The threshold of a bounded condition (``at_most``), a finite double."""
 
     @property
     def test(self) -> str:
-        return GUARD_CONDITIONS[self.condition].format(self.node.name)
+        return GUARD_CONDITIONS[self.condition].format(self.node.name, repr(self.bound))
 
 
 @dataclass
@@ -175,18 +181,19 @@ class Graph:
         expr: sp.Expr,
         *,
         rule: DerivativeRule | None = None,
-        guard: tuple[str, str] | None = None,
+        guard: tuple | None = None,
     ) -> sp.Expr:
         """Define node ``name`` = ``expr`` in the current stage and return its symbol.
 
         A number or a bare symbol is returned as it is (unless guarded), and an expression
         already held by a node returns that node (which takes over a ``guard`` if it has none:
         the check is the same). A node with a custom derivative ``rule`` is always new. A
-        ``guard`` is ``(condition, message)``, see ``GUARD_CONDITIONS``.
+        ``guard`` is ``(condition, message)`` or, for a bounded condition, ``(condition, message,
+        bound)``; see ``GUARD_CONDITIONS``.
         """
         expr = self._reuse_roots(sp.sympify(expr).xreplace(self._by_expr))
         if rule is None and guard is not None and expr.is_Number:
-            if not CONSTANT_CHECKS[guard[0]](float(expr)):  # degenerate everywhere: a derivation error
+            if not CONSTANT_CHECKS[guard[0]](float(expr), *guard[2:]):  # degenerate everywhere: a derivation error
                 raise ValueError(f"{name} = {expr} always fails its check: {guard[1]}")
             return expr
         if rule is None:
@@ -220,11 +227,13 @@ class Graph:
             self._attach_guard(node, guard)
         return symbol
 
-    def _attach_guard(self, node: Node, guard: tuple[str, str]) -> None:
-        condition, message = guard
+    def _attach_guard(self, node: Node, guard: tuple) -> None:
+        condition, message, *bound = guard
         if condition not in GUARD_CONDITIONS:
             raise ValueError(f"unknown guard condition {condition!r}")
-        node.guard = Guard(len(self.guards) + 1, node.symbol, condition, message)
+        if ("{1}" in GUARD_CONDITIONS[condition]) != bool(bound) or not all(math.isfinite(b) for b in bound):
+            raise ValueError(f"guard {condition!r} of {node.symbol}: a finite bound exactly where it compares with one")
+        node.guard = Guard(len(self.guards) + 1, node.symbol, condition, message, float(bound[0]) if bound else None)
         self.guards.append(node.guard)
 
     def _reuse_roots(self, expr: sp.Expr) -> sp.Expr:

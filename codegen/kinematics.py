@@ -296,7 +296,19 @@ def leg_state(
         length = link.length
         if telescopic:
             length = g.define(f"length_{name}", sp.sqrt(vector.dot(vector)))
-        unit = g.define_xyz(f"u_{name}", vector / length)
+        unit_x = g.define(
+            f"u_{name}_x",
+            vector[0] / length,
+            guard=(
+                "at_most",
+                f"link {name}: ill-conditioned leg, within 1/{model.geometry.leg_condition:g} of perpendicular to its "
+                "track (its rates and forces would be rounding noise)",
+                -1.0 / model.geometry.leg_condition,
+            ),
+        )
+        unit = sp.Matrix(
+            [unit_x, g.define(f"u_{name}_y", vector[1] / length), g.define(f"u_{name}_z", vector[2] / length)]
+        )
         cphi = g.define(
             f"cphi_{name}",
             sp.sqrt(unit[1] ** 2 + unit[2] ** 2),

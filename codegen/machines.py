@@ -215,7 +215,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
                 Argument.of("ry", [pose.ry], (1,), "platform rotation rY; rad"),
                 Argument.of(
                     "link_x",
-                    [legs[k].vector[0] for k in LINKS],
+                    [legs[k].unit[0] * legs[k].length for k in LINKS],  # through u_x: its conditioning guard
                     (6,),
                     "X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m",
                 ),

@@ -122,8 +122,8 @@ def test_every_path_form_resolves_to_a_checked_file(tmp_path):
         (tmp_path / "nothing", r"^geometry: no geometry file .*nothing \(looked for .*nothing.toml\)"),
         ("no_such_geometry", r"^geometry: no geometry file no_such_geometry"),
         (tmp_path, r"^geometry: .* is a folder"),
-        ("", r"^geometry: expected a geometry file path"),
-        (3, r"^geometry: expected a geometry file path"),
+        ("", r"^geometry: expected a (geometry file path|path to a geometry file)"),
+        (3, r"^geometry: expected a (geometry file path|path to a geometry file)"),
     ):
         with pytest.raises(ValueError, match=missing and message or message):
             gt.Gantry3(geometry=missing)
@@ -205,3 +205,66 @@ def test_identify_on_three_samples_names_what_is_missing():
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match=r"^data: 9 equations \(samples × actuators\) for \d+ base parameters"):
             gid.identify(m, data)
+
+
+# -- 5. near-singular legs -----------------------------------------------------------------------------
+def _reach_boundary(machine, start, direction) -> float:
+    """The largest s with ``start + s·direction`` accepted by the IK (bisection on the raw kernel)."""
+    kernels = machine.numba_kernels
+    out = (np.empty(machine.dof), np.empty(1), np.empty(6), np.empty(6))
+
+    def ok(s: float) -> bool:
+        return kernels.ik(np.asarray(start + s * direction, dtype=np.float64), *out) == 0
+
+    lo, hi = 0.0, 1.0
+    assert ok(lo) and not ok(hi)
+    for _ in range(80):
+        lo, hi = (0.5 * (lo + hi), hi) if ok(0.5 * (lo + hi)) else (lo, 0.5 * (lo + hi))
+    return lo
+
+
+def test_ill_conditioned_legs_are_refused_in_every_backend():
+    """Towards link F's reach the carriage runs perpendicular to its track: the kernels stop at a
+    leg condition number of 1e4 (|u_x| = 1e-4) with their own status, in Numba and C alike,
+    where the forces with nonzero rates had been rounding noise; just inside they agree."""
+    numba, c = gt.Gantry3(), gt.Gantry3(backend="c")
+    start, down = np.array([1.0, 0.3, 1.0]), np.array([0.0, 0.0, -1.0])
+    edge = _reach_boundary(numba, start, down)
+    rates = (np.array([0.3, -0.2, 0.1]), np.array([1.0, 2.0, -1.0]))
+    beyond = start + (edge + 1e-12) * down
+    for machine in (numba, c):
+        with pytest.raises(ValueError, match=r"^x: sample 0 cannot be handled: link F: ill-conditioned leg"):
+            machine.inverse_dynamics(beyond, *rates)
+        with pytest.raises(ValueError, match=r"ill-conditioned leg"):
+            machine.inverse_kinematics(beyond)
+    phi = numba.inverse_kinematics(start + edge * down, full=True).phi
+    assert np.abs(np.sin(phi)).min() == pytest.approx(1e-4, rel=1e-3)  # the bound, u_x = sin(phi)
+    inside = start + (edge - 1e-6) * down
+    a, b = numba.inverse_dynamics(inside, *rates), c.inverse_dynamics(inside, *rates)
+    assert np.isfinite(a).all() and np.abs(a - b).max() < 1e-12 * np.abs(a).max()
+
+
+def test_the_leg_condition_limit_is_configurable_and_checked():
+    limits = TEXT.replace("[workspace]", "[limits]\nleg_condition = 1e6\n\n[workspace]", 1)
+    assert parse_geometry(limits, Path("g.toml")).leg_condition == 1e6
+    assert parse_geometry(TEXT, Path("g.toml")).leg_condition == 1e4
+    for bad, message in (
+        ("leg_condition = 2", r"^limits.leg_condition: must be at least 10"),
+        ("leg_condition = -1e5", r"^limits.leg_condition: must be positive"),
+        ("leg = 1e5", r"^limits: unknown field\(s\) leg"),
+    ):
+        with pytest.raises(GeometryError, match=message):
+            parse_geometry(TEXT.replace("[workspace]", f"[limits]\n{bad}\n\n[workspace]", 1), Path("g.toml"))
+
+
+def test_a_bounded_guard_prints_its_bound_and_needs_one():
+    from codegen.graph import Graph
+
+    g = Graph()
+    x = g.leaf("x")
+    node = g.define("u", x / 2, guard=("at_most", "too close", -1e-4))
+    assert g.nodes[node].guard.test == "u <= -0.0001"
+    with pytest.raises(ValueError, match="a finite bound exactly where it compares with one"):
+        g.define("v", x / 3, guard=("at_most", "no bound"))
+    with pytest.raises(ValueError, match="a finite bound exactly where it compares with one"):
+        g.define("w", x / 5, guard=("negative", "bound not used", 1.0))

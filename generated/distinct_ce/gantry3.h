@@ -31,21 +31,25 @@ extern "C" {
 #define GANTRY3_STATUS_3 3 /* platform rotation rY above 0 */
 #define GANTRY3_STATUS_4 4 /* links C/E are degenerate at this pose (q3 undetermined) */
 #define GANTRY3_STATUS_5 5 /* link C: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_6 6 /* link C is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_7 7 /* link E: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_8 8 /* link E is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_9 9 /* singular C/E configuration (rY not locally determined) */
-#define GANTRY3_STATUS_10 10 /* link F cannot reach track 1 (negative square-root argument) */
-#define GANTRY3_STATUS_11 11 /* link A cannot reach track 2 (negative square-root argument) */
-#define GANTRY3_STATUS_12 12 /* link A: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_13 13 /* link A is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_14 14 /* link F: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_15 15 /* link F is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_16 16 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY3_STATUS_17 17 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY3_STATUS_18 18 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY3_STATUS_19 19 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY3_STATUS_20 20 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_6 6 /* link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_7 7 /* link C is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_8 8 /* link E: its carriage must be ahead of its platform joint in +X */
+#define GANTRY3_STATUS_9 9 /* link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_10 10 /* link E is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_11 11 /* singular C/E configuration (rY not locally determined) */
+#define GANTRY3_STATUS_12 12 /* link F cannot reach track 1 (negative square-root argument) */
+#define GANTRY3_STATUS_13 13 /* link A cannot reach track 2 (negative square-root argument) */
+#define GANTRY3_STATUS_14 14 /* link A: its carriage must be ahead of its platform joint in +X */
+#define GANTRY3_STATUS_15 15 /* link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_16 16 /* link A is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_17 17 /* link F: its carriage must be ahead of its platform joint in +X */
+#define GANTRY3_STATUS_18 18 /* link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_19 19 /* link F is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_20 20 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY3_STATUS_21 21 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY3_STATUS_22 22 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_23 23 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_24 24 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY3_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY3_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 

@@ -26,21 +26,25 @@ STATUS = {
     3: 'platform rotation rY above 0',
     4: 'links C/E are degenerate at this pose (q3 undetermined)',
     5: 'link C: its carriage must be ahead of its platform joint in +X',
-    6: 'link C is parallel to its track (singular leg)',
-    7: 'link E: its carriage must be ahead of its platform joint in +X',
-    8: 'link E is parallel to its track (singular leg)',
-    9: 'singular C/E configuration (rY not locally determined)',
-    10: 'link F cannot reach track 1 (negative square-root argument)',
-    11: 'link A cannot reach track 2 (negative square-root argument)',
-    12: 'link A: its carriage must be ahead of its platform joint in +X',
-    13: 'link A is parallel to its track (singular leg)',
-    14: 'link F: its carriage must be ahead of its platform joint in +X',
-    15: 'link F is parallel to its track (singular leg)',
-    16: 'singular pose (the robot Jacobian does not exist)',
-    17: 'singular pose (the robot Jacobian does not exist)',
-    18: 'mass matrix singular (a numerically degenerate pose)',
-    19: 'mass matrix singular (a numerically degenerate pose)',
-    20: 'mass matrix singular (a numerically degenerate pose)',
+    6: 'link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    7: 'link C is parallel to its track (singular leg)',
+    8: 'link E: its carriage must be ahead of its platform joint in +X',
+    9: 'link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    10: 'link E is parallel to its track (singular leg)',
+    11: 'singular C/E configuration (rY not locally determined)',
+    12: 'link F cannot reach track 1 (negative square-root argument)',
+    13: 'link A cannot reach track 2 (negative square-root argument)',
+    14: 'link A: its carriage must be ahead of its platform joint in +X',
+    15: 'link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    16: 'link A is parallel to its track (singular leg)',
+    17: 'link F: its carriage must be ahead of its platform joint in +X',
+    18: 'link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    19: 'link F is parallel to its track (singular leg)',
+    20: 'singular pose (the robot Jacobian does not exist)',
+    21: 'singular pose (the robot Jacobian does not exist)',
+    22: 'mass matrix singular (a numerically degenerate pose)',
+    23: 'mass matrix singular (a numerically degenerate pose)',
+    24: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -278,24 +282,28 @@ def ik(x, q, ry, phi, theta):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -304,42 +312,46 @@ def ik(x, q, ry, phi, theta):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- passive_joint_angles --
     phi_A = math.atan2(u_A_x, cphi_A)
@@ -482,45 +494,57 @@ def actuator_positions(x, q, ry, link_x):
     d_C_x = r_C_x + t20
     if not (d_C_x < 0.0):
         return 5
+    u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     r_E_x = -t18 - t19
     d_E_x = r_E_x + t20
     if not (d_E_x < 0.0):
-        return 7
+        return 8
+    u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     t21 = 0.08*s_rY
     t22 = 0.08*c_rY
     t23 = Z + t22 - 1.6
     reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t21 + t23)*(-t21 + t23)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t24 = X + t21
     q1 = reach_F + t22 + t24
     reach_arg_A = -(t23*t23) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t24
     r_A_x = t21
     r_A_z = t22
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
+    u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     r_F_x = r_A_x + r_A_z
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
+    u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
 
     # -- outputs --
     q[0] = q1
     q[1] = q2
     q[2] = q3
     ry[0] = rY
-    link_x[0] = d_A_x
-    link_x[1] = d_A_x
-    link_x[2] = d_C_x
-    link_x[3] = d_C_x
-    link_x[4] = d_E_x
-    link_x[5] = d_F_x
+    link_x[0] = 1.25*u_A_x
+    link_x[1] = 1.25*u_A_x
+    link_x[2] = 1.25*u_C_x
+    link_x[3] = 1.25*u_C_x
+    link_x[4] = 1.25*u_E_x
+    link_x[5] = 1.09*u_F_x
     return 0
 
 
@@ -791,29 +815,33 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -822,42 +850,46 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     r_A_z_prY = -0.08*s_rY
@@ -960,13 +992,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t62
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- assembly --
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1335,29 +1367,33 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -1366,42 +1402,46 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -1466,13 +1506,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -1771,29 +1811,33 @@ def regressor(x, xd, xdd, phi):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -1802,42 +1846,46 @@ def regressor(x, xd, xdd, phi):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -1902,13 +1950,13 @@ def regressor(x, xd, xdd, phi):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -2426,29 +2474,33 @@ def regressor_barycentric(x, xd, xdd, phi):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -2457,42 +2509,46 @@ def regressor_barycentric(x, xd, xdd, phi):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -2557,13 +2613,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -3568,29 +3624,33 @@ def mass_matrix(x, theta, mass):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -3599,42 +3659,46 @@ def mass_matrix(x, theta, mass):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -3721,7 +3785,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 18
+        return 22
     t55 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
     t56 = K0_AB*dq2_dY
@@ -3984,29 +4048,33 @@ def coriolis_matrix(x, xd, theta, coriolis):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -4015,42 +4083,46 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -4660,29 +4732,33 @@ def gravity(x, theta, g):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -4691,42 +4767,46 @@ def gravity(x, theta, g):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -4952,29 +5032,33 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -4983,42 +5067,46 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -5157,7 +5245,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 18
+        return 22
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -5558,29 +5646,33 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -5589,42 +5681,46 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -5689,13 +5785,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -5792,7 +5888,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 18
+        return 22
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -6310,29 +6406,33 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -6341,42 +6441,46 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -6441,13 +6545,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -6524,7 +6628,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 18
+        return 22
     t57 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
     t58 = K0_AB*dq2_dY
@@ -7258,29 +7362,33 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -7289,42 +7397,46 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 15
+        return 19
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -7463,7 +7575,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 18
+        return 22
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -7708,14 +7820,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 19
+        return 23
     t122 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 20
+        return 24
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     inv_M_U_2_2 = (1.0/(M_U_2_2))
@@ -7855,20 +7967,22 @@ def joint_motion(x, qd, qdd, xd, xdd):
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -7877,34 +7991,38 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 14
+        return 17
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 18
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
 
@@ -7932,13 +8050,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 16
+        return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 17
+        return 21
 
     # -- assembly --
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))

@@ -26,29 +26,35 @@ STATUS = {
     3: 'platform rotation rY above 0',
     4: 'links C/E are degenerate at this pose (q3 undetermined)',
     5: 'link C: its carriage must be ahead of its platform joint in +X',
-    6: 'link C is parallel to its track (singular leg)',
-    7: 'link E: its carriage must be ahead of its platform joint in +X',
-    8: 'link E is parallel to its track (singular leg)',
-    9: 'singular C/E configuration (rY not locally determined)',
-    10: 'link F cannot reach track 1 (negative square-root argument)',
-    11: 'link A cannot reach track 2 (negative square-root argument)',
-    12: 'link A: its carriage must be ahead of its platform joint in +X',
-    13: 'link A is parallel to its track (singular leg)',
-    14: 'link B: its carriage must be ahead of its platform joint in +X',
-    15: 'link B is parallel to its track (singular leg)',
-    16: 'link D: its carriage must be ahead of its platform joint in +X',
-    17: 'link D is parallel to its track (singular leg)',
-    18: 'link F: its carriage must be ahead of its platform joint in +X',
-    19: 'link F is parallel to its track (singular leg)',
-    20: 'singular pose (the robot Jacobian does not exist)',
-    21: 'singular pose (the robot Jacobian does not exist)',
-    22: 'singular pose (the robot Jacobian does not exist)',
-    23: 'singular pose (the robot Jacobian does not exist)',
-    24: 'mass matrix singular (a numerically degenerate pose)',
-    25: 'mass matrix singular (a numerically degenerate pose)',
-    26: 'mass matrix singular (a numerically degenerate pose)',
-    27: 'mass matrix singular (a numerically degenerate pose)',
-    28: 'mass matrix singular (a numerically degenerate pose)',
+    6: 'link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    7: 'link C is parallel to its track (singular leg)',
+    8: 'link E: its carriage must be ahead of its platform joint in +X',
+    9: 'link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    10: 'link E is parallel to its track (singular leg)',
+    11: 'singular C/E configuration (rY not locally determined)',
+    12: 'link F cannot reach track 1 (negative square-root argument)',
+    13: 'link A cannot reach track 2 (negative square-root argument)',
+    14: 'link A: its carriage must be ahead of its platform joint in +X',
+    15: 'link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    16: 'link A is parallel to its track (singular leg)',
+    17: 'link B: its carriage must be ahead of its platform joint in +X',
+    18: 'link B: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    19: 'link B is parallel to its track (singular leg)',
+    20: 'link D: its carriage must be ahead of its platform joint in +X',
+    21: 'link D: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    22: 'link D is parallel to its track (singular leg)',
+    23: 'link F: its carriage must be ahead of its platform joint in +X',
+    24: 'link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    25: 'link F is parallel to its track (singular leg)',
+    26: 'singular pose (the robot Jacobian does not exist)',
+    27: 'singular pose (the robot Jacobian does not exist)',
+    28: 'singular pose (the robot Jacobian does not exist)',
+    29: 'singular pose (the robot Jacobian does not exist)',
+    30: 'mass matrix singular (a numerically degenerate pose)',
+    31: 'mass matrix singular (a numerically degenerate pose)',
+    32: 'mass matrix singular (a numerically degenerate pose)',
+    33: 'mass matrix singular (a numerically degenerate pose)',
+    34: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -344,25 +350,29 @@ def ik(x, q, ry, phi, theta):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t46 - t47
     r_E_y = -t48 - t49
     r_E_z = -t50 - t51
     d_E_x = r_E_x + t52
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     t53 = 0.2*R_1_1
     t54 = 0.08*R_1_2
     t55 = 0.08*R_1_0 + t53 + t54
@@ -373,7 +383,7 @@ def ik(x, q, ry, phi, theta):
     t60 = 0.08*R_2_0 + t58 + t59
     reach_arg_F = -((t55 + t56)*(t55 + t56)) - ((t57 + t60)*(t57 + t60)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t61 = 0.2*R_0_1
     t62 = 0.08*R_0_2
@@ -385,7 +395,7 @@ def ik(x, q, ry, phi, theta):
     t67 = -0.08*R_2_2 + t66
     reach_arg_A = -((Z - t67 - 1.6)*(Z - t67 - 1.6)) - ((t54 - t64 + t65)*(t54 - t64 + t65)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t68 = 0.1*R_0_1
     q2 = X + reach_A + t62 - t68
@@ -395,61 +405,69 @@ def ik(x, q, ry, phi, theta):
     t69 = X - q2
     d_A_x = r_A_x + t69
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t65
     d_A_z = r_A_z + t57
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t62 + t68
     r_B_y = t54 + t64
     r_B_z = t59 + t66
     d_B_x = r_B_x + t69
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t57
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t46 - t47 - t61
     r_D_y = t48 - t49 - t53
     r_D_z = t50 - t51 - t58
     d_D_x = r_D_x + t52
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t63
     r_F_y = t55
     r_F_z = t60
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t56
     d_F_z = r_F_z + t57
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- passive_joint_angles --
     phi_A = math.atan2(u_A_x, cphi_A)
@@ -653,10 +671,16 @@ def actuator_positions(x, q, ry, link_x):
     d_C_x = r_C_x + t48
     if not (d_C_x < 0.0):
         return 5
+    u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     r_E_x = -t46 - t47
     d_E_x = r_E_x + t48
     if not (d_E_x < 0.0):
-        return 7
+        return 8
+    u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     t49 = 0.2*R_1_1
     t50 = 0.08*R_1_2
     t51 = Y + t50
@@ -665,7 +689,7 @@ def actuator_positions(x, q, ry, link_x):
     t54 = Z - 1.6
     reach_arg_F = -((0.08*R_1_0 + t49 + t51 - 0.95)*(0.08*R_1_0 + t49 + t51 - 0.95)) - ((0.08*R_2_0 + t52 + t53 + t54)*(0.08*R_2_0 + t52 + t53 + t54)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t55 = 0.2*R_0_1
     t56 = 0.08*R_0_2
@@ -675,7 +699,7 @@ def actuator_positions(x, q, ry, link_x):
     t59 = 0.1*R_2_1
     reach_arg_A = -((t51 - t58 + 0.45)*(t51 - t58 + 0.45)) - ((0.08*R_2_2 + Z - t59 - 1.6)*(0.08*R_2_2 + Z - t59 - 1.6)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t60 = 0.1*R_0_1
     q2 = X + reach_A + t56 - t60
@@ -683,29 +707,43 @@ def actuator_positions(x, q, ry, link_x):
     t61 = X - q2
     d_A_x = r_A_x + t61
     if not (d_A_x < 0.0):
-        return 12
+        return 14
+    u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     r_B_x = t56 + t60
     r_B_y = t50 + t58
     r_B_z = t52 + t59
     d_B_x = r_B_x + t61
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t54
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
+    inv_length_B = (1.0/(length_B))
+    u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     r_D_x = t46 - t47 - t55
     r_D_y = 0.12*R_1_0 - 0.1*R_1_2 - t49
     r_D_z = 0.12*R_2_0 - 0.1*R_2_2 - t53
     d_D_x = r_D_x + t48
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
+    inv_length_D = (1.0/(length_D))
+    u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     r_F_x = t57
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
+    u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
 
     # -- outputs --
     q[0] = q1
@@ -714,12 +752,12 @@ def actuator_positions(x, q, ry, link_x):
     q[3] = length_B
     q[4] = length_D
     ry[0] = rY
-    link_x[0] = d_A_x
-    link_x[1] = d_B_x
-    link_x[2] = d_C_x
-    link_x[3] = d_D_x
-    link_x[4] = d_E_x
-    link_x[5] = d_F_x
+    link_x[0] = 1.25*u_A_x
+    link_x[1] = length_B*u_B_x
+    link_x[2] = 1.25*u_C_x
+    link_x[3] = length_D*u_D_x
+    link_x[4] = 1.25*u_E_x
+    link_x[5] = 1.09*u_F_x
     return 0
 
 
@@ -1218,30 +1256,34 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -1252,7 +1294,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -1264,7 +1306,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -1274,61 +1316,69 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -1598,7 +1648,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq5_drZ = axis_rZ_y*t168 + c_rX*t169 + rY_drZ*t170 - t162*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -1606,7 +1656,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1614,13 +1664,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- assembly --
     inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
@@ -2207,30 +2257,34 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -2241,7 +2295,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -2253,7 +2307,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -2263,61 +2317,69 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -2439,7 +2501,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -2447,7 +2509,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -2455,13 +2517,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -2986,30 +3048,34 @@ def regressor(x, xd, xdd, phi):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -3020,7 +3086,7 @@ def regressor(x, xd, xdd, phi):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -3032,7 +3098,7 @@ def regressor(x, xd, xdd, phi):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -3042,61 +3108,69 @@ def regressor(x, xd, xdd, phi):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -3218,7 +3292,7 @@ def regressor(x, xd, xdd, phi):
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -3226,7 +3300,7 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -3234,13 +3308,13 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -4296,30 +4370,34 @@ def regressor_barycentric(x, xd, xdd, phi):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -4330,7 +4408,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -4342,7 +4420,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -4352,61 +4430,69 @@ def regressor_barycentric(x, xd, xdd, phi):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -4528,7 +4614,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -4536,7 +4622,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -4544,13 +4630,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -7424,30 +7510,34 @@ def mass_matrix(x, theta, mass):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -7458,7 +7548,7 @@ def mass_matrix(x, theta, mass):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -7470,7 +7560,7 @@ def mass_matrix(x, theta, mass):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -7480,61 +7570,69 @@ def mass_matrix(x, theta, mass):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -7689,7 +7787,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t126 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t126
@@ -8397,30 +8495,34 @@ def coriolis_matrix(x, xd, theta, coriolis):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -8431,7 +8533,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -8443,7 +8545,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -8453,61 +8555,69 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -10159,30 +10269,34 @@ def gravity(x, theta, g):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -10193,7 +10307,7 @@ def gravity(x, theta, g):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -10205,7 +10319,7 @@ def gravity(x, theta, g):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -10215,61 +10329,69 @@ def gravity(x, theta, g):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -10616,30 +10738,34 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -10650,7 +10776,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -10662,7 +10788,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -10672,61 +10798,69 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -10995,7 +11129,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t156
@@ -11974,30 +12108,34 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -12008,7 +12146,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -12020,7 +12158,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -12030,61 +12168,69 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -12206,7 +12352,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -12214,7 +12360,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -12222,13 +12368,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -12421,7 +12567,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t156
@@ -13831,30 +13977,34 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -13865,7 +14015,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -13877,7 +14027,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -13887,61 +14037,69 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -14063,7 +14221,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -14071,7 +14229,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -14079,13 +14237,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -14238,7 +14396,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t134 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t134
@@ -16534,30 +16692,34 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t48 - t49
     r_E_y = -t50 - t51
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -16568,7 +16730,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -16580,7 +16742,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -16590,61 +16752,69 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t64 + t70
     r_B_y = t56 + t66
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t48 - t49 - t63
     r_D_y = t50 - t51 - t55
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t65
     r_F_y = t57
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -16913,7 +17083,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t156
@@ -17653,7 +17823,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 25
+        return 31
     t370 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t370
     t371 = -F_total_Y_dddrX
@@ -17666,7 +17836,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t372)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 26
+        return 32
     t373 = -F_total_Z_dddrX
     M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t373
     t374 = -F_total_Z_dddrZ
@@ -17676,14 +17846,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t374)
     M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3
     if not (M_U_3_3 != 0.0):
-        return 27
+        return 33
     t375 = -F_total_rX_dddrZ
     M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t375
     inv_M_U_3_3 = (1.0/(M_U_3_3))
     M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t375)
     M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4
     if not (M_U_4_4 != 0.0):
-        return 28
+        return 34
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     xdd_fwd_3 = -M_L_3_0*fd_rhs_0 - M_L_3_1*xdd_fwd_1 - M_L_3_2*xdd_fwd_2 + fd_rhs_3
@@ -17893,6 +18063,8 @@ def joint_motion(x, qd, qdd, xd, xdd):
     d_C_y = Y + r_C_y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     r_E_x = -t48 - t49
@@ -17900,14 +18072,14 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_E_z = -t52 - t53
     d_E_x = r_E_x + t54
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = Y + r_E_y - 0.2
     d_E_z = Z + r_E_z
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
     t57 = 0.08*R_1_0 + t55 + t56
@@ -17918,7 +18090,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t62 = 0.08*R_2_0 + t60 + t61
     reach_arg_F = -((t57 + t58)*(t57 + t58)) - ((t59 + t62)*(t59 + t62)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t63 = 0.2*R_0_1
     t64 = 0.08*R_0_2
@@ -17930,7 +18102,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t69 = -0.08*R_2_2 + t68
     reach_arg_A = -((Z - t69 - 1.6)*(Z - t69 - 1.6)) - ((t56 - t66 + t67)*(t56 - t66 + t67)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t70 = 0.1*R_0_1
     q2 = X + reach_A + t64 - t70
@@ -17940,10 +18112,12 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t71 = X - q2
     d_A_x = r_A_x + t71
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t67
     d_A_z = r_A_z + t59
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_B_x = t64 + t70
@@ -17951,12 +18125,14 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_B_z = t61 + t68
     d_B_x = r_B_x + t71
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t59
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     r_D_x = t48 - t49 - t63
@@ -17964,12 +18140,14 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_D_z = t52 - t53 - t60
     d_D_x = r_D_x + t54
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.1
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     r_F_x = t65
@@ -17977,10 +18155,12 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_F_z = t62
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t58
     d_F_z = r_F_z + t59
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
 
@@ -18049,7 +18229,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq5_drZ = axis_rZ_y*t93 + c_rX*t94 + rY_drZ*t95 - t87*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -18057,7 +18237,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -18065,13 +18245,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- assembly --
     inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))

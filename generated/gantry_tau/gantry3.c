@@ -25,28 +25,36 @@ const char *gantry3_status_message(int status)
     case 7:
         return "link A: its carriage must be ahead of its platform joint in +X";
     case 8:
-        return "link A is parallel to its track (singular leg)";
+        return "link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)";
     case 9:
-        return "link C: its carriage must be ahead of its platform joint in +X";
+        return "link A is parallel to its track (singular leg)";
     case 10:
-        return "link C is parallel to its track (singular leg)";
+        return "link C: its carriage must be ahead of its platform joint in +X";
     case 11:
-        return "link E: its carriage must be ahead of its platform joint in +X";
+        return "link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)";
     case 12:
-        return "link E is parallel to its track (singular leg)";
+        return "link C is parallel to its track (singular leg)";
     case 13:
-        return "link F: its carriage must be ahead of its platform joint in +X";
+        return "link E: its carriage must be ahead of its platform joint in +X";
     case 14:
-        return "link F is parallel to its track (singular leg)";
+        return "link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)";
     case 15:
-        return "singular pose (the robot Jacobian does not exist)";
+        return "link E is parallel to its track (singular leg)";
     case 16:
-        return "singular pose (the robot Jacobian does not exist)";
+        return "link F: its carriage must be ahead of its platform joint in +X";
     case 17:
-        return "mass matrix singular (a numerically degenerate pose)";
+        return "link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)";
     case 18:
-        return "mass matrix singular (a numerically degenerate pose)";
+        return "link F is parallel to its track (singular leg)";
     case 19:
+        return "singular pose (the robot Jacobian does not exist)";
+    case 20:
+        return "singular pose (the robot Jacobian does not exist)";
+    case 21:
+        return "mass matrix singular (a numerically degenerate pose)";
+    case 22:
+        return "mass matrix singular (a numerically degenerate pose)";
+    case 23:
         return "mass matrix singular (a numerically degenerate pose)";
     case 101:
         return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
@@ -101,10 +109,11 @@ int gantry3_ik(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *G
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -113,35 +122,38 @@ int gantry3_ik(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *G
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- passive_joint_angles -- */
     const double phi_A = atan2(u_A_x, cphi_A);
@@ -220,30 +232,38 @@ int gantry3_actuator_positions(const double *GTAU_RESTRICT x, double *GTAU_RESTR
     const double r_A_z = t1;
     const double d_A_x = X - q2 + r_A_x;
     if (!(d_A_x < 0.0)) return 7;
+    const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double t4 = 0.12*c_rY;
     const double t5 = 0.1*s_rY;
     const double r_C_x = t4 - t5;
     const double t6 = X - q3;
     const double d_C_x = r_C_x + t6;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
+    const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double r_E_x = -t4 - t5;
     const double d_E_x = r_E_x + t6;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
+    const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double r_F_x = r_A_x + r_A_z;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
+    const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
 
     /* -- outputs -- */
     q[0] = q1;
     q[1] = q2;
     q[2] = q3;
     ry[0] = rY;
-    link_x[0] = d_A_x;
-    link_x[1] = d_A_x;
-    link_x[2] = d_C_x;
-    link_x[3] = d_C_x;
-    link_x[4] = d_E_x;
-    link_x[5] = d_F_x;
+    link_x[0] = 1.25*u_A_x;
+    link_x[1] = 1.25*u_A_x;
+    link_x[2] = 1.25*u_C_x;
+    link_x[3] = 1.25*u_C_x;
+    link_x[4] = 1.25*u_E_x;
+    link_x[5] = 1.09*u_F_x;
     return 0;
 }
 
@@ -421,10 +441,11 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -433,35 +454,38 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double r_A_z_prY = -0.08*s_rY;
@@ -565,12 +589,12 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t45;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t45;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- assembly -- */
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -868,10 +892,11 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -880,35 +905,38 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -976,12 +1004,12 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -1220,10 +1248,11 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -1232,35 +1261,38 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -1328,12 +1360,12 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -1794,10 +1826,11 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -1806,35 +1839,38 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -1902,12 +1938,12 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -2857,10 +2893,11 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -2869,35 +2906,38 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -2987,7 +3027,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 17;
+    if (!(F_total_X_dddX != 0.0)) return 21;
     const double t39 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     const double t40 = K0_AB*dq2_dY;
@@ -3190,10 +3230,11 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -3202,35 +3243,38 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -3733,10 +3777,11 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -3745,35 +3790,38 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -3938,10 +3986,11 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -3950,35 +3999,38 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -4125,7 +4177,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 17;
+    if (!(F_total_X_dddX != 0.0)) return 21;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -4457,10 +4509,11 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -4469,35 +4522,38 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -4565,12 +4621,12 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -4671,7 +4727,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 17;
+    if (!(F_total_X_dddX != 0.0)) return 21;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -5115,10 +5171,11 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -5127,35 +5184,38 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -5223,12 +5283,12 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -5311,7 +5371,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 17;
+    if (!(F_total_X_dddX != 0.0)) return 21;
     const double t39 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     const double t40 = K0_AB*dq2_dY;
@@ -5909,10 +5969,11 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    if (!(cphi_A > 0.0)) return 8;
+    if (!(cphi_A > 0.0)) return 9;
     const double t9 = 0.12*c_rY;
     const double t10 = 0.1*s_rY;
     const double r_C_x = -t10 + t9;
@@ -5921,35 +5982,38 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double r_C_z = -t11 - t12;
     const double t13 = X - q3;
     const double d_C_x = r_C_x + t13;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double t14 = (u_C_y*u_C_y);
     const double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    if (!(cphi_C > 0.0)) return 10;
+    if (!(cphi_C > 0.0)) return 12;
     const double r_E_x = -t10 - t9;
     const double r_E_z = -t11 + t12;
     const double d_E_x = r_E_x + t13;
-    if (!(d_E_x < 0.0)) return 11;
+    if (!(d_E_x < 0.0)) return 13;
     const double d_E_z = Z + r_E_z;
     const double u_E_x = 0.8*d_E_x;
+    if (!(u_E_x <= -0.0001)) return 14;
     const double u_E_z = 0.8*d_E_z;
     const double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    if (!(cphi_E > 0.0)) return 12;
+    if (!(cphi_E > 0.0)) return 15;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
     const double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    if (!(cphi_F > 0.0)) return 14;
+    if (!(cphi_F > 0.0)) return 18;
 
     /* -- jacobians -- */
     const double inv_cphi_A = (1.0/(cphi_A));
@@ -6096,7 +6160,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 17;
+    if (!(F_total_X_dddX != 0.0)) return 21;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -6342,13 +6406,13 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     const double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     const double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    if (!(M_U_1_1 != 0.0)) return 18;
+    if (!(M_U_1_1 != 0.0)) return 22;
     const double t103 = -F_total_Y_dddZ;
     const double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103;
     const double inv_M_U_1_1 = (1.0/(M_U_1_1));
     const double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103);
     const double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    if (!(M_U_2_2 != 0.0)) return 19;
+    if (!(M_U_2_2 != 0.0)) return 23;
     const double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     const double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     const double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -6422,24 +6486,27 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double d_A_y = t8;
     const double d_A_z = r_A_z + t5;
     const double u_A_x = 0.8*d_A_x;
+    if (!(u_A_x <= -0.0001)) return 8;
     const double u_A_y = 0.8*d_A_y;
     const double u_A_z = 0.8*d_A_z;
     const double r_C_x = 0.12*c_rY - 0.1*s_rY;
     const double r_C_z = -0.1*c_rY - 0.12*s_rY;
     const double d_C_x = X - q3 + r_C_x;
-    if (!(d_C_x < 0.0)) return 9;
+    if (!(d_C_x < 0.0)) return 10;
     const double d_C_y = t0;
     const double d_C_z = Z + r_C_z;
     const double u_C_x = 0.8*d_C_x;
+    if (!(u_C_x <= -0.0001)) return 11;
     const double u_C_y = 0.8*d_C_y;
     const double u_C_z = 0.8*d_C_z;
     const double r_F_x = r_A_x + r_A_z;
     const double r_F_z = r_A_z + t3;
     const double d_F_x = X - q1 + r_F_x;
-    if (!(d_F_x < 0.0)) return 13;
+    if (!(d_F_x < 0.0)) return 16;
     const double d_F_y = t1;
     const double d_F_z = r_F_z + t5;
     const double u_F_x = 0.9174311926605505*d_F_x;
+    if (!(u_F_x <= -0.0001)) return 17;
     const double u_F_y = 0.9174311926605505*d_F_y;
     const double u_F_z = 0.9174311926605505*d_F_z;
 
@@ -6470,12 +6537,12 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 15;
+    if (!(robot_lu_U_1_1 != 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 16;
+    if (!(robot_lu_U_2_2 != 0.0)) return 20;
 
     /* -- assembly -- */
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));

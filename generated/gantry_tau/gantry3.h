@@ -33,18 +33,22 @@ extern "C" {
 #define GANTRY3_STATUS_5 5 /* link F cannot reach track 1 (negative square-root argument) */
 #define GANTRY3_STATUS_6 6 /* link A cannot reach track 2 (negative square-root argument) */
 #define GANTRY3_STATUS_7 7 /* link A: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_8 8 /* link A is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_9 9 /* link C: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_10 10 /* link C is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_11 11 /* link E: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_12 12 /* link E is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_13 13 /* link F: its carriage must be ahead of its platform joint in +X */
-#define GANTRY3_STATUS_14 14 /* link F is parallel to its track (singular leg) */
-#define GANTRY3_STATUS_15 15 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY3_STATUS_16 16 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY3_STATUS_17 17 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY3_STATUS_18 18 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY3_STATUS_19 19 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_8 8 /* link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_9 9 /* link A is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_10 10 /* link C: its carriage must be ahead of its platform joint in +X */
+#define GANTRY3_STATUS_11 11 /* link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_12 12 /* link C is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_13 13 /* link E: its carriage must be ahead of its platform joint in +X */
+#define GANTRY3_STATUS_14 14 /* link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_15 15 /* link E is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_16 16 /* link F: its carriage must be ahead of its platform joint in +X */
+#define GANTRY3_STATUS_17 17 /* link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY3_STATUS_18 18 /* link F is parallel to its track (singular leg) */
+#define GANTRY3_STATUS_19 19 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY3_STATUS_20 20 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY3_STATUS_21 21 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_22 22 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_23 23 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY3_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY3_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 

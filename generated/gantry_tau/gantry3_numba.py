@@ -28,18 +28,22 @@ STATUS = {
     5: 'link F cannot reach track 1 (negative square-root argument)',
     6: 'link A cannot reach track 2 (negative square-root argument)',
     7: 'link A: its carriage must be ahead of its platform joint in +X',
-    8: 'link A is parallel to its track (singular leg)',
-    9: 'link C: its carriage must be ahead of its platform joint in +X',
-    10: 'link C is parallel to its track (singular leg)',
-    11: 'link E: its carriage must be ahead of its platform joint in +X',
-    12: 'link E is parallel to its track (singular leg)',
-    13: 'link F: its carriage must be ahead of its platform joint in +X',
-    14: 'link F is parallel to its track (singular leg)',
-    15: 'singular pose (the robot Jacobian does not exist)',
-    16: 'singular pose (the robot Jacobian does not exist)',
-    17: 'mass matrix singular (a numerically degenerate pose)',
-    18: 'mass matrix singular (a numerically degenerate pose)',
-    19: 'mass matrix singular (a numerically degenerate pose)',
+    8: 'link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    9: 'link A is parallel to its track (singular leg)',
+    10: 'link C: its carriage must be ahead of its platform joint in +X',
+    11: 'link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    12: 'link C is parallel to its track (singular leg)',
+    13: 'link E: its carriage must be ahead of its platform joint in +X',
+    14: 'link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    15: 'link E is parallel to its track (singular leg)',
+    16: 'link F: its carriage must be ahead of its platform joint in +X',
+    17: 'link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    18: 'link F is parallel to its track (singular leg)',
+    19: 'singular pose (the robot Jacobian does not exist)',
+    20: 'singular pose (the robot Jacobian does not exist)',
+    21: 'mass matrix singular (a numerically degenerate pose)',
+    22: 'mass matrix singular (a numerically degenerate pose)',
+    23: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -116,11 +120,13 @@ def ik(x, q, ry, phi, theta):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -130,40 +136,46 @@ def ik(x, q, ry, phi, theta):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- passive_joint_angles --
     phi_A = math.atan2(u_A_x, cphi_A)
@@ -273,33 +285,45 @@ def actuator_positions(x, q, ry, link_x):
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
         return 7
+    u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     t4 = 0.12*c_rY
     t5 = 0.1*s_rY
     r_C_x = t4 - t5
     t6 = X - q3
     d_C_x = r_C_x + t6
     if not (d_C_x < 0.0):
-        return 9
+        return 10
+    u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     r_E_x = -t4 - t5
     d_E_x = r_E_x + t6
     if not (d_E_x < 0.0):
-        return 11
+        return 13
+    u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     r_F_x = r_A_x + r_A_z
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
+    u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
 
     # -- outputs --
     q[0] = q1
     q[1] = q2
     q[2] = q3
     ry[0] = rY
-    link_x[0] = d_A_x
-    link_x[1] = d_A_x
-    link_x[2] = d_C_x
-    link_x[3] = d_C_x
-    link_x[4] = d_E_x
-    link_x[5] = d_F_x
+    link_x[0] = 1.25*u_A_x
+    link_x[1] = 1.25*u_A_x
+    link_x[2] = 1.25*u_C_x
+    link_x[3] = 1.25*u_C_x
+    link_x[4] = 1.25*u_E_x
+    link_x[5] = 1.09*u_F_x
     return 0
 
 
@@ -537,11 +561,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -551,40 +577,46 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     r_A_z_prY = -0.08*s_rY
@@ -689,13 +721,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t45
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- assembly --
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1031,11 +1063,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -1045,40 +1079,46 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -1147,13 +1187,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -1423,11 +1463,13 @@ def regressor(x, xd, xdd, phi):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -1437,40 +1479,46 @@ def regressor(x, xd, xdd, phi):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -1539,13 +1587,13 @@ def regressor(x, xd, xdd, phi):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -2035,11 +2083,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -2049,40 +2099,46 @@ def regressor_barycentric(x, xd, xdd, phi):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -2151,13 +2207,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -3133,11 +3189,13 @@ def mass_matrix(x, theta, mass):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -3147,40 +3205,46 @@ def mass_matrix(x, theta, mass):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -3271,7 +3335,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 17
+        return 21
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
     t40 = K0_AB*dq2_dY
@@ -3501,11 +3565,13 @@ def coriolis_matrix(x, xd, theta, coriolis):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -3515,40 +3581,46 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -4077,11 +4149,13 @@ def gravity(x, theta, g):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -4091,40 +4165,46 @@ def gravity(x, theta, g):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -4322,11 +4402,13 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -4336,40 +4418,46 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -4517,7 +4605,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 17
+        return 21
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -4888,11 +4976,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -4902,40 +4992,46 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -5004,13 +5100,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -5112,7 +5208,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 17
+        return 21
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -5589,11 +5685,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -5603,40 +5701,46 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -5705,13 +5809,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -5795,7 +5899,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 17
+        return 21
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
     t40 = K0_AB*dq2_dY
@@ -6425,11 +6529,13 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 8
+        return 9
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -6439,40 +6545,46 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t13 = X - q3
     d_C_x = r_C_x + t13
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 10
+        return 12
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
     if not (d_E_x < 0.0):
-        return 11
+        return 13
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 14
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 12
+        return 15
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 14
+        return 18
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -6620,7 +6732,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 17
+        return 21
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -6867,14 +6979,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 18
+        return 22
     t103 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 19
+        return 23
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     inv_M_U_2_2 = (1.0/(M_U_2_2))
@@ -6982,26 +7094,32 @@ def joint_motion(x, qd, qdd, xd, xdd):
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 8
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_C_x = 0.12*c_rY - 0.1*s_rY
     r_C_z = -0.1*c_rY - 0.12*s_rY
     d_C_x = X - q3 + r_C_x
     if not (d_C_x < 0.0):
-        return 9
+        return 10
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 11
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 13
+        return 16
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 17
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
 
@@ -7033,13 +7151,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 15
+        return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 16
+        return 20
 
     # -- assembly --
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))

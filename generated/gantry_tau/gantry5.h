@@ -31,29 +31,35 @@ extern "C" {
 #define GANTRY5_STATUS_3 3 /* platform rotation rY above 0 */
 #define GANTRY5_STATUS_4 4 /* links C/E are degenerate at this pose (q3 undetermined) */
 #define GANTRY5_STATUS_5 5 /* link C: its carriage must be ahead of its platform joint in +X */
-#define GANTRY5_STATUS_6 6 /* link C is parallel to its track (singular leg) */
-#define GANTRY5_STATUS_7 7 /* link E: its carriage must be ahead of its platform joint in +X */
-#define GANTRY5_STATUS_8 8 /* link E is parallel to its track (singular leg) */
-#define GANTRY5_STATUS_9 9 /* singular C/E configuration (rY not locally determined) */
-#define GANTRY5_STATUS_10 10 /* link F cannot reach track 1 (negative square-root argument) */
-#define GANTRY5_STATUS_11 11 /* link A cannot reach track 2 (negative square-root argument) */
-#define GANTRY5_STATUS_12 12 /* link A: its carriage must be ahead of its platform joint in +X */
-#define GANTRY5_STATUS_13 13 /* link A is parallel to its track (singular leg) */
-#define GANTRY5_STATUS_14 14 /* link B: its carriage must be ahead of its platform joint in +X */
-#define GANTRY5_STATUS_15 15 /* link B is parallel to its track (singular leg) */
-#define GANTRY5_STATUS_16 16 /* link D: its carriage must be ahead of its platform joint in +X */
-#define GANTRY5_STATUS_17 17 /* link D is parallel to its track (singular leg) */
-#define GANTRY5_STATUS_18 18 /* link F: its carriage must be ahead of its platform joint in +X */
-#define GANTRY5_STATUS_19 19 /* link F is parallel to its track (singular leg) */
-#define GANTRY5_STATUS_20 20 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY5_STATUS_21 21 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY5_STATUS_22 22 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY5_STATUS_23 23 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY5_STATUS_24 24 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY5_STATUS_25 25 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY5_STATUS_26 26 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY5_STATUS_27 27 /* mass matrix singular (a numerically degenerate pose) */
-#define GANTRY5_STATUS_28 28 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_6 6 /* link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY5_STATUS_7 7 /* link C is parallel to its track (singular leg) */
+#define GANTRY5_STATUS_8 8 /* link E: its carriage must be ahead of its platform joint in +X */
+#define GANTRY5_STATUS_9 9 /* link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY5_STATUS_10 10 /* link E is parallel to its track (singular leg) */
+#define GANTRY5_STATUS_11 11 /* singular C/E configuration (rY not locally determined) */
+#define GANTRY5_STATUS_12 12 /* link F cannot reach track 1 (negative square-root argument) */
+#define GANTRY5_STATUS_13 13 /* link A cannot reach track 2 (negative square-root argument) */
+#define GANTRY5_STATUS_14 14 /* link A: its carriage must be ahead of its platform joint in +X */
+#define GANTRY5_STATUS_15 15 /* link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY5_STATUS_16 16 /* link A is parallel to its track (singular leg) */
+#define GANTRY5_STATUS_17 17 /* link B: its carriage must be ahead of its platform joint in +X */
+#define GANTRY5_STATUS_18 18 /* link B: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY5_STATUS_19 19 /* link B is parallel to its track (singular leg) */
+#define GANTRY5_STATUS_20 20 /* link D: its carriage must be ahead of its platform joint in +X */
+#define GANTRY5_STATUS_21 21 /* link D: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY5_STATUS_22 22 /* link D is parallel to its track (singular leg) */
+#define GANTRY5_STATUS_23 23 /* link F: its carriage must be ahead of its platform joint in +X */
+#define GANTRY5_STATUS_24 24 /* link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise) */
+#define GANTRY5_STATUS_25 25 /* link F is parallel to its track (singular leg) */
+#define GANTRY5_STATUS_26 26 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY5_STATUS_27 27 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY5_STATUS_28 28 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY5_STATUS_29 29 /* singular pose (the robot Jacobian does not exist) */
+#define GANTRY5_STATUS_30 30 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_31 31 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_32 32 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_33 33 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_34 34 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY5_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 

@@ -26,29 +26,35 @@ STATUS = {
     3: 'platform rotation rY above 0',
     4: 'links C/E are degenerate at this pose (q3 undetermined)',
     5: 'link C: its carriage must be ahead of its platform joint in +X',
-    6: 'link C is parallel to its track (singular leg)',
-    7: 'link E: its carriage must be ahead of its platform joint in +X',
-    8: 'link E is parallel to its track (singular leg)',
-    9: 'singular C/E configuration (rY not locally determined)',
-    10: 'link F cannot reach track 1 (negative square-root argument)',
-    11: 'link A cannot reach track 2 (negative square-root argument)',
-    12: 'link A: its carriage must be ahead of its platform joint in +X',
-    13: 'link A is parallel to its track (singular leg)',
-    14: 'link B: its carriage must be ahead of its platform joint in +X',
-    15: 'link B is parallel to its track (singular leg)',
-    16: 'link D: its carriage must be ahead of its platform joint in +X',
-    17: 'link D is parallel to its track (singular leg)',
-    18: 'link F: its carriage must be ahead of its platform joint in +X',
-    19: 'link F is parallel to its track (singular leg)',
-    20: 'singular pose (the robot Jacobian does not exist)',
-    21: 'singular pose (the robot Jacobian does not exist)',
-    22: 'singular pose (the robot Jacobian does not exist)',
-    23: 'singular pose (the robot Jacobian does not exist)',
-    24: 'mass matrix singular (a numerically degenerate pose)',
-    25: 'mass matrix singular (a numerically degenerate pose)',
-    26: 'mass matrix singular (a numerically degenerate pose)',
-    27: 'mass matrix singular (a numerically degenerate pose)',
-    28: 'mass matrix singular (a numerically degenerate pose)',
+    6: 'link C: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    7: 'link C is parallel to its track (singular leg)',
+    8: 'link E: its carriage must be ahead of its platform joint in +X',
+    9: 'link E: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    10: 'link E is parallel to its track (singular leg)',
+    11: 'singular C/E configuration (rY not locally determined)',
+    12: 'link F cannot reach track 1 (negative square-root argument)',
+    13: 'link A cannot reach track 2 (negative square-root argument)',
+    14: 'link A: its carriage must be ahead of its platform joint in +X',
+    15: 'link A: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    16: 'link A is parallel to its track (singular leg)',
+    17: 'link B: its carriage must be ahead of its platform joint in +X',
+    18: 'link B: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    19: 'link B is parallel to its track (singular leg)',
+    20: 'link D: its carriage must be ahead of its platform joint in +X',
+    21: 'link D: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    22: 'link D is parallel to its track (singular leg)',
+    23: 'link F: its carriage must be ahead of its platform joint in +X',
+    24: 'link F: ill-conditioned leg, within 1/10000 of perpendicular to its track (its rates and forces would be rounding noise)',
+    25: 'link F is parallel to its track (singular leg)',
+    26: 'singular pose (the robot Jacobian does not exist)',
+    27: 'singular pose (the robot Jacobian does not exist)',
+    28: 'singular pose (the robot Jacobian does not exist)',
+    29: 'singular pose (the robot Jacobian does not exist)',
+    30: 'mass matrix singular (a numerically degenerate pose)',
+    31: 'mass matrix singular (a numerically degenerate pose)',
+    32: 'mass matrix singular (a numerically degenerate pose)',
+    33: 'mass matrix singular (a numerically degenerate pose)',
+    34: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -327,25 +333,29 @@ def ik(x, q, ry, phi, theta):
     d_C_y = r_C_y + t38
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t31 - t32
     r_E_y = -t33 - t34
     r_E_z = -t35 - t36
     d_E_x = r_E_x + t37
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t38
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     t39 = 0.2*R_1_1
     t40 = 0.08*R_1_2
     t41 = 0.08*R_1_0 + t39 + t40
@@ -356,7 +366,7 @@ def ik(x, q, ry, phi, theta):
     t46 = 0.08*R_2_0 + t44 + t45
     reach_arg_F = -((t41 + t42)*(t41 + t42)) - ((t43 + t46)*(t43 + t46)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t47 = 0.2*R_0_1
     t48 = 0.08*R_0_2
@@ -368,7 +378,7 @@ def ik(x, q, ry, phi, theta):
     t53 = -0.08*R_2_2 + t52
     reach_arg_A = -((Z - t53 - 1.6)*(Z - t53 - 1.6)) - ((t40 - t50 + t51)*(t40 - t50 + t51)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t54 = 0.1*R_0_1
     q2 = X + reach_A + t48 - t54
@@ -378,61 +388,69 @@ def ik(x, q, ry, phi, theta):
     t55 = X - q2
     d_A_x = r_A_x + t55
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t51
     d_A_z = r_A_z + t43
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t48 + t54
     r_B_y = t40 + t50
     r_B_z = t45 + t52
     d_B_x = r_B_x + t55
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t43
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t31 - t32 - t47
     r_D_y = t33 - t34 - t39
     r_D_z = t35 - t36 - t44
     d_D_x = r_D_x + t37
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t49
     r_F_y = t41
     r_F_z = t46
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t42
     d_F_z = r_F_z + t43
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- passive_joint_angles --
     phi_A = math.atan2(u_A_x, cphi_A)
@@ -618,10 +636,16 @@ def actuator_positions(x, q, ry, link_x):
     d_C_x = r_C_x + t33
     if not (d_C_x < 0.0):
         return 5
+    u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     r_E_x = -t31 - t32
     d_E_x = r_E_x + t33
     if not (d_E_x < 0.0):
-        return 7
+        return 8
+    u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     t34 = 0.2*R_1_1
     t35 = 0.08*R_1_2
     t36 = Y + t35
@@ -630,7 +654,7 @@ def actuator_positions(x, q, ry, link_x):
     t39 = Z - 1.6
     reach_arg_F = -((0.08*R_1_0 + t34 + t36 - 0.95)*(0.08*R_1_0 + t34 + t36 - 0.95)) - ((0.08*R_2_0 + t37 + t38 + t39)*(0.08*R_2_0 + t37 + t38 + t39)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t40 = 0.2*R_0_1
     t41 = 0.08*R_0_2
@@ -640,7 +664,7 @@ def actuator_positions(x, q, ry, link_x):
     t44 = 0.1*R_2_1
     reach_arg_A = -((t36 - t43 + 0.45)*(t36 - t43 + 0.45)) - ((0.08*R_2_2 + Z - t44 - 1.6)*(0.08*R_2_2 + Z - t44 - 1.6)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t45 = 0.1*R_0_1
     q2 = X + reach_A + t41 - t45
@@ -648,29 +672,43 @@ def actuator_positions(x, q, ry, link_x):
     t46 = X - q2
     d_A_x = r_A_x + t46
     if not (d_A_x < 0.0):
-        return 12
+        return 14
+    u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     r_B_x = t41 + t45
     r_B_y = t35 + t43
     r_B_z = t37 + t44
     d_B_x = r_B_x + t46
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t39
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
+    inv_length_B = (1.0/(length_B))
+    u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     r_D_x = t31 - t32 - t40
     r_D_y = 0.12*R_1_0 - 0.1*R_1_2 - t34
     r_D_z = 0.12*R_2_0 - 0.1*R_2_2 - t38
     d_D_x = r_D_x + t33
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
+    inv_length_D = (1.0/(length_D))
+    u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     r_F_x = t42
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
+    u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
 
     # -- outputs --
     q[0] = q1
@@ -679,12 +717,12 @@ def actuator_positions(x, q, ry, link_x):
     q[3] = length_B
     q[4] = length_D
     ry[0] = rY
-    link_x[0] = d_A_x
-    link_x[1] = d_B_x
-    link_x[2] = d_C_x
-    link_x[3] = d_D_x
-    link_x[4] = d_E_x
-    link_x[5] = d_F_x
+    link_x[0] = 1.25*u_A_x
+    link_x[1] = length_B*u_B_x
+    link_x[2] = 1.25*u_C_x
+    link_x[3] = length_D*u_D_x
+    link_x[4] = 1.25*u_E_x
+    link_x[5] = 1.09*u_F_x
     return 0
 
 
@@ -1166,30 +1204,34 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -1200,7 +1242,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -1212,7 +1254,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -1222,61 +1264,69 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -1546,7 +1596,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq5_drZ = axis_rZ_y*t154 + c_rX*t155 + rY_drZ*t156 - t148*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -1554,7 +1604,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1562,13 +1612,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- assembly --
     inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
@@ -2138,30 +2188,34 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -2172,7 +2226,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -2184,7 +2238,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -2194,61 +2248,69 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -2370,7 +2432,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -2378,7 +2440,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -2386,13 +2448,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -2900,30 +2962,34 @@ def regressor(x, xd, xdd, phi):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -2934,7 +3000,7 @@ def regressor(x, xd, xdd, phi):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -2946,7 +3012,7 @@ def regressor(x, xd, xdd, phi):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -2956,61 +3022,69 @@ def regressor(x, xd, xdd, phi):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -3132,7 +3206,7 @@ def regressor(x, xd, xdd, phi):
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -3140,7 +3214,7 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -3148,13 +3222,13 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -4193,30 +4267,34 @@ def regressor_barycentric(x, xd, xdd, phi):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -4227,7 +4305,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -4239,7 +4317,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -4249,61 +4327,69 @@ def regressor_barycentric(x, xd, xdd, phi):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -4425,7 +4511,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -4433,7 +4519,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -4441,13 +4527,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -7304,30 +7390,34 @@ def mass_matrix(x, theta, mass):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -7338,7 +7428,7 @@ def mass_matrix(x, theta, mass):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -7350,7 +7440,7 @@ def mass_matrix(x, theta, mass):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -7360,61 +7450,69 @@ def mass_matrix(x, theta, mass):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -7569,7 +7667,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t112 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t112
@@ -8260,30 +8358,34 @@ def coriolis_matrix(x, xd, theta, coriolis):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -8294,7 +8396,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -8306,7 +8408,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -8316,61 +8418,69 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -10005,30 +10115,34 @@ def gravity(x, theta, g):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -10039,7 +10153,7 @@ def gravity(x, theta, g):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -10051,7 +10165,7 @@ def gravity(x, theta, g):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -10061,61 +10175,69 @@ def gravity(x, theta, g):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -10445,30 +10567,34 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -10479,7 +10605,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -10491,7 +10617,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -10501,61 +10627,69 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -10824,7 +10958,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t142
@@ -11786,30 +11920,34 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -11820,7 +11958,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -11832,7 +11970,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -11842,61 +11980,69 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -12018,7 +12164,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -12026,7 +12172,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -12034,13 +12180,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -12233,7 +12379,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t142
@@ -13626,30 +13772,34 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -13660,7 +13810,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -13672,7 +13822,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -13682,61 +13832,69 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -13858,7 +14016,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -13866,7 +14024,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -13874,13 +14032,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -14033,7 +14191,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t120 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t120
@@ -16312,30 +16470,34 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
-        return 6
+        return 7
     r_E_x = -t33 - t34
     r_E_y = -t35 - t36
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
+    if not (u_E_x <= -0.0001):
+        return 9
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
     if not (cphi_E > 0.0):
-        return 8
+        return 10
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -16346,7 +16508,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -16358,7 +16520,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -16368,61 +16530,69 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
     if not (cphi_A > 0.0):
-        return 13
+        return 16
     r_B_x = t50 + t56
     r_B_y = t42 + t52
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     cphi_B = math.sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z))
     if not (cphi_B > 0.0):
-        return 15
+        return 19
     r_D_x = t33 - t34 - t49
     r_D_y = t35 - t36 - t41
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     cphi_D = math.sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z))
     if not (cphi_D > 0.0):
-        return 17
+        return 22
     r_F_x = t51
     r_F_y = t43
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
     if not (cphi_F > 0.0):
-        return 19
+        return 25
 
     # -- jacobians --
     axis_rZ_y = -s_rX
@@ -16691,7 +16861,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 24
+        return 30
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t142
@@ -17431,7 +17601,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 25
+        return 31
     t356 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t356
     t357 = -F_total_Y_dddrX
@@ -17444,7 +17614,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t358)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 26
+        return 32
     t359 = -F_total_Z_dddrX
     M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t359
     t360 = -F_total_Z_dddrZ
@@ -17454,14 +17624,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t360)
     M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3
     if not (M_U_3_3 != 0.0):
-        return 27
+        return 33
     t361 = -F_total_rX_dddrZ
     M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t361
     inv_M_U_3_3 = (1.0/(M_U_3_3))
     M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t361)
     M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4
     if not (M_U_4_4 != 0.0):
-        return 28
+        return 34
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     xdd_fwd_3 = -M_L_3_0*fd_rhs_0 - M_L_3_1*xdd_fwd_1 - M_L_3_2*xdd_fwd_2 + fd_rhs_3
@@ -17654,6 +17824,8 @@ def joint_motion(x, qd, qdd, xd, xdd):
     d_C_y = r_C_y + t40
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
+    if not (u_C_x <= -0.0001):
+        return 6
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     r_E_x = -t33 - t34
@@ -17661,14 +17833,14 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_E_z = -t37 - t38
     d_E_x = r_E_x + t39
     if not (d_E_x < 0.0):
-        return 7
+        return 8
     d_E_y = r_E_y + t40
     d_E_z = Z + r_E_z
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det != 0.0):
-        return 9
+        return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
     t43 = 0.08*R_1_0 + t41 + t42
@@ -17679,7 +17851,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t48 = 0.08*R_2_0 + t46 + t47
     reach_arg_F = -((t43 + t44)*(t43 + t44)) - ((t45 + t48)*(t45 + t48)) + 1.1881
     if not (reach_arg_F >= 0.0):
-        return 10
+        return 12
     reach_F = math.sqrt(reach_arg_F)
     t49 = 0.2*R_0_1
     t50 = 0.08*R_0_2
@@ -17691,7 +17863,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t55 = -0.08*R_2_2 + t54
     reach_arg_A = -((Z - t55 - 1.6)*(Z - t55 - 1.6)) - ((t42 - t52 + t53)*(t42 - t52 + t53)) + 1.5625
     if not (reach_arg_A >= 0.0):
-        return 11
+        return 13
     reach_A = math.sqrt(reach_arg_A)
     t56 = 0.1*R_0_1
     q2 = X + reach_A + t50 - t56
@@ -17701,10 +17873,12 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t57 = X - q2
     d_A_x = r_A_x + t57
     if not (d_A_x < 0.0):
-        return 12
+        return 14
     d_A_y = r_A_y + t53
     d_A_z = r_A_z + t45
     u_A_x = 0.8*d_A_x
+    if not (u_A_x <= -0.0001):
+        return 15
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_B_x = t50 + t56
@@ -17712,12 +17886,14 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_B_z = t47 + t54
     d_B_x = r_B_x + t57
     if not (d_B_x < 0.0):
-        return 14
+        return 17
     d_B_y = Y + r_B_y + 0.25
     d_B_z = r_B_z + t45
     length_B = math.sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z))
     inv_length_B = (1.0/(length_B))
     u_B_x = d_B_x*inv_length_B
+    if not (u_B_x <= -0.0001):
+        return 18
     u_B_y = d_B_y*inv_length_B
     u_B_z = d_B_z*inv_length_B
     r_D_x = t33 - t34 - t49
@@ -17725,12 +17901,14 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_D_z = t37 - t38 - t46
     d_D_x = r_D_x + t39
     if not (d_D_x < 0.0):
-        return 16
+        return 20
     d_D_y = Y + r_D_y - 0.05
     d_D_z = Z + r_D_z
     length_D = math.sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z))
     inv_length_D = (1.0/(length_D))
     u_D_x = d_D_x*inv_length_D
+    if not (u_D_x <= -0.0001):
+        return 21
     u_D_y = d_D_y*inv_length_D
     u_D_z = d_D_z*inv_length_D
     r_F_x = t51
@@ -17738,10 +17916,12 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_F_z = t48
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
-        return 18
+        return 23
     d_F_y = r_F_y + t44
     d_F_z = r_F_z + t45
     u_F_x = 0.9174311926605505*d_F_x
+    if not (u_F_x <= -0.0001):
+        return 24
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
 
@@ -17810,7 +17990,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq5_drZ = axis_rZ_y*t79 + c_rX*t80 + rY_drZ*t81 - t73*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 != 0.0):
-        return 20
+        return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
@@ -17818,7 +17998,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
-        return 21
+        return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -17826,13 +18006,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
     if not (robot_lu_U_3_3 != 0.0):
-        return 22
+        return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
-        return 23
+        return 29
 
     # -- assembly --
     inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))

@@ -18,7 +18,15 @@ header optionally with its unit in brackets (``q1 [m]``); SI units only.
 * actuators: ``q1..qn`` (m), ``qd1..qdn`` (m/s), ``qdd1..qddn`` (m/s^2), forces ``tau1..taun`` (N);
 * ``rY`` (rad) the platform rotation, ``ok`` (1 or 0) with ``--errors mask``, ``t`` (s) passed through.
 
-Bad usage and bad input exit with status 2 and a one-line reason.
+Bad usage and bad input exit with status 2 and a one-line reason, checked before long work where
+it can be: an output that cannot be written (no such directory, a directory, a name too long) is
+refused before the computation; a failed write (full disk, file-size limit, no permission) is one
+line naming the file and leaves no partial file. Limits on the size of the work (memory):
+
+* ``gtau workspace``: at most ``WORKSPACE_MAX_POINTS`` (2 000 000) grid poses in memory
+  (``--resolution`` 125); with ``--workers`` at most ``WORKSPACE_MAX_POINTS_CLUSTER`` (10^9,
+  ``--resolution`` 1000); ``gtau plot workspace``: at most 2 000 000 poses (``--resolution`` 1414);
+* ``gtau excite``: at most ``EXCITE_MAX_SAMPLES`` (2 000 000) output samples (``--rate`` × duration).
 """
 
 from __future__ import annotations
@@ -33,9 +41,16 @@ from pathlib import Path
 import numpy as np
 
 from gtau_runtime import _generated
-from gtau_runtime.tables import atomic_write, read_columns, vector_columns, write_table
+from gtau_runtime.tables import FORMATS, atomic_write, check_output, read_columns, vector_columns, write_table
 
 MACHINES = ("gantry3", "gantry5")
+WORKSPACE_MAX_POINTS = 2_000_000
+"""Grid poses of ``gtau workspace`` (in memory, ~1.7 kB each) and ``gtau plot workspace``."""
+WORKSPACE_MAX_POINTS_CLUSTER = 10**9
+"""Grid poses of ``gtau workspace --workers`` (swept in slabs; bounded by the time it takes)."""
+EXCITE_MAX_SAMPLES = 2_000_000
+"""Output samples of ``gtau excite`` (``--rate`` × the duration of the period or run)."""
+PLOT_FORMATS = (".png", ".svg")
 TASK_UNITS = {"X": "m", "Y": "m", "Z": "m", "rX": "rad", "rZ": "rad"}
 RATE_UNITS = {"m": ("m/s", "m/s^2"), "rad": ("rad/s", "rad/s^2")}
 
@@ -81,8 +96,17 @@ def _with_time(columns: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], d
     return {}, {}
 
 
+def _written(path, write):
+    """``write()`` (which writes ``path``), an ``OSError`` of the file system (full disk, a file-size
+    limit, no permission) as a ValueError naming the file (one line)."""
+    try:
+        return write()
+    except OSError as err:
+        raise ValueError(f"{path}: cannot be written: {err.strerror or err}") from None
+
+
 def _output(args, out: dict[str, np.ndarray], units: dict[str, str]) -> int:
-    path = write_table(args.output, out, units)
+    path = _written(args.output, lambda: write_table(args.output, out, units))
     rows = len(next(iter(out.values())))
     print(f"wrote {path}: {rows} rows, columns {', '.join(out)}")
     return 0
@@ -281,14 +305,15 @@ def _identification(args):
 
 def run_identify(args) -> int:
     """``gtau identify``: the Markdown identification report (and the fit on validation data)."""
-    m, runs, validation, result = _identification(args)
-    text = result.report()
-    if validation is not None:
-        fits = ", ".join(f"{a} {v:.2f} %" for a, v in result.validate(validation).items())
-        where = f"last {args.holdout:.0%} of the samples" if args.holdout else f"{args.validate}"
-        text += f"\nValidation fit ({where}): {fits}\n"
+    with np.errstate(divide="ignore", invalid="ignore"):  # a fit of forces without spread: -inf or nan %
+        m, runs, validation, result = _identification(args)
+        text = result.report()
+        if validation is not None:
+            fits = ", ".join(f"{a} {v:.2f} %" for a, v in result.validate(validation).items())
+            where = f"last {args.holdout:.0%} of the samples" if args.holdout else f"{args.validate}"
+            text += f"\nValidation fit ({where}): {fits}\n"
     if args.output:
-        print(f"wrote {write_text(args.output, text)}")
+        print(f"wrote {_written(args.output, lambda: write_text(args.output, text))}")
     else:
         sys.stdout.write(text)
     return 0
@@ -307,6 +332,9 @@ def run_excite(args) -> int:
         raise UsageError(f"gtau excite: error: --ramp must be a positive number of seconds, got {args.ramp}")
     if not (np.isfinite(args.rate) and args.rate > 0):
         raise UsageError(f"gtau excite: error: --rate must be a positive number of Hz, got {args.rate}")
+    if np.isfinite(args.period) and args.period > 0:  # else refused by the optimizer, before it starts
+        shortest = args.period * (args.periods or 1) + 2 * (args.ramp or 0.0)
+        _check_samples(shortest, args.rate)
 
     def progress(start: int, iteration: int, condition: float) -> None:
         if iteration == 1 or iteration % 25 == 0:
@@ -336,6 +364,7 @@ def run_excite(args) -> int:
         t = np.arange(0.0, trajectory.period, 1.0 / args.rate)
     else:
         motion = trajectory.run(periods=args.periods or 1, ramp=args.ramp)
+        _check_samples(motion.duration, args.rate)  # the automatic ramp is known now
         t = motion.times(args.rate)
         start, end = motion.steady
         print(
@@ -354,6 +383,16 @@ def run_excite(args) -> int:
     return _output(args, out, units)
 
 
+def _check_samples(duration: float, rate: float) -> None:
+    """Refuse an output of more than ``EXCITE_MAX_SAMPLES`` samples (``duration`` s at ``rate`` Hz)."""
+    samples = duration * rate
+    if samples > EXCITE_MAX_SAMPLES:
+        raise UsageError(
+            f"gtau excite: error: --rate {rate:g} Hz over {duration:g} s makes {samples:.4g} samples; "
+            f"at most {EXCITE_MAX_SAMPLES} (lower --rate or --periods)"
+        )
+
+
 # -- workspace ------------------------------------------------------------------------------------
 def workspace_grid(m, resolution: int, bounds: dict | None = None, rx: float = 0.0, rz: float = 0.0) -> np.ndarray:
     """Task poses (resolution³, n) on a grid over the X, Y, Z search bounds (or ``bounds``)."""
@@ -369,9 +408,25 @@ def workspace_grid(m, resolution: int, bounds: dict | None = None, rx: float = 0
 
 def run_workspace(args) -> int:
     """``gtau workspace``: reachable share and cond(dx/dq) over an X, Y, Z grid; the grid table."""
-    m = _machine(args)
     if args.resolution < 2:
         raise UsageError(f"gtau workspace: error: --resolution must be at least 2, got {args.resolution}")
+    if args.workers < 0:
+        raise UsageError(
+            f"gtau workspace: error: --workers must be 0 (in memory) or a number of workers, got {args.workers}"
+        )
+    for option, value in (("--rx", args.rx), ("--rz", args.rz)):
+        if not np.isfinite(value):
+            raise UsageError(f"gtau workspace: error: {option} must be a finite angle in rad, got {value}")
+    limit = WORKSPACE_MAX_POINTS_CLUSTER if args.workers else WORKSPACE_MAX_POINTS
+    if args.resolution**3 > limit:
+        largest = int(round(limit ** (1 / 3)))
+        largest -= largest**3 > limit
+        where = f"with {args.workers} workers" if args.workers else "in memory (--workers N for more)"
+        raise UsageError(
+            f"gtau workspace: error: --resolution {args.resolution} makes {args.resolution**3} grid poses; "
+            f"at most {limit} {where}: --resolution {largest}"
+        )
+    m = _machine(args)
     if args.workers:
         return _workspace_on_cluster(m, args)
     x = workspace_grid(m, args.resolution, rx=args.rx, rz=args.rz)
@@ -440,23 +495,30 @@ def run_plot(args) -> int:
     from gtau_runtime import plots
 
     if args.figure == "forces":
-        m, runs, validation, result = _identification(args)
+        with np.errstate(divide="ignore", invalid="ignore"):  # a fit of forces without spread: -inf or nan %
+            m, runs, validation, result = _identification(args)
         data = validation if validation is not None else runs[0]
         model = result.predict(data)
         t = data.t if data.t is not None else np.arange(data.samples, dtype=float)
         title = f"{m!r}: {args.method}" + (", validation run" if validation is not None else "")
         figure = plots.forces(t, data.tau, model, actuators=m.actuators, title=title, residual=validation is not None)
     elif args.figure == "estimates":
-        _, _, _, result = _identification(args)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            _, _, _, result = _identification(args)
         figure = plots.estimates(result)
     elif args.figure == "workspace":
+        if args.resolution**2 > WORKSPACE_MAX_POINTS:
+            raise UsageError(
+                f"gtau plot workspace: error: --resolution {args.resolution} makes {args.resolution**2} poses; "
+                f"at most {WORKSPACE_MAX_POINTS}: --resolution {int(WORKSPACE_MAX_POINTS**0.5)}"
+            )
         figure = plots.workspace(_machine(args), plane=args.plane, at=args.at, resolution=args.resolution)
     else:
         m = _machine(args)
         if len(args.pose) != m.dof:
             raise UsageError(f"gtau plot machine: error: --pose needs {m.dof} numbers ({', '.join(task_units(m.dof))})")
         figure = plots.machine(m, np.array(args.pose, dtype=float))
-    print(f"wrote {plots.save(figure, args.output)}")
+    print(f"wrote {_written(args.output, lambda: plots.save(figure, args.output))}")
     return 0
 
 
@@ -525,7 +587,7 @@ def build_parser() -> Parser:
         if name == "id":
             p.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides)")
             p.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
-        p.set_defaults(run=run)
+        p.set_defaults(run=run, formats=FORMATS)
 
     p = sub.add_parser("identify", help="identify the parameters from an experiment; Markdown report")
     _identification_options(p)
@@ -554,7 +616,7 @@ def build_parser() -> Parser:
         "--ramp", type=float, default=None, help="ramp-in and ramp-out of a run, s (default automatic; alone: 1 period)"
     )
     _machine_options(p)
-    p.set_defaults(run=run_excite)
+    p.set_defaults(run=run_excite, formats=FORMATS)
 
     p = sub.add_parser("workspace", help="reachability and Jacobian conditioning over an X, Y, Z grid")
     p.add_argument("-o", "--output", default=None, help="table of the grid: X, Y, Z, reachable, condition")
@@ -563,7 +625,7 @@ def build_parser() -> Parser:
     p.add_argument("--rz", type=float, default=0.0, help="rZ of the 5-DOF machine, rad")
     p.add_argument("--workers", type=int, default=0, help="sweep on a local dask cluster of N workers (large grids)")
     _machine_options(p)
-    p.set_defaults(run=run_workspace)
+    p.set_defaults(run=run_workspace, formats=FORMATS)
 
     p = sub.add_parser("plot", help="figures: forces, estimates, workspace, machine")
     plot = p.add_subparsers(dest="figure", required=True, parser_class=Parser)
@@ -575,19 +637,19 @@ def build_parser() -> Parser:
         _identification_options(q)
         q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
         _machine_options(q)
-        q.set_defaults(run=run_plot)
+        q.set_defaults(run=run_plot, formats=PLOT_FORMATS)
     q = plot.add_parser("workspace", help="workspace cross-section coloured by the Jacobian's condition number")
     q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
     q.add_argument("--plane", choices=("yz", "xz", "xy"), default="yz")
     q.add_argument("--at", type=float, default=None, help="the third coordinate (default: workspace middle)")
     q.add_argument("--resolution", type=int, default=100)
     _machine_options(q)
-    q.set_defaults(run=run_plot)
+    q.set_defaults(run=run_plot, formats=PLOT_FORMATS)
     q = plot.add_parser("machine", help="3-D drawing of the machine at a pose (thesis Fig. 3.1)")
     q.add_argument("--pose", type=float, nargs="+", required=True, help="X Y Z [rX rZ] in m, rad")
     q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
     _machine_options(q)
-    q.set_defaults(run=run_plot)
+    q.set_defaults(run=run_plot, formats=PLOT_FORMATS)
     return parser
 
 
@@ -597,13 +659,28 @@ def main(argv: list[str] | None = None) -> int:
     args = None
     try:
         args = parser.parse_args(argv)
+        if getattr(args, "output", None) is not None:  # before the work: a path that cannot be written
+            check_output(args.output, getattr(args, "formats", None))
         return args.run(args)
     except UsageError as err:
         print(err, file=sys.stderr)
         return 2
     except ValueError as err:
-        print(f"gtau {getattr(args, 'command', '')}: error: {err}".replace("  ", " "), file=sys.stderr)
+        print(_one_line(args, err), file=sys.stderr)
         return 2
+    except OSError as err:  # the safety net: a file or the system refused
+        where = f"{err.filename}: " if err.filename else ""
+        print(_one_line(args, f"{where}{err.strerror or err}"), file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(_one_line(args, "out of memory (a smaller problem: fewer samples, a coarser grid)"), file=sys.stderr)
+        return 2
+
+
+def _one_line(args, message) -> str:
+    """``gtau <command>: error: <message>`` on one line."""
+    text = " ".join(line.strip() for line in str(message).splitlines() if line.strip())
+    return f"gtau {getattr(args, 'command', '')}: error: {text}".replace("gtau : ", "gtau: ")
 
 
 if __name__ == "__main__":

@@ -13,14 +13,21 @@ state (n,) each.
 * ``method="rk4"``: classical Runge–Kutta with the fixed ``step`` (s) and the controller's
   forces held over each step (a digital controller at the rate 1/step: zero-order hold). The
   four stages of a step run in one compiled call (Numba).
-* ``method="adaptive"``: ``scipy.integrate.solve_ivp`` (``DOP853`` by default) with ``rtol``,
-  ``atol``; the controller is evaluated at every stage (a continuous-time controller); the
-  result is sampled every ``step``.
+* ``method="adaptive"``: a ``scipy.integrate`` solver (``integrator``: ``DOP853`` by default, or
+  RK23, RK45, Radau, BDF, LSODA) with ``rtol``, ``atol``, stepped as ``solve_ivp`` does; the
+  controller is evaluated at every stage (a continuous-time controller); the result is sampled
+  every ``step`` from the dense output.
 
 The simulation stops with a ``ValueError`` naming the time and pose when the motion leaves the
 reachable workspace: a pose whose inverse kinematics has no solution in the machine's assembly
 mode, or outside the search bounds of the geometry (``m.model["forward_kinematics"]``), or a
-non-finite state.
+non-finite state. The pose named is one the simulation accepted: the new pose of an RK4 step
+when it lies within the search bounds but is not reachable; otherwise (a new state outside the
+bounds or not finite, a failing RK4 stage, a trial state of the adaptive integrator, which may
+lie far away) the last accepted state before it, the reason naming the offending value. The
+start (x0, xd0) is checked up front: finite and real, reachable, inside the search bounds.
+Forces from the controller must be real: complex ones are refused (``ValueError`` naming the
+controller), never cut to their real part.
 """
 
 from __future__ import annotations
@@ -56,6 +63,7 @@ class LeftWorkspace(ValueError):
         )
         self.t = t
         self.x = x
+        self.reason = reason
 
 
 _STEPPERS: dict = {}
@@ -70,7 +78,7 @@ BAD_FORCES = OUTSIDE + 1
 def _rk4_stepper(kernel, reachable):
     """An njit RK4 step ``advance(x, xd, tau, k, theta, h, lower, upper)`` from sample k to k + 1
     of the (N, n) state arrays, around the generated single-sample ``forward_dynamics`` kernel;
-    the new pose is checked by ``reachable`` (the ``actuator_positions`` kernel: IK and its
+    the new pose is checked by ``reachable`` (the ``actuator_positions`` kernel: IK, the legs' conditioning, its
     guards) and against the bounds. Returns 0, a stage's status, ``-status`` when only the new
     pose fails, ``OUTSIDE`` or ``BAD_FORCES``."""
     if kernel in _STEPPERS:
@@ -117,23 +125,53 @@ def _bounds(machine) -> tuple[np.ndarray, np.ndarray]:
     return bounds[:, 0], bounds[:, 1]
 
 
-def _check_state(machine, t: float, x: np.ndarray, xd: np.ndarray, lower, upper) -> None:
+def _state_problem(machine, x: np.ndarray, xd: np.ndarray, lower, upper) -> str | None:
+    """Why the state (x, xd) is not one to continue from (not finite, outside the search bounds), or None."""
     if not (np.isfinite(x).all() and np.isfinite(xd).all()):
-        raise LeftWorkspace(t, x, "the state is not finite")
+        return "the state is not finite"
     outside = (x < lower) | (x > upper)
     if outside.any():
-        axis = machine.coordinates[int(np.argmax(outside))]
-        raise LeftWorkspace(
-            t, x, f"{axis} is outside the search bounds [{lower[np.argmax(outside)]}, {upper[np.argmax(outside)]}]"
-        )
+        i = int(np.argmax(outside))
+        return f"{machine.coordinates[i]} = {x[i]:.6g} is outside the search bounds [{lower[i]}, {upper[i]}]"
+    return None
+
+
+def _check_state(machine, t: float, x: np.ndarray, xd: np.ndarray, lower, upper) -> None:
+    problem = _state_problem(machine, x, xd, lower, upper)
+    if problem is not None:
+        raise LeftWorkspace(t, x, problem)
 
 
 def _checked_forces(value, t: float, n: int) -> np.ndarray:
-    """The controller's return value as n finite forces (N), or a ValueError naming it."""
-    tau = np.asarray(value, dtype=np.float64)
-    if tau.shape != (n,) or not np.isfinite(tau).all():
-        raise ValueError(f"controller: at t = {t:.6g} s returned {tau!r}, expected {n} finite forces (N)")
+    """The controller's return value as n finite real forces (N), or a ValueError naming it."""
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):  # e.g. ragged
+        array = None
+    if array is not None and np.iscomplexobj(array):
+        raise ValueError(
+            f"controller: at t = {t:.6g} s returned complex forces {value!r}, expected {n} finite real forces (N)"
+        )
+    try:
+        tau = array.astype(np.float64) if array is not None else None
+    except (TypeError, ValueError):  # not numbers
+        tau = None
+    if tau is None or tau.shape != (n,) or not np.isfinite(tau).all():
+        raise ValueError(f"controller: at t = {t:.6g} s returned {value!r}, expected {n} finite real forces (N)")
     return tau
+
+
+def _state_vector(name: str, value, n: int) -> np.ndarray:
+    """x0 or xd0 as n finite real numbers, or a ValueError naming it."""
+    try:
+        array = np.asarray(value)
+        vector = None if np.iscomplexobj(array) else array.astype(np.float64)
+    except (TypeError, ValueError):
+        vector = None
+    if vector is None or vector.shape != (n,) or not np.isfinite(vector).all():
+        shown = vector.tolist() if vector is not None else value
+        raise ValueError(f"{name}: expected {n} finite numbers, got {shown!r}")
+    return vector
 
 
 def _forces(controller: Controller, t: float, x: np.ndarray, xd: np.ndarray, n: int) -> np.ndarray:
@@ -156,26 +194,31 @@ def simulate(
     """Integrate ``machine`` (``Gantry3``/``Gantry5``) from (x0, xd0) for ``duration`` s under
     ``controller`` (see the module docstring); samples every ``step`` s."""
     n = machine.dof
-    x0 = np.asarray(x0, dtype=np.float64)
-    xd0 = np.asarray(xd0, dtype=np.float64)
-    for name, value in (("x0", x0), ("xd0", xd0)):
-        if value.shape != (n,) or not np.isfinite(value).all():
-            raise ValueError(f"{name}: expected {n} finite numbers, got {value.tolist()}")
+    x0 = _state_vector("x0", x0, n)
+    xd0 = _state_vector("xd0", xd0, n)
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
     if not (np.isfinite(step) and 0 < step <= duration):
         raise ValueError(f"step: expected 0 < step <= duration, got {step}")
     if method not in ("rk4", "adaptive"):
         raise ValueError(f"method: expected 'rk4' or 'adaptive', got {method!r}")
+    solver = _solver(integrator) if method == "adaptive" else None
     theta = machine.parameter_vector(params)
     lower, upper = _bounds(machine)
     machine.inverse_kinematics(x0, errors="raise")  # the start must be reachable
+    outside = (x0 < lower) | (x0 > upper)
+    if outside.any():
+        i = int(np.argmax(outside))
+        raise ValueError(
+            f"x0: {machine.coordinates[i]} = {x0[i]:.6g} is outside the search bounds [{lower[i]}, {upper[i]}] "
+            f"of the geometry (reachable, but the simulation could not continue from it)"
+        )
     steps = int(round(duration / step))
     t = np.arange(steps + 1) * step
     if method == "rk4":
         x, xd, tau = _run_rk4(machine, controller, x0, xd0, t, step, theta, lower, upper)
     else:
-        x, xd, tau = _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, integrator)
+        x, xd, tau = _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, solver)
     q = machine.inverse_kinematics(x)
     qd = np.einsum("nij,nj->ni", machine.jacobians(x).inverse_robot, xd)
     return Simulation(t, x, xd, q, qd, tau)
@@ -191,16 +234,21 @@ def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
     x[0], xd[0] = x0, xd0
     for k in range(t.size - 1):
         forces = controller(t[k], x[k].copy(), xd[k].copy())
-        if np.shape(forces) != (n,):
+        if np.shape(forces) != (n,) or np.iscomplexobj(forces):
             _checked_forces(forces, t[k], n)  # raises, naming the controller
-        tau[k] = forces
+        try:
+            tau[k] = forces
+        except (TypeError, ValueError):
+            _checked_forces(forces, t[k], n)  # not numbers: raises, naming the controller
+            raise
         status = advance(x, xd, tau, k, theta, h, lower, upper)
         if status == 0:
             continue
         if status == BAD_FORCES:
             _checked_forces(tau[k], t[k], n)
-        if status == OUTSIDE:
-            _check_state(machine, t[k + 1], x[k + 1], xd[k + 1], lower, upper)
+        if status == OUTSIDE:  # named at the last accepted state: the new one may lie far away
+            problem = _state_problem(machine, x[k + 1], xd[k + 1], lower, upper) or "outside the search bounds"
+            raise LeftWorkspace(t[k], x[k], f"the step to t = {t[k + 1]:.6g} s leaves it: {problem}")
         if status > 0:
             raise LeftWorkspace(
                 t[k], x[k], f"during the step to t = {t[k + 1]:.6g} s: {machine.status_message(status)}"
@@ -210,9 +258,21 @@ def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
     return x, xd, tau
 
 
-def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, integrator):
+_SOLVERS = ("RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA")
+
+
+def _solver(integrator):
+    """The ``scipy.integrate`` OdeSolver class of ``integrator`` (a name or the class itself)."""
     import scipy.integrate
 
+    if isinstance(integrator, str) and integrator in _SOLVERS:
+        return getattr(scipy.integrate, integrator)
+    if isinstance(integrator, type) and issubclass(integrator, scipy.integrate.OdeSolver):
+        return integrator
+    raise ValueError(f"integrator: expected one of {', '.join(_SOLVERS)} (scipy.integrate), got {integrator!r}")
+
+
+def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, solver_class):
     n = machine.dof
     kernel = machine.numba_kernels.forward_dynamics
     reachable = machine.numba_kernels.actuator_positions
@@ -221,19 +281,34 @@ def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, at
         x, xd = state[:n], state[n:]
         _check_state(machine, time, x, xd, lower, upper)
         status = reachable(x.copy(), np.empty(n), np.empty(1), np.empty(6))
+        xdd = np.empty(n)
         if status != 0:
             raise LeftWorkspace(time, x, machine.status_message(status))
-        xdd = np.empty(n)
         status = kernel(x.copy(), xd.copy(), _forces(controller, time, x, xd, n), theta, xdd)
         if status != 0:
             raise LeftWorkspace(time, x, machine.status_message(status))
         return np.concatenate([xd, xdd])
 
-    solution = scipy.integrate.solve_ivp(
-        rhs, (t[0], t[-1]), np.concatenate([x0, xd0]), method=integrator, t_eval=t, rtol=rtol, atol=atol
-    )
-    if solution.status != 0:
-        raise ValueError(f"simulate: the integrator stopped: {solution.message}")
-    x, xd = solution.y[:n].T.copy(), solution.y[n:].T.copy()
+    # solve_ivp's loop (samples from each step's dense output), stepped here so that a failure
+    # inside a step is reported at the last accepted state, not at a trial stage
+    y = np.empty((t.size, 2 * n))
+    solver = solver_class(rhs, float(t[0]), np.concatenate([x0, xd0]), float(t[-1]), rtol=rtol, atol=atol)
+    sampled = 0
+    while solver.status == "running":
+        t_accepted, x_accepted = solver.t, solver.y[:n].copy()
+        try:
+            message = solver.step()
+            if solver.status == "failed":
+                raise ValueError(f"simulate: the integrator stopped at t = {solver.t:.6g} s: {message}")
+            t_accepted, x_accepted = solver.t, solver.y[:n].copy()
+            end = int(np.searchsorted(t, solver.t, side="right"))
+            if end > sampled:  # the interpolant's extra stages (DOP853) may fail too
+                y[sampled:end] = solver.dense_output()(t[sampled:end]).T
+                sampled = end
+        except LeftWorkspace as err:
+            raise LeftWorkspace(
+                t_accepted, x_accepted, f"during the next step (a trial state at t = {err.t:.6g} s): {err.reason}"
+            ) from None
+    x, xd = y[:, :n].copy(), y[:, n:].copy()
     tau = np.array([_forces(controller, ti, xi, vi, n) for ti, xi, vi in zip(t, x, xd)])
     return x, xd, tau

@@ -12,6 +12,11 @@ a silent factor of 1000. Without a unit, SI is assumed.
 
 ``write_table`` writes to a temporary file next to the target and renames it into place: a
 failure leaves no half-written file, and the previous file (if any) untouched.
+
+Every error about a file names it: a file that is not of its format (a truncated or foreign
+NPZ, a binary file given as CSV), duplicate columns (``X,Y,Z,X``), an NPZ holding Python objects
+(never unpickled) are ``ValueError``s ``"<path>: ..."``. ``check_output`` refuses, before any
+work, an output path that cannot be written (no such directory, a directory, a name too long).
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from __future__ import annotations
 import os
 import re
 import secrets
+import zipfile
+import zlib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import BinaryIO
@@ -57,43 +64,88 @@ def read_table(path: str | Path) -> dict[str, tuple[np.ndarray, str | None]]:
     """All columns of a data file: name -> (values (N,) float64, unit or None), in file order."""
     path = Path(path)
     kind = _format(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such file")
+    try:
+        if path.is_dir():
+            raise ValueError(f"{path}: is a directory, not a data file")
+        if not path.is_file():
+            raise ValueError(f"{path}: no such file")
+    except OSError as err:  # e.g. a name longer than the file system allows
+        raise ValueError(f"{path}: cannot be read: {err.strerror or err}") from None
     if kind == ".npz":
         return _read_npz(path)
     import pandas as pd
 
     try:
-        frame = pd.read_csv(path) if kind == ".csv" else pd.read_parquet(path)
-    except (ValueError, OSError, pd.errors.ParserError) as err:
+        if kind == ".csv":
+            frame = pd.read_csv(path)
+            # the header as written: pandas renames a repeated header (X, X.1) that must be refused
+            first = pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False)
+            headers = [str(h) for h in first.iloc[0]] if first.shape[1] == frame.shape[1] else list(frame.columns)
+        else:
+            frame = pd.read_parquet(path)
+            headers = list(frame.columns)
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: cannot be read as {kind[1:]}: not UTF-8 text (a binary file?)") from None
+    except (ValueError, OSError, NotImplementedError, pd.errors.ParserError) as err:
         raise ValueError(f"{path}: cannot be read as {kind[1:]}: {err}") from None
     table: dict[str, tuple[np.ndarray, str | None]] = {}
-    for header in frame.columns:
+    position: dict[str, int] = {}
+    for index, header in enumerate(headers):
         name, unit = _split_header(header, path)
         if name in table:
-            raise ValueError(f"{path}: column {name} appears twice")
+            raise ValueError(
+                f"{path}: column {name} appears more than once (columns {position[name] + 1} and {index + 1})"
+            )
         try:
-            values = frame[header].to_numpy(dtype=np.float64)
+            values = frame.iloc[:, index].to_numpy(dtype=np.float64)
         except (ValueError, TypeError):
             raise ValueError(f"{path}: column {name} is not numeric") from None
-        table[name] = (values, unit)
+        table[name], position[name] = (values, unit), index
     return table
 
 
 def _read_npz(path: Path) -> dict[str, tuple[np.ndarray, str | None]]:
+    try:
+        with path.open("rb") as stream:
+            magic = stream.read(4)
+    except OSError as err:
+        raise ValueError(f"{path}: cannot be read: {err.strerror or err}") from None
+    if magic.startswith(b"\x93NUM"):
+        raise ValueError(f"{path}: cannot be read as npz: it is a single .npy array, not an NPZ archive (np.savez)")
+    if magic not in (b"PK\x03\x04", b"PK\x05\x06"):
+        raise ValueError(f"{path}: cannot be read as npz: not an NPZ (zip) archive")
+    arrays: dict[str, object] = {}
+    pickled = None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for key in data.files:
+                try:
+                    arrays[key] = data[key]
+                except ValueError as err:
+                    if "allow_pickle" not in str(err):
+                        raise
+                    pickled = key
+                    break
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise ValueError(f"{path}: cannot be read as npz (truncated or damaged?): {err}") from None
+    if pickled is not None:
+        raise ValueError(f"{path}: array {pickled} holds Python objects (pickled data, never loaded), not numbers")
     table: dict[str, tuple[np.ndarray, str | None]] = {}
-    with np.load(path, allow_pickle=False) as data:
-        for key in data.files:
-            value = data[key]
-            if value.dtype.kind not in "iuf":
-                raise ValueError(f"{path}: array {key} is not numeric")
-            if value.ndim == 1:
-                table[key] = (value.astype(np.float64), None)
-            elif value.ndim == 2:
-                for i in range(value.shape[1]):
-                    table[f"{key}{i + 1}"] = (value[:, i].astype(np.float64), None)
-            else:
-                raise ValueError(f"{path}: array {key} has {value.ndim} dimensions (expected 1 or 2)")
+    for key, value in arrays.items():
+        if not isinstance(value, np.ndarray):
+            raise ValueError(f"{path}: member {key} is not a NumPy array (.npy)")
+        if value.dtype.kind not in "iuf":
+            raise ValueError(f"{path}: array {key} is not numeric")
+        if value.ndim == 1:
+            columns = {key: value}
+        elif value.ndim == 2:
+            columns = {f"{key}{i + 1}": value[:, i] for i in range(value.shape[1])}
+        else:
+            raise ValueError(f"{path}: array {key} has {value.ndim} dimensions (expected 1 or 2)")
+        for name, column in columns.items():
+            if name in table:
+                raise ValueError(f"{path}: column {name} appears more than once (array {key} repeats it)")
+            table[name] = (column.astype(np.float64), None)
     return table
 
 
@@ -138,10 +190,8 @@ def read_columns(
 def write_table(path: str | Path, columns: Mapping[str, np.ndarray], units: Mapping[str, str]) -> Path:
     """Write ``columns`` (name -> (N,) values) with their ``units`` to ``path`` (CSV, Parquet or
     NPZ by suffix), atomically. Returns the path."""
-    path = Path(path)
+    path = check_output(path)
     kind = _format(path)
-    if not path.parent.is_dir():
-        raise ValueError(f"{path}: directory {path.parent} does not exist")
     names = list(columns)
     missing = [n for n in names if n not in units]
     if missing:
@@ -153,14 +203,50 @@ def write_table(path: str | Path, columns: Mapping[str, np.ndarray], units: Mapp
     return path
 
 
+def _name_max(directory: Path) -> int:
+    """The longest file name (bytes) the file system of ``directory`` takes (255 when unknown)."""
+    try:
+        return int(os.pathconf(directory, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return 255
+
+
+def check_output(path: str | Path, formats: tuple[str, ...] | None = FORMATS) -> Path:
+    """``path`` as a Path when a file can be written there, else a ``ValueError`` naming it: a
+    suffix not in ``formats`` (None: any), a directory that does not exist or is a file, a
+    directory at ``path`` itself, a file name longer than the file system allows. Cheap: for
+    checking an output before the work that produces it."""
+    path = Path(path)
+    parent = path.parent
+    length, limit = len(os.fsencode(path.name)), _name_max(parent)
+    if length > limit:
+        raise ValueError(f"{path}: file name too long ({length} bytes, at most {limit})")
+    try:
+        if path.is_dir():
+            raise ValueError(f"{path}: is a directory (expected a file name)")
+        if formats is not None and path.suffix.lower() not in formats:
+            raise ValueError(f"{path}: unknown file type {path.suffix or '(none)'!r} (expected {', '.join(formats)})")
+        if not parent.exists():
+            raise ValueError(f"{path}: directory {parent} does not exist")
+        if not parent.is_dir():
+            raise ValueError(f"{path}: {parent} is not a directory")
+        if not os.access(parent, os.W_OK | os.X_OK):  # also a read-only file system
+            raise ValueError(f"{path}: directory {parent} is not writable")
+    except OSError as err:  # e.g. a path longer than the system allows
+        raise ValueError(f"{path}: cannot be written: {err.strerror or err}") from None
+    return path
+
+
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     """Call ``write(stream)`` on a new temporary file next to ``path`` (binary; permissions by the
     umask), then rename it over ``path``. On any failure the temporary file is removed and an
-    existing ``path`` stays as it was. The directory must exist."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise ValueError(f"{path}: directory {path.parent} does not exist")
-    temporary = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+    existing ``path`` stays as it was. The directory must exist (``check_output``, any suffix);
+    errors of the file system (full disk, a file-size limit, no permission) are ``OSError``s."""
+    path = check_output(path, formats=None)
+    token = secrets.token_hex(6)
+    temporary = path.with_name(f".{path.name}.{token}.tmp")
+    if len(os.fsencode(temporary.name)) > _name_max(path.parent):  # a long name: a short temporary one
+        temporary = path.with_name(f".gtau-{token}.tmp")
     descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(descriptor, "wb") as stream:
