@@ -6,6 +6,10 @@ generated kernels, nominal parameters); every call allocates its own outputs.
 
 from __future__ import annotations
 
+import math
+import numbers
+import os
+import reprlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,22 +84,86 @@ class Jacobians:
     ry_gradient: np.ndarray
 
 
-def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
-    """``value`` as a C-contiguous (N, n) float64 array; True when it was a single sample."""
-    array = np.asarray(value)
+MASS_MATRIX_CONDITION_LIMIT = 1e12
+"""Forward dynamics refuses a mass matrix less well conditioned than this: its solve would keep
+fewer than about four significant digits (the backends' rounding, amplified, would decide them)."""
+
+
+def _describe(value) -> str:
+    """A short description of an argument for an error message."""
+    return f"{type(value).__name__} {reprlib.repr(value)}"
+
+
+def _real_array(name: str, value, expected: str) -> np.ndarray:
+    """``value`` as a numpy array of real numbers (any shape), or a ValueError naming ``name``:
+    ragged or unconvertible input, a non-real dtype, or masked entries."""
+    try:
+        array = np.asarray(value)
+    except (ValueError, TypeError, OverflowError) as error:
+        raise ValueError(
+            f"{name}: expected {expected}, got a ragged or non-numeric {_describe(value)} ({error})"
+        ) from None
     if array.dtype.kind not in "iuf":
         raise ValueError(f"{name}: expected real numbers, got dtype {array.dtype}")
+    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
+        index = np.unravel_index(int(np.argmax(np.ma.getmaskarray(value))), array.shape)
+        raise ValueError(f"{name}: entry {tuple(int(i) for i in index)} is masked (missing)")
+    return array
+
+
+def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
+    """``value`` as a C-contiguous (N, n) float64 array; True when it was a single sample."""
+    array = _real_array(name, value, f"shape ({n},) or (N, {n}) with N >= 1")
+    shape = array.shape
     single = array.ndim == 1
     if single:
         array = array[None, :]
     if array.ndim != 2 or array.shape[1] != n or array.shape[0] == 0:
-        raise ValueError(f"{name}: expected shape ({n},) or (N, {n}) with N >= 1, got {np.shape(value)}")
-    array = np.ascontiguousarray(array, dtype=np.float64)
+        raise ValueError(f"{name}: expected shape ({n},) or (N, {n}) with N >= 1, got {shape}")
+    with np.errstate(over="ignore", invalid="ignore"):  # long double beyond float64: inf, refused below
+        array = np.ascontiguousarray(array, dtype=np.float64)
     bad = ~np.isfinite(array).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
         raise ValueError(f"{name}: sample {i} is not finite: {array[i].tolist()}")
     return array, single
+
+
+def _given_shape(array: np.ndarray, single: bool) -> tuple[int, ...]:
+    """The shape an argument had before ``_as_samples`` (a single sample has no leading N)."""
+    return array.shape[1:] if single else array.shape
+
+
+def _choice(name: str, value, options: Sequence[str]) -> str:
+    """``value`` if it is one of the strings ``options``, else a ValueError naming ``name``."""
+    if not isinstance(value, str) or value not in options:
+        expected = " or ".join(repr(option) for option in options)
+        raise ValueError(f"{name}: expected {expected}, got {reprlib.repr(value)}")
+    return str(value)
+
+
+def _flag(name: str, value) -> bool:
+    """``value`` as a bool if it is True or False (also numpy's), else a ValueError naming ``name``.
+    (An int would also make Numba compile the kernel anew for its type.)"""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected True or False, got {_describe(value)}")
+    return bool(value)
+
+
+def _real_number(name: str, value) -> float:
+    """A finite real scalar (int, float, numpy real scalar or 0-d array, not bool) as a float."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {_describe(value)}")
+    try:
+        with np.errstate(over="ignore"):
+            number = float(value)
+    except OverflowError:  # an int or fraction beyond the float range
+        number = math.inf
+    if not math.isfinite(number):
+        raise ValueError(f"{name} is not finite: {reprlib.repr(value)}")
+    return number
 
 
 class GantryMachine:
@@ -106,8 +174,10 @@ class GantryMachine:
     def __init__(self, geometry: str | Path | None = None, backend: str = "numba") -> None:
         """Load the kernels generated for ``geometry`` (a geometry file; default
         ``geometry/gantry_tau.toml``) and run them with ``backend``: ``"numba"`` or ``"c"``."""
-        if backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {reprlib.repr(backend)}")
+        if geometry is not None and not isinstance(geometry, (str, os.PathLike)):
+            raise ValueError(f"geometry: expected a path to a geometry file, got {_describe(geometry)}")
         folder, geometry_file = _generated.kernel_folder(geometry)
         manifest = _generated.load_manifest(folder)
         _generated.check_geometry_hash(manifest, geometry_file, folder)
@@ -203,34 +273,34 @@ class GantryMachine:
         if isinstance(params, Mapping):
             index = {name: k for k, name in enumerate(nominal)}
             for key, value in params.items():
-                if key not in index:
+                if not isinstance(key, str) or key not in index:
                     known = ", ".join(list(nominal)[:12]) + (", ..." if len(nominal) > 12 else "")
                     kind = "barycentric parameter" if parameterization == "barycentric" else "parameter"
-                    raise ValueError(f"params: unknown {kind} {key!r} (known: {known})")
-                value = float(value)
-                if not np.isfinite(value):
-                    raise ValueError(f"params: {key} is not finite: {value}")
-                theta[index[key]] = value
+                    raise ValueError(f"params: unknown {kind} {reprlib.repr(key)} (known: {known})")
+                theta[index[key]] = _real_number(f"params: {key}", value)
             return theta
-        vector = np.asarray(params)
-        if vector.dtype.kind not in "iuf" or vector.shape != theta.shape:
+        expected = f"a mapping or {theta.size} real numbers"
+        try:
+            vector = np.asarray(params)
+        except (ValueError, TypeError, OverflowError) as error:
             raise ValueError(
-                f"params: expected a mapping or {theta.size} real numbers, got {vector.shape} {vector.dtype}"
-            )
+                f"params: expected {expected}, got a ragged or non-numeric {_describe(params)} ({error})"
+            ) from None
+        if vector.dtype.kind not in "iuf" or vector.shape != theta.shape:
+            raise ValueError(f"params: expected {expected}, got {vector.shape} {vector.dtype}")
+        with np.errstate(over="ignore", invalid="ignore"):  # long double beyond float64: inf, refused below
+            vector = vector.astype(np.float64)
         if not np.isfinite(vector).all():
             raise ValueError(f"params: entry {int(np.argmax(~np.isfinite(vector)))} is not finite")
-        return vector.astype(np.float64)
+        return vector
 
     def _parameterization(self, parameterization: str) -> str:
-        self._parameter_set(parameterization)
-        return parameterization
+        return _choice("parameterization", parameterization, ("named", "barycentric"))
 
     def _parameter_set(self, parameterization: str) -> dict[str, float]:
-        if parameterization == "named":
+        if _choice("parameterization", parameterization, ("named", "barycentric")) == "named":
             return self._nominal
-        if parameterization == "barycentric":
-            return self._barycentric
-        raise ValueError(f"parameterization: expected 'named' or 'barycentric', got {parameterization!r}")
+        return self._barycentric
 
     # -- kernels ----------------------------------------------------------------------------
     def _execute(self, kernel: str, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -307,8 +377,8 @@ class GantryMachine:
         ``errors="mask"`` returns ``(x, ok)`` instead, x NaN where ``ok`` is False. ``full=True``
         returns a ``ForwardKinematics`` (rY, residuals, iterations and ``ok`` too).
         """
-        if errors not in ("raise", "mask"):
-            raise ValueError(f"errors: expected 'raise' or 'mask', got {errors!r}")
+        errors = _choice("errors", errors, ("raise", "mask"))
+        full, warm_start = _flag("full", full), _flag("warm_start", warm_start)
         q, single = _as_samples("q", q, self.dof)
         n = q.shape[0]
         residual = np.empty((n, 6), dtype=np.float64)
@@ -332,6 +402,7 @@ class GantryMachine:
     def task_motion(self, q, qd, qdd, warm_start: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x, xd, xdd) of the actuator motion (q, qd, qdd), each (N, n) in SI units:
         forward kinematics, then ``xd = J·qd`` and ``xdd = J·qdd + Jd·qd``."""
+        warm_start = _flag("warm_start", warm_start)
         inputs, single = self._joint_motion(q, qd, qdd)
         x = self.forward_kinematics(inputs["q"], warm_start=warm_start)
         out = self._run("joint_motion", {"x": x, "qd": inputs["qd"], "qdd": inputs["qdd"]}, "q")
@@ -344,7 +415,7 @@ class GantryMachine:
         n = inputs["q"].shape[0]
         outputs = {o["name"]: np.empty((n, *o["shape"]), dtype=np.float64) for o in spec["outputs"]}
         arrays = [inputs["q"], inputs["qd"], inputs["qdd"], *(extra[name] for name in entry["extra"])]
-        _, status = self._solve(composite, arrays, outputs, warm_start)
+        _, status = self._solve(composite, arrays, outputs, _flag("warm_start", warm_start))
         self._failure("q", status, inputs["q"])
         self._check_finite("q", outputs)
         (value,) = outputs.values()
@@ -375,8 +446,7 @@ class GantryMachine:
         returns rY and the passive joint angles (``InverseKinematics``). Unreachable poses raise
         a ValueError naming the first one, or with ``errors="mask"`` give NaN rows and the
         result comes with ``ok`` (N,) bool: ``(q, ok)`` or ``(InverseKinematics, ok)``."""
-        if errors not in ("raise", "mask"):
-            raise ValueError(f"errors: expected 'raise' or 'mask', got {errors!r}")
+        errors, full = _choice("errors", errors, ("raise", "mask")), _flag("full", full)
         x, single = _as_samples("x", x, self.dof)
         if errors == "raise":
             out = self._run("ik", {"x": x}, "x")
@@ -415,7 +485,9 @@ class GantryMachine:
         out, ok = self._run_masked("jacobians", {"x": x})
         cond = np.full(x.shape[0], np.nan)
         if ok.any():
-            cond[ok] = np.linalg.cond(out["robot"][ok])
+            with np.errstate(all="ignore"):
+                cond[ok] = np.linalg.cond(out["robot"][ok])
+            cond[~np.isfinite(cond)] = np.nan  # a numerically singular Jacobian: no pose to speak of
         return float(cond[0]) if single else cond
 
     def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named") -> np.ndarray:
@@ -425,7 +497,11 @@ class GantryMachine:
         evaluated as Φ_b·θ_b by the barycentric regressor kernel."""
         if self._parameterization(parameterization) == "barycentric":
             theta = self.parameter_vector(params, parameterization)
-            return self.regressor(x, xd, xdd, parameterization) @ theta
+            phi = self.regressor(x, xd, xdd, parameterization)
+            with np.errstate(all="ignore"):  # overflow: refused below, as the named kernel's
+                tau = phi @ theta
+            self._check_finite("x", {"tau": tau.reshape(-1, self.dof)})
+            return tau
         inputs, single = self._motion(x, xd, xdd)
         inputs["theta"] = self.parameter_vector(params)
         tau = self._run("inverse_dynamics", inputs, "x")["tau"]
@@ -448,7 +524,8 @@ class GantryMachine:
         else:
             xd, single_xd = _as_samples("xd", xd, self.dof)
             if xd.shape != x.shape or single_xd != single:
-                raise ValueError(f"xd: shape {xd.shape} must match x's {x.shape}")
+                given, expected = _given_shape(xd, single_xd), _given_shape(x, single)
+                raise ValueError(f"xd: shape {given} must match x's {expected}")
         inputs = {"x": x, "xd": xd, "theta": self.parameter_vector(params)}
         used = {a["name"] for a in self.model["kernels"][kernel]["inputs"]}
         out = self._run(kernel, {k: v for k, v in inputs.items() if k in used}, "x")
@@ -456,9 +533,7 @@ class GantryMachine:
 
     @staticmethod
     def _space(space: str) -> bool:
-        if space not in ("task", "actuator"):
-            raise ValueError(f"space: expected 'task' or 'actuator', got {space!r}")
-        return space == "actuator"
+        return _choice("space", space, ("task", "actuator")) == "actuator"
 
     def mass_matrix(self, x, params=None, space: str = "task") -> np.ndarray:
         """Inertia matrix (N, n, n) at poses x (N, n): task space M(x) (kg, kg·m, kg·m^2), with
@@ -489,11 +564,41 @@ class GantryMachine:
 
     def forward_dynamics(self, x, xd, tau, params=None) -> np.ndarray:
         """Task accelerations ẍ (N, n) in m/s^2, rad/s^2 of the state (x, ẋ) under actuator
-        forces tau (N, n) in N: M·ẍ = J^T·τ − C·ẋ − g."""
+        forces tau (N, n) in N: M·ẍ = J^T·τ − C·ẋ − g. A sample whose M is numerically singular
+        (condition number above ``MASS_MATRIX_CONDITION_LIMIT``, e.g. of inconsistent ``params``)
+        raises a ValueError: its ẍ would be rounding noise."""
         arrays, single = self._samples_of(("x", "xd", "tau"), (x, xd, tau))
         inputs = {**arrays, "theta": self.parameter_vector(params)}
+        mass = self._run("mass_matrix", {"x": inputs["x"], "theta": inputs["theta"]}, "x")["mass"]
+        self._check_conditioning(mass)
         xdd = self._run("forward_dynamics", inputs, "x")["xdd"]
         return xdd[0] if single else xdd
+
+    @staticmethod
+    def _check_conditioning(mass: np.ndarray) -> None:
+        """Raise for the first (symmetric) mass matrix whose condition number exceeds the limit."""
+
+        def condition_of(matrices: np.ndarray) -> np.ndarray:
+            eigenvalues = np.abs(np.linalg.eigvalsh(matrices))
+            return eigenvalues.max(axis=-1) / eigenvalues.min(axis=-1)
+
+        with np.errstate(all="ignore"):
+            try:
+                condition = condition_of(mass)
+            except np.linalg.LinAlgError:  # no convergence: one by one, the failing ones refused
+                condition = np.full(mass.shape[0], np.inf)
+                for k, matrix in enumerate(mass):
+                    try:
+                        condition[k] = condition_of(matrix)
+                    except np.linalg.LinAlgError:
+                        pass
+        bad = ~(condition <= MASS_MATRIX_CONDITION_LIMIT)  # NaN (inf / inf) too
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(
+                f"x: sample {i} cannot be handled: mass matrix numerically singular (condition number "
+                f"{condition[i]:.3g} above {MASS_MATRIX_CONDITION_LIMIT:.0e}; are params physically consistent?)"
+            )
 
     def status_message(self, code: int) -> str:
         """What a kernel's nonzero status code means."""
