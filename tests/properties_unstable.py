@@ -1,4 +1,4 @@
-"""Property-based tests of the machines' public API (issue 13, hardening).
+"""NOT COLLECTED (work in progress, issue 13): property-based tests of the machines' public API (issue 13, hardening).
 
 For any input (any shape, dtype, memory layout, Python lists, ragged lists, None, scalars, NaN,
 inf, huge, tiny and out-of-workspace values) every method of both machines either returns
