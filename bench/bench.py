@@ -174,11 +174,13 @@ def fk_batch(machine, q: np.ndarray, warm: bool):
     pose = np.empty((n, machine.dof + 1))
     residual = np.empty((n, 6))
     iterations = np.empty((n, 1))
+    ambiguous = np.empty((n, 1))
     status = np.zeros(n, dtype=np.int32)
     kernel = machine.numba_kernels.forward_kinematics_batch
 
     def call() -> None:
-        kernel(q, pose, residual, iterations, status, warm)
+        pose[0] = np.nan  # the first sample starts cold
+        kernel(q, pose, residual, iterations, ambiguous, status, warm)
 
     return call, pose, iterations, status
 

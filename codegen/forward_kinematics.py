@@ -9,15 +9,27 @@ with L_B = q4 and L_D = q5 on the 5-DOF machine (eq. 4.1b, d); 4.1c's ``Y3c`` in
 read as ``Z3c``. Stage ``constraint_residuals`` holds r (m^2), stage ``constraint_jacobian``
 dr/dz (m and m^2/rad), both exact and polynomial in the pose's cosines and sines.
 
-The solver itself (damped Newton in the kernel, bounds of eq. 4.2–4.3, seeds, verification) is
-template code; this module derives the constraint kernel and the solver's constants
-(``ForwardKinematicsSolver``). It is square: the 5-DOF machine has six unknowns and six
-constraints; on the 3-DOF machine B and D are translated copies of A and C (locked lengths), so
-Newton runs on the four independent rows F, A, C, E and all six are verified.
+The solver itself (damped Newton in the kernel, bounds of eq. 4.2–4.3, seeds, verification,
+the branch search and continuation) is template code; this module derives the constraint kernel
+and the solver's constants (``ForwardKinematicsSolver``).
+
+Several poses may reproduce one q: the direct kinematics of a parallel machine has several
+solutions. They lie in different *aspects*, regions of the pose space bounded by the
+singularities where the Newton matrix dr/dz is singular (type-2 singularities); the sign of
+det(dr/dz) tells them apart. A cold start therefore, after its first solution, searches the
+other side along the least singular direction of dr/dz (``BRANCH_STEPS``) and flags the sample
+``ambiguous`` when it finds a second pose, returning the one in the nominal aspect (the sign at
+the workspace centre). A warm start stays in the aspect of its guess: Newton from the guess, else
+continuation in q from the guess's own actuator positions, else a cold start.
+
+Newton is square: the 5-DOF machine has six unknowns and six constraints; on the 3-DOF machine
+B and D are translated copies of A and C (locked lengths), so Newton runs on the four
+independent rows F, A, C, E and all six are verified.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import sympy as sp
@@ -48,7 +60,33 @@ SOLVER_STATUS = {
 MAX_ITERATIONS = 40
 MAX_HALVINGS = 30
 CHUNK = 1024
-"""Batch calls warm-start within chunks of this many samples (each chunk starts cold)."""
+"""Numba batch calls solve chunks of this many samples in parallel, each chunk warm-started from
+its first sample; afterwards each chunk's first sample is re-solved from its predecessor's pose,
+and a chunk whose start differs is solved again in order: the result is that of one sequential
+warm-started pass (as in C)."""
+SOLVER_OUTPUTS = (("residual", (6,)), ("iterations", (1,)), ("ambiguous", (1,)))
+"""Outputs of ``forward_kinematics`` after q and pose, in argument order (the manifest lists them
+for the runtime): loop-closure residuals (m^2), Newton iterations, 1.0 where ambiguous."""
+DISTINCT = 1e-6
+"""Two solutions are distinct poses when some coordinate differs by more than this (m, rad)."""
+BRANCH_STEPS = (0.1, -0.1, 0.3, -0.3, 0.6, -0.6)
+"""Cold start: after the first solution p, Newton from p + s·v for these s (m, rad along the unit
+vector v), v the least singular direction of dr/dz at p: where the direct kinematics has a
+second solution it lies across the singularity that direction points to."""
+BRANCH_ITERATIONS = 15
+"""Newton iterations of each branch-search start (quadratic convergence takes a few from a start
+that close; a start heading for a bound or a fold stops early)."""
+INVERSE_ITERATIONS = 8
+"""Inverse iterations for v (each shrinks the other directions by (sigma_min/sigma)^2)."""
+CONTINUATION_STEPS = 8
+"""Warm start: when Newton from the guess fails or leaves its aspect, q is moved from the guess's
+own actuator positions to the target in this many equal steps, Newton after each."""
+GRID_LEVELS = 3
+"""Cold-start seeds after the workspace centre and corners: a grid of this many levels per axis
+(at 1/4, 1/2, 3/4 of the search bounds) over the coordinates besides X."""
+TRACKED_ACTUATORS = 3
+"""q1..q3 are carriage positions along X: translating the platform by d along X moves each by d
+(every track is parallel to X), so each seed is shifted along X by the mean offset of q1..q3."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +128,9 @@ class ForwardKinematicsSolver:
     upper: tuple[float, ...]
     """Search bounds of each pose coordinate (eq. 4.2–4.3, or the geometry's [search_bounds])."""
     seeds: tuple[tuple[float, ...], ...]
-    """Cold-start task coordinates, tried in order (rY from the inverse kinematics of each): the
-    workspace centre, then the corners of the nominal workspace box (rX = rZ = 0)."""
+    """Cold-start task coordinates, tried in order (shifted along X to q, rY from the inverse
+    kinematics of each): the workspace centre, the corners of the nominal workspace box
+    (rX = rZ = 0), then the ``GRID_LEVELS`` grid over the search bounds."""
 
     @property
     def size(self) -> int:
@@ -114,6 +153,12 @@ class ForwardKinematicsSolver:
             "max_iterations": MAX_ITERATIONS,
             "max_halvings": MAX_HALVINGS,
             "chunk": CHUNK,
+            "distinct": DISTINCT,
+            "branch_steps": list(BRANCH_STEPS),
+            "branch_iterations": BRANCH_ITERATIONS,
+            "inverse_iterations": INVERSE_ITERATIONS,
+            "continuation_steps": CONTINUATION_STEPS,
+            "tracked": TRACKED_ACTUATORS,
             "not_converged": STATUS_NOT_CONVERGED,
             "other_assembly": STATUS_OTHER_ASSEMBLY,
         }
@@ -170,11 +215,17 @@ def constraint_kernel(geometry: Geometry, five_dof: bool) -> tuple[KernelSpec, F
     workspace = geometry.workspace
     centre = [0.5 * (workspace[a][0] + workspace[a][1]) for a in axes[:n]]
     corners = [tuple(workspace[a][(k >> i) & 1] if i < 3 else 0.0 for i, a in enumerate(axes[:n])) for k in range(8)]
+    lower = [geometry.search_bounds[a][0] for a in axes[:n]]
+    upper = [geometry.search_bounds[a][1] for a in axes[:n]]
+    levels = [
+        [lo + (hi - lo) * (k + 1) / (GRID_LEVELS + 1) for k in range(GRID_LEVELS)] for lo, hi in zip(lower, upper)
+    ]
+    grid = [(centre[0], *rest) for rest in itertools.product(*levels[1:])]
     solver = ForwardKinematicsSolver(
         pose_names=pose_names,
         newton_rows=tuple(range(6)) if five_dof else tuple(sorted(LINK_ORDER.index(k) for k in "ACEF")),
         lower=tuple(geometry.search_bounds[a][0] for a in axes),
         upper=tuple(geometry.search_bounds[a][1] for a in axes),
-        seeds=(tuple(centre), *corners),
+        seeds=(tuple(centre), *corners, *grid),
     )
     return spec, solver

@@ -27,7 +27,14 @@ from codegen import __version__, barycentric
 from codegen.emit.backends import BACKENDS, render_backend, render_manifest
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
-from codegen.forward_kinematics import CHUNK, COMPOSITES, RESIDUAL_TOLERANCE, ROUND_TRIP_TOLERANCE, SOLVER_STATUS
+from codegen.forward_kinematics import (
+    CHUNK,
+    COMPOSITES,
+    RESIDUAL_TOLERANCE,
+    ROUND_TRIP_TOLERANCE,
+    SOLVER_OUTPUTS,
+    SOLVER_STATUS,
+)
 from codegen.geometry import Geometry, GeometryError, load_geometry
 from codegen.graph import stage_listener
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
@@ -137,6 +144,7 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
             "residual_tolerance": RESIDUAL_TOLERANCE,
             "round_trip_tolerance": ROUND_TRIP_TOLERANCE,
             "chunk": CHUNK,
+            "outputs": [{"name": name, "shape": list(shape)} for name, shape in SOLVER_OUTPUTS],
             "composites": {
                 c.name: {"kernel": c.kernel, "extra": [a.name for a in c.extra_inputs(specs[c.kernel])]}
                 for c in COMPOSITES

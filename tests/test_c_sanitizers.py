@@ -70,12 +70,14 @@ def driver(machine: str, manifest: dict) -> str:
         lines.append("        }")
     n = len(model["actuators"])
     lines.append("        {")
-    for arg, size in (("q", n), ("qd", n), ("qdd", n), ("pose", pose_size), ("residual", 6), ("iterations", 1)):
+    solver_outputs = [(o["name"], _size(o["shape"])) for o in fk["outputs"]]
+    for arg, size in (("q", n), ("qd", n), ("qdd", n), ("pose", pose_size), *solver_outputs):
         lines.append(f"            double *{arg} = alloc({size * SAMPLES}); fill({arg}, {size * SAMPLES}, hostile);")
     lines.append(f"            for (int i = 0; i < {pose_size * SAMPLES}; ++i) if (round % 4 < 2) pose[i] = NAN;")
-    lines.append(f"            checksum += {machine}_forward_kinematics(q, pose, residual, iterations);")
+    outputs = ", ".join(name for name, _ in solver_outputs)
+    lines.append(f"            checksum += {machine}_forward_kinematics(q, pose, {outputs});")
     lines.append(
-        f"            checksum += (long){machine}_forward_kinematics_batch({SAMPLES}, q, pose, residual, iterations, "
+        f"            checksum += (long){machine}_forward_kinematics_batch({SAMPLES}, q, pose, {outputs}, "
         "round % 3 == 0, status);"
     )
     for composite, entry in fk["composites"].items():
@@ -95,7 +97,8 @@ def driver(machine: str, manifest: dict) -> str:
         lines.append(
             "            " + " ".join(f"free({x});" for x in [*extras, *(f"{composite}_{o['name']}" for o in outputs)])
         )
-    lines.append("            free(q); free(qd); free(qdd); free(pose); free(residual); free(iterations);")
+    buffers = ("q", "qd", "qdd", "pose", *(name for name, _ in solver_outputs))
+    lines.append("            " + " ".join(f"free({arg});" for arg in buffers))
     lines.append("        }")
     lines += [
         "    }",

@@ -190,7 +190,46 @@ def test_no_wrong_pose_is_returned_silently(machine):
     ok = fk.ok
     assert 0.1 < ok.mean() < 0.99, "the sample should mix solvable and unsolvable values"
     assert np.isfinite(fk.x[ok]).all() and np.isnan(fk.x[~ok]).all()
-    x, ry, q = fk.x[ok], fk.rY[ok], q[ok]
+    _assert_true_poses(machine, fk.x[ok], fk.rY[ok], q[ok])
+
+
+def _reference_residuals(machine, pose: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """|p_k - a_k|^2 - L_k^2 (N, 6) of links A..F on the reference geometry at poses (N, n + 1)."""
+    zeros = np.zeros(len(pose))
+    x, ry = pose[:, :-1], pose[:, -1]
+    rx, rz = (x[:, 3], x[:, 4]) if machine.dof == 5 else (zeros, zeros)
+    rotation = mech.platform_rotation(rx, ry, rz)
+    geom = _reference_geometry(machine)
+    residuals = []
+    for name in mech.LINKS:
+        link = geom.links[name]
+        p = x[:, :3] + rotation @ np.array(link.platform)
+        a = np.column_stack(
+            [q[:, link.track - 1], np.full(len(x), link.carriage[0]), np.full(len(x), link.carriage[1])]
+        )
+        length = q[:, 3 if name == "B" else 4] if machine.dof == 5 and name in ("B", "D") else link.length
+        residuals.append(((p - a) ** 2).sum(axis=1) - length**2)
+    return np.column_stack(residuals)
+
+
+def _aspect(machine, pose: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Sign of det(dr/dz) (N,) of the 5-DOF machine's six constraints by central differences on
+    the reference residuals: the side of the type-2 singularities a pose is on."""
+    step = 1e-6
+    columns = []
+    for j in range(pose.shape[1]):
+        delta = np.zeros(pose.shape[1])
+        delta[j] = step
+        columns.append(
+            (_reference_residuals(machine, pose + delta, q) - _reference_residuals(machine, pose - delta, q))
+            / (2 * step)
+        )
+    return np.sign(np.linalg.det(np.stack(columns, axis=-1)))
+
+
+def _assert_true_poses(machine, x: np.ndarray, ry: np.ndarray, q: np.ndarray) -> None:
+    """On the reference geometry: all six link lengths hold, every carriage is ahead of its
+    platform joint, rY lies in [-pi/2, 0]."""
     zeros = np.zeros(len(x))
     rx, rz = (x[:, 3], x[:, 4]) if machine.dof == 5 else (zeros, zeros)
     rotation = mech.platform_rotation(rx, ry, rz)
@@ -292,7 +331,7 @@ def test_joint_kernels_callable_from_user_njit_code(gantry3):
     def loop(q, theta):
         n = q.shape[0]
         pose = np.full(4, np.nan)
-        residual, iterations = np.empty(6), np.empty(1)
+        residual, iterations = np.empty(6), np.empty(1)  # ambiguous is optional (not asked for here)
         out = np.empty((n, 4))
         tau = np.empty((n, 3))
         zero = np.zeros(3)
@@ -325,4 +364,99 @@ def test_rates_need_the_pose_geometry_not_a_pseudo_inverse(gantry3):
 
 
 def test_public_names():
-    assert gt.ForwardKinematics._fields == ("x", "rY", "residual", "iterations", "ok")
+    assert gt.ForwardKinematics._fields == ("x", "rY", "residual", "iterations", "ok", "ambiguous")
+
+
+# -- several solutions: cold starts over the search bounds, warm starts along a branch ----------
+def _search_box_poses(machine, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Poses uniform in the forward-kinematics search bounds that the inverse kinematics reaches,
+    and their q (most of the box is out of reach)."""
+    bounds = np.array(machine.model["forward_kinematics"]["search_bounds"])[: machine.dof]
+    x = np.random.default_rng(seed).uniform(bounds[:, 0], bounds[:, 1], (n, machine.dof))
+    q, ok = machine.inverse_kinematics(x, errors="mask")
+    return x[ok], q[ok]
+
+
+def test_cold_starts_find_every_pose_of_the_search_bounds(machine, machine_c):
+    """q = IK(x), x anywhere in the search bounds: the cold start finds a pose for every q; where
+    it is not x, x is the other solution and the sample is flagged ``ambiguous``; an ambiguous
+    pose is on the workspace centre's side of the singularities. None in the nominal box."""
+    x, q = _search_box_poses(machine, 3000, seed=5)
+    assert len(x) > 300
+    fk = machine.forward_kinematics(q, full=True, errors="mask", warm_start=False)
+    fk_c = machine_c.forward_kinematics(q, full=True, errors="mask", warm_start=False)
+    assert fk.ok.all() and fk_c.ok.all(), f"refused: {np.flatnonzero(~fk.ok)[:5]}"
+    assert np.array_equal(fk.ambiguous, fk_c.ambiguous) and np.abs(fk.x - fk_c.x).max() < 1e-9
+    _assert_true_poses(machine, fk.x, fk.rY, q)
+    other = np.abs(fk.x - x).max(axis=1) > 1e-8
+    assert not (other & ~fk.ambiguous).any(), (
+        f"another pose returned unflagged at {np.flatnonzero(other & ~fk.ambiguous)[:5]}"
+    )
+    if machine.dof == 5:
+        assert other.sum() >= 5, "the search bounds should hold poses across the singularities"
+        centre = machine.model["forward_kinematics"]["seeds"][0]
+        centre_pose = np.append(centre, machine.inverse_kinematics(centre, full=True).rY)[None]
+        nominal = _aspect(machine, centre_pose, machine.inverse_kinematics(np.array(centre))[None])
+        poses = np.column_stack([fk.x, fk.rY])[fk.ambiguous]
+        assert (_aspect(machine, poses, q[fk.ambiguous]) == nominal).all()
+    nominal_box = machine.forward_kinematics(
+        machine.inverse_kinematics(workspace_poses(machine, 500, seed=6)), full=True, warm_start=False
+    )
+    assert not nominal_box.ambiguous.any()
+
+
+@pytest.fixture(scope="module")
+def other_branch(gantry5_pair):
+    """A 2600-sample path (three Numba chunks) of small circles around a pose across the
+    singularities from the workspace centre, whose q the cold start maps to the centre's side."""
+    machine = gantry5_pair[0]
+    x, q = _search_box_poses(machine, 4000, seed=7)
+    fk = machine.forward_kinematics(q, full=True, warm_start=False)
+    candidates = np.flatnonzero(fk.ambiguous & (np.abs(fk.x - x).max(axis=1) > 1e-3))
+    t = np.linspace(0.0, 2 * np.pi, 2600)[:, None]
+    circle = np.column_stack([0.004 * np.sin(t), 0.003 * np.cos(t), 0.003 * np.sin(2 * t), 0 * t, 0 * t])
+    for i in candidates:
+        path = x[i] + circle
+        q_path, ok = machine.inverse_kinematics(path, errors="mask")
+        if not ok.all():
+            continue
+        ik = machine.inverse_kinematics(path, full=True)
+        aspects = _aspect(machine, np.column_stack([path, ik.rY]), q_path)
+        if (aspects == aspects[0]).all():
+            return path, q_path
+    pytest.fail("no path across the singularities found")
+
+
+@pytest.fixture(scope="module")
+def gantry5_pair():
+    return gt.Gantry5(), gt.Gantry5(backend="c")
+
+
+@pytest.mark.parametrize("backend", [0, 1], ids=["numba", "c"])
+def test_warm_starts_stay_on_their_branch(gantry5_pair, other_branch, backend):
+    """From a guess on the other branch the warm start follows the path there (across the Numba
+    chunks); without one the first sample is ambiguous and the whole path stays on the
+    centre's side, continuous."""
+    machine = gantry5_pair[backend]
+    path, q = other_branch
+    followed = machine.forward_kinematics(q, full=True, guess=path[0])
+    assert np.abs(followed.x - path).max() < 1e-9 and not followed.ambiguous.any()
+    nominal = machine.forward_kinematics(q, full=True)
+    assert nominal.ambiguous[0] and not nominal.ambiguous[1:].any()
+    assert np.abs(nominal.x - path).max(axis=1).min() > 1e-3
+    assert np.abs(np.diff(nominal.x, axis=0)).max() < 1e-3
+    _assert_true_poses(machine, nominal.x, nominal.rY, q)
+    single = machine.forward_kinematics(q[100], full=True, guess=path[99])
+    assert np.abs(single.x - path[100]).max() < 1e-9
+
+
+def test_a_bad_guess_is_named(gantry3):
+    q = gantry3.inverse_kinematics(workspace_poses(gantry3, 3, seed=1))
+    for guess, match in (
+        ([1.0, 0.3], r"^guess: "),
+        ([[1.0, 0.3, 1.0]] * 2, r"^guess: expected one pose"),
+        ([1.0, 0.3, 10.0], r"^guess: .*not a reachable pose"),
+        ([np.nan, 0.3, 1.0], r"^guess: "),
+    ):
+        with pytest.raises(ValueError, match=match):
+            gantry3.forward_kinematics(q, guess=guess)

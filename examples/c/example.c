@@ -35,8 +35,8 @@ int main(int argc, char **argv)
         return 1;
     }
     double pose[4] = {NAN, NAN, NAN, NAN}; /* NaN: cold start; in a loop, keep the last pose */
-    double residual[6], iterations[1];
-    status = gantry3_forward_kinematics(q, pose, residual, iterations);
+    double residual[6], iterations[1], ambiguous[1];
+    status = gantry3_forward_kinematics(q, pose, residual, iterations, ambiguous);
     if (status != 0) {
         fprintf(stderr, "forward kinematics failed: %s\n", gantry3_status_message(status));
         return 1;

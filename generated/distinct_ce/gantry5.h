@@ -216,13 +216,18 @@ size_t gantry5_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const
  *         pose, NaN when the solve failed [in/out]
  *   residual: (6,) loop-closure residuals of links A..F at the pose; m^2 [out]
  *   iterations: (1,) Newton iterations spent [out]
+ *   ambiguous: (1,) 1.0 when a cold start found a second pose that reproduces q (the one returned
+ *              is in the workspace centre's aspect, the sign of det(dr/dz)), else 0.0; may be
+ *              NULL (not reported) [out]
  * Returns 0, 101 (no pose within the search bounds reproduces q) or 102 (another
- * assembly mode). The batch call warm-starts each sample from the previous one when warm != 0. */
+ * assembly mode). A warm start stays in the aspect of its guess. With warm != 0 the batch call
+ * starts sample 0 from what pose[0..5] holds on entry (a guess, or NaN) and each later sample
+ * from the previous one's pose. */
 int gantry5_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
-                                    double *GTAU_RESTRICT iterations);
+                                    double *GTAU_RESTRICT iterations, double *GTAU_RESTRICT ambiguous);
 size_t gantry5_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
-                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, int warm,
-                                          int *GTAU_RESTRICT status);
+                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations,
+                                          double *GTAU_RESTRICT ambiguous, int warm, int *GTAU_RESTRICT status);
 
 /* Actuator forces Gamma for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (5,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]

@@ -18685,8 +18685,15 @@ def joint_motion_batch(x, qd, qdd, xd, xdd, status):
 # residual decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when
 # all six residuals are below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its
 # task coordinates holds (every carriage ahead of its platform joints) and gives back q and rY:
-# the machine's assembly mode. A warm start tries the
-# guess first; a cold start tries FK_SEEDS in order, rY from the inverse kinematics of each.
+# the machine's assembly mode.
+#
+# Cold start: FK_SEEDS in order (each shifted along X by the mean offset of q1..q3, rY from
+# its inverse kinematics) until one converges; then Newton from the solution stepped by
+# FK_BRANCH_STEPS along the least singular direction of the Newton matrix looks for a second
+# pose. Found: the sample is ambiguous and the pose in the nominal aspect (the sign of
+# det(dr/dz) at the workspace centre) is returned. Warm start: Newton from the guess, else
+# continuation in q from the guess's own actuator positions; accepted only in the guess's
+# aspect, else the sample starts cold.
 
 FK_POSE = ('X', 'Y', 'Z', 'rX', 'rZ', 'rY')
 FK_ROWS = (0, 1, 2, 3, 4, 5)
@@ -18703,13 +18710,100 @@ FK_SEEDS = np.array(
         [1.8, 0.0, 1.2, 0.0, 0.0],
         [0.2, 0.6, 1.2, 0.0, 0.0],
         [1.8, 0.6, 1.2, 0.0, 0.0],
+        [1.0, -0.5, 0.375, -0.2617993877991494, -0.2617993877991494],
+        [1.0, -0.5, 0.375, -0.2617993877991494, 0.0],
+        [1.0, -0.5, 0.375, -0.2617993877991494, 0.26179938779914946],
+        [1.0, -0.5, 0.375, 0.0, -0.2617993877991494],
+        [1.0, -0.5, 0.375, 0.0, 0.0],
+        [1.0, -0.5, 0.375, 0.0, 0.26179938779914946],
+        [1.0, -0.5, 0.375, 0.26179938779914946, -0.2617993877991494],
+        [1.0, -0.5, 0.375, 0.26179938779914946, 0.0],
+        [1.0, -0.5, 0.375, 0.26179938779914946, 0.26179938779914946],
+        [1.0, -0.5, 0.75, -0.2617993877991494, -0.2617993877991494],
+        [1.0, -0.5, 0.75, -0.2617993877991494, 0.0],
+        [1.0, -0.5, 0.75, -0.2617993877991494, 0.26179938779914946],
+        [1.0, -0.5, 0.75, 0.0, -0.2617993877991494],
+        [1.0, -0.5, 0.75, 0.0, 0.0],
+        [1.0, -0.5, 0.75, 0.0, 0.26179938779914946],
+        [1.0, -0.5, 0.75, 0.26179938779914946, -0.2617993877991494],
+        [1.0, -0.5, 0.75, 0.26179938779914946, 0.0],
+        [1.0, -0.5, 0.75, 0.26179938779914946, 0.26179938779914946],
+        [1.0, -0.5, 1.125, -0.2617993877991494, -0.2617993877991494],
+        [1.0, -0.5, 1.125, -0.2617993877991494, 0.0],
+        [1.0, -0.5, 1.125, -0.2617993877991494, 0.26179938779914946],
+        [1.0, -0.5, 1.125, 0.0, -0.2617993877991494],
+        [1.0, -0.5, 1.125, 0.0, 0.0],
+        [1.0, -0.5, 1.125, 0.0, 0.26179938779914946],
+        [1.0, -0.5, 1.125, 0.26179938779914946, -0.2617993877991494],
+        [1.0, -0.5, 1.125, 0.26179938779914946, 0.0],
+        [1.0, -0.5, 1.125, 0.26179938779914946, 0.26179938779914946],
+        [1.0, 0.0, 0.375, -0.2617993877991494, -0.2617993877991494],
+        [1.0, 0.0, 0.375, -0.2617993877991494, 0.0],
+        [1.0, 0.0, 0.375, -0.2617993877991494, 0.26179938779914946],
+        [1.0, 0.0, 0.375, 0.0, -0.2617993877991494],
+        [1.0, 0.0, 0.375, 0.0, 0.0],
+        [1.0, 0.0, 0.375, 0.0, 0.26179938779914946],
+        [1.0, 0.0, 0.375, 0.26179938779914946, -0.2617993877991494],
+        [1.0, 0.0, 0.375, 0.26179938779914946, 0.0],
+        [1.0, 0.0, 0.375, 0.26179938779914946, 0.26179938779914946],
+        [1.0, 0.0, 0.75, -0.2617993877991494, -0.2617993877991494],
+        [1.0, 0.0, 0.75, -0.2617993877991494, 0.0],
+        [1.0, 0.0, 0.75, -0.2617993877991494, 0.26179938779914946],
+        [1.0, 0.0, 0.75, 0.0, -0.2617993877991494],
+        [1.0, 0.0, 0.75, 0.0, 0.0],
+        [1.0, 0.0, 0.75, 0.0, 0.26179938779914946],
+        [1.0, 0.0, 0.75, 0.26179938779914946, -0.2617993877991494],
+        [1.0, 0.0, 0.75, 0.26179938779914946, 0.0],
+        [1.0, 0.0, 0.75, 0.26179938779914946, 0.26179938779914946],
+        [1.0, 0.0, 1.125, -0.2617993877991494, -0.2617993877991494],
+        [1.0, 0.0, 1.125, -0.2617993877991494, 0.0],
+        [1.0, 0.0, 1.125, -0.2617993877991494, 0.26179938779914946],
+        [1.0, 0.0, 1.125, 0.0, -0.2617993877991494],
+        [1.0, 0.0, 1.125, 0.0, 0.0],
+        [1.0, 0.0, 1.125, 0.0, 0.26179938779914946],
+        [1.0, 0.0, 1.125, 0.26179938779914946, -0.2617993877991494],
+        [1.0, 0.0, 1.125, 0.26179938779914946, 0.0],
+        [1.0, 0.0, 1.125, 0.26179938779914946, 0.26179938779914946],
+        [1.0, 0.5, 0.375, -0.2617993877991494, -0.2617993877991494],
+        [1.0, 0.5, 0.375, -0.2617993877991494, 0.0],
+        [1.0, 0.5, 0.375, -0.2617993877991494, 0.26179938779914946],
+        [1.0, 0.5, 0.375, 0.0, -0.2617993877991494],
+        [1.0, 0.5, 0.375, 0.0, 0.0],
+        [1.0, 0.5, 0.375, 0.0, 0.26179938779914946],
+        [1.0, 0.5, 0.375, 0.26179938779914946, -0.2617993877991494],
+        [1.0, 0.5, 0.375, 0.26179938779914946, 0.0],
+        [1.0, 0.5, 0.375, 0.26179938779914946, 0.26179938779914946],
+        [1.0, 0.5, 0.75, -0.2617993877991494, -0.2617993877991494],
+        [1.0, 0.5, 0.75, -0.2617993877991494, 0.0],
+        [1.0, 0.5, 0.75, -0.2617993877991494, 0.26179938779914946],
+        [1.0, 0.5, 0.75, 0.0, -0.2617993877991494],
+        [1.0, 0.5, 0.75, 0.0, 0.0],
+        [1.0, 0.5, 0.75, 0.0, 0.26179938779914946],
+        [1.0, 0.5, 0.75, 0.26179938779914946, -0.2617993877991494],
+        [1.0, 0.5, 0.75, 0.26179938779914946, 0.0],
+        [1.0, 0.5, 0.75, 0.26179938779914946, 0.26179938779914946],
+        [1.0, 0.5, 1.125, -0.2617993877991494, -0.2617993877991494],
+        [1.0, 0.5, 1.125, -0.2617993877991494, 0.0],
+        [1.0, 0.5, 1.125, -0.2617993877991494, 0.26179938779914946],
+        [1.0, 0.5, 1.125, 0.0, -0.2617993877991494],
+        [1.0, 0.5, 1.125, 0.0, 0.0],
+        [1.0, 0.5, 1.125, 0.0, 0.26179938779914946],
+        [1.0, 0.5, 1.125, 0.26179938779914946, -0.2617993877991494],
+        [1.0, 0.5, 1.125, 0.26179938779914946, 0.0],
+        [1.0, 0.5, 1.125, 0.26179938779914946, 0.26179938779914946],
     ]
 )
+FK_BRANCH_STEPS = np.array([0.1, -0.1, 0.3, -0.3, 0.6, -0.6])
 FK_CONVERGED = 1e-14
 FK_RESIDUAL_TOLERANCE = 1e-12
 FK_ROUND_TRIP_TOLERANCE = 1e-08
+FK_DISTINCT = 1e-06
 FK_MAX_ITERATIONS = 40
 FK_MAX_HALVINGS = 30
+FK_BRANCH_ITERATIONS = 15
+FK_INVERSE_ITERATIONS = 8
+FK_CONTINUATION_STEPS = 8
+FK_TRACKED = 3
 FK_CHUNK = 1024
 STATUS_NOT_CONVERGED = 101
 STATUS_OTHER_ASSEMBLY = 102
@@ -18736,21 +18830,33 @@ def _fk_workspace():
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fk_branch_workspace():
+    """Scratch arrays of the branch search and the warm start (kept apart so that the Newton loop
+    passes only its own): the first solution, the guess, the branch direction, a matrix, and q
+    of the guess and along the continuation path."""
+    return (np.empty(_M), np.empty(_M), np.empty(_M), np.empty((_M, _M)), np.empty(_M), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _solve_in_place(a, b):
     """Solve a·x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
-    False when a pivot vanishes (a singular Newton matrix)."""
+    Returns the sign of det(a) (+1, -1), or 0 when a pivot vanishes (a singular Newton matrix)."""
     m = b.shape[0]
+    sign = 1
     for k in range(m):
         p = k
         for i in range(k + 1, m):
             if abs(a[i, k]) > abs(a[p, k]):
                 p = i
         if not abs(a[p, k]) > 0.0:
-            return False
+            return 0
         if p != k:
+            sign = -sign
             for j in range(m):
                 a[k, j], a[p, j] = a[p, j], a[k, j]
             b[k], b[p] = b[p], b[k]
+        if a[k, k] < 0.0:
+            sign = -sign
         for i in range(k + 1, m):
             f = a[i, k] / a[k, k]
             for j in range(k + 1, m):
@@ -18761,36 +18867,110 @@ def _solve_in_place(a, b):
         for j in range(k + 1, m):
             s -= a[k, j] * b[j]
         b[k] = s / a[k, k]
+    return sign
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _determinant_sign(a):
+    """Sign of det(a) (+1, -1; 0 when singular) by elimination with partial pivoting; a is destroyed."""
+    m = a.shape[0]
+    sign = 1
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if not abs(a[p, k]) > 0.0:
+            return 0
+        if p != k:
+            sign = -sign
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+        if a[k, k] < 0.0:
+            sign = -sign
+        for i in range(k + 1, m):
+            f = a[i, k] / a[k, k]
+            for j in range(k + 1, m):
+                a[i, j] -= f * a[k, j]
+    return sign
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _newton_matrix(jacobian, matrix):
+    """The rows FK_ROWS of dr/dz."""
+    for a in range(_M):
+        for j in range(_M):
+            matrix[a, j] = jacobian[FK_ROWS[a], j]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _aspect(q, pose, work, matrix):
+    """Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on."""
+    constraint_residuals(q, pose, work[3], work[4])
+    _newton_matrix(work[4], matrix)
+    return _determinant_sign(matrix)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _least_singular_direction(jacobian, work, scratch, v):
+    """Unit vector v along the least singular direction of the Newton matrix A: inverse
+    iteration v <- A^-1·A^-T·v from (1, ..., 1)/sqrt(m). False when A is singular."""
+    matrix = work[5]
+    for j in range(_M):
+        v[j] = 1.0 / math.sqrt(_M)
+    for _ in range(FK_INVERSE_ITERATIONS):
+        _newton_matrix(jacobian, matrix)
+        for a in range(_M):
+            for j in range(_M):
+                scratch[a, j] = matrix[j, a]
+        if not _solve_in_place(scratch, v):
+            return False
+        _newton_matrix(jacobian, matrix)
+        if not _solve_in_place(matrix, v):
+            return False
+        norm = 0.0
+        for j in range(_M):
+            norm += v[j] * v[j]
+        norm = math.sqrt(norm)
+        if not (norm > 0.0 and norm < math.inf):
+            return False
+        for j in range(_M):
+            v[j] /= norm
     return True
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _solved_merit(residual):
-    """Sum of squares and largest magnitude of the residuals Newton solves."""
+    """Sum of squares and largest magnitude of the residuals Newton solves (NaN propagates)."""
     merit = 0.0
     worst = 0.0
     for i in FK_ROWS:
         merit += residual[i] * residual[i]
-        worst = max(worst, abs(residual[i]))
+        if abs(residual[i]) > worst or residual[i] != residual[i]:
+            worst = abs(residual[i])
     return merit, worst
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_newton(q, pose, work):
-    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations); the
-    residual and jacobian of ``work`` hold their values at the final pose."""
+def _fk_newton(q, pose, work, max_iterations=FK_MAX_ITERATIONS):
+    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations, aspect):
+    ``aspect`` the sign of det(dr/dz) at the start (0 when no step was taken); the residual and
+    jacobian of ``work`` hold their values at the final pose."""
     residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
     constraint_residuals(q, pose, residual, jacobian)
     merit, worst = _solved_merit(residual)
-    for iteration in range(FK_MAX_ITERATIONS):
+    aspect = 0
+    for iteration in range(max_iterations):
         if worst <= FK_CONVERGED:
-            return True, iteration
+            return True, iteration, aspect
+        _newton_matrix(jacobian, matrix)
         for a in range(_M):
-            for j in range(_M):
-                matrix[a, j] = jacobian[FK_ROWS[a], j]
             step[a] = -residual[FK_ROWS[a]]
-        if not _solve_in_place(matrix, step):
-            return False, iteration
+        sign = _solve_in_place(matrix, step)
+        if sign == 0:
+            return False, iteration, aspect
+        if iteration == 0:
+            aspect = sign
         alpha = 1.0
         accepted = False
         for _ in range(FK_MAX_HALVINGS):
@@ -18803,7 +18983,7 @@ def _fk_newton(q, pose, work):
                 break
             alpha *= 0.5
         if not accepted:  # no decrease left: converged to rounding, or stuck
-            return worst <= FK_RESIDUAL_TOLERANCE, iteration
+            return worst <= FK_RESIDUAL_TOLERANCE, iteration, aspect
         for j in range(_M):
             pose[j] = trial[j]
         for k in range(6):
@@ -18811,7 +18991,14 @@ def _fk_newton(q, pose, work):
             for j in range(_M):
                 jacobian[k, j] = trial_jacobian[k, j]
         merit, worst = trial_merit, trial_worst
-    return worst <= FK_CONVERGED, FK_MAX_ITERATIONS
+    return worst <= FK_CONVERGED, max_iterations, aspect
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _final_aspect(work, matrix):
+    """Sign of det(dr/dz) at the pose Newton ended on (its jacobian in ``work``)."""
+    _newton_matrix(work[1], matrix)
+    return _determinant_sign(matrix)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -18833,39 +19020,127 @@ def _fk_verify(q, pose, work):
     return 0
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _distinct(a, b):
+    """Whether two poses differ by more than FK_DISTINCT in some coordinate."""
+    for j in range(_M):
+        if not abs(a[j] - b[j]) <= FK_DISTINCT:
+            return True
+    return False
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_solve(q, pose, work):
-    """Forward kinematics into ``pose``, warm from it when its first entry is not NaN. Returns
-    (status, iterations); a failed solve leaves ``pose`` NaN."""
+def _fk_seed(q, s, pose, work):
+    """Cold-start seed ``s`` for q into ``pose``; False when the seed itself is unreachable."""
+    for j in range(_N):
+        pose[j] = FK_SEEDS[s, j]
+    if actuator_positions(pose[:_N], work[7], work[8], work[9]) != 0:
+        return False
+    shift = 0.0
+    for k in range(FK_TRACKED):
+        shift += q[k] - work[7][k]
+    pose[0] += shift / FK_TRACKED
+    pose[_M - 1] = work[8][0]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_cold(q, pose, work, extra):
+    """Cold start into ``pose``. Returns (status, iterations, ambiguous)."""
     total = 0
     status = STATUS_NOT_CONVERGED
-    if pose[0] == pose[0]:
-        converged, iterations = _fk_newton(q, pose, work)
-        total += iterations
-        if converged:
-            status = _fk_verify(q, pose, work)
-            if status == 0:
-                return 0, total
+    found = False
     for s in range(FK_SEEDS.shape[0]):
-        for j in range(_N):
-            pose[j] = FK_SEEDS[s, j]
-        if actuator_positions(pose[:_N], work[7], work[8], work[9]) != 0:
+        if not _fk_seed(q, s, pose, work):
             continue
-        pose[_M - 1] = work[8][0]
-        converged, iterations = _fk_newton(q, pose, work)
+        converged, iterations, _ = _fk_newton(q, pose, work)
         total += iterations
         if converged:
             verdict = _fk_verify(q, pose, work)
             if verdict == 0:
-                return 0, total
+                found = True
+                break
             if verdict == STATUS_OTHER_ASSEMBLY:
                 status = verdict
-    pose[:] = math.nan
-    return status, total
+    if not found:
+        pose[:] = math.nan
+        return status, total, False
+    first, direction, matrix = extra[0], extra[2], extra[3]
+    first[:] = pose
+    ambiguous = False
+    if _least_singular_direction(work[1], work, matrix, direction):
+        for step in FK_BRANCH_STEPS:
+            for j in range(_M):
+                pose[j] = min(max(first[j] + step * direction[j], FK_LOWER[j]), FK_UPPER[j])
+            converged, iterations, _ = _fk_newton(q, pose, work, FK_BRANCH_ITERATIONS)
+            total += iterations
+            if converged and _fk_verify(q, pose, work) == 0 and _distinct(pose, first):
+                ambiguous = True
+                break
+    if ambiguous:  # prefer the pose in the workspace centre's aspect
+        centre, q_centre = extra[1], extra[5]
+        for j in range(_N):
+            centre[j] = FK_SEEDS[0, j]
+        actuator_positions(centre[:_N], q_centre, work[8], work[9])
+        centre[_M - 1] = work[8][0]
+        nominal = _aspect(q_centre, centre, work, matrix)
+        if _aspect(q, pose, work, matrix) != nominal or _aspect(q, first, work, matrix) == nominal:
+            pose[:] = first
+    else:
+        pose[:] = first
+    constraint_residuals(q, pose, work[0], work[1])
+    return 0, total, ambiguous
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def forward_kinematics(q, pose, residual, iterations):
+def _fk_warm(q, pose, work, extra):
+    """Warm start from the guess in ``pose``: (found, iterations). Only a pose in the guess's
+    aspect is accepted: Newton from the guess, else continuation in q from the guess's own
+    actuator positions."""
+    guess, matrix = extra[1], extra[3]
+    guess[:] = pose
+    converged, total, aspect = _fk_newton(q, pose, work)
+    if converged and _fk_verify(q, pose, work) == 0:
+        if total == 0:
+            return True, total
+        if _final_aspect(work, matrix) == aspect:
+            return True, total
+    if aspect == 0:
+        aspect = _aspect(q, guess, work, matrix)
+    q_guess, q_path = extra[4][:_N], extra[5]
+    if actuator_positions(guess[:_N], q_guess, work[8], work[9]) != 0:
+        return False, total
+    pose[:] = guess
+    pose[_M - 1] = work[8][0]
+    for k in range(1, FK_CONTINUATION_STEPS + 1):
+        t = k / FK_CONTINUATION_STEPS
+        for i in range(_N):
+            q_path[i] = q_guess[i] + t * (q[i] - q_guess[i])
+        converged, iterations, _ = _fk_newton(q_path, pose, work)
+        total += iterations
+        if not converged:
+            return False, total
+    if _fk_verify(q, pose, work) == 0 and _aspect(q, pose, work, matrix) == aspect:
+        constraint_residuals(q, pose, work[0], work[1])
+        return True, total
+    return False, total
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _fk_solve(q, pose, work, extra):
+    """Forward kinematics into ``pose``, warm from it when its first entry is not NaN. Returns
+    (status, iterations, ambiguous); a failed solve leaves ``pose`` NaN."""
+    total = 0
+    if pose[0] == pose[0]:
+        found, total = _fk_warm(q, pose, work, extra)
+        if found:
+            return 0, total, False
+    status, iterations, ambiguous = _fk_cold(q, pose, work, extra)
+    return status, total + iterations, ambiguous
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics(q, pose, residual, iterations, ambiguous=None):
     """Forward kinematics: the pose (X, Y, Z, rX, rZ, rY) of actuator positions q.
 
     Arguments (single sample):
@@ -18874,6 +19149,8 @@ def forward_kinematics(q, pose, residual, iterations):
         (X, Y, Z, rX, rZ, rY); m, rad; NaN when the solve failed [in/out]
     residual: (6,) loop-closure residuals of links A..F at the pose; m^2 [out]
     iterations: (1,) Newton iterations spent [out]
+    ambiguous: (1,) 1.0 when a cold start found a second pose that reproduces q, else 0.0;
+        optional (None: not reported) [out]
     Returns the status: 0, STATUS_NOT_CONVERGED or STATUS_OTHER_ASSEMBLY.
     """
     if q.shape != (5,):
@@ -18882,40 +19159,87 @@ def forward_kinematics(q, pose, residual, iterations):
         raise ValueError("forward_kinematics: pose must have shape (6,)")
     if residual.shape != (6,) or iterations.shape != (1,):
         raise ValueError("forward_kinematics: residual must have shape (6,), iterations (1,)")
+    if ambiguous is not None and ambiguous.shape != (1,):
+        raise ValueError("forward_kinematics: ambiguous must have shape (1,)")
     work = _fk_workspace()
-    status, total = _fk_solve(q, pose, work)
+    status, total, found_two = _fk_solve(q, pose, work, _fk_branch_workspace())
     residual[:] = work[0]
     iterations[0] = total
+    if ambiguous is not None:
+        ambiguous[0] = 1.0 if found_two else 0.0
     return status
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
-def forward_kinematics_batch(q, pose, residual, iterations, status, warm):
-    """``forward_kinematics`` over the first axis: q (N, 5) in; pose (N, 6),
-    residual (N, 6), iterations (N, 1), status (N,) out. With ``warm`` each sample starts from
-    the previous one's pose (within chunks of FK_CHUNK samples, run in parallel), else cold."""
-    n = status.shape[0]
-    if q.shape != (n, 5) or pose.shape != (n, 6):
-        raise ValueError("forward_kinematics_batch: q must have shape (N, 5), pose (N, 6)")
-    if residual.shape != (n, 6) or iterations.shape != (n, 1):
-        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6), iterations (N, 1)")
-    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
-        work = _fk_workspace()
-        guess = np.full(_M, math.nan)
-        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _forward_kinematics_run(q, pose, residual, iterations, ambiguous, status, warm, start, stop, work, extra):
+    """Samples start..stop-1 in order: ``pose[start]`` from what it holds on entry, each later
+    one warm from the previous pose when ``warm``, else cold."""
+    for i in range(start, stop):
+        if i > start:
             for j in range(_M):
-                pose[i, j] = guess[j] if warm else math.nan
-            status[i], total = _fk_solve(q[i], pose[i], work)
-            for k in range(6):
-                residual[i, k] = work[0][k]
-            iterations[i, 0] = total
-            for j in range(_M):
-                guess[j] = pose[i, j]
+                pose[i, j] = pose[i - 1, j] if warm else math.nan
+        status[i], total, found_two = _fk_solve(q[i], pose[i], work, extra)
+        for k in range(6):
+            residual[i, k] = work[0][k]
+        iterations[i, 0] = total
+        ambiguous[i, 0] = 1.0 if found_two else 0.0
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, xd, xdd):
-    status = _fk_solve(q, pose, work)[0]
+def _rejoin(q, pose, start, trial, work, extra):
+    """The chunk beginning at sample ``start`` was solved from a cold start; solve that sample
+    again warm from its predecessor, into ``trial``. Returns (rejoin, iterations): ``rejoin``
+    when the warm start finds another pose (or none where the cold start found one, or the
+    reverse), and the chunk must be solved again in order. The same pose to FK_DISTINCT: the
+    chunk's poses stand as they are, so that any split at multiples of FK_CHUNK gives the same
+    bits, and the sample counts as warm-started (not ambiguous)."""
+    trial[:] = pose[start - 1]
+    iterations = _fk_solve(q[start], trial, work, extra)[1]
+    if (trial[0] == trial[0]) != (pose[start, 0] == pose[start, 0]):
+        return True, iterations
+    return trial[0] == trial[0] and _distinct(trial, pose[start]), iterations
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics_batch(q, pose, residual, iterations, ambiguous, status, warm):
+    """``forward_kinematics`` over the first axis: q (N, 5) in; pose (N, 6),
+    residual (N, 6), iterations (N, 1), ambiguous (N, 1), status (N,) out. With ``warm`` each
+    sample starts from the previous one's pose (the first from what ``pose[0]`` holds on entry:
+    a guess, or NaN), else cold. Chunks of FK_CHUNK samples run in parallel and are then joined
+    as one sequential pass would be."""
+    n = status.shape[0]
+    if q.shape != (n, 5) or pose.shape != (n, 6):
+        raise ValueError("forward_kinematics_batch: q must have shape (N, 5), pose (N, 6)")
+    if residual.shape != (n, 6) or iterations.shape != (n, 1) or ambiguous.shape != (n, 1):
+        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6), iterations and ambiguous (N, 1)")
+    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
+    for c in numba.prange(chunks):
+        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+        if c > 0 or not warm:
+            pose[start, :] = math.nan
+        _forward_kinematics_run(
+            q, pose, residual, iterations, ambiguous, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace()
+        )
+    if warm:
+        work = _fk_workspace()
+        extra = _fk_branch_workspace()
+        trial = np.empty(_M)
+        for c in range(1, chunks):
+            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+            if not pose[start - 1, 0] == pose[start - 1, 0]:
+                continue  # the previous sample failed: this one starts cold in one pass too
+            rejoin, warm_iterations = _rejoin(q, pose, start, trial, work, extra)
+            if rejoin:
+                pose[start] = pose[start - 1]
+                _forward_kinematics_run(q, pose, residual, iterations, ambiguous, status, warm, start, stop, work, extra)
+            else:
+                iterations[start, 0] = warm_iterations
+                ambiguous[start, 0] = 0.0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, extra, xd, xdd):
+    status = _fk_solve(q, pose, work, extra)[0]
     if status != 0:
         return status
     status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
@@ -18939,7 +19263,17 @@ def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
         raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (5,)")
     if pose.shape != (6,):
         raise ValueError("inverse_dynamics_joint: pose must have shape (6,)")
-    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, _fk_workspace(), np.empty(_N), np.empty(_N))
+    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, start, stop, work, extra, xd, xdd):
+    """Samples start..stop-1 in order, as ``_forward_kinematics_run``."""
+    for i in range(start, stop):
+        if i > start:
+            for j in range(_M):
+                pose[i, j] = pose[i - 1, j] if warm else math.nan
+        status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, extra, xd, xdd)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -18951,22 +19285,30 @@ def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
         raise ValueError("inverse_dynamics_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
     if tau.shape[0] != n or tau.shape[1:] != (5,):
         raise ValueError("inverse_dynamics_joint_batch: tau must have shape (N, 5)")
-    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
+    for c in numba.prange(chunks):
+        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+        if c > 0 or not warm:
+            pose[start, :] = math.nan
+        _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    if warm:
         work = _fk_workspace()
+        extra = _fk_branch_workspace()
         xd = np.empty(_N)
         xdd = np.empty(_N)
-        guess = np.full(_M, math.nan)
-        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
-            for j in range(_M):
-                pose[i, j] = guess[j] if warm else math.nan
-            status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, xd, xdd)
-            for j in range(_M):
-                guess[j] = pose[i, j]
+        trial = np.empty(_M)
+        for c in range(1, chunks):
+            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+            if not pose[start - 1, 0] == pose[start - 1, 0]:
+                continue
+            if _rejoin(q, pose, start, trial, work, extra)[0]:
+                pose[start] = pose[start - 1]
+                _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, start, stop, work, extra, xd, xdd)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _regressor_joint(q, qd, qdd, pose, phi, work, xd, xdd):
-    status = _fk_solve(q, pose, work)[0]
+def _regressor_joint(q, qd, qdd, pose, phi, work, extra, xd, xdd):
+    status = _fk_solve(q, pose, work, extra)[0]
     if status != 0:
         return status
     status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
@@ -18989,7 +19331,17 @@ def regressor_joint(q, qd, qdd, pose, phi):
         raise ValueError("regressor_joint: q, qd, qdd must have shape (5,)")
     if pose.shape != (6,):
         raise ValueError("regressor_joint: pose must have shape (6,)")
-    return _regressor_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+    return _regressor_joint(q, qd, qdd, pose, phi, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd):
+    """Samples start..stop-1 in order, as ``_forward_kinematics_run``."""
+    for i in range(start, stop):
+        if i > start:
+            for j in range(_M):
+                pose[i, j] = pose[i - 1, j] if warm else math.nan
+        status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, extra, xd, xdd)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -19001,22 +19353,30 @@ def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
         raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
     if phi.shape[0] != n or phi.shape[1:] != (5, 24):
         raise ValueError("regressor_joint_batch: phi must have shape (N, 5, 24)")
-    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
+    for c in numba.prange(chunks):
+        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+        if c > 0 or not warm:
+            pose[start, :] = math.nan
+        _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    if warm:
         work = _fk_workspace()
+        extra = _fk_branch_workspace()
         xd = np.empty(_N)
         xdd = np.empty(_N)
-        guess = np.full(_M, math.nan)
-        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
-            for j in range(_M):
-                pose[i, j] = guess[j] if warm else math.nan
-            status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
-            for j in range(_M):
-                guess[j] = pose[i, j]
+        trial = np.empty(_M)
+        for c in range(1, chunks):
+            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+            if not pose[start - 1, 0] == pose[start - 1, 0]:
+                continue
+            if _rejoin(q, pose, start, trial, work, extra)[0]:
+                pose[start] = pose[start - 1]
+                _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, xd, xdd):
-    status = _fk_solve(q, pose, work)[0]
+def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, extra, xd, xdd):
+    status = _fk_solve(q, pose, work, extra)[0]
     if status != 0:
         return status
     status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
@@ -19039,7 +19399,17 @@ def regressor_barycentric_joint(q, qd, qdd, pose, phi):
         raise ValueError("regressor_barycentric_joint: q, qd, qdd must have shape (5,)")
     if pose.shape != (6,):
         raise ValueError("regressor_barycentric_joint: pose must have shape (6,)")
-    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, _fk_workspace(), np.empty(_N), np.empty(_N))
+    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd):
+    """Samples start..stop-1 in order, as ``_forward_kinematics_run``."""
+    for i in range(start, stop):
+        if i > start:
+            for j in range(_M):
+                pose[i, j] = pose[i - 1, j] if warm else math.nan
+        status[i] = _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, extra, xd, xdd)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -19051,15 +19421,23 @@ def regressor_barycentric_joint_batch(q, qd, qdd, pose, phi, status, warm):
         raise ValueError("regressor_barycentric_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
     if phi.shape[0] != n or phi.shape[1:] != (5, 95):
         raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 5, 95)")
-    for c in numba.prange((n + FK_CHUNK - 1) // FK_CHUNK):
+    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
+    for c in numba.prange(chunks):
+        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+        if c > 0 or not warm:
+            pose[start, :] = math.nan
+        _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    if warm:
         work = _fk_workspace()
+        extra = _fk_branch_workspace()
         xd = np.empty(_N)
         xdd = np.empty(_N)
-        guess = np.full(_M, math.nan)
-        for i in range(c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)):
-            for j in range(_M):
-                pose[i, j] = guess[j] if warm else math.nan
-            status[i] = _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, xd, xdd)
-            for j in range(_M):
-                guess[j] = pose[i, j]
+        trial = np.empty(_M)
+        for c in range(1, chunks):
+            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
+            if not pose[start - 1, 0] == pose[start - 1, 0]:
+                continue
+            if _rejoin(q, pose, start, trial, work, extra)[0]:
+                pose[start] = pose[start - 1]
+                _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd)
 

@@ -6680,22 +6680,36 @@ size_t gantry3_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const
  * links A, C, E, F, each step halved until the squared residual decreases and
  * clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when all six residuals are
  * below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its task coordinates gives
- * back q and rY (the machine's assembly mode: every carriage ahead of its platform joints). A warm start tries the guess first; a cold start
- * tries fk_seeds in order, rY from the inverse kinematics of each. */
+ * back q and rY (the machine's assembly mode: every carriage ahead of its platform joints).
+ *
+ * Cold start: fk_seeds in order (each shifted along X by the mean offset of q1..q3, rY from
+ * its inverse kinematics) until one converges; then Newton from the solution stepped by
+ * fk_branch_steps along the least singular direction of the Newton matrix looks for a second
+ * pose. Found: the sample is ambiguous and the pose in the nominal aspect (the sign of
+ * det(dr/dz) at the workspace centre) is returned. Warm start: Newton from the guess, else
+ * continuation in q from the guess's own actuator positions; accepted only in the guess's
+ * aspect, else the sample starts cold. */
 
 #define FK_M 4
 #define FK_N 3
 #define FK_N_ROWS 4
-#define FK_N_SEEDS 9
+#define FK_N_SEEDS 18
+#define FK_N_BRANCH_STEPS 6
 #define FK_CONVERGED 1e-14
 #define FK_RESIDUAL_TOLERANCE 1e-12
 #define FK_ROUND_TRIP_TOLERANCE 1e-08
+#define FK_DISTINCT 1e-06
 #define FK_MAX_ITERATIONS 40
 #define FK_MAX_HALVINGS 30
+#define FK_BRANCH_ITERATIONS 15
+#define FK_INVERSE_ITERATIONS 8
+#define FK_CONTINUATION_STEPS 8
+#define FK_TRACKED 3
 
 static const int fk_rows[FK_N_ROWS] = {0, 2, 4, 5};
 static const double fk_lower[FK_M] = {-1.0, -1.0, 0.0, -1.5707963267948966};
 static const double fk_upper[FK_M] = {2.0, 1.0, 1.5, 0.0};
+static const double fk_branch_steps[FK_N_BRANCH_STEPS] = {0.1, -0.1, 0.3, -0.3, 0.6, -0.6};
 static const double fk_seeds[FK_N_SEEDS][FK_N] = {
     {1.0, 0.3, 1.025},
     {0.2, 0.0, 0.85},
@@ -6706,18 +6720,29 @@ static const double fk_seeds[FK_N_SEEDS][FK_N] = {
     {1.8, 0.0, 1.2},
     {0.2, 0.6, 1.2},
     {1.8, 0.6, 1.2},
+    {1.0, -0.5, 0.375},
+    {1.0, -0.5, 0.75},
+    {1.0, -0.5, 1.125},
+    {1.0, 0.0, 0.375},
+    {1.0, 0.0, 0.75},
+    {1.0, 0.0, 1.125},
+    {1.0, 0.5, 0.375},
+    {1.0, 0.5, 0.75},
+    {1.0, 0.5, 1.125},
 };
 
 /* Solve a x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
- * 0 when a pivot vanishes (a singular Newton matrix). */
+ * Returns the sign of det(a) (+1, -1), or 0 when a pivot vanishes (a singular Newton matrix). */
 static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
 {
+    int sign = 1;
     for (int k = 0; k < FK_M; ++k) {
         int p = k;
         for (int i = k + 1; i < FK_M; ++i)
             if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
         if (!(fabs(a[p][k]) > 0.0)) return 0;
         if (p != k) {
+            sign = -sign;
             for (int j = 0; j < FK_M; ++j) {
                 const double t = a[k][j];
                 a[k][j] = a[p][j];
@@ -6727,6 +6752,7 @@ static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
             b[k] = b[p];
             b[p] = t;
         }
+        if (a[k][k] < 0.0) sign = -sign;
         for (int i = k + 1; i < FK_M; ++i) {
             const double f = a[i][k] / a[k][k];
             for (int j = k + 1; j < FK_M; ++j) a[i][j] -= f * a[k][j];
@@ -6738,10 +6764,73 @@ static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
         for (int j = k + 1; j < FK_M; ++j) s -= a[k][j] * b[j];
         b[k] = s / a[k][k];
     }
+    return sign;
+}
+
+/* Sign of det(a) (+1, -1; 0 when singular) by elimination with partial pivoting; a is destroyed. */
+static int determinant_sign(double a[FK_M][FK_M])
+{
+    int sign = 1;
+    for (int k = 0; k < FK_M; ++k) {
+        int p = k;
+        for (int i = k + 1; i < FK_M; ++i)
+            if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
+        if (!(fabs(a[p][k]) > 0.0)) return 0;
+        if (p != k) {
+            sign = -sign;
+            for (int j = 0; j < FK_M; ++j) {
+                const double t = a[k][j];
+                a[k][j] = a[p][j];
+                a[p][j] = t;
+            }
+        }
+        if (a[k][k] < 0.0) sign = -sign;
+        for (int i = k + 1; i < FK_M; ++i) {
+            const double f = a[i][k] / a[k][k];
+            for (int j = k + 1; j < FK_M; ++j) a[i][j] -= f * a[k][j];
+        }
+    }
+    return sign;
+}
+
+/* The rows fk_rows of dr/dz. */
+static void newton_matrix(const double *jacobian, double matrix[FK_M][FK_M])
+{
+    for (int a = 0; a < FK_M; ++a)
+        for (int j = 0; j < FK_M; ++j) matrix[a][j] = jacobian[fk_rows[a] * FK_M + j];
+}
+
+/* Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on. */
+static int fk_aspect(const double *q, const double *pose)
+{
+    double residual[6], jacobian[6 * FK_M], matrix[FK_M][FK_M];
+    gantry3_constraint_residuals(q, pose, residual, jacobian);
+    newton_matrix(jacobian, matrix);
+    return determinant_sign(matrix);
+}
+
+/* Unit vector v along the least singular direction of the Newton matrix A: inverse iteration
+ * v <- A^-1 A^-T v from (1, ..., 1)/sqrt(m). 0 when A is singular. */
+static int least_singular_direction(const double *jacobian, double v[FK_M])
+{
+    double matrix[FK_M][FK_M], transposed[FK_M][FK_M];
+    for (int j = 0; j < FK_M; ++j) v[j] = 1.0 / sqrt((double)FK_M);
+    for (int iteration = 0; iteration < FK_INVERSE_ITERATIONS; ++iteration) {
+        newton_matrix(jacobian, matrix);
+        for (int a = 0; a < FK_M; ++a)
+            for (int j = 0; j < FK_M; ++j) transposed[a][j] = matrix[j][a];
+        if (!solve_in_place(transposed, v)) return 0;
+        if (!solve_in_place(matrix, v)) return 0;
+        double norm = 0.0;
+        for (int j = 0; j < FK_M; ++j) norm += v[j] * v[j];
+        norm = sqrt(norm);
+        if (!(norm > 0.0 && norm < INFINITY)) return 0;
+        for (int j = 0; j < FK_M; ++j) v[j] /= norm;
+    }
     return 1;
 }
 
-/* Sum of squares of the residuals Newton solves; their largest magnitude in *worst. */
+/* Sum of squares of the residuals Newton solves; their largest magnitude in *worst (NaN propagates). */
 static double solved_merit(const double *residual, double *worst)
 {
     double merit = 0.0, w = 0.0;
@@ -6754,21 +6843,24 @@ static double solved_merit(const double *residual, double *worst)
     return merit;
 }
 
-/* Damped Newton from pose (updated in place): 1 when converged. residual and jacobian hold
- * their values at the final pose; *iterations counts the steps. */
-static int fk_newton(const double *q, double *pose, double *residual, double *jacobian, int *iterations)
+/* Damped Newton from pose (updated in place), at most max_iterations steps: 1 when converged.
+ * residual and jacobian hold their values at the final pose; *iterations counts the steps;
+ * *aspect is the sign of det(dr/dz) at the start (0 when no step was taken). */
+static int fk_newton(const double *q, double *pose, double *residual, double *jacobian, int max_iterations,
+                     int *iterations, int *aspect)
 {
     double trial[FK_M], trial_residual[6], trial_jacobian[6 * FK_M], matrix[FK_M][FK_M], step[FK_M], worst;
     gantry3_constraint_residuals(q, pose, residual, jacobian);
     double merit = solved_merit(residual, &worst);
-    for (int iteration = 0; iteration < FK_MAX_ITERATIONS; ++iteration) {
+    *aspect = 0;
+    for (int iteration = 0; iteration < max_iterations; ++iteration) {
         *iterations = iteration;
         if (worst <= FK_CONVERGED) return 1;
-        for (int a = 0; a < FK_M; ++a) {
-            for (int j = 0; j < FK_M; ++j) matrix[a][j] = jacobian[fk_rows[a] * FK_M + j];
-            step[a] = -residual[fk_rows[a]];
-        }
-        if (!solve_in_place(matrix, step)) return 0;
+        newton_matrix(jacobian, matrix);
+        for (int a = 0; a < FK_M; ++a) step[a] = -residual[fk_rows[a]];
+        const int sign = solve_in_place(matrix, step);
+        if (sign == 0) return 0;
+        if (iteration == 0) *aspect = sign;
         double alpha = 1.0, trial_merit = 0.0, trial_worst = 0.0;
         int accepted = 0;
         for (int h = 0; h < FK_MAX_HALVINGS; ++h) {
@@ -6788,8 +6880,16 @@ static int fk_newton(const double *q, double *pose, double *residual, double *ja
         merit = trial_merit;
         worst = trial_worst;
     }
-    *iterations = FK_MAX_ITERATIONS;
+    *iterations = max_iterations;
     return worst <= FK_CONVERGED;
+}
+
+/* Sign of det(dr/dz) at the pose Newton ended on, from its jacobian. */
+static int fk_final_aspect(const double *jacobian)
+{
+    double matrix[FK_M][FK_M];
+    newton_matrix(jacobian, matrix);
+    return determinant_sign(matrix);
 }
 
 /* 0 when all six residuals are small and the inverse kinematics of pose gives back q and rY. */
@@ -6805,54 +6905,129 @@ static int fk_verify(const double *q, const double *pose, const double *residual
     return 0;
 }
 
-/* Forward kinematics into pose, warm from it when pose[0] is not NaN; a failed solve leaves
- * pose NaN. */
-static int fk_solve(const double *q, double *pose, double *residual, int *total)
+/* Whether two poses differ by more than FK_DISTINCT in some coordinate. */
+static int fk_distinct(const double *a, const double *b)
 {
-    double jacobian[6 * FK_M], q_check[FK_N], ry_check[1], link_x[6];
-    int iterations = 0, status = 101;
-    *total = 0;
-    if (pose[0] == pose[0]) {
-        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
-        *total += iterations;
-        if (converged) {
-            status = fk_verify(q, pose, residual);
-            if (status == 0) return 0;
-        }
-    }
-    for (int s = 0; s < FK_N_SEEDS; ++s) {
-        for (int j = 0; j < FK_N; ++j) pose[j] = fk_seeds[s][j];
-        if (gantry3_actuator_positions(pose, q_check, ry_check, link_x) != 0) continue;
-        pose[FK_M - 1] = ry_check[0];
-        const int converged = fk_newton(q, pose, residual, jacobian, &iterations);
+    for (int j = 0; j < FK_M; ++j)
+        if (!(fabs(a[j] - b[j]) <= FK_DISTINCT)) return 1;
+    return 0;
+}
+
+/* Cold-start seed s for q into pose; 0 when the seed itself is unreachable. */
+static int fk_seed(const double *q, int s, double *pose)
+{
+    double q_seed[FK_N], ry_seed[1], link_x[6];
+    for (int j = 0; j < FK_N; ++j) pose[j] = fk_seeds[s][j];
+    if (gantry3_actuator_positions(pose, q_seed, ry_seed, link_x) != 0) return 0;
+    double shift = 0.0;
+    for (int k = 0; k < FK_TRACKED; ++k) shift += q[k] - q_seed[k];
+    pose[0] += shift / FK_TRACKED;
+    pose[FK_M - 1] = ry_seed[0];
+    return 1;
+}
+
+/* Cold start into pose: the status; *total iterations, *ambiguous. residual and jacobian at the pose. */
+static int fk_cold(const double *q, double *pose, double *residual, double *jacobian, int *total, int *ambiguous)
+{
+    double first[FK_M], direction[FK_M];
+    int iterations = 0, aspect = 0, status = 101, found = 0;
+    *ambiguous = 0;
+    for (int s = 0; s < FK_N_SEEDS && !found; ++s) {
+        if (!fk_seed(q, s, pose)) continue;
+        const int converged = fk_newton(q, pose, residual, jacobian, FK_MAX_ITERATIONS, &iterations, &aspect);
         *total += iterations;
         if (converged) {
             const int verdict = fk_verify(q, pose, residual);
-            if (verdict == 0) return 0;
-            if (verdict == 102) status = verdict;
+            if (verdict == 0) found = 1;
+            else if (verdict == 102) status = verdict;
         }
     }
-    for (int j = 0; j < FK_M; ++j) pose[j] = NAN;
-    return status;
+    if (!found) {
+        for (int j = 0; j < FK_M; ++j) pose[j] = NAN;
+        return status;
+    }
+    for (int j = 0; j < FK_M; ++j) first[j] = pose[j];
+    if (least_singular_direction(jacobian, direction)) {
+        for (int b = 0; b < FK_N_BRANCH_STEPS && !*ambiguous; ++b) {
+            for (int j = 0; j < FK_M; ++j)
+                pose[j] = fmin(fmax(first[j] + fk_branch_steps[b] * direction[j], fk_lower[j]), fk_upper[j]);
+            const int converged = fk_newton(q, pose, residual, jacobian, FK_BRANCH_ITERATIONS, &iterations, &aspect);
+            *total += iterations;
+            if (converged && fk_verify(q, pose, residual) == 0 && fk_distinct(pose, first)) *ambiguous = 1;
+        }
+    }
+    int keep_first = 1;
+    if (*ambiguous) { /* prefer the pose in the workspace centre's aspect */
+        double centre[FK_M], q_centre[FK_N], ry_centre[1], link_x[6];
+        for (int j = 0; j < FK_N; ++j) centre[j] = fk_seeds[0][j];
+        gantry3_actuator_positions(centre, q_centre, ry_centre, link_x);
+        centre[FK_M - 1] = ry_centre[0];
+        const int nominal = fk_aspect(q_centre, centre);
+        keep_first = fk_aspect(q, pose) != nominal || fk_aspect(q, first) == nominal;
+    }
+    if (keep_first)
+        for (int j = 0; j < FK_M; ++j) pose[j] = first[j];
+    gantry3_constraint_residuals(q, pose, residual, jacobian);
+    return 0;
+}
+
+/* Warm start from the guess in pose: 1 when found. Only a pose in the guess's aspect is
+ * accepted: Newton from the guess, else continuation in q from the guess's own actuator positions. */
+static int fk_warm(const double *q, double *pose, double *residual, double *jacobian, int *total)
+{
+    double guess[FK_M], q_guess[FK_N], q_path[FK_N], ry_guess[1], link_x[6];
+    int iterations = 0, aspect = 0, path_aspect = 0;
+    for (int j = 0; j < FK_M; ++j) guess[j] = pose[j];
+    int converged = fk_newton(q, pose, residual, jacobian, FK_MAX_ITERATIONS, &iterations, &aspect);
+    *total += iterations;
+    if (converged && fk_verify(q, pose, residual) == 0 && (iterations == 0 || fk_final_aspect(jacobian) == aspect))
+        return 1;
+    if (aspect == 0) aspect = fk_aspect(q, guess);
+    if (gantry3_actuator_positions(guess, q_guess, ry_guess, link_x) != 0) return 0;
+    for (int j = 0; j < FK_M; ++j) pose[j] = guess[j];
+    pose[FK_M - 1] = ry_guess[0];
+    for (int k = 1; k <= FK_CONTINUATION_STEPS; ++k) {
+        const double t = (double)k / FK_CONTINUATION_STEPS;
+        for (int i = 0; i < FK_N; ++i) q_path[i] = q_guess[i] + t * (q[i] - q_guess[i]);
+        converged = fk_newton(q_path, pose, residual, jacobian, FK_MAX_ITERATIONS, &iterations, &path_aspect);
+        *total += iterations;
+        if (!converged) return 0;
+    }
+    gantry3_constraint_residuals(q, pose, residual, jacobian);
+    return fk_verify(q, pose, residual) == 0 && fk_aspect(q, pose) == aspect;
+}
+
+/* Forward kinematics into pose, warm from it when pose[0] is not NaN; a failed solve leaves
+ * pose NaN. */
+static int fk_solve(const double *q, double *pose, double *residual, int *total, int *ambiguous)
+{
+    double jacobian[6 * FK_M];
+    *total = 0;
+    *ambiguous = 0;
+    if (pose[0] == pose[0] && fk_warm(q, pose, residual, jacobian, total)) return 0;
+    return fk_cold(q, pose, residual, jacobian, total, ambiguous);
 }
 
 int gantry3_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
-                                    double *GTAU_RESTRICT iterations)
+                                    double *GTAU_RESTRICT iterations, double *GTAU_RESTRICT ambiguous)
 {
-    int total;
-    const int status = fk_solve(q, pose, residual, &total);
+    int total, found_two;
+    const int status = fk_solve(q, pose, residual, &total, &found_two);
     iterations[0] = total;
+    if (ambiguous) ambiguous[0] = found_two ? 1.0 : 0.0;
     return status;
 }
 
 size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
-                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, int warm,
-                                          int *GTAU_RESTRICT status)
+                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations,
+                                          double *GTAU_RESTRICT ambiguous, int warm, int *GTAU_RESTRICT status)
 {
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
-        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
-        status[i] = gantry3_forward_kinematics(q + FK_N * i, pose + FK_M * i, residual + 6 * i, iterations + i);
+        if (!warm || i > 0)
+            for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = warm ? pose[FK_M * (i - 1) + j] : NAN;
+        status[i] = gantry3_forward_kinematics(q + FK_N * i, pose + FK_M * i, residual + 6 * i, iterations + i,
+                                                    ambiguous ? ambiguous + i : NULL);
         failed += status[i] != 0;
     }
     return failed;
@@ -6861,8 +7036,8 @@ size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q,
 int gantry3_inverse_dynamics_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT tau)
 {
     double residual[6], xd[FK_N], xdd[FK_N];
-    int total;
-    int status = fk_solve(q, pose, residual, &total);
+    int total, ambiguous;
+    int status = fk_solve(q, pose, residual, &total, &ambiguous);
     if (status != 0) return status;
     status = gantry3_joint_motion(pose, qd, qdd, xd, xdd);
     if (status != 0) return status;
@@ -6873,7 +7048,8 @@ size_t gantry3_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRIC
 {
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
-        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        if (!warm || i > 0)
+            for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = warm ? pose[FK_M * (i - 1) + j] : NAN;
         status[i] = gantry3_inverse_dynamics_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, theta, pose + FK_M * i, tau + 3 * i);
         failed += status[i] != 0;
     }
@@ -6883,8 +7059,8 @@ size_t gantry3_inverse_dynamics_joint_batch(size_t n, const double *GTAU_RESTRIC
 int gantry3_regressor_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi)
 {
     double residual[6], xd[FK_N], xdd[FK_N];
-    int total;
-    int status = fk_solve(q, pose, residual, &total);
+    int total, ambiguous;
+    int status = fk_solve(q, pose, residual, &total, &ambiguous);
     if (status != 0) return status;
     status = gantry3_joint_motion(pose, qd, qdd, xd, xdd);
     if (status != 0) return status;
@@ -6895,7 +7071,8 @@ size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, co
 {
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
-        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        if (!warm || i > 0)
+            for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = warm ? pose[FK_M * (i - 1) + j] : NAN;
         status[i] = gantry3_regressor_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, pose + FK_M * i, phi + 66 * i);
         failed += status[i] != 0;
     }
@@ -6905,8 +7082,8 @@ size_t gantry3_regressor_joint_batch(size_t n, const double *GTAU_RESTRICT q, co
 int gantry3_regressor_barycentric_joint(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT phi)
 {
     double residual[6], xd[FK_N], xdd[FK_N];
-    int total;
-    int status = fk_solve(q, pose, residual, &total);
+    int total, ambiguous;
+    int status = fk_solve(q, pose, residual, &total, &ambiguous);
     if (status != 0) return status;
     status = gantry3_joint_motion(pose, qd, qdd, xd, xdd);
     if (status != 0) return status;
@@ -6917,7 +7094,8 @@ size_t gantry3_regressor_barycentric_joint_batch(size_t n, const double *GTAU_RE
 {
     size_t failed = 0;
     for (size_t i = 0; i < n; ++i) {
-        for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = (warm && i > 0) ? pose[FK_M * (i - 1) + j] : NAN;
+        if (!warm || i > 0)
+            for (int j = 0; j < FK_M; ++j) pose[FK_M * i + j] = warm ? pose[FK_M * (i - 1) + j] : NAN;
         status[i] = gantry3_regressor_barycentric_joint(q + FK_N * i, qd + FK_N * i, qdd + FK_N * i, pose + FK_M * i, phi + 219 * i);
         failed += status[i] != 0;
     }

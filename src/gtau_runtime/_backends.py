@@ -48,8 +48,9 @@ class CBackend:
             function.restype = ctypes.c_size_t
             function.argtypes = [ctypes.c_size_t] + [_DOUBLE_P] * n_args + [_INT_P]
             self._batch[kernel] = function
-        solvers = {"forward_kinematics": 4}  # q, pose, residual, iterations
-        for composite, entry in manifest["forward_kinematics"]["composites"].items():
+        fk = manifest["forward_kinematics"]
+        solvers = {"forward_kinematics": 2 + len(fk["outputs"])}  # q, pose, outputs
+        for composite, entry in fk["composites"].items():
             outputs = manifest["kernels"][entry["kernel"]]["outputs"]
             solvers[composite] = 3 + len(entry["extra"]) + 1 + len(outputs)  # q, qd, qdd, extra, pose, outputs
         self._solvers = {}

@@ -45,7 +45,10 @@ class ForwardKinematics(NamedTuple):
     ``x`` (N, n) task coordinates in m, rad; ``rY`` (N,) in rad; ``residual`` (N, 6) the
     loop-closure residuals |p_k - a_k|^2 - L_k^2 of links A..F in m^2; ``iterations`` (N,) the
     Newton iterations spent; ``ok`` (N,) True where the pose was found (elsewhere x and rY are
-    NaN; only with ``errors="mask"``). Unbatched for a single sample.
+    NaN; only with ``errors="mask"``); ``ambiguous`` (N,) True where a cold start found a second
+    pose within the search bounds that also reproduces q (the direct kinematics has several
+    solutions there: x is the one on the workspace centre's side of the singularities, the sign of
+    det(dr/dz)). Unbatched for a single sample.
     """
 
     x: np.ndarray
@@ -53,6 +56,7 @@ class ForwardKinematics(NamedTuple):
     residual: np.ndarray
     iterations: np.ndarray
     ok: np.ndarray
+    ambiguous: np.ndarray
 
 
 class LinkGeometry(NamedTuple):
@@ -355,49 +359,88 @@ class GantryMachine:
     def _joint_motion(self, q, qd, qdd) -> tuple[dict[str, np.ndarray], bool]:
         return self._samples_of(("q", "qd", "qdd"), (q, qd, qdd))
 
-    def _solve(self, function: str, inputs: list[np.ndarray], outputs: dict[str, np.ndarray], warm_start: bool):
-        """Run a forward-kinematics function; returns (pose (N, m), status (N,))."""
+    def _solve(
+        self,
+        function: str,
+        inputs: list[np.ndarray],
+        outputs: dict[str, np.ndarray],
+        warm_start: bool,
+        guess: np.ndarray | None = None,
+    ):
+        """Run a forward-kinematics function, the first sample warm from ``guess`` (a pose) when
+        given; returns (pose (N, m), status (N,))."""
         n = inputs[0].shape[0]
         pose = np.empty((n, self.dof + 1), dtype=np.float64)
+        if n:
+            pose[0] = np.nan if guess is None else guess
         status = np.zeros(n, dtype=np.int32)
         self._backend.run_solver(function, [*inputs, pose, *outputs.values()], status, warm_start)
         return pose, status
 
     def forward_kinematics(
-        self, q, full: bool = False, errors: str = "raise", warm_start: bool = True
+        self, q, full: bool = False, errors: str = "raise", warm_start: bool = True, guess=None
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray] | ForwardKinematics:
         """Task coordinates x (N, n) in m, rad of actuator positions q (N, n) in m.
 
         Damped Newton on the six loop-closure constraints (eq. 4.1) inside the kernel; every
         result is verified (all residuals < 1e-12 m^2, and the inverse kinematics of x gives
-        back q: the machine's assembly mode). With ``warm_start`` each sample starts from the
-        previous one's pose (a trajectory), else from the cold-start seeds.
+        back q: the machine's assembly mode).
+
+        A cold start tries seeds over the search bounds until one converges, then looks for a
+        second solution across the nearest singularity; where it finds one the sample is
+        ``ambiguous`` (see ``ForwardKinematics``) and x is the pose on the workspace centre's
+        side. With ``warm_start`` each sample starts from the previous one's pose (the first
+        from ``guess`` when given, an (n,) pose) and stays on its side of the singularities, the
+        branch a trajectory follows; a sample that cannot stays there starts cold.
 
         ``errors="raise"`` raises a ``ValueError`` naming the first sample without a pose;
         ``errors="mask"`` returns ``(x, ok)`` instead, x NaN where ``ok`` is False. ``full=True``
-        returns a ``ForwardKinematics`` (rY, residuals, iterations and ``ok`` too).
+        returns a ``ForwardKinematics`` (rY, residuals, iterations, ``ok`` and ``ambiguous`` too).
         """
         errors = _choice("errors", errors, ("raise", "mask"))
         full, warm_start = _flag("full", full), _flag("warm_start", warm_start)
         q, single = _as_samples("q", q, self.dof)
         n = q.shape[0]
-        residual = np.empty((n, 6), dtype=np.float64)
-        iterations = np.empty((n, 1), dtype=np.float64)
-        pose, status = self._solve(
-            "forward_kinematics", [q], {"residual": residual, "iterations": iterations}, warm_start
-        )
+        outputs = {
+            o["name"]: np.empty((n, *o["shape"]), dtype=np.float64) for o in self.model["forward_kinematics"]["outputs"]
+        }
+        first = None if guess is None else self._guess(guess)
+        pose, status = self._solve("forward_kinematics", [q], outputs, warm_start, first)
         if errors == "raise":
             self._failure("q", status, q)
         ok = status == 0
         x = np.ascontiguousarray(pose[:, : self.dof])
-        result = ForwardKinematics(x, pose[:, -1].copy(), residual, iterations[:, 0].astype(np.int64), ok)
+        result = ForwardKinematics(
+            x,
+            pose[:, -1].copy(),
+            outputs["residual"],
+            outputs["iterations"][:, 0].astype(np.int64),
+            ok,
+            outputs["ambiguous"][:, 0] != 0.0,
+        )
         if single:
             result = ForwardKinematics(
-                result.x[0], float(result.rY[0]), result.residual[0], int(result.iterations[0]), bool(ok[0])
+                result.x[0],
+                float(result.rY[0]),
+                result.residual[0],
+                int(result.iterations[0]),
+                bool(ok[0]),
+                bool(result.ambiguous[0]),
             )
         if full:
             return result
         return (result.x, result.ok) if errors == "mask" else result.x
+
+    def _guess(self, guess) -> np.ndarray:
+        """The pose (n + 1,) a warm start begins from: the task coordinates ``guess`` (n,), with
+        rY from their inverse kinematics."""
+        guess, single = _as_samples("guess", guess, self.dof)
+        if not single:
+            raise ValueError(f"guess: expected one pose of shape ({self.dof},), got shape {guess.shape}")
+        ik, ok = self.inverse_kinematics(guess, full=True, errors="mask")
+        if not ok[0]:
+            raise ValueError(f"guess: {guess[0].tolist()} is not a reachable pose")
+        return np.append(guess[0], ik.rY[0])
 
     def task_motion(self, q, qd, qdd, warm_start: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x, xd, xdd) of the actuator motion (q, qd, qdd), each (N, n) in SI units:
