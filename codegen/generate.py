@@ -136,6 +136,7 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         ],
         "barycentric": _barycentric_entry(geometry, machine),
         "status": {str(s["code"]): s["message"] for s in statuses(machine)},
+        "limits": {"leg_condition": geometry.leg_condition, "robot_condition": geometry.robot_condition},
         "forward_kinematics": {
             "pose": list(machine.forward_kinematics.pose_names),
             "newton_rows": [LINKS[i] for i in machine.forward_kinematics.newton_rows],

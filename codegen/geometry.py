@@ -92,6 +92,15 @@ X component of the link's unit vector. Where a link turns perpendicular to its t
 limit, the "carriage ahead" boundary) the leg Jacobian becomes singular; the square root that
 places the carriage loses relative accuracy eps/(2·u_x²), so beyond 1e4 (u_x above -1e-4, within
 a few nanometres of the reach) rates and forces are rounding noise and the kernels refuse the pose."""
+ROBOT_CONDITION = 1e8
+"""Default ``[limits] robot_condition``: the largest Frobenius condition number
+|dq/dx|_F·|dx/dq|_F of the robot Jacobian (at least its 2-norm condition). It grows without bound
+at a type-2 singularity, where the forces that hold the platform grow with it and the solves
+lose log10(condition) digits; the nominal workspace stays below about 1e3 and the whole search
+box below 1e6 (mixed m and rad on the 5-DOF machine), so 1e8 (8 digits lost) only refuses poses
+at a singularity."""
+LIMITS = {"leg_condition": LEG_CONDITION, "robot_condition": ROBOT_CONDITION}
+"""The optional ``[limits]`` fields and their defaults (each at least 10)."""
 LINK_KEYS = {"track", "carriage", "platform", "length", "body"}
 
 
@@ -132,6 +141,9 @@ class Geometry:
     """Forward-kinematics search box (eq. 4.2–4.3 unless the file says otherwise), m and rad."""
     leg_condition: float = LEG_CONDITION
     """``[limits] leg_condition``: the largest leg condition number a kernel accepts (see ``LEG_CONDITION``)."""
+    robot_condition: float = ROBOT_CONDITION
+    """``[limits] robot_condition``: the largest robot-Jacobian condition number a kernel accepts
+    (see ``ROBOT_CONDITION``)."""
 
     @property
     def stem(self) -> str:
@@ -242,7 +254,7 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         workspace[axis] = (float(lo), float(hi))
 
     search_bounds = _search_bounds(data.get("search_bounds", {}), workspace)
-    leg_condition = _limits(data.get("limits", {}))
+    limits = _limits(data.get("limits", {}))
 
     links_table = _table(data, "links", "geometry")
     _reject_unknown(links_table, set(LINK_TRACKS), "links")
@@ -280,21 +292,22 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         links=links,
         inertial=inertial,
         search_bounds=search_bounds,
-        leg_condition=leg_condition,
+        **limits,
     )
 
 
-def _limits(table: object) -> float:
-    """The optional ``[limits]`` table: ``leg_condition`` (at least 10; default ``LEG_CONDITION``)."""
+def _limits(table: object) -> dict[str, float]:
+    """The optional ``[limits]`` table: the fields of ``LIMITS`` (each at least 10; defaults there)."""
     if not isinstance(table, dict):
         raise GeometryError("limits: expected a table")
-    _reject_unknown(table, {"leg_condition"}, "limits")
-    if "leg_condition" not in table:
-        return LEG_CONDITION
-    value = _number(table["leg_condition"], "limits.leg_condition", positive=True)
-    if value < 10:
-        raise GeometryError(f"limits.leg_condition: must be at least 10, got {table['leg_condition']}")
-    return float(value)
+    _reject_unknown(table, set(LIMITS), "limits")
+    limits = dict(LIMITS)
+    for field in sorted(table):
+        value = _number(table[field], f"limits.{field}", positive=True)
+        if value < 10:
+            raise GeometryError(f"limits.{field}: must be at least 10, got {table[field]}")
+        limits[field] = float(value)
+    return limits
 
 
 def _search_bounds(table: object, workspace: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:

@@ -132,6 +132,8 @@ class Graph:
         self.nodes: dict[sp.Symbol, Node] = {}
         self.leaves: dict[sp.Symbol, int] = {}
         self.guards: list[Guard] = []
+        self.checks: dict[sp.Symbol, list[sp.Symbol]] = {}
+        """node -> guarded nodes computed (and checked) wherever that node is (``check_with``)."""
         self._by_expr: dict[sp.Expr, sp.Symbol] = {}
         self._roots: dict[sp.Expr, sp.Symbol] = {}
         self._reciprocals: dict[sp.Symbol, sp.Symbol] = {}
@@ -331,8 +333,16 @@ class Graph:
         return [sp.sympify(e).xreplace({s: memo[s] for s in sp.sympify(e).free_symbols if s in memo}) for e in exprs]
 
     # -- queries --------------------------------------------------------------------------
+    def check_with(self, trigger: sp.Symbol, check: sp.Symbol) -> None:
+        """Compute the guarded node ``check`` in every kernel that computes ``trigger``: a guard on
+        a quantity no output needs (a condition number beside the factorization it measures)."""
+        if self.nodes[check].guard is None:
+            raise ValueError(f"{check} has no guard to check")
+        self.checks.setdefault(trigger, []).append(check)
+
     def dependencies(self, exprs: Sequence[sp.Expr]) -> list[Node]:
-        """The nodes ``exprs`` need, in creation order."""
+        """The nodes ``exprs`` need, with the checks of those nodes (``check_with``) and what
+        they need, in creation order."""
         needed: set[sp.Symbol] = set()
         stack = [s for e in exprs for s in sp.sympify(e).free_symbols if s in self.nodes]
         while stack:
@@ -341,6 +351,7 @@ class Graph:
                 continue
             needed.add(symbol)
             stack.extend(s for s in self.nodes[symbol].expr.free_symbols if s in self.nodes)
+            stack.extend(self.checks.get(symbol, ()))
         return sorted((self.nodes[s] for s in needed), key=lambda n: n.index)
 
     def inline(self, expr: sp.Expr) -> sp.Expr:

@@ -142,9 +142,36 @@ def inverse_robot_jacobian(model: MachineModel, rows_along_xi: list[sp.Matrix], 
 
 
 def robot_factors(model: MachineModel, inverse_robot: sp.Matrix) -> LUFactors:
-    """LU factors of ``(dq/dx)^T``: what ``Gamma = Jr^T·F`` and ``Jr = dx/dq`` are solved with."""
-    with model.graph.stage("jacobians"):
-        return lu_factor(model.graph, "robot_lu", inverse_robot.T, "singular pose (the robot Jacobian does not exist)")
+    """LU factors of ``(dq/dx)^T``: what ``Gamma = Jr^T·F`` and ``Jr = dx/dq`` are solved with.
+    Wherever they are computed, the robot's conditioning is checked (``robot_condition``)."""
+    g = model.graph
+    with g.stage("jacobians"):
+        factors = lu_factor(g, "robot_lu", inverse_robot.T, "singular pose (the robot Jacobian does not exist)")
+    check = robot_condition(model, inverse_robot, factors)
+    g.check_with(factors.upper[-1][-1], check)
+    return factors
+
+
+def robot_condition(model: MachineModel, inverse_robot: sp.Matrix, factors: LUFactors) -> sp.Symbol:
+    """The node ``|dq/dx|_F^2·|dx/dq|_F^2``, the square of the Frobenius condition number (at least
+    the square of the 2-norm one), guarded by the geometry's ``robot_condition`` limit: near a
+    type-2 singularity the forces and the solves' rounding grow with it."""
+    g = model.graph
+    limit = model.geometry.robot_condition
+    with g.stage("robot_condition"):
+        inverse = robot_jacobian(model, factors)
+        norm = g.define("robot_norm_squared", sum((e**2 for e in inverse_robot), sp.S.Zero))
+        inverse_norm = g.define("robot_inverse_norm_squared", sum((e**2 for e in inverse), sp.S.Zero))
+        return g.define(
+            "robot_condition_squared",
+            norm * inverse_norm,
+            guard=(
+                "at_most",
+                f"ill-conditioned pose: the robot Jacobian's condition number exceeds {limit:g} (near a singularity, "
+                "its forces would be unbounded)",
+                limit**2,
+            ),
+        )
 
 
 def robot_jacobian(model: MachineModel, factors: LUFactors) -> sp.Matrix:

@@ -460,3 +460,33 @@ def test_a_bad_guess_is_named(gantry3):
     ):
         with pytest.raises(ValueError, match=match):
             gantry3.forward_kinematics(q, guess=guess)
+
+
+def test_poses_at_a_type_2_singularity_are_refused(gantry5_pair, other_branch):
+    """Between the two poses of one q the direct kinematics passes a singularity (det(dr/dz)
+    changes sign on the reference): bisected to it, every kernel through the robot Jacobian
+    refuses the pose with the conditioning status, in both backends; 1e-3 away it is accepted,
+    its condition number (independently, numpy's) below the limit, and the backends agree."""
+    numba_machine, c_machine = gantry5_pair
+    flipped = other_branch[0][0]
+    q = numba_machine.inverse_kinematics(flipped)
+    nominal = numba_machine.forward_kinematics(q, warm_start=False)
+    rY = lambda x: numba_machine.inverse_kinematics(x, full=True).rY  # noqa: E731
+    side = lambda x: _aspect(numba_machine, np.append(x, rY(x))[None], numba_machine.inverse_kinematics(x)[None])[0]  # noqa: E731
+    lo, hi = 0.0, 1.0  # along nominal -> flipped
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if side(nominal + mid * (flipped - nominal)) == side(nominal) else (lo, mid)
+    singular = nominal + lo * (flipped - nominal)
+    rates = (np.full(5, 0.1), np.zeros(5))
+    limit = numba_machine.model["limits"]["robot_condition"]
+    for machine in gantry5_pair:
+        with pytest.raises(ValueError, match=r"^x: sample 0 .*ill-conditioned pose: the robot Jacobian's condition"):
+            machine.inverse_dynamics(singular, *rates)
+        with pytest.raises(ValueError, match=r"ill-conditioned pose"):
+            machine.jacobians(singular)
+    away = nominal + (lo - 1e-3 / np.abs(flipped - nominal).max()) * (flipped - nominal)
+    a, b = numba_machine.inverse_dynamics(away, *rates), c_machine.inverse_dynamics(away, *rates)
+    assert np.abs(a - b).max() <= 1e-9 * np.abs(a).max()
+    inverse_robot = numba_machine.jacobians(away).inverse_robot
+    assert 10 < np.linalg.cond(inverse_robot) < limit

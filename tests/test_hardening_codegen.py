@@ -244,13 +244,17 @@ def test_ill_conditioned_legs_are_refused_in_every_backend():
     assert np.isfinite(a).all() and np.abs(a - b).max() < 1e-12 * np.abs(a).max()
 
 
-def test_the_leg_condition_limit_is_configurable_and_checked():
-    limits = TEXT.replace("[workspace]", "[limits]\nleg_condition = 1e6\n\n[workspace]", 1)
-    assert parse_geometry(limits, Path("g.toml")).leg_condition == 1e6
-    assert parse_geometry(TEXT, Path("g.toml")).leg_condition == 1e4
+def test_the_condition_limits_are_configurable_and_checked():
+    limits = TEXT.replace("[workspace]", "[limits]\nleg_condition = 1e6\nrobot_condition = 1e5\n\n[workspace]", 1)
+    parsed = parse_geometry(limits, Path("g.toml"))
+    assert (parsed.leg_condition, parsed.robot_condition) == (1e6, 1e5)
+    default = parse_geometry(TEXT, Path("g.toml"))
+    assert (default.leg_condition, default.robot_condition) == (1e4, 1e8)
     for bad, message in (
         ("leg_condition = 2", r"^limits.leg_condition: must be at least 10"),
         ("leg_condition = -1e5", r"^limits.leg_condition: must be positive"),
+        ("robot_condition = 9.5", r"^limits.robot_condition: must be at least 10"),
+        ("robot_condition = 1e400", r"^limits.robot_condition: "),
         ("leg = 1e5", r"^limits: unknown field\(s\) leg"),
     ):
         with pytest.raises(GeometryError, match=message):

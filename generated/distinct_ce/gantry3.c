@@ -173,10 +173,12 @@ const char *gantry3_status_message(int status)
     case 21:
         return "singular pose (the robot Jacobian does not exist)";
     case 22:
-        return "mass matrix singular (a numerically degenerate pose)";
+        return "ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded)";
     case 23:
         return "mass matrix singular (a numerically degenerate pose)";
     case 24:
+        return "mass matrix singular (a numerically degenerate pose)";
+    case 25:
         return "mass matrix singular (a numerically degenerate pose)";
     case 101:
         return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
@@ -863,13 +865,9 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
-    /* -- jacobians -- */
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
     const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
     const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
@@ -879,6 +877,14 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
     const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
     const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
+
+    /* -- jacobians -- */
     const double total_dp_A_0_1 = rY_dY*r_A_z;
     const double total_dp_A_0_2 = rY_dZ*r_A_z;
     const double total_dp_A_2_1 = rY_dY*r_A_z_prY;
@@ -1327,6 +1333,24 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
 
     /* -- rates -- */
     const double t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -1486,7 +1510,6 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- assembly -- */
     const double Gamma_fwd_1 = F_Y - dq1_dY*total_force_x;
     const double Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x;
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     const double Gamma_2 = Gamma_fwd_2*inv_robot_lu_U_2_2;
     const double Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1);
     const double Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x;
@@ -1728,6 +1751,24 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
 
     /* -- rates -- */
     const double t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -1808,9 +1849,6 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
     const double phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78;
     const double theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
 
     /* -- regressor -- */
     const double t79 = Z_ddot + 9.81;
@@ -2350,6 +2388,24 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
 
     /* -- rates -- */
     const double t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -2430,9 +2486,6 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
     const double phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78;
     const double theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
 
     /* -- regressor -- */
     const double f_platform_z_dmp = Z_ddot + 9.81;
@@ -3478,7 +3531,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX != 0.0)) return 23;
     const double t55 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55;
     const double t56 = K0_AB*dq2_dY;
@@ -4821,7 +4874,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX != 0.0)) return 23;
     const double t69 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69;
     const double t70 = K0_AB*dq2_dY;
@@ -5317,6 +5370,24 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
 
     /* -- rates -- */
     const double t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -5389,22 +5460,6 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double MS_x = c_rY*mpcx + mpcz*s_rY;
     const double MS_z = c_rY*mpcz - mpcx*s_rY;
 
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
-    /* -- jacobians -- */
-    const double dX_dq_fwd_1 = -dq1_dY;
-    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
-    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
-    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
-    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
-    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
-    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
-    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
-    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
-
     /* -- joint_accelerations -- */
     const double inv_reach_F = (1.0/(reach_F));
     const double inv_reach_A = (1.0/(reach_A));
@@ -5412,7 +5467,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX != 0.0)) return 23;
     const double t69 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69;
     const double t70 = K0_AB*dq2_dY;
@@ -5698,43 +5753,43 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double t137 = inv_leg_jac_F_0_2*r_F_x_dot;
     const double t138 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
     const double dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t137 + rY_dZ_dot*t138;
-    const double u_C_z_dot = 0.8*d_C_z_dot;
-    const double u_C_x_dot = 0.8*d_C_x_dot;
-    const double inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot;
-    const double inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z;
-    const double t139 = inv_leg_jac_C_0_2*r_C_x_dot;
-    const double t140 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
-    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t139 + rY_dZ_dot*t140;
-    const double u_F_y_dot = 0.9174311926605505*Y_dot;
-    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
-    const double rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x);
-    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138;
-    const double u_C_y_dot = 0.8*Y_dot;
-    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y;
-    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t139 + rY_dY_dot*t140;
-    const double robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot;
     const double d_A_z_dot = Z_dot + r_A_z_dot;
     const double u_A_z_dot = 0.8*d_A_z_dot;
     const double reach_arg_A_dot = Y_dot*(-t124 - 0.7) - Z_dot*t125 - c_rY_dot*t126;
     const double reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot;
-    const double t141 = X_dot + r_A_x_dot;
-    const double q2_dot = reach_A_dot + t141;
-    const double d_A_x_dot = -q2_dot + t141;
+    const double t139 = X_dot + r_A_x_dot;
+    const double q2_dot = reach_A_dot + t139;
+    const double d_A_x_dot = -q2_dot + t139;
     const double u_A_x_dot = 0.8*d_A_x_dot;
     const double inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot;
     const double inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z;
-    const double t142 = inv_leg_jac_A_0_2*r_A_x_dot;
-    const double t143 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
-    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t142 + rY_dZ_dot*t143;
-    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y;
-    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t142 + rY_dY_dot*t143;
+    const double t140 = inv_leg_jac_A_0_2*r_A_x_dot;
+    const double t141 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t140 + rY_dZ_dot*t141;
+    const double u_F_y_dot = 0.9174311926605505*Y_dot;
+    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
+    const double rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x);
+    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138;
+    const double u_A_y_dot = 0.8*Y_dot;
+    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y;
+    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t140 + rY_dY_dot*t141;
     const double robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot;
     const double inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot;
     const double robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ);
-    const double robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2;
-    const double inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot;
     const double dX_dq_fwd_1_dot = -dq1_dY_dot;
     const double dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot;
+    const double u_C_z_dot = 0.8*d_C_z_dot;
+    const double u_C_x_dot = 0.8*d_C_x_dot;
+    const double inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot;
+    const double inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z;
+    const double t142 = inv_leg_jac_C_0_2*r_C_x_dot;
+    const double t143 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t142 + rY_dZ_dot*t143;
+    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y;
+    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t142 + rY_dY_dot*t143;
+    const double robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot;
+    const double robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2;
+    const double inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot;
     const double dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2;
     const double t144 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot;
     const double t145 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
@@ -6031,6 +6086,24 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
 
     /* -- rates -- */
     const double t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -6077,21 +6150,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double MS_x = c_rY*mpcx + mpcz*s_rY;
     const double MS_z = c_rY*mpcz - mpcx*s_rY;
 
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
     /* -- jacobians -- */
-    const double dX_dq_fwd_1 = -dq1_dY;
-    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
-    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
-    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
-    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
-    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
-    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
-    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
-    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
     const double total_dp_A_0_1 = rY_dY*r_A_z;
     const double total_dp_A_0_2 = rY_dZ*r_A_z;
     const double total_dp_C_0_1 = rY_dY*r_C_z;
@@ -6106,7 +6165,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX != 0.0)) return 23;
     const double t57 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57;
     const double t58 = K0_AB*dq2_dY;
@@ -6618,43 +6677,43 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double t240 = inv_leg_jac_F_0_2*r_F_x_dot;
     const double t241 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
     const double dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t240 + rY_dZ_dot*t241;
-    const double u_C_z_dot = 0.8*d_C_z_dot;
-    const double u_C_x_dot = 0.8*d_C_x_dot;
-    const double inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot;
-    const double inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z;
-    const double t242 = inv_leg_jac_C_0_2*r_C_x_dot;
-    const double t243 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
-    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t242 + rY_dZ_dot*t243;
-    const double u_F_y_dot = 0.9174311926605505*Y_dot;
-    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
-    const double rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x);
-    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241;
-    const double u_C_y_dot = 0.8*Y_dot;
-    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y;
-    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t242 + rY_dY_dot*t243;
-    const double robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot;
     const double d_A_z_dot = Z_dot + r_A_z_dot;
     const double u_A_z_dot = 0.8*d_A_z_dot;
     const double reach_arg_A_dot = Y_dot*(-t227 - 0.7) - Z_dot*t228 - c_rY_dot*t229;
     const double reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot;
-    const double t244 = X_dot + r_A_x_dot;
-    const double q2_dot = reach_A_dot + t244;
-    const double d_A_x_dot = -q2_dot + t244;
+    const double t242 = X_dot + r_A_x_dot;
+    const double q2_dot = reach_A_dot + t242;
+    const double d_A_x_dot = -q2_dot + t242;
     const double u_A_x_dot = 0.8*d_A_x_dot;
     const double inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot;
     const double inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z;
-    const double t245 = inv_leg_jac_A_0_2*r_A_x_dot;
-    const double t246 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
-    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t245 + rY_dZ_dot*t246;
-    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y;
-    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t245 + rY_dY_dot*t246;
+    const double t243 = inv_leg_jac_A_0_2*r_A_x_dot;
+    const double t244 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t243 + rY_dZ_dot*t244;
+    const double u_F_y_dot = 0.9174311926605505*Y_dot;
+    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
+    const double rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x);
+    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241;
+    const double u_A_y_dot = 0.8*Y_dot;
+    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y;
+    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t243 + rY_dY_dot*t244;
     const double robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot;
     const double inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot;
     const double robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ);
-    const double robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2;
-    const double inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot;
     const double dX_dq_fwd_1_dot = -dq1_dY_dot;
     const double dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot;
+    const double u_C_z_dot = 0.8*d_C_z_dot;
+    const double u_C_x_dot = 0.8*d_C_x_dot;
+    const double inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot;
+    const double inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z;
+    const double t245 = inv_leg_jac_C_0_2*r_C_x_dot;
+    const double t246 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t245 + rY_dZ_dot*t246;
+    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y;
+    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t245 + rY_dY_dot*t246;
+    const double robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot;
+    const double robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2;
+    const double inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot;
     const double dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2;
     const double t247 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot;
     const double t248 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
@@ -7010,7 +7069,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX != 0.0)) return 23;
     const double t69 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69;
     const double t70 = K0_AB*dq2_dY;
@@ -7254,13 +7313,13 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     const double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     const double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    if (!(M_U_1_1 != 0.0)) return 23;
+    if (!(M_U_1_1 != 0.0)) return 24;
     const double t122 = -F_total_Y_dddZ;
     const double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122;
     const double inv_M_U_1_1 = (1.0/(M_U_1_1));
     const double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122);
     const double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    if (!(M_U_2_2 != 0.0)) return 24;
+    if (!(M_U_2_2 != 0.0)) return 25;
     const double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     const double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     const double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -7449,13 +7508,9 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 21;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
-    /* -- jacobians -- */
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
     const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
     const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
@@ -7465,6 +7520,12 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
     const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
     const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 22;
 
     /* -- joint_rates -- */
     const double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;

@@ -47,9 +47,10 @@ extern "C" {
 #define GANTRY3_STATUS_19 19 /* link F is parallel to its track (singular leg) */
 #define GANTRY3_STATUS_20 20 /* singular pose (the robot Jacobian does not exist) */
 #define GANTRY3_STATUS_21 21 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY3_STATUS_22 22 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_22 22 /* ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded) */
 #define GANTRY3_STATUS_23 23 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY3_STATUS_24 24 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY3_STATUS_25 25 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY3_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY3_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 

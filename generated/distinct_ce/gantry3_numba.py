@@ -42,9 +42,10 @@ STATUS = {
     19: 'link F is parallel to its track (singular leg)',
     20: 'singular pose (the robot Jacobian does not exist)',
     21: 'singular pose (the robot Jacobian does not exist)',
-    22: 'mass matrix singular (a numerically degenerate pose)',
+    22: "ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded)",
     23: 'mass matrix singular (a numerically degenerate pose)',
     24: 'mass matrix singular (a numerically degenerate pose)',
+    25: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -999,13 +1000,9 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
     dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
     dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
     dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
@@ -1015,6 +1012,15 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dY_dq_0 = -dY_dq_1 - dY_dq_2
     dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
     dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
+
+    # -- jacobians --
     total_dp_A_0_1 = rY_dY*r_A_z
     total_dp_A_0_2 = rY_dZ*r_A_z
     total_dp_A_2_1 = rY_dY*r_A_z_prY
@@ -1513,6 +1519,25 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -1672,7 +1697,6 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     # -- assembly --
     Gamma_fwd_1 = F_Y - dq1_dY*total_force_x
     Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
     Gamma_2 = Gamma_fwd_2*inv_robot_lu_U_2_2
     Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1)
     Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x
@@ -1957,6 +1981,25 @@ def regressor(x, xd, xdd, phi):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -2037,9 +2080,6 @@ def regressor(x, xd, xdd, phi):
     s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
     phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
     theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
 
     # -- regressor --
     t79 = Z_ddot + 9.81
@@ -2620,6 +2660,25 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -2700,9 +2759,6 @@ def regressor_barycentric(x, xd, xdd, phi):
     s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
     phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
     theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
 
     # -- regressor --
     f_platform_z_dmp = Z_ddot + 9.81
@@ -3785,7 +3841,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 22
+        return 23
     t55 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
     t56 = K0_AB*dq2_dY
@@ -5245,7 +5301,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 22
+        return 23
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -5792,6 +5848,25 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -5864,22 +5939,6 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     MS_x = c_rY*mpcx + mpcz*s_rY
     MS_z = c_rY*mpcz - mpcx*s_rY
 
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
-    # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-
     # -- joint_accelerations --
     inv_reach_F = (1.0/(reach_F))
     inv_reach_A = (1.0/(reach_A))
@@ -5888,7 +5947,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 22
+        return 23
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -6174,43 +6233,43 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t137 = inv_leg_jac_F_0_2*r_F_x_dot
     t138 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
     dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t137 + rY_dZ_dot*t138
-    u_C_z_dot = 0.8*d_C_z_dot
-    u_C_x_dot = 0.8*d_C_x_dot
-    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
-    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-    t139 = inv_leg_jac_C_0_2*r_C_x_dot
-    t140 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t139 + rY_dZ_dot*t140
-    u_F_y_dot = 0.9174311926605505*Y_dot
-    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-    rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
-    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138
-    u_C_y_dot = 0.8*Y_dot
-    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
-    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t139 + rY_dY_dot*t140
-    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
     d_A_z_dot = Z_dot + r_A_z_dot
     u_A_z_dot = 0.8*d_A_z_dot
     reach_arg_A_dot = Y_dot*(-t124 - 0.7) - Z_dot*t125 - c_rY_dot*t126
     reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-    t141 = X_dot + r_A_x_dot
-    q2_dot = reach_A_dot + t141
-    d_A_x_dot = -q2_dot + t141
+    t139 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t139
+    d_A_x_dot = -q2_dot + t139
     u_A_x_dot = 0.8*d_A_x_dot
     inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
     inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-    t142 = inv_leg_jac_A_0_2*r_A_x_dot
-    t143 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t142 + rY_dZ_dot*t143
-    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
-    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t142 + rY_dY_dot*t143
+    t140 = inv_leg_jac_A_0_2*r_A_x_dot
+    t141 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t140 + rY_dZ_dot*t141
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138
+    u_A_y_dot = 0.8*Y_dot
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t140 + rY_dY_dot*t141
     robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
     inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
     robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
-    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
-    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
     dX_dq_fwd_1_dot = -dq1_dY_dot
     dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
+    u_C_z_dot = 0.8*d_C_z_dot
+    u_C_x_dot = 0.8*d_C_x_dot
+    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
+    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
+    t142 = inv_leg_jac_C_0_2*r_C_x_dot
+    t143 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t142 + rY_dZ_dot*t143
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t142 + rY_dY_dot*t143
+    robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
+    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
+    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
     dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
     t144 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
     t145 = inv_robot_lu_U_1_1*robot_lu_U_1_2
@@ -6552,6 +6611,25 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -6598,21 +6676,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     MS_x = c_rY*mpcx + mpcz*s_rY
     MS_z = c_rY*mpcz - mpcx*s_rY
 
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
     # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
     total_dp_A_0_1 = rY_dY*r_A_z
     total_dp_A_0_2 = rY_dZ*r_A_z
     total_dp_C_0_1 = rY_dY*r_C_z
@@ -6628,7 +6692,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 22
+        return 23
     t57 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
     t58 = K0_AB*dq2_dY
@@ -7140,43 +7204,43 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t240 = inv_leg_jac_F_0_2*r_F_x_dot
     t241 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
     dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t240 + rY_dZ_dot*t241
-    u_C_z_dot = 0.8*d_C_z_dot
-    u_C_x_dot = 0.8*d_C_x_dot
-    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
-    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-    t242 = inv_leg_jac_C_0_2*r_C_x_dot
-    t243 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t242 + rY_dZ_dot*t243
-    u_F_y_dot = 0.9174311926605505*Y_dot
-    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-    rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
-    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241
-    u_C_y_dot = 0.8*Y_dot
-    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
-    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t242 + rY_dY_dot*t243
-    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
     d_A_z_dot = Z_dot + r_A_z_dot
     u_A_z_dot = 0.8*d_A_z_dot
     reach_arg_A_dot = Y_dot*(-t227 - 0.7) - Z_dot*t228 - c_rY_dot*t229
     reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-    t244 = X_dot + r_A_x_dot
-    q2_dot = reach_A_dot + t244
-    d_A_x_dot = -q2_dot + t244
+    t242 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t242
+    d_A_x_dot = -q2_dot + t242
     u_A_x_dot = 0.8*d_A_x_dot
     inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
     inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-    t245 = inv_leg_jac_A_0_2*r_A_x_dot
-    t246 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t245 + rY_dZ_dot*t246
-    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
-    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t245 + rY_dY_dot*t246
+    t243 = inv_leg_jac_A_0_2*r_A_x_dot
+    t244 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t243 + rY_dZ_dot*t244
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241
+    u_A_y_dot = 0.8*Y_dot
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t243 + rY_dY_dot*t244
     robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
     inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
     robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
-    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
-    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
     dX_dq_fwd_1_dot = -dq1_dY_dot
     dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
+    u_C_z_dot = 0.8*d_C_z_dot
+    u_C_x_dot = 0.8*d_C_x_dot
+    inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
+    inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
+    t245 = inv_leg_jac_C_0_2*r_C_x_dot
+    t246 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t245 + rY_dZ_dot*t246
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t245 + rY_dY_dot*t246
+    robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
+    robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
+    inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
     dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
     t247 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
     t248 = inv_robot_lu_U_1_1*robot_lu_U_1_2
@@ -7575,7 +7639,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 22
+        return 23
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -7820,14 +7884,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 23
+        return 24
     t122 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 24
+        return 25
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     inv_M_U_2_2 = (1.0/(M_U_2_2))
@@ -8057,13 +8121,9 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 21
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
     dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
     dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
     dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
@@ -8073,6 +8133,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dY_dq_0 = -dY_dq_1 - dY_dq_2
     dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
     dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 22
 
     # -- joint_rates --
     X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3

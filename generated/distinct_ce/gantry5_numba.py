@@ -50,11 +50,12 @@ STATUS = {
     27: 'singular pose (the robot Jacobian does not exist)',
     28: 'singular pose (the robot Jacobian does not exist)',
     29: 'singular pose (the robot Jacobian does not exist)',
-    30: 'mass matrix singular (a numerically degenerate pose)',
+    30: "ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded)",
     31: 'mass matrix singular (a numerically degenerate pose)',
     32: 'mass matrix singular (a numerically degenerate pose)',
     33: 'mass matrix singular (a numerically degenerate pose)',
     34: 'mass matrix singular (a numerically degenerate pose)',
+    35: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -1671,15 +1672,11 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
     dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
     dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
     dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
     dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
@@ -1710,6 +1707,15 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
     drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
     drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
+
+    # -- jacobians --
     total_dp_A_0_1 = rY_dY*r_A_x_prY
     total_dp_A_0_2 = rY_dZ*r_A_x_prY
     total_dp_A_0_3 = rY_drX*r_A_x_prY
@@ -2524,6 +2530,48 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -2839,7 +2887,6 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
     Gamma_fwd_3 = F_rX - Gamma_fwd_1*robot_lu_L_3_1 - Gamma_fwd_2*robot_lu_L_3_2 - dq1_drX*total_force_x
     Gamma_fwd_4 = F_rZ - Gamma_fwd_1*robot_lu_L_4_1 - Gamma_fwd_2*robot_lu_L_4_2 - Gamma_fwd_3*robot_lu_L_4_3 - dq1_drZ*total_force_x
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
     Gamma_4 = Gamma_fwd_4*inv_robot_lu_U_4_4
     Gamma_3 = inv_robot_lu_U_3_3*(-Gamma_4*robot_lu_U_3_4 + Gamma_fwd_3)
     Gamma_2 = inv_robot_lu_U_2_2*(-Gamma_3*robot_lu_U_2_3 - Gamma_4*robot_lu_U_2_4 + Gamma_fwd_2)
@@ -3315,6 +3362,48 @@ def regressor(x, xd, xdd, phi):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -3490,9 +3579,6 @@ def regressor(x, xd, xdd, phi):
     alpha_body_x = R_0_0*omega_x_dot + R_1_0*omega_y_dot + R_2_0*omega_z_dot
     alpha_body_y = R_0_1*omega_x_dot + R_1_1*omega_y_dot + R_2_1*omega_z_dot
     alpha_body_z = R_0_2*omega_x_dot + R_1_2*omega_y_dot + R_2_2*omega_z_dot
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
 
     # -- regressor --
     t180 = Z_ddot + 9.81
@@ -4637,6 +4723,48 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -4812,9 +4940,6 @@ def regressor_barycentric(x, xd, xdd, phi):
     alpha_body_x = R_0_0*omega_x_dot + R_1_0*omega_y_dot + R_2_0*omega_z_dot
     alpha_body_y = R_0_1*omega_x_dot + R_1_1*omega_y_dot + R_2_1*omega_z_dot
     alpha_body_z = R_0_2*omega_x_dot + R_1_2*omega_y_dot + R_2_2*omega_z_dot
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
 
     # -- regressor --
     f_platform_z_dmp = Z_ddot + 9.81
@@ -7787,7 +7912,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t126 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t126
@@ -11129,7 +11254,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t156
@@ -12375,6 +12500,48 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -12504,45 +12671,6 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     omega_body_y = R_0_1*omega_x + R_1_1*omega_y + R_2_1*omega_z
     omega_body_z = R_0_2*omega_x + R_1_2*omega_y + R_2_2*omega_z
 
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
-    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
-    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
-    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
-    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
-    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
-    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_fwd_3 = -robot_lu_L_3_2
-    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
-    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
-    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
-    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
-    drX_dq_fwd_4 = -robot_lu_L_4_3
-    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
-    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
-    drX_dq_0 = -drX_dq_1 - drX_dq_2
-    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
-    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
-    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
-    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
-
     # -- joint_accelerations --
     inv_reach_F = (1.0/(reach_F))
     inv_reach_A = (1.0/(reach_A))
@@ -12567,7 +12695,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t156
@@ -13580,135 +13708,136 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t543 = c_rX*t413 - d_E_x*t542 + s_rX*t409
     t544 = c_rX*t406 - d_C_x*t541 + s_rX*t401
     rY_drZ_dot = c_rX*r_E_x*t415 + c_rX_dot*inv_ry_rate_det*(-d_C_x*(t412 - t413) + d_E_x*(t405 - t406)) + inv_ry_rate_det*s_rX_dot*(-d_C_x*(t408 - t409) + d_E_x*(t400 - t401)) + inv_ry_rate_det_dot*(d_C_x*t543 - d_E_x*t544) - r_C_x*s_rX*t462 + r_C_x_dot*t418*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_dot*t539 + r_C_z_dot*t540 + r_E_x*s_rX*t461 - r_E_x_dot*t414*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_dot*t539 - r_E_z_dot*t540 - t404*t419 + t416*(d_E_x*t541 + t543) + t417*(-d_C_x*t542 - t544)
-    t545 = axis_rZ_y*u_D_x
-    t546 = c_rX*u_D_x
-    t547 = rY_drZ*t505
-    t548 = rY_drZ*t517
-    t549 = axis_rY_y_dot*rY_drZ
-    t550 = axis_rY_z_dot*rY_drZ
-    t551 = axis_rY_x_dot*rY_drZ
-    t552 = axis_rZ_y*inv_leg_jac_C_0_2
-    t553 = rY_drZ*t513
-    dq5_drZ_dot = axis_rZ_y_dot*t522 + c_rX_dot*t525 + inv_leg_jac_C_0_1_dot*(-r_C_x*t546 - t548*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t511*u_D_x + r_C_x*t545) + rY_drZ_dot*t532 + r_C_x_dot*(-t553*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t552)) + r_C_y_dot*(-rY_drZ*t508*u_D_x + t546) + r_C_z_dot*(-t545 - t547*u_D_x) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t498) + r_D_y_dot*(rY_drZ*t500 - t546) + r_D_z_dot*(rY_drZ*t502 + t545) + t522*t549 + t525*t550 + t529*t551 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t520 - c_rX*r_D_y - c_rX*t524 + rY_drZ*t531) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t516) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t504)
-    dq1_drZ_dot = axis_rZ_y_dot*t477 + c_rX_dot*t481 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t487) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t490) + rY_drZ_dot*t491 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t488) + r_F_y_dot*(-c_rX + rY_drZ*t483) + r_F_z_dot*(axis_rZ_y + rY_drZ*t479) + t477*t549 + t481*t550 + t485*t551
-    t554 = rY_drZ*t430
-    t555 = c_rX*r_A_x
-    t556 = rY_drZ*t443
-    t557 = axis_rZ_y*r_A_x
-    t558 = axis_rZ_y*inv_leg_jac_A_0_2
-    t559 = rY_drZ*t439
-    dq2_drZ_dot = axis_rZ_y_dot*t446 + c_rX_dot*t451 + inv_leg_jac_A_0_1_dot*(t555 + t556) + inv_leg_jac_A_0_2_dot*(rY_drZ*t437 - t557) + rY_drZ_dot*t458 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t558 + t559) + r_A_y_dot*(-c_rX + rY_drZ*t434) + r_A_z_dot*(axis_rZ_y + t554) + t446*t549 + t451*t550 + t456*t551
+    t545 = axis_rY_y_dot*rY_drZ
+    t546 = axis_rY_z_dot*rY_drZ
+    t547 = axis_rY_x_dot*rY_drZ
+    dq1_drZ_dot = axis_rZ_y_dot*t477 + c_rX_dot*t481 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t487) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t490) + rY_drZ_dot*t491 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t488) + r_F_y_dot*(-c_rX + rY_drZ*t483) + r_F_z_dot*(axis_rZ_y + rY_drZ*t479) + t477*t545 + t481*t546 + t485*t547
+    t548 = rY_drZ*t430
+    t549 = c_rX*r_A_x
+    t550 = rY_drZ*t443
+    t551 = axis_rZ_y*r_A_x
+    t552 = axis_rZ_y*inv_leg_jac_A_0_2
+    t553 = rY_drZ*t439
+    dq2_drZ_dot = axis_rZ_y_dot*t446 + c_rX_dot*t451 + inv_leg_jac_A_0_1_dot*(t549 + t550) + inv_leg_jac_A_0_2_dot*(rY_drZ*t437 - t551) + rY_drZ_dot*t458 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t552 + t553) + r_A_y_dot*(-c_rX + rY_drZ*t434) + r_A_z_dot*(axis_rZ_y + t548) + t446*t545 + t451*t546 + t456*t547
     robot_lu_L_4_1_dot = -dq1_drZ_dot*inv_robot_lu_U_1_1 + dq2_drZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drZ + dq2_drZ)
-    dq3_drZ_dot = axis_rZ_y_dot*t520 + c_rX_dot*t524 + inv_leg_jac_C_0_1_dot*(t404 + t548) + inv_leg_jac_C_0_2_dot*(-axis_rZ_y*r_C_x + rY_drZ*t511) + rY_drZ_dot*t530 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t552 + t553) + r_C_y_dot*(-c_rX + rY_drZ*t508) + r_C_z_dot*(axis_rZ_y + t547) + t520*t549 + t524*t550 + t528*t551
-    t560 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
-    t561 = inv_robot_lu_U_2_2*robot_lu_U_1_2
-    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t560 - robot_lu_L_4_1_dot*t561
+    t554 = rY_drZ*t505
+    t555 = rY_drZ*t517
+    t556 = axis_rZ_y*r_C_x
+    t557 = axis_rZ_y*inv_leg_jac_C_0_2
+    t558 = rY_drZ*t513
+    dq3_drZ_dot = axis_rZ_y_dot*t520 + c_rX_dot*t524 + inv_leg_jac_C_0_1_dot*(t404 + t555) + inv_leg_jac_C_0_2_dot*(rY_drZ*t511 - t556) + rY_drZ_dot*t530 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t557 + t558) + r_C_y_dot*(-c_rX + rY_drZ*t508) + r_C_z_dot*(axis_rZ_y + t554) + t520*t545 + t524*t546 + t528*t547
+    t559 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
+    t560 = inv_robot_lu_U_2_2*robot_lu_U_1_2
+    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t559 - robot_lu_L_4_1_dot*t560
+    t561 = axis_rZ_y*u_B_x
+    t562 = c_rX*u_B_x
+    dq4_drZ_dot = axis_rZ_y_dot*t448 + c_rX_dot*t452 + inv_leg_jac_A_0_1_dot*(-t549*u_B_x - t550*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t437*u_B_x + t551*u_B_x) + rY_drZ*t449 + rY_drZ*t453 + rY_drZ*t457 + rY_drZ_dot*t460 + r_A_x_dot*(-t553*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t552)) + r_A_y_dot*(-rY_drZ*t434*u_B_x + t562) + r_A_z_dot*(-t548*u_B_x - t561) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t422) + r_B_y_dot*(rY_drZ*t424 - t562) + r_B_z_dot*(rY_drZ*t426 + t561) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t446 - c_rX*r_B_y - c_rX*t451 + rY_drZ*t459) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t442) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t428)
     rY_drX_dot = -inv_ry_rate_det*r_C_y_dot*t464 + inv_ry_rate_det*r_C_z_dot*t421 + inv_ry_rate_det*r_E_y_dot*t463 - inv_ry_rate_det*r_E_z_dot*t420 + inv_ry_rate_det_dot*(-d_C_x*t407 + d_E_x*t399) - r_C_y*t462 + r_C_z*t419 + r_E_y*t461 - r_E_z*t415 + t399*t417 - t407*t416
-    t562 = rY_drX*t514
-    t563 = rY_drX*t517
-    t564 = rY_drX*t508
-    t565 = rY_drX*t511
-    t566 = axis_rY_y_dot*rY_drX
-    t567 = axis_rY_z_dot*rY_drX
-    t568 = axis_rY_x_dot*rY_drX
-    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t563*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t565*u_D_x) + rY_drX*t499 + rY_drX_dot*t532 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t564*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t505*u_D_x) + r_D_y_dot*(rY_drX*t500 + u_D_z) + r_D_z_dot*(rY_drX*t502 - u_D_y) + t522*t566 + t525*t567 + t529*t568 - t562*u_D_x + u_D_x_dot*(rY_drX*t531 + t527) + u_D_y_dot*(rY_drX*t516 - r_D_z) + u_D_z_dot*(rY_drX*t504 + r_D_y)
-    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t487 + t476) + inv_leg_jac_F_0_2_dot*(rY_drX*t490 + r_F_y) + rY_drX*t489 + rY_drX_dot*t491 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t483) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t479) + t477*t566 + t481*t567 + t485*t568
-    t569 = rY_drX*t440
-    t570 = rY_drX*t434
-    t571 = rY_drX*t437
-    t572 = rY_drX*t443
-    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t445 + t572) + inv_leg_jac_A_0_2_dot*(r_A_y + t571) + rY_drX_dot*t458 + r_A_y_dot*(inv_leg_jac_A_0_2 + t570) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t430) + t446*t566 + t451*t567 + t456*t568 + t569
+    t563 = rY_drX*t440
+    t564 = rY_drX*t443
+    t565 = rY_drX*t434
+    t566 = rY_drX*t437
+    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t564*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t566*u_B_x) + rY_drX*t423 + rY_drX*t449 + rY_drX*t453 + rY_drX*t457 + rY_drX_dot*t460 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t565*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t430*u_B_x) + r_B_y_dot*(rY_drX*t424 + u_B_z) + r_B_z_dot*(rY_drX*t426 - u_B_y) - t563*u_B_x + u_B_x_dot*(rY_drX*t459 + t455) + u_B_y_dot*(rY_drX*t442 - r_B_z) + u_B_z_dot*(rY_drX*t428 + r_B_y)
+    t567 = axis_rY_y_dot*rY_drX
+    t568 = axis_rY_z_dot*rY_drX
+    t569 = axis_rY_x_dot*rY_drX
+    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t487 + t476) + inv_leg_jac_F_0_2_dot*(rY_drX*t490 + r_F_y) + rY_drX*t489 + rY_drX_dot*t491 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t483) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t479) + t477*t567 + t481*t568 + t485*t569
+    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t445 + t564) + inv_leg_jac_A_0_2_dot*(r_A_y + t566) + rY_drX_dot*t458 + r_A_y_dot*(inv_leg_jac_A_0_2 + t565) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t430) + t446*t567 + t451*t568 + t456*t569 + t563
     robot_lu_L_3_1_dot = -dq1_drX_dot*inv_robot_lu_U_1_1 + dq2_drX_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drX + dq2_drX)
-    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t519 + t563) + inv_leg_jac_C_0_2_dot*(r_C_y + t565) + rY_drX_dot*t530 + r_C_y_dot*(inv_leg_jac_C_0_2 + t564) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t505) + t520*t566 + t524*t567 + t528*t568 + t562
-    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t560 - robot_lu_L_3_1_dot*t561
-    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
-    t573 = axis_rZ_y*u_B_x
-    t574 = c_rX*u_B_x
-    dq4_drZ_dot = axis_rZ_y_dot*t448 + c_rX_dot*t452 + inv_leg_jac_A_0_1_dot*(-t555*u_B_x - t556*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t437*u_B_x + t557*u_B_x) + rY_drZ*t449 + rY_drZ*t453 + rY_drZ*t457 + rY_drZ_dot*t460 + r_A_x_dot*(-t559*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t558)) + r_A_y_dot*(-rY_drZ*t434*u_B_x + t574) + r_A_z_dot*(-t554*u_B_x - t573) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t422) + r_B_y_dot*(rY_drZ*t424 - t574) + r_B_z_dot*(rY_drZ*t426 + t573) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t446 - c_rX*r_B_y - c_rX*t451 + rY_drZ*t459) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t442) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t428)
-    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t572*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t571*u_B_x) + rY_drX*t423 + rY_drX*t449 + rY_drX*t453 + rY_drX*t457 + rY_drX_dot*t460 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t570*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t430*u_B_x) + r_B_y_dot*(rY_drX*t424 + u_B_z) + r_B_z_dot*(rY_drX*t426 - u_B_y) - t569*u_B_x + u_B_x_dot*(rY_drX*t459 + t455) + u_B_y_dot*(rY_drX*t442 - r_B_z) + u_B_z_dot*(rY_drX*t428 + r_B_y)
+    t570 = rY_drX*t514
+    t571 = rY_drX*t508
+    t572 = rY_drX*t511
+    t573 = rY_drX*t517
+    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t519 + t573) + inv_leg_jac_C_0_2_dot*(r_C_y + t572) + rY_drX_dot*t530 + r_C_y_dot*(inv_leg_jac_C_0_2 + t571) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t505) + t520*t567 + t524*t568 + t528*t569 + t570
+    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t559 - robot_lu_L_3_1_dot*t560
     robot_lu_U_3_3_dot = -dq4_dY*robot_lu_L_3_1_dot - dq4_dY_dot*robot_lu_L_3_1 + dq4_drX_dot - robot_lu_L_3_2*robot_lu_U_2_3_dot - robot_lu_L_3_2_dot*robot_lu_U_2_3
     inv_robot_lu_U_3_3_dot = -(inv_robot_lu_U_3_3*inv_robot_lu_U_3_3)*robot_lu_U_3_3_dot
     robot_lu_L_4_3_dot = -dq4_dY*inv_robot_lu_U_3_3*robot_lu_L_4_1_dot - dq4_dY_dot*inv_robot_lu_U_3_3*robot_lu_L_4_1 + dq4_drZ_dot*inv_robot_lu_U_3_3 - inv_robot_lu_U_3_3*robot_lu_L_4_2*robot_lu_U_2_3_dot - inv_robot_lu_U_3_3*robot_lu_L_4_2_dot*robot_lu_U_2_3 + inv_robot_lu_U_3_3_dot*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
-    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
-    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_fwd_3_dot = -dX_dq_fwd_1*robot_lu_L_3_1_dot - dX_dq_fwd_1_dot*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2_dot - dX_dq_fwd_2_dot*robot_lu_L_3_2 - dq1_drX_dot
     dX_dq_fwd_4_dot = -dX_dq_fwd_1*robot_lu_L_4_1_dot - dX_dq_fwd_1_dot*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2_dot - dX_dq_fwd_2_dot*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3_dot - dX_dq_fwd_3_dot*robot_lu_L_4_3 - dq1_drZ_dot
+    t574 = axis_rZ_y*u_D_x
+    t575 = c_rX*u_D_x
+    dq5_drZ_dot = axis_rZ_y_dot*t522 + c_rX_dot*t525 + inv_leg_jac_C_0_1_dot*(-t404*u_D_x - t555*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t511*u_D_x + t556*u_D_x) + rY_drZ_dot*t532 + r_C_x_dot*(-t558*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t557)) + r_C_y_dot*(-rY_drZ*t508*u_D_x + t575) + r_C_z_dot*(-t554*u_D_x - t574) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t498) + r_D_y_dot*(rY_drZ*t500 - t575) + r_D_z_dot*(rY_drZ*t502 + t574) + t522*t545 + t525*t546 + t529*t547 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t520 - c_rX*r_D_y - c_rX*t524 + rY_drZ*t531) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t516) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t504)
+    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t573*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t572*u_D_x) + rY_drX*t499 + rY_drX_dot*t532 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t571*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t505*u_D_x) + r_D_y_dot*(rY_drX*t500 + u_D_z) + r_D_z_dot*(rY_drX*t502 - u_D_y) + t522*t567 + t525*t568 + t529*t569 - t570*u_D_x + u_D_x_dot*(rY_drX*t531 + t527) + u_D_y_dot*(rY_drX*t516 - r_D_z) + u_D_z_dot*(rY_drX*t504 + r_D_y)
+    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
+    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
+    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_4_dot = dX_dq_fwd_4*inv_robot_lu_U_4_4_dot + dX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    t575 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
-    t576 = inv_robot_lu_U_3_3*robot_lu_U_3_4
-    dX_dq_3_dot = -dX_dq_4*t575 - dX_dq_4_dot*t576 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    t577 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
-    t578 = inv_robot_lu_U_2_2*robot_lu_U_2_3
-    t579 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
-    t580 = inv_robot_lu_U_2_2*robot_lu_U_2_4
-    dX_dq_2_dot = -dX_dq_3*t577 - dX_dq_3_dot*t578 - dX_dq_4*t579 - dX_dq_4_dot*t580 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    t581 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-    t582 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    t583 = dq4_dY_dot*inv_robot_lu_U_1_1
-    t584 = dq4_dY*inv_robot_lu_U_1_1
-    t585 = dq5_dY_dot*inv_robot_lu_U_1_1
-    t586 = dq5_dY*inv_robot_lu_U_1_1
-    dX_dq_1_dot = -dX_dq_2*t581 - dX_dq_2_dot*t582 - dX_dq_3*t583 - dX_dq_3_dot*t584 - dX_dq_4*t585 - dX_dq_4_dot*t586 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    t576 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
+    t577 = inv_robot_lu_U_3_3*robot_lu_U_3_4
+    dX_dq_3_dot = -dX_dq_4*t576 - dX_dq_4_dot*t577 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    t578 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
+    t579 = inv_robot_lu_U_2_2*robot_lu_U_2_3
+    t580 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
+    t581 = inv_robot_lu_U_2_2*robot_lu_U_2_4
+    dX_dq_2_dot = -dX_dq_3*t578 - dX_dq_3_dot*t579 - dX_dq_4*t580 - dX_dq_4_dot*t581 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    t582 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t583 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    t584 = dq4_dY_dot*inv_robot_lu_U_1_1
+    t585 = dq4_dY*inv_robot_lu_U_1_1
+    t586 = dq5_dY_dot*inv_robot_lu_U_1_1
+    t587 = dq5_dY*inv_robot_lu_U_1_1
+    dX_dq_1_dot = -dX_dq_2*t582 - dX_dq_2_dot*t583 - dX_dq_3*t584 - dX_dq_3_dot*t585 - dX_dq_4*t586 - dX_dq_4_dot*t587 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
     dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
     dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
     dY_dq_fwd_3_dot = -dY_dq_fwd_2*robot_lu_L_3_2_dot - dY_dq_fwd_2_dot*robot_lu_L_3_2 - robot_lu_L_3_1_dot
     dY_dq_fwd_4_dot = -dY_dq_fwd_2*robot_lu_L_4_2_dot - dY_dq_fwd_2_dot*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3_dot - dY_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_1_dot
     dY_dq_4_dot = dY_dq_fwd_4*inv_robot_lu_U_4_4_dot + dY_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dY_dq_3_dot = -dY_dq_4*t575 - dY_dq_4_dot*t576 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2_dot = -dY_dq_3*t577 - dY_dq_3_dot*t578 - dY_dq_4*t579 - dY_dq_4_dot*t580 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1_dot = -dY_dq_2*t581 - dY_dq_2_dot*t582 - dY_dq_3*t583 - dY_dq_3_dot*t584 - dY_dq_4*t585 - dY_dq_4_dot*t586 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_3_dot = -dY_dq_4*t576 - dY_dq_4_dot*t577 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2_dot = -dY_dq_3*t578 - dY_dq_3_dot*t579 - dY_dq_4*t580 - dY_dq_4_dot*t581 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1_dot = -dY_dq_2*t582 - dY_dq_2_dot*t583 - dY_dq_3*t584 - dY_dq_3_dot*t585 - dY_dq_4*t586 - dY_dq_4_dot*t587 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_fwd_3_dot = -robot_lu_L_3_2_dot
     dZ_dq_fwd_4_dot = -dZ_dq_fwd_3*robot_lu_L_4_3_dot - dZ_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_2_dot
     dZ_dq_4_dot = dZ_dq_fwd_4*inv_robot_lu_U_4_4_dot + dZ_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dZ_dq_3_dot = -dZ_dq_4*t575 - dZ_dq_4_dot*t576 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2_dot = -dZ_dq_3*t577 - dZ_dq_3_dot*t578 - dZ_dq_4*t579 - dZ_dq_4_dot*t580 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1_dot = -dZ_dq_2*t581 - dZ_dq_2_dot*t582 - dZ_dq_3*t583 - dZ_dq_3_dot*t584 - dZ_dq_4*t585 - dZ_dq_4_dot*t586 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_3_dot = -dZ_dq_4*t576 - dZ_dq_4_dot*t577 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2_dot = -dZ_dq_3*t578 - dZ_dq_3_dot*t579 - dZ_dq_4*t580 - dZ_dq_4_dot*t581 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1_dot = -dZ_dq_2*t582 - dZ_dq_2_dot*t583 - dZ_dq_3*t584 - dZ_dq_3_dot*t585 - dZ_dq_4*t586 - dZ_dq_4_dot*t587 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
     dZ_dq_0_dot = -dZ_dq_1_dot - dZ_dq_2_dot
     drX_dq_fwd_4_dot = -robot_lu_L_4_3_dot
     drX_dq_4_dot = drX_dq_fwd_4*inv_robot_lu_U_4_4_dot + drX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    drX_dq_3_dot = -drX_dq_4*t575 - drX_dq_4_dot*t576 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2_dot = -drX_dq_3*t577 - drX_dq_3_dot*t578 - drX_dq_4*t579 - drX_dq_4_dot*t580 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1_dot = -drX_dq_2*t581 - drX_dq_2_dot*t582 - drX_dq_3*t583 - drX_dq_3_dot*t584 - drX_dq_4*t585 - drX_dq_4_dot*t586 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_3_dot = -drX_dq_4*t576 - drX_dq_4_dot*t577 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2_dot = -drX_dq_3*t578 - drX_dq_3_dot*t579 - drX_dq_4*t580 - drX_dq_4_dot*t581 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1_dot = -drX_dq_2*t582 - drX_dq_2_dot*t583 - drX_dq_3*t584 - drX_dq_3_dot*t585 - drX_dq_4*t586 - drX_dq_4_dot*t587 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
     drX_dq_0_dot = -drX_dq_1_dot - drX_dq_2_dot
-    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t575 - inv_robot_lu_U_4_4_dot*t576
-    drZ_dq_2_dot = -drZ_dq_3*t577 - drZ_dq_3_dot*t578 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t579 - inv_robot_lu_U_4_4_dot*t580
-    drZ_dq_1_dot = -drZ_dq_2*t581 - drZ_dq_2_dot*t582 - drZ_dq_3*t583 - drZ_dq_3_dot*t584 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t585 - inv_robot_lu_U_4_4_dot*t586
+    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t576 - inv_robot_lu_U_4_4_dot*t577
+    drZ_dq_2_dot = -drZ_dq_3*t578 - drZ_dq_3_dot*t579 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t580 - inv_robot_lu_U_4_4_dot*t581
+    drZ_dq_1_dot = -drZ_dq_2*t582 - drZ_dq_2_dot*t583 - drZ_dq_3*t584 - drZ_dq_3_dot*t585 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t586 - inv_robot_lu_U_4_4_dot*t587
     drZ_dq_0_dot = -drZ_dq_1_dot - drZ_dq_2_dot
-    t587 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0 + F_total_X_dddrX*drX_dq_0 + F_total_X_dddrZ*drZ_dq_0
-    t588 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0 + F_total_Y_dddrX*drX_dq_0 + F_total_Y_dddrZ*drZ_dq_0
-    t589 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0 + F_total_Z_dddrX*drX_dq_0 + F_total_Z_dddrZ*drZ_dq_0
-    t590 = F_total_X_dddrX*dX_dq_0 + F_total_Y_dddrX*dY_dq_0 + F_total_Z_dddrX*dZ_dq_0 + F_total_rX_dddrX*drX_dq_0 + F_total_rX_dddrZ*drZ_dq_0
-    t591 = F_total_X_dddrZ*dX_dq_0 + F_total_Y_dddrZ*dY_dq_0 + F_total_Z_dddrZ*dZ_dq_0 + F_total_rX_dddrZ*drX_dq_0 + F_total_rZ_dddrZ*drZ_dq_0
-    Mq_0_0 = dX_dq_0*t587 + dY_dq_0*t588 + dZ_dq_0*t589 + drX_dq_0*t590 + drZ_dq_0*t591
-    Mq_0_1 = dX_dq_1*t587 + dY_dq_1*t588 + dZ_dq_1*t589 + drX_dq_1*t590 + drZ_dq_1*t591
-    Mq_0_2 = dX_dq_2*t587 + dY_dq_2*t588 + dZ_dq_2*t589 + drX_dq_2*t590 + drZ_dq_2*t591
-    Mq_0_3 = dX_dq_3*t587 + dY_dq_3*t588 + dZ_dq_3*t589 + drX_dq_3*t590 + drZ_dq_3*t591
-    Mq_0_4 = dX_dq_4*t587 + dY_dq_4*t588 + dZ_dq_4*t589 + drX_dq_4*t590 + inv_robot_lu_U_4_4*t591
-    t592 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1 + F_total_X_dddrX*drX_dq_1 + F_total_X_dddrZ*drZ_dq_1
-    t593 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1 + F_total_Y_dddrX*drX_dq_1 + F_total_Y_dddrZ*drZ_dq_1
-    t594 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1 + F_total_Z_dddrX*drX_dq_1 + F_total_Z_dddrZ*drZ_dq_1
-    t595 = F_total_X_dddrX*dX_dq_1 + F_total_Y_dddrX*dY_dq_1 + F_total_Z_dddrX*dZ_dq_1 + F_total_rX_dddrX*drX_dq_1 + F_total_rX_dddrZ*drZ_dq_1
-    t596 = F_total_X_dddrZ*dX_dq_1 + F_total_Y_dddrZ*dY_dq_1 + F_total_Z_dddrZ*dZ_dq_1 + F_total_rX_dddrZ*drX_dq_1 + F_total_rZ_dddrZ*drZ_dq_1
-    Mq_1_1 = dX_dq_1*t592 + dY_dq_1*t593 + dZ_dq_1*t594 + drX_dq_1*t595 + drZ_dq_1*t596
-    Mq_1_2 = dX_dq_2*t592 + dY_dq_2*t593 + dZ_dq_2*t594 + drX_dq_2*t595 + drZ_dq_2*t596
-    Mq_1_3 = dX_dq_3*t592 + dY_dq_3*t593 + dZ_dq_3*t594 + drX_dq_3*t595 + drZ_dq_3*t596
-    Mq_1_4 = dX_dq_4*t592 + dY_dq_4*t593 + dZ_dq_4*t594 + drX_dq_4*t595 + inv_robot_lu_U_4_4*t596
-    t597 = F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*dZ_dq_2 + F_total_X_dddrX*drX_dq_2 + F_total_X_dddrZ*drZ_dq_2
-    t598 = F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*dZ_dq_2 + F_total_Y_dddrX*drX_dq_2 + F_total_Y_dddrZ*drZ_dq_2
-    t599 = F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*dZ_dq_2 + F_total_Z_dddrX*drX_dq_2 + F_total_Z_dddrZ*drZ_dq_2
-    t600 = F_total_X_dddrX*dX_dq_2 + F_total_Y_dddrX*dY_dq_2 + F_total_Z_dddrX*dZ_dq_2 + F_total_rX_dddrX*drX_dq_2 + F_total_rX_dddrZ*drZ_dq_2
-    t601 = F_total_X_dddrZ*dX_dq_2 + F_total_Y_dddrZ*dY_dq_2 + F_total_Z_dddrZ*dZ_dq_2 + F_total_rX_dddrZ*drX_dq_2 + F_total_rZ_dddrZ*drZ_dq_2
-    Mq_2_2 = dX_dq_2*t597 + dY_dq_2*t598 + dZ_dq_2*t599 + drX_dq_2*t600 + drZ_dq_2*t601
-    Mq_2_3 = dX_dq_3*t597 + dY_dq_3*t598 + dZ_dq_3*t599 + drX_dq_3*t600 + drZ_dq_3*t601
-    Mq_2_4 = dX_dq_4*t597 + dY_dq_4*t598 + dZ_dq_4*t599 + drX_dq_4*t600 + inv_robot_lu_U_4_4*t601
-    t602 = F_total_X_dddX*dX_dq_3 + F_total_X_dddY*dY_dq_3 + F_total_X_dddZ*dZ_dq_3 + F_total_X_dddrX*drX_dq_3 + F_total_X_dddrZ*drZ_dq_3
-    t603 = F_total_X_dddY*dX_dq_3 + F_total_Y_dddY*dY_dq_3 + F_total_Y_dddZ*dZ_dq_3 + F_total_Y_dddrX*drX_dq_3 + F_total_Y_dddrZ*drZ_dq_3
-    t604 = F_total_X_dddZ*dX_dq_3 + F_total_Y_dddZ*dY_dq_3 + F_total_Z_dddZ*dZ_dq_3 + F_total_Z_dddrX*drX_dq_3 + F_total_Z_dddrZ*drZ_dq_3
-    t605 = F_total_X_dddrX*dX_dq_3 + F_total_Y_dddrX*dY_dq_3 + F_total_Z_dddrX*dZ_dq_3 + F_total_rX_dddrX*drX_dq_3 + F_total_rX_dddrZ*drZ_dq_3
-    t606 = F_total_X_dddrZ*dX_dq_3 + F_total_Y_dddrZ*dY_dq_3 + F_total_Z_dddrZ*dZ_dq_3 + F_total_rX_dddrZ*drX_dq_3 + F_total_rZ_dddrZ*drZ_dq_3
-    Mq_3_3 = dX_dq_3*t602 + dY_dq_3*t603 + dZ_dq_3*t604 + drX_dq_3*t605 + drZ_dq_3*t606
-    Mq_3_4 = dX_dq_4*t602 + dY_dq_4*t603 + dZ_dq_4*t604 + drX_dq_4*t605 + inv_robot_lu_U_4_4*t606
+    t588 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0 + F_total_X_dddrX*drX_dq_0 + F_total_X_dddrZ*drZ_dq_0
+    t589 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0 + F_total_Y_dddrX*drX_dq_0 + F_total_Y_dddrZ*drZ_dq_0
+    t590 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0 + F_total_Z_dddrX*drX_dq_0 + F_total_Z_dddrZ*drZ_dq_0
+    t591 = F_total_X_dddrX*dX_dq_0 + F_total_Y_dddrX*dY_dq_0 + F_total_Z_dddrX*dZ_dq_0 + F_total_rX_dddrX*drX_dq_0 + F_total_rX_dddrZ*drZ_dq_0
+    t592 = F_total_X_dddrZ*dX_dq_0 + F_total_Y_dddrZ*dY_dq_0 + F_total_Z_dddrZ*dZ_dq_0 + F_total_rX_dddrZ*drX_dq_0 + F_total_rZ_dddrZ*drZ_dq_0
+    Mq_0_0 = dX_dq_0*t588 + dY_dq_0*t589 + dZ_dq_0*t590 + drX_dq_0*t591 + drZ_dq_0*t592
+    Mq_0_1 = dX_dq_1*t588 + dY_dq_1*t589 + dZ_dq_1*t590 + drX_dq_1*t591 + drZ_dq_1*t592
+    Mq_0_2 = dX_dq_2*t588 + dY_dq_2*t589 + dZ_dq_2*t590 + drX_dq_2*t591 + drZ_dq_2*t592
+    Mq_0_3 = dX_dq_3*t588 + dY_dq_3*t589 + dZ_dq_3*t590 + drX_dq_3*t591 + drZ_dq_3*t592
+    Mq_0_4 = dX_dq_4*t588 + dY_dq_4*t589 + dZ_dq_4*t590 + drX_dq_4*t591 + inv_robot_lu_U_4_4*t592
+    t593 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1 + F_total_X_dddrX*drX_dq_1 + F_total_X_dddrZ*drZ_dq_1
+    t594 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1 + F_total_Y_dddrX*drX_dq_1 + F_total_Y_dddrZ*drZ_dq_1
+    t595 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1 + F_total_Z_dddrX*drX_dq_1 + F_total_Z_dddrZ*drZ_dq_1
+    t596 = F_total_X_dddrX*dX_dq_1 + F_total_Y_dddrX*dY_dq_1 + F_total_Z_dddrX*dZ_dq_1 + F_total_rX_dddrX*drX_dq_1 + F_total_rX_dddrZ*drZ_dq_1
+    t597 = F_total_X_dddrZ*dX_dq_1 + F_total_Y_dddrZ*dY_dq_1 + F_total_Z_dddrZ*dZ_dq_1 + F_total_rX_dddrZ*drX_dq_1 + F_total_rZ_dddrZ*drZ_dq_1
+    Mq_1_1 = dX_dq_1*t593 + dY_dq_1*t594 + dZ_dq_1*t595 + drX_dq_1*t596 + drZ_dq_1*t597
+    Mq_1_2 = dX_dq_2*t593 + dY_dq_2*t594 + dZ_dq_2*t595 + drX_dq_2*t596 + drZ_dq_2*t597
+    Mq_1_3 = dX_dq_3*t593 + dY_dq_3*t594 + dZ_dq_3*t595 + drX_dq_3*t596 + drZ_dq_3*t597
+    Mq_1_4 = dX_dq_4*t593 + dY_dq_4*t594 + dZ_dq_4*t595 + drX_dq_4*t596 + inv_robot_lu_U_4_4*t597
+    t598 = F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*dZ_dq_2 + F_total_X_dddrX*drX_dq_2 + F_total_X_dddrZ*drZ_dq_2
+    t599 = F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*dZ_dq_2 + F_total_Y_dddrX*drX_dq_2 + F_total_Y_dddrZ*drZ_dq_2
+    t600 = F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*dZ_dq_2 + F_total_Z_dddrX*drX_dq_2 + F_total_Z_dddrZ*drZ_dq_2
+    t601 = F_total_X_dddrX*dX_dq_2 + F_total_Y_dddrX*dY_dq_2 + F_total_Z_dddrX*dZ_dq_2 + F_total_rX_dddrX*drX_dq_2 + F_total_rX_dddrZ*drZ_dq_2
+    t602 = F_total_X_dddrZ*dX_dq_2 + F_total_Y_dddrZ*dY_dq_2 + F_total_Z_dddrZ*dZ_dq_2 + F_total_rX_dddrZ*drX_dq_2 + F_total_rZ_dddrZ*drZ_dq_2
+    Mq_2_2 = dX_dq_2*t598 + dY_dq_2*t599 + dZ_dq_2*t600 + drX_dq_2*t601 + drZ_dq_2*t602
+    Mq_2_3 = dX_dq_3*t598 + dY_dq_3*t599 + dZ_dq_3*t600 + drX_dq_3*t601 + drZ_dq_3*t602
+    Mq_2_4 = dX_dq_4*t598 + dY_dq_4*t599 + dZ_dq_4*t600 + drX_dq_4*t601 + inv_robot_lu_U_4_4*t602
+    t603 = F_total_X_dddX*dX_dq_3 + F_total_X_dddY*dY_dq_3 + F_total_X_dddZ*dZ_dq_3 + F_total_X_dddrX*drX_dq_3 + F_total_X_dddrZ*drZ_dq_3
+    t604 = F_total_X_dddY*dX_dq_3 + F_total_Y_dddY*dY_dq_3 + F_total_Y_dddZ*dZ_dq_3 + F_total_Y_dddrX*drX_dq_3 + F_total_Y_dddrZ*drZ_dq_3
+    t605 = F_total_X_dddZ*dX_dq_3 + F_total_Y_dddZ*dY_dq_3 + F_total_Z_dddZ*dZ_dq_3 + F_total_Z_dddrX*drX_dq_3 + F_total_Z_dddrZ*drZ_dq_3
+    t606 = F_total_X_dddrX*dX_dq_3 + F_total_Y_dddrX*dY_dq_3 + F_total_Z_dddrX*dZ_dq_3 + F_total_rX_dddrX*drX_dq_3 + F_total_rX_dddrZ*drZ_dq_3
+    t607 = F_total_X_dddrZ*dX_dq_3 + F_total_Y_dddrZ*dY_dq_3 + F_total_Z_dddrZ*dZ_dq_3 + F_total_rX_dddrZ*drX_dq_3 + F_total_rZ_dddrZ*drZ_dq_3
+    Mq_3_3 = dX_dq_3*t603 + dY_dq_3*t604 + dZ_dq_3*t605 + drX_dq_3*t606 + drZ_dq_3*t607
+    Mq_3_4 = dX_dq_4*t603 + dY_dq_4*t604 + dZ_dq_4*t605 + drX_dq_4*t606 + inv_robot_lu_U_4_4*t607
     Mq_4_4 = dX_dq_4*(F_total_X_dddX*dX_dq_4 + F_total_X_dddY*dY_dq_4 + F_total_X_dddZ*dZ_dq_4 + F_total_X_dddrX*drX_dq_4 + F_total_X_dddrZ*inv_robot_lu_U_4_4) + dY_dq_4*(F_total_X_dddY*dX_dq_4 + F_total_Y_dddY*dY_dq_4 + F_total_Y_dddZ*dZ_dq_4 + F_total_Y_dddrX*drX_dq_4 + F_total_Y_dddrZ*inv_robot_lu_U_4_4) + dZ_dq_4*(F_total_X_dddZ*dX_dq_4 + F_total_Y_dddZ*dY_dq_4 + F_total_Z_dddZ*dZ_dq_4 + F_total_Z_dddrX*drX_dq_4 + F_total_Z_dddrZ*inv_robot_lu_U_4_4) + drX_dq_4*(F_total_X_dddrX*dX_dq_4 + F_total_Y_dddrX*dY_dq_4 + F_total_Z_dddrX*dZ_dq_4 + F_total_rX_dddrX*drX_dq_4 + F_total_rX_dddrZ*inv_robot_lu_U_4_4) + inv_robot_lu_U_4_4*(F_total_X_dddrZ*dX_dq_4 + F_total_Y_dddrZ*dY_dq_4 + F_total_Z_dddrZ*dZ_dq_4 + F_total_rX_dddrZ*drX_dq_4 + F_total_rZ_dddrZ*inv_robot_lu_U_4_4)
     gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0 + F_rX_rest*drX_dq_0 + F_rZ_rest*drZ_dq_0 + dX_dq_0*total_force_x_rest
     gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1 + F_rX_rest*drX_dq_1 + F_rZ_rest*drZ_dq_1 + dX_dq_1*total_force_x_rest
@@ -13720,16 +13849,16 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ + dq3_drX*rX_dot + dq3_drZ*rZ_dot
     qd_of_xd_3 = Y_dot*dq4_dY + Z_dot*dq4_dZ + dq4_drX*rX_dot + dq4_drZ*rZ_dot
     qd_of_xd_4 = Y_dot*dq5_dY + Z_dot*dq5_dZ + dq5_drX*rX_dot + dq5_drZ*rZ_dot
-    t607 = qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_X
-    t608 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Y
-    t609 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Z
-    t610 = qd_of_xd_0*(F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rX
-    t611 = qd_of_xd_0*(F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rZ
-    cq_0 = dX_dq_0*t607 + dY_dq_0*t608 + dZ_dq_0*t609 + drX_dq_0*t610 + drZ_dq_0*t611
-    cq_1 = dX_dq_1*t607 + dY_dq_1*t608 + dZ_dq_1*t609 + drX_dq_1*t610 + drZ_dq_1*t611
-    cq_2 = dX_dq_2*t607 + dY_dq_2*t608 + dZ_dq_2*t609 + drX_dq_2*t610 + drZ_dq_2*t611
-    cq_3 = dX_dq_3*t607 + dY_dq_3*t608 + dZ_dq_3*t609 + drX_dq_3*t610 + drZ_dq_3*t611
-    cq_4 = dX_dq_4*t607 + dY_dq_4*t608 + dZ_dq_4*t609 + drX_dq_4*t610 + inv_robot_lu_U_4_4*t611
+    t608 = qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_X
+    t609 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Y
+    t610 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Z
+    t611 = qd_of_xd_0*(F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rX
+    t612 = qd_of_xd_0*(F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rZ
+    cq_0 = dX_dq_0*t608 + dY_dq_0*t609 + dZ_dq_0*t610 + drX_dq_0*t611 + drZ_dq_0*t612
+    cq_1 = dX_dq_1*t608 + dY_dq_1*t609 + dZ_dq_1*t610 + drX_dq_1*t611 + drZ_dq_1*t612
+    cq_2 = dX_dq_2*t608 + dY_dq_2*t609 + dZ_dq_2*t610 + drX_dq_2*t611 + drZ_dq_2*t612
+    cq_3 = dX_dq_3*t608 + dY_dq_3*t609 + dZ_dq_3*t610 + drX_dq_3*t611 + drZ_dq_3*t612
+    cq_4 = dX_dq_4*t608 + dY_dq_4*t609 + dZ_dq_4*t610 + drX_dq_4*t611 + inv_robot_lu_U_4_4*t612
 
     # -- outputs --
     mass[0, 0] = Mq_0_0
@@ -14244,6 +14373,48 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t116 = rZ_dot*s_rX
@@ -14333,45 +14504,6 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     omega_body_y = R_0_1*omega_x + R_1_1*omega_y + R_2_1*omega_z
     omega_body_z = R_0_2*omega_x + R_1_2*omega_y + R_2_2*omega_z
 
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
-    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
-    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
-    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
-    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
-    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
-    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_fwd_3 = -robot_lu_L_3_2
-    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
-    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
-    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
-    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
-    drX_dq_fwd_4 = -robot_lu_L_4_3
-    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
-    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
-    drX_dq_0 = -drX_dq_1 - drX_dq_2
-    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
-    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
-    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
-    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
-
     # -- joint_accelerations --
     inv_reach_F = (1.0/(reach_F))
     inv_reach_A = (1.0/(reach_A))
@@ -14396,7 +14528,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t134 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t134
@@ -16306,151 +16438,152 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t872 = c_rX*t742 - d_E_x*t871 + s_rX*t738
     t873 = c_rX*t735 - d_C_x*t870 + s_rX*t730
     rY_drZ_dot = c_rX*r_E_x*t744 + c_rX_dot*inv_ry_rate_det*(-d_C_x*(t741 - t742) + d_E_x*(t734 - t735)) + inv_ry_rate_det*s_rX_dot*(-d_C_x*(t737 - t738) + d_E_x*(t729 - t730)) + inv_ry_rate_det_dot*(d_C_x*t872 - d_E_x*t873) - r_C_x*s_rX*t791 + r_C_x_dot*t747*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_dot*t868 + r_C_z_dot*t869 + r_E_x*s_rX*t790 - r_E_x_dot*t743*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_dot*t868 - r_E_z_dot*t869 - t733*t748 + t745*(d_E_x*t870 + t872) + t746*(-d_C_x*t871 - t873)
-    t874 = axis_rZ_y*u_D_x
-    t875 = c_rX*u_D_x
-    t876 = rY_drZ*t834
-    t877 = rY_drZ*t846
-    t878 = axis_rY_y_dot*rY_drZ
-    t879 = axis_rY_z_dot*rY_drZ
-    t880 = axis_rY_x_dot*rY_drZ
-    t881 = axis_rZ_y*inv_leg_jac_C_0_2
-    t882 = rY_drZ*t842
-    dq5_drZ_dot = axis_rZ_y_dot*t851 + c_rX_dot*t854 + inv_leg_jac_C_0_1_dot*(-r_C_x*t875 - t877*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t840*u_D_x + r_C_x*t874) + rY_drZ_dot*t861 + r_C_x_dot*(-t882*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t881)) + r_C_y_dot*(-rY_drZ*t837*u_D_x + t875) + r_C_z_dot*(-t874 - t876*u_D_x) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t827) + r_D_y_dot*(rY_drZ*t829 - t875) + r_D_z_dot*(rY_drZ*t831 + t874) + t851*t878 + t854*t879 + t858*t880 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t849 - c_rX*r_D_y - c_rX*t853 + rY_drZ*t860) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t845) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t833)
-    dq1_drZ_dot = axis_rZ_y_dot*t806 + c_rX_dot*t810 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t816) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t819) + rY_drZ_dot*t820 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t817) + r_F_y_dot*(-c_rX + rY_drZ*t812) + r_F_z_dot*(axis_rZ_y + rY_drZ*t808) + t806*t878 + t810*t879 + t814*t880
-    t883 = rY_drZ*t759
-    t884 = c_rX*r_A_x
-    t885 = rY_drZ*t772
-    t886 = axis_rZ_y*r_A_x
-    t887 = axis_rZ_y*inv_leg_jac_A_0_2
-    t888 = rY_drZ*t768
-    dq2_drZ_dot = axis_rZ_y_dot*t775 + c_rX_dot*t780 + inv_leg_jac_A_0_1_dot*(t884 + t885) + inv_leg_jac_A_0_2_dot*(rY_drZ*t766 - t886) + rY_drZ_dot*t787 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t887 + t888) + r_A_y_dot*(-c_rX + rY_drZ*t763) + r_A_z_dot*(axis_rZ_y + t883) + t775*t878 + t780*t879 + t785*t880
+    t874 = axis_rY_y_dot*rY_drZ
+    t875 = axis_rY_z_dot*rY_drZ
+    t876 = axis_rY_x_dot*rY_drZ
+    dq1_drZ_dot = axis_rZ_y_dot*t806 + c_rX_dot*t810 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t816) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t819) + rY_drZ_dot*t820 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t817) + r_F_y_dot*(-c_rX + rY_drZ*t812) + r_F_z_dot*(axis_rZ_y + rY_drZ*t808) + t806*t874 + t810*t875 + t814*t876
+    t877 = rY_drZ*t759
+    t878 = c_rX*r_A_x
+    t879 = rY_drZ*t772
+    t880 = axis_rZ_y*r_A_x
+    t881 = axis_rZ_y*inv_leg_jac_A_0_2
+    t882 = rY_drZ*t768
+    dq2_drZ_dot = axis_rZ_y_dot*t775 + c_rX_dot*t780 + inv_leg_jac_A_0_1_dot*(t878 + t879) + inv_leg_jac_A_0_2_dot*(rY_drZ*t766 - t880) + rY_drZ_dot*t787 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t881 + t882) + r_A_y_dot*(-c_rX + rY_drZ*t763) + r_A_z_dot*(axis_rZ_y + t877) + t775*t874 + t780*t875 + t785*t876
     robot_lu_L_4_1_dot = -dq1_drZ_dot*inv_robot_lu_U_1_1 + dq2_drZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drZ + dq2_drZ)
-    dq3_drZ_dot = axis_rZ_y_dot*t849 + c_rX_dot*t853 + inv_leg_jac_C_0_1_dot*(t733 + t877) + inv_leg_jac_C_0_2_dot*(-axis_rZ_y*r_C_x + rY_drZ*t840) + rY_drZ_dot*t859 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t881 + t882) + r_C_y_dot*(-c_rX + rY_drZ*t837) + r_C_z_dot*(axis_rZ_y + t876) + t849*t878 + t853*t879 + t857*t880
-    t889 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
-    t890 = inv_robot_lu_U_2_2*robot_lu_U_1_2
-    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t889 - robot_lu_L_4_1_dot*t890
+    t883 = rY_drZ*t834
+    t884 = rY_drZ*t846
+    t885 = axis_rZ_y*r_C_x
+    t886 = axis_rZ_y*inv_leg_jac_C_0_2
+    t887 = rY_drZ*t842
+    dq3_drZ_dot = axis_rZ_y_dot*t849 + c_rX_dot*t853 + inv_leg_jac_C_0_1_dot*(t733 + t884) + inv_leg_jac_C_0_2_dot*(rY_drZ*t840 - t885) + rY_drZ_dot*t859 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t886 + t887) + r_C_y_dot*(-c_rX + rY_drZ*t837) + r_C_z_dot*(axis_rZ_y + t883) + t849*t874 + t853*t875 + t857*t876
+    t888 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
+    t889 = inv_robot_lu_U_2_2*robot_lu_U_1_2
+    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t888 - robot_lu_L_4_1_dot*t889
+    t890 = axis_rZ_y*u_B_x
+    t891 = c_rX*u_B_x
+    dq4_drZ_dot = axis_rZ_y_dot*t777 + c_rX_dot*t781 + inv_leg_jac_A_0_1_dot*(-t878*u_B_x - t879*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t766*u_B_x + t880*u_B_x) + rY_drZ*t778 + rY_drZ*t782 + rY_drZ*t786 + rY_drZ_dot*t789 + r_A_x_dot*(-t882*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t881)) + r_A_y_dot*(-rY_drZ*t763*u_B_x + t891) + r_A_z_dot*(-t877*u_B_x - t890) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t751) + r_B_y_dot*(rY_drZ*t753 - t891) + r_B_z_dot*(rY_drZ*t755 + t890) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t775 - c_rX*r_B_y - c_rX*t780 + rY_drZ*t788) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t771) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t757)
     rY_drX_dot = -inv_ry_rate_det*r_C_y_dot*t793 + inv_ry_rate_det*r_C_z_dot*t750 + inv_ry_rate_det*r_E_y_dot*t792 - inv_ry_rate_det*r_E_z_dot*t749 + inv_ry_rate_det_dot*(-d_C_x*t736 + d_E_x*t728) - r_C_y*t791 + r_C_z*t748 + r_E_y*t790 - r_E_z*t744 + t728*t746 - t736*t745
-    t891 = rY_drX*t843
-    t892 = rY_drX*t846
-    t893 = rY_drX*t837
-    t894 = rY_drX*t840
-    t895 = axis_rY_y_dot*rY_drX
-    t896 = axis_rY_z_dot*rY_drX
-    t897 = axis_rY_x_dot*rY_drX
-    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t892*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t894*u_D_x) + rY_drX*t828 + rY_drX_dot*t861 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t893*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t834*u_D_x) + r_D_y_dot*(rY_drX*t829 + u_D_z) + r_D_z_dot*(rY_drX*t831 - u_D_y) + t851*t895 + t854*t896 + t858*t897 - t891*u_D_x + u_D_x_dot*(rY_drX*t860 + t856) + u_D_y_dot*(rY_drX*t845 - r_D_z) + u_D_z_dot*(rY_drX*t833 + r_D_y)
-    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t816 + t805) + inv_leg_jac_F_0_2_dot*(rY_drX*t819 + r_F_y) + rY_drX*t818 + rY_drX_dot*t820 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t812) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t808) + t806*t895 + t810*t896 + t814*t897
-    t898 = rY_drX*t769
-    t899 = rY_drX*t763
-    t900 = rY_drX*t766
-    t901 = rY_drX*t772
-    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t774 + t901) + inv_leg_jac_A_0_2_dot*(r_A_y + t900) + rY_drX_dot*t787 + r_A_y_dot*(inv_leg_jac_A_0_2 + t899) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t759) + t775*t895 + t780*t896 + t785*t897 + t898
+    t892 = rY_drX*t769
+    t893 = rY_drX*t772
+    t894 = rY_drX*t763
+    t895 = rY_drX*t766
+    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t893*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t895*u_B_x) + rY_drX*t752 + rY_drX*t778 + rY_drX*t782 + rY_drX*t786 + rY_drX_dot*t789 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t894*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t759*u_B_x) + r_B_y_dot*(rY_drX*t753 + u_B_z) + r_B_z_dot*(rY_drX*t755 - u_B_y) - t892*u_B_x + u_B_x_dot*(rY_drX*t788 + t784) + u_B_y_dot*(rY_drX*t771 - r_B_z) + u_B_z_dot*(rY_drX*t757 + r_B_y)
+    t896 = axis_rY_y_dot*rY_drX
+    t897 = axis_rY_z_dot*rY_drX
+    t898 = axis_rY_x_dot*rY_drX
+    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t816 + t805) + inv_leg_jac_F_0_2_dot*(rY_drX*t819 + r_F_y) + rY_drX*t818 + rY_drX_dot*t820 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t812) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t808) + t806*t896 + t810*t897 + t814*t898
+    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t774 + t893) + inv_leg_jac_A_0_2_dot*(r_A_y + t895) + rY_drX_dot*t787 + r_A_y_dot*(inv_leg_jac_A_0_2 + t894) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t759) + t775*t896 + t780*t897 + t785*t898 + t892
     robot_lu_L_3_1_dot = -dq1_drX_dot*inv_robot_lu_U_1_1 + dq2_drX_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drX + dq2_drX)
-    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t848 + t892) + inv_leg_jac_C_0_2_dot*(r_C_y + t894) + rY_drX_dot*t859 + r_C_y_dot*(inv_leg_jac_C_0_2 + t893) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t834) + t849*t895 + t853*t896 + t857*t897 + t891
-    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t889 - robot_lu_L_3_1_dot*t890
-    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
-    t902 = axis_rZ_y*u_B_x
-    t903 = c_rX*u_B_x
-    dq4_drZ_dot = axis_rZ_y_dot*t777 + c_rX_dot*t781 + inv_leg_jac_A_0_1_dot*(-t884*u_B_x - t885*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t766*u_B_x + t886*u_B_x) + rY_drZ*t778 + rY_drZ*t782 + rY_drZ*t786 + rY_drZ_dot*t789 + r_A_x_dot*(-t888*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t887)) + r_A_y_dot*(-rY_drZ*t763*u_B_x + t903) + r_A_z_dot*(-t883*u_B_x - t902) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t751) + r_B_y_dot*(rY_drZ*t753 - t903) + r_B_z_dot*(rY_drZ*t755 + t902) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t775 - c_rX*r_B_y - c_rX*t780 + rY_drZ*t788) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t771) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t757)
-    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t901*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t900*u_B_x) + rY_drX*t752 + rY_drX*t778 + rY_drX*t782 + rY_drX*t786 + rY_drX_dot*t789 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t899*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t759*u_B_x) + r_B_y_dot*(rY_drX*t753 + u_B_z) + r_B_z_dot*(rY_drX*t755 - u_B_y) - t898*u_B_x + u_B_x_dot*(rY_drX*t788 + t784) + u_B_y_dot*(rY_drX*t771 - r_B_z) + u_B_z_dot*(rY_drX*t757 + r_B_y)
+    t899 = rY_drX*t843
+    t900 = rY_drX*t837
+    t901 = rY_drX*t840
+    t902 = rY_drX*t846
+    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t848 + t902) + inv_leg_jac_C_0_2_dot*(r_C_y + t901) + rY_drX_dot*t859 + r_C_y_dot*(inv_leg_jac_C_0_2 + t900) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t834) + t849*t896 + t853*t897 + t857*t898 + t899
+    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t888 - robot_lu_L_3_1_dot*t889
     robot_lu_U_3_3_dot = -dq4_dY*robot_lu_L_3_1_dot - dq4_dY_dot*robot_lu_L_3_1 + dq4_drX_dot - robot_lu_L_3_2*robot_lu_U_2_3_dot - robot_lu_L_3_2_dot*robot_lu_U_2_3
     inv_robot_lu_U_3_3_dot = -(inv_robot_lu_U_3_3*inv_robot_lu_U_3_3)*robot_lu_U_3_3_dot
     robot_lu_L_4_3_dot = -dq4_dY*inv_robot_lu_U_3_3*robot_lu_L_4_1_dot - dq4_dY_dot*inv_robot_lu_U_3_3*robot_lu_L_4_1 + dq4_drZ_dot*inv_robot_lu_U_3_3 - inv_robot_lu_U_3_3*robot_lu_L_4_2*robot_lu_U_2_3_dot - inv_robot_lu_U_3_3*robot_lu_L_4_2_dot*robot_lu_U_2_3 + inv_robot_lu_U_3_3_dot*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
-    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
-    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_fwd_3_dot = -dX_dq_fwd_1*robot_lu_L_3_1_dot - dX_dq_fwd_1_dot*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2_dot - dX_dq_fwd_2_dot*robot_lu_L_3_2 - dq1_drX_dot
     dX_dq_fwd_4_dot = -dX_dq_fwd_1*robot_lu_L_4_1_dot - dX_dq_fwd_1_dot*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2_dot - dX_dq_fwd_2_dot*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3_dot - dX_dq_fwd_3_dot*robot_lu_L_4_3 - dq1_drZ_dot
+    t903 = axis_rZ_y*u_D_x
+    t904 = c_rX*u_D_x
+    dq5_drZ_dot = axis_rZ_y_dot*t851 + c_rX_dot*t854 + inv_leg_jac_C_0_1_dot*(-t733*u_D_x - t884*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t840*u_D_x + t885*u_D_x) + rY_drZ_dot*t861 + r_C_x_dot*(-t887*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t886)) + r_C_y_dot*(-rY_drZ*t837*u_D_x + t904) + r_C_z_dot*(-t883*u_D_x - t903) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t827) + r_D_y_dot*(rY_drZ*t829 - t904) + r_D_z_dot*(rY_drZ*t831 + t903) + t851*t874 + t854*t875 + t858*t876 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t849 - c_rX*r_D_y - c_rX*t853 + rY_drZ*t860) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t845) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t833)
+    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t902*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t901*u_D_x) + rY_drX*t828 + rY_drX_dot*t861 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t900*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t834*u_D_x) + r_D_y_dot*(rY_drX*t829 + u_D_z) + r_D_z_dot*(rY_drX*t831 - u_D_y) + t851*t896 + t854*t897 + t858*t898 - t899*u_D_x + u_D_x_dot*(rY_drX*t860 + t856) + u_D_y_dot*(rY_drX*t845 - r_D_z) + u_D_z_dot*(rY_drX*t833 + r_D_y)
+    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
+    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
+    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_4_dot = dX_dq_fwd_4*inv_robot_lu_U_4_4_dot + dX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    t904 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
-    t905 = inv_robot_lu_U_3_3*robot_lu_U_3_4
-    dX_dq_3_dot = -dX_dq_4*t904 - dX_dq_4_dot*t905 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    t906 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
-    t907 = inv_robot_lu_U_2_2*robot_lu_U_2_3
-    t908 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
-    t909 = inv_robot_lu_U_2_2*robot_lu_U_2_4
-    dX_dq_2_dot = -dX_dq_3*t906 - dX_dq_3_dot*t907 - dX_dq_4*t908 - dX_dq_4_dot*t909 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    t910 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-    t911 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    t912 = dq4_dY_dot*inv_robot_lu_U_1_1
-    t913 = dq4_dY*inv_robot_lu_U_1_1
-    t914 = dq5_dY_dot*inv_robot_lu_U_1_1
-    t915 = dq5_dY*inv_robot_lu_U_1_1
-    dX_dq_1_dot = -dX_dq_2*t910 - dX_dq_2_dot*t911 - dX_dq_3*t912 - dX_dq_3_dot*t913 - dX_dq_4*t914 - dX_dq_4_dot*t915 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    t905 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
+    t906 = inv_robot_lu_U_3_3*robot_lu_U_3_4
+    dX_dq_3_dot = -dX_dq_4*t905 - dX_dq_4_dot*t906 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    t907 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
+    t908 = inv_robot_lu_U_2_2*robot_lu_U_2_3
+    t909 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
+    t910 = inv_robot_lu_U_2_2*robot_lu_U_2_4
+    dX_dq_2_dot = -dX_dq_3*t907 - dX_dq_3_dot*t908 - dX_dq_4*t909 - dX_dq_4_dot*t910 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    t911 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t912 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    t913 = dq4_dY_dot*inv_robot_lu_U_1_1
+    t914 = dq4_dY*inv_robot_lu_U_1_1
+    t915 = dq5_dY_dot*inv_robot_lu_U_1_1
+    t916 = dq5_dY*inv_robot_lu_U_1_1
+    dX_dq_1_dot = -dX_dq_2*t911 - dX_dq_2_dot*t912 - dX_dq_3*t913 - dX_dq_3_dot*t914 - dX_dq_4*t915 - dX_dq_4_dot*t916 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
     dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
     dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
     dY_dq_fwd_3_dot = -dY_dq_fwd_2*robot_lu_L_3_2_dot - dY_dq_fwd_2_dot*robot_lu_L_3_2 - robot_lu_L_3_1_dot
     dY_dq_fwd_4_dot = -dY_dq_fwd_2*robot_lu_L_4_2_dot - dY_dq_fwd_2_dot*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3_dot - dY_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_1_dot
     dY_dq_4_dot = dY_dq_fwd_4*inv_robot_lu_U_4_4_dot + dY_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dY_dq_3_dot = -dY_dq_4*t904 - dY_dq_4_dot*t905 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2_dot = -dY_dq_3*t906 - dY_dq_3_dot*t907 - dY_dq_4*t908 - dY_dq_4_dot*t909 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1_dot = -dY_dq_2*t910 - dY_dq_2_dot*t911 - dY_dq_3*t912 - dY_dq_3_dot*t913 - dY_dq_4*t914 - dY_dq_4_dot*t915 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_3_dot = -dY_dq_4*t905 - dY_dq_4_dot*t906 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2_dot = -dY_dq_3*t907 - dY_dq_3_dot*t908 - dY_dq_4*t909 - dY_dq_4_dot*t910 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1_dot = -dY_dq_2*t911 - dY_dq_2_dot*t912 - dY_dq_3*t913 - dY_dq_3_dot*t914 - dY_dq_4*t915 - dY_dq_4_dot*t916 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_fwd_3_dot = -robot_lu_L_3_2_dot
     dZ_dq_fwd_4_dot = -dZ_dq_fwd_3*robot_lu_L_4_3_dot - dZ_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_2_dot
     dZ_dq_4_dot = dZ_dq_fwd_4*inv_robot_lu_U_4_4_dot + dZ_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dZ_dq_3_dot = -dZ_dq_4*t904 - dZ_dq_4_dot*t905 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2_dot = -dZ_dq_3*t906 - dZ_dq_3_dot*t907 - dZ_dq_4*t908 - dZ_dq_4_dot*t909 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1_dot = -dZ_dq_2*t910 - dZ_dq_2_dot*t911 - dZ_dq_3*t912 - dZ_dq_3_dot*t913 - dZ_dq_4*t914 - dZ_dq_4_dot*t915 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_3_dot = -dZ_dq_4*t905 - dZ_dq_4_dot*t906 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2_dot = -dZ_dq_3*t907 - dZ_dq_3_dot*t908 - dZ_dq_4*t909 - dZ_dq_4_dot*t910 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1_dot = -dZ_dq_2*t911 - dZ_dq_2_dot*t912 - dZ_dq_3*t913 - dZ_dq_3_dot*t914 - dZ_dq_4*t915 - dZ_dq_4_dot*t916 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
     dZ_dq_0_dot = -dZ_dq_1_dot - dZ_dq_2_dot
     drX_dq_fwd_4_dot = -robot_lu_L_4_3_dot
     drX_dq_4_dot = drX_dq_fwd_4*inv_robot_lu_U_4_4_dot + drX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    drX_dq_3_dot = -drX_dq_4*t904 - drX_dq_4_dot*t905 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2_dot = -drX_dq_3*t906 - drX_dq_3_dot*t907 - drX_dq_4*t908 - drX_dq_4_dot*t909 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1_dot = -drX_dq_2*t910 - drX_dq_2_dot*t911 - drX_dq_3*t912 - drX_dq_3_dot*t913 - drX_dq_4*t914 - drX_dq_4_dot*t915 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_3_dot = -drX_dq_4*t905 - drX_dq_4_dot*t906 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2_dot = -drX_dq_3*t907 - drX_dq_3_dot*t908 - drX_dq_4*t909 - drX_dq_4_dot*t910 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1_dot = -drX_dq_2*t911 - drX_dq_2_dot*t912 - drX_dq_3*t913 - drX_dq_3_dot*t914 - drX_dq_4*t915 - drX_dq_4_dot*t916 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
     drX_dq_0_dot = -drX_dq_1_dot - drX_dq_2_dot
-    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t904 - inv_robot_lu_U_4_4_dot*t905
-    drZ_dq_2_dot = -drZ_dq_3*t906 - drZ_dq_3_dot*t907 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t908 - inv_robot_lu_U_4_4_dot*t909
-    drZ_dq_1_dot = -drZ_dq_2*t910 - drZ_dq_2_dot*t911 - drZ_dq_3*t912 - drZ_dq_3_dot*t913 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t914 - inv_robot_lu_U_4_4_dot*t915
+    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t905 - inv_robot_lu_U_4_4_dot*t906
+    drZ_dq_2_dot = -drZ_dq_3*t907 - drZ_dq_3_dot*t908 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t909 - inv_robot_lu_U_4_4_dot*t910
+    drZ_dq_1_dot = -drZ_dq_2*t911 - drZ_dq_2_dot*t912 - drZ_dq_3*t913 - drZ_dq_3_dot*t914 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t915 - inv_robot_lu_U_4_4_dot*t916
     drZ_dq_0_dot = -drZ_dq_1_dot - drZ_dq_2_dot
-    t916 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + C_0_3*drX_dq_0 + C_0_4*drZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot
-    t917 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + C_1_3*drX_dq_0 + C_1_4*drZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot
-    t918 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + C_2_3*drX_dq_0 + C_2_4*drZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot
-    t919 = C_3_0*dX_dq_0 + C_3_1*dY_dq_0 + C_3_2*dZ_dq_0 + C_3_3*drX_dq_0 + C_3_4*drZ_dq_0 + F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot
-    t920 = C_4_0*dX_dq_0 + C_4_1*dY_dq_0 + C_4_2*dZ_dq_0 + C_4_3*drX_dq_0 + C_4_4*drZ_dq_0 + F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot
-    Cq_0_0 = dX_dq_0*t916 + dY_dq_0*t917 + dZ_dq_0*t918 + drX_dq_0*t919 + drZ_dq_0*t920
-    t921 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + C_0_3*drX_dq_1 + C_0_4*drZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot
-    t922 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + C_1_3*drX_dq_1 + C_1_4*drZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot
-    t923 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + C_2_3*drX_dq_1 + C_2_4*drZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot
-    t924 = C_3_0*dX_dq_1 + C_3_1*dY_dq_1 + C_3_2*dZ_dq_1 + C_3_3*drX_dq_1 + C_3_4*drZ_dq_1 + F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot
-    t925 = C_4_0*dX_dq_1 + C_4_1*dY_dq_1 + C_4_2*dZ_dq_1 + C_4_3*drX_dq_1 + C_4_4*drZ_dq_1 + F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot
-    Cq_0_1 = dX_dq_0*t921 + dY_dq_0*t922 + dZ_dq_0*t923 + drX_dq_0*t924 + drZ_dq_0*t925
-    t926 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*dZ_dq_2 + C_0_3*drX_dq_2 + C_0_4*drZ_dq_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot
-    t927 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*dZ_dq_2 + C_1_3*drX_dq_2 + C_1_4*drZ_dq_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot
-    t928 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*dZ_dq_2 + C_2_3*drX_dq_2 + C_2_4*drZ_dq_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot
-    t929 = C_3_0*dX_dq_2 + C_3_1*dY_dq_2 + C_3_2*dZ_dq_2 + C_3_3*drX_dq_2 + C_3_4*drZ_dq_2 + F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot
-    t930 = C_4_0*dX_dq_2 + C_4_1*dY_dq_2 + C_4_2*dZ_dq_2 + C_4_3*drX_dq_2 + C_4_4*drZ_dq_2 + F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot
-    Cq_0_2 = dX_dq_0*t926 + dY_dq_0*t927 + dZ_dq_0*t928 + drX_dq_0*t929 + drZ_dq_0*t930
-    t931 = C_0_0*dX_dq_3 + C_0_1*dY_dq_3 + C_0_2*dZ_dq_3 + C_0_3*drX_dq_3 + C_0_4*drZ_dq_3 + F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot
-    t932 = C_1_0*dX_dq_3 + C_1_1*dY_dq_3 + C_1_2*dZ_dq_3 + C_1_3*drX_dq_3 + C_1_4*drZ_dq_3 + F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot
-    t933 = C_2_0*dX_dq_3 + C_2_1*dY_dq_3 + C_2_2*dZ_dq_3 + C_2_3*drX_dq_3 + C_2_4*drZ_dq_3 + F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot
-    t934 = C_3_0*dX_dq_3 + C_3_1*dY_dq_3 + C_3_2*dZ_dq_3 + C_3_3*drX_dq_3 + C_3_4*drZ_dq_3 + F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot
-    t935 = C_4_0*dX_dq_3 + C_4_1*dY_dq_3 + C_4_2*dZ_dq_3 + C_4_3*drX_dq_3 + C_4_4*drZ_dq_3 + F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot
-    Cq_0_3 = dX_dq_0*t931 + dY_dq_0*t932 + dZ_dq_0*t933 + drX_dq_0*t934 + drZ_dq_0*t935
-    t936 = C_0_0*dX_dq_4 + C_0_1*dY_dq_4 + C_0_2*dZ_dq_4 + C_0_3*drX_dq_4 + C_0_4*inv_robot_lu_U_4_4 + F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot
-    t937 = C_1_0*dX_dq_4 + C_1_1*dY_dq_4 + C_1_2*dZ_dq_4 + C_1_3*drX_dq_4 + C_1_4*inv_robot_lu_U_4_4 + F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot
-    t938 = C_2_0*dX_dq_4 + C_2_1*dY_dq_4 + C_2_2*dZ_dq_4 + C_2_3*drX_dq_4 + C_2_4*inv_robot_lu_U_4_4 + F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot
-    t939 = C_3_0*dX_dq_4 + C_3_1*dY_dq_4 + C_3_2*dZ_dq_4 + C_3_3*drX_dq_4 + C_3_4*inv_robot_lu_U_4_4 + F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot
-    t940 = C_4_0*dX_dq_4 + C_4_1*dY_dq_4 + C_4_2*dZ_dq_4 + C_4_3*drX_dq_4 + C_4_4*inv_robot_lu_U_4_4 + F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot
-    Cq_0_4 = dX_dq_0*t936 + dY_dq_0*t937 + dZ_dq_0*t938 + drX_dq_0*t939 + drZ_dq_0*t940
-    Cq_1_0 = dX_dq_1*t916 + dY_dq_1*t917 + dZ_dq_1*t918 + drX_dq_1*t919 + drZ_dq_1*t920
-    Cq_1_1 = dX_dq_1*t921 + dY_dq_1*t922 + dZ_dq_1*t923 + drX_dq_1*t924 + drZ_dq_1*t925
-    Cq_1_2 = dX_dq_1*t926 + dY_dq_1*t927 + dZ_dq_1*t928 + drX_dq_1*t929 + drZ_dq_1*t930
-    Cq_1_3 = dX_dq_1*t931 + dY_dq_1*t932 + dZ_dq_1*t933 + drX_dq_1*t934 + drZ_dq_1*t935
-    Cq_1_4 = dX_dq_1*t936 + dY_dq_1*t937 + dZ_dq_1*t938 + drX_dq_1*t939 + drZ_dq_1*t940
-    Cq_2_0 = dX_dq_2*t916 + dY_dq_2*t917 + dZ_dq_2*t918 + drX_dq_2*t919 + drZ_dq_2*t920
-    Cq_2_1 = dX_dq_2*t921 + dY_dq_2*t922 + dZ_dq_2*t923 + drX_dq_2*t924 + drZ_dq_2*t925
-    Cq_2_2 = dX_dq_2*t926 + dY_dq_2*t927 + dZ_dq_2*t928 + drX_dq_2*t929 + drZ_dq_2*t930
-    Cq_2_3 = dX_dq_2*t931 + dY_dq_2*t932 + dZ_dq_2*t933 + drX_dq_2*t934 + drZ_dq_2*t935
-    Cq_2_4 = dX_dq_2*t936 + dY_dq_2*t937 + dZ_dq_2*t938 + drX_dq_2*t939 + drZ_dq_2*t940
-    Cq_3_0 = dX_dq_3*t916 + dY_dq_3*t917 + dZ_dq_3*t918 + drX_dq_3*t919 + drZ_dq_3*t920
-    Cq_3_1 = dX_dq_3*t921 + dY_dq_3*t922 + dZ_dq_3*t923 + drX_dq_3*t924 + drZ_dq_3*t925
-    Cq_3_2 = dX_dq_3*t926 + dY_dq_3*t927 + dZ_dq_3*t928 + drX_dq_3*t929 + drZ_dq_3*t930
-    Cq_3_3 = dX_dq_3*t931 + dY_dq_3*t932 + dZ_dq_3*t933 + drX_dq_3*t934 + drZ_dq_3*t935
-    Cq_3_4 = dX_dq_3*t936 + dY_dq_3*t937 + dZ_dq_3*t938 + drX_dq_3*t939 + drZ_dq_3*t940
-    Cq_4_0 = dX_dq_4*t916 + dY_dq_4*t917 + dZ_dq_4*t918 + drX_dq_4*t919 + inv_robot_lu_U_4_4*t920
-    Cq_4_1 = dX_dq_4*t921 + dY_dq_4*t922 + dZ_dq_4*t923 + drX_dq_4*t924 + inv_robot_lu_U_4_4*t925
-    Cq_4_2 = dX_dq_4*t926 + dY_dq_4*t927 + dZ_dq_4*t928 + drX_dq_4*t929 + inv_robot_lu_U_4_4*t930
-    Cq_4_3 = dX_dq_4*t931 + dY_dq_4*t932 + dZ_dq_4*t933 + drX_dq_4*t934 + inv_robot_lu_U_4_4*t935
-    Cq_4_4 = dX_dq_4*t936 + dY_dq_4*t937 + dZ_dq_4*t938 + drX_dq_4*t939 + inv_robot_lu_U_4_4*t940
+    t917 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + C_0_3*drX_dq_0 + C_0_4*drZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot
+    t918 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + C_1_3*drX_dq_0 + C_1_4*drZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot
+    t919 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + C_2_3*drX_dq_0 + C_2_4*drZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot
+    t920 = C_3_0*dX_dq_0 + C_3_1*dY_dq_0 + C_3_2*dZ_dq_0 + C_3_3*drX_dq_0 + C_3_4*drZ_dq_0 + F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot
+    t921 = C_4_0*dX_dq_0 + C_4_1*dY_dq_0 + C_4_2*dZ_dq_0 + C_4_3*drX_dq_0 + C_4_4*drZ_dq_0 + F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot
+    Cq_0_0 = dX_dq_0*t917 + dY_dq_0*t918 + dZ_dq_0*t919 + drX_dq_0*t920 + drZ_dq_0*t921
+    t922 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + C_0_3*drX_dq_1 + C_0_4*drZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot
+    t923 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + C_1_3*drX_dq_1 + C_1_4*drZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot
+    t924 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + C_2_3*drX_dq_1 + C_2_4*drZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot
+    t925 = C_3_0*dX_dq_1 + C_3_1*dY_dq_1 + C_3_2*dZ_dq_1 + C_3_3*drX_dq_1 + C_3_4*drZ_dq_1 + F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot
+    t926 = C_4_0*dX_dq_1 + C_4_1*dY_dq_1 + C_4_2*dZ_dq_1 + C_4_3*drX_dq_1 + C_4_4*drZ_dq_1 + F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot
+    Cq_0_1 = dX_dq_0*t922 + dY_dq_0*t923 + dZ_dq_0*t924 + drX_dq_0*t925 + drZ_dq_0*t926
+    t927 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*dZ_dq_2 + C_0_3*drX_dq_2 + C_0_4*drZ_dq_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot
+    t928 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*dZ_dq_2 + C_1_3*drX_dq_2 + C_1_4*drZ_dq_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot
+    t929 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*dZ_dq_2 + C_2_3*drX_dq_2 + C_2_4*drZ_dq_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot
+    t930 = C_3_0*dX_dq_2 + C_3_1*dY_dq_2 + C_3_2*dZ_dq_2 + C_3_3*drX_dq_2 + C_3_4*drZ_dq_2 + F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot
+    t931 = C_4_0*dX_dq_2 + C_4_1*dY_dq_2 + C_4_2*dZ_dq_2 + C_4_3*drX_dq_2 + C_4_4*drZ_dq_2 + F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot
+    Cq_0_2 = dX_dq_0*t927 + dY_dq_0*t928 + dZ_dq_0*t929 + drX_dq_0*t930 + drZ_dq_0*t931
+    t932 = C_0_0*dX_dq_3 + C_0_1*dY_dq_3 + C_0_2*dZ_dq_3 + C_0_3*drX_dq_3 + C_0_4*drZ_dq_3 + F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot
+    t933 = C_1_0*dX_dq_3 + C_1_1*dY_dq_3 + C_1_2*dZ_dq_3 + C_1_3*drX_dq_3 + C_1_4*drZ_dq_3 + F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot
+    t934 = C_2_0*dX_dq_3 + C_2_1*dY_dq_3 + C_2_2*dZ_dq_3 + C_2_3*drX_dq_3 + C_2_4*drZ_dq_3 + F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot
+    t935 = C_3_0*dX_dq_3 + C_3_1*dY_dq_3 + C_3_2*dZ_dq_3 + C_3_3*drX_dq_3 + C_3_4*drZ_dq_3 + F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot
+    t936 = C_4_0*dX_dq_3 + C_4_1*dY_dq_3 + C_4_2*dZ_dq_3 + C_4_3*drX_dq_3 + C_4_4*drZ_dq_3 + F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot
+    Cq_0_3 = dX_dq_0*t932 + dY_dq_0*t933 + dZ_dq_0*t934 + drX_dq_0*t935 + drZ_dq_0*t936
+    t937 = C_0_0*dX_dq_4 + C_0_1*dY_dq_4 + C_0_2*dZ_dq_4 + C_0_3*drX_dq_4 + C_0_4*inv_robot_lu_U_4_4 + F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot
+    t938 = C_1_0*dX_dq_4 + C_1_1*dY_dq_4 + C_1_2*dZ_dq_4 + C_1_3*drX_dq_4 + C_1_4*inv_robot_lu_U_4_4 + F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot
+    t939 = C_2_0*dX_dq_4 + C_2_1*dY_dq_4 + C_2_2*dZ_dq_4 + C_2_3*drX_dq_4 + C_2_4*inv_robot_lu_U_4_4 + F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot
+    t940 = C_3_0*dX_dq_4 + C_3_1*dY_dq_4 + C_3_2*dZ_dq_4 + C_3_3*drX_dq_4 + C_3_4*inv_robot_lu_U_4_4 + F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot
+    t941 = C_4_0*dX_dq_4 + C_4_1*dY_dq_4 + C_4_2*dZ_dq_4 + C_4_3*drX_dq_4 + C_4_4*inv_robot_lu_U_4_4 + F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot
+    Cq_0_4 = dX_dq_0*t937 + dY_dq_0*t938 + dZ_dq_0*t939 + drX_dq_0*t940 + drZ_dq_0*t941
+    Cq_1_0 = dX_dq_1*t917 + dY_dq_1*t918 + dZ_dq_1*t919 + drX_dq_1*t920 + drZ_dq_1*t921
+    Cq_1_1 = dX_dq_1*t922 + dY_dq_1*t923 + dZ_dq_1*t924 + drX_dq_1*t925 + drZ_dq_1*t926
+    Cq_1_2 = dX_dq_1*t927 + dY_dq_1*t928 + dZ_dq_1*t929 + drX_dq_1*t930 + drZ_dq_1*t931
+    Cq_1_3 = dX_dq_1*t932 + dY_dq_1*t933 + dZ_dq_1*t934 + drX_dq_1*t935 + drZ_dq_1*t936
+    Cq_1_4 = dX_dq_1*t937 + dY_dq_1*t938 + dZ_dq_1*t939 + drX_dq_1*t940 + drZ_dq_1*t941
+    Cq_2_0 = dX_dq_2*t917 + dY_dq_2*t918 + dZ_dq_2*t919 + drX_dq_2*t920 + drZ_dq_2*t921
+    Cq_2_1 = dX_dq_2*t922 + dY_dq_2*t923 + dZ_dq_2*t924 + drX_dq_2*t925 + drZ_dq_2*t926
+    Cq_2_2 = dX_dq_2*t927 + dY_dq_2*t928 + dZ_dq_2*t929 + drX_dq_2*t930 + drZ_dq_2*t931
+    Cq_2_3 = dX_dq_2*t932 + dY_dq_2*t933 + dZ_dq_2*t934 + drX_dq_2*t935 + drZ_dq_2*t936
+    Cq_2_4 = dX_dq_2*t937 + dY_dq_2*t938 + dZ_dq_2*t939 + drX_dq_2*t940 + drZ_dq_2*t941
+    Cq_3_0 = dX_dq_3*t917 + dY_dq_3*t918 + dZ_dq_3*t919 + drX_dq_3*t920 + drZ_dq_3*t921
+    Cq_3_1 = dX_dq_3*t922 + dY_dq_3*t923 + dZ_dq_3*t924 + drX_dq_3*t925 + drZ_dq_3*t926
+    Cq_3_2 = dX_dq_3*t927 + dY_dq_3*t928 + dZ_dq_3*t929 + drX_dq_3*t930 + drZ_dq_3*t931
+    Cq_3_3 = dX_dq_3*t932 + dY_dq_3*t933 + dZ_dq_3*t934 + drX_dq_3*t935 + drZ_dq_3*t936
+    Cq_3_4 = dX_dq_3*t937 + dY_dq_3*t938 + dZ_dq_3*t939 + drX_dq_3*t940 + drZ_dq_3*t941
+    Cq_4_0 = dX_dq_4*t917 + dY_dq_4*t918 + dZ_dq_4*t919 + drX_dq_4*t920 + inv_robot_lu_U_4_4*t921
+    Cq_4_1 = dX_dq_4*t922 + dY_dq_4*t923 + dZ_dq_4*t924 + drX_dq_4*t925 + inv_robot_lu_U_4_4*t926
+    Cq_4_2 = dX_dq_4*t927 + dY_dq_4*t928 + dZ_dq_4*t929 + drX_dq_4*t930 + inv_robot_lu_U_4_4*t931
+    Cq_4_3 = dX_dq_4*t932 + dY_dq_4*t933 + dZ_dq_4*t934 + drX_dq_4*t935 + inv_robot_lu_U_4_4*t936
+    Cq_4_4 = dX_dq_4*t937 + dY_dq_4*t938 + dZ_dq_4*t939 + drX_dq_4*t940 + inv_robot_lu_U_4_4*t941
 
     # -- outputs --
     coriolis[0, 0] = Cq_0_0
@@ -17083,7 +17216,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t156
@@ -17823,7 +17956,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 31
+        return 32
     t370 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t370
     t371 = -F_total_Y_dddrX
@@ -17836,7 +17969,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t372)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 32
+        return 33
     t373 = -F_total_Z_dddrX
     M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t373
     t374 = -F_total_Z_dddrZ
@@ -17846,14 +17979,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t374)
     M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3
     if not (M_U_3_3 != 0.0):
-        return 33
+        return 34
     t375 = -F_total_rX_dddrZ
     M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t375
     inv_M_U_3_3 = (1.0/(M_U_3_3))
     M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t375)
     M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4
     if not (M_U_4_4 != 0.0):
-        return 34
+        return 35
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     xdd_fwd_3 = -M_L_3_0*fd_rhs_0 - M_L_3_1*xdd_fwd_1 - M_L_3_2*xdd_fwd_2 + fd_rhs_3
@@ -18252,15 +18385,11 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
     dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
     dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
     dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
     dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
@@ -18291,6 +18420,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
     drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
     drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- joint_rates --
     X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5

@@ -51,10 +51,12 @@ const char *gantry3_status_message(int status)
     case 20:
         return "singular pose (the robot Jacobian does not exist)";
     case 21:
-        return "mass matrix singular (a numerically degenerate pose)";
+        return "ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded)";
     case 22:
         return "mass matrix singular (a numerically degenerate pose)";
     case 23:
+        return "mass matrix singular (a numerically degenerate pose)";
+    case 24:
         return "mass matrix singular (a numerically degenerate pose)";
     case 101:
         return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
@@ -595,13 +597,9 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
-    /* -- jacobians -- */
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
     const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
     const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
@@ -611,6 +609,14 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
     const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
     const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
+
+    /* -- jacobians -- */
     const double total_dp_A_0_1 = rY_dY*r_A_z;
     const double total_dp_A_0_2 = rY_dZ*r_A_z;
     const double total_dp_A_2_1 = rY_dY*r_A_z_prY;
@@ -1010,6 +1016,24 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -1173,7 +1197,6 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- assembly -- */
     const double Gamma_fwd_1 = F_Y - dq1_dY*total_force_x;
     const double Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x;
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     const double Gamma_2 = Gamma_fwd_2*inv_robot_lu_U_2_2;
     const double Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1);
     const double Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x;
@@ -1366,6 +1389,24 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -1450,9 +1491,6 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
     const double phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56;
     const double theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
 
     /* -- regressor -- */
     const double t57 = Z_ddot + 9.81;
@@ -1944,6 +1982,24 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -2028,9 +2084,6 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
     const double phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56;
     const double theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
 
     /* -- regressor -- */
     const double f_platform_z_dmp = Z_ddot + 9.81;
@@ -3027,7 +3080,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 21;
+    if (!(F_total_X_dddX != 0.0)) return 22;
     const double t39 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     const double t40 = K0_AB*dq2_dY;
@@ -4177,7 +4230,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 21;
+    if (!(F_total_X_dddX != 0.0)) return 22;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -4627,6 +4680,24 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -4704,22 +4775,6 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double MS_x = c_rY*mpcx + mpcz*s_rY;
     const double MS_z = c_rY*mpcz - mpcx*s_rY;
 
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
-    /* -- jacobians -- */
-    const double dX_dq_fwd_1 = -dq1_dY;
-    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
-    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
-    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
-    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
-    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
-    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
-    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
-    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
-
     /* -- joint_accelerations -- */
     const double inv_reach_F = (1.0/(reach_F));
     const double inv_reach_A = (1.0/(reach_A));
@@ -4727,7 +4782,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 21;
+    if (!(F_total_X_dddX != 0.0)) return 22;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -4995,6 +5050,35 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double t111 = inv_leg_jac_F_0_2*r_F_x_dot;
     const double t112 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
     const double dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t111 + rY_dZ_dot*t112;
+    const double d_A_z_dot = Z_dot + r_A_z_dot;
+    const double u_A_z_dot = 0.8*d_A_z_dot;
+    const double reach_arg_A_dot = Y_dot*(-t105 - 0.7) - Z_dot*t107 - c_rY_dot*t108;
+    const double reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot;
+    const double t113 = X_dot + r_A_x_dot;
+    const double q2_dot = reach_A_dot + t113;
+    const double d_A_x_dot = -q2_dot + t113;
+    const double u_A_x_dot = 0.8*d_A_x_dot;
+    const double inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot;
+    const double inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z;
+    const double t114 = inv_leg_jac_A_0_2*r_A_x_dot;
+    const double t115 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t114 + rY_dZ_dot*t115;
+    const double u_F_y_dot = 0.9174311926605505*Y_dot;
+    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
+    const double ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY;
+    const double ry_mu_dY_dot = -ry_reach_dY_dot;
+    const double t116 = (inv_ry_mu*inv_ry_mu);
+    const double t117 = Z*t116;
+    const double rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t116 - inv_ry_mu*ry_mu_dY*t106*t110 - inv_s_rY*ry_mu_dY_dot*t117 - inv_s_rY_dot*ry_mu_dY*t117;
+    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t111 + rY_dY_dot*t112;
+    const double u_A_y_dot = 0.8*Y_dot;
+    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y;
+    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t114 + rY_dY_dot*t115;
+    const double robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot;
+    const double inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot;
+    const double robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ);
+    const double dX_dq_fwd_1_dot = -dq1_dY_dot;
+    const double dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot;
     const double r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot;
     const double r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot;
     const double d_C_z_dot = Z_dot + r_C_z_dot;
@@ -5004,43 +5088,14 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double u_C_x_dot = 0.8*d_C_x_dot;
     const double inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot;
     const double inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z;
-    const double t113 = inv_leg_jac_C_0_2*r_C_x_dot;
-    const double t114 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
-    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t113 + rY_dZ_dot*t114;
-    const double u_F_y_dot = 0.9174311926605505*Y_dot;
-    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
-    const double ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY;
-    const double ry_mu_dY_dot = -ry_reach_dY_dot;
-    const double t115 = (inv_ry_mu*inv_ry_mu);
-    const double t116 = Z*t115;
-    const double rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t115 - inv_ry_mu*ry_mu_dY*t106*t110 - inv_s_rY*ry_mu_dY_dot*t116 - inv_s_rY_dot*ry_mu_dY*t116;
-    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t111 + rY_dY_dot*t112;
-    const double u_C_y_dot = 0.8*Y_dot;
-    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y;
-    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t113 + rY_dY_dot*t114;
-    const double robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot;
-    const double d_A_z_dot = Z_dot + r_A_z_dot;
-    const double u_A_z_dot = 0.8*d_A_z_dot;
-    const double reach_arg_A_dot = Y_dot*(-t105 - 0.7) - Z_dot*t107 - c_rY_dot*t108;
-    const double reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot;
-    const double t117 = X_dot + r_A_x_dot;
-    const double q2_dot = reach_A_dot + t117;
-    const double d_A_x_dot = -q2_dot + t117;
-    const double u_A_x_dot = 0.8*d_A_x_dot;
-    const double inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot;
-    const double inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z;
-    const double t118 = inv_leg_jac_A_0_2*r_A_x_dot;
-    const double t119 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
-    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t118 + rY_dZ_dot*t119;
-    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y;
-    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t118 + rY_dY_dot*t119;
-    const double robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot;
-    const double inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot;
-    const double robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ);
+    const double t118 = inv_leg_jac_C_0_2*r_C_x_dot;
+    const double t119 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t118 + rY_dZ_dot*t119;
+    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y;
+    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t118 + rY_dY_dot*t119;
+    const double robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot;
     const double robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2;
     const double inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot;
-    const double dX_dq_fwd_1_dot = -dq1_dY_dot;
-    const double dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot;
     const double dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2;
     const double t120 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot;
     const double t121 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
@@ -5289,6 +5344,24 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    const double dX_dq_fwd_1 = -dq1_dY;
+    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
+    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
+    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
+    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
+    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
+    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
+    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
+    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
+    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
 
     /* -- rates -- */
     const double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -5342,21 +5415,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double MS_x = c_rY*mpcx + mpcz*s_rY;
     const double MS_z = c_rY*mpcz - mpcx*s_rY;
 
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
     /* -- jacobians -- */
-    const double dX_dq_fwd_1 = -dq1_dY;
-    const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
-    const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
-    const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
-    const double dY_dq_fwd_2 = -robot_lu_L_2_1;
-    const double dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2;
-    const double dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0);
-    const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
-    const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
-    const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
     const double total_dp_A_0_1 = rY_dY*r_A_z;
     const double total_dp_A_0_2 = rY_dZ*r_A_z;
     const double total_dp_C_0_1 = rY_dY*r_C_z;
@@ -5371,7 +5430,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 21;
+    if (!(F_total_X_dddX != 0.0)) return 22;
     const double t39 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     const double t40 = K0_AB*dq2_dY;
@@ -5803,6 +5862,35 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double t200 = inv_leg_jac_F_0_2*r_F_x_dot;
     const double t201 = -inv_leg_jac_F_0_2*r_F_x + r_F_z;
     const double dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t200 + rY_dZ_dot*t201;
+    const double d_A_z_dot = Z_dot + r_A_z_dot;
+    const double u_A_z_dot = 0.8*d_A_z_dot;
+    const double reach_arg_A_dot = Y_dot*(-t194 - 0.7) - Z_dot*t196 - c_rY_dot*t197;
+    const double reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot;
+    const double t202 = X_dot + r_A_x_dot;
+    const double q2_dot = reach_A_dot + t202;
+    const double d_A_x_dot = -q2_dot + t202;
+    const double u_A_x_dot = 0.8*d_A_x_dot;
+    const double inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot;
+    const double inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z;
+    const double t203 = inv_leg_jac_A_0_2*r_A_x_dot;
+    const double t204 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
+    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t203 + rY_dZ_dot*t204;
+    const double u_F_y_dot = 0.9174311926605505*Y_dot;
+    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
+    const double ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY;
+    const double ry_mu_dY_dot = -ry_reach_dY_dot;
+    const double t205 = (inv_ry_mu*inv_ry_mu);
+    const double t206 = Z*t205;
+    const double rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t205 - inv_ry_mu*ry_mu_dY*t195*t199 - inv_s_rY*ry_mu_dY_dot*t206 - inv_s_rY_dot*ry_mu_dY*t206;
+    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t200 + rY_dY_dot*t201;
+    const double u_A_y_dot = 0.8*Y_dot;
+    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y;
+    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t203 + rY_dY_dot*t204;
+    const double robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot;
+    const double inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot;
+    const double robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ);
+    const double dX_dq_fwd_1_dot = -dq1_dY_dot;
+    const double dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot;
     const double r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot;
     const double r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot;
     const double d_C_z_dot = Z_dot + r_C_z_dot;
@@ -5812,43 +5900,14 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double u_C_x_dot = 0.8*d_C_x_dot;
     const double inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot;
     const double inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z;
-    const double t202 = inv_leg_jac_C_0_2*r_C_x_dot;
-    const double t203 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
-    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t202 + rY_dZ_dot*t203;
-    const double u_F_y_dot = 0.9174311926605505*Y_dot;
-    const double inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y;
-    const double ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY;
-    const double ry_mu_dY_dot = -ry_reach_dY_dot;
-    const double t204 = (inv_ry_mu*inv_ry_mu);
-    const double t205 = Z*t204;
-    const double rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t204 - inv_ry_mu*ry_mu_dY*t195*t199 - inv_s_rY*ry_mu_dY_dot*t205 - inv_s_rY_dot*ry_mu_dY*t205;
-    const double dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t200 + rY_dY_dot*t201;
-    const double u_C_y_dot = 0.8*Y_dot;
-    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y;
-    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t202 + rY_dY_dot*t203;
-    const double robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot;
-    const double d_A_z_dot = Z_dot + r_A_z_dot;
-    const double u_A_z_dot = 0.8*d_A_z_dot;
-    const double reach_arg_A_dot = Y_dot*(-t194 - 0.7) - Z_dot*t196 - c_rY_dot*t197;
-    const double reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot;
-    const double t206 = X_dot + r_A_x_dot;
-    const double q2_dot = reach_A_dot + t206;
-    const double d_A_x_dot = -q2_dot + t206;
-    const double u_A_x_dot = 0.8*d_A_x_dot;
-    const double inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot;
-    const double inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z;
-    const double t207 = inv_leg_jac_A_0_2*r_A_x_dot;
-    const double t208 = -inv_leg_jac_A_0_2*r_A_x + r_A_z;
-    const double dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t207 + rY_dZ_dot*t208;
-    const double inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y;
-    const double dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t207 + rY_dY_dot*t208;
-    const double robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot;
-    const double inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot;
-    const double robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ);
+    const double t207 = inv_leg_jac_C_0_2*r_C_x_dot;
+    const double t208 = -inv_leg_jac_C_0_2*r_C_x + r_C_z;
+    const double dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t207 + rY_dZ_dot*t208;
+    const double inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y;
+    const double dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t207 + rY_dY_dot*t208;
+    const double robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot;
     const double robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2;
     const double inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot;
-    const double dX_dq_fwd_1_dot = -dq1_dY_dot;
-    const double dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot;
     const double dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2;
     const double t209 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot;
     const double t210 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
@@ -6160,7 +6219,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 21;
+    if (!(F_total_X_dddX != 0.0)) return 22;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -6406,13 +6465,13 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     const double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     const double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    if (!(M_U_1_1 != 0.0)) return 22;
+    if (!(M_U_1_1 != 0.0)) return 23;
     const double t103 = -F_total_Y_dddZ;
     const double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103;
     const double inv_M_U_1_1 = (1.0/(M_U_1_1));
     const double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103);
     const double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    if (!(M_U_2_2 != 0.0)) return 23;
+    if (!(M_U_2_2 != 0.0)) return 24;
     const double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     const double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     const double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -6543,13 +6602,9 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
     if (!(robot_lu_U_2_2 != 0.0)) return 20;
-
-    /* -- assembly -- */
-    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
-
-    /* -- jacobians -- */
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
+    const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     const double dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2;
     const double dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1);
     const double dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0;
@@ -6559,6 +6614,12 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double dY_dq_0 = -dY_dq_1 - dY_dq_2;
     const double dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2;
     const double dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2;
+
+    /* -- robot_condition -- */
+    const double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
+    const double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
+    const double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
+    if (!(robot_condition_squared <= 1e+16)) return 21;
 
     /* -- joint_rates -- */
     const double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;

@@ -41,9 +41,10 @@ STATUS = {
     18: 'link F is parallel to its track (singular leg)',
     19: 'singular pose (the robot Jacobian does not exist)',
     20: 'singular pose (the robot Jacobian does not exist)',
-    21: 'mass matrix singular (a numerically degenerate pose)',
+    21: "ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded)",
     22: 'mass matrix singular (a numerically degenerate pose)',
     23: 'mass matrix singular (a numerically degenerate pose)',
+    24: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -728,13 +729,9 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
     dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
     dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
     dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
@@ -744,6 +741,15 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dY_dq_0 = -dY_dq_1 - dY_dq_2
     dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
     dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
+
+    # -- jacobians --
     total_dp_A_0_1 = rY_dY*r_A_z
     total_dp_A_0_2 = rY_dZ*r_A_z
     total_dp_A_2_1 = rY_dY*r_A_z_prY
@@ -1194,6 +1200,25 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -1357,7 +1382,6 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     # -- assembly --
     Gamma_fwd_1 = F_Y - dq1_dY*total_force_x
     Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
     Gamma_2 = Gamma_fwd_2*inv_robot_lu_U_2_2
     Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1)
     Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x
@@ -1594,6 +1618,25 @@ def regressor(x, xd, xdd, phi):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -1678,9 +1721,6 @@ def regressor(x, xd, xdd, phi):
     s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
     phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56
     theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
 
     # -- regressor --
     t57 = Z_ddot + 9.81
@@ -2214,6 +2254,25 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -2298,9 +2357,6 @@ def regressor_barycentric(x, xd, xdd, phi):
     s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
     phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56
     theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
 
     # -- regressor --
     f_platform_z_dmp = Z_ddot + 9.81
@@ -3335,7 +3391,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 21
+        return 22
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
     t40 = K0_AB*dq2_dY
@@ -4605,7 +4661,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 21
+        return 22
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -5107,6 +5163,25 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -5184,22 +5259,6 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     MS_x = c_rY*mpcx + mpcz*s_rY
     MS_z = c_rY*mpcz - mpcx*s_rY
 
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
-    # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-
     # -- joint_accelerations --
     inv_reach_F = (1.0/(reach_F))
     inv_reach_A = (1.0/(reach_A))
@@ -5208,7 +5267,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 21
+        return 22
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -5476,6 +5535,35 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t111 = inv_leg_jac_F_0_2*r_F_x_dot
     t112 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
     dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t111 + rY_dZ_dot*t112
+    d_A_z_dot = Z_dot + r_A_z_dot
+    u_A_z_dot = 0.8*d_A_z_dot
+    reach_arg_A_dot = Y_dot*(-t105 - 0.7) - Z_dot*t107 - c_rY_dot*t108
+    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
+    t113 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t113
+    d_A_x_dot = -q2_dot + t113
+    u_A_x_dot = 0.8*d_A_x_dot
+    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
+    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
+    t114 = inv_leg_jac_A_0_2*r_A_x_dot
+    t115 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t114 + rY_dZ_dot*t115
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
+    ry_mu_dY_dot = -ry_reach_dY_dot
+    t116 = (inv_ry_mu*inv_ry_mu)
+    t117 = Z*t116
+    rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t116 - inv_ry_mu*ry_mu_dY*t106*t110 - inv_s_rY*ry_mu_dY_dot*t117 - inv_s_rY_dot*ry_mu_dY*t117
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t111 + rY_dY_dot*t112
+    u_A_y_dot = 0.8*Y_dot
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t114 + rY_dY_dot*t115
+    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
+    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
+    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    dX_dq_fwd_1_dot = -dq1_dY_dot
+    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
     r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot
     r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot
     d_C_z_dot = Z_dot + r_C_z_dot
@@ -5485,43 +5573,14 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     u_C_x_dot = 0.8*d_C_x_dot
     inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
     inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-    t113 = inv_leg_jac_C_0_2*r_C_x_dot
-    t114 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t113 + rY_dZ_dot*t114
-    u_F_y_dot = 0.9174311926605505*Y_dot
-    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-    ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
-    ry_mu_dY_dot = -ry_reach_dY_dot
-    t115 = (inv_ry_mu*inv_ry_mu)
-    t116 = Z*t115
-    rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t115 - inv_ry_mu*ry_mu_dY*t106*t110 - inv_s_rY*ry_mu_dY_dot*t116 - inv_s_rY_dot*ry_mu_dY*t116
-    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t111 + rY_dY_dot*t112
-    u_C_y_dot = 0.8*Y_dot
-    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
-    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t113 + rY_dY_dot*t114
-    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
-    d_A_z_dot = Z_dot + r_A_z_dot
-    u_A_z_dot = 0.8*d_A_z_dot
-    reach_arg_A_dot = Y_dot*(-t105 - 0.7) - Z_dot*t107 - c_rY_dot*t108
-    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-    t117 = X_dot + r_A_x_dot
-    q2_dot = reach_A_dot + t117
-    d_A_x_dot = -q2_dot + t117
-    u_A_x_dot = 0.8*d_A_x_dot
-    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
-    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-    t118 = inv_leg_jac_A_0_2*r_A_x_dot
-    t119 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t118 + rY_dZ_dot*t119
-    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
-    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t118 + rY_dY_dot*t119
-    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
-    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
-    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    t118 = inv_leg_jac_C_0_2*r_C_x_dot
+    t119 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t118 + rY_dZ_dot*t119
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t118 + rY_dY_dot*t119
+    robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
     robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
     inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
-    dX_dq_fwd_1_dot = -dq1_dY_dot
-    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
     dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
     t120 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
     t121 = inv_robot_lu_U_1_1*robot_lu_U_1_2
@@ -5816,6 +5875,25 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
+    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
+    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -5869,21 +5947,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     MS_x = c_rY*mpcx + mpcz*s_rY
     MS_z = c_rY*mpcz - mpcx*s_rY
 
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
     # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-    dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
     total_dp_A_0_1 = rY_dY*r_A_z
     total_dp_A_0_2 = rY_dZ*r_A_z
     total_dp_C_0_1 = rY_dY*r_C_z
@@ -5899,7 +5963,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 21
+        return 22
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
     t40 = K0_AB*dq2_dY
@@ -6331,6 +6395,35 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t200 = inv_leg_jac_F_0_2*r_F_x_dot
     t201 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
     dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t200 + rY_dZ_dot*t201
+    d_A_z_dot = Z_dot + r_A_z_dot
+    u_A_z_dot = 0.8*d_A_z_dot
+    reach_arg_A_dot = Y_dot*(-t194 - 0.7) - Z_dot*t196 - c_rY_dot*t197
+    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
+    t202 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t202
+    d_A_x_dot = -q2_dot + t202
+    u_A_x_dot = 0.8*d_A_x_dot
+    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
+    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
+    t203 = inv_leg_jac_A_0_2*r_A_x_dot
+    t204 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t203 + rY_dZ_dot*t204
+    u_F_y_dot = 0.9174311926605505*Y_dot
+    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
+    ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
+    ry_mu_dY_dot = -ry_reach_dY_dot
+    t205 = (inv_ry_mu*inv_ry_mu)
+    t206 = Z*t205
+    rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t205 - inv_ry_mu*ry_mu_dY*t195*t199 - inv_s_rY*ry_mu_dY_dot*t206 - inv_s_rY_dot*ry_mu_dY*t206
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t200 + rY_dY_dot*t201
+    u_A_y_dot = 0.8*Y_dot
+    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t203 + rY_dY_dot*t204
+    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
+    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
+    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    dX_dq_fwd_1_dot = -dq1_dY_dot
+    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
     r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot
     r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot
     d_C_z_dot = Z_dot + r_C_z_dot
@@ -6340,43 +6433,14 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     u_C_x_dot = 0.8*d_C_x_dot
     inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
     inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-    t202 = inv_leg_jac_C_0_2*r_C_x_dot
-    t203 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t202 + rY_dZ_dot*t203
-    u_F_y_dot = 0.9174311926605505*Y_dot
-    inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-    ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
-    ry_mu_dY_dot = -ry_reach_dY_dot
-    t204 = (inv_ry_mu*inv_ry_mu)
-    t205 = Z*t204
-    rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t204 - inv_ry_mu*ry_mu_dY*t195*t199 - inv_s_rY*ry_mu_dY_dot*t205 - inv_s_rY_dot*ry_mu_dY*t205
-    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t200 + rY_dY_dot*t201
-    u_C_y_dot = 0.8*Y_dot
-    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_C_y_dot + inv_u_C_x_dot*u_C_y
-    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t202 + rY_dY_dot*t203
-    robot_lu_U_1_2_dot = -dq1_dY_dot + dq3_dY_dot
-    d_A_z_dot = Z_dot + r_A_z_dot
-    u_A_z_dot = 0.8*d_A_z_dot
-    reach_arg_A_dot = Y_dot*(-t194 - 0.7) - Z_dot*t196 - c_rY_dot*t197
-    reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-    t206 = X_dot + r_A_x_dot
-    q2_dot = reach_A_dot + t206
-    d_A_x_dot = -q2_dot + t206
-    u_A_x_dot = 0.8*d_A_x_dot
-    inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
-    inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-    t207 = inv_leg_jac_A_0_2*r_A_x_dot
-    t208 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t207 + rY_dZ_dot*t208
-    inv_leg_jac_A_0_1_dot = inv_u_A_x*u_C_y_dot + inv_u_A_x_dot*u_A_y
-    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t207 + rY_dY_dot*t208
-    robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
-    inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
-    robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
+    t207 = inv_leg_jac_C_0_2*r_C_x_dot
+    t208 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t207 + rY_dZ_dot*t208
+    inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t207 + rY_dY_dot*t208
+    robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
     robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
     inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
-    dX_dq_fwd_1_dot = -dq1_dY_dot
-    dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
     dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
     t209 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
     t210 = inv_robot_lu_U_1_1*robot_lu_U_1_2
@@ -6732,7 +6796,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 21
+        return 22
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -6979,14 +7043,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 22
+        return 23
     t103 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 23
+        return 24
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     inv_M_U_2_2 = (1.0/(M_U_2_2))
@@ -7158,13 +7222,9 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
     if not (robot_lu_U_2_2 != 0.0):
         return 20
-
-    # -- assembly --
-    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
     dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
     dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
     dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
@@ -7174,6 +7234,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dY_dq_0 = -dY_dq_1 - dY_dq_2
     dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
     dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 21
 
     # -- joint_rates --
     X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3

@@ -55,11 +55,12 @@ extern "C" {
 #define GANTRY5_STATUS_27 27 /* singular pose (the robot Jacobian does not exist) */
 #define GANTRY5_STATUS_28 28 /* singular pose (the robot Jacobian does not exist) */
 #define GANTRY5_STATUS_29 29 /* singular pose (the robot Jacobian does not exist) */
-#define GANTRY5_STATUS_30 30 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_30 30 /* ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded) */
 #define GANTRY5_STATUS_31 31 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_32 32 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_33 33 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_34 34 /* mass matrix singular (a numerically degenerate pose) */
+#define GANTRY5_STATUS_35 35 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY5_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
 

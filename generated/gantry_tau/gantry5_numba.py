@@ -50,11 +50,12 @@ STATUS = {
     27: 'singular pose (the robot Jacobian does not exist)',
     28: 'singular pose (the robot Jacobian does not exist)',
     29: 'singular pose (the robot Jacobian does not exist)',
-    30: 'mass matrix singular (a numerically degenerate pose)',
+    30: "ill-conditioned pose: the robot Jacobian's condition number exceeds 1e+08 (near a singularity, its forces would be unbounded)",
     31: 'mass matrix singular (a numerically degenerate pose)',
     32: 'mass matrix singular (a numerically degenerate pose)',
     33: 'mass matrix singular (a numerically degenerate pose)',
     34: 'mass matrix singular (a numerically degenerate pose)',
+    35: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
@@ -1619,15 +1620,11 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
     dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
     dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
     dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
     dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
@@ -1658,6 +1655,15 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
     drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
     drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
+
+    # -- jacobians --
     total_dp_A_0_1 = rY_dY*r_A_x_prY
     total_dp_A_0_2 = rY_dZ*r_A_x_prY
     total_dp_A_0_3 = rY_drX*r_A_x_prY
@@ -2455,6 +2461,48 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -2770,7 +2818,6 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
     Gamma_fwd_3 = F_rX - Gamma_fwd_1*robot_lu_L_3_1 - Gamma_fwd_2*robot_lu_L_3_2 - dq1_drX*total_force_x
     Gamma_fwd_4 = F_rZ - Gamma_fwd_1*robot_lu_L_4_1 - Gamma_fwd_2*robot_lu_L_4_2 - Gamma_fwd_3*robot_lu_L_4_3 - dq1_drZ*total_force_x
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
     Gamma_4 = Gamma_fwd_4*inv_robot_lu_U_4_4
     Gamma_3 = inv_robot_lu_U_3_3*(-Gamma_4*robot_lu_U_3_4 + Gamma_fwd_3)
     Gamma_2 = inv_robot_lu_U_2_2*(-Gamma_3*robot_lu_U_2_3 - Gamma_4*robot_lu_U_2_4 + Gamma_fwd_2)
@@ -3229,6 +3276,48 @@ def regressor(x, xd, xdd, phi):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -3404,9 +3493,6 @@ def regressor(x, xd, xdd, phi):
     alpha_body_x = R_0_0*omega_x_dot + R_1_0*omega_y_dot + R_2_0*omega_z_dot
     alpha_body_y = R_0_1*omega_x_dot + R_1_1*omega_y_dot + R_2_1*omega_z_dot
     alpha_body_z = R_0_2*omega_x_dot + R_1_2*omega_y_dot + R_2_2*omega_z_dot
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
 
     # -- regressor --
     t166 = Z_ddot + 9.81
@@ -4534,6 +4620,48 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -4709,9 +4837,6 @@ def regressor_barycentric(x, xd, xdd, phi):
     alpha_body_x = R_0_0*omega_x_dot + R_1_0*omega_y_dot + R_2_0*omega_z_dot
     alpha_body_y = R_0_1*omega_x_dot + R_1_1*omega_y_dot + R_2_1*omega_z_dot
     alpha_body_z = R_0_2*omega_x_dot + R_1_2*omega_y_dot + R_2_2*omega_z_dot
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
 
     # -- regressor --
     f_platform_z_dmp = Z_ddot + 9.81
@@ -7667,7 +7792,7 @@ def mass_matrix(x, theta, mass):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t112 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t112
@@ -10958,7 +11083,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t142
@@ -12187,6 +12312,48 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -12316,45 +12483,6 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     omega_body_y = R_0_1*omega_x + R_1_1*omega_y + R_2_1*omega_z
     omega_body_z = R_0_2*omega_x + R_1_2*omega_y + R_2_2*omega_z
 
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
-    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
-    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
-    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
-    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
-    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
-    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_fwd_3 = -robot_lu_L_3_2
-    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
-    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
-    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
-    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
-    drX_dq_fwd_4 = -robot_lu_L_4_3
-    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
-    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
-    drX_dq_0 = -drX_dq_1 - drX_dq_2
-    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
-    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
-    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
-    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
-
     # -- joint_accelerations --
     inv_reach_F = (1.0/(reach_F))
     inv_reach_A = (1.0/(reach_A))
@@ -12379,7 +12507,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t142
@@ -13392,135 +13520,136 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t529 = c_rX*t399 - d_E_x*t528 + s_rX*t395
     t530 = c_rX*t392 - d_C_x*t527 + s_rX*t387
     rY_drZ_dot = c_rX*r_E_x*t401 + c_rX_dot*inv_ry_rate_det*(-d_C_x*(t398 - t399) + d_E_x*(t391 - t392)) + inv_ry_rate_det*s_rX_dot*(-d_C_x*(t394 - t395) + d_E_x*(t386 - t387)) + inv_ry_rate_det_dot*(d_C_x*t529 - d_E_x*t530) - r_C_x*s_rX*t448 + r_C_x_dot*t404*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_dot*t525 + r_C_z_dot*t526 + r_E_x*s_rX*t447 - r_E_x_dot*t400*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_dot*t525 - r_E_z_dot*t526 - t390*t405 + t402*(d_E_x*t527 + t529) + t403*(-d_C_x*t528 - t530)
-    t531 = axis_rZ_y*u_D_x
-    t532 = c_rX*u_D_x
-    t533 = rY_drZ*t491
-    t534 = rY_drZ*t503
-    t535 = axis_rY_y_dot*rY_drZ
-    t536 = axis_rY_z_dot*rY_drZ
-    t537 = axis_rY_x_dot*rY_drZ
-    t538 = axis_rZ_y*inv_leg_jac_C_0_2
-    t539 = rY_drZ*t499
-    dq5_drZ_dot = axis_rZ_y_dot*t508 + c_rX_dot*t511 + inv_leg_jac_C_0_1_dot*(-r_C_x*t532 - t534*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t497*u_D_x + r_C_x*t531) + rY_drZ_dot*t518 + r_C_x_dot*(-t539*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t538)) + r_C_y_dot*(-rY_drZ*t494*u_D_x + t532) + r_C_z_dot*(-t531 - t533*u_D_x) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t484) + r_D_y_dot*(rY_drZ*t486 - t532) + r_D_z_dot*(rY_drZ*t488 + t531) + t508*t535 + t511*t536 + t515*t537 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t506 - c_rX*r_D_y - c_rX*t510 + rY_drZ*t517) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t502) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t490)
-    dq1_drZ_dot = axis_rZ_y_dot*t463 + c_rX_dot*t467 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t473) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t476) + rY_drZ_dot*t477 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t474) + r_F_y_dot*(-c_rX + rY_drZ*t469) + r_F_z_dot*(axis_rZ_y + rY_drZ*t465) + t463*t535 + t467*t536 + t471*t537
-    t540 = rY_drZ*t416
-    t541 = c_rX*r_A_x
-    t542 = rY_drZ*t429
-    t543 = axis_rZ_y*r_A_x
-    t544 = axis_rZ_y*inv_leg_jac_A_0_2
-    t545 = rY_drZ*t425
-    dq2_drZ_dot = axis_rZ_y_dot*t432 + c_rX_dot*t437 + inv_leg_jac_A_0_1_dot*(t541 + t542) + inv_leg_jac_A_0_2_dot*(rY_drZ*t423 - t543) + rY_drZ_dot*t444 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t544 + t545) + r_A_y_dot*(-c_rX + rY_drZ*t420) + r_A_z_dot*(axis_rZ_y + t540) + t432*t535 + t437*t536 + t442*t537
+    t531 = axis_rY_y_dot*rY_drZ
+    t532 = axis_rY_z_dot*rY_drZ
+    t533 = axis_rY_x_dot*rY_drZ
+    dq1_drZ_dot = axis_rZ_y_dot*t463 + c_rX_dot*t467 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t473) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t476) + rY_drZ_dot*t477 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t474) + r_F_y_dot*(-c_rX + rY_drZ*t469) + r_F_z_dot*(axis_rZ_y + rY_drZ*t465) + t463*t531 + t467*t532 + t471*t533
+    t534 = rY_drZ*t416
+    t535 = c_rX*r_A_x
+    t536 = rY_drZ*t429
+    t537 = axis_rZ_y*r_A_x
+    t538 = axis_rZ_y*inv_leg_jac_A_0_2
+    t539 = rY_drZ*t425
+    dq2_drZ_dot = axis_rZ_y_dot*t432 + c_rX_dot*t437 + inv_leg_jac_A_0_1_dot*(t535 + t536) + inv_leg_jac_A_0_2_dot*(rY_drZ*t423 - t537) + rY_drZ_dot*t444 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t538 + t539) + r_A_y_dot*(-c_rX + rY_drZ*t420) + r_A_z_dot*(axis_rZ_y + t534) + t432*t531 + t437*t532 + t442*t533
     robot_lu_L_4_1_dot = -dq1_drZ_dot*inv_robot_lu_U_1_1 + dq2_drZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drZ + dq2_drZ)
-    dq3_drZ_dot = axis_rZ_y_dot*t506 + c_rX_dot*t510 + inv_leg_jac_C_0_1_dot*(t390 + t534) + inv_leg_jac_C_0_2_dot*(-axis_rZ_y*r_C_x + rY_drZ*t497) + rY_drZ_dot*t516 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t538 + t539) + r_C_y_dot*(-c_rX + rY_drZ*t494) + r_C_z_dot*(axis_rZ_y + t533) + t506*t535 + t510*t536 + t514*t537
-    t546 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
-    t547 = inv_robot_lu_U_2_2*robot_lu_U_1_2
-    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t546 - robot_lu_L_4_1_dot*t547
+    t540 = rY_drZ*t491
+    t541 = rY_drZ*t503
+    t542 = axis_rZ_y*r_C_x
+    t543 = axis_rZ_y*inv_leg_jac_C_0_2
+    t544 = rY_drZ*t499
+    dq3_drZ_dot = axis_rZ_y_dot*t506 + c_rX_dot*t510 + inv_leg_jac_C_0_1_dot*(t390 + t541) + inv_leg_jac_C_0_2_dot*(rY_drZ*t497 - t542) + rY_drZ_dot*t516 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t543 + t544) + r_C_y_dot*(-c_rX + rY_drZ*t494) + r_C_z_dot*(axis_rZ_y + t540) + t506*t531 + t510*t532 + t514*t533
+    t545 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
+    t546 = inv_robot_lu_U_2_2*robot_lu_U_1_2
+    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t545 - robot_lu_L_4_1_dot*t546
+    t547 = axis_rZ_y*u_B_x
+    t548 = c_rX*u_B_x
+    dq4_drZ_dot = axis_rZ_y_dot*t434 + c_rX_dot*t438 + inv_leg_jac_A_0_1_dot*(-t535*u_B_x - t536*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t423*u_B_x + t537*u_B_x) + rY_drZ*t435 + rY_drZ*t439 + rY_drZ*t443 + rY_drZ_dot*t446 + r_A_x_dot*(-t539*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t538)) + r_A_y_dot*(-rY_drZ*t420*u_B_x + t548) + r_A_z_dot*(-t534*u_B_x - t547) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t408) + r_B_y_dot*(rY_drZ*t410 - t548) + r_B_z_dot*(rY_drZ*t412 + t547) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t432 - c_rX*r_B_y - c_rX*t437 + rY_drZ*t445) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t428) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t414)
     rY_drX_dot = -inv_ry_rate_det*r_C_y_dot*t450 + inv_ry_rate_det*r_C_z_dot*t407 + inv_ry_rate_det*r_E_y_dot*t449 - inv_ry_rate_det*r_E_z_dot*t406 + inv_ry_rate_det_dot*(-d_C_x*t393 + d_E_x*t385) - r_C_y*t448 + r_C_z*t405 + r_E_y*t447 - r_E_z*t401 + t385*t403 - t393*t402
-    t548 = rY_drX*t500
-    t549 = rY_drX*t503
-    t550 = rY_drX*t494
-    t551 = rY_drX*t497
-    t552 = axis_rY_y_dot*rY_drX
-    t553 = axis_rY_z_dot*rY_drX
-    t554 = axis_rY_x_dot*rY_drX
-    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t549*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t551*u_D_x) + rY_drX*t485 + rY_drX_dot*t518 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t550*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t491*u_D_x) + r_D_y_dot*(rY_drX*t486 + u_D_z) + r_D_z_dot*(rY_drX*t488 - u_D_y) + t508*t552 + t511*t553 + t515*t554 - t548*u_D_x + u_D_x_dot*(rY_drX*t517 + t513) + u_D_y_dot*(rY_drX*t502 - r_D_z) + u_D_z_dot*(rY_drX*t490 + r_D_y)
-    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t473 + t462) + inv_leg_jac_F_0_2_dot*(rY_drX*t476 + r_F_y) + rY_drX*t475 + rY_drX_dot*t477 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t469) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t465) + t463*t552 + t467*t553 + t471*t554
-    t555 = rY_drX*t426
-    t556 = rY_drX*t420
-    t557 = rY_drX*t423
-    t558 = rY_drX*t429
-    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t431 + t558) + inv_leg_jac_A_0_2_dot*(r_A_y + t557) + rY_drX_dot*t444 + r_A_y_dot*(inv_leg_jac_A_0_2 + t556) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t416) + t432*t552 + t437*t553 + t442*t554 + t555
+    t549 = rY_drX*t426
+    t550 = rY_drX*t429
+    t551 = rY_drX*t420
+    t552 = rY_drX*t423
+    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t550*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t552*u_B_x) + rY_drX*t409 + rY_drX*t435 + rY_drX*t439 + rY_drX*t443 + rY_drX_dot*t446 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t551*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t416*u_B_x) + r_B_y_dot*(rY_drX*t410 + u_B_z) + r_B_z_dot*(rY_drX*t412 - u_B_y) - t549*u_B_x + u_B_x_dot*(rY_drX*t445 + t441) + u_B_y_dot*(rY_drX*t428 - r_B_z) + u_B_z_dot*(rY_drX*t414 + r_B_y)
+    t553 = axis_rY_y_dot*rY_drX
+    t554 = axis_rY_z_dot*rY_drX
+    t555 = axis_rY_x_dot*rY_drX
+    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t473 + t462) + inv_leg_jac_F_0_2_dot*(rY_drX*t476 + r_F_y) + rY_drX*t475 + rY_drX_dot*t477 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t469) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t465) + t463*t553 + t467*t554 + t471*t555
+    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t431 + t550) + inv_leg_jac_A_0_2_dot*(r_A_y + t552) + rY_drX_dot*t444 + r_A_y_dot*(inv_leg_jac_A_0_2 + t551) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t416) + t432*t553 + t437*t554 + t442*t555 + t549
     robot_lu_L_3_1_dot = -dq1_drX_dot*inv_robot_lu_U_1_1 + dq2_drX_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drX + dq2_drX)
-    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t505 + t549) + inv_leg_jac_C_0_2_dot*(r_C_y + t551) + rY_drX_dot*t516 + r_C_y_dot*(inv_leg_jac_C_0_2 + t550) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t491) + t506*t552 + t510*t553 + t514*t554 + t548
-    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t546 - robot_lu_L_3_1_dot*t547
-    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
-    t559 = axis_rZ_y*u_B_x
-    t560 = c_rX*u_B_x
-    dq4_drZ_dot = axis_rZ_y_dot*t434 + c_rX_dot*t438 + inv_leg_jac_A_0_1_dot*(-t541*u_B_x - t542*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t423*u_B_x + t543*u_B_x) + rY_drZ*t435 + rY_drZ*t439 + rY_drZ*t443 + rY_drZ_dot*t446 + r_A_x_dot*(-t545*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t544)) + r_A_y_dot*(-rY_drZ*t420*u_B_x + t560) + r_A_z_dot*(-t540*u_B_x - t559) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t408) + r_B_y_dot*(rY_drZ*t410 - t560) + r_B_z_dot*(rY_drZ*t412 + t559) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t432 - c_rX*r_B_y - c_rX*t437 + rY_drZ*t445) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t428) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t414)
-    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t558*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t557*u_B_x) + rY_drX*t409 + rY_drX*t435 + rY_drX*t439 + rY_drX*t443 + rY_drX_dot*t446 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t556*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t416*u_B_x) + r_B_y_dot*(rY_drX*t410 + u_B_z) + r_B_z_dot*(rY_drX*t412 - u_B_y) - t555*u_B_x + u_B_x_dot*(rY_drX*t445 + t441) + u_B_y_dot*(rY_drX*t428 - r_B_z) + u_B_z_dot*(rY_drX*t414 + r_B_y)
+    t556 = rY_drX*t500
+    t557 = rY_drX*t494
+    t558 = rY_drX*t497
+    t559 = rY_drX*t503
+    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t505 + t559) + inv_leg_jac_C_0_2_dot*(r_C_y + t558) + rY_drX_dot*t516 + r_C_y_dot*(inv_leg_jac_C_0_2 + t557) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t491) + t506*t553 + t510*t554 + t514*t555 + t556
+    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t545 - robot_lu_L_3_1_dot*t546
     robot_lu_U_3_3_dot = -dq4_dY*robot_lu_L_3_1_dot - dq4_dY_dot*robot_lu_L_3_1 + dq4_drX_dot - robot_lu_L_3_2*robot_lu_U_2_3_dot - robot_lu_L_3_2_dot*robot_lu_U_2_3
     inv_robot_lu_U_3_3_dot = -(inv_robot_lu_U_3_3*inv_robot_lu_U_3_3)*robot_lu_U_3_3_dot
     robot_lu_L_4_3_dot = -dq4_dY*inv_robot_lu_U_3_3*robot_lu_L_4_1_dot - dq4_dY_dot*inv_robot_lu_U_3_3*robot_lu_L_4_1 + dq4_drZ_dot*inv_robot_lu_U_3_3 - inv_robot_lu_U_3_3*robot_lu_L_4_2*robot_lu_U_2_3_dot - inv_robot_lu_U_3_3*robot_lu_L_4_2_dot*robot_lu_U_2_3 + inv_robot_lu_U_3_3_dot*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
-    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
-    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_fwd_3_dot = -dX_dq_fwd_1*robot_lu_L_3_1_dot - dX_dq_fwd_1_dot*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2_dot - dX_dq_fwd_2_dot*robot_lu_L_3_2 - dq1_drX_dot
     dX_dq_fwd_4_dot = -dX_dq_fwd_1*robot_lu_L_4_1_dot - dX_dq_fwd_1_dot*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2_dot - dX_dq_fwd_2_dot*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3_dot - dX_dq_fwd_3_dot*robot_lu_L_4_3 - dq1_drZ_dot
+    t560 = axis_rZ_y*u_D_x
+    t561 = c_rX*u_D_x
+    dq5_drZ_dot = axis_rZ_y_dot*t508 + c_rX_dot*t511 + inv_leg_jac_C_0_1_dot*(-t390*u_D_x - t541*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t497*u_D_x + t542*u_D_x) + rY_drZ_dot*t518 + r_C_x_dot*(-t544*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t543)) + r_C_y_dot*(-rY_drZ*t494*u_D_x + t561) + r_C_z_dot*(-t540*u_D_x - t560) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t484) + r_D_y_dot*(rY_drZ*t486 - t561) + r_D_z_dot*(rY_drZ*t488 + t560) + t508*t531 + t511*t532 + t515*t533 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t506 - c_rX*r_D_y - c_rX*t510 + rY_drZ*t517) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t502) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t490)
+    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t559*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t558*u_D_x) + rY_drX*t485 + rY_drX_dot*t518 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t557*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t491*u_D_x) + r_D_y_dot*(rY_drX*t486 + u_D_z) + r_D_z_dot*(rY_drX*t488 - u_D_y) + t508*t553 + t511*t554 + t515*t555 - t556*u_D_x + u_D_x_dot*(rY_drX*t517 + t513) + u_D_y_dot*(rY_drX*t502 - r_D_z) + u_D_z_dot*(rY_drX*t490 + r_D_y)
+    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
+    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
+    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_4_dot = dX_dq_fwd_4*inv_robot_lu_U_4_4_dot + dX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    t561 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
-    t562 = inv_robot_lu_U_3_3*robot_lu_U_3_4
-    dX_dq_3_dot = -dX_dq_4*t561 - dX_dq_4_dot*t562 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    t563 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
-    t564 = inv_robot_lu_U_2_2*robot_lu_U_2_3
-    t565 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
-    t566 = inv_robot_lu_U_2_2*robot_lu_U_2_4
-    dX_dq_2_dot = -dX_dq_3*t563 - dX_dq_3_dot*t564 - dX_dq_4*t565 - dX_dq_4_dot*t566 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    t567 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-    t568 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    t569 = dq4_dY_dot*inv_robot_lu_U_1_1
-    t570 = dq4_dY*inv_robot_lu_U_1_1
-    t571 = dq5_dY_dot*inv_robot_lu_U_1_1
-    t572 = dq5_dY*inv_robot_lu_U_1_1
-    dX_dq_1_dot = -dX_dq_2*t567 - dX_dq_2_dot*t568 - dX_dq_3*t569 - dX_dq_3_dot*t570 - dX_dq_4*t571 - dX_dq_4_dot*t572 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    t562 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
+    t563 = inv_robot_lu_U_3_3*robot_lu_U_3_4
+    dX_dq_3_dot = -dX_dq_4*t562 - dX_dq_4_dot*t563 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    t564 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
+    t565 = inv_robot_lu_U_2_2*robot_lu_U_2_3
+    t566 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
+    t567 = inv_robot_lu_U_2_2*robot_lu_U_2_4
+    dX_dq_2_dot = -dX_dq_3*t564 - dX_dq_3_dot*t565 - dX_dq_4*t566 - dX_dq_4_dot*t567 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    t568 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t569 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    t570 = dq4_dY_dot*inv_robot_lu_U_1_1
+    t571 = dq4_dY*inv_robot_lu_U_1_1
+    t572 = dq5_dY_dot*inv_robot_lu_U_1_1
+    t573 = dq5_dY*inv_robot_lu_U_1_1
+    dX_dq_1_dot = -dX_dq_2*t568 - dX_dq_2_dot*t569 - dX_dq_3*t570 - dX_dq_3_dot*t571 - dX_dq_4*t572 - dX_dq_4_dot*t573 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
     dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
     dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
     dY_dq_fwd_3_dot = -dY_dq_fwd_2*robot_lu_L_3_2_dot - dY_dq_fwd_2_dot*robot_lu_L_3_2 - robot_lu_L_3_1_dot
     dY_dq_fwd_4_dot = -dY_dq_fwd_2*robot_lu_L_4_2_dot - dY_dq_fwd_2_dot*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3_dot - dY_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_1_dot
     dY_dq_4_dot = dY_dq_fwd_4*inv_robot_lu_U_4_4_dot + dY_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dY_dq_3_dot = -dY_dq_4*t561 - dY_dq_4_dot*t562 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2_dot = -dY_dq_3*t563 - dY_dq_3_dot*t564 - dY_dq_4*t565 - dY_dq_4_dot*t566 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1_dot = -dY_dq_2*t567 - dY_dq_2_dot*t568 - dY_dq_3*t569 - dY_dq_3_dot*t570 - dY_dq_4*t571 - dY_dq_4_dot*t572 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_3_dot = -dY_dq_4*t562 - dY_dq_4_dot*t563 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2_dot = -dY_dq_3*t564 - dY_dq_3_dot*t565 - dY_dq_4*t566 - dY_dq_4_dot*t567 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1_dot = -dY_dq_2*t568 - dY_dq_2_dot*t569 - dY_dq_3*t570 - dY_dq_3_dot*t571 - dY_dq_4*t572 - dY_dq_4_dot*t573 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_fwd_3_dot = -robot_lu_L_3_2_dot
     dZ_dq_fwd_4_dot = -dZ_dq_fwd_3*robot_lu_L_4_3_dot - dZ_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_2_dot
     dZ_dq_4_dot = dZ_dq_fwd_4*inv_robot_lu_U_4_4_dot + dZ_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dZ_dq_3_dot = -dZ_dq_4*t561 - dZ_dq_4_dot*t562 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2_dot = -dZ_dq_3*t563 - dZ_dq_3_dot*t564 - dZ_dq_4*t565 - dZ_dq_4_dot*t566 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1_dot = -dZ_dq_2*t567 - dZ_dq_2_dot*t568 - dZ_dq_3*t569 - dZ_dq_3_dot*t570 - dZ_dq_4*t571 - dZ_dq_4_dot*t572 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_3_dot = -dZ_dq_4*t562 - dZ_dq_4_dot*t563 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2_dot = -dZ_dq_3*t564 - dZ_dq_3_dot*t565 - dZ_dq_4*t566 - dZ_dq_4_dot*t567 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1_dot = -dZ_dq_2*t568 - dZ_dq_2_dot*t569 - dZ_dq_3*t570 - dZ_dq_3_dot*t571 - dZ_dq_4*t572 - dZ_dq_4_dot*t573 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
     dZ_dq_0_dot = -dZ_dq_1_dot - dZ_dq_2_dot
     drX_dq_fwd_4_dot = -robot_lu_L_4_3_dot
     drX_dq_4_dot = drX_dq_fwd_4*inv_robot_lu_U_4_4_dot + drX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    drX_dq_3_dot = -drX_dq_4*t561 - drX_dq_4_dot*t562 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2_dot = -drX_dq_3*t563 - drX_dq_3_dot*t564 - drX_dq_4*t565 - drX_dq_4_dot*t566 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1_dot = -drX_dq_2*t567 - drX_dq_2_dot*t568 - drX_dq_3*t569 - drX_dq_3_dot*t570 - drX_dq_4*t571 - drX_dq_4_dot*t572 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_3_dot = -drX_dq_4*t562 - drX_dq_4_dot*t563 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2_dot = -drX_dq_3*t564 - drX_dq_3_dot*t565 - drX_dq_4*t566 - drX_dq_4_dot*t567 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1_dot = -drX_dq_2*t568 - drX_dq_2_dot*t569 - drX_dq_3*t570 - drX_dq_3_dot*t571 - drX_dq_4*t572 - drX_dq_4_dot*t573 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
     drX_dq_0_dot = -drX_dq_1_dot - drX_dq_2_dot
-    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t561 - inv_robot_lu_U_4_4_dot*t562
-    drZ_dq_2_dot = -drZ_dq_3*t563 - drZ_dq_3_dot*t564 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t565 - inv_robot_lu_U_4_4_dot*t566
-    drZ_dq_1_dot = -drZ_dq_2*t567 - drZ_dq_2_dot*t568 - drZ_dq_3*t569 - drZ_dq_3_dot*t570 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t571 - inv_robot_lu_U_4_4_dot*t572
+    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t562 - inv_robot_lu_U_4_4_dot*t563
+    drZ_dq_2_dot = -drZ_dq_3*t564 - drZ_dq_3_dot*t565 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t566 - inv_robot_lu_U_4_4_dot*t567
+    drZ_dq_1_dot = -drZ_dq_2*t568 - drZ_dq_2_dot*t569 - drZ_dq_3*t570 - drZ_dq_3_dot*t571 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t572 - inv_robot_lu_U_4_4_dot*t573
     drZ_dq_0_dot = -drZ_dq_1_dot - drZ_dq_2_dot
-    t573 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0 + F_total_X_dddrX*drX_dq_0 + F_total_X_dddrZ*drZ_dq_0
-    t574 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0 + F_total_Y_dddrX*drX_dq_0 + F_total_Y_dddrZ*drZ_dq_0
-    t575 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0 + F_total_Z_dddrX*drX_dq_0 + F_total_Z_dddrZ*drZ_dq_0
-    t576 = F_total_X_dddrX*dX_dq_0 + F_total_Y_dddrX*dY_dq_0 + F_total_Z_dddrX*dZ_dq_0 + F_total_rX_dddrX*drX_dq_0 + F_total_rX_dddrZ*drZ_dq_0
-    t577 = F_total_X_dddrZ*dX_dq_0 + F_total_Y_dddrZ*dY_dq_0 + F_total_Z_dddrZ*dZ_dq_0 + F_total_rX_dddrZ*drX_dq_0 + F_total_rZ_dddrZ*drZ_dq_0
-    Mq_0_0 = dX_dq_0*t573 + dY_dq_0*t574 + dZ_dq_0*t575 + drX_dq_0*t576 + drZ_dq_0*t577
-    Mq_0_1 = dX_dq_1*t573 + dY_dq_1*t574 + dZ_dq_1*t575 + drX_dq_1*t576 + drZ_dq_1*t577
-    Mq_0_2 = dX_dq_2*t573 + dY_dq_2*t574 + dZ_dq_2*t575 + drX_dq_2*t576 + drZ_dq_2*t577
-    Mq_0_3 = dX_dq_3*t573 + dY_dq_3*t574 + dZ_dq_3*t575 + drX_dq_3*t576 + drZ_dq_3*t577
-    Mq_0_4 = dX_dq_4*t573 + dY_dq_4*t574 + dZ_dq_4*t575 + drX_dq_4*t576 + inv_robot_lu_U_4_4*t577
-    t578 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1 + F_total_X_dddrX*drX_dq_1 + F_total_X_dddrZ*drZ_dq_1
-    t579 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1 + F_total_Y_dddrX*drX_dq_1 + F_total_Y_dddrZ*drZ_dq_1
-    t580 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1 + F_total_Z_dddrX*drX_dq_1 + F_total_Z_dddrZ*drZ_dq_1
-    t581 = F_total_X_dddrX*dX_dq_1 + F_total_Y_dddrX*dY_dq_1 + F_total_Z_dddrX*dZ_dq_1 + F_total_rX_dddrX*drX_dq_1 + F_total_rX_dddrZ*drZ_dq_1
-    t582 = F_total_X_dddrZ*dX_dq_1 + F_total_Y_dddrZ*dY_dq_1 + F_total_Z_dddrZ*dZ_dq_1 + F_total_rX_dddrZ*drX_dq_1 + F_total_rZ_dddrZ*drZ_dq_1
-    Mq_1_1 = dX_dq_1*t578 + dY_dq_1*t579 + dZ_dq_1*t580 + drX_dq_1*t581 + drZ_dq_1*t582
-    Mq_1_2 = dX_dq_2*t578 + dY_dq_2*t579 + dZ_dq_2*t580 + drX_dq_2*t581 + drZ_dq_2*t582
-    Mq_1_3 = dX_dq_3*t578 + dY_dq_3*t579 + dZ_dq_3*t580 + drX_dq_3*t581 + drZ_dq_3*t582
-    Mq_1_4 = dX_dq_4*t578 + dY_dq_4*t579 + dZ_dq_4*t580 + drX_dq_4*t581 + inv_robot_lu_U_4_4*t582
-    t583 = F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*dZ_dq_2 + F_total_X_dddrX*drX_dq_2 + F_total_X_dddrZ*drZ_dq_2
-    t584 = F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*dZ_dq_2 + F_total_Y_dddrX*drX_dq_2 + F_total_Y_dddrZ*drZ_dq_2
-    t585 = F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*dZ_dq_2 + F_total_Z_dddrX*drX_dq_2 + F_total_Z_dddrZ*drZ_dq_2
-    t586 = F_total_X_dddrX*dX_dq_2 + F_total_Y_dddrX*dY_dq_2 + F_total_Z_dddrX*dZ_dq_2 + F_total_rX_dddrX*drX_dq_2 + F_total_rX_dddrZ*drZ_dq_2
-    t587 = F_total_X_dddrZ*dX_dq_2 + F_total_Y_dddrZ*dY_dq_2 + F_total_Z_dddrZ*dZ_dq_2 + F_total_rX_dddrZ*drX_dq_2 + F_total_rZ_dddrZ*drZ_dq_2
-    Mq_2_2 = dX_dq_2*t583 + dY_dq_2*t584 + dZ_dq_2*t585 + drX_dq_2*t586 + drZ_dq_2*t587
-    Mq_2_3 = dX_dq_3*t583 + dY_dq_3*t584 + dZ_dq_3*t585 + drX_dq_3*t586 + drZ_dq_3*t587
-    Mq_2_4 = dX_dq_4*t583 + dY_dq_4*t584 + dZ_dq_4*t585 + drX_dq_4*t586 + inv_robot_lu_U_4_4*t587
-    t588 = F_total_X_dddX*dX_dq_3 + F_total_X_dddY*dY_dq_3 + F_total_X_dddZ*dZ_dq_3 + F_total_X_dddrX*drX_dq_3 + F_total_X_dddrZ*drZ_dq_3
-    t589 = F_total_X_dddY*dX_dq_3 + F_total_Y_dddY*dY_dq_3 + F_total_Y_dddZ*dZ_dq_3 + F_total_Y_dddrX*drX_dq_3 + F_total_Y_dddrZ*drZ_dq_3
-    t590 = F_total_X_dddZ*dX_dq_3 + F_total_Y_dddZ*dY_dq_3 + F_total_Z_dddZ*dZ_dq_3 + F_total_Z_dddrX*drX_dq_3 + F_total_Z_dddrZ*drZ_dq_3
-    t591 = F_total_X_dddrX*dX_dq_3 + F_total_Y_dddrX*dY_dq_3 + F_total_Z_dddrX*dZ_dq_3 + F_total_rX_dddrX*drX_dq_3 + F_total_rX_dddrZ*drZ_dq_3
-    t592 = F_total_X_dddrZ*dX_dq_3 + F_total_Y_dddrZ*dY_dq_3 + F_total_Z_dddrZ*dZ_dq_3 + F_total_rX_dddrZ*drX_dq_3 + F_total_rZ_dddrZ*drZ_dq_3
-    Mq_3_3 = dX_dq_3*t588 + dY_dq_3*t589 + dZ_dq_3*t590 + drX_dq_3*t591 + drZ_dq_3*t592
-    Mq_3_4 = dX_dq_4*t588 + dY_dq_4*t589 + dZ_dq_4*t590 + drX_dq_4*t591 + inv_robot_lu_U_4_4*t592
+    t574 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0 + F_total_X_dddrX*drX_dq_0 + F_total_X_dddrZ*drZ_dq_0
+    t575 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0 + F_total_Y_dddrX*drX_dq_0 + F_total_Y_dddrZ*drZ_dq_0
+    t576 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0 + F_total_Z_dddrX*drX_dq_0 + F_total_Z_dddrZ*drZ_dq_0
+    t577 = F_total_X_dddrX*dX_dq_0 + F_total_Y_dddrX*dY_dq_0 + F_total_Z_dddrX*dZ_dq_0 + F_total_rX_dddrX*drX_dq_0 + F_total_rX_dddrZ*drZ_dq_0
+    t578 = F_total_X_dddrZ*dX_dq_0 + F_total_Y_dddrZ*dY_dq_0 + F_total_Z_dddrZ*dZ_dq_0 + F_total_rX_dddrZ*drX_dq_0 + F_total_rZ_dddrZ*drZ_dq_0
+    Mq_0_0 = dX_dq_0*t574 + dY_dq_0*t575 + dZ_dq_0*t576 + drX_dq_0*t577 + drZ_dq_0*t578
+    Mq_0_1 = dX_dq_1*t574 + dY_dq_1*t575 + dZ_dq_1*t576 + drX_dq_1*t577 + drZ_dq_1*t578
+    Mq_0_2 = dX_dq_2*t574 + dY_dq_2*t575 + dZ_dq_2*t576 + drX_dq_2*t577 + drZ_dq_2*t578
+    Mq_0_3 = dX_dq_3*t574 + dY_dq_3*t575 + dZ_dq_3*t576 + drX_dq_3*t577 + drZ_dq_3*t578
+    Mq_0_4 = dX_dq_4*t574 + dY_dq_4*t575 + dZ_dq_4*t576 + drX_dq_4*t577 + inv_robot_lu_U_4_4*t578
+    t579 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1 + F_total_X_dddrX*drX_dq_1 + F_total_X_dddrZ*drZ_dq_1
+    t580 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1 + F_total_Y_dddrX*drX_dq_1 + F_total_Y_dddrZ*drZ_dq_1
+    t581 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1 + F_total_Z_dddrX*drX_dq_1 + F_total_Z_dddrZ*drZ_dq_1
+    t582 = F_total_X_dddrX*dX_dq_1 + F_total_Y_dddrX*dY_dq_1 + F_total_Z_dddrX*dZ_dq_1 + F_total_rX_dddrX*drX_dq_1 + F_total_rX_dddrZ*drZ_dq_1
+    t583 = F_total_X_dddrZ*dX_dq_1 + F_total_Y_dddrZ*dY_dq_1 + F_total_Z_dddrZ*dZ_dq_1 + F_total_rX_dddrZ*drX_dq_1 + F_total_rZ_dddrZ*drZ_dq_1
+    Mq_1_1 = dX_dq_1*t579 + dY_dq_1*t580 + dZ_dq_1*t581 + drX_dq_1*t582 + drZ_dq_1*t583
+    Mq_1_2 = dX_dq_2*t579 + dY_dq_2*t580 + dZ_dq_2*t581 + drX_dq_2*t582 + drZ_dq_2*t583
+    Mq_1_3 = dX_dq_3*t579 + dY_dq_3*t580 + dZ_dq_3*t581 + drX_dq_3*t582 + drZ_dq_3*t583
+    Mq_1_4 = dX_dq_4*t579 + dY_dq_4*t580 + dZ_dq_4*t581 + drX_dq_4*t582 + inv_robot_lu_U_4_4*t583
+    t584 = F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*dZ_dq_2 + F_total_X_dddrX*drX_dq_2 + F_total_X_dddrZ*drZ_dq_2
+    t585 = F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*dZ_dq_2 + F_total_Y_dddrX*drX_dq_2 + F_total_Y_dddrZ*drZ_dq_2
+    t586 = F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*dZ_dq_2 + F_total_Z_dddrX*drX_dq_2 + F_total_Z_dddrZ*drZ_dq_2
+    t587 = F_total_X_dddrX*dX_dq_2 + F_total_Y_dddrX*dY_dq_2 + F_total_Z_dddrX*dZ_dq_2 + F_total_rX_dddrX*drX_dq_2 + F_total_rX_dddrZ*drZ_dq_2
+    t588 = F_total_X_dddrZ*dX_dq_2 + F_total_Y_dddrZ*dY_dq_2 + F_total_Z_dddrZ*dZ_dq_2 + F_total_rX_dddrZ*drX_dq_2 + F_total_rZ_dddrZ*drZ_dq_2
+    Mq_2_2 = dX_dq_2*t584 + dY_dq_2*t585 + dZ_dq_2*t586 + drX_dq_2*t587 + drZ_dq_2*t588
+    Mq_2_3 = dX_dq_3*t584 + dY_dq_3*t585 + dZ_dq_3*t586 + drX_dq_3*t587 + drZ_dq_3*t588
+    Mq_2_4 = dX_dq_4*t584 + dY_dq_4*t585 + dZ_dq_4*t586 + drX_dq_4*t587 + inv_robot_lu_U_4_4*t588
+    t589 = F_total_X_dddX*dX_dq_3 + F_total_X_dddY*dY_dq_3 + F_total_X_dddZ*dZ_dq_3 + F_total_X_dddrX*drX_dq_3 + F_total_X_dddrZ*drZ_dq_3
+    t590 = F_total_X_dddY*dX_dq_3 + F_total_Y_dddY*dY_dq_3 + F_total_Y_dddZ*dZ_dq_3 + F_total_Y_dddrX*drX_dq_3 + F_total_Y_dddrZ*drZ_dq_3
+    t591 = F_total_X_dddZ*dX_dq_3 + F_total_Y_dddZ*dY_dq_3 + F_total_Z_dddZ*dZ_dq_3 + F_total_Z_dddrX*drX_dq_3 + F_total_Z_dddrZ*drZ_dq_3
+    t592 = F_total_X_dddrX*dX_dq_3 + F_total_Y_dddrX*dY_dq_3 + F_total_Z_dddrX*dZ_dq_3 + F_total_rX_dddrX*drX_dq_3 + F_total_rX_dddrZ*drZ_dq_3
+    t593 = F_total_X_dddrZ*dX_dq_3 + F_total_Y_dddrZ*dY_dq_3 + F_total_Z_dddrZ*dZ_dq_3 + F_total_rX_dddrZ*drX_dq_3 + F_total_rZ_dddrZ*drZ_dq_3
+    Mq_3_3 = dX_dq_3*t589 + dY_dq_3*t590 + dZ_dq_3*t591 + drX_dq_3*t592 + drZ_dq_3*t593
+    Mq_3_4 = dX_dq_4*t589 + dY_dq_4*t590 + dZ_dq_4*t591 + drX_dq_4*t592 + inv_robot_lu_U_4_4*t593
     Mq_4_4 = dX_dq_4*(F_total_X_dddX*dX_dq_4 + F_total_X_dddY*dY_dq_4 + F_total_X_dddZ*dZ_dq_4 + F_total_X_dddrX*drX_dq_4 + F_total_X_dddrZ*inv_robot_lu_U_4_4) + dY_dq_4*(F_total_X_dddY*dX_dq_4 + F_total_Y_dddY*dY_dq_4 + F_total_Y_dddZ*dZ_dq_4 + F_total_Y_dddrX*drX_dq_4 + F_total_Y_dddrZ*inv_robot_lu_U_4_4) + dZ_dq_4*(F_total_X_dddZ*dX_dq_4 + F_total_Y_dddZ*dY_dq_4 + F_total_Z_dddZ*dZ_dq_4 + F_total_Z_dddrX*drX_dq_4 + F_total_Z_dddrZ*inv_robot_lu_U_4_4) + drX_dq_4*(F_total_X_dddrX*dX_dq_4 + F_total_Y_dddrX*dY_dq_4 + F_total_Z_dddrX*dZ_dq_4 + F_total_rX_dddrX*drX_dq_4 + F_total_rX_dddrZ*inv_robot_lu_U_4_4) + inv_robot_lu_U_4_4*(F_total_X_dddrZ*dX_dq_4 + F_total_Y_dddrZ*dY_dq_4 + F_total_Z_dddrZ*dZ_dq_4 + F_total_rX_dddrZ*drX_dq_4 + F_total_rZ_dddrZ*inv_robot_lu_U_4_4)
     gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0 + F_rX_rest*drX_dq_0 + F_rZ_rest*drZ_dq_0 + dX_dq_0*total_force_x_rest
     gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1 + F_rX_rest*drX_dq_1 + F_rZ_rest*drZ_dq_1 + dX_dq_1*total_force_x_rest
@@ -13532,16 +13661,16 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ + dq3_drX*rX_dot + dq3_drZ*rZ_dot
     qd_of_xd_3 = Y_dot*dq4_dY + Z_dot*dq4_dZ + dq4_drX*rX_dot + dq4_drZ*rZ_dot
     qd_of_xd_4 = Y_dot*dq5_dY + Z_dot*dq5_dZ + dq5_drX*rX_dot + dq5_drZ*rZ_dot
-    t593 = qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_X
-    t594 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Y
-    t595 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Z
-    t596 = qd_of_xd_0*(F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rX
-    t597 = qd_of_xd_0*(F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rZ
-    cq_0 = dX_dq_0*t593 + dY_dq_0*t594 + dZ_dq_0*t595 + drX_dq_0*t596 + drZ_dq_0*t597
-    cq_1 = dX_dq_1*t593 + dY_dq_1*t594 + dZ_dq_1*t595 + drX_dq_1*t596 + drZ_dq_1*t597
-    cq_2 = dX_dq_2*t593 + dY_dq_2*t594 + dZ_dq_2*t595 + drX_dq_2*t596 + drZ_dq_2*t597
-    cq_3 = dX_dq_3*t593 + dY_dq_3*t594 + dZ_dq_3*t595 + drX_dq_3*t596 + drZ_dq_3*t597
-    cq_4 = dX_dq_4*t593 + dY_dq_4*t594 + dZ_dq_4*t595 + drX_dq_4*t596 + inv_robot_lu_U_4_4*t597
+    t594 = qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_X
+    t595 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Y
+    t596 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_Z
+    t597 = qd_of_xd_0*(F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rX
+    t598 = qd_of_xd_0*(F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rZ
+    cq_0 = dX_dq_0*t594 + dY_dq_0*t595 + dZ_dq_0*t596 + drX_dq_0*t597 + drZ_dq_0*t598
+    cq_1 = dX_dq_1*t594 + dY_dq_1*t595 + dZ_dq_1*t596 + drX_dq_1*t597 + drZ_dq_1*t598
+    cq_2 = dX_dq_2*t594 + dY_dq_2*t595 + dZ_dq_2*t596 + drX_dq_2*t597 + drZ_dq_2*t598
+    cq_3 = dX_dq_3*t594 + dY_dq_3*t595 + dZ_dq_3*t596 + drX_dq_3*t597 + drZ_dq_3*t598
+    cq_4 = dX_dq_4*t594 + dY_dq_4*t595 + dZ_dq_4*t596 + drX_dq_4*t597 + inv_robot_lu_U_4_4*t598
 
     # -- outputs --
     mass[0, 0] = Mq_0_0
@@ -14039,6 +14168,48 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
+    dX_dq_fwd_1 = -dq1_dY
+    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
+    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
+    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
+    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
+    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
+    dY_dq_fwd_2 = -robot_lu_L_2_1
+    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
+    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
+    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
+    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_0 = -dY_dq_1 - dY_dq_2
+    dZ_dq_fwd_3 = -robot_lu_L_3_2
+    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
+    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
+    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
+    drX_dq_fwd_4 = -robot_lu_L_4_3
+    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
+    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_0 = -drX_dq_1 - drX_dq_2
+    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
+    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
+    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
+    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- rates --
     t102 = rZ_dot*s_rX
@@ -14128,45 +14299,6 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     omega_body_y = R_0_1*omega_x + R_1_1*omega_y + R_2_1*omega_z
     omega_body_z = R_0_2*omega_x + R_1_2*omega_y + R_2_2*omega_z
 
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
-    dX_dq_fwd_1 = -dq1_dY
-    dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-    dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
-    dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
-    dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
-    dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
-    dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-    dY_dq_fwd_2 = -robot_lu_L_2_1
-    dY_dq_fwd_3 = -dY_dq_fwd_2*robot_lu_L_3_2 - robot_lu_L_3_1
-    dY_dq_fwd_4 = -dY_dq_fwd_2*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_1
-    dY_dq_4 = dY_dq_fwd_4*inv_robot_lu_U_4_4
-    dY_dq_3 = inv_robot_lu_U_3_3*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2 = inv_robot_lu_U_2_2*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
-    dY_dq_0 = -dY_dq_1 - dY_dq_2
-    dZ_dq_fwd_3 = -robot_lu_L_3_2
-    dZ_dq_fwd_4 = -dZ_dq_fwd_3*robot_lu_L_4_3 - robot_lu_L_4_2
-    dZ_dq_4 = dZ_dq_fwd_4*inv_robot_lu_U_4_4
-    dZ_dq_3 = inv_robot_lu_U_3_3*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2 = inv_robot_lu_U_2_2*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1 = inv_robot_lu_U_1_1*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
-    dZ_dq_0 = -dZ_dq_1 - dZ_dq_2
-    drX_dq_fwd_4 = -robot_lu_L_4_3
-    drX_dq_4 = drX_dq_fwd_4*inv_robot_lu_U_4_4
-    drX_dq_3 = inv_robot_lu_U_3_3*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2 = inv_robot_lu_U_2_2*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
-    drX_dq_0 = -drX_dq_1 - drX_dq_2
-    drZ_dq_3 = -inv_robot_lu_U_3_3*inv_robot_lu_U_4_4*robot_lu_U_3_4
-    drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
-    drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
-    drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
-
     # -- joint_accelerations --
     inv_reach_F = (1.0/(reach_F))
     inv_reach_A = (1.0/(reach_A))
@@ -14191,7 +14323,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t120 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t120
@@ -16101,151 +16233,152 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t858 = c_rX*t728 - d_E_x*t857 + s_rX*t724
     t859 = c_rX*t721 - d_C_x*t856 + s_rX*t716
     rY_drZ_dot = c_rX*r_E_x*t730 + c_rX_dot*inv_ry_rate_det*(-d_C_x*(t727 - t728) + d_E_x*(t720 - t721)) + inv_ry_rate_det*s_rX_dot*(-d_C_x*(t723 - t724) + d_E_x*(t715 - t716)) + inv_ry_rate_det_dot*(d_C_x*t858 - d_E_x*t859) - r_C_x*s_rX*t777 + r_C_x_dot*t733*(-c_rX*d_C_y - d_C_z*s_rX) + r_C_y_dot*t854 + r_C_z_dot*t855 + r_E_x*s_rX*t776 - r_E_x_dot*t729*(-c_rX*d_E_y - d_E_z*s_rX) - r_E_y_dot*t854 - r_E_z_dot*t855 - t719*t734 + t731*(d_E_x*t856 + t858) + t732*(-d_C_x*t857 - t859)
-    t860 = axis_rZ_y*u_D_x
-    t861 = c_rX*u_D_x
-    t862 = rY_drZ*t820
-    t863 = rY_drZ*t832
-    t864 = axis_rY_y_dot*rY_drZ
-    t865 = axis_rY_z_dot*rY_drZ
-    t866 = axis_rY_x_dot*rY_drZ
-    t867 = axis_rZ_y*inv_leg_jac_C_0_2
-    t868 = rY_drZ*t828
-    dq5_drZ_dot = axis_rZ_y_dot*t837 + c_rX_dot*t840 + inv_leg_jac_C_0_1_dot*(-r_C_x*t861 - t863*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t826*u_D_x + r_C_x*t860) + rY_drZ_dot*t847 + r_C_x_dot*(-t868*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t867)) + r_C_y_dot*(-rY_drZ*t823*u_D_x + t861) + r_C_z_dot*(-t860 - t862*u_D_x) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t813) + r_D_y_dot*(rY_drZ*t815 - t861) + r_D_z_dot*(rY_drZ*t817 + t860) + t837*t864 + t840*t865 + t844*t866 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t835 - c_rX*r_D_y - c_rX*t839 + rY_drZ*t846) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t831) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t819)
-    dq1_drZ_dot = axis_rZ_y_dot*t792 + c_rX_dot*t796 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t802) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t805) + rY_drZ_dot*t806 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t803) + r_F_y_dot*(-c_rX + rY_drZ*t798) + r_F_z_dot*(axis_rZ_y + rY_drZ*t794) + t792*t864 + t796*t865 + t800*t866
-    t869 = rY_drZ*t745
-    t870 = c_rX*r_A_x
-    t871 = rY_drZ*t758
-    t872 = axis_rZ_y*r_A_x
-    t873 = axis_rZ_y*inv_leg_jac_A_0_2
-    t874 = rY_drZ*t754
-    dq2_drZ_dot = axis_rZ_y_dot*t761 + c_rX_dot*t766 + inv_leg_jac_A_0_1_dot*(t870 + t871) + inv_leg_jac_A_0_2_dot*(rY_drZ*t752 - t872) + rY_drZ_dot*t773 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t873 + t874) + r_A_y_dot*(-c_rX + rY_drZ*t749) + r_A_z_dot*(axis_rZ_y + t869) + t761*t864 + t766*t865 + t771*t866
+    t860 = axis_rY_y_dot*rY_drZ
+    t861 = axis_rY_z_dot*rY_drZ
+    t862 = axis_rY_x_dot*rY_drZ
+    dq1_drZ_dot = axis_rZ_y_dot*t792 + c_rX_dot*t796 + inv_leg_jac_F_0_1_dot*(c_rX*r_F_x + rY_drZ*t802) + inv_leg_jac_F_0_2_dot*(-axis_rZ_y*r_F_x + rY_drZ*t805) + rY_drZ_dot*t806 + r_F_x_dot*(-axis_rZ_y*inv_leg_jac_F_0_2 + c_rX*inv_leg_jac_F_0_1 + rY_drZ*t803) + r_F_y_dot*(-c_rX + rY_drZ*t798) + r_F_z_dot*(axis_rZ_y + rY_drZ*t794) + t792*t860 + t796*t861 + t800*t862
+    t863 = rY_drZ*t745
+    t864 = c_rX*r_A_x
+    t865 = rY_drZ*t758
+    t866 = axis_rZ_y*r_A_x
+    t867 = axis_rZ_y*inv_leg_jac_A_0_2
+    t868 = rY_drZ*t754
+    dq2_drZ_dot = axis_rZ_y_dot*t761 + c_rX_dot*t766 + inv_leg_jac_A_0_1_dot*(t864 + t865) + inv_leg_jac_A_0_2_dot*(rY_drZ*t752 - t866) + rY_drZ_dot*t773 + r_A_x_dot*(c_rX*inv_leg_jac_A_0_1 - t867 + t868) + r_A_y_dot*(-c_rX + rY_drZ*t749) + r_A_z_dot*(axis_rZ_y + t863) + t761*t860 + t766*t861 + t771*t862
     robot_lu_L_4_1_dot = -dq1_drZ_dot*inv_robot_lu_U_1_1 + dq2_drZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drZ + dq2_drZ)
-    dq3_drZ_dot = axis_rZ_y_dot*t835 + c_rX_dot*t839 + inv_leg_jac_C_0_1_dot*(t719 + t863) + inv_leg_jac_C_0_2_dot*(-axis_rZ_y*r_C_x + rY_drZ*t826) + rY_drZ_dot*t845 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t867 + t868) + r_C_y_dot*(-c_rX + rY_drZ*t823) + r_C_z_dot*(axis_rZ_y + t862) + t835*t864 + t839*t865 + t843*t866
-    t875 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
-    t876 = inv_robot_lu_U_2_2*robot_lu_U_1_2
-    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t875 - robot_lu_L_4_1_dot*t876
+    t869 = rY_drZ*t820
+    t870 = rY_drZ*t832
+    t871 = axis_rZ_y*r_C_x
+    t872 = axis_rZ_y*inv_leg_jac_C_0_2
+    t873 = rY_drZ*t828
+    dq3_drZ_dot = axis_rZ_y_dot*t835 + c_rX_dot*t839 + inv_leg_jac_C_0_1_dot*(t719 + t870) + inv_leg_jac_C_0_2_dot*(rY_drZ*t826 - t871) + rY_drZ_dot*t845 + r_C_x_dot*(c_rX*inv_leg_jac_C_0_1 - t872 + t873) + r_C_y_dot*(-c_rX + rY_drZ*t823) + r_C_z_dot*(axis_rZ_y + t869) + t835*t860 + t839*t861 + t843*t862
+    t874 = inv_robot_lu_U_2_2*robot_lu_U_1_2_dot
+    t875 = inv_robot_lu_U_2_2*robot_lu_U_1_2
+    robot_lu_L_4_2_dot = -dq1_drZ_dot*inv_robot_lu_U_2_2 + dq3_drZ_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2) - robot_lu_L_4_1*t874 - robot_lu_L_4_1_dot*t875
+    t876 = axis_rZ_y*u_B_x
+    t877 = c_rX*u_B_x
+    dq4_drZ_dot = axis_rZ_y_dot*t763 + c_rX_dot*t767 + inv_leg_jac_A_0_1_dot*(-t864*u_B_x - t865*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t752*u_B_x + t866*u_B_x) + rY_drZ*t764 + rY_drZ*t768 + rY_drZ*t772 + rY_drZ_dot*t775 + r_A_x_dot*(-t868*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t867)) + r_A_y_dot*(-rY_drZ*t749*u_B_x + t877) + r_A_z_dot*(-t863*u_B_x - t876) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t737) + r_B_y_dot*(rY_drZ*t739 - t877) + r_B_z_dot*(rY_drZ*t741 + t876) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t761 - c_rX*r_B_y - c_rX*t766 + rY_drZ*t774) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t757) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t743)
     rY_drX_dot = -inv_ry_rate_det*r_C_y_dot*t779 + inv_ry_rate_det*r_C_z_dot*t736 + inv_ry_rate_det*r_E_y_dot*t778 - inv_ry_rate_det*r_E_z_dot*t735 + inv_ry_rate_det_dot*(-d_C_x*t722 + d_E_x*t714) - r_C_y*t777 + r_C_z*t734 + r_E_y*t776 - r_E_z*t730 + t714*t732 - t722*t731
-    t877 = rY_drX*t829
-    t878 = rY_drX*t832
-    t879 = rY_drX*t823
-    t880 = rY_drX*t826
-    t881 = axis_rY_y_dot*rY_drX
-    t882 = axis_rY_z_dot*rY_drX
-    t883 = axis_rY_x_dot*rY_drX
-    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t878*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t880*u_D_x) + rY_drX*t814 + rY_drX_dot*t847 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t879*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t820*u_D_x) + r_D_y_dot*(rY_drX*t815 + u_D_z) + r_D_z_dot*(rY_drX*t817 - u_D_y) + t837*t881 + t840*t882 + t844*t883 - t877*u_D_x + u_D_x_dot*(rY_drX*t846 + t842) + u_D_y_dot*(rY_drX*t831 - r_D_z) + u_D_z_dot*(rY_drX*t819 + r_D_y)
-    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t802 + t791) + inv_leg_jac_F_0_2_dot*(rY_drX*t805 + r_F_y) + rY_drX*t804 + rY_drX_dot*t806 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t798) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t794) + t792*t881 + t796*t882 + t800*t883
-    t884 = rY_drX*t755
-    t885 = rY_drX*t749
-    t886 = rY_drX*t752
-    t887 = rY_drX*t758
-    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t760 + t887) + inv_leg_jac_A_0_2_dot*(r_A_y + t886) + rY_drX_dot*t773 + r_A_y_dot*(inv_leg_jac_A_0_2 + t885) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t745) + t761*t881 + t766*t882 + t771*t883 + t884
+    t878 = rY_drX*t755
+    t879 = rY_drX*t758
+    t880 = rY_drX*t749
+    t881 = rY_drX*t752
+    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t879*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t881*u_B_x) + rY_drX*t738 + rY_drX*t764 + rY_drX*t768 + rY_drX*t772 + rY_drX_dot*t775 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t880*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t745*u_B_x) + r_B_y_dot*(rY_drX*t739 + u_B_z) + r_B_z_dot*(rY_drX*t741 - u_B_y) - t878*u_B_x + u_B_x_dot*(rY_drX*t774 + t770) + u_B_y_dot*(rY_drX*t757 - r_B_z) + u_B_z_dot*(rY_drX*t743 + r_B_y)
+    t882 = axis_rY_y_dot*rY_drX
+    t883 = axis_rY_z_dot*rY_drX
+    t884 = axis_rY_x_dot*rY_drX
+    dq1_drX_dot = inv_leg_jac_F_0_1_dot*(rY_drX*t802 + t791) + inv_leg_jac_F_0_2_dot*(rY_drX*t805 + r_F_y) + rY_drX*t804 + rY_drX_dot*t806 + r_F_y_dot*(inv_leg_jac_F_0_2 + rY_drX*t798) + r_F_z_dot*(-inv_leg_jac_F_0_1 + rY_drX*t794) + t792*t882 + t796*t883 + t800*t884
+    dq2_drX_dot = inv_leg_jac_A_0_1_dot*(t760 + t879) + inv_leg_jac_A_0_2_dot*(r_A_y + t881) + rY_drX_dot*t773 + r_A_y_dot*(inv_leg_jac_A_0_2 + t880) + r_A_z_dot*(-inv_leg_jac_A_0_1 + rY_drX*t745) + t761*t882 + t766*t883 + t771*t884 + t878
     robot_lu_L_3_1_dot = -dq1_drX_dot*inv_robot_lu_U_1_1 + dq2_drX_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_drX + dq2_drX)
-    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t834 + t878) + inv_leg_jac_C_0_2_dot*(r_C_y + t880) + rY_drX_dot*t845 + r_C_y_dot*(inv_leg_jac_C_0_2 + t879) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t820) + t835*t881 + t839*t882 + t843*t883 + t877
-    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t875 - robot_lu_L_3_1_dot*t876
-    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
-    t888 = axis_rZ_y*u_B_x
-    t889 = c_rX*u_B_x
-    dq4_drZ_dot = axis_rZ_y_dot*t763 + c_rX_dot*t767 + inv_leg_jac_A_0_1_dot*(-t870*u_B_x - t871*u_B_x) + inv_leg_jac_A_0_2_dot*(-rY_drZ*t752*u_B_x + t872*u_B_x) + rY_drZ*t764 + rY_drZ*t768 + rY_drZ*t772 + rY_drZ_dot*t775 + r_A_x_dot*(-t874*u_B_x - u_B_x*(c_rX*inv_leg_jac_A_0_1 - t873)) + r_A_y_dot*(-rY_drZ*t749*u_B_x + t889) + r_A_z_dot*(-t869*u_B_x - t888) + r_B_x_dot*(-axis_rZ_y*u_B_z + c_rX*u_B_y + rY_drZ*t737) + r_B_y_dot*(rY_drZ*t739 - t889) + r_B_z_dot*(rY_drZ*t741 + t888) + u_B_x_dot*(axis_rZ_y*r_B_z - axis_rZ_y*t761 - c_rX*r_B_y - c_rX*t766 + rY_drZ*t774) + u_B_y_dot*(c_rX*r_B_x + rY_drZ*t757) + u_B_z_dot*(-axis_rZ_y*r_B_x + rY_drZ*t743)
-    dq4_drX_dot = inv_leg_jac_A_0_1_dot*(r_A_z*u_B_x - t887*u_B_x) + inv_leg_jac_A_0_2_dot*(-r_A_y*u_B_x - t886*u_B_x) + rY_drX*t738 + rY_drX*t764 + rY_drX*t768 + rY_drX*t772 + rY_drX_dot*t775 + r_A_y_dot*(-inv_leg_jac_A_0_2*u_B_x - t885*u_B_x) + r_A_z_dot*(inv_leg_jac_A_0_1*u_B_x - rY_drX*t745*u_B_x) + r_B_y_dot*(rY_drX*t739 + u_B_z) + r_B_z_dot*(rY_drX*t741 - u_B_y) - t884*u_B_x + u_B_x_dot*(rY_drX*t774 + t770) + u_B_y_dot*(rY_drX*t757 - r_B_z) + u_B_z_dot*(rY_drX*t743 + r_B_y)
+    t885 = rY_drX*t829
+    t886 = rY_drX*t823
+    t887 = rY_drX*t826
+    t888 = rY_drX*t832
+    dq3_drX_dot = inv_leg_jac_C_0_1_dot*(t834 + t888) + inv_leg_jac_C_0_2_dot*(r_C_y + t887) + rY_drX_dot*t845 + r_C_y_dot*(inv_leg_jac_C_0_2 + t886) + r_C_z_dot*(-inv_leg_jac_C_0_1 + rY_drX*t820) + t835*t882 + t839*t883 + t843*t884 + t885
+    robot_lu_L_3_2_dot = -dq1_drX_dot*inv_robot_lu_U_2_2 + dq3_drX_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2) - robot_lu_L_3_1*t874 - robot_lu_L_3_1_dot*t875
     robot_lu_U_3_3_dot = -dq4_dY*robot_lu_L_3_1_dot - dq4_dY_dot*robot_lu_L_3_1 + dq4_drX_dot - robot_lu_L_3_2*robot_lu_U_2_3_dot - robot_lu_L_3_2_dot*robot_lu_U_2_3
     inv_robot_lu_U_3_3_dot = -(inv_robot_lu_U_3_3*inv_robot_lu_U_3_3)*robot_lu_U_3_3_dot
     robot_lu_L_4_3_dot = -dq4_dY*inv_robot_lu_U_3_3*robot_lu_L_4_1_dot - dq4_dY_dot*inv_robot_lu_U_3_3*robot_lu_L_4_1 + dq4_drZ_dot*inv_robot_lu_U_3_3 - inv_robot_lu_U_3_3*robot_lu_L_4_2*robot_lu_U_2_3_dot - inv_robot_lu_U_3_3*robot_lu_L_4_2_dot*robot_lu_U_2_3 + inv_robot_lu_U_3_3_dot*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
-    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
-    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_fwd_3_dot = -dX_dq_fwd_1*robot_lu_L_3_1_dot - dX_dq_fwd_1_dot*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2_dot - dX_dq_fwd_2_dot*robot_lu_L_3_2 - dq1_drX_dot
     dX_dq_fwd_4_dot = -dX_dq_fwd_1*robot_lu_L_4_1_dot - dX_dq_fwd_1_dot*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2_dot - dX_dq_fwd_2_dot*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3_dot - dX_dq_fwd_3_dot*robot_lu_L_4_3 - dq1_drZ_dot
+    t889 = axis_rZ_y*u_D_x
+    t890 = c_rX*u_D_x
+    dq5_drZ_dot = axis_rZ_y_dot*t837 + c_rX_dot*t840 + inv_leg_jac_C_0_1_dot*(-t719*u_D_x - t870*u_D_x) + inv_leg_jac_C_0_2_dot*(-rY_drZ*t826*u_D_x + t871*u_D_x) + rY_drZ_dot*t847 + r_C_x_dot*(-t873*u_D_x - u_D_x*(c_rX*inv_leg_jac_C_0_1 - t872)) + r_C_y_dot*(-rY_drZ*t823*u_D_x + t890) + r_C_z_dot*(-t869*u_D_x - t889) + r_D_x_dot*(-axis_rZ_y*u_D_z + c_rX*u_D_y + rY_drZ*t813) + r_D_y_dot*(rY_drZ*t815 - t890) + r_D_z_dot*(rY_drZ*t817 + t889) + t837*t860 + t840*t861 + t844*t862 + u_D_x_dot*(axis_rZ_y*r_D_z - axis_rZ_y*t835 - c_rX*r_D_y - c_rX*t839 + rY_drZ*t846) + u_D_y_dot*(c_rX*r_D_x + rY_drZ*t831) + u_D_z_dot*(-axis_rZ_y*r_D_x + rY_drZ*t819)
+    dq5_drX_dot = inv_leg_jac_C_0_1_dot*(r_C_z*u_D_x - t888*u_D_x) + inv_leg_jac_C_0_2_dot*(-r_C_y*u_D_x - t887*u_D_x) + rY_drX*t814 + rY_drX_dot*t847 + r_C_y_dot*(-inv_leg_jac_C_0_2*u_D_x - t886*u_D_x) + r_C_z_dot*(inv_leg_jac_C_0_1*u_D_x - rY_drX*t820*u_D_x) + r_D_y_dot*(rY_drX*t815 + u_D_z) + r_D_z_dot*(rY_drX*t817 - u_D_y) + t837*t882 + t840*t883 + t844*t884 - t885*u_D_x + u_D_x_dot*(rY_drX*t846 + t842) + u_D_y_dot*(rY_drX*t831 - r_D_z) + u_D_z_dot*(rY_drX*t819 + r_D_y)
+    robot_lu_U_3_4_dot = -dq5_dY*robot_lu_L_3_1_dot - dq5_dY_dot*robot_lu_L_3_1 + dq5_drX_dot - robot_lu_L_3_2*robot_lu_U_2_4_dot - robot_lu_L_3_2_dot*robot_lu_U_2_4
+    robot_lu_U_4_4_dot = -dq5_dY*robot_lu_L_4_1_dot - dq5_dY_dot*robot_lu_L_4_1 + dq5_drZ_dot - robot_lu_L_4_2*robot_lu_U_2_4_dot - robot_lu_L_4_2_dot*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4_dot - robot_lu_L_4_3_dot*robot_lu_U_3_4
+    inv_robot_lu_U_4_4_dot = -(inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)*robot_lu_U_4_4_dot
     dX_dq_4_dot = dX_dq_fwd_4*inv_robot_lu_U_4_4_dot + dX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    t890 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
-    t891 = inv_robot_lu_U_3_3*robot_lu_U_3_4
-    dX_dq_3_dot = -dX_dq_4*t890 - dX_dq_4_dot*t891 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
-    t892 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
-    t893 = inv_robot_lu_U_2_2*robot_lu_U_2_3
-    t894 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
-    t895 = inv_robot_lu_U_2_2*robot_lu_U_2_4
-    dX_dq_2_dot = -dX_dq_3*t892 - dX_dq_3_dot*t893 - dX_dq_4*t894 - dX_dq_4_dot*t895 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
-    t896 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-    t897 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    t898 = dq4_dY_dot*inv_robot_lu_U_1_1
-    t899 = dq4_dY*inv_robot_lu_U_1_1
-    t900 = dq5_dY_dot*inv_robot_lu_U_1_1
-    t901 = dq5_dY*inv_robot_lu_U_1_1
-    dX_dq_1_dot = -dX_dq_2*t896 - dX_dq_2_dot*t897 - dX_dq_3*t898 - dX_dq_3_dot*t899 - dX_dq_4*t900 - dX_dq_4_dot*t901 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
+    t891 = inv_robot_lu_U_3_3*robot_lu_U_3_4_dot
+    t892 = inv_robot_lu_U_3_3*robot_lu_U_3_4
+    dX_dq_3_dot = -dX_dq_4*t891 - dX_dq_4_dot*t892 + dX_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
+    t893 = inv_robot_lu_U_2_2*robot_lu_U_2_3_dot
+    t894 = inv_robot_lu_U_2_2*robot_lu_U_2_3
+    t895 = inv_robot_lu_U_2_2*robot_lu_U_2_4_dot
+    t896 = inv_robot_lu_U_2_2*robot_lu_U_2_4
+    dX_dq_2_dot = -dX_dq_3*t893 - dX_dq_3_dot*t894 - dX_dq_4*t895 - dX_dq_4_dot*t896 + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
+    t897 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t898 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    t899 = dq4_dY_dot*inv_robot_lu_U_1_1
+    t900 = dq4_dY*inv_robot_lu_U_1_1
+    t901 = dq5_dY_dot*inv_robot_lu_U_1_1
+    t902 = dq5_dY*inv_robot_lu_U_1_1
+    dX_dq_1_dot = -dX_dq_2*t897 - dX_dq_2_dot*t898 - dX_dq_3*t899 - dX_dq_3_dot*t900 - dX_dq_4*t901 - dX_dq_4_dot*t902 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 - dX_dq_3*dq4_dY - dX_dq_4*dq5_dY + dX_dq_fwd_1)
     dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
     dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
     dY_dq_fwd_3_dot = -dY_dq_fwd_2*robot_lu_L_3_2_dot - dY_dq_fwd_2_dot*robot_lu_L_3_2 - robot_lu_L_3_1_dot
     dY_dq_fwd_4_dot = -dY_dq_fwd_2*robot_lu_L_4_2_dot - dY_dq_fwd_2_dot*robot_lu_L_4_2 - dY_dq_fwd_3*robot_lu_L_4_3_dot - dY_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_1_dot
     dY_dq_4_dot = dY_dq_fwd_4*inv_robot_lu_U_4_4_dot + dY_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dY_dq_3_dot = -dY_dq_4*t890 - dY_dq_4_dot*t891 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
-    dY_dq_2_dot = -dY_dq_3*t892 - dY_dq_3_dot*t893 - dY_dq_4*t894 - dY_dq_4_dot*t895 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
-    dY_dq_1_dot = -dY_dq_2*t896 - dY_dq_2_dot*t897 - dY_dq_3*t898 - dY_dq_3_dot*t899 - dY_dq_4*t900 - dY_dq_4_dot*t901 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
+    dY_dq_3_dot = -dY_dq_4*t891 - dY_dq_4_dot*t892 + dY_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dY_dq_4*robot_lu_U_3_4 + dY_dq_fwd_3)
+    dY_dq_2_dot = -dY_dq_3*t893 - dY_dq_3_dot*t894 - dY_dq_4*t895 - dY_dq_4_dot*t896 + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2 + inv_robot_lu_U_2_2_dot*(-dY_dq_3*robot_lu_U_2_3 - dY_dq_4*robot_lu_U_2_4 + dY_dq_fwd_2)
+    dY_dq_1_dot = -dY_dq_2*t897 - dY_dq_2_dot*t898 - dY_dq_3*t899 - dY_dq_3_dot*t900 - dY_dq_4*t901 - dY_dq_4_dot*t902 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 - dY_dq_3*dq4_dY - dY_dq_4*dq5_dY + 1.0)
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
     dZ_dq_fwd_3_dot = -robot_lu_L_3_2_dot
     dZ_dq_fwd_4_dot = -dZ_dq_fwd_3*robot_lu_L_4_3_dot - dZ_dq_fwd_3_dot*robot_lu_L_4_3 - robot_lu_L_4_2_dot
     dZ_dq_4_dot = dZ_dq_fwd_4*inv_robot_lu_U_4_4_dot + dZ_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    dZ_dq_3_dot = -dZ_dq_4*t890 - dZ_dq_4_dot*t891 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
-    dZ_dq_2_dot = -dZ_dq_3*t892 - dZ_dq_3_dot*t893 - dZ_dq_4*t894 - dZ_dq_4_dot*t895 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
-    dZ_dq_1_dot = -dZ_dq_2*t896 - dZ_dq_2_dot*t897 - dZ_dq_3*t898 - dZ_dq_3_dot*t899 - dZ_dq_4*t900 - dZ_dq_4_dot*t901 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
+    dZ_dq_3_dot = -dZ_dq_4*t891 - dZ_dq_4_dot*t892 + dZ_dq_fwd_3_dot*inv_robot_lu_U_3_3 + inv_robot_lu_U_3_3_dot*(-dZ_dq_4*robot_lu_U_3_4 + dZ_dq_fwd_3)
+    dZ_dq_2_dot = -dZ_dq_3*t893 - dZ_dq_3_dot*t894 - dZ_dq_4*t895 - dZ_dq_4_dot*t896 + inv_robot_lu_U_2_2_dot*(-dZ_dq_3*robot_lu_U_2_3 - dZ_dq_4*robot_lu_U_2_4 + 1.0)
+    dZ_dq_1_dot = -dZ_dq_2*t897 - dZ_dq_2_dot*t898 - dZ_dq_3*t899 - dZ_dq_3_dot*t900 - dZ_dq_4*t901 - dZ_dq_4_dot*t902 + inv_robot_lu_U_1_1_dot*(-dZ_dq_2*robot_lu_U_1_2 - dZ_dq_3*dq4_dY - dZ_dq_4*dq5_dY)
     dZ_dq_0_dot = -dZ_dq_1_dot - dZ_dq_2_dot
     drX_dq_fwd_4_dot = -robot_lu_L_4_3_dot
     drX_dq_4_dot = drX_dq_fwd_4*inv_robot_lu_U_4_4_dot + drX_dq_fwd_4_dot*inv_robot_lu_U_4_4
-    drX_dq_3_dot = -drX_dq_4*t890 - drX_dq_4_dot*t891 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
-    drX_dq_2_dot = -drX_dq_3*t892 - drX_dq_3_dot*t893 - drX_dq_4*t894 - drX_dq_4_dot*t895 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
-    drX_dq_1_dot = -drX_dq_2*t896 - drX_dq_2_dot*t897 - drX_dq_3*t898 - drX_dq_3_dot*t899 - drX_dq_4*t900 - drX_dq_4_dot*t901 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
+    drX_dq_3_dot = -drX_dq_4*t891 - drX_dq_4_dot*t892 + inv_robot_lu_U_3_3_dot*(-drX_dq_4*robot_lu_U_3_4 + 1.0)
+    drX_dq_2_dot = -drX_dq_3*t893 - drX_dq_3_dot*t894 - drX_dq_4*t895 - drX_dq_4_dot*t896 + inv_robot_lu_U_2_2_dot*(-drX_dq_3*robot_lu_U_2_3 - drX_dq_4*robot_lu_U_2_4)
+    drX_dq_1_dot = -drX_dq_2*t897 - drX_dq_2_dot*t898 - drX_dq_3*t899 - drX_dq_3_dot*t900 - drX_dq_4*t901 - drX_dq_4_dot*t902 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drX_dq_3 - dq5_dY*drX_dq_4 - drX_dq_2*robot_lu_U_1_2)
     drX_dq_0_dot = -drX_dq_1_dot - drX_dq_2_dot
-    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t890 - inv_robot_lu_U_4_4_dot*t891
-    drZ_dq_2_dot = -drZ_dq_3*t892 - drZ_dq_3_dot*t893 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t894 - inv_robot_lu_U_4_4_dot*t895
-    drZ_dq_1_dot = -drZ_dq_2*t896 - drZ_dq_2_dot*t897 - drZ_dq_3*t898 - drZ_dq_3_dot*t899 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t900 - inv_robot_lu_U_4_4_dot*t901
+    drZ_dq_3_dot = -inv_robot_lu_U_3_3_dot*inv_robot_lu_U_4_4*robot_lu_U_3_4 - inv_robot_lu_U_4_4*t891 - inv_robot_lu_U_4_4_dot*t892
+    drZ_dq_2_dot = -drZ_dq_3*t893 - drZ_dq_3_dot*t894 + inv_robot_lu_U_2_2_dot*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4) - inv_robot_lu_U_4_4*t895 - inv_robot_lu_U_4_4_dot*t896
+    drZ_dq_1_dot = -drZ_dq_2*t897 - drZ_dq_2_dot*t898 - drZ_dq_3*t899 - drZ_dq_3_dot*t900 + inv_robot_lu_U_1_1_dot*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2) - inv_robot_lu_U_4_4*t901 - inv_robot_lu_U_4_4_dot*t902
     drZ_dq_0_dot = -drZ_dq_1_dot - drZ_dq_2_dot
-    t902 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + C_0_3*drX_dq_0 + C_0_4*drZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot
-    t903 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + C_1_3*drX_dq_0 + C_1_4*drZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot
-    t904 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + C_2_3*drX_dq_0 + C_2_4*drZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot
-    t905 = C_3_0*dX_dq_0 + C_3_1*dY_dq_0 + C_3_2*dZ_dq_0 + C_3_3*drX_dq_0 + C_3_4*drZ_dq_0 + F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot
-    t906 = C_4_0*dX_dq_0 + C_4_1*dY_dq_0 + C_4_2*dZ_dq_0 + C_4_3*drX_dq_0 + C_4_4*drZ_dq_0 + F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot
-    Cq_0_0 = dX_dq_0*t902 + dY_dq_0*t903 + dZ_dq_0*t904 + drX_dq_0*t905 + drZ_dq_0*t906
-    t907 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + C_0_3*drX_dq_1 + C_0_4*drZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot
-    t908 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + C_1_3*drX_dq_1 + C_1_4*drZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot
-    t909 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + C_2_3*drX_dq_1 + C_2_4*drZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot
-    t910 = C_3_0*dX_dq_1 + C_3_1*dY_dq_1 + C_3_2*dZ_dq_1 + C_3_3*drX_dq_1 + C_3_4*drZ_dq_1 + F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot
-    t911 = C_4_0*dX_dq_1 + C_4_1*dY_dq_1 + C_4_2*dZ_dq_1 + C_4_3*drX_dq_1 + C_4_4*drZ_dq_1 + F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot
-    Cq_0_1 = dX_dq_0*t907 + dY_dq_0*t908 + dZ_dq_0*t909 + drX_dq_0*t910 + drZ_dq_0*t911
-    t912 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*dZ_dq_2 + C_0_3*drX_dq_2 + C_0_4*drZ_dq_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot
-    t913 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*dZ_dq_2 + C_1_3*drX_dq_2 + C_1_4*drZ_dq_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot
-    t914 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*dZ_dq_2 + C_2_3*drX_dq_2 + C_2_4*drZ_dq_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot
-    t915 = C_3_0*dX_dq_2 + C_3_1*dY_dq_2 + C_3_2*dZ_dq_2 + C_3_3*drX_dq_2 + C_3_4*drZ_dq_2 + F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot
-    t916 = C_4_0*dX_dq_2 + C_4_1*dY_dq_2 + C_4_2*dZ_dq_2 + C_4_3*drX_dq_2 + C_4_4*drZ_dq_2 + F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot
-    Cq_0_2 = dX_dq_0*t912 + dY_dq_0*t913 + dZ_dq_0*t914 + drX_dq_0*t915 + drZ_dq_0*t916
-    t917 = C_0_0*dX_dq_3 + C_0_1*dY_dq_3 + C_0_2*dZ_dq_3 + C_0_3*drX_dq_3 + C_0_4*drZ_dq_3 + F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot
-    t918 = C_1_0*dX_dq_3 + C_1_1*dY_dq_3 + C_1_2*dZ_dq_3 + C_1_3*drX_dq_3 + C_1_4*drZ_dq_3 + F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot
-    t919 = C_2_0*dX_dq_3 + C_2_1*dY_dq_3 + C_2_2*dZ_dq_3 + C_2_3*drX_dq_3 + C_2_4*drZ_dq_3 + F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot
-    t920 = C_3_0*dX_dq_3 + C_3_1*dY_dq_3 + C_3_2*dZ_dq_3 + C_3_3*drX_dq_3 + C_3_4*drZ_dq_3 + F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot
-    t921 = C_4_0*dX_dq_3 + C_4_1*dY_dq_3 + C_4_2*dZ_dq_3 + C_4_3*drX_dq_3 + C_4_4*drZ_dq_3 + F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot
-    Cq_0_3 = dX_dq_0*t917 + dY_dq_0*t918 + dZ_dq_0*t919 + drX_dq_0*t920 + drZ_dq_0*t921
-    t922 = C_0_0*dX_dq_4 + C_0_1*dY_dq_4 + C_0_2*dZ_dq_4 + C_0_3*drX_dq_4 + C_0_4*inv_robot_lu_U_4_4 + F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot
-    t923 = C_1_0*dX_dq_4 + C_1_1*dY_dq_4 + C_1_2*dZ_dq_4 + C_1_3*drX_dq_4 + C_1_4*inv_robot_lu_U_4_4 + F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot
-    t924 = C_2_0*dX_dq_4 + C_2_1*dY_dq_4 + C_2_2*dZ_dq_4 + C_2_3*drX_dq_4 + C_2_4*inv_robot_lu_U_4_4 + F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot
-    t925 = C_3_0*dX_dq_4 + C_3_1*dY_dq_4 + C_3_2*dZ_dq_4 + C_3_3*drX_dq_4 + C_3_4*inv_robot_lu_U_4_4 + F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot
-    t926 = C_4_0*dX_dq_4 + C_4_1*dY_dq_4 + C_4_2*dZ_dq_4 + C_4_3*drX_dq_4 + C_4_4*inv_robot_lu_U_4_4 + F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot
-    Cq_0_4 = dX_dq_0*t922 + dY_dq_0*t923 + dZ_dq_0*t924 + drX_dq_0*t925 + drZ_dq_0*t926
-    Cq_1_0 = dX_dq_1*t902 + dY_dq_1*t903 + dZ_dq_1*t904 + drX_dq_1*t905 + drZ_dq_1*t906
-    Cq_1_1 = dX_dq_1*t907 + dY_dq_1*t908 + dZ_dq_1*t909 + drX_dq_1*t910 + drZ_dq_1*t911
-    Cq_1_2 = dX_dq_1*t912 + dY_dq_1*t913 + dZ_dq_1*t914 + drX_dq_1*t915 + drZ_dq_1*t916
-    Cq_1_3 = dX_dq_1*t917 + dY_dq_1*t918 + dZ_dq_1*t919 + drX_dq_1*t920 + drZ_dq_1*t921
-    Cq_1_4 = dX_dq_1*t922 + dY_dq_1*t923 + dZ_dq_1*t924 + drX_dq_1*t925 + drZ_dq_1*t926
-    Cq_2_0 = dX_dq_2*t902 + dY_dq_2*t903 + dZ_dq_2*t904 + drX_dq_2*t905 + drZ_dq_2*t906
-    Cq_2_1 = dX_dq_2*t907 + dY_dq_2*t908 + dZ_dq_2*t909 + drX_dq_2*t910 + drZ_dq_2*t911
-    Cq_2_2 = dX_dq_2*t912 + dY_dq_2*t913 + dZ_dq_2*t914 + drX_dq_2*t915 + drZ_dq_2*t916
-    Cq_2_3 = dX_dq_2*t917 + dY_dq_2*t918 + dZ_dq_2*t919 + drX_dq_2*t920 + drZ_dq_2*t921
-    Cq_2_4 = dX_dq_2*t922 + dY_dq_2*t923 + dZ_dq_2*t924 + drX_dq_2*t925 + drZ_dq_2*t926
-    Cq_3_0 = dX_dq_3*t902 + dY_dq_3*t903 + dZ_dq_3*t904 + drX_dq_3*t905 + drZ_dq_3*t906
-    Cq_3_1 = dX_dq_3*t907 + dY_dq_3*t908 + dZ_dq_3*t909 + drX_dq_3*t910 + drZ_dq_3*t911
-    Cq_3_2 = dX_dq_3*t912 + dY_dq_3*t913 + dZ_dq_3*t914 + drX_dq_3*t915 + drZ_dq_3*t916
-    Cq_3_3 = dX_dq_3*t917 + dY_dq_3*t918 + dZ_dq_3*t919 + drX_dq_3*t920 + drZ_dq_3*t921
-    Cq_3_4 = dX_dq_3*t922 + dY_dq_3*t923 + dZ_dq_3*t924 + drX_dq_3*t925 + drZ_dq_3*t926
-    Cq_4_0 = dX_dq_4*t902 + dY_dq_4*t903 + dZ_dq_4*t904 + drX_dq_4*t905 + inv_robot_lu_U_4_4*t906
-    Cq_4_1 = dX_dq_4*t907 + dY_dq_4*t908 + dZ_dq_4*t909 + drX_dq_4*t910 + inv_robot_lu_U_4_4*t911
-    Cq_4_2 = dX_dq_4*t912 + dY_dq_4*t913 + dZ_dq_4*t914 + drX_dq_4*t915 + inv_robot_lu_U_4_4*t916
-    Cq_4_3 = dX_dq_4*t917 + dY_dq_4*t918 + dZ_dq_4*t919 + drX_dq_4*t920 + inv_robot_lu_U_4_4*t921
-    Cq_4_4 = dX_dq_4*t922 + dY_dq_4*t923 + dZ_dq_4*t924 + drX_dq_4*t925 + inv_robot_lu_U_4_4*t926
+    t903 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + C_0_3*drX_dq_0 + C_0_4*drZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot + F_total_X_dddrX*drX_dq_0_dot + F_total_X_dddrZ*drZ_dq_0_dot
+    t904 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + C_1_3*drX_dq_0 + C_1_4*drZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot + F_total_Y_dddrX*drX_dq_0_dot + F_total_Y_dddrZ*drZ_dq_0_dot
+    t905 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + C_2_3*drX_dq_0 + C_2_4*drZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot + F_total_Z_dddrX*drX_dq_0_dot + F_total_Z_dddrZ*drZ_dq_0_dot
+    t906 = C_3_0*dX_dq_0 + C_3_1*dY_dq_0 + C_3_2*dZ_dq_0 + C_3_3*drX_dq_0 + C_3_4*drZ_dq_0 + F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot
+    t907 = C_4_0*dX_dq_0 + C_4_1*dY_dq_0 + C_4_2*dZ_dq_0 + C_4_3*drX_dq_0 + C_4_4*drZ_dq_0 + F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot
+    Cq_0_0 = dX_dq_0*t903 + dY_dq_0*t904 + dZ_dq_0*t905 + drX_dq_0*t906 + drZ_dq_0*t907
+    t908 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + C_0_3*drX_dq_1 + C_0_4*drZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot
+    t909 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + C_1_3*drX_dq_1 + C_1_4*drZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot
+    t910 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + C_2_3*drX_dq_1 + C_2_4*drZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot
+    t911 = C_3_0*dX_dq_1 + C_3_1*dY_dq_1 + C_3_2*dZ_dq_1 + C_3_3*drX_dq_1 + C_3_4*drZ_dq_1 + F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot
+    t912 = C_4_0*dX_dq_1 + C_4_1*dY_dq_1 + C_4_2*dZ_dq_1 + C_4_3*drX_dq_1 + C_4_4*drZ_dq_1 + F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot
+    Cq_0_1 = dX_dq_0*t908 + dY_dq_0*t909 + dZ_dq_0*t910 + drX_dq_0*t911 + drZ_dq_0*t912
+    t913 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*dZ_dq_2 + C_0_3*drX_dq_2 + C_0_4*drZ_dq_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot
+    t914 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*dZ_dq_2 + C_1_3*drX_dq_2 + C_1_4*drZ_dq_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot
+    t915 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*dZ_dq_2 + C_2_3*drX_dq_2 + C_2_4*drZ_dq_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot
+    t916 = C_3_0*dX_dq_2 + C_3_1*dY_dq_2 + C_3_2*dZ_dq_2 + C_3_3*drX_dq_2 + C_3_4*drZ_dq_2 + F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot
+    t917 = C_4_0*dX_dq_2 + C_4_1*dY_dq_2 + C_4_2*dZ_dq_2 + C_4_3*drX_dq_2 + C_4_4*drZ_dq_2 + F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot
+    Cq_0_2 = dX_dq_0*t913 + dY_dq_0*t914 + dZ_dq_0*t915 + drX_dq_0*t916 + drZ_dq_0*t917
+    t918 = C_0_0*dX_dq_3 + C_0_1*dY_dq_3 + C_0_2*dZ_dq_3 + C_0_3*drX_dq_3 + C_0_4*drZ_dq_3 + F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot
+    t919 = C_1_0*dX_dq_3 + C_1_1*dY_dq_3 + C_1_2*dZ_dq_3 + C_1_3*drX_dq_3 + C_1_4*drZ_dq_3 + F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot
+    t920 = C_2_0*dX_dq_3 + C_2_1*dY_dq_3 + C_2_2*dZ_dq_3 + C_2_3*drX_dq_3 + C_2_4*drZ_dq_3 + F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot
+    t921 = C_3_0*dX_dq_3 + C_3_1*dY_dq_3 + C_3_2*dZ_dq_3 + C_3_3*drX_dq_3 + C_3_4*drZ_dq_3 + F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot
+    t922 = C_4_0*dX_dq_3 + C_4_1*dY_dq_3 + C_4_2*dZ_dq_3 + C_4_3*drX_dq_3 + C_4_4*drZ_dq_3 + F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot
+    Cq_0_3 = dX_dq_0*t918 + dY_dq_0*t919 + dZ_dq_0*t920 + drX_dq_0*t921 + drZ_dq_0*t922
+    t923 = C_0_0*dX_dq_4 + C_0_1*dY_dq_4 + C_0_2*dZ_dq_4 + C_0_3*drX_dq_4 + C_0_4*inv_robot_lu_U_4_4 + F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot
+    t924 = C_1_0*dX_dq_4 + C_1_1*dY_dq_4 + C_1_2*dZ_dq_4 + C_1_3*drX_dq_4 + C_1_4*inv_robot_lu_U_4_4 + F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot
+    t925 = C_2_0*dX_dq_4 + C_2_1*dY_dq_4 + C_2_2*dZ_dq_4 + C_2_3*drX_dq_4 + C_2_4*inv_robot_lu_U_4_4 + F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot
+    t926 = C_3_0*dX_dq_4 + C_3_1*dY_dq_4 + C_3_2*dZ_dq_4 + C_3_3*drX_dq_4 + C_3_4*inv_robot_lu_U_4_4 + F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot
+    t927 = C_4_0*dX_dq_4 + C_4_1*dY_dq_4 + C_4_2*dZ_dq_4 + C_4_3*drX_dq_4 + C_4_4*inv_robot_lu_U_4_4 + F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot
+    Cq_0_4 = dX_dq_0*t923 + dY_dq_0*t924 + dZ_dq_0*t925 + drX_dq_0*t926 + drZ_dq_0*t927
+    Cq_1_0 = dX_dq_1*t903 + dY_dq_1*t904 + dZ_dq_1*t905 + drX_dq_1*t906 + drZ_dq_1*t907
+    Cq_1_1 = dX_dq_1*t908 + dY_dq_1*t909 + dZ_dq_1*t910 + drX_dq_1*t911 + drZ_dq_1*t912
+    Cq_1_2 = dX_dq_1*t913 + dY_dq_1*t914 + dZ_dq_1*t915 + drX_dq_1*t916 + drZ_dq_1*t917
+    Cq_1_3 = dX_dq_1*t918 + dY_dq_1*t919 + dZ_dq_1*t920 + drX_dq_1*t921 + drZ_dq_1*t922
+    Cq_1_4 = dX_dq_1*t923 + dY_dq_1*t924 + dZ_dq_1*t925 + drX_dq_1*t926 + drZ_dq_1*t927
+    Cq_2_0 = dX_dq_2*t903 + dY_dq_2*t904 + dZ_dq_2*t905 + drX_dq_2*t906 + drZ_dq_2*t907
+    Cq_2_1 = dX_dq_2*t908 + dY_dq_2*t909 + dZ_dq_2*t910 + drX_dq_2*t911 + drZ_dq_2*t912
+    Cq_2_2 = dX_dq_2*t913 + dY_dq_2*t914 + dZ_dq_2*t915 + drX_dq_2*t916 + drZ_dq_2*t917
+    Cq_2_3 = dX_dq_2*t918 + dY_dq_2*t919 + dZ_dq_2*t920 + drX_dq_2*t921 + drZ_dq_2*t922
+    Cq_2_4 = dX_dq_2*t923 + dY_dq_2*t924 + dZ_dq_2*t925 + drX_dq_2*t926 + drZ_dq_2*t927
+    Cq_3_0 = dX_dq_3*t903 + dY_dq_3*t904 + dZ_dq_3*t905 + drX_dq_3*t906 + drZ_dq_3*t907
+    Cq_3_1 = dX_dq_3*t908 + dY_dq_3*t909 + dZ_dq_3*t910 + drX_dq_3*t911 + drZ_dq_3*t912
+    Cq_3_2 = dX_dq_3*t913 + dY_dq_3*t914 + dZ_dq_3*t915 + drX_dq_3*t916 + drZ_dq_3*t917
+    Cq_3_3 = dX_dq_3*t918 + dY_dq_3*t919 + dZ_dq_3*t920 + drX_dq_3*t921 + drZ_dq_3*t922
+    Cq_3_4 = dX_dq_3*t923 + dY_dq_3*t924 + dZ_dq_3*t925 + drX_dq_3*t926 + drZ_dq_3*t927
+    Cq_4_0 = dX_dq_4*t903 + dY_dq_4*t904 + dZ_dq_4*t905 + drX_dq_4*t906 + inv_robot_lu_U_4_4*t907
+    Cq_4_1 = dX_dq_4*t908 + dY_dq_4*t909 + dZ_dq_4*t910 + drX_dq_4*t911 + inv_robot_lu_U_4_4*t912
+    Cq_4_2 = dX_dq_4*t913 + dY_dq_4*t914 + dZ_dq_4*t915 + drX_dq_4*t916 + inv_robot_lu_U_4_4*t917
+    Cq_4_3 = dX_dq_4*t918 + dY_dq_4*t919 + dZ_dq_4*t920 + drX_dq_4*t921 + inv_robot_lu_U_4_4*t922
+    Cq_4_4 = dX_dq_4*t923 + dY_dq_4*t924 + dZ_dq_4*t925 + drX_dq_4*t926 + inv_robot_lu_U_4_4*t927
 
     # -- outputs --
     coriolis[0, 0] = Cq_0_0
@@ -16861,7 +16994,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
     if not (F_total_X_dddX != 0.0):
-        return 30
+        return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
     omega_y_dot_dddY = c_rX*t142
@@ -17601,7 +17734,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
     if not (M_U_1_1 != 0.0):
-        return 31
+        return 32
     t356 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t356
     t357 = -F_total_Y_dddrX
@@ -17614,7 +17747,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t358)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     if not (M_U_2_2 != 0.0):
-        return 32
+        return 33
     t359 = -F_total_Z_dddrX
     M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t359
     t360 = -F_total_Z_dddrZ
@@ -17624,14 +17757,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t360)
     M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3
     if not (M_U_3_3 != 0.0):
-        return 33
+        return 34
     t361 = -F_total_rX_dddrZ
     M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t361
     inv_M_U_3_3 = (1.0/(M_U_3_3))
     M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t361)
     M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4
     if not (M_U_4_4 != 0.0):
-        return 34
+        return 35
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     xdd_fwd_3 = -M_L_3_0*fd_rhs_0 - M_L_3_1*xdd_fwd_1 - M_L_3_2*xdd_fwd_2 + fd_rhs_3
@@ -18013,15 +18146,11 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
     if not (robot_lu_U_4_4 != 0.0):
         return 29
-
-    # -- assembly --
-    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
-
-    # -- jacobians --
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX
     dX_dq_fwd_4 = -dX_dq_fwd_1*robot_lu_L_4_1 - dX_dq_fwd_2*robot_lu_L_4_2 - dX_dq_fwd_3*robot_lu_L_4_3 - dq1_drZ
+    inv_robot_lu_U_4_4 = (1.0/(robot_lu_U_4_4))
     dX_dq_4 = dX_dq_fwd_4*inv_robot_lu_U_4_4
     dX_dq_3 = inv_robot_lu_U_3_3*(-dX_dq_4*robot_lu_U_3_4 + dX_dq_fwd_3)
     dX_dq_2 = inv_robot_lu_U_2_2*(-dX_dq_3*robot_lu_U_2_3 - dX_dq_4*robot_lu_U_2_4 + dX_dq_fwd_2)
@@ -18052,6 +18181,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     drZ_dq_2 = inv_robot_lu_U_2_2*(-drZ_dq_3*robot_lu_U_2_3 - inv_robot_lu_U_4_4*robot_lu_U_2_4)
     drZ_dq_1 = inv_robot_lu_U_1_1*(-dq4_dY*drZ_dq_3 - dq5_dY*inv_robot_lu_U_4_4 - drZ_dq_2*robot_lu_U_1_2)
     drZ_dq_0 = -drZ_dq_1 - drZ_dq_2
+
+    # -- robot_condition --
+    robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0
+    robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4)
+    robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
+    if not (robot_condition_squared <= 1e+16):
+        return 30
 
     # -- joint_rates --
     X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5
