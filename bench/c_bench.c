@@ -96,7 +96,7 @@ int main(int argc, char **argv)
     for (int r = 0; r < runs; ++r) {
         const double start = now();
         for (size_t c = 0; c < calls; ++c) {
-            failures += FORWARD_KINEMATICS(q + n_dof * (c % PATH_SAMPLES), pose, residual, iterations) != 0;
+            failures += FORWARD_KINEMATICS(q + n_dof * (c % PATH_SAMPLES), pose, residual, iterations, NULL) != 0;
             sink += pose[0];
         }
         printf("fk_ns_per_call %.3f\n", 1e9 * (now() - start) / (double)calls);
