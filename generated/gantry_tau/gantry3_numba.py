@@ -7484,31 +7484,6 @@ def _solve_in_place(a, b):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _determinant_sign(a):
-    """Sign of det(a) (+1, -1; 0 when singular) by elimination with partial pivoting; a is destroyed."""
-    m = a.shape[0]
-    sign = 1
-    for k in range(m):
-        p = k
-        for i in range(k + 1, m):
-            if abs(a[i, k]) > abs(a[p, k]):
-                p = i
-        if not abs(a[p, k]) > 0.0:
-            return 0
-        if p != k:
-            sign = -sign
-            for j in range(m):
-                a[k, j], a[p, j] = a[p, j], a[k, j]
-        if a[k, k] < 0.0:
-            sign = -sign
-        for i in range(k + 1, m):
-            f = a[i, k] / a[k, k]
-            for j in range(k + 1, m):
-                a[i, j] -= f * a[k, j]
-    return sign
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _newton_matrix(jacobian, matrix):
     """The rows FK_ROWS of dr/dz."""
     for a in range(_M):
@@ -7518,10 +7493,11 @@ def _newton_matrix(jacobian, matrix):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def _aspect(q, pose, work, matrix):
-    """Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on."""
+    """Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on
+    (0 when singular). Uses the trial and step scratch of ``work``."""
     constraint_residuals(q, pose, work[3], work[4])
     _newton_matrix(work[4], matrix)
-    return _determinant_sign(matrix)
+    return _solve_in_place(matrix, work[6])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -7611,7 +7587,7 @@ def _fk_newton(q, pose, work, max_iterations=FK_MAX_ITERATIONS):
 def _final_aspect(work, matrix):
     """Sign of det(dr/dz) at the pose Newton ended on (its jacobian in ``work``)."""
     _newton_matrix(work[1], matrix)
-    return _determinant_sign(matrix)
+    return _solve_in_place(matrix, work[6])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -18033,32 +18033,6 @@ static int solve_in_place(double a[FK_M][FK_M], double b[FK_M])
     return sign;
 }
 
-/* Sign of det(a) (+1, -1; 0 when singular) by elimination with partial pivoting; a is destroyed. */
-static int determinant_sign(double a[FK_M][FK_M])
-{
-    int sign = 1;
-    for (int k = 0; k < FK_M; ++k) {
-        int p = k;
-        for (int i = k + 1; i < FK_M; ++i)
-            if (fabs(a[i][k]) > fabs(a[p][k])) p = i;
-        if (!(fabs(a[p][k]) > 0.0)) return 0;
-        if (p != k) {
-            sign = -sign;
-            for (int j = 0; j < FK_M; ++j) {
-                const double t = a[k][j];
-                a[k][j] = a[p][j];
-                a[p][j] = t;
-            }
-        }
-        if (a[k][k] < 0.0) sign = -sign;
-        for (int i = k + 1; i < FK_M; ++i) {
-            const double f = a[i][k] / a[k][k];
-            for (int j = k + 1; j < FK_M; ++j) a[i][j] -= f * a[k][j];
-        }
-    }
-    return sign;
-}
-
 /* The rows fk_rows of dr/dz. */
 static void newton_matrix(const double *jacobian, double matrix[FK_M][FK_M])
 {
@@ -18069,10 +18043,10 @@ static void newton_matrix(const double *jacobian, double matrix[FK_M][FK_M])
 /* Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on. */
 static int fk_aspect(const double *q, const double *pose)
 {
-    double residual[6], jacobian[6 * FK_M], matrix[FK_M][FK_M];
+    double residual[6], jacobian[6 * FK_M], matrix[FK_M][FK_M], scratch[FK_M] = {0.0};
     gantry5_constraint_residuals(q, pose, residual, jacobian);
     newton_matrix(jacobian, matrix);
-    return determinant_sign(matrix);
+    return solve_in_place(matrix, scratch);
 }
 
 /* Unit vector v along the least singular direction of the Newton matrix A: inverse iteration
@@ -18153,9 +18127,9 @@ static int fk_newton(const double *q, double *pose, double *residual, double *ja
 /* Sign of det(dr/dz) at the pose Newton ended on, from its jacobian. */
 static int fk_final_aspect(const double *jacobian)
 {
-    double matrix[FK_M][FK_M];
+    double matrix[FK_M][FK_M], scratch[FK_M] = {0.0};
     newton_matrix(jacobian, matrix);
-    return determinant_sign(matrix);
+    return solve_in_place(matrix, scratch);
 }
 
 /* 0 when all six residuals are small and the inverse kinematics of pose gives back q and rY. */
