@@ -144,3 +144,16 @@ def test_forward_dynamics_refuses_a_numerically_singular_mass_matrix():
     a = numba_machine.forward_dynamics(POSE, ZERO, ZERO, params={"ma1": 5.0})
     b = c_machine.forward_dynamics(POSE, ZERO, ZERO, params={"ma1": 5.0})
     assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
+
+
+def test_read_only_arrays_do_not_compile_the_kernels_again(gantry3):
+    """A read-only input (np.load(..., mmap_mode="r"), a broadcast view) was handed to Numba as
+    it was: a new compilation of every kernel it reached, for its read-only array type."""
+    x = np.tile(POSE, (4, 1))
+    expected = gantry3.inverse_dynamics(x, x * 0.1, x * 0.2)
+    frozen = [a.copy() for a in (x, x * 0.1, x * 0.2)]
+    for a in frozen:
+        a.setflags(write=False)
+    assert np.array_equal(gantry3.inverse_dynamics(*frozen), expected)
+    signatures = gantry3.numba_kernels.inverse_dynamics_batch.signatures
+    assert all(getattr(t, "mutable", True) for signature in signatures for t in signature)

@@ -116,7 +116,9 @@ def _real_array(name: str, value, expected: str) -> np.ndarray:
 
 
 def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
-    """``value`` as a C-contiguous (N, n) float64 array; True when it was a single sample."""
+    """``value`` as a C-contiguous, writeable (N, n) float64 array; True when it was a single
+    sample. (A read-only array, e.g. from ``np.load(..., mmap_mode="r")``, is copied: Numba would
+    compile every kernel again for its read-only type.)"""
     array = _real_array(name, value, f"shape ({n},) or (N, {n}) with N >= 1")
     shape = array.shape
     single = array.ndim == 1
@@ -125,7 +127,7 @@ def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
     if array.ndim != 2 or array.shape[1] != n or array.shape[0] == 0:
         raise ValueError(f"{name}: expected shape ({n},) or (N, {n}) with N >= 1, got {shape}")
     with np.errstate(over="ignore", invalid="ignore"):  # long double beyond float64: inf, refused below
-        array = np.ascontiguousarray(array, dtype=np.float64)
+        array = np.require(array, dtype=np.float64, requirements=["C", "W"])
     bad = ~np.isfinite(array).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))

@@ -1,37 +1,55 @@
-"""NOT COLLECTED (work in progress, issue 13): property-based tests of the machines' public API (issue 13, hardening).
+"""Property-based tests of the machines' public API (issue 13, hardening).
 
 For any input (any shape, dtype, memory layout, Python lists, ragged lists, None, scalars, NaN,
 inf, huge, tiny and out-of-workspace values) every method of both machines either returns
-finite values that are equal between the Numba and C backends (to ``RTOL`` per sample), or
-raises a ``ValueError`` whose message starts with the name of one of the call's arguments
-(``"x: ..."``, ``"xd, xdd: ..."``). No other exception, no warning, no NaN or inf in a result
-(except where documented: masked rows, the condition number of an unreachable pose).
+finite values that are equal between the Numba and C backends (``check``: to ``RTOL`` of the
+size of the terms the kernel sums, through the conditioning of what it solves), or raises a
+``ValueError`` whose message starts with the name of one of the call's arguments (``"x: ..."``,
+``"xd, xdd: ..."``). No other exception, no warning, no NaN or inf in a result (except where
+documented: masked rows, the condition number of an unreachable pose).
 
 The strategies mostly draw valid motions in the workspace box (so the comparison between the
-backends runs often) and mix in hostile values, layouts, dtypes and structures. Fixed seed
-(``derandomize``), bounded examples: the file runs in well under two minutes.
+backends runs often) and mix in hostile values, layouts, dtypes and structures.
+
+The same examples on every run (``SETTINGS``): ``derandomize`` (each test's seed is a hash of
+its source), no example database, a bounded number of examples, and no constants collected
+from the local modules loaded (``independent_of_local_constants``). The file runs in about 30 s
+once Numba's caches are warm (the first run compiles the kernels: minutes).
 """
 
 from __future__ import annotations
 
 import functools
+import inspect
 import re
 import warnings
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from hypothesis.internal.conjecture import providers as hypothesis_providers
 
 import gtau_runtime as gt
 
 RTOL = 1e-12
-"""Numba (FMA contraction allowed) against C (``-ffp-contract=off``): README, "Numba = C (1e-12)"."""
+"""Numba (FMA contraction allowed) against C (``-ffp-contract=off``), relative to the size of the
+terms summed: README, "Numba = C (1e-12)" (about 4500 eps; the differences measured in 100000
+random examples stay below 30 eps of the sizes ``check`` compares to)."""
+VELOCITY_TERMS = 10.0
+"""1/m: the Christoffel symbols are below about 10·|M| per metre (link offsets of 0.1 m)."""
+GRAVITY = 10.0
+"""m/s^2: gravity terms are below about 10·|M|."""
+OVERFLOW = 1e300
+"""Terms or results beyond this are at the end of the float range: an intermediate that overflows
+in C may stay finite in Numba's fused multiply-add (a rate of 1e154, squared), so one backend
+raises "non-finite" where the other returns ~1e307. Either outcome is accepted there."""
 RESIDUAL = 1e-12
 """Forward kinematics verifies every pose to loop-closure residuals below this (m^2)."""
 
 SETTINGS = settings(
-    max_examples=150,
+    max_examples=300,
     deadline=None,
     derandomize=True,
     database=None,
@@ -39,6 +57,40 @@ SETTINGS = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
 )
 DOFS = pytest.mark.parametrize("dof", [3, 5], ids=["gantry3", "gantry5"])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def independent_of_local_constants():
+    """Hypothesis draws now and then a literal constant of the local (not installed) modules
+    loaded so far: of the generated kernels, of ``gtau_runtime``, of ``codegen`` (which other test
+    files import), of pytest plugins. The examples would change with a regeneration, an edit of
+    the runtime and with the other files of the session, and even within a session as modules
+    are loaded. Hypothesis 6.173.2 (pinned in pyproject.toml) has no setting for this, so its
+    collection is replaced, for this module's tests, by an empty set: the examples drawn depend
+    only on this file, the model's workspace and parameters, and Hypothesis's own constants. The
+    pools of constants Hypothesis caches are dropped on entry (they hold those collected so far)
+    and on exit, so that other modules' tests keep their usual examples."""
+    for name in ("_get_local_constants", "CONSTANTS_CACHE", "Constants"):
+        assert hasattr(hypothesis_providers, name), f"hypothesis {name} gone: how are local constants disabled now?"
+    empty = hypothesis_providers.Constants()
+    with pytest.MonkeyPatch.context() as patch:
+        hypothesis_providers.CONSTANTS_CACHE.cache.clear()
+        patch.setattr(hypothesis_providers, "_get_local_constants", lambda: empty)
+        yield
+    hypothesis_providers.CONSTANTS_CACHE.cache.clear()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_numba_thread():
+    """The Numba kernels on one thread here: the batches are of 1 to 5 samples, where a parallel
+    launch costs more than the work, and on a loaded machine (2 cores, shared) milliseconds per
+    call. The results do not depend on it: the batch kernels split the work by sample (the
+    forward kinematics by chunks of FK_CHUNK samples), not by thread. test_backends.py and
+    test_forward_kinematics.py compare parallel batches of hundreds of samples."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(threads)
 
 
 @functools.cache
@@ -331,7 +383,7 @@ def draw_params(data, dof: int, parameterization: str = "named"):
 
 
 # -- the property ----------------------------------------------------------------------------------
-FLOAT = re.compile(r"-?(\d+\.\d*|\d+(?=e))(e[+-]?\d+)?")
+FLOAT = re.compile(r"-?(\d+\.\d*|\d+(?=e))(e[+-]?\d+)?|\binf\b|\bnan\b")
 """A float in a message (not a sample index): e.g. the condition number of a singular matrix is
 rounding noise, and so a different one from each backend."""
 
@@ -391,23 +443,36 @@ def _largest(*arrays: np.ndarray) -> np.ndarray:
     return np.max([np.abs(a).max(axis=1, initial=0.0) for a in arrays], axis=0)
 
 
-def assert_close(name: str, a: np.ndarray, b: np.ndarray, scale: np.ndarray, rtol) -> None:
-    """Rows (samples) equal to ``rtol`` (per sample, or one for all) of ``scale`` (per sample)."""
+def assert_close(name: str, a: np.ndarray, b: np.ndarray, scale: np.ndarray, rtol: float) -> None:
+    """Rows (samples) equal to ``rtol`` of ``scale`` (per sample)."""
     bad = np.abs(a - b).max(axis=1, initial=0.0) > rtol * scale
     if bad.any():
         i = int(np.argmax(bad))
         raise AssertionError(f"{name}: numba and c differ at sample {i}: {a[i].tolist()} vs {b[i].tolist()}")
 
 
-def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, scale_with=None, rtol=None) -> None:
+def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, terms=None) -> None:
     """The property: both backends fail alike with a ValueError naming an argument, or both give
     finite results equal to RTOL per sample (NaN only in rows masked as not ok, or where
-    ``nan_allowed``). ``scale_with``: result -> the results whose size sets the scale of its
-    rounding (default: itself); ``rtol()``: a tolerance per sample instead of RTOL."""
+    ``nan_allowed``); bool results (but ``ok``) equal where ok; ``iterations`` not compared.
+
+    Equal to RTOL of the larger of the result and ``terms()`` per sample (one size for all
+    results, or result name -> size; None: for all): the size of the terms the kernel sums,
+    which may cancel (a sum that is mathematically 0, e.g. velocity forces along X by
+    translation invariance, is exactly 0 in C and the rounding of the fused multiply-adds in
+    Numba), and where the kernel solves or inverts, that size through the conditioning of the
+    solve (``solve_size``, ``_inverse_sizes``, ``condition_size``, ``actuator_sensitivity``).
+    RTOL is the backends' agreement on what they compute directly; each size says how far that
+    agreement carries. Sizes beyond the float range (inf) leave nothing to compare; NaN sizes
+    (0·inf) are ignored."""
     numba_machine, c_machine = machines(dof)
     (ok_a, a), (ok_b, b) = outcome(numba_machine, call), outcome(c_machine, call)
     names_re = "|".join(re.escape(name) for name in names)
     event("result" if ok_a and ok_b else "ValueError" if not (ok_a or ok_b) else "one backend raised")
+    if ok_a != ok_b and at_overflow(a if ok_b else b, b if ok_b else a, single_of, terms):
+        assert re.match(rf"^({names_re}): ", a if ok_b else b), "the error does not name an argument"
+        event("overflow boundary: one backend raised")
+        return
     if not ok_a or not ok_b:
         assert not ok_a and not ok_b, f"only one backend raised: numba {a!r}, c {b!r}"
         assert re.match(rf"^({names_re})(, ({names_re}))*: ", a), f"the error does not name an argument: {a!r}"
@@ -422,15 +487,17 @@ def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, 
     if ok is not None:
         assert ok.dtype == bool and np.array_equal(ok, dict(lb)["ok"]), "numba and c disagree on ok"
         ok = _rows(ok, single)[:, 0]
-    tolerance = RTOL if rtol is None else rtol()
-    rows_a = {name: _rows(v, single) for name, v in la}
+    sizes = _sizes(terms)
     for (name, va), (_, vb) in zip(la, lb):
         if name == "ok":
             continue
         va, vb = _rows(va, single), _rows(vb, single)
         rows = np.ones(va.shape[0], bool) if ok is None else ok
-        if name == "iterations":
-            assert va.dtype.kind == "i"
+        if name == "iterations":  # not compared: rounding may decide the last convergence test
+            assert va.dtype.kind == "i"  # (one more Newton step in about 1 sample in 2500)
+            continue
+        if va.dtype == bool:  # e.g. ForwardKinematics.ambiguous: compared where both found the pose
+            assert np.array_equal(va[rows], vb[rows]), f"{name}: numba and c differ"
             continue
         assert va.dtype == np.float64, f"{name}: dtype {va.dtype}"
         if name == "residual":
@@ -443,14 +510,85 @@ def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, 
             assert not np.isinf(va).any() and not np.isinf(vb).any(), f"{name}: inf"
         else:
             assert finite[rows].all() and np.isfinite(vb[rows]).all(), f"{name}: non-finite values returned"
-        scale = _largest(va, vb, *(rows_a[other] for other in (scale_with or {}).get(name, ())))
-        rows_tolerance = tolerance if np.ndim(tolerance) == 0 else tolerance[finite]
-        assert_close(name, va[finite], vb[finite], scale[finite], rows_tolerance)
+        scale = np.fmax(_largest(va, vb), np.fmax(sizes.get(name, 0.0), sizes.get(None, 0.0)))
+        assert_close(name, va[finite], vb[finite], scale[finite], RTOL)
 
 
-def _single(value, dof: int):
+def at_overflow(message: str, result, single_of, terms) -> bool:
+    """Whether the sample one backend found non-finite is at the end of the float range (OVERFLOW)
+    in the other backend's result or in the size of its terms."""
+    match = re.match(r"^\w+: sample (\d+): non-finite ", message)
+    if match is None:
+        return False
+    i, single = int(match.group(1)), single_of()
+    largest = max(np.abs(_rows(v, single)[i]).max(initial=0.0) for _, v in leaves(result) if v.dtype.kind == "f")
+    try:
+        sizes = _sizes(terms)
+    except ValueError:  # the sizes are computed with the Numba backend, which may be the one that raised
+        sizes = {}
+    return largest >= OVERFLOW or any(np.asarray(size)[i] >= OVERFLOW for size in sizes.values() if np.ndim(size))
+
+
+def _sizes(terms) -> dict:
+    """``terms()`` as a dict: result name -> size per sample; None: the size for every result."""
+    if terms is None:
+        return {}
+    sizes = terms()
+    return sizes if isinstance(sizes, dict) else {None: sizes}
+
+
+def combine(*sizes) -> dict:
+    """The larger of sizes (each per sample, or result name -> per sample) per result."""
+    combined: dict = {}
+    for size in sizes:
+        for name, value in (size if isinstance(size, dict) else {None: size}).items():
+            combined[name] = value if name not in combined else np.fmax(combined[name], value)
+    return combined
+
+
+def _single(value):
     """Whether a successfully handled argument was a single sample."""
     return lambda: np.asarray(value).ndim == 1
+
+
+# -- the size of the terms a kernel sums (for arguments the call accepted) --------------------------
+def _per_sample(value, n: int) -> np.ndarray:
+    """The largest |entry| of each of the n samples of ``value``."""
+    with np.errstate(all="ignore"):
+        return np.abs(np.asarray(value, dtype=np.float64).reshape(n, -1)).max(axis=1)
+
+
+def _poses(dof: int, x) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        return np.asarray(x, dtype=np.float64).reshape(-1, dof)
+
+
+def kinematic_size(rate: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+    """m/s^2: |xdd| + 10/m·|xd|^2 + 10 m/s^2, the accelerations in the regressor's columns."""
+    with np.errstate(all="ignore"):
+        return acceleration + VELOCITY_TERMS * rate**2 + GRAVITY
+
+
+def force_size(dof: int, x, rate, acceleration, params, space="task") -> np.ndarray:
+    """Per sample (N, N·m): |M|·kinematic_size, a bound on M·xdd, the velocity forces and gravity."""
+    x = _poses(dof, x)
+    mass = _per_sample(machines(dof)[0].mass_matrix(x, params=params, space=space), len(x))
+    with np.errstate(all="ignore"):
+        return mass * kinematic_size(rate, acceleration)
+
+
+def motion_sizes(dof: int, x, xd=None, xdd=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x (N, n), |xd| (N,), |xdd| (N,)); zero rates where not given."""
+    x = _poses(dof, x)
+    zero = np.zeros(len(x))
+    rate = zero if xd is None else _per_sample(xd, len(x))
+    return x, rate, zero if xdd is None else _per_sample(xdd, len(x))
+
+
+def joint_sizes(dof: int, q, qd, qdd, warm: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The task motion (x, |xd|, |xdd|) of an actuator motion (the Numba backend's)."""
+    x, xd, xdd = machines(dof)[0].task_motion(q, qd, qdd, warm_start=warm)
+    return motion_sizes(dof, x, xd, xdd)
 
 
 # -- the calls ---------------------------------------------------------------------------------
@@ -469,7 +607,7 @@ def test_inverse_kinematics(dof, data):
         dof,
         lambda m: m.inverse_kinematics(v["x"], full=full, errors=errors),
         ("x", "full", "errors"),
-        _single(v["x"], dof),
+        _single(v["x"]),
     )
 
 
@@ -478,7 +616,32 @@ def test_inverse_kinematics(dof, data):
 @given(data=st.data())
 def test_jacobians(dof, data):
     v = draw_samples(data, dof, TASK)
-    check(dof, lambda m: m.jacobians(v["x"]), ("x",), _single(v["x"], dof))
+    check(dof, lambda m: m.jacobians(v["x"]), ("x",), _single(v["x"]), terms=lambda: jacobian_sizes(dof, v["x"]))
+
+
+def _inverse_sizes(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per matrix A (..., k, k): (k·κ·||A||_2, κ). Of a matrix and its inverse the kernel computes
+    one from the other (which one is its choice): if A = B^-1, δA = -A·δB·A, and the backends' B
+    agreeing to RTOL of its entries (||δB||_2 <= k·RTOL·||B||_2) gives |δA| <= RTOL·k·κ·||A||_2,
+    κ = ||A||_2·||B||_2, the condition number of both."""
+    with np.errstate(all="ignore"):
+        singular = np.linalg.svd(matrices, compute_uv=False)
+        condition = singular[..., 0] / singular[..., -1]
+        return matrices.shape[-1] * condition * singular[..., 0], condition
+
+
+def jacobian_sizes(dof: int, x) -> dict[str, np.ndarray]:
+    """The robot Jacobian and its inverse, and the leg Jacobians and theirs: the size of an
+    inverse (``_inverse_sizes``; the kernels refuse poses beyond their [limits] on κ). The other
+    results (platform-point Jacobians, drY/dx) are compared to RTOL of their own size."""
+    poses = _poses(dof, x)
+    jacobians = machines(dof)[0].jacobians(poses)
+    sizes = {}
+    for name, inverse in (("robot", "inverse_robot"), ("leg", "inverse_leg")):
+        for of in (name, inverse):
+            size = _inverse_sizes(getattr(jacobians, of))[0]
+            sizes[of] = size.reshape(len(poses), -1).max(axis=1)
+    return sizes
 
 
 @DOFS
@@ -486,7 +649,22 @@ def test_jacobians(dof, data):
 @given(data=st.data())
 def test_condition_number(dof, data):
     v = draw_samples(data, dof, TASK)
-    check(dof, lambda m: m.condition_number(v["x"]), ("x",), _single(v["x"], dof), nan_allowed=True)
+    check(
+        dof,
+        lambda m: m.condition_number(v["x"]),
+        ("x",),
+        _single(v["x"]),
+        nan_allowed=True,
+        terms=lambda: condition_size(dof, v["x"]),
+    )
+
+
+def condition_size(dof: int, x) -> np.ndarray:
+    """n·κ^2 (κ of dx/dq): the singular values move by at most ||δJ||_2 <= n·RTOL·σ_max, so
+    δκ/κ <= ||δJ||_2·(1/σ_min + 1/σ_max) ≈ n·RTOL·κ. κ: the Numba backend's result (NaN where
+    the pose is unreachable: not compared)."""
+    condition = np.atleast_1d(machines(dof)[0].condition_number(_poses(dof, x)))
+    return dof * condition**2
 
 
 @DOFS
@@ -501,8 +679,23 @@ def test_inverse_dynamics(dof, data):
         dof,
         lambda m: m.inverse_dynamics(v["x"], v["xd"], v["xdd"], params=params, parameterization=parameterization),
         ("x", "xd", "xdd", "params", "parameterization"),
-        _single(v["x"], dof),
+        _single(v["x"]),
+        terms=lambda: torque_size(dof, v["x"], v["xd"], v["xdd"], params, parameterization),
     )
+
+
+def torque_size(dof: int, x, xd, xdd, params, parameterization: str) -> np.ndarray:
+    """The forces summed: force_size, or for Φ_b·θ_b the sum of |Φ_b|·|θ_b| with the regressor's
+    entries bounded by kinematic_size (Φ_b's own entries may be the rounding of cancelled terms)."""
+    poses, rate, acceleration = motion_sizes(dof, x, xd, xdd)
+    if parameterization == "named":
+        return force_size(dof, poses, rate, acceleration, params)
+    machine = machines(dof)[0]
+    phi = machine.regressor(x, xd, xdd, parameterization="barycentric")
+    phi = phi.reshape(len(poses), dof, len(machine.barycentric_params))
+    theta = np.abs(machine.parameter_vector(params, "barycentric"))
+    with np.errstate(all="ignore"):
+        return np.maximum((np.abs(phi) @ theta).max(axis=1), kinematic_size(rate, acceleration) * theta.sum())
 
 
 @DOFS
@@ -515,7 +708,8 @@ def test_regressor(dof, data):
         dof,
         lambda m: m.regressor(v["x"], v["xd"], v["xdd"], parameterization=parameterization),
         ("x", "xd", "xdd", "parameterization"),
-        _single(v["x"], dof),
+        _single(v["x"]),
+        terms=lambda: kinematic_size(*motion_sizes(dof, v["x"], v["xd"], v["xdd"])[1:]),
     )
 
 
@@ -529,7 +723,7 @@ def test_terms_of_the_pose(dof, data, method):
         dof,
         lambda m: getattr(m, method)(v["x"], params=params, space=space),
         ("x", "params", "space"),
-        _single(v["x"], dof),
+        _single(v["x"]),
     )
 
 
@@ -543,9 +737,20 @@ def test_terms_of_the_state(dof, data, method):
         dof,
         lambda m: getattr(m, method)(v["x"], v["xd"], params=params, space=space),
         ("x", "xd", "params", "space"),
-        _single(v["x"], dof),
-        scale_with={"1": ("2",)},  # dynamics_terms: c = F(x, xd, 0) - g rounds at the size of g
+        _single(v["x"]),
+        terms=lambda: state_sizes(dof, method, v["x"], v["xd"], params, space),
     )
+
+
+def state_sizes(dof: int, method: str, x, xd, params, space: str) -> dict[str, np.ndarray]:
+    """C: |M|·10/m·|xd| per sample; c = F(x, xd, 0) - g of dynamics_terms: the velocity forces and
+    gravity (force_size)."""
+    x, rate, _ = motion_sizes(dof, x, xd)
+    if method == "dynamics_terms":
+        return {"1": force_size(dof, x, rate, 0.0, params, space)}
+    mass = _per_sample(machines(dof)[0].mass_matrix(x, params=params, space=space), len(x))
+    with np.errstate(all="ignore"):
+        return {"": mass * VELOCITY_TERMS * rate}
 
 
 @DOFS
@@ -558,17 +763,47 @@ def test_forward_dynamics(dof, data):
         dof,
         lambda m: m.forward_dynamics(v["x"], v["xd"], v["tau"], params=params),
         ("x", "xd", "tau", "params"),
-        _single(v["x"], dof),
-        rtol=lambda: solve_tolerance(dof, v["x"], params),
+        _single(v["x"]),
+        terms=lambda: solve_size(dof, v["x"], v["xd"], v["tau"], params),
     )
 
 
-def solve_tolerance(dof: int, x, params) -> np.ndarray:
-    """Per sample: the solve M·xdd = f amplifies the backends' last-bit differences (Numba may
-    fuse multiply-adds, C does not) by up to the condition number of M (measured: below 30·κ·eps)."""
-    mass = machines(dof)[0].mass_matrix(x, params=params).reshape(-1, dof, dof)
-    eigenvalues = np.abs(np.linalg.eigvalsh(mass))
-    return np.maximum(RTOL, 1e3 * np.finfo(np.float64).eps * eigenvalues.max(axis=1) / eigenvalues.min(axis=1))
+def solve_size(dof: int, x, xd, tau, params) -> np.ndarray:
+    """Per sample, m/s^2 and rad/s^2: ẍ solves M·ẍ = f, f = J^T·τ - C·ẋ - g (J = dq/dx). The
+    backends' M and f agree to RTOL of their terms (|M| and F = |J|·|τ| + force_size), so
+    Δẍ = M^-1·(Δf - ΔM·ẍ) (first order; each solve's own rounding, about n·eps·κ·|ẍ|, is
+    smaller): with ||A||_∞ <= √n·||A||_2 and |M_ij| <= λ_max,
+
+        |Δẍ|_∞ <= RTOL·√n·(F/λ_min + n·κ·|ẍ|_∞),  κ = λ_max/λ_min,
+
+    |ẍ| the Numba backend's result. (κ: about 2 on the 3-DOF machine and up to about 250 on
+    the 5-DOF one (kg and kg·m^2) in the workspace with nominal parameters; up to the runtime's
+    MASS_MATRIX_CONDITION_LIMIT with odd ones, where ẍ keeps few digits and so does the test.)"""
+    poses, rate, _ = motion_sizes(dof, x, xd)
+    machine = machines(dof)[0]
+    eigenvalues = np.abs(np.linalg.eigvalsh(machine.mass_matrix(poses, params=params).reshape(-1, dof, dof)))
+    smallest, condition = eigenvalues.min(axis=1), eigenvalues.max(axis=1) / eigenvalues.min(axis=1)
+    jacobian = _per_sample(machine.jacobians(poses).inverse_robot, len(poses))
+    acceleration = _per_sample(machine.forward_dynamics(x, xd, tau, params=params), len(poses))
+    with np.errstate(all="ignore"):
+        forces = force_size(dof, poses, rate, 0.0, params) + jacobian * _per_sample(tau, len(poses))
+        return np.sqrt(dof) * (forces / smallest + dof * condition * acceleration)
+
+
+FK_GUESS = "guess" in inspect.signature(gt.GantryMachine.forward_kinematics).parameters
+"""Whether forward_kinematics takes a ``guess`` (the first sample's warm start): drawn where it does."""
+
+
+def draw_guess(data, dof: int) -> dict:
+    """No guess (mostly), a pose in the workspace box, or now and then a hostile one."""
+    if not FK_GUESS or data.draw(st.integers(0, 2), label="guess") != 1:
+        return {}
+    pose = np.array(data.draw(row_strategy(machines(dof)[0], "pose"), label="guess pose"))
+    if chance(data, 5, "hostile guess"):
+        if data.draw(st.booleans(), label="guess structure"):
+            return {"guess": structure(data, pose)}
+        pose[data.draw(st.integers(0, dof - 1))] = data.draw(HOSTILE_VALUE, label="guess value")
+    return {"guess": present(data, pose)}
 
 
 @DOFS
@@ -578,12 +813,81 @@ def test_forward_kinematics(dof, data):
     v = draw_samples(data, dof, {"q": "q"})
     full, warm = draw_flag(data, "full"), draw_flag(data, "warm_start")
     errors = draw_choice(data, "errors", ("raise", "mask"))
+    guess = draw_guess(data, dof)
+
+    def call(m, q):
+        return m.forward_kinematics(q, full=full, errors=errors, warm_start=warm, **guess)
+
     check(
         dof,
-        lambda m: m.forward_kinematics(v["q"], full=full, errors=errors, warm_start=warm),
-        ("q", "full", "errors", "warm_start"),
-        _single(v["q"], dof),
+        lambda m: call(m, v["q"]),
+        ("q", "full", "errors", "warm_start", *guess),
+        _single(v["q"]),
+        terms=lambda: actuator_sensitivity(dof, call, v["q"]),
     )
+
+
+STEP = 1e-6
+"""m: the central-difference step of ``actuator_sensitivity``: far above the rounding of q (about
+1e-16 m), far below the distance over which the kinematics curve (0.1 m)."""
+
+
+@functools.cache
+def actuator_reach(dof: int) -> float:
+    """m: the longest link (the 5-DOF machine's telescopic ones at their geometry length)."""
+    return max(link.length for link in machines(dof)[0].link_geometry.values())
+
+
+def actuator_sensitivity(dof: int, call, q) -> dict[str, np.ndarray]:
+    """Per result and sample: |∂y/∂q|·Q, Q = max(|q|, actuator_reach) in m.
+
+    The forward kinematics solves the loop closures |p_k - a_k(q)|^2 = L_k^2 by Newton to their
+    rounding. That rounds at eps of the coordinates subtracted (carriage positions q, platform
+    joints, link lengths): each backend's pose is the exact one of actuator positions off by
+    about eps·Q (its backward error), so the backends' poses, and the results computed from them
+    (task motion, joint-space dynamics), differ by about |∂y/∂q|·eps·Q. (Measured at 4000
+    workspace samples: below 10·eps of this size, where up to 500·eps of |y| for the 5-DOF
+    joint-space results.) ∂y/∂q: central differences (STEP) of the Numba backend's
+    ``call(machine, q)``; inf for a sample without a result at q ± STEP (at the edge of the
+    forward kinematics' domain, where the pose depends on q without bound)."""
+    machine, poses = machines(dof)[0], _poses(dof, q)
+    reach = np.maximum(_per_sample(poses, len(poses)), actuator_reach(dof))
+    sizes = {}
+    for j in range(dof):
+        step = np.zeros(dof)
+        step[j] = STEP
+        for name, difference in _central_differences(machine, call, poses, step).items():
+            slope = difference / (2 * STEP) * reach
+            sizes[name] = slope if name not in sizes else np.maximum(sizes[name], slope)
+    return sizes
+
+
+def _central_differences(machine, call, q: np.ndarray, step: np.ndarray) -> dict[str, np.ndarray]:
+    """Result name -> per sample the largest |call(q + step) - call(q - step)| (float results);
+    sample by sample where the batch raises; inf for a sample without a result (or NaN)."""
+
+    def difference(rows: np.ndarray) -> dict[str, np.ndarray]:
+        plus, minus = leaves(call(machine, rows + step)), leaves(call(machine, rows - step))
+        sizes = {}
+        for (name, a), (_, b) in zip(plus, minus):
+            if a.dtype.kind == "f":
+                with np.errstate(all="ignore"):
+                    d = np.abs(a - b).reshape(len(rows), -1).max(axis=1, initial=0.0)
+                sizes[name] = np.where(np.isnan(d), np.inf, d)
+        return sizes
+
+    try:
+        return difference(q)
+    except ValueError:
+        pass
+    samples = []
+    for i in range(len(q)):
+        try:
+            samples.append(difference(q[i : i + 1]))
+        except ValueError:
+            samples.append(None)
+    names = next((list(sample) for sample in samples if sample is not None), [None])
+    return {name: np.array([np.inf if d is None else d[name][0] for d in samples]) for name in names}
 
 
 @DOFS
@@ -592,12 +896,29 @@ def test_forward_kinematics(dof, data):
 def test_task_motion(dof, data):
     v = draw_samples(data, dof, JOINT)
     warm = draw_flag(data, "warm_start")
+
+    def call(m, q):
+        return m.task_motion(q, v["qd"], v["qdd"], warm_start=warm)
+
     check(
         dof,
-        lambda m: m.task_motion(v["q"], v["qd"], v["qdd"], warm_start=warm),
+        lambda m: call(m, v["q"]),
         ("q", "qd", "qdd", "warm_start"),
-        _single(v["q"], dof),
+        _single(v["q"]),
+        terms=lambda: combine(
+            task_motion_sizes(dof, v["q"], v["qd"], v["qdd"], warm), actuator_sensitivity(dof, call, v["q"])
+        ),
     )
+
+
+def task_motion_sizes(dof: int, q, qd, qdd, warm: bool) -> dict[str, np.ndarray]:
+    """xd = J·qd, xdd = J·qdd + Jd·qd (J = dx/dq): |J|·|qd| and |J|·(|qdd| + 10/m·(|J|·|qd|)^2)."""
+    machine = machines(dof)[0]
+    x = _poses(dof, machine.forward_kinematics(q, warm_start=warm))
+    jacobian = _per_sample(machine.jacobians(x).robot, len(x))
+    rate, acceleration = _per_sample(qd, len(x)), _per_sample(qdd, len(x))
+    with np.errstate(all="ignore"):
+        return {"1": jacobian * rate, "2": jacobian * (acceleration + VELOCITY_TERMS * (jacobian * rate) ** 2)}
 
 
 @DOFS
@@ -606,11 +927,19 @@ def test_task_motion(dof, data):
 def test_inverse_dynamics_joint(dof, data):
     v = draw_samples(data, dof, JOINT)
     params, warm = draw_params(data, dof), draw_flag(data, "warm_start")
+
+    def call(m, q):
+        return m.inverse_dynamics_joint(q, v["qd"], v["qdd"], params=params, warm_start=warm)
+
     check(
         dof,
-        lambda m: m.inverse_dynamics_joint(v["q"], v["qd"], v["qdd"], params=params, warm_start=warm),
+        lambda m: call(m, v["q"]),
         ("q", "qd", "qdd", "params", "warm_start"),
-        _single(v["q"], dof),
+        _single(v["q"]),
+        terms=lambda: combine(
+            force_size(dof, *joint_sizes(dof, v["q"], v["qd"], v["qdd"], warm), params),
+            actuator_sensitivity(dof, call, v["q"]),
+        ),
     )
 
 
@@ -621,9 +950,17 @@ def test_regressor_joint(dof, data):
     v = draw_samples(data, dof, JOINT)
     warm = draw_flag(data, "warm_start")
     parameterization = draw_choice(data, "parameterization", ("named", "barycentric"))
+
+    def call(m, q):
+        return m.regressor_joint(q, v["qd"], v["qdd"], warm_start=warm, parameterization=parameterization)
+
     check(
         dof,
-        lambda m: m.regressor_joint(v["q"], v["qd"], v["qdd"], warm_start=warm, parameterization=parameterization),
+        lambda m: call(m, v["q"]),
         ("q", "qd", "qdd", "warm_start", "parameterization"),
-        _single(v["q"], dof),
+        _single(v["q"]),
+        terms=lambda: combine(
+            kinematic_size(*joint_sizes(dof, v["q"], v["qd"], v["qdd"], warm)[1:]),
+            actuator_sensitivity(dof, call, v["q"]),
+        ),
     )
