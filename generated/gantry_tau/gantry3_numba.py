@@ -7709,10 +7709,8 @@ def _fk_warm(q, pose, work, extra):
         total += iterations
         if not converged:
             return False, total
-    if _fk_verify(q, pose, work) == 0 and _aspect(q, pose, work, matrix) == aspect:
-        constraint_residuals(q, pose, work[0], work[1])
-        return True, total
-    return False, total
+    constraint_residuals(q, pose, work[0], work[1])  # at q itself, not the path's last rounding of it
+    return _fk_verify(q, pose, work) == 0 and _aspect(q, pose, work, matrix) == aspect, total
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
