@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 GEOMETRY ?= geometry/gantry_tau.toml
 
-.PHONY: all venv generate check-generated test bench demo identify-demo sim-demo lint clean
+.PHONY: all venv generate c-library check-generated test bench demo identify-demo sim-demo lint clean
 
 all: generate test
 
@@ -22,6 +22,10 @@ venv: $(VENV)/.installed
 generate: venv
 	$(PY) -m codegen generate --geometry $(GEOMETRY)
 	$(PY) -m gtau_runtime build-c --geometry $(GEOMETRY)
+
+## c-library: C libraries of $(GEOMETRY) to link (shared, static, headers, CMake and pkg-config files) in build/c-library/<geometry>/
+c-library: venv
+	$(VENV)/bin/gtau build-c --geometry $(GEOMETRY) --out build/c-library/$(basename $(notdir $(GEOMETRY)))
 
 ## check-generated: regenerate into a temporary folder and diff with generated/ (non-zero when stale)
 check-generated: venv

@@ -404,12 +404,143 @@ def bench_rk4(machine, steps: int = 2_000, runs: int = 7) -> None:
     )
     value = seconds / steps * 1e6
     spread = f"[{min(times) / steps * 1e6:.2f}..{max(times) / steps * 1e6:.2f}]"
-    limit = 5.0 if machine.dof == 3 else None
+    limit = 5.0
     report(
         f"µs per RK4 step (whole simulate call), median of {runs} {spread}",
         f"{value:.2f} µs",
         target(value, limit) if limit else "",
     )
+
+
+def bench_pinocchio(runs: int = 20_000) -> float | None:
+    """Pinocchio's ``rnea`` of one sample on its 6-joint sample manipulator, this process (a
+    baseline for the single-sample calls; not a dependency: ``pip install pin`` to measure)."""
+    try:
+        import pinocchio
+    except ImportError:
+        report("Pinocchio rnea, one sample (6-joint sample manipulator)", "not installed", "")
+        return None
+    model = pinocchio.buildSampleModelManipulator()
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    q = pinocchio.randomConfiguration(model)
+    v, a = rng.standard_normal(model.nv), rng.standard_normal(model.nv)
+    seconds = single_call_median(lambda: pinocchio.rnea(model, data, q, v, a), runs)
+    report(
+        f"Pinocchio {pinocchio.__version__} rnea, one sample ({model.nq} joints): median", f"{seconds * 1e6:.2f} µs", ""
+    )
+    return seconds
+
+
+def single_call_median(function, runs: int) -> float:
+    """Median of ``runs`` timed calls (after a warm-up of a tenth as many)."""
+    for _ in range(runs // 10):
+        function()
+    times = []
+    clock = time.perf_counter
+    for _ in range(runs):
+        start = clock()
+        function()
+        times.append(clock() - start)
+    return statistics.median(times)
+
+
+def bench_single_sample(machines=None, runs: int = 20_000, limit: float = 5.0) -> None:
+    """One sample (x of shape (n,), float64 ndarrays, nominal parameters) through the Python
+    API with its checks, default threads, Numba backend: median of ``runs`` calls each, next to
+    Pinocchio's ``rnea`` timed in this process (target <= 5 µs)."""
+    machines = machines or (gt.Gantry3(), gt.Gantry5())
+    print(f"one-sample calls from Python ({numba.config.NUMBA_NUM_THREADS} threads, median of {runs}):")
+    bench_pinocchio(runs)
+    for machine in machines:
+        bench_single_sample_calls(machine, runs, limit)
+
+
+def bench_single_sample_calls(machine, runs: int, limit: float) -> None:
+    centre = np.array([0.5 * sum(machine.workspace[a]) for a in AXES[: machine.dof]])
+    x, xd, xdd = (v[0] for v in workspace_motion(machine, 1, seed=6))
+    x = 0.5 * (x + centre)
+    tau = machine.inverse_dynamics(x, xd, xdd)
+    calls = {
+        "inverse_dynamics(x, xd, xdd)": lambda: machine.inverse_dynamics(x, xd, xdd),
+        "inverse_kinematics(x)": lambda: machine.inverse_kinematics(x),
+        "forward_dynamics(x, xd, tau)": lambda: machine.forward_dynamics(x, xd, tau),
+        "mass_matrix(x)": lambda: machine.mass_matrix(x),
+    }
+    for name, call in calls.items():
+        call()
+        value = single_call_median(call, runs) * 1e6
+        report(f"{type(machine).__name__}().{name}: median", f"{value:.2f} µs", target(value, limit))
+    listed = list(x)
+    value = single_call_median(lambda: machine.inverse_dynamics(listed, xd, xdd), runs // 10) * 1e6
+    report(f"{type(machine).__name__}().inverse_dynamics(list, ...) (general path)", f"{value:.1f} µs", "")
+
+
+THRESHOLD_KERNELS = ("inverse_dynamics", "ik", "jacobians", "mass_matrix", "forward_dynamics")
+
+
+def kernel_arrays(machine, kernel: str, n: int) -> list[np.ndarray]:
+    """The arguments of ``kernel``'s batch loops for n workspace samples (outputs empty, status last)."""
+    spec = machine.model["kernels"][kernel]
+    x, xd, xdd = workspace_motion(machine, n, seed=5)
+    given = {
+        "x": x,
+        "xd": xd,
+        "xdd": xdd,
+        "tau": machine.inverse_dynamics(x, xd, xdd),
+        "theta": machine.parameter_vector(),
+    }
+    arrays = [given[a["name"]] for a in spec["inputs"]]
+    arrays += [np.empty((n, *o["shape"])) for o in spec["outputs"]]
+    return [*arrays, np.zeros(n, dtype=np.int32)]
+
+
+def bench_threshold(machines=None, sizes=tuple(4**k for k in range(9)), runs: int = 21) -> None:
+    """Serial loop (``<kernel>_serial``) against the thread pool (``<kernel>_batch``) by batch
+    size, default threads: the measurement behind ``_backends.PARALLEL_MIN_SAMPLES``. Per kernel
+    the times of both at N samples (``runs`` calls each, interleaved) and the smallest N from
+    which the pool is faster at every larger N measured: by the fastest call of each (the pool's
+    good case: its workers find a free core) and by the medians (on a loaded machine a woken
+    worker may wait milliseconds for a core)."""
+    from gtau_runtime._backends import PARALLEL_MIN_SAMPLES
+
+    machines = machines or (gt.Gantry3(), gt.Gantry5())
+    print(
+        f"serial loop vs thread pool ({numba.config.NUMBA_NUM_THREADS} threads) by batch size N"
+        f" (µs, fastest and median of {runs}); PARALLEL_MIN_SAMPLES = {PARALLEL_MIN_SAMPLES}:"
+    )
+
+    def crossover(ratios: dict[int, float]) -> str:
+        faster = [n for n in sizes if all(ratios[m] > 1.0 for m in sizes if m >= n)]
+        return f"N >= {faster[0]}" if faster else f"none up to {sizes[-1]}"
+
+    for machine in machines:
+        module = machine.numba_kernels
+        for kernel in THRESHOLD_KERNELS:
+            serial, parallel = getattr(module, f"{kernel}_serial"), getattr(module, f"{kernel}_batch")
+            best, typical, cells = {}, {}, []
+            for n in sizes:
+                arrays = kernel_arrays(machine, kernel, n)
+                serial(*arrays)
+                parallel(*arrays)
+                times = {serial: [], parallel: []}
+                for _ in range(runs):
+                    for function in (serial, parallel):
+                        start = time.perf_counter()
+                        function(*arrays)
+                        times[function].append(time.perf_counter() - start)
+                best[n] = min(times[serial]) / min(times[parallel])
+                typical[n] = statistics.median(times[serial]) / statistics.median(times[parallel])
+                cells.append(
+                    f"{n}: {min(times[serial]) * 1e6:.1f}/{min(times[parallel]) * 1e6:.1f}"
+                    f" ({statistics.median(times[serial]) * 1e6:.0f}/{statistics.median(times[parallel]) * 1e6:.0f})"
+                )
+            print(f"    {machine.machine}.{kernel} serial/pool: " + ", ".join(cells))
+            report(
+                f"{machine.machine}.{kernel}: pool faster from (fastest; medians)",
+                f"{crossover(best)}; {crossover(typical)}",
+                "",
+            )
 
 
 def bench_excitation(runs: int = 2) -> None:
@@ -475,6 +606,8 @@ def main() -> int:
         bench_forward_kinematics(machine, *fk_limits)
         bench_standard_form(machine)
         bench_rk4(machine)
+    bench_single_sample()
+    bench_threshold()
     bench_identification()
     bench_dask()
     bench_excitation()
@@ -486,5 +619,21 @@ def main() -> int:
     return 0
 
 
+def latency() -> int:
+    """``python bench/bench.py latency``: the control-loop figures alone (one-sample calls with
+    Pinocchio's rnea, the RK4 step, the serial/parallel threshold)."""
+    print(
+        f"gtau latency bench on {os.cpu_count()} cores; Numba {numba.__version__},"
+        f" {numba.config.NUMBA_NUM_THREADS} threads"
+    )
+    bench_single_sample()
+    for machine in (gt.Gantry3(), gt.Gantry5()):
+        bench_rk4(machine)
+    bench_threshold()
+    missed = [r for r in RESULTS if "MISSED" in r[2]]
+    print(f"{len(missed)} target(s) missed" if missed else "all targets met")
+    return 0
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(latency() if sys.argv[1:] == ["latency"] else main())

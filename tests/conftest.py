@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # codegen/ is build-time tooling at the top level, not installed
+if str(ROOT) not in sys.path:  # codegen/ at the top level, also where it is not installed (editable)
     sys.path.insert(0, str(ROOT))
 
 import gtau_runtime as gt  # noqa: E402

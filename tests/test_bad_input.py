@@ -134,13 +134,14 @@ def test_bad_backend_and_geometry(tmp_path):
         gt.Gantry3(geometry=other)
 
 
-def test_changed_geometry_file_is_refused(tmp_path, monkeypatch):
+def test_changed_geometry_file_is_refused(tmp_path):
     """Kernels generated from another version of a geometry file are not loaded silently."""
-    generated = tmp_path / "generated"
-    shutil.copytree(DEFAULT_GEOMETRY.parents[1] / "generated" / "gantry_tau", generated / "gantry_tau")
+    kernels = tmp_path / "gantry_tau"
+    shutil.copytree(DEFAULT_GEOMETRY.parents[1] / "generated" / "gantry_tau", kernels)
     edited = tmp_path / "gantry_tau.toml"
     edited.write_text(DEFAULT_GEOMETRY.read_text().replace("length = 1.09", "length = 1.10"))
-    monkeypatch.setenv("GTAU_GENERATED", str(generated))
     with pytest.raises(ValueError, match=r"has changed since the kernels .* were generated"):
         gt.Gantry3(geometry=edited)
-    assert gt.Gantry3(geometry=DEFAULT_GEOMETRY).folder == generated / "gantry_tau"
+    with pytest.raises(ValueError, match=r"kernels: .* generated from another version of the geometry file"):
+        gt.Gantry3(geometry=edited, kernels=kernels)
+    assert gt.Gantry3(geometry=DEFAULT_GEOMETRY, kernels=kernels).folder == kernels

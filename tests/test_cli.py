@@ -211,7 +211,8 @@ def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp
     import subprocess
     import sys
 
-    command = [sys.executable, "-m", "gtau_runtime.cli", "generate", "--out", str(tmp_path)]
+    out = tmp_path / "kernels"
+    command = [sys.executable, "-m", "gtau_runtime.cli", "generate", "--out", str(out)]
     done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
     for stage in ("inverse_kinematics", "link_dynamics", "regressor", "lower inverse_dynamics", "emission"):
@@ -220,7 +221,8 @@ def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp
     manifest = json.loads((committed / "manifest.json").read_text())
     kernels = sum(len(entry["kernels"]) for entry in manifest["machines"].values())
     assert "regressor_barycentric" in done.stdout and f"{kernels} kernels" in done.stdout
-    for file in sorted((tmp_path / "gantry_tau").iterdir()):
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in committed.iterdir() if p.is_file())
+    for file in sorted(out.iterdir()):
         assert file.read_text() == (committed / file.name).read_text(), file.name
 
 

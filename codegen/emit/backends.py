@@ -21,7 +21,9 @@ from codegen.forward_kinematics import COMPOSITES
 from codegen.kernel import Argument
 from codegen.ry_solver import RootInInterval
 
-TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
+_INSTALLED_TEMPLATES = Path(__file__).resolve().parents[1] / "templates"  # package data of a wheel
+TEMPLATES = _INSTALLED_TEMPLATES if _INSTALLED_TEMPLATES.is_dir() else Path(__file__).resolve().parents[2] / "templates"
+"""The Jinja2 templates: ``codegen/templates/`` of an installed gtau, ``templates/`` of a checkout."""
 
 
 def environment() -> jinja2.Environment:

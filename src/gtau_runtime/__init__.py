@@ -8,6 +8,7 @@ x = m.forward_kinematics(q)             # encoder readings q (N, 3) -> x (N, 3)
 tau = m.inverse_dynamics_joint(q, qd, qdd)   # from actuator data directly
 """
 
+from gtau_runtime._generated import packaged_geometry
 from gtau_runtime.machine import (
     ForwardKinematics,
     Gantry3,
@@ -32,6 +33,7 @@ __all__ = [
     "identification",
     "identify",
     "multisine",
+    "packaged_geometry",
 ]
 __version__ = "0.1.0"
 

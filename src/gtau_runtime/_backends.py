@@ -17,20 +17,48 @@ _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 _INT_P = ctypes.POINTER(ctypes.c_int)
 
 
+PARALLEL_MIN_SAMPLES = 64
+"""Batches of fewer samples run a kernel's ``<kernel>_serial`` loop in the calling thread, larger
+ones its ``<kernel>_batch`` over Numba's thread pool (the same kernel per sample: the same
+bits). Measured with ``bench/bench.py``'s ``bench_threshold`` (alone: ``python bench/bench.py
+latency``): both loops, interleaved, 21 calls each, for the inverse kinematics and dynamics,
+Jacobians, mass matrix and forward dynamics of both machines at N = 1, 4, 16, ..., 65536,
+default (2) threads, on the shared 2-core machine. From N = 64 on the pool was faster for every
+kernel (3-DOF inverse dynamics: 8.5 against 14.8 µs serial); from N = 16 for most of them but
+by at most 1.5x (3-DOF inverse dynamics 4.4 against 4.8 µs), and the 3-DOF mass matrix was
+still faster serial there (4.0 against 5.3 µs). 64 is where the pool wins for all kernels; below
+it the serial loop costs at most a few µs, and it never waits for the pool, which on a loaded
+machine may take ~8 ms to wake for a call of any size."""
+
+
 class NumbaBackend:
-    """Batch calls into ``<machine>_numba.py`` (``prange`` over samples)."""
+    """Batch calls into ``<machine>_numba.py``: ``prange`` over samples from
+    ``PARALLEL_MIN_SAMPLES`` on, a plain loop in the calling thread below (one sample included)."""
 
     name = "numba"
 
     def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
         self.module = _generated.load_numba_module(folder, machine)
+        self.fk_chunk = int(manifest["forward_kinematics"]["chunk"])
+
+    def batch_function(self, kernel: str, n: int):
+        """The loop that runs ``kernel`` over ``n`` samples (kernels generated before the serial
+        loops existed have only ``_batch``)."""
+        if n < PARALLEL_MIN_SAMPLES:
+            serial = getattr(self.module, f"{kernel}_serial", None)
+            if serial is not None:
+                return serial
+        return getattr(self.module, f"{kernel}_batch")
 
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
-        getattr(self.module, f"{kernel}_batch")(*arrays, status)
+        self.batch_function(kernel, status.shape[0])(*arrays, status)
 
     def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
-        """A forward-kinematics function (``forward_kinematics`` or a joint-space composite)."""
-        getattr(self.module, f"{function}_batch")(*arrays, status, warm)
+        """A forward-kinematics function (``forward_kinematics`` or a joint-space composite):
+        up to one chunk (``FK_CHUNK`` samples, the unit the batch parallelizes) in the calling
+        thread, more over the thread pool."""
+        serial = getattr(self.module, f"{function}_serial", None) if status.shape[0] <= self.fk_chunk else None
+        (serial or getattr(self.module, f"{function}_batch"))(*arrays, status, warm)
 
 
 class CBackend:

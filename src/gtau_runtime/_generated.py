@@ -1,9 +1,22 @@
-"""Locate and load the committed kernels of a geometry: manifest, Numba module, C library.
+"""Locate and load the kernels of a geometry: manifest, Numba module, C library.
 
-Kernels live in ``generated/<geometry stem>/`` (``make generate GEOMETRY=path`` writes them).
-The folder is found through ``$GTAU_GENERATED`` or, by default, next to this package in the
-source tree. Compiled C libraries go to ``build/c/`` in the source tree (or ``$GTAU_BUILD``),
-named by a hash of their source and flags, so a stale library is never loaded.
+A kernel folder holds what ``gtau generate`` writes for one geometry file: ``manifest.json``
+(the geometry's name, file and sha256, each machine's kernels), ``<machine>_numba.py`` and
+``<machine>.c`` / ``.h``. Kernels are loaded only with the geometry file they were generated
+from (same sha256). Where they are looked for, in order (``find_kernels``):
+
+1. ``kernels=`` when given: that folder (or ``<that folder>/<geometry stem>/``), nothing else;
+2. the folder beside the geometry file named after it: ``my_machine.toml`` -> ``my_machine/``
+   (where ``gtau generate --geometry my_machine.toml`` writes by default);
+3. the packaged kernels, for a packaged geometry (``gantry_tau``, ``distinct_ce``): package data
+   of an installed gtau (``gtau_runtime/kernels/``) or ``generated/`` of a gtau checkout.
+
+Compiled C libraries and Numba's cache are never written into an installed package: C
+libraries go to ``$GTAU_BUILD``, else ``build/`` of a checkout, else the user cache
+(``$XDG_CACHE_HOME/gtau`` or ``~/.cache/gtau``), named by a hash of their source and flags, so
+a stale library is never loaded. Numba caches compiled kernels next to their module when that
+folder is writable and in its user-wide cache (``~/.cache/numba``, or ``$NUMBA_CACHE_DIR``)
+otherwise.
 """
 
 from __future__ import annotations
@@ -12,6 +25,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -20,28 +34,70 @@ from functools import cache
 from pathlib import Path
 from types import ModuleType
 
-SOURCE_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_GEOMETRY = SOURCE_ROOT / "geometry" / "gantry_tau.toml"
+PACKAGE_DIR = Path(__file__).resolve().parent
+_CHECKOUT = PACKAGE_DIR.parents[1]
 C_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC", "-shared")
-"""Flags of the shared C library: IEEE semantics kept (no fast-math, no FMA contraction), so
-its results match the Numba kernels to rounding."""
+"""Flags of the shared C library: IEEE semantics kept (no fast-math, no FMA contraction). The
+Numba kernels may contract a multiply and an add (``fastmath={"contract"}``), so the two agree
+to rounding, not bit for bit."""
 
 
-def generated_root() -> Path:
-    return Path(os.environ.get("GTAU_GENERATED", SOURCE_ROOT / "generated"))
+def checkout_root() -> Path | None:
+    """The gtau source checkout this runtime runs from (an editable install), or None for an
+    installed package."""
+    if (PACKAGE_DIR / "kernels").is_dir():
+        return None
+    markers = ("pyproject.toml", "generated", "codegen", "geometry")
+    return _CHECKOUT if all((_CHECKOUT / m).exists() for m in markers) else None
+
+
+def packaged_kernels_root() -> Path:
+    """Folder of the packaged kernels (one subfolder per packaged geometry)."""
+    root = checkout_root()
+    return root / "generated" if root is not None else PACKAGE_DIR / "kernels"
+
+
+def packaged_geometry_dir() -> Path:
+    """Folder of the packaged geometry files (``gantry_tau.toml``, ``distinct_ce.toml``)."""
+    root = checkout_root()
+    return root / "geometry" if root is not None else PACKAGE_DIR / "geometry"
+
+
+def packaged_geometry(name: str = "gantry_tau") -> Path:
+    """The packaged geometry file ``name`` (``"gantry_tau"``, the default machine, or
+    ``"distinct_ce"``): a starting point for a geometry file of your own."""
+    path = packaged_geometry_dir() / f"{name}.toml"
+    if not isinstance(name, str) or not path.is_file():
+        known = ", ".join(sorted(p.stem for p in packaged_geometry_dir().glob("*.toml")))
+        raise ValueError(f"name: no packaged geometry {name!r} (packaged: {known})")
+    return path
+
+
+def default_geometry() -> Path:
+    return packaged_geometry_dir() / "gantry_tau.toml"
+
+
+def user_cache_dir() -> Path:
+    """Where gtau writes what it builds at run time (C libraries) outside a checkout."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "gtau"
 
 
 def build_root() -> Path:
-    return Path(os.environ.get("GTAU_BUILD", SOURCE_ROOT / "build"))
+    """``$GTAU_BUILD``, else ``build/`` of the checkout, else the user cache."""
+    if os.environ.get("GTAU_BUILD"):
+        return Path(os.environ["GTAU_BUILD"])
+    root = checkout_root()
+    return root / "build" if root is not None else user_cache_dir()
 
 
 def geometry_path(geometry: str | Path | None) -> Path:
     """The one geometry file a ``geometry=`` argument names: a ``.toml`` path; a path without the
-    suffix (``.../gantry_tau`` means ``.../gantry_tau.toml``); or a bare name of a committed
-    geometry (``"distinct_ce"``: ``geometry/distinct_ce.toml``). Anything else is a ValueError
-    naming what was looked for: kernels are never loaded without their geometry file's hash."""
+    suffix (``.../gantry_tau`` means ``.../gantry_tau.toml``); or a bare name of a packaged
+    geometry (``"distinct_ce"``). Anything else is a ValueError naming what was looked for:
+    kernels are never loaded without their geometry file's hash."""
     if geometry is None:
-        return DEFAULT_GEOMETRY
+        return default_geometry()
     if not isinstance(geometry, (str, os.PathLike)) or not str(geometry):
         raise ValueError(f"geometry: expected a geometry file path, got {geometry!r}")
     path = Path(geometry)
@@ -53,24 +109,100 @@ def geometry_path(geometry: str | Path | None) -> Path:
         return path
     candidates = [path.with_name(path.name + ".toml")]
     if path.parent == Path("."):
-        candidates.append(SOURCE_ROOT / "geometry" / f"{path.name}.toml")
+        candidates.append(packaged_geometry_dir() / f"{path.name}.toml")
     for candidate in candidates:
         if candidate.is_file():
             return candidate
     raise ValueError(f"geometry: no geometry file {path} (looked for {', '.join(str(c) for c in candidates)})")
 
 
-def kernel_folder(geometry: str | Path | None) -> tuple[Path, Path]:
-    """(folder of generated kernels, the geometry file) for a ``geometry=`` argument (see
-    ``geometry_path``); the folder is ``generated/<file stem>``."""
+def sha256_of(geometry_file: Path) -> str:
+    try:
+        return hashlib.sha256(geometry_file.read_bytes()).hexdigest()
+    except OSError as err:
+        raise ValueError(f"geometry: cannot read {geometry_file}: {err.strerror}") from None
+
+
+def beside(geometry_file: Path) -> Path:
+    """The kernel folder beside a geometry file, named after it (``gtau generate``'s default)."""
+    return geometry_file.parent / geometry_file.stem
+
+
+def generate_command(geometry_file: Path, out: Path) -> str:
+    """The ``gtau generate`` command that writes the kernels of ``geometry_file`` into ``out``."""
+    return shlex.join(["gtau", "generate", "--geometry", str(geometry_file), "--out", str(out)])
+
+
+def _manifest_at(folder: Path) -> dict | None:
+    try:
+        return json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _why_not(folder: Path, machine: str | None, digest: str) -> str | None:
+    """Why ``folder`` does not hold ``machine``'s kernels (any machine's when None) for a
+    geometry file of sha256 ``digest``, or None when it does."""
+    manifest = _manifest_at(folder)
+    if manifest is None:
+        return f"{folder}: no kernels (no readable manifest.json)"
+    if manifest.get("geometry", {}).get("sha256") != digest:
+        return f"{folder}: generated from another version of the geometry file (sha256 differs)"
+    if machine is not None and machine not in manifest.get("machines", {}):
+        return f"{folder}: no kernels for {machine} (generated with --machine)"
+    return None
+
+
+def find_kernels(
+    geometry: str | Path | None, machine: str | None = None, kernels: str | Path | None = None
+) -> tuple[Path, Path]:
+    """(kernel folder, geometry file) for ``machine``'s kernels (any machine's when None) of a
+    ``geometry=`` argument (see ``geometry_path``), in the search order of this module's
+    docstring; a ValueError naming where it looked and the ``gtau generate`` command to run when
+    no folder fits."""
     geometry_file = geometry_path(geometry)
-    folder = generated_root() / geometry_file.stem
-    if not (folder / "manifest.json").is_file():
+    digest = sha256_of(geometry_file)
+    if kernels is not None:
+        if not isinstance(kernels, (str, os.PathLike)) or not str(kernels):
+            raise ValueError(f"kernels: expected a kernel folder (a path), got {kernels!r}")
+        given = Path(kernels)
+        nested = given / geometry_file.stem
+        folder = nested if not (given / "manifest.json").exists() and (nested / "manifest.json").exists() else given
+        problem = _why_not(folder, machine, digest)
+        if problem is not None:
+            foreign = given.is_dir() and any(given.iterdir()) and not (given / "manifest.json").exists()
+            command = generate_command(geometry_file, nested if foreign else given)
+            raise ValueError(f"kernels: {problem}, for {geometry_file}; run `{command}`")
+        return folder, geometry_file
+    candidates = list(dict.fromkeys([beside(geometry_file), packaged_kernels_root() / geometry_file.stem]))
+    problems = []
+    for folder in candidates:
+        if folder.is_dir():
+            problem = _why_not(folder, machine, digest)
+            if problem is None:
+                return folder, geometry_file
+            problems.append((folder, problem))
+    root = checkout_root()
+    if root is not None and geometry_file.resolve().parent == (root / "geometry").resolve():
+        command = f"make generate GEOMETRY={geometry_file}"  # a committed geometry, in its checkout
+    else:
+        command = generate_command(geometry_file, beside(geometry_file))
+    changed = [folder for folder, problem in problems if "another version" in problem]
+    if changed:
         raise ValueError(
-            f"geometry: no generated kernels for {geometry_file.name} in {folder}; "
-            f"run `make generate GEOMETRY={geometry_file}`"
+            f"geometry: {geometry_file} has changed since the kernels in {changed[0]} were generated; run `{command}`"
         )
-    return folder, geometry_file
+    looked = "; ".join(problem for _, problem in problems) or f"looked in {', '.join(map(str, candidates))}"
+    what = f" ({machine})" if machine else ""
+    raise ValueError(
+        f"geometry: no generated kernels for {geometry_file.name}{what}: {looked}; "
+        f"run `{command}` (or pass kernels=DIR)"
+    )
+
+
+def kernel_folder(geometry: str | Path | None, kernels: str | Path | None = None) -> tuple[Path, Path]:
+    """(kernel folder, geometry file) of a geometry's kernels, for any of its machines."""
+    return find_kernels(geometry, None, kernels)
 
 
 @cache
@@ -78,24 +210,12 @@ def load_manifest(folder: Path) -> dict:
     return json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
 
 
-def check_geometry_hash(manifest: dict, geometry_file: Path, folder: Path) -> None:
-    """Refuse kernels generated from another version of the geometry file."""
-    try:
-        digest = hashlib.sha256(geometry_file.read_bytes()).hexdigest()
-    except OSError as err:
-        raise ValueError(f"geometry: cannot read {geometry_file}: {err.strerror}") from None
-    if digest != manifest["geometry"]["sha256"]:
-        raise ValueError(
-            f"geometry: {geometry_file} has changed since the kernels in {folder} were generated; "
-            f"run `make generate GEOMETRY={geometry_file}`"
-        )
-
-
 @cache
 def load_numba_module(folder: Path, machine: str) -> ModuleType:
     """Import ``<folder>/<machine>_numba.py`` (its njit functions compile lazily, cached)."""
     path = folder / f"{machine}_numba.py"
-    name = f"gtau_generated_{folder.name}_{machine}"
+    tag = hashlib.sha256(str(folder.resolve()).encode()).hexdigest()[:8]
+    name = f"gtau_generated_{folder.name}_{tag}_{machine}".replace("-", "_").replace(".", "_")
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module

@@ -1,7 +1,8 @@
 """The gtau command line: generation, the kernels on data files, identification, plots.
 
-    gtau generate [--geometry FILE] [--out DIR]     derive and emit the kernels (live stage display)
+    gtau generate [--geometry FILE] [--out DIR]     derive and emit a kernel folder (--machine, --backend)
     gtau check [--geometry FILE ...] [--out DIR]    fail (exit 1) when generated/ is stale
+    gtau build-c [--geometry FILE] [--out DIR]      compile the C kernels (--out: a library to link)
     gtau ik FILE -o OUT                             task poses -> actuator positions
     gtau fk FILE -o OUT                             actuator positions -> task poses
     gtau id FILE -o OUT                             motion -> actuator forces (inverse dynamics)
@@ -41,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from gtau_runtime import _generated
+from gtau_runtime._extras import MissingExtra, require
 from gtau_runtime.tables import FORMATS, atomic_write, check_output, read_columns, vector_columns, write_table
 
 MACHINES = ("gantry3", "gantry5")
@@ -72,7 +74,7 @@ def _machine(args):
     import gtau_runtime as gt
 
     cls = gt.Gantry3 if args.machine == "gantry3" else gt.Gantry5
-    return cls(geometry=args.geometry, backend=args.backend)
+    return cls(geometry=args.geometry, backend=args.backend, kernels=args.kernels)
 
 
 def task_units(dof: int) -> dict[str, str]:
@@ -141,18 +143,10 @@ def write_text(path: str | Path, text: str) -> Path:
 
 # -- generate, check ------------------------------------------------------------------------
 def _codegen():
-    """The build-time pipeline, from the source tree this runtime belongs to."""
-    root = _generated.SOURCE_ROOT
-    if not (root / "codegen" / "generate.py").is_file():
-        raise UsageError(f"gtau generate: the source tree (codegen/, templates/) is not at {root}")
-    if str(root) not in sys.path:
-        sys.path.insert(0, str(root))
-    try:
-        import codegen.generate as generate
-    except ImportError as err:
-        raise UsageError(
-            f"gtau generate: {err.name} is missing: install the codegen extras (pip install -e '.[dev]')"
-        ) from None
+    """The build-time pipeline (``codegen``, installed with ``gtau[codegen]``)."""
+    require("codegen", "gtau generate")
+    import codegen.generate as generate
+
     return generate
 
 
@@ -174,20 +168,39 @@ class StageDisplay:
         self.stream.flush()
 
 
+def _default_kernel_folder(geometry: Path) -> Path:
+    """Where ``gtau generate`` writes without ``--out``: beside the geometry file; for a packaged
+    geometry its folder of packaged kernels in a checkout (``generated/<stem>``), and nothing
+    inside an installed package (a UsageError asking for ``--out``)."""
+    packaged = _generated.packaged_geometry_dir().resolve()
+    if geometry.resolve().parent == packaged:
+        if _generated.checkout_root() is not None:
+            return _generated.packaged_kernels_root() / geometry.stem
+        raise UsageError(
+            f"gtau generate: error: {geometry.name} is a packaged geometry: give --out DIR "
+            "(nothing is written into the installed package), or copy the file and generate beside the copy"
+        )
+    return _generated.beside(geometry)
+
+
 def run_generate(args) -> int:
     """``gtau generate``: derive and emit, with the live stage display and the kernel table."""
     generate = _codegen()
-    geometry = Path(args.geometry) if args.geometry else generate.DEFAULT_GEOMETRY
-    out = Path(args.out) if args.out else generate.DEFAULT_OUT
+    geometry = _generated.geometry_path(args.geometry)
+    out = Path(args.out) if args.out else _default_kernel_folder(geometry)
+    machines = None if args.machine == "all" else [args.machine]
     report = generate.Report(progress=StageDisplay())
     start = time.perf_counter()
-    folder = generate.generate(geometry, out, verbose=False, report=report)
+    folder = generate.generate(geometry, out.parent, verbose=False, report=report, machines=machines, folder=out)
     total = time.perf_counter() - start
     print(f"{'machine':<10s} {'kernel':<30s} {'operations':>10s} {'seconds':>8s}")
     for machine, kernel, operations, seconds in report.rows:
         print(f"{machine:<10s} {kernel:<30s} {operations:>10d} {seconds:>8.2f}")
     kernels, operations = len(report.rows), sum(r[2] for r in report.rows)
     print(f"{'total':<10s} {f'{kernels} kernels':<30s} {operations:>10d} {total:>8.2f}")
+    if args.backend in ("c", "all"):
+        for machine in _generated.load_manifest(folder)["machines"]:
+            print(f"built {_generated.build_c_library(folder, machine)}")
     print(f"generated {folder} from {geometry}")
     return 0
 
@@ -195,10 +208,37 @@ def run_generate(args) -> int:
 def run_check(args) -> int:
     """``gtau check``: 0 when generated/ matches the generator, 1 (with a diff) when stale."""
     generate = _codegen()
+    if not generate.CHECKOUT and not (args.out and args.geometry):
+        raise UsageError("gtau check: error: outside a gtau checkout give --geometry FILE and --out DIR")
     out = Path(args.out) if args.out else generate.DEFAULT_OUT
     paths = [Path(p) for p in args.geometry] if args.geometry else None
     paths = paths or generate.committed_geometries(out, generate.ROOT / "geometry")
     return generate.check(paths, out)
+
+
+def run_build_c(args) -> int:
+    """``gtau build-c``: without ``--out`` the cached shared libraries the runtime's C backend
+    loads; with ``--out DIR`` a C library package (``c_package.build_c_package``) in DIR."""
+    folder, _ = _generated.kernel_folder(args.geometry, args.kernels)
+    machines = None if args.machine == "all" else [args.machine]
+    try:
+        if args.out is None:
+            for machine in machines or _generated.load_manifest(folder)["machines"]:
+                print(f"built {_generated.build_c_library(folder, machine)}")
+            return 0
+        from gtau_runtime.c_package import CompileError, build_c_package
+
+        built = build_c_package(folder, Path(args.out), machines)
+    except CompileError as err:
+        raise ValueError(err.brief()) from None
+    except RuntimeError as err:  # no compiler, or the cached build's compile failed
+        raise ValueError(str(err)) from None
+    geometry = built["geometry"]
+    print(f"built {built['prefix']}: {', '.join(built['machines'])} (geometry {geometry['name']}, {geometry['file']})")
+    for machine, files in built["machines"].items():
+        print(f"  {machine}: {files['header']}, {files['shared']}, {files['static']}, {files['pkgconfig']}")
+    print(f"  CMake: find_package(gantry_tau) with CMAKE_PREFIX_PATH={built['prefix']}")
+    return 0
 
 
 # -- kernels on files -------------------------------------------------------------------------
@@ -455,6 +495,7 @@ def _workspace_on_cluster(m, args) -> int:
         raise UsageError("gtau workspace: error: --workers returns statistics only; leave out -o")
     import logging
 
+    require("dask", "gtau workspace --workers")
     from distributed import Client, LocalCluster
 
     import gtau_runtime.dask as gd
@@ -527,6 +568,7 @@ def _machine_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--machine", choices=MACHINES, default="gantry3", help="3-DOF or 5-DOF (default gantry3)")
     parser.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
     parser.add_argument("--backend", choices=("numba", "c"), default="numba", help="kernel backend (default numba)")
+    parser.add_argument("--kernels", default=None, help="kernel folder (default: searched, see gtau generate)")
 
 
 def _identification_options(parser: argparse.ArgumentParser) -> None:
@@ -556,18 +598,33 @@ def _identification_options(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> Parser:
     """The argument parser of every command."""
     parser = Parser(prog="gtau", description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
-    parser.epilog = "\n".join(__doc__.splitlines()[2:12])
+    parser.epilog = "\n".join(__doc__.splitlines()[2:13])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
-    p = sub.add_parser("generate", help="derive and emit the kernels of a geometry")
-    p.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
-    p.add_argument("--out", default=None, help="output folder (default generated/)")
+    p = sub.add_parser("generate", help="derive and emit the kernels of a geometry into a kernel folder")
+    p.add_argument("--geometry", default=None, help="geometry file (default: the packaged gantry_tau.toml)")
+    p.add_argument(
+        "--out", default=None, help="kernel folder, replaced as a whole (default: beside the geometry file, its name)"
+    )
+    p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to generate (all)")
+    p.add_argument(
+        "--backend", choices=("numba", "c", "all"), default="numba", help="c, all: also build the C library (cached)"
+    )
     p.set_defaults(run=run_generate)
 
     p = sub.add_parser("check", help="exit 1 with a diff when the committed kernels are stale")
     p.add_argument("--geometry", action="append", help="geometry file(s) (default: every geometry/*.toml)")
     p.add_argument("--out", default=None, help="folder of the committed kernels (default generated/)")
     p.set_defaults(run=run_check)
+
+    p = sub.add_parser("build-c", help="compile the C kernels: the runtime's cache, or with --out a library to link")
+    p.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
+    p.add_argument(
+        "--out", default=None, metavar="DIR", help="write a library package (lib/, include/, CMake, pkg-config) to DIR"
+    )
+    p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to build (all)")
+    p.add_argument("--kernels", default=None, help="kernel folder (default: searched, see gtau generate)")
+    p.set_defaults(run=run_build_c)
 
     for name, help_text, run in (
         ("ik", "inverse kinematics: X, Y, Z[, rX, rZ] -> q1..qn, rY", run_ik),
@@ -664,6 +721,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.run(args)
     except UsageError as err:
         print(err, file=sys.stderr)
+        return 2
+    except MissingExtra as err:  # an optional part not installed: the extra to install
+        print(_one_line(args, err), file=sys.stderr)
         return 2
     except ValueError as err:
         print(_one_line(args, err), file=sys.stderr)

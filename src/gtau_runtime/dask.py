@@ -47,6 +47,10 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from gtau_runtime._extras import require
+
+require("dask", "gtau_runtime.dask")
+
 import dask.array as da
 import numpy as np
 

@@ -12,6 +12,7 @@ import os
 import reprlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import NamedTuple
 
@@ -177,18 +178,21 @@ class GantryMachine:
 
     machine: str = ""
 
-    def __init__(self, geometry: str | Path | None = None, backend: str = "numba") -> None:
-        """Load the kernels generated for ``geometry`` (a geometry file; default
-        ``geometry/gantry_tau.toml``) and run them with ``backend``: ``"numba"`` or ``"c"``."""
+    def __init__(
+        self, geometry: str | Path | None = None, backend: str = "numba", kernels: str | Path | None = None
+    ) -> None:
+        """Load the kernels generated for ``geometry`` (a geometry file; default the packaged
+        ``gantry_tau.toml``) and run them with ``backend``: ``"numba"`` or ``"c"``. ``kernels``
+        is the folder ``gtau generate --out`` wrote; without it the kernels are looked for
+        beside the geometry file, then among the packaged ones (``gtau_runtime._generated``)."""
         if not isinstance(backend, str) or backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {reprlib.repr(backend)}")
         if geometry is not None and not isinstance(geometry, (str, os.PathLike)):
             raise ValueError(f"geometry: expected a path to a geometry file, got {_describe(geometry)}")
-        folder, geometry_file = _generated.kernel_folder(geometry)
+        if kernels is not None and not isinstance(kernels, (str, os.PathLike)):
+            raise ValueError(f"kernels: expected a path to a kernel folder, got {_describe(kernels)}")
+        folder, geometry_file = _generated.find_kernels(geometry, self.machine, kernels)
         manifest = _generated.load_manifest(folder)
-        _generated.check_geometry_hash(manifest, geometry_file, folder)
-        if self.machine not in manifest["machines"]:
-            raise ValueError(f"geometry: {folder.name} has no generated kernels for {self.machine}")
         self.folder = folder
         self.geometry_file = geometry_file.resolve() if geometry_file is not None else None
         self.manifest = manifest
@@ -210,12 +214,11 @@ class GantryMachine:
         self._backend = BACKENDS[backend](folder, self.machine, self.model)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(geometry={self.folder.name!r}, backend={self.backend_name!r})"
+        return f"{type(self).__name__}(geometry={self.geometry_file.name!r}, backend={self.backend_name!r})"
 
     def __reduce__(self):
-        """Pickled as (class, geometry, backend): a worker process loads the same kernels."""
-        source = str(self.geometry_file) if self.geometry_file is not None else self.folder.name
-        return (type(self), (source, self.backend_name))
+        """Pickled as (class, geometry, backend, kernels): a worker process loads the same kernels."""
+        return (type(self), (str(self.geometry_file), self.backend_name, str(self.folder)))
 
     @property
     def link_geometry(self) -> dict[str, LinkGeometry]:
@@ -309,6 +312,20 @@ class GantryMachine:
         return self._barycentric
 
     # -- kernels ----------------------------------------------------------------------------
+    @cached_property
+    def _single(self):
+        """The single-sample fast path (``gtau_runtime._serial.SingleSample``) of the Numba
+        backend, None on the others: for one sample of float64 C-contiguous writeable ndarrays
+        with the nominal parameters, the inputs' finiteness, the generated single-sample kernel
+        and its outputs' checks run compiled, in the calling thread; for anything else, or
+        whatever it finds wrong, it returns None and the general path (a batch of one, on the
+        serial loop, see ``_backends.PARALLEL_MIN_SAMPLES``) gives the result or the error."""
+        if self.backend_name != "numba":
+            return None
+        from gtau_runtime import _serial
+
+        return _serial.SingleSample(self._backend.module, self.dof, self.parameter_vector())
+
     def _execute(self, kernel: str, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Run a batch kernel: (outputs, status (N,))."""
         spec = self.model["kernels"][kernel]
@@ -491,6 +508,11 @@ class GantryMachine:
         returns rY and the passive joint angles (``InverseKinematics``). Unreachable poses raise
         a ValueError naming the first one, or with ``errors="mask"`` give NaN rows and the
         result comes with ``ok`` (N,) bool: ``(q, ok)`` or ``(InverseKinematics, ok)``."""
+        if type(errors) is str and errors == "raise" and type(full) is bool and self._single is not None:
+            fast = self._single.inverse_kinematics(x)  # one float64 sample: the serial kernel, checks compiled
+            if fast is not None:
+                q, ry, phi, theta = fast
+                return InverseKinematics(q, float(ry[0]), phi, theta) if full else q
         errors, full = _choice("errors", errors, ("raise", "mask")), _flag("full", full)
         x, single = _as_samples("x", x, self.dof)
         if errors == "raise":
@@ -540,6 +562,10 @@ class GantryMachine:
         ``params`` overrides nominal inertial parameters by name (or gives all of them). With
         ``parameterization="barycentric"`` the parameters are ``barycentric_params`` and Γ is
         evaluated as Φ_b·θ_b by the barycentric regressor kernel."""
+        if params is None and parameterization.__class__ is str and parameterization == "named" and self._single:
+            tau = self._single.inverse_dynamics(x, xd, xdd)  # one float64 sample: see ``_single``
+            if tau is not None:
+                return tau
         if self._parameterization(parameterization) == "barycentric":
             theta = self.parameter_vector(params, parameterization)
             phi = self.regressor(x, xd, xdd, parameterization)
@@ -584,6 +610,10 @@ class GantryMachine:
         """Inertia matrix (N, n, n) at poses x (N, n): task space M(x) (kg, kg·m, kg·m^2), with
         J^T·Γ = M·ẍ + C·ẋ + g (J = dq/dx); ``space="actuator"``: M_q = J^-T·M·J^-1 (kg), with
         Γ = M_q·q̈ + C_q·q̇ + g_q. Symmetric positive definite."""
+        if params is None and type(space) is str and space == "task" and self._single is not None:
+            mass = self._single.mass_matrix(x)  # one float64 sample: see ``_single``
+            if mass is not None:
+                return mass
         if self._space(space):
             return self._dynamics("actuator_dynamics", x, None, params)["mass"]
         return self._dynamics("mass_matrix", x, None, params)["mass"]
@@ -612,6 +642,10 @@ class GantryMachine:
         forces tau (N, n) in N: M·ẍ = J^T·τ − C·ẋ − g. A sample whose M is numerically singular
         (condition number above ``MASS_MATRIX_CONDITION_LIMIT``, e.g. of inconsistent ``params``)
         raises a ValueError: its ẍ would be rounding noise."""
+        if params is None and self._single is not None:
+            xdd = self._single.forward_dynamics(x, xd, tau)  # one float64 sample: see ``_single``
+            if xdd is not None:
+                return xdd
         arrays, single = self._samples_of(("x", "xd", "tau"), (x, xd, tau))
         inputs = {**arrays, "theta": self.parameter_vector(params)}
         mass = self._run("mass_matrix", {"x": inputs["x"], "theta": inputs["theta"]}, "x")["mass"]

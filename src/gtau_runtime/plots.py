@@ -25,7 +25,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gtau_runtime._extras import require
 from gtau_runtime.tables import atomic_write
+
+require("plot", "gtau_runtime.plots")
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

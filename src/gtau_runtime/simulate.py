@@ -67,6 +67,7 @@ class LeftWorkspace(ValueError):
 
 
 _STEPPERS: dict = {}
+_FLOAT64 = np.dtype(np.float64)
 
 
 OUTSIDE = 1 << 20
@@ -232,15 +233,22 @@ def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
     xd = np.empty_like(x)
     tau = np.empty_like(x)
     x[0], xd[0] = x0, xd0
+    # the loop's Python overhead is most of a step's time: times and row views made once, and a
+    # float64 vector of forces (the common case) taken without further checks (the stepper
+    # refuses non-finite ones)
+    times, x_rows, xd_rows, shape = list(t), list(x), list(xd), (n,)
     for k in range(t.size - 1):
-        forces = controller(t[k], x[k].copy(), xd[k].copy())
-        if np.shape(forces) != (n,) or np.iscomplexobj(forces):
-            _checked_forces(forces, t[k], n)  # raises, naming the controller
-        try:
+        forces = controller(times[k], x_rows[k].copy(), xd_rows[k].copy())
+        if type(forces) is np.ndarray and forces.dtype is _FLOAT64 and forces.shape == shape:
             tau[k] = forces
-        except (TypeError, ValueError):
-            _checked_forces(forces, t[k], n)  # not numbers: raises, naming the controller
-            raise
+        else:
+            if np.shape(forces) != shape or np.iscomplexobj(forces):
+                _checked_forces(forces, t[k], n)  # raises, naming the controller
+            try:
+                tau[k] = forces
+            except (TypeError, ValueError):
+                _checked_forces(forces, t[k], n)  # not numbers: raises, naming the controller
+                raise
         status = advance(x, xd, tau, k, theta, h, lower, upper)
         if status == 0:
             continue

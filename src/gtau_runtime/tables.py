@@ -32,6 +32,8 @@ from typing import BinaryIO
 
 import numpy as np
 
+from gtau_runtime._extras import require
+
 FORMATS = (".csv", ".parquet", ".npz")
 _HEADER = re.compile(r"^\s*([^\[\]]+?)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
 
@@ -73,6 +75,7 @@ def read_table(path: str | Path) -> dict[str, tuple[np.ndarray, str | None]]:
         raise ValueError(f"{path}: cannot be read: {err.strerror or err}") from None
     if kind == ".npz":
         return _read_npz(path)
+    require_io(kind)
     import pandas as pd
 
     try:
@@ -234,7 +237,16 @@ def check_output(path: str | Path, formats: tuple[str, ...] | None = FORMATS) ->
             raise ValueError(f"{path}: directory {parent} is not writable")
     except OSError as err:  # e.g. a path longer than the system allows
         raise ValueError(f"{path}: cannot be written: {err.strerror or err}") from None
+    if formats is FORMATS:
+        require_io(path.suffix.lower())
     return path
+
+
+def require_io(kind: str) -> None:
+    """``MissingExtra`` naming ``gtau[io]`` when a CSV (pandas) or Parquet (pandas, pyarrow)
+    file cannot be read or written here; NPZ needs only numpy."""
+    if kind in (".csv", ".parquet"):
+        require("io", f"{kind[1:].upper()} files", ("pandas",) if kind == ".csv" else ("pandas", "pyarrow"))
 
 
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
@@ -262,6 +274,7 @@ def _write(stream: BinaryIO, kind: str, names, arrays, units: Mapping[str, str])
     if kind == ".npz":
         np.savez(stream, **dict(zip(names, arrays)))
         return
+    require_io(kind)
     import pandas as pd
 
     frame = pd.DataFrame({f"{n} [{units[n]}]": a for n, a in zip(names, arrays)})

@@ -16,6 +16,10 @@ actuator masses ma1..ma_n) or the barycentric ones (ten per rigid body, no symme
 the actuator masses).
 """
 
+from gtau_runtime._extras import require
+
+require("identify", "gtau_runtime.identification")
+
 from gtau_runtime.identification import excitation
 from gtau_runtime.identification.base import BaseParameters, base_parameters
 from gtau_runtime.identification.data import CUTOFF_HZ, Experiment, load_experiment, settling_samples
