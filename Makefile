@@ -51,9 +51,11 @@ identify-demo: venv
 sim-demo: venv
 	$(PY) examples/sim_demo.py
 
+## lint: ruff (lint and format) on all the Python, then mypy on codegen/ and src/ (configured in pyproject.toml)
 lint: venv
 	$(PY) -m ruff check codegen src tests bench examples
 	$(PY) -m ruff format --check codegen src tests bench examples
+	$(PY) -m mypy
 
 clean:
 	rm -rf build .pytest_cache

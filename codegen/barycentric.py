@@ -79,10 +79,10 @@ def from_named(geometry: Geometry, five_dof: bool) -> sp.Matrix:
     matrix = sp.zeros(len(names), len(named))
     for name in actuator_parameters(5 if five_dof else 3):
         matrix[row[name], column[name]] = 1
-    for field, named in (("m", "mp"), ("mx", "mpcx"), ("my", "mpcy"), ("mz", "mpcz")):
-        matrix[row[f"{PLATFORM}_{field}"], column[named]] = 1
-    for field, named in (("Ixx", "Ipxx"), ("Iyy", "Ipyy"), ("Izz", "Ipzz")):
-        matrix[row[f"{PLATFORM}_{field}"], column[named]] = 1
+    for field, parameter in (("m", "mp"), ("mx", "mpcx"), ("my", "mpcy"), ("mz", "mpcz")):
+        matrix[row[f"{PLATFORM}_{field}"], column[parameter]] = 1
+    for field, parameter in (("Ixx", "Ipxx"), ("Iyy", "Ipyy"), ("Izz", "Ipzz")):
+        matrix[row[f"{PLATFORM}_{field}"], column[parameter]] = 1
     for link in LINK_TRACKS:
         body = link_body(link, "tube") if five_dof and link in TELESCOPIC_LINKS else link
         mass, ixx, iyy, izz = geometry.links[link].body_parameters

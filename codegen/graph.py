@@ -63,7 +63,7 @@ GUARD_CONDITIONS = {
 }
 """Condition -> the test that must hold (in C and Python alike); ``found`` rejects NaN;
 ``at_most`` compares with the guard's ``bound``."""
-CONSTANT_CHECKS = {
+CONSTANT_CHECKS: dict[str, Callable[..., bool]] = {
     "nonnegative": lambda v: v >= 0.0,
     "positive": lambda v: v > 0.0,
     "negative": lambda v: v < 0.0,

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import sympy as sp
+
+if TYPE_CHECKING:
+    from codegen.graph import Graph
 
 
 @dataclass(frozen=True)
@@ -43,5 +47,5 @@ class KernelSpec:
     outputs: tuple[Argument, ...]
     batch_shared: tuple[str, ...] = ()
     """Inputs shared by all samples of a batch call (the inertial parameters)."""
-    graph: object = field(default=None, compare=False)
-    """The graph the outputs live in, when not the machine model's (``codegen.graph.Graph``)."""
+    graph: Graph | None = field(default=None, compare=False)
+    """The graph the outputs live in, when not the machine model's."""

@@ -45,7 +45,7 @@ def lu_factor(graph: Graph, name: str, matrix: sp.Matrix, message: str) -> LUFac
 def lu_solve(graph: Graph, factors: LUFactors, rhs: sp.Matrix, name: str) -> sp.Matrix:
     """``x`` with ``L·U·x = rhs`` by forward and back substitution (nodes ``name_i``)."""
     n = factors.n
-    y = []
+    y: list[sp.Expr] = []
     for i in range(n):
         y.append(
             graph.define(f"{name}_fwd_{i}", rhs[i] - sum((factors.lower[i][p] * y[p] for p in range(i)), sp.S.Zero))

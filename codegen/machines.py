@@ -37,7 +37,7 @@ from codegen.platform import (
     platform_angular_velocity,
     platform_wrench,
 )
-from codegen.rates import leg_accelerations, leg_rates
+from codegen.rates import LegMotion, leg_accelerations, leg_rates
 from codegen.standard_form import actuator_form, forward_dynamics, standard_form
 
 LINKS = tuple(LINK_TRACKS)
@@ -141,12 +141,13 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
 
     omega = platform_angular_velocity(model, pose.angles)
     order = sorted(LINKS, key=lambda k: k in telescopic)  # stiff legs first: they carry the carriages
-    rates, turning = {}, {}
+    rates: dict[str, sp.Matrix] = {}
+    turning: dict[str, sp.Matrix] = {}
     for k in order:
         carriage = rates[DEFINING_LINK[links[k].track]] if k in telescopic else None
         rates[k], turning[k] = leg_rates(model, legs[k], inv_leg_jac[k], omega, carriage)
     alpha = platform_angular_acceleration(model, omega)
-    motion = {}
+    motion: dict[str, LegMotion] = {}
     for k in order:
         carriage = motion[DEFINING_LINK[links[k].track]] if k in telescopic else None
         motion[k] = leg_accelerations(model, legs[k], inv_leg_jac[k], rates[k], turning[k], omega, alpha, carriage)

@@ -47,6 +47,8 @@ def leg_rates(
         turning = g.define_xyz(f"w_x_r_{name}", omega.cross(leg.offset))
         pd = g.define_xyz(f"p_{name}", sp.Matrix(model.xd[:3]) + turning, suffix="_dot")
         if leg.telescopic:
+            if carriage is None:
+                raise ValueError(f"telescopic leg {name} needs the rates of its carriage")
             relative = inverse_leg_jacobian * (pd - sp.Matrix([carriage[0], 0, 0]))
             solved = [g.define(f"{v}_dot_{name}", relative[i]) for i, v in enumerate(names[1:])]
             return sp.Matrix([carriage[0], *solved]), turning
@@ -74,6 +76,8 @@ def leg_accelerations(
         subs = leg_substitution(leg) | dict(zip(kin.coordinates.qd, rates))
         product = g.define_xyz(f"velocity_product_{name}", kin.velocity_product.xreplace(subs))
         if leg.telescopic:
+            if carriage is None:
+                raise ValueError(f"telescopic leg {name} needs the motion of its carriage")
             relative = inverse_leg_jacobian * (pdd - product - sp.Matrix([carriage.accelerations[0], 0, 0]))
             solved = [g.define(f"{v}_ddot_{name}", relative[i]) for i, v in enumerate(names[1:])]
             accelerations = sp.Matrix([carriage.accelerations[0], *solved])

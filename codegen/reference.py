@@ -48,7 +48,7 @@ def lambdify_kernel(machine: Machine, kernel: str) -> Callable[..., dict[str, np
 
     def evaluate(**inputs: np.ndarray) -> dict[str, np.ndarray]:
         n = next(np.shape(inputs[a.name])[0] for a in spec.inputs if a.name not in spec.batch_shared)
-        columns = []
+        columns: list[np.ndarray] = []
         for arg in spec.inputs:
             value = np.asarray(inputs[arg.name], dtype=np.float64)
             if arg.name in spec.batch_shared:

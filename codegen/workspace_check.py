@@ -65,6 +65,8 @@ def check_workspace(machine: str, numba_source: str, geometry: Geometry, dof: in
         path.write_text(numba_source, encoding="utf-8")
         name = f"gtau_workspace_check_{machine}"
         spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:  # only for a path that is not a Python source file
+            raise ImportError(f"cannot import {path}")
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
-from conftest import random_motion, random_parameters, workspace_poses
+from helpers import random_motion, random_parameters, workspace_poses
 
 from codegen.reference import lambdify_kernel
 

@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import DEFAULT_GEOMETRY, random_motion
+from helpers import DEFAULT_GEOMETRY, random_motion
 
 import gtau_runtime as gt
 

@@ -20,7 +20,7 @@ try:  # tests/ is on sys.path under pytest's default (prepend) import mode
 except ImportError:  # run from the repository root, or tests/ is a package
     from tests.reference import mechanics as mech
 
-from conftest import random_motion
+from helpers import random_motion
 
 TOLERANCE = 1e-7  # power balance, as in test_power_balance
 H = 2e-3

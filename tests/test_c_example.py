@@ -7,7 +7,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from helpers import ROOT
 
 GENERATED = ROOT / "generated" / "gantry_tau"
 

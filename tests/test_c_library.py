@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DEFAULT_GEOMETRY, ROOT, random_motion
+from helpers import DEFAULT_GEOMETRY, ROOT, random_motion
 
 import gtau_runtime
 from gtau_runtime import cli

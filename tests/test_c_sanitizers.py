@@ -17,7 +17,7 @@ import subprocess
 from math import prod
 
 import pytest
-from conftest import ROOT
+from helpers import ROOT
 
 SAMPLES = 7
 VALUES = "0.5, 1.0, 0.3, 1.0, 0.05, -0.05, NAN, INFINITY, -INFINITY, 1e308, -1e308, 4.9e-324, -0.0, 0.0, 1e-300, 2.0"

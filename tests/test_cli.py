@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, workspace_poses
+from helpers import ROOT, workspace_poses
 
 import gtau_runtime as gt
 from gtau_runtime import cli, tables

@@ -19,7 +19,7 @@ da = pytest.importorskip("dask.array")
 distributed = pytest.importorskip("distributed")
 gd = pytest.importorskip("gtau_runtime.dask")
 
-from conftest import random_motion, workspace_poses  # noqa: E402
+from helpers import random_motion, workspace_poses  # noqa: E402
 
 N = 12_000
 WIDE_BOX = {"x": (-0.5, 2.5), "y": (-0.5, 1.0), "z": (0.3, 1.8)}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
-from conftest import geometry_file, random_parameters, workspace_poses
+from helpers import geometry_file, random_parameters, workspace_poses
 
 import gtau_runtime as gt
 

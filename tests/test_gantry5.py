@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.polynomial.polynomial as npoly
 import pytest
-from conftest import geometry_file, random_motion, random_parameters, workspace_poses
+from helpers import geometry_file, random_motion, random_parameters, workspace_poses
 
 import gtau_runtime as gt
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from conftest import DEFAULT_GEOMETRY
+from helpers import DEFAULT_GEOMETRY
 
 from codegen.geometry import GeometryError, closed_form_violations, load_geometry, pair_violations, parse_geometry
 from codegen.machines import derive_gantry3, derive_gantry5

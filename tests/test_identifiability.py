@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_motion
+from helpers import random_motion
 
 from gtau_runtime.identification import base_parameters
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import workspace_poses
+from helpers import workspace_poses
 from test_kinematics import _geometry, link_points
 
 STEP = 1e-6

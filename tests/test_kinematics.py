@@ -5,7 +5,7 @@ from __future__ import annotations
 import tomllib
 
 import numpy as np
-from conftest import DEFAULT_GEOMETRY, workspace_poses
+from helpers import DEFAULT_GEOMETRY, workspace_poses
 
 
 def _geometry(machine=None) -> dict:

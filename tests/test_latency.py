@@ -10,7 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from conftest import ROOT, random_motion, random_parameters, workspace_poses
+from helpers import ROOT, random_motion, random_parameters, workspace_poses
 
 import gtau_runtime as gt
 from gtau_runtime import _serial

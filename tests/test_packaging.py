@@ -20,7 +20,7 @@ import venv
 from pathlib import Path
 
 import pytest
-from conftest import DEFAULT_GEOMETRY, ROOT, random_motion
+from helpers import DEFAULT_GEOMETRY, ROOT, random_motion
 
 import gtau_runtime as gt
 from gtau_runtime import _generated

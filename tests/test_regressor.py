@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_motion, random_parameters
+from helpers import random_motion, random_parameters
 
 
 def test_regressor_times_theta_is_inverse_dynamics(machine):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_motion, random_parameters
+from helpers import random_motion, random_parameters
 
 from gtau_runtime import identification as gid
 

@@ -92,13 +92,15 @@ def kernel_context(kernel: LoweredKernel, printer) -> KernelContext:
     batched = [n for n in names if n not in spec.batch_shared]
     sizes = {a["name"]: a["size"] for a in args}
     c_parameters = [f"{'const ' if a['direction'] == 'in' else ''}double *GTAU_RESTRICT {a['name']}" for a in args]
-    statements = []
+    statements: list[dict[str, object]] = []
     for st in kernel.statements:
         if st.kind == "stage":
             statements.append({"kind": "stage", "target": st.target})
         elif st.kind == "assign":
             statements.append({"kind": "assign", "target": st.target, "code": printer.doprint(st.expr)})
         else:
+            if st.guard is None:
+                raise ValueError(f"guard statement {st.target!r} of {spec.name} carries no guard")
             statements.append({"kind": "guard", "target": st.target, "test": st.guard.test, "code": st.guard.code})
     return KernelContext(
         name=spec.name,

@@ -8,10 +8,18 @@ the Numba and C kernels evaluate the same operations in the same order.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.pycode import PythonCodePrinter
+
+if TYPE_CHECKING:
+    # to the checker the mixin is a code printer (it calls ``_print`` and the printer's
+    # ``parenthesize``); at run time it is a plain mixin placed before the printer class
+    from sympy.printing.codeprinter import CodePrinter as _PrinterBase
+else:
+    _PrinterBase = object
 
 
 def float_literal(value: sp.Expr) -> str:
@@ -27,7 +35,7 @@ def float_literal(value: sp.Expr) -> str:
     return text
 
 
-class _ExactMathMixin:
+class _ExactMathMixin(_PrinterBase):
     """Shared printing rules; ``_sqrt`` names the square root of the target language."""
 
     _sqrt = "sqrt"

@@ -7,6 +7,7 @@ Both backends take the kernel's arguments in manifest order as C-contiguous floa
 from __future__ import annotations
 
 import ctypes
+from abc import ABC, abstractmethod
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,26 @@ it the serial loop costs at most a few µs, and it never waits for the pool, whi
 machine may take ~8 ms to wake for a call of any size."""
 
 
-class NumbaBackend:
+class Backend(ABC):
+    """What the machines call: a backend loads the kernels of ``machine`` in ``folder`` (its
+    ``manifest`` entry describes them) and runs them over batches."""
+
+    name: str
+
+    @abstractmethod
+    def __init__(self, folder: Path, machine: str, manifest: dict) -> None: ...
+
+    @abstractmethod
+    def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
+        """Batch kernel ``kernel`` over ``arrays`` (inputs, then outputs, in manifest order)."""
+
+    @abstractmethod
+    def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
+        """Forward-kinematics function ``function`` (``forward_kinematics`` or a joint-space
+        composite) over ``arrays`` (inputs, the pose, outputs), warm-started when ``warm``."""
+
+
+class NumbaBackend(Backend):
     """Batch calls into ``<machine>_numba.py``: ``prange`` over samples from
     ``PARALLEL_MIN_SAMPLES`` on, a plain loop in the calling thread below (one sample included)."""
 
@@ -61,7 +81,7 @@ class NumbaBackend:
         (serial or getattr(self.module, f"{function}_batch"))(*arrays, status, warm)
 
 
-class CBackend:
+class CBackend(Backend):
     """Batch calls into the C library, compiled on first use (``make generate`` prebuilds it)."""
 
     name = "c"
@@ -97,4 +117,4 @@ class CBackend:
         self._batch[kernel](status.shape[0], *pointers, status.ctypes.data_as(_INT_P))
 
 
-BACKENDS = {"numba": NumbaBackend, "c": CBackend}
+BACKENDS: dict[str, type[Backend]] = {"numba": NumbaBackend, "c": CBackend}

@@ -217,6 +217,8 @@ def load_numba_module(folder: Path, machine: str) -> ModuleType:
     tag = hashlib.sha256(str(folder.resolve()).encode()).hexdigest()[:8]
     name = f"gtau_generated_{folder.name}_{tag}_{machine}".replace("-", "_").replace(".", "_")
     spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:  # only for a path that is not a Python source file
+        raise ImportError(f"cannot import {path}")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)

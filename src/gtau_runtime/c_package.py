@@ -48,7 +48,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from gtau_runtime import __version__, _generated
 
@@ -281,12 +281,13 @@ def _run_parallel(jobs: list[tuple[str, Path, list[str]]]) -> None:
         workers = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
         workers = max(1, os.cpu_count() or 1)
-    pending, running = list(jobs), []
+    pending = list(jobs)
+    running: list[tuple[subprocess.Popen[str], IO[str], str, Path, list[str]]] = []  # (process, log, job)
     try:
         while pending or running:
             while pending and len(running) < workers:
                 action, file, command = pending.pop(0)
-                log = tempfile.TemporaryFile(mode="w+", errors="replace")
+                log: IO[str] = tempfile.TemporaryFile(mode="w+", errors="replace")
                 try:
                     process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, text=True)
                 except OSError as err:

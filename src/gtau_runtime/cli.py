@@ -38,12 +38,16 @@ import sys
 import time
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gtau_runtime import _generated
 from gtau_runtime._extras import MissingExtra, require
 from gtau_runtime.tables import FORMATS, atomic_write, check_output, read_columns, vector_columns, write_table
+
+if TYPE_CHECKING:  # the identification extra is imported by the commands that use it
+    from gtau_runtime.identification.excitation import ExcitationRun, FourierTrajectory
 
 MACHINES = ("gantry3", "gantry5")
 WORKSPACE_MAX_POINTS = 2_000_000
@@ -399,6 +403,7 @@ def run_excite(args) -> int:
         progress=progress,
     )
     print(f"scaled condition number of the base regressor: {trajectory.condition:.1f}")
+    motion: FourierTrajectory | ExcitationRun
     if args.periods is None and args.ramp is None:
         motion = trajectory
         t = np.arange(0.0, trajectory.period, 1.0 / args.rate)
@@ -439,7 +444,7 @@ def workspace_grid(m, resolution: int, bounds: dict | None = None, rx: float = 0
     search = m.model["forward_kinematics"]["search_bounds"]
     box = {axis: tuple(search[i]) for i, axis in enumerate("xyz")}
     box.update(bounds or {})
-    axes = [np.linspace(*box[a], resolution) for a in "xyz"]
+    axes = [np.linspace(low, high, resolution) for low, high in (box[a] for a in "xyz")]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     if m.dof == 5:
         grid = np.column_stack([grid, np.full(len(grid), rx), np.full(len(grid), rz)])

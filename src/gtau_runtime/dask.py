@@ -45,7 +45,7 @@ import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 from gtau_runtime._extras import require
 
@@ -416,7 +416,8 @@ def workspace_statistics(
     x = np.asarray(x, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.float64)
     _, ok = machine.inverse_kinematics(x, errors="mask")
-    kappa = machine.condition_number(x)
+    # an array for poses (N, n) (a float only for a single pose, which the checker cannot tell apart)
+    kappa = cast(np.ndarray, machine.condition_number(x))
     finite = np.isfinite(kappa)
     log_kappa = np.log10(kappa[finite])
     nothing = np.full(machine.dof, np.nan)

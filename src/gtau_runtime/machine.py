@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import NamedTuple
+from typing import Literal, NamedTuple, overload
 
 import numpy as np
 
@@ -30,7 +30,7 @@ class InverseKinematics(NamedTuple):
     """
 
     q: np.ndarray
-    rY: np.ndarray
+    rY: np.ndarray | float
     phi: np.ndarray
     theta: np.ndarray
 
@@ -53,11 +53,11 @@ class ForwardKinematics(NamedTuple):
     """
 
     x: np.ndarray
-    rY: np.ndarray
+    rY: np.ndarray | float
     residual: np.ndarray
-    iterations: np.ndarray
-    ok: np.ndarray
-    ambiguous: np.ndarray
+    iterations: np.ndarray | int
+    ok: np.ndarray | bool
+    ambiguous: np.ndarray | bool
 
 
 class LinkGeometry(NamedTuple):
@@ -396,9 +396,24 @@ class GantryMachine:
         self._backend.run_solver(function, [*inputs, pose, *outputs.values()], status, warm_start)
         return pose, status
 
+    @overload
+    def forward_kinematics(
+        self, q, full: Literal[False] = False, errors: Literal["raise"] = "raise", warm_start: bool = True, guess=None
+    ) -> np.ndarray: ...
+
+    @overload
+    def forward_kinematics(
+        self, q, full: Literal[True], errors: str = "raise", warm_start: bool = True, guess=None
+    ) -> ForwardKinematics: ...
+
+    @overload
     def forward_kinematics(
         self, q, full: bool = False, errors: str = "raise", warm_start: bool = True, guess=None
-    ) -> np.ndarray | tuple[np.ndarray, np.ndarray] | ForwardKinematics:
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray | bool] | ForwardKinematics: ...
+
+    def forward_kinematics(
+        self, q, full: bool = False, errors: str = "raise", warm_start: bool = True, guess=None
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray | bool] | ForwardKinematics:
         """Task coordinates x (N, n) in m, rad of actuator positions q (N, n) in m.
 
         Damped Newton on the six loop-closure constraints (eq. 4.1) inside the kernel; every
@@ -429,23 +444,15 @@ class GantryMachine:
             self._failure("q", status, q)
         ok = status == 0
         x = np.ascontiguousarray(pose[:, : self.dof])
-        result = ForwardKinematics(
-            x,
-            pose[:, -1].copy(),
-            outputs["residual"],
-            outputs["iterations"][:, 0].astype(np.int64),
-            ok,
-            outputs["ambiguous"][:, 0] != 0.0,
-        )
+        ry = pose[:, -1].copy()
+        iterations = outputs["iterations"][:, 0].astype(np.int64)
+        ambiguous = outputs["ambiguous"][:, 0] != 0.0
         if single:
             result = ForwardKinematics(
-                result.x[0],
-                float(result.rY[0]),
-                result.residual[0],
-                int(result.iterations[0]),
-                bool(ok[0]),
-                bool(result.ambiguous[0]),
+                x[0], float(ry[0]), outputs["residual"][0], int(iterations[0]), bool(ok[0]), bool(ambiguous[0])
             )
+        else:
+            result = ForwardKinematics(x, ry, outputs["residual"], iterations, ok, ambiguous)
         if full:
             return result
         return (result.x, result.ok) if errors == "mask" else result.x
@@ -468,8 +475,9 @@ class GantryMachine:
         inputs, single = self._joint_motion(q, qd, qdd)
         x = self.forward_kinematics(inputs["q"], warm_start=warm_start)
         out = self._run("joint_motion", {"x": x, "qd": inputs["qd"], "qdd": inputs["qdd"]}, "q")
-        result = (x, out["xd"], out["xdd"])
-        return tuple(r[0] for r in result) if single else result
+        if single:
+            return x[0], out["xd"][0], out["xdd"][0]
+        return x, out["xd"], out["xdd"]
 
     def _joint_composite(self, composite: str, inputs: dict, extra: dict, warm_start: bool) -> np.ndarray:
         entry = self.model["forward_kinematics"]["composites"][composite]
@@ -520,12 +528,15 @@ class GantryMachine:
             ok = np.ones(x.shape[0], dtype=bool)
         else:
             out, ok = self._run_masked("ik", {"x": x})
-        result = InverseKinematics(out["q"], out["ry"][:, 0], out["phi"], out["theta"])
+        q, ry, phi, theta = out["q"], out["ry"][:, 0], out["phi"], out["theta"]
+        found: np.ndarray | bool = ok
         if single:
-            result = InverseKinematics(result.q[0], float(result.rY[0]), result.phi[0], result.theta[0])
-            ok = bool(ok[0])
+            result = InverseKinematics(q[0], float(ry[0]), phi[0], theta[0])
+            found = bool(ok[0])
+        else:
+            result = InverseKinematics(q, ry, phi, theta)
         value = result if full else result.q
-        return (value, ok) if errors == "mask" else value
+        return (value, found) if errors == "mask" else value
 
     def _run_masked(self, kernel: str, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Run ``kernel``; failed or non-finite samples become NaN rows, ``ok`` marks the rest."""
@@ -545,7 +556,7 @@ class GantryMachine:
             out = {k: v[0] for k, v in out.items()}
         return Jacobians(**out)
 
-    def condition_number(self, x) -> np.ndarray:
+    def condition_number(self, x) -> np.ndarray | float:
         """2-norm condition number of the robot Jacobian dx/dq (N,) at poses x (N, n); NaN where
         the pose is unreachable. (Mixed units on the 5-DOF machine: m and rad.)"""
         x, single = _as_samples("x", x, self.dof)

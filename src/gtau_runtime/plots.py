@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -33,6 +33,7 @@ require("plot", "gtau_runtime.plots")
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d import Axes3D
 
     from gtau_runtime.identification import IdentificationResult
     from gtau_runtime.machine import GantryMachine
@@ -274,7 +275,9 @@ def workspace(
     horizontal, vertical, fixed = _plane_axes(plane)
     h, v, x = _section_grid(machine, plane, at, resolution, bounds, rx, rz)
     at = float(x[0, 0, AXES.index(fixed)])
-    condition = np.ma.masked_invalid(machine.condition_number(x.reshape(-1, x.shape[-1])).reshape(x.shape[:2]))
+    # poses (N, n) give an array (a float only for a single pose, which the checker cannot tell apart)
+    kappa = cast(np.ndarray, machine.condition_number(x.reshape(-1, x.shape[-1])))
+    condition = np.ma.masked_invalid(kappa.reshape(x.shape[:2]))
     if condition.count() == 0:
         raise ValueError(f"at: no reachable pose in the {plane} section at {fixed.upper()} = {at:g} m")
     from matplotlib import colormaps
@@ -521,7 +524,8 @@ def machine(m: GantryMachine, x, ax: Axes | None = None) -> Figure:
     _set_box(ax, np.array([*carriage.values(), *platform.values(), *track_ends]))
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_zlabel("Z [m]")
+    # ``ax`` is a 3-D axes (checked by its name above, or made so): the checker knows it as ``Axes``
+    cast("Axes3D", ax).set_zlabel("Z [m]")
     pose = ", ".join(f"{c} = {v:.3g}" for c, v in zip(m.coordinates, x))
     ax.set_title(f"{type(m).__name__} at {pose}")
     return ax.figure.figure

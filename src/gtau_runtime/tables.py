@@ -249,7 +249,7 @@ def require_io(kind: str) -> None:
         require("io", f"{kind[1:].upper()} files", ("pandas",) if kind == ".csv" else ("pandas", "pyarrow"))
 
 
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> Path:
     """Call ``write(stream)`` on a new temporary file next to ``path`` (binary; permissions by the
     umask), then rename it over ``path``. On any failure the temporary file is removed and an
     existing ``path`` stays as it was. The directory must exist (``check_output``, any suffix);

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 ZERO_TOLERANCE = 1e-12
@@ -76,7 +77,7 @@ class BaseParameters:
             out.append(" ".join(terms))
         return out
 
-    def values(self, theta: np.ndarray) -> np.ndarray:
+    def values(self, theta: npt.ArrayLike) -> np.ndarray:
         """Base parameter values θ_b of a full parameter vector θ (P,)."""
         theta = np.asarray(theta, dtype=float)
         return theta[list(self.base)] + self.combination @ theta[list(self.dependent)]

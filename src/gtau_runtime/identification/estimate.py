@@ -57,7 +57,9 @@ POOR_STD = 10.0
 """%σ from which the report calls a base parameter not identifiable from the data at hand."""
 MIN_MASS = 1e-6
 """kg: the physically consistent estimate keeps every mass at least this."""
-BODIES = {
+Body = tuple[str, tuple[str, ...] | None, tuple[str, ...]]
+"""(mass, first moments or None, inertia) parameter names of one rigid body."""
+BODIES: dict[str, Body] = {
     "platform": ("mp", ("mpcx", "mpcy", "mpcz"), ("Ipxx", "Ipyy", "Ipzz")),
     "short links": ("ms", None, ("Isxx", "Isyy", "Iszz")),
     "long links": ("ml", None, ("Ilxx", "Ilyy", "Ilzz")),
@@ -68,14 +70,14 @@ diagonal inertia)."""
 BARYCENTRIC_INERTIA = ("Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
 
 
-def bodies(names) -> dict[str, tuple[str, tuple[str, ...] | None, tuple[str, ...]]]:
+def bodies(names) -> dict[str, Body]:
     """The rigid bodies among parameter ``names``: ``BODIES`` for the named parameters; for the
     barycentric ones every ``{body}_m`` with its first moments and full inertia (``Ixx, Ixy, Ixz,
     Iyy, Iyz, Izz``, about the body frame's origin)."""
     names = set(names)
     if "mp" in names:
         return BODIES
-    out = {}
+    out: dict[str, Body] = {}
     for name in sorted(n for n in names if n.endswith("_m")):
         body = name[: -len("_m")]
         out[body] = (
@@ -133,7 +135,8 @@ def _structural_rows(model, kind: str, rng: np.random.Generator, samples: int, n
     """Random motion of one kind of run, its regressor arranged as ``names``."""
     if kind == "connected":
         axes = ("x", "y", "z", "rx", "rz")[: model.dof]
-        x = np.column_stack([rng.uniform(*model.workspace[a], samples) for a in axes])
+        bounds = [model.workspace[a] for a in axes]
+        x = np.column_stack([rng.uniform(low, high, samples) for low, high in bounds])
         xd = 0.5 * rng.standard_normal(x.shape)
         xdd = 5.0 * rng.standard_normal(x.shape)
         qd = np.einsum("nij,nj->ni", model.jacobians(x).inverse_robot, xd)
@@ -351,7 +354,7 @@ class IdentificationResult:
                 f"| {expression} | {parameter_unit(name)} | {nominal[k]:.6g} | {self.base_values[k]:.6g} | {deviation} "
                 f"| {self.base_std[k]:.3g} | {percent} | {status} |"
             )
-            if truth:
+            if true_base is not None:  # (there are true values)
                 error = (
                     f"{100.0 * (self.base_values[k] - true_base[k]) / abs(true_base[k]):+.2f}"
                     if true_base[k] != 0

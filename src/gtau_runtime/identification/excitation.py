@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
@@ -44,6 +45,9 @@ from gtau_runtime.identification.base import BaseParameters
 from gtau_runtime.identification.estimate import structural_base
 from gtau_runtime.identification.regression import friction_columns, friction_terms
 from gtau_runtime.identification.synthetic import actuator_motion
+
+if TYPE_CHECKING:
+    from gtau_runtime.machine import GantryMachine
 
 AXES = ("x", "y", "z", "rx", "rz")
 FINE = 10
@@ -106,7 +110,7 @@ class FourierTrajectory:
     ``acceleration`` (n,) and ``box`` (n, 2) are the limits it was designed for (``optimize``
     fills them in; ``run`` keeps its ramps within them)."""
 
-    model: object
+    model: GantryMachine
     centre: np.ndarray
     coefficients: np.ndarray
     period: float
@@ -454,7 +458,8 @@ def _numba_threads(count: int | None):
     """Run the Numba kernels of this thread on ``count`` threads (None: as configured)."""
     previous = numba.get_num_threads()
     if count is not None:
-        numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
+        # NUMBA_NUM_THREADS is set from the environment when numba.config loads: not in its types
+        numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     try:
         yield
     finally:

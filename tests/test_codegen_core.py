@@ -1,0 +1,177 @@
+"""The codegen core on small graphs, without a machine derivation: the graph (derivatives
+against ``sympy.diff``, hash-consing, reuse of roots, creation order, guards), lowering (loads,
+stages, guards after their node, stores, missing inputs) and the printers (golden text).
+
+Each test builds a graph of a few nodes, so it costs milliseconds: the emitter's behaviour is
+checked here, the machines' derivations elsewhere."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from codegen.emit.lower import lower
+from codegen.emit.printers import CPrinter, NumbaPrinter, float_literal
+from codegen.graph import Graph, Tangent
+from codegen.kernel import Argument, KernelSpec
+
+
+def small_graph() -> tuple[Graph, sp.Symbol, sp.Symbol, dict[str, sp.Expr]]:
+    """Leaves x, y; nodes over two stages, with a square root, a reciprocal and a guard."""
+    graph = Graph()
+    with graph.stage("inputs"):
+        x, y = graph.leaf("x"), graph.leaf("y")
+    with graph.stage("first"):
+        a = graph.define("a", x * y + 2)
+        r = graph.define("r", sp.sqrt(a + x**2), guard=("positive", "r must be positive"))
+    with graph.stage("second"):
+        c = graph.define("c", sp.sin(r) * a + r / (y**2 + 1))
+    return graph, x, y, {"a": a, "r": r, "c": c}
+
+
+def _values(expr: sp.Expr, x: sp.Symbol, y: sp.Symbol, points: np.ndarray) -> np.ndarray:
+    return np.array([float(expr.subs({x: px, y: py})) for px, py in points])
+
+
+def test_derivatives_on_the_graph_equal_sympy_diff():
+    """First and second partial derivatives and a directional one, taken node by node on the
+    graph, inlined, equal ``sympy.diff`` of the inlined expression at random points."""
+    graph, x, y, nodes = small_graph()
+    c_inline = graph.inline(nodes["c"])
+    d_x = Tangent("d_x", {x: sp.S.One}, "_dx")
+    d_y = Tangent("d_y", {y: sp.S.One}, "_dy")
+    along = Tangent("along", {x: sp.Rational(3, 2), y: -sp.S.One}, "_dv")
+    points = np.random.default_rng(3).uniform(0.2, 1.5, (6, 2))
+    cases = [
+        (graph.derivative(nodes["c"], d_x), sp.diff(c_inline, x)),
+        (graph.derivative(graph.derivative(nodes["c"], d_x), d_y), sp.diff(c_inline, x, y)),
+        (graph.derivative(nodes["c"], along), sp.Rational(3, 2) * sp.diff(c_inline, x) - sp.diff(c_inline, y)),
+    ]
+    for on_graph, reference in cases:
+        np.testing.assert_allclose(
+            _values(graph.inline(on_graph), x, y, points), _values(reference, x, y, points), rtol=1e-12, atol=1e-13
+        )
+
+
+def test_derivatives_are_memoised_nodes_that_reuse_their_roots():
+    """d r/dx is a node, asked for twice it is the same node, and it goes through the node
+    1/r (a reciprocal of the root's node) instead of computing the square root again."""
+    graph, x, _, nodes = small_graph()
+    d_x = Tangent("d_x", {x: sp.S.One}, "_dx")
+    first = graph.derivative(nodes["r"], d_x)
+    assert first == graph.derivative(nodes["r"], d_x) and first in graph.nodes
+    assert first.name == "r_dx"
+    definition = graph.nodes[first].expr
+    (reciprocal,) = definition.free_symbols & set(graph.nodes)
+    assert graph.nodes[reciprocal].expr == 1 / nodes["r"]
+    roots = [e for e in sp.preorder_traversal(definition) if e.is_Pow and abs(e.exp) == sp.S.Half]
+    assert not roots, roots
+    assert graph.derivative(nodes["a"], Tangent("none", {}, "_0")) == 0
+
+
+def test_identical_expressions_are_defined_once():
+    """Hash-consing: the same expression returns the existing node; a larger expression that
+    contains a node's definition refers to the node."""
+    graph, x, y, nodes = small_graph()
+    with graph.stage("again"):
+        assert graph.define("a_again", x * y + 2) == nodes["a"]
+        bigger = graph.define("bigger", sp.sin(x * y + 2) + x)
+    assert nodes["a"] in graph.nodes[bigger].expr.free_symbols
+    assert "a_again" not in {s.name for s in graph.nodes}
+    with pytest.raises(ValueError):
+        graph.define("a", x - y)  # a name is defined once
+
+
+def test_dependencies_come_in_creation_order_and_carry_stages():
+    graph, _, _, nodes = small_graph()
+    needed = graph.dependencies([nodes["c"]])
+    assert [n.symbol.name for n in needed] == ["a", "r", "c"]
+    assert [n.stage for n in needed] == ["first", "first", "second"]
+    assert [n.symbol.name for n in graph.dependencies([nodes["a"]])] == ["a"]
+
+
+def test_guards_on_constants_are_checked_at_derivation_time():
+    graph = Graph()
+    with graph.stage("constants"):
+        assert graph.define("fine", sp.Integer(4), guard=("positive", "must be positive")) == 4
+        with pytest.raises(ValueError, match="always fails its check: must be negative"):
+            graph.define("never", sp.Integer(4), guard=("negative", "must be negative"))
+        with pytest.raises(ValueError, match="unknown guard condition"):
+            graph.define("odd", graph.leaf("z") + 1, guard=("prime", "?"))
+
+
+def small_kernel(graph: Graph, x: sp.Symbol, y: sp.Symbol, nodes: dict[str, sp.Expr], inputs=None) -> KernelSpec:
+    inputs = inputs if inputs is not None else (Argument.of("xy", [x, y], (2,), "inputs"),)
+    return KernelSpec(
+        name="small",
+        doc="a small kernel",
+        inputs=inputs,
+        outputs=(Argument.of("out", [nodes["c"], nodes["a"] * 2], (2,), "outputs"),),
+    )
+
+
+def test_lowering_orders_stages_puts_guards_after_their_node_and_stores_the_outputs():
+    graph, x, y, nodes = small_graph()
+    lowered = lower(graph, small_kernel(graph, x, y, nodes))
+    assert lowered.loads == (("x", "xy", 0), ("y", "xy", 1))
+    kinds = [(s.kind, s.target) for s in lowered.statements]
+    assert [t for k, t in kinds if k == "stage"] == ["first", "second"]
+    assigned = [t for k, t in kinds if k == "assign"]
+    assert assigned.index("a") < assigned.index("r") < assigned.index("c")
+    guard_at = kinds.index(("guard", "r"))
+    assert kinds[guard_at - 1] == ("assign", "r") and lowered.guards[0].message == "r must be positive"
+    assert [(name, index) for name, index, _ in lowered.stores] == [("out", 0), ("out", 1)]
+    assert lowered.operations == sum(lowered.stage_operations.values()) > 0
+
+
+def test_lowering_refuses_a_kernel_without_the_inputs_it_needs():
+    graph, x, y, nodes = small_graph()
+    with pytest.raises(ValueError, match="kernel small needs y, which are not among its inputs"):
+        lower(graph, small_kernel(graph, x, y, nodes, inputs=(Argument.of("xs", [x], (1,), "only x"),)))
+
+
+def test_lowered_statements_evaluate_to_the_graph_values():
+    """Run the lowered statements (printed by the Numba printer) as plain Python: the outputs
+    equal the inlined expressions."""
+    graph, x, y, nodes = small_graph()
+    lowered = lower(graph, small_kernel(graph, x, y, nodes))
+    printer = NumbaPrinter()
+    scope = {"math": math, "x": 0.7, "y": 1.3}
+    for statement in lowered.statements:
+        if statement.kind == "assign":
+            exec(f"{statement.target} = {printer.doprint(statement.expr)}", scope)
+    outputs = [eval(printer.doprint(expr), scope) for _, _, expr in lowered.stores]
+    expected = [float(graph.inline(e).subs({x: 0.7, y: 1.3})) for e in (nodes["c"], 2 * nodes["a"])]
+    np.testing.assert_allclose(outputs, expected, rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("expr", "numba", "c"),
+    [
+        ("x**2 + y/3", "(x*x) + 0.3333333333333333*y", "(x*x) + 0.3333333333333333*y"),
+        ("sqrt(x)*y**(-2)", "math.sqrt(x)/(y*y)", "sqrt(x)/(y*y)"),
+        ("1/sqrt(x + 1)", "(1.0/math.sqrt(x + 1.0))", "(1.0/sqrt(x + 1.0))"),
+        ("sin(x) - cos(y)/2", "math.sin(x) - 0.5*math.cos(y)", "sin(x) - 0.5*cos(y)"),
+    ],
+)
+def test_printers_golden(expr, numba, c):
+    """The math of the emitted code, as text: exact double literals, integer powers as
+    products, square roots by name."""
+    x, y = sp.symbols("x y", real=True)
+    parsed = sp.sympify(expr, locals={"x": x, "y": y})
+    assert NumbaPrinter().doprint(parsed) == numba
+    assert CPrinter().doprint(parsed) == c
+
+
+def test_printers_refuse_what_they_cannot_print_exactly():
+    x = sp.Symbol("x", real=True)
+    with pytest.raises(ValueError, match="no exact printing rule"):
+        NumbaPrinter().doprint(x**5)
+    with pytest.raises(ValueError, match="not a finite, normal double"):
+        float_literal(sp.Rational(1, 10**400))
+    with pytest.raises(ValueError, match="not a finite, normal double"):
+        float_literal(sp.Float("1e400"))
+    assert float_literal(sp.Integer(3)) == "3.0" and float_literal(sp.Rational(1, 4)) == "0.25"
