@@ -22,8 +22,8 @@ import sympy as sp
 
 from codegen.geometry import LINK_TRACKS, Geometry, actuator_parameters, machine_parameters
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
+from codegen.variants import MachineVariant
 
-TELESCOPIC_LINKS = ("B", "D")
 PLATFORM = "platform"
 
 
@@ -32,32 +32,33 @@ def link_body(link: str, role: str) -> str:
     return link if role == "link" else f"{link}_{role}"
 
 
-def bodies(five_dof: bool) -> tuple[str, ...]:
-    """The machine's rigid bodies: the platform, then the links A..F (telescopic: tube, rod)."""
+def bodies(telescopic: tuple[str, ...]) -> tuple[str, ...]:
+    """The machine's rigid bodies: the platform, then the links A..F (a telescopic link, one of
+    ``telescopic``: its tube and its rod)."""
     out = [PLATFORM]
     for link in LINK_TRACKS:
-        if five_dof and link in TELESCOPIC_LINKS:
+        if link in telescopic:
             out += [link_body(link, "tube"), link_body(link, "rod")]
         else:
             out.append(link)
     return tuple(out)
 
 
-def parameter_names(five_dof: bool) -> tuple[str, ...]:
+def parameter_names(telescopic: tuple[str, ...]) -> tuple[str, ...]:
     """The bodies' barycentric parameters, body by body in ``bodies`` order, ``BARYCENTRIC_FIELDS`` within."""
-    return tuple(f"{body}_{field}" for body in bodies(five_dof) for field in BARYCENTRIC_FIELDS)
+    return tuple(f"{body}_{field}" for body in bodies(telescopic) for field in BARYCENTRIC_FIELDS)
 
 
-def regression_names(five_dof: bool) -> tuple[str, ...]:
+def regression_names(variant: MachineVariant) -> tuple[str, ...]:
     """The barycentric regressor's columns: the bodies' parameters, then the actuator masses
     ``ma1`` .. ``ma_n`` (shared with the named parameterization: an actuator is a point mass on its axis)."""
-    return parameter_names(five_dof) + actuator_parameters(5 if five_dof else 3)
+    return parameter_names(variant.telescopic) + actuator_parameters(variant.dof)
 
 
-def body_frames(five_dof: bool) -> dict[str, str]:
+def body_frames(variant: MachineVariant) -> dict[str, str]:
     """Body -> where its frame is (for the manifest and the docs)."""
     frames = {}
-    for body in bodies(five_dof):
+    for body in bodies(variant.telescopic):
         if body == PLATFORM:
             frames[body] = "TCP frame: origin at the TCP, axes turned by Rx(rX)·Rz(rZ)·Ry(rY)"
         elif body.endswith("_rod"):
@@ -67,24 +68,24 @@ def body_frames(five_dof: bool) -> dict[str, str]:
     return frames
 
 
-def from_named(geometry: Geometry, five_dof: bool) -> sp.Matrix:
+def from_named(geometry: Geometry, variant: MachineVariant) -> sp.Matrix:
     """The linear map (``regression_names`` x named) of the named parameters (``[inertial]``'s 19,
     then the actuator masses, which map to themselves) to the barycentric ones: a link of mass m
     and length L with its centre of mass at L/2 has first moment m·L/2 along z and, about its
     carriage joint, ``Ixx + m·L²/4``, ``Iyy + m·L²/4``, ``Izz``."""
-    names = regression_names(five_dof)
-    named = machine_parameters(5 if five_dof else 3)
+    names = regression_names(variant)
+    named = machine_parameters(variant.dof)
     column = {name: k for k, name in enumerate(named)}
     row = {name: k for k, name in enumerate(names)}
     matrix = sp.zeros(len(names), len(named))
-    for name in actuator_parameters(5 if five_dof else 3):
+    for name in actuator_parameters(variant.dof):
         matrix[row[name], column[name]] = 1
     for field, parameter in (("m", "mp"), ("mx", "mpcx"), ("my", "mpcy"), ("mz", "mpcz")):
         matrix[row[f"{PLATFORM}_{field}"], column[parameter]] = 1
     for field, parameter in (("Ixx", "Ipxx"), ("Iyy", "Ipyy"), ("Izz", "Ipzz")):
         matrix[row[f"{PLATFORM}_{field}"], column[parameter]] = 1
     for link in LINK_TRACKS:
-        body = link_body(link, "tube") if five_dof and link in TELESCOPIC_LINKS else link
+        body = link_body(link, "tube") if link in variant.telescopic else link
         mass, ixx, iyy, izz = geometry.links[link].body_parameters
         length = geometry.links[link].length
         matrix[row[f"{body}_m"], column[mass]] = 1

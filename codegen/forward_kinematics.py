@@ -38,10 +38,10 @@ from codegen.geometry import LINK_TRACKS, Geometry
 from codegen.graph import Graph, Tangent
 from codegen.kernel import Argument, KernelSpec
 from codegen.rotations import rot_x, rot_y, rot_z
+from codegen.variants import MachineVariant
 
 LINK_ORDER = tuple(LINK_TRACKS)
-TELESCOPIC_ACTUATOR = {"B": 3, "D": 4}
-"""5-DOF machine: the index into q of the length of each telescopic link (q4 = |B|, q5 = |D|)."""
+"""Links A..F: the order of the constraint residuals."""
 
 CONVERGED = 1e-14
 """Newton stops when every solved residual is below this (m^2): a few roundings of |d|^2."""
@@ -164,11 +164,11 @@ class ForwardKinematicsSolver:
         }
 
 
-def constraint_kernel(geometry: Geometry, five_dof: bool) -> tuple[KernelSpec, ForwardKinematicsSolver]:
+def constraint_kernel(geometry: Geometry, variant: MachineVariant) -> tuple[KernelSpec, ForwardKinematicsSolver]:
     """The kernel ``constraint_residuals(q, pose) -> (residual, jacobian)`` and the solver's
     constants. The constraints live in their own small graph: their leaves (q, pose) are not the
     machine model's (x, xd, xdd, theta)."""
-    coordinates = ("X", "Y", "Z", "rX", "rZ") if five_dof else ("X", "Y", "Z")
+    coordinates = variant.coordinates
     pose_names = (*coordinates, "rY")
     n = len(coordinates)
     g = Graph()
@@ -180,7 +180,7 @@ def constraint_kernel(geometry: Geometry, five_dof: bool) -> tuple[KernelSpec, F
             name: (g.define(f"c_{name}", sp.cos(a)), g.define(f"s_{name}", sp.sin(a))) for name, a in angles.items()
         }
         rotation = rot_y(None, *trig["rY"])
-        if five_dof:
+        if variant.platform_angles:
             rotation = rot_x(None, *trig["rX"]) * rot_z(None, *trig["rZ"]) * rotation
             rotation = g.define_matrix("R", rotation)
         residuals = []
@@ -192,7 +192,8 @@ def constraint_kernel(geometry: Geometry, five_dof: bool) -> tuple[KernelSpec, F
                 + rotation * sp.Matrix(link.platform)
                 - sp.Matrix([q[link.track - 1], *link.carriage]),
             )
-            length = q[TELESCOPIC_ACTUATOR[name]] if five_dof and name in TELESCOPIC_ACTUATOR else link.length
+            actuator = variant.length_actuator(name)
+            length = link.length if actuator is None else q[actuator]
             residuals.append(g.define(f"residual_{name}", d.dot(d) - length**2))
     with g.stage("constraint_jacobian"):
         tangents = [Tangent(f"d{p}", {leaf: sp.S.One}, f"_d{p}") for p, leaf in zip(pose_names, pose)]
@@ -223,7 +224,7 @@ def constraint_kernel(geometry: Geometry, five_dof: bool) -> tuple[KernelSpec, F
     grid = [(centre[0], *rest) for rest in itertools.product(*levels[1:])]
     solver = ForwardKinematicsSolver(
         pose_names=pose_names,
-        newton_rows=tuple(range(6)) if five_dof else tuple(sorted(LINK_ORDER.index(k) for k in "ACEF")),
+        newton_rows=tuple(sorted(LINK_ORDER.index(k) for k in variant.newton_links)),
         lower=tuple(geometry.search_bounds[a][0] for a in axes),
         upper=tuple(geometry.search_bounds[a][1] for a in axes),
         seeds=(tuple(centre), *corners, *grid),

@@ -136,6 +136,11 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         "coordinates": list(machine.model.coordinate_names),
         "actuators": list(machine.actuators),
         "links": list(LINKS),
+        "variant": {
+            "platform_angles": list(machine.variant.platform_angles),
+            "telescopic": list(machine.variant.telescopic),
+            "newton_links": list(machine.variant.newton_links),
+        },
         "parameters": [
             {"name": name, "nominal": float(geometry.inertial[name])} for name in machine.model.parameter_names
         ],
@@ -163,17 +168,16 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
 
 def _barycentric_entry(geometry: Geometry, machine: Machine) -> dict:
     """The barycentric parameters: bodies with their frames, names, and the map from the named ones."""
-    five_dof = machine.model.dof == 5
-    mapping = barycentric.from_named(geometry, five_dof)
+    mapping = barycentric.from_named(geometry, machine.variant)
     nominal = mapping * sp.Matrix([geometry.inertial[name] for name in machine.model.parameter_names])
     return {
         "bodies": [
             {"name": body, "frame": frame, "parameters": [f"{body}_{f}" for f in BARYCENTRIC_FIELDS]}
-            for body, frame in barycentric.body_frames(five_dof).items()
+            for body, frame in barycentric.body_frames(machine.variant).items()
         ],
         "parameters": [
             {"name": name, "nominal": float(value)}
-            for name, value in zip(barycentric.regression_names(five_dof), nominal)
+            for name, value in zip(barycentric.regression_names(machine.variant), nominal)
         ],
         "from_named": [[float(v) for v in mapping.row(i)] for i in range(mapping.rows)],
     }

@@ -5,9 +5,10 @@
     -> regressor
 
 The 3-DOF machine (x = (X, Y, Z), telescopic links locked) and the 5-DOF machine (x = (X, Y,
-Z, rX, rZ), q4 = |B| and q5 = |D| actuated) share every stage; they differ in the platform
-angles, in how rY is found (closed form when the geometry allows it, else the polynomial
-solver) and in whether B and D are telescopic legs.
+Z, rX, rZ), q4 = |B| and q5 = |D| actuated) share every stage; they differ, as their
+``codegen.variants.MachineVariant`` says, in the platform angles, in how rY is found (closed
+form when the geometry allows it, else the polynomial solver) and in whether B and D are
+telescopic legs.
 """
 
 from __future__ import annotations
@@ -39,11 +40,11 @@ from codegen.platform import (
 )
 from codegen.rates import LegMotion, leg_accelerations, leg_rates
 from codegen.standard_form import actuator_form, forward_dynamics, standard_form
+from codegen.variants import GANTRY3, GANTRY5, MachineVariant
 
 LINKS = tuple(LINK_TRACKS)
 DEFINING_LINK = {1: "F", 2: "A", 3: "C"}
 """The stiff link whose leg positions each carriage (track 3: C, with E on the same carriage)."""
-TELESCOPIC = ("B", "D")
 
 
 @dataclass
@@ -52,6 +53,7 @@ class Machine:
 
     name: str
     title: str
+    variant: MachineVariant
     model: MachineModel
     actuators: tuple[str, ...]
     kernels: tuple[KernelSpec, ...]
@@ -69,10 +71,10 @@ def _state_inputs(model: MachineModel, with_rates: bool) -> list[Argument]:
     return args
 
 
-def _platform_angles_xz(model: MachineModel, five_dof: bool) -> PlatformAngles:
+def _platform_angles_xz(model: MachineModel, variant: MachineVariant) -> PlatformAngles:
     """rX, rZ (inputs of the 5-DOF machine, zero on the 3-DOF one) with their cosines and sines
     as nodes; rY not yet known (zero)."""
-    if not five_dof:
+    if not variant.platform_angles:
         return PlatformAngles(values=(0, 0, 0), cosines=(1, 1, 1), sines=(0, 0, 0))
     g = model.graph
     rx, rz = model.x[3], model.x[4]
@@ -82,36 +84,36 @@ def _platform_angles_xz(model: MachineModel, five_dof: bool) -> PlatformAngles:
     return PlatformAngles(values=(rx, rz, 0), cosines=(*cosines, 1), sines=(*sines, 0))
 
 
-def derive(geometry: Geometry, five_dof: bool) -> Machine:
-    """Derive the 3-DOF (``five_dof=False``) or 5-DOF machine of ``geometry``."""
-    name = "gantry5" if five_dof else "gantry3"
-    if not five_dof and pair_violations(geometry):
+def derive(geometry: Geometry, variant: MachineVariant) -> Machine:
+    """Derive the machine ``variant`` (``GANTRY3``, ``GANTRY5``) of ``geometry``."""
+    name = variant.name
+    machine = f"{variant.dof}-DOF machine"
+    if not variant.platform_angles and pair_violations(geometry):
         raise GeometryError(
-            f"{geometry.path.name}: the 3-DOF machine needs its locked links to stay parallel: "
+            f"{geometry.path.name}: the {machine} needs its locked links to stay parallel: "
             + "; ".join(pair_violations(geometry))
         )
-    if five_dof:
-        wrong = [k for k in TELESCOPIC if geometry.links[k].body != "telescopic"]
-        if wrong:
-            raise GeometryError(
-                f"{geometry.path.name}: the 5-DOF machine needs telescopic links B and D (links.{wrong[0]}.body)"
-            )
-    coordinates = ("X", "Y", "Z", "rX", "rZ") if five_dof else ("X", "Y", "Z")
-    model = MachineModel(geometry, coordinates)
+    wrong = [k for k in variant.telescopic if geometry.links[k].body != "telescopic"]
+    if wrong:
+        raise GeometryError(
+            f"{geometry.path.name}: the {machine} needs telescopic links {' and '.join(variant.telescopic)} "
+            f"(links.{wrong[0]}.body)"
+        )
+    model = MachineModel(geometry, variant.coordinates, variant.telescopic)
     g = model.graph
     links = geometry.links
     with g.stage("leg_models"):  # symbolic, leg-local (cached): Jacobians and link dynamics
-        for telescopic_leg in (False, True) if five_dof else (False,):
+        for telescopic_leg in (False, True) if variant.telescopic else (False,):
             leg_kinematics(telescopic_leg)
             link_dynamics(telescopic_leg)
             barycentric_link_dynamics(telescopic_leg)
 
-    if not five_dof and not closed_form_violations(geometry):
+    if not variant.platform_angles and not closed_form_violations(geometry):
         pose, q3 = kinematics.closed_form_rotation(model)
     else:
-        pose, q3 = kinematics.solved_rotation(model, _platform_angles_xz(model, five_dof))
+        pose, q3 = kinematics.solved_rotation(model, _platform_angles_xz(model, variant))
     q_base = [kinematics.track_position(model, pose, links[DEFINING_LINK[t]]) for t in (1, 2)] + [q3]
-    telescopic = TELESCOPIC if five_dof else ()
+    telescopic = variant.telescopic
     legs = {
         k: kinematics.leg_state(model, pose, links[k], q_base[links[k].track - 1], telescopic=k in telescopic)
         for k in LINKS
@@ -167,7 +169,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     robot = jacobians.robot_jacobian(model, factors)
     point_jac = {k: jacobians.total_point_jacobian(model, legs[k], extended_point_jac[k], ry_gradient) for k in LINKS}
     qd, qdd, joint_xd, joint_xdd = joint_motion(model, robot, inverse_robot)
-    constraints, fk_solver = constraint_kernel(geometry, five_dof)
+    constraints, fk_solver = constraint_kernel(geometry, variant)
 
     # the same dynamics in the barycentric parameters (last, so the named kernels stay as they are)
     tag = assembly.BARYCENTRIC.tag
@@ -184,17 +186,20 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
     accelerations = forward_dynamics(model, form, inverse_robot, tau_in)
 
     n = model.dof
-    actuators = tuple(f"q{i + 1}" for i in range(n))
+    actuators = variant.actuators
     theta = Argument.of(
         "theta",
         list(model.theta.values()),
         (len(model.theta),),
         f"named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma{n} (kg)",
     )
-    q_doc = "carriage positions q1..q3 along X" + ("; lengths q4 = |B|, q5 = |D|" if five_dof else "") + "; m"
-    tau_doc = (
-        "carriage forces Gamma_1..Gamma_3 along +X" + ("; Gamma_4, Gamma_5 along B, D" if five_dof else "") + "; N"
-    )
+    lengths = [(f"q{4 + i}", f"Gamma_{4 + i}", link) for i, link in enumerate(telescopic)]
+    q_doc = "carriage positions q1..q3 along X"
+    tau_doc = "carriage forces Gamma_1..Gamma_3 along +X"
+    if lengths:
+        q_doc += "; lengths " + ", ".join(f"{q_name} = |{link}|" for q_name, _, link in lengths)
+        tau_doc += "; " + ", ".join(force for _, force, _ in lengths) + " along " + ", ".join(telescopic)
+    q_doc, tau_doc = q_doc + "; m", tau_doc + "; N"
     kernels = (
         KernelSpec(
             "ik",
@@ -344,8 +349,7 @@ def derive(geometry: Geometry, five_dof: bool) -> Machine:
             ),
         ),
     )
-    title = "5-DOF Gantry-Tau" if five_dof else "3-DOF Gantry-Tau"
-    return Machine(name, title, model, actuators, kernels, pose.ry_method, fk_solver)
+    return Machine(name, variant.title, variant, model, actuators, kernels, pose.ry_method, fk_solver)
 
 
 def _regressor(model: MachineModel, gamma: sp.Matrix, tangents: dict | None = None) -> sp.Matrix:
@@ -360,12 +364,13 @@ def _regressor(model: MachineModel, gamma: sp.Matrix, tangents: dict | None = No
 
 def derive_gantry3(geometry: Geometry) -> Machine:
     """The 3-DOF Gantry-Tau: x = (X, Y, Z), q = (q1, q2, q3), B and D locked at their lengths."""
-    return derive(geometry, five_dof=False)
+    return derive(geometry, GANTRY3)
 
 
 def derive_gantry5(geometry: Geometry) -> Machine:
     """The 5-DOF Gantry-Tau: x = (X, Y, Z, rX, rZ), q = (q1, q2, q3, q4 = |B|, q5 = |D|)."""
-    return derive(geometry, five_dof=True)
+    return derive(geometry, GANTRY5)
 
 
-MACHINES = {"gantry3": derive_gantry3, "gantry5": derive_gantry5}
+MACHINES = {GANTRY3.name: derive_gantry3, GANTRY5.name: derive_gantry5}
+"""Every variant's derivation (``codegen.variants.VARIANTS``)."""

@@ -23,6 +23,8 @@ class MachineModel:
 
     geometry: Geometry
     coordinate_names: tuple[str, ...]
+    telescopic: tuple[str, ...] = ()
+    """Links whose lengths are actuated (``MachineVariant.telescopic``)."""
     graph: Graph = field(default_factory=Graph)
     results: dict = field(default_factory=dict)
 
@@ -43,7 +45,7 @@ class MachineModel:
             name: Tangent(f"d{name}", {symbol: sp.S.One}, f"_d{name}") for name, symbol in self.theta.items()
         }
         """d/dtheta_p for each inertial parameter (regressor columns)."""
-        self.barycentric = {name: g.leaf(name) for name in barycentric.parameter_names(self.dof == 5)}
+        self.barycentric = {name: g.leaf(name) for name in barycentric.parameter_names(self.telescopic)}
         self.barycentric_tangents = {
             name: Tangent(f"d{name}", {symbol: sp.S.One}, f"_d{name}") for name, symbol in self.barycentric.items()
         } | {name: self.parameter_tangents[name] for name in actuator_parameters(self.dof)}

@@ -175,3 +175,22 @@ def test_printers_refuse_what_they_cannot_print_exactly():
     with pytest.raises(ValueError, match="not a finite, normal double"):
         float_literal(sp.Float("1e400"))
     assert float_literal(sp.Integer(3)) == "3.0" and float_literal(sp.Rational(1, 4)) == "0.25"
+
+
+def test_variants_are_data_the_runtime_reads_from_the_manifest():
+    """The two machines as ``MachineVariant`` data; the manifest carries it to the runtime."""
+    import gtau_runtime as gt
+    from codegen.variants import GANTRY3, GANTRY5, VARIANTS, MachineVariant
+
+    assert (GANTRY5.length_actuator("B"), GANTRY5.length_actuator("D"), GANTRY5.length_actuator("A")) == (3, 4, None)
+    assert GANTRY3.platform_angles == () and GANTRY5.platform_angles == ("rX", "rZ")
+    assert (GANTRY3.dof, GANTRY5.dof) == (3, 5) and GANTRY5.actuators == ("q1", "q2", "q3", "q4", "q5")
+    with pytest.raises(ValueError, match="one actuator per task coordinate"):
+        MachineVariant("odd", "odd", ("X", "Y", "Z", "rX"), (), ("A",))
+    with pytest.raises(ValueError, match="must begin with X, Y, Z"):
+        MachineVariant("odd", "odd", ("Y", "X", "Z"), (), ("A",))
+    for machine in (gt.Gantry3(), gt.Gantry5()):
+        variant = VARIANTS[machine.machine]
+        assert machine.platform_angles == variant.platform_angles
+        assert machine.telescopic_links == variant.telescopic
+        assert machine.coordinates == variant.coordinates

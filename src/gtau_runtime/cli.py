@@ -446,8 +446,9 @@ def workspace_grid(m, resolution: int, bounds: dict | None = None, rx: float = 0
     box.update(bounds or {})
     axes = [np.linspace(low, high, resolution) for low, high in (box[a] for a in "xyz")]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    if m.dof == 5:
-        grid = np.column_stack([grid, np.full(len(grid), rx), np.full(len(grid), rz)])
+    if m.platform_angles:
+        fixed = {"rX": rx, "rZ": rz}
+        grid = np.column_stack([grid, *(np.full(len(grid), fixed[a]) for a in m.platform_angles)])
     return grid
 
 
@@ -508,9 +509,10 @@ def _workspace_on_cluster(m, args) -> int:
     search = m.model["forward_kinematics"]["search_bounds"]
     bounds = {axis: tuple(search[i]) for i, axis in enumerate("xyz")}
     resolution = [args.resolution] * 3
-    if m.dof == 5:
-        bounds |= {"rx": (args.rx, args.rx), "rz": (args.rz, args.rz)}
-        resolution += [1, 1]
+    fixed = {"rX": args.rx, "rZ": args.rz}
+    for angle in m.platform_angles:
+        bounds[angle.lower()] = (fixed[angle], fixed[angle])
+        resolution.append(1)
     cluster = LocalCluster(
         n_workers=args.workers, threads_per_worker=1, dashboard_address=None, silence_logs=logging.ERROR
     )

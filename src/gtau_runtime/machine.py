@@ -233,6 +233,20 @@ class GantryMachine:
 
     # -- model ------------------------------------------------------------------------------
     @property
+    def platform_angles(self) -> tuple[str, ...]:
+        """The platform angles among the task coordinates (``("rX", "rZ")`` on the 5-DOF
+        machine, none on the 3-DOF one, where they are held at zero): the manifest's variant."""
+        variant = self.model.get("variant")
+        return tuple(variant["platform_angles"]) if variant else self.coordinates[3:]
+
+    @property
+    def telescopic_links(self) -> tuple[str, ...]:
+        """Links whose lengths are actuated, in actuator order after q1..q3 (``("B", "D")`` on
+        the 5-DOF machine: q4 = |B|, q5 = |D|); the others keep their geometry lengths."""
+        variant = self.model.get("variant")
+        return tuple(variant["telescopic"]) if variant else tuple("BD"[: self.dof - 3])
+
+    @property
     def dof(self) -> int:
         """Degrees of freedom: 3 (X, Y, Z) or 5 (X, Y, Z, rX, rZ); also the number of actuators."""
         return len(self.coordinates)

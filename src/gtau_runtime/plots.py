@@ -193,8 +193,8 @@ def _checked_scalar(name: str, value) -> float:
 def _rotations(machine: GantryMachine, rx, rz) -> list[float]:
     """The fixed (rX, rZ) in rad of the 5-DOF machine; nothing for the 3-DOF one (they must be 0)."""
     rx, rz = _checked_scalar("rx", rx), _checked_scalar("rz", rz)
-    if machine.dof == 5:
-        return [rx, rz]
+    if machine.platform_angles:
+        return [{"rX": rx, "rZ": rz}[angle] for angle in machine.platform_angles]
     for name, value in (("rx", rx), ("rz", rz)):
         if value != 0.0:
             raise ValueError(f"{name}: the {machine.dof}-DOF machine has no free rotation, expected 0, got {value}")
@@ -296,7 +296,7 @@ def workspace(
     ax.set_ylabel(f"{vertical.upper()} [m]")
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize="small")
-    rotation = f", rX = {x[0, 0, 3]:g} rad, rZ = {x[0, 0, 4]:g} rad" if machine.dof == 5 else ""
+    rotation = "".join(f", {angle} = {x[0, 0, 3 + i]:g} rad" for i, angle in enumerate(machine.platform_angles))
     ax.set_title(f"{type(machine).__name__}: {plane} section at {fixed.upper()} = {at:g} m{rotation}")
     return figure
 
@@ -446,7 +446,8 @@ def _joints(m: GantryMachine, x) -> tuple[dict[str, np.ndarray], dict[str, np.nd
     ``a_k = (q[track − 1], Y_k, Z_k)``, ``p_k = tcp + R·b_k``, ``R = Rx(rX)·Rz(rZ)·Ry(rY)``."""
     x = _pose(m, x)
     ik = m.inverse_kinematics(x, full=True)
-    rx, rz = (x[3], x[4]) if m.dof == 5 else (0.0, 0.0)
+    angles = dict(zip(m.platform_angles, x[3:]))
+    rx, rz = angles.get("rX", 0.0), angles.get("rZ", 0.0)
     rotation = _rotation(rx, rz, ik.rY)
     carriage, platform = {}, {}
     for name, link in m.link_geometry.items():
