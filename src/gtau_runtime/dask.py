@@ -500,7 +500,7 @@ def _histogram_edges(edges) -> np.ndarray:
 
 def _grid_bounds(machine: GantryMachine, bounds) -> tuple[tuple[float, float], ...]:
     bounds = dict(machine.workspace if bounds is None else bounds)
-    axes = AXES[: machine.dof]
+    axes = machine.axes
     unknown = sorted(set(bounds) - set(AXES))
     if unknown or any(axis not in bounds for axis in axes):
         raise ValueError(f"bounds: expected (lo, hi) for each of {', '.join(axes)}, got {sorted(bounds)}")

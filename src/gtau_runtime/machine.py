@@ -233,6 +233,12 @@ class GantryMachine:
 
     # -- model ------------------------------------------------------------------------------
     @property
+    def axes(self) -> tuple[str, ...]:
+        """The task coordinates' names in lower case (``x, y, z[, rx, rz]``): the keys of
+        ``workspace`` and of bounds and grids."""
+        return tuple(c.lower() for c in self.coordinates)
+
+    @property
     def platform_angles(self) -> tuple[str, ...]:
         """The platform angles among the task coordinates (``("rX", "rZ")`` on the 5-DOF
         machine, none on the 3-DOF one, where they are held at zero): the manifest's variant."""

@@ -134,8 +134,7 @@ def parameter_unit(name: str) -> str:
 def _structural_rows(model, kind: str, rng: np.random.Generator, samples: int, names, terms, parameterization):
     """Random motion of one kind of run, its regressor arranged as ``names``."""
     if kind == "connected":
-        axes = ("x", "y", "z", "rx", "rz")[: model.dof]
-        bounds = [model.workspace[a] for a in axes]
+        bounds = [model.workspace[a] for a in model.axes]
         x = np.column_stack([rng.uniform(low, high, samples) for low, high in bounds])
         xd = 0.5 * rng.standard_normal(x.shape)
         xdd = 5.0 * rng.standard_normal(x.shape)

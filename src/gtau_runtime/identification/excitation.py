@@ -207,7 +207,7 @@ class FourierTrajectory:
             acceleration = (1 + PEAK_HEADROOM) * np.abs(xdd).max(axis=0)
         box = self.box
         if box is None:
-            box = np.array([self.model.workspace[a] for a in AXES[: len(self.centre)]], dtype=float)
+            box = np.array([self.model.workspace[a] for a in self.model.axes], dtype=float)
         return velocity, acceleration, box
 
 
@@ -371,7 +371,7 @@ def optimize(
         limits[name] = array
     if not (period > 0 and harmonics >= 1 and samples >= 2 * harmonics + 1 and starts >= 1):
         raise ValueError("period > 0, harmonics >= 1, samples >= 2·harmonics + 1 and starts >= 1 are needed")
-    box = np.array([model.workspace[a] for a in AXES[:n]], dtype=float)
+    box = np.array([model.workspace[a] for a in model.axes], dtype=float)
     lo, hi = box[:, 0] + margin, box[:, 1] - margin
     if not (lo < hi).all():
         raise ValueError(f"margin: {margin} leaves no room inside the workspace box")
