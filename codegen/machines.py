@@ -1,4 +1,5 @@
-"""The machines: each derivation runs the stages top-down and declares its kernels.
+"""The machines: ``derive_model`` runs the stages top-down, ``declare_kernels`` declares the
+kernels to emit from what it derived (``derive`` does both).
 
     geometry -> [ry_solve] -> inverse_kinematics -> passive_joint_angles -> jacobians -> rates ->
     accelerations -> link_dynamics -> leg_forces -> platform_wrench -> assembly -> actuator_inertia
@@ -39,7 +40,7 @@ from codegen.platform import (
     platform_wrench,
 )
 from codegen.rates import LegMotion, leg_accelerations, leg_rates
-from codegen.standard_form import actuator_form, forward_dynamics, standard_form
+from codegen.standard_form import StandardForm, actuator_form, forward_dynamics, standard_form
 from codegen.variants import GANTRY3, GANTRY5, MachineVariant
 
 LINKS = tuple(LINK_TRACKS)
@@ -84,9 +85,43 @@ def _platform_angles_xz(model: MachineModel, variant: MachineVariant) -> Platfor
     return PlatformAngles(values=(rx, rz, 0), cosines=(*cosines, 1), sines=(*sines, 0))
 
 
-def derive(geometry: Geometry, variant: MachineVariant) -> Machine:
-    """Derive the machine ``variant`` (``GANTRY3``, ``GANTRY5``) of ``geometry``."""
-    name = variant.name
+@dataclass
+class DerivedModel:
+    """What ``derive_model`` computes for ``declare_kernels``: the model graph and the nodes
+    (sympy expressions) of every quantity a kernel returns, by name."""
+
+    variant: MachineVariant
+    model: MachineModel
+    pose: kinematics.PlatformPose
+    q: list
+    """Actuator positions: carriages q1..q3, then the telescopic lengths."""
+    angles: dict
+    """Link -> its passive joint angles (phi, theta)."""
+    legs: dict
+    robot: sp.Matrix
+    inverse_robot: sp.Matrix
+    point_jac: dict
+    leg_jac: dict
+    inv_leg_jac: dict
+    ry_gradient: list
+    gamma: sp.Matrix
+    regressor: sp.Matrix
+    bary_regressor: sp.Matrix
+    form: StandardForm
+    actuator: StandardForm
+    tau_in: sp.Matrix
+    accelerations: sp.Matrix
+    qd: sp.Matrix
+    qdd: sp.Matrix
+    joint_xd: sp.Matrix
+    joint_xdd: sp.Matrix
+    constraints: KernelSpec
+    fk_solver: ForwardKinematicsSolver
+
+
+def derive_model(geometry: Geometry, variant: MachineVariant) -> DerivedModel:
+    """Run the derivation stages of the machine ``variant`` on ``geometry``, top-down (the
+    module docstring): the model graph and the quantities the kernels return."""
     machine = f"{variant.dof}-DOF machine"
     if not variant.platform_angles and pair_violations(geometry):
         raise GeometryError(
@@ -185,8 +220,46 @@ def derive(geometry: Geometry, variant: MachineVariant) -> Machine:
     tau_in = g.leaf_vector([f"tau{i + 1}" for i in range(model.dof)])
     accelerations = forward_dynamics(model, form, inverse_robot, tau_in)
 
+    return DerivedModel(
+        variant,
+        model,
+        pose,
+        q,
+        angles,
+        legs,
+        robot,
+        inverse_robot,
+        point_jac,
+        leg_jac,
+        inv_leg_jac,
+        ry_gradient,
+        gamma,
+        regressor,
+        bary_regressor,
+        form,
+        actuator,
+        tau_in,
+        accelerations,
+        qd,
+        qdd,
+        joint_xd,
+        joint_xdd,
+        constraints,
+        fk_solver,
+    )
+
+
+def declare_kernels(d: DerivedModel) -> tuple[KernelSpec, ...]:
+    """The kernels to emit from a derived model: their arguments (names, shapes, units) and
+    what each returns; nothing is derived here."""
+    model, pose, q, angles, legs = d.model, d.pose, d.q, d.angles, d.legs
+    robot, inverse_robot, point_jac = d.robot, d.inverse_robot, d.point_jac
+    leg_jac, inv_leg_jac = d.leg_jac, d.inv_leg_jac
+    ry_gradient, gamma, regressor, bary_regressor = d.ry_gradient, d.gamma, d.regressor, d.bary_regressor
+    form, actuator, tau_in, accelerations = d.form, d.actuator, d.tau_in, d.accelerations
+    qd, qdd, joint_xd, joint_xdd, constraints = d.qd, d.qdd, d.joint_xd, d.joint_xdd, d.constraints
+    telescopic = d.variant.telescopic
     n = model.dof
-    actuators = variant.actuators
     theta = Argument.of(
         "theta",
         list(model.theta.values()),
@@ -200,7 +273,7 @@ def derive(geometry: Geometry, variant: MachineVariant) -> Machine:
         q_doc += "; lengths " + ", ".join(f"{q_name} = |{link}|" for q_name, _, link in lengths)
         tau_doc += "; " + ", ".join(force for _, force, _ in lengths) + " along " + ", ".join(telescopic)
     q_doc, tau_doc = q_doc + "; m", tau_doc + "; N"
-    kernels = (
+    return (
         KernelSpec(
             "ik",
             "Inverse kinematics: actuator positions, platform rotation rY and passive joint angles.",
@@ -349,7 +422,21 @@ def derive(geometry: Geometry, variant: MachineVariant) -> Machine:
             ),
         ),
     )
-    return Machine(name, variant.title, variant, model, actuators, kernels, pose.ry_method, fk_solver)
+
+
+def derive(geometry: Geometry, variant: MachineVariant) -> Machine:
+    """Derive the machine ``variant`` (``GANTRY3``, ``GANTRY5``) of ``geometry`` and declare its kernels."""
+    derived = derive_model(geometry, variant)
+    return Machine(
+        variant.name,
+        variant.title,
+        variant,
+        derived.model,
+        variant.actuators,
+        declare_kernels(derived),
+        derived.pose.ry_method,
+        derived.fk_solver,
+    )
 
 
 def _regressor(model: MachineModel, gamma: sp.Matrix, tangents: dict | None = None) -> sp.Matrix:
