@@ -52,17 +52,19 @@ DerivativeRule = Callable[[Callable[[sp.Expr], sp.Expr], "Tangent"], sp.Expr]
 """A custom derivative: called with the tangent's derivative operator and the tangent itself,
 returns the node's derivative along it."""
 
-GUARD_CONDITIONS = {
-    "nonnegative": "{0} >= 0.0",
-    "positive": "{0} > 0.0",
-    "negative": "{0} < 0.0",
-    "nonpositive": "{0} <= 0.0",
-    "nonzero": "{0} != 0.0",
-    "found": "{0} == {0}",
-    "at_most": "{0} <= {1}",
+GUARD_CONDITIONS: dict[str, tuple[str, str]] = {
+    "nonnegative": (">=", "zero"),
+    "positive": (">", "zero"),
+    "negative": ("<", "zero"),
+    "nonpositive": ("<=", "zero"),
+    "nonzero": ("<>", "zero"),
+    "found": ("==", "itself"),
+    "at_most": ("<=", "bound"),
 }
-"""Condition -> the test that must hold (in C and Python alike); ``found`` rejects NaN;
-``at_most`` compares with the guard's ``bound``."""
+"""Condition -> the comparison that must hold, as data: (operator, what the node is compared
+with: ``zero``, ``itself`` (false only for NaN: ``found``) or the guard's ``bound``). ``<>``
+is "less or greater", the ordered not-equal: false for NaN, as every other condition (``!=``
+would let a NaN through). A printer renders it in its language (``codegen.emit.printers``)."""
 CONSTANT_CHECKS: dict[str, Callable[..., bool]] = {
     "nonnegative": lambda v: v >= 0.0,
     "positive": lambda v: v > 0.0,
@@ -88,8 +90,9 @@ class Guard:
     """The threshold of a bounded condition (``at_most``), a finite double."""
 
     @property
-    def test(self) -> str:
-        return GUARD_CONDITIONS[self.condition].format(self.node.name, repr(self.bound))
+    def comparison(self) -> tuple[str, str]:
+        """(operator, ``zero`` | ``itself`` | ``bound``): see ``GUARD_CONDITIONS``."""
+        return GUARD_CONDITIONS[self.condition]
 
 
 @dataclass
@@ -233,7 +236,7 @@ class Graph:
         condition, message, *bound = guard
         if condition not in GUARD_CONDITIONS:
             raise ValueError(f"unknown guard condition {condition!r}")
-        if ("{1}" in GUARD_CONDITIONS[condition]) != bool(bound) or not all(math.isfinite(b) for b in bound):
+        if (GUARD_CONDITIONS[condition][1] == "bound") != bool(bound) or not all(math.isfinite(b) for b in bound):
             raise ValueError(f"guard {condition!r} of {node.symbol}: a finite bound exactly where it compares with one")
         node.guard = Guard(len(self.guards) + 1, node.symbol, condition, message, float(bound[0]) if bound else None)
         self.guards.append(node.guard)

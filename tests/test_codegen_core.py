@@ -194,3 +194,26 @@ def test_variants_are_data_the_runtime_reads_from_the_manifest():
         assert machine.platform_angles == variant.platform_angles
         assert machine.telescopic_links == variant.telescopic
         assert machine.coordinates == variant.coordinates
+
+
+def test_guards_are_data_that_each_printer_renders():
+    """A guard carries its comparison as data; the printers render the test (NaN fails all)."""
+    graph = Graph()
+    z = graph.leaf("z")
+    tests = {}
+    for condition in ("nonnegative", "positive", "negative", "nonpositive", "nonzero", "found"):
+        node = graph.define(f"g_{condition}", sp.sin(z) + len(tests), guard=(condition, condition))
+        tests[condition] = graph.nodes[node].guard
+    expected = {
+        "nonnegative": "g_nonnegative >= 0.0",
+        "positive": "g_positive > 0.0",
+        "negative": "g_negative < 0.0",
+        "nonpositive": "g_nonpositive <= 0.0",
+        "nonzero": "g_nonzero > 0.0 or g_nonzero < 0.0",
+        "found": "g_found == g_found",
+    }
+    for condition, guard in tests.items():
+        assert NumbaPrinter().guard_test(guard) == expected[condition]
+        assert CPrinter().guard_test(guard) == expected[condition].replace(" or ", " || ")
+        scope = {guard.node.name: math.nan}
+        assert eval(NumbaPrinter().guard_test(guard), scope) is False, condition

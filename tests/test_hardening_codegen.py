@@ -267,7 +267,11 @@ def test_a_bounded_guard_prints_its_bound_and_needs_one():
     g = Graph()
     x = g.leaf("x")
     node = g.define("u", x / 2, guard=("at_most", "too close", -1e-4))
-    assert g.nodes[node].guard.test == "u <= -0.0001"
+    from codegen.emit.printers import CPrinter, NumbaPrinter
+
+    guard = g.nodes[node].guard
+    assert guard.comparison == ("<=", "bound")
+    assert NumbaPrinter().guard_test(guard) == CPrinter().guard_test(guard) == "u <= -0.0001"
     with pytest.raises(ValueError, match="a finite bound exactly where it compares with one"):
         g.define("v", x / 3, guard=("at_most", "no bound"))
     with pytest.raises(ValueError, match="a finite bound exactly where it compares with one"):

@@ -101,7 +101,9 @@ def kernel_context(kernel: LoweredKernel, printer) -> KernelContext:
         else:
             if st.guard is None:
                 raise ValueError(f"guard statement {st.target!r} of {spec.name} carries no guard")
-            statements.append({"kind": "guard", "target": st.target, "test": st.guard.test, "code": st.guard.code})
+            statements.append(
+                {"kind": "guard", "target": st.target, "test": printer.guard_test(st.guard), "code": st.guard.code}
+            )
     return KernelContext(
         name=spec.name,
         doc=spec.doc,

@@ -14,6 +14,8 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.pycode import PythonCodePrinter
 
+from codegen.graph import Guard
+
 if TYPE_CHECKING:
     # to the checker the mixin is a code printer (it calls ``_print`` and the printer's
     # ``parenthesize``); at run time it is a plain mixin placed before the printer class
@@ -53,6 +55,18 @@ class _ExactMathMixin(_PrinterBase):
 
     def _print_Float(self, expr: sp.Float) -> str:
         return float_literal(expr)
+
+    _or = "or"
+
+    def guard_test(self, guard: Guard) -> str:
+        """The test a guard's node must pass, in the target language; false for NaN. (The
+        templates parenthesize it: ``if not (test)``, ``if (!(test))``.)"""
+        operator, against = guard.comparison
+        name = guard.node.name
+        other = {"zero": "0.0", "itself": name, "bound": repr(guard.bound)}[against]
+        if operator == "<>":  # ordered not-equal
+            return f"{name} > {other} {self._or} {name} < {other}"
+        return f"{name} {operator} {other}"
 
     def _print_Half(self, expr) -> str:
         return "0.5"
@@ -104,6 +118,8 @@ class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
 
 class CPrinter(_ExactMathMixin, C99CodePrinter):
     """C99: ``<math.h>`` functions, double literals."""
+
+    _or = "||"
 
     def _print_RootInInterval(self, expr) -> str:
         n, coefficients, descartes, scalars = _root_arguments(self, expr)

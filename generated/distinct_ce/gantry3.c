@@ -253,7 +253,7 @@ int gantry3_ik(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT q, double *G
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double rY = 2.0*atan(ry_newton1);
@@ -431,7 +431,7 @@ int gantry3_actuator_positions(const double *GTAU_RESTRICT x, double *GTAU_RESTR
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double rY = 2.0*atan(ry_newton1);
@@ -682,7 +682,7 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -717,7 +717,7 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -859,12 +859,12 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t62;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t62;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1188,7 +1188,7 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -1223,7 +1223,7 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -1327,12 +1327,12 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1606,7 +1606,7 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -1641,7 +1641,7 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -1745,12 +1745,12 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -2243,7 +2243,7 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -2278,7 +2278,7 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -2382,12 +2382,12 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -3370,7 +3370,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -3405,7 +3405,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -3531,7 +3531,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 23;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 23;
     const double t55 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55;
     const double t56 = K0_AB*dq2_dY;
@@ -3756,7 +3756,7 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -3791,7 +3791,7 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -4404,7 +4404,7 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -4439,7 +4439,7 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -4661,7 +4661,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -4696,7 +4696,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -4874,7 +4874,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 23;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 23;
     const double t69 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69;
     const double t70 = K0_AB*dq2_dY;
@@ -5225,7 +5225,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -5260,7 +5260,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -5364,12 +5364,12 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -5467,7 +5467,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 23;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 23;
     const double t69 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69;
     const double t70 = K0_AB*dq2_dY;
@@ -5941,7 +5941,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -5976,7 +5976,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -6080,12 +6080,12 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -6165,7 +6165,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 23;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 23;
     const double t57 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57;
     const double t58 = K0_AB*dq2_dY;
@@ -6856,7 +6856,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -6891,7 +6891,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -7069,7 +7069,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 23;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 23;
     const double t69 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69;
     const double t70 = K0_AB*dq2_dY;
@@ -7313,13 +7313,13 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     const double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     const double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    if (!(M_U_1_1 != 0.0)) return 24;
+    if (!(M_U_1_1 > 0.0 || M_U_1_1 < 0.0)) return 24;
     const double t122 = -F_total_Y_dddZ;
     const double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122;
     const double inv_M_U_1_1 = (1.0/(M_U_1_1));
     const double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122);
     const double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    if (!(M_U_2_2 != 0.0)) return 25;
+    if (!(M_U_2_2 > 0.0 || M_U_2_2 < 0.0)) return 25;
     const double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     const double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     const double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -7414,7 +7414,7 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double c_rY = inv_one_plus_W2*(1.0 - t17);
     const double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     const double ry_h = -0.48*c_rY;
-    if (!(ry_h != 0.0)) return 4;
+    if (!(ry_h > 0.0 || ry_h < 0.0)) return 4;
     const double inv_ry_h = (1.0/(ry_h));
     const double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     const double t18 = 0.12*c_rY;
@@ -7441,7 +7441,7 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     const double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     const double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    if (!(ry_rate_det != 0.0)) return 11;
+    if (!(ry_rate_det > 0.0 || ry_rate_det < 0.0)) return 11;
     const double t23 = Y - 0.75;
     const double t24 = 0.08*s_rY;
     const double t25 = -t24;
@@ -7502,12 +7502,12 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 20;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 20;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 21;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 21;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));

@@ -266,7 +266,7 @@ def ik(x, q, ry, phi, theta):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -502,7 +502,7 @@ def actuator_positions(x, q, ry, link_x):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -850,7 +850,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -892,7 +892,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -1043,13 +1043,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t62
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t62
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -1429,7 +1429,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -1471,7 +1471,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -1584,13 +1584,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -1909,7 +1909,7 @@ def regressor(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -1951,7 +1951,7 @@ def regressor(x, xd, xdd, phi):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -2064,13 +2064,13 @@ def regressor(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -2604,7 +2604,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -2646,7 +2646,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -2759,13 +2759,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -3786,7 +3786,7 @@ def mass_matrix(x, theta, mass):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -3828,7 +3828,7 @@ def mass_matrix(x, theta, mass):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -3963,7 +3963,7 @@ def mass_matrix(x, theta, mass):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 23
     t55 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
@@ -4224,7 +4224,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -4266,7 +4266,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -4924,7 +4924,7 @@ def gravity(x, theta, g):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -4966,7 +4966,7 @@ def gravity(x, theta, g):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -5238,7 +5238,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -5280,7 +5280,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -5467,7 +5467,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 23
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
@@ -5872,7 +5872,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -5914,7 +5914,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -6027,13 +6027,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -6133,7 +6133,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 23
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
@@ -6655,7 +6655,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -6697,7 +6697,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -6810,13 +6810,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -6898,7 +6898,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 23
     t57 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
@@ -7632,7 +7632,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -7674,7 +7674,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -7861,7 +7861,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 23
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
@@ -8106,14 +8106,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-    if not (M_U_1_1 != 0.0):
+    if not (M_U_1_1 > 0.0 or M_U_1_1 < 0.0):
         return 24
     t122 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-    if not (M_U_2_2 != 0.0):
+    if not (M_U_2_2 > 0.0 or M_U_2_2 < 0.0):
         return 25
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
@@ -8255,7 +8255,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
@@ -8286,7 +8286,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t23 = Y - 0.75
     t24 = 0.08*s_rY
@@ -8354,13 +8354,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 21
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ

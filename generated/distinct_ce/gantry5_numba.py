@@ -319,7 +319,7 @@ def ik(x, q, ry, phi, theta):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -667,7 +667,7 @@ def actuator_positions(x, q, ry, link_x):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -1274,7 +1274,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -1334,7 +1334,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -1699,7 +1699,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq5_drX = rY_drX*t170 - t160*u_D_x + t167
     dq5_drZ = axis_rZ_y*t168 + c_rX*t169 + rY_drZ*t170 - t162*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -1707,7 +1707,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -1715,13 +1715,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -2302,7 +2302,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -2362,7 +2362,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -2579,7 +2579,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq5_drX = rY_drX*t115 - t105*u_D_x + t112
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -2587,7 +2587,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -2595,13 +2595,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -3152,7 +3152,7 @@ def regressor(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -3212,7 +3212,7 @@ def regressor(x, xd, xdd, phi):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -3429,7 +3429,7 @@ def regressor(x, xd, xdd, phi):
     dq5_drX = rY_drX*t115 - t105*u_D_x + t112
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -3437,7 +3437,7 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -3445,13 +3445,13 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -4529,7 +4529,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -4589,7 +4589,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -4806,7 +4806,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq5_drX = rY_drX*t115 - t105*u_D_x + t112
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -4814,7 +4814,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -4822,13 +4822,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -7724,7 +7724,7 @@ def mass_matrix(x, theta, mass):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -7784,7 +7784,7 @@ def mass_matrix(x, theta, mass):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -8034,7 +8034,7 @@ def mass_matrix(x, theta, mass):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t125
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t126 = c_rZ*rY_dY
@@ -8723,7 +8723,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -8783,7 +8783,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -10513,7 +10513,7 @@ def gravity(x, theta, g):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -10573,7 +10573,7 @@ def gravity(x, theta, g):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -10996,7 +10996,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -11056,7 +11056,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -11420,7 +11420,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t155
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
@@ -12386,7 +12386,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -12446,7 +12446,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -12663,7 +12663,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq5_drX = rY_drX*t115 - t105*u_D_x + t112
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -12671,7 +12671,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -12679,13 +12679,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -12881,7 +12881,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t155
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
@@ -14279,7 +14279,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -14339,7 +14339,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -14556,7 +14556,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq5_drX = rY_drX*t115 - t105*u_D_x + t112
     dq5_drZ = axis_rZ_y*t113 + c_rX*t114 + rY_drZ*t115 - t107*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -14564,7 +14564,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -14572,13 +14572,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -14734,7 +14734,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t133
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t134 = c_rZ*rY_dY
@@ -17014,7 +17014,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -17074,7 +17074,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -17438,7 +17438,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t155
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t156 = c_rZ*rY_dY
@@ -18178,7 +18178,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_3_0 = F_total_X_dddrX*inv_F_total_X_dddX
     M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-    if not (M_U_1_1 != 0.0):
+    if not (M_U_1_1 > 0.0 or M_U_1_1 < 0.0):
         return 32
     t370 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t370
@@ -18191,7 +18191,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_3_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_3_0 - t371)
     M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t372)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-    if not (M_U_2_2 != 0.0):
+    if not (M_U_2_2 > 0.0 or M_U_2_2 < 0.0):
         return 33
     t373 = -F_total_Z_dddrX
     M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t373
@@ -18201,14 +18201,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_3_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_3_0 - M_L_3_1*M_U_1_2 - t373)
     M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t374)
     M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3
-    if not (M_U_3_3 != 0.0):
+    if not (M_U_3_3 > 0.0 or M_U_3_3 < 0.0):
         return 34
     t375 = -F_total_rX_dddrZ
     M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t375
     inv_M_U_3_3 = (1.0/(M_U_3_3))
     M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t375)
     M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4
-    if not (M_U_4_4 != 0.0):
+    if not (M_U_4_4 > 0.0 or M_U_4_4 < 0.0):
         return 35
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
@@ -18403,7 +18403,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t42)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY)
@@ -18452,7 +18452,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t47 + r_C_z*t45) + d_C_y*(r_C_x*t47 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t45 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t47 + r_E_z*t45) + d_E_y*(r_E_x*t47 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t45 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t55 = 0.2*R_1_1
     t56 = 0.08*R_1_2
@@ -18602,7 +18602,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq5_drX = rY_drX*t95 - t85*u_D_x + t92
     dq5_drZ = axis_rZ_y*t93 + c_rX*t94 + rY_drZ*t95 - t87*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -18610,7 +18610,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -18618,13 +18618,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ

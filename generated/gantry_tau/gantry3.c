@@ -591,12 +591,12 @@ int gantry3_jacobians(const double *GTAU_RESTRICT x, double *GTAU_RESTRICT robot
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t45;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t45;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1010,12 +1010,12 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1383,12 +1383,12 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1976,12 +1976,12 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -3080,7 +3080,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 22;
     const double t39 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     const double t40 = K0_AB*dq2_dY;
@@ -4230,7 +4230,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 22;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -4674,12 +4674,12 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -4782,7 +4782,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 22;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -5338,12 +5338,12 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -5430,7 +5430,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 22;
     const double t39 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     const double t40 = K0_AB*dq2_dY;
@@ -6219,7 +6219,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     /* -- standard_form -- */
     const double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     const double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    if (!(F_total_X_dddX != 0.0)) return 22;
+    if (!(F_total_X_dddX > 0.0 || F_total_X_dddX < 0.0)) return 22;
     const double t51 = rY_dY*r_A_x;
     const double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     const double t52 = K0_AB*dq2_dY;
@@ -6465,13 +6465,13 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     const double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     const double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     const double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    if (!(M_U_1_1 != 0.0)) return 23;
+    if (!(M_U_1_1 > 0.0 || M_U_1_1 < 0.0)) return 23;
     const double t103 = -F_total_Y_dddZ;
     const double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103;
     const double inv_M_U_1_1 = (1.0/(M_U_1_1));
     const double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103);
     const double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    if (!(M_U_2_2 != 0.0)) return 24;
+    if (!(M_U_2_2 > 0.0 || M_U_2_2 < 0.0)) return 24;
     const double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     const double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     const double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -6596,12 +6596,12 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     const double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11;
     const double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11;
     const double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    if (!(robot_lu_U_1_1 != 0.0)) return 19;
+    if (!(robot_lu_U_1_1 > 0.0 || robot_lu_U_1_1 < 0.0)) return 19;
     const double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     const double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     const double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     const double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    if (!(robot_lu_U_2_2 != 0.0)) return 20;
+    if (!(robot_lu_U_2_2 > 0.0 || robot_lu_U_2_2 < 0.0)) return 20;
     const double dX_dq_fwd_1 = -dq1_dY;
     const double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     const double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));

@@ -772,13 +772,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t45
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t45
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -1265,13 +1265,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -1701,13 +1701,13 @@ def regressor(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -2353,13 +2353,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -3513,7 +3513,7 @@ def mass_matrix(x, theta, mass):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 22
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
@@ -4827,7 +4827,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 22
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
@@ -5342,13 +5342,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -5453,7 +5453,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 22
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
@@ -6074,13 +6074,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -6169,7 +6169,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 22
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
@@ -7018,7 +7018,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 22
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
@@ -7265,14 +7265,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-    if not (M_U_1_1 != 0.0):
+    if not (M_U_1_1 > 0.0 or M_U_1_1 < 0.0):
         return 23
     t103 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-    if not (M_U_2_2 != 0.0):
+    if not (M_U_2_2 > 0.0 or M_U_2_2 < 0.0):
         return 24
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
@@ -7455,13 +7455,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 19
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 20
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ

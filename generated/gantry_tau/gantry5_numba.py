@@ -301,7 +301,7 @@ def ik(x, q, ry, phi, theta):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -632,7 +632,7 @@ def actuator_positions(x, q, ry, link_x):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -1221,7 +1221,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -1282,7 +1282,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -1647,7 +1647,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     dq5_drX = rY_drX*t156 - t146*u_D_x + t153
     dq5_drZ = axis_rZ_y*t154 + c_rX*t155 + rY_drZ*t156 - t148*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -1655,7 +1655,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -1663,13 +1663,13 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -2232,7 +2232,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -2293,7 +2293,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -2510,7 +2510,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq5_drX = rY_drX*t101 - t91*u_D_x + t98
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -2518,7 +2518,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -2526,13 +2526,13 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -3065,7 +3065,7 @@ def regressor(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -3126,7 +3126,7 @@ def regressor(x, xd, xdd, phi):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -3343,7 +3343,7 @@ def regressor(x, xd, xdd, phi):
     dq5_drX = rY_drX*t101 - t91*u_D_x + t98
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -3351,7 +3351,7 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -3359,13 +3359,13 @@ def regressor(x, xd, xdd, phi):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -4425,7 +4425,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -4486,7 +4486,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -4703,7 +4703,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq5_drX = rY_drX*t101 - t91*u_D_x + t98
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -4711,7 +4711,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -4719,13 +4719,13 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -7603,7 +7603,7 @@ def mass_matrix(x, theta, mass):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -7664,7 +7664,7 @@ def mass_matrix(x, theta, mass):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -7914,7 +7914,7 @@ def mass_matrix(x, theta, mass):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t111
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t112 = c_rZ*rY_dY
@@ -8585,7 +8585,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -8646,7 +8646,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -10358,7 +10358,7 @@ def gravity(x, theta, g):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -10419,7 +10419,7 @@ def gravity(x, theta, g):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -10824,7 +10824,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -10885,7 +10885,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -11249,7 +11249,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t141
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
@@ -12197,7 +12197,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -12258,7 +12258,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -12475,7 +12475,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq5_drX = rY_drX*t101 - t91*u_D_x + t98
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -12483,7 +12483,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -12491,13 +12491,13 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -12693,7 +12693,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t141
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
@@ -14073,7 +14073,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -14134,7 +14134,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -14351,7 +14351,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq5_drX = rY_drX*t101 - t91*u_D_x + t98
     dq5_drZ = axis_rZ_y*t99 + c_rX*t100 + rY_drZ*t101 - t93*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -14359,7 +14359,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -14367,13 +14367,13 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
@@ -14529,7 +14529,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t119
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t120 = c_rZ*rY_dY
@@ -16791,7 +16791,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -16852,7 +16852,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -17216,7 +17216,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     f_leg_C_x_dddX = -f_leg_D_x_dddX + t141
     total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX != 0.0):
+    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
         return 31
     omega_x_dot_dddY = -rY_dY*s_rZ
     t142 = c_rZ*rY_dY
@@ -17956,7 +17956,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_3_0 = F_total_X_dddrX*inv_F_total_X_dddX
     M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-    if not (M_U_1_1 != 0.0):
+    if not (M_U_1_1 > 0.0 or M_U_1_1 < 0.0):
         return 32
     t356 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t356
@@ -17969,7 +17969,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_3_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_3_0 - t357)
     M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t358)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-    if not (M_U_2_2 != 0.0):
+    if not (M_U_2_2 > 0.0 or M_U_2_2 < 0.0):
         return 33
     t359 = -F_total_Z_dddrX
     M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t359
@@ -17979,14 +17979,14 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_3_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_3_0 - M_L_3_1*M_U_1_2 - t359)
     M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t360)
     M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3
-    if not (M_U_3_3 != 0.0):
+    if not (M_U_3_3 > 0.0 or M_U_3_3 < 0.0):
         return 34
     t361 = -F_total_rX_dddrZ
     M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t361
     inv_M_U_3_3 = (1.0/(M_U_3_3))
     M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t361)
     M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4
-    if not (M_U_4_4 != 0.0):
+    if not (M_U_4_4 > 0.0 or M_U_4_4 < 0.0):
         return 35
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
@@ -18163,7 +18163,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t27)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = c_rY*ry_hc
-    if not (ry_h != 0.0):
+    if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY)
@@ -18213,7 +18213,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t32 + r_C_z*t30) + d_C_y*(r_C_x*t32 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t30 - r_C_y*s_rZ)
     ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t32 + r_E_z*t30) + d_E_y*(r_E_x*t32 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t30 - r_E_y*s_rZ)
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det != 0.0):
+    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
     t41 = 0.2*R_1_1
     t42 = 0.08*R_1_2
@@ -18363,7 +18363,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq5_drX = rY_drX*t81 - t71*u_D_x + t78
     dq5_drZ = axis_rZ_y*t79 + c_rX*t80 + rY_drZ*t81 - t73*u_D_x
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 != 0.0):
+    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 26
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
@@ -18371,7 +18371,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX)
     robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 != 0.0):
+    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
         return 27
     robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ
     robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ
@@ -18379,13 +18379,13 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2)
     robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2)
     robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3
-    if not (robot_lu_U_3_3 != 0.0):
+    if not (robot_lu_U_3_3 > 0.0 or robot_lu_U_3_3 < 0.0):
         return 28
     robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4
     inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3))
     robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3)
     robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4
-    if not (robot_lu_U_4_4 != 0.0):
+    if not (robot_lu_U_4_4 > 0.0 or robot_lu_U_4_4 < 0.0):
         return 29
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
