@@ -25,7 +25,7 @@ from pathlib import Path
 import sympy as sp
 
 from codegen import __version__, barycentric
-from codegen.emit.backends import BACKENDS, render_backend, render_manifest
+from codegen.emit.backends import BACKENDS, argument_context, render_manifest, shape_text
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import (
@@ -40,6 +40,7 @@ from codegen.geometry import Geometry, GeometryError, load_geometry
 from codegen.graph import stage_listener
 from codegen.link_dynamics import BARYCENTRIC_FIELDS
 from codegen.machines import LINKS, MACHINES, Machine
+from codegen.ry_solver import RootInInterval
 from codegen.workspace_check import check_workspace
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -228,12 +229,52 @@ def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[
         "machine": _machine_context(geometry, machine),
         "fk": machine.forward_kinematics.context(),
     }
+    context["composites"] = _composite_context(lowered)
+    context["solvers"] = _solver_context(context["composites"])
+    context["uses_root"] = any(
+        st.expr is not None and st.expr.has(RootInInterval) for k in lowered for st in k.statements
+    )
     files: dict[str, str] = {}
-    for backend in BACKENDS:
-        files.update(render_backend(backend, context, lowered))
+    for backend in BACKENDS.values():
+        files.update(backend.render(context, lowered))
     report.stages.append((f"{name}: emission", time.perf_counter() - t2))
     report.notify(name, "emission", report.stages[-1][1])
     return files, _manifest_entry(geometry, machine, lowered, sorted(files))
+
+
+def _composite_context(kernels: list[LoweredKernel]) -> list[dict]:
+    """The joint-space composites (forward kinematics -> joint_motion -> kernel) of a machine."""
+    specs = {k.spec.name: k.spec for k in kernels}
+    result = []
+    for composite in COMPOSITES:
+        spec = specs[composite.kernel]
+        extra = composite.extra_inputs(spec)
+        result.append(
+            {
+                "name": composite.name,
+                "kernel": composite.kernel,
+                "doc": composite.doc,
+                "extra": [a.name for a in extra],
+                "extra_docs": [f"{a.name}: {shape_text(a.shape)} {a.doc}" for a in extra],
+                "outputs": [argument_context(a, "out") for a in spec.outputs],
+            }
+        )
+    return result
+
+
+def _solver_context(composites: list[dict]) -> list[dict]:
+    """The batched forward-kinematics functions: ``forward_kinematics`` and the composites, each
+    with its inputs (those shared by all samples apart) and outputs after the pose."""
+    outputs = [
+        {"name": name, "shape_text": shape_text(shape), "batch_shape_text": shape_text(("N", *shape))}
+        for name, shape in SOLVER_OUTPUTS
+    ]
+    solvers = [{"name": "forward_kinematics", "inputs": ["q"], "shared": [], "outputs": outputs}]
+    for c in composites:
+        solvers.append(
+            {"name": c["name"], "inputs": ["q", "qd", "qdd", *c["extra"]], "shared": c["extra"], "outputs": c["outputs"]}
+        )
+    return solvers
 
 
 def machine_names(machines: Sequence[str] | None) -> list[str]:

@@ -73,7 +73,7 @@ def _descartes(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 def _root(kernels, roots, scale=1.0, lo=-1.0, hi=0.0, guess=np.nan, candidate=np.nan, step=np.nan):
     c = scale * np.real(npoly.polyfromroots(roots))
-    return kernels._root_in_interval(tuple(c), tuple(_descartes(c, lo, hi)), lo, hi, guess, candidate, step)
+    return kernels.root_in_interval(tuple(c), tuple(_descartes(c, lo, hi)), lo, hi, guess, candidate, step)
 
 
 @pytest.fixture(scope="module")

@@ -261,10 +261,10 @@ def test_params_on_the_general_path_still_apply(gantry3):
 
 @pytest.mark.parametrize("warm", [True, False])
 def test_forward_kinematics_serial_equals_the_batch_bit_for_bit(machine, warm):
-    """Up to one chunk the serial solver loop is the batch's (the same chunk, in the calling
-    thread): the same poses, residuals, iterations and flags, warm or cold."""
+    """The serial solver loop runs the batch's chunks and rejoin pass in the calling thread: the
+    same poses, residuals, iterations and flags, warm or cold, over more than one chunk."""
     module = machine.numba_kernels
-    x = workspace_poses(machine, 40, seed=21)
+    x = workspace_poses(machine, module.FK_CHUNK + 40, seed=21)
     q = machine.inverse_kinematics(x)
     results = []
     for loop in (module.forward_kinematics_serial, module.forward_kinematics_batch):
@@ -275,17 +275,6 @@ def test_forward_kinematics_serial_equals_the_batch_bit_for_bit(machine, warm):
         results.append([*out, status])
     for serial, batch in zip(*results):
         assert np.array_equal(serial, batch, equal_nan=True)
-    with pytest.raises(ValueError, match="at most FK_CHUNK samples"):
-        n = module.FK_CHUNK + 1
-        module.forward_kinematics_serial(
-            np.tile(q[0], (n, 1)),
-            np.empty((n, machine.dof + 1)),
-            np.empty((n, 6)),
-            np.empty((n, 1)),
-            np.empty((n, 1)),
-            np.zeros(n, dtype=np.int32),
-            True,
-        )
 
 
 def test_one_sample_never_starts_the_thread_pool():

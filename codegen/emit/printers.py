@@ -110,7 +110,7 @@ class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
 
     def _print_RootInInterval(self, expr) -> str:
         n, coefficients, descartes, scalars = _root_arguments(self, expr)
-        return f"_root_in_interval(({coefficients}), ({descartes}), {scalars})"
+        return f"root_in_interval(({coefficients}), ({descartes}), {scalars})"
 
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": True, "standard": "python3"})

@@ -18,8 +18,18 @@ import math
 import numba
 import numpy as np
 
+from gtau_runtime.support import solvers
+
 MACHINE = "gantry5"
 GEOMETRY_SHA256 = "f9a0effb4c9cfde63e58d882be8daf51f45688fe394005b3983212263ac1c381"
+SUPPORT_SHA256 = "24a43d8f6b038dbc6fc741f1c8caa00de9b40eb4cfd433b990d85f42e343c80b"
+"""The gtau_runtime/support/solvers.py these kernels were generated with (compiled into them)."""
+if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
+    raise ImportError(
+        f"{__file__}: generated with another gtau_runtime/support/solvers.py; regenerate the kernels"
+        " (gtau generate --geometry GEOMETRY --out THIS_FOLDER)"
+    )
+solvers.bind(globals())  # root_in_interval, solve, workspace, ... (compiled into the kernels that call them)
 STATUS = {
     0: "ok",
     1: 'no solution of the C/E constraints with rY in [-pi/2, 0] (unreachable pose)',
@@ -60,135 +70,6 @@ STATUS = {
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
 }
-
-
-# -- real roots in an interval (rY solve): Descartes' rule of signs, safeguarded Newton --------
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _polynomial(c, x):
-    """Value and slope at x of sum_k c[k]·x^k (Horner)."""
-    value = c[len(c) - 1]
-    slope = 0.0
-    for k in range(len(c) - 2, -1, -1):
-        slope = slope * x + value
-        value = value * x + c[k]
-    return value, slope
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _sign_changes(q):
-    """Sign changes of the sequence q, zeros skipped: bounds the roots counted by Descartes."""
-    count = 0
-    last = 0.0
-    for value in q:
-        if value != 0.0:
-            if last != 0.0 and (value < 0.0) != (last < 0.0):
-                count += 1
-            last = value
-    return count
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _bracketed_root(c, a, b, fa, fb, guess):
-    """The root in (a, b) of a polynomial that changes sign once there (P(a) = fa, P(b) = fb),
-    to about 1e-12 (the caller polishes it): Newton from ``guess`` (else the secant point), kept
-    inside the shrinking bracket, bisection when a step leaves it."""
-    x = guess
-    if not (a < x < b):
-        x = a - fa * (b - a) / (fb - fa)
-    if not (a < x < b):
-        x = 0.5 * (a + b)
-    for _ in range(200):
-        f, slope = _polynomial(c, x)
-        if f == 0.0:
-            return x
-        if (f < 0.0) == (fa < 0.0):
-            a, fa = x, f
-        else:
-            b = x
-        step = x - f / slope if slope != 0.0 else a
-        if not (a < step < b):
-            step = 0.5 * (a + b)  # bisection: never the last step
-        elif abs(step - x) <= 1e-6 * (1.0 + abs(x)):
-            return step  # a small Newton step: the error is now of its square
-        x = step
-    return x
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _descartes_count(c, a, b):
-    """Sign changes of (1 + t)^n·P(a + (b - a)/(1 + t)): an upper bound of the roots in (a, b),
-    exact when 0 or 1."""
-    n = len(c) - 1
-    p = np.empty(n + 1)
-    for k in range(n + 1):
-        p[k] = c[k]
-    for i in range(n):  # P(a + y)
-        for j in range(n - 1, i - 1, -1):
-            p[j] += a * p[j + 1]
-    scale = 1.0
-    for k in range(n + 1):  # P(a + (b - a)·y)
-        p[k] *= scale
-        scale *= b - a
-    r = p[::-1].copy()
-    for i in range(n):  # reversed, shifted by 1
-        for j in range(n - 1, i - 1, -1):
-            r[j] += r[j + 1]
-    return _sign_changes(r)
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _subdivided_root(c, lo, hi, guess):
-    """Largest root in [lo, hi] by bisection of the interval until each piece holds one root."""
-    stack = np.empty(256)
-    stack[0] = lo
-    stack[1] = hi
-    top = 1
-    while top > 0:
-        top -= 1
-        a = stack[2 * top]
-        b = stack[2 * top + 1]
-        if _polynomial(c, b)[0] == 0.0:
-            return b
-        changes = _descartes_count(c, a, b)
-        fa = _polynomial(c, a)[0]
-        if changes == 0:
-            if fa == 0.0:
-                return a
-            continue
-        if changes == 1 and fa != 0.0:
-            return _bracketed_root(c, a, b, fa, _polynomial(c, b)[0], guess)
-        m = 0.5 * (a + b)
-        if b - a <= 1e-12 or top >= 126:
-            return m  # a multiple root
-        stack[2 * top] = a
-        stack[2 * top + 1] = m
-        stack[2 * top + 2] = m
-        stack[2 * top + 3] = b
-        top += 2
-    return math.nan
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _root_in_interval(c, q, lo, hi, guess, candidate, last_step):
-    """Largest real root in [lo, hi] of sum_k c[k]·W^k, NaN if none. q holds the coefficients
-    of (1 + t)^n·P((lo + hi·t)/(1 + t)), so q[0] = P(lo) and q[n] = P(hi): one sign change
-    means exactly one root inside. ``candidate`` (Newton's, whose last step was ``last_step``)
-    is that root when it lies inside and the step was tiny; ``guess`` (any value, NaN included)
-    only speeds the search up."""
-    f_lo = q[0]
-    f_hi = q[len(q) - 1]
-    changes = _sign_changes(q)
-    if changes == 1 and lo < candidate < hi and abs(last_step) <= 1e-6 * (1.0 + abs(candidate)):
-        return candidate
-    if f_hi == 0.0:
-        return hi
-    if changes == 0:
-        return lo if f_lo == 0.0 else math.nan
-    if changes == 1 and f_lo != 0.0:
-        return _bracketed_root(c, lo, hi, f_lo, f_hi, guess)
-    return _subdivided_root(c, lo, hi, guess)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -297,7 +178,7 @@ def ik(x, q, ry, phi, theta):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -645,7 +526,7 @@ def actuator_positions(x, q, ry, link_x):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -1252,7 +1133,7 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -2280,7 +2161,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -3130,7 +3011,7 @@ def regressor(x, xd, xdd, phi):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -4507,7 +4388,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -7702,7 +7583,7 @@ def mass_matrix(x, theta, mass):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -8701,7 +8582,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -10491,7 +10372,7 @@ def gravity(x, theta, g):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -10974,7 +10855,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -12364,7 +12245,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -14257,7 +14138,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -16992,7 +16873,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -18381,7 +18262,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = _root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
     if not (ry_root == ry_root):
         return 1
     t38 = (ry_root*ry_root)
@@ -19076,436 +18957,127 @@ def joint_motion_serial(x, qd, qdd, xd, xdd, status):
 # -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
 #
 # The unknown is the pose (X, Y, Z, rX, rZ, rY); Newton solves the constraints of
-# links A, B, C, D, E, F (row indices FK_ROWS), each step halved until the squared
-# residual decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when
-# all six residuals are below FK_RESIDUAL_TOLERANCE (m^2) and the inverse kinematics of its
-# task coordinates holds (every carriage ahead of its platform joints) and gives back q and rY:
-# the machine's assembly mode.
-#
-# Cold start: FK_SEEDS in order (each shifted along X by the mean offset of q1..q3, rY from
-# its inverse kinematics) until one converges; then Newton from the solution stepped by
-# FK_BRANCH_STEPS along the least singular direction of the Newton matrix looks for a second
-# pose. Found: the sample is ambiguous and the pose in the nominal aspect (the sign of
-# det(dr/dz) at the workspace centre) is returned. Warm start: Newton from the guess, else
-# continuation in q from the guess's own actuator positions; accepted only in the guess's
-# aspect, else the sample starts cold.
+# links A, B, C, D, E, F. The solver (solve, workspace, ...) and its warm-start rule
+# (run_chunk, rejoin_pass, run_batch) are gtau_runtime/support/solvers.py, bound to this module:
+# they call constraint_residuals and actuator_positions and read FK.
 
 FK_POSE = ('X', 'Y', 'Z', 'rX', 'rZ', 'rY')
-FK_ROWS = (0, 1, 2, 3, 4, 5)
-FK_LOWER = np.array([-1.0, -1.0, 0.0, -0.5235987755982988, -0.5235987755982988, -1.5707963267948966])
-FK_UPPER = np.array([2.0, 1.0, 1.5, 0.5235987755982988, 0.5235987755982988, 0.0])
-FK_SEEDS = np.array(
-    [
-        [1.0, 0.3, 1.025, 0.0, 0.0],
-        [0.2, 0.0, 0.85, 0.0, 0.0],
-        [1.8, 0.0, 0.85, 0.0, 0.0],
-        [0.2, 0.6, 0.85, 0.0, 0.0],
-        [1.8, 0.6, 0.85, 0.0, 0.0],
-        [0.2, 0.0, 1.2, 0.0, 0.0],
-        [1.8, 0.0, 1.2, 0.0, 0.0],
-        [0.2, 0.6, 1.2, 0.0, 0.0],
-        [1.8, 0.6, 1.2, 0.0, 0.0],
-        [1.0, -0.5, 0.375, -0.2617993877991494, -0.2617993877991494],
-        [1.0, -0.5, 0.375, -0.2617993877991494, 0.0],
-        [1.0, -0.5, 0.375, -0.2617993877991494, 0.26179938779914946],
-        [1.0, -0.5, 0.375, 0.0, -0.2617993877991494],
-        [1.0, -0.5, 0.375, 0.0, 0.0],
-        [1.0, -0.5, 0.375, 0.0, 0.26179938779914946],
-        [1.0, -0.5, 0.375, 0.26179938779914946, -0.2617993877991494],
-        [1.0, -0.5, 0.375, 0.26179938779914946, 0.0],
-        [1.0, -0.5, 0.375, 0.26179938779914946, 0.26179938779914946],
-        [1.0, -0.5, 0.75, -0.2617993877991494, -0.2617993877991494],
-        [1.0, -0.5, 0.75, -0.2617993877991494, 0.0],
-        [1.0, -0.5, 0.75, -0.2617993877991494, 0.26179938779914946],
-        [1.0, -0.5, 0.75, 0.0, -0.2617993877991494],
-        [1.0, -0.5, 0.75, 0.0, 0.0],
-        [1.0, -0.5, 0.75, 0.0, 0.26179938779914946],
-        [1.0, -0.5, 0.75, 0.26179938779914946, -0.2617993877991494],
-        [1.0, -0.5, 0.75, 0.26179938779914946, 0.0],
-        [1.0, -0.5, 0.75, 0.26179938779914946, 0.26179938779914946],
-        [1.0, -0.5, 1.125, -0.2617993877991494, -0.2617993877991494],
-        [1.0, -0.5, 1.125, -0.2617993877991494, 0.0],
-        [1.0, -0.5, 1.125, -0.2617993877991494, 0.26179938779914946],
-        [1.0, -0.5, 1.125, 0.0, -0.2617993877991494],
-        [1.0, -0.5, 1.125, 0.0, 0.0],
-        [1.0, -0.5, 1.125, 0.0, 0.26179938779914946],
-        [1.0, -0.5, 1.125, 0.26179938779914946, -0.2617993877991494],
-        [1.0, -0.5, 1.125, 0.26179938779914946, 0.0],
-        [1.0, -0.5, 1.125, 0.26179938779914946, 0.26179938779914946],
-        [1.0, 0.0, 0.375, -0.2617993877991494, -0.2617993877991494],
-        [1.0, 0.0, 0.375, -0.2617993877991494, 0.0],
-        [1.0, 0.0, 0.375, -0.2617993877991494, 0.26179938779914946],
-        [1.0, 0.0, 0.375, 0.0, -0.2617993877991494],
-        [1.0, 0.0, 0.375, 0.0, 0.0],
-        [1.0, 0.0, 0.375, 0.0, 0.26179938779914946],
-        [1.0, 0.0, 0.375, 0.26179938779914946, -0.2617993877991494],
-        [1.0, 0.0, 0.375, 0.26179938779914946, 0.0],
-        [1.0, 0.0, 0.375, 0.26179938779914946, 0.26179938779914946],
-        [1.0, 0.0, 0.75, -0.2617993877991494, -0.2617993877991494],
-        [1.0, 0.0, 0.75, -0.2617993877991494, 0.0],
-        [1.0, 0.0, 0.75, -0.2617993877991494, 0.26179938779914946],
-        [1.0, 0.0, 0.75, 0.0, -0.2617993877991494],
-        [1.0, 0.0, 0.75, 0.0, 0.0],
-        [1.0, 0.0, 0.75, 0.0, 0.26179938779914946],
-        [1.0, 0.0, 0.75, 0.26179938779914946, -0.2617993877991494],
-        [1.0, 0.0, 0.75, 0.26179938779914946, 0.0],
-        [1.0, 0.0, 0.75, 0.26179938779914946, 0.26179938779914946],
-        [1.0, 0.0, 1.125, -0.2617993877991494, -0.2617993877991494],
-        [1.0, 0.0, 1.125, -0.2617993877991494, 0.0],
-        [1.0, 0.0, 1.125, -0.2617993877991494, 0.26179938779914946],
-        [1.0, 0.0, 1.125, 0.0, -0.2617993877991494],
-        [1.0, 0.0, 1.125, 0.0, 0.0],
-        [1.0, 0.0, 1.125, 0.0, 0.26179938779914946],
-        [1.0, 0.0, 1.125, 0.26179938779914946, -0.2617993877991494],
-        [1.0, 0.0, 1.125, 0.26179938779914946, 0.0],
-        [1.0, 0.0, 1.125, 0.26179938779914946, 0.26179938779914946],
-        [1.0, 0.5, 0.375, -0.2617993877991494, -0.2617993877991494],
-        [1.0, 0.5, 0.375, -0.2617993877991494, 0.0],
-        [1.0, 0.5, 0.375, -0.2617993877991494, 0.26179938779914946],
-        [1.0, 0.5, 0.375, 0.0, -0.2617993877991494],
-        [1.0, 0.5, 0.375, 0.0, 0.0],
-        [1.0, 0.5, 0.375, 0.0, 0.26179938779914946],
-        [1.0, 0.5, 0.375, 0.26179938779914946, -0.2617993877991494],
-        [1.0, 0.5, 0.375, 0.26179938779914946, 0.0],
-        [1.0, 0.5, 0.375, 0.26179938779914946, 0.26179938779914946],
-        [1.0, 0.5, 0.75, -0.2617993877991494, -0.2617993877991494],
-        [1.0, 0.5, 0.75, -0.2617993877991494, 0.0],
-        [1.0, 0.5, 0.75, -0.2617993877991494, 0.26179938779914946],
-        [1.0, 0.5, 0.75, 0.0, -0.2617993877991494],
-        [1.0, 0.5, 0.75, 0.0, 0.0],
-        [1.0, 0.5, 0.75, 0.0, 0.26179938779914946],
-        [1.0, 0.5, 0.75, 0.26179938779914946, -0.2617993877991494],
-        [1.0, 0.5, 0.75, 0.26179938779914946, 0.0],
-        [1.0, 0.5, 0.75, 0.26179938779914946, 0.26179938779914946],
-        [1.0, 0.5, 1.125, -0.2617993877991494, -0.2617993877991494],
-        [1.0, 0.5, 1.125, -0.2617993877991494, 0.0],
-        [1.0, 0.5, 1.125, -0.2617993877991494, 0.26179938779914946],
-        [1.0, 0.5, 1.125, 0.0, -0.2617993877991494],
-        [1.0, 0.5, 1.125, 0.0, 0.0],
-        [1.0, 0.5, 1.125, 0.0, 0.26179938779914946],
-        [1.0, 0.5, 1.125, 0.26179938779914946, -0.2617993877991494],
-        [1.0, 0.5, 1.125, 0.26179938779914946, 0.0],
-        [1.0, 0.5, 1.125, 0.26179938779914946, 0.26179938779914946],
-    ]
-)
-FK_BRANCH_STEPS = np.array([0.1, -0.1, 0.3, -0.3, 0.6, -0.6])
-FK_CONVERGED = 1e-14
-FK_RESIDUAL_TOLERANCE = 1e-12
-FK_ROUND_TRIP_TOLERANCE = 1e-08
-FK_DISTINCT = 1e-06
-FK_MAX_ITERATIONS = 40
-FK_MAX_HALVINGS = 30
-FK_BRANCH_ITERATIONS = 15
-FK_INVERSE_ITERATIONS = 8
-FK_CONTINUATION_STEPS = 8
-FK_TRACKED = 3
 FK_CHUNK = 1024
 STATUS_NOT_CONVERGED = 101
 STATUS_OTHER_ASSEMBLY = 102
-_M = 6
-_N = 5
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _fk_workspace():
-    """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
-    jacobian, Newton matrix, step, and q, rY, link X extents of the inverse kinematics."""
-    return (
-        np.empty(6),
-        np.empty((6, _M)),
-        np.empty(_M),
-        np.empty(6),
-        np.empty((6, _M)),
-        np.empty((_M, _M)),
-        np.empty(_M),
-        np.empty(_N),
-        np.empty(1),
-        np.empty(6),
-    )
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _fk_branch_workspace():
-    """Scratch arrays of the branch search and the warm start (kept apart so that the Newton loop
-    passes only its own): the first solution, the guess, the branch direction, a matrix, and q
-    of the guess and along the continuation path."""
-    return (np.empty(_M), np.empty(_M), np.empty(_M), np.empty((_M, _M)), np.empty(_M), np.empty(_N))
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _solve_in_place(a, b):
-    """Solve a·x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
-    Returns the sign of det(a) (+1, -1), or 0 when a pivot vanishes (a singular Newton matrix)."""
-    m = b.shape[0]
-    sign = 1
-    for k in range(m):
-        p = k
-        for i in range(k + 1, m):
-            if abs(a[i, k]) > abs(a[p, k]):
-                p = i
-        if not abs(a[p, k]) > 0.0:
-            return 0
-        if p != k:
-            sign = -sign
-            for j in range(m):
-                a[k, j], a[p, j] = a[p, j], a[k, j]
-            b[k], b[p] = b[p], b[k]
-        if a[k, k] < 0.0:
-            sign = -sign
-        for i in range(k + 1, m):
-            f = a[i, k] / a[k, k]
-            for j in range(k + 1, m):
-                a[i, j] -= f * a[k, j]
-            b[i] -= f * b[k]
-    for k in range(m - 1, -1, -1):
-        s = b[k]
-        for j in range(k + 1, m):
-            s -= a[k, j] * b[j]
-        b[k] = s / a[k, k]
-    return sign
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _newton_matrix(jacobian, matrix):
-    """The rows FK_ROWS of dr/dz."""
-    for a in range(_M):
-        for j in range(_M):
-            matrix[a, j] = jacobian[FK_ROWS[a], j]
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _aspect(q, pose, work, matrix):
-    """Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on
-    (0 when singular). Uses the trial and step scratch of ``work``."""
-    constraint_residuals(q, pose, work[3], work[4])
-    _newton_matrix(work[4], matrix)
-    return _solve_in_place(matrix, work[6])
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _least_singular_direction(jacobian, work, scratch, v):
-    """Unit vector v along the least singular direction of the Newton matrix A: inverse
-    iteration v <- A^-1·A^-T·v from (1, ..., 1)/sqrt(m). False when A is singular."""
-    matrix = work[5]
-    for j in range(_M):
-        v[j] = 1.0 / math.sqrt(_M)
-    for _ in range(FK_INVERSE_ITERATIONS):
-        _newton_matrix(jacobian, matrix)
-        for a in range(_M):
-            for j in range(_M):
-                scratch[a, j] = matrix[j, a]
-        if not _solve_in_place(scratch, v):
-            return False
-        _newton_matrix(jacobian, matrix)
-        if not _solve_in_place(matrix, v):
-            return False
-        norm = 0.0
-        for j in range(_M):
-            norm += v[j] * v[j]
-        norm = math.sqrt(norm)
-        if not (norm > 0.0 and norm < math.inf):
-            return False
-        for j in range(_M):
-            v[j] /= norm
-    return True
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _solved_merit(residual):
-    """Sum of squares and largest magnitude of the residuals Newton solves (NaN propagates)."""
-    merit = 0.0
-    worst = 0.0
-    for i in FK_ROWS:
-        merit += residual[i] * residual[i]
-        if abs(residual[i]) > worst or residual[i] != residual[i]:
-            worst = abs(residual[i])
-    return merit, worst
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_newton(q, pose, work, max_iterations=FK_MAX_ITERATIONS):
-    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations, aspect):
-    ``aspect`` the sign of det(dr/dz) at the start (0 when no step was taken); the residual and
-    jacobian of ``work`` hold their values at the final pose."""
-    residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
-    constraint_residuals(q, pose, residual, jacobian)
-    merit, worst = _solved_merit(residual)
-    aspect = 0
-    for iteration in range(max_iterations):
-        if worst <= FK_CONVERGED:
-            return True, iteration, aspect
-        _newton_matrix(jacobian, matrix)
-        for a in range(_M):
-            step[a] = -residual[FK_ROWS[a]]
-        sign = _solve_in_place(matrix, step)
-        if sign == 0:
-            return False, iteration, aspect
-        if iteration == 0:
-            aspect = sign
-        alpha = 1.0
-        accepted = False
-        for _ in range(FK_MAX_HALVINGS):
-            for j in range(_M):
-                trial[j] = min(max(pose[j] + alpha * step[j], FK_LOWER[j]), FK_UPPER[j])
-            constraint_residuals(q, trial, trial_residual, trial_jacobian)
-            trial_merit, trial_worst = _solved_merit(trial_residual)
-            if trial_merit <= (1.0 - 1e-4 * alpha) * merit:
-                accepted = True
-                break
-            alpha *= 0.5
-        if not accepted:  # no decrease left: converged to rounding, or stuck
-            return worst <= FK_RESIDUAL_TOLERANCE, iteration, aspect
-        for j in range(_M):
-            pose[j] = trial[j]
-        for k in range(6):
-            residual[k] = trial_residual[k]
-            for j in range(_M):
-                jacobian[k, j] = trial_jacobian[k, j]
-        merit, worst = trial_merit, trial_worst
-    return worst <= FK_CONVERGED, max_iterations, aspect
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _final_aspect(work, matrix):
-    """Sign of det(dr/dz) at the pose Newton ended on (its jacobian in ``work``)."""
-    _newton_matrix(work[1], matrix)
-    return _solve_in_place(matrix, work[6])
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_verify(q, pose, work):
-    """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
-    and rY; else the status."""
-    residual = work[0]
-    for k in range(6):
-        if not abs(residual[k]) <= FK_RESIDUAL_TOLERANCE:
-            return STATUS_NOT_CONVERGED
-    q_check, ry_check = work[7], work[8]
-    if actuator_positions(pose[:_N], q_check, ry_check, work[9]) != 0:
-        return STATUS_OTHER_ASSEMBLY
-    for i in range(_N):
-        if not abs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE:
-            return STATUS_OTHER_ASSEMBLY
-    if not abs(ry_check[0] - pose[_M - 1]) <= FK_ROUND_TRIP_TOLERANCE:
-        return STATUS_OTHER_ASSEMBLY
-    return 0
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _distinct(a, b):
-    """Whether two poses differ by more than FK_DISTINCT in some coordinate."""
-    for j in range(_M):
-        if not abs(a[j] - b[j]) <= FK_DISTINCT:
-            return True
-    return False
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_seed(q, s, pose, work):
-    """Cold-start seed ``s`` for q into ``pose``; False when the seed itself is unreachable."""
-    for j in range(_N):
-        pose[j] = FK_SEEDS[s, j]
-    if actuator_positions(pose[:_N], work[7], work[8], work[9]) != 0:
-        return False
-    shift = 0.0
-    for k in range(FK_TRACKED):
-        shift += q[k] - work[7][k]
-    pose[0] += shift / FK_TRACKED
-    pose[_M - 1] = work[8][0]
-    return True
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_cold(q, pose, work, extra):
-    """Cold start into ``pose``. Returns (status, iterations, ambiguous)."""
-    total = 0
-    status = STATUS_NOT_CONVERGED
-    found = False
-    for s in range(FK_SEEDS.shape[0]):
-        if not _fk_seed(q, s, pose, work):
-            continue
-        converged, iterations, _ = _fk_newton(q, pose, work)
-        total += iterations
-        if converged:
-            verdict = _fk_verify(q, pose, work)
-            if verdict == 0:
-                found = True
-                break
-            if verdict == STATUS_OTHER_ASSEMBLY:
-                status = verdict
-    if not found:
-        pose[:] = math.nan
-        return status, total, False
-    first, direction, matrix = extra[0], extra[2], extra[3]
-    first[:] = pose
-    ambiguous = False
-    if _least_singular_direction(work[1], work, matrix, direction):
-        for step in FK_BRANCH_STEPS:
-            for j in range(_M):
-                pose[j] = min(max(first[j] + step * direction[j], FK_LOWER[j]), FK_UPPER[j])
-            converged, iterations, _ = _fk_newton(q, pose, work, FK_BRANCH_ITERATIONS)
-            total += iterations
-            if converged and _fk_verify(q, pose, work) == 0 and _distinct(pose, first):
-                ambiguous = True
-                break
-    if ambiguous:  # prefer the pose in the workspace centre's aspect
-        centre, q_centre = extra[1], extra[5]
-        for j in range(_N):
-            centre[j] = FK_SEEDS[0, j]
-        actuator_positions(centre[:_N], q_centre, work[8], work[9])
-        centre[_M - 1] = work[8][0]
-        nominal = _aspect(q_centre, centre, work, matrix)
-        if _aspect(q, pose, work, matrix) != nominal or _aspect(q, first, work, matrix) == nominal:
-            pose[:] = first
-    else:
-        pose[:] = first
-    constraint_residuals(q, pose, work[0], work[1])
-    return 0, total, ambiguous
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_warm(q, pose, work, extra):
-    """Warm start from the guess in ``pose``: (found, iterations). Only a pose in the guess's
-    aspect is accepted: Newton from the guess, else continuation in q from the guess's own
-    actuator positions."""
-    guess, matrix = extra[1], extra[3]
-    guess[:] = pose
-    converged, total, aspect = _fk_newton(q, pose, work)
-    if converged and _fk_verify(q, pose, work) == 0:
-        if total == 0:
-            return True, total
-        if _final_aspect(work, matrix) == aspect:
-            return True, total
-    if aspect == 0:
-        aspect = _aspect(q, guess, work, matrix)
-    q_guess, q_path = extra[4][:_N], extra[5]
-    if actuator_positions(guess[:_N], q_guess, work[8], work[9]) != 0:
-        return False, total
-    pose[:] = guess
-    pose[_M - 1] = work[8][0]
-    for k in range(1, FK_CONTINUATION_STEPS + 1):
-        t = k / FK_CONTINUATION_STEPS
-        for i in range(_N):
-            q_path[i] = q_guess[i] + t * (q[i] - q_guess[i])
-        converged, iterations, _ = _fk_newton(q_path, pose, work)
-        total += iterations
-        if not converged:
-            return False, total
-    constraint_residuals(q, pose, work[0], work[1])  # at q itself, not the path's last rounding of it
-    return _fk_verify(q, pose, work) == 0 and _aspect(q, pose, work, matrix) == aspect, total
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _fk_solve(q, pose, work, extra):
-    """Forward kinematics into ``pose``, warm from it when its first entry is not NaN. Returns
-    (status, iterations, ambiguous); a failed solve leaves ``pose`` NaN."""
-    total = 0
-    if pose[0] == pose[0]:
-        found, total = _fk_warm(q, pose, work, extra)
-        if found:
-            return 0, total, False
-    status, iterations, ambiguous = _fk_cold(q, pose, work, extra)
-    return status, total + iterations, ambiguous
+FK = solvers.FkProblem(
+    rows=np.array([0, 1, 2, 3, 4, 5]),
+    lower=np.array([-1.0, -1.0, 0.0, -0.5235987755982988, -0.5235987755982988, -1.5707963267948966]),
+    upper=np.array([2.0, 1.0, 1.5, 0.5235987755982988, 0.5235987755982988, 0.0]),
+    seeds=np.array(
+        [
+            [1.0, 0.3, 1.025, 0.0, 0.0],
+            [0.2, 0.0, 0.85, 0.0, 0.0],
+            [1.8, 0.0, 0.85, 0.0, 0.0],
+            [0.2, 0.6, 0.85, 0.0, 0.0],
+            [1.8, 0.6, 0.85, 0.0, 0.0],
+            [0.2, 0.0, 1.2, 0.0, 0.0],
+            [1.8, 0.0, 1.2, 0.0, 0.0],
+            [0.2, 0.6, 1.2, 0.0, 0.0],
+            [1.8, 0.6, 1.2, 0.0, 0.0],
+            [1.0, -0.5, 0.375, -0.2617993877991494, -0.2617993877991494],
+            [1.0, -0.5, 0.375, -0.2617993877991494, 0.0],
+            [1.0, -0.5, 0.375, -0.2617993877991494, 0.26179938779914946],
+            [1.0, -0.5, 0.375, 0.0, -0.2617993877991494],
+            [1.0, -0.5, 0.375, 0.0, 0.0],
+            [1.0, -0.5, 0.375, 0.0, 0.26179938779914946],
+            [1.0, -0.5, 0.375, 0.26179938779914946, -0.2617993877991494],
+            [1.0, -0.5, 0.375, 0.26179938779914946, 0.0],
+            [1.0, -0.5, 0.375, 0.26179938779914946, 0.26179938779914946],
+            [1.0, -0.5, 0.75, -0.2617993877991494, -0.2617993877991494],
+            [1.0, -0.5, 0.75, -0.2617993877991494, 0.0],
+            [1.0, -0.5, 0.75, -0.2617993877991494, 0.26179938779914946],
+            [1.0, -0.5, 0.75, 0.0, -0.2617993877991494],
+            [1.0, -0.5, 0.75, 0.0, 0.0],
+            [1.0, -0.5, 0.75, 0.0, 0.26179938779914946],
+            [1.0, -0.5, 0.75, 0.26179938779914946, -0.2617993877991494],
+            [1.0, -0.5, 0.75, 0.26179938779914946, 0.0],
+            [1.0, -0.5, 0.75, 0.26179938779914946, 0.26179938779914946],
+            [1.0, -0.5, 1.125, -0.2617993877991494, -0.2617993877991494],
+            [1.0, -0.5, 1.125, -0.2617993877991494, 0.0],
+            [1.0, -0.5, 1.125, -0.2617993877991494, 0.26179938779914946],
+            [1.0, -0.5, 1.125, 0.0, -0.2617993877991494],
+            [1.0, -0.5, 1.125, 0.0, 0.0],
+            [1.0, -0.5, 1.125, 0.0, 0.26179938779914946],
+            [1.0, -0.5, 1.125, 0.26179938779914946, -0.2617993877991494],
+            [1.0, -0.5, 1.125, 0.26179938779914946, 0.0],
+            [1.0, -0.5, 1.125, 0.26179938779914946, 0.26179938779914946],
+            [1.0, 0.0, 0.375, -0.2617993877991494, -0.2617993877991494],
+            [1.0, 0.0, 0.375, -0.2617993877991494, 0.0],
+            [1.0, 0.0, 0.375, -0.2617993877991494, 0.26179938779914946],
+            [1.0, 0.0, 0.375, 0.0, -0.2617993877991494],
+            [1.0, 0.0, 0.375, 0.0, 0.0],
+            [1.0, 0.0, 0.375, 0.0, 0.26179938779914946],
+            [1.0, 0.0, 0.375, 0.26179938779914946, -0.2617993877991494],
+            [1.0, 0.0, 0.375, 0.26179938779914946, 0.0],
+            [1.0, 0.0, 0.375, 0.26179938779914946, 0.26179938779914946],
+            [1.0, 0.0, 0.75, -0.2617993877991494, -0.2617993877991494],
+            [1.0, 0.0, 0.75, -0.2617993877991494, 0.0],
+            [1.0, 0.0, 0.75, -0.2617993877991494, 0.26179938779914946],
+            [1.0, 0.0, 0.75, 0.0, -0.2617993877991494],
+            [1.0, 0.0, 0.75, 0.0, 0.0],
+            [1.0, 0.0, 0.75, 0.0, 0.26179938779914946],
+            [1.0, 0.0, 0.75, 0.26179938779914946, -0.2617993877991494],
+            [1.0, 0.0, 0.75, 0.26179938779914946, 0.0],
+            [1.0, 0.0, 0.75, 0.26179938779914946, 0.26179938779914946],
+            [1.0, 0.0, 1.125, -0.2617993877991494, -0.2617993877991494],
+            [1.0, 0.0, 1.125, -0.2617993877991494, 0.0],
+            [1.0, 0.0, 1.125, -0.2617993877991494, 0.26179938779914946],
+            [1.0, 0.0, 1.125, 0.0, -0.2617993877991494],
+            [1.0, 0.0, 1.125, 0.0, 0.0],
+            [1.0, 0.0, 1.125, 0.0, 0.26179938779914946],
+            [1.0, 0.0, 1.125, 0.26179938779914946, -0.2617993877991494],
+            [1.0, 0.0, 1.125, 0.26179938779914946, 0.0],
+            [1.0, 0.0, 1.125, 0.26179938779914946, 0.26179938779914946],
+            [1.0, 0.5, 0.375, -0.2617993877991494, -0.2617993877991494],
+            [1.0, 0.5, 0.375, -0.2617993877991494, 0.0],
+            [1.0, 0.5, 0.375, -0.2617993877991494, 0.26179938779914946],
+            [1.0, 0.5, 0.375, 0.0, -0.2617993877991494],
+            [1.0, 0.5, 0.375, 0.0, 0.0],
+            [1.0, 0.5, 0.375, 0.0, 0.26179938779914946],
+            [1.0, 0.5, 0.375, 0.26179938779914946, -0.2617993877991494],
+            [1.0, 0.5, 0.375, 0.26179938779914946, 0.0],
+            [1.0, 0.5, 0.375, 0.26179938779914946, 0.26179938779914946],
+            [1.0, 0.5, 0.75, -0.2617993877991494, -0.2617993877991494],
+            [1.0, 0.5, 0.75, -0.2617993877991494, 0.0],
+            [1.0, 0.5, 0.75, -0.2617993877991494, 0.26179938779914946],
+            [1.0, 0.5, 0.75, 0.0, -0.2617993877991494],
+            [1.0, 0.5, 0.75, 0.0, 0.0],
+            [1.0, 0.5, 0.75, 0.0, 0.26179938779914946],
+            [1.0, 0.5, 0.75, 0.26179938779914946, -0.2617993877991494],
+            [1.0, 0.5, 0.75, 0.26179938779914946, 0.0],
+            [1.0, 0.5, 0.75, 0.26179938779914946, 0.26179938779914946],
+            [1.0, 0.5, 1.125, -0.2617993877991494, -0.2617993877991494],
+            [1.0, 0.5, 1.125, -0.2617993877991494, 0.0],
+            [1.0, 0.5, 1.125, -0.2617993877991494, 0.26179938779914946],
+            [1.0, 0.5, 1.125, 0.0, -0.2617993877991494],
+            [1.0, 0.5, 1.125, 0.0, 0.0],
+            [1.0, 0.5, 1.125, 0.0, 0.26179938779914946],
+            [1.0, 0.5, 1.125, 0.26179938779914946, -0.2617993877991494],
+            [1.0, 0.5, 1.125, 0.26179938779914946, 0.0],
+            [1.0, 0.5, 1.125, 0.26179938779914946, 0.26179938779914946],
+        ]
+    ),
+    branch_steps=np.array([0.1, -0.1, 0.3, -0.3, 0.6, -0.6]),
+    converged=1e-14,
+    residual_tolerance=1e-12,
+    round_trip_tolerance=1e-08,
+    distinct=1e-06,
+    max_iterations=40,
+    max_halvings=30,
+    branch_iterations=15,
+    inverse_iterations=8,
+    continuation_steps=8,
+    tracked=3,
+    chunk=FK_CHUNK,
+    not_converged=STATUS_NOT_CONVERGED,
+    other_assembly=STATUS_OTHER_ASSEMBLY,
+)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -19522,16 +19094,12 @@ def forward_kinematics(q, pose, residual, iterations, ambiguous=None):
         optional (None: not reported) [out]
     Returns the status: 0, STATUS_NOT_CONVERGED or STATUS_OTHER_ASSEMBLY.
     """
-    if q.shape != (5,):
-        raise ValueError("forward_kinematics: q must have shape (5,)")
-    if pose.shape != (6,):
-        raise ValueError("forward_kinematics: pose must have shape (6,)")
-    if residual.shape != (6,) or iterations.shape != (1,):
-        raise ValueError("forward_kinematics: residual must have shape (6,), iterations (1,)")
-    if ambiguous is not None and ambiguous.shape != (1,):
-        raise ValueError("forward_kinematics: ambiguous must have shape (1,)")
-    work = _fk_workspace()
-    status, total, found_two = _fk_solve(q, pose, work, _fk_branch_workspace())
+    if q.shape != (5,) or pose.shape != (6,):
+        raise ValueError("forward_kinematics: q must have shape (5,), pose (6,)")
+    if residual.shape != (6,) or iterations.shape != (1,) or (ambiguous is not None and ambiguous.shape != (1,)):
+        raise ValueError("forward_kinematics: residual must have shape (6,), iterations and ambiguous (1,)")
+    work = workspace()
+    status, total, found_two = solve(q, pose, work, branch_workspace())
     residual[:] = work[0]
     iterations[0] = total
     if ambiguous is not None:
@@ -19540,97 +19108,35 @@ def forward_kinematics(q, pose, residual, iterations, ambiguous=None):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _forward_kinematics_run(q, pose, residual, iterations, ambiguous, status, warm, start, stop, work, extra):
-    """Samples start..stop-1 in order: ``pose[start]`` from what it holds on entry, each later
-    one warm from the previous pose when ``warm``, else cold."""
-    for i in range(start, stop):
-        if i > start:
-            for j in range(_M):
-                pose[i, j] = pose[i - 1, j] if warm else math.nan
-        status[i], total, found_two = _fk_solve(q[i], pose[i], work, extra)
-        for k in range(6):
-            residual[i, k] = work[0][k]
-        iterations[i, 0] = total
-        ambiguous[i, 0] = 1.0 if found_two else 0.0
+def _forward_kinematics_sample(i, args, pose, work, extra):
+    q, residual, iterations, ambiguous = args
+    status, total, found_two = solve(q[i], pose, work, extra)
+    residual[i, :] = work[0]
+    iterations[i, 0] = total
+    ambiguous[i, 0] = 1.0 if found_two else 0.0
+    return status
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _rejoin(q, pose, start, trial, work, extra):
-    """The chunk beginning at sample ``start`` was solved from a cold start; solve that sample
-    again warm from its predecessor, into ``trial``. Returns (rejoin, iterations): ``rejoin``
-    when the warm start finds another pose (or none where the cold start found one, or the
-    reverse), and the chunk must be solved again in order. The same pose to FK_DISTINCT: the
-    chunk's poses stand as they are, so that any split at multiples of FK_CHUNK gives the same
-    bits, and the sample counts as warm-started (not ambiguous)."""
-    trial[:] = pose[start - 1]
-    iterations = _fk_solve(q[start], trial, work, extra)[1]
-    if (trial[0] == trial[0]) != (pose[start, 0] == pose[start, 0]):
-        return True, iterations
-    return trial[0] == trial[0] and _distinct(trial, pose[start]), iterations
+def _forward_kinematics_stands(i, args, warm_iterations):
+    args[2][i, 0] = warm_iterations
+    args[3][i, 0] = 0.0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
-def forward_kinematics_batch(q, pose, residual, iterations, ambiguous, status, warm):
-    """``forward_kinematics`` over the first axis: q (N, 5) in; pose (N, 6),
-    residual (N, 6), iterations (N, 1), ambiguous (N, 1), status (N,) out. With ``warm`` each
-    sample starts from the previous one's pose (the first from what ``pose[0]`` holds on entry:
-    a guess, or NaN), else cold. Chunks of FK_CHUNK samples run in parallel and are then joined
-    as one sequential pass would be."""
-    n = status.shape[0]
-    if q.shape != (n, 5) or pose.shape != (n, 6):
-        raise ValueError("forward_kinematics_batch: q must have shape (N, 5), pose (N, 6)")
-    if residual.shape != (n, 6) or iterations.shape != (n, 1) or ambiguous.shape != (n, 1):
-        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6), iterations and ambiguous (N, 1)")
-    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
-    for c in numba.prange(chunks):
-        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-        if c > 0 or not warm:
-            pose[start, :] = math.nan
-        _forward_kinematics_run(
-            q, pose, residual, iterations, ambiguous, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace()
-        )
-    if warm:
-        work = _fk_workspace()
-        extra = _fk_branch_workspace()
-        trial = np.empty(_M)
-        for c in range(1, chunks):
-            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-            if not pose[start - 1, 0] == pose[start - 1, 0]:
-                continue  # the previous sample failed: this one starts cold in one pass too
-            rejoin, warm_iterations = _rejoin(q, pose, start, trial, work, extra)
-            if rejoin:
-                pose[start] = pose[start - 1]
-                _forward_kinematics_run(q, pose, residual, iterations, ambiguous, status, warm, start, stop, work, extra)
-            else:
-                iterations[start, 0] = warm_iterations
-                ambiguous[start, 0] = 0.0
+_forward_kinematics_chunk, _forward_kinematics_rejoin, _forward_kinematics_serial_run = solvers.batch_functions(
+    globals(), _forward_kinematics_sample, _forward_kinematics_stands
+)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def forward_kinematics_serial(q, pose, residual, iterations, ambiguous, status, warm):
-    """``forward_kinematics_batch`` of at most FK_CHUNK samples in the calling thread (no thread
-    pool): the batch's one chunk, so the same bits."""
-    n = status.shape[0]
-    if n > FK_CHUNK or q.shape != (n, 5) or pose.shape != (n, 6):
-        raise ValueError("forward_kinematics_serial: at most FK_CHUNK samples; q (N, 5), pose (N, 6)")
-    if residual.shape != (n, 6) or iterations.shape != (n, 1) or ambiguous.shape != (n, 1):
-        raise ValueError("forward_kinematics_serial: residual must have shape (N, 6), iterations and ambiguous (N, 1)")
-    if n > 0 and not warm:
-        pose[0, :] = math.nan
-    _forward_kinematics_run(
-        q, pose, residual, iterations, ambiguous, status, warm, 0, n, _fk_workspace(), _fk_branch_workspace()
-    )
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, extra, xd, xdd):
-    status = _fk_solve(q, pose, work, extra)[0]
+def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, extra):
+    status = solve(q, pose, work, extra)[0]
     if status != 0:
         return status
-    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    status = joint_motion(pose[:5], qd, qdd, work[10], work[11])
     if status != 0:
         return status
-    return inverse_dynamics(pose[:_N], xd, xdd, theta, tau)
+    return inverse_dynamics(pose[:5], work[10], work[11], theta, tau)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -19644,76 +19150,37 @@ def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
     tau: (5,) carriage forces Gamma_1..Gamma_3 along +X; Gamma_4, Gamma_5 along B, D; N [out]
     Returns the status (0: ok).
     """
-    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
-        raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (5,)")
-    if pose.shape != (6,):
-        raise ValueError("inverse_dynamics_joint: pose must have shape (6,)")
-    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,) or pose.shape != (6,):
+        raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (5,), pose (6,)")
+    work = workspace()
+    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, branch_workspace())
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, start, stop, work, extra, xd, xdd):
-    """Samples start..stop-1 in order, as ``_forward_kinematics_run``."""
-    for i in range(start, stop):
-        if i > start:
-            for j in range(_M):
-                pose[i, j] = pose[i - 1, j] if warm else math.nan
-        status[i] = _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose[i], tau[i], work, extra, xd, xdd)
-
-
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
-    """``inverse_dynamics_joint`` over the first axis of q, qd, qdd, pose, tau (theta shared); the forward
-    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
-    n = status.shape[0]
-    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
-        raise ValueError("inverse_dynamics_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
-    if tau.shape[0] != n or tau.shape[1:] != (5,):
-        raise ValueError("inverse_dynamics_joint_batch: tau must have shape (N, 5)")
-    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
-    for c in numba.prange(chunks):
-        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-        if c > 0 or not warm:
-            pose[start, :] = math.nan
-        _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
-    if warm:
-        work = _fk_workspace()
-        extra = _fk_branch_workspace()
-        xd = np.empty(_N)
-        xdd = np.empty(_N)
-        trial = np.empty(_M)
-        for c in range(1, chunks):
-            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-            if not pose[start - 1, 0] == pose[start - 1, 0]:
-                continue
-            if _rejoin(q, pose, start, trial, work, extra)[0]:
-                pose[start] = pose[start - 1]
-                _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, start, stop, work, extra, xd, xdd)
+def _inverse_dynamics_joint_sample(i, args, pose, work, extra):
+    q, qd, qdd, theta, tau = args
+    return _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose, tau[i], work, extra)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics_joint_serial(q, qd, qdd, theta, pose, tau, status, warm):
-    """``inverse_dynamics_joint_batch`` of at most FK_CHUNK samples in the calling thread (no
-    thread pool): the batch's one chunk, so the same bits."""
-    n = status.shape[0]
-    if n > FK_CHUNK or q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
-        raise ValueError("inverse_dynamics_joint_serial: at most FK_CHUNK samples; q, qd, qdd (N, 5), pose (N, 6)")
-    if tau.shape[0] != n or tau.shape[1:] != (5,):
-        raise ValueError("inverse_dynamics_joint_serial: tau must have shape (N, 5)")
-    if n > 0 and not warm:
-        pose[0, :] = math.nan
-    _inverse_dynamics_joint_run(q, qd, qdd, theta, pose, tau, status, warm, 0, n, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+def _inverse_dynamics_joint_stands(i, args, warm_iterations):
+    pass
+
+
+_inverse_dynamics_joint_chunk, _inverse_dynamics_joint_rejoin, _inverse_dynamics_joint_serial_run = solvers.batch_functions(
+    globals(), _inverse_dynamics_joint_sample, _inverse_dynamics_joint_stands
+)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _regressor_joint(q, qd, qdd, pose, phi, work, extra, xd, xdd):
-    status = _fk_solve(q, pose, work, extra)[0]
+def _regressor_joint(q, qd, qdd, pose, phi, work, extra):
+    status = solve(q, pose, work, extra)[0]
     if status != 0:
         return status
-    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    status = joint_motion(pose[:5], qd, qdd, work[10], work[11])
     if status != 0:
         return status
-    return regressor(pose[:_N], xd, xdd, phi)
+    return regressor(pose[:5], work[10], work[11], phi)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -19726,76 +19193,37 @@ def regressor_joint(q, qd, qdd, pose, phi):
     phi: (5, 24) dGamma/dtheta [out]
     Returns the status (0: ok).
     """
-    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
-        raise ValueError("regressor_joint: q, qd, qdd must have shape (5,)")
-    if pose.shape != (6,):
-        raise ValueError("regressor_joint: pose must have shape (6,)")
-    return _regressor_joint(q, qd, qdd, pose, phi, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,) or pose.shape != (6,):
+        raise ValueError("regressor_joint: q, qd, qdd must have shape (5,), pose (6,)")
+    work = workspace()
+    return _regressor_joint(q, qd, qdd, pose, phi, work, branch_workspace())
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd):
-    """Samples start..stop-1 in order, as ``_forward_kinematics_run``."""
-    for i in range(start, stop):
-        if i > start:
-            for j in range(_M):
-                pose[i, j] = pose[i - 1, j] if warm else math.nan
-        status[i] = _regressor_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, extra, xd, xdd)
-
-
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
-def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
-    """``regressor_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
-    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
-    n = status.shape[0]
-    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
-        raise ValueError("regressor_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
-    if phi.shape[0] != n or phi.shape[1:] != (5, 24):
-        raise ValueError("regressor_joint_batch: phi must have shape (N, 5, 24)")
-    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
-    for c in numba.prange(chunks):
-        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-        if c > 0 or not warm:
-            pose[start, :] = math.nan
-        _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
-    if warm:
-        work = _fk_workspace()
-        extra = _fk_branch_workspace()
-        xd = np.empty(_N)
-        xdd = np.empty(_N)
-        trial = np.empty(_M)
-        for c in range(1, chunks):
-            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-            if not pose[start - 1, 0] == pose[start - 1, 0]:
-                continue
-            if _rejoin(q, pose, start, trial, work, extra)[0]:
-                pose[start] = pose[start - 1]
-                _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd)
+def _regressor_joint_sample(i, args, pose, work, extra):
+    q, qd, qdd, phi = args
+    return _regressor_joint(q[i], qd[i], qdd[i], pose, phi[i], work, extra)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor_joint_serial(q, qd, qdd, pose, phi, status, warm):
-    """``regressor_joint_batch`` of at most FK_CHUNK samples in the calling thread (no
-    thread pool): the batch's one chunk, so the same bits."""
-    n = status.shape[0]
-    if n > FK_CHUNK or q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
-        raise ValueError("regressor_joint_serial: at most FK_CHUNK samples; q, qd, qdd (N, 5), pose (N, 6)")
-    if phi.shape[0] != n or phi.shape[1:] != (5, 24):
-        raise ValueError("regressor_joint_serial: phi must have shape (N, 5, 24)")
-    if n > 0 and not warm:
-        pose[0, :] = math.nan
-    _regressor_joint_run(q, qd, qdd, pose, phi, status, warm, 0, n, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+def _regressor_joint_stands(i, args, warm_iterations):
+    pass
+
+
+_regressor_joint_chunk, _regressor_joint_rejoin, _regressor_joint_serial_run = solvers.batch_functions(
+    globals(), _regressor_joint_sample, _regressor_joint_stands
+)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, extra, xd, xdd):
-    status = _fk_solve(q, pose, work, extra)[0]
+def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, extra):
+    status = solve(q, pose, work, extra)[0]
     if status != 0:
         return status
-    status = joint_motion(pose[:_N], qd, qdd, xd, xdd)
+    status = joint_motion(pose[:5], qd, qdd, work[10], work[11])
     if status != 0:
         return status
-    return regressor_barycentric(pose[:_N], xd, xdd, phi)
+    return regressor_barycentric(pose[:5], work[10], work[11], phi)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -19808,63 +19236,196 @@ def regressor_barycentric_joint(q, qd, qdd, pose, phi):
     phi: (5, 95) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
     Returns the status (0: ok).
     """
-    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,):
-        raise ValueError("regressor_barycentric_joint: q, qd, qdd must have shape (5,)")
-    if pose.shape != (6,):
-        raise ValueError("regressor_barycentric_joint: pose must have shape (6,)")
-    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,) or pose.shape != (6,):
+        raise ValueError("regressor_barycentric_joint: q, qd, qdd must have shape (5,), pose (6,)")
+    work = workspace()
+    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, branch_workspace())
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd):
-    """Samples start..stop-1 in order, as ``_forward_kinematics_run``."""
-    for i in range(start, stop):
-        if i > start:
-            for j in range(_M):
-                pose[i, j] = pose[i - 1, j] if warm else math.nan
-        status[i] = _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose[i], phi[i], work, extra, xd, xdd)
+def _regressor_barycentric_joint_sample(i, args, pose, work, extra):
+    q, qd, qdd, phi = args
+    return _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose, phi[i], work, extra)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _regressor_barycentric_joint_stands(i, args, warm_iterations):
+    pass
+
+
+_regressor_barycentric_joint_chunk, _regressor_barycentric_joint_rejoin, _regressor_barycentric_joint_serial_run = solvers.batch_functions(
+    globals(), _regressor_barycentric_joint_sample, _regressor_barycentric_joint_stands
+)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics_batch(q, pose, residual, iterations, ambiguous, status, warm):
+    """``forward_kinematics`` over the first axis of q, pose, residual, iterations, ambiguous; ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; the chunks in
+    parallel."""
+    n = status.shape[0]
+    if q.shape != (n, 5):
+        raise ValueError("forward_kinematics_batch: q must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("forward_kinematics_batch: pose must have shape (N, 6)")
+    if residual.shape[0] != n or residual.shape[1:] != (6,):
+        raise ValueError("forward_kinematics_batch: residual must have shape (N, 6)")
+    if iterations.shape[0] != n or iterations.shape[1:] != (1,):
+        raise ValueError("forward_kinematics_batch: iterations must have shape (N, 1)")
+    if ambiguous.shape[0] != n or ambiguous.shape[1:] != (1,):
+        raise ValueError("forward_kinematics_batch: ambiguous must have shape (N, 1)")
+    args = (q, residual, iterations, ambiguous)
+    for c in numba.prange(chunk_count(n)):
+        _forward_kinematics_chunk(args, pose, status, warm, c)
+    _forward_kinematics_rejoin(q, args, pose, status, warm)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_kinematics_serial(q, pose, residual, iterations, ambiguous, status, warm):
+    """``forward_kinematics`` over the first axis of q, pose, residual, iterations, ambiguous; ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; in the calling thread (no thread pool), the same bits as the batch."""
+    n = status.shape[0]
+    if q.shape != (n, 5):
+        raise ValueError("forward_kinematics_serial: q must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("forward_kinematics_serial: pose must have shape (N, 6)")
+    if residual.shape[0] != n or residual.shape[1:] != (6,):
+        raise ValueError("forward_kinematics_serial: residual must have shape (N, 6)")
+    if iterations.shape[0] != n or iterations.shape[1:] != (1,):
+        raise ValueError("forward_kinematics_serial: iterations must have shape (N, 1)")
+    if ambiguous.shape[0] != n or ambiguous.shape[1:] != (1,):
+        raise ValueError("forward_kinematics_serial: ambiguous must have shape (N, 1)")
+    args = (q, residual, iterations, ambiguous)
+    _forward_kinematics_serial_run(q, args, pose, status, warm)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint_batch(q, qd, qdd, theta, pose, tau, status, warm):
+    """``inverse_dynamics_joint`` over the first axis of q, qd, qdd, pose, tau (theta shared); ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; the chunks in
+    parallel."""
+    n = status.shape[0]
+    if q.shape != (n, 5):
+        raise ValueError("inverse_dynamics_joint_batch: q must have shape (N, 5)")
+    if qd.shape != (n, 5):
+        raise ValueError("inverse_dynamics_joint_batch: qd must have shape (N, 5)")
+    if qdd.shape != (n, 5):
+        raise ValueError("inverse_dynamics_joint_batch: qdd must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("inverse_dynamics_joint_batch: pose must have shape (N, 6)")
+    if tau.shape[0] != n or tau.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_joint_batch: tau must have shape (N, 5)")
+    args = (q, qd, qdd, theta, tau)
+    for c in numba.prange(chunk_count(n)):
+        _inverse_dynamics_joint_chunk(args, pose, status, warm, c)
+    _inverse_dynamics_joint_rejoin(q, args, pose, status, warm)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_joint_serial(q, qd, qdd, theta, pose, tau, status, warm):
+    """``inverse_dynamics_joint`` over the first axis of q, qd, qdd, pose, tau (theta shared); ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; in the calling thread (no thread pool), the same bits as the batch."""
+    n = status.shape[0]
+    if q.shape != (n, 5):
+        raise ValueError("inverse_dynamics_joint_serial: q must have shape (N, 5)")
+    if qd.shape != (n, 5):
+        raise ValueError("inverse_dynamics_joint_serial: qd must have shape (N, 5)")
+    if qdd.shape != (n, 5):
+        raise ValueError("inverse_dynamics_joint_serial: qdd must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("inverse_dynamics_joint_serial: pose must have shape (N, 6)")
+    if tau.shape[0] != n or tau.shape[1:] != (5,):
+        raise ValueError("inverse_dynamics_joint_serial: tau must have shape (N, 5)")
+    args = (q, qd, qdd, theta, tau)
+    _inverse_dynamics_joint_serial_run(q, args, pose, status, warm)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint_batch(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_joint`` over the first axis of q, qd, qdd, pose, phi; ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; the chunks in
+    parallel."""
+    n = status.shape[0]
+    if q.shape != (n, 5):
+        raise ValueError("regressor_joint_batch: q must have shape (N, 5)")
+    if qd.shape != (n, 5):
+        raise ValueError("regressor_joint_batch: qd must have shape (N, 5)")
+    if qdd.shape != (n, 5):
+        raise ValueError("regressor_joint_batch: qdd must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("regressor_joint_batch: pose must have shape (N, 6)")
+    if phi.shape[0] != n or phi.shape[1:] != (5, 24):
+        raise ValueError("regressor_joint_batch: phi must have shape (N, 5, 24)")
+    args = (q, qd, qdd, phi)
+    for c in numba.prange(chunk_count(n)):
+        _regressor_joint_chunk(args, pose, status, warm, c)
+    _regressor_joint_rejoin(q, args, pose, status, warm)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_joint_serial(q, qd, qdd, pose, phi, status, warm):
+    """``regressor_joint`` over the first axis of q, qd, qdd, pose, phi; ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; in the calling thread (no thread pool), the same bits as the batch."""
+    n = status.shape[0]
+    if q.shape != (n, 5):
+        raise ValueError("regressor_joint_serial: q must have shape (N, 5)")
+    if qd.shape != (n, 5):
+        raise ValueError("regressor_joint_serial: qd must have shape (N, 5)")
+    if qdd.shape != (n, 5):
+        raise ValueError("regressor_joint_serial: qdd must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("regressor_joint_serial: pose must have shape (N, 6)")
+    if phi.shape[0] != n or phi.shape[1:] != (5, 24):
+        raise ValueError("regressor_joint_serial: phi must have shape (N, 5, 24)")
+    args = (q, qd, qdd, phi)
+    _regressor_joint_serial_run(q, args, pose, status, warm)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
 def regressor_barycentric_joint_batch(q, qd, qdd, pose, phi, status, warm):
-    """``regressor_barycentric_joint`` over the first axis of q, qd, qdd, pose, phi; the forward
-    kinematics warm-starts as in ``forward_kinematics_batch``; ``status[i]`` per sample."""
+    """``regressor_barycentric_joint`` over the first axis of q, qd, qdd, pose, phi; ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; the chunks in
+    parallel."""
     n = status.shape[0]
-    if q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
-        raise ValueError("regressor_barycentric_joint_batch: q, qd, qdd must have shape (N, 5), pose (N, 6)")
+    if q.shape != (n, 5):
+        raise ValueError("regressor_barycentric_joint_batch: q must have shape (N, 5)")
+    if qd.shape != (n, 5):
+        raise ValueError("regressor_barycentric_joint_batch: qd must have shape (N, 5)")
+    if qdd.shape != (n, 5):
+        raise ValueError("regressor_barycentric_joint_batch: qdd must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("regressor_barycentric_joint_batch: pose must have shape (N, 6)")
     if phi.shape[0] != n or phi.shape[1:] != (5, 95):
         raise ValueError("regressor_barycentric_joint_batch: phi must have shape (N, 5, 95)")
-    chunks = (n + FK_CHUNK - 1) // FK_CHUNK
-    for c in numba.prange(chunks):
-        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-        if c > 0 or not warm:
-            pose[start, :] = math.nan
-        _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
-    if warm:
-        work = _fk_workspace()
-        extra = _fk_branch_workspace()
-        xd = np.empty(_N)
-        xdd = np.empty(_N)
-        trial = np.empty(_M)
-        for c in range(1, chunks):
-            start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
-            if not pose[start - 1, 0] == pose[start - 1, 0]:
-                continue
-            if _rejoin(q, pose, start, trial, work, extra)[0]:
-                pose[start] = pose[start - 1]
-                _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, start, stop, work, extra, xd, xdd)
+    args = (q, qd, qdd, phi)
+    for c in numba.prange(chunk_count(n)):
+        _regressor_barycentric_joint_chunk(args, pose, status, warm, c)
+    _regressor_barycentric_joint_rejoin(q, args, pose, status, warm)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def regressor_barycentric_joint_serial(q, qd, qdd, pose, phi, status, warm):
-    """``regressor_barycentric_joint_batch`` of at most FK_CHUNK samples in the calling thread (no
-    thread pool): the batch's one chunk, so the same bits."""
+    """``regressor_barycentric_joint`` over the first axis of q, qd, qdd, pose, phi; ``status[i]``
+    per sample; warm-started sample to sample when ``warm`` (the first from what ``pose[0]``
+    holds: a guess, or NaN), chunk by chunk as ``solvers.rejoin_pass`` says; in the calling thread (no thread pool), the same bits as the batch."""
     n = status.shape[0]
-    if n > FK_CHUNK or q.shape != (n, 5) or qd.shape != q.shape or qdd.shape != q.shape or pose.shape != (n, 6):
-        raise ValueError("regressor_barycentric_joint_serial: at most FK_CHUNK samples; q, qd, qdd (N, 5), pose (N, 6)")
+    if q.shape != (n, 5):
+        raise ValueError("regressor_barycentric_joint_serial: q must have shape (N, 5)")
+    if qd.shape != (n, 5):
+        raise ValueError("regressor_barycentric_joint_serial: qd must have shape (N, 5)")
+    if qdd.shape != (n, 5):
+        raise ValueError("regressor_barycentric_joint_serial: qdd must have shape (N, 5)")
+    if pose.shape != (n, 6):
+        raise ValueError("regressor_barycentric_joint_serial: pose must have shape (N, 6)")
     if phi.shape[0] != n or phi.shape[1:] != (5, 95):
         raise ValueError("regressor_barycentric_joint_serial: phi must have shape (N, 5, 95)")
-    if n > 0 and not warm:
-        pose[0, :] = math.nan
-    _regressor_barycentric_joint_run(q, qd, qdd, pose, phi, status, warm, 0, n, _fk_workspace(), _fk_branch_workspace(), np.empty(_N), np.empty(_N))
+    args = (q, qd, qdd, phi)
+    _regressor_barycentric_joint_serial_run(q, args, pose, status, warm)
 

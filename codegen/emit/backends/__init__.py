@@ -1,0 +1,166 @@
+"""Backends: one config per target language (``numba.py``, ``c.py``, ``numpy.py``).
+
+As in SymForce's ``backends/<language>/``, a backend owns its printer (the math), its templates
+(the structure of each file), the support files its emitted code calls
+(``gtau_runtime/support/``) and the formatting of kernel arguments in its language. The
+machine-level context (kernels lowered once, composites, statuses) is the same for every
+backend, so all of them evaluate the same statements.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jinja2
+import numpy as np
+
+from codegen.emit.lower import LoweredKernel
+from codegen.emit.quoting import c_comment, c_string, py_comment, py_docstring
+from codegen.kernel import Argument
+
+_INSTALLED_TEMPLATES = Path(__file__).resolve().parents[2] / "templates"  # package data of a wheel
+TEMPLATES = _INSTALLED_TEMPLATES if _INSTALLED_TEMPLATES.is_dir() else Path(__file__).resolve().parents[3] / "templates"
+"""The Jinja2 templates: ``codegen/templates/`` of an installed gtau, ``templates/`` of a checkout."""
+
+
+def environment() -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
+    env.filters["pyrepr"] = repr
+    env.filters["pycomment"] = py_comment
+    env.filters["pydoc"] = py_docstring
+    env.filters["cstring"] = c_string
+    env.filters["ccomment"] = c_comment
+    env.filters["pytuple"] = lambda values: repr(tuple(values))
+    return env
+
+
+def shape_text(shape: tuple[int | str, ...]) -> str:
+    """A shape as Python writes it: ``(3,)``, ``(6, 4)``, ``(N, 6)``."""
+    return "(" + ", ".join(str(n) for n in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _index(shape: tuple[int, ...], flat: int) -> str:
+    return ", ".join(str(int(i)) for i in np.unravel_index(flat, shape))
+
+
+def support_sha256(name: str) -> str:
+    """The sha256 of support file ``name`` of ``gtau_runtime/support/``: generated code records
+    the version of the support it calls."""
+    return hashlib.sha256(resources.files("gtau_runtime.support").joinpath(name).read_bytes()).hexdigest()
+
+
+def argument_context(a: Argument, direction: str) -> dict:
+    return {
+        "name": a.name,
+        "shape_text": shape_text(a.shape),
+        "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
+        "doc": a.doc,
+        "direction": direction,
+        "size": a.size,
+    }
+
+
+def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
+    """Everything a template needs of one kernel, its math printed by ``printer``; a backend's
+    ``arguments`` adds the argument formatting of its language."""
+    spec = kernel.spec
+    shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
+    args = [
+        argument_context(a, direction)
+        for direction, group in (("in", spec.inputs), ("out", spec.outputs))
+        for a in group
+    ]
+    names = [a["name"] for a in args]
+    statements: list[dict[str, object]] = []
+    for st in kernel.statements:
+        if st.kind == "stage":
+            statements.append({"kind": "stage", "target": st.target})
+        elif st.kind == "assign":
+            statements.append({"kind": "assign", "target": st.target, "code": printer.doprint(st.expr)})
+        else:
+            if st.guard is None:
+                raise ValueError(f"guard statement {st.target!r} of {spec.name} carries no guard")
+            statements.append(
+                {"kind": "guard", "target": st.target, "test": printer.guard_test(st.guard), "code": st.guard.code}
+            )
+    return {
+        "name": spec.name,
+        "doc": spec.doc,
+        "args": args,
+        "arguments": names,
+        "shared": [n for n in names if n in spec.batch_shared],
+        "batched": [n for n in names if n not in spec.batch_shared],
+        "loads": [
+            {"name": leaf, "source": arg, "index": _index(shapes[arg], i), "flat_index": i}
+            for leaf, arg, i in kernel.loads
+        ],
+        "statements": statements,
+        "stores": [
+            {"target": arg, "index": _index(shapes[arg], i), "flat_index": i, "code": printer.doprint(e)}
+            for arg, i, e in kernel.stores
+        ],
+    }
+
+
+def _no_arguments(_: Any) -> dict[str, Any]:
+    return {}
+
+
+@dataclass(frozen=True)
+class Backend:
+    """A target language: its printer, the templates of the files it emits (file name pattern
+    -> template), the support files of ``gtau_runtime/support/`` its code calls,
+    ``arguments(kernel context) -> extra fields`` (argument lists in its syntax)."""
+
+    name: str
+    printer: type
+    files: dict[str, str]
+    support: tuple[str, ...] = ()
+    arguments: Callable[[dict[str, Any]], dict[str, Any]] = field(default=_no_arguments)
+    machine_context: Callable[[str], dict[str, Any]] = field(default=_no_arguments)
+    """Fields of the file context in this language for a machine name (e.g. C's include guard)."""
+
+    def render(self, context: dict, kernels: list[LoweredKernel]) -> dict[str, str]:
+        """The files of this backend for one machine: file name -> text."""
+        env = environment()
+        printer = self.printer()
+        machine = context["machine"]["name"]
+        ctx = dict(context)
+        ctx["kernels"] = []
+        for k in kernels:
+            kernel = kernel_context(k, printer)
+            kernel.update(self.arguments(kernel))
+            ctx["kernels"].append(kernel)
+        ctx["support"] = {name: support_sha256(name) for name in self.support}
+        ctx["prefix"] = machine
+        ctx.update(self.machine_context(machine))
+        return {
+            pattern.format(machine=machine): env.get_template(template).render(**ctx)
+            for pattern, template in self.files.items()
+        }
+
+
+def render_manifest(manifest: dict) -> str:
+    text = json.dumps(manifest, indent=2, sort_keys=True)
+    return environment().get_template("manifest.json.jinja").render(manifest_json=text)
+
+
+def _backends() -> dict[str, Backend]:
+    from codegen.emit.backends import c, numba
+
+    return {b.name: b for b in (numba.BACKEND, c.BACKEND)}
+
+
+BACKENDS: dict[str, Backend] = _backends()
+"""The backends by name, in emission order."""

@@ -1,0 +1,713 @@
+"""The solvers of the generated Numba kernels: real roots in an interval, Gaussian elimination,
+and the damped-Newton forward kinematics with its warm-start rule.
+
+A generated module (``<machine>_numba.py``) holds the machine's math and calls
+``bind(globals())``, which copies the functions here into it, their globals its own, so that
+they call its single-sample kernels and read its constants:
+
+- ``constraint_residuals(q, pose, residual, jacobian) -> status``: the six loop-closure
+  residuals (m^2) of links A..F and their jacobian with respect to the pose;
+- ``actuator_positions(x, q, ry, extents) -> status``: the inverse kinematics;
+- ``FK``: an ``FkProblem``, the solver's constants.
+
+(Numba cannot cache a function that receives another compiled function as an argument; bound
+as globals, the kernels compile into the generated module's cached entry points, which hold the
+solvers too. A generated module records the sha256 of this file and refuses to load against
+another one, so that no cached entry point holds a stale copy.) ``bind(..., compile=False)``
+gives the same source as plain Python, for the numpy backend. ``gtau_solvers.h`` is the same
+in C, function for function.
+
+Conventions of both languages:
+
+- NaN fails every test (``not (x <= tol)``), and a NaN residual makes the merit and the largest
+  residual NaN, so a NaN never passes for converged;
+- the status codes are the problem's (0 ok, ``not_converged``, ``other_assembly``); a failed
+  solve leaves the pose NaN;
+- warm start (``run_chunk``, ``rejoin_pass``): a batch is cut in chunks of ``chunk`` samples;
+  each chunk starts cold (the first from what ``pose[0]`` holds on entry when warm-starting),
+  later samples start from their predecessor; a rejoin pass then solves each chunk's first
+  sample warm from its predecessor and runs the chunk again, in order, when that finds another
+  pose. Any split into whole chunks, in threads or not, gives the same bits.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import types
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # the numpy backend runs without Numba
+    numba = None  # type: ignore[assignment]
+
+SOURCE_SHA256 = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+"""The sha256 of this file: generated modules compare it with the one they were generated with."""
+
+
+def _exact(function):
+    """Compiled with IEEE arithmetic as written."""
+    function._gtau_flags = {"nogil": True, "error_model": "numpy"}
+    return function
+
+
+def _contract(function):
+    """Compiled so that a multiply and an add may fuse (FMA), as in the generated kernels."""
+    function._gtau_flags = {"nogil": True, "error_model": "numpy", "fastmath": {"contract"}}
+    return function
+
+
+class FkProblem(NamedTuple):
+    """The constants of a machine's forward kinematics (from ``codegen.forward_kinematics``).
+
+    The pose has m coordinates (the task coordinates, then rY), the machine n actuators."""
+
+    rows: np.ndarray
+    """(m,) int64: the constraint rows Newton solves."""
+    lower: np.ndarray
+    """(m,) search bounds of the pose; m, rad."""
+    upper: np.ndarray
+    seeds: np.ndarray
+    """(k, n) cold-start task poses, the workspace centre first; m, rad."""
+    branch_steps: np.ndarray
+    """Steps along the least singular direction that look for a second pose."""
+    converged: float
+    """Largest solved residual (m^2) at which Newton stops."""
+    residual_tolerance: float
+    """Largest residual (m^2) of all six constraints for an accepted pose."""
+    round_trip_tolerance: float
+    """Largest difference (m, rad) of q and rY from the inverse kinematics of an accepted pose."""
+    distinct: float
+    """Two poses differ when a coordinate differs by more (m, rad)."""
+    max_iterations: int
+    max_halvings: int
+    branch_iterations: int
+    inverse_iterations: int
+    continuation_steps: int
+    tracked: int
+    """Actuators q1..q_tracked whose mean offset shifts a seed along X."""
+    chunk: int
+    """Samples per warm-started chunk."""
+    not_converged: int
+    other_assembly: int
+
+
+# The machine, bound by ``bind`` (and the batch callbacks by ``batch_functions``):
+FK: FkProblem = None  # type: ignore[assignment]  # a placeholder: bind() gives the machine's
+
+
+def constraint_residuals(q, pose, residual, jacobian):
+    raise NotImplementedError("bind() the solvers into a generated module's namespace")
+
+
+def actuator_positions(x, q, ry, extents):
+    raise NotImplementedError("bind() the solvers into a generated module's namespace")
+
+
+def sample(i, args, pose, work, extra):
+    raise NotImplementedError("batch_functions() binds the sample function")
+
+
+def stands(i, args, iterations):
+    raise NotImplementedError("batch_functions() binds the stands function")
+
+
+# -- real roots in an interval (rY solve): Descartes' rule of signs, safeguarded Newton --------
+
+
+@_exact
+def polynomial(c, x):
+    """Value and slope at x of sum_k c[k]·x^k (Horner)."""
+    value = c[len(c) - 1]
+    slope = 0.0
+    for k in range(len(c) - 2, -1, -1):
+        slope = slope * x + value
+        value = value * x + c[k]
+    return value, slope
+
+
+@_exact
+def sign_changes(q):
+    """Sign changes of the sequence q, zeros skipped: bounds the roots counted by Descartes."""
+    count = 0
+    last = 0.0
+    for value in q:
+        if value != 0.0:
+            if last != 0.0 and (value < 0.0) != (last < 0.0):
+                count += 1
+            last = value
+    return count
+
+
+@_exact
+def bracketed_root(c, a, b, fa, fb, guess):
+    """The root in (a, b) of a polynomial that changes sign once there (P(a) = fa, P(b) = fb),
+    to about 1e-12 (the caller polishes it): Newton from ``guess`` (else the secant point), kept
+    inside the shrinking bracket, bisection when a step leaves it."""
+    x = guess
+    if not (a < x < b):
+        x = a - fa * (b - a) / (fb - fa)
+    if not (a < x < b):
+        x = 0.5 * (a + b)
+    for _ in range(200):
+        f, slope = polynomial(c, x)
+        if f == 0.0:
+            return x
+        if (f < 0.0) == (fa < 0.0):
+            a, fa = x, f
+        else:
+            b = x
+        step = x - f / slope if slope != 0.0 else a
+        if not (a < step < b):
+            step = 0.5 * (a + b)  # bisection: never the last step
+        elif abs(step - x) <= 1e-6 * (1.0 + abs(x)):
+            return step  # a small Newton step: the error is now of its square
+        x = step
+    return x
+
+
+@_exact
+def descartes_count(c, a, b):
+    """Sign changes of (1 + t)^n·P(a + (b - a)/(1 + t)): an upper bound of the roots in (a, b),
+    exact when 0 or 1."""
+    n = len(c) - 1
+    p = np.empty(n + 1)
+    for k in range(n + 1):
+        p[k] = c[k]
+    for i in range(n):  # P(a + y)
+        for j in range(n - 1, i - 1, -1):
+            p[j] += a * p[j + 1]
+    scale = 1.0
+    for k in range(n + 1):  # P(a + (b - a)·y)
+        p[k] *= scale
+        scale *= b - a
+    r = p[::-1].copy()
+    for i in range(n):  # reversed, shifted by 1
+        for j in range(n - 1, i - 1, -1):
+            r[j] += r[j + 1]
+    return sign_changes(r)
+
+
+@_exact
+def subdivided_root(c, lo, hi, guess):
+    """Largest root in [lo, hi] by bisection of the interval until each piece holds one root."""
+    stack = np.empty(256)
+    stack[0] = lo
+    stack[1] = hi
+    top = 1
+    while top > 0:
+        top -= 1
+        a = stack[2 * top]
+        b = stack[2 * top + 1]
+        if polynomial(c, b)[0] == 0.0:
+            return b
+        changes = descartes_count(c, a, b)
+        fa = polynomial(c, a)[0]
+        if changes == 0:
+            if fa == 0.0:
+                return a
+            continue
+        if changes == 1 and fa != 0.0:
+            return bracketed_root(c, a, b, fa, polynomial(c, b)[0], guess)
+        m = 0.5 * (a + b)
+        if b - a <= 1e-12 or top >= 126:
+            return m  # a multiple root
+        stack[2 * top] = a
+        stack[2 * top + 1] = m
+        stack[2 * top + 2] = m
+        stack[2 * top + 3] = b
+        top += 2
+    return math.nan
+
+
+@_exact
+def root_in_interval(c, q, lo, hi, guess, candidate, last_step):
+    """Largest real root in [lo, hi] of sum_k c[k]·W^k, NaN if none. q holds the coefficients
+    of (1 + t)^n·P((lo + hi·t)/(1 + t)), so q[0] = P(lo) and q[n] = P(hi): one sign change
+    means exactly one root inside. ``candidate`` (Newton's, whose last step was ``last_step``)
+    is that root when it lies inside and the step was tiny; ``guess`` (any value, NaN included)
+    only speeds the search up."""
+    f_lo = q[0]
+    f_hi = q[len(q) - 1]
+    changes = sign_changes(q)
+    if changes == 1 and lo < candidate < hi and abs(last_step) <= 1e-6 * (1.0 + abs(candidate)):
+        return candidate
+    if f_hi == 0.0:
+        return hi
+    if changes == 0:
+        return lo if f_lo == 0.0 else math.nan
+    if changes == 1 and f_lo != 0.0:
+        return bracketed_root(c, lo, hi, f_lo, f_hi, guess)
+    return subdivided_root(c, lo, hi, guess)
+
+
+# -- linear algebra -------------------------------------------------------------------------
+
+
+@_exact
+def solve_in_place(a, b):
+    """Solve a·x = b by Gaussian elimination with partial pivoting; x replaces b, a is destroyed.
+    Returns the sign of det(a) (+1, -1), or 0 when a pivot vanishes or is NaN (singular)."""
+    m = b.shape[0]
+    sign = 1
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if not abs(a[p, k]) > 0.0:
+            return 0
+        if p != k:
+            sign = -sign
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            b[k], b[p] = b[p], b[k]
+        if a[k, k] < 0.0:
+            sign = -sign
+        for i in range(k + 1, m):
+            f = a[i, k] / a[k, k]
+            for j in range(k + 1, m):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(m - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, m):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return sign
+
+
+# -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
+#
+# Newton solves the constraint rows ``FK.rows``, each step halved until the squared residual
+# decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when all six
+# residuals are below ``FK.residual_tolerance`` and the inverse kinematics of its task
+# coordinates holds (every carriage ahead of its platform joints) and gives back q and rY: the
+# machine's assembly mode.
+#
+# Cold start: the seeds in order (each shifted along X by the mean offset of the tracked
+# actuators, rY from its inverse kinematics) until one converges; then Newton from the solution
+# stepped along the least singular direction of the Newton matrix looks for a second pose.
+# Found: the sample is ambiguous and the pose in the nominal aspect (the sign of det(dr/dz) at
+# the workspace centre) is returned. Warm start: Newton from the guess, else continuation in q
+# from the guess's own actuator positions; accepted only in the guess's aspect, else the sample
+# starts cold.
+
+
+@_exact
+def workspace():
+    """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
+    jacobian, Newton matrix, step; q, rY and link X extents of the inverse kinematics; and two
+    arrays of n the caller may use between solves (the composites' task rates)."""
+    m = FK.lower.shape[0]
+    n = FK.seeds.shape[1]
+    return (
+        np.empty(6),
+        np.empty((6, m)),
+        np.empty(m),
+        np.empty(6),
+        np.empty((6, m)),
+        np.empty((m, m)),
+        np.empty(m),
+        np.empty(n),
+        np.empty(1),
+        np.empty(6),
+        np.empty(n),
+        np.empty(n),
+    )
+
+
+@_exact
+def branch_workspace():
+    """Scratch arrays of the branch search and the warm start (kept apart so that the Newton loop
+    passes only its own): the first solution, the guess, the branch direction, a matrix, and q
+    of the guess and along the continuation path."""
+    m = FK.lower.shape[0]
+    n = FK.seeds.shape[1]
+    return (np.empty(m), np.empty(m), np.empty(m), np.empty((m, m)), np.empty(m), np.empty(n))
+
+
+@_exact
+def newton_matrix(jacobian, matrix):
+    """The rows ``FK.rows`` of dr/dz into ``matrix``."""
+    m = matrix.shape[0]
+    for a in range(m):
+        for j in range(m):
+            matrix[a, j] = jacobian[FK.rows[a], j]
+
+
+@_contract
+def aspect(q, pose, work, matrix):
+    """Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on
+    (0 when singular). Uses the trial and step scratch of ``work``."""
+    constraint_residuals(q, pose, work[3], work[4])
+    newton_matrix(work[4], matrix)
+    return solve_in_place(matrix, work[6])
+
+
+@_exact
+def least_singular_direction(jacobian, work, scratch, v):
+    """Unit vector v along the least singular direction of the Newton matrix A: inverse
+    iteration v <- A^-1·A^-T·v from (1, ..., 1)/sqrt(m). False when A is singular."""
+    matrix = work[5]
+    m = v.shape[0]
+    for j in range(m):
+        v[j] = 1.0 / math.sqrt(m)
+    for _ in range(FK.inverse_iterations):
+        newton_matrix(jacobian, matrix)
+        for a in range(m):
+            for j in range(m):
+                scratch[a, j] = matrix[j, a]
+        if not solve_in_place(scratch, v):
+            return False
+        newton_matrix(jacobian, matrix)
+        if not solve_in_place(matrix, v):
+            return False
+        norm = 0.0
+        for j in range(m):
+            norm += v[j] * v[j]
+        norm = math.sqrt(norm)
+        if not (norm > 0.0 and norm < math.inf):
+            return False
+        for j in range(m):
+            v[j] /= norm
+    return True
+
+
+@_exact
+def solved_merit(residual):
+    """Sum of squares and largest magnitude of the residuals Newton solves (NaN propagates)."""
+    merit = 0.0
+    worst = 0.0
+    for i in FK.rows:
+        merit += residual[i] * residual[i]
+        if abs(residual[i]) > worst or residual[i] != residual[i]:
+            worst = abs(residual[i])
+    return merit, worst
+
+
+@_contract
+def newton(q, pose, work, max_iterations):
+    """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations, aspect):
+    ``aspect`` the sign of det(dr/dz) at the start (0 when no step was taken); the residual and
+    jacobian of ``work`` hold their values at the final pose."""
+    residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
+    m = pose.shape[0]
+    constraint_residuals(q, pose, residual, jacobian)
+    merit, worst = solved_merit(residual)
+    sign_at_start = 0
+    for iteration in range(max_iterations):
+        if worst <= FK.converged:
+            return True, iteration, sign_at_start
+        newton_matrix(jacobian, matrix)
+        for a in range(m):
+            step[a] = -residual[FK.rows[a]]
+        sign = solve_in_place(matrix, step)
+        if sign == 0:
+            return False, iteration, sign_at_start
+        if iteration == 0:
+            sign_at_start = sign
+        alpha = 1.0
+        accepted = False
+        for _ in range(FK.max_halvings):
+            for j in range(m):
+                trial[j] = min(max(pose[j] + alpha * step[j], FK.lower[j]), FK.upper[j])
+            constraint_residuals(q, trial, trial_residual, trial_jacobian)
+            trial_merit, trial_worst = solved_merit(trial_residual)
+            if trial_merit <= (1.0 - 1e-4 * alpha) * merit:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:  # no decrease left: converged to rounding, or stuck
+            return worst <= FK.residual_tolerance, iteration, sign_at_start
+        for j in range(m):
+            pose[j] = trial[j]
+        for k in range(6):
+            residual[k] = trial_residual[k]
+            for j in range(m):
+                jacobian[k, j] = trial_jacobian[k, j]
+        merit, worst = trial_merit, trial_worst
+    return worst <= FK.converged, max_iterations, sign_at_start
+
+
+@_exact
+def final_aspect(work, matrix):
+    """Sign of det(dr/dz) at the pose Newton ended on (its jacobian in ``work``)."""
+    newton_matrix(work[1], matrix)
+    return solve_in_place(matrix, work[6])
+
+
+@_contract
+def verify(q, pose, work):
+    """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
+    and rY; else the status."""
+    residual = work[0]
+    n = q.shape[0]
+    for k in range(6):
+        if not abs(residual[k]) <= FK.residual_tolerance:
+            return FK.not_converged
+    q_check, ry_check = work[7], work[8]
+    if actuator_positions(pose[:n], q_check, ry_check, work[9]) != 0:
+        return FK.other_assembly
+    for i in range(n):
+        if not abs(q_check[i] - q[i]) <= FK.round_trip_tolerance:
+            return FK.other_assembly
+    if not abs(ry_check[0] - pose[n]) <= FK.round_trip_tolerance:
+        return FK.other_assembly
+    return 0
+
+
+@_exact
+def distinct(a, b):
+    """Whether two poses differ by more than ``FK.distinct`` in some coordinate."""
+    for j in range(a.shape[0]):
+        if not abs(a[j] - b[j]) <= FK.distinct:
+            return True
+    return False
+
+
+@_contract
+def seed(q, s, pose, work):
+    """Cold-start seed ``s`` for q into ``pose``; False when the seed itself is unreachable."""
+    n = q.shape[0]
+    for j in range(n):
+        pose[j] = FK.seeds[s, j]
+    if actuator_positions(pose[:n], work[7], work[8], work[9]) != 0:
+        return False
+    shift = 0.0
+    for k in range(FK.tracked):
+        shift += q[k] - work[7][k]
+    pose[0] += shift / FK.tracked
+    pose[n] = work[8][0]
+    return True
+
+
+@_contract
+def cold(q, pose, work, extra):
+    """Cold start into ``pose``. Returns (status, iterations, ambiguous)."""
+    n = q.shape[0]
+    m = pose.shape[0]
+    total = 0
+    status = FK.not_converged
+    found = False
+    for s in range(FK.seeds.shape[0]):
+        if not seed(q, s, pose, work):
+            continue
+        converged, iterations, _ = newton(q, pose, work, FK.max_iterations)
+        total += iterations
+        if converged:
+            verdict = verify(q, pose, work)
+            if verdict == 0:
+                found = True
+                break
+            if verdict == FK.other_assembly:
+                status = verdict
+    if not found:
+        pose[:] = math.nan
+        return status, total, False
+    first, direction, matrix = extra[0], extra[2], extra[3]
+    first[:] = pose
+    ambiguous = False
+    if least_singular_direction(work[1], work, matrix, direction):
+        for step in FK.branch_steps:
+            for j in range(m):
+                pose[j] = min(max(first[j] + step * direction[j], FK.lower[j]), FK.upper[j])
+            converged, iterations, _ = newton(q, pose, work, FK.branch_iterations)
+            total += iterations
+            if converged and verify(q, pose, work) == 0 and distinct(pose, first):
+                ambiguous = True
+                break
+    if ambiguous:  # prefer the pose in the workspace centre's aspect
+        centre, q_centre = extra[1], extra[5]
+        for j in range(n):
+            centre[j] = FK.seeds[0, j]
+        actuator_positions(centre[:n], q_centre, work[8], work[9])
+        centre[n] = work[8][0]
+        nominal = aspect(q_centre, centre, work, matrix)
+        if aspect(q, pose, work, matrix) != nominal or aspect(q, first, work, matrix) == nominal:
+            pose[:] = first
+    else:
+        pose[:] = first
+    constraint_residuals(q, pose, work[0], work[1])
+    return 0, total, ambiguous
+
+
+@_contract
+def warm(q, pose, work, extra):
+    """Warm start from the guess in ``pose``: (found, iterations). Only a pose in the guess's
+    aspect is accepted: Newton from the guess, else continuation in q from the guess's own
+    actuator positions."""
+    n = q.shape[0]
+    guess, matrix = extra[1], extra[3]
+    guess[:] = pose
+    converged, total, start_aspect = newton(q, pose, work, FK.max_iterations)
+    if converged and verify(q, pose, work) == 0:
+        if total == 0:
+            return True, total
+        if final_aspect(work, matrix) == start_aspect:
+            return True, total
+    if start_aspect == 0:
+        start_aspect = aspect(q, guess, work, matrix)
+    q_guess, q_path = extra[4][:n], extra[5]
+    if actuator_positions(guess[:n], q_guess, work[8], work[9]) != 0:
+        return False, total
+    pose[:] = guess
+    pose[n] = work[8][0]
+    for k in range(1, FK.continuation_steps + 1):
+        t = k / FK.continuation_steps
+        for i in range(n):
+            q_path[i] = q_guess[i] + t * (q[i] - q_guess[i])
+        converged, iterations, _ = newton(q_path, pose, work, FK.max_iterations)
+        total += iterations
+        if not converged:
+            return False, total
+    constraint_residuals(q, pose, work[0], work[1])  # at q itself, not the path's last rounding of it
+    return verify(q, pose, work) == 0 and aspect(q, pose, work, matrix) == start_aspect, total
+
+
+@_contract
+def solve(q, pose, work, extra):
+    """Forward kinematics of q into ``pose``, warm from it when its first entry is not NaN.
+    Returns (status, iterations, ambiguous); a failed solve leaves ``pose`` NaN and the residual
+    of ``work`` at its last trial."""
+    total = 0
+    if pose[0] == pose[0]:
+        found, total = warm(q, pose, work, extra)
+        if found:
+            return 0, total, False
+    status, iterations, ambiguous = cold(q, pose, work, extra)
+    return status, total + iterations, ambiguous
+
+
+# -- batches: the warm-start rule -----------------------------------------------------------
+#
+# ``sample(i, args, pose_i, work, extra) -> status`` solves sample i (its inputs and outputs
+# in the tuple ``args``) from the guess in ``pose_i``; ``stands(i, args, iterations)`` records
+# that sample i, a chunk's first, keeps its cold-start pose though ``iterations`` warm ones
+# found it too.
+
+
+@_exact
+def chunk_count(n):
+    """The chunks of a batch of n samples."""
+    return (n + FK.chunk - 1) // FK.chunk
+
+
+@_contract
+def run_chunk(args, pose, status, warm_start, c):
+    """Chunk c of the batch, its samples in order, in its own workspace: its first sample cold
+    (chunk 0 warm-starting: from what ``pose[0]`` holds on entry), each later one from its
+    predecessor's pose when ``warm_start``, else cold."""
+    n = status.shape[0]
+    start, stop = c * FK.chunk, min(n, (c + 1) * FK.chunk)
+    work = workspace()
+    extra = branch_workspace()
+    if c > 0 or not warm_start:
+        pose[start, :] = math.nan
+    _run(args, pose, status, warm_start, start, stop, work, extra)
+
+
+@_contract
+def _run(args, pose, status, warm_start, start, stop, work, extra):
+    for i in range(start, stop):
+        if i > start:
+            for j in range(pose.shape[1]):
+                pose[i, j] = pose[i - 1, j] if warm_start else math.nan
+        status[i] = sample(i, args, pose[i], work, extra)
+
+
+@_contract
+def rejoin_pass(q, args, pose, status, warm_start):
+    """After every chunk ran (``run_chunk``), join them as one sequential pass would: each
+    chunk's first sample solved again warm from its predecessor; when that finds another pose
+    (or none where the cold start found one, or the reverse) the chunk runs again in order from
+    there; the same pose to ``FK.distinct``: the chunk stands (any split at whole chunks then
+    gives the same bits) and its first sample counts as warm-started. Nothing to do cold."""
+    if not warm_start:
+        return
+    n = status.shape[0]
+    work = workspace()
+    extra = branch_workspace()
+    trial = np.empty(pose.shape[1])
+    for c in range(1, chunk_count(n)):
+        start, stop = c * FK.chunk, min(n, (c + 1) * FK.chunk)
+        if not pose[start - 1, 0] == pose[start - 1, 0]:
+            continue  # the previous sample failed: this one starts cold in one pass too
+        trial[:] = pose[start - 1]
+        iterations = solve(q[start], trial, work, extra)[1]
+        if (trial[0] == trial[0]) != (pose[start, 0] == pose[start, 0]):
+            rejoin = True
+        else:
+            rejoin = trial[0] == trial[0] and distinct(trial, pose[start])
+        if rejoin:
+            pose[start] = pose[start - 1]
+            _run(args, pose, status, warm_start, start, stop, work, extra)
+        else:
+            stands(start, args, iterations)
+
+
+@_contract
+def run_batch(q, args, pose, status, warm_start):
+    """The whole batch in the calling thread: every chunk, then the rejoin pass (the same bits
+    as the chunks run in threads)."""
+    for c in range(chunk_count(status.shape[0])):
+        run_chunk(args, pose, status, warm_start, c)
+    rejoin_pass(q, args, pose, status, warm_start)
+
+
+_MACHINE_NAMES = ("FK", "constraint_residuals", "actuator_positions")
+_BATCH_NAMES = ("sample", "stands")
+_BATCH_FUNCTIONS = ("run_chunk", "_run", "rejoin_pass", "run_batch")
+
+
+def _functions() -> dict:
+    """The functions of this module that ``bind`` copies, by name, in source order."""
+    return {name: f for name, f in globals().items() if callable(f) and hasattr(f, "_gtau_flags")}
+
+
+def _copy(function, namespace: dict, compile: bool):
+    copy = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__)
+    copy.__doc__ = function.__doc__
+    copy.__qualname__ = function.__qualname__
+    if not compile:
+        return copy
+    if numba is None:
+        raise ImportError("the Numba kernels need numba, which is not installed: pip install numba")
+    return numba.njit(**function._gtau_flags)(copy)
+
+
+def bind(namespace: dict, compile: bool = True) -> dict:
+    """Copies of the solvers whose globals are ``namespace``, stored into it: the generated module
+    passes its ``globals()``, which define ``FK`` (an ``FkProblem``), ``constraint_residuals``
+    and ``actuator_positions``. Compiled with ``numba.njit`` (no cache of their own: they compile
+    into the cached entry points that call them), or plain Python when ``compile`` is false (the
+    numpy backend). A name the namespace defines already is refused (``math`` and ``np`` are
+    added when missing). Returns ``namespace``."""
+    for name, module in (("math", math), ("np", np)):
+        if namespace.setdefault(name, module) is not module:
+            raise ValueError(f"bind: the namespace's {name!r} is not the {module.__name__} module")
+    for name, function in _functions().items():
+        if name in _BATCH_FUNCTIONS:
+            continue
+        if name in namespace:
+            raise ValueError(f"bind: the namespace defines {name!r} already")
+        namespace[name] = _copy(function, namespace, compile)
+    return namespace
+
+
+def batch_functions(namespace: dict, sample, stands, compile: bool = True) -> tuple:
+    """``(run_chunk, rejoin_pass, run_batch)`` of one batched function: ``sample(i, args, pose_i,
+    work, extra) -> status`` solves sample i, ``stands(i, args, iterations)`` records a chunk's
+    first sample that kept its pose (see the batches section); the other names from the
+    ``namespace`` that ``bind`` filled."""
+    scope = dict(namespace)
+    scope["sample"] = sample
+    scope["stands"] = stands
+    functions = _functions()
+    for name in _BATCH_FUNCTIONS:
+        scope[name] = _copy(functions[name], scope, compile)
+    return scope["run_chunk"], scope["rejoin_pass"], scope["run_batch"]
