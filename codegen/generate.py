@@ -223,14 +223,15 @@ def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[
         report.notify(name, f"lower {spec.name}", report.rows[-1][3])
     t2 = time.perf_counter()
     report.notify(name, "emission")
-    context = {
+    context: dict[str, object] = {
         "header": _header(geometry),
         "geometry": _geometry_entry(geometry),
         "machine": _machine_context(geometry, machine),
         "fk": machine.forward_kinematics.context(),
     }
-    context["composites"] = _composite_context(lowered)
-    context["solvers"] = _solver_context(context["composites"])
+    composites = _composite_context(lowered)
+    context["composites"] = composites
+    context["solvers"] = _solver_context(composites)
     context["uses_root"] = any(
         st.expr is not None and st.expr.has(RootInInterval) for k in lowered for st in k.statements
     )
@@ -272,7 +273,12 @@ def _solver_context(composites: list[dict]) -> list[dict]:
     solvers = [{"name": "forward_kinematics", "inputs": ["q"], "shared": [], "outputs": outputs}]
     for c in composites:
         solvers.append(
-            {"name": c["name"], "inputs": ["q", "qd", "qdd", *c["extra"]], "shared": c["extra"], "outputs": c["outputs"]}
+            {
+                "name": c["name"],
+                "inputs": ["q", "qd", "qdd", *c["extra"]],
+                "shared": c["extra"],
+                "outputs": c["outputs"],
+            }
         )
     return solvers
 

@@ -409,7 +409,7 @@ class GantryMachine:
         """Run a forward-kinematics function, the first sample warm from ``guess`` (a pose) when
         given; returns (pose (N, m), status (N,))."""
         n = inputs[0].shape[0]
-        pose = np.empty((n, self.dof + 1), dtype=np.float64)
+        pose = np.empty((n, len(self.model["forward_kinematics"]["pose"])), dtype=np.float64)
         if n:
             pose[0] = np.nan if guess is None else guess
         status = np.zeros(n, dtype=np.int32)
