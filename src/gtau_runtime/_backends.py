@@ -1,6 +1,7 @@
-"""Run a generated kernel over a batch: the Numba module or the C library (via ctypes).
+"""Run a generated kernel over a batch: the Numba module, the C library (via ctypes) or the
+numpy module.
 
-Both backends take the kernel's arguments in manifest order as C-contiguous float64 arrays
+All backends take the kernel's arguments in manifest order as C-contiguous float64 arrays
 (batched arguments with a leading sample axis, shared ones without) and an int32 status array.
 """
 
@@ -117,4 +118,21 @@ class CBackend(Backend):
         self._batch[kernel](status.shape[0], *pointers, status.ctypes.data_as(_INT_P))
 
 
-BACKENDS: dict[str, type[Backend]] = {"numba": NumbaBackend, "c": CBackend}
+class NumpyBackend(Backend):
+    """Batch calls into ``<machine>_numpy.py``: numpy array expressions over the samples (no
+    Numba, nothing to compile), in the calling thread; the rY root and the forward kinematics
+    run as plain Python, sample by sample (slow: for checks and machines without Numba)."""
+
+    name = "numpy"
+
+    def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
+        self.module = _generated.load_numpy_module(folder, machine)
+
+    def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
+        getattr(self.module, f"{kernel}_batch")(*arrays, status)
+
+    def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
+        getattr(self.module, f"{function}_batch")(*arrays, status, warm)
+
+
+BACKENDS: dict[str, type[Backend]] = {"numba": NumbaBackend, "c": CBackend, "numpy": NumpyBackend}

@@ -1,8 +1,8 @@
 """Locate and load the kernels of a geometry: manifest, Numba module, C library.
 
 A kernel folder holds what ``gtau generate`` writes for one geometry file: ``manifest.json``
-(the geometry's name, file and sha256, each machine's kernels), ``<machine>_numba.py`` and
-``<machine>.c`` / ``.h``. Kernels are loaded only with the geometry file they were generated
+(the geometry's name, file and sha256, each machine's kernels), ``<machine>_numba.py``,
+``<machine>_numpy.py`` and ``<machine>.c`` / ``.h``. Kernels are loaded only with the geometry file they were generated
 from (same sha256). Where they are looked for, in order (``find_kernels``):
 
 1. ``kernels=`` when given: that folder (or ``<that folder>/<geometry stem>/``), nothing else;
@@ -213,9 +213,22 @@ def load_manifest(folder: Path) -> dict:
 @cache
 def load_numba_module(folder: Path, machine: str) -> ModuleType:
     """Import ``<folder>/<machine>_numba.py`` (its njit functions compile lazily, cached)."""
-    path = folder / f"{machine}_numba.py"
+    return _load_module(folder, machine, "numba")
+
+
+@cache
+def load_numpy_module(folder: Path, machine: str) -> ModuleType:
+    """Import ``<folder>/<machine>_numpy.py`` (plain numpy: nothing to compile, no Numba)."""
+    return _load_module(folder, machine, "numpy")
+
+
+def _load_module(folder: Path, machine: str, backend: str) -> ModuleType:
+    """Import the generated ``<folder>/<machine>_<backend>.py`` by path, under a name unique to
+    the folder (``numba``: the name the Numba module always had)."""
+    path = folder / f"{machine}_{backend}.py"
     tag = hashlib.sha256(str(folder.resolve()).encode()).hexdigest()[:8]
-    name = f"gtau_generated_{folder.name}_{tag}_{machine}".replace("-", "_").replace(".", "_")
+    suffix = "" if backend == "numba" else f"_{backend}"
+    name = f"gtau_generated_{folder.name}_{tag}_{machine}{suffix}".replace("-", "_").replace(".", "_")
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:  # only for a path that is not a Python source file
         raise ImportError(f"cannot import {path}")

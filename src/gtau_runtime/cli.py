@@ -574,7 +574,9 @@ def run_plot(args) -> int:
 def _machine_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--machine", choices=MACHINES, default="gantry3", help="3-DOF or 5-DOF (default gantry3)")
     parser.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
-    parser.add_argument("--backend", choices=("numba", "c"), default="numba", help="kernel backend (default numba)")
+    parser.add_argument(
+        "--backend", choices=("numba", "c", "numpy"), default="numba", help="kernel backend (default numba)"
+    )
     parser.add_argument("--kernels", default=None, help="kernel folder (default: searched, see gtau generate)")
 
 

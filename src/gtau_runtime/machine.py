@@ -182,9 +182,10 @@ class GantryMachine:
         self, geometry: str | Path | None = None, backend: str = "numba", kernels: str | Path | None = None
     ) -> None:
         """Load the kernels generated for ``geometry`` (a geometry file; default the packaged
-        ``gantry_tau.toml``) and run them with ``backend``: ``"numba"`` or ``"c"``. ``kernels``
-        is the folder ``gtau generate --out`` wrote; without it the kernels are looked for
-        beside the geometry file, then among the packaged ones (``gtau_runtime._generated``)."""
+        ``gantry_tau.toml``) and run them with ``backend``: ``"numba"``, ``"c"`` or ``"numpy"``
+        (array expressions, no Numba needed; its forward kinematics is plain Python, slow).
+        ``kernels`` is the folder ``gtau generate --out`` wrote; without it the kernels are looked
+        for beside the geometry file, then among the packaged ones (``gtau_runtime._generated``)."""
         if not isinstance(backend, str) or backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {reprlib.repr(backend)}")
         if geometry is not None and not isinstance(geometry, (str, os.PathLike)):

@@ -157,9 +157,9 @@ def render_manifest(manifest: dict) -> str:
 
 
 def _backends() -> dict[str, Backend]:
-    from codegen.emit.backends import c, numba
+    from codegen.emit.backends import c, numba, numpy
 
-    return {b.name: b for b in (numba.BACKEND, c.BACKEND)}
+    return {b.name: b for b in (numba.BACKEND, c.BACKEND, numpy.BACKEND)}
 
 
 BACKENDS: dict[str, Backend] = _backends()
