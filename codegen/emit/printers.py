@@ -123,7 +123,8 @@ class CPrinter(_ExactMathMixin, C99CodePrinter):
 
     def _print_RootInInterval(self, expr) -> str:
         n, coefficients, descartes, scalars = _root_arguments(self, expr)
-        return f"root_in_interval({n}, (const double[]){{{coefficients}}}, (const double[]){{{descartes}}}, {scalars})"
+        arrays = f"(const double[]){{{coefficients}}}, (const double[]){{{descartes}}}"
+        return f"gtau_root_in_interval({n}, {arrays}, {scalars})"  # in gtau_solvers.h
 
     def __init__(self) -> None:
         super().__init__({"math_macros": {}})
