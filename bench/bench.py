@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import gtau_runtime as gt  # noqa: E402
+from gtau_runtime import _generated  # noqa: E402
 
 RESULTS: list[tuple[str, str, str]] = []
 AXES = ("x", "y", "z", "rx", "rz")
@@ -128,16 +129,17 @@ def bench_lambdify(machine, numba_ns: float, n: int) -> None:
 
 
 def bench_c(machine, limit: float) -> None:
-    print(f"{machine.machine}: C single-sample call (plain C program, flags -O2 -fno-math-errno -ffp-contract=off):")
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    flags = [flag for flag in _generated.c_flags(cc) if flag not in ("-fPIC", "-shared")]  # the runtime's library
+    print(f"{machine.machine}: C single-sample call (plain C program, flags {' '.join(flags[1:])}):")
     folder = machine.folder
     name = machine.machine
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "c_bench"
-        flags = ["-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=off", f"-DGTAU_MACHINE={name}"]
-        flags += [f"-DGTAU_MACHINE_UPPER={name.upper()}", f"-DGTAU_DOF={machine.dof}", "-include", f"{name}.h"]
+        flags += [f"-DGTAU_MACHINE={name}", f"-DGTAU_MACHINE_UPPER={name.upper()}", f"-DGTAU_DOF={machine.dof}"]
+        flags += ["-include", f"{name}.h", "-I", str(folder), "-I", str(_generated.SUPPORT_DIR)]
         sources = [str(ROOT / "bench" / "c_bench.c"), str(folder / f"{name}.c")]
-        subprocess.run([cc, *flags, "-I", str(folder), *sources, "-o", str(exe), "-lm"], check=True)
+        subprocess.run([cc, *flags, *sources, "-o", str(exe), "-lm"], check=True)
         box = [str(v) for a in AXES[: machine.dof] for v in machine.workspace[a]]
         done = subprocess.run([str(exe), "4096", "1000000", "7", *box], check=True, capture_output=True, text=True)
     lines = [line.split() for line in done.stdout.splitlines()]

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from helpers import ROOT
 
+from gtau_runtime._generated import SUPPORT_DIR
+
 GENERATED = ROOT / "generated" / "gantry_tau"
 
 
@@ -20,7 +22,8 @@ def example(tmp_path_factory):
     exe = tmp_path_factory.mktemp("c") / "example"
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-ffp-contract=off"]
     sources = [str(ROOT / "examples" / "c" / "example.c"), str(GENERATED / "gantry3.c")]
-    subprocess.run([cc, *flags, "-I", str(GENERATED), *sources, "-o", str(exe), "-lm"], check=True)
+    include = ["-I", str(GENERATED), "-I", str(SUPPORT_DIR)]
+    subprocess.run([cc, *flags, *include, *sources, "-o", str(exe), "-lm"], check=True)
     return exe
 
 
@@ -50,8 +53,13 @@ def test_example_reports_unreachable_pose(example):
 @pytest.mark.parametrize("stem", ["gantry_tau", "distinct_ce"])
 @pytest.mark.parametrize("machine", ["gantry3", "gantry5"])
 def test_every_generated_library_compiles_warning_free(tmp_path, stem, machine):
-    """Strict C99: every generated library compiles with -Wall -Wextra -pedantic -Werror."""
+    """Strict C99: every generated library compiles with -Wall -Wextra -pedantic -Werror, with
+    the solvers' folder on the include path (and not without it: the sources include
+    gtau_solvers.h from there, not a copy of their own)."""
     cc = shutil.which("cc") or shutil.which("gcc")
     folder = ROOT / "generated" / stem
     flags = ["-std=c99", "-O1", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c"]
-    subprocess.run([cc, *flags, str(folder / f"{machine}.c"), "-o", str(tmp_path / "k.o")], check=True)
+    command = [cc, *flags, str(folder / f"{machine}.c"), "-o", str(tmp_path / "k.o")]
+    subprocess.run([*command, "-I", str(SUPPORT_DIR)], check=True)
+    alone = subprocess.run(command, capture_output=True, text=True)
+    assert alone.returncode != 0 and "gtau_solvers.h" in alone.stderr

@@ -15,7 +15,7 @@ import pytest
 from helpers import DEFAULT_GEOMETRY, ROOT, random_motion
 
 import gtau_runtime
-from gtau_runtime import cli
+from gtau_runtime import _generated, cli
 from gtau_runtime.c_package import CompileError, build_c_package
 
 GENERATED = ROOT / "generated" / "gantry_tau"
@@ -151,6 +151,20 @@ def test_cpp_example_reports_a_refused_pose(examples):
         out = _run(exe, 1.0, 0.3, 3.0)
         assert out["status"] == 1
         assert out["error"].startswith("inverse dynamics failed (status 4): platform rotation out of range"), out
+
+
+def test_the_include_folder_holds_what_the_sources_include(package, tmp_path):
+    """include/ holds the solvers the kernel sources include (the runtime's gtau_solvers.h), so
+    a machine's source compiles against it alone; the machine's own header does not need it."""
+    include = package / "include"
+    assert (include / "gtau_solvers.h").read_bytes() == _generated.SOLVERS_HEADER.read_bytes()
+    assert '#include "gtau_solvers.h"' not in (include / "gantry3.h").read_text(encoding="utf-8")
+    cc = _generated.compiler()
+    command = [cc, "-std=c99", "-Wall", "-Werror", "-fsyntax-only", "-I", str(include), str(GENERATED / "gantry3.c")]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    record = json.loads((package / "share" / "gantry_tau" / "build.json").read_text(encoding="utf-8"))
+    assert record["flags"] == [f for f in _generated.c_flags(cc) if f != "-shared"]
 
 
 def test_c_example_with_pkg_config(package, gantry3, tmp_path):

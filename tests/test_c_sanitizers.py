@@ -19,6 +19,8 @@ from math import prod
 import pytest
 from helpers import ROOT
 
+from gtau_runtime._generated import SUPPORT_DIR
+
 SAMPLES = 7
 VALUES = "0.5, 1.0, 0.3, 1.0, 0.05, -0.05, NAN, INFINITY, -INFINITY, 1e308, -1e308, 4.9e-324, -0.0, 0.0, 1e-300, 2.0"
 
@@ -127,7 +129,8 @@ def test_every_kernel_is_clean_under_the_sanitizers(tmp_path, machine, stem="gan
     flags = ["-std=c99", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined"]
     flags += ["-fno-sanitize-recover=all", "-Wall", "-Werror"]
     built = subprocess.run(
-        [cc, *flags, "-I", str(folder), str(source), str(folder / f"{machine}.c"), "-o", str(exe), "-lm"],
+        [cc, *flags, "-I", str(folder), "-I", str(SUPPORT_DIR), str(source), str(folder / f"{machine}.c")]
+        + ["-o", str(exe), "-lm"],
         capture_output=True,
         text=True,
     )

@@ -1,6 +1,7 @@
 /* Calling the generated C kernels from a plain C program: one sample, as in a control loop.
  *
- *   cc -std=c99 -O2 -I generated/gantry_tau examples/c/example.c generated/gantry_tau/gantry3.c -lm
+ *   cc -std=c99 -O2 -I generated/gantry_tau -I src/gtau_runtime/support examples/c/example.c \
+ *      generated/gantry_tau/gantry3.c -lm
  *   ./a.out 1.0 0.3 1.0
  *
  * Prints the actuator positions q (m) and the actuator forces (N) at rest at the given TCP

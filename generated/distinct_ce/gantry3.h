@@ -211,14 +211,12 @@ size_t gantry3_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const
  *              is in the workspace centre's aspect, the sign of det(dr/dz)), else 0.0; may be
  *              NULL (not reported) [out]
  * Returns 0, 101 (no pose within the search bounds reproduces q) or 102 (another
- * assembly mode). A warm start stays in the aspect of its guess. With warm != 0 the batch call
- * starts sample 0 from what pose[0..3] holds on entry (a guess, or NaN) and each later sample
- * from the previous one's pose. */
-int gantry3_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual,
-                                    double *GTAU_RESTRICT iterations, double *GTAU_RESTRICT ambiguous);
-size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose,
-                                          double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations,
-                                          double *GTAU_RESTRICT ambiguous, int warm, int *GTAU_RESTRICT status);
+ * assembly mode). A warm start stays in the aspect of its guess. With warm != 0 the batch calls
+ * (forward kinematics and composites) start sample 0 from what pose[0..3] holds on entry (a
+ * guess, or NaN) and each later sample from the previous one's pose, restarting cold every 1024
+ * samples and rejoining as the Numba batch does (gtau_fk_batch in gtau_solvers.h): the same results. */
+int gantry3_forward_kinematics(const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, double *GTAU_RESTRICT ambiguous);
+size_t gantry3_forward_kinematics_batch(size_t n, const double *GTAU_RESTRICT q, double *GTAU_RESTRICT pose, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT iterations, double *GTAU_RESTRICT ambiguous, int warm, int *GTAU_RESTRICT status);
 
 /* Actuator forces Gamma for the actuator motion (q, qd, qdd).
  *   q, qd, qdd: (3,) actuator positions, rates, accelerations; m, m/s, m/s^2 [in]

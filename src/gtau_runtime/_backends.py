@@ -109,6 +109,9 @@ class CBackend(Backend):
             self._solvers[name] = function
 
     def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
+        """A forward-kinematics function in the calling thread: chunks of ``FK_CHUNK`` samples in
+        order, joined as the Numba batch joins its parallel ones (``gtau_fk_batch`` in
+        ``gtau_solvers.h``), so that both backends give the same results."""
         pointers = [a.ctypes.data_as(_DOUBLE_P) for a in arrays]
         self._solvers[function](status.shape[0], *pointers, int(bool(warm)), status.ctypes.data_as(_INT_P))
 

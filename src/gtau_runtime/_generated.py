@@ -13,8 +13,9 @@ from (same sha256). Where they are looked for, in order (``find_kernels``):
 
 Compiled C libraries and Numba's cache are never written into an installed package: C
 libraries go to ``$GTAU_BUILD``, else ``build/`` of a checkout, else the user cache
-(``$XDG_CACHE_HOME/gtau`` or ``~/.cache/gtau``), named by a hash of their source and flags, so
-a stale library is never loaded. Numba caches compiled kernels next to their module when that
+(``$XDG_CACHE_HOME/gtau`` or ``~/.cache/gtau``), named by a hash of their sources (with
+``support/gtau_solvers.h``, which every ``<machine>.c`` includes) and flags, so a stale library is
+never loaded. Numba caches compiled kernels next to their module when that
 folder is writable and in its user-wide cache (``~/.cache/numba``, or ``$NUMBA_CACHE_DIR``)
 otherwise.
 """
@@ -36,10 +37,19 @@ from types import ModuleType
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 _CHECKOUT = PACKAGE_DIR.parents[1]
+SUPPORT_DIR = PACKAGE_DIR / "support"
+"""The folder of ``gtau_solvers.h``, the numerics (polynomial roots, linear systems, the forward
+kinematics) that every generated ``<machine>.c`` includes: on the include path of every C build."""
+SOLVERS_HEADER = SUPPORT_DIR / "gtau_solvers.h"
 C_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC", "-shared")
 """Flags of the shared C library: IEEE semantics kept (no fast-math, no FMA contraction). The
 Numba kernels may contract a multiply and an add (``fastmath={"contract"}``), so the two agree
 to rounding, not bit for bit."""
+
+
+def c_flags(cc: str | None = None) -> tuple[str, ...]:
+    """The flags of the runtime's C library built with ``cc`` (default ``compiler()``): ``C_FLAGS``."""
+    return C_FLAGS
 
 
 def checkout_root() -> Path | None:
@@ -232,14 +242,24 @@ def compiler() -> str:
     return cc
 
 
+def solvers_header(folder: Path) -> Path:
+    """The ``gtau_solvers.h`` a kernel folder's sources compile with: the folder's own if it
+    holds one (the compiler looks there first), else ``SOLVERS_HEADER``."""
+    own = folder / SOLVERS_HEADER.name
+    return own if own.is_file() else SOLVERS_HEADER
+
+
 def build_c_library(folder: Path, machine: str) -> Path:
-    """Compile ``<folder>/<machine>.c`` into a shared library unless an identical build exists."""
+    """Compile ``<folder>/<machine>.c`` (with ``SUPPORT_DIR`` on the include path) into a shared
+    library unless an identical build exists: the same source, headers, compiler and flags."""
     source = folder / f"{machine}.c"
     header = folder / f"{machine}.h"
     cc = compiler()
+    flags = c_flags(cc)
     digest = hashlib.sha256()
-    for part in (source.read_bytes(), header.read_bytes(), " ".join((cc, *C_FLAGS)).encode()):
-        digest.update(part)
+    for part in (source.read_bytes(), header.read_bytes(), solvers_header(folder).read_bytes()):
+        digest.update(hashlib.sha256(part).digest())
+    digest.update(" ".join((cc, *flags)).encode())
     out_dir = build_root() / "c" / folder.name
     library = out_dir / f"lib{machine}-{digest.hexdigest()[:16]}.so"
     if library.exists():
@@ -249,7 +269,10 @@ def build_c_library(folder: Path, machine: str) -> Path:
     os.close(fd)
     try:
         subprocess.run(
-            [cc, *C_FLAGS, "-I", str(folder), str(source), "-o", tmp, "-lm"], check=True, capture_output=True, text=True
+            [cc, *flags, "-I", str(folder), "-I", str(SUPPORT_DIR), str(source), "-o", tmp, "-lm"],
+            check=True,
+            capture_output=True,
+            text=True,
         )
         os.replace(tmp, library)
     except subprocess.CalledProcessError as err:

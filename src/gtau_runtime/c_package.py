@@ -5,6 +5,7 @@ lists them under ``"machines"``; ``<machine>.c`` and ``<machine>.h`` beside it) 
 laid out like an install prefix::
 
     include/<machine>.h
+    include/gtau_solvers.h               the numerics <machine>.c includes (not needed to link)
     lib/lib<machine>.so.<version>        shared library, SONAME lib<machine>.so.<abi>
     lib/lib<machine>.so.<abi>            -> lib<machine>.so.<version>
     lib/lib<machine>.so                  -> lib<machine>.so.<abi>
@@ -25,7 +26,7 @@ relative to their own location, so the folder can be moved or copied anywhere. B
 geometry the kernels were generated from (``gantry_tau_GEOMETRY``, ``gantry_tau_GEOMETRY_SHA256``;
 pkg-config variables ``geometry``, ``geometry_sha256``).
 
-Compiled with ``_generated.compiler()`` and the flags of ``_generated.C_FLAGS`` (IEEE semantics:
+Compiled with ``_generated.compiler()`` and the flags of ``_generated.c_flags()`` (IEEE semantics:
 no fast-math, no FMA contraction), so the library's results are the runtime's C backend's;
 ``$CFLAGS``/``$LDFLAGS`` are deliberately not read. The static archive is made with ``$AR`` or
 ``ar``. Shared libraries are ELF (Linux and similar).
@@ -55,12 +56,16 @@ from gtau_runtime import __version__, _generated
 PACKAGE = "gantry_tau"
 """The CMake package name (``find_package(gantry_tau)``) and the folder under ``share/``."""
 LINK_FLAGS = ("-shared", "-Wl,--no-undefined")
-COMPILE_FLAGS = tuple(flag for flag in _generated.C_FLAGS if flag != "-shared")
-"""``_generated.C_FLAGS`` without ``-shared``: the objects of both the shared and the static library."""
 BUILD_RECORD = Path("share") / PACKAGE / "build.json"
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _HEX64 = re.compile(r"[0-9a-f]{64}\Z")
 _DIAGNOSTIC = re.compile(r"\berror\b|undefined reference|cannot find")
+
+
+def compile_flags(cc: str) -> tuple[str, ...]:
+    """``_generated.c_flags(cc)`` without ``-shared``: the objects of both the shared and the
+    static library."""
+    return tuple(flag for flag in _generated.c_flags(cc) if flag != "-shared")
 
 
 class CompileError(RuntimeError):
@@ -198,12 +203,14 @@ def _build(folder, staging: Path, out: Path, manifest, names, geometry, cc: str,
     for sub in ("include", "lib/cmake/" + PACKAGE, "lib/pkgconfig", "share/" + PACKAGE, ".obj"):
         (staging / sub).mkdir(parents=True, exist_ok=True)
     objects = {name: staging / ".obj" / f"{name}.o" for name in names}
+    flags = compile_flags(cc)
+    include = ["-I", str(folder), "-I", str(_generated.SUPPORT_DIR)]
     _run_parallel(
         [
             (
                 "compiling",
                 folder / f"{name}.c",
-                [cc, *COMPILE_FLAGS, "-I", str(folder), "-c", str(folder / f"{name}.c"), "-o", str(objects[name])],
+                [cc, *flags, *include, "-c", str(folder / f"{name}.c"), "-o", str(objects[name])],
             )
             for name in names
         ]
@@ -218,7 +225,7 @@ def _build(folder, staging: Path, out: Path, manifest, names, geometry, cc: str,
             out / "lib" / real,
             [
                 cc,
-                *COMPILE_FLAGS,
+                *flags,
                 *LINK_FLAGS,
                 f"-Wl,-soname,{soname}",
                 str(objects[name]),
@@ -243,6 +250,7 @@ def _build(folder, staging: Path, out: Path, manifest, names, geometry, cc: str,
             "cmake_target": f"{PACKAGE}::{name}",
             "cmake_static_target": f"{PACKAGE}::{name}_static",
         }
+    shutil.copyfile(_generated.solvers_header(folder), staging / "include" / _generated.SOLVERS_HEADER.name)
     shutil.rmtree(staging / ".obj")
     cmake = staging / "lib" / "cmake" / PACKAGE
     (cmake / f"{PACKAGE}Config.cmake").write_text(_cmake_config(machines, geometry, abi), encoding="utf-8")
@@ -258,7 +266,7 @@ def _build(folder, staging: Path, out: Path, manifest, names, geometry, cc: str,
         "manifest_sha256": hashlib.sha256((folder / "manifest.json").read_bytes()).hexdigest(),
         "machines": machines,
         "compiler": cc,
-        "flags": list(COMPILE_FLAGS),
+        "flags": list(flags),
         "files": [*files, BUILD_RECORD.as_posix()],
     }
     (staging / BUILD_RECORD).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")

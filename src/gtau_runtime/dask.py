@@ -19,10 +19,8 @@ in-memory message, its ``sample i`` shifted by the block's offset, and the block
 Results equal the in-memory calls (``machine.inverse_dynamics(x, ...)`` etc.) bit for bit: the
 pointwise kernels for any chunking; the forward kinematics and the joint-space kernels warm-start
 sample to sample, restarting cold every ``machine.model["forward_kinematics"]["chunk"]`` (1024)
-samples in the Numba batch, so their blocks are cut at multiples of that (block boundaries
-rounded to the nearest multiple). The C backend's batch warm-starts across a whole call, so there
-a block boundary restarts cold and the poses after it differ from one in-memory call in the last
-bits (~1e-15 m; both are verified solutions).
+samples and rejoining in the batch of either backend, so their blocks are cut at multiples of
+that (block boundaries rounded to the nearest multiple).
 
 numpy inputs are embedded in the task graph: fine for the threaded scheduler and moderate sizes;
 on a cluster load large data with dask itself (``da.from_zarr``, ``da.from_delayed`` ...) or
