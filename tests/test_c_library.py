@@ -165,6 +165,7 @@ def test_the_include_folder_holds_what_the_sources_include(package, tmp_path):
     assert done.returncode == 0, done.stderr
     record = json.loads((package / "share" / "gantry_tau" / "build.json").read_text(encoding="utf-8"))
     assert record["flags"] == [f for f in _generated.c_flags(cc) if f != "-shared"]
+    assert "-ffp-contract=fast" in record["flags"]
 
 
 def test_c_example_with_pkg_config(package, gantry3, tmp_path):

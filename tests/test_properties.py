@@ -34,7 +34,7 @@ from hypothesis.internal.conjecture import providers as hypothesis_providers
 import gtau_runtime as gt
 
 RTOL = 1e-12
-"""Numba (FMA contraction allowed) against C (``-ffp-contract=off``), relative to the size of the
+"""Numba against C (each fusing multiply-adds where its compiler chooses), relative to the size of the
 terms summed: README, "Numba = C (1e-12)" (about 4500 eps; the differences measured in 100000
 random examples stay below 30 eps of the sizes ``check`` compares to)."""
 VELOCITY_TERMS = 10.0
@@ -391,9 +391,9 @@ rounding noise, and so a different one from each backend."""
 def same_failure(a: str, b: str, machine) -> bool:
     """Equal messages up to floats (see FLOAT) and, for a sample the kernels cannot handle, up to
     the reason: far outside the workspace the domain checks run on rounding noise, and which one
-    fails first may depend on the backend's rounding (Numba fuses multiply-adds, C does not; e.g.
-    the 5-DOF IK at Y = 1e100: Numba's polished root lands on rY = -pi/2 exactly, status 4, C's
-    does not and fails at link F, status 12)."""
+    fails first may depend on the backend's rounding (the two fuse multiply-adds at different
+    places; e.g. the 5-DOF IK at Y = 1e100: Numba's polished root landed on rY = -pi/2 exactly,
+    status 4, C's did not and failed at link F, status 12)."""
     a, b = FLOAT.sub("#", a), FLOAT.sub("#", b)
     if a == b:
         return True

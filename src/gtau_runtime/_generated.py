@@ -41,15 +41,45 @@ SUPPORT_DIR = PACKAGE_DIR / "support"
 """The folder of ``gtau_solvers.h``, the numerics (polynomial roots, linear systems, the forward
 kinematics) that every generated ``<machine>.c`` includes: on the include path of every C build."""
 SOLVERS_HEADER = SUPPORT_DIR / "gtau_solvers.h"
-C_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC", "-shared")
-"""Flags of the shared C library: IEEE semantics kept (no fast-math, no FMA contraction). The
-Numba kernels may contract a multiply and an add (``fastmath={"contract"}``), so the two agree
-to rounding, not bit for bit."""
+C_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-ffp-contract=fast", "-fPIC", "-shared")
+"""Flags of the shared C library, before ``host_flags``: IEEE semantics but for contraction, a
+multiply and an add may fuse into one FMA (one rounding instead of two), as in the Numba kernels
+(``fastmath={"contract"}``); nothing else of fast-math, so a NaN still fails every domain check.
+The two backends contract at different places, so they agree to rounding, not bit for bit.
+Contraction is faster: with ``-mfma`` against ``-ffp-contract=off`` (gcc 12, x86-64; bench/c_bench.c
+and batch calls, CPU time, medians of 15 interleaved runs) the 3-DOF inverse dynamics took 148
+against 170 ns per call, its mass matrix 104 against 126 ns, the warm forward kinematics 352
+against 387 ns; the 5-DOF inverse dynamics 498 against 571 ns, its mass matrix 511 against 661."""
+
+
+@cache
+def host_flags(cc: str) -> tuple[str, ...]:
+    """``("-mfma",)`` when ``cc`` targets x86 without FMA by default (x86-64's baseline has none,
+    so contraction emits nothing there) but this machine's CPU has it (``-march=native`` defines
+    ``__FMA__``): the library is then built for CPUs with FMA, as Numba builds its kernels for the
+    host CPU. Else ``()``: a target whose baseline has FMA (aarch64, ...) contracts with
+    ``C_FLAGS`` alone, one without it does not contract."""
+
+    def macros(*flags: str) -> set[str]:
+        try:
+            done = subprocess.run(
+                [cc, *flags, "-dM", "-E", "-x", "c", os.devnull], capture_output=True, text=True, timeout=60
+            )
+        except (OSError, subprocess.SubprocessError):
+            return set()
+        lines = done.stdout.splitlines() if done.returncode == 0 else []
+        return {line.split()[1] for line in lines if line.startswith("#define ") and len(line.split()) > 1}
+
+    default = macros()
+    if not {"__x86_64__", "__i386__"} & default or "__FMA__" in default:
+        return ()
+    return ("-mfma",) if "__FMA__" in macros("-march=native") else ()
 
 
 def c_flags(cc: str | None = None) -> tuple[str, ...]:
-    """The flags of the runtime's C library built with ``cc`` (default ``compiler()``): ``C_FLAGS``."""
-    return C_FLAGS
+    """The flags of the runtime's C library built with ``cc`` (default ``compiler()``):
+    ``C_FLAGS`` and ``host_flags(cc)``."""
+    return (*C_FLAGS, *host_flags(cc or compiler()))
 
 
 def checkout_root() -> Path | None:

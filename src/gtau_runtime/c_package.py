@@ -26,9 +26,10 @@ relative to their own location, so the folder can be moved or copied anywhere. B
 geometry the kernels were generated from (``gantry_tau_GEOMETRY``, ``gantry_tau_GEOMETRY_SHA256``;
 pkg-config variables ``geometry``, ``geometry_sha256``).
 
-Compiled with ``_generated.compiler()`` and the flags of ``_generated.c_flags()`` (IEEE semantics:
-no fast-math, no FMA contraction), so the library's results are the runtime's C backend's;
-``$CFLAGS``/``$LDFLAGS`` are deliberately not read. The static archive is made with ``$AR`` or
+Compiled with ``_generated.compiler()`` and the flags of ``_generated.c_flags()`` (IEEE semantics
+but for FMA contraction, with ``-mfma`` on an x86 CPU that has FMA: such a library needs a CPU
+with FMA), so the library's results are the runtime's C backend's; ``$CFLAGS``/``$LDFLAGS`` are
+deliberately not read. The static archive is made with ``$AR`` or
 ``ar``. Shared libraries are ELF (Linux and similar).
 
 Everything is built in a temporary folder beside ``out`` and renamed into place: a failure (a
