@@ -29,6 +29,7 @@ BACKEND = Backend(
     name="c",
     printer=CPrinter,
     files={"{machine}.h": "c/header.h.jinja", "{machine}.c": "c/source.c.jinja"},
+    support=("gtau_solvers.h",),
     arguments=_arguments,
     machine_context=_machine_context,
 )
