@@ -21,14 +21,13 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry5"
 GEOMETRY_SHA256 = "f9a0effb4c9cfde63e58d882be8daf51f45688fe394005b3983212263ac1c381"
-SUPPORT_SHA256 = "24a43d8f6b038dbc6fc741f1c8caa00de9b40eb4cfd433b990d85f42e343c80b"
+SUPPORT_SHA256 = "31881b66dfb0ca7cf23fb58d48f16e46d55b2e0eace308c0a5d5327bd1d99fde"
 """The gtau_runtime/support/solvers.py these kernels were generated with."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(
         f"{__file__}: generated with another gtau_runtime/support/solvers.py; regenerate the kernels"
         " (gtau generate --geometry GEOMETRY --out THIS_FOLDER)"
     )
-solvers.bind(globals(), compile=False)  # root_in_interval, solve, workspace, ... as plain Python
 STATUS = {
     0: "ok",
     1: 'no solution of the C/E constraints with rY in [-pi/2, 0] (unreachable pose)',
@@ -18652,6 +18651,7 @@ FK = solvers.FkProblem(
     not_converged=STATUS_NOT_CONVERGED,
     other_assembly=STATUS_OTHER_ASSEMBLY,
 )
+solvers.bind(globals(), compile=False)  # root_in_interval, solve, workspace, ... as plain Python
 
 
 def forward_kinematics(q, pose, residual, iterations, ambiguous=None):
@@ -18683,7 +18683,8 @@ def forward_kinematics(q, pose, residual, iterations, ambiguous=None):
 def _forward_kinematics_sample(i, args, pose, work, extra):
     q, residual, iterations, ambiguous = args
     status, total, found_two = solve(q[i], pose, work, extra)
-    residual[i, :] = work[0]
+    for k in range(6):
+        residual[i, k] = work[0][k]
     iterations[i, 0] = total
     ambiguous[i, 0] = 1.0 if found_two else 0.0
     return status

@@ -36,7 +36,7 @@ import hashlib
 import math
 import types
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -52,6 +52,13 @@ SOURCE_SHA256 = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 def _exact(function):
     """Compiled with IEEE arithmetic as written."""
     function._gtau_flags = {"nogil": True, "error_model": "numpy"}
+    return function
+
+
+def _contract_inline(function):
+    """As ``_contract``, and inlined into its caller by Numba (not only by LLVM): for the few
+    functions between a batch loop and the Newton iteration (10 % of the warm solve's time)."""
+    function._gtau_flags = {"nogil": True, "error_model": "numpy", "fastmath": {"contract"}, "inline": "always"}
     return function
 
 
@@ -98,6 +105,16 @@ class FkProblem(NamedTuple):
 
 # The machine, bound by ``bind`` (and the batch callbacks by ``batch_functions``):
 FK: FkProblem = None  # type: ignore[assignment]  # a placeholder: bind() gives the machine's
+FK_M = FK_N = 0
+"""Placeholders of FK's fields, which ``bind`` gives as globals ``FK_<FIELD>`` (and FK_M, FK_N:
+pose coordinates and actuators; FK_ROWS as a tuple), so that Numba compiles them as constants
+and the loops over them for fixed sizes, as if written out for the machine (reading them from
+the FkProblem global made the warm forward kinematics about 20 % slower)."""
+FK_ROWS: tuple[int, ...] = ()
+FK_LOWER = FK_UPPER = FK_SEEDS = FK_BRANCH_STEPS = np.empty(0)
+FK_CONVERGED = FK_RESIDUAL_TOLERANCE = FK_ROUND_TRIP_TOLERANCE = FK_DISTINCT = 0.0
+FK_MAX_ITERATIONS = FK_MAX_HALVINGS = FK_BRANCH_ITERATIONS = FK_INVERSE_ITERATIONS = 0
+FK_CONTINUATION_STEPS = FK_TRACKED = FK_CHUNK = FK_NOT_CONVERGED = FK_OTHER_ASSEMBLY = 0
 
 
 def constraint_residuals(q, pose, residual, jacobian):
@@ -283,9 +300,9 @@ def solve_in_place(a, b):
 
 # -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
 #
-# Newton solves the constraint rows ``FK.rows``, each step halved until the squared residual
+# Newton solves the constraint rows ``FK_ROWS``, each step halved until the squared residual
 # decreases and clamped to the search bounds (eq. 4.2-4.3). A solution is accepted when all six
-# residuals are below ``FK.residual_tolerance`` and the inverse kinematics of its task
+# residuals are below ``FK_RESIDUAL_TOLERANCE`` and the inverse kinematics of its task
 # coordinates holds (every carriage ahead of its platform joints) and gives back q and rY: the
 # machine's assembly mode.
 #
@@ -303,8 +320,8 @@ def workspace():
     """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
     jacobian, Newton matrix, step; q, rY and link X extents of the inverse kinematics; and two
     arrays of n the caller may use between solves (the composites' task rates)."""
-    m = FK.lower.shape[0]
-    n = FK.seeds.shape[1]
+    m = FK_M
+    n = FK_N
     return (
         np.empty(6),
         np.empty((6, m)),
@@ -326,18 +343,17 @@ def branch_workspace():
     """Scratch arrays of the branch search and the warm start (kept apart so that the Newton loop
     passes only its own): the first solution, the guess, the branch direction, a matrix, and q
     of the guess and along the continuation path."""
-    m = FK.lower.shape[0]
-    n = FK.seeds.shape[1]
+    m = FK_M
+    n = FK_N
     return (np.empty(m), np.empty(m), np.empty(m), np.empty((m, m)), np.empty(m), np.empty(n))
 
 
 @_exact
 def newton_matrix(jacobian, matrix):
-    """The rows ``FK.rows`` of dr/dz into ``matrix``."""
-    m = matrix.shape[0]
-    for a in range(m):
-        for j in range(m):
-            matrix[a, j] = jacobian[FK.rows[a], j]
+    """The rows ``FK_ROWS`` of dr/dz into ``matrix``."""
+    for a in range(FK_M):
+        for j in range(FK_M):
+            matrix[a, j] = jacobian[FK_ROWS[a], j]
 
 
 @_contract
@@ -354,10 +370,10 @@ def least_singular_direction(jacobian, work, scratch, v):
     """Unit vector v along the least singular direction of the Newton matrix A: inverse
     iteration v <- A^-1·A^-T·v from (1, ..., 1)/sqrt(m). False when A is singular."""
     matrix = work[5]
-    m = v.shape[0]
+    m = FK_M
     for j in range(m):
         v[j] = 1.0 / math.sqrt(m)
-    for _ in range(FK.inverse_iterations):
+    for _ in range(FK_INVERSE_ITERATIONS):
         newton_matrix(jacobian, matrix)
         for a in range(m):
             for j in range(m):
@@ -383,7 +399,7 @@ def solved_merit(residual):
     """Sum of squares and largest magnitude of the residuals Newton solves (NaN propagates)."""
     merit = 0.0
     worst = 0.0
-    for i in FK.rows:
+    for i in FK_ROWS:
         merit += residual[i] * residual[i]
         if abs(residual[i]) > worst or residual[i] != residual[i]:
             worst = abs(residual[i])
@@ -396,16 +412,16 @@ def newton(q, pose, work, max_iterations):
     ``aspect`` the sign of det(dr/dz) at the start (0 when no step was taken); the residual and
     jacobian of ``work`` hold their values at the final pose."""
     residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
-    m = pose.shape[0]
+    m = FK_M
     constraint_residuals(q, pose, residual, jacobian)
     merit, worst = solved_merit(residual)
     sign_at_start = 0
     for iteration in range(max_iterations):
-        if worst <= FK.converged:
+        if worst <= FK_CONVERGED:
             return True, iteration, sign_at_start
         newton_matrix(jacobian, matrix)
         for a in range(m):
-            step[a] = -residual[FK.rows[a]]
+            step[a] = -residual[FK_ROWS[a]]
         sign = solve_in_place(matrix, step)
         if sign == 0:
             return False, iteration, sign_at_start
@@ -413,9 +429,9 @@ def newton(q, pose, work, max_iterations):
             sign_at_start = sign
         alpha = 1.0
         accepted = False
-        for _ in range(FK.max_halvings):
+        for _ in range(FK_MAX_HALVINGS):
             for j in range(m):
-                trial[j] = min(max(pose[j] + alpha * step[j], FK.lower[j]), FK.upper[j])
+                trial[j] = min(max(pose[j] + alpha * step[j], FK_LOWER[j]), FK_UPPER[j])
             constraint_residuals(q, trial, trial_residual, trial_jacobian)
             trial_merit, trial_worst = solved_merit(trial_residual)
             if trial_merit <= (1.0 - 1e-4 * alpha) * merit:
@@ -423,7 +439,7 @@ def newton(q, pose, work, max_iterations):
                 break
             alpha *= 0.5
         if not accepted:  # no decrease left: converged to rounding, or stuck
-            return worst <= FK.residual_tolerance, iteration, sign_at_start
+            return worst <= FK_RESIDUAL_TOLERANCE, iteration, sign_at_start
         for j in range(m):
             pose[j] = trial[j]
         for k in range(6):
@@ -431,7 +447,7 @@ def newton(q, pose, work, max_iterations):
             for j in range(m):
                 jacobian[k, j] = trial_jacobian[k, j]
         merit, worst = trial_merit, trial_worst
-    return worst <= FK.converged, max_iterations, sign_at_start
+    return worst <= FK_CONVERGED, max_iterations, sign_at_start
 
 
 @_exact
@@ -446,26 +462,26 @@ def verify(q, pose, work):
     """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
     and rY; else the status."""
     residual = work[0]
-    n = q.shape[0]
+    n = FK_N
     for k in range(6):
-        if not abs(residual[k]) <= FK.residual_tolerance:
-            return FK.not_converged
+        if not abs(residual[k]) <= FK_RESIDUAL_TOLERANCE:
+            return FK_NOT_CONVERGED
     q_check, ry_check = work[7], work[8]
     if actuator_positions(pose[:n], q_check, ry_check, work[9]) != 0:
-        return FK.other_assembly
+        return FK_OTHER_ASSEMBLY
     for i in range(n):
-        if not abs(q_check[i] - q[i]) <= FK.round_trip_tolerance:
-            return FK.other_assembly
-    if not abs(ry_check[0] - pose[n]) <= FK.round_trip_tolerance:
-        return FK.other_assembly
+        if not abs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE:
+            return FK_OTHER_ASSEMBLY
+    if not abs(ry_check[0] - pose[n]) <= FK_ROUND_TRIP_TOLERANCE:
+        return FK_OTHER_ASSEMBLY
     return 0
 
 
 @_exact
 def distinct(a, b):
-    """Whether two poses differ by more than ``FK.distinct`` in some coordinate."""
-    for j in range(a.shape[0]):
-        if not abs(a[j] - b[j]) <= FK.distinct:
+    """Whether two poses differ by more than ``FK_DISTINCT`` in some coordinate."""
+    for j in range(FK_M):
+        if not abs(a[j] - b[j]) <= FK_DISTINCT:
             return True
     return False
 
@@ -473,15 +489,15 @@ def distinct(a, b):
 @_contract
 def seed(q, s, pose, work):
     """Cold-start seed ``s`` for q into ``pose``; False when the seed itself is unreachable."""
-    n = q.shape[0]
+    n = FK_N
     for j in range(n):
-        pose[j] = FK.seeds[s, j]
+        pose[j] = FK_SEEDS[s, j]
     if actuator_positions(pose[:n], work[7], work[8], work[9]) != 0:
         return False
     shift = 0.0
-    for k in range(FK.tracked):
+    for k in range(FK_TRACKED):
         shift += q[k] - work[7][k]
-    pose[0] += shift / FK.tracked
+    pose[0] += shift / FK_TRACKED
     pose[n] = work[8][0]
     return True
 
@@ -489,22 +505,22 @@ def seed(q, s, pose, work):
 @_contract
 def cold(q, pose, work, extra):
     """Cold start into ``pose``. Returns (status, iterations, ambiguous)."""
-    n = q.shape[0]
-    m = pose.shape[0]
+    n = FK_N
+    m = FK_M
     total = 0
-    status = FK.not_converged
+    status = FK_NOT_CONVERGED
     found = False
-    for s in range(FK.seeds.shape[0]):
+    for s in range(FK_SEEDS.shape[0]):
         if not seed(q, s, pose, work):
             continue
-        converged, iterations, _ = newton(q, pose, work, FK.max_iterations)
+        converged, iterations, _ = newton(q, pose, work, FK_MAX_ITERATIONS)
         total += iterations
         if converged:
             verdict = verify(q, pose, work)
             if verdict == 0:
                 found = True
                 break
-            if verdict == FK.other_assembly:
+            if verdict == FK_OTHER_ASSEMBLY:
                 status = verdict
     if not found:
         pose[:] = math.nan
@@ -513,10 +529,10 @@ def cold(q, pose, work, extra):
     first[:] = pose
     ambiguous = False
     if least_singular_direction(work[1], work, matrix, direction):
-        for step in FK.branch_steps:
+        for step in FK_BRANCH_STEPS:
             for j in range(m):
-                pose[j] = min(max(first[j] + step * direction[j], FK.lower[j]), FK.upper[j])
-            converged, iterations, _ = newton(q, pose, work, FK.branch_iterations)
+                pose[j] = min(max(first[j] + step * direction[j], FK_LOWER[j]), FK_UPPER[j])
+            converged, iterations, _ = newton(q, pose, work, FK_BRANCH_ITERATIONS)
             total += iterations
             if converged and verify(q, pose, work) == 0 and distinct(pose, first):
                 ambiguous = True
@@ -524,7 +540,7 @@ def cold(q, pose, work, extra):
     if ambiguous:  # prefer the pose in the workspace centre's aspect
         centre, q_centre = extra[1], extra[5]
         for j in range(n):
-            centre[j] = FK.seeds[0, j]
+            centre[j] = FK_SEEDS[0, j]
         actuator_positions(centre[:n], q_centre, work[8], work[9])
         centre[n] = work[8][0]
         nominal = aspect(q_centre, centre, work, matrix)
@@ -536,15 +552,15 @@ def cold(q, pose, work, extra):
     return 0, total, ambiguous
 
 
-@_contract
+@_contract_inline
 def warm(q, pose, work, extra):
     """Warm start from the guess in ``pose``: (found, iterations). Only a pose in the guess's
     aspect is accepted: Newton from the guess, else continuation in q from the guess's own
     actuator positions."""
-    n = q.shape[0]
+    n = FK_N
     guess, matrix = extra[1], extra[3]
     guess[:] = pose
-    converged, total, start_aspect = newton(q, pose, work, FK.max_iterations)
+    converged, total, start_aspect = newton(q, pose, work, FK_MAX_ITERATIONS)
     if converged and verify(q, pose, work) == 0:
         if total == 0:
             return True, total
@@ -557,11 +573,11 @@ def warm(q, pose, work, extra):
         return False, total
     pose[:] = guess
     pose[n] = work[8][0]
-    for k in range(1, FK.continuation_steps + 1):
-        t = k / FK.continuation_steps
+    for k in range(1, FK_CONTINUATION_STEPS + 1):
+        t = k / FK_CONTINUATION_STEPS
         for i in range(n):
             q_path[i] = q_guess[i] + t * (q[i] - q_guess[i])
-        converged, iterations, _ = newton(q_path, pose, work, FK.max_iterations)
+        converged, iterations, _ = newton(q_path, pose, work, FK_MAX_ITERATIONS)
         total += iterations
         if not converged:
             return False, total
@@ -569,7 +585,7 @@ def warm(q, pose, work, extra):
     return verify(q, pose, work) == 0 and aspect(q, pose, work, matrix) == start_aspect, total
 
 
-@_contract
+@_contract_inline
 def solve(q, pose, work, extra):
     """Forward kinematics of q into ``pose``, warm from it when its first entry is not NaN.
     Returns (status, iterations, ambiguous); a failed solve leaves ``pose`` NaN and the residual
@@ -594,7 +610,7 @@ def solve(q, pose, work, extra):
 @_exact
 def chunk_count(n):
     """The chunks of a batch of n samples."""
-    return (n + FK.chunk - 1) // FK.chunk
+    return (n + FK_CHUNK - 1) // FK_CHUNK
 
 
 @_contract
@@ -603,7 +619,7 @@ def run_chunk(args, pose, status, warm_start, c):
     (chunk 0 warm-starting: from what ``pose[0]`` holds on entry), each later one from its
     predecessor's pose when ``warm_start``, else cold."""
     n = status.shape[0]
-    start, stop = c * FK.chunk, min(n, (c + 1) * FK.chunk)
+    start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
     work = workspace()
     extra = branch_workspace()
     if c > 0 or not warm_start:
@@ -611,11 +627,11 @@ def run_chunk(args, pose, status, warm_start, c):
     _run(args, pose, status, warm_start, start, stop, work, extra)
 
 
-@_contract
+@_contract_inline
 def _run(args, pose, status, warm_start, start, stop, work, extra):
     for i in range(start, stop):
         if i > start:
-            for j in range(pose.shape[1]):
+            for j in range(FK_M):
                 pose[i, j] = pose[i - 1, j] if warm_start else math.nan
         status[i] = sample(i, args, pose[i], work, extra)
 
@@ -625,16 +641,16 @@ def rejoin_pass(q, args, pose, status, warm_start):
     """After every chunk ran (``run_chunk``), join them as one sequential pass would: each
     chunk's first sample solved again warm from its predecessor; when that finds another pose
     (or none where the cold start found one, or the reverse) the chunk runs again in order from
-    there; the same pose to ``FK.distinct``: the chunk stands (any split at whole chunks then
+    there; the same pose to ``FK_DISTINCT``: the chunk stands (any split at whole chunks then
     gives the same bits) and its first sample counts as warm-started. Nothing to do cold."""
     if not warm_start:
         return
     n = status.shape[0]
     work = workspace()
     extra = branch_workspace()
-    trial = np.empty(pose.shape[1])
+    trial = np.empty(FK_M)
     for c in range(1, chunk_count(n)):
-        start, stop = c * FK.chunk, min(n, (c + 1) * FK.chunk)
+        start, stop = c * FK_CHUNK, min(n, (c + 1) * FK_CHUNK)
         if not pose[start - 1, 0] == pose[start - 1, 0]:
             continue  # the previous sample failed: this one starts cold in one pass too
         trial[:] = pose[start - 1]
@@ -682,14 +698,25 @@ def _copy(function, namespace: dict, compile: bool):
 
 def bind(namespace: dict, compile: bool = True) -> dict:
     """Copies of the solvers whose globals are ``namespace``, stored into it: the generated module
-    passes its ``globals()``, which define ``FK`` (an ``FkProblem``), ``constraint_residuals``
-    and ``actuator_positions``. Compiled with ``numba.njit`` (no cache of their own: they compile
-    into the cached entry points that call them), or plain Python when ``compile`` is false (the
-    numpy backend). A name the namespace defines already is refused (``math`` and ``np`` are
-    added when missing). Returns ``namespace``."""
+    passes its ``globals()``, which define ``FK`` (an ``FkProblem``; its fields are added as
+    ``FK_<FIELD>``, with ``FK_M``, ``FK_N``), ``constraint_residuals`` and ``actuator_positions``.
+    Compiled with ``numba.njit`` (no cache of their own: they compile into the cached entry
+    points that call them), or plain Python when ``compile`` is false (the numpy backend). A
+    name the namespace defines already is refused (``math`` and ``np`` are added when missing).
+    Returns ``namespace``."""
     for name, module in (("math", math), ("np", np)):
         if namespace.setdefault(name, module) is not module:
             raise ValueError(f"bind: the namespace's {name!r} is not the {module.__name__} module")
+    problem = namespace.get("FK")
+    if problem is not None:
+        constants: dict[str, Any] = {"FK_M": int(problem.lower.shape[0]), "FK_N": int(problem.seeds.shape[1])}
+        constants |= {f"FK_{name.upper()}": getattr(problem, name) for name in problem._fields}
+        constants["FK_ROWS"] = tuple(int(r) for r in problem.rows)
+        for name, value in constants.items():
+            if name not in namespace:
+                namespace[name] = value
+            elif not np.array_equal(namespace[name], value):
+                raise ValueError(f"bind: the namespace's {name} is not FK's")
     for name, function in _functions().items():
         if name in _BATCH_FUNCTIONS:
             continue
