@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numpy.polynomial import polynomial as P
 
 import gtau_runtime as gt
 
@@ -57,3 +58,15 @@ def random_parameters(machine: gt.GantryMachine, seed: int) -> np.ndarray:
 
 def geometry_file(stem: str) -> Path:
     return ROOT / "geometry" / f"{stem}.toml"
+
+
+def descartes_coefficients(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Coefficients (ascending, in t) of (1 + t)^n·P((lo + hi·t)/(1 + t)) = sum_k c_k (lo + hi·t)^k
+    (1 + t)^(n - k), by numpy's polynomial arithmetic: what the root isolation is given with the
+    polynomial's coefficients c (ascending), computed independently of the kernels."""
+    n = len(c) - 1
+    total = np.zeros(n + 1)
+    for k, ck in enumerate(c):
+        term = ck * P.polymul(P.polypow([lo, hi], k), P.polypow([1.0, 1.0], n - k))
+        total[: len(term)] += term
+    return total

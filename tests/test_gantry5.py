@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.polynomial.polynomial as npoly
 import pytest
-from helpers import geometry_file, random_motion, random_parameters, workspace_poses
+from helpers import descartes_coefficients, geometry_file, random_motion, random_parameters, workspace_poses
 
 import gtau_runtime as gt
 
@@ -61,19 +61,9 @@ def test_the_chosen_root_is_continuous_along_sweeps(cls, stem):
 
 
 # -- the root isolation (generated helper) -----------------------------------------------------
-def _descartes(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """Coefficients of (1 + t)^n P((lo + hi t)/(1 + t)), computed independently of the kernels."""
-    n = len(c) - 1
-    total = np.zeros(n + 1)
-    for k, ck in enumerate(c):
-        term = ck * npoly.polymul(npoly.polypow([lo, hi], k), npoly.polypow([1.0, 1.0], n - k))
-        total[: len(term)] += term
-    return total
-
-
 def _root(kernels, roots, scale=1.0, lo=-1.0, hi=0.0, guess=np.nan, candidate=np.nan, step=np.nan):
     c = scale * np.real(npoly.polyfromroots(roots))
-    return kernels.root_in_interval(tuple(c), tuple(_descartes(c, lo, hi)), lo, hi, guess, candidate, step)
+    return kernels.root_in_interval(tuple(c), tuple(descartes_coefficients(c, lo, hi)), lo, hi, guess, candidate, step)
 
 
 @pytest.fixture(scope="module")

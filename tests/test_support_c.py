@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.optimize
+from helpers import descartes_coefficients
 from numpy.polynomial import polynomial as P
 
 import gtau_runtime as gt
@@ -221,19 +222,9 @@ def h(tmp_path_factory):
 
 
 # -- polynomial roots -----------------------------------------------------------------------------
-def _descartes(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """Coefficients (ascending) of (1 + t)^n P((lo + hi t)/(1 + t)) = sum_k c_k (lo + hi t)^k (1 + t)^(n - k)."""
-    n = len(c) - 1
-    total = np.zeros(n + 1)
-    for k, ck in enumerate(c):
-        term = ck * P.polymul(P.polypow([lo, hi], k), P.polypow([1.0, 1.0], n - k))
-        total[: len(term)] += term
-    return total
-
-
 def _root(h, c, lo, hi, guess=math.nan, candidate=math.nan, step=math.nan) -> float:
     c = np.ascontiguousarray(c, dtype=np.float64)
-    q = np.ascontiguousarray(_descartes(c, lo, hi))
+    q = np.ascontiguousarray(descartes_coefficients(c, lo, hi))
     return h.h_root_in_interval(len(c) - 1, c, q, lo, hi, guess, candidate, step)
 
 

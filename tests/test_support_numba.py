@@ -13,6 +13,7 @@ import math
 import numba
 import numpy as np
 import pytest
+from helpers import descartes_coefficients
 
 from gtau_runtime.support import solvers
 
@@ -23,17 +24,6 @@ RNG = np.random.default_rng(20261215)
 def bound(request) -> dict:
     """The solvers bound to a namespace without a machine (roots and linear algebra only)."""
     return solvers.bind({}, compile=request.param == "numba")
-
-
-def _descartes(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """Coefficients of (1 + t)^n·P((lo + hi·t)/(1 + t)) in t (numpy polynomial arithmetic)."""
-    n = len(c) - 1
-    total = np.zeros(n + 1)
-    for k, ck in enumerate(c):
-        term = np.polynomial.polynomial.polypow([lo, hi], k)
-        term = np.polynomial.polynomial.polymul(term, np.polynomial.polynomial.polypow([1.0, 1.0], n - k))
-        total[: len(term)] += ck * term
-    return total
 
 
 def _largest_root(c: np.ndarray, lo: float, hi: float) -> float:
@@ -51,7 +41,7 @@ def test_root_in_interval_is_the_largest_real_root_numpy_finds(bound, degree):
         pair = RNG.uniform(-1.0, 1.0, size=2)  # and a complex pair
         c = np.polynomial.polynomial.polyfromroots(real_roots)
         c = np.polynomial.polynomial.polymul(c, [pair[0] ** 2 + pair[1] ** 2 + 0.1, -2 * pair[0], 1.0])
-        q = _descartes(c, -1.0, 0.0)
+        q = descartes_coefficients(c, -1.0, 0.0)
         expected = _largest_root(c, -1.0, 0.0)
         got = root(tuple(c), tuple(q), -1.0, 0.0, math.nan, math.nan, math.nan)
         if math.isnan(expected):
@@ -63,13 +53,13 @@ def test_root_in_interval_is_the_largest_real_root_numpy_finds(bound, degree):
 def test_root_in_interval_double_root_none_and_candidate(bound):
     root = bound["root_in_interval"]
     c = np.polynomial.polynomial.polyfromroots([-0.5, -0.5, 2.0])  # a double root inside
-    assert root(tuple(c), tuple(_descartes(c, -1.0, 0.0)), -1.0, 0.0, 0.0, math.nan, math.nan) == pytest.approx(
-        -0.5, abs=1e-6
-    )
+    assert root(
+        tuple(c), tuple(descartes_coefficients(c, -1.0, 0.0)), -1.0, 0.0, 0.0, math.nan, math.nan
+    ) == pytest.approx(-0.5, abs=1e-6)
     c = np.polynomial.polynomial.polyfromroots([0.5, 3.0])  # none inside
-    assert math.isnan(root(tuple(c), tuple(_descartes(c, -1.0, 0.0)), -1.0, 0.0, -0.5, math.nan, math.nan))
+    assert math.isnan(root(tuple(c), tuple(descartes_coefficients(c, -1.0, 0.0)), -1.0, 0.0, -0.5, math.nan, math.nan))
     c = np.polynomial.polynomial.polyfromroots([-0.25, 3.0])  # one: a converged candidate is taken as it is
-    q = tuple(_descartes(c, -1.0, 0.0))
+    q = tuple(descartes_coefficients(c, -1.0, 0.0))
     assert root(tuple(c), q, -1.0, 0.0, math.nan, -0.2500000001, 1e-12) == -0.2500000001
     assert root(tuple(c), q, -1.0, 0.0, math.nan, -0.3, 0.1) == pytest.approx(-0.25, abs=1e-12)
 

@@ -65,8 +65,12 @@ class _ExactMathMixin(_PrinterBase):
         name = guard.node.name
         other = {"zero": "0.0", "itself": name, "bound": repr(guard.bound)}[against]
         if operator == "<>":  # ordered not-equal
-            return f"{name} > {other} {self._or} {name} < {other}"
+            return self._either(f"{name} > {other}", f"{name} < {other}")
         return f"{name} {operator} {other}"
+
+    def _either(self, left: str, right: str) -> str:
+        """``left or right`` in the target language."""
+        return f"{left} {self._or} {right}"
 
     def _print_Half(self, expr) -> str:
         return "0.5"

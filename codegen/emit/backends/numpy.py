@@ -10,7 +10,6 @@ from sympy.printing.numpy import NumPyPrinter as _SympyNumPyPrinter
 
 from codegen.emit.backends import Backend
 from codegen.emit.printers import _ExactMathMixin, _root_arguments
-from codegen.graph import Guard
 
 
 class NumPyPrinter(_ExactMathMixin, _SympyNumPyPrinter):
@@ -27,14 +26,9 @@ class NumPyPrinter(_ExactMathMixin, _SympyNumPyPrinter):
             fqn = "np." + fqn[len("numpy.") :]
         return super()._module_format(fqn, register)
 
-    def guard_test(self, guard: Guard) -> str:
-        """The test as an elementwise boolean (false for NaN)."""
-        operator, against = guard.comparison
-        name = guard.node.name
-        other = {"zero": "0.0", "itself": name, "bound": repr(guard.bound)}[against]
-        if operator == "<>":  # ordered not-equal
-            return f"({name} > {other}) | ({name} < {other})"
-        return f"{name} {operator} {other}"
+    def _either(self, left: str, right: str) -> str:
+        """Elementwise or of two comparisons (a guard's test is an array of booleans)."""
+        return f"({left}) | ({right})"
 
     def _print_RootInInterval(self, expr) -> str:
         """The rY root of every sample still ok (``status`` of the batch 0), NaN for the others:
