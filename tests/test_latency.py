@@ -122,17 +122,21 @@ def test_single_sample_takes_the_compiled_path(machine, monkeypatch):
 def test_other_inputs_give_the_same_results_without_new_compilations(gantry3):
     x, xd, xdd, tau = _motion(gantry3, 1, seed=6)
     x, xd, xdd, tau = x[0], xd[0], xdd[0], tau[0]
+    # the common input first: what it compiles (in a process that has not called these kernels
+    # yet) is the signature every other input must reuse
     expected = gantry3.inverse_dynamics(x, xd, xdd)
+    mass, q, xdd_fd = gantry3.mass_matrix(x), gantry3.inverse_kinematics(x), gantry3.forward_dynamics(x, xd, tau)
     kernels = gantry3.numba_kernels
     before = {name: len(getattr(kernels, name).signatures) for name in ("inverse_dynamics", "ik", "mass_matrix")}
+    assert all(before.values())
     read_only = x.copy()
     read_only.flags.writeable = False
     strided = np.repeat(x, 2)[::2]
     for value in (list(x), read_only, strided, x.astype(np.longdouble), np.ma.MaskedArray(x)):
         assert np.array_equal(gantry3.inverse_dynamics(value, xd, xdd), expected)
-        assert np.array_equal(gantry3.mass_matrix(value), gantry3.mass_matrix(x))
-        assert np.array_equal(gantry3.inverse_kinematics(value), gantry3.inverse_kinematics(x))
-        assert np.array_equal(gantry3.forward_dynamics(value, xd, tau), gantry3.forward_dynamics(x, xd, tau))
+        assert np.array_equal(gantry3.mass_matrix(value), mass)
+        assert np.array_equal(gantry3.inverse_kinematics(value), q)
+        assert np.array_equal(gantry3.forward_dynamics(value, xd, tau), xdd_fd)
     assert np.array_equal(gantry3.inverse_kinematics(np.array([1, 0, 1])), gantry3.inverse_kinematics([1.0, 0.0, 1.0]))
     after = {name: len(getattr(kernels, name).signatures) for name in before}
     assert after == before
