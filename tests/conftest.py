@@ -1,14 +1,68 @@
 """Shared fixtures: the runtime machines and the codegen derivation (for the SymPy reference);
-the helpers they use are in ``helpers.py``."""
+the helpers they use are in ``helpers.py``. First, the environment of every test process, set
+before numpy and numba are first imported (by helpers, below) and inherited by subprocesses."""
 
 from __future__ import annotations
 
-import pytest
-from helpers import CLASSES, DEFAULT_GEOMETRY, VARIANTS, geometry_file
+import os
+import shutil
+from pathlib import Path
 
-import gtau_runtime as gt
+# OpenBLAS on one thread: the suite's matrices are small (regressions of a few dozen columns),
+# and OpenBLAS's spinning helper threads fight Numba's thread pool, a parallel pytest worker and
+# each other for two cores, making an SVD up to ten times slower (tests/test_identification.py:
+# 64 s -> 20 s on a busy machine). No result depends on it (nothing compares BLAS results across
+# processes run with other settings).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _numba_cache_of_this_worker(worker: str) -> Path:
+    """Parallel pytest workers (pytest-xdist, ``-n`` in pyproject.toml) never write one Numba
+    cache: two processes saving different signatures of one function into one cache folder can
+    leave an index entry naming the other's data file (numba/core/caching.py, save: read the
+    index, pick a free data file name, write both). So each worker (and the subprocesses it
+    starts) caches in its own folder, kept between runs like the C libraries in build/; a run
+    without workers caches next to the kernels as usual. A function another worker compiled in
+    an earlier run and this one has not is copied in first (its data files, then its index), so
+    that a module handed to the other worker this time is not compiled again."""
+    build = Path(os.environ.get("GTAU_BUILD") or Path(__file__).resolve().parents[1] / "build")
+    base = Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR") else build / "numba-cache"
+    own = base / worker
+    for sibling in sorted(base.glob("gw*")):
+        if sibling == own:
+            continue
+        for index in sibling.glob("*/*.nbi"):
+            target = own / index.relative_to(sibling)
+            if target.exists():
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                for data in index.parent.glob(index.stem + ".*.nbc"):
+                    shutil.copyfile(data, target.parent / data.name)
+                shutil.copyfile(index, target)
+            except OSError:  # being replaced by its worker: a cache miss, compiled when needed
+                continue
+    return own
+
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ["NUMBA_CACHE_DIR"] = str(_numba_cache_of_this_worker(os.environ["PYTEST_XDIST_WORKER"]))
+
+import pytest  # noqa: E402
+from helpers import CLASSES, DEFAULT_GEOMETRY, VARIANTS, geometry_file  # noqa: E402
+
+import gtau_runtime as gt  # noqa: E402
 
 _DERIVED: dict = {}
+
+
+@pytest.hookimpl(trylast=True)  # after pytest's own reordering (by the session-scoped parameters)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The modules that hold a ``slow`` test first, in their order (the rest keep theirs): the
+    parallel workers (``-n``) take a module at a time, and a minute-long test handed out last
+    would run alone at the end of the session."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)
 
 
 @pytest.fixture(scope="session")

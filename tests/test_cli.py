@@ -204,6 +204,7 @@ def test_workspace_on_a_local_cluster_agrees(capsys):
         )
 
 
+@pytest.mark.slow
 def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp_path):
     """`gtau generate` in a fresh interpreter under PYTHONHASHSEED=1: the live stage lines, the
     kernel table, and output identical byte for byte to the committed kernels."""

@@ -11,6 +11,8 @@ installed ``gtau`` and loaded with ``kernels=``. The checkout must be left as it
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -28,6 +30,16 @@ from gtau_runtime._extras import EXTRAS, MissingExtra, require
 
 EDIT = ("length = 1.09", "length = 1.10")
 """The modified geometry: link A 1 cm longer (the default geometry's first ``length = 1.09``)."""
+RUN_ARTEFACTS = re.compile(
+    r"__pycache__|^!! (\.hypothesis|\.pytest_cache|build/numba-cache)/"
+    r"|^!! build/c/[^/]+/(lib[a-z0-9_]+-[0-9a-f]{16}|tmp[^/]*)\.so$"
+)
+"""Ignored files the test session itself writes into the checkout while the wheel test runs, in
+this process or in a parallel pytest worker (not compared): Numba's caches (next to the kernels,
+or a worker's in build/numba-cache/), Hypothesis's and pytest's, and the C libraries the
+checkout's runtime builds on first use (named by a hash, moved into place from a temporary
+file: ``_generated.build_c_library``). The wheel's runtime, run outside with an environment that
+names no folder of the checkout (``_outside_env``), writes none of them."""
 
 
 def _checkout_state() -> str:
@@ -39,7 +51,7 @@ def _checkout_state() -> str:
     )
     if done.returncode != 0:
         pytest.skip("the checkout is not a git repository")
-    return "\n".join(line for line in done.stdout.splitlines() if "__pycache__" not in line)
+    return "\n".join(line for line in done.stdout.splitlines() if not RUN_ARTEFACTS.search(line))
 
 
 def _copy_sources(destination: Path) -> None:
@@ -127,23 +139,43 @@ def test_missing_extras_name_the_extra_to_install(monkeypatch, capsys):
     assert code == 2 and err.count("\n") == 1 and "pip install 'gtau[plot]'" in err
 
 
+def _outside_env() -> dict[str, str]:
+    """This process's environment without what points an interpreter at the checkout: its
+    import paths (PYTHONPATH, which a pytest worker extends with the checkout) and a Numba cache
+    folder inside it (a pytest worker's)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP")}
+    if Path(env.get("NUMBA_CACHE_DIR") or "/").resolve().is_relative_to(ROOT):
+        del env["NUMBA_CACHE_DIR"]
+    return env
+
+
 @pytest.mark.slow
 def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
-    """The acceptance test of a real install (see the module docstring)."""
+    """The acceptance test of a real install (see the module docstring). The independent steps
+    run side by side (two cores): the wheel builds while the virtual environment is created, and
+    in the installed environment ``gtau generate`` derives the modified geometry while the
+    packaged kernels are compared with this process's results."""
     before = _checkout_state()
     sources, dist, env, work = (tmp_path / name for name in ("src", "dist", "env", "work"))
     _copy_sources(sources)
-    build = subprocess.run(
+    outside = _outside_env()
+    build = subprocess.Popen(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(dist), str(sources)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=outside,
+    )
+    venv.create(env, with_pip=True)
+    _, stderr = build.communicate(timeout=900)
+    assert build.returncode == 0, stderr[-3000:]
+    (wheel,) = dist.glob("gtau-*.whl")
+    python = env / "bin" / "python"
+    install = subprocess.run(  # --no-compile: no bytecode for the dependencies (compiled when imported)
+        [python, "-m", "pip", "install", "--quiet", "--no-compile", f"{wheel}[codegen]"],
         capture_output=True,
         text=True,
-    )
-    assert build.returncode == 0, build.stderr[-3000:]
-    (wheel,) = dist.glob("gtau-*.whl")
-    venv.create(env, with_pip=True)
-    python = env / "bin" / "python"
-    install = subprocess.run(
-        [python, "-m", "pip", "install", "--quiet", f"{wheel}[codegen]"], capture_output=True, text=True
+        env=outside,
     )
     assert install.returncode == 0, install.stderr[-3000:]
 
@@ -167,6 +199,11 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         import gtau_runtime as gt
 
         assert "site-packages" in gt.__file__, gt.__file__
+        bin = Path(sys.executable).parent
+        command = [bin / "gtau", "generate", "--geometry", "my_machine.toml", "--out", "my_kernels",
+                   "--machine", "gantry3"]
+        generating = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
         given = json.loads(Path("inputs.json").read_text())
         m3, m5 = gt.Gantry3(), gt.Gantry5()
         assert "site-packages" in str(m3.folder), m3.folder
@@ -180,14 +217,11 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
                 assert f"pip install 'gtau[{extra}]'" in str(error), error
             else:
                 raise AssertionError(f"{feature} imported without gtau[{extra}]")
-        bin = Path(sys.executable).parent
         done = subprocess.run([bin / "gtau", "ik", "inputs.csv", "-o", "q.csv"], capture_output=True, text=True)
         assert done.returncode == 2 and "pip install 'gtau[io]'" in done.stderr, done.stderr
 
-        command = [bin / "gtau", "generate", "--geometry", "my_machine.toml", "--out", "my_kernels",
-                   "--machine", "gantry3"]
-        done = subprocess.run(command, capture_output=True, text=True)
-        assert done.returncode == 0, done.stderr[-3000:]
+        _, stderr = generating.communicate()
+        assert generating.returncode == 0, stderr[-3000:]
         manifest = json.loads(Path("my_kernels/manifest.json").read_text())
         assert list(manifest["machines"]) == ["gantry3"] and manifest["geometry"]["file"] == "my_machine.toml"
         mine = gt.Gantry3(geometry="my_machine.toml", kernels="my_kernels")
@@ -204,7 +238,7 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         print("ok")
         """
     )
-    done = subprocess.run([python, "-c", script], cwd=work, capture_output=True, text=True, timeout=900)
+    done = subprocess.run([python, "-c", script], cwd=work, capture_output=True, text=True, timeout=900, env=outside)
     assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stdout[-2000:] + done.stderr[-4000:]
     assert _checkout_state() == before, "the checkout changed"
 
