@@ -594,6 +594,29 @@ def bench_identification(samples: int = 25_000, runs: int = 3) -> None:
         report(f"{method}: median of {runs} {spread}", f"{seconds:.2f} s", target(seconds, limit))
 
 
+def bench_calibration(runs: int = 5, poses: int = 60) -> None:
+    """``calibrate`` on ``poses`` tracker measurements of an as-built machine (joints N(0, 1 mm),
+    lengths N(0, 0.5 mm), encoder zeros N(0, 2 mm); 10 µm tracker noise), both machines; median
+    of ``runs`` after a first call (target <= 2 s). The measurements come from the calibration
+    model itself: this times the fit; its accuracy is tested against an independent model."""
+    from gtau_runtime import calibration
+
+    print(f"kinematic calibration from {poses} tracker measurements:")
+    for machine in (gt.Gantry3(), gt.Gantry5()):
+        rng = np.random.default_rng(1)
+        names = calibration.parameter_names(machine)
+        sigma = np.array([0.0 if n.startswith("track") else 2e-3 if n.endswith("offset") else 1e-3 for n in names])
+        sigma[[k for k, n in enumerate(names) if n.endswith("length")]] = 0.5e-3
+        truth = calibration.parameter_vector(machine) + rng.normal(0.0, sigma)
+        targets = np.column_stack([rng.uniform(*machine.workspace[a], poses) for a in machine.axes])
+        q, _ = calibration.solve_commands(machine, targets, truth)
+        tcp = calibration.solve_poses(machine, q, truth)[0][:, :3] + rng.normal(0.0, 10e-6, (poses, 3))
+        calibration.calibrate(machine, q, tcp)
+        seconds, times = median_time(lambda machine=machine, q=q, tcp=tcp: calibration.calibrate(machine, q, tcp), runs)
+        spread = f"[{min(times):.2f}..{max(times):.2f}]"
+        report(f"{type(machine).__name__}: median of {runs} {spread}", f"{seconds:.2f} s", target(seconds, 2.0))
+
+
 def main() -> int:
     print(f"gtau bench on {os.cpu_count()} cores; Numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
     machines = (
@@ -611,6 +634,7 @@ def main() -> int:
     bench_single_sample()
     bench_threshold()
     bench_identification()
+    bench_calibration()
     bench_dask()
     bench_excitation()
     bench_import()
@@ -637,5 +661,14 @@ def latency() -> int:
     return 0
 
 
+def calibration() -> int:
+    """``python bench/bench.py calibration``: the calibration figure alone."""
+    bench_calibration()
+    missed = [r for r in RESULTS if "MISSED" in r[2]]
+    print(f"{len(missed)} target(s) missed" if missed else "all targets met")
+    return 0
+
+
 if __name__ == "__main__":
-    sys.exit(latency() if sys.argv[1:] == ["latency"] else main())
+    commands = {"latency": latency, "calibration": calibration}
+    sys.exit(commands[sys.argv[1]]() if sys.argv[1:2] and sys.argv[1] in commands else main())

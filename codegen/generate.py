@@ -24,7 +24,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from codegen import __version__, barycentric
+from codegen import __version__, barycentric, calibration
 from codegen.emit.backends import BACKENDS, argument_context, render_manifest, shape_text
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
@@ -162,6 +162,7 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
                 for c in COMPOSITES
             },
         },
+        "calibration": calibration.manifest_entry(geometry, machine.variant),
         "kernels": kernels,
         "files": files,
     }

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from codegen import assembly, jacobians, kinematics
+from codegen.calibration import calibration_kernel
 from codegen.forward_kinematics import ForwardKinematicsSolver, constraint_kernel
 from codegen.geometry import (
     LINK_TRACKS,
@@ -421,6 +422,7 @@ def declare_kernels(d: DerivedModel) -> tuple[KernelSpec, ...]:
                 Argument.of("xdd", joint_xdd, (n,), "task accelerations; m/s^2, rad/s^2"),
             ),
         ),
+        calibration_kernel(d.variant),
     )
 
 

@@ -17,7 +17,7 @@ from helpers import CLASSES, geometry_file, random_motion, random_parameters, wo
 
 from codegen.emit.backends.numpy import NumPyPrinter
 from codegen.graph import Graph
-from gtau_runtime import _generated
+from gtau_runtime import _generated, calibration
 
 TOLERANCE = 1e-12
 SENTINEL = 12345.0
@@ -61,6 +61,10 @@ def _inputs(machine, numba_module, n: int, seed: int) -> dict[str, np.ndarray]:
         "theta": random_parameters(machine, seed),
         "q": q,
         "pose": pose,
+        # the calibration kernel: the six-coordinate pose (X, Y, Z, rX, rY, rZ) and a geometry vector
+        "calibration_residuals.pose": np.column_stack([pose[:, :3], 0.01 * rng.standard_normal((n, 3))]),
+        "geometry": calibration.parameter_vector(machine)
+        + 1e-3 * rng.standard_normal(len(calibration.parameter_names(machine))),
     }
 
 
@@ -68,7 +72,7 @@ def _call(module, kernel: str, spec: dict, inputs: dict, n: int, serial: bool = 
     outputs = [np.full((n, *o["shape"]), SENTINEL) for o in spec["outputs"]]
     status = np.full(n, -7, dtype=np.int32)
     function = getattr(module, f"{kernel}_serial" if serial else f"{kernel}_batch")
-    function(*(inputs[a["name"]] for a in spec["inputs"]), *outputs, status)
+    function(*(inputs.get(f"{kernel}.{a['name']}", inputs.get(a["name"])) for a in spec["inputs"]), *outputs, status)
     return outputs, status
 
 

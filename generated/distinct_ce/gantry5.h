@@ -211,6 +211,17 @@ size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd);
 size_t gantry5_joint_motion_batch(size_t n, const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status);
 
+/* As-built loop-closure residuals of links A..F, the geometry an input, with their Jacobians in the six-coordinate pose and in the calibration parameters (kinematic calibration).
+ *   q: (5,) encoder readings (true = reading + the parameter q{i}.offset); m [in]
+ *   pose: (6,) as-built platform pose (X, Y, Z, rX, rY, rZ); m, rad [in]
+ *   geometry: (51,) calibration parameters (manifest order); m, rad [in]
+ *   residual: (6,) constraint residuals of links A..F; m^2 [out]
+ *   pose_jacobian: (6, 6) d residual / d pose; m, m^2/rad [out]
+ *   geometry_jacobian: (6, 51) d residual / d geometry; m, m^2/rad [out]
+ */
+int gantry5_calibration_residuals(const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, const double *GTAU_RESTRICT geometry, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT pose_jacobian, double *GTAU_RESTRICT geometry_jacobian);
+size_t gantry5_calibration_residuals_batch(size_t n, const double *GTAU_RESTRICT q, const double *GTAU_RESTRICT pose, const double *GTAU_RESTRICT geometry, double *GTAU_RESTRICT residual, double *GTAU_RESTRICT pose_jacobian, double *GTAU_RESTRICT geometry_jacobian, int *GTAU_RESTRICT status);
+
 /* Forward kinematics: the pose (X, Y, Z, rX, rZ, rY; m, rad) of actuator positions q
  * (5,) by damped Newton on the six loop-closure constraints (eq. 4.1).
  *   pose: (6,) on entry a guess (warm start) or NaN in pose[0] (cold start); on exit the

@@ -18288,6 +18288,792 @@ def joint_motion(x, qd, qdd, xd, xdd):
     return int(status[0])
 
 
+def calibration_residuals_batch(q, pose, geometry, residual, pose_jacobian, geometry_jacobian, status):
+    """As-built loop-closure residuals of links A..F, the geometry an input, with their Jacobians in the six-coordinate pose and in the calibration parameters (kinematic calibration).
+
+    Over the first axis of q, pose, residual, pose_jacobian, geometry_jacobian (geometry shared by all samples); ``status[i]`` per sample.
+
+    Arguments (batch of N samples):
+    q: (N, 5) encoder readings (true = reading + the parameter q{i}.offset); m [in]
+    pose: (N, 6) as-built platform pose (X, Y, Z, rX, rY, rZ); m, rad [in]
+    geometry: (51,) calibration parameters (manifest order); m, rad [in]
+    residual: (N, 6) constraint residuals of links A..F; m^2 [out]
+    pose_jacobian: (N, 6, 6) d residual / d pose; m, m^2/rad [out]
+    geometry_jacobian: (N, 6, 51) d residual / d geometry; m, m^2/rad [out]
+    status: (N,) int32, 0 or the code of the sample's first failed domain check [out]
+    """
+    if q.shape[0] != status.shape[0] or q.shape[1:] != (5,):
+        raise ValueError("calibration_residuals_batch: q must have shape (N, 5), status (N,)")
+    if pose.shape[0] != status.shape[0] or pose.shape[1:] != (6,):
+        raise ValueError("calibration_residuals_batch: pose must have shape (N, 6), status (N,)")
+    if geometry.shape != (51,):
+        raise ValueError("calibration_residuals_batch: geometry must have shape (51,)")
+    if residual.shape[0] != status.shape[0] or residual.shape[1:] != (6,):
+        raise ValueError("calibration_residuals_batch: residual must have shape (N, 6), status (N,)")
+    if pose_jacobian.shape[0] != status.shape[0] or pose_jacobian.shape[1:] != (6, 6):
+        raise ValueError("calibration_residuals_batch: pose_jacobian must have shape (N, 6, 6), status (N,)")
+    if geometry_jacobian.shape[0] != status.shape[0] or geometry_jacobian.shape[1:] != (6, 51):
+        raise ValueError("calibration_residuals_batch: geometry_jacobian must have shape (N, 6, 51), status (N,)")
+    status[:] = 0
+    with np.errstate(all="ignore"):
+        q1 = q[:, 0]
+        q2 = q[:, 1]
+        q3 = q[:, 2]
+        q4 = q[:, 3]
+        q5 = q[:, 4]
+        X = pose[:, 0]
+        Y = pose[:, 1]
+        Z = pose[:, 2]
+        rX = pose[:, 3]
+        rY = pose[:, 4]
+        rZ = pose[:, 5]
+        A_dx = geometry[0]
+        A_cy = geometry[1]
+        A_cz = geometry[2]
+        A_px = geometry[3]
+        A_py = geometry[4]
+        A_pz = geometry[5]
+        A_length = geometry[6]
+        B_dx = geometry[7]
+        B_cy = geometry[8]
+        B_cz = geometry[9]
+        B_px = geometry[10]
+        B_py = geometry[11]
+        B_pz = geometry[12]
+        C_dx = geometry[13]
+        C_cy = geometry[14]
+        C_cz = geometry[15]
+        C_px = geometry[16]
+        C_py = geometry[17]
+        C_pz = geometry[18]
+        C_length = geometry[19]
+        D_dx = geometry[20]
+        D_cy = geometry[21]
+        D_cz = geometry[22]
+        D_px = geometry[23]
+        D_py = geometry[24]
+        D_pz = geometry[25]
+        E_dx = geometry[26]
+        E_cy = geometry[27]
+        E_cz = geometry[28]
+        E_px = geometry[29]
+        E_py = geometry[30]
+        E_pz = geometry[31]
+        E_length = geometry[32]
+        F_dx = geometry[33]
+        F_cy = geometry[34]
+        F_cz = geometry[35]
+        F_px = geometry[36]
+        F_py = geometry[37]
+        F_pz = geometry[38]
+        F_length = geometry[39]
+        q1_offset = geometry[40]
+        q2_offset = geometry[41]
+        q3_offset = geometry[42]
+        q4_offset = geometry[43]
+        q5_offset = geometry[44]
+        track1_yaw = geometry[45]
+        track1_pitch = geometry[46]
+        track2_yaw = geometry[47]
+        track2_pitch = geometry[48]
+        track3_yaw = geometry[49]
+        track3_pitch = geometry[50]
+
+        # -- calibration_residuals --
+        c_rX = np.cos(rX)
+        s_rX = np.sin(rX)
+        c_rY = np.cos(rY)
+        s_rY = np.sin(rY)
+        c_rZ = np.cos(rZ)
+        s_rZ = np.sin(rZ)
+        R_0_0 = c_rY*c_rZ
+        R_0_1 = -s_rZ
+        R_0_2 = c_rZ*s_rY
+        t0 = s_rX*s_rY
+        t1 = c_rX*c_rY
+        R_1_0 = s_rZ*t1 + t0
+        R_1_1 = c_rX*c_rZ
+        t2 = c_rX*s_rY
+        R_1_2 = -c_rY*s_rX + s_rZ*t2
+        R_2_0 = c_rY*s_rX*s_rZ - t2
+        R_2_1 = c_rZ*s_rX
+        R_2_2 = s_rZ*t0 + t1
+        c_pitch1 = np.cos(track1_pitch)
+        track1_x = c_pitch1*np.cos(track1_yaw)
+        track1_y = c_pitch1*np.sin(track1_yaw)
+        track1_z = -np.sin(track1_pitch)
+        c_pitch2 = np.cos(track2_pitch)
+        track2_x = c_pitch2*np.cos(track2_yaw)
+        track2_y = c_pitch2*np.sin(track2_yaw)
+        track2_z = -np.sin(track2_pitch)
+        c_pitch3 = np.cos(track3_pitch)
+        track3_x = c_pitch3*np.cos(track3_yaw)
+        track3_y = c_pitch3*np.sin(track3_yaw)
+        track3_z = -np.sin(track3_pitch)
+        s_A = q2 + q2_offset
+        t3 = X - s_A*track2_x
+        d_A_x = -A_dx + A_px*R_0_0 + A_py*R_0_1 + A_pz*R_0_2 + t3
+        t4 = Y - s_A*track2_y
+        d_A_y = -A_cy + A_px*R_1_0 + A_py*R_1_1 + A_pz*R_1_2 + t4
+        t5 = Z - s_A*track2_z
+        d_A_z = -A_cz + A_px*R_2_0 + A_py*R_2_1 + A_pz*R_2_2 + t5
+        residual_A = -(A_length*A_length) + (d_A_x*d_A_x) + (d_A_y*d_A_y) + (d_A_z*d_A_z)
+        d_B_x = -B_dx + B_px*R_0_0 + B_py*R_0_1 + B_pz*R_0_2 + t3
+        d_B_y = -B_cy + B_px*R_1_0 + B_py*R_1_1 + B_pz*R_1_2 + t4
+        d_B_z = -B_cz + B_px*R_2_0 + B_py*R_2_1 + B_pz*R_2_2 + t5
+        residual_B = (d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z) - ((q4 + q4_offset)*(q4 + q4_offset))
+        s_C = q3 + q3_offset
+        t6 = X - s_C*track3_x
+        d_C_x = -C_dx + C_px*R_0_0 + C_py*R_0_1 + C_pz*R_0_2 + t6
+        t7 = Y - s_C*track3_y
+        d_C_y = -C_cy + C_px*R_1_0 + C_py*R_1_1 + C_pz*R_1_2 + t7
+        t8 = Z - s_C*track3_z
+        d_C_z = -C_cz + C_px*R_2_0 + C_py*R_2_1 + C_pz*R_2_2 + t8
+        residual_C = -(C_length*C_length) + (d_C_x*d_C_x) + (d_C_y*d_C_y) + (d_C_z*d_C_z)
+        d_D_x = -D_dx + D_px*R_0_0 + D_py*R_0_1 + D_pz*R_0_2 + t6
+        d_D_y = -D_cy + D_px*R_1_0 + D_py*R_1_1 + D_pz*R_1_2 + t7
+        d_D_z = -D_cz + D_px*R_2_0 + D_py*R_2_1 + D_pz*R_2_2 + t8
+        residual_D = (d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z) - ((q5 + q5_offset)*(q5 + q5_offset))
+        d_E_x = -E_dx + E_px*R_0_0 + E_py*R_0_1 + E_pz*R_0_2 + t6
+        d_E_y = -E_cy + E_px*R_1_0 + E_py*R_1_1 + E_pz*R_1_2 + t7
+        d_E_z = -E_cz + E_px*R_2_0 + E_py*R_2_1 + E_pz*R_2_2 + t8
+        residual_E = -(E_length*E_length) + (d_E_x*d_E_x) + (d_E_y*d_E_y) + (d_E_z*d_E_z)
+        s_F = q1 + q1_offset
+        d_F_x = -F_dx + F_px*R_0_0 + F_py*R_0_1 + F_pz*R_0_2 + X - s_F*track1_x
+        d_F_y = -F_cy + F_px*R_1_0 + F_py*R_1_1 + F_pz*R_1_2 + Y - s_F*track1_y
+        d_F_z = -F_cz + F_px*R_2_0 + F_py*R_2_1 + F_pz*R_2_2 + Z - s_F*track1_z
+        residual_F = -(F_length*F_length) + (d_F_x*d_F_x) + (d_F_y*d_F_y) + (d_F_z*d_F_z)
+
+        # -- calibration_pose_jacobian --
+        t9 = 2.0*d_A_x
+        residual_A_dX = t9
+        t10 = 2.0*d_A_y
+        residual_A_dY = t10
+        t11 = 2.0*d_A_z
+        residual_A_dZ = t11
+        c_rX_drX = -s_rX
+        t12 = c_rX*s_rY
+        t13 = c_rX_drX*c_rY
+        R_1_0_drX = s_rZ*t13 + t12
+        R_1_1_drX = c_rX_drX*c_rZ
+        t14 = c_rX*c_rY
+        R_1_2_drX = c_rX_drX*s_rY*s_rZ - t14
+        d_A_y_drX = A_px*R_1_0_drX + A_py*R_1_1_drX + A_pz*R_1_2_drX
+        t15 = s_rZ*t14
+        R_2_0_drX = -c_rX_drX*s_rY + t15
+        R_2_2_drX = s_rZ*t12 + t13
+        d_A_z_drX = A_px*R_2_0_drX + A_py*R_1_1 + A_pz*R_2_2_drX
+        residual_A_drX = d_A_y_drX*t10 + d_A_z_drX*t11
+        c_rY_drY = -s_rY
+        R_0_0_drY = c_rY_drY*c_rZ
+        d_A_x_drY = A_px*R_0_0_drY + A_pz*R_0_0
+        t16 = c_rY*s_rX
+        t17 = c_rX*c_rY_drY
+        R_1_0_drY = s_rZ*t17 + t16
+        R_1_2_drY = -c_rY_drY*s_rX + t15
+        d_A_y_drY = A_px*R_1_0_drY + A_pz*R_1_2_drY
+        R_2_0_drY = c_rY_drY*s_rX*s_rZ - t14
+        R_2_2_drY = s_rZ*t16 + t17
+        d_A_z_drY = A_px*R_2_0_drY + A_pz*R_2_2_drY
+        residual_A_drY = d_A_x_drY*t9 + d_A_y_drY*t10 + d_A_z_drY*t11
+        R_0_0_drZ = R_0_1*c_rY
+        R_0_1_drZ = -c_rZ
+        R_0_2_drZ = R_0_1*s_rY
+        d_A_x_drZ = A_px*R_0_0_drZ + A_py*R_0_1_drZ + A_pz*R_0_2_drZ
+        R_1_0_drZ = c_rZ*t14
+        R_1_1_drZ = R_0_1*c_rX
+        R_1_2_drZ = c_rZ*t12
+        d_A_y_drZ = A_px*R_1_0_drZ + A_py*R_1_1_drZ + A_pz*R_1_2_drZ
+        R_2_0_drZ = c_rZ*t16
+        R_2_1_drZ = R_0_1*s_rX
+        R_2_2_drZ = c_rZ*s_rX*s_rY
+        d_A_z_drZ = A_px*R_2_0_drZ + A_py*R_2_1_drZ + A_pz*R_2_2_drZ
+        residual_A_drZ = d_A_x_drZ*t9 + d_A_y_drZ*t10 + d_A_z_drZ*t11
+        t18 = 2.0*d_B_x
+        residual_B_dX = t18
+        t19 = 2.0*d_B_y
+        residual_B_dY = t19
+        t20 = 2.0*d_B_z
+        residual_B_dZ = t20
+        d_B_y_drX = B_px*R_1_0_drX + B_py*R_1_1_drX + B_pz*R_1_2_drX
+        d_B_z_drX = B_px*R_2_0_drX + B_py*R_1_1 + B_pz*R_2_2_drX
+        residual_B_drX = d_B_y_drX*t19 + d_B_z_drX*t20
+        d_B_x_drY = B_px*R_0_0_drY + B_pz*R_0_0
+        d_B_y_drY = B_px*R_1_0_drY + B_pz*R_1_2_drY
+        d_B_z_drY = B_px*R_2_0_drY + B_pz*R_2_2_drY
+        residual_B_drY = d_B_x_drY*t18 + d_B_y_drY*t19 + d_B_z_drY*t20
+        d_B_x_drZ = B_px*R_0_0_drZ + B_py*R_0_1_drZ + B_pz*R_0_2_drZ
+        d_B_y_drZ = B_px*R_1_0_drZ + B_py*R_1_1_drZ + B_pz*R_1_2_drZ
+        d_B_z_drZ = B_px*R_2_0_drZ + B_py*R_2_1_drZ + B_pz*R_2_2_drZ
+        residual_B_drZ = d_B_x_drZ*t18 + d_B_y_drZ*t19 + d_B_z_drZ*t20
+        t21 = 2.0*d_C_x
+        residual_C_dX = t21
+        t22 = 2.0*d_C_y
+        residual_C_dY = t22
+        t23 = 2.0*d_C_z
+        residual_C_dZ = t23
+        d_C_y_drX = C_px*R_1_0_drX + C_py*R_1_1_drX + C_pz*R_1_2_drX
+        d_C_z_drX = C_px*R_2_0_drX + C_py*R_1_1 + C_pz*R_2_2_drX
+        residual_C_drX = d_C_y_drX*t22 + d_C_z_drX*t23
+        d_C_x_drY = C_px*R_0_0_drY + C_pz*R_0_0
+        d_C_y_drY = C_px*R_1_0_drY + C_pz*R_1_2_drY
+        d_C_z_drY = C_px*R_2_0_drY + C_pz*R_2_2_drY
+        residual_C_drY = d_C_x_drY*t21 + d_C_y_drY*t22 + d_C_z_drY*t23
+        d_C_x_drZ = C_px*R_0_0_drZ + C_py*R_0_1_drZ + C_pz*R_0_2_drZ
+        d_C_y_drZ = C_px*R_1_0_drZ + C_py*R_1_1_drZ + C_pz*R_1_2_drZ
+        d_C_z_drZ = C_px*R_2_0_drZ + C_py*R_2_1_drZ + C_pz*R_2_2_drZ
+        residual_C_drZ = d_C_x_drZ*t21 + d_C_y_drZ*t22 + d_C_z_drZ*t23
+        t24 = 2.0*d_D_x
+        residual_D_dX = t24
+        t25 = 2.0*d_D_y
+        residual_D_dY = t25
+        t26 = 2.0*d_D_z
+        residual_D_dZ = t26
+        d_D_y_drX = D_px*R_1_0_drX + D_py*R_1_1_drX + D_pz*R_1_2_drX
+        d_D_z_drX = D_px*R_2_0_drX + D_py*R_1_1 + D_pz*R_2_2_drX
+        residual_D_drX = d_D_y_drX*t25 + d_D_z_drX*t26
+        d_D_x_drY = D_px*R_0_0_drY + D_pz*R_0_0
+        d_D_y_drY = D_px*R_1_0_drY + D_pz*R_1_2_drY
+        d_D_z_drY = D_px*R_2_0_drY + D_pz*R_2_2_drY
+        residual_D_drY = d_D_x_drY*t24 + d_D_y_drY*t25 + d_D_z_drY*t26
+        d_D_x_drZ = D_px*R_0_0_drZ + D_py*R_0_1_drZ + D_pz*R_0_2_drZ
+        d_D_y_drZ = D_px*R_1_0_drZ + D_py*R_1_1_drZ + D_pz*R_1_2_drZ
+        d_D_z_drZ = D_px*R_2_0_drZ + D_py*R_2_1_drZ + D_pz*R_2_2_drZ
+        residual_D_drZ = d_D_x_drZ*t24 + d_D_y_drZ*t25 + d_D_z_drZ*t26
+        t27 = 2.0*d_E_x
+        residual_E_dX = t27
+        t28 = 2.0*d_E_y
+        residual_E_dY = t28
+        t29 = 2.0*d_E_z
+        residual_E_dZ = t29
+        d_E_y_drX = E_px*R_1_0_drX + E_py*R_1_1_drX + E_pz*R_1_2_drX
+        d_E_z_drX = E_px*R_2_0_drX + E_py*R_1_1 + E_pz*R_2_2_drX
+        residual_E_drX = d_E_y_drX*t28 + d_E_z_drX*t29
+        d_E_x_drY = E_px*R_0_0_drY + E_pz*R_0_0
+        d_E_y_drY = E_px*R_1_0_drY + E_pz*R_1_2_drY
+        d_E_z_drY = E_px*R_2_0_drY + E_pz*R_2_2_drY
+        residual_E_drY = d_E_x_drY*t27 + d_E_y_drY*t28 + d_E_z_drY*t29
+        d_E_x_drZ = E_px*R_0_0_drZ + E_py*R_0_1_drZ + E_pz*R_0_2_drZ
+        d_E_y_drZ = E_px*R_1_0_drZ + E_py*R_1_1_drZ + E_pz*R_1_2_drZ
+        d_E_z_drZ = E_px*R_2_0_drZ + E_py*R_2_1_drZ + E_pz*R_2_2_drZ
+        residual_E_drZ = d_E_x_drZ*t27 + d_E_y_drZ*t28 + d_E_z_drZ*t29
+        t30 = 2.0*d_F_x
+        residual_F_dX = t30
+        t31 = 2.0*d_F_y
+        residual_F_dY = t31
+        t32 = 2.0*d_F_z
+        residual_F_dZ = t32
+        d_F_y_drX = F_px*R_1_0_drX + F_py*R_1_1_drX + F_pz*R_1_2_drX
+        d_F_z_drX = F_px*R_2_0_drX + F_py*R_1_1 + F_pz*R_2_2_drX
+        residual_F_drX = d_F_y_drX*t31 + d_F_z_drX*t32
+        d_F_x_drY = F_px*R_0_0_drY + F_pz*R_0_0
+        d_F_y_drY = F_px*R_1_0_drY + F_pz*R_1_2_drY
+        d_F_z_drY = F_px*R_2_0_drY + F_pz*R_2_2_drY
+        residual_F_drY = d_F_x_drY*t30 + d_F_y_drY*t31 + d_F_z_drY*t32
+        d_F_x_drZ = F_px*R_0_0_drZ + F_py*R_0_1_drZ + F_pz*R_0_2_drZ
+        d_F_y_drZ = F_px*R_1_0_drZ + F_py*R_1_1_drZ + F_pz*R_1_2_drZ
+        d_F_z_drZ = F_px*R_2_0_drZ + F_py*R_2_1_drZ + F_pz*R_2_2_drZ
+        residual_F_drZ = d_F_x_drZ*t30 + d_F_y_drZ*t31 + d_F_z_drZ*t32
+
+        # -- calibration_geometry_jacobian --
+        t33 = 2.0*d_A_x
+        residual_A_dA_dx = -t33
+        t34 = 2.0*d_A_y
+        residual_A_dA_cy = -t34
+        t35 = 2.0*d_A_z
+        residual_A_dA_cz = -t35
+        residual_A_dA_px = R_0_0*t33 + R_1_0*t34 + R_2_0*t35
+        residual_A_dA_py = R_0_1*t33 + R_1_1*t34 + R_2_1*t35
+        residual_A_dA_pz = R_0_2*t33 + R_1_2*t34 + R_2_2*t35
+        residual_A_dA_length = -2.0*A_length
+        d_A_x_dq2_offset = -track2_x
+        d_A_y_dq2_offset = -track2_y
+        d_A_z_dq2_offset = -track2_z
+        residual_A_dq2_offset = d_A_x_dq2_offset*t33 + d_A_y_dq2_offset*t34 + d_A_z_dq2_offset*t35
+        t36 = np.sin(track2_yaw)
+        track2_x_dtrack2_yaw = -c_pitch2*t36
+        d_A_x_dtrack2_yaw = -s_A*track2_x_dtrack2_yaw
+        d_A_y_dtrack2_yaw = -s_A*track2_x
+        residual_A_dtrack2_yaw = d_A_x_dtrack2_yaw*t33 + d_A_y_dtrack2_yaw*t34
+        track2_x_dtrack2_pitch = track2_z*np.cos(track2_yaw)
+        d_A_x_dtrack2_pitch = -s_A*track2_x_dtrack2_pitch
+        track2_y_dtrack2_pitch = t36*track2_z
+        d_A_y_dtrack2_pitch = -s_A*track2_y_dtrack2_pitch
+        track2_z_dtrack2_pitch = -c_pitch2
+        d_A_z_dtrack2_pitch = -s_A*track2_z_dtrack2_pitch
+        residual_A_dtrack2_pitch = d_A_x_dtrack2_pitch*t33 + d_A_y_dtrack2_pitch*t34 + d_A_z_dtrack2_pitch*t35
+        t37 = 2.0*d_B_x
+        residual_B_dB_dx = -t37
+        t38 = 2.0*d_B_y
+        residual_B_dB_cy = -t38
+        t39 = 2.0*d_B_z
+        residual_B_dB_cz = -t39
+        residual_B_dB_px = R_0_0*t37 + R_1_0*t38 + R_2_0*t39
+        residual_B_dB_py = R_0_1*t37 + R_1_1*t38 + R_2_1*t39
+        residual_B_dB_pz = R_0_2*t37 + R_1_2*t38 + R_2_2*t39
+        residual_B_dq2_offset = d_A_x_dq2_offset*t37 + d_A_y_dq2_offset*t38 + d_A_z_dq2_offset*t39
+        residual_B_dq4_offset = -2.0*q4 - 2.0*q4_offset
+        residual_B_dtrack2_yaw = d_A_x_dtrack2_yaw*t37 + d_A_y_dtrack2_yaw*t38
+        residual_B_dtrack2_pitch = d_A_x_dtrack2_pitch*t37 + d_A_y_dtrack2_pitch*t38 + d_A_z_dtrack2_pitch*t39
+        t40 = 2.0*d_C_x
+        residual_C_dC_dx = -t40
+        t41 = 2.0*d_C_y
+        residual_C_dC_cy = -t41
+        t42 = 2.0*d_C_z
+        residual_C_dC_cz = -t42
+        residual_C_dC_px = R_0_0*t40 + R_1_0*t41 + R_2_0*t42
+        residual_C_dC_py = R_0_1*t40 + R_1_1*t41 + R_2_1*t42
+        residual_C_dC_pz = R_0_2*t40 + R_1_2*t41 + R_2_2*t42
+        residual_C_dC_length = -2.0*C_length
+        d_C_x_dq3_offset = -track3_x
+        d_C_y_dq3_offset = -track3_y
+        d_C_z_dq3_offset = -track3_z
+        residual_C_dq3_offset = d_C_x_dq3_offset*t40 + d_C_y_dq3_offset*t41 + d_C_z_dq3_offset*t42
+        t43 = np.sin(track3_yaw)
+        track3_x_dtrack3_yaw = -c_pitch3*t43
+        d_C_x_dtrack3_yaw = -s_C*track3_x_dtrack3_yaw
+        d_C_y_dtrack3_yaw = -s_C*track3_x
+        residual_C_dtrack3_yaw = d_C_x_dtrack3_yaw*t40 + d_C_y_dtrack3_yaw*t41
+        track3_x_dtrack3_pitch = track3_z*np.cos(track3_yaw)
+        d_C_x_dtrack3_pitch = -s_C*track3_x_dtrack3_pitch
+        track3_y_dtrack3_pitch = t43*track3_z
+        d_C_y_dtrack3_pitch = -s_C*track3_y_dtrack3_pitch
+        track3_z_dtrack3_pitch = -c_pitch3
+        d_C_z_dtrack3_pitch = -s_C*track3_z_dtrack3_pitch
+        residual_C_dtrack3_pitch = d_C_x_dtrack3_pitch*t40 + d_C_y_dtrack3_pitch*t41 + d_C_z_dtrack3_pitch*t42
+        t44 = 2.0*d_D_x
+        residual_D_dD_dx = -t44
+        t45 = 2.0*d_D_y
+        residual_D_dD_cy = -t45
+        t46 = 2.0*d_D_z
+        residual_D_dD_cz = -t46
+        residual_D_dD_px = R_0_0*t44 + R_1_0*t45 + R_2_0*t46
+        residual_D_dD_py = R_0_1*t44 + R_1_1*t45 + R_2_1*t46
+        residual_D_dD_pz = R_0_2*t44 + R_1_2*t45 + R_2_2*t46
+        residual_D_dq3_offset = d_C_x_dq3_offset*t44 + d_C_y_dq3_offset*t45 + d_C_z_dq3_offset*t46
+        residual_D_dq5_offset = -2.0*q5 - 2.0*q5_offset
+        residual_D_dtrack3_yaw = d_C_x_dtrack3_yaw*t44 + d_C_y_dtrack3_yaw*t45
+        residual_D_dtrack3_pitch = d_C_x_dtrack3_pitch*t44 + d_C_y_dtrack3_pitch*t45 + d_C_z_dtrack3_pitch*t46
+        t47 = 2.0*d_E_x
+        residual_E_dE_dx = -t47
+        t48 = 2.0*d_E_y
+        residual_E_dE_cy = -t48
+        t49 = 2.0*d_E_z
+        residual_E_dE_cz = -t49
+        residual_E_dE_px = R_0_0*t47 + R_1_0*t48 + R_2_0*t49
+        residual_E_dE_py = R_0_1*t47 + R_1_1*t48 + R_2_1*t49
+        residual_E_dE_pz = R_0_2*t47 + R_1_2*t48 + R_2_2*t49
+        residual_E_dE_length = -2.0*E_length
+        residual_E_dq3_offset = d_C_x_dq3_offset*t47 + d_C_y_dq3_offset*t48 + d_C_z_dq3_offset*t49
+        residual_E_dtrack3_yaw = d_C_x_dtrack3_yaw*t47 + d_C_y_dtrack3_yaw*t48
+        residual_E_dtrack3_pitch = d_C_x_dtrack3_pitch*t47 + d_C_y_dtrack3_pitch*t48 + d_C_z_dtrack3_pitch*t49
+        t50 = 2.0*d_F_x
+        residual_F_dF_dx = -t50
+        t51 = 2.0*d_F_y
+        residual_F_dF_cy = -t51
+        t52 = 2.0*d_F_z
+        residual_F_dF_cz = -t52
+        residual_F_dF_px = R_0_0*t50 + R_1_0*t51 + R_2_0*t52
+        residual_F_dF_py = R_0_1*t50 + R_1_1*t51 + R_2_1*t52
+        residual_F_dF_pz = R_0_2*t50 + R_1_2*t51 + R_2_2*t52
+        residual_F_dF_length = -2.0*F_length
+        d_F_x_dq1_offset = -track1_x
+        d_F_y_dq1_offset = -track1_y
+        d_F_z_dq1_offset = -track1_z
+        residual_F_dq1_offset = d_F_x_dq1_offset*t50 + d_F_y_dq1_offset*t51 + d_F_z_dq1_offset*t52
+        t53 = np.sin(track1_yaw)
+        track1_x_dtrack1_yaw = -c_pitch1*t53
+        d_F_x_dtrack1_yaw = -s_F*track1_x_dtrack1_yaw
+        d_F_y_dtrack1_yaw = -s_F*track1_x
+        residual_F_dtrack1_yaw = d_F_x_dtrack1_yaw*t50 + d_F_y_dtrack1_yaw*t51
+        track1_x_dtrack1_pitch = track1_z*np.cos(track1_yaw)
+        d_F_x_dtrack1_pitch = -s_F*track1_x_dtrack1_pitch
+        track1_y_dtrack1_pitch = t53*track1_z
+        d_F_y_dtrack1_pitch = -s_F*track1_y_dtrack1_pitch
+        track1_z_dtrack1_pitch = -c_pitch1
+        d_F_z_dtrack1_pitch = -s_F*track1_z_dtrack1_pitch
+        residual_F_dtrack1_pitch = d_F_x_dtrack1_pitch*t50 + d_F_y_dtrack1_pitch*t51 + d_F_z_dtrack1_pitch*t52
+
+        # -- outputs --
+        ok = status == 0
+        _store(residual[:, 0], residual_A, ok)
+        _store(residual[:, 1], residual_B, ok)
+        _store(residual[:, 2], residual_C, ok)
+        _store(residual[:, 3], residual_D, ok)
+        _store(residual[:, 4], residual_E, ok)
+        _store(residual[:, 5], residual_F, ok)
+        _store(pose_jacobian[:, 0, 0], residual_A_dX, ok)
+        _store(pose_jacobian[:, 0, 1], residual_A_dY, ok)
+        _store(pose_jacobian[:, 0, 2], residual_A_dZ, ok)
+        _store(pose_jacobian[:, 0, 3], residual_A_drX, ok)
+        _store(pose_jacobian[:, 0, 4], residual_A_drY, ok)
+        _store(pose_jacobian[:, 0, 5], residual_A_drZ, ok)
+        _store(pose_jacobian[:, 1, 0], residual_B_dX, ok)
+        _store(pose_jacobian[:, 1, 1], residual_B_dY, ok)
+        _store(pose_jacobian[:, 1, 2], residual_B_dZ, ok)
+        _store(pose_jacobian[:, 1, 3], residual_B_drX, ok)
+        _store(pose_jacobian[:, 1, 4], residual_B_drY, ok)
+        _store(pose_jacobian[:, 1, 5], residual_B_drZ, ok)
+        _store(pose_jacobian[:, 2, 0], residual_C_dX, ok)
+        _store(pose_jacobian[:, 2, 1], residual_C_dY, ok)
+        _store(pose_jacobian[:, 2, 2], residual_C_dZ, ok)
+        _store(pose_jacobian[:, 2, 3], residual_C_drX, ok)
+        _store(pose_jacobian[:, 2, 4], residual_C_drY, ok)
+        _store(pose_jacobian[:, 2, 5], residual_C_drZ, ok)
+        _store(pose_jacobian[:, 3, 0], residual_D_dX, ok)
+        _store(pose_jacobian[:, 3, 1], residual_D_dY, ok)
+        _store(pose_jacobian[:, 3, 2], residual_D_dZ, ok)
+        _store(pose_jacobian[:, 3, 3], residual_D_drX, ok)
+        _store(pose_jacobian[:, 3, 4], residual_D_drY, ok)
+        _store(pose_jacobian[:, 3, 5], residual_D_drZ, ok)
+        _store(pose_jacobian[:, 4, 0], residual_E_dX, ok)
+        _store(pose_jacobian[:, 4, 1], residual_E_dY, ok)
+        _store(pose_jacobian[:, 4, 2], residual_E_dZ, ok)
+        _store(pose_jacobian[:, 4, 3], residual_E_drX, ok)
+        _store(pose_jacobian[:, 4, 4], residual_E_drY, ok)
+        _store(pose_jacobian[:, 4, 5], residual_E_drZ, ok)
+        _store(pose_jacobian[:, 5, 0], residual_F_dX, ok)
+        _store(pose_jacobian[:, 5, 1], residual_F_dY, ok)
+        _store(pose_jacobian[:, 5, 2], residual_F_dZ, ok)
+        _store(pose_jacobian[:, 5, 3], residual_F_drX, ok)
+        _store(pose_jacobian[:, 5, 4], residual_F_drY, ok)
+        _store(pose_jacobian[:, 5, 5], residual_F_drZ, ok)
+        _store(geometry_jacobian[:, 0, 0], residual_A_dA_dx, ok)
+        _store(geometry_jacobian[:, 0, 1], residual_A_dA_cy, ok)
+        _store(geometry_jacobian[:, 0, 2], residual_A_dA_cz, ok)
+        _store(geometry_jacobian[:, 0, 3], residual_A_dA_px, ok)
+        _store(geometry_jacobian[:, 0, 4], residual_A_dA_py, ok)
+        _store(geometry_jacobian[:, 0, 5], residual_A_dA_pz, ok)
+        _store(geometry_jacobian[:, 0, 6], residual_A_dA_length, ok)
+        _store(geometry_jacobian[:, 0, 7], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 8], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 9], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 10], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 11], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 12], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 13], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 14], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 15], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 16], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 17], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 18], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 19], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 20], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 21], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 22], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 23], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 24], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 25], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 26], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 27], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 28], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 29], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 30], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 31], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 32], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 33], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 34], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 35], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 36], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 37], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 38], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 39], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 40], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 41], residual_A_dq2_offset, ok)
+        _store(geometry_jacobian[:, 0, 42], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 43], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 44], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 45], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 46], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 47], residual_A_dtrack2_yaw, ok)
+        _store(geometry_jacobian[:, 0, 48], residual_A_dtrack2_pitch, ok)
+        _store(geometry_jacobian[:, 0, 49], 0.0, ok)
+        _store(geometry_jacobian[:, 0, 50], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 0], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 1], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 2], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 3], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 4], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 5], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 6], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 7], residual_B_dB_dx, ok)
+        _store(geometry_jacobian[:, 1, 8], residual_B_dB_cy, ok)
+        _store(geometry_jacobian[:, 1, 9], residual_B_dB_cz, ok)
+        _store(geometry_jacobian[:, 1, 10], residual_B_dB_px, ok)
+        _store(geometry_jacobian[:, 1, 11], residual_B_dB_py, ok)
+        _store(geometry_jacobian[:, 1, 12], residual_B_dB_pz, ok)
+        _store(geometry_jacobian[:, 1, 13], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 14], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 15], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 16], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 17], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 18], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 19], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 20], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 21], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 22], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 23], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 24], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 25], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 26], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 27], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 28], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 29], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 30], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 31], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 32], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 33], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 34], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 35], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 36], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 37], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 38], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 39], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 40], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 41], residual_B_dq2_offset, ok)
+        _store(geometry_jacobian[:, 1, 42], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 43], residual_B_dq4_offset, ok)
+        _store(geometry_jacobian[:, 1, 44], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 45], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 46], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 47], residual_B_dtrack2_yaw, ok)
+        _store(geometry_jacobian[:, 1, 48], residual_B_dtrack2_pitch, ok)
+        _store(geometry_jacobian[:, 1, 49], 0.0, ok)
+        _store(geometry_jacobian[:, 1, 50], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 0], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 1], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 2], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 3], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 4], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 5], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 6], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 7], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 8], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 9], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 10], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 11], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 12], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 13], residual_C_dC_dx, ok)
+        _store(geometry_jacobian[:, 2, 14], residual_C_dC_cy, ok)
+        _store(geometry_jacobian[:, 2, 15], residual_C_dC_cz, ok)
+        _store(geometry_jacobian[:, 2, 16], residual_C_dC_px, ok)
+        _store(geometry_jacobian[:, 2, 17], residual_C_dC_py, ok)
+        _store(geometry_jacobian[:, 2, 18], residual_C_dC_pz, ok)
+        _store(geometry_jacobian[:, 2, 19], residual_C_dC_length, ok)
+        _store(geometry_jacobian[:, 2, 20], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 21], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 22], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 23], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 24], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 25], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 26], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 27], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 28], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 29], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 30], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 31], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 32], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 33], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 34], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 35], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 36], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 37], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 38], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 39], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 40], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 41], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 42], residual_C_dq3_offset, ok)
+        _store(geometry_jacobian[:, 2, 43], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 44], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 45], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 46], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 47], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 48], 0.0, ok)
+        _store(geometry_jacobian[:, 2, 49], residual_C_dtrack3_yaw, ok)
+        _store(geometry_jacobian[:, 2, 50], residual_C_dtrack3_pitch, ok)
+        _store(geometry_jacobian[:, 3, 0], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 1], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 2], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 3], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 4], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 5], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 6], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 7], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 8], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 9], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 10], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 11], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 12], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 13], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 14], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 15], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 16], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 17], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 18], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 19], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 20], residual_D_dD_dx, ok)
+        _store(geometry_jacobian[:, 3, 21], residual_D_dD_cy, ok)
+        _store(geometry_jacobian[:, 3, 22], residual_D_dD_cz, ok)
+        _store(geometry_jacobian[:, 3, 23], residual_D_dD_px, ok)
+        _store(geometry_jacobian[:, 3, 24], residual_D_dD_py, ok)
+        _store(geometry_jacobian[:, 3, 25], residual_D_dD_pz, ok)
+        _store(geometry_jacobian[:, 3, 26], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 27], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 28], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 29], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 30], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 31], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 32], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 33], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 34], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 35], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 36], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 37], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 38], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 39], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 40], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 41], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 42], residual_D_dq3_offset, ok)
+        _store(geometry_jacobian[:, 3, 43], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 44], residual_D_dq5_offset, ok)
+        _store(geometry_jacobian[:, 3, 45], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 46], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 47], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 48], 0.0, ok)
+        _store(geometry_jacobian[:, 3, 49], residual_D_dtrack3_yaw, ok)
+        _store(geometry_jacobian[:, 3, 50], residual_D_dtrack3_pitch, ok)
+        _store(geometry_jacobian[:, 4, 0], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 1], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 2], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 3], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 4], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 5], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 6], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 7], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 8], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 9], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 10], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 11], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 12], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 13], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 14], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 15], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 16], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 17], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 18], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 19], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 20], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 21], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 22], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 23], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 24], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 25], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 26], residual_E_dE_dx, ok)
+        _store(geometry_jacobian[:, 4, 27], residual_E_dE_cy, ok)
+        _store(geometry_jacobian[:, 4, 28], residual_E_dE_cz, ok)
+        _store(geometry_jacobian[:, 4, 29], residual_E_dE_px, ok)
+        _store(geometry_jacobian[:, 4, 30], residual_E_dE_py, ok)
+        _store(geometry_jacobian[:, 4, 31], residual_E_dE_pz, ok)
+        _store(geometry_jacobian[:, 4, 32], residual_E_dE_length, ok)
+        _store(geometry_jacobian[:, 4, 33], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 34], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 35], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 36], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 37], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 38], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 39], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 40], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 41], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 42], residual_E_dq3_offset, ok)
+        _store(geometry_jacobian[:, 4, 43], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 44], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 45], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 46], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 47], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 48], 0.0, ok)
+        _store(geometry_jacobian[:, 4, 49], residual_E_dtrack3_yaw, ok)
+        _store(geometry_jacobian[:, 4, 50], residual_E_dtrack3_pitch, ok)
+        _store(geometry_jacobian[:, 5, 0], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 1], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 2], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 3], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 4], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 5], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 6], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 7], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 8], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 9], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 10], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 11], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 12], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 13], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 14], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 15], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 16], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 17], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 18], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 19], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 20], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 21], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 22], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 23], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 24], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 25], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 26], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 27], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 28], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 29], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 30], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 31], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 32], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 33], residual_F_dF_dx, ok)
+        _store(geometry_jacobian[:, 5, 34], residual_F_dF_cy, ok)
+        _store(geometry_jacobian[:, 5, 35], residual_F_dF_cz, ok)
+        _store(geometry_jacobian[:, 5, 36], residual_F_dF_px, ok)
+        _store(geometry_jacobian[:, 5, 37], residual_F_dF_py, ok)
+        _store(geometry_jacobian[:, 5, 38], residual_F_dF_pz, ok)
+        _store(geometry_jacobian[:, 5, 39], residual_F_dF_length, ok)
+        _store(geometry_jacobian[:, 5, 40], residual_F_dq1_offset, ok)
+        _store(geometry_jacobian[:, 5, 41], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 42], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 43], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 44], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 45], residual_F_dtrack1_yaw, ok)
+        _store(geometry_jacobian[:, 5, 46], residual_F_dtrack1_pitch, ok)
+        _store(geometry_jacobian[:, 5, 47], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 48], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 49], 0.0, ok)
+        _store(geometry_jacobian[:, 5, 50], 0.0, ok)
+
+
+def calibration_residuals(q, pose, geometry, residual, pose_jacobian, geometry_jacobian):
+    """``calibration_residuals_batch`` on one sample: 1-D arrays (the shapes below), the status returned
+    (0: ok; on failure the outputs are left unwritten).
+
+    q: (5,) [in]
+    pose: (6,) [in]
+    geometry: (51,) [in]
+    residual: (6,) [out]
+    pose_jacobian: (6, 6) [out]
+    geometry_jacobian: (6, 51) [out]
+    """
+    if q.shape != (5,):
+        raise ValueError("calibration_residuals: q must have shape (5,)")
+    if pose.shape != (6,):
+        raise ValueError("calibration_residuals: pose must have shape (6,)")
+    if geometry.shape != (51,):
+        raise ValueError("calibration_residuals: geometry must have shape (51,)")
+    if residual.shape != (6,):
+        raise ValueError("calibration_residuals: residual must have shape (6,)")
+    if pose_jacobian.shape != (6, 6):
+        raise ValueError("calibration_residuals: pose_jacobian must have shape (6, 6)")
+    if geometry_jacobian.shape != (6, 51):
+        raise ValueError("calibration_residuals: geometry_jacobian must have shape (6, 51)")
+    status = np.zeros(1, dtype=np.int32)
+    calibration_residuals_batch(q[None], pose[None], geometry, residual[None], pose_jacobian[None], geometry_jacobian[None], status)
+    return int(status[0])
+
+
 # -- forward kinematics: damped Newton on the loop-closure constraints (eq. 4.1) -------------
 #
 # The unknown is the pose (X, Y, Z, rX, rZ, rY); Newton solves the constraints of

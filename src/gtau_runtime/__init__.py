@@ -6,6 +6,7 @@ q = m.inverse_kinematics(x)             # x (N, 3) TCP position in m -> q (N, 3)
 tau = m.inverse_dynamics(x, xd, xdd)    # -> actuator forces (N, 3) in N
 x = m.forward_kinematics(q)             # encoder readings q (N, 3) -> x (N, 3)
 tau = m.inverse_dynamics_joint(q, qd, qdd)   # from actuator data directly
+result = gt.calibrate(m, q, x_tracker)  # kinematic calibration: the as-built geometry
 """
 
 from gtau_runtime._generated import packaged_geometry
@@ -29,6 +30,8 @@ __all__ = [
     "Jacobians",
     "LinkGeometry",
     "Trajectory",
+    "calibrate",
+    "calibration",
     "excitation",
     "identification",
     "identify",
@@ -39,7 +42,13 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str):
-    """``identification``, ``identify`` and ``excitation`` load on first use (scipy, cvxpy: not needed for control)."""
+    """``identification``, ``identify``, ``excitation``, ``calibration`` and ``calibrate`` load on first
+    use (scipy, cvxpy: not needed for control)."""
+    if name in ("calibration", "calibrate"):
+        import importlib
+
+        module = importlib.import_module("gtau_runtime.calibration")
+        return module if name == "calibration" else module.calibrate
     if name in ("identification", "identify", "excitation"):
         import importlib
 

@@ -9,6 +9,7 @@
     gtau identify DATA... [--validate FILE] [--disconnected FILE] [--known FILE]   identification report
     gtau excite -o OUT                              an optimized excitation trajectory
     gtau workspace [-o OUT]                         reachability and conditioning over a grid
+    gtau calibrate FILE -o AS_BUILT.toml            kinematic calibration from tracker measurements
     gtau plot forces|estimates|workspace|machine    figures (PNG or SVG)
 
 Data files are CSV, Parquet or NPZ (``gtau_runtime.tables``): columns named as below, each
@@ -17,6 +18,7 @@ header optionally with its unit in brackets (``q1 [m]``); SI units only.
 * task poses: ``X, Y, Z`` (m) and on the 5-DOF machine ``rX, rZ`` (rad); rates ``Xd, Yd, Zd,
   rXd, rZd`` (m/s, rad/s); accelerations ``Xdd, ..., rZdd`` (m/s^2, rad/s^2);
 * actuators: ``q1..qn`` (m), ``qd1..qdn`` (m/s), ``qdd1..qddn`` (m/s^2), forces ``tau1..taun`` (N);
+* calibration measurements: encoder readings ``q1..qn`` (m) and the measured TCP ``X, Y, Z`` (m);
 * ``rY`` (rad) the platform rotation, ``ok`` (1 or 0) with ``--errors mask``, ``t`` (s) passed through.
 
 Bad usage and bad input exit with status 2 and a one-line reason, checked before long work where
@@ -363,6 +365,32 @@ def run_identify(args) -> int:
     return 0
 
 
+def run_calibrate(args) -> int:
+    """``gtau calibrate``: the as-built geometry file (and a Markdown report) from a file of
+    encoder readings q1..qn and measured TCP positions X, Y, Z."""
+    from gtau_runtime import calibration
+
+    for path in (args.output, args.report):
+        if path is not None:
+            check_output(path, None)
+    m = _machine(args)
+    readings = vector_columns("q", m.dof)
+    columns = read_columns(args.data, {**dict.fromkeys(readings, "m"), "X": "m", "Y": "m", "Z": "m"})
+    q = np.column_stack([columns[c] for c in readings])
+    x = np.column_stack([columns[c] for c in ("X", "Y", "Z")])
+    known = _read_parameters(args.known, "--known")
+    result = calibration.calibrate(
+        m, q, x, known=known, track_directions=args.track_directions, sigma=args.sigma, max_std=args.max_std
+    )
+    print(f"wrote {_written(args.output, lambda: result.write_geometry(args.output))}")
+    text = result.report()
+    if args.report:
+        print(f"wrote {_written(args.report, lambda: write_text(args.report, text))}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def run_excite(args) -> int:
     """``gtau excite``: an optimized Fourier excitation, task and actuator motion: one period of
     the periodic series (default), or with ``--periods N`` the run to command, from rest at the
@@ -660,6 +688,19 @@ def build_parser() -> Parser:
     p.add_argument("-o", "--output", default=None, help="report file (default: standard output)")
     _machine_options(p)
     p.set_defaults(run=run_identify)
+
+    p = sub.add_parser("calibrate", help="kinematic calibration: the as-built geometry from TCP measurements")
+    p.add_argument("data", help="measurements: q1..qn (encoder readings), X, Y, Z (measured TCP); CSV, Parquet, NPZ")
+    p.add_argument("-o", "--output", required=True, help="the as-built geometry file to write (TOML)")
+    p.add_argument("--report", default=None, help="Markdown report file (default: standard output)")
+    p.add_argument("--known", default=None, metavar="FILE", help="TOML/JSON name = value of parameters held")
+    p.add_argument("--track-directions", action="store_true", help="also estimate the tracks' directions")
+    p.add_argument("--sigma", type=float, default=10e-6, help="m: the tracker's noise per axis (default 10e-6)")
+    p.add_argument(
+        "--max-std", type=float, default=1e-3, help="m, rad: hold parameters resolved worse than this (default 1e-3)"
+    )
+    _machine_options(p)
+    p.set_defaults(run=run_calibrate)
 
     p = sub.add_parser("excite", help="optimize a periodic excitation trajectory (Fourier series)")
     p.add_argument("-o", "--output", required=True, help="trajectory table: t, q, qd, qdd, X.., Xd.., Xdd..")

@@ -5,6 +5,7 @@
     figure = plots.workspace(m, plane="yz")          # condition number of dx/dq over a section
     figure = plots.estimates(result, truth)          # base-parameter estimates with intervals
     figure = plots.machine(m, x)                     # 3-D drawing of the machine at pose x (Fig. 3.1)
+    figure = plots.calibration(result)               # TCP errors before/after a kinematic calibration
     plots.save(figure, "forces.png")                 # PNG or SVG by suffix, written atomically
 
 Every figure is built with matplotlib's object-oriented API (``matplotlib.figure.Figure``, no
@@ -35,6 +36,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d import Axes3D
 
+    from gtau_runtime.calibration import CalibrationResult
     from gtau_runtime.identification import IdentificationResult
     from gtau_runtime.machine import GantryMachine
 
@@ -419,6 +421,39 @@ def estimates(
     ax.set_title(f"Base parameters ({result.method})")
     ax.grid(True, axis="x", alpha=0.3)
     ax.legend(loc="best", fontsize="small")
+    return figure
+
+
+def calibration(result: CalibrationResult) -> Figure:
+    """The TCP errors of a kinematic calibration (``calibration.calibrate``) over its measured poses:
+    left, the 3-D error |measured - predicted| of each pose for the nominal and the calibrated
+    machine (µm, log scale); right, the calibrated machine's error components X, Y, Z (µm)."""
+    from matplotlib.figure import Figure
+
+    before = np.linalg.norm(result.errors_before, axis=1) * 1e6
+    after = np.linalg.norm(result.errors_after, axis=1) * 1e6
+    poses = np.arange(1, before.size + 1)
+    figure = Figure(figsize=(10.0, 4.0), layout="constrained")
+    left, right = figure.subplots(1, 2)
+    left.semilogy(
+        poses, before, "o", markersize=3, color="tab:red", label=f"nominal: RMS {result.rms_before * 1e3:.3f} mm"
+    )
+    left.semilogy(
+        poses, after, "o", markersize=3, color="tab:blue", label=f"calibrated: RMS {result.rms_after * 1e6:.1f} µm"
+    )
+    left.set_xlabel("measured pose")
+    left.set_ylabel("TCP error |measured − predicted| [µm]")
+    left.set_title("TCP error before and after calibration")
+    left.grid(True, which="both", alpha=0.3)
+    left.legend(loc="best", fontsize="small")
+    for k, axis in enumerate("XYZ"):
+        right.plot(poses, result.errors_after[:, k] * 1e6, ".-", linewidth=0.6, label=axis)
+    right.axhline(0.0, color="black", linewidth=0.8)
+    right.set_xlabel("measured pose")
+    right.set_ylabel("calibrated error [µm]")
+    right.set_title(f"Calibrated machine ({len(result.identifiable)} parameters estimated)")
+    right.grid(True, alpha=0.3)
+    right.legend(loc="best", fontsize="small")
     return figure
 
 
