@@ -353,14 +353,19 @@ def calibrate(
     Levenberg–Marquardt from the nominal geometry, the per-pose orientations nuisance unknowns
     (see the module docstring). ``known`` holds parameters: a mapping name -> value, or names
     held at their nominal values; the track directions are held unless ``track_directions``.
-    The base parameters are found at the solution, the fit run again while they change.
+    The base parameters are found at the solution, the fit run again while they change; a base
+    parameter whose standard deviation at this ``sigma`` would exceed ``max_std`` is held and
+    reported in ``result.unresolved`` (the measurements resolve it worse than the drawing does).
     Raises ValueError for a pose the nominal machine does not reach, a measurement farther than
     ``reach`` (m) from its nominal TCP, or poses too few or too alike to identify every
     combination the machine allows (see ``design_poses``)."""
     data = _measurements(model, q, x, orientation, sigma, orientation_sigma)
     names = parameter_names(model)
-    if not (isinstance(reach, (int, float)) and reach > 0):
-        raise ValueError(f"reach: expected a positive distance in m, got {reach!r}")
+    for option, value in (("reach", reach), ("max_std", max_std)):
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0 and np.isfinite(value)):
+            raise ValueError(f"{option}: expected a positive number (m, rad), got {value!r}")
+    if not isinstance(track_directions, (bool, np.bool_)):
+        raise ValueError(f"track_directions: expected True or False, got {track_directions!r}")
     held = _known_values(model, known, bool(track_directions))
     theta0 = parameter_vector(model, held)
     free = [k for k, name in enumerate(names) if name not in held]
@@ -385,13 +390,16 @@ def calibrate(
             "this machine's geometry allows: too few poses, or too alike (calibration.design_poses chooses a set)"
         )
     theta, total = theta0, 0
-    for _ in range(ROUNDS):
+    for attempt in range(ROUNDS):
         estimated = _resolved(sensitivity, [free[k] for k in structure.base], max_std)
-        theta, pose, errors, sensitivity, iterations = _levenberg_marquardt(model, data, theta, pose, estimated)
+        theta, pose, _, sensitivity, iterations = _levenberg_marquardt(model, data, theta, pose, estimated)
         total += iterations
         again = base_parameters(sensitivity[:, free], [names[k] for k in free])
-        if again.base == structure.base and _resolved(sensitivity, [free[k] for k in again.base], max_std) == estimated:
-            break
+        unchanged = again.base == structure.base
+        if attempt == ROUNDS - 1 or (
+            unchanged and _resolved(sensitivity, [free[k] for k in again.base], max_std) == estimated
+        ):
+            break  # the last round's structure is the one its estimates belong to
         structure = again
     return CalibrationResult._of(
         model, data, theta0, theta, pose, errors_before, sensitivity, structure, free, estimated, max_std, total
