@@ -161,7 +161,36 @@ class ForwardKinematicsSolver:
             "tracked": TRACKED_ACTUATORS,
             "not_converged": STATUS_NOT_CONVERGED,
             "other_assembly": STATUS_OTHER_ASSEMBLY,
+            "problem": self.problem_fields(),
         }
+
+    def problem_fields(self) -> list[tuple[str, str]]:
+        """The fields of the Python ``solvers.FkProblem`` in order, each with its value as the
+        generated module writes it (chunk and status codes: the module's named constants)."""
+        seeds = "".join(f"\n            {list(s)!r}," for s in self.seeds)
+        scalars: dict[str, float] = {
+            "converged": CONVERGED,
+            "residual_tolerance": RESIDUAL_TOLERANCE,
+            "round_trip_tolerance": ROUND_TRIP_TOLERANCE,
+            "distinct": DISTINCT,
+            "max_iterations": MAX_ITERATIONS,
+            "max_halvings": MAX_HALVINGS,
+            "branch_iterations": BRANCH_ITERATIONS,
+            "inverse_iterations": INVERSE_ITERATIONS,
+            "continuation_steps": CONTINUATION_STEPS,
+            "tracked": TRACKED_ACTUATORS,
+        }
+        return [
+            ("rows", f"np.array({list(self.newton_rows)!r})"),
+            ("lower", f"np.array({list(self.lower)!r})"),
+            ("upper", f"np.array({list(self.upper)!r})"),
+            ("seeds", f"np.array(\n        [{seeds}\n        ]\n    )"),
+            ("branch_steps", f"np.array({list(BRANCH_STEPS)!r})"),
+            *((name, repr(value)) for name, value in scalars.items()),
+            ("chunk", "FK_CHUNK"),
+            ("not_converged", "STATUS_NOT_CONVERGED"),
+            ("other_assembly", "STATUS_OTHER_ASSEMBLY"),
+        ]
 
 
 def constraint_kernel(geometry: Geometry, variant: MachineVariant) -> tuple[KernelSpec, ForwardKinematicsSolver]:

@@ -21,7 +21,7 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry5"
 GEOMETRY_SHA256 = "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
-SUPPORT_SHA256 = "31881b66dfb0ca7cf23fb58d48f16e46d55b2e0eace308c0a5d5327bd1d99fde"
+SUPPORT_SHA256 = "d7a4c24598a115fbd156819563544d358a7046cc29d8c95f0d3bb149a0263c0e"
 """The gtau_runtime/support/solvers.py these kernels were generated with."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(
@@ -18434,7 +18434,7 @@ def forward_kinematics(q, pose, residual, iterations, ambiguous=None):
         raise ValueError("forward_kinematics: residual must have shape (6,), iterations and ambiguous (1,)")
     work = workspace()
     status, total, found_two = solve(q, pose, work, branch_workspace())
-    residual[:] = work[0]
+    residual[:] = work[0][W_RESIDUAL]
     iterations[0] = total
     if ambiguous is not None:
         ambiguous[0] = 1.0 if found_two else 0.0
@@ -18445,7 +18445,7 @@ def _forward_kinematics_sample(i, args, pose, work, extra):
     q, residual, iterations, ambiguous = args
     status, total, found_two = solve(q[i], pose, work, extra)
     for k in range(6):
-        residual[i, k] = work[0][k]
+        residual[i, k] = work[0][W_RESIDUAL, k]
     iterations[i, 0] = total
     ambiguous[i, 0] = 1.0 if found_two else 0.0
     return status
@@ -18465,10 +18465,11 @@ def _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, extra):
     status = solve(q, pose, work, extra)[0]
     if status != 0:
         return status
-    status = joint_motion(pose[:5], qd, qdd, work[10], work[11])
+    rate, acceleration = task_rates(work)
+    status = joint_motion(pose[:5], qd, qdd, rate, acceleration)
     if status != 0:
         return status
-    return inverse_dynamics(pose[:5], work[10], work[11], theta, tau)
+    return inverse_dynamics(pose[:5], rate, acceleration, theta, tau)
 
 
 def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
@@ -18483,8 +18484,7 @@ def inverse_dynamics_joint(q, qd, qdd, theta, pose, tau):
     """
     if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,) or pose.shape != (6,):
         raise ValueError("inverse_dynamics_joint: q, qd, qdd must have shape (5,), pose (6,)")
-    work = workspace()
-    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, work, branch_workspace())
+    return _inverse_dynamics_joint(q, qd, qdd, theta, pose, tau, workspace(), branch_workspace())
 
 
 def _inverse_dynamics_joint_sample(i, args, pose, work, extra):
@@ -18492,12 +18492,8 @@ def _inverse_dynamics_joint_sample(i, args, pose, work, extra):
     return _inverse_dynamics_joint(q[i], qd[i], qdd[i], theta, pose, tau[i], work, extra)
 
 
-def _inverse_dynamics_joint_stands(i, args, warm_iterations):
-    pass
-
-
 _inverse_dynamics_joint_chunk, _inverse_dynamics_joint_rejoin, _inverse_dynamics_joint_serial_run = solvers.batch_functions(
-    globals(), _inverse_dynamics_joint_sample, _inverse_dynamics_joint_stands, compile=False
+    globals(), _inverse_dynamics_joint_sample, ignore_stands, compile=False
 )
 
 
@@ -18505,10 +18501,11 @@ def _regressor_joint(q, qd, qdd, pose, phi, work, extra):
     status = solve(q, pose, work, extra)[0]
     if status != 0:
         return status
-    status = joint_motion(pose[:5], qd, qdd, work[10], work[11])
+    rate, acceleration = task_rates(work)
+    status = joint_motion(pose[:5], qd, qdd, rate, acceleration)
     if status != 0:
         return status
-    return regressor(pose[:5], work[10], work[11], phi)
+    return regressor(pose[:5], rate, acceleration, phi)
 
 
 def regressor_joint(q, qd, qdd, pose, phi):
@@ -18522,8 +18519,7 @@ def regressor_joint(q, qd, qdd, pose, phi):
     """
     if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,) or pose.shape != (6,):
         raise ValueError("regressor_joint: q, qd, qdd must have shape (5,), pose (6,)")
-    work = workspace()
-    return _regressor_joint(q, qd, qdd, pose, phi, work, branch_workspace())
+    return _regressor_joint(q, qd, qdd, pose, phi, workspace(), branch_workspace())
 
 
 def _regressor_joint_sample(i, args, pose, work, extra):
@@ -18531,12 +18527,8 @@ def _regressor_joint_sample(i, args, pose, work, extra):
     return _regressor_joint(q[i], qd[i], qdd[i], pose, phi[i], work, extra)
 
 
-def _regressor_joint_stands(i, args, warm_iterations):
-    pass
-
-
 _regressor_joint_chunk, _regressor_joint_rejoin, _regressor_joint_serial_run = solvers.batch_functions(
-    globals(), _regressor_joint_sample, _regressor_joint_stands, compile=False
+    globals(), _regressor_joint_sample, ignore_stands, compile=False
 )
 
 
@@ -18544,10 +18536,11 @@ def _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, extra):
     status = solve(q, pose, work, extra)[0]
     if status != 0:
         return status
-    status = joint_motion(pose[:5], qd, qdd, work[10], work[11])
+    rate, acceleration = task_rates(work)
+    status = joint_motion(pose[:5], qd, qdd, rate, acceleration)
     if status != 0:
         return status
-    return regressor_barycentric(pose[:5], work[10], work[11], phi)
+    return regressor_barycentric(pose[:5], rate, acceleration, phi)
 
 
 def regressor_barycentric_joint(q, qd, qdd, pose, phi):
@@ -18561,8 +18554,7 @@ def regressor_barycentric_joint(q, qd, qdd, pose, phi):
     """
     if q.shape != (5,) or qd.shape != (5,) or qdd.shape != (5,) or pose.shape != (6,):
         raise ValueError("regressor_barycentric_joint: q, qd, qdd must have shape (5,), pose (6,)")
-    work = workspace()
-    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, work, branch_workspace())
+    return _regressor_barycentric_joint(q, qd, qdd, pose, phi, workspace(), branch_workspace())
 
 
 def _regressor_barycentric_joint_sample(i, args, pose, work, extra):
@@ -18570,12 +18562,8 @@ def _regressor_barycentric_joint_sample(i, args, pose, work, extra):
     return _regressor_barycentric_joint(q[i], qd[i], qdd[i], pose, phi[i], work, extra)
 
 
-def _regressor_barycentric_joint_stands(i, args, warm_iterations):
-    pass
-
-
 _regressor_barycentric_joint_chunk, _regressor_barycentric_joint_rejoin, _regressor_barycentric_joint_serial_run = solvers.batch_functions(
-    globals(), _regressor_barycentric_joint_sample, _regressor_barycentric_joint_stands, compile=False
+    globals(), _regressor_barycentric_joint_sample, ignore_stands, compile=False
 )
 
 

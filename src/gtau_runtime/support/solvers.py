@@ -116,6 +116,14 @@ FK_CONVERGED = FK_RESIDUAL_TOLERANCE = FK_ROUND_TRIP_TOLERANCE = FK_DISTINCT = 0
 FK_MAX_ITERATIONS = FK_MAX_HALVINGS = FK_BRANCH_ITERATIONS = FK_INVERSE_ITERATIONS = 0
 FK_CONTINUATION_STEPS = FK_TRACKED = FK_CHUNK = FK_NOT_CONVERGED = FK_OTHER_ASSEMBLY = 0
 
+W_RESIDUAL, W_TRIAL, W_TRIAL_RESIDUAL, W_STEP, W_Q, W_RY, W_EXTENTS, W_RATE, W_ACCELERATION = range(9)
+"""Rows of ``workspace()``'s vectors (``bind`` adds them, and those below, to the namespace)."""
+W_JACOBIAN, W_TRIAL_JACOBIAN, W_MATRIX = range(3)
+"""Rows of ``workspace()``'s matrices."""
+B_FIRST, B_GUESS, B_DIRECTION, B_Q_GUESS, B_Q_PATH = range(5)
+"""Rows of ``branch_workspace()``'s vectors."""
+_ROWS = {name: value for name, value in globals().items() if name[:2] in ("W_", "B_")}
+
 
 def constraint_residuals(q, pose, residual, jacobian):
     raise NotImplementedError("bind() the solvers into a generated module's namespace")
@@ -317,35 +325,31 @@ def solve_in_place(a, b):
 
 @_exact
 def workspace():
-    """Scratch arrays of one solve: residual, jacobian, trial pose, trial residual, trial
-    jacobian, Newton matrix, step; q, rY and link X extents of the inverse kinematics; and two
-    arrays of n the caller may use between solves (the composites' task rates)."""
-    m = FK_M
-    n = FK_N
-    return (
-        np.empty(6),
-        np.empty((6, m)),
-        np.empty(m),
-        np.empty(6),
-        np.empty((6, m)),
-        np.empty((m, m)),
-        np.empty(m),
-        np.empty(n),
-        np.empty(1),
-        np.empty(6),
-        np.empty(n),
-        np.empty(n),
-    )
+    """Scratch of one solve, two arrays (``vectors``, ``matrices``) whose rows are the scratch
+    arrays, so that a call passes two arrays however many it uses (Numba counts the references to
+    each array a function holds, an atomic increment and decrement per array and call: with the
+    workspace a tuple of twelve arrays, over half of the warm solve's time). ``vectors``
+    (rows ``W_*``, max(6, m) wide): residual, trial pose, trial residual, step; q, rY and link X
+    extents of the inverse kinematics; two of n the caller may use between solves (the
+    composites' task rates). ``matrices`` (``W_*`` too, (6, m) each): jacobian, trial jacobian,
+    Newton matrix (its first m rows)."""
+    return np.empty((9, max(6, FK_M))), np.empty((3, 6, FK_M))
 
 
 @_exact
 def branch_workspace():
-    """Scratch arrays of the branch search and the warm start (kept apart so that the Newton loop
-    passes only its own): the first solution, the guess, the branch direction, a matrix, and q
-    of the guess and along the continuation path."""
-    m = FK_M
-    n = FK_N
-    return (np.empty(m), np.empty(m), np.empty(m), np.empty((m, m)), np.empty(m), np.empty(n))
+    """Scratch of the branch search and the warm start (kept apart so that the Newton loop
+    passes only its own), as ``workspace``: ``vectors`` (rows ``B_*``): the first solution, the
+    guess, the branch direction, q of the guess and along the continuation path; ``matrices``:
+    one (m, m) matrix."""
+    return np.empty((5, max(6, FK_M))), np.empty((1, FK_M, FK_M))
+
+
+@_exact
+def task_rates(work):
+    """The two arrays of n of ``work`` the caller may use between solves (task rate, acceleration)."""
+    vectors = work[0]
+    return vectors[W_RATE, :FK_N], vectors[W_ACCELERATION, :FK_N]
 
 
 @_exact
@@ -360,16 +364,18 @@ def newton_matrix(jacobian, matrix):
 def aspect(q, pose, work, matrix):
     """Sign of det(dr/dz) at (q, pose): which side of the type-2 singularities the pose is on
     (0 when singular). Uses the trial and step scratch of ``work``."""
-    constraint_residuals(q, pose, work[3], work[4])
-    newton_matrix(work[4], matrix)
-    return solve_in_place(matrix, work[6])
+    vectors, matrices = work
+    trial_residual, trial_jacobian, step = vectors[W_TRIAL_RESIDUAL], matrices[W_TRIAL_JACOBIAN], vectors[W_STEP, :FK_M]
+    constraint_residuals(q, pose, trial_residual, trial_jacobian)
+    newton_matrix(trial_jacobian, matrix)
+    return solve_in_place(matrix, step)
 
 
 @_exact
 def least_singular_direction(jacobian, work, scratch, v):
     """Unit vector v along the least singular direction of the Newton matrix A: inverse
     iteration v <- A^-1·A^-T·v from (1, ..., 1)/sqrt(m). False when A is singular."""
-    matrix = work[5]
+    matrix = work[1][W_MATRIX, :FK_M]
     m = FK_M
     for j in range(m):
         v[j] = 1.0 / math.sqrt(m)
@@ -411,8 +417,11 @@ def newton(q, pose, work, max_iterations):
     """Damped Newton from ``pose`` (updated in place). Returns (converged, iterations, aspect):
     ``aspect`` the sign of det(dr/dz) at the start (0 when no step was taken); the residual and
     jacobian of ``work`` hold their values at the final pose."""
-    residual, jacobian, trial, trial_residual, trial_jacobian, matrix, step = work[:7]
     m = FK_M
+    vectors, matrices = work
+    residual, trial_residual = vectors[W_RESIDUAL], vectors[W_TRIAL_RESIDUAL]
+    trial, step = vectors[W_TRIAL, :m], vectors[W_STEP, :m]
+    jacobian, trial_jacobian, matrix = matrices[W_JACOBIAN], matrices[W_TRIAL_JACOBIAN], matrices[W_MATRIX, :m]
     constraint_residuals(q, pose, residual, jacobian)
     merit, worst = solved_merit(residual)
     sign_at_start = 0
@@ -453,21 +462,22 @@ def newton(q, pose, work, max_iterations):
 @_exact
 def final_aspect(work, matrix):
     """Sign of det(dr/dz) at the pose Newton ended on (its jacobian in ``work``)."""
-    newton_matrix(work[1], matrix)
-    return solve_in_place(matrix, work[6])
+    jacobian, step = work[1][W_JACOBIAN], work[0][W_STEP, :FK_M]
+    newton_matrix(jacobian, matrix)
+    return solve_in_place(matrix, step)
 
 
 @_contract
 def verify(q, pose, work):
     """0 when all six residuals are small and the inverse kinematics of ``pose`` gives back q
     and rY; else the status."""
-    residual = work[0]
     n = FK_N
+    vectors = work[0]
+    residual, q_check, ry_check, extents = vectors[W_RESIDUAL], vectors[W_Q, :n], vectors[W_RY, :1], vectors[W_EXTENTS]
     for k in range(6):
         if not abs(residual[k]) <= FK_RESIDUAL_TOLERANCE:
             return FK_NOT_CONVERGED
-    q_check, ry_check = work[7], work[8]
-    if actuator_positions(pose[:n], q_check, ry_check, work[9]) != 0:
+    if actuator_positions(pose[:n], q_check, ry_check, extents) != 0:
         return FK_OTHER_ASSEMBLY
     for i in range(n):
         if not abs(q_check[i] - q[i]) <= FK_ROUND_TRIP_TOLERANCE:
@@ -490,15 +500,17 @@ def distinct(a, b):
 def seed(q, s, pose, work):
     """Cold-start seed ``s`` for q into ``pose``; False when the seed itself is unreachable."""
     n = FK_N
+    vectors = work[0]
+    q_seed, ry_seed, extents = vectors[W_Q, :n], vectors[W_RY, :1], vectors[W_EXTENTS]
     for j in range(n):
         pose[j] = FK_SEEDS[s, j]
-    if actuator_positions(pose[:n], work[7], work[8], work[9]) != 0:
+    if actuator_positions(pose[:n], q_seed, ry_seed, extents) != 0:
         return False
     shift = 0.0
     for k in range(FK_TRACKED):
-        shift += q[k] - work[7][k]
+        shift += q[k] - q_seed[k]
     pose[0] += shift / FK_TRACKED
-    pose[n] = work[8][0]
+    pose[n] = ry_seed[0]
     return True
 
 
@@ -525,10 +537,10 @@ def cold(q, pose, work, extra):
     if not found:
         pose[:] = math.nan
         return status, total, False
-    first, direction, matrix = extra[0], extra[2], extra[3]
+    first, direction, matrix = extra[0][B_FIRST, :m], extra[0][B_DIRECTION, :m], extra[1][0]
     first[:] = pose
     ambiguous = False
-    if least_singular_direction(work[1], work, matrix, direction):
+    if least_singular_direction(work[1][W_JACOBIAN], work, matrix, direction):
         for step in FK_BRANCH_STEPS:
             for j in range(m):
                 pose[j] = min(max(first[j] + step * direction[j], FK_LOWER[j]), FK_UPPER[j])
@@ -538,17 +550,18 @@ def cold(q, pose, work, extra):
                 ambiguous = True
                 break
     if ambiguous:  # prefer the pose in the workspace centre's aspect
-        centre, q_centre = extra[1], extra[5]
+        centre, q_centre = extra[0][B_GUESS, :m], extra[0][B_Q_PATH, :n]
+        ry_centre, extents = work[0][W_RY, :1], work[0][W_EXTENTS]
         for j in range(n):
             centre[j] = FK_SEEDS[0, j]
-        actuator_positions(centre[:n], q_centre, work[8], work[9])
-        centre[n] = work[8][0]
+        actuator_positions(centre[:n], q_centre, ry_centre, extents)
+        centre[n] = ry_centre[0]
         nominal = aspect(q_centre, centre, work, matrix)
         if aspect(q, pose, work, matrix) != nominal or aspect(q, first, work, matrix) == nominal:
             pose[:] = first
     else:
         pose[:] = first
-    constraint_residuals(q, pose, work[0], work[1])
+    constraint_residuals(q, pose, work[0][W_RESIDUAL], work[1][W_JACOBIAN])
     return 0, total, ambiguous
 
 
@@ -558,7 +571,7 @@ def warm(q, pose, work, extra):
     aspect is accepted: Newton from the guess, else continuation in q from the guess's own
     actuator positions."""
     n = FK_N
-    guess, matrix = extra[1], extra[3]
+    guess, matrix = extra[0][B_GUESS, :FK_M], extra[1][0]
     guess[:] = pose
     converged, total, start_aspect = newton(q, pose, work, FK_MAX_ITERATIONS)
     if converged and verify(q, pose, work) == 0:
@@ -568,11 +581,12 @@ def warm(q, pose, work, extra):
             return True, total
     if start_aspect == 0:
         start_aspect = aspect(q, guess, work, matrix)
-    q_guess, q_path = extra[4][:n], extra[5]
-    if actuator_positions(guess[:n], q_guess, work[8], work[9]) != 0:
+    q_guess, q_path = extra[0][B_Q_GUESS, :n], extra[0][B_Q_PATH, :n]
+    ry_guess = work[0][W_RY, :1]
+    if actuator_positions(guess[:n], q_guess, ry_guess, work[0][W_EXTENTS]) != 0:
         return False, total
     pose[:] = guess
-    pose[n] = work[8][0]
+    pose[n] = ry_guess[0]
     for k in range(1, FK_CONTINUATION_STEPS + 1):
         t = k / FK_CONTINUATION_STEPS
         for i in range(n):
@@ -581,7 +595,8 @@ def warm(q, pose, work, extra):
         total += iterations
         if not converged:
             return False, total
-    constraint_residuals(q, pose, work[0], work[1])  # at q itself, not the path's last rounding of it
+    # at q itself, not the path's last rounding of it:
+    constraint_residuals(q, pose, work[0][W_RESIDUAL], work[1][W_JACOBIAN])
     return verify(q, pose, work) == 0 and aspect(q, pose, work, matrix) == start_aspect, total
 
 
@@ -605,6 +620,11 @@ def solve(q, pose, work, extra):
 # in the tuple ``args``) from the guess in ``pose_i``; ``stands(i, args, iterations)`` records
 # that sample i, a chunk's first, keeps its cold-start pose though ``iterations`` warm ones
 # found it too.
+
+
+@_exact
+def ignore_stands(i, args, iterations):
+    """A ``stands`` that records nothing (a batch with no iteration count to correct)."""
 
 
 @_exact
@@ -699,7 +719,8 @@ def _copy(function, namespace: dict, compile: bool):
 def bind(namespace: dict, compile: bool = True) -> dict:
     """Copies of the solvers whose globals are ``namespace``, stored into it: the generated module
     passes its ``globals()``, which define ``FK`` (an ``FkProblem``; its fields are added as
-    ``FK_<FIELD>``, with ``FK_M``, ``FK_N``), ``constraint_residuals`` and ``actuator_positions``.
+    ``FK_<FIELD>``, with ``FK_M``, ``FK_N``), ``constraint_residuals`` and ``actuator_positions``;
+    the workspace rows ``W_*``, ``B_*`` are added too.
     Compiled with ``numba.njit`` (no cache of their own: they compile into the cached entry
     points that call them), or plain Python when ``compile`` is false (the numpy backend). A
     name the namespace defines already is refused (``math`` and ``np`` are added when missing).
@@ -707,16 +728,17 @@ def bind(namespace: dict, compile: bool = True) -> dict:
     for name, module in (("math", math), ("np", np)):
         if namespace.setdefault(name, module) is not module:
             raise ValueError(f"bind: the namespace's {name!r} is not the {module.__name__} module")
+    constants: dict[str, Any] = dict(_ROWS)
     problem = namespace.get("FK")
     if problem is not None:
-        constants: dict[str, Any] = {"FK_M": int(problem.lower.shape[0]), "FK_N": int(problem.seeds.shape[1])}
+        constants |= {"FK_M": int(problem.lower.shape[0]), "FK_N": int(problem.seeds.shape[1])}
         constants |= {f"FK_{name.upper()}": getattr(problem, name) for name in problem._fields}
         constants["FK_ROWS"] = tuple(int(r) for r in problem.rows)
-        for name, value in constants.items():
-            if name not in namespace:
-                namespace[name] = value
-            elif not np.array_equal(namespace[name], value):
-                raise ValueError(f"bind: the namespace's {name} is not FK's")
+    for name, value in constants.items():
+        if name not in namespace:
+            namespace[name] = value
+        elif not np.array_equal(namespace[name], value):
+            raise ValueError(f"bind: the namespace's {name} is not {'FK' if name[:3] == 'FK_' else 'the solvers'}'s")
     for name, function in _functions().items():
         if name in _BATCH_FUNCTIONS:
             continue
