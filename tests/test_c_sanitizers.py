@@ -126,7 +126,9 @@ def test_every_kernel_is_clean_under_the_sanitizers(tmp_path, machine, stem="gan
     source = tmp_path / "driver.c"
     source.write_text(driver(machine, manifest))
     exe = tmp_path / "driver"
-    flags = ["-std=c99", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined"]
+    # -O0: the sanitizers check every access as written (nothing optimized away), and the 5-DOF
+    # library compiles in 4 s instead of 40 s at -O1
+    flags = ["-std=c99", "-O0", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined"]
     flags += ["-fno-sanitize-recover=all", "-Wall", "-Werror"]
     built = subprocess.run(
         [cc, *flags, "-I", str(folder), "-I", str(SUPPORT_DIR), str(source), str(folder / f"{machine}.c")]
