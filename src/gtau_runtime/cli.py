@@ -11,6 +11,7 @@
     gtau workspace [-o OUT]                         reachability and conditioning over a grid
     gtau calibrate FILE -o AS_BUILT.toml            kinematic calibration from tracker measurements
     gtau plot forces|estimates|workspace|machine    figures (PNG or SVG)
+    gtau export mjcf|picture -o OUT                 the machine as a MuJoCo model (MJCF), or its picture
 
 Data files are CSV, Parquet or NPZ (``gtau_runtime.tables``): columns named as below, each
 header optionally with its unit in brackets (``q1 [m]``); SI units only.
@@ -598,6 +599,38 @@ def run_plot(args) -> int:
     return 0
 
 
+# -- export -----------------------------------------------------------------------------------------
+def run_export(args) -> int:
+    """``gtau export mjcf|picture``: the MuJoCo model of the machine (MJCF) or a rendered PNG."""
+    if args.target == "picture":
+        import os
+
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering: before mujoco is imported
+    from gtau_runtime import export
+
+    m = _machine(args)
+    params = _read_parameters(args.params)
+    if args.target == "mjcf":
+        path = _written(args.output, lambda: export.mjcf(m, args.output, params=params))
+        print(f"wrote {path}: {m.machine} on {m.geometry_name}, actuators {', '.join(m.actuators)}")
+        return 0
+    pose = None
+    if args.pose is not None:
+        if len(args.pose) != m.dof:
+            raise UsageError(
+                f"gtau export picture: error: --pose needs {m.dof} numbers ({', '.join(task_units(m.dof))})"
+            )
+        pose = np.array(args.pose, dtype=float)
+    try:
+        path = _written(
+            args.output, lambda: export.picture(m, args.output, pose, params, width=args.width, height=args.height)
+        )
+    except RuntimeError as err:  # no offscreen OpenGL: MuJoCo's reason
+        raise ValueError(str(err)) from None
+    print(f"wrote {path}")
+    return 0
+
+
 # -- parser -------------------------------------------------------------------------------------------
 def _machine_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--machine", choices=MACHINES, default="gantry3", help="3-DOF or 5-DOF (default gantry3)")
@@ -635,7 +668,7 @@ def _identification_options(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> Parser:
     """The argument parser of every command."""
     parser = Parser(prog="gtau", description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
-    parser.epilog = "\n".join(__doc__.splitlines()[2:13])
+    parser.epilog = "\n".join(__doc__.splitlines()[2:14])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     p = sub.add_parser("generate", help="derive and emit the kernels of a geometry into a kernel folder")
@@ -757,6 +790,22 @@ def build_parser() -> Parser:
     q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
     _machine_options(q)
     q.set_defaults(run=run_plot, formats=PLOT_FORMATS)
+
+    p = sub.add_parser("export", help="the machine for MuJoCo: an MJCF model, or a rendered picture of it")
+    targets = p.add_subparsers(dest="target", required=True, parser_class=Parser)
+    q = targets.add_parser("mjcf", help="MJCF model (gtau_runtime.export): bodies, loop constraints, motors q1..qn")
+    q.add_argument("-o", "--output", required=True, help="MJCF file (.xml)")
+    q.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides, ma1.. too)")
+    _machine_options(q)
+    q.set_defaults(run=run_export, formats=(".xml",))
+    q = targets.add_parser("picture", help="the exported machine rendered offscreen by MuJoCo (MUJOCO_GL=egl)")
+    q.add_argument("-o", "--output", required=True, help="picture file (.png)")
+    q.add_argument("--pose", type=float, nargs="+", default=None, help="X Y Z [rX rZ] in m, rad (default: centre)")
+    q.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides)")
+    q.add_argument("--width", type=int, default=960, help="pixels (default 960)")
+    q.add_argument("--height", type=int, default=720, help="pixels (default 720)")
+    _machine_options(q)
+    q.set_defaults(run=run_export, formats=(".png",))
     return parser
 
 

@@ -1,0 +1,632 @@
+"""Export the machine to MuJoCo: an MJCF model with gtau's dynamics, and its state at a pose.
+
+    from gtau_runtime import export
+    export.mjcf(m, "machine.xml", params={"ma1": 3.0})     # the MJCF file (written atomically)
+    qpos, qvel = export.mjcf_state(m, x, xd)               # MuJoCo's state at a task-space state
+    x, xd = export.task_state(m, qpos, qvel)               # and back
+    xdd = export.task_acceleration(m, qpos, qvel, qacc)    # MuJoCo's acceleration as task ẍ
+    export.picture(m, "machine.png")                       # offscreen rendering (MUJOCO_GL=egl)
+
+Needs the extra ``gtau[mujoco]`` (``pip install 'gtau[mujoco]'``); without it importing this
+module raises the one-line ``MissingExtra``. Command line: ``gtau export mjcf -o machine.xml``,
+``gtau export picture -o machine.png`` (``--machine gantry5``, ``--geometry FILE``, ``--params``).
+
+The model (SI units, world frame of gtau: X along the tracks, Z up, gravity along -Z):
+
+* a body ``carriage{i}`` per track with a slide joint ``q{i}`` along X (qpos = q_i, m), mass
+  ``ma{i}`` (the actuator's reflected mass moves with q_i; no rotational inertia);
+* a body per link ``A``..``F`` on its carriage at the carriage joint ``(q_i, Y_k, Z_k)`` with two
+  hinges ``{k}_theta`` (about x) then ``{k}_phi`` (about the turned y): the link frame is
+  ``R_k = Rx(theta)·Ry(phi)``, z along the link from the carriage joint to the platform joint.
+  Its mass and inertia ``diag(Ixx, Iyy, Izz)`` (link frame) sit at half its length;
+* on the 5-DOF machine a telescopic link (``B``, ``D``) is three bodies on the turning one: the
+  tube (the turning body itself), a rod on a slide ``q4``/``q5`` along z whose value is the link
+  length |B|, |D| (m; the platform joint at the rod's origin), and a centre body on a slide
+  ``{k}_half`` on the rod, held at ``-q/2`` by a joint equality (so at half the current length).
+  gtau's named model (``codegen.link_dynamics``) and the independent reference
+  (``tests/reference/mechanics.py``) make the telescopic link one rigid body of mass m whose centre
+  of mass is at half its *current* length L, inertia diag(Itxx, Ityy, Itzz) about it: MuJoCo has
+  no such body. Exact would be all of m on the centre body and a massless rod; but a (nearly)
+  massless rod makes MuJoCo's soft loop constraint at its end useless (its unconstrained
+  acceleration is force / mass). So ``TELESCOPIC_CENTRE`` (0.6) of m and of the inertia is on the
+  centre body, a fraction α = 0.2 each on the tube (centre of mass at L0/2 from the carriage
+  joint) and on the rod (at L0/2 before its end), L0 the geometry's length; and the joint ``q``
+  has the armature ``ma - α·m/2``, which may be negative (the rod's own ½·α·m·q̇² is in excess
+  of the rigid link's share; the slide's inertia stays positive). Mass, first moment, potential
+  energy and every velocity coupling are then exactly the named model's; what is left is an
+  extra inertia α·m·(L - L0)²/2 about the link's transverse axes (≤ 3e-3 kg·m², |L - L0| < 0.05 m
+  in the workspace) and the Coriolis terms of its change with L. Its consequence, measured at
+  100 random states: angular accelerations of the 5-DOF platform within ~1 %, the TCP's within
+  0.04 % (the 3-DOF machine has no telescopic link: its telescopic-type links B, D are rigid, of
+  their geometry length);
+* the platform a free body ``platform`` whose frame is the TCP frame (origin at the TCP,
+  rotation ``R = Rx(rX)·Rz(rZ)·Ry(rY)``): mass ``mp``, centre of mass ``c = (mpcx, mpcy,
+  mpcz)/mp`` and the inertia about it ``diag(Ipxx, Ipyy, Ipzz) - mp·(|c|²·1 - c·cᵀ)`` (parallel
+  axes, platform frame); a site ``tcp`` at its origin and a site ``{k}_joint`` at each joint b_k;
+* six ``connect`` equalities (site ``{k}_end`` of the link = site ``{k}_joint`` of the
+  platform) closing the loops; motors ``q1 .. qn`` (gear 1, N, ``ctrllimited="false"``);
+* visual geoms only (``contype = conaffinity = 0``, group 1): tracks, carriages, link capsules,
+  the platform (the convex hull of its joints), a floor; a camera ``overview``.
+
+Solver settings (measured in ``tests/test_export_mujoco.py``): ``timestep 0.0005`` s,
+``integrator implicitfast``, ``solver Newton`` with ``tolerance 1e-12`` and up to 100
+iterations, dense Jacobian; every equality with ``solref="0.001 1"`` (time constant two
+timesteps, the stiffest MuJoCo accepts without its refsafe clamp, critically damped) and
+``solimp="0.9999 0.9999 0.001 0.5 2"`` (the impedance at MuJoCo's maximum, 0.9999). MuJoCo's
+constraints are soft: even at that impedance a loop gives way by 1e-4 of the constraint's
+unconstrained acceleration, 3e-3 m/s² of TCP acceleration under gravity. So every equality is
+written ``LOOP_COPIES`` (8) times: k identical rows are k times stiffer (measured for k = 1, 2,
+3, 4, 8: the gravity-hold error falls as 1/k). ``diagexact`` made it worse (3x), ``noslip`` acts
+on friction only (there are no contacts). Measured: at ``mjcf_state`` the loops close to
+round-off (1e-15 m); ``mj_forward`` under gtau's inverse-dynamics forces gives the commanded TCP
+acceleration within 0.05 % (angles of the 5-DOF platform ~1 %, see above); gtau's gravity forces
+hold the TCP to 4e-4 m/s²; in a 2 s computed-torque run the loops stay closed to 1e-6 m and the
+tracking error is gtau's simulator's within a few %.
+
+Bodies that have no mass in gtau's model (a carriage without ``ma_i``) get ``MINIMUM_MASS``
+(1e-12 kg) and ``MINIMUM_INERTIA`` (1e-12 kg·m²): MuJoCo refuses moving bodies without them.
+
+The picture needs an offscreen OpenGL context: set ``MUJOCO_GL=egl`` (or ``osmesa``) before
+mujoco is first imported (``picture`` and ``gtau export picture`` default it to ``egl``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import xml.etree.ElementTree as ET
+import zlib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from gtau_runtime._extras import require
+from gtau_runtime.tables import atomic_write
+
+require("mujoco", "gtau_runtime.export", ("mujoco",))
+
+if TYPE_CHECKING:
+    from gtau_runtime.machine import GantryMachine
+
+LOOP_COPIES = 8
+"""Identical copies of every equality constraint: MuJoCo caps a constraint's impedance at 0.9999
+(a softness of 1e-4 of its force); k copies are k times stiffer (measured: 8 copies bring the
+gravity hold from 2.8e-3 to ~2e-4 m/s²)."""
+TELESCOPIC_CENTRE = 0.6
+"""Fraction of a telescopic link's mass (and inertia) on its centre body, held at half the
+length; the rest is split equally between the tube and the rod (module docstring)."""
+TIMESTEP = 0.0005
+"""Simulation step of the exported model (s)."""
+EQUALITY_SOLREF = (0.001, 1.0)
+"""(time constant s, damping ratio) of every equality constraint."""
+EQUALITY_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+"""MuJoCo's impedance (dmin, dmax, width, midpoint, power) of every equality constraint."""
+LINKS = ("A", "B", "C", "D", "E", "F")
+BODY_PARAMETERS = {
+    "long": ("ml", "Ilxx", "Ilyy", "Ilzz"),
+    "short": ("ms", "Isxx", "Isyy", "Iszz"),
+    "telescopic": ("mt", "Itxx", "Ityy", "Itzz"),
+}
+"""Link body type -> its named parameters (mass kg, inertia about the centre of mass kg·m²)."""
+MINIMUM_MASS = 1e-12
+"""kg: the mass of a body that has none in gtau's model (a carriage without ``ma_i``, the
+turning body and the rod of a telescopic link): MuJoCo refuses moving bodies without mass."""
+MINIMUM_INERTIA = 1e-12
+"""kg·m²: the rotational inertia of such a body and of a carriage (MuJoCo refuses zero)."""
+
+
+# -- numbers and rotations ------------------------------------------------------------------------
+def _num(*values: float) -> str:
+    """Numbers as MJCF text: ``repr`` of each float (round-trips exactly)."""
+    return " ".join(repr(float(v)) for v in values)
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def platform_rotation(rx: float, rz: float, ry: float) -> np.ndarray:
+    """R = Rx(rX)·Rz(rZ)·Ry(rY) (the platform's rotation, platform frame -> world)."""
+    return _rot_x(rx) @ _rot_z(rz) @ _rot_y(ry)
+
+
+def _quaternion(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
+    r = rotation
+    trace = np.trace(r)
+    candidates = [trace, r[0, 0], r[1, 1], r[2, 2]]
+    k = int(np.argmax(candidates))
+    if k == 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif k == 1:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif k == 2:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    quat = np.array(q)
+    quat /= np.linalg.norm(quat)
+    return -quat if quat[0] < 0 else quat
+
+
+def _rotation_of(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z) (normalized first)."""
+    w, x, y, z = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def platform_angles(rotation: np.ndarray) -> tuple[float, float, float]:
+    """(rX, rZ, rY) (rad) with ``rotation = Rx(rX)·Rz(rZ)·Ry(rY)`` (|rZ| < pi/2)."""
+    r = rotation
+    rz = math.atan2(-r[0, 1], math.hypot(r[1, 1], r[2, 1]))
+    rx = math.atan2(r[2, 1], r[1, 1])
+    ry = math.atan2(r[0, 2], r[0, 0])
+    return rx, rz, ry
+
+
+def _angle_rate_matrix(rx: float, rz: float) -> np.ndarray:
+    """E with ω (world) = E·(ṙX, ṙZ, ṙY) for R = Rx(rX)·Rz(rZ)·Ry(rY)."""
+    rot_x = _rot_x(rx)
+    return np.column_stack([[1.0, 0.0, 0.0], rot_x[:, 2], (rot_x @ _rot_z(rz))[:, 1]])
+
+
+# -- the model ------------------------------------------------------------------------------------
+def _parameters(model: GantryMachine, params) -> dict[str, float]:
+    """Every named parameter of ``model`` (nominal, overridden by ``params`` as everywhere in gtau)."""
+    return dict(zip(model.params, model.parameter_vector(params).tolist()))
+
+
+def _platform_inertial(p: dict[str, float]) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass kg, centre of mass (3,) m, inertia about it (3, 3) kg·m²) of the platform, platform
+    frame, from mp, the first moments mp·c and the inertia diag(Ipxx, Ipyy, Ipzz) about the TCP."""
+    mass = p["mp"]
+    moments = np.array([p["mpcx"], p["mpcy"], p["mpcz"]])
+    if not mass > 0:
+        raise ValueError(f"params: mp = {mass!r}: the platform's mass must be positive")
+    c = moments / mass
+    inertia = np.diag([p["Ipxx"], p["Ipyy"], p["Ipzz"]]) - mass * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
+    eigenvalues = np.linalg.eigvalsh(inertia)
+    if not eigenvalues.min() > 0:
+        raise ValueError(
+            "params: the platform's inertia about its centre of mass (Ip about the TCP minus the parallel-axis "
+            f"term of mpc/mp) is not positive definite: eigenvalues {eigenvalues.tolist()} kg·m^2"
+        )
+    return mass, c, inertia
+
+
+def _link_parameters(p: dict[str, float], name: str, body: str) -> tuple[float, tuple[float, float, float]]:
+    mass_name, *inertia_names = BODY_PARAMETERS[body]
+    mass, inertia = p[mass_name], tuple(p[n] for n in inertia_names)
+    if not mass > 0 or min(inertia) < 0:
+        raise ValueError(
+            f"params: link {name}: mass {mass_name} = {mass!r} must be positive and its inertia "
+            f"{dict(zip(inertia_names, inertia))} non-negative"
+        )
+    return mass, (inertia[0], inertia[1], inertia[2])
+
+
+def _sub(parent: ET.Element, tag: str, **attributes: str) -> ET.Element:
+    return ET.SubElement(parent, tag, {k.rstrip("_"): v for k, v in attributes.items()})
+
+
+_TINY = _num(MINIMUM_INERTIA, MINIMUM_INERTIA, MINIMUM_INERTIA)
+VISUAL = {"contype": "0", "conaffinity": "0", "group": "1"}
+
+
+def _visual(parent: ET.Element, geom_type: str, rgba: str, **attributes: str) -> ET.Element:
+    return _sub(parent, "geom", type=geom_type, rgba=rgba, mass="0", **VISUAL, **attributes)
+
+
+def _actuator_mass(p: dict[str, float], i: int) -> float:
+    mass = p.get(f"ma{i}", 0.0)
+    if mass < 0:
+        raise ValueError(f"params: ma{i} = {mass!r}: an actuator mass must not be negative")
+    return mass
+
+
+def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> ET.Element:
+    """The MJCF model of ``model`` (``Gantry3``/``Gantry5``) with its parameters (nominal, overridden
+    by ``params`` by name or as a full vector, as ``model.parameter_vector``), as an XML element
+    (see the module docstring). Bad parameters raise a one-line ValueError."""
+    p = _parameters(model, params)
+    geometry = model.link_geometry
+    gravity = float(model.manifest["geometry"]["gravity"])
+    telescopic = set(model.telescopic_links)
+    actuated = {link: 4 + k for k, link in enumerate(model.telescopic_links)}  # link -> actuator index
+    bounds = model.model["forward_kinematics"]["search_bounds"]
+    x_lo, x_hi = float(bounds[0][0]), float(bounds[0][1])
+
+    root = ET.Element("mujoco", model=f"{model.machine} {model.geometry_name}")
+    _sub(root, "compiler", angle="radian", inertiafromgeom="false", autolimits="true")
+    option = _sub(
+        root,
+        "option",
+        timestep=_num(TIMESTEP),
+        integrator="implicitfast",
+        solver="Newton",
+        iterations="100",
+        tolerance="1e-12",
+        ls_iterations="50",
+        jacobian="dense",
+        gravity=_num(0.0, 0.0, -gravity),
+    )
+    del option
+    visual = _sub(root, "visual")
+    _sub(visual, "global", offwidth="1280", offheight="960")
+    _sub(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.5 0.5 0.5")
+    default = _sub(root, "default")
+    _sub(default, "equality", solref=_num(*EQUALITY_SOLREF), solimp=_num(*EQUALITY_SOLIMP))
+
+    mass, c, inertia = _platform_inertial(p)
+    joints = {name: np.array(link.platform, dtype=float) for name, link in geometry.items()}
+    hull = [v + dz for v in joints.values() for dz in (np.array([0, 0, 0.005]), np.array([0, 0, -0.005]))]
+    asset = _sub(root, "asset")
+    _sub(asset, "mesh", name="platform", vertex=_num(*np.concatenate(hull)))
+    _sub(
+        asset,
+        "texture",
+        name="grid",
+        type="2d",
+        builtin="checker",
+        width="512",
+        height="512",
+        rgb1="0.82 0.84 0.86",
+        rgb2="0.7 0.72 0.75",
+    )
+    _sub(
+        asset,
+        "texture",
+        name="sky",
+        type="skybox",
+        builtin="gradient",
+        width="512",
+        height="512",
+        rgb1="0.9 0.93 0.97",
+        rgb2="0.6 0.65 0.7",
+    )
+    _sub(asset, "material", name="grid", texture="grid", texrepeat="8 8")
+
+    world = _sub(root, "worldbody")
+    _sub(world, "light", name="sun", pos=_num(0.5 * (x_lo + x_hi), 0.3, 4.0), dir="0 0 -1", directional="true")
+    _visual(world, "plane", "1 1 1 1", name="floor", size="3 3 0.05", material="grid")
+    centre = np.array([0.5 * (x_lo + x_hi), 0.3, 0.9])
+    _sub(
+        world,
+        "camera",
+        name="overview",
+        mode="targetbodycom",
+        target="platform",
+        pos=_num(*(centre + [2.2, -3.4, 1.6])),
+    )
+    tracks = sorted({link.track for link in geometry.values()})
+    for track in tracks:
+        names = [n for n, link in geometry.items() if link.track == track]
+        y, z = np.mean([geometry[n].carriage for n in names], axis=0)
+        _visual(
+            world,
+            "box",
+            "0.35 0.35 0.38 1",
+            name=f"track{track}",
+            pos=_num(0.5 * (x_lo + x_hi), y, z),
+            size=_num(0.5 * (x_hi - x_lo), 0.03, 0.03),
+        )
+    for track in tracks:
+        ma = _actuator_mass(p, track)
+        carriage = _sub(world, "body", name=f"carriage{track}", pos="0 0 0")
+        _sub(carriage, "inertial", pos="0 0 0", mass=_num(max(ma, MINIMUM_MASS)), diaginertia=_TINY)
+        _sub(carriage, "joint", name=f"q{track}", type="slide", axis="1 0 0", damping="0")
+        names = [n for n, link in geometry.items() if link.track == track]
+        ys = [geometry[n].carriage[0] for n in names]
+        zs = [geometry[n].carriage[1] for n in names]
+        _visual(
+            carriage,
+            "box",
+            "0.15 0.15 0.18 1",
+            name=f"carriage{track}",
+            pos=_num(0.0, 0.5 * (min(ys) + max(ys)), 0.5 * (min(zs) + max(zs))),
+            size=_num(0.07, 0.5 * (max(ys) - min(ys)) + 0.05, 0.5 * (max(zs) - min(zs)) + 0.05),
+        )
+        for name in names:
+            link = geometry[name]
+            length = float(link.length)
+            m, (ixx, iyy, izz) = _link_parameters(p, name, link.body)
+            body = _sub(carriage, "body", name=name, pos=_num(0.0, *link.carriage))
+            _sub(body, "joint", name=f"{name}_theta", type="hinge", axis="1 0 0")
+            _sub(body, "joint", name=f"{name}_phi", type="hinge", axis="0 1 0")
+            if name in telescopic:  # tube, rod and centre body (module docstring)
+                index = actuated[name]
+                alpha, gamma = 0.5 * (1.0 - TELESCOPIC_CENTRE), TELESCOPIC_CENTRE
+                part = _num(alpha * ixx, alpha * iyy, alpha * izz)
+                _sub(body, "inertial", pos=_num(0, 0, 0.5 * length), mass=_num(alpha * m), diaginertia=part)
+                _visual(
+                    body,
+                    "capsule",
+                    "0.2 0.45 0.75 1",
+                    name=f"{name}_tube",
+                    size="0.025",
+                    fromto=_num(0, 0, 0, 0, 0, 0.55 * length),
+                )
+                rod = _sub(body, "body", name=f"{name}_rod", pos="0 0 0")
+                armature = _actuator_mass(p, index) - 0.5 * alpha * m
+                _sub(rod, "joint", name=f"q{index}", type="slide", axis="0 0 1", armature=_num(armature))
+                _sub(rod, "inertial", pos=_num(0, 0, -0.5 * length), mass=_num(alpha * m), diaginertia=part)
+                _visual(
+                    rod,
+                    "capsule",
+                    "0.55 0.7 0.85 1",
+                    name=f"{name}_rod",
+                    size="0.014",
+                    fromto=_num(0, 0, -0.55 * length, 0, 0, 0),
+                )
+                _sub(rod, "site", name=f"{name}_end", pos="0 0 0", size="0.015")
+                centre_body = _sub(rod, "body", name=f"{name}_centre", pos="0 0 0")
+                _sub(centre_body, "joint", name=f"{name}_half", type="slide", axis="0 0 1")
+                _sub(
+                    centre_body,
+                    "inertial",
+                    pos="0 0 0",
+                    mass=_num(gamma * m),
+                    diaginertia=_num(gamma * ixx, gamma * iyy, gamma * izz),
+                )
+            else:
+                _sub(body, "inertial", pos=_num(0, 0, 0.5 * length), mass=_num(m), diaginertia=_num(ixx, iyy, izz))
+                _visual(
+                    body,
+                    "capsule",
+                    "0.2 0.45 0.75 1",
+                    name=f"{name}_link",
+                    size="0.02",
+                    fromto=_num(0, 0, 0, 0, 0, length),
+                )
+                _sub(body, "site", name=f"{name}_end", pos=_num(0, 0, length), size="0.015")
+
+    platform = _sub(world, "body", name="platform", pos=_num(*centre))
+    _sub(platform, "freejoint", name="platform")
+    values = inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    _sub(platform, "inertial", pos=_num(*c), mass=_num(mass), fullinertia=_num(*values))
+    _visual(platform, "mesh", "0.95 0.55 0.15 0.85", name="platform", mesh="platform")
+    _sub(platform, "site", name="tcp", pos="0 0 0", size="0.02", rgba="0.85 0.1 0.1 1")
+    for name, b in joints.items():
+        _sub(platform, "site", name=f"{name}_joint", pos=_num(*b), size="0.012")
+
+    equality = _sub(root, "equality")
+    for copy in range(LOOP_COPIES):
+        for name in geometry:
+            _sub(equality, "connect", name=f"loop_{name}{copy + 1}", site1=f"{name}_end", site2=f"{name}_joint")
+    for copy in range(LOOP_COPIES):
+        for name in model.telescopic_links:
+            _sub(
+                equality,
+                "joint",
+                name=f"half_{name}{copy + 1}",
+                joint1=f"{name}_half",
+                joint2=f"q{actuated[name]}",
+                polycoef="0 -0.5 0 0 0",
+            )
+    actuator = _sub(root, "actuator")
+    for i in range(1, model.dof + 1):
+        _sub(actuator, "motor", name=f"q{i}", joint=f"q{i}", gear="1", ctrllimited="false")
+    ET.indent(root)
+    return root
+
+
+def mjcf_string(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> str:
+    """The MJCF text of ``mjcf_element(model, params)``."""
+    return ET.tostring(mjcf_element(model, params), encoding="unicode") + "\n"
+
+
+def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> Any:
+    """The exported model compiled by MuJoCo: a ``mujoco.MjModel``. A model MuJoCo refuses (e.g.
+    link inertias violating the triangle inequality) raises a one-line ValueError."""
+    import mujoco  # type: ignore[import-untyped,import-not-found,unused-ignore]
+
+    text = mjcf_string(model, params)
+    try:
+        return mujoco.MjModel.from_xml_string(text)
+    except (ValueError, mujoco.FatalError) as err:
+        reason = " ".join(str(err).split())
+        raise ValueError(f"params: MuJoCo refuses the exported model: {reason}") from None
+
+
+def mjcf(
+    model: GantryMachine, path: str | os.PathLike, params: Mapping[str, float] | Sequence[float] | None = None
+) -> Path:
+    """Write the MJCF model of ``model`` (see the module docstring) to ``path`` atomically
+    (``tables.atomic_write``) after MuJoCo has compiled it; returns the path. ``params``
+    overrides the nominal parameters by name (``model.params``: mp, ..., ma1..man) or gives all."""
+    text = mjcf_string(model, params)
+    load(model, params)  # refused models are not written
+    return atomic_write(Path(path), lambda stream: stream.write(text.encode("utf-8")))
+
+
+# -- state ----------------------------------------------------------------------------------------
+def _layout(model: GantryMachine) -> list[tuple[str, str]]:
+    """(joint name, type) in MuJoCo's order (the bodies' depth-first order of ``mjcf_element``)."""
+    out = []
+    geometry = model.link_geometry
+    for track in sorted({link.track for link in geometry.values()}):
+        out.append((f"q{track}", "slide"))
+        for name, link in geometry.items():
+            if link.track != track:
+                continue
+            out += [(f"{name}_theta", "hinge"), (f"{name}_phi", "hinge")]
+            if name in model.telescopic_links:
+                out += [(f"q{4 + model.telescopic_links.index(name)}", "slide"), (f"{name}_half", "slide")]
+    out.append(("platform", "free"))
+    return out
+
+
+def joint_names(model: GantryMachine) -> tuple[str, ...]:
+    """The exported model's joints in qpos/qvel order (the platform's free joint last: 7 qpos, 6 qvel)."""
+    return tuple(name for name, _ in _layout(model))
+
+
+def _state(model: GantryMachine, x, xd) -> tuple[np.ndarray, np.ndarray]:
+    from gtau_runtime.machine import _as_samples
+
+    x, single = _as_samples("x", x, model.dof)
+    xd, single_xd = _as_samples("xd", xd, model.dof)
+    if not (single and single_xd):
+        raise ValueError(f"x, xd: expected one state, each of shape ({model.dof},), got {x.shape} and {xd.shape}")
+    return x[0], xd[0]
+
+
+def mjcf_state(model: GantryMachine, x, xd) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) of the exported model at the task-space state x (n,) (m, rad), xd (n,)
+    (m/s, rad/s): carriages and telescopic lengths q and q̇ = (dq/dx)·ẋ from gtau's inverse
+    kinematics and Jacobians, the passive angles (phi, theta) of every link from the inverse
+    kinematics and their rates from the links' direction rates, the platform's position (TCP),
+    quaternion of R = Rx(rX)·Rz(rZ)·Ry(rY), linear velocity (world) and angular velocity
+    (platform frame, as MuJoCo's free joint). Order: ``joint_names(model)``."""
+    x, xd = _state(model, x, xd)
+    ik = model.inverse_kinematics(x, full=True)
+    jac = model.jacobians(x)
+    qd = jac.inverse_robot @ xd
+    ryd = float(jac.ry_gradient @ xd)
+    angles = dict(zip(model.platform_angles, x[3:]))
+    rx, rz = angles.get("rX", 0.0), angles.get("rZ", 0.0)
+    rxd, rzd = (dict(zip(model.platform_angles, xd[3:])).get(a, 0.0) for a in ("rX", "rZ"))
+    rotation = platform_rotation(rx, rz, float(ik.rY))
+    omega = _angle_rate_matrix(rx, rz) @ np.array([rxd, rzd, ryd])
+    values: dict[str, tuple[list[float], list[float]]] = {}
+    for i in range(model.dof):
+        values[f"q{i + 1}"] = ([float(ik.q[i])], [float(qd[i])])
+    for k, (name, link) in enumerate(model.link_geometry.items()):
+        a = np.array([ik.q[link.track - 1], *link.carriage])
+        b = rotation @ np.asarray(link.platform, dtype=float)
+        p = x[:3] + b
+        ad = np.array([qd[link.track - 1], 0.0, 0.0])
+        pd = xd[:3] + np.cross(omega, b)
+        length = float(np.linalg.norm(p - a))
+        u = (p - a) / length
+        ud = (pd - ad - float(np.dot(u, pd - ad)) * u) / length
+        phi, theta = float(ik.phi[k]), float(ik.theta[k])
+        phid = ud[0] / math.cos(phi)
+        thetad = (u[1] * ud[2] - u[2] * ud[1]) / (u[1] ** 2 + u[2] ** 2)
+        values[f"{name}_theta"] = ([theta], [thetad])
+        values[f"{name}_phi"] = ([phi], [phid])
+        if name in model.telescopic_links:
+            i = 4 + model.telescopic_links.index(name)
+            values[f"{name}_half"] = ([-0.5 * values[f"q{i}"][0][0]], [-0.5 * values[f"q{i}"][1][0]])
+    values["platform"] = (
+        [*x[:3].tolist(), *_quaternion(rotation).tolist()],
+        [*xd[:3].tolist(), *(rotation.T @ omega).tolist()],
+    )
+    names = joint_names(model)
+    qpos = np.array([v for name in names for v in values[name][0]])
+    qvel = np.array([v for name in names for v in values[name][1]])
+    return qpos, qvel
+
+
+def _platform_slices(model: GantryMachine) -> tuple[int, int]:
+    """(qpos index, qvel index) of the platform's free joint."""
+    layout = _layout(model)
+    sizes = {"slide": (1, 1), "hinge": (1, 1), "free": (7, 6)}
+    return sum(sizes[kind][0] for _, kind in layout[:-1]), sum(sizes[kind][1] for _, kind in layout[:-1])
+
+
+def task_state(model: GantryMachine, qpos, qvel) -> tuple[np.ndarray, np.ndarray]:
+    """The task-space state (x (n,) m, rad; ẋ (n,) m/s, rad/s) of the exported model's state:
+    the platform's TCP position and velocity, and on the 5-DOF machine (rX, rZ) of its rotation
+    R = Rx(rX)·Rz(rZ)·Ry(rY) and their rates."""
+    i, j = _platform_slices(model)
+    qpos, qvel = np.asarray(qpos, dtype=float), np.asarray(qvel, dtype=float)
+    rotation = _rotation_of(qpos[i + 3 : i + 7])
+    rx, rz, _ = platform_angles(rotation)
+    rates = np.linalg.solve(_angle_rate_matrix(rx, rz), rotation @ qvel[j + 3 : j + 6])
+    x = np.array([*qpos[i : i + 3], rx, rz])
+    xd = np.array([*qvel[j : j + 3], rates[0], rates[1]])
+    return x[: model.dof], xd[: model.dof]
+
+
+def task_acceleration(model: GantryMachine, qpos, qvel, qacc) -> np.ndarray:
+    """ẍ (n,) in m/s², rad/s² of the exported model's acceleration ``qacc`` (MuJoCo's
+    ``data.qacc``) at its state: the TCP's acceleration (the free joint's linear part, world
+    frame) and on the 5-DOF machine (r̈X, r̈Z) from the angular acceleration α = R·ω̇_b:
+    r̈ = E⁻¹·(α − Ė·ṙ) with ω = E·(ṙX, ṙZ, ṙY)."""
+    i, j = _platform_slices(model)
+    qpos, qvel, qacc = (np.asarray(v, dtype=float) for v in (qpos, qvel, qacc))
+    rotation = _rotation_of(qpos[i + 3 : i + 7])
+    rx, rz, _ = platform_angles(rotation)
+    e = _angle_rate_matrix(rx, rz)
+    rxd, rzd, ryd = np.linalg.solve(e, rotation @ qvel[j + 3 : j + 6])
+    alpha = rotation @ qacc[j + 3 : j + 6]
+    omega_xz = rxd * e[:, 0] + rzd * e[:, 1]
+    e_dot_rate = rzd * np.cross(rxd * e[:, 0], e[:, 1]) + ryd * np.cross(omega_xz, e[:, 2])
+    angular = np.linalg.solve(e, alpha - e_dot_rate)
+    return np.array([*qacc[j : j + 3], angular[0], angular[1]])[: model.dof]
+
+
+# -- picture --------------------------------------------------------------------------------------
+def _png(image: np.ndarray) -> bytes:
+    """An (H, W, 3) uint8 RGB image as PNG bytes (zlib, no further dependency)."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    height, width, _ = image.shape
+    rows = b"".join(b"\x00" + image[r].tobytes() for r in range(height))
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows, 6)) + chunk(b"IEND", b"")
+
+
+def render(model: GantryMachine, x=None, params=None, width: int = 960, height: int = 720) -> np.ndarray:
+    """An (height, width, 3) uint8 picture of the exported machine at pose ``x`` (default the
+    workspace centre) from the camera ``overview``, by MuJoCo's offscreen renderer. Needs an
+    offscreen OpenGL context: ``MUJOCO_GL=egl`` (defaulted here) or ``osmesa``, set before mujoco
+    is first imported; without one MuJoCo's error is raised as a one-line RuntimeError."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco  # type: ignore[import-untyped,import-not-found,unused-ignore]
+
+    if x is None:
+        x = np.array([0.5 * (lo + hi) for lo, hi in (model.workspace[a] for a in model.axes)])
+    mj_model = load(model, params)
+    data = mujoco.MjData(mj_model)
+    data.qpos[:], data.qvel[:] = mjcf_state(model, x, np.zeros(model.dof))
+    mujoco.mj_forward(mj_model, data)
+    try:
+        renderer = mujoco.Renderer(mj_model, height, width)
+    except Exception as err:  # no OpenGL context: MuJoCo's reason, on one line
+        reason = " ".join(str(err).split())
+        raise RuntimeError(
+            f"picture: no offscreen OpenGL (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {reason}"
+        ) from None
+    try:
+        renderer.update_scene(data, camera="overview")
+        return np.array(renderer.render(), dtype=np.uint8)
+    finally:
+        renderer.close()
+
+
+def picture(
+    model: GantryMachine, path: str | os.PathLike, x=None, params=None, width: int = 960, height: int = 720
+) -> Path:
+    """Render the exported machine (``render``) and write it to ``path`` as PNG, atomically."""
+    if Path(path).suffix.lower() != ".png":
+        raise ValueError(f"{path}: expected a .png file name")
+    image = render(model, x, params, width, height)
+    return atomic_write(Path(path), lambda stream: stream.write(_png(image)))
