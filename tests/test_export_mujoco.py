@@ -266,3 +266,19 @@ def test_cli(tmp_path: Path):
     result = _gtau("export", "mjcf", "-o", str(tmp_path / "missing" / "m.xml"))
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
     assert "does not exist" in result.stderr
+
+
+def test_missing_mujoco_names_the_extra(monkeypatch, capsys, tmp_path):
+    """Without mujoco the module and the command name ``gtau[mujoco]`` (one line, exit 2)."""
+    from gtau_runtime import cli
+    from gtau_runtime._extras import MissingExtra
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # find_spec: not installed
+    monkeypatch.delitem(sys.modules, "gtau_runtime.export")  # imported again, as if first
+    monkeypatch.delattr(gt, "export", raising=False)
+    with pytest.raises(MissingExtra, match=r"needs mujoco, which is not installed: pip install 'gtau\[mujoco\]'"):
+        import gtau_runtime.export  # noqa: F401
+    code = cli.main(["export", "mjcf", "-o", str(tmp_path / "machine.xml")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "pip install 'gtau[mujoco]'" in err
+    assert not list(tmp_path.iterdir())

@@ -312,7 +312,16 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
 
     world = _sub(root, "worldbody")
     _sub(world, "light", name="sun", pos=_num(0.5 * (x_lo + x_hi), 0.3, 4.0), dir="0 0 -1", directional="true")
-    _visual(world, "plane", "1 1 1 1", name="floor", size="3 3 0.05", material="grid")
+    floor = min(link.carriage[1] for link in geometry.values()) - 0.1
+    _visual(
+        world,
+        "plane",
+        "1 1 1 1",
+        name="floor",
+        pos=_num(0.5 * (x_lo + x_hi), 0.3, floor),
+        size="3 3 0.05",
+        material="grid",
+    )
     centre = np.array([0.5 * (x_lo + x_hi), 0.3, 0.9])
     _sub(
         world,
