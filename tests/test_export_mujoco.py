@@ -123,6 +123,31 @@ def test_acceleration_matches_inverse_dynamics(exported):
     assert worst_angular <= ACCELERATION_TOLERANCE
 
 
+@pytest.mark.parametrize("name", ["gantry3", "gantry5"])
+def test_parameters_carry_over(name):
+    """Actuator masses (carriages; the telescopic slides' armature), a platform centre of mass off
+    the TCP and other masses: MuJoCo still accelerates as gtau's inverse dynamics commands."""
+    machine = CLASSES[name]()
+    params = {f"ma{i}": 1.0 + i for i in range(1, machine.dof + 1)}
+    params.update({"mp": 9.0, "mpcx": 0.05, "mpcy": -0.03, "mpcz": 0.02, "ml": 5.0, "mt": 8.0, "Ipzz": 0.07})
+    mj_model = export.load(machine, params)
+    x, xd, xdd = random_motion(machine, 30, seed=5)
+    tau = machine.inverse_dynamics(x, xd, xdd, params=params)
+    hold = machine.gravity(x, params=params, space="actuator")
+    for k in range(len(x)):
+        data = _at(machine, mj_model, x[k], xd[k], tau[k])
+        got = export.task_acceleration(machine, data.qpos, data.qvel, data.qacc)
+        assert np.linalg.norm(got[:3] - xdd[k, :3]) <= ACCELERATION_TOLERANCE * np.linalg.norm(xdd[k, :3])
+        if machine.dof == 5:
+            assert np.linalg.norm(got[3:] - xdd[k, 3:]) <= ACCELERATION_TOLERANCE * np.linalg.norm(xdd[k, 3:])
+        data = _at(machine, mj_model, x[k], np.zeros(machine.dof), hold[k])
+        assert np.linalg.norm(data.qacc[-6:-3]) <= GRAVITY_HOLD
+    p = {**machine.params, **params}
+    links = {"long": "ml", "short": "ms", "telescopic": "mt"}
+    carried = p["mp"] + sum(p[links[link.body]] for link in machine.link_geometry.values())
+    assert mj_model.body_mass.sum() == pytest.approx(carried + params["ma1"] + params["ma2"] + params["ma3"])
+
+
 def test_gravity_compensation_holds(exported):
     machine, mj_model = exported
     x, _, _ = random_motion(machine, SAMPLES, seed=1)

@@ -322,14 +322,16 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
         size="3 3 0.05",
         material="grid",
     )
-    centre = np.array([0.5 * (x_lo + x_hi), 0.3, 0.9])
+    carriages = np.array([link.carriage for link in geometry.values()])  # (Y, Z) of the joints
+    centre = np.array([0.5 * (x_lo + x_hi), *carriages.mean(axis=0)])
+    size = max(x_hi - x_lo, *np.ptp(carriages, axis=0))
     _sub(
         world,
         "camera",
         name="overview",
         mode="targetbodycom",
         target="platform",
-        pos=_num(*(centre + [2.2, -3.4, 1.6])),
+        pos=_num(*(centre + size * np.array([0.73, -1.13, 0.53]))),
     )
     tracks = sorted({link.track for link in geometry.values()})
     for track in tracks:
@@ -448,17 +450,21 @@ def mjcf_string(model: GantryMachine, params: Mapping[str, float] | Sequence[flo
     return ET.tostring(mjcf_element(model, params), encoding="unicode") + "\n"
 
 
-def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> Any:
-    """The exported model compiled by MuJoCo: a ``mujoco.MjModel``. A model MuJoCo refuses (e.g.
-    link inertias violating the triangle inequality) raises a one-line ValueError."""
+def _compile(text: str) -> Any:
+    """``mujoco.MjModel`` of MJCF text; MuJoCo's refusal as a one-line ValueError."""
     import mujoco  # type: ignore[import-untyped,import-not-found,unused-ignore]
 
-    text = mjcf_string(model, params)
     try:
         return mujoco.MjModel.from_xml_string(text)
     except (ValueError, mujoco.FatalError) as err:
         reason = " ".join(str(err).split())
         raise ValueError(f"params: MuJoCo refuses the exported model: {reason}") from None
+
+
+def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> Any:
+    """The exported model compiled by MuJoCo: a ``mujoco.MjModel``. A model MuJoCo refuses (e.g.
+    link inertias violating the triangle inequality) raises a one-line ValueError."""
+    return _compile(mjcf_string(model, params))
 
 
 def mjcf(
@@ -468,7 +474,7 @@ def mjcf(
     (``tables.atomic_write``) after MuJoCo has compiled it; returns the path. ``params``
     overrides the nominal parameters by name (``model.params``: mp, ..., ma1..man) or gives all."""
     text = mjcf_string(model, params)
-    load(model, params)  # refused models are not written
+    _compile(text)  # refused models are not written
     return atomic_write(Path(path), lambda stream: stream.write(text.encode("utf-8")))
 
 
@@ -603,6 +609,12 @@ def _png(image: np.ndarray) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows, 6)) + chunk(b"IEND", b"")
 
 
+def _pixels(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 16 <= value <= 8192:
+        raise ValueError(f"{name}: expected a number of pixels from 16 to 8192, got {value!r}")
+    return int(value)
+
+
 def render(model: GantryMachine, x=None, params=None, width: int = 960, height: int = 720) -> np.ndarray:
     """An (height, width, 3) uint8 picture of the exported machine at pose ``x`` (default the
     workspace centre) from the camera ``overview``, by MuJoCo's offscreen renderer. Needs an
@@ -613,7 +625,10 @@ def render(model: GantryMachine, x=None, params=None, width: int = 960, height: 
 
     if x is None:
         x = np.array([0.5 * (lo + hi) for lo, hi in (model.workspace[a] for a in model.axes)])
+    width, height = _pixels("width", width), _pixels("height", height)
     mj_model = load(model, params)
+    mj_model.vis.global_.offwidth = max(width, mj_model.vis.global_.offwidth)
+    mj_model.vis.global_.offheight = max(height, mj_model.vis.global_.offheight)
     data = mujoco.MjData(mj_model)
     data.qpos[:], data.qvel[:] = mjcf_state(model, x, np.zeros(model.dof))
     mujoco.mj_forward(mj_model, data)
