@@ -81,6 +81,14 @@ def test_model_structure(exported):
     links = {"long": "ml", "short": "ms", "telescopic": "mt"}
     expected = p["mp"] + sum(p[links[link.body]] for link in machine.link_geometry.values())
     assert abs(mj_model.body_mass.sum() - expected) < 1e-9
+    # the telescopic slides' armature may be negative (module docstring): the inertia matrix stays
+    # positive definite
+    x, _, _ = random_motion(machine, 5, seed=4)
+    for pose in x:
+        data = _at(machine, mj_model, pose, np.zeros(machine.dof))
+        inertia = np.zeros((mj_model.nv, mj_model.nv))
+        mujoco.mj_fullM(mj_model, data, inertia)
+        assert np.linalg.eigvalsh(inertia).min() > 1e-3
 
 
 def test_loops_close_at_mjcf_state(exported):
@@ -291,6 +299,15 @@ def test_cli(tmp_path: Path):
     result = _gtau("export", "mjcf", "-o", str(tmp_path / "missing" / "m.xml"))
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
     assert "does not exist" in result.stderr
+    picture = tmp_path / "machine.png"
+    result = _gtau(
+        "export", "picture", "--pose", "1.0", "0.3", "1.0", "--width", "64", "--height", "48", "-o", str(picture)
+    )
+    assert result.returncode == 0 or "no offscreen OpenGL" in result.stderr, result.stderr
+    result = _gtau("export", "picture", "--pose", "1.0", "0.3", "-o", str(picture))
+    assert result.returncode == 2 and "--pose needs 3 numbers" in result.stderr
+    result = _gtau("export", "mjcf", "--pose", "1.0", "-o", str(out))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
 
 
 def test_missing_mujoco_names_the_extra(monkeypatch, capsys, tmp_path):

@@ -36,15 +36,17 @@ The model (SI units, world frame of gtau: X along the tracks, Z up, gravity alon
   energy and every velocity coupling are then exactly the named model's; what is left is an
   extra inertia α·m·(L - L0)²/2 about the link's transverse axes (≤ 3e-3 kg·m², |L - L0| < 0.05 m
   in the workspace) and the Coriolis terms of its change with L. Its consequence, measured at
-  100 random states: angular accelerations of the 5-DOF platform within ~1 %, the TCP's within
-  0.04 % (the 3-DOF machine has no telescopic link: its telescopic-type links B, D are rigid, of
+  100 random states: angular accelerations of the 5-DOF platform within 1.1 %, the TCP's within
+  0.05 % (the 3-DOF machine has no telescopic link: its telescopic-type links B, D are rigid, of
   their geometry length);
 * the platform a free body ``platform`` whose frame is the TCP frame (origin at the TCP,
   rotation ``R = Rx(rX)·Rz(rZ)·Ry(rY)``): mass ``mp``, centre of mass ``c = (mpcx, mpcy,
   mpcz)/mp`` and the inertia about it ``diag(Ipxx, Ipyy, Ipzz) - mp·(|c|²·1 - c·cᵀ)`` (parallel
   axes, platform frame); a site ``tcp`` at its origin and a site ``{k}_joint`` at each joint b_k;
-* six ``connect`` equalities (site ``{k}_end`` of the link = site ``{k}_joint`` of the
-  platform) closing the loops; motors ``q1 .. qn`` (gear 1, N, ``ctrllimited="false"``);
+* six ``connect`` equalities ``loop_{k}{copy}`` (site ``{k}_end`` of the link = site
+  ``{k}_joint`` of the platform) closing the loops, and on the 5-DOF machine the joint
+  equalities ``half_{k}{copy}``, each written ``LOOP_COPIES`` times (below); motors
+  ``q1 .. qn`` (gear 1, N, ``ctrllimited="false"``);
 * visual geoms only (``contype = conaffinity = 0``, group 1): tracks, carriages, link capsules,
   the platform (the convex hull of its joints), a floor; a camera ``overview``.
 
@@ -59,12 +61,15 @@ written ``LOOP_COPIES`` (8) times: k identical rows are k times stiffer (measure
 3, 4, 8: the gravity-hold error falls as 1/k). ``diagexact`` made it worse (3x), ``noslip`` acts
 on friction only (there are no contacts). Measured: at ``mjcf_state`` the loops close to
 round-off (1e-15 m); ``mj_forward`` under gtau's inverse-dynamics forces gives the commanded TCP
-acceleration within 0.05 % (angles of the 5-DOF platform ~1 %, see above); gtau's gravity forces
+acceleration within 0.05 % (angles of the 5-DOF platform 1.1 %, see above); gtau's gravity forces
 hold the TCP to 4e-4 m/s²; in a 2 s computed-torque run the loops stay closed to 1e-6 m and the
-tracking error is gtau's simulator's within a few %.
+rms tracking error is gtau's simulator's within 6 % (3-DOF; 0.3 % on the 5-DOF machine).
 
 Bodies that have no mass in gtau's model (a carriage without ``ma_i``) get ``MINIMUM_MASS``
 (1e-12 kg) and ``MINIMUM_INERTIA`` (1e-12 kg·m²): MuJoCo refuses moving bodies without them.
+Parameters MuJoCo refuses (zero link inertias, principal moments violating the triangle
+inequality, a platform whose inertia about its centre of mass is not positive definite) are a
+one-line ValueError naming ``params``; nothing is written then.
 
 The picture needs an offscreen OpenGL context: set ``MUJOCO_GL=egl`` (or ``osmesa``) before
 mujoco is first imported (``picture`` and ``gtau export picture`` default it to ``egl``).
