@@ -109,7 +109,6 @@ EQUALITY_SOLREF = (0.001, 1.0)
 """(time constant s, damping ratio) of every equality constraint."""
 EQUALITY_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 """MuJoCo's impedance (dmin, dmax, width, midpoint, power) of every equality constraint."""
-LINKS = ("A", "B", "C", "D", "E", "F")
 BODY_PARAMETERS = {
     "long": ("ml", "Ilxx", "Ilyy", "Ilzz"),
     "short": ("ms", "Isxx", "Isyy", "Iszz"),
@@ -117,10 +116,10 @@ BODY_PARAMETERS = {
 }
 """Link body type -> its named parameters (mass kg, inertia about the centre of mass kg·m²)."""
 MINIMUM_MASS = 1e-12
-"""kg: the mass of a body that has none in gtau's model (a carriage without ``ma_i``, the
-turning body and the rod of a telescopic link): MuJoCo refuses moving bodies without mass."""
+"""kg: the mass of a body that has none in gtau's model (a carriage without ``ma_i``): MuJoCo
+refuses moving bodies without mass."""
 MINIMUM_INERTIA = 1e-12
-"""kg·m²: the rotational inertia of such a body and of a carriage (MuJoCo refuses zero)."""
+"""kg·m²: the rotational inertia of a carriage (it only slides; MuJoCo refuses zero)."""
 
 
 # -- numbers and rotations ------------------------------------------------------------------------
@@ -267,7 +266,7 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
 
     root = ET.Element("mujoco", model=f"{model.machine} {model.geometry_name}")
     _sub(root, "compiler", angle="radian", inertiafromgeom="false", autolimits="true")
-    option = _sub(
+    _sub(
         root,
         "option",
         timestep=_num(TIMESTEP),
@@ -279,7 +278,6 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
         jacobian="dense",
         gravity=_num(0.0, 0.0, -gravity),
     )
-    del option
     visual = _sub(root, "visual")
     _sub(visual, "global", offwidth="1280", offheight="960")
     _sub(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.5 0.5 0.5")
