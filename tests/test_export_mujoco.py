@@ -81,6 +81,11 @@ def test_model_structure(exported):
     links = {"long": "ml", "short": "ms", "telescopic": "mt"}
     expected = p["mp"] + sum(p[links[link.body]] for link in machine.link_geometry.values())
     assert abs(mj_model.body_mass.sum() - expected) < 1e-9
+    # the keyframe "home" is assembled
+    data = mujoco.MjData(mj_model)
+    mujoco.mj_resetDataKeyframe(mj_model, data, mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_KEY, "home"))
+    mujoco.mj_forward(mj_model, data)
+    assert _anchor_distance(mj_model, data) <= LOOP_TOLERANCE
     # the telescopic slides' armature may be negative (module docstring): the inertia matrix stays
     # positive definite
     x, _, _ = random_motion(machine, 5, seed=4)

@@ -48,7 +48,9 @@ The model (SI units, world frame of gtau: X along the tracks, Z up, gravity alon
   equalities ``half_{k}{copy}``, each written ``LOOP_COPIES`` times (below); motors
   ``q1 .. qn`` (gear 1, N, ``ctrllimited="false"``);
 * visual geoms only (``contype = conaffinity = 0``, group 1): tracks, carriages, link capsules,
-  the platform (the convex hull of its joints), a floor; a camera ``overview``.
+  the platform (the convex hull of its joints), a floor; a camera ``overview``;
+* a keyframe ``home``: the machine assembled at rest at the workspace centre (MuJoCo's qpos0,
+  all joints at zero, is not assembled: start from ``home`` or from ``mjcf_state``).
 
 Solver settings (measured in ``tests/test_export_mujoco.py``): ``timestep 0.0005`` s,
 ``integrator implicitfast``, ``solver Newton`` with ``tolerance 1e-12`` and up to 100
@@ -444,6 +446,10 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
     actuator = _sub(root, "actuator")
     for i in range(1, model.dof + 1):
         _sub(actuator, "motor", name=f"q{i}", joint=f"q{i}", gear="1", ctrllimited="false")
+    home = np.array([0.5 * (lo + hi) for lo, hi in (model.workspace[a] for a in model.axes)])
+    qpos, _ = mjcf_state(model, home, np.zeros(model.dof))
+    keyframe = _sub(root, "keyframe")
+    _sub(keyframe, "key", name="home", qpos=_num(*qpos))
     ET.indent(root)
     return root
 
