@@ -8,6 +8,7 @@ imported on first use, and a missing package is one line naming the extra to ins
     gtau[io]        pandas, pyarrow    CSV and Parquet tables (NPZ needs nothing more)
     gtau[plot]      matplotlib         gtau_runtime.plots, gtau plot
     gtau[dask]      dask, distributed  gtau_runtime.dask, --workers
+    gtau[mujoco]    mujoco             gtau_runtime.export, gtau export
     gtau[all]       all of the above
 """
 
@@ -21,6 +22,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "io": ("pandas", "pyarrow"),
     "plot": ("matplotlib",),
     "dask": ("dask", "distributed"),
+    "mujoco": ("mujoco",),
 }
 """Extra -> the modules it installs (what ``require`` looks for)."""
 
