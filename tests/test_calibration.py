@@ -295,3 +295,24 @@ def test_the_calibration_figure_shows_both_error_sets(case: Case) -> None:
     assert len(left.lines) == 2
     np.testing.assert_allclose(left.lines[1].get_ydata(), np.linalg.norm(case.result.errors_after, axis=1) * 1e6)
     assert len(right.lines) == 4
+
+
+def test_measured_orientations_make_the_platform_frame_identifiable() -> None:
+    """With the platform's angles measured too (the pose's rX, rY, rZ, 50 µrad noise), its frame
+    orientation is no longer a symmetry: three more combinations are identified, and the
+    prediction stays at the tracker noise. A parameter given in ``known`` is held at its value."""
+    model = gt.Gantry5()
+    truth = as_built(model)
+    data = measure(truth, 60, np.random.default_rng(2), noise=NOISE)
+    rng = np.random.default_rng(9)
+    angles = data.pose[:, 3:] + rng.normal(0.0, 50e-6, (data.pose.shape[0], 3))
+    held = {"A.length": truth.params["A.length"]}
+    positions = calibration.calibrate(model, data.readings, data.measured, known=held)
+    both = calibration.calibrate(model, data.readings, data.measured, orientation=angles, known=held)
+    base = len(both.identifiable) + len(both.unresolved)
+    assert base == len(positions.identifiable) + len(positions.unresolved) + 3
+    assert both.params["A.length"] == truth.params["A.length"] and "A.length" in both.held
+    validation = measure(truth, 40, np.random.default_rng(3), noise=NOISE)
+    assert rms(both.predict(validation.readings) - validation.tcp) <= TARGET
+    with pytest.raises(ValueError, match="orientation: 59 orientations for 60 readings"):
+        calibration.calibrate(model, data.readings, data.measured, orientation=angles[:-1])
