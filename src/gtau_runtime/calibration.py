@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gtau_runtime.identification.base import BaseParameters, base_parameters
+from gtau_runtime.machine import _as_samples
 
 if TYPE_CHECKING:
     from gtau_runtime.machine import GantryMachine
@@ -316,8 +317,6 @@ def _known_values(model: GantryMachine, known, track_directions: bool) -> dict[s
 
 
 def _measurements(model, q, x, orientation, sigma, orientation_sigma) -> Measurements:
-    from gtau_runtime.machine import _as_samples
-
     q, _ = _as_samples("q", q, model.dof)
     tcp, _ = _as_samples("x", x, 3)
     if tcp.shape[0] != q.shape[0]:
@@ -516,8 +515,6 @@ class CalibrationResult:
     def predict(self, q: npt.ArrayLike) -> np.ndarray:
         """TCP positions (N, 3) in m of the calibrated machine at encoder readings q (N, n) (or (3,)
         of one (n,)); a ValueError names a sample without a pose."""
-        from gtau_runtime.machine import _as_samples
-
         q, single = _as_samples("q", q, self.model.dof)
         pose, solved = solve_poses(self.model, q, self.parameter_vector())
         if not solved.all():
@@ -529,8 +526,6 @@ class CalibrationResult:
         """Encoder commands (N, n) that put the calibrated machine's TCP at task coordinates x (N, n)
         (the 5-DOF machine's rX, rZ included): Newton on the six constraints in the readings and
         the free angles, from the nominal closed form. A ValueError names an unreachable sample."""
-        from gtau_runtime.machine import _as_samples
-
         x, single = _as_samples("x", x, self.model.dof)
         readings, solved = solve_commands(self.model, x, self.parameter_vector())
         if not solved.all():
@@ -714,9 +709,7 @@ def design_poses(
         value = condition(trial)
         if value < best:
             chosen, best = trial, value
-    a = rows[chosen].reshape(-1, structure.rank)
-    scale = np.linalg.norm(a, axis=0)
-    covariance = np.linalg.pinv((a / scale).T @ (a / scale)) / np.outer(scale, scale) * noise**2
+    covariance = _covariance(rows[chosen].reshape(-1, structure.rank), list(range(structure.rank))) * noise**2
     expected = {names[free[k]]: float(s) for k, s in zip(structure.base, np.sqrt(np.diag(covariance)))}
     q_nominal = readings[chosen] + theta[offset_columns(model)]
     return PoseDesign(pool[chosen], q_nominal, float(best), expected, float(noise))
