@@ -56,14 +56,16 @@ def parameter_names(variant: MachineVariant) -> tuple[str, ...]:
 
 
 def nominal_parameters(geometry: Geometry, variant: MachineVariant) -> tuple[float, ...]:
-    """The calibration parameters of ``geometry``'s drawing (offsets and track angles zero)."""
+    """The calibration parameters of ``geometry``: its drawing, or its as-built values where the
+    file carries them (carriage offsets, encoder offsets, track angles; zero on a drawing)."""
     values = []
     for name in LINK_TRACKS:
         link = geometry.links[name]
-        values += [0.0, *map(float, link.carriage), *map(float, link.platform)]
+        values += [float(link.carriage_offset), *map(float, link.carriage), *map(float, link.platform)]
         if variant.length_actuator(name) is None:
             values.append(float(link.length))
-    values += [0.0] * (variant.dof + 2 * len(TRACKS))
+    values += [float(geometry.encoder_offset(i)) for i in range(variant.dof)]
+    values += [float(a) for t in TRACKS for a in geometry.track_angles[t - 1]]
     return tuple(values)
 
 

@@ -6,8 +6,10 @@ The unknown is the platform *pose* ``z = (X, Y, Z, [rX, rZ,] rY)``: the task coo
     r_k(z, q) = |TCP + R·b_k - a_k(q)|^2 - L_k^2 = 0,        a_k = (q[track_k], Y_k, Z_k),
 
 with L_B = q4 and L_D = q5 on the 5-DOF machine (eq. 4.1b, d); 4.1c's ``Y3c`` in the Z term is
-read as ``Z3c``. Stage ``constraint_residuals`` holds r (m^2), stage ``constraint_jacobian``
-dr/dz (m and m^2/rad), both exact and polynomial in the pose's cosines and sines.
+read as ``Z3c``. On an as-built geometry q is an encoder reading: a_k's X is ``q[track_k] +
+e_track + o_k`` (encoder offset, carriage_offset) and a telescopic length ``q + e``. Stage
+``constraint_residuals`` holds r (m^2), stage ``constraint_jacobian`` dr/dz (m and m^2/rad),
+both exact and polynomial in the pose's cosines and sines.
 
 The solver itself (damped Newton in the kernel, bounds of eq. 4.2–4.3, seeds, verification,
 the branch search and continuation) is template code; this module derives the constraint kernel
@@ -219,10 +221,12 @@ def constraint_kernel(geometry: Geometry, variant: MachineVariant) -> tuple[Kern
                 f"d_{name}",
                 sp.Matrix(pose[:3])
                 + rotation * sp.Matrix(link.platform)
-                - sp.Matrix([q[link.track - 1], *link.carriage]),
+                - sp.Matrix(
+                    [q[link.track - 1] + geometry.encoder_offset(link.track - 1) + link.carriage_offset, *link.carriage]
+                ),
             )
             actuator = variant.length_actuator(name)
-            length = link.length if actuator is None else q[actuator]
+            length = link.length if actuator is None else q[actuator] + geometry.encoder_offset(actuator)
             residuals.append(g.define(f"residual_{name}", d.dot(d) - length**2))
     with g.stage("constraint_jacobian"):
         tangents = [Tangent(f"d{p}", {leaf: sp.S.One}, f"_d{p}") for p, leaf in zip(pose_names, pose)]

@@ -200,9 +200,10 @@ def _geometry_entry(geometry: Geometry) -> dict:
                 "length": float(link.length),
                 "body": link.body,
             }
+            | ({"carriage_offset": float(link.carriage_offset)} if link.carriage_offset else {})
             for name, link in sorted(geometry.links.items())
         },
-    }
+    } | ({"encoder_offsets": [float(v) for v in geometry.encoder_offsets]} if any(geometry.encoder_offsets) else {})
 
 
 def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[str, str], dict]:

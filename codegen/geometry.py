@@ -9,6 +9,15 @@ them into the same constants.
 Frames: the world frame has X along the tracks, Z up (gravity along -Z). A link's carriage
 joint is ``(q[track], Y, Z)``; its platform joint is given in the TCP frame of the unrotated
 platform.
+
+As-built fields (optional, written by ``gtau calibrate``; all zero on a drawing):
+
+* ``links.<L>.carriage_offset``: the X of the link's carriage joint ahead of the carriage
+  position, m (the joint is at ``(s + carriage_offset, Y, Z)``, s the true carriage position);
+* ``[encoders] offset``: the encoder zeros of q1..q3 (or q1..q5), m: true carriage position (or
+  telescopic length) = reading + offset; the kernels take and return readings;
+* ``[tracks] yaw``, ``pitch``: the tracks' directions, rad (tracks 1..3). Only the calibration
+  model tilts a track; the generated kernels take every track along X and refuse others.
 """
 
 from __future__ import annotations
@@ -85,6 +94,8 @@ TOP_LEVEL_KEYS = {
     "inertial",
     "metadata",
     "description",
+    "encoders",
+    "tracks",
 }
 LEG_CONDITION = 1e4
 """Default ``[limits] leg_condition``: the largest condition number of a leg, 1/|u_x| with u_x the
@@ -102,6 +113,15 @@ at a singularity."""
 LIMITS = {"leg_condition": LEG_CONDITION, "robot_condition": ROBOT_CONDITION}
 """The optional ``[limits]`` fields and their defaults (each at least 10)."""
 LINK_KEYS = {"track", "carriage", "platform", "length", "body"}
+OPTIONAL_LINK_KEYS = {"carriage_offset"}
+MAX_CARRIAGE_OFFSET = 0.1
+"""Largest |carriage_offset| (m): an as-built joint sits near its drawing position."""
+MAX_ENCODER_OFFSET = 1.0
+"""Largest |[encoders] offset| (m)."""
+MAX_TRACK_ANGLE = 0.1
+"""Largest |[tracks] yaw|, |pitch| (rad): a track's direction a small angle off X."""
+ENCODERS = 5
+"""q1..q5: ``[encoders] offset`` lists 3 (carriages) or 5 (and the telescopic lengths) zeros."""
 
 
 class GeometryError(ValueError):
@@ -118,6 +138,8 @@ class Link:
     platform: tuple[sp.Rational, sp.Rational, sp.Rational]
     length: sp.Rational
     body: str
+    carriage_offset: sp.Rational = sp.S.Zero
+    """X of the carriage joint ahead of the true carriage position (as-built; m)."""
 
     @property
     def body_parameters(self) -> tuple[str, str, str, str]:
@@ -144,6 +166,23 @@ class Geometry:
     robot_condition: float = ROBOT_CONDITION
     """``[limits] robot_condition``: the largest robot-Jacobian condition number a kernel accepts
     (see ``ROBOT_CONDITION``)."""
+    encoder_offsets: tuple = (sp.S.Zero,) * ENCODERS
+    """``[encoders] offset`` of q1..q5 (m; zero where absent): true position = reading + offset."""
+    track_angles: tuple = ((sp.S.Zero, sp.S.Zero),) * 3
+    """``[tracks]`` (yaw, pitch) of tracks 1..3 (rad)."""
+
+    @property
+    def as_built(self) -> bool:
+        """Whether any as-built field is non-zero."""
+        return bool(
+            any(self.encoder_offsets)
+            or any(a for pair in self.track_angles for a in pair)
+            or any(link.carriage_offset for link in self.links.values())
+        )
+
+    def encoder_offset(self, actuator: int) -> sp.Rational:
+        """The encoder zero of actuator ``actuator`` (0-based): true position = reading + offset (m)."""
+        return self.encoder_offsets[actuator]
 
     @property
     def stem(self) -> str:
@@ -197,7 +236,7 @@ def _reject_unknown(table: dict, known: set, where: str) -> None:
 
 def _parse_link(name: str, data: dict) -> Link:
     where = f"links.{name}"
-    _reject_unknown(data, LINK_KEYS, where)
+    _reject_unknown(data, LINK_KEYS | OPTIONAL_LINK_KEYS, where)
     for key in sorted(LINK_KEYS):
         if key not in data:
             raise GeometryError(f"{where}: missing field '{key}'")
@@ -215,7 +254,43 @@ def _parse_link(name: str, data: dict) -> Link:
         platform=_vector(data["platform"], 3, f"{where}.platform"),
         length=_number(data["length"], f"{where}.length", positive=True),
         body=body,
+        carriage_offset=_bounded(data.get("carriage_offset", 0), MAX_CARRIAGE_OFFSET, f"{where}.carriage_offset", "m"),
     )
+
+
+def _bounded(value: object, bound: float, where: str, unit: str) -> sp.Rational:
+    """A number of magnitude at most ``bound`` (an as-built correction, not a new machine)."""
+    number = _number(value, where)
+    if abs(number) > sp.Rational(str(bound)):
+        raise GeometryError(f"{where}: {value} is too large for an as-built correction (at most {bound:g} {unit})")
+    return number
+
+
+def _as_built_tables(data: dict) -> tuple[tuple, tuple]:
+    """The optional ``[encoders]`` and ``[tracks]`` tables (see the module docstring): the
+    encoder offsets of q1..q5 and the (yaw, pitch) of tracks 1..3."""
+    encoder_offsets: tuple = (sp.S.Zero,) * ENCODERS
+    encoders = data.get("encoders", {})
+    if not isinstance(encoders, dict):
+        raise GeometryError("encoders: expected a table")
+    _reject_unknown(encoders, {"offset"}, "encoders")
+    if "offset" in encoders:
+        offsets = encoders["offset"]
+        if not isinstance(offsets, list) or len(offsets) not in (3, ENCODERS):
+            raise GeometryError(f"encoders.offset: expected a list of 3 or {ENCODERS} numbers (q1..), got {offsets!r}")
+        values = [_bounded(v, MAX_ENCODER_OFFSET, f"encoders.offset[{i}]", "m") for i, v in enumerate(offsets)]
+        encoder_offsets = tuple(values + [sp.S.Zero] * (ENCODERS - len(values)))
+    tracks = data.get("tracks", {})
+    if not isinstance(tracks, dict):
+        raise GeometryError("tracks: expected a table")
+    _reject_unknown(tracks, {"yaw", "pitch"}, "tracks")
+    angles = {}
+    for key in ("yaw", "pitch"):
+        values = tracks.get(key, [0, 0, 0])
+        if not isinstance(values, list) or len(values) != 3:
+            raise GeometryError(f"tracks.{key}: expected a list of 3 numbers (tracks 1..3), got {values!r}")
+        angles[key] = [_bounded(v, MAX_TRACK_ANGLE, f"tracks.{key}[{i}]", "rad") for i, v in enumerate(values)]
+    return encoder_offsets, tuple(zip(angles["yaw"], angles["pitch"]))
 
 
 def parse_geometry(text: str, path: Path) -> Geometry:
@@ -283,6 +358,7 @@ def parse_geometry(text: str, path: Path) -> Geometry:
     for key in ACTUATOR_PARAMETERS:
         inertial[key] = _number(inertial_table.get(key, 0), f"inertial.{key}", nonnegative=True)
 
+    encoder_offsets, track_angles = _as_built_tables(data)
     return Geometry(
         name=name,
         path=path,
@@ -292,6 +368,8 @@ def parse_geometry(text: str, path: Path) -> Geometry:
         links=links,
         inertial=inertial,
         search_bounds=search_bounds,
+        encoder_offsets=encoder_offsets,
+        track_angles=track_angles,
         **limits,
     )
 
@@ -346,6 +424,10 @@ def _translated_pair(geometry: Geometry, first: str, second: str) -> list[str]:
     dy_carriage = b.carriage[0] - a.carriage[0]
     if b.carriage[1] != a.carriage[1]:
         problems.append(f"links {first}/{second}: carriage joints must be at one Z (a pair translated along Y)")
+    if b.carriage_offset != a.carriage_offset:
+        problems.append(
+            f"links {first}/{second}: carriage joints must have one carriage_offset (a pair translated along Y)"
+        )
     if (b.platform[0], b.platform[2]) != (a.platform[0], a.platform[2]):
         problems.append(f"links {first}/{second}: platform joints must differ in y only (a pair translated along Y)")
     elif b.platform[1] - a.platform[1] != dy_carriage:
@@ -355,6 +437,16 @@ def _translated_pair(geometry: Geometry, first: str, second: str) -> list[str]:
     if a.length != b.length:
         problems.append(f"links {first}/{second}: lengths must be equal")
     return problems
+
+
+def track_direction_violations(geometry: Geometry) -> list[str]:
+    """The tracks not along X (``[tracks]`` yaw or pitch non-zero): the generated kernels move
+    every carriage along X (its rates, the carriage forces), only the calibration model tilts one."""
+    return [
+        f"tracks: track {t} is not along X (yaw {yaw}, pitch {pitch} rad)"
+        for t, (yaw, pitch) in enumerate(geometry.track_angles, start=1)
+        if yaw or pitch
+    ]
 
 
 def pair_violations(geometry: Geometry) -> list[str]:
@@ -374,7 +466,7 @@ def closed_form_violations(geometry: Geometry) -> list[str]:
     """
     problems = []
     c, e = geometry.links["C"], geometry.links["E"]
-    if c.carriage != e.carriage:
+    if c.carriage != e.carriage or c.carriage_offset != e.carriage_offset:
         problems.append("links C/E: must share one carriage joint")
     if c.platform[0] == 0 or e.platform[0] != -c.platform[0]:
         problems.append("links C/E: platform joints must be symmetric about the platform's z axis (x_E = -x_C != 0)")

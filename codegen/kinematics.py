@@ -4,6 +4,10 @@ Stages ``inverse_kinematics`` and ``passive_joint_angles`` (thesis ch. 4.3 and A
 re-derived). Link k runs from its carriage joint ``a_k = (q[track], Y_k, Z_k)`` to its platform
 joint ``p_k = TCP + R·b_k``; each carriage sits ahead of its platform joints in +X, so an
 actuator position is ``q = p_x + sqrt(L^2 - (p_y - Y)^2 - (p_z - Z)^2)`` (the + root).
+
+On an as-built geometry the carriage joint is ``(q + o_k, Y_k, Z_k)`` with the link's
+``carriage_offset`` o_k; ``q`` here is always the true carriage position (the encoder offsets
+apply where the kernels return actuator positions, ``codegen.machines``).
 """
 
 from __future__ import annotations
@@ -82,6 +86,7 @@ def closed_form_rotation(model: MachineModel) -> tuple[PlatformPose, sp.Expr]:
     g = model.graph
     c_link = model.geometry.links["C"]
     half_width, y_mid, h_mid = c_link.platform
+    offset = c_link.carriage_offset  # C and E share it (closed_form_violations)
     track_y, track_z = c_link.carriage
     X, Y, Z = model.x[:3]
     with g.stage("inverse_kinematics"):
@@ -108,7 +113,7 @@ def closed_form_rotation(model: MachineModel) -> tuple[PlatformPose, sp.Expr]:
         )
         s_ry = g.define("s_rY", -sp.sqrt(sin_arg), rule=lambda d, t: c_ry * d(ry))
         ry = g.define("rY", sp.atan2(s_ry, c_ry), rule=lambda d, t: -d(cos_value) / s_ry)
-        q3 = g.define("q3", X + mu * s_ry)
+        q3 = g.define("q3", X + mu * s_ry - offset)
     pose = PlatformPose(
         position=model.tcp,
         rotation=rot_y(None, c_ry, s_ry),
@@ -271,7 +276,7 @@ def track_position(model: MachineModel, pose: PlatformPose, link: Link) -> sp.Ex
             guard=("nonnegative", f"link {link.name} cannot reach track {link.track} (negative square-root argument)"),
         )
         root = g.define(f"reach_{link.name}", sp.sqrt(reach))
-        return g.define(f"q{link.track}", p[0] + root)
+        return g.define(f"q{link.track}", p[0] + root - link.carriage_offset)
 
 
 def leg_state(
@@ -284,7 +289,7 @@ def leg_state(
     with g.stage("inverse_kinematics"):
         offset = g.define_xyz(f"r_{name}", platform_offset(pose, link))
     p = pose.position + offset
-    a = sp.Matrix([carriage, link.carriage[0], link.carriage[1]])
+    a = sp.Matrix([carriage + link.carriage_offset, link.carriage[0], link.carriage[1]])
     with g.stage("inverse_kinematics"):
         d = p - a
         d_x = g.define(

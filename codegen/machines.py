@@ -27,6 +27,7 @@ from codegen.geometry import (
     GeometryError,
     closed_form_violations,
     pair_violations,
+    track_direction_violations,
 )
 from codegen.joint_space import joint_motion
 from codegen.kernel import Argument, KernelSpec
@@ -45,6 +46,12 @@ from codegen.standard_form import StandardForm, actuator_form, forward_dynamics,
 from codegen.variants import GANTRY3, GANTRY5, MachineVariant
 
 LINKS = tuple(LINK_TRACKS)
+PAIR_FALLBACK = (
+    ". Its kernels hold the platform at rX = rZ = 0, which only such pairs allow; an as-built 3-DOF machine"
+    " whose pairs are not exact has six pose coordinates: generate its 5-DOF kernels (--machine gantry5) and"
+    " command it through gt.calibrate's result (predict, inverse_kinematics: Newton on all six constraints)"
+)
+"""What the refusal of a 3-DOF geometry with inexact pairs tells the user to do instead."""
 DEFINING_LINK = {1: "F", 2: "A", 3: "C"}
 """The stiff link whose leg positions each carriage (track 3: C, with E on the same carriage)."""
 
@@ -124,10 +131,17 @@ def derive_model(geometry: Geometry, variant: MachineVariant) -> DerivedModel:
     """Run the derivation stages of the machine ``variant`` on ``geometry``, top-down (the
     module docstring): the model graph and the quantities the kernels return."""
     machine = f"{variant.dof}-DOF machine"
+    if track_direction_violations(geometry):
+        raise GeometryError(
+            f"{geometry.path.name}: the kernels of the {machine} move every carriage along X: "
+            + "; ".join(track_direction_violations(geometry))
+            + " (calibrate without track directions, or command the machine through the calibration result)"
+        )
     if not variant.platform_angles and pair_violations(geometry):
         raise GeometryError(
             f"{geometry.path.name}: the {machine} needs its locked links to stay parallel: "
             + "; ".join(pair_violations(geometry))
+            + PAIR_FALLBACK
         )
     wrong = [k for k in variant.telescopic if geometry.links[k].body != "telescopic"]
     if wrong:
@@ -154,7 +168,8 @@ def derive_model(geometry: Geometry, variant: MachineVariant) -> DerivedModel:
         k: kinematics.leg_state(model, pose, links[k], q_base[links[k].track - 1], telescopic=k in telescopic)
         for k in LINKS
     }
-    q = q_base + [legs[k].length for k in telescopic]
+    # the kernels take and return encoder readings: reading = true position - offset
+    q = [v - geometry.encoder_offset(i) for i, v in enumerate(q_base + [legs[k].length for k in telescopic])]
     angles = {k: kinematics.passive_joint_angles(model, legs[k]) for k in LINKS}
 
     xi = jacobians.extended_partials(model, pose)

@@ -1,6 +1,7 @@
 """rY from the C/E constraint pair as a polynomial root (thesis ch. 4.3.2, eq. 4.21–4.24, exact).
 
-Links C and E run from carriage joints ``(q3, Y_k, Z_k)`` on track 3 to ``p_k = TCP + R·b_k``,
+Links C and E run from carriage joints ``(q3 + o_k, Y_k, Z_k)`` on track 3 (``o_k`` the as-built
+``carriage_offset``, zero on a drawing) to ``p_k = TCP + R·b_k``,
 ``R = Rxz·Ry(rY)`` with ``Rxz = Rx(rX)·Rz(rZ)``. With ``u = q3 - X`` and ``(c, s) = (cos rY,
 sin rY)``, each constraint ``|a_k - p_k|^2 = L_k^2`` reads, in the platform frame,
 
@@ -63,7 +64,7 @@ def constraint_pieces(geometry: Geometry, tcp: sp.Matrix, rotation_xz: sp.Matrix
     for name in ("C", "E"):
         link = geometry.links[name]
         b = sp.Matrix(link.platform)
-        w = sp.Matrix([u_sym, link.carriage[0] - tcp[1], link.carriage[1] - tcp[2]])  # a - TCP
+        w = sp.Matrix([u_sym + link.carriage_offset, link.carriage[0] - tcp[1], link.carriage[1] - tcp[2]])  # a - TCP
         ry_b = rot_y(None, c_sym, s_sym) * b
         g = w.dot(w) - 2 * (rotation_xz.T * w).dot(ry_b) + b.dot(b) - link.length**2
         constraints[name] = sp.expand(g)

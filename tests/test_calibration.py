@@ -236,6 +236,75 @@ def test_the_as_built_geometry_file_holds_the_calibrated_values(case: Case, tmp_
         case.result.write_geometry(tmp_path / "missing" / "as_built.toml")
 
 
+def test_kernels_generated_for_the_as_built_geometry_are_the_calibrated_machine(case: Case, tmp_path) -> None:
+    """Acceptance 4: write_geometry -> generate -> the generated forward kinematics equals
+    ``result.predict`` (and the generated inverse kinematics ``result.inverse_kinematics``) to
+    1e-9 m. The 3-DOF machine's as-built pairs are not exact translated copies: its generation
+    is refused, naming the pair and the six-coordinate fallback."""
+    from codegen.generate import generate
+    from codegen.geometry import GeometryError
+
+    path = case.result.write_geometry(tmp_path / "as_built.toml")
+    if case.model.dof == 3:
+        with pytest.raises(GeometryError, match=r"links A/B: .*six pose coordinates.*--machine gantry5"):
+            generate(path, tmp_path, verbose=False, machines=["gantry3"])
+        return
+    folder = generate(path, tmp_path, verbose=False, machines=[case.model.machine])
+    built = type(case.model)(path, backend="numpy", kernels=folder)
+    readings = case.validation.readings
+    error = np.abs(built.forward_kinematics(readings)[:, :3] - case.result.predict(readings))
+    targets = case.truth.random_targets(10, np.random.default_rng(7))
+    commands = np.abs(built.inverse_kinematics(targets) - case.result.inverse_kinematics(targets))
+    print(f"{case.model.machine}: generated as-built FK - predict {error.max():.1e} m, IK {commands.max():.1e} m")
+    assert error.max() <= 1e-9 and commands.max() <= 1e-9
+    nominal = np.abs(case.model.forward_kinematics(readings)[:, :3] - case.result.predict(readings))
+    assert nominal.max() > 1e-3  # the drawing's kernels are not the calibrated machine
+    # the as-built model starts a new calibration from its own geometry: the same minimum
+    np.testing.assert_allclose(calibration.parameter_vector(built), case.result.parameter_vector(), atol=1e-15)
+    again = calibration.calibrate(built, case.data.readings, case.data.measured)
+    assert np.abs(again.predict(readings) - case.result.predict(readings)).max() <= 1e-8
+    mujoco = pytest.importorskip("mujoco")
+    from gtau_runtime import export
+
+    mj_model = export.load(built)  # the MuJoCo model of the as-built machine closes its loops too
+    for pose in built.forward_kinematics(readings[:5]):
+        data = mujoco.MjData(mj_model)
+        data.qpos[:], data.qvel[:] = export.mjcf_state(built, pose, np.zeros(built.dof))
+        mujoco.mj_forward(mj_model, data)
+        assert np.abs(data.efc_pos[: data.ne]).max() <= 1e-9
+
+
+def test_a_3dof_geometry_with_offsets_generates_kernels_that_match_the_as_built_reference(tmp_path) -> None:
+    """Exact pairs, as-built carriage-joint offsets (C and E on one joint: the closed form) and
+    encoder zeros: the generated IK and FK against the independent as-built machine, and the
+    dynamics against the drawing's kernels (offsets move coordinates, not the mechanism: at one
+    pose every joint is where it was, so the forces are the same)."""
+    from codegen.generate import generate
+
+    drawing = gt.Gantry3(backend="numpy")
+    dx = {"A": 0.0012, "B": 0.0012, "C": -0.0007, "D": -0.0007, "E": -0.0007, "F": 0.0021}
+    encoders = [0.0015, -0.0022, 0.0009]
+    text = drawing.geometry_file.read_text(encoding="utf-8")
+    for link, value in dx.items():
+        text = text.replace(f"[links.{link}]\n", f"[links.{link}]\ncarriage_offset = {value}\n")
+    path = tmp_path / "offsets.toml"
+    path.write_text(text + f"\n[encoders]\noffset = {encoders}\n", encoding="utf-8")
+    built = gt.Gantry3(path, backend="numpy", kernels=generate(path, tmp_path, verbose=False, machines=["gantry3"]))
+    truth = AsBuiltMachine.nominal(drawing.geometry_file, 3)
+    truth.params.update({f"{link}.dx": value for link, value in dx.items()})
+    truth.params.update({f"q{i + 1}.offset": value for i, value in enumerate(encoders)})
+    x = truth.random_targets(20, np.random.default_rng(8))[:, :3]
+    q = built.inverse_kinematics(x)
+    assert np.abs(q - truth.commands(x)).max() <= 1e-12
+    assert np.abs(built.forward_kinematics(q) - x).max() <= 1e-12
+    shift = np.array([encoders[t - 1] + dx[{1: "F", 2: "A", 3: "C"}[t]] for t in (1, 2, 3)])
+    assert np.abs(q - (drawing.inverse_kinematics(x) - shift)).max() <= 1e-12
+    rng = np.random.default_rng(9)
+    xd, xdd = rng.normal(0, 0.3, x.shape), rng.normal(0, 2.0, x.shape)
+    forces = built.inverse_dynamics(x, xd, xdd)
+    assert np.abs(forces - drawing.inverse_dynamics(x, xd, xdd)).max() <= 1e-9 * np.abs(forces).max()
+
+
 def test_the_report_names_the_figures_and_the_estimates(case: Case) -> None:
     text = case.result.report()
     assert f"nominal {case.result.rms_before * 1e3:.3f} mm" in text

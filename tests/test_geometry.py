@@ -67,6 +67,20 @@ def test_default_geometry_loads_exactly():
         (edited("x = [0.20, 1.80]", "x = [1.80, 0.20]"), r"workspace.x: lower bound"),
         (edited("rz = [-0.15, 0.15]\n", ""), r"workspace: missing field 'rz'"),
         ("name = [", r"not valid TOML"),
+        (
+            edited_link("C", "length = 1.25", "length = 1.25\ncarriage_offset = 0.5"),
+            r"links.C.carriage_offset: 0.5 is too",
+        ),
+        (
+            edited_link("C", "length = 1.25", "length = 1.25\ncarriage_offset = nan"),
+            r"links.C.carriage_offset: must be",
+        ),
+        (TEXT + "\n[encoders]\noffset = [0.001, 0.002]\n", r"encoders.offset: expected a list of 3 or 5 numbers"),
+        (TEXT + "\n[encoders]\noffset = [0.001, 0.002, 2.0]\n", r"encoders.offset\[2\]: 2.0 is too large"),
+        (TEXT + "\n[encoders]\nzero = [0, 0, 0]\n", r"encoders: unknown field\(s\) zero"),
+        (TEXT + "\n[tracks]\nyaw = [0, 0, 0.5]\n", r"tracks.yaw\[2\]: 0.5 is too large .* rad"),
+        (TEXT + "\n[tracks]\npitch = [0, 0]\n", r"tracks.pitch: expected a list of 3 numbers"),
+        ("tracks = 1\n" + TEXT, r"tracks: expected a table"),
     ],
 )
 def test_bad_fields_are_named(text, message):
@@ -84,10 +98,18 @@ PAIR_CASES = [
         "links A/B: platform joints must be translated along Y by the carriage offset",
     ),
     (edited_link("D", "length = 1.25", "length = 1.30"), "links C/D: lengths must be equal"),
+    (
+        edited_link("B", "length = 1.25", "length = 1.25\ncarriage_offset = 0.001"),
+        "links A/B: carriage joints must have one carriage_offset",
+    ),
 ]
 CLOSED_FORM_CASES = [
     (
         edited_link("E", "carriage = [0.25, 0.00]", "carriage = [0.20, 0.00]"),
+        "links C/E: must share one carriage joint",
+    ),
+    (
+        edited_link("E", "length = 1.25", "length = 1.25\ncarriage_offset = 0.001"),
         "links C/E: must share one carriage joint",
     ),
     (
@@ -110,10 +132,23 @@ def test_locked_link_pairs_are_named(text, message):
 
 
 def test_the_3dof_machine_refuses_broken_pairs_before_deriving():
+    """... and says what to do instead (the six-coordinate fallback)."""
     geometry = parse_geometry(PAIR_CASES[0][0], DEFAULT_GEOMETRY)
     expected = "3-DOF machine needs its locked links to stay parallel: .*" + re.escape(PAIR_CASES[0][1])
-    with pytest.raises(GeometryError, match=expected):
+    with pytest.raises(GeometryError, match=expected + r".*six pose coordinates.*--machine gantry5"):
         derive_gantry3(geometry)
+
+
+def test_as_built_fields_load_and_tilted_tracks_are_refused_before_deriving():
+    text = edited_link("F", "length = 1.09", "length = 1.09\ncarriage_offset = -0.0015")
+    text += "\n[encoders]\noffset = [0.002, -0.001, 0.0005]\n\n[tracks]\nyaw = [0, 0.001, 0]\n"
+    geometry = parse_geometry(text, DEFAULT_GEOMETRY)
+    assert geometry.as_built and not load_geometry(DEFAULT_GEOMETRY).as_built
+    assert str(geometry.links["F"].carriage_offset) == "-3/2000" and geometry.links["A"].carriage_offset == 0
+    assert [str(v) for v in geometry.encoder_offsets] == ["1/500", "-1/1000", "1/2000", "0", "0"]
+    assert [tuple(map(str, t)) for t in geometry.track_angles] == [("0", "0"), ("1/1000", "0"), ("0", "0")]
+    with pytest.raises(GeometryError, match=r"move every carriage along X: tracks: track 2 is not along X"):
+        derive_gantry5(geometry)
 
 
 @pytest.mark.parametrize("text, message", CLOSED_FORM_CASES)

@@ -114,9 +114,10 @@ def newton(system: Callable, unknowns: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def seed_poses(model: GantryMachine, q: np.ndarray, geometry: np.ndarray) -> np.ndarray:
-    """Six-coordinate poses (N, 6) of the nominal machine at the corrected readings q + offsets
-    (its forward kinematics; NaN where it finds none)."""
-    result = model.forward_kinematics(q + geometry[offset_columns(model)], full=True, errors="mask")
+    """Six-coordinate poses (N, 6) of the model's machine at the true positions q + offsets
+    (its forward kinematics, which reads them with its own encoder offsets; NaN where it finds none)."""
+    readings = q + geometry[offset_columns(model)] - model.encoder_offsets
+    result = model.forward_kinematics(readings, full=True, errors="mask")
     x = np.atleast_2d(result.x)
     pose = np.zeros((x.shape[0], 6))
     pose[:, :3] = x[:, :3]
@@ -155,7 +156,7 @@ def solve_commands(model: GantryMachine, x: np.ndarray, geometry: np.ndarray) ->
     offsets = offset_columns(model)
     nominal, reached = model.inverse_kinematics(x, full=True, errors="mask")
     start = np.full((x.shape[0], 6), np.nan)
-    start[:, :n] = np.atleast_2d(nominal.q) - geometry[offsets]
+    start[:, :n] = np.atleast_2d(nominal.q) + model.encoder_offsets - geometry[offsets]
     start[:, n:] = 0.0
     start[:, n + angles.index(POSE.index("rY"))] = nominal.rY
     start[~np.atleast_1d(reached)] = np.nan

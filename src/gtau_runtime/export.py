@@ -352,7 +352,8 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
         )
     for track in tracks:
         ma = _actuator_mass(p, track)
-        carriage = _sub(world, "body", name=f"carriage{track}", pos="0 0 0")
+        zero = float(model.encoder_offsets[track - 1])  # the slide joint reads the encoder
+        carriage = _sub(world, "body", name=f"carriage{track}", pos=_num(zero, 0.0, 0.0))
         _sub(carriage, "inertial", pos="0 0 0", mass=_num(max(ma, MINIMUM_MASS)), diaginertia=_TINY)
         _sub(carriage, "joint", name=f"q{track}", type="slide", axis="1 0 0", damping="0")
         names = [n for n, link in geometry.items() if link.track == track]
@@ -370,7 +371,7 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
             link = geometry[name]
             length = float(link.length)
             m, (ixx, iyy, izz) = _link_parameters(p, name, link.body)
-            body = _sub(carriage, "body", name=name, pos=_num(0.0, *link.carriage))
+            body = _sub(carriage, "body", name=name, pos=_num(link.carriage_offset, *link.carriage))
             _sub(body, "joint", name=f"{name}_theta", type="hinge", axis="1 0 0")
             _sub(body, "joint", name=f"{name}_phi", type="hinge", axis="0 1 0")
             if name in telescopic:  # tube, rod and centre body (module docstring)
@@ -386,7 +387,7 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
                     size="0.025",
                     fromto=_num(0, 0, 0, 0, 0, 0.55 * length),
                 )
-                rod = _sub(body, "body", name=f"{name}_rod", pos="0 0 0")
+                rod = _sub(body, "body", name=f"{name}_rod", pos=_num(0, 0, model.encoder_offsets[index - 1]))
                 armature = _actuator_mass(p, index) - 0.5 * alpha * m
                 _sub(rod, "joint", name=f"q{index}", type="slide", axis="0 0 1", armature=_num(armature))
                 _sub(rod, "inertial", pos=_num(0, 0, -0.5 * length), mass=_num(alpha * m), diaginertia=part)
@@ -441,7 +442,7 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
                 name=f"half_{name}{copy + 1}",
                 joint1=f"{name}_half",
                 joint2=f"q{actuated[name]}",
-                polycoef="0 -0.5 0 0 0",
+                polycoef=_num(0.0 - 0.5 * model.encoder_offsets[actuated[name] - 1], -0.5, 0, 0, 0),
             )
     actuator = _sub(root, "actuator")
     for i in range(1, model.dof + 1):
@@ -539,8 +540,9 @@ def mjcf_state(model: GantryMachine, x, xd) -> tuple[np.ndarray, np.ndarray]:
     values: dict[str, tuple[list[float], list[float]]] = {}
     for i in range(model.dof):
         values[f"q{i + 1}"] = ([float(ik.q[i])], [float(qd[i])])
+    joints = model.carriage_joints(ik.q)
     for k, (name, link) in enumerate(model.link_geometry.items()):
-        a = np.array([ik.q[link.track - 1], *link.carriage])
+        a = joints[name]
         b = rotation @ np.asarray(link.platform, dtype=float)
         p = x[:3] + b
         ad = np.array([qd[link.track - 1], 0.0, 0.0])
@@ -555,7 +557,8 @@ def mjcf_state(model: GantryMachine, x, xd) -> tuple[np.ndarray, np.ndarray]:
         values[f"{name}_phi"] = ([phi], [phid])
         if name in model.telescopic_links:
             i = 4 + model.telescopic_links.index(name)
-            values[f"{name}_half"] = ([-0.5 * values[f"q{i}"][0][0]], [-0.5 * values[f"q{i}"][1][0]])
+            length = values[f"q{i}"][0][0] + model.encoder_offsets[i - 1]  # the reading's true length
+            values[f"{name}_half"] = ([-0.5 * length], [-0.5 * values[f"q{i}"][1][0]])
     values["platform"] = (
         [*x[:3].tolist(), *_quaternion(rotation).tolist()],
         [*xd[:3].tolist(), *(rotation.T @ omega).tolist()],

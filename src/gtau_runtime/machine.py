@@ -63,13 +63,16 @@ class ForwardKinematics(NamedTuple):
 class LinkGeometry(NamedTuple):
     """One link of the geometry file: ``track`` (1..3), ``carriage`` (Y, Z) of its carriage joint
     in m (its X is the carriage position), ``platform`` (x, y, z) of its platform joint in the
-    TCP frame in m, ``length`` in m (nominal, for telescopic links), ``body`` type."""
+    TCP frame in m, ``length`` in m (nominal, for telescopic links), ``body`` type, and on an
+    as-built geometry ``carriage_offset``, the X of the carriage joint ahead of the true carriage
+    position in m (the true position is the encoder reading plus ``Machine.encoder_offsets``)."""
 
     track: int
     carriage: tuple[float, float]
     platform: tuple[float, float, float]
     length: float
     body: str
+    carriage_offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -227,9 +230,30 @@ class GantryMachine:
         links = self.manifest["geometry"]["links"]
         return {
             name: LinkGeometry(
-                int(v["track"]), tuple(v["carriage"]), tuple(v["platform"]), float(v["length"]), v["body"]
+                int(v["track"]),
+                tuple(v["carriage"]),
+                tuple(v["platform"]),
+                float(v["length"]),
+                v["body"],
+                float(v.get("carriage_offset", 0.0)),
             )
             for name, v in sorted(links.items())
+        }
+
+    @property
+    def encoder_offsets(self) -> np.ndarray:
+        """The encoder zeros of q1..qn (m; zero on a drawing): true carriage position (or
+        telescopic length) = reading + offset. Every kernel takes and returns readings."""
+        offsets = self.manifest["geometry"].get("encoder_offsets", [0.0] * 5)
+        return np.array(offsets[: self.dof], dtype=float)
+
+    def carriage_joints(self, q) -> dict[str, np.ndarray]:
+        """World position (m) of each link's carriage joint for the actuator readings ``q`` (n,):
+        ``(q[track] + encoder offset + carriage_offset, Y, Z)``; on a drawing ``(q[track], Y, Z)``."""
+        q = np.asarray(q, dtype=float) + self.encoder_offsets
+        return {
+            name: np.array([q[link.track - 1] + link.carriage_offset, *link.carriage])
+            for name, link in self.link_geometry.items()
         }
 
     # -- model ------------------------------------------------------------------------------

@@ -484,9 +484,8 @@ def _joints(m: GantryMachine, x) -> tuple[dict[str, np.ndarray], dict[str, np.nd
     angles = dict(zip(m.platform_angles, x[3:]))
     rx, rz = angles.get("rX", 0.0), angles.get("rZ", 0.0)
     rotation = _rotation(rx, rz, ik.rY)
-    carriage, platform = {}, {}
+    carriage, platform = m.carriage_joints(ik.q), {}
     for name, link in m.link_geometry.items():
-        carriage[name] = np.array([ik.q[link.track - 1], *link.carriage])
         platform[name] = x[:3] + rotation @ np.asarray(link.platform, dtype=float)
     return carriage, platform, np.asarray(ik.q)
 
