@@ -359,6 +359,103 @@ render_machine(load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml"), "
 """
 
 
+def per_sample_baselines(module) -> dict:
+    """Today's batch loop before issue 18, kept as the baseline: ``numba.prange`` over the
+    single-sample kernel (early returns, one sample at a time in scalar registers)."""
+    inverse, regressor, mass, forward = (
+        module.inverse_dynamics,
+        module.regressor,
+        module.mass_matrix,
+        module.forward_dynamics,
+    )
+    flags = {"parallel": True, "nogil": True, "error_model": "numpy", "fastmath": {"contract"}}
+
+    @numba.njit(**flags)
+    def inverse_loop(x, xd, xdd, theta, tau, status):
+        for i in numba.prange(status.shape[0]):
+            status[i] = inverse(x[i], xd[i], xdd[i], theta, tau[i])
+
+    @numba.njit(**flags)
+    def regressor_loop(x, xd, xdd, phi, status):
+        for i in numba.prange(status.shape[0]):
+            status[i] = regressor(x[i], xd[i], xdd[i], phi[i])
+
+    @numba.njit(**flags)
+    def mass_loop(x, theta, m, status):
+        for i in numba.prange(status.shape[0]):
+            status[i] = mass(x[i], theta, m[i])
+
+    @numba.njit(**flags)
+    def forward_loop(x, xd, tau, theta, xdd, status):
+        for i in numba.prange(status.shape[0]):
+            status[i] = forward(x[i], xd[i], tau[i], theta, xdd[i])
+
+    return {
+        "inverse_dynamics": inverse_loop,
+        "regressor": regressor_loop,
+        "mass_matrix": mass_loop,
+        "forward_dynamics": forward_loop,
+    }
+
+
+def bench_simd(machine, api_limit: float, n: int = 1_000_000, runs: int = 7) -> None:
+    """Issue 18: the branch-free blocked batch kernels against the per-sample baseline (same
+    process, one thread, medians of interleaved runs), the public API over the raw kernel, and
+    two threads over one."""
+    print(f"{machine.machine}: branch-free blocked batch kernels vs the per-sample loop (N = {n:.0e}):")
+    x, xd, xdd = workspace_motion(machine, n, seed=4)
+    theta = machine.parameter_vector()
+    k, d = machine.numba_kernels, machine.dof
+    status = np.zeros(n, dtype=np.int32)
+    tau, phi = np.empty_like(x), np.empty((n, d, len(theta)))
+    mass, accel = np.empty((n, d, d)), np.empty_like(x)
+    arguments = {
+        "inverse_dynamics": (x, xd, xdd, theta, tau, status),
+        "regressor": (x, xd, xdd, phi, status),
+        "mass_matrix": (x, theta, mass, status),
+        "forward_dynamics": (x, xd, 100.0 * xdd, theta, accel, status),
+    }
+    baselines = per_sample_baselines(k)
+    numba.set_num_threads(1)
+    for name, args in arguments.items():
+        blocked, baseline = getattr(k, f"{name}_batch"), baselines[name]
+        small = [a[:64] if a.ndim and a.shape[0] == n else a for a in args]
+        blocked(*small)
+        baseline(*small)
+        times = {"blocked": [], "baseline": []}
+        for _ in range(runs):  # interleaved: both see the same load
+            for label, function in (("baseline", baseline), ("blocked", blocked)):
+                start = time.perf_counter()
+                function(*args)
+                times[label].append(time.perf_counter() - start)
+        new, old = (statistics.median(times[label]) / n * 1e9 for label in ("blocked", "baseline"))
+        verdict = goal(old / new, 2.5) if name != "inverse_dynamics" else ""
+        report(f"{name}: blocked / per-sample ns, 1 thread, median of {runs}", f"{new:.1f} / {old:.1f} ns", "")
+        report(f"{name}: speed-up over the per-sample loop", f"{old / new:.2f}x", verdict)
+        assert (status == 0).all()
+        if name == "inverse_dynamics":
+            raw = new
+    api, _ = median_time(lambda: machine.inverse_dynamics(x, xd, xdd), runs)
+    api = api / n * 1e9
+    report(
+        f"{type(machine).__name__}().inverse_dynamics, 1 thread, median of {runs}",
+        f"{api:.1f} ns",
+        target(api, api_limit),
+    )
+    report("API path over the raw blocked kernel (target <= 1.10)", f"{api / raw:.2f}x", target(api / raw, 1.10))
+    threads = numba.config.NUMBA_NUM_THREADS
+    if threads > 1:
+        numba.set_num_threads(threads)
+        call = k.inverse_dynamics_batch
+        many, _ = median_time(lambda: call(*arguments["inverse_dynamics"]), runs)
+        report(
+            f"inverse_dynamics: {threads} threads over 1",
+            f"{raw / (many / n * 1e9):.2f}x",
+            goal(raw / (many / n * 1e9), 1.7),
+        )
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
 def bench_standard_form(machine, n: int = 200_000, runs: int = 7) -> None:
     """M, C·ẋ and g together (the ``dynamics_terms`` kernel) against one inverse dynamics, both
     Numba batches on one thread in this process; the ratio of the medians (target <= 2)."""
@@ -620,11 +717,12 @@ def bench_calibration(runs: int = 5, poses: int = 60) -> None:
 def main() -> int:
     print(f"gtau bench on {os.cpu_count()} cores; Numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
     machines = (
-        (gt.Gantry3(), 150.0, 300.0, (1000.0, 5000.0, 100.0)),
-        (gt.Gantry5(), 400.0, 800.0, (3000.0, None, None)),
+        (gt.Gantry3(), 35.0, 150.0, 300.0, (1000.0, 5000.0, 100.0)),
+        (gt.Gantry5(), 100.0, 400.0, 800.0, (3000.0, None, None)),
     )
-    for machine, numba_limit, c_limit, fk_limits in machines:
+    for machine, simd_limit, numba_limit, c_limit, fk_limits in machines:
         bench_operations(machine)
+        bench_simd(machine, simd_limit)
         numba_ns = bench_numba(machine, 1_000_000, numba_limit)
         bench_lambdify(machine, numba_ns, 50_000)
         bench_c(machine, c_limit)
@@ -640,6 +738,19 @@ def main() -> int:
     bench_import()
     bench_generate_3dof()
     bench_generate()
+    missed = [r for r in RESULTS if "MISSED" in r[2]]
+    print(f"{len(missed)} target(s) missed" if missed else "all targets met")
+    return 0
+
+
+def simd() -> int:
+    """``python bench/bench.py simd``: the issue-18 figures alone."""
+    print(
+        f"gtau simd bench on {os.cpu_count()} cores; Numba {numba.__version__},"
+        f" {numba.config.NUMBA_NUM_THREADS} threads"
+    )
+    bench_simd(gt.Gantry3(), 35.0)
+    bench_simd(gt.Gantry5(), 100.0)
     missed = [r for r in RESULTS if "MISSED" in r[2]]
     print(f"{len(missed)} target(s) missed" if missed else "all targets met")
     return 0
@@ -670,5 +781,5 @@ def calibration() -> int:
 
 
 if __name__ == "__main__":
-    commands = {"latency": latency, "calibration": calibration}
+    commands = {"latency": latency, "calibration": calibration, "simd": simd}
     sys.exit(commands[sys.argv[1]]() if sys.argv[1:2] and sys.argv[1] in commands else main())

@@ -65,6 +65,18 @@ GUARD_CONDITIONS: dict[str, tuple[str, str]] = {
 with: ``zero``, ``itself`` (false only for NaN: ``found``) or the guard's ``bound``). ``<>``
 is "less or greater", the ordered not-equal: false for NaN, as every other condition (``!=``
 would let a NaN through). A printer renders it in its language (``codegen.emit.printers``)."""
+SAFE_VALUES: dict[str, float | None] = {
+    "nonnegative": 1.0,
+    "positive": 1.0,
+    "negative": -1.0,
+    "nonpositive": -1.0,
+    "nonzero": 1.0,
+    "found": 0.0,
+    "at_most": None,
+}
+"""Condition -> a value that passes it (None: the guard's bound): where a branch-free batch kernel
+finds a check failed, it records the status and goes on with this value instead of the node, so
+the rest of the sample's arithmetic stays finite (its outputs are discarded)."""
 CONSTANT_CHECKS: dict[str, Callable[..., bool]] = {
     "nonnegative": lambda v: v >= 0.0,
     "positive": lambda v: v > 0.0,
@@ -93,6 +105,12 @@ class Guard:
     def comparison(self) -> tuple[str, str]:
         """(operator, ``zero`` | ``itself`` | ``bound``): see ``GUARD_CONDITIONS``."""
         return GUARD_CONDITIONS[self.condition]
+
+    @property
+    def safe_value(self) -> float:
+        """A value that passes the check (``SAFE_VALUES``)."""
+        value = SAFE_VALUES[self.condition]
+        return float(self.bound) if value is None else value  # type: ignore[arg-type]
 
 
 @dataclass

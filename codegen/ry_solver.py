@@ -46,6 +46,8 @@ class RootInInterval(sp.Function):
     helper; never differentiated."""
 
     is_real = True
+    iterative = True
+    """Its helper loops per sample (a search, Newton steps): a kernel calling it keeps per-sample form."""
 
 
 @dataclass

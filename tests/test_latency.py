@@ -1,5 +1,6 @@
 """The single-sample path and the serial/parallel switch (correctness only: speed is in
-``make bench``): results bit for bit those of the batches, the same errors, no new Numba
+``make bench``): results those of the batches (bit for bit, or to 1e-14 where a vector loop
+contracts differently), the same errors, no new Numba
 compilations for unusual inputs, and Numba's thread pool never started for one sample."""
 
 from __future__ import annotations
@@ -26,7 +27,17 @@ def _motion(machine, n, seed):
     return x, xd, xdd, tau
 
 
-def test_single_samples_equal_the_batch_bit_for_bit(machine):
+def _same(single: np.ndarray, batch: np.ndarray) -> bool:
+    """A single-sample kernel's result against the batch's: bit for bit where LLVM kept the
+    operation order, else to 1e-14 of the result's size (the batch kernels are vectorized, and a
+    vector loop may contract a multiply and an add into an FMA where the scalar kernel does not:
+    issue 18 allows exactly this)."""
+    single, batch = np.asarray(single), np.asarray(batch)
+    scale = max(float(np.abs(batch).max()), 1e-300)
+    return single.shape == batch.shape and bool(np.all(np.abs(single - batch) <= 1e-14 * scale))
+
+
+def test_single_samples_equal_the_batch(machine):
     x, xd, xdd, tau = _motion(machine, N_LARGE, seed=1)
     batch = {
         "id": machine.inverse_dynamics(x, xd, xdd),
@@ -37,13 +48,13 @@ def test_single_samples_equal_the_batch_bit_for_bit(machine):
     small = machine.inverse_dynamics(x[:3], xd[:3], xdd[:3])  # a serial batch
     assert np.array_equal(small, batch["id"][:3])
     for i in range(0, N_LARGE, 7):
-        assert np.array_equal(machine.inverse_dynamics(x[i], xd[i], xdd[i]), batch["id"][i])
+        assert _same(machine.inverse_dynamics(x[i], xd[i], xdd[i]), batch["id"][i])
         ik = machine.inverse_kinematics(x[i], full=True)
-        assert np.array_equal(ik.q, batch["ik"].q[i]) and ik.rY == batch["ik"].rY[i]
-        assert np.array_equal(ik.phi, batch["ik"].phi[i]) and np.array_equal(ik.theta, batch["ik"].theta[i])
-        assert np.array_equal(machine.inverse_kinematics(x[i]), batch["ik"].q[i])
-        assert np.array_equal(machine.mass_matrix(x[i]), batch["mass"][i])
-        assert np.array_equal(machine.forward_dynamics(x[i], xd[i], tau[i]), batch["fd"][i])
+        assert _same(ik.q, batch["ik"].q[i]) and _same(ik.rY, batch["ik"].rY[i])
+        assert _same(ik.phi, batch["ik"].phi[i]) and _same(ik.theta, batch["ik"].theta[i])
+        assert _same(machine.inverse_kinematics(x[i]), batch["ik"].q[i])
+        assert _same(machine.mass_matrix(x[i]), batch["mass"][i])
+        assert _same(machine.forward_dynamics(x[i], xd[i], tau[i]), batch["fd"][i])
 
 
 @pytest.mark.parametrize(
@@ -114,7 +125,7 @@ def test_single_sample_takes_the_compiled_path(machine, monkeypatch):
         machine.forward_dynamics(x[0], xd[0], tau[0]),
     )
     for a, b in zip(got, expected):
-        assert np.array_equal(a, b) and a.shape == b.shape and a.dtype == np.float64
+        assert _same(a, b) and a.dtype == np.float64
     with pytest.raises(AssertionError, match="general path"):  # params given: the general path
         machine.inverse_dynamics(x[0], xd[0], xdd[0], params=machine.params)
 

@@ -58,13 +58,16 @@ class _ExactMathMixin(_PrinterBase):
 
     _or = "or"
 
-    def guard_test(self, guard: Guard) -> str:
+    def guard_test(self, guard: Guard, branch_free: bool = False) -> str:
         """The test a guard's node must pass, in the target language; false for NaN. (The
-        templates parenthesize it: ``if not (test)``, ``if (!(test))``.)"""
+        templates parenthesize it: ``if not (test)``, ``if (!(test))``.) ``branch_free``: without
+        a short-circuit operator, for the branch-free block loops."""
         operator, against = guard.comparison
         name = guard.node.name
         other = {"zero": "0.0", "itself": name, "bound": repr(guard.bound)}[against]
         if operator == "<>":  # ordered not-equal
+            if branch_free:
+                return f"({name} > {other}) | ({name} < {other})"
             return self._either(f"{name} > {other}", f"{name} < {other}")
         return f"{name} {operator} {other}"
 

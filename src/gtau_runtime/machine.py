@@ -18,7 +18,7 @@ from typing import Literal, NamedTuple, overload
 
 import numpy as np
 
-from gtau_runtime import _generated
+from gtau_runtime import _checks, _generated
 from gtau_runtime._backends import BACKENDS
 
 
@@ -132,9 +132,8 @@ def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
         raise ValueError(f"{name}: expected shape ({n},) or (N, {n}) with N >= 1, got {shape}")
     with np.errstate(over="ignore", invalid="ignore"):  # long double beyond float64: inf, refused below
         array = np.require(array, dtype=np.float64, requirements=["C", "W"])
-    bad = ~np.isfinite(array).all(axis=1)
-    if bad.any():
-        i = int(np.argmax(bad))
+    i = _checks.first_nonfinite_row(array)
+    if i >= 0:
         raise ValueError(f"{name}: sample {i} is not finite: {array[i].tolist()}")
     return array, single
 
@@ -389,9 +388,9 @@ class GantryMachine:
 
     def _failure(self, blame: str, status: np.ndarray, values: np.ndarray | None = None) -> None:
         """Raise for the first sample with a nonzero status (its values quoted when given)."""
-        failed = np.flatnonzero(status)
-        if failed.size:
-            i = int(failed[0])
+        i = _checks.first_failure(status)
+        if i >= 0:
+            failed = np.flatnonzero(status)
             code = int(status[i])
             reason = self._status.get(code, f"status {code}")
             if values is None:
@@ -402,9 +401,8 @@ class GantryMachine:
     @staticmethod
     def _check_finite(blame: str, outputs: dict[str, np.ndarray]) -> None:
         for name, value in outputs.items():
-            bad = ~np.isfinite(value.reshape(value.shape[0], -1)).all(axis=1)
-            if bad.any():
-                i = int(np.argmax(bad))
+            i = _checks.first_nonfinite_row(value)
+            if i >= 0:
                 raise ValueError(f"{blame}: sample {i}: non-finite {name} (a numerically singular pose or overflow)")
 
     def _samples_of(self, names: tuple[str, str, str], values) -> tuple[dict[str, np.ndarray], bool]:

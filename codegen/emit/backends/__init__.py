@@ -19,6 +19,7 @@ from typing import Any
 
 import jinja2
 import numpy as np
+import sympy as sp
 
 from codegen.emit.lower import LoweredKernel
 from codegen.emit.quoting import c_comment, c_string, py_comment, py_docstring
@@ -92,7 +93,14 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
             if st.guard is None:
                 raise ValueError(f"guard statement {st.target!r} of {spec.name} carries no guard")
             statements.append(
-                {"kind": "guard", "target": st.target, "test": printer.guard_test(st.guard), "code": st.guard.code}
+                {
+                    "kind": "guard",
+                    "target": st.target,
+                    "test": printer.guard_test(st.guard),
+                    "mask": printer.guard_test(st.guard, branch_free=True),
+                    "code": st.guard.code,
+                    "safe": printer.doprint(sp.Rational(repr(st.guard.safe_value))),
+                }
             )
     return {
         "name": spec.name,
@@ -106,11 +114,38 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
             for leaf, arg, i in kernel.loads
         ],
         "statements": statements,
+        "operations": kernel.operations,
+        **_iterative_split(kernel),
         "stores": [
             {"target": arg, "index": _index(shapes[arg], i), "flat_index": i, "code": printer.doprint(e)}
             for arg, i, e in kernel.stores
         ],
     }
+
+
+def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
+    """Where a kernel calls a helper that loops per sample (``iterative``, the rY root): ``split``,
+    the index of the statement after the last such call (None without one), and ``live``, the
+    values computed before it that the statements after it use. A branch-free batch loop runs the
+    statements before ``split`` per sample and the rest vectorized."""
+    calls = [
+        k
+        for k, st in enumerate(kernel.statements)
+        if st.expr is not None and any(getattr(f, "iterative", False) for f in st.expr.atoms(sp.Function))
+    ]
+    if not calls:
+        return {"split": None, "live": []}
+    split = calls[-1] + 1
+    before = [st.target for st in kernel.statements[:split] if st.kind == "assign"]
+    used: set[str] = set()
+    for st in kernel.statements[split:]:
+        if st.expr is not None:
+            used |= {s.name for s in st.expr.free_symbols}
+        if st.guard is not None:
+            used.add(st.target)
+    for _, _, expr in kernel.stores:
+        used |= {s.name for s in expr.free_symbols}
+    return {"split": split, "live": [name for name in before if name in used]}
 
 
 def _no_arguments(_: Any) -> dict[str, Any]:
