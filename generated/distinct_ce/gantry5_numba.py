@@ -8,9 +8,12 @@ two); nothing else of fast-math, so a NaN still fails every domain check.
 Single-sample kernels are ``numba.njit`` functions that other njit code can call: they read
 their inputs from 1-D arrays, write their outputs into the arrays passed, and return a status,
 0 on success or the code of the first failed domain check (see ``STATUS``); on failure the
-outputs are left unwritten. ``*_batch`` kernels run a single-sample kernel over the first axis
-of every argument with ``numba.prange`` and write one status per sample; ``*_serial`` kernels
-are the same loop in the calling thread (no thread pool: for one sample or a small batch).
+outputs are left unwritten. ``*_batch`` kernels run over the first axis of every argument with
+``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
+calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
+``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
+first failed check) and writes NaN outputs for a failed sample; else it calls the single-sample
+kernel per sample (outputs of a failed sample unwritten).
 """
 
 import math
