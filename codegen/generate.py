@@ -24,7 +24,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from codegen import __version__, barycentric, calibration
+from codegen import __version__, barycentric, calibration, six_coordinate
 from codegen.emit.backends import BACKENDS, argument_context, render_manifest, shape_text
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
@@ -305,9 +305,17 @@ def render(geometry_path: Path, report: Report | None = None, machines: Sequence
     report.stages.append(("load and validate geometry", time.perf_counter() - start))
     files: dict[str, str] = {}
     manifest = {"generator": generator_versions(), "geometry": _geometry_entry(geometry), "machines": {}}
+    fallback = "gantry3" in names and six_coordinate.needed(geometry)
+    if fallback:
+        six_coordinate.check(geometry)
+        report.workspace.append(f"gantry3: {six_coordinate.reason(geometry)}")
+        names = [name for name in MACHINES if name in {*names, six_coordinate.KERNELS_OF} and name != "gantry3"]
     for name in names:
         machine_files, manifest["machines"][name] = render_machine(geometry, name, report)
         files.update(machine_files)
+    if fallback:
+        five = manifest["machines"][six_coordinate.KERNELS_OF]
+        manifest["machines"] = {"gantry3": six_coordinate.manifest_entry(geometry, five), **manifest["machines"]}
     files["manifest.json"] = render_manifest(manifest)
     start = time.perf_counter()
     for name in names:

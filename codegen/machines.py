@@ -48,10 +48,10 @@ from codegen.variants import GANTRY3, GANTRY5, MachineVariant
 LINKS = tuple(LINK_TRACKS)
 PAIR_FALLBACK = (
     ". Its kernels hold the platform at rX = rZ = 0, which only such pairs allow; an as-built 3-DOF machine"
-    " whose pairs are not exact has six pose coordinates: generate its 5-DOF kernels (--machine gantry5) and"
-    " command it through gt.calibrate's result (predict, inverse_kinematics: Newton on all six constraints)"
+    " whose pairs are not exact has six pose coordinates: `gtau generate` gives it the 5-DOF kernels with"
+    " links B and D locked at their lengths instead (codegen/six_coordinate.py)"
 )
-"""What the refusal of a 3-DOF geometry with inexact pairs tells the user to do instead."""
+"""What the 3-DOF derivation's refusal of inexact pairs says generation does instead."""
 DEFINING_LINK = {1: "F", 2: "A", 3: "C"}
 """The stiff link whose leg positions each carriage (track 3: C, with E on the same carriage)."""
 

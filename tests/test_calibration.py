@@ -239,18 +239,14 @@ def test_the_as_built_geometry_file_holds_the_calibrated_values(case: Case, tmp_
 def test_kernels_generated_for_the_as_built_geometry_are_the_calibrated_machine(case: Case, tmp_path) -> None:
     """Acceptance 4: write_geometry -> generate -> the generated forward kinematics equals
     ``result.predict`` (and the generated inverse kinematics ``result.inverse_kinematics``) to
-    1e-9 m. The 3-DOF machine's as-built pairs are not exact translated copies: its generation
-    is refused, naming the pair and the six-coordinate fallback."""
+    1e-9 m. The 3-DOF machine's as-built pairs are not exact translated copies: it is generated
+    with six pose coordinates (the 5-DOF kernels, B and D locked; ``tests/test_six_coordinate.py``)."""
     from codegen.generate import generate
-    from codegen.geometry import GeometryError
 
     path = case.result.write_geometry(tmp_path / "as_built.toml")
-    if case.model.dof == 3:
-        with pytest.raises(GeometryError, match=r"links A/B: .*six pose coordinates.*--machine gantry5"):
-            generate(path, tmp_path, verbose=False, machines=["gantry3"])
-        return
     folder = generate(path, tmp_path, verbose=False, machines=[case.model.machine])
     built = type(case.model)(path, backend="numpy", kernels=folder)
+    assert built.model.get("model") == ("six_coordinate" if case.model.dof == 3 else None)
     readings = case.validation.readings
     error = np.abs(built.forward_kinematics(readings)[:, :3] - case.result.predict(readings))
     targets = case.truth.random_targets(10, np.random.default_rng(7))
@@ -258,11 +254,17 @@ def test_kernels_generated_for_the_as_built_geometry_are_the_calibrated_machine(
     print(f"{case.model.machine}: generated as-built FK - predict {error.max():.1e} m, IK {commands.max():.1e} m")
     assert error.max() <= 1e-9 and commands.max() <= 1e-9
     nominal = np.abs(case.model.forward_kinematics(readings)[:, :3] - case.result.predict(readings))
-    assert nominal.max() > 1e-3  # the drawing's kernels are not the calibrated machine
+    assert nominal.max() > 5e-4  # the drawing's kernels are not the calibrated machine (by about 1 mm)
     # the as-built model starts a new calibration from its own geometry: the same minimum
     np.testing.assert_allclose(calibration.parameter_vector(built), case.result.parameter_vector(), atol=1e-15)
     again = calibration.calibrate(built, case.data.readings, case.data.measured)
-    assert np.abs(again.predict(readings) - case.result.predict(readings)).max() <= 1e-8
+    moved = np.abs(again.predict(readings) - case.result.predict(readings)).max()
+    if case.model.dof == 5:  # the same base set: the same minimum
+        assert set(again.identifiable) == set(case.result.identifiable) and moved <= 1e-8
+    else:  # the 3-DOF machine holds many combinations (max_std): from the as-built start its QR
+        # picks another, equally good base set (6 of 51 parameters swap), so the same fit, not bits
+        assert abs(again.rms_after - case.result.rms_after) <= 0.01 * case.result.rms_after
+        assert moved <= 0.2 * NOISE
     mujoco = pytest.importorskip("mujoco")
     from gtau_runtime import export
 

@@ -7,6 +7,7 @@ import re
 import pytest
 from helpers import DEFAULT_GEOMETRY
 
+from codegen import six_coordinate
 from codegen.geometry import GeometryError, closed_form_violations, load_geometry, pair_violations, parse_geometry
 from codegen.machines import derive_gantry3, derive_gantry5
 
@@ -135,8 +136,15 @@ def test_the_3dof_machine_refuses_broken_pairs_before_deriving():
     """... and says what to do instead (the six-coordinate fallback)."""
     geometry = parse_geometry(PAIR_CASES[0][0], DEFAULT_GEOMETRY)
     expected = "3-DOF machine needs its locked links to stay parallel: .*" + re.escape(PAIR_CASES[0][1])
-    with pytest.raises(GeometryError, match=expected + r".*six pose coordinates.*--machine gantry5"):
+    expected += r".*six pose coordinates: `gtau generate` gives it the 5-DOF kernels"
+    with pytest.raises(GeometryError, match=expected):
         derive_gantry3(geometry)
+    assert six_coordinate.needed(geometry) and not six_coordinate.needed(load_geometry(DEFAULT_GEOMETRY))
+    tilted = parse_geometry(PAIR_CASES[0][0] + "\n[tracks]\nyaw = [0, 0.001, 0]\n", DEFAULT_GEOMETRY)
+    assert not six_coordinate.needed(tilted)  # refused for every machine instead
+    rigid = parse_geometry(PAIR_CASES[0][0].replace('body = "telescopic"', 'body = "long"'), DEFAULT_GEOMETRY)
+    with pytest.raises(GeometryError, match=r"B and D locked .*needs links B and D of body \"telescopic\" \(links.B"):
+        six_coordinate.check(rigid)
 
 
 def test_as_built_fields_load_and_tilted_tracks_are_refused_before_deriving():

@@ -139,8 +139,9 @@ def _read_manifest(folder: Path) -> dict:
 
 def _machines(manifest: dict, machines: Sequence[str] | None, folder: Path) -> list[str]:
     listed = list(manifest["machines"])
+    borrowed = {name: entry["kernels_of"] for name, entry in manifest["machines"].items() if "kernels_of" in entry}
     if machines is None:
-        names = listed
+        names = [name for name in listed if name not in borrowed]
     elif isinstance(machines, str):
         raise ValueError(f"machines: expected a sequence of machine names, got the string {machines!r}")
     else:
@@ -150,6 +151,11 @@ def _machines(manifest: dict, machines: Sequence[str] | None, folder: Path) -> l
     for name in names:
         if name not in listed:
             raise ValueError(f"{folder} has no machine {name!r} (its manifest lists {', '.join(map(str, listed))})")
+        if name in borrowed:
+            raise ValueError(
+                f"{folder}: machine {name} has no C kernels of its own (as built, six pose coordinates): "
+                f"build {borrowed[name]} and hold its telescopic lengths at the manifest's locked values"
+            )
         if not isinstance(name, str) or not _NAME.match(name):
             raise ValueError(f"{folder}/manifest.json: machine name {name!r} is not a C identifier")
         for suffix in (".c", ".h"):

@@ -532,9 +532,7 @@ def mjcf_state(model: GantryMachine, x, xd) -> tuple[np.ndarray, np.ndarray]:
     jac = model.jacobians(x)
     qd = jac.inverse_robot @ xd
     ryd = float(jac.ry_gradient @ xd)
-    angles = dict(zip(model.platform_angles, x[3:]))
-    rx, rz = angles.get("rX", 0.0), angles.get("rZ", 0.0)
-    rxd, rzd = (dict(zip(model.platform_angles, xd[3:])).get(a, 0.0) for a in ("rX", "rZ"))
+    (rx, rz), (rxd, rzd) = model._tilt(x, xd)
     rotation = platform_rotation(rx, rz, float(ik.rY))
     omega = _angle_rate_matrix(rx, rz) @ np.array([rxd, rzd, ryd])
     values: dict[str, tuple[list[float], list[float]]] = {}

@@ -188,13 +188,7 @@ class GantryMachine:
         (array expressions, no Numba needed; its forward kinematics is plain Python, slow).
         ``kernels`` is the folder ``gtau generate --out`` wrote; without it the kernels are looked
         for beside the geometry file, then among the packaged ones (``gtau_runtime._generated``)."""
-        if not isinstance(backend, str) or backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {reprlib.repr(backend)}")
-        if geometry is not None and not isinstance(geometry, (str, os.PathLike)):
-            raise ValueError(f"geometry: expected a path to a geometry file, got {_describe(geometry)}")
-        if kernels is not None and not isinstance(kernels, (str, os.PathLike)):
-            raise ValueError(f"kernels: expected a path to a kernel folder, got {_describe(kernels)}")
-        folder, geometry_file = _generated.find_kernels(geometry, self.machine, kernels)
+        folder, geometry_file = self._locate(geometry, backend, kernels)
         manifest = _generated.load_manifest(folder)
         self.folder = folder
         self.geometry_file = geometry_file.resolve() if geometry_file is not None else None
@@ -215,6 +209,17 @@ class GantryMachine:
                     raise ValueError(f"{folder}: manifest parameter order does not match the kernels' theta")
         self.backend_name = backend
         self._backend = BACKENDS[backend](folder, self.machine, self.model)
+
+    @classmethod
+    def _locate(cls, geometry: str | Path | None, backend: str, kernels: str | Path | None) -> tuple[Path, Path]:
+        """(kernel folder, geometry file) of the constructor's arguments, checked by name."""
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {reprlib.repr(backend)}")
+        if geometry is not None and not isinstance(geometry, (str, os.PathLike)):
+            raise ValueError(f"geometry: expected a path to a geometry file, got {_describe(geometry)}")
+        if kernels is not None and not isinstance(kernels, (str, os.PathLike)):
+            raise ValueError(f"kernels: expected a path to a kernel folder, got {_describe(kernels)}")
+        return _generated.find_kernels(geometry, cls.machine, kernels)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(geometry={self.geometry_file.name!r}, backend={self.backend_name!r})"
@@ -254,6 +259,12 @@ class GantryMachine:
             name: np.array([q[link.track - 1] + link.carriage_offset, *link.carriage])
             for name, link in self.link_geometry.items()
         }
+
+    def _tilt(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rX, rZ) (rad) of the platform at one state x (n,), xd (n,), and their rates (rad/s):
+        task coordinates of the 5-DOF machine, zero on the 3-DOF one."""
+        angles, rates = dict(zip(self.platform_angles, x[3:])), dict(zip(self.platform_angles, xd[3:]))
+        return np.array([angles.get(a, 0.0) for a in ("rX", "rZ")]), np.array([rates.get(a, 0.0) for a in ("rX", "rZ")])
 
     # -- model ------------------------------------------------------------------------------
     @property
@@ -743,6 +754,17 @@ class Gantry3(GantryMachine):
     locked at their lengths; rX = rZ = 0 and rY follows from the pose."""
 
     machine = "gantry3"
+
+    def __new__(cls, geometry: str | Path | None = None, backend: str = "numba", kernels: str | Path | None = None):
+        """An as-built geometry whose pairs are not exact has no 3-DOF kernels of its own: its
+        machine is a ``six_coordinate.SixCoordinateGantry3`` (the 5-DOF kernels, B and D locked)."""
+        if cls is Gantry3:
+            folder, _ = cls._locate(geometry, backend, kernels)
+            if _generated.load_manifest(folder)["machines"][cls.machine].get("model") == "six_coordinate":
+                from gtau_runtime.six_coordinate import SixCoordinateGantry3
+
+                return super().__new__(SixCoordinateGantry3)
+        return super().__new__(cls)
 
 
 class Gantry5(GantryMachine):

@@ -481,8 +481,7 @@ def _joints(m: GantryMachine, x) -> tuple[dict[str, np.ndarray], dict[str, np.nd
     ``a_k = (q[track − 1], Y_k, Z_k)``, ``p_k = tcp + R·b_k``, ``R = Rx(rX)·Rz(rZ)·Ry(rY)``."""
     x = _pose(m, x)
     ik = m.inverse_kinematics(x, full=True)
-    angles = dict(zip(m.platform_angles, x[3:]))
-    rx, rz = angles.get("rX", 0.0), angles.get("rZ", 0.0)
+    (rx, rz), _ = m._tilt(x, np.zeros_like(x))
     rotation = _rotation(rx, rz, ik.rY)
     carriage, platform = m.carriage_joints(ik.q), {}
     for name, link in m.link_geometry.items():
