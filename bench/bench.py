@@ -152,6 +152,13 @@ def bench_c(machine, limit: float) -> None:
         value = statistics.median(values)
         verdict = target(value, key_limit) if key_limit else ""
         report(f"{name}, median of 7 [{min(values):.0f}..{max(values):.0f}]", f"{value:.1f} ns", verdict)
+    print(f"{machine.machine}: C batch kernels (blocked, GTAU_SIMD) over the per-sample loop, 4096 samples, 1 thread:")
+    for kernel in ("inverse_dynamics", "regressor", "mass_matrix", "forward_dynamics"):
+        rows = [(float(line[2]), float(line[3])) for line in lines if line[:2] == ["batch", kernel]]
+        loop = statistics.median(r[0] for r in rows)
+        batch = statistics.median(r[1] for r in rows)
+        ratio = statistics.median(r[0] / r[1] for r in rows)
+        report(f"  {kernel}: {batch:.1f} against {loop:.1f} ns per sample", f"{ratio:.2f}x", goal(ratio, 2.5))
 
 
 def smooth_trajectory(machine, n: int, rate: float = 1000.0) -> np.ndarray:
@@ -749,8 +756,9 @@ def simd() -> int:
         f"gtau simd bench on {os.cpu_count()} cores; Numba {numba.__version__},"
         f" {numba.config.NUMBA_NUM_THREADS} threads"
     )
-    bench_simd(gt.Gantry3(), 35.0)
-    bench_simd(gt.Gantry5(), 100.0)
+    for machine, api_limit, c_limit in ((gt.Gantry3(), 35.0, 300.0), (gt.Gantry5(), 100.0, 800.0)):
+        bench_simd(machine, api_limit)
+        bench_c(machine, c_limit)
     missed = [r for r in RESULTS if "MISSED" in r[2]]
     print(f"{len(missed)} target(s) missed" if missed else "all targets met")
     return 0

@@ -5,7 +5,11 @@
  * Usage: c_bench SAMPLES CALLS RUNS LO HI ... (one LO HI pair per task coordinate: the box
  * the poses are drawn from). Prints one line per run: "ns_per_call <value>" (inverse dynamics
  * on SAMPLES random poses), then one per run: "fk_ns_per_call <value>" (forward kinematics,
- * each call warm-started from the previous pose along the smooth 1 kHz path of bench.py).
+ * each call warm-started from the previous pose along the smooth 1 kHz path of bench.py), then
+ * per kernel (inverse_dynamics, regressor, mass_matrix, forward_dynamics) and run one line
+ * "batch <kernel> <loop ns> <batch ns>": ns per sample of the single-sample kernel called in a
+ * loop over the SAMPLES poses (today's batch kernel, the baseline) and of the blocked
+ * <kernel>_batch over the same poses, interleaved.
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -20,6 +24,8 @@
 #define NOMINAL_PARAMETERS GTAU_CAT(GTAU_MACHINE_UPPER, _NOMINAL_PARAMETERS)
 #define INVERSE_KINEMATICS GTAU_CAT(GTAU_MACHINE, _ik)
 #define FORWARD_KINEMATICS GTAU_CAT(GTAU_MACHINE, _forward_kinematics)
+#define BATCH(kernel) GTAU_CAT(GTAU_CAT(GTAU_MACHINE, _), GTAU_CAT(kernel, _batch))
+#define SINGLE(kernel) GTAU_CAT(GTAU_CAT(GTAU_MACHINE, _), kernel)
 
 /* One period of bench.py's smooth_trajectory: 10 s at 1 kHz. */
 enum { PATH_SAMPLES = 10000 };
@@ -101,7 +107,44 @@ int main(int argc, char **argv)
         }
         printf("fk_ns_per_call %.3f\n", 1e9 * (now() - start) / (double)calls);
     }
+    /* batch kernels against the per-sample loop, on the SAMPLES random poses */
+    const size_t regressor_size = n_dof * N_PARAMETERS;
+    double *out = malloc(regressor_size * n * sizeof *out);
+    double *force = malloc(n_dof * n * sizeof *force);
+    int *status = malloc(n * sizeof *status);
+    if (out == NULL || force == NULL || status == NULL) return 1;
+    for (size_t i = 0; i < n_dof * n; ++i) force[i] = uniform(&state, -50.0, 50.0);
+    const char *names[4] = {"inverse_dynamics", "regressor", "mass_matrix", "forward_dynamics"};
+    for (int r = 0; r < runs; ++r) {
+        for (int k = 0; k < 4; ++k) {
+            double start = now();
+            for (size_t i = 0; i < n; ++i) {
+                const double *xi = x + n_dof * i, *xdi = xd + n_dof * i, *xddi = xdd + n_dof * i;
+                switch (k) {
+                case 0: failures += SINGLE(inverse_dynamics)(xi, xdi, xddi, theta, out + n_dof * i) != 0; break;
+                case 1: failures += SINGLE(regressor)(xi, xdi, xddi, out + regressor_size * i) != 0; break;
+                case 2: failures += SINGLE(mass_matrix)(xi, theta, out + n_dof * n_dof * i) != 0; break;
+                default: failures += SINGLE(forward_dynamics)(xi, xdi, force + n_dof * i, theta, out + n_dof * i) != 0;
+                }
+            }
+            const double loop = now() - start;
+            sink += out[0];
+            start = now();
+            switch (k) {
+            case 0: failures += (int)BATCH(inverse_dynamics)(n, x, xd, xdd, theta, out, status); break;
+            case 1: failures += (int)BATCH(regressor)(n, x, xd, xdd, out, status); break;
+            case 2: failures += (int)BATCH(mass_matrix)(n, x, theta, out, status); break;
+            default: failures += (int)BATCH(forward_dynamics)(n, x, xd, force, theta, out, status);
+            }
+            const double batch = now() - start;
+            sink += out[0];
+            printf("batch %s %.3f %.3f\n", names[k], 1e9 * loop / (double)n, 1e9 * batch / (double)n);
+        }
+    }
     printf("failures %d sink %g\n", failures, sink);
+    free(status);
+    free(force);
+    free(out);
     free(q);
     free(x);
     return failures != 0;

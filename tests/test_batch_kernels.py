@@ -7,7 +7,9 @@ ones."""
 
 from __future__ import annotations
 
+import ctypes
 import re
+import subprocess
 
 import numba
 import numpy as np
@@ -53,16 +55,56 @@ def test_blocked_batches_equal_the_single_sample_kernel(cls) -> None:
         for i in range(n):
             args = [v if s else v[i] for v, s in zip(inputs, shared)]
             expected_status[i] = single(*args, *(e[i] for e in expected))
-        np.testing.assert_array_equal(status, expected_status, err_msg=f"{machine.machine}.{kernel}: statuses")
-        ok = expected_status == 0
-        assert 0.5 * n < ok.sum() < n and len(set(expected_status[~ok])) >= 2  # valid and several failures
-        for got, want, arg in zip(blocked, expected, spec["outputs"]):
-            assert np.isnan(got[~ok]).all(), f"{machine.machine}.{kernel}.{arg['name']}: failed samples not NaN"
-            finite = np.isfinite(want[ok]).all(axis=tuple(range(1, want.ndim)))  # an infinite input's
-            assert np.array_equal(got[ok][~finite], want[ok][~finite], equal_nan=True)  # inf passes through alike
-            scale = np.abs(want[ok][finite]).max()  # the output's size: an entry that cancels to 0 is rounding
-            error = np.abs(got[ok][finite] - want[ok][finite]) / scale
-            assert error.max() <= RELATIVE, f"{machine.machine}.{kernel}.{arg['name']}: {error.max():.1e}"
+        _assert_equal(f"{machine.machine}.{kernel}", spec, status, blocked, expected_status, expected)
+
+
+def _assert_equal(what: str, spec: dict, status, blocked, expected_status, expected) -> None:
+    """A blocked batch's statuses and outputs against the single-sample kernel's."""
+    np.testing.assert_array_equal(status, expected_status, err_msg=f"{what}: statuses")
+    ok = expected_status == 0
+    n = status.size
+    assert 0.5 * n < ok.sum() < n and len(set(expected_status[~ok])) >= 2  # valid and several failures
+    for got, want, arg in zip(blocked, expected, spec["outputs"]):
+        assert np.isnan(got[~ok]).all(), f"{what}.{arg['name']}: failed samples not NaN"
+        finite = np.isfinite(want[ok]).all(axis=tuple(range(1, want.ndim)))  # an infinite input's
+        assert np.array_equal(got[ok][~finite], want[ok][~finite], equal_nan=True)  # inf passes through alike
+        scale = np.abs(want[ok][finite]).max()  # the output's size: an entry that cancels to 0 is rounding
+        error = np.abs(got[ok][finite] - want[ok][finite]) / scale
+        assert error.max() <= RELATIVE, f"{what}.{arg['name']}: {error.max():.1e}"
+
+
+C_BLOCKED = ("inverse_dynamics", "regressor", "mass_matrix", "coriolis_matrix", "forward_dynamics")
+"""Kernels blocked in C (the inverse kinematics is not: its passive angles call atan2, which GCC
+does not vectorize, see ``codegen/emit/backends/c.py``)."""
+
+
+@pytest.mark.parametrize("cls", [gt.Gantry3, gt.Gantry5], ids=["gantry3", "gantry5"])
+def test_c_blocked_batches_equal_the_single_sample_c_kernel(cls) -> None:
+    """The same in C: ``<kernel>_batch`` (blocked, GTAU_SIMD) against ``<kernel>`` per sample."""
+    machine = cls(backend="c")
+    library = machine._backend.library
+    source = (machine.folder / f"{machine.machine}.c").read_text(encoding="utf-8")
+    n = 1500
+    values = _inputs(machine, n, seed=4)
+    pointer = ctypes.POINTER(ctypes.c_double)
+    for kernel in C_BLOCKED:
+        assert f"{machine.machine}_{kernel}_block(" in source, f"{machine.machine}.{kernel} is not blocked in C"
+        spec = machine.model["kernels"][kernel]
+        inputs = [np.ascontiguousarray(values[a["name"]]) for a in spec["inputs"]]
+        blocked = [np.full((n, *a["shape"]), -7.0) for a in spec["outputs"]]
+        status = np.full(n, -1, dtype=np.int32)
+        machine._backend.run(kernel, [*inputs, *blocked], status)
+        single = getattr(library, f"{machine.machine}_{kernel}")
+        single.restype = ctypes.c_int
+        expected_status = np.empty(n, dtype=np.int32)
+        expected = [np.full((n, *a["shape"]), np.nan) for a in spec["outputs"]]
+        for i in range(n):
+            args = [v if a["name"] in spec["batch_shared"] else v[i] for v, a in zip(inputs, spec["inputs"])]
+            expected_status[i] = single(
+                *(np.ascontiguousarray(v).ctypes.data_as(pointer) for v in args),
+                *(e[i].ctypes.data_as(pointer) for e in expected),
+            )
+        _assert_equal(f"C {machine.machine}.{kernel}", spec, status, blocked, expected_status, expected)
 
 
 @pytest.mark.parametrize("cls", [gt.Gantry3, gt.Gantry5], ids=["gantry3", "gantry5"])
@@ -102,3 +144,28 @@ def test_the_block_loop_is_vectorized() -> None:
     assembly = block.inspect_asm(block.signatures[0])
     packed = re.findall(r"vfmadd\w*pd\s[^\n]*%ymm", assembly)
     assert len(packed) >= 50, f"{len(packed)} packed FMAs in inverse_dynamics_block"
+
+
+def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:
+    """With the runtime's flags the compiler vectorizes the inverse dynamics' block loop (GCC's
+    report of the loop after ``GTAU_SIMD``); without ``-fopenmp-simd`` it would not."""
+    from gtau_runtime import _generated
+
+    cc = _generated.compiler()
+    flags = _generated.c_flags(cc)
+    macros = subprocess.run([cc, "-dM", "-E", "-x", "c", "/dev/null"], capture_output=True, text=True).stdout
+    if "-DGTAU_OPENMP_SIMD" not in flags or "__GNUC__" not in macros or "__clang__" in macros:
+        pytest.skip(f"{cc} is not GCC with -fopenmp-simd (the vectorizer report read here is GCC's)")
+    machine = gt.Gantry3(backend="numpy")
+    source = machine.folder / "gantry3.c"
+    lines = source.read_text(encoding="utf-8").splitlines()
+    start = next(k for k, line in enumerate(lines) if line.startswith("static void gantry3_inverse_dynamics_block("))
+    loop = next(k for k in range(start, len(lines)) if lines[k].strip() == "GTAU_SIMD") + 2  # 1-based: the for
+    command = [cc, *(f for f in flags if f != "-shared"), "-I", str(_generated.SUPPORT_DIR), "-c", str(source)]
+    done = subprocess.run(
+        [*command, "-o", str(tmp_path / "g.o"), "-fopt-info-vec-optimized"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    vectorized = {int(n) for n in re.findall(r"gantry3\.c:(\d+):\d+: optimized: loop vectorized", done.stderr)}
+    assert vectorized & {loop, loop + 1}, f"the loop at gantry3.c:{loop} is not among {sorted(vectorized)}"  # GCC
+    # places a loop at its header or its first statement

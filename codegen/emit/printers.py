@@ -128,6 +128,17 @@ class CPrinter(_ExactMathMixin, C99CodePrinter):
 
     _or = "||"
 
+    def guard_test(self, guard: Guard, branch_free: bool = False) -> str:
+        """As the base printer's; branch-free, the ordered not-equal is ``fabs(a - b) > 0.0``
+        (false for NaN and for a == b, exact in IEEE arithmetic): one double comparison, whose
+        mask GCC's vectorizer selects with, where ``(a > b) | (a < b)`` would be an int."""
+        operator, against = guard.comparison
+        if branch_free and operator == "<>":
+            name = guard.node.name
+            difference = name if against == "zero" else f"{name} - {guard.bound!r}"
+            return f"fabs({difference}) > 0.0"
+        return super().guard_test(guard, branch_free)
+
     def _print_RootInInterval(self, expr) -> str:
         n, coefficients, descartes, scalars = _root_arguments(self, expr)
         arrays = f"(const double[]){{{coefficients}}}, (const double[]){{{descartes}}}"

@@ -6,8 +6,11 @@
  * Single-sample kernels read their inputs from arrays (row-major), write their outputs into
  * the arrays passed and return a status: 0 on success, otherwise the code of the first failed
  * domain check (see gantry3_status_message); on failure the outputs are left unwritten.
- * Batch kernels run a single-sample kernel over n consecutive samples, write one status per
- * sample and return the number of failed samples. No allocation, no global state.
+ * Batch kernels run n consecutive samples, write one status per sample and return the number
+ * of failed samples. Those of the dynamics run blocks of samples branch-free (GTAU_SIMD in the
+ * source: vectorized when compiled with -fopenmp-simd -fno-trapping-math -DGTAU_OPENMP_SIMD);
+ * their outputs of a failed sample are NaN, the others leave them unwritten as the single-sample
+ * kernel does. No allocation, no global state (a block's rows are on the stack: 64 KiB).
  */
 #ifndef GTAU_GANTRY3_H
 #define GTAU_GANTRY3_H

@@ -76,10 +76,30 @@ def host_flags(cc: str) -> tuple[str, ...]:
     return ("-mfma",) if "__FMA__" in macros("-march=native") else ()
 
 
+@cache
+def simd_flags(cc: str) -> tuple[str, ...]:
+    """``("-fopenmp-simd", "-fno-trapping-math", "-DGTAU_OPENMP_SIMD")`` when ``cc`` takes them
+    (GCC, Clang): the generated batch kernels' block loops (``GTAU_SIMD``) are then vectorized
+    across samples, which ``-O2``'s cost model alone would not do for loops of this size. Only
+    OpenMP's simd directive (no threads, no runtime library), and the promise that no floating-point
+    operation traps, without which GCC keeps the selects of the masked checks as branches (no
+    value changes: rounding, NaN and infinities are IEEE's; LLVM, so Numba, assumes it by
+    default). Else ``()``: plain C99 loops."""
+    flags = ("-fopenmp-simd", "-fno-trapping-math")
+    try:
+        done = subprocess.run(
+            [cc, *flags, "-Werror", "-E", "-x", "c", os.devnull], capture_output=True, text=True, timeout=60
+        )
+    except (OSError, subprocess.SubprocessError):
+        return ()
+    return (*flags, "-DGTAU_OPENMP_SIMD") if done.returncode == 0 else ()
+
+
 def c_flags(cc: str | None = None) -> tuple[str, ...]:
     """The flags of the runtime's C library built with ``cc`` (default ``compiler()``):
-    ``C_FLAGS`` and ``host_flags(cc)``."""
-    return (*C_FLAGS, *host_flags(cc or compiler()))
+    ``C_FLAGS``, ``host_flags(cc)`` and ``simd_flags(cc)``."""
+    cc = cc or compiler()
+    return (*C_FLAGS, *host_flags(cc), *simd_flags(cc))
 
 
 def checkout_root() -> Path | None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -134,7 +135,7 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
         if st.expr is not None and any(getattr(f, "iterative", False) for f in st.expr.atoms(sp.Function))
     ]
     if not calls:
-        return {"split": None, "live": []}
+        return {"split": None, "live": [], "head_inputs": [], "tail_inputs": _used(kernel, 0)}
     split = calls[-1] + 1
     before = [st.target for st in kernel.statements[:split] if st.kind == "assign"]
     used: set[str] = set()
@@ -145,7 +146,52 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
             used.add(st.target)
     for _, _, expr in kernel.stores:
         used |= {s.name for s in expr.free_symbols}
-    return {"split": split, "live": [name for name in before if name in used]}
+    return {
+        "split": split,
+        "live": [name for name in before if name in used],
+        "head_inputs": sorted(_used(kernel, 0, split)),
+        "tail_inputs": _used(kernel, split),
+    }
+
+
+def _used(kernel: LoweredKernel, start: int, stop: int | None = None) -> list[str]:
+    """The names the statements ``start:stop`` use (with the stores when ``stop`` is None)."""
+    used: set[str] = set()
+    for st in kernel.statements[start:stop]:
+        if st.expr is not None:
+            used |= {s.name for s in st.expr.free_symbols}
+        if st.guard is not None:
+            used.add(st.target)
+    if stop is None:
+        for _, _, expr in kernel.stores:
+            used |= {s.name for s in expr.free_symbols}
+    return sorted(used)
+
+
+BLOCK_DOUBLES = 8192
+"""A branch-free block's rows of inputs, outputs and statuses hold about this many doubles (64
+KiB: in the L2 cache; a larger block only adds misses, and beyond 128 KiB each block's buffers
+come from mmap)."""
+MIN_BLOCK, MAX_BLOCK = 16, 512
+"""Samples per block: at least a few vectors, at most where the gain ends."""
+OPERATIONS_PER_OUTPUT = 8
+"""A kernel is blocked when it has at least this many operations per output: one with fewer (the
+Jacobians, the residual kernels) mostly moves memory, and a block's copies only add to that."""
+
+
+def block_layout(kernel: dict[str, Any], vectorizable: bool = True) -> dict[str, Any]:
+    """The branch-free block loop of a kernel context (the same in every backend that has one):
+    whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
+    language), the loads of its batched and shared inputs, its samples per block."""
+    block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
+    rows = len(block_loads) + len(kernel["stores"]) + 1 + len(kernel["live"])  # + status codes, live values
+    return {
+        "blocked": vectorizable and len(kernel["stores"]) * OPERATIONS_PER_OUTPUT <= kernel["operations"],
+        "block_loads": block_loads,
+        "shared_loads": [load for load in kernel["loads"] if load["source"] in kernel["shared"]],
+        "block": max(MIN_BLOCK, min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))),
+        "block_name": f"{kernel['name'].upper()}_BLOCK",
+    }
 
 
 def _no_arguments(_: Any) -> dict[str, Any]:

@@ -3,22 +3,37 @@
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
-from codegen.emit.backends import Backend
+from codegen.emit.backends import Backend, block_layout
 from codegen.emit.printers import CPrinter
 
 
 def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
-    """Parameters as restrict-qualified pointers (inputs const), and the batch loop's call: the
-    pointer to sample i of batched arguments."""
+    """Parameters as restrict-qualified pointers (inputs const), the batch loop's call (the
+    pointer to sample i of batched arguments), the arguments' sizes and the block loop's layout."""
     sizes = {a["name"]: a["size"] for a in kernel["args"]}
     return {
         "c_parameters": [
             f"{'const ' if a['direction'] == 'in' else ''}double *GTAU_RESTRICT {a['name']}" for a in kernel["args"]
         ],
         "c_batch_call": [n if n in kernel["shared"] else f"{n} + {sizes[n]} * i" for n in kernel["arguments"]],
-    }
+        "sizes": sizes,
+    } | block_layout(kernel, vectorizable=_vectorizable(kernel))
+
+
+VECTOR_FUNCTIONS = {"sqrt", "fabs"}
+"""The <math.h> functions GCC and Clang vectorize at -O2 without a vector math library."""
+
+
+def _vectorizable(kernel: dict[str, Any]) -> bool:
+    """Whether the statements a block loop vectorizes (those after a per-sample helper) call only
+    ``VECTOR_FUNCTIONS``: a call to any other (sin, atan2, ...) keeps the loop scalar, and the
+    block's copies would then only add (the inverse kinematics' passive angles)."""
+    start = kernel["split"] or 0
+    codes = [st.get("code", "") for st in kernel["statements"][start:]] + [st["code"] for st in kernel["stores"]]
+    return all(set(re.findall(r"\b([A-Za-z_]\w*)\(", str(code))) <= VECTOR_FUNCTIONS for code in codes)
 
 
 def _machine_context(machine: str) -> dict[str, Any]:
