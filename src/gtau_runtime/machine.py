@@ -652,16 +652,20 @@ class GantryMachine:
         return phi[0] if single else phi
 
     # -- standard form, forward dynamics ----------------------------------------------------
-    def _dynamics(self, kernel: str, x, xd, params) -> dict[str, np.ndarray]:
-        """Run a standard-form kernel at poses x and rates xd (zero when None: terms of x only)."""
+    def _state(self, x, xd) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Poses x and rates xd (zero when None) as matching (N, n) arrays, and whether one sample."""
         x, single = _as_samples("x", x, self.dof)
         if xd is None:
-            xd = np.zeros_like(x)
-        else:
-            xd, single_xd = _as_samples("xd", xd, self.dof)
-            if xd.shape != x.shape or single_xd != single:
-                given, expected = _given_shape(xd, single_xd), _given_shape(x, single)
-                raise ValueError(f"xd: shape {given} must match x's {expected}")
+            return x, np.zeros_like(x), single
+        xd, single_xd = _as_samples("xd", xd, self.dof)
+        if xd.shape != x.shape or single_xd != single:
+            given, expected = _given_shape(xd, single_xd), _given_shape(x, single)
+            raise ValueError(f"xd: shape {given} must match x's {expected}")
+        return x, xd, single
+
+    def _dynamics(self, kernel: str, x, xd, params) -> dict[str, np.ndarray]:
+        """Run a standard-form kernel at poses x and rates xd (zero when None: terms of x only)."""
+        x, xd, single = self._state(x, xd)
         inputs = {"x": x, "xd": xd, "theta": self.parameter_vector(params)}
         used = {a["name"] for a in self.model["kernels"][kernel]["inputs"]}
         out = self._run(kernel, {k: v for k, v in inputs.items() if k in used}, "x")

@@ -259,12 +259,10 @@ class SixCoordinateGantry3(Gantry3):
         return float(cond[0]) if single else cond
 
     def task_motion(self, q, qd, qdd, warm_start: bool = True):
-        inputs, single = self._joint_motion(q, qd, qdd)
-        x = self.forward_kinematics(inputs["q"], warm_start=_flag("warm_start", warm_start))
+        q5, qd5, qdd5, single = self._locked_motion(q, qd, qdd)
+        x = self.forward_kinematics(q5[:, :3], warm_start=_flag("warm_start", warm_start))
         pose, _ = self._poses(x, "q")
-        motion = {"x": pose, "qd": self._readings5(inputs["qd"]) * [1, 1, 1, 0, 0]}
-        motion["qdd"] = self._readings5(inputs["qdd"]) * [1, 1, 1, 0, 0]
-        out = self.five._run("joint_motion", motion, "q")
+        out = self.five._run("joint_motion", {"x": pose, "qd": qd5, "qdd": qdd5}, "q")
         xd, xdd = out["xd"][:, :3], out["xdd"][:, :3]
         return (x[0], xd[0], xdd[0]) if single else (x, xd, xdd)
 
@@ -287,29 +285,23 @@ class SixCoordinateGantry3(Gantry3):
         phi = self.five.regressor(pose, rate, acceleration, parameterization)[:, :3, columns]
         return phi[0] if single else phi
 
-    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True) -> np.ndarray:
+    def _locked_motion(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """The 5-DOF actuator motion (q, q̇, q̈) of the locked machine's (N, 3) each: q4, q5 at
+        ``locked_readings``, at rest; and whether one sample."""
         inputs, single = self._joint_motion(q, qd, qdd)
-        rest = [1, 1, 1, 0, 0]
-        tau = self.five.inverse_dynamics_joint(
-            self._readings5(inputs["q"]),
-            self._readings5(inputs["qd"]) * rest,
-            self._readings5(inputs["qdd"]) * rest,
-            self._theta5(params),
-            warm_start,
-        )[:, :3]
+        at_rest = np.array([1.0, 1.0, 1.0, 0.0, 0.0])
+        rate, acceleration = (self._readings5(inputs[name]) * at_rest for name in ("qd", "qdd"))
+        return self._readings5(inputs["q"]), rate, acceleration, single
+
+    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True) -> np.ndarray:
+        q5, qd5, qdd5, single = self._locked_motion(q, qd, qdd)
+        tau = self.five.inverse_dynamics_joint(q5, qd5, qdd5, self._theta5(params), warm_start)[:, :3]
         return tau[0] if single else tau
 
     def regressor_joint(self, q, qd, qdd, warm_start: bool = True, parameterization: str = "named") -> np.ndarray:
         columns = self._named if self._parameterization(parameterization) == "named" else self._bary
-        inputs, single = self._joint_motion(q, qd, qdd)
-        rest = [1, 1, 1, 0, 0]
-        phi = self.five.regressor_joint(
-            self._readings5(inputs["q"]),
-            self._readings5(inputs["qd"]) * rest,
-            self._readings5(inputs["qdd"]) * rest,
-            warm_start,
-            parameterization,
-        )[:, :3, columns]
+        q5, qd5, qdd5, single = self._locked_motion(q, qd, qdd)
+        phi = self.five.regressor_joint(q5, qd5, qdd5, warm_start, parameterization)[:, :3, columns]
         return phi[0] if single else phi
 
     def _terms(
@@ -317,13 +309,7 @@ class SixCoordinateGantry3(Gantry3):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, bool]:
         """(M, c = C·ẋ, g, C or None) of the locked machine at poses x, rates xd (zero when None)."""
         actuator = self._space(space)
-        x, single = _as_samples("x", x, self.dof)
-        if xd is None:
-            xd = np.zeros_like(x)
-        else:
-            xd, one = _as_samples("xd", xd, self.dof)
-            if xd.shape != x.shape or one != single:
-                raise ValueError(f"xd: shape {np.shape(xd)} must match x's {np.shape(x)}")
+        x, xd, single = self._state(x, xd)
         pose = self._poses(x)[0]
         tangent, jac = self._tangent(pose)
         rate = np.einsum("nij,nj->ni", tangent, xd)
