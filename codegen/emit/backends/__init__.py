@@ -127,8 +127,9 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
 def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
     """Where a kernel calls a helper that loops per sample (``iterative``, the rY root): ``split``,
     the index of the statement after the last such call (None without one), and ``live``, the
-    values computed before it that the statements after it use. A branch-free batch loop runs the
-    statements before ``split`` per sample and the rest vectorized."""
+    values computed before it that the statements after it use; ``head_inputs`` and ``tail_inputs``,
+    the names each part uses. A branch-free batch loop runs the statements before ``split`` per
+    sample and the rest vectorized."""
     calls = [
         k
         for k, st in enumerate(kernel.statements)
@@ -138,19 +139,12 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
         return {"split": None, "live": [], "head_inputs": [], "tail_inputs": _used(kernel, 0)}
     split = calls[-1] + 1
     before = [st.target for st in kernel.statements[:split] if st.kind == "assign"]
-    used: set[str] = set()
-    for st in kernel.statements[split:]:
-        if st.expr is not None:
-            used |= {s.name for s in st.expr.free_symbols}
-        if st.guard is not None:
-            used.add(st.target)
-    for _, _, expr in kernel.stores:
-        used |= {s.name for s in expr.free_symbols}
+    used = _used(kernel, split)
     return {
         "split": split,
         "live": [name for name in before if name in used],
-        "head_inputs": sorted(_used(kernel, 0, split)),
-        "tail_inputs": _used(kernel, split),
+        "head_inputs": _used(kernel, 0, split),
+        "tail_inputs": used,
     }
 
 
