@@ -126,8 +126,11 @@ class SixCoordinateGantry3(Gantry3):
             if not moving.any():
                 break
             jac, bad = self.five._execute("jacobians", {"x": pose[index[moving]]})
+            block = jac["inverse_robot"][:, 3:, 3:]  # d(q4, q5)/d(rX, rZ)
+            step = np.full((block.shape[0], 2), np.nan)
             with np.errstate(all="ignore"):
-                step = -np.linalg.solve(jac["inverse_robot"][:, 3:, 3:], miss[moving][..., None])[..., 0]
+                regular = np.isfinite(block).all(axis=(1, 2)) & (np.abs(np.linalg.det(block)) > 0)
+                step[regular] = -np.linalg.solve(block[regular], miss[moving][regular][..., None])[..., 0]
             pose[index[moving], 3:] += step
             stuck = (bad != 0) | ~np.isfinite(step).all(axis=1) | (np.abs(step).max(axis=1) > 0.5)
             status[index[moving][stuck]] = np.where(bad[stuck] != 0, bad[stuck], NOT_LOCKED)
