@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numba
@@ -439,6 +440,13 @@ def bench_simd(machine, api_limit: float, n: int = 1_000_000, runs: int = 7) -> 
         verdict = goal(old / new, 2.5) if name != "inverse_dynamics" else ""
         report(f"{name}: blocked / per-sample ns, 1 thread, median of {runs}", f"{new:.1f} / {old:.1f} ns", "")
         report(f"{name}: speed-up over the per-sample loop", f"{old / new:.2f}x", verdict)
+        output = args[len(machine.model["kernels"][name]["inputs"])]
+        fill, _ = median_time(partial(output.fill, 0.0), runs)  # the memory floor: the output written alone
+        report(
+            f"{name}: writing its output alone ({output[0].nbytes} B per sample)",
+            f"{fill / n * 1e9:.1f} ns",
+            f"{fill / n * 1e9 / new:.0%} of the blocked kernel's time",
+        )
         assert (status == 0).all()
         if name == "inverse_dynamics":
             raw = new

@@ -25,7 +25,7 @@ from pathlib import Path
 import sympy as sp
 
 from codegen import __version__, barycentric, calibration, six_coordinate
-from codegen.emit.backends import BACKENDS, argument_context, render_manifest, shape_text
+from codegen.emit.backends import BACKENDS, BLOCK_STATUS, argument_context, render_manifest, shape_text
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import (
@@ -107,11 +107,12 @@ def _machine_context(geometry: Geometry, machine: Machine) -> dict:
 
 
 def statuses(machine: Machine) -> list[dict]:
-    """Every status a machine's kernels return: domain checks, then the solver's."""
+    """Every status a machine's kernels return: domain checks, the solver's, then the blocks'."""
     guards = [{"code": g.code, "message": g.message} for g in machine.model.graph.guards]
-    if any(g["code"] in SOLVER_STATUS for g in guards):
-        raise ValueError(f"{machine.name}: domain-check codes collide with the solver's {sorted(SOLVER_STATUS)}")
-    return guards + [{"code": code, "message": message} for code, message in SOLVER_STATUS.items()]
+    others = SOLVER_STATUS | BLOCK_STATUS
+    if any(g["code"] in others for g in guards):
+        raise ValueError(f"{machine.name}: domain-check codes collide with the solver's and blocks' {sorted(others)}")
+    return guards + [{"code": code, "message": message} for code, message in others.items()]
 
 
 def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredKernel], files: list[str]) -> dict:

@@ -3,7 +3,8 @@ one loop without branches; it must give exactly what the single-sample kernel (w
 returns) gives per sample: the same status (the first failed check), the same results (bitwise
 where LLVM keeps the operation order, else to 1e-14 of the output's largest entry) and NaN where
 a sample failed, on batches that mix valid samples with unreachable, non-finite and out-of-range
-ones."""
+ones; the Numba blocks also flag a sample that passed every check with a non-finite input or
+result (``NOT_FINITE_INPUT``, ``NOT_FINITE_RESULT``)."""
 
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ def _inputs(machine: gt.GantryMachine, n: int, seed: int) -> dict[str, np.ndarra
     x[::59, 0] = 40.0  # carriages far beyond the platform
     xd, xdd = rng.normal(0.0, 0.3, x.shape), rng.normal(0.0, 2.0, x.shape)
     xdd[::83, 1] = np.inf
+    xd[::97, 1] = 1e200  # finite, but its square overflows
     tau = rng.normal(0.0, 50.0, x.shape)
     return {"x": x, "xd": xd, "xdd": xdd, "theta": machine.parameter_vector(), "tau": tau, "qd": xd, "qdd": xdd}
 
@@ -41,6 +43,7 @@ def test_blocked_batches_equal_the_single_sample_kernel(cls) -> None:
     module = machine.numba_kernels
     n = 1500  # not a multiple of any block size: a partial last block
     values = _inputs(machine, n, seed=1)
+    flagged: set[int] = set()
     for kernel in BLOCKED:
         assert hasattr(module, f"{kernel}_block"), f"{machine.machine}.{kernel} is not blocked"
         spec = machine.model["kernels"][kernel]
@@ -55,7 +58,23 @@ def test_blocked_batches_equal_the_single_sample_kernel(cls) -> None:
         for i in range(n):
             args = [v if s else v[i] for v, s in zip(inputs, shared)]
             expected_status[i] = single(*args, *(e[i] for e in expected))
+        expected_status = _probed(module, expected_status, [v for v, s in zip(inputs, shared) if not s], expected)
+        flagged |= set(status.tolist())
         _assert_equal(f"{machine.machine}.{kernel}", spec, status, blocked, expected_status, expected)
+    assert {module.NOT_FINITE_INPUT, module.NOT_FINITE_RESULT} <= flagged  # the data has both
+
+
+def _probed(module, status: np.ndarray, batched: list[np.ndarray], outputs: list[np.ndarray]) -> np.ndarray:
+    """The statuses a block gives where the single-sample kernel passed every check: NOT_FINITE_INPUT
+    for a sample with a non-finite batched input entry, else NOT_FINITE_RESULT for a non-finite result."""
+
+    def nonfinite(arrays: list[np.ndarray]) -> np.ndarray:
+        return np.any([~np.isfinite(a.reshape(status.size, -1)).all(axis=1) for a in arrays], axis=0)
+
+    probed, passed = status.copy(), status == 0
+    probed[passed & nonfinite(batched)] = module.NOT_FINITE_INPUT
+    probed[passed & ~nonfinite(batched) & nonfinite(outputs)] = module.NOT_FINITE_RESULT
+    return probed
 
 
 def _assert_equal(what: str, spec: dict, status, blocked, expected_status, expected) -> None:
@@ -66,8 +85,9 @@ def _assert_equal(what: str, spec: dict, status, blocked, expected_status, expec
     assert 0.5 * n < ok.sum() < n and len(set(expected_status[~ok])) >= 2  # valid and several failures
     for got, want, arg in zip(blocked, expected, spec["outputs"]):
         assert np.isnan(got[~ok]).all(), f"{what}.{arg['name']}: failed samples not NaN"
-        finite = np.isfinite(want[ok]).all(axis=tuple(range(1, want.ndim)))  # an infinite input's
-        assert np.array_equal(got[ok][~finite], want[ok][~finite], equal_nan=True)  # inf passes through alike
+        axes = tuple(range(1, want.ndim))
+        finite = np.isfinite(want[ok]).all(axis=axes)  # an infinite input's or an overflow's results:
+        assert np.array_equal(np.isfinite(got[ok]).all(axis=axes), finite)  # not finite in the same samples
         scale = np.abs(want[ok][finite]).max()  # the output's size: an entry that cancels to 0 is rounding
         error = np.abs(got[ok][finite] - want[ok][finite]) / scale
         assert error.max() <= RELATIVE, f"{what}.{arg['name']}: {error.max():.1e}"
@@ -169,3 +189,38 @@ def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:
     vectorized = {int(n) for n in re.findall(r"gantry3\.c:(\d+):\d+: optimized: loop vectorized", done.stderr)}
     assert vectorized & {loop, loop + 1}, f"the loop at gantry3.c:{loop} is not among {sorted(vectorized)}"  # GCC
     # places a loop at its header or its first statement
+
+
+def test_the_api_scans_nothing_when_every_status_is_zero(monkeypatch) -> None:
+    """The public batch call trusts a blocked kernel's statuses (its probes): a batch whose
+    statuses are all 0 is not scanned for non-finite inputs or results; when a sample fails, the
+    scans run in their old order, so the error names the same argument, sample and cause."""
+    machine = gt.Gantry3()
+    values = _inputs(machine, 400, seed=5)
+    ok = np.all([np.arange(400) % k != 0 for k in (37, 59, 83, 97, 101)], axis=0)  # the rows _inputs spoils
+    x, xd, xdd = (values[k][ok] for k in ("x", "xd", "xdd"))
+    expected = machine.inverse_dynamics(x, xd, xdd)
+    from gtau_runtime import _checks
+
+    scanned = []
+    real = _checks.first_nonfinite_row
+    monkeypatch.setattr(_checks, "first_nonfinite_row", lambda a: scanned.append(a.shape) or real(a))
+    np.testing.assert_array_equal(machine.inverse_dynamics(x, xd, xdd), expected)
+    machine.regressor(x, xd, xdd)
+    machine.dynamics_terms(x, xd)
+    assert scanned == []
+    bad_xd, bad_xdd = xd.copy(), xdd.copy()
+    bad_xd[7, 0] = np.nan  # an entry the 3-DOF inverse dynamics does not use
+    with pytest.raises(ValueError, match=r"^xd: sample 7 is not finite"):
+        machine.inverse_dynamics(x, bad_xd, xdd)
+    unreachable = x.copy()
+    unreachable[3, 2] = 5.0
+    bad_xdd[9, 1] = np.inf
+    with pytest.raises(ValueError, match=r"^xdd: sample 9 is not finite"):  # inputs first, as before
+        machine.inverse_dynamics(unreachable, xd, bad_xdd)
+    with pytest.raises(ValueError, match=r"^x: sample 3 = .* cannot be handled|^x: sample 3 cannot be handled"):
+        machine.inverse_dynamics(unreachable, xd, xdd)
+    bad_xd[7, 0], bad_xd[11, 1] = 0.0, 1e200
+    with pytest.raises(ValueError, match=r"^x: sample 11: non-finite tau"):
+        machine.inverse_dynamics(x, bad_xd, xdd)
+    assert scanned

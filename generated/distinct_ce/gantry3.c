@@ -79,6 +79,10 @@ const char *gantry3_status_message(int status)
         return "forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q";
     case 102:
         return "forward kinematics: q is only reached in another assembly mode than the machine's";
+    case 301:
+        return "an input entry is not finite (NaN or infinite)";
+    case 302:
+        return "a result is not finite (a numerically singular pose or overflow)";
     default:
         return "unknown status";
     }

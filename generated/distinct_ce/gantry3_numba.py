@@ -12,7 +12,10 @@ outputs are left unwritten. ``*_batch`` kernels run over the first axis of every
 ``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
 calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
-first failed check) and writes NaN outputs for a failed sample; else it calls the single-sample
+first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
+but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
+whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -47,6 +50,25 @@ def passing_value(passed, value, safe):
     return value if passed else safe
 
 
+NOT_FINITE_INPUT = 301
+NOT_FINITE_RESULT = 302
+CHECKS_FINITE = (
+    "ik",
+    "actuator_positions",
+    "inverse_dynamics",
+    "regressor",
+    "regressor_barycentric",
+    "mass_matrix",
+    "coriolis_matrix",
+    "gravity",
+    "dynamics_terms",
+    "actuator_dynamics",
+    "actuator_coriolis_matrix",
+    "forward_dynamics",
+    "joint_motion",
+)
+"""The kernels whose batches flag non-finite inputs and results in their statuses (the blocked ones)."""
+
 STATUS = {
     0: "ok",
     1: 'no solution of the C/E constraints with rY in [-pi/2, 0] (unreachable pose)',
@@ -76,6 +98,8 @@ STATUS = {
     25: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
+    301: 'an input entry is not finite (NaN or infinite)',
+    302: 'a result is not finite (a numerically singular pose or overflow)',
 }
 
 
@@ -292,16 +316,24 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     """``ik`` on samples start..stop-1 (at most IK_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = IK_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((27) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((29) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[27 * size + j] = probe
+        rows[28 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -521,8 +553,12 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[17 * size + j] = theta_E
         rows[18 * size + j] = theta_F
         rows[19 * size + j] = code
+    for r in range(3, 19):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[28 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[19 * size + j]
+        code = first_failure(rows[19 * size + j], rows[27 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[28 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -737,16 +773,24 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     """``actuator_positions`` on samples start..stop-1 (at most ACTUATOR_POSITIONS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((21) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((23) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[21 * size + j] = probe
+        rows[22 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -910,8 +954,12 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[11 * size + j] = 1.25*u_E_x
         rows[12 * size + j] = 1.09*u_F_x
         rows[13 * size + j] = code
+    for r in range(3, 13):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[22 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[13 * size + j]
+        code = first_failure(rows[13 * size + j], rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -2155,12 +2203,15 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     """``inverse_dynamics`` on samples start..stop-1 (at most INVERSE_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((20) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((22) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2171,6 +2222,13 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[6 * size + j] = xdd[start + j, 0]
         rows[7 * size + j] = xdd[start + j, 1]
         rows[8 * size + j] = xdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
+        rows[20 * size + j] = probe
+        rows[21 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -2653,8 +2711,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[10 * size + j] = Gamma_total_1
         rows[11 * size + j] = Gamma_total_2
         rows[12 * size + j] = code
+    for r in range(9, 12):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[12 * size + j]
+        code = first_failure(rows[12 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
@@ -3372,12 +3434,15 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     """``regressor`` on samples start..stop-1 (at most REGRESSOR_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = REGRESSOR_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((83) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((85) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3388,6 +3453,13 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[6 * size + j] = xdd[start + j, 0]
         rows[7 * size + j] = xdd[start + j, 1]
         rows[8 * size + j] = xdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
+        rows[83 * size + j] = probe
+        rows[84 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -4076,8 +4148,12 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[73 * size + j] = 0.0
         rows[74 * size + j] = s_ddot_C
         rows[75 * size + j] = code
+    for r in range(9, 75):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[84 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[75 * size + j]
+        code = first_failure(rows[75 * size + j], rows[83 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[84 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
@@ -5331,12 +5407,15 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     """``regressor_barycentric`` on samples start..stop-1 (at most REGRESSOR_BARYCENTRIC_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((236) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((238) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5347,6 +5426,13 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[6 * size + j] = xdd[start + j, 0]
         rows[7 * size + j] = xdd[start + j, 1]
         rows[8 * size + j] = xdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
+        rows[236 * size + j] = probe
+        rows[237 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6512,8 +6598,12 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[226 * size + j] = 0.0
         rows[227 * size + j] = s_ddot_C
         rows[228 * size + j] = code
+    for r in range(9, 228):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[237 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[228 * size + j]
+        code = first_failure(rows[228 * size + j], rows[236 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[237 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
@@ -7185,16 +7275,24 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     """``mass_matrix`` on samples start..stop-1 (at most MASS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((20) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((22) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[20 * size + j] = probe
+        rows[21 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7621,8 +7719,12 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[10 * size + j] = F_total_Y_dddZ
         rows[11 * size + j] = F_total_Z_dddZ
         rows[12 * size + j] = code
+    for r in range(3, 12):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[12 * size + j]
+        code = first_failure(rows[12 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -8361,12 +8463,15 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     """``coriolis_matrix`` on samples start..stop-1 (at most CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((23) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((25) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -8374,6 +8479,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[3 * size + j] = xd[start + j, 0]
         rows[4 * size + j] = xd[start + j, 1]
         rows[5 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[23 * size + j] = probe
+        rows[24 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9078,8 +9189,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[13 * size + j] = C_2_1
         rows[14 * size + j] = C_2_2
         rows[15 * size + j] = code
+    for r in range(6, 15):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[24 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[15 * size + j]
+        code = first_failure(rows[15 * size + j], rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -9397,16 +9512,24 @@ def gravity_block(x, theta, g, status, start, stop):
     """``gravity`` on samples start..stop-1 (at most GRAVITY_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = GRAVITY_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((14) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((16) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[14 * size + j] = probe
+        rows[15 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9685,8 +9808,12 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[4 * size + j] = F_Y_rest
         rows[5 * size + j] = F_Z_rest
         rows[6 * size + j] = code
+    for r in range(3, 6):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[15 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[6 * size + j]
+        code = first_failure(rows[6 * size + j], rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -10327,12 +10454,15 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     """``dynamics_terms`` on samples start..stop-1 (at most DYNAMICS_TERMS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((29) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((31) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -10340,6 +10470,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[3 * size + j] = xd[start + j, 0]
         rows[4 * size + j] = xd[start + j, 1]
         rows[5 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[29 * size + j] = probe
+        rows[30 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -10936,8 +11072,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[19 * size + j] = F_Y_rest
         rows[20 * size + j] = F_Z_rest
         rows[21 * size + j] = code
+    for r in range(6, 21):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[30 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[21 * size + j]
+        code = first_failure(rows[21 * size + j], rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -11757,12 +11897,15 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     """``actuator_dynamics`` on samples start..stop-1 (at most ACTUATOR_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((29) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((31) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -11770,6 +11913,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[3 * size + j] = xd[start + j, 0]
         rows[4 * size + j] = xd[start + j, 1]
         rows[5 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[29 * size + j] = probe
+        rows[30 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -12521,8 +12670,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[19 * size + j] = gq_1
         rows[20 * size + j] = gq_2
         rows[21 * size + j] = code
+    for r in range(6, 21):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[30 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[21 * size + j]
+        code = first_failure(rows[21 * size + j], rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -13532,12 +13685,15 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     """``actuator_coriolis_matrix`` on samples start..stop-1 (at most ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((23) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((25) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -13545,6 +13701,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[3 * size + j] = xd[start + j, 0]
         rows[4 * size + j] = xd[start + j, 1]
         rows[5 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[23 * size + j] = probe
+        rows[24 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -14503,8 +14665,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[13 * size + j] = Cq_2_1
         rows[14 * size + j] = Cq_2_2
         rows[15 * size + j] = code
+    for r in range(6, 15):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[24 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[15 * size + j]
+        code = first_failure(rows[15 * size + j], rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -15167,12 +15333,15 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     """``forward_dynamics`` on samples start..stop-1 (at most FORWARD_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((20) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((22) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -15183,6 +15352,13 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[6 * size + j] = tau[start + j, 0]
         rows[7 * size + j] = tau[start + j, 1]
         rows[8 * size + j] = tau[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0
+        rows[20 * size + j] = probe
+        rows[21 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -15798,8 +15974,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[10 * size + j] = xdd_1
         rows[11 * size + j] = xdd_2
         rows[12 * size + j] = code
+    for r in range(9, 12):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[12 * size + j]
+        code = first_failure(rows[12 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
@@ -16177,12 +16357,15 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     """``joint_motion`` on samples start..stop-1 (at most JOINT_MOTION_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((23) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((25) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -16193,6 +16376,13 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[6 * size + j] = qdd[start + j, 0]
         rows[7 * size + j] = qdd[start + j, 1]
         rows[8 * size + j] = qdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0
+        probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0
+        rows[23 * size + j] = probe
+        rows[24 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -16534,8 +16724,12 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[13 * size + j] = Y_accel
         rows[14 * size + j] = Z_accel
         rows[15 * size + j] = code
+    for r in range(9, 15):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[24 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[15 * size + j]
+        code = first_failure(rows[15 * size + j], rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)

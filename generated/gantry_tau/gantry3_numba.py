@@ -12,7 +12,10 @@ outputs are left unwritten. ``*_batch`` kernels run over the first axis of every
 ``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
 calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
-first failed check) and writes NaN outputs for a failed sample; else it calls the single-sample
+first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
+but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
+whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -47,6 +50,25 @@ def passing_value(passed, value, safe):
     return value if passed else safe
 
 
+NOT_FINITE_INPUT = 301
+NOT_FINITE_RESULT = 302
+CHECKS_FINITE = (
+    "ik",
+    "actuator_positions",
+    "inverse_dynamics",
+    "regressor",
+    "regressor_barycentric",
+    "mass_matrix",
+    "coriolis_matrix",
+    "gravity",
+    "dynamics_terms",
+    "actuator_dynamics",
+    "actuator_coriolis_matrix",
+    "forward_dynamics",
+    "joint_motion",
+)
+"""The kernels whose batches flag non-finite inputs and results in their statuses (the blocked ones)."""
+
 STATUS = {
     0: "ok",
     1: 'links C/E cannot reach track 3 (negative square-root argument)',
@@ -75,6 +97,8 @@ STATUS = {
     24: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
+    301: 'an input entry is not finite (NaN or infinite)',
+    302: 'a result is not finite (a numerically singular pose or overflow)',
 }
 
 
@@ -246,15 +270,23 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     """``ik`` on samples start..stop-1 (at most IK_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = IK_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((20) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((22) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[20 * size + j] = probe
+        rows[21 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -412,8 +444,12 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[17 * size + j] = theta_E
         rows[18 * size + j] = theta_F
         rows[19 * size + j] = code
+    for r in range(3, 19):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[19 * size + j]
+        code = first_failure(rows[19 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -582,15 +618,23 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     """``actuator_positions`` on samples start..stop-1 (at most ACTUATOR_POSITIONS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((14) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((16) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[14 * size + j] = probe
+        rows[15 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -691,8 +735,12 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[11 * size + j] = 1.25*u_E_x
         rows[12 * size + j] = 1.09*u_F_x
         rows[13 * size + j] = code
+    for r in range(3, 13):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[15 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[13 * size + j]
+        code = first_failure(rows[13 * size + j], rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -1842,11 +1890,14 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     """``inverse_dynamics`` on samples start..stop-1 (at most INVERSE_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((12) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((14) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -1856,6 +1907,13 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[5 * size + j] = xdd[start + j, 0]
         rows[6 * size + j] = xdd[start + j, 1]
         rows[7 * size + j] = xdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
+        rows[12 * size + j] = probe
+        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -2270,8 +2328,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[9 * size + j] = Gamma_total_1
         rows[10 * size + j] = Gamma_total_2
         rows[11 * size + j] = code
+    for r in range(8, 11):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[11 * size + j]
+        code = first_failure(rows[11 * size + j], rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -2946,11 +3008,14 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     """``regressor`` on samples start..stop-1 (at most REGRESSOR_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = REGRESSOR_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((75) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((77) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2960,6 +3025,13 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[5 * size + j] = xdd[start + j, 0]
         rows[6 * size + j] = xdd[start + j, 1]
         rows[7 * size + j] = xdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
+        rows[75 * size + j] = probe
+        rows[76 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -3581,8 +3653,12 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[72 * size + j] = 0.0
         rows[73 * size + j] = s_ddot_C
         rows[74 * size + j] = code
+    for r in range(8, 74):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[76 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[74 * size + j]
+        code = first_failure(rows[74 * size + j], rows[75 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[76 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -4791,11 +4867,14 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     """``regressor_barycentric`` on samples start..stop-1 (at most REGRESSOR_BARYCENTRIC_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((228) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((230) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -4805,6 +4884,13 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[5 * size + j] = xdd[start + j, 0]
         rows[6 * size + j] = xdd[start + j, 1]
         rows[7 * size + j] = xdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
+        rows[228 * size + j] = probe
+        rows[229 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -5901,8 +5987,12 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[225 * size + j] = 0.0
         rows[226 * size + j] = s_ddot_C
         rows[227 * size + j] = code
+    for r in range(8, 227):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[229 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[227 * size + j]
+        code = first_failure(rows[227 * size + j], rows[228 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[229 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -6527,15 +6617,23 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     """``mass_matrix`` on samples start..stop-1 (at most MASS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((13) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((15) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[13 * size + j] = probe
+        rows[14 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6897,8 +6995,12 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[10 * size + j] = F_total_Y_dddZ
         rows[11 * size + j] = F_total_Z_dddZ
         rows[12 * size + j] = code
+    for r in range(3, 12):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[14 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[12 * size + j]
+        code = first_failure(rows[12 * size + j], rows[13 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -7527,7 +7629,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-CORIOLIS_MATRIX_BLOCK = 512
+CORIOLIS_MATRIX_BLOCK = 256
 """Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
 
 
@@ -7536,17 +7638,26 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     """``coriolis_matrix`` on samples start..stop-1 (at most CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((15) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((17) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
         rows[3 * size + j] = xd[start + j, 1]
         rows[4 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[15 * size + j] = probe
+        rows[16 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8128,8 +8239,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[12 * size + j] = C_2_1
         rows[13 * size + j] = C_2_2
         rows[14 * size + j] = code
+    for r in range(5, 14):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[16 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[14 * size + j]
+        code = first_failure(rows[14 * size + j], rows[15 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -8401,15 +8516,23 @@ def gravity_block(x, theta, g, status, start, stop):
     """``gravity`` on samples start..stop-1 (at most GRAVITY_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = GRAVITY_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((7) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((9) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        rows[7 * size + j] = probe
+        rows[8 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8624,8 +8747,12 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[4 * size + j] = F_Y_rest
         rows[5 * size + j] = F_Z_rest
         rows[6 * size + j] = code
+    for r in range(3, 6):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[8 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[6 * size + j]
+        code = first_failure(rows[6 * size + j], rows[7 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[8 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
@@ -9225,17 +9352,26 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     """``dynamics_terms`` on samples start..stop-1 (at most DYNAMICS_TERMS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((21) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((23) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
         rows[3 * size + j] = xd[start + j, 1]
         rows[4 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[21 * size + j] = probe
+        rows[22 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9770,8 +9906,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[18 * size + j] = F_Y_rest
         rows[19 * size + j] = F_Z_rest
         rows[20 * size + j] = code
+    for r in range(5, 20):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[22 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[20 * size + j]
+        code = first_failure(rows[20 * size + j], rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -10540,11 +10680,14 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     """``actuator_dynamics`` on samples start..stop-1 (at most ACTUATOR_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((22) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((24) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -10552,6 +10695,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[3 * size + j] = xd[start + j, 0]
         rows[4 * size + j] = xd[start + j, 1]
         rows[5 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[22 * size + j] = probe
+        rows[23 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -11231,8 +11380,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[19 * size + j] = gq_1
         rows[20 * size + j] = gq_2
         rows[21 * size + j] = code
+    for r in range(6, 21):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[23 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[21 * size + j]
+        code = first_failure(rows[21 * size + j], rows[22 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -12122,7 +12275,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-ACTUATOR_CORIOLIS_MATRIX_BLOCK = 512
+ACTUATOR_CORIOLIS_MATRIX_BLOCK = 256
 """Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
 
 
@@ -12131,11 +12284,14 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     """``actuator_coriolis_matrix`` on samples start..stop-1 (at most ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((16) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((18) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -12143,6 +12299,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[3 * size + j] = xd[start + j, 0]
         rows[4 * size + j] = xd[start + j, 1]
         rows[5 * size + j] = xd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        rows[16 * size + j] = probe
+        rows[17 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -12968,8 +13130,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[13 * size + j] = Cq_2_1
         rows[14 * size + j] = Cq_2_2
         rows[15 * size + j] = code
+    for r in range(6, 15):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[15 * size + j]
+        code = first_failure(rows[15 * size + j], rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -13591,11 +13757,14 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     """``forward_dynamics`` on samples start..stop-1 (at most FORWARD_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((12) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((14) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -13605,6 +13774,13 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[5 * size + j] = tau[start + j, 0]
         rows[6 * size + j] = tau[start + j, 1]
         rows[7 * size + j] = tau[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
+        probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0
+        rows[12 * size + j] = probe
+        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -14155,8 +14331,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[9 * size + j] = xdd_1
         rows[10 * size + j] = xdd_2
         rows[11 * size + j] = code
+    for r in range(8, 11):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[11 * size + j]
+        code = first_failure(rows[11 * size + j], rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -14464,7 +14644,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     return 0
 
 
-JOINT_MOTION_BLOCK = 512
+JOINT_MOTION_BLOCK = 256
 """Samples per block of ``joint_motion_block``: its rows of inputs and outputs fill about 64 KiB."""
 
 
@@ -14473,11 +14653,14 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     """``joint_motion`` on samples start..stop-1 (at most JOINT_MOTION_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((16) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((18) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -14488,6 +14671,13 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[6 * size + j] = qdd[start + j, 0]
         rows[7 * size + j] = qdd[start + j, 1]
         rows[8 * size + j] = qdd[start + j, 2]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
+        probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0
+        probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0
+        rows[16 * size + j] = probe
+        rows[17 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -14743,8 +14933,12 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[13 * size + j] = Y_accel
         rows[14 * size + j] = Z_accel
         rows[15 * size + j] = code
+    for r in range(9, 15):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[15 * size + j]
+        code = first_failure(rows[15 * size + j], rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)

@@ -66,6 +66,8 @@ extern "C" {
 #define GANTRY5_STATUS_35 35 /* mass matrix singular (a numerically degenerate pose) */
 #define GANTRY5_STATUS_101 101 /* forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q */
 #define GANTRY5_STATUS_102 102 /* forward kinematics: q is only reached in another assembly mode than the machine's */
+#define GANTRY5_STATUS_301 301 /* an input entry is not finite (NaN or infinite) */
+#define GANTRY5_STATUS_302 302 /* a result is not finite (a numerically singular pose or overflow) */
 
 /* The message of a status code returned by a kernel ("ok" for 0). */
 const char *gantry5_status_message(int status);

@@ -12,7 +12,10 @@ outputs are left unwritten. ``*_batch`` kernels run over the first axis of every
 ``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
 calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
-first failed check) and writes NaN outputs for a failed sample; else it calls the single-sample
+first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
+but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
+whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -46,6 +49,26 @@ def passing_value(passed, value, safe):
     """``value``, or ``safe`` where the check failed (a value that passes it, or NaN for an output)."""
     return value if passed else safe
 
+
+NOT_FINITE_INPUT = 301
+NOT_FINITE_RESULT = 302
+CHECKS_FINITE = (
+    "ik",
+    "actuator_positions",
+    "constraint_residuals",
+    "inverse_dynamics",
+    "regressor",
+    "regressor_barycentric",
+    "mass_matrix",
+    "coriolis_matrix",
+    "gravity",
+    "dynamics_terms",
+    "actuator_dynamics",
+    "actuator_coriolis_matrix",
+    "forward_dynamics",
+    "joint_motion",
+)
+"""The kernels whose batches flag non-finite inputs and results in their statuses (the blocked ones)."""
 
 STATUS = {
     0: "ok",
@@ -86,6 +109,8 @@ STATUS = {
     35: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
+    301: 'an input entry is not finite (NaN or infinite)',
+    302: 'a result is not finite (a numerically singular pose or overflow)',
 }
 
 
@@ -397,18 +422,26 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     """``ik`` on samples start..stop-1 (at most IK_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = IK_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((37) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((39) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
         rows[3 * size + j] = x[start + j, 3]
         rows[4 * size + j] = x[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        rows[37 * size + j] = probe
+        rows[38 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -742,8 +775,12 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[21 * size + j] = theta_E
         rows[22 * size + j] = theta_F
         rows[23 * size + j] = code
+    for r in range(5, 23):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[38 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[23 * size + j]
+        code = first_failure(rows[23 * size + j], rows[37 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -1024,7 +1061,7 @@ def actuator_positions(x, q, ry, link_x):
     return 0
 
 
-ACTUATOR_POSITIONS_BLOCK = 256
+ACTUATOR_POSITIONS_BLOCK = 128
 """Samples per block of ``actuator_positions_block``: its rows of inputs and outputs fill about 64 KiB."""
 
 
@@ -1033,18 +1070,26 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     """``actuator_positions`` on samples start..stop-1 (at most ACTUATOR_POSITIONS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((31) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((33) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
         rows[3 * size + j] = x[start + j, 3]
         rows[4 * size + j] = x[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        rows[31 * size + j] = probe
+        rows[32 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -1298,8 +1343,12 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[15 * size + j] = 1.25*u_E_x
         rows[16 * size + j] = 1.09*u_F_x
         rows[17 * size + j] = code
+    for r in range(5, 17):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[32 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[17 * size + j]
+        code = first_failure(rows[17 * size + j], rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -1655,11 +1704,14 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
     """``constraint_residuals`` on samples start..stop-1 (at most CONSTRAINT_RESIDUALS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = CONSTRAINT_RESIDUALS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes
-    rows = np.empty((54) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
+    # the probes of the inputs and results
+    rows = np.empty((56) * size)
     for j in range(count):
         rows[0 * size + j] = q[start + j, 0]
         rows[1 * size + j] = q[start + j, 1]
@@ -1672,6 +1724,12 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
         rows[8 * size + j] = pose[start + j, 3]
         rows[9 * size + j] = pose[start + j, 4]
         rows[10 * size + j] = pose[start + j, 5]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += q[start + j, 0] * 0.0 + q[start + j, 1] * 0.0 + q[start + j, 2] * 0.0 + q[start + j, 3] * 0.0 + q[start + j, 4] * 0.0
+        probe += pose[start + j, 0] * 0.0 + pose[start + j, 1] * 0.0 + pose[start + j, 2] * 0.0 + pose[start + j, 3] * 0.0 + pose[start + j, 4] * 0.0 + pose[start + j, 5] * 0.0
+        rows[54 * size + j] = probe
+        rows[55 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -1952,8 +2010,12 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
         rows[51 * size + j] = residual_F_drZ
         rows[52 * size + j] = residual_F_drY
         rows[53 * size + j] = code
+    for r in range(11, 53):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[55 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[53 * size + j]
+        code = first_failure(rows[53 * size + j], rows[54 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[55 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         residual[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -3850,12 +3912,15 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     """``inverse_dynamics`` on samples start..stop-1 (at most INVERSE_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((34) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((36) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3872,6 +3937,13 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[12 * size + j] = xdd[start + j, 2]
         rows[13 * size + j] = xdd[start + j, 3]
         rows[14 * size + j] = xdd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
+        rows[34 * size + j] = probe
+        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -4737,8 +4809,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[18 * size + j] = Gamma_total_3
         rows[19 * size + j] = Gamma_total_4
         rows[20 * size + j] = code
+    for r in range(15, 20):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[20 * size + j]
+        code = first_failure(rows[20 * size + j], rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
@@ -6123,12 +6199,15 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     """``regressor`` on samples start..stop-1 (at most REGRESSOR_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = REGRESSOR_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((149) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((151) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6145,6 +6224,13 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[12 * size + j] = xdd[start + j, 2]
         rows[13 * size + j] = xdd[start + j, 3]
         rows[14 * size + j] = xdd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
+        rows[149 * size + j] = probe
+        rows[150 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7522,8 +7608,12 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[133 * size + j] = 0.0
         rows[134 * size + j] = ell_ddot_D
         rows[135 * size + j] = code
+    for r in range(15, 135):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[150 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[135 * size + j]
+        code = first_failure(rows[135 * size + j], rows[149 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[150 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
@@ -10826,12 +10916,15 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     """``regressor_barycentric`` on samples start..stop-1 (at most REGRESSOR_BARYCENTRIC_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((504) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((506) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -10848,6 +10941,13 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[12 * size + j] = xdd[start + j, 2]
         rows[13 * size + j] = xdd[start + j, 3]
         rows[14 * size + j] = xdd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
+        rows[504 * size + j] = probe
+        rows[505 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -14032,8 +14132,12 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[488 * size + j] = 0.0
         rows[489 * size + j] = ell_ddot_D
         rows[490 * size + j] = code
+    for r in range(15, 490):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[505 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[490 * size + j]
+        code = first_failure(rows[490 * size + j], rows[504 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[505 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
@@ -15503,18 +15607,26 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     """``mass_matrix`` on samples start..stop-1 (at most MASS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((44) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((46) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
         rows[3 * size + j] = x[start + j, 3]
         rows[4 * size + j] = x[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        rows[44 * size + j] = probe
+        rows[45 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -16502,8 +16614,12 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[28 * size + j] = F_total_rX_dddrZ
         rows[29 * size + j] = F_total_rZ_dddrZ
         rows[30 * size + j] = code
+    for r in range(5, 30):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[45 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[30 * size + j]
+        code = first_failure(rows[30 * size + j], rows[44 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[45 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -18337,12 +18453,15 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     """``coriolis_matrix`` on samples start..stop-1 (at most CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((49) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((51) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -18354,6 +18473,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[7 * size + j] = xd[start + j, 2]
         rows[8 * size + j] = xd[start + j, 3]
         rows[9 * size + j] = xd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        rows[49 * size + j] = probe
+        rows[50 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -20158,8 +20283,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[33 * size + j] = C_4_3
         rows[34 * size + j] = C_4_4
         rows[35 * size + j] = code
+    for r in range(10, 35):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[50 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[35 * size + j]
+        code = first_failure(rows[35 * size + j], rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -20639,18 +20768,26 @@ def gravity_block(x, theta, g, status, start, stop):
     """``gravity`` on samples start..stop-1 (at most GRAVITY_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = GRAVITY_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((24) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((26) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
         rows[2 * size + j] = x[start + j, 2]
         rows[3 * size + j] = x[start + j, 3]
         rows[4 * size + j] = x[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        rows[24 * size + j] = probe
+        rows[25 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -21095,8 +21232,12 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[8 * size + j] = F_rX_rest
         rows[9 * size + j] = F_rZ_rest
         rows[10 * size + j] = code
+    for r in range(5, 10):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[25 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[10 * size + j]
+        code = first_failure(rows[10 * size + j], rows[24 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -22478,12 +22619,15 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     """``dynamics_terms`` on samples start..stop-1 (at most DYNAMICS_TERMS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((59) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((61) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -22495,6 +22639,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[7 * size + j] = xd[start + j, 2]
         rows[8 * size + j] = xd[start + j, 3]
         rows[9 * size + j] = xd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        rows[59 * size + j] = probe
+        rows[60 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -23851,8 +24001,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[43 * size + j] = F_rX_rest
         rows[44 * size + j] = F_rZ_rest
         rows[45 * size + j] = code
+    for r in range(10, 45):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[60 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[45 * size + j]
+        code = first_failure(rows[45 * size + j], rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -25785,12 +25939,15 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     """``actuator_dynamics`` on samples start..stop-1 (at most ACTUATOR_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((59) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((61) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -25802,6 +25959,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[7 * size + j] = xd[start + j, 2]
         rows[8 * size + j] = xd[start + j, 3]
         rows[9 * size + j] = xd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        rows[59 * size + j] = probe
+        rows[60 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -27669,8 +27832,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[43 * size + j] = gq_3
         rows[44 * size + j] = gq_4
         rows[45 * size + j] = code
+    for r in range(10, 45):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[60 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[45 * size + j]
+        code = first_failure(rows[45 * size + j], rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -30439,12 +30606,15 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     """``actuator_coriolis_matrix`` on samples start..stop-1 (at most ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((49) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((51) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -30456,6 +30626,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[7 * size + j] = xd[start + j, 2]
         rows[8 * size + j] = xd[start + j, 3]
         rows[9 * size + j] = xd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        rows[49 * size + j] = probe
+        rows[50 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -33176,8 +33352,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[33 * size + j] = Cq_4_3
         rows[34 * size + j] = Cq_4_4
         rows[35 * size + j] = code
+    for r in range(10, 35):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[50 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[35 * size + j]
+        code = first_failure(rows[35 * size + j], rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -34610,12 +34790,15 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     """``forward_dynamics`` on samples start..stop-1 (at most FORWARD_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((34) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((36) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -34632,6 +34815,13 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[12 * size + j] = tau[start + j, 2]
         rows[13 * size + j] = tau[start + j, 3]
         rows[14 * size + j] = tau[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
+        probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0 + tau[start + j, 3] * 0.0 + tau[start + j, 4] * 0.0
+        rows[34 * size + j] = probe
+        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -36026,8 +36216,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[18 * size + j] = xdd_3
         rows[19 * size + j] = xdd_4
         rows[20 * size + j] = code
+    for r in range(15, 20):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[20 * size + j]
+        code = first_failure(rows[20 * size + j], rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
@@ -36838,12 +37032,15 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     """``joint_motion`` on samples start..stop-1 (at most JOINT_MOTION_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample."""
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
+    its inputs or results is not finite."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
-    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, then
-    # the values the statements after the per-sample helper call use
-    rows = np.empty((39) * size)
+    # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
+    # values the statements after the per-sample helper call use,
+    # the probes of the inputs and results
+    rows = np.empty((41) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -36860,6 +37057,13 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[12 * size + j] = qdd[start + j, 2]
         rows[13 * size + j] = qdd[start + j, 3]
         rows[14 * size + j] = qdd[start + j, 4]
+        # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
+        probe = 0.0
+        probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
+        probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0 + qd[start + j, 3] * 0.0 + qd[start + j, 4] * 0.0
+        probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0 + qdd[start + j, 3] * 0.0 + qdd[start + j, 4] * 0.0
+        rows[39 * size + j] = probe
+        rows[40 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -37655,8 +37859,12 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[23 * size + j] = rX_accel
         rows[24 * size + j] = rZ_accel
         rows[25 * size + j] = code
+    for r in range(15, 25):  # row by row: a loop over samples, vectorized
+        for j in range(count):
+            rows[40 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[25 * size + j]
+        code = first_failure(rows[25 * size + j], rows[39 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)

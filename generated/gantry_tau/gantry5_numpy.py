@@ -67,6 +67,8 @@ STATUS = {
     35: 'mass matrix singular (a numerically degenerate pose)',
     101: 'forward kinematics: no pose within the search bounds (eq. 4.2-4.3) reproduces q',
     102: "forward kinematics: q is only reached in another assembly mode than the machine's",
+    301: 'an input entry is not finite (NaN or infinite)',
+    302: 'a result is not finite (a numerically singular pose or overflow)',
 }
 
 

@@ -38,6 +38,11 @@ class Backend(ABC):
     ``manifest`` entry describes them) and runs them over batches."""
 
     name: str
+    checks_finite: frozenset[str] = frozenset()
+    """Kernels whose batches flag a sample's non-finite inputs and results in its status: where
+    every status is 0, the batch's inputs and results need no scan."""
+    not_finite_result: int | None = None
+    """The status of such a sample whose inputs are finite and a result is not."""
 
     @abstractmethod
     def __init__(self, folder: Path, machine: str, manifest: dict) -> None: ...
@@ -61,6 +66,8 @@ class NumbaBackend(Backend):
     def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
         self.module = _generated.load_numba_module(folder, machine)
         self.fk_chunk = int(manifest["forward_kinematics"]["chunk"])
+        self.checks_finite = frozenset(getattr(self.module, "CHECKS_FINITE", ()))  # older kernels: none
+        self.not_finite_result = getattr(self.module, "NOT_FINITE_RESULT", None)
 
     def batch_function(self, kernel: str, n: int):
         """The loop that runs ``kernel`` over ``n`` samples (kernels generated before the serial

@@ -119,10 +119,11 @@ def _real_array(name: str, value, expected: str) -> np.ndarray:
     return array
 
 
-def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
+def _as_samples(name: str, value, n: int, check: bool = True) -> tuple[np.ndarray, bool]:
     """``value`` as a C-contiguous, writeable (N, n) float64 array; True when it was a single
     sample. (A read-only array, e.g. from ``np.load(..., mmap_mode="r")``, is copied: Numba would
-    compile every kernel again for its read-only type.)"""
+    compile every kernel again for its read-only type.) Non-finite entries raise, unless
+    ``check`` is False: then the caller passes ``name`` to ``_run``'s ``unchecked``."""
     array = _real_array(name, value, f"shape ({n},) or (N, {n}) with N >= 1")
     shape = array.shape
     single = array.ndim == 1
@@ -132,10 +133,16 @@ def _as_samples(name: str, value, n: int) -> tuple[np.ndarray, bool]:
         raise ValueError(f"{name}: expected shape ({n},) or (N, {n}) with N >= 1, got {shape}")
     with np.errstate(over="ignore", invalid="ignore"):  # long double beyond float64: inf, refused below
         array = np.require(array, dtype=np.float64, requirements=["C", "W"])
+    if check:
+        _require_finite(name, array)
+    return array, single
+
+
+def _require_finite(name: str, array: np.ndarray) -> None:
+    """A ValueError naming the first sample of ``array`` (argument ``name``) with a non-finite entry."""
     i = _checks.first_nonfinite_row(array)
     if i >= 0:
         raise ValueError(f"{name}: sample {i} is not finite: {array[i].tolist()}")
-    return array, single
 
 
 def _given_shape(array: np.ndarray, single: bool) -> tuple[int, ...]:
@@ -391,8 +398,25 @@ class GantryMachine:
         self._backend.run(kernel, arrays, status)
         return outputs, status
 
-    def _run(self, kernel: str, inputs: dict[str, np.ndarray], blame: str) -> dict[str, np.ndarray]:
+    def _run(
+        self, kernel: str, inputs: dict[str, np.ndarray], blame: str, unchecked: Sequence[str] = ()
+    ) -> dict[str, np.ndarray]:
+        """Run a batch kernel; raise for the first failed sample (blaming argument ``blame``) or
+        non-finite result. ``unchecked`` names inputs whose finiteness ``_as_samples`` left to this
+        call. Where the backend's kernel flags non-finite inputs and results in its statuses
+        (``Backend.checks_finite``) and every status is 0, nothing is scanned; otherwise the
+        scans run as before, in the same order, so the same sample and message are reported."""
+        fused = kernel in self._backend.checks_finite
+        if not fused:
+            for name in unchecked:
+                _require_finite(name, inputs[name])
         outputs, status = self._execute(kernel, inputs)
+        if fused:
+            if _checks.first_failure(status) < 0:
+                return outputs
+            for name in unchecked:
+                _require_finite(name, inputs[name])
+            status = np.where(status == self._backend.not_finite_result, 0, status)  # the scan below names it
         self._failure(blame, status)
         self._check_finite(blame, outputs)
         return outputs
@@ -416,9 +440,11 @@ class GantryMachine:
             if i >= 0:
                 raise ValueError(f"{blame}: sample {i}: non-finite {name} (a numerically singular pose or overflow)")
 
-    def _samples_of(self, names: tuple[str, str, str], values) -> tuple[dict[str, np.ndarray], bool]:
-        """Three matching (N, n) arrays (a motion: x, xd, xdd or q, qd, qdd)."""
-        arrays, singles = zip(*(_as_samples(name, value, self.dof) for name, value in zip(names, values)))
+    def _samples_of(
+        self, names: tuple[str, str, str], values, check: bool = True
+    ) -> tuple[dict[str, np.ndarray], bool]:
+        """Three matching (N, n) arrays (a motion: x, xd, xdd or q, qd, qdd); ``check``: see ``_as_samples``."""
+        arrays, singles = zip(*(_as_samples(name, value, self.dof, check) for name, value in zip(names, values)))
         if not (arrays[1].shape == arrays[0].shape == arrays[2].shape and len(set(singles)) == 1):
             raise ValueError(
                 f"{names[1]}, {names[2]}: shapes {np.shape(values[1])} and {np.shape(values[2])} "
@@ -426,8 +452,8 @@ class GantryMachine:
             )
         return dict(zip(names, arrays)), singles[0]
 
-    def _motion(self, x, xd, xdd) -> tuple[dict[str, np.ndarray], bool]:
-        return self._samples_of(("x", "xd", "xdd"), (x, xd, xdd))
+    def _motion(self, x, xd, xdd, check: bool = True) -> tuple[dict[str, np.ndarray], bool]:
+        return self._samples_of(("x", "xd", "xdd"), (x, xd, xdd), check)
 
     def _joint_motion(self, q, qd, qdd) -> tuple[dict[str, np.ndarray], bool]:
         return self._samples_of(("q", "qd", "qdd"), (q, qd, qdd))
@@ -638,26 +664,27 @@ class GantryMachine:
                 tau = phi @ theta
             self._check_finite("x", {"tau": tau.reshape(-1, self.dof)})
             return tau
-        inputs, single = self._motion(x, xd, xdd)
+        inputs, single = self._motion(x, xd, xdd, check=False)
         inputs["theta"] = self.parameter_vector(params)
-        tau = self._run("inverse_dynamics", inputs, "x")["tau"]
+        tau = self._run("inverse_dynamics", inputs, "x", unchecked=("x", "xd", "xdd"))["tau"]
         return tau[0] if single else tau
 
     def regressor(self, x, xd, xdd, parameterization: str = "named") -> np.ndarray:
         """Φ (N, n, P) with Γ = Φ @ θ, θ ordered as ``params`` or, with
         ``parameterization="barycentric"``, as ``barycentric_params`` (P = 10 per rigid body)."""
         kernel = "regressor" if self._parameterization(parameterization) == "named" else "regressor_barycentric"
-        inputs, single = self._motion(x, xd, xdd)
-        phi = self._run(kernel, inputs, "x")["phi"]
+        inputs, single = self._motion(x, xd, xdd, check=False)
+        phi = self._run(kernel, inputs, "x", unchecked=("x", "xd", "xdd"))["phi"]
         return phi[0] if single else phi
 
     # -- standard form, forward dynamics ----------------------------------------------------
-    def _state(self, x, xd) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Poses x and rates xd (zero when None) as matching (N, n) arrays, and whether one sample."""
-        x, single = _as_samples("x", x, self.dof)
+    def _state(self, x, xd, check: bool = True) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Poses x and rates xd (zero when None) as matching (N, n) arrays, and whether one
+        sample; ``check``: see ``_as_samples``."""
+        x, single = _as_samples("x", x, self.dof, check)
         if xd is None:
             return x, np.zeros_like(x), single
-        xd, single_xd = _as_samples("xd", xd, self.dof)
+        xd, single_xd = _as_samples("xd", xd, self.dof, check)
         if xd.shape != x.shape or single_xd != single:
             given, expected = _given_shape(xd, single_xd), _given_shape(x, single)
             raise ValueError(f"xd: shape {given} must match x's {expected}")
@@ -665,10 +692,14 @@ class GantryMachine:
 
     def _dynamics(self, kernel: str, x, xd, params) -> dict[str, np.ndarray]:
         """Run a standard-form kernel at poses x and rates xd (zero when None: terms of x only)."""
-        x, xd, single = self._state(x, xd)
+        x, xd, single = self._state(x, xd, check=False)
         inputs = {"x": x, "xd": xd, "theta": self.parameter_vector(params)}
         used = {a["name"] for a in self.model["kernels"][kernel]["inputs"]}
-        out = self._run(kernel, {k: v for k, v in inputs.items() if k in used}, "x")
+        for name in ("x", "xd"):
+            if name not in used:  # xd of a kernel of x alone: checked here
+                _require_finite(name, inputs[name])
+        unchecked = tuple(name for name in ("x", "xd") if name in used)
+        out = self._run(kernel, {k: v for k, v in inputs.items() if k in used}, "x", unchecked)
         return {k: v[0] for k, v in out.items()} if single else out
 
     @staticmethod

@@ -65,6 +65,7 @@ def support_sha256(name: str) -> str:
 def argument_context(a: Argument, direction: str) -> dict:
     return {
         "name": a.name,
+        "entries": [_index(a.shape, i) for i in range(a.size)],
         "shape_text": shape_text(a.shape),
         "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
         "doc": a.doc,
@@ -173,12 +174,24 @@ OPERATIONS_PER_OUTPUT = 8
 Jacobians, the residual kernels) mostly moves memory, and a block's copies only add to that."""
 
 
-def block_layout(kernel: dict[str, Any], vectorizable: bool = True) -> dict[str, Any]:
+NOT_FINITE_INPUT, NOT_FINITE_RESULT = 301, 302
+BLOCK_STATUS = {
+    NOT_FINITE_INPUT: "an input entry is not finite (NaN or infinite)",
+    NOT_FINITE_RESULT: "a result is not finite (a numerically singular pose or overflow)",
+}
+"""Statuses a branch-free block gives a sample that passed every domain check (those keep their
+codes): a non-finite entry of a batched input (any, used or not), else of a result. A batch whose
+statuses are all 0 therefore needs no scan of its inputs or outputs (the runtime's fast path)."""
+
+
+def block_layout(kernel: dict[str, Any], vectorizable: bool = True, probes: bool = False) -> dict[str, Any]:
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
-    language), the loads of its batched and shared inputs, its samples per block."""
+    language), the loads of its batched and shared inputs, its samples per block (with two more
+    rows where the block ``probes`` its inputs and results for non-finite entries)."""
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
-    rows = len(block_loads) + len(kernel["stores"]) + 1 + len(kernel["live"])  # + status codes, live values
+    # inputs, outputs, status codes, live values (and the probes)
+    rows = len(block_loads) + len(kernel["stores"]) + 1 + len(kernel["live"]) + 2 * probes
     return {
         "blocked": vectorizable and len(kernel["stores"]) * OPERATIONS_PER_OUTPUT <= kernel["operations"],
         "block_loads": block_loads,
