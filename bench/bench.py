@@ -406,10 +406,11 @@ def per_sample_baselines(module) -> dict:
     }
 
 
-def bench_simd(machine, api_limit: float, n: int = 1_000_000, runs: int = 7) -> None:
+def bench_simd(machine, api_limit: float, issue_baseline: float, n: int = 1_000_000, runs: int = 7) -> None:
     """Issue 18: the branch-free blocked batch kernels against the per-sample baseline (same
-    process, one thread, medians of interleaved runs), the public API over the raw kernel, and
-    two threads over one."""
+    process, one thread, medians of interleaved runs), the public API (against ``api_limit`` ns,
+    and as a speed-up against the ratio of that limit to the issue's ``issue_baseline`` ns of the
+    per-sample kernel), the API over the raw kernel, and two threads over one."""
     print(f"{machine.machine}: branch-free blocked batch kernels vs the per-sample loop (N = {n:.0e}):")
     x, xd, xdd = workspace_motion(machine, n, seed=4)
     theta = machine.parameter_vector()
@@ -449,15 +450,33 @@ def bench_simd(machine, api_limit: float, n: int = 1_000_000, runs: int = 7) -> 
         )
         assert (status == 0).all()
         if name == "inverse_dynamics":
-            raw = new
-    api, _ = median_time(lambda: machine.inverse_dynamics(x, xd, xdd), runs)
-    api = api / n * 1e9
+            per_sample = old
+    calls = {
+        "api": lambda: machine.inverse_dynamics(x, xd, xdd),
+        "raw": lambda: k.inverse_dynamics_batch(*arguments["inverse_dynamics"]),
+    }
+    times = {"api": [], "raw": []}
+    for _ in range(runs):  # interleaved, as above: the ratio of two medians under the same load
+        for label, function in calls.items():
+            start = time.perf_counter()
+            function()
+            times[label].append(time.perf_counter() - start)
+    api, raw = (statistics.median(times[label]) / n * 1e9 for label in ("api", "raw"))
     report(
         f"{type(machine).__name__}().inverse_dynamics, 1 thread, median of {runs}",
         f"{api:.1f} ns",
         target(api, api_limit),
     )
-    report("API path over the raw blocked kernel (target <= 1.10)", f"{api / raw:.2f}x", target(api / raw, 1.10))
+    report(  # the machine is shared: the same target as a ratio to the baseline timed in this run
+        f"... its speed-up over the per-sample loop ({per_sample:.1f} ns; the issue's: {issue_baseline:g} ns)",
+        f"{per_sample / api:.2f}x",
+        goal(per_sample / api, issue_baseline / api_limit),
+    )
+    report(
+        f"API path over the raw blocked kernel ({raw:.1f} ns, its outputs allocated once)",
+        f"{api / raw:.2f}x",
+        target(api / raw, 1.10),
+    )
     threads = numba.config.NUMBA_NUM_THREADS
     if threads > 1:
         numba.set_num_threads(threads)
@@ -732,12 +751,12 @@ def bench_calibration(runs: int = 5, poses: int = 60) -> None:
 def main() -> int:
     print(f"gtau bench on {os.cpu_count()} cores; Numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
     machines = (
-        (gt.Gantry3(), 35.0, 150.0, 300.0, (1000.0, 5000.0, 100.0)),
-        (gt.Gantry5(), 100.0, 400.0, 800.0, (3000.0, None, None)),
-    )
+        (gt.Gantry3(), (35.0, 105.0), 150.0, 300.0, (1000.0, 5000.0, 100.0)),
+        (gt.Gantry5(), (100.0, 336.0), 400.0, 800.0, (3000.0, None, None)),
+    )  # simd: the issue-18 API target and the issue's per-sample kernel, ns
     for machine, simd_limit, numba_limit, c_limit, fk_limits in machines:
         bench_operations(machine)
-        bench_simd(machine, simd_limit)
+        bench_simd(machine, *simd_limit)
         numba_ns = bench_numba(machine, 1_000_000, numba_limit)
         bench_lambdify(machine, numba_ns, 50_000)
         bench_c(machine, c_limit)
@@ -764,8 +783,11 @@ def simd() -> int:
         f"gtau simd bench on {os.cpu_count()} cores; Numba {numba.__version__},"
         f" {numba.config.NUMBA_NUM_THREADS} threads"
     )
-    for machine, api_limit, c_limit in ((gt.Gantry3(), 35.0, 300.0), (gt.Gantry5(), 100.0, 800.0)):
-        bench_simd(machine, api_limit)
+    for machine, api_limit, issue_baseline, c_limit in (
+        (gt.Gantry3(), 35.0, 105.0, 300.0),
+        (gt.Gantry5(), 100.0, 336.0, 800.0),
+    ):
+        bench_simd(machine, api_limit, issue_baseline)
         bench_c(machine, c_limit)
     missed = [r for r in RESULTS if "MISSED" in r[2]]
     print(f"{len(missed)} target(s) missed" if missed else "all targets met")

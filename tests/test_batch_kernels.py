@@ -58,8 +58,10 @@ def test_blocked_batches_equal_the_single_sample_kernel(cls) -> None:
         for i in range(n):
             args = [v if s else v[i] for v, s in zip(inputs, shared)]
             expected_status[i] = single(*args, *(e[i] for e in expected))
-        expected_status = _probed(module, expected_status, [v for v, s in zip(inputs, shared) if not s], expected)
+        probed = _probed(module, expected_status, [v for v, s in zip(inputs, shared) if not s], expected)
+        np.testing.assert_array_equal(status, probed, err_msg=f"{machine.machine}.{kernel}: statuses")
         flagged |= set(status.tolist())
+        status[np.isin(status, (module.NOT_FINITE_INPUT, module.NOT_FINITE_RESULT))] = 0  # results kept
         _assert_equal(f"{machine.machine}.{kernel}", spec, status, blocked, expected_status, expected)
     assert {module.NOT_FINITE_INPUT, module.NOT_FINITE_RESULT} <= flagged  # the data has both
 

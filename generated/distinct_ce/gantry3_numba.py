@@ -14,8 +14,8 @@ calling thread (no thread pool: for one sample or a small batch). Where a kernel
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
 first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
 but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
-``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
-whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
+these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -318,7 +318,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -557,10 +557,11 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         for j in range(count):
             rows[28 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[19 * size + j], rows[27 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[19 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[27 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[28 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -775,7 +776,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -958,10 +959,11 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         for j in range(count):
             rows[22 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[13 * size + j], rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[13 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -2205,7 +2207,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -2715,10 +2717,11 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         for j in range(count):
             rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[12 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[12 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
         tau[start + j, 2] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -3436,7 +3439,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -4152,10 +4155,11 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[84 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[75 * size + j], rows[83 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[75 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[83 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[84 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[10 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -5409,7 +5413,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -6602,10 +6606,11 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[237 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[228 * size + j], rows[236 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[228 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[236 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[237 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[10 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -7277,7 +7282,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -7723,10 +7728,11 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         for j in range(count):
             rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[12 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[12 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -8465,7 +8471,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -9193,10 +9199,11 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[24 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[15 * size + j], rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[15 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -9514,7 +9521,7 @@ def gravity_block(x, theta, g, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -9812,10 +9819,11 @@ def gravity_block(x, theta, g, status, start, stop):
         for j in range(count):
             rows[15 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[6 * size + j], rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[6 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         g[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -10456,7 +10464,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -11076,10 +11084,11 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         for j in range(count):
             rows[30 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[21 * size + j], rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[21 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -11899,7 +11908,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -12674,10 +12683,11 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         for j in range(count):
             rows[30 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[21 * size + j], rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[21 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -13687,7 +13697,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -14669,10 +14679,11 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[24 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[15 * size + j], rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[15 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -15335,7 +15346,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -15978,10 +15989,11 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         for j in range(count):
             rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[12 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[12 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
         xdd[start + j, 2] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -16359,7 +16371,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -16728,10 +16740,11 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         for j in range(count):
             rows[24 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[15 * size + j], rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[15 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
         xd[start + j, 2] = passing_value(passed, rows[11 * size + j], math.nan)

@@ -14,8 +14,8 @@ calling thread (no thread pool: for one sample or a small batch). Where a kernel
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
 first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
 but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
-``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
-whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
+these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -441,7 +441,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -815,10 +815,11 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         for j in range(count):
             rows[39 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[23 * size + j], rows[38 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[23 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[39 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -1126,7 +1127,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -1421,10 +1422,11 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         for j in range(count):
             rows[33 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[17 * size + j], rows[32 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[17 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[33 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -1780,7 +1782,7 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = CONSTRAINT_RESIDUALS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -2088,10 +2090,11 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
         for j in range(count):
             rows[55 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[53 * size + j], rows[54 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[53 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[54 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[55 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         residual[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
         residual[start + j, 1] = passing_value(passed, rows[12 * size + j], math.nan)
         residual[start + j, 2] = passing_value(passed, rows[13 * size + j], math.nan)
@@ -4022,7 +4025,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -4940,10 +4943,11 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         for j in range(count):
             rows[36 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[20 * size + j], rows[35 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[20 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         tau[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -6345,7 +6349,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -7775,10 +7779,11 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[151 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[135 * size + j], rows[150 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[135 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[150 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[151 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -11098,7 +11103,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -14335,10 +14340,11 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[506 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[490 * size + j], rows[505 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[490 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[505 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[506 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -15825,7 +15831,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -16853,10 +16859,11 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         for j in range(count):
             rows[46 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[30 * size + j], rows[45 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[30 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[45 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[46 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -18707,7 +18714,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -20558,10 +20565,11 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[51 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[35 * size + j], rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[35 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -21058,7 +21066,7 @@ def gravity_block(x, theta, g, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -21543,10 +21551,11 @@ def gravity_block(x, theta, g, status, start, stop):
         for j in range(count):
             rows[26 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[10 * size + j], rows[25 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[10 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[26 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         g[start + j, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -22945,7 +22954,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -24348,10 +24357,11 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         for j in range(count):
             rows[61 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[45 * size + j], rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[45 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -26301,7 +26311,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -28215,10 +28225,11 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         for j in range(count):
             rows[61 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[45 * size + j], rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[45 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -31004,7 +31015,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -33771,10 +33782,11 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[51 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[35 * size + j], rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[35 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -35224,7 +35236,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -36671,10 +36683,11 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         for j in range(count):
             rows[36 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[20 * size + j], rows[35 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[20 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         xdd[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -37502,7 +37515,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -38350,10 +38363,11 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         for j in range(count):
             rows[41 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[25 * size + j], rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[25 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         xd[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)

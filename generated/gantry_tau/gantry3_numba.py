@@ -14,8 +14,8 @@ calling thread (no thread pool: for one sample or a small batch). Where a kernel
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
 first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
 but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
-``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
-whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
+these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -272,7 +272,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -448,10 +448,11 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         for j in range(count):
             rows[21 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[19 * size + j], rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[19 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -620,7 +621,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -739,10 +740,11 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         for j in range(count):
             rows[15 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[13 * size + j], rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[13 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -1892,7 +1894,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -2332,10 +2334,11 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         for j in range(count):
             rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[11 * size + j], rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[11 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[9 * size + j], math.nan)
         tau[start + j, 2] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -3010,7 +3013,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -3657,10 +3660,11 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[76 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[74 * size + j], rows[75 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[74 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[75 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[76 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -4869,7 +4873,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -5991,10 +5995,11 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[229 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[227 * size + j], rows[228 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[227 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[228 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[229 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -6619,7 +6624,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -6999,10 +7004,11 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         for j in range(count):
             rows[14 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[12 * size + j], rows[13 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[12 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -7640,7 +7646,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -8243,10 +8249,11 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[16 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[14 * size + j], rows[15 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[14 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -8518,7 +8525,7 @@ def gravity_block(x, theta, g, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -8751,10 +8758,11 @@ def gravity_block(x, theta, g, status, start, stop):
         for j in range(count):
             rows[8 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[6 * size + j], rows[7 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[6 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[7 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[8 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         g[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
@@ -9354,7 +9362,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -9910,10 +9918,11 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         for j in range(count):
             rows[22 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[20 * size + j], rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[20 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -10682,7 +10691,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -11384,10 +11393,11 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         for j in range(count):
             rows[23 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[21 * size + j], rows[22 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[21 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -12286,7 +12296,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -13134,10 +13144,11 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[15 * size + j], rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[15 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
@@ -13759,7 +13770,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -14335,10 +14346,11 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         for j in range(count):
             rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[11 * size + j], rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[11 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[9 * size + j], math.nan)
         xdd[start + j, 2] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -14655,7 +14667,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -14937,10 +14949,11 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         for j in range(count):
             rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[15 * size + j], rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[15 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
         xd[start + j, 2] = passing_value(passed, rows[11 * size + j], math.nan)

@@ -14,8 +14,8 @@ calling thread (no thread pool: for one sample or a small batch). Where a kernel
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
 first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
 but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
-``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` (``CHECKS_FINITE`` lists these kernels: a batch
-whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
+``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
+these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
 kernel per sample (outputs of a failed sample unwritten).
 """
 
@@ -424,7 +424,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -779,10 +779,11 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         for j in range(count):
             rows[38 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[23 * size + j], rows[37 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[23 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -1072,7 +1073,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -1347,10 +1348,11 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         for j in range(count):
             rows[32 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[17 * size + j], rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[17 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -1706,7 +1708,7 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = CONSTRAINT_RESIDUALS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
@@ -2014,10 +2016,11 @@ def constraint_residuals_block(q, pose, residual, jacobian, status, start, stop)
         for j in range(count):
             rows[55 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[53 * size + j], rows[54 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[53 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[54 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[55 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         residual[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
         residual[start + j, 1] = passing_value(passed, rows[12 * size + j], math.nan)
         residual[start + j, 2] = passing_value(passed, rows[13 * size + j], math.nan)
@@ -3914,7 +3917,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -4813,10 +4816,11 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         for j in range(count):
             rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[20 * size + j], rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[20 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         tau[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         tau[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -6201,7 +6205,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -7612,10 +7616,11 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[150 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[135 * size + j], rows[149 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[135 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[149 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[150 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -10918,7 +10923,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -14136,10 +14141,11 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         for j in range(count):
             rows[505 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[490 * size + j], rows[504 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[490 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[504 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[505 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         phi[start + j, 0, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -15609,7 +15615,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -16618,10 +16624,11 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         for j in range(count):
             rows[45 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[30 * size + j], rows[44 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[30 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[44 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[45 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -18455,7 +18462,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -20287,10 +20294,11 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[50 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[35 * size + j], rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[35 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -20770,7 +20778,7 @@ def gravity_block(x, theta, g, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -21236,10 +21244,11 @@ def gravity_block(x, theta, g, status, start, stop):
         for j in range(count):
             rows[25 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[10 * size + j], rows[24 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[10 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         g[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         g[start + j, 2] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -22621,7 +22630,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -24005,10 +24014,11 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         for j in range(count):
             rows[60 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[45 * size + j], rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[45 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -25941,7 +25951,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -27836,10 +27846,11 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         for j in range(count):
             rows[60 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[45 * size + j], rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[45 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -30608,7 +30619,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -33356,10 +33367,11 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         for j in range(count):
             rows[50 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[35 * size + j], rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[35 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
         coriolis[start + j, 0, 2] = passing_value(passed, rows[12 * size + j], math.nan)
@@ -34792,7 +34804,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -36220,10 +36232,11 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         for j in range(count):
             rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[20 * size + j], rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[20 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xdd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         xdd[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
@@ -37034,7 +37047,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     the statements for every sample, a failed check sets the sample's status (the first one failed)
     and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
-    its inputs or results is not finite."""
+    its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
@@ -37863,10 +37876,11 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         for j in range(count):
             rows[40 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = first_failure(rows[25 * size + j], rows[39 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = rows[25 * size + j]
+        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
+        code = first_failure(code, rows[39 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        passed = code == 0.0
         xd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
         xd[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
