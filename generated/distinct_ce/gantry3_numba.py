@@ -15,8 +15,8 @@ calling thread (no thread pool: for one sample or a small batch). Where a kernel
 first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
 but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
 ``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
-these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels call the single-sample
-kernel per sample (outputs of a failed sample unwritten).
+these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels
+call the single-sample kernel per sample (outputs of a failed sample unwritten).
 """
 
 import math

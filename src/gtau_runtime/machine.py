@@ -692,13 +692,12 @@ class GantryMachine:
 
     def _dynamics(self, kernel: str, x, xd, params) -> dict[str, np.ndarray]:
         """Run a standard-form kernel at poses x and rates xd (zero when None: terms of x only)."""
-        x, xd, single = self._state(x, xd, check=False)
-        inputs = {"x": x, "xd": xd, "theta": self.parameter_vector(params)}
+        x, rates, single = self._state(x, xd, check=False)
+        inputs = {"x": x, "xd": rates, "theta": self.parameter_vector(params)}
         used = {a["name"] for a in self.model["kernels"][kernel]["inputs"]}
-        for name in ("x", "xd"):
-            if name not in used:  # xd of a kernel of x alone: checked here
-                _require_finite(name, inputs[name])
-        unchecked = tuple(name for name in ("x", "xd") if name in used)
+        if xd is not None and "xd" not in used:  # rates given to a kernel of x alone: checked here
+            _require_finite("xd", rates)
+        unchecked = ("x", "xd") if "xd" in used else ("x",)
         out = self._run(kernel, {k: v for k, v in inputs.items() if k in used}, "x", unchecked)
         return {k: v[0] for k, v in out.items()} if single else out
 
