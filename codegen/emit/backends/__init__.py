@@ -37,6 +37,7 @@ def environment() -> jinja2.Environment:
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
         autoescape=False,
+        extensions=["jinja2.ext.do"],
     )
     env.filters["pyrepr"] = repr
     env.filters["pycomment"] = py_comment
@@ -198,7 +199,44 @@ def block_layout(kernel: dict[str, Any], vectorizable: bool = True, probes: bool
         "shared_loads": [load for load in kernel["loads"] if load["source"] in kernel["shared"]],
         "block": max(MIN_BLOCK, min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))),
         "block_name": f"{kernel['name'].upper()}_BLOCK",
+        "parts": _parts(kernel),
+        "outputs": _outputs(kernel),
     }
+
+
+def _parts(kernel: dict[str, Any]) -> list[dict[str, Any]]:
+    """The statements of a blocked kernel as the functions that hold them, shared by its
+    single-sample kernel (which returns at the first failed check) and its block loop (which
+    records it and goes on with a safe value): one, ``statements``, or where a helper loops per
+    sample, ``head`` (up to the helper's call, its results the ``live`` values) and ``tail`` (the
+    rest, vectorized). Each part's ``inputs`` are the loads its statements use."""
+
+    def part(name: str, statements: list, used: list[str], live: list[str], results: str) -> dict[str, Any]:
+        inputs = [load for load in kernel["loads"] if load["name"] in set(used)]
+        return {"name": name, "statements": statements, "inputs": inputs, "live": live, "results": results}
+
+    split, statements = kernel["split"], kernel["statements"]
+    if split is None:
+        return [part("statements", statements, kernel["tail_inputs"], [], "stores")]
+    return [
+        part("head", statements[:split], kernel["head_inputs"], [], "live"),
+        part("tail", statements[split:], kernel["tail_inputs"], kernel["live"], "stores"),
+    ]
+
+
+def _outputs(kernel: dict[str, Any]) -> list[dict[str, Any]]:
+    """The output arguments in store order, each with ``first``, the number of its first store:
+    a kernel stores every entry of each output, in order (checked), so entry i of output ``name``
+    is store ``first + i``."""
+    outputs: list[dict[str, Any]] = []
+    for number, store in enumerate(kernel["stores"]):
+        if not outputs or outputs[-1]["name"] != store["target"]:
+            outputs.append({"name": store["target"], "first": number})
+        if store["flat_index"] != number - outputs[-1]["first"]:
+            raise ValueError(f"{kernel['name']}: store {number} of {store['target']} is out of order")
+    if len({o["name"] for o in outputs}) != len(outputs):
+        raise ValueError(f"{kernel['name']}: an output's stores are not together")
+    return outputs
 
 
 def _no_arguments(_: Any) -> dict[str, Any]:
