@@ -155,7 +155,8 @@ def _host_has_fma() -> bool:
 
 @pytest.mark.skipif(not _host_has_fma(), reason="packed FMA needs a host with AVX2 and FMA")
 def test_the_block_loop_is_vectorized() -> None:
-    """LLVM vectorized the block loop: the compiled inverse dynamics holds packed (ymm) FMAs."""
+    """LLVM vectorized the block loop: the compiled inverse dynamics holds packed FMAs (4-wide on
+    ymm registers or, where LLVM takes the host's AVX-512, 8-wide on zmm)."""
     machine = gt.Gantry3()
     module = machine.numba_kernels
     values = _inputs(machine, 64, seed=2)
@@ -164,7 +165,7 @@ def test_the_block_loop_is_vectorized() -> None:
     block = numba.njit(nogil=True, error_model="numpy", fastmath={"contract"})(cached.py_func)
     block(values["x"], values["xd"], values["xdd"], values["theta"], outputs, status, 0, 64)
     assembly = block.inspect_asm(block.signatures[0])
-    packed = re.findall(r"vfmadd\w*pd\s[^\n]*%ymm", assembly)
+    packed = re.findall(r"vfmadd\w*pd\s[^\n]*%[yz]mm", assembly)
     assert len(packed) >= 50, f"{len(packed)} packed FMAs in inverse_dynamics_block"
 
 

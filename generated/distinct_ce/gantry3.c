@@ -1531,8 +1531,7 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[12 * size + j];
-        rows[12 * size + j] = gantry3_inverse_dynamics_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows + 9 * size + j, size);
+        rows[12 * size + j] = gantry3_inverse_dynamics_tail(0, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows + 9 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[12 * size + j];
@@ -2281,8 +2280,7 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[75 * size + j];
-        rows[75 * size + j] = gantry3_regressor_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[82 * size + j], rows + 9 * size + j, size);
+        rows[75 * size + j] = gantry3_regressor_tail(0, rows[75 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[82 * size + j], rows + 9 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[75 * size + j];
@@ -3571,8 +3569,7 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[228 * size + j];
-        rows[228 * size + j] = gantry3_regressor_barycentric_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[235 * size + j], rows + 9 * size + j, size);
+        rows[228 * size + j] = gantry3_regressor_barycentric_tail(0, rows[228 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[235 * size + j], rows + 9 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[228 * size + j];
@@ -4280,8 +4277,7 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[12 * size + j];
-        rows[12 * size + j] = gantry3_mass_matrix_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows + 3 * size + j, size);
+        rows[12 * size + j] = gantry3_mass_matrix_tail(0, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[12 * size + j];
@@ -5056,8 +5052,7 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[15 * size + j];
-        rows[15 * size + j] = gantry3_coriolis_matrix_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows + 6 * size + j, size);
+        rows[15 * size + j] = gantry3_coriolis_matrix_tail(0, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows + 6 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[15 * size + j];
@@ -5410,8 +5405,7 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[6 * size + j];
-        rows[6 * size + j] = gantry3_gravity_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows + 3 * size + j, size);
+        rows[6 * size + j] = gantry3_gravity_tail(0, rows[6 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[6 * size + j];
@@ -6083,8 +6077,7 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[21 * size + j];
-        rows[21 * size + j] = gantry3_dynamics_terms_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
+        rows[21 * size + j] = gantry3_dynamics_terms_tail(0, rows[21 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[21 * size + j];
@@ -6926,8 +6919,7 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[21 * size + j];
-        rows[21 * size + j] = gantry3_actuator_dynamics_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
+        rows[21 * size + j] = gantry3_actuator_dynamics_tail(0, rows[21 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[21 * size + j];
@@ -7965,8 +7957,7 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[15 * size + j];
-        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows + 6 * size + j, size);
+        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_tail(0, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows + 6 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[15 * size + j];
@@ -8661,8 +8652,7 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[12 * size + j];
-        rows[12 * size + j] = gantry3_forward_dynamics_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows + 9 * size + j, size);
+        rows[12 * size + j] = gantry3_forward_dynamics_tail(0, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows + 9 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[12 * size + j];
@@ -9063,8 +9053,7 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = rows[15 * size + j];
-        rows[15 * size + j] = gantry3_joint_motion_tail(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
+        rows[15 * size + j] = gantry3_joint_motion_tail(0, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[15 * size + j];

@@ -1315,8 +1315,7 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[11 * size + j] = gantry3_inverse_dynamics_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 8 * size + j, size);
+        rows[11 * size + j] = gantry3_inverse_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 8 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[11 * size + j];
@@ -1998,8 +1997,7 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[74 * size + j] = gantry3_regressor_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
+        rows[74 * size + j] = gantry3_regressor_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[74 * size + j];
@@ -3219,8 +3217,7 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[227 * size + j] = gantry3_regressor_barycentric_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
+        rows[227 * size + j] = gantry3_regressor_barycentric_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[227 * size + j];
@@ -3857,8 +3854,7 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[12 * size + j] = gantry3_mass_matrix_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 3 * size + j, size);
+        rows[12 * size + j] = gantry3_mass_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[12 * size + j];
@@ -4508,8 +4504,7 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[14 * size + j] = gantry3_coriolis_matrix_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, size);
+        rows[14 * size + j] = gantry3_coriolis_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[14 * size + j];
@@ -4792,8 +4787,7 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double mt = theta[15];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[6 * size + j] = gantry3_gravity_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows + 3 * size + j, size);
+        rows[6 * size + j] = gantry3_gravity_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[6 * size + j];
@@ -5400,8 +5394,7 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[20 * size + j] = gantry3_dynamics_terms_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, rows + 14 * size + j, rows + 17 * size + j, size);
+        rows[20 * size + j] = gantry3_dynamics_terms_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, rows + 14 * size + j, rows + 17 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[20 * size + j];
@@ -6168,8 +6161,7 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[21 * size + j] = gantry3_actuator_dynamics_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
+        rows[21 * size + j] = gantry3_actuator_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[21 * size + j];
@@ -7072,8 +7064,7 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, size);
+        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[15 * size + j];
@@ -7703,8 +7694,7 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[11 * size + j] = gantry3_forward_dynamics_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
+        rows[11 * size + j] = gantry3_forward_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[11 * size + j];
@@ -8019,8 +8009,7 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        const double code = 0.0;
-        rows[15 * size + j] = gantry3_joint_motion_statements(0, code, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
+        rows[15 * size + j] = gantry3_joint_motion_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) {
         const double code = rows[15 * size + j];
