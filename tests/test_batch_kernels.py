@@ -156,7 +156,8 @@ def _host_has_fma() -> bool:
 @pytest.mark.skipif(not _host_has_fma(), reason="packed FMA needs a host with AVX2 and FMA")
 def test_the_block_loop_is_vectorized() -> None:
     """LLVM vectorized the block loop: the compiled inverse dynamics holds packed FMAs (4-wide on
-    ymm registers or, where LLVM takes the host's AVX-512, 8-wide on zmm)."""
+    ymm registers or, where LLVM takes the host's AVX-512, 8-wide on zmm). The statements it
+    shares with the single-sample kernel are inlined in both (``forceinline``): neither calls them."""
     machine = gt.Gantry3()
     module = machine.numba_kernels
     values = _inputs(machine, 64, seed=2)
@@ -167,6 +168,10 @@ def test_the_block_loop_is_vectorized() -> None:
     assembly = block.inspect_asm(block.signatures[0])
     packed = re.findall(r"vfmadd\w*pd\s[^\n]*%[yz]mm", assembly)
     assert len(packed) >= 50, f"{len(packed)} packed FMAs in inverse_dynamics_block"
+    single = numba.njit(nogil=True, error_model="numpy", fastmath={"contract"})(module.inverse_dynamics.py_func)
+    single(values["x"][0], values["xd"][0], values["xdd"][0], values["theta"], outputs[0])
+    for compiled in (assembly, single.inspect_asm(single.signatures[0])):  # a call loads its address
+        assert not re.search(r"\$_ZN(?!08NumbaEnv)\w*inverse_dynamics_statements", compiled)
 
 
 def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:

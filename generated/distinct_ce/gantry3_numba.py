@@ -12,11 +12,13 @@ outputs are left unwritten. ``*_batch`` kernels run over the first axis of every
 ``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
 calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
-first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
-but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
-``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
-these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels
-call the single-sample kernel per sample (outputs of a failed sample unwritten).
+first failed check) and writes NaN outputs for a failed sample (its statements are one function,
+``*_statements`` or ``*_head`` and ``*_tail``, that LLVM inlines into both the kernel and its
+block); a sample that passes every check but has a non-finite input entry (any, used or not), or
+then a non-finite result, gets status ``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps
+its results (``CHECKS_FINITE`` lists these kernels: a batch whose statuses are all 0 has finite
+inputs and results). Other kernels call the single-sample kernel per sample (outputs of a failed
+sample unwritten).
 """
 
 import math
@@ -103,31 +105,22 @@ STATUS = {
 }
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def ik(x, q, ry, phi, theta):
-    """Inverse kinematics: actuator positions, platform rotation rY and passive joint angles.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    q: (3,) carriage positions q1..q3 along X; m [out]
-    ry: (1,) platform rotation rY; rad [out]
-    phi: (6,) passive angle phi of links A..F; rad [out]
-    theta: (6,) passive angle theta of links A..F; rad [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+IK_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("ik: x must have shape (3,)")
-    if q.shape != (3,):
-        raise ValueError("ik: q must have shape (3,)")
-    if ry.shape != (1,):
-        raise ValueError("ik: ry must have shape (1,)")
-    if phi.shape != (6,):
-        raise ValueError("ik: phi must have shape (6,)")
-    if theta.shape != (6,):
-        raise ValueError("ik: theta must have shape (6,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -167,8 +160,31 @@ def ik(x, q, ry, phi, theta):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+IK_TAIL_UNWRITTEN = (math.nan,) * 16
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``ik_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -188,8 +204,11 @@ def ik(x, q, ry, phi, theta):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     rY = 2.0*math.atan(ry_newton1)
@@ -201,33 +220,51 @@ def ik(x, q, ry, phi, theta):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -235,47 +272,71 @@ def ik(x, q, ry, phi, theta):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, IK_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- passive_joint_angles --
     phi_A = math.atan2(u_A_x, cphi_A)
@@ -288,22 +349,73 @@ def ik(x, q, ry, phi, theta):
     theta_F = math.atan2(-u_F_y, u_F_z)
 
     # -- outputs --
-    q[0] = q1
-    q[1] = q2
-    q[2] = q3
-    ry[0] = rY
-    phi[0] = phi_A
-    phi[1] = phi_A
-    phi[2] = phi_C
-    phi[3] = phi_C
-    phi[4] = phi_E
-    phi[5] = phi_F
-    theta[0] = theta_A
-    theta[1] = theta_A
-    theta[2] = theta_C
-    theta[3] = theta_C
-    theta[4] = theta_E
-    theta[5] = theta_F
+    return code, (
+        q1,
+        q2,
+        q3,
+        rY,
+        phi_A,
+        phi_A,
+        phi_C,
+        phi_C,
+        phi_E,
+        phi_F,
+        theta_A,
+        theta_A,
+        theta_C,
+        theta_C,
+        theta_E,
+        theta_F,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def ik(x, q, ry, phi, theta):
+    """Inverse kinematics: actuator positions, platform rotation rY and passive joint angles.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    q: (3,) carriage positions q1..q3 along X; m [out]
+    ry: (1,) platform rotation rY; rad [out]
+    phi: (6,) passive angle phi of links A..F; rad [out]
+    theta: (6,) passive angle theta of links A..F; rad [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("ik: x must have shape (3,)")
+    if q.shape != (3,):
+        raise ValueError("ik: q must have shape (3,)")
+    if ry.shape != (1,):
+        raise ValueError("ik: ry must have shape (1,)")
+    if phi.shape != (6,):
+        raise ValueError("ik: phi must have shape (6,)")
+    if theta.shape != (6,):
+        raise ValueError("ik: theta must have shape (6,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = ik_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = ik_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    q[0] = result[0]
+    q[1] = result[1]
+    q[2] = result[2]
+    ry[0] = result[3]
+    phi[0] = result[4]
+    phi[1] = result[5]
+    phi[2] = result[6]
+    phi[3] = result[7]
+    phi[4] = result[8]
+    phi[5] = result[9]
+    theta[0] = result[10]
+    theta[1] = result[11]
+    theta[2] = result[12]
+    theta[3] = result[13]
+    theta[4] = result[14]
+    theta[5] = result[15]
     return 0
 
 
@@ -341,217 +453,33 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[20 * size + j] = ry_k0
-        rows[21 * size + j] = ry_ks
-        rows[22 * size + j] = ry_n0
-        rows[23 * size + j] = ry_nc
-        rows[24 * size + j] = ry_ns
-        rows[25 * size + j] = t2
-        rows[26 * size + j] = ry_root
+        code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[20 * size + j] = live[0]
+        rows[21 * size + j] = live[1]
+        rows[22 * size + j] = live[2]
+        rows[23 * size + j] = live[3]
+        rows[24 * size + j] = live[4]
+        rows[25 * size + j] = live[5]
+        rows[26 * size + j] = live[6]
         rows[19 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        ry_k0 = rows[20 * size + j]
-        ry_ks = rows[21 * size + j]
-        ry_n0 = rows[22 * size + j]
-        ry_nc = rows[23 * size + j]
-        ry_ns = rows[24 * size + j]
-        t2 = rows[25 * size + j]
-        ry_root = rows[26 * size + j]
-        code = int(rows[19 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        rY = 2.0*math.atan(ry_newton1)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- passive_joint_angles --
-        phi_A = math.atan2(u_A_x, cphi_A)
-        theta_A = math.atan2(-u_A_y, u_A_z)
-        phi_C = math.atan2(u_C_x, cphi_C)
-        theta_C = math.atan2(-u_C_y, u_C_z)
-        phi_E = math.atan2(u_E_x, cphi_E)
-        theta_E = math.atan2(-u_E_y, u_E_z)
-        phi_F = math.atan2(u_F_x, cphi_F)
-        theta_F = math.atan2(-u_F_y, u_F_z)
-        rows[3 * size + j] = q1
-        rows[4 * size + j] = q2
-        rows[5 * size + j] = q3
-        rows[6 * size + j] = rY
-        rows[7 * size + j] = phi_A
-        rows[8 * size + j] = phi_A
-        rows[9 * size + j] = phi_C
-        rows[10 * size + j] = phi_C
-        rows[11 * size + j] = phi_E
-        rows[12 * size + j] = phi_F
-        rows[13 * size + j] = theta_A
-        rows[14 * size + j] = theta_A
-        rows[15 * size + j] = theta_C
-        rows[16 * size + j] = theta_C
-        rows[17 * size + j] = theta_E
-        rows[18 * size + j] = theta_F
+        code, result = ik_tail(bool(False), int(rows[19 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j])
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
+        rows[6 * size + j] = result[3]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[6]
+        rows[10 * size + j] = result[7]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
+        rows[13 * size + j] = result[10]
+        rows[14 * size + j] = result[11]
+        rows[15 * size + j] = result[12]
+        rows[16 * size + j] = result[13]
+        rows[17 * size + j] = result[14]
+        rows[18 * size + j] = result[15]
         rows[19 * size + j] = code
     for r in range(3, 19):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -617,28 +545,22 @@ def ik_serial(x, q, ry, phi, theta, status):
         ik_block(x, q, ry, phi, theta, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_positions(x, q, ry, link_x):
-    """Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    q: (3,) carriage positions q1..q3 along X; m [out]
-    ry: (1,) platform rotation rY; rad [out]
-    link_x: (6,) X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("actuator_positions: x must have shape (3,)")
-    if q.shape != (3,):
-        raise ValueError("actuator_positions: q must have shape (3,)")
-    if ry.shape != (1,):
-        raise ValueError("actuator_positions: ry must have shape (1,)")
-    if link_x.shape != (6,):
-        raise ValueError("actuator_positions: link_x must have shape (6,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -678,8 +600,31 @@ def actuator_positions(x, q, ry, link_x):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+ACTUATOR_POSITIONS_TAIL_UNWRITTEN = (math.nan,) * 10
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``actuator_positions_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -699,8 +644,11 @@ def actuator_positions(x, q, ry, link_x):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     rY = 2.0*math.atan(ry_newton1)
@@ -709,59 +657,131 @@ def actuator_positions(x, q, ry, link_x):
     r_C_x = t18 - t19
     t20 = X - q3
     d_C_x = r_C_x + t20
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     r_E_x = -t18 - t19
     d_E_x = r_E_x + t20
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     t21 = 0.08*s_rY
     t22 = 0.08*c_rY
     t23 = Z + t22 - 1.6
     reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t21 + t23)*(-t21 + t23)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t24 = X + t21
     q1 = reach_F + t22 + t24
     reach_arg_A = -(t23*t23) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t24
     r_A_x = t21
     r_A_z = t22
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     r_F_x = r_A_x + r_A_z
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
 
     # -- outputs --
-    q[0] = q1
-    q[1] = q2
-    q[2] = q3
-    ry[0] = rY
-    link_x[0] = 1.25*u_A_x
-    link_x[1] = 1.25*u_A_x
-    link_x[2] = 1.25*u_C_x
-    link_x[3] = 1.25*u_C_x
-    link_x[4] = 1.25*u_E_x
-    link_x[5] = 1.09*u_F_x
+    return code, (
+        q1,
+        q2,
+        q3,
+        rY,
+        1.25*u_A_x,
+        1.25*u_A_x,
+        1.25*u_C_x,
+        1.25*u_C_x,
+        1.25*u_E_x,
+        1.09*u_F_x,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions(x, q, ry, link_x):
+    """Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    q: (3,) carriage positions q1..q3 along X; m [out]
+    ry: (1,) platform rotation rY; rad [out]
+    link_x: (6,) X component of p_k - a_k, links A..F (negative: the carriage is ahead, as it must be); m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_positions: x must have shape (3,)")
+    if q.shape != (3,):
+        raise ValueError("actuator_positions: q must have shape (3,)")
+    if ry.shape != (1,):
+        raise ValueError("actuator_positions: ry must have shape (1,)")
+    if link_x.shape != (6,):
+        raise ValueError("actuator_positions: link_x must have shape (6,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = actuator_positions_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = actuator_positions_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    q[0] = result[0]
+    q[1] = result[1]
+    q[2] = result[2]
+    ry[0] = result[3]
+    link_x[0] = result[4]
+    link_x[1] = result[5]
+    link_x[2] = result[6]
+    link_x[3] = result[7]
+    link_x[4] = result[8]
+    link_x[5] = result[9]
     return 0
 
 
@@ -799,161 +819,27 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[14 * size + j] = ry_k0
-        rows[15 * size + j] = ry_ks
-        rows[16 * size + j] = ry_n0
-        rows[17 * size + j] = ry_nc
-        rows[18 * size + j] = ry_ns
-        rows[19 * size + j] = t2
-        rows[20 * size + j] = ry_root
+        code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[14 * size + j] = live[0]
+        rows[15 * size + j] = live[1]
+        rows[16 * size + j] = live[2]
+        rows[17 * size + j] = live[3]
+        rows[18 * size + j] = live[4]
+        rows[19 * size + j] = live[5]
+        rows[20 * size + j] = live[6]
         rows[13 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        ry_k0 = rows[14 * size + j]
-        ry_ks = rows[15 * size + j]
-        ry_n0 = rows[16 * size + j]
-        ry_nc = rows[17 * size + j]
-        ry_ns = rows[18 * size + j]
-        t2 = rows[19 * size + j]
-        ry_root = rows[20 * size + j]
-        code = int(rows[13 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        rY = 2.0*math.atan(ry_newton1)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = X - q3
-        d_C_x = r_C_x + t20
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        r_E_x = -t18 - t19
-        d_E_x = r_E_x + t20
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        t21 = 0.08*s_rY
-        t22 = 0.08*c_rY
-        t23 = Z + t22 - 1.6
-        reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t21 + t23)*(-t21 + t23)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t24 = X + t21
-        q1 = reach_F + t22 + t24
-        reach_arg_A = -(t23*t23) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t24
-        r_A_x = t21
-        r_A_z = t22
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        r_F_x = r_A_x + r_A_z
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        rows[3 * size + j] = q1
-        rows[4 * size + j] = q2
-        rows[5 * size + j] = q3
-        rows[6 * size + j] = rY
-        rows[7 * size + j] = 1.25*u_A_x
-        rows[8 * size + j] = 1.25*u_A_x
-        rows[9 * size + j] = 1.25*u_C_x
-        rows[10 * size + j] = 1.25*u_C_x
-        rows[11 * size + j] = 1.25*u_E_x
-        rows[12 * size + j] = 1.09*u_F_x
+        code, result = actuator_positions_tail(bool(False), int(rows[13 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j])
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
+        rows[6 * size + j] = result[3]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[6]
+        rows[10 * size + j] = result[7]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
         rows[13 * size + j] = code
     for r in range(3, 13):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -1007,6 +893,7 @@ def actuator_positions_serial(x, q, ry, link_x, status):
     size = ACTUATOR_POSITIONS_BLOCK
     for b in range((status.shape[0] + size - 1) // size):
         actuator_positions_block(x, q, ry, link_x, status, b * size, min(status.shape[0], (b + 1) * size))
+
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1167,6 +1054,7 @@ def constraint_residuals_serial(q, pose, residual, jacobian, status):
         raise ValueError("constraint_residuals_serial: jacobian must have shape (N, 6, 4), status (N,)")
     for i in range(status.shape[0]):
         status[i] = constraint_residuals(q[i], pose[i], residual[i], jacobian[i])
+
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1729,56 +1617,22 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
         status[i] = jacobians(x[i], robot[i], inverse_robot[i], platform_point[i], leg[i], inverse_leg[i], ry_gradient[i])
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics(x, xd, xdd, theta, tau):
-    """Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("inverse_dynamics: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("inverse_dynamics: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("inverse_dynamics: xdd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("inverse_dynamics: theta must have shape (22,)")
-    if tau.shape != (3,):
-        raise ValueError("inverse_dynamics: tau must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    X_ddot = xdd[0]
-    Y_ddot = xdd[1]
-    Z_ddot = xdd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -1818,8 +1672,31 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+INVERSE_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 3
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``inverse_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -1839,8 +1716,11 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -1851,38 +1731,59 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -1890,47 +1791,71 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -1994,14 +1919,20 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 20
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 21
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -2019,8 +1950,11 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 22
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -2190,9 +2124,72 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Gamma_total_2 = Gamma_2 + actuator_inertia_3
 
     # -- outputs --
-    tau[0] = Gamma_total_0
-    tau[1] = Gamma_total_1
-    tau[2] = Gamma_total_2
+    return code, (
+        Gamma_total_0,
+        Gamma_total_1,
+        Gamma_total_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics(x, xd, xdd, theta, tau):
+    """Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("inverse_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("inverse_dynamics: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("inverse_dynamics: xdd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("inverse_dynamics: theta must have shape (22,)")
+    if tau.shape != (3,):
+        raise ValueError("inverse_dynamics: tau must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = inverse_dynamics_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    tau[0] = result[0]
+    tau[1] = result[1]
+    tau[2] = result[2]
     return 0
 
 
@@ -2257,461 +2254,20 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        X_ddot = rows[6 * size + j]
-        Y_ddot = rows[7 * size + j]
-        Z_ddot = rows[8 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[13 * size + j] = ry_k0
-        rows[14 * size + j] = ry_ks
-        rows[15 * size + j] = ry_n0
-        rows[16 * size + j] = ry_nc
-        rows[17 * size + j] = ry_ns
-        rows[18 * size + j] = t2
-        rows[19 * size + j] = ry_root
+        code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[13 * size + j] = live[0]
+        rows[14 * size + j] = live[1]
+        rows[15 * size + j] = live[2]
+        rows[16 * size + j] = live[3]
+        rows[17 * size + j] = live[4]
+        rows[18 * size + j] = live[5]
+        rows[19 * size + j] = live[6]
         rows[12 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        X_ddot = rows[6 * size + j]
-        Y_ddot = rows[7 * size + j]
-        Z_ddot = rows[8 * size + j]
-        ry_k0 = rows[13 * size + j]
-        ry_ks = rows[14 * size + j]
-        ry_n0 = rows[15 * size + j]
-        ry_nc = rows[16 * size + j]
-        ry_ns = rows[17 * size + j]
-        t2 = rows[18 * size + j]
-        ry_root = rows[19 * size + j]
-        code = int(rows[12 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 21)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 22)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t52 = (Y_dot*Y_dot)
-        t53 = X_ddot + rY_dot*w_x_r_E_z
-        t54 = rY_dot*w_x_r_E_x
-        t55 = X_dot - q3_dot
-        t56 = X_ddot + rY_dot*w_x_r_C_z
-        t57 = rY_dot*w_x_r_C_x
-        rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
-        t58 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t58*u_A_x
-        t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t59*u_A_z - t60*u_A_y
-        velocity_product_A_z = -t59*u_A_y - t60*u_A_z
-        t61 = Y_ddot - velocity_product_A_y
-        t62 = -Z_ddot
-        t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
-        s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
-        theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
-        t64 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t64*u_C_x
-        t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t65*u_C_z - t66*u_C_y
-        velocity_product_C_z = -t65*u_C_y - t66*u_C_z
-        t67 = Y_ddot - velocity_product_C_y
-        t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
-        s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
-        phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
-        theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
-        t69 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t69*u_E_x
-        t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t70*u_E_z - t71*u_E_y
-        velocity_product_E_z = -t70*u_E_y - t71*u_E_z
-        t72 = Y_ddot - velocity_product_E_y
-        t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
-        s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
-        phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
-        theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
-        t74 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t74*u_F_x
-        t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t75*u_F_z - t76*u_F_y
-        velocity_product_F_z = -t75*u_F_y - t76*u_F_z
-        t77 = Y_ddot - velocity_product_F_y
-        t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
-        s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
-        theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t79 = 0.390625*mt
-        t80 = 0.390625*ml
-        t81 = Ilxx - Ilzz + t80
-        K1_AB = Itxx - Itzz + t79 + t81
-        t82 = Ilyy + t80
-        K2_AB = Ityy + t79 + t82
-        K3_AB = Ilzz + Itzz
-        t83 = K0_AB*s_ddot_A
-        t84 = 0.625*K0_AB
-        H_AB_s = cphi_A*phi_ddot_A*t84 - (phi_dot_A*phi_dot_A)*t84*u_A_x + t83
-        t85 = 6.13125*K0_AB
-        t86 = K1_AB*cphi_A*u_A_x
-        H_AB_phi = K2_AB*phi_ddot_A + 0.625*cphi_A*t83 - inv_cphi_A*t85*u_A_x*u_A_z + t86*(theta_dot_A*theta_dot_A)
-        H_AB_theta = K1_AB*(cphi_A*cphi_A)*theta_ddot_A + K3_AB*theta_ddot_A - 2.0*phi_dot_A*t86*theta_dot_A + t85*u_A_y
-        t87 = K0_AB*s_ddot_C
-        H_CD_s = cphi_C*phi_ddot_C*t84 - (phi_dot_C*phi_dot_C)*t84*u_C_x + t87
-        t88 = K1_AB*cphi_C*u_C_x
-        H_CD_phi = K2_AB*phi_ddot_C + 0.625*cphi_C*t87 - inv_cphi_C*t85*u_C_x*u_C_z + t88*(theta_dot_C*theta_dot_C)
-        H_CD_theta = K1_AB*(cphi_C*cphi_C)*theta_ddot_C + K3_AB*theta_ddot_C - 2.0*phi_dot_C*t88*theta_dot_C + t85*u_C_y
-        K1_E = t81
-        K2_E = t82
-        t89 = ml*s_ddot_E
-        t90 = 0.625*ml
-        H_E_s = cphi_E*phi_ddot_E*t90 - (phi_dot_E*phi_dot_E)*t90*u_E_x + t89
-        t91 = 6.13125*ml
-        t92 = K1_E*cphi_E*u_E_x
-        H_E_phi = K2_E*phi_ddot_E + 0.625*cphi_E*t89 - inv_cphi_E*t91*u_E_x*u_E_z + t92*(theta_dot_E*theta_dot_E)
-        H_E_theta = Ilzz*theta_ddot_E + K1_E*(cphi_E*cphi_E)*theta_ddot_E - 2.0*phi_dot_E*t92*theta_dot_E + t91*u_E_y
-        t93 = 0.297025*ms
-        K1_F = Isxx - Iszz + t93
-        K2_F = Isyy + t93
-        t94 = ms*s_ddot_F
-        t95 = 0.545*ms
-        H_F_s = cphi_F*phi_ddot_F*t95 - (phi_dot_F*phi_dot_F)*t95*u_F_x + t94
-        t96 = 5.34645*ms
-        t97 = K1_F*cphi_F*u_F_x
-        H_F_phi = K2_F*phi_ddot_F + 0.545*cphi_F*t94 - inv_cphi_F*t96*u_F_x*u_F_z + t97*(theta_dot_F*theta_dot_F)
-        H_F_theta = Iszz*theta_ddot_F + K1_F*(cphi_F*cphi_F)*theta_ddot_F - 2.0*phi_dot_F*t97*theta_dot_F + t96*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y = H_AB_phi*inv_leg_jac_A_1_1 + H_AB_s*inv_leg_jac_A_0_1 + H_AB_theta*inv_leg_jac_A_2_1
-        f_leg_AB_z = H_AB_phi*inv_leg_jac_A_1_2 + H_AB_s*inv_leg_jac_A_0_2 + H_AB_theta*inv_leg_jac_A_2_2
-        f_leg_CD_y = H_CD_phi*inv_leg_jac_C_1_1 + H_CD_s*inv_leg_jac_C_0_1 + H_CD_theta*inv_leg_jac_C_2_1
-        f_leg_CD_z = H_CD_phi*inv_leg_jac_C_1_2 + H_CD_s*inv_leg_jac_C_0_2 + H_CD_theta*inv_leg_jac_C_2_2
-        f_leg_E_y = H_E_phi*inv_leg_jac_E_1_1 + H_E_s*inv_leg_jac_E_0_1 + H_E_theta*inv_leg_jac_E_2_1
-        f_leg_E_z = H_E_phi*inv_leg_jac_E_1_2 + H_E_s*inv_leg_jac_E_0_2 + H_E_theta*inv_leg_jac_E_2_2
-        f_leg_F_y = H_F_phi*inv_leg_jac_F_1_1 + H_F_s*inv_leg_jac_F_0_1 + H_F_theta*inv_leg_jac_F_2_1
-        f_leg_F_z = H_F_phi*inv_leg_jac_F_1_2 + H_F_s*inv_leg_jac_F_0_2 + H_F_theta*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        momentum_rate_body_y = Ipyy*rY_ddot
-        t98 = (rY_dot*rY_dot)
-        f_platform_x = -MS_x*t98 + MS_z*rY_ddot + X_ddot*mp
-        f_platform_y = Y_ddot*mp
-        t99 = Z_ddot + 9.81
-        f_platform_z = -MS_x*rY_ddot - MS_z*t98 + mp*t99
-        n_platform_y = -MS_x*t99 + MS_z*X_ddot + momentum_rate_body_y
-        # -- assembly --
-        total_force_x = H_AB_s + H_CD_s + H_E_s + H_F_s + f_platform_x
-        total_force_y = f_leg_AB_y + f_leg_CD_y + f_leg_E_y + f_leg_F_y + f_platform_y
-        total_force_z = f_leg_AB_z + f_leg_CD_z + f_leg_E_z + f_leg_F_z + f_platform_z
-        total_moment_y = H_AB_s*r_A_z + H_CD_s*r_C_z + H_E_s*r_E_z + H_F_s*r_F_z - f_leg_AB_z*r_A_x - f_leg_CD_z*r_C_x - f_leg_E_z*r_E_x - f_leg_F_z*r_F_x + n_platform_y
-        F_Y = rY_dY*total_moment_y + total_force_y
-        F_Z = rY_dZ*total_moment_y + total_force_z
-        # -- actuator_inertia --
-        actuator_inertia_1 = ma1*s_ddot_F
-        actuator_inertia_2 = ma2*s_ddot_A
-        actuator_inertia_3 = ma3*s_ddot_C
-        # -- assembly --
-        Gamma_fwd_1 = F_Y - dq1_dY*total_force_x
-        Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
-        Gamma_2 = Gamma_fwd_2*inv_robot_lu_U_2_2
-        Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1)
-        Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x
-        # -- actuator_inertia --
-        Gamma_total_0 = Gamma_0 + actuator_inertia_1
-        Gamma_total_1 = Gamma_1 + actuator_inertia_2
-        Gamma_total_2 = Gamma_2 + actuator_inertia_3
-        rows[9 * size + j] = Gamma_total_0
-        rows[10 * size + j] = Gamma_total_1
-        rows[11 * size + j] = Gamma_total_2
+        code, result = inverse_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j])
+        rows[9 * size + j] = result[0]
+        rows[10 * size + j] = result[1]
+        rows[11 * size + j] = result[2]
         rows[12 * size + j] = code
     for r in range(9, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -2764,34 +2320,22 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
         inverse_dynamics_block(x, xd, xdd, theta, tau, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor(x, xd, xdd, phi):
-    """Regressor Phi with Gamma = Phi·theta.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 22) dGamma/dtheta [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("regressor: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("regressor: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("regressor: xdd must have shape (3,)")
-    if phi.shape != (3, 22):
-        raise ValueError("regressor: phi must have shape (3, 22)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    X_ddot = xdd[0]
-    Y_ddot = xdd[1]
-    Z_ddot = xdd[2]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -2831,8 +2375,31 @@ def regressor(x, xd, xdd, phi):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+REGRESSOR_TAIL_UNWRITTEN = (math.nan,) * 66
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``regressor_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -2852,8 +2419,11 @@ def regressor(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -2864,38 +2434,59 @@ def regressor(x, xd, xdd, phi):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -2903,47 +2494,71 @@ def regressor(x, xd, xdd, phi):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -3007,14 +2622,20 @@ def regressor(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 20
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 21
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -3032,8 +2653,11 @@ def regressor(x, xd, xdd, phi):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 22
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, REGRESSOR_TAIL_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -3359,72 +2983,176 @@ def regressor(x, xd, xdd, phi):
     Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz
 
     # -- outputs --
-    phi[0, 0] = Gamma_0_dmp
-    phi[0, 1] = Gamma_0_dmpcx
-    phi[0, 2] = 0.0
-    phi[0, 3] = Gamma_0_dmpcz
-    phi[0, 4] = 0.0
-    phi[0, 5] = Gamma_0_dIpyy
-    phi[0, 6] = 0.0
-    phi[0, 7] = Gamma_0_dms
-    phi[0, 8] = Gamma_0_dIsxx
-    phi[0, 9] = Gamma_0_dIsyy
-    phi[0, 10] = Gamma_0_dIszz
-    phi[0, 11] = Gamma_0_dml
-    phi[0, 12] = Gamma_0_dIlxx
-    phi[0, 13] = Gamma_0_dIlyy
-    phi[0, 14] = Gamma_0_dIlzz
-    phi[0, 15] = Gamma_0_dmt
-    phi[0, 16] = Gamma_0_dItxx
-    phi[0, 17] = Gamma_0_dItyy
-    phi[0, 18] = Gamma_0_dItzz
-    phi[0, 19] = s_ddot_F
-    phi[0, 20] = 0.0
-    phi[0, 21] = 0.0
-    phi[1, 0] = Gamma_1_dmp
-    phi[1, 1] = Gamma_1_dmpcx
-    phi[1, 2] = 0.0
-    phi[1, 3] = Gamma_1_dmpcz
-    phi[1, 4] = 0.0
-    phi[1, 5] = Gamma_1_dIpyy
-    phi[1, 6] = 0.0
-    phi[1, 7] = Gamma_1_dms
-    phi[1, 8] = Gamma_1_dIsxx
-    phi[1, 9] = Gamma_1_dIsyy
-    phi[1, 10] = Gamma_1_dIszz
-    phi[1, 11] = Gamma_1_dml
-    phi[1, 12] = Gamma_1_dIlxx
-    phi[1, 13] = Gamma_1_dIlyy
-    phi[1, 14] = Gamma_1_dIlzz
-    phi[1, 15] = Gamma_1_dmt
-    phi[1, 16] = Gamma_1_dItxx
-    phi[1, 17] = Gamma_1_dItyy
-    phi[1, 18] = Gamma_1_dItzz
-    phi[1, 19] = 0.0
-    phi[1, 20] = s_ddot_A
-    phi[1, 21] = 0.0
-    phi[2, 0] = Gamma_2_dmp
-    phi[2, 1] = Gamma_2_dmpcx
-    phi[2, 2] = 0.0
-    phi[2, 3] = Gamma_2_dmpcz
-    phi[2, 4] = 0.0
-    phi[2, 5] = Gamma_2_dIpyy
-    phi[2, 6] = 0.0
-    phi[2, 7] = Gamma_2_dms
-    phi[2, 8] = Gamma_2_dIsxx
-    phi[2, 9] = Gamma_2_dIsyy
-    phi[2, 10] = Gamma_2_dIszz
-    phi[2, 11] = Gamma_2_dml
-    phi[2, 12] = Gamma_2_dIlxx
-    phi[2, 13] = Gamma_2_dIlyy
-    phi[2, 14] = Gamma_2_dIlzz
-    phi[2, 15] = Gamma_2_dmt
-    phi[2, 16] = Gamma_2_dItxx
-    phi[2, 17] = Gamma_2_dItyy
-    phi[2, 18] = Gamma_2_dItzz
-    phi[2, 19] = 0.0
-    phi[2, 20] = 0.0
-    phi[2, 21] = s_ddot_C
+    return code, (
+        Gamma_0_dmp,
+        Gamma_0_dmpcx,
+        0.0,
+        Gamma_0_dmpcz,
+        0.0,
+        Gamma_0_dIpyy,
+        0.0,
+        Gamma_0_dms,
+        Gamma_0_dIsxx,
+        Gamma_0_dIsyy,
+        Gamma_0_dIszz,
+        Gamma_0_dml,
+        Gamma_0_dIlxx,
+        Gamma_0_dIlyy,
+        Gamma_0_dIlzz,
+        Gamma_0_dmt,
+        Gamma_0_dItxx,
+        Gamma_0_dItyy,
+        Gamma_0_dItzz,
+        s_ddot_F,
+        0.0,
+        0.0,
+        Gamma_1_dmp,
+        Gamma_1_dmpcx,
+        0.0,
+        Gamma_1_dmpcz,
+        0.0,
+        Gamma_1_dIpyy,
+        0.0,
+        Gamma_1_dms,
+        Gamma_1_dIsxx,
+        Gamma_1_dIsyy,
+        Gamma_1_dIszz,
+        Gamma_1_dml,
+        Gamma_1_dIlxx,
+        Gamma_1_dIlyy,
+        Gamma_1_dIlzz,
+        Gamma_1_dmt,
+        Gamma_1_dItxx,
+        Gamma_1_dItyy,
+        Gamma_1_dItzz,
+        0.0,
+        s_ddot_A,
+        0.0,
+        Gamma_2_dmp,
+        Gamma_2_dmpcx,
+        0.0,
+        Gamma_2_dmpcz,
+        0.0,
+        Gamma_2_dIpyy,
+        0.0,
+        Gamma_2_dms,
+        Gamma_2_dIsxx,
+        Gamma_2_dIsyy,
+        Gamma_2_dIszz,
+        Gamma_2_dml,
+        Gamma_2_dIlxx,
+        Gamma_2_dIlyy,
+        Gamma_2_dIlzz,
+        Gamma_2_dmt,
+        Gamma_2_dItxx,
+        Gamma_2_dItyy,
+        Gamma_2_dItzz,
+        0.0,
+        0.0,
+        s_ddot_C,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor(x, xd, xdd, phi):
+    """Regressor Phi with Gamma = Phi·theta.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    phi: (3, 22) dGamma/dtheta [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("regressor: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("regressor: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("regressor: xdd must have shape (3,)")
+    if phi.shape != (3, 22):
+        raise ValueError("regressor: phi must have shape (3, 22)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = regressor_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    phi[0, 0] = result[0]
+    phi[0, 1] = result[1]
+    phi[0, 2] = result[2]
+    phi[0, 3] = result[3]
+    phi[0, 4] = result[4]
+    phi[0, 5] = result[5]
+    phi[0, 6] = result[6]
+    phi[0, 7] = result[7]
+    phi[0, 8] = result[8]
+    phi[0, 9] = result[9]
+    phi[0, 10] = result[10]
+    phi[0, 11] = result[11]
+    phi[0, 12] = result[12]
+    phi[0, 13] = result[13]
+    phi[0, 14] = result[14]
+    phi[0, 15] = result[15]
+    phi[0, 16] = result[16]
+    phi[0, 17] = result[17]
+    phi[0, 18] = result[18]
+    phi[0, 19] = result[19]
+    phi[0, 20] = result[20]
+    phi[0, 21] = result[21]
+    phi[1, 0] = result[22]
+    phi[1, 1] = result[23]
+    phi[1, 2] = result[24]
+    phi[1, 3] = result[25]
+    phi[1, 4] = result[26]
+    phi[1, 5] = result[27]
+    phi[1, 6] = result[28]
+    phi[1, 7] = result[29]
+    phi[1, 8] = result[30]
+    phi[1, 9] = result[31]
+    phi[1, 10] = result[32]
+    phi[1, 11] = result[33]
+    phi[1, 12] = result[34]
+    phi[1, 13] = result[35]
+    phi[1, 14] = result[36]
+    phi[1, 15] = result[37]
+    phi[1, 16] = result[38]
+    phi[1, 17] = result[39]
+    phi[1, 18] = result[40]
+    phi[1, 19] = result[41]
+    phi[1, 20] = result[42]
+    phi[1, 21] = result[43]
+    phi[2, 0] = result[44]
+    phi[2, 1] = result[45]
+    phi[2, 2] = result[46]
+    phi[2, 3] = result[47]
+    phi[2, 4] = result[48]
+    phi[2, 5] = result[49]
+    phi[2, 6] = result[50]
+    phi[2, 7] = result[51]
+    phi[2, 8] = result[52]
+    phi[2, 9] = result[53]
+    phi[2, 10] = result[54]
+    phi[2, 11] = result[55]
+    phi[2, 12] = result[56]
+    phi[2, 13] = result[57]
+    phi[2, 14] = result[58]
+    phi[2, 15] = result[59]
+    phi[2, 16] = result[60]
+    phi[2, 17] = result[61]
+    phi[2, 18] = result[62]
+    phi[2, 19] = result[63]
+    phi[2, 20] = result[64]
+    phi[2, 21] = result[65]
     return 0
 
 
@@ -3470,686 +3198,83 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        X_ddot = rows[6 * size + j]
-        Y_ddot = rows[7 * size + j]
-        Z_ddot = rows[8 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[76 * size + j] = ry_k0
-        rows[77 * size + j] = ry_ks
-        rows[78 * size + j] = ry_n0
-        rows[79 * size + j] = ry_nc
-        rows[80 * size + j] = ry_ns
-        rows[81 * size + j] = t2
-        rows[82 * size + j] = ry_root
+        code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[76 * size + j] = live[0]
+        rows[77 * size + j] = live[1]
+        rows[78 * size + j] = live[2]
+        rows[79 * size + j] = live[3]
+        rows[80 * size + j] = live[4]
+        rows[81 * size + j] = live[5]
+        rows[82 * size + j] = live[6]
         rows[75 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        X_ddot = rows[6 * size + j]
-        Y_ddot = rows[7 * size + j]
-        Z_ddot = rows[8 * size + j]
-        ry_k0 = rows[76 * size + j]
-        ry_ks = rows[77 * size + j]
-        ry_n0 = rows[78 * size + j]
-        ry_nc = rows[79 * size + j]
-        ry_ns = rows[80 * size + j]
-        t2 = rows[81 * size + j]
-        ry_root = rows[82 * size + j]
-        code = int(rows[75 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 21)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 22)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t52 = (Y_dot*Y_dot)
-        t53 = X_ddot + rY_dot*w_x_r_E_z
-        t54 = rY_dot*w_x_r_E_x
-        t55 = X_dot - q3_dot
-        t56 = X_ddot + rY_dot*w_x_r_C_z
-        t57 = rY_dot*w_x_r_C_x
-        rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
-        t58 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t58*u_A_x
-        t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t59*u_A_z - t60*u_A_y
-        velocity_product_A_z = -t59*u_A_y - t60*u_A_z
-        t61 = Y_ddot - velocity_product_A_y
-        t62 = -Z_ddot
-        t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
-        s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
-        theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
-        t64 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t64*u_C_x
-        t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t65*u_C_z - t66*u_C_y
-        velocity_product_C_z = -t65*u_C_y - t66*u_C_z
-        t67 = Y_ddot - velocity_product_C_y
-        t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
-        s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
-        phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
-        theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
-        t69 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t69*u_E_x
-        t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t70*u_E_z - t71*u_E_y
-        velocity_product_E_z = -t70*u_E_y - t71*u_E_z
-        t72 = Y_ddot - velocity_product_E_y
-        t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
-        s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
-        phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
-        theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
-        t74 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t74*u_F_x
-        t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t75*u_F_z - t76*u_F_y
-        velocity_product_F_z = -t75*u_F_y - t76*u_F_z
-        t77 = Y_ddot - velocity_product_F_y
-        t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
-        s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
-        theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
-        # -- regressor --
-        t79 = Z_ddot + 9.81
-        f_platform_z_dmp = t79
-        Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
-        Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
-        Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
-        t80 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        Gamma_1_dmp = -Gamma_2_dmp*t80 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
-        Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
-        MS_z_dmpcx = -s_rY
-        t81 = (rY_dot*rY_dot)
-        t82 = c_rY*t81
-        f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t82
-        t83 = c_rY*rY_ddot
-        f_platform_z_dmpcx = -MS_z_dmpcx*t81 - t83
-        t84 = -t79
-        n_platform_y_dmpcx = MS_z_dmpcx*X_ddot + c_rY*t84
-        F_Z_dmpcx = f_platform_z_dmpcx + n_platform_y_dmpcx*rY_dZ
-        F_Y_dmpcx = n_platform_y_dmpcx*rY_dY
-        Gamma_fwd_1_dmpcx = F_Y_dmpcx - dq1_dY*f_platform_x_dmpcx
-        Gamma_fwd_2_dmpcx = F_Z_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
-        Gamma_2_dmpcx = Gamma_fwd_2_dmpcx*inv_robot_lu_U_2_2
-        Gamma_1_dmpcx = -Gamma_2_dmpcx*t80 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1
-        Gamma_0_dmpcx = -Gamma_1_dmpcx - Gamma_2_dmpcx + f_platform_x_dmpcx
-        f_platform_x_dmpcz = -s_rY*t81 + t83
-        f_platform_z_dmpcz = -rY_ddot*s_rY - t82
-        n_platform_y_dmpcz = X_ddot*c_rY + s_rY*t84
-        F_Z_dmpcz = f_platform_z_dmpcz + n_platform_y_dmpcz*rY_dZ
-        F_Y_dmpcz = n_platform_y_dmpcz*rY_dY
-        Gamma_fwd_1_dmpcz = F_Y_dmpcz - dq1_dY*f_platform_x_dmpcz
-        Gamma_fwd_2_dmpcz = F_Z_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
-        Gamma_2_dmpcz = Gamma_fwd_2_dmpcz*inv_robot_lu_U_2_2
-        Gamma_1_dmpcz = -Gamma_2_dmpcz*t80 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1
-        Gamma_0_dmpcz = -Gamma_1_dmpcz - Gamma_2_dmpcz + f_platform_x_dmpcz
-        F_Z_dIpyy = rY_dZ*rY_ddot
-        F_Y_dIpyy = rY_dY*rY_ddot
-        Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
-        Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
-        Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t80
-        Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
-        t85 = 0.545*cphi_F
-        H_F_s_dms = phi_ddot_F*t85 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F
-        t86 = cphi_F*u_F_x
-        t87 = t86*(theta_dot_F*theta_dot_F)
-        H_F_phi_dms = -5.34645*inv_cphi_F*u_F_x*u_F_z + 0.297025*phi_ddot_F + s_ddot_F*t85 + 0.297025*t87
-        t88 = (cphi_F*cphi_F)*theta_ddot_F
-        t89 = phi_dot_F*t86*theta_dot_F
-        H_F_theta_dms = 0.297025*t88 - 0.59405*t89 + 5.34645*u_F_y
-        f_leg_F_z_dms = H_F_phi_dms*inv_leg_jac_F_1_2 + H_F_s_dms*inv_leg_jac_F_0_2 + H_F_theta_dms*inv_leg_jac_F_2_2
-        total_moment_y_dms = H_F_s_dms*r_F_z - f_leg_F_z_dms*r_F_x
-        F_Z_dms = f_leg_F_z_dms + rY_dZ*total_moment_y_dms
-        f_leg_F_y_dms = H_F_phi_dms*inv_leg_jac_F_1_1 + H_F_s_dms*inv_leg_jac_F_0_1 + H_F_theta_dms*inv_leg_jac_F_2_1
-        F_Y_dms = f_leg_F_y_dms + rY_dY*total_moment_y_dms
-        Gamma_fwd_1_dms = F_Y_dms - H_F_s_dms*dq1_dY
-        Gamma_fwd_2_dms = F_Z_dms - Gamma_fwd_1_dms*robot_lu_L_2_1 - H_F_s_dms*dq1_dZ
-        Gamma_2_dms = Gamma_fwd_2_dms*inv_robot_lu_U_2_2
-        Gamma_1_dms = -Gamma_2_dms*t80 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1
-        Gamma_0_dms = -Gamma_1_dms - Gamma_2_dms + H_F_s_dms
-        H_F_phi_dIsxx = t87
-        t90 = 2.0*t89
-        H_F_theta_dIsxx = t88 - t90
-        f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
-        total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
-        F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
-        f_leg_F_y_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_1 + H_F_theta_dIsxx*inv_leg_jac_F_2_1
-        F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
-        Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
-        Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
-        Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t80
-        Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
-        f_leg_F_z_dIsyy = inv_leg_jac_F_1_2*phi_ddot_F
-        total_moment_y_dIsyy = -f_leg_F_z_dIsyy*r_F_x
-        F_Z_dIsyy = f_leg_F_z_dIsyy + rY_dZ*total_moment_y_dIsyy
-        f_leg_F_y_dIsyy = inv_leg_jac_F_1_1*phi_ddot_F
-        F_Y_dIsyy = f_leg_F_y_dIsyy + rY_dY*total_moment_y_dIsyy
-        Gamma_fwd_2_dIsyy = -F_Y_dIsyy*robot_lu_L_2_1 + F_Z_dIsyy
-        Gamma_2_dIsyy = Gamma_fwd_2_dIsyy*inv_robot_lu_U_2_2
-        Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t80
-        Gamma_0_dIsyy = -Gamma_1_dIsyy - Gamma_2_dIsyy
-        H_F_phi_dIszz = -t87
-        H_F_theta_dIszz = -t88 + t90 + theta_ddot_F
-        f_leg_F_z_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + H_F_theta_dIszz*inv_leg_jac_F_2_2
-        total_moment_y_dIszz = -f_leg_F_z_dIszz*r_F_x
-        F_Z_dIszz = f_leg_F_z_dIszz + rY_dZ*total_moment_y_dIszz
-        f_leg_F_y_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + H_F_theta_dIszz*inv_leg_jac_F_2_1
-        F_Y_dIszz = f_leg_F_y_dIszz + rY_dY*total_moment_y_dIszz
-        Gamma_fwd_2_dIszz = -F_Y_dIszz*robot_lu_L_2_1 + F_Z_dIszz
-        Gamma_2_dIszz = Gamma_fwd_2_dIszz*inv_robot_lu_U_2_2
-        Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t80
-        Gamma_0_dIszz = -Gamma_1_dIszz - Gamma_2_dIszz
-        t91 = 0.625*cphi_A
-        H_AB_s_dml = phi_ddot_A*t91 - 0.625*(phi_dot_A*phi_dot_A)*u_A_x + s_ddot_A
-        t92 = 0.625*cphi_C
-        H_CD_s_dml = phi_ddot_C*t92 - 0.625*(phi_dot_C*phi_dot_C)*u_C_x + s_ddot_C
-        t93 = 0.625*cphi_E
-        H_E_s_dml = phi_ddot_E*t93 - 0.625*(phi_dot_E*phi_dot_E)*u_E_x + s_ddot_E
-        t94 = H_AB_s_dml + H_CD_s_dml
-        total_force_x_dml = H_E_s_dml + t94
-        t95 = cphi_A*u_A_x
-        t96 = t95*(theta_dot_A*theta_dot_A)
-        H_AB_phi_dml = -6.13125*inv_cphi_A*u_A_x*u_A_z + 0.390625*phi_ddot_A + s_ddot_A*t91 + 0.390625*t96
-        t97 = (cphi_A*cphi_A)*theta_ddot_A
-        t98 = phi_dot_A*t95*theta_dot_A
-        H_AB_theta_dml = 0.390625*t97 - 0.78125*t98 + 6.13125*u_A_y
-        f_leg_AB_z_dml = H_AB_phi_dml*inv_leg_jac_A_1_2 + H_AB_s_dml*inv_leg_jac_A_0_2 + H_AB_theta_dml*inv_leg_jac_A_2_2
-        t99 = cphi_C*u_C_x
-        t100 = t99*(theta_dot_C*theta_dot_C)
-        H_CD_phi_dml = -6.13125*inv_cphi_C*u_C_x*u_C_z + 0.390625*phi_ddot_C + s_ddot_C*t92 + 0.390625*t100
-        t101 = (cphi_C*cphi_C)*theta_ddot_C
-        t102 = phi_dot_C*t99*theta_dot_C
-        H_CD_theta_dml = 0.390625*t101 - 0.78125*t102 + 6.13125*u_C_y
-        f_leg_CD_z_dml = H_CD_phi_dml*inv_leg_jac_C_1_2 + H_CD_s_dml*inv_leg_jac_C_0_2 + H_CD_theta_dml*inv_leg_jac_C_2_2
-        t103 = cphi_E*u_E_x
-        t104 = t103*(theta_dot_E*theta_dot_E)
-        H_E_phi_dml = -6.13125*inv_cphi_E*u_E_x*u_E_z + 0.390625*phi_ddot_E + s_ddot_E*t93 + 0.390625*t104
-        t105 = (cphi_E*cphi_E)*theta_ddot_E
-        t106 = phi_dot_E*t103*theta_dot_E
-        H_E_theta_dml = 0.390625*t105 - 0.78125*t106 + 6.13125*u_E_y
-        f_leg_E_z_dml = H_E_phi_dml*inv_leg_jac_E_1_2 + H_E_s_dml*inv_leg_jac_E_0_2 + H_E_theta_dml*inv_leg_jac_E_2_2
-        t107 = f_leg_AB_z_dml + f_leg_CD_z_dml
-        total_force_z_dml = f_leg_E_z_dml + t107
-        t108 = H_AB_s_dml*r_A_z + H_CD_s_dml*r_C_z - f_leg_AB_z_dml*r_A_x - f_leg_CD_z_dml*r_C_x
-        total_moment_y_dml = H_E_s_dml*r_E_z - f_leg_E_z_dml*r_E_x + t108
-        F_Z_dml = rY_dZ*total_moment_y_dml + total_force_z_dml
-        f_leg_AB_y_dml = H_AB_phi_dml*inv_leg_jac_A_1_1 + H_AB_s_dml*inv_leg_jac_A_0_1 + H_AB_theta_dml*inv_leg_jac_A_2_1
-        f_leg_CD_y_dml = H_CD_phi_dml*inv_leg_jac_C_1_1 + H_CD_s_dml*inv_leg_jac_C_0_1 + H_CD_theta_dml*inv_leg_jac_C_2_1
-        f_leg_E_y_dml = H_E_phi_dml*inv_leg_jac_E_1_1 + H_E_s_dml*inv_leg_jac_E_0_1 + H_E_theta_dml*inv_leg_jac_E_2_1
-        t109 = f_leg_AB_y_dml + f_leg_CD_y_dml
-        total_force_y_dml = f_leg_E_y_dml + t109
-        F_Y_dml = rY_dY*total_moment_y_dml + total_force_y_dml
-        Gamma_fwd_1_dml = F_Y_dml - dq1_dY*total_force_x_dml
-        Gamma_fwd_2_dml = F_Z_dml - Gamma_fwd_1_dml*robot_lu_L_2_1 - dq1_dZ*total_force_x_dml
-        Gamma_2_dml = Gamma_fwd_2_dml*inv_robot_lu_U_2_2
-        Gamma_1_dml = -Gamma_2_dml*t80 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1
-        Gamma_0_dml = -Gamma_1_dml - Gamma_2_dml + total_force_x_dml
-        H_AB_phi_dIlxx = t96
-        t110 = 2.0*t98
-        H_AB_theta_dIlxx = -t110 + t97
-        f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
-        H_CD_phi_dIlxx = t100
-        t111 = 2.0*t102
-        H_CD_theta_dIlxx = t101 - t111
-        f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
-        H_E_phi_dIlxx = t104
-        t112 = 2.0*t106
-        H_E_theta_dIlxx = t105 - t112
-        f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
-        t113 = f_leg_AB_z_dIlxx + f_leg_CD_z_dIlxx
-        total_force_z_dIlxx = f_leg_E_z_dIlxx + t113
-        t114 = f_leg_AB_z_dIlxx*r_A_x + f_leg_CD_z_dIlxx*r_C_x
-        total_moment_y_dIlxx = -f_leg_E_z_dIlxx*r_E_x - t114
-        F_Z_dIlxx = rY_dZ*total_moment_y_dIlxx + total_force_z_dIlxx
-        f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
-        f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
-        f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
-        t115 = f_leg_AB_y_dIlxx + f_leg_CD_y_dIlxx
-        total_force_y_dIlxx = f_leg_E_y_dIlxx + t115
-        F_Y_dIlxx = rY_dY*total_moment_y_dIlxx + total_force_y_dIlxx
-        Gamma_fwd_2_dIlxx = -F_Y_dIlxx*robot_lu_L_2_1 + F_Z_dIlxx
-        Gamma_2_dIlxx = Gamma_fwd_2_dIlxx*inv_robot_lu_U_2_2
-        Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t80
-        Gamma_0_dIlxx = -Gamma_1_dIlxx - Gamma_2_dIlxx
-        f_leg_AB_z_dIlyy = inv_leg_jac_A_1_2*phi_ddot_A
-        f_leg_CD_z_dIlyy = inv_leg_jac_C_1_2*phi_ddot_C
-        f_leg_E_z_dIlyy = inv_leg_jac_E_1_2*phi_ddot_E
-        t116 = f_leg_AB_z_dIlyy + f_leg_CD_z_dIlyy
-        total_force_z_dIlyy = f_leg_E_z_dIlyy + t116
-        t117 = f_leg_AB_z_dIlyy*r_A_x + f_leg_CD_z_dIlyy*r_C_x
-        total_moment_y_dIlyy = -f_leg_E_z_dIlyy*r_E_x - t117
-        F_Z_dIlyy = rY_dZ*total_moment_y_dIlyy + total_force_z_dIlyy
-        f_leg_AB_y_dIlyy = inv_leg_jac_A_1_1*phi_ddot_A
-        f_leg_CD_y_dIlyy = inv_leg_jac_C_1_1*phi_ddot_C
-        f_leg_E_y_dIlyy = inv_leg_jac_E_1_1*phi_ddot_E
-        t118 = f_leg_AB_y_dIlyy + f_leg_CD_y_dIlyy
-        total_force_y_dIlyy = f_leg_E_y_dIlyy + t118
-        F_Y_dIlyy = rY_dY*total_moment_y_dIlyy + total_force_y_dIlyy
-        Gamma_fwd_2_dIlyy = -F_Y_dIlyy*robot_lu_L_2_1 + F_Z_dIlyy
-        Gamma_2_dIlyy = Gamma_fwd_2_dIlyy*inv_robot_lu_U_2_2
-        Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t80
-        Gamma_0_dIlyy = -Gamma_1_dIlyy - Gamma_2_dIlyy
-        H_AB_phi_dIlzz = -t96
-        H_AB_theta_dIlzz = t110 - t97 + theta_ddot_A
-        f_leg_AB_z_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + H_AB_theta_dIlzz*inv_leg_jac_A_2_2
-        H_CD_phi_dIlzz = -t100
-        H_CD_theta_dIlzz = -t101 + t111 + theta_ddot_C
-        f_leg_CD_z_dIlzz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + H_CD_theta_dIlzz*inv_leg_jac_C_2_2
-        H_E_phi_dIlzz = -t104
-        H_E_theta_dIlzz = -t105 + t112 + theta_ddot_E
-        f_leg_E_z_dIlzz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + H_E_theta_dIlzz*inv_leg_jac_E_2_2
-        t119 = f_leg_AB_z_dIlzz + f_leg_CD_z_dIlzz
-        total_force_z_dIlzz = f_leg_E_z_dIlzz + t119
-        t120 = f_leg_AB_z_dIlzz*r_A_x + f_leg_CD_z_dIlzz*r_C_x
-        total_moment_y_dIlzz = -f_leg_E_z_dIlzz*r_E_x - t120
-        F_Z_dIlzz = rY_dZ*total_moment_y_dIlzz + total_force_z_dIlzz
-        f_leg_AB_y_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + H_AB_theta_dIlzz*inv_leg_jac_A_2_1
-        f_leg_CD_y_dIlzz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + H_CD_theta_dIlzz*inv_leg_jac_C_2_1
-        f_leg_E_y_dIlzz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + H_E_theta_dIlzz*inv_leg_jac_E_2_1
-        t121 = f_leg_AB_y_dIlzz + f_leg_CD_y_dIlzz
-        total_force_y_dIlzz = f_leg_E_y_dIlzz + t121
-        F_Y_dIlzz = rY_dY*total_moment_y_dIlzz + total_force_y_dIlzz
-        Gamma_fwd_2_dIlzz = -F_Y_dIlzz*robot_lu_L_2_1 + F_Z_dIlzz
-        Gamma_2_dIlzz = Gamma_fwd_2_dIlzz*inv_robot_lu_U_2_2
-        Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t80
-        Gamma_0_dIlzz = -Gamma_1_dIlzz - Gamma_2_dIlzz
-        total_force_x_dmt = t94
-        total_force_z_dmt = t107
-        total_moment_y_dmt = t108
-        F_Z_dmt = rY_dZ*total_moment_y_dmt + total_force_z_dmt
-        total_force_y_dmt = t109
-        F_Y_dmt = rY_dY*total_moment_y_dmt + total_force_y_dmt
-        Gamma_fwd_1_dmt = F_Y_dmt - dq1_dY*total_force_x_dmt
-        Gamma_fwd_2_dmt = F_Z_dmt - Gamma_fwd_1_dmt*robot_lu_L_2_1 - dq1_dZ*total_force_x_dmt
-        Gamma_2_dmt = Gamma_fwd_2_dmt*inv_robot_lu_U_2_2
-        Gamma_1_dmt = -Gamma_2_dmt*t80 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1
-        Gamma_0_dmt = -Gamma_1_dmt - Gamma_2_dmt + total_force_x_dmt
-        total_force_z_dItxx = t113
-        total_moment_y_dItxx = -t114
-        F_Z_dItxx = rY_dZ*total_moment_y_dItxx + total_force_z_dItxx
-        total_force_y_dItxx = t115
-        F_Y_dItxx = rY_dY*total_moment_y_dItxx + total_force_y_dItxx
-        Gamma_fwd_2_dItxx = -F_Y_dItxx*robot_lu_L_2_1 + F_Z_dItxx
-        Gamma_2_dItxx = Gamma_fwd_2_dItxx*inv_robot_lu_U_2_2
-        Gamma_1_dItxx = F_Y_dItxx*inv_robot_lu_U_1_1 - Gamma_2_dItxx*t80
-        Gamma_0_dItxx = -Gamma_1_dItxx - Gamma_2_dItxx
-        total_force_z_dItyy = t116
-        total_moment_y_dItyy = -t117
-        F_Z_dItyy = rY_dZ*total_moment_y_dItyy + total_force_z_dItyy
-        total_force_y_dItyy = t118
-        F_Y_dItyy = rY_dY*total_moment_y_dItyy + total_force_y_dItyy
-        Gamma_fwd_2_dItyy = -F_Y_dItyy*robot_lu_L_2_1 + F_Z_dItyy
-        Gamma_2_dItyy = Gamma_fwd_2_dItyy*inv_robot_lu_U_2_2
-        Gamma_1_dItyy = F_Y_dItyy*inv_robot_lu_U_1_1 - Gamma_2_dItyy*t80
-        Gamma_0_dItyy = -Gamma_1_dItyy - Gamma_2_dItyy
-        total_force_z_dItzz = t119
-        total_moment_y_dItzz = -t120
-        F_Z_dItzz = rY_dZ*total_moment_y_dItzz + total_force_z_dItzz
-        total_force_y_dItzz = t121
-        F_Y_dItzz = rY_dY*total_moment_y_dItzz + total_force_y_dItzz
-        Gamma_fwd_2_dItzz = -F_Y_dItzz*robot_lu_L_2_1 + F_Z_dItzz
-        Gamma_2_dItzz = Gamma_fwd_2_dItzz*inv_robot_lu_U_2_2
-        Gamma_1_dItzz = F_Y_dItzz*inv_robot_lu_U_1_1 - Gamma_2_dItzz*t80
-        Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz
-        rows[9 * size + j] = Gamma_0_dmp
-        rows[10 * size + j] = Gamma_0_dmpcx
-        rows[11 * size + j] = 0.0
-        rows[12 * size + j] = Gamma_0_dmpcz
-        rows[13 * size + j] = 0.0
-        rows[14 * size + j] = Gamma_0_dIpyy
-        rows[15 * size + j] = 0.0
-        rows[16 * size + j] = Gamma_0_dms
-        rows[17 * size + j] = Gamma_0_dIsxx
-        rows[18 * size + j] = Gamma_0_dIsyy
-        rows[19 * size + j] = Gamma_0_dIszz
-        rows[20 * size + j] = Gamma_0_dml
-        rows[21 * size + j] = Gamma_0_dIlxx
-        rows[22 * size + j] = Gamma_0_dIlyy
-        rows[23 * size + j] = Gamma_0_dIlzz
-        rows[24 * size + j] = Gamma_0_dmt
-        rows[25 * size + j] = Gamma_0_dItxx
-        rows[26 * size + j] = Gamma_0_dItyy
-        rows[27 * size + j] = Gamma_0_dItzz
-        rows[28 * size + j] = s_ddot_F
-        rows[29 * size + j] = 0.0
-        rows[30 * size + j] = 0.0
-        rows[31 * size + j] = Gamma_1_dmp
-        rows[32 * size + j] = Gamma_1_dmpcx
-        rows[33 * size + j] = 0.0
-        rows[34 * size + j] = Gamma_1_dmpcz
-        rows[35 * size + j] = 0.0
-        rows[36 * size + j] = Gamma_1_dIpyy
-        rows[37 * size + j] = 0.0
-        rows[38 * size + j] = Gamma_1_dms
-        rows[39 * size + j] = Gamma_1_dIsxx
-        rows[40 * size + j] = Gamma_1_dIsyy
-        rows[41 * size + j] = Gamma_1_dIszz
-        rows[42 * size + j] = Gamma_1_dml
-        rows[43 * size + j] = Gamma_1_dIlxx
-        rows[44 * size + j] = Gamma_1_dIlyy
-        rows[45 * size + j] = Gamma_1_dIlzz
-        rows[46 * size + j] = Gamma_1_dmt
-        rows[47 * size + j] = Gamma_1_dItxx
-        rows[48 * size + j] = Gamma_1_dItyy
-        rows[49 * size + j] = Gamma_1_dItzz
-        rows[50 * size + j] = 0.0
-        rows[51 * size + j] = s_ddot_A
-        rows[52 * size + j] = 0.0
-        rows[53 * size + j] = Gamma_2_dmp
-        rows[54 * size + j] = Gamma_2_dmpcx
-        rows[55 * size + j] = 0.0
-        rows[56 * size + j] = Gamma_2_dmpcz
-        rows[57 * size + j] = 0.0
-        rows[58 * size + j] = Gamma_2_dIpyy
-        rows[59 * size + j] = 0.0
-        rows[60 * size + j] = Gamma_2_dms
-        rows[61 * size + j] = Gamma_2_dIsxx
-        rows[62 * size + j] = Gamma_2_dIsyy
-        rows[63 * size + j] = Gamma_2_dIszz
-        rows[64 * size + j] = Gamma_2_dml
-        rows[65 * size + j] = Gamma_2_dIlxx
-        rows[66 * size + j] = Gamma_2_dIlyy
-        rows[67 * size + j] = Gamma_2_dIlzz
-        rows[68 * size + j] = Gamma_2_dmt
-        rows[69 * size + j] = Gamma_2_dItxx
-        rows[70 * size + j] = Gamma_2_dItyy
-        rows[71 * size + j] = Gamma_2_dItzz
-        rows[72 * size + j] = 0.0
-        rows[73 * size + j] = 0.0
-        rows[74 * size + j] = s_ddot_C
+        code, result = regressor_tail(bool(False), int(rows[75 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[82 * size + j])
+        rows[9 * size + j] = result[0]
+        rows[10 * size + j] = result[1]
+        rows[11 * size + j] = result[2]
+        rows[12 * size + j] = result[3]
+        rows[13 * size + j] = result[4]
+        rows[14 * size + j] = result[5]
+        rows[15 * size + j] = result[6]
+        rows[16 * size + j] = result[7]
+        rows[17 * size + j] = result[8]
+        rows[18 * size + j] = result[9]
+        rows[19 * size + j] = result[10]
+        rows[20 * size + j] = result[11]
+        rows[21 * size + j] = result[12]
+        rows[22 * size + j] = result[13]
+        rows[23 * size + j] = result[14]
+        rows[24 * size + j] = result[15]
+        rows[25 * size + j] = result[16]
+        rows[26 * size + j] = result[17]
+        rows[27 * size + j] = result[18]
+        rows[28 * size + j] = result[19]
+        rows[29 * size + j] = result[20]
+        rows[30 * size + j] = result[21]
+        rows[31 * size + j] = result[22]
+        rows[32 * size + j] = result[23]
+        rows[33 * size + j] = result[24]
+        rows[34 * size + j] = result[25]
+        rows[35 * size + j] = result[26]
+        rows[36 * size + j] = result[27]
+        rows[37 * size + j] = result[28]
+        rows[38 * size + j] = result[29]
+        rows[39 * size + j] = result[30]
+        rows[40 * size + j] = result[31]
+        rows[41 * size + j] = result[32]
+        rows[42 * size + j] = result[33]
+        rows[43 * size + j] = result[34]
+        rows[44 * size + j] = result[35]
+        rows[45 * size + j] = result[36]
+        rows[46 * size + j] = result[37]
+        rows[47 * size + j] = result[38]
+        rows[48 * size + j] = result[39]
+        rows[49 * size + j] = result[40]
+        rows[50 * size + j] = result[41]
+        rows[51 * size + j] = result[42]
+        rows[52 * size + j] = result[43]
+        rows[53 * size + j] = result[44]
+        rows[54 * size + j] = result[45]
+        rows[55 * size + j] = result[46]
+        rows[56 * size + j] = result[47]
+        rows[57 * size + j] = result[48]
+        rows[58 * size + j] = result[49]
+        rows[59 * size + j] = result[50]
+        rows[60 * size + j] = result[51]
+        rows[61 * size + j] = result[52]
+        rows[62 * size + j] = result[53]
+        rows[63 * size + j] = result[54]
+        rows[64 * size + j] = result[55]
+        rows[65 * size + j] = result[56]
+        rows[66 * size + j] = result[57]
+        rows[67 * size + j] = result[58]
+        rows[68 * size + j] = result[59]
+        rows[69 * size + j] = result[60]
+        rows[70 * size + j] = result[61]
+        rows[71 * size + j] = result[62]
+        rows[72 * size + j] = result[63]
+        rows[73 * size + j] = result[64]
+        rows[74 * size + j] = result[65]
         rows[75 * size + j] = code
     for r in range(9, 75):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -4261,34 +3386,22 @@ def regressor_serial(x, xd, xdd, phi, status):
         regressor_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor_barycentric(x, xd, xdd, phi):
-    """Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("regressor_barycentric: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("regressor_barycentric: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("regressor_barycentric: xdd must have shape (3,)")
-    if phi.shape != (3, 73):
-        raise ValueError("regressor_barycentric: phi must have shape (3, 73)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    X_ddot = xdd[0]
-    Y_ddot = xdd[1]
-    Z_ddot = xdd[2]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -4328,8 +3441,31 @@ def regressor_barycentric(x, xd, xdd, phi):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN = (math.nan,) * 219
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``regressor_barycentric_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -4349,8 +3485,11 @@ def regressor_barycentric(x, xd, xdd, phi):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -4361,38 +3500,59 @@ def regressor_barycentric(x, xd, xdd, phi):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -4400,47 +3560,71 @@ def regressor_barycentric(x, xd, xdd, phi):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -4504,14 +3688,20 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 20
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 21
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -4529,8 +3719,11 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 22
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -5180,225 +4373,482 @@ def regressor_barycentric(x, xd, xdd, phi):
     bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
 
     # -- outputs --
-    phi[0, 0] = Gamma_0_dmp
-    phi[0, 1] = bary_Gamma_0_dplatform_mx
-    phi[0, 2] = 0.0
-    phi[0, 3] = bary_Gamma_0_dplatform_mz
-    phi[0, 4] = 0.0
-    phi[0, 5] = 0.0
-    phi[0, 6] = 0.0
-    phi[0, 7] = Gamma_0_dIpyy
-    phi[0, 8] = 0.0
-    phi[0, 9] = 0.0
-    phi[0, 10] = bary_Gamma_0_dA_m
-    phi[0, 11] = bary_Gamma_0_dA_mx
-    phi[0, 12] = bary_Gamma_0_dA_my
-    phi[0, 13] = bary_Gamma_0_dA_mz
-    phi[0, 14] = bary_Gamma_0_dA_Ixx
-    phi[0, 15] = bary_Gamma_0_dA_Ixy
-    phi[0, 16] = bary_Gamma_0_dA_Ixz
-    phi[0, 17] = bary_Gamma_0_dA_Iyy
-    phi[0, 18] = bary_Gamma_0_dA_Iyz
-    phi[0, 19] = bary_Gamma_0_dA_Izz
-    phi[0, 20] = bary_Gamma_0_dA_m
-    phi[0, 21] = bary_Gamma_0_dA_mx
-    phi[0, 22] = bary_Gamma_0_dA_my
-    phi[0, 23] = bary_Gamma_0_dA_mz
-    phi[0, 24] = bary_Gamma_0_dA_Ixx
-    phi[0, 25] = bary_Gamma_0_dA_Ixy
-    phi[0, 26] = bary_Gamma_0_dA_Ixz
-    phi[0, 27] = bary_Gamma_0_dA_Iyy
-    phi[0, 28] = bary_Gamma_0_dA_Iyz
-    phi[0, 29] = bary_Gamma_0_dA_Izz
-    phi[0, 30] = bary_Gamma_0_dC_m
-    phi[0, 31] = bary_Gamma_0_dC_mx
-    phi[0, 32] = bary_Gamma_0_dC_my
-    phi[0, 33] = bary_Gamma_0_dC_mz
-    phi[0, 34] = bary_Gamma_0_dC_Ixx
-    phi[0, 35] = bary_Gamma_0_dC_Ixy
-    phi[0, 36] = bary_Gamma_0_dC_Ixz
-    phi[0, 37] = bary_Gamma_0_dC_Iyy
-    phi[0, 38] = bary_Gamma_0_dC_Iyz
-    phi[0, 39] = bary_Gamma_0_dC_Izz
-    phi[0, 40] = bary_Gamma_0_dC_m
-    phi[0, 41] = bary_Gamma_0_dC_mx
-    phi[0, 42] = bary_Gamma_0_dC_my
-    phi[0, 43] = bary_Gamma_0_dC_mz
-    phi[0, 44] = bary_Gamma_0_dC_Ixx
-    phi[0, 45] = bary_Gamma_0_dC_Ixy
-    phi[0, 46] = bary_Gamma_0_dC_Ixz
-    phi[0, 47] = bary_Gamma_0_dC_Iyy
-    phi[0, 48] = bary_Gamma_0_dC_Iyz
-    phi[0, 49] = bary_Gamma_0_dC_Izz
-    phi[0, 50] = bary_Gamma_0_dE_m
-    phi[0, 51] = bary_Gamma_0_dE_mx
-    phi[0, 52] = bary_Gamma_0_dE_my
-    phi[0, 53] = bary_Gamma_0_dE_mz
-    phi[0, 54] = bary_Gamma_0_dE_Ixx
-    phi[0, 55] = bary_Gamma_0_dE_Ixy
-    phi[0, 56] = bary_Gamma_0_dE_Ixz
-    phi[0, 57] = bary_Gamma_0_dE_Iyy
-    phi[0, 58] = bary_Gamma_0_dE_Iyz
-    phi[0, 59] = bary_Gamma_0_dE_Izz
-    phi[0, 60] = bary_Gamma_0_dF_m
-    phi[0, 61] = bary_Gamma_0_dF_mx
-    phi[0, 62] = bary_Gamma_0_dF_my
-    phi[0, 63] = bary_Gamma_0_dF_mz
-    phi[0, 64] = Gamma_0_dIsxx
-    phi[0, 65] = bary_Gamma_0_dF_Ixy
-    phi[0, 66] = bary_Gamma_0_dF_Ixz
-    phi[0, 67] = bary_Gamma_0_dF_Iyy
-    phi[0, 68] = bary_Gamma_0_dF_Iyz
-    phi[0, 69] = bary_Gamma_0_dF_Izz
-    phi[0, 70] = s_ddot_F
-    phi[0, 71] = 0.0
-    phi[0, 72] = 0.0
-    phi[1, 0] = Gamma_1_dmp
-    phi[1, 1] = bary_Gamma_1_dplatform_mx
-    phi[1, 2] = 0.0
-    phi[1, 3] = bary_Gamma_1_dplatform_mz
-    phi[1, 4] = 0.0
-    phi[1, 5] = 0.0
-    phi[1, 6] = 0.0
-    phi[1, 7] = Gamma_1_dIpyy
-    phi[1, 8] = 0.0
-    phi[1, 9] = 0.0
-    phi[1, 10] = bary_Gamma_1_dA_m
-    phi[1, 11] = bary_Gamma_1_dA_mx
-    phi[1, 12] = bary_Gamma_1_dA_my
-    phi[1, 13] = bary_Gamma_1_dA_mz
-    phi[1, 14] = bary_Gamma_1_dA_Ixx
-    phi[1, 15] = bary_Gamma_1_dA_Ixy
-    phi[1, 16] = bary_Gamma_1_dA_Ixz
-    phi[1, 17] = bary_Gamma_1_dA_Iyy
-    phi[1, 18] = bary_Gamma_1_dA_Iyz
-    phi[1, 19] = bary_Gamma_1_dA_Izz
-    phi[1, 20] = bary_Gamma_1_dA_m
-    phi[1, 21] = bary_Gamma_1_dA_mx
-    phi[1, 22] = bary_Gamma_1_dA_my
-    phi[1, 23] = bary_Gamma_1_dA_mz
-    phi[1, 24] = bary_Gamma_1_dA_Ixx
-    phi[1, 25] = bary_Gamma_1_dA_Ixy
-    phi[1, 26] = bary_Gamma_1_dA_Ixz
-    phi[1, 27] = bary_Gamma_1_dA_Iyy
-    phi[1, 28] = bary_Gamma_1_dA_Iyz
-    phi[1, 29] = bary_Gamma_1_dA_Izz
-    phi[1, 30] = bary_Gamma_1_dC_m
-    phi[1, 31] = bary_Gamma_1_dC_mx
-    phi[1, 32] = bary_Gamma_1_dC_my
-    phi[1, 33] = bary_Gamma_1_dC_mz
-    phi[1, 34] = bary_Gamma_1_dC_Ixx
-    phi[1, 35] = bary_Gamma_1_dC_Ixy
-    phi[1, 36] = bary_Gamma_1_dC_Ixz
-    phi[1, 37] = bary_Gamma_1_dC_Iyy
-    phi[1, 38] = bary_Gamma_1_dC_Iyz
-    phi[1, 39] = bary_Gamma_1_dC_Izz
-    phi[1, 40] = bary_Gamma_1_dC_m
-    phi[1, 41] = bary_Gamma_1_dC_mx
-    phi[1, 42] = bary_Gamma_1_dC_my
-    phi[1, 43] = bary_Gamma_1_dC_mz
-    phi[1, 44] = bary_Gamma_1_dC_Ixx
-    phi[1, 45] = bary_Gamma_1_dC_Ixy
-    phi[1, 46] = bary_Gamma_1_dC_Ixz
-    phi[1, 47] = bary_Gamma_1_dC_Iyy
-    phi[1, 48] = bary_Gamma_1_dC_Iyz
-    phi[1, 49] = bary_Gamma_1_dC_Izz
-    phi[1, 50] = bary_Gamma_1_dE_m
-    phi[1, 51] = bary_Gamma_1_dE_mx
-    phi[1, 52] = bary_Gamma_1_dE_my
-    phi[1, 53] = bary_Gamma_1_dE_mz
-    phi[1, 54] = bary_Gamma_1_dE_Ixx
-    phi[1, 55] = bary_Gamma_1_dE_Ixy
-    phi[1, 56] = bary_Gamma_1_dE_Ixz
-    phi[1, 57] = bary_Gamma_1_dE_Iyy
-    phi[1, 58] = bary_Gamma_1_dE_Iyz
-    phi[1, 59] = bary_Gamma_1_dE_Izz
-    phi[1, 60] = bary_Gamma_1_dF_m
-    phi[1, 61] = bary_Gamma_1_dF_mx
-    phi[1, 62] = bary_Gamma_1_dF_my
-    phi[1, 63] = bary_Gamma_1_dF_mz
-    phi[1, 64] = Gamma_1_dIsxx
-    phi[1, 65] = bary_Gamma_1_dF_Ixy
-    phi[1, 66] = bary_Gamma_1_dF_Ixz
-    phi[1, 67] = bary_Gamma_1_dF_Iyy
-    phi[1, 68] = bary_Gamma_1_dF_Iyz
-    phi[1, 69] = bary_Gamma_1_dF_Izz
-    phi[1, 70] = 0.0
-    phi[1, 71] = s_ddot_A
-    phi[1, 72] = 0.0
-    phi[2, 0] = Gamma_2_dmp
-    phi[2, 1] = bary_Gamma_2_dplatform_mx
-    phi[2, 2] = 0.0
-    phi[2, 3] = bary_Gamma_2_dplatform_mz
-    phi[2, 4] = 0.0
-    phi[2, 5] = 0.0
-    phi[2, 6] = 0.0
-    phi[2, 7] = Gamma_2_dIpyy
-    phi[2, 8] = 0.0
-    phi[2, 9] = 0.0
-    phi[2, 10] = bary_Gamma_2_dA_m
-    phi[2, 11] = bary_Gamma_2_dA_mx
-    phi[2, 12] = bary_Gamma_2_dA_my
-    phi[2, 13] = bary_Gamma_2_dA_mz
-    phi[2, 14] = bary_Gamma_2_dA_Ixx
-    phi[2, 15] = bary_Gamma_2_dA_Ixy
-    phi[2, 16] = bary_Gamma_2_dA_Ixz
-    phi[2, 17] = bary_Gamma_2_dA_Iyy
-    phi[2, 18] = bary_Gamma_2_dA_Iyz
-    phi[2, 19] = bary_Gamma_2_dA_Izz
-    phi[2, 20] = bary_Gamma_2_dA_m
-    phi[2, 21] = bary_Gamma_2_dA_mx
-    phi[2, 22] = bary_Gamma_2_dA_my
-    phi[2, 23] = bary_Gamma_2_dA_mz
-    phi[2, 24] = bary_Gamma_2_dA_Ixx
-    phi[2, 25] = bary_Gamma_2_dA_Ixy
-    phi[2, 26] = bary_Gamma_2_dA_Ixz
-    phi[2, 27] = bary_Gamma_2_dA_Iyy
-    phi[2, 28] = bary_Gamma_2_dA_Iyz
-    phi[2, 29] = bary_Gamma_2_dA_Izz
-    phi[2, 30] = bary_Gamma_2_dC_m
-    phi[2, 31] = bary_Gamma_2_dC_mx
-    phi[2, 32] = bary_Gamma_2_dC_my
-    phi[2, 33] = bary_Gamma_2_dC_mz
-    phi[2, 34] = bary_Gamma_2_dC_Ixx
-    phi[2, 35] = bary_Gamma_2_dC_Ixy
-    phi[2, 36] = bary_Gamma_2_dC_Ixz
-    phi[2, 37] = bary_Gamma_2_dC_Iyy
-    phi[2, 38] = bary_Gamma_2_dC_Iyz
-    phi[2, 39] = bary_Gamma_2_dC_Izz
-    phi[2, 40] = bary_Gamma_2_dC_m
-    phi[2, 41] = bary_Gamma_2_dC_mx
-    phi[2, 42] = bary_Gamma_2_dC_my
-    phi[2, 43] = bary_Gamma_2_dC_mz
-    phi[2, 44] = bary_Gamma_2_dC_Ixx
-    phi[2, 45] = bary_Gamma_2_dC_Ixy
-    phi[2, 46] = bary_Gamma_2_dC_Ixz
-    phi[2, 47] = bary_Gamma_2_dC_Iyy
-    phi[2, 48] = bary_Gamma_2_dC_Iyz
-    phi[2, 49] = bary_Gamma_2_dC_Izz
-    phi[2, 50] = bary_Gamma_2_dE_m
-    phi[2, 51] = bary_Gamma_2_dE_mx
-    phi[2, 52] = bary_Gamma_2_dE_my
-    phi[2, 53] = bary_Gamma_2_dE_mz
-    phi[2, 54] = bary_Gamma_2_dE_Ixx
-    phi[2, 55] = bary_Gamma_2_dE_Ixy
-    phi[2, 56] = bary_Gamma_2_dE_Ixz
-    phi[2, 57] = bary_Gamma_2_dE_Iyy
-    phi[2, 58] = bary_Gamma_2_dE_Iyz
-    phi[2, 59] = bary_Gamma_2_dE_Izz
-    phi[2, 60] = bary_Gamma_2_dF_m
-    phi[2, 61] = bary_Gamma_2_dF_mx
-    phi[2, 62] = bary_Gamma_2_dF_my
-    phi[2, 63] = bary_Gamma_2_dF_mz
-    phi[2, 64] = Gamma_2_dIsxx
-    phi[2, 65] = bary_Gamma_2_dF_Ixy
-    phi[2, 66] = bary_Gamma_2_dF_Ixz
-    phi[2, 67] = bary_Gamma_2_dF_Iyy
-    phi[2, 68] = bary_Gamma_2_dF_Iyz
-    phi[2, 69] = bary_Gamma_2_dF_Izz
-    phi[2, 70] = 0.0
-    phi[2, 71] = 0.0
-    phi[2, 72] = s_ddot_C
+    return code, (
+        Gamma_0_dmp,
+        bary_Gamma_0_dplatform_mx,
+        0.0,
+        bary_Gamma_0_dplatform_mz,
+        0.0,
+        0.0,
+        0.0,
+        Gamma_0_dIpyy,
+        0.0,
+        0.0,
+        bary_Gamma_0_dA_m,
+        bary_Gamma_0_dA_mx,
+        bary_Gamma_0_dA_my,
+        bary_Gamma_0_dA_mz,
+        bary_Gamma_0_dA_Ixx,
+        bary_Gamma_0_dA_Ixy,
+        bary_Gamma_0_dA_Ixz,
+        bary_Gamma_0_dA_Iyy,
+        bary_Gamma_0_dA_Iyz,
+        bary_Gamma_0_dA_Izz,
+        bary_Gamma_0_dA_m,
+        bary_Gamma_0_dA_mx,
+        bary_Gamma_0_dA_my,
+        bary_Gamma_0_dA_mz,
+        bary_Gamma_0_dA_Ixx,
+        bary_Gamma_0_dA_Ixy,
+        bary_Gamma_0_dA_Ixz,
+        bary_Gamma_0_dA_Iyy,
+        bary_Gamma_0_dA_Iyz,
+        bary_Gamma_0_dA_Izz,
+        bary_Gamma_0_dC_m,
+        bary_Gamma_0_dC_mx,
+        bary_Gamma_0_dC_my,
+        bary_Gamma_0_dC_mz,
+        bary_Gamma_0_dC_Ixx,
+        bary_Gamma_0_dC_Ixy,
+        bary_Gamma_0_dC_Ixz,
+        bary_Gamma_0_dC_Iyy,
+        bary_Gamma_0_dC_Iyz,
+        bary_Gamma_0_dC_Izz,
+        bary_Gamma_0_dC_m,
+        bary_Gamma_0_dC_mx,
+        bary_Gamma_0_dC_my,
+        bary_Gamma_0_dC_mz,
+        bary_Gamma_0_dC_Ixx,
+        bary_Gamma_0_dC_Ixy,
+        bary_Gamma_0_dC_Ixz,
+        bary_Gamma_0_dC_Iyy,
+        bary_Gamma_0_dC_Iyz,
+        bary_Gamma_0_dC_Izz,
+        bary_Gamma_0_dE_m,
+        bary_Gamma_0_dE_mx,
+        bary_Gamma_0_dE_my,
+        bary_Gamma_0_dE_mz,
+        bary_Gamma_0_dE_Ixx,
+        bary_Gamma_0_dE_Ixy,
+        bary_Gamma_0_dE_Ixz,
+        bary_Gamma_0_dE_Iyy,
+        bary_Gamma_0_dE_Iyz,
+        bary_Gamma_0_dE_Izz,
+        bary_Gamma_0_dF_m,
+        bary_Gamma_0_dF_mx,
+        bary_Gamma_0_dF_my,
+        bary_Gamma_0_dF_mz,
+        Gamma_0_dIsxx,
+        bary_Gamma_0_dF_Ixy,
+        bary_Gamma_0_dF_Ixz,
+        bary_Gamma_0_dF_Iyy,
+        bary_Gamma_0_dF_Iyz,
+        bary_Gamma_0_dF_Izz,
+        s_ddot_F,
+        0.0,
+        0.0,
+        Gamma_1_dmp,
+        bary_Gamma_1_dplatform_mx,
+        0.0,
+        bary_Gamma_1_dplatform_mz,
+        0.0,
+        0.0,
+        0.0,
+        Gamma_1_dIpyy,
+        0.0,
+        0.0,
+        bary_Gamma_1_dA_m,
+        bary_Gamma_1_dA_mx,
+        bary_Gamma_1_dA_my,
+        bary_Gamma_1_dA_mz,
+        bary_Gamma_1_dA_Ixx,
+        bary_Gamma_1_dA_Ixy,
+        bary_Gamma_1_dA_Ixz,
+        bary_Gamma_1_dA_Iyy,
+        bary_Gamma_1_dA_Iyz,
+        bary_Gamma_1_dA_Izz,
+        bary_Gamma_1_dA_m,
+        bary_Gamma_1_dA_mx,
+        bary_Gamma_1_dA_my,
+        bary_Gamma_1_dA_mz,
+        bary_Gamma_1_dA_Ixx,
+        bary_Gamma_1_dA_Ixy,
+        bary_Gamma_1_dA_Ixz,
+        bary_Gamma_1_dA_Iyy,
+        bary_Gamma_1_dA_Iyz,
+        bary_Gamma_1_dA_Izz,
+        bary_Gamma_1_dC_m,
+        bary_Gamma_1_dC_mx,
+        bary_Gamma_1_dC_my,
+        bary_Gamma_1_dC_mz,
+        bary_Gamma_1_dC_Ixx,
+        bary_Gamma_1_dC_Ixy,
+        bary_Gamma_1_dC_Ixz,
+        bary_Gamma_1_dC_Iyy,
+        bary_Gamma_1_dC_Iyz,
+        bary_Gamma_1_dC_Izz,
+        bary_Gamma_1_dC_m,
+        bary_Gamma_1_dC_mx,
+        bary_Gamma_1_dC_my,
+        bary_Gamma_1_dC_mz,
+        bary_Gamma_1_dC_Ixx,
+        bary_Gamma_1_dC_Ixy,
+        bary_Gamma_1_dC_Ixz,
+        bary_Gamma_1_dC_Iyy,
+        bary_Gamma_1_dC_Iyz,
+        bary_Gamma_1_dC_Izz,
+        bary_Gamma_1_dE_m,
+        bary_Gamma_1_dE_mx,
+        bary_Gamma_1_dE_my,
+        bary_Gamma_1_dE_mz,
+        bary_Gamma_1_dE_Ixx,
+        bary_Gamma_1_dE_Ixy,
+        bary_Gamma_1_dE_Ixz,
+        bary_Gamma_1_dE_Iyy,
+        bary_Gamma_1_dE_Iyz,
+        bary_Gamma_1_dE_Izz,
+        bary_Gamma_1_dF_m,
+        bary_Gamma_1_dF_mx,
+        bary_Gamma_1_dF_my,
+        bary_Gamma_1_dF_mz,
+        Gamma_1_dIsxx,
+        bary_Gamma_1_dF_Ixy,
+        bary_Gamma_1_dF_Ixz,
+        bary_Gamma_1_dF_Iyy,
+        bary_Gamma_1_dF_Iyz,
+        bary_Gamma_1_dF_Izz,
+        0.0,
+        s_ddot_A,
+        0.0,
+        Gamma_2_dmp,
+        bary_Gamma_2_dplatform_mx,
+        0.0,
+        bary_Gamma_2_dplatform_mz,
+        0.0,
+        0.0,
+        0.0,
+        Gamma_2_dIpyy,
+        0.0,
+        0.0,
+        bary_Gamma_2_dA_m,
+        bary_Gamma_2_dA_mx,
+        bary_Gamma_2_dA_my,
+        bary_Gamma_2_dA_mz,
+        bary_Gamma_2_dA_Ixx,
+        bary_Gamma_2_dA_Ixy,
+        bary_Gamma_2_dA_Ixz,
+        bary_Gamma_2_dA_Iyy,
+        bary_Gamma_2_dA_Iyz,
+        bary_Gamma_2_dA_Izz,
+        bary_Gamma_2_dA_m,
+        bary_Gamma_2_dA_mx,
+        bary_Gamma_2_dA_my,
+        bary_Gamma_2_dA_mz,
+        bary_Gamma_2_dA_Ixx,
+        bary_Gamma_2_dA_Ixy,
+        bary_Gamma_2_dA_Ixz,
+        bary_Gamma_2_dA_Iyy,
+        bary_Gamma_2_dA_Iyz,
+        bary_Gamma_2_dA_Izz,
+        bary_Gamma_2_dC_m,
+        bary_Gamma_2_dC_mx,
+        bary_Gamma_2_dC_my,
+        bary_Gamma_2_dC_mz,
+        bary_Gamma_2_dC_Ixx,
+        bary_Gamma_2_dC_Ixy,
+        bary_Gamma_2_dC_Ixz,
+        bary_Gamma_2_dC_Iyy,
+        bary_Gamma_2_dC_Iyz,
+        bary_Gamma_2_dC_Izz,
+        bary_Gamma_2_dC_m,
+        bary_Gamma_2_dC_mx,
+        bary_Gamma_2_dC_my,
+        bary_Gamma_2_dC_mz,
+        bary_Gamma_2_dC_Ixx,
+        bary_Gamma_2_dC_Ixy,
+        bary_Gamma_2_dC_Ixz,
+        bary_Gamma_2_dC_Iyy,
+        bary_Gamma_2_dC_Iyz,
+        bary_Gamma_2_dC_Izz,
+        bary_Gamma_2_dE_m,
+        bary_Gamma_2_dE_mx,
+        bary_Gamma_2_dE_my,
+        bary_Gamma_2_dE_mz,
+        bary_Gamma_2_dE_Ixx,
+        bary_Gamma_2_dE_Ixy,
+        bary_Gamma_2_dE_Ixz,
+        bary_Gamma_2_dE_Iyy,
+        bary_Gamma_2_dE_Iyz,
+        bary_Gamma_2_dE_Izz,
+        bary_Gamma_2_dF_m,
+        bary_Gamma_2_dF_mx,
+        bary_Gamma_2_dF_my,
+        bary_Gamma_2_dF_mz,
+        Gamma_2_dIsxx,
+        bary_Gamma_2_dF_Ixy,
+        bary_Gamma_2_dF_Ixz,
+        bary_Gamma_2_dF_Iyy,
+        bary_Gamma_2_dF_Iyz,
+        bary_Gamma_2_dF_Izz,
+        0.0,
+        0.0,
+        s_ddot_C,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric(x, xd, xdd, phi):
+    """Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("regressor_barycentric: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("regressor_barycentric: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("regressor_barycentric: xdd must have shape (3,)")
+    if phi.shape != (3, 73):
+        raise ValueError("regressor_barycentric: phi must have shape (3, 73)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = regressor_barycentric_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    phi[0, 0] = result[0]
+    phi[0, 1] = result[1]
+    phi[0, 2] = result[2]
+    phi[0, 3] = result[3]
+    phi[0, 4] = result[4]
+    phi[0, 5] = result[5]
+    phi[0, 6] = result[6]
+    phi[0, 7] = result[7]
+    phi[0, 8] = result[8]
+    phi[0, 9] = result[9]
+    phi[0, 10] = result[10]
+    phi[0, 11] = result[11]
+    phi[0, 12] = result[12]
+    phi[0, 13] = result[13]
+    phi[0, 14] = result[14]
+    phi[0, 15] = result[15]
+    phi[0, 16] = result[16]
+    phi[0, 17] = result[17]
+    phi[0, 18] = result[18]
+    phi[0, 19] = result[19]
+    phi[0, 20] = result[20]
+    phi[0, 21] = result[21]
+    phi[0, 22] = result[22]
+    phi[0, 23] = result[23]
+    phi[0, 24] = result[24]
+    phi[0, 25] = result[25]
+    phi[0, 26] = result[26]
+    phi[0, 27] = result[27]
+    phi[0, 28] = result[28]
+    phi[0, 29] = result[29]
+    phi[0, 30] = result[30]
+    phi[0, 31] = result[31]
+    phi[0, 32] = result[32]
+    phi[0, 33] = result[33]
+    phi[0, 34] = result[34]
+    phi[0, 35] = result[35]
+    phi[0, 36] = result[36]
+    phi[0, 37] = result[37]
+    phi[0, 38] = result[38]
+    phi[0, 39] = result[39]
+    phi[0, 40] = result[40]
+    phi[0, 41] = result[41]
+    phi[0, 42] = result[42]
+    phi[0, 43] = result[43]
+    phi[0, 44] = result[44]
+    phi[0, 45] = result[45]
+    phi[0, 46] = result[46]
+    phi[0, 47] = result[47]
+    phi[0, 48] = result[48]
+    phi[0, 49] = result[49]
+    phi[0, 50] = result[50]
+    phi[0, 51] = result[51]
+    phi[0, 52] = result[52]
+    phi[0, 53] = result[53]
+    phi[0, 54] = result[54]
+    phi[0, 55] = result[55]
+    phi[0, 56] = result[56]
+    phi[0, 57] = result[57]
+    phi[0, 58] = result[58]
+    phi[0, 59] = result[59]
+    phi[0, 60] = result[60]
+    phi[0, 61] = result[61]
+    phi[0, 62] = result[62]
+    phi[0, 63] = result[63]
+    phi[0, 64] = result[64]
+    phi[0, 65] = result[65]
+    phi[0, 66] = result[66]
+    phi[0, 67] = result[67]
+    phi[0, 68] = result[68]
+    phi[0, 69] = result[69]
+    phi[0, 70] = result[70]
+    phi[0, 71] = result[71]
+    phi[0, 72] = result[72]
+    phi[1, 0] = result[73]
+    phi[1, 1] = result[74]
+    phi[1, 2] = result[75]
+    phi[1, 3] = result[76]
+    phi[1, 4] = result[77]
+    phi[1, 5] = result[78]
+    phi[1, 6] = result[79]
+    phi[1, 7] = result[80]
+    phi[1, 8] = result[81]
+    phi[1, 9] = result[82]
+    phi[1, 10] = result[83]
+    phi[1, 11] = result[84]
+    phi[1, 12] = result[85]
+    phi[1, 13] = result[86]
+    phi[1, 14] = result[87]
+    phi[1, 15] = result[88]
+    phi[1, 16] = result[89]
+    phi[1, 17] = result[90]
+    phi[1, 18] = result[91]
+    phi[1, 19] = result[92]
+    phi[1, 20] = result[93]
+    phi[1, 21] = result[94]
+    phi[1, 22] = result[95]
+    phi[1, 23] = result[96]
+    phi[1, 24] = result[97]
+    phi[1, 25] = result[98]
+    phi[1, 26] = result[99]
+    phi[1, 27] = result[100]
+    phi[1, 28] = result[101]
+    phi[1, 29] = result[102]
+    phi[1, 30] = result[103]
+    phi[1, 31] = result[104]
+    phi[1, 32] = result[105]
+    phi[1, 33] = result[106]
+    phi[1, 34] = result[107]
+    phi[1, 35] = result[108]
+    phi[1, 36] = result[109]
+    phi[1, 37] = result[110]
+    phi[1, 38] = result[111]
+    phi[1, 39] = result[112]
+    phi[1, 40] = result[113]
+    phi[1, 41] = result[114]
+    phi[1, 42] = result[115]
+    phi[1, 43] = result[116]
+    phi[1, 44] = result[117]
+    phi[1, 45] = result[118]
+    phi[1, 46] = result[119]
+    phi[1, 47] = result[120]
+    phi[1, 48] = result[121]
+    phi[1, 49] = result[122]
+    phi[1, 50] = result[123]
+    phi[1, 51] = result[124]
+    phi[1, 52] = result[125]
+    phi[1, 53] = result[126]
+    phi[1, 54] = result[127]
+    phi[1, 55] = result[128]
+    phi[1, 56] = result[129]
+    phi[1, 57] = result[130]
+    phi[1, 58] = result[131]
+    phi[1, 59] = result[132]
+    phi[1, 60] = result[133]
+    phi[1, 61] = result[134]
+    phi[1, 62] = result[135]
+    phi[1, 63] = result[136]
+    phi[1, 64] = result[137]
+    phi[1, 65] = result[138]
+    phi[1, 66] = result[139]
+    phi[1, 67] = result[140]
+    phi[1, 68] = result[141]
+    phi[1, 69] = result[142]
+    phi[1, 70] = result[143]
+    phi[1, 71] = result[144]
+    phi[1, 72] = result[145]
+    phi[2, 0] = result[146]
+    phi[2, 1] = result[147]
+    phi[2, 2] = result[148]
+    phi[2, 3] = result[149]
+    phi[2, 4] = result[150]
+    phi[2, 5] = result[151]
+    phi[2, 6] = result[152]
+    phi[2, 7] = result[153]
+    phi[2, 8] = result[154]
+    phi[2, 9] = result[155]
+    phi[2, 10] = result[156]
+    phi[2, 11] = result[157]
+    phi[2, 12] = result[158]
+    phi[2, 13] = result[159]
+    phi[2, 14] = result[160]
+    phi[2, 15] = result[161]
+    phi[2, 16] = result[162]
+    phi[2, 17] = result[163]
+    phi[2, 18] = result[164]
+    phi[2, 19] = result[165]
+    phi[2, 20] = result[166]
+    phi[2, 21] = result[167]
+    phi[2, 22] = result[168]
+    phi[2, 23] = result[169]
+    phi[2, 24] = result[170]
+    phi[2, 25] = result[171]
+    phi[2, 26] = result[172]
+    phi[2, 27] = result[173]
+    phi[2, 28] = result[174]
+    phi[2, 29] = result[175]
+    phi[2, 30] = result[176]
+    phi[2, 31] = result[177]
+    phi[2, 32] = result[178]
+    phi[2, 33] = result[179]
+    phi[2, 34] = result[180]
+    phi[2, 35] = result[181]
+    phi[2, 36] = result[182]
+    phi[2, 37] = result[183]
+    phi[2, 38] = result[184]
+    phi[2, 39] = result[185]
+    phi[2, 40] = result[186]
+    phi[2, 41] = result[187]
+    phi[2, 42] = result[188]
+    phi[2, 43] = result[189]
+    phi[2, 44] = result[190]
+    phi[2, 45] = result[191]
+    phi[2, 46] = result[192]
+    phi[2, 47] = result[193]
+    phi[2, 48] = result[194]
+    phi[2, 49] = result[195]
+    phi[2, 50] = result[196]
+    phi[2, 51] = result[197]
+    phi[2, 52] = result[198]
+    phi[2, 53] = result[199]
+    phi[2, 54] = result[200]
+    phi[2, 55] = result[201]
+    phi[2, 56] = result[202]
+    phi[2, 57] = result[203]
+    phi[2, 58] = result[204]
+    phi[2, 59] = result[205]
+    phi[2, 60] = result[206]
+    phi[2, 61] = result[207]
+    phi[2, 62] = result[208]
+    phi[2, 63] = result[209]
+    phi[2, 64] = result[210]
+    phi[2, 65] = result[211]
+    phi[2, 66] = result[212]
+    phi[2, 67] = result[213]
+    phi[2, 68] = result[214]
+    phi[2, 69] = result[215]
+    phi[2, 70] = result[216]
+    phi[2, 71] = result[217]
+    phi[2, 72] = result[218]
     return 0
 
 
@@ -5444,1163 +4894,236 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        X_ddot = rows[6 * size + j]
-        Y_ddot = rows[7 * size + j]
-        Z_ddot = rows[8 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[229 * size + j] = ry_k0
-        rows[230 * size + j] = ry_ks
-        rows[231 * size + j] = ry_n0
-        rows[232 * size + j] = ry_nc
-        rows[233 * size + j] = ry_ns
-        rows[234 * size + j] = t2
-        rows[235 * size + j] = ry_root
+        code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[229 * size + j] = live[0]
+        rows[230 * size + j] = live[1]
+        rows[231 * size + j] = live[2]
+        rows[232 * size + j] = live[3]
+        rows[233 * size + j] = live[4]
+        rows[234 * size + j] = live[5]
+        rows[235 * size + j] = live[6]
         rows[228 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        X_ddot = rows[6 * size + j]
-        Y_ddot = rows[7 * size + j]
-        Z_ddot = rows[8 * size + j]
-        ry_k0 = rows[229 * size + j]
-        ry_ks = rows[230 * size + j]
-        ry_n0 = rows[231 * size + j]
-        ry_nc = rows[232 * size + j]
-        ry_ns = rows[233 * size + j]
-        t2 = rows[234 * size + j]
-        ry_root = rows[235 * size + j]
-        code = int(rows[228 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 21)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 22)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t52 = (Y_dot*Y_dot)
-        t53 = X_ddot + rY_dot*w_x_r_E_z
-        t54 = rY_dot*w_x_r_E_x
-        t55 = X_dot - q3_dot
-        t56 = X_ddot + rY_dot*w_x_r_C_z
-        t57 = rY_dot*w_x_r_C_x
-        rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
-        t58 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t58*u_A_x
-        t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t59*u_A_z - t60*u_A_y
-        velocity_product_A_z = -t59*u_A_y - t60*u_A_z
-        t61 = Y_ddot - velocity_product_A_y
-        t62 = -Z_ddot
-        t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
-        s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
-        theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
-        t64 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t64*u_C_x
-        t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t65*u_C_z - t66*u_C_y
-        velocity_product_C_z = -t65*u_C_y - t66*u_C_z
-        t67 = Y_ddot - velocity_product_C_y
-        t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
-        s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
-        phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
-        theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
-        t69 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t69*u_E_x
-        t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t70*u_E_z - t71*u_E_y
-        velocity_product_E_z = -t70*u_E_y - t71*u_E_z
-        t72 = Y_ddot - velocity_product_E_y
-        t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
-        s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
-        phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
-        theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
-        t74 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t74*u_F_x
-        t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t75*u_F_z - t76*u_F_y
-        velocity_product_F_z = -t75*u_F_y - t76*u_F_z
-        t77 = Y_ddot - velocity_product_F_y
-        t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
-        s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
-        theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
-        # -- regressor --
-        f_platform_z_dmp = Z_ddot + 9.81
-        Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
-        Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
-        Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
-        t79 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        Gamma_1_dmp = -Gamma_2_dmp*t79 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
-        Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
-        MS_z_dmpcx = -s_rY
-        t80 = (rY_dot*rY_dot)
-        t81 = c_rY*t80
-        f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t81
-        t82 = c_rY*rY_ddot
-        f_platform_z_dmpcx = -MS_z_dmpcx*t80 - t82
-        f_platform_x_dmpcz = -s_rY*t80 + t82
-        f_platform_z_dmpcz = -rY_ddot*s_rY - t81
-        F_Z_dIpyy = rY_dZ*rY_ddot
-        F_Y_dIpyy = rY_dY*rY_ddot
-        Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
-        Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
-        Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t79
-        Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
-        t83 = (theta_dot_F*theta_dot_F)
-        t84 = cphi_F*u_F_x
-        t85 = t83*t84
-        H_F_phi_dIsxx = t85
-        t86 = (cphi_F*cphi_F)
-        t87 = phi_dot_F*theta_dot_F
-        t88 = 2.0*t87
-        t89 = t84*t88
-        H_F_theta_dIsxx = t86*theta_ddot_F - t89
-        f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
-        total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
-        F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
-        f_leg_F_y_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_1 + H_F_theta_dIsxx*inv_leg_jac_F_2_1
-        F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
-        Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
-        Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
-        Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t79
-        Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
-        H_F_phi_dIszz = -t85
-        t90 = (theta_dot_A*theta_dot_A)
-        t91 = cphi_A*u_A_x
-        t92 = t90*t91
-        H_AB_phi_dIlxx = t92
-        t93 = (cphi_A*cphi_A)
-        t94 = phi_dot_A*theta_dot_A
-        t95 = 2.0*t94
-        t96 = t91*t95
-        H_AB_theta_dIlxx = t93*theta_ddot_A - t96
-        f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
-        t97 = (theta_dot_C*theta_dot_C)
-        t98 = cphi_C*u_C_x
-        t99 = t97*t98
-        H_CD_phi_dIlxx = t99
-        t100 = (cphi_C*cphi_C)
-        t101 = phi_dot_C*theta_dot_C
-        t102 = 2.0*t101
-        t103 = t102*t98
-        H_CD_theta_dIlxx = t100*theta_ddot_C - t103
-        f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
-        t104 = (theta_dot_E*theta_dot_E)
-        t105 = cphi_E*u_E_x
-        t106 = t104*t105
-        H_E_phi_dIlxx = t106
-        t107 = (cphi_E*cphi_E)
-        t108 = phi_dot_E*theta_dot_E
-        t109 = 2.0*t108
-        t110 = t105*t109
-        H_E_theta_dIlxx = t107*theta_ddot_E - t110
-        f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
-        f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
-        f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
-        f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
-        H_AB_phi_dIlzz = -t92
-        H_CD_phi_dIlzz = -t99
-        H_E_phi_dIlzz = -t106
-        bary_n_platform_y_dplatform_mx = MS_z_dmpcx*X_ddot - c_rY*f_platform_z_dmp
-        bary_F_Z_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dZ + f_platform_z_dmpcx
-        bary_F_Y_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dY
-        bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx
-        bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
-        bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t79 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx
-        bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY
-        bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz
-        bary_F_Y_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dY
-        bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz
-        bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
-        bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t79 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz
-        bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A
-        bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A
-        bary_F_Z_dA_m = bary_f_leg_AB_z_dA_m + bary_total_moment_y_dA_m*rY_dZ
-        bary_f_leg_AB_y_dA_m = inv_leg_jac_A_0_1*s_ddot_A
-        bary_F_Y_dA_m = bary_f_leg_AB_y_dA_m + bary_total_moment_y_dA_m*rY_dY
-        bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A
-        bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A
-        bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t79 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A
-        t111 = (phi_dot_A*phi_dot_A)
-        t112 = (u_A_y*u_A_y)
-        t113 = (inv_cphi_A*inv_cphi_A)*u_A_x
-        t114 = phi_ddot_A*t113
-        t115 = (u_A_z*u_A_z)
-        t116 = cphi_A*t111 + t112*t114 + t114*t115
-        bary_H_AB_s_dA_mx = -t116
-        t117 = 9.81*u_A_z
-        t118 = s_ddot_A*t113
-        bary_H_AB_phi_dA_mx = -t112*t118 - t115*t118 - t117
-        t119 = 9.81*u_A_y
-        bary_H_AB_theta_dA_mx = -inv_cphi_A*t119*u_A_x
-        bary_f_leg_AB_z_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_mx = bary_H_AB_s_dA_mx*r_A_z - bary_f_leg_AB_z_dA_mx*r_A_x
-        bary_F_Z_dA_mx = bary_f_leg_AB_z_dA_mx + bary_total_moment_y_dA_mx*rY_dZ
-        bary_f_leg_AB_y_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_1
-        bary_F_Y_dA_mx = bary_f_leg_AB_y_dA_mx + bary_total_moment_y_dA_mx*rY_dY
-        bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY
-        bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ
-        bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t79 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx
-        t120 = inv_cphi_A*t117
-        bary_H_AB_theta_dA_my = t120
-        bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_my = -bary_f_leg_AB_z_dA_my*r_A_x
-        bary_F_Z_dA_my = bary_f_leg_AB_z_dA_my + bary_total_moment_y_dA_my*rY_dZ
-        bary_f_leg_AB_y_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_1
-        bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY
-        bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my
-        bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t79
-        bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my
-        t121 = inv_cphi_A*phi_ddot_A
-        bary_H_AB_s_dA_mz = -t111*u_A_x + t112*t121 + t115*t121
-        t122 = inv_cphi_A*s_ddot_A
-        bary_H_AB_phi_dA_mz = t112*t122 + t115*t122 - t120*u_A_x
-        bary_H_AB_theta_dA_mz = t119
-        bary_f_leg_AB_z_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_mz = bary_H_AB_s_dA_mz*r_A_z - bary_f_leg_AB_z_dA_mz*r_A_x
-        bary_F_Z_dA_mz = bary_f_leg_AB_z_dA_mz + bary_total_moment_y_dA_mz*rY_dZ
-        bary_f_leg_AB_y_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_mz = bary_f_leg_AB_y_dA_mz + bary_total_moment_y_dA_mz*rY_dY
-        bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY
-        bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ
-        bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t79 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz
-        bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x
-        bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx
-        bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx
-        bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx
-        bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t79
-        bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx
-        t123 = inv_cphi_A*theta_ddot_A
-        bary_H_AB_phi_dA_Ixy = t112*t123 + t115*t123
-        bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Ixy = -bary_f_leg_AB_z_dA_Ixy*r_A_x
-        bary_F_Z_dA_Ixy = bary_f_leg_AB_z_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dZ
-        bary_f_leg_AB_y_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY
-        bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy
-        bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t79
-        bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy
-        bary_H_AB_phi_dA_Ixz = -2.0*t90*t93 + t90
-        bary_H_AB_theta_dA_Ixz = 2.0*t91*theta_ddot_A + 4.0*t93*t94 - t95
-        bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Ixz = -bary_f_leg_AB_z_dA_Ixz*r_A_x
-        bary_F_Z_dA_Ixz = bary_f_leg_AB_z_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dZ
-        bary_f_leg_AB_y_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY
-        bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz
-        bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t79
-        bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz
-        t124 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A
-        bary_H_AB_phi_dA_Iyy = 2.0*t112*t115*t124 + t124*(u_A_y*u_A_y*u_A_y*u_A_y) + t124*(u_A_z*u_A_z*u_A_z*u_A_z)
-        bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2
-        bary_total_moment_y_dA_Iyy = -bary_f_leg_AB_z_dA_Iyy*r_A_x
-        bary_F_Z_dA_Iyy = bary_f_leg_AB_z_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dZ
-        bary_f_leg_AB_y_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_1
-        bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY
-        bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy
-        bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t79
-        bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy
-        t125 = t113*theta_ddot_A
-        bary_H_AB_phi_dA_Iyz = t112*t125 + t115*t125
-        bary_H_AB_theta_dA_Iyz = t116
-        bary_f_leg_AB_z_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Iyz = -bary_f_leg_AB_z_dA_Iyz*r_A_x
-        bary_F_Z_dA_Iyz = bary_f_leg_AB_z_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dZ
-        bary_f_leg_AB_y_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY
-        bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz
-        bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t79
-        bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz
-        bary_H_AB_theta_dA_Izz = t96 + theta_ddot_A*(u_A_x*u_A_x)
-        bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x
-        bary_F_Z_dA_Izz = bary_f_leg_AB_z_dA_Izz + bary_total_moment_y_dA_Izz*rY_dZ
-        bary_f_leg_AB_y_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY
-        bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz
-        bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t79
-        bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz
-        bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C
-        bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C
-        bary_F_Z_dC_m = bary_f_leg_CD_z_dC_m + bary_total_moment_y_dC_m*rY_dZ
-        bary_f_leg_CD_y_dC_m = inv_leg_jac_C_0_1*s_ddot_C
-        bary_F_Y_dC_m = bary_f_leg_CD_y_dC_m + bary_total_moment_y_dC_m*rY_dY
-        bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C
-        bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C
-        bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t79 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C
-        t126 = (phi_dot_C*phi_dot_C)
-        t127 = (u_C_y*u_C_y)
-        t128 = (inv_cphi_C*inv_cphi_C)*u_C_x
-        t129 = phi_ddot_C*t128
-        t130 = (u_C_z*u_C_z)
-        t131 = cphi_C*t126 + t127*t129 + t129*t130
-        bary_H_CD_s_dC_mx = -t131
-        t132 = 9.81*u_C_z
-        t133 = s_ddot_C*t128
-        bary_H_CD_phi_dC_mx = -t127*t133 - t130*t133 - t132
-        t134 = 9.81*u_C_y
-        bary_H_CD_theta_dC_mx = -inv_cphi_C*t134*u_C_x
-        bary_f_leg_CD_z_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_mx = bary_H_CD_s_dC_mx*r_C_z - bary_f_leg_CD_z_dC_mx*r_C_x
-        bary_F_Z_dC_mx = bary_f_leg_CD_z_dC_mx + bary_total_moment_y_dC_mx*rY_dZ
-        bary_f_leg_CD_y_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_1
-        bary_F_Y_dC_mx = bary_f_leg_CD_y_dC_mx + bary_total_moment_y_dC_mx*rY_dY
-        bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY
-        bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ
-        bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t79 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx
-        t135 = inv_cphi_C*t132
-        bary_H_CD_theta_dC_my = t135
-        bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_my = -bary_f_leg_CD_z_dC_my*r_C_x
-        bary_F_Z_dC_my = bary_f_leg_CD_z_dC_my + bary_total_moment_y_dC_my*rY_dZ
-        bary_f_leg_CD_y_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_1
-        bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY
-        bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my
-        bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t79
-        bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my
-        t136 = inv_cphi_C*phi_ddot_C
-        bary_H_CD_s_dC_mz = -t126*u_C_x + t127*t136 + t130*t136
-        t137 = inv_cphi_C*s_ddot_C
-        bary_H_CD_phi_dC_mz = t127*t137 + t130*t137 - t135*u_C_x
-        bary_H_CD_theta_dC_mz = t134
-        bary_f_leg_CD_z_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_mz = bary_H_CD_s_dC_mz*r_C_z - bary_f_leg_CD_z_dC_mz*r_C_x
-        bary_F_Z_dC_mz = bary_f_leg_CD_z_dC_mz + bary_total_moment_y_dC_mz*rY_dZ
-        bary_f_leg_CD_y_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_mz = bary_f_leg_CD_y_dC_mz + bary_total_moment_y_dC_mz*rY_dY
-        bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY
-        bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ
-        bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t79 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz
-        bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x
-        bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx
-        bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx
-        bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx
-        bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t79
-        bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx
-        t138 = inv_cphi_C*theta_ddot_C
-        bary_H_CD_phi_dC_Ixy = t127*t138 + t130*t138
-        bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Ixy = -bary_f_leg_CD_z_dC_Ixy*r_C_x
-        bary_F_Z_dC_Ixy = bary_f_leg_CD_z_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dZ
-        bary_f_leg_CD_y_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY
-        bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy
-        bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t79
-        bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy
-        bary_H_CD_phi_dC_Ixz = -2.0*t100*t97 + t97
-        bary_H_CD_theta_dC_Ixz = 4.0*t100*t101 - t102 + 2.0*t98*theta_ddot_C
-        bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Ixz = -bary_f_leg_CD_z_dC_Ixz*r_C_x
-        bary_F_Z_dC_Ixz = bary_f_leg_CD_z_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dZ
-        bary_f_leg_CD_y_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY
-        bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz
-        bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t79
-        bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz
-        t139 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C
-        bary_H_CD_phi_dC_Iyy = 2.0*t127*t130*t139 + t139*(u_C_y*u_C_y*u_C_y*u_C_y) + t139*(u_C_z*u_C_z*u_C_z*u_C_z)
-        bary_f_leg_CD_z_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_2
-        bary_total_moment_y_dC_Iyy = -bary_f_leg_CD_z_dC_Iyy*r_C_x
-        bary_F_Z_dC_Iyy = bary_f_leg_CD_z_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dZ
-        bary_f_leg_CD_y_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_1
-        bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY
-        bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy
-        bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t79
-        bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy
-        t140 = t128*theta_ddot_C
-        bary_H_CD_phi_dC_Iyz = t127*t140 + t130*t140
-        bary_H_CD_theta_dC_Iyz = t131
-        bary_f_leg_CD_z_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Iyz = -bary_f_leg_CD_z_dC_Iyz*r_C_x
-        bary_F_Z_dC_Iyz = bary_f_leg_CD_z_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dZ
-        bary_f_leg_CD_y_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY
-        bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz
-        bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t79
-        bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz
-        bary_H_CD_theta_dC_Izz = t103 + theta_ddot_C*(u_C_x*u_C_x)
-        bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x
-        bary_F_Z_dC_Izz = bary_f_leg_CD_z_dC_Izz + bary_total_moment_y_dC_Izz*rY_dZ
-        bary_f_leg_CD_y_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY
-        bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz
-        bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t79
-        bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz
-        bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E
-        bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E
-        bary_F_Z_dE_m = bary_f_leg_E_z_dE_m + bary_total_moment_y_dE_m*rY_dZ
-        bary_f_leg_E_y_dE_m = inv_leg_jac_E_0_1*s_ddot_E
-        bary_F_Y_dE_m = bary_f_leg_E_y_dE_m + bary_total_moment_y_dE_m*rY_dY
-        bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E
-        bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E
-        bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t79 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E
-        t141 = (phi_dot_E*phi_dot_E)
-        t142 = (u_E_y*u_E_y)
-        t143 = (inv_cphi_E*inv_cphi_E)*u_E_x
-        t144 = phi_ddot_E*t143
-        t145 = (u_E_z*u_E_z)
-        t146 = cphi_E*t141 + t142*t144 + t144*t145
-        bary_H_E_s_dE_mx = -t146
-        t147 = 9.81*u_E_z
-        t148 = s_ddot_E*t143
-        bary_H_E_phi_dE_mx = -t142*t148 - t145*t148 - t147
-        t149 = 9.81*u_E_y
-        bary_H_E_theta_dE_mx = -inv_cphi_E*t149*u_E_x
-        bary_f_leg_E_z_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_mx = bary_H_E_s_dE_mx*r_E_z - bary_f_leg_E_z_dE_mx*r_E_x
-        bary_F_Z_dE_mx = bary_f_leg_E_z_dE_mx + bary_total_moment_y_dE_mx*rY_dZ
-        bary_f_leg_E_y_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_1 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_1
-        bary_F_Y_dE_mx = bary_f_leg_E_y_dE_mx + bary_total_moment_y_dE_mx*rY_dY
-        bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY
-        bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ
-        bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t79 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx
-        t150 = inv_cphi_E*t147
-        bary_H_E_theta_dE_my = t150
-        bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_my = -bary_f_leg_E_z_dE_my*r_E_x
-        bary_F_Z_dE_my = bary_f_leg_E_z_dE_my + bary_total_moment_y_dE_my*rY_dZ
-        bary_f_leg_E_y_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_1
-        bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY
-        bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my
-        bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t79
-        bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my
-        t151 = inv_cphi_E*phi_ddot_E
-        bary_H_E_s_dE_mz = -t141*u_E_x + t142*t151 + t145*t151
-        t152 = inv_cphi_E*s_ddot_E
-        bary_H_E_phi_dE_mz = t142*t152 + t145*t152 - t150*u_E_x
-        bary_H_E_theta_dE_mz = t149
-        bary_f_leg_E_z_dE_mz = bary_H_E_phi_dE_mz*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_mz = bary_H_E_s_dE_mz*r_E_z - bary_f_leg_E_z_dE_mz*r_E_x
-        bary_F_Z_dE_mz = bary_f_leg_E_z_dE_mz + bary_total_moment_y_dE_mz*rY_dZ
-        bary_f_leg_E_y_dE_mz = bary_H_E_phi_dE_mz*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_1 + bary_H_E_theta_dE_mz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_mz = bary_f_leg_E_y_dE_mz + bary_total_moment_y_dE_mz*rY_dY
-        bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY
-        bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ
-        bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t79 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz
-        bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x
-        bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx
-        bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx
-        bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx
-        bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t79
-        bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx
-        t153 = inv_cphi_E*theta_ddot_E
-        bary_H_E_phi_dE_Ixy = t142*t153 + t145*t153
-        bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Ixy = -bary_f_leg_E_z_dE_Ixy*r_E_x
-        bary_F_Z_dE_Ixy = bary_f_leg_E_z_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dZ
-        bary_f_leg_E_y_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY
-        bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy
-        bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t79
-        bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy
-        bary_H_E_phi_dE_Ixz = -2.0*t104*t107 + t104
-        bary_H_E_theta_dE_Ixz = 2.0*t105*theta_ddot_E + 4.0*t107*t108 - t109
-        bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Ixz = -bary_f_leg_E_z_dE_Ixz*r_E_x
-        bary_F_Z_dE_Ixz = bary_f_leg_E_z_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dZ
-        bary_f_leg_E_y_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY
-        bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz
-        bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t79
-        bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz
-        t154 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E
-        bary_H_E_phi_dE_Iyy = 2.0*t142*t145*t154 + t154*(u_E_y*u_E_y*u_E_y*u_E_y) + t154*(u_E_z*u_E_z*u_E_z*u_E_z)
-        bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2
-        bary_total_moment_y_dE_Iyy = -bary_f_leg_E_z_dE_Iyy*r_E_x
-        bary_F_Z_dE_Iyy = bary_f_leg_E_z_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dZ
-        bary_f_leg_E_y_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_1
-        bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY
-        bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy
-        bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t79
-        bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy
-        t155 = t143*theta_ddot_E
-        bary_H_E_phi_dE_Iyz = t142*t155 + t145*t155
-        bary_H_E_theta_dE_Iyz = t146
-        bary_f_leg_E_z_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Iyz = -bary_f_leg_E_z_dE_Iyz*r_E_x
-        bary_F_Z_dE_Iyz = bary_f_leg_E_z_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dZ
-        bary_f_leg_E_y_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY
-        bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz
-        bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t79
-        bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz
-        bary_H_E_theta_dE_Izz = t110 + theta_ddot_E*(u_E_x*u_E_x)
-        bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x
-        bary_F_Z_dE_Izz = bary_f_leg_E_z_dE_Izz + bary_total_moment_y_dE_Izz*rY_dZ
-        bary_f_leg_E_y_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY
-        bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz
-        bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t79
-        bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz
-        bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F
-        bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F
-        bary_F_Z_dF_m = bary_f_leg_F_z_dF_m + bary_total_moment_y_dF_m*rY_dZ
-        bary_f_leg_F_y_dF_m = inv_leg_jac_F_0_1*s_ddot_F
-        bary_F_Y_dF_m = bary_f_leg_F_y_dF_m + bary_total_moment_y_dF_m*rY_dY
-        bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F
-        bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F
-        bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t79 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F
-        t156 = (phi_dot_F*phi_dot_F)
-        t157 = (u_F_y*u_F_y)
-        t158 = (inv_cphi_F*inv_cphi_F)*u_F_x
-        t159 = phi_ddot_F*t158
-        t160 = (u_F_z*u_F_z)
-        t161 = cphi_F*t156 + t157*t159 + t159*t160
-        bary_H_F_s_dF_mx = -t161
-        t162 = 9.81*u_F_z
-        t163 = s_ddot_F*t158
-        bary_H_F_phi_dF_mx = -t157*t163 - t160*t163 - t162
-        t164 = 9.81*u_F_y
-        bary_H_F_theta_dF_mx = -inv_cphi_F*t164*u_F_x
-        bary_f_leg_F_z_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_mx = bary_H_F_s_dF_mx*r_F_z - bary_f_leg_F_z_dF_mx*r_F_x
-        bary_F_Z_dF_mx = bary_f_leg_F_z_dF_mx + bary_total_moment_y_dF_mx*rY_dZ
-        bary_f_leg_F_y_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_1
-        bary_F_Y_dF_mx = bary_f_leg_F_y_dF_mx + bary_total_moment_y_dF_mx*rY_dY
-        bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY
-        bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ
-        bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t79 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx
-        t165 = inv_cphi_F*t162
-        bary_H_F_theta_dF_my = t165
-        bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_my = -bary_f_leg_F_z_dF_my*r_F_x
-        bary_F_Z_dF_my = bary_f_leg_F_z_dF_my + bary_total_moment_y_dF_my*rY_dZ
-        bary_f_leg_F_y_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_1
-        bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY
-        bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my
-        bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t79
-        bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my
-        t166 = inv_cphi_F*phi_ddot_F
-        bary_H_F_s_dF_mz = -t156*u_F_x + t157*t166 + t160*t166
-        t167 = inv_cphi_F*s_ddot_F
-        bary_H_F_phi_dF_mz = t157*t167 + t160*t167 - t165*u_F_x
-        bary_H_F_theta_dF_mz = t164
-        bary_f_leg_F_z_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_mz = bary_H_F_s_dF_mz*r_F_z - bary_f_leg_F_z_dF_mz*r_F_x
-        bary_F_Z_dF_mz = bary_f_leg_F_z_dF_mz + bary_total_moment_y_dF_mz*rY_dZ
-        bary_f_leg_F_y_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_mz = bary_f_leg_F_y_dF_mz + bary_total_moment_y_dF_mz*rY_dY
-        bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY
-        bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ
-        bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t79 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz
-        t168 = inv_cphi_F*theta_ddot_F
-        bary_H_F_phi_dF_Ixy = t157*t168 + t160*t168
-        bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Ixy = -bary_f_leg_F_z_dF_Ixy*r_F_x
-        bary_F_Z_dF_Ixy = bary_f_leg_F_z_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dZ
-        bary_f_leg_F_y_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY
-        bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy
-        bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t79
-        bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy
-        bary_H_F_phi_dF_Ixz = -2.0*t83*t86 + t83
-        bary_H_F_theta_dF_Ixz = 2.0*t84*theta_ddot_F + 4.0*t86*t87 - t88
-        bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Ixz = -bary_f_leg_F_z_dF_Ixz*r_F_x
-        bary_F_Z_dF_Ixz = bary_f_leg_F_z_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dZ
-        bary_f_leg_F_y_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY
-        bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz
-        bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t79
-        bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz
-        t169 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F
-        bary_H_F_phi_dF_Iyy = 2.0*t157*t160*t169 + t169*(u_F_y*u_F_y*u_F_y*u_F_y) + t169*(u_F_z*u_F_z*u_F_z*u_F_z)
-        bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2
-        bary_total_moment_y_dF_Iyy = -bary_f_leg_F_z_dF_Iyy*r_F_x
-        bary_F_Z_dF_Iyy = bary_f_leg_F_z_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dZ
-        bary_f_leg_F_y_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_1
-        bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY
-        bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy
-        bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t79
-        bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy
-        t170 = t158*theta_ddot_F
-        bary_H_F_phi_dF_Iyz = t157*t170 + t160*t170
-        bary_H_F_theta_dF_Iyz = t161
-        bary_f_leg_F_z_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Iyz = -bary_f_leg_F_z_dF_Iyz*r_F_x
-        bary_F_Z_dF_Iyz = bary_f_leg_F_z_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dZ
-        bary_f_leg_F_y_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY
-        bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz
-        bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t79
-        bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz
-        bary_H_F_theta_dF_Izz = t89 + theta_ddot_F*(u_F_x*u_F_x)
-        bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x
-        bary_F_Z_dF_Izz = bary_f_leg_F_z_dF_Izz + bary_total_moment_y_dF_Izz*rY_dZ
-        bary_f_leg_F_y_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY
-        bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz
-        bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t79
-        bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
-        rows[9 * size + j] = Gamma_0_dmp
-        rows[10 * size + j] = bary_Gamma_0_dplatform_mx
-        rows[11 * size + j] = 0.0
-        rows[12 * size + j] = bary_Gamma_0_dplatform_mz
-        rows[13 * size + j] = 0.0
-        rows[14 * size + j] = 0.0
-        rows[15 * size + j] = 0.0
-        rows[16 * size + j] = Gamma_0_dIpyy
-        rows[17 * size + j] = 0.0
-        rows[18 * size + j] = 0.0
-        rows[19 * size + j] = bary_Gamma_0_dA_m
-        rows[20 * size + j] = bary_Gamma_0_dA_mx
-        rows[21 * size + j] = bary_Gamma_0_dA_my
-        rows[22 * size + j] = bary_Gamma_0_dA_mz
-        rows[23 * size + j] = bary_Gamma_0_dA_Ixx
-        rows[24 * size + j] = bary_Gamma_0_dA_Ixy
-        rows[25 * size + j] = bary_Gamma_0_dA_Ixz
-        rows[26 * size + j] = bary_Gamma_0_dA_Iyy
-        rows[27 * size + j] = bary_Gamma_0_dA_Iyz
-        rows[28 * size + j] = bary_Gamma_0_dA_Izz
-        rows[29 * size + j] = bary_Gamma_0_dA_m
-        rows[30 * size + j] = bary_Gamma_0_dA_mx
-        rows[31 * size + j] = bary_Gamma_0_dA_my
-        rows[32 * size + j] = bary_Gamma_0_dA_mz
-        rows[33 * size + j] = bary_Gamma_0_dA_Ixx
-        rows[34 * size + j] = bary_Gamma_0_dA_Ixy
-        rows[35 * size + j] = bary_Gamma_0_dA_Ixz
-        rows[36 * size + j] = bary_Gamma_0_dA_Iyy
-        rows[37 * size + j] = bary_Gamma_0_dA_Iyz
-        rows[38 * size + j] = bary_Gamma_0_dA_Izz
-        rows[39 * size + j] = bary_Gamma_0_dC_m
-        rows[40 * size + j] = bary_Gamma_0_dC_mx
-        rows[41 * size + j] = bary_Gamma_0_dC_my
-        rows[42 * size + j] = bary_Gamma_0_dC_mz
-        rows[43 * size + j] = bary_Gamma_0_dC_Ixx
-        rows[44 * size + j] = bary_Gamma_0_dC_Ixy
-        rows[45 * size + j] = bary_Gamma_0_dC_Ixz
-        rows[46 * size + j] = bary_Gamma_0_dC_Iyy
-        rows[47 * size + j] = bary_Gamma_0_dC_Iyz
-        rows[48 * size + j] = bary_Gamma_0_dC_Izz
-        rows[49 * size + j] = bary_Gamma_0_dC_m
-        rows[50 * size + j] = bary_Gamma_0_dC_mx
-        rows[51 * size + j] = bary_Gamma_0_dC_my
-        rows[52 * size + j] = bary_Gamma_0_dC_mz
-        rows[53 * size + j] = bary_Gamma_0_dC_Ixx
-        rows[54 * size + j] = bary_Gamma_0_dC_Ixy
-        rows[55 * size + j] = bary_Gamma_0_dC_Ixz
-        rows[56 * size + j] = bary_Gamma_0_dC_Iyy
-        rows[57 * size + j] = bary_Gamma_0_dC_Iyz
-        rows[58 * size + j] = bary_Gamma_0_dC_Izz
-        rows[59 * size + j] = bary_Gamma_0_dE_m
-        rows[60 * size + j] = bary_Gamma_0_dE_mx
-        rows[61 * size + j] = bary_Gamma_0_dE_my
-        rows[62 * size + j] = bary_Gamma_0_dE_mz
-        rows[63 * size + j] = bary_Gamma_0_dE_Ixx
-        rows[64 * size + j] = bary_Gamma_0_dE_Ixy
-        rows[65 * size + j] = bary_Gamma_0_dE_Ixz
-        rows[66 * size + j] = bary_Gamma_0_dE_Iyy
-        rows[67 * size + j] = bary_Gamma_0_dE_Iyz
-        rows[68 * size + j] = bary_Gamma_0_dE_Izz
-        rows[69 * size + j] = bary_Gamma_0_dF_m
-        rows[70 * size + j] = bary_Gamma_0_dF_mx
-        rows[71 * size + j] = bary_Gamma_0_dF_my
-        rows[72 * size + j] = bary_Gamma_0_dF_mz
-        rows[73 * size + j] = Gamma_0_dIsxx
-        rows[74 * size + j] = bary_Gamma_0_dF_Ixy
-        rows[75 * size + j] = bary_Gamma_0_dF_Ixz
-        rows[76 * size + j] = bary_Gamma_0_dF_Iyy
-        rows[77 * size + j] = bary_Gamma_0_dF_Iyz
-        rows[78 * size + j] = bary_Gamma_0_dF_Izz
-        rows[79 * size + j] = s_ddot_F
-        rows[80 * size + j] = 0.0
-        rows[81 * size + j] = 0.0
-        rows[82 * size + j] = Gamma_1_dmp
-        rows[83 * size + j] = bary_Gamma_1_dplatform_mx
-        rows[84 * size + j] = 0.0
-        rows[85 * size + j] = bary_Gamma_1_dplatform_mz
-        rows[86 * size + j] = 0.0
-        rows[87 * size + j] = 0.0
-        rows[88 * size + j] = 0.0
-        rows[89 * size + j] = Gamma_1_dIpyy
-        rows[90 * size + j] = 0.0
-        rows[91 * size + j] = 0.0
-        rows[92 * size + j] = bary_Gamma_1_dA_m
-        rows[93 * size + j] = bary_Gamma_1_dA_mx
-        rows[94 * size + j] = bary_Gamma_1_dA_my
-        rows[95 * size + j] = bary_Gamma_1_dA_mz
-        rows[96 * size + j] = bary_Gamma_1_dA_Ixx
-        rows[97 * size + j] = bary_Gamma_1_dA_Ixy
-        rows[98 * size + j] = bary_Gamma_1_dA_Ixz
-        rows[99 * size + j] = bary_Gamma_1_dA_Iyy
-        rows[100 * size + j] = bary_Gamma_1_dA_Iyz
-        rows[101 * size + j] = bary_Gamma_1_dA_Izz
-        rows[102 * size + j] = bary_Gamma_1_dA_m
-        rows[103 * size + j] = bary_Gamma_1_dA_mx
-        rows[104 * size + j] = bary_Gamma_1_dA_my
-        rows[105 * size + j] = bary_Gamma_1_dA_mz
-        rows[106 * size + j] = bary_Gamma_1_dA_Ixx
-        rows[107 * size + j] = bary_Gamma_1_dA_Ixy
-        rows[108 * size + j] = bary_Gamma_1_dA_Ixz
-        rows[109 * size + j] = bary_Gamma_1_dA_Iyy
-        rows[110 * size + j] = bary_Gamma_1_dA_Iyz
-        rows[111 * size + j] = bary_Gamma_1_dA_Izz
-        rows[112 * size + j] = bary_Gamma_1_dC_m
-        rows[113 * size + j] = bary_Gamma_1_dC_mx
-        rows[114 * size + j] = bary_Gamma_1_dC_my
-        rows[115 * size + j] = bary_Gamma_1_dC_mz
-        rows[116 * size + j] = bary_Gamma_1_dC_Ixx
-        rows[117 * size + j] = bary_Gamma_1_dC_Ixy
-        rows[118 * size + j] = bary_Gamma_1_dC_Ixz
-        rows[119 * size + j] = bary_Gamma_1_dC_Iyy
-        rows[120 * size + j] = bary_Gamma_1_dC_Iyz
-        rows[121 * size + j] = bary_Gamma_1_dC_Izz
-        rows[122 * size + j] = bary_Gamma_1_dC_m
-        rows[123 * size + j] = bary_Gamma_1_dC_mx
-        rows[124 * size + j] = bary_Gamma_1_dC_my
-        rows[125 * size + j] = bary_Gamma_1_dC_mz
-        rows[126 * size + j] = bary_Gamma_1_dC_Ixx
-        rows[127 * size + j] = bary_Gamma_1_dC_Ixy
-        rows[128 * size + j] = bary_Gamma_1_dC_Ixz
-        rows[129 * size + j] = bary_Gamma_1_dC_Iyy
-        rows[130 * size + j] = bary_Gamma_1_dC_Iyz
-        rows[131 * size + j] = bary_Gamma_1_dC_Izz
-        rows[132 * size + j] = bary_Gamma_1_dE_m
-        rows[133 * size + j] = bary_Gamma_1_dE_mx
-        rows[134 * size + j] = bary_Gamma_1_dE_my
-        rows[135 * size + j] = bary_Gamma_1_dE_mz
-        rows[136 * size + j] = bary_Gamma_1_dE_Ixx
-        rows[137 * size + j] = bary_Gamma_1_dE_Ixy
-        rows[138 * size + j] = bary_Gamma_1_dE_Ixz
-        rows[139 * size + j] = bary_Gamma_1_dE_Iyy
-        rows[140 * size + j] = bary_Gamma_1_dE_Iyz
-        rows[141 * size + j] = bary_Gamma_1_dE_Izz
-        rows[142 * size + j] = bary_Gamma_1_dF_m
-        rows[143 * size + j] = bary_Gamma_1_dF_mx
-        rows[144 * size + j] = bary_Gamma_1_dF_my
-        rows[145 * size + j] = bary_Gamma_1_dF_mz
-        rows[146 * size + j] = Gamma_1_dIsxx
-        rows[147 * size + j] = bary_Gamma_1_dF_Ixy
-        rows[148 * size + j] = bary_Gamma_1_dF_Ixz
-        rows[149 * size + j] = bary_Gamma_1_dF_Iyy
-        rows[150 * size + j] = bary_Gamma_1_dF_Iyz
-        rows[151 * size + j] = bary_Gamma_1_dF_Izz
-        rows[152 * size + j] = 0.0
-        rows[153 * size + j] = s_ddot_A
-        rows[154 * size + j] = 0.0
-        rows[155 * size + j] = Gamma_2_dmp
-        rows[156 * size + j] = bary_Gamma_2_dplatform_mx
-        rows[157 * size + j] = 0.0
-        rows[158 * size + j] = bary_Gamma_2_dplatform_mz
-        rows[159 * size + j] = 0.0
-        rows[160 * size + j] = 0.0
-        rows[161 * size + j] = 0.0
-        rows[162 * size + j] = Gamma_2_dIpyy
-        rows[163 * size + j] = 0.0
-        rows[164 * size + j] = 0.0
-        rows[165 * size + j] = bary_Gamma_2_dA_m
-        rows[166 * size + j] = bary_Gamma_2_dA_mx
-        rows[167 * size + j] = bary_Gamma_2_dA_my
-        rows[168 * size + j] = bary_Gamma_2_dA_mz
-        rows[169 * size + j] = bary_Gamma_2_dA_Ixx
-        rows[170 * size + j] = bary_Gamma_2_dA_Ixy
-        rows[171 * size + j] = bary_Gamma_2_dA_Ixz
-        rows[172 * size + j] = bary_Gamma_2_dA_Iyy
-        rows[173 * size + j] = bary_Gamma_2_dA_Iyz
-        rows[174 * size + j] = bary_Gamma_2_dA_Izz
-        rows[175 * size + j] = bary_Gamma_2_dA_m
-        rows[176 * size + j] = bary_Gamma_2_dA_mx
-        rows[177 * size + j] = bary_Gamma_2_dA_my
-        rows[178 * size + j] = bary_Gamma_2_dA_mz
-        rows[179 * size + j] = bary_Gamma_2_dA_Ixx
-        rows[180 * size + j] = bary_Gamma_2_dA_Ixy
-        rows[181 * size + j] = bary_Gamma_2_dA_Ixz
-        rows[182 * size + j] = bary_Gamma_2_dA_Iyy
-        rows[183 * size + j] = bary_Gamma_2_dA_Iyz
-        rows[184 * size + j] = bary_Gamma_2_dA_Izz
-        rows[185 * size + j] = bary_Gamma_2_dC_m
-        rows[186 * size + j] = bary_Gamma_2_dC_mx
-        rows[187 * size + j] = bary_Gamma_2_dC_my
-        rows[188 * size + j] = bary_Gamma_2_dC_mz
-        rows[189 * size + j] = bary_Gamma_2_dC_Ixx
-        rows[190 * size + j] = bary_Gamma_2_dC_Ixy
-        rows[191 * size + j] = bary_Gamma_2_dC_Ixz
-        rows[192 * size + j] = bary_Gamma_2_dC_Iyy
-        rows[193 * size + j] = bary_Gamma_2_dC_Iyz
-        rows[194 * size + j] = bary_Gamma_2_dC_Izz
-        rows[195 * size + j] = bary_Gamma_2_dC_m
-        rows[196 * size + j] = bary_Gamma_2_dC_mx
-        rows[197 * size + j] = bary_Gamma_2_dC_my
-        rows[198 * size + j] = bary_Gamma_2_dC_mz
-        rows[199 * size + j] = bary_Gamma_2_dC_Ixx
-        rows[200 * size + j] = bary_Gamma_2_dC_Ixy
-        rows[201 * size + j] = bary_Gamma_2_dC_Ixz
-        rows[202 * size + j] = bary_Gamma_2_dC_Iyy
-        rows[203 * size + j] = bary_Gamma_2_dC_Iyz
-        rows[204 * size + j] = bary_Gamma_2_dC_Izz
-        rows[205 * size + j] = bary_Gamma_2_dE_m
-        rows[206 * size + j] = bary_Gamma_2_dE_mx
-        rows[207 * size + j] = bary_Gamma_2_dE_my
-        rows[208 * size + j] = bary_Gamma_2_dE_mz
-        rows[209 * size + j] = bary_Gamma_2_dE_Ixx
-        rows[210 * size + j] = bary_Gamma_2_dE_Ixy
-        rows[211 * size + j] = bary_Gamma_2_dE_Ixz
-        rows[212 * size + j] = bary_Gamma_2_dE_Iyy
-        rows[213 * size + j] = bary_Gamma_2_dE_Iyz
-        rows[214 * size + j] = bary_Gamma_2_dE_Izz
-        rows[215 * size + j] = bary_Gamma_2_dF_m
-        rows[216 * size + j] = bary_Gamma_2_dF_mx
-        rows[217 * size + j] = bary_Gamma_2_dF_my
-        rows[218 * size + j] = bary_Gamma_2_dF_mz
-        rows[219 * size + j] = Gamma_2_dIsxx
-        rows[220 * size + j] = bary_Gamma_2_dF_Ixy
-        rows[221 * size + j] = bary_Gamma_2_dF_Ixz
-        rows[222 * size + j] = bary_Gamma_2_dF_Iyy
-        rows[223 * size + j] = bary_Gamma_2_dF_Iyz
-        rows[224 * size + j] = bary_Gamma_2_dF_Izz
-        rows[225 * size + j] = 0.0
-        rows[226 * size + j] = 0.0
-        rows[227 * size + j] = s_ddot_C
+        code, result = regressor_barycentric_tail(bool(False), int(rows[228 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[235 * size + j])
+        rows[9 * size + j] = result[0]
+        rows[10 * size + j] = result[1]
+        rows[11 * size + j] = result[2]
+        rows[12 * size + j] = result[3]
+        rows[13 * size + j] = result[4]
+        rows[14 * size + j] = result[5]
+        rows[15 * size + j] = result[6]
+        rows[16 * size + j] = result[7]
+        rows[17 * size + j] = result[8]
+        rows[18 * size + j] = result[9]
+        rows[19 * size + j] = result[10]
+        rows[20 * size + j] = result[11]
+        rows[21 * size + j] = result[12]
+        rows[22 * size + j] = result[13]
+        rows[23 * size + j] = result[14]
+        rows[24 * size + j] = result[15]
+        rows[25 * size + j] = result[16]
+        rows[26 * size + j] = result[17]
+        rows[27 * size + j] = result[18]
+        rows[28 * size + j] = result[19]
+        rows[29 * size + j] = result[20]
+        rows[30 * size + j] = result[21]
+        rows[31 * size + j] = result[22]
+        rows[32 * size + j] = result[23]
+        rows[33 * size + j] = result[24]
+        rows[34 * size + j] = result[25]
+        rows[35 * size + j] = result[26]
+        rows[36 * size + j] = result[27]
+        rows[37 * size + j] = result[28]
+        rows[38 * size + j] = result[29]
+        rows[39 * size + j] = result[30]
+        rows[40 * size + j] = result[31]
+        rows[41 * size + j] = result[32]
+        rows[42 * size + j] = result[33]
+        rows[43 * size + j] = result[34]
+        rows[44 * size + j] = result[35]
+        rows[45 * size + j] = result[36]
+        rows[46 * size + j] = result[37]
+        rows[47 * size + j] = result[38]
+        rows[48 * size + j] = result[39]
+        rows[49 * size + j] = result[40]
+        rows[50 * size + j] = result[41]
+        rows[51 * size + j] = result[42]
+        rows[52 * size + j] = result[43]
+        rows[53 * size + j] = result[44]
+        rows[54 * size + j] = result[45]
+        rows[55 * size + j] = result[46]
+        rows[56 * size + j] = result[47]
+        rows[57 * size + j] = result[48]
+        rows[58 * size + j] = result[49]
+        rows[59 * size + j] = result[50]
+        rows[60 * size + j] = result[51]
+        rows[61 * size + j] = result[52]
+        rows[62 * size + j] = result[53]
+        rows[63 * size + j] = result[54]
+        rows[64 * size + j] = result[55]
+        rows[65 * size + j] = result[56]
+        rows[66 * size + j] = result[57]
+        rows[67 * size + j] = result[58]
+        rows[68 * size + j] = result[59]
+        rows[69 * size + j] = result[60]
+        rows[70 * size + j] = result[61]
+        rows[71 * size + j] = result[62]
+        rows[72 * size + j] = result[63]
+        rows[73 * size + j] = result[64]
+        rows[74 * size + j] = result[65]
+        rows[75 * size + j] = result[66]
+        rows[76 * size + j] = result[67]
+        rows[77 * size + j] = result[68]
+        rows[78 * size + j] = result[69]
+        rows[79 * size + j] = result[70]
+        rows[80 * size + j] = result[71]
+        rows[81 * size + j] = result[72]
+        rows[82 * size + j] = result[73]
+        rows[83 * size + j] = result[74]
+        rows[84 * size + j] = result[75]
+        rows[85 * size + j] = result[76]
+        rows[86 * size + j] = result[77]
+        rows[87 * size + j] = result[78]
+        rows[88 * size + j] = result[79]
+        rows[89 * size + j] = result[80]
+        rows[90 * size + j] = result[81]
+        rows[91 * size + j] = result[82]
+        rows[92 * size + j] = result[83]
+        rows[93 * size + j] = result[84]
+        rows[94 * size + j] = result[85]
+        rows[95 * size + j] = result[86]
+        rows[96 * size + j] = result[87]
+        rows[97 * size + j] = result[88]
+        rows[98 * size + j] = result[89]
+        rows[99 * size + j] = result[90]
+        rows[100 * size + j] = result[91]
+        rows[101 * size + j] = result[92]
+        rows[102 * size + j] = result[93]
+        rows[103 * size + j] = result[94]
+        rows[104 * size + j] = result[95]
+        rows[105 * size + j] = result[96]
+        rows[106 * size + j] = result[97]
+        rows[107 * size + j] = result[98]
+        rows[108 * size + j] = result[99]
+        rows[109 * size + j] = result[100]
+        rows[110 * size + j] = result[101]
+        rows[111 * size + j] = result[102]
+        rows[112 * size + j] = result[103]
+        rows[113 * size + j] = result[104]
+        rows[114 * size + j] = result[105]
+        rows[115 * size + j] = result[106]
+        rows[116 * size + j] = result[107]
+        rows[117 * size + j] = result[108]
+        rows[118 * size + j] = result[109]
+        rows[119 * size + j] = result[110]
+        rows[120 * size + j] = result[111]
+        rows[121 * size + j] = result[112]
+        rows[122 * size + j] = result[113]
+        rows[123 * size + j] = result[114]
+        rows[124 * size + j] = result[115]
+        rows[125 * size + j] = result[116]
+        rows[126 * size + j] = result[117]
+        rows[127 * size + j] = result[118]
+        rows[128 * size + j] = result[119]
+        rows[129 * size + j] = result[120]
+        rows[130 * size + j] = result[121]
+        rows[131 * size + j] = result[122]
+        rows[132 * size + j] = result[123]
+        rows[133 * size + j] = result[124]
+        rows[134 * size + j] = result[125]
+        rows[135 * size + j] = result[126]
+        rows[136 * size + j] = result[127]
+        rows[137 * size + j] = result[128]
+        rows[138 * size + j] = result[129]
+        rows[139 * size + j] = result[130]
+        rows[140 * size + j] = result[131]
+        rows[141 * size + j] = result[132]
+        rows[142 * size + j] = result[133]
+        rows[143 * size + j] = result[134]
+        rows[144 * size + j] = result[135]
+        rows[145 * size + j] = result[136]
+        rows[146 * size + j] = result[137]
+        rows[147 * size + j] = result[138]
+        rows[148 * size + j] = result[139]
+        rows[149 * size + j] = result[140]
+        rows[150 * size + j] = result[141]
+        rows[151 * size + j] = result[142]
+        rows[152 * size + j] = result[143]
+        rows[153 * size + j] = result[144]
+        rows[154 * size + j] = result[145]
+        rows[155 * size + j] = result[146]
+        rows[156 * size + j] = result[147]
+        rows[157 * size + j] = result[148]
+        rows[158 * size + j] = result[149]
+        rows[159 * size + j] = result[150]
+        rows[160 * size + j] = result[151]
+        rows[161 * size + j] = result[152]
+        rows[162 * size + j] = result[153]
+        rows[163 * size + j] = result[154]
+        rows[164 * size + j] = result[155]
+        rows[165 * size + j] = result[156]
+        rows[166 * size + j] = result[157]
+        rows[167 * size + j] = result[158]
+        rows[168 * size + j] = result[159]
+        rows[169 * size + j] = result[160]
+        rows[170 * size + j] = result[161]
+        rows[171 * size + j] = result[162]
+        rows[172 * size + j] = result[163]
+        rows[173 * size + j] = result[164]
+        rows[174 * size + j] = result[165]
+        rows[175 * size + j] = result[166]
+        rows[176 * size + j] = result[167]
+        rows[177 * size + j] = result[168]
+        rows[178 * size + j] = result[169]
+        rows[179 * size + j] = result[170]
+        rows[180 * size + j] = result[171]
+        rows[181 * size + j] = result[172]
+        rows[182 * size + j] = result[173]
+        rows[183 * size + j] = result[174]
+        rows[184 * size + j] = result[175]
+        rows[185 * size + j] = result[176]
+        rows[186 * size + j] = result[177]
+        rows[187 * size + j] = result[178]
+        rows[188 * size + j] = result[179]
+        rows[189 * size + j] = result[180]
+        rows[190 * size + j] = result[181]
+        rows[191 * size + j] = result[182]
+        rows[192 * size + j] = result[183]
+        rows[193 * size + j] = result[184]
+        rows[194 * size + j] = result[185]
+        rows[195 * size + j] = result[186]
+        rows[196 * size + j] = result[187]
+        rows[197 * size + j] = result[188]
+        rows[198 * size + j] = result[189]
+        rows[199 * size + j] = result[190]
+        rows[200 * size + j] = result[191]
+        rows[201 * size + j] = result[192]
+        rows[202 * size + j] = result[193]
+        rows[203 * size + j] = result[194]
+        rows[204 * size + j] = result[195]
+        rows[205 * size + j] = result[196]
+        rows[206 * size + j] = result[197]
+        rows[207 * size + j] = result[198]
+        rows[208 * size + j] = result[199]
+        rows[209 * size + j] = result[200]
+        rows[210 * size + j] = result[201]
+        rows[211 * size + j] = result[202]
+        rows[212 * size + j] = result[203]
+        rows[213 * size + j] = result[204]
+        rows[214 * size + j] = result[205]
+        rows[215 * size + j] = result[206]
+        rows[216 * size + j] = result[207]
+        rows[217 * size + j] = result[208]
+        rows[218 * size + j] = result[209]
+        rows[219 * size + j] = result[210]
+        rows[220 * size + j] = result[211]
+        rows[221 * size + j] = result[212]
+        rows[222 * size + j] = result[213]
+        rows[223 * size + j] = result[214]
+        rows[224 * size + j] = result[215]
+        rows[225 * size + j] = result[216]
+        rows[226 * size + j] = result[217]
+        rows[227 * size + j] = result[218]
         rows[228 * size + j] = code
     for r in range(9, 228):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -6865,44 +5388,22 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
         regressor_barycentric_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def mass_matrix(x, theta, mass):
-    """Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("mass_matrix: x must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("mass_matrix: theta must have shape (22,)")
-    if mass.shape != (3, 3):
-        raise ValueError("mass_matrix: mass must have shape (3, 3)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -6942,8 +5443,31 @@ def mass_matrix(x, theta, mass):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+MASS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 9
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``mass_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -6963,8 +5487,11 @@ def mass_matrix(x, theta, mass):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -6975,38 +5502,59 @@ def mass_matrix(x, theta, mass):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -7014,47 +5562,71 @@ def mass_matrix(x, theta, mass):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -7140,8 +5712,11 @@ def mass_matrix(x, theta, mass):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 23
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 23)
+    if early and code != 0:
+        return code, MASS_MATRIX_TAIL_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t55 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
     t56 = K0_AB*dq2_dY
@@ -7259,15 +5834,72 @@ def mass_matrix(x, theta, mass):
     F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- outputs --
-    mass[0, 0] = F_total_X_dddX
-    mass[0, 1] = F_total_X_dddY
-    mass[0, 2] = F_total_X_dddZ
-    mass[1, 0] = F_total_X_dddY
-    mass[1, 1] = F_total_Y_dddY
-    mass[1, 2] = F_total_Y_dddZ
-    mass[2, 0] = F_total_X_dddZ
-    mass[2, 1] = F_total_Y_dddZ
-    mass[2, 2] = F_total_Z_dddZ
+    return code, (
+        F_total_X_dddX,
+        F_total_X_dddY,
+        F_total_X_dddZ,
+        F_total_X_dddY,
+        F_total_Y_dddY,
+        F_total_Y_dddZ,
+        F_total_X_dddZ,
+        F_total_Y_dddZ,
+        F_total_Z_dddZ,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix(x, theta, mass):
+    """Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("mass_matrix: x must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("mass_matrix: theta must have shape (22,)")
+    if mass.shape != (3, 3):
+        raise ValueError("mass_matrix: mass must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = mass_matrix_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    mass[0, 0] = result[0]
+    mass[0, 1] = result[1]
+    mass[0, 2] = result[2]
+    mass[1, 0] = result[3]
+    mass[1, 1] = result[4]
+    mass[1, 2] = result[5]
+    mass[2, 0] = result[6]
+    mass[2, 1] = result[7]
+    mass[2, 2] = result[8]
     return 0
 
 
@@ -7324,405 +5956,26 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[13 * size + j] = ry_k0
-        rows[14 * size + j] = ry_ks
-        rows[15 * size + j] = ry_n0
-        rows[16 * size + j] = ry_nc
-        rows[17 * size + j] = ry_ns
-        rows[18 * size + j] = t2
-        rows[19 * size + j] = ry_root
+        code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[13 * size + j] = live[0]
+        rows[14 * size + j] = live[1]
+        rows[15 * size + j] = live[2]
+        rows[16 * size + j] = live[3]
+        rows[17 * size + j] = live[4]
+        rows[18 * size + j] = live[5]
+        rows[19 * size + j] = live[6]
         rows[12 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        ry_k0 = rows[13 * size + j]
-        ry_ks = rows[14 * size + j]
-        ry_n0 = rows[15 * size + j]
-        ry_nc = rows[16 * size + j]
-        ry_ns = rows[17 * size + j]
-        t2 = rows[18 * size + j]
-        ry_root = rows[19 * size + j]
-        code = int(rows[12 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t50 = 0.390625*mt
-        t51 = 0.390625*ml
-        t52 = Ilxx - Ilzz + t51
-        K1_AB = Itxx - Itzz + t50 + t52
-        t53 = Ilyy + t51
-        K2_AB = Ityy + t50 + t53
-        K3_AB = Ilzz + Itzz
-        K1_E = t52
-        K2_E = t53
-        t54 = 0.297025*ms
-        K1_F = Isxx - Iszz + t54
-        K2_F = Isyy + t54
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 23)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t55 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
-        t56 = K0_AB*dq2_dY
-        t57 = 0.625*K0_AB
-        t58 = cphi_A*t57
-        H_AB_s_dddY = phi_ddot_A_dddY*t58 + t56
-        t59 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t59
-        t60 = K0_AB*dq3_dY
-        t61 = cphi_C*t57
-        H_CD_s_dddY = phi_ddot_C_dddY*t61 + t60
-        t62 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t62
-        t63 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t63
-        t64 = ml*s_ddot_E_dddY
-        t65 = 0.625*cphi_E
-        t66 = ml*t65
-        H_E_s_dddY = phi_ddot_E_dddY*t66 + t64
-        t67 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t67
-        t68 = dq1_dY*ms
-        t69 = 0.545*cphi_F
-        t70 = ms*t69
-        H_F_s_dddY = phi_ddot_F_dddY*t70 + t68
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t71 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t56*t71
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t55
-        t72 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t72*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t73 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t60*t73
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t59
-        t74 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t74*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t64*t65
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t63
-        t75 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t75*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t68*t69
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t67
-        t76 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t76*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t77 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t77 + inv_leg_jac_A_1_2
-        t78 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t58 + t78
-        t79 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t79 + inv_leg_jac_C_1_2
-        t80 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t61 + t80
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t62
-        t81 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t81 + inv_leg_jac_E_1_2
-        t82 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t66 + t82
-        t83 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t83 + inv_leg_jac_F_1_2
-        t84 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t70 + t84
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t71*t78
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t77 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t72*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t73*t80
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t79 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t74*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t65*t82
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t81 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t75*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t69*t84
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t83 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t76*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        rows[3 * size + j] = F_total_X_dddX
-        rows[4 * size + j] = F_total_X_dddY
-        rows[5 * size + j] = F_total_X_dddZ
-        rows[6 * size + j] = F_total_X_dddY
-        rows[7 * size + j] = F_total_Y_dddY
-        rows[8 * size + j] = F_total_Y_dddZ
-        rows[9 * size + j] = F_total_X_dddZ
-        rows[10 * size + j] = F_total_Y_dddZ
-        rows[11 * size + j] = F_total_Z_dddZ
+        code, result = mass_matrix_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j])
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
+        rows[6 * size + j] = result[3]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[6]
+        rows[10 * size + j] = result[7]
+        rows[11 * size + j] = result[8]
         rows[12 * size + j] = code
     for r in range(3, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -7773,49 +6026,22 @@ def mass_matrix_serial(x, theta, mass, status):
         mass_matrix_block(x, theta, mass, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def coriolis_matrix(x, xd, theta, coriolis):
-    """Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    coriolis: (3, 3) C; C·xd in N, N·m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("coriolis_matrix: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("coriolis_matrix: theta must have shape (22,)")
-    if coriolis.shape != (3, 3):
-        raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -7855,8 +6081,31 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 9
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -7876,8 +6125,11 @@ def coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -7888,38 +6140,59 @@ def coriolis_matrix(x, xd, theta, coriolis):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -7927,47 +6200,71 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -8448,15 +6745,77 @@ def coriolis_matrix(x, xd, theta, coriolis):
     C_2_2 = 0.5*F_total_Z_coast_dvZ
 
     # -- outputs --
-    coriolis[0, 0] = C_0_0
-    coriolis[0, 1] = C_0_1
-    coriolis[0, 2] = C_0_2
-    coriolis[1, 0] = C_1_0
-    coriolis[1, 1] = C_1_1
-    coriolis[1, 2] = C_1_2
-    coriolis[2, 0] = C_2_0
-    coriolis[2, 1] = C_2_1
-    coriolis[2, 2] = C_2_2
+    return code, (
+        C_0_0,
+        C_0_1,
+        C_0_2,
+        C_1_0,
+        C_1_1,
+        C_1_2,
+        C_2_0,
+        C_2_1,
+        C_2_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix(x, xd, theta, coriolis):
+    """Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    coriolis: (3, 3) C; C·xd in N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("coriolis_matrix: theta must have shape (22,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = coriolis_matrix_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    coriolis[0, 0] = result[0]
+    coriolis[0, 1] = result[1]
+    coriolis[0, 2] = result[2]
+    coriolis[1, 0] = result[3]
+    coriolis[1, 1] = result[4]
+    coriolis[1, 2] = result[5]
+    coriolis[2, 0] = result[6]
+    coriolis[2, 1] = result[7]
+    coriolis[2, 2] = result[8]
     return 0
 
 
@@ -8516,684 +6875,26 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[16 * size + j] = ry_k0
-        rows[17 * size + j] = ry_ks
-        rows[18 * size + j] = ry_n0
-        rows[19 * size + j] = ry_nc
-        rows[20 * size + j] = ry_ns
-        rows[21 * size + j] = t2
-        rows[22 * size + j] = ry_root
+        code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[16 * size + j] = live[0]
+        rows[17 * size + j] = live[1]
+        rows[18 * size + j] = live[2]
+        rows[19 * size + j] = live[3]
+        rows[20 * size + j] = live[4]
+        rows[21 * size + j] = live[5]
+        rows[22 * size + j] = live[6]
         rows[15 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        ry_k0 = rows[16 * size + j]
-        ry_ks = rows[17 * size + j]
-        ry_n0 = rows[18 * size + j]
-        ry_nc = rows[19 * size + j]
-        ry_ns = rows[20 * size + j]
-        t2 = rows[21 * size + j]
-        ry_root = rows[22 * size + j]
-        code = int(rows[15 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t52 = 0.390625*mt
-        t53 = 0.390625*ml
-        t54 = Ilxx - Ilzz + t53
-        K1_AB = Itxx - Itzz + t52 + t54
-        t55 = Ilyy + t53
-        K2_AB = Ityy + t52 + t55
-        K3_AB = Ilzz + Itzz
-        K1_E = t54
-        K2_E = t55
-        t56 = 0.297025*ms
-        K1_F = Isxx - Iszz + t56
-        K2_F = Isyy + t56
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- jacobians --
-        total_dp_A_0_1 = rY_dY*r_A_z
-        total_dp_A_0_2 = rY_dZ*r_A_z
-        total_dp_C_0_1 = rY_dY*r_C_z
-        total_dp_C_0_2 = rY_dZ*r_C_z
-        total_dp_E_0_1 = rY_dY*r_E_z
-        total_dp_E_0_2 = rY_dZ*r_E_z
-        # -- standard_form --
-        q3_dot_dvX = inv_ry_rate_det*ry_rate_det
-        t57 = 2.0*X_dot - 2.0*q3_dot
-        t58 = t57 + 2.0*w_x_r_E_x
-        t59 = t57 + 2.0*w_x_r_C_x
-        t60 = inv_ry_rate_det*(-d_C_x*t58 + d_E_x*t59)
-        rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t58 - d_E_x*t59) + q3_dot_dvX*t60
-        t61 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t61
-        t62 = rY_ddot_coast_dvX*r_A_x
-        phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t62
-        t63 = K0_AB*s_ddot_A_coast_dvX
-        t64 = 0.625*K0_AB
-        t65 = cphi_A*t64
-        H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t65 + t63
-        t66 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t66
-        t67 = rY_ddot_coast_dvX*r_C_x
-        phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t67
-        t68 = K0_AB*s_ddot_C_coast_dvX
-        t69 = cphi_C*t64
-        H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t69 + t68
-        t70 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t70
-        t71 = rY_ddot_coast_dvX*r_E_x
-        phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t71
-        t72 = ml*s_ddot_E_coast_dvX
-        t73 = 0.625*cphi_E
-        t74 = ml*t73
-        H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t74 + t72
-        t75 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t75
-        t76 = rY_ddot_coast_dvX*r_F_x
-        phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t76
-        t77 = ms*s_ddot_F_coast_dvX
-        t78 = 0.545*cphi_F
-        t79 = ms*t78
-        H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t79 + t77
-        f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
-        total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
-        actuator_inertia_1_coast_dvX = ma1*s_ddot_F_coast_dvX
-        actuator_inertia_2_coast_dvX = ma2*s_ddot_A_coast_dvX
-        actuator_inertia_3_coast_dvX = ma3*s_ddot_C_coast_dvX
-        F_total_X_coast_dvX = actuator_inertia_1_coast_dvX + actuator_inertia_2_coast_dvX + actuator_inertia_3_coast_dvX + total_force_x_coast_dvX
-        t80 = 0.625*cphi_A
-        H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t63*t80
-        theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t62
-        t81 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_coast_dvX = t81*theta_ddot_A_coast_dvX
-        f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
-        t82 = 0.625*cphi_C
-        H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t68*t82
-        theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t67
-        t83 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_coast_dvX = t83*theta_ddot_C_coast_dvX
-        f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
-        H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t72*t73
-        theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t71
-        t84 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_coast_dvX = t84*theta_ddot_E_coast_dvX
-        f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
-        H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t77*t78
-        theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t76
-        t85 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_coast_dvX = t85*theta_ddot_F_coast_dvX
-        f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
-        total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
-        f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_2 + H_CD_s_coast_dvX*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_2 + H_E_s_coast_dvX*inv_leg_jac_E_0_2 + H_E_theta_coast_dvX*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_2 + H_F_s_coast_dvX*inv_leg_jac_F_0_2 + H_F_theta_coast_dvX*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvX = Ipyy*rY_ddot_coast_dvX
-        total_moment_y_coast_dvX = H_AB_s_coast_dvX*r_A_z + H_CD_s_coast_dvX*r_C_z + H_E_s_coast_dvX*r_E_z + H_F_s_coast_dvX*r_F_z - f_leg_AB_z_coast_dvX*r_A_x - f_leg_CD_z_coast_dvX*r_C_x - f_leg_E_z_coast_dvX*r_E_x - f_leg_F_z_coast_dvX*r_F_x + momentum_rate_body_y_coast_dvX
-        F_Y_coast_dvX = rY_dY*total_moment_y_coast_dvX + total_force_y_coast_dvX
-        F_total_Y_coast_dvX = F_Y_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dY + actuator_inertia_2_coast_dvX*dq2_dY + actuator_inertia_3_coast_dvX*dq3_dY
-        f_platform_z_coast_dvX = -MS_x*rY_ddot_coast_dvX
-        total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
-        F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
-        F_total_Z_coast_dvX = F_Z_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dZ + actuator_inertia_2_coast_dvX*dq2_dZ + actuator_inertia_3_coast_dvX*dq3_dZ
-        w_x_r_A_z_dvY = -rY_dY*r_A_x
-        phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-        t86 = phi_dot_A*u_A_x
-        t87 = 2.5*t86
-        velocity_product_A_x_dvY = -phi_dot_A_dvY*t87
-        theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-        t88 = 2.5*u_A_y
-        t89 = phi_dot_A*t88
-        t90 = 2.5*u_A_z
-        t91 = t90*theta_dot_A
-        t92 = inv_cphi_A*u_A_x
-        t93 = -t89 + t91*t92
-        t94 = t88*theta_dot_A
-        t95 = phi_dot_A*t90
-        t96 = t92*t95 - t94
-        velocity_product_A_y_dvY = phi_dot_A_dvY*t93 + t96*theta_dot_A_dvY
-        t97 = -t92*t94 - t95
-        t98 = -t89*t92 - t91
-        velocity_product_A_z_dvY = phi_dot_A_dvY*t97 + t98*theta_dot_A_dvY
-        q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
-        w_x_r_C_z_dvY = -rY_dY*r_C_x
-        w_x_r_E_z_dvY = -rY_dY*r_E_x
-        t99 = d_C_x*inv_ry_rate_det
-        t100 = 2.0*p_E_z_dot*t99
-        t101 = d_E_x*inv_ry_rate_det
-        t102 = 2.0*p_C_z_dot*t101
-        t103 = d_C_x*t101
-        t104 = 2.0*Y_dot
-        t105 = t101*(d_C_z*rY_dot - t59)
-        t106 = t99*(d_E_z*rY_dot - t58)
-        t107 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
-        rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t104 - d_E_x*t104) + q3_dot_dvY*t60 + rY_dY*t107 - rY_dot*t103*w_x_r_C_z_dvY + rY_dot*t103*w_x_r_E_z_dvY + t100*w_x_r_E_z_dvY - t102*w_x_r_C_z_dvY + t105*total_dp_C_0_1 - t106*total_dp_E_0_1
-        t108 = rY_dot*total_dp_A_0_1
-        t109 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-        s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t108 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t109 + rY_ddot_coast_dvY*t61 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-        t110 = rY_dY*w_x_r_A_x
-        t111 = rY_ddot_coast_dvY*r_A_x
-        phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t108 - inv_leg_jac_A_1_2*t110 - inv_leg_jac_A_1_2*t111 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-        t112 = K0_AB*s_ddot_A_coast_dvY
-        t113 = 1.25*K0_AB
-        t114 = t113*t86
-        H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t65 - phi_dot_A_dvY*t114 + t112
-        phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-        t115 = phi_dot_C*u_C_x
-        t116 = 2.5*t115
-        velocity_product_C_x_dvY = -phi_dot_C_dvY*t116
-        theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-        t117 = 2.5*u_C_y
-        t118 = phi_dot_C*t117
-        t119 = 2.5*u_C_z
-        t120 = t119*theta_dot_C
-        t121 = inv_cphi_C*u_C_x
-        t122 = -t118 + t120*t121
-        t123 = t117*theta_dot_C
-        t124 = phi_dot_C*t119
-        t125 = t121*t124 - t123
-        velocity_product_C_y_dvY = phi_dot_C_dvY*t122 + t125*theta_dot_C_dvY
-        t126 = -t121*t123 - t124
-        t127 = -t118*t121 - t120
-        velocity_product_C_z_dvY = phi_dot_C_dvY*t126 + t127*theta_dot_C_dvY
-        t128 = rY_dot*total_dp_C_0_1
-        t129 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-        s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t128 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t129 + rY_ddot_coast_dvY*t66 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-        t130 = rY_dY*w_x_r_C_x
-        t131 = rY_ddot_coast_dvY*r_C_x
-        phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t128 - inv_leg_jac_C_1_2*t130 - inv_leg_jac_C_1_2*t131 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-        t132 = K0_AB*s_ddot_C_coast_dvY
-        t133 = t113*t115
-        H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t69 - phi_dot_C_dvY*t133 + t132
-        phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-        t134 = phi_dot_E*u_E_x
-        t135 = 2.5*t134
-        velocity_product_E_x_dvY = -phi_dot_E_dvY*t135
-        theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-        t136 = 2.5*u_E_y
-        t137 = phi_dot_E*t136
-        t138 = 2.5*u_E_z
-        t139 = t138*theta_dot_E
-        t140 = inv_cphi_E*u_E_x
-        t141 = -t137 + t139*t140
-        t142 = t136*theta_dot_E
-        t143 = phi_dot_E*t138
-        t144 = t140*t143 - t142
-        velocity_product_E_y_dvY = phi_dot_E_dvY*t141 + t144*theta_dot_E_dvY
-        t145 = -t140*t142 - t143
-        t146 = -t137*t140 - t139
-        velocity_product_E_z_dvY = phi_dot_E_dvY*t145 + t146*theta_dot_E_dvY
-        t147 = rY_dot*total_dp_E_0_1
-        t148 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-        s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t147 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t148 + rY_ddot_coast_dvY*t70 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-        t149 = rY_dY*w_x_r_E_x
-        t150 = rY_ddot_coast_dvY*r_E_x
-        phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t147 - inv_leg_jac_E_1_2*t149 - inv_leg_jac_E_1_2*t150 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-        t151 = ml*s_ddot_E_coast_dvY
-        t152 = 1.25*ml*t134
-        H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t74 - phi_dot_E_dvY*t152 + t151
-        w_x_r_F_z_dvY = -rY_dY*r_F_x
-        phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
-        w_x_r_F_x_dvY = rY_dY*r_F_z
-        t153 = phi_dot_F*u_F_x
-        t154 = 2.18*t153
-        velocity_product_F_x_dvY = -phi_dot_F_dvY*t154
-        theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-        t155 = 2.18*u_F_y
-        t156 = phi_dot_F*t155
-        t157 = 2.18*u_F_z
-        t158 = t157*theta_dot_F
-        t159 = inv_cphi_F*u_F_x
-        t160 = -t156 + t158*t159
-        t161 = t155*theta_dot_F
-        t162 = phi_dot_F*t157
-        t163 = t159*t162 - t161
-        velocity_product_F_y_dvY = phi_dot_F_dvY*t160 + t163*theta_dot_F_dvY
-        t164 = -t159*t161 - t162
-        t165 = -t156*t159 - t158
-        velocity_product_F_z_dvY = phi_dot_F_dvY*t164 + t165*theta_dot_F_dvY
-        t166 = rY_dot*w_x_r_F_x_dvY
-        t167 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-        s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t166 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t167 + rY_ddot_coast_dvY*t75 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-        t168 = rY_dY*w_x_r_F_x
-        t169 = rY_ddot_coast_dvY*r_F_x
-        phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t166 - inv_leg_jac_F_1_2*t168 - inv_leg_jac_F_1_2*t169 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-        t170 = ms*s_ddot_F_coast_dvY
-        t171 = 1.09*ms*t153
-        H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t79 - phi_dot_F_dvY*t171 + t170
-        t172 = 2.0*rY_dot
-        t173 = rY_dY*t172
-        f_platform_x_coast_dvY = -MS_x*t173 + MS_z*rY_ddot_coast_dvY
-        total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
-        actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
-        actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
-        actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
-        F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
-        t174 = 2.0*K1_AB
-        t175 = cphi_A*t174
-        t176 = t175*theta_dot_A_dvY
-        t177 = theta_dot_A*u_A_x
-        H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t112*t80 + t176*t177
-        theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t108 - inv_leg_jac_A_2_2*t110 - inv_leg_jac_A_2_2*t111 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-        t178 = t175*t177
-        H_AB_theta_coast_dvY = -phi_dot_A_dvY*t178 - t176*t86 + t81*theta_ddot_A_coast_dvY
-        f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-        t179 = cphi_C*t174
-        t180 = t179*theta_dot_C_dvY
-        t181 = theta_dot_C*u_C_x
-        H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t132*t82 + t180*t181
-        theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t128 - inv_leg_jac_C_2_2*t130 - inv_leg_jac_C_2_2*t131 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-        t182 = t179*t181
-        H_CD_theta_coast_dvY = -phi_dot_C_dvY*t182 - t115*t180 + t83*theta_ddot_C_coast_dvY
-        f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-        t183 = 2.0*K1_E*cphi_E
-        t184 = t183*theta_dot_E_dvY
-        t185 = theta_dot_E*u_E_x
-        H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t151*t73 + t184*t185
-        theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t147 - inv_leg_jac_E_2_2*t149 - inv_leg_jac_E_2_2*t150 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-        t186 = t183*t185
-        H_E_theta_coast_dvY = -phi_dot_E_dvY*t186 - t134*t184 + t84*theta_ddot_E_coast_dvY
-        f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-        t187 = 2.0*K1_F*cphi_F
-        t188 = t187*theta_dot_F_dvY
-        t189 = theta_dot_F*u_F_x
-        H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t170*t78 + t188*t189
-        theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t166 - inv_leg_jac_F_2_2*t168 - inv_leg_jac_F_2_2*t169 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-        t190 = t187*t189
-        H_F_theta_coast_dvY = -phi_dot_F_dvY*t190 - t153*t188 + t85*theta_ddot_F_coast_dvY
-        f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
-        total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
-        f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
-        total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
-        F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
-        F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
-        f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t173
-        total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
-        F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
-        F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
-        w_x_r_A_z_dvZ = -rY_dZ*r_A_x
-        p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
-        phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-        velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t87
-        theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-        velocity_product_A_y_dvZ = phi_dot_A_dvZ*t93 + t96*theta_dot_A_dvZ
-        velocity_product_A_z_dvZ = phi_dot_A_dvZ*t97 + t98*theta_dot_A_dvZ
-        q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
-        w_x_r_C_z_dvZ = -rY_dZ*r_C_x
-        p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
-        w_x_r_E_z_dvZ = -rY_dZ*r_E_x
-        p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-        rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t102 + p_E_z_dot_dvZ*t100 + q3_dot_dvZ*t60 + rY_dZ*t107 - rY_dot*t103*w_x_r_C_z_dvZ + rY_dot*t103*w_x_r_E_z_dvZ + t105*total_dp_C_0_2 - t106*total_dp_E_0_2
-        t191 = rY_dot*total_dp_A_0_2
-        s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t191 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t109 + rY_ddot_coast_dvZ*t61 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-        t192 = rY_dZ*w_x_r_A_x
-        t193 = rY_ddot_coast_dvZ*r_A_x
-        phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t191 - inv_leg_jac_A_1_2*t192 - inv_leg_jac_A_1_2*t193 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-        t194 = K0_AB*s_ddot_A_coast_dvZ
-        H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t65 - phi_dot_A_dvZ*t114 + t194
-        phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-        velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t116
-        theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-        velocity_product_C_y_dvZ = phi_dot_C_dvZ*t122 + t125*theta_dot_C_dvZ
-        velocity_product_C_z_dvZ = phi_dot_C_dvZ*t126 + t127*theta_dot_C_dvZ
-        t195 = rY_dot*total_dp_C_0_2
-        s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t195 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t129 + rY_ddot_coast_dvZ*t66 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-        t196 = rY_dZ*w_x_r_C_x
-        t197 = rY_ddot_coast_dvZ*r_C_x
-        phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t195 - inv_leg_jac_C_1_2*t196 - inv_leg_jac_C_1_2*t197 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-        t198 = K0_AB*s_ddot_C_coast_dvZ
-        H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t69 - phi_dot_C_dvZ*t133 + t198
-        phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-        velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t135
-        theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-        velocity_product_E_y_dvZ = phi_dot_E_dvZ*t141 + t144*theta_dot_E_dvZ
-        velocity_product_E_z_dvZ = phi_dot_E_dvZ*t145 + t146*theta_dot_E_dvZ
-        t199 = rY_dot*total_dp_E_0_2
-        s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t199 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t148 + rY_ddot_coast_dvZ*t70 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-        t200 = rY_dZ*w_x_r_E_x
-        t201 = rY_ddot_coast_dvZ*r_E_x
-        phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t199 - inv_leg_jac_E_1_2*t200 - inv_leg_jac_E_1_2*t201 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-        t202 = ml*s_ddot_E_coast_dvZ
-        H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t74 - phi_dot_E_dvZ*t152 + t202
-        w_x_r_F_z_dvZ = -rY_dZ*r_F_x
-        p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
-        phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
-        w_x_r_F_x_dvZ = rY_dZ*r_F_z
-        velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t154
-        theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-        velocity_product_F_y_dvZ = phi_dot_F_dvZ*t160 + t163*theta_dot_F_dvZ
-        velocity_product_F_z_dvZ = phi_dot_F_dvZ*t164 + t165*theta_dot_F_dvZ
-        t203 = rY_dot*w_x_r_F_x_dvZ
-        s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t203 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t167 + rY_ddot_coast_dvZ*t75 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-        t204 = rY_dZ*w_x_r_F_x
-        t205 = rY_ddot_coast_dvZ*r_F_x
-        phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t203 - inv_leg_jac_F_1_2*t204 - inv_leg_jac_F_1_2*t205 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-        t206 = ms*s_ddot_F_coast_dvZ
-        H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t79 - phi_dot_F_dvZ*t171 + t206
-        t207 = rY_dZ*t172
-        f_platform_x_coast_dvZ = -MS_x*t207 + MS_z*rY_ddot_coast_dvZ
-        total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
-        actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
-        actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
-        actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
-        F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
-        H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t178*theta_dot_A_dvZ + t194*t80
-        theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t191 - inv_leg_jac_A_2_2*t192 - inv_leg_jac_A_2_2*t193 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-        H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t178 - t175*t86*theta_dot_A_dvZ + t81*theta_ddot_A_coast_dvZ
-        f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-        H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t182*theta_dot_C_dvZ + t198*t82
-        theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t195 - inv_leg_jac_C_2_2*t196 - inv_leg_jac_C_2_2*t197 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-        H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t182 - t115*t179*theta_dot_C_dvZ + t83*theta_ddot_C_coast_dvZ
-        f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-        H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t186*theta_dot_E_dvZ + t202*t73
-        theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t199 - inv_leg_jac_E_2_2*t200 - inv_leg_jac_E_2_2*t201 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-        H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t186 - t134*t183*theta_dot_E_dvZ + t84*theta_ddot_E_coast_dvZ
-        f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-        H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t190*theta_dot_F_dvZ + t206*t78
-        theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t203 - inv_leg_jac_F_2_2*t204 - inv_leg_jac_F_2_2*t205 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-        H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t190 - t153*t187*theta_dot_F_dvZ + t85*theta_ddot_F_coast_dvZ
-        f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
-        total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
-        f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
-        total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
-        F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
-        F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
-        f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t207
-        total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
-        F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-        F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
-        C_0_0 = 0.5*F_total_X_coast_dvX
-        C_0_1 = 0.5*F_total_X_coast_dvY
-        C_0_2 = 0.5*F_total_X_coast_dvZ
-        C_1_0 = 0.5*F_total_Y_coast_dvX
-        C_1_1 = 0.5*F_total_Y_coast_dvY
-        C_1_2 = 0.5*F_total_Y_coast_dvZ
-        C_2_0 = 0.5*F_total_Z_coast_dvX
-        C_2_1 = 0.5*F_total_Z_coast_dvY
-        C_2_2 = 0.5*F_total_Z_coast_dvZ
-        rows[6 * size + j] = C_0_0
-        rows[7 * size + j] = C_0_1
-        rows[8 * size + j] = C_0_2
-        rows[9 * size + j] = C_1_0
-        rows[10 * size + j] = C_1_1
-        rows[11 * size + j] = C_1_2
-        rows[12 * size + j] = C_2_0
-        rows[13 * size + j] = C_2_1
-        rows[14 * size + j] = C_2_2
+        code, result = coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        rows[6 * size + j] = result[0]
+        rows[7 * size + j] = result[1]
+        rows[8 * size + j] = result[2]
+        rows[9 * size + j] = result[3]
+        rows[10 * size + j] = result[4]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[6]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
         rows[15 * size + j] = code
     for r in range(6, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -9248,31 +6949,22 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
         coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def gravity(x, theta, g):
-    """Gravity vector g(x): the generalized force at rest.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    g: (3,) g; N, N·m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("gravity: x must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("gravity: theta must have shape (22,)")
-    if g.shape != (3,):
-        raise ValueError("gravity: g must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    ms = theta[7]
-    ml = theta[11]
-    mt = theta[15]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -9312,8 +7004,31 @@ def gravity(x, theta, g):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+GRAVITY_TAIL_UNWRITTEN = (math.nan,) * 3
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``gravity_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -9333,8 +7048,11 @@ def gravity(x, theta, g):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -9345,38 +7063,59 @@ def gravity(x, theta, g):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -9384,47 +7123,71 @@ def gravity(x, theta, g):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, GRAVITY_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -9504,9 +7267,47 @@ def gravity(x, theta, g):
     F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
 
     # -- outputs --
-    g[0] = 0.0
-    g[1] = F_Y_rest
-    g[2] = F_Z_rest
+    return code, (
+        0.0,
+        F_Y_rest,
+        F_Z_rest,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def gravity(x, theta, g):
+    """Gravity vector g(x): the generalized force at rest.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    g: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("gravity: x must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("gravity: theta must have shape (22,)")
+    if g.shape != (3,):
+        raise ValueError("gravity: g must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    ms = theta[7]
+    ml = theta[11]
+    mt = theta[15]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = gravity_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    g[0] = result[0]
+    g[1] = result[1]
+    g[2] = result[2]
     return 0
 
 
@@ -9550,270 +7351,20 @@ def gravity_block(x, theta, g, status, start, stop):
     ml = theta[11]
     mt = theta[15]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[7 * size + j] = ry_k0
-        rows[8 * size + j] = ry_ks
-        rows[9 * size + j] = ry_n0
-        rows[10 * size + j] = ry_nc
-        rows[11 * size + j] = ry_ns
-        rows[12 * size + j] = t2
-        rows[13 * size + j] = ry_root
+        code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[7 * size + j] = live[0]
+        rows[8 * size + j] = live[1]
+        rows[9 * size + j] = live[2]
+        rows[10 * size + j] = live[3]
+        rows[11 * size + j] = live[4]
+        rows[12 * size + j] = live[5]
+        rows[13 * size + j] = live[6]
         rows[6 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        ry_k0 = rows[7 * size + j]
-        ry_ks = rows[8 * size + j]
-        ry_n0 = rows[9 * size + j]
-        ry_nc = rows[10 * size + j]
-        ry_ns = rows[11 * size + j]
-        t2 = rows[12 * size + j]
-        ry_root = rows[13 * size + j]
-        code = int(rows[6 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = 0.8*inv_cphi_A*inv_u_A_x
-        inv_leg_jac_A_1_1 = -t31*u_A_y
-        inv_leg_jac_A_1_2 = -t31*u_A_z
-        t32 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t32*u_A_z
-        inv_leg_jac_A_2_2 = t32*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t33 = 0.8*inv_cphi_C*inv_u_C_x
-        inv_leg_jac_C_1_1 = -t33*u_C_y
-        inv_leg_jac_C_1_2 = -t33*u_C_z
-        t34 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t34*u_C_z
-        inv_leg_jac_C_2_2 = t34*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t35 = 0.8*inv_cphi_E*inv_u_E_x
-        inv_leg_jac_E_1_1 = -t35*u_E_y
-        inv_leg_jac_E_1_2 = -t35*u_E_z
-        t36 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t36*u_E_z
-        inv_leg_jac_E_2_2 = t36*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t37 = 0.9174311926605505*inv_cphi_F*inv_u_F_x
-        inv_leg_jac_F_1_1 = -t37*u_F_y
-        inv_leg_jac_F_1_2 = -t37*u_F_z
-        t38 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t38*u_F_z
-        inv_leg_jac_F_2_2 = t38*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        # -- link_dynamics --
-        t39 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t39*u_A_x*u_A_z
-        H_AB_theta_rest = t39*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t39*u_C_x*u_C_z
-        H_CD_theta_rest = t39*u_C_y
-        t40 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t40*u_E_x*u_E_z
-        H_E_theta_rest = t40*u_E_y
-        t41 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t41*u_F_x*u_F_z
-        H_F_theta_rest = t41*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        rows[3 * size + j] = 0.0
-        rows[4 * size + j] = F_Y_rest
-        rows[5 * size + j] = F_Z_rest
+        code, result = gravity_tail(bool(False), int(rows[6 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j])
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
         rows[6 * size + j] = code
     for r in range(3, 6):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -9858,56 +7409,22 @@ def gravity_serial(x, theta, g, status):
         gravity_block(x, theta, g, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
-    """M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
-    velocity_force: (3,) c = C·xd; N, N·m [out]
-    gravity: (3,) g; N, N·m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("dynamics_terms: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("dynamics_terms: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("dynamics_terms: theta must have shape (22,)")
-    if mass.shape != (3, 3):
-        raise ValueError("dynamics_terms: mass must have shape (3, 3)")
-    if velocity_force.shape != (3,):
-        raise ValueError("dynamics_terms: velocity_force must have shape (3,)")
-    if gravity.shape != (3,):
-        raise ValueError("dynamics_terms: gravity must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -9947,8 +7464,31 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+DYNAMICS_TERMS_TAIL_UNWRITTEN = (math.nan,) * 15
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``dynamics_terms_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -9968,8 +7508,11 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -9980,38 +7523,59 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -10019,47 +7583,71 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -10197,8 +7785,11 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 23
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 23)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -10435,21 +8026,96 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     velocity_force_Z = -F_Z_rest + F_total_Z_coast
 
     # -- outputs --
-    mass[0, 0] = F_total_X_dddX
-    mass[0, 1] = F_total_X_dddY
-    mass[0, 2] = F_total_X_dddZ
-    mass[1, 0] = F_total_X_dddY
-    mass[1, 1] = F_total_Y_dddY
-    mass[1, 2] = F_total_Y_dddZ
-    mass[2, 0] = F_total_X_dddZ
-    mass[2, 1] = F_total_Y_dddZ
-    mass[2, 2] = F_total_Z_dddZ
-    velocity_force[0] = F_total_X_coast
-    velocity_force[1] = velocity_force_Y
-    velocity_force[2] = velocity_force_Z
-    gravity[0] = 0.0
-    gravity[1] = F_Y_rest
-    gravity[2] = F_Z_rest
+    return code, (
+        F_total_X_dddX,
+        F_total_X_dddY,
+        F_total_X_dddZ,
+        F_total_X_dddY,
+        F_total_Y_dddY,
+        F_total_Y_dddZ,
+        F_total_X_dddZ,
+        F_total_Y_dddZ,
+        F_total_Z_dddZ,
+        F_total_X_coast,
+        velocity_force_Y,
+        velocity_force_Z,
+        0.0,
+        F_Y_rest,
+        F_Z_rest,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
+    """M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
+    velocity_force: (3,) c = C·xd; N, N·m [out]
+    gravity: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("dynamics_terms: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("dynamics_terms: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("dynamics_terms: theta must have shape (22,)")
+    if mass.shape != (3, 3):
+        raise ValueError("dynamics_terms: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("dynamics_terms: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("dynamics_terms: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = dynamics_terms_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    mass[0, 0] = result[0]
+    mass[0, 1] = result[1]
+    mass[0, 2] = result[2]
+    mass[1, 0] = result[3]
+    mass[1, 1] = result[4]
+    mass[1, 2] = result[5]
+    mass[2, 0] = result[6]
+    mass[2, 1] = result[7]
+    mass[2, 2] = result[8]
+    velocity_force[0] = result[9]
+    velocity_force[1] = result[10]
+    velocity_force[2] = result[11]
+    gravity[0] = result[12]
+    gravity[1] = result[13]
+    gravity[2] = result[14]
     return 0
 
 
@@ -10510,575 +8176,32 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[22 * size + j] = ry_k0
-        rows[23 * size + j] = ry_ks
-        rows[24 * size + j] = ry_n0
-        rows[25 * size + j] = ry_nc
-        rows[26 * size + j] = ry_ns
-        rows[27 * size + j] = t2
-        rows[28 * size + j] = ry_root
+        code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[22 * size + j] = live[0]
+        rows[23 * size + j] = live[1]
+        rows[24 * size + j] = live[2]
+        rows[25 * size + j] = live[3]
+        rows[26 * size + j] = live[4]
+        rows[27 * size + j] = live[5]
+        rows[28 * size + j] = live[6]
         rows[21 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        ry_k0 = rows[22 * size + j]
-        ry_ks = rows[23 * size + j]
-        ry_n0 = rows[24 * size + j]
-        ry_nc = rows[25 * size + j]
-        ry_ns = rows[26 * size + j]
-        t2 = rows[27 * size + j]
-        ry_root = rows[28 * size + j]
-        code = int(rows[21 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t52 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t52*u_A_x
-        t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t53*u_A_z - t54*u_A_y
-        velocity_product_A_z = -t53*u_A_y - t54*u_A_z
-        t55 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t55*u_C_x
-        t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t56*u_C_z - t57*u_C_y
-        velocity_product_C_z = -t56*u_C_y - t57*u_C_z
-        t58 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t58*u_E_x
-        t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t59*u_E_z - t60*u_E_y
-        velocity_product_E_z = -t59*u_E_y - t60*u_E_z
-        t61 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t61*u_F_x
-        t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t62*u_F_z - t63*u_F_y
-        velocity_product_F_z = -t62*u_F_y - t63*u_F_z
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t64 = 0.390625*mt
-        t65 = 0.390625*ml
-        t66 = Ilxx - Ilzz + t65
-        K1_AB = Itxx - Itzz + t64 + t66
-        t67 = Ilyy + t65
-        K2_AB = Ityy + t64 + t67
-        K3_AB = Ilzz + Itzz
-        K1_E = t66
-        K2_E = t67
-        t68 = 0.297025*ms
-        K1_F = Isxx - Iszz + t68
-        K2_F = Isyy + t68
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 23)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t69 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
-        t70 = K0_AB*dq2_dY
-        t71 = 0.625*K0_AB
-        t72 = cphi_A*t71
-        H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
-        t73 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
-        t74 = K0_AB*dq3_dY
-        t75 = cphi_C*t71
-        H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
-        t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
-        t77 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
-        t78 = ml*s_ddot_E_dddY
-        t79 = 0.625*cphi_E
-        t80 = ml*t79
-        H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
-        t81 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
-        t82 = dq1_dY*ms
-        t83 = 0.545*cphi_F
-        t84 = ms*t83
-        H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t85 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
-        t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t86*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t87 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
-        t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t88*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
-        t89 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t89*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
-        t90 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t90*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t91 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
-        t92 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
-        t93 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
-        t94 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
-        t95 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
-        t96 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
-        t97 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
-        t98 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t89*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t90*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        # -- link_dynamics --
-        t99 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
-        H_AB_theta_rest = t99*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
-        H_CD_theta_rest = t99*u_C_y
-        t100 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
-        H_E_theta_rest = t100*u_E_y
-        t101 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
-        H_F_theta_rest = t101*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        # -- accelerations --
-        t102 = (Y_dot*Y_dot)
-        t103 = rY_dot*w_x_r_E_z
-        t104 = X_dot - q3_dot
-        t105 = rY_dot*w_x_r_C_z
-        rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
-        t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-        s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
-        theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
-        t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-        s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
-        phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
-        theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
-        t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-        s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
-        phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
-        theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
-        t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-        s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
-        theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
-        # -- link_dynamics --
-        t110 = K0_AB*s_ddot_A_coast
-        t111 = 0.625*K0_AB
-        H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
-        t112 = K1_AB*cphi_A*u_A_x
-        H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
-        H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
-        t113 = K0_AB*s_ddot_C_coast
-        H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
-        t114 = K1_AB*cphi_C*u_C_x
-        H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
-        H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
-        t115 = ml*s_ddot_E_coast
-        t116 = 0.625*ml
-        H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
-        t117 = K1_E*cphi_E*u_E_x
-        H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
-        H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
-        t118 = ms*s_ddot_F_coast
-        t119 = 0.545*ms
-        H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
-        t120 = K1_F*cphi_F*u_F_x
-        H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
-        H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
-        # -- leg_forces --
-        f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
-        f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
-        f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
-        f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
-        f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
-        f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
-        f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
-        f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-        t121 = (rY_dot*rY_dot)
-        f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
-        f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
-        n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
-        # -- assembly --
-        total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
-        total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
-        total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
-        total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
-        F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
-        F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
-        # -- actuator_inertia --
-        actuator_inertia_1_coast = ma1*s_ddot_F_coast
-        actuator_inertia_2_coast = ma2*s_ddot_A_coast
-        actuator_inertia_3_coast = ma3*s_ddot_C_coast
-        F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
-        F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
-        F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
-        # -- standard_form --
-        velocity_force_Y = -F_Y_rest + F_total_Y_coast
-        velocity_force_Z = -F_Z_rest + F_total_Z_coast
-        rows[6 * size + j] = F_total_X_dddX
-        rows[7 * size + j] = F_total_X_dddY
-        rows[8 * size + j] = F_total_X_dddZ
-        rows[9 * size + j] = F_total_X_dddY
-        rows[10 * size + j] = F_total_Y_dddY
-        rows[11 * size + j] = F_total_Y_dddZ
-        rows[12 * size + j] = F_total_X_dddZ
-        rows[13 * size + j] = F_total_Y_dddZ
-        rows[14 * size + j] = F_total_Z_dddZ
-        rows[15 * size + j] = F_total_X_coast
-        rows[16 * size + j] = velocity_force_Y
-        rows[17 * size + j] = velocity_force_Z
-        rows[18 * size + j] = 0.0
-        rows[19 * size + j] = F_Y_rest
-        rows[20 * size + j] = F_Z_rest
+        code, result = dynamics_terms_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j])
+        rows[6 * size + j] = result[0]
+        rows[7 * size + j] = result[1]
+        rows[8 * size + j] = result[2]
+        rows[9 * size + j] = result[3]
+        rows[10 * size + j] = result[4]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[6]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
+        rows[15 * size + j] = result[9]
+        rows[16 * size + j] = result[10]
+        rows[17 * size + j] = result[11]
+        rows[18 * size + j] = result[12]
+        rows[19 * size + j] = result[13]
+        rows[20 * size + j] = result[14]
         rows[21 * size + j] = code
     for r in range(6, 21):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -11147,56 +8270,22 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
         dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
-    """Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    mass: (3, 3) M_q; kg [out]
-    velocity_force: (3,) c_q = C_q·qd; N [out]
-    gravity: (3,) g_q; N [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("actuator_dynamics: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("actuator_dynamics: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("actuator_dynamics: theta must have shape (22,)")
-    if mass.shape != (3, 3):
-        raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
-    if velocity_force.shape != (3,):
-        raise ValueError("actuator_dynamics: velocity_force must have shape (3,)")
-    if gravity.shape != (3,):
-        raise ValueError("actuator_dynamics: gravity must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -11236,8 +8325,31 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+ACTUATOR_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 15
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``actuator_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -11257,8 +8369,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -11269,38 +8384,59 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -11308,47 +8444,71 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -11412,14 +8572,20 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 20
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 21
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -11437,8 +8603,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 22
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -11518,8 +8687,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 23
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 23)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -11879,21 +9051,96 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     cq_2 = dX_dq_2*t152 + dY_dq_2*t153 + inv_robot_lu_U_2_2*t154
 
     # -- outputs --
-    mass[0, 0] = Mq_0_0
-    mass[0, 1] = Mq_0_1
-    mass[0, 2] = Mq_0_2
-    mass[1, 0] = Mq_0_1
-    mass[1, 1] = Mq_1_1
-    mass[1, 2] = Mq_1_2
-    mass[2, 0] = Mq_0_2
-    mass[2, 1] = Mq_1_2
-    mass[2, 2] = Mq_2_2
-    velocity_force[0] = cq_0
-    velocity_force[1] = cq_1
-    velocity_force[2] = cq_2
-    gravity[0] = gq_0
-    gravity[1] = gq_1
-    gravity[2] = gq_2
+    return code, (
+        Mq_0_0,
+        Mq_0_1,
+        Mq_0_2,
+        Mq_0_1,
+        Mq_1_1,
+        Mq_1_2,
+        Mq_0_2,
+        Mq_1_2,
+        Mq_2_2,
+        cq_0,
+        cq_1,
+        cq_2,
+        gq_0,
+        gq_1,
+        gq_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
+    """Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    mass: (3, 3) M_q; kg [out]
+    velocity_force: (3,) c_q = C_q·qd; N [out]
+    gravity: (3,) g_q; N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_dynamics: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_dynamics: theta must have shape (22,)")
+    if mass.shape != (3, 3):
+        raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("actuator_dynamics: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("actuator_dynamics: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = actuator_dynamics_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    mass[0, 0] = result[0]
+    mass[0, 1] = result[1]
+    mass[0, 2] = result[2]
+    mass[1, 0] = result[3]
+    mass[1, 1] = result[4]
+    mass[1, 2] = result[5]
+    mass[2, 0] = result[6]
+    mass[2, 1] = result[7]
+    mass[2, 2] = result[8]
+    velocity_force[0] = result[9]
+    velocity_force[1] = result[10]
+    velocity_force[2] = result[11]
+    gravity[0] = result[12]
+    gravity[1] = result[13]
+    gravity[2] = result[14]
     return 0
 
 
@@ -11954,730 +9201,32 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[22 * size + j] = ry_k0
-        rows[23 * size + j] = ry_ks
-        rows[24 * size + j] = ry_n0
-        rows[25 * size + j] = ry_nc
-        rows[26 * size + j] = ry_ns
-        rows[27 * size + j] = t2
-        rows[28 * size + j] = ry_root
+        code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[22 * size + j] = live[0]
+        rows[23 * size + j] = live[1]
+        rows[24 * size + j] = live[2]
+        rows[25 * size + j] = live[3]
+        rows[26 * size + j] = live[4]
+        rows[27 * size + j] = live[5]
+        rows[28 * size + j] = live[6]
         rows[21 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        ry_k0 = rows[22 * size + j]
-        ry_ks = rows[23 * size + j]
-        ry_n0 = rows[24 * size + j]
-        ry_nc = rows[25 * size + j]
-        ry_ns = rows[26 * size + j]
-        t2 = rows[27 * size + j]
-        ry_root = rows[28 * size + j]
-        code = int(rows[21 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 21)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 22)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t52 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t52*u_A_x
-        t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t53*u_A_z - t54*u_A_y
-        velocity_product_A_z = -t53*u_A_y - t54*u_A_z
-        t55 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t55*u_C_x
-        t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t56*u_C_z - t57*u_C_y
-        velocity_product_C_z = -t56*u_C_y - t57*u_C_z
-        t58 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t58*u_E_x
-        t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t59*u_E_z - t60*u_E_y
-        velocity_product_E_z = -t59*u_E_y - t60*u_E_z
-        t61 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t61*u_F_x
-        t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t62*u_F_z - t63*u_F_y
-        velocity_product_F_z = -t62*u_F_y - t63*u_F_z
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t64 = 0.390625*mt
-        t65 = 0.390625*ml
-        t66 = Ilxx - Ilzz + t65
-        K1_AB = Itxx - Itzz + t64 + t66
-        t67 = Ilyy + t65
-        K2_AB = Ityy + t64 + t67
-        K3_AB = Ilzz + Itzz
-        K1_E = t66
-        K2_E = t67
-        t68 = 0.297025*ms
-        K1_F = Isxx - Iszz + t68
-        K2_F = Isyy + t68
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- joint_accelerations --
-        inv_reach_F = (1.0/(reach_F))
-        inv_reach_A = (1.0/(reach_A))
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 23)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t69 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
-        t70 = K0_AB*dq2_dY
-        t71 = 0.625*K0_AB
-        t72 = cphi_A*t71
-        H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
-        t73 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
-        t74 = K0_AB*dq3_dY
-        t75 = cphi_C*t71
-        H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
-        t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
-        t77 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
-        t78 = ml*s_ddot_E_dddY
-        t79 = 0.625*cphi_E
-        t80 = ml*t79
-        H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
-        t81 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
-        t82 = dq1_dY*ms
-        t83 = 0.545*cphi_F
-        t84 = ms*t83
-        H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t85 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
-        t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t86*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t87 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
-        t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t88*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
-        t89 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t89*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
-        t90 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t90*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t91 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
-        t92 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
-        t93 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
-        t94 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
-        t95 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
-        t96 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
-        t97 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
-        t98 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t89*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t90*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        # -- link_dynamics --
-        t99 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
-        H_AB_theta_rest = t99*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
-        H_CD_theta_rest = t99*u_C_y
-        t100 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
-        H_E_theta_rest = t100*u_E_y
-        t101 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
-        H_F_theta_rest = t101*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        # -- accelerations --
-        t102 = (Y_dot*Y_dot)
-        t103 = rY_dot*w_x_r_E_z
-        t104 = X_dot - q3_dot
-        t105 = rY_dot*w_x_r_C_z
-        rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
-        t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-        s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
-        theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
-        t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-        s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
-        phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
-        theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
-        t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-        s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
-        phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
-        theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
-        t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-        s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
-        theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
-        # -- link_dynamics --
-        t110 = K0_AB*s_ddot_A_coast
-        t111 = 0.625*K0_AB
-        H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
-        t112 = K1_AB*cphi_A*u_A_x
-        H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
-        H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
-        t113 = K0_AB*s_ddot_C_coast
-        H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
-        t114 = K1_AB*cphi_C*u_C_x
-        H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
-        H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
-        t115 = ml*s_ddot_E_coast
-        t116 = 0.625*ml
-        H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
-        t117 = K1_E*cphi_E*u_E_x
-        H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
-        H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
-        t118 = ms*s_ddot_F_coast
-        t119 = 0.545*ms
-        H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
-        t120 = K1_F*cphi_F*u_F_x
-        H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
-        H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
-        # -- leg_forces --
-        f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
-        f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
-        f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
-        f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
-        f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
-        f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
-        f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
-        f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-        t121 = (rY_dot*rY_dot)
-        f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
-        f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
-        n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
-        # -- assembly --
-        total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
-        total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
-        total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
-        total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
-        F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
-        F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
-        # -- actuator_inertia --
-        actuator_inertia_1_coast = ma1*s_ddot_F_coast
-        actuator_inertia_2_coast = ma2*s_ddot_A_coast
-        actuator_inertia_3_coast = ma3*s_ddot_C_coast
-        F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
-        F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
-        F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
-        # -- standard_form --
-        velocity_force_Y = -F_Y_rest + F_total_Y_coast
-        velocity_force_Z = -F_Z_rest + F_total_Z_coast
-        w_x_r_A_z_dvZ = -rY_dZ*r_A_x
-        w_x_r_C_z_dvZ = -rY_dZ*r_C_x
-        w_x_r_F_z_dvZ = -rY_dZ*r_F_x
-        # -- actuator_form --
-        s_rY_dot = c_rY*rY_dot
-        t122 = 0.08*s_rY_dot
-        r_A_x_dot = t122
-        c_rY_dot = -rY_dot*s_rY
-        r_A_z_dot = 0.08*c_rY_dot
-        t123 = r_A_x_dot + r_A_z_dot
-        r_F_x_dot = t123
-        r_F_z_dot = r_A_z_dot - t122
-        d_F_z_dot = Z_dot + r_F_z_dot
-        u_F_z_dot = 0.9174311926605505*d_F_z_dot
-        t124 = 2.0*Y
-        t125 = 2.0*Z + 0.16*c_rY - 3.2
-        t126 = 0.16*Z + 0.0128*c_rY - 0.256
-        t127 = -0.0128*s_rY + t126
-        reach_arg_F_dot = Y_dot*(1.5 - t124) + Z_dot*(0.16*s_rY - t125) - c_rY_dot*t127 + s_rY_dot*t127
-        reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
-        q1_dot = X_dot + reach_F_dot + t123
-        d_F_x_dot = X_dot - q1_dot + r_F_x_dot
-        u_F_x_dot = 0.9174311926605505*d_F_x_dot
-        inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
-        inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
-        t128 = 0.12*c_rY_dot
-        t129 = 0.1*s_rY_dot
-        r_C_x_dot = t128 - t129
-        t130 = X_dot - q3_dot
-        d_C_x_dot = r_C_x_dot + t130
-        t131 = 0.1*c_rY_dot
-        t132 = 0.12*s_rY_dot
-        r_C_z_dot = -t131 - t132
-        d_C_z_dot = Z_dot + r_C_z_dot
-        r_E_x_dot = -t128 - t129
-        d_E_x_dot = r_E_x_dot + t130
-        r_E_z_dot = -t131 + t132
-        d_E_z_dot = Z_dot + r_E_z_dot
-        ry_dC_dot_axis_x_r_dot = d_C_x*r_C_z_dot + d_C_x_dot*r_C_z - d_C_z*r_C_x_dot - d_C_z_dot*r_C_x
-        ry_dE_dot_axis_x_r_dot = d_E_x*r_E_z_dot + d_E_x_dot*r_E_z - d_E_z*r_E_x_dot - d_E_z_dot*r_E_x
-        ry_rate_det_dot = -d_C_x*ry_dE_dot_axis_x_r_dot - d_C_x_dot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_dot + d_E_x_dot*ry_dC_dot_axis_x_r
-        inv_ry_rate_det_dot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_dot
-        t133 = d_C_x*inv_ry_rate_det
-        t134 = d_C_x_dot*inv_ry_rate_det
-        t135 = d_E_x_dot*inv_ry_rate_det
-        t136 = d_E_x*inv_ry_rate_det
-        rY_dZ_dot = -d_C_z*t135 - d_C_z_dot*t136 + d_E_z*t134 + d_E_z_dot*t133 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t137 = inv_leg_jac_F_0_2*r_F_x_dot
-        t138 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t137 + rY_dZ_dot*t138
-        d_A_z_dot = Z_dot + r_A_z_dot
-        u_A_z_dot = 0.8*d_A_z_dot
-        reach_arg_A_dot = Y_dot*(-t124 - 0.7) - Z_dot*t125 - c_rY_dot*t126
-        reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-        t139 = X_dot + r_A_x_dot
-        q2_dot = reach_A_dot + t139
-        d_A_x_dot = -q2_dot + t139
-        u_A_x_dot = 0.8*d_A_x_dot
-        inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
-        inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-        t140 = inv_leg_jac_A_0_2*r_A_x_dot
-        t141 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t140 + rY_dZ_dot*t141
-        u_F_y_dot = 0.9174311926605505*Y_dot
-        inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-        rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
-        dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138
-        u_A_y_dot = 0.8*Y_dot
-        inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
-        dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t140 + rY_dY_dot*t141
-        robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
-        inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
-        robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
-        dX_dq_fwd_1_dot = -dq1_dY_dot
-        dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
-        u_C_z_dot = 0.8*d_C_z_dot
-        u_C_x_dot = 0.8*d_C_x_dot
-        inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
-        inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-        t142 = inv_leg_jac_C_0_2*r_C_x_dot
-        t143 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t142 + rY_dZ_dot*t143
-        inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
-        dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t142 + rY_dY_dot*t143
-        robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
-        robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
-        inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
-        dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        t144 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-        t145 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        dX_dq_1_dot = -dX_dq_2*t144 - dX_dq_2_dot*t145 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
-        dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
-        dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        dY_dq_1_dot = -dY_dq_2*t144 - dY_dq_2_dot*t145 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
-        dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t144 - inv_robot_lu_U_2_2_dot*t145
-        dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-        t146 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0
-        t147 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0
-        t148 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0
-        Mq_0_0 = dX_dq_0*t146 + dY_dq_0*t147 + dZ_dq_0*t148
-        Mq_0_1 = dX_dq_1*t146 + dY_dq_1*t147 + dZ_dq_1*t148
-        Mq_0_2 = dX_dq_2*t146 + dY_dq_2*t147 + inv_robot_lu_U_2_2*t148
-        t149 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1
-        t150 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1
-        t151 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1
-        Mq_1_1 = dX_dq_1*t149 + dY_dq_1*t150 + dZ_dq_1*t151
-        Mq_1_2 = dX_dq_2*t149 + dY_dq_2*t150 + inv_robot_lu_U_2_2*t151
-        Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2)
-        gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
-        gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
-        gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2
-        qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
-        qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
-        qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
-        t152 = F_total_X_coast + qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot)
-        t153 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y
-        t154 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z
-        cq_0 = dX_dq_0*t152 + dY_dq_0*t153 + dZ_dq_0*t154
-        cq_1 = dX_dq_1*t152 + dY_dq_1*t153 + dZ_dq_1*t154
-        cq_2 = dX_dq_2*t152 + dY_dq_2*t153 + inv_robot_lu_U_2_2*t154
-        rows[6 * size + j] = Mq_0_0
-        rows[7 * size + j] = Mq_0_1
-        rows[8 * size + j] = Mq_0_2
-        rows[9 * size + j] = Mq_0_1
-        rows[10 * size + j] = Mq_1_1
-        rows[11 * size + j] = Mq_1_2
-        rows[12 * size + j] = Mq_0_2
-        rows[13 * size + j] = Mq_1_2
-        rows[14 * size + j] = Mq_2_2
-        rows[15 * size + j] = cq_0
-        rows[16 * size + j] = cq_1
-        rows[17 * size + j] = cq_2
-        rows[18 * size + j] = gq_0
-        rows[19 * size + j] = gq_1
-        rows[20 * size + j] = gq_2
+        code, result = actuator_dynamics_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j])
+        rows[6 * size + j] = result[0]
+        rows[7 * size + j] = result[1]
+        rows[8 * size + j] = result[2]
+        rows[9 * size + j] = result[3]
+        rows[10 * size + j] = result[4]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[6]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
+        rows[15 * size + j] = result[9]
+        rows[16 * size + j] = result[10]
+        rows[17 * size + j] = result[11]
+        rows[18 * size + j] = result[12]
+        rows[19 * size + j] = result[13]
+        rows[20 * size + j] = result[14]
         rows[21 * size + j] = code
     for r in range(6, 21):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -12746,50 +9295,22 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
         actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_coriolis_matrix(x, xd, theta, coriolis):
-    """Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    coriolis: (3, 3) C_q; C_q·qd in N [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("actuator_coriolis_matrix: theta must have shape (22,)")
-    if coriolis.shape != (3, 3):
-        raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -12829,8 +9350,31 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 9
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``actuator_coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -12850,8 +9394,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -12862,38 +9409,59 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -12901,47 +9469,71 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -13005,14 +9597,20 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 20
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 21
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -13030,8 +9628,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 22
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
@@ -13093,8 +9694,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 23
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 23)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t57 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
     t58 = K0_AB*dq2_dY
@@ -13674,15 +10278,78 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     Cq_2_2 = dX_dq_2*t255 + dY_dq_2*t256 + inv_robot_lu_U_2_2*t257
 
     # -- outputs --
-    coriolis[0, 0] = Cq_0_0
-    coriolis[0, 1] = Cq_0_1
-    coriolis[0, 2] = Cq_0_2
-    coriolis[1, 0] = Cq_1_0
-    coriolis[1, 1] = Cq_1_1
-    coriolis[1, 2] = Cq_1_2
-    coriolis[2, 0] = Cq_2_0
-    coriolis[2, 1] = Cq_2_1
-    coriolis[2, 2] = Cq_2_2
+    return code, (
+        Cq_0_0,
+        Cq_0_1,
+        Cq_0_2,
+        Cq_1_0,
+        Cq_1_1,
+        Cq_1_2,
+        Cq_2_0,
+        Cq_2_1,
+        Cq_2_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix(x, xd, theta, coriolis):
+    """Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    coriolis: (3, 3) C_q; C_q·qd in N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_coriolis_matrix: theta must have shape (22,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    coriolis[0, 0] = result[0]
+    coriolis[0, 1] = result[1]
+    coriolis[0, 2] = result[2]
+    coriolis[1, 0] = result[3]
+    coriolis[1, 1] = result[4]
+    coriolis[1, 2] = result[5]
+    coriolis[2, 0] = result[6]
+    coriolis[2, 1] = result[7]
+    coriolis[2, 2] = result[8]
     return 0
 
 
@@ -13743,937 +10410,26 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[16 * size + j] = ry_k0
-        rows[17 * size + j] = ry_ks
-        rows[18 * size + j] = ry_n0
-        rows[19 * size + j] = ry_nc
-        rows[20 * size + j] = ry_ns
-        rows[21 * size + j] = t2
-        rows[22 * size + j] = ry_root
+        code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[16 * size + j] = live[0]
+        rows[17 * size + j] = live[1]
+        rows[18 * size + j] = live[2]
+        rows[19 * size + j] = live[3]
+        rows[20 * size + j] = live[4]
+        rows[21 * size + j] = live[5]
+        rows[22 * size + j] = live[6]
         rows[15 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        ry_k0 = rows[16 * size + j]
-        ry_ks = rows[17 * size + j]
-        ry_n0 = rows[18 * size + j]
-        ry_nc = rows[19 * size + j]
-        ry_ns = rows[20 * size + j]
-        t2 = rows[21 * size + j]
-        ry_root = rows[22 * size + j]
-        code = int(rows[15 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 21)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 22)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t52 = 0.390625*mt
-        t53 = 0.390625*ml
-        t54 = Ilxx - Ilzz + t53
-        K1_AB = Itxx - Itzz + t52 + t54
-        t55 = Ilyy + t53
-        K2_AB = Ityy + t52 + t55
-        K3_AB = Ilzz + Itzz
-        K1_E = t54
-        K2_E = t55
-        t56 = 0.297025*ms
-        K1_F = Isxx - Iszz + t56
-        K2_F = Isyy + t56
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- jacobians --
-        total_dp_A_0_1 = rY_dY*r_A_z
-        total_dp_A_0_2 = rY_dZ*r_A_z
-        total_dp_C_0_1 = rY_dY*r_C_z
-        total_dp_C_0_2 = rY_dZ*r_C_z
-        total_dp_E_0_1 = rY_dY*r_E_z
-        total_dp_E_0_2 = rY_dZ*r_E_z
-        # -- joint_accelerations --
-        inv_reach_F = (1.0/(reach_F))
-        inv_reach_A = (1.0/(reach_A))
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 23)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t57 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
-        t58 = K0_AB*dq2_dY
-        t59 = 0.625*K0_AB
-        t60 = cphi_A*t59
-        H_AB_s_dddY = phi_ddot_A_dddY*t60 + t58
-        t61 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t61
-        t62 = K0_AB*dq3_dY
-        t63 = cphi_C*t59
-        H_CD_s_dddY = phi_ddot_C_dddY*t63 + t62
-        t64 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t64
-        t65 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t65
-        t66 = ml*s_ddot_E_dddY
-        t67 = 0.625*cphi_E
-        t68 = ml*t67
-        H_E_s_dddY = phi_ddot_E_dddY*t68 + t66
-        t69 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t69
-        t70 = dq1_dY*ms
-        t71 = 0.545*cphi_F
-        t72 = ms*t71
-        H_F_s_dddY = phi_ddot_F_dddY*t72 + t70
-        t73 = MS_z*rY_dY
-        f_platform_x_dddY = t73
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t74 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t58*t74
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t57
-        t75 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t75*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t76 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t62*t76
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t61
-        t77 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t77*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t66*t67
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t65
-        t78 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t78*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t70*t71
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t69
-        t79 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t79*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t80 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t80 + inv_leg_jac_A_1_2
-        t81 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t60 + t81
-        t82 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t82 + inv_leg_jac_C_1_2
-        t83 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t63 + t83
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t64
-        t84 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t84 + inv_leg_jac_E_1_2
-        t85 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t68 + t85
-        t86 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t86 + inv_leg_jac_F_1_2
-        t87 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t72 + t87
-        t88 = MS_z*rY_dZ
-        f_platform_x_dddZ = t88
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t74*t81
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t80 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t75*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t76*t83
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t82 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t77*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t67*t85
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t84 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t78*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t71*t87
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t86 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t79*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        t89 = MS_x*rY_dZ
-        f_platform_z_dddZ = mp - t89
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        q3_dot_dvX = inv_ry_rate_det*ry_rate_det
-        t90 = 2.0*X_dot - 2.0*q3_dot
-        t91 = t90 + 2.0*w_x_r_E_x
-        t92 = t90 + 2.0*w_x_r_C_x
-        t93 = inv_ry_rate_det*(-d_C_x*t91 + d_E_x*t92)
-        rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t91 - d_E_x*t92) + q3_dot_dvX*t93
-        t94 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t94
-        t95 = rY_ddot_coast_dvX*r_A_x
-        phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t95
-        t96 = K0_AB*s_ddot_A_coast_dvX
-        H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t60 + t96
-        t97 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t97
-        t98 = rY_ddot_coast_dvX*r_C_x
-        phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t98
-        t99 = K0_AB*s_ddot_C_coast_dvX
-        H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t63 + t99
-        s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t64
-        t100 = rY_ddot_coast_dvX*r_E_x
-        phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t100
-        t101 = ml*s_ddot_E_coast_dvX
-        H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t68 + t101
-        t102 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t102
-        t103 = rY_ddot_coast_dvX*r_F_x
-        phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t103
-        t104 = ms*s_ddot_F_coast_dvX
-        H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t72 + t104
-        f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
-        total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
-        actuator_inertia_1_coast_dvX = ma1*s_ddot_F_coast_dvX
-        actuator_inertia_2_coast_dvX = ma2*s_ddot_A_coast_dvX
-        actuator_inertia_3_coast_dvX = ma3*s_ddot_C_coast_dvX
-        F_total_X_coast_dvX = actuator_inertia_1_coast_dvX + actuator_inertia_2_coast_dvX + actuator_inertia_3_coast_dvX + total_force_x_coast_dvX
-        H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t74*t96
-        theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t95
-        H_AB_theta_coast_dvX = t75*theta_ddot_A_coast_dvX
-        f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
-        H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t76*t99
-        theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t98
-        H_CD_theta_coast_dvX = t77*theta_ddot_C_coast_dvX
-        f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
-        H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t101*t67
-        theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t100
-        H_E_theta_coast_dvX = t78*theta_ddot_E_coast_dvX
-        f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
-        H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t104*t71
-        theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t103
-        H_F_theta_coast_dvX = t79*theta_ddot_F_coast_dvX
-        f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
-        total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
-        f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_2 + H_CD_s_coast_dvX*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_2 + H_E_s_coast_dvX*inv_leg_jac_E_0_2 + H_E_theta_coast_dvX*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_2 + H_F_s_coast_dvX*inv_leg_jac_F_0_2 + H_F_theta_coast_dvX*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvX = Ipyy*rY_ddot_coast_dvX
-        total_moment_y_coast_dvX = H_AB_s_coast_dvX*r_A_z + H_CD_s_coast_dvX*r_C_z + H_E_s_coast_dvX*r_E_z + H_F_s_coast_dvX*r_F_z - f_leg_AB_z_coast_dvX*r_A_x - f_leg_CD_z_coast_dvX*r_C_x - f_leg_E_z_coast_dvX*r_E_x - f_leg_F_z_coast_dvX*r_F_x + momentum_rate_body_y_coast_dvX
-        F_Y_coast_dvX = rY_dY*total_moment_y_coast_dvX + total_force_y_coast_dvX
-        F_total_Y_coast_dvX = F_Y_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dY + actuator_inertia_2_coast_dvX*dq2_dY + actuator_inertia_3_coast_dvX*dq3_dY
-        f_platform_z_coast_dvX = -MS_x*rY_ddot_coast_dvX
-        total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
-        F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
-        F_total_Z_coast_dvX = F_Z_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dZ + actuator_inertia_2_coast_dvX*dq2_dZ + actuator_inertia_3_coast_dvX*dq3_dZ
-        w_x_r_A_z_dvY = -t57
-        phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-        t105 = phi_dot_A*u_A_x
-        t106 = 2.5*t105
-        velocity_product_A_x_dvY = -phi_dot_A_dvY*t106
-        theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-        t107 = 2.5*u_A_y
-        t108 = phi_dot_A*t107
-        t109 = 2.5*u_A_z
-        t110 = t109*theta_dot_A
-        t111 = inv_cphi_A*u_A_x
-        t112 = -t108 + t110*t111
-        t113 = t107*theta_dot_A
-        t114 = phi_dot_A*t109
-        t115 = t111*t114 - t113
-        velocity_product_A_y_dvY = phi_dot_A_dvY*t112 + t115*theta_dot_A_dvY
-        t116 = -t111*t113 - t114
-        t117 = -t108*t111 - t110
-        velocity_product_A_z_dvY = phi_dot_A_dvY*t116 + t117*theta_dot_A_dvY
-        q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
-        w_x_r_C_z_dvY = -t61
-        w_x_r_E_z_dvY = -t65
-        t118 = d_C_x*inv_ry_rate_det
-        t119 = 2.0*p_E_z_dot*t118
-        t120 = d_E_x*inv_ry_rate_det
-        t121 = 2.0*p_C_z_dot*t120
-        t122 = d_C_x*t120
-        t123 = 2.0*Y_dot
-        t124 = t120*(d_C_z*rY_dot - t92)
-        t125 = t118*(d_E_z*rY_dot - t91)
-        t126 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
-        rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t123 - d_E_x*t123) + q3_dot_dvY*t93 + rY_dY*t126 - rY_dot*t122*w_x_r_C_z_dvY + rY_dot*t122*w_x_r_E_z_dvY + t119*w_x_r_E_z_dvY - t121*w_x_r_C_z_dvY + t124*total_dp_C_0_1 - t125*total_dp_E_0_1
-        t127 = rY_dot*total_dp_A_0_1
-        t128 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-        s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t127 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t128 + rY_ddot_coast_dvY*t94 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-        t129 = rY_dY*w_x_r_A_x
-        t130 = rY_ddot_coast_dvY*r_A_x
-        phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t127 - inv_leg_jac_A_1_2*t129 - inv_leg_jac_A_1_2*t130 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-        t131 = K0_AB*s_ddot_A_coast_dvY
-        t132 = 1.25*K0_AB
-        t133 = t105*t132
-        H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t60 - phi_dot_A_dvY*t133 + t131
-        phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-        t134 = phi_dot_C*u_C_x
-        t135 = 2.5*t134
-        velocity_product_C_x_dvY = -phi_dot_C_dvY*t135
-        theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-        t136 = 2.5*u_C_y
-        t137 = phi_dot_C*t136
-        t138 = 2.5*u_C_z
-        t139 = t138*theta_dot_C
-        t140 = inv_cphi_C*u_C_x
-        t141 = -t137 + t139*t140
-        t142 = t136*theta_dot_C
-        t143 = phi_dot_C*t138
-        t144 = t140*t143 - t142
-        velocity_product_C_y_dvY = phi_dot_C_dvY*t141 + t144*theta_dot_C_dvY
-        t145 = -t140*t142 - t143
-        t146 = -t137*t140 - t139
-        velocity_product_C_z_dvY = phi_dot_C_dvY*t145 + t146*theta_dot_C_dvY
-        t147 = rY_dot*total_dp_C_0_1
-        t148 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-        s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t147 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t148 + rY_ddot_coast_dvY*t97 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-        t149 = rY_dY*w_x_r_C_x
-        t150 = rY_ddot_coast_dvY*r_C_x
-        phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t147 - inv_leg_jac_C_1_2*t149 - inv_leg_jac_C_1_2*t150 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-        t151 = K0_AB*s_ddot_C_coast_dvY
-        t152 = t132*t134
-        H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t63 - phi_dot_C_dvY*t152 + t151
-        phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-        t153 = phi_dot_E*u_E_x
-        t154 = 2.5*t153
-        velocity_product_E_x_dvY = -phi_dot_E_dvY*t154
-        theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-        t155 = 2.5*u_E_y
-        t156 = phi_dot_E*t155
-        t157 = 2.5*u_E_z
-        t158 = t157*theta_dot_E
-        t159 = inv_cphi_E*u_E_x
-        t160 = -t156 + t158*t159
-        t161 = t155*theta_dot_E
-        t162 = phi_dot_E*t157
-        t163 = t159*t162 - t161
-        velocity_product_E_y_dvY = phi_dot_E_dvY*t160 + t163*theta_dot_E_dvY
-        t164 = -t159*t161 - t162
-        t165 = -t156*t159 - t158
-        velocity_product_E_z_dvY = phi_dot_E_dvY*t164 + t165*theta_dot_E_dvY
-        t166 = rY_dot*total_dp_E_0_1
-        t167 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-        s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t166 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t167 + rY_ddot_coast_dvY*t64 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-        t168 = rY_dY*w_x_r_E_x
-        t169 = rY_ddot_coast_dvY*r_E_x
-        phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t166 - inv_leg_jac_E_1_2*t168 - inv_leg_jac_E_1_2*t169 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-        t170 = ml*s_ddot_E_coast_dvY
-        t171 = 1.25*ml*t153
-        H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t68 - phi_dot_E_dvY*t171 + t170
-        w_x_r_F_z_dvY = -t69
-        phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
-        w_x_r_F_x_dvY = rY_dY*r_F_z
-        t172 = phi_dot_F*u_F_x
-        t173 = 2.18*t172
-        velocity_product_F_x_dvY = -phi_dot_F_dvY*t173
-        theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-        t174 = 2.18*u_F_y
-        t175 = phi_dot_F*t174
-        t176 = 2.18*u_F_z
-        t177 = t176*theta_dot_F
-        t178 = inv_cphi_F*u_F_x
-        t179 = -t175 + t177*t178
-        t180 = t174*theta_dot_F
-        t181 = phi_dot_F*t176
-        t182 = t178*t181 - t180
-        velocity_product_F_y_dvY = phi_dot_F_dvY*t179 + t182*theta_dot_F_dvY
-        t183 = -t178*t180 - t181
-        t184 = -t175*t178 - t177
-        velocity_product_F_z_dvY = phi_dot_F_dvY*t183 + t184*theta_dot_F_dvY
-        t185 = rY_dot*w_x_r_F_x_dvY
-        t186 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-        s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t185 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t186 + rY_ddot_coast_dvY*t102 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-        t187 = rY_dY*w_x_r_F_x
-        t188 = rY_ddot_coast_dvY*r_F_x
-        phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t185 - inv_leg_jac_F_1_2*t187 - inv_leg_jac_F_1_2*t188 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-        t189 = ms*s_ddot_F_coast_dvY
-        t190 = 1.09*ms*t172
-        H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t72 - phi_dot_F_dvY*t190 + t189
-        t191 = 2.0*rY_dot
-        f_platform_x_coast_dvY = -MS_x*rY_dY*t191 + MS_z*rY_ddot_coast_dvY
-        total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
-        actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
-        actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
-        actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
-        F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
-        t192 = 2.0*K1_AB
-        t193 = cphi_A*t192
-        t194 = t193*theta_dot_A_dvY
-        t195 = theta_dot_A*u_A_x
-        H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t131*t74 + t194*t195
-        theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t127 - inv_leg_jac_A_2_2*t129 - inv_leg_jac_A_2_2*t130 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-        t196 = t193*t195
-        H_AB_theta_coast_dvY = -phi_dot_A_dvY*t196 - t105*t194 + t75*theta_ddot_A_coast_dvY
-        f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-        t197 = cphi_C*t192
-        t198 = t197*theta_dot_C_dvY
-        t199 = theta_dot_C*u_C_x
-        H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t151*t76 + t198*t199
-        theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t147 - inv_leg_jac_C_2_2*t149 - inv_leg_jac_C_2_2*t150 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-        t200 = t197*t199
-        H_CD_theta_coast_dvY = -phi_dot_C_dvY*t200 - t134*t198 + t77*theta_ddot_C_coast_dvY
-        f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-        t201 = 2.0*K1_E*cphi_E
-        t202 = t201*theta_dot_E_dvY
-        t203 = theta_dot_E*u_E_x
-        H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t170*t67 + t202*t203
-        theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t166 - inv_leg_jac_E_2_2*t168 - inv_leg_jac_E_2_2*t169 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-        t204 = t201*t203
-        H_E_theta_coast_dvY = -phi_dot_E_dvY*t204 - t153*t202 + t78*theta_ddot_E_coast_dvY
-        f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-        t205 = 2.0*K1_F*cphi_F
-        t206 = t205*theta_dot_F_dvY
-        t207 = theta_dot_F*u_F_x
-        H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t189*t71 + t206*t207
-        theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t185 - inv_leg_jac_F_2_2*t187 - inv_leg_jac_F_2_2*t188 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-        t208 = t205*t207
-        H_F_theta_coast_dvY = -phi_dot_F_dvY*t208 - t172*t206 + t79*theta_ddot_F_coast_dvY
-        f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
-        total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
-        f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
-        total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
-        F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
-        F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
-        f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t191*t73
-        total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
-        F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
-        F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
-        w_x_r_A_z_dvZ = -t80
-        p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
-        phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-        velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t106
-        theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-        velocity_product_A_y_dvZ = phi_dot_A_dvZ*t112 + t115*theta_dot_A_dvZ
-        velocity_product_A_z_dvZ = phi_dot_A_dvZ*t116 + t117*theta_dot_A_dvZ
-        q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
-        w_x_r_C_z_dvZ = -t82
-        p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
-        w_x_r_E_z_dvZ = -t84
-        p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-        rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t121 + p_E_z_dot_dvZ*t119 + q3_dot_dvZ*t93 + rY_dZ*t126 - rY_dot*t122*w_x_r_C_z_dvZ + rY_dot*t122*w_x_r_E_z_dvZ + t124*total_dp_C_0_2 - t125*total_dp_E_0_2
-        t209 = rY_dot*total_dp_A_0_2
-        s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t209 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t128 + rY_ddot_coast_dvZ*t94 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-        t210 = rY_dZ*w_x_r_A_x
-        t211 = rY_ddot_coast_dvZ*r_A_x
-        phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t209 - inv_leg_jac_A_1_2*t210 - inv_leg_jac_A_1_2*t211 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-        t212 = K0_AB*s_ddot_A_coast_dvZ
-        H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t60 - phi_dot_A_dvZ*t133 + t212
-        phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-        velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t135
-        theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-        velocity_product_C_y_dvZ = phi_dot_C_dvZ*t141 + t144*theta_dot_C_dvZ
-        velocity_product_C_z_dvZ = phi_dot_C_dvZ*t145 + t146*theta_dot_C_dvZ
-        t213 = rY_dot*total_dp_C_0_2
-        s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t213 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t148 + rY_ddot_coast_dvZ*t97 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-        t214 = rY_dZ*w_x_r_C_x
-        t215 = rY_ddot_coast_dvZ*r_C_x
-        phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t213 - inv_leg_jac_C_1_2*t214 - inv_leg_jac_C_1_2*t215 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-        t216 = K0_AB*s_ddot_C_coast_dvZ
-        H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t63 - phi_dot_C_dvZ*t152 + t216
-        phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-        velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t154
-        theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-        velocity_product_E_y_dvZ = phi_dot_E_dvZ*t160 + t163*theta_dot_E_dvZ
-        velocity_product_E_z_dvZ = phi_dot_E_dvZ*t164 + t165*theta_dot_E_dvZ
-        t217 = rY_dot*total_dp_E_0_2
-        s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t217 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t167 + rY_ddot_coast_dvZ*t64 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-        t218 = rY_dZ*w_x_r_E_x
-        t219 = rY_ddot_coast_dvZ*r_E_x
-        phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t217 - inv_leg_jac_E_1_2*t218 - inv_leg_jac_E_1_2*t219 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-        t220 = ml*s_ddot_E_coast_dvZ
-        H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t68 - phi_dot_E_dvZ*t171 + t220
-        w_x_r_F_z_dvZ = -t86
-        p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
-        phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
-        w_x_r_F_x_dvZ = rY_dZ*r_F_z
-        velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t173
-        theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-        velocity_product_F_y_dvZ = phi_dot_F_dvZ*t179 + t182*theta_dot_F_dvZ
-        velocity_product_F_z_dvZ = phi_dot_F_dvZ*t183 + t184*theta_dot_F_dvZ
-        t221 = rY_dot*w_x_r_F_x_dvZ
-        s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t221 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t186 + rY_ddot_coast_dvZ*t102 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-        t222 = rY_dZ*w_x_r_F_x
-        t223 = rY_ddot_coast_dvZ*r_F_x
-        phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t221 - inv_leg_jac_F_1_2*t222 - inv_leg_jac_F_1_2*t223 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-        t224 = ms*s_ddot_F_coast_dvZ
-        H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t72 - phi_dot_F_dvZ*t190 + t224
-        f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t191*t89
-        total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
-        actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
-        actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
-        actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
-        F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
-        H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t196*theta_dot_A_dvZ + t212*t74
-        theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t209 - inv_leg_jac_A_2_2*t210 - inv_leg_jac_A_2_2*t211 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-        H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t196 - t105*t193*theta_dot_A_dvZ + t75*theta_ddot_A_coast_dvZ
-        f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-        H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t200*theta_dot_C_dvZ + t216*t76
-        theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t213 - inv_leg_jac_C_2_2*t214 - inv_leg_jac_C_2_2*t215 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-        H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t200 - t134*t197*theta_dot_C_dvZ + t77*theta_ddot_C_coast_dvZ
-        f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-        H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t204*theta_dot_E_dvZ + t220*t67
-        theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t217 - inv_leg_jac_E_2_2*t218 - inv_leg_jac_E_2_2*t219 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-        H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t204 - t153*t201*theta_dot_E_dvZ + t78*theta_ddot_E_coast_dvZ
-        f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-        H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t208*theta_dot_F_dvZ + t224*t71
-        theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t221 - inv_leg_jac_F_2_2*t222 - inv_leg_jac_F_2_2*t223 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-        H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t208 - t172*t205*theta_dot_F_dvZ + t79*theta_ddot_F_coast_dvZ
-        f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
-        total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
-        f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
-        total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
-        F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
-        F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
-        f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t191*t88
-        total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
-        F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-        F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
-        C_0_0 = 0.5*F_total_X_coast_dvX
-        C_0_1 = 0.5*F_total_X_coast_dvY
-        C_0_2 = 0.5*F_total_X_coast_dvZ
-        C_1_0 = 0.5*F_total_Y_coast_dvX
-        C_1_1 = 0.5*F_total_Y_coast_dvY
-        C_1_2 = 0.5*F_total_Y_coast_dvZ
-        C_2_0 = 0.5*F_total_Z_coast_dvX
-        C_2_1 = 0.5*F_total_Z_coast_dvY
-        C_2_2 = 0.5*F_total_Z_coast_dvZ
-        # -- actuator_form --
-        s_rY_dot = c_rY*rY_dot
-        t225 = 0.08*s_rY_dot
-        r_A_x_dot = t225
-        c_rY_dot = -rY_dot*s_rY
-        r_A_z_dot = 0.08*c_rY_dot
-        t226 = r_A_x_dot + r_A_z_dot
-        r_F_x_dot = t226
-        r_F_z_dot = r_A_z_dot - t225
-        d_F_z_dot = Z_dot + r_F_z_dot
-        u_F_z_dot = 0.9174311926605505*d_F_z_dot
-        t227 = 2.0*Y
-        t228 = 2.0*Z + 0.16*c_rY - 3.2
-        t229 = 0.16*Z + 0.0128*c_rY - 0.256
-        t230 = -0.0128*s_rY + t229
-        reach_arg_F_dot = Y_dot*(1.5 - t227) + Z_dot*(0.16*s_rY - t228) - c_rY_dot*t230 + s_rY_dot*t230
-        reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
-        q1_dot = X_dot + reach_F_dot + t226
-        d_F_x_dot = X_dot - q1_dot + r_F_x_dot
-        u_F_x_dot = 0.9174311926605505*d_F_x_dot
-        inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
-        inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
-        t231 = 0.12*c_rY_dot
-        t232 = 0.1*s_rY_dot
-        r_C_x_dot = t231 - t232
-        t233 = X_dot - q3_dot
-        d_C_x_dot = r_C_x_dot + t233
-        t234 = 0.1*c_rY_dot
-        t235 = 0.12*s_rY_dot
-        r_C_z_dot = -t234 - t235
-        d_C_z_dot = Z_dot + r_C_z_dot
-        r_E_x_dot = -t231 - t232
-        d_E_x_dot = r_E_x_dot + t233
-        r_E_z_dot = -t234 + t235
-        d_E_z_dot = Z_dot + r_E_z_dot
-        ry_dC_dot_axis_x_r_dot = d_C_x*r_C_z_dot + d_C_x_dot*r_C_z - d_C_z*r_C_x_dot - d_C_z_dot*r_C_x
-        ry_dE_dot_axis_x_r_dot = d_E_x*r_E_z_dot + d_E_x_dot*r_E_z - d_E_z*r_E_x_dot - d_E_z_dot*r_E_x
-        ry_rate_det_dot = -d_C_x*ry_dE_dot_axis_x_r_dot - d_C_x_dot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_dot + d_E_x_dot*ry_dC_dot_axis_x_r
-        inv_ry_rate_det_dot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_dot
-        t236 = d_C_x*inv_ry_rate_det
-        t237 = d_C_x_dot*inv_ry_rate_det
-        t238 = d_E_x_dot*inv_ry_rate_det
-        t239 = d_E_x*inv_ry_rate_det
-        rY_dZ_dot = -d_C_z*t238 - d_C_z_dot*t239 + d_E_z*t237 + d_E_z_dot*t236 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t240 = inv_leg_jac_F_0_2*r_F_x_dot
-        t241 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t240 + rY_dZ_dot*t241
-        d_A_z_dot = Z_dot + r_A_z_dot
-        u_A_z_dot = 0.8*d_A_z_dot
-        reach_arg_A_dot = Y_dot*(-t227 - 0.7) - Z_dot*t228 - c_rY_dot*t229
-        reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-        t242 = X_dot + r_A_x_dot
-        q2_dot = reach_A_dot + t242
-        d_A_x_dot = -q2_dot + t242
-        u_A_x_dot = 0.8*d_A_x_dot
-        inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
-        inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-        t243 = inv_leg_jac_A_0_2*r_A_x_dot
-        t244 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t243 + rY_dZ_dot*t244
-        u_F_y_dot = 0.9174311926605505*Y_dot
-        inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-        rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
-        dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241
-        u_A_y_dot = 0.8*Y_dot
-        inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
-        dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t243 + rY_dY_dot*t244
-        robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
-        inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
-        robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
-        dX_dq_fwd_1_dot = -dq1_dY_dot
-        dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
-        u_C_z_dot = 0.8*d_C_z_dot
-        u_C_x_dot = 0.8*d_C_x_dot
-        inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
-        inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-        t245 = inv_leg_jac_C_0_2*r_C_x_dot
-        t246 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t245 + rY_dZ_dot*t246
-        inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
-        dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t245 + rY_dY_dot*t246
-        robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
-        robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
-        inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
-        dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        t247 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-        t248 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        dX_dq_1_dot = -dX_dq_2*t247 - dX_dq_2_dot*t248 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
-        dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
-        dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        dY_dq_1_dot = -dY_dq_2*t247 - dY_dq_2_dot*t248 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
-        dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t247 - inv_robot_lu_U_2_2_dot*t248
-        dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-        t249 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot
-        t250 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot
-        t251 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot
-        Cq_0_0 = dX_dq_0*t249 + dY_dq_0*t250 + dZ_dq_0*t251
-        t252 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot
-        t253 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot
-        t254 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot
-        Cq_0_1 = dX_dq_0*t252 + dY_dq_0*t253 + dZ_dq_0*t254
-        t255 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot
-        t256 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot
-        t257 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot
-        Cq_0_2 = dX_dq_0*t255 + dY_dq_0*t256 + dZ_dq_0*t257
-        Cq_1_0 = dX_dq_1*t249 + dY_dq_1*t250 + dZ_dq_1*t251
-        Cq_1_1 = dX_dq_1*t252 + dY_dq_1*t253 + dZ_dq_1*t254
-        Cq_1_2 = dX_dq_1*t255 + dY_dq_1*t256 + dZ_dq_1*t257
-        Cq_2_0 = dX_dq_2*t249 + dY_dq_2*t250 + inv_robot_lu_U_2_2*t251
-        Cq_2_1 = dX_dq_2*t252 + dY_dq_2*t253 + inv_robot_lu_U_2_2*t254
-        Cq_2_2 = dX_dq_2*t255 + dY_dq_2*t256 + inv_robot_lu_U_2_2*t257
-        rows[6 * size + j] = Cq_0_0
-        rows[7 * size + j] = Cq_0_1
-        rows[8 * size + j] = Cq_0_2
-        rows[9 * size + j] = Cq_1_0
-        rows[10 * size + j] = Cq_1_1
-        rows[11 * size + j] = Cq_1_2
-        rows[12 * size + j] = Cq_2_0
-        rows[13 * size + j] = Cq_2_1
-        rows[14 * size + j] = Cq_2_2
+        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        rows[6 * size + j] = result[0]
+        rows[7 * size + j] = result[1]
+        rows[8 * size + j] = result[2]
+        rows[9 * size + j] = result[3]
+        rows[10 * size + j] = result[4]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[6]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
         rows[15 * size + j] = code
     for r in range(6, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -14728,56 +10484,22 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
         actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def forward_dynamics(x, xd, tau, theta, xdd):
-    """Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("forward_dynamics: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("forward_dynamics: xd must have shape (3,)")
-    if tau.shape != (3,):
-        raise ValueError("forward_dynamics: tau must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("forward_dynamics: theta must have shape (22,)")
-    if xdd.shape != (3,):
-        raise ValueError("forward_dynamics: xdd must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
-    tau1 = tau[0]
-    tau2 = tau[1]
-    tau3 = tau[2]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -14817,8 +10539,31 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+FORWARD_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 3
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``forward_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -14838,8 +10583,11 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -14850,38 +10598,59 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 7
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 9
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_y = 0.8*d_E_y
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 10
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -14889,47 +10658,71 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 16
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 19
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -15067,8 +10860,11 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 23
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 23)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t69 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
     t70 = K0_AB*dq2_dY
@@ -15312,15 +11108,21 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-    if not (M_U_1_1 > 0.0 or M_U_1_1 < 0.0):
-        return 24
+    passed = (M_U_1_1 > 0.0) | (M_U_1_1 < 0.0)
+    code = first_failure(code, passed, 24)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    M_U_1_1 = passing_value(passed, M_U_1_1, 1.0)
     t122 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-    if not (M_U_2_2 > 0.0 or M_U_2_2 < 0.0):
-        return 25
+    passed = (M_U_2_2 > 0.0) | (M_U_2_2 < 0.0)
+    code = first_failure(code, passed, 25)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
+    M_U_2_2 = passing_value(passed, M_U_2_2, 1.0)
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     inv_M_U_2_2 = (1.0/(M_U_2_2))
@@ -15329,9 +11131,72 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0)
 
     # -- outputs --
-    xdd[0] = xdd_0
-    xdd[1] = xdd_1
-    xdd[2] = xdd_2
+    return code, (
+        xdd_0,
+        xdd_1,
+        xdd_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics(x, xd, tau, theta, xdd):
+    """Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("forward_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("forward_dynamics: xd must have shape (3,)")
+    if tau.shape != (3,):
+        raise ValueError("forward_dynamics: tau must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("forward_dynamics: theta must have shape (22,)")
+    if xdd.shape != (3,):
+        raise ValueError("forward_dynamics: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    tau1 = tau[0]
+    tau2 = tau[1]
+    tau3 = tau[2]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = forward_dynamics_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    xdd[0] = result[0]
+    xdd[1] = result[1]
+    xdd[2] = result[2]
     return 0
 
 
@@ -15396,594 +11261,20 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        tau1 = rows[6 * size + j]
-        tau2 = rows[7 * size + j]
-        tau3 = rows[8 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[13 * size + j] = ry_k0
-        rows[14 * size + j] = ry_ks
-        rows[15 * size + j] = ry_n0
-        rows[16 * size + j] = ry_nc
-        rows[17 * size + j] = ry_ns
-        rows[18 * size + j] = t2
-        rows[19 * size + j] = ry_root
+        code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[13 * size + j] = live[0]
+        rows[14 * size + j] = live[1]
+        rows[15 * size + j] = live[2]
+        rows[16 * size + j] = live[3]
+        rows[17 * size + j] = live[4]
+        rows[18 * size + j] = live[5]
+        rows[19 * size + j] = live[6]
         rows[12 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        tau1 = rows[6 * size + j]
-        tau2 = rows[7 * size + j]
-        tau3 = rows[8 * size + j]
-        ry_k0 = rows[13 * size + j]
-        ry_ks = rows[14 * size + j]
-        ry_n0 = rows[15 * size + j]
-        ry_nc = rows[16 * size + j]
-        ry_ns = rows[17 * size + j]
-        t2 = rows[18 * size + j]
-        ry_root = rows[19 * size + j]
-        code = int(rows[12 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 7)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 9)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_y = 0.8*d_E_y
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 10)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 16)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 19)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t31 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t31
-        t32 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t32
-        t33 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t31*t33
-        inv_leg_jac_A_1_2 = -t32*t33
-        t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t34*u_A_z
-        inv_leg_jac_A_2_2 = t34*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t35 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t35
-        t36 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t36
-        t37 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t35*t37
-        inv_leg_jac_C_1_2 = -t36*t37
-        t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t38*u_C_z
-        inv_leg_jac_C_2_2 = t38*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t39 = inv_u_E_x*u_E_y
-        inv_leg_jac_E_0_1 = t39
-        t40 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t40
-        t41 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t39*t41
-        inv_leg_jac_E_1_2 = -t40*t41
-        t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t42*u_E_z
-        inv_leg_jac_E_2_2 = t42*u_E_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t43 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t43
-        t44 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t44
-        t45 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t43*t45
-        inv_leg_jac_F_1_2 = -t44*t45
-        t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t46*u_F_z
-        inv_leg_jac_F_2_2 = t46*u_F_y
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-        t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-        t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
-        # -- rates --
-        t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-        t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-        rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-        q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t52 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t52*u_A_x
-        t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t53*u_A_z - t54*u_A_y
-        velocity_product_A_z = -t53*u_A_y - t54*u_A_z
-        t55 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t55*u_C_x
-        t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t56*u_C_z - t57*u_C_y
-        velocity_product_C_z = -t56*u_C_y - t57*u_C_z
-        t58 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t58*u_E_x
-        t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t59*u_E_z - t60*u_E_y
-        velocity_product_E_z = -t59*u_E_y - t60*u_E_z
-        t61 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t61*u_F_x
-        t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t62*u_F_z - t63*u_F_y
-        velocity_product_F_z = -t62*u_F_y - t63*u_F_z
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t64 = 0.390625*mt
-        t65 = 0.390625*ml
-        t66 = Ilxx - Ilzz + t65
-        K1_AB = Itxx - Itzz + t64 + t66
-        t67 = Ilyy + t65
-        K2_AB = Ityy + t64 + t67
-        K3_AB = Ilzz + Itzz
-        K1_E = t66
-        K2_E = t67
-        t68 = 0.297025*ms
-        K1_F = Isxx - Iszz + t68
-        K2_F = Isyy + t68
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 23)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t69 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
-        t70 = K0_AB*dq2_dY
-        t71 = 0.625*K0_AB
-        t72 = cphi_A*t71
-        H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
-        t73 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
-        t74 = K0_AB*dq3_dY
-        t75 = cphi_C*t71
-        H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
-        t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
-        t77 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
-        t78 = ml*s_ddot_E_dddY
-        t79 = 0.625*cphi_E
-        t80 = ml*t79
-        H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
-        t81 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
-        t82 = dq1_dY*ms
-        t83 = 0.545*cphi_F
-        t84 = ms*t83
-        H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t85 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
-        t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t86*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t87 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
-        t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t88*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
-        t89 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t89*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
-        t90 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t90*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t91 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
-        t92 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
-        t93 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
-        t94 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
-        t95 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
-        t96 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
-        t97 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
-        t98 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t89*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t90*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        # -- link_dynamics --
-        t99 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
-        H_AB_theta_rest = t99*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
-        H_CD_theta_rest = t99*u_C_y
-        t100 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
-        H_E_theta_rest = t100*u_E_y
-        t101 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
-        H_F_theta_rest = t101*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        # -- accelerations --
-        t102 = (Y_dot*Y_dot)
-        t103 = rY_dot*w_x_r_E_z
-        t104 = X_dot - q3_dot
-        t105 = rY_dot*w_x_r_C_z
-        rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
-        t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-        s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
-        theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
-        t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-        s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
-        phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
-        theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
-        t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-        s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
-        phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
-        theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
-        t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-        s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
-        theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
-        # -- link_dynamics --
-        t110 = K0_AB*s_ddot_A_coast
-        t111 = 0.625*K0_AB
-        H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
-        t112 = K1_AB*cphi_A*u_A_x
-        H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
-        H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
-        t113 = K0_AB*s_ddot_C_coast
-        H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
-        t114 = K1_AB*cphi_C*u_C_x
-        H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
-        H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
-        t115 = ml*s_ddot_E_coast
-        t116 = 0.625*ml
-        H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
-        t117 = K1_E*cphi_E*u_E_x
-        H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
-        H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
-        t118 = ms*s_ddot_F_coast
-        t119 = 0.545*ms
-        H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
-        t120 = K1_F*cphi_F*u_F_x
-        H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
-        H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
-        # -- leg_forces --
-        f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
-        f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
-        f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
-        f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
-        f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
-        f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
-        f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
-        f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-        t121 = (rY_dot*rY_dot)
-        f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
-        f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
-        n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
-        # -- assembly --
-        total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
-        total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
-        total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
-        total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
-        F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
-        F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
-        # -- actuator_inertia --
-        actuator_inertia_1_coast = ma1*s_ddot_F_coast
-        actuator_inertia_2_coast = ma2*s_ddot_A_coast
-        actuator_inertia_3_coast = ma3*s_ddot_C_coast
-        F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
-        F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
-        F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
-        # -- standard_form --
-        velocity_force_Y = -F_Y_rest + F_total_Y_coast
-        velocity_force_Z = -F_Z_rest + F_total_Z_coast
-        # -- forward_dynamics --
-        fd_rhs_0 = -F_total_X_coast + tau1 + tau2 + tau3
-        fd_rhs_1 = -F_Y_rest + dq1_dY*tau1 + dq2_dY*tau2 + dq3_dY*tau3 - velocity_force_Y
-        fd_rhs_2 = -F_Z_rest + dq1_dZ*tau1 + dq2_dZ*tau2 + dq3_dZ*tau3 - velocity_force_Z
-        inv_F_total_X_dddX = (1.0/(F_total_X_dddX))
-        M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
-        M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
-        M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-        passed = (M_U_1_1 > 0.0) | (M_U_1_1 < 0.0)
-        code = first_failure(code, passed, 24)
-        M_U_1_1 = passing_value(passed, M_U_1_1, 1.0)
-        t122 = -F_total_Y_dddZ
-        M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
-        inv_M_U_1_1 = (1.0/(M_U_1_1))
-        M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
-        M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-        passed = (M_U_2_2 > 0.0) | (M_U_2_2 < 0.0)
-        code = first_failure(code, passed, 25)
-        M_U_2_2 = passing_value(passed, M_U_2_2, 1.0)
-        xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
-        xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
-        inv_M_U_2_2 = (1.0/(M_U_2_2))
-        xdd_2 = inv_M_U_2_2*xdd_fwd_2
-        xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1)
-        xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0)
-        rows[9 * size + j] = xdd_0
-        rows[10 * size + j] = xdd_1
-        rows[11 * size + j] = xdd_2
+        code, result = forward_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j])
+        rows[9 * size + j] = result[0]
+        rows[10 * size + j] = result[1]
+        rows[11 * size + j] = result[2]
         rows[12 * size + j] = code
     for r in range(9, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -16036,37 +11327,22 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
         forward_dynamics_block(x, xd, tau, theta, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def joint_motion(x, qd, qdd, xd, xdd):
-    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    qd: (3,) actuator rates; m/s [in]
-    qdd: (3,) actuator accelerations; m/s^2 [in]
-    xd: (3,) task rates; m/s, rad/s [out]
-    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 7
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_head(early, code, Y, Z):
+    """The statements through the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
     """
-    if x.shape != (3,):
-        raise ValueError("joint_motion: x must have shape (3,)")
-    if qd.shape != (3,):
-        raise ValueError("joint_motion: qd must have shape (3,)")
-    if qdd.shape != (3,):
-        raise ValueError("joint_motion: qdd must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("joint_motion: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("joint_motion: xdd must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    qd1 = qd[0]
-    qd2 = qd[1]
-    qd3 = qd[2]
-    qdd1 = qdd[0]
-    qdd2 = qdd[1]
-    qdd3 = qdd[2]
 
     # -- ry_solve --
     ry_k0 = 0.05 - 0.2*Y
@@ -16106,8 +11382,31 @@ def joint_motion(x, qd, qdd, xd, xdd):
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    if not (ry_root == ry_root):
-        return 1
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+
+
+JOINT_MOTION_TAIL_UNWRITTEN = (math.nan,) * 6
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root):
+    """The statements after the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    ``joint_motion_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+    passed = ry_root == ry_root
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    ry_root = passing_value(passed, ry_root, 0.0)
     t13 = (ry_root*ry_root)
     t14 = t13 + 1.0
     ry_polish_inv = (1.0/(t14))
@@ -16127,8 +11426,11 @@ def joint_motion(x, qd, qdd, xd, xdd):
     c_rY = inv_one_plus_W2*(1.0 - t17)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
-    if not (ry_h > 0.0 or ry_h < 0.0):
-        return 4
+    passed = (ry_h > 0.0) | (ry_h < 0.0)
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     t18 = 0.12*c_rY
@@ -16139,27 +11441,39 @@ def joint_motion(x, qd, qdd, xd, xdd):
     r_C_z = -t20 - t21
     t22 = X - q3
     d_C_x = r_C_x + t22
-    if not (d_C_x < 0.0):
-        return 5
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = Y - 0.3
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 6
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     r_E_x = -t18 - t19
     r_E_z = -t20 + t21
     d_E_x = r_E_x + t22
-    if not (d_E_x < 0.0):
-        return 8
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_y = Y - 0.2
     d_E_z = Z + r_E_z
     ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
     ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-    if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
-        return 11
+    passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
     t23 = Y - 0.75
     t24 = 0.08*s_rY
     t25 = -t24
@@ -16167,39 +11481,57 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t27 = Z - 1.6
     t28 = t26 + t27
     reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 12
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t29 = X + t24
     q1 = reach_F + t26 + t29
     t30 = Y + 0.35
     reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 13
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t29
     r_A_x = t24
     r_A_z = t26
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 14
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t30
     d_A_z = r_A_z + t27
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 15
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t25
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 17
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t23
     d_F_z = r_F_z + t27
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 18
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
 
@@ -16226,14 +11558,20 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 20
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 21
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -16251,8 +11589,11 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 22
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, JOINT_MOTION_TAIL_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- joint_rates --
     X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3
@@ -16351,12 +11692,59 @@ def joint_motion(x, qd, qdd, xd, xdd):
     Z_accel = dZ_dq_0*t57 + dZ_dq_1*t58 + inv_robot_lu_U_2_2*t59
 
     # -- outputs --
-    xd[0] = X_rate
-    xd[1] = Y_rate
-    xd[2] = Z_rate
-    xdd[0] = X_accel
-    xdd[1] = Y_accel
-    xdd[2] = Z_accel
+    return code, (
+        X_rate,
+        Y_rate,
+        Z_rate,
+        X_accel,
+        Y_accel,
+        Z_accel,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def joint_motion(x, qd, qdd, xd, xdd):
+    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    qd: (3,) actuator rates; m/s [in]
+    qdd: (3,) actuator accelerations; m/s^2 [in]
+    xd: (3,) task rates; m/s, rad/s [out]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("joint_motion: x must have shape (3,)")
+    if qd.shape != (3,):
+        raise ValueError("joint_motion: qd must have shape (3,)")
+    if qdd.shape != (3,):
+        raise ValueError("joint_motion: qdd must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("joint_motion: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("joint_motion: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    qd1 = qd[0]
+    qd2 = qd[1]
+    qd3 = qd[2]
+    qdd1 = qdd[0]
+    qdd2 = qdd[1]
+    qdd3 = qdd[2]
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = joint_motion_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
+    if code != 0:
+        return code
+    xd[0] = result[0]
+    xd[1] = result[1]
+    xd[2] = result[2]
+    xdd[0] = result[3]
+    xdd[1] = result[4]
+    xdd[2] = result[5]
     return 0
 
 
@@ -16402,339 +11790,23 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):  # per sample: up to the helper that loops
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        qd1 = rows[3 * size + j]
-        qd2 = rows[4 * size + j]
-        qd3 = rows[5 * size + j]
-        qdd1 = rows[6 * size + j]
-        qdd2 = rows[7 * size + j]
-        qdd3 = rows[8 * size + j]
-        code = 0
-        # -- ry_solve --
-        ry_k0 = 0.05 - 0.2*Y
-        ry_ks = -0.48*Z
-        ry_n0 = (Y*Y) - 0.6*Y + (Z*Z) - 1.4481
-        ry_nc = -0.2*Z
-        ry_ns = -0.24*Z
-        t0 = 0.0576*ry_k0
-        t1 = 0.5*(ry_ks*ry_ks)
-        ry_a0 = (ry_k0*ry_k0) + 0.1152*ry_n0 - t0 + t1
-        ry_a1 = 0.024*ry_ks + 0.1728*ry_nc
-        ry_a2 = 0.1152*ry_n0 - t0 - t1
-        t2 = 2.0*ry_ks
-        ry_b1 = ry_k0*t2 - 0.0288*ry_ks + 0.0576*ry_ns
-        ry_b2 = 0.048*ry_k0
-        t3 = ry_a0 + ry_a2
-        ry_poly0 = ry_a1 + t3
-        t4 = 2.0*ry_b1
-        t5 = 4.0*ry_b2
-        ry_poly1 = t4 + t5
-        ry_poly2 = 2.0*ry_a0 - 6.0*ry_a2
-        ry_poly3 = t4 - t5
-        ry_poly4 = -ry_a1 + t3
-        t6 = -ry_poly1
-        t7 = -ry_poly3
-        ry_descartes0 = ry_poly0 + ry_poly2 + ry_poly4 + t6 + t7
-        t8 = 4.0*ry_poly0
-        t9 = -3.0*ry_poly1
-        ry_descartes1 = 2.0*ry_poly2 + t7 + t8 + t9
-        ry_descartes2 = 6.0*ry_poly0 + ry_poly2 + t9
-        ry_descartes3 = t6 + t8
-        ry_guess_step1 = (ry_poly0 - 0.374885*ry_poly1 + 0.14053876322500003*ry_poly2 - 0.05268587425160414*ry_poly3 + 0.01975114396881262*ry_poly4)/(ry_poly1 - 0.74977*ry_poly2 + 0.4216162896750001*ry_poly3 - 0.21074349700641656*ry_poly4)
-        ry_guess_newton1 = -ry_guess_step1 - 0.374885
-        t10 = ry_guess_newton1*ry_poly4
-        t11 = ry_guess_newton1*(ry_poly3 + t10) + ry_poly2
-        t12 = ry_guess_newton1*t11 + ry_poly1
-        ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
-        ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-        ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-        rows[16 * size + j] = ry_k0
-        rows[17 * size + j] = ry_ks
-        rows[18 * size + j] = ry_n0
-        rows[19 * size + j] = ry_nc
-        rows[20 * size + j] = ry_ns
-        rows[21 * size + j] = t2
-        rows[22 * size + j] = ry_root
+        code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
+        rows[16 * size + j] = live[0]
+        rows[17 * size + j] = live[1]
+        rows[18 * size + j] = live[2]
+        rows[19 * size + j] = live[3]
+        rows[20 * size + j] = live[4]
+        rows[21 * size + j] = live[5]
+        rows[22 * size + j] = live[6]
         rows[15 * size + j] = code
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        qd1 = rows[3 * size + j]
-        qd2 = rows[4 * size + j]
-        qd3 = rows[5 * size + j]
-        qdd1 = rows[6 * size + j]
-        qdd2 = rows[7 * size + j]
-        qdd3 = rows[8 * size + j]
-        ry_k0 = rows[16 * size + j]
-        ry_ks = rows[17 * size + j]
-        ry_n0 = rows[18 * size + j]
-        ry_nc = rows[19 * size + j]
-        ry_ns = rows[20 * size + j]
-        t2 = rows[21 * size + j]
-        ry_root = rows[22 * size + j]
-        code = int(rows[15 * size + j])
-        passed = ry_root == ry_root
-        code = first_failure(code, passed, 1)
-        ry_root = passing_value(passed, ry_root, 0.0)
-        t13 = (ry_root*ry_root)
-        t14 = t13 + 1.0
-        ry_polish_inv = (1.0/(t14))
-        ry_polish_c = ry_polish_inv*(1.0 - t13)
-        ry_polish_s = 2.0*ry_polish_inv*ry_root
-        ry_polish_h = -0.48*ry_polish_c
-        ry_polish_k = ry_k0 + ry_ks*ry_polish_s
-        ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
-        ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-        t15 = (ry_polish_h*ry_polish_h)
-        t16 = ry_polish_k*ry_polish_m
-        ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
-        # -- inverse_kinematics --
-        t17 = (ry_newton1*ry_newton1)
-        inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-        c_rY = inv_one_plus_W2*(1.0 - t17)
-        s_rY = 2.0*inv_one_plus_W2*ry_newton1
-        ry_h = -0.48*c_rY
-        passed = (ry_h > 0.0) | (ry_h < 0.0)
-        code = first_failure(code, passed, 4)
-        ry_h = passing_value(passed, ry_h, 1.0)
-        inv_ry_h = (1.0/(ry_h))
-        q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-        t18 = 0.12*c_rY
-        t19 = 0.1*s_rY
-        r_C_x = t18 - t19
-        t20 = 0.1*c_rY
-        t21 = 0.12*s_rY
-        r_C_z = -t20 - t21
-        t22 = X - q3
-        d_C_x = r_C_x + t22
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 5)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = Y - 0.3
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 6)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        r_E_x = -t18 - t19
-        r_E_z = -t20 + t21
-        d_E_x = r_E_x + t22
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 8)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_y = Y - 0.2
-        d_E_z = Z + r_E_z
-        ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x
-        ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x
-        ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
-        passed = (ry_rate_det > 0.0) | (ry_rate_det < 0.0)
-        code = first_failure(code, passed, 11)
-        ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-        t23 = Y - 0.75
-        t24 = 0.08*s_rY
-        t25 = -t24
-        t26 = 0.08*c_rY
-        t27 = Z - 1.6
-        t28 = t26 + t27
-        reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 12)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t29 = X + t24
-        q1 = reach_F + t26 + t29
-        t30 = Y + 0.35
-        reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 13)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t29
-        r_A_x = t24
-        r_A_z = t26
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 14)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t30
-        d_A_z = r_A_z + t27
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 15)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t25
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 17)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t23
-        d_F_z = r_F_z + t27
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 18)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        # -- jacobians --
-        inv_u_A_x = (1.0/(u_A_x))
-        inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z
-        inv_u_C_x = (1.0/(u_C_x))
-        inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z
-        inv_u_F_x = (1.0/(u_F_x))
-        inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z
-        inv_ry_rate_det = (1.0/(ry_rate_det))
-        rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
-        rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 21)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 22)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- joint_rates --
-        X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3
-        Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3
-        Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3
-        # -- joint_accelerations --
-        t34 = -X_rate*d_E_x - Y_rate*d_E_y - Z_rate*d_E_z
-        t35 = -X_rate*d_C_x - Y_rate*d_C_y - Z_rate*d_C_z
-        rY_jdot = inv_ry_rate_det*(-d_C_x*t34 + d_E_x*t35)
-        s_rY_jdot = c_rY*rY_jdot
-        t36 = 0.08*s_rY_jdot
-        r_A_x_jdot = t36
-        c_rY_jdot = -rY_jdot*s_rY
-        r_A_z_jdot = 0.08*c_rY_jdot
-        t37 = r_A_x_jdot + r_A_z_jdot
-        r_F_x_jdot = t37
-        r_F_z_jdot = r_A_z_jdot - t36
-        u_F_y_jdot = 0.9174311926605505*Y_rate
-        t38 = 2.0*Y
-        t39 = 2.0*Z + 0.16*c_rY - 3.2
-        t40 = 0.16*Z + 0.0128*c_rY - 0.256
-        t41 = -0.0128*s_rY + t40
-        reach_arg_F_jdot = Y_rate*(1.5 - t38) + Z_rate*(0.16*s_rY - t39) - c_rY_jdot*t41 + s_rY_jdot*t41
-        inv_reach_F = (1.0/(reach_F))
-        reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot
-        q1_jdot = X_rate + reach_F_jdot + t37
-        d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot
-        u_F_x_jdot = 0.9174311926605505*d_F_x_jdot
-        inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot
-        inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y
-        d_F_z_jdot = Z_rate + r_F_z_jdot
-        u_F_z_jdot = 0.9174311926605505*d_F_z_jdot
-        inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z
-        q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t34 + ry_dE_dot_axis_x_r*t35)
-        t42 = 0.12*c_rY_jdot
-        t43 = 0.1*s_rY_jdot
-        r_C_x_jdot = t42 - t43
-        t44 = X_rate - q3_jdot
-        d_C_x_jdot = r_C_x_jdot + t44
-        r_E_x_jdot = -t42 - t43
-        d_E_x_jdot = r_E_x_jdot + t44
-        t45 = 0.1*c_rY_jdot
-        t46 = 0.12*s_rY_jdot
-        r_C_z_jdot = -t45 - t46
-        d_C_z_jdot = Z_rate + r_C_z_jdot
-        ry_dC_dot_axis_x_r_jdot = d_C_x*r_C_z_jdot + d_C_x_jdot*r_C_z - d_C_z*r_C_x_jdot - d_C_z_jdot*r_C_x
-        r_E_z_jdot = -t45 + t46
-        d_E_z_jdot = Z_rate + r_E_z_jdot
-        ry_dE_dot_axis_x_r_jdot = d_E_x*r_E_z_jdot + d_E_x_jdot*r_E_z - d_E_z*r_E_x_jdot - d_E_z_jdot*r_E_x
-        ry_rate_det_jdot = -d_C_x*ry_dE_dot_axis_x_r_jdot - d_C_x_jdot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_jdot + d_E_x_jdot*ry_dC_dot_axis_x_r
-        inv_ry_rate_det_jdot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_jdot
-        t47 = Y_rate*inv_ry_rate_det
-        t48 = d_C_x_jdot*inv_ry_rate_det
-        t49 = d_E_x_jdot*inv_ry_rate_det
-        rY_dY_jdot = d_C_x*t47 - d_C_y*t49 - d_E_x*t47 + d_E_y*t48 + inv_ry_rate_det_jdot*(d_C_x*d_E_y - d_C_y*d_E_x)
-        t50 = inv_leg_jac_F_0_2*r_F_x_jdot
-        t51 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY_jdot = inv_leg_jac_F_0_1_jdot - inv_leg_jac_F_0_2_jdot*rY_dY*r_F_x + rY_dY*r_F_z_jdot - rY_dY*t50 + rY_dY_jdot*t51
-        rY_dZ_jdot = d_C_x*d_E_z_jdot*inv_ry_rate_det - d_C_z*t49 - d_C_z_jdot*d_E_x*inv_ry_rate_det + d_E_z*t48 + inv_ry_rate_det_jdot*(d_C_x*d_E_z - d_C_z*d_E_x)
-        dq1_dZ_jdot = inv_leg_jac_F_0_2_jdot*(-rY_dZ*r_F_x + 1.0) + rY_dZ*r_F_z_jdot - rY_dZ*t50 + rY_dZ_jdot*t51
-        u_A_y_jdot = 0.8*Y_rate
-        reach_arg_A_jdot = Y_rate*(-t38 - 0.7) - Z_rate*t39 - c_rY_jdot*t40
-        inv_reach_A = (1.0/(reach_A))
-        reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot
-        t52 = X_rate + r_A_x_jdot
-        q2_jdot = reach_A_jdot + t52
-        d_A_x_jdot = -q2_jdot + t52
-        u_A_x_jdot = 0.8*d_A_x_jdot
-        inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot
-        inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y
-        d_A_z_jdot = Z_rate + r_A_z_jdot
-        u_A_z_jdot = 0.8*d_A_z_jdot
-        inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z
-        t53 = inv_leg_jac_A_0_2*r_A_x_jdot
-        t54 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY_jdot = inv_leg_jac_A_0_1_jdot - inv_leg_jac_A_0_2_jdot*rY_dY*r_A_x + rY_dY*r_A_z_jdot - rY_dY*t53 + rY_dY_jdot*t54
-        dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-rY_dZ*r_A_x + 1.0) + rY_dZ*r_A_z_jdot - rY_dZ*t53 + rY_dZ_jdot*t54
-        u_C_x_jdot = 0.8*d_C_x_jdot
-        inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot
-        inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_A_y_jdot + inv_u_C_x_jdot*u_C_y
-        u_C_z_jdot = 0.8*d_C_z_jdot
-        inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z
-        t55 = inv_leg_jac_C_0_2*r_C_x_jdot
-        t56 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY_jdot = inv_leg_jac_C_0_1_jdot - inv_leg_jac_C_0_2_jdot*rY_dY*r_C_x + rY_dY*r_C_z_jdot - rY_dY*t55 + rY_dY_jdot*t56
-        dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-rY_dZ*r_C_x + 1.0) + rY_dZ*r_C_z_jdot - rY_dZ*t55 + rY_dZ_jdot*t56
-        qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot
-        qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot
-        qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot
-        t57 = qdd1 - qdd_bias1
-        t58 = qdd2 - qdd_bias2
-        t59 = qdd3 - qdd_bias3
-        X_accel = dX_dq_0*t57 + dX_dq_1*t58 + dX_dq_2*t59
-        Y_accel = dY_dq_0*t57 + dY_dq_1*t58 + dY_dq_2*t59
-        Z_accel = dZ_dq_0*t57 + dZ_dq_1*t58 + inv_robot_lu_U_2_2*t59
-        rows[9 * size + j] = X_rate
-        rows[10 * size + j] = Y_rate
-        rows[11 * size + j] = Z_rate
-        rows[12 * size + j] = X_accel
-        rows[13 * size + j] = Y_accel
-        rows[14 * size + j] = Z_accel
+        code, result = joint_motion_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        rows[9 * size + j] = result[0]
+        rows[10 * size + j] = result[1]
+        rows[11 * size + j] = result[2]
+        rows[12 * size + j] = result[3]
+        rows[13 * size + j] = result[4]
+        rows[14 * size + j] = result[5]
         rows[15 * size + j] = code
     for r in range(9, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -16788,6 +11860,7 @@ def joint_motion_serial(x, qd, qdd, xd, xdd, status):
     size = JOINT_MOTION_BLOCK
     for b in range((status.shape[0] + size - 1) // size):
         joint_motion_block(x, qd, qdd, xd, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
+
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -12,11 +12,13 @@ outputs are left unwritten. ``*_batch`` kernels run over the first axis of every
 ``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
 calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
-first failed check) and writes NaN outputs for a failed sample; a sample that passes every check
-but has a non-finite input entry (any, used or not), or then a non-finite result, gets status
-``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps its results (``CHECKS_FINITE`` lists
-these kernels: a batch whose statuses are all 0 has finite inputs and results). Other kernels
-call the single-sample kernel per sample (outputs of a failed sample unwritten).
+first failed check) and writes NaN outputs for a failed sample (its statements are one function,
+``*_statements`` or ``*_head`` and ``*_tail``, that LLVM inlines into both the kernel and its
+block); a sample that passes every check but has a non-finite input entry (any, used or not), or
+then a non-finite result, gets status ``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps
+its results (``CHECKS_FINITE`` lists these kernels: a batch whose statuses are all 0 has finite
+inputs and results). Other kernels call the single-sample kernel per sample (outputs of a failed
+sample unwritten).
 """
 
 import math
@@ -102,6 +104,212 @@ STATUS = {
 }
 
 
+
+IK_STATEMENTS_UNWRITTEN = (math.nan,) * 16
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_statements(early, code, X, Y, Z):
+    """The statements of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+
+    # -- inverse_kinematics --
+    t0 = Y - 0.25
+    ry_reach_arg = 1.5481 - (t0*t0)
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
+    s_rY = -math.sqrt(s_rY_arg)
+    rY = math.atan2(s_rY, c_rY)
+    q3 = X + ry_mu*s_rY
+    t1 = Y - 0.75
+    t2 = 0.08*s_rY
+    t3 = -t2
+    t4 = 0.08*c_rY
+    t5 = Z - 1.6
+    t6 = t4 + t5
+    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
+    reach_F = math.sqrt(reach_arg_F)
+    t7 = X + t2
+    q1 = reach_F + t4 + t7
+    t8 = Y + 0.35
+    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t7
+    r_A_x = t2
+    r_A_z = t4
+    d_A_x = X - q2 + r_A_x
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
+    d_A_y = t8
+    d_A_z = r_A_z + t5
+    u_A_x = 0.8*d_A_x
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
+    u_A_y = 0.8*d_A_y
+    u_A_z = 0.8*d_A_z
+    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
+    t9 = 0.12*c_rY
+    t10 = 0.1*s_rY
+    r_C_x = -t10 + t9
+    t11 = 0.1*c_rY
+    t12 = 0.12*s_rY
+    r_C_z = -t11 - t12
+    t13 = X - q3
+    d_C_x = r_C_x + t13
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
+    d_C_y = t0
+    d_C_z = Z + r_C_z
+    u_C_x = 0.8*d_C_x
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
+    u_C_y = 0.8*d_C_y
+    u_C_z = 0.8*d_C_z
+    t14 = (u_C_y*u_C_y)
+    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
+    r_E_x = -t10 - t9
+    r_E_z = -t11 + t12
+    d_E_x = r_E_x + t13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
+    d_E_z = Z + r_E_z
+    u_E_x = 0.8*d_E_x
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
+    u_E_z = 0.8*d_E_z
+    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
+    r_F_x = r_A_x + r_A_z
+    r_F_z = r_A_z + t3
+    d_F_x = X - q1 + r_F_x
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
+    d_F_y = t1
+    d_F_z = r_F_z + t5
+    u_F_x = 0.9174311926605505*d_F_x
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
+    u_F_y = 0.9174311926605505*d_F_y
+    u_F_z = 0.9174311926605505*d_F_z
+    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, IK_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
+
+    # -- passive_joint_angles --
+    phi_A = math.atan2(u_A_x, cphi_A)
+    theta_A = math.atan2(-u_A_y, u_A_z)
+    phi_C = math.atan2(u_C_x, cphi_C)
+    t15 = -u_C_y
+    theta_C = math.atan2(t15, u_C_z)
+    phi_E = math.atan2(u_E_x, cphi_E)
+    theta_E = math.atan2(t15, u_E_z)
+    phi_F = math.atan2(u_F_x, cphi_F)
+    theta_F = math.atan2(-u_F_y, u_F_z)
+
+    # -- outputs --
+    return code, (
+        q1,
+        q2,
+        q3,
+        rY,
+        phi_A,
+        phi_A,
+        phi_C,
+        phi_C,
+        phi_E,
+        phi_F,
+        theta_A,
+        theta_A,
+        theta_C,
+        theta_C,
+        theta_E,
+        theta_F,
+    )
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def ik(x, q, ry, phi, theta):
     """Inverse kinematics: actuator positions, platform rotation rY and passive joint angles.
@@ -127,137 +335,25 @@ def ik(x, q, ry, phi, theta):
     X = x[0]
     Y = x[1]
     Z = x[2]
-
-    # -- inverse_kinematics --
-    t0 = Y - 0.25
-    ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
-    ry_reach = math.sqrt(ry_reach_arg)
-    ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
-    inv_ry_mu = (1.0/(ry_mu))
-    c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
-    s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
-    s_rY = -math.sqrt(s_rY_arg)
-    rY = math.atan2(s_rY, c_rY)
-    q3 = X + ry_mu*s_rY
-    t1 = Y - 0.75
-    t2 = 0.08*s_rY
-    t3 = -t2
-    t4 = 0.08*c_rY
-    t5 = Z - 1.6
-    t6 = t4 + t5
-    reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
-    reach_F = math.sqrt(reach_arg_F)
-    t7 = X + t2
-    q1 = reach_F + t4 + t7
-    t8 = Y + 0.35
-    reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
-    reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t7
-    r_A_x = t2
-    r_A_z = t4
-    d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
-    d_A_y = t8
-    d_A_z = r_A_z + t5
-    u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
-    u_A_y = 0.8*d_A_y
-    u_A_z = 0.8*d_A_z
-    cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
-    t9 = 0.12*c_rY
-    t10 = 0.1*s_rY
-    r_C_x = -t10 + t9
-    t11 = 0.1*c_rY
-    t12 = 0.12*s_rY
-    r_C_z = -t11 - t12
-    t13 = X - q3
-    d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
-    d_C_y = t0
-    d_C_z = Z + r_C_z
-    u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
-    u_C_y = 0.8*d_C_y
-    u_C_z = 0.8*d_C_z
-    t14 = (u_C_y*u_C_y)
-    cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
-    r_E_x = -t10 - t9
-    r_E_z = -t11 + t12
-    d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
-    d_E_z = Z + r_E_z
-    u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
-    u_E_z = 0.8*d_E_z
-    cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
-    r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t3
-    d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
-    d_F_y = t1
-    d_F_z = r_F_z + t5
-    u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
-    u_F_y = 0.9174311926605505*d_F_y
-    u_F_z = 0.9174311926605505*d_F_z
-    cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
-
-    # -- passive_joint_angles --
-    phi_A = math.atan2(u_A_x, cphi_A)
-    theta_A = math.atan2(-u_A_y, u_A_z)
-    phi_C = math.atan2(u_C_x, cphi_C)
-    t15 = -u_C_y
-    theta_C = math.atan2(t15, u_C_z)
-    phi_E = math.atan2(u_E_x, cphi_E)
-    theta_E = math.atan2(t15, u_E_z)
-    phi_F = math.atan2(u_F_x, cphi_F)
-    theta_F = math.atan2(-u_F_y, u_F_z)
-
-    # -- outputs --
-    q[0] = q1
-    q[1] = q2
-    q[2] = q3
-    ry[0] = rY
-    phi[0] = phi_A
-    phi[1] = phi_A
-    phi[2] = phi_C
-    phi[3] = phi_C
-    phi[4] = phi_E
-    phi[5] = phi_F
-    theta[0] = theta_A
-    theta[1] = theta_A
-    theta[2] = theta_C
-    theta[3] = theta_C
-    theta[4] = theta_E
-    theta[5] = theta_F
+    code, result = ik_statements(bool(True), int(0), X, Y, Z)
+    if code != 0:
+        return code
+    q[0] = result[0]
+    q[1] = result[1]
+    q[2] = result[2]
+    ry[0] = result[3]
+    phi[0] = result[4]
+    phi[1] = result[5]
+    phi[2] = result[6]
+    phi[3] = result[7]
+    phi[4] = result[8]
+    phi[5] = result[9]
+    theta[0] = result[10]
+    theta[1] = result[11]
+    theta[2] = result[12]
+    theta[3] = result[13]
+    theta[4] = result[14]
+    theta[5] = result[15]
     return 0
 
 
@@ -294,155 +390,23 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        rY = math.atan2(s_rY, c_rY)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- passive_joint_angles --
-        phi_A = math.atan2(u_A_x, cphi_A)
-        theta_A = math.atan2(-u_A_y, u_A_z)
-        phi_C = math.atan2(u_C_x, cphi_C)
-        t15 = -u_C_y
-        theta_C = math.atan2(t15, u_C_z)
-        phi_E = math.atan2(u_E_x, cphi_E)
-        theta_E = math.atan2(t15, u_E_z)
-        phi_F = math.atan2(u_F_x, cphi_F)
-        theta_F = math.atan2(-u_F_y, u_F_z)
-        rows[3 * size + j] = q1
-        rows[4 * size + j] = q2
-        rows[5 * size + j] = q3
-        rows[6 * size + j] = rY
-        rows[7 * size + j] = phi_A
-        rows[8 * size + j] = phi_A
-        rows[9 * size + j] = phi_C
-        rows[10 * size + j] = phi_C
-        rows[11 * size + j] = phi_E
-        rows[12 * size + j] = phi_F
-        rows[13 * size + j] = theta_A
-        rows[14 * size + j] = theta_A
-        rows[15 * size + j] = theta_C
-        rows[16 * size + j] = theta_C
-        rows[17 * size + j] = theta_E
-        rows[18 * size + j] = theta_F
+        code, result = ik_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j])
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
+        rows[6 * size + j] = result[3]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[6]
+        rows[10 * size + j] = result[7]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
+        rows[13 * size + j] = result[10]
+        rows[14 * size + j] = result[11]
+        rows[15 * size + j] = result[12]
+        rows[16 * size + j] = result[13]
+        rows[17 * size + j] = result[14]
+        rows[18 * size + j] = result[15]
         rows[19 * size + j] = code
     for r in range(3, 19):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -508,6 +472,146 @@ def ik_serial(x, q, ry, phi, theta, status):
         ik_block(x, q, ry, phi, theta, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
+
+ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN = (math.nan,) * 10
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_statements(early, code, X, Y, Z):
+    """The statements of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
+    """
+
+    # -- inverse_kinematics --
+    ry_reach_arg = 1.5481 - ((0.25 - Y)*(0.25 - Y))
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
+    ry_reach = math.sqrt(ry_reach_arg)
+    ry_mu = -ry_reach - 0.1
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
+    inv_ry_mu = (1.0/(ry_mu))
+    c_rY = -Z*inv_ry_mu
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
+    s_rY_arg = 1.0 - (c_rY*c_rY)
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
+    s_rY = -math.sqrt(s_rY_arg)
+    rY = math.atan2(s_rY, c_rY)
+    q3 = X + ry_mu*s_rY
+    t0 = 0.08*s_rY
+    t1 = 0.08*c_rY
+    t2 = Z + t1 - 1.6
+    reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t0 + t2)*(-t0 + t2)) + 1.1881
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
+    reach_F = math.sqrt(reach_arg_F)
+    t3 = X + t0
+    q1 = reach_F + t1 + t3
+    reach_arg_A = -(t2*t2) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
+    reach_A = math.sqrt(reach_arg_A)
+    q2 = reach_A + t3
+    r_A_x = t0
+    r_A_z = t1
+    d_A_x = X - q2 + r_A_x
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
+    u_A_x = 0.8*d_A_x
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
+    t4 = 0.12*c_rY
+    t5 = 0.1*s_rY
+    r_C_x = t4 - t5
+    t6 = X - q3
+    d_C_x = r_C_x + t6
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
+    u_C_x = 0.8*d_C_x
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
+    r_E_x = -t4 - t5
+    d_E_x = r_E_x + t6
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
+    u_E_x = 0.8*d_E_x
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
+    r_F_x = r_A_x + r_A_z
+    d_F_x = X - q1 + r_F_x
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
+    u_F_x = 0.9174311926605505*d_F_x
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, ACTUATOR_POSITIONS_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
+
+    # -- outputs --
+    return code, (
+        q1,
+        q2,
+        q3,
+        rY,
+        1.25*u_A_x,
+        1.25*u_A_x,
+        1.25*u_C_x,
+        1.25*u_C_x,
+        1.25*u_E_x,
+        1.09*u_F_x,
+    )
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def actuator_positions(x, q, ry, link_x):
     """Inverse kinematics without the passive angles: actuator positions, rY and the links' X extents.
@@ -530,83 +634,19 @@ def actuator_positions(x, q, ry, link_x):
     X = x[0]
     Y = x[1]
     Z = x[2]
-
-    # -- inverse_kinematics --
-    ry_reach_arg = 1.5481 - ((0.25 - Y)*(0.25 - Y))
-    if not (ry_reach_arg >= 0.0):
-        return 1
-    ry_reach = math.sqrt(ry_reach_arg)
-    ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
-    inv_ry_mu = (1.0/(ry_mu))
-    c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
-    s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
-    s_rY = -math.sqrt(s_rY_arg)
-    rY = math.atan2(s_rY, c_rY)
-    q3 = X + ry_mu*s_rY
-    t0 = 0.08*s_rY
-    t1 = 0.08*c_rY
-    t2 = Z + t1 - 1.6
-    reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t0 + t2)*(-t0 + t2)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
-    reach_F = math.sqrt(reach_arg_F)
-    t3 = X + t0
-    q1 = reach_F + t1 + t3
-    reach_arg_A = -(t2*t2) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
-    reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t3
-    r_A_x = t0
-    r_A_z = t1
-    d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
-    u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
-    t4 = 0.12*c_rY
-    t5 = 0.1*s_rY
-    r_C_x = t4 - t5
-    t6 = X - q3
-    d_C_x = r_C_x + t6
-    if not (d_C_x < 0.0):
-        return 10
-    u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
-    r_E_x = -t4 - t5
-    d_E_x = r_E_x + t6
-    if not (d_E_x < 0.0):
-        return 13
-    u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
-    r_F_x = r_A_x + r_A_z
-    d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
-    u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
-
-    # -- outputs --
-    q[0] = q1
-    q[1] = q2
-    q[2] = q3
-    ry[0] = rY
-    link_x[0] = 1.25*u_A_x
-    link_x[1] = 1.25*u_A_x
-    link_x[2] = 1.25*u_C_x
-    link_x[3] = 1.25*u_C_x
-    link_x[4] = 1.25*u_E_x
-    link_x[5] = 1.09*u_F_x
+    code, result = actuator_positions_statements(bool(True), int(0), X, Y, Z)
+    if code != 0:
+        return code
+    q[0] = result[0]
+    q[1] = result[1]
+    q[2] = result[2]
+    ry[0] = result[3]
+    link_x[0] = result[4]
+    link_x[1] = result[5]
+    link_x[2] = result[6]
+    link_x[3] = result[7]
+    link_x[4] = result[8]
+    link_x[5] = result[9]
     return 0
 
 
@@ -643,98 +683,17 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        ry_reach_arg = 1.5481 - ((0.25 - Y)*(0.25 - Y))
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        rY = math.atan2(s_rY, c_rY)
-        q3 = X + ry_mu*s_rY
-        t0 = 0.08*s_rY
-        t1 = 0.08*c_rY
-        t2 = Z + t1 - 1.6
-        reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t0 + t2)*(-t0 + t2)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t3 = X + t0
-        q1 = reach_F + t1 + t3
-        reach_arg_A = -(t2*t2) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t3
-        r_A_x = t0
-        r_A_z = t1
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        t4 = 0.12*c_rY
-        t5 = 0.1*s_rY
-        r_C_x = t4 - t5
-        t6 = X - q3
-        d_C_x = r_C_x + t6
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        r_E_x = -t4 - t5
-        d_E_x = r_E_x + t6
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        r_F_x = r_A_x + r_A_z
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        rows[3 * size + j] = q1
-        rows[4 * size + j] = q2
-        rows[5 * size + j] = q3
-        rows[6 * size + j] = rY
-        rows[7 * size + j] = 1.25*u_A_x
-        rows[8 * size + j] = 1.25*u_A_x
-        rows[9 * size + j] = 1.25*u_C_x
-        rows[10 * size + j] = 1.25*u_C_x
-        rows[11 * size + j] = 1.25*u_E_x
-        rows[12 * size + j] = 1.09*u_F_x
+        code, result = actuator_positions_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j])
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
+        rows[6 * size + j] = result[3]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[6]
+        rows[10 * size + j] = result[7]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
         rows[13 * size + j] = code
     for r in range(3, 13):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -788,6 +747,7 @@ def actuator_positions_serial(x, q, ry, link_x, status):
     size = ACTUATOR_POSITIONS_BLOCK
     for b in range((status.shape[0] + size - 1) // size):
         actuator_positions_block(x, q, ry, link_x, status, b * size, min(status.shape[0], (b + 1) * size))
+
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -947,6 +907,7 @@ def constraint_residuals_serial(q, pose, residual, jacobian, status):
         raise ValueError("constraint_residuals_serial: jacobian must have shape (N, 6, 4), status (N,)")
     for i in range(status.shape[0]):
         status[i] = constraint_residuals(q[i], pose[i], residual[i], jacobian[i])
+
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1460,72 +1421,52 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
         status[i] = jacobians(x[i], robot[i], inverse_robot[i], platform_point[i], leg[i], inverse_leg[i], ry_gradient[i])
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics(x, xd, xdd, theta, tau):
-    """Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN = (math.nan,) * 3
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_statements(early, code, X, Y, Z, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3):
+    """The statements of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("inverse_dynamics: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("inverse_dynamics: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("inverse_dynamics: xdd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("inverse_dynamics: theta must have shape (22,)")
-    if tau.shape != (3,):
-        raise ValueError("inverse_dynamics: tau must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    X_ddot = xdd[0]
-    Y_ddot = xdd[1]
-    Z_ddot = xdd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -1535,32 +1476,47 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -1569,47 +1525,74 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -1677,14 +1660,20 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 19
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 20
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -1702,8 +1691,11 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 21
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, INVERSE_DYNAMICS_STATEMENTS_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -1877,9 +1869,68 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     Gamma_total_2 = Gamma_2 + actuator_inertia_3
 
     # -- outputs --
-    tau[0] = Gamma_total_0
-    tau[1] = Gamma_total_1
-    tau[2] = Gamma_total_2
+    return code, (
+        Gamma_total_0,
+        Gamma_total_1,
+        Gamma_total_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics(x, xd, xdd, theta, tau):
+    """Actuator forces Gamma for the motion (x, xd, xdd) and parameters theta.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("inverse_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("inverse_dynamics: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("inverse_dynamics: xdd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("inverse_dynamics: theta must have shape (22,)")
+    if tau.shape != (3,):
+        raise ValueError("inverse_dynamics: tau must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, result = inverse_dynamics_statements(bool(True), int(0), X, Y, Z, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+    if code != 0:
+        return code
+    tau[0] = result[0]
+    tau[1] = result[1]
+    tau[2] = result[2]
     return 0
 
 
@@ -1942,393 +1993,10 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        Y_dot = rows[3 * size + j]
-        Z_dot = rows[4 * size + j]
-        X_ddot = rows[5 * size + j]
-        Y_ddot = rows[6 * size + j]
-        Z_ddot = rows[7 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 19)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 21)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t34 = (inv_ry_mu*inv_ry_mu)
-        t35 = ry_mu_dot*t34
-        inv_ry_mu_dot = -t35
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        ry_reach_arg_ddot = Y_ddot*ry_reach_arg_dY + Y_dot*ry_reach_arg_dY_dot
-        ry_reach_ddot = 0.5*inv_ry_reach*ry_reach_arg_ddot + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
-        ry_mu_ddot = -ry_reach_ddot
-        rY_ddot = -Z*inv_s_rY*ry_mu_ddot*t34 + Z_ddot*inv_ry_mu*inv_s_rY - Z_dot*inv_s_rY*t35 + inv_ry_mu_dot*inv_s_rY*(-2.0*Z*inv_ry_mu*ry_mu_dot + Z_dot) + inv_s_rY_dot*(-Z*t35 + Z_dot*inv_ry_mu)
-        t36 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t36*u_A_x
-        t37 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t38 = 1.25*t36 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t37*u_A_z - t38*u_A_y
-        velocity_product_A_z = -t37*u_A_y - t38*u_A_z
-        t39 = Y_ddot - velocity_product_A_y
-        t40 = -Z_ddot
-        t41 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t40 - velocity_product_A_z
-        s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t39 + inv_leg_jac_A_0_2*t41 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A = inv_leg_jac_A_1_1*t39 + inv_leg_jac_A_1_2*t41
-        theta_ddot_A = inv_leg_jac_A_2_1*t39 + inv_leg_jac_A_2_2*t41
-        t42 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t42*u_C_x
-        t43 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t44 = 1.25*t42 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t43*u_C_z - t44*u_C_y
-        velocity_product_C_z = -t43*u_C_y - t44*u_C_z
-        t45 = Y_ddot - velocity_product_C_y
-        t46 = -rY_ddot*r_C_x - rY_dot*w_x_r_C_x - t40 - velocity_product_C_z
-        s_ddot_C = X_ddot + inv_leg_jac_C_0_1*t45 + inv_leg_jac_C_0_2*t46 + rY_ddot*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
-        phi_ddot_C = inv_leg_jac_C_1_1*t45 + inv_leg_jac_C_1_2*t46
-        theta_ddot_C = inv_leg_jac_C_2_1*t45 + inv_leg_jac_C_2_2*t46
-        t47 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t47*u_E_x
-        t48 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t49 = 1.25*t47 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t48*u_E_z - t49*u_C_y
-        velocity_product_E_z = -t48*u_C_y - t49*u_E_z
-        t50 = Y_ddot - velocity_product_E_y
-        t51 = -rY_ddot*r_E_x - rY_dot*w_x_r_E_x - t40 - velocity_product_E_z
-        s_ddot_E = X_ddot + inv_leg_jac_E_0_1*t50 + inv_leg_jac_E_0_2*t51 + rY_ddot*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
-        phi_ddot_E = inv_leg_jac_E_1_1*t50 + inv_leg_jac_E_1_2*t51
-        theta_ddot_E = inv_leg_jac_E_2_1*t50 + inv_leg_jac_E_2_2*t51
-        t52 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t52*u_F_x
-        t53 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t54 = 1.09*t52 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t53*u_F_z - t54*u_F_y
-        velocity_product_F_z = -t53*u_F_y - t54*u_F_z
-        t55 = Y_ddot - velocity_product_F_y
-        t56 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t40 - velocity_product_F_z
-        s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56
-        theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t57 = 0.390625*mt
-        t58 = 0.390625*ml
-        t59 = Ilxx - Ilzz + t58
-        K1_AB = Itxx - Itzz + t57 + t59
-        t60 = Ilyy + t58
-        K2_AB = Ityy + t57 + t60
-        K3_AB = Ilzz + Itzz
-        t61 = K0_AB*s_ddot_A
-        t62 = 0.625*K0_AB
-        H_AB_s = cphi_A*phi_ddot_A*t62 - (phi_dot_A*phi_dot_A)*t62*u_A_x + t61
-        t63 = 6.13125*K0_AB
-        t64 = K1_AB*cphi_A*u_A_x
-        H_AB_phi = K2_AB*phi_ddot_A + 0.625*cphi_A*t61 - inv_cphi_A*t63*u_A_x*u_A_z + t64*(theta_dot_A*theta_dot_A)
-        H_AB_theta = K1_AB*(cphi_A*cphi_A)*theta_ddot_A + K3_AB*theta_ddot_A - 2.0*phi_dot_A*t64*theta_dot_A + t63*u_A_y
-        t65 = K0_AB*s_ddot_C
-        H_CD_s = cphi_C*phi_ddot_C*t62 - (phi_dot_C*phi_dot_C)*t62*u_C_x + t65
-        t66 = K1_AB*cphi_C*u_C_x
-        H_CD_phi = K2_AB*phi_ddot_C + 0.625*cphi_C*t65 - inv_cphi_C*t63*u_C_x*u_C_z + t66*(theta_dot_C*theta_dot_C)
-        H_CD_theta = K1_AB*(cphi_C*cphi_C)*theta_ddot_C + K3_AB*theta_ddot_C - 2.0*phi_dot_C*t66*theta_dot_C + t63*u_C_y
-        K1_E = t59
-        K2_E = t60
-        t67 = ml*s_ddot_E
-        t68 = 0.625*ml
-        H_E_s = cphi_E*phi_ddot_E*t68 - (phi_dot_E*phi_dot_E)*t68*u_E_x + t67
-        t69 = 6.13125*ml
-        t70 = K1_E*cphi_E*u_E_x
-        H_E_phi = K2_E*phi_ddot_E + 0.625*cphi_E*t67 - inv_cphi_E*t69*u_E_x*u_E_z + t70*(theta_dot_E*theta_dot_E)
-        H_E_theta = Ilzz*theta_ddot_E + K1_E*(cphi_E*cphi_E)*theta_ddot_E - 2.0*phi_dot_E*t70*theta_dot_E + t69*u_C_y
-        t71 = 0.297025*ms
-        K1_F = Isxx - Iszz + t71
-        K2_F = Isyy + t71
-        t72 = ms*s_ddot_F
-        t73 = 0.545*ms
-        H_F_s = cphi_F*phi_ddot_F*t73 - (phi_dot_F*phi_dot_F)*t73*u_F_x + t72
-        t74 = 5.34645*ms
-        t75 = K1_F*cphi_F*u_F_x
-        H_F_phi = K2_F*phi_ddot_F + 0.545*cphi_F*t72 - inv_cphi_F*t74*u_F_x*u_F_z + t75*(theta_dot_F*theta_dot_F)
-        H_F_theta = Iszz*theta_ddot_F + K1_F*(cphi_F*cphi_F)*theta_ddot_F - 2.0*phi_dot_F*t75*theta_dot_F + t74*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y = H_AB_phi*inv_leg_jac_A_1_1 + H_AB_s*inv_leg_jac_A_0_1 + H_AB_theta*inv_leg_jac_A_2_1
-        f_leg_AB_z = H_AB_phi*inv_leg_jac_A_1_2 + H_AB_s*inv_leg_jac_A_0_2 + H_AB_theta*inv_leg_jac_A_2_2
-        f_leg_CD_y = H_CD_phi*inv_leg_jac_C_1_1 + H_CD_s*inv_leg_jac_C_0_1 + H_CD_theta*inv_leg_jac_C_2_1
-        f_leg_CD_z = H_CD_phi*inv_leg_jac_C_1_2 + H_CD_s*inv_leg_jac_C_0_2 + H_CD_theta*inv_leg_jac_C_2_2
-        f_leg_E_y = H_E_phi*inv_leg_jac_E_1_1 + H_E_s*inv_leg_jac_E_0_1 + H_E_theta*inv_leg_jac_E_2_1
-        f_leg_E_z = H_E_phi*inv_leg_jac_E_1_2 + H_E_s*inv_leg_jac_E_0_2 + H_E_theta*inv_leg_jac_E_2_2
-        f_leg_F_y = H_F_phi*inv_leg_jac_F_1_1 + H_F_s*inv_leg_jac_F_0_1 + H_F_theta*inv_leg_jac_F_2_1
-        f_leg_F_z = H_F_phi*inv_leg_jac_F_1_2 + H_F_s*inv_leg_jac_F_0_2 + H_F_theta*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        momentum_rate_body_y = Ipyy*rY_ddot
-        t76 = (rY_dot*rY_dot)
-        f_platform_x = -MS_x*t76 + MS_z*rY_ddot + X_ddot*mp
-        f_platform_y = Y_ddot*mp
-        t77 = Z_ddot + 9.81
-        f_platform_z = -MS_x*rY_ddot - MS_z*t76 + mp*t77
-        n_platform_y = -MS_x*t77 + MS_z*X_ddot + momentum_rate_body_y
-        # -- assembly --
-        total_force_x = H_AB_s + H_CD_s + H_E_s + H_F_s + f_platform_x
-        total_force_y = f_leg_AB_y + f_leg_CD_y + f_leg_E_y + f_leg_F_y + f_platform_y
-        total_force_z = f_leg_AB_z + f_leg_CD_z + f_leg_E_z + f_leg_F_z + f_platform_z
-        total_moment_y = H_AB_s*r_A_z + H_CD_s*r_C_z + H_E_s*r_E_z + H_F_s*r_F_z - f_leg_AB_z*r_A_x - f_leg_CD_z*r_C_x - f_leg_E_z*r_E_x - f_leg_F_z*r_F_x + n_platform_y
-        F_Y = rY_dY*total_moment_y + total_force_y
-        F_Z = rY_dZ*total_moment_y + total_force_z
-        # -- actuator_inertia --
-        actuator_inertia_1 = ma1*s_ddot_F
-        actuator_inertia_2 = ma2*s_ddot_A
-        actuator_inertia_3 = ma3*s_ddot_C
-        # -- assembly --
-        Gamma_fwd_1 = F_Y - dq1_dY*total_force_x
-        Gamma_fwd_2 = F_Z - Gamma_fwd_1*robot_lu_L_2_1 - dq1_dZ*total_force_x
-        Gamma_2 = Gamma_fwd_2*inv_robot_lu_U_2_2
-        Gamma_1 = inv_robot_lu_U_1_1*(-Gamma_2*robot_lu_U_1_2 + Gamma_fwd_1)
-        Gamma_0 = -Gamma_1 - Gamma_2 + total_force_x
-        # -- actuator_inertia --
-        Gamma_total_0 = Gamma_0 + actuator_inertia_1
-        Gamma_total_1 = Gamma_1 + actuator_inertia_2
-        Gamma_total_2 = Gamma_2 + actuator_inertia_3
-        rows[8 * size + j] = Gamma_total_0
-        rows[9 * size + j] = Gamma_total_1
-        rows[10 * size + j] = Gamma_total_2
+        code, result = inverse_dynamics_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+        rows[8 * size + j] = result[0]
+        rows[9 * size + j] = result[1]
+        rows[10 * size + j] = result[2]
         rows[11 * size + j] = code
     for r in range(8, 11):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -2381,50 +2049,52 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
         inverse_dynamics_block(x, xd, xdd, theta, tau, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor(x, xd, xdd, phi):
-    """Regressor Phi with Gamma = Phi·theta.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 22) dGamma/dtheta [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+REGRESSOR_STATEMENTS_UNWRITTEN = (math.nan,) * 66
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_statements(early, code, X, Y, Z, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot):
+    """The statements of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("regressor: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("regressor: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("regressor: xdd must have shape (3,)")
-    if phi.shape != (3, 22):
-        raise ValueError("regressor: phi must have shape (3, 22)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    X_ddot = xdd[0]
-    Y_ddot = xdd[1]
-    Z_ddot = xdd[2]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -2434,32 +2104,47 @@ def regressor(x, xd, xdd, phi):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -2468,47 +2153,74 @@ def regressor(x, xd, xdd, phi):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -2576,14 +2288,20 @@ def regressor(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 19
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 20
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -2601,8 +2319,11 @@ def regressor(x, xd, xdd, phi):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 21
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, REGRESSOR_STATEMENTS_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -2933,72 +2654,172 @@ def regressor(x, xd, xdd, phi):
     Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz
 
     # -- outputs --
-    phi[0, 0] = Gamma_0_dmp
-    phi[0, 1] = Gamma_0_dmpcx
-    phi[0, 2] = 0.0
-    phi[0, 3] = Gamma_0_dmpcz
-    phi[0, 4] = 0.0
-    phi[0, 5] = Gamma_0_dIpyy
-    phi[0, 6] = 0.0
-    phi[0, 7] = Gamma_0_dms
-    phi[0, 8] = Gamma_0_dIsxx
-    phi[0, 9] = Gamma_0_dIsyy
-    phi[0, 10] = Gamma_0_dIszz
-    phi[0, 11] = Gamma_0_dml
-    phi[0, 12] = Gamma_0_dIlxx
-    phi[0, 13] = Gamma_0_dIlyy
-    phi[0, 14] = Gamma_0_dIlzz
-    phi[0, 15] = Gamma_0_dmt
-    phi[0, 16] = Gamma_0_dItxx
-    phi[0, 17] = Gamma_0_dItyy
-    phi[0, 18] = Gamma_0_dItzz
-    phi[0, 19] = s_ddot_F
-    phi[0, 20] = 0.0
-    phi[0, 21] = 0.0
-    phi[1, 0] = Gamma_1_dmp
-    phi[1, 1] = Gamma_1_dmpcx
-    phi[1, 2] = 0.0
-    phi[1, 3] = Gamma_1_dmpcz
-    phi[1, 4] = 0.0
-    phi[1, 5] = Gamma_1_dIpyy
-    phi[1, 6] = 0.0
-    phi[1, 7] = Gamma_1_dms
-    phi[1, 8] = Gamma_1_dIsxx
-    phi[1, 9] = Gamma_1_dIsyy
-    phi[1, 10] = Gamma_1_dIszz
-    phi[1, 11] = Gamma_1_dml
-    phi[1, 12] = Gamma_1_dIlxx
-    phi[1, 13] = Gamma_1_dIlyy
-    phi[1, 14] = Gamma_1_dIlzz
-    phi[1, 15] = Gamma_1_dmt
-    phi[1, 16] = Gamma_1_dItxx
-    phi[1, 17] = Gamma_1_dItyy
-    phi[1, 18] = Gamma_1_dItzz
-    phi[1, 19] = 0.0
-    phi[1, 20] = s_ddot_A
-    phi[1, 21] = 0.0
-    phi[2, 0] = Gamma_2_dmp
-    phi[2, 1] = Gamma_2_dmpcx
-    phi[2, 2] = 0.0
-    phi[2, 3] = Gamma_2_dmpcz
-    phi[2, 4] = 0.0
-    phi[2, 5] = Gamma_2_dIpyy
-    phi[2, 6] = 0.0
-    phi[2, 7] = Gamma_2_dms
-    phi[2, 8] = Gamma_2_dIsxx
-    phi[2, 9] = Gamma_2_dIsyy
-    phi[2, 10] = Gamma_2_dIszz
-    phi[2, 11] = Gamma_2_dml
-    phi[2, 12] = Gamma_2_dIlxx
-    phi[2, 13] = Gamma_2_dIlyy
-    phi[2, 14] = Gamma_2_dIlzz
-    phi[2, 15] = Gamma_2_dmt
-    phi[2, 16] = Gamma_2_dItxx
-    phi[2, 17] = Gamma_2_dItyy
-    phi[2, 18] = Gamma_2_dItzz
-    phi[2, 19] = 0.0
-    phi[2, 20] = 0.0
-    phi[2, 21] = s_ddot_C
+    return code, (
+        Gamma_0_dmp,
+        Gamma_0_dmpcx,
+        0.0,
+        Gamma_0_dmpcz,
+        0.0,
+        Gamma_0_dIpyy,
+        0.0,
+        Gamma_0_dms,
+        Gamma_0_dIsxx,
+        Gamma_0_dIsyy,
+        Gamma_0_dIszz,
+        Gamma_0_dml,
+        Gamma_0_dIlxx,
+        Gamma_0_dIlyy,
+        Gamma_0_dIlzz,
+        Gamma_0_dmt,
+        Gamma_0_dItxx,
+        Gamma_0_dItyy,
+        Gamma_0_dItzz,
+        s_ddot_F,
+        0.0,
+        0.0,
+        Gamma_1_dmp,
+        Gamma_1_dmpcx,
+        0.0,
+        Gamma_1_dmpcz,
+        0.0,
+        Gamma_1_dIpyy,
+        0.0,
+        Gamma_1_dms,
+        Gamma_1_dIsxx,
+        Gamma_1_dIsyy,
+        Gamma_1_dIszz,
+        Gamma_1_dml,
+        Gamma_1_dIlxx,
+        Gamma_1_dIlyy,
+        Gamma_1_dIlzz,
+        Gamma_1_dmt,
+        Gamma_1_dItxx,
+        Gamma_1_dItyy,
+        Gamma_1_dItzz,
+        0.0,
+        s_ddot_A,
+        0.0,
+        Gamma_2_dmp,
+        Gamma_2_dmpcx,
+        0.0,
+        Gamma_2_dmpcz,
+        0.0,
+        Gamma_2_dIpyy,
+        0.0,
+        Gamma_2_dms,
+        Gamma_2_dIsxx,
+        Gamma_2_dIsyy,
+        Gamma_2_dIszz,
+        Gamma_2_dml,
+        Gamma_2_dIlxx,
+        Gamma_2_dIlyy,
+        Gamma_2_dIlzz,
+        Gamma_2_dmt,
+        Gamma_2_dItxx,
+        Gamma_2_dItyy,
+        Gamma_2_dItzz,
+        0.0,
+        0.0,
+        s_ddot_C,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor(x, xd, xdd, phi):
+    """Regressor Phi with Gamma = Phi·theta.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    phi: (3, 22) dGamma/dtheta [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("regressor: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("regressor: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("regressor: xdd must have shape (3,)")
+    if phi.shape != (3, 22):
+        raise ValueError("regressor: phi must have shape (3, 22)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+    code, result = regressor_statements(bool(True), int(0), X, Y, Z, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot)
+    if code != 0:
+        return code
+    phi[0, 0] = result[0]
+    phi[0, 1] = result[1]
+    phi[0, 2] = result[2]
+    phi[0, 3] = result[3]
+    phi[0, 4] = result[4]
+    phi[0, 5] = result[5]
+    phi[0, 6] = result[6]
+    phi[0, 7] = result[7]
+    phi[0, 8] = result[8]
+    phi[0, 9] = result[9]
+    phi[0, 10] = result[10]
+    phi[0, 11] = result[11]
+    phi[0, 12] = result[12]
+    phi[0, 13] = result[13]
+    phi[0, 14] = result[14]
+    phi[0, 15] = result[15]
+    phi[0, 16] = result[16]
+    phi[0, 17] = result[17]
+    phi[0, 18] = result[18]
+    phi[0, 19] = result[19]
+    phi[0, 20] = result[20]
+    phi[0, 21] = result[21]
+    phi[1, 0] = result[22]
+    phi[1, 1] = result[23]
+    phi[1, 2] = result[24]
+    phi[1, 3] = result[25]
+    phi[1, 4] = result[26]
+    phi[1, 5] = result[27]
+    phi[1, 6] = result[28]
+    phi[1, 7] = result[29]
+    phi[1, 8] = result[30]
+    phi[1, 9] = result[31]
+    phi[1, 10] = result[32]
+    phi[1, 11] = result[33]
+    phi[1, 12] = result[34]
+    phi[1, 13] = result[35]
+    phi[1, 14] = result[36]
+    phi[1, 15] = result[37]
+    phi[1, 16] = result[38]
+    phi[1, 17] = result[39]
+    phi[1, 18] = result[40]
+    phi[1, 19] = result[41]
+    phi[1, 20] = result[42]
+    phi[1, 21] = result[43]
+    phi[2, 0] = result[44]
+    phi[2, 1] = result[45]
+    phi[2, 2] = result[46]
+    phi[2, 3] = result[47]
+    phi[2, 4] = result[48]
+    phi[2, 5] = result[49]
+    phi[2, 6] = result[50]
+    phi[2, 7] = result[51]
+    phi[2, 8] = result[52]
+    phi[2, 9] = result[53]
+    phi[2, 10] = result[54]
+    phi[2, 11] = result[55]
+    phi[2, 12] = result[56]
+    phi[2, 13] = result[57]
+    phi[2, 14] = result[58]
+    phi[2, 15] = result[59]
+    phi[2, 16] = result[60]
+    phi[2, 17] = result[61]
+    phi[2, 18] = result[62]
+    phi[2, 19] = result[63]
+    phi[2, 20] = result[64]
+    phi[2, 21] = result[65]
     return 0
 
 
@@ -3042,619 +2863,73 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         for r in range(8):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        Y_dot = rows[3 * size + j]
-        Z_dot = rows[4 * size + j]
-        X_ddot = rows[5 * size + j]
-        Y_ddot = rows[6 * size + j]
-        Z_ddot = rows[7 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 19)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 21)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t34 = (inv_ry_mu*inv_ry_mu)
-        t35 = ry_mu_dot*t34
-        inv_ry_mu_dot = -t35
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        ry_reach_arg_ddot = Y_ddot*ry_reach_arg_dY + Y_dot*ry_reach_arg_dY_dot
-        ry_reach_ddot = 0.5*inv_ry_reach*ry_reach_arg_ddot + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
-        ry_mu_ddot = -ry_reach_ddot
-        rY_ddot = -Z*inv_s_rY*ry_mu_ddot*t34 + Z_ddot*inv_ry_mu*inv_s_rY - Z_dot*inv_s_rY*t35 + inv_ry_mu_dot*inv_s_rY*(-2.0*Z*inv_ry_mu*ry_mu_dot + Z_dot) + inv_s_rY_dot*(-Z*t35 + Z_dot*inv_ry_mu)
-        t36 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t36*u_A_x
-        t37 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t38 = 1.25*t36 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t37*u_A_z - t38*u_A_y
-        velocity_product_A_z = -t37*u_A_y - t38*u_A_z
-        t39 = Y_ddot - velocity_product_A_y
-        t40 = -Z_ddot
-        t41 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t40 - velocity_product_A_z
-        s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t39 + inv_leg_jac_A_0_2*t41 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A = inv_leg_jac_A_1_1*t39 + inv_leg_jac_A_1_2*t41
-        theta_ddot_A = inv_leg_jac_A_2_1*t39 + inv_leg_jac_A_2_2*t41
-        t42 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t42*u_C_x
-        t43 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t44 = 1.25*t42 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t43*u_C_z - t44*u_C_y
-        velocity_product_C_z = -t43*u_C_y - t44*u_C_z
-        t45 = Y_ddot - velocity_product_C_y
-        t46 = -rY_ddot*r_C_x - rY_dot*w_x_r_C_x - t40 - velocity_product_C_z
-        s_ddot_C = X_ddot + inv_leg_jac_C_0_1*t45 + inv_leg_jac_C_0_2*t46 + rY_ddot*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
-        phi_ddot_C = inv_leg_jac_C_1_1*t45 + inv_leg_jac_C_1_2*t46
-        theta_ddot_C = inv_leg_jac_C_2_1*t45 + inv_leg_jac_C_2_2*t46
-        t47 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t47*u_E_x
-        t48 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t49 = 1.25*t47 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t48*u_E_z - t49*u_C_y
-        velocity_product_E_z = -t48*u_C_y - t49*u_E_z
-        t50 = Y_ddot - velocity_product_E_y
-        t51 = -rY_ddot*r_E_x - rY_dot*w_x_r_E_x - t40 - velocity_product_E_z
-        s_ddot_E = X_ddot + inv_leg_jac_E_0_1*t50 + inv_leg_jac_E_0_2*t51 + rY_ddot*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
-        phi_ddot_E = inv_leg_jac_E_1_1*t50 + inv_leg_jac_E_1_2*t51
-        theta_ddot_E = inv_leg_jac_E_2_1*t50 + inv_leg_jac_E_2_2*t51
-        t52 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t52*u_F_x
-        t53 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t54 = 1.09*t52 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t53*u_F_z - t54*u_F_y
-        velocity_product_F_z = -t53*u_F_y - t54*u_F_z
-        t55 = Y_ddot - velocity_product_F_y
-        t56 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t40 - velocity_product_F_z
-        s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56
-        theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56
-        # -- regressor --
-        t57 = Z_ddot + 9.81
-        f_platform_z_dmp = t57
-        Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
-        Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
-        Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
-        t58 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        Gamma_1_dmp = -Gamma_2_dmp*t58 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
-        Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
-        MS_z_dmpcx = -s_rY
-        t59 = (rY_dot*rY_dot)
-        t60 = c_rY*t59
-        f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t60
-        t61 = c_rY*rY_ddot
-        f_platform_z_dmpcx = -MS_z_dmpcx*t59 - t61
-        t62 = -t57
-        n_platform_y_dmpcx = MS_z_dmpcx*X_ddot + c_rY*t62
-        F_Z_dmpcx = f_platform_z_dmpcx + n_platform_y_dmpcx*rY_dZ
-        F_Y_dmpcx = n_platform_y_dmpcx*rY_dY
-        Gamma_fwd_1_dmpcx = F_Y_dmpcx - dq1_dY*f_platform_x_dmpcx
-        Gamma_fwd_2_dmpcx = F_Z_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
-        Gamma_2_dmpcx = Gamma_fwd_2_dmpcx*inv_robot_lu_U_2_2
-        Gamma_1_dmpcx = -Gamma_2_dmpcx*t58 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1
-        Gamma_0_dmpcx = -Gamma_1_dmpcx - Gamma_2_dmpcx + f_platform_x_dmpcx
-        f_platform_x_dmpcz = -s_rY*t59 + t61
-        f_platform_z_dmpcz = -rY_ddot*s_rY - t60
-        n_platform_y_dmpcz = X_ddot*c_rY + s_rY*t62
-        F_Z_dmpcz = f_platform_z_dmpcz + n_platform_y_dmpcz*rY_dZ
-        F_Y_dmpcz = n_platform_y_dmpcz*rY_dY
-        Gamma_fwd_1_dmpcz = F_Y_dmpcz - dq1_dY*f_platform_x_dmpcz
-        Gamma_fwd_2_dmpcz = F_Z_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
-        Gamma_2_dmpcz = Gamma_fwd_2_dmpcz*inv_robot_lu_U_2_2
-        Gamma_1_dmpcz = -Gamma_2_dmpcz*t58 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1
-        Gamma_0_dmpcz = -Gamma_1_dmpcz - Gamma_2_dmpcz + f_platform_x_dmpcz
-        F_Z_dIpyy = rY_dZ*rY_ddot
-        F_Y_dIpyy = rY_dY*rY_ddot
-        Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
-        Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
-        Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t58
-        Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
-        t63 = 0.545*cphi_F
-        H_F_s_dms = phi_ddot_F*t63 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F
-        t64 = cphi_F*u_F_x
-        t65 = t64*(theta_dot_F*theta_dot_F)
-        H_F_phi_dms = -5.34645*inv_cphi_F*u_F_x*u_F_z + 0.297025*phi_ddot_F + s_ddot_F*t63 + 0.297025*t65
-        t66 = (cphi_F*cphi_F)*theta_ddot_F
-        t67 = phi_dot_F*t64*theta_dot_F
-        H_F_theta_dms = 0.297025*t66 - 0.59405*t67 + 5.34645*u_F_y
-        f_leg_F_z_dms = H_F_phi_dms*inv_leg_jac_F_1_2 + H_F_s_dms*inv_leg_jac_F_0_2 + H_F_theta_dms*inv_leg_jac_F_2_2
-        total_moment_y_dms = H_F_s_dms*r_F_z - f_leg_F_z_dms*r_F_x
-        F_Z_dms = f_leg_F_z_dms + rY_dZ*total_moment_y_dms
-        f_leg_F_y_dms = H_F_phi_dms*inv_leg_jac_F_1_1 + H_F_s_dms*inv_leg_jac_F_0_1 + H_F_theta_dms*inv_leg_jac_F_2_1
-        F_Y_dms = f_leg_F_y_dms + rY_dY*total_moment_y_dms
-        Gamma_fwd_1_dms = F_Y_dms - H_F_s_dms*dq1_dY
-        Gamma_fwd_2_dms = F_Z_dms - Gamma_fwd_1_dms*robot_lu_L_2_1 - H_F_s_dms*dq1_dZ
-        Gamma_2_dms = Gamma_fwd_2_dms*inv_robot_lu_U_2_2
-        Gamma_1_dms = -Gamma_2_dms*t58 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1
-        Gamma_0_dms = -Gamma_1_dms - Gamma_2_dms + H_F_s_dms
-        H_F_phi_dIsxx = t65
-        t68 = 2.0*t67
-        H_F_theta_dIsxx = t66 - t68
-        f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
-        total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
-        F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
-        f_leg_F_y_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_1 + H_F_theta_dIsxx*inv_leg_jac_F_2_1
-        F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
-        Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
-        Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
-        Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t58
-        Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
-        f_leg_F_z_dIsyy = inv_leg_jac_F_1_2*phi_ddot_F
-        total_moment_y_dIsyy = -f_leg_F_z_dIsyy*r_F_x
-        F_Z_dIsyy = f_leg_F_z_dIsyy + rY_dZ*total_moment_y_dIsyy
-        f_leg_F_y_dIsyy = inv_leg_jac_F_1_1*phi_ddot_F
-        F_Y_dIsyy = f_leg_F_y_dIsyy + rY_dY*total_moment_y_dIsyy
-        Gamma_fwd_2_dIsyy = -F_Y_dIsyy*robot_lu_L_2_1 + F_Z_dIsyy
-        Gamma_2_dIsyy = Gamma_fwd_2_dIsyy*inv_robot_lu_U_2_2
-        Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t58
-        Gamma_0_dIsyy = -Gamma_1_dIsyy - Gamma_2_dIsyy
-        H_F_phi_dIszz = -t65
-        H_F_theta_dIszz = -t66 + t68 + theta_ddot_F
-        f_leg_F_z_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + H_F_theta_dIszz*inv_leg_jac_F_2_2
-        total_moment_y_dIszz = -f_leg_F_z_dIszz*r_F_x
-        F_Z_dIszz = f_leg_F_z_dIszz + rY_dZ*total_moment_y_dIszz
-        f_leg_F_y_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + H_F_theta_dIszz*inv_leg_jac_F_2_1
-        F_Y_dIszz = f_leg_F_y_dIszz + rY_dY*total_moment_y_dIszz
-        Gamma_fwd_2_dIszz = -F_Y_dIszz*robot_lu_L_2_1 + F_Z_dIszz
-        Gamma_2_dIszz = Gamma_fwd_2_dIszz*inv_robot_lu_U_2_2
-        Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t58
-        Gamma_0_dIszz = -Gamma_1_dIszz - Gamma_2_dIszz
-        t69 = 0.625*cphi_A
-        H_AB_s_dml = phi_ddot_A*t69 - 0.625*(phi_dot_A*phi_dot_A)*u_A_x + s_ddot_A
-        t70 = 0.625*cphi_C
-        H_CD_s_dml = phi_ddot_C*t70 - 0.625*(phi_dot_C*phi_dot_C)*u_C_x + s_ddot_C
-        t71 = 0.625*cphi_E
-        H_E_s_dml = phi_ddot_E*t71 - 0.625*(phi_dot_E*phi_dot_E)*u_E_x + s_ddot_E
-        t72 = H_AB_s_dml + H_CD_s_dml
-        total_force_x_dml = H_E_s_dml + t72
-        t73 = cphi_A*u_A_x
-        t74 = t73*(theta_dot_A*theta_dot_A)
-        H_AB_phi_dml = -6.13125*inv_cphi_A*u_A_x*u_A_z + 0.390625*phi_ddot_A + s_ddot_A*t69 + 0.390625*t74
-        t75 = (cphi_A*cphi_A)*theta_ddot_A
-        t76 = phi_dot_A*t73*theta_dot_A
-        H_AB_theta_dml = 0.390625*t75 - 0.78125*t76 + 6.13125*u_A_y
-        f_leg_AB_z_dml = H_AB_phi_dml*inv_leg_jac_A_1_2 + H_AB_s_dml*inv_leg_jac_A_0_2 + H_AB_theta_dml*inv_leg_jac_A_2_2
-        t77 = cphi_C*u_C_x
-        t78 = t77*(theta_dot_C*theta_dot_C)
-        H_CD_phi_dml = -6.13125*inv_cphi_C*u_C_x*u_C_z + 0.390625*phi_ddot_C + s_ddot_C*t70 + 0.390625*t78
-        t79 = 6.13125*u_C_y
-        t80 = (cphi_C*cphi_C)*theta_ddot_C
-        t81 = phi_dot_C*t77*theta_dot_C
-        H_CD_theta_dml = t79 + 0.390625*t80 - 0.78125*t81
-        f_leg_CD_z_dml = H_CD_phi_dml*inv_leg_jac_C_1_2 + H_CD_s_dml*inv_leg_jac_C_0_2 + H_CD_theta_dml*inv_leg_jac_C_2_2
-        t82 = cphi_E*u_E_x
-        t83 = t82*(theta_dot_E*theta_dot_E)
-        H_E_phi_dml = -6.13125*inv_cphi_E*u_E_x*u_E_z + 0.390625*phi_ddot_E + s_ddot_E*t71 + 0.390625*t83
-        t84 = (cphi_E*cphi_E)*theta_ddot_E
-        t85 = phi_dot_E*t82*theta_dot_E
-        H_E_theta_dml = t79 + 0.390625*t84 - 0.78125*t85
-        f_leg_E_z_dml = H_E_phi_dml*inv_leg_jac_E_1_2 + H_E_s_dml*inv_leg_jac_E_0_2 + H_E_theta_dml*inv_leg_jac_E_2_2
-        t86 = f_leg_AB_z_dml + f_leg_CD_z_dml
-        total_force_z_dml = f_leg_E_z_dml + t86
-        t87 = H_AB_s_dml*r_A_z + H_CD_s_dml*r_C_z - f_leg_AB_z_dml*r_A_x - f_leg_CD_z_dml*r_C_x
-        total_moment_y_dml = H_E_s_dml*r_E_z - f_leg_E_z_dml*r_E_x + t87
-        F_Z_dml = rY_dZ*total_moment_y_dml + total_force_z_dml
-        f_leg_AB_y_dml = H_AB_phi_dml*inv_leg_jac_A_1_1 + H_AB_s_dml*inv_leg_jac_A_0_1 + H_AB_theta_dml*inv_leg_jac_A_2_1
-        f_leg_CD_y_dml = H_CD_phi_dml*inv_leg_jac_C_1_1 + H_CD_s_dml*inv_leg_jac_C_0_1 + H_CD_theta_dml*inv_leg_jac_C_2_1
-        f_leg_E_y_dml = H_E_phi_dml*inv_leg_jac_E_1_1 + H_E_s_dml*inv_leg_jac_E_0_1 + H_E_theta_dml*inv_leg_jac_E_2_1
-        t88 = f_leg_AB_y_dml + f_leg_CD_y_dml
-        total_force_y_dml = f_leg_E_y_dml + t88
-        F_Y_dml = rY_dY*total_moment_y_dml + total_force_y_dml
-        Gamma_fwd_1_dml = F_Y_dml - dq1_dY*total_force_x_dml
-        Gamma_fwd_2_dml = F_Z_dml - Gamma_fwd_1_dml*robot_lu_L_2_1 - dq1_dZ*total_force_x_dml
-        Gamma_2_dml = Gamma_fwd_2_dml*inv_robot_lu_U_2_2
-        Gamma_1_dml = -Gamma_2_dml*t58 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1
-        Gamma_0_dml = -Gamma_1_dml - Gamma_2_dml + total_force_x_dml
-        H_AB_phi_dIlxx = t74
-        t89 = 2.0*t76
-        H_AB_theta_dIlxx = t75 - t89
-        f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
-        H_CD_phi_dIlxx = t78
-        t90 = 2.0*t81
-        H_CD_theta_dIlxx = t80 - t90
-        f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
-        H_E_phi_dIlxx = t83
-        t91 = 2.0*t85
-        H_E_theta_dIlxx = t84 - t91
-        f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
-        t92 = f_leg_AB_z_dIlxx + f_leg_CD_z_dIlxx
-        total_force_z_dIlxx = f_leg_E_z_dIlxx + t92
-        t93 = f_leg_AB_z_dIlxx*r_A_x + f_leg_CD_z_dIlxx*r_C_x
-        total_moment_y_dIlxx = -f_leg_E_z_dIlxx*r_E_x - t93
-        F_Z_dIlxx = rY_dZ*total_moment_y_dIlxx + total_force_z_dIlxx
-        f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
-        f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
-        f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
-        t94 = f_leg_AB_y_dIlxx + f_leg_CD_y_dIlxx
-        total_force_y_dIlxx = f_leg_E_y_dIlxx + t94
-        F_Y_dIlxx = rY_dY*total_moment_y_dIlxx + total_force_y_dIlxx
-        Gamma_fwd_2_dIlxx = -F_Y_dIlxx*robot_lu_L_2_1 + F_Z_dIlxx
-        Gamma_2_dIlxx = Gamma_fwd_2_dIlxx*inv_robot_lu_U_2_2
-        Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t58
-        Gamma_0_dIlxx = -Gamma_1_dIlxx - Gamma_2_dIlxx
-        f_leg_AB_z_dIlyy = inv_leg_jac_A_1_2*phi_ddot_A
-        f_leg_CD_z_dIlyy = inv_leg_jac_C_1_2*phi_ddot_C
-        f_leg_E_z_dIlyy = inv_leg_jac_E_1_2*phi_ddot_E
-        t95 = f_leg_AB_z_dIlyy + f_leg_CD_z_dIlyy
-        total_force_z_dIlyy = f_leg_E_z_dIlyy + t95
-        t96 = f_leg_AB_z_dIlyy*r_A_x + f_leg_CD_z_dIlyy*r_C_x
-        total_moment_y_dIlyy = -f_leg_E_z_dIlyy*r_E_x - t96
-        F_Z_dIlyy = rY_dZ*total_moment_y_dIlyy + total_force_z_dIlyy
-        f_leg_AB_y_dIlyy = inv_leg_jac_A_1_1*phi_ddot_A
-        f_leg_CD_y_dIlyy = inv_leg_jac_C_1_1*phi_ddot_C
-        f_leg_E_y_dIlyy = inv_leg_jac_E_1_1*phi_ddot_E
-        t97 = f_leg_AB_y_dIlyy + f_leg_CD_y_dIlyy
-        total_force_y_dIlyy = f_leg_E_y_dIlyy + t97
-        F_Y_dIlyy = rY_dY*total_moment_y_dIlyy + total_force_y_dIlyy
-        Gamma_fwd_2_dIlyy = -F_Y_dIlyy*robot_lu_L_2_1 + F_Z_dIlyy
-        Gamma_2_dIlyy = Gamma_fwd_2_dIlyy*inv_robot_lu_U_2_2
-        Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t58
-        Gamma_0_dIlyy = -Gamma_1_dIlyy - Gamma_2_dIlyy
-        H_AB_phi_dIlzz = -t74
-        H_AB_theta_dIlzz = -t75 + t89 + theta_ddot_A
-        f_leg_AB_z_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + H_AB_theta_dIlzz*inv_leg_jac_A_2_2
-        H_CD_phi_dIlzz = -t78
-        H_CD_theta_dIlzz = -t80 + t90 + theta_ddot_C
-        f_leg_CD_z_dIlzz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + H_CD_theta_dIlzz*inv_leg_jac_C_2_2
-        H_E_phi_dIlzz = -t83
-        H_E_theta_dIlzz = -t84 + t91 + theta_ddot_E
-        f_leg_E_z_dIlzz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + H_E_theta_dIlzz*inv_leg_jac_E_2_2
-        t98 = f_leg_AB_z_dIlzz + f_leg_CD_z_dIlzz
-        total_force_z_dIlzz = f_leg_E_z_dIlzz + t98
-        t99 = f_leg_AB_z_dIlzz*r_A_x + f_leg_CD_z_dIlzz*r_C_x
-        total_moment_y_dIlzz = -f_leg_E_z_dIlzz*r_E_x - t99
-        F_Z_dIlzz = rY_dZ*total_moment_y_dIlzz + total_force_z_dIlzz
-        f_leg_AB_y_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + H_AB_theta_dIlzz*inv_leg_jac_A_2_1
-        f_leg_CD_y_dIlzz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + H_CD_theta_dIlzz*inv_leg_jac_C_2_1
-        f_leg_E_y_dIlzz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + H_E_theta_dIlzz*inv_leg_jac_E_2_1
-        t100 = f_leg_AB_y_dIlzz + f_leg_CD_y_dIlzz
-        total_force_y_dIlzz = f_leg_E_y_dIlzz + t100
-        F_Y_dIlzz = rY_dY*total_moment_y_dIlzz + total_force_y_dIlzz
-        Gamma_fwd_2_dIlzz = -F_Y_dIlzz*robot_lu_L_2_1 + F_Z_dIlzz
-        Gamma_2_dIlzz = Gamma_fwd_2_dIlzz*inv_robot_lu_U_2_2
-        Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t58
-        Gamma_0_dIlzz = -Gamma_1_dIlzz - Gamma_2_dIlzz
-        total_force_x_dmt = t72
-        total_force_z_dmt = t86
-        total_moment_y_dmt = t87
-        F_Z_dmt = rY_dZ*total_moment_y_dmt + total_force_z_dmt
-        total_force_y_dmt = t88
-        F_Y_dmt = rY_dY*total_moment_y_dmt + total_force_y_dmt
-        Gamma_fwd_1_dmt = F_Y_dmt - dq1_dY*total_force_x_dmt
-        Gamma_fwd_2_dmt = F_Z_dmt - Gamma_fwd_1_dmt*robot_lu_L_2_1 - dq1_dZ*total_force_x_dmt
-        Gamma_2_dmt = Gamma_fwd_2_dmt*inv_robot_lu_U_2_2
-        Gamma_1_dmt = -Gamma_2_dmt*t58 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1
-        Gamma_0_dmt = -Gamma_1_dmt - Gamma_2_dmt + total_force_x_dmt
-        total_force_z_dItxx = t92
-        total_moment_y_dItxx = -t93
-        F_Z_dItxx = rY_dZ*total_moment_y_dItxx + total_force_z_dItxx
-        total_force_y_dItxx = t94
-        F_Y_dItxx = rY_dY*total_moment_y_dItxx + total_force_y_dItxx
-        Gamma_fwd_2_dItxx = -F_Y_dItxx*robot_lu_L_2_1 + F_Z_dItxx
-        Gamma_2_dItxx = Gamma_fwd_2_dItxx*inv_robot_lu_U_2_2
-        Gamma_1_dItxx = F_Y_dItxx*inv_robot_lu_U_1_1 - Gamma_2_dItxx*t58
-        Gamma_0_dItxx = -Gamma_1_dItxx - Gamma_2_dItxx
-        total_force_z_dItyy = t95
-        total_moment_y_dItyy = -t96
-        F_Z_dItyy = rY_dZ*total_moment_y_dItyy + total_force_z_dItyy
-        total_force_y_dItyy = t97
-        F_Y_dItyy = rY_dY*total_moment_y_dItyy + total_force_y_dItyy
-        Gamma_fwd_2_dItyy = -F_Y_dItyy*robot_lu_L_2_1 + F_Z_dItyy
-        Gamma_2_dItyy = Gamma_fwd_2_dItyy*inv_robot_lu_U_2_2
-        Gamma_1_dItyy = F_Y_dItyy*inv_robot_lu_U_1_1 - Gamma_2_dItyy*t58
-        Gamma_0_dItyy = -Gamma_1_dItyy - Gamma_2_dItyy
-        total_force_z_dItzz = t98
-        total_moment_y_dItzz = -t99
-        F_Z_dItzz = rY_dZ*total_moment_y_dItzz + total_force_z_dItzz
-        total_force_y_dItzz = t100
-        F_Y_dItzz = rY_dY*total_moment_y_dItzz + total_force_y_dItzz
-        Gamma_fwd_2_dItzz = -F_Y_dItzz*robot_lu_L_2_1 + F_Z_dItzz
-        Gamma_2_dItzz = Gamma_fwd_2_dItzz*inv_robot_lu_U_2_2
-        Gamma_1_dItzz = F_Y_dItzz*inv_robot_lu_U_1_1 - Gamma_2_dItzz*t58
-        Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz
-        rows[8 * size + j] = Gamma_0_dmp
-        rows[9 * size + j] = Gamma_0_dmpcx
-        rows[10 * size + j] = 0.0
-        rows[11 * size + j] = Gamma_0_dmpcz
-        rows[12 * size + j] = 0.0
-        rows[13 * size + j] = Gamma_0_dIpyy
-        rows[14 * size + j] = 0.0
-        rows[15 * size + j] = Gamma_0_dms
-        rows[16 * size + j] = Gamma_0_dIsxx
-        rows[17 * size + j] = Gamma_0_dIsyy
-        rows[18 * size + j] = Gamma_0_dIszz
-        rows[19 * size + j] = Gamma_0_dml
-        rows[20 * size + j] = Gamma_0_dIlxx
-        rows[21 * size + j] = Gamma_0_dIlyy
-        rows[22 * size + j] = Gamma_0_dIlzz
-        rows[23 * size + j] = Gamma_0_dmt
-        rows[24 * size + j] = Gamma_0_dItxx
-        rows[25 * size + j] = Gamma_0_dItyy
-        rows[26 * size + j] = Gamma_0_dItzz
-        rows[27 * size + j] = s_ddot_F
-        rows[28 * size + j] = 0.0
-        rows[29 * size + j] = 0.0
-        rows[30 * size + j] = Gamma_1_dmp
-        rows[31 * size + j] = Gamma_1_dmpcx
-        rows[32 * size + j] = 0.0
-        rows[33 * size + j] = Gamma_1_dmpcz
-        rows[34 * size + j] = 0.0
-        rows[35 * size + j] = Gamma_1_dIpyy
-        rows[36 * size + j] = 0.0
-        rows[37 * size + j] = Gamma_1_dms
-        rows[38 * size + j] = Gamma_1_dIsxx
-        rows[39 * size + j] = Gamma_1_dIsyy
-        rows[40 * size + j] = Gamma_1_dIszz
-        rows[41 * size + j] = Gamma_1_dml
-        rows[42 * size + j] = Gamma_1_dIlxx
-        rows[43 * size + j] = Gamma_1_dIlyy
-        rows[44 * size + j] = Gamma_1_dIlzz
-        rows[45 * size + j] = Gamma_1_dmt
-        rows[46 * size + j] = Gamma_1_dItxx
-        rows[47 * size + j] = Gamma_1_dItyy
-        rows[48 * size + j] = Gamma_1_dItzz
-        rows[49 * size + j] = 0.0
-        rows[50 * size + j] = s_ddot_A
-        rows[51 * size + j] = 0.0
-        rows[52 * size + j] = Gamma_2_dmp
-        rows[53 * size + j] = Gamma_2_dmpcx
-        rows[54 * size + j] = 0.0
-        rows[55 * size + j] = Gamma_2_dmpcz
-        rows[56 * size + j] = 0.0
-        rows[57 * size + j] = Gamma_2_dIpyy
-        rows[58 * size + j] = 0.0
-        rows[59 * size + j] = Gamma_2_dms
-        rows[60 * size + j] = Gamma_2_dIsxx
-        rows[61 * size + j] = Gamma_2_dIsyy
-        rows[62 * size + j] = Gamma_2_dIszz
-        rows[63 * size + j] = Gamma_2_dml
-        rows[64 * size + j] = Gamma_2_dIlxx
-        rows[65 * size + j] = Gamma_2_dIlyy
-        rows[66 * size + j] = Gamma_2_dIlzz
-        rows[67 * size + j] = Gamma_2_dmt
-        rows[68 * size + j] = Gamma_2_dItxx
-        rows[69 * size + j] = Gamma_2_dItyy
-        rows[70 * size + j] = Gamma_2_dItzz
-        rows[71 * size + j] = 0.0
-        rows[72 * size + j] = 0.0
-        rows[73 * size + j] = s_ddot_C
+        code, result = regressor_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j])
+        rows[8 * size + j] = result[0]
+        rows[9 * size + j] = result[1]
+        rows[10 * size + j] = result[2]
+        rows[11 * size + j] = result[3]
+        rows[12 * size + j] = result[4]
+        rows[13 * size + j] = result[5]
+        rows[14 * size + j] = result[6]
+        rows[15 * size + j] = result[7]
+        rows[16 * size + j] = result[8]
+        rows[17 * size + j] = result[9]
+        rows[18 * size + j] = result[10]
+        rows[19 * size + j] = result[11]
+        rows[20 * size + j] = result[12]
+        rows[21 * size + j] = result[13]
+        rows[22 * size + j] = result[14]
+        rows[23 * size + j] = result[15]
+        rows[24 * size + j] = result[16]
+        rows[25 * size + j] = result[17]
+        rows[26 * size + j] = result[18]
+        rows[27 * size + j] = result[19]
+        rows[28 * size + j] = result[20]
+        rows[29 * size + j] = result[21]
+        rows[30 * size + j] = result[22]
+        rows[31 * size + j] = result[23]
+        rows[32 * size + j] = result[24]
+        rows[33 * size + j] = result[25]
+        rows[34 * size + j] = result[26]
+        rows[35 * size + j] = result[27]
+        rows[36 * size + j] = result[28]
+        rows[37 * size + j] = result[29]
+        rows[38 * size + j] = result[30]
+        rows[39 * size + j] = result[31]
+        rows[40 * size + j] = result[32]
+        rows[41 * size + j] = result[33]
+        rows[42 * size + j] = result[34]
+        rows[43 * size + j] = result[35]
+        rows[44 * size + j] = result[36]
+        rows[45 * size + j] = result[37]
+        rows[46 * size + j] = result[38]
+        rows[47 * size + j] = result[39]
+        rows[48 * size + j] = result[40]
+        rows[49 * size + j] = result[41]
+        rows[50 * size + j] = result[42]
+        rows[51 * size + j] = result[43]
+        rows[52 * size + j] = result[44]
+        rows[53 * size + j] = result[45]
+        rows[54 * size + j] = result[46]
+        rows[55 * size + j] = result[47]
+        rows[56 * size + j] = result[48]
+        rows[57 * size + j] = result[49]
+        rows[58 * size + j] = result[50]
+        rows[59 * size + j] = result[51]
+        rows[60 * size + j] = result[52]
+        rows[61 * size + j] = result[53]
+        rows[62 * size + j] = result[54]
+        rows[63 * size + j] = result[55]
+        rows[64 * size + j] = result[56]
+        rows[65 * size + j] = result[57]
+        rows[66 * size + j] = result[58]
+        rows[67 * size + j] = result[59]
+        rows[68 * size + j] = result[60]
+        rows[69 * size + j] = result[61]
+        rows[70 * size + j] = result[62]
+        rows[71 * size + j] = result[63]
+        rows[72 * size + j] = result[64]
+        rows[73 * size + j] = result[65]
         rows[74 * size + j] = code
     for r in range(8, 74):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -3766,50 +3041,52 @@ def regressor_serial(x, xd, xdd, phi, status):
         regressor_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor_barycentric(x, xd, xdd, phi):
-    """Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
-    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN = (math.nan,) * 219
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_statements(early, code, X, Y, Z, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot):
+    """The statements of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("regressor_barycentric: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("regressor_barycentric: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("regressor_barycentric: xdd must have shape (3,)")
-    if phi.shape != (3, 73):
-        raise ValueError("regressor_barycentric: phi must have shape (3, 73)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    X_ddot = xdd[0]
-    Y_ddot = xdd[1]
-    Z_ddot = xdd[2]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -3819,32 +3096,47 @@ def regressor_barycentric(x, xd, xdd, phi):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -3853,47 +3145,74 @@ def regressor_barycentric(x, xd, xdd, phi):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -3961,14 +3280,20 @@ def regressor_barycentric(x, xd, xdd, phi):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 19
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 20
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -3986,8 +3311,11 @@ def regressor_barycentric(x, xd, xdd, phi):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 21
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, REGRESSOR_BARYCENTRIC_STATEMENTS_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -4640,225 +3968,478 @@ def regressor_barycentric(x, xd, xdd, phi):
     bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
 
     # -- outputs --
-    phi[0, 0] = Gamma_0_dmp
-    phi[0, 1] = bary_Gamma_0_dplatform_mx
-    phi[0, 2] = 0.0
-    phi[0, 3] = bary_Gamma_0_dplatform_mz
-    phi[0, 4] = 0.0
-    phi[0, 5] = 0.0
-    phi[0, 6] = 0.0
-    phi[0, 7] = Gamma_0_dIpyy
-    phi[0, 8] = 0.0
-    phi[0, 9] = 0.0
-    phi[0, 10] = bary_Gamma_0_dA_m
-    phi[0, 11] = bary_Gamma_0_dA_mx
-    phi[0, 12] = bary_Gamma_0_dA_my
-    phi[0, 13] = bary_Gamma_0_dA_mz
-    phi[0, 14] = bary_Gamma_0_dA_Ixx
-    phi[0, 15] = bary_Gamma_0_dA_Ixy
-    phi[0, 16] = bary_Gamma_0_dA_Ixz
-    phi[0, 17] = bary_Gamma_0_dA_Iyy
-    phi[0, 18] = bary_Gamma_0_dA_Iyz
-    phi[0, 19] = bary_Gamma_0_dA_Izz
-    phi[0, 20] = bary_Gamma_0_dA_m
-    phi[0, 21] = bary_Gamma_0_dA_mx
-    phi[0, 22] = bary_Gamma_0_dA_my
-    phi[0, 23] = bary_Gamma_0_dA_mz
-    phi[0, 24] = bary_Gamma_0_dA_Ixx
-    phi[0, 25] = bary_Gamma_0_dA_Ixy
-    phi[0, 26] = bary_Gamma_0_dA_Ixz
-    phi[0, 27] = bary_Gamma_0_dA_Iyy
-    phi[0, 28] = bary_Gamma_0_dA_Iyz
-    phi[0, 29] = bary_Gamma_0_dA_Izz
-    phi[0, 30] = bary_Gamma_0_dC_m
-    phi[0, 31] = bary_Gamma_0_dC_mx
-    phi[0, 32] = bary_Gamma_0_dC_my
-    phi[0, 33] = bary_Gamma_0_dC_mz
-    phi[0, 34] = bary_Gamma_0_dC_Ixx
-    phi[0, 35] = bary_Gamma_0_dC_Ixy
-    phi[0, 36] = bary_Gamma_0_dC_Ixz
-    phi[0, 37] = bary_Gamma_0_dC_Iyy
-    phi[0, 38] = bary_Gamma_0_dC_Iyz
-    phi[0, 39] = bary_Gamma_0_dC_Izz
-    phi[0, 40] = bary_Gamma_0_dC_m
-    phi[0, 41] = bary_Gamma_0_dC_mx
-    phi[0, 42] = bary_Gamma_0_dC_my
-    phi[0, 43] = bary_Gamma_0_dC_mz
-    phi[0, 44] = bary_Gamma_0_dC_Ixx
-    phi[0, 45] = bary_Gamma_0_dC_Ixy
-    phi[0, 46] = bary_Gamma_0_dC_Ixz
-    phi[0, 47] = bary_Gamma_0_dC_Iyy
-    phi[0, 48] = bary_Gamma_0_dC_Iyz
-    phi[0, 49] = bary_Gamma_0_dC_Izz
-    phi[0, 50] = bary_Gamma_0_dE_m
-    phi[0, 51] = bary_Gamma_0_dE_mx
-    phi[0, 52] = bary_Gamma_0_dE_my
-    phi[0, 53] = bary_Gamma_0_dE_mz
-    phi[0, 54] = bary_Gamma_0_dE_Ixx
-    phi[0, 55] = bary_Gamma_0_dE_Ixy
-    phi[0, 56] = bary_Gamma_0_dE_Ixz
-    phi[0, 57] = bary_Gamma_0_dE_Iyy
-    phi[0, 58] = bary_Gamma_0_dE_Iyz
-    phi[0, 59] = bary_Gamma_0_dE_Izz
-    phi[0, 60] = bary_Gamma_0_dF_m
-    phi[0, 61] = bary_Gamma_0_dF_mx
-    phi[0, 62] = bary_Gamma_0_dF_my
-    phi[0, 63] = bary_Gamma_0_dF_mz
-    phi[0, 64] = Gamma_0_dIsxx
-    phi[0, 65] = bary_Gamma_0_dF_Ixy
-    phi[0, 66] = bary_Gamma_0_dF_Ixz
-    phi[0, 67] = bary_Gamma_0_dF_Iyy
-    phi[0, 68] = bary_Gamma_0_dF_Iyz
-    phi[0, 69] = bary_Gamma_0_dF_Izz
-    phi[0, 70] = s_ddot_F
-    phi[0, 71] = 0.0
-    phi[0, 72] = 0.0
-    phi[1, 0] = Gamma_1_dmp
-    phi[1, 1] = bary_Gamma_1_dplatform_mx
-    phi[1, 2] = 0.0
-    phi[1, 3] = bary_Gamma_1_dplatform_mz
-    phi[1, 4] = 0.0
-    phi[1, 5] = 0.0
-    phi[1, 6] = 0.0
-    phi[1, 7] = Gamma_1_dIpyy
-    phi[1, 8] = 0.0
-    phi[1, 9] = 0.0
-    phi[1, 10] = bary_Gamma_1_dA_m
-    phi[1, 11] = bary_Gamma_1_dA_mx
-    phi[1, 12] = bary_Gamma_1_dA_my
-    phi[1, 13] = bary_Gamma_1_dA_mz
-    phi[1, 14] = bary_Gamma_1_dA_Ixx
-    phi[1, 15] = bary_Gamma_1_dA_Ixy
-    phi[1, 16] = bary_Gamma_1_dA_Ixz
-    phi[1, 17] = bary_Gamma_1_dA_Iyy
-    phi[1, 18] = bary_Gamma_1_dA_Iyz
-    phi[1, 19] = bary_Gamma_1_dA_Izz
-    phi[1, 20] = bary_Gamma_1_dA_m
-    phi[1, 21] = bary_Gamma_1_dA_mx
-    phi[1, 22] = bary_Gamma_1_dA_my
-    phi[1, 23] = bary_Gamma_1_dA_mz
-    phi[1, 24] = bary_Gamma_1_dA_Ixx
-    phi[1, 25] = bary_Gamma_1_dA_Ixy
-    phi[1, 26] = bary_Gamma_1_dA_Ixz
-    phi[1, 27] = bary_Gamma_1_dA_Iyy
-    phi[1, 28] = bary_Gamma_1_dA_Iyz
-    phi[1, 29] = bary_Gamma_1_dA_Izz
-    phi[1, 30] = bary_Gamma_1_dC_m
-    phi[1, 31] = bary_Gamma_1_dC_mx
-    phi[1, 32] = bary_Gamma_1_dC_my
-    phi[1, 33] = bary_Gamma_1_dC_mz
-    phi[1, 34] = bary_Gamma_1_dC_Ixx
-    phi[1, 35] = bary_Gamma_1_dC_Ixy
-    phi[1, 36] = bary_Gamma_1_dC_Ixz
-    phi[1, 37] = bary_Gamma_1_dC_Iyy
-    phi[1, 38] = bary_Gamma_1_dC_Iyz
-    phi[1, 39] = bary_Gamma_1_dC_Izz
-    phi[1, 40] = bary_Gamma_1_dC_m
-    phi[1, 41] = bary_Gamma_1_dC_mx
-    phi[1, 42] = bary_Gamma_1_dC_my
-    phi[1, 43] = bary_Gamma_1_dC_mz
-    phi[1, 44] = bary_Gamma_1_dC_Ixx
-    phi[1, 45] = bary_Gamma_1_dC_Ixy
-    phi[1, 46] = bary_Gamma_1_dC_Ixz
-    phi[1, 47] = bary_Gamma_1_dC_Iyy
-    phi[1, 48] = bary_Gamma_1_dC_Iyz
-    phi[1, 49] = bary_Gamma_1_dC_Izz
-    phi[1, 50] = bary_Gamma_1_dE_m
-    phi[1, 51] = bary_Gamma_1_dE_mx
-    phi[1, 52] = bary_Gamma_1_dE_my
-    phi[1, 53] = bary_Gamma_1_dE_mz
-    phi[1, 54] = bary_Gamma_1_dE_Ixx
-    phi[1, 55] = bary_Gamma_1_dE_Ixy
-    phi[1, 56] = bary_Gamma_1_dE_Ixz
-    phi[1, 57] = bary_Gamma_1_dE_Iyy
-    phi[1, 58] = bary_Gamma_1_dE_Iyz
-    phi[1, 59] = bary_Gamma_1_dE_Izz
-    phi[1, 60] = bary_Gamma_1_dF_m
-    phi[1, 61] = bary_Gamma_1_dF_mx
-    phi[1, 62] = bary_Gamma_1_dF_my
-    phi[1, 63] = bary_Gamma_1_dF_mz
-    phi[1, 64] = Gamma_1_dIsxx
-    phi[1, 65] = bary_Gamma_1_dF_Ixy
-    phi[1, 66] = bary_Gamma_1_dF_Ixz
-    phi[1, 67] = bary_Gamma_1_dF_Iyy
-    phi[1, 68] = bary_Gamma_1_dF_Iyz
-    phi[1, 69] = bary_Gamma_1_dF_Izz
-    phi[1, 70] = 0.0
-    phi[1, 71] = s_ddot_A
-    phi[1, 72] = 0.0
-    phi[2, 0] = Gamma_2_dmp
-    phi[2, 1] = bary_Gamma_2_dplatform_mx
-    phi[2, 2] = 0.0
-    phi[2, 3] = bary_Gamma_2_dplatform_mz
-    phi[2, 4] = 0.0
-    phi[2, 5] = 0.0
-    phi[2, 6] = 0.0
-    phi[2, 7] = Gamma_2_dIpyy
-    phi[2, 8] = 0.0
-    phi[2, 9] = 0.0
-    phi[2, 10] = bary_Gamma_2_dA_m
-    phi[2, 11] = bary_Gamma_2_dA_mx
-    phi[2, 12] = bary_Gamma_2_dA_my
-    phi[2, 13] = bary_Gamma_2_dA_mz
-    phi[2, 14] = bary_Gamma_2_dA_Ixx
-    phi[2, 15] = bary_Gamma_2_dA_Ixy
-    phi[2, 16] = bary_Gamma_2_dA_Ixz
-    phi[2, 17] = bary_Gamma_2_dA_Iyy
-    phi[2, 18] = bary_Gamma_2_dA_Iyz
-    phi[2, 19] = bary_Gamma_2_dA_Izz
-    phi[2, 20] = bary_Gamma_2_dA_m
-    phi[2, 21] = bary_Gamma_2_dA_mx
-    phi[2, 22] = bary_Gamma_2_dA_my
-    phi[2, 23] = bary_Gamma_2_dA_mz
-    phi[2, 24] = bary_Gamma_2_dA_Ixx
-    phi[2, 25] = bary_Gamma_2_dA_Ixy
-    phi[2, 26] = bary_Gamma_2_dA_Ixz
-    phi[2, 27] = bary_Gamma_2_dA_Iyy
-    phi[2, 28] = bary_Gamma_2_dA_Iyz
-    phi[2, 29] = bary_Gamma_2_dA_Izz
-    phi[2, 30] = bary_Gamma_2_dC_m
-    phi[2, 31] = bary_Gamma_2_dC_mx
-    phi[2, 32] = bary_Gamma_2_dC_my
-    phi[2, 33] = bary_Gamma_2_dC_mz
-    phi[2, 34] = bary_Gamma_2_dC_Ixx
-    phi[2, 35] = bary_Gamma_2_dC_Ixy
-    phi[2, 36] = bary_Gamma_2_dC_Ixz
-    phi[2, 37] = bary_Gamma_2_dC_Iyy
-    phi[2, 38] = bary_Gamma_2_dC_Iyz
-    phi[2, 39] = bary_Gamma_2_dC_Izz
-    phi[2, 40] = bary_Gamma_2_dC_m
-    phi[2, 41] = bary_Gamma_2_dC_mx
-    phi[2, 42] = bary_Gamma_2_dC_my
-    phi[2, 43] = bary_Gamma_2_dC_mz
-    phi[2, 44] = bary_Gamma_2_dC_Ixx
-    phi[2, 45] = bary_Gamma_2_dC_Ixy
-    phi[2, 46] = bary_Gamma_2_dC_Ixz
-    phi[2, 47] = bary_Gamma_2_dC_Iyy
-    phi[2, 48] = bary_Gamma_2_dC_Iyz
-    phi[2, 49] = bary_Gamma_2_dC_Izz
-    phi[2, 50] = bary_Gamma_2_dE_m
-    phi[2, 51] = bary_Gamma_2_dE_mx
-    phi[2, 52] = bary_Gamma_2_dE_my
-    phi[2, 53] = bary_Gamma_2_dE_mz
-    phi[2, 54] = bary_Gamma_2_dE_Ixx
-    phi[2, 55] = bary_Gamma_2_dE_Ixy
-    phi[2, 56] = bary_Gamma_2_dE_Ixz
-    phi[2, 57] = bary_Gamma_2_dE_Iyy
-    phi[2, 58] = bary_Gamma_2_dE_Iyz
-    phi[2, 59] = bary_Gamma_2_dE_Izz
-    phi[2, 60] = bary_Gamma_2_dF_m
-    phi[2, 61] = bary_Gamma_2_dF_mx
-    phi[2, 62] = bary_Gamma_2_dF_my
-    phi[2, 63] = bary_Gamma_2_dF_mz
-    phi[2, 64] = Gamma_2_dIsxx
-    phi[2, 65] = bary_Gamma_2_dF_Ixy
-    phi[2, 66] = bary_Gamma_2_dF_Ixz
-    phi[2, 67] = bary_Gamma_2_dF_Iyy
-    phi[2, 68] = bary_Gamma_2_dF_Iyz
-    phi[2, 69] = bary_Gamma_2_dF_Izz
-    phi[2, 70] = 0.0
-    phi[2, 71] = 0.0
-    phi[2, 72] = s_ddot_C
+    return code, (
+        Gamma_0_dmp,
+        bary_Gamma_0_dplatform_mx,
+        0.0,
+        bary_Gamma_0_dplatform_mz,
+        0.0,
+        0.0,
+        0.0,
+        Gamma_0_dIpyy,
+        0.0,
+        0.0,
+        bary_Gamma_0_dA_m,
+        bary_Gamma_0_dA_mx,
+        bary_Gamma_0_dA_my,
+        bary_Gamma_0_dA_mz,
+        bary_Gamma_0_dA_Ixx,
+        bary_Gamma_0_dA_Ixy,
+        bary_Gamma_0_dA_Ixz,
+        bary_Gamma_0_dA_Iyy,
+        bary_Gamma_0_dA_Iyz,
+        bary_Gamma_0_dA_Izz,
+        bary_Gamma_0_dA_m,
+        bary_Gamma_0_dA_mx,
+        bary_Gamma_0_dA_my,
+        bary_Gamma_0_dA_mz,
+        bary_Gamma_0_dA_Ixx,
+        bary_Gamma_0_dA_Ixy,
+        bary_Gamma_0_dA_Ixz,
+        bary_Gamma_0_dA_Iyy,
+        bary_Gamma_0_dA_Iyz,
+        bary_Gamma_0_dA_Izz,
+        bary_Gamma_0_dC_m,
+        bary_Gamma_0_dC_mx,
+        bary_Gamma_0_dC_my,
+        bary_Gamma_0_dC_mz,
+        bary_Gamma_0_dC_Ixx,
+        bary_Gamma_0_dC_Ixy,
+        bary_Gamma_0_dC_Ixz,
+        bary_Gamma_0_dC_Iyy,
+        bary_Gamma_0_dC_Iyz,
+        bary_Gamma_0_dC_Izz,
+        bary_Gamma_0_dC_m,
+        bary_Gamma_0_dC_mx,
+        bary_Gamma_0_dC_my,
+        bary_Gamma_0_dC_mz,
+        bary_Gamma_0_dC_Ixx,
+        bary_Gamma_0_dC_Ixy,
+        bary_Gamma_0_dC_Ixz,
+        bary_Gamma_0_dC_Iyy,
+        bary_Gamma_0_dC_Iyz,
+        bary_Gamma_0_dC_Izz,
+        bary_Gamma_0_dE_m,
+        bary_Gamma_0_dE_mx,
+        bary_Gamma_0_dE_my,
+        bary_Gamma_0_dE_mz,
+        bary_Gamma_0_dE_Ixx,
+        bary_Gamma_0_dE_Ixy,
+        bary_Gamma_0_dE_Ixz,
+        bary_Gamma_0_dE_Iyy,
+        bary_Gamma_0_dE_Iyz,
+        bary_Gamma_0_dE_Izz,
+        bary_Gamma_0_dF_m,
+        bary_Gamma_0_dF_mx,
+        bary_Gamma_0_dF_my,
+        bary_Gamma_0_dF_mz,
+        Gamma_0_dIsxx,
+        bary_Gamma_0_dF_Ixy,
+        bary_Gamma_0_dF_Ixz,
+        bary_Gamma_0_dF_Iyy,
+        bary_Gamma_0_dF_Iyz,
+        bary_Gamma_0_dF_Izz,
+        s_ddot_F,
+        0.0,
+        0.0,
+        Gamma_1_dmp,
+        bary_Gamma_1_dplatform_mx,
+        0.0,
+        bary_Gamma_1_dplatform_mz,
+        0.0,
+        0.0,
+        0.0,
+        Gamma_1_dIpyy,
+        0.0,
+        0.0,
+        bary_Gamma_1_dA_m,
+        bary_Gamma_1_dA_mx,
+        bary_Gamma_1_dA_my,
+        bary_Gamma_1_dA_mz,
+        bary_Gamma_1_dA_Ixx,
+        bary_Gamma_1_dA_Ixy,
+        bary_Gamma_1_dA_Ixz,
+        bary_Gamma_1_dA_Iyy,
+        bary_Gamma_1_dA_Iyz,
+        bary_Gamma_1_dA_Izz,
+        bary_Gamma_1_dA_m,
+        bary_Gamma_1_dA_mx,
+        bary_Gamma_1_dA_my,
+        bary_Gamma_1_dA_mz,
+        bary_Gamma_1_dA_Ixx,
+        bary_Gamma_1_dA_Ixy,
+        bary_Gamma_1_dA_Ixz,
+        bary_Gamma_1_dA_Iyy,
+        bary_Gamma_1_dA_Iyz,
+        bary_Gamma_1_dA_Izz,
+        bary_Gamma_1_dC_m,
+        bary_Gamma_1_dC_mx,
+        bary_Gamma_1_dC_my,
+        bary_Gamma_1_dC_mz,
+        bary_Gamma_1_dC_Ixx,
+        bary_Gamma_1_dC_Ixy,
+        bary_Gamma_1_dC_Ixz,
+        bary_Gamma_1_dC_Iyy,
+        bary_Gamma_1_dC_Iyz,
+        bary_Gamma_1_dC_Izz,
+        bary_Gamma_1_dC_m,
+        bary_Gamma_1_dC_mx,
+        bary_Gamma_1_dC_my,
+        bary_Gamma_1_dC_mz,
+        bary_Gamma_1_dC_Ixx,
+        bary_Gamma_1_dC_Ixy,
+        bary_Gamma_1_dC_Ixz,
+        bary_Gamma_1_dC_Iyy,
+        bary_Gamma_1_dC_Iyz,
+        bary_Gamma_1_dC_Izz,
+        bary_Gamma_1_dE_m,
+        bary_Gamma_1_dE_mx,
+        bary_Gamma_1_dE_my,
+        bary_Gamma_1_dE_mz,
+        bary_Gamma_1_dE_Ixx,
+        bary_Gamma_1_dE_Ixy,
+        bary_Gamma_1_dE_Ixz,
+        bary_Gamma_1_dE_Iyy,
+        bary_Gamma_1_dE_Iyz,
+        bary_Gamma_1_dE_Izz,
+        bary_Gamma_1_dF_m,
+        bary_Gamma_1_dF_mx,
+        bary_Gamma_1_dF_my,
+        bary_Gamma_1_dF_mz,
+        Gamma_1_dIsxx,
+        bary_Gamma_1_dF_Ixy,
+        bary_Gamma_1_dF_Ixz,
+        bary_Gamma_1_dF_Iyy,
+        bary_Gamma_1_dF_Iyz,
+        bary_Gamma_1_dF_Izz,
+        0.0,
+        s_ddot_A,
+        0.0,
+        Gamma_2_dmp,
+        bary_Gamma_2_dplatform_mx,
+        0.0,
+        bary_Gamma_2_dplatform_mz,
+        0.0,
+        0.0,
+        0.0,
+        Gamma_2_dIpyy,
+        0.0,
+        0.0,
+        bary_Gamma_2_dA_m,
+        bary_Gamma_2_dA_mx,
+        bary_Gamma_2_dA_my,
+        bary_Gamma_2_dA_mz,
+        bary_Gamma_2_dA_Ixx,
+        bary_Gamma_2_dA_Ixy,
+        bary_Gamma_2_dA_Ixz,
+        bary_Gamma_2_dA_Iyy,
+        bary_Gamma_2_dA_Iyz,
+        bary_Gamma_2_dA_Izz,
+        bary_Gamma_2_dA_m,
+        bary_Gamma_2_dA_mx,
+        bary_Gamma_2_dA_my,
+        bary_Gamma_2_dA_mz,
+        bary_Gamma_2_dA_Ixx,
+        bary_Gamma_2_dA_Ixy,
+        bary_Gamma_2_dA_Ixz,
+        bary_Gamma_2_dA_Iyy,
+        bary_Gamma_2_dA_Iyz,
+        bary_Gamma_2_dA_Izz,
+        bary_Gamma_2_dC_m,
+        bary_Gamma_2_dC_mx,
+        bary_Gamma_2_dC_my,
+        bary_Gamma_2_dC_mz,
+        bary_Gamma_2_dC_Ixx,
+        bary_Gamma_2_dC_Ixy,
+        bary_Gamma_2_dC_Ixz,
+        bary_Gamma_2_dC_Iyy,
+        bary_Gamma_2_dC_Iyz,
+        bary_Gamma_2_dC_Izz,
+        bary_Gamma_2_dC_m,
+        bary_Gamma_2_dC_mx,
+        bary_Gamma_2_dC_my,
+        bary_Gamma_2_dC_mz,
+        bary_Gamma_2_dC_Ixx,
+        bary_Gamma_2_dC_Ixy,
+        bary_Gamma_2_dC_Ixz,
+        bary_Gamma_2_dC_Iyy,
+        bary_Gamma_2_dC_Iyz,
+        bary_Gamma_2_dC_Izz,
+        bary_Gamma_2_dE_m,
+        bary_Gamma_2_dE_mx,
+        bary_Gamma_2_dE_my,
+        bary_Gamma_2_dE_mz,
+        bary_Gamma_2_dE_Ixx,
+        bary_Gamma_2_dE_Ixy,
+        bary_Gamma_2_dE_Ixz,
+        bary_Gamma_2_dE_Iyy,
+        bary_Gamma_2_dE_Iyz,
+        bary_Gamma_2_dE_Izz,
+        bary_Gamma_2_dF_m,
+        bary_Gamma_2_dF_mx,
+        bary_Gamma_2_dF_my,
+        bary_Gamma_2_dF_mz,
+        Gamma_2_dIsxx,
+        bary_Gamma_2_dF_Ixy,
+        bary_Gamma_2_dF_Ixz,
+        bary_Gamma_2_dF_Iyy,
+        bary_Gamma_2_dF_Iyz,
+        bary_Gamma_2_dF_Izz,
+        0.0,
+        0.0,
+        s_ddot_C,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric(x, xd, xdd, phi):
+    """Regressor Phi_b with Gamma = Phi_b·theta_b in the barycentric parameters (ten per rigid body).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    xdd: (3,) their accelerations; m/s^2, rad/s^2 [in]
+    phi: (3, 73) dGamma/dtheta_b, columns in the order of the manifest's barycentric parameters [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("regressor_barycentric: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("regressor_barycentric: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("regressor_barycentric: xdd must have shape (3,)")
+    if phi.shape != (3, 73):
+        raise ValueError("regressor_barycentric: phi must have shape (3, 73)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    X_ddot = xdd[0]
+    Y_ddot = xdd[1]
+    Z_ddot = xdd[2]
+    code, result = regressor_barycentric_statements(bool(True), int(0), X, Y, Z, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot)
+    if code != 0:
+        return code
+    phi[0, 0] = result[0]
+    phi[0, 1] = result[1]
+    phi[0, 2] = result[2]
+    phi[0, 3] = result[3]
+    phi[0, 4] = result[4]
+    phi[0, 5] = result[5]
+    phi[0, 6] = result[6]
+    phi[0, 7] = result[7]
+    phi[0, 8] = result[8]
+    phi[0, 9] = result[9]
+    phi[0, 10] = result[10]
+    phi[0, 11] = result[11]
+    phi[0, 12] = result[12]
+    phi[0, 13] = result[13]
+    phi[0, 14] = result[14]
+    phi[0, 15] = result[15]
+    phi[0, 16] = result[16]
+    phi[0, 17] = result[17]
+    phi[0, 18] = result[18]
+    phi[0, 19] = result[19]
+    phi[0, 20] = result[20]
+    phi[0, 21] = result[21]
+    phi[0, 22] = result[22]
+    phi[0, 23] = result[23]
+    phi[0, 24] = result[24]
+    phi[0, 25] = result[25]
+    phi[0, 26] = result[26]
+    phi[0, 27] = result[27]
+    phi[0, 28] = result[28]
+    phi[0, 29] = result[29]
+    phi[0, 30] = result[30]
+    phi[0, 31] = result[31]
+    phi[0, 32] = result[32]
+    phi[0, 33] = result[33]
+    phi[0, 34] = result[34]
+    phi[0, 35] = result[35]
+    phi[0, 36] = result[36]
+    phi[0, 37] = result[37]
+    phi[0, 38] = result[38]
+    phi[0, 39] = result[39]
+    phi[0, 40] = result[40]
+    phi[0, 41] = result[41]
+    phi[0, 42] = result[42]
+    phi[0, 43] = result[43]
+    phi[0, 44] = result[44]
+    phi[0, 45] = result[45]
+    phi[0, 46] = result[46]
+    phi[0, 47] = result[47]
+    phi[0, 48] = result[48]
+    phi[0, 49] = result[49]
+    phi[0, 50] = result[50]
+    phi[0, 51] = result[51]
+    phi[0, 52] = result[52]
+    phi[0, 53] = result[53]
+    phi[0, 54] = result[54]
+    phi[0, 55] = result[55]
+    phi[0, 56] = result[56]
+    phi[0, 57] = result[57]
+    phi[0, 58] = result[58]
+    phi[0, 59] = result[59]
+    phi[0, 60] = result[60]
+    phi[0, 61] = result[61]
+    phi[0, 62] = result[62]
+    phi[0, 63] = result[63]
+    phi[0, 64] = result[64]
+    phi[0, 65] = result[65]
+    phi[0, 66] = result[66]
+    phi[0, 67] = result[67]
+    phi[0, 68] = result[68]
+    phi[0, 69] = result[69]
+    phi[0, 70] = result[70]
+    phi[0, 71] = result[71]
+    phi[0, 72] = result[72]
+    phi[1, 0] = result[73]
+    phi[1, 1] = result[74]
+    phi[1, 2] = result[75]
+    phi[1, 3] = result[76]
+    phi[1, 4] = result[77]
+    phi[1, 5] = result[78]
+    phi[1, 6] = result[79]
+    phi[1, 7] = result[80]
+    phi[1, 8] = result[81]
+    phi[1, 9] = result[82]
+    phi[1, 10] = result[83]
+    phi[1, 11] = result[84]
+    phi[1, 12] = result[85]
+    phi[1, 13] = result[86]
+    phi[1, 14] = result[87]
+    phi[1, 15] = result[88]
+    phi[1, 16] = result[89]
+    phi[1, 17] = result[90]
+    phi[1, 18] = result[91]
+    phi[1, 19] = result[92]
+    phi[1, 20] = result[93]
+    phi[1, 21] = result[94]
+    phi[1, 22] = result[95]
+    phi[1, 23] = result[96]
+    phi[1, 24] = result[97]
+    phi[1, 25] = result[98]
+    phi[1, 26] = result[99]
+    phi[1, 27] = result[100]
+    phi[1, 28] = result[101]
+    phi[1, 29] = result[102]
+    phi[1, 30] = result[103]
+    phi[1, 31] = result[104]
+    phi[1, 32] = result[105]
+    phi[1, 33] = result[106]
+    phi[1, 34] = result[107]
+    phi[1, 35] = result[108]
+    phi[1, 36] = result[109]
+    phi[1, 37] = result[110]
+    phi[1, 38] = result[111]
+    phi[1, 39] = result[112]
+    phi[1, 40] = result[113]
+    phi[1, 41] = result[114]
+    phi[1, 42] = result[115]
+    phi[1, 43] = result[116]
+    phi[1, 44] = result[117]
+    phi[1, 45] = result[118]
+    phi[1, 46] = result[119]
+    phi[1, 47] = result[120]
+    phi[1, 48] = result[121]
+    phi[1, 49] = result[122]
+    phi[1, 50] = result[123]
+    phi[1, 51] = result[124]
+    phi[1, 52] = result[125]
+    phi[1, 53] = result[126]
+    phi[1, 54] = result[127]
+    phi[1, 55] = result[128]
+    phi[1, 56] = result[129]
+    phi[1, 57] = result[130]
+    phi[1, 58] = result[131]
+    phi[1, 59] = result[132]
+    phi[1, 60] = result[133]
+    phi[1, 61] = result[134]
+    phi[1, 62] = result[135]
+    phi[1, 63] = result[136]
+    phi[1, 64] = result[137]
+    phi[1, 65] = result[138]
+    phi[1, 66] = result[139]
+    phi[1, 67] = result[140]
+    phi[1, 68] = result[141]
+    phi[1, 69] = result[142]
+    phi[1, 70] = result[143]
+    phi[1, 71] = result[144]
+    phi[1, 72] = result[145]
+    phi[2, 0] = result[146]
+    phi[2, 1] = result[147]
+    phi[2, 2] = result[148]
+    phi[2, 3] = result[149]
+    phi[2, 4] = result[150]
+    phi[2, 5] = result[151]
+    phi[2, 6] = result[152]
+    phi[2, 7] = result[153]
+    phi[2, 8] = result[154]
+    phi[2, 9] = result[155]
+    phi[2, 10] = result[156]
+    phi[2, 11] = result[157]
+    phi[2, 12] = result[158]
+    phi[2, 13] = result[159]
+    phi[2, 14] = result[160]
+    phi[2, 15] = result[161]
+    phi[2, 16] = result[162]
+    phi[2, 17] = result[163]
+    phi[2, 18] = result[164]
+    phi[2, 19] = result[165]
+    phi[2, 20] = result[166]
+    phi[2, 21] = result[167]
+    phi[2, 22] = result[168]
+    phi[2, 23] = result[169]
+    phi[2, 24] = result[170]
+    phi[2, 25] = result[171]
+    phi[2, 26] = result[172]
+    phi[2, 27] = result[173]
+    phi[2, 28] = result[174]
+    phi[2, 29] = result[175]
+    phi[2, 30] = result[176]
+    phi[2, 31] = result[177]
+    phi[2, 32] = result[178]
+    phi[2, 33] = result[179]
+    phi[2, 34] = result[180]
+    phi[2, 35] = result[181]
+    phi[2, 36] = result[182]
+    phi[2, 37] = result[183]
+    phi[2, 38] = result[184]
+    phi[2, 39] = result[185]
+    phi[2, 40] = result[186]
+    phi[2, 41] = result[187]
+    phi[2, 42] = result[188]
+    phi[2, 43] = result[189]
+    phi[2, 44] = result[190]
+    phi[2, 45] = result[191]
+    phi[2, 46] = result[192]
+    phi[2, 47] = result[193]
+    phi[2, 48] = result[194]
+    phi[2, 49] = result[195]
+    phi[2, 50] = result[196]
+    phi[2, 51] = result[197]
+    phi[2, 52] = result[198]
+    phi[2, 53] = result[199]
+    phi[2, 54] = result[200]
+    phi[2, 55] = result[201]
+    phi[2, 56] = result[202]
+    phi[2, 57] = result[203]
+    phi[2, 58] = result[204]
+    phi[2, 59] = result[205]
+    phi[2, 60] = result[206]
+    phi[2, 61] = result[207]
+    phi[2, 62] = result[208]
+    phi[2, 63] = result[209]
+    phi[2, 64] = result[210]
+    phi[2, 65] = result[211]
+    phi[2, 66] = result[212]
+    phi[2, 67] = result[213]
+    phi[2, 68] = result[214]
+    phi[2, 69] = result[215]
+    phi[2, 70] = result[216]
+    phi[2, 71] = result[217]
+    phi[2, 72] = result[218]
     return 0
 
 
@@ -4902,1094 +4483,226 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         for r in range(8):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        Y_dot = rows[3 * size + j]
-        Z_dot = rows[4 * size + j]
-        X_ddot = rows[5 * size + j]
-        Y_ddot = rows[6 * size + j]
-        Z_ddot = rows[7 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 19)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 21)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        t34 = (inv_ry_mu*inv_ry_mu)
-        t35 = ry_mu_dot*t34
-        inv_ry_mu_dot = -t35
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        ry_reach_arg_ddot = Y_ddot*ry_reach_arg_dY + Y_dot*ry_reach_arg_dY_dot
-        ry_reach_ddot = 0.5*inv_ry_reach*ry_reach_arg_ddot + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
-        ry_mu_ddot = -ry_reach_ddot
-        rY_ddot = -Z*inv_s_rY*ry_mu_ddot*t34 + Z_ddot*inv_ry_mu*inv_s_rY - Z_dot*inv_s_rY*t35 + inv_ry_mu_dot*inv_s_rY*(-2.0*Z*inv_ry_mu*ry_mu_dot + Z_dot) + inv_s_rY_dot*(-Z*t35 + Z_dot*inv_ry_mu)
-        t36 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t36*u_A_x
-        t37 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t38 = 1.25*t36 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t37*u_A_z - t38*u_A_y
-        velocity_product_A_z = -t37*u_A_y - t38*u_A_z
-        t39 = Y_ddot - velocity_product_A_y
-        t40 = -Z_ddot
-        t41 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t40 - velocity_product_A_z
-        s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t39 + inv_leg_jac_A_0_2*t41 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A = inv_leg_jac_A_1_1*t39 + inv_leg_jac_A_1_2*t41
-        theta_ddot_A = inv_leg_jac_A_2_1*t39 + inv_leg_jac_A_2_2*t41
-        t42 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t42*u_C_x
-        t43 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t44 = 1.25*t42 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t43*u_C_z - t44*u_C_y
-        velocity_product_C_z = -t43*u_C_y - t44*u_C_z
-        t45 = Y_ddot - velocity_product_C_y
-        t46 = -rY_ddot*r_C_x - rY_dot*w_x_r_C_x - t40 - velocity_product_C_z
-        s_ddot_C = X_ddot + inv_leg_jac_C_0_1*t45 + inv_leg_jac_C_0_2*t46 + rY_ddot*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
-        phi_ddot_C = inv_leg_jac_C_1_1*t45 + inv_leg_jac_C_1_2*t46
-        theta_ddot_C = inv_leg_jac_C_2_1*t45 + inv_leg_jac_C_2_2*t46
-        t47 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t47*u_E_x
-        t48 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t49 = 1.25*t47 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t48*u_E_z - t49*u_C_y
-        velocity_product_E_z = -t48*u_C_y - t49*u_E_z
-        t50 = Y_ddot - velocity_product_E_y
-        t51 = -rY_ddot*r_E_x - rY_dot*w_x_r_E_x - t40 - velocity_product_E_z
-        s_ddot_E = X_ddot + inv_leg_jac_E_0_1*t50 + inv_leg_jac_E_0_2*t51 + rY_ddot*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
-        phi_ddot_E = inv_leg_jac_E_1_1*t50 + inv_leg_jac_E_1_2*t51
-        theta_ddot_E = inv_leg_jac_E_2_1*t50 + inv_leg_jac_E_2_2*t51
-        t52 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t52*u_F_x
-        t53 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t54 = 1.09*t52 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t53*u_F_z - t54*u_F_y
-        velocity_product_F_z = -t53*u_F_y - t54*u_F_z
-        t55 = Y_ddot - velocity_product_F_y
-        t56 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t40 - velocity_product_F_z
-        s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56
-        theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56
-        # -- regressor --
-        f_platform_z_dmp = Z_ddot + 9.81
-        Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
-        Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
-        Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
-        t57 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        Gamma_1_dmp = -Gamma_2_dmp*t57 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
-        Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
-        MS_z_dmpcx = -s_rY
-        t58 = (rY_dot*rY_dot)
-        t59 = c_rY*t58
-        f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t59
-        t60 = c_rY*rY_ddot
-        f_platform_z_dmpcx = -MS_z_dmpcx*t58 - t60
-        f_platform_x_dmpcz = -s_rY*t58 + t60
-        f_platform_z_dmpcz = -rY_ddot*s_rY - t59
-        F_Z_dIpyy = rY_dZ*rY_ddot
-        F_Y_dIpyy = rY_dY*rY_ddot
-        Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
-        Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
-        Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t57
-        Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
-        t61 = (theta_dot_F*theta_dot_F)
-        t62 = cphi_F*u_F_x
-        t63 = t61*t62
-        H_F_phi_dIsxx = t63
-        t64 = (cphi_F*cphi_F)
-        t65 = phi_dot_F*theta_dot_F
-        t66 = 2.0*t65
-        t67 = t62*t66
-        H_F_theta_dIsxx = t64*theta_ddot_F - t67
-        f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
-        total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
-        F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
-        f_leg_F_y_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_1 + H_F_theta_dIsxx*inv_leg_jac_F_2_1
-        F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
-        Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
-        Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
-        Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t57
-        Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
-        H_F_phi_dIszz = -t63
-        t68 = (theta_dot_A*theta_dot_A)
-        t69 = cphi_A*u_A_x
-        t70 = t68*t69
-        H_AB_phi_dIlxx = t70
-        t71 = (cphi_A*cphi_A)
-        t72 = phi_dot_A*theta_dot_A
-        t73 = 2.0*t72
-        t74 = t69*t73
-        H_AB_theta_dIlxx = t71*theta_ddot_A - t74
-        f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
-        t75 = (theta_dot_C*theta_dot_C)
-        t76 = cphi_C*u_C_x
-        t77 = t75*t76
-        H_CD_phi_dIlxx = t77
-        t78 = (cphi_C*cphi_C)
-        t79 = phi_dot_C*theta_dot_C
-        t80 = 2.0*t79
-        t81 = t76*t80
-        H_CD_theta_dIlxx = t78*theta_ddot_C - t81
-        f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
-        t82 = (theta_dot_E*theta_dot_E)
-        t83 = cphi_E*u_E_x
-        t84 = t82*t83
-        H_E_phi_dIlxx = t84
-        t85 = (cphi_E*cphi_E)
-        t86 = phi_dot_E*theta_dot_E
-        t87 = 2.0*t86
-        t88 = t83*t87
-        H_E_theta_dIlxx = t85*theta_ddot_E - t88
-        f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
-        f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
-        f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
-        f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
-        H_AB_phi_dIlzz = -t70
-        H_CD_phi_dIlzz = -t77
-        H_E_phi_dIlzz = -t84
-        bary_n_platform_y_dplatform_mx = MS_z_dmpcx*X_ddot - c_rY*f_platform_z_dmp
-        bary_F_Z_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dZ + f_platform_z_dmpcx
-        bary_F_Y_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dY
-        bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx
-        bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
-        bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t57 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx
-        bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY
-        bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz
-        bary_F_Y_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dY
-        bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz
-        bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
-        bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t57 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz
-        bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A
-        bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A
-        bary_F_Z_dA_m = bary_f_leg_AB_z_dA_m + bary_total_moment_y_dA_m*rY_dZ
-        bary_f_leg_AB_y_dA_m = inv_leg_jac_A_0_1*s_ddot_A
-        bary_F_Y_dA_m = bary_f_leg_AB_y_dA_m + bary_total_moment_y_dA_m*rY_dY
-        bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A
-        bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A
-        bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t57 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A
-        t89 = (phi_dot_A*phi_dot_A)
-        t90 = (u_A_y*u_A_y)
-        t91 = (inv_cphi_A*inv_cphi_A)*u_A_x
-        t92 = phi_ddot_A*t91
-        t93 = (u_A_z*u_A_z)
-        t94 = cphi_A*t89 + t90*t92 + t92*t93
-        bary_H_AB_s_dA_mx = -t94
-        t95 = 9.81*u_A_z
-        t96 = s_ddot_A*t91
-        bary_H_AB_phi_dA_mx = -t90*t96 - t93*t96 - t95
-        t97 = 9.81*u_A_y
-        bary_H_AB_theta_dA_mx = -inv_cphi_A*t97*u_A_x
-        bary_f_leg_AB_z_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_mx = bary_H_AB_s_dA_mx*r_A_z - bary_f_leg_AB_z_dA_mx*r_A_x
-        bary_F_Z_dA_mx = bary_f_leg_AB_z_dA_mx + bary_total_moment_y_dA_mx*rY_dZ
-        bary_f_leg_AB_y_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_1
-        bary_F_Y_dA_mx = bary_f_leg_AB_y_dA_mx + bary_total_moment_y_dA_mx*rY_dY
-        bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY
-        bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ
-        bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t57 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx
-        t98 = inv_cphi_A*t95
-        bary_H_AB_theta_dA_my = t98
-        bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_my = -bary_f_leg_AB_z_dA_my*r_A_x
-        bary_F_Z_dA_my = bary_f_leg_AB_z_dA_my + bary_total_moment_y_dA_my*rY_dZ
-        bary_f_leg_AB_y_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_1
-        bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY
-        bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my
-        bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t57
-        bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my
-        t99 = inv_cphi_A*phi_ddot_A
-        bary_H_AB_s_dA_mz = -t89*u_A_x + t90*t99 + t93*t99
-        t100 = inv_cphi_A*s_ddot_A
-        bary_H_AB_phi_dA_mz = t100*t90 + t100*t93 - t98*u_A_x
-        bary_H_AB_theta_dA_mz = t97
-        bary_f_leg_AB_z_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_mz = bary_H_AB_s_dA_mz*r_A_z - bary_f_leg_AB_z_dA_mz*r_A_x
-        bary_F_Z_dA_mz = bary_f_leg_AB_z_dA_mz + bary_total_moment_y_dA_mz*rY_dZ
-        bary_f_leg_AB_y_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_1 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_mz = bary_f_leg_AB_y_dA_mz + bary_total_moment_y_dA_mz*rY_dY
-        bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY
-        bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ
-        bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t57 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz
-        bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x
-        bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx
-        bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx
-        bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx
-        bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t57
-        bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx
-        t101 = inv_cphi_A*theta_ddot_A
-        bary_H_AB_phi_dA_Ixy = t101*t90 + t101*t93
-        bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Ixy = -bary_f_leg_AB_z_dA_Ixy*r_A_x
-        bary_F_Z_dA_Ixy = bary_f_leg_AB_z_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dZ
-        bary_f_leg_AB_y_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_1 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY
-        bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy
-        bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t57
-        bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy
-        bary_H_AB_phi_dA_Ixz = -2.0*t68*t71 + t68
-        bary_H_AB_theta_dA_Ixz = 2.0*t69*theta_ddot_A + 4.0*t71*t72 - t73
-        bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Ixz = -bary_f_leg_AB_z_dA_Ixz*r_A_x
-        bary_F_Z_dA_Ixz = bary_f_leg_AB_z_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dZ
-        bary_f_leg_AB_y_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY
-        bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz
-        bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t57
-        bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz
-        t102 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A
-        bary_H_AB_phi_dA_Iyy = 2.0*t102*t90*t93 + t102*(u_A_y*u_A_y*u_A_y*u_A_y) + t102*(u_A_z*u_A_z*u_A_z*u_A_z)
-        bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2
-        bary_total_moment_y_dA_Iyy = -bary_f_leg_AB_z_dA_Iyy*r_A_x
-        bary_F_Z_dA_Iyy = bary_f_leg_AB_z_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dZ
-        bary_f_leg_AB_y_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_1
-        bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY
-        bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy
-        bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t57
-        bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy
-        t103 = t91*theta_ddot_A
-        bary_H_AB_phi_dA_Iyz = t103*t90 + t103*t93
-        bary_H_AB_theta_dA_Iyz = t94
-        bary_f_leg_AB_z_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Iyz = -bary_f_leg_AB_z_dA_Iyz*r_A_x
-        bary_F_Z_dA_Iyz = bary_f_leg_AB_z_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dZ
-        bary_f_leg_AB_y_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY
-        bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz
-        bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t57
-        bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz
-        bary_H_AB_theta_dA_Izz = t74 + theta_ddot_A*(u_A_x*u_A_x)
-        bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2
-        bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x
-        bary_F_Z_dA_Izz = bary_f_leg_AB_z_dA_Izz + bary_total_moment_y_dA_Izz*rY_dZ
-        bary_f_leg_AB_y_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_1
-        bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY
-        bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz
-        bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t57
-        bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz
-        bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C
-        bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C
-        bary_F_Z_dC_m = bary_f_leg_CD_z_dC_m + bary_total_moment_y_dC_m*rY_dZ
-        bary_f_leg_CD_y_dC_m = inv_leg_jac_C_0_1*s_ddot_C
-        bary_F_Y_dC_m = bary_f_leg_CD_y_dC_m + bary_total_moment_y_dC_m*rY_dY
-        bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C
-        bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C
-        bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t57 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C
-        t104 = (phi_dot_C*phi_dot_C)
-        t105 = (u_C_y*u_C_y)
-        t106 = (inv_cphi_C*inv_cphi_C)*u_C_x
-        t107 = phi_ddot_C*t106
-        t108 = (u_C_z*u_C_z)
-        t109 = cphi_C*t104 + t105*t107 + t107*t108
-        bary_H_CD_s_dC_mx = -t109
-        t110 = 9.81*u_C_z
-        t111 = s_ddot_C*t106
-        bary_H_CD_phi_dC_mx = -t105*t111 - t108*t111 - t110
-        t112 = 9.81*u_C_y
-        bary_H_CD_theta_dC_mx = -inv_cphi_C*t112*u_C_x
-        bary_f_leg_CD_z_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_mx = bary_H_CD_s_dC_mx*r_C_z - bary_f_leg_CD_z_dC_mx*r_C_x
-        bary_F_Z_dC_mx = bary_f_leg_CD_z_dC_mx + bary_total_moment_y_dC_mx*rY_dZ
-        bary_f_leg_CD_y_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_1
-        bary_F_Y_dC_mx = bary_f_leg_CD_y_dC_mx + bary_total_moment_y_dC_mx*rY_dY
-        bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY
-        bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ
-        bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t57 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx
-        t113 = inv_cphi_C*t110
-        bary_H_CD_theta_dC_my = t113
-        bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_my = -bary_f_leg_CD_z_dC_my*r_C_x
-        bary_F_Z_dC_my = bary_f_leg_CD_z_dC_my + bary_total_moment_y_dC_my*rY_dZ
-        bary_f_leg_CD_y_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_1
-        bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY
-        bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my
-        bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t57
-        bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my
-        t114 = inv_cphi_C*phi_ddot_C
-        bary_H_CD_s_dC_mz = -t104*u_C_x + t105*t114 + t108*t114
-        t115 = inv_cphi_C*s_ddot_C
-        bary_H_CD_phi_dC_mz = t105*t115 + t108*t115 - t113*u_C_x
-        bary_H_CD_theta_dC_mz = t112
-        bary_f_leg_CD_z_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_mz = bary_H_CD_s_dC_mz*r_C_z - bary_f_leg_CD_z_dC_mz*r_C_x
-        bary_F_Z_dC_mz = bary_f_leg_CD_z_dC_mz + bary_total_moment_y_dC_mz*rY_dZ
-        bary_f_leg_CD_y_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_1 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_mz = bary_f_leg_CD_y_dC_mz + bary_total_moment_y_dC_mz*rY_dY
-        bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY
-        bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ
-        bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t57 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz
-        bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x
-        bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx
-        bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx
-        bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx
-        bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t57
-        bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx
-        t116 = inv_cphi_C*theta_ddot_C
-        bary_H_CD_phi_dC_Ixy = t105*t116 + t108*t116
-        bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Ixy = -bary_f_leg_CD_z_dC_Ixy*r_C_x
-        bary_F_Z_dC_Ixy = bary_f_leg_CD_z_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dZ
-        bary_f_leg_CD_y_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_1 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY
-        bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy
-        bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t57
-        bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy
-        bary_H_CD_phi_dC_Ixz = -2.0*t75*t78 + t75
-        bary_H_CD_theta_dC_Ixz = 2.0*t76*theta_ddot_C + 4.0*t78*t79 - t80
-        bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Ixz = -bary_f_leg_CD_z_dC_Ixz*r_C_x
-        bary_F_Z_dC_Ixz = bary_f_leg_CD_z_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dZ
-        bary_f_leg_CD_y_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY
-        bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz
-        bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t57
-        bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz
-        t117 = (u_C_y*u_C_y*u_C_y*u_C_y)
-        t118 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C
-        t119 = 2.0*t105
-        bary_H_CD_phi_dC_Iyy = t108*t118*t119 + t117*t118 + t118*(u_C_z*u_C_z*u_C_z*u_C_z)
-        bary_f_leg_CD_z_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_2
-        bary_total_moment_y_dC_Iyy = -bary_f_leg_CD_z_dC_Iyy*r_C_x
-        bary_F_Z_dC_Iyy = bary_f_leg_CD_z_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dZ
-        bary_f_leg_CD_y_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_1
-        bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY
-        bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy
-        bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t57
-        bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy
-        t120 = t106*theta_ddot_C
-        bary_H_CD_phi_dC_Iyz = t105*t120 + t108*t120
-        bary_H_CD_theta_dC_Iyz = t109
-        bary_f_leg_CD_z_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Iyz = -bary_f_leg_CD_z_dC_Iyz*r_C_x
-        bary_F_Z_dC_Iyz = bary_f_leg_CD_z_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dZ
-        bary_f_leg_CD_y_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY
-        bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz
-        bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t57
-        bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz
-        bary_H_CD_theta_dC_Izz = t81 + theta_ddot_C*(u_C_x*u_C_x)
-        bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2
-        bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x
-        bary_F_Z_dC_Izz = bary_f_leg_CD_z_dC_Izz + bary_total_moment_y_dC_Izz*rY_dZ
-        bary_f_leg_CD_y_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_1
-        bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY
-        bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz
-        bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t57
-        bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz
-        bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E
-        bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E
-        bary_F_Z_dE_m = bary_f_leg_E_z_dE_m + bary_total_moment_y_dE_m*rY_dZ
-        bary_f_leg_E_y_dE_m = inv_leg_jac_E_0_1*s_ddot_E
-        bary_F_Y_dE_m = bary_f_leg_E_y_dE_m + bary_total_moment_y_dE_m*rY_dY
-        bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E
-        bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E
-        bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t57 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E
-        t121 = (phi_dot_E*phi_dot_E)
-        t122 = (inv_cphi_E*inv_cphi_E)*u_E_x
-        t123 = phi_ddot_E*t122
-        t124 = (u_E_z*u_E_z)
-        t125 = cphi_E*t121 + t105*t123 + t123*t124
-        bary_H_E_s_dE_mx = -t125
-        t126 = 9.81*u_E_z
-        t127 = s_ddot_E*t122
-        bary_H_E_phi_dE_mx = -t105*t127 - t124*t127 - t126
-        bary_H_E_theta_dE_mx = -inv_cphi_E*t112*u_E_x
-        bary_f_leg_E_z_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_mx = bary_H_E_s_dE_mx*r_E_z - bary_f_leg_E_z_dE_mx*r_E_x
-        bary_F_Z_dE_mx = bary_f_leg_E_z_dE_mx + bary_total_moment_y_dE_mx*rY_dZ
-        bary_f_leg_E_y_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_1 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_1
-        bary_F_Y_dE_mx = bary_f_leg_E_y_dE_mx + bary_total_moment_y_dE_mx*rY_dY
-        bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY
-        bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ
-        bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t57 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx
-        t128 = inv_cphi_E*t126
-        bary_H_E_theta_dE_my = t128
-        bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_my = -bary_f_leg_E_z_dE_my*r_E_x
-        bary_F_Z_dE_my = bary_f_leg_E_z_dE_my + bary_total_moment_y_dE_my*rY_dZ
-        bary_f_leg_E_y_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_1
-        bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY
-        bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my
-        bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t57
-        bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my
-        t129 = inv_cphi_E*phi_ddot_E
-        bary_H_E_s_dE_mz = t105*t129 - t121*u_E_x + t124*t129
-        t130 = inv_cphi_E*s_ddot_E
-        bary_H_E_phi_dE_mz = t105*t130 + t124*t130 - t128*u_E_x
-        bary_f_leg_E_z_dE_mz = bary_H_CD_theta_dC_mz*inv_leg_jac_E_2_2 + bary_H_E_phi_dE_mz*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_2
-        bary_total_moment_y_dE_mz = bary_H_E_s_dE_mz*r_E_z - bary_f_leg_E_z_dE_mz*r_E_x
-        bary_F_Z_dE_mz = bary_f_leg_E_z_dE_mz + bary_total_moment_y_dE_mz*rY_dZ
-        bary_f_leg_E_y_dE_mz = bary_H_CD_theta_dC_mz*inv_leg_jac_E_2_1 + bary_H_E_phi_dE_mz*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_1
-        bary_F_Y_dE_mz = bary_f_leg_E_y_dE_mz + bary_total_moment_y_dE_mz*rY_dY
-        bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY
-        bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ
-        bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t57 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz
-        bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x
-        bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx
-        bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx
-        bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx
-        bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t57
-        bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx
-        t131 = inv_cphi_E*theta_ddot_E
-        bary_H_E_phi_dE_Ixy = t105*t131 + t124*t131
-        bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Ixy = -bary_f_leg_E_z_dE_Ixy*r_E_x
-        bary_F_Z_dE_Ixy = bary_f_leg_E_z_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dZ
-        bary_f_leg_E_y_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_1 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY
-        bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy
-        bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t57
-        bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy
-        bary_H_E_phi_dE_Ixz = -2.0*t82*t85 + t82
-        bary_H_E_theta_dE_Ixz = 2.0*t83*theta_ddot_E + 4.0*t85*t86 - t87
-        bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Ixz = -bary_f_leg_E_z_dE_Ixz*r_E_x
-        bary_F_Z_dE_Ixz = bary_f_leg_E_z_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dZ
-        bary_f_leg_E_y_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY
-        bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz
-        bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t57
-        bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz
-        t132 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E
-        bary_H_E_phi_dE_Iyy = t117*t132 + t119*t124*t132 + t132*(u_E_z*u_E_z*u_E_z*u_E_z)
-        bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2
-        bary_total_moment_y_dE_Iyy = -bary_f_leg_E_z_dE_Iyy*r_E_x
-        bary_F_Z_dE_Iyy = bary_f_leg_E_z_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dZ
-        bary_f_leg_E_y_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_1
-        bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY
-        bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy
-        bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t57
-        bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy
-        t133 = t122*theta_ddot_E
-        bary_H_E_phi_dE_Iyz = t105*t133 + t124*t133
-        bary_H_E_theta_dE_Iyz = t125
-        bary_f_leg_E_z_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Iyz = -bary_f_leg_E_z_dE_Iyz*r_E_x
-        bary_F_Z_dE_Iyz = bary_f_leg_E_z_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dZ
-        bary_f_leg_E_y_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY
-        bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz
-        bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t57
-        bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz
-        bary_H_E_theta_dE_Izz = t88 + theta_ddot_E*(u_E_x*u_E_x)
-        bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2
-        bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x
-        bary_F_Z_dE_Izz = bary_f_leg_E_z_dE_Izz + bary_total_moment_y_dE_Izz*rY_dZ
-        bary_f_leg_E_y_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_1
-        bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY
-        bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz
-        bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t57
-        bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz
-        bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F
-        bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F
-        bary_F_Z_dF_m = bary_f_leg_F_z_dF_m + bary_total_moment_y_dF_m*rY_dZ
-        bary_f_leg_F_y_dF_m = inv_leg_jac_F_0_1*s_ddot_F
-        bary_F_Y_dF_m = bary_f_leg_F_y_dF_m + bary_total_moment_y_dF_m*rY_dY
-        bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F
-        bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F
-        bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t57 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1
-        bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F
-        t134 = (phi_dot_F*phi_dot_F)
-        t135 = (u_F_y*u_F_y)
-        t136 = (inv_cphi_F*inv_cphi_F)*u_F_x
-        t137 = phi_ddot_F*t136
-        t138 = (u_F_z*u_F_z)
-        t139 = cphi_F*t134 + t135*t137 + t137*t138
-        bary_H_F_s_dF_mx = -t139
-        t140 = 9.81*u_F_z
-        t141 = s_ddot_F*t136
-        bary_H_F_phi_dF_mx = -t135*t141 - t138*t141 - t140
-        t142 = 9.81*u_F_y
-        bary_H_F_theta_dF_mx = -inv_cphi_F*t142*u_F_x
-        bary_f_leg_F_z_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_mx = bary_H_F_s_dF_mx*r_F_z - bary_f_leg_F_z_dF_mx*r_F_x
-        bary_F_Z_dF_mx = bary_f_leg_F_z_dF_mx + bary_total_moment_y_dF_mx*rY_dZ
-        bary_f_leg_F_y_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_1
-        bary_F_Y_dF_mx = bary_f_leg_F_y_dF_mx + bary_total_moment_y_dF_mx*rY_dY
-        bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY
-        bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ
-        bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t57 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1
-        bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx
-        t143 = inv_cphi_F*t140
-        bary_H_F_theta_dF_my = t143
-        bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_my = -bary_f_leg_F_z_dF_my*r_F_x
-        bary_F_Z_dF_my = bary_f_leg_F_z_dF_my + bary_total_moment_y_dF_my*rY_dZ
-        bary_f_leg_F_y_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_1
-        bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY
-        bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my
-        bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t57
-        bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my
-        t144 = inv_cphi_F*phi_ddot_F
-        bary_H_F_s_dF_mz = -t134*u_F_x + t135*t144 + t138*t144
-        t145 = inv_cphi_F*s_ddot_F
-        bary_H_F_phi_dF_mz = t135*t145 + t138*t145 - t143*u_F_x
-        bary_H_F_theta_dF_mz = t142
-        bary_f_leg_F_z_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_mz = bary_H_F_s_dF_mz*r_F_z - bary_f_leg_F_z_dF_mz*r_F_x
-        bary_F_Z_dF_mz = bary_f_leg_F_z_dF_mz + bary_total_moment_y_dF_mz*rY_dZ
-        bary_f_leg_F_y_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_1 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_mz = bary_f_leg_F_y_dF_mz + bary_total_moment_y_dF_mz*rY_dY
-        bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY
-        bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ
-        bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t57 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1
-        bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz
-        t146 = inv_cphi_F*theta_ddot_F
-        bary_H_F_phi_dF_Ixy = t135*t146 + t138*t146
-        bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Ixy = -bary_f_leg_F_z_dF_Ixy*r_F_x
-        bary_F_Z_dF_Ixy = bary_f_leg_F_z_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dZ
-        bary_f_leg_F_y_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_1 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY
-        bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy
-        bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t57
-        bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy
-        bary_H_F_phi_dF_Ixz = -2.0*t61*t64 + t61
-        bary_H_F_theta_dF_Ixz = 2.0*t62*theta_ddot_F + 4.0*t64*t65 - t66
-        bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Ixz = -bary_f_leg_F_z_dF_Ixz*r_F_x
-        bary_F_Z_dF_Ixz = bary_f_leg_F_z_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dZ
-        bary_f_leg_F_y_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY
-        bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz
-        bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t57
-        bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz
-        t147 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F
-        bary_H_F_phi_dF_Iyy = 2.0*t135*t138*t147 + t147*(u_F_y*u_F_y*u_F_y*u_F_y) + t147*(u_F_z*u_F_z*u_F_z*u_F_z)
-        bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2
-        bary_total_moment_y_dF_Iyy = -bary_f_leg_F_z_dF_Iyy*r_F_x
-        bary_F_Z_dF_Iyy = bary_f_leg_F_z_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dZ
-        bary_f_leg_F_y_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_1
-        bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY
-        bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy
-        bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t57
-        bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy
-        t148 = t136*theta_ddot_F
-        bary_H_F_phi_dF_Iyz = t135*t148 + t138*t148
-        bary_H_F_theta_dF_Iyz = t139
-        bary_f_leg_F_z_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Iyz = -bary_f_leg_F_z_dF_Iyz*r_F_x
-        bary_F_Z_dF_Iyz = bary_f_leg_F_z_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dZ
-        bary_f_leg_F_y_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY
-        bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz
-        bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t57
-        bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz
-        bary_H_F_theta_dF_Izz = t67 + theta_ddot_F*(u_F_x*u_F_x)
-        bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2
-        bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x
-        bary_F_Z_dF_Izz = bary_f_leg_F_z_dF_Izz + bary_total_moment_y_dF_Izz*rY_dZ
-        bary_f_leg_F_y_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_1
-        bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY
-        bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz
-        bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2
-        bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t57
-        bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
-        rows[8 * size + j] = Gamma_0_dmp
-        rows[9 * size + j] = bary_Gamma_0_dplatform_mx
-        rows[10 * size + j] = 0.0
-        rows[11 * size + j] = bary_Gamma_0_dplatform_mz
-        rows[12 * size + j] = 0.0
-        rows[13 * size + j] = 0.0
-        rows[14 * size + j] = 0.0
-        rows[15 * size + j] = Gamma_0_dIpyy
-        rows[16 * size + j] = 0.0
-        rows[17 * size + j] = 0.0
-        rows[18 * size + j] = bary_Gamma_0_dA_m
-        rows[19 * size + j] = bary_Gamma_0_dA_mx
-        rows[20 * size + j] = bary_Gamma_0_dA_my
-        rows[21 * size + j] = bary_Gamma_0_dA_mz
-        rows[22 * size + j] = bary_Gamma_0_dA_Ixx
-        rows[23 * size + j] = bary_Gamma_0_dA_Ixy
-        rows[24 * size + j] = bary_Gamma_0_dA_Ixz
-        rows[25 * size + j] = bary_Gamma_0_dA_Iyy
-        rows[26 * size + j] = bary_Gamma_0_dA_Iyz
-        rows[27 * size + j] = bary_Gamma_0_dA_Izz
-        rows[28 * size + j] = bary_Gamma_0_dA_m
-        rows[29 * size + j] = bary_Gamma_0_dA_mx
-        rows[30 * size + j] = bary_Gamma_0_dA_my
-        rows[31 * size + j] = bary_Gamma_0_dA_mz
-        rows[32 * size + j] = bary_Gamma_0_dA_Ixx
-        rows[33 * size + j] = bary_Gamma_0_dA_Ixy
-        rows[34 * size + j] = bary_Gamma_0_dA_Ixz
-        rows[35 * size + j] = bary_Gamma_0_dA_Iyy
-        rows[36 * size + j] = bary_Gamma_0_dA_Iyz
-        rows[37 * size + j] = bary_Gamma_0_dA_Izz
-        rows[38 * size + j] = bary_Gamma_0_dC_m
-        rows[39 * size + j] = bary_Gamma_0_dC_mx
-        rows[40 * size + j] = bary_Gamma_0_dC_my
-        rows[41 * size + j] = bary_Gamma_0_dC_mz
-        rows[42 * size + j] = bary_Gamma_0_dC_Ixx
-        rows[43 * size + j] = bary_Gamma_0_dC_Ixy
-        rows[44 * size + j] = bary_Gamma_0_dC_Ixz
-        rows[45 * size + j] = bary_Gamma_0_dC_Iyy
-        rows[46 * size + j] = bary_Gamma_0_dC_Iyz
-        rows[47 * size + j] = bary_Gamma_0_dC_Izz
-        rows[48 * size + j] = bary_Gamma_0_dC_m
-        rows[49 * size + j] = bary_Gamma_0_dC_mx
-        rows[50 * size + j] = bary_Gamma_0_dC_my
-        rows[51 * size + j] = bary_Gamma_0_dC_mz
-        rows[52 * size + j] = bary_Gamma_0_dC_Ixx
-        rows[53 * size + j] = bary_Gamma_0_dC_Ixy
-        rows[54 * size + j] = bary_Gamma_0_dC_Ixz
-        rows[55 * size + j] = bary_Gamma_0_dC_Iyy
-        rows[56 * size + j] = bary_Gamma_0_dC_Iyz
-        rows[57 * size + j] = bary_Gamma_0_dC_Izz
-        rows[58 * size + j] = bary_Gamma_0_dE_m
-        rows[59 * size + j] = bary_Gamma_0_dE_mx
-        rows[60 * size + j] = bary_Gamma_0_dE_my
-        rows[61 * size + j] = bary_Gamma_0_dE_mz
-        rows[62 * size + j] = bary_Gamma_0_dE_Ixx
-        rows[63 * size + j] = bary_Gamma_0_dE_Ixy
-        rows[64 * size + j] = bary_Gamma_0_dE_Ixz
-        rows[65 * size + j] = bary_Gamma_0_dE_Iyy
-        rows[66 * size + j] = bary_Gamma_0_dE_Iyz
-        rows[67 * size + j] = bary_Gamma_0_dE_Izz
-        rows[68 * size + j] = bary_Gamma_0_dF_m
-        rows[69 * size + j] = bary_Gamma_0_dF_mx
-        rows[70 * size + j] = bary_Gamma_0_dF_my
-        rows[71 * size + j] = bary_Gamma_0_dF_mz
-        rows[72 * size + j] = Gamma_0_dIsxx
-        rows[73 * size + j] = bary_Gamma_0_dF_Ixy
-        rows[74 * size + j] = bary_Gamma_0_dF_Ixz
-        rows[75 * size + j] = bary_Gamma_0_dF_Iyy
-        rows[76 * size + j] = bary_Gamma_0_dF_Iyz
-        rows[77 * size + j] = bary_Gamma_0_dF_Izz
-        rows[78 * size + j] = s_ddot_F
-        rows[79 * size + j] = 0.0
-        rows[80 * size + j] = 0.0
-        rows[81 * size + j] = Gamma_1_dmp
-        rows[82 * size + j] = bary_Gamma_1_dplatform_mx
-        rows[83 * size + j] = 0.0
-        rows[84 * size + j] = bary_Gamma_1_dplatform_mz
-        rows[85 * size + j] = 0.0
-        rows[86 * size + j] = 0.0
-        rows[87 * size + j] = 0.0
-        rows[88 * size + j] = Gamma_1_dIpyy
-        rows[89 * size + j] = 0.0
-        rows[90 * size + j] = 0.0
-        rows[91 * size + j] = bary_Gamma_1_dA_m
-        rows[92 * size + j] = bary_Gamma_1_dA_mx
-        rows[93 * size + j] = bary_Gamma_1_dA_my
-        rows[94 * size + j] = bary_Gamma_1_dA_mz
-        rows[95 * size + j] = bary_Gamma_1_dA_Ixx
-        rows[96 * size + j] = bary_Gamma_1_dA_Ixy
-        rows[97 * size + j] = bary_Gamma_1_dA_Ixz
-        rows[98 * size + j] = bary_Gamma_1_dA_Iyy
-        rows[99 * size + j] = bary_Gamma_1_dA_Iyz
-        rows[100 * size + j] = bary_Gamma_1_dA_Izz
-        rows[101 * size + j] = bary_Gamma_1_dA_m
-        rows[102 * size + j] = bary_Gamma_1_dA_mx
-        rows[103 * size + j] = bary_Gamma_1_dA_my
-        rows[104 * size + j] = bary_Gamma_1_dA_mz
-        rows[105 * size + j] = bary_Gamma_1_dA_Ixx
-        rows[106 * size + j] = bary_Gamma_1_dA_Ixy
-        rows[107 * size + j] = bary_Gamma_1_dA_Ixz
-        rows[108 * size + j] = bary_Gamma_1_dA_Iyy
-        rows[109 * size + j] = bary_Gamma_1_dA_Iyz
-        rows[110 * size + j] = bary_Gamma_1_dA_Izz
-        rows[111 * size + j] = bary_Gamma_1_dC_m
-        rows[112 * size + j] = bary_Gamma_1_dC_mx
-        rows[113 * size + j] = bary_Gamma_1_dC_my
-        rows[114 * size + j] = bary_Gamma_1_dC_mz
-        rows[115 * size + j] = bary_Gamma_1_dC_Ixx
-        rows[116 * size + j] = bary_Gamma_1_dC_Ixy
-        rows[117 * size + j] = bary_Gamma_1_dC_Ixz
-        rows[118 * size + j] = bary_Gamma_1_dC_Iyy
-        rows[119 * size + j] = bary_Gamma_1_dC_Iyz
-        rows[120 * size + j] = bary_Gamma_1_dC_Izz
-        rows[121 * size + j] = bary_Gamma_1_dC_m
-        rows[122 * size + j] = bary_Gamma_1_dC_mx
-        rows[123 * size + j] = bary_Gamma_1_dC_my
-        rows[124 * size + j] = bary_Gamma_1_dC_mz
-        rows[125 * size + j] = bary_Gamma_1_dC_Ixx
-        rows[126 * size + j] = bary_Gamma_1_dC_Ixy
-        rows[127 * size + j] = bary_Gamma_1_dC_Ixz
-        rows[128 * size + j] = bary_Gamma_1_dC_Iyy
-        rows[129 * size + j] = bary_Gamma_1_dC_Iyz
-        rows[130 * size + j] = bary_Gamma_1_dC_Izz
-        rows[131 * size + j] = bary_Gamma_1_dE_m
-        rows[132 * size + j] = bary_Gamma_1_dE_mx
-        rows[133 * size + j] = bary_Gamma_1_dE_my
-        rows[134 * size + j] = bary_Gamma_1_dE_mz
-        rows[135 * size + j] = bary_Gamma_1_dE_Ixx
-        rows[136 * size + j] = bary_Gamma_1_dE_Ixy
-        rows[137 * size + j] = bary_Gamma_1_dE_Ixz
-        rows[138 * size + j] = bary_Gamma_1_dE_Iyy
-        rows[139 * size + j] = bary_Gamma_1_dE_Iyz
-        rows[140 * size + j] = bary_Gamma_1_dE_Izz
-        rows[141 * size + j] = bary_Gamma_1_dF_m
-        rows[142 * size + j] = bary_Gamma_1_dF_mx
-        rows[143 * size + j] = bary_Gamma_1_dF_my
-        rows[144 * size + j] = bary_Gamma_1_dF_mz
-        rows[145 * size + j] = Gamma_1_dIsxx
-        rows[146 * size + j] = bary_Gamma_1_dF_Ixy
-        rows[147 * size + j] = bary_Gamma_1_dF_Ixz
-        rows[148 * size + j] = bary_Gamma_1_dF_Iyy
-        rows[149 * size + j] = bary_Gamma_1_dF_Iyz
-        rows[150 * size + j] = bary_Gamma_1_dF_Izz
-        rows[151 * size + j] = 0.0
-        rows[152 * size + j] = s_ddot_A
-        rows[153 * size + j] = 0.0
-        rows[154 * size + j] = Gamma_2_dmp
-        rows[155 * size + j] = bary_Gamma_2_dplatform_mx
-        rows[156 * size + j] = 0.0
-        rows[157 * size + j] = bary_Gamma_2_dplatform_mz
-        rows[158 * size + j] = 0.0
-        rows[159 * size + j] = 0.0
-        rows[160 * size + j] = 0.0
-        rows[161 * size + j] = Gamma_2_dIpyy
-        rows[162 * size + j] = 0.0
-        rows[163 * size + j] = 0.0
-        rows[164 * size + j] = bary_Gamma_2_dA_m
-        rows[165 * size + j] = bary_Gamma_2_dA_mx
-        rows[166 * size + j] = bary_Gamma_2_dA_my
-        rows[167 * size + j] = bary_Gamma_2_dA_mz
-        rows[168 * size + j] = bary_Gamma_2_dA_Ixx
-        rows[169 * size + j] = bary_Gamma_2_dA_Ixy
-        rows[170 * size + j] = bary_Gamma_2_dA_Ixz
-        rows[171 * size + j] = bary_Gamma_2_dA_Iyy
-        rows[172 * size + j] = bary_Gamma_2_dA_Iyz
-        rows[173 * size + j] = bary_Gamma_2_dA_Izz
-        rows[174 * size + j] = bary_Gamma_2_dA_m
-        rows[175 * size + j] = bary_Gamma_2_dA_mx
-        rows[176 * size + j] = bary_Gamma_2_dA_my
-        rows[177 * size + j] = bary_Gamma_2_dA_mz
-        rows[178 * size + j] = bary_Gamma_2_dA_Ixx
-        rows[179 * size + j] = bary_Gamma_2_dA_Ixy
-        rows[180 * size + j] = bary_Gamma_2_dA_Ixz
-        rows[181 * size + j] = bary_Gamma_2_dA_Iyy
-        rows[182 * size + j] = bary_Gamma_2_dA_Iyz
-        rows[183 * size + j] = bary_Gamma_2_dA_Izz
-        rows[184 * size + j] = bary_Gamma_2_dC_m
-        rows[185 * size + j] = bary_Gamma_2_dC_mx
-        rows[186 * size + j] = bary_Gamma_2_dC_my
-        rows[187 * size + j] = bary_Gamma_2_dC_mz
-        rows[188 * size + j] = bary_Gamma_2_dC_Ixx
-        rows[189 * size + j] = bary_Gamma_2_dC_Ixy
-        rows[190 * size + j] = bary_Gamma_2_dC_Ixz
-        rows[191 * size + j] = bary_Gamma_2_dC_Iyy
-        rows[192 * size + j] = bary_Gamma_2_dC_Iyz
-        rows[193 * size + j] = bary_Gamma_2_dC_Izz
-        rows[194 * size + j] = bary_Gamma_2_dC_m
-        rows[195 * size + j] = bary_Gamma_2_dC_mx
-        rows[196 * size + j] = bary_Gamma_2_dC_my
-        rows[197 * size + j] = bary_Gamma_2_dC_mz
-        rows[198 * size + j] = bary_Gamma_2_dC_Ixx
-        rows[199 * size + j] = bary_Gamma_2_dC_Ixy
-        rows[200 * size + j] = bary_Gamma_2_dC_Ixz
-        rows[201 * size + j] = bary_Gamma_2_dC_Iyy
-        rows[202 * size + j] = bary_Gamma_2_dC_Iyz
-        rows[203 * size + j] = bary_Gamma_2_dC_Izz
-        rows[204 * size + j] = bary_Gamma_2_dE_m
-        rows[205 * size + j] = bary_Gamma_2_dE_mx
-        rows[206 * size + j] = bary_Gamma_2_dE_my
-        rows[207 * size + j] = bary_Gamma_2_dE_mz
-        rows[208 * size + j] = bary_Gamma_2_dE_Ixx
-        rows[209 * size + j] = bary_Gamma_2_dE_Ixy
-        rows[210 * size + j] = bary_Gamma_2_dE_Ixz
-        rows[211 * size + j] = bary_Gamma_2_dE_Iyy
-        rows[212 * size + j] = bary_Gamma_2_dE_Iyz
-        rows[213 * size + j] = bary_Gamma_2_dE_Izz
-        rows[214 * size + j] = bary_Gamma_2_dF_m
-        rows[215 * size + j] = bary_Gamma_2_dF_mx
-        rows[216 * size + j] = bary_Gamma_2_dF_my
-        rows[217 * size + j] = bary_Gamma_2_dF_mz
-        rows[218 * size + j] = Gamma_2_dIsxx
-        rows[219 * size + j] = bary_Gamma_2_dF_Ixy
-        rows[220 * size + j] = bary_Gamma_2_dF_Ixz
-        rows[221 * size + j] = bary_Gamma_2_dF_Iyy
-        rows[222 * size + j] = bary_Gamma_2_dF_Iyz
-        rows[223 * size + j] = bary_Gamma_2_dF_Izz
-        rows[224 * size + j] = 0.0
-        rows[225 * size + j] = 0.0
-        rows[226 * size + j] = s_ddot_C
+        code, result = regressor_barycentric_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j])
+        rows[8 * size + j] = result[0]
+        rows[9 * size + j] = result[1]
+        rows[10 * size + j] = result[2]
+        rows[11 * size + j] = result[3]
+        rows[12 * size + j] = result[4]
+        rows[13 * size + j] = result[5]
+        rows[14 * size + j] = result[6]
+        rows[15 * size + j] = result[7]
+        rows[16 * size + j] = result[8]
+        rows[17 * size + j] = result[9]
+        rows[18 * size + j] = result[10]
+        rows[19 * size + j] = result[11]
+        rows[20 * size + j] = result[12]
+        rows[21 * size + j] = result[13]
+        rows[22 * size + j] = result[14]
+        rows[23 * size + j] = result[15]
+        rows[24 * size + j] = result[16]
+        rows[25 * size + j] = result[17]
+        rows[26 * size + j] = result[18]
+        rows[27 * size + j] = result[19]
+        rows[28 * size + j] = result[20]
+        rows[29 * size + j] = result[21]
+        rows[30 * size + j] = result[22]
+        rows[31 * size + j] = result[23]
+        rows[32 * size + j] = result[24]
+        rows[33 * size + j] = result[25]
+        rows[34 * size + j] = result[26]
+        rows[35 * size + j] = result[27]
+        rows[36 * size + j] = result[28]
+        rows[37 * size + j] = result[29]
+        rows[38 * size + j] = result[30]
+        rows[39 * size + j] = result[31]
+        rows[40 * size + j] = result[32]
+        rows[41 * size + j] = result[33]
+        rows[42 * size + j] = result[34]
+        rows[43 * size + j] = result[35]
+        rows[44 * size + j] = result[36]
+        rows[45 * size + j] = result[37]
+        rows[46 * size + j] = result[38]
+        rows[47 * size + j] = result[39]
+        rows[48 * size + j] = result[40]
+        rows[49 * size + j] = result[41]
+        rows[50 * size + j] = result[42]
+        rows[51 * size + j] = result[43]
+        rows[52 * size + j] = result[44]
+        rows[53 * size + j] = result[45]
+        rows[54 * size + j] = result[46]
+        rows[55 * size + j] = result[47]
+        rows[56 * size + j] = result[48]
+        rows[57 * size + j] = result[49]
+        rows[58 * size + j] = result[50]
+        rows[59 * size + j] = result[51]
+        rows[60 * size + j] = result[52]
+        rows[61 * size + j] = result[53]
+        rows[62 * size + j] = result[54]
+        rows[63 * size + j] = result[55]
+        rows[64 * size + j] = result[56]
+        rows[65 * size + j] = result[57]
+        rows[66 * size + j] = result[58]
+        rows[67 * size + j] = result[59]
+        rows[68 * size + j] = result[60]
+        rows[69 * size + j] = result[61]
+        rows[70 * size + j] = result[62]
+        rows[71 * size + j] = result[63]
+        rows[72 * size + j] = result[64]
+        rows[73 * size + j] = result[65]
+        rows[74 * size + j] = result[66]
+        rows[75 * size + j] = result[67]
+        rows[76 * size + j] = result[68]
+        rows[77 * size + j] = result[69]
+        rows[78 * size + j] = result[70]
+        rows[79 * size + j] = result[71]
+        rows[80 * size + j] = result[72]
+        rows[81 * size + j] = result[73]
+        rows[82 * size + j] = result[74]
+        rows[83 * size + j] = result[75]
+        rows[84 * size + j] = result[76]
+        rows[85 * size + j] = result[77]
+        rows[86 * size + j] = result[78]
+        rows[87 * size + j] = result[79]
+        rows[88 * size + j] = result[80]
+        rows[89 * size + j] = result[81]
+        rows[90 * size + j] = result[82]
+        rows[91 * size + j] = result[83]
+        rows[92 * size + j] = result[84]
+        rows[93 * size + j] = result[85]
+        rows[94 * size + j] = result[86]
+        rows[95 * size + j] = result[87]
+        rows[96 * size + j] = result[88]
+        rows[97 * size + j] = result[89]
+        rows[98 * size + j] = result[90]
+        rows[99 * size + j] = result[91]
+        rows[100 * size + j] = result[92]
+        rows[101 * size + j] = result[93]
+        rows[102 * size + j] = result[94]
+        rows[103 * size + j] = result[95]
+        rows[104 * size + j] = result[96]
+        rows[105 * size + j] = result[97]
+        rows[106 * size + j] = result[98]
+        rows[107 * size + j] = result[99]
+        rows[108 * size + j] = result[100]
+        rows[109 * size + j] = result[101]
+        rows[110 * size + j] = result[102]
+        rows[111 * size + j] = result[103]
+        rows[112 * size + j] = result[104]
+        rows[113 * size + j] = result[105]
+        rows[114 * size + j] = result[106]
+        rows[115 * size + j] = result[107]
+        rows[116 * size + j] = result[108]
+        rows[117 * size + j] = result[109]
+        rows[118 * size + j] = result[110]
+        rows[119 * size + j] = result[111]
+        rows[120 * size + j] = result[112]
+        rows[121 * size + j] = result[113]
+        rows[122 * size + j] = result[114]
+        rows[123 * size + j] = result[115]
+        rows[124 * size + j] = result[116]
+        rows[125 * size + j] = result[117]
+        rows[126 * size + j] = result[118]
+        rows[127 * size + j] = result[119]
+        rows[128 * size + j] = result[120]
+        rows[129 * size + j] = result[121]
+        rows[130 * size + j] = result[122]
+        rows[131 * size + j] = result[123]
+        rows[132 * size + j] = result[124]
+        rows[133 * size + j] = result[125]
+        rows[134 * size + j] = result[126]
+        rows[135 * size + j] = result[127]
+        rows[136 * size + j] = result[128]
+        rows[137 * size + j] = result[129]
+        rows[138 * size + j] = result[130]
+        rows[139 * size + j] = result[131]
+        rows[140 * size + j] = result[132]
+        rows[141 * size + j] = result[133]
+        rows[142 * size + j] = result[134]
+        rows[143 * size + j] = result[135]
+        rows[144 * size + j] = result[136]
+        rows[145 * size + j] = result[137]
+        rows[146 * size + j] = result[138]
+        rows[147 * size + j] = result[139]
+        rows[148 * size + j] = result[140]
+        rows[149 * size + j] = result[141]
+        rows[150 * size + j] = result[142]
+        rows[151 * size + j] = result[143]
+        rows[152 * size + j] = result[144]
+        rows[153 * size + j] = result[145]
+        rows[154 * size + j] = result[146]
+        rows[155 * size + j] = result[147]
+        rows[156 * size + j] = result[148]
+        rows[157 * size + j] = result[149]
+        rows[158 * size + j] = result[150]
+        rows[159 * size + j] = result[151]
+        rows[160 * size + j] = result[152]
+        rows[161 * size + j] = result[153]
+        rows[162 * size + j] = result[154]
+        rows[163 * size + j] = result[155]
+        rows[164 * size + j] = result[156]
+        rows[165 * size + j] = result[157]
+        rows[166 * size + j] = result[158]
+        rows[167 * size + j] = result[159]
+        rows[168 * size + j] = result[160]
+        rows[169 * size + j] = result[161]
+        rows[170 * size + j] = result[162]
+        rows[171 * size + j] = result[163]
+        rows[172 * size + j] = result[164]
+        rows[173 * size + j] = result[165]
+        rows[174 * size + j] = result[166]
+        rows[175 * size + j] = result[167]
+        rows[176 * size + j] = result[168]
+        rows[177 * size + j] = result[169]
+        rows[178 * size + j] = result[170]
+        rows[179 * size + j] = result[171]
+        rows[180 * size + j] = result[172]
+        rows[181 * size + j] = result[173]
+        rows[182 * size + j] = result[174]
+        rows[183 * size + j] = result[175]
+        rows[184 * size + j] = result[176]
+        rows[185 * size + j] = result[177]
+        rows[186 * size + j] = result[178]
+        rows[187 * size + j] = result[179]
+        rows[188 * size + j] = result[180]
+        rows[189 * size + j] = result[181]
+        rows[190 * size + j] = result[182]
+        rows[191 * size + j] = result[183]
+        rows[192 * size + j] = result[184]
+        rows[193 * size + j] = result[185]
+        rows[194 * size + j] = result[186]
+        rows[195 * size + j] = result[187]
+        rows[196 * size + j] = result[188]
+        rows[197 * size + j] = result[189]
+        rows[198 * size + j] = result[190]
+        rows[199 * size + j] = result[191]
+        rows[200 * size + j] = result[192]
+        rows[201 * size + j] = result[193]
+        rows[202 * size + j] = result[194]
+        rows[203 * size + j] = result[195]
+        rows[204 * size + j] = result[196]
+        rows[205 * size + j] = result[197]
+        rows[206 * size + j] = result[198]
+        rows[207 * size + j] = result[199]
+        rows[208 * size + j] = result[200]
+        rows[209 * size + j] = result[201]
+        rows[210 * size + j] = result[202]
+        rows[211 * size + j] = result[203]
+        rows[212 * size + j] = result[204]
+        rows[213 * size + j] = result[205]
+        rows[214 * size + j] = result[206]
+        rows[215 * size + j] = result[207]
+        rows[216 * size + j] = result[208]
+        rows[217 * size + j] = result[209]
+        rows[218 * size + j] = result[210]
+        rows[219 * size + j] = result[211]
+        rows[220 * size + j] = result[212]
+        rows[221 * size + j] = result[213]
+        rows[222 * size + j] = result[214]
+        rows[223 * size + j] = result[215]
+        rows[224 * size + j] = result[216]
+        rows[225 * size + j] = result[217]
+        rows[226 * size + j] = result[218]
         rows[227 * size + j] = code
     for r in range(8, 227):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -6254,61 +4967,52 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
         regressor_barycentric_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def mass_matrix(x, theta, mass):
-    """Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+MASS_MATRIX_STATEMENTS_UNWRITTEN = (math.nan,) * 9
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_statements(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3):
+    """The statements of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("mass_matrix: x must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("mass_matrix: theta must have shape (22,)")
-    if mass.shape != (3, 3):
-        raise ValueError("mass_matrix: mass must have shape (3, 3)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -6318,32 +5022,47 @@ def mass_matrix(x, theta, mass):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -6352,47 +5071,74 @@ def mass_matrix(x, theta, mass):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -6482,8 +5228,11 @@ def mass_matrix(x, theta, mass):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 22
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, MASS_MATRIX_STATEMENTS_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
     t40 = K0_AB*dq2_dY
@@ -6601,15 +5350,69 @@ def mass_matrix(x, theta, mass):
     F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- outputs --
-    mass[0, 0] = F_total_X_dddX
-    mass[0, 1] = F_total_X_dddY
-    mass[0, 2] = F_total_X_dddZ
-    mass[1, 0] = F_total_X_dddY
-    mass[1, 1] = F_total_Y_dddY
-    mass[1, 2] = F_total_Y_dddZ
-    mass[2, 0] = F_total_X_dddZ
-    mass[2, 1] = F_total_Y_dddZ
-    mass[2, 2] = F_total_Z_dddZ
+    return code, (
+        F_total_X_dddX,
+        F_total_X_dddY,
+        F_total_X_dddZ,
+        F_total_X_dddY,
+        F_total_Y_dddY,
+        F_total_Y_dddZ,
+        F_total_X_dddZ,
+        F_total_Y_dddZ,
+        F_total_Z_dddZ,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix(x, theta, mass):
+    """Task-space inertia matrix M(x): J^T·Gamma = M·xdd + C·xd + g (J = dq/dx).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    mass: (3, 3) M = dF/dxdd, symmetric positive definite; kg, kg·m, kg·m^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("mass_matrix: x must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("mass_matrix: theta must have shape (22,)")
+    if mass.shape != (3, 3):
+        raise ValueError("mass_matrix: mass must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, result = mass_matrix_statements(bool(True), int(0), X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+    if code != 0:
+        return code
+    mass[0, 0] = result[0]
+    mass[0, 1] = result[1]
+    mass[0, 2] = result[2]
+    mass[1, 0] = result[3]
+    mass[1, 1] = result[4]
+    mass[1, 2] = result[5]
+    mass[2, 0] = result[6]
+    mass[2, 1] = result[7]
+    mass[2, 2] = result[8]
     return 0
 
 
@@ -6665,340 +5468,16 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t34 = 0.390625*mt
-        t35 = 0.390625*ml
-        t36 = Ilxx - Ilzz + t35
-        K1_AB = Itxx - Itzz + t34 + t36
-        t37 = Ilyy + t35
-        K2_AB = Ityy + t34 + t37
-        K3_AB = Ilzz + Itzz
-        K1_E = t36
-        K2_E = t37
-        t38 = 0.297025*ms
-        K1_F = Isxx - Iszz + t38
-        K2_F = Isyy + t38
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 22)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t39 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
-        t40 = K0_AB*dq2_dY
-        t41 = 0.625*K0_AB
-        t42 = cphi_A*t41
-        H_AB_s_dddY = phi_ddot_A_dddY*t42 + t40
-        t43 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t43
-        t44 = K0_AB*dq3_dY
-        t45 = cphi_C*t41
-        H_CD_s_dddY = phi_ddot_C_dddY*t45 + t44
-        t46 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t46
-        t47 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t47
-        t48 = ml*s_ddot_E_dddY
-        t49 = 0.625*cphi_E
-        t50 = ml*t49
-        H_E_s_dddY = phi_ddot_E_dddY*t50 + t48
-        t51 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t51
-        t52 = dq1_dY*ms
-        t53 = 0.545*cphi_F
-        t54 = ms*t53
-        H_F_s_dddY = phi_ddot_F_dddY*t54 + t52
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t55 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t55
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39
-        t56 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t56*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t57 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t44*t57
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t43
-        t58 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t58*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t48*t49
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t47
-        t59 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t59*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t52*t53
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t51
-        t60 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t60*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t61 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t61 + inv_leg_jac_A_1_2
-        t62 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t42 + t62
-        t63 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t63 + inv_leg_jac_C_1_2
-        t64 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t45 + t64
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t46
-        t65 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t65 + inv_leg_jac_E_1_2
-        t66 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t50 + t66
-        t67 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t67 + inv_leg_jac_F_1_2
-        t68 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t54 + t68
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t55*t62
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t61 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t56*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t57*t64
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t63 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t58*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t49*t66
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t65 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t59*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t53*t68
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t67 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t60*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        rows[3 * size + j] = F_total_X_dddX
-        rows[4 * size + j] = F_total_X_dddY
-        rows[5 * size + j] = F_total_X_dddZ
-        rows[6 * size + j] = F_total_X_dddY
-        rows[7 * size + j] = F_total_Y_dddY
-        rows[8 * size + j] = F_total_Y_dddZ
-        rows[9 * size + j] = F_total_X_dddZ
-        rows[10 * size + j] = F_total_Y_dddZ
-        rows[11 * size + j] = F_total_Z_dddZ
+        code, result = mass_matrix_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
+        rows[6 * size + j] = result[3]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[6]
+        rows[10 * size + j] = result[7]
+        rows[11 * size + j] = result[8]
         rows[12 * size + j] = code
     for r in range(3, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -7049,65 +5528,52 @@ def mass_matrix_serial(x, theta, mass, status):
         mass_matrix_block(x, theta, mass, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def coriolis_matrix(x, xd, theta, coriolis):
-    """Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    coriolis: (3, 3) C; C·xd in N, N·m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN = (math.nan,) * 9
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_statements(early, code, X, Y, Z, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3):
+    """The statements of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("coriolis_matrix: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("coriolis_matrix: theta must have shape (22,)")
-    if coriolis.shape != (3, 3):
-        raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -7117,32 +5583,47 @@ def coriolis_matrix(x, xd, theta, coriolis):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -7151,47 +5632,74 @@ def coriolis_matrix(x, xd, theta, coriolis):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -7623,15 +6131,73 @@ def coriolis_matrix(x, xd, theta, coriolis):
     C_2_2 = 0.5*F_total_Z_coast_dvZ
 
     # -- outputs --
-    coriolis[0, 0] = 0.0
-    coriolis[0, 1] = C_0_1
-    coriolis[0, 2] = C_0_2
-    coriolis[1, 0] = 0.0
-    coriolis[1, 1] = C_1_1
-    coriolis[1, 2] = C_1_2
-    coriolis[2, 0] = 0.0
-    coriolis[2, 1] = C_2_1
-    coriolis[2, 2] = C_2_2
+    return code, (
+        0.0,
+        C_0_1,
+        C_0_2,
+        0.0,
+        C_1_1,
+        C_1_2,
+        0.0,
+        C_2_1,
+        C_2_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix(x, xd, theta, coriolis):
+    """Coriolis matrix C(x, xd) from the Christoffel symbols of M (Mdot - 2C skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    coriolis: (3, 3) C; C·xd in N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("coriolis_matrix: theta must have shape (22,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, result = coriolis_matrix_statements(bool(True), int(0), X, Y, Z, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+    if code != 0:
+        return code
+    coriolis[0, 0] = result[0]
+    coriolis[0, 1] = result[1]
+    coriolis[0, 2] = result[2]
+    coriolis[1, 0] = result[3]
+    coriolis[1, 1] = result[4]
+    coriolis[1, 2] = result[5]
+    coriolis[2, 0] = result[6]
+    coriolis[2, 1] = result[7]
+    coriolis[2, 2] = result[8]
     return 0
 
 
@@ -7689,561 +6255,16 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        Y_dot = rows[3 * size + j]
-        Z_dot = rows[4 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t34 = 0.390625*mt
-        t35 = 0.390625*ml
-        t36 = Ilxx - Ilzz + t35
-        K1_AB = Itxx - Itzz + t34 + t36
-        t37 = Ilyy + t35
-        K2_AB = Ityy + t34 + t37
-        K3_AB = Ilzz + Itzz
-        K1_E = t36
-        K2_E = t37
-        t38 = 0.297025*ms
-        K1_F = Isxx - Iszz + t38
-        K2_F = Isyy + t38
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- jacobians --
-        total_dp_A_0_1 = rY_dY*r_A_z
-        total_dp_A_0_2 = rY_dZ*r_A_z
-        total_dp_C_0_1 = rY_dY*r_C_z
-        total_dp_C_0_2 = rY_dZ*r_C_z
-        total_dp_E_0_1 = rY_dY*r_E_z
-        total_dp_E_0_2 = rY_dZ*r_E_z
-        # -- standard_form --
-        w_x_r_A_z_dvY = -rY_dY*r_A_x
-        phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-        t39 = phi_dot_A*u_A_x
-        t40 = 2.5*t39
-        velocity_product_A_x_dvY = -phi_dot_A_dvY*t40
-        theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-        t41 = 2.5*u_A_y
-        t42 = phi_dot_A*t41
-        t43 = 2.5*u_A_z
-        t44 = t43*theta_dot_A
-        t45 = inv_cphi_A*u_A_x
-        t46 = -t42 + t44*t45
-        t47 = t41*theta_dot_A
-        t48 = phi_dot_A*t43
-        t49 = t45*t48 - t47
-        velocity_product_A_y_dvY = phi_dot_A_dvY*t46 + t49*theta_dot_A_dvY
-        t50 = -t45*t47 - t48
-        t51 = -t42*t45 - t44
-        velocity_product_A_z_dvY = phi_dot_A_dvY*t50 + t51*theta_dot_A_dvY
-        t52 = (inv_ry_mu*inv_ry_mu)
-        inv_ry_mu_dot_dvY = -ry_mu_dY*t52
-        s_rY_dot_dvY = c_rY*rY_dY
-        t53 = (inv_s_rY*inv_s_rY)
-        inv_s_rY_dot_dvY = -s_rY_dot_dvY*t53
-        inv_ry_reach_dot_dvY = -(inv_ry_reach*inv_ry_reach)*ry_reach_dY
-        ry_reach_arg_ddot_coast_dvY = 2.0*ry_reach_arg_dY_dot
-        ry_reach_ddot_coast_dvY = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast_dvY + 0.5*inv_ry_reach_dot*ry_reach_arg_dY + 0.5*inv_ry_reach_dot_dvY*ry_reach_arg_dot
-        ry_mu_ddot_coast_dvY = -ry_reach_ddot_coast_dvY
-        t54 = Z*t52
-        t55 = 2.0*Z*inv_ry_mu
-        t56 = Z_dot*inv_ry_mu - ry_mu_dot*t54
-        t57 = inv_s_rY*t52
-        t58 = inv_ry_mu_dot*inv_s_rY
-        rY_ddot_coast_dvY = inv_ry_mu_dot_dvY*inv_s_rY*(Z_dot - ry_mu_dot*t55) - inv_s_rY*ry_mu_ddot_coast_dvY*t54 + inv_s_rY_dot_dvY*t56 + ry_mu_dY*(-Z_dot*t57 - inv_s_rY_dot*t54 - t55*t58)
-        t59 = rY_dot*total_dp_A_0_1
-        t60 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-        t61 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t59 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t60 + rY_ddot_coast_dvY*t61 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-        t62 = rY_dY*w_x_r_A_x
-        t63 = rY_ddot_coast_dvY*r_A_x
-        phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t59 - inv_leg_jac_A_1_2*t62 - inv_leg_jac_A_1_2*t63 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-        t64 = K0_AB*s_ddot_A_coast_dvY
-        t65 = 0.625*K0_AB
-        t66 = cphi_A*t65
-        t67 = 1.25*K0_AB
-        t68 = t39*t67
-        H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t66 - phi_dot_A_dvY*t68 + t64
-        w_x_r_C_z_dvY = -rY_dY*r_C_x
-        phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-        t69 = phi_dot_C*u_C_x
-        t70 = 2.5*t69
-        velocity_product_C_x_dvY = -phi_dot_C_dvY*t70
-        theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-        t71 = 2.5*u_C_y
-        t72 = phi_dot_C*t71
-        t73 = 2.5*u_C_z
-        t74 = t73*theta_dot_C
-        t75 = inv_cphi_C*u_C_x
-        t76 = -t72 + t74*t75
-        t77 = t71*theta_dot_C
-        t78 = phi_dot_C*t73
-        t79 = t75*t78 - t77
-        velocity_product_C_y_dvY = phi_dot_C_dvY*t76 + t79*theta_dot_C_dvY
-        t80 = -t75*t77 - t78
-        t81 = -t72*t75 - t74
-        velocity_product_C_z_dvY = phi_dot_C_dvY*t80 + t81*theta_dot_C_dvY
-        t82 = rY_dot*total_dp_C_0_1
-        t83 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-        t84 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t82 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t83 + rY_ddot_coast_dvY*t84 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-        t85 = rY_dY*w_x_r_C_x
-        t86 = rY_ddot_coast_dvY*r_C_x
-        phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t82 - inv_leg_jac_C_1_2*t85 - inv_leg_jac_C_1_2*t86 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-        t87 = K0_AB*s_ddot_C_coast_dvY
-        t88 = cphi_C*t65
-        t89 = t67*t69
-        H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t88 - phi_dot_C_dvY*t89 + t87
-        w_x_r_E_z_dvY = -rY_dY*r_E_x
-        phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-        t90 = phi_dot_E*u_E_x
-        t91 = 2.5*t90
-        velocity_product_E_x_dvY = -phi_dot_E_dvY*t91
-        theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-        t92 = phi_dot_E*t71
-        t93 = 2.5*u_E_z
-        t94 = t93*theta_dot_E
-        t95 = inv_cphi_E*u_E_x
-        t96 = -t92 + t94*t95
-        t97 = t71*theta_dot_E
-        t98 = phi_dot_E*t93
-        t99 = t95*t98 - t97
-        velocity_product_E_y_dvY = phi_dot_E_dvY*t96 + t99*theta_dot_E_dvY
-        t100 = -t95*t97 - t98
-        t101 = -t92*t95 - t94
-        velocity_product_E_z_dvY = phi_dot_E_dvY*t100 + t101*theta_dot_E_dvY
-        t102 = rY_dot*total_dp_E_0_1
-        t103 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-        t104 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t102 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t103 + rY_ddot_coast_dvY*t104 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-        t105 = rY_dY*w_x_r_E_x
-        t106 = rY_ddot_coast_dvY*r_E_x
-        phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t102 - inv_leg_jac_E_1_2*t105 - inv_leg_jac_E_1_2*t106 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-        t107 = ml*s_ddot_E_coast_dvY
-        t108 = 0.625*cphi_E
-        t109 = ml*t108
-        t110 = 1.25*ml*t90
-        H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t109 - phi_dot_E_dvY*t110 + t107
-        w_x_r_F_z_dvY = -rY_dY*r_F_x
-        phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
-        w_x_r_F_x_dvY = rY_dY*r_F_z
-        t111 = phi_dot_F*u_F_x
-        t112 = 2.18*t111
-        velocity_product_F_x_dvY = -phi_dot_F_dvY*t112
-        theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-        t113 = 2.18*u_F_y
-        t114 = phi_dot_F*t113
-        t115 = 2.18*u_F_z
-        t116 = t115*theta_dot_F
-        t117 = inv_cphi_F*u_F_x
-        t118 = -t114 + t116*t117
-        t119 = t113*theta_dot_F
-        t120 = phi_dot_F*t115
-        t121 = t117*t120 - t119
-        velocity_product_F_y_dvY = phi_dot_F_dvY*t118 + t121*theta_dot_F_dvY
-        t122 = -t117*t119 - t120
-        t123 = -t114*t117 - t116
-        velocity_product_F_z_dvY = phi_dot_F_dvY*t122 + t123*theta_dot_F_dvY
-        t124 = rY_dot*w_x_r_F_x_dvY
-        t125 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-        t126 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t124 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t125 + rY_ddot_coast_dvY*t126 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-        t127 = rY_dY*w_x_r_F_x
-        t128 = rY_ddot_coast_dvY*r_F_x
-        phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t124 - inv_leg_jac_F_1_2*t127 - inv_leg_jac_F_1_2*t128 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-        t129 = ms*s_ddot_F_coast_dvY
-        t130 = 0.545*cphi_F
-        t131 = ms*t130
-        t132 = 1.09*ms*t111
-        H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t131 - phi_dot_F_dvY*t132 + t129
-        t133 = 2.0*rY_dot
-        t134 = rY_dY*t133
-        f_platform_x_coast_dvY = -MS_x*t134 + MS_z*rY_ddot_coast_dvY
-        total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
-        actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
-        actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
-        actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
-        F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
-        t135 = 0.625*cphi_A
-        t136 = 2.0*K1_AB
-        t137 = cphi_A*t136
-        t138 = t137*theta_dot_A_dvY
-        t139 = theta_dot_A*u_A_x
-        H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t135*t64 + t138*t139
-        theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t59 - inv_leg_jac_A_2_2*t62 - inv_leg_jac_A_2_2*t63 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-        t140 = t137*t139
-        t141 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_coast_dvY = -phi_dot_A_dvY*t140 - t138*t39 + t141*theta_ddot_A_coast_dvY
-        f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-        t142 = 0.625*cphi_C
-        t143 = cphi_C*t136
-        t144 = t143*theta_dot_C_dvY
-        t145 = theta_dot_C*u_C_x
-        H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t142*t87 + t144*t145
-        theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t82 - inv_leg_jac_C_2_2*t85 - inv_leg_jac_C_2_2*t86 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-        t146 = t143*t145
-        t147 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_coast_dvY = -phi_dot_C_dvY*t146 - t144*t69 + t147*theta_ddot_C_coast_dvY
-        f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-        t148 = 2.0*K1_E*cphi_E
-        t149 = t148*theta_dot_E_dvY
-        t150 = theta_dot_E*u_E_x
-        H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t107*t108 + t149*t150
-        theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t102 - inv_leg_jac_E_2_2*t105 - inv_leg_jac_E_2_2*t106 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-        t151 = t148*t150
-        t152 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_coast_dvY = -phi_dot_E_dvY*t151 - t149*t90 + t152*theta_ddot_E_coast_dvY
-        f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-        t153 = 2.0*K1_F*cphi_F
-        t154 = t153*theta_dot_F_dvY
-        t155 = theta_dot_F*u_F_x
-        H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t129*t130 + t154*t155
-        theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t124 - inv_leg_jac_F_2_2*t127 - inv_leg_jac_F_2_2*t128 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-        t156 = t153*t155
-        t157 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_coast_dvY = -phi_dot_F_dvY*t156 - t111*t154 + t157*theta_ddot_F_coast_dvY
-        f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
-        total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
-        f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
-        total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
-        F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
-        F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
-        f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t134
-        total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
-        F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
-        F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
-        w_x_r_A_z_dvZ = -rY_dZ*r_A_x
-        p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
-        phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-        velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t40
-        theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-        velocity_product_A_y_dvZ = phi_dot_A_dvZ*t46 + t49*theta_dot_A_dvZ
-        velocity_product_A_z_dvZ = phi_dot_A_dvZ*t50 + t51*theta_dot_A_dvZ
-        s_rY_dot_dvZ = c_rY*rY_dZ
-        inv_s_rY_dot_dvZ = -s_rY_dot_dvZ*t53
-        rY_ddot_coast_dvZ = inv_ry_mu*inv_s_rY_dot + inv_s_rY_dot_dvZ*t56 - ry_mu_dot*t57 + t58
-        t158 = rY_dot*total_dp_A_0_2
-        s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t158 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t60 + rY_ddot_coast_dvZ*t61 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-        t159 = rY_dZ*w_x_r_A_x
-        t160 = rY_ddot_coast_dvZ*r_A_x
-        phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t158 - inv_leg_jac_A_1_2*t159 - inv_leg_jac_A_1_2*t160 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-        t161 = K0_AB*s_ddot_A_coast_dvZ
-        H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t66 - phi_dot_A_dvZ*t68 + t161
-        w_x_r_C_z_dvZ = -rY_dZ*r_C_x
-        p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
-        phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-        velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t70
-        theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-        velocity_product_C_y_dvZ = phi_dot_C_dvZ*t76 + t79*theta_dot_C_dvZ
-        velocity_product_C_z_dvZ = phi_dot_C_dvZ*t80 + t81*theta_dot_C_dvZ
-        t162 = rY_dot*total_dp_C_0_2
-        s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t162 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t83 + rY_ddot_coast_dvZ*t84 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-        t163 = rY_dZ*w_x_r_C_x
-        t164 = rY_ddot_coast_dvZ*r_C_x
-        phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t162 - inv_leg_jac_C_1_2*t163 - inv_leg_jac_C_1_2*t164 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-        t165 = K0_AB*s_ddot_C_coast_dvZ
-        H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t88 - phi_dot_C_dvZ*t89 + t165
-        w_x_r_E_z_dvZ = -rY_dZ*r_E_x
-        p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-        phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-        velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t91
-        theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-        velocity_product_E_y_dvZ = phi_dot_E_dvZ*t96 + t99*theta_dot_E_dvZ
-        velocity_product_E_z_dvZ = phi_dot_E_dvZ*t100 + t101*theta_dot_E_dvZ
-        t166 = rY_dot*total_dp_E_0_2
-        s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t166 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t103 + rY_ddot_coast_dvZ*t104 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-        t167 = rY_dZ*w_x_r_E_x
-        t168 = rY_ddot_coast_dvZ*r_E_x
-        phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t166 - inv_leg_jac_E_1_2*t167 - inv_leg_jac_E_1_2*t168 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-        t169 = ml*s_ddot_E_coast_dvZ
-        H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t109 - phi_dot_E_dvZ*t110 + t169
-        w_x_r_F_z_dvZ = -rY_dZ*r_F_x
-        p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
-        phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
-        w_x_r_F_x_dvZ = rY_dZ*r_F_z
-        velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t112
-        theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-        velocity_product_F_y_dvZ = phi_dot_F_dvZ*t118 + t121*theta_dot_F_dvZ
-        velocity_product_F_z_dvZ = phi_dot_F_dvZ*t122 + t123*theta_dot_F_dvZ
-        t170 = rY_dot*w_x_r_F_x_dvZ
-        s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t170 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t125 + rY_ddot_coast_dvZ*t126 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-        t171 = rY_dZ*w_x_r_F_x
-        t172 = rY_ddot_coast_dvZ*r_F_x
-        phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t170 - inv_leg_jac_F_1_2*t171 - inv_leg_jac_F_1_2*t172 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-        t173 = ms*s_ddot_F_coast_dvZ
-        H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t131 - phi_dot_F_dvZ*t132 + t173
-        t174 = rY_dZ*t133
-        f_platform_x_coast_dvZ = -MS_x*t174 + MS_z*rY_ddot_coast_dvZ
-        total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
-        actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
-        actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
-        actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
-        F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
-        H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t135*t161 + t140*theta_dot_A_dvZ
-        theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t158 - inv_leg_jac_A_2_2*t159 - inv_leg_jac_A_2_2*t160 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-        H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t140 - t137*t39*theta_dot_A_dvZ + t141*theta_ddot_A_coast_dvZ
-        f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-        H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t142*t165 + t146*theta_dot_C_dvZ
-        theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t162 - inv_leg_jac_C_2_2*t163 - inv_leg_jac_C_2_2*t164 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-        H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t146 - t143*t69*theta_dot_C_dvZ + t147*theta_ddot_C_coast_dvZ
-        f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-        H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t108*t169 + t151*theta_dot_E_dvZ
-        theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t166 - inv_leg_jac_E_2_2*t167 - inv_leg_jac_E_2_2*t168 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-        H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t151 - t148*t90*theta_dot_E_dvZ + t152*theta_ddot_E_coast_dvZ
-        f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-        H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t130*t173 + t156*theta_dot_F_dvZ
-        theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t170 - inv_leg_jac_F_2_2*t171 - inv_leg_jac_F_2_2*t172 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-        H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t156 - t111*t153*theta_dot_F_dvZ + t157*theta_ddot_F_coast_dvZ
-        f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
-        total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
-        f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
-        total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
-        F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
-        F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
-        f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t174
-        total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
-        F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-        F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
-        C_0_1 = 0.5*F_total_X_coast_dvY
-        C_0_2 = 0.5*F_total_X_coast_dvZ
-        C_1_1 = 0.5*F_total_Y_coast_dvY
-        C_1_2 = 0.5*F_total_Y_coast_dvZ
-        C_2_1 = 0.5*F_total_Z_coast_dvY
-        C_2_2 = 0.5*F_total_Z_coast_dvZ
-        rows[5 * size + j] = 0.0
-        rows[6 * size + j] = C_0_1
-        rows[7 * size + j] = C_0_2
-        rows[8 * size + j] = 0.0
-        rows[9 * size + j] = C_1_1
-        rows[10 * size + j] = C_1_2
-        rows[11 * size + j] = 0.0
-        rows[12 * size + j] = C_2_1
-        rows[13 * size + j] = C_2_2
+        code, result = coriolis_matrix_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+        rows[5 * size + j] = result[0]
+        rows[6 * size + j] = result[1]
+        rows[7 * size + j] = result[2]
+        rows[8 * size + j] = result[3]
+        rows[9 * size + j] = result[4]
+        rows[10 * size + j] = result[5]
+        rows[11 * size + j] = result[6]
+        rows[12 * size + j] = result[7]
+        rows[13 * size + j] = result[8]
         rows[14 * size + j] = code
     for r in range(5, 14):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -8298,48 +6319,52 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
         coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def gravity(x, theta, g):
-    """Gravity vector g(x): the generalized force at rest.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    g: (3,) g; N, N·m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+GRAVITY_STATEMENTS_UNWRITTEN = (math.nan,) * 3
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_statements(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt):
+    """The statements of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("gravity: x must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("gravity: theta must have shape (22,)")
-    if g.shape != (3,):
-        raise ValueError("gravity: g must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    ms = theta[7]
-    ml = theta[11]
-    mt = theta[15]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -8349,32 +6374,47 @@ def gravity(x, theta, g):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -8383,47 +6423,74 @@ def gravity(x, theta, g):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, GRAVITY_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -8508,9 +6575,44 @@ def gravity(x, theta, g):
     F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
 
     # -- outputs --
-    g[0] = 0.0
-    g[1] = F_Y_rest
-    g[2] = F_Z_rest
+    return code, (
+        0.0,
+        F_Y_rest,
+        F_Z_rest,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def gravity(x, theta, g):
+    """Gravity vector g(x): the generalized force at rest.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    g: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("gravity: x must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("gravity: theta must have shape (22,)")
+    if g.shape != (3,):
+        raise ValueError("gravity: g must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    ms = theta[7]
+    ml = theta[11]
+    mt = theta[15]
+    code, result = gravity_statements(bool(True), int(0), X, Y, Z, mp, mpcx, mpcz, ms, ml, mt)
+    if code != 0:
+        return code
+    g[0] = result[0]
+    g[1] = result[1]
+    g[2] = result[2]
     return 0
 
 
@@ -8553,206 +6655,10 @@ def gravity_block(x, theta, g, status, start, stop):
     ml = theta[11]
     mt = theta[15]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = 0.8*inv_cphi_A*inv_u_A_x
-        inv_leg_jac_A_1_1 = -t15*u_A_y
-        inv_leg_jac_A_1_2 = -t15*u_A_z
-        t16 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t16*u_A_z
-        inv_leg_jac_A_2_2 = t16*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t17 = 0.8*u_C_y
-        t18 = inv_cphi_C*inv_u_C_x
-        inv_leg_jac_C_1_1 = -t17*t18
-        inv_leg_jac_C_1_2 = -0.8*t18*u_C_z
-        t19 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t19*u_C_z
-        inv_leg_jac_C_2_2 = t19*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t20 = inv_cphi_E*inv_u_E_x
-        inv_leg_jac_E_1_1 = -t17*t20
-        inv_leg_jac_E_1_2 = -0.8*t20*u_E_z
-        t21 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t21*u_E_z
-        inv_leg_jac_E_2_2 = t21*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t22 = 0.9174311926605505*inv_cphi_F*inv_u_F_x
-        inv_leg_jac_F_1_1 = -t22*u_F_y
-        inv_leg_jac_F_1_2 = -t22*u_F_z
-        t23 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t23*u_F_z
-        inv_leg_jac_F_2_2 = t23*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        # -- link_dynamics --
-        t24 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t24*u_A_x*u_A_z
-        H_AB_theta_rest = t24*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t24*u_C_x*u_C_z
-        H_CD_theta_rest = t24*u_C_y
-        t25 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t25*u_E_x*u_E_z
-        H_E_theta_rest = t25*u_C_y
-        t26 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t26*u_F_x*u_F_z
-        H_F_theta_rest = t26*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        rows[3 * size + j] = 0.0
-        rows[4 * size + j] = F_Y_rest
-        rows[5 * size + j] = F_Z_rest
+        code, result = gravity_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt)
+        rows[3 * size + j] = result[0]
+        rows[4 * size + j] = result[1]
+        rows[5 * size + j] = result[2]
         rows[6 * size + j] = code
     for r in range(3, 6):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -8797,72 +6703,52 @@ def gravity_serial(x, theta, g, status):
         gravity_block(x, theta, g, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
-    """M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
-    velocity_force: (3,) c = C·xd; N, N·m [out]
-    gravity: (3,) g; N, N·m [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+DYNAMICS_TERMS_STATEMENTS_UNWRITTEN = (math.nan,) * 15
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_statements(early, code, X, Y, Z, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3):
+    """The statements of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("dynamics_terms: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("dynamics_terms: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("dynamics_terms: theta must have shape (22,)")
-    if mass.shape != (3, 3):
-        raise ValueError("dynamics_terms: mass must have shape (3, 3)")
-    if velocity_force.shape != (3,):
-        raise ValueError("dynamics_terms: velocity_force must have shape (3,)")
-    if gravity.shape != (3,):
-        raise ValueError("dynamics_terms: gravity must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -8872,32 +6758,47 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -8906,47 +6807,74 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -9093,8 +7021,11 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 22
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, DYNAMICS_TERMS_STATEMENTS_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -9333,21 +7264,92 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     velocity_force_Z = -F_Z_rest + F_total_Z_coast
 
     # -- outputs --
-    mass[0, 0] = F_total_X_dddX
-    mass[0, 1] = F_total_X_dddY
-    mass[0, 2] = F_total_X_dddZ
-    mass[1, 0] = F_total_X_dddY
-    mass[1, 1] = F_total_Y_dddY
-    mass[1, 2] = F_total_Y_dddZ
-    mass[2, 0] = F_total_X_dddZ
-    mass[2, 1] = F_total_Y_dddZ
-    mass[2, 2] = F_total_Z_dddZ
-    velocity_force[0] = F_total_X_coast
-    velocity_force[1] = velocity_force_Y
-    velocity_force[2] = velocity_force_Z
-    gravity[0] = 0.0
-    gravity[1] = F_Y_rest
-    gravity[2] = F_Z_rest
+    return code, (
+        F_total_X_dddX,
+        F_total_X_dddY,
+        F_total_X_dddZ,
+        F_total_X_dddY,
+        F_total_Y_dddY,
+        F_total_Y_dddZ,
+        F_total_X_dddZ,
+        F_total_Y_dddZ,
+        F_total_Z_dddZ,
+        F_total_X_coast,
+        velocity_force_Y,
+        velocity_force_Z,
+        0.0,
+        F_Y_rest,
+        F_Z_rest,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
+    """M(x), the velocity force c = C(x, xd)·xd and g(x) in one call.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    mass: (3, 3) M; kg, kg·m, kg·m^2 [out]
+    velocity_force: (3,) c = C·xd; N, N·m [out]
+    gravity: (3,) g; N, N·m [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("dynamics_terms: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("dynamics_terms: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("dynamics_terms: theta must have shape (22,)")
+    if mass.shape != (3, 3):
+        raise ValueError("dynamics_terms: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("dynamics_terms: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("dynamics_terms: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, result = dynamics_terms_statements(bool(True), int(0), X, Y, Z, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+    if code != 0:
+        return code
+    mass[0, 0] = result[0]
+    mass[0, 1] = result[1]
+    mass[0, 2] = result[2]
+    mass[1, 0] = result[3]
+    mass[1, 1] = result[4]
+    mass[1, 2] = result[5]
+    mass[2, 0] = result[6]
+    mass[2, 1] = result[7]
+    mass[2, 2] = result[8]
+    velocity_force[0] = result[9]
+    velocity_force[1] = result[10]
+    velocity_force[2] = result[11]
+    gravity[0] = result[12]
+    gravity[1] = result[13]
+    gravity[2] = result[14]
     return 0
 
 
@@ -9406,513 +7408,22 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        Y_dot = rows[3 * size + j]
-        Z_dot = rows[4 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        t34 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t34*u_A_x
-        t35 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t36 = 1.25*t34 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t35*u_A_z - t36*u_A_y
-        velocity_product_A_z = -t35*u_A_y - t36*u_A_z
-        t37 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t37*u_C_x
-        t38 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t39 = 1.25*t37 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t38*u_C_z - t39*u_C_y
-        velocity_product_C_z = -t38*u_C_y - t39*u_C_z
-        t40 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t40*u_E_x
-        t41 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t42 = 1.25*t40 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t41*u_E_z - t42*u_C_y
-        velocity_product_E_z = -t41*u_C_y - t42*u_E_z
-        t43 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t43*u_F_x
-        t44 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t45 = 1.09*t43 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t44*u_F_z - t45*u_F_y
-        velocity_product_F_z = -t44*u_F_y - t45*u_F_z
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t46 = 0.390625*mt
-        t47 = 0.390625*ml
-        t48 = Ilxx - Ilzz + t47
-        K1_AB = Itxx - Itzz + t46 + t48
-        t49 = Ilyy + t47
-        K2_AB = Ityy + t46 + t49
-        K3_AB = Ilzz + Itzz
-        K1_E = t48
-        K2_E = t49
-        t50 = 0.297025*ms
-        K1_F = Isxx - Iszz + t50
-        K2_F = Isyy + t50
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 22)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t51 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
-        t52 = K0_AB*dq2_dY
-        t53 = 0.625*K0_AB
-        t54 = cphi_A*t53
-        H_AB_s_dddY = phi_ddot_A_dddY*t54 + t52
-        t55 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t55
-        t56 = K0_AB*dq3_dY
-        t57 = cphi_C*t53
-        H_CD_s_dddY = phi_ddot_C_dddY*t57 + t56
-        t58 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t58
-        t59 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t59
-        t60 = ml*s_ddot_E_dddY
-        t61 = 0.625*cphi_E
-        t62 = ml*t61
-        H_E_s_dddY = phi_ddot_E_dddY*t62 + t60
-        t63 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t63
-        t64 = dq1_dY*ms
-        t65 = 0.545*cphi_F
-        t66 = ms*t65
-        H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t67 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
-        t68 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t68*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t69 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t56*t69
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t55
-        t70 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t70*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t60*t61
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t59
-        t71 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t71*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t64*t65
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t63
-        t72 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t72*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t73 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
-        t74 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t54 + t74
-        t75 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t75 + inv_leg_jac_C_1_2
-        t76 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t57 + t76
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t58
-        t77 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t77 + inv_leg_jac_E_1_2
-        t78 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t62 + t78
-        t79 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t79 + inv_leg_jac_F_1_2
-        t80 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t69*t76
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t75 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t70*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t61*t78
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t77 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t71*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t65*t80
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t79 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t72*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        # -- link_dynamics --
-        t81 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t81*u_A_x*u_A_z
-        H_AB_theta_rest = t81*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t81*u_C_x*u_C_z
-        H_CD_theta_rest = t81*u_C_y
-        t82 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t82*u_E_x*u_E_z
-        H_E_theta_rest = t82*u_C_y
-        t83 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t83*u_F_x*u_F_z
-        H_F_theta_rest = t83*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        # -- accelerations --
-        ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot
-        ry_reach_ddot_coast = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
-        ry_mu_ddot_coast = -ry_reach_ddot_coast
-        t84 = (inv_ry_mu*inv_ry_mu)
-        t85 = inv_s_rY*t84
-        t86 = Z*ry_mu_dot
-        rY_ddot_coast = -Z*ry_mu_ddot_coast*t85 - Z_dot*ry_mu_dot*t85 + inv_ry_mu_dot*inv_s_rY*(Z_dot - 2.0*inv_ry_mu*t86) + inv_s_rY_dot*(Z_dot*inv_ry_mu - t84*t86)
-        t87 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-        s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t87 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t87
-        theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t87
-        t88 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-        s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t88 + rY_ddot_coast*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
-        phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t88
-        theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t88
-        t89 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-        s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t89 + rY_ddot_coast*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
-        phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t89
-        theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t89
-        t90 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-        s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t90 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t90
-        theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t90
-        # -- link_dynamics --
-        t91 = K0_AB*s_ddot_A_coast
-        t92 = 0.625*K0_AB
-        H_AB_s_coast = cphi_A*phi_ddot_A_coast*t92 - (phi_dot_A*phi_dot_A)*t92*u_A_x + t91
-        t93 = K1_AB*cphi_A*u_A_x
-        H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t91 + t93*(theta_dot_A*theta_dot_A)
-        H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t93*theta_dot_A
-        t94 = K0_AB*s_ddot_C_coast
-        H_CD_s_coast = cphi_C*phi_ddot_C_coast*t92 - (phi_dot_C*phi_dot_C)*t92*u_C_x + t94
-        t95 = K1_AB*cphi_C*u_C_x
-        H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t94 + t95*(theta_dot_C*theta_dot_C)
-        H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t95*theta_dot_C
-        t96 = ml*s_ddot_E_coast
-        t97 = 0.625*ml
-        H_E_s_coast = cphi_E*phi_ddot_E_coast*t97 - (phi_dot_E*phi_dot_E)*t97*u_E_x + t96
-        t98 = K1_E*cphi_E*u_E_x
-        H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t96 + t98*(theta_dot_E*theta_dot_E)
-        H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t98*theta_dot_E
-        t99 = ms*s_ddot_F_coast
-        t100 = 0.545*ms
-        H_F_s_coast = cphi_F*phi_ddot_F_coast*t100 - (phi_dot_F*phi_dot_F)*t100*u_F_x + t99
-        t101 = K1_F*cphi_F*u_F_x
-        H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t99 + t101*(theta_dot_F*theta_dot_F)
-        H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t101*theta_dot_F
-        # -- leg_forces --
-        f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
-        f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
-        f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
-        f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
-        f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
-        f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
-        f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
-        f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-        t102 = (rY_dot*rY_dot)
-        f_platform_x_coast = -MS_x*t102 + MS_z*rY_ddot_coast
-        f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t102 + f_platform_z_rest
-        n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
-        # -- assembly --
-        total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
-        total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
-        total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
-        total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
-        F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
-        F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
-        # -- actuator_inertia --
-        actuator_inertia_1_coast = ma1*s_ddot_F_coast
-        actuator_inertia_2_coast = ma2*s_ddot_A_coast
-        actuator_inertia_3_coast = ma3*s_ddot_C_coast
-        F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
-        F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
-        F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
-        # -- standard_form --
-        velocity_force_Y = -F_Y_rest + F_total_Y_coast
-        velocity_force_Z = -F_Z_rest + F_total_Z_coast
-        rows[5 * size + j] = F_total_X_dddX
-        rows[6 * size + j] = F_total_X_dddY
-        rows[7 * size + j] = F_total_X_dddZ
-        rows[8 * size + j] = F_total_X_dddY
-        rows[9 * size + j] = F_total_Y_dddY
-        rows[10 * size + j] = F_total_Y_dddZ
-        rows[11 * size + j] = F_total_X_dddZ
-        rows[12 * size + j] = F_total_Y_dddZ
-        rows[13 * size + j] = F_total_Z_dddZ
-        rows[14 * size + j] = F_total_X_coast
-        rows[15 * size + j] = velocity_force_Y
-        rows[16 * size + j] = velocity_force_Z
-        rows[17 * size + j] = 0.0
-        rows[18 * size + j] = F_Y_rest
-        rows[19 * size + j] = F_Z_rest
+        code, result = dynamics_terms_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+        rows[5 * size + j] = result[0]
+        rows[6 * size + j] = result[1]
+        rows[7 * size + j] = result[2]
+        rows[8 * size + j] = result[3]
+        rows[9 * size + j] = result[4]
+        rows[10 * size + j] = result[5]
+        rows[11 * size + j] = result[6]
+        rows[12 * size + j] = result[7]
+        rows[13 * size + j] = result[8]
+        rows[14 * size + j] = result[9]
+        rows[15 * size + j] = result[10]
+        rows[16 * size + j] = result[11]
+        rows[17 * size + j] = result[12]
+        rows[18 * size + j] = result[13]
+        rows[19 * size + j] = result[14]
         rows[20 * size + j] = code
     for r in range(5, 20):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -9981,73 +7492,52 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
         dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
-    """Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    mass: (3, 3) M_q; kg [out]
-    velocity_force: (3,) c_q = C_q·qd; N [out]
-    gravity: (3,) g_q; N [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN = (math.nan,) * 15
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_statements(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3):
+    """The statements of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("actuator_dynamics: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("actuator_dynamics: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("actuator_dynamics: theta must have shape (22,)")
-    if mass.shape != (3, 3):
-        raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
-    if velocity_force.shape != (3,):
-        raise ValueError("actuator_dynamics: velocity_force must have shape (3,)")
-    if gravity.shape != (3,):
-        raise ValueError("actuator_dynamics: gravity must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -10057,32 +7547,47 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -10091,47 +7596,74 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -10199,14 +7731,20 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 19
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 20
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -10224,8 +7762,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 21
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -10310,8 +7851,11 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 22
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, ACTUATOR_DYNAMICS_STATEMENTS_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -10662,21 +8206,93 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     cq_2 = dX_dq_2*t128 + dY_dq_2*t129 + inv_robot_lu_U_2_2*t130
 
     # -- outputs --
-    mass[0, 0] = Mq_0_0
-    mass[0, 1] = Mq_0_1
-    mass[0, 2] = Mq_0_2
-    mass[1, 0] = Mq_0_1
-    mass[1, 1] = Mq_1_1
-    mass[1, 2] = Mq_1_2
-    mass[2, 0] = Mq_0_2
-    mass[2, 1] = Mq_1_2
-    mass[2, 2] = Mq_2_2
-    velocity_force[0] = cq_0
-    velocity_force[1] = cq_1
-    velocity_force[2] = cq_2
-    gravity[0] = gq_0
-    gravity[1] = gq_1
-    gravity[2] = gq_2
+    return code, (
+        Mq_0_0,
+        Mq_0_1,
+        Mq_0_2,
+        Mq_0_1,
+        Mq_1_1,
+        Mq_1_2,
+        Mq_0_2,
+        Mq_1_2,
+        Mq_2_2,
+        cq_0,
+        cq_1,
+        cq_2,
+        gq_0,
+        gq_1,
+        gq_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
+    """Actuator-space M_q = R^T·M·R, c_q = C_q·qd and g_q = R^T·g (R = dx/dq, qd = R^-1·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    mass: (3, 3) M_q; kg [out]
+    velocity_force: (3,) c_q = C_q·qd; N [out]
+    gravity: (3,) g_q; N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_dynamics: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_dynamics: theta must have shape (22,)")
+    if mass.shape != (3, 3):
+        raise ValueError("actuator_dynamics: mass must have shape (3, 3)")
+    if velocity_force.shape != (3,):
+        raise ValueError("actuator_dynamics: velocity_force must have shape (3,)")
+    if gravity.shape != (3,):
+        raise ValueError("actuator_dynamics: gravity must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, result = actuator_dynamics_statements(bool(True), int(0), X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+    if code != 0:
+        return code
+    mass[0, 0] = result[0]
+    mass[0, 1] = result[1]
+    mass[0, 2] = result[2]
+    mass[1, 0] = result[3]
+    mass[1, 1] = result[4]
+    mass[1, 2] = result[5]
+    mass[2, 0] = result[6]
+    mass[2, 1] = result[7]
+    mass[2, 2] = result[8]
+    velocity_force[0] = result[9]
+    velocity_force[1] = result[10]
+    velocity_force[2] = result[11]
+    gravity[0] = result[12]
+    gravity[1] = result[13]
+    gravity[2] = result[14]
     return 0
 
 
@@ -10736,658 +8352,22 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 19)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 21)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        t34 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t34*u_A_x
-        t35 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t36 = 1.25*t34 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t35*u_A_z - t36*u_A_y
-        velocity_product_A_z = -t35*u_A_y - t36*u_A_z
-        t37 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t37*u_C_x
-        t38 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t39 = 1.25*t37 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t38*u_C_z - t39*u_C_y
-        velocity_product_C_z = -t38*u_C_y - t39*u_C_z
-        t40 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t40*u_E_x
-        t41 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t42 = 1.25*t40 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t41*u_E_z - t42*u_C_y
-        velocity_product_E_z = -t41*u_C_y - t42*u_E_z
-        t43 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t43*u_F_x
-        t44 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t45 = 1.09*t43 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t44*u_F_z - t45*u_F_y
-        velocity_product_F_z = -t44*u_F_y - t45*u_F_z
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t46 = 0.390625*mt
-        t47 = 0.390625*ml
-        t48 = Ilxx - Ilzz + t47
-        K1_AB = Itxx - Itzz + t46 + t48
-        t49 = Ilyy + t47
-        K2_AB = Ityy + t46 + t49
-        K3_AB = Ilzz + Itzz
-        K1_E = t48
-        K2_E = t49
-        t50 = 0.297025*ms
-        K1_F = Isxx - Iszz + t50
-        K2_F = Isyy + t50
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- joint_accelerations --
-        inv_reach_F = (1.0/(reach_F))
-        inv_reach_A = (1.0/(reach_A))
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 22)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t51 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
-        t52 = K0_AB*dq2_dY
-        t53 = 0.625*K0_AB
-        t54 = cphi_A*t53
-        H_AB_s_dddY = phi_ddot_A_dddY*t54 + t52
-        t55 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t55
-        t56 = K0_AB*dq3_dY
-        t57 = cphi_C*t53
-        H_CD_s_dddY = phi_ddot_C_dddY*t57 + t56
-        t58 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t58
-        t59 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t59
-        t60 = ml*s_ddot_E_dddY
-        t61 = 0.625*cphi_E
-        t62 = ml*t61
-        H_E_s_dddY = phi_ddot_E_dddY*t62 + t60
-        t63 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t63
-        t64 = dq1_dY*ms
-        t65 = 0.545*cphi_F
-        t66 = ms*t65
-        H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t67 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
-        t68 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t68*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t69 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t56*t69
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t55
-        t70 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t70*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t60*t61
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t59
-        t71 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t71*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t64*t65
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t63
-        t72 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t72*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t73 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
-        t74 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t54 + t74
-        t75 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t75 + inv_leg_jac_C_1_2
-        t76 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t57 + t76
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t58
-        t77 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t77 + inv_leg_jac_E_1_2
-        t78 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t62 + t78
-        t79 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t79 + inv_leg_jac_F_1_2
-        t80 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t69*t76
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t75 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t70*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t61*t78
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t77 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t71*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t65*t80
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t79 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t72*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        # -- link_dynamics --
-        t81 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t81*u_A_x*u_A_z
-        H_AB_theta_rest = t81*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t81*u_C_x*u_C_z
-        H_CD_theta_rest = t81*u_C_y
-        t82 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t82*u_E_x*u_E_z
-        H_E_theta_rest = t82*u_C_y
-        t83 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t83*u_F_x*u_F_z
-        H_F_theta_rest = t83*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        # -- accelerations --
-        ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot
-        ry_reach_ddot_coast = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
-        ry_mu_ddot_coast = -ry_reach_ddot_coast
-        t84 = (inv_ry_mu*inv_ry_mu)
-        t85 = inv_s_rY*t84
-        t86 = Z*ry_mu_dot
-        rY_ddot_coast = -Z*ry_mu_ddot_coast*t85 - Z_dot*ry_mu_dot*t85 + inv_ry_mu_dot*inv_s_rY*(Z_dot - 2.0*inv_ry_mu*t86) + inv_s_rY_dot*(Z_dot*inv_ry_mu - t84*t86)
-        t87 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-        s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t87 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t87
-        theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t87
-        t88 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-        s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t88 + rY_ddot_coast*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
-        phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t88
-        theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t88
-        t89 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-        s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t89 + rY_ddot_coast*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
-        phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t89
-        theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t89
-        t90 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-        s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t90 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t90
-        theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t90
-        # -- link_dynamics --
-        t91 = K0_AB*s_ddot_A_coast
-        t92 = 0.625*K0_AB
-        H_AB_s_coast = cphi_A*phi_ddot_A_coast*t92 - (phi_dot_A*phi_dot_A)*t92*u_A_x + t91
-        t93 = K1_AB*cphi_A*u_A_x
-        H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t91 + t93*(theta_dot_A*theta_dot_A)
-        H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t93*theta_dot_A
-        t94 = K0_AB*s_ddot_C_coast
-        H_CD_s_coast = cphi_C*phi_ddot_C_coast*t92 - (phi_dot_C*phi_dot_C)*t92*u_C_x + t94
-        t95 = K1_AB*cphi_C*u_C_x
-        H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t94 + t95*(theta_dot_C*theta_dot_C)
-        H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t95*theta_dot_C
-        t96 = ml*s_ddot_E_coast
-        t97 = 0.625*ml
-        H_E_s_coast = cphi_E*phi_ddot_E_coast*t97 - (phi_dot_E*phi_dot_E)*t97*u_E_x + t96
-        t98 = K1_E*cphi_E*u_E_x
-        H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t96 + t98*(theta_dot_E*theta_dot_E)
-        H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t98*theta_dot_E
-        t99 = ms*s_ddot_F_coast
-        t100 = 0.545*ms
-        H_F_s_coast = cphi_F*phi_ddot_F_coast*t100 - (phi_dot_F*phi_dot_F)*t100*u_F_x + t99
-        t101 = K1_F*cphi_F*u_F_x
-        H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t99 + t101*(theta_dot_F*theta_dot_F)
-        H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t101*theta_dot_F
-        # -- leg_forces --
-        f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
-        f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
-        f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
-        f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
-        f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
-        f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
-        f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
-        f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-        t102 = (rY_dot*rY_dot)
-        f_platform_x_coast = -MS_x*t102 + MS_z*rY_ddot_coast
-        f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t102 + f_platform_z_rest
-        n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
-        # -- assembly --
-        total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
-        total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
-        total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
-        total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
-        F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
-        F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
-        # -- actuator_inertia --
-        actuator_inertia_1_coast = ma1*s_ddot_F_coast
-        actuator_inertia_2_coast = ma2*s_ddot_A_coast
-        actuator_inertia_3_coast = ma3*s_ddot_C_coast
-        F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
-        F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
-        F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
-        # -- standard_form --
-        velocity_force_Y = -F_Y_rest + F_total_Y_coast
-        velocity_force_Z = -F_Z_rest + F_total_Z_coast
-        w_x_r_A_z_dvZ = -rY_dZ*r_A_x
-        w_x_r_C_z_dvZ = -rY_dZ*r_C_x
-        w_x_r_F_z_dvZ = -rY_dZ*r_F_x
-        # -- actuator_form --
-        t103 = 0.08*s_rY_dot
-        r_A_x_dot = t103
-        c_rY_dot = -rY_dot*s_rY
-        r_A_z_dot = 0.08*c_rY_dot
-        t104 = r_A_x_dot + r_A_z_dot
-        r_F_x_dot = t104
-        r_F_z_dot = r_A_z_dot - t103
-        d_F_z_dot = Z_dot + r_F_z_dot
-        u_F_z_dot = 0.9174311926605505*d_F_z_dot
-        t105 = 2.0*Y
-        t106 = 2.0*Z
-        t107 = 0.16*c_rY + t106 - 3.2
-        t108 = 0.16*Z + 0.0128*c_rY - 0.256
-        t109 = -0.0128*s_rY + t108
-        reach_arg_F_dot = Y_dot*(1.5 - t105) + Z_dot*(0.16*s_rY - t107) - c_rY_dot*t109 + s_rY_dot*t109
-        reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
-        q1_dot = X_dot + reach_F_dot + t104
-        d_F_x_dot = X_dot - q1_dot + r_F_x_dot
-        u_F_x_dot = 0.9174311926605505*d_F_x_dot
-        inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
-        inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
-        t110 = inv_ry_mu_dot*inv_s_rY
-        rY_dZ_dot = inv_ry_mu*inv_s_rY_dot + t110
-        t111 = inv_leg_jac_F_0_2*r_F_x_dot
-        t112 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t111 + rY_dZ_dot*t112
-        d_A_z_dot = Z_dot + r_A_z_dot
-        u_A_z_dot = 0.8*d_A_z_dot
-        reach_arg_A_dot = Y_dot*(-t105 - 0.7) - Z_dot*t107 - c_rY_dot*t108
-        reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-        t113 = X_dot + r_A_x_dot
-        q2_dot = reach_A_dot + t113
-        d_A_x_dot = -q2_dot + t113
-        u_A_x_dot = 0.8*d_A_x_dot
-        inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
-        inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-        t114 = inv_leg_jac_A_0_2*r_A_x_dot
-        t115 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t114 + rY_dZ_dot*t115
-        u_F_y_dot = 0.9174311926605505*Y_dot
-        inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-        ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
-        ry_mu_dY_dot = -ry_reach_dY_dot
-        t116 = (inv_ry_mu*inv_ry_mu)
-        t117 = Z*t116
-        rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t116 - inv_ry_mu*ry_mu_dY*t106*t110 - inv_s_rY*ry_mu_dY_dot*t117 - inv_s_rY_dot*ry_mu_dY*t117
-        dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t111 + rY_dY_dot*t112
-        u_A_y_dot = 0.8*Y_dot
-        inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
-        dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t114 + rY_dY_dot*t115
-        robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
-        inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
-        robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
-        dX_dq_fwd_1_dot = -dq1_dY_dot
-        dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
-        r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot
-        r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot
-        d_C_z_dot = Z_dot + r_C_z_dot
-        u_C_z_dot = 0.8*d_C_z_dot
-        q3_dot = X_dot + ry_mu*s_rY_dot + ry_mu_dot*s_rY
-        d_C_x_dot = X_dot - q3_dot + r_C_x_dot
-        u_C_x_dot = 0.8*d_C_x_dot
-        inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
-        inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-        t118 = inv_leg_jac_C_0_2*r_C_x_dot
-        t119 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t118 + rY_dZ_dot*t119
-        inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
-        dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t118 + rY_dY_dot*t119
-        robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
-        robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
-        inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
-        dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        t120 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-        t121 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        dX_dq_1_dot = -dX_dq_2*t120 - dX_dq_2_dot*t121 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
-        dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
-        dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        dY_dq_1_dot = -dY_dq_2*t120 - dY_dq_2_dot*t121 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
-        dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t120 - inv_robot_lu_U_2_2_dot*t121
-        dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-        t122 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0
-        t123 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0
-        t124 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0
-        Mq_0_0 = dX_dq_0*t122 + dY_dq_0*t123 + dZ_dq_0*t124
-        Mq_0_1 = dX_dq_1*t122 + dY_dq_1*t123 + dZ_dq_1*t124
-        Mq_0_2 = dX_dq_2*t122 + dY_dq_2*t123 + inv_robot_lu_U_2_2*t124
-        t125 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1
-        t126 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1
-        t127 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1
-        Mq_1_1 = dX_dq_1*t125 + dY_dq_1*t126 + dZ_dq_1*t127
-        Mq_1_2 = dX_dq_2*t125 + dY_dq_2*t126 + inv_robot_lu_U_2_2*t127
-        Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2)
-        gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
-        gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
-        gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2
-        qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
-        qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
-        qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
-        t128 = F_total_X_coast + qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot)
-        t129 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y
-        t130 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z
-        cq_0 = dX_dq_0*t128 + dY_dq_0*t129 + dZ_dq_0*t130
-        cq_1 = dX_dq_1*t128 + dY_dq_1*t129 + dZ_dq_1*t130
-        cq_2 = dX_dq_2*t128 + dY_dq_2*t129 + inv_robot_lu_U_2_2*t130
-        rows[6 * size + j] = Mq_0_0
-        rows[7 * size + j] = Mq_0_1
-        rows[8 * size + j] = Mq_0_2
-        rows[9 * size + j] = Mq_0_1
-        rows[10 * size + j] = Mq_1_1
-        rows[11 * size + j] = Mq_1_2
-        rows[12 * size + j] = Mq_0_2
-        rows[13 * size + j] = Mq_1_2
-        rows[14 * size + j] = Mq_2_2
-        rows[15 * size + j] = cq_0
-        rows[16 * size + j] = cq_1
-        rows[17 * size + j] = cq_2
-        rows[18 * size + j] = gq_0
-        rows[19 * size + j] = gq_1
-        rows[20 * size + j] = gq_2
+        code, result = actuator_dynamics_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+        rows[6 * size + j] = result[0]
+        rows[7 * size + j] = result[1]
+        rows[8 * size + j] = result[2]
+        rows[9 * size + j] = result[3]
+        rows[10 * size + j] = result[4]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[6]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
+        rows[15 * size + j] = result[9]
+        rows[16 * size + j] = result[10]
+        rows[17 * size + j] = result[11]
+        rows[18 * size + j] = result[12]
+        rows[19 * size + j] = result[13]
+        rows[20 * size + j] = result[14]
         rows[21 * size + j] = code
     for r in range(6, 21):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -11456,67 +8436,52 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
         actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_coriolis_matrix(x, xd, theta, coriolis):
-    """Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    coriolis: (3, 3) C_q; C_q·qd in N [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN = (math.nan,) * 9
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_statements(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3):
+    """The statements of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("actuator_coriolis_matrix: theta must have shape (22,)")
-    if coriolis.shape != (3, 3):
-        raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    X_dot = xd[0]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -11526,32 +8491,47 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -11560,47 +8540,74 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -11668,14 +8675,20 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 19
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 20
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -11693,8 +8706,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 21
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
     ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
@@ -11763,8 +8779,11 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 22
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, ACTUATOR_CORIOLIS_MATRIX_STATEMENTS_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t39 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
     t40 = K0_AB*dq2_dY
@@ -12273,15 +9292,75 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     Cq_2_2 = dX_dq_2*t217 + dY_dq_2*t218 + inv_robot_lu_U_2_2*t219
 
     # -- outputs --
-    coriolis[0, 0] = Cq_0_0
-    coriolis[0, 1] = Cq_0_1
-    coriolis[0, 2] = Cq_0_2
-    coriolis[1, 0] = Cq_1_0
-    coriolis[1, 1] = Cq_1_1
-    coriolis[1, 2] = Cq_1_2
-    coriolis[2, 0] = Cq_2_0
-    coriolis[2, 1] = Cq_2_1
-    coriolis[2, 2] = Cq_2_2
+    return code, (
+        Cq_0_0,
+        Cq_0_1,
+        Cq_0_2,
+        Cq_1_0,
+        Cq_1_1,
+        Cq_1_2,
+        Cq_2_0,
+        Cq_2_1,
+        Cq_2_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix(x, xd, theta, coriolis):
+    """Actuator-space Coriolis matrix C_q = R^T·(M·Rdot + C·R) (Mdot_q - 2C_q skew-symmetric).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    coriolis: (3, 3) C_q; C_q·qd in N [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("actuator_coriolis_matrix: xd must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("actuator_coriolis_matrix: theta must have shape (22,)")
+    if coriolis.shape != (3, 3):
+        raise ValueError("actuator_coriolis_matrix: coriolis must have shape (3, 3)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    X_dot = xd[0]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    code, result = actuator_coriolis_matrix_statements(bool(True), int(0), X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+    if code != 0:
+        return code
+    coriolis[0, 0] = result[0]
+    coriolis[0, 1] = result[1]
+    coriolis[0, 2] = result[2]
+    coriolis[1, 0] = result[3]
+    coriolis[1, 1] = result[4]
+    coriolis[1, 2] = result[5]
+    coriolis[2, 0] = result[6]
+    coriolis[2, 1] = result[7]
+    coriolis[2, 2] = result[8]
     return 0
 
 
@@ -12341,804 +9420,16 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        X_dot = rows[3 * size + j]
-        Y_dot = rows[4 * size + j]
-        Z_dot = rows[5 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 19)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 21)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t34 = 0.390625*mt
-        t35 = 0.390625*ml
-        t36 = Ilxx - Ilzz + t35
-        K1_AB = Itxx - Itzz + t34 + t36
-        t37 = Ilyy + t35
-        K2_AB = Ityy + t34 + t37
-        K3_AB = Ilzz + Itzz
-        K1_E = t36
-        K2_E = t37
-        t38 = 0.297025*ms
-        K1_F = Isxx - Iszz + t38
-        K2_F = Isyy + t38
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- jacobians --
-        total_dp_A_0_1 = rY_dY*r_A_z
-        total_dp_A_0_2 = rY_dZ*r_A_z
-        total_dp_C_0_1 = rY_dY*r_C_z
-        total_dp_C_0_2 = rY_dZ*r_C_z
-        total_dp_E_0_1 = rY_dY*r_E_z
-        total_dp_E_0_2 = rY_dZ*r_E_z
-        # -- joint_accelerations --
-        inv_reach_F = (1.0/(reach_F))
-        inv_reach_A = (1.0/(reach_A))
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 22)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t39 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39
-        t40 = K0_AB*dq2_dY
-        t41 = 0.625*K0_AB
-        t42 = cphi_A*t41
-        H_AB_s_dddY = phi_ddot_A_dddY*t42 + t40
-        t43 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t43
-        t44 = K0_AB*dq3_dY
-        t45 = cphi_C*t41
-        H_CD_s_dddY = phi_ddot_C_dddY*t45 + t44
-        t46 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t46
-        t47 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t47
-        t48 = ml*s_ddot_E_dddY
-        t49 = 0.625*cphi_E
-        t50 = ml*t49
-        H_E_s_dddY = phi_ddot_E_dddY*t50 + t48
-        t51 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t51
-        t52 = dq1_dY*ms
-        t53 = 0.545*cphi_F
-        t54 = ms*t53
-        H_F_s_dddY = phi_ddot_F_dddY*t54 + t52
-        t55 = MS_z*rY_dY
-        f_platform_x_dddY = t55
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t56 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t56
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39
-        t57 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t57*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t58 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t44*t58
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t43
-        t59 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t59*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t48*t49
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t47
-        t60 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t60*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t52*t53
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t51
-        t61 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t61*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t62 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t62 + inv_leg_jac_A_1_2
-        t63 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t42 + t63
-        t64 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t64 + inv_leg_jac_C_1_2
-        t65 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t45 + t65
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t46
-        t66 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t66 + inv_leg_jac_E_1_2
-        t67 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t50 + t67
-        t68 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t68 + inv_leg_jac_F_1_2
-        t69 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t54 + t69
-        t70 = MS_z*rY_dZ
-        f_platform_x_dddZ = t70
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t56*t63
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t62 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t57*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t58*t65
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t64 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t59*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t49*t67
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t66 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t60*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t53*t69
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t68 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t61*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        t71 = MS_x*rY_dZ
-        f_platform_z_dddZ = mp - t71
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        w_x_r_A_z_dvY = -t39
-        phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-        t72 = phi_dot_A*u_A_x
-        t73 = 2.5*t72
-        velocity_product_A_x_dvY = -phi_dot_A_dvY*t73
-        theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-        t74 = 2.5*u_A_y
-        t75 = phi_dot_A*t74
-        t76 = 2.5*u_A_z
-        t77 = t76*theta_dot_A
-        t78 = inv_cphi_A*u_A_x
-        t79 = -t75 + t77*t78
-        t80 = t74*theta_dot_A
-        t81 = phi_dot_A*t76
-        t82 = t78*t81 - t80
-        velocity_product_A_y_dvY = phi_dot_A_dvY*t79 + t82*theta_dot_A_dvY
-        t83 = -t78*t80 - t81
-        t84 = -t75*t78 - t77
-        velocity_product_A_z_dvY = phi_dot_A_dvY*t83 + t84*theta_dot_A_dvY
-        t85 = (inv_ry_mu*inv_ry_mu)
-        inv_ry_mu_dot_dvY = -ry_mu_dY*t85
-        s_rY_dot_dvY = c_rY*rY_dY
-        t86 = (inv_s_rY*inv_s_rY)
-        inv_s_rY_dot_dvY = -s_rY_dot_dvY*t86
-        inv_ry_reach_dot_dvY = -(inv_ry_reach*inv_ry_reach)*ry_reach_dY
-        ry_reach_arg_ddot_coast_dvY = 2.0*ry_reach_arg_dY_dot
-        ry_reach_ddot_coast_dvY = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast_dvY + 0.5*inv_ry_reach_dot*ry_reach_arg_dY + 0.5*inv_ry_reach_dot_dvY*ry_reach_arg_dot
-        ry_mu_ddot_coast_dvY = -ry_reach_ddot_coast_dvY
-        t87 = Z*t85
-        t88 = 2.0*Z*inv_ry_mu
-        t89 = Z_dot*inv_ry_mu - ry_mu_dot*t87
-        t90 = inv_s_rY*t85
-        t91 = inv_ry_mu_dot*inv_s_rY
-        rY_ddot_coast_dvY = inv_ry_mu_dot_dvY*inv_s_rY*(Z_dot - ry_mu_dot*t88) - inv_s_rY*ry_mu_ddot_coast_dvY*t87 + inv_s_rY_dot_dvY*t89 + ry_mu_dY*(-Z_dot*t90 - inv_s_rY_dot*t87 - t88*t91)
-        t92 = rY_dot*total_dp_A_0_1
-        t93 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-        t94 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t92 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t93 + rY_ddot_coast_dvY*t94 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-        t95 = rY_dY*w_x_r_A_x
-        t96 = rY_ddot_coast_dvY*r_A_x
-        phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t92 - inv_leg_jac_A_1_2*t95 - inv_leg_jac_A_1_2*t96 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-        t97 = K0_AB*s_ddot_A_coast_dvY
-        t98 = 1.25*K0_AB
-        t99 = t72*t98
-        H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t42 - phi_dot_A_dvY*t99 + t97
-        w_x_r_C_z_dvY = -t43
-        phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-        t100 = phi_dot_C*u_C_x
-        t101 = 2.5*t100
-        velocity_product_C_x_dvY = -phi_dot_C_dvY*t101
-        theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-        t102 = 2.5*u_C_y
-        t103 = phi_dot_C*t102
-        t104 = 2.5*u_C_z
-        t105 = t104*theta_dot_C
-        t106 = inv_cphi_C*u_C_x
-        t107 = -t103 + t105*t106
-        t108 = t102*theta_dot_C
-        t109 = phi_dot_C*t104
-        t110 = t106*t109 - t108
-        velocity_product_C_y_dvY = phi_dot_C_dvY*t107 + t110*theta_dot_C_dvY
-        t111 = -t106*t108 - t109
-        t112 = -t103*t106 - t105
-        velocity_product_C_z_dvY = phi_dot_C_dvY*t111 + t112*theta_dot_C_dvY
-        t113 = rY_dot*total_dp_C_0_1
-        t114 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-        t115 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t113 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t114 + rY_ddot_coast_dvY*t115 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-        t116 = rY_dY*w_x_r_C_x
-        t117 = rY_ddot_coast_dvY*r_C_x
-        phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t113 - inv_leg_jac_C_1_2*t116 - inv_leg_jac_C_1_2*t117 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-        t118 = K0_AB*s_ddot_C_coast_dvY
-        t119 = t100*t98
-        H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t45 - phi_dot_C_dvY*t119 + t118
-        w_x_r_E_z_dvY = -t47
-        phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-        t120 = phi_dot_E*u_E_x
-        t121 = 2.5*t120
-        velocity_product_E_x_dvY = -phi_dot_E_dvY*t121
-        theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-        t122 = phi_dot_E*t102
-        t123 = 2.5*u_E_z
-        t124 = t123*theta_dot_E
-        t125 = inv_cphi_E*u_E_x
-        t126 = -t122 + t124*t125
-        t127 = t102*theta_dot_E
-        t128 = phi_dot_E*t123
-        t129 = t125*t128 - t127
-        velocity_product_E_y_dvY = phi_dot_E_dvY*t126 + t129*theta_dot_E_dvY
-        t130 = -t125*t127 - t128
-        t131 = -t122*t125 - t124
-        velocity_product_E_z_dvY = phi_dot_E_dvY*t130 + t131*theta_dot_E_dvY
-        t132 = rY_dot*total_dp_E_0_1
-        t133 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-        s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t132 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t133 + rY_ddot_coast_dvY*t46 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-        t134 = rY_dY*w_x_r_E_x
-        t135 = rY_ddot_coast_dvY*r_E_x
-        phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t132 - inv_leg_jac_E_1_2*t134 - inv_leg_jac_E_1_2*t135 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-        t136 = ml*s_ddot_E_coast_dvY
-        t137 = 1.25*ml*t120
-        H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t50 - phi_dot_E_dvY*t137 + t136
-        w_x_r_F_z_dvY = -t51
-        phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
-        w_x_r_F_x_dvY = rY_dY*r_F_z
-        t138 = phi_dot_F*u_F_x
-        t139 = 2.18*t138
-        velocity_product_F_x_dvY = -phi_dot_F_dvY*t139
-        theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-        t140 = 2.18*u_F_y
-        t141 = phi_dot_F*t140
-        t142 = 2.18*u_F_z
-        t143 = t142*theta_dot_F
-        t144 = inv_cphi_F*u_F_x
-        t145 = -t141 + t143*t144
-        t146 = t140*theta_dot_F
-        t147 = phi_dot_F*t142
-        t148 = t144*t147 - t146
-        velocity_product_F_y_dvY = phi_dot_F_dvY*t145 + t148*theta_dot_F_dvY
-        t149 = -t144*t146 - t147
-        t150 = -t141*t144 - t143
-        velocity_product_F_z_dvY = phi_dot_F_dvY*t149 + t150*theta_dot_F_dvY
-        t151 = rY_dot*w_x_r_F_x_dvY
-        t152 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-        t153 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t151 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t152 + rY_ddot_coast_dvY*t153 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-        t154 = rY_dY*w_x_r_F_x
-        t155 = rY_ddot_coast_dvY*r_F_x
-        phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t151 - inv_leg_jac_F_1_2*t154 - inv_leg_jac_F_1_2*t155 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-        t156 = ms*s_ddot_F_coast_dvY
-        t157 = 1.09*ms*t138
-        H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t54 - phi_dot_F_dvY*t157 + t156
-        t158 = 2.0*rY_dot
-        f_platform_x_coast_dvY = -MS_x*rY_dY*t158 + MS_z*rY_ddot_coast_dvY
-        total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
-        actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
-        actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
-        actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
-        F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
-        t159 = 2.0*K1_AB
-        t160 = cphi_A*t159
-        t161 = t160*theta_dot_A_dvY
-        t162 = theta_dot_A*u_A_x
-        H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t161*t162 + t56*t97
-        theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t92 - inv_leg_jac_A_2_2*t95 - inv_leg_jac_A_2_2*t96 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-        t163 = t160*t162
-        H_AB_theta_coast_dvY = -phi_dot_A_dvY*t163 - t161*t72 + t57*theta_ddot_A_coast_dvY
-        f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-        t164 = cphi_C*t159
-        t165 = t164*theta_dot_C_dvY
-        t166 = theta_dot_C*u_C_x
-        H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t118*t58 + t165*t166
-        theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t113 - inv_leg_jac_C_2_2*t116 - inv_leg_jac_C_2_2*t117 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-        t167 = t164*t166
-        H_CD_theta_coast_dvY = -phi_dot_C_dvY*t167 - t100*t165 + t59*theta_ddot_C_coast_dvY
-        f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-        t168 = 2.0*K1_E*cphi_E
-        t169 = t168*theta_dot_E_dvY
-        t170 = theta_dot_E*u_E_x
-        H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t136*t49 + t169*t170
-        theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t132 - inv_leg_jac_E_2_2*t134 - inv_leg_jac_E_2_2*t135 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-        t171 = t168*t170
-        H_E_theta_coast_dvY = -phi_dot_E_dvY*t171 - t120*t169 + t60*theta_ddot_E_coast_dvY
-        f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-        t172 = 2.0*K1_F*cphi_F
-        t173 = t172*theta_dot_F_dvY
-        t174 = theta_dot_F*u_F_x
-        H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t156*t53 + t173*t174
-        theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t151 - inv_leg_jac_F_2_2*t154 - inv_leg_jac_F_2_2*t155 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-        t175 = t172*t174
-        H_F_theta_coast_dvY = -phi_dot_F_dvY*t175 - t138*t173 + t61*theta_ddot_F_coast_dvY
-        f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
-        total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
-        f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_2 + H_CD_s_coast_dvY*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_2 + H_E_s_coast_dvY*inv_leg_jac_E_0_2 + H_E_theta_coast_dvY*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_2 + H_F_s_coast_dvY*inv_leg_jac_F_0_2 + H_F_theta_coast_dvY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvY = Ipyy*rY_ddot_coast_dvY
-        total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
-        F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
-        F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
-        f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t158*t55
-        total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
-        F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
-        F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
-        w_x_r_A_z_dvZ = -t62
-        p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
-        phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-        velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t73
-        theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-        velocity_product_A_y_dvZ = phi_dot_A_dvZ*t79 + t82*theta_dot_A_dvZ
-        velocity_product_A_z_dvZ = phi_dot_A_dvZ*t83 + t84*theta_dot_A_dvZ
-        s_rY_dot_dvZ = c_rY*rY_dZ
-        inv_s_rY_dot_dvZ = -s_rY_dot_dvZ*t86
-        rY_ddot_coast_dvZ = inv_ry_mu*inv_s_rY_dot + inv_s_rY_dot_dvZ*t89 - ry_mu_dot*t90 + t91
-        t176 = rY_dot*total_dp_A_0_2
-        s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t176 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t93 + rY_ddot_coast_dvZ*t94 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-        t177 = rY_dZ*w_x_r_A_x
-        t178 = rY_ddot_coast_dvZ*r_A_x
-        phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t176 - inv_leg_jac_A_1_2*t177 - inv_leg_jac_A_1_2*t178 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-        t179 = K0_AB*s_ddot_A_coast_dvZ
-        H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t42 - phi_dot_A_dvZ*t99 + t179
-        w_x_r_C_z_dvZ = -t64
-        p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
-        phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-        velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t101
-        theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-        velocity_product_C_y_dvZ = phi_dot_C_dvZ*t107 + t110*theta_dot_C_dvZ
-        velocity_product_C_z_dvZ = phi_dot_C_dvZ*t111 + t112*theta_dot_C_dvZ
-        t180 = rY_dot*total_dp_C_0_2
-        s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t180 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t114 + rY_ddot_coast_dvZ*t115 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-        t181 = rY_dZ*w_x_r_C_x
-        t182 = rY_ddot_coast_dvZ*r_C_x
-        phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t180 - inv_leg_jac_C_1_2*t181 - inv_leg_jac_C_1_2*t182 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-        t183 = K0_AB*s_ddot_C_coast_dvZ
-        H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t45 - phi_dot_C_dvZ*t119 + t183
-        w_x_r_E_z_dvZ = -t66
-        p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-        phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-        velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t121
-        theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-        velocity_product_E_y_dvZ = phi_dot_E_dvZ*t126 + t129*theta_dot_E_dvZ
-        velocity_product_E_z_dvZ = phi_dot_E_dvZ*t130 + t131*theta_dot_E_dvZ
-        t184 = rY_dot*total_dp_E_0_2
-        s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t184 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t133 + rY_ddot_coast_dvZ*t46 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-        t185 = rY_dZ*w_x_r_E_x
-        t186 = rY_ddot_coast_dvZ*r_E_x
-        phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t184 - inv_leg_jac_E_1_2*t185 - inv_leg_jac_E_1_2*t186 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-        t187 = ml*s_ddot_E_coast_dvZ
-        H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t50 - phi_dot_E_dvZ*t137 + t187
-        w_x_r_F_z_dvZ = -t68
-        p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
-        phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
-        w_x_r_F_x_dvZ = rY_dZ*r_F_z
-        velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t139
-        theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-        velocity_product_F_y_dvZ = phi_dot_F_dvZ*t145 + t148*theta_dot_F_dvZ
-        velocity_product_F_z_dvZ = phi_dot_F_dvZ*t149 + t150*theta_dot_F_dvZ
-        t188 = rY_dot*w_x_r_F_x_dvZ
-        s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t188 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t152 + rY_ddot_coast_dvZ*t153 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-        t189 = rY_dZ*w_x_r_F_x
-        t190 = rY_ddot_coast_dvZ*r_F_x
-        phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t188 - inv_leg_jac_F_1_2*t189 - inv_leg_jac_F_1_2*t190 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-        t191 = ms*s_ddot_F_coast_dvZ
-        H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t54 - phi_dot_F_dvZ*t157 + t191
-        f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t158*t71
-        total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
-        actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
-        actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
-        actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
-        F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
-        H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t163*theta_dot_A_dvZ + t179*t56
-        theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t176 - inv_leg_jac_A_2_2*t177 - inv_leg_jac_A_2_2*t178 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-        H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t163 - t160*t72*theta_dot_A_dvZ + t57*theta_ddot_A_coast_dvZ
-        f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-        H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t167*theta_dot_C_dvZ + t183*t58
-        theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t180 - inv_leg_jac_C_2_2*t181 - inv_leg_jac_C_2_2*t182 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-        H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t167 - t100*t164*theta_dot_C_dvZ + t59*theta_ddot_C_coast_dvZ
-        f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-        H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t171*theta_dot_E_dvZ + t187*t49
-        theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t184 - inv_leg_jac_E_2_2*t185 - inv_leg_jac_E_2_2*t186 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-        H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t171 - t120*t168*theta_dot_E_dvZ + t60*theta_ddot_E_coast_dvZ
-        f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-        H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t175*theta_dot_F_dvZ + t191*t53
-        theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t188 - inv_leg_jac_F_2_2*t189 - inv_leg_jac_F_2_2*t190 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-        H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t175 - t138*t172*theta_dot_F_dvZ + t61*theta_ddot_F_coast_dvZ
-        f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
-        total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
-        f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_2 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_2 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_2
-        f_leg_E_z_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_2 + H_E_s_coast_dvZ*inv_leg_jac_E_0_2 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_2
-        f_leg_F_z_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_2 + H_F_s_coast_dvZ*inv_leg_jac_F_0_2 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_coast_dvZ = Ipyy*rY_ddot_coast_dvZ
-        total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
-        F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
-        F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
-        f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t158*t70
-        total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
-        F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
-        F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
-        C_0_1 = 0.5*F_total_X_coast_dvY
-        C_0_2 = 0.5*F_total_X_coast_dvZ
-        C_1_1 = 0.5*F_total_Y_coast_dvY
-        C_1_2 = 0.5*F_total_Y_coast_dvZ
-        C_2_1 = 0.5*F_total_Z_coast_dvY
-        C_2_2 = 0.5*F_total_Z_coast_dvZ
-        # -- actuator_form --
-        t192 = 0.08*s_rY_dot
-        r_A_x_dot = t192
-        c_rY_dot = -rY_dot*s_rY
-        r_A_z_dot = 0.08*c_rY_dot
-        t193 = r_A_x_dot + r_A_z_dot
-        r_F_x_dot = t193
-        r_F_z_dot = r_A_z_dot - t192
-        d_F_z_dot = Z_dot + r_F_z_dot
-        u_F_z_dot = 0.9174311926605505*d_F_z_dot
-        t194 = 2.0*Y
-        t195 = 2.0*Z
-        t196 = 0.16*c_rY + t195 - 3.2
-        t197 = 0.16*Z + 0.0128*c_rY - 0.256
-        t198 = -0.0128*s_rY + t197
-        reach_arg_F_dot = Y_dot*(1.5 - t194) + Z_dot*(0.16*s_rY - t196) - c_rY_dot*t198 + s_rY_dot*t198
-        reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
-        q1_dot = X_dot + reach_F_dot + t193
-        d_F_x_dot = X_dot - q1_dot + r_F_x_dot
-        u_F_x_dot = 0.9174311926605505*d_F_x_dot
-        inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
-        inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
-        t199 = inv_ry_mu_dot*inv_s_rY
-        rY_dZ_dot = inv_ry_mu*inv_s_rY_dot + t199
-        t200 = inv_leg_jac_F_0_2*r_F_x_dot
-        t201 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t200 + rY_dZ_dot*t201
-        d_A_z_dot = Z_dot + r_A_z_dot
-        u_A_z_dot = 0.8*d_A_z_dot
-        reach_arg_A_dot = Y_dot*(-t194 - 0.7) - Z_dot*t196 - c_rY_dot*t197
-        reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-        t202 = X_dot + r_A_x_dot
-        q2_dot = reach_A_dot + t202
-        d_A_x_dot = -q2_dot + t202
-        u_A_x_dot = 0.8*d_A_x_dot
-        inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
-        inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-        t203 = inv_leg_jac_A_0_2*r_A_x_dot
-        t204 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t203 + rY_dZ_dot*t204
-        u_F_y_dot = 0.9174311926605505*Y_dot
-        inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-        ry_reach_dY_dot = 0.5*inv_ry_reach*ry_reach_arg_dY_dot + 0.5*inv_ry_reach_dot*ry_reach_arg_dY
-        ry_mu_dY_dot = -ry_reach_dY_dot
-        t205 = (inv_ry_mu*inv_ry_mu)
-        t206 = Z*t205
-        rY_dY_dot = -Z_dot*inv_s_rY*ry_mu_dY*t205 - inv_ry_mu*ry_mu_dY*t195*t199 - inv_s_rY*ry_mu_dY_dot*t206 - inv_s_rY_dot*ry_mu_dY*t206
-        dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t200 + rY_dY_dot*t201
-        u_A_y_dot = 0.8*Y_dot
-        inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
-        dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t203 + rY_dY_dot*t204
-        robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
-        inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
-        robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
-        dX_dq_fwd_1_dot = -dq1_dY_dot
-        dX_dq_fwd_2_dot = -dX_dq_fwd_1*robot_lu_L_2_1_dot - dX_dq_fwd_1_dot*robot_lu_L_2_1 - dq1_dZ_dot
-        r_C_x_dot = 0.12*c_rY_dot - 0.1*s_rY_dot
-        r_C_z_dot = -0.1*c_rY_dot - 0.12*s_rY_dot
-        d_C_z_dot = Z_dot + r_C_z_dot
-        u_C_z_dot = 0.8*d_C_z_dot
-        q3_dot = X_dot + ry_mu*s_rY_dot + ry_mu_dot*s_rY
-        d_C_x_dot = X_dot - q3_dot + r_C_x_dot
-        u_C_x_dot = 0.8*d_C_x_dot
-        inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
-        inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-        t207 = inv_leg_jac_C_0_2*r_C_x_dot
-        t208 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t207 + rY_dZ_dot*t208
-        inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
-        dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t207 + rY_dY_dot*t208
-        robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
-        robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
-        inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
-        dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        t209 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-        t210 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-        dX_dq_1_dot = -dX_dq_2*t209 - dX_dq_2_dot*t210 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
-        dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
-        dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
-        dY_dq_1_dot = -dY_dq_2*t209 - dY_dq_2_dot*t210 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
-        dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t209 - inv_robot_lu_U_2_2_dot*t210
-        dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-        t211 = C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot
-        t212 = C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot
-        t213 = C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot
-        Cq_0_0 = dX_dq_0*t211 + dY_dq_0*t212 + dZ_dq_0*t213
-        t214 = C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot
-        t215 = C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot
-        t216 = C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot
-        Cq_0_1 = dX_dq_0*t214 + dY_dq_0*t215 + dZ_dq_0*t216
-        t217 = C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot
-        t218 = C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot
-        t219 = C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot
-        Cq_0_2 = dX_dq_0*t217 + dY_dq_0*t218 + dZ_dq_0*t219
-        Cq_1_0 = dX_dq_1*t211 + dY_dq_1*t212 + dZ_dq_1*t213
-        Cq_1_1 = dX_dq_1*t214 + dY_dq_1*t215 + dZ_dq_1*t216
-        Cq_1_2 = dX_dq_1*t217 + dY_dq_1*t218 + dZ_dq_1*t219
-        Cq_2_0 = dX_dq_2*t211 + dY_dq_2*t212 + inv_robot_lu_U_2_2*t213
-        Cq_2_1 = dX_dq_2*t214 + dY_dq_2*t215 + inv_robot_lu_U_2_2*t216
-        Cq_2_2 = dX_dq_2*t217 + dY_dq_2*t218 + inv_robot_lu_U_2_2*t219
-        rows[6 * size + j] = Cq_0_0
-        rows[7 * size + j] = Cq_0_1
-        rows[8 * size + j] = Cq_0_2
-        rows[9 * size + j] = Cq_1_0
-        rows[10 * size + j] = Cq_1_1
-        rows[11 * size + j] = Cq_1_2
-        rows[12 * size + j] = Cq_2_0
-        rows[13 * size + j] = Cq_2_1
-        rows[14 * size + j] = Cq_2_2
+        code, result = actuator_coriolis_matrix_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
+        rows[6 * size + j] = result[0]
+        rows[7 * size + j] = result[1]
+        rows[8 * size + j] = result[2]
+        rows[9 * size + j] = result[3]
+        rows[10 * size + j] = result[4]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[6]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
         rows[15 * size + j] = code
     for r in range(6, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -13193,72 +9484,52 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
         actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def forward_dynamics(x, xd, tau, theta, xdd):
-    """Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    xd: (3,) their rates; m/s, rad/s [in]
-    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
-    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
-    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN = (math.nan,) * 3
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_statements(early, code, X, Y, Z, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3):
+    """The statements of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("forward_dynamics: x must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("forward_dynamics: xd must have shape (3,)")
-    if tau.shape != (3,):
-        raise ValueError("forward_dynamics: tau must have shape (3,)")
-    if theta.shape != (22,):
-        raise ValueError("forward_dynamics: theta must have shape (22,)")
-    if xdd.shape != (3,):
-        raise ValueError("forward_dynamics: xdd must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    Y_dot = xd[1]
-    Z_dot = xd[2]
-    mp = theta[0]
-    mpcx = theta[1]
-    mpcz = theta[3]
-    Ipyy = theta[5]
-    ms = theta[7]
-    Isxx = theta[8]
-    Isyy = theta[9]
-    Iszz = theta[10]
-    ml = theta[11]
-    Ilxx = theta[12]
-    Ilyy = theta[13]
-    Ilzz = theta[14]
-    mt = theta[15]
-    Itxx = theta[16]
-    Ityy = theta[17]
-    Itzz = theta[18]
-    ma1 = theta[19]
-    ma2 = theta[20]
-    ma3 = theta[21]
-    tau1 = tau[0]
-    tau2 = tau[1]
-    tau3 = tau[2]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -13268,32 +9539,47 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-    if not (cphi_A > 0.0):
-        return 9
+    passed = cphi_A > 0.0
+    code = first_failure(code, passed, 9)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_A = passing_value(passed, cphi_A, 1.0)
     t9 = 0.12*c_rY
     t10 = 0.1*s_rY
     r_C_x = -t10 + t9
@@ -13302,47 +9588,74 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     r_C_z = -t11 - t12
     t13 = X - q3
     d_C_x = r_C_x + t13
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     t14 = (u_C_y*u_C_y)
     cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-    if not (cphi_C > 0.0):
-        return 12
+    passed = cphi_C > 0.0
+    code = first_failure(code, passed, 12)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_C = passing_value(passed, cphi_C, 1.0)
     r_E_x = -t10 - t9
     r_E_z = -t11 + t12
     d_E_x = r_E_x + t13
-    if not (d_E_x < 0.0):
-        return 13
+    passed = d_E_x < 0.0
+    code = first_failure(code, passed, 13)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_E_x = passing_value(passed, d_E_x, -1.0)
     d_E_z = Z + r_E_z
     u_E_x = 0.8*d_E_x
-    if not (u_E_x <= -0.0001):
-        return 14
+    passed = u_E_x <= -0.0001
+    code = first_failure(code, passed, 14)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_E_x = passing_value(passed, u_E_x, -0.0001)
     u_E_z = 0.8*d_E_z
     cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-    if not (cphi_E > 0.0):
-        return 15
+    passed = cphi_E > 0.0
+    code = first_failure(code, passed, 15)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_E = passing_value(passed, cphi_E, 1.0)
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
     cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-    if not (cphi_F > 0.0):
-        return 18
+    passed = cphi_F > 0.0
+    code = first_failure(code, passed, 18)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    cphi_F = passing_value(passed, cphi_F, 1.0)
 
     # -- jacobians --
     inv_cphi_A = (1.0/(cphi_A))
@@ -13489,8 +9802,11 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     # -- standard_form --
     total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
     F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-    if not (F_total_X_dddX > 0.0 or F_total_X_dddX < 0.0):
-        return 22
+    passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
+    code = first_failure(code, passed, 22)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
     t51 = rY_dY*r_A_x
     phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
     t52 = K0_AB*dq2_dY
@@ -13736,15 +10052,21 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
     M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
     M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-    if not (M_U_1_1 > 0.0 or M_U_1_1 < 0.0):
-        return 23
+    passed = (M_U_1_1 > 0.0) | (M_U_1_1 < 0.0)
+    code = first_failure(code, passed, 23)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    M_U_1_1 = passing_value(passed, M_U_1_1, 1.0)
     t103 = -F_total_Y_dddZ
     M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103
     inv_M_U_1_1 = (1.0/(M_U_1_1))
     M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-    if not (M_U_2_2 > 0.0 or M_U_2_2 < 0.0):
-        return 24
+    passed = (M_U_2_2 > 0.0) | (M_U_2_2 < 0.0)
+    code = first_failure(code, passed, 24)
+    if early and code != 0:
+        return code, FORWARD_DYNAMICS_STATEMENTS_UNWRITTEN
+    M_U_2_2 = passing_value(passed, M_U_2_2, 1.0)
     xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
     xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
     inv_M_U_2_2 = (1.0/(M_U_2_2))
@@ -13753,9 +10075,68 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0)
 
     # -- outputs --
-    xdd[0] = xdd_0
-    xdd[1] = xdd_1
-    xdd[2] = xdd_2
+    return code, (
+        xdd_0,
+        xdd_1,
+        xdd_2,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics(x, xd, tau, theta, xdd):
+    """Forward dynamics: xdd with M·xdd = J^T·tau - C·xd - g.
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    xd: (3,) their rates; m/s, rad/s [in]
+    tau: (3,) carriage forces Gamma_1..Gamma_3 along +X; N [in]
+    theta: (22,) named parameters: the 19 of [inertial] in its order, then the actuator masses ma1..ma3 (kg) [in]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("forward_dynamics: x must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("forward_dynamics: xd must have shape (3,)")
+    if tau.shape != (3,):
+        raise ValueError("forward_dynamics: tau must have shape (3,)")
+    if theta.shape != (22,):
+        raise ValueError("forward_dynamics: theta must have shape (22,)")
+    if xdd.shape != (3,):
+        raise ValueError("forward_dynamics: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    Y_dot = xd[1]
+    Z_dot = xd[2]
+    mp = theta[0]
+    mpcx = theta[1]
+    mpcz = theta[3]
+    Ipyy = theta[5]
+    ms = theta[7]
+    Isxx = theta[8]
+    Isyy = theta[9]
+    Iszz = theta[10]
+    ml = theta[11]
+    Ilxx = theta[12]
+    Ilyy = theta[13]
+    Ilzz = theta[14]
+    mt = theta[15]
+    Itxx = theta[16]
+    Ityy = theta[17]
+    Itzz = theta[18]
+    ma1 = theta[19]
+    ma2 = theta[20]
+    ma3 = theta[21]
+    tau1 = tau[0]
+    tau2 = tau[1]
+    tau3 = tau[2]
+    code, result = forward_dynamics_statements(bool(True), int(0), X, Y, Z, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3)
+    if code != 0:
+        return code
+    xdd[0] = result[0]
+    xdd[1] = result[1]
+    xdd[2] = result[2]
     return 0
 
 
@@ -13818,529 +10199,10 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma2 = theta[20]
     ma3 = theta[21]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        Y_dot = rows[3 * size + j]
-        Z_dot = rows[4 * size + j]
-        tau1 = rows[5 * size + j]
-        tau2 = rows[6 * size + j]
-        tau3 = rows[7 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        cphi_A = math.sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z))
-        passed = cphi_A > 0.0
-        code = first_failure(code, passed, 9)
-        cphi_A = passing_value(passed, cphi_A, 1.0)
-        t9 = 0.12*c_rY
-        t10 = 0.1*s_rY
-        r_C_x = -t10 + t9
-        t11 = 0.1*c_rY
-        t12 = 0.12*s_rY
-        r_C_z = -t11 - t12
-        t13 = X - q3
-        d_C_x = r_C_x + t13
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        t14 = (u_C_y*u_C_y)
-        cphi_C = math.sqrt(t14 + (u_C_z*u_C_z))
-        passed = cphi_C > 0.0
-        code = first_failure(code, passed, 12)
-        cphi_C = passing_value(passed, cphi_C, 1.0)
-        r_E_x = -t10 - t9
-        r_E_z = -t11 + t12
-        d_E_x = r_E_x + t13
-        passed = d_E_x < 0.0
-        code = first_failure(code, passed, 13)
-        d_E_x = passing_value(passed, d_E_x, -1.0)
-        d_E_z = Z + r_E_z
-        u_E_x = 0.8*d_E_x
-        passed = u_E_x <= -0.0001
-        code = first_failure(code, passed, 14)
-        u_E_x = passing_value(passed, u_E_x, -0.0001)
-        u_E_z = 0.8*d_E_z
-        cphi_E = math.sqrt(t14 + (u_E_z*u_E_z))
-        passed = cphi_E > 0.0
-        code = first_failure(code, passed, 15)
-        cphi_E = passing_value(passed, cphi_E, 1.0)
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        cphi_F = math.sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z))
-        passed = cphi_F > 0.0
-        code = first_failure(code, passed, 18)
-        cphi_F = passing_value(passed, cphi_F, 1.0)
-        # -- jacobians --
-        inv_cphi_A = (1.0/(cphi_A))
-        inv_cphi_C = (1.0/(cphi_C))
-        inv_cphi_E = (1.0/(cphi_E))
-        inv_cphi_F = (1.0/(cphi_F))
-        inv_u_A_x = (1.0/(u_A_x))
-        t15 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_1 = t15
-        t16 = inv_u_A_x*u_A_z
-        inv_leg_jac_A_0_2 = t16
-        t17 = 0.8*inv_cphi_A
-        inv_leg_jac_A_1_1 = -t15*t17
-        inv_leg_jac_A_1_2 = -t16*t17
-        t18 = 0.8*(inv_cphi_A*inv_cphi_A)
-        inv_leg_jac_A_2_1 = -t18*u_A_z
-        inv_leg_jac_A_2_2 = t18*u_A_y
-        inv_u_C_x = (1.0/(u_C_x))
-        t19 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_1 = t19
-        t20 = inv_u_C_x*u_C_z
-        inv_leg_jac_C_0_2 = t20
-        t21 = 0.8*inv_cphi_C
-        inv_leg_jac_C_1_1 = -t19*t21
-        inv_leg_jac_C_1_2 = -t20*t21
-        t22 = 0.8*(inv_cphi_C*inv_cphi_C)
-        inv_leg_jac_C_2_1 = -t22*u_C_z
-        inv_leg_jac_C_2_2 = t22*u_C_y
-        inv_u_E_x = (1.0/(u_E_x))
-        t23 = inv_u_E_x*u_C_y
-        inv_leg_jac_E_0_1 = t23
-        t24 = inv_u_E_x*u_E_z
-        inv_leg_jac_E_0_2 = t24
-        t25 = 0.8*inv_cphi_E
-        inv_leg_jac_E_1_1 = -t23*t25
-        inv_leg_jac_E_1_2 = -t24*t25
-        t26 = 0.8*(inv_cphi_E*inv_cphi_E)
-        inv_leg_jac_E_2_1 = -t26*u_E_z
-        inv_leg_jac_E_2_2 = t26*u_C_y
-        inv_u_F_x = (1.0/(u_F_x))
-        t27 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_1 = t27
-        t28 = inv_u_F_x*u_F_z
-        inv_leg_jac_F_0_2 = t28
-        t29 = 0.9174311926605505*inv_cphi_F
-        inv_leg_jac_F_1_1 = -t27*t29
-        inv_leg_jac_F_1_2 = -t28*t29
-        t30 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-        inv_leg_jac_F_2_1 = -t30*u_F_z
-        inv_leg_jac_F_2_2 = t30*u_F_y
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-        t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-        t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
-        # -- rates --
-        ry_reach_arg_dot = Y_dot*ry_reach_arg_dY
-        ry_reach_dot = 0.5*inv_ry_reach*ry_reach_arg_dot
-        ry_mu_dot = -ry_reach_dot
-        rY_dot = inv_s_rY*(-Z*(inv_ry_mu*inv_ry_mu)*ry_mu_dot + Z_dot*inv_ry_mu)
-        w_x_r_A_x = rY_dot*r_A_z
-        w_x_r_A_z = -rY_dot*r_A_x
-        p_A_z_dot = Z_dot + w_x_r_A_z
-        phi_dot_A = Y_dot*inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*p_A_z_dot
-        theta_dot_A = Y_dot*inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*p_A_z_dot
-        w_x_r_C_x = rY_dot*r_C_z
-        w_x_r_C_z = -rY_dot*r_C_x
-        p_C_z_dot = Z_dot + w_x_r_C_z
-        phi_dot_C = Y_dot*inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*p_C_z_dot
-        theta_dot_C = Y_dot*inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*p_C_z_dot
-        w_x_r_E_x = rY_dot*r_E_z
-        w_x_r_E_z = -rY_dot*r_E_x
-        p_E_z_dot = Z_dot + w_x_r_E_z
-        phi_dot_E = Y_dot*inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*p_E_z_dot
-        theta_dot_E = Y_dot*inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*p_E_z_dot
-        w_x_r_F_x = rY_dot*r_F_z
-        w_x_r_F_z = -rY_dot*r_F_x
-        p_F_z_dot = Z_dot + w_x_r_F_z
-        phi_dot_F = Y_dot*inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*p_F_z_dot
-        theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
-        # -- accelerations --
-        inv_ry_mu_dot = -(inv_ry_mu*inv_ry_mu)*ry_mu_dot
-        s_rY_dot = c_rY*rY_dot
-        inv_s_rY_dot = -(inv_s_rY*inv_s_rY)*s_rY_dot
-        inv_ry_reach_dot = -(inv_ry_reach*inv_ry_reach)*ry_reach_dot
-        ry_reach_arg_dY_dot = -2.0*Y_dot
-        t34 = (phi_dot_A*phi_dot_A)
-        velocity_product_A_x = -1.25*t34*u_A_x
-        t35 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-        t36 = 1.25*t34 + 1.25*(theta_dot_A*theta_dot_A)
-        velocity_product_A_y = t35*u_A_z - t36*u_A_y
-        velocity_product_A_z = -t35*u_A_y - t36*u_A_z
-        t37 = (phi_dot_C*phi_dot_C)
-        velocity_product_C_x = -1.25*t37*u_C_x
-        t38 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-        t39 = 1.25*t37 + 1.25*(theta_dot_C*theta_dot_C)
-        velocity_product_C_y = t38*u_C_z - t39*u_C_y
-        velocity_product_C_z = -t38*u_C_y - t39*u_C_z
-        t40 = (phi_dot_E*phi_dot_E)
-        velocity_product_E_x = -1.25*t40*u_E_x
-        t41 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-        t42 = 1.25*t40 + 1.25*(theta_dot_E*theta_dot_E)
-        velocity_product_E_y = t41*u_E_z - t42*u_C_y
-        velocity_product_E_z = -t41*u_C_y - t42*u_E_z
-        t43 = (phi_dot_F*phi_dot_F)
-        velocity_product_F_x = -1.09*t43*u_F_x
-        t44 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-        t45 = 1.09*t43 + 1.09*(theta_dot_F*theta_dot_F)
-        velocity_product_F_y = t44*u_F_z - t45*u_F_y
-        velocity_product_F_z = -t44*u_F_y - t45*u_F_z
-        # -- link_dynamics --
-        K0_AB = ml + mt
-        t46 = 0.390625*mt
-        t47 = 0.390625*ml
-        t48 = Ilxx - Ilzz + t47
-        K1_AB = Itxx - Itzz + t46 + t48
-        t49 = Ilyy + t47
-        K2_AB = Ityy + t46 + t49
-        K3_AB = Ilzz + Itzz
-        K1_E = t48
-        K2_E = t49
-        t50 = 0.297025*ms
-        K1_F = Isxx - Iszz + t50
-        K2_F = Isyy + t50
-        # -- platform_wrench --
-        MS_x = c_rY*mpcx + mpcz*s_rY
-        MS_z = c_rY*mpcz - mpcx*s_rY
-        # -- standard_form --
-        total_force_x_dddX = 2.0*K0_AB + ml + mp + ms
-        F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX
-        passed = (F_total_X_dddX > 0.0) | (F_total_X_dddX < 0.0)
-        code = first_failure(code, passed, 22)
-        F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-        t51 = rY_dY*r_A_x
-        phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51
-        t52 = K0_AB*dq2_dY
-        t53 = 0.625*K0_AB
-        t54 = cphi_A*t53
-        H_AB_s_dddY = phi_ddot_A_dddY*t54 + t52
-        t55 = rY_dY*r_C_x
-        phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t55
-        t56 = K0_AB*dq3_dY
-        t57 = cphi_C*t53
-        H_CD_s_dddY = phi_ddot_C_dddY*t57 + t56
-        t58 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-        s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t58
-        t59 = rY_dY*r_E_x
-        phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t59
-        t60 = ml*s_ddot_E_dddY
-        t61 = 0.625*cphi_E
-        t62 = ml*t61
-        H_E_s_dddY = phi_ddot_E_dddY*t62 + t60
-        t63 = rY_dY*r_F_x
-        phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t63
-        t64 = dq1_dY*ms
-        t65 = 0.545*cphi_F
-        t66 = ms*t65
-        H_F_s_dddY = phi_ddot_F_dddY*t66 + t64
-        f_platform_x_dddY = MS_z*rY_dY
-        total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
-        actuator_inertia_1_dddY = dq1_dY*ma1
-        actuator_inertia_2_dddY = dq2_dY*ma2
-        actuator_inertia_3_dddY = dq3_dY*ma3
-        F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-        t67 = 0.625*cphi_A
-        H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67
-        theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51
-        t68 = K1_AB*(cphi_A*cphi_A) + K3_AB
-        H_AB_theta_dddY = t68*theta_ddot_A_dddY
-        f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-        t69 = 0.625*cphi_C
-        H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t56*t69
-        theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t55
-        t70 = K1_AB*(cphi_C*cphi_C) + K3_AB
-        H_CD_theta_dddY = t70*theta_ddot_C_dddY
-        f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-        H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t60*t61
-        theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t59
-        t71 = Ilzz + K1_E*(cphi_E*cphi_E)
-        H_E_theta_dddY = t71*theta_ddot_E_dddY
-        f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-        H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t64*t65
-        theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t63
-        t72 = Iszz + K1_F*(cphi_F*cphi_F)
-        H_F_theta_dddY = t72*theta_ddot_F_dddY
-        f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
-        total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
-        f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_2 + H_CD_s_dddY*inv_leg_jac_C_0_2 + H_CD_theta_dddY*inv_leg_jac_C_2_2
-        f_leg_E_z_dddY = H_E_phi_dddY*inv_leg_jac_E_1_2 + H_E_s_dddY*inv_leg_jac_E_0_2 + H_E_theta_dddY*inv_leg_jac_E_2_2
-        f_leg_F_z_dddY = H_F_phi_dddY*inv_leg_jac_F_1_2 + H_F_s_dddY*inv_leg_jac_F_0_2 + H_F_theta_dddY*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddY = Ipyy*rY_dY
-        total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
-        F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
-        F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-        t73 = rY_dZ*r_A_x
-        phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2
-        t74 = K0_AB*dq2_dZ
-        H_AB_s_dddZ = phi_ddot_A_dddZ*t54 + t74
-        t75 = rY_dZ*r_C_x
-        phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t75 + inv_leg_jac_C_1_2
-        t76 = K0_AB*dq3_dZ
-        H_CD_s_dddZ = phi_ddot_C_dddZ*t57 + t76
-        s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t58
-        t77 = rY_dZ*r_E_x
-        phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t77 + inv_leg_jac_E_1_2
-        t78 = ml*s_ddot_E_dddZ
-        H_E_s_dddZ = phi_ddot_E_dddZ*t62 + t78
-        t79 = rY_dZ*r_F_x
-        phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t79 + inv_leg_jac_F_1_2
-        t80 = dq1_dZ*ms
-        H_F_s_dddZ = phi_ddot_F_dddZ*t66 + t80
-        f_platform_x_dddZ = MS_z*rY_dZ
-        total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
-        actuator_inertia_1_dddZ = dq1_dZ*ma1
-        actuator_inertia_2_dddZ = dq2_dZ*ma2
-        actuator_inertia_3_dddZ = dq3_dZ*ma3
-        F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-        H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74
-        theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2
-        H_AB_theta_dddZ = t68*theta_ddot_A_dddZ
-        f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-        H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t69*t76
-        theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t75 + inv_leg_jac_C_2_2
-        H_CD_theta_dddZ = t70*theta_ddot_C_dddZ
-        f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-        H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t61*t78
-        theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t77 + inv_leg_jac_E_2_2
-        H_E_theta_dddZ = t71*theta_ddot_E_dddZ
-        f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-        H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t65*t80
-        theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t79 + inv_leg_jac_F_2_2
-        H_F_theta_dddZ = t72*theta_ddot_F_dddZ
-        f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
-        total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
-        f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
-        f_leg_CD_z_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_2 + H_CD_s_dddZ*inv_leg_jac_C_0_2 + H_CD_theta_dddZ*inv_leg_jac_C_2_2
-        f_leg_E_z_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_2 + H_E_s_dddZ*inv_leg_jac_E_0_2 + H_E_theta_dddZ*inv_leg_jac_E_2_2
-        f_leg_F_z_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_2 + H_F_s_dddZ*inv_leg_jac_F_0_2 + H_F_theta_dddZ*inv_leg_jac_F_2_2
-        momentum_rate_body_y_dddZ = Ipyy*rY_dZ
-        n_platform_y_dddZ = -MS_x + momentum_rate_body_y_dddZ
-        total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
-        F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
-        F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-        f_platform_z_dddZ = -MS_x*rY_dZ + mp
-        total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
-        F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
-        F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
-        # -- link_dynamics --
-        t81 = 6.13125*K0_AB
-        H_AB_phi_rest = -inv_cphi_A*t81*u_A_x*u_A_z
-        H_AB_theta_rest = t81*u_A_y
-        H_CD_phi_rest = -inv_cphi_C*t81*u_C_x*u_C_z
-        H_CD_theta_rest = t81*u_C_y
-        t82 = 6.13125*ml
-        H_E_phi_rest = -inv_cphi_E*t82*u_E_x*u_E_z
-        H_E_theta_rest = t82*u_C_y
-        t83 = 5.34645*ms
-        H_F_phi_rest = -inv_cphi_F*t83*u_F_x*u_F_z
-        H_F_theta_rest = t83*u_F_y
-        # -- leg_forces --
-        f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
-        f_leg_AB_z_rest = H_AB_phi_rest*inv_leg_jac_A_1_2 + H_AB_theta_rest*inv_leg_jac_A_2_2
-        f_leg_CD_y_rest = H_CD_phi_rest*inv_leg_jac_C_1_1 + H_CD_theta_rest*inv_leg_jac_C_2_1
-        f_leg_CD_z_rest = H_CD_phi_rest*inv_leg_jac_C_1_2 + H_CD_theta_rest*inv_leg_jac_C_2_2
-        f_leg_E_y_rest = H_E_phi_rest*inv_leg_jac_E_1_1 + H_E_theta_rest*inv_leg_jac_E_2_1
-        f_leg_E_z_rest = H_E_phi_rest*inv_leg_jac_E_1_2 + H_E_theta_rest*inv_leg_jac_E_2_2
-        f_leg_F_y_rest = H_F_phi_rest*inv_leg_jac_F_1_1 + H_F_theta_rest*inv_leg_jac_F_2_1
-        f_leg_F_z_rest = H_F_phi_rest*inv_leg_jac_F_1_2 + H_F_theta_rest*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        f_platform_z_rest = 9.81*mp
-        n_platform_y_rest = -9.81*MS_x
-        # -- assembly --
-        total_force_y_rest = f_leg_AB_y_rest + f_leg_CD_y_rest + f_leg_E_y_rest + f_leg_F_y_rest
-        total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest
-        total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest
-        F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest
-        F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
-        # -- accelerations --
-        ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot
-        ry_reach_ddot_coast = 0.5*inv_ry_reach*ry_reach_arg_ddot_coast + 0.5*inv_ry_reach_dot*ry_reach_arg_dot
-        ry_mu_ddot_coast = -ry_reach_ddot_coast
-        t84 = (inv_ry_mu*inv_ry_mu)
-        t85 = inv_s_rY*t84
-        t86 = Z*ry_mu_dot
-        rY_ddot_coast = -Z*ry_mu_ddot_coast*t85 - Z_dot*ry_mu_dot*t85 + inv_ry_mu_dot*inv_s_rY*(Z_dot - 2.0*inv_ry_mu*t86) + inv_s_rY_dot*(Z_dot*inv_ry_mu - t84*t86)
-        t87 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-        s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t87 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-        phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t87
-        theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t87
-        t88 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-        s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t88 + rY_ddot_coast*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x
-        phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t88
-        theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t88
-        t89 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-        s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t89 + rY_ddot_coast*r_E_z + rY_dot*w_x_r_E_z - velocity_product_E_x
-        phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t89
-        theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t89
-        t90 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-        s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t90 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-        phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t90
-        theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t90
-        # -- link_dynamics --
-        t91 = K0_AB*s_ddot_A_coast
-        t92 = 0.625*K0_AB
-        H_AB_s_coast = cphi_A*phi_ddot_A_coast*t92 - (phi_dot_A*phi_dot_A)*t92*u_A_x + t91
-        t93 = K1_AB*cphi_A*u_A_x
-        H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t91 + t93*(theta_dot_A*theta_dot_A)
-        H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t93*theta_dot_A
-        t94 = K0_AB*s_ddot_C_coast
-        H_CD_s_coast = cphi_C*phi_ddot_C_coast*t92 - (phi_dot_C*phi_dot_C)*t92*u_C_x + t94
-        t95 = K1_AB*cphi_C*u_C_x
-        H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t94 + t95*(theta_dot_C*theta_dot_C)
-        H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t95*theta_dot_C
-        t96 = ml*s_ddot_E_coast
-        t97 = 0.625*ml
-        H_E_s_coast = cphi_E*phi_ddot_E_coast*t97 - (phi_dot_E*phi_dot_E)*t97*u_E_x + t96
-        t98 = K1_E*cphi_E*u_E_x
-        H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t96 + t98*(theta_dot_E*theta_dot_E)
-        H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t98*theta_dot_E
-        t99 = ms*s_ddot_F_coast
-        t100 = 0.545*ms
-        H_F_s_coast = cphi_F*phi_ddot_F_coast*t100 - (phi_dot_F*phi_dot_F)*t100*u_F_x + t99
-        t101 = K1_F*cphi_F*u_F_x
-        H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t99 + t101*(theta_dot_F*theta_dot_F)
-        H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t101*theta_dot_F
-        # -- leg_forces --
-        f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
-        f_leg_AB_z_coast = H_AB_phi_coast*inv_leg_jac_A_1_2 + H_AB_s_coast*inv_leg_jac_A_0_2 + H_AB_theta_coast*inv_leg_jac_A_2_2
-        f_leg_CD_y_coast = H_CD_phi_coast*inv_leg_jac_C_1_1 + H_CD_s_coast*inv_leg_jac_C_0_1 + H_CD_theta_coast*inv_leg_jac_C_2_1
-        f_leg_CD_z_coast = H_CD_phi_coast*inv_leg_jac_C_1_2 + H_CD_s_coast*inv_leg_jac_C_0_2 + H_CD_theta_coast*inv_leg_jac_C_2_2
-        f_leg_E_y_coast = H_E_phi_coast*inv_leg_jac_E_1_1 + H_E_s_coast*inv_leg_jac_E_0_1 + H_E_theta_coast*inv_leg_jac_E_2_1
-        f_leg_E_z_coast = H_E_phi_coast*inv_leg_jac_E_1_2 + H_E_s_coast*inv_leg_jac_E_0_2 + H_E_theta_coast*inv_leg_jac_E_2_2
-        f_leg_F_y_coast = H_F_phi_coast*inv_leg_jac_F_1_1 + H_F_s_coast*inv_leg_jac_F_0_1 + H_F_theta_coast*inv_leg_jac_F_2_1
-        f_leg_F_z_coast = H_F_phi_coast*inv_leg_jac_F_1_2 + H_F_s_coast*inv_leg_jac_F_0_2 + H_F_theta_coast*inv_leg_jac_F_2_2
-        # -- platform_wrench --
-        momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-        t102 = (rY_dot*rY_dot)
-        f_platform_x_coast = -MS_x*t102 + MS_z*rY_ddot_coast
-        f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t102 + f_platform_z_rest
-        n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
-        # -- assembly --
-        total_force_x_coast = H_AB_s_coast + H_CD_s_coast + H_E_s_coast + H_F_s_coast + f_platform_x_coast
-        total_force_y_coast = f_leg_AB_y_coast + f_leg_CD_y_coast + f_leg_E_y_coast + f_leg_F_y_coast
-        total_force_z_coast = f_leg_AB_z_coast + f_leg_CD_z_coast + f_leg_E_z_coast + f_leg_F_z_coast + f_platform_z_coast
-        total_moment_y_coast = H_AB_s_coast*r_A_z + H_CD_s_coast*r_C_z + H_E_s_coast*r_E_z + H_F_s_coast*r_F_z - f_leg_AB_z_coast*r_A_x - f_leg_CD_z_coast*r_C_x - f_leg_E_z_coast*r_E_x - f_leg_F_z_coast*r_F_x + n_platform_y_coast
-        F_Y_coast = rY_dY*total_moment_y_coast + total_force_y_coast
-        F_Z_coast = rY_dZ*total_moment_y_coast + total_force_z_coast
-        # -- actuator_inertia --
-        actuator_inertia_1_coast = ma1*s_ddot_F_coast
-        actuator_inertia_2_coast = ma2*s_ddot_A_coast
-        actuator_inertia_3_coast = ma3*s_ddot_C_coast
-        F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast
-        F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY
-        F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ
-        # -- standard_form --
-        velocity_force_Y = -F_Y_rest + F_total_Y_coast
-        velocity_force_Z = -F_Z_rest + F_total_Z_coast
-        # -- forward_dynamics --
-        fd_rhs_0 = -F_total_X_coast + tau1 + tau2 + tau3
-        fd_rhs_1 = -F_Y_rest + dq1_dY*tau1 + dq2_dY*tau2 + dq3_dY*tau3 - velocity_force_Y
-        fd_rhs_2 = -F_Z_rest + dq1_dZ*tau1 + dq2_dZ*tau2 + dq3_dZ*tau3 - velocity_force_Z
-        inv_F_total_X_dddX = (1.0/(F_total_X_dddX))
-        M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX
-        M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX
-        M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY
-        passed = (M_U_1_1 > 0.0) | (M_U_1_1 < 0.0)
-        code = first_failure(code, passed, 23)
-        M_U_1_1 = passing_value(passed, M_U_1_1, 1.0)
-        t103 = -F_total_Y_dddZ
-        M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103
-        inv_M_U_1_1 = (1.0/(M_U_1_1))
-        M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103)
-        M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
-        passed = (M_U_2_2 > 0.0) | (M_U_2_2 < 0.0)
-        code = first_failure(code, passed, 24)
-        M_U_2_2 = passing_value(passed, M_U_2_2, 1.0)
-        xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1
-        xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2
-        inv_M_U_2_2 = (1.0/(M_U_2_2))
-        xdd_2 = inv_M_U_2_2*xdd_fwd_2
-        xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1)
-        xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0)
-        rows[8 * size + j] = xdd_0
-        rows[9 * size + j] = xdd_1
-        rows[10 * size + j] = xdd_2
+        code, result = forward_dynamics_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j])
+        rows[8 * size + j] = result[0]
+        rows[9 * size + j] = result[1]
+        rows[10 * size + j] = result[2]
         rows[11 * size + j] = code
     for r in range(8, 11):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -14393,54 +10255,52 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
         forward_dynamics_block(x, xd, tau, theta, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def joint_motion(x, qd, qdd, xd, xdd):
-    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
 
-    Arguments (single sample):
-    x: (3,) task coordinates (X, Y, Z); m, rad [in]
-    qd: (3,) actuator rates; m/s [in]
-    qdd: (3,) actuator accelerations; m/s^2 [in]
-    xd: (3,) task rates; m/s, rad/s [out]
-    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
-    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+JOINT_MOTION_STATEMENTS_UNWRITTEN = (math.nan,) * 6
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_statements(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3):
+    """The statements of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the outputs' entries in store
+    order.
     """
-    if x.shape != (3,):
-        raise ValueError("joint_motion: x must have shape (3,)")
-    if qd.shape != (3,):
-        raise ValueError("joint_motion: qd must have shape (3,)")
-    if qdd.shape != (3,):
-        raise ValueError("joint_motion: qdd must have shape (3,)")
-    if xd.shape != (3,):
-        raise ValueError("joint_motion: xd must have shape (3,)")
-    if xdd.shape != (3,):
-        raise ValueError("joint_motion: xdd must have shape (3,)")
-    X = x[0]
-    Y = x[1]
-    Z = x[2]
-    qd1 = qd[0]
-    qd2 = qd[1]
-    qd3 = qd[2]
-    qdd1 = qdd[0]
-    qdd2 = qdd[1]
-    qdd3 = qdd[2]
 
     # -- inverse_kinematics --
     t0 = Y - 0.25
     ry_reach_arg = 1.5481 - (t0*t0)
-    if not (ry_reach_arg >= 0.0):
-        return 1
+    passed = ry_reach_arg >= 0.0
+    code = first_failure(code, passed, 1)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
     ry_reach = math.sqrt(ry_reach_arg)
     ry_mu = -ry_reach - 0.1
-    if not (ry_mu < 0.0):
-        return 2
+    passed = ry_mu < 0.0
+    code = first_failure(code, passed, 2)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    ry_mu = passing_value(passed, ry_mu, -1.0)
     inv_ry_mu = (1.0/(ry_mu))
     c_rY = -Z*inv_ry_mu
-    if not (c_rY >= 0.0):
-        return 3
+    passed = c_rY >= 0.0
+    code = first_failure(code, passed, 3)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    c_rY = passing_value(passed, c_rY, 1.0)
     s_rY_arg = 1.0 - (c_rY*c_rY)
-    if not (s_rY_arg > 0.0):
-        return 4
+    passed = s_rY_arg > 0.0
+    code = first_failure(code, passed, 4)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
     s_rY = -math.sqrt(s_rY_arg)
     q3 = X + ry_mu*s_rY
     t1 = Y - 0.75
@@ -14450,51 +10310,75 @@ def joint_motion(x, qd, qdd, xd, xdd):
     t5 = Z - 1.6
     t6 = t4 + t5
     reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-    if not (reach_arg_F >= 0.0):
-        return 5
+    passed = reach_arg_F >= 0.0
+    code = first_failure(code, passed, 5)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
     t7 = X + t2
     q1 = reach_F + t4 + t7
     t8 = Y + 0.35
     reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-    if not (reach_arg_A >= 0.0):
-        return 6
+    passed = reach_arg_A >= 0.0
+    code = first_failure(code, passed, 6)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
     q2 = reach_A + t7
     r_A_x = t2
     r_A_z = t4
     d_A_x = X - q2 + r_A_x
-    if not (d_A_x < 0.0):
-        return 7
+    passed = d_A_x < 0.0
+    code = first_failure(code, passed, 7)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    d_A_x = passing_value(passed, d_A_x, -1.0)
     d_A_y = t8
     d_A_z = r_A_z + t5
     u_A_x = 0.8*d_A_x
-    if not (u_A_x <= -0.0001):
-        return 8
+    passed = u_A_x <= -0.0001
+    code = first_failure(code, passed, 8)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    u_A_x = passing_value(passed, u_A_x, -0.0001)
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_C_x = 0.12*c_rY - 0.1*s_rY
     r_C_z = -0.1*c_rY - 0.12*s_rY
     d_C_x = X - q3 + r_C_x
-    if not (d_C_x < 0.0):
-        return 10
+    passed = d_C_x < 0.0
+    code = first_failure(code, passed, 10)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    d_C_x = passing_value(passed, d_C_x, -1.0)
     d_C_y = t0
     d_C_z = Z + r_C_z
     u_C_x = 0.8*d_C_x
-    if not (u_C_x <= -0.0001):
-        return 11
+    passed = u_C_x <= -0.0001
+    code = first_failure(code, passed, 11)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
     r_F_x = r_A_x + r_A_z
     r_F_z = r_A_z + t3
     d_F_x = X - q1 + r_F_x
-    if not (d_F_x < 0.0):
-        return 16
+    passed = d_F_x < 0.0
+    code = first_failure(code, passed, 16)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    d_F_x = passing_value(passed, d_F_x, -1.0)
     d_F_y = t1
     d_F_z = r_F_z + t5
     u_F_x = 0.9174311926605505*d_F_x
-    if not (u_F_x <= -0.0001):
-        return 17
+    passed = u_F_x <= -0.0001
+    code = first_failure(code, passed, 17)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    u_F_x = passing_value(passed, u_F_x, -0.0001)
     u_F_y = 0.9174311926605505*d_F_y
     u_F_z = 0.9174311926605505*d_F_z
 
@@ -14525,14 +10409,20 @@ def joint_motion(x, qd, qdd, xd, xdd):
     dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11
     dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
-    if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
-        return 19
+    passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
+    code = first_failure(code, passed, 19)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
     robot_lu_U_1_2 = -dq1_dY + dq3_dY
     inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
     robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
     robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-    if not (robot_lu_U_2_2 > 0.0 or robot_lu_U_2_2 < 0.0):
-        return 20
+    passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
+    code = first_failure(code, passed, 20)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
     dX_dq_fwd_1 = -dq1_dY
     dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
     inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
@@ -14550,8 +10440,11 @@ def joint_motion(x, qd, qdd, xd, xdd):
     robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
     robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
     robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-    if not (robot_condition_squared <= 1e+16):
-        return 21
+    passed = robot_condition_squared <= 1e+16
+    code = first_failure(code, passed, 21)
+    if early and code != 0:
+        return code, JOINT_MOTION_STATEMENTS_UNWRITTEN
+    robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- joint_rates --
     X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3
@@ -14647,12 +10540,56 @@ def joint_motion(x, qd, qdd, xd, xdd):
     Z_accel = dZ_dq_0*t31 + dZ_dq_1*t32 + inv_robot_lu_U_2_2*t33
 
     # -- outputs --
-    xd[0] = X_rate
-    xd[1] = Y_rate
-    xd[2] = Z_rate
-    xdd[0] = X_accel
-    xdd[1] = Y_accel
-    xdd[2] = Z_accel
+    return code, (
+        X_rate,
+        Y_rate,
+        Z_rate,
+        X_accel,
+        Y_accel,
+        Z_accel,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def joint_motion(x, qd, qdd, xd, xdd):
+    """Task rates and accelerations from actuator rates: xd = J·qd, xdd = J·(qdd - d/dt(J^-1)·xd).
+
+    Arguments (single sample):
+    x: (3,) task coordinates (X, Y, Z); m, rad [in]
+    qd: (3,) actuator rates; m/s [in]
+    qdd: (3,) actuator accelerations; m/s^2 [in]
+    xd: (3,) task rates; m/s, rad/s [out]
+    xdd: (3,) task accelerations; m/s^2, rad/s^2 [out]
+    Returns the status (0: ok). Raises ValueError on a wrongly shaped argument.
+    """
+    if x.shape != (3,):
+        raise ValueError("joint_motion: x must have shape (3,)")
+    if qd.shape != (3,):
+        raise ValueError("joint_motion: qd must have shape (3,)")
+    if qdd.shape != (3,):
+        raise ValueError("joint_motion: qdd must have shape (3,)")
+    if xd.shape != (3,):
+        raise ValueError("joint_motion: xd must have shape (3,)")
+    if xdd.shape != (3,):
+        raise ValueError("joint_motion: xdd must have shape (3,)")
+    X = x[0]
+    Y = x[1]
+    Z = x[2]
+    qd1 = qd[0]
+    qd2 = qd[1]
+    qd3 = qd[2]
+    qdd1 = qdd[0]
+    qdd2 = qdd[1]
+    qdd3 = qdd[2]
+    code, result = joint_motion_statements(bool(True), int(0), X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3)
+    if code != 0:
+        return code
+    xd[0] = result[0]
+    xd[1] = result[1]
+    xd[2] = result[2]
+    xdd[0] = result[3]
+    xdd[1] = result[4]
+    xdd[2] = result[5]
     return 0
 
 
@@ -14697,253 +10634,13 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        X = rows[0 * size + j]
-        Y = rows[1 * size + j]
-        Z = rows[2 * size + j]
-        qd1 = rows[3 * size + j]
-        qd2 = rows[4 * size + j]
-        qd3 = rows[5 * size + j]
-        qdd1 = rows[6 * size + j]
-        qdd2 = rows[7 * size + j]
-        qdd3 = rows[8 * size + j]
-        code = 0
-        # -- inverse_kinematics --
-        t0 = Y - 0.25
-        ry_reach_arg = 1.5481 - (t0*t0)
-        passed = ry_reach_arg >= 0.0
-        code = first_failure(code, passed, 1)
-        ry_reach_arg = passing_value(passed, ry_reach_arg, 1.0)
-        ry_reach = math.sqrt(ry_reach_arg)
-        ry_mu = -ry_reach - 0.1
-        passed = ry_mu < 0.0
-        code = first_failure(code, passed, 2)
-        ry_mu = passing_value(passed, ry_mu, -1.0)
-        inv_ry_mu = (1.0/(ry_mu))
-        c_rY = -Z*inv_ry_mu
-        passed = c_rY >= 0.0
-        code = first_failure(code, passed, 3)
-        c_rY = passing_value(passed, c_rY, 1.0)
-        s_rY_arg = 1.0 - (c_rY*c_rY)
-        passed = s_rY_arg > 0.0
-        code = first_failure(code, passed, 4)
-        s_rY_arg = passing_value(passed, s_rY_arg, 1.0)
-        s_rY = -math.sqrt(s_rY_arg)
-        q3 = X + ry_mu*s_rY
-        t1 = Y - 0.75
-        t2 = 0.08*s_rY
-        t3 = -t2
-        t4 = 0.08*c_rY
-        t5 = Z - 1.6
-        t6 = t4 + t5
-        reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881
-        passed = reach_arg_F >= 0.0
-        code = first_failure(code, passed, 5)
-        reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
-        reach_F = math.sqrt(reach_arg_F)
-        t7 = X + t2
-        q1 = reach_F + t4 + t7
-        t8 = Y + 0.35
-        reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625
-        passed = reach_arg_A >= 0.0
-        code = first_failure(code, passed, 6)
-        reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
-        reach_A = math.sqrt(reach_arg_A)
-        q2 = reach_A + t7
-        r_A_x = t2
-        r_A_z = t4
-        d_A_x = X - q2 + r_A_x
-        passed = d_A_x < 0.0
-        code = first_failure(code, passed, 7)
-        d_A_x = passing_value(passed, d_A_x, -1.0)
-        d_A_y = t8
-        d_A_z = r_A_z + t5
-        u_A_x = 0.8*d_A_x
-        passed = u_A_x <= -0.0001
-        code = first_failure(code, passed, 8)
-        u_A_x = passing_value(passed, u_A_x, -0.0001)
-        u_A_y = 0.8*d_A_y
-        u_A_z = 0.8*d_A_z
-        r_C_x = 0.12*c_rY - 0.1*s_rY
-        r_C_z = -0.1*c_rY - 0.12*s_rY
-        d_C_x = X - q3 + r_C_x
-        passed = d_C_x < 0.0
-        code = first_failure(code, passed, 10)
-        d_C_x = passing_value(passed, d_C_x, -1.0)
-        d_C_y = t0
-        d_C_z = Z + r_C_z
-        u_C_x = 0.8*d_C_x
-        passed = u_C_x <= -0.0001
-        code = first_failure(code, passed, 11)
-        u_C_x = passing_value(passed, u_C_x, -0.0001)
-        u_C_y = 0.8*d_C_y
-        u_C_z = 0.8*d_C_z
-        r_F_x = r_A_x + r_A_z
-        r_F_z = r_A_z + t3
-        d_F_x = X - q1 + r_F_x
-        passed = d_F_x < 0.0
-        code = first_failure(code, passed, 16)
-        d_F_x = passing_value(passed, d_F_x, -1.0)
-        d_F_y = t1
-        d_F_z = r_F_z + t5
-        u_F_x = 0.9174311926605505*d_F_x
-        passed = u_F_x <= -0.0001
-        code = first_failure(code, passed, 17)
-        u_F_x = passing_value(passed, u_F_x, -0.0001)
-        u_F_y = 0.9174311926605505*d_F_y
-        u_F_z = 0.9174311926605505*d_F_z
-        # -- jacobians --
-        inv_u_A_x = (1.0/(u_A_x))
-        inv_leg_jac_A_0_1 = inv_u_A_x*u_A_y
-        inv_leg_jac_A_0_2 = inv_u_A_x*u_A_z
-        inv_u_C_x = (1.0/(u_C_x))
-        inv_leg_jac_C_0_1 = inv_u_C_x*u_C_y
-        inv_leg_jac_C_0_2 = inv_u_C_x*u_C_z
-        inv_u_F_x = (1.0/(u_F_x))
-        inv_leg_jac_F_0_1 = inv_u_F_x*u_F_y
-        inv_leg_jac_F_0_2 = inv_u_F_x*u_F_z
-        ry_reach_arg_dY = 0.5 - 2.0*Y
-        inv_ry_reach = (1.0/(ry_reach))
-        ry_reach_dY = 0.5*inv_ry_reach*ry_reach_arg_dY
-        ry_mu_dY = -ry_reach_dY
-        inv_s_rY = (1.0/(s_rY))
-        rY_dY = -Z*(inv_ry_mu*inv_ry_mu)*inv_s_rY*ry_mu_dY
-        rY_dZ = inv_ry_mu*inv_s_rY
-        t9 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t9
-        dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t9
-        t10 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t10
-        dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t10
-        t11 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11
-        dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11
-        robot_lu_U_1_1 = -dq1_dY + dq2_dY
-        passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
-        code = first_failure(code, passed, 19)
-        robot_lu_U_1_1 = passing_value(passed, robot_lu_U_1_1, 1.0)
-        robot_lu_U_1_2 = -dq1_dY + dq3_dY
-        inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1))
-        robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ)
-        robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2
-        passed = (robot_lu_U_2_2 > 0.0) | (robot_lu_U_2_2 < 0.0)
-        code = first_failure(code, passed, 20)
-        robot_lu_U_2_2 = passing_value(passed, robot_lu_U_2_2, 1.0)
-        dX_dq_fwd_1 = -dq1_dY
-        dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ
-        inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2))
-        dX_dq_2 = dX_dq_fwd_2*inv_robot_lu_U_2_2
-        dX_dq_1 = inv_robot_lu_U_1_1*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
-        dX_dq_0 = -dX_dq_1 - dX_dq_2 + 1.0
-        dY_dq_fwd_2 = -robot_lu_L_2_1
-        dY_dq_2 = dY_dq_fwd_2*inv_robot_lu_U_2_2
-        dY_dq_1 = inv_robot_lu_U_1_1*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
-        dY_dq_0 = -dY_dq_1 - dY_dq_2
-        dZ_dq_1 = -inv_robot_lu_U_1_1*inv_robot_lu_U_2_2*robot_lu_U_1_2
-        dZ_dq_0 = -dZ_dq_1 - inv_robot_lu_U_2_2
-        # -- robot_condition --
-        robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0
-        robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)
-        robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared
-        passed = robot_condition_squared <= 1e+16
-        code = first_failure(code, passed, 21)
-        robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
-        # -- joint_rates --
-        X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3
-        Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3
-        Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3
-        # -- joint_accelerations --
-        ry_reach_arg_jdot = Y_rate*ry_reach_arg_dY
-        t12 = 0.5*inv_ry_reach
-        ry_reach_jdot = ry_reach_arg_jdot*t12
-        ry_mu_jdot = -ry_reach_jdot
-        t13 = (inv_ry_mu*inv_ry_mu)
-        t14 = ry_mu_jdot*t13
-        rY_jdot = inv_s_rY*(-Z*t14 + Z_rate*inv_ry_mu)
-        s_rY_jdot = c_rY*rY_jdot
-        t15 = 0.08*s_rY_jdot
-        r_A_x_jdot = t15
-        c_rY_jdot = -rY_jdot*s_rY
-        r_A_z_jdot = 0.08*c_rY_jdot
-        t16 = r_A_x_jdot + r_A_z_jdot
-        r_F_x_jdot = t16
-        r_F_z_jdot = r_A_z_jdot - t15
-        u_F_y_jdot = 0.9174311926605505*Y_rate
-        t17 = 2.0*Y
-        t18 = 2.0*Z
-        t19 = 0.16*c_rY + t18 - 3.2
-        t20 = 0.16*Z + 0.0128*c_rY - 0.256
-        t21 = -0.0128*s_rY + t20
-        reach_arg_F_jdot = Y_rate*(1.5 - t17) + Z_rate*(0.16*s_rY - t19) - c_rY_jdot*t21 + s_rY_jdot*t21
-        inv_reach_F = (1.0/(reach_F))
-        reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot
-        q1_jdot = X_rate + reach_F_jdot + t16
-        d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot
-        u_F_x_jdot = 0.9174311926605505*d_F_x_jdot
-        inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot
-        inv_leg_jac_F_0_1_jdot = inv_u_F_x*u_F_y_jdot + inv_u_F_x_jdot*u_F_y
-        d_F_z_jdot = Z_rate + r_F_z_jdot
-        u_F_z_jdot = 0.9174311926605505*d_F_z_jdot
-        inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z
-        inv_ry_mu_jdot = -t14
-        ry_reach_arg_dY_jdot = -2.0*Y_rate
-        inv_ry_reach_jdot = -(inv_ry_reach*inv_ry_reach)*ry_reach_jdot
-        ry_reach_dY_jdot = 0.5*inv_ry_reach_jdot*ry_reach_arg_dY + ry_reach_arg_dY_jdot*t12
-        ry_mu_dY_jdot = -ry_reach_dY_jdot
-        inv_s_rY_jdot = -(inv_s_rY*inv_s_rY)*s_rY_jdot
-        t22 = Z*t13
-        t23 = inv_ry_mu_jdot*inv_s_rY
-        rY_dY_jdot = -Z_rate*inv_s_rY*ry_mu_dY*t13 - inv_ry_mu*ry_mu_dY*t18*t23 - inv_s_rY*ry_mu_dY_jdot*t22 - inv_s_rY_jdot*ry_mu_dY*t22
-        t24 = inv_leg_jac_F_0_2*r_F_x_jdot
-        t25 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-        dq1_dY_jdot = inv_leg_jac_F_0_1_jdot - inv_leg_jac_F_0_2_jdot*rY_dY*r_F_x + rY_dY*r_F_z_jdot - rY_dY*t24 + rY_dY_jdot*t25
-        rY_dZ_jdot = inv_ry_mu*inv_s_rY_jdot + t23
-        dq1_dZ_jdot = inv_leg_jac_F_0_2_jdot*(-rY_dZ*r_F_x + 1.0) + rY_dZ*r_F_z_jdot - rY_dZ*t24 + rY_dZ_jdot*t25
-        u_A_y_jdot = 0.8*Y_rate
-        reach_arg_A_jdot = Y_rate*(-t17 - 0.7) - Z_rate*t19 - c_rY_jdot*t20
-        inv_reach_A = (1.0/(reach_A))
-        reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot
-        t26 = X_rate + r_A_x_jdot
-        q2_jdot = reach_A_jdot + t26
-        d_A_x_jdot = -q2_jdot + t26
-        u_A_x_jdot = 0.8*d_A_x_jdot
-        inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot
-        inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y
-        d_A_z_jdot = Z_rate + r_A_z_jdot
-        u_A_z_jdot = 0.8*d_A_z_jdot
-        inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z
-        t27 = inv_leg_jac_A_0_2*r_A_x_jdot
-        t28 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-        dq2_dY_jdot = inv_leg_jac_A_0_1_jdot - inv_leg_jac_A_0_2_jdot*rY_dY*r_A_x + rY_dY*r_A_z_jdot - rY_dY*t27 + rY_dY_jdot*t28
-        dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-rY_dZ*r_A_x + 1.0) + rY_dZ*r_A_z_jdot - rY_dZ*t27 + rY_dZ_jdot*t28
-        r_C_x_jdot = 0.12*c_rY_jdot - 0.1*s_rY_jdot
-        r_C_z_jdot = -0.1*c_rY_jdot - 0.12*s_rY_jdot
-        q3_jdot = X_rate + ry_mu*s_rY_jdot + ry_mu_jdot*s_rY
-        d_C_x_jdot = X_rate - q3_jdot + r_C_x_jdot
-        u_C_x_jdot = 0.8*d_C_x_jdot
-        inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot
-        inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_A_y_jdot + inv_u_C_x_jdot*u_C_y
-        d_C_z_jdot = Z_rate + r_C_z_jdot
-        u_C_z_jdot = 0.8*d_C_z_jdot
-        inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z
-        t29 = inv_leg_jac_C_0_2*r_C_x_jdot
-        t30 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-        dq3_dY_jdot = inv_leg_jac_C_0_1_jdot - inv_leg_jac_C_0_2_jdot*rY_dY*r_C_x + rY_dY*r_C_z_jdot - rY_dY*t29 + rY_dY_jdot*t30
-        dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-rY_dZ*r_C_x + 1.0) + rY_dZ*r_C_z_jdot - rY_dZ*t29 + rY_dZ_jdot*t30
-        qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot
-        qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot
-        qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot
-        t31 = qdd1 - qdd_bias1
-        t32 = qdd2 - qdd_bias2
-        t33 = qdd3 - qdd_bias3
-        X_accel = dX_dq_0*t31 + dX_dq_1*t32 + dX_dq_2*t33
-        Y_accel = dY_dq_0*t31 + dY_dq_1*t32 + dY_dq_2*t33
-        Z_accel = dZ_dq_0*t31 + dZ_dq_1*t32 + inv_robot_lu_U_2_2*t33
-        rows[9 * size + j] = X_rate
-        rows[10 * size + j] = Y_rate
-        rows[11 * size + j] = Z_rate
-        rows[12 * size + j] = X_accel
-        rows[13 * size + j] = Y_accel
-        rows[14 * size + j] = Z_accel
+        code, result = joint_motion_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j])
+        rows[9 * size + j] = result[0]
+        rows[10 * size + j] = result[1]
+        rows[11 * size + j] = result[2]
+        rows[12 * size + j] = result[3]
+        rows[13 * size + j] = result[4]
+        rows[14 * size + j] = result[5]
         rows[15 * size + j] = code
     for r in range(9, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
@@ -14997,6 +10694,7 @@ def joint_motion_serial(x, qd, qdd, xd, xdd, status):
     size = JOINT_MOTION_BLOCK
     for b in range((status.shape[0] + size - 1) // size):
         joint_motion_block(x, qd, qdd, xd, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
+
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
