@@ -208,8 +208,8 @@ def _parts(kernel: dict[str, Any]) -> list[dict[str, Any]]:
     """The statements of a blocked kernel as the functions that hold them, shared by its
     single-sample kernel (which returns at the first failed check) and its block loop (which
     records it and goes on with a safe value): one, ``statements``, or where a helper loops per
-    sample, ``head`` (up to the helper's call, its results the ``live`` values) and ``tail`` (the
-    rest, vectorized). Each part's ``inputs`` are the loads its statements use."""
+    sample, ``head`` (through the helper's call; its results are the ``live`` values) and ``tail``
+    (the rest, vectorized). Each part's ``inputs`` are the loads its statements use."""
 
     def part(name: str, statements: list, used: list[str], live: list[str], results: str) -> dict[str, Any]:
         inputs = [load for load in kernel["loads"] if load["name"] in set(used)]
