@@ -81,6 +81,50 @@ def bench_import() -> None:
     report("... + first inverse_dynamics call (cache load): median of 5", f"{seconds:.2f} s", target(seconds, 2.0))
 
 
+COMPILE_SCRIPT = """
+import json, sys, time
+import numpy as np
+import gtau_runtime as gt
+machine = getattr(gt, sys.argv[1])()
+rng = np.random.default_rng(0)
+axes = ("x", "y", "z", "rx", "rz")[: machine.dof]
+x = np.column_stack([rng.uniform(*machine.workspace[a], 100) for a in axes])
+xd, xdd = 0.5 * rng.standard_normal(x.shape), 5.0 * rng.standard_normal(x.shape)
+seconds = {}
+for name, call in (
+    ("inverse_dynamics", lambda: machine.inverse_dynamics(x, xd, xdd)),
+    ("regressor", lambda: machine.regressor(x, xd, xdd)),
+    ("mass_matrix", lambda: machine.mass_matrix(x)),
+):
+    start = time.perf_counter()
+    call()
+    seconds[name] = time.perf_counter() - start
+print(json.dumps(seconds))
+"""
+
+
+def bench_compile(runs: int = 3) -> None:
+    """The first batch call of the inverse dynamics, regressor and mass matrix on a cold Numba
+    cache (a fresh interpreter and an empty ``NUMBA_CACHE_DIR`` each run): the compile a user
+    waits for once per kernel, before the cache holds it. No target: a kept figure."""
+    print(f"first batch call on a cold Numba cache (100 samples, fresh interpreter, median of {runs}):")
+    for machine in ("Gantry3", "Gantry5"):
+        results = []
+        for _ in range(runs):
+            with tempfile.TemporaryDirectory() as cache:
+                done = subprocess.run(
+                    [sys.executable, "-c", COMPILE_SCRIPT, machine],
+                    env={**os.environ, "NUMBA_CACHE_DIR": cache},
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
+            results.append(json.loads(done.stdout))
+        for name in results[0]:
+            seconds = statistics.median(r[name] for r in results)
+            report(f"{machine}().{name}: first call, compile included", f"{seconds:.1f} s")
+
+
 def bench_numba(machine, n: int, limit: float) -> float:
     print(f"{machine.machine}: Numba batch inverse dynamics, N = {n:.0e} samples in the nominal workspace:")
     x, xd, xdd = workspace_motion(machine, n)
@@ -770,6 +814,7 @@ def main() -> int:
     bench_dask()
     bench_excitation()
     bench_import()
+    bench_compile()
     bench_generate_3dof()
     bench_generate()
     missed = [r for r in RESULTS if "MISSED" in r[2]]
@@ -791,6 +836,12 @@ def simd() -> int:
         bench_c(machine, c_limit)
     missed = [r for r in RESULTS if "MISSED" in r[2]]
     print(f"{len(missed)} target(s) missed" if missed else "all targets met")
+    return 0
+
+
+def compile_time() -> int:
+    """``python bench/bench.py compile``: the cold-cache compile figures alone."""
+    bench_compile()
     return 0
 
 
@@ -819,5 +870,5 @@ def calibration() -> int:
 
 
 if __name__ == "__main__":
-    commands = {"latency": latency, "calibration": calibration, "simd": simd}
+    commands = {"latency": latency, "calibration": calibration, "simd": simd, "compile": compile_time}
     sys.exit(commands[sys.argv[1]]() if sys.argv[1:2] and sys.argv[1] in commands else main())

@@ -1006,7 +1006,7 @@ size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_inverse_dynamics for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_inverse_dynamics for one sample, shared by
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -1526,7 +1526,7 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[12 * size + j] = gantry3_inverse_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
@@ -1555,7 +1555,7 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_regressor for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_regressor for one sample, shared by
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -2275,7 +2275,7 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[75 * size + j] = gantry3_regressor_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 76 * size + j, size);
     }
     GTAU_SIMD
@@ -2367,7 +2367,7 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_regressor_barycentric for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_regressor_barycentric for one sample, shared by
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -3564,7 +3564,7 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[228 * size + j] = gantry3_regressor_barycentric_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 229 * size + j, size);
     }
     GTAU_SIMD
@@ -3809,7 +3809,7 @@ size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_mass_matrix for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_mass_matrix for one sample, shared by
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -4272,7 +4272,7 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[12 * size + j] = gantry3_mass_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
@@ -4307,7 +4307,7 @@ size_t gantry3_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_coriolis_matrix for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_coriolis_matrix for one sample, shared by
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -5047,7 +5047,7 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[15 * size + j] = gantry3_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
@@ -5082,7 +5082,7 @@ size_t gantry3_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_gravity for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_gravity for one sample, shared by
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -5400,7 +5400,7 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[6 * size + j] = gantry3_gravity_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 7 * size + j, size);
     }
     GTAU_SIMD
@@ -5429,7 +5429,7 @@ size_t gantry3_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_dynamics_terms for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_dynamics_terms for one sample, shared by
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -6072,7 +6072,7 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[21 * size + j] = gantry3_dynamics_terms_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
     }
     GTAU_SIMD
@@ -6113,7 +6113,7 @@ size_t gantry3_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_actuator_dynamics for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_actuator_dynamics for one sample, shared by
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -6914,7 +6914,7 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[21 * size + j] = gantry3_actuator_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
     }
     GTAU_SIMD
@@ -6955,7 +6955,7 @@ size_t gantry3_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_actuator_coriolis_matrix for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_actuator_coriolis_matrix for one sample, shared by
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -7952,7 +7952,7 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[15 * size + j] = gantry3_actuator_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
@@ -7987,7 +7987,7 @@ size_t gantry3_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_forward_dynamics for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_forward_dynamics for one sample, shared by
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -8647,7 +8647,7 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[12 * size + j] = gantry3_forward_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
@@ -8676,7 +8676,7 @@ size_t gantry3_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 }
 
 
-/* The statements up to the helper that loops per sample of gantry3_joint_motion for one sample, shared by
+/* The statements through the helper that loops per sample of gantry3_joint_motion for one sample, shared by
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -9048,7 +9048,7 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[15 * size + j] = gantry3_joint_motion_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD

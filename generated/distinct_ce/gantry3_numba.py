@@ -452,7 +452,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     for j in range(count, padded):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[20 * size + j] = live[0]
         rows[21 * size + j] = live[1]
@@ -818,7 +818,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     for j in range(count, padded):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[14 * size + j] = live[0]
         rows[15 * size + j] = live[1]
@@ -2253,7 +2253,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[13 * size + j] = live[0]
         rows[14 * size + j] = live[1]
@@ -3197,7 +3197,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[76 * size + j] = live[0]
         rows[77 * size + j] = live[1]
@@ -4893,7 +4893,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[229 * size + j] = live[0]
         rows[230 * size + j] = live[1]
@@ -5955,7 +5955,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[13 * size + j] = live[0]
         rows[14 * size + j] = live[1]
@@ -6874,7 +6874,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[16 * size + j] = live[0]
         rows[17 * size + j] = live[1]
@@ -7350,7 +7350,7 @@ def gravity_block(x, theta, g, status, start, stop):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[7 * size + j] = live[0]
         rows[8 * size + j] = live[1]
@@ -8175,7 +8175,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[22 * size + j] = live[0]
         rows[23 * size + j] = live[1]
@@ -9200,7 +9200,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[22 * size + j] = live[0]
         rows[23 * size + j] = live[1]
@@ -10409,7 +10409,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[16 * size + j] = live[0]
         rows[17 * size + j] = live[1]
@@ -11260,7 +11260,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[13 * size + j] = live[0]
         rows[14 * size + j] = live[1]
@@ -11789,7 +11789,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[16 * size + j] = live[0]
         rows[17 * size + j] = live[1]

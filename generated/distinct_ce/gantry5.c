@@ -1819,7 +1819,7 @@ size_t gantry5_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_inverse_dynamics for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_inverse_dynamics for one sample, shared by
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -2729,7 +2729,7 @@ static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[20 * size + j] = gantry5_inverse_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
@@ -2760,7 +2760,7 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_regressor for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_regressor for one sample, shared by
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -4177,7 +4177,7 @@ static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double 
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[135 * size + j] = gantry5_regressor_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
@@ -4323,7 +4323,7 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_regressor_barycentric for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_regressor_barycentric for one sample, shared by
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -7547,7 +7547,7 @@ static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[490 * size + j] = gantry5_regressor_barycentric_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
@@ -8048,7 +8048,7 @@ size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_mass_matrix for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_mass_matrix for one sample, shared by
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -9083,7 +9083,7 @@ static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[30 * size + j] = gantry5_mass_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
@@ -9134,7 +9134,7 @@ size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_coriolis_matrix for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_coriolis_matrix for one sample, shared by
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -10983,7 +10983,7 @@ static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[35 * size + j] = gantry5_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
@@ -11034,7 +11034,7 @@ size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_gravity for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_gravity for one sample, shared by
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -11528,7 +11528,7 @@ static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[10 * size + j] = gantry5_gravity_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
@@ -11559,7 +11559,7 @@ size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_dynamics_terms for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_dynamics_terms for one sample, shared by
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -12971,7 +12971,7 @@ static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[45 * size + j] = gantry5_dynamics_terms_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
@@ -13032,7 +13032,7 @@ size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_actuator_dynamics for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_actuator_dynamics for one sample, shared by
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -14958,7 +14958,7 @@ static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[45 * size + j] = gantry5_actuator_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
@@ -15019,7 +15019,7 @@ size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_actuator_coriolis_matrix for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_actuator_coriolis_matrix for one sample, shared by
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -17787,7 +17787,7 @@ static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
@@ -17838,7 +17838,7 @@ size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_forward_dynamics for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_forward_dynamics for one sample, shared by
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -19284,7 +19284,7 @@ static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[20 * size + j] = gantry5_forward_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
@@ -19315,7 +19315,7 @@ size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 }
 
 
-/* The statements up to the helper that loops per sample of gantry5_joint_motion for one sample, shared by
+/* The statements through the helper that loops per sample of gantry5_joint_motion for one sample, shared by
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
@@ -20148,7 +20148,7 @@ static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: up to the helper that loops */
+    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
         rows[25 * size + j] = gantry5_joint_motion_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD

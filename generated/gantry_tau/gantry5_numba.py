@@ -580,7 +580,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     for j in range(count, padded):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[24 * size + j] = live[0]
         rows[25 * size + j] = live[1]
@@ -1045,7 +1045,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     for j in range(count, padded):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[18 * size + j] = live[0]
         rows[19 * size + j] = live[1]
@@ -3682,7 +3682,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
@@ -5385,7 +5385,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[136 * size + j] = live[0]
         rows[137 * size + j] = live[1]
@@ -9476,7 +9476,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[491 * size + j] = live[0]
         rows[492 * size + j] = live[1]
@@ -11639,7 +11639,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[31 * size + j] = live[0]
         rows[32 * size + j] = live[1]
@@ -13718,7 +13718,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
@@ -14401,7 +14401,7 @@ def gravity_block(x, theta, g, status, start, stop):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[11 * size + j] = live[0]
         rows[12 * size + j] = live[1]
@@ -16022,7 +16022,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[46 * size + j] = live[0]
         rows[47 * size + j] = live[1]
@@ -18239,7 +18239,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[46 * size + j] = live[0]
         rows[47 * size + j] = live[1]
@@ -21282,7 +21282,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
@@ -22962,7 +22962,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
@@ -23960,7 +23960,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: up to the helper that loops
+    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
         code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[26 * size + j] = live[0]
         rows[27 * size + j] = live[1]

@@ -209,11 +209,21 @@ def _parts(kernel: dict[str, Any]) -> list[dict[str, Any]]:
     single-sample kernel (which returns at the first failed check) and its block loop (which
     records it and goes on with a safe value): one, ``statements``, or where a helper loops per
     sample, ``head`` (through the helper's call; its results are the ``live`` values) and ``tail``
-    (the rest, vectorized). Each part's ``inputs`` are the loads its statements use."""
+    (the rest, vectorized). Each part's ``inputs`` are the loads its statements use, its
+    ``parameters`` the names of its function's arguments after the status flags: the inputs, then
+    the live values it takes from the head."""
 
     def part(name: str, statements: list, used: list[str], live: list[str], results: str) -> dict[str, Any]:
         inputs = [load for load in kernel["loads"] if load["name"] in set(used)]
-        return {"name": name, "statements": statements, "inputs": inputs, "live": live, "results": results}
+        parameters = [load["name"] for load in inputs] + live
+        return {
+            "name": name,
+            "statements": statements,
+            "inputs": inputs,
+            "live": live,
+            "parameters": parameters,
+            "results": results,
+        }
 
     split, statements = kernel["split"], kernel["statements"]
     if split is None:
