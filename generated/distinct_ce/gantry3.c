@@ -1477,7 +1477,7 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     return (int)gantry3_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], tau, 1);
 }
 
-#define GANTRY3_INVERSE_DYNAMICS_BLOCK 256 /* samples per block of gantry3_inverse_dynamics_block: about 64 KiB of rows */
+#define GANTRY3_INVERSE_DYNAMICS_BLOCK 128 /* samples per block of gantry3_inverse_dynamics_block: 20 KiB of rows */
 
 /* gantry3_inverse_dynamics on samples start..start+count-1 (count <= GANTRY3_INVERSE_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -2245,7 +2245,7 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     return (int)gantry3_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], phi, 1);
 }
 
-#define GANTRY3_REGRESSOR_BLOCK 64 /* samples per block of gantry3_regressor_block: about 64 KiB of rows */
+#define GANTRY3_REGRESSOR_BLOCK 32 /* samples per block of gantry3_regressor_block: 21 KiB of rows */
 
 /* gantry3_regressor on samples start..start+count-1 (count <= GANTRY3_REGRESSOR_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -3534,7 +3534,7 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     return (int)gantry3_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], phi, 1);
 }
 
-#define GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK 32 /* samples per block of gantry3_regressor_barycentric_block: about 64 KiB of rows */
+#define GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK 32 /* samples per block of gantry3_regressor_barycentric_block: 59 KiB of rows */
 
 /* gantry3_regressor_barycentric on samples start..start+count-1 (count <= GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -4229,7 +4229,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     return (int)gantry3_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], mass, 1);
 }
 
-#define GANTRY3_MASS_MATRIX_BLOCK 256 /* samples per block of gantry3_mass_matrix_block: about 64 KiB of rows */
+#define GANTRY3_MASS_MATRIX_BLOCK 128 /* samples per block of gantry3_mass_matrix_block: 20 KiB of rows */
 
 /* gantry3_mass_matrix on samples start..start+count-1 (count <= GANTRY3_MASS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -5002,7 +5002,7 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     return (int)gantry3_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], coriolis, 1);
 }
 
-#define GANTRY3_CORIOLIS_MATRIX_BLOCK 256 /* samples per block of gantry3_coriolis_matrix_block: about 64 KiB of rows */
+#define GANTRY3_CORIOLIS_MATRIX_BLOCK 128 /* samples per block of gantry3_coriolis_matrix_block: 23 KiB of rows */
 
 /* gantry3_coriolis_matrix on samples start..start+count-1 (count <= GANTRY3_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -5370,7 +5370,7 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     return (int)gantry3_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], g, 1);
 }
 
-#define GANTRY3_GRAVITY_BLOCK 512 /* samples per block of gantry3_gravity_block: about 64 KiB of rows */
+#define GANTRY3_GRAVITY_BLOCK 256 /* samples per block of gantry3_gravity_block: 28 KiB of rows */
 
 /* gantry3_gravity on samples start..start+count-1 (count <= GANTRY3_GRAVITY_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -6026,7 +6026,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     return (int)gantry3_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY3_DYNAMICS_TERMS_BLOCK 256 /* samples per block of gantry3_dynamics_terms_block: about 64 KiB of rows */
+#define GANTRY3_DYNAMICS_TERMS_BLOCK 128 /* samples per block of gantry3_dynamics_terms_block: 29 KiB of rows */
 
 /* gantry3_dynamics_terms on samples start..start+count-1 (count <= GANTRY3_DYNAMICS_TERMS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -6868,7 +6868,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     return (int)gantry3_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY3_ACTUATOR_DYNAMICS_BLOCK 256 /* samples per block of gantry3_actuator_dynamics_block: about 64 KiB of rows */
+#define GANTRY3_ACTUATOR_DYNAMICS_BLOCK 128 /* samples per block of gantry3_actuator_dynamics_block: 29 KiB of rows */
 
 /* gantry3_actuator_dynamics on samples start..start+count-1 (count <= GANTRY3_ACTUATOR_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -7906,7 +7906,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     return (int)gantry3_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], coriolis, 1);
 }
 
-#define GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK 256 /* samples per block of gantry3_actuator_coriolis_matrix_block: about 64 KiB of rows */
+#define GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK 128 /* samples per block of gantry3_actuator_coriolis_matrix_block: 23 KiB of rows */
 
 /* gantry3_actuator_coriolis_matrix on samples start..start+count-1 (count <= GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -8598,7 +8598,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     return (int)gantry3_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], xdd, 1);
 }
 
-#define GANTRY3_FORWARD_DYNAMICS_BLOCK 256 /* samples per block of gantry3_forward_dynamics_block: about 64 KiB of rows */
+#define GANTRY3_FORWARD_DYNAMICS_BLOCK 128 /* samples per block of gantry3_forward_dynamics_block: 20 KiB of rows */
 
 /* gantry3_forward_dynamics on samples start..start+count-1 (count <= GANTRY3_FORWARD_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -9018,7 +9018,7 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     return (int)gantry3_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], xd, xdd, 1);
 }
 
-#define GANTRY3_JOINT_MOTION_BLOCK 256 /* samples per block of gantry3_joint_motion_block: about 64 KiB of rows */
+#define GANTRY3_JOINT_MOTION_BLOCK 128 /* samples per block of gantry3_joint_motion_block: 23 KiB of rows */
 
 /* gantry3_joint_motion on samples start..start+count-1 (count <= GANTRY3_JOINT_MOTION_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)

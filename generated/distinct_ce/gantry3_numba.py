@@ -419,8 +419,8 @@ def ik(x, q, ry, phi, theta):
     return 0
 
 
-IK_BLOCK = 256
-"""Samples per block of ``ik_block``: its rows of inputs and outputs fill about 64 KiB."""
+IK_BLOCK = 128
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 29 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -785,8 +785,8 @@ def actuator_positions(x, q, ry, link_x):
     return 0
 
 
-ACTUATOR_POSITIONS_BLOCK = 256
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs fill about 64 KiB."""
+ACTUATOR_POSITIONS_BLOCK = 128
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 23 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2193,8 +2193,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     return 0
 
 
-INVERSE_DYNAMICS_BLOCK = 256
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs fill about 64 KiB."""
+INVERSE_DYNAMICS_BLOCK = 128
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 22 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3156,8 +3156,8 @@ def regressor(x, xd, xdd, phi):
     return 0
 
 
-REGRESSOR_BLOCK = 64
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs fill about 64 KiB."""
+REGRESSOR_BLOCK = 32
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 22 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -4853,7 +4853,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 32
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs fill about 64 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 60 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5903,8 +5903,8 @@ def mass_matrix(x, theta, mass):
     return 0
 
 
-MASS_MATRIX_BLOCK = 256
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
+MASS_MATRIX_BLOCK = 128
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 22 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6819,8 +6819,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-CORIOLIS_MATRIX_BLOCK = 256
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
+CORIOLIS_MATRIX_BLOCK = 128
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 25 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7311,8 +7311,8 @@ def gravity(x, theta, g):
     return 0
 
 
-GRAVITY_BLOCK = 512
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs fill about 64 KiB."""
+GRAVITY_BLOCK = 256
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -8119,8 +8119,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-DYNAMICS_TERMS_BLOCK = 256
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs fill about 64 KiB."""
+DYNAMICS_TERMS_BLOCK = 128
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9144,8 +9144,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-ACTUATOR_DYNAMICS_BLOCK = 256
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs fill about 64 KiB."""
+ACTUATOR_DYNAMICS_BLOCK = 128
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -10353,8 +10353,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-ACTUATOR_CORIOLIS_MATRIX_BLOCK = 256
-"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
+ACTUATOR_CORIOLIS_MATRIX_BLOCK = 128
+"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 25 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11200,8 +11200,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     return 0
 
 
-FORWARD_DYNAMICS_BLOCK = 256
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs fill about 64 KiB."""
+FORWARD_DYNAMICS_BLOCK = 128
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 22 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11748,8 +11748,8 @@ def joint_motion(x, qd, qdd, xd, xdd):
     return 0
 
 
-JOINT_MOTION_BLOCK = 256
-"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs fill about 64 KiB."""
+JOINT_MOTION_BLOCK = 128
+"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 25 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -562,8 +562,8 @@ def ik(x, q, ry, phi, theta):
     return 0
 
 
-IK_BLOCK = 128
-"""Samples per block of ``ik_block``: its rows of inputs and outputs fill about 64 KiB."""
+IK_BLOCK = 64
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1046,8 +1046,8 @@ def actuator_positions(x, q, ry, link_x):
     return 0
 
 
-ACTUATOR_POSITIONS_BLOCK = 128
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs fill about 64 KiB."""
+ACTUATOR_POSITIONS_BLOCK = 64
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1532,8 +1532,8 @@ def constraint_residuals(q, pose, residual, jacobian):
     return 0
 
 
-CONSTRAINT_RESIDUALS_BLOCK = 128
-"""Samples per block of ``constraint_residuals_block``: its rows of inputs and outputs fill about 64 KiB."""
+CONSTRAINT_RESIDUALS_BLOCK = 64
+"""Samples per block of ``constraint_residuals_block``: its rows of inputs and outputs take 28 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3682,8 +3682,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     return 0
 
 
-INVERSE_DYNAMICS_BLOCK = 128
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs fill about 64 KiB."""
+INVERSE_DYNAMICS_BLOCK = 64
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5428,7 +5428,7 @@ def regressor(x, xd, xdd, phi):
 
 
 REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs fill about 64 KiB."""
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 38 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9537,7 +9537,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 16
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs fill about 64 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 64 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11705,8 +11705,8 @@ def mass_matrix(x, theta, mass):
     return 0
 
 
-MASS_MATRIX_BLOCK = 128
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
+MASS_MATRIX_BLOCK = 64
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 24 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -13797,8 +13797,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-CORIOLIS_MATRIX_BLOCK = 128
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
+CORIOLIS_MATRIX_BLOCK = 64
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -14520,8 +14520,8 @@ def gravity(x, theta, g):
     return 0
 
 
-GRAVITY_BLOCK = 256
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs fill about 64 KiB."""
+GRAVITY_BLOCK = 128
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 27 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -16136,8 +16136,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-DYNAMICS_TERMS_BLOCK = 128
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs fill about 64 KiB."""
+DYNAMICS_TERMS_BLOCK = 64
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -18371,8 +18371,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-ACTUATOR_DYNAMICS_BLOCK = 128
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs fill about 64 KiB."""
+ACTUATOR_DYNAMICS_BLOCK = 64
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -21432,8 +21432,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-ACTUATOR_CORIOLIS_MATRIX_BLOCK = 128
-"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs fill about 64 KiB."""
+ACTUATOR_CORIOLIS_MATRIX_BLOCK = 64
+"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -23124,8 +23124,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     return 0
 
 
-FORWARD_DYNAMICS_BLOCK = 128
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs fill about 64 KiB."""
+FORWARD_DYNAMICS_BLOCK = 64
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -24164,8 +24164,8 @@ def joint_motion(x, qd, qdd, xd, xdd):
     return 0
 
 
-JOINT_MOTION_BLOCK = 128
-"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs fill about 64 KiB."""
+JOINT_MOTION_BLOCK = 64
+"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 21 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})

@@ -1265,7 +1265,7 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     return (int)gantry3_inverse_dynamics_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau, 1);
 }
 
-#define GANTRY3_INVERSE_DYNAMICS_BLOCK 512 /* samples per block of gantry3_inverse_dynamics_block: about 64 KiB of rows */
+#define GANTRY3_INVERSE_DYNAMICS_BLOCK 256 /* samples per block of gantry3_inverse_dynamics_block: 24 KiB of rows */
 
 /* gantry3_inverse_dynamics on samples start..start+count-1 (count <= GANTRY3_INVERSE_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -1966,7 +1966,7 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     return (int)gantry3_regressor_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], phi, 1);
 }
 
-#define GANTRY3_REGRESSOR_BLOCK 64 /* samples per block of gantry3_regressor_block: about 64 KiB of rows */
+#define GANTRY3_REGRESSOR_BLOCK 32 /* samples per block of gantry3_regressor_block: 19 KiB of rows */
 
 /* gantry3_regressor on samples start..start+count-1 (count <= GANTRY3_REGRESSOR_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -3186,7 +3186,7 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     return (int)gantry3_regressor_barycentric_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], phi, 1);
 }
 
-#define GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK 32 /* samples per block of gantry3_regressor_barycentric_block: about 64 KiB of rows */
+#define GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK 32 /* samples per block of gantry3_regressor_barycentric_block: 57 KiB of rows */
 
 /* gantry3_regressor_barycentric on samples start..start+count-1 (count <= GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -3809,7 +3809,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     return (int)gantry3_mass_matrix_statements(1, 0.0, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, 1);
 }
 
-#define GANTRY3_MASS_MATRIX_BLOCK 512 /* samples per block of gantry3_mass_matrix_block: about 64 KiB of rows */
+#define GANTRY3_MASS_MATRIX_BLOCK 256 /* samples per block of gantry3_mass_matrix_block: 26 KiB of rows */
 
 /* gantry3_mass_matrix on samples start..start+count-1 (count <= GANTRY3_MASS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -4458,7 +4458,7 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     return (int)gantry3_coriolis_matrix_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], coriolis, 1);
 }
 
-#define GANTRY3_CORIOLIS_MATRIX_BLOCK 512 /* samples per block of gantry3_coriolis_matrix_block: about 64 KiB of rows */
+#define GANTRY3_CORIOLIS_MATRIX_BLOCK 256 /* samples per block of gantry3_coriolis_matrix_block: 30 KiB of rows */
 
 /* gantry3_coriolis_matrix on samples start..start+count-1 (count <= GANTRY3_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -4755,7 +4755,7 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     return (int)gantry3_gravity_statements(1, 0.0, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], g, 1);
 }
 
-#define GANTRY3_GRAVITY_BLOCK 512 /* samples per block of gantry3_gravity_block: about 64 KiB of rows */
+#define GANTRY3_GRAVITY_BLOCK 512 /* samples per block of gantry3_gravity_block: 28 KiB of rows */
 
 /* gantry3_gravity on samples start..start+count-1 (count <= GANTRY3_GRAVITY_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -5347,7 +5347,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     return (int)gantry3_dynamics_terms_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY3_DYNAMICS_TERMS_BLOCK 256 /* samples per block of gantry3_dynamics_terms_block: about 64 KiB of rows */
+#define GANTRY3_DYNAMICS_TERMS_BLOCK 128 /* samples per block of gantry3_dynamics_terms_block: 21 KiB of rows */
 
 /* gantry3_dynamics_terms on samples start..start+count-1 (count <= GANTRY3_DYNAMICS_TERMS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -6113,7 +6113,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     return (int)gantry3_actuator_dynamics_statements(1, 0.0, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY3_ACTUATOR_DYNAMICS_BLOCK 256 /* samples per block of gantry3_actuator_dynamics_block: about 64 KiB of rows */
+#define GANTRY3_ACTUATOR_DYNAMICS_BLOCK 128 /* samples per block of gantry3_actuator_dynamics_block: 22 KiB of rows */
 
 /* gantry3_actuator_dynamics on samples start..start+count-1 (count <= GANTRY3_ACTUATOR_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -7016,7 +7016,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     return (int)gantry3_actuator_coriolis_matrix_statements(1, 0.0, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], coriolis, 1);
 }
 
-#define GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK 512 /* samples per block of gantry3_actuator_coriolis_matrix_block: about 64 KiB of rows */
+#define GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK 256 /* samples per block of gantry3_actuator_coriolis_matrix_block: 32 KiB of rows */
 
 /* gantry3_actuator_coriolis_matrix on samples start..start+count-1 (count <= GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -7644,7 +7644,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     return (int)gantry3_forward_dynamics_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], xdd, 1);
 }
 
-#define GANTRY3_FORWARD_DYNAMICS_BLOCK 512 /* samples per block of gantry3_forward_dynamics_block: about 64 KiB of rows */
+#define GANTRY3_FORWARD_DYNAMICS_BLOCK 256 /* samples per block of gantry3_forward_dynamics_block: 24 KiB of rows */
 
 /* gantry3_forward_dynamics on samples start..start+count-1 (count <= GANTRY3_FORWARD_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -7977,7 +7977,7 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     return (int)gantry3_joint_motion_statements(1, 0.0, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], xd, xdd, 1);
 }
 
-#define GANTRY3_JOINT_MOTION_BLOCK 512 /* samples per block of gantry3_joint_motion_block: about 64 KiB of rows */
+#define GANTRY3_JOINT_MOTION_BLOCK 256 /* samples per block of gantry3_joint_motion_block: 32 KiB of rows */
 
 /* gantry3_joint_motion on samples start..start+count-1 (count <= GANTRY3_JOINT_MOTION_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)

@@ -2599,7 +2599,7 @@ int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], tau, 1);
 }
 
-#define GANTRY5_INVERSE_DYNAMICS_BLOCK 128 /* samples per block of gantry5_inverse_dynamics_block: about 64 KiB of rows */
+#define GANTRY5_INVERSE_DYNAMICS_BLOCK 64 /* samples per block of gantry5_inverse_dynamics_block: 17 KiB of rows */
 
 /* gantry5_inverse_dynamics on samples start..start+count-1 (count <= GANTRY5_INVERSE_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -4053,7 +4053,7 @@ int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
     return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], phi, 1);
 }
 
-#define GANTRY5_REGRESSOR_BLOCK 32 /* samples per block of gantry5_regressor_block: about 64 KiB of rows */
+#define GANTRY5_REGRESSOR_BLOCK 32 /* samples per block of gantry5_regressor_block: 38 KiB of rows */
 
 /* gantry5_regressor on samples start..start+count-1 (count <= GANTRY5_REGRESSOR_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -7405,7 +7405,7 @@ int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
     return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], phi, 1);
 }
 
-#define GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK 16 /* samples per block of gantry5_regressor_barycentric_block: about 64 KiB of rows */
+#define GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK 16 /* samples per block of gantry5_regressor_barycentric_block: 63 KiB of rows */
 
 /* gantry5_regressor_barycentric on samples start..start+count-1 (count <= GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -8909,7 +8909,7 @@ int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
     return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], mass, 1);
 }
 
-#define GANTRY5_MASS_MATRIX_BLOCK 128 /* samples per block of gantry5_mass_matrix_block: about 64 KiB of rows */
+#define GANTRY5_MASS_MATRIX_BLOCK 64 /* samples per block of gantry5_mass_matrix_block: 22 KiB of rows */
 
 /* gantry5_mass_matrix on samples start..start+count-1 (count <= GANTRY5_MASS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -10787,7 +10787,7 @@ int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
     return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], coriolis, 1);
 }
 
-#define GANTRY5_CORIOLIS_MATRIX_BLOCK 128 /* samples per block of gantry5_coriolis_matrix_block: about 64 KiB of rows */
+#define GANTRY5_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry5_coriolis_matrix_block: 25 KiB of rows */
 
 /* gantry5_coriolis_matrix on samples start..start+count-1 (count <= GANTRY5_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -11335,7 +11335,7 @@ int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
     return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], g, 1);
 }
 
-#define GANTRY5_GRAVITY_BLOCK 256 /* samples per block of gantry5_gravity_block: about 64 KiB of rows */
+#define GANTRY5_GRAVITY_BLOCK 128 /* samples per block of gantry5_gravity_block: 24 KiB of rows */
 
 /* gantry5_gravity on samples start..start+count-1 (count <= GANTRY5_GRAVITY_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -12738,7 +12738,7 @@ int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
     return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY5_DYNAMICS_TERMS_BLOCK 128 /* samples per block of gantry5_dynamics_terms_block: about 64 KiB of rows */
+#define GANTRY5_DYNAMICS_TERMS_BLOCK 64 /* samples per block of gantry5_dynamics_terms_block: 30 KiB of rows */
 
 /* gantry5_dynamics_terms on samples start..start+count-1 (count <= GANTRY5_DYNAMICS_TERMS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -14707,7 +14707,7 @@ int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
     return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY5_ACTUATOR_DYNAMICS_BLOCK 128 /* samples per block of gantry5_actuator_dynamics_block: about 64 KiB of rows */
+#define GANTRY5_ACTUATOR_DYNAMICS_BLOCK 64 /* samples per block of gantry5_actuator_dynamics_block: 30 KiB of rows */
 
 /* gantry5_actuator_dynamics on samples start..start+count-1 (count <= GANTRY5_ACTUATOR_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -17518,7 +17518,7 @@ int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
     return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], coriolis, 1);
 }
 
-#define GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK 128 /* samples per block of gantry5_actuator_coriolis_matrix_block: about 64 KiB of rows */
+#define GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry5_actuator_coriolis_matrix_block: 25 KiB of rows */
 
 /* gantry5_actuator_coriolis_matrix on samples start..start+count-1 (count <= GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -18992,7 +18992,7 @@ int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
     return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], xdd, 1);
 }
 
-#define GANTRY5_FORWARD_DYNAMICS_BLOCK 128 /* samples per block of gantry5_forward_dynamics_block: about 64 KiB of rows */
+#define GANTRY5_FORWARD_DYNAMICS_BLOCK 64 /* samples per block of gantry5_forward_dynamics_block: 17 KiB of rows */
 
 /* gantry5_forward_dynamics on samples start..start+count-1 (count <= GANTRY5_FORWARD_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
@@ -19862,7 +19862,7 @@ int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
     return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], xd, xdd, 1);
 }
 
-#define GANTRY5_JOINT_MOTION_BLOCK 128 /* samples per block of gantry5_joint_motion_block: about 64 KiB of rows */
+#define GANTRY5_JOINT_MOTION_BLOCK 64 /* samples per block of gantry5_joint_motion_block: 20 KiB of rows */
 
 /* gantry5_joint_motion on samples start..start+count-1 (count <= GANTRY5_JOINT_MOTION_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)

@@ -164,12 +164,18 @@ def _used(kernel: LoweredKernel, start: int, stop: int | None = None) -> list[st
     return sorted(used)
 
 
-BLOCK_DOUBLES = 8192
-"""A branch-free block's rows of inputs, outputs and statuses hold about this many doubles (64
-KiB: in the L2 cache; a larger block only adds misses, and beyond 128 KiB each block's buffers
-come from mmap)."""
-MIN_BLOCK, MAX_BLOCK = 16, 512
-"""Samples per block: at least a few vectors, at most where the gain ends."""
+BLOCK_DOUBLES = 4096
+"""A branch-free block's rows of inputs, outputs and statuses hold about this many doubles (32
+KiB: the L1 data cache of most x86 cores). Measured (3-DOF Numba kernels, one thread, on a
+32-KiB-L1 host): the inverse and forward dynamics run 1.3-1.5x faster in blocks of 256 samples
+(32 KiB) than of 512 (64 KiB, this constant's value before), the mass matrix and regressor and
+the 5-DOF kernels the same within 3 %."""
+MIN_BLOCK, MAX_BLOCK = 32, 512
+"""Samples per block: at least four 8-wide vectors (the 5-DOF regressor ran 10 % slower in blocks
+of 16 than of 32, though its rows take more than 32 KiB then), at most where the gain ends."""
+MAX_BLOCK_DOUBLES = 8192
+"""A block's rows never take more than this many doubles (64 KiB, on the C kernels' stack) unless
+16 samples' do: a kernel with more rows than fit MIN_BLOCK samples in it runs blocks of 16."""
 OPERATIONS_PER_OUTPUT = 8
 """A kernel is blocked when it has at least this many operations per output: one with fewer (the
 Jacobians, the residual kernels) mostly moves memory, and a block's copies only add to that."""
@@ -189,15 +195,20 @@ def block_layout(kernel: dict[str, Any], vectorizable: bool = True, probes: bool
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
     language), the loads of its batched and shared inputs, its samples per block (with two more
-    rows where the block ``probes`` its inputs and results for non-finite entries)."""
+    rows where the block ``probes`` its inputs and results for non-finite entries) and the KiB
+    its rows take."""
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     # inputs, outputs, status codes, live values (and the probes)
     rows = len(block_loads) + len(kernel["stores"]) + 1 + len(kernel["live"]) + 2 * probes
+    block = min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))
+    if block < MIN_BLOCK:
+        block = MIN_BLOCK if rows * MIN_BLOCK <= MAX_BLOCK_DOUBLES else MIN_BLOCK // 2
     return {
         "blocked": vectorizable and len(kernel["stores"]) * OPERATIONS_PER_OUTPUT <= kernel["operations"],
         "block_loads": block_loads,
         "shared_loads": [load for load in kernel["loads"] if load["source"] in kernel["shared"]],
-        "block": max(MIN_BLOCK, min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))),
+        "block": block,
+        "block_kib": math.ceil(rows * block * 8 / 1024),
         "block_name": f"{kernel['name'].upper()}_BLOCK",
         "parts": _parts(kernel),
         "outputs": _outputs(kernel),
