@@ -174,6 +174,26 @@ def test_the_block_loop_is_vectorized() -> None:
         assert not re.search(r"\$_ZN(?!08NumbaEnv)\w*inverse_dynamics_statements", compiled)
 
 
+def test_only_the_rY_root_call_runs_per_sample() -> None:
+    """In the 5-DOF Numba kernels the call of the rY root (the helper that loops per sample) is a
+    part of its own, ``<kernel>_root``, which the block runs one sample at a time; the statements
+    before it (``_head``, which LLVM vectorizes with the tail) and after it do not call it."""
+    import inspect
+
+    module = gt.Gantry5().numba_kernels
+    split = [name for name in module.CHECKS_FINITE if hasattr(module, f"{name}_head")]  # those that find rY
+    assert {"inverse_dynamics", "regressor", "mass_matrix", "forward_dynamics"} <= set(split)
+    for name in split:
+        parts = {
+            part: inspect.getsource(getattr(module, f"{name}_{part}").py_func) for part in ("head", "root", "tail")
+        }
+        calls = {part: text.count("root_in_interval(") for part, text in parts.items()}
+        assert calls == {"head": 0, "root": 1, "tail": 0}, f"{name}: {calls}"
+        block = inspect.getsource(getattr(module, f"{name}_block").py_func)
+        per_sample = [line for line in block.splitlines() if "one sample at a time" in line]
+        assert len(per_sample) == 1 and block.count(f"{name}_root(") == 1, name
+
+
 def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:
     """With the runtime's flags the compiler vectorizes the inverse dynamics' block loop (GCC's
     report of the loop after ``GTAU_SIMD``); without ``-fopenmp-simd`` it would not."""

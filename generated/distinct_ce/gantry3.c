@@ -1009,8 +1009,8 @@ size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
 /* The statements through the helper that loops per sample of gantry3_inverse_dynamics for one sample, shared by
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_inverse_dynamics_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -1472,7 +1472,7 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
 int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
     double live[7];
-    const double code = gantry3_inverse_dynamics_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_inverse_dynamics_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], tau, 1);
 }
@@ -1488,7 +1488,7 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_INVERSE_DYNAMICS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[20 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -1526,7 +1526,7 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[12 * size + j] = gantry3_inverse_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
@@ -1558,8 +1558,8 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 /* The statements through the helper that loops per sample of gantry3_regressor for one sample, shared by
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_regressor_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -2240,7 +2240,7 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
 int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[7];
-    const double code = gantry3_regressor_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_regressor_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], phi, 1);
 }
@@ -2256,7 +2256,7 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
 static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_REGRESSOR_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[83 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -2275,7 +2275,7 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[75 * size + j] = gantry3_regressor_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 76 * size + j, size);
     }
     GTAU_SIMD
@@ -2370,8 +2370,8 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
 /* The statements through the helper that loops per sample of gantry3_regressor_barycentric for one sample, shared by
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_regressor_barycentric_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -3529,7 +3529,7 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
 int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[7];
-    const double code = gantry3_regressor_barycentric_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_regressor_barycentric_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], phi, 1);
 }
@@ -3545,7 +3545,7 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
 static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[236 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -3564,7 +3564,7 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[228 * size + j] = gantry3_regressor_barycentric_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 229 * size + j, size);
     }
     GTAU_SIMD
@@ -3812,8 +3812,8 @@ size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
 /* The statements through the helper that loops per sample of gantry3_mass_matrix for one sample, shared by
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_mass_matrix_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -4224,7 +4224,7 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X
 int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
     double live[7];
-    const double code = gantry3_mass_matrix_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_mass_matrix_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], mass, 1);
 }
@@ -4240,7 +4240,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
 static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_MASS_MATRIX_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[20 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -4272,7 +4272,7 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[12 * size + j] = gantry3_mass_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
@@ -4310,8 +4310,8 @@ size_t gantry3_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 /* The statements through the helper that loops per sample of gantry3_coriolis_matrix for one sample, shared by
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_coriolis_matrix_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -4997,7 +4997,7 @@ GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, double code, doub
 int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[7];
-    const double code = gantry3_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], coriolis, 1);
 }
@@ -5013,7 +5013,7 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
 static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_CORIOLIS_MATRIX_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[23 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -5047,7 +5047,7 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[15 * size + j] = gantry3_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
@@ -5085,8 +5085,8 @@ size_t gantry3_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 /* The statements through the helper that loops per sample of gantry3_gravity for one sample, shared by
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_gravity_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -5365,7 +5365,7 @@ GTAU_BODY double gantry3_gravity_tail(const int early, double code, double X, do
 int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
     double live[7];
-    const double code = gantry3_gravity_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_gravity_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], g, 1);
 }
@@ -5381,7 +5381,7 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
 static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_GRAVITY_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[14 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -5400,7 +5400,7 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[6 * size + j] = gantry3_gravity_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 7 * size + j, size);
     }
     GTAU_SIMD
@@ -5432,8 +5432,8 @@ size_t gantry3_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 /* The statements through the helper that loops per sample of gantry3_dynamics_terms for one sample, shared by
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_dynamics_terms_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -6021,7 +6021,7 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, doubl
 int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[7];
-    const double code = gantry3_dynamics_terms_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_dynamics_terms_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], mass, velocity_force, gravity, 1);
 }
@@ -6037,7 +6037,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
 static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_DYNAMICS_TERMS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[29 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -6072,7 +6072,7 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[21 * size + j] = gantry3_dynamics_terms_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
     }
     GTAU_SIMD
@@ -6116,8 +6116,8 @@ size_t gantry3_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 /* The statements through the helper that loops per sample of gantry3_actuator_dynamics for one sample, shared by
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_actuator_dynamics_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -6863,7 +6863,7 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
 int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[7];
-    const double code = gantry3_actuator_dynamics_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_actuator_dynamics_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], mass, velocity_force, gravity, 1);
 }
@@ -6879,7 +6879,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
 static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_ACTUATOR_DYNAMICS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[29 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -6914,7 +6914,7 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[21 * size + j] = gantry3_actuator_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
     }
     GTAU_SIMD
@@ -6958,8 +6958,8 @@ size_t gantry3_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 /* The statements through the helper that loops per sample of gantry3_actuator_coriolis_matrix for one sample, shared by
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -7901,7 +7901,7 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
 int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[7];
-    const double code = gantry3_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[6], coriolis, 1);
 }
@@ -7917,7 +7917,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
 static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[23 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -7952,7 +7952,7 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[15 * size + j] = gantry3_actuator_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
@@ -7990,8 +7990,8 @@ size_t gantry3_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
 /* The statements through the helper that loops per sample of gantry3_forward_dynamics for one sample, shared by
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_forward_dynamics_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -8593,7 +8593,7 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
 int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
     double live[7];
-    const double code = gantry3_forward_dynamics_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_forward_dynamics_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], xdd, 1);
 }
@@ -8609,7 +8609,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_FORWARD_DYNAMICS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[20 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -8647,7 +8647,7 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[12 * size + j] = gantry3_forward_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
@@ -8679,8 +8679,8 @@ size_t gantry3_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 /* The statements through the helper that loops per sample of gantry3_joint_motion for one sample, shared by
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry3_joint_motion_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -9013,7 +9013,7 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
 int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
     double live[7];
-    const double code = gantry3_joint_motion_head(1, 0.0, x[1], x[2], live, 1);
+    double code = gantry3_joint_motion_head(1, 0.0, x[1], x[2], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry3_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[6], xd, xdd, 1);
 }
@@ -9029,7 +9029,7 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
 static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_JOINT_MOTION_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[23 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -9048,7 +9048,7 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[15 * size + j] = gantry3_joint_motion_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD

@@ -106,12 +106,12 @@ STATUS = {
 
 
 
-IK_HEAD_UNWRITTEN = (math.nan,) * 7
+IK_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def ik_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``ik``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -159,8 +159,27 @@ def ik_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+IK_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 IK_TAIL_UNWRITTEN = (math.nan,) * 16
@@ -172,7 +191,7 @@ def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``ik_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -394,7 +413,10 @@ def ik(x, q, ry, phi, theta):
     X = x[0]
     Y = x[1]
     Z = x[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = ik_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = ik_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = ik_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -419,8 +441,8 @@ def ik(x, q, ry, phi, theta):
     return 0
 
 
-IK_BLOCK = 128
-"""Samples per block of ``ik_block``: its rows of inputs and outputs take 29 KiB."""
+IK_BLOCK = 64
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -434,9 +456,9 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((29) * size)
+    rows = np.empty((40) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -444,15 +466,15 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[27 * size + j] = probe
-        rows[28 * size + j] = 0.0
+        rows[38 * size + j] = probe
+        rows[39 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[20 * size + j] = live[0]
         rows[21 * size + j] = live[1]
@@ -461,9 +483,23 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[24 * size + j] = live[4]
         rows[25 * size + j] = live[5]
         rows[26 * size + j] = live[6]
+        rows[27 * size + j] = live[7]
+        rows[28 * size + j] = live[8]
+        rows[29 * size + j] = live[9]
+        rows[30 * size + j] = live[10]
+        rows[31 * size + j] = live[11]
+        rows[32 * size + j] = live[12]
+        rows[33 * size + j] = live[13]
+        rows[34 * size + j] = live[14]
+        rows[35 * size + j] = live[15]
+        rows[36 * size + j] = live[16]
+        rows[19 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = ik_root(bool(False), int(rows[19 * size + j]), rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j])
+        rows[37 * size + j] = live[0]
         rows[19 * size + j] = code
     for j in range(padded):
-        code, result = ik_tail(bool(False), int(rows[19 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j])
+        code, result = ik_tail(bool(False), int(rows[19 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[37 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
@@ -483,12 +519,12 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[19 * size + j] = code
     for r in range(3, 19):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[28 * size + j] += rows[r * size + j] * 0.0
+            rows[39 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[19 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[27 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[28 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[39 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
@@ -546,12 +582,12 @@ def ik_serial(x, q, ry, phi, theta, status):
 
 
 
-ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 7
+ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_positions_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -599,8 +635,27 @@ def actuator_positions_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_POSITIONS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_POSITIONS_TAIL_UNWRITTEN = (math.nan,) * 10
@@ -612,7 +667,7 @@ def actuator_positions_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_positions_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -766,7 +821,10 @@ def actuator_positions(x, q, ry, link_x):
     X = x[0]
     Y = x[1]
     Z = x[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = actuator_positions_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = actuator_positions_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_positions_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -785,8 +843,8 @@ def actuator_positions(x, q, ry, link_x):
     return 0
 
 
-ACTUATOR_POSITIONS_BLOCK = 128
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 23 KiB."""
+ACTUATOR_POSITIONS_BLOCK = 64
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -800,9 +858,9 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((23) * size)
+    rows = np.empty((34) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -810,15 +868,15 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[21 * size + j] = probe
-        rows[22 * size + j] = 0.0
+        rows[32 * size + j] = probe
+        rows[33 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[14 * size + j] = live[0]
         rows[15 * size + j] = live[1]
@@ -827,9 +885,23 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[18 * size + j] = live[4]
         rows[19 * size + j] = live[5]
         rows[20 * size + j] = live[6]
+        rows[21 * size + j] = live[7]
+        rows[22 * size + j] = live[8]
+        rows[23 * size + j] = live[9]
+        rows[24 * size + j] = live[10]
+        rows[25 * size + j] = live[11]
+        rows[26 * size + j] = live[12]
+        rows[27 * size + j] = live[13]
+        rows[28 * size + j] = live[14]
+        rows[29 * size + j] = live[15]
+        rows[30 * size + j] = live[16]
+        rows[13 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_positions_root(bool(False), int(rows[13 * size + j]), rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j])
+        rows[31 * size + j] = live[0]
         rows[13 * size + j] = code
     for j in range(padded):
-        code, result = actuator_positions_tail(bool(False), int(rows[13 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j])
+        code, result = actuator_positions_tail(bool(False), int(rows[13 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[31 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
@@ -843,12 +915,12 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[13 * size + j] = code
     for r in range(3, 13):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[22 * size + j] += rows[r * size + j] * 0.0
+            rows[33 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[13 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[33 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
@@ -1618,12 +1690,12 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
 
 
 
-INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 7
+INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def inverse_dynamics_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -1671,8 +1743,27 @@ def inverse_dynamics_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+INVERSE_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 INVERSE_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 3
@@ -1684,7 +1775,7 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``inverse_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -2181,7 +2272,10 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = inverse_dynamics_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = inverse_dynamics_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -2193,8 +2287,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     return 0
 
 
-INVERSE_DYNAMICS_BLOCK = 128
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 22 KiB."""
+INVERSE_DYNAMICS_BLOCK = 64
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2208,9 +2302,9 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((22) * size)
+    rows = np.empty((33) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2226,8 +2320,8 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[20 * size + j] = probe
-        rows[21 * size + j] = 0.0
+        rows[31 * size + j] = probe
+        rows[32 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -2253,7 +2347,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[13 * size + j] = live[0]
         rows[14 * size + j] = live[1]
@@ -2262,21 +2356,35 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[17 * size + j] = live[4]
         rows[18 * size + j] = live[5]
         rows[19 * size + j] = live[6]
+        rows[20 * size + j] = live[7]
+        rows[21 * size + j] = live[8]
+        rows[22 * size + j] = live[9]
+        rows[23 * size + j] = live[10]
+        rows[24 * size + j] = live[11]
+        rows[25 * size + j] = live[12]
+        rows[26 * size + j] = live[13]
+        rows[27 * size + j] = live[14]
+        rows[28 * size + j] = live[15]
+        rows[29 * size + j] = live[16]
+        rows[12 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = inverse_dynamics_root(bool(False), int(rows[12 * size + j]), rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
+        rows[30 * size + j] = live[0]
         rows[12 * size + j] = code
     for j in range(padded):
-        code, result = inverse_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j])
+        code, result = inverse_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
         rows[12 * size + j] = code
     for r in range(9, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[21 * size + j] += rows[r * size + j] * 0.0
+            rows[32 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[12 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         tau[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -2321,12 +2429,12 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
 
 
 
-REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 7
+REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def regressor_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``regressor``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -2374,8 +2482,27 @@ def regressor_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+REGRESSOR_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 REGRESSOR_TAIL_UNWRITTEN = (math.nan,) * 66
@@ -2387,7 +2514,7 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``regressor_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -3081,7 +3208,10 @@ def regressor(x, xd, xdd, phi):
     X_ddot = xdd[0]
     Y_ddot = xdd[1]
     Z_ddot = xdd[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = regressor_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = regressor_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -3157,7 +3287,7 @@ def regressor(x, xd, xdd, phi):
 
 
 REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 22 KiB."""
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 24 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3171,9 +3301,9 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((85) * size)
+    rows = np.empty((96) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3189,15 +3319,15 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[83 * size + j] = probe
-        rows[84 * size + j] = 0.0
+        rows[94 * size + j] = probe
+        rows[95 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[76 * size + j] = live[0]
         rows[77 * size + j] = live[1]
@@ -3206,9 +3336,23 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[80 * size + j] = live[4]
         rows[81 * size + j] = live[5]
         rows[82 * size + j] = live[6]
+        rows[83 * size + j] = live[7]
+        rows[84 * size + j] = live[8]
+        rows[85 * size + j] = live[9]
+        rows[86 * size + j] = live[10]
+        rows[87 * size + j] = live[11]
+        rows[88 * size + j] = live[12]
+        rows[89 * size + j] = live[13]
+        rows[90 * size + j] = live[14]
+        rows[91 * size + j] = live[15]
+        rows[92 * size + j] = live[16]
+        rows[75 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = regressor_root(bool(False), int(rows[75 * size + j]), rows[82 * size + j], rows[83 * size + j], rows[84 * size + j], rows[85 * size + j], rows[86 * size + j], rows[87 * size + j], rows[88 * size + j], rows[89 * size + j], rows[90 * size + j], rows[91 * size + j], rows[92 * size + j])
+        rows[93 * size + j] = live[0]
         rows[75 * size + j] = code
     for j in range(padded):
-        code, result = regressor_tail(bool(False), int(rows[75 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[82 * size + j])
+        code, result = regressor_tail(bool(False), int(rows[75 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[93 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
@@ -3278,12 +3422,12 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[75 * size + j] = code
     for r in range(9, 75):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[84 * size + j] += rows[r * size + j] * 0.0
+            rows[95 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[75 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[83 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[84 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[94 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[95 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -3387,12 +3531,12 @@ def regressor_serial(x, xd, xdd, phi, status):
 
 
 
-REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 7
+REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def regressor_barycentric_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -3440,8 +3584,27 @@ def regressor_barycentric_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+REGRESSOR_BARYCENTRIC_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN = (math.nan,) * 219
@@ -3453,7 +3616,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``regressor_barycentric_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -4624,7 +4787,10 @@ def regressor_barycentric(x, xd, xdd, phi):
     X_ddot = xdd[0]
     Y_ddot = xdd[1]
     Z_ddot = xdd[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = regressor_barycentric_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = regressor_barycentric_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -4853,7 +5019,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 32
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 60 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 63 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -4867,9 +5033,9 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((238) * size)
+    rows = np.empty((249) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -4885,15 +5051,15 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[236 * size + j] = probe
-        rows[237 * size + j] = 0.0
+        rows[247 * size + j] = probe
+        rows[248 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[229 * size + j] = live[0]
         rows[230 * size + j] = live[1]
@@ -4902,9 +5068,23 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[233 * size + j] = live[4]
         rows[234 * size + j] = live[5]
         rows[235 * size + j] = live[6]
+        rows[236 * size + j] = live[7]
+        rows[237 * size + j] = live[8]
+        rows[238 * size + j] = live[9]
+        rows[239 * size + j] = live[10]
+        rows[240 * size + j] = live[11]
+        rows[241 * size + j] = live[12]
+        rows[242 * size + j] = live[13]
+        rows[243 * size + j] = live[14]
+        rows[244 * size + j] = live[15]
+        rows[245 * size + j] = live[16]
+        rows[228 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = regressor_barycentric_root(bool(False), int(rows[228 * size + j]), rows[235 * size + j], rows[236 * size + j], rows[237 * size + j], rows[238 * size + j], rows[239 * size + j], rows[240 * size + j], rows[241 * size + j], rows[242 * size + j], rows[243 * size + j], rows[244 * size + j], rows[245 * size + j])
+        rows[246 * size + j] = live[0]
         rows[228 * size + j] = code
     for j in range(padded):
-        code, result = regressor_barycentric_tail(bool(False), int(rows[228 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[235 * size + j])
+        code, result = regressor_barycentric_tail(bool(False), int(rows[228 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[246 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
@@ -5127,12 +5307,12 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[228 * size + j] = code
     for r in range(9, 228):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[237 * size + j] += rows[r * size + j] * 0.0
+            rows[248 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[228 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[236 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[237 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[247 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[248 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -5389,12 +5569,12 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
 
 
 
-MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 7
+MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def mass_matrix_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -5442,8 +5622,27 @@ def mass_matrix_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+MASS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 MASS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 9
@@ -5455,7 +5654,7 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``mass_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -5885,7 +6084,10 @@ def mass_matrix(x, theta, mass):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = mass_matrix_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = mass_matrix_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -5903,8 +6105,8 @@ def mass_matrix(x, theta, mass):
     return 0
 
 
-MASS_MATRIX_BLOCK = 128
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 22 KiB."""
+MASS_MATRIX_BLOCK = 64
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5918,9 +6120,9 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((22) * size)
+    rows = np.empty((33) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5928,8 +6130,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[20 * size + j] = probe
-        rows[21 * size + j] = 0.0
+        rows[31 * size + j] = probe
+        rows[32 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -5955,7 +6157,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[13 * size + j] = live[0]
         rows[14 * size + j] = live[1]
@@ -5964,9 +6166,23 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[17 * size + j] = live[4]
         rows[18 * size + j] = live[5]
         rows[19 * size + j] = live[6]
+        rows[20 * size + j] = live[7]
+        rows[21 * size + j] = live[8]
+        rows[22 * size + j] = live[9]
+        rows[23 * size + j] = live[10]
+        rows[24 * size + j] = live[11]
+        rows[25 * size + j] = live[12]
+        rows[26 * size + j] = live[13]
+        rows[27 * size + j] = live[14]
+        rows[28 * size + j] = live[15]
+        rows[29 * size + j] = live[16]
+        rows[12 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = mass_matrix_root(bool(False), int(rows[12 * size + j]), rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
+        rows[30 * size + j] = live[0]
         rows[12 * size + j] = code
     for j in range(padded):
-        code, result = mass_matrix_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j])
+        code, result = mass_matrix_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
@@ -5979,12 +6195,12 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[12 * size + j] = code
     for r in range(3, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[21 * size + j] += rows[r * size + j] * 0.0
+            rows[32 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[12 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
@@ -6027,12 +6243,12 @@ def mass_matrix_serial(x, theta, mass, status):
 
 
 
-CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 7
+CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def coriolis_matrix_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -6080,8 +6296,27 @@ def coriolis_matrix_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 9
@@ -6093,7 +6328,7 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -6801,7 +7036,10 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = coriolis_matrix_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = coriolis_matrix_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -6819,8 +7057,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-CORIOLIS_MATRIX_BLOCK = 128
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 25 KiB."""
+CORIOLIS_MATRIX_BLOCK = 64
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 18 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6834,9 +7072,9 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((25) * size)
+    rows = np.empty((36) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6848,8 +7086,8 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[23 * size + j] = probe
-        rows[24 * size + j] = 0.0
+        rows[34 * size + j] = probe
+        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6874,7 +7112,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[16 * size + j] = live[0]
         rows[17 * size + j] = live[1]
@@ -6883,9 +7121,23 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[20 * size + j] = live[4]
         rows[21 * size + j] = live[5]
         rows[22 * size + j] = live[6]
+        rows[23 * size + j] = live[7]
+        rows[24 * size + j] = live[8]
+        rows[25 * size + j] = live[9]
+        rows[26 * size + j] = live[10]
+        rows[27 * size + j] = live[11]
+        rows[28 * size + j] = live[12]
+        rows[29 * size + j] = live[13]
+        rows[30 * size + j] = live[14]
+        rows[31 * size + j] = live[15]
+        rows[32 * size + j] = live[16]
+        rows[15 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = coriolis_matrix_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
+        rows[33 * size + j] = live[0]
         rows[15 * size + j] = code
     for j in range(padded):
-        code, result = coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        code, result = coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
@@ -6898,12 +7150,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[15 * size + j] = code
     for r in range(6, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[24 * size + j] += rows[r * size + j] * 0.0
+            rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[15 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -6950,12 +7202,12 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 7
+GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def gravity_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``gravity``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -7003,8 +7255,27 @@ def gravity_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+GRAVITY_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 GRAVITY_TAIL_UNWRITTEN = (math.nan,) * 3
@@ -7016,7 +7287,7 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``gravity_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -7299,7 +7570,10 @@ def gravity(x, theta, g):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = gravity_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = gravity_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -7311,8 +7585,8 @@ def gravity(x, theta, g):
     return 0
 
 
-GRAVITY_BLOCK = 256
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 32 KiB."""
+GRAVITY_BLOCK = 128
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 27 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7326,9 +7600,9 @@ def gravity_block(x, theta, g, status, start, stop):
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((16) * size)
+    rows = np.empty((27) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -7336,8 +7610,8 @@ def gravity_block(x, theta, g, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[14 * size + j] = probe
-        rows[15 * size + j] = 0.0
+        rows[25 * size + j] = probe
+        rows[26 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7350,7 +7624,7 @@ def gravity_block(x, theta, g, status, start, stop):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[7 * size + j] = live[0]
         rows[8 * size + j] = live[1]
@@ -7359,21 +7633,35 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[11 * size + j] = live[4]
         rows[12 * size + j] = live[5]
         rows[13 * size + j] = live[6]
+        rows[14 * size + j] = live[7]
+        rows[15 * size + j] = live[8]
+        rows[16 * size + j] = live[9]
+        rows[17 * size + j] = live[10]
+        rows[18 * size + j] = live[11]
+        rows[19 * size + j] = live[12]
+        rows[20 * size + j] = live[13]
+        rows[21 * size + j] = live[14]
+        rows[22 * size + j] = live[15]
+        rows[23 * size + j] = live[16]
+        rows[6 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = gravity_root(bool(False), int(rows[6 * size + j]), rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j])
+        rows[24 * size + j] = live[0]
         rows[6 * size + j] = code
     for j in range(padded):
-        code, result = gravity_tail(bool(False), int(rows[6 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j])
+        code, result = gravity_tail(bool(False), int(rows[6 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[24 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
         rows[6 * size + j] = code
     for r in range(3, 6):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[15 * size + j] += rows[r * size + j] * 0.0
+            rows[26 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[6 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[26 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
@@ -7410,12 +7698,12 @@ def gravity_serial(x, theta, g, status):
 
 
 
-DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 7
+DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def dynamics_terms_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -7463,8 +7751,27 @@ def dynamics_terms_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+DYNAMICS_TERMS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 DYNAMICS_TERMS_TAIL_UNWRITTEN = (math.nan,) * 15
@@ -7476,7 +7783,7 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``dynamics_terms_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -8095,7 +8402,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = dynamics_terms_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = dynamics_terms_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -8119,8 +8429,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-DYNAMICS_TERMS_BLOCK = 128
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 31 KiB."""
+DYNAMICS_TERMS_BLOCK = 64
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 21 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -8134,9 +8444,9 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((31) * size)
+    rows = np.empty((42) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -8148,8 +8458,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[29 * size + j] = probe
-        rows[30 * size + j] = 0.0
+        rows[40 * size + j] = probe
+        rows[41 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8175,7 +8485,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[22 * size + j] = live[0]
         rows[23 * size + j] = live[1]
@@ -8184,9 +8494,23 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[26 * size + j] = live[4]
         rows[27 * size + j] = live[5]
         rows[28 * size + j] = live[6]
+        rows[29 * size + j] = live[7]
+        rows[30 * size + j] = live[8]
+        rows[31 * size + j] = live[9]
+        rows[32 * size + j] = live[10]
+        rows[33 * size + j] = live[11]
+        rows[34 * size + j] = live[12]
+        rows[35 * size + j] = live[13]
+        rows[36 * size + j] = live[14]
+        rows[37 * size + j] = live[15]
+        rows[38 * size + j] = live[16]
+        rows[21 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = dynamics_terms_root(bool(False), int(rows[21 * size + j]), rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
+        rows[39 * size + j] = live[0]
         rows[21 * size + j] = code
     for j in range(padded):
-        code, result = dynamics_terms_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j])
+        code, result = dynamics_terms_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
@@ -8205,12 +8529,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[21 * size + j] = code
     for r in range(6, 21):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[30 * size + j] += rows[r * size + j] * 0.0
+            rows[41 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[21 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -8271,12 +8595,12 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
 
 
 
-ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 7
+ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_dynamics_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -8324,8 +8648,27 @@ def actuator_dynamics_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 15
@@ -8337,7 +8680,7 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -9120,7 +9463,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = actuator_dynamics_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = actuator_dynamics_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -9144,8 +9490,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-ACTUATOR_DYNAMICS_BLOCK = 128
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 31 KiB."""
+ACTUATOR_DYNAMICS_BLOCK = 64
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 21 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9159,9 +9505,9 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((31) * size)
+    rows = np.empty((42) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -9173,8 +9519,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[29 * size + j] = probe
-        rows[30 * size + j] = 0.0
+        rows[40 * size + j] = probe
+        rows[41 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9200,7 +9546,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[22 * size + j] = live[0]
         rows[23 * size + j] = live[1]
@@ -9209,9 +9555,23 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[26 * size + j] = live[4]
         rows[27 * size + j] = live[5]
         rows[28 * size + j] = live[6]
+        rows[29 * size + j] = live[7]
+        rows[30 * size + j] = live[8]
+        rows[31 * size + j] = live[9]
+        rows[32 * size + j] = live[10]
+        rows[33 * size + j] = live[11]
+        rows[34 * size + j] = live[12]
+        rows[35 * size + j] = live[13]
+        rows[36 * size + j] = live[14]
+        rows[37 * size + j] = live[15]
+        rows[38 * size + j] = live[16]
+        rows[21 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_dynamics_root(bool(False), int(rows[21 * size + j]), rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
+        rows[39 * size + j] = live[0]
         rows[21 * size + j] = code
     for j in range(padded):
-        code, result = actuator_dynamics_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j])
+        code, result = actuator_dynamics_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
@@ -9230,12 +9590,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[21 * size + j] = code
     for r in range(6, 21):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[30 * size + j] += rows[r * size + j] * 0.0
+            rows[41 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[21 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[29 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -9296,12 +9656,12 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
 
 
 
-ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 7
+ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_coriolis_matrix_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -9349,8 +9709,27 @@ def actuator_coriolis_matrix_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 9
@@ -9362,7 +9741,7 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -10335,7 +10714,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -10353,8 +10735,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-ACTUATOR_CORIOLIS_MATRIX_BLOCK = 128
-"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 25 KiB."""
+ACTUATOR_CORIOLIS_MATRIX_BLOCK = 64
+"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 18 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -10368,9 +10750,9 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((25) * size)
+    rows = np.empty((36) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -10382,8 +10764,8 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[23 * size + j] = probe
-        rows[24 * size + j] = 0.0
+        rows[34 * size + j] = probe
+        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -10409,7 +10791,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[16 * size + j] = live[0]
         rows[17 * size + j] = live[1]
@@ -10418,9 +10800,23 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[20 * size + j] = live[4]
         rows[21 * size + j] = live[5]
         rows[22 * size + j] = live[6]
+        rows[23 * size + j] = live[7]
+        rows[24 * size + j] = live[8]
+        rows[25 * size + j] = live[9]
+        rows[26 * size + j] = live[10]
+        rows[27 * size + j] = live[11]
+        rows[28 * size + j] = live[12]
+        rows[29 * size + j] = live[13]
+        rows[30 * size + j] = live[14]
+        rows[31 * size + j] = live[15]
+        rows[32 * size + j] = live[16]
+        rows[15 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_coriolis_matrix_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
+        rows[33 * size + j] = live[0]
         rows[15 * size + j] = code
     for j in range(padded):
-        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
@@ -10433,12 +10829,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[15 * size + j] = code
     for r in range(6, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[24 * size + j] += rows[r * size + j] * 0.0
+            rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[15 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
@@ -10485,12 +10881,12 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 7
+FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def forward_dynamics_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -10538,8 +10934,27 @@ def forward_dynamics_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+FORWARD_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 FORWARD_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 3
@@ -10551,7 +10966,7 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``forward_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -11188,7 +11603,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau1 = tau[0]
     tau2 = tau[1]
     tau3 = tau[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = forward_dynamics_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = forward_dynamics_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -11200,8 +11618,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     return 0
 
 
-FORWARD_DYNAMICS_BLOCK = 128
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 22 KiB."""
+FORWARD_DYNAMICS_BLOCK = 64
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11215,9 +11633,9 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((22) * size)
+    rows = np.empty((33) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -11233,8 +11651,8 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0
-        rows[20 * size + j] = probe
-        rows[21 * size + j] = 0.0
+        rows[31 * size + j] = probe
+        rows[32 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -11260,7 +11678,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[13 * size + j] = live[0]
         rows[14 * size + j] = live[1]
@@ -11269,21 +11687,35 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[17 * size + j] = live[4]
         rows[18 * size + j] = live[5]
         rows[19 * size + j] = live[6]
+        rows[20 * size + j] = live[7]
+        rows[21 * size + j] = live[8]
+        rows[22 * size + j] = live[9]
+        rows[23 * size + j] = live[10]
+        rows[24 * size + j] = live[11]
+        rows[25 * size + j] = live[12]
+        rows[26 * size + j] = live[13]
+        rows[27 * size + j] = live[14]
+        rows[28 * size + j] = live[15]
+        rows[29 * size + j] = live[16]
+        rows[12 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = forward_dynamics_root(bool(False), int(rows[12 * size + j]), rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
+        rows[30 * size + j] = live[0]
         rows[12 * size + j] = code
     for j in range(padded):
-        code, result = forward_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j])
+        code, result = forward_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
         rows[12 * size + j] = code
     for r in range(9, 12):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[21 * size + j] += rows[r * size + j] * 0.0
+            rows[32 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[12 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         xdd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
@@ -11328,12 +11760,12 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
 
 
 
-JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 7
+JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 17
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def joint_motion_head(early, code, Y, Z):
-    """The statements through the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -11381,8 +11813,27 @@ def joint_motion_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+
+
+JOINT_MOTION_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,)
+    return code, (ry_root,)
 
 
 JOINT_MOTION_TAIL_UNWRITTEN = (math.nan,) * 6
@@ -11394,7 +11845,7 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``joint_motion_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -11733,7 +12184,10 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd1 = qdd[0]
     qdd2 = qdd[1]
     qdd3 = qdd[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root,) = joint_motion_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = joint_motion_head(bool(True), int(0), Y, Z)
+    if code != 0:
+        return code
+    code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -11748,8 +12202,8 @@ def joint_motion(x, qd, qdd, xd, xdd):
     return 0
 
 
-JOINT_MOTION_BLOCK = 128
-"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 25 KiB."""
+JOINT_MOTION_BLOCK = 64
+"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 18 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11763,9 +12217,9 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((25) * size)
+    rows = np.empty((36) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -11781,15 +12235,15 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0
         probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0
-        rows[23 * size + j] = probe
-        rows[24 * size + j] = 0.0
+        rows[34 * size + j] = probe
+        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
         rows[16 * size + j] = live[0]
         rows[17 * size + j] = live[1]
@@ -11798,9 +12252,23 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[20 * size + j] = live[4]
         rows[21 * size + j] = live[5]
         rows[22 * size + j] = live[6]
+        rows[23 * size + j] = live[7]
+        rows[24 * size + j] = live[8]
+        rows[25 * size + j] = live[9]
+        rows[26 * size + j] = live[10]
+        rows[27 * size + j] = live[11]
+        rows[28 * size + j] = live[12]
+        rows[29 * size + j] = live[13]
+        rows[30 * size + j] = live[14]
+        rows[31 * size + j] = live[15]
+        rows[32 * size + j] = live[16]
+        rows[15 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = joint_motion_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
+        rows[33 * size + j] = live[0]
         rows[15 * size + j] = code
     for j in range(padded):
-        code, result = joint_motion_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        code, result = joint_motion_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
@@ -11810,12 +12278,12 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[15 * size + j] = code
     for r in range(9, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[24 * size + j] += rows[r * size + j] * 0.0
+            rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[15 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)

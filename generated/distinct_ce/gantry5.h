@@ -10,7 +10,8 @@
  * of failed samples. Those of the dynamics run blocks of samples branch-free (GTAU_SIMD in the
  * source: vectorized when compiled with -fopenmp-simd -fno-trapping-math -DGTAU_OPENMP_SIMD);
  * their outputs of a failed sample are NaN, the others leave them unwritten as the single-sample
- * kernel does. No allocation, no global state (a block's rows are on the stack: at most 64 KiB, its size macro's comment says how many).
+ * kernel does. No allocation, no global state (a block's rows are on the stack: at most 64 KiB,
+ * its size macro's comment says how many).
  */
 #ifndef GTAU_GANTRY5_H
 #define GTAU_GANTRY5_H

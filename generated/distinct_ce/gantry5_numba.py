@@ -117,12 +117,12 @@ STATUS = {
 
 
 
-IK_HEAD_UNWRITTEN = (math.nan,) * 14
+IK_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def ik_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``ik``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -211,8 +211,27 @@ def ik_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+IK_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 IK_TAIL_UNWRITTEN = (math.nan,) * 18
@@ -224,7 +243,7 @@ def ik_tail(early, code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, r
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``ik_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -535,7 +554,10 @@ def ik(x, q, ry, phi, theta):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = ik_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = ik_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = ik_tail(bool(True), code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -563,7 +585,7 @@ def ik(x, q, ry, phi, theta):
 
 
 IK_BLOCK = 64
-"""Samples per block of ``ik_block``: its rows of inputs and outputs take 20 KiB."""
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 28 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -577,9 +599,9 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((40) * size)
+    rows = np.empty((55) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -589,15 +611,15 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[38 * size + j] = probe
-        rows[39 * size + j] = 0.0
+        rows[53 * size + j] = probe
+        rows[54 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[24 * size + j] = live[0]
         rows[25 * size + j] = live[1]
@@ -613,9 +635,27 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[35 * size + j] = live[11]
         rows[36 * size + j] = live[12]
         rows[37 * size + j] = live[13]
+        rows[38 * size + j] = live[14]
+        rows[39 * size + j] = live[15]
+        rows[40 * size + j] = live[16]
+        rows[41 * size + j] = live[17]
+        rows[42 * size + j] = live[18]
+        rows[43 * size + j] = live[19]
+        rows[44 * size + j] = live[20]
+        rows[45 * size + j] = live[21]
+        rows[46 * size + j] = live[22]
+        rows[47 * size + j] = live[23]
+        rows[48 * size + j] = live[24]
+        rows[49 * size + j] = live[25]
+        rows[50 * size + j] = live[26]
+        rows[51 * size + j] = live[27]
+        rows[23 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = ik_root(bool(False), int(rows[23 * size + j]), rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j])
+        rows[52 * size + j] = live[0]
         rows[23 * size + j] = code
     for j in range(padded):
-        code, result = ik_tail(bool(False), int(rows[23 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j])
+        code, result = ik_tail(bool(False), int(rows[23 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[52 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -637,12 +677,12 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[23 * size + j] = code
     for r in range(5, 23):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[39 * size + j] += rows[r * size + j] * 0.0
+            rows[54 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[23 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[39 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[53 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[54 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -702,12 +742,12 @@ def ik_serial(x, q, ry, phi, theta, status):
 
 
 
-ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 14
+ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_positions_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -796,8 +836,27 @@ def actuator_positions_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_POSITIONS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_POSITIONS_TAIL_UNWRITTEN = (math.nan,) * 12
@@ -809,7 +868,7 @@ def actuator_positions_tail(early, code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc,
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_positions_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -1025,7 +1084,10 @@ def actuator_positions(x, q, ry, link_x):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = actuator_positions_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = actuator_positions_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_positions_tail(bool(True), code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -1047,7 +1109,7 @@ def actuator_positions(x, q, ry, link_x):
 
 
 ACTUATOR_POSITIONS_BLOCK = 64
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 17 KiB."""
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 25 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1061,9 +1123,9 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((34) * size)
+    rows = np.empty((49) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -1073,15 +1135,15 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[32 * size + j] = probe
-        rows[33 * size + j] = 0.0
+        rows[47 * size + j] = probe
+        rows[48 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[18 * size + j] = live[0]
         rows[19 * size + j] = live[1]
@@ -1097,9 +1159,27 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[29 * size + j] = live[11]
         rows[30 * size + j] = live[12]
         rows[31 * size + j] = live[13]
+        rows[32 * size + j] = live[14]
+        rows[33 * size + j] = live[15]
+        rows[34 * size + j] = live[16]
+        rows[35 * size + j] = live[17]
+        rows[36 * size + j] = live[18]
+        rows[37 * size + j] = live[19]
+        rows[38 * size + j] = live[20]
+        rows[39 * size + j] = live[21]
+        rows[40 * size + j] = live[22]
+        rows[41 * size + j] = live[23]
+        rows[42 * size + j] = live[24]
+        rows[43 * size + j] = live[25]
+        rows[44 * size + j] = live[26]
+        rows[45 * size + j] = live[27]
+        rows[17 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_positions_root(bool(False), int(rows[17 * size + j]), rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j])
+        rows[46 * size + j] = live[0]
         rows[17 * size + j] = code
     for j in range(padded):
-        code, result = actuator_positions_tail(bool(False), int(rows[17 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j])
+        code, result = actuator_positions_tail(bool(False), int(rows[17 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[46 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -1115,12 +1195,12 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[17 * size + j] = code
     for r in range(5, 17):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[33 * size + j] += rows[r * size + j] * 0.0
+            rows[48 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[17 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[33 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[47 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[48 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -2706,12 +2786,12 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
 
 
 
-INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 14
+INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -2800,8 +2880,27 @@ def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+INVERSE_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 INVERSE_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 5
@@ -2813,7 +2912,7 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``inverse_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -3668,7 +3767,10 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = inverse_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = inverse_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -3683,7 +3785,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
 
 
 INVERSE_DYNAMICS_BLOCK = 64
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 19 KiB."""
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3697,9 +3799,9 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((37) * size)
+    rows = np.empty((52) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3721,8 +3823,8 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
-        rows[35 * size + j] = probe
-        rows[36 * size + j] = 0.0
+        rows[50 * size + j] = probe
+        rows[51 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -3753,7 +3855,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
@@ -3769,9 +3871,27 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[32 * size + j] = live[11]
         rows[33 * size + j] = live[12]
         rows[34 * size + j] = live[13]
+        rows[35 * size + j] = live[14]
+        rows[36 * size + j] = live[15]
+        rows[37 * size + j] = live[16]
+        rows[38 * size + j] = live[17]
+        rows[39 * size + j] = live[18]
+        rows[40 * size + j] = live[19]
+        rows[41 * size + j] = live[20]
+        rows[42 * size + j] = live[21]
+        rows[43 * size + j] = live[22]
+        rows[44 * size + j] = live[23]
+        rows[45 * size + j] = live[24]
+        rows[46 * size + j] = live[25]
+        rows[47 * size + j] = live[26]
+        rows[48 * size + j] = live[27]
+        rows[20 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = inverse_dynamics_root(bool(False), int(rows[20 * size + j]), rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
+        rows[49 * size + j] = live[0]
         rows[20 * size + j] = code
     for j in range(padded):
-        code, result = inverse_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j])
+        code, result = inverse_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -3780,12 +3900,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[20 * size + j] = code
     for r in range(15, 20):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[36 * size + j] += rows[r * size + j] * 0.0
+            rows[51 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[20 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         tau[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -3832,12 +3952,12 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
 
 
 
-REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 14
+REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def regressor_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``regressor``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -3926,8 +4046,27 @@ def regressor_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+REGRESSOR_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 REGRESSOR_TAIL_UNWRITTEN = (math.nan,) * 120
@@ -3939,7 +4078,7 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``regressor_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -5298,7 +5437,10 @@ def regressor(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = regressor_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = regressor_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -5428,7 +5570,7 @@ def regressor(x, xd, xdd, phi):
 
 
 REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 38 KiB."""
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 42 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5442,9 +5584,9 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((152) * size)
+    rows = np.empty((167) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5466,15 +5608,15 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
-        rows[150 * size + j] = probe
-        rows[151 * size + j] = 0.0
+        rows[165 * size + j] = probe
+        rows[166 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[136 * size + j] = live[0]
         rows[137 * size + j] = live[1]
@@ -5490,9 +5632,27 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[147 * size + j] = live[11]
         rows[148 * size + j] = live[12]
         rows[149 * size + j] = live[13]
+        rows[150 * size + j] = live[14]
+        rows[151 * size + j] = live[15]
+        rows[152 * size + j] = live[16]
+        rows[153 * size + j] = live[17]
+        rows[154 * size + j] = live[18]
+        rows[155 * size + j] = live[19]
+        rows[156 * size + j] = live[20]
+        rows[157 * size + j] = live[21]
+        rows[158 * size + j] = live[22]
+        rows[159 * size + j] = live[23]
+        rows[160 * size + j] = live[24]
+        rows[161 * size + j] = live[25]
+        rows[162 * size + j] = live[26]
+        rows[163 * size + j] = live[27]
+        rows[135 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = regressor_root(bool(False), int(rows[135 * size + j]), rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows[160 * size + j], rows[161 * size + j], rows[162 * size + j], rows[163 * size + j])
+        rows[164 * size + j] = live[0]
         rows[135 * size + j] = code
     for j in range(padded):
-        code, result = regressor_tail(bool(False), int(rows[135 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[149 * size + j])
+        code, result = regressor_tail(bool(False), int(rows[135 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[164 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -5616,12 +5776,12 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[135 * size + j] = code
     for r in range(15, 135):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[151 * size + j] += rows[r * size + j] * 0.0
+            rows[166 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[135 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[150 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[151 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[165 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[166 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -5779,12 +5939,12 @@ def regressor_serial(x, xd, xdd, phi, status):
 
 
 
-REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 14
+REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -5873,8 +6033,27 @@ def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+REGRESSOR_BARYCENTRIC_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN = (math.nan,) * 475
@@ -5886,7 +6065,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``regressor_barycentric_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -9052,7 +9231,10 @@ def regressor_barycentric(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = regressor_barycentric_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = regressor_barycentric_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -9537,7 +9719,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 16
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 64 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 66 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9551,9 +9733,9 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((507) * size)
+    rows = np.empty((522) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -9575,15 +9757,15 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
-        rows[505 * size + j] = probe
-        rows[506 * size + j] = 0.0
+        rows[520 * size + j] = probe
+        rows[521 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[491 * size + j] = live[0]
         rows[492 * size + j] = live[1]
@@ -9599,9 +9781,27 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[502 * size + j] = live[11]
         rows[503 * size + j] = live[12]
         rows[504 * size + j] = live[13]
+        rows[505 * size + j] = live[14]
+        rows[506 * size + j] = live[15]
+        rows[507 * size + j] = live[16]
+        rows[508 * size + j] = live[17]
+        rows[509 * size + j] = live[18]
+        rows[510 * size + j] = live[19]
+        rows[511 * size + j] = live[20]
+        rows[512 * size + j] = live[21]
+        rows[513 * size + j] = live[22]
+        rows[514 * size + j] = live[23]
+        rows[515 * size + j] = live[24]
+        rows[516 * size + j] = live[25]
+        rows[517 * size + j] = live[26]
+        rows[518 * size + j] = live[27]
+        rows[490 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = regressor_barycentric_root(bool(False), int(rows[490 * size + j]), rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j], rows[515 * size + j], rows[516 * size + j], rows[517 * size + j], rows[518 * size + j])
+        rows[519 * size + j] = live[0]
         rows[490 * size + j] = code
     for j in range(padded):
-        code, result = regressor_barycentric_tail(bool(False), int(rows[490 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j], rows[504 * size + j])
+        code, result = regressor_barycentric_tail(bool(False), int(rows[490 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j], rows[519 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -10080,12 +10280,12 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[490 * size + j] = code
     for r in range(15, 490):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[506 * size + j] += rows[r * size + j] * 0.0
+            rows[521 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[490 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[505 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[506 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[520 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[521 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -10598,12 +10798,12 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
 
 
 
-MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 14
+MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def mass_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -10692,8 +10892,27 @@ def mass_matrix_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+MASS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 MASS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 25
@@ -10705,7 +10924,7 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipz
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``mass_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -11671,7 +11890,10 @@ def mass_matrix(x, theta, mass):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = mass_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = mass_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -11706,7 +11928,7 @@ def mass_matrix(x, theta, mass):
 
 
 MASS_MATRIX_BLOCK = 64
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 24 KiB."""
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11720,9 +11942,9 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((47) * size)
+    rows = np.empty((62) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -11732,8 +11954,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[45 * size + j] = probe
-        rows[46 * size + j] = 0.0
+        rows[60 * size + j] = probe
+        rows[61 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -11764,7 +11986,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[31 * size + j] = live[0]
         rows[32 * size + j] = live[1]
@@ -11780,9 +12002,27 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[42 * size + j] = live[11]
         rows[43 * size + j] = live[12]
         rows[44 * size + j] = live[13]
+        rows[45 * size + j] = live[14]
+        rows[46 * size + j] = live[15]
+        rows[47 * size + j] = live[16]
+        rows[48 * size + j] = live[17]
+        rows[49 * size + j] = live[18]
+        rows[50 * size + j] = live[19]
+        rows[51 * size + j] = live[20]
+        rows[52 * size + j] = live[21]
+        rows[53 * size + j] = live[22]
+        rows[54 * size + j] = live[23]
+        rows[55 * size + j] = live[24]
+        rows[56 * size + j] = live[25]
+        rows[57 * size + j] = live[26]
+        rows[58 * size + j] = live[27]
+        rows[30 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = mass_matrix_root(bool(False), int(rows[30 * size + j]), rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j])
+        rows[59 * size + j] = live[0]
         rows[30 * size + j] = code
     for j in range(padded):
-        code, result = mass_matrix_tail(bool(False), int(rows[30 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j])
+        code, result = mass_matrix_tail(bool(False), int(rows[30 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[59 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -11811,12 +12051,12 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[30 * size + j] = code
     for r in range(5, 30):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[46 * size + j] += rows[r * size + j] * 0.0
+            rows[61 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[30 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[45 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[46 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -11875,12 +12115,12 @@ def mass_matrix_serial(x, theta, mass, status):
 
 
 
-CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 14
+CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -11969,8 +12209,27 @@ def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 25
@@ -11982,7 +12241,7 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_d
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -13763,7 +14022,10 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -13797,8 +14059,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-CORIOLIS_MATRIX_BLOCK = 64
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
+CORIOLIS_MATRIX_BLOCK = 32
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -13812,9 +14074,9 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((52) * size)
+    rows = np.empty((67) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -13830,8 +14092,8 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[50 * size + j] = probe
-        rows[51 * size + j] = 0.0
+        rows[65 * size + j] = probe
+        rows[66 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -13861,7 +14123,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
@@ -13877,9 +14139,27 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[47 * size + j] = live[11]
         rows[48 * size + j] = live[12]
         rows[49 * size + j] = live[13]
+        rows[50 * size + j] = live[14]
+        rows[51 * size + j] = live[15]
+        rows[52 * size + j] = live[16]
+        rows[53 * size + j] = live[17]
+        rows[54 * size + j] = live[18]
+        rows[55 * size + j] = live[19]
+        rows[56 * size + j] = live[20]
+        rows[57 * size + j] = live[21]
+        rows[58 * size + j] = live[22]
+        rows[59 * size + j] = live[23]
+        rows[60 * size + j] = live[24]
+        rows[61 * size + j] = live[25]
+        rows[62 * size + j] = live[26]
+        rows[63 * size + j] = live[27]
+        rows[35 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j])
+        rows[64 * size + j] = live[0]
         rows[35 * size + j] = code
     for j in range(padded):
-        code, result = coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j])
+        code, result = coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -13908,12 +14188,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[35 * size + j] = code
     for r in range(10, 35):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[51 * size + j] += rows[r * size + j] * 0.0
+            rows[66 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[35 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[65 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[66 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -13976,12 +14256,12 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 14
+GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def gravity_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``gravity``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -14070,8 +14350,27 @@ def gravity_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+GRAVITY_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 GRAVITY_TAIL_UNWRITTEN = (math.nan,) * 5
@@ -14083,7 +14382,7 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcy, mpcz, ms, ml, mt, c_rX, c
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``gravity_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -14506,7 +14805,10 @@ def gravity(x, theta, g):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = gravity_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = gravity_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcy, mpcz, ms, ml, mt, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -14520,8 +14822,8 @@ def gravity(x, theta, g):
     return 0
 
 
-GRAVITY_BLOCK = 128
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 27 KiB."""
+GRAVITY_BLOCK = 64
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 21 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -14535,9 +14837,9 @@ def gravity_block(x, theta, g, status, start, stop):
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((27) * size)
+    rows = np.empty((42) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -14547,8 +14849,8 @@ def gravity_block(x, theta, g, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[25 * size + j] = probe
-        rows[26 * size + j] = 0.0
+        rows[40 * size + j] = probe
+        rows[41 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -14562,7 +14864,7 @@ def gravity_block(x, theta, g, status, start, stop):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[11 * size + j] = live[0]
         rows[12 * size + j] = live[1]
@@ -14578,9 +14880,27 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[22 * size + j] = live[11]
         rows[23 * size + j] = live[12]
         rows[24 * size + j] = live[13]
+        rows[25 * size + j] = live[14]
+        rows[26 * size + j] = live[15]
+        rows[27 * size + j] = live[16]
+        rows[28 * size + j] = live[17]
+        rows[29 * size + j] = live[18]
+        rows[30 * size + j] = live[19]
+        rows[31 * size + j] = live[20]
+        rows[32 * size + j] = live[21]
+        rows[33 * size + j] = live[22]
+        rows[34 * size + j] = live[23]
+        rows[35 * size + j] = live[24]
+        rows[36 * size + j] = live[25]
+        rows[37 * size + j] = live[26]
+        rows[38 * size + j] = live[27]
+        rows[10 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = gravity_root(bool(False), int(rows[10 * size + j]), rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
+        rows[39 * size + j] = live[0]
         rows[10 * size + j] = code
     for j in range(padded):
-        code, result = gravity_tail(bool(False), int(rows[10 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        code, result = gravity_tail(bool(False), int(rows[10 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[39 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -14589,12 +14909,12 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[10 * size + j] = code
     for r in range(5, 10):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[26 * size + j] += rows[r * size + j] * 0.0
+            rows[41 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[10 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[26 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         g[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -14633,12 +14953,12 @@ def gravity_serial(x, theta, g, status):
 
 
 
-DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 14
+DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def dynamics_terms_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -14727,8 +15047,27 @@ def dynamics_terms_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+DYNAMICS_TERMS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 DYNAMICS_TERMS_TAIL_UNWRITTEN = (math.nan,) * 35
@@ -14740,7 +15079,7 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_do
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``dynamics_terms_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -16092,7 +16431,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = dynamics_terms_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = dynamics_terms_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -16136,8 +16478,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-DYNAMICS_TERMS_BLOCK = 64
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 31 KiB."""
+DYNAMICS_TERMS_BLOCK = 32
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -16151,9 +16493,9 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((62) * size)
+    rows = np.empty((77) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -16169,8 +16511,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[60 * size + j] = probe
-        rows[61 * size + j] = 0.0
+        rows[75 * size + j] = probe
+        rows[76 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -16201,7 +16543,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[46 * size + j] = live[0]
         rows[47 * size + j] = live[1]
@@ -16217,9 +16559,27 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[57 * size + j] = live[11]
         rows[58 * size + j] = live[12]
         rows[59 * size + j] = live[13]
+        rows[60 * size + j] = live[14]
+        rows[61 * size + j] = live[15]
+        rows[62 * size + j] = live[16]
+        rows[63 * size + j] = live[17]
+        rows[64 * size + j] = live[18]
+        rows[65 * size + j] = live[19]
+        rows[66 * size + j] = live[20]
+        rows[67 * size + j] = live[21]
+        rows[68 * size + j] = live[22]
+        rows[69 * size + j] = live[23]
+        rows[70 * size + j] = live[24]
+        rows[71 * size + j] = live[25]
+        rows[72 * size + j] = live[26]
+        rows[73 * size + j] = live[27]
+        rows[45 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = dynamics_terms_root(bool(False), int(rows[45 * size + j]), rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j])
+        rows[74 * size + j] = live[0]
         rows[45 * size + j] = code
     for j in range(padded):
-        code, result = dynamics_terms_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
+        code, result = dynamics_terms_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -16258,12 +16618,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[45 * size + j] = code
     for r in range(10, 45):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[61 * size + j] += rows[r * size + j] * 0.0
+            rows[76 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[45 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[75 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[76 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -16344,12 +16704,12 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
 
 
 
-ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 14
+ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -16438,8 +16798,27 @@ def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 35
@@ -16451,7 +16830,7 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -18327,7 +18706,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = actuator_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = actuator_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -18371,8 +18753,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-ACTUATOR_DYNAMICS_BLOCK = 64
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 31 KiB."""
+ACTUATOR_DYNAMICS_BLOCK = 32
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -18386,9 +18768,9 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((62) * size)
+    rows = np.empty((77) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -18404,8 +18786,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[60 * size + j] = probe
-        rows[61 * size + j] = 0.0
+        rows[75 * size + j] = probe
+        rows[76 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -18436,7 +18818,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[46 * size + j] = live[0]
         rows[47 * size + j] = live[1]
@@ -18452,9 +18834,27 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[57 * size + j] = live[11]
         rows[58 * size + j] = live[12]
         rows[59 * size + j] = live[13]
+        rows[60 * size + j] = live[14]
+        rows[61 * size + j] = live[15]
+        rows[62 * size + j] = live[16]
+        rows[63 * size + j] = live[17]
+        rows[64 * size + j] = live[18]
+        rows[65 * size + j] = live[19]
+        rows[66 * size + j] = live[20]
+        rows[67 * size + j] = live[21]
+        rows[68 * size + j] = live[22]
+        rows[69 * size + j] = live[23]
+        rows[70 * size + j] = live[24]
+        rows[71 * size + j] = live[25]
+        rows[72 * size + j] = live[26]
+        rows[73 * size + j] = live[27]
+        rows[45 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_dynamics_root(bool(False), int(rows[45 * size + j]), rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j])
+        rows[74 * size + j] = live[0]
         rows[45 * size + j] = code
     for j in range(padded):
-        code, result = actuator_dynamics_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
+        code, result = actuator_dynamics_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -18493,12 +18893,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[45 * size + j] = code
     for r in range(10, 45):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[61 * size + j] += rows[r * size + j] * 0.0
+            rows[76 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[45 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[75 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[76 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -18579,12 +18979,12 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
 
 
 
-ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 14
+ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -18673,8 +19073,27 @@ def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 25
@@ -18686,7 +19105,7 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -21398,7 +21817,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -21432,8 +21854,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-ACTUATOR_CORIOLIS_MATRIX_BLOCK = 64
-"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
+ACTUATOR_CORIOLIS_MATRIX_BLOCK = 32
+"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -21447,9 +21869,9 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((52) * size)
+    rows = np.empty((67) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -21465,8 +21887,8 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[50 * size + j] = probe
-        rows[51 * size + j] = 0.0
+        rows[65 * size + j] = probe
+        rows[66 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -21497,7 +21919,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
@@ -21513,9 +21935,27 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[47 * size + j] = live[11]
         rows[48 * size + j] = live[12]
         rows[49 * size + j] = live[13]
+        rows[50 * size + j] = live[14]
+        rows[51 * size + j] = live[15]
+        rows[52 * size + j] = live[16]
+        rows[53 * size + j] = live[17]
+        rows[54 * size + j] = live[18]
+        rows[55 * size + j] = live[19]
+        rows[56 * size + j] = live[20]
+        rows[57 * size + j] = live[21]
+        rows[58 * size + j] = live[22]
+        rows[59 * size + j] = live[23]
+        rows[60 * size + j] = live[24]
+        rows[61 * size + j] = live[25]
+        rows[62 * size + j] = live[26]
+        rows[63 * size + j] = live[27]
+        rows[35 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j])
+        rows[64 * size + j] = live[0]
         rows[35 * size + j] = code
     for j in range(padded):
-        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j])
+        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -21544,12 +21984,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[35 * size + j] = code
     for r in range(10, 35):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[51 * size + j] += rows[r * size + j] * 0.0
+            rows[66 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[35 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[65 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[66 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -21612,12 +22052,12 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 14
+FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def forward_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -21706,8 +22146,27 @@ def forward_dynamics_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+FORWARD_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 FORWARD_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 5
@@ -21719,7 +22178,7 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``forward_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -23110,7 +23569,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau3 = tau[2]
     tau4 = tau[3]
     tau5 = tau[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = forward_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = forward_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, tau1, tau2, tau3, tau4, tau5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -23125,7 +23587,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
 
 
 FORWARD_DYNAMICS_BLOCK = 64
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 19 KiB."""
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -23139,9 +23601,9 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((37) * size)
+    rows = np.empty((52) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -23163,8 +23625,8 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0 + tau[start + j, 3] * 0.0 + tau[start + j, 4] * 0.0
-        rows[35 * size + j] = probe
-        rows[36 * size + j] = 0.0
+        rows[50 * size + j] = probe
+        rows[51 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -23195,7 +23657,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
@@ -23211,9 +23673,27 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[32 * size + j] = live[11]
         rows[33 * size + j] = live[12]
         rows[34 * size + j] = live[13]
+        rows[35 * size + j] = live[14]
+        rows[36 * size + j] = live[15]
+        rows[37 * size + j] = live[16]
+        rows[38 * size + j] = live[17]
+        rows[39 * size + j] = live[18]
+        rows[40 * size + j] = live[19]
+        rows[41 * size + j] = live[20]
+        rows[42 * size + j] = live[21]
+        rows[43 * size + j] = live[22]
+        rows[44 * size + j] = live[23]
+        rows[45 * size + j] = live[24]
+        rows[46 * size + j] = live[25]
+        rows[47 * size + j] = live[26]
+        rows[48 * size + j] = live[27]
+        rows[20 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = forward_dynamics_root(bool(False), int(rows[20 * size + j]), rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
+        rows[49 * size + j] = live[0]
         rows[20 * size + j] = code
     for j in range(padded):
-        code, result = forward_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j])
+        code, result = forward_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -23222,12 +23702,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[20 * size + j] = code
     for r in range(15, 20):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[36 * size + j] += rows[r * size + j] * 0.0
+            rows[51 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[20 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         xdd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -23274,12 +23754,12 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
 
 
 
-JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 14
+JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 28
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def joint_motion_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -23368,8 +23848,27 @@ def joint_motion_head(early, code, Y, Z, rX, rZ):
     t37 = ry_guess_newton1*t36 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,)
+
+
+JOINT_MOTION_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 JOINT_MOTION_TAIL_UNWRITTEN = (math.nan,) * 10
@@ -23381,7 +23880,7 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qd4, qd5, qdd1, qdd2,
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``joint_motion_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -24145,7 +24644,10 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd3 = qdd[2]
     qdd4 = qdd[3]
     qdd5 = qdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = joint_motion_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2,) = joint_motion_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qd4, qd5, qdd1, qdd2, qdd3, qdd4, qdd5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -24165,7 +24667,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
 
 
 JOINT_MOTION_BLOCK = 64
-"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 21 KiB."""
+"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 29 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -24179,9 +24681,9 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((42) * size)
+    rows = np.empty((57) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -24203,15 +24705,15 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0 + qd[start + j, 3] * 0.0 + qd[start + j, 4] * 0.0
         probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0 + qdd[start + j, 3] * 0.0 + qdd[start + j, 4] * 0.0
-        rows[40 * size + j] = probe
-        rows[41 * size + j] = 0.0
+        rows[55 * size + j] = probe
+        rows[56 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[26 * size + j] = live[0]
         rows[27 * size + j] = live[1]
@@ -24227,9 +24729,27 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[37 * size + j] = live[11]
         rows[38 * size + j] = live[12]
         rows[39 * size + j] = live[13]
+        rows[40 * size + j] = live[14]
+        rows[41 * size + j] = live[15]
+        rows[42 * size + j] = live[16]
+        rows[43 * size + j] = live[17]
+        rows[44 * size + j] = live[18]
+        rows[45 * size + j] = live[19]
+        rows[46 * size + j] = live[20]
+        rows[47 * size + j] = live[21]
+        rows[48 * size + j] = live[22]
+        rows[49 * size + j] = live[23]
+        rows[50 * size + j] = live[24]
+        rows[51 * size + j] = live[25]
+        rows[52 * size + j] = live[26]
+        rows[53 * size + j] = live[27]
+        rows[25 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = joint_motion_root(bool(False), int(rows[25 * size + j]), rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j])
+        rows[54 * size + j] = live[0]
         rows[25 * size + j] = code
     for j in range(padded):
-        code, result = joint_motion_tail(bool(False), int(rows[25 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        code, result = joint_motion_tail(bool(False), int(rows[25 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[54 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -24243,12 +24763,12 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[25 * size + j] = code
     for r in range(15, 25):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[41 * size + j] += rows[r * size + j] * 0.0
+            rows[56 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[25 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[55 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[56 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         xd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)

@@ -1770,8 +1770,8 @@ size_t gantry5_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
 /* The statements through the helper that loops per sample of gantry5_inverse_dynamics for one sample, shared by
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -2594,7 +2594,7 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
 int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
     double live[13];
-    const double code = gantry5_inverse_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_inverse_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], tau, 1);
 }
@@ -2610,7 +2610,7 @@ int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_INVERSE_DYNAMICS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[34 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -2659,7 +2659,7 @@ static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[20 * size + j] = gantry5_inverse_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
@@ -2693,8 +2693,8 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 /* The statements through the helper that loops per sample of gantry5_regressor for one sample, shared by
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -4048,7 +4048,7 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
 int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[13];
-    const double code = gantry5_regressor_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_regressor_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], phi, 1);
 }
@@ -4064,7 +4064,7 @@ int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
 static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_REGRESSOR_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[149 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -4089,7 +4089,7 @@ static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double 
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[135 * size + j] = gantry5_regressor_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
@@ -4238,8 +4238,8 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
 /* The statements through the helper that loops per sample of gantry5_regressor_barycentric for one sample, shared by
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -7400,7 +7400,7 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
 int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[13];
-    const double code = gantry5_regressor_barycentric_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_regressor_barycentric_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], phi, 1);
 }
@@ -7416,7 +7416,7 @@ int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
 static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[504 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -7441,7 +7441,7 @@ static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[490 * size + j] = gantry5_regressor_barycentric_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
@@ -7945,8 +7945,8 @@ size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
 /* The statements through the helper that loops per sample of gantry5_mass_matrix for one sample, shared by
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -8904,7 +8904,7 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
 int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
     double live[13];
-    const double code = gantry5_mass_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_mass_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], mass, 1);
 }
@@ -8920,7 +8920,7 @@ int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
 static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_MASS_MATRIX_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[44 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -8959,7 +8959,7 @@ static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[30 * size + j] = gantry5_mass_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
@@ -9013,8 +9013,8 @@ size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 /* The statements through the helper that loops per sample of gantry5_coriolis_matrix for one sample, shared by
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -10782,7 +10782,7 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
 int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[13];
-    const double code = gantry5_coriolis_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_coriolis_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], coriolis, 1);
 }
@@ -10798,7 +10798,7 @@ int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
 static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_CORIOLIS_MATRIX_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[49 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -10841,7 +10841,7 @@ static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[35 * size + j] = gantry5_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
@@ -10895,8 +10895,8 @@ size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 /* The statements through the helper that loops per sample of gantry5_gravity for one sample, shared by
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -11330,7 +11330,7 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
 int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
     double live[13];
-    const double code = gantry5_gravity_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_gravity_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], g, 1);
 }
@@ -11346,7 +11346,7 @@ int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
 static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_GRAVITY_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[24 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -11368,7 +11368,7 @@ static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[10 * size + j] = gantry5_gravity_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
@@ -11402,8 +11402,8 @@ size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 /* The statements through the helper that loops per sample of gantry5_dynamics_terms for one sample, shared by
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -12733,7 +12733,7 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
 int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[13];
-    const double code = gantry5_dynamics_terms_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_dynamics_terms_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], mass, velocity_force, gravity, 1);
 }
@@ -12749,7 +12749,7 @@ int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
 static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_DYNAMICS_TERMS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[59 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -12793,7 +12793,7 @@ static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[45 * size + j] = gantry5_dynamics_terms_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
@@ -12857,8 +12857,8 @@ size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 /* The statements through the helper that loops per sample of gantry5_actuator_dynamics for one sample, shared by
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -14702,7 +14702,7 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
 int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[13];
-    const double code = gantry5_actuator_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_actuator_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], mass, velocity_force, gravity, 1);
 }
@@ -14718,7 +14718,7 @@ int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
 static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_ACTUATOR_DYNAMICS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[59 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -14762,7 +14762,7 @@ static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[45 * size + j] = gantry5_actuator_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
@@ -14826,8 +14826,8 @@ size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 /* The statements through the helper that loops per sample of gantry5_actuator_coriolis_matrix for one sample, shared by
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -17513,7 +17513,7 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
 int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[13];
-    const double code = gantry5_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], coriolis, 1);
 }
@@ -17529,7 +17529,7 @@ int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
 static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[49 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -17573,7 +17573,7 @@ static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
@@ -17627,8 +17627,8 @@ size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
 /* The statements through the helper that loops per sample of gantry5_forward_dynamics for one sample, shared by
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -18987,7 +18987,7 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
 int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
     double live[13];
-    const double code = gantry5_forward_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_forward_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], xdd, 1);
 }
@@ -19003,7 +19003,7 @@ int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_FORWARD_DYNAMICS_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[34 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -19052,7 +19052,7 @@ static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[20 * size + j] = gantry5_forward_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
@@ -19086,8 +19086,8 @@ size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 /* The statements through the helper that loops per sample of gantry5_joint_motion for one sample, shared by
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
- * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values the statements after the helper use at live[k * stride]; returns the status. */
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
 GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
@@ -19857,7 +19857,7 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
 int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
     double live[13];
-    const double code = gantry5_joint_motion_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double code = gantry5_joint_motion_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
     return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], xd, xdd, 1);
 }
@@ -19873,7 +19873,7 @@ int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
 static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_JOINT_MOTION_BLOCK };
-    /* one buffer: rows of inputs, outputs, status codes, then the values the statements after the per-sample helper call use */
+    /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
     double rows[39 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
@@ -19898,7 +19898,7 @@ static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* per sample: through the helper that loops (its results: the live rows) */
+    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
         rows[25 * size + j] = gantry5_joint_motion_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD

@@ -117,12 +117,12 @@ STATUS = {
 
 
 
-IK_HEAD_UNWRITTEN = (math.nan,) * 13
+IK_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def ik_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``ik``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -193,8 +193,27 @@ def ik_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+IK_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 IK_TAIL_UNWRITTEN = (math.nan,) * 18
@@ -206,7 +225,7 @@ def ik_tail(early, code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, r
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``ik_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -518,7 +537,10 @@ def ik(x, q, ry, phi, theta):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = ik_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = ik_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = ik_tail(bool(True), code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -546,7 +568,7 @@ def ik(x, q, ry, phi, theta):
 
 
 IK_BLOCK = 64
-"""Samples per block of ``ik_block``: its rows of inputs and outputs take 20 KiB."""
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -560,9 +582,9 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((39) * size)
+    rows = np.empty((51) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -572,15 +594,15 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[37 * size + j] = probe
-        rows[38 * size + j] = 0.0
+        rows[49 * size + j] = probe
+        rows[50 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[24 * size + j] = live[0]
         rows[25 * size + j] = live[1]
@@ -595,9 +617,24 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[34 * size + j] = live[10]
         rows[35 * size + j] = live[11]
         rows[36 * size + j] = live[12]
+        rows[37 * size + j] = live[13]
+        rows[38 * size + j] = live[14]
+        rows[39 * size + j] = live[15]
+        rows[40 * size + j] = live[16]
+        rows[41 * size + j] = live[17]
+        rows[42 * size + j] = live[18]
+        rows[43 * size + j] = live[19]
+        rows[44 * size + j] = live[20]
+        rows[45 * size + j] = live[21]
+        rows[46 * size + j] = live[22]
+        rows[47 * size + j] = live[23]
+        rows[23 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = ik_root(bool(False), int(rows[23 * size + j]), rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j])
+        rows[48 * size + j] = live[0]
         rows[23 * size + j] = code
     for j in range(padded):
-        code, result = ik_tail(bool(False), int(rows[23 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j])
+        code, result = ik_tail(bool(False), int(rows[23 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[48 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -619,12 +656,12 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         rows[23 * size + j] = code
     for r in range(5, 23):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[38 * size + j] += rows[r * size + j] * 0.0
+            rows[50 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[23 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -684,12 +721,12 @@ def ik_serial(x, q, ry, phi, theta, status):
 
 
 
-ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 13
+ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_positions_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -760,8 +797,27 @@ def actuator_positions_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_POSITIONS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_POSITIONS_TAIL_UNWRITTEN = (math.nan,) * 12
@@ -773,7 +829,7 @@ def actuator_positions_tail(early, code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc,
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_positions_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -989,7 +1045,10 @@ def actuator_positions(x, q, ry, link_x):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = actuator_positions_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = actuator_positions_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_positions_tail(bool(True), code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -1011,7 +1070,7 @@ def actuator_positions(x, q, ry, link_x):
 
 
 ACTUATOR_POSITIONS_BLOCK = 64
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 17 KiB."""
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 23 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1025,9 +1084,9 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((33) * size)
+    rows = np.empty((45) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -1037,15 +1096,15 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[31 * size + j] = probe
-        rows[32 * size + j] = 0.0
+        rows[43 * size + j] = probe
+        rows[44 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[18 * size + j] = live[0]
         rows[19 * size + j] = live[1]
@@ -1060,9 +1119,24 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[28 * size + j] = live[10]
         rows[29 * size + j] = live[11]
         rows[30 * size + j] = live[12]
+        rows[31 * size + j] = live[13]
+        rows[32 * size + j] = live[14]
+        rows[33 * size + j] = live[15]
+        rows[34 * size + j] = live[16]
+        rows[35 * size + j] = live[17]
+        rows[36 * size + j] = live[18]
+        rows[37 * size + j] = live[19]
+        rows[38 * size + j] = live[20]
+        rows[39 * size + j] = live[21]
+        rows[40 * size + j] = live[22]
+        rows[41 * size + j] = live[23]
+        rows[17 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_positions_root(bool(False), int(rows[17 * size + j]), rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j])
+        rows[42 * size + j] = live[0]
         rows[17 * size + j] = code
     for j in range(padded):
-        code, result = actuator_positions_tail(bool(False), int(rows[17 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j])
+        code, result = actuator_positions_tail(bool(False), int(rows[17 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[42 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -1078,12 +1152,12 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         rows[17 * size + j] = code
     for r in range(5, 17):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[32 * size + j] += rows[r * size + j] * 0.0
+            rows[44 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[17 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[43 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[44 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -2652,12 +2726,12 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
 
 
 
-INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 13
+INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -2728,8 +2802,27 @@ def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+INVERSE_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 INVERSE_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 5
@@ -2741,7 +2834,7 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``inverse_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -3597,7 +3690,10 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = inverse_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = inverse_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -3612,7 +3708,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
 
 
 INVERSE_DYNAMICS_BLOCK = 64
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 18 KiB."""
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 24 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3626,9 +3722,9 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((36) * size)
+    rows = np.empty((48) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3650,8 +3746,8 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
-        rows[34 * size + j] = probe
-        rows[35 * size + j] = 0.0
+        rows[46 * size + j] = probe
+        rows[47 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -3682,7 +3778,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
@@ -3697,9 +3793,24 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[31 * size + j] = live[10]
         rows[32 * size + j] = live[11]
         rows[33 * size + j] = live[12]
+        rows[34 * size + j] = live[13]
+        rows[35 * size + j] = live[14]
+        rows[36 * size + j] = live[15]
+        rows[37 * size + j] = live[16]
+        rows[38 * size + j] = live[17]
+        rows[39 * size + j] = live[18]
+        rows[40 * size + j] = live[19]
+        rows[41 * size + j] = live[20]
+        rows[42 * size + j] = live[21]
+        rows[43 * size + j] = live[22]
+        rows[44 * size + j] = live[23]
+        rows[20 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = inverse_dynamics_root(bool(False), int(rows[20 * size + j]), rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j])
+        rows[45 * size + j] = live[0]
         rows[20 * size + j] = code
     for j in range(padded):
-        code, result = inverse_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j])
+        code, result = inverse_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[45 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -3708,12 +3819,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         rows[20 * size + j] = code
     for r in range(15, 20):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[35 * size + j] += rows[r * size + j] * 0.0
+            rows[47 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[20 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[46 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[47 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         tau[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         tau[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -3760,12 +3871,12 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
 
 
 
-REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 13
+REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def regressor_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``regressor``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -3836,8 +3947,27 @@ def regressor_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+REGRESSOR_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 REGRESSOR_TAIL_UNWRITTEN = (math.nan,) * 120
@@ -3849,7 +3979,7 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``regressor_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -5209,7 +5339,10 @@ def regressor(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = regressor_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = regressor_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -5339,7 +5472,7 @@ def regressor(x, xd, xdd, phi):
 
 
 REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 38 KiB."""
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 41 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5353,9 +5486,9 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((151) * size)
+    rows = np.empty((163) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5377,15 +5510,15 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
-        rows[149 * size + j] = probe
-        rows[150 * size + j] = 0.0
+        rows[161 * size + j] = probe
+        rows[162 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[136 * size + j] = live[0]
         rows[137 * size + j] = live[1]
@@ -5400,9 +5533,24 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[146 * size + j] = live[10]
         rows[147 * size + j] = live[11]
         rows[148 * size + j] = live[12]
+        rows[149 * size + j] = live[13]
+        rows[150 * size + j] = live[14]
+        rows[151 * size + j] = live[15]
+        rows[152 * size + j] = live[16]
+        rows[153 * size + j] = live[17]
+        rows[154 * size + j] = live[18]
+        rows[155 * size + j] = live[19]
+        rows[156 * size + j] = live[20]
+        rows[157 * size + j] = live[21]
+        rows[158 * size + j] = live[22]
+        rows[159 * size + j] = live[23]
+        rows[135 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = regressor_root(bool(False), int(rows[135 * size + j]), rows[148 * size + j], rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j])
+        rows[160 * size + j] = live[0]
         rows[135 * size + j] = code
     for j in range(padded):
-        code, result = regressor_tail(bool(False), int(rows[135 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j])
+        code, result = regressor_tail(bool(False), int(rows[135 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[160 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -5526,12 +5674,12 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         rows[135 * size + j] = code
     for r in range(15, 135):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[150 * size + j] += rows[r * size + j] * 0.0
+            rows[162 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[135 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[149 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[150 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[161 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[162 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -5689,12 +5837,12 @@ def regressor_serial(x, xd, xdd, phi, status):
 
 
 
-REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 13
+REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -5765,8 +5913,27 @@ def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+REGRESSOR_BARYCENTRIC_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN = (math.nan,) * 475
@@ -5778,7 +5945,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``regressor_barycentric_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -8945,7 +9112,10 @@ def regressor_barycentric(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = regressor_barycentric_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = regressor_barycentric_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -9430,7 +9600,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 16
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 64 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 65 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9444,9 +9614,9 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((506) * size)
+    rows = np.empty((518) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -9468,15 +9638,15 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0 + xdd[start + j, 3] * 0.0 + xdd[start + j, 4] * 0.0
-        rows[504 * size + j] = probe
-        rows[505 * size + j] = 0.0
+        rows[516 * size + j] = probe
+        rows[517 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[491 * size + j] = live[0]
         rows[492 * size + j] = live[1]
@@ -9491,9 +9661,24 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[501 * size + j] = live[10]
         rows[502 * size + j] = live[11]
         rows[503 * size + j] = live[12]
+        rows[504 * size + j] = live[13]
+        rows[505 * size + j] = live[14]
+        rows[506 * size + j] = live[15]
+        rows[507 * size + j] = live[16]
+        rows[508 * size + j] = live[17]
+        rows[509 * size + j] = live[18]
+        rows[510 * size + j] = live[19]
+        rows[511 * size + j] = live[20]
+        rows[512 * size + j] = live[21]
+        rows[513 * size + j] = live[22]
+        rows[514 * size + j] = live[23]
+        rows[490 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = regressor_barycentric_root(bool(False), int(rows[490 * size + j]), rows[503 * size + j], rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j])
+        rows[515 * size + j] = live[0]
         rows[490 * size + j] = code
     for j in range(padded):
-        code, result = regressor_barycentric_tail(bool(False), int(rows[490 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j])
+        code, result = regressor_barycentric_tail(bool(False), int(rows[490 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[515 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -9972,12 +10157,12 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         rows[490 * size + j] = code
     for r in range(15, 490):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[505 * size + j] += rows[r * size + j] * 0.0
+            rows[517 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[490 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[504 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[505 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[516 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[517 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -10490,12 +10675,12 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
 
 
 
-MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 13
+MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def mass_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -10566,8 +10751,27 @@ def mass_matrix_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+MASS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 MASS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 25
@@ -10579,7 +10783,7 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipz
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``mass_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -11546,7 +11750,10 @@ def mass_matrix(x, theta, mass):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = mass_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = mass_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -11581,7 +11788,7 @@ def mass_matrix(x, theta, mass):
 
 
 MASS_MATRIX_BLOCK = 64
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 23 KiB."""
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 29 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11595,9 +11802,9 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((46) * size)
+    rows = np.empty((58) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -11607,8 +11814,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[44 * size + j] = probe
-        rows[45 * size + j] = 0.0
+        rows[56 * size + j] = probe
+        rows[57 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -11639,7 +11846,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[31 * size + j] = live[0]
         rows[32 * size + j] = live[1]
@@ -11654,9 +11861,24 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[41 * size + j] = live[10]
         rows[42 * size + j] = live[11]
         rows[43 * size + j] = live[12]
+        rows[44 * size + j] = live[13]
+        rows[45 * size + j] = live[14]
+        rows[46 * size + j] = live[15]
+        rows[47 * size + j] = live[16]
+        rows[48 * size + j] = live[17]
+        rows[49 * size + j] = live[18]
+        rows[50 * size + j] = live[19]
+        rows[51 * size + j] = live[20]
+        rows[52 * size + j] = live[21]
+        rows[53 * size + j] = live[22]
+        rows[54 * size + j] = live[23]
+        rows[30 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = mass_matrix_root(bool(False), int(rows[30 * size + j]), rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j])
+        rows[55 * size + j] = live[0]
         rows[30 * size + j] = code
     for j in range(padded):
-        code, result = mass_matrix_tail(bool(False), int(rows[30 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j])
+        code, result = mass_matrix_tail(bool(False), int(rows[30 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[55 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -11685,12 +11907,12 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         rows[30 * size + j] = code
     for r in range(5, 30):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[45 * size + j] += rows[r * size + j] * 0.0
+            rows[57 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[30 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[44 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[45 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[56 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[57 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -11749,12 +11971,12 @@ def mass_matrix_serial(x, theta, mass, status):
 
 
 
-CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 13
+CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -11825,8 +12047,27 @@ def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 25
@@ -11838,7 +12079,7 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_d
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -13620,7 +13861,10 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -13655,7 +13899,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
 
 
 CORIOLIS_MATRIX_BLOCK = 64
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -13669,9 +13913,9 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((51) * size)
+    rows = np.empty((63) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -13687,8 +13931,8 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[49 * size + j] = probe
-        rows[50 * size + j] = 0.0
+        rows[61 * size + j] = probe
+        rows[62 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -13718,7 +13962,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
@@ -13733,9 +13977,24 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[46 * size + j] = live[10]
         rows[47 * size + j] = live[11]
         rows[48 * size + j] = live[12]
+        rows[49 * size + j] = live[13]
+        rows[50 * size + j] = live[14]
+        rows[51 * size + j] = live[15]
+        rows[52 * size + j] = live[16]
+        rows[53 * size + j] = live[17]
+        rows[54 * size + j] = live[18]
+        rows[55 * size + j] = live[19]
+        rows[56 * size + j] = live[20]
+        rows[57 * size + j] = live[21]
+        rows[58 * size + j] = live[22]
+        rows[59 * size + j] = live[23]
+        rows[35 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
+        rows[60 * size + j] = live[0]
         rows[35 * size + j] = code
     for j in range(padded):
-        code, result = coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
+        code, result = coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[60 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -13764,12 +14023,12 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[35 * size + j] = code
     for r in range(10, 35):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[50 * size + j] += rows[r * size + j] * 0.0
+            rows[62 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[35 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[62 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -13832,12 +14091,12 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 13
+GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def gravity_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``gravity``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -13908,8 +14167,27 @@ def gravity_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+GRAVITY_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 GRAVITY_TAIL_UNWRITTEN = (math.nan,) * 5
@@ -13921,7 +14199,7 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcy, mpcz, ms, ml, mt, c_rX, c
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``gravity_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -14345,7 +14623,10 @@ def gravity(x, theta, g):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = gravity_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = gravity_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcy, mpcz, ms, ml, mt, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -14359,8 +14640,8 @@ def gravity(x, theta, g):
     return 0
 
 
-GRAVITY_BLOCK = 128
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 26 KiB."""
+GRAVITY_BLOCK = 64
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -14374,9 +14655,9 @@ def gravity_block(x, theta, g, status, start, stop):
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((26) * size)
+    rows = np.empty((38) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -14386,8 +14667,8 @@ def gravity_block(x, theta, g, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
-        rows[24 * size + j] = probe
-        rows[25 * size + j] = 0.0
+        rows[36 * size + j] = probe
+        rows[37 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -14401,7 +14682,7 @@ def gravity_block(x, theta, g, status, start, stop):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[11 * size + j] = live[0]
         rows[12 * size + j] = live[1]
@@ -14416,9 +14697,24 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[21 * size + j] = live[10]
         rows[22 * size + j] = live[11]
         rows[23 * size + j] = live[12]
+        rows[24 * size + j] = live[13]
+        rows[25 * size + j] = live[14]
+        rows[26 * size + j] = live[15]
+        rows[27 * size + j] = live[16]
+        rows[28 * size + j] = live[17]
+        rows[29 * size + j] = live[18]
+        rows[30 * size + j] = live[19]
+        rows[31 * size + j] = live[20]
+        rows[32 * size + j] = live[21]
+        rows[33 * size + j] = live[22]
+        rows[34 * size + j] = live[23]
+        rows[10 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = gravity_root(bool(False), int(rows[10 * size + j]), rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j])
+        rows[35 * size + j] = live[0]
         rows[10 * size + j] = code
     for j in range(padded):
-        code, result = gravity_tail(bool(False), int(rows[10 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j])
+        code, result = gravity_tail(bool(False), int(rows[10 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[35 * size + j])
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
@@ -14427,12 +14723,12 @@ def gravity_block(x, theta, g, status, start, stop):
         rows[10 * size + j] = code
     for r in range(5, 10):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[25 * size + j] += rows[r * size + j] * 0.0
+            rows[37 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[10 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         g[start + j, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         g[start + j, 1] = passing_value(passed, rows[6 * size + j], math.nan)
@@ -14471,12 +14767,12 @@ def gravity_serial(x, theta, g, status):
 
 
 
-DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 13
+DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def dynamics_terms_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -14547,8 +14843,27 @@ def dynamics_terms_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+DYNAMICS_TERMS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 DYNAMICS_TERMS_TAIL_UNWRITTEN = (math.nan,) * 35
@@ -14560,7 +14875,7 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_do
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``dynamics_terms_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -15913,7 +16228,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = dynamics_terms_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = dynamics_terms_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -15957,8 +16275,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-DYNAMICS_TERMS_BLOCK = 64
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 31 KiB."""
+DYNAMICS_TERMS_BLOCK = 32
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -15972,9 +16290,9 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((61) * size)
+    rows = np.empty((73) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -15990,8 +16308,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[59 * size + j] = probe
-        rows[60 * size + j] = 0.0
+        rows[71 * size + j] = probe
+        rows[72 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -16022,7 +16340,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[46 * size + j] = live[0]
         rows[47 * size + j] = live[1]
@@ -16037,9 +16355,24 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[56 * size + j] = live[10]
         rows[57 * size + j] = live[11]
         rows[58 * size + j] = live[12]
+        rows[59 * size + j] = live[13]
+        rows[60 * size + j] = live[14]
+        rows[61 * size + j] = live[15]
+        rows[62 * size + j] = live[16]
+        rows[63 * size + j] = live[17]
+        rows[64 * size + j] = live[18]
+        rows[65 * size + j] = live[19]
+        rows[66 * size + j] = live[20]
+        rows[67 * size + j] = live[21]
+        rows[68 * size + j] = live[22]
+        rows[69 * size + j] = live[23]
+        rows[45 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = dynamics_terms_root(bool(False), int(rows[45 * size + j]), rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j])
+        rows[70 * size + j] = live[0]
         rows[45 * size + j] = code
     for j in range(padded):
-        code, result = dynamics_terms_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j])
+        code, result = dynamics_terms_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[70 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -16078,12 +16411,12 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[45 * size + j] = code
     for r in range(10, 45):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[60 * size + j] += rows[r * size + j] * 0.0
+            rows[72 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[45 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[71 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[72 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -16164,12 +16497,12 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
 
 
 
-ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 13
+ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -16240,8 +16573,27 @@ def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 35
@@ -16253,7 +16605,7 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -18130,7 +18482,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = actuator_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = actuator_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -18174,8 +18529,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     return 0
 
 
-ACTUATOR_DYNAMICS_BLOCK = 64
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 31 KiB."""
+ACTUATOR_DYNAMICS_BLOCK = 32
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -18189,9 +18544,9 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((61) * size)
+    rows = np.empty((73) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -18207,8 +18562,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[59 * size + j] = probe
-        rows[60 * size + j] = 0.0
+        rows[71 * size + j] = probe
+        rows[72 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -18239,7 +18594,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[46 * size + j] = live[0]
         rows[47 * size + j] = live[1]
@@ -18254,9 +18609,24 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[56 * size + j] = live[10]
         rows[57 * size + j] = live[11]
         rows[58 * size + j] = live[12]
+        rows[59 * size + j] = live[13]
+        rows[60 * size + j] = live[14]
+        rows[61 * size + j] = live[15]
+        rows[62 * size + j] = live[16]
+        rows[63 * size + j] = live[17]
+        rows[64 * size + j] = live[18]
+        rows[65 * size + j] = live[19]
+        rows[66 * size + j] = live[20]
+        rows[67 * size + j] = live[21]
+        rows[68 * size + j] = live[22]
+        rows[69 * size + j] = live[23]
+        rows[45 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_dynamics_root(bool(False), int(rows[45 * size + j]), rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j])
+        rows[70 * size + j] = live[0]
         rows[45 * size + j] = code
     for j in range(padded):
-        code, result = actuator_dynamics_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j])
+        code, result = actuator_dynamics_tail(bool(False), int(rows[45 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[70 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -18295,12 +18665,12 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[45 * size + j] = code
     for r in range(10, 45):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[60 * size + j] += rows[r * size + j] * 0.0
+            rows[72 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[45 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[59 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[71 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[72 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -18381,12 +18751,12 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
 
 
 
-ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 13
+ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -18457,8 +18827,27 @@ def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+ACTUATOR_CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN = (math.nan,) * 25
@@ -18470,7 +18859,7 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``actuator_coriolis_matrix_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -21183,7 +21572,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -21218,7 +21610,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
 
 
 ACTUATOR_CORIOLIS_MATRIX_BLOCK = 64
-"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
+"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -21232,9 +21624,9 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((51) * size)
+    rows = np.empty((63) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -21250,8 +21642,8 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
-        rows[49 * size + j] = probe
-        rows[50 * size + j] = 0.0
+        rows[61 * size + j] = probe
+        rows[62 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -21282,7 +21674,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
@@ -21297,9 +21689,24 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[46 * size + j] = live[10]
         rows[47 * size + j] = live[11]
         rows[48 * size + j] = live[12]
+        rows[49 * size + j] = live[13]
+        rows[50 * size + j] = live[14]
+        rows[51 * size + j] = live[15]
+        rows[52 * size + j] = live[16]
+        rows[53 * size + j] = live[17]
+        rows[54 * size + j] = live[18]
+        rows[55 * size + j] = live[19]
+        rows[56 * size + j] = live[20]
+        rows[57 * size + j] = live[21]
+        rows[58 * size + j] = live[22]
+        rows[59 * size + j] = live[23]
+        rows[35 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = actuator_coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
+        rows[60 * size + j] = live[0]
         rows[35 * size + j] = code
     for j in range(padded):
-        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
+        code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[35 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[60 * size + j])
         rows[10 * size + j] = result[0]
         rows[11 * size + j] = result[1]
         rows[12 * size + j] = result[2]
@@ -21328,12 +21735,12 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         rows[35 * size + j] = code
     for r in range(10, 35):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[50 * size + j] += rows[r * size + j] * 0.0
+            rows[62 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[35 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[49 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[50 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[62 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         coriolis[start + j, 0, 0] = passing_value(passed, rows[10 * size + j], math.nan)
         coriolis[start + j, 0, 1] = passing_value(passed, rows[11 * size + j], math.nan)
@@ -21396,12 +21803,12 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 13
+FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def forward_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -21472,8 +21879,27 @@ def forward_dynamics_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+FORWARD_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 FORWARD_DYNAMICS_TAIL_UNWRITTEN = (math.nan,) * 5
@@ -21485,7 +21911,7 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``forward_dynamics_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -22877,7 +23303,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau3 = tau[2]
     tau4 = tau[3]
     tau5 = tau[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = forward_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = forward_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, tau1, tau2, tau3, tau4, tau5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -22892,7 +23321,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
 
 
 FORWARD_DYNAMICS_BLOCK = 64
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 18 KiB."""
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 24 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -22906,9 +23335,9 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((36) * size)
+    rows = np.empty((48) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -22930,8 +23359,8 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0 + xd[start + j, 3] * 0.0 + xd[start + j, 4] * 0.0
         probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0 + tau[start + j, 3] * 0.0 + tau[start + j, 4] * 0.0
-        rows[34 * size + j] = probe
-        rows[35 * size + j] = 0.0
+        rows[46 * size + j] = probe
+        rows[47 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -22962,7 +23391,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
@@ -22977,9 +23406,24 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[31 * size + j] = live[10]
         rows[32 * size + j] = live[11]
         rows[33 * size + j] = live[12]
+        rows[34 * size + j] = live[13]
+        rows[35 * size + j] = live[14]
+        rows[36 * size + j] = live[15]
+        rows[37 * size + j] = live[16]
+        rows[38 * size + j] = live[17]
+        rows[39 * size + j] = live[18]
+        rows[40 * size + j] = live[19]
+        rows[41 * size + j] = live[20]
+        rows[42 * size + j] = live[21]
+        rows[43 * size + j] = live[22]
+        rows[44 * size + j] = live[23]
+        rows[20 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = forward_dynamics_root(bool(False), int(rows[20 * size + j]), rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j])
+        rows[45 * size + j] = live[0]
         rows[20 * size + j] = code
     for j in range(padded):
-        code, result = forward_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j])
+        code, result = forward_dynamics_tail(bool(False), int(rows[20 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[45 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -22988,12 +23432,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         rows[20 * size + j] = code
     for r in range(15, 20):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[35 * size + j] += rows[r * size + j] * 0.0
+            rows[47 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[20 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[46 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[47 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         xdd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xdd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
@@ -23040,12 +23484,12 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
 
 
 
-JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 13
+JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 24
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
 def joint_motion_head(early, code, Y, Z, rX, rZ):
-    """The statements through the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -23116,8 +23560,27 @@ def joint_motion_head(early, code, Y, Z, rX, rZ):
     t22 = ry_guess_newton1*t21 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t22 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t20) + t21) + t22)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
+    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,)
+
+
+JOINT_MOTION_ROOT_UNWRITTEN = (math.nan,) * 1
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2):
+    """The call of the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
     ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, ry_guess, ry_guess_newton2, ry_guess_step2)
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,)
+    return code, (ry_root,)
 
 
 JOINT_MOTION_TAIL_UNWRITTEN = (math.nan,) * 10
@@ -23129,7 +23592,7 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qd4, qd5, qdd1, qdd2,
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far; the arguments after the inputs are the values of
-    ``joint_motion_head`` these statements use. A failed check sets the code to its status (the first one failed):
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
     with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
@@ -23894,7 +24357,10 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd3 = qdd[2]
     qdd4 = qdd[3]
     qdd5 = qdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root,) = joint_motion_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2,) = joint_motion_head(bool(True), int(0), Y, Z, rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step2, ry_guess_newton2)
     if code != 0:
         return code
     code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qd4, qd5, qdd1, qdd2, qdd3, qdd4, qdd5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
@@ -23914,7 +24380,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
 
 
 JOINT_MOTION_BLOCK = 64
-"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 21 KiB."""
+"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 27 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -23928,9 +24394,9 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
-    # values the statements after the per-sample helper call use,
+    # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((41) * size)
+    rows = np.empty((53) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -23952,15 +24418,15 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0 + x[start + j, 3] * 0.0 + x[start + j, 4] * 0.0
         probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0 + qd[start + j, 3] * 0.0 + qd[start + j, 4] * 0.0
         probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0 + qdd[start + j, 3] * 0.0 + qdd[start + j, 4] * 0.0
-        rows[39 * size + j] = probe
-        rows[40 * size + j] = 0.0
+        rows[51 * size + j] = probe
+        rows[52 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):  # per sample: through the helper that loops (its results: the live rows)
+    for j in range(padded):
         code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
         rows[26 * size + j] = live[0]
         rows[27 * size + j] = live[1]
@@ -23975,9 +24441,24 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[36 * size + j] = live[10]
         rows[37 * size + j] = live[11]
         rows[38 * size + j] = live[12]
+        rows[39 * size + j] = live[13]
+        rows[40 * size + j] = live[14]
+        rows[41 * size + j] = live[15]
+        rows[42 * size + j] = live[16]
+        rows[43 * size + j] = live[17]
+        rows[44 * size + j] = live[18]
+        rows[45 * size + j] = live[19]
+        rows[46 * size + j] = live[20]
+        rows[47 * size + j] = live[21]
+        rows[48 * size + j] = live[22]
+        rows[49 * size + j] = live[23]
+        rows[25 * size + j] = code
+    for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
+        code, live = joint_motion_root(bool(False), int(rows[25 * size + j]), rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j])
+        rows[50 * size + j] = live[0]
         rows[25 * size + j] = code
     for j in range(padded):
-        code, result = joint_motion_tail(bool(False), int(rows[25 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
+        code, result = joint_motion_tail(bool(False), int(rows[25 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[50 * size + j])
         rows[15 * size + j] = result[0]
         rows[16 * size + j] = result[1]
         rows[17 * size + j] = result[2]
@@ -23991,12 +24472,12 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         rows[25 * size + j] = code
     for r in range(15, 25):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[40 * size + j] += rows[r * size + j] * 0.0
+            rows[52 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[25 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[39 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[51 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[52 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         xd[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
         xd[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)

@@ -131,22 +131,40 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
     the index of the statement after the last such call (None without one), and ``live``, the
     values computed before it that the statements after it use; ``head_inputs`` and ``tail_inputs``,
     the names each part uses. A branch-free batch loop runs the statements before ``split`` per
-    sample and the rest vectorized."""
+    sample and the rest vectorized; where there is one call, ``call`` describes it, for a backend
+    that also vectorizes the statements before it (the call alone per sample): its index, the
+    names the statements before it use (``head_inputs``) and the values they give the call or
+    the statements after it (``head_returns``), the names the call uses (``inputs``), of which
+    ``live`` come from before it, and its value (``returns``)."""
     calls = [
         k
         for k, st in enumerate(kernel.statements)
         if st.expr is not None and any(getattr(f, "iterative", False) for f in st.expr.atoms(sp.Function))
     ]
     if not calls:
-        return {"split": None, "live": [], "head_inputs": [], "tail_inputs": _used(kernel, 0)}
+        return {"split": None, "live": [], "head_inputs": [], "tail_inputs": _used(kernel, 0), "call": None}
     split = calls[-1] + 1
     before = [st.target for st in kernel.statements[:split] if st.kind == "assign"]
     used = _used(kernel, split)
+    call = None
+    if len(calls) == 1:
+        index = calls[0]
+        defined = before[:-1]  # the call's own target is the last value defined before split
+        call_used = _used(kernel, index, index + 1)
+        call = {
+            "index": index,
+            "head_inputs": _used(kernel, 0, index),
+            "head_returns": [name for name in defined if name in call_used or name in used],
+            "inputs": call_used,
+            "live": [name for name in defined if name in call_used],
+            "returns": [kernel.statements[index].target],
+        }
     return {
         "split": split,
         "live": [name for name in before if name in used],
         "head_inputs": _used(kernel, 0, split),
         "tail_inputs": used,
+        "call": call,
     }
 
 
@@ -191,15 +209,20 @@ codes): a non-finite entry of a batched input (any, used or not), else of a resu
 statuses are all 0 therefore needs no scan of its inputs or outputs (the runtime's fast path)."""
 
 
-def block_layout(kernel: dict[str, Any], vectorizable: bool = True, probes: bool = False) -> dict[str, Any]:
+def block_layout(
+    kernel: dict[str, Any], vectorizable: bool = True, probes: bool = False, separate_call: bool = False
+) -> dict[str, Any]:
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
-    language), the loads of its batched and shared inputs, its samples per block (with two more
-    rows where the block ``probes`` its inputs and results for non-finite entries) and the KiB
-    its rows take."""
+    language), the loads of its batched and shared inputs, its parts (``_parts``: with
+    ``separate_call``, a helper call that loops per sample is a part of its own, so that the
+    statements before it vectorize too), the values the parts pass on (``live``), its samples per
+    block (with two more rows where the block ``probes`` its inputs and results for non-finite
+    entries) and the KiB its rows take."""
+    parts, live = _parts(kernel, kernel["call"] if separate_call else None)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     # inputs, outputs, status codes, live values (and the probes)
-    rows = len(block_loads) + len(kernel["stores"]) + 1 + len(kernel["live"]) + 2 * probes
+    rows = len(block_loads) + len(kernel["stores"]) + 1 + len(live) + 2 * probes
     block = min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))
     if block < MIN_BLOCK:
         block = MIN_BLOCK if rows * MIN_BLOCK <= MAX_BLOCK_DOUBLES else MIN_BLOCK // 2
@@ -210,39 +233,88 @@ def block_layout(kernel: dict[str, Any], vectorizable: bool = True, probes: bool
         "block": block,
         "block_kib": math.ceil(rows * block * 8 / 1024),
         "block_name": f"{kernel['name'].upper()}_BLOCK",
-        "parts": _parts(kernel),
+        "parts": parts,
+        "live": live,
         "outputs": _outputs(kernel),
     }
 
 
-def _parts(kernel: dict[str, Any]) -> list[dict[str, Any]]:
+def _parts(kernel: dict[str, Any], call: dict[str, Any] | None) -> tuple[list[dict[str, Any]], list[str]]:
     """The statements of a blocked kernel as the functions that hold them, shared by its
     single-sample kernel (which returns at the first failed check) and its block loop (which
-    records it and goes on with a safe value): one, ``statements``, or where a helper loops per
-    sample, ``head`` (through the helper's call; its results are the ``live`` values) and ``tail``
-    (the rest, vectorized). Each part's ``inputs`` are the loads its statements use, its
-    ``parameters`` the names of its function's arguments after the status flags: the inputs, then
-    the live values it takes from the head."""
+    records it and goes on with a safe value), and the values they pass on (``live``, in order).
+    One part, ``statements``; or where a helper loops per sample, ``head`` (through the helper's
+    call, per sample) and ``tail`` (the rest, vectorized); or with the lone ``call`` of
+    ``_iterative_split`` separate, ``head`` (the statements before it, vectorized), ``root`` (the
+    call, per sample) and ``tail``. Each part has a ``doc``, its ``inputs`` (the loads its
+    statements use), ``live`` (the values it takes from earlier parts), ``parameters`` (the names
+    of its function's arguments after the status flags: the inputs, then the live values),
+    ``results`` (``stores``: the outputs; ``live``: the values it ``returns``) and whether it runs
+    ``per_sample`` in the block (else vectorized)."""
 
-    def part(name: str, statements: list, used: list[str], live: list[str], results: str) -> dict[str, Any]:
+    def part(name: str, doc: str, statements: list, used: list[str], live: list[str], **rest: Any) -> dict[str, Any]:
         inputs = [load for load in kernel["loads"] if load["name"] in set(used)]
         parameters = [load["name"] for load in inputs] + live
         return {
             "name": name,
+            "doc": doc,
             "statements": statements,
             "inputs": inputs,
             "live": live,
             "parameters": parameters,
-            "results": results,
-        }
+            "results": "live",
+            "returns": [],
+            "per_sample": False,
+        } | rest
 
     split, statements = kernel["split"], kernel["statements"]
+    tail = "The statements after the helper that loops per sample"
     if split is None:
-        return [part("statements", statements, kernel["tail_inputs"], [], "stores")]
+        return [part("statements", "The statements", statements, kernel["tail_inputs"], [], results="stores")], []
+    if call is None:
+        live = kernel["live"]
+        return [
+            part(
+                "head",
+                "The statements through the helper that loops per sample",
+                statements[:split],
+                kernel["head_inputs"],
+                [],
+                returns=live,
+                per_sample=True,
+            ),
+            part("tail", tail, statements[split:], kernel["tail_inputs"], live, results="stores"),
+        ], live
+    index = call["index"]
+    live = call["head_returns"] + call["returns"]
+    tail_live = [name for name in live if name in kernel["tail_inputs"]]
     return [
-        part("head", statements[:split], kernel["head_inputs"], [], "live"),
-        part("tail", statements[split:], kernel["tail_inputs"], kernel["live"], "stores"),
-    ]
+        part(
+            "head",
+            "The statements before the helper that loops per sample",
+            statements[:index],
+            call["head_inputs"],
+            [],
+            returns=call["head_returns"],
+        ),
+        part(
+            "root",
+            "The call of the helper that loops per sample",
+            statements[index : index + 1],
+            call["inputs"],
+            call["live"],
+            returns=call["returns"],
+            per_sample=True,
+        ),
+        part(
+            "tail",
+            tail,
+            statements[index + 1 :],
+            kernel["tail_inputs"],
+            tail_live,
+            results="stores",
+        ),
+    ], live
 
 
 def _outputs(kernel: dict[str, Any]) -> list[dict[str, Any]]:
