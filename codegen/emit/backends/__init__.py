@@ -149,7 +149,7 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
     call = None
     if len(calls) == 1:
         index = calls[0]
-        defined = before[:-1]  # the call's own target is the last value defined before split
+        defined = [st.target for st in kernel.statements[:index] if st.kind == "assign"]
         call_used = _used(kernel, index, index + 1)
         call = {
             "index": index,
