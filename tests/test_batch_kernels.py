@@ -194,6 +194,24 @@ def test_only_the_rY_root_call_runs_per_sample() -> None:
         assert len(per_sample) == 1 and block.count(f"{name}_root(") == 1, name
 
 
+def test_a_numba_block_keeps_each_distinct_result_in_one_row() -> None:
+    """The symmetric mass matrix's block writes its d(d+1)/2 distinct entries to rows (each repeat
+    copied out of its twin's row), the regressor's block none of its constant entries (they are
+    written as such); ``test_blocked_batches_equal_the_single_sample_kernel`` checks the values."""
+    import inspect
+
+    machine = gt.Gantry3()
+    module = machine.numba_kernels
+    values = _inputs(machine, 256, seed=3)
+    phi, status = np.empty((256, 3, 22)), np.empty(256, dtype=np.int32)
+    module.regressor_batch(values["x"], values["xd"], values["xdd"], phi, status)
+    nonzero = int((np.abs(phi[status == 0]).max(axis=0) > 0).sum())  # the entries not identically zero
+    for name, rows in (("mass_matrix", 3 * 4 // 2), ("regressor", nonzero)):
+        block = inspect.getsource(getattr(module, f"{name}_block").py_func)
+        written = re.findall(r"rows\[\d+ \* size \+ j\] = result\[(\d+)\]", block)
+        assert len(set(written)) == len(written) == rows, f"{name}: {len(written)} result rows, {rows} distinct"
+
+
 def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:
     """With the runtime's flags the compiler vectorizes the inverse dynamics' block loop (GCC's
     report of the loop after ``GTAU_SIMD``); without ``-fopenmp-simd`` it would not."""

@@ -442,7 +442,7 @@ def ik(x, q, ry, phi, theta):
 
 
 IK_BLOCK = 64
-"""Samples per block of ``ik_block``: its rows of inputs and outputs take 20 KiB."""
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 18 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -458,7 +458,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((40) * size)
+    rows = np.empty((36) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -466,8 +466,8 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[38 * size + j] = probe
-        rows[39 * size + j] = 0.0
+        rows[34 * size + j] = probe
+        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -476,72 +476,68 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
         code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[20 * size + j] = live[0]
-        rows[21 * size + j] = live[1]
-        rows[22 * size + j] = live[2]
-        rows[23 * size + j] = live[3]
-        rows[24 * size + j] = live[4]
-        rows[25 * size + j] = live[5]
-        rows[26 * size + j] = live[6]
-        rows[27 * size + j] = live[7]
-        rows[28 * size + j] = live[8]
-        rows[29 * size + j] = live[9]
-        rows[30 * size + j] = live[10]
-        rows[31 * size + j] = live[11]
-        rows[32 * size + j] = live[12]
-        rows[33 * size + j] = live[13]
-        rows[34 * size + j] = live[14]
-        rows[35 * size + j] = live[15]
-        rows[36 * size + j] = live[16]
-        rows[19 * size + j] = code
+        rows[16 * size + j] = live[0]
+        rows[17 * size + j] = live[1]
+        rows[18 * size + j] = live[2]
+        rows[19 * size + j] = live[3]
+        rows[20 * size + j] = live[4]
+        rows[21 * size + j] = live[5]
+        rows[22 * size + j] = live[6]
+        rows[23 * size + j] = live[7]
+        rows[24 * size + j] = live[8]
+        rows[25 * size + j] = live[9]
+        rows[26 * size + j] = live[10]
+        rows[27 * size + j] = live[11]
+        rows[28 * size + j] = live[12]
+        rows[29 * size + j] = live[13]
+        rows[30 * size + j] = live[14]
+        rows[31 * size + j] = live[15]
+        rows[32 * size + j] = live[16]
+        rows[15 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = ik_root(bool(False), int(rows[19 * size + j]), rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j])
-        rows[37 * size + j] = live[0]
-        rows[19 * size + j] = code
-    for j in range(padded):
-        code, result = ik_tail(bool(False), int(rows[19 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[37 * size + j])
+        code, live = ik_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
+        rows[33 * size + j] = live[0]
+        rows[15 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = ik_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
         rows[6 * size + j] = result[3]
         rows[7 * size + j] = result[4]
-        rows[8 * size + j] = result[5]
-        rows[9 * size + j] = result[6]
-        rows[10 * size + j] = result[7]
-        rows[11 * size + j] = result[8]
-        rows[12 * size + j] = result[9]
-        rows[13 * size + j] = result[10]
-        rows[14 * size + j] = result[11]
-        rows[15 * size + j] = result[12]
-        rows[16 * size + j] = result[13]
-        rows[17 * size + j] = result[14]
-        rows[18 * size + j] = result[15]
-        rows[19 * size + j] = code
-    for r in range(3, 19):  # row by row: a loop over samples, vectorized
+        rows[8 * size + j] = result[6]
+        rows[9 * size + j] = result[8]
+        rows[10 * size + j] = result[9]
+        rows[11 * size + j] = result[10]
+        rows[12 * size + j] = result[12]
+        rows[13 * size + j] = result[14]
+        rows[14 * size + j] = result[15]
+        rows[15 * size + j] = code
+    for r in range(3, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[39 * size + j] += rows[r * size + j] * 0.0
+            rows[35 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[19 * size + j]
+        code = rows[15 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[39 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
         ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         phi[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        phi[start + j, 1] = passing_value(passed, rows[8 * size + j], math.nan)
-        phi[start + j, 2] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 3] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 4] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 5] = passing_value(passed, rows[12 * size + j], math.nan)
-        theta[start + j, 0] = passing_value(passed, rows[13 * size + j], math.nan)
-        theta[start + j, 1] = passing_value(passed, rows[14 * size + j], math.nan)
-        theta[start + j, 2] = passing_value(passed, rows[15 * size + j], math.nan)
-        theta[start + j, 3] = passing_value(passed, rows[16 * size + j], math.nan)
-        theta[start + j, 4] = passing_value(passed, rows[17 * size + j], math.nan)
-        theta[start + j, 5] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        phi[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+        phi[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
+        phi[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
+        phi[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
+        theta[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
+        theta[start + j, 1] = passing_value(passed, rows[11 * size + j], math.nan)
+        theta[start + j, 2] = passing_value(passed, rows[12 * size + j], math.nan)
+        theta[start + j, 3] = passing_value(passed, rows[12 * size + j], math.nan)
+        theta[start + j, 4] = passing_value(passed, rows[13 * size + j], math.nan)
+        theta[start + j, 5] = passing_value(passed, rows[14 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -843,8 +839,8 @@ def actuator_positions(x, q, ry, link_x):
     return 0
 
 
-ACTUATOR_POSITIONS_BLOCK = 64
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 17 KiB."""
+ACTUATOR_POSITIONS_BLOCK = 128
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -860,7 +856,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((34) * size)
+    rows = np.empty((32) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -868,8 +864,8 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[32 * size + j] = probe
-        rows[33 * size + j] = 0.0
+        rows[30 * size + j] = probe
+        rows[31 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -878,60 +874,58 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
         code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[14 * size + j] = live[0]
-        rows[15 * size + j] = live[1]
-        rows[16 * size + j] = live[2]
-        rows[17 * size + j] = live[3]
-        rows[18 * size + j] = live[4]
-        rows[19 * size + j] = live[5]
-        rows[20 * size + j] = live[6]
-        rows[21 * size + j] = live[7]
-        rows[22 * size + j] = live[8]
-        rows[23 * size + j] = live[9]
-        rows[24 * size + j] = live[10]
-        rows[25 * size + j] = live[11]
-        rows[26 * size + j] = live[12]
-        rows[27 * size + j] = live[13]
-        rows[28 * size + j] = live[14]
-        rows[29 * size + j] = live[15]
-        rows[30 * size + j] = live[16]
-        rows[13 * size + j] = code
+        rows[12 * size + j] = live[0]
+        rows[13 * size + j] = live[1]
+        rows[14 * size + j] = live[2]
+        rows[15 * size + j] = live[3]
+        rows[16 * size + j] = live[4]
+        rows[17 * size + j] = live[5]
+        rows[18 * size + j] = live[6]
+        rows[19 * size + j] = live[7]
+        rows[20 * size + j] = live[8]
+        rows[21 * size + j] = live[9]
+        rows[22 * size + j] = live[10]
+        rows[23 * size + j] = live[11]
+        rows[24 * size + j] = live[12]
+        rows[25 * size + j] = live[13]
+        rows[26 * size + j] = live[14]
+        rows[27 * size + j] = live[15]
+        rows[28 * size + j] = live[16]
+        rows[11 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = actuator_positions_root(bool(False), int(rows[13 * size + j]), rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j])
-        rows[31 * size + j] = live[0]
-        rows[13 * size + j] = code
-    for j in range(padded):
-        code, result = actuator_positions_tail(bool(False), int(rows[13 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[31 * size + j])
+        code, live = actuator_positions_root(bool(False), int(rows[11 * size + j]), rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j])
+        rows[29 * size + j] = live[0]
+        rows[11 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = actuator_positions_tail(bool(False), int(rows[11 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[29 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
         rows[6 * size + j] = result[3]
         rows[7 * size + j] = result[4]
-        rows[8 * size + j] = result[5]
-        rows[9 * size + j] = result[6]
-        rows[10 * size + j] = result[7]
-        rows[11 * size + j] = result[8]
-        rows[12 * size + j] = result[9]
-        rows[13 * size + j] = code
-    for r in range(3, 13):  # row by row: a loop over samples, vectorized
+        rows[8 * size + j] = result[6]
+        rows[9 * size + j] = result[8]
+        rows[10 * size + j] = result[9]
+        rows[11 * size + j] = code
+    for r in range(3, 11):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[33 * size + j] += rows[r * size + j] * 0.0
+            rows[31 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[13 * size + j]
+        code = rows[11 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[33 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
         ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         link_x[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        link_x[start + j, 1] = passing_value(passed, rows[8 * size + j], math.nan)
-        link_x[start + j, 2] = passing_value(passed, rows[9 * size + j], math.nan)
-        link_x[start + j, 3] = passing_value(passed, rows[10 * size + j], math.nan)
-        link_x[start + j, 4] = passing_value(passed, rows[11 * size + j], math.nan)
-        link_x[start + j, 5] = passing_value(passed, rows[12 * size + j], math.nan)
+        link_x[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        link_x[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+        link_x[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
+        link_x[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
+        link_x[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -2371,7 +2365,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
         code, live = inverse_dynamics_root(bool(False), int(rows[12 * size + j]), rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
         rows[30 * size + j] = live[0]
         rows[12 * size + j] = code
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = inverse_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
@@ -3287,7 +3281,7 @@ def regressor(x, xd, xdd, phi):
 
 
 REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 24 KiB."""
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 21 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3303,7 +3297,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((96) * size)
+    rows = np.empty((81) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3319,8 +3313,8 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[94 * size + j] = probe
-        rows[95 * size + j] = 0.0
+        rows[79 * size + j] = probe
+        rows[80 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -3329,172 +3323,157 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
         code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[76 * size + j] = live[0]
-        rows[77 * size + j] = live[1]
-        rows[78 * size + j] = live[2]
-        rows[79 * size + j] = live[3]
-        rows[80 * size + j] = live[4]
-        rows[81 * size + j] = live[5]
-        rows[82 * size + j] = live[6]
-        rows[83 * size + j] = live[7]
-        rows[84 * size + j] = live[8]
-        rows[85 * size + j] = live[9]
-        rows[86 * size + j] = live[10]
-        rows[87 * size + j] = live[11]
-        rows[88 * size + j] = live[12]
-        rows[89 * size + j] = live[13]
-        rows[90 * size + j] = live[14]
-        rows[91 * size + j] = live[15]
-        rows[92 * size + j] = live[16]
-        rows[75 * size + j] = code
+        rows[61 * size + j] = live[0]
+        rows[62 * size + j] = live[1]
+        rows[63 * size + j] = live[2]
+        rows[64 * size + j] = live[3]
+        rows[65 * size + j] = live[4]
+        rows[66 * size + j] = live[5]
+        rows[67 * size + j] = live[6]
+        rows[68 * size + j] = live[7]
+        rows[69 * size + j] = live[8]
+        rows[70 * size + j] = live[9]
+        rows[71 * size + j] = live[10]
+        rows[72 * size + j] = live[11]
+        rows[73 * size + j] = live[12]
+        rows[74 * size + j] = live[13]
+        rows[75 * size + j] = live[14]
+        rows[76 * size + j] = live[15]
+        rows[77 * size + j] = live[16]
+        rows[60 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = regressor_root(bool(False), int(rows[75 * size + j]), rows[82 * size + j], rows[83 * size + j], rows[84 * size + j], rows[85 * size + j], rows[86 * size + j], rows[87 * size + j], rows[88 * size + j], rows[89 * size + j], rows[90 * size + j], rows[91 * size + j], rows[92 * size + j])
-        rows[93 * size + j] = live[0]
-        rows[75 * size + j] = code
-    for j in range(padded):
-        code, result = regressor_tail(bool(False), int(rows[75 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[93 * size + j])
+        code, live = regressor_root(bool(False), int(rows[60 * size + j]), rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows[74 * size + j], rows[75 * size + j], rows[76 * size + j], rows[77 * size + j])
+        rows[78 * size + j] = live[0]
+        rows[60 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = regressor_tail(bool(False), int(rows[60 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[78 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
-        rows[11 * size + j] = result[2]
-        rows[12 * size + j] = result[3]
-        rows[13 * size + j] = result[4]
-        rows[14 * size + j] = result[5]
-        rows[15 * size + j] = result[6]
-        rows[16 * size + j] = result[7]
-        rows[17 * size + j] = result[8]
-        rows[18 * size + j] = result[9]
-        rows[19 * size + j] = result[10]
-        rows[20 * size + j] = result[11]
-        rows[21 * size + j] = result[12]
-        rows[22 * size + j] = result[13]
-        rows[23 * size + j] = result[14]
-        rows[24 * size + j] = result[15]
-        rows[25 * size + j] = result[16]
-        rows[26 * size + j] = result[17]
-        rows[27 * size + j] = result[18]
-        rows[28 * size + j] = result[19]
-        rows[29 * size + j] = result[20]
-        rows[30 * size + j] = result[21]
-        rows[31 * size + j] = result[22]
-        rows[32 * size + j] = result[23]
-        rows[33 * size + j] = result[24]
-        rows[34 * size + j] = result[25]
-        rows[35 * size + j] = result[26]
-        rows[36 * size + j] = result[27]
-        rows[37 * size + j] = result[28]
-        rows[38 * size + j] = result[29]
-        rows[39 * size + j] = result[30]
-        rows[40 * size + j] = result[31]
-        rows[41 * size + j] = result[32]
-        rows[42 * size + j] = result[33]
-        rows[43 * size + j] = result[34]
-        rows[44 * size + j] = result[35]
-        rows[45 * size + j] = result[36]
-        rows[46 * size + j] = result[37]
-        rows[47 * size + j] = result[38]
-        rows[48 * size + j] = result[39]
-        rows[49 * size + j] = result[40]
-        rows[50 * size + j] = result[41]
-        rows[51 * size + j] = result[42]
-        rows[52 * size + j] = result[43]
-        rows[53 * size + j] = result[44]
-        rows[54 * size + j] = result[45]
-        rows[55 * size + j] = result[46]
-        rows[56 * size + j] = result[47]
-        rows[57 * size + j] = result[48]
-        rows[58 * size + j] = result[49]
-        rows[59 * size + j] = result[50]
-        rows[60 * size + j] = result[51]
-        rows[61 * size + j] = result[52]
-        rows[62 * size + j] = result[53]
-        rows[63 * size + j] = result[54]
-        rows[64 * size + j] = result[55]
-        rows[65 * size + j] = result[56]
-        rows[66 * size + j] = result[57]
-        rows[67 * size + j] = result[58]
-        rows[68 * size + j] = result[59]
-        rows[69 * size + j] = result[60]
-        rows[70 * size + j] = result[61]
-        rows[71 * size + j] = result[62]
-        rows[72 * size + j] = result[63]
-        rows[73 * size + j] = result[64]
-        rows[74 * size + j] = result[65]
-        rows[75 * size + j] = code
-    for r in range(9, 75):  # row by row: a loop over samples, vectorized
+        rows[11 * size + j] = result[3]
+        rows[12 * size + j] = result[5]
+        rows[13 * size + j] = result[7]
+        rows[14 * size + j] = result[8]
+        rows[15 * size + j] = result[9]
+        rows[16 * size + j] = result[10]
+        rows[17 * size + j] = result[11]
+        rows[18 * size + j] = result[12]
+        rows[19 * size + j] = result[13]
+        rows[20 * size + j] = result[14]
+        rows[21 * size + j] = result[15]
+        rows[22 * size + j] = result[16]
+        rows[23 * size + j] = result[17]
+        rows[24 * size + j] = result[18]
+        rows[25 * size + j] = result[19]
+        rows[26 * size + j] = result[22]
+        rows[27 * size + j] = result[23]
+        rows[28 * size + j] = result[25]
+        rows[29 * size + j] = result[27]
+        rows[30 * size + j] = result[29]
+        rows[31 * size + j] = result[30]
+        rows[32 * size + j] = result[31]
+        rows[33 * size + j] = result[32]
+        rows[34 * size + j] = result[33]
+        rows[35 * size + j] = result[34]
+        rows[36 * size + j] = result[35]
+        rows[37 * size + j] = result[36]
+        rows[38 * size + j] = result[37]
+        rows[39 * size + j] = result[38]
+        rows[40 * size + j] = result[39]
+        rows[41 * size + j] = result[40]
+        rows[42 * size + j] = result[42]
+        rows[43 * size + j] = result[44]
+        rows[44 * size + j] = result[45]
+        rows[45 * size + j] = result[47]
+        rows[46 * size + j] = result[49]
+        rows[47 * size + j] = result[51]
+        rows[48 * size + j] = result[52]
+        rows[49 * size + j] = result[53]
+        rows[50 * size + j] = result[54]
+        rows[51 * size + j] = result[55]
+        rows[52 * size + j] = result[56]
+        rows[53 * size + j] = result[57]
+        rows[54 * size + j] = result[58]
+        rows[55 * size + j] = result[59]
+        rows[56 * size + j] = result[60]
+        rows[57 * size + j] = result[61]
+        rows[58 * size + j] = result[62]
+        rows[59 * size + j] = result[65]
+        rows[60 * size + j] = code
+    for r in range(9, 60):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[95 * size + j] += rows[r * size + j] * 0.0
+            rows[80 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[75 * size + j]
+        code = rows[60 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[94 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[95 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[79 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[80 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 0, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 0, 3] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 4] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 5] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 6] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 7] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 8] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 9] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 10] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 11] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 12] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 13] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 14] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 15] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 16] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 0, 17] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 0, 18] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 0, 19] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 0, 20] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 0, 21] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 1, 0] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 1, 1] = passing_value(passed, rows[32 * size + j], math.nan)
-        phi[start + j, 1, 2] = passing_value(passed, rows[33 * size + j], math.nan)
-        phi[start + j, 1, 3] = passing_value(passed, rows[34 * size + j], math.nan)
-        phi[start + j, 1, 4] = passing_value(passed, rows[35 * size + j], math.nan)
-        phi[start + j, 1, 5] = passing_value(passed, rows[36 * size + j], math.nan)
-        phi[start + j, 1, 6] = passing_value(passed, rows[37 * size + j], math.nan)
-        phi[start + j, 1, 7] = passing_value(passed, rows[38 * size + j], math.nan)
-        phi[start + j, 1, 8] = passing_value(passed, rows[39 * size + j], math.nan)
-        phi[start + j, 1, 9] = passing_value(passed, rows[40 * size + j], math.nan)
-        phi[start + j, 1, 10] = passing_value(passed, rows[41 * size + j], math.nan)
-        phi[start + j, 1, 11] = passing_value(passed, rows[42 * size + j], math.nan)
-        phi[start + j, 1, 12] = passing_value(passed, rows[43 * size + j], math.nan)
-        phi[start + j, 1, 13] = passing_value(passed, rows[44 * size + j], math.nan)
-        phi[start + j, 1, 14] = passing_value(passed, rows[45 * size + j], math.nan)
-        phi[start + j, 1, 15] = passing_value(passed, rows[46 * size + j], math.nan)
-        phi[start + j, 1, 16] = passing_value(passed, rows[47 * size + j], math.nan)
-        phi[start + j, 1, 17] = passing_value(passed, rows[48 * size + j], math.nan)
-        phi[start + j, 1, 18] = passing_value(passed, rows[49 * size + j], math.nan)
-        phi[start + j, 1, 19] = passing_value(passed, rows[50 * size + j], math.nan)
-        phi[start + j, 1, 20] = passing_value(passed, rows[51 * size + j], math.nan)
-        phi[start + j, 1, 21] = passing_value(passed, rows[52 * size + j], math.nan)
-        phi[start + j, 2, 0] = passing_value(passed, rows[53 * size + j], math.nan)
-        phi[start + j, 2, 1] = passing_value(passed, rows[54 * size + j], math.nan)
-        phi[start + j, 2, 2] = passing_value(passed, rows[55 * size + j], math.nan)
-        phi[start + j, 2, 3] = passing_value(passed, rows[56 * size + j], math.nan)
-        phi[start + j, 2, 4] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 2, 5] = passing_value(passed, rows[58 * size + j], math.nan)
-        phi[start + j, 2, 6] = passing_value(passed, rows[59 * size + j], math.nan)
-        phi[start + j, 2, 7] = passing_value(passed, rows[60 * size + j], math.nan)
-        phi[start + j, 2, 8] = passing_value(passed, rows[61 * size + j], math.nan)
-        phi[start + j, 2, 9] = passing_value(passed, rows[62 * size + j], math.nan)
-        phi[start + j, 2, 10] = passing_value(passed, rows[63 * size + j], math.nan)
-        phi[start + j, 2, 11] = passing_value(passed, rows[64 * size + j], math.nan)
-        phi[start + j, 2, 12] = passing_value(passed, rows[65 * size + j], math.nan)
-        phi[start + j, 2, 13] = passing_value(passed, rows[66 * size + j], math.nan)
-        phi[start + j, 2, 14] = passing_value(passed, rows[67 * size + j], math.nan)
-        phi[start + j, 2, 15] = passing_value(passed, rows[68 * size + j], math.nan)
-        phi[start + j, 2, 16] = passing_value(passed, rows[69 * size + j], math.nan)
-        phi[start + j, 2, 17] = passing_value(passed, rows[70 * size + j], math.nan)
-        phi[start + j, 2, 18] = passing_value(passed, rows[71 * size + j], math.nan)
-        phi[start + j, 2, 19] = passing_value(passed, rows[72 * size + j], math.nan)
-        phi[start + j, 2, 20] = passing_value(passed, rows[73 * size + j], math.nan)
-        phi[start + j, 2, 21] = passing_value(passed, rows[74 * size + j], math.nan)
+        phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 3] = passing_value(passed, rows[11 * size + j], math.nan)
+        phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 5] = passing_value(passed, rows[12 * size + j], math.nan)
+        phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 7] = passing_value(passed, rows[13 * size + j], math.nan)
+        phi[start + j, 0, 8] = passing_value(passed, rows[14 * size + j], math.nan)
+        phi[start + j, 0, 9] = passing_value(passed, rows[15 * size + j], math.nan)
+        phi[start + j, 0, 10] = passing_value(passed, rows[16 * size + j], math.nan)
+        phi[start + j, 0, 11] = passing_value(passed, rows[17 * size + j], math.nan)
+        phi[start + j, 0, 12] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 0, 13] = passing_value(passed, rows[19 * size + j], math.nan)
+        phi[start + j, 0, 14] = passing_value(passed, rows[20 * size + j], math.nan)
+        phi[start + j, 0, 15] = passing_value(passed, rows[21 * size + j], math.nan)
+        phi[start + j, 0, 16] = passing_value(passed, rows[22 * size + j], math.nan)
+        phi[start + j, 0, 17] = passing_value(passed, rows[23 * size + j], math.nan)
+        phi[start + j, 0, 18] = passing_value(passed, rows[24 * size + j], math.nan)
+        phi[start + j, 0, 19] = passing_value(passed, rows[25 * size + j], math.nan)
+        phi[start + j, 0, 20] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 21] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 0] = passing_value(passed, rows[26 * size + j], math.nan)
+        phi[start + j, 1, 1] = passing_value(passed, rows[27 * size + j], math.nan)
+        phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 3] = passing_value(passed, rows[28 * size + j], math.nan)
+        phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 5] = passing_value(passed, rows[29 * size + j], math.nan)
+        phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 7] = passing_value(passed, rows[30 * size + j], math.nan)
+        phi[start + j, 1, 8] = passing_value(passed, rows[31 * size + j], math.nan)
+        phi[start + j, 1, 9] = passing_value(passed, rows[32 * size + j], math.nan)
+        phi[start + j, 1, 10] = passing_value(passed, rows[33 * size + j], math.nan)
+        phi[start + j, 1, 11] = passing_value(passed, rows[34 * size + j], math.nan)
+        phi[start + j, 1, 12] = passing_value(passed, rows[35 * size + j], math.nan)
+        phi[start + j, 1, 13] = passing_value(passed, rows[36 * size + j], math.nan)
+        phi[start + j, 1, 14] = passing_value(passed, rows[37 * size + j], math.nan)
+        phi[start + j, 1, 15] = passing_value(passed, rows[38 * size + j], math.nan)
+        phi[start + j, 1, 16] = passing_value(passed, rows[39 * size + j], math.nan)
+        phi[start + j, 1, 17] = passing_value(passed, rows[40 * size + j], math.nan)
+        phi[start + j, 1, 18] = passing_value(passed, rows[41 * size + j], math.nan)
+        phi[start + j, 1, 19] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 20] = passing_value(passed, rows[42 * size + j], math.nan)
+        phi[start + j, 1, 21] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 0] = passing_value(passed, rows[43 * size + j], math.nan)
+        phi[start + j, 2, 1] = passing_value(passed, rows[44 * size + j], math.nan)
+        phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 3] = passing_value(passed, rows[45 * size + j], math.nan)
+        phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 5] = passing_value(passed, rows[46 * size + j], math.nan)
+        phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 7] = passing_value(passed, rows[47 * size + j], math.nan)
+        phi[start + j, 2, 8] = passing_value(passed, rows[48 * size + j], math.nan)
+        phi[start + j, 2, 9] = passing_value(passed, rows[49 * size + j], math.nan)
+        phi[start + j, 2, 10] = passing_value(passed, rows[50 * size + j], math.nan)
+        phi[start + j, 2, 11] = passing_value(passed, rows[51 * size + j], math.nan)
+        phi[start + j, 2, 12] = passing_value(passed, rows[52 * size + j], math.nan)
+        phi[start + j, 2, 13] = passing_value(passed, rows[53 * size + j], math.nan)
+        phi[start + j, 2, 14] = passing_value(passed, rows[54 * size + j], math.nan)
+        phi[start + j, 2, 15] = passing_value(passed, rows[55 * size + j], math.nan)
+        phi[start + j, 2, 16] = passing_value(passed, rows[56 * size + j], math.nan)
+        phi[start + j, 2, 17] = passing_value(passed, rows[57 * size + j], math.nan)
+        phi[start + j, 2, 18] = passing_value(passed, rows[58 * size + j], math.nan)
+        phi[start + j, 2, 19] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 20] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 21] = passing_value(passed, rows[59 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -5019,7 +4998,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 32
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 63 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 42 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5035,7 +5014,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((249) * size)
+    rows = np.empty((165) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5051,8 +5030,8 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[247 * size + j] = probe
-        rows[248 * size + j] = 0.0
+        rows[163 * size + j] = probe
+        rows[164 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -5061,478 +5040,394 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
         code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[229 * size + j] = live[0]
-        rows[230 * size + j] = live[1]
-        rows[231 * size + j] = live[2]
-        rows[232 * size + j] = live[3]
-        rows[233 * size + j] = live[4]
-        rows[234 * size + j] = live[5]
-        rows[235 * size + j] = live[6]
-        rows[236 * size + j] = live[7]
-        rows[237 * size + j] = live[8]
-        rows[238 * size + j] = live[9]
-        rows[239 * size + j] = live[10]
-        rows[240 * size + j] = live[11]
-        rows[241 * size + j] = live[12]
-        rows[242 * size + j] = live[13]
-        rows[243 * size + j] = live[14]
-        rows[244 * size + j] = live[15]
-        rows[245 * size + j] = live[16]
-        rows[228 * size + j] = code
+        rows[145 * size + j] = live[0]
+        rows[146 * size + j] = live[1]
+        rows[147 * size + j] = live[2]
+        rows[148 * size + j] = live[3]
+        rows[149 * size + j] = live[4]
+        rows[150 * size + j] = live[5]
+        rows[151 * size + j] = live[6]
+        rows[152 * size + j] = live[7]
+        rows[153 * size + j] = live[8]
+        rows[154 * size + j] = live[9]
+        rows[155 * size + j] = live[10]
+        rows[156 * size + j] = live[11]
+        rows[157 * size + j] = live[12]
+        rows[158 * size + j] = live[13]
+        rows[159 * size + j] = live[14]
+        rows[160 * size + j] = live[15]
+        rows[161 * size + j] = live[16]
+        rows[144 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = regressor_barycentric_root(bool(False), int(rows[228 * size + j]), rows[235 * size + j], rows[236 * size + j], rows[237 * size + j], rows[238 * size + j], rows[239 * size + j], rows[240 * size + j], rows[241 * size + j], rows[242 * size + j], rows[243 * size + j], rows[244 * size + j], rows[245 * size + j])
-        rows[246 * size + j] = live[0]
-        rows[228 * size + j] = code
-    for j in range(padded):
-        code, result = regressor_barycentric_tail(bool(False), int(rows[228 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[246 * size + j])
+        code, live = regressor_barycentric_root(bool(False), int(rows[144 * size + j]), rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows[160 * size + j], rows[161 * size + j])
+        rows[162 * size + j] = live[0]
+        rows[144 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = regressor_barycentric_tail(bool(False), int(rows[144 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[149 * size + j], rows[150 * size + j], rows[162 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
-        rows[11 * size + j] = result[2]
-        rows[12 * size + j] = result[3]
-        rows[13 * size + j] = result[4]
-        rows[14 * size + j] = result[5]
-        rows[15 * size + j] = result[6]
-        rows[16 * size + j] = result[7]
-        rows[17 * size + j] = result[8]
-        rows[18 * size + j] = result[9]
-        rows[19 * size + j] = result[10]
-        rows[20 * size + j] = result[11]
-        rows[21 * size + j] = result[12]
-        rows[22 * size + j] = result[13]
-        rows[23 * size + j] = result[14]
-        rows[24 * size + j] = result[15]
-        rows[25 * size + j] = result[16]
-        rows[26 * size + j] = result[17]
-        rows[27 * size + j] = result[18]
-        rows[28 * size + j] = result[19]
-        rows[29 * size + j] = result[20]
-        rows[30 * size + j] = result[21]
-        rows[31 * size + j] = result[22]
-        rows[32 * size + j] = result[23]
-        rows[33 * size + j] = result[24]
-        rows[34 * size + j] = result[25]
-        rows[35 * size + j] = result[26]
-        rows[36 * size + j] = result[27]
-        rows[37 * size + j] = result[28]
-        rows[38 * size + j] = result[29]
-        rows[39 * size + j] = result[30]
-        rows[40 * size + j] = result[31]
-        rows[41 * size + j] = result[32]
-        rows[42 * size + j] = result[33]
-        rows[43 * size + j] = result[34]
-        rows[44 * size + j] = result[35]
-        rows[45 * size + j] = result[36]
-        rows[46 * size + j] = result[37]
-        rows[47 * size + j] = result[38]
-        rows[48 * size + j] = result[39]
-        rows[49 * size + j] = result[40]
-        rows[50 * size + j] = result[41]
-        rows[51 * size + j] = result[42]
-        rows[52 * size + j] = result[43]
-        rows[53 * size + j] = result[44]
-        rows[54 * size + j] = result[45]
-        rows[55 * size + j] = result[46]
-        rows[56 * size + j] = result[47]
-        rows[57 * size + j] = result[48]
-        rows[58 * size + j] = result[49]
-        rows[59 * size + j] = result[50]
-        rows[60 * size + j] = result[51]
-        rows[61 * size + j] = result[52]
-        rows[62 * size + j] = result[53]
-        rows[63 * size + j] = result[54]
-        rows[64 * size + j] = result[55]
-        rows[65 * size + j] = result[56]
-        rows[66 * size + j] = result[57]
-        rows[67 * size + j] = result[58]
-        rows[68 * size + j] = result[59]
-        rows[69 * size + j] = result[60]
-        rows[70 * size + j] = result[61]
-        rows[71 * size + j] = result[62]
-        rows[72 * size + j] = result[63]
-        rows[73 * size + j] = result[64]
-        rows[74 * size + j] = result[65]
-        rows[75 * size + j] = result[66]
-        rows[76 * size + j] = result[67]
-        rows[77 * size + j] = result[68]
-        rows[78 * size + j] = result[69]
-        rows[79 * size + j] = result[70]
-        rows[80 * size + j] = result[71]
-        rows[81 * size + j] = result[72]
-        rows[82 * size + j] = result[73]
-        rows[83 * size + j] = result[74]
-        rows[84 * size + j] = result[75]
-        rows[85 * size + j] = result[76]
-        rows[86 * size + j] = result[77]
-        rows[87 * size + j] = result[78]
-        rows[88 * size + j] = result[79]
-        rows[89 * size + j] = result[80]
-        rows[90 * size + j] = result[81]
-        rows[91 * size + j] = result[82]
-        rows[92 * size + j] = result[83]
-        rows[93 * size + j] = result[84]
-        rows[94 * size + j] = result[85]
-        rows[95 * size + j] = result[86]
-        rows[96 * size + j] = result[87]
-        rows[97 * size + j] = result[88]
-        rows[98 * size + j] = result[89]
-        rows[99 * size + j] = result[90]
-        rows[100 * size + j] = result[91]
-        rows[101 * size + j] = result[92]
-        rows[102 * size + j] = result[93]
-        rows[103 * size + j] = result[94]
-        rows[104 * size + j] = result[95]
-        rows[105 * size + j] = result[96]
-        rows[106 * size + j] = result[97]
-        rows[107 * size + j] = result[98]
-        rows[108 * size + j] = result[99]
-        rows[109 * size + j] = result[100]
-        rows[110 * size + j] = result[101]
-        rows[111 * size + j] = result[102]
-        rows[112 * size + j] = result[103]
-        rows[113 * size + j] = result[104]
-        rows[114 * size + j] = result[105]
-        rows[115 * size + j] = result[106]
-        rows[116 * size + j] = result[107]
-        rows[117 * size + j] = result[108]
-        rows[118 * size + j] = result[109]
-        rows[119 * size + j] = result[110]
-        rows[120 * size + j] = result[111]
-        rows[121 * size + j] = result[112]
-        rows[122 * size + j] = result[113]
-        rows[123 * size + j] = result[114]
-        rows[124 * size + j] = result[115]
-        rows[125 * size + j] = result[116]
-        rows[126 * size + j] = result[117]
-        rows[127 * size + j] = result[118]
-        rows[128 * size + j] = result[119]
-        rows[129 * size + j] = result[120]
-        rows[130 * size + j] = result[121]
-        rows[131 * size + j] = result[122]
-        rows[132 * size + j] = result[123]
-        rows[133 * size + j] = result[124]
-        rows[134 * size + j] = result[125]
-        rows[135 * size + j] = result[126]
-        rows[136 * size + j] = result[127]
-        rows[137 * size + j] = result[128]
-        rows[138 * size + j] = result[129]
-        rows[139 * size + j] = result[130]
-        rows[140 * size + j] = result[131]
-        rows[141 * size + j] = result[132]
-        rows[142 * size + j] = result[133]
-        rows[143 * size + j] = result[134]
-        rows[144 * size + j] = result[135]
-        rows[145 * size + j] = result[136]
-        rows[146 * size + j] = result[137]
-        rows[147 * size + j] = result[138]
-        rows[148 * size + j] = result[139]
-        rows[149 * size + j] = result[140]
-        rows[150 * size + j] = result[141]
-        rows[151 * size + j] = result[142]
-        rows[152 * size + j] = result[143]
-        rows[153 * size + j] = result[144]
-        rows[154 * size + j] = result[145]
-        rows[155 * size + j] = result[146]
-        rows[156 * size + j] = result[147]
-        rows[157 * size + j] = result[148]
-        rows[158 * size + j] = result[149]
-        rows[159 * size + j] = result[150]
-        rows[160 * size + j] = result[151]
-        rows[161 * size + j] = result[152]
-        rows[162 * size + j] = result[153]
-        rows[163 * size + j] = result[154]
-        rows[164 * size + j] = result[155]
-        rows[165 * size + j] = result[156]
-        rows[166 * size + j] = result[157]
-        rows[167 * size + j] = result[158]
-        rows[168 * size + j] = result[159]
-        rows[169 * size + j] = result[160]
-        rows[170 * size + j] = result[161]
-        rows[171 * size + j] = result[162]
-        rows[172 * size + j] = result[163]
-        rows[173 * size + j] = result[164]
-        rows[174 * size + j] = result[165]
-        rows[175 * size + j] = result[166]
-        rows[176 * size + j] = result[167]
-        rows[177 * size + j] = result[168]
-        rows[178 * size + j] = result[169]
-        rows[179 * size + j] = result[170]
-        rows[180 * size + j] = result[171]
-        rows[181 * size + j] = result[172]
-        rows[182 * size + j] = result[173]
-        rows[183 * size + j] = result[174]
-        rows[184 * size + j] = result[175]
-        rows[185 * size + j] = result[176]
-        rows[186 * size + j] = result[177]
-        rows[187 * size + j] = result[178]
-        rows[188 * size + j] = result[179]
-        rows[189 * size + j] = result[180]
-        rows[190 * size + j] = result[181]
-        rows[191 * size + j] = result[182]
-        rows[192 * size + j] = result[183]
-        rows[193 * size + j] = result[184]
-        rows[194 * size + j] = result[185]
-        rows[195 * size + j] = result[186]
-        rows[196 * size + j] = result[187]
-        rows[197 * size + j] = result[188]
-        rows[198 * size + j] = result[189]
-        rows[199 * size + j] = result[190]
-        rows[200 * size + j] = result[191]
-        rows[201 * size + j] = result[192]
-        rows[202 * size + j] = result[193]
-        rows[203 * size + j] = result[194]
-        rows[204 * size + j] = result[195]
-        rows[205 * size + j] = result[196]
-        rows[206 * size + j] = result[197]
-        rows[207 * size + j] = result[198]
-        rows[208 * size + j] = result[199]
-        rows[209 * size + j] = result[200]
-        rows[210 * size + j] = result[201]
-        rows[211 * size + j] = result[202]
-        rows[212 * size + j] = result[203]
-        rows[213 * size + j] = result[204]
-        rows[214 * size + j] = result[205]
-        rows[215 * size + j] = result[206]
-        rows[216 * size + j] = result[207]
-        rows[217 * size + j] = result[208]
-        rows[218 * size + j] = result[209]
-        rows[219 * size + j] = result[210]
-        rows[220 * size + j] = result[211]
-        rows[221 * size + j] = result[212]
-        rows[222 * size + j] = result[213]
-        rows[223 * size + j] = result[214]
-        rows[224 * size + j] = result[215]
-        rows[225 * size + j] = result[216]
-        rows[226 * size + j] = result[217]
-        rows[227 * size + j] = result[218]
-        rows[228 * size + j] = code
-    for r in range(9, 228):  # row by row: a loop over samples, vectorized
+        rows[11 * size + j] = result[3]
+        rows[12 * size + j] = result[7]
+        rows[13 * size + j] = result[10]
+        rows[14 * size + j] = result[11]
+        rows[15 * size + j] = result[12]
+        rows[16 * size + j] = result[13]
+        rows[17 * size + j] = result[14]
+        rows[18 * size + j] = result[15]
+        rows[19 * size + j] = result[16]
+        rows[20 * size + j] = result[17]
+        rows[21 * size + j] = result[18]
+        rows[22 * size + j] = result[19]
+        rows[23 * size + j] = result[30]
+        rows[24 * size + j] = result[31]
+        rows[25 * size + j] = result[32]
+        rows[26 * size + j] = result[33]
+        rows[27 * size + j] = result[34]
+        rows[28 * size + j] = result[35]
+        rows[29 * size + j] = result[36]
+        rows[30 * size + j] = result[37]
+        rows[31 * size + j] = result[38]
+        rows[32 * size + j] = result[39]
+        rows[33 * size + j] = result[50]
+        rows[34 * size + j] = result[51]
+        rows[35 * size + j] = result[52]
+        rows[36 * size + j] = result[53]
+        rows[37 * size + j] = result[54]
+        rows[38 * size + j] = result[55]
+        rows[39 * size + j] = result[56]
+        rows[40 * size + j] = result[57]
+        rows[41 * size + j] = result[58]
+        rows[42 * size + j] = result[59]
+        rows[43 * size + j] = result[60]
+        rows[44 * size + j] = result[61]
+        rows[45 * size + j] = result[62]
+        rows[46 * size + j] = result[63]
+        rows[47 * size + j] = result[64]
+        rows[48 * size + j] = result[65]
+        rows[49 * size + j] = result[66]
+        rows[50 * size + j] = result[67]
+        rows[51 * size + j] = result[68]
+        rows[52 * size + j] = result[69]
+        rows[53 * size + j] = result[70]
+        rows[54 * size + j] = result[73]
+        rows[55 * size + j] = result[74]
+        rows[56 * size + j] = result[76]
+        rows[57 * size + j] = result[80]
+        rows[58 * size + j] = result[83]
+        rows[59 * size + j] = result[84]
+        rows[60 * size + j] = result[85]
+        rows[61 * size + j] = result[86]
+        rows[62 * size + j] = result[87]
+        rows[63 * size + j] = result[88]
+        rows[64 * size + j] = result[89]
+        rows[65 * size + j] = result[90]
+        rows[66 * size + j] = result[91]
+        rows[67 * size + j] = result[92]
+        rows[68 * size + j] = result[103]
+        rows[69 * size + j] = result[104]
+        rows[70 * size + j] = result[105]
+        rows[71 * size + j] = result[106]
+        rows[72 * size + j] = result[107]
+        rows[73 * size + j] = result[108]
+        rows[74 * size + j] = result[109]
+        rows[75 * size + j] = result[110]
+        rows[76 * size + j] = result[111]
+        rows[77 * size + j] = result[112]
+        rows[78 * size + j] = result[123]
+        rows[79 * size + j] = result[124]
+        rows[80 * size + j] = result[125]
+        rows[81 * size + j] = result[126]
+        rows[82 * size + j] = result[127]
+        rows[83 * size + j] = result[128]
+        rows[84 * size + j] = result[129]
+        rows[85 * size + j] = result[130]
+        rows[86 * size + j] = result[131]
+        rows[87 * size + j] = result[132]
+        rows[88 * size + j] = result[133]
+        rows[89 * size + j] = result[134]
+        rows[90 * size + j] = result[135]
+        rows[91 * size + j] = result[136]
+        rows[92 * size + j] = result[137]
+        rows[93 * size + j] = result[138]
+        rows[94 * size + j] = result[139]
+        rows[95 * size + j] = result[140]
+        rows[96 * size + j] = result[141]
+        rows[97 * size + j] = result[142]
+        rows[98 * size + j] = result[144]
+        rows[99 * size + j] = result[146]
+        rows[100 * size + j] = result[147]
+        rows[101 * size + j] = result[149]
+        rows[102 * size + j] = result[153]
+        rows[103 * size + j] = result[156]
+        rows[104 * size + j] = result[157]
+        rows[105 * size + j] = result[158]
+        rows[106 * size + j] = result[159]
+        rows[107 * size + j] = result[160]
+        rows[108 * size + j] = result[161]
+        rows[109 * size + j] = result[162]
+        rows[110 * size + j] = result[163]
+        rows[111 * size + j] = result[164]
+        rows[112 * size + j] = result[165]
+        rows[113 * size + j] = result[176]
+        rows[114 * size + j] = result[177]
+        rows[115 * size + j] = result[178]
+        rows[116 * size + j] = result[179]
+        rows[117 * size + j] = result[180]
+        rows[118 * size + j] = result[181]
+        rows[119 * size + j] = result[182]
+        rows[120 * size + j] = result[183]
+        rows[121 * size + j] = result[184]
+        rows[122 * size + j] = result[185]
+        rows[123 * size + j] = result[196]
+        rows[124 * size + j] = result[197]
+        rows[125 * size + j] = result[198]
+        rows[126 * size + j] = result[199]
+        rows[127 * size + j] = result[200]
+        rows[128 * size + j] = result[201]
+        rows[129 * size + j] = result[202]
+        rows[130 * size + j] = result[203]
+        rows[131 * size + j] = result[204]
+        rows[132 * size + j] = result[205]
+        rows[133 * size + j] = result[206]
+        rows[134 * size + j] = result[207]
+        rows[135 * size + j] = result[208]
+        rows[136 * size + j] = result[209]
+        rows[137 * size + j] = result[210]
+        rows[138 * size + j] = result[211]
+        rows[139 * size + j] = result[212]
+        rows[140 * size + j] = result[213]
+        rows[141 * size + j] = result[214]
+        rows[142 * size + j] = result[215]
+        rows[143 * size + j] = result[218]
+        rows[144 * size + j] = code
+    for r in range(9, 144):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[248 * size + j] += rows[r * size + j] * 0.0
+            rows[164 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[228 * size + j]
+        code = rows[144 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[247 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[248 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[163 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[164 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[9 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 0, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 0, 3] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 4] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 5] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 6] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 7] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 8] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 9] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 10] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 11] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 12] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 13] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 14] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 15] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 16] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 0, 17] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 0, 18] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 0, 19] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 0, 20] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 0, 21] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 0, 22] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 0, 23] = passing_value(passed, rows[32 * size + j], math.nan)
-        phi[start + j, 0, 24] = passing_value(passed, rows[33 * size + j], math.nan)
-        phi[start + j, 0, 25] = passing_value(passed, rows[34 * size + j], math.nan)
-        phi[start + j, 0, 26] = passing_value(passed, rows[35 * size + j], math.nan)
-        phi[start + j, 0, 27] = passing_value(passed, rows[36 * size + j], math.nan)
-        phi[start + j, 0, 28] = passing_value(passed, rows[37 * size + j], math.nan)
-        phi[start + j, 0, 29] = passing_value(passed, rows[38 * size + j], math.nan)
-        phi[start + j, 0, 30] = passing_value(passed, rows[39 * size + j], math.nan)
-        phi[start + j, 0, 31] = passing_value(passed, rows[40 * size + j], math.nan)
-        phi[start + j, 0, 32] = passing_value(passed, rows[41 * size + j], math.nan)
-        phi[start + j, 0, 33] = passing_value(passed, rows[42 * size + j], math.nan)
-        phi[start + j, 0, 34] = passing_value(passed, rows[43 * size + j], math.nan)
-        phi[start + j, 0, 35] = passing_value(passed, rows[44 * size + j], math.nan)
-        phi[start + j, 0, 36] = passing_value(passed, rows[45 * size + j], math.nan)
-        phi[start + j, 0, 37] = passing_value(passed, rows[46 * size + j], math.nan)
-        phi[start + j, 0, 38] = passing_value(passed, rows[47 * size + j], math.nan)
-        phi[start + j, 0, 39] = passing_value(passed, rows[48 * size + j], math.nan)
-        phi[start + j, 0, 40] = passing_value(passed, rows[49 * size + j], math.nan)
-        phi[start + j, 0, 41] = passing_value(passed, rows[50 * size + j], math.nan)
-        phi[start + j, 0, 42] = passing_value(passed, rows[51 * size + j], math.nan)
-        phi[start + j, 0, 43] = passing_value(passed, rows[52 * size + j], math.nan)
-        phi[start + j, 0, 44] = passing_value(passed, rows[53 * size + j], math.nan)
-        phi[start + j, 0, 45] = passing_value(passed, rows[54 * size + j], math.nan)
-        phi[start + j, 0, 46] = passing_value(passed, rows[55 * size + j], math.nan)
-        phi[start + j, 0, 47] = passing_value(passed, rows[56 * size + j], math.nan)
-        phi[start + j, 0, 48] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 0, 49] = passing_value(passed, rows[58 * size + j], math.nan)
-        phi[start + j, 0, 50] = passing_value(passed, rows[59 * size + j], math.nan)
-        phi[start + j, 0, 51] = passing_value(passed, rows[60 * size + j], math.nan)
-        phi[start + j, 0, 52] = passing_value(passed, rows[61 * size + j], math.nan)
-        phi[start + j, 0, 53] = passing_value(passed, rows[62 * size + j], math.nan)
-        phi[start + j, 0, 54] = passing_value(passed, rows[63 * size + j], math.nan)
-        phi[start + j, 0, 55] = passing_value(passed, rows[64 * size + j], math.nan)
-        phi[start + j, 0, 56] = passing_value(passed, rows[65 * size + j], math.nan)
-        phi[start + j, 0, 57] = passing_value(passed, rows[66 * size + j], math.nan)
-        phi[start + j, 0, 58] = passing_value(passed, rows[67 * size + j], math.nan)
-        phi[start + j, 0, 59] = passing_value(passed, rows[68 * size + j], math.nan)
-        phi[start + j, 0, 60] = passing_value(passed, rows[69 * size + j], math.nan)
-        phi[start + j, 0, 61] = passing_value(passed, rows[70 * size + j], math.nan)
-        phi[start + j, 0, 62] = passing_value(passed, rows[71 * size + j], math.nan)
-        phi[start + j, 0, 63] = passing_value(passed, rows[72 * size + j], math.nan)
-        phi[start + j, 0, 64] = passing_value(passed, rows[73 * size + j], math.nan)
-        phi[start + j, 0, 65] = passing_value(passed, rows[74 * size + j], math.nan)
-        phi[start + j, 0, 66] = passing_value(passed, rows[75 * size + j], math.nan)
-        phi[start + j, 0, 67] = passing_value(passed, rows[76 * size + j], math.nan)
-        phi[start + j, 0, 68] = passing_value(passed, rows[77 * size + j], math.nan)
-        phi[start + j, 0, 69] = passing_value(passed, rows[78 * size + j], math.nan)
-        phi[start + j, 0, 70] = passing_value(passed, rows[79 * size + j], math.nan)
-        phi[start + j, 0, 71] = passing_value(passed, rows[80 * size + j], math.nan)
-        phi[start + j, 0, 72] = passing_value(passed, rows[81 * size + j], math.nan)
-        phi[start + j, 1, 0] = passing_value(passed, rows[82 * size + j], math.nan)
-        phi[start + j, 1, 1] = passing_value(passed, rows[83 * size + j], math.nan)
-        phi[start + j, 1, 2] = passing_value(passed, rows[84 * size + j], math.nan)
-        phi[start + j, 1, 3] = passing_value(passed, rows[85 * size + j], math.nan)
-        phi[start + j, 1, 4] = passing_value(passed, rows[86 * size + j], math.nan)
-        phi[start + j, 1, 5] = passing_value(passed, rows[87 * size + j], math.nan)
-        phi[start + j, 1, 6] = passing_value(passed, rows[88 * size + j], math.nan)
-        phi[start + j, 1, 7] = passing_value(passed, rows[89 * size + j], math.nan)
-        phi[start + j, 1, 8] = passing_value(passed, rows[90 * size + j], math.nan)
-        phi[start + j, 1, 9] = passing_value(passed, rows[91 * size + j], math.nan)
-        phi[start + j, 1, 10] = passing_value(passed, rows[92 * size + j], math.nan)
-        phi[start + j, 1, 11] = passing_value(passed, rows[93 * size + j], math.nan)
-        phi[start + j, 1, 12] = passing_value(passed, rows[94 * size + j], math.nan)
-        phi[start + j, 1, 13] = passing_value(passed, rows[95 * size + j], math.nan)
-        phi[start + j, 1, 14] = passing_value(passed, rows[96 * size + j], math.nan)
-        phi[start + j, 1, 15] = passing_value(passed, rows[97 * size + j], math.nan)
-        phi[start + j, 1, 16] = passing_value(passed, rows[98 * size + j], math.nan)
-        phi[start + j, 1, 17] = passing_value(passed, rows[99 * size + j], math.nan)
-        phi[start + j, 1, 18] = passing_value(passed, rows[100 * size + j], math.nan)
-        phi[start + j, 1, 19] = passing_value(passed, rows[101 * size + j], math.nan)
-        phi[start + j, 1, 20] = passing_value(passed, rows[102 * size + j], math.nan)
-        phi[start + j, 1, 21] = passing_value(passed, rows[103 * size + j], math.nan)
-        phi[start + j, 1, 22] = passing_value(passed, rows[104 * size + j], math.nan)
-        phi[start + j, 1, 23] = passing_value(passed, rows[105 * size + j], math.nan)
-        phi[start + j, 1, 24] = passing_value(passed, rows[106 * size + j], math.nan)
-        phi[start + j, 1, 25] = passing_value(passed, rows[107 * size + j], math.nan)
-        phi[start + j, 1, 26] = passing_value(passed, rows[108 * size + j], math.nan)
-        phi[start + j, 1, 27] = passing_value(passed, rows[109 * size + j], math.nan)
-        phi[start + j, 1, 28] = passing_value(passed, rows[110 * size + j], math.nan)
-        phi[start + j, 1, 29] = passing_value(passed, rows[111 * size + j], math.nan)
-        phi[start + j, 1, 30] = passing_value(passed, rows[112 * size + j], math.nan)
-        phi[start + j, 1, 31] = passing_value(passed, rows[113 * size + j], math.nan)
-        phi[start + j, 1, 32] = passing_value(passed, rows[114 * size + j], math.nan)
-        phi[start + j, 1, 33] = passing_value(passed, rows[115 * size + j], math.nan)
-        phi[start + j, 1, 34] = passing_value(passed, rows[116 * size + j], math.nan)
-        phi[start + j, 1, 35] = passing_value(passed, rows[117 * size + j], math.nan)
-        phi[start + j, 1, 36] = passing_value(passed, rows[118 * size + j], math.nan)
-        phi[start + j, 1, 37] = passing_value(passed, rows[119 * size + j], math.nan)
-        phi[start + j, 1, 38] = passing_value(passed, rows[120 * size + j], math.nan)
-        phi[start + j, 1, 39] = passing_value(passed, rows[121 * size + j], math.nan)
-        phi[start + j, 1, 40] = passing_value(passed, rows[122 * size + j], math.nan)
-        phi[start + j, 1, 41] = passing_value(passed, rows[123 * size + j], math.nan)
-        phi[start + j, 1, 42] = passing_value(passed, rows[124 * size + j], math.nan)
-        phi[start + j, 1, 43] = passing_value(passed, rows[125 * size + j], math.nan)
-        phi[start + j, 1, 44] = passing_value(passed, rows[126 * size + j], math.nan)
-        phi[start + j, 1, 45] = passing_value(passed, rows[127 * size + j], math.nan)
-        phi[start + j, 1, 46] = passing_value(passed, rows[128 * size + j], math.nan)
-        phi[start + j, 1, 47] = passing_value(passed, rows[129 * size + j], math.nan)
-        phi[start + j, 1, 48] = passing_value(passed, rows[130 * size + j], math.nan)
-        phi[start + j, 1, 49] = passing_value(passed, rows[131 * size + j], math.nan)
-        phi[start + j, 1, 50] = passing_value(passed, rows[132 * size + j], math.nan)
-        phi[start + j, 1, 51] = passing_value(passed, rows[133 * size + j], math.nan)
-        phi[start + j, 1, 52] = passing_value(passed, rows[134 * size + j], math.nan)
-        phi[start + j, 1, 53] = passing_value(passed, rows[135 * size + j], math.nan)
-        phi[start + j, 1, 54] = passing_value(passed, rows[136 * size + j], math.nan)
-        phi[start + j, 1, 55] = passing_value(passed, rows[137 * size + j], math.nan)
-        phi[start + j, 1, 56] = passing_value(passed, rows[138 * size + j], math.nan)
-        phi[start + j, 1, 57] = passing_value(passed, rows[139 * size + j], math.nan)
-        phi[start + j, 1, 58] = passing_value(passed, rows[140 * size + j], math.nan)
-        phi[start + j, 1, 59] = passing_value(passed, rows[141 * size + j], math.nan)
-        phi[start + j, 1, 60] = passing_value(passed, rows[142 * size + j], math.nan)
-        phi[start + j, 1, 61] = passing_value(passed, rows[143 * size + j], math.nan)
-        phi[start + j, 1, 62] = passing_value(passed, rows[144 * size + j], math.nan)
-        phi[start + j, 1, 63] = passing_value(passed, rows[145 * size + j], math.nan)
-        phi[start + j, 1, 64] = passing_value(passed, rows[146 * size + j], math.nan)
-        phi[start + j, 1, 65] = passing_value(passed, rows[147 * size + j], math.nan)
-        phi[start + j, 1, 66] = passing_value(passed, rows[148 * size + j], math.nan)
-        phi[start + j, 1, 67] = passing_value(passed, rows[149 * size + j], math.nan)
-        phi[start + j, 1, 68] = passing_value(passed, rows[150 * size + j], math.nan)
-        phi[start + j, 1, 69] = passing_value(passed, rows[151 * size + j], math.nan)
-        phi[start + j, 1, 70] = passing_value(passed, rows[152 * size + j], math.nan)
-        phi[start + j, 1, 71] = passing_value(passed, rows[153 * size + j], math.nan)
-        phi[start + j, 1, 72] = passing_value(passed, rows[154 * size + j], math.nan)
-        phi[start + j, 2, 0] = passing_value(passed, rows[155 * size + j], math.nan)
-        phi[start + j, 2, 1] = passing_value(passed, rows[156 * size + j], math.nan)
-        phi[start + j, 2, 2] = passing_value(passed, rows[157 * size + j], math.nan)
-        phi[start + j, 2, 3] = passing_value(passed, rows[158 * size + j], math.nan)
-        phi[start + j, 2, 4] = passing_value(passed, rows[159 * size + j], math.nan)
-        phi[start + j, 2, 5] = passing_value(passed, rows[160 * size + j], math.nan)
-        phi[start + j, 2, 6] = passing_value(passed, rows[161 * size + j], math.nan)
-        phi[start + j, 2, 7] = passing_value(passed, rows[162 * size + j], math.nan)
-        phi[start + j, 2, 8] = passing_value(passed, rows[163 * size + j], math.nan)
-        phi[start + j, 2, 9] = passing_value(passed, rows[164 * size + j], math.nan)
-        phi[start + j, 2, 10] = passing_value(passed, rows[165 * size + j], math.nan)
-        phi[start + j, 2, 11] = passing_value(passed, rows[166 * size + j], math.nan)
-        phi[start + j, 2, 12] = passing_value(passed, rows[167 * size + j], math.nan)
-        phi[start + j, 2, 13] = passing_value(passed, rows[168 * size + j], math.nan)
-        phi[start + j, 2, 14] = passing_value(passed, rows[169 * size + j], math.nan)
-        phi[start + j, 2, 15] = passing_value(passed, rows[170 * size + j], math.nan)
-        phi[start + j, 2, 16] = passing_value(passed, rows[171 * size + j], math.nan)
-        phi[start + j, 2, 17] = passing_value(passed, rows[172 * size + j], math.nan)
-        phi[start + j, 2, 18] = passing_value(passed, rows[173 * size + j], math.nan)
-        phi[start + j, 2, 19] = passing_value(passed, rows[174 * size + j], math.nan)
-        phi[start + j, 2, 20] = passing_value(passed, rows[175 * size + j], math.nan)
-        phi[start + j, 2, 21] = passing_value(passed, rows[176 * size + j], math.nan)
-        phi[start + j, 2, 22] = passing_value(passed, rows[177 * size + j], math.nan)
-        phi[start + j, 2, 23] = passing_value(passed, rows[178 * size + j], math.nan)
-        phi[start + j, 2, 24] = passing_value(passed, rows[179 * size + j], math.nan)
-        phi[start + j, 2, 25] = passing_value(passed, rows[180 * size + j], math.nan)
-        phi[start + j, 2, 26] = passing_value(passed, rows[181 * size + j], math.nan)
-        phi[start + j, 2, 27] = passing_value(passed, rows[182 * size + j], math.nan)
-        phi[start + j, 2, 28] = passing_value(passed, rows[183 * size + j], math.nan)
-        phi[start + j, 2, 29] = passing_value(passed, rows[184 * size + j], math.nan)
-        phi[start + j, 2, 30] = passing_value(passed, rows[185 * size + j], math.nan)
-        phi[start + j, 2, 31] = passing_value(passed, rows[186 * size + j], math.nan)
-        phi[start + j, 2, 32] = passing_value(passed, rows[187 * size + j], math.nan)
-        phi[start + j, 2, 33] = passing_value(passed, rows[188 * size + j], math.nan)
-        phi[start + j, 2, 34] = passing_value(passed, rows[189 * size + j], math.nan)
-        phi[start + j, 2, 35] = passing_value(passed, rows[190 * size + j], math.nan)
-        phi[start + j, 2, 36] = passing_value(passed, rows[191 * size + j], math.nan)
-        phi[start + j, 2, 37] = passing_value(passed, rows[192 * size + j], math.nan)
-        phi[start + j, 2, 38] = passing_value(passed, rows[193 * size + j], math.nan)
-        phi[start + j, 2, 39] = passing_value(passed, rows[194 * size + j], math.nan)
-        phi[start + j, 2, 40] = passing_value(passed, rows[195 * size + j], math.nan)
-        phi[start + j, 2, 41] = passing_value(passed, rows[196 * size + j], math.nan)
-        phi[start + j, 2, 42] = passing_value(passed, rows[197 * size + j], math.nan)
-        phi[start + j, 2, 43] = passing_value(passed, rows[198 * size + j], math.nan)
-        phi[start + j, 2, 44] = passing_value(passed, rows[199 * size + j], math.nan)
-        phi[start + j, 2, 45] = passing_value(passed, rows[200 * size + j], math.nan)
-        phi[start + j, 2, 46] = passing_value(passed, rows[201 * size + j], math.nan)
-        phi[start + j, 2, 47] = passing_value(passed, rows[202 * size + j], math.nan)
-        phi[start + j, 2, 48] = passing_value(passed, rows[203 * size + j], math.nan)
-        phi[start + j, 2, 49] = passing_value(passed, rows[204 * size + j], math.nan)
-        phi[start + j, 2, 50] = passing_value(passed, rows[205 * size + j], math.nan)
-        phi[start + j, 2, 51] = passing_value(passed, rows[206 * size + j], math.nan)
-        phi[start + j, 2, 52] = passing_value(passed, rows[207 * size + j], math.nan)
-        phi[start + j, 2, 53] = passing_value(passed, rows[208 * size + j], math.nan)
-        phi[start + j, 2, 54] = passing_value(passed, rows[209 * size + j], math.nan)
-        phi[start + j, 2, 55] = passing_value(passed, rows[210 * size + j], math.nan)
-        phi[start + j, 2, 56] = passing_value(passed, rows[211 * size + j], math.nan)
-        phi[start + j, 2, 57] = passing_value(passed, rows[212 * size + j], math.nan)
-        phi[start + j, 2, 58] = passing_value(passed, rows[213 * size + j], math.nan)
-        phi[start + j, 2, 59] = passing_value(passed, rows[214 * size + j], math.nan)
-        phi[start + j, 2, 60] = passing_value(passed, rows[215 * size + j], math.nan)
-        phi[start + j, 2, 61] = passing_value(passed, rows[216 * size + j], math.nan)
-        phi[start + j, 2, 62] = passing_value(passed, rows[217 * size + j], math.nan)
-        phi[start + j, 2, 63] = passing_value(passed, rows[218 * size + j], math.nan)
-        phi[start + j, 2, 64] = passing_value(passed, rows[219 * size + j], math.nan)
-        phi[start + j, 2, 65] = passing_value(passed, rows[220 * size + j], math.nan)
-        phi[start + j, 2, 66] = passing_value(passed, rows[221 * size + j], math.nan)
-        phi[start + j, 2, 67] = passing_value(passed, rows[222 * size + j], math.nan)
-        phi[start + j, 2, 68] = passing_value(passed, rows[223 * size + j], math.nan)
-        phi[start + j, 2, 69] = passing_value(passed, rows[224 * size + j], math.nan)
-        phi[start + j, 2, 70] = passing_value(passed, rows[225 * size + j], math.nan)
-        phi[start + j, 2, 71] = passing_value(passed, rows[226 * size + j], math.nan)
-        phi[start + j, 2, 72] = passing_value(passed, rows[227 * size + j], math.nan)
+        phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 3] = passing_value(passed, rows[11 * size + j], math.nan)
+        phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 5] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 7] = passing_value(passed, rows[12 * size + j], math.nan)
+        phi[start + j, 0, 8] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 9] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 10] = passing_value(passed, rows[13 * size + j], math.nan)
+        phi[start + j, 0, 11] = passing_value(passed, rows[14 * size + j], math.nan)
+        phi[start + j, 0, 12] = passing_value(passed, rows[15 * size + j], math.nan)
+        phi[start + j, 0, 13] = passing_value(passed, rows[16 * size + j], math.nan)
+        phi[start + j, 0, 14] = passing_value(passed, rows[17 * size + j], math.nan)
+        phi[start + j, 0, 15] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 0, 16] = passing_value(passed, rows[19 * size + j], math.nan)
+        phi[start + j, 0, 17] = passing_value(passed, rows[20 * size + j], math.nan)
+        phi[start + j, 0, 18] = passing_value(passed, rows[21 * size + j], math.nan)
+        phi[start + j, 0, 19] = passing_value(passed, rows[22 * size + j], math.nan)
+        phi[start + j, 0, 20] = passing_value(passed, rows[13 * size + j], math.nan)
+        phi[start + j, 0, 21] = passing_value(passed, rows[14 * size + j], math.nan)
+        phi[start + j, 0, 22] = passing_value(passed, rows[15 * size + j], math.nan)
+        phi[start + j, 0, 23] = passing_value(passed, rows[16 * size + j], math.nan)
+        phi[start + j, 0, 24] = passing_value(passed, rows[17 * size + j], math.nan)
+        phi[start + j, 0, 25] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 0, 26] = passing_value(passed, rows[19 * size + j], math.nan)
+        phi[start + j, 0, 27] = passing_value(passed, rows[20 * size + j], math.nan)
+        phi[start + j, 0, 28] = passing_value(passed, rows[21 * size + j], math.nan)
+        phi[start + j, 0, 29] = passing_value(passed, rows[22 * size + j], math.nan)
+        phi[start + j, 0, 30] = passing_value(passed, rows[23 * size + j], math.nan)
+        phi[start + j, 0, 31] = passing_value(passed, rows[24 * size + j], math.nan)
+        phi[start + j, 0, 32] = passing_value(passed, rows[25 * size + j], math.nan)
+        phi[start + j, 0, 33] = passing_value(passed, rows[26 * size + j], math.nan)
+        phi[start + j, 0, 34] = passing_value(passed, rows[27 * size + j], math.nan)
+        phi[start + j, 0, 35] = passing_value(passed, rows[28 * size + j], math.nan)
+        phi[start + j, 0, 36] = passing_value(passed, rows[29 * size + j], math.nan)
+        phi[start + j, 0, 37] = passing_value(passed, rows[30 * size + j], math.nan)
+        phi[start + j, 0, 38] = passing_value(passed, rows[31 * size + j], math.nan)
+        phi[start + j, 0, 39] = passing_value(passed, rows[32 * size + j], math.nan)
+        phi[start + j, 0, 40] = passing_value(passed, rows[23 * size + j], math.nan)
+        phi[start + j, 0, 41] = passing_value(passed, rows[24 * size + j], math.nan)
+        phi[start + j, 0, 42] = passing_value(passed, rows[25 * size + j], math.nan)
+        phi[start + j, 0, 43] = passing_value(passed, rows[26 * size + j], math.nan)
+        phi[start + j, 0, 44] = passing_value(passed, rows[27 * size + j], math.nan)
+        phi[start + j, 0, 45] = passing_value(passed, rows[28 * size + j], math.nan)
+        phi[start + j, 0, 46] = passing_value(passed, rows[29 * size + j], math.nan)
+        phi[start + j, 0, 47] = passing_value(passed, rows[30 * size + j], math.nan)
+        phi[start + j, 0, 48] = passing_value(passed, rows[31 * size + j], math.nan)
+        phi[start + j, 0, 49] = passing_value(passed, rows[32 * size + j], math.nan)
+        phi[start + j, 0, 50] = passing_value(passed, rows[33 * size + j], math.nan)
+        phi[start + j, 0, 51] = passing_value(passed, rows[34 * size + j], math.nan)
+        phi[start + j, 0, 52] = passing_value(passed, rows[35 * size + j], math.nan)
+        phi[start + j, 0, 53] = passing_value(passed, rows[36 * size + j], math.nan)
+        phi[start + j, 0, 54] = passing_value(passed, rows[37 * size + j], math.nan)
+        phi[start + j, 0, 55] = passing_value(passed, rows[38 * size + j], math.nan)
+        phi[start + j, 0, 56] = passing_value(passed, rows[39 * size + j], math.nan)
+        phi[start + j, 0, 57] = passing_value(passed, rows[40 * size + j], math.nan)
+        phi[start + j, 0, 58] = passing_value(passed, rows[41 * size + j], math.nan)
+        phi[start + j, 0, 59] = passing_value(passed, rows[42 * size + j], math.nan)
+        phi[start + j, 0, 60] = passing_value(passed, rows[43 * size + j], math.nan)
+        phi[start + j, 0, 61] = passing_value(passed, rows[44 * size + j], math.nan)
+        phi[start + j, 0, 62] = passing_value(passed, rows[45 * size + j], math.nan)
+        phi[start + j, 0, 63] = passing_value(passed, rows[46 * size + j], math.nan)
+        phi[start + j, 0, 64] = passing_value(passed, rows[47 * size + j], math.nan)
+        phi[start + j, 0, 65] = passing_value(passed, rows[48 * size + j], math.nan)
+        phi[start + j, 0, 66] = passing_value(passed, rows[49 * size + j], math.nan)
+        phi[start + j, 0, 67] = passing_value(passed, rows[50 * size + j], math.nan)
+        phi[start + j, 0, 68] = passing_value(passed, rows[51 * size + j], math.nan)
+        phi[start + j, 0, 69] = passing_value(passed, rows[52 * size + j], math.nan)
+        phi[start + j, 0, 70] = passing_value(passed, rows[53 * size + j], math.nan)
+        phi[start + j, 0, 71] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 72] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 0] = passing_value(passed, rows[54 * size + j], math.nan)
+        phi[start + j, 1, 1] = passing_value(passed, rows[55 * size + j], math.nan)
+        phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 3] = passing_value(passed, rows[56 * size + j], math.nan)
+        phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 5] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 7] = passing_value(passed, rows[57 * size + j], math.nan)
+        phi[start + j, 1, 8] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 9] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 10] = passing_value(passed, rows[58 * size + j], math.nan)
+        phi[start + j, 1, 11] = passing_value(passed, rows[59 * size + j], math.nan)
+        phi[start + j, 1, 12] = passing_value(passed, rows[60 * size + j], math.nan)
+        phi[start + j, 1, 13] = passing_value(passed, rows[61 * size + j], math.nan)
+        phi[start + j, 1, 14] = passing_value(passed, rows[62 * size + j], math.nan)
+        phi[start + j, 1, 15] = passing_value(passed, rows[63 * size + j], math.nan)
+        phi[start + j, 1, 16] = passing_value(passed, rows[64 * size + j], math.nan)
+        phi[start + j, 1, 17] = passing_value(passed, rows[65 * size + j], math.nan)
+        phi[start + j, 1, 18] = passing_value(passed, rows[66 * size + j], math.nan)
+        phi[start + j, 1, 19] = passing_value(passed, rows[67 * size + j], math.nan)
+        phi[start + j, 1, 20] = passing_value(passed, rows[58 * size + j], math.nan)
+        phi[start + j, 1, 21] = passing_value(passed, rows[59 * size + j], math.nan)
+        phi[start + j, 1, 22] = passing_value(passed, rows[60 * size + j], math.nan)
+        phi[start + j, 1, 23] = passing_value(passed, rows[61 * size + j], math.nan)
+        phi[start + j, 1, 24] = passing_value(passed, rows[62 * size + j], math.nan)
+        phi[start + j, 1, 25] = passing_value(passed, rows[63 * size + j], math.nan)
+        phi[start + j, 1, 26] = passing_value(passed, rows[64 * size + j], math.nan)
+        phi[start + j, 1, 27] = passing_value(passed, rows[65 * size + j], math.nan)
+        phi[start + j, 1, 28] = passing_value(passed, rows[66 * size + j], math.nan)
+        phi[start + j, 1, 29] = passing_value(passed, rows[67 * size + j], math.nan)
+        phi[start + j, 1, 30] = passing_value(passed, rows[68 * size + j], math.nan)
+        phi[start + j, 1, 31] = passing_value(passed, rows[69 * size + j], math.nan)
+        phi[start + j, 1, 32] = passing_value(passed, rows[70 * size + j], math.nan)
+        phi[start + j, 1, 33] = passing_value(passed, rows[71 * size + j], math.nan)
+        phi[start + j, 1, 34] = passing_value(passed, rows[72 * size + j], math.nan)
+        phi[start + j, 1, 35] = passing_value(passed, rows[73 * size + j], math.nan)
+        phi[start + j, 1, 36] = passing_value(passed, rows[74 * size + j], math.nan)
+        phi[start + j, 1, 37] = passing_value(passed, rows[75 * size + j], math.nan)
+        phi[start + j, 1, 38] = passing_value(passed, rows[76 * size + j], math.nan)
+        phi[start + j, 1, 39] = passing_value(passed, rows[77 * size + j], math.nan)
+        phi[start + j, 1, 40] = passing_value(passed, rows[68 * size + j], math.nan)
+        phi[start + j, 1, 41] = passing_value(passed, rows[69 * size + j], math.nan)
+        phi[start + j, 1, 42] = passing_value(passed, rows[70 * size + j], math.nan)
+        phi[start + j, 1, 43] = passing_value(passed, rows[71 * size + j], math.nan)
+        phi[start + j, 1, 44] = passing_value(passed, rows[72 * size + j], math.nan)
+        phi[start + j, 1, 45] = passing_value(passed, rows[73 * size + j], math.nan)
+        phi[start + j, 1, 46] = passing_value(passed, rows[74 * size + j], math.nan)
+        phi[start + j, 1, 47] = passing_value(passed, rows[75 * size + j], math.nan)
+        phi[start + j, 1, 48] = passing_value(passed, rows[76 * size + j], math.nan)
+        phi[start + j, 1, 49] = passing_value(passed, rows[77 * size + j], math.nan)
+        phi[start + j, 1, 50] = passing_value(passed, rows[78 * size + j], math.nan)
+        phi[start + j, 1, 51] = passing_value(passed, rows[79 * size + j], math.nan)
+        phi[start + j, 1, 52] = passing_value(passed, rows[80 * size + j], math.nan)
+        phi[start + j, 1, 53] = passing_value(passed, rows[81 * size + j], math.nan)
+        phi[start + j, 1, 54] = passing_value(passed, rows[82 * size + j], math.nan)
+        phi[start + j, 1, 55] = passing_value(passed, rows[83 * size + j], math.nan)
+        phi[start + j, 1, 56] = passing_value(passed, rows[84 * size + j], math.nan)
+        phi[start + j, 1, 57] = passing_value(passed, rows[85 * size + j], math.nan)
+        phi[start + j, 1, 58] = passing_value(passed, rows[86 * size + j], math.nan)
+        phi[start + j, 1, 59] = passing_value(passed, rows[87 * size + j], math.nan)
+        phi[start + j, 1, 60] = passing_value(passed, rows[88 * size + j], math.nan)
+        phi[start + j, 1, 61] = passing_value(passed, rows[89 * size + j], math.nan)
+        phi[start + j, 1, 62] = passing_value(passed, rows[90 * size + j], math.nan)
+        phi[start + j, 1, 63] = passing_value(passed, rows[91 * size + j], math.nan)
+        phi[start + j, 1, 64] = passing_value(passed, rows[92 * size + j], math.nan)
+        phi[start + j, 1, 65] = passing_value(passed, rows[93 * size + j], math.nan)
+        phi[start + j, 1, 66] = passing_value(passed, rows[94 * size + j], math.nan)
+        phi[start + j, 1, 67] = passing_value(passed, rows[95 * size + j], math.nan)
+        phi[start + j, 1, 68] = passing_value(passed, rows[96 * size + j], math.nan)
+        phi[start + j, 1, 69] = passing_value(passed, rows[97 * size + j], math.nan)
+        phi[start + j, 1, 70] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 71] = passing_value(passed, rows[98 * size + j], math.nan)
+        phi[start + j, 1, 72] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 0] = passing_value(passed, rows[99 * size + j], math.nan)
+        phi[start + j, 2, 1] = passing_value(passed, rows[100 * size + j], math.nan)
+        phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 3] = passing_value(passed, rows[101 * size + j], math.nan)
+        phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 5] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 7] = passing_value(passed, rows[102 * size + j], math.nan)
+        phi[start + j, 2, 8] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 9] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 10] = passing_value(passed, rows[103 * size + j], math.nan)
+        phi[start + j, 2, 11] = passing_value(passed, rows[104 * size + j], math.nan)
+        phi[start + j, 2, 12] = passing_value(passed, rows[105 * size + j], math.nan)
+        phi[start + j, 2, 13] = passing_value(passed, rows[106 * size + j], math.nan)
+        phi[start + j, 2, 14] = passing_value(passed, rows[107 * size + j], math.nan)
+        phi[start + j, 2, 15] = passing_value(passed, rows[108 * size + j], math.nan)
+        phi[start + j, 2, 16] = passing_value(passed, rows[109 * size + j], math.nan)
+        phi[start + j, 2, 17] = passing_value(passed, rows[110 * size + j], math.nan)
+        phi[start + j, 2, 18] = passing_value(passed, rows[111 * size + j], math.nan)
+        phi[start + j, 2, 19] = passing_value(passed, rows[112 * size + j], math.nan)
+        phi[start + j, 2, 20] = passing_value(passed, rows[103 * size + j], math.nan)
+        phi[start + j, 2, 21] = passing_value(passed, rows[104 * size + j], math.nan)
+        phi[start + j, 2, 22] = passing_value(passed, rows[105 * size + j], math.nan)
+        phi[start + j, 2, 23] = passing_value(passed, rows[106 * size + j], math.nan)
+        phi[start + j, 2, 24] = passing_value(passed, rows[107 * size + j], math.nan)
+        phi[start + j, 2, 25] = passing_value(passed, rows[108 * size + j], math.nan)
+        phi[start + j, 2, 26] = passing_value(passed, rows[109 * size + j], math.nan)
+        phi[start + j, 2, 27] = passing_value(passed, rows[110 * size + j], math.nan)
+        phi[start + j, 2, 28] = passing_value(passed, rows[111 * size + j], math.nan)
+        phi[start + j, 2, 29] = passing_value(passed, rows[112 * size + j], math.nan)
+        phi[start + j, 2, 30] = passing_value(passed, rows[113 * size + j], math.nan)
+        phi[start + j, 2, 31] = passing_value(passed, rows[114 * size + j], math.nan)
+        phi[start + j, 2, 32] = passing_value(passed, rows[115 * size + j], math.nan)
+        phi[start + j, 2, 33] = passing_value(passed, rows[116 * size + j], math.nan)
+        phi[start + j, 2, 34] = passing_value(passed, rows[117 * size + j], math.nan)
+        phi[start + j, 2, 35] = passing_value(passed, rows[118 * size + j], math.nan)
+        phi[start + j, 2, 36] = passing_value(passed, rows[119 * size + j], math.nan)
+        phi[start + j, 2, 37] = passing_value(passed, rows[120 * size + j], math.nan)
+        phi[start + j, 2, 38] = passing_value(passed, rows[121 * size + j], math.nan)
+        phi[start + j, 2, 39] = passing_value(passed, rows[122 * size + j], math.nan)
+        phi[start + j, 2, 40] = passing_value(passed, rows[113 * size + j], math.nan)
+        phi[start + j, 2, 41] = passing_value(passed, rows[114 * size + j], math.nan)
+        phi[start + j, 2, 42] = passing_value(passed, rows[115 * size + j], math.nan)
+        phi[start + j, 2, 43] = passing_value(passed, rows[116 * size + j], math.nan)
+        phi[start + j, 2, 44] = passing_value(passed, rows[117 * size + j], math.nan)
+        phi[start + j, 2, 45] = passing_value(passed, rows[118 * size + j], math.nan)
+        phi[start + j, 2, 46] = passing_value(passed, rows[119 * size + j], math.nan)
+        phi[start + j, 2, 47] = passing_value(passed, rows[120 * size + j], math.nan)
+        phi[start + j, 2, 48] = passing_value(passed, rows[121 * size + j], math.nan)
+        phi[start + j, 2, 49] = passing_value(passed, rows[122 * size + j], math.nan)
+        phi[start + j, 2, 50] = passing_value(passed, rows[123 * size + j], math.nan)
+        phi[start + j, 2, 51] = passing_value(passed, rows[124 * size + j], math.nan)
+        phi[start + j, 2, 52] = passing_value(passed, rows[125 * size + j], math.nan)
+        phi[start + j, 2, 53] = passing_value(passed, rows[126 * size + j], math.nan)
+        phi[start + j, 2, 54] = passing_value(passed, rows[127 * size + j], math.nan)
+        phi[start + j, 2, 55] = passing_value(passed, rows[128 * size + j], math.nan)
+        phi[start + j, 2, 56] = passing_value(passed, rows[129 * size + j], math.nan)
+        phi[start + j, 2, 57] = passing_value(passed, rows[130 * size + j], math.nan)
+        phi[start + j, 2, 58] = passing_value(passed, rows[131 * size + j], math.nan)
+        phi[start + j, 2, 59] = passing_value(passed, rows[132 * size + j], math.nan)
+        phi[start + j, 2, 60] = passing_value(passed, rows[133 * size + j], math.nan)
+        phi[start + j, 2, 61] = passing_value(passed, rows[134 * size + j], math.nan)
+        phi[start + j, 2, 62] = passing_value(passed, rows[135 * size + j], math.nan)
+        phi[start + j, 2, 63] = passing_value(passed, rows[136 * size + j], math.nan)
+        phi[start + j, 2, 64] = passing_value(passed, rows[137 * size + j], math.nan)
+        phi[start + j, 2, 65] = passing_value(passed, rows[138 * size + j], math.nan)
+        phi[start + j, 2, 66] = passing_value(passed, rows[139 * size + j], math.nan)
+        phi[start + j, 2, 67] = passing_value(passed, rows[140 * size + j], math.nan)
+        phi[start + j, 2, 68] = passing_value(passed, rows[141 * size + j], math.nan)
+        phi[start + j, 2, 69] = passing_value(passed, rows[142 * size + j], math.nan)
+        phi[start + j, 2, 70] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 71] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 72] = passing_value(passed, rows[143 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -6105,8 +6000,8 @@ def mass_matrix(x, theta, mass):
     return 0
 
 
-MASS_MATRIX_BLOCK = 64
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 17 KiB."""
+MASS_MATRIX_BLOCK = 128
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 30 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6122,7 +6017,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((33) * size)
+    rows = np.empty((30) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6130,8 +6025,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[31 * size + j] = probe
-        rows[32 * size + j] = 0.0
+        rows[28 * size + j] = probe
+        rows[29 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6159,58 +6054,55 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma3 = theta[21]
     for j in range(padded):
         code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[13 * size + j] = live[0]
-        rows[14 * size + j] = live[1]
-        rows[15 * size + j] = live[2]
-        rows[16 * size + j] = live[3]
-        rows[17 * size + j] = live[4]
-        rows[18 * size + j] = live[5]
-        rows[19 * size + j] = live[6]
-        rows[20 * size + j] = live[7]
-        rows[21 * size + j] = live[8]
-        rows[22 * size + j] = live[9]
-        rows[23 * size + j] = live[10]
-        rows[24 * size + j] = live[11]
-        rows[25 * size + j] = live[12]
-        rows[26 * size + j] = live[13]
-        rows[27 * size + j] = live[14]
-        rows[28 * size + j] = live[15]
-        rows[29 * size + j] = live[16]
-        rows[12 * size + j] = code
+        rows[10 * size + j] = live[0]
+        rows[11 * size + j] = live[1]
+        rows[12 * size + j] = live[2]
+        rows[13 * size + j] = live[3]
+        rows[14 * size + j] = live[4]
+        rows[15 * size + j] = live[5]
+        rows[16 * size + j] = live[6]
+        rows[17 * size + j] = live[7]
+        rows[18 * size + j] = live[8]
+        rows[19 * size + j] = live[9]
+        rows[20 * size + j] = live[10]
+        rows[21 * size + j] = live[11]
+        rows[22 * size + j] = live[12]
+        rows[23 * size + j] = live[13]
+        rows[24 * size + j] = live[14]
+        rows[25 * size + j] = live[15]
+        rows[26 * size + j] = live[16]
+        rows[9 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = mass_matrix_root(bool(False), int(rows[12 * size + j]), rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
-        rows[30 * size + j] = live[0]
-        rows[12 * size + j] = code
-    for j in range(padded):
-        code, result = mass_matrix_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j])
+        code, live = mass_matrix_root(bool(False), int(rows[9 * size + j]), rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j])
+        rows[27 * size + j] = live[0]
+        rows[9 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = mass_matrix_tail(bool(False), int(rows[9 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[27 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
-        rows[6 * size + j] = result[3]
-        rows[7 * size + j] = result[4]
-        rows[8 * size + j] = result[5]
-        rows[9 * size + j] = result[6]
-        rows[10 * size + j] = result[7]
-        rows[11 * size + j] = result[8]
-        rows[12 * size + j] = code
-    for r in range(3, 12):  # row by row: a loop over samples, vectorized
+        rows[6 * size + j] = result[4]
+        rows[7 * size + j] = result[5]
+        rows[8 * size + j] = result[8]
+        rows[9 * size + j] = code
+    for r in range(3, 9):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[32 * size + j] += rows[r * size + j] * 0.0
+            rows[29 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[12 * size + j]
+        code = rows[9 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[28 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[29 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[5 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+        mass[start + j, 1, 0] = passing_value(passed, rows[4 * size + j], math.nan)
+        mass[start + j, 1, 1] = passing_value(passed, rows[6 * size + j], math.nan)
+        mass[start + j, 1, 2] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 2, 0] = passing_value(passed, rows[5 * size + j], math.nan)
+        mass[start + j, 2, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 2, 2] = passing_value(passed, rows[8 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -7136,7 +7028,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         code, live = coriolis_matrix_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
         rows[33 * size + j] = live[0]
         rows[15 * size + j] = code
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
@@ -7586,7 +7478,7 @@ def gravity(x, theta, g):
 
 
 GRAVITY_BLOCK = 128
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 27 KiB."""
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7602,7 +7494,7 @@ def gravity_block(x, theta, g, status, start, stop):
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((27) * size)
+    rows = np.empty((26) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -7610,8 +7502,8 @@ def gravity_block(x, theta, g, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[25 * size + j] = probe
-        rows[26 * size + j] = 0.0
+        rows[24 * size + j] = probe
+        rows[25 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7626,46 +7518,45 @@ def gravity_block(x, theta, g, status, start, stop):
     mt = theta[15]
     for j in range(padded):
         code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[7 * size + j] = live[0]
-        rows[8 * size + j] = live[1]
-        rows[9 * size + j] = live[2]
-        rows[10 * size + j] = live[3]
-        rows[11 * size + j] = live[4]
-        rows[12 * size + j] = live[5]
-        rows[13 * size + j] = live[6]
-        rows[14 * size + j] = live[7]
-        rows[15 * size + j] = live[8]
-        rows[16 * size + j] = live[9]
-        rows[17 * size + j] = live[10]
-        rows[18 * size + j] = live[11]
-        rows[19 * size + j] = live[12]
-        rows[20 * size + j] = live[13]
-        rows[21 * size + j] = live[14]
-        rows[22 * size + j] = live[15]
-        rows[23 * size + j] = live[16]
-        rows[6 * size + j] = code
+        rows[6 * size + j] = live[0]
+        rows[7 * size + j] = live[1]
+        rows[8 * size + j] = live[2]
+        rows[9 * size + j] = live[3]
+        rows[10 * size + j] = live[4]
+        rows[11 * size + j] = live[5]
+        rows[12 * size + j] = live[6]
+        rows[13 * size + j] = live[7]
+        rows[14 * size + j] = live[8]
+        rows[15 * size + j] = live[9]
+        rows[16 * size + j] = live[10]
+        rows[17 * size + j] = live[11]
+        rows[18 * size + j] = live[12]
+        rows[19 * size + j] = live[13]
+        rows[20 * size + j] = live[14]
+        rows[21 * size + j] = live[15]
+        rows[22 * size + j] = live[16]
+        rows[5 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = gravity_root(bool(False), int(rows[6 * size + j]), rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j])
-        rows[24 * size + j] = live[0]
-        rows[6 * size + j] = code
-    for j in range(padded):
-        code, result = gravity_tail(bool(False), int(rows[6 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[24 * size + j])
-        rows[3 * size + j] = result[0]
-        rows[4 * size + j] = result[1]
-        rows[5 * size + j] = result[2]
-        rows[6 * size + j] = code
-    for r in range(3, 6):  # row by row: a loop over samples, vectorized
+        code, live = gravity_root(bool(False), int(rows[5 * size + j]), rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j])
+        rows[23 * size + j] = live[0]
+        rows[5 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = gravity_tail(bool(False), int(rows[5 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[23 * size + j])
+        rows[3 * size + j] = result[1]
+        rows[4 * size + j] = result[2]
+        rows[5 * size + j] = code
+    for r in range(3, 5):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[26 * size + j] += rows[r * size + j] * 0.0
+            rows[25 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[6 * size + j]
+        code = rows[5 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[26 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
-        g[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
-        g[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
+        g[start + j, 0] = passing_value(passed, 0.0, math.nan)
+        g[start + j, 1] = passing_value(passed, rows[3 * size + j], math.nan)
+        g[start + j, 2] = passing_value(passed, rows[4 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -8430,7 +8321,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
 
 
 DYNAMICS_TERMS_BLOCK = 64
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 21 KiB."""
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -8446,7 +8337,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((42) * size)
+    rows = np.empty((38) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -8458,8 +8349,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[40 * size + j] = probe
-        rows[41 * size + j] = 0.0
+        rows[36 * size + j] = probe
+        rows[37 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8487,70 +8378,66 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma3 = theta[21]
     for j in range(padded):
         code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[22 * size + j] = live[0]
-        rows[23 * size + j] = live[1]
-        rows[24 * size + j] = live[2]
-        rows[25 * size + j] = live[3]
-        rows[26 * size + j] = live[4]
-        rows[27 * size + j] = live[5]
-        rows[28 * size + j] = live[6]
-        rows[29 * size + j] = live[7]
-        rows[30 * size + j] = live[8]
-        rows[31 * size + j] = live[9]
-        rows[32 * size + j] = live[10]
-        rows[33 * size + j] = live[11]
-        rows[34 * size + j] = live[12]
-        rows[35 * size + j] = live[13]
-        rows[36 * size + j] = live[14]
-        rows[37 * size + j] = live[15]
-        rows[38 * size + j] = live[16]
-        rows[21 * size + j] = code
+        rows[18 * size + j] = live[0]
+        rows[19 * size + j] = live[1]
+        rows[20 * size + j] = live[2]
+        rows[21 * size + j] = live[3]
+        rows[22 * size + j] = live[4]
+        rows[23 * size + j] = live[5]
+        rows[24 * size + j] = live[6]
+        rows[25 * size + j] = live[7]
+        rows[26 * size + j] = live[8]
+        rows[27 * size + j] = live[9]
+        rows[28 * size + j] = live[10]
+        rows[29 * size + j] = live[11]
+        rows[30 * size + j] = live[12]
+        rows[31 * size + j] = live[13]
+        rows[32 * size + j] = live[14]
+        rows[33 * size + j] = live[15]
+        rows[34 * size + j] = live[16]
+        rows[17 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = dynamics_terms_root(bool(False), int(rows[21 * size + j]), rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
-        rows[39 * size + j] = live[0]
-        rows[21 * size + j] = code
-    for j in range(padded):
-        code, result = dynamics_terms_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j])
+        code, live = dynamics_terms_root(bool(False), int(rows[17 * size + j]), rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j])
+        rows[35 * size + j] = live[0]
+        rows[17 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = dynamics_terms_tail(bool(False), int(rows[17 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[35 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
-        rows[9 * size + j] = result[3]
-        rows[10 * size + j] = result[4]
-        rows[11 * size + j] = result[5]
-        rows[12 * size + j] = result[6]
-        rows[13 * size + j] = result[7]
-        rows[14 * size + j] = result[8]
-        rows[15 * size + j] = result[9]
-        rows[16 * size + j] = result[10]
-        rows[17 * size + j] = result[11]
-        rows[18 * size + j] = result[12]
-        rows[19 * size + j] = result[13]
-        rows[20 * size + j] = result[14]
-        rows[21 * size + j] = code
-    for r in range(6, 21):  # row by row: a loop over samples, vectorized
+        rows[9 * size + j] = result[4]
+        rows[10 * size + j] = result[5]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
+        rows[13 * size + j] = result[10]
+        rows[14 * size + j] = result[11]
+        rows[15 * size + j] = result[13]
+        rows[16 * size + j] = result[14]
+        rows[17 * size + j] = code
+    for r in range(6, 17):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[41 * size + j] += rows[r * size + j] * 0.0
+            rows[37 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[21 * size + j]
+        code = rows[17 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[12 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[13 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[14 * size + j], math.nan)
-        velocity_force[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
-        velocity_force[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
-        velocity_force[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
-        gravity[start + j, 0] = passing_value(passed, rows[18 * size + j], math.nan)
-        gravity[start + j, 1] = passing_value(passed, rows[19 * size + j], math.nan)
-        gravity[start + j, 2] = passing_value(passed, rows[20 * size + j], math.nan)
+        mass[start + j, 1, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+        mass[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+        mass[start + j, 2, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+        mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
+        mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+        velocity_force[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
+        velocity_force[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
+        velocity_force[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
+        gravity[start + j, 0] = passing_value(passed, 0.0, math.nan)
+        gravity[start + j, 1] = passing_value(passed, rows[15 * size + j], math.nan)
+        gravity[start + j, 2] = passing_value(passed, rows[16 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -9491,7 +9378,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
 
 
 ACTUATOR_DYNAMICS_BLOCK = 64
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 21 KiB."""
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9507,7 +9394,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
     # the probes of the inputs and results
-    rows = np.empty((42) * size)
+    rows = np.empty((39) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -9519,8 +9406,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[40 * size + j] = probe
-        rows[41 * size + j] = 0.0
+        rows[37 * size + j] = probe
+        rows[38 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9548,70 +9435,67 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma3 = theta[21]
     for j in range(padded):
         code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j])
-        rows[22 * size + j] = live[0]
-        rows[23 * size + j] = live[1]
-        rows[24 * size + j] = live[2]
-        rows[25 * size + j] = live[3]
-        rows[26 * size + j] = live[4]
-        rows[27 * size + j] = live[5]
-        rows[28 * size + j] = live[6]
-        rows[29 * size + j] = live[7]
-        rows[30 * size + j] = live[8]
-        rows[31 * size + j] = live[9]
-        rows[32 * size + j] = live[10]
-        rows[33 * size + j] = live[11]
-        rows[34 * size + j] = live[12]
-        rows[35 * size + j] = live[13]
-        rows[36 * size + j] = live[14]
-        rows[37 * size + j] = live[15]
-        rows[38 * size + j] = live[16]
-        rows[21 * size + j] = code
+        rows[19 * size + j] = live[0]
+        rows[20 * size + j] = live[1]
+        rows[21 * size + j] = live[2]
+        rows[22 * size + j] = live[3]
+        rows[23 * size + j] = live[4]
+        rows[24 * size + j] = live[5]
+        rows[25 * size + j] = live[6]
+        rows[26 * size + j] = live[7]
+        rows[27 * size + j] = live[8]
+        rows[28 * size + j] = live[9]
+        rows[29 * size + j] = live[10]
+        rows[30 * size + j] = live[11]
+        rows[31 * size + j] = live[12]
+        rows[32 * size + j] = live[13]
+        rows[33 * size + j] = live[14]
+        rows[34 * size + j] = live[15]
+        rows[35 * size + j] = live[16]
+        rows[18 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
-        code, live = actuator_dynamics_root(bool(False), int(rows[21 * size + j]), rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
-        rows[39 * size + j] = live[0]
-        rows[21 * size + j] = code
-    for j in range(padded):
-        code, result = actuator_dynamics_tail(bool(False), int(rows[21 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j])
+        code, live = actuator_dynamics_root(bool(False), int(rows[18 * size + j]), rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j])
+        rows[36 * size + j] = live[0]
+        rows[18 * size + j] = code
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
+        code, result = actuator_dynamics_tail(bool(False), int(rows[18 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[36 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
-        rows[9 * size + j] = result[3]
-        rows[10 * size + j] = result[4]
-        rows[11 * size + j] = result[5]
-        rows[12 * size + j] = result[6]
-        rows[13 * size + j] = result[7]
-        rows[14 * size + j] = result[8]
-        rows[15 * size + j] = result[9]
-        rows[16 * size + j] = result[10]
-        rows[17 * size + j] = result[11]
-        rows[18 * size + j] = result[12]
-        rows[19 * size + j] = result[13]
-        rows[20 * size + j] = result[14]
-        rows[21 * size + j] = code
-    for r in range(6, 21):  # row by row: a loop over samples, vectorized
+        rows[9 * size + j] = result[4]
+        rows[10 * size + j] = result[5]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
+        rows[13 * size + j] = result[10]
+        rows[14 * size + j] = result[11]
+        rows[15 * size + j] = result[12]
+        rows[16 * size + j] = result[13]
+        rows[17 * size + j] = result[14]
+        rows[18 * size + j] = code
+    for r in range(6, 18):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[41 * size + j] += rows[r * size + j] * 0.0
+            rows[38 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[21 * size + j]
+        code = rows[18 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[40 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[41 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[12 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[13 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[14 * size + j], math.nan)
-        velocity_force[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
-        velocity_force[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
-        velocity_force[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
-        gravity[start + j, 0] = passing_value(passed, rows[18 * size + j], math.nan)
-        gravity[start + j, 1] = passing_value(passed, rows[19 * size + j], math.nan)
-        gravity[start + j, 2] = passing_value(passed, rows[20 * size + j], math.nan)
+        mass[start + j, 1, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+        mass[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+        mass[start + j, 2, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+        mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
+        mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+        velocity_force[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
+        velocity_force[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
+        velocity_force[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
+        gravity[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
+        gravity[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
+        gravity[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -10815,7 +10699,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         code, live = actuator_coriolis_matrix_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
         rows[33 * size + j] = live[0]
         rows[15 * size + j] = code
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = actuator_coriolis_matrix_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
@@ -11702,7 +11586,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
         code, live = forward_dynamics_root(bool(False), int(rows[12 * size + j]), rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
         rows[30 * size + j] = live[0]
         rows[12 * size + j] = code
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = forward_dynamics_tail(bool(False), int(rows[12 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]
@@ -12267,7 +12151,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
         code, live = joint_motion_root(bool(False), int(rows[15 * size + j]), rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j])
         rows[33 * size + j] = live[0]
         rows[15 * size + j] = code
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = joint_motion_tail(bool(False), int(rows[15 * size + j]), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]

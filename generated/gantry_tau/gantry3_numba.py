@@ -358,7 +358,7 @@ def ik(x, q, ry, phi, theta):
 
 
 IK_BLOCK = 128
-"""Samples per block of ``ik_block``: its rows of inputs and outputs take 22 KiB."""
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 18 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -373,7 +373,7 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((22) * size)
+    rows = np.empty((18) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -381,58 +381,54 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[20 * size + j] = probe
-        rows[21 * size + j] = 0.0
+        rows[16 * size + j] = probe
+        rows[17 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = ik_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
         rows[6 * size + j] = result[3]
         rows[7 * size + j] = result[4]
-        rows[8 * size + j] = result[5]
-        rows[9 * size + j] = result[6]
-        rows[10 * size + j] = result[7]
-        rows[11 * size + j] = result[8]
-        rows[12 * size + j] = result[9]
-        rows[13 * size + j] = result[10]
-        rows[14 * size + j] = result[11]
-        rows[15 * size + j] = result[12]
-        rows[16 * size + j] = result[13]
-        rows[17 * size + j] = result[14]
-        rows[18 * size + j] = result[15]
-        rows[19 * size + j] = code
-    for r in range(3, 19):  # row by row: a loop over samples, vectorized
+        rows[8 * size + j] = result[6]
+        rows[9 * size + j] = result[8]
+        rows[10 * size + j] = result[9]
+        rows[11 * size + j] = result[10]
+        rows[12 * size + j] = result[12]
+        rows[13 * size + j] = result[14]
+        rows[14 * size + j] = result[15]
+        rows[15 * size + j] = code
+    for r in range(3, 15):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[21 * size + j] += rows[r * size + j] * 0.0
+            rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[19 * size + j]
+        code = rows[15 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
         ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         phi[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        phi[start + j, 1] = passing_value(passed, rows[8 * size + j], math.nan)
-        phi[start + j, 2] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 3] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 4] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 5] = passing_value(passed, rows[12 * size + j], math.nan)
-        theta[start + j, 0] = passing_value(passed, rows[13 * size + j], math.nan)
-        theta[start + j, 1] = passing_value(passed, rows[14 * size + j], math.nan)
-        theta[start + j, 2] = passing_value(passed, rows[15 * size + j], math.nan)
-        theta[start + j, 3] = passing_value(passed, rows[16 * size + j], math.nan)
-        theta[start + j, 4] = passing_value(passed, rows[17 * size + j], math.nan)
-        theta[start + j, 5] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        phi[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+        phi[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
+        phi[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
+        phi[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
+        theta[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
+        theta[start + j, 1] = passing_value(passed, rows[11 * size + j], math.nan)
+        theta[start + j, 2] = passing_value(passed, rows[12 * size + j], math.nan)
+        theta[start + j, 3] = passing_value(passed, rows[12 * size + j], math.nan)
+        theta[start + j, 4] = passing_value(passed, rows[13 * size + j], math.nan)
+        theta[start + j, 5] = passing_value(passed, rows[14 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -651,7 +647,7 @@ def actuator_positions(x, q, ry, link_x):
 
 
 ACTUATOR_POSITIONS_BLOCK = 256
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 32 KiB."""
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 28 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -666,7 +662,7 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((16) * size)
+    rows = np.empty((14) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -674,46 +670,44 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[14 * size + j] = probe
-        rows[15 * size + j] = 0.0
+        rows[12 * size + j] = probe
+        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(3):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = actuator_positions_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j])
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
         rows[6 * size + j] = result[3]
         rows[7 * size + j] = result[4]
-        rows[8 * size + j] = result[5]
-        rows[9 * size + j] = result[6]
-        rows[10 * size + j] = result[7]
-        rows[11 * size + j] = result[8]
-        rows[12 * size + j] = result[9]
-        rows[13 * size + j] = code
-    for r in range(3, 13):  # row by row: a loop over samples, vectorized
+        rows[8 * size + j] = result[6]
+        rows[9 * size + j] = result[8]
+        rows[10 * size + j] = result[9]
+        rows[11 * size + j] = code
+    for r in range(3, 11):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[15 * size + j] += rows[r * size + j] * 0.0
+            rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[13 * size + j]
+        code = rows[11 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
         ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         link_x[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        link_x[start + j, 1] = passing_value(passed, rows[8 * size + j], math.nan)
-        link_x[start + j, 2] = passing_value(passed, rows[9 * size + j], math.nan)
-        link_x[start + j, 3] = passing_value(passed, rows[10 * size + j], math.nan)
-        link_x[start + j, 4] = passing_value(passed, rows[11 * size + j], math.nan)
-        link_x[start + j, 5] = passing_value(passed, rows[12 * size + j], math.nan)
+        link_x[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        link_x[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+        link_x[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
+        link_x[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
+        link_x[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -1992,7 +1986,7 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = inverse_dynamics_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
         rows[8 * size + j] = result[0]
         rows[9 * size + j] = result[1]
@@ -2823,8 +2817,8 @@ def regressor(x, xd, xdd, phi):
     return 0
 
 
-REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 20 KiB."""
+REGRESSOR_BLOCK = 64
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2839,7 +2833,7 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((77) * size)
+    rows = np.empty((62) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2854,158 +2848,143 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[75 * size + j] = probe
-        rows[76 * size + j] = 0.0
+        rows[60 * size + j] = probe
+        rows[61 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(8):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = regressor_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j])
         rows[8 * size + j] = result[0]
         rows[9 * size + j] = result[1]
-        rows[10 * size + j] = result[2]
-        rows[11 * size + j] = result[3]
-        rows[12 * size + j] = result[4]
-        rows[13 * size + j] = result[5]
-        rows[14 * size + j] = result[6]
-        rows[15 * size + j] = result[7]
-        rows[16 * size + j] = result[8]
-        rows[17 * size + j] = result[9]
-        rows[18 * size + j] = result[10]
-        rows[19 * size + j] = result[11]
-        rows[20 * size + j] = result[12]
-        rows[21 * size + j] = result[13]
-        rows[22 * size + j] = result[14]
-        rows[23 * size + j] = result[15]
-        rows[24 * size + j] = result[16]
-        rows[25 * size + j] = result[17]
-        rows[26 * size + j] = result[18]
-        rows[27 * size + j] = result[19]
-        rows[28 * size + j] = result[20]
-        rows[29 * size + j] = result[21]
-        rows[30 * size + j] = result[22]
-        rows[31 * size + j] = result[23]
-        rows[32 * size + j] = result[24]
-        rows[33 * size + j] = result[25]
-        rows[34 * size + j] = result[26]
-        rows[35 * size + j] = result[27]
-        rows[36 * size + j] = result[28]
-        rows[37 * size + j] = result[29]
-        rows[38 * size + j] = result[30]
-        rows[39 * size + j] = result[31]
-        rows[40 * size + j] = result[32]
-        rows[41 * size + j] = result[33]
-        rows[42 * size + j] = result[34]
-        rows[43 * size + j] = result[35]
-        rows[44 * size + j] = result[36]
-        rows[45 * size + j] = result[37]
-        rows[46 * size + j] = result[38]
-        rows[47 * size + j] = result[39]
-        rows[48 * size + j] = result[40]
-        rows[49 * size + j] = result[41]
-        rows[50 * size + j] = result[42]
-        rows[51 * size + j] = result[43]
-        rows[52 * size + j] = result[44]
-        rows[53 * size + j] = result[45]
-        rows[54 * size + j] = result[46]
-        rows[55 * size + j] = result[47]
-        rows[56 * size + j] = result[48]
-        rows[57 * size + j] = result[49]
-        rows[58 * size + j] = result[50]
-        rows[59 * size + j] = result[51]
-        rows[60 * size + j] = result[52]
-        rows[61 * size + j] = result[53]
-        rows[62 * size + j] = result[54]
-        rows[63 * size + j] = result[55]
-        rows[64 * size + j] = result[56]
-        rows[65 * size + j] = result[57]
-        rows[66 * size + j] = result[58]
-        rows[67 * size + j] = result[59]
-        rows[68 * size + j] = result[60]
-        rows[69 * size + j] = result[61]
-        rows[70 * size + j] = result[62]
-        rows[71 * size + j] = result[63]
-        rows[72 * size + j] = result[64]
-        rows[73 * size + j] = result[65]
-        rows[74 * size + j] = code
-    for r in range(8, 74):  # row by row: a loop over samples, vectorized
+        rows[10 * size + j] = result[3]
+        rows[11 * size + j] = result[5]
+        rows[12 * size + j] = result[7]
+        rows[13 * size + j] = result[8]
+        rows[14 * size + j] = result[9]
+        rows[15 * size + j] = result[10]
+        rows[16 * size + j] = result[11]
+        rows[17 * size + j] = result[12]
+        rows[18 * size + j] = result[13]
+        rows[19 * size + j] = result[14]
+        rows[20 * size + j] = result[15]
+        rows[21 * size + j] = result[16]
+        rows[22 * size + j] = result[17]
+        rows[23 * size + j] = result[18]
+        rows[24 * size + j] = result[19]
+        rows[25 * size + j] = result[22]
+        rows[26 * size + j] = result[23]
+        rows[27 * size + j] = result[25]
+        rows[28 * size + j] = result[27]
+        rows[29 * size + j] = result[29]
+        rows[30 * size + j] = result[30]
+        rows[31 * size + j] = result[31]
+        rows[32 * size + j] = result[32]
+        rows[33 * size + j] = result[33]
+        rows[34 * size + j] = result[34]
+        rows[35 * size + j] = result[35]
+        rows[36 * size + j] = result[36]
+        rows[37 * size + j] = result[37]
+        rows[38 * size + j] = result[38]
+        rows[39 * size + j] = result[39]
+        rows[40 * size + j] = result[40]
+        rows[41 * size + j] = result[42]
+        rows[42 * size + j] = result[44]
+        rows[43 * size + j] = result[45]
+        rows[44 * size + j] = result[47]
+        rows[45 * size + j] = result[49]
+        rows[46 * size + j] = result[51]
+        rows[47 * size + j] = result[52]
+        rows[48 * size + j] = result[53]
+        rows[49 * size + j] = result[54]
+        rows[50 * size + j] = result[55]
+        rows[51 * size + j] = result[56]
+        rows[52 * size + j] = result[57]
+        rows[53 * size + j] = result[58]
+        rows[54 * size + j] = result[59]
+        rows[55 * size + j] = result[60]
+        rows[56 * size + j] = result[61]
+        rows[57 * size + j] = result[62]
+        rows[58 * size + j] = result[65]
+        rows[59 * size + j] = code
+    for r in range(8, 59):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[76 * size + j] += rows[r * size + j] * 0.0
+            rows[61 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[74 * size + j]
+        code = rows[59 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[75 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[76 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 0, 2] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 0, 3] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 0, 4] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 5] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 6] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 7] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 8] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 9] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 10] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 11] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 12] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 13] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 14] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 15] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 16] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 17] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 0, 18] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 0, 19] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 0, 20] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 0, 21] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 1, 0] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 1, 1] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 1, 2] = passing_value(passed, rows[32 * size + j], math.nan)
-        phi[start + j, 1, 3] = passing_value(passed, rows[33 * size + j], math.nan)
-        phi[start + j, 1, 4] = passing_value(passed, rows[34 * size + j], math.nan)
-        phi[start + j, 1, 5] = passing_value(passed, rows[35 * size + j], math.nan)
-        phi[start + j, 1, 6] = passing_value(passed, rows[36 * size + j], math.nan)
-        phi[start + j, 1, 7] = passing_value(passed, rows[37 * size + j], math.nan)
-        phi[start + j, 1, 8] = passing_value(passed, rows[38 * size + j], math.nan)
-        phi[start + j, 1, 9] = passing_value(passed, rows[39 * size + j], math.nan)
-        phi[start + j, 1, 10] = passing_value(passed, rows[40 * size + j], math.nan)
-        phi[start + j, 1, 11] = passing_value(passed, rows[41 * size + j], math.nan)
-        phi[start + j, 1, 12] = passing_value(passed, rows[42 * size + j], math.nan)
-        phi[start + j, 1, 13] = passing_value(passed, rows[43 * size + j], math.nan)
-        phi[start + j, 1, 14] = passing_value(passed, rows[44 * size + j], math.nan)
-        phi[start + j, 1, 15] = passing_value(passed, rows[45 * size + j], math.nan)
-        phi[start + j, 1, 16] = passing_value(passed, rows[46 * size + j], math.nan)
-        phi[start + j, 1, 17] = passing_value(passed, rows[47 * size + j], math.nan)
-        phi[start + j, 1, 18] = passing_value(passed, rows[48 * size + j], math.nan)
-        phi[start + j, 1, 19] = passing_value(passed, rows[49 * size + j], math.nan)
-        phi[start + j, 1, 20] = passing_value(passed, rows[50 * size + j], math.nan)
-        phi[start + j, 1, 21] = passing_value(passed, rows[51 * size + j], math.nan)
-        phi[start + j, 2, 0] = passing_value(passed, rows[52 * size + j], math.nan)
-        phi[start + j, 2, 1] = passing_value(passed, rows[53 * size + j], math.nan)
-        phi[start + j, 2, 2] = passing_value(passed, rows[54 * size + j], math.nan)
-        phi[start + j, 2, 3] = passing_value(passed, rows[55 * size + j], math.nan)
-        phi[start + j, 2, 4] = passing_value(passed, rows[56 * size + j], math.nan)
-        phi[start + j, 2, 5] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 2, 6] = passing_value(passed, rows[58 * size + j], math.nan)
-        phi[start + j, 2, 7] = passing_value(passed, rows[59 * size + j], math.nan)
-        phi[start + j, 2, 8] = passing_value(passed, rows[60 * size + j], math.nan)
-        phi[start + j, 2, 9] = passing_value(passed, rows[61 * size + j], math.nan)
-        phi[start + j, 2, 10] = passing_value(passed, rows[62 * size + j], math.nan)
-        phi[start + j, 2, 11] = passing_value(passed, rows[63 * size + j], math.nan)
-        phi[start + j, 2, 12] = passing_value(passed, rows[64 * size + j], math.nan)
-        phi[start + j, 2, 13] = passing_value(passed, rows[65 * size + j], math.nan)
-        phi[start + j, 2, 14] = passing_value(passed, rows[66 * size + j], math.nan)
-        phi[start + j, 2, 15] = passing_value(passed, rows[67 * size + j], math.nan)
-        phi[start + j, 2, 16] = passing_value(passed, rows[68 * size + j], math.nan)
-        phi[start + j, 2, 17] = passing_value(passed, rows[69 * size + j], math.nan)
-        phi[start + j, 2, 18] = passing_value(passed, rows[70 * size + j], math.nan)
-        phi[start + j, 2, 19] = passing_value(passed, rows[71 * size + j], math.nan)
-        phi[start + j, 2, 20] = passing_value(passed, rows[72 * size + j], math.nan)
-        phi[start + j, 2, 21] = passing_value(passed, rows[73 * size + j], math.nan)
+        phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 3] = passing_value(passed, rows[10 * size + j], math.nan)
+        phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 5] = passing_value(passed, rows[11 * size + j], math.nan)
+        phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 7] = passing_value(passed, rows[12 * size + j], math.nan)
+        phi[start + j, 0, 8] = passing_value(passed, rows[13 * size + j], math.nan)
+        phi[start + j, 0, 9] = passing_value(passed, rows[14 * size + j], math.nan)
+        phi[start + j, 0, 10] = passing_value(passed, rows[15 * size + j], math.nan)
+        phi[start + j, 0, 11] = passing_value(passed, rows[16 * size + j], math.nan)
+        phi[start + j, 0, 12] = passing_value(passed, rows[17 * size + j], math.nan)
+        phi[start + j, 0, 13] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 0, 14] = passing_value(passed, rows[19 * size + j], math.nan)
+        phi[start + j, 0, 15] = passing_value(passed, rows[20 * size + j], math.nan)
+        phi[start + j, 0, 16] = passing_value(passed, rows[21 * size + j], math.nan)
+        phi[start + j, 0, 17] = passing_value(passed, rows[22 * size + j], math.nan)
+        phi[start + j, 0, 18] = passing_value(passed, rows[23 * size + j], math.nan)
+        phi[start + j, 0, 19] = passing_value(passed, rows[24 * size + j], math.nan)
+        phi[start + j, 0, 20] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 21] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 0] = passing_value(passed, rows[25 * size + j], math.nan)
+        phi[start + j, 1, 1] = passing_value(passed, rows[26 * size + j], math.nan)
+        phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 3] = passing_value(passed, rows[27 * size + j], math.nan)
+        phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 5] = passing_value(passed, rows[28 * size + j], math.nan)
+        phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 7] = passing_value(passed, rows[29 * size + j], math.nan)
+        phi[start + j, 1, 8] = passing_value(passed, rows[30 * size + j], math.nan)
+        phi[start + j, 1, 9] = passing_value(passed, rows[31 * size + j], math.nan)
+        phi[start + j, 1, 10] = passing_value(passed, rows[32 * size + j], math.nan)
+        phi[start + j, 1, 11] = passing_value(passed, rows[33 * size + j], math.nan)
+        phi[start + j, 1, 12] = passing_value(passed, rows[34 * size + j], math.nan)
+        phi[start + j, 1, 13] = passing_value(passed, rows[35 * size + j], math.nan)
+        phi[start + j, 1, 14] = passing_value(passed, rows[36 * size + j], math.nan)
+        phi[start + j, 1, 15] = passing_value(passed, rows[37 * size + j], math.nan)
+        phi[start + j, 1, 16] = passing_value(passed, rows[38 * size + j], math.nan)
+        phi[start + j, 1, 17] = passing_value(passed, rows[39 * size + j], math.nan)
+        phi[start + j, 1, 18] = passing_value(passed, rows[40 * size + j], math.nan)
+        phi[start + j, 1, 19] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 20] = passing_value(passed, rows[41 * size + j], math.nan)
+        phi[start + j, 1, 21] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 0] = passing_value(passed, rows[42 * size + j], math.nan)
+        phi[start + j, 2, 1] = passing_value(passed, rows[43 * size + j], math.nan)
+        phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 3] = passing_value(passed, rows[44 * size + j], math.nan)
+        phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 5] = passing_value(passed, rows[45 * size + j], math.nan)
+        phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 7] = passing_value(passed, rows[46 * size + j], math.nan)
+        phi[start + j, 2, 8] = passing_value(passed, rows[47 * size + j], math.nan)
+        phi[start + j, 2, 9] = passing_value(passed, rows[48 * size + j], math.nan)
+        phi[start + j, 2, 10] = passing_value(passed, rows[49 * size + j], math.nan)
+        phi[start + j, 2, 11] = passing_value(passed, rows[50 * size + j], math.nan)
+        phi[start + j, 2, 12] = passing_value(passed, rows[51 * size + j], math.nan)
+        phi[start + j, 2, 13] = passing_value(passed, rows[52 * size + j], math.nan)
+        phi[start + j, 2, 14] = passing_value(passed, rows[53 * size + j], math.nan)
+        phi[start + j, 2, 15] = passing_value(passed, rows[54 * size + j], math.nan)
+        phi[start + j, 2, 16] = passing_value(passed, rows[55 * size + j], math.nan)
+        phi[start + j, 2, 17] = passing_value(passed, rows[56 * size + j], math.nan)
+        phi[start + j, 2, 18] = passing_value(passed, rows[57 * size + j], math.nan)
+        phi[start + j, 2, 19] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 20] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 21] = passing_value(passed, rows[58 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -4444,7 +4423,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 32
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 58 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 37 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -4459,7 +4438,7 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((230) * size)
+    rows = np.empty((146) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -4474,464 +4453,380 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
-        rows[228 * size + j] = probe
-        rows[229 * size + j] = 0.0
+        rows[144 * size + j] = probe
+        rows[145 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
     for j in range(count, padded):
         for r in range(8):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = regressor_barycentric_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j])
         rows[8 * size + j] = result[0]
         rows[9 * size + j] = result[1]
-        rows[10 * size + j] = result[2]
-        rows[11 * size + j] = result[3]
-        rows[12 * size + j] = result[4]
-        rows[13 * size + j] = result[5]
-        rows[14 * size + j] = result[6]
-        rows[15 * size + j] = result[7]
-        rows[16 * size + j] = result[8]
-        rows[17 * size + j] = result[9]
-        rows[18 * size + j] = result[10]
-        rows[19 * size + j] = result[11]
-        rows[20 * size + j] = result[12]
-        rows[21 * size + j] = result[13]
-        rows[22 * size + j] = result[14]
-        rows[23 * size + j] = result[15]
-        rows[24 * size + j] = result[16]
-        rows[25 * size + j] = result[17]
-        rows[26 * size + j] = result[18]
-        rows[27 * size + j] = result[19]
-        rows[28 * size + j] = result[20]
-        rows[29 * size + j] = result[21]
-        rows[30 * size + j] = result[22]
-        rows[31 * size + j] = result[23]
-        rows[32 * size + j] = result[24]
-        rows[33 * size + j] = result[25]
-        rows[34 * size + j] = result[26]
-        rows[35 * size + j] = result[27]
-        rows[36 * size + j] = result[28]
-        rows[37 * size + j] = result[29]
-        rows[38 * size + j] = result[30]
-        rows[39 * size + j] = result[31]
-        rows[40 * size + j] = result[32]
-        rows[41 * size + j] = result[33]
-        rows[42 * size + j] = result[34]
-        rows[43 * size + j] = result[35]
-        rows[44 * size + j] = result[36]
-        rows[45 * size + j] = result[37]
-        rows[46 * size + j] = result[38]
-        rows[47 * size + j] = result[39]
-        rows[48 * size + j] = result[40]
-        rows[49 * size + j] = result[41]
-        rows[50 * size + j] = result[42]
-        rows[51 * size + j] = result[43]
-        rows[52 * size + j] = result[44]
-        rows[53 * size + j] = result[45]
-        rows[54 * size + j] = result[46]
-        rows[55 * size + j] = result[47]
-        rows[56 * size + j] = result[48]
-        rows[57 * size + j] = result[49]
-        rows[58 * size + j] = result[50]
-        rows[59 * size + j] = result[51]
-        rows[60 * size + j] = result[52]
-        rows[61 * size + j] = result[53]
-        rows[62 * size + j] = result[54]
-        rows[63 * size + j] = result[55]
-        rows[64 * size + j] = result[56]
-        rows[65 * size + j] = result[57]
-        rows[66 * size + j] = result[58]
-        rows[67 * size + j] = result[59]
-        rows[68 * size + j] = result[60]
-        rows[69 * size + j] = result[61]
-        rows[70 * size + j] = result[62]
-        rows[71 * size + j] = result[63]
-        rows[72 * size + j] = result[64]
-        rows[73 * size + j] = result[65]
-        rows[74 * size + j] = result[66]
-        rows[75 * size + j] = result[67]
-        rows[76 * size + j] = result[68]
-        rows[77 * size + j] = result[69]
-        rows[78 * size + j] = result[70]
-        rows[79 * size + j] = result[71]
-        rows[80 * size + j] = result[72]
-        rows[81 * size + j] = result[73]
-        rows[82 * size + j] = result[74]
-        rows[83 * size + j] = result[75]
-        rows[84 * size + j] = result[76]
-        rows[85 * size + j] = result[77]
-        rows[86 * size + j] = result[78]
-        rows[87 * size + j] = result[79]
-        rows[88 * size + j] = result[80]
-        rows[89 * size + j] = result[81]
-        rows[90 * size + j] = result[82]
-        rows[91 * size + j] = result[83]
-        rows[92 * size + j] = result[84]
-        rows[93 * size + j] = result[85]
-        rows[94 * size + j] = result[86]
-        rows[95 * size + j] = result[87]
-        rows[96 * size + j] = result[88]
-        rows[97 * size + j] = result[89]
-        rows[98 * size + j] = result[90]
-        rows[99 * size + j] = result[91]
-        rows[100 * size + j] = result[92]
-        rows[101 * size + j] = result[93]
-        rows[102 * size + j] = result[94]
-        rows[103 * size + j] = result[95]
-        rows[104 * size + j] = result[96]
-        rows[105 * size + j] = result[97]
-        rows[106 * size + j] = result[98]
-        rows[107 * size + j] = result[99]
-        rows[108 * size + j] = result[100]
-        rows[109 * size + j] = result[101]
-        rows[110 * size + j] = result[102]
-        rows[111 * size + j] = result[103]
-        rows[112 * size + j] = result[104]
-        rows[113 * size + j] = result[105]
-        rows[114 * size + j] = result[106]
-        rows[115 * size + j] = result[107]
-        rows[116 * size + j] = result[108]
-        rows[117 * size + j] = result[109]
-        rows[118 * size + j] = result[110]
-        rows[119 * size + j] = result[111]
-        rows[120 * size + j] = result[112]
-        rows[121 * size + j] = result[113]
-        rows[122 * size + j] = result[114]
-        rows[123 * size + j] = result[115]
-        rows[124 * size + j] = result[116]
-        rows[125 * size + j] = result[117]
-        rows[126 * size + j] = result[118]
-        rows[127 * size + j] = result[119]
-        rows[128 * size + j] = result[120]
-        rows[129 * size + j] = result[121]
-        rows[130 * size + j] = result[122]
-        rows[131 * size + j] = result[123]
-        rows[132 * size + j] = result[124]
-        rows[133 * size + j] = result[125]
-        rows[134 * size + j] = result[126]
-        rows[135 * size + j] = result[127]
-        rows[136 * size + j] = result[128]
-        rows[137 * size + j] = result[129]
-        rows[138 * size + j] = result[130]
-        rows[139 * size + j] = result[131]
-        rows[140 * size + j] = result[132]
-        rows[141 * size + j] = result[133]
-        rows[142 * size + j] = result[134]
-        rows[143 * size + j] = result[135]
-        rows[144 * size + j] = result[136]
-        rows[145 * size + j] = result[137]
-        rows[146 * size + j] = result[138]
-        rows[147 * size + j] = result[139]
-        rows[148 * size + j] = result[140]
-        rows[149 * size + j] = result[141]
-        rows[150 * size + j] = result[142]
-        rows[151 * size + j] = result[143]
-        rows[152 * size + j] = result[144]
-        rows[153 * size + j] = result[145]
-        rows[154 * size + j] = result[146]
-        rows[155 * size + j] = result[147]
-        rows[156 * size + j] = result[148]
-        rows[157 * size + j] = result[149]
-        rows[158 * size + j] = result[150]
-        rows[159 * size + j] = result[151]
-        rows[160 * size + j] = result[152]
-        rows[161 * size + j] = result[153]
-        rows[162 * size + j] = result[154]
-        rows[163 * size + j] = result[155]
-        rows[164 * size + j] = result[156]
-        rows[165 * size + j] = result[157]
-        rows[166 * size + j] = result[158]
-        rows[167 * size + j] = result[159]
-        rows[168 * size + j] = result[160]
-        rows[169 * size + j] = result[161]
-        rows[170 * size + j] = result[162]
-        rows[171 * size + j] = result[163]
-        rows[172 * size + j] = result[164]
-        rows[173 * size + j] = result[165]
-        rows[174 * size + j] = result[166]
-        rows[175 * size + j] = result[167]
-        rows[176 * size + j] = result[168]
-        rows[177 * size + j] = result[169]
-        rows[178 * size + j] = result[170]
-        rows[179 * size + j] = result[171]
-        rows[180 * size + j] = result[172]
-        rows[181 * size + j] = result[173]
-        rows[182 * size + j] = result[174]
-        rows[183 * size + j] = result[175]
-        rows[184 * size + j] = result[176]
-        rows[185 * size + j] = result[177]
-        rows[186 * size + j] = result[178]
-        rows[187 * size + j] = result[179]
-        rows[188 * size + j] = result[180]
-        rows[189 * size + j] = result[181]
-        rows[190 * size + j] = result[182]
-        rows[191 * size + j] = result[183]
-        rows[192 * size + j] = result[184]
-        rows[193 * size + j] = result[185]
-        rows[194 * size + j] = result[186]
-        rows[195 * size + j] = result[187]
-        rows[196 * size + j] = result[188]
-        rows[197 * size + j] = result[189]
-        rows[198 * size + j] = result[190]
-        rows[199 * size + j] = result[191]
-        rows[200 * size + j] = result[192]
-        rows[201 * size + j] = result[193]
-        rows[202 * size + j] = result[194]
-        rows[203 * size + j] = result[195]
-        rows[204 * size + j] = result[196]
-        rows[205 * size + j] = result[197]
-        rows[206 * size + j] = result[198]
-        rows[207 * size + j] = result[199]
-        rows[208 * size + j] = result[200]
-        rows[209 * size + j] = result[201]
-        rows[210 * size + j] = result[202]
-        rows[211 * size + j] = result[203]
-        rows[212 * size + j] = result[204]
-        rows[213 * size + j] = result[205]
-        rows[214 * size + j] = result[206]
-        rows[215 * size + j] = result[207]
-        rows[216 * size + j] = result[208]
-        rows[217 * size + j] = result[209]
-        rows[218 * size + j] = result[210]
-        rows[219 * size + j] = result[211]
-        rows[220 * size + j] = result[212]
-        rows[221 * size + j] = result[213]
-        rows[222 * size + j] = result[214]
-        rows[223 * size + j] = result[215]
-        rows[224 * size + j] = result[216]
-        rows[225 * size + j] = result[217]
-        rows[226 * size + j] = result[218]
-        rows[227 * size + j] = code
-    for r in range(8, 227):  # row by row: a loop over samples, vectorized
+        rows[10 * size + j] = result[3]
+        rows[11 * size + j] = result[7]
+        rows[12 * size + j] = result[10]
+        rows[13 * size + j] = result[11]
+        rows[14 * size + j] = result[12]
+        rows[15 * size + j] = result[13]
+        rows[16 * size + j] = result[14]
+        rows[17 * size + j] = result[15]
+        rows[18 * size + j] = result[16]
+        rows[19 * size + j] = result[17]
+        rows[20 * size + j] = result[18]
+        rows[21 * size + j] = result[19]
+        rows[22 * size + j] = result[30]
+        rows[23 * size + j] = result[31]
+        rows[24 * size + j] = result[32]
+        rows[25 * size + j] = result[33]
+        rows[26 * size + j] = result[34]
+        rows[27 * size + j] = result[35]
+        rows[28 * size + j] = result[36]
+        rows[29 * size + j] = result[37]
+        rows[30 * size + j] = result[38]
+        rows[31 * size + j] = result[39]
+        rows[32 * size + j] = result[50]
+        rows[33 * size + j] = result[51]
+        rows[34 * size + j] = result[52]
+        rows[35 * size + j] = result[53]
+        rows[36 * size + j] = result[54]
+        rows[37 * size + j] = result[55]
+        rows[38 * size + j] = result[56]
+        rows[39 * size + j] = result[57]
+        rows[40 * size + j] = result[58]
+        rows[41 * size + j] = result[59]
+        rows[42 * size + j] = result[60]
+        rows[43 * size + j] = result[61]
+        rows[44 * size + j] = result[62]
+        rows[45 * size + j] = result[63]
+        rows[46 * size + j] = result[64]
+        rows[47 * size + j] = result[65]
+        rows[48 * size + j] = result[66]
+        rows[49 * size + j] = result[67]
+        rows[50 * size + j] = result[68]
+        rows[51 * size + j] = result[69]
+        rows[52 * size + j] = result[70]
+        rows[53 * size + j] = result[73]
+        rows[54 * size + j] = result[74]
+        rows[55 * size + j] = result[76]
+        rows[56 * size + j] = result[80]
+        rows[57 * size + j] = result[83]
+        rows[58 * size + j] = result[84]
+        rows[59 * size + j] = result[85]
+        rows[60 * size + j] = result[86]
+        rows[61 * size + j] = result[87]
+        rows[62 * size + j] = result[88]
+        rows[63 * size + j] = result[89]
+        rows[64 * size + j] = result[90]
+        rows[65 * size + j] = result[91]
+        rows[66 * size + j] = result[92]
+        rows[67 * size + j] = result[103]
+        rows[68 * size + j] = result[104]
+        rows[69 * size + j] = result[105]
+        rows[70 * size + j] = result[106]
+        rows[71 * size + j] = result[107]
+        rows[72 * size + j] = result[108]
+        rows[73 * size + j] = result[109]
+        rows[74 * size + j] = result[110]
+        rows[75 * size + j] = result[111]
+        rows[76 * size + j] = result[112]
+        rows[77 * size + j] = result[123]
+        rows[78 * size + j] = result[124]
+        rows[79 * size + j] = result[125]
+        rows[80 * size + j] = result[126]
+        rows[81 * size + j] = result[127]
+        rows[82 * size + j] = result[128]
+        rows[83 * size + j] = result[129]
+        rows[84 * size + j] = result[130]
+        rows[85 * size + j] = result[131]
+        rows[86 * size + j] = result[132]
+        rows[87 * size + j] = result[133]
+        rows[88 * size + j] = result[134]
+        rows[89 * size + j] = result[135]
+        rows[90 * size + j] = result[136]
+        rows[91 * size + j] = result[137]
+        rows[92 * size + j] = result[138]
+        rows[93 * size + j] = result[139]
+        rows[94 * size + j] = result[140]
+        rows[95 * size + j] = result[141]
+        rows[96 * size + j] = result[142]
+        rows[97 * size + j] = result[144]
+        rows[98 * size + j] = result[146]
+        rows[99 * size + j] = result[147]
+        rows[100 * size + j] = result[149]
+        rows[101 * size + j] = result[153]
+        rows[102 * size + j] = result[156]
+        rows[103 * size + j] = result[157]
+        rows[104 * size + j] = result[158]
+        rows[105 * size + j] = result[159]
+        rows[106 * size + j] = result[160]
+        rows[107 * size + j] = result[161]
+        rows[108 * size + j] = result[162]
+        rows[109 * size + j] = result[163]
+        rows[110 * size + j] = result[164]
+        rows[111 * size + j] = result[165]
+        rows[112 * size + j] = result[176]
+        rows[113 * size + j] = result[177]
+        rows[114 * size + j] = result[178]
+        rows[115 * size + j] = result[179]
+        rows[116 * size + j] = result[180]
+        rows[117 * size + j] = result[181]
+        rows[118 * size + j] = result[182]
+        rows[119 * size + j] = result[183]
+        rows[120 * size + j] = result[184]
+        rows[121 * size + j] = result[185]
+        rows[122 * size + j] = result[196]
+        rows[123 * size + j] = result[197]
+        rows[124 * size + j] = result[198]
+        rows[125 * size + j] = result[199]
+        rows[126 * size + j] = result[200]
+        rows[127 * size + j] = result[201]
+        rows[128 * size + j] = result[202]
+        rows[129 * size + j] = result[203]
+        rows[130 * size + j] = result[204]
+        rows[131 * size + j] = result[205]
+        rows[132 * size + j] = result[206]
+        rows[133 * size + j] = result[207]
+        rows[134 * size + j] = result[208]
+        rows[135 * size + j] = result[209]
+        rows[136 * size + j] = result[210]
+        rows[137 * size + j] = result[211]
+        rows[138 * size + j] = result[212]
+        rows[139 * size + j] = result[213]
+        rows[140 * size + j] = result[214]
+        rows[141 * size + j] = result[215]
+        rows[142 * size + j] = result[218]
+        rows[143 * size + j] = code
+    for r in range(8, 143):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[229 * size + j] += rows[r * size + j] * 0.0
+            rows[145 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[227 * size + j]
+        code = rows[143 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[228 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[229 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[144 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[145 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
         phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 0, 2] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 0, 3] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 0, 4] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 5] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 6] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 7] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 8] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 9] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 10] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 11] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 12] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 13] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 14] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 15] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 16] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 17] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 0, 18] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 0, 19] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 0, 20] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 0, 21] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 0, 22] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 0, 23] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 0, 24] = passing_value(passed, rows[32 * size + j], math.nan)
-        phi[start + j, 0, 25] = passing_value(passed, rows[33 * size + j], math.nan)
-        phi[start + j, 0, 26] = passing_value(passed, rows[34 * size + j], math.nan)
-        phi[start + j, 0, 27] = passing_value(passed, rows[35 * size + j], math.nan)
-        phi[start + j, 0, 28] = passing_value(passed, rows[36 * size + j], math.nan)
-        phi[start + j, 0, 29] = passing_value(passed, rows[37 * size + j], math.nan)
-        phi[start + j, 0, 30] = passing_value(passed, rows[38 * size + j], math.nan)
-        phi[start + j, 0, 31] = passing_value(passed, rows[39 * size + j], math.nan)
-        phi[start + j, 0, 32] = passing_value(passed, rows[40 * size + j], math.nan)
-        phi[start + j, 0, 33] = passing_value(passed, rows[41 * size + j], math.nan)
-        phi[start + j, 0, 34] = passing_value(passed, rows[42 * size + j], math.nan)
-        phi[start + j, 0, 35] = passing_value(passed, rows[43 * size + j], math.nan)
-        phi[start + j, 0, 36] = passing_value(passed, rows[44 * size + j], math.nan)
-        phi[start + j, 0, 37] = passing_value(passed, rows[45 * size + j], math.nan)
-        phi[start + j, 0, 38] = passing_value(passed, rows[46 * size + j], math.nan)
-        phi[start + j, 0, 39] = passing_value(passed, rows[47 * size + j], math.nan)
-        phi[start + j, 0, 40] = passing_value(passed, rows[48 * size + j], math.nan)
-        phi[start + j, 0, 41] = passing_value(passed, rows[49 * size + j], math.nan)
-        phi[start + j, 0, 42] = passing_value(passed, rows[50 * size + j], math.nan)
-        phi[start + j, 0, 43] = passing_value(passed, rows[51 * size + j], math.nan)
-        phi[start + j, 0, 44] = passing_value(passed, rows[52 * size + j], math.nan)
-        phi[start + j, 0, 45] = passing_value(passed, rows[53 * size + j], math.nan)
-        phi[start + j, 0, 46] = passing_value(passed, rows[54 * size + j], math.nan)
-        phi[start + j, 0, 47] = passing_value(passed, rows[55 * size + j], math.nan)
-        phi[start + j, 0, 48] = passing_value(passed, rows[56 * size + j], math.nan)
-        phi[start + j, 0, 49] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 0, 50] = passing_value(passed, rows[58 * size + j], math.nan)
-        phi[start + j, 0, 51] = passing_value(passed, rows[59 * size + j], math.nan)
-        phi[start + j, 0, 52] = passing_value(passed, rows[60 * size + j], math.nan)
-        phi[start + j, 0, 53] = passing_value(passed, rows[61 * size + j], math.nan)
-        phi[start + j, 0, 54] = passing_value(passed, rows[62 * size + j], math.nan)
-        phi[start + j, 0, 55] = passing_value(passed, rows[63 * size + j], math.nan)
-        phi[start + j, 0, 56] = passing_value(passed, rows[64 * size + j], math.nan)
-        phi[start + j, 0, 57] = passing_value(passed, rows[65 * size + j], math.nan)
-        phi[start + j, 0, 58] = passing_value(passed, rows[66 * size + j], math.nan)
-        phi[start + j, 0, 59] = passing_value(passed, rows[67 * size + j], math.nan)
-        phi[start + j, 0, 60] = passing_value(passed, rows[68 * size + j], math.nan)
-        phi[start + j, 0, 61] = passing_value(passed, rows[69 * size + j], math.nan)
-        phi[start + j, 0, 62] = passing_value(passed, rows[70 * size + j], math.nan)
-        phi[start + j, 0, 63] = passing_value(passed, rows[71 * size + j], math.nan)
-        phi[start + j, 0, 64] = passing_value(passed, rows[72 * size + j], math.nan)
-        phi[start + j, 0, 65] = passing_value(passed, rows[73 * size + j], math.nan)
-        phi[start + j, 0, 66] = passing_value(passed, rows[74 * size + j], math.nan)
-        phi[start + j, 0, 67] = passing_value(passed, rows[75 * size + j], math.nan)
-        phi[start + j, 0, 68] = passing_value(passed, rows[76 * size + j], math.nan)
-        phi[start + j, 0, 69] = passing_value(passed, rows[77 * size + j], math.nan)
-        phi[start + j, 0, 70] = passing_value(passed, rows[78 * size + j], math.nan)
-        phi[start + j, 0, 71] = passing_value(passed, rows[79 * size + j], math.nan)
-        phi[start + j, 0, 72] = passing_value(passed, rows[80 * size + j], math.nan)
-        phi[start + j, 1, 0] = passing_value(passed, rows[81 * size + j], math.nan)
-        phi[start + j, 1, 1] = passing_value(passed, rows[82 * size + j], math.nan)
-        phi[start + j, 1, 2] = passing_value(passed, rows[83 * size + j], math.nan)
-        phi[start + j, 1, 3] = passing_value(passed, rows[84 * size + j], math.nan)
-        phi[start + j, 1, 4] = passing_value(passed, rows[85 * size + j], math.nan)
-        phi[start + j, 1, 5] = passing_value(passed, rows[86 * size + j], math.nan)
-        phi[start + j, 1, 6] = passing_value(passed, rows[87 * size + j], math.nan)
-        phi[start + j, 1, 7] = passing_value(passed, rows[88 * size + j], math.nan)
-        phi[start + j, 1, 8] = passing_value(passed, rows[89 * size + j], math.nan)
-        phi[start + j, 1, 9] = passing_value(passed, rows[90 * size + j], math.nan)
-        phi[start + j, 1, 10] = passing_value(passed, rows[91 * size + j], math.nan)
-        phi[start + j, 1, 11] = passing_value(passed, rows[92 * size + j], math.nan)
-        phi[start + j, 1, 12] = passing_value(passed, rows[93 * size + j], math.nan)
-        phi[start + j, 1, 13] = passing_value(passed, rows[94 * size + j], math.nan)
-        phi[start + j, 1, 14] = passing_value(passed, rows[95 * size + j], math.nan)
-        phi[start + j, 1, 15] = passing_value(passed, rows[96 * size + j], math.nan)
-        phi[start + j, 1, 16] = passing_value(passed, rows[97 * size + j], math.nan)
-        phi[start + j, 1, 17] = passing_value(passed, rows[98 * size + j], math.nan)
-        phi[start + j, 1, 18] = passing_value(passed, rows[99 * size + j], math.nan)
-        phi[start + j, 1, 19] = passing_value(passed, rows[100 * size + j], math.nan)
-        phi[start + j, 1, 20] = passing_value(passed, rows[101 * size + j], math.nan)
-        phi[start + j, 1, 21] = passing_value(passed, rows[102 * size + j], math.nan)
-        phi[start + j, 1, 22] = passing_value(passed, rows[103 * size + j], math.nan)
-        phi[start + j, 1, 23] = passing_value(passed, rows[104 * size + j], math.nan)
-        phi[start + j, 1, 24] = passing_value(passed, rows[105 * size + j], math.nan)
-        phi[start + j, 1, 25] = passing_value(passed, rows[106 * size + j], math.nan)
-        phi[start + j, 1, 26] = passing_value(passed, rows[107 * size + j], math.nan)
-        phi[start + j, 1, 27] = passing_value(passed, rows[108 * size + j], math.nan)
-        phi[start + j, 1, 28] = passing_value(passed, rows[109 * size + j], math.nan)
-        phi[start + j, 1, 29] = passing_value(passed, rows[110 * size + j], math.nan)
-        phi[start + j, 1, 30] = passing_value(passed, rows[111 * size + j], math.nan)
-        phi[start + j, 1, 31] = passing_value(passed, rows[112 * size + j], math.nan)
-        phi[start + j, 1, 32] = passing_value(passed, rows[113 * size + j], math.nan)
-        phi[start + j, 1, 33] = passing_value(passed, rows[114 * size + j], math.nan)
-        phi[start + j, 1, 34] = passing_value(passed, rows[115 * size + j], math.nan)
-        phi[start + j, 1, 35] = passing_value(passed, rows[116 * size + j], math.nan)
-        phi[start + j, 1, 36] = passing_value(passed, rows[117 * size + j], math.nan)
-        phi[start + j, 1, 37] = passing_value(passed, rows[118 * size + j], math.nan)
-        phi[start + j, 1, 38] = passing_value(passed, rows[119 * size + j], math.nan)
-        phi[start + j, 1, 39] = passing_value(passed, rows[120 * size + j], math.nan)
-        phi[start + j, 1, 40] = passing_value(passed, rows[121 * size + j], math.nan)
-        phi[start + j, 1, 41] = passing_value(passed, rows[122 * size + j], math.nan)
-        phi[start + j, 1, 42] = passing_value(passed, rows[123 * size + j], math.nan)
-        phi[start + j, 1, 43] = passing_value(passed, rows[124 * size + j], math.nan)
-        phi[start + j, 1, 44] = passing_value(passed, rows[125 * size + j], math.nan)
-        phi[start + j, 1, 45] = passing_value(passed, rows[126 * size + j], math.nan)
-        phi[start + j, 1, 46] = passing_value(passed, rows[127 * size + j], math.nan)
-        phi[start + j, 1, 47] = passing_value(passed, rows[128 * size + j], math.nan)
-        phi[start + j, 1, 48] = passing_value(passed, rows[129 * size + j], math.nan)
-        phi[start + j, 1, 49] = passing_value(passed, rows[130 * size + j], math.nan)
-        phi[start + j, 1, 50] = passing_value(passed, rows[131 * size + j], math.nan)
-        phi[start + j, 1, 51] = passing_value(passed, rows[132 * size + j], math.nan)
-        phi[start + j, 1, 52] = passing_value(passed, rows[133 * size + j], math.nan)
-        phi[start + j, 1, 53] = passing_value(passed, rows[134 * size + j], math.nan)
-        phi[start + j, 1, 54] = passing_value(passed, rows[135 * size + j], math.nan)
-        phi[start + j, 1, 55] = passing_value(passed, rows[136 * size + j], math.nan)
-        phi[start + j, 1, 56] = passing_value(passed, rows[137 * size + j], math.nan)
-        phi[start + j, 1, 57] = passing_value(passed, rows[138 * size + j], math.nan)
-        phi[start + j, 1, 58] = passing_value(passed, rows[139 * size + j], math.nan)
-        phi[start + j, 1, 59] = passing_value(passed, rows[140 * size + j], math.nan)
-        phi[start + j, 1, 60] = passing_value(passed, rows[141 * size + j], math.nan)
-        phi[start + j, 1, 61] = passing_value(passed, rows[142 * size + j], math.nan)
-        phi[start + j, 1, 62] = passing_value(passed, rows[143 * size + j], math.nan)
-        phi[start + j, 1, 63] = passing_value(passed, rows[144 * size + j], math.nan)
-        phi[start + j, 1, 64] = passing_value(passed, rows[145 * size + j], math.nan)
-        phi[start + j, 1, 65] = passing_value(passed, rows[146 * size + j], math.nan)
-        phi[start + j, 1, 66] = passing_value(passed, rows[147 * size + j], math.nan)
-        phi[start + j, 1, 67] = passing_value(passed, rows[148 * size + j], math.nan)
-        phi[start + j, 1, 68] = passing_value(passed, rows[149 * size + j], math.nan)
-        phi[start + j, 1, 69] = passing_value(passed, rows[150 * size + j], math.nan)
-        phi[start + j, 1, 70] = passing_value(passed, rows[151 * size + j], math.nan)
-        phi[start + j, 1, 71] = passing_value(passed, rows[152 * size + j], math.nan)
-        phi[start + j, 1, 72] = passing_value(passed, rows[153 * size + j], math.nan)
-        phi[start + j, 2, 0] = passing_value(passed, rows[154 * size + j], math.nan)
-        phi[start + j, 2, 1] = passing_value(passed, rows[155 * size + j], math.nan)
-        phi[start + j, 2, 2] = passing_value(passed, rows[156 * size + j], math.nan)
-        phi[start + j, 2, 3] = passing_value(passed, rows[157 * size + j], math.nan)
-        phi[start + j, 2, 4] = passing_value(passed, rows[158 * size + j], math.nan)
-        phi[start + j, 2, 5] = passing_value(passed, rows[159 * size + j], math.nan)
-        phi[start + j, 2, 6] = passing_value(passed, rows[160 * size + j], math.nan)
-        phi[start + j, 2, 7] = passing_value(passed, rows[161 * size + j], math.nan)
-        phi[start + j, 2, 8] = passing_value(passed, rows[162 * size + j], math.nan)
-        phi[start + j, 2, 9] = passing_value(passed, rows[163 * size + j], math.nan)
-        phi[start + j, 2, 10] = passing_value(passed, rows[164 * size + j], math.nan)
-        phi[start + j, 2, 11] = passing_value(passed, rows[165 * size + j], math.nan)
-        phi[start + j, 2, 12] = passing_value(passed, rows[166 * size + j], math.nan)
-        phi[start + j, 2, 13] = passing_value(passed, rows[167 * size + j], math.nan)
-        phi[start + j, 2, 14] = passing_value(passed, rows[168 * size + j], math.nan)
-        phi[start + j, 2, 15] = passing_value(passed, rows[169 * size + j], math.nan)
-        phi[start + j, 2, 16] = passing_value(passed, rows[170 * size + j], math.nan)
-        phi[start + j, 2, 17] = passing_value(passed, rows[171 * size + j], math.nan)
-        phi[start + j, 2, 18] = passing_value(passed, rows[172 * size + j], math.nan)
-        phi[start + j, 2, 19] = passing_value(passed, rows[173 * size + j], math.nan)
-        phi[start + j, 2, 20] = passing_value(passed, rows[174 * size + j], math.nan)
-        phi[start + j, 2, 21] = passing_value(passed, rows[175 * size + j], math.nan)
-        phi[start + j, 2, 22] = passing_value(passed, rows[176 * size + j], math.nan)
-        phi[start + j, 2, 23] = passing_value(passed, rows[177 * size + j], math.nan)
-        phi[start + j, 2, 24] = passing_value(passed, rows[178 * size + j], math.nan)
-        phi[start + j, 2, 25] = passing_value(passed, rows[179 * size + j], math.nan)
-        phi[start + j, 2, 26] = passing_value(passed, rows[180 * size + j], math.nan)
-        phi[start + j, 2, 27] = passing_value(passed, rows[181 * size + j], math.nan)
-        phi[start + j, 2, 28] = passing_value(passed, rows[182 * size + j], math.nan)
-        phi[start + j, 2, 29] = passing_value(passed, rows[183 * size + j], math.nan)
-        phi[start + j, 2, 30] = passing_value(passed, rows[184 * size + j], math.nan)
-        phi[start + j, 2, 31] = passing_value(passed, rows[185 * size + j], math.nan)
-        phi[start + j, 2, 32] = passing_value(passed, rows[186 * size + j], math.nan)
-        phi[start + j, 2, 33] = passing_value(passed, rows[187 * size + j], math.nan)
-        phi[start + j, 2, 34] = passing_value(passed, rows[188 * size + j], math.nan)
-        phi[start + j, 2, 35] = passing_value(passed, rows[189 * size + j], math.nan)
-        phi[start + j, 2, 36] = passing_value(passed, rows[190 * size + j], math.nan)
-        phi[start + j, 2, 37] = passing_value(passed, rows[191 * size + j], math.nan)
-        phi[start + j, 2, 38] = passing_value(passed, rows[192 * size + j], math.nan)
-        phi[start + j, 2, 39] = passing_value(passed, rows[193 * size + j], math.nan)
-        phi[start + j, 2, 40] = passing_value(passed, rows[194 * size + j], math.nan)
-        phi[start + j, 2, 41] = passing_value(passed, rows[195 * size + j], math.nan)
-        phi[start + j, 2, 42] = passing_value(passed, rows[196 * size + j], math.nan)
-        phi[start + j, 2, 43] = passing_value(passed, rows[197 * size + j], math.nan)
-        phi[start + j, 2, 44] = passing_value(passed, rows[198 * size + j], math.nan)
-        phi[start + j, 2, 45] = passing_value(passed, rows[199 * size + j], math.nan)
-        phi[start + j, 2, 46] = passing_value(passed, rows[200 * size + j], math.nan)
-        phi[start + j, 2, 47] = passing_value(passed, rows[201 * size + j], math.nan)
-        phi[start + j, 2, 48] = passing_value(passed, rows[202 * size + j], math.nan)
-        phi[start + j, 2, 49] = passing_value(passed, rows[203 * size + j], math.nan)
-        phi[start + j, 2, 50] = passing_value(passed, rows[204 * size + j], math.nan)
-        phi[start + j, 2, 51] = passing_value(passed, rows[205 * size + j], math.nan)
-        phi[start + j, 2, 52] = passing_value(passed, rows[206 * size + j], math.nan)
-        phi[start + j, 2, 53] = passing_value(passed, rows[207 * size + j], math.nan)
-        phi[start + j, 2, 54] = passing_value(passed, rows[208 * size + j], math.nan)
-        phi[start + j, 2, 55] = passing_value(passed, rows[209 * size + j], math.nan)
-        phi[start + j, 2, 56] = passing_value(passed, rows[210 * size + j], math.nan)
-        phi[start + j, 2, 57] = passing_value(passed, rows[211 * size + j], math.nan)
-        phi[start + j, 2, 58] = passing_value(passed, rows[212 * size + j], math.nan)
-        phi[start + j, 2, 59] = passing_value(passed, rows[213 * size + j], math.nan)
-        phi[start + j, 2, 60] = passing_value(passed, rows[214 * size + j], math.nan)
-        phi[start + j, 2, 61] = passing_value(passed, rows[215 * size + j], math.nan)
-        phi[start + j, 2, 62] = passing_value(passed, rows[216 * size + j], math.nan)
-        phi[start + j, 2, 63] = passing_value(passed, rows[217 * size + j], math.nan)
-        phi[start + j, 2, 64] = passing_value(passed, rows[218 * size + j], math.nan)
-        phi[start + j, 2, 65] = passing_value(passed, rows[219 * size + j], math.nan)
-        phi[start + j, 2, 66] = passing_value(passed, rows[220 * size + j], math.nan)
-        phi[start + j, 2, 67] = passing_value(passed, rows[221 * size + j], math.nan)
-        phi[start + j, 2, 68] = passing_value(passed, rows[222 * size + j], math.nan)
-        phi[start + j, 2, 69] = passing_value(passed, rows[223 * size + j], math.nan)
-        phi[start + j, 2, 70] = passing_value(passed, rows[224 * size + j], math.nan)
-        phi[start + j, 2, 71] = passing_value(passed, rows[225 * size + j], math.nan)
-        phi[start + j, 2, 72] = passing_value(passed, rows[226 * size + j], math.nan)
+        phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 3] = passing_value(passed, rows[10 * size + j], math.nan)
+        phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 5] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 7] = passing_value(passed, rows[11 * size + j], math.nan)
+        phi[start + j, 0, 8] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 9] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 10] = passing_value(passed, rows[12 * size + j], math.nan)
+        phi[start + j, 0, 11] = passing_value(passed, rows[13 * size + j], math.nan)
+        phi[start + j, 0, 12] = passing_value(passed, rows[14 * size + j], math.nan)
+        phi[start + j, 0, 13] = passing_value(passed, rows[15 * size + j], math.nan)
+        phi[start + j, 0, 14] = passing_value(passed, rows[16 * size + j], math.nan)
+        phi[start + j, 0, 15] = passing_value(passed, rows[17 * size + j], math.nan)
+        phi[start + j, 0, 16] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 0, 17] = passing_value(passed, rows[19 * size + j], math.nan)
+        phi[start + j, 0, 18] = passing_value(passed, rows[20 * size + j], math.nan)
+        phi[start + j, 0, 19] = passing_value(passed, rows[21 * size + j], math.nan)
+        phi[start + j, 0, 20] = passing_value(passed, rows[12 * size + j], math.nan)
+        phi[start + j, 0, 21] = passing_value(passed, rows[13 * size + j], math.nan)
+        phi[start + j, 0, 22] = passing_value(passed, rows[14 * size + j], math.nan)
+        phi[start + j, 0, 23] = passing_value(passed, rows[15 * size + j], math.nan)
+        phi[start + j, 0, 24] = passing_value(passed, rows[16 * size + j], math.nan)
+        phi[start + j, 0, 25] = passing_value(passed, rows[17 * size + j], math.nan)
+        phi[start + j, 0, 26] = passing_value(passed, rows[18 * size + j], math.nan)
+        phi[start + j, 0, 27] = passing_value(passed, rows[19 * size + j], math.nan)
+        phi[start + j, 0, 28] = passing_value(passed, rows[20 * size + j], math.nan)
+        phi[start + j, 0, 29] = passing_value(passed, rows[21 * size + j], math.nan)
+        phi[start + j, 0, 30] = passing_value(passed, rows[22 * size + j], math.nan)
+        phi[start + j, 0, 31] = passing_value(passed, rows[23 * size + j], math.nan)
+        phi[start + j, 0, 32] = passing_value(passed, rows[24 * size + j], math.nan)
+        phi[start + j, 0, 33] = passing_value(passed, rows[25 * size + j], math.nan)
+        phi[start + j, 0, 34] = passing_value(passed, rows[26 * size + j], math.nan)
+        phi[start + j, 0, 35] = passing_value(passed, rows[27 * size + j], math.nan)
+        phi[start + j, 0, 36] = passing_value(passed, rows[28 * size + j], math.nan)
+        phi[start + j, 0, 37] = passing_value(passed, rows[29 * size + j], math.nan)
+        phi[start + j, 0, 38] = passing_value(passed, rows[30 * size + j], math.nan)
+        phi[start + j, 0, 39] = passing_value(passed, rows[31 * size + j], math.nan)
+        phi[start + j, 0, 40] = passing_value(passed, rows[22 * size + j], math.nan)
+        phi[start + j, 0, 41] = passing_value(passed, rows[23 * size + j], math.nan)
+        phi[start + j, 0, 42] = passing_value(passed, rows[24 * size + j], math.nan)
+        phi[start + j, 0, 43] = passing_value(passed, rows[25 * size + j], math.nan)
+        phi[start + j, 0, 44] = passing_value(passed, rows[26 * size + j], math.nan)
+        phi[start + j, 0, 45] = passing_value(passed, rows[27 * size + j], math.nan)
+        phi[start + j, 0, 46] = passing_value(passed, rows[28 * size + j], math.nan)
+        phi[start + j, 0, 47] = passing_value(passed, rows[29 * size + j], math.nan)
+        phi[start + j, 0, 48] = passing_value(passed, rows[30 * size + j], math.nan)
+        phi[start + j, 0, 49] = passing_value(passed, rows[31 * size + j], math.nan)
+        phi[start + j, 0, 50] = passing_value(passed, rows[32 * size + j], math.nan)
+        phi[start + j, 0, 51] = passing_value(passed, rows[33 * size + j], math.nan)
+        phi[start + j, 0, 52] = passing_value(passed, rows[34 * size + j], math.nan)
+        phi[start + j, 0, 53] = passing_value(passed, rows[35 * size + j], math.nan)
+        phi[start + j, 0, 54] = passing_value(passed, rows[36 * size + j], math.nan)
+        phi[start + j, 0, 55] = passing_value(passed, rows[37 * size + j], math.nan)
+        phi[start + j, 0, 56] = passing_value(passed, rows[38 * size + j], math.nan)
+        phi[start + j, 0, 57] = passing_value(passed, rows[39 * size + j], math.nan)
+        phi[start + j, 0, 58] = passing_value(passed, rows[40 * size + j], math.nan)
+        phi[start + j, 0, 59] = passing_value(passed, rows[41 * size + j], math.nan)
+        phi[start + j, 0, 60] = passing_value(passed, rows[42 * size + j], math.nan)
+        phi[start + j, 0, 61] = passing_value(passed, rows[43 * size + j], math.nan)
+        phi[start + j, 0, 62] = passing_value(passed, rows[44 * size + j], math.nan)
+        phi[start + j, 0, 63] = passing_value(passed, rows[45 * size + j], math.nan)
+        phi[start + j, 0, 64] = passing_value(passed, rows[46 * size + j], math.nan)
+        phi[start + j, 0, 65] = passing_value(passed, rows[47 * size + j], math.nan)
+        phi[start + j, 0, 66] = passing_value(passed, rows[48 * size + j], math.nan)
+        phi[start + j, 0, 67] = passing_value(passed, rows[49 * size + j], math.nan)
+        phi[start + j, 0, 68] = passing_value(passed, rows[50 * size + j], math.nan)
+        phi[start + j, 0, 69] = passing_value(passed, rows[51 * size + j], math.nan)
+        phi[start + j, 0, 70] = passing_value(passed, rows[52 * size + j], math.nan)
+        phi[start + j, 0, 71] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 0, 72] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 0] = passing_value(passed, rows[53 * size + j], math.nan)
+        phi[start + j, 1, 1] = passing_value(passed, rows[54 * size + j], math.nan)
+        phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 3] = passing_value(passed, rows[55 * size + j], math.nan)
+        phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 5] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 7] = passing_value(passed, rows[56 * size + j], math.nan)
+        phi[start + j, 1, 8] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 9] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 10] = passing_value(passed, rows[57 * size + j], math.nan)
+        phi[start + j, 1, 11] = passing_value(passed, rows[58 * size + j], math.nan)
+        phi[start + j, 1, 12] = passing_value(passed, rows[59 * size + j], math.nan)
+        phi[start + j, 1, 13] = passing_value(passed, rows[60 * size + j], math.nan)
+        phi[start + j, 1, 14] = passing_value(passed, rows[61 * size + j], math.nan)
+        phi[start + j, 1, 15] = passing_value(passed, rows[62 * size + j], math.nan)
+        phi[start + j, 1, 16] = passing_value(passed, rows[63 * size + j], math.nan)
+        phi[start + j, 1, 17] = passing_value(passed, rows[64 * size + j], math.nan)
+        phi[start + j, 1, 18] = passing_value(passed, rows[65 * size + j], math.nan)
+        phi[start + j, 1, 19] = passing_value(passed, rows[66 * size + j], math.nan)
+        phi[start + j, 1, 20] = passing_value(passed, rows[57 * size + j], math.nan)
+        phi[start + j, 1, 21] = passing_value(passed, rows[58 * size + j], math.nan)
+        phi[start + j, 1, 22] = passing_value(passed, rows[59 * size + j], math.nan)
+        phi[start + j, 1, 23] = passing_value(passed, rows[60 * size + j], math.nan)
+        phi[start + j, 1, 24] = passing_value(passed, rows[61 * size + j], math.nan)
+        phi[start + j, 1, 25] = passing_value(passed, rows[62 * size + j], math.nan)
+        phi[start + j, 1, 26] = passing_value(passed, rows[63 * size + j], math.nan)
+        phi[start + j, 1, 27] = passing_value(passed, rows[64 * size + j], math.nan)
+        phi[start + j, 1, 28] = passing_value(passed, rows[65 * size + j], math.nan)
+        phi[start + j, 1, 29] = passing_value(passed, rows[66 * size + j], math.nan)
+        phi[start + j, 1, 30] = passing_value(passed, rows[67 * size + j], math.nan)
+        phi[start + j, 1, 31] = passing_value(passed, rows[68 * size + j], math.nan)
+        phi[start + j, 1, 32] = passing_value(passed, rows[69 * size + j], math.nan)
+        phi[start + j, 1, 33] = passing_value(passed, rows[70 * size + j], math.nan)
+        phi[start + j, 1, 34] = passing_value(passed, rows[71 * size + j], math.nan)
+        phi[start + j, 1, 35] = passing_value(passed, rows[72 * size + j], math.nan)
+        phi[start + j, 1, 36] = passing_value(passed, rows[73 * size + j], math.nan)
+        phi[start + j, 1, 37] = passing_value(passed, rows[74 * size + j], math.nan)
+        phi[start + j, 1, 38] = passing_value(passed, rows[75 * size + j], math.nan)
+        phi[start + j, 1, 39] = passing_value(passed, rows[76 * size + j], math.nan)
+        phi[start + j, 1, 40] = passing_value(passed, rows[67 * size + j], math.nan)
+        phi[start + j, 1, 41] = passing_value(passed, rows[68 * size + j], math.nan)
+        phi[start + j, 1, 42] = passing_value(passed, rows[69 * size + j], math.nan)
+        phi[start + j, 1, 43] = passing_value(passed, rows[70 * size + j], math.nan)
+        phi[start + j, 1, 44] = passing_value(passed, rows[71 * size + j], math.nan)
+        phi[start + j, 1, 45] = passing_value(passed, rows[72 * size + j], math.nan)
+        phi[start + j, 1, 46] = passing_value(passed, rows[73 * size + j], math.nan)
+        phi[start + j, 1, 47] = passing_value(passed, rows[74 * size + j], math.nan)
+        phi[start + j, 1, 48] = passing_value(passed, rows[75 * size + j], math.nan)
+        phi[start + j, 1, 49] = passing_value(passed, rows[76 * size + j], math.nan)
+        phi[start + j, 1, 50] = passing_value(passed, rows[77 * size + j], math.nan)
+        phi[start + j, 1, 51] = passing_value(passed, rows[78 * size + j], math.nan)
+        phi[start + j, 1, 52] = passing_value(passed, rows[79 * size + j], math.nan)
+        phi[start + j, 1, 53] = passing_value(passed, rows[80 * size + j], math.nan)
+        phi[start + j, 1, 54] = passing_value(passed, rows[81 * size + j], math.nan)
+        phi[start + j, 1, 55] = passing_value(passed, rows[82 * size + j], math.nan)
+        phi[start + j, 1, 56] = passing_value(passed, rows[83 * size + j], math.nan)
+        phi[start + j, 1, 57] = passing_value(passed, rows[84 * size + j], math.nan)
+        phi[start + j, 1, 58] = passing_value(passed, rows[85 * size + j], math.nan)
+        phi[start + j, 1, 59] = passing_value(passed, rows[86 * size + j], math.nan)
+        phi[start + j, 1, 60] = passing_value(passed, rows[87 * size + j], math.nan)
+        phi[start + j, 1, 61] = passing_value(passed, rows[88 * size + j], math.nan)
+        phi[start + j, 1, 62] = passing_value(passed, rows[89 * size + j], math.nan)
+        phi[start + j, 1, 63] = passing_value(passed, rows[90 * size + j], math.nan)
+        phi[start + j, 1, 64] = passing_value(passed, rows[91 * size + j], math.nan)
+        phi[start + j, 1, 65] = passing_value(passed, rows[92 * size + j], math.nan)
+        phi[start + j, 1, 66] = passing_value(passed, rows[93 * size + j], math.nan)
+        phi[start + j, 1, 67] = passing_value(passed, rows[94 * size + j], math.nan)
+        phi[start + j, 1, 68] = passing_value(passed, rows[95 * size + j], math.nan)
+        phi[start + j, 1, 69] = passing_value(passed, rows[96 * size + j], math.nan)
+        phi[start + j, 1, 70] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 1, 71] = passing_value(passed, rows[97 * size + j], math.nan)
+        phi[start + j, 1, 72] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 0] = passing_value(passed, rows[98 * size + j], math.nan)
+        phi[start + j, 2, 1] = passing_value(passed, rows[99 * size + j], math.nan)
+        phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 3] = passing_value(passed, rows[100 * size + j], math.nan)
+        phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 5] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 7] = passing_value(passed, rows[101 * size + j], math.nan)
+        phi[start + j, 2, 8] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 9] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 10] = passing_value(passed, rows[102 * size + j], math.nan)
+        phi[start + j, 2, 11] = passing_value(passed, rows[103 * size + j], math.nan)
+        phi[start + j, 2, 12] = passing_value(passed, rows[104 * size + j], math.nan)
+        phi[start + j, 2, 13] = passing_value(passed, rows[105 * size + j], math.nan)
+        phi[start + j, 2, 14] = passing_value(passed, rows[106 * size + j], math.nan)
+        phi[start + j, 2, 15] = passing_value(passed, rows[107 * size + j], math.nan)
+        phi[start + j, 2, 16] = passing_value(passed, rows[108 * size + j], math.nan)
+        phi[start + j, 2, 17] = passing_value(passed, rows[109 * size + j], math.nan)
+        phi[start + j, 2, 18] = passing_value(passed, rows[110 * size + j], math.nan)
+        phi[start + j, 2, 19] = passing_value(passed, rows[111 * size + j], math.nan)
+        phi[start + j, 2, 20] = passing_value(passed, rows[102 * size + j], math.nan)
+        phi[start + j, 2, 21] = passing_value(passed, rows[103 * size + j], math.nan)
+        phi[start + j, 2, 22] = passing_value(passed, rows[104 * size + j], math.nan)
+        phi[start + j, 2, 23] = passing_value(passed, rows[105 * size + j], math.nan)
+        phi[start + j, 2, 24] = passing_value(passed, rows[106 * size + j], math.nan)
+        phi[start + j, 2, 25] = passing_value(passed, rows[107 * size + j], math.nan)
+        phi[start + j, 2, 26] = passing_value(passed, rows[108 * size + j], math.nan)
+        phi[start + j, 2, 27] = passing_value(passed, rows[109 * size + j], math.nan)
+        phi[start + j, 2, 28] = passing_value(passed, rows[110 * size + j], math.nan)
+        phi[start + j, 2, 29] = passing_value(passed, rows[111 * size + j], math.nan)
+        phi[start + j, 2, 30] = passing_value(passed, rows[112 * size + j], math.nan)
+        phi[start + j, 2, 31] = passing_value(passed, rows[113 * size + j], math.nan)
+        phi[start + j, 2, 32] = passing_value(passed, rows[114 * size + j], math.nan)
+        phi[start + j, 2, 33] = passing_value(passed, rows[115 * size + j], math.nan)
+        phi[start + j, 2, 34] = passing_value(passed, rows[116 * size + j], math.nan)
+        phi[start + j, 2, 35] = passing_value(passed, rows[117 * size + j], math.nan)
+        phi[start + j, 2, 36] = passing_value(passed, rows[118 * size + j], math.nan)
+        phi[start + j, 2, 37] = passing_value(passed, rows[119 * size + j], math.nan)
+        phi[start + j, 2, 38] = passing_value(passed, rows[120 * size + j], math.nan)
+        phi[start + j, 2, 39] = passing_value(passed, rows[121 * size + j], math.nan)
+        phi[start + j, 2, 40] = passing_value(passed, rows[112 * size + j], math.nan)
+        phi[start + j, 2, 41] = passing_value(passed, rows[113 * size + j], math.nan)
+        phi[start + j, 2, 42] = passing_value(passed, rows[114 * size + j], math.nan)
+        phi[start + j, 2, 43] = passing_value(passed, rows[115 * size + j], math.nan)
+        phi[start + j, 2, 44] = passing_value(passed, rows[116 * size + j], math.nan)
+        phi[start + j, 2, 45] = passing_value(passed, rows[117 * size + j], math.nan)
+        phi[start + j, 2, 46] = passing_value(passed, rows[118 * size + j], math.nan)
+        phi[start + j, 2, 47] = passing_value(passed, rows[119 * size + j], math.nan)
+        phi[start + j, 2, 48] = passing_value(passed, rows[120 * size + j], math.nan)
+        phi[start + j, 2, 49] = passing_value(passed, rows[121 * size + j], math.nan)
+        phi[start + j, 2, 50] = passing_value(passed, rows[122 * size + j], math.nan)
+        phi[start + j, 2, 51] = passing_value(passed, rows[123 * size + j], math.nan)
+        phi[start + j, 2, 52] = passing_value(passed, rows[124 * size + j], math.nan)
+        phi[start + j, 2, 53] = passing_value(passed, rows[125 * size + j], math.nan)
+        phi[start + j, 2, 54] = passing_value(passed, rows[126 * size + j], math.nan)
+        phi[start + j, 2, 55] = passing_value(passed, rows[127 * size + j], math.nan)
+        phi[start + j, 2, 56] = passing_value(passed, rows[128 * size + j], math.nan)
+        phi[start + j, 2, 57] = passing_value(passed, rows[129 * size + j], math.nan)
+        phi[start + j, 2, 58] = passing_value(passed, rows[130 * size + j], math.nan)
+        phi[start + j, 2, 59] = passing_value(passed, rows[131 * size + j], math.nan)
+        phi[start + j, 2, 60] = passing_value(passed, rows[132 * size + j], math.nan)
+        phi[start + j, 2, 61] = passing_value(passed, rows[133 * size + j], math.nan)
+        phi[start + j, 2, 62] = passing_value(passed, rows[134 * size + j], math.nan)
+        phi[start + j, 2, 63] = passing_value(passed, rows[135 * size + j], math.nan)
+        phi[start + j, 2, 64] = passing_value(passed, rows[136 * size + j], math.nan)
+        phi[start + j, 2, 65] = passing_value(passed, rows[137 * size + j], math.nan)
+        phi[start + j, 2, 66] = passing_value(passed, rows[138 * size + j], math.nan)
+        phi[start + j, 2, 67] = passing_value(passed, rows[139 * size + j], math.nan)
+        phi[start + j, 2, 68] = passing_value(passed, rows[140 * size + j], math.nan)
+        phi[start + j, 2, 69] = passing_value(passed, rows[141 * size + j], math.nan)
+        phi[start + j, 2, 70] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 71] = passing_value(passed, 0.0, math.nan)
+        phi[start + j, 2, 72] = passing_value(passed, rows[142 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -5417,7 +5312,7 @@ def mass_matrix(x, theta, mass):
 
 
 MASS_MATRIX_BLOCK = 256
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 30 KiB."""
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 24 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5432,7 +5327,7 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((15) * size)
+    rows = np.empty((12) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5440,8 +5335,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[13 * size + j] = probe
-        rows[14 * size + j] = 0.0
+        rows[10 * size + j] = probe
+        rows[11 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -5467,36 +5362,33 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = mass_matrix_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
         rows[3 * size + j] = result[0]
         rows[4 * size + j] = result[1]
         rows[5 * size + j] = result[2]
-        rows[6 * size + j] = result[3]
-        rows[7 * size + j] = result[4]
-        rows[8 * size + j] = result[5]
-        rows[9 * size + j] = result[6]
-        rows[10 * size + j] = result[7]
-        rows[11 * size + j] = result[8]
-        rows[12 * size + j] = code
-    for r in range(3, 12):  # row by row: a loop over samples, vectorized
+        rows[6 * size + j] = result[4]
+        rows[7 * size + j] = result[5]
+        rows[8 * size + j] = result[8]
+        rows[9 * size + j] = code
+    for r in range(3, 9):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[14 * size + j] += rows[r * size + j] * 0.0
+            rows[11 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[12 * size + j]
+        code = rows[9 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[14 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[10 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[11 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[5 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+        mass[start + j, 1, 0] = passing_value(passed, rows[4 * size + j], math.nan)
+        mass[start + j, 1, 1] = passing_value(passed, rows[6 * size + j], math.nan)
+        mass[start + j, 1, 2] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 2, 0] = passing_value(passed, rows[5 * size + j], math.nan)
+        mass[start + j, 2, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 2, 2] = passing_value(passed, rows[8 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -6201,8 +6093,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
     return 0
 
 
-CORIOLIS_MATRIX_BLOCK = 128
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 17 KiB."""
+CORIOLIS_MATRIX_BLOCK = 256
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 28 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6217,7 +6109,7 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((17) * size)
+    rows = np.empty((14) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6228,8 +6120,8 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[15 * size + j] = probe
-        rows[16 * size + j] = 0.0
+        rows[12 * size + j] = probe
+        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6254,36 +6146,33 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = coriolis_matrix_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
-        rows[5 * size + j] = result[0]
-        rows[6 * size + j] = result[1]
-        rows[7 * size + j] = result[2]
-        rows[8 * size + j] = result[3]
-        rows[9 * size + j] = result[4]
-        rows[10 * size + j] = result[5]
-        rows[11 * size + j] = result[6]
-        rows[12 * size + j] = result[7]
-        rows[13 * size + j] = result[8]
-        rows[14 * size + j] = code
-    for r in range(5, 14):  # row by row: a loop over samples, vectorized
+        rows[5 * size + j] = result[1]
+        rows[6 * size + j] = result[2]
+        rows[7 * size + j] = result[4]
+        rows[8 * size + j] = result[5]
+        rows[9 * size + j] = result[7]
+        rows[10 * size + j] = result[8]
+        rows[11 * size + j] = code
+    for r in range(5, 11):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[16 * size + j] += rows[r * size + j] * 0.0
+            rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[14 * size + j]
+        code = rows[11 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[15 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        coriolis[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
-        coriolis[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
-        coriolis[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
-        coriolis[start + j, 1, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        coriolis[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        coriolis[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
-        coriolis[start + j, 2, 0] = passing_value(passed, rows[11 * size + j], math.nan)
-        coriolis[start + j, 2, 1] = passing_value(passed, rows[12 * size + j], math.nan)
-        coriolis[start + j, 2, 2] = passing_value(passed, rows[13 * size + j], math.nan)
+        coriolis[start + j, 0, 0] = passing_value(passed, 0.0, math.nan)
+        coriolis[start + j, 0, 1] = passing_value(passed, rows[5 * size + j], math.nan)
+        coriolis[start + j, 0, 2] = passing_value(passed, rows[6 * size + j], math.nan)
+        coriolis[start + j, 1, 0] = passing_value(passed, 0.0, math.nan)
+        coriolis[start + j, 1, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+        coriolis[start + j, 1, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+        coriolis[start + j, 2, 0] = passing_value(passed, 0.0, math.nan)
+        coriolis[start + j, 2, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+        coriolis[start + j, 2, 2] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -6616,8 +6505,8 @@ def gravity(x, theta, g):
     return 0
 
 
-GRAVITY_BLOCK = 256
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 18 KiB."""
+GRAVITY_BLOCK = 512
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6632,7 +6521,7 @@ def gravity_block(x, theta, g, status, start, stop):
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((9) * size)
+    rows = np.empty((8) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6640,8 +6529,8 @@ def gravity_block(x, theta, g, status, start, stop):
         # x * 0.0 is 0.0 for finite x, NaN for NaN and infinities: a probe is 0.0 iff all entries are finite
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
-        rows[7 * size + j] = probe
-        rows[8 * size + j] = 0.0
+        rows[6 * size + j] = probe
+        rows[7 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6654,24 +6543,23 @@ def gravity_block(x, theta, g, status, start, stop):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = gravity_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt)
-        rows[3 * size + j] = result[0]
-        rows[4 * size + j] = result[1]
-        rows[5 * size + j] = result[2]
-        rows[6 * size + j] = code
-    for r in range(3, 6):  # row by row: a loop over samples, vectorized
+        rows[3 * size + j] = result[1]
+        rows[4 * size + j] = result[2]
+        rows[5 * size + j] = code
+    for r in range(3, 5):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[8 * size + j] += rows[r * size + j] * 0.0
+            rows[7 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[6 * size + j]
+        code = rows[5 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[7 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[8 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[6 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[7 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        g[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
-        g[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
-        g[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
+        g[start + j, 0] = passing_value(passed, 0.0, math.nan)
+        g[start + j, 1] = passing_value(passed, rows[3 * size + j], math.nan)
+        g[start + j, 2] = passing_value(passed, rows[4 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -7354,7 +7242,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
 
 
 DYNAMICS_TERMS_BLOCK = 128
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 23 KiB."""
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7369,7 +7257,7 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((23) * size)
+    rows = np.empty((19) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -7380,8 +7268,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[21 * size + j] = probe
-        rows[22 * size + j] = 0.0
+        rows[17 * size + j] = probe
+        rows[18 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7407,48 +7295,44 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = dynamics_terms_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
         rows[5 * size + j] = result[0]
         rows[6 * size + j] = result[1]
         rows[7 * size + j] = result[2]
-        rows[8 * size + j] = result[3]
-        rows[9 * size + j] = result[4]
-        rows[10 * size + j] = result[5]
-        rows[11 * size + j] = result[6]
-        rows[12 * size + j] = result[7]
-        rows[13 * size + j] = result[8]
-        rows[14 * size + j] = result[9]
-        rows[15 * size + j] = result[10]
-        rows[16 * size + j] = result[11]
-        rows[17 * size + j] = result[12]
-        rows[18 * size + j] = result[13]
-        rows[19 * size + j] = result[14]
-        rows[20 * size + j] = code
-    for r in range(5, 20):  # row by row: a loop over samples, vectorized
+        rows[8 * size + j] = result[4]
+        rows[9 * size + j] = result[5]
+        rows[10 * size + j] = result[8]
+        rows[11 * size + j] = result[9]
+        rows[12 * size + j] = result[10]
+        rows[13 * size + j] = result[11]
+        rows[14 * size + j] = result[13]
+        rows[15 * size + j] = result[14]
+        rows[16 * size + j] = code
+    for r in range(5, 16):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[22 * size + j] += rows[r * size + j] * 0.0
+            rows[18 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[20 * size + j]
+        code = rows[16 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[21 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[18 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[11 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[12 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[13 * size + j], math.nan)
-        velocity_force[start + j, 0] = passing_value(passed, rows[14 * size + j], math.nan)
-        velocity_force[start + j, 1] = passing_value(passed, rows[15 * size + j], math.nan)
-        velocity_force[start + j, 2] = passing_value(passed, rows[16 * size + j], math.nan)
-        gravity[start + j, 0] = passing_value(passed, rows[17 * size + j], math.nan)
-        gravity[start + j, 1] = passing_value(passed, rows[18 * size + j], math.nan)
-        gravity[start + j, 2] = passing_value(passed, rows[19 * size + j], math.nan)
+        mass[start + j, 1, 0] = passing_value(passed, rows[6 * size + j], math.nan)
+        mass[start + j, 1, 1] = passing_value(passed, rows[8 * size + j], math.nan)
+        mass[start + j, 1, 2] = passing_value(passed, rows[9 * size + j], math.nan)
+        mass[start + j, 2, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 2, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+        mass[start + j, 2, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+        velocity_force[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
+        velocity_force[start + j, 1] = passing_value(passed, rows[12 * size + j], math.nan)
+        velocity_force[start + j, 2] = passing_value(passed, rows[13 * size + j], math.nan)
+        gravity[start + j, 0] = passing_value(passed, 0.0, math.nan)
+        gravity[start + j, 1] = passing_value(passed, rows[14 * size + j], math.nan)
+        gravity[start + j, 2] = passing_value(passed, rows[15 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -8297,7 +8181,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
 
 
 ACTUATOR_DYNAMICS_BLOCK = 128
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 24 KiB."""
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 21 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -8312,7 +8196,7 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
     # the probes of the inputs and results
-    rows = np.empty((24) * size)
+    rows = np.empty((21) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -8324,8 +8208,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
-        rows[22 * size + j] = probe
-        rows[23 * size + j] = 0.0
+        rows[19 * size + j] = probe
+        rows[20 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8351,48 +8235,45 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = actuator_dynamics_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
         rows[8 * size + j] = result[2]
-        rows[9 * size + j] = result[3]
-        rows[10 * size + j] = result[4]
-        rows[11 * size + j] = result[5]
-        rows[12 * size + j] = result[6]
-        rows[13 * size + j] = result[7]
-        rows[14 * size + j] = result[8]
-        rows[15 * size + j] = result[9]
-        rows[16 * size + j] = result[10]
-        rows[17 * size + j] = result[11]
-        rows[18 * size + j] = result[12]
-        rows[19 * size + j] = result[13]
-        rows[20 * size + j] = result[14]
-        rows[21 * size + j] = code
-    for r in range(6, 21):  # row by row: a loop over samples, vectorized
+        rows[9 * size + j] = result[4]
+        rows[10 * size + j] = result[5]
+        rows[11 * size + j] = result[8]
+        rows[12 * size + j] = result[9]
+        rows[13 * size + j] = result[10]
+        rows[14 * size + j] = result[11]
+        rows[15 * size + j] = result[12]
+        rows[16 * size + j] = result[13]
+        rows[17 * size + j] = result[14]
+        rows[18 * size + j] = code
+    for r in range(6, 18):  # row by row: a loop over samples, vectorized
         for j in range(count):
-            rows[23 * size + j] += rows[r * size + j] * 0.0
+            rows[20 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
-        code = rows[21 * size + j]
+        code = rows[18 * size + j]
         passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
-        code = first_failure(code, rows[22 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[23 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, rows[19 * size + j] == 0.0, NOT_FINITE_INPUT)
+        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
         mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
         mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
         mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[12 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[13 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[14 * size + j], math.nan)
-        velocity_force[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
-        velocity_force[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
-        velocity_force[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
-        gravity[start + j, 0] = passing_value(passed, rows[18 * size + j], math.nan)
-        gravity[start + j, 1] = passing_value(passed, rows[19 * size + j], math.nan)
-        gravity[start + j, 2] = passing_value(passed, rows[20 * size + j], math.nan)
+        mass[start + j, 1, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+        mass[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+        mass[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+        mass[start + j, 2, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+        mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
+        mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+        velocity_force[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
+        velocity_force[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
+        velocity_force[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
+        gravity[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
+        gravity[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
+        gravity[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -9419,7 +9300,7 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = actuator_coriolis_matrix_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3)
         rows[6 * size + j] = result[0]
         rows[7 * size + j] = result[1]
@@ -10198,7 +10079,7 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = forward_dynamics_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j])
         rows[8 * size + j] = result[0]
         rows[9 * size + j] = result[1]
@@ -10633,7 +10514,7 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
     for j in range(count, padded):
         for r in range(9):
             rows[r * size + j] = rows[r * size + count - 1]
-    for j in range(padded):
+    for j in range(padded):  # the result rows: each distinct value once, the constants none
         code, result = joint_motion_statements(bool(False), int(0), rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j])
         rows[9 * size + j] = result[0]
         rows[10 * size + j] = result[1]

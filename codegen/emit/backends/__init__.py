@@ -120,7 +120,13 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
         "operations": kernel.operations,
         **_iterative_split(kernel),
         "stores": [
-            {"target": arg, "index": _index(shapes[arg], i), "flat_index": i, "code": printer.doprint(e)}
+            {
+                "target": arg,
+                "index": _index(shapes[arg], i),
+                "flat_index": i,
+                "code": printer.doprint(e),
+                "constant": not e.free_symbols,
+            }
             for arg, i, e in kernel.stores
         ],
     }
@@ -210,7 +216,11 @@ statuses are all 0 therefore needs no scan of its inputs or outputs (the runtime
 
 
 def block_layout(
-    kernel: dict[str, Any], vectorizable: bool = True, probes: bool = False, separate_call: bool = False
+    kernel: dict[str, Any],
+    vectorizable: bool = True,
+    probes: bool = False,
+    separate_call: bool = False,
+    distinct_results: bool = False,
 ) -> dict[str, Any]:
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
@@ -218,11 +228,13 @@ def block_layout(
     ``separate_call``, a helper call that loops per sample is a part of its own, so that the
     statements before it vectorize too), the values the parts pass on (``live``), its samples per
     block (with two more rows where the block ``probes`` its inputs and results for non-finite
-    entries) and the KiB its rows take."""
+    entries) and the KiB its rows take; the rows of its results (``_result_rows``: one per store,
+    or with ``distinct_results`` one per distinct value that is not a constant)."""
     parts, live = _parts(kernel, kernel["call"] if separate_call else None)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
+    result_rows, store_rows = _result_rows(kernel["stores"], distinct_results)
     # inputs, outputs, status codes, live values (and the probes)
-    rows = len(block_loads) + len(kernel["stores"]) + 1 + len(live) + 2 * probes
+    rows = len(block_loads) + len(result_rows) + 1 + len(live) + 2 * probes
     block = min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))
     if block < MIN_BLOCK:
         block = MIN_BLOCK if rows * MIN_BLOCK <= MAX_BLOCK_DOUBLES else MIN_BLOCK // 2
@@ -236,7 +248,31 @@ def block_layout(
         "parts": parts,
         "live": live,
         "outputs": _outputs(kernel),
+        "result_rows": result_rows,
+        "store_rows": store_rows,
     }
+
+
+def _result_rows(stores: list[dict[str, Any]], distinct: bool) -> tuple[list[int], list[int | None]]:
+    """The block's rows of results: ``result_rows``, for each row the number of the store whose
+    value it holds, and ``store_rows``, for each store its row (None for a constant, which the
+    block writes as such). One row per store; with ``distinct``, one per distinct value that is not
+    a constant (the symmetric mass matrix's repeated entries, the regressor's zeros): fewer rows
+    to write, probe and copy out."""
+    if not distinct:
+        return list(range(len(stores))), list(range(len(stores)))
+    row_of_code: dict[str, int] = {}
+    result_rows: list[int] = []
+    store_rows: list[int | None] = []
+    for number, store in enumerate(stores):
+        if store["constant"]:
+            store_rows.append(None)
+            continue
+        if store["code"] not in row_of_code:
+            row_of_code[store["code"]] = len(result_rows)
+            result_rows.append(number)
+        store_rows.append(row_of_code[store["code"]])
+    return result_rows, store_rows
 
 
 def _parts(kernel: dict[str, Any], call: dict[str, Any] | None) -> tuple[list[dict[str, Any]], list[str]]:

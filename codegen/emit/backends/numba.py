@@ -14,7 +14,7 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
     layout of the branch-free block loop (``*_block``, which probes its inputs and results for
     non-finite entries: ``checked``, the entries of every batched input; LLVM vectorizes the
     statements before a helper call that loops, its calls of cos and sin included, so the call is
-    a part of its own)."""
+    a part of its own; its rows hold each distinct result once, a constant none)."""
     checked = [
         {"source": a["name"], "entries": a["entries"]}
         for a in kernel["args"]
@@ -23,7 +23,7 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
     return {
         "batch_call": [n if n in kernel["shared"] else f"{n}[i]" for n in kernel["arguments"]],
         "checked": checked,
-    } | block_layout(kernel, probes=True, separate_call=True)
+    } | block_layout(kernel, probes=True, separate_call=True, distinct_results=True)
 
 
 def _statuses(_: str) -> dict[str, Any]:
