@@ -9,6 +9,7 @@ result (``NOT_FINITE_INPUT``, ``NOT_FINITE_RESULT``)."""
 from __future__ import annotations
 
 import ctypes
+import platform
 import re
 import subprocess
 
@@ -164,7 +165,7 @@ def test_the_block_loop_is_vectorized() -> None:
     outputs, status = np.empty((64, 3)), np.empty(64, dtype=np.int32)
     cached = module.inverse_dynamics_block  # cached machine code cannot be inspected: compile it anew
     block = numba.njit(nogil=True, error_model="numpy", fastmath={"contract"})(cached.py_func)
-    block(values["x"], values["xd"], values["xdd"], values["theta"], outputs, status, 0, 64)
+    block(values["x"], values["xd"], values["xdd"], values["theta"], outputs, status, 0, 64, False)
     assembly = block.inspect_asm(block.signatures[0])
     packed = re.findall(r"vfmadd\w*pd\s[^\n]*%[yz]mm", assembly)
     assert len(packed) >= 50, f"{len(packed)} packed FMAs in inverse_dynamics_block"
@@ -210,6 +211,36 @@ def test_a_numba_block_keeps_each_distinct_result_in_one_row() -> None:
         block = inspect.getsource(getattr(module, f"{name}_block").py_func)
         written = re.findall(r"rows\[\d+ \* size \+ j\] = result\[(\d+)\]", block)
         assert len(set(written)) == len(written) == rows, f"{name}: {len(written)} result rows, {rows} distinct"
+
+
+def test_a_batch_of_large_outputs_streams_them_to_the_same_bits() -> None:
+    """A block writes its outputs with non-temporal stores where ``stream`` (the batch's outputs
+    take at least ``solvers.STREAM_BYTES``): the same bits and statuses as cached stores, and the
+    compiled block holds non-temporal stores (``movnt``, x86) and a store fence."""
+    from gtau_runtime.support import solvers
+
+    machine = gt.Gantry3()
+    module = machine.numba_kernels
+    n = 64
+    values = _inputs(machine, n, seed=4)
+    block = numba.njit(nogil=True, error_model="numpy", fastmath={"contract"})(module.regressor_block.py_func)
+    results = []
+    for stream in (True, False):
+        phi, status = np.full((n, 3, 22), -7.0), np.full(n, -1, dtype=np.int32)
+        block(values["x"], values["xd"], values["xdd"], phi, status, 0, n, stream)
+        results.append((phi, status))
+    (streamed, streamed_status), (cached, cached_status) = results
+    assert np.array_equal(streamed_status, cached_status) and 0 < (cached_status == 0).sum() < n
+    assert np.array_equal(streamed.view(np.int64), cached.view(np.int64))  # NaN payloads included
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        assembly = block.inspect_asm(block.signatures[0])
+        assert len(re.findall(r"\bv?movnt\w*", assembly)) >= 51 and "sfence" in assembly
+    phi = np.empty((solvers.STREAM_BYTES // (3 * 22 * 8) + 1, 3, 22))  # just enough to stream
+    x, xd, xdd = (np.resize(values[name], (phi.shape[0], 3)) for name in ("x", "xd", "xdd"))
+    status = np.empty(phi.shape[0], dtype=np.int32)
+    module.regressor_serial(x, xd, xdd, phi, status)
+    np.testing.assert_array_equal(status[:n], cached_status)
+    assert np.array_equal(phi[:n].view(np.int64), cached.view(np.int64))
 
 
 def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:

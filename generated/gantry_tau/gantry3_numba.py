@@ -12,7 +12,8 @@ outputs are left unwritten. ``*_batch`` kernels run over the first axis of every
 ``numba.prange`` and write one status per sample; ``*_serial`` kernels are the same loop in the
 calling thread (no thread pool: for one sample or a small batch). Where a kernel has a
 ``*_block``, the loop runs blocks of samples branch-free (vectorized; the status is still the
-first failed check) and writes NaN outputs for a failed sample (its statements are one function,
+first failed check) and writes NaN outputs for a failed sample, with non-temporal stores where
+the batch's outputs take at least ``solvers.STREAM_BYTES`` (its statements are one function,
 ``*_statements`` or ``*_head`` and ``*_tail``, that LLVM inlines into both the kernel and its
 block); a sample that passes every check but has a non-finite input entry (any, used or not), or
 then a non-finite result, gets status ``NOT_FINITE_INPUT`` or ``NOT_FINITE_RESULT`` and keeps
@@ -30,7 +31,7 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry3"
 GEOMETRY_SHA256 = "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
-SUPPORT_SHA256 = "d7a4c24598a115fbd156819563544d358a7046cc29d8c95f0d3bb149a0263c0e"
+SUPPORT_SHA256 = "f0a4c99b74cbcd681a609916758c1497018ebecee0e99bab5b9637b77157224f"
 """The gtau_runtime/support/solvers.py these kernels were generated with (compiled into them)."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(
@@ -362,11 +363,12 @@ IK_BLOCK = 128
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def ik_block(x, q, ry, phi, theta, status, start, stop):
+def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
     """``ik`` on samples start..stop-1 (at most IK_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -409,26 +411,48 @@ def ik_block(x, q, ry, phi, theta, status, start, stop):
             rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[15 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
-        q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
-        q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
-        ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        phi[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        phi[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        phi[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        phi[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
-        phi[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
-        theta[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
-        theta[start + j, 1] = passing_value(passed, rows[11 * size + j], math.nan)
-        theta[start + j, 2] = passing_value(passed, rows[12 * size + j], math.nan)
-        theta[start + j, 3] = passing_value(passed, rows[12 * size + j], math.nan)
-        theta[start + j, 4] = passing_value(passed, rows[13 * size + j], math.nan)
-        theta[start + j, 5] = passing_value(passed, rows[14 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[15 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(q, (start + j, 0), passing_value(passed, rows[3 * size + j], math.nan))
+            solvers.stream_store(q, (start + j, 1), passing_value(passed, rows[4 * size + j], math.nan))
+            solvers.stream_store(q, (start + j, 2), passing_value(passed, rows[5 * size + j], math.nan))
+            solvers.stream_store(ry, (start + j, 0), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 3), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 4), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 5), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(theta, (start + j, 0), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(theta, (start + j, 1), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(theta, (start + j, 2), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(theta, (start + j, 3), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(theta, (start + j, 4), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(theta, (start + j, 5), passing_value(passed, rows[14 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[15 * size + j] == 0.0  # a flagged sample's results are its own
+            q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
+            q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
+            q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
+            ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
+            phi[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+            phi[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+            phi[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+            phi[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
+            phi[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
+            phi[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
+            theta[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
+            theta[start + j, 1] = passing_value(passed, rows[11 * size + j], math.nan)
+            theta[start + j, 2] = passing_value(passed, rows[12 * size + j], math.nan)
+            theta[start + j, 3] = passing_value(passed, rows[12 * size + j], math.nan)
+            theta[start + j, 4] = passing_value(passed, rows[13 * size + j], math.nan)
+            theta[start + j, 5] = passing_value(passed, rows[14 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -445,8 +469,9 @@ def ik_batch(x, q, ry, phi, theta, status):
     if theta.shape[0] != status.shape[0] or theta.shape[1:] != (6,):
         raise ValueError("ik_batch: theta must have shape (N, 6), status (N,)")
     size = IK_BLOCK
+    stream = q.nbytes + ry.nbytes + phi.nbytes + theta.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        ik_block(x, q, ry, phi, theta, status, b * size, min(status.shape[0], (b + 1) * size))
+        ik_block(x, q, ry, phi, theta, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -464,8 +489,9 @@ def ik_serial(x, q, ry, phi, theta, status):
     if theta.shape[0] != status.shape[0] or theta.shape[1:] != (6,):
         raise ValueError("ik_serial: theta must have shape (N, 6), status (N,)")
     size = IK_BLOCK
+    stream = q.nbytes + ry.nbytes + phi.nbytes + theta.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        ik_block(x, q, ry, phi, theta, status, b * size, min(status.shape[0], (b + 1) * size))
+        ik_block(x, q, ry, phi, theta, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -651,11 +677,12 @@ ACTUATOR_POSITIONS_BLOCK = 256
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_positions_block(x, q, ry, link_x, status, start, stop):
+def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
     """``actuator_positions`` on samples start..stop-1 (at most ACTUATOR_POSITIONS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -694,20 +721,36 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop):
             rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[11 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
-        q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
-        q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
-        ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        link_x[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        link_x[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        link_x[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        link_x[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
-        link_x[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
-        link_x[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(q, (start + j, 0), passing_value(passed, rows[3 * size + j], math.nan))
+            solvers.stream_store(q, (start + j, 1), passing_value(passed, rows[4 * size + j], math.nan))
+            solvers.stream_store(q, (start + j, 2), passing_value(passed, rows[5 * size + j], math.nan))
+            solvers.stream_store(ry, (start + j, 0), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(link_x, (start + j, 0), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(link_x, (start + j, 1), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(link_x, (start + j, 2), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(link_x, (start + j, 3), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(link_x, (start + j, 4), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(link_x, (start + j, 5), passing_value(passed, rows[10 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            q[start + j, 0] = passing_value(passed, rows[3 * size + j], math.nan)
+            q[start + j, 1] = passing_value(passed, rows[4 * size + j], math.nan)
+            q[start + j, 2] = passing_value(passed, rows[5 * size + j], math.nan)
+            ry[start + j, 0] = passing_value(passed, rows[6 * size + j], math.nan)
+            link_x[start + j, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+            link_x[start + j, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+            link_x[start + j, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+            link_x[start + j, 3] = passing_value(passed, rows[8 * size + j], math.nan)
+            link_x[start + j, 4] = passing_value(passed, rows[9 * size + j], math.nan)
+            link_x[start + j, 5] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -722,8 +765,9 @@ def actuator_positions_batch(x, q, ry, link_x, status):
     if link_x.shape[0] != status.shape[0] or link_x.shape[1:] != (6,):
         raise ValueError("actuator_positions_batch: link_x must have shape (N, 6), status (N,)")
     size = ACTUATOR_POSITIONS_BLOCK
+    stream = q.nbytes + ry.nbytes + link_x.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        actuator_positions_block(x, q, ry, link_x, status, b * size, min(status.shape[0], (b + 1) * size))
+        actuator_positions_block(x, q, ry, link_x, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -739,8 +783,9 @@ def actuator_positions_serial(x, q, ry, link_x, status):
     if link_x.shape[0] != status.shape[0] or link_x.shape[1:] != (6,):
         raise ValueError("actuator_positions_serial: link_x must have shape (N, 6), status (N,)")
     size = ACTUATOR_POSITIONS_BLOCK
+    stream = q.nbytes + ry.nbytes + link_x.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        actuator_positions_block(x, q, ry, link_x, status, b * size, min(status.shape[0], (b + 1) * size))
+        actuator_positions_block(x, q, ry, link_x, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -1933,11 +1978,12 @@ INVERSE_DYNAMICS_BLOCK = 256
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
+def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
     """``inverse_dynamics`` on samples start..stop-1 (at most INVERSE_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -1997,13 +2043,22 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop):
             rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[11 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        tau[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        tau[start + j, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        tau[start + j, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(tau, (start + j, 0), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(tau, (start + j, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(tau, (start + j, 2), passing_value(passed, rows[10 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            tau[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+            tau[start + j, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            tau[start + j, 2] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -2020,8 +2075,9 @@ def inverse_dynamics_batch(x, xd, xdd, theta, tau, status):
     if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
         raise ValueError("inverse_dynamics_batch: tau must have shape (N, 3), status (N,)")
     size = INVERSE_DYNAMICS_BLOCK
+    stream = tau.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        inverse_dynamics_block(x, xd, xdd, theta, tau, status, b * size, min(status.shape[0], (b + 1) * size))
+        inverse_dynamics_block(x, xd, xdd, theta, tau, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2039,8 +2095,9 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
     if tau.shape[0] != status.shape[0] or tau.shape[1:] != (3,):
         raise ValueError("inverse_dynamics_serial: tau must have shape (N, 3), status (N,)")
     size = INVERSE_DYNAMICS_BLOCK
+    stream = tau.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        inverse_dynamics_block(x, xd, xdd, theta, tau, status, b * size, min(status.shape[0], (b + 1) * size))
+        inverse_dynamics_block(x, xd, xdd, theta, tau, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -2822,11 +2879,12 @@ REGRESSOR_BLOCK = 64
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor_block(x, xd, xdd, phi, status, start, stop):
+def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
     """``regressor`` on samples start..stop-1 (at most REGRESSOR_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -2915,76 +2973,148 @@ def regressor_block(x, xd, xdd, phi, status, start, stop):
             rows[61 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[59 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 3] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 5] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 7] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 8] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 9] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 10] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 11] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 12] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 13] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 14] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 15] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 16] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 17] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 18] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 19] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 20] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 21] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 0] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 1, 1] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 3] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 5] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 7] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 1, 8] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 1, 9] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 1, 10] = passing_value(passed, rows[32 * size + j], math.nan)
-        phi[start + j, 1, 11] = passing_value(passed, rows[33 * size + j], math.nan)
-        phi[start + j, 1, 12] = passing_value(passed, rows[34 * size + j], math.nan)
-        phi[start + j, 1, 13] = passing_value(passed, rows[35 * size + j], math.nan)
-        phi[start + j, 1, 14] = passing_value(passed, rows[36 * size + j], math.nan)
-        phi[start + j, 1, 15] = passing_value(passed, rows[37 * size + j], math.nan)
-        phi[start + j, 1, 16] = passing_value(passed, rows[38 * size + j], math.nan)
-        phi[start + j, 1, 17] = passing_value(passed, rows[39 * size + j], math.nan)
-        phi[start + j, 1, 18] = passing_value(passed, rows[40 * size + j], math.nan)
-        phi[start + j, 1, 19] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 20] = passing_value(passed, rows[41 * size + j], math.nan)
-        phi[start + j, 1, 21] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 0] = passing_value(passed, rows[42 * size + j], math.nan)
-        phi[start + j, 2, 1] = passing_value(passed, rows[43 * size + j], math.nan)
-        phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 3] = passing_value(passed, rows[44 * size + j], math.nan)
-        phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 5] = passing_value(passed, rows[45 * size + j], math.nan)
-        phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 7] = passing_value(passed, rows[46 * size + j], math.nan)
-        phi[start + j, 2, 8] = passing_value(passed, rows[47 * size + j], math.nan)
-        phi[start + j, 2, 9] = passing_value(passed, rows[48 * size + j], math.nan)
-        phi[start + j, 2, 10] = passing_value(passed, rows[49 * size + j], math.nan)
-        phi[start + j, 2, 11] = passing_value(passed, rows[50 * size + j], math.nan)
-        phi[start + j, 2, 12] = passing_value(passed, rows[51 * size + j], math.nan)
-        phi[start + j, 2, 13] = passing_value(passed, rows[52 * size + j], math.nan)
-        phi[start + j, 2, 14] = passing_value(passed, rows[53 * size + j], math.nan)
-        phi[start + j, 2, 15] = passing_value(passed, rows[54 * size + j], math.nan)
-        phi[start + j, 2, 16] = passing_value(passed, rows[55 * size + j], math.nan)
-        phi[start + j, 2, 17] = passing_value(passed, rows[56 * size + j], math.nan)
-        phi[start + j, 2, 18] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 2, 19] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 20] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 21] = passing_value(passed, rows[58 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[59 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(phi, (start + j, 0, 0), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 2), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 3), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 4), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 5), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 6), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 7), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 8), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 9), passing_value(passed, rows[14 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 10), passing_value(passed, rows[15 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 11), passing_value(passed, rows[16 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 12), passing_value(passed, rows[17 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 13), passing_value(passed, rows[18 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 14), passing_value(passed, rows[19 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 15), passing_value(passed, rows[20 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 16), passing_value(passed, rows[21 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 17), passing_value(passed, rows[22 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 18), passing_value(passed, rows[23 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 19), passing_value(passed, rows[24 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 20), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 21), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 0), passing_value(passed, rows[25 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 1), passing_value(passed, rows[26 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 2), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 3), passing_value(passed, rows[27 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 4), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 5), passing_value(passed, rows[28 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 6), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 7), passing_value(passed, rows[29 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 8), passing_value(passed, rows[30 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 9), passing_value(passed, rows[31 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 10), passing_value(passed, rows[32 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 11), passing_value(passed, rows[33 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 12), passing_value(passed, rows[34 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 13), passing_value(passed, rows[35 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 14), passing_value(passed, rows[36 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 15), passing_value(passed, rows[37 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 16), passing_value(passed, rows[38 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 17), passing_value(passed, rows[39 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 18), passing_value(passed, rows[40 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 19), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 20), passing_value(passed, rows[41 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 21), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 0), passing_value(passed, rows[42 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 1), passing_value(passed, rows[43 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 2), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 3), passing_value(passed, rows[44 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 4), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 5), passing_value(passed, rows[45 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 6), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 7), passing_value(passed, rows[46 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 8), passing_value(passed, rows[47 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 9), passing_value(passed, rows[48 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 10), passing_value(passed, rows[49 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 11), passing_value(passed, rows[50 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 12), passing_value(passed, rows[51 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 13), passing_value(passed, rows[52 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 14), passing_value(passed, rows[53 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 15), passing_value(passed, rows[54 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 16), passing_value(passed, rows[55 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 17), passing_value(passed, rows[56 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 18), passing_value(passed, rows[57 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 19), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 20), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 21), passing_value(passed, rows[58 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[59 * size + j] == 0.0  # a flagged sample's results are its own
+            phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+            phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 3] = passing_value(passed, rows[10 * size + j], math.nan)
+            phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 5] = passing_value(passed, rows[11 * size + j], math.nan)
+            phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 7] = passing_value(passed, rows[12 * size + j], math.nan)
+            phi[start + j, 0, 8] = passing_value(passed, rows[13 * size + j], math.nan)
+            phi[start + j, 0, 9] = passing_value(passed, rows[14 * size + j], math.nan)
+            phi[start + j, 0, 10] = passing_value(passed, rows[15 * size + j], math.nan)
+            phi[start + j, 0, 11] = passing_value(passed, rows[16 * size + j], math.nan)
+            phi[start + j, 0, 12] = passing_value(passed, rows[17 * size + j], math.nan)
+            phi[start + j, 0, 13] = passing_value(passed, rows[18 * size + j], math.nan)
+            phi[start + j, 0, 14] = passing_value(passed, rows[19 * size + j], math.nan)
+            phi[start + j, 0, 15] = passing_value(passed, rows[20 * size + j], math.nan)
+            phi[start + j, 0, 16] = passing_value(passed, rows[21 * size + j], math.nan)
+            phi[start + j, 0, 17] = passing_value(passed, rows[22 * size + j], math.nan)
+            phi[start + j, 0, 18] = passing_value(passed, rows[23 * size + j], math.nan)
+            phi[start + j, 0, 19] = passing_value(passed, rows[24 * size + j], math.nan)
+            phi[start + j, 0, 20] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 21] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 0] = passing_value(passed, rows[25 * size + j], math.nan)
+            phi[start + j, 1, 1] = passing_value(passed, rows[26 * size + j], math.nan)
+            phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 3] = passing_value(passed, rows[27 * size + j], math.nan)
+            phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 5] = passing_value(passed, rows[28 * size + j], math.nan)
+            phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 7] = passing_value(passed, rows[29 * size + j], math.nan)
+            phi[start + j, 1, 8] = passing_value(passed, rows[30 * size + j], math.nan)
+            phi[start + j, 1, 9] = passing_value(passed, rows[31 * size + j], math.nan)
+            phi[start + j, 1, 10] = passing_value(passed, rows[32 * size + j], math.nan)
+            phi[start + j, 1, 11] = passing_value(passed, rows[33 * size + j], math.nan)
+            phi[start + j, 1, 12] = passing_value(passed, rows[34 * size + j], math.nan)
+            phi[start + j, 1, 13] = passing_value(passed, rows[35 * size + j], math.nan)
+            phi[start + j, 1, 14] = passing_value(passed, rows[36 * size + j], math.nan)
+            phi[start + j, 1, 15] = passing_value(passed, rows[37 * size + j], math.nan)
+            phi[start + j, 1, 16] = passing_value(passed, rows[38 * size + j], math.nan)
+            phi[start + j, 1, 17] = passing_value(passed, rows[39 * size + j], math.nan)
+            phi[start + j, 1, 18] = passing_value(passed, rows[40 * size + j], math.nan)
+            phi[start + j, 1, 19] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 20] = passing_value(passed, rows[41 * size + j], math.nan)
+            phi[start + j, 1, 21] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 0] = passing_value(passed, rows[42 * size + j], math.nan)
+            phi[start + j, 2, 1] = passing_value(passed, rows[43 * size + j], math.nan)
+            phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 3] = passing_value(passed, rows[44 * size + j], math.nan)
+            phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 5] = passing_value(passed, rows[45 * size + j], math.nan)
+            phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 7] = passing_value(passed, rows[46 * size + j], math.nan)
+            phi[start + j, 2, 8] = passing_value(passed, rows[47 * size + j], math.nan)
+            phi[start + j, 2, 9] = passing_value(passed, rows[48 * size + j], math.nan)
+            phi[start + j, 2, 10] = passing_value(passed, rows[49 * size + j], math.nan)
+            phi[start + j, 2, 11] = passing_value(passed, rows[50 * size + j], math.nan)
+            phi[start + j, 2, 12] = passing_value(passed, rows[51 * size + j], math.nan)
+            phi[start + j, 2, 13] = passing_value(passed, rows[52 * size + j], math.nan)
+            phi[start + j, 2, 14] = passing_value(passed, rows[53 * size + j], math.nan)
+            phi[start + j, 2, 15] = passing_value(passed, rows[54 * size + j], math.nan)
+            phi[start + j, 2, 16] = passing_value(passed, rows[55 * size + j], math.nan)
+            phi[start + j, 2, 17] = passing_value(passed, rows[56 * size + j], math.nan)
+            phi[start + j, 2, 18] = passing_value(passed, rows[57 * size + j], math.nan)
+            phi[start + j, 2, 19] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 20] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 21] = passing_value(passed, rows[58 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -2999,8 +3129,9 @@ def regressor_batch(x, xd, xdd, phi, status):
     if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 22):
         raise ValueError("regressor_batch: phi must have shape (N, 3, 22), status (N,)")
     size = REGRESSOR_BLOCK
+    stream = phi.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        regressor_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
+        regressor_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3016,8 +3147,9 @@ def regressor_serial(x, xd, xdd, phi, status):
     if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 22):
         raise ValueError("regressor_serial: phi must have shape (N, 3, 22), status (N,)")
     size = REGRESSOR_BLOCK
+    stream = phi.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        regressor_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
+        regressor_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -4427,11 +4559,12 @@ REGRESSOR_BARYCENTRIC_BLOCK = 32
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
+def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
     """``regressor_barycentric`` on samples start..stop-1 (at most REGRESSOR_BARYCENTRIC_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -4604,229 +4737,454 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop):
             rows[145 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[143 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[144 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[145 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 3] = passing_value(passed, rows[10 * size + j], math.nan)
-        phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 5] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 7] = passing_value(passed, rows[11 * size + j], math.nan)
-        phi[start + j, 0, 8] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 9] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 10] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 11] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 12] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 13] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 14] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 15] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 16] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 17] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 18] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 19] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 20] = passing_value(passed, rows[12 * size + j], math.nan)
-        phi[start + j, 0, 21] = passing_value(passed, rows[13 * size + j], math.nan)
-        phi[start + j, 0, 22] = passing_value(passed, rows[14 * size + j], math.nan)
-        phi[start + j, 0, 23] = passing_value(passed, rows[15 * size + j], math.nan)
-        phi[start + j, 0, 24] = passing_value(passed, rows[16 * size + j], math.nan)
-        phi[start + j, 0, 25] = passing_value(passed, rows[17 * size + j], math.nan)
-        phi[start + j, 0, 26] = passing_value(passed, rows[18 * size + j], math.nan)
-        phi[start + j, 0, 27] = passing_value(passed, rows[19 * size + j], math.nan)
-        phi[start + j, 0, 28] = passing_value(passed, rows[20 * size + j], math.nan)
-        phi[start + j, 0, 29] = passing_value(passed, rows[21 * size + j], math.nan)
-        phi[start + j, 0, 30] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 31] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 32] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 33] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 0, 34] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 0, 35] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 0, 36] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 0, 37] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 0, 38] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 0, 39] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 0, 40] = passing_value(passed, rows[22 * size + j], math.nan)
-        phi[start + j, 0, 41] = passing_value(passed, rows[23 * size + j], math.nan)
-        phi[start + j, 0, 42] = passing_value(passed, rows[24 * size + j], math.nan)
-        phi[start + j, 0, 43] = passing_value(passed, rows[25 * size + j], math.nan)
-        phi[start + j, 0, 44] = passing_value(passed, rows[26 * size + j], math.nan)
-        phi[start + j, 0, 45] = passing_value(passed, rows[27 * size + j], math.nan)
-        phi[start + j, 0, 46] = passing_value(passed, rows[28 * size + j], math.nan)
-        phi[start + j, 0, 47] = passing_value(passed, rows[29 * size + j], math.nan)
-        phi[start + j, 0, 48] = passing_value(passed, rows[30 * size + j], math.nan)
-        phi[start + j, 0, 49] = passing_value(passed, rows[31 * size + j], math.nan)
-        phi[start + j, 0, 50] = passing_value(passed, rows[32 * size + j], math.nan)
-        phi[start + j, 0, 51] = passing_value(passed, rows[33 * size + j], math.nan)
-        phi[start + j, 0, 52] = passing_value(passed, rows[34 * size + j], math.nan)
-        phi[start + j, 0, 53] = passing_value(passed, rows[35 * size + j], math.nan)
-        phi[start + j, 0, 54] = passing_value(passed, rows[36 * size + j], math.nan)
-        phi[start + j, 0, 55] = passing_value(passed, rows[37 * size + j], math.nan)
-        phi[start + j, 0, 56] = passing_value(passed, rows[38 * size + j], math.nan)
-        phi[start + j, 0, 57] = passing_value(passed, rows[39 * size + j], math.nan)
-        phi[start + j, 0, 58] = passing_value(passed, rows[40 * size + j], math.nan)
-        phi[start + j, 0, 59] = passing_value(passed, rows[41 * size + j], math.nan)
-        phi[start + j, 0, 60] = passing_value(passed, rows[42 * size + j], math.nan)
-        phi[start + j, 0, 61] = passing_value(passed, rows[43 * size + j], math.nan)
-        phi[start + j, 0, 62] = passing_value(passed, rows[44 * size + j], math.nan)
-        phi[start + j, 0, 63] = passing_value(passed, rows[45 * size + j], math.nan)
-        phi[start + j, 0, 64] = passing_value(passed, rows[46 * size + j], math.nan)
-        phi[start + j, 0, 65] = passing_value(passed, rows[47 * size + j], math.nan)
-        phi[start + j, 0, 66] = passing_value(passed, rows[48 * size + j], math.nan)
-        phi[start + j, 0, 67] = passing_value(passed, rows[49 * size + j], math.nan)
-        phi[start + j, 0, 68] = passing_value(passed, rows[50 * size + j], math.nan)
-        phi[start + j, 0, 69] = passing_value(passed, rows[51 * size + j], math.nan)
-        phi[start + j, 0, 70] = passing_value(passed, rows[52 * size + j], math.nan)
-        phi[start + j, 0, 71] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 0, 72] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 0] = passing_value(passed, rows[53 * size + j], math.nan)
-        phi[start + j, 1, 1] = passing_value(passed, rows[54 * size + j], math.nan)
-        phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 3] = passing_value(passed, rows[55 * size + j], math.nan)
-        phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 5] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 7] = passing_value(passed, rows[56 * size + j], math.nan)
-        phi[start + j, 1, 8] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 9] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 10] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 1, 11] = passing_value(passed, rows[58 * size + j], math.nan)
-        phi[start + j, 1, 12] = passing_value(passed, rows[59 * size + j], math.nan)
-        phi[start + j, 1, 13] = passing_value(passed, rows[60 * size + j], math.nan)
-        phi[start + j, 1, 14] = passing_value(passed, rows[61 * size + j], math.nan)
-        phi[start + j, 1, 15] = passing_value(passed, rows[62 * size + j], math.nan)
-        phi[start + j, 1, 16] = passing_value(passed, rows[63 * size + j], math.nan)
-        phi[start + j, 1, 17] = passing_value(passed, rows[64 * size + j], math.nan)
-        phi[start + j, 1, 18] = passing_value(passed, rows[65 * size + j], math.nan)
-        phi[start + j, 1, 19] = passing_value(passed, rows[66 * size + j], math.nan)
-        phi[start + j, 1, 20] = passing_value(passed, rows[57 * size + j], math.nan)
-        phi[start + j, 1, 21] = passing_value(passed, rows[58 * size + j], math.nan)
-        phi[start + j, 1, 22] = passing_value(passed, rows[59 * size + j], math.nan)
-        phi[start + j, 1, 23] = passing_value(passed, rows[60 * size + j], math.nan)
-        phi[start + j, 1, 24] = passing_value(passed, rows[61 * size + j], math.nan)
-        phi[start + j, 1, 25] = passing_value(passed, rows[62 * size + j], math.nan)
-        phi[start + j, 1, 26] = passing_value(passed, rows[63 * size + j], math.nan)
-        phi[start + j, 1, 27] = passing_value(passed, rows[64 * size + j], math.nan)
-        phi[start + j, 1, 28] = passing_value(passed, rows[65 * size + j], math.nan)
-        phi[start + j, 1, 29] = passing_value(passed, rows[66 * size + j], math.nan)
-        phi[start + j, 1, 30] = passing_value(passed, rows[67 * size + j], math.nan)
-        phi[start + j, 1, 31] = passing_value(passed, rows[68 * size + j], math.nan)
-        phi[start + j, 1, 32] = passing_value(passed, rows[69 * size + j], math.nan)
-        phi[start + j, 1, 33] = passing_value(passed, rows[70 * size + j], math.nan)
-        phi[start + j, 1, 34] = passing_value(passed, rows[71 * size + j], math.nan)
-        phi[start + j, 1, 35] = passing_value(passed, rows[72 * size + j], math.nan)
-        phi[start + j, 1, 36] = passing_value(passed, rows[73 * size + j], math.nan)
-        phi[start + j, 1, 37] = passing_value(passed, rows[74 * size + j], math.nan)
-        phi[start + j, 1, 38] = passing_value(passed, rows[75 * size + j], math.nan)
-        phi[start + j, 1, 39] = passing_value(passed, rows[76 * size + j], math.nan)
-        phi[start + j, 1, 40] = passing_value(passed, rows[67 * size + j], math.nan)
-        phi[start + j, 1, 41] = passing_value(passed, rows[68 * size + j], math.nan)
-        phi[start + j, 1, 42] = passing_value(passed, rows[69 * size + j], math.nan)
-        phi[start + j, 1, 43] = passing_value(passed, rows[70 * size + j], math.nan)
-        phi[start + j, 1, 44] = passing_value(passed, rows[71 * size + j], math.nan)
-        phi[start + j, 1, 45] = passing_value(passed, rows[72 * size + j], math.nan)
-        phi[start + j, 1, 46] = passing_value(passed, rows[73 * size + j], math.nan)
-        phi[start + j, 1, 47] = passing_value(passed, rows[74 * size + j], math.nan)
-        phi[start + j, 1, 48] = passing_value(passed, rows[75 * size + j], math.nan)
-        phi[start + j, 1, 49] = passing_value(passed, rows[76 * size + j], math.nan)
-        phi[start + j, 1, 50] = passing_value(passed, rows[77 * size + j], math.nan)
-        phi[start + j, 1, 51] = passing_value(passed, rows[78 * size + j], math.nan)
-        phi[start + j, 1, 52] = passing_value(passed, rows[79 * size + j], math.nan)
-        phi[start + j, 1, 53] = passing_value(passed, rows[80 * size + j], math.nan)
-        phi[start + j, 1, 54] = passing_value(passed, rows[81 * size + j], math.nan)
-        phi[start + j, 1, 55] = passing_value(passed, rows[82 * size + j], math.nan)
-        phi[start + j, 1, 56] = passing_value(passed, rows[83 * size + j], math.nan)
-        phi[start + j, 1, 57] = passing_value(passed, rows[84 * size + j], math.nan)
-        phi[start + j, 1, 58] = passing_value(passed, rows[85 * size + j], math.nan)
-        phi[start + j, 1, 59] = passing_value(passed, rows[86 * size + j], math.nan)
-        phi[start + j, 1, 60] = passing_value(passed, rows[87 * size + j], math.nan)
-        phi[start + j, 1, 61] = passing_value(passed, rows[88 * size + j], math.nan)
-        phi[start + j, 1, 62] = passing_value(passed, rows[89 * size + j], math.nan)
-        phi[start + j, 1, 63] = passing_value(passed, rows[90 * size + j], math.nan)
-        phi[start + j, 1, 64] = passing_value(passed, rows[91 * size + j], math.nan)
-        phi[start + j, 1, 65] = passing_value(passed, rows[92 * size + j], math.nan)
-        phi[start + j, 1, 66] = passing_value(passed, rows[93 * size + j], math.nan)
-        phi[start + j, 1, 67] = passing_value(passed, rows[94 * size + j], math.nan)
-        phi[start + j, 1, 68] = passing_value(passed, rows[95 * size + j], math.nan)
-        phi[start + j, 1, 69] = passing_value(passed, rows[96 * size + j], math.nan)
-        phi[start + j, 1, 70] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 1, 71] = passing_value(passed, rows[97 * size + j], math.nan)
-        phi[start + j, 1, 72] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 0] = passing_value(passed, rows[98 * size + j], math.nan)
-        phi[start + j, 2, 1] = passing_value(passed, rows[99 * size + j], math.nan)
-        phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 3] = passing_value(passed, rows[100 * size + j], math.nan)
-        phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 5] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 7] = passing_value(passed, rows[101 * size + j], math.nan)
-        phi[start + j, 2, 8] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 9] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 10] = passing_value(passed, rows[102 * size + j], math.nan)
-        phi[start + j, 2, 11] = passing_value(passed, rows[103 * size + j], math.nan)
-        phi[start + j, 2, 12] = passing_value(passed, rows[104 * size + j], math.nan)
-        phi[start + j, 2, 13] = passing_value(passed, rows[105 * size + j], math.nan)
-        phi[start + j, 2, 14] = passing_value(passed, rows[106 * size + j], math.nan)
-        phi[start + j, 2, 15] = passing_value(passed, rows[107 * size + j], math.nan)
-        phi[start + j, 2, 16] = passing_value(passed, rows[108 * size + j], math.nan)
-        phi[start + j, 2, 17] = passing_value(passed, rows[109 * size + j], math.nan)
-        phi[start + j, 2, 18] = passing_value(passed, rows[110 * size + j], math.nan)
-        phi[start + j, 2, 19] = passing_value(passed, rows[111 * size + j], math.nan)
-        phi[start + j, 2, 20] = passing_value(passed, rows[102 * size + j], math.nan)
-        phi[start + j, 2, 21] = passing_value(passed, rows[103 * size + j], math.nan)
-        phi[start + j, 2, 22] = passing_value(passed, rows[104 * size + j], math.nan)
-        phi[start + j, 2, 23] = passing_value(passed, rows[105 * size + j], math.nan)
-        phi[start + j, 2, 24] = passing_value(passed, rows[106 * size + j], math.nan)
-        phi[start + j, 2, 25] = passing_value(passed, rows[107 * size + j], math.nan)
-        phi[start + j, 2, 26] = passing_value(passed, rows[108 * size + j], math.nan)
-        phi[start + j, 2, 27] = passing_value(passed, rows[109 * size + j], math.nan)
-        phi[start + j, 2, 28] = passing_value(passed, rows[110 * size + j], math.nan)
-        phi[start + j, 2, 29] = passing_value(passed, rows[111 * size + j], math.nan)
-        phi[start + j, 2, 30] = passing_value(passed, rows[112 * size + j], math.nan)
-        phi[start + j, 2, 31] = passing_value(passed, rows[113 * size + j], math.nan)
-        phi[start + j, 2, 32] = passing_value(passed, rows[114 * size + j], math.nan)
-        phi[start + j, 2, 33] = passing_value(passed, rows[115 * size + j], math.nan)
-        phi[start + j, 2, 34] = passing_value(passed, rows[116 * size + j], math.nan)
-        phi[start + j, 2, 35] = passing_value(passed, rows[117 * size + j], math.nan)
-        phi[start + j, 2, 36] = passing_value(passed, rows[118 * size + j], math.nan)
-        phi[start + j, 2, 37] = passing_value(passed, rows[119 * size + j], math.nan)
-        phi[start + j, 2, 38] = passing_value(passed, rows[120 * size + j], math.nan)
-        phi[start + j, 2, 39] = passing_value(passed, rows[121 * size + j], math.nan)
-        phi[start + j, 2, 40] = passing_value(passed, rows[112 * size + j], math.nan)
-        phi[start + j, 2, 41] = passing_value(passed, rows[113 * size + j], math.nan)
-        phi[start + j, 2, 42] = passing_value(passed, rows[114 * size + j], math.nan)
-        phi[start + j, 2, 43] = passing_value(passed, rows[115 * size + j], math.nan)
-        phi[start + j, 2, 44] = passing_value(passed, rows[116 * size + j], math.nan)
-        phi[start + j, 2, 45] = passing_value(passed, rows[117 * size + j], math.nan)
-        phi[start + j, 2, 46] = passing_value(passed, rows[118 * size + j], math.nan)
-        phi[start + j, 2, 47] = passing_value(passed, rows[119 * size + j], math.nan)
-        phi[start + j, 2, 48] = passing_value(passed, rows[120 * size + j], math.nan)
-        phi[start + j, 2, 49] = passing_value(passed, rows[121 * size + j], math.nan)
-        phi[start + j, 2, 50] = passing_value(passed, rows[122 * size + j], math.nan)
-        phi[start + j, 2, 51] = passing_value(passed, rows[123 * size + j], math.nan)
-        phi[start + j, 2, 52] = passing_value(passed, rows[124 * size + j], math.nan)
-        phi[start + j, 2, 53] = passing_value(passed, rows[125 * size + j], math.nan)
-        phi[start + j, 2, 54] = passing_value(passed, rows[126 * size + j], math.nan)
-        phi[start + j, 2, 55] = passing_value(passed, rows[127 * size + j], math.nan)
-        phi[start + j, 2, 56] = passing_value(passed, rows[128 * size + j], math.nan)
-        phi[start + j, 2, 57] = passing_value(passed, rows[129 * size + j], math.nan)
-        phi[start + j, 2, 58] = passing_value(passed, rows[130 * size + j], math.nan)
-        phi[start + j, 2, 59] = passing_value(passed, rows[131 * size + j], math.nan)
-        phi[start + j, 2, 60] = passing_value(passed, rows[132 * size + j], math.nan)
-        phi[start + j, 2, 61] = passing_value(passed, rows[133 * size + j], math.nan)
-        phi[start + j, 2, 62] = passing_value(passed, rows[134 * size + j], math.nan)
-        phi[start + j, 2, 63] = passing_value(passed, rows[135 * size + j], math.nan)
-        phi[start + j, 2, 64] = passing_value(passed, rows[136 * size + j], math.nan)
-        phi[start + j, 2, 65] = passing_value(passed, rows[137 * size + j], math.nan)
-        phi[start + j, 2, 66] = passing_value(passed, rows[138 * size + j], math.nan)
-        phi[start + j, 2, 67] = passing_value(passed, rows[139 * size + j], math.nan)
-        phi[start + j, 2, 68] = passing_value(passed, rows[140 * size + j], math.nan)
-        phi[start + j, 2, 69] = passing_value(passed, rows[141 * size + j], math.nan)
-        phi[start + j, 2, 70] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 71] = passing_value(passed, 0.0, math.nan)
-        phi[start + j, 2, 72] = passing_value(passed, rows[142 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[143 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(phi, (start + j, 0, 0), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 2), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 3), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 4), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 5), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 6), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 7), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 8), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 9), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 10), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 11), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 12), passing_value(passed, rows[14 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 13), passing_value(passed, rows[15 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 14), passing_value(passed, rows[16 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 15), passing_value(passed, rows[17 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 16), passing_value(passed, rows[18 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 17), passing_value(passed, rows[19 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 18), passing_value(passed, rows[20 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 19), passing_value(passed, rows[21 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 20), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 21), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 22), passing_value(passed, rows[14 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 23), passing_value(passed, rows[15 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 24), passing_value(passed, rows[16 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 25), passing_value(passed, rows[17 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 26), passing_value(passed, rows[18 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 27), passing_value(passed, rows[19 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 28), passing_value(passed, rows[20 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 29), passing_value(passed, rows[21 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 30), passing_value(passed, rows[22 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 31), passing_value(passed, rows[23 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 32), passing_value(passed, rows[24 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 33), passing_value(passed, rows[25 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 34), passing_value(passed, rows[26 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 35), passing_value(passed, rows[27 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 36), passing_value(passed, rows[28 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 37), passing_value(passed, rows[29 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 38), passing_value(passed, rows[30 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 39), passing_value(passed, rows[31 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 40), passing_value(passed, rows[22 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 41), passing_value(passed, rows[23 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 42), passing_value(passed, rows[24 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 43), passing_value(passed, rows[25 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 44), passing_value(passed, rows[26 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 45), passing_value(passed, rows[27 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 46), passing_value(passed, rows[28 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 47), passing_value(passed, rows[29 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 48), passing_value(passed, rows[30 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 49), passing_value(passed, rows[31 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 50), passing_value(passed, rows[32 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 51), passing_value(passed, rows[33 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 52), passing_value(passed, rows[34 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 53), passing_value(passed, rows[35 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 54), passing_value(passed, rows[36 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 55), passing_value(passed, rows[37 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 56), passing_value(passed, rows[38 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 57), passing_value(passed, rows[39 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 58), passing_value(passed, rows[40 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 59), passing_value(passed, rows[41 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 60), passing_value(passed, rows[42 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 61), passing_value(passed, rows[43 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 62), passing_value(passed, rows[44 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 63), passing_value(passed, rows[45 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 64), passing_value(passed, rows[46 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 65), passing_value(passed, rows[47 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 66), passing_value(passed, rows[48 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 67), passing_value(passed, rows[49 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 68), passing_value(passed, rows[50 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 69), passing_value(passed, rows[51 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 70), passing_value(passed, rows[52 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 0, 71), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 0, 72), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 0), passing_value(passed, rows[53 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 1), passing_value(passed, rows[54 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 2), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 3), passing_value(passed, rows[55 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 4), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 5), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 6), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 7), passing_value(passed, rows[56 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 8), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 9), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 10), passing_value(passed, rows[57 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 11), passing_value(passed, rows[58 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 12), passing_value(passed, rows[59 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 13), passing_value(passed, rows[60 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 14), passing_value(passed, rows[61 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 15), passing_value(passed, rows[62 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 16), passing_value(passed, rows[63 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 17), passing_value(passed, rows[64 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 18), passing_value(passed, rows[65 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 19), passing_value(passed, rows[66 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 20), passing_value(passed, rows[57 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 21), passing_value(passed, rows[58 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 22), passing_value(passed, rows[59 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 23), passing_value(passed, rows[60 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 24), passing_value(passed, rows[61 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 25), passing_value(passed, rows[62 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 26), passing_value(passed, rows[63 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 27), passing_value(passed, rows[64 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 28), passing_value(passed, rows[65 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 29), passing_value(passed, rows[66 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 30), passing_value(passed, rows[67 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 31), passing_value(passed, rows[68 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 32), passing_value(passed, rows[69 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 33), passing_value(passed, rows[70 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 34), passing_value(passed, rows[71 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 35), passing_value(passed, rows[72 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 36), passing_value(passed, rows[73 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 37), passing_value(passed, rows[74 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 38), passing_value(passed, rows[75 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 39), passing_value(passed, rows[76 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 40), passing_value(passed, rows[67 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 41), passing_value(passed, rows[68 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 42), passing_value(passed, rows[69 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 43), passing_value(passed, rows[70 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 44), passing_value(passed, rows[71 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 45), passing_value(passed, rows[72 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 46), passing_value(passed, rows[73 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 47), passing_value(passed, rows[74 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 48), passing_value(passed, rows[75 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 49), passing_value(passed, rows[76 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 50), passing_value(passed, rows[77 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 51), passing_value(passed, rows[78 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 52), passing_value(passed, rows[79 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 53), passing_value(passed, rows[80 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 54), passing_value(passed, rows[81 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 55), passing_value(passed, rows[82 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 56), passing_value(passed, rows[83 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 57), passing_value(passed, rows[84 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 58), passing_value(passed, rows[85 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 59), passing_value(passed, rows[86 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 60), passing_value(passed, rows[87 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 61), passing_value(passed, rows[88 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 62), passing_value(passed, rows[89 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 63), passing_value(passed, rows[90 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 64), passing_value(passed, rows[91 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 65), passing_value(passed, rows[92 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 66), passing_value(passed, rows[93 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 67), passing_value(passed, rows[94 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 68), passing_value(passed, rows[95 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 69), passing_value(passed, rows[96 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 70), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 1, 71), passing_value(passed, rows[97 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 1, 72), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 0), passing_value(passed, rows[98 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 1), passing_value(passed, rows[99 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 2), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 3), passing_value(passed, rows[100 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 4), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 5), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 6), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 7), passing_value(passed, rows[101 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 8), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 9), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 10), passing_value(passed, rows[102 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 11), passing_value(passed, rows[103 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 12), passing_value(passed, rows[104 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 13), passing_value(passed, rows[105 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 14), passing_value(passed, rows[106 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 15), passing_value(passed, rows[107 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 16), passing_value(passed, rows[108 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 17), passing_value(passed, rows[109 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 18), passing_value(passed, rows[110 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 19), passing_value(passed, rows[111 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 20), passing_value(passed, rows[102 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 21), passing_value(passed, rows[103 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 22), passing_value(passed, rows[104 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 23), passing_value(passed, rows[105 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 24), passing_value(passed, rows[106 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 25), passing_value(passed, rows[107 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 26), passing_value(passed, rows[108 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 27), passing_value(passed, rows[109 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 28), passing_value(passed, rows[110 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 29), passing_value(passed, rows[111 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 30), passing_value(passed, rows[112 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 31), passing_value(passed, rows[113 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 32), passing_value(passed, rows[114 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 33), passing_value(passed, rows[115 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 34), passing_value(passed, rows[116 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 35), passing_value(passed, rows[117 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 36), passing_value(passed, rows[118 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 37), passing_value(passed, rows[119 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 38), passing_value(passed, rows[120 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 39), passing_value(passed, rows[121 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 40), passing_value(passed, rows[112 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 41), passing_value(passed, rows[113 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 42), passing_value(passed, rows[114 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 43), passing_value(passed, rows[115 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 44), passing_value(passed, rows[116 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 45), passing_value(passed, rows[117 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 46), passing_value(passed, rows[118 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 47), passing_value(passed, rows[119 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 48), passing_value(passed, rows[120 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 49), passing_value(passed, rows[121 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 50), passing_value(passed, rows[122 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 51), passing_value(passed, rows[123 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 52), passing_value(passed, rows[124 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 53), passing_value(passed, rows[125 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 54), passing_value(passed, rows[126 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 55), passing_value(passed, rows[127 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 56), passing_value(passed, rows[128 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 57), passing_value(passed, rows[129 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 58), passing_value(passed, rows[130 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 59), passing_value(passed, rows[131 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 60), passing_value(passed, rows[132 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 61), passing_value(passed, rows[133 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 62), passing_value(passed, rows[134 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 63), passing_value(passed, rows[135 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 64), passing_value(passed, rows[136 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 65), passing_value(passed, rows[137 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 66), passing_value(passed, rows[138 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 67), passing_value(passed, rows[139 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 68), passing_value(passed, rows[140 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 69), passing_value(passed, rows[141 * size + j], math.nan))
+            solvers.stream_store(phi, (start + j, 2, 70), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 71), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(phi, (start + j, 2, 72), passing_value(passed, rows[142 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[143 * size + j] == 0.0  # a flagged sample's results are its own
+            phi[start + j, 0, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+            phi[start + j, 0, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            phi[start + j, 0, 2] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 3] = passing_value(passed, rows[10 * size + j], math.nan)
+            phi[start + j, 0, 4] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 5] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 6] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 7] = passing_value(passed, rows[11 * size + j], math.nan)
+            phi[start + j, 0, 8] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 9] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 10] = passing_value(passed, rows[12 * size + j], math.nan)
+            phi[start + j, 0, 11] = passing_value(passed, rows[13 * size + j], math.nan)
+            phi[start + j, 0, 12] = passing_value(passed, rows[14 * size + j], math.nan)
+            phi[start + j, 0, 13] = passing_value(passed, rows[15 * size + j], math.nan)
+            phi[start + j, 0, 14] = passing_value(passed, rows[16 * size + j], math.nan)
+            phi[start + j, 0, 15] = passing_value(passed, rows[17 * size + j], math.nan)
+            phi[start + j, 0, 16] = passing_value(passed, rows[18 * size + j], math.nan)
+            phi[start + j, 0, 17] = passing_value(passed, rows[19 * size + j], math.nan)
+            phi[start + j, 0, 18] = passing_value(passed, rows[20 * size + j], math.nan)
+            phi[start + j, 0, 19] = passing_value(passed, rows[21 * size + j], math.nan)
+            phi[start + j, 0, 20] = passing_value(passed, rows[12 * size + j], math.nan)
+            phi[start + j, 0, 21] = passing_value(passed, rows[13 * size + j], math.nan)
+            phi[start + j, 0, 22] = passing_value(passed, rows[14 * size + j], math.nan)
+            phi[start + j, 0, 23] = passing_value(passed, rows[15 * size + j], math.nan)
+            phi[start + j, 0, 24] = passing_value(passed, rows[16 * size + j], math.nan)
+            phi[start + j, 0, 25] = passing_value(passed, rows[17 * size + j], math.nan)
+            phi[start + j, 0, 26] = passing_value(passed, rows[18 * size + j], math.nan)
+            phi[start + j, 0, 27] = passing_value(passed, rows[19 * size + j], math.nan)
+            phi[start + j, 0, 28] = passing_value(passed, rows[20 * size + j], math.nan)
+            phi[start + j, 0, 29] = passing_value(passed, rows[21 * size + j], math.nan)
+            phi[start + j, 0, 30] = passing_value(passed, rows[22 * size + j], math.nan)
+            phi[start + j, 0, 31] = passing_value(passed, rows[23 * size + j], math.nan)
+            phi[start + j, 0, 32] = passing_value(passed, rows[24 * size + j], math.nan)
+            phi[start + j, 0, 33] = passing_value(passed, rows[25 * size + j], math.nan)
+            phi[start + j, 0, 34] = passing_value(passed, rows[26 * size + j], math.nan)
+            phi[start + j, 0, 35] = passing_value(passed, rows[27 * size + j], math.nan)
+            phi[start + j, 0, 36] = passing_value(passed, rows[28 * size + j], math.nan)
+            phi[start + j, 0, 37] = passing_value(passed, rows[29 * size + j], math.nan)
+            phi[start + j, 0, 38] = passing_value(passed, rows[30 * size + j], math.nan)
+            phi[start + j, 0, 39] = passing_value(passed, rows[31 * size + j], math.nan)
+            phi[start + j, 0, 40] = passing_value(passed, rows[22 * size + j], math.nan)
+            phi[start + j, 0, 41] = passing_value(passed, rows[23 * size + j], math.nan)
+            phi[start + j, 0, 42] = passing_value(passed, rows[24 * size + j], math.nan)
+            phi[start + j, 0, 43] = passing_value(passed, rows[25 * size + j], math.nan)
+            phi[start + j, 0, 44] = passing_value(passed, rows[26 * size + j], math.nan)
+            phi[start + j, 0, 45] = passing_value(passed, rows[27 * size + j], math.nan)
+            phi[start + j, 0, 46] = passing_value(passed, rows[28 * size + j], math.nan)
+            phi[start + j, 0, 47] = passing_value(passed, rows[29 * size + j], math.nan)
+            phi[start + j, 0, 48] = passing_value(passed, rows[30 * size + j], math.nan)
+            phi[start + j, 0, 49] = passing_value(passed, rows[31 * size + j], math.nan)
+            phi[start + j, 0, 50] = passing_value(passed, rows[32 * size + j], math.nan)
+            phi[start + j, 0, 51] = passing_value(passed, rows[33 * size + j], math.nan)
+            phi[start + j, 0, 52] = passing_value(passed, rows[34 * size + j], math.nan)
+            phi[start + j, 0, 53] = passing_value(passed, rows[35 * size + j], math.nan)
+            phi[start + j, 0, 54] = passing_value(passed, rows[36 * size + j], math.nan)
+            phi[start + j, 0, 55] = passing_value(passed, rows[37 * size + j], math.nan)
+            phi[start + j, 0, 56] = passing_value(passed, rows[38 * size + j], math.nan)
+            phi[start + j, 0, 57] = passing_value(passed, rows[39 * size + j], math.nan)
+            phi[start + j, 0, 58] = passing_value(passed, rows[40 * size + j], math.nan)
+            phi[start + j, 0, 59] = passing_value(passed, rows[41 * size + j], math.nan)
+            phi[start + j, 0, 60] = passing_value(passed, rows[42 * size + j], math.nan)
+            phi[start + j, 0, 61] = passing_value(passed, rows[43 * size + j], math.nan)
+            phi[start + j, 0, 62] = passing_value(passed, rows[44 * size + j], math.nan)
+            phi[start + j, 0, 63] = passing_value(passed, rows[45 * size + j], math.nan)
+            phi[start + j, 0, 64] = passing_value(passed, rows[46 * size + j], math.nan)
+            phi[start + j, 0, 65] = passing_value(passed, rows[47 * size + j], math.nan)
+            phi[start + j, 0, 66] = passing_value(passed, rows[48 * size + j], math.nan)
+            phi[start + j, 0, 67] = passing_value(passed, rows[49 * size + j], math.nan)
+            phi[start + j, 0, 68] = passing_value(passed, rows[50 * size + j], math.nan)
+            phi[start + j, 0, 69] = passing_value(passed, rows[51 * size + j], math.nan)
+            phi[start + j, 0, 70] = passing_value(passed, rows[52 * size + j], math.nan)
+            phi[start + j, 0, 71] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 0, 72] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 0] = passing_value(passed, rows[53 * size + j], math.nan)
+            phi[start + j, 1, 1] = passing_value(passed, rows[54 * size + j], math.nan)
+            phi[start + j, 1, 2] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 3] = passing_value(passed, rows[55 * size + j], math.nan)
+            phi[start + j, 1, 4] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 5] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 6] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 7] = passing_value(passed, rows[56 * size + j], math.nan)
+            phi[start + j, 1, 8] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 9] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 10] = passing_value(passed, rows[57 * size + j], math.nan)
+            phi[start + j, 1, 11] = passing_value(passed, rows[58 * size + j], math.nan)
+            phi[start + j, 1, 12] = passing_value(passed, rows[59 * size + j], math.nan)
+            phi[start + j, 1, 13] = passing_value(passed, rows[60 * size + j], math.nan)
+            phi[start + j, 1, 14] = passing_value(passed, rows[61 * size + j], math.nan)
+            phi[start + j, 1, 15] = passing_value(passed, rows[62 * size + j], math.nan)
+            phi[start + j, 1, 16] = passing_value(passed, rows[63 * size + j], math.nan)
+            phi[start + j, 1, 17] = passing_value(passed, rows[64 * size + j], math.nan)
+            phi[start + j, 1, 18] = passing_value(passed, rows[65 * size + j], math.nan)
+            phi[start + j, 1, 19] = passing_value(passed, rows[66 * size + j], math.nan)
+            phi[start + j, 1, 20] = passing_value(passed, rows[57 * size + j], math.nan)
+            phi[start + j, 1, 21] = passing_value(passed, rows[58 * size + j], math.nan)
+            phi[start + j, 1, 22] = passing_value(passed, rows[59 * size + j], math.nan)
+            phi[start + j, 1, 23] = passing_value(passed, rows[60 * size + j], math.nan)
+            phi[start + j, 1, 24] = passing_value(passed, rows[61 * size + j], math.nan)
+            phi[start + j, 1, 25] = passing_value(passed, rows[62 * size + j], math.nan)
+            phi[start + j, 1, 26] = passing_value(passed, rows[63 * size + j], math.nan)
+            phi[start + j, 1, 27] = passing_value(passed, rows[64 * size + j], math.nan)
+            phi[start + j, 1, 28] = passing_value(passed, rows[65 * size + j], math.nan)
+            phi[start + j, 1, 29] = passing_value(passed, rows[66 * size + j], math.nan)
+            phi[start + j, 1, 30] = passing_value(passed, rows[67 * size + j], math.nan)
+            phi[start + j, 1, 31] = passing_value(passed, rows[68 * size + j], math.nan)
+            phi[start + j, 1, 32] = passing_value(passed, rows[69 * size + j], math.nan)
+            phi[start + j, 1, 33] = passing_value(passed, rows[70 * size + j], math.nan)
+            phi[start + j, 1, 34] = passing_value(passed, rows[71 * size + j], math.nan)
+            phi[start + j, 1, 35] = passing_value(passed, rows[72 * size + j], math.nan)
+            phi[start + j, 1, 36] = passing_value(passed, rows[73 * size + j], math.nan)
+            phi[start + j, 1, 37] = passing_value(passed, rows[74 * size + j], math.nan)
+            phi[start + j, 1, 38] = passing_value(passed, rows[75 * size + j], math.nan)
+            phi[start + j, 1, 39] = passing_value(passed, rows[76 * size + j], math.nan)
+            phi[start + j, 1, 40] = passing_value(passed, rows[67 * size + j], math.nan)
+            phi[start + j, 1, 41] = passing_value(passed, rows[68 * size + j], math.nan)
+            phi[start + j, 1, 42] = passing_value(passed, rows[69 * size + j], math.nan)
+            phi[start + j, 1, 43] = passing_value(passed, rows[70 * size + j], math.nan)
+            phi[start + j, 1, 44] = passing_value(passed, rows[71 * size + j], math.nan)
+            phi[start + j, 1, 45] = passing_value(passed, rows[72 * size + j], math.nan)
+            phi[start + j, 1, 46] = passing_value(passed, rows[73 * size + j], math.nan)
+            phi[start + j, 1, 47] = passing_value(passed, rows[74 * size + j], math.nan)
+            phi[start + j, 1, 48] = passing_value(passed, rows[75 * size + j], math.nan)
+            phi[start + j, 1, 49] = passing_value(passed, rows[76 * size + j], math.nan)
+            phi[start + j, 1, 50] = passing_value(passed, rows[77 * size + j], math.nan)
+            phi[start + j, 1, 51] = passing_value(passed, rows[78 * size + j], math.nan)
+            phi[start + j, 1, 52] = passing_value(passed, rows[79 * size + j], math.nan)
+            phi[start + j, 1, 53] = passing_value(passed, rows[80 * size + j], math.nan)
+            phi[start + j, 1, 54] = passing_value(passed, rows[81 * size + j], math.nan)
+            phi[start + j, 1, 55] = passing_value(passed, rows[82 * size + j], math.nan)
+            phi[start + j, 1, 56] = passing_value(passed, rows[83 * size + j], math.nan)
+            phi[start + j, 1, 57] = passing_value(passed, rows[84 * size + j], math.nan)
+            phi[start + j, 1, 58] = passing_value(passed, rows[85 * size + j], math.nan)
+            phi[start + j, 1, 59] = passing_value(passed, rows[86 * size + j], math.nan)
+            phi[start + j, 1, 60] = passing_value(passed, rows[87 * size + j], math.nan)
+            phi[start + j, 1, 61] = passing_value(passed, rows[88 * size + j], math.nan)
+            phi[start + j, 1, 62] = passing_value(passed, rows[89 * size + j], math.nan)
+            phi[start + j, 1, 63] = passing_value(passed, rows[90 * size + j], math.nan)
+            phi[start + j, 1, 64] = passing_value(passed, rows[91 * size + j], math.nan)
+            phi[start + j, 1, 65] = passing_value(passed, rows[92 * size + j], math.nan)
+            phi[start + j, 1, 66] = passing_value(passed, rows[93 * size + j], math.nan)
+            phi[start + j, 1, 67] = passing_value(passed, rows[94 * size + j], math.nan)
+            phi[start + j, 1, 68] = passing_value(passed, rows[95 * size + j], math.nan)
+            phi[start + j, 1, 69] = passing_value(passed, rows[96 * size + j], math.nan)
+            phi[start + j, 1, 70] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 1, 71] = passing_value(passed, rows[97 * size + j], math.nan)
+            phi[start + j, 1, 72] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 0] = passing_value(passed, rows[98 * size + j], math.nan)
+            phi[start + j, 2, 1] = passing_value(passed, rows[99 * size + j], math.nan)
+            phi[start + j, 2, 2] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 3] = passing_value(passed, rows[100 * size + j], math.nan)
+            phi[start + j, 2, 4] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 5] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 6] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 7] = passing_value(passed, rows[101 * size + j], math.nan)
+            phi[start + j, 2, 8] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 9] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 10] = passing_value(passed, rows[102 * size + j], math.nan)
+            phi[start + j, 2, 11] = passing_value(passed, rows[103 * size + j], math.nan)
+            phi[start + j, 2, 12] = passing_value(passed, rows[104 * size + j], math.nan)
+            phi[start + j, 2, 13] = passing_value(passed, rows[105 * size + j], math.nan)
+            phi[start + j, 2, 14] = passing_value(passed, rows[106 * size + j], math.nan)
+            phi[start + j, 2, 15] = passing_value(passed, rows[107 * size + j], math.nan)
+            phi[start + j, 2, 16] = passing_value(passed, rows[108 * size + j], math.nan)
+            phi[start + j, 2, 17] = passing_value(passed, rows[109 * size + j], math.nan)
+            phi[start + j, 2, 18] = passing_value(passed, rows[110 * size + j], math.nan)
+            phi[start + j, 2, 19] = passing_value(passed, rows[111 * size + j], math.nan)
+            phi[start + j, 2, 20] = passing_value(passed, rows[102 * size + j], math.nan)
+            phi[start + j, 2, 21] = passing_value(passed, rows[103 * size + j], math.nan)
+            phi[start + j, 2, 22] = passing_value(passed, rows[104 * size + j], math.nan)
+            phi[start + j, 2, 23] = passing_value(passed, rows[105 * size + j], math.nan)
+            phi[start + j, 2, 24] = passing_value(passed, rows[106 * size + j], math.nan)
+            phi[start + j, 2, 25] = passing_value(passed, rows[107 * size + j], math.nan)
+            phi[start + j, 2, 26] = passing_value(passed, rows[108 * size + j], math.nan)
+            phi[start + j, 2, 27] = passing_value(passed, rows[109 * size + j], math.nan)
+            phi[start + j, 2, 28] = passing_value(passed, rows[110 * size + j], math.nan)
+            phi[start + j, 2, 29] = passing_value(passed, rows[111 * size + j], math.nan)
+            phi[start + j, 2, 30] = passing_value(passed, rows[112 * size + j], math.nan)
+            phi[start + j, 2, 31] = passing_value(passed, rows[113 * size + j], math.nan)
+            phi[start + j, 2, 32] = passing_value(passed, rows[114 * size + j], math.nan)
+            phi[start + j, 2, 33] = passing_value(passed, rows[115 * size + j], math.nan)
+            phi[start + j, 2, 34] = passing_value(passed, rows[116 * size + j], math.nan)
+            phi[start + j, 2, 35] = passing_value(passed, rows[117 * size + j], math.nan)
+            phi[start + j, 2, 36] = passing_value(passed, rows[118 * size + j], math.nan)
+            phi[start + j, 2, 37] = passing_value(passed, rows[119 * size + j], math.nan)
+            phi[start + j, 2, 38] = passing_value(passed, rows[120 * size + j], math.nan)
+            phi[start + j, 2, 39] = passing_value(passed, rows[121 * size + j], math.nan)
+            phi[start + j, 2, 40] = passing_value(passed, rows[112 * size + j], math.nan)
+            phi[start + j, 2, 41] = passing_value(passed, rows[113 * size + j], math.nan)
+            phi[start + j, 2, 42] = passing_value(passed, rows[114 * size + j], math.nan)
+            phi[start + j, 2, 43] = passing_value(passed, rows[115 * size + j], math.nan)
+            phi[start + j, 2, 44] = passing_value(passed, rows[116 * size + j], math.nan)
+            phi[start + j, 2, 45] = passing_value(passed, rows[117 * size + j], math.nan)
+            phi[start + j, 2, 46] = passing_value(passed, rows[118 * size + j], math.nan)
+            phi[start + j, 2, 47] = passing_value(passed, rows[119 * size + j], math.nan)
+            phi[start + j, 2, 48] = passing_value(passed, rows[120 * size + j], math.nan)
+            phi[start + j, 2, 49] = passing_value(passed, rows[121 * size + j], math.nan)
+            phi[start + j, 2, 50] = passing_value(passed, rows[122 * size + j], math.nan)
+            phi[start + j, 2, 51] = passing_value(passed, rows[123 * size + j], math.nan)
+            phi[start + j, 2, 52] = passing_value(passed, rows[124 * size + j], math.nan)
+            phi[start + j, 2, 53] = passing_value(passed, rows[125 * size + j], math.nan)
+            phi[start + j, 2, 54] = passing_value(passed, rows[126 * size + j], math.nan)
+            phi[start + j, 2, 55] = passing_value(passed, rows[127 * size + j], math.nan)
+            phi[start + j, 2, 56] = passing_value(passed, rows[128 * size + j], math.nan)
+            phi[start + j, 2, 57] = passing_value(passed, rows[129 * size + j], math.nan)
+            phi[start + j, 2, 58] = passing_value(passed, rows[130 * size + j], math.nan)
+            phi[start + j, 2, 59] = passing_value(passed, rows[131 * size + j], math.nan)
+            phi[start + j, 2, 60] = passing_value(passed, rows[132 * size + j], math.nan)
+            phi[start + j, 2, 61] = passing_value(passed, rows[133 * size + j], math.nan)
+            phi[start + j, 2, 62] = passing_value(passed, rows[134 * size + j], math.nan)
+            phi[start + j, 2, 63] = passing_value(passed, rows[135 * size + j], math.nan)
+            phi[start + j, 2, 64] = passing_value(passed, rows[136 * size + j], math.nan)
+            phi[start + j, 2, 65] = passing_value(passed, rows[137 * size + j], math.nan)
+            phi[start + j, 2, 66] = passing_value(passed, rows[138 * size + j], math.nan)
+            phi[start + j, 2, 67] = passing_value(passed, rows[139 * size + j], math.nan)
+            phi[start + j, 2, 68] = passing_value(passed, rows[140 * size + j], math.nan)
+            phi[start + j, 2, 69] = passing_value(passed, rows[141 * size + j], math.nan)
+            phi[start + j, 2, 70] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 71] = passing_value(passed, 0.0, math.nan)
+            phi[start + j, 2, 72] = passing_value(passed, rows[142 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -4841,8 +5199,9 @@ def regressor_barycentric_batch(x, xd, xdd, phi, status):
     if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 73):
         raise ValueError("regressor_barycentric_batch: phi must have shape (N, 3, 73), status (N,)")
     size = REGRESSOR_BARYCENTRIC_BLOCK
+    stream = phi.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        regressor_barycentric_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
+        regressor_barycentric_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -4858,8 +5217,9 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
     if phi.shape[0] != status.shape[0] or phi.shape[1:] != (3, 73):
         raise ValueError("regressor_barycentric_serial: phi must have shape (N, 3, 73), status (N,)")
     size = REGRESSOR_BARYCENTRIC_BLOCK
+    stream = phi.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        regressor_barycentric_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size))
+        regressor_barycentric_block(x, xd, xdd, phi, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -5316,11 +5676,12 @@ MASS_MATRIX_BLOCK = 256
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def mass_matrix_block(x, theta, mass, status, start, stop):
+def mass_matrix_block(x, theta, mass, status, start, stop, stream):
     """``mass_matrix`` on samples start..stop-1 (at most MASS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -5376,19 +5737,34 @@ def mass_matrix_block(x, theta, mass, status, start, stop):
             rows[11 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[9 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[10 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[11 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
-        mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
-        mass[start + j, 0, 2] = passing_value(passed, rows[5 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[4 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[6 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[5 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[9 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(mass, (start + j, 0, 0), passing_value(passed, rows[3 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 0, 1), passing_value(passed, rows[4 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 0, 2), passing_value(passed, rows[5 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 0), passing_value(passed, rows[4 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 1), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 2), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 0), passing_value(passed, rows[5 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 1), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 2), passing_value(passed, rows[8 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[9 * size + j] == 0.0  # a flagged sample's results are its own
+            mass[start + j, 0, 0] = passing_value(passed, rows[3 * size + j], math.nan)
+            mass[start + j, 0, 1] = passing_value(passed, rows[4 * size + j], math.nan)
+            mass[start + j, 0, 2] = passing_value(passed, rows[5 * size + j], math.nan)
+            mass[start + j, 1, 0] = passing_value(passed, rows[4 * size + j], math.nan)
+            mass[start + j, 1, 1] = passing_value(passed, rows[6 * size + j], math.nan)
+            mass[start + j, 1, 2] = passing_value(passed, rows[7 * size + j], math.nan)
+            mass[start + j, 2, 0] = passing_value(passed, rows[5 * size + j], math.nan)
+            mass[start + j, 2, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+            mass[start + j, 2, 2] = passing_value(passed, rows[8 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -5401,8 +5777,9 @@ def mass_matrix_batch(x, theta, mass, status):
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("mass_matrix_batch: mass must have shape (N, 3, 3), status (N,)")
     size = MASS_MATRIX_BLOCK
+    stream = mass.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        mass_matrix_block(x, theta, mass, status, b * size, min(status.shape[0], (b + 1) * size))
+        mass_matrix_block(x, theta, mass, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5416,8 +5793,9 @@ def mass_matrix_serial(x, theta, mass, status):
     if mass.shape[0] != status.shape[0] or mass.shape[1:] != (3, 3):
         raise ValueError("mass_matrix_serial: mass must have shape (N, 3, 3), status (N,)")
     size = MASS_MATRIX_BLOCK
+    stream = mass.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        mass_matrix_block(x, theta, mass, status, b * size, min(status.shape[0], (b + 1) * size))
+        mass_matrix_block(x, theta, mass, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -6098,11 +6476,12 @@ CORIOLIS_MATRIX_BLOCK = 256
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
+def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
     """``coriolis_matrix`` on samples start..stop-1 (at most CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -6160,19 +6539,34 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
             rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[11 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        coriolis[start + j, 0, 0] = passing_value(passed, 0.0, math.nan)
-        coriolis[start + j, 0, 1] = passing_value(passed, rows[5 * size + j], math.nan)
-        coriolis[start + j, 0, 2] = passing_value(passed, rows[6 * size + j], math.nan)
-        coriolis[start + j, 1, 0] = passing_value(passed, 0.0, math.nan)
-        coriolis[start + j, 1, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        coriolis[start + j, 1, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        coriolis[start + j, 2, 0] = passing_value(passed, 0.0, math.nan)
-        coriolis[start + j, 2, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        coriolis[start + j, 2, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(coriolis, (start + j, 0, 0), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(coriolis, (start + j, 0, 1), passing_value(passed, rows[5 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 0, 2), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 1, 0), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(coriolis, (start + j, 1, 1), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 1, 2), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 2, 0), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(coriolis, (start + j, 2, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 2, 2), passing_value(passed, rows[10 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            coriolis[start + j, 0, 0] = passing_value(passed, 0.0, math.nan)
+            coriolis[start + j, 0, 1] = passing_value(passed, rows[5 * size + j], math.nan)
+            coriolis[start + j, 0, 2] = passing_value(passed, rows[6 * size + j], math.nan)
+            coriolis[start + j, 1, 0] = passing_value(passed, 0.0, math.nan)
+            coriolis[start + j, 1, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+            coriolis[start + j, 1, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+            coriolis[start + j, 2, 0] = passing_value(passed, 0.0, math.nan)
+            coriolis[start + j, 2, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            coriolis[start + j, 2, 2] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -6187,8 +6581,9 @@ def coriolis_matrix_batch(x, xd, theta, coriolis, status):
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
     size = CORIOLIS_MATRIX_BLOCK
+    stream = coriolis.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
+        coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6204,8 +6599,9 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("coriolis_matrix_serial: coriolis must have shape (N, 3, 3), status (N,)")
     size = CORIOLIS_MATRIX_BLOCK
+    stream = coriolis.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
+        coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -6510,11 +6906,12 @@ GRAVITY_BLOCK = 512
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def gravity_block(x, theta, g, status, start, stop):
+def gravity_block(x, theta, g, status, start, stop, stream):
     """``gravity`` on samples start..stop-1 (at most GRAVITY_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -6553,13 +6950,22 @@ def gravity_block(x, theta, g, status, start, stop):
             rows[7 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[5 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[6 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[7 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        g[start + j, 0] = passing_value(passed, 0.0, math.nan)
-        g[start + j, 1] = passing_value(passed, rows[3 * size + j], math.nan)
-        g[start + j, 2] = passing_value(passed, rows[4 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[5 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(g, (start + j, 0), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(g, (start + j, 1), passing_value(passed, rows[3 * size + j], math.nan))
+            solvers.stream_store(g, (start + j, 2), passing_value(passed, rows[4 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[5 * size + j] == 0.0  # a flagged sample's results are its own
+            g[start + j, 0] = passing_value(passed, 0.0, math.nan)
+            g[start + j, 1] = passing_value(passed, rows[3 * size + j], math.nan)
+            g[start + j, 2] = passing_value(passed, rows[4 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -6572,8 +6978,9 @@ def gravity_batch(x, theta, g, status):
     if g.shape[0] != status.shape[0] or g.shape[1:] != (3,):
         raise ValueError("gravity_batch: g must have shape (N, 3), status (N,)")
     size = GRAVITY_BLOCK
+    stream = g.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        gravity_block(x, theta, g, status, b * size, min(status.shape[0], (b + 1) * size))
+        gravity_block(x, theta, g, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6587,8 +6994,9 @@ def gravity_serial(x, theta, g, status):
     if g.shape[0] != status.shape[0] or g.shape[1:] != (3,):
         raise ValueError("gravity_serial: g must have shape (N, 3), status (N,)")
     size = GRAVITY_BLOCK
+    stream = g.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        gravity_block(x, theta, g, status, b * size, min(status.shape[0], (b + 1) * size))
+        gravity_block(x, theta, g, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -7246,11 +7654,12 @@ DYNAMICS_TERMS_BLOCK = 128
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, start, stop):
+def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, start, stop, stream):
     """``dynamics_terms`` on samples start..stop-1 (at most DYNAMICS_TERMS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -7314,25 +7723,46 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
             rows[18 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[16 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[18 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
-        mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
-        mass[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[10 * size + j], math.nan)
-        velocity_force[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
-        velocity_force[start + j, 1] = passing_value(passed, rows[12 * size + j], math.nan)
-        velocity_force[start + j, 2] = passing_value(passed, rows[13 * size + j], math.nan)
-        gravity[start + j, 0] = passing_value(passed, 0.0, math.nan)
-        gravity[start + j, 1] = passing_value(passed, rows[14 * size + j], math.nan)
-        gravity[start + j, 2] = passing_value(passed, rows[15 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[16 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(mass, (start + j, 0, 0), passing_value(passed, rows[5 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 0, 1), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 0, 2), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 0), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 1), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 2), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 0), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 2), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(velocity_force, (start + j, 0), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(velocity_force, (start + j, 1), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(velocity_force, (start + j, 2), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(gravity, (start + j, 0), passing_value(passed, 0.0, math.nan))
+            solvers.stream_store(gravity, (start + j, 1), passing_value(passed, rows[14 * size + j], math.nan))
+            solvers.stream_store(gravity, (start + j, 2), passing_value(passed, rows[15 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[16 * size + j] == 0.0  # a flagged sample's results are its own
+            mass[start + j, 0, 0] = passing_value(passed, rows[5 * size + j], math.nan)
+            mass[start + j, 0, 1] = passing_value(passed, rows[6 * size + j], math.nan)
+            mass[start + j, 0, 2] = passing_value(passed, rows[7 * size + j], math.nan)
+            mass[start + j, 1, 0] = passing_value(passed, rows[6 * size + j], math.nan)
+            mass[start + j, 1, 1] = passing_value(passed, rows[8 * size + j], math.nan)
+            mass[start + j, 1, 2] = passing_value(passed, rows[9 * size + j], math.nan)
+            mass[start + j, 2, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+            mass[start + j, 2, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            mass[start + j, 2, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+            velocity_force[start + j, 0] = passing_value(passed, rows[11 * size + j], math.nan)
+            velocity_force[start + j, 1] = passing_value(passed, rows[12 * size + j], math.nan)
+            velocity_force[start + j, 2] = passing_value(passed, rows[13 * size + j], math.nan)
+            gravity[start + j, 0] = passing_value(passed, 0.0, math.nan)
+            gravity[start + j, 1] = passing_value(passed, rows[14 * size + j], math.nan)
+            gravity[start + j, 2] = passing_value(passed, rows[15 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -7351,8 +7781,9 @@ def dynamics_terms_batch(x, xd, theta, mass, velocity_force, gravity, status):
     if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
         raise ValueError("dynamics_terms_batch: gravity must have shape (N, 3), status (N,)")
     size = DYNAMICS_TERMS_BLOCK
+    stream = mass.nbytes + velocity_force.nbytes + gravity.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
+        dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7372,8 +7803,9 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
     if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
         raise ValueError("dynamics_terms_serial: gravity must have shape (N, 3), status (N,)")
     size = DYNAMICS_TERMS_BLOCK
+    stream = mass.nbytes + velocity_force.nbytes + gravity.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
+        dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -8185,11 +8617,12 @@ ACTUATOR_DYNAMICS_BLOCK = 128
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, start, stop):
+def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, start, stop, stream):
     """``actuator_dynamics`` on samples start..stop-1 (at most ACTUATOR_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -8255,25 +8688,46 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
             rows[20 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[18 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[19 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 1, 0] = passing_value(passed, rows[7 * size + j], math.nan)
-        mass[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        mass[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 2, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        velocity_force[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
-        velocity_force[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
-        velocity_force[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
-        gravity[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
-        gravity[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
-        gravity[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[18 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(mass, (start + j, 0, 0), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 0, 1), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 0, 2), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 0), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 1, 2), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 0), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 1), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(mass, (start + j, 2, 2), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(velocity_force, (start + j, 0), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(velocity_force, (start + j, 1), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(velocity_force, (start + j, 2), passing_value(passed, rows[14 * size + j], math.nan))
+            solvers.stream_store(gravity, (start + j, 0), passing_value(passed, rows[15 * size + j], math.nan))
+            solvers.stream_store(gravity, (start + j, 1), passing_value(passed, rows[16 * size + j], math.nan))
+            solvers.stream_store(gravity, (start + j, 2), passing_value(passed, rows[17 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[18 * size + j] == 0.0  # a flagged sample's results are its own
+            mass[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
+            mass[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+            mass[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+            mass[start + j, 1, 0] = passing_value(passed, rows[7 * size + j], math.nan)
+            mass[start + j, 1, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            mass[start + j, 1, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+            mass[start + j, 2, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+            mass[start + j, 2, 1] = passing_value(passed, rows[10 * size + j], math.nan)
+            mass[start + j, 2, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+            velocity_force[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
+            velocity_force[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
+            velocity_force[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
+            gravity[start + j, 0] = passing_value(passed, rows[15 * size + j], math.nan)
+            gravity[start + j, 1] = passing_value(passed, rows[16 * size + j], math.nan)
+            gravity[start + j, 2] = passing_value(passed, rows[17 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -8292,8 +8746,9 @@ def actuator_dynamics_batch(x, xd, theta, mass, velocity_force, gravity, status)
     if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
         raise ValueError("actuator_dynamics_batch: gravity must have shape (N, 3), status (N,)")
     size = ACTUATOR_DYNAMICS_BLOCK
+    stream = mass.nbytes + velocity_force.nbytes + gravity.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
+        actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -8313,8 +8768,9 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
     if gravity.shape[0] != status.shape[0] or gravity.shape[1:] != (3,):
         raise ValueError("actuator_dynamics_serial: gravity must have shape (N, 3), status (N,)")
     size = ACTUATOR_DYNAMICS_BLOCK
+    stream = mass.nbytes + velocity_force.nbytes + gravity.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size))
+        actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -9250,11 +9706,12 @@ ACTUATOR_CORIOLIS_MATRIX_BLOCK = 128
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
+def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
     """``actuator_coriolis_matrix`` on samples start..stop-1 (at most ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -9317,19 +9774,34 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop):
             rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[15 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
-        coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
-        coriolis[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
-        coriolis[start + j, 1, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        coriolis[start + j, 1, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        coriolis[start + j, 1, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        coriolis[start + j, 2, 0] = passing_value(passed, rows[12 * size + j], math.nan)
-        coriolis[start + j, 2, 1] = passing_value(passed, rows[13 * size + j], math.nan)
-        coriolis[start + j, 2, 2] = passing_value(passed, rows[14 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[15 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(coriolis, (start + j, 0, 0), passing_value(passed, rows[6 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 0, 1), passing_value(passed, rows[7 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 0, 2), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 1, 0), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 1, 1), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 1, 2), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 2, 0), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 2, 1), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(coriolis, (start + j, 2, 2), passing_value(passed, rows[14 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[15 * size + j] == 0.0  # a flagged sample's results are its own
+            coriolis[start + j, 0, 0] = passing_value(passed, rows[6 * size + j], math.nan)
+            coriolis[start + j, 0, 1] = passing_value(passed, rows[7 * size + j], math.nan)
+            coriolis[start + j, 0, 2] = passing_value(passed, rows[8 * size + j], math.nan)
+            coriolis[start + j, 1, 0] = passing_value(passed, rows[9 * size + j], math.nan)
+            coriolis[start + j, 1, 1] = passing_value(passed, rows[10 * size + j], math.nan)
+            coriolis[start + j, 1, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+            coriolis[start + j, 2, 0] = passing_value(passed, rows[12 * size + j], math.nan)
+            coriolis[start + j, 2, 1] = passing_value(passed, rows[13 * size + j], math.nan)
+            coriolis[start + j, 2, 2] = passing_value(passed, rows[14 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -9344,8 +9816,9 @@ def actuator_coriolis_matrix_batch(x, xd, theta, coriolis, status):
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("actuator_coriolis_matrix_batch: coriolis must have shape (N, 3, 3), status (N,)")
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
+    stream = coriolis.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
+        actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9361,8 +9834,9 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
     if coriolis.shape[0] != status.shape[0] or coriolis.shape[1:] != (3, 3):
         raise ValueError("actuator_coriolis_matrix_serial: coriolis must have shape (N, 3, 3), status (N,)")
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
+    stream = coriolis.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size))
+        actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -10026,11 +10500,12 @@ FORWARD_DYNAMICS_BLOCK = 256
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
+def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
     """``forward_dynamics`` on samples start..stop-1 (at most FORWARD_DYNAMICS_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -10090,13 +10565,22 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop):
             rows[13 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[11 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        xdd[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
-        xdd[start + j, 1] = passing_value(passed, rows[9 * size + j], math.nan)
-        xdd[start + j, 2] = passing_value(passed, rows[10 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(xdd, (start + j, 0), passing_value(passed, rows[8 * size + j], math.nan))
+            solvers.stream_store(xdd, (start + j, 1), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(xdd, (start + j, 2), passing_value(passed, rows[10 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[11 * size + j] == 0.0  # a flagged sample's results are its own
+            xdd[start + j, 0] = passing_value(passed, rows[8 * size + j], math.nan)
+            xdd[start + j, 1] = passing_value(passed, rows[9 * size + j], math.nan)
+            xdd[start + j, 2] = passing_value(passed, rows[10 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -10113,8 +10597,9 @@ def forward_dynamics_batch(x, xd, tau, theta, xdd, status):
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("forward_dynamics_batch: xdd must have shape (N, 3), status (N,)")
     size = FORWARD_DYNAMICS_BLOCK
+    stream = xdd.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        forward_dynamics_block(x, xd, tau, theta, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
+        forward_dynamics_block(x, xd, tau, theta, xdd, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -10132,8 +10617,9 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("forward_dynamics_serial: xdd must have shape (N, 3), status (N,)")
     size = FORWARD_DYNAMICS_BLOCK
+    stream = xdd.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        forward_dynamics_block(x, xd, tau, theta, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
+        forward_dynamics_block(x, xd, tau, theta, xdd, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 
@@ -10479,11 +10965,12 @@ JOINT_MOTION_BLOCK = 128
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
+def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
     """``joint_motion`` on samples start..stop-1 (at most JOINT_MOTION_BLOCK), branch-free: the inputs are
     copied into per-coordinate rows, one loop without branches (which LLVM vectorizes) evaluates
     the statements for every sample, a failed check sets the sample's status (the first one failed)
-    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample.
+    and replaces its node by a safe value; the outputs are copied out, NaN for a failed sample
+    (with non-temporal stores where ``stream``: see ``solvers.STREAM_BYTES``).
     A sample that passes every check gets NOT_FINITE_INPUT or NOT_FINITE_RESULT where an entry of
     its inputs or results is not finite (its results are written as computed)."""
     count = stop - start
@@ -10528,16 +11015,28 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop):
             rows[17 * size + j] += rows[r * size + j] * 0.0
     for j in range(count):
         code = rows[15 * size + j]
-        passed = code == 0.0  # a flagged sample's results are its own, as the single-sample kernel's
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
-        xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
-        xd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
-        xd[start + j, 2] = passing_value(passed, rows[11 * size + j], math.nan)
-        xdd[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
-        xdd[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
-        xdd[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
+    if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
+        for j in range(count):
+            passed = rows[15 * size + j] == 0.0  # a flagged sample's results are its own
+            solvers.stream_store(xd, (start + j, 0), passing_value(passed, rows[9 * size + j], math.nan))
+            solvers.stream_store(xd, (start + j, 1), passing_value(passed, rows[10 * size + j], math.nan))
+            solvers.stream_store(xd, (start + j, 2), passing_value(passed, rows[11 * size + j], math.nan))
+            solvers.stream_store(xdd, (start + j, 0), passing_value(passed, rows[12 * size + j], math.nan))
+            solvers.stream_store(xdd, (start + j, 1), passing_value(passed, rows[13 * size + j], math.nan))
+            solvers.stream_store(xdd, (start + j, 2), passing_value(passed, rows[14 * size + j], math.nan))
+        solvers.store_fence()
+    else:
+        for j in range(count):
+            passed = rows[15 * size + j] == 0.0  # a flagged sample's results are its own
+            xd[start + j, 0] = passing_value(passed, rows[9 * size + j], math.nan)
+            xd[start + j, 1] = passing_value(passed, rows[10 * size + j], math.nan)
+            xd[start + j, 2] = passing_value(passed, rows[11 * size + j], math.nan)
+            xdd[start + j, 0] = passing_value(passed, rows[12 * size + j], math.nan)
+            xdd[start + j, 1] = passing_value(passed, rows[13 * size + j], math.nan)
+            xdd[start + j, 2] = passing_value(passed, rows[14 * size + j], math.nan)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
@@ -10554,8 +11053,9 @@ def joint_motion_batch(x, qd, qdd, xd, xdd, status):
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("joint_motion_batch: xdd must have shape (N, 3), status (N,)")
     size = JOINT_MOTION_BLOCK
+    stream = xd.nbytes + xdd.nbytes >= solvers.STREAM_BYTES
     for b in numba.prange((status.shape[0] + size - 1) // size):
-        joint_motion_block(x, qd, qdd, xd, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
+        joint_motion_block(x, qd, qdd, xd, xdd, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -10573,8 +11073,9 @@ def joint_motion_serial(x, qd, qdd, xd, xdd, status):
     if xdd.shape[0] != status.shape[0] or xdd.shape[1:] != (3,):
         raise ValueError("joint_motion_serial: xdd must have shape (N, 3), status (N,)")
     size = JOINT_MOTION_BLOCK
+    stream = xd.nbytes + xdd.nbytes >= solvers.STREAM_BYTES
     for b in range((status.shape[0] + size - 1) // size):
-        joint_motion_block(x, qd, qdd, xd, xdd, status, b * size, min(status.shape[0], (b + 1) * size))
+        joint_motion_block(x, qd, qdd, xd, xdd, status, b * size, min(status.shape[0], (b + 1) * size), stream)
 
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import platform
 import types
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -139,6 +140,66 @@ def sample(i, args, pose, work, extra):
 
 def stands(i, args, iterations):
     raise NotImplementedError("batch_functions() binds the stands function")
+
+
+# -- the blocks' output stores ----------------------------------------------------------------
+
+STREAM_BYTES = 16 * 2**20
+"""A batch whose outputs take at least this many bytes (16 MiB: more than a core's L2 and about
+half a server's L3) has its blocks write them with non-temporal stores (``stream_store``): they
+would leave the caches before being read anyway. Measured (a block's copy-out of the 3-DOF
+regressor, 528 B per sample, on a 32-MiB-L3 host): written then summed, 32 MiB of outputs took
+0.67x the time of cached stores, 2 MiB 1.2x."""
+
+if numba is not None:
+    from llvmlite import ir
+    from numba.core import cgutils
+    from numba.core import types as numba_types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def stream_store(typingctx, array, index, value):
+        """``array[index] = value`` (an index tuple, in range, non-negative: no checks) with a
+        non-temporal store: the line goes to memory without being read into the cache first
+        (``store_fence`` orders it before the batch returns). Not in a branch whose other arm
+        stores to the same place: LLVM merges the two stores into one that is not non-temporal."""
+        if not (isinstance(array, numba_types.Array) and isinstance(index, numba_types.UniTuple)):
+            return None
+        if len(index) != array.ndim or not isinstance(index.dtype, numba_types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            array_type, index_type, value_type = signature.args
+            data, position, item = args
+            indices = [
+                context.cast(builder, i, index_type.dtype, numba_types.intp)
+                for i in cgutils.unpack_tuple(builder, position, len(index_type))
+            ]
+            structure = context.make_array(array_type)(context, builder, data)
+            pointer = cgutils.get_item_pointer(context, builder, array_type, structure, indices, wraparound=False)
+            store = builder.store(context.cast(builder, item, value_type, array_type.dtype), pointer)
+            store.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(ir.IntType(32), 1)]))
+            return context.get_dummy_value()
+
+        return numba_types.void(array, index, value), codegen
+
+    @intrinsic
+    def store_fence(typingctx):
+        """A store fence: the non-temporal stores before it are visible to every thread before
+        any store after it (``sfence`` on x86, whose locked instructions do not order them;
+        elsewhere a sequentially consistent fence)."""
+
+        def codegen(context, builder, signature, args):
+            if platform.machine().lower() in ("x86_64", "amd64"):
+                sfence = cgutils.get_or_insert_function(
+                    builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse.sfence"
+                )
+                builder.call(sfence, [])
+            else:
+                builder.fence("seq_cst")
+            return context.get_dummy_value()
+
+        return numba_types.void(), codegen
 
 
 # -- real roots in an interval (rY solve): Descartes' rule of signs, safeguarded Newton --------
