@@ -9,6 +9,7 @@ result (``NOT_FINITE_INPUT``, ``NOT_FINITE_RESULT``)."""
 from __future__ import annotations
 
 import ctypes
+import inspect
 import platform
 import re
 import subprocess
@@ -179,8 +180,6 @@ def test_only_the_rY_root_call_runs_per_sample() -> None:
     """In the 5-DOF Numba kernels the call of the rY root (the helper that loops per sample) is a
     part of its own, ``<kernel>_root``, which the block runs one sample at a time; the statements
     before it (``_head``, which LLVM vectorizes with the tail) and after it do not call it."""
-    import inspect
-
     module = gt.Gantry5().numba_kernels
     split = [name for name in module.CHECKS_FINITE if hasattr(module, f"{name}_head")]  # those that find rY
     assert {"inverse_dynamics", "regressor", "mass_matrix", "forward_dynamics"} <= set(split)
@@ -199,8 +198,6 @@ def test_a_numba_block_keeps_each_distinct_result_in_one_row() -> None:
     """The symmetric mass matrix's block writes its d(d+1)/2 distinct entries to rows (each repeat
     copied out of its twin's row), the regressor's block none of its constant entries (they are
     written as such); ``test_blocked_batches_equal_the_single_sample_kernel`` checks the values."""
-    import inspect
-
     machine = gt.Gantry3()
     module = machine.numba_kernels
     values = _inputs(machine, 256, seed=3)
