@@ -240,9 +240,10 @@ def test_a_batch_of_large_outputs_streams_them_to_the_same_bits() -> None:
     assert np.array_equal(phi[:n].view(np.int64), cached.view(np.int64))
 
 
-def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:
-    """With the runtime's flags the compiler vectorizes the inverse dynamics' block loop (GCC's
-    report of the loop after ``GTAU_SIMD``); without ``-fopenmp-simd`` it would not."""
+def test_gcc_vectorizes_every_c_block_loop(tmp_path) -> None:
+    """With the runtime's flags the compiler vectorizes every loop of the 3-DOF C kernels marked
+    ``GTAU_SIMD`` (GCC's report), those of the regressors, which write their outputs in place,
+    included; without ``-fopenmp-simd`` it would vectorize none."""
     from gtau_runtime import _generated
 
     cc = _generated.compiler()
@@ -253,16 +254,61 @@ def test_gcc_vectorizes_the_c_block_loop(tmp_path) -> None:
     machine = gt.Gantry3(backend="numpy")
     source = machine.folder / "gantry3.c"
     lines = source.read_text(encoding="utf-8").splitlines()
-    start = next(k for k, line in enumerate(lines) if line.startswith("static void gantry3_inverse_dynamics_block("))
-    loop = next(k for k in range(start, len(lines)) if lines[k].strip() == "GTAU_SIMD") + 2  # 1-based: the for
+    loops = [k + 2 for k, line in enumerate(lines) if line.strip() == "GTAU_SIMD"]  # 1-based: the for
+    blocks = sum(line.startswith("static void gantry3_") and "_block(" in line for line in lines)
+    assert len(loops) == blocks >= len(C_BLOCKED)  # one part each (no rY root on this machine)
     command = [cc, *(f for f in flags if f != "-shared"), "-I", str(_generated.SUPPORT_DIR), "-c", str(source)]
     done = subprocess.run(
         [*command, "-o", str(tmp_path / "g.o"), "-fopt-info-vec-optimized"], capture_output=True, text=True
     )
     assert done.returncode == 0, done.stderr[-2000:]
     vectorized = {int(n) for n in re.findall(r"gantry3\.c:(\d+):\d+: optimized: loop vectorized", done.stderr)}
-    assert vectorized & {loop, loop + 1}, f"the loop at gantry3.c:{loop} is not among {sorted(vectorized)}"  # GCC
-    # places a loop at its header or its first statement
+    missed = [loop for loop in loops if not vectorized & {loop, loop + 1}]  # GCC places a loop at its
+    assert not missed, f"GTAU_SIMD loops at gantry3.c:{missed} not vectorized"  # header or first statement
+
+
+def test_the_5dof_c_blocks_call_cos_and_sin_in_a_per_sample_part_of_their_own() -> None:
+    """GCC vectorizes no cos or sin without a vector math library, so a 5-DOF C block calls them
+    in ``<kernel>_functions`` (on the input angles, one sample at a time), then vectorizes the
+    head (the rY polynomial and its Newton start), runs the rY root per sample and vectorizes the
+    tail: two loops per sample, and no other blocked statements call cos or sin."""
+    machine = gt.Gantry5(backend="numpy")
+    text = (machine.folder / "gantry5.c").read_text(encoding="utf-8")
+    bodies = dict(re.findall(r"\nGTAU_BODY double gantry5_(\w+)\(.*?\n\{\n(.*?)\n\}\n", text, flags=re.S))
+    for kernel in C_BLOCKED:
+        assert re.search(r"\b(cos|sin)\(", bodies[f"{kernel}_functions"]), kernel
+        for part in ("head", "root", "tail"):
+            assert not re.search(r"\b(cos|sin)\(", bodies[f"{kernel}_{part}"]), f"{kernel}_{part}"
+        assert "root_in_interval(" in bodies[f"{kernel}_root"], kernel
+        block = text[text.index(f"static void gantry5_{kernel}_block(") :]
+        block = block[: block.index("\n}\n")]
+        per_sample = re.findall(r"/\* the (calls of functions|call of the helper)[^\n]*one sample at a time", block)
+        assert len(per_sample) == 2 and block.count("GTAU_SIMD") == 2, kernel  # the head and the tail
+
+
+@pytest.mark.parametrize("cls", [gt.Gantry3, gt.Gantry5], ids=["gantry3", "gantry5"])
+def test_a_c_sample_gives_the_same_bits_wherever_it_sits_in_a_batch(cls) -> None:
+    """C blocks are padded to whole vectors (and where a whole block writes its outputs in place, a
+    partial one, a batch's last, writes them to its rows in the same loop): batches shifted by 1
+    and 5 samples move samples between whole and partial blocks, and every sample keeps its bits
+    and status."""
+    machine = cls(backend="c")
+    n = 700
+    values = _inputs(machine, n, seed=6)
+    for kernel in C_BLOCKED:
+        spec = machine.model["kernels"][kernel]
+        results = []
+        for first in (0, 1, 5):
+            names, shared = [a["name"] for a in spec["inputs"]], spec["batch_shared"]
+            inputs = [np.ascontiguousarray(values[a] if a in shared else values[a][first:]) for a in names]
+            outputs = [np.full((n - first, *a["shape"]), -7.0) for a in spec["outputs"]]
+            status = np.full(n - first, -1, dtype=np.int32)
+            machine._backend.run(kernel, [*inputs, *outputs], status)
+            results.append([status[5 - first :], *(o[5 - first :].view(np.int64) for o in outputs)])
+        assert 0 < (results[0][0] == 0).sum() < n - 5, kernel  # valid and failed samples
+        for other in results[1:]:
+            for a, b in zip(results[0], other):
+                assert np.array_equal(a, b), kernel
 
 
 def test_the_api_scans_nothing_when_every_status_is_zero(monkeypatch) -> None:

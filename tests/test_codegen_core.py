@@ -217,3 +217,55 @@ def test_guards_are_data_that_each_printer_renders():
         assert CPrinter().guard_test(guard) == expected[condition].replace(" or ", " || ")
         scope = {guard.node.name: math.nan}
         assert eval(NumbaPrinter().guard_test(guard), scope) is False, condition
+
+
+def _split_kernel(cos_argument: str) -> dict:
+    """A kernel context around a helper call that loops per sample (``root``): the head computes
+    ``c = cos(<cos_argument>)`` and the call's argument ``p`` (with a square root), the tail ``y``."""
+    statements = [
+        {"kind": "stage", "target": "kinematics"},
+        {"kind": "assign", "target": "t", "code": "2.0*b", "uses": ["b"]},
+        {"kind": "assign", "target": "c", "code": f"cos({cos_argument})", "uses": [cos_argument]},
+        {"kind": "assign", "target": "p", "code": "t*c + sqrt(b)", "uses": ["b", "c", "t"]},
+        {"kind": "assign", "target": "r", "code": "root(p)", "uses": ["p"]},
+        {"kind": "stage", "target": "dynamics"},
+        {"kind": "assign", "target": "y", "code": "r*c", "uses": ["c", "r"]},
+    ]
+    call = {"index": 4, "head_inputs": ["a", "b"], "head_returns": ["c", "p"], "inputs": ["p"], "live": ["p"]}
+    return {
+        "loads": [{"name": name, "source": "x", "flat_index": k} for k, name in enumerate("ab")],
+        "statements": statements,
+        "split": 5,
+        "live": ["c", "r"],
+        "head_inputs": ["a", "b"],
+        "tail_inputs": ["c", "r"],
+        "call": call | {"returns": ["r"]},
+    }
+
+
+def test_a_block_runs_the_calls_a_compiler_cannot_vectorize_per_sample_in_a_part_of_their_own():
+    """With the backend's vectorizable functions (C: sqrt, fabs), a head's call of another (cos)
+    on an input is a per-sample part of its own ahead of the vectorized head; on a computed value,
+    the head runs per sample through the helper's call, as without the option."""
+    from codegen.emit.backends import _parts
+
+    kernel = _split_kernel("a")
+    parts, live = _parts(kernel, kernel["call"], frozenset({"sqrt"}))
+    assert [(p["name"], p["per_sample"]) for p in parts] == [
+        ("functions", True),
+        ("head", False),
+        ("root", True),
+        ("tail", False),
+    ]
+    functions, head, root, tail = parts
+    assert [st["target"] for st in functions["statements"]] == ["kinematics", "c"]
+    assert [load["name"] for load in functions["inputs"]] == ["a"] and functions["returns"] == ["c"]
+    assert [st["target"] for st in head["statements"]] == ["kinematics", "t", "p"]
+    assert head["parameters"] == ["b", "c"] and head["returns"] == ["p"]
+    assert root["live"] == ["p"] and tail["live"] == ["c", "r"] and live == ["c", "p", "r"]
+    assert [p["name"] for p in _parts(kernel, kernel["call"])[0]] == ["head", "root", "tail"]  # cos vectorized
+
+    computed = _split_kernel("t")
+    parts, live = _parts(computed, computed["call"], frozenset({"sqrt"}))
+    assert [(p["name"], p["per_sample"]) for p in parts] == [("head", True), ("tail", False)]
+    assert live == ["c", "r"]

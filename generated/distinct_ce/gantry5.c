@@ -1819,12 +1819,12 @@ size_t gantry5_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_inverse_dynamics for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_inverse_dynamics for one sample, shared by
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -1833,6 +1833,22 @@ GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, dou
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_inverse_dynamics for one sample, shared by
+ * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -1906,11 +1922,6 @@ GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, dou
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -1920,7 +1931,35 @@ GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, dou
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_inverse_dynamics for one sample, shared by
+ * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_inverse_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -2663,25 +2702,29 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
 
 int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
-    double live[14];
-    double code = gantry5_inverse_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_inverse_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], tau, 1);
+    code = gantry5_inverse_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_inverse_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], tau, 1);
 }
 
-#define GANTRY5_INVERSE_DYNAMICS_BLOCK 64 /* samples per block of gantry5_inverse_dynamics_block: 18 KiB of rows */
+#define GANTRY5_INVERSE_DYNAMICS_BLOCK 64 /* samples per block of gantry5_inverse_dynamics_block: 25 KiB of rows */
 
 /* gantry5_inverse_dynamics on samples start..start+count-1 (count <= GANTRY5_INVERSE_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_INVERSE_DYNAMICS_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[35 * size];
+    double rows[50 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -2729,14 +2772,21 @@ static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_inverse_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[20 * size + j] = gantry5_inverse_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_inverse_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 15 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_head(0, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[20 * size + j] = gantry5_inverse_dynamics_root(0, rows[20 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows + 21 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[20 * size + j] = gantry5_inverse_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j], rows + 15 * size + j, size);
+    }
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
         status[start + j] = (int)code;
         tau[(start + j) * 5 + 0] = code == 0.0 ? rows[15 * size + j] : NAN;
@@ -2760,12 +2810,12 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_regressor for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_regressor for one sample, shared by
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_regressor_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -2774,6 +2824,22 @@ GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, 
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_regressor for one sample, shared by
+ * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -2847,11 +2913,6 @@ GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, 
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -2861,7 +2922,35 @@ GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, 
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_regressor for one sample, shared by
+ * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_regressor_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -4135,25 +4224,31 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
 
 int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
-    double live[14];
-    double code = gantry5_regressor_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_regressor_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], phi, 1);
+    code = gantry5_regressor_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_regressor_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
 }
 
-#define GANTRY5_REGRESSOR_BLOCK 32 /* samples per block of gantry5_regressor_block: 38 KiB of rows */
+#define GANTRY5_REGRESSOR_BLOCK 32 /* samples per block of gantry5_regressor_block: 42 KiB of rows */
 
 /* gantry5_regressor on samples start..start+count-1 (count <= GANTRY5_REGRESSOR_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_REGRESSOR_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[150 * size];
+    double rows[165 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -4177,136 +4272,37 @@ static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double 
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[135 * size + j] = gantry5_regressor_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_phi = 120;
+    const size_t stride_phi = opaque_phi;
+    double *const out_phi = count == size ? phi + start * 120 : rows + 15 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[135 * size + j] = gantry5_regressor_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[135 * size + j] = gantry5_regressor_tail(0, rows[135 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[149 * size + j], rows + 15 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_head(0, rows[135 * size + j], rows[1 * size + j], rows[2 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows + 136 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[135 * size + j] = gantry5_regressor_root(0, rows[135 * size + j], rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows[160 * size + j], rows[161 * size + j], rows[162 * size + j], rows[163 * size + j], rows + 136 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[135 * size + j] = gantry5_regressor_tail(0, rows[135 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[164 * size + j], out_phi + j * stride_phi, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 120; ++k) phi[(start + j) * 120 + k] = out_phi[j * 120 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[135 * size + j];
-        status[start + j] = (int)code;
-        phi[(start + j) * 120 + 0] = code == 0.0 ? rows[15 * size + j] : NAN;
-        phi[(start + j) * 120 + 1] = code == 0.0 ? rows[16 * size + j] : NAN;
-        phi[(start + j) * 120 + 2] = code == 0.0 ? rows[17 * size + j] : NAN;
-        phi[(start + j) * 120 + 3] = code == 0.0 ? rows[18 * size + j] : NAN;
-        phi[(start + j) * 120 + 4] = code == 0.0 ? rows[19 * size + j] : NAN;
-        phi[(start + j) * 120 + 5] = code == 0.0 ? rows[20 * size + j] : NAN;
-        phi[(start + j) * 120 + 6] = code == 0.0 ? rows[21 * size + j] : NAN;
-        phi[(start + j) * 120 + 7] = code == 0.0 ? rows[22 * size + j] : NAN;
-        phi[(start + j) * 120 + 8] = code == 0.0 ? rows[23 * size + j] : NAN;
-        phi[(start + j) * 120 + 9] = code == 0.0 ? rows[24 * size + j] : NAN;
-        phi[(start + j) * 120 + 10] = code == 0.0 ? rows[25 * size + j] : NAN;
-        phi[(start + j) * 120 + 11] = code == 0.0 ? rows[26 * size + j] : NAN;
-        phi[(start + j) * 120 + 12] = code == 0.0 ? rows[27 * size + j] : NAN;
-        phi[(start + j) * 120 + 13] = code == 0.0 ? rows[28 * size + j] : NAN;
-        phi[(start + j) * 120 + 14] = code == 0.0 ? rows[29 * size + j] : NAN;
-        phi[(start + j) * 120 + 15] = code == 0.0 ? rows[30 * size + j] : NAN;
-        phi[(start + j) * 120 + 16] = code == 0.0 ? rows[31 * size + j] : NAN;
-        phi[(start + j) * 120 + 17] = code == 0.0 ? rows[32 * size + j] : NAN;
-        phi[(start + j) * 120 + 18] = code == 0.0 ? rows[33 * size + j] : NAN;
-        phi[(start + j) * 120 + 19] = code == 0.0 ? rows[34 * size + j] : NAN;
-        phi[(start + j) * 120 + 20] = code == 0.0 ? rows[35 * size + j] : NAN;
-        phi[(start + j) * 120 + 21] = code == 0.0 ? rows[36 * size + j] : NAN;
-        phi[(start + j) * 120 + 22] = code == 0.0 ? rows[37 * size + j] : NAN;
-        phi[(start + j) * 120 + 23] = code == 0.0 ? rows[38 * size + j] : NAN;
-        phi[(start + j) * 120 + 24] = code == 0.0 ? rows[39 * size + j] : NAN;
-        phi[(start + j) * 120 + 25] = code == 0.0 ? rows[40 * size + j] : NAN;
-        phi[(start + j) * 120 + 26] = code == 0.0 ? rows[41 * size + j] : NAN;
-        phi[(start + j) * 120 + 27] = code == 0.0 ? rows[42 * size + j] : NAN;
-        phi[(start + j) * 120 + 28] = code == 0.0 ? rows[43 * size + j] : NAN;
-        phi[(start + j) * 120 + 29] = code == 0.0 ? rows[44 * size + j] : NAN;
-        phi[(start + j) * 120 + 30] = code == 0.0 ? rows[45 * size + j] : NAN;
-        phi[(start + j) * 120 + 31] = code == 0.0 ? rows[46 * size + j] : NAN;
-        phi[(start + j) * 120 + 32] = code == 0.0 ? rows[47 * size + j] : NAN;
-        phi[(start + j) * 120 + 33] = code == 0.0 ? rows[48 * size + j] : NAN;
-        phi[(start + j) * 120 + 34] = code == 0.0 ? rows[49 * size + j] : NAN;
-        phi[(start + j) * 120 + 35] = code == 0.0 ? rows[50 * size + j] : NAN;
-        phi[(start + j) * 120 + 36] = code == 0.0 ? rows[51 * size + j] : NAN;
-        phi[(start + j) * 120 + 37] = code == 0.0 ? rows[52 * size + j] : NAN;
-        phi[(start + j) * 120 + 38] = code == 0.0 ? rows[53 * size + j] : NAN;
-        phi[(start + j) * 120 + 39] = code == 0.0 ? rows[54 * size + j] : NAN;
-        phi[(start + j) * 120 + 40] = code == 0.0 ? rows[55 * size + j] : NAN;
-        phi[(start + j) * 120 + 41] = code == 0.0 ? rows[56 * size + j] : NAN;
-        phi[(start + j) * 120 + 42] = code == 0.0 ? rows[57 * size + j] : NAN;
-        phi[(start + j) * 120 + 43] = code == 0.0 ? rows[58 * size + j] : NAN;
-        phi[(start + j) * 120 + 44] = code == 0.0 ? rows[59 * size + j] : NAN;
-        phi[(start + j) * 120 + 45] = code == 0.0 ? rows[60 * size + j] : NAN;
-        phi[(start + j) * 120 + 46] = code == 0.0 ? rows[61 * size + j] : NAN;
-        phi[(start + j) * 120 + 47] = code == 0.0 ? rows[62 * size + j] : NAN;
-        phi[(start + j) * 120 + 48] = code == 0.0 ? rows[63 * size + j] : NAN;
-        phi[(start + j) * 120 + 49] = code == 0.0 ? rows[64 * size + j] : NAN;
-        phi[(start + j) * 120 + 50] = code == 0.0 ? rows[65 * size + j] : NAN;
-        phi[(start + j) * 120 + 51] = code == 0.0 ? rows[66 * size + j] : NAN;
-        phi[(start + j) * 120 + 52] = code == 0.0 ? rows[67 * size + j] : NAN;
-        phi[(start + j) * 120 + 53] = code == 0.0 ? rows[68 * size + j] : NAN;
-        phi[(start + j) * 120 + 54] = code == 0.0 ? rows[69 * size + j] : NAN;
-        phi[(start + j) * 120 + 55] = code == 0.0 ? rows[70 * size + j] : NAN;
-        phi[(start + j) * 120 + 56] = code == 0.0 ? rows[71 * size + j] : NAN;
-        phi[(start + j) * 120 + 57] = code == 0.0 ? rows[72 * size + j] : NAN;
-        phi[(start + j) * 120 + 58] = code == 0.0 ? rows[73 * size + j] : NAN;
-        phi[(start + j) * 120 + 59] = code == 0.0 ? rows[74 * size + j] : NAN;
-        phi[(start + j) * 120 + 60] = code == 0.0 ? rows[75 * size + j] : NAN;
-        phi[(start + j) * 120 + 61] = code == 0.0 ? rows[76 * size + j] : NAN;
-        phi[(start + j) * 120 + 62] = code == 0.0 ? rows[77 * size + j] : NAN;
-        phi[(start + j) * 120 + 63] = code == 0.0 ? rows[78 * size + j] : NAN;
-        phi[(start + j) * 120 + 64] = code == 0.0 ? rows[79 * size + j] : NAN;
-        phi[(start + j) * 120 + 65] = code == 0.0 ? rows[80 * size + j] : NAN;
-        phi[(start + j) * 120 + 66] = code == 0.0 ? rows[81 * size + j] : NAN;
-        phi[(start + j) * 120 + 67] = code == 0.0 ? rows[82 * size + j] : NAN;
-        phi[(start + j) * 120 + 68] = code == 0.0 ? rows[83 * size + j] : NAN;
-        phi[(start + j) * 120 + 69] = code == 0.0 ? rows[84 * size + j] : NAN;
-        phi[(start + j) * 120 + 70] = code == 0.0 ? rows[85 * size + j] : NAN;
-        phi[(start + j) * 120 + 71] = code == 0.0 ? rows[86 * size + j] : NAN;
-        phi[(start + j) * 120 + 72] = code == 0.0 ? rows[87 * size + j] : NAN;
-        phi[(start + j) * 120 + 73] = code == 0.0 ? rows[88 * size + j] : NAN;
-        phi[(start + j) * 120 + 74] = code == 0.0 ? rows[89 * size + j] : NAN;
-        phi[(start + j) * 120 + 75] = code == 0.0 ? rows[90 * size + j] : NAN;
-        phi[(start + j) * 120 + 76] = code == 0.0 ? rows[91 * size + j] : NAN;
-        phi[(start + j) * 120 + 77] = code == 0.0 ? rows[92 * size + j] : NAN;
-        phi[(start + j) * 120 + 78] = code == 0.0 ? rows[93 * size + j] : NAN;
-        phi[(start + j) * 120 + 79] = code == 0.0 ? rows[94 * size + j] : NAN;
-        phi[(start + j) * 120 + 80] = code == 0.0 ? rows[95 * size + j] : NAN;
-        phi[(start + j) * 120 + 81] = code == 0.0 ? rows[96 * size + j] : NAN;
-        phi[(start + j) * 120 + 82] = code == 0.0 ? rows[97 * size + j] : NAN;
-        phi[(start + j) * 120 + 83] = code == 0.0 ? rows[98 * size + j] : NAN;
-        phi[(start + j) * 120 + 84] = code == 0.0 ? rows[99 * size + j] : NAN;
-        phi[(start + j) * 120 + 85] = code == 0.0 ? rows[100 * size + j] : NAN;
-        phi[(start + j) * 120 + 86] = code == 0.0 ? rows[101 * size + j] : NAN;
-        phi[(start + j) * 120 + 87] = code == 0.0 ? rows[102 * size + j] : NAN;
-        phi[(start + j) * 120 + 88] = code == 0.0 ? rows[103 * size + j] : NAN;
-        phi[(start + j) * 120 + 89] = code == 0.0 ? rows[104 * size + j] : NAN;
-        phi[(start + j) * 120 + 90] = code == 0.0 ? rows[105 * size + j] : NAN;
-        phi[(start + j) * 120 + 91] = code == 0.0 ? rows[106 * size + j] : NAN;
-        phi[(start + j) * 120 + 92] = code == 0.0 ? rows[107 * size + j] : NAN;
-        phi[(start + j) * 120 + 93] = code == 0.0 ? rows[108 * size + j] : NAN;
-        phi[(start + j) * 120 + 94] = code == 0.0 ? rows[109 * size + j] : NAN;
-        phi[(start + j) * 120 + 95] = code == 0.0 ? rows[110 * size + j] : NAN;
-        phi[(start + j) * 120 + 96] = code == 0.0 ? rows[111 * size + j] : NAN;
-        phi[(start + j) * 120 + 97] = code == 0.0 ? rows[112 * size + j] : NAN;
-        phi[(start + j) * 120 + 98] = code == 0.0 ? rows[113 * size + j] : NAN;
-        phi[(start + j) * 120 + 99] = code == 0.0 ? rows[114 * size + j] : NAN;
-        phi[(start + j) * 120 + 100] = code == 0.0 ? rows[115 * size + j] : NAN;
-        phi[(start + j) * 120 + 101] = code == 0.0 ? rows[116 * size + j] : NAN;
-        phi[(start + j) * 120 + 102] = code == 0.0 ? rows[117 * size + j] : NAN;
-        phi[(start + j) * 120 + 103] = code == 0.0 ? rows[118 * size + j] : NAN;
-        phi[(start + j) * 120 + 104] = code == 0.0 ? rows[119 * size + j] : NAN;
-        phi[(start + j) * 120 + 105] = code == 0.0 ? rows[120 * size + j] : NAN;
-        phi[(start + j) * 120 + 106] = code == 0.0 ? rows[121 * size + j] : NAN;
-        phi[(start + j) * 120 + 107] = code == 0.0 ? rows[122 * size + j] : NAN;
-        phi[(start + j) * 120 + 108] = code == 0.0 ? rows[123 * size + j] : NAN;
-        phi[(start + j) * 120 + 109] = code == 0.0 ? rows[124 * size + j] : NAN;
-        phi[(start + j) * 120 + 110] = code == 0.0 ? rows[125 * size + j] : NAN;
-        phi[(start + j) * 120 + 111] = code == 0.0 ? rows[126 * size + j] : NAN;
-        phi[(start + j) * 120 + 112] = code == 0.0 ? rows[127 * size + j] : NAN;
-        phi[(start + j) * 120 + 113] = code == 0.0 ? rows[128 * size + j] : NAN;
-        phi[(start + j) * 120 + 114] = code == 0.0 ? rows[129 * size + j] : NAN;
-        phi[(start + j) * 120 + 115] = code == 0.0 ? rows[130 * size + j] : NAN;
-        phi[(start + j) * 120 + 116] = code == 0.0 ? rows[131 * size + j] : NAN;
-        phi[(start + j) * 120 + 117] = code == 0.0 ? rows[132 * size + j] : NAN;
-        phi[(start + j) * 120 + 118] = code == 0.0 ? rows[133 * size + j] : NAN;
-        phi[(start + j) * 120 + 119] = code == 0.0 ? rows[134 * size + j] : NAN;
+        status[start + j] = (int)rows[135 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 120; ++k) phi[(start + j) * 120 + k] = NAN;
+        }
     }
 }
 
@@ -4323,12 +4319,12 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_regressor_barycentric for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_regressor_barycentric for one sample, shared by
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -4337,6 +4333,22 @@ GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_regressor_barycentric for one sample, shared by
+ * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -4410,11 +4422,6 @@ GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -4424,7 +4431,35 @@ GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_regressor_barycentric for one sample, shared by
+ * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_regressor_barycentric_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -7505,25 +7540,31 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
 
 int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
-    double live[14];
-    double code = gantry5_regressor_barycentric_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_regressor_barycentric_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], phi, 1);
+    code = gantry5_regressor_barycentric_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_regressor_barycentric_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
 }
 
-#define GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK 16 /* samples per block of gantry5_regressor_barycentric_block: 64 KiB of rows */
+#define GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK 16 /* samples per block of gantry5_regressor_barycentric_block: 65 KiB of rows */
 
 /* gantry5_regressor_barycentric on samples start..start+count-1 (count <= GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[505 * size];
+    double rows[520 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -7547,491 +7588,37 @@ static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[490 * size + j] = gantry5_regressor_barycentric_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_phi = 475;
+    const size_t stride_phi = opaque_phi;
+    double *const out_phi = count == size ? phi + start * 475 : rows + 15 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[490 * size + j] = gantry5_regressor_barycentric_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[490 * size + j] = gantry5_regressor_barycentric_tail(0, rows[490 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j], rows[504 * size + j], rows + 15 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_head(0, rows[490 * size + j], rows[1 * size + j], rows[2 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows + 491 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[490 * size + j] = gantry5_regressor_barycentric_root(0, rows[490 * size + j], rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j], rows[515 * size + j], rows[516 * size + j], rows[517 * size + j], rows[518 * size + j], rows + 491 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[490 * size + j] = gantry5_regressor_barycentric_tail(0, rows[490 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j], rows[519 * size + j], out_phi + j * stride_phi, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 475; ++k) phi[(start + j) * 475 + k] = out_phi[j * 475 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[490 * size + j];
-        status[start + j] = (int)code;
-        phi[(start + j) * 475 + 0] = code == 0.0 ? rows[15 * size + j] : NAN;
-        phi[(start + j) * 475 + 1] = code == 0.0 ? rows[16 * size + j] : NAN;
-        phi[(start + j) * 475 + 2] = code == 0.0 ? rows[17 * size + j] : NAN;
-        phi[(start + j) * 475 + 3] = code == 0.0 ? rows[18 * size + j] : NAN;
-        phi[(start + j) * 475 + 4] = code == 0.0 ? rows[19 * size + j] : NAN;
-        phi[(start + j) * 475 + 5] = code == 0.0 ? rows[20 * size + j] : NAN;
-        phi[(start + j) * 475 + 6] = code == 0.0 ? rows[21 * size + j] : NAN;
-        phi[(start + j) * 475 + 7] = code == 0.0 ? rows[22 * size + j] : NAN;
-        phi[(start + j) * 475 + 8] = code == 0.0 ? rows[23 * size + j] : NAN;
-        phi[(start + j) * 475 + 9] = code == 0.0 ? rows[24 * size + j] : NAN;
-        phi[(start + j) * 475 + 10] = code == 0.0 ? rows[25 * size + j] : NAN;
-        phi[(start + j) * 475 + 11] = code == 0.0 ? rows[26 * size + j] : NAN;
-        phi[(start + j) * 475 + 12] = code == 0.0 ? rows[27 * size + j] : NAN;
-        phi[(start + j) * 475 + 13] = code == 0.0 ? rows[28 * size + j] : NAN;
-        phi[(start + j) * 475 + 14] = code == 0.0 ? rows[29 * size + j] : NAN;
-        phi[(start + j) * 475 + 15] = code == 0.0 ? rows[30 * size + j] : NAN;
-        phi[(start + j) * 475 + 16] = code == 0.0 ? rows[31 * size + j] : NAN;
-        phi[(start + j) * 475 + 17] = code == 0.0 ? rows[32 * size + j] : NAN;
-        phi[(start + j) * 475 + 18] = code == 0.0 ? rows[33 * size + j] : NAN;
-        phi[(start + j) * 475 + 19] = code == 0.0 ? rows[34 * size + j] : NAN;
-        phi[(start + j) * 475 + 20] = code == 0.0 ? rows[35 * size + j] : NAN;
-        phi[(start + j) * 475 + 21] = code == 0.0 ? rows[36 * size + j] : NAN;
-        phi[(start + j) * 475 + 22] = code == 0.0 ? rows[37 * size + j] : NAN;
-        phi[(start + j) * 475 + 23] = code == 0.0 ? rows[38 * size + j] : NAN;
-        phi[(start + j) * 475 + 24] = code == 0.0 ? rows[39 * size + j] : NAN;
-        phi[(start + j) * 475 + 25] = code == 0.0 ? rows[40 * size + j] : NAN;
-        phi[(start + j) * 475 + 26] = code == 0.0 ? rows[41 * size + j] : NAN;
-        phi[(start + j) * 475 + 27] = code == 0.0 ? rows[42 * size + j] : NAN;
-        phi[(start + j) * 475 + 28] = code == 0.0 ? rows[43 * size + j] : NAN;
-        phi[(start + j) * 475 + 29] = code == 0.0 ? rows[44 * size + j] : NAN;
-        phi[(start + j) * 475 + 30] = code == 0.0 ? rows[45 * size + j] : NAN;
-        phi[(start + j) * 475 + 31] = code == 0.0 ? rows[46 * size + j] : NAN;
-        phi[(start + j) * 475 + 32] = code == 0.0 ? rows[47 * size + j] : NAN;
-        phi[(start + j) * 475 + 33] = code == 0.0 ? rows[48 * size + j] : NAN;
-        phi[(start + j) * 475 + 34] = code == 0.0 ? rows[49 * size + j] : NAN;
-        phi[(start + j) * 475 + 35] = code == 0.0 ? rows[50 * size + j] : NAN;
-        phi[(start + j) * 475 + 36] = code == 0.0 ? rows[51 * size + j] : NAN;
-        phi[(start + j) * 475 + 37] = code == 0.0 ? rows[52 * size + j] : NAN;
-        phi[(start + j) * 475 + 38] = code == 0.0 ? rows[53 * size + j] : NAN;
-        phi[(start + j) * 475 + 39] = code == 0.0 ? rows[54 * size + j] : NAN;
-        phi[(start + j) * 475 + 40] = code == 0.0 ? rows[55 * size + j] : NAN;
-        phi[(start + j) * 475 + 41] = code == 0.0 ? rows[56 * size + j] : NAN;
-        phi[(start + j) * 475 + 42] = code == 0.0 ? rows[57 * size + j] : NAN;
-        phi[(start + j) * 475 + 43] = code == 0.0 ? rows[58 * size + j] : NAN;
-        phi[(start + j) * 475 + 44] = code == 0.0 ? rows[59 * size + j] : NAN;
-        phi[(start + j) * 475 + 45] = code == 0.0 ? rows[60 * size + j] : NAN;
-        phi[(start + j) * 475 + 46] = code == 0.0 ? rows[61 * size + j] : NAN;
-        phi[(start + j) * 475 + 47] = code == 0.0 ? rows[62 * size + j] : NAN;
-        phi[(start + j) * 475 + 48] = code == 0.0 ? rows[63 * size + j] : NAN;
-        phi[(start + j) * 475 + 49] = code == 0.0 ? rows[64 * size + j] : NAN;
-        phi[(start + j) * 475 + 50] = code == 0.0 ? rows[65 * size + j] : NAN;
-        phi[(start + j) * 475 + 51] = code == 0.0 ? rows[66 * size + j] : NAN;
-        phi[(start + j) * 475 + 52] = code == 0.0 ? rows[67 * size + j] : NAN;
-        phi[(start + j) * 475 + 53] = code == 0.0 ? rows[68 * size + j] : NAN;
-        phi[(start + j) * 475 + 54] = code == 0.0 ? rows[69 * size + j] : NAN;
-        phi[(start + j) * 475 + 55] = code == 0.0 ? rows[70 * size + j] : NAN;
-        phi[(start + j) * 475 + 56] = code == 0.0 ? rows[71 * size + j] : NAN;
-        phi[(start + j) * 475 + 57] = code == 0.0 ? rows[72 * size + j] : NAN;
-        phi[(start + j) * 475 + 58] = code == 0.0 ? rows[73 * size + j] : NAN;
-        phi[(start + j) * 475 + 59] = code == 0.0 ? rows[74 * size + j] : NAN;
-        phi[(start + j) * 475 + 60] = code == 0.0 ? rows[75 * size + j] : NAN;
-        phi[(start + j) * 475 + 61] = code == 0.0 ? rows[76 * size + j] : NAN;
-        phi[(start + j) * 475 + 62] = code == 0.0 ? rows[77 * size + j] : NAN;
-        phi[(start + j) * 475 + 63] = code == 0.0 ? rows[78 * size + j] : NAN;
-        phi[(start + j) * 475 + 64] = code == 0.0 ? rows[79 * size + j] : NAN;
-        phi[(start + j) * 475 + 65] = code == 0.0 ? rows[80 * size + j] : NAN;
-        phi[(start + j) * 475 + 66] = code == 0.0 ? rows[81 * size + j] : NAN;
-        phi[(start + j) * 475 + 67] = code == 0.0 ? rows[82 * size + j] : NAN;
-        phi[(start + j) * 475 + 68] = code == 0.0 ? rows[83 * size + j] : NAN;
-        phi[(start + j) * 475 + 69] = code == 0.0 ? rows[84 * size + j] : NAN;
-        phi[(start + j) * 475 + 70] = code == 0.0 ? rows[85 * size + j] : NAN;
-        phi[(start + j) * 475 + 71] = code == 0.0 ? rows[86 * size + j] : NAN;
-        phi[(start + j) * 475 + 72] = code == 0.0 ? rows[87 * size + j] : NAN;
-        phi[(start + j) * 475 + 73] = code == 0.0 ? rows[88 * size + j] : NAN;
-        phi[(start + j) * 475 + 74] = code == 0.0 ? rows[89 * size + j] : NAN;
-        phi[(start + j) * 475 + 75] = code == 0.0 ? rows[90 * size + j] : NAN;
-        phi[(start + j) * 475 + 76] = code == 0.0 ? rows[91 * size + j] : NAN;
-        phi[(start + j) * 475 + 77] = code == 0.0 ? rows[92 * size + j] : NAN;
-        phi[(start + j) * 475 + 78] = code == 0.0 ? rows[93 * size + j] : NAN;
-        phi[(start + j) * 475 + 79] = code == 0.0 ? rows[94 * size + j] : NAN;
-        phi[(start + j) * 475 + 80] = code == 0.0 ? rows[95 * size + j] : NAN;
-        phi[(start + j) * 475 + 81] = code == 0.0 ? rows[96 * size + j] : NAN;
-        phi[(start + j) * 475 + 82] = code == 0.0 ? rows[97 * size + j] : NAN;
-        phi[(start + j) * 475 + 83] = code == 0.0 ? rows[98 * size + j] : NAN;
-        phi[(start + j) * 475 + 84] = code == 0.0 ? rows[99 * size + j] : NAN;
-        phi[(start + j) * 475 + 85] = code == 0.0 ? rows[100 * size + j] : NAN;
-        phi[(start + j) * 475 + 86] = code == 0.0 ? rows[101 * size + j] : NAN;
-        phi[(start + j) * 475 + 87] = code == 0.0 ? rows[102 * size + j] : NAN;
-        phi[(start + j) * 475 + 88] = code == 0.0 ? rows[103 * size + j] : NAN;
-        phi[(start + j) * 475 + 89] = code == 0.0 ? rows[104 * size + j] : NAN;
-        phi[(start + j) * 475 + 90] = code == 0.0 ? rows[105 * size + j] : NAN;
-        phi[(start + j) * 475 + 91] = code == 0.0 ? rows[106 * size + j] : NAN;
-        phi[(start + j) * 475 + 92] = code == 0.0 ? rows[107 * size + j] : NAN;
-        phi[(start + j) * 475 + 93] = code == 0.0 ? rows[108 * size + j] : NAN;
-        phi[(start + j) * 475 + 94] = code == 0.0 ? rows[109 * size + j] : NAN;
-        phi[(start + j) * 475 + 95] = code == 0.0 ? rows[110 * size + j] : NAN;
-        phi[(start + j) * 475 + 96] = code == 0.0 ? rows[111 * size + j] : NAN;
-        phi[(start + j) * 475 + 97] = code == 0.0 ? rows[112 * size + j] : NAN;
-        phi[(start + j) * 475 + 98] = code == 0.0 ? rows[113 * size + j] : NAN;
-        phi[(start + j) * 475 + 99] = code == 0.0 ? rows[114 * size + j] : NAN;
-        phi[(start + j) * 475 + 100] = code == 0.0 ? rows[115 * size + j] : NAN;
-        phi[(start + j) * 475 + 101] = code == 0.0 ? rows[116 * size + j] : NAN;
-        phi[(start + j) * 475 + 102] = code == 0.0 ? rows[117 * size + j] : NAN;
-        phi[(start + j) * 475 + 103] = code == 0.0 ? rows[118 * size + j] : NAN;
-        phi[(start + j) * 475 + 104] = code == 0.0 ? rows[119 * size + j] : NAN;
-        phi[(start + j) * 475 + 105] = code == 0.0 ? rows[120 * size + j] : NAN;
-        phi[(start + j) * 475 + 106] = code == 0.0 ? rows[121 * size + j] : NAN;
-        phi[(start + j) * 475 + 107] = code == 0.0 ? rows[122 * size + j] : NAN;
-        phi[(start + j) * 475 + 108] = code == 0.0 ? rows[123 * size + j] : NAN;
-        phi[(start + j) * 475 + 109] = code == 0.0 ? rows[124 * size + j] : NAN;
-        phi[(start + j) * 475 + 110] = code == 0.0 ? rows[125 * size + j] : NAN;
-        phi[(start + j) * 475 + 111] = code == 0.0 ? rows[126 * size + j] : NAN;
-        phi[(start + j) * 475 + 112] = code == 0.0 ? rows[127 * size + j] : NAN;
-        phi[(start + j) * 475 + 113] = code == 0.0 ? rows[128 * size + j] : NAN;
-        phi[(start + j) * 475 + 114] = code == 0.0 ? rows[129 * size + j] : NAN;
-        phi[(start + j) * 475 + 115] = code == 0.0 ? rows[130 * size + j] : NAN;
-        phi[(start + j) * 475 + 116] = code == 0.0 ? rows[131 * size + j] : NAN;
-        phi[(start + j) * 475 + 117] = code == 0.0 ? rows[132 * size + j] : NAN;
-        phi[(start + j) * 475 + 118] = code == 0.0 ? rows[133 * size + j] : NAN;
-        phi[(start + j) * 475 + 119] = code == 0.0 ? rows[134 * size + j] : NAN;
-        phi[(start + j) * 475 + 120] = code == 0.0 ? rows[135 * size + j] : NAN;
-        phi[(start + j) * 475 + 121] = code == 0.0 ? rows[136 * size + j] : NAN;
-        phi[(start + j) * 475 + 122] = code == 0.0 ? rows[137 * size + j] : NAN;
-        phi[(start + j) * 475 + 123] = code == 0.0 ? rows[138 * size + j] : NAN;
-        phi[(start + j) * 475 + 124] = code == 0.0 ? rows[139 * size + j] : NAN;
-        phi[(start + j) * 475 + 125] = code == 0.0 ? rows[140 * size + j] : NAN;
-        phi[(start + j) * 475 + 126] = code == 0.0 ? rows[141 * size + j] : NAN;
-        phi[(start + j) * 475 + 127] = code == 0.0 ? rows[142 * size + j] : NAN;
-        phi[(start + j) * 475 + 128] = code == 0.0 ? rows[143 * size + j] : NAN;
-        phi[(start + j) * 475 + 129] = code == 0.0 ? rows[144 * size + j] : NAN;
-        phi[(start + j) * 475 + 130] = code == 0.0 ? rows[145 * size + j] : NAN;
-        phi[(start + j) * 475 + 131] = code == 0.0 ? rows[146 * size + j] : NAN;
-        phi[(start + j) * 475 + 132] = code == 0.0 ? rows[147 * size + j] : NAN;
-        phi[(start + j) * 475 + 133] = code == 0.0 ? rows[148 * size + j] : NAN;
-        phi[(start + j) * 475 + 134] = code == 0.0 ? rows[149 * size + j] : NAN;
-        phi[(start + j) * 475 + 135] = code == 0.0 ? rows[150 * size + j] : NAN;
-        phi[(start + j) * 475 + 136] = code == 0.0 ? rows[151 * size + j] : NAN;
-        phi[(start + j) * 475 + 137] = code == 0.0 ? rows[152 * size + j] : NAN;
-        phi[(start + j) * 475 + 138] = code == 0.0 ? rows[153 * size + j] : NAN;
-        phi[(start + j) * 475 + 139] = code == 0.0 ? rows[154 * size + j] : NAN;
-        phi[(start + j) * 475 + 140] = code == 0.0 ? rows[155 * size + j] : NAN;
-        phi[(start + j) * 475 + 141] = code == 0.0 ? rows[156 * size + j] : NAN;
-        phi[(start + j) * 475 + 142] = code == 0.0 ? rows[157 * size + j] : NAN;
-        phi[(start + j) * 475 + 143] = code == 0.0 ? rows[158 * size + j] : NAN;
-        phi[(start + j) * 475 + 144] = code == 0.0 ? rows[159 * size + j] : NAN;
-        phi[(start + j) * 475 + 145] = code == 0.0 ? rows[160 * size + j] : NAN;
-        phi[(start + j) * 475 + 146] = code == 0.0 ? rows[161 * size + j] : NAN;
-        phi[(start + j) * 475 + 147] = code == 0.0 ? rows[162 * size + j] : NAN;
-        phi[(start + j) * 475 + 148] = code == 0.0 ? rows[163 * size + j] : NAN;
-        phi[(start + j) * 475 + 149] = code == 0.0 ? rows[164 * size + j] : NAN;
-        phi[(start + j) * 475 + 150] = code == 0.0 ? rows[165 * size + j] : NAN;
-        phi[(start + j) * 475 + 151] = code == 0.0 ? rows[166 * size + j] : NAN;
-        phi[(start + j) * 475 + 152] = code == 0.0 ? rows[167 * size + j] : NAN;
-        phi[(start + j) * 475 + 153] = code == 0.0 ? rows[168 * size + j] : NAN;
-        phi[(start + j) * 475 + 154] = code == 0.0 ? rows[169 * size + j] : NAN;
-        phi[(start + j) * 475 + 155] = code == 0.0 ? rows[170 * size + j] : NAN;
-        phi[(start + j) * 475 + 156] = code == 0.0 ? rows[171 * size + j] : NAN;
-        phi[(start + j) * 475 + 157] = code == 0.0 ? rows[172 * size + j] : NAN;
-        phi[(start + j) * 475 + 158] = code == 0.0 ? rows[173 * size + j] : NAN;
-        phi[(start + j) * 475 + 159] = code == 0.0 ? rows[174 * size + j] : NAN;
-        phi[(start + j) * 475 + 160] = code == 0.0 ? rows[175 * size + j] : NAN;
-        phi[(start + j) * 475 + 161] = code == 0.0 ? rows[176 * size + j] : NAN;
-        phi[(start + j) * 475 + 162] = code == 0.0 ? rows[177 * size + j] : NAN;
-        phi[(start + j) * 475 + 163] = code == 0.0 ? rows[178 * size + j] : NAN;
-        phi[(start + j) * 475 + 164] = code == 0.0 ? rows[179 * size + j] : NAN;
-        phi[(start + j) * 475 + 165] = code == 0.0 ? rows[180 * size + j] : NAN;
-        phi[(start + j) * 475 + 166] = code == 0.0 ? rows[181 * size + j] : NAN;
-        phi[(start + j) * 475 + 167] = code == 0.0 ? rows[182 * size + j] : NAN;
-        phi[(start + j) * 475 + 168] = code == 0.0 ? rows[183 * size + j] : NAN;
-        phi[(start + j) * 475 + 169] = code == 0.0 ? rows[184 * size + j] : NAN;
-        phi[(start + j) * 475 + 170] = code == 0.0 ? rows[185 * size + j] : NAN;
-        phi[(start + j) * 475 + 171] = code == 0.0 ? rows[186 * size + j] : NAN;
-        phi[(start + j) * 475 + 172] = code == 0.0 ? rows[187 * size + j] : NAN;
-        phi[(start + j) * 475 + 173] = code == 0.0 ? rows[188 * size + j] : NAN;
-        phi[(start + j) * 475 + 174] = code == 0.0 ? rows[189 * size + j] : NAN;
-        phi[(start + j) * 475 + 175] = code == 0.0 ? rows[190 * size + j] : NAN;
-        phi[(start + j) * 475 + 176] = code == 0.0 ? rows[191 * size + j] : NAN;
-        phi[(start + j) * 475 + 177] = code == 0.0 ? rows[192 * size + j] : NAN;
-        phi[(start + j) * 475 + 178] = code == 0.0 ? rows[193 * size + j] : NAN;
-        phi[(start + j) * 475 + 179] = code == 0.0 ? rows[194 * size + j] : NAN;
-        phi[(start + j) * 475 + 180] = code == 0.0 ? rows[195 * size + j] : NAN;
-        phi[(start + j) * 475 + 181] = code == 0.0 ? rows[196 * size + j] : NAN;
-        phi[(start + j) * 475 + 182] = code == 0.0 ? rows[197 * size + j] : NAN;
-        phi[(start + j) * 475 + 183] = code == 0.0 ? rows[198 * size + j] : NAN;
-        phi[(start + j) * 475 + 184] = code == 0.0 ? rows[199 * size + j] : NAN;
-        phi[(start + j) * 475 + 185] = code == 0.0 ? rows[200 * size + j] : NAN;
-        phi[(start + j) * 475 + 186] = code == 0.0 ? rows[201 * size + j] : NAN;
-        phi[(start + j) * 475 + 187] = code == 0.0 ? rows[202 * size + j] : NAN;
-        phi[(start + j) * 475 + 188] = code == 0.0 ? rows[203 * size + j] : NAN;
-        phi[(start + j) * 475 + 189] = code == 0.0 ? rows[204 * size + j] : NAN;
-        phi[(start + j) * 475 + 190] = code == 0.0 ? rows[205 * size + j] : NAN;
-        phi[(start + j) * 475 + 191] = code == 0.0 ? rows[206 * size + j] : NAN;
-        phi[(start + j) * 475 + 192] = code == 0.0 ? rows[207 * size + j] : NAN;
-        phi[(start + j) * 475 + 193] = code == 0.0 ? rows[208 * size + j] : NAN;
-        phi[(start + j) * 475 + 194] = code == 0.0 ? rows[209 * size + j] : NAN;
-        phi[(start + j) * 475 + 195] = code == 0.0 ? rows[210 * size + j] : NAN;
-        phi[(start + j) * 475 + 196] = code == 0.0 ? rows[211 * size + j] : NAN;
-        phi[(start + j) * 475 + 197] = code == 0.0 ? rows[212 * size + j] : NAN;
-        phi[(start + j) * 475 + 198] = code == 0.0 ? rows[213 * size + j] : NAN;
-        phi[(start + j) * 475 + 199] = code == 0.0 ? rows[214 * size + j] : NAN;
-        phi[(start + j) * 475 + 200] = code == 0.0 ? rows[215 * size + j] : NAN;
-        phi[(start + j) * 475 + 201] = code == 0.0 ? rows[216 * size + j] : NAN;
-        phi[(start + j) * 475 + 202] = code == 0.0 ? rows[217 * size + j] : NAN;
-        phi[(start + j) * 475 + 203] = code == 0.0 ? rows[218 * size + j] : NAN;
-        phi[(start + j) * 475 + 204] = code == 0.0 ? rows[219 * size + j] : NAN;
-        phi[(start + j) * 475 + 205] = code == 0.0 ? rows[220 * size + j] : NAN;
-        phi[(start + j) * 475 + 206] = code == 0.0 ? rows[221 * size + j] : NAN;
-        phi[(start + j) * 475 + 207] = code == 0.0 ? rows[222 * size + j] : NAN;
-        phi[(start + j) * 475 + 208] = code == 0.0 ? rows[223 * size + j] : NAN;
-        phi[(start + j) * 475 + 209] = code == 0.0 ? rows[224 * size + j] : NAN;
-        phi[(start + j) * 475 + 210] = code == 0.0 ? rows[225 * size + j] : NAN;
-        phi[(start + j) * 475 + 211] = code == 0.0 ? rows[226 * size + j] : NAN;
-        phi[(start + j) * 475 + 212] = code == 0.0 ? rows[227 * size + j] : NAN;
-        phi[(start + j) * 475 + 213] = code == 0.0 ? rows[228 * size + j] : NAN;
-        phi[(start + j) * 475 + 214] = code == 0.0 ? rows[229 * size + j] : NAN;
-        phi[(start + j) * 475 + 215] = code == 0.0 ? rows[230 * size + j] : NAN;
-        phi[(start + j) * 475 + 216] = code == 0.0 ? rows[231 * size + j] : NAN;
-        phi[(start + j) * 475 + 217] = code == 0.0 ? rows[232 * size + j] : NAN;
-        phi[(start + j) * 475 + 218] = code == 0.0 ? rows[233 * size + j] : NAN;
-        phi[(start + j) * 475 + 219] = code == 0.0 ? rows[234 * size + j] : NAN;
-        phi[(start + j) * 475 + 220] = code == 0.0 ? rows[235 * size + j] : NAN;
-        phi[(start + j) * 475 + 221] = code == 0.0 ? rows[236 * size + j] : NAN;
-        phi[(start + j) * 475 + 222] = code == 0.0 ? rows[237 * size + j] : NAN;
-        phi[(start + j) * 475 + 223] = code == 0.0 ? rows[238 * size + j] : NAN;
-        phi[(start + j) * 475 + 224] = code == 0.0 ? rows[239 * size + j] : NAN;
-        phi[(start + j) * 475 + 225] = code == 0.0 ? rows[240 * size + j] : NAN;
-        phi[(start + j) * 475 + 226] = code == 0.0 ? rows[241 * size + j] : NAN;
-        phi[(start + j) * 475 + 227] = code == 0.0 ? rows[242 * size + j] : NAN;
-        phi[(start + j) * 475 + 228] = code == 0.0 ? rows[243 * size + j] : NAN;
-        phi[(start + j) * 475 + 229] = code == 0.0 ? rows[244 * size + j] : NAN;
-        phi[(start + j) * 475 + 230] = code == 0.0 ? rows[245 * size + j] : NAN;
-        phi[(start + j) * 475 + 231] = code == 0.0 ? rows[246 * size + j] : NAN;
-        phi[(start + j) * 475 + 232] = code == 0.0 ? rows[247 * size + j] : NAN;
-        phi[(start + j) * 475 + 233] = code == 0.0 ? rows[248 * size + j] : NAN;
-        phi[(start + j) * 475 + 234] = code == 0.0 ? rows[249 * size + j] : NAN;
-        phi[(start + j) * 475 + 235] = code == 0.0 ? rows[250 * size + j] : NAN;
-        phi[(start + j) * 475 + 236] = code == 0.0 ? rows[251 * size + j] : NAN;
-        phi[(start + j) * 475 + 237] = code == 0.0 ? rows[252 * size + j] : NAN;
-        phi[(start + j) * 475 + 238] = code == 0.0 ? rows[253 * size + j] : NAN;
-        phi[(start + j) * 475 + 239] = code == 0.0 ? rows[254 * size + j] : NAN;
-        phi[(start + j) * 475 + 240] = code == 0.0 ? rows[255 * size + j] : NAN;
-        phi[(start + j) * 475 + 241] = code == 0.0 ? rows[256 * size + j] : NAN;
-        phi[(start + j) * 475 + 242] = code == 0.0 ? rows[257 * size + j] : NAN;
-        phi[(start + j) * 475 + 243] = code == 0.0 ? rows[258 * size + j] : NAN;
-        phi[(start + j) * 475 + 244] = code == 0.0 ? rows[259 * size + j] : NAN;
-        phi[(start + j) * 475 + 245] = code == 0.0 ? rows[260 * size + j] : NAN;
-        phi[(start + j) * 475 + 246] = code == 0.0 ? rows[261 * size + j] : NAN;
-        phi[(start + j) * 475 + 247] = code == 0.0 ? rows[262 * size + j] : NAN;
-        phi[(start + j) * 475 + 248] = code == 0.0 ? rows[263 * size + j] : NAN;
-        phi[(start + j) * 475 + 249] = code == 0.0 ? rows[264 * size + j] : NAN;
-        phi[(start + j) * 475 + 250] = code == 0.0 ? rows[265 * size + j] : NAN;
-        phi[(start + j) * 475 + 251] = code == 0.0 ? rows[266 * size + j] : NAN;
-        phi[(start + j) * 475 + 252] = code == 0.0 ? rows[267 * size + j] : NAN;
-        phi[(start + j) * 475 + 253] = code == 0.0 ? rows[268 * size + j] : NAN;
-        phi[(start + j) * 475 + 254] = code == 0.0 ? rows[269 * size + j] : NAN;
-        phi[(start + j) * 475 + 255] = code == 0.0 ? rows[270 * size + j] : NAN;
-        phi[(start + j) * 475 + 256] = code == 0.0 ? rows[271 * size + j] : NAN;
-        phi[(start + j) * 475 + 257] = code == 0.0 ? rows[272 * size + j] : NAN;
-        phi[(start + j) * 475 + 258] = code == 0.0 ? rows[273 * size + j] : NAN;
-        phi[(start + j) * 475 + 259] = code == 0.0 ? rows[274 * size + j] : NAN;
-        phi[(start + j) * 475 + 260] = code == 0.0 ? rows[275 * size + j] : NAN;
-        phi[(start + j) * 475 + 261] = code == 0.0 ? rows[276 * size + j] : NAN;
-        phi[(start + j) * 475 + 262] = code == 0.0 ? rows[277 * size + j] : NAN;
-        phi[(start + j) * 475 + 263] = code == 0.0 ? rows[278 * size + j] : NAN;
-        phi[(start + j) * 475 + 264] = code == 0.0 ? rows[279 * size + j] : NAN;
-        phi[(start + j) * 475 + 265] = code == 0.0 ? rows[280 * size + j] : NAN;
-        phi[(start + j) * 475 + 266] = code == 0.0 ? rows[281 * size + j] : NAN;
-        phi[(start + j) * 475 + 267] = code == 0.0 ? rows[282 * size + j] : NAN;
-        phi[(start + j) * 475 + 268] = code == 0.0 ? rows[283 * size + j] : NAN;
-        phi[(start + j) * 475 + 269] = code == 0.0 ? rows[284 * size + j] : NAN;
-        phi[(start + j) * 475 + 270] = code == 0.0 ? rows[285 * size + j] : NAN;
-        phi[(start + j) * 475 + 271] = code == 0.0 ? rows[286 * size + j] : NAN;
-        phi[(start + j) * 475 + 272] = code == 0.0 ? rows[287 * size + j] : NAN;
-        phi[(start + j) * 475 + 273] = code == 0.0 ? rows[288 * size + j] : NAN;
-        phi[(start + j) * 475 + 274] = code == 0.0 ? rows[289 * size + j] : NAN;
-        phi[(start + j) * 475 + 275] = code == 0.0 ? rows[290 * size + j] : NAN;
-        phi[(start + j) * 475 + 276] = code == 0.0 ? rows[291 * size + j] : NAN;
-        phi[(start + j) * 475 + 277] = code == 0.0 ? rows[292 * size + j] : NAN;
-        phi[(start + j) * 475 + 278] = code == 0.0 ? rows[293 * size + j] : NAN;
-        phi[(start + j) * 475 + 279] = code == 0.0 ? rows[294 * size + j] : NAN;
-        phi[(start + j) * 475 + 280] = code == 0.0 ? rows[295 * size + j] : NAN;
-        phi[(start + j) * 475 + 281] = code == 0.0 ? rows[296 * size + j] : NAN;
-        phi[(start + j) * 475 + 282] = code == 0.0 ? rows[297 * size + j] : NAN;
-        phi[(start + j) * 475 + 283] = code == 0.0 ? rows[298 * size + j] : NAN;
-        phi[(start + j) * 475 + 284] = code == 0.0 ? rows[299 * size + j] : NAN;
-        phi[(start + j) * 475 + 285] = code == 0.0 ? rows[300 * size + j] : NAN;
-        phi[(start + j) * 475 + 286] = code == 0.0 ? rows[301 * size + j] : NAN;
-        phi[(start + j) * 475 + 287] = code == 0.0 ? rows[302 * size + j] : NAN;
-        phi[(start + j) * 475 + 288] = code == 0.0 ? rows[303 * size + j] : NAN;
-        phi[(start + j) * 475 + 289] = code == 0.0 ? rows[304 * size + j] : NAN;
-        phi[(start + j) * 475 + 290] = code == 0.0 ? rows[305 * size + j] : NAN;
-        phi[(start + j) * 475 + 291] = code == 0.0 ? rows[306 * size + j] : NAN;
-        phi[(start + j) * 475 + 292] = code == 0.0 ? rows[307 * size + j] : NAN;
-        phi[(start + j) * 475 + 293] = code == 0.0 ? rows[308 * size + j] : NAN;
-        phi[(start + j) * 475 + 294] = code == 0.0 ? rows[309 * size + j] : NAN;
-        phi[(start + j) * 475 + 295] = code == 0.0 ? rows[310 * size + j] : NAN;
-        phi[(start + j) * 475 + 296] = code == 0.0 ? rows[311 * size + j] : NAN;
-        phi[(start + j) * 475 + 297] = code == 0.0 ? rows[312 * size + j] : NAN;
-        phi[(start + j) * 475 + 298] = code == 0.0 ? rows[313 * size + j] : NAN;
-        phi[(start + j) * 475 + 299] = code == 0.0 ? rows[314 * size + j] : NAN;
-        phi[(start + j) * 475 + 300] = code == 0.0 ? rows[315 * size + j] : NAN;
-        phi[(start + j) * 475 + 301] = code == 0.0 ? rows[316 * size + j] : NAN;
-        phi[(start + j) * 475 + 302] = code == 0.0 ? rows[317 * size + j] : NAN;
-        phi[(start + j) * 475 + 303] = code == 0.0 ? rows[318 * size + j] : NAN;
-        phi[(start + j) * 475 + 304] = code == 0.0 ? rows[319 * size + j] : NAN;
-        phi[(start + j) * 475 + 305] = code == 0.0 ? rows[320 * size + j] : NAN;
-        phi[(start + j) * 475 + 306] = code == 0.0 ? rows[321 * size + j] : NAN;
-        phi[(start + j) * 475 + 307] = code == 0.0 ? rows[322 * size + j] : NAN;
-        phi[(start + j) * 475 + 308] = code == 0.0 ? rows[323 * size + j] : NAN;
-        phi[(start + j) * 475 + 309] = code == 0.0 ? rows[324 * size + j] : NAN;
-        phi[(start + j) * 475 + 310] = code == 0.0 ? rows[325 * size + j] : NAN;
-        phi[(start + j) * 475 + 311] = code == 0.0 ? rows[326 * size + j] : NAN;
-        phi[(start + j) * 475 + 312] = code == 0.0 ? rows[327 * size + j] : NAN;
-        phi[(start + j) * 475 + 313] = code == 0.0 ? rows[328 * size + j] : NAN;
-        phi[(start + j) * 475 + 314] = code == 0.0 ? rows[329 * size + j] : NAN;
-        phi[(start + j) * 475 + 315] = code == 0.0 ? rows[330 * size + j] : NAN;
-        phi[(start + j) * 475 + 316] = code == 0.0 ? rows[331 * size + j] : NAN;
-        phi[(start + j) * 475 + 317] = code == 0.0 ? rows[332 * size + j] : NAN;
-        phi[(start + j) * 475 + 318] = code == 0.0 ? rows[333 * size + j] : NAN;
-        phi[(start + j) * 475 + 319] = code == 0.0 ? rows[334 * size + j] : NAN;
-        phi[(start + j) * 475 + 320] = code == 0.0 ? rows[335 * size + j] : NAN;
-        phi[(start + j) * 475 + 321] = code == 0.0 ? rows[336 * size + j] : NAN;
-        phi[(start + j) * 475 + 322] = code == 0.0 ? rows[337 * size + j] : NAN;
-        phi[(start + j) * 475 + 323] = code == 0.0 ? rows[338 * size + j] : NAN;
-        phi[(start + j) * 475 + 324] = code == 0.0 ? rows[339 * size + j] : NAN;
-        phi[(start + j) * 475 + 325] = code == 0.0 ? rows[340 * size + j] : NAN;
-        phi[(start + j) * 475 + 326] = code == 0.0 ? rows[341 * size + j] : NAN;
-        phi[(start + j) * 475 + 327] = code == 0.0 ? rows[342 * size + j] : NAN;
-        phi[(start + j) * 475 + 328] = code == 0.0 ? rows[343 * size + j] : NAN;
-        phi[(start + j) * 475 + 329] = code == 0.0 ? rows[344 * size + j] : NAN;
-        phi[(start + j) * 475 + 330] = code == 0.0 ? rows[345 * size + j] : NAN;
-        phi[(start + j) * 475 + 331] = code == 0.0 ? rows[346 * size + j] : NAN;
-        phi[(start + j) * 475 + 332] = code == 0.0 ? rows[347 * size + j] : NAN;
-        phi[(start + j) * 475 + 333] = code == 0.0 ? rows[348 * size + j] : NAN;
-        phi[(start + j) * 475 + 334] = code == 0.0 ? rows[349 * size + j] : NAN;
-        phi[(start + j) * 475 + 335] = code == 0.0 ? rows[350 * size + j] : NAN;
-        phi[(start + j) * 475 + 336] = code == 0.0 ? rows[351 * size + j] : NAN;
-        phi[(start + j) * 475 + 337] = code == 0.0 ? rows[352 * size + j] : NAN;
-        phi[(start + j) * 475 + 338] = code == 0.0 ? rows[353 * size + j] : NAN;
-        phi[(start + j) * 475 + 339] = code == 0.0 ? rows[354 * size + j] : NAN;
-        phi[(start + j) * 475 + 340] = code == 0.0 ? rows[355 * size + j] : NAN;
-        phi[(start + j) * 475 + 341] = code == 0.0 ? rows[356 * size + j] : NAN;
-        phi[(start + j) * 475 + 342] = code == 0.0 ? rows[357 * size + j] : NAN;
-        phi[(start + j) * 475 + 343] = code == 0.0 ? rows[358 * size + j] : NAN;
-        phi[(start + j) * 475 + 344] = code == 0.0 ? rows[359 * size + j] : NAN;
-        phi[(start + j) * 475 + 345] = code == 0.0 ? rows[360 * size + j] : NAN;
-        phi[(start + j) * 475 + 346] = code == 0.0 ? rows[361 * size + j] : NAN;
-        phi[(start + j) * 475 + 347] = code == 0.0 ? rows[362 * size + j] : NAN;
-        phi[(start + j) * 475 + 348] = code == 0.0 ? rows[363 * size + j] : NAN;
-        phi[(start + j) * 475 + 349] = code == 0.0 ? rows[364 * size + j] : NAN;
-        phi[(start + j) * 475 + 350] = code == 0.0 ? rows[365 * size + j] : NAN;
-        phi[(start + j) * 475 + 351] = code == 0.0 ? rows[366 * size + j] : NAN;
-        phi[(start + j) * 475 + 352] = code == 0.0 ? rows[367 * size + j] : NAN;
-        phi[(start + j) * 475 + 353] = code == 0.0 ? rows[368 * size + j] : NAN;
-        phi[(start + j) * 475 + 354] = code == 0.0 ? rows[369 * size + j] : NAN;
-        phi[(start + j) * 475 + 355] = code == 0.0 ? rows[370 * size + j] : NAN;
-        phi[(start + j) * 475 + 356] = code == 0.0 ? rows[371 * size + j] : NAN;
-        phi[(start + j) * 475 + 357] = code == 0.0 ? rows[372 * size + j] : NAN;
-        phi[(start + j) * 475 + 358] = code == 0.0 ? rows[373 * size + j] : NAN;
-        phi[(start + j) * 475 + 359] = code == 0.0 ? rows[374 * size + j] : NAN;
-        phi[(start + j) * 475 + 360] = code == 0.0 ? rows[375 * size + j] : NAN;
-        phi[(start + j) * 475 + 361] = code == 0.0 ? rows[376 * size + j] : NAN;
-        phi[(start + j) * 475 + 362] = code == 0.0 ? rows[377 * size + j] : NAN;
-        phi[(start + j) * 475 + 363] = code == 0.0 ? rows[378 * size + j] : NAN;
-        phi[(start + j) * 475 + 364] = code == 0.0 ? rows[379 * size + j] : NAN;
-        phi[(start + j) * 475 + 365] = code == 0.0 ? rows[380 * size + j] : NAN;
-        phi[(start + j) * 475 + 366] = code == 0.0 ? rows[381 * size + j] : NAN;
-        phi[(start + j) * 475 + 367] = code == 0.0 ? rows[382 * size + j] : NAN;
-        phi[(start + j) * 475 + 368] = code == 0.0 ? rows[383 * size + j] : NAN;
-        phi[(start + j) * 475 + 369] = code == 0.0 ? rows[384 * size + j] : NAN;
-        phi[(start + j) * 475 + 370] = code == 0.0 ? rows[385 * size + j] : NAN;
-        phi[(start + j) * 475 + 371] = code == 0.0 ? rows[386 * size + j] : NAN;
-        phi[(start + j) * 475 + 372] = code == 0.0 ? rows[387 * size + j] : NAN;
-        phi[(start + j) * 475 + 373] = code == 0.0 ? rows[388 * size + j] : NAN;
-        phi[(start + j) * 475 + 374] = code == 0.0 ? rows[389 * size + j] : NAN;
-        phi[(start + j) * 475 + 375] = code == 0.0 ? rows[390 * size + j] : NAN;
-        phi[(start + j) * 475 + 376] = code == 0.0 ? rows[391 * size + j] : NAN;
-        phi[(start + j) * 475 + 377] = code == 0.0 ? rows[392 * size + j] : NAN;
-        phi[(start + j) * 475 + 378] = code == 0.0 ? rows[393 * size + j] : NAN;
-        phi[(start + j) * 475 + 379] = code == 0.0 ? rows[394 * size + j] : NAN;
-        phi[(start + j) * 475 + 380] = code == 0.0 ? rows[395 * size + j] : NAN;
-        phi[(start + j) * 475 + 381] = code == 0.0 ? rows[396 * size + j] : NAN;
-        phi[(start + j) * 475 + 382] = code == 0.0 ? rows[397 * size + j] : NAN;
-        phi[(start + j) * 475 + 383] = code == 0.0 ? rows[398 * size + j] : NAN;
-        phi[(start + j) * 475 + 384] = code == 0.0 ? rows[399 * size + j] : NAN;
-        phi[(start + j) * 475 + 385] = code == 0.0 ? rows[400 * size + j] : NAN;
-        phi[(start + j) * 475 + 386] = code == 0.0 ? rows[401 * size + j] : NAN;
-        phi[(start + j) * 475 + 387] = code == 0.0 ? rows[402 * size + j] : NAN;
-        phi[(start + j) * 475 + 388] = code == 0.0 ? rows[403 * size + j] : NAN;
-        phi[(start + j) * 475 + 389] = code == 0.0 ? rows[404 * size + j] : NAN;
-        phi[(start + j) * 475 + 390] = code == 0.0 ? rows[405 * size + j] : NAN;
-        phi[(start + j) * 475 + 391] = code == 0.0 ? rows[406 * size + j] : NAN;
-        phi[(start + j) * 475 + 392] = code == 0.0 ? rows[407 * size + j] : NAN;
-        phi[(start + j) * 475 + 393] = code == 0.0 ? rows[408 * size + j] : NAN;
-        phi[(start + j) * 475 + 394] = code == 0.0 ? rows[409 * size + j] : NAN;
-        phi[(start + j) * 475 + 395] = code == 0.0 ? rows[410 * size + j] : NAN;
-        phi[(start + j) * 475 + 396] = code == 0.0 ? rows[411 * size + j] : NAN;
-        phi[(start + j) * 475 + 397] = code == 0.0 ? rows[412 * size + j] : NAN;
-        phi[(start + j) * 475 + 398] = code == 0.0 ? rows[413 * size + j] : NAN;
-        phi[(start + j) * 475 + 399] = code == 0.0 ? rows[414 * size + j] : NAN;
-        phi[(start + j) * 475 + 400] = code == 0.0 ? rows[415 * size + j] : NAN;
-        phi[(start + j) * 475 + 401] = code == 0.0 ? rows[416 * size + j] : NAN;
-        phi[(start + j) * 475 + 402] = code == 0.0 ? rows[417 * size + j] : NAN;
-        phi[(start + j) * 475 + 403] = code == 0.0 ? rows[418 * size + j] : NAN;
-        phi[(start + j) * 475 + 404] = code == 0.0 ? rows[419 * size + j] : NAN;
-        phi[(start + j) * 475 + 405] = code == 0.0 ? rows[420 * size + j] : NAN;
-        phi[(start + j) * 475 + 406] = code == 0.0 ? rows[421 * size + j] : NAN;
-        phi[(start + j) * 475 + 407] = code == 0.0 ? rows[422 * size + j] : NAN;
-        phi[(start + j) * 475 + 408] = code == 0.0 ? rows[423 * size + j] : NAN;
-        phi[(start + j) * 475 + 409] = code == 0.0 ? rows[424 * size + j] : NAN;
-        phi[(start + j) * 475 + 410] = code == 0.0 ? rows[425 * size + j] : NAN;
-        phi[(start + j) * 475 + 411] = code == 0.0 ? rows[426 * size + j] : NAN;
-        phi[(start + j) * 475 + 412] = code == 0.0 ? rows[427 * size + j] : NAN;
-        phi[(start + j) * 475 + 413] = code == 0.0 ? rows[428 * size + j] : NAN;
-        phi[(start + j) * 475 + 414] = code == 0.0 ? rows[429 * size + j] : NAN;
-        phi[(start + j) * 475 + 415] = code == 0.0 ? rows[430 * size + j] : NAN;
-        phi[(start + j) * 475 + 416] = code == 0.0 ? rows[431 * size + j] : NAN;
-        phi[(start + j) * 475 + 417] = code == 0.0 ? rows[432 * size + j] : NAN;
-        phi[(start + j) * 475 + 418] = code == 0.0 ? rows[433 * size + j] : NAN;
-        phi[(start + j) * 475 + 419] = code == 0.0 ? rows[434 * size + j] : NAN;
-        phi[(start + j) * 475 + 420] = code == 0.0 ? rows[435 * size + j] : NAN;
-        phi[(start + j) * 475 + 421] = code == 0.0 ? rows[436 * size + j] : NAN;
-        phi[(start + j) * 475 + 422] = code == 0.0 ? rows[437 * size + j] : NAN;
-        phi[(start + j) * 475 + 423] = code == 0.0 ? rows[438 * size + j] : NAN;
-        phi[(start + j) * 475 + 424] = code == 0.0 ? rows[439 * size + j] : NAN;
-        phi[(start + j) * 475 + 425] = code == 0.0 ? rows[440 * size + j] : NAN;
-        phi[(start + j) * 475 + 426] = code == 0.0 ? rows[441 * size + j] : NAN;
-        phi[(start + j) * 475 + 427] = code == 0.0 ? rows[442 * size + j] : NAN;
-        phi[(start + j) * 475 + 428] = code == 0.0 ? rows[443 * size + j] : NAN;
-        phi[(start + j) * 475 + 429] = code == 0.0 ? rows[444 * size + j] : NAN;
-        phi[(start + j) * 475 + 430] = code == 0.0 ? rows[445 * size + j] : NAN;
-        phi[(start + j) * 475 + 431] = code == 0.0 ? rows[446 * size + j] : NAN;
-        phi[(start + j) * 475 + 432] = code == 0.0 ? rows[447 * size + j] : NAN;
-        phi[(start + j) * 475 + 433] = code == 0.0 ? rows[448 * size + j] : NAN;
-        phi[(start + j) * 475 + 434] = code == 0.0 ? rows[449 * size + j] : NAN;
-        phi[(start + j) * 475 + 435] = code == 0.0 ? rows[450 * size + j] : NAN;
-        phi[(start + j) * 475 + 436] = code == 0.0 ? rows[451 * size + j] : NAN;
-        phi[(start + j) * 475 + 437] = code == 0.0 ? rows[452 * size + j] : NAN;
-        phi[(start + j) * 475 + 438] = code == 0.0 ? rows[453 * size + j] : NAN;
-        phi[(start + j) * 475 + 439] = code == 0.0 ? rows[454 * size + j] : NAN;
-        phi[(start + j) * 475 + 440] = code == 0.0 ? rows[455 * size + j] : NAN;
-        phi[(start + j) * 475 + 441] = code == 0.0 ? rows[456 * size + j] : NAN;
-        phi[(start + j) * 475 + 442] = code == 0.0 ? rows[457 * size + j] : NAN;
-        phi[(start + j) * 475 + 443] = code == 0.0 ? rows[458 * size + j] : NAN;
-        phi[(start + j) * 475 + 444] = code == 0.0 ? rows[459 * size + j] : NAN;
-        phi[(start + j) * 475 + 445] = code == 0.0 ? rows[460 * size + j] : NAN;
-        phi[(start + j) * 475 + 446] = code == 0.0 ? rows[461 * size + j] : NAN;
-        phi[(start + j) * 475 + 447] = code == 0.0 ? rows[462 * size + j] : NAN;
-        phi[(start + j) * 475 + 448] = code == 0.0 ? rows[463 * size + j] : NAN;
-        phi[(start + j) * 475 + 449] = code == 0.0 ? rows[464 * size + j] : NAN;
-        phi[(start + j) * 475 + 450] = code == 0.0 ? rows[465 * size + j] : NAN;
-        phi[(start + j) * 475 + 451] = code == 0.0 ? rows[466 * size + j] : NAN;
-        phi[(start + j) * 475 + 452] = code == 0.0 ? rows[467 * size + j] : NAN;
-        phi[(start + j) * 475 + 453] = code == 0.0 ? rows[468 * size + j] : NAN;
-        phi[(start + j) * 475 + 454] = code == 0.0 ? rows[469 * size + j] : NAN;
-        phi[(start + j) * 475 + 455] = code == 0.0 ? rows[470 * size + j] : NAN;
-        phi[(start + j) * 475 + 456] = code == 0.0 ? rows[471 * size + j] : NAN;
-        phi[(start + j) * 475 + 457] = code == 0.0 ? rows[472 * size + j] : NAN;
-        phi[(start + j) * 475 + 458] = code == 0.0 ? rows[473 * size + j] : NAN;
-        phi[(start + j) * 475 + 459] = code == 0.0 ? rows[474 * size + j] : NAN;
-        phi[(start + j) * 475 + 460] = code == 0.0 ? rows[475 * size + j] : NAN;
-        phi[(start + j) * 475 + 461] = code == 0.0 ? rows[476 * size + j] : NAN;
-        phi[(start + j) * 475 + 462] = code == 0.0 ? rows[477 * size + j] : NAN;
-        phi[(start + j) * 475 + 463] = code == 0.0 ? rows[478 * size + j] : NAN;
-        phi[(start + j) * 475 + 464] = code == 0.0 ? rows[479 * size + j] : NAN;
-        phi[(start + j) * 475 + 465] = code == 0.0 ? rows[480 * size + j] : NAN;
-        phi[(start + j) * 475 + 466] = code == 0.0 ? rows[481 * size + j] : NAN;
-        phi[(start + j) * 475 + 467] = code == 0.0 ? rows[482 * size + j] : NAN;
-        phi[(start + j) * 475 + 468] = code == 0.0 ? rows[483 * size + j] : NAN;
-        phi[(start + j) * 475 + 469] = code == 0.0 ? rows[484 * size + j] : NAN;
-        phi[(start + j) * 475 + 470] = code == 0.0 ? rows[485 * size + j] : NAN;
-        phi[(start + j) * 475 + 471] = code == 0.0 ? rows[486 * size + j] : NAN;
-        phi[(start + j) * 475 + 472] = code == 0.0 ? rows[487 * size + j] : NAN;
-        phi[(start + j) * 475 + 473] = code == 0.0 ? rows[488 * size + j] : NAN;
-        phi[(start + j) * 475 + 474] = code == 0.0 ? rows[489 * size + j] : NAN;
+        status[start + j] = (int)rows[490 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 475; ++k) phi[(start + j) * 475 + k] = NAN;
+        }
     }
 }
 
@@ -8048,12 +7635,12 @@ size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_mass_matrix for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_mass_matrix for one sample, shared by
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_mass_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -8062,6 +7649,22 @@ GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_mass_matrix for one sample, shared by
+ * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -8135,11 +7738,6 @@ GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -8149,7 +7747,35 @@ GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_mass_matrix for one sample, shared by
+ * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_mass_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -9027,25 +8653,31 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
 
 int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
-    double live[14];
-    double code = gantry5_mass_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_mass_matrix_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], mass, 1);
+    code = gantry5_mass_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_mass_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, 1);
 }
 
-#define GANTRY5_MASS_MATRIX_BLOCK 64 /* samples per block of gantry5_mass_matrix_block: 23 KiB of rows */
+#define GANTRY5_MASS_MATRIX_BLOCK 64 /* samples per block of gantry5_mass_matrix_block: 30 KiB of rows */
 
 /* gantry5_mass_matrix on samples start..start+count-1 (count <= GANTRY5_MASS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_MASS_MATRIX_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[45 * size];
+    double rows[60 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -9083,41 +8715,37 @@ static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[30 * size + j] = gantry5_mass_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_mass = 25;
+    const size_t stride_mass = opaque_mass;
+    double *const out_mass = count == size ? mass + start * 25 : rows + 5 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[30 * size + j] = gantry5_mass_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[30 * size + j] = gantry5_mass_matrix_tail(0, rows[30 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows + 5 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_head(0, rows[30 * size + j], rows[1 * size + j], rows[2 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 31 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[30 * size + j] = gantry5_mass_matrix_root(0, rows[30 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows + 31 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[30 * size + j] = gantry5_mass_matrix_tail(0, rows[30 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[59 * size + j], out_mass + j * stride_mass, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 25; ++k) mass[(start + j) * 25 + k] = out_mass[j * 25 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[30 * size + j];
-        status[start + j] = (int)code;
-        mass[(start + j) * 25 + 0] = code == 0.0 ? rows[5 * size + j] : NAN;
-        mass[(start + j) * 25 + 1] = code == 0.0 ? rows[6 * size + j] : NAN;
-        mass[(start + j) * 25 + 2] = code == 0.0 ? rows[7 * size + j] : NAN;
-        mass[(start + j) * 25 + 3] = code == 0.0 ? rows[8 * size + j] : NAN;
-        mass[(start + j) * 25 + 4] = code == 0.0 ? rows[9 * size + j] : NAN;
-        mass[(start + j) * 25 + 5] = code == 0.0 ? rows[10 * size + j] : NAN;
-        mass[(start + j) * 25 + 6] = code == 0.0 ? rows[11 * size + j] : NAN;
-        mass[(start + j) * 25 + 7] = code == 0.0 ? rows[12 * size + j] : NAN;
-        mass[(start + j) * 25 + 8] = code == 0.0 ? rows[13 * size + j] : NAN;
-        mass[(start + j) * 25 + 9] = code == 0.0 ? rows[14 * size + j] : NAN;
-        mass[(start + j) * 25 + 10] = code == 0.0 ? rows[15 * size + j] : NAN;
-        mass[(start + j) * 25 + 11] = code == 0.0 ? rows[16 * size + j] : NAN;
-        mass[(start + j) * 25 + 12] = code == 0.0 ? rows[17 * size + j] : NAN;
-        mass[(start + j) * 25 + 13] = code == 0.0 ? rows[18 * size + j] : NAN;
-        mass[(start + j) * 25 + 14] = code == 0.0 ? rows[19 * size + j] : NAN;
-        mass[(start + j) * 25 + 15] = code == 0.0 ? rows[20 * size + j] : NAN;
-        mass[(start + j) * 25 + 16] = code == 0.0 ? rows[21 * size + j] : NAN;
-        mass[(start + j) * 25 + 17] = code == 0.0 ? rows[22 * size + j] : NAN;
-        mass[(start + j) * 25 + 18] = code == 0.0 ? rows[23 * size + j] : NAN;
-        mass[(start + j) * 25 + 19] = code == 0.0 ? rows[24 * size + j] : NAN;
-        mass[(start + j) * 25 + 20] = code == 0.0 ? rows[25 * size + j] : NAN;
-        mass[(start + j) * 25 + 21] = code == 0.0 ? rows[26 * size + j] : NAN;
-        mass[(start + j) * 25 + 22] = code == 0.0 ? rows[27 * size + j] : NAN;
-        mass[(start + j) * 25 + 23] = code == 0.0 ? rows[28 * size + j] : NAN;
-        mass[(start + j) * 25 + 24] = code == 0.0 ? rows[29 * size + j] : NAN;
+        status[start + j] = (int)rows[30 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 25; ++k) mass[(start + j) * 25 + k] = NAN;
+        }
     }
 }
 
@@ -9134,12 +8762,12 @@ size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_coriolis_matrix for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_coriolis_matrix for one sample, shared by
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -9148,6 +8776,22 @@ GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, doub
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_coriolis_matrix for one sample, shared by
+ * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -9221,11 +8865,6 @@ GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, doub
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -9235,7 +8874,35 @@ GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, doub
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_coriolis_matrix for one sample, shared by
+ * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -10923,25 +10590,31 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
 
 int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
-    double live[14];
-    double code = gantry5_coriolis_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], coriolis, 1);
+    code = gantry5_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_coriolis_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
 }
 
-#define GANTRY5_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry5_coriolis_matrix_block: 25 KiB of rows */
+#define GANTRY5_CORIOLIS_MATRIX_BLOCK 32 /* samples per block of gantry5_coriolis_matrix_block: 17 KiB of rows */
 
 /* gantry5_coriolis_matrix on samples start..start+count-1 (count <= GANTRY5_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_CORIOLIS_MATRIX_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[50 * size];
+    double rows[65 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -10983,41 +10656,37 @@ static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_coriolis = 25;
+    const size_t stride_coriolis = opaque_coriolis;
+    double *const out_coriolis = count == size ? coriolis + start * 25 : rows + 10 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[35 * size + j] = gantry5_coriolis_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 10 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_head(0, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[35 * size + j] = gantry5_coriolis_matrix_root(0, rows[35 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows + 36 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[35 * size + j] = gantry5_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j], out_coriolis + j * stride_coriolis, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 25; ++k) coriolis[(start + j) * 25 + k] = out_coriolis[j * 25 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[35 * size + j];
-        status[start + j] = (int)code;
-        coriolis[(start + j) * 25 + 0] = code == 0.0 ? rows[10 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 1] = code == 0.0 ? rows[11 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 2] = code == 0.0 ? rows[12 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 3] = code == 0.0 ? rows[13 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 4] = code == 0.0 ? rows[14 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 5] = code == 0.0 ? rows[15 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 6] = code == 0.0 ? rows[16 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 7] = code == 0.0 ? rows[17 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 8] = code == 0.0 ? rows[18 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 9] = code == 0.0 ? rows[19 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 10] = code == 0.0 ? rows[20 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 11] = code == 0.0 ? rows[21 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 12] = code == 0.0 ? rows[22 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 13] = code == 0.0 ? rows[23 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 14] = code == 0.0 ? rows[24 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 15] = code == 0.0 ? rows[25 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 16] = code == 0.0 ? rows[26 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 17] = code == 0.0 ? rows[27 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 18] = code == 0.0 ? rows[28 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 19] = code == 0.0 ? rows[29 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 20] = code == 0.0 ? rows[30 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 21] = code == 0.0 ? rows[31 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 22] = code == 0.0 ? rows[32 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 23] = code == 0.0 ? rows[33 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 24] = code == 0.0 ? rows[34 * size + j] : NAN;
+        status[start + j] = (int)rows[35 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 25; ++k) coriolis[(start + j) * 25 + k] = NAN;
+        }
     }
 }
 
@@ -11034,12 +10703,12 @@ size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_gravity for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_gravity for one sample, shared by
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_gravity_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -11048,6 +10717,22 @@ GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, do
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_gravity for one sample, shared by
+ * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -11121,11 +10806,6 @@ GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, do
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -11135,7 +10815,35 @@ GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, do
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_gravity for one sample, shared by
+ * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_gravity_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -11489,25 +11197,29 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
 
 int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
-    double live[14];
-    double code = gantry5_gravity_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_gravity_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], g, 1);
+    code = gantry5_gravity_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_gravity_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], g, 1);
 }
 
-#define GANTRY5_GRAVITY_BLOCK 128 /* samples per block of gantry5_gravity_block: 25 KiB of rows */
+#define GANTRY5_GRAVITY_BLOCK 64 /* samples per block of gantry5_gravity_block: 20 KiB of rows */
 
 /* gantry5_gravity on samples start..start+count-1 (count <= GANTRY5_GRAVITY_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_GRAVITY_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[25 * size];
+    double rows[40 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -11528,14 +11240,21 @@ static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[10 * size + j] = gantry5_gravity_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[10 * size + j] = gantry5_gravity_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[10 * size + j] = gantry5_gravity_tail(0, rows[10 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 5 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_head(0, rows[10 * size + j], rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows + 11 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[10 * size + j] = gantry5_gravity_root(0, rows[10 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 11 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[10 * size + j] = gantry5_gravity_tail(0, rows[10 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[39 * size + j], rows + 5 * size + j, size);
+    }
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[10 * size + j];
         status[start + j] = (int)code;
         g[(start + j) * 5 + 0] = code == 0.0 ? rows[5 * size + j] : NAN;
@@ -11559,12 +11278,12 @@ size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_dynamics_terms for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_dynamics_terms for one sample, shared by
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_dynamics_terms_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -11573,6 +11292,22 @@ GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, doubl
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_dynamics_terms for one sample, shared by
+ * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -11646,11 +11381,6 @@ GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, doubl
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -11660,7 +11390,35 @@ GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, doubl
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_dynamics_terms for one sample, shared by
+ * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_dynamics_terms_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -12910,25 +12668,31 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
 
 int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
-    double live[14];
-    double code = gantry5_dynamics_terms_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_dynamics_terms_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], mass, velocity_force, gravity, 1);
+    code = gantry5_dynamics_terms_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_dynamics_terms_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY5_DYNAMICS_TERMS_BLOCK 64 /* samples per block of gantry5_dynamics_terms_block: 30 KiB of rows */
+#define GANTRY5_DYNAMICS_TERMS_BLOCK 32 /* samples per block of gantry5_dynamics_terms_block: 19 KiB of rows */
 
 /* gantry5_dynamics_terms on samples start..start+count-1 (count <= GANTRY5_DYNAMICS_TERMS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_DYNAMICS_TERMS_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[60 * size];
+    double rows[75 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -12971,51 +12735,47 @@ static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_dynamics_terms_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_mass = 25;
+    const size_t stride_mass = opaque_mass;
+    double *const out_mass = count == size ? mass + start * 25 : rows + 10 * size;
+    volatile size_t opaque_velocity_force = 5;
+    const size_t stride_velocity_force = opaque_velocity_force;
+    double *const out_velocity_force = count == size ? velocity_force + start * 5 : rows + 35 * size;
+    volatile size_t opaque_gravity = 5;
+    const size_t stride_gravity = opaque_gravity;
+    double *const out_gravity = count == size ? gravity + start * 5 : rows + 40 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[45 * size + j] = gantry5_dynamics_terms_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_dynamics_terms_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows + 10 * size + j, rows + 35 * size + j, rows + 40 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_head(0, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[45 * size + j] = gantry5_dynamics_terms_root(0, rows[45 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows + 46 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[45 * size + j] = gantry5_dynamics_terms_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 25; ++k) mass[(start + j) * 25 + k] = out_mass[j * 25 + k];
+            for (size_t k = 0; k < 5; ++k) velocity_force[(start + j) * 5 + k] = out_velocity_force[j * 5 + k];
+            for (size_t k = 0; k < 5; ++k) gravity[(start + j) * 5 + k] = out_gravity[j * 5 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[45 * size + j];
-        status[start + j] = (int)code;
-        mass[(start + j) * 25 + 0] = code == 0.0 ? rows[10 * size + j] : NAN;
-        mass[(start + j) * 25 + 1] = code == 0.0 ? rows[11 * size + j] : NAN;
-        mass[(start + j) * 25 + 2] = code == 0.0 ? rows[12 * size + j] : NAN;
-        mass[(start + j) * 25 + 3] = code == 0.0 ? rows[13 * size + j] : NAN;
-        mass[(start + j) * 25 + 4] = code == 0.0 ? rows[14 * size + j] : NAN;
-        mass[(start + j) * 25 + 5] = code == 0.0 ? rows[15 * size + j] : NAN;
-        mass[(start + j) * 25 + 6] = code == 0.0 ? rows[16 * size + j] : NAN;
-        mass[(start + j) * 25 + 7] = code == 0.0 ? rows[17 * size + j] : NAN;
-        mass[(start + j) * 25 + 8] = code == 0.0 ? rows[18 * size + j] : NAN;
-        mass[(start + j) * 25 + 9] = code == 0.0 ? rows[19 * size + j] : NAN;
-        mass[(start + j) * 25 + 10] = code == 0.0 ? rows[20 * size + j] : NAN;
-        mass[(start + j) * 25 + 11] = code == 0.0 ? rows[21 * size + j] : NAN;
-        mass[(start + j) * 25 + 12] = code == 0.0 ? rows[22 * size + j] : NAN;
-        mass[(start + j) * 25 + 13] = code == 0.0 ? rows[23 * size + j] : NAN;
-        mass[(start + j) * 25 + 14] = code == 0.0 ? rows[24 * size + j] : NAN;
-        mass[(start + j) * 25 + 15] = code == 0.0 ? rows[25 * size + j] : NAN;
-        mass[(start + j) * 25 + 16] = code == 0.0 ? rows[26 * size + j] : NAN;
-        mass[(start + j) * 25 + 17] = code == 0.0 ? rows[27 * size + j] : NAN;
-        mass[(start + j) * 25 + 18] = code == 0.0 ? rows[28 * size + j] : NAN;
-        mass[(start + j) * 25 + 19] = code == 0.0 ? rows[29 * size + j] : NAN;
-        mass[(start + j) * 25 + 20] = code == 0.0 ? rows[30 * size + j] : NAN;
-        mass[(start + j) * 25 + 21] = code == 0.0 ? rows[31 * size + j] : NAN;
-        mass[(start + j) * 25 + 22] = code == 0.0 ? rows[32 * size + j] : NAN;
-        mass[(start + j) * 25 + 23] = code == 0.0 ? rows[33 * size + j] : NAN;
-        mass[(start + j) * 25 + 24] = code == 0.0 ? rows[34 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 0] = code == 0.0 ? rows[35 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 1] = code == 0.0 ? rows[36 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 2] = code == 0.0 ? rows[37 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 3] = code == 0.0 ? rows[38 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 4] = code == 0.0 ? rows[39 * size + j] : NAN;
-        gravity[(start + j) * 5 + 0] = code == 0.0 ? rows[40 * size + j] : NAN;
-        gravity[(start + j) * 5 + 1] = code == 0.0 ? rows[41 * size + j] : NAN;
-        gravity[(start + j) * 5 + 2] = code == 0.0 ? rows[42 * size + j] : NAN;
-        gravity[(start + j) * 5 + 3] = code == 0.0 ? rows[43 * size + j] : NAN;
-        gravity[(start + j) * 5 + 4] = code == 0.0 ? rows[44 * size + j] : NAN;
+        status[start + j] = (int)rows[45 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 25; ++k) mass[(start + j) * 25 + k] = NAN;
+            for (size_t k = 0; k < 5; ++k) velocity_force[(start + j) * 5 + k] = NAN;
+            for (size_t k = 0; k < 5; ++k) gravity[(start + j) * 5 + k] = NAN;
+        }
     }
 }
 
@@ -13032,12 +12792,12 @@ size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_actuator_dynamics for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_actuator_dynamics for one sample, shared by
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -13046,6 +12806,22 @@ GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, do
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_actuator_dynamics for one sample, shared by
+ * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -13119,11 +12895,6 @@ GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, do
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -13133,7 +12904,35 @@ GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, do
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_actuator_dynamics for one sample, shared by
+ * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_actuator_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -14897,25 +14696,31 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
 
 int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
-    double live[14];
-    double code = gantry5_actuator_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_actuator_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], mass, velocity_force, gravity, 1);
+    code = gantry5_actuator_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_actuator_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
 }
 
-#define GANTRY5_ACTUATOR_DYNAMICS_BLOCK 64 /* samples per block of gantry5_actuator_dynamics_block: 30 KiB of rows */
+#define GANTRY5_ACTUATOR_DYNAMICS_BLOCK 32 /* samples per block of gantry5_actuator_dynamics_block: 19 KiB of rows */
 
 /* gantry5_actuator_dynamics on samples start..start+count-1 (count <= GANTRY5_ACTUATOR_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_ACTUATOR_DYNAMICS_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[60 * size];
+    double rows[75 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -14958,51 +14763,47 @@ static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_actuator_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_mass = 25;
+    const size_t stride_mass = opaque_mass;
+    double *const out_mass = count == size ? mass + start * 25 : rows + 10 * size;
+    volatile size_t opaque_velocity_force = 5;
+    const size_t stride_velocity_force = opaque_velocity_force;
+    double *const out_velocity_force = count == size ? velocity_force + start * 5 : rows + 35 * size;
+    volatile size_t opaque_gravity = 5;
+    const size_t stride_gravity = opaque_gravity;
+    double *const out_gravity = count == size ? gravity + start * 5 : rows + 40 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[45 * size + j] = gantry5_actuator_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_actuator_dynamics_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows + 10 * size + j, rows + 35 * size + j, rows + 40 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_head(0, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[45 * size + j] = gantry5_actuator_dynamics_root(0, rows[45 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows + 46 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[45 * size + j] = gantry5_actuator_dynamics_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 25; ++k) mass[(start + j) * 25 + k] = out_mass[j * 25 + k];
+            for (size_t k = 0; k < 5; ++k) velocity_force[(start + j) * 5 + k] = out_velocity_force[j * 5 + k];
+            for (size_t k = 0; k < 5; ++k) gravity[(start + j) * 5 + k] = out_gravity[j * 5 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[45 * size + j];
-        status[start + j] = (int)code;
-        mass[(start + j) * 25 + 0] = code == 0.0 ? rows[10 * size + j] : NAN;
-        mass[(start + j) * 25 + 1] = code == 0.0 ? rows[11 * size + j] : NAN;
-        mass[(start + j) * 25 + 2] = code == 0.0 ? rows[12 * size + j] : NAN;
-        mass[(start + j) * 25 + 3] = code == 0.0 ? rows[13 * size + j] : NAN;
-        mass[(start + j) * 25 + 4] = code == 0.0 ? rows[14 * size + j] : NAN;
-        mass[(start + j) * 25 + 5] = code == 0.0 ? rows[15 * size + j] : NAN;
-        mass[(start + j) * 25 + 6] = code == 0.0 ? rows[16 * size + j] : NAN;
-        mass[(start + j) * 25 + 7] = code == 0.0 ? rows[17 * size + j] : NAN;
-        mass[(start + j) * 25 + 8] = code == 0.0 ? rows[18 * size + j] : NAN;
-        mass[(start + j) * 25 + 9] = code == 0.0 ? rows[19 * size + j] : NAN;
-        mass[(start + j) * 25 + 10] = code == 0.0 ? rows[20 * size + j] : NAN;
-        mass[(start + j) * 25 + 11] = code == 0.0 ? rows[21 * size + j] : NAN;
-        mass[(start + j) * 25 + 12] = code == 0.0 ? rows[22 * size + j] : NAN;
-        mass[(start + j) * 25 + 13] = code == 0.0 ? rows[23 * size + j] : NAN;
-        mass[(start + j) * 25 + 14] = code == 0.0 ? rows[24 * size + j] : NAN;
-        mass[(start + j) * 25 + 15] = code == 0.0 ? rows[25 * size + j] : NAN;
-        mass[(start + j) * 25 + 16] = code == 0.0 ? rows[26 * size + j] : NAN;
-        mass[(start + j) * 25 + 17] = code == 0.0 ? rows[27 * size + j] : NAN;
-        mass[(start + j) * 25 + 18] = code == 0.0 ? rows[28 * size + j] : NAN;
-        mass[(start + j) * 25 + 19] = code == 0.0 ? rows[29 * size + j] : NAN;
-        mass[(start + j) * 25 + 20] = code == 0.0 ? rows[30 * size + j] : NAN;
-        mass[(start + j) * 25 + 21] = code == 0.0 ? rows[31 * size + j] : NAN;
-        mass[(start + j) * 25 + 22] = code == 0.0 ? rows[32 * size + j] : NAN;
-        mass[(start + j) * 25 + 23] = code == 0.0 ? rows[33 * size + j] : NAN;
-        mass[(start + j) * 25 + 24] = code == 0.0 ? rows[34 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 0] = code == 0.0 ? rows[35 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 1] = code == 0.0 ? rows[36 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 2] = code == 0.0 ? rows[37 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 3] = code == 0.0 ? rows[38 * size + j] : NAN;
-        velocity_force[(start + j) * 5 + 4] = code == 0.0 ? rows[39 * size + j] : NAN;
-        gravity[(start + j) * 5 + 0] = code == 0.0 ? rows[40 * size + j] : NAN;
-        gravity[(start + j) * 5 + 1] = code == 0.0 ? rows[41 * size + j] : NAN;
-        gravity[(start + j) * 5 + 2] = code == 0.0 ? rows[42 * size + j] : NAN;
-        gravity[(start + j) * 5 + 3] = code == 0.0 ? rows[43 * size + j] : NAN;
-        gravity[(start + j) * 5 + 4] = code == 0.0 ? rows[44 * size + j] : NAN;
+        status[start + j] = (int)rows[45 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 25; ++k) mass[(start + j) * 25 + k] = NAN;
+            for (size_t k = 0; k < 5; ++k) velocity_force[(start + j) * 5 + k] = NAN;
+            for (size_t k = 0; k < 5; ++k) gravity[(start + j) * 5 + k] = NAN;
+        }
     }
 }
 
@@ -15019,12 +14820,12 @@ size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_actuator_coriolis_matrix for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_actuator_coriolis_matrix for one sample, shared by
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -15033,6 +14834,22 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double c
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_actuator_coriolis_matrix for one sample, shared by
+ * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -15106,11 +14923,6 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double c
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -15120,7 +14932,35 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double c
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_actuator_coriolis_matrix for one sample, shared by
+ * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -17726,25 +17566,31 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
 
 int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
-    double live[14];
-    double code = gantry5_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_actuator_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], coriolis, 1);
+    code = gantry5_actuator_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_actuator_coriolis_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
 }
 
-#define GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry5_actuator_coriolis_matrix_block: 25 KiB of rows */
+#define GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK 32 /* samples per block of gantry5_actuator_coriolis_matrix_block: 17 KiB of rows */
 
 /* gantry5_actuator_coriolis_matrix on samples start..start+count-1 (count <= GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[50 * size];
+    double rows[65 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -17787,41 +17633,37 @@ static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_coriolis = 25;
+    const size_t stride_coriolis = opaque_coriolis;
+    double *const out_coriolis = count == size ? coriolis + start * 25 : rows + 10 * size;
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 10 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
+    }
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_root(0, rows[35 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows + 36 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j], out_coriolis + j * stride_coriolis, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 25; ++k) coriolis[(start + j) * 25 + k] = out_coriolis[j * 25 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[35 * size + j];
-        status[start + j] = (int)code;
-        coriolis[(start + j) * 25 + 0] = code == 0.0 ? rows[10 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 1] = code == 0.0 ? rows[11 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 2] = code == 0.0 ? rows[12 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 3] = code == 0.0 ? rows[13 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 4] = code == 0.0 ? rows[14 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 5] = code == 0.0 ? rows[15 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 6] = code == 0.0 ? rows[16 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 7] = code == 0.0 ? rows[17 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 8] = code == 0.0 ? rows[18 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 9] = code == 0.0 ? rows[19 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 10] = code == 0.0 ? rows[20 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 11] = code == 0.0 ? rows[21 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 12] = code == 0.0 ? rows[22 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 13] = code == 0.0 ? rows[23 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 14] = code == 0.0 ? rows[24 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 15] = code == 0.0 ? rows[25 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 16] = code == 0.0 ? rows[26 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 17] = code == 0.0 ? rows[27 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 18] = code == 0.0 ? rows[28 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 19] = code == 0.0 ? rows[29 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 20] = code == 0.0 ? rows[30 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 21] = code == 0.0 ? rows[31 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 22] = code == 0.0 ? rows[32 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 23] = code == 0.0 ? rows[33 * size + j] : NAN;
-        coriolis[(start + j) * 25 + 24] = code == 0.0 ? rows[34 * size + j] : NAN;
+        status[start + j] = (int)rows[35 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 25; ++k) coriolis[(start + j) * 25 + k] = NAN;
+        }
     }
 }
 
@@ -17838,12 +17680,12 @@ size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_forward_dynamics for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_forward_dynamics for one sample, shared by
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_forward_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -17852,6 +17694,22 @@ GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, dou
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_forward_dynamics for one sample, shared by
+ * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -17925,11 +17783,6 @@ GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, dou
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -17939,7 +17792,35 @@ GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, dou
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_forward_dynamics for one sample, shared by
+ * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_forward_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -19218,25 +19099,29 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
 
 int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
-    double live[14];
-    double code = gantry5_forward_dynamics_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_forward_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], xdd, 1);
+    code = gantry5_forward_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_forward_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xdd, 1);
 }
 
-#define GANTRY5_FORWARD_DYNAMICS_BLOCK 64 /* samples per block of gantry5_forward_dynamics_block: 18 KiB of rows */
+#define GANTRY5_FORWARD_DYNAMICS_BLOCK 64 /* samples per block of gantry5_forward_dynamics_block: 25 KiB of rows */
 
 /* gantry5_forward_dynamics on samples start..start+count-1 (count <= GANTRY5_FORWARD_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_FORWARD_DYNAMICS_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[35 * size];
+    double rows[50 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -19284,14 +19169,21 @@ static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_forward_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[20 * size + j] = gantry5_forward_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_forward_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 15 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_head(0, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[20 * size + j] = gantry5_forward_dynamics_root(0, rows[20 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows + 21 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[20 * size + j] = gantry5_forward_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j], rows + 15 * size + j, size);
+    }
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
         status[start + j] = (int)code;
         xdd[(start + j) * 5 + 0] = code == 0.0 ? rows[15 * size + j] : NAN;
@@ -19315,12 +19207,12 @@ size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
 }
 
 
-/* The statements through the helper that loops per sample of gantry5_joint_motion for one sample, shared by
+/* The calls of functions the compiler does not vectorize, on the inputs of gantry5_joint_motion for one sample, shared by
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
  * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double Y, double Z, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+GTAU_BODY double gantry5_joint_motion_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
 
@@ -19329,6 +19221,22 @@ GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double 
     double c_rZ = cos(rZ);
     double s_rX = sin(rX);
     double s_rZ = sin(rZ);
+    live[0 * stride] = c_rX;
+    live[1 * stride] = c_rZ;
+    live[2 * stride] = s_rX;
+    live[3 * stride] = s_rZ;
+    return code;
+}
+
+
+/* The statements before the helper that loops per sample of gantry5_joint_motion for one sample, shared by
+ * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -19402,11 +19310,6 @@ GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double 
     double t37 = ry_guess_newton1*t36 + ry_poly1;
     double ry_guess_step2 = (ry_guess_newton1*t37 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_guess_newton1*(ry_poly5 + 2.0*t33) + t34) + t35) + t36) + t37);
     double ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2;
-    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
-    live[0 * stride] = c_rX;
-    live[1 * stride] = c_rZ;
-    live[2 * stride] = s_rX;
-    live[3 * stride] = s_rZ;
     live[4 * stride] = ry_hc;
     live[5 * stride] = ry_k0;
     live[6 * stride] = ry_kc;
@@ -19416,7 +19319,35 @@ GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double 
     live[10 * stride] = ry_n0;
     live[11 * stride] = ry_nc;
     live[12 * stride] = ry_ns;
-    live[13 * stride] = ry_root;
+    live[13 * stride] = ry_poly0;
+    live[14 * stride] = ry_poly1;
+    live[15 * stride] = ry_poly2;
+    live[16 * stride] = ry_poly3;
+    live[17 * stride] = ry_poly4;
+    live[18 * stride] = ry_poly5;
+    live[19 * stride] = ry_poly6;
+    live[20 * stride] = ry_descartes0;
+    live[21 * stride] = ry_descartes1;
+    live[22 * stride] = ry_descartes2;
+    live[23 * stride] = ry_descartes3;
+    live[24 * stride] = ry_descartes4;
+    live[25 * stride] = ry_descartes5;
+    live[26 * stride] = ry_guess_step2;
+    live[27 * stride] = ry_guess_newton2;
+    return code;
+}
+
+
+/* The call of the helper that loops per sample of gantry5_joint_motion for one sample, shared by
+ * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
+ * to its status (the first one failed): with early (the single-sample kernel) the function
+ * returns it at once, else (the block loop) it goes on with a safe value.
+ * Writes the values later parts use at live[k * stride]; returns the status. */
+GTAU_BODY double gantry5_joint_motion_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step2, double ry_guess_newton2, double *GTAU_RESTRICT live, const size_t stride)
+{
+    (void)early; /* no check here */
+    double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2);
+    live[28 * stride] = ry_root;
     return code;
 }
 
@@ -20106,25 +20037,29 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
 
 int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
-    double live[14];
-    double code = gantry5_joint_motion_head(1, 0.0, x[1], x[2], x[3], x[4], live, 1);
+    double live[29];
+    double code = gantry5_joint_motion_functions(1, 0.0, x[3], x[4], live, 1);
     if (code != 0.0) return (int)code;
-    return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], xd, xdd, 1);
+    code = gantry5_joint_motion_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    if (code != 0.0) return (int)code;
+    code = gantry5_joint_motion_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    if (code != 0.0) return (int)code;
+    return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xd, xdd, 1);
 }
 
-#define GANTRY5_JOINT_MOTION_BLOCK 64 /* samples per block of gantry5_joint_motion_block: 20 KiB of rows */
+#define GANTRY5_JOINT_MOTION_BLOCK 64 /* samples per block of gantry5_joint_motion_block: 28 KiB of rows */
 
 /* gantry5_joint_motion on samples start..start+count-1 (count <= GANTRY5_JOINT_MOTION_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY5_JOINT_MOTION_BLOCK };
     /* one buffer: rows of inputs, outputs, status codes, then the values a part of the statements passes to the parts after it */
-    double rows[40 * size];
+    double rows[55 * size];
     const size_t padded = (count + 15) / 16 * 16 < size ? (count + 15) / 16 * 16 : size;
     for (size_t j = 0; j < count; ++j) {
         rows[0 * size + j] = x[(start + j) * 5 + 0];
@@ -20148,14 +20083,21 @@ static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
-    for (size_t j = 0; j < padded; ++j) { /* the statements through the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[25 * size + j] = gantry5_joint_motion_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
+    for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
+        rows[25 * size + j] = gantry5_joint_motion_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[25 * size + j] = gantry5_joint_motion_tail(0, rows[25 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 15 * size + j, rows + 20 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_head(0, rows[25 * size + j], rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 26 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
+        rows[25 * size + j] = gantry5_joint_motion_root(0, rows[25 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows + 26 * size + j, size);
+    }
+    GTAU_SIMD
+    for (size_t j = 0; j < padded; ++j) {
+        rows[25 * size + j] = gantry5_joint_motion_tail(0, rows[25 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[54 * size + j], rows + 15 * size + j, rows + 20 * size + j, size);
+    }
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[25 * size + j];
         status[start + j] = (int)code;
         xd[(start + j) * 5 + 0] = code == 0.0 ? rows[15 * size + j] : NAN;

@@ -1270,9 +1270,9 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 /* gantry3_inverse_dynamics on samples start..start+count-1 (count <= GANTRY3_INVERSE_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_INVERSE_DYNAMICS_BLOCK };
@@ -1317,7 +1317,7 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     for (size_t j = 0; j < padded; ++j) {
         rows[11 * size + j] = gantry3_inverse_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 8 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[11 * size + j];
         status[start + j] = (int)code;
         tau[(start + j) * 3 + 0] = code == 0.0 ? rows[8 * size + j] : NAN;
@@ -1971,9 +1971,11 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
 /* gantry3_regressor on samples start..start+count-1 (count <= GANTRY3_REGRESSOR_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_REGRESSOR_BLOCK };
@@ -1995,79 +1997,27 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_phi = 66;
+    const size_t stride_phi = opaque_phi;
+    double *const out_phi = count == size ? phi + start * 66 : rows + 8 * size;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[74 * size + j] = gantry3_regressor_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
+        rows[74 * size + j] = gantry3_regressor_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], out_phi + j * stride_phi, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 66; ++k) phi[(start + j) * 66 + k] = out_phi[j * 66 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[74 * size + j];
-        status[start + j] = (int)code;
-        phi[(start + j) * 66 + 0] = code == 0.0 ? rows[8 * size + j] : NAN;
-        phi[(start + j) * 66 + 1] = code == 0.0 ? rows[9 * size + j] : NAN;
-        phi[(start + j) * 66 + 2] = code == 0.0 ? rows[10 * size + j] : NAN;
-        phi[(start + j) * 66 + 3] = code == 0.0 ? rows[11 * size + j] : NAN;
-        phi[(start + j) * 66 + 4] = code == 0.0 ? rows[12 * size + j] : NAN;
-        phi[(start + j) * 66 + 5] = code == 0.0 ? rows[13 * size + j] : NAN;
-        phi[(start + j) * 66 + 6] = code == 0.0 ? rows[14 * size + j] : NAN;
-        phi[(start + j) * 66 + 7] = code == 0.0 ? rows[15 * size + j] : NAN;
-        phi[(start + j) * 66 + 8] = code == 0.0 ? rows[16 * size + j] : NAN;
-        phi[(start + j) * 66 + 9] = code == 0.0 ? rows[17 * size + j] : NAN;
-        phi[(start + j) * 66 + 10] = code == 0.0 ? rows[18 * size + j] : NAN;
-        phi[(start + j) * 66 + 11] = code == 0.0 ? rows[19 * size + j] : NAN;
-        phi[(start + j) * 66 + 12] = code == 0.0 ? rows[20 * size + j] : NAN;
-        phi[(start + j) * 66 + 13] = code == 0.0 ? rows[21 * size + j] : NAN;
-        phi[(start + j) * 66 + 14] = code == 0.0 ? rows[22 * size + j] : NAN;
-        phi[(start + j) * 66 + 15] = code == 0.0 ? rows[23 * size + j] : NAN;
-        phi[(start + j) * 66 + 16] = code == 0.0 ? rows[24 * size + j] : NAN;
-        phi[(start + j) * 66 + 17] = code == 0.0 ? rows[25 * size + j] : NAN;
-        phi[(start + j) * 66 + 18] = code == 0.0 ? rows[26 * size + j] : NAN;
-        phi[(start + j) * 66 + 19] = code == 0.0 ? rows[27 * size + j] : NAN;
-        phi[(start + j) * 66 + 20] = code == 0.0 ? rows[28 * size + j] : NAN;
-        phi[(start + j) * 66 + 21] = code == 0.0 ? rows[29 * size + j] : NAN;
-        phi[(start + j) * 66 + 22] = code == 0.0 ? rows[30 * size + j] : NAN;
-        phi[(start + j) * 66 + 23] = code == 0.0 ? rows[31 * size + j] : NAN;
-        phi[(start + j) * 66 + 24] = code == 0.0 ? rows[32 * size + j] : NAN;
-        phi[(start + j) * 66 + 25] = code == 0.0 ? rows[33 * size + j] : NAN;
-        phi[(start + j) * 66 + 26] = code == 0.0 ? rows[34 * size + j] : NAN;
-        phi[(start + j) * 66 + 27] = code == 0.0 ? rows[35 * size + j] : NAN;
-        phi[(start + j) * 66 + 28] = code == 0.0 ? rows[36 * size + j] : NAN;
-        phi[(start + j) * 66 + 29] = code == 0.0 ? rows[37 * size + j] : NAN;
-        phi[(start + j) * 66 + 30] = code == 0.0 ? rows[38 * size + j] : NAN;
-        phi[(start + j) * 66 + 31] = code == 0.0 ? rows[39 * size + j] : NAN;
-        phi[(start + j) * 66 + 32] = code == 0.0 ? rows[40 * size + j] : NAN;
-        phi[(start + j) * 66 + 33] = code == 0.0 ? rows[41 * size + j] : NAN;
-        phi[(start + j) * 66 + 34] = code == 0.0 ? rows[42 * size + j] : NAN;
-        phi[(start + j) * 66 + 35] = code == 0.0 ? rows[43 * size + j] : NAN;
-        phi[(start + j) * 66 + 36] = code == 0.0 ? rows[44 * size + j] : NAN;
-        phi[(start + j) * 66 + 37] = code == 0.0 ? rows[45 * size + j] : NAN;
-        phi[(start + j) * 66 + 38] = code == 0.0 ? rows[46 * size + j] : NAN;
-        phi[(start + j) * 66 + 39] = code == 0.0 ? rows[47 * size + j] : NAN;
-        phi[(start + j) * 66 + 40] = code == 0.0 ? rows[48 * size + j] : NAN;
-        phi[(start + j) * 66 + 41] = code == 0.0 ? rows[49 * size + j] : NAN;
-        phi[(start + j) * 66 + 42] = code == 0.0 ? rows[50 * size + j] : NAN;
-        phi[(start + j) * 66 + 43] = code == 0.0 ? rows[51 * size + j] : NAN;
-        phi[(start + j) * 66 + 44] = code == 0.0 ? rows[52 * size + j] : NAN;
-        phi[(start + j) * 66 + 45] = code == 0.0 ? rows[53 * size + j] : NAN;
-        phi[(start + j) * 66 + 46] = code == 0.0 ? rows[54 * size + j] : NAN;
-        phi[(start + j) * 66 + 47] = code == 0.0 ? rows[55 * size + j] : NAN;
-        phi[(start + j) * 66 + 48] = code == 0.0 ? rows[56 * size + j] : NAN;
-        phi[(start + j) * 66 + 49] = code == 0.0 ? rows[57 * size + j] : NAN;
-        phi[(start + j) * 66 + 50] = code == 0.0 ? rows[58 * size + j] : NAN;
-        phi[(start + j) * 66 + 51] = code == 0.0 ? rows[59 * size + j] : NAN;
-        phi[(start + j) * 66 + 52] = code == 0.0 ? rows[60 * size + j] : NAN;
-        phi[(start + j) * 66 + 53] = code == 0.0 ? rows[61 * size + j] : NAN;
-        phi[(start + j) * 66 + 54] = code == 0.0 ? rows[62 * size + j] : NAN;
-        phi[(start + j) * 66 + 55] = code == 0.0 ? rows[63 * size + j] : NAN;
-        phi[(start + j) * 66 + 56] = code == 0.0 ? rows[64 * size + j] : NAN;
-        phi[(start + j) * 66 + 57] = code == 0.0 ? rows[65 * size + j] : NAN;
-        phi[(start + j) * 66 + 58] = code == 0.0 ? rows[66 * size + j] : NAN;
-        phi[(start + j) * 66 + 59] = code == 0.0 ? rows[67 * size + j] : NAN;
-        phi[(start + j) * 66 + 60] = code == 0.0 ? rows[68 * size + j] : NAN;
-        phi[(start + j) * 66 + 61] = code == 0.0 ? rows[69 * size + j] : NAN;
-        phi[(start + j) * 66 + 62] = code == 0.0 ? rows[70 * size + j] : NAN;
-        phi[(start + j) * 66 + 63] = code == 0.0 ? rows[71 * size + j] : NAN;
-        phi[(start + j) * 66 + 64] = code == 0.0 ? rows[72 * size + j] : NAN;
-        phi[(start + j) * 66 + 65] = code == 0.0 ? rows[73 * size + j] : NAN;
+        status[start + j] = (int)rows[74 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 66; ++k) phi[(start + j) * 66 + k] = NAN;
+        }
     }
 }
 
@@ -3191,9 +3141,11 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
 /* gantry3_regressor_barycentric on samples start..start+count-1 (count <= GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. A whole block writes its outputs in place (strided stores: they cost
+ * less than a copy of this many entries out of rows); a partial one (a batch's last) writes them
+ * to its rows in the same loop, then copies its samples out. */
 static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK };
@@ -3215,232 +3167,27 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
+    /* the outputs: a whole block's in place, a partial one's (a batch's last) in its rows, sample
+     * by sample, copied out below; the sample strides read through a volatile, so that GCC
+     * vectorizes the stores as strided ones (with a constant stride, as an interleaved group, it
+     * does so only for groups of 2^k or 3 entries) */
+    volatile size_t opaque_phi = 219;
+    const size_t stride_phi = opaque_phi;
+    double *const out_phi = count == size ? phi + start * 219 : rows + 8 * size;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[227 * size + j] = gantry3_regressor_barycentric_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
+        rows[227 * size + j] = gantry3_regressor_barycentric_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], out_phi + j * stride_phi, 1);
+    }
+    if (count < size) { /* a partial block: its samples out of its rows */
+        for (size_t j = 0; j < count; ++j) {
+            for (size_t k = 0; k < 219; ++k) phi[(start + j) * 219 + k] = out_phi[j * 219 + k];
+        }
     }
     for (size_t j = 0; j < count; ++j) {
-        const double code = rows[227 * size + j];
-        status[start + j] = (int)code;
-        phi[(start + j) * 219 + 0] = code == 0.0 ? rows[8 * size + j] : NAN;
-        phi[(start + j) * 219 + 1] = code == 0.0 ? rows[9 * size + j] : NAN;
-        phi[(start + j) * 219 + 2] = code == 0.0 ? rows[10 * size + j] : NAN;
-        phi[(start + j) * 219 + 3] = code == 0.0 ? rows[11 * size + j] : NAN;
-        phi[(start + j) * 219 + 4] = code == 0.0 ? rows[12 * size + j] : NAN;
-        phi[(start + j) * 219 + 5] = code == 0.0 ? rows[13 * size + j] : NAN;
-        phi[(start + j) * 219 + 6] = code == 0.0 ? rows[14 * size + j] : NAN;
-        phi[(start + j) * 219 + 7] = code == 0.0 ? rows[15 * size + j] : NAN;
-        phi[(start + j) * 219 + 8] = code == 0.0 ? rows[16 * size + j] : NAN;
-        phi[(start + j) * 219 + 9] = code == 0.0 ? rows[17 * size + j] : NAN;
-        phi[(start + j) * 219 + 10] = code == 0.0 ? rows[18 * size + j] : NAN;
-        phi[(start + j) * 219 + 11] = code == 0.0 ? rows[19 * size + j] : NAN;
-        phi[(start + j) * 219 + 12] = code == 0.0 ? rows[20 * size + j] : NAN;
-        phi[(start + j) * 219 + 13] = code == 0.0 ? rows[21 * size + j] : NAN;
-        phi[(start + j) * 219 + 14] = code == 0.0 ? rows[22 * size + j] : NAN;
-        phi[(start + j) * 219 + 15] = code == 0.0 ? rows[23 * size + j] : NAN;
-        phi[(start + j) * 219 + 16] = code == 0.0 ? rows[24 * size + j] : NAN;
-        phi[(start + j) * 219 + 17] = code == 0.0 ? rows[25 * size + j] : NAN;
-        phi[(start + j) * 219 + 18] = code == 0.0 ? rows[26 * size + j] : NAN;
-        phi[(start + j) * 219 + 19] = code == 0.0 ? rows[27 * size + j] : NAN;
-        phi[(start + j) * 219 + 20] = code == 0.0 ? rows[28 * size + j] : NAN;
-        phi[(start + j) * 219 + 21] = code == 0.0 ? rows[29 * size + j] : NAN;
-        phi[(start + j) * 219 + 22] = code == 0.0 ? rows[30 * size + j] : NAN;
-        phi[(start + j) * 219 + 23] = code == 0.0 ? rows[31 * size + j] : NAN;
-        phi[(start + j) * 219 + 24] = code == 0.0 ? rows[32 * size + j] : NAN;
-        phi[(start + j) * 219 + 25] = code == 0.0 ? rows[33 * size + j] : NAN;
-        phi[(start + j) * 219 + 26] = code == 0.0 ? rows[34 * size + j] : NAN;
-        phi[(start + j) * 219 + 27] = code == 0.0 ? rows[35 * size + j] : NAN;
-        phi[(start + j) * 219 + 28] = code == 0.0 ? rows[36 * size + j] : NAN;
-        phi[(start + j) * 219 + 29] = code == 0.0 ? rows[37 * size + j] : NAN;
-        phi[(start + j) * 219 + 30] = code == 0.0 ? rows[38 * size + j] : NAN;
-        phi[(start + j) * 219 + 31] = code == 0.0 ? rows[39 * size + j] : NAN;
-        phi[(start + j) * 219 + 32] = code == 0.0 ? rows[40 * size + j] : NAN;
-        phi[(start + j) * 219 + 33] = code == 0.0 ? rows[41 * size + j] : NAN;
-        phi[(start + j) * 219 + 34] = code == 0.0 ? rows[42 * size + j] : NAN;
-        phi[(start + j) * 219 + 35] = code == 0.0 ? rows[43 * size + j] : NAN;
-        phi[(start + j) * 219 + 36] = code == 0.0 ? rows[44 * size + j] : NAN;
-        phi[(start + j) * 219 + 37] = code == 0.0 ? rows[45 * size + j] : NAN;
-        phi[(start + j) * 219 + 38] = code == 0.0 ? rows[46 * size + j] : NAN;
-        phi[(start + j) * 219 + 39] = code == 0.0 ? rows[47 * size + j] : NAN;
-        phi[(start + j) * 219 + 40] = code == 0.0 ? rows[48 * size + j] : NAN;
-        phi[(start + j) * 219 + 41] = code == 0.0 ? rows[49 * size + j] : NAN;
-        phi[(start + j) * 219 + 42] = code == 0.0 ? rows[50 * size + j] : NAN;
-        phi[(start + j) * 219 + 43] = code == 0.0 ? rows[51 * size + j] : NAN;
-        phi[(start + j) * 219 + 44] = code == 0.0 ? rows[52 * size + j] : NAN;
-        phi[(start + j) * 219 + 45] = code == 0.0 ? rows[53 * size + j] : NAN;
-        phi[(start + j) * 219 + 46] = code == 0.0 ? rows[54 * size + j] : NAN;
-        phi[(start + j) * 219 + 47] = code == 0.0 ? rows[55 * size + j] : NAN;
-        phi[(start + j) * 219 + 48] = code == 0.0 ? rows[56 * size + j] : NAN;
-        phi[(start + j) * 219 + 49] = code == 0.0 ? rows[57 * size + j] : NAN;
-        phi[(start + j) * 219 + 50] = code == 0.0 ? rows[58 * size + j] : NAN;
-        phi[(start + j) * 219 + 51] = code == 0.0 ? rows[59 * size + j] : NAN;
-        phi[(start + j) * 219 + 52] = code == 0.0 ? rows[60 * size + j] : NAN;
-        phi[(start + j) * 219 + 53] = code == 0.0 ? rows[61 * size + j] : NAN;
-        phi[(start + j) * 219 + 54] = code == 0.0 ? rows[62 * size + j] : NAN;
-        phi[(start + j) * 219 + 55] = code == 0.0 ? rows[63 * size + j] : NAN;
-        phi[(start + j) * 219 + 56] = code == 0.0 ? rows[64 * size + j] : NAN;
-        phi[(start + j) * 219 + 57] = code == 0.0 ? rows[65 * size + j] : NAN;
-        phi[(start + j) * 219 + 58] = code == 0.0 ? rows[66 * size + j] : NAN;
-        phi[(start + j) * 219 + 59] = code == 0.0 ? rows[67 * size + j] : NAN;
-        phi[(start + j) * 219 + 60] = code == 0.0 ? rows[68 * size + j] : NAN;
-        phi[(start + j) * 219 + 61] = code == 0.0 ? rows[69 * size + j] : NAN;
-        phi[(start + j) * 219 + 62] = code == 0.0 ? rows[70 * size + j] : NAN;
-        phi[(start + j) * 219 + 63] = code == 0.0 ? rows[71 * size + j] : NAN;
-        phi[(start + j) * 219 + 64] = code == 0.0 ? rows[72 * size + j] : NAN;
-        phi[(start + j) * 219 + 65] = code == 0.0 ? rows[73 * size + j] : NAN;
-        phi[(start + j) * 219 + 66] = code == 0.0 ? rows[74 * size + j] : NAN;
-        phi[(start + j) * 219 + 67] = code == 0.0 ? rows[75 * size + j] : NAN;
-        phi[(start + j) * 219 + 68] = code == 0.0 ? rows[76 * size + j] : NAN;
-        phi[(start + j) * 219 + 69] = code == 0.0 ? rows[77 * size + j] : NAN;
-        phi[(start + j) * 219 + 70] = code == 0.0 ? rows[78 * size + j] : NAN;
-        phi[(start + j) * 219 + 71] = code == 0.0 ? rows[79 * size + j] : NAN;
-        phi[(start + j) * 219 + 72] = code == 0.0 ? rows[80 * size + j] : NAN;
-        phi[(start + j) * 219 + 73] = code == 0.0 ? rows[81 * size + j] : NAN;
-        phi[(start + j) * 219 + 74] = code == 0.0 ? rows[82 * size + j] : NAN;
-        phi[(start + j) * 219 + 75] = code == 0.0 ? rows[83 * size + j] : NAN;
-        phi[(start + j) * 219 + 76] = code == 0.0 ? rows[84 * size + j] : NAN;
-        phi[(start + j) * 219 + 77] = code == 0.0 ? rows[85 * size + j] : NAN;
-        phi[(start + j) * 219 + 78] = code == 0.0 ? rows[86 * size + j] : NAN;
-        phi[(start + j) * 219 + 79] = code == 0.0 ? rows[87 * size + j] : NAN;
-        phi[(start + j) * 219 + 80] = code == 0.0 ? rows[88 * size + j] : NAN;
-        phi[(start + j) * 219 + 81] = code == 0.0 ? rows[89 * size + j] : NAN;
-        phi[(start + j) * 219 + 82] = code == 0.0 ? rows[90 * size + j] : NAN;
-        phi[(start + j) * 219 + 83] = code == 0.0 ? rows[91 * size + j] : NAN;
-        phi[(start + j) * 219 + 84] = code == 0.0 ? rows[92 * size + j] : NAN;
-        phi[(start + j) * 219 + 85] = code == 0.0 ? rows[93 * size + j] : NAN;
-        phi[(start + j) * 219 + 86] = code == 0.0 ? rows[94 * size + j] : NAN;
-        phi[(start + j) * 219 + 87] = code == 0.0 ? rows[95 * size + j] : NAN;
-        phi[(start + j) * 219 + 88] = code == 0.0 ? rows[96 * size + j] : NAN;
-        phi[(start + j) * 219 + 89] = code == 0.0 ? rows[97 * size + j] : NAN;
-        phi[(start + j) * 219 + 90] = code == 0.0 ? rows[98 * size + j] : NAN;
-        phi[(start + j) * 219 + 91] = code == 0.0 ? rows[99 * size + j] : NAN;
-        phi[(start + j) * 219 + 92] = code == 0.0 ? rows[100 * size + j] : NAN;
-        phi[(start + j) * 219 + 93] = code == 0.0 ? rows[101 * size + j] : NAN;
-        phi[(start + j) * 219 + 94] = code == 0.0 ? rows[102 * size + j] : NAN;
-        phi[(start + j) * 219 + 95] = code == 0.0 ? rows[103 * size + j] : NAN;
-        phi[(start + j) * 219 + 96] = code == 0.0 ? rows[104 * size + j] : NAN;
-        phi[(start + j) * 219 + 97] = code == 0.0 ? rows[105 * size + j] : NAN;
-        phi[(start + j) * 219 + 98] = code == 0.0 ? rows[106 * size + j] : NAN;
-        phi[(start + j) * 219 + 99] = code == 0.0 ? rows[107 * size + j] : NAN;
-        phi[(start + j) * 219 + 100] = code == 0.0 ? rows[108 * size + j] : NAN;
-        phi[(start + j) * 219 + 101] = code == 0.0 ? rows[109 * size + j] : NAN;
-        phi[(start + j) * 219 + 102] = code == 0.0 ? rows[110 * size + j] : NAN;
-        phi[(start + j) * 219 + 103] = code == 0.0 ? rows[111 * size + j] : NAN;
-        phi[(start + j) * 219 + 104] = code == 0.0 ? rows[112 * size + j] : NAN;
-        phi[(start + j) * 219 + 105] = code == 0.0 ? rows[113 * size + j] : NAN;
-        phi[(start + j) * 219 + 106] = code == 0.0 ? rows[114 * size + j] : NAN;
-        phi[(start + j) * 219 + 107] = code == 0.0 ? rows[115 * size + j] : NAN;
-        phi[(start + j) * 219 + 108] = code == 0.0 ? rows[116 * size + j] : NAN;
-        phi[(start + j) * 219 + 109] = code == 0.0 ? rows[117 * size + j] : NAN;
-        phi[(start + j) * 219 + 110] = code == 0.0 ? rows[118 * size + j] : NAN;
-        phi[(start + j) * 219 + 111] = code == 0.0 ? rows[119 * size + j] : NAN;
-        phi[(start + j) * 219 + 112] = code == 0.0 ? rows[120 * size + j] : NAN;
-        phi[(start + j) * 219 + 113] = code == 0.0 ? rows[121 * size + j] : NAN;
-        phi[(start + j) * 219 + 114] = code == 0.0 ? rows[122 * size + j] : NAN;
-        phi[(start + j) * 219 + 115] = code == 0.0 ? rows[123 * size + j] : NAN;
-        phi[(start + j) * 219 + 116] = code == 0.0 ? rows[124 * size + j] : NAN;
-        phi[(start + j) * 219 + 117] = code == 0.0 ? rows[125 * size + j] : NAN;
-        phi[(start + j) * 219 + 118] = code == 0.0 ? rows[126 * size + j] : NAN;
-        phi[(start + j) * 219 + 119] = code == 0.0 ? rows[127 * size + j] : NAN;
-        phi[(start + j) * 219 + 120] = code == 0.0 ? rows[128 * size + j] : NAN;
-        phi[(start + j) * 219 + 121] = code == 0.0 ? rows[129 * size + j] : NAN;
-        phi[(start + j) * 219 + 122] = code == 0.0 ? rows[130 * size + j] : NAN;
-        phi[(start + j) * 219 + 123] = code == 0.0 ? rows[131 * size + j] : NAN;
-        phi[(start + j) * 219 + 124] = code == 0.0 ? rows[132 * size + j] : NAN;
-        phi[(start + j) * 219 + 125] = code == 0.0 ? rows[133 * size + j] : NAN;
-        phi[(start + j) * 219 + 126] = code == 0.0 ? rows[134 * size + j] : NAN;
-        phi[(start + j) * 219 + 127] = code == 0.0 ? rows[135 * size + j] : NAN;
-        phi[(start + j) * 219 + 128] = code == 0.0 ? rows[136 * size + j] : NAN;
-        phi[(start + j) * 219 + 129] = code == 0.0 ? rows[137 * size + j] : NAN;
-        phi[(start + j) * 219 + 130] = code == 0.0 ? rows[138 * size + j] : NAN;
-        phi[(start + j) * 219 + 131] = code == 0.0 ? rows[139 * size + j] : NAN;
-        phi[(start + j) * 219 + 132] = code == 0.0 ? rows[140 * size + j] : NAN;
-        phi[(start + j) * 219 + 133] = code == 0.0 ? rows[141 * size + j] : NAN;
-        phi[(start + j) * 219 + 134] = code == 0.0 ? rows[142 * size + j] : NAN;
-        phi[(start + j) * 219 + 135] = code == 0.0 ? rows[143 * size + j] : NAN;
-        phi[(start + j) * 219 + 136] = code == 0.0 ? rows[144 * size + j] : NAN;
-        phi[(start + j) * 219 + 137] = code == 0.0 ? rows[145 * size + j] : NAN;
-        phi[(start + j) * 219 + 138] = code == 0.0 ? rows[146 * size + j] : NAN;
-        phi[(start + j) * 219 + 139] = code == 0.0 ? rows[147 * size + j] : NAN;
-        phi[(start + j) * 219 + 140] = code == 0.0 ? rows[148 * size + j] : NAN;
-        phi[(start + j) * 219 + 141] = code == 0.0 ? rows[149 * size + j] : NAN;
-        phi[(start + j) * 219 + 142] = code == 0.0 ? rows[150 * size + j] : NAN;
-        phi[(start + j) * 219 + 143] = code == 0.0 ? rows[151 * size + j] : NAN;
-        phi[(start + j) * 219 + 144] = code == 0.0 ? rows[152 * size + j] : NAN;
-        phi[(start + j) * 219 + 145] = code == 0.0 ? rows[153 * size + j] : NAN;
-        phi[(start + j) * 219 + 146] = code == 0.0 ? rows[154 * size + j] : NAN;
-        phi[(start + j) * 219 + 147] = code == 0.0 ? rows[155 * size + j] : NAN;
-        phi[(start + j) * 219 + 148] = code == 0.0 ? rows[156 * size + j] : NAN;
-        phi[(start + j) * 219 + 149] = code == 0.0 ? rows[157 * size + j] : NAN;
-        phi[(start + j) * 219 + 150] = code == 0.0 ? rows[158 * size + j] : NAN;
-        phi[(start + j) * 219 + 151] = code == 0.0 ? rows[159 * size + j] : NAN;
-        phi[(start + j) * 219 + 152] = code == 0.0 ? rows[160 * size + j] : NAN;
-        phi[(start + j) * 219 + 153] = code == 0.0 ? rows[161 * size + j] : NAN;
-        phi[(start + j) * 219 + 154] = code == 0.0 ? rows[162 * size + j] : NAN;
-        phi[(start + j) * 219 + 155] = code == 0.0 ? rows[163 * size + j] : NAN;
-        phi[(start + j) * 219 + 156] = code == 0.0 ? rows[164 * size + j] : NAN;
-        phi[(start + j) * 219 + 157] = code == 0.0 ? rows[165 * size + j] : NAN;
-        phi[(start + j) * 219 + 158] = code == 0.0 ? rows[166 * size + j] : NAN;
-        phi[(start + j) * 219 + 159] = code == 0.0 ? rows[167 * size + j] : NAN;
-        phi[(start + j) * 219 + 160] = code == 0.0 ? rows[168 * size + j] : NAN;
-        phi[(start + j) * 219 + 161] = code == 0.0 ? rows[169 * size + j] : NAN;
-        phi[(start + j) * 219 + 162] = code == 0.0 ? rows[170 * size + j] : NAN;
-        phi[(start + j) * 219 + 163] = code == 0.0 ? rows[171 * size + j] : NAN;
-        phi[(start + j) * 219 + 164] = code == 0.0 ? rows[172 * size + j] : NAN;
-        phi[(start + j) * 219 + 165] = code == 0.0 ? rows[173 * size + j] : NAN;
-        phi[(start + j) * 219 + 166] = code == 0.0 ? rows[174 * size + j] : NAN;
-        phi[(start + j) * 219 + 167] = code == 0.0 ? rows[175 * size + j] : NAN;
-        phi[(start + j) * 219 + 168] = code == 0.0 ? rows[176 * size + j] : NAN;
-        phi[(start + j) * 219 + 169] = code == 0.0 ? rows[177 * size + j] : NAN;
-        phi[(start + j) * 219 + 170] = code == 0.0 ? rows[178 * size + j] : NAN;
-        phi[(start + j) * 219 + 171] = code == 0.0 ? rows[179 * size + j] : NAN;
-        phi[(start + j) * 219 + 172] = code == 0.0 ? rows[180 * size + j] : NAN;
-        phi[(start + j) * 219 + 173] = code == 0.0 ? rows[181 * size + j] : NAN;
-        phi[(start + j) * 219 + 174] = code == 0.0 ? rows[182 * size + j] : NAN;
-        phi[(start + j) * 219 + 175] = code == 0.0 ? rows[183 * size + j] : NAN;
-        phi[(start + j) * 219 + 176] = code == 0.0 ? rows[184 * size + j] : NAN;
-        phi[(start + j) * 219 + 177] = code == 0.0 ? rows[185 * size + j] : NAN;
-        phi[(start + j) * 219 + 178] = code == 0.0 ? rows[186 * size + j] : NAN;
-        phi[(start + j) * 219 + 179] = code == 0.0 ? rows[187 * size + j] : NAN;
-        phi[(start + j) * 219 + 180] = code == 0.0 ? rows[188 * size + j] : NAN;
-        phi[(start + j) * 219 + 181] = code == 0.0 ? rows[189 * size + j] : NAN;
-        phi[(start + j) * 219 + 182] = code == 0.0 ? rows[190 * size + j] : NAN;
-        phi[(start + j) * 219 + 183] = code == 0.0 ? rows[191 * size + j] : NAN;
-        phi[(start + j) * 219 + 184] = code == 0.0 ? rows[192 * size + j] : NAN;
-        phi[(start + j) * 219 + 185] = code == 0.0 ? rows[193 * size + j] : NAN;
-        phi[(start + j) * 219 + 186] = code == 0.0 ? rows[194 * size + j] : NAN;
-        phi[(start + j) * 219 + 187] = code == 0.0 ? rows[195 * size + j] : NAN;
-        phi[(start + j) * 219 + 188] = code == 0.0 ? rows[196 * size + j] : NAN;
-        phi[(start + j) * 219 + 189] = code == 0.0 ? rows[197 * size + j] : NAN;
-        phi[(start + j) * 219 + 190] = code == 0.0 ? rows[198 * size + j] : NAN;
-        phi[(start + j) * 219 + 191] = code == 0.0 ? rows[199 * size + j] : NAN;
-        phi[(start + j) * 219 + 192] = code == 0.0 ? rows[200 * size + j] : NAN;
-        phi[(start + j) * 219 + 193] = code == 0.0 ? rows[201 * size + j] : NAN;
-        phi[(start + j) * 219 + 194] = code == 0.0 ? rows[202 * size + j] : NAN;
-        phi[(start + j) * 219 + 195] = code == 0.0 ? rows[203 * size + j] : NAN;
-        phi[(start + j) * 219 + 196] = code == 0.0 ? rows[204 * size + j] : NAN;
-        phi[(start + j) * 219 + 197] = code == 0.0 ? rows[205 * size + j] : NAN;
-        phi[(start + j) * 219 + 198] = code == 0.0 ? rows[206 * size + j] : NAN;
-        phi[(start + j) * 219 + 199] = code == 0.0 ? rows[207 * size + j] : NAN;
-        phi[(start + j) * 219 + 200] = code == 0.0 ? rows[208 * size + j] : NAN;
-        phi[(start + j) * 219 + 201] = code == 0.0 ? rows[209 * size + j] : NAN;
-        phi[(start + j) * 219 + 202] = code == 0.0 ? rows[210 * size + j] : NAN;
-        phi[(start + j) * 219 + 203] = code == 0.0 ? rows[211 * size + j] : NAN;
-        phi[(start + j) * 219 + 204] = code == 0.0 ? rows[212 * size + j] : NAN;
-        phi[(start + j) * 219 + 205] = code == 0.0 ? rows[213 * size + j] : NAN;
-        phi[(start + j) * 219 + 206] = code == 0.0 ? rows[214 * size + j] : NAN;
-        phi[(start + j) * 219 + 207] = code == 0.0 ? rows[215 * size + j] : NAN;
-        phi[(start + j) * 219 + 208] = code == 0.0 ? rows[216 * size + j] : NAN;
-        phi[(start + j) * 219 + 209] = code == 0.0 ? rows[217 * size + j] : NAN;
-        phi[(start + j) * 219 + 210] = code == 0.0 ? rows[218 * size + j] : NAN;
-        phi[(start + j) * 219 + 211] = code == 0.0 ? rows[219 * size + j] : NAN;
-        phi[(start + j) * 219 + 212] = code == 0.0 ? rows[220 * size + j] : NAN;
-        phi[(start + j) * 219 + 213] = code == 0.0 ? rows[221 * size + j] : NAN;
-        phi[(start + j) * 219 + 214] = code == 0.0 ? rows[222 * size + j] : NAN;
-        phi[(start + j) * 219 + 215] = code == 0.0 ? rows[223 * size + j] : NAN;
-        phi[(start + j) * 219 + 216] = code == 0.0 ? rows[224 * size + j] : NAN;
-        phi[(start + j) * 219 + 217] = code == 0.0 ? rows[225 * size + j] : NAN;
-        phi[(start + j) * 219 + 218] = code == 0.0 ? rows[226 * size + j] : NAN;
+        status[start + j] = (int)rows[227 * size + j];
+        if (status[start + j] != 0) {
+            for (size_t k = 0; k < 219; ++k) phi[(start + j) * 219 + k] = NAN;
+        }
     }
 }
 
@@ -3814,9 +3561,9 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
 /* gantry3_mass_matrix on samples start..start+count-1 (count <= GANTRY3_MASS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_MASS_MATRIX_BLOCK };
@@ -3856,7 +3603,7 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     for (size_t j = 0; j < padded; ++j) {
         rows[12 * size + j] = gantry3_mass_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 3 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[12 * size + j];
         status[start + j] = (int)code;
         mass[(start + j) * 9 + 0] = code == 0.0 ? rows[3 * size + j] : NAN;
@@ -4463,9 +4210,9 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
 /* gantry3_coriolis_matrix on samples start..start+count-1 (count <= GANTRY3_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_CORIOLIS_MATRIX_BLOCK };
@@ -4506,7 +4253,7 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     for (size_t j = 0; j < padded; ++j) {
         rows[14 * size + j] = gantry3_coriolis_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[14 * size + j];
         status[start + j] = (int)code;
         coriolis[(start + j) * 9 + 0] = code == 0.0 ? rows[5 * size + j] : NAN;
@@ -4760,9 +4507,9 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
 /* gantry3_gravity on samples start..start+count-1 (count <= GANTRY3_GRAVITY_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_GRAVITY_BLOCK };
@@ -4789,7 +4536,7 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     for (size_t j = 0; j < padded; ++j) {
         rows[6 * size + j] = gantry3_gravity_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows + 3 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[6 * size + j];
         status[start + j] = (int)code;
         g[(start + j) * 3 + 0] = code == 0.0 ? rows[3 * size + j] : NAN;
@@ -5352,9 +5099,9 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
 /* gantry3_dynamics_terms on samples start..start+count-1 (count <= GANTRY3_DYNAMICS_TERMS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_DYNAMICS_TERMS_BLOCK };
@@ -5396,7 +5143,7 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     for (size_t j = 0; j < padded; ++j) {
         rows[20 * size + j] = gantry3_dynamics_terms_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, rows + 14 * size + j, rows + 17 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
         status[start + j] = (int)code;
         mass[(start + j) * 9 + 0] = code == 0.0 ? rows[5 * size + j] : NAN;
@@ -6118,9 +5865,9 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
 /* gantry3_actuator_dynamics on samples start..start+count-1 (count <= GANTRY3_ACTUATOR_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_ACTUATOR_DYNAMICS_BLOCK };
@@ -6163,7 +5910,7 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     for (size_t j = 0; j < padded; ++j) {
         rows[21 * size + j] = gantry3_actuator_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[21 * size + j];
         status[start + j] = (int)code;
         mass[(start + j) * 9 + 0] = code == 0.0 ? rows[6 * size + j] : NAN;
@@ -7021,9 +6768,9 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
 /* gantry3_actuator_coriolis_matrix on samples start..start+count-1 (count <= GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK };
@@ -7066,7 +6813,7 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     for (size_t j = 0; j < padded; ++j) {
         rows[15 * size + j] = gantry3_actuator_coriolis_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];
         status[start + j] = (int)code;
         coriolis[(start + j) * 9 + 0] = code == 0.0 ? rows[6 * size + j] : NAN;
@@ -7649,9 +7396,9 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 /* gantry3_forward_dynamics on samples start..start+count-1 (count <= GANTRY3_FORWARD_DYNAMICS_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_FORWARD_DYNAMICS_BLOCK };
@@ -7696,7 +7443,7 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     for (size_t j = 0; j < padded; ++j) {
         rows[11 * size + j] = gantry3_forward_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[11 * size + j];
         status[start + j] = (int)code;
         xdd[(start + j) * 3 + 0] = code == 0.0 ? rows[8 * size + j] : NAN;
@@ -7982,9 +7729,9 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
 /* gantry3_joint_motion on samples start..start+count-1 (count <= GANTRY3_JOINT_MOTION_BLOCK), branch-free:
  * the inputs are copied into per-coordinate rows, one loop without branches (vectorized, GTAU_SIMD)
  * evaluates the statements for every sample, a failed check sets the sample's status (the first
- * one failed) and replaces its node by a safe value; the outputs are copied out, NaN for a failed
- * sample. The block is padded to whole vectors with copies of its last sample, so a sample's bits
- * do not depend on where in a batch it sits. */
+ * one failed) and replaces its node by a safe value; a failed sample's outputs are NaN. The block
+ * is padded to whole vectors with copies of its last sample, so a sample's bits do not depend on
+ * where in a batch it sits. The outputs are copied out of their rows. */
 static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, int *GTAU_RESTRICT status, size_t start, size_t count)
 {
     enum { size = GANTRY3_JOINT_MOTION_BLOCK };
@@ -8011,7 +7758,7 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
     for (size_t j = 0; j < padded; ++j) {
         rows[15 * size + j] = gantry3_joint_motion_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
     }
-    for (size_t j = 0; j < count; ++j) {
+    for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];
         status[start + j] = (int)code;
         xd[(start + j) * 3 + 0] = code == 0.0 ? rows[9 * size + j] : NAN;

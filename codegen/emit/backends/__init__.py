@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -91,7 +92,16 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
         if st.kind == "stage":
             statements.append({"kind": "stage", "target": st.target})
         elif st.kind == "assign":
-            statements.append({"kind": "assign", "target": st.target, "code": printer.doprint(st.expr)})
+            if st.expr is None:
+                raise ValueError(f"assign statement {st.target!r} of {spec.name} carries no expression")
+            statements.append(
+                {
+                    "kind": "assign",
+                    "target": st.target,
+                    "code": printer.doprint(st.expr),
+                    "uses": sorted(s.name for s in st.expr.free_symbols),
+                }
+            )
         else:
             if st.guard is None:
                 raise ValueError(f"guard statement {st.target!r} of {spec.name} carries no guard")
@@ -103,6 +113,7 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
                     "mask": printer.guard_test(st.guard, branch_free=True),
                     "code": st.guard.code,
                     "safe": printer.doprint(sp.Rational(repr(st.guard.safe_value))),
+                    "uses": [st.target],
                 }
             )
     return {
@@ -215,22 +226,30 @@ codes): a non-finite entry of a batched input (any, used or not), else of a resu
 statuses are all 0 therefore needs no scan of its inputs or outputs (the runtime's fast path)."""
 
 
+def called_functions(code: str) -> set[str]:
+    """The names of the functions a statement's printed ``code`` calls."""
+    return set(re.findall(r"\b([A-Za-z_]\w*)\(", code))
+
+
 def block_layout(
     kernel: dict[str, Any],
     vectorizable: bool = True,
     probes: bool = False,
     separate_call: bool = False,
     distinct_results: bool = False,
+    vector_functions: frozenset[str] | None = None,
 ) -> dict[str, Any]:
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
     language), the loads of its batched and shared inputs, its parts (``_parts``: with
     ``separate_call``, a helper call that loops per sample is a part of its own, so that the
-    statements before it vectorize too), the values the parts pass on (``live``), its samples per
+    statements before it vectorize too; with ``vector_functions``, the functions the backend's
+    compiler vectorizes, the calls of any other on the inputs are a part of their own too, per
+    sample), the values the parts pass on (``live``), its samples per
     block (with two more rows where the block ``probes`` its inputs and results for non-finite
     entries) and the KiB its rows take; the rows of its results (``_result_rows``: one per store,
     or with ``distinct_results`` one per distinct value that is not a constant)."""
-    parts, live = _parts(kernel, kernel["call"] if separate_call else None)
+    parts, live = _parts(kernel, kernel["call"] if separate_call else None, vector_functions)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     result_rows, store_rows = _result_rows(kernel["stores"], distinct_results)
     # inputs, outputs, status codes, live values (and the probes)
@@ -275,18 +294,23 @@ def _result_rows(stores: list[dict[str, Any]], distinct: bool) -> tuple[list[int
     return result_rows, store_rows
 
 
-def _parts(kernel: dict[str, Any], call: dict[str, Any] | None) -> tuple[list[dict[str, Any]], list[str]]:
+def _parts(
+    kernel: dict[str, Any], call: dict[str, Any] | None, vector_functions: frozenset[str] | None = None
+) -> tuple[list[dict[str, Any]], list[str]]:
     """The statements of a blocked kernel as the functions that hold them, shared by its
     single-sample kernel (which returns at the first failed check) and its block loop (which
     records it and goes on with a safe value), and the values they pass on (``live``, in order).
     One part, ``statements``; or where a helper loops per sample, ``head`` (through the helper's
     call, per sample) and ``tail`` (the rest, vectorized); or with the lone ``call`` of
     ``_iterative_split`` separate, ``head`` (the statements before it, vectorized), ``root`` (the
-    call, per sample) and ``tail``. Each part has a ``doc``, its ``inputs`` (the loads its
-    statements use), ``live`` (the values it takes from earlier parts), ``parameters`` (the names
-    of its function's arguments after the status flags: the inputs, then the live values),
-    ``results`` (``stores``: the outputs; ``live``: the values it ``returns``) and whether it runs
-    ``per_sample`` in the block (else vectorized)."""
+    call, per sample) and ``tail``; with ``vector_functions`` too, ``functions`` first (per sample:
+    the head's calls of other functions, on the inputs, ``_unvectorized_calls``), unless a head
+    statement calls one on a computed value (then the head runs per sample through the call, as
+    without ``call``). Each part has a ``doc``, its ``inputs`` (the loads its statements use),
+    ``live`` (the values it takes from earlier parts), ``parameters`` (the names of its function's
+    arguments after the status flags: the inputs, then the live values), ``results`` (``stores``:
+    the outputs; ``live``: the values it ``returns``) and whether it runs ``per_sample`` in the
+    block (else vectorized)."""
 
     def part(name: str, doc: str, statements: list, used: list[str], live: list[str], **rest: Any) -> dict[str, Any]:
         inputs = [load for load in kernel["loads"] if load["name"] in set(used)]
@@ -307,6 +331,10 @@ def _parts(kernel: dict[str, Any], call: dict[str, Any] | None) -> tuple[list[di
     tail = "The statements after the helper that loops per sample"
     if split is None:
         return [part("statements", "The statements", statements, kernel["tail_inputs"], [], results="stores")], []
+    pulled: list[int] = []
+    if call is not None and vector_functions is not None:
+        found = _unvectorized_calls(kernel, statements[: call["index"]], vector_functions)
+        call, pulled = (None, []) if found is None else (call, found)
     if call is None:
         live = kernel["live"]
         return [
@@ -322,16 +350,35 @@ def _parts(kernel: dict[str, Any], call: dict[str, Any] | None) -> tuple[list[di
             part("tail", tail, statements[split:], kernel["tail_inputs"], live, results="stores"),
         ], live
     index = call["index"]
-    live = call["head_returns"] + call["returns"]
+    functions = [statements[k]["target"] for k in pulled]
+    head = _without_empty_stages([st for k, st in enumerate(statements[:index]) if k not in set(pulled)])
+    head_returns = [name for name in call["head_returns"] if name not in set(functions)]
+    live = functions + head_returns + call["returns"]
     tail_live = [name for name in live if name in kernel["tail_inputs"]]
+    parts = []
+    if pulled:
+        stage = next(st for st in reversed(statements[: pulled[0]]) if st["kind"] == "stage")
+        parts.append(
+            part(
+                "functions",
+                "The calls of functions the compiler does not vectorize, on the inputs",
+                [stage] + [statements[k] for k in pulled],
+                sorted({name for k in pulled for name in statements[k]["uses"]}),
+                [],
+                returns=functions,
+                per_sample=True,
+            )
+        )
+    head_uses = {name for st in head if st["kind"] != "stage" for name in st["uses"]}
     return [
+        *parts,
         part(
             "head",
             "The statements before the helper that loops per sample",
-            statements[:index],
-            call["head_inputs"],
-            [],
-            returns=call["head_returns"],
+            head,
+            sorted(head_uses) if pulled else call["head_inputs"],
+            [name for name in functions if name in head_uses],
+            returns=head_returns,
         ),
         part(
             "root",
@@ -351,6 +398,35 @@ def _parts(kernel: dict[str, Any], call: dict[str, Any] | None) -> tuple[list[di
             results="stores",
         ),
     ], live
+
+
+def _unvectorized_calls(
+    kernel: dict[str, Any], head: list[dict[str, Any]], vector_functions: frozenset[str]
+) -> list[int] | None:
+    """The indices of the ``head`` statements that call a function outside ``vector_functions``
+    (C: cos and sin, which GCC vectorizes only with a vector math library), each on inputs alone
+    (loads no check replaces), so that they can run per sample ahead of the vectorized rest; None
+    where one uses a computed value."""
+    inputs = {load["name"] for load in kernel["loads"]} - {st["target"] for st in head if st["kind"] == "guard"}
+    found = []
+    for k, st in enumerate(head):
+        if st["kind"] != "assign" or called_functions(st["code"]) <= vector_functions:
+            continue
+        if not set(st["uses"]) <= inputs:
+            return None
+        found.append(k)
+    return found
+
+
+def _without_empty_stages(statements: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``statements`` without the stage markers whose stage has no statement left."""
+    kept = []
+    for k, st in enumerate(statements):
+        following = statements[k + 1] if k + 1 < len(statements) else None
+        if st["kind"] == "stage" and (following is None or following["kind"] == "stage"):
+            continue
+        kept.append(st)
+    return kept
 
 
 def _outputs(kernel: dict[str, Any]) -> list[dict[str, Any]]:

@@ -3,16 +3,16 @@
 
 from __future__ import annotations
 
-import re
 from typing import Any
 
-from codegen.emit.backends import Backend, block_layout
+from codegen.emit.backends import Backend, block_layout, called_functions
 from codegen.emit.printers import CPrinter
 
 
 def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
     """Parameters as restrict-qualified pointers (inputs const), the batch loop's call (the
-    pointer to sample i of batched arguments), the arguments' sizes and the block loop's layout."""
+    pointer to sample i of batched arguments), the arguments' sizes, whether a block writes its
+    outputs in place (``direct_outputs``) and the block loop's layout."""
     sizes = {a["name"]: a["size"] for a in kernel["args"]}
     return {
         "c_parameters": [
@@ -20,11 +20,22 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
         ],
         "c_batch_call": [n if n in kernel["shared"] else f"{n} + {sizes[n]} * i" for n in kernel["arguments"]],
         "sizes": sizes,
-    } | block_layout(kernel, vectorizable=_vectorizable(kernel))
+        "direct_outputs": len(kernel["stores"]) >= DIRECT_OUTPUT_ENTRIES,
+    } | block_layout(kernel, vectorizable=_vectorizable(kernel), separate_call=True, vector_functions=VECTOR_FUNCTIONS)
 
 
-VECTOR_FUNCTIONS = {"sqrt", "fabs"}
-"""The <math.h> functions GCC and Clang vectorize at -O2 without a vector math library."""
+DIRECT_OUTPUT_ENTRIES = 16
+"""A C block whose outputs have at least this many entries per sample writes them in place from its
+vectorized loop (strided stores), not to rows copied out after it. Measured (4096 samples, one
+thread, GCC 12, against the copy out of rows, same program interleaved): the regressor 1.1x
+faster on either machine (66 and 120 entries), the 5-DOF mass matrix (25) 1.04x; the 3-DOF
+inverse and forward dynamics (3 entries) 1.05x slower, its mass matrix (9) the same."""
+
+
+VECTOR_FUNCTIONS = frozenset({"sqrt", "fabs"})
+"""The <math.h> functions GCC and Clang vectorize at -O2 without a vector math library: the block
+loop runs the calls of any other (the 5-DOF head's cos and sin of the input angles) per sample,
+in a part of their own, and vectorizes the statements around them."""
 
 
 def _vectorizable(kernel: dict[str, Any]) -> bool:
@@ -33,7 +44,7 @@ def _vectorizable(kernel: dict[str, Any]) -> bool:
     block's copies would then only add (the inverse kinematics' passive angles)."""
     start = kernel["split"] or 0
     codes = [st.get("code", "") for st in kernel["statements"][start:]] + [st["code"] for st in kernel["stores"]]
-    return all(set(re.findall(r"\b([A-Za-z_]\w*)\(", str(code))) <= VECTOR_FUNCTIONS for code in codes)
+    return all(called_functions(str(code)) <= VECTOR_FUNCTIONS for code in codes)
 
 
 def _machine_context(machine: str) -> dict[str, Any]:
