@@ -231,7 +231,7 @@ def _split_kernel(cos_argument: str) -> dict:
         {"kind": "stage", "target": "dynamics"},
         {"kind": "assign", "target": "y", "code": "r*c", "uses": ["c", "r"]},
     ]
-    call = {"index": 4, "head_inputs": ["a", "b"], "head_returns": ["c", "p"], "inputs": ["p"], "live": ["p"]}
+    call = {"index": 4, "head_returns": ["c", "p"], "inputs": ["p"], "live": ["p"]}
     return {
         "loads": [{"name": name, "source": "x", "flat_index": k} for k, name in enumerate("ab")],
         "statements": statements,

@@ -150,8 +150,8 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
     the names each part uses. A branch-free batch loop runs the statements before ``split`` per
     sample and the rest vectorized; where there is one call, ``call`` describes it, for a backend
     that also vectorizes the statements before it (the call alone per sample): its index, the
-    names the statements before it use (``head_inputs``) and the values they give the call or
-    the statements after it (``head_returns``), the names the call uses (``inputs``), of which
+    values the statements before it give the call or the statements after it
+    (``head_returns``), the names the call uses (``inputs``), of which
     ``live`` come from before it, and its value (``returns``)."""
     calls = [
         k
@@ -170,7 +170,6 @@ def _iterative_split(kernel: LoweredKernel) -> dict[str, Any]:
         call_used = _used(kernel, index, index + 1)
         call = {
             "index": index,
-            "head_inputs": _used(kernel, 0, index),
             "head_returns": [name for name in defined if name in call_used or name in used],
             "inputs": call_used,
             "live": [name for name in defined if name in call_used],
@@ -351,8 +350,8 @@ def _parts(
         ], live
     index = call["index"]
     functions = [statements[k]["target"] for k in pulled]
-    head = _without_empty_stages([st for k, st in enumerate(statements[:index]) if k not in set(pulled)])
-    head_returns = [name for name in call["head_returns"] if name not in set(functions)]
+    head = _without_empty_stages([st for k, st in enumerate(statements[:index]) if k not in pulled])
+    head_returns = [name for name in call["head_returns"] if name not in functions]
     live = functions + head_returns + call["returns"]
     tail_live = [name for name in live if name in kernel["tail_inputs"]]
     parts = []
@@ -376,7 +375,7 @@ def _parts(
             "head",
             "The statements before the helper that loops per sample",
             head,
-            sorted(head_uses) if pulled else call["head_inputs"],
+            sorted(head_uses),
             [name for name in functions if name in head_uses],
             returns=head_returns,
         ),
