@@ -36,6 +36,14 @@ LO, HI = sp.Integer(-1), sp.Integer(0)
 """The root interval in W: rY in [-pi/2, 0]."""
 
 
+GUESS_NEWTON_STEPS = {"closed form": 3, "workspace centre": 5}
+"""Newton steps on the polynomial from each kind of guess (``_initial_guess``) before the helper
+``root_in_interval`` takes over: it accepts their result where the last step was tiny, else
+searches (its bracketed Newton, per sample and 4x the time of the whole inline part). Measured on
+400 workspace poses: from the closed form (gantry_tau), two steps settle 16 %, three 99 %; from
+the centre's root (distinct_ce), three 17 %, four 83 %, five 100 %."""
+
+
 class RootInInterval(sp.Function):
     """``RootInInterval(lo, hi, guess, candidate, step, n, c_0..c_n, q_0..q_n)``: the largest real
     root in [lo, hi] of ``sum c_k W^k`` (NaN when there is none); ``q`` are the coefficients of
@@ -126,10 +134,13 @@ def _descartes_coefficients(coefficients: list[sp.Expr]) -> list[sp.Expr]:
     return [poly.coeff_monomial(t**j) for j in range(n + 1)]
 
 
-def _initial_guess(graph: Graph, geometry: Geometry, tcp: sp.Matrix, coefficients: list[sp.Expr]) -> sp.Expr:
-    """A start for the root search (speed only; any value is safe): W of the 3-DOF closed form
-    at the same TCP (rX = rZ = 0, ch. 4.3.1) where the geometry has it, else the root at the
-    centre of the nominal workspace (exact, found here)."""
+def _initial_guess(
+    graph: Graph, geometry: Geometry, tcp: sp.Matrix, coefficients: list[sp.Expr]
+) -> tuple[sp.Expr, str]:
+    """A start for the root search (speed only; any value is safe) and its kind (a key of
+    ``GUESS_NEWTON_STEPS``): W of the 3-DOF closed form at the same TCP (rX = rZ = 0, ch. 4.3.1)
+    where the geometry has it, else the root at the centre of the nominal workspace (exact, found
+    here)."""
     X, Y, Z = tcp
     if not closed_form_violations(geometry):
         link = geometry.links["C"]
@@ -138,14 +149,15 @@ def _initial_guess(graph: Graph, geometry: Geometry, tcp: sp.Matrix, coefficient
         reach = graph.define("ry_guess_reach", link.length**2 - half_width**2 - (track_y - Y - y_mid) ** 2)
         cos_guess = graph.define("ry_guess_c", (track_z - Z) / (h_mid - sp.sqrt(reach)))
         sin_guess = graph.define("ry_guess_s", -sp.sqrt(1 - cos_guess**2))
-        return graph.define("ry_guess", sin_guess / (1 + cos_guess))  # tan(rY/2); NaN out of reach
+        guess = graph.define("ry_guess", sin_guess / (1 + cos_guess))  # tan(rY/2); NaN out of reach
+        return guess, "closed form"
     centre = {leaf: sp.Rational(str(sum(geometry.workspace[axis]) / 2)) for leaf, axis in zip(tcp, "xyz")}
     centre |= {leaf: sp.S.Zero for leaf in graph.leaves if leaf.name in ("rX", "rZ")}
     exact = [sp.nsimplify(graph.inline(c).xreplace(centre)) for c in coefficients]
     roots = [r for r in sp.Poly(list(reversed(exact)), W_sym).real_roots() if LO <= r <= HI]
     if not roots:
         raise ValueError(f"{geometry.path.name}: no rY in [-pi/2, 0] at the centre of the nominal workspace")
-    return sp.Float(str(round(float(max(roots)), 6)))
+    return sp.Float(str(round(float(max(roots)), 6))), "workspace centre"
 
 
 def solve_ry(graph: Graph, geometry: Geometry, tcp: sp.Matrix, rotation_xz: sp.Matrix) -> RySolution:
@@ -170,11 +182,11 @@ def solve_ry(graph: Graph, geometry: Geometry, tcp: sp.Matrix, rotation_xz: sp.M
         coefficients = [graph.define(f"ry_poly{j}", e) for j, e in enumerate(_w_polynomial(a, b, degree))]
         descartes = [graph.define(f"ry_descartes{j}", e) for j, e in enumerate(_descartes_coefficients(coefficients))]
         n = len(coefficients) - 1
-        guess = _initial_guess(graph, geometry, tcp, coefficients)
-        # the common case inline: two Newton steps on P from the guess; the helper accepts the
-        # result when the interval holds one root and the last step was tiny, else searches
+        guess, kind = _initial_guess(graph, geometry, tcp, coefficients)
+        # the common case inline: Newton steps on P from the guess; the helper accepts the result
+        # when the interval holds one root and the last step was tiny, else searches
         candidate, last_step = guess, sp.S.Zero
-        for step in (1, 2):
+        for step in range(1, GUESS_NEWTON_STEPS[kind] + 1):
             value, slope = coefficients[n], sp.S.Zero
             for c in reversed(coefficients[:n]):  # Horner: P and P' at the candidate
                 slope = slope * candidate + value

@@ -3,6 +3,8 @@ root, and the root isolation itself."""
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import numpy.polynomial.polynomial as npoly
 import pytest
@@ -105,3 +107,31 @@ def test_root_isolation_against_companion_eigenvalues(kernels):
             assert found == pytest.approx(inside.max(), abs=1e-7), roots
         checked += 1
     assert checked > 1500
+
+
+@pytest.mark.parametrize("stem", ["gantry_tau", "distinct_ce"])
+def test_the_inline_newton_steps_settle_the_root_for_nearly_every_workspace_pose(stem):
+    """The common case runs without the helper's search: the kernel's inline Newton steps from
+    its guess (``codegen.ry_solver.GUESS_NEWTON_STEPS``) end close enough that the helper takes
+    their result as it is for at least 95 % of the workspace's poses (two steps: 16 % on the
+    bench's motion). The guess (a constant where it is one) only speeds the helper's search."""
+    machine = gt.Gantry5(geometry=geometry_file(stem))
+    kernels = machine.numba_kernels
+    head = kernels.ik_head.py_func  # plain Python: the values the block loop passes to the helper
+    returned = inspect.getsource(head).rsplit("return code, (", 1)[1].split(")", 1)[0]
+    names = [name.strip() for name in returned.split(",") if name.strip()]
+    steps = sorted(name for name in names if name.startswith("ry_guess_step"))
+    assert steps, names
+    last = steps[-1][len("ry_guess_step") :]
+    x = workspace_poses(machine, 400, seed=54)
+    taken = 0
+    for pose in x:
+        code, live = head(False, 0, *pose[1:])
+        value = dict(zip(names, live))
+        c = tuple(value[f"ry_poly{k}"] for k in range(len([n for n in names if n.startswith("ry_poly")])))
+        q = tuple(value[f"ry_descartes{k}"] for k in range(len(c) - 1)) + (c[0],)
+        candidate, step = value[f"ry_guess_newton{last}"], value[f"ry_guess_step{last}"]
+        root = kernels.root_in_interval(c, q, -1.0, 0.0, value.get("ry_guess", np.nan), candidate, step)
+        assert code == 0 and np.isfinite(root)
+        taken += root == candidate
+    assert taken >= 0.95 * len(x), f"the Newton candidate taken for {taken} of {len(x)} poses"

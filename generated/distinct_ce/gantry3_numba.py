@@ -160,14 +160,29 @@ def ik_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 IK_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def ik_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def ik_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``ik``, for one sample: shared by
     ``ik`` and ``ik_block``.
 
@@ -179,7 +194,7 @@ def ik_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_de
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -205,23 +220,23 @@ def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -232,14 +247,14 @@ def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     rY = 2.0*math.atan(ry_newton1)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -261,9 +276,9 @@ def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -285,40 +300,40 @@ def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     cphi_E = passing_value(passed, cphi_E, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -334,15 +349,15 @@ def ik_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root
         return code, IK_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, IK_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -414,10 +429,10 @@ def ik(x, q, ry, phi, theta):
     X = x[0]
     Y = x[1]
     Z = x[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = ik_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = ik_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = ik_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -459,8 +474,8 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((36) * size)
+    # the probe of the inputs
+    rows = np.empty((35) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -469,7 +484,6 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[34 * size + j] = probe
-        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -515,13 +529,14 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
         rows[13 * size + j] = result[14]
         rows[14 * size + j] = result[15]
         rows[15 * size + j] = code
-    for r in range(3, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[35 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0 + rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0
+        probe += rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
+        probe += rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -657,14 +672,29 @@ def actuator_positions_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 ACTUATOR_POSITIONS_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_positions_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def actuator_positions_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``actuator_positions``, for one sample: shared by
     ``actuator_positions`` and ``actuator_positions_block``.
 
@@ -676,7 +706,7 @@ def actuator_positions_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3,
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -702,23 +732,23 @@ def actuator_positions_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry
     if early and code != 0:
         return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -729,11 +759,11 @@ def actuator_positions_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
     rY = 2.0*math.atan(ry_newton1)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = X - q3
-    d_C_x = r_C_x + t20
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = X - q3
+    d_C_x = r_C_x + t29
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -745,8 +775,8 @@ def actuator_positions_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry
     if early and code != 0:
         return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
     u_C_x = passing_value(passed, u_C_x, -0.0001)
-    r_E_x = -t18 - t19
-    d_E_x = r_E_x + t20
+    r_E_x = -t27 - t28
+    d_E_x = r_E_x + t29
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -758,28 +788,28 @@ def actuator_positions_tail(early, code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry
     if early and code != 0:
         return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
     u_E_x = passing_value(passed, u_E_x, -0.0001)
-    t21 = 0.08*s_rY
-    t22 = 0.08*c_rY
-    t23 = Z + t22 - 1.6
-    reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t21 + t23)*(-t21 + t23)) + 1.1881
+    t30 = 0.08*s_rY
+    t31 = 0.08*c_rY
+    t32 = Z + t31 - 1.6
+    reach_arg_F = -((Y - 0.75)*(Y - 0.75)) - ((-t30 + t32)*(-t30 + t32)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t24 = X + t21
-    q1 = reach_F + t22 + t24
-    reach_arg_A = -(t23*t23) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
+    t33 = X + t30
+    q1 = reach_F + t31 + t33
+    reach_arg_A = -(t32*t32) - ((Y + 0.35)*(Y + 0.35)) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, ACTUATOR_POSITIONS_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t24
-    r_A_x = t21
-    r_A_z = t22
+    q2 = reach_A + t33
+    r_A_x = t30
+    r_A_z = t31
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
@@ -843,10 +873,10 @@ def actuator_positions(x, q, ry, link_x):
     X = x[0]
     Y = x[1]
     Z = x[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = actuator_positions_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = actuator_positions_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = actuator_positions_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -866,7 +896,7 @@ def actuator_positions(x, q, ry, link_x):
 
 
 ACTUATOR_POSITIONS_BLOCK = 128
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 32 KiB."""
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 31 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -882,8 +912,8 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((32) * size)
+    # the probe of the inputs
+    rows = np.empty((31) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -892,7 +922,6 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[30 * size + j] = probe
-        rows[31 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -934,13 +963,13 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
         rows[9 * size + j] = result[8]
         rows[10 * size + j] = result[9]
         rows[11 * size + j] = code
-    for r in range(3, 11):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[31 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0 + rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0
+        probe += rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
         code = rows[11 * size + j]
         code = first_failure(code, rows[30 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -1237,40 +1266,55 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     if not (ry_root == ry_root):
         return 1
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     if not (ry_h > 0.0 or ry_h < 0.0):
         return 4
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     if not (d_C_x < 0.0):
         return 5
     d_C_y = Y - 0.3
@@ -1283,9 +1327,9 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     cphi_C = math.sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z))
     if not (cphi_C > 0.0):
         return 7
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     if not (d_E_x < 0.0):
         return 8
     d_E_y = Y - 0.2
@@ -1303,31 +1347,31 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r
     if not (ry_rate_det > 0.0 or ry_rate_det < 0.0):
         return 11
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     if not (reach_arg_F >= 0.0):
         return 12
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     if not (reach_arg_A >= 0.0):
         return 13
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     if not (d_A_x < 0.0):
         return 14
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     if not (u_A_x <= -0.0001):
         return 15
@@ -1337,12 +1381,12 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
     if not (cphi_A > 0.0):
         return 16
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     if not (d_F_x < 0.0):
         return 17
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     if not (u_F_x <= -0.0001):
         return 18
@@ -1354,103 +1398,103 @@ def jacobians(x, robot, inverse_robot, platform_point, leg, inverse_leg, ry_grad
 
     # -- jacobians --
     r_A_z_prY = -0.08*s_rY
-    t31 = 0.12*c_rY
-    r_C_z_prY = 0.1*s_rY - t31
-    r_E_z_prY = 0.1*s_rY + t31
+    t40 = 0.12*c_rY
+    r_C_z_prY = 0.1*s_rY - t40
+    r_E_z_prY = 0.1*s_rY + t40
     r_F_x_prY = r_A_z + r_A_z_prY
     r_F_z_prY = -0.08*c_rY + r_A_z_prY
     leg_jac_A_0_1 = 1.25*cphi_A
     inv_cphi_A = (1.0/(cphi_A))
-    t32 = 1.25*u_A_y
-    t33 = inv_cphi_A*u_A_x
-    leg_jac_A_1_1 = -t32*t33
-    t34 = 1.25*u_A_z
-    leg_jac_A_1_2 = -t34
-    leg_jac_A_2_1 = -t33*t34
-    leg_jac_A_2_2 = t32
+    t41 = 1.25*u_A_y
+    t42 = inv_cphi_A*u_A_x
+    leg_jac_A_1_1 = -t41*t42
+    t43 = 1.25*u_A_z
+    leg_jac_A_1_2 = -t43
+    leg_jac_A_2_1 = -t42*t43
+    leg_jac_A_2_2 = t41
     leg_jac_C_0_1 = 1.25*cphi_C
     inv_cphi_C = (1.0/(cphi_C))
-    t35 = 1.25*u_C_y
-    t36 = inv_cphi_C*u_C_x
-    leg_jac_C_1_1 = -t35*t36
-    t37 = 1.25*u_C_z
-    leg_jac_C_1_2 = -t37
-    leg_jac_C_2_1 = -t36*t37
-    leg_jac_C_2_2 = t35
+    t44 = 1.25*u_C_y
+    t45 = inv_cphi_C*u_C_x
+    leg_jac_C_1_1 = -t44*t45
+    t46 = 1.25*u_C_z
+    leg_jac_C_1_2 = -t46
+    leg_jac_C_2_1 = -t45*t46
+    leg_jac_C_2_2 = t44
     leg_jac_E_0_1 = 1.25*cphi_E
     inv_cphi_E = (1.0/(cphi_E))
-    t38 = 1.25*u_E_y
-    t39 = inv_cphi_E*u_E_x
-    leg_jac_E_1_1 = -t38*t39
-    t40 = 1.25*u_E_z
-    leg_jac_E_1_2 = -t40
-    leg_jac_E_2_1 = -t39*t40
-    leg_jac_E_2_2 = t38
+    t47 = 1.25*u_E_y
+    t48 = inv_cphi_E*u_E_x
+    leg_jac_E_1_1 = -t47*t48
+    t49 = 1.25*u_E_z
+    leg_jac_E_1_2 = -t49
+    leg_jac_E_2_1 = -t48*t49
+    leg_jac_E_2_2 = t47
     leg_jac_F_0_1 = 1.09*cphi_F
     inv_cphi_F = (1.0/(cphi_F))
-    t41 = 1.09*u_F_y
-    t42 = inv_cphi_F*u_F_x
-    leg_jac_F_1_1 = -t41*t42
-    t43 = 1.09*u_F_z
-    leg_jac_F_1_2 = -t43
-    leg_jac_F_2_1 = -t42*t43
-    leg_jac_F_2_2 = t41
+    t50 = 1.09*u_F_y
+    t51 = inv_cphi_F*u_F_x
+    leg_jac_F_1_1 = -t50*t51
+    t52 = 1.09*u_F_z
+    leg_jac_F_1_2 = -t52
+    leg_jac_F_2_1 = -t51*t52
+    leg_jac_F_2_2 = t50
     inv_u_A_x = (1.0/(u_A_x))
-    t44 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t44
-    t45 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t45
-    t46 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t44*t46
-    inv_leg_jac_A_1_2 = -t45*t46
-    t47 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t47*u_A_z
-    inv_leg_jac_A_2_2 = t47*u_A_y
+    t53 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t53
+    t54 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t54
+    t55 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t53*t55
+    inv_leg_jac_A_1_2 = -t54*t55
+    t56 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t56*u_A_z
+    inv_leg_jac_A_2_2 = t56*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t48 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t48
-    t49 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t49
-    t50 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t48*t50
-    inv_leg_jac_C_1_2 = -t49*t50
-    t51 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t51*u_C_z
-    inv_leg_jac_C_2_2 = t51*u_C_y
+    t57 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t57
+    t58 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t58
+    t59 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t57*t59
+    inv_leg_jac_C_1_2 = -t58*t59
+    t60 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t60*u_C_z
+    inv_leg_jac_C_2_2 = t60*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t52 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t52
-    t53 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t53
-    t54 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t52*t54
-    inv_leg_jac_E_1_2 = -t53*t54
-    t55 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t55*u_E_z
-    inv_leg_jac_E_2_2 = t55*u_E_y
+    t61 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t61
+    t62 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t62
+    t63 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t61*t63
+    inv_leg_jac_E_1_2 = -t62*t63
+    t64 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t64*u_E_z
+    inv_leg_jac_E_2_2 = t64*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t56 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t56
-    t57 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t57
-    t58 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t56*t58
-    inv_leg_jac_F_1_2 = -t57*t58
-    t59 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t59*u_F_z
-    inv_leg_jac_F_2_2 = t59*u_F_y
+    t65 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t65
+    t66 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t66
+    t67 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t65*t67
+    inv_leg_jac_F_1_2 = -t66*t67
+    t68 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t68*u_F_z
+    inv_leg_jac_F_2_2 = t68*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t60 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t60
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t60
-    t61 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t61
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t61
-    t62 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t62
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t62
+    t69 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t69
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t69
+    t70 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t70
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t70
+    t71 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t71
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t71
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     if not (robot_lu_U_1_1 > 0.0 or robot_lu_U_1_1 < 0.0):
         return 20
@@ -1782,14 +1826,29 @@ def inverse_dynamics_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 INVERSE_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def inverse_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
@@ -1801,7 +1860,7 @@ def inverse_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, r
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -1827,23 +1886,23 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -1853,14 +1912,14 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -1882,9 +1941,9 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -1914,40 +1973,40 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -1963,15 +2022,15 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, INVERSE_DYNAMICS_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -1993,61 +2052,61 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
     code = first_failure(code, passed, 20)
@@ -2087,10 +2146,10 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -2113,99 +2172,99 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
 
     # -- accelerations --
-    t52 = (Y_dot*Y_dot)
-    t53 = X_ddot + rY_dot*w_x_r_E_z
-    t54 = rY_dot*w_x_r_E_x
-    t55 = X_dot - q3_dot
-    t56 = X_ddot + rY_dot*w_x_r_C_z
-    t57 = rY_dot*w_x_r_C_x
-    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
-    t58 = (phi_dot_A*phi_dot_A)
-    velocity_product_A_x = -1.25*t58*u_A_x
-    t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-    t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
-    velocity_product_A_y = t59*u_A_z - t60*u_A_y
-    velocity_product_A_z = -t59*u_A_y - t60*u_A_z
-    t61 = Y_ddot - velocity_product_A_y
-    t62 = -Z_ddot
-    t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
-    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-    phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
-    theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
-    t64 = (phi_dot_C*phi_dot_C)
-    velocity_product_C_x = -1.25*t64*u_C_x
-    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
-    velocity_product_C_y = t65*u_C_z - t66*u_C_y
-    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
-    t67 = Y_ddot - velocity_product_C_y
-    t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
-    s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
-    phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
-    theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
-    t69 = (phi_dot_E*phi_dot_E)
-    velocity_product_E_x = -1.25*t69*u_E_x
-    t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-    t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
-    velocity_product_E_y = t70*u_E_z - t71*u_E_y
-    velocity_product_E_z = -t70*u_E_y - t71*u_E_z
-    t72 = Y_ddot - velocity_product_E_y
-    t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
-    s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
-    phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
-    theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
-    t74 = (phi_dot_F*phi_dot_F)
-    velocity_product_F_x = -1.09*t74*u_F_x
-    t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-    t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
-    velocity_product_F_y = t75*u_F_z - t76*u_F_y
-    velocity_product_F_z = -t75*u_F_y - t76*u_F_z
-    t77 = Y_ddot - velocity_product_F_y
-    t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
-    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-    phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
-    theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
+    t61 = (Y_dot*Y_dot)
+    t62 = X_ddot + rY_dot*w_x_r_E_z
+    t63 = rY_dot*w_x_r_E_x
+    t64 = X_dot - q3_dot
+    t65 = X_ddot + rY_dot*w_x_r_C_z
+    t66 = rY_dot*w_x_r_C_x
+    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t62 - d_E_z*(Z_ddot - t63) - (p_E_z_dot*p_E_z_dot) - t61 - ((t64 + w_x_r_E_x)*(t64 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t65 - d_C_z*(Z_ddot - t66) - (p_C_z_dot*p_C_z_dot) - t61 - ((t64 + w_x_r_C_x)*(t64 + w_x_r_C_x))))
+    t67 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t67*u_A_x
+    t68 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t69 = 1.25*t67 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t68*u_A_z - t69*u_A_y
+    velocity_product_A_z = -t68*u_A_y - t69*u_A_z
+    t70 = Y_ddot - velocity_product_A_y
+    t71 = -Z_ddot
+    t72 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t71 - velocity_product_A_z
+    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t70 + inv_leg_jac_A_0_2*t72 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A = inv_leg_jac_A_1_1*t70 + inv_leg_jac_A_1_2*t72
+    theta_ddot_A = inv_leg_jac_A_2_1*t70 + inv_leg_jac_A_2_2*t72
+    t73 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t73*u_C_x
+    t74 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t75 = 1.25*t73 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t74*u_C_z - t75*u_C_y
+    velocity_product_C_z = -t74*u_C_y - t75*u_C_z
+    t76 = Y_ddot - velocity_product_C_y
+    t77 = -rY_ddot*r_C_x - t66 - t71 - velocity_product_C_z
+    s_ddot_C = inv_leg_jac_C_0_1*t76 + inv_leg_jac_C_0_2*t77 + rY_ddot*r_C_z + t65 - velocity_product_C_x
+    phi_ddot_C = inv_leg_jac_C_1_1*t76 + inv_leg_jac_C_1_2*t77
+    theta_ddot_C = inv_leg_jac_C_2_1*t76 + inv_leg_jac_C_2_2*t77
+    t78 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t78*u_E_x
+    t79 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t80 = 1.25*t78 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t79*u_E_z - t80*u_E_y
+    velocity_product_E_z = -t79*u_E_y - t80*u_E_z
+    t81 = Y_ddot - velocity_product_E_y
+    t82 = -rY_ddot*r_E_x - t63 - t71 - velocity_product_E_z
+    s_ddot_E = inv_leg_jac_E_0_1*t81 + inv_leg_jac_E_0_2*t82 + rY_ddot*r_E_z + t62 - velocity_product_E_x
+    phi_ddot_E = inv_leg_jac_E_1_1*t81 + inv_leg_jac_E_1_2*t82
+    theta_ddot_E = inv_leg_jac_E_2_1*t81 + inv_leg_jac_E_2_2*t82
+    t83 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t83*u_F_x
+    t84 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t85 = 1.09*t83 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t84*u_F_z - t85*u_F_y
+    velocity_product_F_z = -t84*u_F_y - t85*u_F_z
+    t86 = Y_ddot - velocity_product_F_y
+    t87 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t71 - velocity_product_F_z
+    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t86 + inv_leg_jac_F_0_2*t87 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F = inv_leg_jac_F_1_1*t86 + inv_leg_jac_F_1_2*t87
+    theta_ddot_F = inv_leg_jac_F_2_1*t86 + inv_leg_jac_F_2_2*t87
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t79 = 0.390625*mt
-    t80 = 0.390625*ml
-    t81 = Ilxx - Ilzz + t80
-    K1_AB = Itxx - Itzz + t79 + t81
-    t82 = Ilyy + t80
-    K2_AB = Ityy + t79 + t82
+    t88 = 0.390625*mt
+    t89 = 0.390625*ml
+    t90 = Ilxx - Ilzz + t89
+    K1_AB = Itxx - Itzz + t88 + t90
+    t91 = Ilyy + t89
+    K2_AB = Ityy + t88 + t91
     K3_AB = Ilzz + Itzz
-    t83 = K0_AB*s_ddot_A
-    t84 = 0.625*K0_AB
-    H_AB_s = cphi_A*phi_ddot_A*t84 - (phi_dot_A*phi_dot_A)*t84*u_A_x + t83
-    t85 = 6.13125*K0_AB
-    t86 = K1_AB*cphi_A*u_A_x
-    H_AB_phi = K2_AB*phi_ddot_A + 0.625*cphi_A*t83 - inv_cphi_A*t85*u_A_x*u_A_z + t86*(theta_dot_A*theta_dot_A)
-    H_AB_theta = K1_AB*(cphi_A*cphi_A)*theta_ddot_A + K3_AB*theta_ddot_A - 2.0*phi_dot_A*t86*theta_dot_A + t85*u_A_y
-    t87 = K0_AB*s_ddot_C
-    H_CD_s = cphi_C*phi_ddot_C*t84 - (phi_dot_C*phi_dot_C)*t84*u_C_x + t87
-    t88 = K1_AB*cphi_C*u_C_x
-    H_CD_phi = K2_AB*phi_ddot_C + 0.625*cphi_C*t87 - inv_cphi_C*t85*u_C_x*u_C_z + t88*(theta_dot_C*theta_dot_C)
-    H_CD_theta = K1_AB*(cphi_C*cphi_C)*theta_ddot_C + K3_AB*theta_ddot_C - 2.0*phi_dot_C*t88*theta_dot_C + t85*u_C_y
-    K1_E = t81
-    K2_E = t82
-    t89 = ml*s_ddot_E
-    t90 = 0.625*ml
-    H_E_s = cphi_E*phi_ddot_E*t90 - (phi_dot_E*phi_dot_E)*t90*u_E_x + t89
-    t91 = 6.13125*ml
-    t92 = K1_E*cphi_E*u_E_x
-    H_E_phi = K2_E*phi_ddot_E + 0.625*cphi_E*t89 - inv_cphi_E*t91*u_E_x*u_E_z + t92*(theta_dot_E*theta_dot_E)
-    H_E_theta = Ilzz*theta_ddot_E + K1_E*(cphi_E*cphi_E)*theta_ddot_E - 2.0*phi_dot_E*t92*theta_dot_E + t91*u_E_y
-    t93 = 0.297025*ms
-    K1_F = Isxx - Iszz + t93
-    K2_F = Isyy + t93
-    t94 = ms*s_ddot_F
-    t95 = 0.545*ms
-    H_F_s = cphi_F*phi_ddot_F*t95 - (phi_dot_F*phi_dot_F)*t95*u_F_x + t94
-    t96 = 5.34645*ms
-    t97 = K1_F*cphi_F*u_F_x
-    H_F_phi = K2_F*phi_ddot_F + 0.545*cphi_F*t94 - inv_cphi_F*t96*u_F_x*u_F_z + t97*(theta_dot_F*theta_dot_F)
-    H_F_theta = Iszz*theta_ddot_F + K1_F*(cphi_F*cphi_F)*theta_ddot_F - 2.0*phi_dot_F*t97*theta_dot_F + t96*u_F_y
+    t92 = K0_AB*s_ddot_A
+    t93 = 0.625*K0_AB
+    H_AB_s = cphi_A*phi_ddot_A*t93 - (phi_dot_A*phi_dot_A)*t93*u_A_x + t92
+    t94 = 6.13125*K0_AB
+    t95 = K1_AB*cphi_A*u_A_x
+    H_AB_phi = K2_AB*phi_ddot_A + 0.625*cphi_A*t92 - inv_cphi_A*t94*u_A_x*u_A_z + t95*(theta_dot_A*theta_dot_A)
+    H_AB_theta = K1_AB*(cphi_A*cphi_A)*theta_ddot_A + K3_AB*theta_ddot_A - 2.0*phi_dot_A*t95*theta_dot_A + t94*u_A_y
+    t96 = K0_AB*s_ddot_C
+    H_CD_s = cphi_C*phi_ddot_C*t93 - (phi_dot_C*phi_dot_C)*t93*u_C_x + t96
+    t97 = K1_AB*cphi_C*u_C_x
+    H_CD_phi = K2_AB*phi_ddot_C + 0.625*cphi_C*t96 - inv_cphi_C*t94*u_C_x*u_C_z + t97*(theta_dot_C*theta_dot_C)
+    H_CD_theta = K1_AB*(cphi_C*cphi_C)*theta_ddot_C + K3_AB*theta_ddot_C - 2.0*phi_dot_C*t97*theta_dot_C + t94*u_C_y
+    K1_E = t90
+    K2_E = t91
+    t98 = ml*s_ddot_E
+    t99 = 0.625*ml
+    H_E_s = cphi_E*phi_ddot_E*t99 - (phi_dot_E*phi_dot_E)*t99*u_E_x + t98
+    t100 = 6.13125*ml
+    t101 = K1_E*cphi_E*u_E_x
+    H_E_phi = K2_E*phi_ddot_E + 0.625*cphi_E*t98 - inv_cphi_E*t100*u_E_x*u_E_z + t101*(theta_dot_E*theta_dot_E)
+    H_E_theta = Ilzz*theta_ddot_E + K1_E*(cphi_E*cphi_E)*theta_ddot_E - 2.0*phi_dot_E*t101*theta_dot_E + t100*u_E_y
+    t102 = 0.297025*ms
+    K1_F = Isxx - Iszz + t102
+    K2_F = Isyy + t102
+    t103 = ms*s_ddot_F
+    t104 = 0.545*ms
+    H_F_s = cphi_F*phi_ddot_F*t104 - (phi_dot_F*phi_dot_F)*t104*u_F_x + t103
+    t105 = 5.34645*ms
+    t106 = K1_F*cphi_F*u_F_x
+    H_F_phi = K2_F*phi_ddot_F + 0.545*cphi_F*t103 - inv_cphi_F*t105*u_F_x*u_F_z + t106*(theta_dot_F*theta_dot_F)
+    H_F_theta = Iszz*theta_ddot_F + K1_F*(cphi_F*cphi_F)*theta_ddot_F - 2.0*phi_dot_F*t106*theta_dot_F + t105*u_F_y
 
     # -- leg_forces --
     f_leg_AB_y = H_AB_phi*inv_leg_jac_A_1_1 + H_AB_s*inv_leg_jac_A_0_1 + H_AB_theta*inv_leg_jac_A_2_1
@@ -2221,12 +2280,12 @@ def inverse_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_d
     MS_x = c_rY*mpcx + mpcz*s_rY
     MS_z = c_rY*mpcz - mpcx*s_rY
     momentum_rate_body_y = Ipyy*rY_ddot
-    t98 = (rY_dot*rY_dot)
-    f_platform_x = -MS_x*t98 + MS_z*rY_ddot + X_ddot*mp
+    t107 = (rY_dot*rY_dot)
+    f_platform_x = -MS_x*t107 + MS_z*rY_ddot + X_ddot*mp
     f_platform_y = Y_ddot*mp
-    t99 = Z_ddot + 9.81
-    f_platform_z = -MS_x*rY_ddot - MS_z*t98 + mp*t99
-    n_platform_y = -MS_x*t99 + MS_z*X_ddot + momentum_rate_body_y
+    t108 = Z_ddot + 9.81
+    f_platform_z = -MS_x*rY_ddot - MS_z*t107 + mp*t108
+    n_platform_y = -MS_x*t108 + MS_z*X_ddot + momentum_rate_body_y
 
     # -- assembly --
     total_force_x = H_AB_s + H_CD_s + H_E_s + H_F_s + f_platform_x
@@ -2311,10 +2370,10 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = inverse_dynamics_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = inverse_dynamics_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -2326,8 +2385,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     return 0
 
 
-INVERSE_DYNAMICS_BLOCK = 64
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 17 KiB."""
+INVERSE_DYNAMICS_BLOCK = 128
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -2343,8 +2402,8 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((33) * size)
+    # the probe of the inputs
+    rows = np.empty((32) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2361,7 +2420,6 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
         rows[31 * size + j] = probe
-        rows[32 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -2417,13 +2475,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
         rows[12 * size + j] = code
-    for r in range(9, 12):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[32 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0
         code = rows[12 * size + j]
         code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -2533,14 +2590,29 @@ def regressor_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 REGRESSOR_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def regressor_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def regressor_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``regressor``, for one sample: shared by
     ``regressor`` and ``regressor_block``.
 
@@ -2552,7 +2624,7 @@ def regressor_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -2578,23 +2650,23 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -2604,14 +2676,14 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -2633,9 +2705,9 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -2665,40 +2737,40 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -2714,15 +2786,15 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
         return code, REGRESSOR_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, REGRESSOR_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -2744,61 +2816,61 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
     code = first_failure(code, passed, 20)
@@ -2838,10 +2910,10 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -2864,107 +2936,107 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
 
     # -- accelerations --
-    t52 = (Y_dot*Y_dot)
-    t53 = X_ddot + rY_dot*w_x_r_E_z
-    t54 = rY_dot*w_x_r_E_x
-    t55 = X_dot - q3_dot
-    t56 = X_ddot + rY_dot*w_x_r_C_z
-    t57 = rY_dot*w_x_r_C_x
-    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
-    t58 = (phi_dot_A*phi_dot_A)
-    velocity_product_A_x = -1.25*t58*u_A_x
-    t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-    t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
-    velocity_product_A_y = t59*u_A_z - t60*u_A_y
-    velocity_product_A_z = -t59*u_A_y - t60*u_A_z
-    t61 = Y_ddot - velocity_product_A_y
-    t62 = -Z_ddot
-    t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
-    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-    phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
-    theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
-    t64 = (phi_dot_C*phi_dot_C)
-    velocity_product_C_x = -1.25*t64*u_C_x
-    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
-    velocity_product_C_y = t65*u_C_z - t66*u_C_y
-    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
-    t67 = Y_ddot - velocity_product_C_y
-    t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
-    s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
-    phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
-    theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
-    t69 = (phi_dot_E*phi_dot_E)
-    velocity_product_E_x = -1.25*t69*u_E_x
-    t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-    t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
-    velocity_product_E_y = t70*u_E_z - t71*u_E_y
-    velocity_product_E_z = -t70*u_E_y - t71*u_E_z
-    t72 = Y_ddot - velocity_product_E_y
-    t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
-    s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
-    phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
-    theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
-    t74 = (phi_dot_F*phi_dot_F)
-    velocity_product_F_x = -1.09*t74*u_F_x
-    t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-    t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
-    velocity_product_F_y = t75*u_F_z - t76*u_F_y
-    velocity_product_F_z = -t75*u_F_y - t76*u_F_z
-    t77 = Y_ddot - velocity_product_F_y
-    t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
-    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-    phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
-    theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
+    t61 = (Y_dot*Y_dot)
+    t62 = X_ddot + rY_dot*w_x_r_E_z
+    t63 = rY_dot*w_x_r_E_x
+    t64 = X_dot - q3_dot
+    t65 = X_ddot + rY_dot*w_x_r_C_z
+    t66 = rY_dot*w_x_r_C_x
+    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t62 - d_E_z*(Z_ddot - t63) - (p_E_z_dot*p_E_z_dot) - t61 - ((t64 + w_x_r_E_x)*(t64 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t65 - d_C_z*(Z_ddot - t66) - (p_C_z_dot*p_C_z_dot) - t61 - ((t64 + w_x_r_C_x)*(t64 + w_x_r_C_x))))
+    t67 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t67*u_A_x
+    t68 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t69 = 1.25*t67 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t68*u_A_z - t69*u_A_y
+    velocity_product_A_z = -t68*u_A_y - t69*u_A_z
+    t70 = Y_ddot - velocity_product_A_y
+    t71 = -Z_ddot
+    t72 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t71 - velocity_product_A_z
+    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t70 + inv_leg_jac_A_0_2*t72 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A = inv_leg_jac_A_1_1*t70 + inv_leg_jac_A_1_2*t72
+    theta_ddot_A = inv_leg_jac_A_2_1*t70 + inv_leg_jac_A_2_2*t72
+    t73 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t73*u_C_x
+    t74 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t75 = 1.25*t73 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t74*u_C_z - t75*u_C_y
+    velocity_product_C_z = -t74*u_C_y - t75*u_C_z
+    t76 = Y_ddot - velocity_product_C_y
+    t77 = -rY_ddot*r_C_x - t66 - t71 - velocity_product_C_z
+    s_ddot_C = inv_leg_jac_C_0_1*t76 + inv_leg_jac_C_0_2*t77 + rY_ddot*r_C_z + t65 - velocity_product_C_x
+    phi_ddot_C = inv_leg_jac_C_1_1*t76 + inv_leg_jac_C_1_2*t77
+    theta_ddot_C = inv_leg_jac_C_2_1*t76 + inv_leg_jac_C_2_2*t77
+    t78 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t78*u_E_x
+    t79 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t80 = 1.25*t78 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t79*u_E_z - t80*u_E_y
+    velocity_product_E_z = -t79*u_E_y - t80*u_E_z
+    t81 = Y_ddot - velocity_product_E_y
+    t82 = -rY_ddot*r_E_x - t63 - t71 - velocity_product_E_z
+    s_ddot_E = inv_leg_jac_E_0_1*t81 + inv_leg_jac_E_0_2*t82 + rY_ddot*r_E_z + t62 - velocity_product_E_x
+    phi_ddot_E = inv_leg_jac_E_1_1*t81 + inv_leg_jac_E_1_2*t82
+    theta_ddot_E = inv_leg_jac_E_2_1*t81 + inv_leg_jac_E_2_2*t82
+    t83 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t83*u_F_x
+    t84 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t85 = 1.09*t83 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t84*u_F_z - t85*u_F_y
+    velocity_product_F_z = -t84*u_F_y - t85*u_F_z
+    t86 = Y_ddot - velocity_product_F_y
+    t87 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t71 - velocity_product_F_z
+    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t86 + inv_leg_jac_F_0_2*t87 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F = inv_leg_jac_F_1_1*t86 + inv_leg_jac_F_1_2*t87
+    theta_ddot_F = inv_leg_jac_F_2_1*t86 + inv_leg_jac_F_2_2*t87
 
     # -- regressor --
-    t79 = Z_ddot + 9.81
-    f_platform_z_dmp = t79
+    t88 = Z_ddot + 9.81
+    f_platform_z_dmp = t88
     Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
     Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
     Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
-    t80 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    Gamma_1_dmp = -Gamma_2_dmp*t80 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
+    t89 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    Gamma_1_dmp = -Gamma_2_dmp*t89 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
     Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
     MS_z_dmpcx = -s_rY
-    t81 = (rY_dot*rY_dot)
-    t82 = c_rY*t81
-    f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t82
-    t83 = c_rY*rY_ddot
-    f_platform_z_dmpcx = -MS_z_dmpcx*t81 - t83
-    t84 = -t79
-    n_platform_y_dmpcx = MS_z_dmpcx*X_ddot + c_rY*t84
+    t90 = (rY_dot*rY_dot)
+    t91 = c_rY*t90
+    f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t91
+    t92 = c_rY*rY_ddot
+    f_platform_z_dmpcx = -MS_z_dmpcx*t90 - t92
+    t93 = -t88
+    n_platform_y_dmpcx = MS_z_dmpcx*X_ddot + c_rY*t93
     F_Z_dmpcx = f_platform_z_dmpcx + n_platform_y_dmpcx*rY_dZ
     F_Y_dmpcx = n_platform_y_dmpcx*rY_dY
     Gamma_fwd_1_dmpcx = F_Y_dmpcx - dq1_dY*f_platform_x_dmpcx
     Gamma_fwd_2_dmpcx = F_Z_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
     Gamma_2_dmpcx = Gamma_fwd_2_dmpcx*inv_robot_lu_U_2_2
-    Gamma_1_dmpcx = -Gamma_2_dmpcx*t80 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1
+    Gamma_1_dmpcx = -Gamma_2_dmpcx*t89 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1
     Gamma_0_dmpcx = -Gamma_1_dmpcx - Gamma_2_dmpcx + f_platform_x_dmpcx
-    f_platform_x_dmpcz = -s_rY*t81 + t83
-    f_platform_z_dmpcz = -rY_ddot*s_rY - t82
-    n_platform_y_dmpcz = X_ddot*c_rY + s_rY*t84
+    f_platform_x_dmpcz = -s_rY*t90 + t92
+    f_platform_z_dmpcz = -rY_ddot*s_rY - t91
+    n_platform_y_dmpcz = X_ddot*c_rY + s_rY*t93
     F_Z_dmpcz = f_platform_z_dmpcz + n_platform_y_dmpcz*rY_dZ
     F_Y_dmpcz = n_platform_y_dmpcz*rY_dY
     Gamma_fwd_1_dmpcz = F_Y_dmpcz - dq1_dY*f_platform_x_dmpcz
     Gamma_fwd_2_dmpcz = F_Z_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
     Gamma_2_dmpcz = Gamma_fwd_2_dmpcz*inv_robot_lu_U_2_2
-    Gamma_1_dmpcz = -Gamma_2_dmpcz*t80 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1
+    Gamma_1_dmpcz = -Gamma_2_dmpcz*t89 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1
     Gamma_0_dmpcz = -Gamma_1_dmpcz - Gamma_2_dmpcz + f_platform_x_dmpcz
     F_Z_dIpyy = rY_dZ*rY_ddot
     F_Y_dIpyy = rY_dY*rY_ddot
     Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
     Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
-    Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t80
+    Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t89
     Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
-    t85 = 0.545*cphi_F
-    H_F_s_dms = phi_ddot_F*t85 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F
-    t86 = cphi_F*u_F_x
-    t87 = t86*(theta_dot_F*theta_dot_F)
-    H_F_phi_dms = -5.34645*inv_cphi_F*u_F_x*u_F_z + 0.297025*phi_ddot_F + s_ddot_F*t85 + 0.297025*t87
-    t88 = (cphi_F*cphi_F)*theta_ddot_F
-    t89 = phi_dot_F*t86*theta_dot_F
-    H_F_theta_dms = 0.297025*t88 - 0.59405*t89 + 5.34645*u_F_y
+    t94 = 0.545*cphi_F
+    H_F_s_dms = phi_ddot_F*t94 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F
+    t95 = cphi_F*u_F_x
+    t96 = t95*(theta_dot_F*theta_dot_F)
+    H_F_phi_dms = -5.34645*inv_cphi_F*u_F_x*u_F_z + 0.297025*phi_ddot_F + s_ddot_F*t94 + 0.297025*t96
+    t97 = (cphi_F*cphi_F)*theta_ddot_F
+    t98 = phi_dot_F*t95*theta_dot_F
+    H_F_theta_dms = 0.297025*t97 - 0.59405*t98 + 5.34645*u_F_y
     f_leg_F_z_dms = H_F_phi_dms*inv_leg_jac_F_1_2 + H_F_s_dms*inv_leg_jac_F_0_2 + H_F_theta_dms*inv_leg_jac_F_2_2
     total_moment_y_dms = H_F_s_dms*r_F_z - f_leg_F_z_dms*r_F_x
     F_Z_dms = f_leg_F_z_dms + rY_dZ*total_moment_y_dms
@@ -2973,11 +3045,11 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     Gamma_fwd_1_dms = F_Y_dms - H_F_s_dms*dq1_dY
     Gamma_fwd_2_dms = F_Z_dms - Gamma_fwd_1_dms*robot_lu_L_2_1 - H_F_s_dms*dq1_dZ
     Gamma_2_dms = Gamma_fwd_2_dms*inv_robot_lu_U_2_2
-    Gamma_1_dms = -Gamma_2_dms*t80 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1
+    Gamma_1_dms = -Gamma_2_dms*t89 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1
     Gamma_0_dms = -Gamma_1_dms - Gamma_2_dms + H_F_s_dms
-    H_F_phi_dIsxx = t87
-    t90 = 2.0*t89
-    H_F_theta_dIsxx = t88 - t90
+    H_F_phi_dIsxx = t96
+    t99 = 2.0*t98
+    H_F_theta_dIsxx = t97 - t99
     f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
     total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
     F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
@@ -2985,7 +3057,7 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
     Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
     Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
-    Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t80
+    Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t89
     Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
     f_leg_F_z_dIsyy = inv_leg_jac_F_1_2*phi_ddot_F
     total_moment_y_dIsyy = -f_leg_F_z_dIsyy*r_F_x
@@ -2994,10 +3066,10 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     F_Y_dIsyy = f_leg_F_y_dIsyy + rY_dY*total_moment_y_dIsyy
     Gamma_fwd_2_dIsyy = -F_Y_dIsyy*robot_lu_L_2_1 + F_Z_dIsyy
     Gamma_2_dIsyy = Gamma_fwd_2_dIsyy*inv_robot_lu_U_2_2
-    Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t80
+    Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t89
     Gamma_0_dIsyy = -Gamma_1_dIsyy - Gamma_2_dIsyy
-    H_F_phi_dIszz = -t87
-    H_F_theta_dIszz = -t88 + t90 + theta_ddot_F
+    H_F_phi_dIszz = -t96
+    H_F_theta_dIszz = -t97 + t99 + theta_ddot_F
     f_leg_F_z_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + H_F_theta_dIszz*inv_leg_jac_F_2_2
     total_moment_y_dIszz = -f_leg_F_z_dIszz*r_F_x
     F_Z_dIszz = f_leg_F_z_dIszz + rY_dZ*total_moment_y_dIszz
@@ -3005,159 +3077,159 @@ def regressor_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_
     F_Y_dIszz = f_leg_F_y_dIszz + rY_dY*total_moment_y_dIszz
     Gamma_fwd_2_dIszz = -F_Y_dIszz*robot_lu_L_2_1 + F_Z_dIszz
     Gamma_2_dIszz = Gamma_fwd_2_dIszz*inv_robot_lu_U_2_2
-    Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t80
+    Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t89
     Gamma_0_dIszz = -Gamma_1_dIszz - Gamma_2_dIszz
-    t91 = 0.625*cphi_A
-    H_AB_s_dml = phi_ddot_A*t91 - 0.625*(phi_dot_A*phi_dot_A)*u_A_x + s_ddot_A
-    t92 = 0.625*cphi_C
-    H_CD_s_dml = phi_ddot_C*t92 - 0.625*(phi_dot_C*phi_dot_C)*u_C_x + s_ddot_C
-    t93 = 0.625*cphi_E
-    H_E_s_dml = phi_ddot_E*t93 - 0.625*(phi_dot_E*phi_dot_E)*u_E_x + s_ddot_E
-    t94 = H_AB_s_dml + H_CD_s_dml
-    total_force_x_dml = H_E_s_dml + t94
-    t95 = cphi_A*u_A_x
-    t96 = t95*(theta_dot_A*theta_dot_A)
-    H_AB_phi_dml = -6.13125*inv_cphi_A*u_A_x*u_A_z + 0.390625*phi_ddot_A + s_ddot_A*t91 + 0.390625*t96
-    t97 = (cphi_A*cphi_A)*theta_ddot_A
-    t98 = phi_dot_A*t95*theta_dot_A
-    H_AB_theta_dml = 0.390625*t97 - 0.78125*t98 + 6.13125*u_A_y
+    t100 = 0.625*cphi_A
+    H_AB_s_dml = phi_ddot_A*t100 - 0.625*(phi_dot_A*phi_dot_A)*u_A_x + s_ddot_A
+    t101 = 0.625*cphi_C
+    H_CD_s_dml = phi_ddot_C*t101 - 0.625*(phi_dot_C*phi_dot_C)*u_C_x + s_ddot_C
+    t102 = 0.625*cphi_E
+    H_E_s_dml = phi_ddot_E*t102 - 0.625*(phi_dot_E*phi_dot_E)*u_E_x + s_ddot_E
+    t103 = H_AB_s_dml + H_CD_s_dml
+    total_force_x_dml = H_E_s_dml + t103
+    t104 = cphi_A*u_A_x
+    t105 = t104*(theta_dot_A*theta_dot_A)
+    H_AB_phi_dml = -6.13125*inv_cphi_A*u_A_x*u_A_z + 0.390625*phi_ddot_A + s_ddot_A*t100 + 0.390625*t105
+    t106 = (cphi_A*cphi_A)*theta_ddot_A
+    t107 = phi_dot_A*t104*theta_dot_A
+    H_AB_theta_dml = 0.390625*t106 - 0.78125*t107 + 6.13125*u_A_y
     f_leg_AB_z_dml = H_AB_phi_dml*inv_leg_jac_A_1_2 + H_AB_s_dml*inv_leg_jac_A_0_2 + H_AB_theta_dml*inv_leg_jac_A_2_2
-    t99 = cphi_C*u_C_x
-    t100 = t99*(theta_dot_C*theta_dot_C)
-    H_CD_phi_dml = -6.13125*inv_cphi_C*u_C_x*u_C_z + 0.390625*phi_ddot_C + s_ddot_C*t92 + 0.390625*t100
-    t101 = (cphi_C*cphi_C)*theta_ddot_C
-    t102 = phi_dot_C*t99*theta_dot_C
-    H_CD_theta_dml = 0.390625*t101 - 0.78125*t102 + 6.13125*u_C_y
+    t108 = cphi_C*u_C_x
+    t109 = t108*(theta_dot_C*theta_dot_C)
+    H_CD_phi_dml = -6.13125*inv_cphi_C*u_C_x*u_C_z + 0.390625*phi_ddot_C + s_ddot_C*t101 + 0.390625*t109
+    t110 = (cphi_C*cphi_C)*theta_ddot_C
+    t111 = phi_dot_C*t108*theta_dot_C
+    H_CD_theta_dml = 0.390625*t110 - 0.78125*t111 + 6.13125*u_C_y
     f_leg_CD_z_dml = H_CD_phi_dml*inv_leg_jac_C_1_2 + H_CD_s_dml*inv_leg_jac_C_0_2 + H_CD_theta_dml*inv_leg_jac_C_2_2
-    t103 = cphi_E*u_E_x
-    t104 = t103*(theta_dot_E*theta_dot_E)
-    H_E_phi_dml = -6.13125*inv_cphi_E*u_E_x*u_E_z + 0.390625*phi_ddot_E + s_ddot_E*t93 + 0.390625*t104
-    t105 = (cphi_E*cphi_E)*theta_ddot_E
-    t106 = phi_dot_E*t103*theta_dot_E
-    H_E_theta_dml = 0.390625*t105 - 0.78125*t106 + 6.13125*u_E_y
+    t112 = cphi_E*u_E_x
+    t113 = t112*(theta_dot_E*theta_dot_E)
+    H_E_phi_dml = -6.13125*inv_cphi_E*u_E_x*u_E_z + 0.390625*phi_ddot_E + s_ddot_E*t102 + 0.390625*t113
+    t114 = (cphi_E*cphi_E)*theta_ddot_E
+    t115 = phi_dot_E*t112*theta_dot_E
+    H_E_theta_dml = 0.390625*t114 - 0.78125*t115 + 6.13125*u_E_y
     f_leg_E_z_dml = H_E_phi_dml*inv_leg_jac_E_1_2 + H_E_s_dml*inv_leg_jac_E_0_2 + H_E_theta_dml*inv_leg_jac_E_2_2
-    t107 = f_leg_AB_z_dml + f_leg_CD_z_dml
-    total_force_z_dml = f_leg_E_z_dml + t107
-    t108 = H_AB_s_dml*r_A_z + H_CD_s_dml*r_C_z - f_leg_AB_z_dml*r_A_x - f_leg_CD_z_dml*r_C_x
-    total_moment_y_dml = H_E_s_dml*r_E_z - f_leg_E_z_dml*r_E_x + t108
+    t116 = f_leg_AB_z_dml + f_leg_CD_z_dml
+    total_force_z_dml = f_leg_E_z_dml + t116
+    t117 = H_AB_s_dml*r_A_z + H_CD_s_dml*r_C_z - f_leg_AB_z_dml*r_A_x - f_leg_CD_z_dml*r_C_x
+    total_moment_y_dml = H_E_s_dml*r_E_z - f_leg_E_z_dml*r_E_x + t117
     F_Z_dml = rY_dZ*total_moment_y_dml + total_force_z_dml
     f_leg_AB_y_dml = H_AB_phi_dml*inv_leg_jac_A_1_1 + H_AB_s_dml*inv_leg_jac_A_0_1 + H_AB_theta_dml*inv_leg_jac_A_2_1
     f_leg_CD_y_dml = H_CD_phi_dml*inv_leg_jac_C_1_1 + H_CD_s_dml*inv_leg_jac_C_0_1 + H_CD_theta_dml*inv_leg_jac_C_2_1
     f_leg_E_y_dml = H_E_phi_dml*inv_leg_jac_E_1_1 + H_E_s_dml*inv_leg_jac_E_0_1 + H_E_theta_dml*inv_leg_jac_E_2_1
-    t109 = f_leg_AB_y_dml + f_leg_CD_y_dml
-    total_force_y_dml = f_leg_E_y_dml + t109
+    t118 = f_leg_AB_y_dml + f_leg_CD_y_dml
+    total_force_y_dml = f_leg_E_y_dml + t118
     F_Y_dml = rY_dY*total_moment_y_dml + total_force_y_dml
     Gamma_fwd_1_dml = F_Y_dml - dq1_dY*total_force_x_dml
     Gamma_fwd_2_dml = F_Z_dml - Gamma_fwd_1_dml*robot_lu_L_2_1 - dq1_dZ*total_force_x_dml
     Gamma_2_dml = Gamma_fwd_2_dml*inv_robot_lu_U_2_2
-    Gamma_1_dml = -Gamma_2_dml*t80 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1
+    Gamma_1_dml = -Gamma_2_dml*t89 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1
     Gamma_0_dml = -Gamma_1_dml - Gamma_2_dml + total_force_x_dml
-    H_AB_phi_dIlxx = t96
-    t110 = 2.0*t98
-    H_AB_theta_dIlxx = -t110 + t97
+    H_AB_phi_dIlxx = t105
+    t119 = 2.0*t107
+    H_AB_theta_dIlxx = t106 - t119
     f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
-    H_CD_phi_dIlxx = t100
-    t111 = 2.0*t102
-    H_CD_theta_dIlxx = t101 - t111
+    H_CD_phi_dIlxx = t109
+    t120 = 2.0*t111
+    H_CD_theta_dIlxx = t110 - t120
     f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
-    H_E_phi_dIlxx = t104
-    t112 = 2.0*t106
-    H_E_theta_dIlxx = t105 - t112
+    H_E_phi_dIlxx = t113
+    t121 = 2.0*t115
+    H_E_theta_dIlxx = t114 - t121
     f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
-    t113 = f_leg_AB_z_dIlxx + f_leg_CD_z_dIlxx
-    total_force_z_dIlxx = f_leg_E_z_dIlxx + t113
-    t114 = f_leg_AB_z_dIlxx*r_A_x + f_leg_CD_z_dIlxx*r_C_x
-    total_moment_y_dIlxx = -f_leg_E_z_dIlxx*r_E_x - t114
+    t122 = f_leg_AB_z_dIlxx + f_leg_CD_z_dIlxx
+    total_force_z_dIlxx = f_leg_E_z_dIlxx + t122
+    t123 = f_leg_AB_z_dIlxx*r_A_x + f_leg_CD_z_dIlxx*r_C_x
+    total_moment_y_dIlxx = -f_leg_E_z_dIlxx*r_E_x - t123
     F_Z_dIlxx = rY_dZ*total_moment_y_dIlxx + total_force_z_dIlxx
     f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
     f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
     f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
-    t115 = f_leg_AB_y_dIlxx + f_leg_CD_y_dIlxx
-    total_force_y_dIlxx = f_leg_E_y_dIlxx + t115
+    t124 = f_leg_AB_y_dIlxx + f_leg_CD_y_dIlxx
+    total_force_y_dIlxx = f_leg_E_y_dIlxx + t124
     F_Y_dIlxx = rY_dY*total_moment_y_dIlxx + total_force_y_dIlxx
     Gamma_fwd_2_dIlxx = -F_Y_dIlxx*robot_lu_L_2_1 + F_Z_dIlxx
     Gamma_2_dIlxx = Gamma_fwd_2_dIlxx*inv_robot_lu_U_2_2
-    Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t80
+    Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t89
     Gamma_0_dIlxx = -Gamma_1_dIlxx - Gamma_2_dIlxx
     f_leg_AB_z_dIlyy = inv_leg_jac_A_1_2*phi_ddot_A
     f_leg_CD_z_dIlyy = inv_leg_jac_C_1_2*phi_ddot_C
     f_leg_E_z_dIlyy = inv_leg_jac_E_1_2*phi_ddot_E
-    t116 = f_leg_AB_z_dIlyy + f_leg_CD_z_dIlyy
-    total_force_z_dIlyy = f_leg_E_z_dIlyy + t116
-    t117 = f_leg_AB_z_dIlyy*r_A_x + f_leg_CD_z_dIlyy*r_C_x
-    total_moment_y_dIlyy = -f_leg_E_z_dIlyy*r_E_x - t117
+    t125 = f_leg_AB_z_dIlyy + f_leg_CD_z_dIlyy
+    total_force_z_dIlyy = f_leg_E_z_dIlyy + t125
+    t126 = f_leg_AB_z_dIlyy*r_A_x + f_leg_CD_z_dIlyy*r_C_x
+    total_moment_y_dIlyy = -f_leg_E_z_dIlyy*r_E_x - t126
     F_Z_dIlyy = rY_dZ*total_moment_y_dIlyy + total_force_z_dIlyy
     f_leg_AB_y_dIlyy = inv_leg_jac_A_1_1*phi_ddot_A
     f_leg_CD_y_dIlyy = inv_leg_jac_C_1_1*phi_ddot_C
     f_leg_E_y_dIlyy = inv_leg_jac_E_1_1*phi_ddot_E
-    t118 = f_leg_AB_y_dIlyy + f_leg_CD_y_dIlyy
-    total_force_y_dIlyy = f_leg_E_y_dIlyy + t118
+    t127 = f_leg_AB_y_dIlyy + f_leg_CD_y_dIlyy
+    total_force_y_dIlyy = f_leg_E_y_dIlyy + t127
     F_Y_dIlyy = rY_dY*total_moment_y_dIlyy + total_force_y_dIlyy
     Gamma_fwd_2_dIlyy = -F_Y_dIlyy*robot_lu_L_2_1 + F_Z_dIlyy
     Gamma_2_dIlyy = Gamma_fwd_2_dIlyy*inv_robot_lu_U_2_2
-    Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t80
+    Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t89
     Gamma_0_dIlyy = -Gamma_1_dIlyy - Gamma_2_dIlyy
-    H_AB_phi_dIlzz = -t96
-    H_AB_theta_dIlzz = t110 - t97 + theta_ddot_A
+    H_AB_phi_dIlzz = -t105
+    H_AB_theta_dIlzz = -t106 + t119 + theta_ddot_A
     f_leg_AB_z_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + H_AB_theta_dIlzz*inv_leg_jac_A_2_2
-    H_CD_phi_dIlzz = -t100
-    H_CD_theta_dIlzz = -t101 + t111 + theta_ddot_C
+    H_CD_phi_dIlzz = -t109
+    H_CD_theta_dIlzz = -t110 + t120 + theta_ddot_C
     f_leg_CD_z_dIlzz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + H_CD_theta_dIlzz*inv_leg_jac_C_2_2
-    H_E_phi_dIlzz = -t104
-    H_E_theta_dIlzz = -t105 + t112 + theta_ddot_E
+    H_E_phi_dIlzz = -t113
+    H_E_theta_dIlzz = -t114 + t121 + theta_ddot_E
     f_leg_E_z_dIlzz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + H_E_theta_dIlzz*inv_leg_jac_E_2_2
-    t119 = f_leg_AB_z_dIlzz + f_leg_CD_z_dIlzz
-    total_force_z_dIlzz = f_leg_E_z_dIlzz + t119
-    t120 = f_leg_AB_z_dIlzz*r_A_x + f_leg_CD_z_dIlzz*r_C_x
-    total_moment_y_dIlzz = -f_leg_E_z_dIlzz*r_E_x - t120
+    t128 = f_leg_AB_z_dIlzz + f_leg_CD_z_dIlzz
+    total_force_z_dIlzz = f_leg_E_z_dIlzz + t128
+    t129 = f_leg_AB_z_dIlzz*r_A_x + f_leg_CD_z_dIlzz*r_C_x
+    total_moment_y_dIlzz = -f_leg_E_z_dIlzz*r_E_x - t129
     F_Z_dIlzz = rY_dZ*total_moment_y_dIlzz + total_force_z_dIlzz
     f_leg_AB_y_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_1 + H_AB_theta_dIlzz*inv_leg_jac_A_2_1
     f_leg_CD_y_dIlzz = H_CD_phi_dIlzz*inv_leg_jac_C_1_1 + H_CD_theta_dIlzz*inv_leg_jac_C_2_1
     f_leg_E_y_dIlzz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + H_E_theta_dIlzz*inv_leg_jac_E_2_1
-    t121 = f_leg_AB_y_dIlzz + f_leg_CD_y_dIlzz
-    total_force_y_dIlzz = f_leg_E_y_dIlzz + t121
+    t130 = f_leg_AB_y_dIlzz + f_leg_CD_y_dIlzz
+    total_force_y_dIlzz = f_leg_E_y_dIlzz + t130
     F_Y_dIlzz = rY_dY*total_moment_y_dIlzz + total_force_y_dIlzz
     Gamma_fwd_2_dIlzz = -F_Y_dIlzz*robot_lu_L_2_1 + F_Z_dIlzz
     Gamma_2_dIlzz = Gamma_fwd_2_dIlzz*inv_robot_lu_U_2_2
-    Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t80
+    Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t89
     Gamma_0_dIlzz = -Gamma_1_dIlzz - Gamma_2_dIlzz
-    total_force_x_dmt = t94
-    total_force_z_dmt = t107
-    total_moment_y_dmt = t108
+    total_force_x_dmt = t103
+    total_force_z_dmt = t116
+    total_moment_y_dmt = t117
     F_Z_dmt = rY_dZ*total_moment_y_dmt + total_force_z_dmt
-    total_force_y_dmt = t109
+    total_force_y_dmt = t118
     F_Y_dmt = rY_dY*total_moment_y_dmt + total_force_y_dmt
     Gamma_fwd_1_dmt = F_Y_dmt - dq1_dY*total_force_x_dmt
     Gamma_fwd_2_dmt = F_Z_dmt - Gamma_fwd_1_dmt*robot_lu_L_2_1 - dq1_dZ*total_force_x_dmt
     Gamma_2_dmt = Gamma_fwd_2_dmt*inv_robot_lu_U_2_2
-    Gamma_1_dmt = -Gamma_2_dmt*t80 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1
+    Gamma_1_dmt = -Gamma_2_dmt*t89 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1
     Gamma_0_dmt = -Gamma_1_dmt - Gamma_2_dmt + total_force_x_dmt
-    total_force_z_dItxx = t113
-    total_moment_y_dItxx = -t114
+    total_force_z_dItxx = t122
+    total_moment_y_dItxx = -t123
     F_Z_dItxx = rY_dZ*total_moment_y_dItxx + total_force_z_dItxx
-    total_force_y_dItxx = t115
+    total_force_y_dItxx = t124
     F_Y_dItxx = rY_dY*total_moment_y_dItxx + total_force_y_dItxx
     Gamma_fwd_2_dItxx = -F_Y_dItxx*robot_lu_L_2_1 + F_Z_dItxx
     Gamma_2_dItxx = Gamma_fwd_2_dItxx*inv_robot_lu_U_2_2
-    Gamma_1_dItxx = F_Y_dItxx*inv_robot_lu_U_1_1 - Gamma_2_dItxx*t80
+    Gamma_1_dItxx = F_Y_dItxx*inv_robot_lu_U_1_1 - Gamma_2_dItxx*t89
     Gamma_0_dItxx = -Gamma_1_dItxx - Gamma_2_dItxx
-    total_force_z_dItyy = t116
-    total_moment_y_dItyy = -t117
+    total_force_z_dItyy = t125
+    total_moment_y_dItyy = -t126
     F_Z_dItyy = rY_dZ*total_moment_y_dItyy + total_force_z_dItyy
-    total_force_y_dItyy = t118
+    total_force_y_dItyy = t127
     F_Y_dItyy = rY_dY*total_moment_y_dItyy + total_force_y_dItyy
     Gamma_fwd_2_dItyy = -F_Y_dItyy*robot_lu_L_2_1 + F_Z_dItyy
     Gamma_2_dItyy = Gamma_fwd_2_dItyy*inv_robot_lu_U_2_2
-    Gamma_1_dItyy = F_Y_dItyy*inv_robot_lu_U_1_1 - Gamma_2_dItyy*t80
+    Gamma_1_dItyy = F_Y_dItyy*inv_robot_lu_U_1_1 - Gamma_2_dItyy*t89
     Gamma_0_dItyy = -Gamma_1_dItyy - Gamma_2_dItyy
-    total_force_z_dItzz = t119
-    total_moment_y_dItzz = -t120
+    total_force_z_dItzz = t128
+    total_moment_y_dItzz = -t129
     F_Z_dItzz = rY_dZ*total_moment_y_dItzz + total_force_z_dItzz
-    total_force_y_dItzz = t121
+    total_force_y_dItzz = t130
     F_Y_dItzz = rY_dY*total_moment_y_dItzz + total_force_y_dItzz
     Gamma_fwd_2_dItzz = -F_Y_dItzz*robot_lu_L_2_1 + F_Z_dItzz
     Gamma_2_dItzz = Gamma_fwd_2_dItzz*inv_robot_lu_U_2_2
-    Gamma_1_dItzz = F_Y_dItzz*inv_robot_lu_U_1_1 - Gamma_2_dItzz*t80
+    Gamma_1_dItzz = F_Y_dItzz*inv_robot_lu_U_1_1 - Gamma_2_dItzz*t89
     Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz
 
     # -- outputs --
@@ -3259,10 +3331,10 @@ def regressor(x, xd, xdd, phi):
     X_ddot = xdd[0]
     Y_ddot = xdd[1]
     Z_ddot = xdd[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = regressor_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = regressor_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -3338,7 +3410,7 @@ def regressor(x, xd, xdd, phi):
 
 
 REGRESSOR_BLOCK = 32
-"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 21 KiB."""
+"""Samples per block of ``regressor_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -3354,8 +3426,8 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((81) * size)
+    # the probe of the inputs
+    rows = np.empty((80) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -3372,7 +3444,6 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
         rows[79 * size + j] = probe
-        rows[80 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -3457,13 +3528,24 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
         rows[58 * size + j] = result[62]
         rows[59 * size + j] = result[65]
         rows[60 * size + j] = code
-    for r in range(9, 60):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[80 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0
+        probe += rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0 + rows[16 * size + j] * 0.0
+        probe += rows[17 * size + j] * 0.0 + rows[18 * size + j] * 0.0 + rows[19 * size + j] * 0.0 + rows[20 * size + j] * 0.0
+        probe += rows[21 * size + j] * 0.0 + rows[22 * size + j] * 0.0 + rows[23 * size + j] * 0.0 + rows[24 * size + j] * 0.0
+        probe += rows[25 * size + j] * 0.0 + rows[26 * size + j] * 0.0 + rows[27 * size + j] * 0.0 + rows[28 * size + j] * 0.0
+        probe += rows[29 * size + j] * 0.0 + rows[30 * size + j] * 0.0 + rows[31 * size + j] * 0.0 + rows[32 * size + j] * 0.0
+        probe += rows[33 * size + j] * 0.0 + rows[34 * size + j] * 0.0 + rows[35 * size + j] * 0.0 + rows[36 * size + j] * 0.0
+        probe += rows[37 * size + j] * 0.0 + rows[38 * size + j] * 0.0 + rows[39 * size + j] * 0.0 + rows[40 * size + j] * 0.0
+        probe += rows[41 * size + j] * 0.0 + rows[42 * size + j] * 0.0 + rows[43 * size + j] * 0.0 + rows[44 * size + j] * 0.0
+        probe += rows[45 * size + j] * 0.0 + rows[46 * size + j] * 0.0 + rows[47 * size + j] * 0.0 + rows[48 * size + j] * 0.0
+        probe += rows[49 * size + j] * 0.0 + rows[50 * size + j] * 0.0 + rows[51 * size + j] * 0.0 + rows[52 * size + j] * 0.0
+        probe += rows[53 * size + j] * 0.0 + rows[54 * size + j] * 0.0 + rows[55 * size + j] * 0.0 + rows[56 * size + j] * 0.0
+        probe += rows[57 * size + j] * 0.0 + rows[58 * size + j] * 0.0 + rows[59 * size + j] * 0.0
         code = rows[60 * size + j]
         code = first_failure(code, rows[79 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[80 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -3695,14 +3777,29 @@ def regressor_barycentric_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 REGRESSOR_BARYCENTRIC_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def regressor_barycentric_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def regressor_barycentric_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
@@ -3714,7 +3811,7 @@ def regressor_barycentric_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_pol
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -3740,23 +3837,23 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -3766,14 +3863,14 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -3795,9 +3892,9 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -3827,40 +3924,40 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -3876,15 +3973,15 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, REGRESSOR_BARYCENTRIC_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -3906,61 +4003,61 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
     code = first_failure(code, passed, 20)
@@ -4000,10 +4097,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -4026,90 +4123,90 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
 
     # -- accelerations --
-    t52 = (Y_dot*Y_dot)
-    t53 = X_ddot + rY_dot*w_x_r_E_z
-    t54 = rY_dot*w_x_r_E_x
-    t55 = X_dot - q3_dot
-    t56 = X_ddot + rY_dot*w_x_r_C_z
-    t57 = rY_dot*w_x_r_C_x
-    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t53 - d_E_z*(Z_ddot - t54) - (p_E_z_dot*p_E_z_dot) - t52 - ((t55 + w_x_r_E_x)*(t55 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t56 - d_C_z*(Z_ddot - t57) - (p_C_z_dot*p_C_z_dot) - t52 - ((t55 + w_x_r_C_x)*(t55 + w_x_r_C_x))))
-    t58 = (phi_dot_A*phi_dot_A)
-    velocity_product_A_x = -1.25*t58*u_A_x
-    t59 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-    t60 = 1.25*t58 + 1.25*(theta_dot_A*theta_dot_A)
-    velocity_product_A_y = t59*u_A_z - t60*u_A_y
-    velocity_product_A_z = -t59*u_A_y - t60*u_A_z
-    t61 = Y_ddot - velocity_product_A_y
-    t62 = -Z_ddot
-    t63 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t62 - velocity_product_A_z
-    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t61 + inv_leg_jac_A_0_2*t63 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-    phi_ddot_A = inv_leg_jac_A_1_1*t61 + inv_leg_jac_A_1_2*t63
-    theta_ddot_A = inv_leg_jac_A_2_1*t61 + inv_leg_jac_A_2_2*t63
-    t64 = (phi_dot_C*phi_dot_C)
-    velocity_product_C_x = -1.25*t64*u_C_x
-    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
-    velocity_product_C_y = t65*u_C_z - t66*u_C_y
-    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
-    t67 = Y_ddot - velocity_product_C_y
-    t68 = -rY_ddot*r_C_x - t57 - t62 - velocity_product_C_z
-    s_ddot_C = inv_leg_jac_C_0_1*t67 + inv_leg_jac_C_0_2*t68 + rY_ddot*r_C_z + t56 - velocity_product_C_x
-    phi_ddot_C = inv_leg_jac_C_1_1*t67 + inv_leg_jac_C_1_2*t68
-    theta_ddot_C = inv_leg_jac_C_2_1*t67 + inv_leg_jac_C_2_2*t68
-    t69 = (phi_dot_E*phi_dot_E)
-    velocity_product_E_x = -1.25*t69*u_E_x
-    t70 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-    t71 = 1.25*t69 + 1.25*(theta_dot_E*theta_dot_E)
-    velocity_product_E_y = t70*u_E_z - t71*u_E_y
-    velocity_product_E_z = -t70*u_E_y - t71*u_E_z
-    t72 = Y_ddot - velocity_product_E_y
-    t73 = -rY_ddot*r_E_x - t54 - t62 - velocity_product_E_z
-    s_ddot_E = inv_leg_jac_E_0_1*t72 + inv_leg_jac_E_0_2*t73 + rY_ddot*r_E_z + t53 - velocity_product_E_x
-    phi_ddot_E = inv_leg_jac_E_1_1*t72 + inv_leg_jac_E_1_2*t73
-    theta_ddot_E = inv_leg_jac_E_2_1*t72 + inv_leg_jac_E_2_2*t73
-    t74 = (phi_dot_F*phi_dot_F)
-    velocity_product_F_x = -1.09*t74*u_F_x
-    t75 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-    t76 = 1.09*t74 + 1.09*(theta_dot_F*theta_dot_F)
-    velocity_product_F_y = t75*u_F_z - t76*u_F_y
-    velocity_product_F_z = -t75*u_F_y - t76*u_F_z
-    t77 = Y_ddot - velocity_product_F_y
-    t78 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t62 - velocity_product_F_z
-    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t77 + inv_leg_jac_F_0_2*t78 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-    phi_ddot_F = inv_leg_jac_F_1_1*t77 + inv_leg_jac_F_1_2*t78
-    theta_ddot_F = inv_leg_jac_F_2_1*t77 + inv_leg_jac_F_2_2*t78
+    t61 = (Y_dot*Y_dot)
+    t62 = X_ddot + rY_dot*w_x_r_E_z
+    t63 = rY_dot*w_x_r_E_x
+    t64 = X_dot - q3_dot
+    t65 = X_ddot + rY_dot*w_x_r_C_z
+    t66 = rY_dot*w_x_r_C_x
+    rY_ddot = inv_ry_rate_det*(-d_C_x*(-Y_ddot*d_E_y - d_E_x*t62 - d_E_z*(Z_ddot - t63) - (p_E_z_dot*p_E_z_dot) - t61 - ((t64 + w_x_r_E_x)*(t64 + w_x_r_E_x))) + d_E_x*(-Y_ddot*d_C_y - d_C_x*t65 - d_C_z*(Z_ddot - t66) - (p_C_z_dot*p_C_z_dot) - t61 - ((t64 + w_x_r_C_x)*(t64 + w_x_r_C_x))))
+    t67 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t67*u_A_x
+    t68 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t69 = 1.25*t67 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t68*u_A_z - t69*u_A_y
+    velocity_product_A_z = -t68*u_A_y - t69*u_A_z
+    t70 = Y_ddot - velocity_product_A_y
+    t71 = -Z_ddot
+    t72 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t71 - velocity_product_A_z
+    s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t70 + inv_leg_jac_A_0_2*t72 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A = inv_leg_jac_A_1_1*t70 + inv_leg_jac_A_1_2*t72
+    theta_ddot_A = inv_leg_jac_A_2_1*t70 + inv_leg_jac_A_2_2*t72
+    t73 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t73*u_C_x
+    t74 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t75 = 1.25*t73 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t74*u_C_z - t75*u_C_y
+    velocity_product_C_z = -t74*u_C_y - t75*u_C_z
+    t76 = Y_ddot - velocity_product_C_y
+    t77 = -rY_ddot*r_C_x - t66 - t71 - velocity_product_C_z
+    s_ddot_C = inv_leg_jac_C_0_1*t76 + inv_leg_jac_C_0_2*t77 + rY_ddot*r_C_z + t65 - velocity_product_C_x
+    phi_ddot_C = inv_leg_jac_C_1_1*t76 + inv_leg_jac_C_1_2*t77
+    theta_ddot_C = inv_leg_jac_C_2_1*t76 + inv_leg_jac_C_2_2*t77
+    t78 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t78*u_E_x
+    t79 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t80 = 1.25*t78 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t79*u_E_z - t80*u_E_y
+    velocity_product_E_z = -t79*u_E_y - t80*u_E_z
+    t81 = Y_ddot - velocity_product_E_y
+    t82 = -rY_ddot*r_E_x - t63 - t71 - velocity_product_E_z
+    s_ddot_E = inv_leg_jac_E_0_1*t81 + inv_leg_jac_E_0_2*t82 + rY_ddot*r_E_z + t62 - velocity_product_E_x
+    phi_ddot_E = inv_leg_jac_E_1_1*t81 + inv_leg_jac_E_1_2*t82
+    theta_ddot_E = inv_leg_jac_E_2_1*t81 + inv_leg_jac_E_2_2*t82
+    t83 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t83*u_F_x
+    t84 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t85 = 1.09*t83 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t84*u_F_z - t85*u_F_y
+    velocity_product_F_z = -t84*u_F_y - t85*u_F_z
+    t86 = Y_ddot - velocity_product_F_y
+    t87 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t71 - velocity_product_F_z
+    s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t86 + inv_leg_jac_F_0_2*t87 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F = inv_leg_jac_F_1_1*t86 + inv_leg_jac_F_1_2*t87
+    theta_ddot_F = inv_leg_jac_F_2_1*t86 + inv_leg_jac_F_2_2*t87
 
     # -- regressor --
     f_platform_z_dmp = Z_ddot + 9.81
     Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot
     Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp
     Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2
-    t79 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    Gamma_1_dmp = -Gamma_2_dmp*t79 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
+    t88 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    Gamma_1_dmp = -Gamma_2_dmp*t88 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1
     Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot
     MS_z_dmpcx = -s_rY
-    t80 = (rY_dot*rY_dot)
-    t81 = c_rY*t80
-    f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t81
-    t82 = c_rY*rY_ddot
-    f_platform_z_dmpcx = -MS_z_dmpcx*t80 - t82
-    f_platform_x_dmpcz = -s_rY*t80 + t82
-    f_platform_z_dmpcz = -rY_ddot*s_rY - t81
+    t89 = (rY_dot*rY_dot)
+    t90 = c_rY*t89
+    f_platform_x_dmpcx = MS_z_dmpcx*rY_ddot - t90
+    t91 = c_rY*rY_ddot
+    f_platform_z_dmpcx = -MS_z_dmpcx*t89 - t91
+    f_platform_x_dmpcz = -s_rY*t89 + t91
+    f_platform_z_dmpcz = -rY_ddot*s_rY - t90
     F_Z_dIpyy = rY_dZ*rY_ddot
     F_Y_dIpyy = rY_dY*rY_ddot
     Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy
     Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2
-    Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t79
+    Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t88
     Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy
-    t83 = (theta_dot_F*theta_dot_F)
-    t84 = cphi_F*u_F_x
-    t85 = t83*t84
-    H_F_phi_dIsxx = t85
-    t86 = (cphi_F*cphi_F)
-    t87 = phi_dot_F*theta_dot_F
-    t88 = 2.0*t87
-    t89 = t84*t88
-    H_F_theta_dIsxx = t86*theta_ddot_F - t89
+    t92 = (theta_dot_F*theta_dot_F)
+    t93 = cphi_F*u_F_x
+    t94 = t92*t93
+    H_F_phi_dIsxx = t94
+    t95 = (cphi_F*cphi_F)
+    t96 = phi_dot_F*theta_dot_F
+    t97 = 2.0*t96
+    t98 = t93*t97
+    H_F_theta_dIsxx = t95*theta_ddot_F - t98
     f_leg_F_z_dIsxx = H_F_phi_dIsxx*inv_leg_jac_F_1_2 + H_F_theta_dIsxx*inv_leg_jac_F_2_2
     total_moment_y_dIsxx = -f_leg_F_z_dIsxx*r_F_x
     F_Z_dIsxx = f_leg_F_z_dIsxx + rY_dZ*total_moment_y_dIsxx
@@ -4117,52 +4214,52 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx
     Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx
     Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2
-    Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t79
+    Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t88
     Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx
-    H_F_phi_dIszz = -t85
-    t90 = (theta_dot_A*theta_dot_A)
-    t91 = cphi_A*u_A_x
-    t92 = t90*t91
-    H_AB_phi_dIlxx = t92
-    t93 = (cphi_A*cphi_A)
-    t94 = phi_dot_A*theta_dot_A
-    t95 = 2.0*t94
-    t96 = t91*t95
-    H_AB_theta_dIlxx = t93*theta_ddot_A - t96
+    H_F_phi_dIszz = -t94
+    t99 = (theta_dot_A*theta_dot_A)
+    t100 = cphi_A*u_A_x
+    t101 = t100*t99
+    H_AB_phi_dIlxx = t101
+    t102 = (cphi_A*cphi_A)
+    t103 = phi_dot_A*theta_dot_A
+    t104 = 2.0*t103
+    t105 = t100*t104
+    H_AB_theta_dIlxx = t102*theta_ddot_A - t105
     f_leg_AB_z_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_2 + H_AB_theta_dIlxx*inv_leg_jac_A_2_2
-    t97 = (theta_dot_C*theta_dot_C)
-    t98 = cphi_C*u_C_x
-    t99 = t97*t98
-    H_CD_phi_dIlxx = t99
-    t100 = (cphi_C*cphi_C)
-    t101 = phi_dot_C*theta_dot_C
-    t102 = 2.0*t101
-    t103 = t102*t98
-    H_CD_theta_dIlxx = t100*theta_ddot_C - t103
+    t106 = (theta_dot_C*theta_dot_C)
+    t107 = cphi_C*u_C_x
+    t108 = t106*t107
+    H_CD_phi_dIlxx = t108
+    t109 = (cphi_C*cphi_C)
+    t110 = phi_dot_C*theta_dot_C
+    t111 = 2.0*t110
+    t112 = t107*t111
+    H_CD_theta_dIlxx = t109*theta_ddot_C - t112
     f_leg_CD_z_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_2 + H_CD_theta_dIlxx*inv_leg_jac_C_2_2
-    t104 = (theta_dot_E*theta_dot_E)
-    t105 = cphi_E*u_E_x
-    t106 = t104*t105
-    H_E_phi_dIlxx = t106
-    t107 = (cphi_E*cphi_E)
-    t108 = phi_dot_E*theta_dot_E
-    t109 = 2.0*t108
-    t110 = t105*t109
-    H_E_theta_dIlxx = t107*theta_ddot_E - t110
+    t113 = (theta_dot_E*theta_dot_E)
+    t114 = cphi_E*u_E_x
+    t115 = t113*t114
+    H_E_phi_dIlxx = t115
+    t116 = (cphi_E*cphi_E)
+    t117 = phi_dot_E*theta_dot_E
+    t118 = 2.0*t117
+    t119 = t114*t118
+    H_E_theta_dIlxx = t116*theta_ddot_E - t119
     f_leg_E_z_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_2 + H_E_theta_dIlxx*inv_leg_jac_E_2_2
     f_leg_AB_y_dIlxx = H_AB_phi_dIlxx*inv_leg_jac_A_1_1 + H_AB_theta_dIlxx*inv_leg_jac_A_2_1
     f_leg_CD_y_dIlxx = H_CD_phi_dIlxx*inv_leg_jac_C_1_1 + H_CD_theta_dIlxx*inv_leg_jac_C_2_1
     f_leg_E_y_dIlxx = H_E_phi_dIlxx*inv_leg_jac_E_1_1 + H_E_theta_dIlxx*inv_leg_jac_E_2_1
-    H_AB_phi_dIlzz = -t92
-    H_CD_phi_dIlzz = -t99
-    H_E_phi_dIlzz = -t106
+    H_AB_phi_dIlzz = -t101
+    H_CD_phi_dIlzz = -t108
+    H_E_phi_dIlzz = -t115
     bary_n_platform_y_dplatform_mx = MS_z_dmpcx*X_ddot - c_rY*f_platform_z_dmp
     bary_F_Z_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dZ + f_platform_z_dmpcx
     bary_F_Y_dplatform_mx = bary_n_platform_y_dplatform_mx*rY_dY
     bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx
     bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx
     bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t79 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1
+    bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t88 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1
     bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx
     bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY
     bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz
@@ -4170,7 +4267,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz
     bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz
     bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t79 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1
+    bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t88 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1
     bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz
     bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A
     bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A
@@ -4180,20 +4277,20 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A
     bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A
     bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t79 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1
+    bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t88 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1
     bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A
-    t111 = (phi_dot_A*phi_dot_A)
-    t112 = (u_A_y*u_A_y)
-    t113 = (inv_cphi_A*inv_cphi_A)*u_A_x
-    t114 = phi_ddot_A*t113
-    t115 = (u_A_z*u_A_z)
-    t116 = cphi_A*t111 + t112*t114 + t114*t115
-    bary_H_AB_s_dA_mx = -t116
-    t117 = 9.81*u_A_z
-    t118 = s_ddot_A*t113
-    bary_H_AB_phi_dA_mx = -t112*t118 - t115*t118 - t117
-    t119 = 9.81*u_A_y
-    bary_H_AB_theta_dA_mx = -inv_cphi_A*t119*u_A_x
+    t120 = (phi_dot_A*phi_dot_A)
+    t121 = (u_A_y*u_A_y)
+    t122 = (inv_cphi_A*inv_cphi_A)*u_A_x
+    t123 = phi_ddot_A*t122
+    t124 = (u_A_z*u_A_z)
+    t125 = cphi_A*t120 + t121*t123 + t123*t124
+    bary_H_AB_s_dA_mx = -t125
+    t126 = 9.81*u_A_z
+    t127 = s_ddot_A*t122
+    bary_H_AB_phi_dA_mx = -t121*t127 - t124*t127 - t126
+    t128 = 9.81*u_A_y
+    bary_H_AB_theta_dA_mx = -inv_cphi_A*t128*u_A_x
     bary_f_leg_AB_z_dA_mx = bary_H_AB_phi_dA_mx*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mx*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mx*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_mx = bary_H_AB_s_dA_mx*r_A_z - bary_f_leg_AB_z_dA_mx*r_A_x
     bary_F_Z_dA_mx = bary_f_leg_AB_z_dA_mx + bary_total_moment_y_dA_mx*rY_dZ
@@ -4202,10 +4299,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY
     bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ
     bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t79 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1
+    bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t88 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1
     bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx
-    t120 = inv_cphi_A*t117
-    bary_H_AB_theta_dA_my = t120
+    t129 = inv_cphi_A*t126
+    bary_H_AB_theta_dA_my = t129
     bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_my = -bary_f_leg_AB_z_dA_my*r_A_x
     bary_F_Z_dA_my = bary_f_leg_AB_z_dA_my + bary_total_moment_y_dA_my*rY_dZ
@@ -4213,13 +4310,13 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY
     bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my
     bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t79
+    bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t88
     bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my
-    t121 = inv_cphi_A*phi_ddot_A
-    bary_H_AB_s_dA_mz = -t111*u_A_x + t112*t121 + t115*t121
-    t122 = inv_cphi_A*s_ddot_A
-    bary_H_AB_phi_dA_mz = t112*t122 + t115*t122 - t120*u_A_x
-    bary_H_AB_theta_dA_mz = t119
+    t130 = inv_cphi_A*phi_ddot_A
+    bary_H_AB_s_dA_mz = -t120*u_A_x + t121*t130 + t124*t130
+    t131 = inv_cphi_A*s_ddot_A
+    bary_H_AB_phi_dA_mz = t121*t131 + t124*t131 - t129*u_A_x
+    bary_H_AB_theta_dA_mz = t128
     bary_f_leg_AB_z_dA_mz = bary_H_AB_phi_dA_mz*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_0_2 + bary_H_AB_theta_dA_mz*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_mz = bary_H_AB_s_dA_mz*r_A_z - bary_f_leg_AB_z_dA_mz*r_A_x
     bary_F_Z_dA_mz = bary_f_leg_AB_z_dA_mz + bary_total_moment_y_dA_mz*rY_dZ
@@ -4228,17 +4325,17 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY
     bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ
     bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t79 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1
+    bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t88 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1
     bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz
     bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x
     bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx
     bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx
     bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx
     bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t79
+    bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t88
     bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx
-    t123 = inv_cphi_A*theta_ddot_A
-    bary_H_AB_phi_dA_Ixy = t112*t123 + t115*t123
+    t132 = inv_cphi_A*theta_ddot_A
+    bary_H_AB_phi_dA_Ixy = t121*t132 + t124*t132
     bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_Ixy = -bary_f_leg_AB_z_dA_Ixy*r_A_x
     bary_F_Z_dA_Ixy = bary_f_leg_AB_z_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dZ
@@ -4246,10 +4343,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY
     bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy
     bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t79
+    bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t88
     bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy
-    bary_H_AB_phi_dA_Ixz = -2.0*t90*t93 + t90
-    bary_H_AB_theta_dA_Ixz = 2.0*t91*theta_ddot_A + 4.0*t93*t94 - t95
+    bary_H_AB_phi_dA_Ixz = -2.0*t102*t99 + t99
+    bary_H_AB_theta_dA_Ixz = 2.0*t100*theta_ddot_A + 4.0*t102*t103 - t104
     bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_Ixz = -bary_f_leg_AB_z_dA_Ixz*r_A_x
     bary_F_Z_dA_Ixz = bary_f_leg_AB_z_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dZ
@@ -4257,10 +4354,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY
     bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz
     bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t79
+    bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t88
     bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz
-    t124 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A
-    bary_H_AB_phi_dA_Iyy = 2.0*t112*t115*t124 + t124*(u_A_y*u_A_y*u_A_y*u_A_y) + t124*(u_A_z*u_A_z*u_A_z*u_A_z)
+    t133 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A
+    bary_H_AB_phi_dA_Iyy = 2.0*t121*t124*t133 + t133*(u_A_y*u_A_y*u_A_y*u_A_y) + t133*(u_A_z*u_A_z*u_A_z*u_A_z)
     bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2
     bary_total_moment_y_dA_Iyy = -bary_f_leg_AB_z_dA_Iyy*r_A_x
     bary_F_Z_dA_Iyy = bary_f_leg_AB_z_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dZ
@@ -4268,11 +4365,11 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY
     bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy
     bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t79
+    bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t88
     bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy
-    t125 = t113*theta_ddot_A
-    bary_H_AB_phi_dA_Iyz = t112*t125 + t115*t125
-    bary_H_AB_theta_dA_Iyz = t116
+    t134 = t122*theta_ddot_A
+    bary_H_AB_phi_dA_Iyz = t121*t134 + t124*t134
+    bary_H_AB_theta_dA_Iyz = t125
     bary_f_leg_AB_z_dA_Iyz = bary_H_AB_phi_dA_Iyz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Iyz*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_Iyz = -bary_f_leg_AB_z_dA_Iyz*r_A_x
     bary_F_Z_dA_Iyz = bary_f_leg_AB_z_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dZ
@@ -4280,9 +4377,9 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY
     bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz
     bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t79
+    bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t88
     bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz
-    bary_H_AB_theta_dA_Izz = t96 + theta_ddot_A*(u_A_x*u_A_x)
+    bary_H_AB_theta_dA_Izz = t105 + theta_ddot_A*(u_A_x*u_A_x)
     bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2
     bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x
     bary_F_Z_dA_Izz = bary_f_leg_AB_z_dA_Izz + bary_total_moment_y_dA_Izz*rY_dZ
@@ -4290,7 +4387,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY
     bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz
     bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t79
+    bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t88
     bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz
     bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C
     bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C
@@ -4300,20 +4397,20 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C
     bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C
     bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t79 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1
+    bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t88 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1
     bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C
-    t126 = (phi_dot_C*phi_dot_C)
-    t127 = (u_C_y*u_C_y)
-    t128 = (inv_cphi_C*inv_cphi_C)*u_C_x
-    t129 = phi_ddot_C*t128
-    t130 = (u_C_z*u_C_z)
-    t131 = cphi_C*t126 + t127*t129 + t129*t130
-    bary_H_CD_s_dC_mx = -t131
-    t132 = 9.81*u_C_z
-    t133 = s_ddot_C*t128
-    bary_H_CD_phi_dC_mx = -t127*t133 - t130*t133 - t132
-    t134 = 9.81*u_C_y
-    bary_H_CD_theta_dC_mx = -inv_cphi_C*t134*u_C_x
+    t135 = (phi_dot_C*phi_dot_C)
+    t136 = (u_C_y*u_C_y)
+    t137 = (inv_cphi_C*inv_cphi_C)*u_C_x
+    t138 = phi_ddot_C*t137
+    t139 = (u_C_z*u_C_z)
+    t140 = cphi_C*t135 + t136*t138 + t138*t139
+    bary_H_CD_s_dC_mx = -t140
+    t141 = 9.81*u_C_z
+    t142 = s_ddot_C*t137
+    bary_H_CD_phi_dC_mx = -t136*t142 - t139*t142 - t141
+    t143 = 9.81*u_C_y
+    bary_H_CD_theta_dC_mx = -inv_cphi_C*t143*u_C_x
     bary_f_leg_CD_z_dC_mx = bary_H_CD_phi_dC_mx*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mx*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mx*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_mx = bary_H_CD_s_dC_mx*r_C_z - bary_f_leg_CD_z_dC_mx*r_C_x
     bary_F_Z_dC_mx = bary_f_leg_CD_z_dC_mx + bary_total_moment_y_dC_mx*rY_dZ
@@ -4322,10 +4419,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY
     bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ
     bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t79 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1
+    bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t88 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1
     bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx
-    t135 = inv_cphi_C*t132
-    bary_H_CD_theta_dC_my = t135
+    t144 = inv_cphi_C*t141
+    bary_H_CD_theta_dC_my = t144
     bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_my = -bary_f_leg_CD_z_dC_my*r_C_x
     bary_F_Z_dC_my = bary_f_leg_CD_z_dC_my + bary_total_moment_y_dC_my*rY_dZ
@@ -4333,13 +4430,13 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY
     bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my
     bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t79
+    bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t88
     bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my
-    t136 = inv_cphi_C*phi_ddot_C
-    bary_H_CD_s_dC_mz = -t126*u_C_x + t127*t136 + t130*t136
-    t137 = inv_cphi_C*s_ddot_C
-    bary_H_CD_phi_dC_mz = t127*t137 + t130*t137 - t135*u_C_x
-    bary_H_CD_theta_dC_mz = t134
+    t145 = inv_cphi_C*phi_ddot_C
+    bary_H_CD_s_dC_mz = -t135*u_C_x + t136*t145 + t139*t145
+    t146 = inv_cphi_C*s_ddot_C
+    bary_H_CD_phi_dC_mz = t136*t146 + t139*t146 - t144*u_C_x
+    bary_H_CD_theta_dC_mz = t143
     bary_f_leg_CD_z_dC_mz = bary_H_CD_phi_dC_mz*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_0_2 + bary_H_CD_theta_dC_mz*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_mz = bary_H_CD_s_dC_mz*r_C_z - bary_f_leg_CD_z_dC_mz*r_C_x
     bary_F_Z_dC_mz = bary_f_leg_CD_z_dC_mz + bary_total_moment_y_dC_mz*rY_dZ
@@ -4348,17 +4445,17 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY
     bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ
     bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t79 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1
+    bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t88 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1
     bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz
     bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x
     bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx
     bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx
     bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx
     bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t79
+    bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t88
     bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx
-    t138 = inv_cphi_C*theta_ddot_C
-    bary_H_CD_phi_dC_Ixy = t127*t138 + t130*t138
+    t147 = inv_cphi_C*theta_ddot_C
+    bary_H_CD_phi_dC_Ixy = t136*t147 + t139*t147
     bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_Ixy = -bary_f_leg_CD_z_dC_Ixy*r_C_x
     bary_F_Z_dC_Ixy = bary_f_leg_CD_z_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dZ
@@ -4366,10 +4463,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY
     bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy
     bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t79
+    bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t88
     bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy
-    bary_H_CD_phi_dC_Ixz = -2.0*t100*t97 + t97
-    bary_H_CD_theta_dC_Ixz = 4.0*t100*t101 - t102 + 2.0*t98*theta_ddot_C
+    bary_H_CD_phi_dC_Ixz = -2.0*t106*t109 + t106
+    bary_H_CD_theta_dC_Ixz = 2.0*t107*theta_ddot_C + 4.0*t109*t110 - t111
     bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_Ixz = -bary_f_leg_CD_z_dC_Ixz*r_C_x
     bary_F_Z_dC_Ixz = bary_f_leg_CD_z_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dZ
@@ -4377,10 +4474,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY
     bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz
     bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t79
+    bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t88
     bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz
-    t139 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C
-    bary_H_CD_phi_dC_Iyy = 2.0*t127*t130*t139 + t139*(u_C_y*u_C_y*u_C_y*u_C_y) + t139*(u_C_z*u_C_z*u_C_z*u_C_z)
+    t148 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C
+    bary_H_CD_phi_dC_Iyy = 2.0*t136*t139*t148 + t148*(u_C_y*u_C_y*u_C_y*u_C_y) + t148*(u_C_z*u_C_z*u_C_z*u_C_z)
     bary_f_leg_CD_z_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_2
     bary_total_moment_y_dC_Iyy = -bary_f_leg_CD_z_dC_Iyy*r_C_x
     bary_F_Z_dC_Iyy = bary_f_leg_CD_z_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dZ
@@ -4388,11 +4485,11 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY
     bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy
     bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t79
+    bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t88
     bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy
-    t140 = t128*theta_ddot_C
-    bary_H_CD_phi_dC_Iyz = t127*t140 + t130*t140
-    bary_H_CD_theta_dC_Iyz = t131
+    t149 = t137*theta_ddot_C
+    bary_H_CD_phi_dC_Iyz = t136*t149 + t139*t149
+    bary_H_CD_theta_dC_Iyz = t140
     bary_f_leg_CD_z_dC_Iyz = bary_H_CD_phi_dC_Iyz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Iyz*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_Iyz = -bary_f_leg_CD_z_dC_Iyz*r_C_x
     bary_F_Z_dC_Iyz = bary_f_leg_CD_z_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dZ
@@ -4400,9 +4497,9 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY
     bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz
     bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t79
+    bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t88
     bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz
-    bary_H_CD_theta_dC_Izz = t103 + theta_ddot_C*(u_C_x*u_C_x)
+    bary_H_CD_theta_dC_Izz = t112 + theta_ddot_C*(u_C_x*u_C_x)
     bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2
     bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x
     bary_F_Z_dC_Izz = bary_f_leg_CD_z_dC_Izz + bary_total_moment_y_dC_Izz*rY_dZ
@@ -4410,7 +4507,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY
     bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz
     bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t79
+    bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t88
     bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz
     bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E
     bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E
@@ -4420,20 +4517,20 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E
     bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E
     bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t79 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1
+    bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t88 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1
     bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E
-    t141 = (phi_dot_E*phi_dot_E)
-    t142 = (u_E_y*u_E_y)
-    t143 = (inv_cphi_E*inv_cphi_E)*u_E_x
-    t144 = phi_ddot_E*t143
-    t145 = (u_E_z*u_E_z)
-    t146 = cphi_E*t141 + t142*t144 + t144*t145
-    bary_H_E_s_dE_mx = -t146
-    t147 = 9.81*u_E_z
-    t148 = s_ddot_E*t143
-    bary_H_E_phi_dE_mx = -t142*t148 - t145*t148 - t147
-    t149 = 9.81*u_E_y
-    bary_H_E_theta_dE_mx = -inv_cphi_E*t149*u_E_x
+    t150 = (phi_dot_E*phi_dot_E)
+    t151 = (u_E_y*u_E_y)
+    t152 = (inv_cphi_E*inv_cphi_E)*u_E_x
+    t153 = phi_ddot_E*t152
+    t154 = (u_E_z*u_E_z)
+    t155 = cphi_E*t150 + t151*t153 + t153*t154
+    bary_H_E_s_dE_mx = -t155
+    t156 = 9.81*u_E_z
+    t157 = s_ddot_E*t152
+    bary_H_E_phi_dE_mx = -t151*t157 - t154*t157 - t156
+    t158 = 9.81*u_E_y
+    bary_H_E_theta_dE_mx = -inv_cphi_E*t158*u_E_x
     bary_f_leg_E_z_dE_mx = bary_H_E_phi_dE_mx*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mx*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mx*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_mx = bary_H_E_s_dE_mx*r_E_z - bary_f_leg_E_z_dE_mx*r_E_x
     bary_F_Z_dE_mx = bary_f_leg_E_z_dE_mx + bary_total_moment_y_dE_mx*rY_dZ
@@ -4442,10 +4539,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY
     bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ
     bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t79 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1
+    bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t88 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1
     bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx
-    t150 = inv_cphi_E*t147
-    bary_H_E_theta_dE_my = t150
+    t159 = inv_cphi_E*t156
+    bary_H_E_theta_dE_my = t159
     bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_my = -bary_f_leg_E_z_dE_my*r_E_x
     bary_F_Z_dE_my = bary_f_leg_E_z_dE_my + bary_total_moment_y_dE_my*rY_dZ
@@ -4453,13 +4550,13 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY
     bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my
     bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t79
+    bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t88
     bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my
-    t151 = inv_cphi_E*phi_ddot_E
-    bary_H_E_s_dE_mz = -t141*u_E_x + t142*t151 + t145*t151
-    t152 = inv_cphi_E*s_ddot_E
-    bary_H_E_phi_dE_mz = t142*t152 + t145*t152 - t150*u_E_x
-    bary_H_E_theta_dE_mz = t149
+    t160 = inv_cphi_E*phi_ddot_E
+    bary_H_E_s_dE_mz = -t150*u_E_x + t151*t160 + t154*t160
+    t161 = inv_cphi_E*s_ddot_E
+    bary_H_E_phi_dE_mz = t151*t161 + t154*t161 - t159*u_E_x
+    bary_H_E_theta_dE_mz = t158
     bary_f_leg_E_z_dE_mz = bary_H_E_phi_dE_mz*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_0_2 + bary_H_E_theta_dE_mz*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_mz = bary_H_E_s_dE_mz*r_E_z - bary_f_leg_E_z_dE_mz*r_E_x
     bary_F_Z_dE_mz = bary_f_leg_E_z_dE_mz + bary_total_moment_y_dE_mz*rY_dZ
@@ -4468,17 +4565,17 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY
     bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ
     bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t79 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1
+    bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t88 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1
     bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz
     bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x
     bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx
     bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx
     bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx
     bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t79
+    bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t88
     bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx
-    t153 = inv_cphi_E*theta_ddot_E
-    bary_H_E_phi_dE_Ixy = t142*t153 + t145*t153
+    t162 = inv_cphi_E*theta_ddot_E
+    bary_H_E_phi_dE_Ixy = t151*t162 + t154*t162
     bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_Ixy = -bary_f_leg_E_z_dE_Ixy*r_E_x
     bary_F_Z_dE_Ixy = bary_f_leg_E_z_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dZ
@@ -4486,10 +4583,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY
     bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy
     bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t79
+    bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t88
     bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy
-    bary_H_E_phi_dE_Ixz = -2.0*t104*t107 + t104
-    bary_H_E_theta_dE_Ixz = 2.0*t105*theta_ddot_E + 4.0*t107*t108 - t109
+    bary_H_E_phi_dE_Ixz = -2.0*t113*t116 + t113
+    bary_H_E_theta_dE_Ixz = 2.0*t114*theta_ddot_E + 4.0*t116*t117 - t118
     bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_Ixz = -bary_f_leg_E_z_dE_Ixz*r_E_x
     bary_F_Z_dE_Ixz = bary_f_leg_E_z_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dZ
@@ -4497,10 +4594,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY
     bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz
     bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t79
+    bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t88
     bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz
-    t154 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E
-    bary_H_E_phi_dE_Iyy = 2.0*t142*t145*t154 + t154*(u_E_y*u_E_y*u_E_y*u_E_y) + t154*(u_E_z*u_E_z*u_E_z*u_E_z)
+    t163 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E
+    bary_H_E_phi_dE_Iyy = 2.0*t151*t154*t163 + t163*(u_E_y*u_E_y*u_E_y*u_E_y) + t163*(u_E_z*u_E_z*u_E_z*u_E_z)
     bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2
     bary_total_moment_y_dE_Iyy = -bary_f_leg_E_z_dE_Iyy*r_E_x
     bary_F_Z_dE_Iyy = bary_f_leg_E_z_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dZ
@@ -4508,11 +4605,11 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY
     bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy
     bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t79
+    bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t88
     bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy
-    t155 = t143*theta_ddot_E
-    bary_H_E_phi_dE_Iyz = t142*t155 + t145*t155
-    bary_H_E_theta_dE_Iyz = t146
+    t164 = t152*theta_ddot_E
+    bary_H_E_phi_dE_Iyz = t151*t164 + t154*t164
+    bary_H_E_theta_dE_Iyz = t155
     bary_f_leg_E_z_dE_Iyz = bary_H_E_phi_dE_Iyz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Iyz*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_Iyz = -bary_f_leg_E_z_dE_Iyz*r_E_x
     bary_F_Z_dE_Iyz = bary_f_leg_E_z_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dZ
@@ -4520,9 +4617,9 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY
     bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz
     bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t79
+    bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t88
     bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz
-    bary_H_E_theta_dE_Izz = t110 + theta_ddot_E*(u_E_x*u_E_x)
+    bary_H_E_theta_dE_Izz = t119 + theta_ddot_E*(u_E_x*u_E_x)
     bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2
     bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x
     bary_F_Z_dE_Izz = bary_f_leg_E_z_dE_Izz + bary_total_moment_y_dE_Izz*rY_dZ
@@ -4530,7 +4627,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY
     bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz
     bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t79
+    bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t88
     bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz
     bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F
     bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F
@@ -4540,20 +4637,20 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F
     bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F
     bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t79 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1
+    bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t88 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1
     bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F
-    t156 = (phi_dot_F*phi_dot_F)
-    t157 = (u_F_y*u_F_y)
-    t158 = (inv_cphi_F*inv_cphi_F)*u_F_x
-    t159 = phi_ddot_F*t158
-    t160 = (u_F_z*u_F_z)
-    t161 = cphi_F*t156 + t157*t159 + t159*t160
-    bary_H_F_s_dF_mx = -t161
-    t162 = 9.81*u_F_z
-    t163 = s_ddot_F*t158
-    bary_H_F_phi_dF_mx = -t157*t163 - t160*t163 - t162
-    t164 = 9.81*u_F_y
-    bary_H_F_theta_dF_mx = -inv_cphi_F*t164*u_F_x
+    t165 = (phi_dot_F*phi_dot_F)
+    t166 = (u_F_y*u_F_y)
+    t167 = (inv_cphi_F*inv_cphi_F)*u_F_x
+    t168 = phi_ddot_F*t167
+    t169 = (u_F_z*u_F_z)
+    t170 = cphi_F*t165 + t166*t168 + t168*t169
+    bary_H_F_s_dF_mx = -t170
+    t171 = 9.81*u_F_z
+    t172 = s_ddot_F*t167
+    bary_H_F_phi_dF_mx = -t166*t172 - t169*t172 - t171
+    t173 = 9.81*u_F_y
+    bary_H_F_theta_dF_mx = -inv_cphi_F*t173*u_F_x
     bary_f_leg_F_z_dF_mx = bary_H_F_phi_dF_mx*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mx*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mx*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_mx = bary_H_F_s_dF_mx*r_F_z - bary_f_leg_F_z_dF_mx*r_F_x
     bary_F_Z_dF_mx = bary_f_leg_F_z_dF_mx + bary_total_moment_y_dF_mx*rY_dZ
@@ -4562,10 +4659,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY
     bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ
     bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t79 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1
+    bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t88 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1
     bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx
-    t165 = inv_cphi_F*t162
-    bary_H_F_theta_dF_my = t165
+    t174 = inv_cphi_F*t171
+    bary_H_F_theta_dF_my = t174
     bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_my = -bary_f_leg_F_z_dF_my*r_F_x
     bary_F_Z_dF_my = bary_f_leg_F_z_dF_my + bary_total_moment_y_dF_my*rY_dZ
@@ -4573,13 +4670,13 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY
     bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my
     bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t79
+    bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t88
     bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my
-    t166 = inv_cphi_F*phi_ddot_F
-    bary_H_F_s_dF_mz = -t156*u_F_x + t157*t166 + t160*t166
-    t167 = inv_cphi_F*s_ddot_F
-    bary_H_F_phi_dF_mz = t157*t167 + t160*t167 - t165*u_F_x
-    bary_H_F_theta_dF_mz = t164
+    t175 = inv_cphi_F*phi_ddot_F
+    bary_H_F_s_dF_mz = -t165*u_F_x + t166*t175 + t169*t175
+    t176 = inv_cphi_F*s_ddot_F
+    bary_H_F_phi_dF_mz = t166*t176 + t169*t176 - t174*u_F_x
+    bary_H_F_theta_dF_mz = t173
     bary_f_leg_F_z_dF_mz = bary_H_F_phi_dF_mz*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_0_2 + bary_H_F_theta_dF_mz*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_mz = bary_H_F_s_dF_mz*r_F_z - bary_f_leg_F_z_dF_mz*r_F_x
     bary_F_Z_dF_mz = bary_f_leg_F_z_dF_mz + bary_total_moment_y_dF_mz*rY_dZ
@@ -4588,10 +4685,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY
     bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ
     bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t79 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1
+    bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t88 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1
     bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz
-    t168 = inv_cphi_F*theta_ddot_F
-    bary_H_F_phi_dF_Ixy = t157*t168 + t160*t168
+    t177 = inv_cphi_F*theta_ddot_F
+    bary_H_F_phi_dF_Ixy = t166*t177 + t169*t177
     bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_Ixy = -bary_f_leg_F_z_dF_Ixy*r_F_x
     bary_F_Z_dF_Ixy = bary_f_leg_F_z_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dZ
@@ -4599,10 +4696,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY
     bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy
     bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t79
+    bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t88
     bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy
-    bary_H_F_phi_dF_Ixz = -2.0*t83*t86 + t83
-    bary_H_F_theta_dF_Ixz = 2.0*t84*theta_ddot_F + 4.0*t86*t87 - t88
+    bary_H_F_phi_dF_Ixz = -2.0*t92*t95 + t92
+    bary_H_F_theta_dF_Ixz = 2.0*t93*theta_ddot_F + 4.0*t95*t96 - t97
     bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_Ixz = -bary_f_leg_F_z_dF_Ixz*r_F_x
     bary_F_Z_dF_Ixz = bary_f_leg_F_z_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dZ
@@ -4610,10 +4707,10 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY
     bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz
     bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t79
+    bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t88
     bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz
-    t169 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F
-    bary_H_F_phi_dF_Iyy = 2.0*t157*t160*t169 + t169*(u_F_y*u_F_y*u_F_y*u_F_y) + t169*(u_F_z*u_F_z*u_F_z*u_F_z)
+    t178 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F
+    bary_H_F_phi_dF_Iyy = 2.0*t166*t169*t178 + t178*(u_F_y*u_F_y*u_F_y*u_F_y) + t178*(u_F_z*u_F_z*u_F_z*u_F_z)
     bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2
     bary_total_moment_y_dF_Iyy = -bary_f_leg_F_z_dF_Iyy*r_F_x
     bary_F_Z_dF_Iyy = bary_f_leg_F_z_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dZ
@@ -4621,11 +4718,11 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY
     bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy
     bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t79
+    bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t88
     bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy
-    t170 = t158*theta_ddot_F
-    bary_H_F_phi_dF_Iyz = t157*t170 + t160*t170
-    bary_H_F_theta_dF_Iyz = t161
+    t179 = t167*theta_ddot_F
+    bary_H_F_phi_dF_Iyz = t166*t179 + t169*t179
+    bary_H_F_theta_dF_Iyz = t170
     bary_f_leg_F_z_dF_Iyz = bary_H_F_phi_dF_Iyz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Iyz*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_Iyz = -bary_f_leg_F_z_dF_Iyz*r_F_x
     bary_F_Z_dF_Iyz = bary_f_leg_F_z_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dZ
@@ -4633,9 +4730,9 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY
     bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz
     bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t79
+    bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t88
     bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz
-    bary_H_F_theta_dF_Izz = t89 + theta_ddot_F*(u_F_x*u_F_x)
+    bary_H_F_theta_dF_Izz = t98 + theta_ddot_F*(u_F_x*u_F_x)
     bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2
     bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x
     bary_F_Z_dF_Izz = bary_f_leg_F_z_dF_Izz + bary_total_moment_y_dF_Izz*rY_dZ
@@ -4643,7 +4740,7 @@ def regressor_barycentric_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot
     bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY
     bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz
     bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2
-    bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t79
+    bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t88
     bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz
 
     # -- outputs --
@@ -4898,10 +4995,10 @@ def regressor_barycentric(x, xd, xdd, phi):
     X_ddot = xdd[0]
     Y_ddot = xdd[1]
     Z_ddot = xdd[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = regressor_barycentric_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = regressor_barycentric_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -5130,7 +5227,7 @@ def regressor_barycentric(x, xd, xdd, phi):
 
 
 REGRESSOR_BARYCENTRIC_BLOCK = 32
-"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 42 KiB."""
+"""Samples per block of ``regressor_barycentric_block``: its rows of inputs and outputs take 41 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5146,8 +5243,8 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((165) * size)
+    # the probe of the inputs
+    rows = np.empty((164) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5164,7 +5261,6 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
         rows[163 * size + j] = probe
-        rows[164 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -5333,13 +5429,45 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
         rows[142 * size + j] = result[215]
         rows[143 * size + j] = result[218]
         rows[144 * size + j] = code
-    for r in range(9, 144):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[164 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0
+        probe += rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0 + rows[16 * size + j] * 0.0
+        probe += rows[17 * size + j] * 0.0 + rows[18 * size + j] * 0.0 + rows[19 * size + j] * 0.0 + rows[20 * size + j] * 0.0
+        probe += rows[21 * size + j] * 0.0 + rows[22 * size + j] * 0.0 + rows[23 * size + j] * 0.0 + rows[24 * size + j] * 0.0
+        probe += rows[25 * size + j] * 0.0 + rows[26 * size + j] * 0.0 + rows[27 * size + j] * 0.0 + rows[28 * size + j] * 0.0
+        probe += rows[29 * size + j] * 0.0 + rows[30 * size + j] * 0.0 + rows[31 * size + j] * 0.0 + rows[32 * size + j] * 0.0
+        probe += rows[33 * size + j] * 0.0 + rows[34 * size + j] * 0.0 + rows[35 * size + j] * 0.0 + rows[36 * size + j] * 0.0
+        probe += rows[37 * size + j] * 0.0 + rows[38 * size + j] * 0.0 + rows[39 * size + j] * 0.0 + rows[40 * size + j] * 0.0
+        probe += rows[41 * size + j] * 0.0 + rows[42 * size + j] * 0.0 + rows[43 * size + j] * 0.0 + rows[44 * size + j] * 0.0
+        probe += rows[45 * size + j] * 0.0 + rows[46 * size + j] * 0.0 + rows[47 * size + j] * 0.0 + rows[48 * size + j] * 0.0
+        probe += rows[49 * size + j] * 0.0 + rows[50 * size + j] * 0.0 + rows[51 * size + j] * 0.0 + rows[52 * size + j] * 0.0
+        probe += rows[53 * size + j] * 0.0 + rows[54 * size + j] * 0.0 + rows[55 * size + j] * 0.0 + rows[56 * size + j] * 0.0
+        probe += rows[57 * size + j] * 0.0 + rows[58 * size + j] * 0.0 + rows[59 * size + j] * 0.0 + rows[60 * size + j] * 0.0
+        probe += rows[61 * size + j] * 0.0 + rows[62 * size + j] * 0.0 + rows[63 * size + j] * 0.0 + rows[64 * size + j] * 0.0
+        probe += rows[65 * size + j] * 0.0 + rows[66 * size + j] * 0.0 + rows[67 * size + j] * 0.0 + rows[68 * size + j] * 0.0
+        probe += rows[69 * size + j] * 0.0 + rows[70 * size + j] * 0.0 + rows[71 * size + j] * 0.0 + rows[72 * size + j] * 0.0
+        probe += rows[73 * size + j] * 0.0 + rows[74 * size + j] * 0.0 + rows[75 * size + j] * 0.0 + rows[76 * size + j] * 0.0
+        probe += rows[77 * size + j] * 0.0 + rows[78 * size + j] * 0.0 + rows[79 * size + j] * 0.0 + rows[80 * size + j] * 0.0
+        probe += rows[81 * size + j] * 0.0 + rows[82 * size + j] * 0.0 + rows[83 * size + j] * 0.0 + rows[84 * size + j] * 0.0
+        probe += rows[85 * size + j] * 0.0 + rows[86 * size + j] * 0.0 + rows[87 * size + j] * 0.0 + rows[88 * size + j] * 0.0
+        probe += rows[89 * size + j] * 0.0 + rows[90 * size + j] * 0.0 + rows[91 * size + j] * 0.0 + rows[92 * size + j] * 0.0
+        probe += rows[93 * size + j] * 0.0 + rows[94 * size + j] * 0.0 + rows[95 * size + j] * 0.0 + rows[96 * size + j] * 0.0
+        probe += rows[97 * size + j] * 0.0 + rows[98 * size + j] * 0.0 + rows[99 * size + j] * 0.0 + rows[100 * size + j] * 0.0
+        probe += rows[101 * size + j] * 0.0 + rows[102 * size + j] * 0.0 + rows[103 * size + j] * 0.0 + rows[104 * size + j] * 0.0
+        probe += rows[105 * size + j] * 0.0 + rows[106 * size + j] * 0.0 + rows[107 * size + j] * 0.0 + rows[108 * size + j] * 0.0
+        probe += rows[109 * size + j] * 0.0 + rows[110 * size + j] * 0.0 + rows[111 * size + j] * 0.0 + rows[112 * size + j] * 0.0
+        probe += rows[113 * size + j] * 0.0 + rows[114 * size + j] * 0.0 + rows[115 * size + j] * 0.0 + rows[116 * size + j] * 0.0
+        probe += rows[117 * size + j] * 0.0 + rows[118 * size + j] * 0.0 + rows[119 * size + j] * 0.0 + rows[120 * size + j] * 0.0
+        probe += rows[121 * size + j] * 0.0 + rows[122 * size + j] * 0.0 + rows[123 * size + j] * 0.0 + rows[124 * size + j] * 0.0
+        probe += rows[125 * size + j] * 0.0 + rows[126 * size + j] * 0.0 + rows[127 * size + j] * 0.0 + rows[128 * size + j] * 0.0
+        probe += rows[129 * size + j] * 0.0 + rows[130 * size + j] * 0.0 + rows[131 * size + j] * 0.0 + rows[132 * size + j] * 0.0
+        probe += rows[133 * size + j] * 0.0 + rows[134 * size + j] * 0.0 + rows[135 * size + j] * 0.0 + rows[136 * size + j] * 0.0
+        probe += rows[137 * size + j] * 0.0 + rows[138 * size + j] * 0.0 + rows[139 * size + j] * 0.0 + rows[140 * size + j] * 0.0
+        probe += rows[141 * size + j] * 0.0 + rows[142 * size + j] * 0.0 + rows[143 * size + j] * 0.0
         code = rows[144 * size + j]
         code = first_failure(code, rows[163 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[164 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -5877,14 +6005,29 @@ def mass_matrix_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 MASS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def mass_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def mass_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``mass_matrix``, for one sample: shared by
     ``mass_matrix`` and ``mass_matrix_block``.
 
@@ -5896,7 +6039,7 @@ def mass_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_pol
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -5922,23 +6065,23 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -5948,14 +6091,14 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -5977,9 +6120,9 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -6009,40 +6152,40 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -6058,15 +6201,15 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -6088,76 +6231,76 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t50 = 0.390625*mt
-    t51 = 0.390625*ml
-    t52 = Ilxx - Ilzz + t51
-    K1_AB = Itxx - Itzz + t50 + t52
-    t53 = Ilyy + t51
-    K2_AB = Ityy + t50 + t53
+    t59 = 0.390625*mt
+    t60 = 0.390625*ml
+    t61 = Ilxx - Ilzz + t60
+    K1_AB = Itxx - Itzz + t59 + t61
+    t62 = Ilyy + t60
+    K2_AB = Ityy + t59 + t62
     K3_AB = Ilzz + Itzz
-    K1_E = t52
-    K2_E = t53
-    t54 = 0.297025*ms
-    K1_F = Isxx - Iszz + t54
-    K2_F = Isyy + t54
+    K1_E = t61
+    K2_E = t62
+    t63 = 0.297025*ms
+    K1_F = Isxx - Iszz + t63
+    K2_F = Isyy + t63
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -6171,58 +6314,58 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     if early and code != 0:
         return code, MASS_MATRIX_TAIL_UNWRITTEN
     F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-    t55 = rY_dY*r_A_x
-    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t55
-    t56 = K0_AB*dq2_dY
-    t57 = 0.625*K0_AB
-    t58 = cphi_A*t57
-    H_AB_s_dddY = phi_ddot_A_dddY*t58 + t56
-    t59 = rY_dY*r_C_x
-    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t59
-    t60 = K0_AB*dq3_dY
-    t61 = cphi_C*t57
-    H_CD_s_dddY = phi_ddot_C_dddY*t61 + t60
-    t62 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t62
-    t63 = rY_dY*r_E_x
-    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t63
-    t64 = ml*s_ddot_E_dddY
-    t65 = 0.625*cphi_E
-    t66 = ml*t65
-    H_E_s_dddY = phi_ddot_E_dddY*t66 + t64
-    t67 = rY_dY*r_F_x
-    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t67
-    t68 = dq1_dY*ms
-    t69 = 0.545*cphi_F
-    t70 = ms*t69
-    H_F_s_dddY = phi_ddot_F_dddY*t70 + t68
+    t64 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t64
+    t65 = K0_AB*dq2_dY
+    t66 = 0.625*K0_AB
+    t67 = cphi_A*t66
+    H_AB_s_dddY = phi_ddot_A_dddY*t67 + t65
+    t68 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t68
+    t69 = K0_AB*dq3_dY
+    t70 = cphi_C*t66
+    H_CD_s_dddY = phi_ddot_C_dddY*t70 + t69
+    t71 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t71
+    t72 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t72
+    t73 = ml*s_ddot_E_dddY
+    t74 = 0.625*cphi_E
+    t75 = ml*t74
+    H_E_s_dddY = phi_ddot_E_dddY*t75 + t73
+    t76 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t76
+    t77 = dq1_dY*ms
+    t78 = 0.545*cphi_F
+    t79 = ms*t78
+    H_F_s_dddY = phi_ddot_F_dddY*t79 + t77
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
     actuator_inertia_1_dddY = dq1_dY*ma1
     actuator_inertia_2_dddY = dq2_dY*ma2
     actuator_inertia_3_dddY = dq3_dY*ma3
     F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-    t71 = 0.625*cphi_A
-    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t56*t71
-    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t55
-    t72 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_dddY = t72*theta_ddot_A_dddY
+    t80 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t65*t80
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t64
+    t81 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t81*theta_ddot_A_dddY
     f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-    t73 = 0.625*cphi_C
-    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t60*t73
-    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t59
-    t74 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_dddY = t74*theta_ddot_C_dddY
+    t82 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t69*t82
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t68
+    t83 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t83*theta_ddot_C_dddY
     f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t64*t65
-    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t63
-    t75 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_dddY = t75*theta_ddot_E_dddY
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t73*t74
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t72
+    t84 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t84*theta_ddot_E_dddY
     f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t68*t69
-    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t67
-    t76 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_dddY = t76*theta_ddot_F_dddY
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t77*t78
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t76
+    t85 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t85*theta_ddot_F_dddY
     f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
     total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
     f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
@@ -6233,44 +6376,44 @@ def mass_matrix_tail(early, code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy,
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
     F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-    t77 = rY_dZ*r_A_x
-    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t77 + inv_leg_jac_A_1_2
-    t78 = K0_AB*dq2_dZ
-    H_AB_s_dddZ = phi_ddot_A_dddZ*t58 + t78
-    t79 = rY_dZ*r_C_x
-    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t79 + inv_leg_jac_C_1_2
-    t80 = K0_AB*dq3_dZ
-    H_CD_s_dddZ = phi_ddot_C_dddZ*t61 + t80
-    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t62
-    t81 = rY_dZ*r_E_x
-    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t81 + inv_leg_jac_E_1_2
-    t82 = ml*s_ddot_E_dddZ
-    H_E_s_dddZ = phi_ddot_E_dddZ*t66 + t82
-    t83 = rY_dZ*r_F_x
-    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t83 + inv_leg_jac_F_1_2
-    t84 = dq1_dZ*ms
-    H_F_s_dddZ = phi_ddot_F_dddZ*t70 + t84
+    t86 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t86 + inv_leg_jac_A_1_2
+    t87 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t67 + t87
+    t88 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t88 + inv_leg_jac_C_1_2
+    t89 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t70 + t89
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t71
+    t90 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t90 + inv_leg_jac_E_1_2
+    t91 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t75 + t91
+    t92 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t92 + inv_leg_jac_F_1_2
+    t93 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t79 + t93
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
     actuator_inertia_1_dddZ = dq1_dZ*ma1
     actuator_inertia_2_dddZ = dq2_dZ*ma2
     actuator_inertia_3_dddZ = dq3_dZ*ma3
     F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t71*t78
-    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t77 + inv_leg_jac_A_2_2
-    H_AB_theta_dddZ = t72*theta_ddot_A_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t80*t87
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t86 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t81*theta_ddot_A_dddZ
     f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t73*t80
-    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t79 + inv_leg_jac_C_2_2
-    H_CD_theta_dddZ = t74*theta_ddot_C_dddZ
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t82*t89
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t88 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t83*theta_ddot_C_dddZ
     f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t65*t82
-    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t81 + inv_leg_jac_E_2_2
-    H_E_theta_dddZ = t75*theta_ddot_E_dddZ
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t74*t91
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t90 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t84*theta_ddot_E_dddZ
     f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t69*t84
-    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t83 + inv_leg_jac_F_2_2
-    H_F_theta_dddZ = t76*theta_ddot_F_dddZ
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t78*t93
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t92 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t85*theta_ddot_F_dddZ
     f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
     total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
     f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
@@ -6339,10 +6482,10 @@ def mass_matrix(x, theta, mass):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = mass_matrix_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = mass_matrix_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -6361,7 +6504,7 @@ def mass_matrix(x, theta, mass):
 
 
 MASS_MATRIX_BLOCK = 128
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 30 KiB."""
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 29 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6377,8 +6520,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((30) * size)
+    # the probe of the inputs
+    rows = np.empty((29) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6387,7 +6530,6 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[28 * size + j] = probe
-        rows[29 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6446,13 +6588,13 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
         rows[7 * size + j] = result[5]
         rows[8 * size + j] = result[8]
         rows[9 * size + j] = code
-    for r in range(3, 9):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[29 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0 + rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0
+        probe += rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0
         code = rows[9 * size + j]
         code = first_failure(code, rows[28 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[29 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -6566,14 +6708,29 @@ def coriolis_matrix_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
@@ -6585,7 +6742,7 @@ def coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -6611,23 +6768,23 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -6637,14 +6794,14 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -6666,9 +6823,9 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -6698,40 +6855,40 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -6747,15 +6904,15 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, CORIOLIS_MATRIX_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -6777,67 +6934,67 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -6861,18 +7018,18 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t52 = 0.390625*mt
-    t53 = 0.390625*ml
-    t54 = Ilxx - Ilzz + t53
-    K1_AB = Itxx - Itzz + t52 + t54
-    t55 = Ilyy + t53
-    K2_AB = Ityy + t52 + t55
+    t61 = 0.390625*mt
+    t62 = 0.390625*ml
+    t63 = Ilxx - Ilzz + t62
+    K1_AB = Itxx - Itzz + t61 + t63
+    t64 = Ilyy + t62
+    K2_AB = Ityy + t61 + t64
     K3_AB = Ilzz + Itzz
-    K1_E = t54
-    K2_E = t55
-    t56 = 0.297025*ms
-    K1_F = Isxx - Iszz + t56
-    K2_F = Isyy + t56
+    K1_E = t63
+    K2_E = t64
+    t65 = 0.297025*ms
+    K1_F = Isxx - Iszz + t65
+    K2_F = Isyy + t65
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -6888,69 +7045,69 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
 
     # -- standard_form --
     q3_dot_dvX = inv_ry_rate_det*ry_rate_det
-    t57 = 2.0*X_dot - 2.0*q3_dot
-    t58 = t57 + 2.0*w_x_r_E_x
-    t59 = t57 + 2.0*w_x_r_C_x
-    t60 = inv_ry_rate_det*(-d_C_x*t58 + d_E_x*t59)
-    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t58 - d_E_x*t59) + q3_dot_dvX*t60
-    t61 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t61
-    t62 = rY_ddot_coast_dvX*r_A_x
-    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t62
-    t63 = K0_AB*s_ddot_A_coast_dvX
-    t64 = 0.625*K0_AB
-    t65 = cphi_A*t64
-    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t65 + t63
-    t66 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t66
-    t67 = rY_ddot_coast_dvX*r_C_x
-    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t67
-    t68 = K0_AB*s_ddot_C_coast_dvX
-    t69 = cphi_C*t64
-    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t69 + t68
-    t70 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t70
-    t71 = rY_ddot_coast_dvX*r_E_x
-    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t71
-    t72 = ml*s_ddot_E_coast_dvX
-    t73 = 0.625*cphi_E
-    t74 = ml*t73
-    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t74 + t72
-    t75 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t75
-    t76 = rY_ddot_coast_dvX*r_F_x
-    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t76
-    t77 = ms*s_ddot_F_coast_dvX
-    t78 = 0.545*cphi_F
-    t79 = ms*t78
-    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t79 + t77
+    t66 = 2.0*X_dot - 2.0*q3_dot
+    t67 = t66 + 2.0*w_x_r_E_x
+    t68 = t66 + 2.0*w_x_r_C_x
+    t69 = inv_ry_rate_det*(-d_C_x*t67 + d_E_x*t68)
+    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t67 - d_E_x*t68) + q3_dot_dvX*t69
+    t70 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t70
+    t71 = rY_ddot_coast_dvX*r_A_x
+    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t71
+    t72 = K0_AB*s_ddot_A_coast_dvX
+    t73 = 0.625*K0_AB
+    t74 = cphi_A*t73
+    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t74 + t72
+    t75 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t75
+    t76 = rY_ddot_coast_dvX*r_C_x
+    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t76
+    t77 = K0_AB*s_ddot_C_coast_dvX
+    t78 = cphi_C*t73
+    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t78 + t77
+    t79 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t79
+    t80 = rY_ddot_coast_dvX*r_E_x
+    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t80
+    t81 = ml*s_ddot_E_coast_dvX
+    t82 = 0.625*cphi_E
+    t83 = ml*t82
+    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t83 + t81
+    t84 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t84
+    t85 = rY_ddot_coast_dvX*r_F_x
+    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t85
+    t86 = ms*s_ddot_F_coast_dvX
+    t87 = 0.545*cphi_F
+    t88 = ms*t87
+    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t88 + t86
     f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
     total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
     actuator_inertia_1_coast_dvX = ma1*s_ddot_F_coast_dvX
     actuator_inertia_2_coast_dvX = ma2*s_ddot_A_coast_dvX
     actuator_inertia_3_coast_dvX = ma3*s_ddot_C_coast_dvX
     F_total_X_coast_dvX = actuator_inertia_1_coast_dvX + actuator_inertia_2_coast_dvX + actuator_inertia_3_coast_dvX + total_force_x_coast_dvX
-    t80 = 0.625*cphi_A
-    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t63*t80
-    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t62
-    t81 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_coast_dvX = t81*theta_ddot_A_coast_dvX
+    t89 = 0.625*cphi_A
+    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t72*t89
+    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t71
+    t90 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_coast_dvX = t90*theta_ddot_A_coast_dvX
     f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
-    t82 = 0.625*cphi_C
-    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t68*t82
-    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t67
-    t83 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_coast_dvX = t83*theta_ddot_C_coast_dvX
+    t91 = 0.625*cphi_C
+    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t77*t91
+    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t76
+    t92 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_coast_dvX = t92*theta_ddot_C_coast_dvX
     f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t72*t73
-    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t71
-    t84 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_coast_dvX = t84*theta_ddot_E_coast_dvX
+    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t81*t82
+    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t80
+    t93 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_coast_dvX = t93*theta_ddot_E_coast_dvX
     f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t77*t78
-    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t76
-    t85 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_coast_dvX = t85*theta_ddot_F_coast_dvX
+    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t86*t87
+    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t85
+    t94 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_coast_dvX = t94*theta_ddot_F_coast_dvX
     f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
     total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
     f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
@@ -6967,169 +7124,169 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     F_total_Z_coast_dvX = F_Z_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dZ + actuator_inertia_2_coast_dvX*dq2_dZ + actuator_inertia_3_coast_dvX*dq3_dZ
     w_x_r_A_z_dvY = -rY_dY*r_A_x
     phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-    t86 = phi_dot_A*u_A_x
-    t87 = 2.5*t86
-    velocity_product_A_x_dvY = -phi_dot_A_dvY*t87
+    t95 = phi_dot_A*u_A_x
+    t96 = 2.5*t95
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t96
     theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-    t88 = 2.5*u_A_y
-    t89 = phi_dot_A*t88
-    t90 = 2.5*u_A_z
-    t91 = t90*theta_dot_A
-    t92 = inv_cphi_A*u_A_x
-    t93 = -t89 + t91*t92
-    t94 = t88*theta_dot_A
-    t95 = phi_dot_A*t90
-    t96 = t92*t95 - t94
-    velocity_product_A_y_dvY = phi_dot_A_dvY*t93 + t96*theta_dot_A_dvY
-    t97 = -t92*t94 - t95
-    t98 = -t89*t92 - t91
-    velocity_product_A_z_dvY = phi_dot_A_dvY*t97 + t98*theta_dot_A_dvY
+    t97 = 2.5*u_A_y
+    t98 = phi_dot_A*t97
+    t99 = 2.5*u_A_z
+    t100 = t99*theta_dot_A
+    t101 = inv_cphi_A*u_A_x
+    t102 = t100*t101 - t98
+    t103 = t97*theta_dot_A
+    t104 = phi_dot_A*t99
+    t105 = t101*t104 - t103
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t102 + t105*theta_dot_A_dvY
+    t106 = -t101*t103 - t104
+    t107 = -t100 - t101*t98
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t106 + t107*theta_dot_A_dvY
     q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
     w_x_r_C_z_dvY = -rY_dY*r_C_x
     w_x_r_E_z_dvY = -rY_dY*r_E_x
-    t99 = d_C_x*inv_ry_rate_det
-    t100 = 2.0*p_E_z_dot*t99
-    t101 = d_E_x*inv_ry_rate_det
-    t102 = 2.0*p_C_z_dot*t101
-    t103 = d_C_x*t101
-    t104 = 2.0*Y_dot
-    t105 = t101*(d_C_z*rY_dot - t59)
-    t106 = t99*(d_E_z*rY_dot - t58)
-    t107 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
-    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t104 - d_E_x*t104) + q3_dot_dvY*t60 + rY_dY*t107 - rY_dot*t103*w_x_r_C_z_dvY + rY_dot*t103*w_x_r_E_z_dvY + t100*w_x_r_E_z_dvY - t102*w_x_r_C_z_dvY + t105*total_dp_C_0_1 - t106*total_dp_E_0_1
-    t108 = rY_dot*total_dp_A_0_1
-    t109 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t108 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t109 + rY_ddot_coast_dvY*t61 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-    t110 = rY_dY*w_x_r_A_x
-    t111 = rY_ddot_coast_dvY*r_A_x
-    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t108 - inv_leg_jac_A_1_2*t110 - inv_leg_jac_A_1_2*t111 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-    t112 = K0_AB*s_ddot_A_coast_dvY
-    t113 = 1.25*K0_AB
-    t114 = t113*t86
-    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t65 - phi_dot_A_dvY*t114 + t112
+    t108 = d_C_x*inv_ry_rate_det
+    t109 = 2.0*p_E_z_dot*t108
+    t110 = d_E_x*inv_ry_rate_det
+    t111 = 2.0*p_C_z_dot*t110
+    t112 = d_C_x*t110
+    t113 = 2.0*Y_dot
+    t114 = t110*(d_C_z*rY_dot - t68)
+    t115 = t108*(d_E_z*rY_dot - t67)
+    t116 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
+    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t113 - d_E_x*t113) + q3_dot_dvY*t69 + rY_dY*t116 - rY_dot*t112*w_x_r_C_z_dvY + rY_dot*t112*w_x_r_E_z_dvY + t109*w_x_r_E_z_dvY - t111*w_x_r_C_z_dvY + t114*total_dp_C_0_1 - t115*total_dp_E_0_1
+    t117 = rY_dot*total_dp_A_0_1
+    t118 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t117 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t118 + rY_ddot_coast_dvY*t70 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t119 = rY_dY*w_x_r_A_x
+    t120 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t117 - inv_leg_jac_A_1_2*t119 - inv_leg_jac_A_1_2*t120 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t121 = K0_AB*s_ddot_A_coast_dvY
+    t122 = 1.25*K0_AB
+    t123 = t122*t95
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t74 - phi_dot_A_dvY*t123 + t121
     phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-    t115 = phi_dot_C*u_C_x
-    t116 = 2.5*t115
-    velocity_product_C_x_dvY = -phi_dot_C_dvY*t116
+    t124 = phi_dot_C*u_C_x
+    t125 = 2.5*t124
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t125
     theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-    t117 = 2.5*u_C_y
-    t118 = phi_dot_C*t117
-    t119 = 2.5*u_C_z
-    t120 = t119*theta_dot_C
-    t121 = inv_cphi_C*u_C_x
-    t122 = -t118 + t120*t121
-    t123 = t117*theta_dot_C
-    t124 = phi_dot_C*t119
-    t125 = t121*t124 - t123
-    velocity_product_C_y_dvY = phi_dot_C_dvY*t122 + t125*theta_dot_C_dvY
-    t126 = -t121*t123 - t124
-    t127 = -t118*t121 - t120
-    velocity_product_C_z_dvY = phi_dot_C_dvY*t126 + t127*theta_dot_C_dvY
-    t128 = rY_dot*total_dp_C_0_1
-    t129 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t128 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t129 + rY_ddot_coast_dvY*t66 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-    t130 = rY_dY*w_x_r_C_x
-    t131 = rY_ddot_coast_dvY*r_C_x
-    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t128 - inv_leg_jac_C_1_2*t130 - inv_leg_jac_C_1_2*t131 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-    t132 = K0_AB*s_ddot_C_coast_dvY
-    t133 = t113*t115
-    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t69 - phi_dot_C_dvY*t133 + t132
+    t126 = 2.5*u_C_y
+    t127 = phi_dot_C*t126
+    t128 = 2.5*u_C_z
+    t129 = t128*theta_dot_C
+    t130 = inv_cphi_C*u_C_x
+    t131 = -t127 + t129*t130
+    t132 = t126*theta_dot_C
+    t133 = phi_dot_C*t128
+    t134 = t130*t133 - t132
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t131 + t134*theta_dot_C_dvY
+    t135 = -t130*t132 - t133
+    t136 = -t127*t130 - t129
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t135 + t136*theta_dot_C_dvY
+    t137 = rY_dot*total_dp_C_0_1
+    t138 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t137 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t138 + rY_ddot_coast_dvY*t75 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t139 = rY_dY*w_x_r_C_x
+    t140 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t137 - inv_leg_jac_C_1_2*t139 - inv_leg_jac_C_1_2*t140 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t141 = K0_AB*s_ddot_C_coast_dvY
+    t142 = t122*t124
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t78 - phi_dot_C_dvY*t142 + t141
     phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-    t134 = phi_dot_E*u_E_x
-    t135 = 2.5*t134
-    velocity_product_E_x_dvY = -phi_dot_E_dvY*t135
+    t143 = phi_dot_E*u_E_x
+    t144 = 2.5*t143
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t144
     theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-    t136 = 2.5*u_E_y
-    t137 = phi_dot_E*t136
-    t138 = 2.5*u_E_z
-    t139 = t138*theta_dot_E
-    t140 = inv_cphi_E*u_E_x
-    t141 = -t137 + t139*t140
-    t142 = t136*theta_dot_E
-    t143 = phi_dot_E*t138
-    t144 = t140*t143 - t142
-    velocity_product_E_y_dvY = phi_dot_E_dvY*t141 + t144*theta_dot_E_dvY
-    t145 = -t140*t142 - t143
-    t146 = -t137*t140 - t139
-    velocity_product_E_z_dvY = phi_dot_E_dvY*t145 + t146*theta_dot_E_dvY
-    t147 = rY_dot*total_dp_E_0_1
-    t148 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t147 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t148 + rY_ddot_coast_dvY*t70 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-    t149 = rY_dY*w_x_r_E_x
-    t150 = rY_ddot_coast_dvY*r_E_x
-    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t147 - inv_leg_jac_E_1_2*t149 - inv_leg_jac_E_1_2*t150 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-    t151 = ml*s_ddot_E_coast_dvY
-    t152 = 1.25*ml*t134
-    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t74 - phi_dot_E_dvY*t152 + t151
+    t145 = 2.5*u_E_y
+    t146 = phi_dot_E*t145
+    t147 = 2.5*u_E_z
+    t148 = t147*theta_dot_E
+    t149 = inv_cphi_E*u_E_x
+    t150 = -t146 + t148*t149
+    t151 = t145*theta_dot_E
+    t152 = phi_dot_E*t147
+    t153 = t149*t152 - t151
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t150 + t153*theta_dot_E_dvY
+    t154 = -t149*t151 - t152
+    t155 = -t146*t149 - t148
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t154 + t155*theta_dot_E_dvY
+    t156 = rY_dot*total_dp_E_0_1
+    t157 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t156 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t157 + rY_ddot_coast_dvY*t79 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t158 = rY_dY*w_x_r_E_x
+    t159 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t156 - inv_leg_jac_E_1_2*t158 - inv_leg_jac_E_1_2*t159 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t160 = ml*s_ddot_E_coast_dvY
+    t161 = 1.25*ml*t143
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t83 - phi_dot_E_dvY*t161 + t160
     w_x_r_F_z_dvY = -rY_dY*r_F_x
     phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
     w_x_r_F_x_dvY = rY_dY*r_F_z
-    t153 = phi_dot_F*u_F_x
-    t154 = 2.18*t153
-    velocity_product_F_x_dvY = -phi_dot_F_dvY*t154
+    t162 = phi_dot_F*u_F_x
+    t163 = 2.18*t162
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t163
     theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-    t155 = 2.18*u_F_y
-    t156 = phi_dot_F*t155
-    t157 = 2.18*u_F_z
-    t158 = t157*theta_dot_F
-    t159 = inv_cphi_F*u_F_x
-    t160 = -t156 + t158*t159
-    t161 = t155*theta_dot_F
-    t162 = phi_dot_F*t157
-    t163 = t159*t162 - t161
-    velocity_product_F_y_dvY = phi_dot_F_dvY*t160 + t163*theta_dot_F_dvY
-    t164 = -t159*t161 - t162
-    t165 = -t156*t159 - t158
-    velocity_product_F_z_dvY = phi_dot_F_dvY*t164 + t165*theta_dot_F_dvY
-    t166 = rY_dot*w_x_r_F_x_dvY
-    t167 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t166 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t167 + rY_ddot_coast_dvY*t75 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-    t168 = rY_dY*w_x_r_F_x
-    t169 = rY_ddot_coast_dvY*r_F_x
-    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t166 - inv_leg_jac_F_1_2*t168 - inv_leg_jac_F_1_2*t169 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-    t170 = ms*s_ddot_F_coast_dvY
-    t171 = 1.09*ms*t153
-    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t79 - phi_dot_F_dvY*t171 + t170
-    t172 = 2.0*rY_dot
-    t173 = rY_dY*t172
-    f_platform_x_coast_dvY = -MS_x*t173 + MS_z*rY_ddot_coast_dvY
+    t164 = 2.18*u_F_y
+    t165 = phi_dot_F*t164
+    t166 = 2.18*u_F_z
+    t167 = t166*theta_dot_F
+    t168 = inv_cphi_F*u_F_x
+    t169 = -t165 + t167*t168
+    t170 = t164*theta_dot_F
+    t171 = phi_dot_F*t166
+    t172 = t168*t171 - t170
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t169 + t172*theta_dot_F_dvY
+    t173 = -t168*t170 - t171
+    t174 = -t165*t168 - t167
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t173 + t174*theta_dot_F_dvY
+    t175 = rY_dot*w_x_r_F_x_dvY
+    t176 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t175 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t176 + rY_ddot_coast_dvY*t84 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t177 = rY_dY*w_x_r_F_x
+    t178 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t175 - inv_leg_jac_F_1_2*t177 - inv_leg_jac_F_1_2*t178 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t179 = ms*s_ddot_F_coast_dvY
+    t180 = 1.09*ms*t162
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t88 - phi_dot_F_dvY*t180 + t179
+    t181 = 2.0*rY_dot
+    t182 = rY_dY*t181
+    f_platform_x_coast_dvY = -MS_x*t182 + MS_z*rY_ddot_coast_dvY
     total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
     actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
     actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
     actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
     F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
-    t174 = 2.0*K1_AB
-    t175 = cphi_A*t174
-    t176 = t175*theta_dot_A_dvY
-    t177 = theta_dot_A*u_A_x
-    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t112*t80 + t176*t177
-    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t108 - inv_leg_jac_A_2_2*t110 - inv_leg_jac_A_2_2*t111 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-    t178 = t175*t177
-    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t178 - t176*t86 + t81*theta_ddot_A_coast_dvY
+    t183 = 2.0*K1_AB
+    t184 = cphi_A*t183
+    t185 = t184*theta_dot_A_dvY
+    t186 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t121*t89 + t185*t186
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t117 - inv_leg_jac_A_2_2*t119 - inv_leg_jac_A_2_2*t120 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t187 = t184*t186
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t187 - t185*t95 + t90*theta_ddot_A_coast_dvY
     f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-    t179 = cphi_C*t174
-    t180 = t179*theta_dot_C_dvY
-    t181 = theta_dot_C*u_C_x
-    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t132*t82 + t180*t181
-    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t128 - inv_leg_jac_C_2_2*t130 - inv_leg_jac_C_2_2*t131 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-    t182 = t179*t181
-    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t182 - t115*t180 + t83*theta_ddot_C_coast_dvY
+    t188 = cphi_C*t183
+    t189 = t188*theta_dot_C_dvY
+    t190 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t141*t91 + t189*t190
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t137 - inv_leg_jac_C_2_2*t139 - inv_leg_jac_C_2_2*t140 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t191 = t188*t190
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t191 - t124*t189 + t92*theta_ddot_C_coast_dvY
     f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-    t183 = 2.0*K1_E*cphi_E
-    t184 = t183*theta_dot_E_dvY
-    t185 = theta_dot_E*u_E_x
-    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t151*t73 + t184*t185
-    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t147 - inv_leg_jac_E_2_2*t149 - inv_leg_jac_E_2_2*t150 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-    t186 = t183*t185
-    H_E_theta_coast_dvY = -phi_dot_E_dvY*t186 - t134*t184 + t84*theta_ddot_E_coast_dvY
+    t192 = 2.0*K1_E*cphi_E
+    t193 = t192*theta_dot_E_dvY
+    t194 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t160*t82 + t193*t194
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t156 - inv_leg_jac_E_2_2*t158 - inv_leg_jac_E_2_2*t159 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t195 = t192*t194
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t195 - t143*t193 + t93*theta_ddot_E_coast_dvY
     f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-    t187 = 2.0*K1_F*cphi_F
-    t188 = t187*theta_dot_F_dvY
-    t189 = theta_dot_F*u_F_x
-    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t170*t78 + t188*t189
-    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t166 - inv_leg_jac_F_2_2*t168 - inv_leg_jac_F_2_2*t169 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-    t190 = t187*t189
-    H_F_theta_coast_dvY = -phi_dot_F_dvY*t190 - t153*t188 + t85*theta_ddot_F_coast_dvY
+    t196 = 2.0*K1_F*cphi_F
+    t197 = t196*theta_dot_F_dvY
+    t198 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t179*t87 + t197*t198
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t175 - inv_leg_jac_F_2_2*t177 - inv_leg_jac_F_2_2*t178 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t199 = t196*t198
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t199 - t162*t197 + t94*theta_ddot_F_coast_dvY
     f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
     total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
     f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
@@ -7140,91 +7297,91 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
     F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
     F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
-    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t173
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - MS_z*t182
     total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
     F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
     F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
     w_x_r_A_z_dvZ = -rY_dZ*r_A_x
     p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
     phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t87
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t96
     theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t93 + t96*theta_dot_A_dvZ
-    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t97 + t98*theta_dot_A_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t102 + t105*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t106 + t107*theta_dot_A_dvZ
     q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
     w_x_r_C_z_dvZ = -rY_dZ*r_C_x
     p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
     w_x_r_E_z_dvZ = -rY_dZ*r_E_x
     p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t102 + p_E_z_dot_dvZ*t100 + q3_dot_dvZ*t60 + rY_dZ*t107 - rY_dot*t103*w_x_r_C_z_dvZ + rY_dot*t103*w_x_r_E_z_dvZ + t105*total_dp_C_0_2 - t106*total_dp_E_0_2
-    t191 = rY_dot*total_dp_A_0_2
-    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t191 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t109 + rY_ddot_coast_dvZ*t61 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-    t192 = rY_dZ*w_x_r_A_x
-    t193 = rY_ddot_coast_dvZ*r_A_x
-    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t191 - inv_leg_jac_A_1_2*t192 - inv_leg_jac_A_1_2*t193 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-    t194 = K0_AB*s_ddot_A_coast_dvZ
-    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t65 - phi_dot_A_dvZ*t114 + t194
+    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t111 + p_E_z_dot_dvZ*t109 + q3_dot_dvZ*t69 + rY_dZ*t116 - rY_dot*t112*w_x_r_C_z_dvZ + rY_dot*t112*w_x_r_E_z_dvZ + t114*total_dp_C_0_2 - t115*total_dp_E_0_2
+    t200 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t200 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t118 + rY_ddot_coast_dvZ*t70 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t201 = rY_dZ*w_x_r_A_x
+    t202 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t200 - inv_leg_jac_A_1_2*t201 - inv_leg_jac_A_1_2*t202 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t203 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t74 - phi_dot_A_dvZ*t123 + t203
     phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t116
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t125
     theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t122 + t125*theta_dot_C_dvZ
-    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t126 + t127*theta_dot_C_dvZ
-    t195 = rY_dot*total_dp_C_0_2
-    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t195 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t129 + rY_ddot_coast_dvZ*t66 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-    t196 = rY_dZ*w_x_r_C_x
-    t197 = rY_ddot_coast_dvZ*r_C_x
-    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t195 - inv_leg_jac_C_1_2*t196 - inv_leg_jac_C_1_2*t197 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-    t198 = K0_AB*s_ddot_C_coast_dvZ
-    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t69 - phi_dot_C_dvZ*t133 + t198
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t131 + t134*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t135 + t136*theta_dot_C_dvZ
+    t204 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t204 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t138 + rY_ddot_coast_dvZ*t75 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t205 = rY_dZ*w_x_r_C_x
+    t206 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t204 - inv_leg_jac_C_1_2*t205 - inv_leg_jac_C_1_2*t206 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t207 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t78 - phi_dot_C_dvZ*t142 + t207
     phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t135
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t144
     theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t141 + t144*theta_dot_E_dvZ
-    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t145 + t146*theta_dot_E_dvZ
-    t199 = rY_dot*total_dp_E_0_2
-    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t199 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t148 + rY_ddot_coast_dvZ*t70 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-    t200 = rY_dZ*w_x_r_E_x
-    t201 = rY_ddot_coast_dvZ*r_E_x
-    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t199 - inv_leg_jac_E_1_2*t200 - inv_leg_jac_E_1_2*t201 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-    t202 = ml*s_ddot_E_coast_dvZ
-    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t74 - phi_dot_E_dvZ*t152 + t202
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t150 + t153*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t154 + t155*theta_dot_E_dvZ
+    t208 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t208 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t157 + rY_ddot_coast_dvZ*t79 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t209 = rY_dZ*w_x_r_E_x
+    t210 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t208 - inv_leg_jac_E_1_2*t209 - inv_leg_jac_E_1_2*t210 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t211 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t83 - phi_dot_E_dvZ*t161 + t211
     w_x_r_F_z_dvZ = -rY_dZ*r_F_x
     p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
     phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
     w_x_r_F_x_dvZ = rY_dZ*r_F_z
-    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t154
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t163
     theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t160 + t163*theta_dot_F_dvZ
-    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t164 + t165*theta_dot_F_dvZ
-    t203 = rY_dot*w_x_r_F_x_dvZ
-    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t203 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t167 + rY_ddot_coast_dvZ*t75 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-    t204 = rY_dZ*w_x_r_F_x
-    t205 = rY_ddot_coast_dvZ*r_F_x
-    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t203 - inv_leg_jac_F_1_2*t204 - inv_leg_jac_F_1_2*t205 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-    t206 = ms*s_ddot_F_coast_dvZ
-    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t79 - phi_dot_F_dvZ*t171 + t206
-    t207 = rY_dZ*t172
-    f_platform_x_coast_dvZ = -MS_x*t207 + MS_z*rY_ddot_coast_dvZ
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t169 + t172*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t173 + t174*theta_dot_F_dvZ
+    t212 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t212 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t176 + rY_ddot_coast_dvZ*t84 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t213 = rY_dZ*w_x_r_F_x
+    t214 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t212 - inv_leg_jac_F_1_2*t213 - inv_leg_jac_F_1_2*t214 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t215 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t88 - phi_dot_F_dvZ*t180 + t215
+    t216 = rY_dZ*t181
+    f_platform_x_coast_dvZ = -MS_x*t216 + MS_z*rY_ddot_coast_dvZ
     total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
     actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
     actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
     actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
     F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
-    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t178*theta_dot_A_dvZ + t194*t80
-    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t191 - inv_leg_jac_A_2_2*t192 - inv_leg_jac_A_2_2*t193 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t178 - t175*t86*theta_dot_A_dvZ + t81*theta_ddot_A_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t187*theta_dot_A_dvZ + t203*t89
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t200 - inv_leg_jac_A_2_2*t201 - inv_leg_jac_A_2_2*t202 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t187 - t184*t95*theta_dot_A_dvZ + t90*theta_ddot_A_coast_dvZ
     f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t182*theta_dot_C_dvZ + t198*t82
-    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t195 - inv_leg_jac_C_2_2*t196 - inv_leg_jac_C_2_2*t197 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t182 - t115*t179*theta_dot_C_dvZ + t83*theta_ddot_C_coast_dvZ
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t191*theta_dot_C_dvZ + t207*t91
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t204 - inv_leg_jac_C_2_2*t205 - inv_leg_jac_C_2_2*t206 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t191 - t124*t188*theta_dot_C_dvZ + t92*theta_ddot_C_coast_dvZ
     f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t186*theta_dot_E_dvZ + t202*t73
-    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t199 - inv_leg_jac_E_2_2*t200 - inv_leg_jac_E_2_2*t201 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t186 - t134*t183*theta_dot_E_dvZ + t84*theta_ddot_E_coast_dvZ
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t195*theta_dot_E_dvZ + t211*t82
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t208 - inv_leg_jac_E_2_2*t209 - inv_leg_jac_E_2_2*t210 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t195 - t143*t192*theta_dot_E_dvZ + t93*theta_ddot_E_coast_dvZ
     f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t190*theta_dot_F_dvZ + t206*t78
-    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t203 - inv_leg_jac_F_2_2*t204 - inv_leg_jac_F_2_2*t205 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t190 - t153*t187*theta_dot_F_dvZ + t85*theta_ddot_F_coast_dvZ
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t199*theta_dot_F_dvZ + t215*t87
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t212 - inv_leg_jac_F_2_2*t213 - inv_leg_jac_F_2_2*t214 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t199 - t162*t196*theta_dot_F_dvZ + t94*theta_ddot_F_coast_dvZ
     f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
     total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
     f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
@@ -7235,7 +7392,7 @@ def coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, 
     total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
     F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
     F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
-    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t207
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - MS_z*t216
     total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
     F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
     F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
@@ -7306,10 +7463,10 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = coriolis_matrix_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = coriolis_matrix_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -7344,8 +7501,8 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((36) * size)
+    # the probe of the inputs
+    rows = np.empty((35) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -7358,7 +7515,6 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[34 * size + j] = probe
-        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7419,13 +7575,14 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
         rows[13 * size + j] = result[7]
         rows[14 * size + j] = result[8]
         rows[15 * size + j] = code
-    for r in range(6, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[35 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0
+        probe += rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0
+        probe += rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -7543,14 +7700,29 @@ def gravity_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 GRAVITY_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def gravity_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def gravity_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``gravity``, for one sample: shared by
     ``gravity`` and ``gravity_block``.
 
@@ -7562,7 +7734,7 @@ def gravity_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, 
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -7588,23 +7760,23 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -7614,14 +7786,14 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -7643,9 +7815,9 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -7675,40 +7847,40 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -7724,15 +7896,15 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
         return code, GRAVITY_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, GRAVITY_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -7754,33 +7926,33 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = 0.8*inv_cphi_A*inv_u_A_x
-    inv_leg_jac_A_1_1 = -t31*u_A_y
-    inv_leg_jac_A_1_2 = -t31*u_A_z
-    t32 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t32*u_A_z
-    inv_leg_jac_A_2_2 = t32*u_A_y
+    t40 = 0.8*inv_cphi_A*inv_u_A_x
+    inv_leg_jac_A_1_1 = -t40*u_A_y
+    inv_leg_jac_A_1_2 = -t40*u_A_z
+    t41 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t41*u_A_z
+    inv_leg_jac_A_2_2 = t41*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t33 = 0.8*inv_cphi_C*inv_u_C_x
-    inv_leg_jac_C_1_1 = -t33*u_C_y
-    inv_leg_jac_C_1_2 = -t33*u_C_z
-    t34 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t34*u_C_z
-    inv_leg_jac_C_2_2 = t34*u_C_y
+    t42 = 0.8*inv_cphi_C*inv_u_C_x
+    inv_leg_jac_C_1_1 = -t42*u_C_y
+    inv_leg_jac_C_1_2 = -t42*u_C_z
+    t43 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t43*u_C_z
+    inv_leg_jac_C_2_2 = t43*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t35 = 0.8*inv_cphi_E*inv_u_E_x
-    inv_leg_jac_E_1_1 = -t35*u_E_y
-    inv_leg_jac_E_1_2 = -t35*u_E_z
-    t36 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t36*u_E_z
-    inv_leg_jac_E_2_2 = t36*u_E_y
+    t44 = 0.8*inv_cphi_E*inv_u_E_x
+    inv_leg_jac_E_1_1 = -t44*u_E_y
+    inv_leg_jac_E_1_2 = -t44*u_E_z
+    t45 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t45*u_E_z
+    inv_leg_jac_E_2_2 = t45*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t37 = 0.9174311926605505*inv_cphi_F*inv_u_F_x
-    inv_leg_jac_F_1_1 = -t37*u_F_y
-    inv_leg_jac_F_1_2 = -t37*u_F_z
-    t38 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t38*u_F_z
-    inv_leg_jac_F_2_2 = t38*u_F_y
+    t46 = 0.9174311926605505*inv_cphi_F*inv_u_F_x
+    inv_leg_jac_F_1_1 = -t46*u_F_y
+    inv_leg_jac_F_1_2 = -t46*u_F_z
+    t47 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t47*u_F_z
+    inv_leg_jac_F_2_2 = t47*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
@@ -7792,17 +7964,17 @@ def gravity_tail(early, code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks,
     MS_x = c_rY*mpcx + mpcz*s_rY
 
     # -- link_dynamics --
-    t39 = 6.13125*K0_AB
-    H_AB_phi_rest = -inv_cphi_A*t39*u_A_x*u_A_z
-    H_AB_theta_rest = t39*u_A_y
-    H_CD_phi_rest = -inv_cphi_C*t39*u_C_x*u_C_z
-    H_CD_theta_rest = t39*u_C_y
-    t40 = 6.13125*ml
-    H_E_phi_rest = -inv_cphi_E*t40*u_E_x*u_E_z
-    H_E_theta_rest = t40*u_E_y
-    t41 = 5.34645*ms
-    H_F_phi_rest = -inv_cphi_F*t41*u_F_x*u_F_z
-    H_F_theta_rest = t41*u_F_y
+    t48 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t48*u_A_x*u_A_z
+    H_AB_theta_rest = t48*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t48*u_C_x*u_C_z
+    H_CD_theta_rest = t48*u_C_y
+    t49 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t49*u_E_x*u_E_z
+    H_E_theta_rest = t49*u_E_y
+    t50 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t50*u_F_x*u_F_z
+    H_F_theta_rest = t50*u_F_y
 
     # -- leg_forces --
     f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
@@ -7858,10 +8030,10 @@ def gravity(x, theta, g):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = gravity_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = gravity_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -7874,7 +8046,7 @@ def gravity(x, theta, g):
 
 
 GRAVITY_BLOCK = 128
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 26 KiB."""
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 25 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7890,8 +8062,8 @@ def gravity_block(x, theta, g, status, start, stop, stream):
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((26) * size)
+    # the probe of the inputs
+    rows = np.empty((25) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -7900,7 +8072,6 @@ def gravity_block(x, theta, g, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[24 * size + j] = probe
-        rows[25 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7942,13 +8113,12 @@ def gravity_block(x, theta, g, status, start, stop, stream):
         rows[3 * size + j] = result[1]
         rows[4 * size + j] = result[2]
         rows[5 * size + j] = code
-    for r in range(3, 5):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[25 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0
         code = rows[5 * size + j]
         code = first_failure(code, rows[24 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[25 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -8050,14 +8220,29 @@ def dynamics_terms_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 DYNAMICS_TERMS_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def dynamics_terms_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def dynamics_terms_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
@@ -8069,7 +8254,7 @@ def dynamics_terms_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -8095,23 +8280,23 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -8121,14 +8306,14 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -8150,9 +8335,9 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -8182,40 +8367,40 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -8231,15 +8416,15 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -8261,67 +8446,67 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -8344,45 +8529,45 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
 
     # -- accelerations --
-    t52 = (phi_dot_A*phi_dot_A)
-    velocity_product_A_x = -1.25*t52*u_A_x
-    t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-    t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
-    velocity_product_A_y = t53*u_A_z - t54*u_A_y
-    velocity_product_A_z = -t53*u_A_y - t54*u_A_z
-    t55 = (phi_dot_C*phi_dot_C)
-    velocity_product_C_x = -1.25*t55*u_C_x
-    t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-    t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
-    velocity_product_C_y = t56*u_C_z - t57*u_C_y
-    velocity_product_C_z = -t56*u_C_y - t57*u_C_z
-    t58 = (phi_dot_E*phi_dot_E)
-    velocity_product_E_x = -1.25*t58*u_E_x
-    t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-    t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
-    velocity_product_E_y = t59*u_E_z - t60*u_E_y
-    velocity_product_E_z = -t59*u_E_y - t60*u_E_z
-    t61 = (phi_dot_F*phi_dot_F)
-    velocity_product_F_x = -1.09*t61*u_F_x
-    t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-    t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
-    velocity_product_F_y = t62*u_F_z - t63*u_F_y
-    velocity_product_F_z = -t62*u_F_y - t63*u_F_z
+    t61 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t61*u_A_x
+    t62 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t63 = 1.25*t61 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t62*u_A_z - t63*u_A_y
+    velocity_product_A_z = -t62*u_A_y - t63*u_A_z
+    t64 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t64*u_C_x
+    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t65*u_C_z - t66*u_C_y
+    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
+    t67 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t67*u_E_x
+    t68 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t69 = 1.25*t67 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t68*u_E_z - t69*u_E_y
+    velocity_product_E_z = -t68*u_E_y - t69*u_E_z
+    t70 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t70*u_F_x
+    t71 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t72 = 1.09*t70 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t71*u_F_z - t72*u_F_y
+    velocity_product_F_z = -t71*u_F_y - t72*u_F_z
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t64 = 0.390625*mt
-    t65 = 0.390625*ml
-    t66 = Ilxx - Ilzz + t65
-    K1_AB = Itxx - Itzz + t64 + t66
-    t67 = Ilyy + t65
-    K2_AB = Ityy + t64 + t67
+    t73 = 0.390625*mt
+    t74 = 0.390625*ml
+    t75 = Ilxx - Ilzz + t74
+    K1_AB = Itxx - Itzz + t73 + t75
+    t76 = Ilyy + t74
+    K2_AB = Ityy + t73 + t76
     K3_AB = Ilzz + Itzz
-    K1_E = t66
-    K2_E = t67
-    t68 = 0.297025*ms
-    K1_F = Isxx - Iszz + t68
-    K2_F = Isyy + t68
+    K1_E = t75
+    K2_E = t76
+    t77 = 0.297025*ms
+    K1_F = Isxx - Iszz + t77
+    K2_F = Isyy + t77
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -8396,58 +8581,58 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     if early and code != 0:
         return code, DYNAMICS_TERMS_TAIL_UNWRITTEN
     F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-    t69 = rY_dY*r_A_x
-    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
-    t70 = K0_AB*dq2_dY
-    t71 = 0.625*K0_AB
-    t72 = cphi_A*t71
-    H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
-    t73 = rY_dY*r_C_x
-    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
-    t74 = K0_AB*dq3_dY
-    t75 = cphi_C*t71
-    H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
-    t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
-    t77 = rY_dY*r_E_x
-    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
-    t78 = ml*s_ddot_E_dddY
-    t79 = 0.625*cphi_E
-    t80 = ml*t79
-    H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
-    t81 = rY_dY*r_F_x
-    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
-    t82 = dq1_dY*ms
-    t83 = 0.545*cphi_F
-    t84 = ms*t83
-    H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
+    t78 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t78
+    t79 = K0_AB*dq2_dY
+    t80 = 0.625*K0_AB
+    t81 = cphi_A*t80
+    H_AB_s_dddY = phi_ddot_A_dddY*t81 + t79
+    t82 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t82
+    t83 = K0_AB*dq3_dY
+    t84 = cphi_C*t80
+    H_CD_s_dddY = phi_ddot_C_dddY*t84 + t83
+    t85 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t85
+    t86 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t86
+    t87 = ml*s_ddot_E_dddY
+    t88 = 0.625*cphi_E
+    t89 = ml*t88
+    H_E_s_dddY = phi_ddot_E_dddY*t89 + t87
+    t90 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t90
+    t91 = dq1_dY*ms
+    t92 = 0.545*cphi_F
+    t93 = ms*t92
+    H_F_s_dddY = phi_ddot_F_dddY*t93 + t91
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
     actuator_inertia_1_dddY = dq1_dY*ma1
     actuator_inertia_2_dddY = dq2_dY*ma2
     actuator_inertia_3_dddY = dq3_dY*ma3
     F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-    t85 = 0.625*cphi_A
-    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
-    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
-    t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_dddY = t86*theta_ddot_A_dddY
+    t94 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t79*t94
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t78
+    t95 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t95*theta_ddot_A_dddY
     f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-    t87 = 0.625*cphi_C
-    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
-    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
-    t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_dddY = t88*theta_ddot_C_dddY
+    t96 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t83*t96
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t82
+    t97 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t97*theta_ddot_C_dddY
     f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
-    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
-    t89 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_dddY = t89*theta_ddot_E_dddY
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t87*t88
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t86
+    t98 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t98*theta_ddot_E_dddY
     f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
-    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
-    t90 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_dddY = t90*theta_ddot_F_dddY
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t91*t92
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t90
+    t99 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t99*theta_ddot_F_dddY
     f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
     total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
     f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
@@ -8458,44 +8643,44 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
     F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-    t91 = rY_dZ*r_A_x
-    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
-    t92 = K0_AB*dq2_dZ
-    H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
-    t93 = rY_dZ*r_C_x
-    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
-    t94 = K0_AB*dq3_dZ
-    H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
-    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
-    t95 = rY_dZ*r_E_x
-    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
-    t96 = ml*s_ddot_E_dddZ
-    H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
-    t97 = rY_dZ*r_F_x
-    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
-    t98 = dq1_dZ*ms
-    H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
+    t100 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t100 + inv_leg_jac_A_1_2
+    t101 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t81 + t101
+    t102 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t102 + inv_leg_jac_C_1_2
+    t103 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t84 + t103
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t85
+    t104 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t104 + inv_leg_jac_E_1_2
+    t105 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t89 + t105
+    t106 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t106 + inv_leg_jac_F_1_2
+    t107 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t93 + t107
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
     actuator_inertia_1_dddZ = dq1_dZ*ma1
     actuator_inertia_2_dddZ = dq2_dZ*ma2
     actuator_inertia_3_dddZ = dq3_dZ*ma3
     F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
-    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
-    H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t101*t94
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t100 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t95*theta_ddot_A_dddZ
     f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
-    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
-    H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t103*t96
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t102 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t97*theta_ddot_C_dddZ
     f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
-    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
-    H_E_theta_dddZ = t89*theta_ddot_E_dddZ
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t105*t88
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t104 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t98*theta_ddot_E_dddZ
     f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
-    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
-    H_F_theta_dddZ = t90*theta_ddot_F_dddZ
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t107*t92
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t106 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t99*theta_ddot_F_dddZ
     f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
     total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
     f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
@@ -8513,17 +8698,17 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
-    t99 = 6.13125*K0_AB
-    H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
-    H_AB_theta_rest = t99*u_A_y
-    H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
-    H_CD_theta_rest = t99*u_C_y
-    t100 = 6.13125*ml
-    H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
-    H_E_theta_rest = t100*u_E_y
-    t101 = 5.34645*ms
-    H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
-    H_F_theta_rest = t101*u_F_y
+    t108 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t108*u_A_x*u_A_z
+    H_AB_theta_rest = t108*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t108*u_C_x*u_C_z
+    H_CD_theta_rest = t108*u_C_y
+    t109 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t109*u_E_x*u_E_z
+    H_E_theta_rest = t109*u_E_y
+    t110 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t110*u_F_x*u_F_z
+    H_F_theta_rest = t110*u_F_y
 
     # -- leg_forces --
     f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
@@ -8547,52 +8732,52 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
     F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
 
     # -- accelerations --
-    t102 = (Y_dot*Y_dot)
-    t103 = rY_dot*w_x_r_E_z
-    t104 = X_dot - q3_dot
-    t105 = rY_dot*w_x_r_C_z
-    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
-    t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
-    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
-    t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
-    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
-    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
-    t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
-    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
-    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
-    t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
-    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
+    t111 = (Y_dot*Y_dot)
+    t112 = rY_dot*w_x_r_E_z
+    t113 = X_dot - q3_dot
+    t114 = rY_dot*w_x_r_C_z
+    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t112 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t111 - ((t113 + w_x_r_E_x)*(t113 + w_x_r_E_x))) + d_E_x*(-d_C_x*t114 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t111 - ((t113 + w_x_r_C_x)*(t113 + w_x_r_C_x))))
+    t115 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t115 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t115
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t115
+    t116 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t116 + rY_ddot_coast*r_C_z + t114 - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t116
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t116
+    t117 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t117 + rY_ddot_coast*r_E_z + t112 - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t117
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t117
+    t118 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t118 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t118
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t118
 
     # -- link_dynamics --
-    t110 = K0_AB*s_ddot_A_coast
-    t111 = 0.625*K0_AB
-    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
-    t112 = K1_AB*cphi_A*u_A_x
-    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
-    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
-    t113 = K0_AB*s_ddot_C_coast
-    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
-    t114 = K1_AB*cphi_C*u_C_x
-    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
-    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
-    t115 = ml*s_ddot_E_coast
-    t116 = 0.625*ml
-    H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
-    t117 = K1_E*cphi_E*u_E_x
-    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
-    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
-    t118 = ms*s_ddot_F_coast
-    t119 = 0.545*ms
-    H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
-    t120 = K1_F*cphi_F*u_F_x
-    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
-    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
+    t119 = K0_AB*s_ddot_A_coast
+    t120 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t120 - (phi_dot_A*phi_dot_A)*t120*u_A_x + t119
+    t121 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t119 + t121*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t121*theta_dot_A
+    t122 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t120 - (phi_dot_C*phi_dot_C)*t120*u_C_x + t122
+    t123 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t122 + t123*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t123*theta_dot_C
+    t124 = ml*s_ddot_E_coast
+    t125 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t125 - (phi_dot_E*phi_dot_E)*t125*u_E_x + t124
+    t126 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t124 + t126*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t126*theta_dot_E
+    t127 = ms*s_ddot_F_coast
+    t128 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t128 - (phi_dot_F*phi_dot_F)*t128*u_F_x + t127
+    t129 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t127 + t129*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t129*theta_dot_F
 
     # -- leg_forces --
     f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
@@ -8606,9 +8791,9 @@ def dynamics_terms_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpc
 
     # -- platform_wrench --
     momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-    t121 = (rY_dot*rY_dot)
-    f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
-    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
+    t130 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t130 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t130 + f_platform_z_rest
     n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
 
     # -- assembly --
@@ -8701,10 +8886,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = dynamics_terms_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = dynamics_terms_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -8745,8 +8930,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((38) * size)
+    # the probe of the inputs
+    rows = np.empty((37) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -8759,7 +8944,6 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[36 * size + j] = probe
-        rows[37 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8823,13 +9007,14 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[15 * size + j] = result[13]
         rows[16 * size + j] = result[14]
         rows[17 * size + j] = code
-    for r in range(6, 17):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[37 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0
+        probe += rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0
+        probe += rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0 + rows[16 * size + j] * 0.0
         code = rows[17 * size + j]
         code = first_failure(code, rows[36 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -8967,14 +9152,29 @@ def actuator_dynamics_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 ACTUATOR_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def actuator_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
@@ -8986,7 +9186,7 @@ def actuator_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, 
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -9012,23 +9212,23 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -9038,14 +9238,14 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -9067,9 +9267,9 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -9099,40 +9299,40 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -9148,15 +9348,15 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -9178,61 +9378,61 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
     code = first_failure(code, passed, 20)
@@ -9272,10 +9472,10 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -9298,45 +9498,45 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
 
     # -- accelerations --
-    t52 = (phi_dot_A*phi_dot_A)
-    velocity_product_A_x = -1.25*t52*u_A_x
-    t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-    t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
-    velocity_product_A_y = t53*u_A_z - t54*u_A_y
-    velocity_product_A_z = -t53*u_A_y - t54*u_A_z
-    t55 = (phi_dot_C*phi_dot_C)
-    velocity_product_C_x = -1.25*t55*u_C_x
-    t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-    t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
-    velocity_product_C_y = t56*u_C_z - t57*u_C_y
-    velocity_product_C_z = -t56*u_C_y - t57*u_C_z
-    t58 = (phi_dot_E*phi_dot_E)
-    velocity_product_E_x = -1.25*t58*u_E_x
-    t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-    t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
-    velocity_product_E_y = t59*u_E_z - t60*u_E_y
-    velocity_product_E_z = -t59*u_E_y - t60*u_E_z
-    t61 = (phi_dot_F*phi_dot_F)
-    velocity_product_F_x = -1.09*t61*u_F_x
-    t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-    t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
-    velocity_product_F_y = t62*u_F_z - t63*u_F_y
-    velocity_product_F_z = -t62*u_F_y - t63*u_F_z
+    t61 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t61*u_A_x
+    t62 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t63 = 1.25*t61 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t62*u_A_z - t63*u_A_y
+    velocity_product_A_z = -t62*u_A_y - t63*u_A_z
+    t64 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t64*u_C_x
+    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t65*u_C_z - t66*u_C_y
+    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
+    t67 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t67*u_E_x
+    t68 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t69 = 1.25*t67 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t68*u_E_z - t69*u_E_y
+    velocity_product_E_z = -t68*u_E_y - t69*u_E_z
+    t70 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t70*u_F_x
+    t71 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t72 = 1.09*t70 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t71*u_F_z - t72*u_F_y
+    velocity_product_F_z = -t71*u_F_y - t72*u_F_z
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t64 = 0.390625*mt
-    t65 = 0.390625*ml
-    t66 = Ilxx - Ilzz + t65
-    K1_AB = Itxx - Itzz + t64 + t66
-    t67 = Ilyy + t65
-    K2_AB = Ityy + t64 + t67
+    t73 = 0.390625*mt
+    t74 = 0.390625*ml
+    t75 = Ilxx - Ilzz + t74
+    K1_AB = Itxx - Itzz + t73 + t75
+    t76 = Ilyy + t74
+    K2_AB = Ityy + t73 + t76
     K3_AB = Ilzz + Itzz
-    K1_E = t66
-    K2_E = t67
-    t68 = 0.297025*ms
-    K1_F = Isxx - Iszz + t68
-    K2_F = Isyy + t68
+    K1_E = t75
+    K2_E = t76
+    t77 = 0.297025*ms
+    K1_F = Isxx - Iszz + t77
+    K2_F = Isyy + t77
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -9354,58 +9554,58 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     if early and code != 0:
         return code, ACTUATOR_DYNAMICS_TAIL_UNWRITTEN
     F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-    t69 = rY_dY*r_A_x
-    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
-    t70 = K0_AB*dq2_dY
-    t71 = 0.625*K0_AB
-    t72 = cphi_A*t71
-    H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
-    t73 = rY_dY*r_C_x
-    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
-    t74 = K0_AB*dq3_dY
-    t75 = cphi_C*t71
-    H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
-    t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
-    t77 = rY_dY*r_E_x
-    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
-    t78 = ml*s_ddot_E_dddY
-    t79 = 0.625*cphi_E
-    t80 = ml*t79
-    H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
-    t81 = rY_dY*r_F_x
-    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
-    t82 = dq1_dY*ms
-    t83 = 0.545*cphi_F
-    t84 = ms*t83
-    H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
+    t78 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t78
+    t79 = K0_AB*dq2_dY
+    t80 = 0.625*K0_AB
+    t81 = cphi_A*t80
+    H_AB_s_dddY = phi_ddot_A_dddY*t81 + t79
+    t82 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t82
+    t83 = K0_AB*dq3_dY
+    t84 = cphi_C*t80
+    H_CD_s_dddY = phi_ddot_C_dddY*t84 + t83
+    t85 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t85
+    t86 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t86
+    t87 = ml*s_ddot_E_dddY
+    t88 = 0.625*cphi_E
+    t89 = ml*t88
+    H_E_s_dddY = phi_ddot_E_dddY*t89 + t87
+    t90 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t90
+    t91 = dq1_dY*ms
+    t92 = 0.545*cphi_F
+    t93 = ms*t92
+    H_F_s_dddY = phi_ddot_F_dddY*t93 + t91
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
     actuator_inertia_1_dddY = dq1_dY*ma1
     actuator_inertia_2_dddY = dq2_dY*ma2
     actuator_inertia_3_dddY = dq3_dY*ma3
     F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-    t85 = 0.625*cphi_A
-    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
-    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
-    t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_dddY = t86*theta_ddot_A_dddY
+    t94 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t79*t94
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t78
+    t95 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t95*theta_ddot_A_dddY
     f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-    t87 = 0.625*cphi_C
-    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
-    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
-    t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_dddY = t88*theta_ddot_C_dddY
+    t96 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t83*t96
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t82
+    t97 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t97*theta_ddot_C_dddY
     f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
-    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
-    t89 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_dddY = t89*theta_ddot_E_dddY
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t87*t88
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t86
+    t98 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t98*theta_ddot_E_dddY
     f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
-    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
-    t90 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_dddY = t90*theta_ddot_F_dddY
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t91*t92
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t90
+    t99 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t99*theta_ddot_F_dddY
     f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
     total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
     f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
@@ -9416,44 +9616,44 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
     F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-    t91 = rY_dZ*r_A_x
-    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
-    t92 = K0_AB*dq2_dZ
-    H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
-    t93 = rY_dZ*r_C_x
-    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
-    t94 = K0_AB*dq3_dZ
-    H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
-    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
-    t95 = rY_dZ*r_E_x
-    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
-    t96 = ml*s_ddot_E_dddZ
-    H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
-    t97 = rY_dZ*r_F_x
-    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
-    t98 = dq1_dZ*ms
-    H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
+    t100 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t100 + inv_leg_jac_A_1_2
+    t101 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t81 + t101
+    t102 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t102 + inv_leg_jac_C_1_2
+    t103 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t84 + t103
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t85
+    t104 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t104 + inv_leg_jac_E_1_2
+    t105 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t89 + t105
+    t106 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t106 + inv_leg_jac_F_1_2
+    t107 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t93 + t107
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
     actuator_inertia_1_dddZ = dq1_dZ*ma1
     actuator_inertia_2_dddZ = dq2_dZ*ma2
     actuator_inertia_3_dddZ = dq3_dZ*ma3
     F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
-    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
-    H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t101*t94
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t100 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t95*theta_ddot_A_dddZ
     f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
-    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
-    H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t103*t96
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t102 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t97*theta_ddot_C_dddZ
     f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
-    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
-    H_E_theta_dddZ = t89*theta_ddot_E_dddZ
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t105*t88
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t104 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t98*theta_ddot_E_dddZ
     f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
-    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
-    H_F_theta_dddZ = t90*theta_ddot_F_dddZ
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t107*t92
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t106 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t99*theta_ddot_F_dddZ
     f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
     total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
     f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
@@ -9471,17 +9671,17 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
-    t99 = 6.13125*K0_AB
-    H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
-    H_AB_theta_rest = t99*u_A_y
-    H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
-    H_CD_theta_rest = t99*u_C_y
-    t100 = 6.13125*ml
-    H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
-    H_E_theta_rest = t100*u_E_y
-    t101 = 5.34645*ms
-    H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
-    H_F_theta_rest = t101*u_F_y
+    t108 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t108*u_A_x*u_A_z
+    H_AB_theta_rest = t108*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t108*u_C_x*u_C_z
+    H_CD_theta_rest = t108*u_C_y
+    t109 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t109*u_E_x*u_E_z
+    H_E_theta_rest = t109*u_E_y
+    t110 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t110*u_F_x*u_F_z
+    H_F_theta_rest = t110*u_F_y
 
     # -- leg_forces --
     f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
@@ -9505,52 +9705,52 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
 
     # -- accelerations --
-    t102 = (Y_dot*Y_dot)
-    t103 = rY_dot*w_x_r_E_z
-    t104 = X_dot - q3_dot
-    t105 = rY_dot*w_x_r_C_z
-    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
-    t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
-    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
-    t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
-    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
-    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
-    t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
-    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
-    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
-    t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
-    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
+    t111 = (Y_dot*Y_dot)
+    t112 = rY_dot*w_x_r_E_z
+    t113 = X_dot - q3_dot
+    t114 = rY_dot*w_x_r_C_z
+    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t112 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t111 - ((t113 + w_x_r_E_x)*(t113 + w_x_r_E_x))) + d_E_x*(-d_C_x*t114 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t111 - ((t113 + w_x_r_C_x)*(t113 + w_x_r_C_x))))
+    t115 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t115 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t115
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t115
+    t116 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t116 + rY_ddot_coast*r_C_z + t114 - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t116
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t116
+    t117 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t117 + rY_ddot_coast*r_E_z + t112 - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t117
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t117
+    t118 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t118 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t118
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t118
 
     # -- link_dynamics --
-    t110 = K0_AB*s_ddot_A_coast
-    t111 = 0.625*K0_AB
-    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
-    t112 = K1_AB*cphi_A*u_A_x
-    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
-    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
-    t113 = K0_AB*s_ddot_C_coast
-    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
-    t114 = K1_AB*cphi_C*u_C_x
-    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
-    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
-    t115 = ml*s_ddot_E_coast
-    t116 = 0.625*ml
-    H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
-    t117 = K1_E*cphi_E*u_E_x
-    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
-    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
-    t118 = ms*s_ddot_F_coast
-    t119 = 0.545*ms
-    H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
-    t120 = K1_F*cphi_F*u_F_x
-    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
-    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
+    t119 = K0_AB*s_ddot_A_coast
+    t120 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t120 - (phi_dot_A*phi_dot_A)*t120*u_A_x + t119
+    t121 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t119 + t121*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t121*theta_dot_A
+    t122 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t120 - (phi_dot_C*phi_dot_C)*t120*u_C_x + t122
+    t123 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t122 + t123*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t123*theta_dot_C
+    t124 = ml*s_ddot_E_coast
+    t125 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t125 - (phi_dot_E*phi_dot_E)*t125*u_E_x + t124
+    t126 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t124 + t126*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t126*theta_dot_E
+    t127 = ms*s_ddot_F_coast
+    t128 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t128 - (phi_dot_F*phi_dot_F)*t128*u_F_x + t127
+    t129 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t127 + t129*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t129*theta_dot_F
 
     # -- leg_forces --
     f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
@@ -9564,9 +9764,9 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
 
     # -- platform_wrench --
     momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-    t121 = (rY_dot*rY_dot)
-    f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
-    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
+    t130 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t130 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t130 + f_platform_z_rest
     n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
 
     # -- assembly --
@@ -9594,71 +9794,71 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
 
     # -- actuator_form --
     s_rY_dot = c_rY*rY_dot
-    t122 = 0.08*s_rY_dot
-    r_A_x_dot = t122
+    t131 = 0.08*s_rY_dot
+    r_A_x_dot = t131
     c_rY_dot = -rY_dot*s_rY
     r_A_z_dot = 0.08*c_rY_dot
-    t123 = r_A_x_dot + r_A_z_dot
-    r_F_x_dot = t123
-    r_F_z_dot = r_A_z_dot - t122
+    t132 = r_A_x_dot + r_A_z_dot
+    r_F_x_dot = t132
+    r_F_z_dot = r_A_z_dot - t131
     d_F_z_dot = Z_dot + r_F_z_dot
     u_F_z_dot = 0.9174311926605505*d_F_z_dot
-    t124 = 2.0*Y
-    t125 = 2.0*Z + 0.16*c_rY - 3.2
-    t126 = 0.16*Z + 0.0128*c_rY - 0.256
-    t127 = -0.0128*s_rY + t126
-    reach_arg_F_dot = Y_dot*(1.5 - t124) + Z_dot*(0.16*s_rY - t125) - c_rY_dot*t127 + s_rY_dot*t127
+    t133 = 2.0*Y
+    t134 = 2.0*Z + 0.16*c_rY - 3.2
+    t135 = 0.16*Z + 0.0128*c_rY - 0.256
+    t136 = -0.0128*s_rY + t135
+    reach_arg_F_dot = Y_dot*(1.5 - t133) + Z_dot*(0.16*s_rY - t134) - c_rY_dot*t136 + s_rY_dot*t136
     reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
-    q1_dot = X_dot + reach_F_dot + t123
+    q1_dot = X_dot + reach_F_dot + t132
     d_F_x_dot = X_dot - q1_dot + r_F_x_dot
     u_F_x_dot = 0.9174311926605505*d_F_x_dot
     inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
     inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
-    t128 = 0.12*c_rY_dot
-    t129 = 0.1*s_rY_dot
-    r_C_x_dot = t128 - t129
-    t130 = X_dot - q3_dot
-    d_C_x_dot = r_C_x_dot + t130
-    t131 = 0.1*c_rY_dot
-    t132 = 0.12*s_rY_dot
-    r_C_z_dot = -t131 - t132
+    t137 = 0.12*c_rY_dot
+    t138 = 0.1*s_rY_dot
+    r_C_x_dot = t137 - t138
+    t139 = X_dot - q3_dot
+    d_C_x_dot = r_C_x_dot + t139
+    t140 = 0.1*c_rY_dot
+    t141 = 0.12*s_rY_dot
+    r_C_z_dot = -t140 - t141
     d_C_z_dot = Z_dot + r_C_z_dot
-    r_E_x_dot = -t128 - t129
-    d_E_x_dot = r_E_x_dot + t130
-    r_E_z_dot = -t131 + t132
+    r_E_x_dot = -t137 - t138
+    d_E_x_dot = r_E_x_dot + t139
+    r_E_z_dot = -t140 + t141
     d_E_z_dot = Z_dot + r_E_z_dot
     ry_dC_dot_axis_x_r_dot = d_C_x*r_C_z_dot + d_C_x_dot*r_C_z - d_C_z*r_C_x_dot - d_C_z_dot*r_C_x
     ry_dE_dot_axis_x_r_dot = d_E_x*r_E_z_dot + d_E_x_dot*r_E_z - d_E_z*r_E_x_dot - d_E_z_dot*r_E_x
     ry_rate_det_dot = -d_C_x*ry_dE_dot_axis_x_r_dot - d_C_x_dot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_dot + d_E_x_dot*ry_dC_dot_axis_x_r
     inv_ry_rate_det_dot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_dot
-    t133 = d_C_x*inv_ry_rate_det
-    t134 = d_C_x_dot*inv_ry_rate_det
-    t135 = d_E_x_dot*inv_ry_rate_det
-    t136 = d_E_x*inv_ry_rate_det
-    rY_dZ_dot = -d_C_z*t135 - d_C_z_dot*t136 + d_E_z*t134 + d_E_z_dot*t133 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t137 = inv_leg_jac_F_0_2*r_F_x_dot
-    t138 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t137 + rY_dZ_dot*t138
+    t142 = d_C_x*inv_ry_rate_det
+    t143 = d_C_x_dot*inv_ry_rate_det
+    t144 = d_E_x_dot*inv_ry_rate_det
+    t145 = d_E_x*inv_ry_rate_det
+    rY_dZ_dot = -d_C_z*t144 - d_C_z_dot*t145 + d_E_z*t143 + d_E_z_dot*t142 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t146 = inv_leg_jac_F_0_2*r_F_x_dot
+    t147 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t146 + rY_dZ_dot*t147
     d_A_z_dot = Z_dot + r_A_z_dot
     u_A_z_dot = 0.8*d_A_z_dot
-    reach_arg_A_dot = Y_dot*(-t124 - 0.7) - Z_dot*t125 - c_rY_dot*t126
+    reach_arg_A_dot = Y_dot*(-t133 - 0.7) - Z_dot*t134 - c_rY_dot*t135
     reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-    t139 = X_dot + r_A_x_dot
-    q2_dot = reach_A_dot + t139
-    d_A_x_dot = -q2_dot + t139
+    t148 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t148
+    d_A_x_dot = -q2_dot + t148
     u_A_x_dot = 0.8*d_A_x_dot
     inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
     inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-    t140 = inv_leg_jac_A_0_2*r_A_x_dot
-    t141 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t140 + rY_dZ_dot*t141
+    t149 = inv_leg_jac_A_0_2*r_A_x_dot
+    t150 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t149 + rY_dZ_dot*t150
     u_F_y_dot = 0.9174311926605505*Y_dot
     inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-    rY_dY_dot = Y_dot*t133 - Y_dot*t136 - d_C_y*t135 + d_E_y*t134 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
-    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t137 + rY_dY_dot*t138
+    rY_dY_dot = Y_dot*t142 - Y_dot*t145 - d_C_y*t144 + d_E_y*t143 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t146 + rY_dY_dot*t147
     u_A_y_dot = 0.8*Y_dot
     inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
-    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t140 + rY_dY_dot*t141
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t149 + rY_dY_dot*t150
     robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
     inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
     robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
@@ -9668,36 +9868,36 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     u_C_x_dot = 0.8*d_C_x_dot
     inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
     inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-    t142 = inv_leg_jac_C_0_2*r_C_x_dot
-    t143 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t142 + rY_dZ_dot*t143
+    t151 = inv_leg_jac_C_0_2*r_C_x_dot
+    t152 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t151 + rY_dZ_dot*t152
     inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
-    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t142 + rY_dY_dot*t143
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t151 + rY_dY_dot*t152
     robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
     robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
     inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
     dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
-    t144 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-    t145 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    dX_dq_1_dot = -dX_dq_2*t144 - dX_dq_2_dot*t145 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    t153 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t154 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    dX_dq_1_dot = -dX_dq_2*t153 - dX_dq_2_dot*t154 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
     dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
     dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
     dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
-    dY_dq_1_dot = -dY_dq_2*t144 - dY_dq_2_dot*t145 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_1_dot = -dY_dq_2*t153 - dY_dq_2_dot*t154 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
-    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t144 - inv_robot_lu_U_2_2_dot*t145
+    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t153 - inv_robot_lu_U_2_2_dot*t154
     dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-    t146 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0
-    t147 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0
-    t148 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0
-    Mq_0_0 = dX_dq_0*t146 + dY_dq_0*t147 + dZ_dq_0*t148
-    Mq_0_1 = dX_dq_1*t146 + dY_dq_1*t147 + dZ_dq_1*t148
-    Mq_0_2 = dX_dq_2*t146 + dY_dq_2*t147 + inv_robot_lu_U_2_2*t148
-    t149 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1
-    t150 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1
-    t151 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1
-    Mq_1_1 = dX_dq_1*t149 + dY_dq_1*t150 + dZ_dq_1*t151
-    Mq_1_2 = dX_dq_2*t149 + dY_dq_2*t150 + inv_robot_lu_U_2_2*t151
+    t155 = F_total_X_dddX*dX_dq_0 + F_total_X_dddY*dY_dq_0 + F_total_X_dddZ*dZ_dq_0
+    t156 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0
+    t157 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0
+    Mq_0_0 = dX_dq_0*t155 + dY_dq_0*t156 + dZ_dq_0*t157
+    Mq_0_1 = dX_dq_1*t155 + dY_dq_1*t156 + dZ_dq_1*t157
+    Mq_0_2 = dX_dq_2*t155 + dY_dq_2*t156 + inv_robot_lu_U_2_2*t157
+    t158 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1
+    t159 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1
+    t160 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1
+    Mq_1_1 = dX_dq_1*t158 + dY_dq_1*t159 + dZ_dq_1*t160
+    Mq_1_2 = dX_dq_2*t158 + dY_dq_2*t159 + inv_robot_lu_U_2_2*t160
     Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2)
     gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0
     gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1
@@ -9705,12 +9905,12 @@ def actuator_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, 
     qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ
     qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ
     qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ
-    t152 = F_total_X_coast + qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot)
-    t153 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y
-    t154 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z
-    cq_0 = dX_dq_0*t152 + dY_dq_0*t153 + dZ_dq_0*t154
-    cq_1 = dX_dq_1*t152 + dY_dq_1*t153 + dZ_dq_1*t154
-    cq_2 = dX_dq_2*t152 + dY_dq_2*t153 + inv_robot_lu_U_2_2*t154
+    t161 = F_total_X_coast + qd_of_xd_0*(F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot)
+    t162 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y
+    t163 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z
+    cq_0 = dX_dq_0*t161 + dY_dq_0*t162 + dZ_dq_0*t163
+    cq_1 = dX_dq_1*t161 + dY_dq_1*t162 + dZ_dq_1*t163
+    cq_2 = dX_dq_2*t161 + dY_dq_2*t162 + inv_robot_lu_U_2_2*t163
 
     # -- outputs --
     return code, (
@@ -9782,10 +9982,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = actuator_dynamics_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = actuator_dynamics_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -9810,7 +10010,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
 
 
 ACTUATOR_DYNAMICS_BLOCK = 64
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 20 KiB."""
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 19 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9826,8 +10026,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((39) * size)
+    # the probe of the inputs
+    rows = np.empty((38) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -9840,7 +10040,6 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[37 * size + j] = probe
-        rows[38 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9905,13 +10104,14 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[16 * size + j] = result[13]
         rows[17 * size + j] = result[14]
         rows[18 * size + j] = code
-    for r in range(6, 18):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[38 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0
+        probe += rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0
+        probe += rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0 + rows[16 * size + j] * 0.0 + rows[17 * size + j] * 0.0
         code = rows[18 * size + j]
         code = first_failure(code, rows[37 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[38 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -10049,14 +10249,29 @@ def actuator_coriolis_matrix_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 ACTUATOR_CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def actuator_coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
@@ -10068,7 +10283,7 @@ def actuator_coriolis_matrix_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -10094,23 +10309,23 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -10120,14 +10335,14 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -10149,9 +10364,9 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -10181,40 +10396,40 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -10230,15 +10445,15 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -10260,61 +10475,61 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
     code = first_failure(code, passed, 20)
@@ -10354,10 +10569,10 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     robot_condition_squared = passing_value(passed, robot_condition_squared, 1e+16)
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -10381,18 +10596,18 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t52 = 0.390625*mt
-    t53 = 0.390625*ml
-    t54 = Ilxx - Ilzz + t53
-    K1_AB = Itxx - Itzz + t52 + t54
-    t55 = Ilyy + t53
-    K2_AB = Ityy + t52 + t55
+    t61 = 0.390625*mt
+    t62 = 0.390625*ml
+    t63 = Ilxx - Ilzz + t62
+    K1_AB = Itxx - Itzz + t61 + t63
+    t64 = Ilyy + t62
+    K2_AB = Ityy + t61 + t64
     K3_AB = Ilzz + Itzz
-    K1_E = t54
-    K2_E = t55
-    t56 = 0.297025*ms
-    K1_F = Isxx - Iszz + t56
-    K2_F = Isyy + t56
+    K1_E = t63
+    K2_E = t64
+    t65 = 0.297025*ms
+    K1_F = Isxx - Iszz + t65
+    K2_F = Isyy + t65
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -10418,59 +10633,59 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     if early and code != 0:
         return code, ACTUATOR_CORIOLIS_MATRIX_TAIL_UNWRITTEN
     F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-    t57 = rY_dY*r_A_x
-    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t57
-    t58 = K0_AB*dq2_dY
-    t59 = 0.625*K0_AB
-    t60 = cphi_A*t59
-    H_AB_s_dddY = phi_ddot_A_dddY*t60 + t58
-    t61 = rY_dY*r_C_x
-    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t61
-    t62 = K0_AB*dq3_dY
-    t63 = cphi_C*t59
-    H_CD_s_dddY = phi_ddot_C_dddY*t63 + t62
-    t64 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t64
-    t65 = rY_dY*r_E_x
-    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t65
-    t66 = ml*s_ddot_E_dddY
-    t67 = 0.625*cphi_E
-    t68 = ml*t67
-    H_E_s_dddY = phi_ddot_E_dddY*t68 + t66
-    t69 = rY_dY*r_F_x
-    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t69
-    t70 = dq1_dY*ms
-    t71 = 0.545*cphi_F
-    t72 = ms*t71
-    H_F_s_dddY = phi_ddot_F_dddY*t72 + t70
-    t73 = MS_z*rY_dY
-    f_platform_x_dddY = t73
+    t66 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t66
+    t67 = K0_AB*dq2_dY
+    t68 = 0.625*K0_AB
+    t69 = cphi_A*t68
+    H_AB_s_dddY = phi_ddot_A_dddY*t69 + t67
+    t70 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t70
+    t71 = K0_AB*dq3_dY
+    t72 = cphi_C*t68
+    H_CD_s_dddY = phi_ddot_C_dddY*t72 + t71
+    t73 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t73
+    t74 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t74
+    t75 = ml*s_ddot_E_dddY
+    t76 = 0.625*cphi_E
+    t77 = ml*t76
+    H_E_s_dddY = phi_ddot_E_dddY*t77 + t75
+    t78 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t78
+    t79 = dq1_dY*ms
+    t80 = 0.545*cphi_F
+    t81 = ms*t80
+    H_F_s_dddY = phi_ddot_F_dddY*t81 + t79
+    t82 = MS_z*rY_dY
+    f_platform_x_dddY = t82
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
     actuator_inertia_1_dddY = dq1_dY*ma1
     actuator_inertia_2_dddY = dq2_dY*ma2
     actuator_inertia_3_dddY = dq3_dY*ma3
     F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-    t74 = 0.625*cphi_A
-    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t58*t74
-    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t57
-    t75 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_dddY = t75*theta_ddot_A_dddY
+    t83 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t67*t83
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t66
+    t84 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t84*theta_ddot_A_dddY
     f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-    t76 = 0.625*cphi_C
-    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t62*t76
-    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t61
-    t77 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_dddY = t77*theta_ddot_C_dddY
+    t85 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t71*t85
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t70
+    t86 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t86*theta_ddot_C_dddY
     f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t66*t67
-    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t65
-    t78 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_dddY = t78*theta_ddot_E_dddY
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t75*t76
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t74
+    t87 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t87*theta_ddot_E_dddY
     f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t70*t71
-    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t69
-    t79 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_dddY = t79*theta_ddot_F_dddY
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t79*t80
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t78
+    t88 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t88*theta_ddot_F_dddY
     f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
     total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
     f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
@@ -10481,45 +10696,45 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
     F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-    t80 = rY_dZ*r_A_x
-    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t80 + inv_leg_jac_A_1_2
-    t81 = K0_AB*dq2_dZ
-    H_AB_s_dddZ = phi_ddot_A_dddZ*t60 + t81
-    t82 = rY_dZ*r_C_x
-    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t82 + inv_leg_jac_C_1_2
-    t83 = K0_AB*dq3_dZ
-    H_CD_s_dddZ = phi_ddot_C_dddZ*t63 + t83
-    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t64
-    t84 = rY_dZ*r_E_x
-    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t84 + inv_leg_jac_E_1_2
-    t85 = ml*s_ddot_E_dddZ
-    H_E_s_dddZ = phi_ddot_E_dddZ*t68 + t85
-    t86 = rY_dZ*r_F_x
-    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t86 + inv_leg_jac_F_1_2
-    t87 = dq1_dZ*ms
-    H_F_s_dddZ = phi_ddot_F_dddZ*t72 + t87
-    t88 = MS_z*rY_dZ
-    f_platform_x_dddZ = t88
+    t89 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t89 + inv_leg_jac_A_1_2
+    t90 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t69 + t90
+    t91 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t91 + inv_leg_jac_C_1_2
+    t92 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t72 + t92
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t73
+    t93 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t93 + inv_leg_jac_E_1_2
+    t94 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t77 + t94
+    t95 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t95 + inv_leg_jac_F_1_2
+    t96 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t81 + t96
+    t97 = MS_z*rY_dZ
+    f_platform_x_dddZ = t97
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
     actuator_inertia_1_dddZ = dq1_dZ*ma1
     actuator_inertia_2_dddZ = dq2_dZ*ma2
     actuator_inertia_3_dddZ = dq3_dZ*ma3
     F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t74*t81
-    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t80 + inv_leg_jac_A_2_2
-    H_AB_theta_dddZ = t75*theta_ddot_A_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t83*t90
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t89 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t84*theta_ddot_A_dddZ
     f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t76*t83
-    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t82 + inv_leg_jac_C_2_2
-    H_CD_theta_dddZ = t77*theta_ddot_C_dddZ
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t85*t92
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t91 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t86*theta_ddot_C_dddZ
     f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t67*t85
-    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t84 + inv_leg_jac_E_2_2
-    H_E_theta_dddZ = t78*theta_ddot_E_dddZ
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t76*t94
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t93 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t87*theta_ddot_E_dddZ
     f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t71*t87
-    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t86 + inv_leg_jac_F_2_2
-    H_F_theta_dddZ = t79*theta_ddot_F_dddZ
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t80*t96
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t95 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t88*theta_ddot_F_dddZ
     f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
     total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
     f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
@@ -10531,61 +10746,61 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ
     F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ
     F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY
-    t89 = MS_x*rY_dZ
-    f_platform_z_dddZ = mp - t89
+    t98 = MS_x*rY_dZ
+    f_platform_z_dddZ = mp - t98
     total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ
     F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ
     F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
     q3_dot_dvX = inv_ry_rate_det*ry_rate_det
-    t90 = 2.0*X_dot - 2.0*q3_dot
-    t91 = t90 + 2.0*w_x_r_E_x
-    t92 = t90 + 2.0*w_x_r_C_x
-    t93 = inv_ry_rate_det*(-d_C_x*t91 + d_E_x*t92)
-    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t91 - d_E_x*t92) + q3_dot_dvX*t93
-    t94 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t94
-    t95 = rY_ddot_coast_dvX*r_A_x
-    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t95
-    t96 = K0_AB*s_ddot_A_coast_dvX
-    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t60 + t96
-    t97 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t97
-    t98 = rY_ddot_coast_dvX*r_C_x
-    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t98
-    t99 = K0_AB*s_ddot_C_coast_dvX
-    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t63 + t99
-    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t64
-    t100 = rY_ddot_coast_dvX*r_E_x
-    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t100
-    t101 = ml*s_ddot_E_coast_dvX
-    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t68 + t101
-    t102 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t102
-    t103 = rY_ddot_coast_dvX*r_F_x
-    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t103
-    t104 = ms*s_ddot_F_coast_dvX
-    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t72 + t104
+    t99 = 2.0*X_dot - 2.0*q3_dot
+    t100 = t99 + 2.0*w_x_r_E_x
+    t101 = t99 + 2.0*w_x_r_C_x
+    t102 = inv_ry_rate_det*(-d_C_x*t100 + d_E_x*t101)
+    rY_ddot_coast_dvX = inv_ry_rate_det*(d_C_x*t100 - d_E_x*t101) + q3_dot_dvX*t102
+    t103 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    s_ddot_A_coast_dvX = rY_ddot_coast_dvX*t103
+    t104 = rY_ddot_coast_dvX*r_A_x
+    phi_ddot_A_coast_dvX = -inv_leg_jac_A_1_2*t104
+    t105 = K0_AB*s_ddot_A_coast_dvX
+    H_AB_s_coast_dvX = phi_ddot_A_coast_dvX*t69 + t105
+    t106 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    s_ddot_C_coast_dvX = rY_ddot_coast_dvX*t106
+    t107 = rY_ddot_coast_dvX*r_C_x
+    phi_ddot_C_coast_dvX = -inv_leg_jac_C_1_2*t107
+    t108 = K0_AB*s_ddot_C_coast_dvX
+    H_CD_s_coast_dvX = phi_ddot_C_coast_dvX*t72 + t108
+    s_ddot_E_coast_dvX = rY_ddot_coast_dvX*t73
+    t109 = rY_ddot_coast_dvX*r_E_x
+    phi_ddot_E_coast_dvX = -inv_leg_jac_E_1_2*t109
+    t110 = ml*s_ddot_E_coast_dvX
+    H_E_s_coast_dvX = phi_ddot_E_coast_dvX*t77 + t110
+    t111 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    s_ddot_F_coast_dvX = rY_ddot_coast_dvX*t111
+    t112 = rY_ddot_coast_dvX*r_F_x
+    phi_ddot_F_coast_dvX = -inv_leg_jac_F_1_2*t112
+    t113 = ms*s_ddot_F_coast_dvX
+    H_F_s_coast_dvX = phi_ddot_F_coast_dvX*t81 + t113
     f_platform_x_coast_dvX = MS_z*rY_ddot_coast_dvX
     total_force_x_coast_dvX = H_AB_s_coast_dvX + H_CD_s_coast_dvX + H_E_s_coast_dvX + H_F_s_coast_dvX + f_platform_x_coast_dvX
     actuator_inertia_1_coast_dvX = ma1*s_ddot_F_coast_dvX
     actuator_inertia_2_coast_dvX = ma2*s_ddot_A_coast_dvX
     actuator_inertia_3_coast_dvX = ma3*s_ddot_C_coast_dvX
     F_total_X_coast_dvX = actuator_inertia_1_coast_dvX + actuator_inertia_2_coast_dvX + actuator_inertia_3_coast_dvX + total_force_x_coast_dvX
-    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t74*t96
-    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t95
-    H_AB_theta_coast_dvX = t75*theta_ddot_A_coast_dvX
+    H_AB_phi_coast_dvX = K2_AB*phi_ddot_A_coast_dvX + t105*t83
+    theta_ddot_A_coast_dvX = -inv_leg_jac_A_2_2*t104
+    H_AB_theta_coast_dvX = t84*theta_ddot_A_coast_dvX
     f_leg_AB_y_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_1 + H_AB_s_coast_dvX*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_1
-    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t76*t99
-    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t98
-    H_CD_theta_coast_dvX = t77*theta_ddot_C_coast_dvX
+    H_CD_phi_coast_dvX = K2_AB*phi_ddot_C_coast_dvX + t108*t85
+    theta_ddot_C_coast_dvX = -inv_leg_jac_C_2_2*t107
+    H_CD_theta_coast_dvX = t86*theta_ddot_C_coast_dvX
     f_leg_CD_y_coast_dvX = H_CD_phi_coast_dvX*inv_leg_jac_C_1_1 + H_CD_s_coast_dvX*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvX*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t101*t67
-    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t100
-    H_E_theta_coast_dvX = t78*theta_ddot_E_coast_dvX
+    H_E_phi_coast_dvX = K2_E*phi_ddot_E_coast_dvX + t110*t76
+    theta_ddot_E_coast_dvX = -inv_leg_jac_E_2_2*t109
+    H_E_theta_coast_dvX = t87*theta_ddot_E_coast_dvX
     f_leg_E_y_coast_dvX = H_E_phi_coast_dvX*inv_leg_jac_E_1_1 + H_E_s_coast_dvX*inv_leg_jac_E_0_1 + H_E_theta_coast_dvX*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t104*t71
-    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t103
-    H_F_theta_coast_dvX = t79*theta_ddot_F_coast_dvX
+    H_F_phi_coast_dvX = K2_F*phi_ddot_F_coast_dvX + t113*t80
+    theta_ddot_F_coast_dvX = -inv_leg_jac_F_2_2*t112
+    H_F_theta_coast_dvX = t88*theta_ddot_F_coast_dvX
     f_leg_F_y_coast_dvX = H_F_phi_coast_dvX*inv_leg_jac_F_1_1 + H_F_s_coast_dvX*inv_leg_jac_F_0_1 + H_F_theta_coast_dvX*inv_leg_jac_F_2_1
     total_force_y_coast_dvX = f_leg_AB_y_coast_dvX + f_leg_CD_y_coast_dvX + f_leg_E_y_coast_dvX + f_leg_F_y_coast_dvX
     f_leg_AB_z_coast_dvX = H_AB_phi_coast_dvX*inv_leg_jac_A_1_2 + H_AB_s_coast_dvX*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvX*inv_leg_jac_A_2_2
@@ -10600,170 +10815,170 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     total_force_z_coast_dvX = f_leg_AB_z_coast_dvX + f_leg_CD_z_coast_dvX + f_leg_E_z_coast_dvX + f_leg_F_z_coast_dvX + f_platform_z_coast_dvX
     F_Z_coast_dvX = rY_dZ*total_moment_y_coast_dvX + total_force_z_coast_dvX
     F_total_Z_coast_dvX = F_Z_coast_dvX + actuator_inertia_1_coast_dvX*dq1_dZ + actuator_inertia_2_coast_dvX*dq2_dZ + actuator_inertia_3_coast_dvX*dq3_dZ
-    w_x_r_A_z_dvY = -t57
+    w_x_r_A_z_dvY = -t66
     phi_dot_A_dvY = inv_leg_jac_A_1_1 + inv_leg_jac_A_1_2*w_x_r_A_z_dvY
-    t105 = phi_dot_A*u_A_x
-    t106 = 2.5*t105
-    velocity_product_A_x_dvY = -phi_dot_A_dvY*t106
+    t114 = phi_dot_A*u_A_x
+    t115 = 2.5*t114
+    velocity_product_A_x_dvY = -phi_dot_A_dvY*t115
     theta_dot_A_dvY = inv_leg_jac_A_2_1 + inv_leg_jac_A_2_2*w_x_r_A_z_dvY
-    t107 = 2.5*u_A_y
-    t108 = phi_dot_A*t107
-    t109 = 2.5*u_A_z
-    t110 = t109*theta_dot_A
-    t111 = inv_cphi_A*u_A_x
-    t112 = -t108 + t110*t111
-    t113 = t107*theta_dot_A
-    t114 = phi_dot_A*t109
-    t115 = t111*t114 - t113
-    velocity_product_A_y_dvY = phi_dot_A_dvY*t112 + t115*theta_dot_A_dvY
-    t116 = -t111*t113 - t114
-    t117 = -t108*t111 - t110
-    velocity_product_A_z_dvY = phi_dot_A_dvY*t116 + t117*theta_dot_A_dvY
+    t116 = 2.5*u_A_y
+    t117 = phi_dot_A*t116
+    t118 = 2.5*u_A_z
+    t119 = t118*theta_dot_A
+    t120 = inv_cphi_A*u_A_x
+    t121 = -t117 + t119*t120
+    t122 = t116*theta_dot_A
+    t123 = phi_dot_A*t118
+    t124 = t120*t123 - t122
+    velocity_product_A_y_dvY = phi_dot_A_dvY*t121 + t124*theta_dot_A_dvY
+    t125 = -t120*t122 - t123
+    t126 = -t117*t120 - t119
+    velocity_product_A_z_dvY = phi_dot_A_dvY*t125 + t126*theta_dot_A_dvY
     q3_dot_dvY = inv_ry_rate_det*(-d_C_y*ry_dE_dot_axis_x_r + d_E_y*ry_dC_dot_axis_x_r)
-    w_x_r_C_z_dvY = -t61
-    w_x_r_E_z_dvY = -t65
-    t118 = d_C_x*inv_ry_rate_det
-    t119 = 2.0*p_E_z_dot*t118
-    t120 = d_E_x*inv_ry_rate_det
-    t121 = 2.0*p_C_z_dot*t120
-    t122 = d_C_x*t120
-    t123 = 2.0*Y_dot
-    t124 = t120*(d_C_z*rY_dot - t92)
-    t125 = t118*(d_E_z*rY_dot - t91)
-    t126 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
-    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t123 - d_E_x*t123) + q3_dot_dvY*t93 + rY_dY*t126 - rY_dot*t122*w_x_r_C_z_dvY + rY_dot*t122*w_x_r_E_z_dvY + t119*w_x_r_E_z_dvY - t121*w_x_r_C_z_dvY + t124*total_dp_C_0_1 - t125*total_dp_E_0_1
-    t127 = rY_dot*total_dp_A_0_1
-    t128 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
-    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t127 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t128 + rY_ddot_coast_dvY*t94 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
-    t129 = rY_dY*w_x_r_A_x
-    t130 = rY_ddot_coast_dvY*r_A_x
-    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t127 - inv_leg_jac_A_1_2*t129 - inv_leg_jac_A_1_2*t130 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
-    t131 = K0_AB*s_ddot_A_coast_dvY
-    t132 = 1.25*K0_AB
-    t133 = t105*t132
-    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t60 - phi_dot_A_dvY*t133 + t131
+    w_x_r_C_z_dvY = -t70
+    w_x_r_E_z_dvY = -t74
+    t127 = d_C_x*inv_ry_rate_det
+    t128 = 2.0*p_E_z_dot*t127
+    t129 = d_E_x*inv_ry_rate_det
+    t130 = 2.0*p_C_z_dot*t129
+    t131 = d_C_x*t129
+    t132 = 2.0*Y_dot
+    t133 = t129*(d_C_z*rY_dot - t101)
+    t134 = t127*(d_E_z*rY_dot - t100)
+    t135 = inv_ry_rate_det*(-d_C_x*(-d_E_x*w_x_r_E_z + d_E_z*w_x_r_E_x) + d_E_x*(-d_C_x*w_x_r_C_z + d_C_z*w_x_r_C_x))
+    rY_ddot_coast_dvY = inv_ry_rate_det*(d_C_x*t132 - d_E_x*t132) + q3_dot_dvY*t102 + rY_dY*t135 - rY_dot*t131*w_x_r_C_z_dvY + rY_dot*t131*w_x_r_E_z_dvY + t128*w_x_r_E_z_dvY - t130*w_x_r_C_z_dvY + t133*total_dp_C_0_1 - t134*total_dp_E_0_1
+    t136 = rY_dot*total_dp_A_0_1
+    t137 = -inv_leg_jac_A_0_2*w_x_r_A_x + w_x_r_A_z
+    s_ddot_A_coast_dvY = -inv_leg_jac_A_0_1*velocity_product_A_y_dvY - inv_leg_jac_A_0_2*t136 - inv_leg_jac_A_0_2*velocity_product_A_z_dvY + rY_dY*t137 + rY_ddot_coast_dvY*t103 + rY_dot*w_x_r_A_z_dvY - velocity_product_A_x_dvY
+    t138 = rY_dY*w_x_r_A_x
+    t139 = rY_ddot_coast_dvY*r_A_x
+    phi_ddot_A_coast_dvY = -inv_leg_jac_A_1_1*velocity_product_A_y_dvY - inv_leg_jac_A_1_2*t136 - inv_leg_jac_A_1_2*t138 - inv_leg_jac_A_1_2*t139 - inv_leg_jac_A_1_2*velocity_product_A_z_dvY
+    t140 = K0_AB*s_ddot_A_coast_dvY
+    t141 = 1.25*K0_AB
+    t142 = t114*t141
+    H_AB_s_coast_dvY = phi_ddot_A_coast_dvY*t69 - phi_dot_A_dvY*t142 + t140
     phi_dot_C_dvY = inv_leg_jac_C_1_1 + inv_leg_jac_C_1_2*w_x_r_C_z_dvY
-    t134 = phi_dot_C*u_C_x
-    t135 = 2.5*t134
-    velocity_product_C_x_dvY = -phi_dot_C_dvY*t135
+    t143 = phi_dot_C*u_C_x
+    t144 = 2.5*t143
+    velocity_product_C_x_dvY = -phi_dot_C_dvY*t144
     theta_dot_C_dvY = inv_leg_jac_C_2_1 + inv_leg_jac_C_2_2*w_x_r_C_z_dvY
-    t136 = 2.5*u_C_y
-    t137 = phi_dot_C*t136
-    t138 = 2.5*u_C_z
-    t139 = t138*theta_dot_C
-    t140 = inv_cphi_C*u_C_x
-    t141 = -t137 + t139*t140
-    t142 = t136*theta_dot_C
-    t143 = phi_dot_C*t138
-    t144 = t140*t143 - t142
-    velocity_product_C_y_dvY = phi_dot_C_dvY*t141 + t144*theta_dot_C_dvY
-    t145 = -t140*t142 - t143
-    t146 = -t137*t140 - t139
-    velocity_product_C_z_dvY = phi_dot_C_dvY*t145 + t146*theta_dot_C_dvY
-    t147 = rY_dot*total_dp_C_0_1
-    t148 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
-    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t147 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t148 + rY_ddot_coast_dvY*t97 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
-    t149 = rY_dY*w_x_r_C_x
-    t150 = rY_ddot_coast_dvY*r_C_x
-    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t147 - inv_leg_jac_C_1_2*t149 - inv_leg_jac_C_1_2*t150 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
-    t151 = K0_AB*s_ddot_C_coast_dvY
-    t152 = t132*t134
-    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t63 - phi_dot_C_dvY*t152 + t151
+    t145 = 2.5*u_C_y
+    t146 = phi_dot_C*t145
+    t147 = 2.5*u_C_z
+    t148 = t147*theta_dot_C
+    t149 = inv_cphi_C*u_C_x
+    t150 = -t146 + t148*t149
+    t151 = t145*theta_dot_C
+    t152 = phi_dot_C*t147
+    t153 = t149*t152 - t151
+    velocity_product_C_y_dvY = phi_dot_C_dvY*t150 + t153*theta_dot_C_dvY
+    t154 = -t149*t151 - t152
+    t155 = -t146*t149 - t148
+    velocity_product_C_z_dvY = phi_dot_C_dvY*t154 + t155*theta_dot_C_dvY
+    t156 = rY_dot*total_dp_C_0_1
+    t157 = -inv_leg_jac_C_0_2*w_x_r_C_x + w_x_r_C_z
+    s_ddot_C_coast_dvY = -inv_leg_jac_C_0_1*velocity_product_C_y_dvY - inv_leg_jac_C_0_2*t156 - inv_leg_jac_C_0_2*velocity_product_C_z_dvY + rY_dY*t157 + rY_ddot_coast_dvY*t106 + rY_dot*w_x_r_C_z_dvY - velocity_product_C_x_dvY
+    t158 = rY_dY*w_x_r_C_x
+    t159 = rY_ddot_coast_dvY*r_C_x
+    phi_ddot_C_coast_dvY = -inv_leg_jac_C_1_1*velocity_product_C_y_dvY - inv_leg_jac_C_1_2*t156 - inv_leg_jac_C_1_2*t158 - inv_leg_jac_C_1_2*t159 - inv_leg_jac_C_1_2*velocity_product_C_z_dvY
+    t160 = K0_AB*s_ddot_C_coast_dvY
+    t161 = t141*t143
+    H_CD_s_coast_dvY = phi_ddot_C_coast_dvY*t72 - phi_dot_C_dvY*t161 + t160
     phi_dot_E_dvY = inv_leg_jac_E_1_1 + inv_leg_jac_E_1_2*w_x_r_E_z_dvY
-    t153 = phi_dot_E*u_E_x
-    t154 = 2.5*t153
-    velocity_product_E_x_dvY = -phi_dot_E_dvY*t154
+    t162 = phi_dot_E*u_E_x
+    t163 = 2.5*t162
+    velocity_product_E_x_dvY = -phi_dot_E_dvY*t163
     theta_dot_E_dvY = inv_leg_jac_E_2_1 + inv_leg_jac_E_2_2*w_x_r_E_z_dvY
-    t155 = 2.5*u_E_y
-    t156 = phi_dot_E*t155
-    t157 = 2.5*u_E_z
-    t158 = t157*theta_dot_E
-    t159 = inv_cphi_E*u_E_x
-    t160 = -t156 + t158*t159
-    t161 = t155*theta_dot_E
-    t162 = phi_dot_E*t157
-    t163 = t159*t162 - t161
-    velocity_product_E_y_dvY = phi_dot_E_dvY*t160 + t163*theta_dot_E_dvY
-    t164 = -t159*t161 - t162
-    t165 = -t156*t159 - t158
-    velocity_product_E_z_dvY = phi_dot_E_dvY*t164 + t165*theta_dot_E_dvY
-    t166 = rY_dot*total_dp_E_0_1
-    t167 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
-    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t166 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t167 + rY_ddot_coast_dvY*t64 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
-    t168 = rY_dY*w_x_r_E_x
-    t169 = rY_ddot_coast_dvY*r_E_x
-    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t166 - inv_leg_jac_E_1_2*t168 - inv_leg_jac_E_1_2*t169 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
-    t170 = ml*s_ddot_E_coast_dvY
-    t171 = 1.25*ml*t153
-    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t68 - phi_dot_E_dvY*t171 + t170
-    w_x_r_F_z_dvY = -t69
+    t164 = 2.5*u_E_y
+    t165 = phi_dot_E*t164
+    t166 = 2.5*u_E_z
+    t167 = t166*theta_dot_E
+    t168 = inv_cphi_E*u_E_x
+    t169 = -t165 + t167*t168
+    t170 = t164*theta_dot_E
+    t171 = phi_dot_E*t166
+    t172 = t168*t171 - t170
+    velocity_product_E_y_dvY = phi_dot_E_dvY*t169 + t172*theta_dot_E_dvY
+    t173 = -t168*t170 - t171
+    t174 = -t165*t168 - t167
+    velocity_product_E_z_dvY = phi_dot_E_dvY*t173 + t174*theta_dot_E_dvY
+    t175 = rY_dot*total_dp_E_0_1
+    t176 = -inv_leg_jac_E_0_2*w_x_r_E_x + w_x_r_E_z
+    s_ddot_E_coast_dvY = -inv_leg_jac_E_0_1*velocity_product_E_y_dvY - inv_leg_jac_E_0_2*t175 - inv_leg_jac_E_0_2*velocity_product_E_z_dvY + rY_dY*t176 + rY_ddot_coast_dvY*t73 + rY_dot*w_x_r_E_z_dvY - velocity_product_E_x_dvY
+    t177 = rY_dY*w_x_r_E_x
+    t178 = rY_ddot_coast_dvY*r_E_x
+    phi_ddot_E_coast_dvY = -inv_leg_jac_E_1_1*velocity_product_E_y_dvY - inv_leg_jac_E_1_2*t175 - inv_leg_jac_E_1_2*t177 - inv_leg_jac_E_1_2*t178 - inv_leg_jac_E_1_2*velocity_product_E_z_dvY
+    t179 = ml*s_ddot_E_coast_dvY
+    t180 = 1.25*ml*t162
+    H_E_s_coast_dvY = phi_ddot_E_coast_dvY*t77 - phi_dot_E_dvY*t180 + t179
+    w_x_r_F_z_dvY = -t78
     phi_dot_F_dvY = inv_leg_jac_F_1_1 + inv_leg_jac_F_1_2*w_x_r_F_z_dvY
     w_x_r_F_x_dvY = rY_dY*r_F_z
-    t172 = phi_dot_F*u_F_x
-    t173 = 2.18*t172
-    velocity_product_F_x_dvY = -phi_dot_F_dvY*t173
+    t181 = phi_dot_F*u_F_x
+    t182 = 2.18*t181
+    velocity_product_F_x_dvY = -phi_dot_F_dvY*t182
     theta_dot_F_dvY = inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*w_x_r_F_z_dvY
-    t174 = 2.18*u_F_y
-    t175 = phi_dot_F*t174
-    t176 = 2.18*u_F_z
-    t177 = t176*theta_dot_F
-    t178 = inv_cphi_F*u_F_x
-    t179 = -t175 + t177*t178
-    t180 = t174*theta_dot_F
-    t181 = phi_dot_F*t176
-    t182 = t178*t181 - t180
-    velocity_product_F_y_dvY = phi_dot_F_dvY*t179 + t182*theta_dot_F_dvY
-    t183 = -t178*t180 - t181
-    t184 = -t175*t178 - t177
-    velocity_product_F_z_dvY = phi_dot_F_dvY*t183 + t184*theta_dot_F_dvY
-    t185 = rY_dot*w_x_r_F_x_dvY
-    t186 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
-    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t185 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t186 + rY_ddot_coast_dvY*t102 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
-    t187 = rY_dY*w_x_r_F_x
-    t188 = rY_ddot_coast_dvY*r_F_x
-    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t185 - inv_leg_jac_F_1_2*t187 - inv_leg_jac_F_1_2*t188 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
-    t189 = ms*s_ddot_F_coast_dvY
-    t190 = 1.09*ms*t172
-    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t72 - phi_dot_F_dvY*t190 + t189
-    t191 = 2.0*rY_dot
-    f_platform_x_coast_dvY = -MS_x*rY_dY*t191 + MS_z*rY_ddot_coast_dvY
+    t183 = 2.18*u_F_y
+    t184 = phi_dot_F*t183
+    t185 = 2.18*u_F_z
+    t186 = t185*theta_dot_F
+    t187 = inv_cphi_F*u_F_x
+    t188 = -t184 + t186*t187
+    t189 = t183*theta_dot_F
+    t190 = phi_dot_F*t185
+    t191 = t187*t190 - t189
+    velocity_product_F_y_dvY = phi_dot_F_dvY*t188 + t191*theta_dot_F_dvY
+    t192 = -t187*t189 - t190
+    t193 = -t184*t187 - t186
+    velocity_product_F_z_dvY = phi_dot_F_dvY*t192 + t193*theta_dot_F_dvY
+    t194 = rY_dot*w_x_r_F_x_dvY
+    t195 = -inv_leg_jac_F_0_2*w_x_r_F_x + w_x_r_F_z
+    s_ddot_F_coast_dvY = -inv_leg_jac_F_0_1*velocity_product_F_y_dvY - inv_leg_jac_F_0_2*t194 - inv_leg_jac_F_0_2*velocity_product_F_z_dvY + rY_dY*t195 + rY_ddot_coast_dvY*t111 + rY_dot*w_x_r_F_z_dvY - velocity_product_F_x_dvY
+    t196 = rY_dY*w_x_r_F_x
+    t197 = rY_ddot_coast_dvY*r_F_x
+    phi_ddot_F_coast_dvY = -inv_leg_jac_F_1_1*velocity_product_F_y_dvY - inv_leg_jac_F_1_2*t194 - inv_leg_jac_F_1_2*t196 - inv_leg_jac_F_1_2*t197 - inv_leg_jac_F_1_2*velocity_product_F_z_dvY
+    t198 = ms*s_ddot_F_coast_dvY
+    t199 = 1.09*ms*t181
+    H_F_s_coast_dvY = phi_ddot_F_coast_dvY*t81 - phi_dot_F_dvY*t199 + t198
+    t200 = 2.0*rY_dot
+    f_platform_x_coast_dvY = -MS_x*rY_dY*t200 + MS_z*rY_ddot_coast_dvY
     total_force_x_coast_dvY = H_AB_s_coast_dvY + H_CD_s_coast_dvY + H_E_s_coast_dvY + H_F_s_coast_dvY + f_platform_x_coast_dvY
     actuator_inertia_1_coast_dvY = ma1*s_ddot_F_coast_dvY
     actuator_inertia_2_coast_dvY = ma2*s_ddot_A_coast_dvY
     actuator_inertia_3_coast_dvY = ma3*s_ddot_C_coast_dvY
     F_total_X_coast_dvY = actuator_inertia_1_coast_dvY + actuator_inertia_2_coast_dvY + actuator_inertia_3_coast_dvY + total_force_x_coast_dvY
-    t192 = 2.0*K1_AB
-    t193 = cphi_A*t192
-    t194 = t193*theta_dot_A_dvY
-    t195 = theta_dot_A*u_A_x
-    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t131*t74 + t194*t195
-    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t127 - inv_leg_jac_A_2_2*t129 - inv_leg_jac_A_2_2*t130 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
-    t196 = t193*t195
-    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t196 - t105*t194 + t75*theta_ddot_A_coast_dvY
+    t201 = 2.0*K1_AB
+    t202 = cphi_A*t201
+    t203 = t202*theta_dot_A_dvY
+    t204 = theta_dot_A*u_A_x
+    H_AB_phi_coast_dvY = K2_AB*phi_ddot_A_coast_dvY + t140*t83 + t203*t204
+    theta_ddot_A_coast_dvY = -inv_leg_jac_A_2_1*velocity_product_A_y_dvY - inv_leg_jac_A_2_2*t136 - inv_leg_jac_A_2_2*t138 - inv_leg_jac_A_2_2*t139 - inv_leg_jac_A_2_2*velocity_product_A_z_dvY
+    t205 = t202*t204
+    H_AB_theta_coast_dvY = -phi_dot_A_dvY*t205 - t114*t203 + t84*theta_ddot_A_coast_dvY
     f_leg_AB_y_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_1 + H_AB_s_coast_dvY*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_1
-    t197 = cphi_C*t192
-    t198 = t197*theta_dot_C_dvY
-    t199 = theta_dot_C*u_C_x
-    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t151*t76 + t198*t199
-    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t147 - inv_leg_jac_C_2_2*t149 - inv_leg_jac_C_2_2*t150 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
-    t200 = t197*t199
-    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t200 - t134*t198 + t77*theta_ddot_C_coast_dvY
+    t206 = cphi_C*t201
+    t207 = t206*theta_dot_C_dvY
+    t208 = theta_dot_C*u_C_x
+    H_CD_phi_coast_dvY = K2_AB*phi_ddot_C_coast_dvY + t160*t85 + t207*t208
+    theta_ddot_C_coast_dvY = -inv_leg_jac_C_2_1*velocity_product_C_y_dvY - inv_leg_jac_C_2_2*t156 - inv_leg_jac_C_2_2*t158 - inv_leg_jac_C_2_2*t159 - inv_leg_jac_C_2_2*velocity_product_C_z_dvY
+    t209 = t206*t208
+    H_CD_theta_coast_dvY = -phi_dot_C_dvY*t209 - t143*t207 + t86*theta_ddot_C_coast_dvY
     f_leg_CD_y_coast_dvY = H_CD_phi_coast_dvY*inv_leg_jac_C_1_1 + H_CD_s_coast_dvY*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvY*inv_leg_jac_C_2_1
-    t201 = 2.0*K1_E*cphi_E
-    t202 = t201*theta_dot_E_dvY
-    t203 = theta_dot_E*u_E_x
-    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t170*t67 + t202*t203
-    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t166 - inv_leg_jac_E_2_2*t168 - inv_leg_jac_E_2_2*t169 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
-    t204 = t201*t203
-    H_E_theta_coast_dvY = -phi_dot_E_dvY*t204 - t153*t202 + t78*theta_ddot_E_coast_dvY
+    t210 = 2.0*K1_E*cphi_E
+    t211 = t210*theta_dot_E_dvY
+    t212 = theta_dot_E*u_E_x
+    H_E_phi_coast_dvY = K2_E*phi_ddot_E_coast_dvY + t179*t76 + t211*t212
+    theta_ddot_E_coast_dvY = -inv_leg_jac_E_2_1*velocity_product_E_y_dvY - inv_leg_jac_E_2_2*t175 - inv_leg_jac_E_2_2*t177 - inv_leg_jac_E_2_2*t178 - inv_leg_jac_E_2_2*velocity_product_E_z_dvY
+    t213 = t210*t212
+    H_E_theta_coast_dvY = -phi_dot_E_dvY*t213 - t162*t211 + t87*theta_ddot_E_coast_dvY
     f_leg_E_y_coast_dvY = H_E_phi_coast_dvY*inv_leg_jac_E_1_1 + H_E_s_coast_dvY*inv_leg_jac_E_0_1 + H_E_theta_coast_dvY*inv_leg_jac_E_2_1
-    t205 = 2.0*K1_F*cphi_F
-    t206 = t205*theta_dot_F_dvY
-    t207 = theta_dot_F*u_F_x
-    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t189*t71 + t206*t207
-    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t185 - inv_leg_jac_F_2_2*t187 - inv_leg_jac_F_2_2*t188 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
-    t208 = t205*t207
-    H_F_theta_coast_dvY = -phi_dot_F_dvY*t208 - t172*t206 + t79*theta_ddot_F_coast_dvY
+    t214 = 2.0*K1_F*cphi_F
+    t215 = t214*theta_dot_F_dvY
+    t216 = theta_dot_F*u_F_x
+    H_F_phi_coast_dvY = K2_F*phi_ddot_F_coast_dvY + t198*t80 + t215*t216
+    theta_ddot_F_coast_dvY = -inv_leg_jac_F_2_1*velocity_product_F_y_dvY - inv_leg_jac_F_2_2*t194 - inv_leg_jac_F_2_2*t196 - inv_leg_jac_F_2_2*t197 - inv_leg_jac_F_2_2*velocity_product_F_z_dvY
+    t217 = t214*t216
+    H_F_theta_coast_dvY = -phi_dot_F_dvY*t217 - t181*t215 + t88*theta_ddot_F_coast_dvY
     f_leg_F_y_coast_dvY = H_F_phi_coast_dvY*inv_leg_jac_F_1_1 + H_F_s_coast_dvY*inv_leg_jac_F_0_1 + H_F_theta_coast_dvY*inv_leg_jac_F_2_1
     total_force_y_coast_dvY = f_leg_AB_y_coast_dvY + f_leg_CD_y_coast_dvY + f_leg_E_y_coast_dvY + f_leg_F_y_coast_dvY
     f_leg_AB_z_coast_dvY = H_AB_phi_coast_dvY*inv_leg_jac_A_1_2 + H_AB_s_coast_dvY*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvY*inv_leg_jac_A_2_2
@@ -10774,90 +10989,90 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     total_moment_y_coast_dvY = H_AB_s_coast_dvY*r_A_z + H_CD_s_coast_dvY*r_C_z + H_E_s_coast_dvY*r_E_z + H_F_s_coast_dvY*r_F_z - f_leg_AB_z_coast_dvY*r_A_x - f_leg_CD_z_coast_dvY*r_C_x - f_leg_E_z_coast_dvY*r_E_x - f_leg_F_z_coast_dvY*r_F_x + momentum_rate_body_y_coast_dvY
     F_Y_coast_dvY = rY_dY*total_moment_y_coast_dvY + total_force_y_coast_dvY
     F_total_Y_coast_dvY = F_Y_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dY + actuator_inertia_2_coast_dvY*dq2_dY + actuator_inertia_3_coast_dvY*dq3_dY
-    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t191*t73
+    f_platform_z_coast_dvY = -MS_x*rY_ddot_coast_dvY - t200*t82
     total_force_z_coast_dvY = f_leg_AB_z_coast_dvY + f_leg_CD_z_coast_dvY + f_leg_E_z_coast_dvY + f_leg_F_z_coast_dvY + f_platform_z_coast_dvY
     F_Z_coast_dvY = rY_dZ*total_moment_y_coast_dvY + total_force_z_coast_dvY
     F_total_Z_coast_dvY = F_Z_coast_dvY + actuator_inertia_1_coast_dvY*dq1_dZ + actuator_inertia_2_coast_dvY*dq2_dZ + actuator_inertia_3_coast_dvY*dq3_dZ
-    w_x_r_A_z_dvZ = -t80
+    w_x_r_A_z_dvZ = -t89
     p_A_z_dot_dvZ = w_x_r_A_z_dvZ + 1.0
     phi_dot_A_dvZ = inv_leg_jac_A_1_2*p_A_z_dot_dvZ
-    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t106
+    velocity_product_A_x_dvZ = -phi_dot_A_dvZ*t115
     theta_dot_A_dvZ = inv_leg_jac_A_2_2*p_A_z_dot_dvZ
-    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t112 + t115*theta_dot_A_dvZ
-    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t116 + t117*theta_dot_A_dvZ
+    velocity_product_A_y_dvZ = phi_dot_A_dvZ*t121 + t124*theta_dot_A_dvZ
+    velocity_product_A_z_dvZ = phi_dot_A_dvZ*t125 + t126*theta_dot_A_dvZ
     q3_dot_dvZ = inv_ry_rate_det*(-d_C_z*ry_dE_dot_axis_x_r + d_E_z*ry_dC_dot_axis_x_r)
-    w_x_r_C_z_dvZ = -t82
+    w_x_r_C_z_dvZ = -t91
     p_C_z_dot_dvZ = w_x_r_C_z_dvZ + 1.0
-    w_x_r_E_z_dvZ = -t84
+    w_x_r_E_z_dvZ = -t93
     p_E_z_dot_dvZ = w_x_r_E_z_dvZ + 1.0
-    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t121 + p_E_z_dot_dvZ*t119 + q3_dot_dvZ*t93 + rY_dZ*t126 - rY_dot*t122*w_x_r_C_z_dvZ + rY_dot*t122*w_x_r_E_z_dvZ + t124*total_dp_C_0_2 - t125*total_dp_E_0_2
-    t209 = rY_dot*total_dp_A_0_2
-    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t209 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t128 + rY_ddot_coast_dvZ*t94 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
-    t210 = rY_dZ*w_x_r_A_x
-    t211 = rY_ddot_coast_dvZ*r_A_x
-    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t209 - inv_leg_jac_A_1_2*t210 - inv_leg_jac_A_1_2*t211 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
-    t212 = K0_AB*s_ddot_A_coast_dvZ
-    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t60 - phi_dot_A_dvZ*t133 + t212
+    rY_ddot_coast_dvZ = -p_C_z_dot_dvZ*t130 + p_E_z_dot_dvZ*t128 + q3_dot_dvZ*t102 + rY_dZ*t135 - rY_dot*t131*w_x_r_C_z_dvZ + rY_dot*t131*w_x_r_E_z_dvZ + t133*total_dp_C_0_2 - t134*total_dp_E_0_2
+    t218 = rY_dot*total_dp_A_0_2
+    s_ddot_A_coast_dvZ = -inv_leg_jac_A_0_1*velocity_product_A_y_dvZ - inv_leg_jac_A_0_2*t218 - inv_leg_jac_A_0_2*velocity_product_A_z_dvZ + rY_dZ*t137 + rY_ddot_coast_dvZ*t103 + rY_dot*w_x_r_A_z_dvZ - velocity_product_A_x_dvZ
+    t219 = rY_dZ*w_x_r_A_x
+    t220 = rY_ddot_coast_dvZ*r_A_x
+    phi_ddot_A_coast_dvZ = -inv_leg_jac_A_1_1*velocity_product_A_y_dvZ - inv_leg_jac_A_1_2*t218 - inv_leg_jac_A_1_2*t219 - inv_leg_jac_A_1_2*t220 - inv_leg_jac_A_1_2*velocity_product_A_z_dvZ
+    t221 = K0_AB*s_ddot_A_coast_dvZ
+    H_AB_s_coast_dvZ = phi_ddot_A_coast_dvZ*t69 - phi_dot_A_dvZ*t142 + t221
     phi_dot_C_dvZ = inv_leg_jac_C_1_2*p_C_z_dot_dvZ
-    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t135
+    velocity_product_C_x_dvZ = -phi_dot_C_dvZ*t144
     theta_dot_C_dvZ = inv_leg_jac_C_2_2*p_C_z_dot_dvZ
-    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t141 + t144*theta_dot_C_dvZ
-    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t145 + t146*theta_dot_C_dvZ
-    t213 = rY_dot*total_dp_C_0_2
-    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t213 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t148 + rY_ddot_coast_dvZ*t97 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
-    t214 = rY_dZ*w_x_r_C_x
-    t215 = rY_ddot_coast_dvZ*r_C_x
-    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t213 - inv_leg_jac_C_1_2*t214 - inv_leg_jac_C_1_2*t215 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
-    t216 = K0_AB*s_ddot_C_coast_dvZ
-    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t63 - phi_dot_C_dvZ*t152 + t216
+    velocity_product_C_y_dvZ = phi_dot_C_dvZ*t150 + t153*theta_dot_C_dvZ
+    velocity_product_C_z_dvZ = phi_dot_C_dvZ*t154 + t155*theta_dot_C_dvZ
+    t222 = rY_dot*total_dp_C_0_2
+    s_ddot_C_coast_dvZ = -inv_leg_jac_C_0_1*velocity_product_C_y_dvZ - inv_leg_jac_C_0_2*t222 - inv_leg_jac_C_0_2*velocity_product_C_z_dvZ + rY_dZ*t157 + rY_ddot_coast_dvZ*t106 + rY_dot*w_x_r_C_z_dvZ - velocity_product_C_x_dvZ
+    t223 = rY_dZ*w_x_r_C_x
+    t224 = rY_ddot_coast_dvZ*r_C_x
+    phi_ddot_C_coast_dvZ = -inv_leg_jac_C_1_1*velocity_product_C_y_dvZ - inv_leg_jac_C_1_2*t222 - inv_leg_jac_C_1_2*t223 - inv_leg_jac_C_1_2*t224 - inv_leg_jac_C_1_2*velocity_product_C_z_dvZ
+    t225 = K0_AB*s_ddot_C_coast_dvZ
+    H_CD_s_coast_dvZ = phi_ddot_C_coast_dvZ*t72 - phi_dot_C_dvZ*t161 + t225
     phi_dot_E_dvZ = inv_leg_jac_E_1_2*p_E_z_dot_dvZ
-    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t154
+    velocity_product_E_x_dvZ = -phi_dot_E_dvZ*t163
     theta_dot_E_dvZ = inv_leg_jac_E_2_2*p_E_z_dot_dvZ
-    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t160 + t163*theta_dot_E_dvZ
-    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t164 + t165*theta_dot_E_dvZ
-    t217 = rY_dot*total_dp_E_0_2
-    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t217 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t167 + rY_ddot_coast_dvZ*t64 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
-    t218 = rY_dZ*w_x_r_E_x
-    t219 = rY_ddot_coast_dvZ*r_E_x
-    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t217 - inv_leg_jac_E_1_2*t218 - inv_leg_jac_E_1_2*t219 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
-    t220 = ml*s_ddot_E_coast_dvZ
-    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t68 - phi_dot_E_dvZ*t171 + t220
-    w_x_r_F_z_dvZ = -t86
+    velocity_product_E_y_dvZ = phi_dot_E_dvZ*t169 + t172*theta_dot_E_dvZ
+    velocity_product_E_z_dvZ = phi_dot_E_dvZ*t173 + t174*theta_dot_E_dvZ
+    t226 = rY_dot*total_dp_E_0_2
+    s_ddot_E_coast_dvZ = -inv_leg_jac_E_0_1*velocity_product_E_y_dvZ - inv_leg_jac_E_0_2*t226 - inv_leg_jac_E_0_2*velocity_product_E_z_dvZ + rY_dZ*t176 + rY_ddot_coast_dvZ*t73 + rY_dot*w_x_r_E_z_dvZ - velocity_product_E_x_dvZ
+    t227 = rY_dZ*w_x_r_E_x
+    t228 = rY_ddot_coast_dvZ*r_E_x
+    phi_ddot_E_coast_dvZ = -inv_leg_jac_E_1_1*velocity_product_E_y_dvZ - inv_leg_jac_E_1_2*t226 - inv_leg_jac_E_1_2*t227 - inv_leg_jac_E_1_2*t228 - inv_leg_jac_E_1_2*velocity_product_E_z_dvZ
+    t229 = ml*s_ddot_E_coast_dvZ
+    H_E_s_coast_dvZ = phi_ddot_E_coast_dvZ*t77 - phi_dot_E_dvZ*t180 + t229
+    w_x_r_F_z_dvZ = -t95
     p_F_z_dot_dvZ = w_x_r_F_z_dvZ + 1.0
     phi_dot_F_dvZ = inv_leg_jac_F_1_2*p_F_z_dot_dvZ
     w_x_r_F_x_dvZ = rY_dZ*r_F_z
-    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t173
+    velocity_product_F_x_dvZ = -phi_dot_F_dvZ*t182
     theta_dot_F_dvZ = inv_leg_jac_F_2_2*p_F_z_dot_dvZ
-    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t179 + t182*theta_dot_F_dvZ
-    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t183 + t184*theta_dot_F_dvZ
-    t221 = rY_dot*w_x_r_F_x_dvZ
-    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t221 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t186 + rY_ddot_coast_dvZ*t102 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
-    t222 = rY_dZ*w_x_r_F_x
-    t223 = rY_ddot_coast_dvZ*r_F_x
-    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t221 - inv_leg_jac_F_1_2*t222 - inv_leg_jac_F_1_2*t223 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
-    t224 = ms*s_ddot_F_coast_dvZ
-    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t72 - phi_dot_F_dvZ*t190 + t224
-    f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t191*t89
+    velocity_product_F_y_dvZ = phi_dot_F_dvZ*t188 + t191*theta_dot_F_dvZ
+    velocity_product_F_z_dvZ = phi_dot_F_dvZ*t192 + t193*theta_dot_F_dvZ
+    t230 = rY_dot*w_x_r_F_x_dvZ
+    s_ddot_F_coast_dvZ = -inv_leg_jac_F_0_1*velocity_product_F_y_dvZ - inv_leg_jac_F_0_2*t230 - inv_leg_jac_F_0_2*velocity_product_F_z_dvZ + rY_dZ*t195 + rY_ddot_coast_dvZ*t111 + rY_dot*w_x_r_F_z_dvZ - velocity_product_F_x_dvZ
+    t231 = rY_dZ*w_x_r_F_x
+    t232 = rY_ddot_coast_dvZ*r_F_x
+    phi_ddot_F_coast_dvZ = -inv_leg_jac_F_1_1*velocity_product_F_y_dvZ - inv_leg_jac_F_1_2*t230 - inv_leg_jac_F_1_2*t231 - inv_leg_jac_F_1_2*t232 - inv_leg_jac_F_1_2*velocity_product_F_z_dvZ
+    t233 = ms*s_ddot_F_coast_dvZ
+    H_F_s_coast_dvZ = phi_ddot_F_coast_dvZ*t81 - phi_dot_F_dvZ*t199 + t233
+    f_platform_x_coast_dvZ = MS_z*rY_ddot_coast_dvZ - t200*t98
     total_force_x_coast_dvZ = H_AB_s_coast_dvZ + H_CD_s_coast_dvZ + H_E_s_coast_dvZ + H_F_s_coast_dvZ + f_platform_x_coast_dvZ
     actuator_inertia_1_coast_dvZ = ma1*s_ddot_F_coast_dvZ
     actuator_inertia_2_coast_dvZ = ma2*s_ddot_A_coast_dvZ
     actuator_inertia_3_coast_dvZ = ma3*s_ddot_C_coast_dvZ
     F_total_X_coast_dvZ = actuator_inertia_1_coast_dvZ + actuator_inertia_2_coast_dvZ + actuator_inertia_3_coast_dvZ + total_force_x_coast_dvZ
-    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t196*theta_dot_A_dvZ + t212*t74
-    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t209 - inv_leg_jac_A_2_2*t210 - inv_leg_jac_A_2_2*t211 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
-    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t196 - t105*t193*theta_dot_A_dvZ + t75*theta_ddot_A_coast_dvZ
+    H_AB_phi_coast_dvZ = K2_AB*phi_ddot_A_coast_dvZ + t205*theta_dot_A_dvZ + t221*t83
+    theta_ddot_A_coast_dvZ = -inv_leg_jac_A_2_1*velocity_product_A_y_dvZ - inv_leg_jac_A_2_2*t218 - inv_leg_jac_A_2_2*t219 - inv_leg_jac_A_2_2*t220 - inv_leg_jac_A_2_2*velocity_product_A_z_dvZ
+    H_AB_theta_coast_dvZ = -phi_dot_A_dvZ*t205 - t114*t202*theta_dot_A_dvZ + t84*theta_ddot_A_coast_dvZ
     f_leg_AB_y_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_1 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_1 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_1
-    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t200*theta_dot_C_dvZ + t216*t76
-    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t213 - inv_leg_jac_C_2_2*t214 - inv_leg_jac_C_2_2*t215 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
-    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t200 - t134*t197*theta_dot_C_dvZ + t77*theta_ddot_C_coast_dvZ
+    H_CD_phi_coast_dvZ = K2_AB*phi_ddot_C_coast_dvZ + t209*theta_dot_C_dvZ + t225*t85
+    theta_ddot_C_coast_dvZ = -inv_leg_jac_C_2_1*velocity_product_C_y_dvZ - inv_leg_jac_C_2_2*t222 - inv_leg_jac_C_2_2*t223 - inv_leg_jac_C_2_2*t224 - inv_leg_jac_C_2_2*velocity_product_C_z_dvZ
+    H_CD_theta_coast_dvZ = -phi_dot_C_dvZ*t209 - t143*t206*theta_dot_C_dvZ + t86*theta_ddot_C_coast_dvZ
     f_leg_CD_y_coast_dvZ = H_CD_phi_coast_dvZ*inv_leg_jac_C_1_1 + H_CD_s_coast_dvZ*inv_leg_jac_C_0_1 + H_CD_theta_coast_dvZ*inv_leg_jac_C_2_1
-    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t204*theta_dot_E_dvZ + t220*t67
-    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t217 - inv_leg_jac_E_2_2*t218 - inv_leg_jac_E_2_2*t219 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
-    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t204 - t153*t201*theta_dot_E_dvZ + t78*theta_ddot_E_coast_dvZ
+    H_E_phi_coast_dvZ = K2_E*phi_ddot_E_coast_dvZ + t213*theta_dot_E_dvZ + t229*t76
+    theta_ddot_E_coast_dvZ = -inv_leg_jac_E_2_1*velocity_product_E_y_dvZ - inv_leg_jac_E_2_2*t226 - inv_leg_jac_E_2_2*t227 - inv_leg_jac_E_2_2*t228 - inv_leg_jac_E_2_2*velocity_product_E_z_dvZ
+    H_E_theta_coast_dvZ = -phi_dot_E_dvZ*t213 - t162*t210*theta_dot_E_dvZ + t87*theta_ddot_E_coast_dvZ
     f_leg_E_y_coast_dvZ = H_E_phi_coast_dvZ*inv_leg_jac_E_1_1 + H_E_s_coast_dvZ*inv_leg_jac_E_0_1 + H_E_theta_coast_dvZ*inv_leg_jac_E_2_1
-    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t208*theta_dot_F_dvZ + t224*t71
-    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t221 - inv_leg_jac_F_2_2*t222 - inv_leg_jac_F_2_2*t223 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
-    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t208 - t172*t205*theta_dot_F_dvZ + t79*theta_ddot_F_coast_dvZ
+    H_F_phi_coast_dvZ = K2_F*phi_ddot_F_coast_dvZ + t217*theta_dot_F_dvZ + t233*t80
+    theta_ddot_F_coast_dvZ = -inv_leg_jac_F_2_1*velocity_product_F_y_dvZ - inv_leg_jac_F_2_2*t230 - inv_leg_jac_F_2_2*t231 - inv_leg_jac_F_2_2*t232 - inv_leg_jac_F_2_2*velocity_product_F_z_dvZ
+    H_F_theta_coast_dvZ = -phi_dot_F_dvZ*t217 - t181*t214*theta_dot_F_dvZ + t88*theta_ddot_F_coast_dvZ
     f_leg_F_y_coast_dvZ = H_F_phi_coast_dvZ*inv_leg_jac_F_1_1 + H_F_s_coast_dvZ*inv_leg_jac_F_0_1 + H_F_theta_coast_dvZ*inv_leg_jac_F_2_1
     total_force_y_coast_dvZ = f_leg_AB_y_coast_dvZ + f_leg_CD_y_coast_dvZ + f_leg_E_y_coast_dvZ + f_leg_F_y_coast_dvZ
     f_leg_AB_z_coast_dvZ = H_AB_phi_coast_dvZ*inv_leg_jac_A_1_2 + H_AB_s_coast_dvZ*inv_leg_jac_A_0_2 + H_AB_theta_coast_dvZ*inv_leg_jac_A_2_2
@@ -10868,7 +11083,7 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     total_moment_y_coast_dvZ = H_AB_s_coast_dvZ*r_A_z + H_CD_s_coast_dvZ*r_C_z + H_E_s_coast_dvZ*r_E_z + H_F_s_coast_dvZ*r_F_z - f_leg_AB_z_coast_dvZ*r_A_x - f_leg_CD_z_coast_dvZ*r_C_x - f_leg_E_z_coast_dvZ*r_E_x - f_leg_F_z_coast_dvZ*r_F_x + momentum_rate_body_y_coast_dvZ
     F_Y_coast_dvZ = rY_dY*total_moment_y_coast_dvZ + total_force_y_coast_dvZ
     F_total_Y_coast_dvZ = F_Y_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dY + actuator_inertia_2_coast_dvZ*dq2_dY + actuator_inertia_3_coast_dvZ*dq3_dY
-    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t191*t88
+    f_platform_z_coast_dvZ = -MS_x*rY_ddot_coast_dvZ - t200*t97
     total_force_z_coast_dvZ = f_leg_AB_z_coast_dvZ + f_leg_CD_z_coast_dvZ + f_leg_E_z_coast_dvZ + f_leg_F_z_coast_dvZ + f_platform_z_coast_dvZ
     F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ
     F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ
@@ -10884,71 +11099,71 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
 
     # -- actuator_form --
     s_rY_dot = c_rY*rY_dot
-    t225 = 0.08*s_rY_dot
-    r_A_x_dot = t225
+    t234 = 0.08*s_rY_dot
+    r_A_x_dot = t234
     c_rY_dot = -rY_dot*s_rY
     r_A_z_dot = 0.08*c_rY_dot
-    t226 = r_A_x_dot + r_A_z_dot
-    r_F_x_dot = t226
-    r_F_z_dot = r_A_z_dot - t225
+    t235 = r_A_x_dot + r_A_z_dot
+    r_F_x_dot = t235
+    r_F_z_dot = r_A_z_dot - t234
     d_F_z_dot = Z_dot + r_F_z_dot
     u_F_z_dot = 0.9174311926605505*d_F_z_dot
-    t227 = 2.0*Y
-    t228 = 2.0*Z + 0.16*c_rY - 3.2
-    t229 = 0.16*Z + 0.0128*c_rY - 0.256
-    t230 = -0.0128*s_rY + t229
-    reach_arg_F_dot = Y_dot*(1.5 - t227) + Z_dot*(0.16*s_rY - t228) - c_rY_dot*t230 + s_rY_dot*t230
+    t236 = 2.0*Y
+    t237 = 2.0*Z + 0.16*c_rY - 3.2
+    t238 = 0.16*Z + 0.0128*c_rY - 0.256
+    t239 = -0.0128*s_rY + t238
+    reach_arg_F_dot = Y_dot*(1.5 - t236) + Z_dot*(0.16*s_rY - t237) - c_rY_dot*t239 + s_rY_dot*t239
     reach_F_dot = 0.5*inv_reach_F*reach_arg_F_dot
-    q1_dot = X_dot + reach_F_dot + t226
+    q1_dot = X_dot + reach_F_dot + t235
     d_F_x_dot = X_dot - q1_dot + r_F_x_dot
     u_F_x_dot = 0.9174311926605505*d_F_x_dot
     inv_u_F_x_dot = -(inv_u_F_x*inv_u_F_x)*u_F_x_dot
     inv_leg_jac_F_0_2_dot = inv_u_F_x*u_F_z_dot + inv_u_F_x_dot*u_F_z
-    t231 = 0.12*c_rY_dot
-    t232 = 0.1*s_rY_dot
-    r_C_x_dot = t231 - t232
-    t233 = X_dot - q3_dot
-    d_C_x_dot = r_C_x_dot + t233
-    t234 = 0.1*c_rY_dot
-    t235 = 0.12*s_rY_dot
-    r_C_z_dot = -t234 - t235
+    t240 = 0.12*c_rY_dot
+    t241 = 0.1*s_rY_dot
+    r_C_x_dot = t240 - t241
+    t242 = X_dot - q3_dot
+    d_C_x_dot = r_C_x_dot + t242
+    t243 = 0.1*c_rY_dot
+    t244 = 0.12*s_rY_dot
+    r_C_z_dot = -t243 - t244
     d_C_z_dot = Z_dot + r_C_z_dot
-    r_E_x_dot = -t231 - t232
-    d_E_x_dot = r_E_x_dot + t233
-    r_E_z_dot = -t234 + t235
+    r_E_x_dot = -t240 - t241
+    d_E_x_dot = r_E_x_dot + t242
+    r_E_z_dot = -t243 + t244
     d_E_z_dot = Z_dot + r_E_z_dot
     ry_dC_dot_axis_x_r_dot = d_C_x*r_C_z_dot + d_C_x_dot*r_C_z - d_C_z*r_C_x_dot - d_C_z_dot*r_C_x
     ry_dE_dot_axis_x_r_dot = d_E_x*r_E_z_dot + d_E_x_dot*r_E_z - d_E_z*r_E_x_dot - d_E_z_dot*r_E_x
     ry_rate_det_dot = -d_C_x*ry_dE_dot_axis_x_r_dot - d_C_x_dot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_dot + d_E_x_dot*ry_dC_dot_axis_x_r
     inv_ry_rate_det_dot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_dot
-    t236 = d_C_x*inv_ry_rate_det
-    t237 = d_C_x_dot*inv_ry_rate_det
-    t238 = d_E_x_dot*inv_ry_rate_det
-    t239 = d_E_x*inv_ry_rate_det
-    rY_dZ_dot = -d_C_z*t238 - d_C_z_dot*t239 + d_E_z*t237 + d_E_z_dot*t236 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t240 = inv_leg_jac_F_0_2*r_F_x_dot
-    t241 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t240 + rY_dZ_dot*t241
+    t245 = d_C_x*inv_ry_rate_det
+    t246 = d_C_x_dot*inv_ry_rate_det
+    t247 = d_E_x_dot*inv_ry_rate_det
+    t248 = d_E_x*inv_ry_rate_det
+    rY_dZ_dot = -d_C_z*t247 - d_C_z_dot*t248 + d_E_z*t246 + d_E_z_dot*t245 + inv_ry_rate_det_dot*(d_C_x*d_E_z - d_C_z*d_E_x)
+    t249 = inv_leg_jac_F_0_2*r_F_x_dot
+    t250 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dZ_dot = inv_leg_jac_F_0_2_dot*(w_x_r_F_z_dvZ + 1.0) + rY_dZ*r_F_z_dot - rY_dZ*t249 + rY_dZ_dot*t250
     d_A_z_dot = Z_dot + r_A_z_dot
     u_A_z_dot = 0.8*d_A_z_dot
-    reach_arg_A_dot = Y_dot*(-t227 - 0.7) - Z_dot*t228 - c_rY_dot*t229
+    reach_arg_A_dot = Y_dot*(-t236 - 0.7) - Z_dot*t237 - c_rY_dot*t238
     reach_A_dot = 0.5*inv_reach_A*reach_arg_A_dot
-    t242 = X_dot + r_A_x_dot
-    q2_dot = reach_A_dot + t242
-    d_A_x_dot = -q2_dot + t242
+    t251 = X_dot + r_A_x_dot
+    q2_dot = reach_A_dot + t251
+    d_A_x_dot = -q2_dot + t251
     u_A_x_dot = 0.8*d_A_x_dot
     inv_u_A_x_dot = -(inv_u_A_x*inv_u_A_x)*u_A_x_dot
     inv_leg_jac_A_0_2_dot = inv_u_A_x*u_A_z_dot + inv_u_A_x_dot*u_A_z
-    t243 = inv_leg_jac_A_0_2*r_A_x_dot
-    t244 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t243 + rY_dZ_dot*t244
+    t252 = inv_leg_jac_A_0_2*r_A_x_dot
+    t253 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dZ_dot = inv_leg_jac_A_0_2_dot*(w_x_r_A_z_dvZ + 1.0) + rY_dZ*r_A_z_dot - rY_dZ*t252 + rY_dZ_dot*t253
     u_F_y_dot = 0.9174311926605505*Y_dot
     inv_leg_jac_F_0_1_dot = inv_u_F_x*u_F_y_dot + inv_u_F_x_dot*u_F_y
-    rY_dY_dot = Y_dot*t236 - Y_dot*t239 - d_C_y*t238 + d_E_y*t237 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
-    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t240 + rY_dY_dot*t241
+    rY_dY_dot = Y_dot*t245 - Y_dot*t248 - d_C_y*t247 + d_E_y*t246 + inv_ry_rate_det_dot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    dq1_dY_dot = inv_leg_jac_F_0_1_dot - inv_leg_jac_F_0_2_dot*rY_dY*r_F_x + rY_dY*r_F_z_dot - rY_dY*t249 + rY_dY_dot*t250
     u_A_y_dot = 0.8*Y_dot
     inv_leg_jac_A_0_1_dot = inv_u_A_x*u_A_y_dot + inv_u_A_x_dot*u_A_y
-    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t243 + rY_dY_dot*t244
+    dq2_dY_dot = inv_leg_jac_A_0_1_dot - inv_leg_jac_A_0_2_dot*rY_dY*r_A_x + rY_dY*r_A_z_dot - rY_dY*t252 + rY_dY_dot*t253
     robot_lu_U_1_1_dot = -dq1_dY_dot + dq2_dY_dot
     inv_robot_lu_U_1_1_dot = -(inv_robot_lu_U_1_1*inv_robot_lu_U_1_1)*robot_lu_U_1_1_dot
     robot_lu_L_2_1_dot = -dq1_dZ_dot*inv_robot_lu_U_1_1 + dq2_dZ_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dq1_dZ + dq2_dZ)
@@ -10958,43 +11173,43 @@ def actuator_coriolis_matrix_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp,
     u_C_x_dot = 0.8*d_C_x_dot
     inv_u_C_x_dot = -(inv_u_C_x*inv_u_C_x)*u_C_x_dot
     inv_leg_jac_C_0_2_dot = inv_u_C_x*u_C_z_dot + inv_u_C_x_dot*u_C_z
-    t245 = inv_leg_jac_C_0_2*r_C_x_dot
-    t246 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t245 + rY_dZ_dot*t246
+    t254 = inv_leg_jac_C_0_2*r_C_x_dot
+    t255 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dZ_dot = inv_leg_jac_C_0_2_dot*(w_x_r_C_z_dvZ + 1.0) + rY_dZ*r_C_z_dot - rY_dZ*t254 + rY_dZ_dot*t255
     inv_leg_jac_C_0_1_dot = inv_u_C_x*u_A_y_dot + inv_u_C_x_dot*u_C_y
-    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t245 + rY_dY_dot*t246
+    dq3_dY_dot = inv_leg_jac_C_0_1_dot - inv_leg_jac_C_0_2_dot*rY_dY*r_C_x + rY_dY*r_C_z_dot - rY_dY*t254 + rY_dY_dot*t255
     robot_lu_U_1_2_dot = dX_dq_fwd_1_dot + dq3_dY_dot
     robot_lu_U_2_2_dot = -dq1_dZ_dot + dq3_dZ_dot - robot_lu_L_2_1*robot_lu_U_1_2_dot - robot_lu_L_2_1_dot*robot_lu_U_1_2
     inv_robot_lu_U_2_2_dot = -(inv_robot_lu_U_2_2*inv_robot_lu_U_2_2)*robot_lu_U_2_2_dot
     dX_dq_2_dot = dX_dq_fwd_2*inv_robot_lu_U_2_2_dot + dX_dq_fwd_2_dot*inv_robot_lu_U_2_2
-    t247 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
-    t248 = inv_robot_lu_U_1_1*robot_lu_U_1_2
-    dX_dq_1_dot = -dX_dq_2*t247 - dX_dq_2_dot*t248 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
+    t256 = inv_robot_lu_U_1_1*robot_lu_U_1_2_dot
+    t257 = inv_robot_lu_U_1_1*robot_lu_U_1_2
+    dX_dq_1_dot = -dX_dq_2*t256 - dX_dq_2_dot*t257 + dX_dq_fwd_1_dot*inv_robot_lu_U_1_1 + inv_robot_lu_U_1_1_dot*(-dX_dq_2*robot_lu_U_1_2 + dX_dq_fwd_1)
     dX_dq_0_dot = -dX_dq_1_dot - dX_dq_2_dot
     dY_dq_fwd_2_dot = -robot_lu_L_2_1_dot
     dY_dq_2_dot = dY_dq_fwd_2*inv_robot_lu_U_2_2_dot + dY_dq_fwd_2_dot*inv_robot_lu_U_2_2
-    dY_dq_1_dot = -dY_dq_2*t247 - dY_dq_2_dot*t248 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
+    dY_dq_1_dot = -dY_dq_2*t256 - dY_dq_2_dot*t257 + inv_robot_lu_U_1_1_dot*(-dY_dq_2*robot_lu_U_1_2 + 1.0)
     dY_dq_0_dot = -dY_dq_1_dot - dY_dq_2_dot
-    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t247 - inv_robot_lu_U_2_2_dot*t248
+    dZ_dq_1_dot = -inv_robot_lu_U_1_1_dot*inv_robot_lu_U_2_2*robot_lu_U_1_2 - inv_robot_lu_U_2_2*t256 - inv_robot_lu_U_2_2_dot*t257
     dZ_dq_0_dot = -dZ_dq_1_dot - inv_robot_lu_U_2_2_dot
-    t249 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot
-    t250 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot
-    t251 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot
-    Cq_0_0 = dX_dq_0*t249 + dY_dq_0*t250 + dZ_dq_0*t251
-    t252 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot
-    t253 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot
-    t254 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot
-    Cq_0_1 = dX_dq_0*t252 + dY_dq_0*t253 + dZ_dq_0*t254
-    t255 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot
-    t256 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot
-    t257 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot
-    Cq_0_2 = dX_dq_0*t255 + dY_dq_0*t256 + dZ_dq_0*t257
-    Cq_1_0 = dX_dq_1*t249 + dY_dq_1*t250 + dZ_dq_1*t251
-    Cq_1_1 = dX_dq_1*t252 + dY_dq_1*t253 + dZ_dq_1*t254
-    Cq_1_2 = dX_dq_1*t255 + dY_dq_1*t256 + dZ_dq_1*t257
-    Cq_2_0 = dX_dq_2*t249 + dY_dq_2*t250 + inv_robot_lu_U_2_2*t251
-    Cq_2_1 = dX_dq_2*t252 + dY_dq_2*t253 + inv_robot_lu_U_2_2*t254
-    Cq_2_2 = dX_dq_2*t255 + dY_dq_2*t256 + inv_robot_lu_U_2_2*t257
+    t258 = C_0_0*dX_dq_0 + C_0_1*dY_dq_0 + C_0_2*dZ_dq_0 + F_total_X_dddX*dX_dq_0_dot + F_total_X_dddY*dY_dq_0_dot + F_total_X_dddZ*dZ_dq_0_dot
+    t259 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot
+    t260 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot
+    Cq_0_0 = dX_dq_0*t258 + dY_dq_0*t259 + dZ_dq_0*t260
+    t261 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot
+    t262 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot
+    t263 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot
+    Cq_0_1 = dX_dq_0*t261 + dY_dq_0*t262 + dZ_dq_0*t263
+    t264 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot
+    t265 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot
+    t266 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot
+    Cq_0_2 = dX_dq_0*t264 + dY_dq_0*t265 + dZ_dq_0*t266
+    Cq_1_0 = dX_dq_1*t258 + dY_dq_1*t259 + dZ_dq_1*t260
+    Cq_1_1 = dX_dq_1*t261 + dY_dq_1*t262 + dZ_dq_1*t263
+    Cq_1_2 = dX_dq_1*t264 + dY_dq_1*t265 + dZ_dq_1*t266
+    Cq_2_0 = dX_dq_2*t258 + dY_dq_2*t259 + inv_robot_lu_U_2_2*t260
+    Cq_2_1 = dX_dq_2*t261 + dY_dq_2*t262 + inv_robot_lu_U_2_2*t263
+    Cq_2_2 = dX_dq_2*t264 + dY_dq_2*t265 + inv_robot_lu_U_2_2*t266
 
     # -- outputs --
     return code, (
@@ -11054,10 +11269,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma1 = theta[19]
     ma2 = theta[20]
     ma3 = theta[21]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -11092,8 +11307,8 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((36) * size)
+    # the probe of the inputs
+    rows = np.empty((35) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -11106,7 +11321,6 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[34 * size + j] = probe
-        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -11168,13 +11382,14 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
         rows[13 * size + j] = result[7]
         rows[14 * size + j] = result[8]
         rows[15 * size + j] = code
-    for r in range(6, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[35 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0
+        probe += rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0
+        probe += rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -11292,14 +11507,29 @@ def forward_dynamics_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 FORWARD_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def forward_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def forward_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
@@ -11311,7 +11541,7 @@ def forward_dynamics_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, r
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -11337,23 +11567,23 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -11363,14 +11593,14 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -11392,9 +11622,9 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     cphi_C = passing_value(passed, cphi_C, 1.0)
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -11424,40 +11654,40 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -11473,15 +11703,15 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     cphi_A = passing_value(passed, cphi_A, 1.0)
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -11503,67 +11733,67 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     inv_cphi_E = (1.0/(cphi_E))
     inv_cphi_F = (1.0/(cphi_F))
     inv_u_A_x = (1.0/(u_A_x))
-    t31 = inv_u_A_x*u_A_y
-    inv_leg_jac_A_0_1 = t31
-    t32 = inv_u_A_x*u_A_z
-    inv_leg_jac_A_0_2 = t32
-    t33 = 0.8*inv_cphi_A
-    inv_leg_jac_A_1_1 = -t31*t33
-    inv_leg_jac_A_1_2 = -t32*t33
-    t34 = 0.8*(inv_cphi_A*inv_cphi_A)
-    inv_leg_jac_A_2_1 = -t34*u_A_z
-    inv_leg_jac_A_2_2 = t34*u_A_y
+    t40 = inv_u_A_x*u_A_y
+    inv_leg_jac_A_0_1 = t40
+    t41 = inv_u_A_x*u_A_z
+    inv_leg_jac_A_0_2 = t41
+    t42 = 0.8*inv_cphi_A
+    inv_leg_jac_A_1_1 = -t40*t42
+    inv_leg_jac_A_1_2 = -t41*t42
+    t43 = 0.8*(inv_cphi_A*inv_cphi_A)
+    inv_leg_jac_A_2_1 = -t43*u_A_z
+    inv_leg_jac_A_2_2 = t43*u_A_y
     inv_u_C_x = (1.0/(u_C_x))
-    t35 = inv_u_C_x*u_C_y
-    inv_leg_jac_C_0_1 = t35
-    t36 = inv_u_C_x*u_C_z
-    inv_leg_jac_C_0_2 = t36
-    t37 = 0.8*inv_cphi_C
-    inv_leg_jac_C_1_1 = -t35*t37
-    inv_leg_jac_C_1_2 = -t36*t37
-    t38 = 0.8*(inv_cphi_C*inv_cphi_C)
-    inv_leg_jac_C_2_1 = -t38*u_C_z
-    inv_leg_jac_C_2_2 = t38*u_C_y
+    t44 = inv_u_C_x*u_C_y
+    inv_leg_jac_C_0_1 = t44
+    t45 = inv_u_C_x*u_C_z
+    inv_leg_jac_C_0_2 = t45
+    t46 = 0.8*inv_cphi_C
+    inv_leg_jac_C_1_1 = -t44*t46
+    inv_leg_jac_C_1_2 = -t45*t46
+    t47 = 0.8*(inv_cphi_C*inv_cphi_C)
+    inv_leg_jac_C_2_1 = -t47*u_C_z
+    inv_leg_jac_C_2_2 = t47*u_C_y
     inv_u_E_x = (1.0/(u_E_x))
-    t39 = inv_u_E_x*u_E_y
-    inv_leg_jac_E_0_1 = t39
-    t40 = inv_u_E_x*u_E_z
-    inv_leg_jac_E_0_2 = t40
-    t41 = 0.8*inv_cphi_E
-    inv_leg_jac_E_1_1 = -t39*t41
-    inv_leg_jac_E_1_2 = -t40*t41
-    t42 = 0.8*(inv_cphi_E*inv_cphi_E)
-    inv_leg_jac_E_2_1 = -t42*u_E_z
-    inv_leg_jac_E_2_2 = t42*u_E_y
+    t48 = inv_u_E_x*u_E_y
+    inv_leg_jac_E_0_1 = t48
+    t49 = inv_u_E_x*u_E_z
+    inv_leg_jac_E_0_2 = t49
+    t50 = 0.8*inv_cphi_E
+    inv_leg_jac_E_1_1 = -t48*t50
+    inv_leg_jac_E_1_2 = -t49*t50
+    t51 = 0.8*(inv_cphi_E*inv_cphi_E)
+    inv_leg_jac_E_2_1 = -t51*u_E_z
+    inv_leg_jac_E_2_2 = t51*u_E_y
     inv_u_F_x = (1.0/(u_F_x))
-    t43 = inv_u_F_x*u_F_y
-    inv_leg_jac_F_0_1 = t43
-    t44 = inv_u_F_x*u_F_z
-    inv_leg_jac_F_0_2 = t44
-    t45 = 0.9174311926605505*inv_cphi_F
-    inv_leg_jac_F_1_1 = -t43*t45
-    inv_leg_jac_F_1_2 = -t44*t45
-    t46 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
-    inv_leg_jac_F_2_1 = -t46*u_F_z
-    inv_leg_jac_F_2_2 = t46*u_F_y
+    t52 = inv_u_F_x*u_F_y
+    inv_leg_jac_F_0_1 = t52
+    t53 = inv_u_F_x*u_F_z
+    inv_leg_jac_F_0_2 = t53
+    t54 = 0.9174311926605505*inv_cphi_F
+    inv_leg_jac_F_1_1 = -t52*t54
+    inv_leg_jac_F_1_2 = -t53*t54
+    t55 = 0.9174311926605505*(inv_cphi_F*inv_cphi_F)
+    inv_leg_jac_F_2_1 = -t55*u_F_z
+    inv_leg_jac_F_2_2 = t55*u_F_y
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t47 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t47
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t47
-    t48 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t48
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t48
-    t49 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t49
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t49
+    t56 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t56
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t56
+    t57 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t57
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t57
+    t58 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58
 
     # -- rates --
-    t50 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
-    t51 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
-    rY_dot = inv_ry_rate_det*(-d_C_x*t50 + d_E_x*t51)
-    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t50 + ry_dE_dot_axis_x_r*t51)
+    t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z
+    t60 = -X_dot*d_C_x - Y_dot*d_C_y - Z_dot*d_C_z
+    rY_dot = inv_ry_rate_det*(-d_C_x*t59 + d_E_x*t60)
+    q3_dot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t59 + ry_dE_dot_axis_x_r*t60)
     w_x_r_A_x = rY_dot*r_A_z
     w_x_r_A_z = -rY_dot*r_A_x
     p_A_z_dot = Z_dot + w_x_r_A_z
@@ -11586,45 +11816,45 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     theta_dot_F = Y_dot*inv_leg_jac_F_2_1 + inv_leg_jac_F_2_2*p_F_z_dot
 
     # -- accelerations --
-    t52 = (phi_dot_A*phi_dot_A)
-    velocity_product_A_x = -1.25*t52*u_A_x
-    t53 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
-    t54 = 1.25*t52 + 1.25*(theta_dot_A*theta_dot_A)
-    velocity_product_A_y = t53*u_A_z - t54*u_A_y
-    velocity_product_A_z = -t53*u_A_y - t54*u_A_z
-    t55 = (phi_dot_C*phi_dot_C)
-    velocity_product_C_x = -1.25*t55*u_C_x
-    t56 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
-    t57 = 1.25*t55 + 1.25*(theta_dot_C*theta_dot_C)
-    velocity_product_C_y = t56*u_C_z - t57*u_C_y
-    velocity_product_C_z = -t56*u_C_y - t57*u_C_z
-    t58 = (phi_dot_E*phi_dot_E)
-    velocity_product_E_x = -1.25*t58*u_E_x
-    t59 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
-    t60 = 1.25*t58 + 1.25*(theta_dot_E*theta_dot_E)
-    velocity_product_E_y = t59*u_E_z - t60*u_E_y
-    velocity_product_E_z = -t59*u_E_y - t60*u_E_z
-    t61 = (phi_dot_F*phi_dot_F)
-    velocity_product_F_x = -1.09*t61*u_F_x
-    t62 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
-    t63 = 1.09*t61 + 1.09*(theta_dot_F*theta_dot_F)
-    velocity_product_F_y = t62*u_F_z - t63*u_F_y
-    velocity_product_F_z = -t62*u_F_y - t63*u_F_z
+    t61 = (phi_dot_A*phi_dot_A)
+    velocity_product_A_x = -1.25*t61*u_A_x
+    t62 = 2.5*inv_cphi_A*phi_dot_A*theta_dot_A*u_A_x
+    t63 = 1.25*t61 + 1.25*(theta_dot_A*theta_dot_A)
+    velocity_product_A_y = t62*u_A_z - t63*u_A_y
+    velocity_product_A_z = -t62*u_A_y - t63*u_A_z
+    t64 = (phi_dot_C*phi_dot_C)
+    velocity_product_C_x = -1.25*t64*u_C_x
+    t65 = 2.5*inv_cphi_C*phi_dot_C*theta_dot_C*u_C_x
+    t66 = 1.25*t64 + 1.25*(theta_dot_C*theta_dot_C)
+    velocity_product_C_y = t65*u_C_z - t66*u_C_y
+    velocity_product_C_z = -t65*u_C_y - t66*u_C_z
+    t67 = (phi_dot_E*phi_dot_E)
+    velocity_product_E_x = -1.25*t67*u_E_x
+    t68 = 2.5*inv_cphi_E*phi_dot_E*theta_dot_E*u_E_x
+    t69 = 1.25*t67 + 1.25*(theta_dot_E*theta_dot_E)
+    velocity_product_E_y = t68*u_E_z - t69*u_E_y
+    velocity_product_E_z = -t68*u_E_y - t69*u_E_z
+    t70 = (phi_dot_F*phi_dot_F)
+    velocity_product_F_x = -1.09*t70*u_F_x
+    t71 = 2.18*inv_cphi_F*phi_dot_F*theta_dot_F*u_F_x
+    t72 = 1.09*t70 + 1.09*(theta_dot_F*theta_dot_F)
+    velocity_product_F_y = t71*u_F_z - t72*u_F_y
+    velocity_product_F_z = -t71*u_F_y - t72*u_F_z
 
     # -- link_dynamics --
     K0_AB = ml + mt
-    t64 = 0.390625*mt
-    t65 = 0.390625*ml
-    t66 = Ilxx - Ilzz + t65
-    K1_AB = Itxx - Itzz + t64 + t66
-    t67 = Ilyy + t65
-    K2_AB = Ityy + t64 + t67
+    t73 = 0.390625*mt
+    t74 = 0.390625*ml
+    t75 = Ilxx - Ilzz + t74
+    K1_AB = Itxx - Itzz + t73 + t75
+    t76 = Ilyy + t74
+    K2_AB = Ityy + t73 + t76
     K3_AB = Ilzz + Itzz
-    K1_E = t66
-    K2_E = t67
-    t68 = 0.297025*ms
-    K1_F = Isxx - Iszz + t68
-    K2_F = Isyy + t68
+    K1_E = t75
+    K2_E = t76
+    t77 = 0.297025*ms
+    K1_F = Isxx - Iszz + t77
+    K2_F = Isyy + t77
 
     # -- platform_wrench --
     MS_x = c_rY*mpcx + mpcz*s_rY
@@ -11638,58 +11868,58 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     F_total_X_dddX = passing_value(passed, F_total_X_dddX, 1.0)
-    t69 = rY_dY*r_A_x
-    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t69
-    t70 = K0_AB*dq2_dY
-    t71 = 0.625*K0_AB
-    t72 = cphi_A*t71
-    H_AB_s_dddY = phi_ddot_A_dddY*t72 + t70
-    t73 = rY_dY*r_C_x
-    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t73
-    t74 = K0_AB*dq3_dY
-    t75 = cphi_C*t71
-    H_CD_s_dddY = phi_ddot_C_dddY*t75 + t74
-    t76 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
-    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t76
-    t77 = rY_dY*r_E_x
-    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t77
-    t78 = ml*s_ddot_E_dddY
-    t79 = 0.625*cphi_E
-    t80 = ml*t79
-    H_E_s_dddY = phi_ddot_E_dddY*t80 + t78
-    t81 = rY_dY*r_F_x
-    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t81
-    t82 = dq1_dY*ms
-    t83 = 0.545*cphi_F
-    t84 = ms*t83
-    H_F_s_dddY = phi_ddot_F_dddY*t84 + t82
+    t78 = rY_dY*r_A_x
+    phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t78
+    t79 = K0_AB*dq2_dY
+    t80 = 0.625*K0_AB
+    t81 = cphi_A*t80
+    H_AB_s_dddY = phi_ddot_A_dddY*t81 + t79
+    t82 = rY_dY*r_C_x
+    phi_ddot_C_dddY = inv_leg_jac_C_1_1 - inv_leg_jac_C_1_2*t82
+    t83 = K0_AB*dq3_dY
+    t84 = cphi_C*t80
+    H_CD_s_dddY = phi_ddot_C_dddY*t84 + t83
+    t85 = -inv_leg_jac_E_0_2*r_E_x + r_E_z
+    s_ddot_E_dddY = inv_leg_jac_E_0_1 + rY_dY*t85
+    t86 = rY_dY*r_E_x
+    phi_ddot_E_dddY = inv_leg_jac_E_1_1 - inv_leg_jac_E_1_2*t86
+    t87 = ml*s_ddot_E_dddY
+    t88 = 0.625*cphi_E
+    t89 = ml*t88
+    H_E_s_dddY = phi_ddot_E_dddY*t89 + t87
+    t90 = rY_dY*r_F_x
+    phi_ddot_F_dddY = inv_leg_jac_F_1_1 - inv_leg_jac_F_1_2*t90
+    t91 = dq1_dY*ms
+    t92 = 0.545*cphi_F
+    t93 = ms*t92
+    H_F_s_dddY = phi_ddot_F_dddY*t93 + t91
     f_platform_x_dddY = MS_z*rY_dY
     total_force_x_dddY = H_AB_s_dddY + H_CD_s_dddY + H_E_s_dddY + H_F_s_dddY + f_platform_x_dddY
     actuator_inertia_1_dddY = dq1_dY*ma1
     actuator_inertia_2_dddY = dq2_dY*ma2
     actuator_inertia_3_dddY = dq3_dY*ma3
     F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY
-    t85 = 0.625*cphi_A
-    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t70*t85
-    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t69
-    t86 = K1_AB*(cphi_A*cphi_A) + K3_AB
-    H_AB_theta_dddY = t86*theta_ddot_A_dddY
+    t94 = 0.625*cphi_A
+    H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t79*t94
+    theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t78
+    t95 = K1_AB*(cphi_A*cphi_A) + K3_AB
+    H_AB_theta_dddY = t95*theta_ddot_A_dddY
     f_leg_AB_y_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_1 + H_AB_s_dddY*inv_leg_jac_A_0_1 + H_AB_theta_dddY*inv_leg_jac_A_2_1
-    t87 = 0.625*cphi_C
-    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t74*t87
-    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t73
-    t88 = K1_AB*(cphi_C*cphi_C) + K3_AB
-    H_CD_theta_dddY = t88*theta_ddot_C_dddY
+    t96 = 0.625*cphi_C
+    H_CD_phi_dddY = K2_AB*phi_ddot_C_dddY + t83*t96
+    theta_ddot_C_dddY = inv_leg_jac_C_2_1 - inv_leg_jac_C_2_2*t82
+    t97 = K1_AB*(cphi_C*cphi_C) + K3_AB
+    H_CD_theta_dddY = t97*theta_ddot_C_dddY
     f_leg_CD_y_dddY = H_CD_phi_dddY*inv_leg_jac_C_1_1 + H_CD_s_dddY*inv_leg_jac_C_0_1 + H_CD_theta_dddY*inv_leg_jac_C_2_1
-    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t78*t79
-    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t77
-    t89 = Ilzz + K1_E*(cphi_E*cphi_E)
-    H_E_theta_dddY = t89*theta_ddot_E_dddY
+    H_E_phi_dddY = K2_E*phi_ddot_E_dddY + t87*t88
+    theta_ddot_E_dddY = inv_leg_jac_E_2_1 - inv_leg_jac_E_2_2*t86
+    t98 = Ilzz + K1_E*(cphi_E*cphi_E)
+    H_E_theta_dddY = t98*theta_ddot_E_dddY
     f_leg_E_y_dddY = H_E_phi_dddY*inv_leg_jac_E_1_1 + H_E_s_dddY*inv_leg_jac_E_0_1 + H_E_theta_dddY*inv_leg_jac_E_2_1
-    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t82*t83
-    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t81
-    t90 = Iszz + K1_F*(cphi_F*cphi_F)
-    H_F_theta_dddY = t90*theta_ddot_F_dddY
+    H_F_phi_dddY = K2_F*phi_ddot_F_dddY + t91*t92
+    theta_ddot_F_dddY = inv_leg_jac_F_2_1 - inv_leg_jac_F_2_2*t90
+    t99 = Iszz + K1_F*(cphi_F*cphi_F)
+    H_F_theta_dddY = t99*theta_ddot_F_dddY
     f_leg_F_y_dddY = H_F_phi_dddY*inv_leg_jac_F_1_1 + H_F_s_dddY*inv_leg_jac_F_0_1 + H_F_theta_dddY*inv_leg_jac_F_2_1
     total_force_y_dddY = f_leg_AB_y_dddY + f_leg_CD_y_dddY + f_leg_E_y_dddY + f_leg_F_y_dddY + mp
     f_leg_AB_z_dddY = H_AB_phi_dddY*inv_leg_jac_A_1_2 + H_AB_s_dddY*inv_leg_jac_A_0_2 + H_AB_theta_dddY*inv_leg_jac_A_2_2
@@ -11700,44 +11930,44 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY
     F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY
     F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY
-    t91 = rY_dZ*r_A_x
-    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t91 + inv_leg_jac_A_1_2
-    t92 = K0_AB*dq2_dZ
-    H_AB_s_dddZ = phi_ddot_A_dddZ*t72 + t92
-    t93 = rY_dZ*r_C_x
-    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t93 + inv_leg_jac_C_1_2
-    t94 = K0_AB*dq3_dZ
-    H_CD_s_dddZ = phi_ddot_C_dddZ*t75 + t94
-    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t76
-    t95 = rY_dZ*r_E_x
-    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t95 + inv_leg_jac_E_1_2
-    t96 = ml*s_ddot_E_dddZ
-    H_E_s_dddZ = phi_ddot_E_dddZ*t80 + t96
-    t97 = rY_dZ*r_F_x
-    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t97 + inv_leg_jac_F_1_2
-    t98 = dq1_dZ*ms
-    H_F_s_dddZ = phi_ddot_F_dddZ*t84 + t98
+    t100 = rY_dZ*r_A_x
+    phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t100 + inv_leg_jac_A_1_2
+    t101 = K0_AB*dq2_dZ
+    H_AB_s_dddZ = phi_ddot_A_dddZ*t81 + t101
+    t102 = rY_dZ*r_C_x
+    phi_ddot_C_dddZ = -inv_leg_jac_C_1_2*t102 + inv_leg_jac_C_1_2
+    t103 = K0_AB*dq3_dZ
+    H_CD_s_dddZ = phi_ddot_C_dddZ*t84 + t103
+    s_ddot_E_dddZ = inv_leg_jac_E_0_2 + rY_dZ*t85
+    t104 = rY_dZ*r_E_x
+    phi_ddot_E_dddZ = -inv_leg_jac_E_1_2*t104 + inv_leg_jac_E_1_2
+    t105 = ml*s_ddot_E_dddZ
+    H_E_s_dddZ = phi_ddot_E_dddZ*t89 + t105
+    t106 = rY_dZ*r_F_x
+    phi_ddot_F_dddZ = -inv_leg_jac_F_1_2*t106 + inv_leg_jac_F_1_2
+    t107 = dq1_dZ*ms
+    H_F_s_dddZ = phi_ddot_F_dddZ*t93 + t107
     f_platform_x_dddZ = MS_z*rY_dZ
     total_force_x_dddZ = H_AB_s_dddZ + H_CD_s_dddZ + H_E_s_dddZ + H_F_s_dddZ + f_platform_x_dddZ
     actuator_inertia_1_dddZ = dq1_dZ*ma1
     actuator_inertia_2_dddZ = dq2_dZ*ma2
     actuator_inertia_3_dddZ = dq3_dZ*ma3
     F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ
-    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t85*t92
-    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t91 + inv_leg_jac_A_2_2
-    H_AB_theta_dddZ = t86*theta_ddot_A_dddZ
+    H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t101*t94
+    theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t100 + inv_leg_jac_A_2_2
+    H_AB_theta_dddZ = t95*theta_ddot_A_dddZ
     f_leg_AB_y_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_1 + H_AB_s_dddZ*inv_leg_jac_A_0_1 + H_AB_theta_dddZ*inv_leg_jac_A_2_1
-    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t87*t94
-    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t93 + inv_leg_jac_C_2_2
-    H_CD_theta_dddZ = t88*theta_ddot_C_dddZ
+    H_CD_phi_dddZ = K2_AB*phi_ddot_C_dddZ + t103*t96
+    theta_ddot_C_dddZ = -inv_leg_jac_C_2_2*t102 + inv_leg_jac_C_2_2
+    H_CD_theta_dddZ = t97*theta_ddot_C_dddZ
     f_leg_CD_y_dddZ = H_CD_phi_dddZ*inv_leg_jac_C_1_1 + H_CD_s_dddZ*inv_leg_jac_C_0_1 + H_CD_theta_dddZ*inv_leg_jac_C_2_1
-    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t79*t96
-    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t95 + inv_leg_jac_E_2_2
-    H_E_theta_dddZ = t89*theta_ddot_E_dddZ
+    H_E_phi_dddZ = K2_E*phi_ddot_E_dddZ + t105*t88
+    theta_ddot_E_dddZ = -inv_leg_jac_E_2_2*t104 + inv_leg_jac_E_2_2
+    H_E_theta_dddZ = t98*theta_ddot_E_dddZ
     f_leg_E_y_dddZ = H_E_phi_dddZ*inv_leg_jac_E_1_1 + H_E_s_dddZ*inv_leg_jac_E_0_1 + H_E_theta_dddZ*inv_leg_jac_E_2_1
-    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t83*t98
-    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t97 + inv_leg_jac_F_2_2
-    H_F_theta_dddZ = t90*theta_ddot_F_dddZ
+    H_F_phi_dddZ = K2_F*phi_ddot_F_dddZ + t107*t92
+    theta_ddot_F_dddZ = -inv_leg_jac_F_2_2*t106 + inv_leg_jac_F_2_2
+    H_F_theta_dddZ = t99*theta_ddot_F_dddZ
     f_leg_F_y_dddZ = H_F_phi_dddZ*inv_leg_jac_F_1_1 + H_F_s_dddZ*inv_leg_jac_F_0_1 + H_F_theta_dddZ*inv_leg_jac_F_2_1
     total_force_y_dddZ = f_leg_AB_y_dddZ + f_leg_CD_y_dddZ + f_leg_E_y_dddZ + f_leg_F_y_dddZ
     f_leg_AB_z_dddZ = H_AB_phi_dddZ*inv_leg_jac_A_1_2 + H_AB_s_dddZ*inv_leg_jac_A_0_2 + H_AB_theta_dddZ*inv_leg_jac_A_2_2
@@ -11755,17 +11985,17 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ
 
     # -- link_dynamics --
-    t99 = 6.13125*K0_AB
-    H_AB_phi_rest = -inv_cphi_A*t99*u_A_x*u_A_z
-    H_AB_theta_rest = t99*u_A_y
-    H_CD_phi_rest = -inv_cphi_C*t99*u_C_x*u_C_z
-    H_CD_theta_rest = t99*u_C_y
-    t100 = 6.13125*ml
-    H_E_phi_rest = -inv_cphi_E*t100*u_E_x*u_E_z
-    H_E_theta_rest = t100*u_E_y
-    t101 = 5.34645*ms
-    H_F_phi_rest = -inv_cphi_F*t101*u_F_x*u_F_z
-    H_F_theta_rest = t101*u_F_y
+    t108 = 6.13125*K0_AB
+    H_AB_phi_rest = -inv_cphi_A*t108*u_A_x*u_A_z
+    H_AB_theta_rest = t108*u_A_y
+    H_CD_phi_rest = -inv_cphi_C*t108*u_C_x*u_C_z
+    H_CD_theta_rest = t108*u_C_y
+    t109 = 6.13125*ml
+    H_E_phi_rest = -inv_cphi_E*t109*u_E_x*u_E_z
+    H_E_theta_rest = t109*u_E_y
+    t110 = 5.34645*ms
+    H_F_phi_rest = -inv_cphi_F*t110*u_F_x*u_F_z
+    H_F_theta_rest = t110*u_F_y
 
     # -- leg_forces --
     f_leg_AB_y_rest = H_AB_phi_rest*inv_leg_jac_A_1_1 + H_AB_theta_rest*inv_leg_jac_A_2_1
@@ -11789,52 +12019,52 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest
 
     # -- accelerations --
-    t102 = (Y_dot*Y_dot)
-    t103 = rY_dot*w_x_r_E_z
-    t104 = X_dot - q3_dot
-    t105 = rY_dot*w_x_r_C_z
-    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t103 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t102 - ((t104 + w_x_r_E_x)*(t104 + w_x_r_E_x))) + d_E_x*(-d_C_x*t105 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t102 - ((t104 + w_x_r_C_x)*(t104 + w_x_r_C_x))))
-    t106 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
-    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t106 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
-    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t106
-    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t106
-    t107 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
-    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t107 + rY_ddot_coast*r_C_z + t105 - velocity_product_C_x
-    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t107
-    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t107
-    t108 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
-    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t108 + rY_ddot_coast*r_E_z + t103 - velocity_product_E_x
-    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t108
-    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t108
-    t109 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
-    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t109 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
-    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t109
-    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t109
+    t111 = (Y_dot*Y_dot)
+    t112 = rY_dot*w_x_r_E_z
+    t113 = X_dot - q3_dot
+    t114 = rY_dot*w_x_r_C_z
+    rY_ddot_coast = inv_ry_rate_det*(-d_C_x*(-d_E_x*t112 + d_E_z*rY_dot*w_x_r_E_x - (p_E_z_dot*p_E_z_dot) - t111 - ((t113 + w_x_r_E_x)*(t113 + w_x_r_E_x))) + d_E_x*(-d_C_x*t114 + d_C_z*rY_dot*w_x_r_C_x - (p_C_z_dot*p_C_z_dot) - t111 - ((t113 + w_x_r_C_x)*(t113 + w_x_r_C_x))))
+    t115 = -rY_ddot_coast*r_A_x - rY_dot*w_x_r_A_x - velocity_product_A_z
+    s_ddot_A_coast = -inv_leg_jac_A_0_1*velocity_product_A_y + inv_leg_jac_A_0_2*t115 + rY_ddot_coast*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x
+    phi_ddot_A_coast = -inv_leg_jac_A_1_1*velocity_product_A_y + inv_leg_jac_A_1_2*t115
+    theta_ddot_A_coast = -inv_leg_jac_A_2_1*velocity_product_A_y + inv_leg_jac_A_2_2*t115
+    t116 = -rY_ddot_coast*r_C_x - rY_dot*w_x_r_C_x - velocity_product_C_z
+    s_ddot_C_coast = -inv_leg_jac_C_0_1*velocity_product_C_y + inv_leg_jac_C_0_2*t116 + rY_ddot_coast*r_C_z + t114 - velocity_product_C_x
+    phi_ddot_C_coast = -inv_leg_jac_C_1_1*velocity_product_C_y + inv_leg_jac_C_1_2*t116
+    theta_ddot_C_coast = -inv_leg_jac_C_2_1*velocity_product_C_y + inv_leg_jac_C_2_2*t116
+    t117 = -rY_ddot_coast*r_E_x - rY_dot*w_x_r_E_x - velocity_product_E_z
+    s_ddot_E_coast = -inv_leg_jac_E_0_1*velocity_product_E_y + inv_leg_jac_E_0_2*t117 + rY_ddot_coast*r_E_z + t112 - velocity_product_E_x
+    phi_ddot_E_coast = -inv_leg_jac_E_1_1*velocity_product_E_y + inv_leg_jac_E_1_2*t117
+    theta_ddot_E_coast = -inv_leg_jac_E_2_1*velocity_product_E_y + inv_leg_jac_E_2_2*t117
+    t118 = -rY_ddot_coast*r_F_x - rY_dot*w_x_r_F_x - velocity_product_F_z
+    s_ddot_F_coast = -inv_leg_jac_F_0_1*velocity_product_F_y + inv_leg_jac_F_0_2*t118 + rY_ddot_coast*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x
+    phi_ddot_F_coast = -inv_leg_jac_F_1_1*velocity_product_F_y + inv_leg_jac_F_1_2*t118
+    theta_ddot_F_coast = -inv_leg_jac_F_2_1*velocity_product_F_y + inv_leg_jac_F_2_2*t118
 
     # -- link_dynamics --
-    t110 = K0_AB*s_ddot_A_coast
-    t111 = 0.625*K0_AB
-    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t111 - (phi_dot_A*phi_dot_A)*t111*u_A_x + t110
-    t112 = K1_AB*cphi_A*u_A_x
-    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t110 + t112*(theta_dot_A*theta_dot_A)
-    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t112*theta_dot_A
-    t113 = K0_AB*s_ddot_C_coast
-    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t111 - (phi_dot_C*phi_dot_C)*t111*u_C_x + t113
-    t114 = K1_AB*cphi_C*u_C_x
-    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t113 + t114*(theta_dot_C*theta_dot_C)
-    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t114*theta_dot_C
-    t115 = ml*s_ddot_E_coast
-    t116 = 0.625*ml
-    H_E_s_coast = cphi_E*phi_ddot_E_coast*t116 - (phi_dot_E*phi_dot_E)*t116*u_E_x + t115
-    t117 = K1_E*cphi_E*u_E_x
-    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t115 + t117*(theta_dot_E*theta_dot_E)
-    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t117*theta_dot_E
-    t118 = ms*s_ddot_F_coast
-    t119 = 0.545*ms
-    H_F_s_coast = cphi_F*phi_ddot_F_coast*t119 - (phi_dot_F*phi_dot_F)*t119*u_F_x + t118
-    t120 = K1_F*cphi_F*u_F_x
-    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t118 + t120*(theta_dot_F*theta_dot_F)
-    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t120*theta_dot_F
+    t119 = K0_AB*s_ddot_A_coast
+    t120 = 0.625*K0_AB
+    H_AB_s_coast = cphi_A*phi_ddot_A_coast*t120 - (phi_dot_A*phi_dot_A)*t120*u_A_x + t119
+    t121 = K1_AB*cphi_A*u_A_x
+    H_AB_phi_coast = H_AB_phi_rest + K2_AB*phi_ddot_A_coast + 0.625*cphi_A*t119 + t121*(theta_dot_A*theta_dot_A)
+    H_AB_theta_coast = H_AB_theta_rest + K1_AB*(cphi_A*cphi_A)*theta_ddot_A_coast + K3_AB*theta_ddot_A_coast - 2.0*phi_dot_A*t121*theta_dot_A
+    t122 = K0_AB*s_ddot_C_coast
+    H_CD_s_coast = cphi_C*phi_ddot_C_coast*t120 - (phi_dot_C*phi_dot_C)*t120*u_C_x + t122
+    t123 = K1_AB*cphi_C*u_C_x
+    H_CD_phi_coast = H_CD_phi_rest + K2_AB*phi_ddot_C_coast + 0.625*cphi_C*t122 + t123*(theta_dot_C*theta_dot_C)
+    H_CD_theta_coast = H_CD_theta_rest + K1_AB*(cphi_C*cphi_C)*theta_ddot_C_coast + K3_AB*theta_ddot_C_coast - 2.0*phi_dot_C*t123*theta_dot_C
+    t124 = ml*s_ddot_E_coast
+    t125 = 0.625*ml
+    H_E_s_coast = cphi_E*phi_ddot_E_coast*t125 - (phi_dot_E*phi_dot_E)*t125*u_E_x + t124
+    t126 = K1_E*cphi_E*u_E_x
+    H_E_phi_coast = H_E_phi_rest + K2_E*phi_ddot_E_coast + 0.625*cphi_E*t124 + t126*(theta_dot_E*theta_dot_E)
+    H_E_theta_coast = H_E_theta_rest + Ilzz*theta_ddot_E_coast + K1_E*(cphi_E*cphi_E)*theta_ddot_E_coast - 2.0*phi_dot_E*t126*theta_dot_E
+    t127 = ms*s_ddot_F_coast
+    t128 = 0.545*ms
+    H_F_s_coast = cphi_F*phi_ddot_F_coast*t128 - (phi_dot_F*phi_dot_F)*t128*u_F_x + t127
+    t129 = K1_F*cphi_F*u_F_x
+    H_F_phi_coast = H_F_phi_rest + K2_F*phi_ddot_F_coast + 0.545*cphi_F*t127 + t129*(theta_dot_F*theta_dot_F)
+    H_F_theta_coast = H_F_theta_rest + Iszz*theta_ddot_F_coast + K1_F*(cphi_F*cphi_F)*theta_ddot_F_coast - 2.0*phi_dot_F*t129*theta_dot_F
 
     # -- leg_forces --
     f_leg_AB_y_coast = H_AB_phi_coast*inv_leg_jac_A_1_1 + H_AB_s_coast*inv_leg_jac_A_0_1 + H_AB_theta_coast*inv_leg_jac_A_2_1
@@ -11848,9 +12078,9 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
 
     # -- platform_wrench --
     momentum_rate_body_y_coast = Ipyy*rY_ddot_coast
-    t121 = (rY_dot*rY_dot)
-    f_platform_x_coast = -MS_x*t121 + MS_z*rY_ddot_coast
-    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t121 + f_platform_z_rest
+    t130 = (rY_dot*rY_dot)
+    f_platform_x_coast = -MS_x*t130 + MS_z*rY_ddot_coast
+    f_platform_z_coast = -MS_x*rY_ddot_coast - MS_z*t130 + f_platform_z_rest
     n_platform_y_coast = momentum_rate_body_y_coast + n_platform_y_rest
 
     # -- assembly --
@@ -11886,10 +12116,10 @@ def forward_dynamics_tail(early, code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, m
     if early and code != 0:
         return code, FORWARD_DYNAMICS_TAIL_UNWRITTEN
     M_U_1_1 = passing_value(passed, M_U_1_1, 1.0)
-    t122 = -F_total_Y_dddZ
-    M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t122
+    t131 = -F_total_Y_dddZ
+    M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t131
     inv_M_U_1_1 = (1.0/(M_U_1_1))
-    M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t122)
+    M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t131)
     M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2
     passed = (M_U_2_2 > 0.0) | (M_U_2_2 < 0.0)
     code = first_failure(code, passed, 25)
@@ -11961,10 +12191,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau1 = tau[0]
     tau2 = tau[1]
     tau3 = tau[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = forward_dynamics_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = forward_dynamics_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -11976,8 +12206,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     return 0
 
 
-FORWARD_DYNAMICS_BLOCK = 64
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 17 KiB."""
+FORWARD_DYNAMICS_BLOCK = 128
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 32 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -11993,8 +12223,8 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((33) * size)
+    # the probe of the inputs
+    rows = np.empty((32) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -12011,7 +12241,6 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0
         rows[31 * size + j] = probe
-        rows[32 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -12067,13 +12296,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
         rows[10 * size + j] = result[1]
         rows[11 * size + j] = result[2]
         rows[12 * size + j] = code
-    for r in range(9, 12):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[32 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0
         code = rows[12 * size + j]
         code = first_failure(code, rows[31 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[32 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -12183,14 +12411,29 @@ def joint_motion_head(early, code, Y, Z):
     t12 = ry_guess_newton1*t11 + ry_poly1
     ry_guess_step2 = (ry_guess_newton1*t12 + ry_poly0)/(ry_guess_newton1*(ry_guess_newton1*(ry_poly3 + 2.0*t10) + t11) + t12)
     ry_guess_newton2 = ry_guess_newton1 - ry_guess_step2
-    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,)
+    t13 = ry_guess_newton2*ry_poly4
+    t14 = ry_guess_newton2*(ry_poly3 + t13) + ry_poly2
+    t15 = ry_guess_newton2*t14 + ry_poly1
+    ry_guess_step3 = (ry_guess_newton2*t15 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t13) + t14) + t15)
+    ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
+    t16 = ry_guess_newton3*ry_poly4
+    t17 = ry_guess_newton3*(ry_poly3 + t16) + ry_poly2
+    t18 = ry_guess_newton3*t17 + ry_poly1
+    ry_guess_step4 = (ry_guess_newton3*t18 + ry_poly0)/(ry_guess_newton3*(ry_guess_newton3*(ry_poly3 + 2.0*t16) + t17) + t18)
+    ry_guess_newton4 = ry_guess_newton3 - ry_guess_step4
+    t19 = ry_guess_newton4*ry_poly4
+    t20 = ry_guess_newton4*(ry_poly3 + t19) + ry_poly2
+    t21 = ry_guess_newton4*t20 + ry_poly1
+    ry_guess_step5 = (ry_guess_newton4*t21 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_poly3 + 2.0*t19) + t20) + t21)
+    ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
+    return code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,)
 
 
 JOINT_MOTION_ROOT_UNWRITTEN = (math.nan,) * 1
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def joint_motion_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2):
+def joint_motion_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5):
     """The call of the helper that loops per sample of ``joint_motion``, for one sample: shared by
     ``joint_motion`` and ``joint_motion_block``.
 
@@ -12202,7 +12445,7 @@ def joint_motion_root(early, code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_po
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
     that Numba compiles one version for both). Returns the status and the live values.
     """
-    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton2, ry_guess_step2)
+    ry_root = root_in_interval((ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4), (ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0), -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5)
     return code, (ry_root,)
 
 
@@ -12228,23 +12471,23 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     if early and code != 0:
         return code, JOINT_MOTION_TAIL_UNWRITTEN
     ry_root = passing_value(passed, ry_root, 0.0)
-    t13 = (ry_root*ry_root)
-    t14 = t13 + 1.0
-    ry_polish_inv = (1.0/(t14))
-    ry_polish_c = ry_polish_inv*(1.0 - t13)
+    t22 = (ry_root*ry_root)
+    t23 = t22 + 1.0
+    ry_polish_inv = (1.0/(t23))
+    ry_polish_c = ry_polish_inv*(1.0 - t22)
     ry_polish_s = 2.0*ry_polish_inv*ry_root
     ry_polish_h = -0.48*ry_polish_c
     ry_polish_k = ry_k0 + ry_ks*ry_polish_s
     ry_polish_m = -0.24*ry_polish_c + 0.2*ry_polish_s
     ry_polish_n = ry_n0 + ry_nc*ry_polish_c + ry_ns*ry_polish_s
-    t15 = (ry_polish_h*ry_polish_h)
-    t16 = ry_polish_k*ry_polish_m
-    ry_newton1 = ry_root - t14*(-ry_polish_h*t16 + (ry_polish_k*ry_polish_k) + ry_polish_n*t15)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t16) + 2.0*t15*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
+    t24 = (ry_polish_h*ry_polish_h)
+    t25 = ry_polish_k*ry_polish_m
+    ry_newton1 = ry_root - t23*(-ry_polish_h*t25 + (ry_polish_k*ry_polish_k) + ry_polish_n*t24)/(ry_polish_c*t2*(-ry_polish_h*ry_polish_m + 2.0*ry_polish_k) - 2.0*ry_polish_h*ry_polish_k*(0.2*ry_polish_c + 0.24*ry_polish_s) + 0.96*ry_polish_s*(2.0*ry_polish_h*ry_polish_n - t25) + 2.0*t24*(-ry_nc*ry_polish_s + ry_ns*ry_polish_c))
 
     # -- inverse_kinematics --
-    t17 = (ry_newton1*ry_newton1)
-    inv_one_plus_W2 = (1.0/((t17 + 1.0)))
-    c_rY = inv_one_plus_W2*(1.0 - t17)
+    t26 = (ry_newton1*ry_newton1)
+    inv_one_plus_W2 = (1.0/((t26 + 1.0)))
+    c_rY = inv_one_plus_W2*(1.0 - t26)
     s_rY = 2.0*inv_one_plus_W2*ry_newton1
     ry_h = -0.48*c_rY
     passed = (ry_h > 0.0) | (ry_h < 0.0)
@@ -12254,14 +12497,14 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     ry_h = passing_value(passed, ry_h, 1.0)
     inv_ry_h = (1.0/(ry_h))
     q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY)
-    t18 = 0.12*c_rY
-    t19 = 0.1*s_rY
-    r_C_x = t18 - t19
-    t20 = 0.1*c_rY
-    t21 = 0.12*s_rY
-    r_C_z = -t20 - t21
-    t22 = X - q3
-    d_C_x = r_C_x + t22
+    t27 = 0.12*c_rY
+    t28 = 0.1*s_rY
+    r_C_x = t27 - t28
+    t29 = 0.1*c_rY
+    t30 = 0.12*s_rY
+    r_C_z = -t29 - t30
+    t31 = X - q3
+    d_C_x = r_C_x + t31
     passed = d_C_x < 0.0
     code = first_failure(code, passed, 5)
     if early and code != 0:
@@ -12277,9 +12520,9 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     u_C_x = passing_value(passed, u_C_x, -0.0001)
     u_C_y = 0.8*d_C_y
     u_C_z = 0.8*d_C_z
-    r_E_x = -t18 - t19
-    r_E_z = -t20 + t21
-    d_E_x = r_E_x + t22
+    r_E_x = -t27 - t28
+    r_E_z = -t29 + t30
+    d_E_x = r_E_x + t31
     passed = d_E_x < 0.0
     code = first_failure(code, passed, 8)
     if early and code != 0:
@@ -12295,40 +12538,40 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     if early and code != 0:
         return code, JOINT_MOTION_TAIL_UNWRITTEN
     ry_rate_det = passing_value(passed, ry_rate_det, 1.0)
-    t23 = Y - 0.75
-    t24 = 0.08*s_rY
-    t25 = -t24
-    t26 = 0.08*c_rY
-    t27 = Z - 1.6
-    t28 = t26 + t27
-    reach_arg_F = -(t23*t23) - ((t25 + t28)*(t25 + t28)) + 1.1881
+    t32 = Y - 0.75
+    t33 = 0.08*s_rY
+    t34 = -t33
+    t35 = 0.08*c_rY
+    t36 = Z - 1.6
+    t37 = t35 + t36
+    reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881
     passed = reach_arg_F >= 0.0
     code = first_failure(code, passed, 12)
     if early and code != 0:
         return code, JOINT_MOTION_TAIL_UNWRITTEN
     reach_arg_F = passing_value(passed, reach_arg_F, 1.0)
     reach_F = math.sqrt(reach_arg_F)
-    t29 = X + t24
-    q1 = reach_F + t26 + t29
-    t30 = Y + 0.35
-    reach_arg_A = -(t28*t28) - (t30*t30) + 1.5625
+    t38 = X + t33
+    q1 = reach_F + t35 + t38
+    t39 = Y + 0.35
+    reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625
     passed = reach_arg_A >= 0.0
     code = first_failure(code, passed, 13)
     if early and code != 0:
         return code, JOINT_MOTION_TAIL_UNWRITTEN
     reach_arg_A = passing_value(passed, reach_arg_A, 1.0)
     reach_A = math.sqrt(reach_arg_A)
-    q2 = reach_A + t29
-    r_A_x = t24
-    r_A_z = t26
+    q2 = reach_A + t38
+    r_A_x = t33
+    r_A_z = t35
     d_A_x = X - q2 + r_A_x
     passed = d_A_x < 0.0
     code = first_failure(code, passed, 14)
     if early and code != 0:
         return code, JOINT_MOTION_TAIL_UNWRITTEN
     d_A_x = passing_value(passed, d_A_x, -1.0)
-    d_A_y = t30
-    d_A_z = r_A_z + t27
+    d_A_y = t39
+    d_A_z = r_A_z + t36
     u_A_x = 0.8*d_A_x
     passed = u_A_x <= -0.0001
     code = first_failure(code, passed, 15)
@@ -12338,15 +12581,15 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     u_A_y = 0.8*d_A_y
     u_A_z = 0.8*d_A_z
     r_F_x = r_A_x + r_A_z
-    r_F_z = r_A_z + t25
+    r_F_z = r_A_z + t34
     d_F_x = X - q1 + r_F_x
     passed = d_F_x < 0.0
     code = first_failure(code, passed, 17)
     if early and code != 0:
         return code, JOINT_MOTION_TAIL_UNWRITTEN
     d_F_x = passing_value(passed, d_F_x, -1.0)
-    d_F_y = t23
-    d_F_z = r_F_z + t27
+    d_F_y = t32
+    d_F_z = r_F_z + t36
     u_F_x = 0.9174311926605505*d_F_x
     passed = u_F_x <= -0.0001
     code = first_failure(code, passed, 18)
@@ -12369,15 +12612,15 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     inv_ry_rate_det = (1.0/(ry_rate_det))
     rY_dY = inv_ry_rate_det*(d_C_x*d_E_y - d_C_y*d_E_x)
     rY_dZ = inv_ry_rate_det*(d_C_x*d_E_z - d_C_z*d_E_x)
-    t31 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t31
-    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t31
-    t32 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t32
-    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t32
-    t33 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33
-    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33
+    t40 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY = inv_leg_jac_F_0_1 + rY_dY*t40
+    dq1_dZ = inv_leg_jac_F_0_2 + rY_dZ*t40
+    t41 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY = inv_leg_jac_A_0_1 + rY_dY*t41
+    dq2_dZ = inv_leg_jac_A_0_2 + rY_dZ*t41
+    t42 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t42
+    dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t42
     robot_lu_U_1_1 = -dq1_dY + dq2_dY
     passed = (robot_lu_U_1_1 > 0.0) | (robot_lu_U_1_1 < 0.0)
     code = first_failure(code, passed, 20)
@@ -12422,26 +12665,26 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3
 
     # -- joint_accelerations --
-    t34 = -X_rate*d_E_x - Y_rate*d_E_y - Z_rate*d_E_z
-    t35 = -X_rate*d_C_x - Y_rate*d_C_y - Z_rate*d_C_z
-    rY_jdot = inv_ry_rate_det*(-d_C_x*t34 + d_E_x*t35)
+    t43 = -X_rate*d_E_x - Y_rate*d_E_y - Z_rate*d_E_z
+    t44 = -X_rate*d_C_x - Y_rate*d_C_y - Z_rate*d_C_z
+    rY_jdot = inv_ry_rate_det*(-d_C_x*t43 + d_E_x*t44)
     s_rY_jdot = c_rY*rY_jdot
-    t36 = 0.08*s_rY_jdot
-    r_A_x_jdot = t36
+    t45 = 0.08*s_rY_jdot
+    r_A_x_jdot = t45
     c_rY_jdot = -rY_jdot*s_rY
     r_A_z_jdot = 0.08*c_rY_jdot
-    t37 = r_A_x_jdot + r_A_z_jdot
-    r_F_x_jdot = t37
-    r_F_z_jdot = r_A_z_jdot - t36
+    t46 = r_A_x_jdot + r_A_z_jdot
+    r_F_x_jdot = t46
+    r_F_z_jdot = r_A_z_jdot - t45
     u_F_y_jdot = 0.9174311926605505*Y_rate
-    t38 = 2.0*Y
-    t39 = 2.0*Z + 0.16*c_rY - 3.2
-    t40 = 0.16*Z + 0.0128*c_rY - 0.256
-    t41 = -0.0128*s_rY + t40
-    reach_arg_F_jdot = Y_rate*(1.5 - t38) + Z_rate*(0.16*s_rY - t39) - c_rY_jdot*t41 + s_rY_jdot*t41
+    t47 = 2.0*Y
+    t48 = 2.0*Z + 0.16*c_rY - 3.2
+    t49 = 0.16*Z + 0.0128*c_rY - 0.256
+    t50 = -0.0128*s_rY + t49
+    reach_arg_F_jdot = Y_rate*(1.5 - t47) + Z_rate*(0.16*s_rY - t48) - c_rY_jdot*t50 + s_rY_jdot*t50
     inv_reach_F = (1.0/(reach_F))
     reach_F_jdot = 0.5*inv_reach_F*reach_arg_F_jdot
-    q1_jdot = X_rate + reach_F_jdot + t37
+    q1_jdot = X_rate + reach_F_jdot + t46
     d_F_x_jdot = X_rate - q1_jdot + r_F_x_jdot
     u_F_x_jdot = 0.9174311926605505*d_F_x_jdot
     inv_u_F_x_jdot = -(inv_u_F_x*inv_u_F_x)*u_F_x_jdot
@@ -12449,68 +12692,68 @@ def joint_motion_tail(early, code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_
     d_F_z_jdot = Z_rate + r_F_z_jdot
     u_F_z_jdot = 0.9174311926605505*d_F_z_jdot
     inv_leg_jac_F_0_2_jdot = inv_u_F_x*u_F_z_jdot + inv_u_F_x_jdot*u_F_z
-    q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t34 + ry_dE_dot_axis_x_r*t35)
-    t42 = 0.12*c_rY_jdot
-    t43 = 0.1*s_rY_jdot
-    r_C_x_jdot = t42 - t43
-    t44 = X_rate - q3_jdot
-    d_C_x_jdot = r_C_x_jdot + t44
-    r_E_x_jdot = -t42 - t43
-    d_E_x_jdot = r_E_x_jdot + t44
-    t45 = 0.1*c_rY_jdot
-    t46 = 0.12*s_rY_jdot
-    r_C_z_jdot = -t45 - t46
+    q3_jdot = inv_ry_rate_det*(-ry_dC_dot_axis_x_r*t43 + ry_dE_dot_axis_x_r*t44)
+    t51 = 0.12*c_rY_jdot
+    t52 = 0.1*s_rY_jdot
+    r_C_x_jdot = t51 - t52
+    t53 = X_rate - q3_jdot
+    d_C_x_jdot = r_C_x_jdot + t53
+    r_E_x_jdot = -t51 - t52
+    d_E_x_jdot = r_E_x_jdot + t53
+    t54 = 0.1*c_rY_jdot
+    t55 = 0.12*s_rY_jdot
+    r_C_z_jdot = -t54 - t55
     d_C_z_jdot = Z_rate + r_C_z_jdot
     ry_dC_dot_axis_x_r_jdot = d_C_x*r_C_z_jdot + d_C_x_jdot*r_C_z - d_C_z*r_C_x_jdot - d_C_z_jdot*r_C_x
-    r_E_z_jdot = -t45 + t46
+    r_E_z_jdot = -t54 + t55
     d_E_z_jdot = Z_rate + r_E_z_jdot
     ry_dE_dot_axis_x_r_jdot = d_E_x*r_E_z_jdot + d_E_x_jdot*r_E_z - d_E_z*r_E_x_jdot - d_E_z_jdot*r_E_x
     ry_rate_det_jdot = -d_C_x*ry_dE_dot_axis_x_r_jdot - d_C_x_jdot*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r_jdot + d_E_x_jdot*ry_dC_dot_axis_x_r
     inv_ry_rate_det_jdot = -(inv_ry_rate_det*inv_ry_rate_det)*ry_rate_det_jdot
-    t47 = Y_rate*inv_ry_rate_det
-    t48 = d_C_x_jdot*inv_ry_rate_det
-    t49 = d_E_x_jdot*inv_ry_rate_det
-    rY_dY_jdot = d_C_x*t47 - d_C_y*t49 - d_E_x*t47 + d_E_y*t48 + inv_ry_rate_det_jdot*(d_C_x*d_E_y - d_C_y*d_E_x)
-    t50 = inv_leg_jac_F_0_2*r_F_x_jdot
-    t51 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
-    dq1_dY_jdot = inv_leg_jac_F_0_1_jdot - inv_leg_jac_F_0_2_jdot*rY_dY*r_F_x + rY_dY*r_F_z_jdot - rY_dY*t50 + rY_dY_jdot*t51
-    rY_dZ_jdot = d_C_x*d_E_z_jdot*inv_ry_rate_det - d_C_z*t49 - d_C_z_jdot*d_E_x*inv_ry_rate_det + d_E_z*t48 + inv_ry_rate_det_jdot*(d_C_x*d_E_z - d_C_z*d_E_x)
-    dq1_dZ_jdot = inv_leg_jac_F_0_2_jdot*(-rY_dZ*r_F_x + 1.0) + rY_dZ*r_F_z_jdot - rY_dZ*t50 + rY_dZ_jdot*t51
+    t56 = Y_rate*inv_ry_rate_det
+    t57 = d_C_x_jdot*inv_ry_rate_det
+    t58 = d_E_x_jdot*inv_ry_rate_det
+    rY_dY_jdot = d_C_x*t56 - d_C_y*t58 - d_E_x*t56 + d_E_y*t57 + inv_ry_rate_det_jdot*(d_C_x*d_E_y - d_C_y*d_E_x)
+    t59 = inv_leg_jac_F_0_2*r_F_x_jdot
+    t60 = -inv_leg_jac_F_0_2*r_F_x + r_F_z
+    dq1_dY_jdot = inv_leg_jac_F_0_1_jdot - inv_leg_jac_F_0_2_jdot*rY_dY*r_F_x + rY_dY*r_F_z_jdot - rY_dY*t59 + rY_dY_jdot*t60
+    rY_dZ_jdot = d_C_x*d_E_z_jdot*inv_ry_rate_det - d_C_z*t58 - d_C_z_jdot*d_E_x*inv_ry_rate_det + d_E_z*t57 + inv_ry_rate_det_jdot*(d_C_x*d_E_z - d_C_z*d_E_x)
+    dq1_dZ_jdot = inv_leg_jac_F_0_2_jdot*(-rY_dZ*r_F_x + 1.0) + rY_dZ*r_F_z_jdot - rY_dZ*t59 + rY_dZ_jdot*t60
     u_A_y_jdot = 0.8*Y_rate
-    reach_arg_A_jdot = Y_rate*(-t38 - 0.7) - Z_rate*t39 - c_rY_jdot*t40
+    reach_arg_A_jdot = Y_rate*(-t47 - 0.7) - Z_rate*t48 - c_rY_jdot*t49
     inv_reach_A = (1.0/(reach_A))
     reach_A_jdot = 0.5*inv_reach_A*reach_arg_A_jdot
-    t52 = X_rate + r_A_x_jdot
-    q2_jdot = reach_A_jdot + t52
-    d_A_x_jdot = -q2_jdot + t52
+    t61 = X_rate + r_A_x_jdot
+    q2_jdot = reach_A_jdot + t61
+    d_A_x_jdot = -q2_jdot + t61
     u_A_x_jdot = 0.8*d_A_x_jdot
     inv_u_A_x_jdot = -(inv_u_A_x*inv_u_A_x)*u_A_x_jdot
     inv_leg_jac_A_0_1_jdot = inv_u_A_x*u_A_y_jdot + inv_u_A_x_jdot*u_A_y
     d_A_z_jdot = Z_rate + r_A_z_jdot
     u_A_z_jdot = 0.8*d_A_z_jdot
     inv_leg_jac_A_0_2_jdot = inv_u_A_x*u_A_z_jdot + inv_u_A_x_jdot*u_A_z
-    t53 = inv_leg_jac_A_0_2*r_A_x_jdot
-    t54 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
-    dq2_dY_jdot = inv_leg_jac_A_0_1_jdot - inv_leg_jac_A_0_2_jdot*rY_dY*r_A_x + rY_dY*r_A_z_jdot - rY_dY*t53 + rY_dY_jdot*t54
-    dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-rY_dZ*r_A_x + 1.0) + rY_dZ*r_A_z_jdot - rY_dZ*t53 + rY_dZ_jdot*t54
+    t62 = inv_leg_jac_A_0_2*r_A_x_jdot
+    t63 = -inv_leg_jac_A_0_2*r_A_x + r_A_z
+    dq2_dY_jdot = inv_leg_jac_A_0_1_jdot - inv_leg_jac_A_0_2_jdot*rY_dY*r_A_x + rY_dY*r_A_z_jdot - rY_dY*t62 + rY_dY_jdot*t63
+    dq2_dZ_jdot = inv_leg_jac_A_0_2_jdot*(-rY_dZ*r_A_x + 1.0) + rY_dZ*r_A_z_jdot - rY_dZ*t62 + rY_dZ_jdot*t63
     u_C_x_jdot = 0.8*d_C_x_jdot
     inv_u_C_x_jdot = -(inv_u_C_x*inv_u_C_x)*u_C_x_jdot
     inv_leg_jac_C_0_1_jdot = inv_u_C_x*u_A_y_jdot + inv_u_C_x_jdot*u_C_y
     u_C_z_jdot = 0.8*d_C_z_jdot
     inv_leg_jac_C_0_2_jdot = inv_u_C_x*u_C_z_jdot + inv_u_C_x_jdot*u_C_z
-    t55 = inv_leg_jac_C_0_2*r_C_x_jdot
-    t56 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
-    dq3_dY_jdot = inv_leg_jac_C_0_1_jdot - inv_leg_jac_C_0_2_jdot*rY_dY*r_C_x + rY_dY*r_C_z_jdot - rY_dY*t55 + rY_dY_jdot*t56
-    dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-rY_dZ*r_C_x + 1.0) + rY_dZ*r_C_z_jdot - rY_dZ*t55 + rY_dZ_jdot*t56
+    t64 = inv_leg_jac_C_0_2*r_C_x_jdot
+    t65 = -inv_leg_jac_C_0_2*r_C_x + r_C_z
+    dq3_dY_jdot = inv_leg_jac_C_0_1_jdot - inv_leg_jac_C_0_2_jdot*rY_dY*r_C_x + rY_dY*r_C_z_jdot - rY_dY*t64 + rY_dY_jdot*t65
+    dq3_dZ_jdot = inv_leg_jac_C_0_2_jdot*(-rY_dZ*r_C_x + 1.0) + rY_dZ*r_C_z_jdot - rY_dZ*t64 + rY_dZ_jdot*t65
     qdd_bias1 = Y_rate*dq1_dY_jdot + Z_rate*dq1_dZ_jdot
     qdd_bias2 = Y_rate*dq2_dY_jdot + Z_rate*dq2_dZ_jdot
     qdd_bias3 = Y_rate*dq3_dY_jdot + Z_rate*dq3_dZ_jdot
-    t57 = qdd1 - qdd_bias1
-    t58 = qdd2 - qdd_bias2
-    t59 = qdd3 - qdd_bias3
-    X_accel = dX_dq_0*t57 + dX_dq_1*t58 + dX_dq_2*t59
-    Y_accel = dY_dq_0*t57 + dY_dq_1*t58 + dY_dq_2*t59
-    Z_accel = dZ_dq_0*t57 + dZ_dq_1*t58 + inv_robot_lu_U_2_2*t59
+    t66 = qdd1 - qdd_bias1
+    t67 = qdd2 - qdd_bias2
+    t68 = qdd3 - qdd_bias3
+    X_accel = dX_dq_0*t66 + dX_dq_1*t67 + dX_dq_2*t68
+    Y_accel = dY_dq_0*t66 + dY_dq_1*t67 + dY_dq_2*t68
+    Z_accel = dZ_dq_0*t66 + dZ_dq_1*t67 + inv_robot_lu_U_2_2*t68
 
     # -- outputs --
     return code, (
@@ -12554,10 +12797,10 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd1 = qdd[0]
     qdd2 = qdd[1]
     qdd3 = qdd[2]
-    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2,) = joint_motion_head(bool(True), int(0), Y, Z)
+    code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = joint_motion_head(bool(True), int(0), Y, Z)
     if code != 0:
         return code
-    code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step2, ry_guess_newton2)
+    code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
     if code != 0:
         return code
     code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
@@ -12589,8 +12832,8 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes, the
     # values a part of the statements passes to the parts after it,
-    # the probes of the inputs and results
-    rows = np.empty((36) * size)
+    # the probe of the inputs
+    rows = np.empty((35) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -12607,7 +12850,6 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
         probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0
         probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0
         rows[34 * size + j] = probe
-        rows[35 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -12647,13 +12889,13 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
         rows[13 * size + j] = result[4]
         rows[14 * size + j] = result[5]
         rows[15 * size + j] = code
-    for r in range(9, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[35 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0
+        probe += rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[34 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[35 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):

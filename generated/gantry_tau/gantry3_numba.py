@@ -359,7 +359,7 @@ def ik(x, q, ry, phi, theta):
 
 
 IK_BLOCK = 128
-"""Samples per block of ``ik_block``: its rows of inputs and outputs take 18 KiB."""
+"""Samples per block of ``ik_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -374,8 +374,8 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
     count = stop - start
     size = IK_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((18) * size)
+    # the probe of the inputs
+    rows = np.empty((17) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -384,7 +384,6 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[16 * size + j] = probe
-        rows[17 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -406,13 +405,14 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
         rows[13 * size + j] = result[14]
         rows[14 * size + j] = result[15]
         rows[15 * size + j] = code
-    for r in range(3, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[17 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0 + rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0
+        probe += rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
+        probe += rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -673,7 +673,7 @@ def actuator_positions(x, q, ry, link_x):
 
 
 ACTUATOR_POSITIONS_BLOCK = 256
-"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 28 KiB."""
+"""Samples per block of ``actuator_positions_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -688,8 +688,8 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
     count = stop - start
     size = ACTUATOR_POSITIONS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((14) * size)
+    # the probe of the inputs
+    rows = np.empty((13) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -698,7 +698,6 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[12 * size + j] = probe
-        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -716,13 +715,13 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
         rows[9 * size + j] = result[8]
         rows[10 * size + j] = result[9]
         rows[11 * size + j] = code
-    for r in range(3, 11):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[13 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0 + rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0
+        probe += rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
         code = rows[11 * size + j]
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -1974,7 +1973,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
 
 
 INVERSE_DYNAMICS_BLOCK = 256
-"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 28 KiB."""
+"""Samples per block of ``inverse_dynamics_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -1989,8 +1988,8 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
     count = stop - start
     size = INVERSE_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((14) * size)
+    # the probe of the inputs
+    rows = np.empty((13) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2006,7 +2005,6 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
         rows[12 * size + j] = probe
-        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -2038,13 +2036,12 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
         rows[9 * size + j] = result[1]
         rows[10 * size + j] = result[2]
         rows[11 * size + j] = code
-    for r in range(8, 11):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[13 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
         code = rows[11 * size + j]
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -2890,8 +2887,8 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
     count = stop - start
     size = REGRESSOR_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((62) * size)
+    # the probe of the inputs
+    rows = np.empty((61) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -2907,7 +2904,6 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
         rows[60 * size + j] = probe
-        rows[61 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -2968,13 +2964,24 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
         rows[57 * size + j] = result[62]
         rows[58 * size + j] = result[65]
         rows[59 * size + j] = code
-    for r in range(8, 59):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[61 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0
+        probe += rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0
+        probe += rows[16 * size + j] * 0.0 + rows[17 * size + j] * 0.0 + rows[18 * size + j] * 0.0 + rows[19 * size + j] * 0.0
+        probe += rows[20 * size + j] * 0.0 + rows[21 * size + j] * 0.0 + rows[22 * size + j] * 0.0 + rows[23 * size + j] * 0.0
+        probe += rows[24 * size + j] * 0.0 + rows[25 * size + j] * 0.0 + rows[26 * size + j] * 0.0 + rows[27 * size + j] * 0.0
+        probe += rows[28 * size + j] * 0.0 + rows[29 * size + j] * 0.0 + rows[30 * size + j] * 0.0 + rows[31 * size + j] * 0.0
+        probe += rows[32 * size + j] * 0.0 + rows[33 * size + j] * 0.0 + rows[34 * size + j] * 0.0 + rows[35 * size + j] * 0.0
+        probe += rows[36 * size + j] * 0.0 + rows[37 * size + j] * 0.0 + rows[38 * size + j] * 0.0 + rows[39 * size + j] * 0.0
+        probe += rows[40 * size + j] * 0.0 + rows[41 * size + j] * 0.0 + rows[42 * size + j] * 0.0 + rows[43 * size + j] * 0.0
+        probe += rows[44 * size + j] * 0.0 + rows[45 * size + j] * 0.0 + rows[46 * size + j] * 0.0 + rows[47 * size + j] * 0.0
+        probe += rows[48 * size + j] * 0.0 + rows[49 * size + j] * 0.0 + rows[50 * size + j] * 0.0 + rows[51 * size + j] * 0.0
+        probe += rows[52 * size + j] * 0.0 + rows[53 * size + j] * 0.0 + rows[54 * size + j] * 0.0 + rows[55 * size + j] * 0.0
+        probe += rows[56 * size + j] * 0.0 + rows[57 * size + j] * 0.0 + rows[58 * size + j] * 0.0
         code = rows[59 * size + j]
         code = first_failure(code, rows[60 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[61 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -4570,8 +4577,8 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
     count = stop - start
     size = REGRESSOR_BARYCENTRIC_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((146) * size)
+    # the probe of the inputs
+    rows = np.empty((145) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -4587,7 +4594,6 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += xdd[start + j, 0] * 0.0 + xdd[start + j, 1] * 0.0 + xdd[start + j, 2] * 0.0
         rows[144 * size + j] = probe
-        rows[145 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -4732,13 +4738,45 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
         rows[141 * size + j] = result[215]
         rows[142 * size + j] = result[218]
         rows[143 * size + j] = code
-    for r in range(8, 143):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[145 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0
+        probe += rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0
+        probe += rows[16 * size + j] * 0.0 + rows[17 * size + j] * 0.0 + rows[18 * size + j] * 0.0 + rows[19 * size + j] * 0.0
+        probe += rows[20 * size + j] * 0.0 + rows[21 * size + j] * 0.0 + rows[22 * size + j] * 0.0 + rows[23 * size + j] * 0.0
+        probe += rows[24 * size + j] * 0.0 + rows[25 * size + j] * 0.0 + rows[26 * size + j] * 0.0 + rows[27 * size + j] * 0.0
+        probe += rows[28 * size + j] * 0.0 + rows[29 * size + j] * 0.0 + rows[30 * size + j] * 0.0 + rows[31 * size + j] * 0.0
+        probe += rows[32 * size + j] * 0.0 + rows[33 * size + j] * 0.0 + rows[34 * size + j] * 0.0 + rows[35 * size + j] * 0.0
+        probe += rows[36 * size + j] * 0.0 + rows[37 * size + j] * 0.0 + rows[38 * size + j] * 0.0 + rows[39 * size + j] * 0.0
+        probe += rows[40 * size + j] * 0.0 + rows[41 * size + j] * 0.0 + rows[42 * size + j] * 0.0 + rows[43 * size + j] * 0.0
+        probe += rows[44 * size + j] * 0.0 + rows[45 * size + j] * 0.0 + rows[46 * size + j] * 0.0 + rows[47 * size + j] * 0.0
+        probe += rows[48 * size + j] * 0.0 + rows[49 * size + j] * 0.0 + rows[50 * size + j] * 0.0 + rows[51 * size + j] * 0.0
+        probe += rows[52 * size + j] * 0.0 + rows[53 * size + j] * 0.0 + rows[54 * size + j] * 0.0 + rows[55 * size + j] * 0.0
+        probe += rows[56 * size + j] * 0.0 + rows[57 * size + j] * 0.0 + rows[58 * size + j] * 0.0 + rows[59 * size + j] * 0.0
+        probe += rows[60 * size + j] * 0.0 + rows[61 * size + j] * 0.0 + rows[62 * size + j] * 0.0 + rows[63 * size + j] * 0.0
+        probe += rows[64 * size + j] * 0.0 + rows[65 * size + j] * 0.0 + rows[66 * size + j] * 0.0 + rows[67 * size + j] * 0.0
+        probe += rows[68 * size + j] * 0.0 + rows[69 * size + j] * 0.0 + rows[70 * size + j] * 0.0 + rows[71 * size + j] * 0.0
+        probe += rows[72 * size + j] * 0.0 + rows[73 * size + j] * 0.0 + rows[74 * size + j] * 0.0 + rows[75 * size + j] * 0.0
+        probe += rows[76 * size + j] * 0.0 + rows[77 * size + j] * 0.0 + rows[78 * size + j] * 0.0 + rows[79 * size + j] * 0.0
+        probe += rows[80 * size + j] * 0.0 + rows[81 * size + j] * 0.0 + rows[82 * size + j] * 0.0 + rows[83 * size + j] * 0.0
+        probe += rows[84 * size + j] * 0.0 + rows[85 * size + j] * 0.0 + rows[86 * size + j] * 0.0 + rows[87 * size + j] * 0.0
+        probe += rows[88 * size + j] * 0.0 + rows[89 * size + j] * 0.0 + rows[90 * size + j] * 0.0 + rows[91 * size + j] * 0.0
+        probe += rows[92 * size + j] * 0.0 + rows[93 * size + j] * 0.0 + rows[94 * size + j] * 0.0 + rows[95 * size + j] * 0.0
+        probe += rows[96 * size + j] * 0.0 + rows[97 * size + j] * 0.0 + rows[98 * size + j] * 0.0 + rows[99 * size + j] * 0.0
+        probe += rows[100 * size + j] * 0.0 + rows[101 * size + j] * 0.0 + rows[102 * size + j] * 0.0 + rows[103 * size + j] * 0.0
+        probe += rows[104 * size + j] * 0.0 + rows[105 * size + j] * 0.0 + rows[106 * size + j] * 0.0 + rows[107 * size + j] * 0.0
+        probe += rows[108 * size + j] * 0.0 + rows[109 * size + j] * 0.0 + rows[110 * size + j] * 0.0 + rows[111 * size + j] * 0.0
+        probe += rows[112 * size + j] * 0.0 + rows[113 * size + j] * 0.0 + rows[114 * size + j] * 0.0 + rows[115 * size + j] * 0.0
+        probe += rows[116 * size + j] * 0.0 + rows[117 * size + j] * 0.0 + rows[118 * size + j] * 0.0 + rows[119 * size + j] * 0.0
+        probe += rows[120 * size + j] * 0.0 + rows[121 * size + j] * 0.0 + rows[122 * size + j] * 0.0 + rows[123 * size + j] * 0.0
+        probe += rows[124 * size + j] * 0.0 + rows[125 * size + j] * 0.0 + rows[126 * size + j] * 0.0 + rows[127 * size + j] * 0.0
+        probe += rows[128 * size + j] * 0.0 + rows[129 * size + j] * 0.0 + rows[130 * size + j] * 0.0 + rows[131 * size + j] * 0.0
+        probe += rows[132 * size + j] * 0.0 + rows[133 * size + j] * 0.0 + rows[134 * size + j] * 0.0 + rows[135 * size + j] * 0.0
+        probe += rows[136 * size + j] * 0.0 + rows[137 * size + j] * 0.0 + rows[138 * size + j] * 0.0 + rows[139 * size + j] * 0.0
+        probe += rows[140 * size + j] * 0.0 + rows[141 * size + j] * 0.0 + rows[142 * size + j] * 0.0
         code = rows[143 * size + j]
         code = first_failure(code, rows[144 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[145 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -5672,7 +5710,7 @@ def mass_matrix(x, theta, mass):
 
 
 MASS_MATRIX_BLOCK = 256
-"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 24 KiB."""
+"""Samples per block of ``mass_matrix_block``: its rows of inputs and outputs take 22 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -5687,8 +5725,8 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
     count = stop - start
     size = MASS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((12) * size)
+    # the probe of the inputs
+    rows = np.empty((11) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -5697,7 +5735,6 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[10 * size + j] = probe
-        rows[11 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -5732,13 +5769,13 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
         rows[7 * size + j] = result[5]
         rows[8 * size + j] = result[8]
         rows[9 * size + j] = code
-    for r in range(3, 9):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[11 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0 + rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0
+        probe += rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0
         code = rows[9 * size + j]
         code = first_failure(code, rows[10 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[11 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -6472,7 +6509,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
 
 
 CORIOLIS_MATRIX_BLOCK = 256
-"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 28 KiB."""
+"""Samples per block of ``coriolis_matrix_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6487,8 +6524,8 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
     count = stop - start
     size = CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((14) * size)
+    # the probe of the inputs
+    rows = np.empty((13) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6500,7 +6537,6 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[12 * size + j] = probe
-        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6534,13 +6570,13 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
         rows[9 * size + j] = result[7]
         rows[10 * size + j] = result[8]
         rows[11 * size + j] = code
-    for r in range(5, 11):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[13 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
         code = rows[11 * size + j]
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -6902,7 +6938,7 @@ def gravity(x, theta, g):
 
 
 GRAVITY_BLOCK = 512
-"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 32 KiB."""
+"""Samples per block of ``gravity_block``: its rows of inputs and outputs take 28 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -6917,8 +6953,8 @@ def gravity_block(x, theta, g, status, start, stop, stream):
     count = stop - start
     size = GRAVITY_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((8) * size)
+    # the probe of the inputs
+    rows = np.empty((7) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -6927,7 +6963,6 @@ def gravity_block(x, theta, g, status, start, stop, stream):
         probe = 0.0
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         rows[6 * size + j] = probe
-        rows[7 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -6945,13 +6980,12 @@ def gravity_block(x, theta, g, status, start, stop, stream):
         rows[3 * size + j] = result[1]
         rows[4 * size + j] = result[2]
         rows[5 * size + j] = code
-    for r in range(3, 5):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[7 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[3 * size + j] * 0.0 + rows[4 * size + j] * 0.0
         code = rows[5 * size + j]
         code = first_failure(code, rows[6 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[7 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -7650,7 +7684,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
 
 
 DYNAMICS_TERMS_BLOCK = 128
-"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 19 KiB."""
+"""Samples per block of ``dynamics_terms_block``: its rows of inputs and outputs take 18 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -7665,8 +7699,8 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     count = stop - start
     size = DYNAMICS_TERMS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((19) * size)
+    # the probe of the inputs
+    rows = np.empty((18) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -7678,7 +7712,6 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[17 * size + j] = probe
-        rows[18 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -7718,13 +7751,14 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
         rows[14 * size + j] = result[13]
         rows[15 * size + j] = result[14]
         rows[16 * size + j] = code
-    for r in range(5, 16):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[18 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[5 * size + j] * 0.0 + rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0
+        probe += rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0
         code = rows[16 * size + j]
         code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[18 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -8613,7 +8647,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
 
 
 ACTUATOR_DYNAMICS_BLOCK = 128
-"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 21 KiB."""
+"""Samples per block of ``actuator_dynamics_block``: its rows of inputs and outputs take 20 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -8628,8 +8662,8 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     count = stop - start
     size = ACTUATOR_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((21) * size)
+    # the probe of the inputs
+    rows = np.empty((20) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -8642,7 +8676,6 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[19 * size + j] = probe
-        rows[20 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -8683,13 +8716,14 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
         rows[16 * size + j] = result[13]
         rows[17 * size + j] = result[14]
         rows[18 * size + j] = code
-    for r in range(6, 18):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[20 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0
+        probe += rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0
+        probe += rows[14 * size + j] * 0.0 + rows[15 * size + j] * 0.0 + rows[16 * size + j] * 0.0 + rows[17 * size + j] * 0.0
         code = rows[18 * size + j]
         code = first_failure(code, rows[19 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[20 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -9702,7 +9736,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
 
 
 ACTUATOR_CORIOLIS_MATRIX_BLOCK = 128
-"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 18 KiB."""
+"""Samples per block of ``actuator_coriolis_matrix_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -9717,8 +9751,8 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
     count = stop - start
     size = ACTUATOR_CORIOLIS_MATRIX_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((18) * size)
+    # the probe of the inputs
+    rows = np.empty((17) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -9731,7 +9765,6 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
         probe += x[start + j, 0] * 0.0 + x[start + j, 1] * 0.0 + x[start + j, 2] * 0.0
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         rows[16 * size + j] = probe
-        rows[17 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -9769,13 +9802,14 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
         rows[13 * size + j] = result[7]
         rows[14 * size + j] = result[8]
         rows[15 * size + j] = code
-    for r in range(6, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[17 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[6 * size + j] * 0.0 + rows[7 * size + j] * 0.0 + rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0
+        probe += rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0 + rows[13 * size + j] * 0.0
+        probe += rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -10496,7 +10530,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
 
 
 FORWARD_DYNAMICS_BLOCK = 256
-"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 28 KiB."""
+"""Samples per block of ``forward_dynamics_block``: its rows of inputs and outputs take 26 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -10511,8 +10545,8 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
     count = stop - start
     size = FORWARD_DYNAMICS_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((14) * size)
+    # the probe of the inputs
+    rows = np.empty((13) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -10528,7 +10562,6 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
         probe += xd[start + j, 0] * 0.0 + xd[start + j, 1] * 0.0 + xd[start + j, 2] * 0.0
         probe += tau[start + j, 0] * 0.0 + tau[start + j, 1] * 0.0 + tau[start + j, 2] * 0.0
         rows[12 * size + j] = probe
-        rows[13 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -10560,13 +10593,12 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
         rows[9 * size + j] = result[1]
         rows[10 * size + j] = result[2]
         rows[11 * size + j] = code
-    for r in range(8, 11):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[13 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[8 * size + j] * 0.0 + rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0
         code = rows[11 * size + j]
         code = first_failure(code, rows[12 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[13 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):
@@ -10961,7 +10993,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
 
 
 JOINT_MOTION_BLOCK = 128
-"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 18 KiB."""
+"""Samples per block of ``joint_motion_block``: its rows of inputs and outputs take 17 KiB."""
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -10976,8 +11008,8 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
     count = stop - start
     size = JOINT_MOTION_BLOCK
     # one buffer (so LLVM sees that nothing aliases): rows of inputs, outputs, status codes,
-    # the probes of the inputs and results
-    rows = np.empty((18) * size)
+    # the probe of the inputs
+    rows = np.empty((17) * size)
     for j in range(count):
         rows[0 * size + j] = x[start + j, 0]
         rows[1 * size + j] = x[start + j, 1]
@@ -10994,7 +11026,6 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
         probe += qd[start + j, 0] * 0.0 + qd[start + j, 1] * 0.0 + qd[start + j, 2] * 0.0
         probe += qdd[start + j, 0] * 0.0 + qdd[start + j, 1] * 0.0 + qdd[start + j, 2] * 0.0
         rows[16 * size + j] = probe
-        rows[17 * size + j] = 0.0
     # pad to whole vectors with copies of the last sample: every sample takes the vector path, so
     # its bits do not depend on where in a batch it sits
     padded = min(size, (count + 15) // 16 * 16)
@@ -11010,13 +11041,13 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
         rows[13 * size + j] = result[4]
         rows[14 * size + j] = result[5]
         rows[15 * size + j] = code
-    for r in range(9, 15):  # row by row: a loop over samples, vectorized
-        for j in range(count):
-            rows[17 * size + j] += rows[r * size + j] * 0.0
-    for j in range(count):
+    for j in range(count):  # the results' probe and the status: one pass over the rows, vectorized
+        probe = 0.0
+        probe += rows[9 * size + j] * 0.0 + rows[10 * size + j] * 0.0 + rows[11 * size + j] * 0.0 + rows[12 * size + j] * 0.0
+        probe += rows[13 * size + j] * 0.0 + rows[14 * size + j] * 0.0
         code = rows[15 * size + j]
         code = first_failure(code, rows[16 * size + j] == 0.0, NOT_FINITE_INPUT)
-        code = first_failure(code, rows[17 * size + j] == 0.0, NOT_FINITE_RESULT)
+        code = first_failure(code, probe == 0.0, NOT_FINITE_RESULT)
         status[start + j] = int(code)
     if stream:  # non-temporal stores (see solvers.STREAM_BYTES), fenced
         for j in range(count):

@@ -244,15 +244,16 @@ def block_layout(
     ``separate_call``, a helper call that loops per sample is a part of its own, so that the
     statements before it vectorize too; with ``vector_functions``, the functions the backend's
     compiler vectorizes, the calls of any other on the inputs are a part of their own too, per
-    sample), the values the parts pass on (``live``), its samples per
-    block (with two more rows where the block ``probes`` its inputs and results for non-finite
-    entries) and the KiB its rows take; the rows of its results (``_result_rows``: one per store,
-    or with ``distinct_results`` one per distinct value that is not a constant)."""
+    sample), the values the parts pass on (``live``), its samples per block (with one more row
+    where the block ``probes`` its inputs for non-finite entries; the results' probe is a sum over
+    their rows in the loop that sets the statuses) and the KiB its rows take; the rows of its
+    results (``_result_rows``: one per store, or with ``distinct_results`` one per distinct value
+    that is not a constant)."""
     parts, live = _parts(kernel, kernel["call"] if separate_call else None, vector_functions)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     result_rows, store_rows = _result_rows(kernel["stores"], distinct_results)
-    # inputs, outputs, status codes, live values (and the probes)
-    rows = len(block_loads) + len(result_rows) + 1 + len(live) + 2 * probes
+    # inputs, outputs, status codes, live values (and the probe of the inputs)
+    rows = len(block_loads) + len(result_rows) + 1 + len(live) + probes
     block = min(MAX_BLOCK, 2 ** int(math.log2(BLOCK_DOUBLES / rows)))
     if block < MIN_BLOCK:
         block = MIN_BLOCK if rows * MIN_BLOCK <= MAX_BLOCK_DOUBLES else MIN_BLOCK // 2
