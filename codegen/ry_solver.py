@@ -39,9 +39,10 @@ LO, HI = sp.Integer(-1), sp.Integer(0)
 GUESS_NEWTON_STEPS = {"closed form": 3, "workspace centre": 5}
 """Newton steps on the polynomial from each kind of guess (``_initial_guess``) before the helper
 ``root_in_interval`` takes over: it accepts their result where the last step was tiny, else
-searches (its bracketed Newton, per sample and 4x the time of the whole inline part). Measured on
-400 workspace poses: from the closed form (gantry_tau), two steps settle 16 %, three 99 %; from
-the centre's root (distinct_ce), three 17 %, four 83 %, five 100 %."""
+searches (a bracketed Newton, per sample: with two steps about 40 of the 5-DOF Numba block's 225
+ns per sample of inverse dynamics). Measured on 400 workspace poses: from the closed form
+(gantry_tau), two steps settle 16 %, three 99 %; from the centre's root (distinct_ce), three 17 %,
+four 83 %, five 100 %."""
 
 
 class RootInInterval(sp.Function):
