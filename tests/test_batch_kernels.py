@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import ctypes
 import inspect
-import platform
 import re
 import subprocess
 
@@ -229,7 +228,7 @@ def test_a_batch_of_large_outputs_streams_them_to_the_same_bits() -> None:
     (streamed, streamed_status), (cached, cached_status) = results
     assert np.array_equal(streamed_status, cached_status) and 0 < (cached_status == 0).sum() < n
     assert np.array_equal(streamed.view(np.int64), cached.view(np.int64))  # NaN payloads included
-    if platform.machine().lower() in ("x86_64", "amd64"):
+    if solvers.X86:
         assembly = block.inspect_asm(block.signatures[0])
         assert len(re.findall(r"\bv?movnt\w*", assembly)) >= 51 and "sfence" in assembly
     phi = np.empty((solvers.STREAM_BYTES // (3 * 22 * 8) + 1, 3, 22))  # just enough to stream

@@ -21,7 +21,7 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry3"
 GEOMETRY_SHA256 = "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
-SUPPORT_SHA256 = "f0a4c99b74cbcd681a609916758c1497018ebecee0e99bab5b9637b77157224f"
+SUPPORT_SHA256 = "b5a94b0dc80baaa93ea29279449bed228513f741eb40f64b1589992bfefff21d"
 """The gtau_runtime/support/solvers.py these kernels were generated with."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(

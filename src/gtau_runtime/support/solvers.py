@@ -144,6 +144,10 @@ def stands(i, args, iterations):
 
 # -- the blocks' output stores ----------------------------------------------------------------
 
+X86 = platform.machine().lower() in ("x86_64", "amd64")
+"""Whether this is an x86-64 machine: ``store_fence`` is an ``sfence`` there (and the blocks'
+non-temporal stores are ``movnt*`` instructions)."""
+
 STREAM_BYTES = 16 * 2**20
 """A batch whose outputs take at least this many bytes (16 MiB: more than a core's L2 and about
 half a server's L3) has its blocks write them with non-temporal stores (``stream_store``): they
@@ -190,7 +194,7 @@ if numba is not None:
         elsewhere a sequentially consistent fence)."""
 
         def codegen(context, builder, signature, args):
-            if platform.machine().lower() in ("x86_64", "amd64"):
+            if X86:
                 sfence = cgutils.get_or_insert_function(
                     builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse.sfence"
                 )
