@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import inspect
+import math
 import re
 import subprocess
 
@@ -23,6 +24,9 @@ BLOCKED = ("ik", "inverse_dynamics", "regressor", "mass_matrix", "coriolis_matri
 """Kernels that must be blocked on both machines (every one whose work has no per-sample loop
 but the 5-DOF rY root, which runs per sample ahead of the vectorized rest)."""
 RELATIVE = 1e-14
+FAR_ANGLE = next(a for a in 2.0**57 + 32.0 * np.arange(1000) if abs(math.atan2(math.sin(a), math.cos(a))) < 0.1)
+"""An angle of about 1.4e17 rad (where doubles are 32 apart) that is a reachable platform rotation:
+within 0.1 rad of a whole number of turns."""
 
 
 def _inputs(machine: gt.GantryMachine, n: int, seed: int) -> dict[str, np.ndarray]:
@@ -31,6 +35,8 @@ def _inputs(machine: gt.GantryMachine, n: int, seed: int) -> dict[str, np.ndarra
     x[::37, 2] = 5.0  # above the reach of the links
     x[::101, 0] = np.nan
     x[::59, 0] = 40.0  # carriages far beyond the platform
+    if x.shape[1] == 5:  # rX far beyond the bound of the blocks' own cos and sin (their reduction fails)
+        x[::61, 3] = FAR_ANGLE
     xd, xdd = rng.normal(0.0, 0.3, x.shape), rng.normal(0.0, 2.0, x.shape)
     xdd[::83, 1] = np.inf
     xd[::97, 1] = 1e200  # finite, but its square overflows
@@ -178,7 +184,9 @@ def test_the_block_loop_is_vectorized() -> None:
 def test_only_the_rY_root_call_runs_per_sample() -> None:
     """In the 5-DOF Numba kernels the call of the rY root (the helper that loops per sample) is a
     part of its own, ``<kernel>_root``, which the block runs one sample at a time; the statements
-    before it (``_head``, which LLVM vectorizes with the tail) and after it do not call it."""
+    before it (``_head``, which LLVM vectorizes with the tail) and after it do not call it; nor do
+    they call cos or sin, which ``_functions`` calls on the input angles, vectorized in the block
+    (``solvers.vector_cos``, ``vector_sin``)."""
     module = gt.Gantry5().numba_kernels
     split = [name for name in module.CHECKS_FINITE if hasattr(module, f"{name}_head")]  # those that find rY
     assert {"inverse_dynamics", "regressor", "mass_matrix", "forward_dynamics"} <= set(split)
@@ -188,6 +196,9 @@ def test_only_the_rY_root_call_runs_per_sample() -> None:
         }
         calls = {part: text.count("root_in_interval(") for part, text in parts.items()}
         assert calls == {"head": 0, "root": 1, "tail": 0}, f"{name}: {calls}"
+        assert not any(re.search(r"\b(cos|sin)\(", text) for text in parts.values()), name
+        functions = inspect.getsource(getattr(module, f"{name}_functions").py_func)
+        assert "vector_cos(" in functions and "vector_sin(" in functions, name
         block = inspect.getsource(getattr(module, f"{name}_block").py_func)
         per_sample = [line for line in block.splitlines() if "one sample at a time" in line]
         assert len(per_sample) == 1 and block.count(f"{name}_root(") == 1, name

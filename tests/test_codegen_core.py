@@ -269,3 +269,37 @@ def test_a_block_runs_the_calls_a_compiler_cannot_vectorize_per_sample_in_a_part
     parts, live = _parts(computed, computed["call"], frozenset({"sqrt"}))
     assert [(p["name"], p["per_sample"]) for p in parts] == [("head", True), ("tail", False)]
     assert live == ["c", "r"]
+
+
+def test_a_numba_block_evaluates_cos_and_sin_of_inputs_vectorized_in_a_part_of_their_own():
+    """With ``block_functions`` (Numba: cos and sin, by the block's own routines), a head's call of
+    one on an input is a vectorized part of its own that names the inputs the block checks
+    against the routines' bound; the block printer prints such a call as the routine, of any
+    other argument as ``math``'s."""
+    import sympy as sp
+
+    from codegen.emit.backends import _parts
+    from codegen.emit.printers import NumbaBlockPrinter, NumbaPrinter
+
+    kernel = _split_kernel("a")
+    parts, live = _parts(kernel, kernel["call"], block_functions=frozenset({"cos", "sin"}))
+    assert [(p["name"], p["per_sample"], p["exact_beyond"]) for p in parts] == [
+        ("functions", False, ["a"]),
+        ("head", False, []),
+        ("root", True, []),
+        ("tail", False, []),
+    ]
+    assert parts[0]["returns"] == ["c"] and live == ["c", "p", "r"]
+    assert [p["name"] for p in _parts(kernel, kernel["call"], block_functions=frozenset({"tan"}))[0]] == [
+        "head",
+        "root",
+        "tail",
+    ]
+    computed = _split_kernel("t")
+    assert [p["name"] for p in _parts(computed, computed["call"], block_functions=frozenset({"cos"}))[0]] == [
+        "head",
+        "tail",
+    ]
+    a, b = sp.symbols("a b")
+    assert NumbaBlockPrinter().doprint(sp.cos(a) * sp.sin(b)) == "vector_sin(b)*vector_cos(a)"
+    assert NumbaBlockPrinter().doprint(sp.cos(a + b)) == NumbaPrinter().doprint(sp.cos(a + b)) == "math.cos(a + b)"

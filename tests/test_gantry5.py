@@ -109,6 +109,17 @@ def test_root_isolation_against_companion_eigenvalues(kernels):
     assert checked > 1500
 
 
+def _returned(part) -> list[str]:
+    """The names of the live values a generated block part returns, in order."""
+    returned = inspect.getsource(part).rsplit("return code, (", 1)[1].split(")", 1)[0]
+    return [name.strip() for name in returned.split(",") if name.strip()]
+
+
+def _parameters(part) -> list[str]:
+    """A generated block part's parameters after ``early`` and ``code``."""
+    return list(inspect.signature(part).parameters)[2:]
+
+
 @pytest.mark.parametrize("stem", ["gantry_tau", "distinct_ce"])
 def test_the_inline_newton_steps_settle_the_root_for_nearly_every_workspace_pose(stem):
     """The common case runs without the helper's search: the kernel's inline Newton steps from
@@ -117,16 +128,19 @@ def test_the_inline_newton_steps_settle_the_root_for_nearly_every_workspace_pose
     bench's motion). The guess (a constant where it is one) only speeds the helper's search."""
     machine = gt.Gantry5(geometry=geometry_file(stem))
     kernels = machine.numba_kernels
-    head = kernels.ik_head.py_func  # plain Python: the values the block loop passes to the helper
-    returned = inspect.getsource(head).rsplit("return code, (", 1)[1].split(")", 1)[0]
-    names = [name.strip() for name in returned.split(",") if name.strip()]
+    functions = kernels.ik_functions.py_func  # plain Python: the input angles' cos and sin
+    head = kernels.ik_head.py_func  # the values the block loop passes to the helper
+    names = _returned(head)
     steps = sorted(name for name in names if name.startswith("ry_guess_step"))
     assert steps, names
     last = steps[-1][len("ry_guess_step") :]
     x = workspace_poses(machine, 400, seed=54)
     taken = 0
     for pose in x:
-        code, live = head(False, 0, *pose[1:])
+        inputs = dict(zip(("X", "Y", "Z", "rX", "rZ"), pose))
+        code, trig = functions(False, 0, *(inputs[n] for n in _parameters(functions)))
+        inputs |= dict(zip(_returned(functions), trig))
+        code, live = head(False, code, *(inputs[n] for n in _parameters(head)))
         value = dict(zip(names, live))
         c = tuple(value[f"ry_poly{k}"] for k in range(len([n for n in names if n.startswith("ry_poly")])))
         q = tuple(value[f"ry_descartes{k}"] for k in range(len(c) - 1)) + (c[0],)

@@ -9,6 +9,7 @@ a derived machine.
 from __future__ import annotations
 
 import math
+import re
 
 import numba
 import numpy as np
@@ -224,3 +225,75 @@ def test_chunks_in_any_order_give_the_bits_of_one_pass(machine, warm):
 def test_bind_refuses_a_name_the_namespace_defines():
     with pytest.raises(ValueError, match="'solve'"):
         solvers.bind({"solve": None}, compile=False)
+
+
+def _ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The distance of finite doubles in units in the last place (their ranks as ordered integers)."""
+
+    def rank(v: np.ndarray) -> np.ndarray:
+        bits = np.asarray(v, dtype=np.float64).view(np.int64)
+        return np.where(bits < 0, -(bits & 0x7FFFFFFFFFFFFFFF), bits)
+
+    return np.abs(rank(a) - rank(b))
+
+
+def test_pi_2_parts_sum_to_pi_2_and_their_products_with_a_quarter_turn_count_are_exact():
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.prec = 200
+    high, mid, low = (mpmath.mpf(p) for p in solvers.PI_2_PARTS)
+    assert abs(high + mid + low - mpmath.pi / 2) < mpmath.mpf(2) ** -118
+    turns = solvers.VECTOR_TRIG_BOUND * 2 / math.pi + 1
+    for part in solvers.PI_2_PARTS[:2]:
+        mantissa, _ = math.frexp(part)
+        assert (mantissa * 2**33).is_integer() and turns * 2**33 < 2**53  # k·part exact
+
+
+def test_vector_cos_and_sin_are_within_one_ulp_of_math(bound):
+    """On arguments up to the bound (uniform, tiny, and next to multiples of pi/4 and pi/2, where
+    the reduction cancels most), to 1 ulp of libm's; the sign of zero kept by sin; NaN for
+    non-finite arguments."""
+    vector_cos, vector_sin = bound["vector_cos"], bound["vector_sin"]
+    bound_ = solvers.VECTOR_TRIG_BOUND
+    turns = int(bound_ * 4 / math.pi)
+    quarters = np.concatenate([np.arange(-turns, turns, 997), np.arange(-100, 101)]) * (math.pi / 4)
+    x = np.concatenate(
+        [
+            RNG.uniform(-bound_, bound_, 4000),
+            RNG.uniform(-4.0, 4.0, 4000),
+            10.0 ** RNG.uniform(-300, 0, 500) * RNG.choice([-1.0, 1.0], 500),
+            np.nextafter(quarters, np.inf),
+            np.nextafter(quarters, -np.inf),
+            [bound_, -bound_, math.pi / 2, -math.pi, 5e-324],
+        ]
+    )
+    x = x[np.abs(x) <= bound_]
+    for name, vector, exact in (("cos", vector_cos, math.cos), ("sin", vector_sin, math.sin)):
+        got = np.array([vector(v) for v in x])
+        expected = np.array([exact(v) for v in x])
+        worst = int(np.argmax(_ulps(got, expected)))
+        assert _ulps(got, expected).max() <= 1, f"{name}({x[worst]!r}) = {got[worst]!r}, math: {expected[worst]!r}"
+    assert math.copysign(1.0, vector_sin(-0.0)) == -1.0 and vector_cos(-0.0) == 1.0
+    with np.errstate(invalid="ignore"):  # inf - inf in the reduction (Python floats of numpy's)
+        for v in (math.nan, math.inf, -math.inf):
+            assert math.isnan(vector_cos(v)) and math.isnan(vector_sin(v))
+
+
+@pytest.mark.skipif(not solvers.X86, reason="reads x86-64 assembly")
+def test_a_loop_over_vector_cos_and_sin_is_vectorized():
+    """Their only purpose: a loop that calls them compiles to packed FMAs (AVX2 or wider), with no
+    call of libm's cos or sin."""
+    namespace = solvers.bind({})
+    vector_cos, vector_sin = namespace["vector_cos"], namespace["vector_sin"]
+
+    @numba.njit(nogil=True, error_model="numpy", fastmath={"contract"})
+    def table(x, out):
+        for j in range(x.shape[0]):
+            out[0, j] = vector_cos(x[j])
+            out[1, j] = vector_sin(x[j])
+
+    table(np.zeros(8), np.empty((2, 8)))
+    assembly = table.inspect_asm(table.signatures[0])
+    if not re.search(r"%ymm", assembly):
+        pytest.skip("this CPU has no AVX")
+    assert len(re.findall(r"vfmadd\w*pd\s[^\n]*%[yz]mm", assembly)) >= 20
+    assert not re.search(r"call\w*\s+[^\n]*\b(cos|sin)\b", assembly)

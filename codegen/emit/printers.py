@@ -123,6 +123,28 @@ class NumbaPrinter(_ExactMathMixin, PythonCodePrinter):
         super().__init__({"fully_qualified_modules": True, "standard": "python3"})
 
 
+class NumbaBlockPrinter(NumbaPrinter):
+    """As ``NumbaPrinter``, for the statements a Numba block loop evaluates vectorized where
+    ``math`` would keep it scalar: cos and sin of a symbol as ``vector_cos`` and ``vector_sin``
+    (``gtau_runtime/support/solvers.py``, bound into the module: polynomials without branches,
+    to 1 ulp of ``math``'s for arguments up to ``solvers.VECTOR_TRIG_BOUND``, beyond which the
+    block computes them with ``math``). Of any other argument, as ``NumbaPrinter``."""
+
+    vector_functions = {"cos": "vector_cos", "sin": "vector_sin"}
+    """The functions printed as a vectorizable routine, by name."""
+
+    def _print_cos(self, expr) -> str:
+        return self._vector_call(expr, super()._print_cos)
+
+    def _print_sin(self, expr) -> str:
+        return self._vector_call(expr, super()._print_sin)
+
+    def _vector_call(self, expr, scalar) -> str:
+        if not expr.args[0].is_Symbol:
+            return scalar(expr)
+        return f"{self.vector_functions[expr.func.__name__]}({self._print(expr.args[0])})"
+
+
 class CPrinter(_ExactMathMixin, C99CodePrinter):
     """C99: ``<math.h>`` functions, double literals."""
 

@@ -31,7 +31,7 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry5"
 GEOMETRY_SHA256 = "f9a0effb4c9cfde63e58d882be8daf51f45688fe394005b3983212263ac1c381"
-SUPPORT_SHA256 = "b5a94b0dc80baaa93ea29279449bed228513f741eb40f64b1589992bfefff21d"
+SUPPORT_SHA256 = "f7b65d7a0972a4421f43de8c19d4df81b968f2538c3e42f76e4c847f36f041d5"
 """The gtau_runtime/support/solvers.py these kernels were generated with (compiled into them)."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(
@@ -118,12 +118,12 @@ STATUS = {
 
 
 
-IK_HEAD_UNWRITTEN = (math.nan,) * 28
+IK_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def ik_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
+def ik_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``ik``, for one sample: shared by
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -131,14 +131,36 @@ def ik_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+IK_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -233,7 +255,7 @@ def ik_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 IK_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -576,7 +598,10 @@ def ik(x, q, ry, phi, theta):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = ik_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = ik_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = ik_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -642,35 +667,45 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = ik_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[24 * size + j] = live[0]
         rows[25 * size + j] = live[1]
         rows[26 * size + j] = live[2]
         rows[27 * size + j] = live[3]
-        rows[28 * size + j] = live[4]
-        rows[29 * size + j] = live[5]
-        rows[30 * size + j] = live[6]
-        rows[31 * size + j] = live[7]
-        rows[32 * size + j] = live[8]
-        rows[33 * size + j] = live[9]
-        rows[34 * size + j] = live[10]
-        rows[35 * size + j] = live[11]
-        rows[36 * size + j] = live[12]
-        rows[37 * size + j] = live[13]
-        rows[38 * size + j] = live[14]
-        rows[39 * size + j] = live[15]
-        rows[40 * size + j] = live[16]
-        rows[41 * size + j] = live[17]
-        rows[42 * size + j] = live[18]
-        rows[43 * size + j] = live[19]
-        rows[44 * size + j] = live[20]
-        rows[45 * size + j] = live[21]
-        rows[46 * size + j] = live[22]
-        rows[47 * size + j] = live[23]
-        rows[48 * size + j] = live[24]
-        rows[49 * size + j] = live[25]
-        rows[50 * size + j] = live[26]
-        rows[51 * size + j] = live[27]
+        rows[23 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = ik_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[24 * size + j] = live[0]
+            rows[25 * size + j] = live[1]
+            rows[26 * size + j] = live[2]
+            rows[27 * size + j] = live[3]
+    for j in range(padded):
+        code, live = ik_head(bool(False), int(rows[23 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j])
+        rows[28 * size + j] = live[0]
+        rows[29 * size + j] = live[1]
+        rows[30 * size + j] = live[2]
+        rows[31 * size + j] = live[3]
+        rows[32 * size + j] = live[4]
+        rows[33 * size + j] = live[5]
+        rows[34 * size + j] = live[6]
+        rows[35 * size + j] = live[7]
+        rows[36 * size + j] = live[8]
+        rows[37 * size + j] = live[9]
+        rows[38 * size + j] = live[10]
+        rows[39 * size + j] = live[11]
+        rows[40 * size + j] = live[12]
+        rows[41 * size + j] = live[13]
+        rows[42 * size + j] = live[14]
+        rows[43 * size + j] = live[15]
+        rows[44 * size + j] = live[16]
+        rows[45 * size + j] = live[17]
+        rows[46 * size + j] = live[18]
+        rows[47 * size + j] = live[19]
+        rows[48 * size + j] = live[20]
+        rows[49 * size + j] = live[21]
+        rows[50 * size + j] = live[22]
+        rows[51 * size + j] = live[23]
         rows[23 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = ik_root(bool(False), int(rows[23 * size + j]), rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j])
@@ -793,12 +828,12 @@ def ik_serial(x, q, ry, phi, theta, status):
 
 
 
-ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 28
+ACTUATOR_POSITIONS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_positions_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+def actuator_positions_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``actuator_positions``, for one sample: shared by
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -806,14 +841,36 @@ def actuator_positions_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -908,7 +965,7 @@ def actuator_positions_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 ACTUATOR_POSITIONS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -1156,7 +1213,10 @@ def actuator_positions(x, q, ry, link_x):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = actuator_positions_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_positions_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = actuator_positions_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -1216,35 +1276,45 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = actuator_positions_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[18 * size + j] = live[0]
         rows[19 * size + j] = live[1]
         rows[20 * size + j] = live[2]
         rows[21 * size + j] = live[3]
-        rows[22 * size + j] = live[4]
-        rows[23 * size + j] = live[5]
-        rows[24 * size + j] = live[6]
-        rows[25 * size + j] = live[7]
-        rows[26 * size + j] = live[8]
-        rows[27 * size + j] = live[9]
-        rows[28 * size + j] = live[10]
-        rows[29 * size + j] = live[11]
-        rows[30 * size + j] = live[12]
-        rows[31 * size + j] = live[13]
-        rows[32 * size + j] = live[14]
-        rows[33 * size + j] = live[15]
-        rows[34 * size + j] = live[16]
-        rows[35 * size + j] = live[17]
-        rows[36 * size + j] = live[18]
-        rows[37 * size + j] = live[19]
-        rows[38 * size + j] = live[20]
-        rows[39 * size + j] = live[21]
-        rows[40 * size + j] = live[22]
-        rows[41 * size + j] = live[23]
-        rows[42 * size + j] = live[24]
-        rows[43 * size + j] = live[25]
-        rows[44 * size + j] = live[26]
-        rows[45 * size + j] = live[27]
+        rows[17 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = actuator_positions_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[18 * size + j] = live[0]
+            rows[19 * size + j] = live[1]
+            rows[20 * size + j] = live[2]
+            rows[21 * size + j] = live[3]
+    for j in range(padded):
+        code, live = actuator_positions_head(bool(False), int(rows[17 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j])
+        rows[22 * size + j] = live[0]
+        rows[23 * size + j] = live[1]
+        rows[24 * size + j] = live[2]
+        rows[25 * size + j] = live[3]
+        rows[26 * size + j] = live[4]
+        rows[27 * size + j] = live[5]
+        rows[28 * size + j] = live[6]
+        rows[29 * size + j] = live[7]
+        rows[30 * size + j] = live[8]
+        rows[31 * size + j] = live[9]
+        rows[32 * size + j] = live[10]
+        rows[33 * size + j] = live[11]
+        rows[34 * size + j] = live[12]
+        rows[35 * size + j] = live[13]
+        rows[36 * size + j] = live[14]
+        rows[37 * size + j] = live[15]
+        rows[38 * size + j] = live[16]
+        rows[39 * size + j] = live[17]
+        rows[40 * size + j] = live[18]
+        rows[41 * size + j] = live[19]
+        rows[42 * size + j] = live[20]
+        rows[43 * size + j] = live[21]
+        rows[44 * size + j] = live[22]
+        rows[45 * size + j] = live[23]
         rows[17 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = actuator_positions_root(bool(False), int(rows[17 * size + j]), rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j])
@@ -2959,12 +3029,12 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
 
 
 
-INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 28
+INVERSE_DYNAMICS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+def inverse_dynamics_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``inverse_dynamics``, for one sample: shared by
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -2972,14 +3042,36 @@ def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -3074,7 +3166,7 @@ def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 INVERSE_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -3961,7 +4053,10 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = inverse_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = inverse_dynamics_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = inverse_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -4050,35 +4145,45 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = inverse_dynamics_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
         rows[23 * size + j] = live[2]
         rows[24 * size + j] = live[3]
-        rows[25 * size + j] = live[4]
-        rows[26 * size + j] = live[5]
-        rows[27 * size + j] = live[6]
-        rows[28 * size + j] = live[7]
-        rows[29 * size + j] = live[8]
-        rows[30 * size + j] = live[9]
-        rows[31 * size + j] = live[10]
-        rows[32 * size + j] = live[11]
-        rows[33 * size + j] = live[12]
-        rows[34 * size + j] = live[13]
-        rows[35 * size + j] = live[14]
-        rows[36 * size + j] = live[15]
-        rows[37 * size + j] = live[16]
-        rows[38 * size + j] = live[17]
-        rows[39 * size + j] = live[18]
-        rows[40 * size + j] = live[19]
-        rows[41 * size + j] = live[20]
-        rows[42 * size + j] = live[21]
-        rows[43 * size + j] = live[22]
-        rows[44 * size + j] = live[23]
-        rows[45 * size + j] = live[24]
-        rows[46 * size + j] = live[25]
-        rows[47 * size + j] = live[26]
-        rows[48 * size + j] = live[27]
+        rows[20 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = inverse_dynamics_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[21 * size + j] = live[0]
+            rows[22 * size + j] = live[1]
+            rows[23 * size + j] = live[2]
+            rows[24 * size + j] = live[3]
+    for j in range(padded):
+        code, live = inverse_dynamics_head(bool(False), int(rows[20 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        rows[25 * size + j] = live[0]
+        rows[26 * size + j] = live[1]
+        rows[27 * size + j] = live[2]
+        rows[28 * size + j] = live[3]
+        rows[29 * size + j] = live[4]
+        rows[30 * size + j] = live[5]
+        rows[31 * size + j] = live[6]
+        rows[32 * size + j] = live[7]
+        rows[33 * size + j] = live[8]
+        rows[34 * size + j] = live[9]
+        rows[35 * size + j] = live[10]
+        rows[36 * size + j] = live[11]
+        rows[37 * size + j] = live[12]
+        rows[38 * size + j] = live[13]
+        rows[39 * size + j] = live[14]
+        rows[40 * size + j] = live[15]
+        rows[41 * size + j] = live[16]
+        rows[42 * size + j] = live[17]
+        rows[43 * size + j] = live[18]
+        rows[44 * size + j] = live[19]
+        rows[45 * size + j] = live[20]
+        rows[46 * size + j] = live[21]
+        rows[47 * size + j] = live[22]
+        rows[48 * size + j] = live[23]
         rows[20 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = inverse_dynamics_root(bool(False), int(rows[20 * size + j]), rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
@@ -4159,12 +4264,12 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
 
 
 
-REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 28
+REGRESSOR_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def regressor_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
+def regressor_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``regressor``, for one sample: shared by
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -4172,14 +4277,36 @@ def regressor_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -4274,7 +4401,7 @@ def regressor_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 REGRESSOR_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -5665,7 +5792,10 @@ def regressor(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = regressor_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = regressor_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = regressor_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -5845,35 +5975,45 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = regressor_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[116 * size + j] = live[0]
         rows[117 * size + j] = live[1]
         rows[118 * size + j] = live[2]
         rows[119 * size + j] = live[3]
-        rows[120 * size + j] = live[4]
-        rows[121 * size + j] = live[5]
-        rows[122 * size + j] = live[6]
-        rows[123 * size + j] = live[7]
-        rows[124 * size + j] = live[8]
-        rows[125 * size + j] = live[9]
-        rows[126 * size + j] = live[10]
-        rows[127 * size + j] = live[11]
-        rows[128 * size + j] = live[12]
-        rows[129 * size + j] = live[13]
-        rows[130 * size + j] = live[14]
-        rows[131 * size + j] = live[15]
-        rows[132 * size + j] = live[16]
-        rows[133 * size + j] = live[17]
-        rows[134 * size + j] = live[18]
-        rows[135 * size + j] = live[19]
-        rows[136 * size + j] = live[20]
-        rows[137 * size + j] = live[21]
-        rows[138 * size + j] = live[22]
-        rows[139 * size + j] = live[23]
-        rows[140 * size + j] = live[24]
-        rows[141 * size + j] = live[25]
-        rows[142 * size + j] = live[26]
-        rows[143 * size + j] = live[27]
+        rows[115 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = regressor_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[116 * size + j] = live[0]
+            rows[117 * size + j] = live[1]
+            rows[118 * size + j] = live[2]
+            rows[119 * size + j] = live[3]
+    for j in range(padded):
+        code, live = regressor_head(bool(False), int(rows[115 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[116 * size + j], rows[117 * size + j], rows[118 * size + j], rows[119 * size + j])
+        rows[120 * size + j] = live[0]
+        rows[121 * size + j] = live[1]
+        rows[122 * size + j] = live[2]
+        rows[123 * size + j] = live[3]
+        rows[124 * size + j] = live[4]
+        rows[125 * size + j] = live[5]
+        rows[126 * size + j] = live[6]
+        rows[127 * size + j] = live[7]
+        rows[128 * size + j] = live[8]
+        rows[129 * size + j] = live[9]
+        rows[130 * size + j] = live[10]
+        rows[131 * size + j] = live[11]
+        rows[132 * size + j] = live[12]
+        rows[133 * size + j] = live[13]
+        rows[134 * size + j] = live[14]
+        rows[135 * size + j] = live[15]
+        rows[136 * size + j] = live[16]
+        rows[137 * size + j] = live[17]
+        rows[138 * size + j] = live[18]
+        rows[139 * size + j] = live[19]
+        rows[140 * size + j] = live[20]
+        rows[141 * size + j] = live[21]
+        rows[142 * size + j] = live[22]
+        rows[143 * size + j] = live[23]
         rows[115 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = regressor_root(bool(False), int(rows[115 * size + j]), rows[129 * size + j], rows[130 * size + j], rows[131 * size + j], rows[132 * size + j], rows[133 * size + j], rows[134 * size + j], rows[135 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j])
@@ -6298,12 +6438,12 @@ def regressor_serial(x, xd, xdd, phi, status):
 
 
 
-REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 28
+REGRESSOR_BARYCENTRIC_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+def regressor_barycentric_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``regressor_barycentric``, for one sample: shared by
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -6311,14 +6451,36 @@ def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -6413,7 +6575,7 @@ def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 REGRESSOR_BARYCENTRIC_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -9611,7 +9773,10 @@ def regressor_barycentric(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = regressor_barycentric_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = regressor_barycentric_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = regressor_barycentric_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -10146,35 +10311,45 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = regressor_barycentric_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[401 * size + j] = live[0]
         rows[402 * size + j] = live[1]
         rows[403 * size + j] = live[2]
         rows[404 * size + j] = live[3]
-        rows[405 * size + j] = live[4]
-        rows[406 * size + j] = live[5]
-        rows[407 * size + j] = live[6]
-        rows[408 * size + j] = live[7]
-        rows[409 * size + j] = live[8]
-        rows[410 * size + j] = live[9]
-        rows[411 * size + j] = live[10]
-        rows[412 * size + j] = live[11]
-        rows[413 * size + j] = live[12]
-        rows[414 * size + j] = live[13]
-        rows[415 * size + j] = live[14]
-        rows[416 * size + j] = live[15]
-        rows[417 * size + j] = live[16]
-        rows[418 * size + j] = live[17]
-        rows[419 * size + j] = live[18]
-        rows[420 * size + j] = live[19]
-        rows[421 * size + j] = live[20]
-        rows[422 * size + j] = live[21]
-        rows[423 * size + j] = live[22]
-        rows[424 * size + j] = live[23]
-        rows[425 * size + j] = live[24]
-        rows[426 * size + j] = live[25]
-        rows[427 * size + j] = live[26]
-        rows[428 * size + j] = live[27]
+        rows[400 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = regressor_barycentric_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[401 * size + j] = live[0]
+            rows[402 * size + j] = live[1]
+            rows[403 * size + j] = live[2]
+            rows[404 * size + j] = live[3]
+    for j in range(padded):
+        code, live = regressor_barycentric_head(bool(False), int(rows[400 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[401 * size + j], rows[402 * size + j], rows[403 * size + j], rows[404 * size + j])
+        rows[405 * size + j] = live[0]
+        rows[406 * size + j] = live[1]
+        rows[407 * size + j] = live[2]
+        rows[408 * size + j] = live[3]
+        rows[409 * size + j] = live[4]
+        rows[410 * size + j] = live[5]
+        rows[411 * size + j] = live[6]
+        rows[412 * size + j] = live[7]
+        rows[413 * size + j] = live[8]
+        rows[414 * size + j] = live[9]
+        rows[415 * size + j] = live[10]
+        rows[416 * size + j] = live[11]
+        rows[417 * size + j] = live[12]
+        rows[418 * size + j] = live[13]
+        rows[419 * size + j] = live[14]
+        rows[420 * size + j] = live[15]
+        rows[421 * size + j] = live[16]
+        rows[422 * size + j] = live[17]
+        rows[423 * size + j] = live[18]
+        rows[424 * size + j] = live[19]
+        rows[425 * size + j] = live[20]
+        rows[426 * size + j] = live[21]
+        rows[427 * size + j] = live[22]
+        rows[428 * size + j] = live[23]
         rows[400 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = regressor_barycentric_root(bool(False), int(rows[400 * size + j]), rows[414 * size + j], rows[415 * size + j], rows[416 * size + j], rows[417 * size + j], rows[418 * size + j], rows[419 * size + j], rows[420 * size + j], rows[421 * size + j], rows[422 * size + j], rows[423 * size + j], rows[424 * size + j], rows[425 * size + j], rows[426 * size + j], rows[427 * size + j], rows[428 * size + j])
@@ -11666,12 +11841,12 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
 
 
 
-MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 28
+MASS_MATRIX_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def mass_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+def mass_matrix_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``mass_matrix``, for one sample: shared by
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -11679,14 +11854,36 @@ def mass_matrix_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -11781,7 +11978,7 @@ def mass_matrix_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 MASS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -12779,7 +12976,10 @@ def mass_matrix(x, theta, mass):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = mass_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = mass_matrix_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = mass_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -12876,35 +13076,45 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = mass_matrix_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
         rows[23 * size + j] = live[2]
         rows[24 * size + j] = live[3]
-        rows[25 * size + j] = live[4]
-        rows[26 * size + j] = live[5]
-        rows[27 * size + j] = live[6]
-        rows[28 * size + j] = live[7]
-        rows[29 * size + j] = live[8]
-        rows[30 * size + j] = live[9]
-        rows[31 * size + j] = live[10]
-        rows[32 * size + j] = live[11]
-        rows[33 * size + j] = live[12]
-        rows[34 * size + j] = live[13]
-        rows[35 * size + j] = live[14]
-        rows[36 * size + j] = live[15]
-        rows[37 * size + j] = live[16]
-        rows[38 * size + j] = live[17]
-        rows[39 * size + j] = live[18]
-        rows[40 * size + j] = live[19]
-        rows[41 * size + j] = live[20]
-        rows[42 * size + j] = live[21]
-        rows[43 * size + j] = live[22]
-        rows[44 * size + j] = live[23]
-        rows[45 * size + j] = live[24]
-        rows[46 * size + j] = live[25]
-        rows[47 * size + j] = live[26]
-        rows[48 * size + j] = live[27]
+        rows[20 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = mass_matrix_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[21 * size + j] = live[0]
+            rows[22 * size + j] = live[1]
+            rows[23 * size + j] = live[2]
+            rows[24 * size + j] = live[3]
+    for j in range(padded):
+        code, live = mass_matrix_head(bool(False), int(rows[20 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        rows[25 * size + j] = live[0]
+        rows[26 * size + j] = live[1]
+        rows[27 * size + j] = live[2]
+        rows[28 * size + j] = live[3]
+        rows[29 * size + j] = live[4]
+        rows[30 * size + j] = live[5]
+        rows[31 * size + j] = live[6]
+        rows[32 * size + j] = live[7]
+        rows[33 * size + j] = live[8]
+        rows[34 * size + j] = live[9]
+        rows[35 * size + j] = live[10]
+        rows[36 * size + j] = live[11]
+        rows[37 * size + j] = live[12]
+        rows[38 * size + j] = live[13]
+        rows[39 * size + j] = live[14]
+        rows[40 * size + j] = live[15]
+        rows[41 * size + j] = live[16]
+        rows[42 * size + j] = live[17]
+        rows[43 * size + j] = live[18]
+        rows[44 * size + j] = live[19]
+        rows[45 * size + j] = live[20]
+        rows[46 * size + j] = live[21]
+        rows[47 * size + j] = live[22]
+        rows[48 * size + j] = live[23]
         rows[20 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = mass_matrix_root(bool(False), int(rows[20 * size + j]), rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
@@ -13029,12 +13239,12 @@ def mass_matrix_serial(x, theta, mass, status):
 
 
 
-CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 28
+CORIOLIS_MATRIX_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+def coriolis_matrix_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``coriolis_matrix``, for one sample: shared by
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -13042,14 +13252,36 @@ def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -13144,7 +13376,7 @@ def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -14957,7 +15189,10 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = coriolis_matrix_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = coriolis_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -15059,35 +15294,45 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = coriolis_matrix_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
-        rows[60 * size + j] = live[24]
-        rows[61 * size + j] = live[25]
-        rows[62 * size + j] = live[26]
-        rows[63 * size + j] = live[27]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = coriolis_matrix_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = coriolis_matrix_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
+        rows[60 * size + j] = live[20]
+        rows[61 * size + j] = live[21]
+        rows[62 * size + j] = live[22]
+        rows[63 * size + j] = live[23]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j])
@@ -15229,12 +15474,12 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 28
+GRAVITY_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def gravity_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
+def gravity_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``gravity``, for one sample: shared by
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -15242,14 +15487,36 @@ def gravity_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -15344,7 +15611,7 @@ def gravity_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 GRAVITY_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -15799,7 +16066,10 @@ def gravity(x, theta, g):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = gravity_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = gravity_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = gravity_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -15859,35 +16129,45 @@ def gravity_block(x, theta, g, status, start, stop, stream):
     ml = theta[11]
     mt = theta[15]
     for j in range(padded):
-        code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = gravity_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[11 * size + j] = live[0]
         rows[12 * size + j] = live[1]
         rows[13 * size + j] = live[2]
         rows[14 * size + j] = live[3]
-        rows[15 * size + j] = live[4]
-        rows[16 * size + j] = live[5]
-        rows[17 * size + j] = live[6]
-        rows[18 * size + j] = live[7]
-        rows[19 * size + j] = live[8]
-        rows[20 * size + j] = live[9]
-        rows[21 * size + j] = live[10]
-        rows[22 * size + j] = live[11]
-        rows[23 * size + j] = live[12]
-        rows[24 * size + j] = live[13]
-        rows[25 * size + j] = live[14]
-        rows[26 * size + j] = live[15]
-        rows[27 * size + j] = live[16]
-        rows[28 * size + j] = live[17]
-        rows[29 * size + j] = live[18]
-        rows[30 * size + j] = live[19]
-        rows[31 * size + j] = live[20]
-        rows[32 * size + j] = live[21]
-        rows[33 * size + j] = live[22]
-        rows[34 * size + j] = live[23]
-        rows[35 * size + j] = live[24]
-        rows[36 * size + j] = live[25]
-        rows[37 * size + j] = live[26]
-        rows[38 * size + j] = live[27]
+        rows[10 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = gravity_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[11 * size + j] = live[0]
+            rows[12 * size + j] = live[1]
+            rows[13 * size + j] = live[2]
+            rows[14 * size + j] = live[3]
+    for j in range(padded):
+        code, live = gravity_head(bool(False), int(rows[10 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j])
+        rows[15 * size + j] = live[0]
+        rows[16 * size + j] = live[1]
+        rows[17 * size + j] = live[2]
+        rows[18 * size + j] = live[3]
+        rows[19 * size + j] = live[4]
+        rows[20 * size + j] = live[5]
+        rows[21 * size + j] = live[6]
+        rows[22 * size + j] = live[7]
+        rows[23 * size + j] = live[8]
+        rows[24 * size + j] = live[9]
+        rows[25 * size + j] = live[10]
+        rows[26 * size + j] = live[11]
+        rows[27 * size + j] = live[12]
+        rows[28 * size + j] = live[13]
+        rows[29 * size + j] = live[14]
+        rows[30 * size + j] = live[15]
+        rows[31 * size + j] = live[16]
+        rows[32 * size + j] = live[17]
+        rows[33 * size + j] = live[18]
+        rows[34 * size + j] = live[19]
+        rows[35 * size + j] = live[20]
+        rows[36 * size + j] = live[21]
+        rows[37 * size + j] = live[22]
+        rows[38 * size + j] = live[23]
         rows[10 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = gravity_root(bool(False), int(rows[10 * size + j]), rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j])
@@ -15960,12 +16240,12 @@ def gravity_serial(x, theta, g, status):
 
 
 
-DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 28
+DYNAMICS_TERMS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def dynamics_terms_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+def dynamics_terms_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``dynamics_terms``, for one sample: shared by
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -15973,14 +16253,36 @@ def dynamics_terms_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -16075,7 +16377,7 @@ def dynamics_terms_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 DYNAMICS_TERMS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -17459,7 +17761,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = dynamics_terms_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = dynamics_terms_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = dynamics_terms_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -17572,35 +17877,45 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = dynamics_terms_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
-        rows[60 * size + j] = live[24]
-        rows[61 * size + j] = live[25]
-        rows[62 * size + j] = live[26]
-        rows[63 * size + j] = live[27]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = dynamics_terms_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = dynamics_terms_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
+        rows[60 * size + j] = live[20]
+        rows[61 * size + j] = live[21]
+        rows[62 * size + j] = live[22]
+        rows[63 * size + j] = live[23]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = dynamics_terms_root(bool(False), int(rows[35 * size + j]), rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j])
@@ -17770,12 +18085,12 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
 
 
 
-ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 28
+ACTUATOR_DYNAMICS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+def actuator_dynamics_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``actuator_dynamics``, for one sample: shared by
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -17783,14 +18098,36 @@ def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -17885,7 +18222,7 @@ def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 ACTUATOR_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -19793,7 +20130,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = actuator_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_dynamics_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = actuator_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -19906,35 +20246,45 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = actuator_dynamics_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
-        rows[60 * size + j] = live[24]
-        rows[61 * size + j] = live[25]
-        rows[62 * size + j] = live[26]
-        rows[63 * size + j] = live[27]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = actuator_dynamics_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = actuator_dynamics_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
+        rows[60 * size + j] = live[20]
+        rows[61 * size + j] = live[21]
+        rows[62 * size + j] = live[22]
+        rows[63 * size + j] = live[23]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = actuator_dynamics_root(bool(False), int(rows[35 * size + j]), rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j])
@@ -20104,12 +20454,12 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
 
 
 
-ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 28
+ACTUATOR_CORIOLIS_MATRIX_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+def actuator_coriolis_matrix_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``actuator_coriolis_matrix``, for one sample: shared by
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -20117,14 +20467,36 @@ def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -20219,7 +20591,7 @@ def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 ACTUATOR_CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -22963,7 +23335,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_coriolis_matrix_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = actuator_coriolis_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -23066,35 +23441,45 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = actuator_coriolis_matrix_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
-        rows[60 * size + j] = live[24]
-        rows[61 * size + j] = live[25]
-        rows[62 * size + j] = live[26]
-        rows[63 * size + j] = live[27]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = actuator_coriolis_matrix_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = actuator_coriolis_matrix_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
+        rows[60 * size + j] = live[20]
+        rows[61 * size + j] = live[21]
+        rows[62 * size + j] = live[22]
+        rows[63 * size + j] = live[23]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = actuator_coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j])
@@ -23236,12 +23621,12 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 28
+FORWARD_DYNAMICS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def forward_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+def forward_dynamics_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``forward_dynamics``, for one sample: shared by
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -23249,14 +23634,36 @@ def forward_dynamics_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -23351,7 +23758,7 @@ def forward_dynamics_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 FORWARD_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -24774,7 +25181,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau3 = tau[2]
     tau4 = tau[3]
     tau5 = tau[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = forward_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = forward_dynamics_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = forward_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -24863,35 +25273,45 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = forward_dynamics_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
         rows[23 * size + j] = live[2]
         rows[24 * size + j] = live[3]
-        rows[25 * size + j] = live[4]
-        rows[26 * size + j] = live[5]
-        rows[27 * size + j] = live[6]
-        rows[28 * size + j] = live[7]
-        rows[29 * size + j] = live[8]
-        rows[30 * size + j] = live[9]
-        rows[31 * size + j] = live[10]
-        rows[32 * size + j] = live[11]
-        rows[33 * size + j] = live[12]
-        rows[34 * size + j] = live[13]
-        rows[35 * size + j] = live[14]
-        rows[36 * size + j] = live[15]
-        rows[37 * size + j] = live[16]
-        rows[38 * size + j] = live[17]
-        rows[39 * size + j] = live[18]
-        rows[40 * size + j] = live[19]
-        rows[41 * size + j] = live[20]
-        rows[42 * size + j] = live[21]
-        rows[43 * size + j] = live[22]
-        rows[44 * size + j] = live[23]
-        rows[45 * size + j] = live[24]
-        rows[46 * size + j] = live[25]
-        rows[47 * size + j] = live[26]
-        rows[48 * size + j] = live[27]
+        rows[20 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = forward_dynamics_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[21 * size + j] = live[0]
+            rows[22 * size + j] = live[1]
+            rows[23 * size + j] = live[2]
+            rows[24 * size + j] = live[3]
+    for j in range(padded):
+        code, live = forward_dynamics_head(bool(False), int(rows[20 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        rows[25 * size + j] = live[0]
+        rows[26 * size + j] = live[1]
+        rows[27 * size + j] = live[2]
+        rows[28 * size + j] = live[3]
+        rows[29 * size + j] = live[4]
+        rows[30 * size + j] = live[5]
+        rows[31 * size + j] = live[6]
+        rows[32 * size + j] = live[7]
+        rows[33 * size + j] = live[8]
+        rows[34 * size + j] = live[9]
+        rows[35 * size + j] = live[10]
+        rows[36 * size + j] = live[11]
+        rows[37 * size + j] = live[12]
+        rows[38 * size + j] = live[13]
+        rows[39 * size + j] = live[14]
+        rows[40 * size + j] = live[15]
+        rows[41 * size + j] = live[16]
+        rows[42 * size + j] = live[17]
+        rows[43 * size + j] = live[18]
+        rows[44 * size + j] = live[19]
+        rows[45 * size + j] = live[20]
+        rows[46 * size + j] = live[21]
+        rows[47 * size + j] = live[22]
+        rows[48 * size + j] = live[23]
         rows[20 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = forward_dynamics_root(bool(False), int(rows[20 * size + j]), rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j])
@@ -24972,12 +25392,12 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
 
 
 
-JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 28
+JOINT_MOTION_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def joint_motion_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
+def joint_motion_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``joint_motion``, for one sample: shared by
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -24985,14 +25405,36 @@ def joint_motion_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 24
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -25087,7 +25529,7 @@ def joint_motion_head(early, code, Y, Z, rX, rZ):
     t52 = ry_guess_newton4*t51 + ry_poly1
     ry_guess_step5 = (ry_guess_newton4*t52 + ry_poly0)/(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_guess_newton4*(ry_poly5 + 2.0*t48) + t49) + t50) + t51) + t52)
     ry_guess_newton5 = ry_guess_newton4 - ry_guess_step5
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
+    return code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,)
 
 
 JOINT_MOTION_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -25883,7 +26325,10 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd3 = qdd[2]
     qdd4 = qdd[3]
     qdd5 = qdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = joint_motion_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = joint_motion_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_k0, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5,) = joint_motion_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_guess_step5, ry_guess_newton5)
@@ -25953,35 +26398,45 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = joint_motion_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[26 * size + j] = live[0]
         rows[27 * size + j] = live[1]
         rows[28 * size + j] = live[2]
         rows[29 * size + j] = live[3]
-        rows[30 * size + j] = live[4]
-        rows[31 * size + j] = live[5]
-        rows[32 * size + j] = live[6]
-        rows[33 * size + j] = live[7]
-        rows[34 * size + j] = live[8]
-        rows[35 * size + j] = live[9]
-        rows[36 * size + j] = live[10]
-        rows[37 * size + j] = live[11]
-        rows[38 * size + j] = live[12]
-        rows[39 * size + j] = live[13]
-        rows[40 * size + j] = live[14]
-        rows[41 * size + j] = live[15]
-        rows[42 * size + j] = live[16]
-        rows[43 * size + j] = live[17]
-        rows[44 * size + j] = live[18]
-        rows[45 * size + j] = live[19]
-        rows[46 * size + j] = live[20]
-        rows[47 * size + j] = live[21]
-        rows[48 * size + j] = live[22]
-        rows[49 * size + j] = live[23]
-        rows[50 * size + j] = live[24]
-        rows[51 * size + j] = live[25]
-        rows[52 * size + j] = live[26]
-        rows[53 * size + j] = live[27]
+        rows[25 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = joint_motion_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[26 * size + j] = live[0]
+            rows[27 * size + j] = live[1]
+            rows[28 * size + j] = live[2]
+            rows[29 * size + j] = live[3]
+    for j in range(padded):
+        code, live = joint_motion_head(bool(False), int(rows[25 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
+        rows[30 * size + j] = live[0]
+        rows[31 * size + j] = live[1]
+        rows[32 * size + j] = live[2]
+        rows[33 * size + j] = live[3]
+        rows[34 * size + j] = live[4]
+        rows[35 * size + j] = live[5]
+        rows[36 * size + j] = live[6]
+        rows[37 * size + j] = live[7]
+        rows[38 * size + j] = live[8]
+        rows[39 * size + j] = live[9]
+        rows[40 * size + j] = live[10]
+        rows[41 * size + j] = live[11]
+        rows[42 * size + j] = live[12]
+        rows[43 * size + j] = live[13]
+        rows[44 * size + j] = live[14]
+        rows[45 * size + j] = live[15]
+        rows[46 * size + j] = live[16]
+        rows[47 * size + j] = live[17]
+        rows[48 * size + j] = live[18]
+        rows[49 * size + j] = live[19]
+        rows[50 * size + j] = live[20]
+        rows[51 * size + j] = live[21]
+        rows[52 * size + j] = live[22]
+        rows[53 * size + j] = live[23]
         rows[25 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = joint_motion_root(bool(False), int(rows[25 * size + j]), rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j])

@@ -31,7 +31,7 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry5"
 GEOMETRY_SHA256 = "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
-SUPPORT_SHA256 = "b5a94b0dc80baaa93ea29279449bed228513f741eb40f64b1589992bfefff21d"
+SUPPORT_SHA256 = "f7b65d7a0972a4421f43de8c19d4df81b968f2538c3e42f76e4c847f36f041d5"
 """The gtau_runtime/support/solvers.py these kernels were generated with (compiled into them)."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(
@@ -118,12 +118,12 @@ STATUS = {
 
 
 
-IK_HEAD_UNWRITTEN = (math.nan,) * 24
+IK_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def ik_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
+def ik_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``ik``, for one sample: shared by
     ``ik`` and ``ik_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -131,14 +131,36 @@ def ik_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+IK_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def ik_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``ik``, for one sample: shared by
+    ``ik`` and ``ik_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -199,7 +221,7 @@ def ik_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 IK_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -543,7 +565,10 @@ def ik(x, q, ry, phi, theta):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = ik_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = ik_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = ik_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -609,31 +634,41 @@ def ik_block(x, q, ry, phi, theta, status, start, stop, stream):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = ik_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = ik_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[24 * size + j] = live[0]
         rows[25 * size + j] = live[1]
         rows[26 * size + j] = live[2]
         rows[27 * size + j] = live[3]
-        rows[28 * size + j] = live[4]
-        rows[29 * size + j] = live[5]
-        rows[30 * size + j] = live[6]
-        rows[31 * size + j] = live[7]
-        rows[32 * size + j] = live[8]
-        rows[33 * size + j] = live[9]
-        rows[34 * size + j] = live[10]
-        rows[35 * size + j] = live[11]
-        rows[36 * size + j] = live[12]
-        rows[37 * size + j] = live[13]
-        rows[38 * size + j] = live[14]
-        rows[39 * size + j] = live[15]
-        rows[40 * size + j] = live[16]
-        rows[41 * size + j] = live[17]
-        rows[42 * size + j] = live[18]
-        rows[43 * size + j] = live[19]
-        rows[44 * size + j] = live[20]
-        rows[45 * size + j] = live[21]
-        rows[46 * size + j] = live[22]
-        rows[47 * size + j] = live[23]
+        rows[23 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = ik_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[24 * size + j] = live[0]
+            rows[25 * size + j] = live[1]
+            rows[26 * size + j] = live[2]
+            rows[27 * size + j] = live[3]
+    for j in range(padded):
+        code, live = ik_head(bool(False), int(rows[23 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j])
+        rows[28 * size + j] = live[0]
+        rows[29 * size + j] = live[1]
+        rows[30 * size + j] = live[2]
+        rows[31 * size + j] = live[3]
+        rows[32 * size + j] = live[4]
+        rows[33 * size + j] = live[5]
+        rows[34 * size + j] = live[6]
+        rows[35 * size + j] = live[7]
+        rows[36 * size + j] = live[8]
+        rows[37 * size + j] = live[9]
+        rows[38 * size + j] = live[10]
+        rows[39 * size + j] = live[11]
+        rows[40 * size + j] = live[12]
+        rows[41 * size + j] = live[13]
+        rows[42 * size + j] = live[14]
+        rows[43 * size + j] = live[15]
+        rows[44 * size + j] = live[16]
+        rows[45 * size + j] = live[17]
+        rows[46 * size + j] = live[18]
+        rows[47 * size + j] = live[19]
         rows[23 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = ik_root(bool(False), int(rows[23 * size + j]), rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j])
@@ -756,12 +791,12 @@ def ik_serial(x, q, ry, phi, theta, status):
 
 
 
-ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 24
+ACTUATOR_POSITIONS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_positions_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+def actuator_positions_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``actuator_positions``, for one sample: shared by
     ``actuator_positions`` and ``actuator_positions_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -769,14 +804,36 @@ def actuator_positions_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+ACTUATOR_POSITIONS_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_positions_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``actuator_positions``, for one sample: shared by
+    ``actuator_positions`` and ``actuator_positions_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -837,7 +894,7 @@ def actuator_positions_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 ACTUATOR_POSITIONS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -1085,7 +1142,10 @@ def actuator_positions(x, q, ry, link_x):
     Z = x[2]
     rX = x[3]
     rZ = x[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_positions_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_positions_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_positions_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -1145,31 +1205,41 @@ def actuator_positions_block(x, q, ry, link_x, status, start, stop, stream):
         for r in range(5):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = actuator_positions_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = actuator_positions_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[18 * size + j] = live[0]
         rows[19 * size + j] = live[1]
         rows[20 * size + j] = live[2]
         rows[21 * size + j] = live[3]
-        rows[22 * size + j] = live[4]
-        rows[23 * size + j] = live[5]
-        rows[24 * size + j] = live[6]
-        rows[25 * size + j] = live[7]
-        rows[26 * size + j] = live[8]
-        rows[27 * size + j] = live[9]
-        rows[28 * size + j] = live[10]
-        rows[29 * size + j] = live[11]
-        rows[30 * size + j] = live[12]
-        rows[31 * size + j] = live[13]
-        rows[32 * size + j] = live[14]
-        rows[33 * size + j] = live[15]
-        rows[34 * size + j] = live[16]
-        rows[35 * size + j] = live[17]
-        rows[36 * size + j] = live[18]
-        rows[37 * size + j] = live[19]
-        rows[38 * size + j] = live[20]
-        rows[39 * size + j] = live[21]
-        rows[40 * size + j] = live[22]
-        rows[41 * size + j] = live[23]
+        rows[17 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = actuator_positions_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[18 * size + j] = live[0]
+            rows[19 * size + j] = live[1]
+            rows[20 * size + j] = live[2]
+            rows[21 * size + j] = live[3]
+    for j in range(padded):
+        code, live = actuator_positions_head(bool(False), int(rows[17 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j])
+        rows[22 * size + j] = live[0]
+        rows[23 * size + j] = live[1]
+        rows[24 * size + j] = live[2]
+        rows[25 * size + j] = live[3]
+        rows[26 * size + j] = live[4]
+        rows[27 * size + j] = live[5]
+        rows[28 * size + j] = live[6]
+        rows[29 * size + j] = live[7]
+        rows[30 * size + j] = live[8]
+        rows[31 * size + j] = live[9]
+        rows[32 * size + j] = live[10]
+        rows[33 * size + j] = live[11]
+        rows[34 * size + j] = live[12]
+        rows[35 * size + j] = live[13]
+        rows[36 * size + j] = live[14]
+        rows[37 * size + j] = live[15]
+        rows[38 * size + j] = live[16]
+        rows[39 * size + j] = live[17]
+        rows[40 * size + j] = live[18]
+        rows[41 * size + j] = live[19]
         rows[17 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = actuator_positions_root(bool(False), int(rows[17 * size + j]), rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j])
@@ -2851,12 +2921,12 @@ def jacobians_serial(x, robot, inverse_robot, platform_point, leg, inverse_leg, 
 
 
 
-INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
+INVERSE_DYNAMICS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+def inverse_dynamics_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``inverse_dynamics``, for one sample: shared by
     ``inverse_dynamics`` and ``inverse_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -2864,14 +2934,36 @@ def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+INVERSE_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def inverse_dynamics_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``inverse_dynamics``, for one sample: shared by
+    ``inverse_dynamics`` and ``inverse_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -2932,7 +3024,7 @@ def inverse_dynamics_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 INVERSE_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -3820,7 +3912,10 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = inverse_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = inverse_dynamics_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = inverse_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -3909,31 +4004,41 @@ def inverse_dynamics_block(x, xd, xdd, theta, tau, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = inverse_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = inverse_dynamics_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
         rows[23 * size + j] = live[2]
         rows[24 * size + j] = live[3]
-        rows[25 * size + j] = live[4]
-        rows[26 * size + j] = live[5]
-        rows[27 * size + j] = live[6]
-        rows[28 * size + j] = live[7]
-        rows[29 * size + j] = live[8]
-        rows[30 * size + j] = live[9]
-        rows[31 * size + j] = live[10]
-        rows[32 * size + j] = live[11]
-        rows[33 * size + j] = live[12]
-        rows[34 * size + j] = live[13]
-        rows[35 * size + j] = live[14]
-        rows[36 * size + j] = live[15]
-        rows[37 * size + j] = live[16]
-        rows[38 * size + j] = live[17]
-        rows[39 * size + j] = live[18]
-        rows[40 * size + j] = live[19]
-        rows[41 * size + j] = live[20]
-        rows[42 * size + j] = live[21]
-        rows[43 * size + j] = live[22]
-        rows[44 * size + j] = live[23]
+        rows[20 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = inverse_dynamics_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[21 * size + j] = live[0]
+            rows[22 * size + j] = live[1]
+            rows[23 * size + j] = live[2]
+            rows[24 * size + j] = live[3]
+    for j in range(padded):
+        code, live = inverse_dynamics_head(bool(False), int(rows[20 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        rows[25 * size + j] = live[0]
+        rows[26 * size + j] = live[1]
+        rows[27 * size + j] = live[2]
+        rows[28 * size + j] = live[3]
+        rows[29 * size + j] = live[4]
+        rows[30 * size + j] = live[5]
+        rows[31 * size + j] = live[6]
+        rows[32 * size + j] = live[7]
+        rows[33 * size + j] = live[8]
+        rows[34 * size + j] = live[9]
+        rows[35 * size + j] = live[10]
+        rows[36 * size + j] = live[11]
+        rows[37 * size + j] = live[12]
+        rows[38 * size + j] = live[13]
+        rows[39 * size + j] = live[14]
+        rows[40 * size + j] = live[15]
+        rows[41 * size + j] = live[16]
+        rows[42 * size + j] = live[17]
+        rows[43 * size + j] = live[18]
+        rows[44 * size + j] = live[19]
         rows[20 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = inverse_dynamics_root(bool(False), int(rows[20 * size + j]), rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j])
@@ -4014,12 +4119,12 @@ def inverse_dynamics_serial(x, xd, xdd, theta, tau, status):
 
 
 
-REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 24
+REGRESSOR_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def regressor_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
+def regressor_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``regressor``, for one sample: shared by
     ``regressor`` and ``regressor_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -4027,14 +4132,36 @@ def regressor_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+REGRESSOR_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``regressor``, for one sample: shared by
+    ``regressor`` and ``regressor_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -4095,7 +4222,7 @@ def regressor_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 REGRESSOR_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -5487,7 +5614,10 @@ def regressor(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = regressor_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = regressor_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = regressor_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -5667,31 +5797,41 @@ def regressor_block(x, xd, xdd, phi, status, start, stop, stream):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = regressor_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = regressor_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[116 * size + j] = live[0]
         rows[117 * size + j] = live[1]
         rows[118 * size + j] = live[2]
         rows[119 * size + j] = live[3]
-        rows[120 * size + j] = live[4]
-        rows[121 * size + j] = live[5]
-        rows[122 * size + j] = live[6]
-        rows[123 * size + j] = live[7]
-        rows[124 * size + j] = live[8]
-        rows[125 * size + j] = live[9]
-        rows[126 * size + j] = live[10]
-        rows[127 * size + j] = live[11]
-        rows[128 * size + j] = live[12]
-        rows[129 * size + j] = live[13]
-        rows[130 * size + j] = live[14]
-        rows[131 * size + j] = live[15]
-        rows[132 * size + j] = live[16]
-        rows[133 * size + j] = live[17]
-        rows[134 * size + j] = live[18]
-        rows[135 * size + j] = live[19]
-        rows[136 * size + j] = live[20]
-        rows[137 * size + j] = live[21]
-        rows[138 * size + j] = live[22]
-        rows[139 * size + j] = live[23]
+        rows[115 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = regressor_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[116 * size + j] = live[0]
+            rows[117 * size + j] = live[1]
+            rows[118 * size + j] = live[2]
+            rows[119 * size + j] = live[3]
+    for j in range(padded):
+        code, live = regressor_head(bool(False), int(rows[115 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[116 * size + j], rows[117 * size + j], rows[118 * size + j], rows[119 * size + j])
+        rows[120 * size + j] = live[0]
+        rows[121 * size + j] = live[1]
+        rows[122 * size + j] = live[2]
+        rows[123 * size + j] = live[3]
+        rows[124 * size + j] = live[4]
+        rows[125 * size + j] = live[5]
+        rows[126 * size + j] = live[6]
+        rows[127 * size + j] = live[7]
+        rows[128 * size + j] = live[8]
+        rows[129 * size + j] = live[9]
+        rows[130 * size + j] = live[10]
+        rows[131 * size + j] = live[11]
+        rows[132 * size + j] = live[12]
+        rows[133 * size + j] = live[13]
+        rows[134 * size + j] = live[14]
+        rows[135 * size + j] = live[15]
+        rows[136 * size + j] = live[16]
+        rows[137 * size + j] = live[17]
+        rows[138 * size + j] = live[18]
+        rows[139 * size + j] = live[19]
         rows[115 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = regressor_root(bool(False), int(rows[115 * size + j]), rows[128 * size + j], rows[129 * size + j], rows[130 * size + j], rows[131 * size + j], rows[132 * size + j], rows[133 * size + j], rows[134 * size + j], rows[135 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j])
@@ -6116,12 +6256,12 @@ def regressor_serial(x, xd, xdd, phi, status):
 
 
 
-REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 24
+REGRESSOR_BARYCENTRIC_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+def regressor_barycentric_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``regressor_barycentric``, for one sample: shared by
     ``regressor_barycentric`` and ``regressor_barycentric_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -6129,14 +6269,36 @@ def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+REGRESSOR_BARYCENTRIC_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def regressor_barycentric_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``regressor_barycentric``, for one sample: shared by
+    ``regressor_barycentric`` and ``regressor_barycentric_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -6197,7 +6359,7 @@ def regressor_barycentric_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 REGRESSOR_BARYCENTRIC_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -9396,7 +9558,10 @@ def regressor_barycentric(x, xd, xdd, phi):
     Z_ddot = xdd[2]
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = regressor_barycentric_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = regressor_barycentric_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = regressor_barycentric_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -9931,31 +10096,41 @@ def regressor_barycentric_block(x, xd, xdd, phi, status, start, stop, stream):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = regressor_barycentric_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = regressor_barycentric_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[401 * size + j] = live[0]
         rows[402 * size + j] = live[1]
         rows[403 * size + j] = live[2]
         rows[404 * size + j] = live[3]
-        rows[405 * size + j] = live[4]
-        rows[406 * size + j] = live[5]
-        rows[407 * size + j] = live[6]
-        rows[408 * size + j] = live[7]
-        rows[409 * size + j] = live[8]
-        rows[410 * size + j] = live[9]
-        rows[411 * size + j] = live[10]
-        rows[412 * size + j] = live[11]
-        rows[413 * size + j] = live[12]
-        rows[414 * size + j] = live[13]
-        rows[415 * size + j] = live[14]
-        rows[416 * size + j] = live[15]
-        rows[417 * size + j] = live[16]
-        rows[418 * size + j] = live[17]
-        rows[419 * size + j] = live[18]
-        rows[420 * size + j] = live[19]
-        rows[421 * size + j] = live[20]
-        rows[422 * size + j] = live[21]
-        rows[423 * size + j] = live[22]
-        rows[424 * size + j] = live[23]
+        rows[400 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = regressor_barycentric_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[401 * size + j] = live[0]
+            rows[402 * size + j] = live[1]
+            rows[403 * size + j] = live[2]
+            rows[404 * size + j] = live[3]
+    for j in range(padded):
+        code, live = regressor_barycentric_head(bool(False), int(rows[400 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[401 * size + j], rows[402 * size + j], rows[403 * size + j], rows[404 * size + j])
+        rows[405 * size + j] = live[0]
+        rows[406 * size + j] = live[1]
+        rows[407 * size + j] = live[2]
+        rows[408 * size + j] = live[3]
+        rows[409 * size + j] = live[4]
+        rows[410 * size + j] = live[5]
+        rows[411 * size + j] = live[6]
+        rows[412 * size + j] = live[7]
+        rows[413 * size + j] = live[8]
+        rows[414 * size + j] = live[9]
+        rows[415 * size + j] = live[10]
+        rows[416 * size + j] = live[11]
+        rows[417 * size + j] = live[12]
+        rows[418 * size + j] = live[13]
+        rows[419 * size + j] = live[14]
+        rows[420 * size + j] = live[15]
+        rows[421 * size + j] = live[16]
+        rows[422 * size + j] = live[17]
+        rows[423 * size + j] = live[18]
+        rows[424 * size + j] = live[19]
         rows[400 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = regressor_barycentric_root(bool(False), int(rows[400 * size + j]), rows[413 * size + j], rows[414 * size + j], rows[415 * size + j], rows[416 * size + j], rows[417 * size + j], rows[418 * size + j], rows[419 * size + j], rows[420 * size + j], rows[421 * size + j], rows[422 * size + j], rows[423 * size + j], rows[424 * size + j])
@@ -11447,12 +11622,12 @@ def regressor_barycentric_serial(x, xd, xdd, phi, status):
 
 
 
-MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
+MASS_MATRIX_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def mass_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+def mass_matrix_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``mass_matrix``, for one sample: shared by
     ``mass_matrix`` and ``mass_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -11460,14 +11635,36 @@ def mass_matrix_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+MASS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def mass_matrix_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``mass_matrix``, for one sample: shared by
+    ``mass_matrix`` and ``mass_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -11528,7 +11725,7 @@ def mass_matrix_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 MASS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -12527,7 +12724,10 @@ def mass_matrix(x, theta, mass):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = mass_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = mass_matrix_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = mass_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -12624,31 +12824,41 @@ def mass_matrix_block(x, theta, mass, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = mass_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = mass_matrix_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
         rows[23 * size + j] = live[2]
         rows[24 * size + j] = live[3]
-        rows[25 * size + j] = live[4]
-        rows[26 * size + j] = live[5]
-        rows[27 * size + j] = live[6]
-        rows[28 * size + j] = live[7]
-        rows[29 * size + j] = live[8]
-        rows[30 * size + j] = live[9]
-        rows[31 * size + j] = live[10]
-        rows[32 * size + j] = live[11]
-        rows[33 * size + j] = live[12]
-        rows[34 * size + j] = live[13]
-        rows[35 * size + j] = live[14]
-        rows[36 * size + j] = live[15]
-        rows[37 * size + j] = live[16]
-        rows[38 * size + j] = live[17]
-        rows[39 * size + j] = live[18]
-        rows[40 * size + j] = live[19]
-        rows[41 * size + j] = live[20]
-        rows[42 * size + j] = live[21]
-        rows[43 * size + j] = live[22]
-        rows[44 * size + j] = live[23]
+        rows[20 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = mass_matrix_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[21 * size + j] = live[0]
+            rows[22 * size + j] = live[1]
+            rows[23 * size + j] = live[2]
+            rows[24 * size + j] = live[3]
+    for j in range(padded):
+        code, live = mass_matrix_head(bool(False), int(rows[20 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        rows[25 * size + j] = live[0]
+        rows[26 * size + j] = live[1]
+        rows[27 * size + j] = live[2]
+        rows[28 * size + j] = live[3]
+        rows[29 * size + j] = live[4]
+        rows[30 * size + j] = live[5]
+        rows[31 * size + j] = live[6]
+        rows[32 * size + j] = live[7]
+        rows[33 * size + j] = live[8]
+        rows[34 * size + j] = live[9]
+        rows[35 * size + j] = live[10]
+        rows[36 * size + j] = live[11]
+        rows[37 * size + j] = live[12]
+        rows[38 * size + j] = live[13]
+        rows[39 * size + j] = live[14]
+        rows[40 * size + j] = live[15]
+        rows[41 * size + j] = live[16]
+        rows[42 * size + j] = live[17]
+        rows[43 * size + j] = live[18]
+        rows[44 * size + j] = live[19]
         rows[20 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = mass_matrix_root(bool(False), int(rows[20 * size + j]), rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j])
@@ -12773,12 +12983,12 @@ def mass_matrix_serial(x, theta, mass, status):
 
 
 
-CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
+CORIOLIS_MATRIX_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+def coriolis_matrix_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``coriolis_matrix``, for one sample: shared by
     ``coriolis_matrix`` and ``coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -12786,14 +12996,36 @@ def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def coriolis_matrix_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``coriolis_matrix``, for one sample: shared by
+    ``coriolis_matrix`` and ``coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -12854,7 +13086,7 @@ def coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -14668,7 +14900,10 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = coriolis_matrix_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = coriolis_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -14770,31 +15005,41 @@ def coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = coriolis_matrix_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = coriolis_matrix_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = coriolis_matrix_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
@@ -14936,12 +15181,12 @@ def coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 24
+GRAVITY_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def gravity_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
+def gravity_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``gravity``, for one sample: shared by
     ``gravity`` and ``gravity_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -14949,14 +15194,36 @@ def gravity_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+GRAVITY_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def gravity_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``gravity``, for one sample: shared by
+    ``gravity`` and ``gravity_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -15017,7 +15284,7 @@ def gravity_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 GRAVITY_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -15473,7 +15740,10 @@ def gravity(x, theta, g):
     ms = theta[7]
     ml = theta[11]
     mt = theta[15]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = gravity_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = gravity_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = gravity_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -15533,31 +15803,41 @@ def gravity_block(x, theta, g, status, start, stop, stream):
     ml = theta[11]
     mt = theta[15]
     for j in range(padded):
-        code, live = gravity_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = gravity_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[11 * size + j] = live[0]
         rows[12 * size + j] = live[1]
         rows[13 * size + j] = live[2]
         rows[14 * size + j] = live[3]
-        rows[15 * size + j] = live[4]
-        rows[16 * size + j] = live[5]
-        rows[17 * size + j] = live[6]
-        rows[18 * size + j] = live[7]
-        rows[19 * size + j] = live[8]
-        rows[20 * size + j] = live[9]
-        rows[21 * size + j] = live[10]
-        rows[22 * size + j] = live[11]
-        rows[23 * size + j] = live[12]
-        rows[24 * size + j] = live[13]
-        rows[25 * size + j] = live[14]
-        rows[26 * size + j] = live[15]
-        rows[27 * size + j] = live[16]
-        rows[28 * size + j] = live[17]
-        rows[29 * size + j] = live[18]
-        rows[30 * size + j] = live[19]
-        rows[31 * size + j] = live[20]
-        rows[32 * size + j] = live[21]
-        rows[33 * size + j] = live[22]
-        rows[34 * size + j] = live[23]
+        rows[10 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = gravity_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[11 * size + j] = live[0]
+            rows[12 * size + j] = live[1]
+            rows[13 * size + j] = live[2]
+            rows[14 * size + j] = live[3]
+    for j in range(padded):
+        code, live = gravity_head(bool(False), int(rows[10 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j])
+        rows[15 * size + j] = live[0]
+        rows[16 * size + j] = live[1]
+        rows[17 * size + j] = live[2]
+        rows[18 * size + j] = live[3]
+        rows[19 * size + j] = live[4]
+        rows[20 * size + j] = live[5]
+        rows[21 * size + j] = live[6]
+        rows[22 * size + j] = live[7]
+        rows[23 * size + j] = live[8]
+        rows[24 * size + j] = live[9]
+        rows[25 * size + j] = live[10]
+        rows[26 * size + j] = live[11]
+        rows[27 * size + j] = live[12]
+        rows[28 * size + j] = live[13]
+        rows[29 * size + j] = live[14]
+        rows[30 * size + j] = live[15]
+        rows[31 * size + j] = live[16]
+        rows[32 * size + j] = live[17]
+        rows[33 * size + j] = live[18]
+        rows[34 * size + j] = live[19]
         rows[10 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = gravity_root(bool(False), int(rows[10 * size + j]), rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j])
@@ -15630,12 +15910,12 @@ def gravity_serial(x, theta, g, status):
 
 
 
-DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 24
+DYNAMICS_TERMS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def dynamics_terms_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+def dynamics_terms_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``dynamics_terms``, for one sample: shared by
     ``dynamics_terms`` and ``dynamics_terms_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -15643,14 +15923,36 @@ def dynamics_terms_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+DYNAMICS_TERMS_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def dynamics_terms_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``dynamics_terms``, for one sample: shared by
+    ``dynamics_terms`` and ``dynamics_terms_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -15711,7 +16013,7 @@ def dynamics_terms_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 DYNAMICS_TERMS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -17096,7 +17398,10 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = dynamics_terms_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = dynamics_terms_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = dynamics_terms_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -17209,31 +17514,41 @@ def dynamics_terms_block(x, xd, theta, mass, velocity_force, gravity, status, st
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = dynamics_terms_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = dynamics_terms_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = dynamics_terms_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = dynamics_terms_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = dynamics_terms_root(bool(False), int(rows[35 * size + j]), rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
@@ -17403,12 +17718,12 @@ def dynamics_terms_serial(x, xd, theta, mass, velocity_force, gravity, status):
 
 
 
-ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
+ACTUATOR_DYNAMICS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+def actuator_dynamics_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``actuator_dynamics``, for one sample: shared by
     ``actuator_dynamics`` and ``actuator_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -17416,14 +17731,36 @@ def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+ACTUATOR_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_dynamics_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``actuator_dynamics``, for one sample: shared by
+    ``actuator_dynamics`` and ``actuator_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -17484,7 +17821,7 @@ def actuator_dynamics_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 ACTUATOR_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -19393,7 +19730,10 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_dynamics_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -19506,31 +19846,41 @@ def actuator_dynamics_block(x, xd, theta, mass, velocity_force, gravity, status,
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = actuator_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = actuator_dynamics_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = actuator_dynamics_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = actuator_dynamics_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = actuator_dynamics_root(bool(False), int(rows[35 * size + j]), rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
@@ -19700,12 +20050,12 @@ def actuator_dynamics_serial(x, xd, theta, mass, velocity_force, gravity, status
 
 
 
-ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 24
+ACTUATOR_CORIOLIS_MATRIX_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+def actuator_coriolis_matrix_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``actuator_coriolis_matrix``, for one sample: shared by
     ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -19713,14 +20063,36 @@ def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+ACTUATOR_CORIOLIS_MATRIX_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def actuator_coriolis_matrix_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``actuator_coriolis_matrix``, for one sample: shared by
+    ``actuator_coriolis_matrix`` and ``actuator_coriolis_matrix_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -19781,7 +20153,7 @@ def actuator_coriolis_matrix_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 ACTUATOR_CORIOLIS_MATRIX_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -22526,7 +22898,10 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma3 = theta[21]
     ma4 = theta[22]
     ma5 = theta[23]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_coriolis_matrix_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_coriolis_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -22629,31 +23004,41 @@ def actuator_coriolis_matrix_block(x, xd, theta, coriolis, status, start, stop, 
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = actuator_coriolis_matrix_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = actuator_coriolis_matrix_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[36 * size + j] = live[0]
         rows[37 * size + j] = live[1]
         rows[38 * size + j] = live[2]
         rows[39 * size + j] = live[3]
-        rows[40 * size + j] = live[4]
-        rows[41 * size + j] = live[5]
-        rows[42 * size + j] = live[6]
-        rows[43 * size + j] = live[7]
-        rows[44 * size + j] = live[8]
-        rows[45 * size + j] = live[9]
-        rows[46 * size + j] = live[10]
-        rows[47 * size + j] = live[11]
-        rows[48 * size + j] = live[12]
-        rows[49 * size + j] = live[13]
-        rows[50 * size + j] = live[14]
-        rows[51 * size + j] = live[15]
-        rows[52 * size + j] = live[16]
-        rows[53 * size + j] = live[17]
-        rows[54 * size + j] = live[18]
-        rows[55 * size + j] = live[19]
-        rows[56 * size + j] = live[20]
-        rows[57 * size + j] = live[21]
-        rows[58 * size + j] = live[22]
-        rows[59 * size + j] = live[23]
+        rows[35 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = actuator_coriolis_matrix_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[36 * size + j] = live[0]
+            rows[37 * size + j] = live[1]
+            rows[38 * size + j] = live[2]
+            rows[39 * size + j] = live[3]
+    for j in range(padded):
+        code, live = actuator_coriolis_matrix_head(bool(False), int(rows[35 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j])
+        rows[40 * size + j] = live[0]
+        rows[41 * size + j] = live[1]
+        rows[42 * size + j] = live[2]
+        rows[43 * size + j] = live[3]
+        rows[44 * size + j] = live[4]
+        rows[45 * size + j] = live[5]
+        rows[46 * size + j] = live[6]
+        rows[47 * size + j] = live[7]
+        rows[48 * size + j] = live[8]
+        rows[49 * size + j] = live[9]
+        rows[50 * size + j] = live[10]
+        rows[51 * size + j] = live[11]
+        rows[52 * size + j] = live[12]
+        rows[53 * size + j] = live[13]
+        rows[54 * size + j] = live[14]
+        rows[55 * size + j] = live[15]
+        rows[56 * size + j] = live[16]
+        rows[57 * size + j] = live[17]
+        rows[58 * size + j] = live[18]
+        rows[59 * size + j] = live[19]
         rows[35 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = actuator_coriolis_matrix_root(bool(False), int(rows[35 * size + j]), rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j])
@@ -22795,12 +23180,12 @@ def actuator_coriolis_matrix_serial(x, xd, theta, coriolis, status):
 
 
 
-FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 24
+FORWARD_DYNAMICS_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def forward_dynamics_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+def forward_dynamics_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``forward_dynamics``, for one sample: shared by
     ``forward_dynamics`` and ``forward_dynamics_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -22808,14 +23193,36 @@ def forward_dynamics_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+FORWARD_DYNAMICS_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def forward_dynamics_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``forward_dynamics``, for one sample: shared by
+    ``forward_dynamics`` and ``forward_dynamics_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -22876,7 +23283,7 @@ def forward_dynamics_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 FORWARD_DYNAMICS_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -24300,7 +24707,10 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau3 = tau[2]
     tau4 = tau[3]
     tau5 = tau[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = forward_dynamics_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = forward_dynamics_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = forward_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -24389,31 +24799,41 @@ def forward_dynamics_block(x, xd, tau, theta, xdd, status, start, stop, stream):
     ma4 = theta[22]
     ma5 = theta[23]
     for j in range(padded):
-        code, live = forward_dynamics_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = forward_dynamics_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[21 * size + j] = live[0]
         rows[22 * size + j] = live[1]
         rows[23 * size + j] = live[2]
         rows[24 * size + j] = live[3]
-        rows[25 * size + j] = live[4]
-        rows[26 * size + j] = live[5]
-        rows[27 * size + j] = live[6]
-        rows[28 * size + j] = live[7]
-        rows[29 * size + j] = live[8]
-        rows[30 * size + j] = live[9]
-        rows[31 * size + j] = live[10]
-        rows[32 * size + j] = live[11]
-        rows[33 * size + j] = live[12]
-        rows[34 * size + j] = live[13]
-        rows[35 * size + j] = live[14]
-        rows[36 * size + j] = live[15]
-        rows[37 * size + j] = live[16]
-        rows[38 * size + j] = live[17]
-        rows[39 * size + j] = live[18]
-        rows[40 * size + j] = live[19]
-        rows[41 * size + j] = live[20]
-        rows[42 * size + j] = live[21]
-        rows[43 * size + j] = live[22]
-        rows[44 * size + j] = live[23]
+        rows[20 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = forward_dynamics_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[21 * size + j] = live[0]
+            rows[22 * size + j] = live[1]
+            rows[23 * size + j] = live[2]
+            rows[24 * size + j] = live[3]
+    for j in range(padded):
+        code, live = forward_dynamics_head(bool(False), int(rows[20 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j])
+        rows[25 * size + j] = live[0]
+        rows[26 * size + j] = live[1]
+        rows[27 * size + j] = live[2]
+        rows[28 * size + j] = live[3]
+        rows[29 * size + j] = live[4]
+        rows[30 * size + j] = live[5]
+        rows[31 * size + j] = live[6]
+        rows[32 * size + j] = live[7]
+        rows[33 * size + j] = live[8]
+        rows[34 * size + j] = live[9]
+        rows[35 * size + j] = live[10]
+        rows[36 * size + j] = live[11]
+        rows[37 * size + j] = live[12]
+        rows[38 * size + j] = live[13]
+        rows[39 * size + j] = live[14]
+        rows[40 * size + j] = live[15]
+        rows[41 * size + j] = live[16]
+        rows[42 * size + j] = live[17]
+        rows[43 * size + j] = live[18]
+        rows[44 * size + j] = live[19]
         rows[20 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = forward_dynamics_root(bool(False), int(rows[20 * size + j]), rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j])
@@ -24494,12 +24914,12 @@ def forward_dynamics_serial(x, xd, tau, theta, xdd, status):
 
 
 
-JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 24
+JOINT_MOTION_FUNCTIONS_UNWRITTEN = (math.nan,) * 4
 
 
 @numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
-def joint_motion_head(early, code, Y, Z, rX, rZ):
-    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
+def joint_motion_functions(early, code, rX, rZ):
+    """The calls of cos and sin on the inputs of ``joint_motion``, for one sample: shared by
     ``joint_motion`` and ``joint_motion_block``.
 
     ``code`` is the status so far. A failed check sets the code to its status (the first one failed):
@@ -24507,14 +24927,36 @@ def joint_motion_head(early, code, Y, Z, rX, rZ):
     without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
     called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
     constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
-    that Numba compiles one version for both). Returns the status and the live values.
+    that Numba compiles one version for both). Without ``early``, cos and sin are ``vector_cos`` and
+    ``vector_sin`` (``solvers``: polynomials LLVM vectorizes, to 1 ulp of ``math``'s for arguments
+    up to ``solvers.VECTOR_TRIG_BOUND``; the block computes a sample with a larger or non-finite
+    argument again with ``early``, as the single-sample kernel does). Returns the status and the live values.
     """
 
     # -- inverse_kinematics --
-    c_rX = math.cos(rX)
-    c_rZ = math.cos(rZ)
-    s_rX = math.sin(rX)
-    s_rZ = math.sin(rZ)
+    c_rX = math.cos(rX) if early else vector_cos(rX)
+    c_rZ = math.cos(rZ) if early else vector_cos(rZ)
+    s_rX = math.sin(rX) if early else vector_sin(rX)
+    s_rZ = math.sin(rZ) if early else vector_sin(rZ)
+    return code, (c_rX, c_rZ, s_rX, s_rZ,)
+
+
+JOINT_MOTION_HEAD_UNWRITTEN = (math.nan,) * 20
+
+
+@numba.njit(cache=True, nogil=True, forceinline=True, error_model="numpy", fastmath={"contract"})
+def joint_motion_head(early, code, Y, Z, c_rX, c_rZ, s_rX, s_rZ):
+    """The statements before the helper that loops per sample of ``joint_motion``, for one sample: shared by
+    ``joint_motion`` and ``joint_motion_block``.
+
+    ``code`` is the status so far; the arguments after the inputs are the values of
+    the parts before these statements use. A failed check sets the code to its status (the first one failed):
+    with ``early`` (the single-sample kernel) the function returns it at once, with NaN results;
+    without (the block loop, vectorized) it goes on with a safe value. LLVM inlines it where it is
+    called (``forceinline``: Numba's own IR inlining would double the compile time), so that the
+    constant ``early`` folds away (the callers pass ``bool(...)`` and ``int(...)``, not literals, so
+    that Numba compiles one version for both). Returns the status and the live values.
+    """
 
     # -- ry_solve --
     ry_hc = -0.48*c_rZ
@@ -24575,7 +25017,7 @@ def joint_motion_head(early, code, Y, Z, rX, rZ):
     t25 = ry_guess_newton2*t24 + ry_poly1
     ry_guess_step3 = (ry_guess_newton2*t25 + ry_poly0)/(ry_guess_newton2*(ry_guess_newton2*(ry_poly3 + 2.0*t23) + t24) + t25)
     ry_guess_newton3 = ry_guess_newton2 - ry_guess_step3
-    return code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
+    return code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,)
 
 
 JOINT_MOTION_ROOT_UNWRITTEN = (math.nan,) * 1
@@ -25372,7 +25814,10 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd3 = qdd[2]
     qdd4 = qdd[3]
     qdd5 = qdd[4]
-    code, (c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = joint_motion_head(bool(True), int(0), Y, Z, rX, rZ)
+    code, (c_rX, c_rZ, s_rX, s_rZ,) = joint_motion_functions(bool(True), int(0), rX, rZ)
+    if code != 0:
+        return code
+    code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = joint_motion_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
     if code != 0:
         return code
     code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
@@ -25442,31 +25887,41 @@ def joint_motion_block(x, qd, qdd, xd, xdd, status, start, stop, stream):
         for r in range(15):
             rows[r * size + j] = rows[r * size + count - 1]
     for j in range(padded):
-        code, live = joint_motion_head(bool(False), int(0), rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j])
+        code, live = joint_motion_functions(bool(False), int(0), rows[3 * size + j], rows[4 * size + j])
         rows[26 * size + j] = live[0]
         rows[27 * size + j] = live[1]
         rows[28 * size + j] = live[2]
         rows[29 * size + j] = live[3]
-        rows[30 * size + j] = live[4]
-        rows[31 * size + j] = live[5]
-        rows[32 * size + j] = live[6]
-        rows[33 * size + j] = live[7]
-        rows[34 * size + j] = live[8]
-        rows[35 * size + j] = live[9]
-        rows[36 * size + j] = live[10]
-        rows[37 * size + j] = live[11]
-        rows[38 * size + j] = live[12]
-        rows[39 * size + j] = live[13]
-        rows[40 * size + j] = live[14]
-        rows[41 * size + j] = live[15]
-        rows[42 * size + j] = live[16]
-        rows[43 * size + j] = live[17]
-        rows[44 * size + j] = live[18]
-        rows[45 * size + j] = live[19]
-        rows[46 * size + j] = live[20]
-        rows[47 * size + j] = live[21]
-        rows[48 * size + j] = live[22]
-        rows[49 * size + j] = live[23]
+        rows[25 * size + j] = code
+    for j in range(count):  # a sample beyond the bound of vector_cos and vector_sin: math's, as the single-sample kernel's
+        if not (abs(rows[3 * size + j]) <= solvers.VECTOR_TRIG_BOUND and abs(rows[4 * size + j]) <= solvers.VECTOR_TRIG_BOUND):
+            code, live = joint_motion_functions(bool(True), int(0), rows[3 * size + j], rows[4 * size + j])
+            rows[26 * size + j] = live[0]
+            rows[27 * size + j] = live[1]
+            rows[28 * size + j] = live[2]
+            rows[29 * size + j] = live[3]
+    for j in range(padded):
+        code, live = joint_motion_head(bool(False), int(rows[25 * size + j]), rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j])
+        rows[30 * size + j] = live[0]
+        rows[31 * size + j] = live[1]
+        rows[32 * size + j] = live[2]
+        rows[33 * size + j] = live[3]
+        rows[34 * size + j] = live[4]
+        rows[35 * size + j] = live[5]
+        rows[36 * size + j] = live[6]
+        rows[37 * size + j] = live[7]
+        rows[38 * size + j] = live[8]
+        rows[39 * size + j] = live[9]
+        rows[40 * size + j] = live[10]
+        rows[41 * size + j] = live[11]
+        rows[42 * size + j] = live[12]
+        rows[43 * size + j] = live[13]
+        rows[44 * size + j] = live[14]
+        rows[45 * size + j] = live[15]
+        rows[46 * size + j] = live[16]
+        rows[47 * size + j] = live[17]
+        rows[48 * size + j] = live[18]
+        rows[49 * size + j] = live[19]
         rows[25 * size + j] = code
     for j in range(padded):  # the call of the helper that loops per sample, one sample at a time (its results: the live rows)
         code, live = joint_motion_root(bool(False), int(rows[25 * size + j]), rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j])

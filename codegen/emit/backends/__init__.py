@@ -76,9 +76,11 @@ def argument_context(a: Argument, direction: str) -> dict:
     }
 
 
-def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
-    """Everything a template needs of one kernel, its math printed by ``printer``; a backend's
-    ``arguments`` adds the argument formatting of its language."""
+def kernel_context(kernel: LoweredKernel, printer: Any, block_printer: Any | None = None) -> dict[str, Any]:
+    """Everything a template needs of one kernel, its math printed by ``printer`` (and each assign
+    statement's as a block loop evaluates it vectorized, ``block_code``: by ``block_printer``
+    where it calls one of its ``vector_functions``, else the same); a backend's ``arguments``
+    adds the argument formatting of its language."""
     spec = kernel.spec
     shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
     args = [
@@ -94,11 +96,17 @@ def kernel_context(kernel: LoweredKernel, printer: Any) -> dict[str, Any]:
         elif st.kind == "assign":
             if st.expr is None:
                 raise ValueError(f"assign statement {st.target!r} of {spec.name} carries no expression")
+            code = block_code = printer.doprint(st.expr)
+            if block_printer is not None and any(
+                f.func.__name__ in block_printer.vector_functions for f in st.expr.atoms(sp.Function)
+            ):
+                block_code = block_printer.doprint(st.expr)
             statements.append(
                 {
                     "kind": "assign",
                     "target": st.target,
-                    "code": printer.doprint(st.expr),
+                    "code": code,
+                    "block_code": block_code,
                     "uses": sorted(s.name for s in st.expr.free_symbols),
                 }
             )
@@ -237,6 +245,7 @@ def block_layout(
     separate_call: bool = False,
     distinct_results: bool = False,
     vector_functions: frozenset[str] | None = None,
+    block_functions: frozenset[str] | None = None,
 ) -> dict[str, Any]:
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
@@ -244,12 +253,14 @@ def block_layout(
     ``separate_call``, a helper call that loops per sample is a part of its own, so that the
     statements before it vectorize too; with ``vector_functions``, the functions the backend's
     compiler vectorizes, the calls of any other on the inputs are a part of their own too, per
-    sample), the values the parts pass on (``live``), its samples per block (with one more row
-    where the block ``probes`` its inputs for non-finite entries; the results' probe is a sum over
-    their rows in the loop that sets the statuses) and the KiB its rows take; the rows of its
+    sample; with ``block_functions``, the functions the block evaluates by routines of its own
+    that vectorize, the calls of these on the inputs are that part, vectorized), the values the
+    parts pass on (``live``), its samples per block (with one more row where the block
+    ``probes`` its inputs for non-finite entries; the results' probe is a sum over their rows in
+    the loop that sets the statuses) and the KiB its rows take; the rows of its
     results (``_result_rows``: one per store, or with ``distinct_results`` one per distinct value
     that is not a constant)."""
-    parts, live = _parts(kernel, kernel["call"] if separate_call else None, vector_functions)
+    parts, live = _parts(kernel, kernel["call"] if separate_call else None, vector_functions, block_functions)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     result_rows, store_rows = _result_rows(kernel["stores"], distinct_results)
     # inputs, outputs, status codes, live values (and the probe of the inputs)
@@ -295,7 +306,10 @@ def _result_rows(stores: list[dict[str, Any]], distinct: bool) -> tuple[list[int
 
 
 def _parts(
-    kernel: dict[str, Any], call: dict[str, Any] | None, vector_functions: frozenset[str] | None = None
+    kernel: dict[str, Any],
+    call: dict[str, Any] | None,
+    vector_functions: frozenset[str] | None = None,
+    block_functions: frozenset[str] | None = None,
 ) -> tuple[list[dict[str, Any]], list[str]]:
     """The statements of a blocked kernel as the functions that hold them, shared by its
     single-sample kernel (which returns at the first failed check) and its block loop (which
@@ -304,7 +318,10 @@ def _parts(
     call, per sample) and ``tail`` (the rest, vectorized); or with the lone ``call`` of
     ``_iterative_split`` separate, ``head`` (the statements before it, vectorized), ``root`` (the
     call, per sample) and ``tail``; with ``vector_functions`` too, ``functions`` first (per sample:
-    the head's calls of other functions, on the inputs, ``_unvectorized_calls``), unless a head
+    the head's calls of other functions, on the inputs, ``_separate_calls``), or with
+    ``block_functions``, ``functions`` with the head's calls of those (vectorized, in the block's
+    ``block_code``; ``exact_beyond``, its inputs, which the block checks against the routines'
+    bound, to compute a sample beyond it as the single-sample kernel does), unless a head
     statement calls one on a computed value (then the head runs per sample through the call, as
     without ``call``). Each part has a ``doc``, its ``inputs`` (the loads its statements use),
     ``live`` (the values it takes from earlier parts), ``parameters`` (the names of its function's
@@ -325,6 +342,7 @@ def _parts(
             "results": "live",
             "returns": [],
             "per_sample": False,
+            "exact_beyond": [],
         } | rest
 
     split, statements = kernel["split"], kernel["statements"]
@@ -332,8 +350,8 @@ def _parts(
     if split is None:
         return [part("statements", "The statements", statements, kernel["tail_inputs"], [], results="stores")], []
     pulled: list[int] = []
-    if call is not None and vector_functions is not None:
-        found = _unvectorized_calls(kernel, statements[: call["index"]], vector_functions)
+    if call is not None and (vector_functions is not None or block_functions is not None):
+        found = _separate_calls(kernel, statements[: call["index"]], vector_functions, block_functions)
         call, pulled = (None, []) if found is None else (call, found)
     if call is None:
         live = kernel["live"]
@@ -358,15 +376,19 @@ def _parts(
     parts = []
     if pulled:
         stage = next(st for st in reversed(statements[: pulled[0]]) if st["kind"] == "stage")
+        uses = sorted({name for k in pulled for name in statements[k]["uses"]})
+        own = vector_functions is None  # block_functions: the block's own routines, vectorized
+        called = " and ".join(sorted(block_functions or ())) if own else "functions the compiler does not vectorize,"
         parts.append(
             part(
                 "functions",
-                "The calls of functions the compiler does not vectorize, on the inputs",
+                f"The calls of {called} on the inputs",
                 [stage] + [statements[k] for k in pulled],
-                sorted({name for k in pulled for name in statements[k]["uses"]}),
+                uses,
                 [],
                 returns=functions,
-                per_sample=True,
+                per_sample=not own,
+                exact_beyond=uses if own else [],
             )
         )
     head_uses = {name for st in head if st["kind"] != "stage" for name in st["uses"]}
@@ -400,17 +422,28 @@ def _parts(
     ], live
 
 
-def _unvectorized_calls(
-    kernel: dict[str, Any], head: list[dict[str, Any]], vector_functions: frozenset[str]
+def _separate_calls(
+    kernel: dict[str, Any],
+    head: list[dict[str, Any]],
+    vector_functions: frozenset[str] | None,
+    block_functions: frozenset[str] | None,
 ) -> list[int] | None:
     """The indices of the ``head`` statements that call a function outside ``vector_functions``
-    (C: cos and sin, which GCC vectorizes only with a vector math library), each on inputs alone
-    (loads no check replaces), so that they can run per sample ahead of the vectorized rest; None
-    where one uses a computed value."""
+    (C: cos and sin, which GCC vectorizes only with a vector math library) or, without those, one
+    of ``block_functions`` (Numba: cos and sin, which its block evaluates by polynomials), each on
+    inputs alone (loads no check replaces), so that they can run ahead of the rest of the head;
+    None where one uses a computed value."""
     inputs = {load["name"] for load in kernel["loads"]} - {st["target"] for st in head if st["kind"] == "guard"}
     found = []
     for k, st in enumerate(head):
-        if st["kind"] != "assign" or called_functions(st["code"]) <= vector_functions:
+        if st["kind"] != "assign":
+            continue
+        called = called_functions(st["code"])
+        if vector_functions is not None:
+            separate = not called <= vector_functions
+        else:
+            separate = bool(called & (block_functions or frozenset()))
+        if not separate:
             continue
         if not set(st["uses"]) <= inputs:
             return None
@@ -459,6 +492,9 @@ class Backend:
     files: dict[str, str]
     support: tuple[str, ...] = ()
     arguments: Callable[[dict[str, Any]], dict[str, Any]] = field(default=_no_arguments)
+    block_printer: type | None = None
+    """The printer of the statements a block loop evaluates vectorized, where they differ
+    (``kernel_context``'s ``block_code``)."""
     machine_context: Callable[[str], dict[str, Any]] = field(default=_no_arguments)
     """Fields of the file context in this language for a machine name (e.g. C's include guard)."""
 
@@ -470,7 +506,7 @@ class Backend:
         ctx = dict(context)
         ctx["kernels"] = []
         for k in kernels:
-            kernel = kernel_context(k, printer)
+            kernel = kernel_context(k, printer, self.block_printer() if self.block_printer else None)
             kernel.update(self.arguments(kernel))
             ctx["kernels"].append(kernel)
         ctx["support"] = {name: support_sha256(name) for name in self.support}

@@ -206,6 +206,106 @@ if numba is not None:
         return numba_types.void(), codegen
 
 
+# -- cos and sin that a block loop vectorizes ---------------------------------------------------
+
+VECTOR_TRIG_BOUND = 65536.0
+"""``vector_cos`` and ``vector_sin`` hold to 1 ulp of ``math.cos`` and ``math.sin`` for arguments
+of magnitude at most this (rad; ``quarter_turns`` is exact there). A block loop computes larger
+arguments, and non-finite ones, with ``math.cos`` and ``math.sin`` (the same bits as the
+single-sample kernels)."""
+
+
+PI_2_PARTS = (1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21)
+"""pi/2 as the sum of three doubles, the first two of 33 significant bits (Cody and Waite), to
+about 2^-120."""
+ROUNDING_SHIFT = 6755399441055744.0
+"""1.5·2^52: ``(y + ROUNDING_SHIFT) - ROUNDING_SHIFT`` is y rounded to an integer, for |y| < 2^51."""
+
+
+def _vector(function):
+    """As ``_contract``, and always inlined by LLVM, so that a block loop that calls it vectorizes
+    (it has no branches: its selects become blends)."""
+    function._gtau_flags = {"nogil": True, "error_model": "numpy", "fastmath": {"contract"}, "forceinline": True}
+    return function
+
+
+@_vector
+def quarter_turns(x):
+    """``(k, high, low)`` with x = k·pi/2 + high + low to about 2^-100 relative, k an integer (a
+    double) and |high + low| <= pi/4 (a rounding more), for |x| <= VECTOR_TRIG_BOUND: Cody and
+    Waite's reduction with pi/2 in three parts, the first two of 33 bits, so that their products
+    with k (|k| < 2^17) are exact and so is x minus the first."""
+    k = (x * 0.6366197723675814 + ROUNDING_SHIFT) - ROUNDING_SHIFT  # rint(x·2/pi)
+    first = x - k * PI_2_PARTS[0]
+    second = k * PI_2_PARTS[1]
+    high = first - second
+    low = ((first - high) - second) - k * PI_2_PARTS[2]
+    return k, high, low
+
+
+@_vector
+def reduced_sin_cos(high, low):
+    """``(sin, cos)`` of r = high + low, |r| <= pi/4 (1 + 2^-40): Taylor polynomials in z = high²
+    through r^17 and r^16 (the next terms are below 2^-60 of the result), with sin(high + low) =
+    sin(high) + low·cos(high) and cos(high + low) = cos(high) - low·sin(high) to first order in
+    low, and cos's leading 1 - z/2 rounded once (its error added back)."""
+    z = high * high
+    sin_tail = -1.0 / 6.0 + z * (
+        1.0 / 120.0
+        + z
+        * (
+            -1.0 / 5040.0
+            + z
+            * (
+                1.0 / 362880.0
+                + z
+                * (
+                    -1.0 / 39916800.0
+                    + z * (1.0 / 6227020800.0 + z * (-1.0 / 1307674368000.0 + z * (1.0 / 355687428096000.0)))
+                )
+            )
+        )
+    )
+    sin = high + (high * (z * sin_tail) + low * (1.0 - 0.5 * z))
+    cos_tail = 1.0 / 24.0 + z * (
+        -1.0 / 720.0
+        + z
+        * (
+            1.0 / 40320.0
+            + z
+            * (-1.0 / 3628800.0 + z * (1.0 / 479001600.0 + z * (-1.0 / 87178291200.0 + z * (1.0 / 20922789888000.0))))
+        )
+    )
+    half = 0.5 * z
+    lead = 1.0 - half
+    cos = lead + (((1.0 - lead) - half) + (z * (z * cos_tail) - high * low))
+    return sin, cos
+
+
+@_vector
+def vector_sin(x):
+    """sin(x) without a branch or a call, to 1 ulp of ``math.sin`` for |x| <= VECTOR_TRIG_BOUND
+    (NaN for a non-finite x); sin(-0.0) = -0.0."""
+    k, high, low = quarter_turns(x)
+    sin, cos = reduced_sin_cos(high, low)
+    quadrant = k - 4.0 * np.floor(0.25 * k)
+    value = cos if (quadrant == 1.0) | (quadrant == 3.0) else sin
+    value = -value if quadrant >= 2.0 else value
+    return x if x == 0.0 else value
+
+
+@_vector
+def vector_cos(x):
+    """cos(x) without a branch or a call, to 1 ulp of ``math.cos`` for |x| <= VECTOR_TRIG_BOUND
+    (NaN for a non-finite x). With ``vector_sin`` of the same x in the same loop, LLVM computes
+    the reduction and both polynomials once."""
+    k, high, low = quarter_turns(x)
+    sin, cos = reduced_sin_cos(high, low)
+    quadrant = k - 4.0 * np.floor(0.25 * k)
+    value = sin if (quadrant == 1.0) | (quadrant == 3.0) else cos
+    return -value if (quadrant == 1.0) | (quadrant == 2.0) else value
+
+
 # -- real roots in an interval (rY solve): Descartes' rule of signs, safeguarded Newton --------
 
 
@@ -785,7 +885,7 @@ def bind(namespace: dict, compile: bool = True) -> dict:
     """Copies of the solvers whose globals are ``namespace``, stored into it: the generated module
     passes its ``globals()``, which define ``FK`` (an ``FkProblem``; its fields are added as
     ``FK_<FIELD>``, with ``FK_M``, ``FK_N``), ``constraint_residuals`` and ``actuator_positions``;
-    the workspace rows ``W_*``, ``B_*`` are added too.
+    the workspace rows ``W_*``, ``B_*`` and the constants of ``quarter_turns`` are added too.
     Compiled with ``numba.njit`` (no cache of their own: they compile into the cached entry
     points that call them), or plain Python when ``compile`` is false (the numpy backend). A
     name the namespace defines already is refused (``math`` and ``np`` are added when missing).
@@ -793,7 +893,7 @@ def bind(namespace: dict, compile: bool = True) -> dict:
     for name, module in (("math", math), ("np", np)):
         if namespace.setdefault(name, module) is not module:
             raise ValueError(f"bind: the namespace's {name!r} is not the {module.__name__} module")
-    constants: dict[str, Any] = dict(_ROWS)
+    constants: dict[str, Any] = dict(_ROWS) | {"PI_2_PARTS": PI_2_PARTS, "ROUNDING_SHIFT": ROUNDING_SHIFT}
     problem = namespace.get("FK")
     if problem is not None:
         constants |= {"FK_M": int(problem.lower.shape[0]), "FK_N": int(problem.seeds.shape[1])}
