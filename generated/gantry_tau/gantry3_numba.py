@@ -31,7 +31,7 @@ from gtau_runtime.support import solvers
 
 MACHINE = "gantry3"
 GEOMETRY_SHA256 = "c2a368143810f7bc9c20ac1e236cbc900a7a30b394a9045fb2c4d39872a5ebf8"
-SUPPORT_SHA256 = "f7b65d7a0972a4421f43de8c19d4df81b968f2538c3e42f76e4c847f36f041d5"
+SUPPORT_SHA256 = "32851b28689c7e2a7b5874496139f2acb751725aa721bee213cc457ec3bd9202"
 """The gtau_runtime/support/solvers.py these kernels were generated with (compiled into them)."""
 if solvers.SOURCE_SHA256 != SUPPORT_SHA256:
     raise ImportError(

@@ -8,7 +8,7 @@ from typing import Any
 from codegen.emit.backends import NOT_FINITE_INPUT, NOT_FINITE_RESULT, Backend, block_layout
 from codegen.emit.printers import NumbaBlockPrinter, NumbaPrinter
 
-BLOCK_FUNCTIONS = frozenset({"cos", "sin"})
+BLOCK_FUNCTIONS = frozenset(NumbaBlockPrinter.vector_functions)
 """The functions a block loop evaluates by routines of its own that LLVM vectorizes
 (``NumbaBlockPrinter``: ``solvers.vector_cos`` and ``solvers.vector_sin``), where Numba would call
 libm's once per sample: of the 5-DOF inputs rX and rZ, about a tenth of the inverse dynamics block

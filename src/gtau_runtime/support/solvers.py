@@ -283,12 +283,19 @@ def reduced_sin_cos(high, low):
 
 
 @_vector
+def quadrant_sin_cos(x):
+    """``(quadrant, sin, cos)``: x's quarter turns modulo 4 (0.0 to 3.0) and sin and cos of the
+    rest of x (``quarter_turns``, ``reduced_sin_cos``)."""
+    k, high, low = quarter_turns(x)
+    sin, cos = reduced_sin_cos(high, low)
+    return k - 4.0 * np.floor(0.25 * k), sin, cos
+
+
+@_vector
 def vector_sin(x):
     """sin(x) without a branch or a call, to 1 ulp of ``math.sin`` for |x| <= VECTOR_TRIG_BOUND
     (NaN for a non-finite x); sin(-0.0) = -0.0."""
-    k, high, low = quarter_turns(x)
-    sin, cos = reduced_sin_cos(high, low)
-    quadrant = k - 4.0 * np.floor(0.25 * k)
+    quadrant, sin, cos = quadrant_sin_cos(x)
     value = cos if (quadrant == 1.0) | (quadrant == 3.0) else sin
     value = -value if quadrant >= 2.0 else value
     return x if x == 0.0 else value
@@ -299,9 +306,7 @@ def vector_cos(x):
     """cos(x) without a branch or a call, to 1 ulp of ``math.cos`` for |x| <= VECTOR_TRIG_BOUND
     (NaN for a non-finite x). With ``vector_sin`` of the same x in the same loop, LLVM computes
     the reduction and both polynomials once."""
-    k, high, low = quarter_turns(x)
-    sin, cos = reduced_sin_cos(high, low)
-    quadrant = k - 4.0 * np.floor(0.25 * k)
+    quadrant, sin, cos = quadrant_sin_cos(x)
     value = sin if (quadrant == 1.0) | (quadrant == 3.0) else cos
     return -value if (quadrant == 1.0) | (quadrant == 2.0) else value
 
