@@ -27,7 +27,6 @@ import gtau_runtime as gt  # noqa: E402
 from gtau_runtime import _generated  # noqa: E402
 
 RESULTS: list[tuple[str, str, str]] = []
-AXES = ("x", "y", "z", "rx", "rz")
 
 
 def report(name: str, value: str, verdict: str = "") -> None:
@@ -54,7 +53,7 @@ def goal(value: float, minimum: float) -> str:
 
 def workspace_motion(machine, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    x = np.column_stack([rng.uniform(*machine.workspace[a], n) for a in AXES[: machine.dof]])
+    x = np.column_stack([rng.uniform(*machine.workspace[a], n) for a in machine.axes])
     return x, 0.5 * rng.standard_normal(x.shape), 5.0 * rng.standard_normal(x.shape)
 
 
@@ -87,8 +86,7 @@ import numpy as np
 import gtau_runtime as gt
 machine = getattr(gt, sys.argv[1])()
 rng = np.random.default_rng(0)
-axes = ("x", "y", "z", "rx", "rz")[: machine.dof]
-x = np.column_stack([rng.uniform(*machine.workspace[a], 100) for a in axes])
+x = np.column_stack([rng.uniform(*machine.workspace[a], 100) for a in machine.axes])
 xd, xdd = 0.5 * rng.standard_normal(x.shape), 5.0 * rng.standard_normal(x.shape)
 seconds = {}
 for name, call in (
@@ -185,7 +183,7 @@ def bench_c(machine, limit: float) -> None:
         flags += ["-include", f"{name}.h", "-I", str(folder), "-I", str(_generated.SUPPORT_DIR)]
         sources = [str(ROOT / "bench" / "c_bench.c"), str(folder / f"{name}.c")]
         subprocess.run([cc, *flags, *sources, "-o", str(exe), "-lm"], check=True)
-        box = [str(v) for a in AXES[: machine.dof] for v in machine.workspace[a]]
+        box = [str(v) for a in machine.axes for v in machine.workspace[a]]
         done = subprocess.run([str(exe), "4096", "1000000", "7", *box], check=True, capture_output=True, text=True)
     lines = [line.split() for line in done.stdout.splitlines()]
     figures = (
@@ -212,7 +210,7 @@ def smooth_trajectory(machine, n: int, rate: float = 1000.0) -> np.ndarray:
     (j + 1)(k + 1)) scaled to 40% of the half-range (as bench/c_bench.c builds it)."""
     t = np.arange(n) / rate
     columns = []
-    for k, axis in enumerate(AXES[: machine.dof]):
+    for k, axis in enumerate(machine.axes):
         lo, hi = machine.workspace[axis]
         wave = sum(
             w * np.sin(2 * np.pi * f * t + (j + 1) * (k + 1))
@@ -572,7 +570,7 @@ def bench_rk4(machine, steps: int = 2_000, runs: int = 7) -> None:
     from gtau_runtime.simulate import simulate
 
     print(f"{machine.machine}: simulator, RK4 at 1 kHz with a constant-force controller ({steps} steps):")
-    centre = np.array([0.5 * sum(machine.workspace[a]) for a in AXES[: machine.dof]])
+    centre = np.array([0.5 * sum(machine.workspace[a]) for a in machine.axes])
     hold = machine.gravity(centre, space="actuator")
     controller = lambda t, x, xd: hold  # noqa: E731
     simulate(machine, controller, centre, np.zeros(machine.dof), 0.01, 1e-3)  # compile
@@ -634,7 +632,7 @@ def bench_single_sample(machines=None, runs: int = 20_000, limit: float = 5.0) -
 
 
 def bench_single_sample_calls(machine, runs: int, limit: float) -> None:
-    centre = np.array([0.5 * sum(machine.workspace[a]) for a in AXES[: machine.dof]])
+    centre = np.array([0.5 * sum(machine.workspace[a]) for a in machine.axes])
     x, xd, xdd = (v[0] for v in workspace_motion(machine, 1, seed=6))
     x = 0.5 * (x + centre)
     tau = machine.inverse_dynamics(x, xd, xdd)
@@ -727,7 +725,7 @@ def bench_excitation(runs: int = 2) -> None:
 
     machine = gt.Gantry3()
     print(f"{machine.machine}: excitation.optimize with its defaults (5 s period, 5 harmonics, 3 starts):")
-    centre = np.array([[0.5 * sum(machine.workspace[a]) for a in AXES[: machine.dof]]])
+    centre = np.array([[0.5 * sum(machine.workspace[a]) for a in machine.axes]])
     machine.regressor(centre, 0 * centre, 0 * centre)  # load the kernels
     results = []
     seconds, times = median_time(lambda: results.append(excitation.optimize(machine)), runs)

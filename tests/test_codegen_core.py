@@ -244,13 +244,15 @@ def _split_kernel(cos_argument: str) -> dict:
 
 
 def test_a_block_runs_the_calls_a_compiler_cannot_vectorize_per_sample_in_a_part_of_their_own():
-    """With the backend's vectorizable functions (C: sqrt, fabs), a head's call of another (cos)
-    on an input is a per-sample part of its own ahead of the vectorized head; on a computed value,
-    the head runs per sample through the helper's call, as without the option."""
-    from codegen.emit.backends import _parts
+    """With a per-sample ``FunctionsPart`` of the backend's vectorizable functions (C: sqrt,
+    fabs), a head's call of another (cos) on an input is a per-sample part of its own ahead of the
+    vectorized head; on a computed value, the head runs per sample through the helper's call, as
+    without the option."""
+    from codegen.emit.backends import FunctionsPart, _parts
 
+    compiled = FunctionsPart(frozenset({"sqrt"}), vectorized=False)
     kernel = _split_kernel("a")
-    parts, live = _parts(kernel, kernel["call"], frozenset({"sqrt"}))
+    parts, live = _parts(kernel, kernel["call"], compiled)
     assert [(p["name"], p["per_sample"]) for p in parts] == [
         ("functions", True),
         ("head", False),
@@ -266,23 +268,26 @@ def test_a_block_runs_the_calls_a_compiler_cannot_vectorize_per_sample_in_a_part
     assert [p["name"] for p in _parts(kernel, kernel["call"])[0]] == ["head", "root", "tail"]  # cos vectorized
 
     computed = _split_kernel("t")
-    parts, live = _parts(computed, computed["call"], frozenset({"sqrt"}))
+    parts, live = _parts(computed, computed["call"], compiled)
     assert [(p["name"], p["per_sample"]) for p in parts] == [("head", True), ("tail", False)]
     assert live == ["c", "r"]
 
 
 def test_a_numba_block_evaluates_cos_and_sin_of_inputs_vectorized_in_a_part_of_their_own():
-    """With ``block_functions`` (Numba: cos and sin, by the block's own routines), a head's call of
-    one on an input is a vectorized part of its own that names the inputs the block checks
-    against the routines' bound; the block printer prints such a call as the routine, of any
-    other argument as ``math``'s."""
+    """With a vectorized ``FunctionsPart`` (Numba: cos and sin, by the block's own routines), a
+    head's call of one on an input is a vectorized part of its own that names the inputs the
+    block checks against the routines' bound; the block printer prints such a call as the
+    routine, of any other argument as ``math``'s."""
     import sympy as sp
 
-    from codegen.emit.backends import _parts
+    from codegen.emit.backends import FunctionsPart, _parts
     from codegen.emit.printers import NumbaBlockPrinter, NumbaPrinter
 
+    def own(*names: str) -> FunctionsPart:
+        return FunctionsPart(frozenset(names), vectorized=True)
+
     kernel = _split_kernel("a")
-    parts, live = _parts(kernel, kernel["call"], block_functions=frozenset({"cos", "sin"}))
+    parts, live = _parts(kernel, kernel["call"], own("cos", "sin"))
     assert [(p["name"], p["per_sample"], p["exact_beyond"]) for p in parts] == [
         ("functions", False, ["a"]),
         ("head", False, []),
@@ -290,13 +295,13 @@ def test_a_numba_block_evaluates_cos_and_sin_of_inputs_vectorized_in_a_part_of_t
         ("tail", False, []),
     ]
     assert parts[0]["returns"] == ["c"] and live == ["c", "p", "r"]
-    assert [p["name"] for p in _parts(kernel, kernel["call"], block_functions=frozenset({"tan"}))[0]] == [
+    assert [p["name"] for p in _parts(kernel, kernel["call"], own("tan"))[0]] == [
         "head",
         "root",
         "tail",
     ]
     computed = _split_kernel("t")
-    assert [p["name"] for p in _parts(computed, computed["call"], block_functions=frozenset({"cos"}))[0]] == [
+    assert [p["name"] for p in _parts(computed, computed["call"], own("cos"))[0]] == [
         "head",
         "tail",
     ]

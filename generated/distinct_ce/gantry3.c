@@ -1556,9 +1556,7 @@ int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 {
     double live[18];
     double code = gantry3_inverse_dynamics_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_inverse_dynamics_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], tau, 1);
 }
 
@@ -2368,9 +2366,7 @@ int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
 {
     double live[18];
     double code = gantry3_regressor_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_regressor_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], phi, 1);
 }
 
@@ -3651,9 +3647,7 @@ int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
 {
     double live[18];
     double code = gantry3_regressor_barycentric_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_regressor_barycentric_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], phi, 1);
 }
 
@@ -4187,9 +4181,7 @@ int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
 {
     double live[18];
     double code = gantry3_mass_matrix_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_mass_matrix_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, 1);
 }
 
@@ -5004,9 +4996,7 @@ int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
 {
     double live[18];
     double code = gantry3_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_coriolis_matrix_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], coriolis, 1);
 }
 
@@ -5416,9 +5406,7 @@ int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
 {
     double live[18];
     double code = gantry3_gravity_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_gravity_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[17], g, 1);
 }
 
@@ -6116,9 +6104,7 @@ int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
 {
     double live[18];
     double code = gantry3_dynamics_terms_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_dynamics_terms_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, velocity_force, gravity, 1);
 }
 
@@ -7002,9 +6988,7 @@ int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
 {
     double live[18];
     double code = gantry3_actuator_dynamics_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_actuator_dynamics_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, velocity_force, gravity, 1);
 }
 
@@ -8084,9 +8068,7 @@ int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
 {
     double live[18];
     double code = gantry3_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_actuator_coriolis_matrix_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], coriolis, 1);
 }
 
@@ -8820,9 +8802,7 @@ int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 {
     double live[18];
     double code = gantry3_forward_dynamics_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_forward_dynamics_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], xdd, 1);
 }
 
@@ -9284,9 +9264,7 @@ int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
 {
     double live[18];
     double code = gantry3_joint_motion_head(1, 0.0, x[1], x[2], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry3_joint_motion_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry3_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], xd, xdd, 1);
 }
 

@@ -430,11 +430,7 @@ def ik(x, q, ry, phi, theta):
     Y = x[1]
     Z = x[2]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = ik_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = ik_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -874,11 +870,7 @@ def actuator_positions(x, q, ry, link_x):
     Y = x[1]
     Z = x[2]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = actuator_positions_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = actuator_positions_tail(bool(True), code, X, Y, Z, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -2371,11 +2363,7 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma2 = theta[20]
     ma3 = theta[21]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = inverse_dynamics_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -3332,11 +3320,7 @@ def regressor(x, xd, xdd, phi):
     Y_ddot = xdd[1]
     Z_ddot = xdd[2]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = regressor_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -4996,11 +4980,7 @@ def regressor_barycentric(x, xd, xdd, phi):
     Y_ddot = xdd[1]
     Z_ddot = xdd[2]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = regressor_barycentric_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, X_ddot, Y_ddot, Z_ddot, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -6483,11 +6463,7 @@ def mass_matrix(x, theta, mass):
     ma2 = theta[20]
     ma3 = theta[21]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = mass_matrix_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -7464,11 +7440,7 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma2 = theta[20]
     ma3 = theta[21]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = coriolis_matrix_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -8031,11 +8003,7 @@ def gravity(x, theta, g):
     ml = theta[11]
     mt = theta[15]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = gravity_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcz, ms, ml, mt, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -8887,11 +8855,7 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma2 = theta[20]
     ma3 = theta[21]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = dynamics_terms_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -9983,11 +9947,7 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma2 = theta[20]
     ma3 = theta[21]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = actuator_dynamics_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -11270,11 +11230,7 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma2 = theta[20]
     ma3 = theta[21]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = actuator_coriolis_matrix_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -12192,11 +12148,7 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau2 = tau[1]
     tau3 = tau[2]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = forward_dynamics_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, tau1, tau2, tau3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code
@@ -12798,11 +12750,7 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd2 = qdd[1]
     qdd3 = qdd[2]
     code, (ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5,) = joint_motion_head(bool(True), int(0), Y, Z)
-    if code != 0:
-        return code
     code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess_step5, ry_guess_newton5)
-    if code != 0:
-        return code
     code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qdd1, qdd2, qdd3, ry_k0, ry_ks, ry_n0, ry_nc, ry_ns, t2, ry_root)
     if code != 0:
         return code

@@ -2788,11 +2788,8 @@ int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 {
     double live[29];
     double code = gantry5_inverse_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_inverse_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_inverse_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], tau, 1);
 }
 
@@ -4331,11 +4328,8 @@ int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT
 {
     double live[29];
     double code = gantry5_regressor_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_regressor_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_regressor_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
 }
 
@@ -7668,11 +7662,8 @@ int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *G
 {
     double live[29];
     double code = gantry5_regressor_barycentric_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_regressor_barycentric_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_regressor_barycentric_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
 }
 
@@ -8802,11 +8793,8 @@ int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRI
 {
     double live[29];
     double code = gantry5_mass_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_mass_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_mass_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, 1);
 }
 
@@ -10760,11 +10748,8 @@ int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RE
 {
     double live[29];
     double code = gantry5_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_coriolis_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
 }
 
@@ -11388,11 +11373,8 @@ int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT t
 {
     double live[29];
     double code = gantry5_gravity_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_gravity_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_gravity_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], g, 1);
 }
 
@@ -12880,11 +12862,8 @@ int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RES
 {
     double live[29];
     double code = gantry5_dynamics_terms_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_dynamics_terms_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_dynamics_terms_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
 }
 
@@ -14929,11 +14908,8 @@ int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_
 {
     double live[29];
     double code = gantry5_actuator_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_actuator_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_actuator_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
 }
 
@@ -17820,11 +17796,8 @@ int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double
 {
     double live[29];
     double code = gantry5_actuator_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_actuator_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_actuator_coriolis_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
 }
 
@@ -19374,11 +19347,8 @@ int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_R
 {
     double live[29];
     double code = gantry5_forward_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_forward_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_forward_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xdd, 1);
 }
 
@@ -20333,11 +20303,8 @@ int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTR
 {
     double live[29];
     double code = gantry5_joint_motion_functions(1, 0.0, x[3], x[4], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_joint_motion_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    if (code != 0.0) return (int)code;
     code = gantry5_joint_motion_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    if (code != 0.0) return (int)code;
     return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xd, xdd, 1);
 }
 

@@ -566,14 +566,8 @@ def ik(x, q, ry, phi, theta):
     rX = x[3]
     rZ = x[4]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = ik_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = ik_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = ik_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = ik_tail(bool(True), code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -1143,14 +1137,8 @@ def actuator_positions(x, q, ry, link_x):
     rX = x[3]
     rZ = x[4]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_positions_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_positions_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = actuator_positions_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = actuator_positions_tail(bool(True), code, X, Y, Z, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -1653,8 +1641,6 @@ def constraint_residuals(q, pose, residual, jacobian):
     rZ = pose[4]
     rY = pose[5]
     code, result = constraint_residuals_statements(bool(True), int(0), q1, q2, q3, q4, q5, X, Y, Z, rX, rZ, rY)
-    if code != 0:
-        return code
     residual[0] = result[0]
     residual[1] = result[1]
     residual[2] = result[2]
@@ -3913,14 +3899,8 @@ def inverse_dynamics(x, xd, xdd, theta, tau):
     ma4 = theta[22]
     ma5 = theta[23]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = inverse_dynamics_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = inverse_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = inverse_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = inverse_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -5615,14 +5595,8 @@ def regressor(x, xd, xdd, phi):
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = regressor_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = regressor_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = regressor_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = regressor_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -9559,14 +9533,8 @@ def regressor_barycentric(x, xd, xdd, phi):
     rX_ddot = xdd[3]
     rZ_ddot = xdd[4]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = regressor_barycentric_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = regressor_barycentric_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = regressor_barycentric_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = regressor_barycentric_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, X_ddot, Y_ddot, Z_ddot, rX_ddot, rZ_ddot, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -12725,14 +12693,8 @@ def mass_matrix(x, theta, mass):
     ma4 = theta[22]
     ma5 = theta[23]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = mass_matrix_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = mass_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = mass_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = mass_matrix_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -14901,14 +14863,8 @@ def coriolis_matrix(x, xd, theta, coriolis):
     ma4 = theta[22]
     ma5 = theta[23]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = coriolis_matrix_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = coriolis_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -15741,14 +15697,8 @@ def gravity(x, theta, g):
     ml = theta[11]
     mt = theta[15]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = gravity_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = gravity_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = gravity_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = gravity_tail(bool(True), code, X, Y, Z, mp, mpcx, mpcy, mpcz, ms, ml, mt, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -17399,14 +17349,8 @@ def dynamics_terms(x, xd, theta, mass, velocity_force, gravity):
     ma4 = theta[22]
     ma5 = theta[23]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = dynamics_terms_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = dynamics_terms_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = dynamics_terms_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = dynamics_terms_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -19731,14 +19675,8 @@ def actuator_dynamics(x, xd, theta, mass, velocity_force, gravity):
     ma4 = theta[22]
     ma5 = theta[23]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_dynamics_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = actuator_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = actuator_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -22899,14 +22837,8 @@ def actuator_coriolis_matrix(x, xd, theta, coriolis):
     ma4 = theta[22]
     ma5 = theta[23]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = actuator_coriolis_matrix_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = actuator_coriolis_matrix_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = actuator_coriolis_matrix_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = actuator_coriolis_matrix_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -24708,14 +24640,8 @@ def forward_dynamics(x, xd, tau, theta, xdd):
     tau4 = tau[3]
     tau5 = tau[4]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = forward_dynamics_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = forward_dynamics_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = forward_dynamics_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = forward_dynamics_tail(bool(True), code, X, Y, Z, X_dot, Y_dot, Z_dot, rX_dot, rZ_dot, mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, tau1, tau2, tau3, tau4, tau5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code
@@ -25815,14 +25741,8 @@ def joint_motion(x, qd, qdd, xd, xdd):
     qdd4 = qdd[3]
     qdd5 = qdd[4]
     code, (c_rX, c_rZ, s_rX, s_rZ,) = joint_motion_functions(bool(True), int(0), rX, rZ)
-    if code != 0:
-        return code
     code, (ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3,) = joint_motion_head(bool(True), code, Y, Z, c_rX, c_rZ, s_rX, s_rZ)
-    if code != 0:
-        return code
     code, (ry_root,) = joint_motion_root(bool(True), code, ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_guess, ry_guess_step3, ry_guess_newton3)
-    if code != 0:
-        return code
     code, result = joint_motion_tail(bool(True), code, X, Y, Z, qd1, qd2, qd3, qd4, qd5, qdd1, qdd2, qdd3, qdd4, qdd5, c_rX, c_rZ, s_rX, s_rZ, ry_hc, ry_kc, ry_ks, ry_mc, ry_ms, ry_n0, ry_nc, ry_ns, ry_root)
     if code != 0:
         return code

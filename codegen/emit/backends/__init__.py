@@ -238,29 +238,50 @@ def called_functions(code: str) -> set[str]:
     return set(re.findall(r"\b([A-Za-z_]\w*)\(", code))
 
 
+@dataclass(frozen=True)
+class FunctionsPart:
+    """Which of a head's calls on the inputs a block runs ahead of the rest of its head, in a
+    part of its own (``functions``): with ``vectorized``, the calls of ``functions`` (Numba: cos
+    and sin, which the block evaluates by routines of its own that vectorize; the part is
+    vectorized and names the inputs the block checks against those routines' bound), else the
+    calls of any function outside them (C: the functions the compiler vectorizes, sqrt and
+    fabs, and not cos or sin without a vector math library; the part runs per sample)."""
+
+    functions: frozenset[str]
+    vectorized: bool
+
+    def takes(self, called: set[str]) -> bool:
+        """Whether a statement that calls ``called`` belongs to the part."""
+        return bool(called & self.functions) if self.vectorized else not called <= self.functions
+
+    @property
+    def calls(self) -> str:
+        """The calls the part holds, for its function's docstring."""
+        if self.vectorized:
+            return " and ".join(sorted(self.functions))
+        return "functions the compiler does not vectorize,"
+
+
 def block_layout(
     kernel: dict[str, Any],
     vectorizable: bool = True,
     probes: bool = False,
     separate_call: bool = False,
     distinct_results: bool = False,
-    vector_functions: frozenset[str] | None = None,
-    block_functions: frozenset[str] | None = None,
+    functions_part: FunctionsPart | None = None,
 ) -> dict[str, Any]:
     """The branch-free block loop of a kernel context (the same in every backend that has one):
     whether it is blocked (enough work per output, and ``vectorizable`` in the backend's
     language), the loads of its batched and shared inputs, its parts (``_parts``: with
     ``separate_call``, a helper call that loops per sample is a part of its own, so that the
-    statements before it vectorize too; with ``vector_functions``, the functions the backend's
-    compiler vectorizes, the calls of any other on the inputs are a part of their own too, per
-    sample; with ``block_functions``, the functions the block evaluates by routines of its own
-    that vectorize, the calls of these on the inputs are that part, vectorized), the values the
+    statements before it vectorize too; with ``functions_part``, the head's calls it takes on
+    the inputs are a part of their own too), the values the
     parts pass on (``live``), its samples per block (with one more row where the block
     ``probes`` its inputs for non-finite entries; the results' probe is a sum over their rows in
     the loop that sets the statuses) and the KiB its rows take; the rows of its
     results (``_result_rows``: one per store, or with ``distinct_results`` one per distinct value
     that is not a constant)."""
-    parts, live = _parts(kernel, kernel["call"] if separate_call else None, vector_functions, block_functions)
+    parts, live = _parts(kernel, kernel["call"] if separate_call else None, functions_part)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     result_rows, store_rows = _result_rows(kernel["stores"], distinct_results)
     # inputs, outputs, status codes, live values (and the probe of the inputs)
@@ -308,8 +329,7 @@ def _result_rows(stores: list[dict[str, Any]], distinct: bool) -> tuple[list[int
 def _parts(
     kernel: dict[str, Any],
     call: dict[str, Any] | None,
-    vector_functions: frozenset[str] | None = None,
-    block_functions: frozenset[str] | None = None,
+    functions_part: FunctionsPart | None = None,
 ) -> tuple[list[dict[str, Any]], list[str]]:
     """The statements of a blocked kernel as the functions that hold them, shared by its
     single-sample kernel (which returns at the first failed check) and its block loop (which
@@ -317,14 +337,14 @@ def _parts(
     One part, ``statements``; or where a helper loops per sample, ``head`` (through the helper's
     call, per sample) and ``tail`` (the rest, vectorized); or with the lone ``call`` of
     ``_iterative_split`` separate, ``head`` (the statements before it, vectorized), ``root`` (the
-    call, per sample) and ``tail``; with ``vector_functions`` too, ``functions`` first (per sample:
-    the head's calls of other functions, on the inputs, ``_separate_calls``), or with
-    ``block_functions``, ``functions`` with the head's calls of those (vectorized, in the block's
-    ``block_code``; ``exact_beyond``, its inputs, which the block checks against the routines'
-    bound, to compute a sample beyond it as the single-sample kernel does), unless a head
-    statement calls one on a computed value (then the head runs per sample through the call, as
-    without ``call``). Each part has a ``doc``, its ``inputs`` (the loads its statements use),
-    ``live`` (the values it takes from earlier parts), ``parameters`` (the names of its function's
+    call, per sample) and ``tail``; with ``functions_part`` too, ``functions`` first: the head's
+    calls it takes, on the inputs (``_separate_calls``; per sample, or where it is ``vectorized``,
+    in the block's ``block_code``, with ``exact_beyond``, its inputs, which the block checks
+    against the routines' bound, to compute a sample beyond it as the single-sample kernel does),
+    unless a head statement makes such a call on a computed value (then the head runs per sample
+    through the call, as without ``call``). Each part has a ``doc``, its ``inputs`` (the loads its statements use),
+    ``live`` (the values it takes from earlier parts), whether it ``checks`` (has a guard: else
+    its status is the one it was given), ``parameters`` (the names of its function's
     arguments after the status flags: the inputs, then the live values), ``results`` (``stores``:
     the outputs; ``live``: the values it ``returns``) and whether it runs ``per_sample`` in the
     block (else vectorized)."""
@@ -343,6 +363,7 @@ def _parts(
             "returns": [],
             "per_sample": False,
             "exact_beyond": [],
+            "checks": any(st["kind"] == "guard" for st in statements),
         } | rest
 
     split, statements = kernel["split"], kernel["statements"]
@@ -350,8 +371,8 @@ def _parts(
     if split is None:
         return [part("statements", "The statements", statements, kernel["tail_inputs"], [], results="stores")], []
     pulled: list[int] = []
-    if call is not None and (vector_functions is not None or block_functions is not None):
-        found = _separate_calls(kernel, statements[: call["index"]], vector_functions, block_functions)
+    if call is not None and functions_part is not None:
+        found = _separate_calls(kernel, statements[: call["index"]], functions_part)
         call, pulled = (None, []) if found is None else (call, found)
     if call is None:
         live = kernel["live"]
@@ -377,18 +398,18 @@ def _parts(
     if pulled:
         stage = next(st for st in reversed(statements[: pulled[0]]) if st["kind"] == "stage")
         uses = sorted({name for k in pulled for name in statements[k]["uses"]})
-        own = vector_functions is None  # block_functions: the block's own routines, vectorized
-        called = " and ".join(sorted(block_functions or ())) if own else "functions the compiler does not vectorize,"
+        assert functions_part is not None
+        vectorized = functions_part.vectorized
         parts.append(
             part(
                 "functions",
-                f"The calls of {called} on the inputs",
+                f"The calls of {functions_part.calls} on the inputs",
                 [stage] + [statements[k] for k in pulled],
                 uses,
                 [],
                 returns=functions,
-                per_sample=not own,
-                exact_beyond=uses if own else [],
+                per_sample=not vectorized,
+                exact_beyond=uses if vectorized else [],
             )
         )
     head_uses = {name for st in head if st["kind"] != "stage" for name in st["uses"]}
@@ -423,27 +444,15 @@ def _parts(
 
 
 def _separate_calls(
-    kernel: dict[str, Any],
-    head: list[dict[str, Any]],
-    vector_functions: frozenset[str] | None,
-    block_functions: frozenset[str] | None,
+    kernel: dict[str, Any], head: list[dict[str, Any]], functions_part: FunctionsPart
 ) -> list[int] | None:
-    """The indices of the ``head`` statements that call a function outside ``vector_functions``
-    (C: cos and sin, which GCC vectorizes only with a vector math library) or, without those, one
-    of ``block_functions`` (Numba: cos and sin, which its block evaluates by polynomials), each on
-    inputs alone (loads no check replaces), so that they can run ahead of the rest of the head;
-    None where one uses a computed value."""
+    """The indices of the ``head`` statements whose calls ``functions_part`` takes, each on inputs
+    alone (loads no check replaces), so that they can run ahead of the rest of the head; None
+    where one uses a computed value."""
     inputs = {load["name"] for load in kernel["loads"]} - {st["target"] for st in head if st["kind"] == "guard"}
     found = []
     for k, st in enumerate(head):
-        if st["kind"] != "assign":
-            continue
-        called = called_functions(st["code"])
-        if vector_functions is not None:
-            separate = not called <= vector_functions
-        else:
-            separate = bool(called & (block_functions or frozenset()))
-        if not separate:
+        if st["kind"] != "assign" or not functions_part.takes(called_functions(st["code"])):
             continue
         if not set(st["uses"]) <= inputs:
             return None

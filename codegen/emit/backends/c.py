@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from codegen.emit.backends import Backend, block_layout, called_functions
+from codegen.emit.backends import Backend, FunctionsPart, block_layout, called_functions
 from codegen.emit.printers import CPrinter
 
 
@@ -21,7 +21,7 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
         "c_batch_call": [n if n in kernel["shared"] else f"{n} + {sizes[n]} * i" for n in kernel["arguments"]],
         "sizes": sizes,
         "direct_outputs": len(kernel["stores"]) >= DIRECT_OUTPUT_ENTRIES,
-    } | block_layout(kernel, vectorizable=_vectorizable(kernel), separate_call=True, vector_functions=VECTOR_FUNCTIONS)
+    } | block_layout(kernel, vectorizable=_vectorizable(kernel), separate_call=True, functions_part=FUNCTIONS_PART)
 
 
 DIRECT_OUTPUT_ENTRIES = 16
@@ -36,6 +36,10 @@ VECTOR_FUNCTIONS = frozenset({"sqrt", "fabs"})
 """The <math.h> functions GCC and Clang vectorize at -O2 without a vector math library: the block
 loop runs the calls of any other (the 5-DOF head's cos and sin of the input angles) per sample,
 in a part of their own, and vectorizes the statements around them."""
+
+FUNCTIONS_PART = FunctionsPart(VECTOR_FUNCTIONS, vectorized=False)
+"""A block's part of its own for the head's calls outside ``VECTOR_FUNCTIONS`` on the inputs (the
+5-DOF cos and sin of rX and rZ): per sample."""
 
 
 def _vectorizable(kernel: dict[str, Any]) -> bool:

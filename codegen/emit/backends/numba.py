@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from codegen.emit.backends import NOT_FINITE_INPUT, NOT_FINITE_RESULT, Backend, block_layout
+from codegen.emit.backends import NOT_FINITE_INPUT, NOT_FINITE_RESULT, Backend, FunctionsPart, block_layout
 from codegen.emit.printers import NumbaBlockPrinter, NumbaPrinter
 
-BLOCK_FUNCTIONS = frozenset(NumbaBlockPrinter.vector_functions)
+FUNCTIONS_PART = FunctionsPart(frozenset(NumbaBlockPrinter.vector_functions), vectorized=True)
 """The functions a block loop evaluates by routines of its own that LLVM vectorizes
 (``NumbaBlockPrinter``: ``solvers.vector_cos`` and ``solvers.vector_sin``), where Numba would call
 libm's once per sample: of the 5-DOF inputs rX and rZ, about a tenth of the inverse dynamics block
@@ -20,7 +20,7 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
     layout of the branch-free block loop (``*_block``, which probes its inputs and results for
     non-finite entries: ``checked``, the entries of every batched input; LLVM vectorizes the
     statements before a helper call that loops, so the call is a part of its own, and the calls of
-    ``BLOCK_FUNCTIONS`` on the inputs are one more, vectorized by the block's own routines; its
+    ``FUNCTIONS_PART`` on the inputs are one more, vectorized by the block's own routines; its
     rows hold each distinct result once, a constant none)."""
     checked = [
         {"source": a["name"], "entries": a["entries"]}
@@ -30,7 +30,7 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
     return {
         "batch_call": [n if n in kernel["shared"] else f"{n}[i]" for n in kernel["arguments"]],
         "checked": checked,
-    } | block_layout(kernel, probes=True, separate_call=True, distinct_results=True, block_functions=BLOCK_FUNCTIONS)
+    } | block_layout(kernel, probes=True, separate_call=True, distinct_results=True, functions_part=FUNCTIONS_PART)
 
 
 def _statuses(_: str) -> dict[str, Any]:
