@@ -221,7 +221,8 @@ def test_guards_are_data_that_each_printer_renders():
 
 def _split_kernel(cos_argument: str) -> dict:
     """A kernel context around a helper call that loops per sample (``root``): the head computes
-    ``c = cos(<cos_argument>)`` and the call's argument ``p`` (with a square root), the tail ``y``."""
+    ``c = cos(<cos_argument>)`` and the call's argument ``p`` (with a square root), the tail ``y``
+    and its check."""
     statements = [
         {"kind": "stage", "target": "kinematics"},
         {"kind": "assign", "target": "t", "code": "2.0*b", "uses": ["b"]},
@@ -230,6 +231,7 @@ def _split_kernel(cos_argument: str) -> dict:
         {"kind": "assign", "target": "r", "code": "root(p)", "uses": ["p"]},
         {"kind": "stage", "target": "dynamics"},
         {"kind": "assign", "target": "y", "code": "r*c", "uses": ["c", "r"]},
+        {"kind": "guard", "target": "y", "code": 1, "uses": ["y"]},
     ]
     call = {"index": 4, "head_returns": ["c", "p"], "inputs": ["p"], "live": ["p"]}
     return {
@@ -260,6 +262,7 @@ def test_a_block_runs_the_calls_a_compiler_cannot_vectorize_per_sample_in_a_part
         ("tail", False),
     ]
     functions, head, root, tail = parts
+    assert [p["checks"] for p in parts] == [False, False, False, True]  # the status checked after the tail alone
     assert [st["target"] for st in functions["statements"]] == ["kinematics", "c"]
     assert [load["name"] for load in functions["inputs"]] == ["a"] and functions["returns"] == ["c"]
     assert [st["target"] for st in head["statements"]] == ["kinematics", "t", "p"]

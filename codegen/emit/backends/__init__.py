@@ -342,9 +342,9 @@ def _parts(
     in the block's ``block_code``, with ``exact_beyond``, its inputs, which the block checks
     against the routines' bound, to compute a sample beyond it as the single-sample kernel does),
     unless a head statement makes such a call on a computed value (then the head runs per sample
-    through the call, as without ``call``). Each part has a ``doc``, its ``inputs`` (the loads its statements use),
-    ``live`` (the values it takes from earlier parts), whether it ``checks`` (has a guard: else
-    its status is the one it was given), ``parameters`` (the names of its function's
+    through the call, as without ``call``). Each part has a ``doc``, its ``inputs`` (the loads its
+    statements use), ``live`` (the values it takes from earlier parts), whether it ``checks`` (has
+    a guard: else its status is the one it was given), ``parameters`` (the names of its function's
     arguments after the status flags: the inputs, then the live values), ``results`` (``stores``:
     the outputs; ``live``: the values it ``returns``) and whether it runs ``per_sample`` in the
     block (else vectorized)."""
