@@ -496,14 +496,15 @@ def bench_simd(machine, api_limit: float, issue_baseline: float, n: int = 1_000_
     calls = {
         "api": lambda: machine.inverse_dynamics(x, xd, xdd),
         "raw": lambda: k.inverse_dynamics_batch(*arguments["inverse_dynamics"]),
+        "fresh": lambda: k.inverse_dynamics_batch(x, xd, xdd, theta, np.empty_like(x), np.empty(n, dtype=np.int32)),
     }
-    times = {"api": [], "raw": []}
+    times: dict[str, list[float]] = {label: [] for label in calls}
     for _ in range(runs):  # interleaved, as above: the ratio of two medians under the same load
         for label, function in calls.items():
             start = time.perf_counter()
             function()
             times[label].append(time.perf_counter() - start)
-    api, raw = (statistics.median(times[label]) / n * 1e9 for label in ("api", "raw"))
+    api, raw, fresh = (statistics.median(times[label]) / n * 1e9 for label in ("api", "raw", "fresh"))
     report(
         f"{type(machine).__name__}().inverse_dynamics, 1 thread, median of {runs}",
         f"{api:.1f} ns",
@@ -518,6 +519,11 @@ def bench_simd(machine, api_limit: float, issue_baseline: float, n: int = 1_000_
         f"API path over the raw blocked kernel ({raw:.1f} ns, its outputs allocated once)",
         f"{api / raw:.2f}x",
         target(api / raw, 1.10),
+    )
+    report(  # the API allocates its outputs: their new pages are zeroed as the kernel first writes them
+        "... the raw kernel on new outputs (np.empty each call, as the API's)",
+        f"{fresh:.1f} ns",
+        f"the API over it: {api / fresh:.2f}x",
     )
     threads = numba.config.NUMBA_NUM_THREADS
     if threads > 1:
