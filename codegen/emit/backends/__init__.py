@@ -275,12 +275,11 @@ def block_layout(
     language), the loads of its batched and shared inputs, its parts (``_parts``: with
     ``separate_call``, a helper call that loops per sample is a part of its own, so that the
     statements before it vectorize too; with ``functions_part``, the head's calls it takes on
-    the inputs are a part of their own too), the values the
-    parts pass on (``live``), its samples per block (with one more row where the block
-    ``probes`` its inputs for non-finite entries; the results' probe is a sum over their rows in
-    the loop that sets the statuses) and the KiB its rows take; the rows of its
-    results (``_result_rows``: one per store, or with ``distinct_results`` one per distinct value
-    that is not a constant)."""
+    the inputs are a part of their own too), the values the parts pass on (``live``), its samples
+    per block (with one more row where the block ``probes`` its inputs for non-finite entries;
+    the results' probe is a sum over their rows in the loop that sets the statuses) and the KiB
+    its rows take; the rows of its results (``_result_rows``: one per store, or with
+    ``distinct_results`` one per distinct value that is not a constant)."""
     parts, live = _parts(kernel, kernel["call"] if separate_call else None, functions_part)
     block_loads = [load for load in kernel["loads"] if load["source"] not in kernel["shared"]]
     result_rows, store_rows = _result_rows(kernel["stores"], distinct_results)
