@@ -20,7 +20,11 @@
 #define GTAU_SIMD
 #endif
 /* GTAU_BODY marks the functions that hold a blocked kernel's statements: inlined into both the
- * single-sample kernel and the block loop, so that their constant early flag folds away. */
+ * single-sample kernel and the block loop, so that their constant early flag folds away. In the
+ * loop, what GCC sees as constant it carries through the statements as selects (blends): hence
+ * a check adds its status to a code still 0 rather than selecting between the two, and its safe
+ * value is scaled by a unit, 1.0, that the loop reads through a volatile (with both as selects of
+ * constants, the 3-DOF regressor's loop took 94 ns per sample, against 77 ns). */
 #if defined(__GNUC__) || defined(__clang__)
 #define GTAU_BODY static inline __attribute__((always_inline))
 #else
@@ -1055,10 +1059,12 @@ size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_inverse_dynamics_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_inverse_dynamics_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -1137,10 +1143,12 @@ GTAU_BODY double gantry3_inverse_dynamics_head(const int early, double code, dou
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_inverse_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_inverse_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -1151,12 +1159,13 @@ GTAU_BODY double gantry3_inverse_dynamics_root(const int early, double code, dou
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -1176,9 +1185,9 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -1189,45 +1198,45 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -1235,55 +1244,55 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -1347,16 +1356,16 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1374,9 +1383,9 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -1555,9 +1564,9 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, double code, dou
 int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
     double live[18];
-    double code = gantry3_inverse_dynamics_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_inverse_dynamics_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], tau, 1);
+    double code = gantry3_inverse_dynamics_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_inverse_dynamics_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_inverse_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], tau, 1);
 }
 
 #define GANTRY3_INVERSE_DYNAMICS_BLOCK 128 /* samples per block of gantry3_inverse_dynamics_block: 31 KiB of rows */
@@ -1609,16 +1618,19 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_inverse_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
+        rows[12 * size + j] = gantry3_inverse_dynamics_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[12 * size + j] = gantry3_inverse_dynamics_root(0, rows[12 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 13 * size + j, size);
+        rows[12 * size + j] = gantry3_inverse_dynamics_root(0, unit, rows[12 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_inverse_dynamics_tail(0, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j], rows + 9 * size + j, size);
+        rows[12 * size + j] = gantry3_inverse_dynamics_tail(0, unit, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j], rows + 9 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[12 * size + j];
@@ -1646,10 +1658,12 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -1728,10 +1742,12 @@ GTAU_BODY double gantry3_regressor_head(const int early, double code, double Y, 
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -1742,12 +1758,13 @@ GTAU_BODY double gantry3_regressor_root(const int early, double code, double ry_
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -1767,9 +1784,9 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -1780,45 +1797,45 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -1826,55 +1843,55 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -1938,16 +1955,16 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1965,9 +1982,9 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -2365,9 +2382,9 @@ GTAU_BODY double gantry3_regressor_tail(const int early, double code, double X, 
 int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[18];
-    double code = gantry3_regressor_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_regressor_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], phi, 1);
+    double code = gantry3_regressor_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_regressor_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_regressor_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], phi, 1);
 }
 
 #define GANTRY3_REGRESSOR_BLOCK 32 /* samples per block of gantry3_regressor_block: 24 KiB of rows */
@@ -2409,16 +2426,19 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
     volatile size_t opaque_phi = 66;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 66 : rows + 9 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[75 * size + j] = gantry3_regressor_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 76 * size + j, size);
+        rows[75 * size + j] = gantry3_regressor_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 76 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[75 * size + j] = gantry3_regressor_root(0, rows[75 * size + j], rows[82 * size + j], rows[83 * size + j], rows[84 * size + j], rows[85 * size + j], rows[86 * size + j], rows[87 * size + j], rows[88 * size + j], rows[89 * size + j], rows[90 * size + j], rows[91 * size + j], rows[92 * size + j], rows + 76 * size + j, size);
+        rows[75 * size + j] = gantry3_regressor_root(0, unit, rows[75 * size + j], rows[82 * size + j], rows[83 * size + j], rows[84 * size + j], rows[85 * size + j], rows[86 * size + j], rows[87 * size + j], rows[88 * size + j], rows[89 * size + j], rows[90 * size + j], rows[91 * size + j], rows[92 * size + j], rows + 76 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[75 * size + j] = gantry3_regressor_tail(0, rows[75 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[93 * size + j], out_phi + j * stride_phi, 1);
+        rows[75 * size + j] = gantry3_regressor_tail(0, unit, rows[75 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[76 * size + j], rows[77 * size + j], rows[78 * size + j], rows[79 * size + j], rows[80 * size + j], rows[81 * size + j], rows[93 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -2450,10 +2470,12 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_barycentric_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_barycentric_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -2532,10 +2554,12 @@ GTAU_BODY double gantry3_regressor_barycentric_head(const int early, double code
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_barycentric_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_barycentric_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -2546,12 +2570,13 @@ GTAU_BODY double gantry3_regressor_barycentric_root(const int early, double code
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -2571,9 +2596,9 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -2584,45 +2609,45 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -2630,55 +2655,55 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -2742,16 +2767,16 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -2769,9 +2794,9 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -3646,9 +3671,9 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, double code
 int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[18];
-    double code = gantry3_regressor_barycentric_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_regressor_barycentric_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], phi, 1);
+    double code = gantry3_regressor_barycentric_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_regressor_barycentric_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_regressor_barycentric_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xdd[0], xdd[1], xdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], phi, 1);
 }
 
 #define GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK 32 /* samples per block of gantry3_regressor_barycentric_block: 62 KiB of rows */
@@ -3690,16 +3715,19 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
     volatile size_t opaque_phi = 219;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 219 : rows + 9 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[228 * size + j] = gantry3_regressor_barycentric_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 229 * size + j, size);
+        rows[228 * size + j] = gantry3_regressor_barycentric_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 229 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[228 * size + j] = gantry3_regressor_barycentric_root(0, rows[228 * size + j], rows[235 * size + j], rows[236 * size + j], rows[237 * size + j], rows[238 * size + j], rows[239 * size + j], rows[240 * size + j], rows[241 * size + j], rows[242 * size + j], rows[243 * size + j], rows[244 * size + j], rows[245 * size + j], rows + 229 * size + j, size);
+        rows[228 * size + j] = gantry3_regressor_barycentric_root(0, unit, rows[228 * size + j], rows[235 * size + j], rows[236 * size + j], rows[237 * size + j], rows[238 * size + j], rows[239 * size + j], rows[240 * size + j], rows[241 * size + j], rows[242 * size + j], rows[243 * size + j], rows[244 * size + j], rows[245 * size + j], rows + 229 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[228 * size + j] = gantry3_regressor_barycentric_tail(0, rows[228 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[246 * size + j], out_phi + j * stride_phi, 1);
+        rows[228 * size + j] = gantry3_regressor_barycentric_tail(0, unit, rows[228 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[229 * size + j], rows[230 * size + j], rows[231 * size + j], rows[232 * size + j], rows[233 * size + j], rows[234 * size + j], rows[246 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -3731,10 +3759,12 @@ size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_mass_matrix_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_mass_matrix_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -3813,10 +3843,12 @@ GTAU_BODY double gantry3_mass_matrix_head(const int early, double code, double Y
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_mass_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_mass_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -3827,12 +3859,13 @@ GTAU_BODY double gantry3_mass_matrix_root(const int early, double code, double r
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_mass_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -3852,9 +3885,9 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -3865,45 +3898,45 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -3911,55 +3944,55 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -4045,9 +4078,9 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t64 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t64;
     double t65 = K0_AB*dq2_dY;
@@ -4180,9 +4213,9 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, double code, double X
 int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
     double live[18];
-    double code = gantry3_mass_matrix_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_mass_matrix_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, 1);
+    double code = gantry3_mass_matrix_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_mass_matrix_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_mass_matrix_tail(1, 1.0, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, 1);
 }
 
 #define GANTRY3_MASS_MATRIX_BLOCK 128 /* samples per block of gantry3_mass_matrix_block: 31 KiB of rows */
@@ -4228,16 +4261,19 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_mass_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
+        rows[12 * size + j] = gantry3_mass_matrix_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[12 * size + j] = gantry3_mass_matrix_root(0, rows[12 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 13 * size + j, size);
+        rows[12 * size + j] = gantry3_mass_matrix_root(0, unit, rows[12 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_mass_matrix_tail(0, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j], rows + 3 * size + j, size);
+        rows[12 * size + j] = gantry3_mass_matrix_tail(0, unit, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j], rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[12 * size + j];
@@ -4271,10 +4307,12 @@ size_t gantry3_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_coriolis_matrix_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_coriolis_matrix_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -4353,10 +4391,12 @@ GTAU_BODY double gantry3_coriolis_matrix_head(const int early, double code, doub
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_coriolis_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -4367,12 +4407,13 @@ GTAU_BODY double gantry3_coriolis_matrix_root(const int early, double code, doub
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -4392,9 +4433,9 @@ GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, double code, doub
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -4405,45 +4446,45 @@ GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, double code, doub
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -4451,55 +4492,55 @@ GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, double code, doub
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -4995,9 +5036,9 @@ GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, double code, doub
 int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[18];
-    double code = gantry3_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_coriolis_matrix_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], coriolis, 1);
+    double code = gantry3_coriolis_matrix_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_coriolis_matrix_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_coriolis_matrix_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], coriolis, 1);
 }
 
 #define GANTRY3_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry3_coriolis_matrix_block: 17 KiB of rows */
@@ -5045,16 +5086,19 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
+        rows[15 * size + j] = gantry3_coriolis_matrix_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[15 * size + j] = gantry3_coriolis_matrix_root(0, rows[15 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows + 16 * size + j, size);
+        rows[15 * size + j] = gantry3_coriolis_matrix_root(0, unit, rows[15 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_coriolis_matrix_tail(0, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j], rows + 6 * size + j, size);
+        rows[15 * size + j] = gantry3_coriolis_matrix_tail(0, unit, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j], rows + 6 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];
@@ -5088,10 +5132,12 @@ size_t gantry3_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_gravity_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_gravity_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -5170,10 +5216,12 @@ GTAU_BODY double gantry3_gravity_head(const int early, double code, double Y, do
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_gravity_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_gravity_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -5184,12 +5232,13 @@ GTAU_BODY double gantry3_gravity_root(const int early, double code, double ry_po
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_gravity_tail(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double ms, double ml, double mt, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_gravity_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double ms, double ml, double mt, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -5209,9 +5258,9 @@ GTAU_BODY double gantry3_gravity_tail(const int early, double code, double X, do
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -5222,45 +5271,45 @@ GTAU_BODY double gantry3_gravity_tail(const int early, double code, double X, do
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -5268,55 +5317,55 @@ GTAU_BODY double gantry3_gravity_tail(const int early, double code, double X, do
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -5405,9 +5454,9 @@ GTAU_BODY double gantry3_gravity_tail(const int early, double code, double X, do
 int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
     double live[18];
-    double code = gantry3_gravity_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_gravity_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[17], g, 1);
+    double code = gantry3_gravity_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_gravity_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_gravity_tail(1, 1.0, code, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[17], g, 1);
 }
 
 #define GANTRY3_GRAVITY_BLOCK 128 /* samples per block of gantry3_gravity_block: 25 KiB of rows */
@@ -5440,16 +5489,19 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[6 * size + j] = gantry3_gravity_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 7 * size + j, size);
+        rows[6 * size + j] = gantry3_gravity_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 7 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[6 * size + j] = gantry3_gravity_root(0, rows[6 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows + 7 * size + j, size);
+        rows[6 * size + j] = gantry3_gravity_root(0, unit, rows[6 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows + 7 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[6 * size + j] = gantry3_gravity_tail(0, rows[6 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[24 * size + j], rows + 3 * size + j, size);
+        rows[6 * size + j] = gantry3_gravity_tail(0, unit, rows[6 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[24 * size + j], rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[6 * size + j];
@@ -5477,10 +5529,12 @@ size_t gantry3_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_dynamics_terms_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_dynamics_terms_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -5559,10 +5613,12 @@ GTAU_BODY double gantry3_dynamics_terms_head(const int early, double code, doubl
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_dynamics_terms_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_dynamics_terms_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -5573,12 +5629,13 @@ GTAU_BODY double gantry3_dynamics_terms_root(const int early, double code, doubl
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -5598,9 +5655,9 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, doubl
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -5611,45 +5668,45 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, doubl
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -5657,55 +5714,55 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, doubl
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -5843,9 +5900,9 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, doubl
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t78 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t78;
     double t79 = K0_AB*dq2_dY;
@@ -6103,9 +6160,9 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, double code, doubl
 int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[18];
-    double code = gantry3_dynamics_terms_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_dynamics_terms_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, velocity_force, gravity, 1);
+    double code = gantry3_dynamics_terms_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_dynamics_terms_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_dynamics_terms_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY3_DYNAMICS_TERMS_BLOCK 64 /* samples per block of gantry3_dynamics_terms_block: 20 KiB of rows */
@@ -6154,16 +6211,19 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[21 * size + j] = gantry3_dynamics_terms_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
+        rows[21 * size + j] = gantry3_dynamics_terms_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[21 * size + j] = gantry3_dynamics_terms_root(0, rows[21 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 22 * size + j, size);
+        rows[21 * size + j] = gantry3_dynamics_terms_root(0, unit, rows[21 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 22 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[21 * size + j] = gantry3_dynamics_terms_tail(0, rows[21 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
+        rows[21 * size + j] = gantry3_dynamics_terms_tail(0, unit, rows[21 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[21 * size + j];
@@ -6203,10 +6263,12 @@ size_t gantry3_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_dynamics_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_dynamics_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -6285,10 +6347,12 @@ GTAU_BODY double gantry3_actuator_dynamics_head(const int early, double code, do
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -6299,12 +6363,13 @@ GTAU_BODY double gantry3_actuator_dynamics_root(const int early, double code, do
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -6324,9 +6389,9 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -6337,45 +6402,45 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -6383,55 +6448,55 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -6495,16 +6560,16 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -6522,9 +6587,9 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -6604,9 +6669,9 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t78 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t78;
     double t79 = K0_AB*dq2_dY;
@@ -6987,9 +7052,9 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, double code, do
 int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[18];
-    double code = gantry3_actuator_dynamics_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_actuator_dynamics_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, velocity_force, gravity, 1);
+    double code = gantry3_actuator_dynamics_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_actuator_dynamics_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_actuator_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY3_ACTUATOR_DYNAMICS_BLOCK 64 /* samples per block of gantry3_actuator_dynamics_block: 20 KiB of rows */
@@ -7038,16 +7103,19 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[21 * size + j] = gantry3_actuator_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
+        rows[21 * size + j] = gantry3_actuator_dynamics_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 22 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[21 * size + j] = gantry3_actuator_dynamics_root(0, rows[21 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 22 * size + j, size);
+        rows[21 * size + j] = gantry3_actuator_dynamics_root(0, unit, rows[21 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 22 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[21 * size + j] = gantry3_actuator_dynamics_tail(0, rows[21 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
+        rows[21 * size + j] = gantry3_actuator_dynamics_tail(0, unit, rows[21 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[39 * size + j], rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[21 * size + j];
@@ -7087,10 +7155,12 @@ size_t gantry3_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_coriolis_matrix_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -7169,10 +7239,12 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_head(const int early, double c
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_coriolis_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -7183,12 +7255,13 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_root(const int early, double c
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -7208,9 +7281,9 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -7221,45 +7294,45 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -7267,55 +7340,55 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -7379,16 +7452,16 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t58;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t58;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -7406,9 +7479,9 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t59 = -X_dot*d_E_x - Y_dot*d_E_y - Z_dot*d_E_z;
@@ -7470,9 +7543,9 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t66 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t66;
     double t67 = K0_AB*dq2_dY;
@@ -8067,9 +8140,9 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, double c
 int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[18];
-    double code = gantry3_actuator_coriolis_matrix_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_actuator_coriolis_matrix_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], coriolis, 1);
+    double code = gantry3_actuator_coriolis_matrix_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_actuator_coriolis_matrix_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_actuator_coriolis_matrix_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], live[0], live[1], live[2], live[3], live[4], live[5], live[17], coriolis, 1);
 }
 
 #define GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry3_actuator_coriolis_matrix_block: 17 KiB of rows */
@@ -8118,16 +8191,19 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
+        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_root(0, rows[15 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows + 16 * size + j, size);
+        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_root(0, unit, rows[15 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_tail(0, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j], rows + 6 * size + j, size);
+        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_tail(0, unit, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j], rows + 6 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];
@@ -8161,10 +8237,12 @@ size_t gantry3_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_forward_dynamics_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_forward_dynamics_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -8243,10 +8321,12 @@ GTAU_BODY double gantry3_forward_dynamics_head(const int early, double code, dou
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_forward_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_forward_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -8257,12 +8337,13 @@ GTAU_BODY double gantry3_forward_dynamics_root(const int early, double code, dou
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double tau1, double tau2, double tau3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_forward_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double tau1, double tau2, double tau3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -8282,9 +8363,9 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -8295,45 +8376,45 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -8341,55 +8422,55 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -8527,9 +8608,9 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t78 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t78;
     double t79 = K0_AB*dq2_dY;
@@ -8773,17 +8854,17 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
     double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    code = code != 0.0 ? code : (fabs(M_U_1_1) > 0.0) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((fabs(M_U_1_1) > 0.0) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0;
+    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0 * unit;
     double t131 = -F_total_Y_dddZ;
     double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t131;
     double inv_M_U_1_1 = (1.0/(M_U_1_1));
     double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t131);
     double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    code = code != 0.0 ? code : (fabs(M_U_2_2) > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((fabs(M_U_2_2) > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0;
+    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0 * unit;
     double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -8801,9 +8882,9 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, double code, dou
 int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
     double live[18];
-    double code = gantry3_forward_dynamics_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_forward_dynamics_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], xdd, 1);
+    double code = gantry3_forward_dynamics_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_forward_dynamics_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_forward_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], xdd, 1);
 }
 
 #define GANTRY3_FORWARD_DYNAMICS_BLOCK 128 /* samples per block of gantry3_forward_dynamics_block: 31 KiB of rows */
@@ -8855,16 +8936,19 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_forward_dynamics_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
+        rows[12 * size + j] = gantry3_forward_dynamics_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 13 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[12 * size + j] = gantry3_forward_dynamics_root(0, rows[12 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 13 * size + j, size);
+        rows[12 * size + j] = gantry3_forward_dynamics_root(0, unit, rows[12 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 13 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_forward_dynamics_tail(0, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j], rows + 9 * size + j, size);
+        rows[12 * size + j] = gantry3_forward_dynamics_tail(0, unit, rows[12 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[30 * size + j], rows + 9 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[12 * size + j];
@@ -8892,10 +8976,12 @@ size_t gantry3_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_joint_motion_head(const int early, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_joint_motion_head(const int early, const double unit, double code, double Y, double Z, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_k0 = 0.05 - 0.2*Y;
@@ -8974,10 +9060,12 @@ GTAU_BODY double gantry3_joint_motion_head(const int early, double code, double 
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry3_joint_motion_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_joint_motion_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[17 * stride] = ry_root;
     return code;
@@ -8988,12 +9076,13 @@ GTAU_BODY double gantry3_joint_motion_root(const int early, double code, double 
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qdd1, double qdd2, double qdd3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_joint_motion_tail(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qdd1, double qdd2, double qdd3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t22 = (ry_root*ry_root);
     double t23 = t22 + 1.0;
     double ry_polish_inv = (1.0/(t23));
@@ -9013,9 +9102,9 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
     double c_rY = inv_one_plus_W2*(1.0 - t26);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = -0.48*c_rY;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(ry_k0 + ry_ks*s_rY);
     double t27 = 0.12*c_rY;
@@ -9026,31 +9115,31 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
     double r_C_z = -t29 - t30;
     double t31 = X - q3;
     double d_C_x = r_C_x + t31;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double r_E_x = -t27 - t28;
     double r_E_z = -t29 + t30;
     double d_E_x = r_E_x + t31;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y - 0.2;
     double d_E_z = Z + r_E_z;
     double ry_dC_dot_axis_x_r = d_C_x*r_C_z - d_C_z*r_C_x;
     double ry_dE_dot_axis_x_r = d_E_x*r_E_z - d_E_z*r_E_x;
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t32 = Y - 0.75;
     double t33 = 0.08*s_rY;
     double t34 = -t33;
@@ -9058,45 +9147,45 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
     double t36 = Z - 1.6;
     double t37 = t35 + t36;
     double reach_arg_F = -(t32*t32) - ((t34 + t37)*(t34 + t37)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t38 = X + t33;
     double q1 = reach_F + t35 + t38;
     double t39 = Y + 0.35;
     double reach_arg_A = -(t37*t37) - (t39*t39) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t38;
     double r_A_x = t33;
     double r_A_z = t35;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t39;
     double d_A_z = r_A_z + t36;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t34;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t32;
     double d_F_z = r_F_z + t36;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
 
@@ -9123,16 +9212,16 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t42;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t42;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -9150,9 +9239,9 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;
@@ -9263,9 +9352,9 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, double code, double 
 int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
     double live[18];
-    double code = gantry3_joint_motion_head(1, 0.0, x[1], x[2], live, 1);
-    code = gantry3_joint_motion_root(1, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
-    return (int)gantry3_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], xd, xdd, 1);
+    double code = gantry3_joint_motion_head(1, 1.0, 0.0, x[1], x[2], live, 1);
+    code = gantry3_joint_motion_root(1, 1.0, code, live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[13], live[14], live[15], live[16], live, 1);
+    return (int)gantry3_joint_motion_tail(1, 1.0, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], live[0], live[1], live[2], live[3], live[4], live[5], live[17], xd, xdd, 1);
 }
 
 #define GANTRY3_JOINT_MOTION_BLOCK 64 /* samples per block of gantry3_joint_motion_block: 17 KiB of rows */
@@ -9298,16 +9387,19 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_joint_motion_head(0, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
+        rows[15 * size + j] = gantry3_joint_motion_head(0, unit, 0.0, rows[1 * size + j], rows[2 * size + j], rows + 16 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[15 * size + j] = gantry3_joint_motion_root(0, rows[15 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows + 16 * size + j, size);
+        rows[15 * size + j] = gantry3_joint_motion_root(0, unit, rows[15 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows + 16 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_joint_motion_tail(0, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
+        rows[15 * size + j] = gantry3_joint_motion_tail(0, unit, rows[15 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[33 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];

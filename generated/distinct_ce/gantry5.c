@@ -20,7 +20,11 @@
 #define GTAU_SIMD
 #endif
 /* GTAU_BODY marks the functions that hold a blocked kernel's statements: inlined into both the
- * single-sample kernel and the block loop, so that their constant early flag folds away. */
+ * single-sample kernel and the block loop, so that their constant early flag folds away. In the
+ * loop, what GCC sees as constant it carries through the statements as selects (blends): hence
+ * a check adds its status to a code still 0 rather than selecting between the two, and its safe
+ * value is scaled by a unit, 1.0, that the loop reads through a volatile (with both as selects of
+ * constants, the 3-DOF regressor's loop took 94 ns per sample, against 77 ns). */
 #if defined(__GNUC__) || defined(__clang__)
 #define GTAU_BODY static inline __attribute__((always_inline))
 #else
@@ -1886,10 +1890,12 @@ size_t gantry5_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -1908,10 +1914,12 @@ GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, double code
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -2038,10 +2046,12 @@ GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, dou
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -2052,12 +2062,13 @@ GTAU_BODY double gantry5_inverse_dynamics_root(const int early, double code, dou
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -2077,9 +2088,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -2107,46 +2118,46 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -2156,9 +2167,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -2169,9 +2180,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -2180,82 +2191,82 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -2376,34 +2387,34 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double dq5_drX = rY_drX*t130 - t120*u_D_x + t127;
     double dq5_drZ = axis_rZ_y*t128 + c_rX*t129 + rY_drZ*t130 - t122*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -2444,9 +2455,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t131 = rZ_dot*s_rX;
@@ -2787,10 +2798,10 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
 int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
     double live[29];
-    double code = gantry5_inverse_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_inverse_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_inverse_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], tau, 1);
+    double code = gantry5_inverse_dynamics_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_inverse_dynamics_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_inverse_dynamics_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_inverse_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], tau, 1);
 }
 
 #define GANTRY5_INVERSE_DYNAMICS_BLOCK 64 /* samples per block of gantry5_inverse_dynamics_block: 25 KiB of rows */
@@ -2853,19 +2864,22 @@ static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_inverse_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_inverse_dynamics_head(0, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_head(0, unit, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_inverse_dynamics_root(0, rows[20 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_root(0, unit, rows[20 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_inverse_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j], rows + 15 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_tail(0, unit, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j], rows + 15 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
@@ -2895,10 +2909,12 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -2917,10 +2933,12 @@ GTAU_BODY double gantry5_regressor_functions(const int early, double code, doubl
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -3047,10 +3065,12 @@ GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, 
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -3061,12 +3081,13 @@ GTAU_BODY double gantry5_regressor_root(const int early, double code, double ry_
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -3086,9 +3107,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -3116,46 +3137,46 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -3165,9 +3186,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -3178,9 +3199,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -3189,82 +3210,82 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -3385,34 +3406,34 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double dq5_drX = rY_drX*t130 - t120*u_D_x + t127;
     double dq5_drZ = axis_rZ_y*t128 + c_rX*t129 + rY_drZ*t130 - t122*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -3453,9 +3474,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t131 = rZ_dot*s_rX;
@@ -4327,10 +4348,10 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
 int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[29];
-    double code = gantry5_regressor_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_regressor_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_regressor_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
+    double code = gantry5_regressor_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_regressor_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_regressor_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_regressor_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
 }
 
 #define GANTRY5_REGRESSOR_BLOCK 32 /* samples per block of gantry5_regressor_block: 42 KiB of rows */
@@ -4378,19 +4399,22 @@ static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double 
     volatile size_t opaque_phi = 120;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 120 : rows + 15 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[135 * size + j] = gantry5_regressor_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[135 * size + j] = gantry5_regressor_head(0, rows[135 * size + j], rows[1 * size + j], rows[2 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows + 136 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_head(0, unit, rows[135 * size + j], rows[1 * size + j], rows[2 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows + 136 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[135 * size + j] = gantry5_regressor_root(0, rows[135 * size + j], rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows[160 * size + j], rows[161 * size + j], rows[162 * size + j], rows[163 * size + j], rows + 136 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_root(0, unit, rows[135 * size + j], rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows[160 * size + j], rows[161 * size + j], rows[162 * size + j], rows[163 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[135 * size + j] = gantry5_regressor_tail(0, rows[135 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[164 * size + j], out_phi + j * stride_phi, 1);
+        rows[135 * size + j] = gantry5_regressor_tail(0, unit, rows[135 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[148 * size + j], rows[164 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -4422,10 +4446,12 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -4444,10 +4470,12 @@ GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, double
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -4574,10 +4602,12 @@ GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -4588,12 +4618,13 @@ GTAU_BODY double gantry5_regressor_barycentric_root(const int early, double code
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -4613,9 +4644,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -4643,46 +4674,46 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -4692,9 +4723,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -4705,9 +4736,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -4716,82 +4747,82 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -4912,34 +4943,34 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double dq5_drX = rY_drX*t130 - t120*u_D_x + t127;
     double dq5_drZ = axis_rZ_y*t128 + c_rX*t129 + rY_drZ*t130 - t122*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -4980,9 +5011,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t131 = rZ_dot*s_rX;
@@ -7661,10 +7692,10 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
 int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[29];
-    double code = gantry5_regressor_barycentric_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_regressor_barycentric_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_regressor_barycentric_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
+    double code = gantry5_regressor_barycentric_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_regressor_barycentric_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_regressor_barycentric_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_regressor_barycentric_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], phi, 1);
 }
 
 #define GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK 16 /* samples per block of gantry5_regressor_barycentric_block: 65 KiB of rows */
@@ -7712,19 +7743,22 @@ static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
     volatile size_t opaque_phi = 475;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 475 : rows + 15 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[490 * size + j] = gantry5_regressor_barycentric_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[490 * size + j] = gantry5_regressor_barycentric_head(0, rows[490 * size + j], rows[1 * size + j], rows[2 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows + 491 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_head(0, unit, rows[490 * size + j], rows[1 * size + j], rows[2 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows + 491 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[490 * size + j] = gantry5_regressor_barycentric_root(0, rows[490 * size + j], rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j], rows[515 * size + j], rows[516 * size + j], rows[517 * size + j], rows[518 * size + j], rows + 491 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_root(0, unit, rows[490 * size + j], rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j], rows[515 * size + j], rows[516 * size + j], rows[517 * size + j], rows[518 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[490 * size + j] = gantry5_regressor_barycentric_tail(0, rows[490 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j], rows[519 * size + j], out_phi + j * stride_phi, 1);
+        rows[490 * size + j] = gantry5_regressor_barycentric_tail(0, unit, rows[490 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[503 * size + j], rows[519 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -7756,10 +7790,12 @@ size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -7778,10 +7814,12 @@ GTAU_BODY double gantry5_mass_matrix_functions(const int early, double code, dou
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -7908,10 +7946,12 @@ GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -7922,12 +7962,13 @@ GTAU_BODY double gantry5_mass_matrix_root(const int early, double code, double r
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -7947,9 +7988,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -7977,46 +8018,46 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -8026,9 +8067,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -8039,9 +8080,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -8050,82 +8091,82 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -8279,9 +8320,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t140;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t141 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t141;
@@ -8792,10 +8833,10 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
 int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
     double live[29];
-    double code = gantry5_mass_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_mass_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_mass_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, 1);
+    double code = gantry5_mass_matrix_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_mass_matrix_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_mass_matrix_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_mass_matrix_tail(1, 1.0, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, 1);
 }
 
 #define GANTRY5_MASS_MATRIX_BLOCK 64 /* samples per block of gantry5_mass_matrix_block: 30 KiB of rows */
@@ -8857,19 +8898,22 @@ static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     volatile size_t opaque_mass = 25;
     const size_t stride_mass = opaque_mass;
     double *const out_mass = count == size ? mass + start * 25 : rows + 5 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[30 * size + j] = gantry5_mass_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[30 * size + j] = gantry5_mass_matrix_head(0, rows[30 * size + j], rows[1 * size + j], rows[2 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 31 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_head(0, unit, rows[30 * size + j], rows[1 * size + j], rows[2 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 31 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[30 * size + j] = gantry5_mass_matrix_root(0, rows[30 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows + 31 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_root(0, unit, rows[30 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[30 * size + j] = gantry5_mass_matrix_tail(0, rows[30 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[59 * size + j], out_mass + j * stride_mass, 1);
+        rows[30 * size + j] = gantry5_mass_matrix_tail(0, unit, rows[30 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[59 * size + j], out_mass + j * stride_mass, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -8901,10 +8945,12 @@ size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -8923,10 +8969,12 @@ GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, double code,
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -9053,10 +9101,12 @@ GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, doub
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -9067,12 +9117,13 @@ GTAU_BODY double gantry5_coriolis_matrix_root(const int early, double code, doub
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -9092,9 +9143,9 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -9122,46 +9173,46 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -9171,9 +9222,9 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -9184,9 +9235,9 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -9195,82 +9246,82 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -10747,10 +10798,10 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
 int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[29];
-    double code = gantry5_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_coriolis_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
+    double code = gantry5_coriolis_matrix_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_coriolis_matrix_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_coriolis_matrix_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_coriolis_matrix_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
 }
 
 #define GANTRY5_CORIOLIS_MATRIX_BLOCK 32 /* samples per block of gantry5_coriolis_matrix_block: 17 KiB of rows */
@@ -10816,19 +10867,22 @@ static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     volatile size_t opaque_coriolis = 25;
     const size_t stride_coriolis = opaque_coriolis;
     double *const out_coriolis = count == size ? coriolis + start * 25 : rows + 10 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_coriolis_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_coriolis_matrix_head(0, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_head(0, unit, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_coriolis_matrix_root(0, rows[35 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_root(0, unit, rows[35 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j], out_coriolis + j * stride_coriolis, 1);
+        rows[35 * size + j] = gantry5_coriolis_matrix_tail(0, unit, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j], out_coriolis + j * stride_coriolis, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -10860,10 +10914,12 @@ size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -10882,10 +10938,12 @@ GTAU_BODY double gantry5_gravity_functions(const int early, double code, double 
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -11012,10 +11070,12 @@ GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, do
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -11026,12 +11086,13 @@ GTAU_BODY double gantry5_gravity_root(const int early, double code, double ry_po
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double ms, double ml, double mt, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double ms, double ml, double mt, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -11051,9 +11112,9 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -11081,46 +11142,46 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -11130,9 +11191,9 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -11143,9 +11204,9 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -11154,82 +11215,82 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -11372,10 +11433,10 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
 int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
     double live[29];
-    double code = gantry5_gravity_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_gravity_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_gravity_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], g, 1);
+    double code = gantry5_gravity_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_gravity_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_gravity_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_gravity_tail(1, 1.0, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], g, 1);
 }
 
 #define GANTRY5_GRAVITY_BLOCK 64 /* samples per block of gantry5_gravity_block: 20 KiB of rows */
@@ -11411,19 +11472,22 @@ static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[10 * size + j] = gantry5_gravity_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[10 * size + j] = gantry5_gravity_head(0, rows[10 * size + j], rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows + 11 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_head(0, unit, rows[10 * size + j], rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows + 11 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[10 * size + j] = gantry5_gravity_root(0, rows[10 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 11 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_root(0, unit, rows[10 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[10 * size + j] = gantry5_gravity_tail(0, rows[10 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[39 * size + j], rows + 5 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_tail(0, unit, rows[10 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[39 * size + j], rows + 5 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[10 * size + j];
@@ -11453,10 +11517,12 @@ size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -11475,10 +11541,12 @@ GTAU_BODY double gantry5_dynamics_terms_functions(const int early, double code, 
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -11605,10 +11673,12 @@ GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, doubl
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -11619,12 +11689,13 @@ GTAU_BODY double gantry5_dynamics_terms_root(const int early, double code, doubl
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -11644,9 +11715,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -11674,46 +11745,46 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -11723,9 +11794,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -11736,9 +11807,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -11747,82 +11818,82 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -12090,9 +12161,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t170;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t171 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t171;
@@ -12861,10 +12932,10 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
 int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[29];
-    double code = gantry5_dynamics_terms_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_dynamics_terms_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_dynamics_terms_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
+    double code = gantry5_dynamics_terms_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_dynamics_terms_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_dynamics_terms_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_dynamics_terms_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY5_DYNAMICS_TERMS_BLOCK 32 /* samples per block of gantry5_dynamics_terms_block: 19 KiB of rows */
@@ -12937,19 +13008,22 @@ static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     volatile size_t opaque_gravity = 5;
     const size_t stride_gravity = opaque_gravity;
     double *const out_gravity = count == size ? gravity + start * 5 : rows + 40 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_dynamics_terms_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_dynamics_terms_head(0, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_head(0, unit, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_dynamics_terms_root(0, rows[45 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_root(0, unit, rows[45 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_dynamics_terms_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
+        rows[45 * size + j] = gantry5_dynamics_terms_tail(0, unit, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -12985,10 +13059,12 @@ size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -13007,10 +13083,12 @@ GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, double cod
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -13137,10 +13215,12 @@ GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, do
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -13151,12 +13231,13 @@ GTAU_BODY double gantry5_actuator_dynamics_root(const int early, double code, do
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -13176,9 +13257,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -13206,46 +13287,46 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -13255,9 +13336,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -13268,9 +13349,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -13279,82 +13360,82 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -13475,34 +13556,34 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double dq5_drX = rY_drX*t130 - t120*u_D_x + t127;
     double dq5_drZ = axis_rZ_y*t128 + c_rX*t129 + rY_drZ*t130 - t122*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -13543,9 +13624,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t131 = rZ_dot*s_rX;
@@ -13698,9 +13779,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t170;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t171 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t171;
@@ -14907,10 +14988,10 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
 int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[29];
-    double code = gantry5_actuator_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_actuator_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_actuator_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
+    double code = gantry5_actuator_dynamics_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_actuator_dynamics_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_actuator_dynamics_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_actuator_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY5_ACTUATOR_DYNAMICS_BLOCK 32 /* samples per block of gantry5_actuator_dynamics_block: 19 KiB of rows */
@@ -14983,19 +15064,22 @@ static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     volatile size_t opaque_gravity = 5;
     const size_t stride_gravity = opaque_gravity;
     double *const out_gravity = count == size ? gravity + start * 5 : rows + 40 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_actuator_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_actuator_dynamics_head(0, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_head(0, unit, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_actuator_dynamics_root(0, rows[45 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_root(0, unit, rows[45 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows[70 * size + j], rows[71 * size + j], rows[72 * size + j], rows[73 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_actuator_dynamics_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
+        rows[45 * size + j] = gantry5_actuator_dynamics_tail(0, unit, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[74 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -15031,10 +15115,12 @@ size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -15053,10 +15139,12 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, dou
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -15183,10 +15271,12 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double c
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -15197,12 +15287,13 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, double c
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -15222,9 +15313,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -15252,46 +15343,46 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -15301,9 +15392,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -15314,9 +15405,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -15325,82 +15416,82 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -15521,34 +15612,34 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double dq5_drX = rY_drX*t130 - t120*u_D_x + t127;
     double dq5_drZ = axis_rZ_y*t128 + c_rX*t129 + rY_drZ*t130 - t122*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -15589,9 +15680,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t131 = rZ_dot*s_rX;
@@ -15704,9 +15795,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t148;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t149 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t149;
@@ -17795,10 +17886,10 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
 int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[29];
-    double code = gantry5_actuator_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_actuator_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_actuator_coriolis_matrix_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
+    double code = gantry5_actuator_coriolis_matrix_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_actuator_coriolis_matrix_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_actuator_coriolis_matrix_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_actuator_coriolis_matrix_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], coriolis, 1);
 }
 
 #define GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK 32 /* samples per block of gantry5_actuator_coriolis_matrix_block: 17 KiB of rows */
@@ -17865,19 +17956,22 @@ static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     volatile size_t opaque_coriolis = 25;
     const size_t stride_coriolis = opaque_coriolis;
     double *const out_coriolis = count == size ? coriolis + start * 25 : rows + 10 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, unit, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_root(0, rows[35 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_root(0, unit, rows[35 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j], out_coriolis + j * stride_coriolis, 1);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_tail(0, unit, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[64 * size + j], out_coriolis + j * stride_coriolis, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -17909,10 +18003,12 @@ size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -17931,10 +18027,12 @@ GTAU_BODY double gantry5_forward_dynamics_functions(const int early, double code
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -18061,10 +18159,12 @@ GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, dou
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -18075,12 +18175,13 @@ GTAU_BODY double gantry5_forward_dynamics_root(const int early, double code, dou
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double tau1, double tau2, double tau3, double tau4, double tau5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double tau1, double tau2, double tau3, double tau4, double tau5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -18100,9 +18201,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -18130,46 +18231,46 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -18179,9 +18280,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -18192,9 +18293,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -18203,82 +18304,82 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -18546,9 +18647,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t170;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t171 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t171;
@@ -19287,9 +19388,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double M_L_3_0 = F_total_X_dddrX*inv_F_total_X_dddX;
     double M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX;
     double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    code = code != 0.0 ? code : (fabs(M_U_1_1) > 0.0) ? 0.0 : 32.0;
+    code += code == 0.0 ? ((fabs(M_U_1_1) > 0.0) ? 0.0 : 32.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0;
+    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0 * unit;
     double t385 = -F_total_Y_dddZ;
     double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t385;
     double t386 = -F_total_Y_dddrX;
@@ -19301,9 +19402,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double M_L_3_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_3_0 - t386);
     double M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t387);
     double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    code = code != 0.0 ? code : (fabs(M_U_2_2) > 0.0) ? 0.0 : 33.0;
+    code += code == 0.0 ? ((fabs(M_U_2_2) > 0.0) ? 0.0 : 33.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0;
+    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0 * unit;
     double t388 = -F_total_Z_dddrX;
     double M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t388;
     double t389 = -F_total_Z_dddrZ;
@@ -19312,17 +19413,17 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double M_L_3_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_3_0 - M_L_3_1*M_U_1_2 - t388);
     double M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t389);
     double M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3;
-    code = code != 0.0 ? code : (fabs(M_U_3_3) > 0.0) ? 0.0 : 34.0;
+    code += code == 0.0 ? ((fabs(M_U_3_3) > 0.0) ? 0.0 : 34.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_3_3 = (fabs(M_U_3_3) > 0.0) ? M_U_3_3 : 1.0;
+    M_U_3_3 = (fabs(M_U_3_3) > 0.0) ? M_U_3_3 : 1.0 * unit;
     double t390 = -F_total_rX_dddrZ;
     double M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t390;
     double inv_M_U_3_3 = (1.0/(M_U_3_3));
     double M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t390);
     double M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4;
-    code = code != 0.0 ? code : (fabs(M_U_4_4) > 0.0) ? 0.0 : 35.0;
+    code += code == 0.0 ? ((fabs(M_U_4_4) > 0.0) ? 0.0 : 35.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_4_4 = (fabs(M_U_4_4) > 0.0) ? M_U_4_4 : 1.0;
+    M_U_4_4 = (fabs(M_U_4_4) > 0.0) ? M_U_4_4 : 1.0 * unit;
     double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     double xdd_fwd_3 = -M_L_3_0*fd_rhs_0 - M_L_3_1*xdd_fwd_1 - M_L_3_2*xdd_fwd_2 + fd_rhs_3;
@@ -19346,10 +19447,10 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
 int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
     double live[29];
-    double code = gantry5_forward_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_forward_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_forward_dynamics_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xdd, 1);
+    double code = gantry5_forward_dynamics_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_forward_dynamics_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_forward_dynamics_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_forward_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xdd, 1);
 }
 
 #define GANTRY5_FORWARD_DYNAMICS_BLOCK 64 /* samples per block of gantry5_forward_dynamics_block: 25 KiB of rows */
@@ -19412,19 +19513,22 @@ static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_forward_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_forward_dynamics_head(0, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_head(0, unit, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_forward_dynamics_root(0, rows[20 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_root(0, unit, rows[20 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_forward_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j], rows + 15 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_tail(0, unit, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[49 * size + j], rows + 15 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
@@ -19454,10 +19558,12 @@ size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -19476,10 +19582,12 @@ GTAU_BODY double gantry5_joint_motion_functions(const int early, double code, do
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -19606,10 +19714,12 @@ GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double 
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_poly5, double ry_poly6, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_descartes4, double ry_descartes5, double ry_guess_step5, double ry_guess_newton5, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(6, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4, ry_poly5, ry_poly6}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_descartes4, ry_descartes5, ry_poly0}, -1.0, 0.0, -0.374885, ry_guess_newton5, ry_guess_step5);
     live[28 * stride] = ry_root;
     return code;
@@ -19620,12 +19730,13 @@ GTAU_BODY double gantry5_joint_motion_root(const int early, double code, double 
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qd4, double qd5, double qdd1, double qdd2, double qdd3, double qdd4, double qdd5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_tail(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qd4, double qd5, double qdd1, double qdd2, double qdd3, double qdd4, double qdd5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t53 = (ry_root*ry_root);
     double t54 = t53 + 1.0;
     double ry_polish_inv = (1.0/(t54));
@@ -19645,9 +19756,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double c_rY = inv_one_plus_W2*(1.0 - t57);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_k0 + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -19675,32 +19786,32 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double r_C_z = t67 - t68;
     double t69 = X - q3;
     double d_C_x = r_C_x + t69;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = Y + r_C_y - 0.3;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double r_E_x = -t63 - t64;
     double r_E_y = -t65 - t66;
     double r_E_z = -t67 - t68;
     double d_E_x = r_E_x + t69;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = Y + r_E_y - 0.2;
     double d_E_z = Z + r_E_z;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t62 + r_C_z*t60) + d_C_y*(r_C_x*t62 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t60 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t62 + r_E_z*t60) + d_E_y*(r_E_x*t62 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t60 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t70 = 0.2*R_1_1;
     double t71 = 0.08*R_1_2;
     double t72 = 0.08*R_1_0 + t70 + t71;
@@ -19710,9 +19821,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double t76 = 0.08*R_2_2;
     double t77 = 0.08*R_2_0 + t75 + t76;
     double reach_arg_F = -((t72 + t73)*(t72 + t73)) - ((t74 + t77)*(t74 + t77)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t78 = 0.2*R_0_1;
     double t79 = 0.08*R_0_2;
@@ -19723,9 +19834,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double t83 = 0.1*R_2_1;
     double t84 = -0.08*R_2_2 + t83;
     double reach_arg_A = -((Z - t84 - 1.6)*(Z - t84 - 1.6)) - ((t71 - t81 + t82)*(t71 - t81 + t82)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t85 = 0.1*R_0_1;
     double q2 = X + reach_A + t79 - t85;
@@ -19734,64 +19845,64 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double r_A_z = -t84;
     double t86 = X - q2;
     double d_A_x = r_A_x + t86;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t82;
     double d_A_z = r_A_z + t74;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double r_B_x = t79 + t85;
     double r_B_y = t71 + t81;
     double r_B_z = t76 + t83;
     double d_B_x = r_B_x + t86;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t74;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double r_D_x = t63 - t64 - t78;
     double r_D_y = t65 - t66 - t70;
     double r_D_z = t67 - t68 - t75;
     double d_D_x = r_D_x + t69;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.1;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double r_F_x = t80;
     double r_F_y = t72;
     double r_F_z = t77;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t73;
     double d_F_z = r_F_z + t74;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
 
@@ -19859,34 +19970,34 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double dq5_drX = rY_drX*t110 - t100*u_D_x + t107;
     double dq5_drZ = axis_rZ_y*t108 + c_rX*t109 + rY_drZ*t110 - t102*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -19927,9 +20038,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5;
@@ -20302,10 +20413,10 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
 int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
     double live[29];
-    double code = gantry5_joint_motion_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_joint_motion_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_joint_motion_root(1, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
-    return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xd, xdd, 1);
+    double code = gantry5_joint_motion_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_joint_motion_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_joint_motion_root(1, 1.0, code, live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live[24], live[25], live[26], live[27], live, 1);
+    return (int)gantry5_joint_motion_tail(1, 1.0, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[12], live[28], xd, xdd, 1);
 }
 
 #define GANTRY5_JOINT_MOTION_BLOCK 64 /* samples per block of gantry5_joint_motion_block: 28 KiB of rows */
@@ -20344,19 +20455,22 @@ static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[25 * size + j] = gantry5_joint_motion_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[25 * size + j] = gantry5_joint_motion_head(0, rows[25 * size + j], rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 26 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_head(0, unit, rows[25 * size + j], rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 26 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[25 * size + j] = gantry5_joint_motion_root(0, rows[25 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows + 26 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_root(0, unit, rows[25 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[25 * size + j] = gantry5_joint_motion_tail(0, rows[25 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[54 * size + j], rows + 15 * size + j, rows + 20 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_tail(0, unit, rows[25 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[54 * size + j], rows + 15 * size + j, rows + 20 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[25 * size + j];

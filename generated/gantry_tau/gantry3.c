@@ -20,7 +20,11 @@
 #define GTAU_SIMD
 #endif
 /* GTAU_BODY marks the functions that hold a blocked kernel's statements: inlined into both the
- * single-sample kernel and the block loop, so that their constant early flag folds away. */
+ * single-sample kernel and the block loop, so that their constant early flag folds away. In the
+ * loop, what GCC sees as constant it carries through the statements as selects (blends): hence
+ * a check adds its status to a code still 0 rather than selecting between the two, and its safe
+ * value is scaled by a unit, 1.0, that the loop reads through a volatile (with both as selects of
+ * constants, the 3-DOF regressor's loop took 94 ns per sample, against 77 ns). */
 #if defined(__GNUC__) || defined(__clang__)
 #define GTAU_BODY static inline __attribute__((always_inline))
 #else
@@ -862,30 +866,31 @@ size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT tau, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT tau, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -895,37 +900,37 @@ GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, double cod
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -934,56 +939,56 @@ GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, double cod
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -1051,16 +1056,16 @@ GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, double cod
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1078,9 +1083,9 @@ GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, double cod
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -1262,7 +1267,7 @@ GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, double cod
 
 int gantry3_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
-    return (int)gantry3_inverse_dynamics_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau, 1);
+    return (int)gantry3_inverse_dynamics_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau, 1);
 }
 
 #define GANTRY3_INVERSE_DYNAMICS_BLOCK 256 /* samples per block of gantry3_inverse_dynamics_block: 24 KiB of rows */
@@ -1313,9 +1318,12 @@ static void gantry3_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[11 * size + j] = gantry3_inverse_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 8 * size + j, size);
+        rows[11 * size + j] = gantry3_inverse_dynamics_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 8 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[11 * size + j];
@@ -1343,30 +1351,31 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_statements(const int early, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double *GTAU_RESTRICT phi, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -1376,37 +1385,37 @@ GTAU_BODY double gantry3_regressor_statements(const int early, double code, doub
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -1415,56 +1424,56 @@ GTAU_BODY double gantry3_regressor_statements(const int early, double code, doub
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -1532,16 +1541,16 @@ GTAU_BODY double gantry3_regressor_statements(const int early, double code, doub
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -1559,9 +1568,9 @@ GTAU_BODY double gantry3_regressor_statements(const int early, double code, doub
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -1963,7 +1972,7 @@ GTAU_BODY double gantry3_regressor_statements(const int early, double code, doub
 
 int gantry3_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
-    return (int)gantry3_regressor_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], phi, 1);
+    return (int)gantry3_regressor_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], phi, 1);
 }
 
 #define GANTRY3_REGRESSOR_BLOCK 32 /* samples per block of gantry3_regressor_block: 19 KiB of rows */
@@ -2004,9 +2013,12 @@ static void gantry3_regressor_block(const double *GTAU_RESTRICT x, const double 
     volatile size_t opaque_phi = 66;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 66 : rows + 8 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[74 * size + j] = gantry3_regressor_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], out_phi + j * stride_phi, 1);
+        rows[74 * size + j] = gantry3_regressor_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -2038,30 +2050,31 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double *GTAU_RESTRICT phi, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -2071,37 +2084,37 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, doubl
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -2110,56 +2123,56 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, doubl
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -2227,16 +2240,16 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, doubl
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -2254,9 +2267,9 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, doubl
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -3133,7 +3146,7 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, doubl
 
 int gantry3_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
-    return (int)gantry3_regressor_barycentric_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], phi, 1);
+    return (int)gantry3_regressor_barycentric_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[1], xd[2], xdd[0], xdd[1], xdd[2], phi, 1);
 }
 
 #define GANTRY3_REGRESSOR_BARYCENTRIC_BLOCK 32 /* samples per block of gantry3_regressor_barycentric_block: 57 KiB of rows */
@@ -3174,9 +3187,12 @@ static void gantry3_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
     volatile size_t opaque_phi = 219;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 219 : rows + 8 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[227 * size + j] = gantry3_regressor_barycentric_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], out_phi + j * stride_phi, 1);
+        rows[227 * size + j] = gantry3_regressor_barycentric_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -3208,30 +3224,31 @@ size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_mass_matrix_statements(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_mass_matrix_statements(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -3241,37 +3258,37 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, double code, do
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -3280,56 +3297,56 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, double code, do
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -3419,9 +3436,9 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, double code, do
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t39 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     double t40 = K0_AB*dq2_dY;
@@ -3553,7 +3570,7 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, double code, do
 
 int gantry3_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
-    return (int)gantry3_mass_matrix_statements(1, 0.0, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, 1);
+    return (int)gantry3_mass_matrix_statements(1, 1.0, 0.0, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, 1);
 }
 
 #define GANTRY3_MASS_MATRIX_BLOCK 256 /* samples per block of gantry3_mass_matrix_block: 26 KiB of rows */
@@ -3599,9 +3616,12 @@ static void gantry3_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[12 * size + j] = gantry3_mass_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 3 * size + j, size);
+        rows[12 * size + j] = gantry3_mass_matrix_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[12 * size + j];
@@ -3635,30 +3655,31 @@ size_t gantry3_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -3668,37 +3689,37 @@ GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, double code
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -3707,56 +3728,56 @@ GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, double code
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -4202,7 +4223,7 @@ GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, double code
 
 int gantry3_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
-    return (int)gantry3_coriolis_matrix_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], coriolis, 1);
+    return (int)gantry3_coriolis_matrix_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], coriolis, 1);
 }
 
 #define GANTRY3_CORIOLIS_MATRIX_BLOCK 256 /* samples per block of gantry3_coriolis_matrix_block: 30 KiB of rows */
@@ -4249,9 +4270,12 @@ static void gantry3_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[14 * size + j] = gantry3_coriolis_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, size);
+        rows[14 * size + j] = gantry3_coriolis_matrix_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[14 * size + j];
@@ -4285,30 +4309,31 @@ size_t gantry3_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_gravity_statements(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double ms, double ml, double mt, double *GTAU_RESTRICT g, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_gravity_statements(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double ms, double ml, double mt, double *GTAU_RESTRICT g, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -4318,37 +4343,37 @@ GTAU_BODY double gantry3_gravity_statements(const int early, double code, double
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -4357,56 +4382,56 @@ GTAU_BODY double gantry3_gravity_statements(const int early, double code, double
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -4499,7 +4524,7 @@ GTAU_BODY double gantry3_gravity_statements(const int early, double code, double
 
 int gantry3_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
-    return (int)gantry3_gravity_statements(1, 0.0, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], g, 1);
+    return (int)gantry3_gravity_statements(1, 1.0, 0.0, x[0], x[1], x[2], theta[0], theta[1], theta[3], theta[7], theta[11], theta[15], g, 1);
 }
 
 #define GANTRY3_GRAVITY_BLOCK 512 /* samples per block of gantry3_gravity_block: 28 KiB of rows */
@@ -4532,9 +4557,12 @@ static void gantry3_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[6 * size + j] = gantry3_gravity_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows + 3 * size + j, size);
+        rows[6 * size + j] = gantry3_gravity_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcz, ms, ml, mt, rows + 3 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[6 * size + j];
@@ -4562,30 +4590,31 @@ size_t gantry3_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_dynamics_terms_statements(const int early, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -4595,37 +4624,37 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, double code,
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -4634,56 +4663,56 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, double code,
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -4830,9 +4859,9 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, double code,
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t51 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     double t52 = K0_AB*dq2_dY;
@@ -5091,7 +5120,7 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, double code,
 
 int gantry3_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
-    return (int)gantry3_dynamics_terms_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, velocity_force, gravity, 1);
+    return (int)gantry3_dynamics_terms_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY3_DYNAMICS_TERMS_BLOCK 128 /* samples per block of gantry3_dynamics_terms_block: 21 KiB of rows */
@@ -5139,9 +5168,12 @@ static void gantry3_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry3_dynamics_terms_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, rows + 14 * size + j, rows + 17 * size + j, size);
+        rows[20 * size + j] = gantry3_dynamics_terms_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 5 * size + j, rows + 14 * size + j, rows + 17 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
@@ -5181,30 +5213,31 @@ size_t gantry3_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -5214,37 +5247,37 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double co
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -5253,56 +5286,56 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double co
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -5370,16 +5403,16 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double co
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -5397,9 +5430,9 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double co
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -5484,9 +5517,9 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double co
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t51 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     double t52 = K0_AB*dq2_dY;
@@ -5857,7 +5890,7 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, double co
 
 int gantry3_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
-    return (int)gantry3_actuator_dynamics_statements(1, 0.0, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, velocity_force, gravity, 1);
+    return (int)gantry3_actuator_dynamics_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY3_ACTUATOR_DYNAMICS_BLOCK 128 /* samples per block of gantry3_actuator_dynamics_block: 22 KiB of rows */
@@ -5906,9 +5939,12 @@ static void gantry3_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[21 * size + j] = gantry3_actuator_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
+        rows[21 * size + j] = gantry3_actuator_dynamics_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, rows + 15 * size + j, rows + 18 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[21 * size + j];
@@ -5948,30 +5984,31 @@ size_t gantry3_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -5981,37 +6018,37 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, do
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -6020,56 +6057,56 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, do
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -6137,16 +6174,16 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, do
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t33;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t33;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -6164,9 +6201,9 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, do
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double ry_reach_arg_dot = Y_dot*ry_reach_arg_dY;
@@ -6235,9 +6272,9 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, do
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t39 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t39;
     double t40 = K0_AB*dq2_dY;
@@ -6760,7 +6797,7 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, do
 
 int gantry3_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
-    return (int)gantry3_actuator_coriolis_matrix_statements(1, 0.0, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], coriolis, 1);
+    return (int)gantry3_actuator_coriolis_matrix_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[0], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], coriolis, 1);
 }
 
 #define GANTRY3_ACTUATOR_CORIOLIS_MATRIX_BLOCK 256 /* samples per block of gantry3_actuator_coriolis_matrix_block: 32 KiB of rows */
@@ -6809,9 +6846,12 @@ static void gantry3_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, size);
+        rows[15 * size + j] = gantry3_actuator_coriolis_matrix_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows + 6 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];
@@ -6845,30 +6885,31 @@ size_t gantry3_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_forward_dynamics_statements(const int early, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double tau1, double tau2, double tau3, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_forward_dynamics_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double tau1, double tau2, double tau3, double *GTAU_RESTRICT xdd, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -6878,37 +6919,37 @@ GTAU_BODY double gantry3_forward_dynamics_statements(const int early, double cod
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double t9 = 0.12*c_rY;
     double t10 = 0.1*s_rY;
     double r_C_x = -t10 + t9;
@@ -6917,56 +6958,56 @@ GTAU_BODY double gantry3_forward_dynamics_statements(const int early, double cod
     double r_C_z = -t11 - t12;
     double t13 = X - q3;
     double d_C_x = r_C_x + t13;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double t14 = (u_C_y*u_C_y);
     double cphi_C = sqrt(t14 + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t10 - t9;
     double r_E_z = -t11 + t12;
     double d_E_x = r_E_x + t13;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt(t14 + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double inv_cphi_A = (1.0/(cphi_A));
@@ -7113,9 +7154,9 @@ GTAU_BODY double gantry3_forward_dynamics_statements(const int early, double cod
     /* -- standard_form -- */
     double total_force_x_dddX = 2.0*K0_AB + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double t51 = rY_dY*r_A_x;
     double phi_ddot_A_dddY = inv_leg_jac_A_1_1 - inv_leg_jac_A_1_2*t51;
     double t52 = K0_AB*dq2_dY;
@@ -7361,17 +7402,17 @@ GTAU_BODY double gantry3_forward_dynamics_statements(const int early, double cod
     double M_L_1_0 = F_total_X_dddY*inv_F_total_X_dddX;
     double M_L_2_0 = F_total_X_dddZ*inv_F_total_X_dddX;
     double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    code = code != 0.0 ? code : (fabs(M_U_1_1) > 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((fabs(M_U_1_1) > 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0;
+    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0 * unit;
     double t103 = -F_total_Y_dddZ;
     double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t103;
     double inv_M_U_1_1 = (1.0/(M_U_1_1));
     double M_L_2_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_2_0 - t103);
     double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    code = code != 0.0 ? code : (fabs(M_U_2_2) > 0.0) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((fabs(M_U_2_2) > 0.0) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0;
+    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0 * unit;
     double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     double inv_M_U_2_2 = (1.0/(M_U_2_2));
@@ -7388,7 +7429,7 @@ GTAU_BODY double gantry3_forward_dynamics_statements(const int early, double cod
 
 int gantry3_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
-    return (int)gantry3_forward_dynamics_statements(1, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], xdd, 1);
+    return (int)gantry3_forward_dynamics_statements(1, 1.0, 0.0, x[0], x[1], x[2], xd[1], xd[2], theta[0], theta[1], theta[3], theta[5], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], tau[0], tau[1], tau[2], xdd, 1);
 }
 
 #define GANTRY3_FORWARD_DYNAMICS_BLOCK 256 /* samples per block of gantry3_forward_dynamics_block: 24 KiB of rows */
@@ -7439,9 +7480,12 @@ static void gantry3_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma1 = theta[19];
     const double ma2 = theta[20];
     const double ma3 = theta[21];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[11 * size + j] = gantry3_forward_dynamics_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
+        rows[11 * size + j] = gantry3_forward_dynamics_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], mp, mpcx, mpcz, Ipyy, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows + 8 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[11 * size + j];
@@ -7469,30 +7513,31 @@ size_t gantry3_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry3_joint_motion_statements(const int early, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qdd1, double qdd2, double qdd3, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry3_joint_motion_statements(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qdd1, double qdd2, double qdd3, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
 
     /* -- inverse_kinematics -- */
     double t0 = Y - 0.25;
     double ry_reach_arg = 1.5481 - (t0*t0);
-    code = code != 0.0 ? code : (ry_reach_arg >= 0.0) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_reach_arg >= 0.0) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0;
+    ry_reach_arg = (ry_reach_arg >= 0.0) ? ry_reach_arg : 1.0 * unit;
     double ry_reach = sqrt(ry_reach_arg);
     double ry_mu = -ry_reach - 0.1;
-    code = code != 0.0 ? code : (ry_mu < 0.0) ? 0.0 : 2.0;
+    code += code == 0.0 ? ((ry_mu < 0.0) ? 0.0 : 2.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0;
+    ry_mu = (ry_mu < 0.0) ? ry_mu : -1.0 * unit;
     double inv_ry_mu = (1.0/(ry_mu));
     double c_rY = -Z*inv_ry_mu;
-    code = code != 0.0 ? code : (c_rY >= 0.0) ? 0.0 : 3.0;
+    code += code == 0.0 ? ((c_rY >= 0.0) ? 0.0 : 3.0) : 0.0;
     if (early && code != 0.0) return code;
-    c_rY = (c_rY >= 0.0) ? c_rY : 1.0;
+    c_rY = (c_rY >= 0.0) ? c_rY : 1.0 * unit;
     double s_rY_arg = 1.0 - (c_rY*c_rY);
-    code = code != 0.0 ? code : (s_rY_arg > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((s_rY_arg > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0;
+    s_rY_arg = (s_rY_arg > 0.0) ? s_rY_arg : 1.0 * unit;
     double s_rY = -sqrt(s_rY_arg);
     double q3 = X + ry_mu*s_rY;
     double t1 = Y - 0.75;
@@ -7502,59 +7547,59 @@ GTAU_BODY double gantry3_joint_motion_statements(const int early, double code, d
     double t5 = Z - 1.6;
     double t6 = t4 + t5;
     double reach_arg_F = -(t1*t1) - ((t3 + t6)*(t3 + t6)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t7 = X + t2;
     double q1 = reach_F + t4 + t7;
     double t8 = Y + 0.35;
     double reach_arg_A = -(t6*t6) - (t8*t8) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double q2 = reach_A + t7;
     double r_A_x = t2;
     double r_A_z = t4;
     double d_A_x = X - q2 + r_A_x;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = t8;
     double d_A_z = r_A_z + t5;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double r_C_x = 0.12*c_rY - 0.1*s_rY;
     double r_C_z = -0.1*c_rY - 0.12*s_rY;
     double d_C_x = X - q3 + r_C_x;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double d_C_y = t0;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double r_F_x = r_A_x + r_A_z;
     double r_F_z = r_A_z + t3;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = t1;
     double d_F_z = r_F_z + t5;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
 
@@ -7585,16 +7630,16 @@ GTAU_BODY double gantry3_joint_motion_statements(const int early, double code, d
     double dq3_dY = inv_leg_jac_C_0_1 + rY_dY*t11;
     double dq3_dZ = inv_leg_jac_C_0_2 + rY_dZ*t11;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
@@ -7612,9 +7657,9 @@ GTAU_BODY double gantry3_joint_motion_statements(const int early, double code, d
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (inv_robot_lu_U_2_2*inv_robot_lu_U_2_2);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;
@@ -7721,7 +7766,7 @@ GTAU_BODY double gantry3_joint_motion_statements(const int early, double code, d
 
 int gantry3_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
-    return (int)gantry3_joint_motion_statements(1, 0.0, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], xd, xdd, 1);
+    return (int)gantry3_joint_motion_statements(1, 1.0, 0.0, x[0], x[1], x[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], xd, xdd, 1);
 }
 
 #define GANTRY3_JOINT_MOTION_BLOCK 256 /* samples per block of gantry3_joint_motion_block: 32 KiB of rows */
@@ -7754,9 +7799,12 @@ static void gantry3_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[15 * size + j] = gantry3_joint_motion_statements(0, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
+        rows[15 * size + j] = gantry3_joint_motion_statements(0, unit, 0.0, rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[3 * size + j], rows[4 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows + 9 * size + j, rows + 12 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[15 * size + j];

@@ -20,7 +20,11 @@
 #define GTAU_SIMD
 #endif
 /* GTAU_BODY marks the functions that hold a blocked kernel's statements: inlined into both the
- * single-sample kernel and the block loop, so that their constant early flag folds away. */
+ * single-sample kernel and the block loop, so that their constant early flag folds away. In the
+ * loop, what GCC sees as constant it carries through the statements as selects (blends): hence
+ * a check adds its status to a code still 0 rather than selecting between the two, and its safe
+ * value is scaled by a unit, 1.0, that the loop reads through a volatile (with both as selects of
+ * constants, the 3-DOF regressor's loop took 94 ns per sample, against 77 ns). */
 #if defined(__GNUC__) || defined(__clang__)
 #define GTAU_BODY static inline __attribute__((always_inline))
 #else
@@ -1786,10 +1790,12 @@ size_t gantry5_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -1808,10 +1814,12 @@ GTAU_BODY double gantry5_inverse_dynamics_functions(const int early, double code
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -1900,10 +1908,12 @@ GTAU_BODY double gantry5_inverse_dynamics_head(const int early, double code, dou
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -1914,12 +1924,13 @@ GTAU_BODY double gantry5_inverse_dynamics_root(const int early, double code, dou
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -1939,9 +1950,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -1969,47 +1980,47 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -2019,9 +2030,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -2032,9 +2043,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -2043,82 +2054,82 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -2239,34 +2250,34 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double dq5_drX = rY_drX*t104 + t101 - t94*u_D_x;
     double dq5_drZ = axis_rZ_y*t102 + c_rX*t103 + rY_drZ*t104 - t96*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -2307,9 +2318,9 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t105 = rZ_dot*s_rX;
@@ -2650,10 +2661,10 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, double code, dou
 int gantry5_inverse_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT tau)
 {
     double live[25];
-    double code = gantry5_inverse_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_inverse_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_inverse_dynamics_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_inverse_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], tau, 1);
+    double code = gantry5_inverse_dynamics_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_inverse_dynamics_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_inverse_dynamics_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_inverse_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], tau, 1);
 }
 
 #define GANTRY5_INVERSE_DYNAMICS_BLOCK 64 /* samples per block of gantry5_inverse_dynamics_block: 23 KiB of rows */
@@ -2716,19 +2727,22 @@ static void gantry5_inverse_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_inverse_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_inverse_dynamics_head(0, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_head(0, unit, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_inverse_dynamics_root(0, rows[20 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_root(0, unit, rows[20 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_inverse_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[45 * size + j], rows + 15 * size + j, size);
+        rows[20 * size + j] = gantry5_inverse_dynamics_tail(0, unit, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[45 * size + j], rows + 15 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
@@ -2758,10 +2772,12 @@ size_t gantry5_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -2780,10 +2796,12 @@ GTAU_BODY double gantry5_regressor_functions(const int early, double code, doubl
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -2872,10 +2890,12 @@ GTAU_BODY double gantry5_regressor_head(const int early, double code, double Y, 
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -2886,12 +2906,13 @@ GTAU_BODY double gantry5_regressor_root(const int early, double code, double ry_
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -2911,9 +2932,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -2941,47 +2962,47 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -2991,9 +3012,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -3004,9 +3025,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -3015,82 +3036,82 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -3211,34 +3232,34 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double dq5_drX = rY_drX*t104 + t101 - t94*u_D_x;
     double dq5_drZ = axis_rZ_y*t102 + c_rX*t103 + rY_drZ*t104 - t96*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -3279,9 +3300,9 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t105 = rZ_dot*s_rX;
@@ -4153,10 +4174,10 @@ GTAU_BODY double gantry5_regressor_tail(const int early, double code, double X, 
 int gantry5_regressor(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[25];
-    double code = gantry5_regressor_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_regressor_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_regressor_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_regressor_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], phi, 1);
+    double code = gantry5_regressor_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_regressor_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_regressor_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_regressor_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], phi, 1);
 }
 
 #define GANTRY5_REGRESSOR_BLOCK 32 /* samples per block of gantry5_regressor_block: 41 KiB of rows */
@@ -4204,19 +4225,22 @@ static void gantry5_regressor_block(const double *GTAU_RESTRICT x, const double 
     volatile size_t opaque_phi = 120;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 120 : rows + 15 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[135 * size + j] = gantry5_regressor_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[135 * size + j] = gantry5_regressor_head(0, rows[135 * size + j], rows[1 * size + j], rows[2 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows + 136 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_head(0, unit, rows[135 * size + j], rows[1 * size + j], rows[2 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows + 136 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[135 * size + j] = gantry5_regressor_root(0, rows[135 * size + j], rows[148 * size + j], rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows + 136 * size + j, size);
+        rows[135 * size + j] = gantry5_regressor_root(0, unit, rows[135 * size + j], rows[148 * size + j], rows[149 * size + j], rows[150 * size + j], rows[151 * size + j], rows[152 * size + j], rows[153 * size + j], rows[154 * size + j], rows[155 * size + j], rows[156 * size + j], rows[157 * size + j], rows[158 * size + j], rows[159 * size + j], rows + 136 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[135 * size + j] = gantry5_regressor_tail(0, rows[135 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[160 * size + j], out_phi + j * stride_phi, 1);
+        rows[135 * size + j] = gantry5_regressor_tail(0, unit, rows[135 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[136 * size + j], rows[137 * size + j], rows[138 * size + j], rows[139 * size + j], rows[140 * size + j], rows[141 * size + j], rows[142 * size + j], rows[143 * size + j], rows[144 * size + j], rows[145 * size + j], rows[146 * size + j], rows[147 * size + j], rows[160 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -4248,10 +4272,12 @@ size_t gantry5_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -4270,10 +4296,12 @@ GTAU_BODY double gantry5_regressor_barycentric_functions(const int early, double
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -4362,10 +4390,12 @@ GTAU_BODY double gantry5_regressor_barycentric_head(const int early, double code
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -4376,12 +4406,13 @@ GTAU_BODY double gantry5_regressor_barycentric_root(const int early, double code
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -4401,9 +4432,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -4431,47 +4462,47 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -4481,9 +4512,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -4494,9 +4525,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -4505,82 +4536,82 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -4701,34 +4732,34 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double dq5_drX = rY_drX*t104 + t101 - t94*u_D_x;
     double dq5_drZ = axis_rZ_y*t102 + c_rX*t103 + rY_drZ*t104 - t96*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -4769,9 +4800,9 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t105 = rZ_dot*s_rX;
@@ -7450,10 +7481,10 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, double code
 int gantry5_regressor_barycentric(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT xdd, double *GTAU_RESTRICT phi)
 {
     double live[25];
-    double code = gantry5_regressor_barycentric_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_regressor_barycentric_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_regressor_barycentric_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_regressor_barycentric_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], phi, 1);
+    double code = gantry5_regressor_barycentric_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_regressor_barycentric_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_regressor_barycentric_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_regressor_barycentric_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], xdd[0], xdd[1], xdd[2], xdd[3], xdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], phi, 1);
 }
 
 #define GANTRY5_REGRESSOR_BARYCENTRIC_BLOCK 16 /* samples per block of gantry5_regressor_barycentric_block: 65 KiB of rows */
@@ -7501,19 +7532,22 @@ static void gantry5_regressor_barycentric_block(const double *GTAU_RESTRICT x, c
     volatile size_t opaque_phi = 475;
     const size_t stride_phi = opaque_phi;
     double *const out_phi = count == size ? phi + start * 475 : rows + 15 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[490 * size + j] = gantry5_regressor_barycentric_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[490 * size + j] = gantry5_regressor_barycentric_head(0, rows[490 * size + j], rows[1 * size + j], rows[2 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows + 491 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_head(0, unit, rows[490 * size + j], rows[1 * size + j], rows[2 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows + 491 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[490 * size + j] = gantry5_regressor_barycentric_root(0, rows[490 * size + j], rows[503 * size + j], rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j], rows + 491 * size + j, size);
+        rows[490 * size + j] = gantry5_regressor_barycentric_root(0, unit, rows[490 * size + j], rows[503 * size + j], rows[504 * size + j], rows[505 * size + j], rows[506 * size + j], rows[507 * size + j], rows[508 * size + j], rows[509 * size + j], rows[510 * size + j], rows[511 * size + j], rows[512 * size + j], rows[513 * size + j], rows[514 * size + j], rows + 491 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[490 * size + j] = gantry5_regressor_barycentric_tail(0, rows[490 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[515 * size + j], out_phi + j * stride_phi, 1);
+        rows[490 * size + j] = gantry5_regressor_barycentric_tail(0, unit, rows[490 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[491 * size + j], rows[492 * size + j], rows[493 * size + j], rows[494 * size + j], rows[495 * size + j], rows[496 * size + j], rows[497 * size + j], rows[498 * size + j], rows[499 * size + j], rows[500 * size + j], rows[501 * size + j], rows[502 * size + j], rows[515 * size + j], out_phi + j * stride_phi, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -7545,10 +7579,12 @@ size_t gantry5_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -7567,10 +7603,12 @@ GTAU_BODY double gantry5_mass_matrix_functions(const int early, double code, dou
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -7659,10 +7697,12 @@ GTAU_BODY double gantry5_mass_matrix_head(const int early, double code, double Y
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -7673,12 +7713,13 @@ GTAU_BODY double gantry5_mass_matrix_root(const int early, double code, double r
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -7698,9 +7739,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -7728,47 +7769,47 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -7778,9 +7819,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -7791,9 +7832,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -7802,82 +7843,82 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -8031,9 +8072,9 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t114;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t115 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t115;
@@ -8544,10 +8585,10 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, double code, double X
 int gantry5_mass_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass)
 {
     double live[25];
-    double code = gantry5_mass_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_mass_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_mass_matrix_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_mass_matrix_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], mass, 1);
+    double code = gantry5_mass_matrix_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_mass_matrix_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_mass_matrix_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_mass_matrix_tail(1, 1.0, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], mass, 1);
 }
 
 #define GANTRY5_MASS_MATRIX_BLOCK 64 /* samples per block of gantry5_mass_matrix_block: 28 KiB of rows */
@@ -8609,19 +8650,22 @@ static void gantry5_mass_matrix_block(const double *GTAU_RESTRICT x, const doubl
     volatile size_t opaque_mass = 25;
     const size_t stride_mass = opaque_mass;
     double *const out_mass = count == size ? mass + start * 25 : rows + 5 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[30 * size + j] = gantry5_mass_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[30 * size + j] = gantry5_mass_matrix_head(0, rows[30 * size + j], rows[1 * size + j], rows[2 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 31 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_head(0, unit, rows[30 * size + j], rows[1 * size + j], rows[2 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 31 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[30 * size + j] = gantry5_mass_matrix_root(0, rows[30 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows + 31 * size + j, size);
+        rows[30 * size + j] = gantry5_mass_matrix_root(0, unit, rows[30 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows + 31 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[30 * size + j] = gantry5_mass_matrix_tail(0, rows[30 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[55 * size + j], out_mass + j * stride_mass, 1);
+        rows[30 * size + j] = gantry5_mass_matrix_tail(0, unit, rows[30 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[55 * size + j], out_mass + j * stride_mass, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -8653,10 +8697,12 @@ size_t gantry5_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -8675,10 +8721,12 @@ GTAU_BODY double gantry5_coriolis_matrix_functions(const int early, double code,
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -8767,10 +8815,12 @@ GTAU_BODY double gantry5_coriolis_matrix_head(const int early, double code, doub
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -8781,12 +8831,13 @@ GTAU_BODY double gantry5_coriolis_matrix_root(const int early, double code, doub
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -8806,9 +8857,9 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -8836,47 +8887,47 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -8886,9 +8937,9 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -8899,9 +8950,9 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -8910,82 +8961,82 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -10462,10 +10513,10 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, double code, doub
 int gantry5_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[25];
-    double code = gantry5_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_coriolis_matrix_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], coriolis, 1);
+    double code = gantry5_coriolis_matrix_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_coriolis_matrix_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_coriolis_matrix_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_coriolis_matrix_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], coriolis, 1);
 }
 
 #define GANTRY5_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry5_coriolis_matrix_block: 31 KiB of rows */
@@ -10531,19 +10582,22 @@ static void gantry5_coriolis_matrix_block(const double *GTAU_RESTRICT x, const d
     volatile size_t opaque_coriolis = 25;
     const size_t stride_coriolis = opaque_coriolis;
     double *const out_coriolis = count == size ? coriolis + start * 25 : rows + 10 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_coriolis_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_coriolis_matrix_head(0, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_head(0, unit, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_coriolis_matrix_root(0, rows[35 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_coriolis_matrix_root(0, unit, rows[35 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[60 * size + j], out_coriolis + j * stride_coriolis, 1);
+        rows[35 * size + j] = gantry5_coriolis_matrix_tail(0, unit, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[60 * size + j], out_coriolis + j * stride_coriolis, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -10575,10 +10629,12 @@ size_t gantry5_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -10597,10 +10653,12 @@ GTAU_BODY double gantry5_gravity_functions(const int early, double code, double 
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -10689,10 +10747,12 @@ GTAU_BODY double gantry5_gravity_head(const int early, double code, double Y, do
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -10703,12 +10763,13 @@ GTAU_BODY double gantry5_gravity_root(const int early, double code, double ry_po
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double ms, double ml, double mt, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_gravity_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double ms, double ml, double mt, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -10728,9 +10789,9 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -10758,47 +10819,47 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -10808,9 +10869,9 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -10821,9 +10882,9 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -10832,82 +10893,82 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -11050,10 +11111,10 @@ GTAU_BODY double gantry5_gravity_tail(const int early, double code, double X, do
 int gantry5_gravity(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT g)
 {
     double live[25];
-    double code = gantry5_gravity_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_gravity_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_gravity_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_gravity_tail(1, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], g, 1);
+    double code = gantry5_gravity_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_gravity_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_gravity_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_gravity_tail(1, 1.0, code, x[0], x[1], x[2], theta[0], theta[1], theta[2], theta[3], theta[7], theta[11], theta[15], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], g, 1);
 }
 
 #define GANTRY5_GRAVITY_BLOCK 64 /* samples per block of gantry5_gravity_block: 18 KiB of rows */
@@ -11089,19 +11150,22 @@ static void gantry5_gravity_block(const double *GTAU_RESTRICT x, const double *G
     const double ms = theta[7];
     const double ml = theta[11];
     const double mt = theta[15];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[10 * size + j] = gantry5_gravity_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[10 * size + j] = gantry5_gravity_head(0, rows[10 * size + j], rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows + 11 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_head(0, unit, rows[10 * size + j], rows[1 * size + j], rows[2 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows + 11 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[10 * size + j] = gantry5_gravity_root(0, rows[10 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 11 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_root(0, unit, rows[10 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows + 11 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[10 * size + j] = gantry5_gravity_tail(0, rows[10 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[35 * size + j], rows + 5 * size + j, size);
+        rows[10 * size + j] = gantry5_gravity_tail(0, unit, rows[10 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], mp, mpcx, mpcy, mpcz, ms, ml, mt, rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[15 * size + j], rows[16 * size + j], rows[17 * size + j], rows[18 * size + j], rows[19 * size + j], rows[20 * size + j], rows[21 * size + j], rows[22 * size + j], rows[35 * size + j], rows + 5 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[10 * size + j];
@@ -11131,10 +11195,12 @@ size_t gantry5_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -11153,10 +11219,12 @@ GTAU_BODY double gantry5_dynamics_terms_functions(const int early, double code, 
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -11245,10 +11313,12 @@ GTAU_BODY double gantry5_dynamics_terms_head(const int early, double code, doubl
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -11259,12 +11329,13 @@ GTAU_BODY double gantry5_dynamics_terms_root(const int early, double code, doubl
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -11284,9 +11355,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -11314,47 +11385,47 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -11364,9 +11435,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -11377,9 +11448,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -11388,82 +11459,82 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -11731,9 +11802,9 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t144;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t145 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t145;
@@ -12502,10 +12573,10 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, double code, doubl
 int gantry5_dynamics_terms(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[25];
-    double code = gantry5_dynamics_terms_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_dynamics_terms_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_dynamics_terms_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_dynamics_terms_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], mass, velocity_force, gravity, 1);
+    double code = gantry5_dynamics_terms_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_dynamics_terms_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_dynamics_terms_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_dynamics_terms_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY5_DYNAMICS_TERMS_BLOCK 32 /* samples per block of gantry5_dynamics_terms_block: 18 KiB of rows */
@@ -12578,19 +12649,22 @@ static void gantry5_dynamics_terms_block(const double *GTAU_RESTRICT x, const do
     volatile size_t opaque_gravity = 5;
     const size_t stride_gravity = opaque_gravity;
     double *const out_gravity = count == size ? gravity + start * 5 : rows + 40 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_dynamics_terms_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_dynamics_terms_head(0, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_head(0, unit, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_dynamics_terms_root(0, rows[45 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_dynamics_terms_root(0, unit, rows[45 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_dynamics_terms_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[70 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
+        rows[45 * size + j] = gantry5_dynamics_terms_tail(0, unit, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[70 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -12626,10 +12700,12 @@ size_t gantry5_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -12648,10 +12724,12 @@ GTAU_BODY double gantry5_actuator_dynamics_functions(const int early, double cod
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -12740,10 +12818,12 @@ GTAU_BODY double gantry5_actuator_dynamics_head(const int early, double code, do
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -12754,12 +12834,13 @@ GTAU_BODY double gantry5_actuator_dynamics_root(const int early, double code, do
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -12779,9 +12860,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -12809,47 +12890,47 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -12859,9 +12940,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -12872,9 +12953,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -12883,82 +12964,82 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -13079,34 +13160,34 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double dq5_drX = rY_drX*t104 + t101 - t94*u_D_x;
     double dq5_drZ = axis_rZ_y*t102 + c_rX*t103 + rY_drZ*t104 - t96*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -13147,9 +13228,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t105 = rZ_dot*s_rX;
@@ -13302,9 +13383,9 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t144;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t145 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t145;
@@ -14511,10 +14592,10 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, double code, do
 int gantry5_actuator_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity)
 {
     double live[25];
-    double code = gantry5_actuator_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_actuator_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_actuator_dynamics_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_actuator_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], mass, velocity_force, gravity, 1);
+    double code = gantry5_actuator_dynamics_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_actuator_dynamics_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_actuator_dynamics_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_actuator_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], mass, velocity_force, gravity, 1);
 }
 
 #define GANTRY5_ACTUATOR_DYNAMICS_BLOCK 32 /* samples per block of gantry5_actuator_dynamics_block: 18 KiB of rows */
@@ -14587,19 +14668,22 @@ static void gantry5_actuator_dynamics_block(const double *GTAU_RESTRICT x, const
     volatile size_t opaque_gravity = 5;
     const size_t stride_gravity = opaque_gravity;
     double *const out_gravity = count == size ? gravity + start * 5 : rows + 40 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_actuator_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_actuator_dynamics_head(0, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_head(0, unit, rows[45 * size + j], rows[1 * size + j], rows[2 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 46 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[45 * size + j] = gantry5_actuator_dynamics_root(0, rows[45 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows + 46 * size + j, size);
+        rows[45 * size + j] = gantry5_actuator_dynamics_root(0, unit, rows[45 * size + j], rows[58 * size + j], rows[59 * size + j], rows[60 * size + j], rows[61 * size + j], rows[62 * size + j], rows[63 * size + j], rows[64 * size + j], rows[65 * size + j], rows[66 * size + j], rows[67 * size + j], rows[68 * size + j], rows[69 * size + j], rows + 46 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[45 * size + j] = gantry5_actuator_dynamics_tail(0, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[70 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
+        rows[45 * size + j] = gantry5_actuator_dynamics_tail(0, unit, rows[45 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[70 * size + j], out_mass + j * stride_mass, out_velocity_force + j * stride_velocity_force, out_gravity + j * stride_gravity, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -14635,10 +14719,12 @@ size_t gantry5_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -14657,10 +14743,12 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_functions(const int early, dou
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -14749,10 +14837,12 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_head(const int early, double c
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -14763,12 +14853,13 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, double c
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -14788,9 +14879,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -14818,47 +14909,47 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -14868,9 +14959,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -14881,9 +14972,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -14892,82 +14983,82 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -15088,34 +15179,34 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double dq5_drX = rY_drX*t104 + t101 - t94*u_D_x;
     double dq5_drZ = axis_rZ_y*t102 + c_rX*t103 + rY_drZ*t104 - t96*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -15156,9 +15247,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- rates -- */
     double t105 = rZ_dot*s_rX;
@@ -15271,9 +15362,9 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t122;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t123 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t123;
@@ -17362,10 +17453,10 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, double c
 int gantry5_actuator_coriolis_matrix(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT coriolis)
 {
     double live[25];
-    double code = gantry5_actuator_coriolis_matrix_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_actuator_coriolis_matrix_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_actuator_coriolis_matrix_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_actuator_coriolis_matrix_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], coriolis, 1);
+    double code = gantry5_actuator_coriolis_matrix_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_actuator_coriolis_matrix_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_actuator_coriolis_matrix_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_actuator_coriolis_matrix_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], coriolis, 1);
 }
 
 #define GANTRY5_ACTUATOR_CORIOLIS_MATRIX_BLOCK 64 /* samples per block of gantry5_actuator_coriolis_matrix_block: 31 KiB of rows */
@@ -17432,19 +17523,22 @@ static void gantry5_actuator_coriolis_matrix_block(const double *GTAU_RESTRICT x
     volatile size_t opaque_coriolis = 25;
     const size_t stride_coriolis = opaque_coriolis;
     double *const out_coriolis = count == size ? coriolis + start * 25 : rows + 10 * size;
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_head(0, unit, rows[35 * size + j], rows[1 * size + j], rows[2 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows + 36 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_root(0, rows[35 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows + 36 * size + j, size);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_root(0, unit, rows[35 * size + j], rows[48 * size + j], rows[49 * size + j], rows[50 * size + j], rows[51 * size + j], rows[52 * size + j], rows[53 * size + j], rows[54 * size + j], rows[55 * size + j], rows[56 * size + j], rows[57 * size + j], rows[58 * size + j], rows[59 * size + j], rows + 36 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_tail(0, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[60 * size + j], out_coriolis + j * stride_coriolis, 1);
+        rows[35 * size + j] = gantry5_actuator_coriolis_matrix_tail(0, unit, rows[35 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[60 * size + j], out_coriolis + j * stride_coriolis, 1);
     }
     if (count < size) { /* a partial block: its samples out of its rows */
         for (size_t j = 0; j < count; ++j) {
@@ -17476,10 +17570,12 @@ size_t gantry5_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -17498,10 +17594,12 @@ GTAU_BODY double gantry5_forward_dynamics_functions(const int early, double code
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -17590,10 +17688,12 @@ GTAU_BODY double gantry5_forward_dynamics_head(const int early, double code, dou
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -17604,12 +17704,13 @@ GTAU_BODY double gantry5_forward_dynamics_root(const int early, double code, dou
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double tau1, double tau2, double tau3, double tau4, double tau5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_forward_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double tau1, double tau2, double tau3, double tau4, double tau5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -17629,9 +17730,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -17659,47 +17760,47 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double cphi_C = sqrt((u_C_y*u_C_y) + (u_C_z*u_C_z));
-    code = code != 0.0 ? code : (cphi_C > 0.0) ? 0.0 : 7.0;
+    code += code == 0.0 ? ((cphi_C > 0.0) ? 0.0 : 7.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0;
+    cphi_C = (cphi_C > 0.0) ? cphi_C : 1.0 * unit;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double u_E_x = 0.8*d_E_x;
-    code = code != 0.0 ? code : (u_E_x <= -0.0001) ? 0.0 : 9.0;
+    code += code == 0.0 ? ((u_E_x <= -0.0001) ? 0.0 : 9.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001;
+    u_E_x = (u_E_x <= -0.0001) ? u_E_x : -0.0001 * unit;
     double u_E_y = 0.8*d_E_y;
     double u_E_z = 0.8*d_E_z;
     double cphi_E = sqrt((u_E_y*u_E_y) + (u_E_z*u_E_z));
-    code = code != 0.0 ? code : (cphi_E > 0.0) ? 0.0 : 10.0;
+    code += code == 0.0 ? ((cphi_E > 0.0) ? 0.0 : 10.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0;
+    cphi_E = (cphi_E > 0.0) ? cphi_E : 1.0 * unit;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -17709,9 +17810,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -17722,9 +17823,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -17733,82 +17834,82 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double cphi_A = sqrt((u_A_y*u_A_y) + (u_A_z*u_A_z));
-    code = code != 0.0 ? code : (cphi_A > 0.0) ? 0.0 : 16.0;
+    code += code == 0.0 ? ((cphi_A > 0.0) ? 0.0 : 16.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0;
+    cphi_A = (cphi_A > 0.0) ? cphi_A : 1.0 * unit;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double cphi_B = sqrt((u_B_y*u_B_y) + (u_B_z*u_B_z));
-    code = code != 0.0 ? code : (cphi_B > 0.0) ? 0.0 : 19.0;
+    code += code == 0.0 ? ((cphi_B > 0.0) ? 0.0 : 19.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0;
+    cphi_B = (cphi_B > 0.0) ? cphi_B : 1.0 * unit;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double cphi_D = sqrt((u_D_y*u_D_y) + (u_D_z*u_D_z));
-    code = code != 0.0 ? code : (cphi_D > 0.0) ? 0.0 : 22.0;
+    code += code == 0.0 ? ((cphi_D > 0.0) ? 0.0 : 22.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0;
+    cphi_D = (cphi_D > 0.0) ? cphi_D : 1.0 * unit;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
     double cphi_F = sqrt((u_F_y*u_F_y) + (u_F_z*u_F_z));
-    code = code != 0.0 ? code : (cphi_F > 0.0) ? 0.0 : 25.0;
+    code += code == 0.0 ? ((cphi_F > 0.0) ? 0.0 : 25.0) : 0.0;
     if (early && code != 0.0) return code;
-    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0;
+    cphi_F = (cphi_F > 0.0) ? cphi_F : 1.0 * unit;
 
     /* -- jacobians -- */
     double axis_rZ_y = -s_rX;
@@ -18076,9 +18177,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double f_leg_C_x_dddX = -f_leg_D_x_dddX + t144;
     double total_force_x_dddX = f_leg_A_x_dddX + f_leg_B_x_dddX + f_leg_C_x_dddX + f_leg_D_x_dddX + ml + mp + ms;
     double F_total_X_dddX = ma1 + ma2 + ma3 + total_force_x_dddX;
-    code = code != 0.0 ? code : (fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0;
+    code += code == 0.0 ? ((fabs(F_total_X_dddX) > 0.0) ? 0.0 : 31.0) : 0.0;
     if (early && code != 0.0) return code;
-    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0;
+    F_total_X_dddX = (fabs(F_total_X_dddX) > 0.0) ? F_total_X_dddX : 1.0 * unit;
     double omega_x_dot_dddY = -rY_dY*s_rZ;
     double t145 = c_rZ*rY_dY;
     double omega_y_dot_dddY = c_rX*t145;
@@ -18817,9 +18918,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double M_L_3_0 = F_total_X_dddrX*inv_F_total_X_dddX;
     double M_L_4_0 = F_total_X_dddrZ*inv_F_total_X_dddX;
     double M_U_1_1 = -F_total_X_dddY*M_L_1_0 + F_total_Y_dddY;
-    code = code != 0.0 ? code : (fabs(M_U_1_1) > 0.0) ? 0.0 : 32.0;
+    code += code == 0.0 ? ((fabs(M_U_1_1) > 0.0) ? 0.0 : 32.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0;
+    M_U_1_1 = (fabs(M_U_1_1) > 0.0) ? M_U_1_1 : 1.0 * unit;
     double t359 = -F_total_Y_dddZ;
     double M_U_1_2 = -F_total_X_dddZ*M_L_1_0 - t359;
     double t360 = -F_total_Y_dddrX;
@@ -18831,9 +18932,9 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double M_L_3_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_3_0 - t360);
     double M_L_4_1 = inv_M_U_1_1*(-F_total_X_dddY*M_L_4_0 - t361);
     double M_U_2_2 = -F_total_X_dddZ*M_L_2_0 + F_total_Z_dddZ - M_L_2_1*M_U_1_2;
-    code = code != 0.0 ? code : (fabs(M_U_2_2) > 0.0) ? 0.0 : 33.0;
+    code += code == 0.0 ? ((fabs(M_U_2_2) > 0.0) ? 0.0 : 33.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0;
+    M_U_2_2 = (fabs(M_U_2_2) > 0.0) ? M_U_2_2 : 1.0 * unit;
     double t362 = -F_total_Z_dddrX;
     double M_U_2_3 = -F_total_X_dddrX*M_L_2_0 - M_L_2_1*M_U_1_3 - t362;
     double t363 = -F_total_Z_dddrZ;
@@ -18842,17 +18943,17 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
     double M_L_3_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_3_0 - M_L_3_1*M_U_1_2 - t362);
     double M_L_4_2 = inv_M_U_2_2*(-F_total_X_dddZ*M_L_4_0 - M_L_4_1*M_U_1_2 - t363);
     double M_U_3_3 = -F_total_X_dddrX*M_L_3_0 + F_total_rX_dddrX - M_L_3_1*M_U_1_3 - M_L_3_2*M_U_2_3;
-    code = code != 0.0 ? code : (fabs(M_U_3_3) > 0.0) ? 0.0 : 34.0;
+    code += code == 0.0 ? ((fabs(M_U_3_3) > 0.0) ? 0.0 : 34.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_3_3 = (fabs(M_U_3_3) > 0.0) ? M_U_3_3 : 1.0;
+    M_U_3_3 = (fabs(M_U_3_3) > 0.0) ? M_U_3_3 : 1.0 * unit;
     double t364 = -F_total_rX_dddrZ;
     double M_U_3_4 = -F_total_X_dddrZ*M_L_3_0 - M_L_3_1*M_U_1_4 - M_L_3_2*M_U_2_4 - t364;
     double inv_M_U_3_3 = (1.0/(M_U_3_3));
     double M_L_4_3 = inv_M_U_3_3*(-F_total_X_dddrX*M_L_4_0 - M_L_4_1*M_U_1_3 - M_L_4_2*M_U_2_3 - t364);
     double M_U_4_4 = -F_total_X_dddrZ*M_L_4_0 + F_total_rZ_dddrZ - M_L_4_1*M_U_1_4 - M_L_4_2*M_U_2_4 - M_L_4_3*M_U_3_4;
-    code = code != 0.0 ? code : (fabs(M_U_4_4) > 0.0) ? 0.0 : 35.0;
+    code += code == 0.0 ? ((fabs(M_U_4_4) > 0.0) ? 0.0 : 35.0) : 0.0;
     if (early && code != 0.0) return code;
-    M_U_4_4 = (fabs(M_U_4_4) > 0.0) ? M_U_4_4 : 1.0;
+    M_U_4_4 = (fabs(M_U_4_4) > 0.0) ? M_U_4_4 : 1.0 * unit;
     double xdd_fwd_1 = -M_L_1_0*fd_rhs_0 + fd_rhs_1;
     double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     double xdd_fwd_3 = -M_L_3_0*fd_rhs_0 - M_L_3_1*xdd_fwd_1 - M_L_3_2*xdd_fwd_2 + fd_rhs_3;
@@ -18876,10 +18977,10 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, double code, dou
 int gantry5_forward_dynamics(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT xd, const double *GTAU_RESTRICT tau, const double *GTAU_RESTRICT theta, double *GTAU_RESTRICT xdd)
 {
     double live[25];
-    double code = gantry5_forward_dynamics_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_forward_dynamics_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_forward_dynamics_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_forward_dynamics_tail(1, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], xdd, 1);
+    double code = gantry5_forward_dynamics_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_forward_dynamics_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_forward_dynamics_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_forward_dynamics_tail(1, 1.0, code, x[0], x[1], x[2], xd[0], xd[1], xd[2], xd[3], xd[4], theta[0], theta[1], theta[2], theta[3], theta[4], theta[5], theta[6], theta[7], theta[8], theta[9], theta[10], theta[11], theta[12], theta[13], theta[14], theta[15], theta[16], theta[17], theta[18], theta[19], theta[20], theta[21], theta[22], theta[23], tau[0], tau[1], tau[2], tau[3], tau[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], xdd, 1);
 }
 
 #define GANTRY5_FORWARD_DYNAMICS_BLOCK 64 /* samples per block of gantry5_forward_dynamics_block: 23 KiB of rows */
@@ -18942,19 +19043,22 @@ static void gantry5_forward_dynamics_block(const double *GTAU_RESTRICT x, const 
     const double ma3 = theta[21];
     const double ma4 = theta[22];
     const double ma5 = theta[23];
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_forward_dynamics_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_forward_dynamics_head(0, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_head(0, unit, rows[20 * size + j], rows[1 * size + j], rows[2 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows + 21 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[20 * size + j] = gantry5_forward_dynamics_root(0, rows[20 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows + 21 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_root(0, unit, rows[20 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows + 21 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[20 * size + j] = gantry5_forward_dynamics_tail(0, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[45 * size + j], rows + 15 * size + j, size);
+        rows[20 * size + j] = gantry5_forward_dynamics_tail(0, unit, rows[20 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], mp, mpcx, mpcy, mpcz, Ipxx, Ipyy, Ipzz, ms, Isxx, Isyy, Iszz, ml, Ilxx, Ilyy, Ilzz, mt, Itxx, Ityy, Itzz, ma1, ma2, ma3, ma4, ma5, rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[21 * size + j], rows[22 * size + j], rows[23 * size + j], rows[24 * size + j], rows[25 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[45 * size + j], rows + 15 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[20 * size + j];
@@ -18984,10 +19088,12 @@ size_t gantry5_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_functions(const int early, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_functions(const int early, const double unit, double code, double rX, double rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- inverse_kinematics -- */
     double c_rX = cos(rX);
@@ -19006,10 +19112,12 @@ GTAU_BODY double gantry5_joint_motion_functions(const int early, double code, do
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_head(const int early, const double unit, double code, double Y, double Z, double c_rX, double c_rZ, double s_rX, double s_rZ, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
 
     /* -- ry_solve -- */
     double ry_hc = -0.48*c_rZ;
@@ -19098,10 +19206,12 @@ GTAU_BODY double gantry5_joint_motion_head(const int early, double code, double 
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop) it goes on with a safe value.
- * Writes the values later parts use at live[k * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_root(const int early, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
+ * Writes the values later parts use at live[k * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_root(const int early, const double unit, double code, double ry_poly0, double ry_poly1, double ry_poly2, double ry_poly3, double ry_poly4, double ry_descartes0, double ry_descartes1, double ry_descartes2, double ry_descartes3, double ry_guess, double ry_guess_step3, double ry_guess_newton3, double *GTAU_RESTRICT live, const size_t stride)
 {
     (void)early; /* no check here */
+    (void)unit;
     double ry_root = gtau_root_in_interval(4, (const double[]){ry_poly0, ry_poly1, ry_poly2, ry_poly3, ry_poly4}, (const double[]){ry_descartes0, ry_descartes1, ry_descartes2, ry_descartes3, ry_poly0}, -1.0, 0.0, ry_guess, ry_guess_newton3, ry_guess_step3);
     live[24 * stride] = ry_root;
     return code;
@@ -19112,12 +19222,13 @@ GTAU_BODY double gantry5_joint_motion_root(const int early, double code, double 
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status. */
-GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qd4, double qd5, double qdd1, double qdd2, double qdd3, double qdd4, double qdd5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
+ * Writes entry i of each output at [i * stride]; returns the status.
+ * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
+GTAU_BODY double gantry5_joint_motion_tail(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qd4, double qd5, double qdd1, double qdd2, double qdd3, double qdd4, double qdd5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
-    code = code != 0.0 ? code : (ry_root == ry_root) ? 0.0 : 1.0;
+    code += code == 0.0 ? ((ry_root == ry_root) ? 0.0 : 1.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_root = (ry_root == ry_root) ? ry_root : 0.0;
+    ry_root = (ry_root == ry_root) ? ry_root : 0.0 * unit;
     double t26 = (ry_root*ry_root);
     double t27 = t26 + 1.0;
     double ry_polish_inv = (1.0/(t27));
@@ -19137,9 +19248,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double c_rY = inv_one_plus_W2*(1.0 - t30);
     double s_rY = 2.0*inv_one_plus_W2*ry_newton1;
     double ry_h = c_rY*ry_hc;
-    code = code != 0.0 ? code : (fabs(ry_h) > 0.0) ? 0.0 : 4.0;
+    code += code == 0.0 ? ((fabs(ry_h) > 0.0) ? 0.0 : 4.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0;
+    ry_h = (fabs(ry_h) > 0.0) ? ry_h : 1.0 * unit;
     double inv_ry_h = (1.0/(ry_h));
     double q3 = X - inv_ry_h*(c_rY*ry_kc + ry_ks*s_rY);
     double R_0_0 = c_rY*c_rZ;
@@ -19167,33 +19278,33 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double r_C_z = t40 - t41;
     double t42 = X - q3;
     double d_C_x = r_C_x + t42;
-    code = code != 0.0 ? code : (d_C_x < 0.0) ? 0.0 : 5.0;
+    code += code == 0.0 ? ((d_C_x < 0.0) ? 0.0 : 5.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0;
+    d_C_x = (d_C_x < 0.0) ? d_C_x : -1.0 * unit;
     double t43 = Y - 0.25;
     double d_C_y = r_C_y + t43;
     double d_C_z = Z + r_C_z;
     double u_C_x = 0.8*d_C_x;
-    code = code != 0.0 ? code : (u_C_x <= -0.0001) ? 0.0 : 6.0;
+    code += code == 0.0 ? ((u_C_x <= -0.0001) ? 0.0 : 6.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001;
+    u_C_x = (u_C_x <= -0.0001) ? u_C_x : -0.0001 * unit;
     double u_C_y = 0.8*d_C_y;
     double u_C_z = 0.8*d_C_z;
     double r_E_x = -t36 - t37;
     double r_E_y = -t38 - t39;
     double r_E_z = -t40 - t41;
     double d_E_x = r_E_x + t42;
-    code = code != 0.0 ? code : (d_E_x < 0.0) ? 0.0 : 8.0;
+    code += code == 0.0 ? ((d_E_x < 0.0) ? 0.0 : 8.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0;
+    d_E_x = (d_E_x < 0.0) ? d_E_x : -1.0 * unit;
     double d_E_y = r_E_y + t43;
     double d_E_z = Z + r_E_z;
     double ry_dC_dot_axis_x_r = d_C_x*(-r_C_y*t35 + r_C_z*t33) + d_C_y*(r_C_x*t35 + r_C_z*s_rZ) + d_C_z*(-r_C_x*t33 - r_C_y*s_rZ);
     double ry_dE_dot_axis_x_r = d_E_x*(-r_E_y*t35 + r_E_z*t33) + d_E_y*(r_E_x*t35 + r_E_z*s_rZ) + d_E_z*(-r_E_x*t33 - r_E_y*s_rZ);
     double ry_rate_det = -d_C_x*ry_dE_dot_axis_x_r + d_E_x*ry_dC_dot_axis_x_r;
-    code = code != 0.0 ? code : (fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0;
+    code += code == 0.0 ? ((fabs(ry_rate_det) > 0.0) ? 0.0 : 11.0) : 0.0;
     if (early && code != 0.0) return code;
-    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0;
+    ry_rate_det = (fabs(ry_rate_det) > 0.0) ? ry_rate_det : 1.0 * unit;
     double t44 = 0.2*R_1_1;
     double t45 = 0.08*R_1_2;
     double t46 = 0.08*R_1_0 + t44 + t45;
@@ -19203,9 +19314,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double t50 = 0.08*R_2_2;
     double t51 = 0.08*R_2_0 + t49 + t50;
     double reach_arg_F = -((t46 + t47)*(t46 + t47)) - ((t48 + t51)*(t48 + t51)) + 1.1881;
-    code = code != 0.0 ? code : (reach_arg_F >= 0.0) ? 0.0 : 12.0;
+    code += code == 0.0 ? ((reach_arg_F >= 0.0) ? 0.0 : 12.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0;
+    reach_arg_F = (reach_arg_F >= 0.0) ? reach_arg_F : 1.0 * unit;
     double reach_F = sqrt(reach_arg_F);
     double t52 = 0.2*R_0_1;
     double t53 = 0.08*R_0_2;
@@ -19216,9 +19327,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double t57 = 0.1*R_2_1;
     double t58 = -0.08*R_2_2 + t57;
     double reach_arg_A = -((Z - t58 - 1.6)*(Z - t58 - 1.6)) - ((t45 - t55 + t56)*(t45 - t55 + t56)) + 1.5625;
-    code = code != 0.0 ? code : (reach_arg_A >= 0.0) ? 0.0 : 13.0;
+    code += code == 0.0 ? ((reach_arg_A >= 0.0) ? 0.0 : 13.0) : 0.0;
     if (early && code != 0.0) return code;
-    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0;
+    reach_arg_A = (reach_arg_A >= 0.0) ? reach_arg_A : 1.0 * unit;
     double reach_A = sqrt(reach_arg_A);
     double t59 = 0.1*R_0_1;
     double q2 = X + reach_A + t53 - t59;
@@ -19227,64 +19338,64 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double r_A_z = -t58;
     double t60 = X - q2;
     double d_A_x = r_A_x + t60;
-    code = code != 0.0 ? code : (d_A_x < 0.0) ? 0.0 : 14.0;
+    code += code == 0.0 ? ((d_A_x < 0.0) ? 0.0 : 14.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0;
+    d_A_x = (d_A_x < 0.0) ? d_A_x : -1.0 * unit;
     double d_A_y = r_A_y + t56;
     double d_A_z = r_A_z + t48;
     double u_A_x = 0.8*d_A_x;
-    code = code != 0.0 ? code : (u_A_x <= -0.0001) ? 0.0 : 15.0;
+    code += code == 0.0 ? ((u_A_x <= -0.0001) ? 0.0 : 15.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001;
+    u_A_x = (u_A_x <= -0.0001) ? u_A_x : -0.0001 * unit;
     double u_A_y = 0.8*d_A_y;
     double u_A_z = 0.8*d_A_z;
     double r_B_x = t53 + t59;
     double r_B_y = t45 + t55;
     double r_B_z = t50 + t57;
     double d_B_x = r_B_x + t60;
-    code = code != 0.0 ? code : (d_B_x < 0.0) ? 0.0 : 17.0;
+    code += code == 0.0 ? ((d_B_x < 0.0) ? 0.0 : 17.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0;
+    d_B_x = (d_B_x < 0.0) ? d_B_x : -1.0 * unit;
     double d_B_y = Y + r_B_y + 0.25;
     double d_B_z = r_B_z + t48;
     double length_B = sqrt((d_B_x*d_B_x) + (d_B_y*d_B_y) + (d_B_z*d_B_z));
     double inv_length_B = (1.0/(length_B));
     double u_B_x = d_B_x*inv_length_B;
-    code = code != 0.0 ? code : (u_B_x <= -0.0001) ? 0.0 : 18.0;
+    code += code == 0.0 ? ((u_B_x <= -0.0001) ? 0.0 : 18.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001;
+    u_B_x = (u_B_x <= -0.0001) ? u_B_x : -0.0001 * unit;
     double u_B_y = d_B_y*inv_length_B;
     double u_B_z = d_B_z*inv_length_B;
     double r_D_x = t36 - t37 - t52;
     double r_D_y = t38 - t39 - t44;
     double r_D_z = t40 - t41 - t49;
     double d_D_x = r_D_x + t42;
-    code = code != 0.0 ? code : (d_D_x < 0.0) ? 0.0 : 20.0;
+    code += code == 0.0 ? ((d_D_x < 0.0) ? 0.0 : 20.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0;
+    d_D_x = (d_D_x < 0.0) ? d_D_x : -1.0 * unit;
     double d_D_y = Y + r_D_y - 0.05;
     double d_D_z = Z + r_D_z;
     double length_D = sqrt((d_D_x*d_D_x) + (d_D_y*d_D_y) + (d_D_z*d_D_z));
     double inv_length_D = (1.0/(length_D));
     double u_D_x = d_D_x*inv_length_D;
-    code = code != 0.0 ? code : (u_D_x <= -0.0001) ? 0.0 : 21.0;
+    code += code == 0.0 ? ((u_D_x <= -0.0001) ? 0.0 : 21.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001;
+    u_D_x = (u_D_x <= -0.0001) ? u_D_x : -0.0001 * unit;
     double u_D_y = d_D_y*inv_length_D;
     double u_D_z = d_D_z*inv_length_D;
     double r_F_x = t54;
     double r_F_y = t46;
     double r_F_z = t51;
     double d_F_x = X - q1 + r_F_x;
-    code = code != 0.0 ? code : (d_F_x < 0.0) ? 0.0 : 23.0;
+    code += code == 0.0 ? ((d_F_x < 0.0) ? 0.0 : 23.0) : 0.0;
     if (early && code != 0.0) return code;
-    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0;
+    d_F_x = (d_F_x < 0.0) ? d_F_x : -1.0 * unit;
     double d_F_y = r_F_y + t47;
     double d_F_z = r_F_z + t48;
     double u_F_x = 0.9174311926605505*d_F_x;
-    code = code != 0.0 ? code : (u_F_x <= -0.0001) ? 0.0 : 24.0;
+    code += code == 0.0 ? ((u_F_x <= -0.0001) ? 0.0 : 24.0) : 0.0;
     if (early && code != 0.0) return code;
-    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001;
+    u_F_x = (u_F_x <= -0.0001) ? u_F_x : -0.0001 * unit;
     double u_F_y = 0.9174311926605505*d_F_y;
     double u_F_z = 0.9174311926605505*d_F_z;
 
@@ -19352,34 +19463,34 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double dq5_drX = rY_drX*t84 - t74*u_D_x + t81;
     double dq5_drZ = axis_rZ_y*t82 + c_rX*t83 + rY_drZ*t84 - t76*u_D_x;
     double robot_lu_U_1_1 = -dq1_dY + dq2_dY;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_1_1) > 0.0) ? 0.0 : 26.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0;
+    robot_lu_U_1_1 = (fabs(robot_lu_U_1_1) > 0.0) ? robot_lu_U_1_1 : 1.0 * unit;
     double robot_lu_U_1_2 = -dq1_dY + dq3_dY;
     double inv_robot_lu_U_1_1 = (1.0/(robot_lu_U_1_1));
     double robot_lu_L_2_1 = inv_robot_lu_U_1_1*(-dq1_dZ + dq2_dZ);
     double robot_lu_L_3_1 = inv_robot_lu_U_1_1*(-dq1_drX + dq2_drX);
     double robot_lu_L_4_1 = inv_robot_lu_U_1_1*(-dq1_drZ + dq2_drZ);
     double robot_lu_U_2_2 = -dq1_dZ + dq3_dZ - robot_lu_L_2_1*robot_lu_U_1_2;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_2_2) > 0.0) ? 0.0 : 27.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0;
+    robot_lu_U_2_2 = (fabs(robot_lu_U_2_2) > 0.0) ? robot_lu_U_2_2 : 1.0 * unit;
     double robot_lu_U_2_3 = -dq4_dY*robot_lu_L_2_1 + dq4_dZ;
     double robot_lu_U_2_4 = -dq5_dY*robot_lu_L_2_1 + dq5_dZ;
     double inv_robot_lu_U_2_2 = (1.0/(robot_lu_U_2_2));
     double robot_lu_L_3_2 = inv_robot_lu_U_2_2*(-dq1_drX + dq3_drX - robot_lu_L_3_1*robot_lu_U_1_2);
     double robot_lu_L_4_2 = inv_robot_lu_U_2_2*(-dq1_drZ + dq3_drZ - robot_lu_L_4_1*robot_lu_U_1_2);
     double robot_lu_U_3_3 = -dq4_dY*robot_lu_L_3_1 + dq4_drX - robot_lu_L_3_2*robot_lu_U_2_3;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_3_3) > 0.0) ? 0.0 : 28.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0;
+    robot_lu_U_3_3 = (fabs(robot_lu_U_3_3) > 0.0) ? robot_lu_U_3_3 : 1.0 * unit;
     double robot_lu_U_3_4 = -dq5_dY*robot_lu_L_3_1 + dq5_drX - robot_lu_L_3_2*robot_lu_U_2_4;
     double inv_robot_lu_U_3_3 = (1.0/(robot_lu_U_3_3));
     double robot_lu_L_4_3 = inv_robot_lu_U_3_3*(-dq4_dY*robot_lu_L_4_1 + dq4_drZ - robot_lu_L_4_2*robot_lu_U_2_3);
     double robot_lu_U_4_4 = -dq5_dY*robot_lu_L_4_1 + dq5_drZ - robot_lu_L_4_2*robot_lu_U_2_4 - robot_lu_L_4_3*robot_lu_U_3_4;
-    code = code != 0.0 ? code : (fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0;
+    code += code == 0.0 ? ((fabs(robot_lu_U_4_4) > 0.0) ? 0.0 : 29.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0;
+    robot_lu_U_4_4 = (fabs(robot_lu_U_4_4) > 0.0) ? robot_lu_U_4_4 : 1.0 * unit;
     double dX_dq_fwd_1 = -dq1_dY;
     double dX_dq_fwd_2 = -dX_dq_fwd_1*robot_lu_L_2_1 - dq1_dZ;
     double dX_dq_fwd_3 = -dX_dq_fwd_1*robot_lu_L_3_1 - dX_dq_fwd_2*robot_lu_L_3_2 - dq1_drX;
@@ -19420,9 +19531,9 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
     double robot_norm_squared = (dq1_dY*dq1_dY) + (dq1_dZ*dq1_dZ) + (dq1_drX*dq1_drX) + (dq1_drZ*dq1_drZ) + (dq2_dY*dq2_dY) + (dq2_dZ*dq2_dZ) + (dq2_drX*dq2_drX) + (dq2_drZ*dq2_drZ) + (dq3_dY*dq3_dY) + (dq3_dZ*dq3_dZ) + (dq3_drX*dq3_drX) + (dq3_drZ*dq3_drZ) + (dq4_dY*dq4_dY) + (dq4_dZ*dq4_dZ) + (dq4_drX*dq4_drX) + (dq4_drZ*dq4_drZ) + (dq5_dY*dq5_dY) + (dq5_dZ*dq5_dZ) + (dq5_drX*dq5_drX) + (dq5_drZ*dq5_drZ) + 3.0;
     double robot_inverse_norm_squared = (dX_dq_0*dX_dq_0) + (dX_dq_1*dX_dq_1) + (dX_dq_2*dX_dq_2) + (dX_dq_3*dX_dq_3) + (dX_dq_4*dX_dq_4) + (dY_dq_0*dY_dq_0) + (dY_dq_1*dY_dq_1) + (dY_dq_2*dY_dq_2) + (dY_dq_3*dY_dq_3) + (dY_dq_4*dY_dq_4) + (dZ_dq_0*dZ_dq_0) + (dZ_dq_1*dZ_dq_1) + (dZ_dq_2*dZ_dq_2) + (dZ_dq_3*dZ_dq_3) + (dZ_dq_4*dZ_dq_4) + (drX_dq_0*drX_dq_0) + (drX_dq_1*drX_dq_1) + (drX_dq_2*drX_dq_2) + (drX_dq_3*drX_dq_3) + (drX_dq_4*drX_dq_4) + (drZ_dq_0*drZ_dq_0) + (drZ_dq_1*drZ_dq_1) + (drZ_dq_2*drZ_dq_2) + (drZ_dq_3*drZ_dq_3) + (inv_robot_lu_U_4_4*inv_robot_lu_U_4_4);
     double robot_condition_squared = robot_inverse_norm_squared*robot_norm_squared;
-    code = code != 0.0 ? code : (robot_condition_squared <= 1e+16) ? 0.0 : 30.0;
+    code += code == 0.0 ? ((robot_condition_squared <= 1e+16) ? 0.0 : 30.0) : 0.0;
     if (early && code != 0.0) return code;
-    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16;
+    robot_condition_squared = (robot_condition_squared <= 1e+16) ? robot_condition_squared : 1e+16 * unit;
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5;
@@ -19795,10 +19906,10 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, double code, double 
 int gantry5_joint_motion(const double *GTAU_RESTRICT x, const double *GTAU_RESTRICT qd, const double *GTAU_RESTRICT qdd, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd)
 {
     double live[25];
-    double code = gantry5_joint_motion_functions(1, 0.0, x[3], x[4], live, 1);
-    code = gantry5_joint_motion_head(1, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
-    code = gantry5_joint_motion_root(1, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
-    return (int)gantry5_joint_motion_tail(1, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], xd, xdd, 1);
+    double code = gantry5_joint_motion_functions(1, 1.0, 0.0, x[3], x[4], live, 1);
+    code = gantry5_joint_motion_head(1, 1.0, code, x[1], x[2], live[0], live[1], live[2], live[3], live, 1);
+    code = gantry5_joint_motion_root(1, 1.0, code, live[12], live[13], live[14], live[15], live[16], live[17], live[18], live[19], live[20], live[21], live[22], live[23], live, 1);
+    return (int)gantry5_joint_motion_tail(1, 1.0, code, x[0], x[1], x[2], qd[0], qd[1], qd[2], qd[3], qd[4], qdd[0], qdd[1], qdd[2], qdd[3], qdd[4], live[0], live[1], live[2], live[3], live[4], live[5], live[6], live[7], live[8], live[9], live[10], live[11], live[24], xd, xdd, 1);
 }
 
 #define GANTRY5_JOINT_MOTION_BLOCK 64 /* samples per block of gantry5_joint_motion_block: 26 KiB of rows */
@@ -19837,19 +19948,22 @@ static void gantry5_joint_motion_block(const double *GTAU_RESTRICT x, const doub
             rows[r * size + j] = rows[r * size + count - 1];
         }
     }
+    /* 1.0, the safe values' scale, opaque to the compiler: see GTAU_BODY */
+    volatile double opaque_unit = 1.0;
+    const double unit = opaque_unit;
     for (size_t j = 0; j < padded; ++j) { /* the calls of functions the compiler does not vectorize, on the inputs, one sample at a time (its results: the live rows) */
-        rows[25 * size + j] = gantry5_joint_motion_functions(0, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_functions(0, unit, 0.0, rows[3 * size + j], rows[4 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[25 * size + j] = gantry5_joint_motion_head(0, rows[25 * size + j], rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 26 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_head(0, unit, rows[25 * size + j], rows[1 * size + j], rows[2 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows + 26 * size + j, size);
     }
     for (size_t j = 0; j < padded; ++j) { /* the call of the helper that loops per sample, one sample at a time (its results: the live rows) */
-        rows[25 * size + j] = gantry5_joint_motion_root(0, rows[25 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 26 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_root(0, unit, rows[25 * size + j], rows[38 * size + j], rows[39 * size + j], rows[40 * size + j], rows[41 * size + j], rows[42 * size + j], rows[43 * size + j], rows[44 * size + j], rows[45 * size + j], rows[46 * size + j], rows[47 * size + j], rows[48 * size + j], rows[49 * size + j], rows + 26 * size + j, size);
     }
     GTAU_SIMD
     for (size_t j = 0; j < padded; ++j) {
-        rows[25 * size + j] = gantry5_joint_motion_tail(0, rows[25 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[50 * size + j], rows + 15 * size + j, rows + 20 * size + j, size);
+        rows[25 * size + j] = gantry5_joint_motion_tail(0, unit, rows[25 * size + j], rows[0 * size + j], rows[1 * size + j], rows[2 * size + j], rows[5 * size + j], rows[6 * size + j], rows[7 * size + j], rows[8 * size + j], rows[9 * size + j], rows[10 * size + j], rows[11 * size + j], rows[12 * size + j], rows[13 * size + j], rows[14 * size + j], rows[26 * size + j], rows[27 * size + j], rows[28 * size + j], rows[29 * size + j], rows[30 * size + j], rows[31 * size + j], rows[32 * size + j], rows[33 * size + j], rows[34 * size + j], rows[35 * size + j], rows[36 * size + j], rows[37 * size + j], rows[50 * size + j], rows + 15 * size + j, rows + 20 * size + j, size);
     }
     for (size_t j = 0; j < count; ++j) { /* the outputs out of their rows */
         const double code = rows[25 * size + j];
