@@ -133,6 +133,9 @@ def test_c_blocked_batches_equal_the_single_sample_c_kernel(cls) -> None:
                 *(np.ascontiguousarray(v).ctypes.data_as(pointer) for v in args),
                 *(e[i].ctypes.data_as(pointer) for e in expected),
             )
+        # a failed check leaves the single-sample kernel's outputs unwritten (gantry3.h)
+        for e, a in zip(expected, spec["outputs"]):
+            assert np.isnan(e[expected_status != 0]).all(), f"C {machine.machine}.{kernel}.{a['name']}: written"
         _assert_equal(f"C {machine.machine}.{kernel}", spec, status, blocked, expected_status, expected)
 
 
@@ -275,6 +278,28 @@ def test_gcc_vectorizes_every_c_block_loop(tmp_path) -> None:
     vectorized = {int(n) for n in re.findall(r"gantry3\.c:(\d+):\d+: optimized: loop vectorized", done.stderr)}
     missed = [loop for loop in loops if not vectorized & {loop, loop + 1}]  # GCC places a loop at its
     assert not missed, f"GTAU_SIMD loops at gantry3.c:{missed} not vectorized"  # header or first statement
+
+
+def test_a_c_kernel_writes_no_output_before_its_last_check() -> None:
+    """The statements store each output right after the statement that computes it, but never
+    ahead of a check: the single-sample kernel, which runs them with early returns, leaves its
+    outputs unwritten when a check fails (gantry3.h), whichever check it is. Read off every
+    statements function of both machines' C sources."""
+    store = re.compile(r"^    \w+\[\d+ \* stride\] = ")
+    for cls in (gt.Gantry3, gt.Gantry5):
+        machine = cls(backend="numpy")
+        text = (machine.folder / f"{machine.machine}.c").read_text(encoding="utf-8")
+        bodies = re.findall(r"\nGTAU_BODY double (\w+)\(.*?\n\{\n(.*?)\n\}\n", text, flags=re.S)
+        where_computed = 0
+        for name, body in bodies:
+            lines = body.splitlines()
+            checks = [k for k, line in enumerate(lines) if line.strip() == "if (early && code != 0.0) return code;"]
+            stores = [k for k, line in enumerate(lines) if store.match(line) and not line.lstrip().startswith("live[")]
+            early = [lines[k] for k in stores if checks and k < checks[-1]]
+            assert not early, f"{name}: an output stored before a check: {early[0]}"
+            end = next((k for k, line in enumerate(lines) if line.strip().startswith("/* -- outputs")), len(lines))
+            where_computed += sum(k < end for k in stores)
+        assert where_computed > 0, machine.machine  # the stores are placed where computed
 
 
 def test_the_5dof_c_blocks_call_cos_and_sin_in_a_per_sample_part_of_their_own() -> None:

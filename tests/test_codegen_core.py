@@ -222,7 +222,7 @@ def test_guards_are_data_that_each_printer_renders():
 def _split_kernel(cos_argument: str) -> dict:
     """A kernel context around a helper call that loops per sample (``root``): the head computes
     ``c = cos(<cos_argument>)`` and the call's argument ``p`` (with a square root), the tail ``y``
-    and its check."""
+    and its check, and the output ``z`` is ``y``."""
     statements = [
         {"kind": "stage", "target": "kinematics"},
         {"kind": "assign", "target": "t", "code": "2.0*b", "uses": ["b"]},
@@ -242,6 +242,7 @@ def _split_kernel(cos_argument: str) -> dict:
         "head_inputs": ["a", "b"],
         "tail_inputs": ["c", "r"],
         "call": call | {"returns": ["r"]},
+        "stores": [{"target": "z", "flat_index": 0, "code": "y"}],
     }
 
 
@@ -268,12 +269,36 @@ def test_a_block_runs_the_calls_a_compiler_cannot_vectorize_per_sample_in_a_part
     assert [st["target"] for st in head["statements"]] == ["kinematics", "t", "p"]
     assert head["parameters"] == ["b", "c"] and head["returns"] == ["p"]
     assert root["live"] == ["p"] and tail["live"] == ["c", "r"] and live == ["c", "p", "r"]
+    assert tail["stores_at_end"] == kernel["stores"] and not tail["stores_after"]  # y's check is the last statement
     assert [p["name"] for p in _parts(kernel, kernel["call"])[0]] == ["head", "root", "tail"]  # cos vectorized
 
     computed = _split_kernel("t")
     parts, live = _parts(computed, computed["call"], compiled)
     assert [(p["name"], p["per_sample"]) for p in parts] == [("head", True), ("tail", False)]
     assert live == ["c", "r"]
+
+
+def test_a_part_stores_each_output_where_it_is_computed_unless_a_check_follows():
+    """``_store_placement``: an output whose value a statement after the part's last check sets
+    (last) is stored right after that statement; one set before it (a failed check must leave the
+    outputs unwritten), by the check itself, or not by a statement at all (a constant, an input)
+    at the end."""
+    from codegen.emit.backends import _store_placement
+
+    statements = [
+        {"kind": "stage", "target": "dynamics"},
+        {"kind": "assign", "target": "a", "code": "2.0*x"},
+        {"kind": "assign", "target": "b", "code": "a - 1.0"},
+        {"kind": "guard", "target": "b", "code": 1},
+        {"kind": "assign", "target": "c", "code": "a*b"},
+        {"kind": "assign", "target": "d", "code": "c + 1.0"},
+        {"kind": "assign", "target": "c", "code": "c*c"},
+    ]
+    stores = [{"target": "y", "flat_index": k, "code": code} for k, code in enumerate(["a", "c", "0.0", "b", "d", "x"])]
+    after, at_end = _store_placement(statements, stores)
+    assert {k: [s["code"] for s in group] for k, group in after.items()} == {5: ["d"], 6: ["c"]}
+    assert [s["code"] for s in at_end] == ["a", "0.0", "b", "x"]
+    assert _store_placement(statements[:3], stores)[0] == {1: [stores[0]], 2: [stores[3]]}  # no check
 
 
 def test_a_numba_block_evaluates_cos_and_sin_of_inputs_vectorized_in_a_part_of_their_own():

@@ -1159,7 +1159,8 @@ GTAU_BODY double gantry3_inverse_dynamics_root(const int early, const double uni
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
 {
@@ -1551,12 +1552,10 @@ GTAU_BODY double gantry3_inverse_dynamics_tail(const int early, const double uni
 
     /* -- actuator_inertia -- */
     double Gamma_total_0 = Gamma_0 + actuator_inertia_1;
-    double Gamma_total_1 = Gamma_1 + actuator_inertia_2;
-    double Gamma_total_2 = Gamma_2 + actuator_inertia_3;
-
-    /* -- outputs -- */
     tau[0 * stride] = Gamma_total_0;
+    double Gamma_total_1 = Gamma_1 + actuator_inertia_2;
     tau[1 * stride] = Gamma_total_1;
+    double Gamma_total_2 = Gamma_2 + actuator_inertia_3;
     tau[2 * stride] = Gamma_total_2;
     return code;
 }
@@ -1758,7 +1757,8 @@ GTAU_BODY double gantry3_regressor_root(const int early, const double unit, doub
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
@@ -2030,6 +2030,7 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double t71 = -Z_ddot;
     double t72 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t71 - velocity_product_A_z;
     double s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t70 + inv_leg_jac_A_0_2*t72 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x;
+    phi[42 * stride] = s_ddot_A;
     double phi_ddot_A = inv_leg_jac_A_1_1*t70 + inv_leg_jac_A_1_2*t72;
     double theta_ddot_A = inv_leg_jac_A_2_1*t70 + inv_leg_jac_A_2_2*t72;
     double t73 = (phi_dot_C*phi_dot_C);
@@ -2041,6 +2042,7 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double t76 = Y_ddot - velocity_product_C_y;
     double t77 = -rY_ddot*r_C_x - t66 - t71 - velocity_product_C_z;
     double s_ddot_C = inv_leg_jac_C_0_1*t76 + inv_leg_jac_C_0_2*t77 + rY_ddot*r_C_z + t65 - velocity_product_C_x;
+    phi[65 * stride] = s_ddot_C;
     double phi_ddot_C = inv_leg_jac_C_1_1*t76 + inv_leg_jac_C_1_2*t77;
     double theta_ddot_C = inv_leg_jac_C_2_1*t76 + inv_leg_jac_C_2_2*t77;
     double t78 = (phi_dot_E*phi_dot_E);
@@ -2063,6 +2065,7 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double t86 = Y_ddot - velocity_product_F_y;
     double t87 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t71 - velocity_product_F_z;
     double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t86 + inv_leg_jac_F_0_2*t87 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
+    phi[19 * stride] = s_ddot_F;
     double phi_ddot_F = inv_leg_jac_F_1_1*t86 + inv_leg_jac_F_1_2*t87;
     double theta_ddot_F = inv_leg_jac_F_2_1*t86 + inv_leg_jac_F_2_2*t87;
 
@@ -2072,9 +2075,12 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot;
     double Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp;
     double Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2;
+    phi[44 * stride] = Gamma_2_dmp;
     double t89 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
     double Gamma_1_dmp = -Gamma_2_dmp*t89 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1;
+    phi[22 * stride] = Gamma_1_dmp;
     double Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot;
+    phi[0 * stride] = Gamma_0_dmp;
     double MS_z_dmpcx = -s_rY;
     double t90 = (rY_dot*rY_dot);
     double t91 = c_rY*t90;
@@ -2088,8 +2094,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_1_dmpcx = F_Y_dmpcx - dq1_dY*f_platform_x_dmpcx;
     double Gamma_fwd_2_dmpcx = F_Z_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx;
     double Gamma_2_dmpcx = Gamma_fwd_2_dmpcx*inv_robot_lu_U_2_2;
+    phi[45 * stride] = Gamma_2_dmpcx;
     double Gamma_1_dmpcx = -Gamma_2_dmpcx*t89 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1;
+    phi[23 * stride] = Gamma_1_dmpcx;
     double Gamma_0_dmpcx = -Gamma_1_dmpcx - Gamma_2_dmpcx + f_platform_x_dmpcx;
+    phi[1 * stride] = Gamma_0_dmpcx;
     double f_platform_x_dmpcz = -s_rY*t90 + t92;
     double f_platform_z_dmpcz = -rY_ddot*s_rY - t91;
     double n_platform_y_dmpcz = X_ddot*c_rY + s_rY*t93;
@@ -2098,14 +2107,20 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_1_dmpcz = F_Y_dmpcz - dq1_dY*f_platform_x_dmpcz;
     double Gamma_fwd_2_dmpcz = F_Z_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz;
     double Gamma_2_dmpcz = Gamma_fwd_2_dmpcz*inv_robot_lu_U_2_2;
+    phi[47 * stride] = Gamma_2_dmpcz;
     double Gamma_1_dmpcz = -Gamma_2_dmpcz*t89 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1;
+    phi[25 * stride] = Gamma_1_dmpcz;
     double Gamma_0_dmpcz = -Gamma_1_dmpcz - Gamma_2_dmpcz + f_platform_x_dmpcz;
+    phi[3 * stride] = Gamma_0_dmpcz;
     double F_Z_dIpyy = rY_dZ*rY_ddot;
     double F_Y_dIpyy = rY_dY*rY_ddot;
     double Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy;
     double Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2;
+    phi[49 * stride] = Gamma_2_dIpyy;
     double Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t89;
+    phi[27 * stride] = Gamma_1_dIpyy;
     double Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy;
+    phi[5 * stride] = Gamma_0_dIpyy;
     double t94 = 0.545*cphi_F;
     double H_F_s_dms = phi_ddot_F*t94 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F;
     double t95 = cphi_F*u_F_x;
@@ -2122,8 +2137,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_1_dms = F_Y_dms - H_F_s_dms*dq1_dY;
     double Gamma_fwd_2_dms = F_Z_dms - Gamma_fwd_1_dms*robot_lu_L_2_1 - H_F_s_dms*dq1_dZ;
     double Gamma_2_dms = Gamma_fwd_2_dms*inv_robot_lu_U_2_2;
+    phi[51 * stride] = Gamma_2_dms;
     double Gamma_1_dms = -Gamma_2_dms*t89 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1;
+    phi[29 * stride] = Gamma_1_dms;
     double Gamma_0_dms = -Gamma_1_dms - Gamma_2_dms + H_F_s_dms;
+    phi[7 * stride] = Gamma_0_dms;
     double H_F_phi_dIsxx = t96;
     double t99 = 2.0*t98;
     double H_F_theta_dIsxx = t97 - t99;
@@ -2134,8 +2152,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx;
     double Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx;
     double Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2;
+    phi[52 * stride] = Gamma_2_dIsxx;
     double Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t89;
+    phi[30 * stride] = Gamma_1_dIsxx;
     double Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx;
+    phi[8 * stride] = Gamma_0_dIsxx;
     double f_leg_F_z_dIsyy = inv_leg_jac_F_1_2*phi_ddot_F;
     double total_moment_y_dIsyy = -f_leg_F_z_dIsyy*r_F_x;
     double F_Z_dIsyy = f_leg_F_z_dIsyy + rY_dZ*total_moment_y_dIsyy;
@@ -2143,8 +2164,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dIsyy = f_leg_F_y_dIsyy + rY_dY*total_moment_y_dIsyy;
     double Gamma_fwd_2_dIsyy = -F_Y_dIsyy*robot_lu_L_2_1 + F_Z_dIsyy;
     double Gamma_2_dIsyy = Gamma_fwd_2_dIsyy*inv_robot_lu_U_2_2;
+    phi[53 * stride] = Gamma_2_dIsyy;
     double Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t89;
+    phi[31 * stride] = Gamma_1_dIsyy;
     double Gamma_0_dIsyy = -Gamma_1_dIsyy - Gamma_2_dIsyy;
+    phi[9 * stride] = Gamma_0_dIsyy;
     double H_F_phi_dIszz = -t96;
     double H_F_theta_dIszz = -t97 + t99 + theta_ddot_F;
     double f_leg_F_z_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + H_F_theta_dIszz*inv_leg_jac_F_2_2;
@@ -2154,8 +2178,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dIszz = f_leg_F_y_dIszz + rY_dY*total_moment_y_dIszz;
     double Gamma_fwd_2_dIszz = -F_Y_dIszz*robot_lu_L_2_1 + F_Z_dIszz;
     double Gamma_2_dIszz = Gamma_fwd_2_dIszz*inv_robot_lu_U_2_2;
+    phi[54 * stride] = Gamma_2_dIszz;
     double Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t89;
+    phi[32 * stride] = Gamma_1_dIszz;
     double Gamma_0_dIszz = -Gamma_1_dIszz - Gamma_2_dIszz;
+    phi[10 * stride] = Gamma_0_dIszz;
     double t100 = 0.625*cphi_A;
     double H_AB_s_dml = phi_ddot_A*t100 - 0.625*(phi_dot_A*phi_dot_A)*u_A_x + s_ddot_A;
     double t101 = 0.625*cphi_C;
@@ -2199,8 +2226,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_1_dml = F_Y_dml - dq1_dY*total_force_x_dml;
     double Gamma_fwd_2_dml = F_Z_dml - Gamma_fwd_1_dml*robot_lu_L_2_1 - dq1_dZ*total_force_x_dml;
     double Gamma_2_dml = Gamma_fwd_2_dml*inv_robot_lu_U_2_2;
+    phi[55 * stride] = Gamma_2_dml;
     double Gamma_1_dml = -Gamma_2_dml*t89 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1;
+    phi[33 * stride] = Gamma_1_dml;
     double Gamma_0_dml = -Gamma_1_dml - Gamma_2_dml + total_force_x_dml;
+    phi[11 * stride] = Gamma_0_dml;
     double H_AB_phi_dIlxx = t105;
     double t119 = 2.0*t107;
     double H_AB_theta_dIlxx = t106 - t119;
@@ -2226,8 +2256,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dIlxx = rY_dY*total_moment_y_dIlxx + total_force_y_dIlxx;
     double Gamma_fwd_2_dIlxx = -F_Y_dIlxx*robot_lu_L_2_1 + F_Z_dIlxx;
     double Gamma_2_dIlxx = Gamma_fwd_2_dIlxx*inv_robot_lu_U_2_2;
+    phi[56 * stride] = Gamma_2_dIlxx;
     double Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t89;
+    phi[34 * stride] = Gamma_1_dIlxx;
     double Gamma_0_dIlxx = -Gamma_1_dIlxx - Gamma_2_dIlxx;
+    phi[12 * stride] = Gamma_0_dIlxx;
     double f_leg_AB_z_dIlyy = inv_leg_jac_A_1_2*phi_ddot_A;
     double f_leg_CD_z_dIlyy = inv_leg_jac_C_1_2*phi_ddot_C;
     double f_leg_E_z_dIlyy = inv_leg_jac_E_1_2*phi_ddot_E;
@@ -2244,8 +2277,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dIlyy = rY_dY*total_moment_y_dIlyy + total_force_y_dIlyy;
     double Gamma_fwd_2_dIlyy = -F_Y_dIlyy*robot_lu_L_2_1 + F_Z_dIlyy;
     double Gamma_2_dIlyy = Gamma_fwd_2_dIlyy*inv_robot_lu_U_2_2;
+    phi[57 * stride] = Gamma_2_dIlyy;
     double Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t89;
+    phi[35 * stride] = Gamma_1_dIlyy;
     double Gamma_0_dIlyy = -Gamma_1_dIlyy - Gamma_2_dIlyy;
+    phi[13 * stride] = Gamma_0_dIlyy;
     double H_AB_phi_dIlzz = -t105;
     double H_AB_theta_dIlzz = -t106 + t119 + theta_ddot_A;
     double f_leg_AB_z_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + H_AB_theta_dIlzz*inv_leg_jac_A_2_2;
@@ -2268,8 +2304,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dIlzz = rY_dY*total_moment_y_dIlzz + total_force_y_dIlzz;
     double Gamma_fwd_2_dIlzz = -F_Y_dIlzz*robot_lu_L_2_1 + F_Z_dIlzz;
     double Gamma_2_dIlzz = Gamma_fwd_2_dIlzz*inv_robot_lu_U_2_2;
+    phi[58 * stride] = Gamma_2_dIlzz;
     double Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t89;
+    phi[36 * stride] = Gamma_1_dIlzz;
     double Gamma_0_dIlzz = -Gamma_1_dIlzz - Gamma_2_dIlzz;
+    phi[14 * stride] = Gamma_0_dIlzz;
     double total_force_x_dmt = t103;
     double total_force_z_dmt = t116;
     double total_moment_y_dmt = t117;
@@ -2279,8 +2318,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_1_dmt = F_Y_dmt - dq1_dY*total_force_x_dmt;
     double Gamma_fwd_2_dmt = F_Z_dmt - Gamma_fwd_1_dmt*robot_lu_L_2_1 - dq1_dZ*total_force_x_dmt;
     double Gamma_2_dmt = Gamma_fwd_2_dmt*inv_robot_lu_U_2_2;
+    phi[59 * stride] = Gamma_2_dmt;
     double Gamma_1_dmt = -Gamma_2_dmt*t89 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1;
+    phi[37 * stride] = Gamma_1_dmt;
     double Gamma_0_dmt = -Gamma_1_dmt - Gamma_2_dmt + total_force_x_dmt;
+    phi[15 * stride] = Gamma_0_dmt;
     double total_force_z_dItxx = t122;
     double total_moment_y_dItxx = -t123;
     double F_Z_dItxx = rY_dZ*total_moment_y_dItxx + total_force_z_dItxx;
@@ -2288,8 +2330,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dItxx = rY_dY*total_moment_y_dItxx + total_force_y_dItxx;
     double Gamma_fwd_2_dItxx = -F_Y_dItxx*robot_lu_L_2_1 + F_Z_dItxx;
     double Gamma_2_dItxx = Gamma_fwd_2_dItxx*inv_robot_lu_U_2_2;
+    phi[60 * stride] = Gamma_2_dItxx;
     double Gamma_1_dItxx = F_Y_dItxx*inv_robot_lu_U_1_1 - Gamma_2_dItxx*t89;
+    phi[38 * stride] = Gamma_1_dItxx;
     double Gamma_0_dItxx = -Gamma_1_dItxx - Gamma_2_dItxx;
+    phi[16 * stride] = Gamma_0_dItxx;
     double total_force_z_dItyy = t125;
     double total_moment_y_dItyy = -t126;
     double F_Z_dItyy = rY_dZ*total_moment_y_dItyy + total_force_z_dItyy;
@@ -2297,8 +2342,11 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dItyy = rY_dY*total_moment_y_dItyy + total_force_y_dItyy;
     double Gamma_fwd_2_dItyy = -F_Y_dItyy*robot_lu_L_2_1 + F_Z_dItyy;
     double Gamma_2_dItyy = Gamma_fwd_2_dItyy*inv_robot_lu_U_2_2;
+    phi[61 * stride] = Gamma_2_dItyy;
     double Gamma_1_dItyy = F_Y_dItyy*inv_robot_lu_U_1_1 - Gamma_2_dItyy*t89;
+    phi[39 * stride] = Gamma_1_dItyy;
     double Gamma_0_dItyy = -Gamma_1_dItyy - Gamma_2_dItyy;
+    phi[17 * stride] = Gamma_0_dItyy;
     double total_force_z_dItzz = t128;
     double total_moment_y_dItzz = -t129;
     double F_Z_dItzz = rY_dZ*total_moment_y_dItzz + total_force_z_dItzz;
@@ -2306,76 +2354,28 @@ GTAU_BODY double gantry3_regressor_tail(const int early, const double unit, doub
     double F_Y_dItzz = rY_dY*total_moment_y_dItzz + total_force_y_dItzz;
     double Gamma_fwd_2_dItzz = -F_Y_dItzz*robot_lu_L_2_1 + F_Z_dItzz;
     double Gamma_2_dItzz = Gamma_fwd_2_dItzz*inv_robot_lu_U_2_2;
+    phi[62 * stride] = Gamma_2_dItzz;
     double Gamma_1_dItzz = F_Y_dItzz*inv_robot_lu_U_1_1 - Gamma_2_dItzz*t89;
+    phi[40 * stride] = Gamma_1_dItzz;
     double Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz;
-
-    /* -- outputs -- */
-    phi[0 * stride] = Gamma_0_dmp;
-    phi[1 * stride] = Gamma_0_dmpcx;
-    phi[2 * stride] = 0.0;
-    phi[3 * stride] = Gamma_0_dmpcz;
-    phi[4 * stride] = 0.0;
-    phi[5 * stride] = Gamma_0_dIpyy;
-    phi[6 * stride] = 0.0;
-    phi[7 * stride] = Gamma_0_dms;
-    phi[8 * stride] = Gamma_0_dIsxx;
-    phi[9 * stride] = Gamma_0_dIsyy;
-    phi[10 * stride] = Gamma_0_dIszz;
-    phi[11 * stride] = Gamma_0_dml;
-    phi[12 * stride] = Gamma_0_dIlxx;
-    phi[13 * stride] = Gamma_0_dIlyy;
-    phi[14 * stride] = Gamma_0_dIlzz;
-    phi[15 * stride] = Gamma_0_dmt;
-    phi[16 * stride] = Gamma_0_dItxx;
-    phi[17 * stride] = Gamma_0_dItyy;
     phi[18 * stride] = Gamma_0_dItzz;
-    phi[19 * stride] = s_ddot_F;
+
+    /* -- outputs not stored where computed -- */
+    phi[2 * stride] = 0.0;
+    phi[4 * stride] = 0.0;
+    phi[6 * stride] = 0.0;
     phi[20 * stride] = 0.0;
     phi[21 * stride] = 0.0;
-    phi[22 * stride] = Gamma_1_dmp;
-    phi[23 * stride] = Gamma_1_dmpcx;
     phi[24 * stride] = 0.0;
-    phi[25 * stride] = Gamma_1_dmpcz;
     phi[26 * stride] = 0.0;
-    phi[27 * stride] = Gamma_1_dIpyy;
     phi[28 * stride] = 0.0;
-    phi[29 * stride] = Gamma_1_dms;
-    phi[30 * stride] = Gamma_1_dIsxx;
-    phi[31 * stride] = Gamma_1_dIsyy;
-    phi[32 * stride] = Gamma_1_dIszz;
-    phi[33 * stride] = Gamma_1_dml;
-    phi[34 * stride] = Gamma_1_dIlxx;
-    phi[35 * stride] = Gamma_1_dIlyy;
-    phi[36 * stride] = Gamma_1_dIlzz;
-    phi[37 * stride] = Gamma_1_dmt;
-    phi[38 * stride] = Gamma_1_dItxx;
-    phi[39 * stride] = Gamma_1_dItyy;
-    phi[40 * stride] = Gamma_1_dItzz;
     phi[41 * stride] = 0.0;
-    phi[42 * stride] = s_ddot_A;
     phi[43 * stride] = 0.0;
-    phi[44 * stride] = Gamma_2_dmp;
-    phi[45 * stride] = Gamma_2_dmpcx;
     phi[46 * stride] = 0.0;
-    phi[47 * stride] = Gamma_2_dmpcz;
     phi[48 * stride] = 0.0;
-    phi[49 * stride] = Gamma_2_dIpyy;
     phi[50 * stride] = 0.0;
-    phi[51 * stride] = Gamma_2_dms;
-    phi[52 * stride] = Gamma_2_dIsxx;
-    phi[53 * stride] = Gamma_2_dIsyy;
-    phi[54 * stride] = Gamma_2_dIszz;
-    phi[55 * stride] = Gamma_2_dml;
-    phi[56 * stride] = Gamma_2_dIlxx;
-    phi[57 * stride] = Gamma_2_dIlyy;
-    phi[58 * stride] = Gamma_2_dIlzz;
-    phi[59 * stride] = Gamma_2_dmt;
-    phi[60 * stride] = Gamma_2_dItxx;
-    phi[61 * stride] = Gamma_2_dItyy;
-    phi[62 * stride] = Gamma_2_dItzz;
     phi[63 * stride] = 0.0;
     phi[64 * stride] = 0.0;
-    phi[65 * stride] = s_ddot_C;
     return code;
 }
 
@@ -2570,7 +2570,8 @@ GTAU_BODY double gantry3_regressor_barycentric_root(const int early, const doubl
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
@@ -2842,6 +2843,7 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double t71 = -Z_ddot;
     double t72 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t71 - velocity_product_A_z;
     double s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t70 + inv_leg_jac_A_0_2*t72 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x;
+    phi[144 * stride] = s_ddot_A;
     double phi_ddot_A = inv_leg_jac_A_1_1*t70 + inv_leg_jac_A_1_2*t72;
     double theta_ddot_A = inv_leg_jac_A_2_1*t70 + inv_leg_jac_A_2_2*t72;
     double t73 = (phi_dot_C*phi_dot_C);
@@ -2853,6 +2855,7 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double t76 = Y_ddot - velocity_product_C_y;
     double t77 = -rY_ddot*r_C_x - t66 - t71 - velocity_product_C_z;
     double s_ddot_C = inv_leg_jac_C_0_1*t76 + inv_leg_jac_C_0_2*t77 + rY_ddot*r_C_z + t65 - velocity_product_C_x;
+    phi[218 * stride] = s_ddot_C;
     double phi_ddot_C = inv_leg_jac_C_1_1*t76 + inv_leg_jac_C_1_2*t77;
     double theta_ddot_C = inv_leg_jac_C_2_1*t76 + inv_leg_jac_C_2_2*t77;
     double t78 = (phi_dot_E*phi_dot_E);
@@ -2875,6 +2878,7 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double t86 = Y_ddot - velocity_product_F_y;
     double t87 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t71 - velocity_product_F_z;
     double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t86 + inv_leg_jac_F_0_2*t87 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
+    phi[70 * stride] = s_ddot_F;
     double phi_ddot_F = inv_leg_jac_F_1_1*t86 + inv_leg_jac_F_1_2*t87;
     double theta_ddot_F = inv_leg_jac_F_2_1*t86 + inv_leg_jac_F_2_2*t87;
 
@@ -2883,9 +2887,12 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot;
     double Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp;
     double Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2;
+    phi[146 * stride] = Gamma_2_dmp;
     double t88 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
     double Gamma_1_dmp = -Gamma_2_dmp*t88 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1;
+    phi[73 * stride] = Gamma_1_dmp;
     double Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot;
+    phi[0 * stride] = Gamma_0_dmp;
     double MS_z_dmpcx = -s_rY;
     double t89 = (rY_dot*rY_dot);
     double t90 = c_rY*t89;
@@ -2898,8 +2905,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double F_Y_dIpyy = rY_dY*rY_ddot;
     double Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy;
     double Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2;
+    phi[153 * stride] = Gamma_2_dIpyy;
     double Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t88;
+    phi[80 * stride] = Gamma_1_dIpyy;
     double Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy;
+    phi[7 * stride] = Gamma_0_dIpyy;
     double t92 = (theta_dot_F*theta_dot_F);
     double t93 = cphi_F*u_F_x;
     double t94 = t92*t93;
@@ -2916,8 +2926,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx;
     double Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx;
     double Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2;
+    phi[210 * stride] = Gamma_2_dIsxx;
     double Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t88;
+    phi[137 * stride] = Gamma_1_dIsxx;
     double Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx;
+    phi[64 * stride] = Gamma_0_dIsxx;
     double H_F_phi_dIszz = -t94;
     double t99 = (theta_dot_A*theta_dot_A);
     double t100 = cphi_A*u_A_x;
@@ -2961,16 +2974,22 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx;
     double bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx;
     double bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2;
+    phi[147 * stride] = bary_Gamma_2_dplatform_mx;
     double bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t88 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1;
+    phi[74 * stride] = bary_Gamma_1_dplatform_mx;
     double bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx;
+    phi[1 * stride] = bary_Gamma_0_dplatform_mx;
     double bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY;
     double bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz;
     double bary_F_Y_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dY;
     double bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz;
     double bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz;
     double bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2;
+    phi[149 * stride] = bary_Gamma_2_dplatform_mz;
     double bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t88 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1;
+    phi[76 * stride] = bary_Gamma_1_dplatform_mz;
     double bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz;
+    phi[3 * stride] = bary_Gamma_0_dplatform_mz;
     double bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A;
     double bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A;
     double bary_F_Z_dA_m = bary_f_leg_AB_z_dA_m + bary_total_moment_y_dA_m*rY_dZ;
@@ -2979,8 +2998,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A;
     double bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A;
     double bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2;
+    phi[156 * stride] = bary_Gamma_2_dA_m;
+    phi[166 * stride] = bary_Gamma_2_dA_m;
     double bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t88 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1;
+    phi[83 * stride] = bary_Gamma_1_dA_m;
+    phi[93 * stride] = bary_Gamma_1_dA_m;
     double bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A;
+    phi[10 * stride] = bary_Gamma_0_dA_m;
+    phi[20 * stride] = bary_Gamma_0_dA_m;
     double t120 = (phi_dot_A*phi_dot_A);
     double t121 = (u_A_y*u_A_y);
     double t122 = (inv_cphi_A*inv_cphi_A)*u_A_x;
@@ -3001,8 +3026,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY;
     double bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ;
     double bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2;
+    phi[157 * stride] = bary_Gamma_2_dA_mx;
+    phi[167 * stride] = bary_Gamma_2_dA_mx;
     double bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t88 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1;
+    phi[84 * stride] = bary_Gamma_1_dA_mx;
+    phi[94 * stride] = bary_Gamma_1_dA_mx;
     double bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx;
+    phi[11 * stride] = bary_Gamma_0_dA_mx;
+    phi[21 * stride] = bary_Gamma_0_dA_mx;
     double t129 = inv_cphi_A*t126;
     double bary_H_AB_theta_dA_my = t129;
     double bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2;
@@ -3012,8 +3043,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY;
     double bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my;
     double bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2;
+    phi[158 * stride] = bary_Gamma_2_dA_my;
+    phi[168 * stride] = bary_Gamma_2_dA_my;
     double bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t88;
+    phi[85 * stride] = bary_Gamma_1_dA_my;
+    phi[95 * stride] = bary_Gamma_1_dA_my;
     double bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my;
+    phi[12 * stride] = bary_Gamma_0_dA_my;
+    phi[22 * stride] = bary_Gamma_0_dA_my;
     double t130 = inv_cphi_A*phi_ddot_A;
     double bary_H_AB_s_dA_mz = -t120*u_A_x + t121*t130 + t124*t130;
     double t131 = inv_cphi_A*s_ddot_A;
@@ -3027,15 +3064,27 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY;
     double bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ;
     double bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2;
+    phi[159 * stride] = bary_Gamma_2_dA_mz;
+    phi[169 * stride] = bary_Gamma_2_dA_mz;
     double bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t88 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1;
+    phi[86 * stride] = bary_Gamma_1_dA_mz;
+    phi[96 * stride] = bary_Gamma_1_dA_mz;
     double bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz;
+    phi[13 * stride] = bary_Gamma_0_dA_mz;
+    phi[23 * stride] = bary_Gamma_0_dA_mz;
     double bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x;
     double bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx;
     double bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx;
     double bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx;
     double bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2;
+    phi[160 * stride] = bary_Gamma_2_dA_Ixx;
+    phi[170 * stride] = bary_Gamma_2_dA_Ixx;
     double bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t88;
+    phi[87 * stride] = bary_Gamma_1_dA_Ixx;
+    phi[97 * stride] = bary_Gamma_1_dA_Ixx;
     double bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx;
+    phi[14 * stride] = bary_Gamma_0_dA_Ixx;
+    phi[24 * stride] = bary_Gamma_0_dA_Ixx;
     double t132 = inv_cphi_A*theta_ddot_A;
     double bary_H_AB_phi_dA_Ixy = t121*t132 + t124*t132;
     double bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2;
@@ -3045,8 +3094,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy;
     double bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2;
+    phi[161 * stride] = bary_Gamma_2_dA_Ixy;
+    phi[171 * stride] = bary_Gamma_2_dA_Ixy;
     double bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t88;
+    phi[88 * stride] = bary_Gamma_1_dA_Ixy;
+    phi[98 * stride] = bary_Gamma_1_dA_Ixy;
     double bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy;
+    phi[15 * stride] = bary_Gamma_0_dA_Ixy;
+    phi[25 * stride] = bary_Gamma_0_dA_Ixy;
     double bary_H_AB_phi_dA_Ixz = -2.0*t102*t99 + t99;
     double bary_H_AB_theta_dA_Ixz = 2.0*t100*theta_ddot_A + 4.0*t102*t103 - t104;
     double bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2;
@@ -3056,8 +3111,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz;
     double bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2;
+    phi[162 * stride] = bary_Gamma_2_dA_Ixz;
+    phi[172 * stride] = bary_Gamma_2_dA_Ixz;
     double bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t88;
+    phi[89 * stride] = bary_Gamma_1_dA_Ixz;
+    phi[99 * stride] = bary_Gamma_1_dA_Ixz;
     double bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz;
+    phi[16 * stride] = bary_Gamma_0_dA_Ixz;
+    phi[26 * stride] = bary_Gamma_0_dA_Ixz;
     double t133 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A;
     double bary_H_AB_phi_dA_Iyy = 2.0*t121*t124*t133 + t133*(u_A_y*u_A_y*u_A_y*u_A_y) + t133*(u_A_z*u_A_z*u_A_z*u_A_z);
     double bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2;
@@ -3067,8 +3128,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy;
     double bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2;
+    phi[163 * stride] = bary_Gamma_2_dA_Iyy;
+    phi[173 * stride] = bary_Gamma_2_dA_Iyy;
     double bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t88;
+    phi[90 * stride] = bary_Gamma_1_dA_Iyy;
+    phi[100 * stride] = bary_Gamma_1_dA_Iyy;
     double bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy;
+    phi[17 * stride] = bary_Gamma_0_dA_Iyy;
+    phi[27 * stride] = bary_Gamma_0_dA_Iyy;
     double t134 = t122*theta_ddot_A;
     double bary_H_AB_phi_dA_Iyz = t121*t134 + t124*t134;
     double bary_H_AB_theta_dA_Iyz = t125;
@@ -3079,8 +3146,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz;
     double bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2;
+    phi[164 * stride] = bary_Gamma_2_dA_Iyz;
+    phi[174 * stride] = bary_Gamma_2_dA_Iyz;
     double bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t88;
+    phi[91 * stride] = bary_Gamma_1_dA_Iyz;
+    phi[101 * stride] = bary_Gamma_1_dA_Iyz;
     double bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz;
+    phi[18 * stride] = bary_Gamma_0_dA_Iyz;
+    phi[28 * stride] = bary_Gamma_0_dA_Iyz;
     double bary_H_AB_theta_dA_Izz = t105 + theta_ddot_A*(u_A_x*u_A_x);
     double bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2;
     double bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x;
@@ -3089,8 +3162,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY;
     double bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz;
     double bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2;
+    phi[165 * stride] = bary_Gamma_2_dA_Izz;
+    phi[175 * stride] = bary_Gamma_2_dA_Izz;
     double bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t88;
+    phi[92 * stride] = bary_Gamma_1_dA_Izz;
+    phi[102 * stride] = bary_Gamma_1_dA_Izz;
     double bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz;
+    phi[19 * stride] = bary_Gamma_0_dA_Izz;
+    phi[29 * stride] = bary_Gamma_0_dA_Izz;
     double bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C;
     double bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C;
     double bary_F_Z_dC_m = bary_f_leg_CD_z_dC_m + bary_total_moment_y_dC_m*rY_dZ;
@@ -3099,8 +3178,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C;
     double bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C;
     double bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2;
+    phi[176 * stride] = bary_Gamma_2_dC_m;
+    phi[186 * stride] = bary_Gamma_2_dC_m;
     double bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t88 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1;
+    phi[103 * stride] = bary_Gamma_1_dC_m;
+    phi[113 * stride] = bary_Gamma_1_dC_m;
     double bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C;
+    phi[30 * stride] = bary_Gamma_0_dC_m;
+    phi[40 * stride] = bary_Gamma_0_dC_m;
     double t135 = (phi_dot_C*phi_dot_C);
     double t136 = (u_C_y*u_C_y);
     double t137 = (inv_cphi_C*inv_cphi_C)*u_C_x;
@@ -3121,8 +3206,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY;
     double bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ;
     double bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2;
+    phi[177 * stride] = bary_Gamma_2_dC_mx;
+    phi[187 * stride] = bary_Gamma_2_dC_mx;
     double bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t88 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1;
+    phi[104 * stride] = bary_Gamma_1_dC_mx;
+    phi[114 * stride] = bary_Gamma_1_dC_mx;
     double bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx;
+    phi[31 * stride] = bary_Gamma_0_dC_mx;
+    phi[41 * stride] = bary_Gamma_0_dC_mx;
     double t144 = inv_cphi_C*t141;
     double bary_H_CD_theta_dC_my = t144;
     double bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2;
@@ -3132,8 +3223,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY;
     double bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my;
     double bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2;
+    phi[178 * stride] = bary_Gamma_2_dC_my;
+    phi[188 * stride] = bary_Gamma_2_dC_my;
     double bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t88;
+    phi[105 * stride] = bary_Gamma_1_dC_my;
+    phi[115 * stride] = bary_Gamma_1_dC_my;
     double bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my;
+    phi[32 * stride] = bary_Gamma_0_dC_my;
+    phi[42 * stride] = bary_Gamma_0_dC_my;
     double t145 = inv_cphi_C*phi_ddot_C;
     double bary_H_CD_s_dC_mz = -t135*u_C_x + t136*t145 + t139*t145;
     double t146 = inv_cphi_C*s_ddot_C;
@@ -3147,15 +3244,27 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY;
     double bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ;
     double bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2;
+    phi[179 * stride] = bary_Gamma_2_dC_mz;
+    phi[189 * stride] = bary_Gamma_2_dC_mz;
     double bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t88 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1;
+    phi[106 * stride] = bary_Gamma_1_dC_mz;
+    phi[116 * stride] = bary_Gamma_1_dC_mz;
     double bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz;
+    phi[33 * stride] = bary_Gamma_0_dC_mz;
+    phi[43 * stride] = bary_Gamma_0_dC_mz;
     double bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x;
     double bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx;
     double bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx;
     double bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx;
     double bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2;
+    phi[180 * stride] = bary_Gamma_2_dC_Ixx;
+    phi[190 * stride] = bary_Gamma_2_dC_Ixx;
     double bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t88;
+    phi[107 * stride] = bary_Gamma_1_dC_Ixx;
+    phi[117 * stride] = bary_Gamma_1_dC_Ixx;
     double bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx;
+    phi[34 * stride] = bary_Gamma_0_dC_Ixx;
+    phi[44 * stride] = bary_Gamma_0_dC_Ixx;
     double t147 = inv_cphi_C*theta_ddot_C;
     double bary_H_CD_phi_dC_Ixy = t136*t147 + t139*t147;
     double bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2;
@@ -3165,8 +3274,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy;
     double bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2;
+    phi[181 * stride] = bary_Gamma_2_dC_Ixy;
+    phi[191 * stride] = bary_Gamma_2_dC_Ixy;
     double bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t88;
+    phi[108 * stride] = bary_Gamma_1_dC_Ixy;
+    phi[118 * stride] = bary_Gamma_1_dC_Ixy;
     double bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy;
+    phi[35 * stride] = bary_Gamma_0_dC_Ixy;
+    phi[45 * stride] = bary_Gamma_0_dC_Ixy;
     double bary_H_CD_phi_dC_Ixz = -2.0*t106*t109 + t106;
     double bary_H_CD_theta_dC_Ixz = 2.0*t107*theta_ddot_C + 4.0*t109*t110 - t111;
     double bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2;
@@ -3176,8 +3291,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz;
     double bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2;
+    phi[182 * stride] = bary_Gamma_2_dC_Ixz;
+    phi[192 * stride] = bary_Gamma_2_dC_Ixz;
     double bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t88;
+    phi[109 * stride] = bary_Gamma_1_dC_Ixz;
+    phi[119 * stride] = bary_Gamma_1_dC_Ixz;
     double bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz;
+    phi[36 * stride] = bary_Gamma_0_dC_Ixz;
+    phi[46 * stride] = bary_Gamma_0_dC_Ixz;
     double t148 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C;
     double bary_H_CD_phi_dC_Iyy = 2.0*t136*t139*t148 + t148*(u_C_y*u_C_y*u_C_y*u_C_y) + t148*(u_C_z*u_C_z*u_C_z*u_C_z);
     double bary_f_leg_CD_z_dC_Iyy = bary_H_CD_phi_dC_Iyy*inv_leg_jac_C_1_2;
@@ -3187,8 +3308,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy;
     double bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2;
+    phi[183 * stride] = bary_Gamma_2_dC_Iyy;
+    phi[193 * stride] = bary_Gamma_2_dC_Iyy;
     double bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t88;
+    phi[110 * stride] = bary_Gamma_1_dC_Iyy;
+    phi[120 * stride] = bary_Gamma_1_dC_Iyy;
     double bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy;
+    phi[37 * stride] = bary_Gamma_0_dC_Iyy;
+    phi[47 * stride] = bary_Gamma_0_dC_Iyy;
     double t149 = t137*theta_ddot_C;
     double bary_H_CD_phi_dC_Iyz = t136*t149 + t139*t149;
     double bary_H_CD_theta_dC_Iyz = t140;
@@ -3199,8 +3326,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz;
     double bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2;
+    phi[184 * stride] = bary_Gamma_2_dC_Iyz;
+    phi[194 * stride] = bary_Gamma_2_dC_Iyz;
     double bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t88;
+    phi[111 * stride] = bary_Gamma_1_dC_Iyz;
+    phi[121 * stride] = bary_Gamma_1_dC_Iyz;
     double bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz;
+    phi[38 * stride] = bary_Gamma_0_dC_Iyz;
+    phi[48 * stride] = bary_Gamma_0_dC_Iyz;
     double bary_H_CD_theta_dC_Izz = t112 + theta_ddot_C*(u_C_x*u_C_x);
     double bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2;
     double bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x;
@@ -3209,8 +3342,14 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY;
     double bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz;
     double bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2;
+    phi[185 * stride] = bary_Gamma_2_dC_Izz;
+    phi[195 * stride] = bary_Gamma_2_dC_Izz;
     double bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t88;
+    phi[112 * stride] = bary_Gamma_1_dC_Izz;
+    phi[122 * stride] = bary_Gamma_1_dC_Izz;
     double bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz;
+    phi[39 * stride] = bary_Gamma_0_dC_Izz;
+    phi[49 * stride] = bary_Gamma_0_dC_Izz;
     double bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E;
     double bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E;
     double bary_F_Z_dE_m = bary_f_leg_E_z_dE_m + bary_total_moment_y_dE_m*rY_dZ;
@@ -3219,8 +3358,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E;
     double bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E;
     double bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2;
+    phi[196 * stride] = bary_Gamma_2_dE_m;
     double bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t88 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1;
+    phi[123 * stride] = bary_Gamma_1_dE_m;
     double bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E;
+    phi[50 * stride] = bary_Gamma_0_dE_m;
     double t150 = (phi_dot_E*phi_dot_E);
     double t151 = (u_E_y*u_E_y);
     double t152 = (inv_cphi_E*inv_cphi_E)*u_E_x;
@@ -3241,8 +3383,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY;
     double bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ;
     double bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2;
+    phi[197 * stride] = bary_Gamma_2_dE_mx;
     double bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t88 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1;
+    phi[124 * stride] = bary_Gamma_1_dE_mx;
     double bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx;
+    phi[51 * stride] = bary_Gamma_0_dE_mx;
     double t159 = inv_cphi_E*t156;
     double bary_H_E_theta_dE_my = t159;
     double bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2;
@@ -3252,8 +3397,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY;
     double bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my;
     double bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2;
+    phi[198 * stride] = bary_Gamma_2_dE_my;
     double bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t88;
+    phi[125 * stride] = bary_Gamma_1_dE_my;
     double bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my;
+    phi[52 * stride] = bary_Gamma_0_dE_my;
     double t160 = inv_cphi_E*phi_ddot_E;
     double bary_H_E_s_dE_mz = -t150*u_E_x + t151*t160 + t154*t160;
     double t161 = inv_cphi_E*s_ddot_E;
@@ -3267,15 +3415,21 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY;
     double bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ;
     double bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2;
+    phi[199 * stride] = bary_Gamma_2_dE_mz;
     double bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t88 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1;
+    phi[126 * stride] = bary_Gamma_1_dE_mz;
     double bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz;
+    phi[53 * stride] = bary_Gamma_0_dE_mz;
     double bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x;
     double bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx;
     double bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx;
     double bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx;
     double bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2;
+    phi[200 * stride] = bary_Gamma_2_dE_Ixx;
     double bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t88;
+    phi[127 * stride] = bary_Gamma_1_dE_Ixx;
     double bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx;
+    phi[54 * stride] = bary_Gamma_0_dE_Ixx;
     double t162 = inv_cphi_E*theta_ddot_E;
     double bary_H_E_phi_dE_Ixy = t151*t162 + t154*t162;
     double bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2;
@@ -3285,8 +3439,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy;
     double bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2;
+    phi[201 * stride] = bary_Gamma_2_dE_Ixy;
     double bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t88;
+    phi[128 * stride] = bary_Gamma_1_dE_Ixy;
     double bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy;
+    phi[55 * stride] = bary_Gamma_0_dE_Ixy;
     double bary_H_E_phi_dE_Ixz = -2.0*t113*t116 + t113;
     double bary_H_E_theta_dE_Ixz = 2.0*t114*theta_ddot_E + 4.0*t116*t117 - t118;
     double bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2;
@@ -3296,8 +3453,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz;
     double bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2;
+    phi[202 * stride] = bary_Gamma_2_dE_Ixz;
     double bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t88;
+    phi[129 * stride] = bary_Gamma_1_dE_Ixz;
     double bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz;
+    phi[56 * stride] = bary_Gamma_0_dE_Ixz;
     double t163 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E;
     double bary_H_E_phi_dE_Iyy = 2.0*t151*t154*t163 + t163*(u_E_y*u_E_y*u_E_y*u_E_y) + t163*(u_E_z*u_E_z*u_E_z*u_E_z);
     double bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2;
@@ -3307,8 +3467,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy;
     double bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2;
+    phi[203 * stride] = bary_Gamma_2_dE_Iyy;
     double bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t88;
+    phi[130 * stride] = bary_Gamma_1_dE_Iyy;
     double bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy;
+    phi[57 * stride] = bary_Gamma_0_dE_Iyy;
     double t164 = t152*theta_ddot_E;
     double bary_H_E_phi_dE_Iyz = t151*t164 + t154*t164;
     double bary_H_E_theta_dE_Iyz = t155;
@@ -3319,8 +3482,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz;
     double bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2;
+    phi[204 * stride] = bary_Gamma_2_dE_Iyz;
     double bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t88;
+    phi[131 * stride] = bary_Gamma_1_dE_Iyz;
     double bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz;
+    phi[58 * stride] = bary_Gamma_0_dE_Iyz;
     double bary_H_E_theta_dE_Izz = t119 + theta_ddot_E*(u_E_x*u_E_x);
     double bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2;
     double bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x;
@@ -3329,8 +3495,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY;
     double bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz;
     double bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2;
+    phi[205 * stride] = bary_Gamma_2_dE_Izz;
     double bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t88;
+    phi[132 * stride] = bary_Gamma_1_dE_Izz;
     double bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz;
+    phi[59 * stride] = bary_Gamma_0_dE_Izz;
     double bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F;
     double bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F;
     double bary_F_Z_dF_m = bary_f_leg_F_z_dF_m + bary_total_moment_y_dF_m*rY_dZ;
@@ -3339,8 +3508,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F;
     double bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F;
     double bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2;
+    phi[206 * stride] = bary_Gamma_2_dF_m;
     double bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t88 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1;
+    phi[133 * stride] = bary_Gamma_1_dF_m;
     double bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F;
+    phi[60 * stride] = bary_Gamma_0_dF_m;
     double t165 = (phi_dot_F*phi_dot_F);
     double t166 = (u_F_y*u_F_y);
     double t167 = (inv_cphi_F*inv_cphi_F)*u_F_x;
@@ -3361,8 +3533,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY;
     double bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ;
     double bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2;
+    phi[207 * stride] = bary_Gamma_2_dF_mx;
     double bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t88 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1;
+    phi[134 * stride] = bary_Gamma_1_dF_mx;
     double bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx;
+    phi[61 * stride] = bary_Gamma_0_dF_mx;
     double t174 = inv_cphi_F*t171;
     double bary_H_F_theta_dF_my = t174;
     double bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2;
@@ -3372,8 +3547,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY;
     double bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my;
     double bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2;
+    phi[208 * stride] = bary_Gamma_2_dF_my;
     double bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t88;
+    phi[135 * stride] = bary_Gamma_1_dF_my;
     double bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my;
+    phi[62 * stride] = bary_Gamma_0_dF_my;
     double t175 = inv_cphi_F*phi_ddot_F;
     double bary_H_F_s_dF_mz = -t165*u_F_x + t166*t175 + t169*t175;
     double t176 = inv_cphi_F*s_ddot_F;
@@ -3387,8 +3565,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY;
     double bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ;
     double bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2;
+    phi[209 * stride] = bary_Gamma_2_dF_mz;
     double bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t88 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1;
+    phi[136 * stride] = bary_Gamma_1_dF_mz;
     double bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz;
+    phi[63 * stride] = bary_Gamma_0_dF_mz;
     double t177 = inv_cphi_F*theta_ddot_F;
     double bary_H_F_phi_dF_Ixy = t166*t177 + t169*t177;
     double bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2;
@@ -3398,8 +3579,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy;
     double bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2;
+    phi[211 * stride] = bary_Gamma_2_dF_Ixy;
     double bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t88;
+    phi[138 * stride] = bary_Gamma_1_dF_Ixy;
     double bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy;
+    phi[65 * stride] = bary_Gamma_0_dF_Ixy;
     double bary_H_F_phi_dF_Ixz = -2.0*t92*t95 + t92;
     double bary_H_F_theta_dF_Ixz = 2.0*t93*theta_ddot_F + 4.0*t95*t96 - t97;
     double bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2;
@@ -3409,8 +3593,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz;
     double bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2;
+    phi[212 * stride] = bary_Gamma_2_dF_Ixz;
     double bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t88;
+    phi[139 * stride] = bary_Gamma_1_dF_Ixz;
     double bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz;
+    phi[66 * stride] = bary_Gamma_0_dF_Ixz;
     double t178 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F;
     double bary_H_F_phi_dF_Iyy = 2.0*t166*t169*t178 + t178*(u_F_y*u_F_y*u_F_y*u_F_y) + t178*(u_F_z*u_F_z*u_F_z*u_F_z);
     double bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2;
@@ -3420,8 +3607,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy;
     double bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2;
+    phi[213 * stride] = bary_Gamma_2_dF_Iyy;
     double bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t88;
+    phi[140 * stride] = bary_Gamma_1_dF_Iyy;
     double bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy;
+    phi[67 * stride] = bary_Gamma_0_dF_Iyy;
     double t179 = t167*theta_ddot_F;
     double bary_H_F_phi_dF_Iyz = t166*t179 + t169*t179;
     double bary_H_F_theta_dF_Iyz = t170;
@@ -3432,8 +3622,11 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz;
     double bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2;
+    phi[214 * stride] = bary_Gamma_2_dF_Iyz;
     double bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t88;
+    phi[141 * stride] = bary_Gamma_1_dF_Iyz;
     double bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz;
+    phi[68 * stride] = bary_Gamma_0_dF_Iyz;
     double bary_H_F_theta_dF_Izz = t98 + theta_ddot_F*(u_F_x*u_F_x);
     double bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2;
     double bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x;
@@ -3442,229 +3635,37 @@ GTAU_BODY double gantry3_regressor_barycentric_tail(const int early, const doubl
     double bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY;
     double bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz;
     double bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2;
+    phi[215 * stride] = bary_Gamma_2_dF_Izz;
     double bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t88;
+    phi[142 * stride] = bary_Gamma_1_dF_Izz;
     double bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz;
+    phi[69 * stride] = bary_Gamma_0_dF_Izz;
 
-    /* -- outputs -- */
-    phi[0 * stride] = Gamma_0_dmp;
-    phi[1 * stride] = bary_Gamma_0_dplatform_mx;
+    /* -- outputs not stored where computed -- */
     phi[2 * stride] = 0.0;
-    phi[3 * stride] = bary_Gamma_0_dplatform_mz;
     phi[4 * stride] = 0.0;
     phi[5 * stride] = 0.0;
     phi[6 * stride] = 0.0;
-    phi[7 * stride] = Gamma_0_dIpyy;
     phi[8 * stride] = 0.0;
     phi[9 * stride] = 0.0;
-    phi[10 * stride] = bary_Gamma_0_dA_m;
-    phi[11 * stride] = bary_Gamma_0_dA_mx;
-    phi[12 * stride] = bary_Gamma_0_dA_my;
-    phi[13 * stride] = bary_Gamma_0_dA_mz;
-    phi[14 * stride] = bary_Gamma_0_dA_Ixx;
-    phi[15 * stride] = bary_Gamma_0_dA_Ixy;
-    phi[16 * stride] = bary_Gamma_0_dA_Ixz;
-    phi[17 * stride] = bary_Gamma_0_dA_Iyy;
-    phi[18 * stride] = bary_Gamma_0_dA_Iyz;
-    phi[19 * stride] = bary_Gamma_0_dA_Izz;
-    phi[20 * stride] = bary_Gamma_0_dA_m;
-    phi[21 * stride] = bary_Gamma_0_dA_mx;
-    phi[22 * stride] = bary_Gamma_0_dA_my;
-    phi[23 * stride] = bary_Gamma_0_dA_mz;
-    phi[24 * stride] = bary_Gamma_0_dA_Ixx;
-    phi[25 * stride] = bary_Gamma_0_dA_Ixy;
-    phi[26 * stride] = bary_Gamma_0_dA_Ixz;
-    phi[27 * stride] = bary_Gamma_0_dA_Iyy;
-    phi[28 * stride] = bary_Gamma_0_dA_Iyz;
-    phi[29 * stride] = bary_Gamma_0_dA_Izz;
-    phi[30 * stride] = bary_Gamma_0_dC_m;
-    phi[31 * stride] = bary_Gamma_0_dC_mx;
-    phi[32 * stride] = bary_Gamma_0_dC_my;
-    phi[33 * stride] = bary_Gamma_0_dC_mz;
-    phi[34 * stride] = bary_Gamma_0_dC_Ixx;
-    phi[35 * stride] = bary_Gamma_0_dC_Ixy;
-    phi[36 * stride] = bary_Gamma_0_dC_Ixz;
-    phi[37 * stride] = bary_Gamma_0_dC_Iyy;
-    phi[38 * stride] = bary_Gamma_0_dC_Iyz;
-    phi[39 * stride] = bary_Gamma_0_dC_Izz;
-    phi[40 * stride] = bary_Gamma_0_dC_m;
-    phi[41 * stride] = bary_Gamma_0_dC_mx;
-    phi[42 * stride] = bary_Gamma_0_dC_my;
-    phi[43 * stride] = bary_Gamma_0_dC_mz;
-    phi[44 * stride] = bary_Gamma_0_dC_Ixx;
-    phi[45 * stride] = bary_Gamma_0_dC_Ixy;
-    phi[46 * stride] = bary_Gamma_0_dC_Ixz;
-    phi[47 * stride] = bary_Gamma_0_dC_Iyy;
-    phi[48 * stride] = bary_Gamma_0_dC_Iyz;
-    phi[49 * stride] = bary_Gamma_0_dC_Izz;
-    phi[50 * stride] = bary_Gamma_0_dE_m;
-    phi[51 * stride] = bary_Gamma_0_dE_mx;
-    phi[52 * stride] = bary_Gamma_0_dE_my;
-    phi[53 * stride] = bary_Gamma_0_dE_mz;
-    phi[54 * stride] = bary_Gamma_0_dE_Ixx;
-    phi[55 * stride] = bary_Gamma_0_dE_Ixy;
-    phi[56 * stride] = bary_Gamma_0_dE_Ixz;
-    phi[57 * stride] = bary_Gamma_0_dE_Iyy;
-    phi[58 * stride] = bary_Gamma_0_dE_Iyz;
-    phi[59 * stride] = bary_Gamma_0_dE_Izz;
-    phi[60 * stride] = bary_Gamma_0_dF_m;
-    phi[61 * stride] = bary_Gamma_0_dF_mx;
-    phi[62 * stride] = bary_Gamma_0_dF_my;
-    phi[63 * stride] = bary_Gamma_0_dF_mz;
-    phi[64 * stride] = Gamma_0_dIsxx;
-    phi[65 * stride] = bary_Gamma_0_dF_Ixy;
-    phi[66 * stride] = bary_Gamma_0_dF_Ixz;
-    phi[67 * stride] = bary_Gamma_0_dF_Iyy;
-    phi[68 * stride] = bary_Gamma_0_dF_Iyz;
-    phi[69 * stride] = bary_Gamma_0_dF_Izz;
-    phi[70 * stride] = s_ddot_F;
     phi[71 * stride] = 0.0;
     phi[72 * stride] = 0.0;
-    phi[73 * stride] = Gamma_1_dmp;
-    phi[74 * stride] = bary_Gamma_1_dplatform_mx;
     phi[75 * stride] = 0.0;
-    phi[76 * stride] = bary_Gamma_1_dplatform_mz;
     phi[77 * stride] = 0.0;
     phi[78 * stride] = 0.0;
     phi[79 * stride] = 0.0;
-    phi[80 * stride] = Gamma_1_dIpyy;
     phi[81 * stride] = 0.0;
     phi[82 * stride] = 0.0;
-    phi[83 * stride] = bary_Gamma_1_dA_m;
-    phi[84 * stride] = bary_Gamma_1_dA_mx;
-    phi[85 * stride] = bary_Gamma_1_dA_my;
-    phi[86 * stride] = bary_Gamma_1_dA_mz;
-    phi[87 * stride] = bary_Gamma_1_dA_Ixx;
-    phi[88 * stride] = bary_Gamma_1_dA_Ixy;
-    phi[89 * stride] = bary_Gamma_1_dA_Ixz;
-    phi[90 * stride] = bary_Gamma_1_dA_Iyy;
-    phi[91 * stride] = bary_Gamma_1_dA_Iyz;
-    phi[92 * stride] = bary_Gamma_1_dA_Izz;
-    phi[93 * stride] = bary_Gamma_1_dA_m;
-    phi[94 * stride] = bary_Gamma_1_dA_mx;
-    phi[95 * stride] = bary_Gamma_1_dA_my;
-    phi[96 * stride] = bary_Gamma_1_dA_mz;
-    phi[97 * stride] = bary_Gamma_1_dA_Ixx;
-    phi[98 * stride] = bary_Gamma_1_dA_Ixy;
-    phi[99 * stride] = bary_Gamma_1_dA_Ixz;
-    phi[100 * stride] = bary_Gamma_1_dA_Iyy;
-    phi[101 * stride] = bary_Gamma_1_dA_Iyz;
-    phi[102 * stride] = bary_Gamma_1_dA_Izz;
-    phi[103 * stride] = bary_Gamma_1_dC_m;
-    phi[104 * stride] = bary_Gamma_1_dC_mx;
-    phi[105 * stride] = bary_Gamma_1_dC_my;
-    phi[106 * stride] = bary_Gamma_1_dC_mz;
-    phi[107 * stride] = bary_Gamma_1_dC_Ixx;
-    phi[108 * stride] = bary_Gamma_1_dC_Ixy;
-    phi[109 * stride] = bary_Gamma_1_dC_Ixz;
-    phi[110 * stride] = bary_Gamma_1_dC_Iyy;
-    phi[111 * stride] = bary_Gamma_1_dC_Iyz;
-    phi[112 * stride] = bary_Gamma_1_dC_Izz;
-    phi[113 * stride] = bary_Gamma_1_dC_m;
-    phi[114 * stride] = bary_Gamma_1_dC_mx;
-    phi[115 * stride] = bary_Gamma_1_dC_my;
-    phi[116 * stride] = bary_Gamma_1_dC_mz;
-    phi[117 * stride] = bary_Gamma_1_dC_Ixx;
-    phi[118 * stride] = bary_Gamma_1_dC_Ixy;
-    phi[119 * stride] = bary_Gamma_1_dC_Ixz;
-    phi[120 * stride] = bary_Gamma_1_dC_Iyy;
-    phi[121 * stride] = bary_Gamma_1_dC_Iyz;
-    phi[122 * stride] = bary_Gamma_1_dC_Izz;
-    phi[123 * stride] = bary_Gamma_1_dE_m;
-    phi[124 * stride] = bary_Gamma_1_dE_mx;
-    phi[125 * stride] = bary_Gamma_1_dE_my;
-    phi[126 * stride] = bary_Gamma_1_dE_mz;
-    phi[127 * stride] = bary_Gamma_1_dE_Ixx;
-    phi[128 * stride] = bary_Gamma_1_dE_Ixy;
-    phi[129 * stride] = bary_Gamma_1_dE_Ixz;
-    phi[130 * stride] = bary_Gamma_1_dE_Iyy;
-    phi[131 * stride] = bary_Gamma_1_dE_Iyz;
-    phi[132 * stride] = bary_Gamma_1_dE_Izz;
-    phi[133 * stride] = bary_Gamma_1_dF_m;
-    phi[134 * stride] = bary_Gamma_1_dF_mx;
-    phi[135 * stride] = bary_Gamma_1_dF_my;
-    phi[136 * stride] = bary_Gamma_1_dF_mz;
-    phi[137 * stride] = Gamma_1_dIsxx;
-    phi[138 * stride] = bary_Gamma_1_dF_Ixy;
-    phi[139 * stride] = bary_Gamma_1_dF_Ixz;
-    phi[140 * stride] = bary_Gamma_1_dF_Iyy;
-    phi[141 * stride] = bary_Gamma_1_dF_Iyz;
-    phi[142 * stride] = bary_Gamma_1_dF_Izz;
     phi[143 * stride] = 0.0;
-    phi[144 * stride] = s_ddot_A;
     phi[145 * stride] = 0.0;
-    phi[146 * stride] = Gamma_2_dmp;
-    phi[147 * stride] = bary_Gamma_2_dplatform_mx;
     phi[148 * stride] = 0.0;
-    phi[149 * stride] = bary_Gamma_2_dplatform_mz;
     phi[150 * stride] = 0.0;
     phi[151 * stride] = 0.0;
     phi[152 * stride] = 0.0;
-    phi[153 * stride] = Gamma_2_dIpyy;
     phi[154 * stride] = 0.0;
     phi[155 * stride] = 0.0;
-    phi[156 * stride] = bary_Gamma_2_dA_m;
-    phi[157 * stride] = bary_Gamma_2_dA_mx;
-    phi[158 * stride] = bary_Gamma_2_dA_my;
-    phi[159 * stride] = bary_Gamma_2_dA_mz;
-    phi[160 * stride] = bary_Gamma_2_dA_Ixx;
-    phi[161 * stride] = bary_Gamma_2_dA_Ixy;
-    phi[162 * stride] = bary_Gamma_2_dA_Ixz;
-    phi[163 * stride] = bary_Gamma_2_dA_Iyy;
-    phi[164 * stride] = bary_Gamma_2_dA_Iyz;
-    phi[165 * stride] = bary_Gamma_2_dA_Izz;
-    phi[166 * stride] = bary_Gamma_2_dA_m;
-    phi[167 * stride] = bary_Gamma_2_dA_mx;
-    phi[168 * stride] = bary_Gamma_2_dA_my;
-    phi[169 * stride] = bary_Gamma_2_dA_mz;
-    phi[170 * stride] = bary_Gamma_2_dA_Ixx;
-    phi[171 * stride] = bary_Gamma_2_dA_Ixy;
-    phi[172 * stride] = bary_Gamma_2_dA_Ixz;
-    phi[173 * stride] = bary_Gamma_2_dA_Iyy;
-    phi[174 * stride] = bary_Gamma_2_dA_Iyz;
-    phi[175 * stride] = bary_Gamma_2_dA_Izz;
-    phi[176 * stride] = bary_Gamma_2_dC_m;
-    phi[177 * stride] = bary_Gamma_2_dC_mx;
-    phi[178 * stride] = bary_Gamma_2_dC_my;
-    phi[179 * stride] = bary_Gamma_2_dC_mz;
-    phi[180 * stride] = bary_Gamma_2_dC_Ixx;
-    phi[181 * stride] = bary_Gamma_2_dC_Ixy;
-    phi[182 * stride] = bary_Gamma_2_dC_Ixz;
-    phi[183 * stride] = bary_Gamma_2_dC_Iyy;
-    phi[184 * stride] = bary_Gamma_2_dC_Iyz;
-    phi[185 * stride] = bary_Gamma_2_dC_Izz;
-    phi[186 * stride] = bary_Gamma_2_dC_m;
-    phi[187 * stride] = bary_Gamma_2_dC_mx;
-    phi[188 * stride] = bary_Gamma_2_dC_my;
-    phi[189 * stride] = bary_Gamma_2_dC_mz;
-    phi[190 * stride] = bary_Gamma_2_dC_Ixx;
-    phi[191 * stride] = bary_Gamma_2_dC_Ixy;
-    phi[192 * stride] = bary_Gamma_2_dC_Ixz;
-    phi[193 * stride] = bary_Gamma_2_dC_Iyy;
-    phi[194 * stride] = bary_Gamma_2_dC_Iyz;
-    phi[195 * stride] = bary_Gamma_2_dC_Izz;
-    phi[196 * stride] = bary_Gamma_2_dE_m;
-    phi[197 * stride] = bary_Gamma_2_dE_mx;
-    phi[198 * stride] = bary_Gamma_2_dE_my;
-    phi[199 * stride] = bary_Gamma_2_dE_mz;
-    phi[200 * stride] = bary_Gamma_2_dE_Ixx;
-    phi[201 * stride] = bary_Gamma_2_dE_Ixy;
-    phi[202 * stride] = bary_Gamma_2_dE_Ixz;
-    phi[203 * stride] = bary_Gamma_2_dE_Iyy;
-    phi[204 * stride] = bary_Gamma_2_dE_Iyz;
-    phi[205 * stride] = bary_Gamma_2_dE_Izz;
-    phi[206 * stride] = bary_Gamma_2_dF_m;
-    phi[207 * stride] = bary_Gamma_2_dF_mx;
-    phi[208 * stride] = bary_Gamma_2_dF_my;
-    phi[209 * stride] = bary_Gamma_2_dF_mz;
-    phi[210 * stride] = Gamma_2_dIsxx;
-    phi[211 * stride] = bary_Gamma_2_dF_Ixy;
-    phi[212 * stride] = bary_Gamma_2_dF_Ixz;
-    phi[213 * stride] = bary_Gamma_2_dF_Iyy;
-    phi[214 * stride] = bary_Gamma_2_dF_Iyz;
-    phi[215 * stride] = bary_Gamma_2_dF_Izz;
     phi[216 * stride] = 0.0;
     phi[217 * stride] = 0.0;
-    phi[218 * stride] = s_ddot_C;
     return code;
 }
 
@@ -3859,7 +3860,8 @@ GTAU_BODY double gantry3_mass_matrix_root(const int early, const double unit, do
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_mass_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
 {
@@ -4112,6 +4114,8 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_2_dddY = dq2_dY*ma2;
     double actuator_inertia_3_dddY = dq3_dY*ma3;
     double F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY;
+    mass[1 * stride] = F_total_X_dddY;
+    mass[3 * stride] = F_total_X_dddY;
     double t80 = 0.625*cphi_A;
     double H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t65*t80;
     double theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t64;
@@ -4143,6 +4147,7 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, const double unit, do
     double total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY;
     double F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY;
     double F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY;
+    mass[4 * stride] = F_total_Y_dddY;
     double t86 = rY_dZ*r_A_x;
     double phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t86 + inv_leg_jac_A_1_2;
     double t87 = K0_AB*dq2_dZ;
@@ -4166,6 +4171,8 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_2_dddZ = dq2_dZ*ma2;
     double actuator_inertia_3_dddZ = dq3_dZ*ma3;
     double F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ;
+    mass[2 * stride] = F_total_X_dddZ;
+    mass[6 * stride] = F_total_X_dddZ;
     double H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t80*t87;
     double theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t86 + inv_leg_jac_A_2_2;
     double H_AB_theta_dddZ = t81*theta_ddot_A_dddZ;
@@ -4192,21 +4199,16 @@ GTAU_BODY double gantry3_mass_matrix_tail(const int early, const double unit, do
     double total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ;
     double F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ;
     double F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY;
+    mass[5 * stride] = F_total_Y_dddZ;
+    mass[7 * stride] = F_total_Y_dddZ;
     double f_platform_z_dddZ = -MS_x*rY_dZ + mp;
     double total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ;
     double F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ;
     double F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ;
-
-    /* -- outputs -- */
-    mass[0 * stride] = F_total_X_dddX;
-    mass[1 * stride] = F_total_X_dddY;
-    mass[2 * stride] = F_total_X_dddZ;
-    mass[3 * stride] = F_total_X_dddY;
-    mass[4 * stride] = F_total_Y_dddY;
-    mass[5 * stride] = F_total_Y_dddZ;
-    mass[6 * stride] = F_total_X_dddZ;
-    mass[7 * stride] = F_total_Y_dddZ;
     mass[8 * stride] = F_total_Z_dddZ;
+
+    /* -- outputs not stored where computed -- */
+    mass[0 * stride] = F_total_X_dddX;
     return code;
 }
 
@@ -4407,7 +4409,8 @@ GTAU_BODY double gantry3_coriolis_matrix_root(const int early, const double unit
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
@@ -5011,24 +5014,22 @@ GTAU_BODY double gantry3_coriolis_matrix_tail(const int early, const double unit
     double F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ;
     double F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ;
     double C_0_0 = 0.5*F_total_X_coast_dvX;
-    double C_0_1 = 0.5*F_total_X_coast_dvY;
-    double C_0_2 = 0.5*F_total_X_coast_dvZ;
-    double C_1_0 = 0.5*F_total_Y_coast_dvX;
-    double C_1_1 = 0.5*F_total_Y_coast_dvY;
-    double C_1_2 = 0.5*F_total_Y_coast_dvZ;
-    double C_2_0 = 0.5*F_total_Z_coast_dvX;
-    double C_2_1 = 0.5*F_total_Z_coast_dvY;
-    double C_2_2 = 0.5*F_total_Z_coast_dvZ;
-
-    /* -- outputs -- */
     coriolis[0 * stride] = C_0_0;
+    double C_0_1 = 0.5*F_total_X_coast_dvY;
     coriolis[1 * stride] = C_0_1;
+    double C_0_2 = 0.5*F_total_X_coast_dvZ;
     coriolis[2 * stride] = C_0_2;
+    double C_1_0 = 0.5*F_total_Y_coast_dvX;
     coriolis[3 * stride] = C_1_0;
+    double C_1_1 = 0.5*F_total_Y_coast_dvY;
     coriolis[4 * stride] = C_1_1;
+    double C_1_2 = 0.5*F_total_Y_coast_dvZ;
     coriolis[5 * stride] = C_1_2;
+    double C_2_0 = 0.5*F_total_Z_coast_dvX;
     coriolis[6 * stride] = C_2_0;
+    double C_2_1 = 0.5*F_total_Z_coast_dvY;
     coriolis[7 * stride] = C_2_1;
+    double C_2_2 = 0.5*F_total_Z_coast_dvZ;
     coriolis[8 * stride] = C_2_2;
     return code;
 }
@@ -5232,7 +5233,8 @@ GTAU_BODY double gantry3_gravity_root(const int early, const double unit, double
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_gravity_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double ms, double ml, double mt, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
 {
@@ -5442,12 +5444,12 @@ GTAU_BODY double gantry3_gravity_tail(const int early, const double unit, double
     double total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest;
     double total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest;
     double F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest;
-    double F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest;
-
-    /* -- outputs -- */
-    g[0 * stride] = 0.0;
     g[1 * stride] = F_Y_rest;
+    double F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest;
     g[2 * stride] = F_Z_rest;
+
+    /* -- outputs not stored where computed -- */
+    g[0 * stride] = 0.0;
     return code;
 }
 
@@ -5629,7 +5631,8 @@ GTAU_BODY double gantry3_dynamics_terms_root(const int early, const double unit,
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
@@ -5934,6 +5937,8 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_dddY = dq2_dY*ma2;
     double actuator_inertia_3_dddY = dq3_dY*ma3;
     double F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY;
+    mass[1 * stride] = F_total_X_dddY;
+    mass[3 * stride] = F_total_X_dddY;
     double t94 = 0.625*cphi_A;
     double H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t79*t94;
     double theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t78;
@@ -5965,6 +5970,7 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit,
     double total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY;
     double F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY;
     double F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY;
+    mass[4 * stride] = F_total_Y_dddY;
     double t100 = rY_dZ*r_A_x;
     double phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t100 + inv_leg_jac_A_1_2;
     double t101 = K0_AB*dq2_dZ;
@@ -5988,6 +5994,8 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_dddZ = dq2_dZ*ma2;
     double actuator_inertia_3_dddZ = dq3_dZ*ma3;
     double F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ;
+    mass[2 * stride] = F_total_X_dddZ;
+    mass[6 * stride] = F_total_X_dddZ;
     double H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t101*t94;
     double theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t100 + inv_leg_jac_A_2_2;
     double H_AB_theta_dddZ = t95*theta_ddot_A_dddZ;
@@ -6014,10 +6022,13 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit,
     double total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ;
     double F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ;
     double F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY;
+    mass[5 * stride] = F_total_Y_dddZ;
+    mass[7 * stride] = F_total_Y_dddZ;
     double f_platform_z_dddZ = -MS_x*rY_dZ + mp;
     double total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ;
     double F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ;
     double F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ;
+    mass[8 * stride] = F_total_Z_dddZ;
 
     /* -- link_dynamics -- */
     double t108 = 6.13125*K0_AB;
@@ -6051,7 +6062,9 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit,
     double total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest;
     double total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest;
     double F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest;
+    gravity[1 * stride] = F_Y_rest;
     double F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest;
+    gravity[2 * stride] = F_Z_rest;
 
     /* -- accelerations -- */
     double t111 = (Y_dot*Y_dot);
@@ -6131,29 +6144,19 @@ GTAU_BODY double gantry3_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_coast = ma2*s_ddot_A_coast;
     double actuator_inertia_3_coast = ma3*s_ddot_C_coast;
     double F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast;
+    velocity_force[0 * stride] = F_total_X_coast;
     double F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY;
     double F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ;
 
     /* -- standard_form -- */
     double velocity_force_Y = -F_Y_rest + F_total_Y_coast;
-    double velocity_force_Z = -F_Z_rest + F_total_Z_coast;
-
-    /* -- outputs -- */
-    mass[0 * stride] = F_total_X_dddX;
-    mass[1 * stride] = F_total_X_dddY;
-    mass[2 * stride] = F_total_X_dddZ;
-    mass[3 * stride] = F_total_X_dddY;
-    mass[4 * stride] = F_total_Y_dddY;
-    mass[5 * stride] = F_total_Y_dddZ;
-    mass[6 * stride] = F_total_X_dddZ;
-    mass[7 * stride] = F_total_Y_dddZ;
-    mass[8 * stride] = F_total_Z_dddZ;
-    velocity_force[0 * stride] = F_total_X_coast;
     velocity_force[1 * stride] = velocity_force_Y;
+    double velocity_force_Z = -F_Z_rest + F_total_Z_coast;
     velocity_force[2 * stride] = velocity_force_Z;
+
+    /* -- outputs not stored where computed -- */
+    mass[0 * stride] = F_total_X_dddX;
     gravity[0 * stride] = 0.0;
-    gravity[1 * stride] = F_Y_rest;
-    gravity[2 * stride] = F_Z_rest;
     return code;
 }
 
@@ -6363,7 +6366,8 @@ GTAU_BODY double gantry3_actuator_dynamics_root(const int early, const double un
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
@@ -7009,17 +7013,29 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, const double un
     double t156 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0;
     double t157 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0;
     double Mq_0_0 = dX_dq_0*t155 + dY_dq_0*t156 + dZ_dq_0*t157;
+    mass[0 * stride] = Mq_0_0;
     double Mq_0_1 = dX_dq_1*t155 + dY_dq_1*t156 + dZ_dq_1*t157;
+    mass[1 * stride] = Mq_0_1;
+    mass[3 * stride] = Mq_0_1;
     double Mq_0_2 = dX_dq_2*t155 + dY_dq_2*t156 + inv_robot_lu_U_2_2*t157;
+    mass[2 * stride] = Mq_0_2;
+    mass[6 * stride] = Mq_0_2;
     double t158 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1;
     double t159 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1;
     double t160 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1;
     double Mq_1_1 = dX_dq_1*t158 + dY_dq_1*t159 + dZ_dq_1*t160;
+    mass[4 * stride] = Mq_1_1;
     double Mq_1_2 = dX_dq_2*t158 + dY_dq_2*t159 + inv_robot_lu_U_2_2*t160;
+    mass[5 * stride] = Mq_1_2;
+    mass[7 * stride] = Mq_1_2;
     double Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2);
+    mass[8 * stride] = Mq_2_2;
     double gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0;
+    gravity[0 * stride] = gq_0;
     double gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1;
+    gravity[1 * stride] = gq_1;
     double gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2;
+    gravity[2 * stride] = gq_2;
     double qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ;
     double qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ;
     double qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ;
@@ -7027,25 +7043,11 @@ GTAU_BODY double gantry3_actuator_dynamics_tail(const int early, const double un
     double t162 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y;
     double t163 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z;
     double cq_0 = dX_dq_0*t161 + dY_dq_0*t162 + dZ_dq_0*t163;
-    double cq_1 = dX_dq_1*t161 + dY_dq_1*t162 + dZ_dq_1*t163;
-    double cq_2 = dX_dq_2*t161 + dY_dq_2*t162 + inv_robot_lu_U_2_2*t163;
-
-    /* -- outputs -- */
-    mass[0 * stride] = Mq_0_0;
-    mass[1 * stride] = Mq_0_1;
-    mass[2 * stride] = Mq_0_2;
-    mass[3 * stride] = Mq_0_1;
-    mass[4 * stride] = Mq_1_1;
-    mass[5 * stride] = Mq_1_2;
-    mass[6 * stride] = Mq_0_2;
-    mass[7 * stride] = Mq_1_2;
-    mass[8 * stride] = Mq_2_2;
     velocity_force[0 * stride] = cq_0;
+    double cq_1 = dX_dq_1*t161 + dY_dq_1*t162 + dZ_dq_1*t163;
     velocity_force[1 * stride] = cq_1;
+    double cq_2 = dX_dq_2*t161 + dY_dq_2*t162 + inv_robot_lu_U_2_2*t163;
     velocity_force[2 * stride] = cq_2;
-    gravity[0 * stride] = gq_0;
-    gravity[1 * stride] = gq_1;
-    gravity[2 * stride] = gq_2;
     return code;
 }
 
@@ -7255,7 +7257,8 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_root(const int early, const do
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
@@ -8109,30 +8112,28 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_tail(const int early, const do
     double t259 = C_1_0*dX_dq_0 + C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot;
     double t260 = C_2_0*dX_dq_0 + C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot;
     double Cq_0_0 = dX_dq_0*t258 + dY_dq_0*t259 + dZ_dq_0*t260;
+    coriolis[0 * stride] = Cq_0_0;
     double t261 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot;
     double t262 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot;
     double t263 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot;
     double Cq_0_1 = dX_dq_0*t261 + dY_dq_0*t262 + dZ_dq_0*t263;
+    coriolis[1 * stride] = Cq_0_1;
     double t264 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot;
     double t265 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot;
     double t266 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot;
     double Cq_0_2 = dX_dq_0*t264 + dY_dq_0*t265 + dZ_dq_0*t266;
-    double Cq_1_0 = dX_dq_1*t258 + dY_dq_1*t259 + dZ_dq_1*t260;
-    double Cq_1_1 = dX_dq_1*t261 + dY_dq_1*t262 + dZ_dq_1*t263;
-    double Cq_1_2 = dX_dq_1*t264 + dY_dq_1*t265 + dZ_dq_1*t266;
-    double Cq_2_0 = dX_dq_2*t258 + dY_dq_2*t259 + inv_robot_lu_U_2_2*t260;
-    double Cq_2_1 = dX_dq_2*t261 + dY_dq_2*t262 + inv_robot_lu_U_2_2*t263;
-    double Cq_2_2 = dX_dq_2*t264 + dY_dq_2*t265 + inv_robot_lu_U_2_2*t266;
-
-    /* -- outputs -- */
-    coriolis[0 * stride] = Cq_0_0;
-    coriolis[1 * stride] = Cq_0_1;
     coriolis[2 * stride] = Cq_0_2;
+    double Cq_1_0 = dX_dq_1*t258 + dY_dq_1*t259 + dZ_dq_1*t260;
     coriolis[3 * stride] = Cq_1_0;
+    double Cq_1_1 = dX_dq_1*t261 + dY_dq_1*t262 + dZ_dq_1*t263;
     coriolis[4 * stride] = Cq_1_1;
+    double Cq_1_2 = dX_dq_1*t264 + dY_dq_1*t265 + dZ_dq_1*t266;
     coriolis[5 * stride] = Cq_1_2;
+    double Cq_2_0 = dX_dq_2*t258 + dY_dq_2*t259 + inv_robot_lu_U_2_2*t260;
     coriolis[6 * stride] = Cq_2_0;
+    double Cq_2_1 = dX_dq_2*t261 + dY_dq_2*t262 + inv_robot_lu_U_2_2*t263;
     coriolis[7 * stride] = Cq_2_1;
+    double Cq_2_2 = dX_dq_2*t264 + dY_dq_2*t265 + inv_robot_lu_U_2_2*t266;
     coriolis[8 * stride] = Cq_2_2;
     return code;
 }
@@ -8337,7 +8338,8 @@ GTAU_BODY double gantry3_forward_dynamics_root(const int early, const double uni
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_forward_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double tau1, double tau2, double tau3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
 {
@@ -8869,13 +8871,11 @@ GTAU_BODY double gantry3_forward_dynamics_tail(const int early, const double uni
     double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     double inv_M_U_2_2 = (1.0/(M_U_2_2));
     double xdd_2 = inv_M_U_2_2*xdd_fwd_2;
-    double xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1);
-    double xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0);
-
-    /* -- outputs -- */
-    xdd[0 * stride] = xdd_0;
-    xdd[1 * stride] = xdd_1;
     xdd[2 * stride] = xdd_2;
+    double xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1);
+    xdd[1 * stride] = xdd_1;
+    double xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0);
+    xdd[0 * stride] = xdd_0;
     return code;
 }
 
@@ -9076,7 +9076,8 @@ GTAU_BODY double gantry3_joint_motion_root(const int early, const double unit, d
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_joint_motion_tail(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qdd1, double qdd2, double qdd3, double ry_k0, double ry_ks, double ry_n0, double ry_nc, double ry_ns, double t2, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
@@ -9245,8 +9246,11 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, const double unit, d
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;
+    xd[0 * stride] = X_rate;
     double Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3;
+    xd[1 * stride] = Y_rate;
     double Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3;
+    xd[2 * stride] = Z_rate;
 
     /* -- joint_accelerations -- */
     double t43 = -X_rate*d_E_x - Y_rate*d_E_y - Z_rate*d_E_z;
@@ -9336,15 +9340,10 @@ GTAU_BODY double gantry3_joint_motion_tail(const int early, const double unit, d
     double t67 = qdd2 - qdd_bias2;
     double t68 = qdd3 - qdd_bias3;
     double X_accel = dX_dq_0*t66 + dX_dq_1*t67 + dX_dq_2*t68;
-    double Y_accel = dY_dq_0*t66 + dY_dq_1*t67 + dY_dq_2*t68;
-    double Z_accel = dZ_dq_0*t66 + dZ_dq_1*t67 + inv_robot_lu_U_2_2*t68;
-
-    /* -- outputs -- */
-    xd[0 * stride] = X_rate;
-    xd[1 * stride] = Y_rate;
-    xd[2 * stride] = Z_rate;
     xdd[0 * stride] = X_accel;
+    double Y_accel = dY_dq_0*t66 + dY_dq_1*t67 + dY_dq_2*t68;
     xdd[1 * stride] = Y_accel;
+    double Z_accel = dZ_dq_0*t66 + dZ_dq_1*t67 + inv_robot_lu_U_2_2*t68;
     xdd[2 * stride] = Z_accel;
     return code;
 }

@@ -2062,7 +2062,8 @@ GTAU_BODY double gantry5_inverse_dynamics_root(const int early, const double uni
  * gantry5_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT tau, const size_t stride)
 {
@@ -2781,16 +2782,14 @@ GTAU_BODY double gantry5_inverse_dynamics_tail(const int early, const double uni
 
     /* -- actuator_inertia -- */
     double Gamma_total_0 = Gamma_0 + actuator_inertia_1;
-    double Gamma_total_1 = Gamma_1 + actuator_inertia_2;
-    double Gamma_total_2 = Gamma_2 + actuator_inertia_3;
-    double Gamma_total_3 = Gamma_3 + actuator_inertia_4;
-    double Gamma_total_4 = Gamma_4 + actuator_inertia_5;
-
-    /* -- outputs -- */
     tau[0 * stride] = Gamma_total_0;
+    double Gamma_total_1 = Gamma_1 + actuator_inertia_2;
     tau[1 * stride] = Gamma_total_1;
+    double Gamma_total_2 = Gamma_2 + actuator_inertia_3;
     tau[2 * stride] = Gamma_total_2;
+    double Gamma_total_3 = Gamma_3 + actuator_inertia_4;
     tau[3 * stride] = Gamma_total_3;
+    double Gamma_total_4 = Gamma_4 + actuator_inertia_5;
     tau[4 * stride] = Gamma_total_4;
     return code;
 }
@@ -3081,7 +3080,8 @@ GTAU_BODY double gantry5_regressor_root(const int early, const double unit, doub
  * gantry5_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
@@ -3580,6 +3580,7 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double t161 = Y_ddot - omega_x*w_x_r_A_z - omega_x_dot*r_A_z + omega_z*w_x_r_A_x + omega_z_dot*r_A_x - velocity_product_A_y;
     double t162 = Z_ddot + omega_x*w_x_r_A_y + omega_x_dot*r_A_y - omega_y*w_x_r_A_x - omega_y_dot*r_A_x - velocity_product_A_z;
     double s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t161 + inv_leg_jac_A_0_2*t162 + omega_y*w_x_r_A_z + omega_y_dot*r_A_z - omega_z*w_x_r_A_y - omega_z_dot*r_A_y - velocity_product_A_x;
+    phi[44 * stride] = s_ddot_A;
     double phi_ddot_A = inv_leg_jac_A_1_1*t161 + inv_leg_jac_A_1_2*t162;
     double theta_ddot_A = inv_leg_jac_A_2_1*t161 + inv_leg_jac_A_2_2*t162;
     double t163 = (phi_dot_C*phi_dot_C);
@@ -3591,6 +3592,7 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double t166 = -omega_x_dot*r_C_z + omega_z_dot*r_C_x + t154 - velocity_product_C_y;
     double t167 = omega_x_dot*r_C_y - omega_y_dot*r_C_x + t155 - velocity_product_C_z;
     double s_ddot_C = inv_leg_jac_C_0_1*t166 + inv_leg_jac_C_0_2*t167 + omega_y_dot*r_C_z - omega_z_dot*r_C_y + t156 - velocity_product_C_x;
+    phi[69 * stride] = s_ddot_C;
     double phi_ddot_C = inv_leg_jac_C_1_1*t166 + inv_leg_jac_C_1_2*t167;
     double theta_ddot_C = inv_leg_jac_C_2_1*t166 + inv_leg_jac_C_2_2*t167;
     double t168 = (phi_dot_E*phi_dot_E);
@@ -3613,6 +3615,7 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double t176 = Y_ddot - omega_x*w_x_r_F_z - omega_x_dot*r_F_z + omega_z*w_x_r_F_x + omega_z_dot*r_F_x - velocity_product_F_y;
     double t177 = Z_ddot + omega_x*w_x_r_F_y + omega_x_dot*r_F_y - omega_y*w_x_r_F_x - omega_y_dot*r_F_x - velocity_product_F_z;
     double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t176 + inv_leg_jac_F_0_2*t177 + omega_y*w_x_r_F_z + omega_y_dot*r_F_z - omega_z*w_x_r_F_y - omega_z_dot*r_F_y - velocity_product_F_x;
+    phi[19 * stride] = s_ddot_F;
     double phi_ddot_F = inv_leg_jac_F_1_1*t176 + inv_leg_jac_F_1_2*t177;
     double theta_ddot_F = inv_leg_jac_F_2_1*t176 + inv_leg_jac_F_2_2*t177;
     double t178 = 2.0*ell_dot_B*phi_dot_B;
@@ -3630,6 +3633,7 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double phi_ddot_B = inv_leg_jac_B_0_0*t186 + inv_leg_jac_B_0_1*t183 + inv_leg_jac_B_0_2*t184;
     double theta_ddot_B = inv_leg_jac_B_1_1*t183 + inv_leg_jac_B_1_2*t184;
     double ell_ddot_B = t183*u_B_y + t184*u_B_z + t186*u_B_x;
+    phi[94 * stride] = ell_ddot_B;
     double t187 = 2.0*ell_dot_D*phi_dot_D;
     double t188 = length_D*(phi_dot_D*phi_dot_D);
     double velocity_product_D_x = cphi_D*t187 - t188*u_D_x;
@@ -3644,6 +3648,7 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double phi_ddot_D = inv_leg_jac_D_0_0*t194 + inv_leg_jac_D_0_1*t192 + inv_leg_jac_D_0_2*t193;
     double theta_ddot_D = inv_leg_jac_D_1_1*t192 + inv_leg_jac_D_1_2*t193;
     double ell_ddot_D = t192*u_D_y + t193*u_D_z + t194*u_D_x;
+    phi[119 * stride] = ell_ddot_D;
 
     /* -- platform_wrench -- */
     double omega_body_x = R_0_0*omega_x + R_1_0*omega_y + R_2_0*omega_z;
@@ -3661,16 +3666,21 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dmp = -Gamma_fwd_1_dmp*robot_lu_L_3_1 - Gamma_fwd_2_dmp*robot_lu_L_3_2 - X_ddot*dq1_drX;
     double Gamma_fwd_4_dmp = -Gamma_fwd_1_dmp*robot_lu_L_4_1 - Gamma_fwd_2_dmp*robot_lu_L_4_2 - Gamma_fwd_3_dmp*robot_lu_L_4_3 - X_ddot*dq1_drZ;
     double Gamma_4_dmp = Gamma_fwd_4_dmp*inv_robot_lu_U_4_4;
+    phi[96 * stride] = Gamma_4_dmp;
     double t196 = inv_robot_lu_U_3_3*robot_lu_U_3_4;
     double Gamma_3_dmp = -Gamma_4_dmp*t196 + Gamma_fwd_3_dmp*inv_robot_lu_U_3_3;
+    phi[72 * stride] = Gamma_3_dmp;
     double t197 = inv_robot_lu_U_2_2*robot_lu_U_2_3;
     double t198 = inv_robot_lu_U_2_2*robot_lu_U_2_4;
     double Gamma_2_dmp = -Gamma_3_dmp*t197 - Gamma_4_dmp*t198 + Gamma_fwd_2_dmp*inv_robot_lu_U_2_2;
+    phi[48 * stride] = Gamma_2_dmp;
     double t199 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
     double t200 = dq4_dY*inv_robot_lu_U_1_1;
     double t201 = dq5_dY*inv_robot_lu_U_1_1;
     double Gamma_1_dmp = -Gamma_2_dmp*t199 - Gamma_3_dmp*t200 - Gamma_4_dmp*t201 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1;
+    phi[24 * stride] = Gamma_1_dmp;
     double Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot;
+    phi[0 * stride] = Gamma_0_dmp;
     double t202 = omega_x*omega_z;
     double t203 = omega_y_dot + t202;
     double t204 = omega_x*omega_y;
@@ -3703,10 +3713,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dmpcx = F_rX_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_3_1 - Gamma_fwd_2_dmpcx*robot_lu_L_3_2 - dq1_drX*f_platform_x_dmpcx;
     double Gamma_fwd_4_dmpcx = F_rZ_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_4_1 - Gamma_fwd_2_dmpcx*robot_lu_L_4_2 - Gamma_fwd_3_dmpcx*robot_lu_L_4_3 - dq1_drZ*f_platform_x_dmpcx;
     double Gamma_4_dmpcx = Gamma_fwd_4_dmpcx*inv_robot_lu_U_4_4;
+    phi[97 * stride] = Gamma_4_dmpcx;
     double Gamma_3_dmpcx = -Gamma_4_dmpcx*t196 + Gamma_fwd_3_dmpcx*inv_robot_lu_U_3_3;
+    phi[73 * stride] = Gamma_3_dmpcx;
     double Gamma_2_dmpcx = -Gamma_3_dmpcx*t197 - Gamma_4_dmpcx*t198 + Gamma_fwd_2_dmpcx*inv_robot_lu_U_2_2;
+    phi[49 * stride] = Gamma_2_dmpcx;
     double Gamma_1_dmpcx = -Gamma_2_dmpcx*t199 - Gamma_3_dmpcx*t200 - Gamma_4_dmpcx*t201 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1;
+    phi[25 * stride] = Gamma_1_dmpcx;
     double Gamma_0_dmpcx = -Gamma_1_dmpcx - Gamma_2_dmpcx + f_platform_x_dmpcx;
+    phi[1 * stride] = Gamma_0_dmpcx;
     double f_platform_x_dmpcy = R_0_1*t208 + R_1_1*t205 + R_2_1*t203;
     double f_platform_z_dmpcy = R_0_1*t210 + R_1_1*t209 + R_2_1*t212;
     double n_platform_x_dmpcy = R_1_1*f_platform_z_dmp - R_2_1*Y_ddot;
@@ -3724,10 +3739,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dmpcy = F_rX_dmpcy - Gamma_fwd_1_dmpcy*robot_lu_L_3_1 - Gamma_fwd_2_dmpcy*robot_lu_L_3_2 - dq1_drX*f_platform_x_dmpcy;
     double Gamma_fwd_4_dmpcy = F_rZ_dmpcy - Gamma_fwd_1_dmpcy*robot_lu_L_4_1 - Gamma_fwd_2_dmpcy*robot_lu_L_4_2 - Gamma_fwd_3_dmpcy*robot_lu_L_4_3 - dq1_drZ*f_platform_x_dmpcy;
     double Gamma_4_dmpcy = Gamma_fwd_4_dmpcy*inv_robot_lu_U_4_4;
+    phi[98 * stride] = Gamma_4_dmpcy;
     double Gamma_3_dmpcy = -Gamma_4_dmpcy*t196 + Gamma_fwd_3_dmpcy*inv_robot_lu_U_3_3;
+    phi[74 * stride] = Gamma_3_dmpcy;
     double Gamma_2_dmpcy = -Gamma_3_dmpcy*t197 - Gamma_4_dmpcy*t198 + Gamma_fwd_2_dmpcy*inv_robot_lu_U_2_2;
+    phi[50 * stride] = Gamma_2_dmpcy;
     double Gamma_1_dmpcy = -Gamma_2_dmpcy*t199 - Gamma_3_dmpcy*t200 - Gamma_4_dmpcy*t201 + Gamma_fwd_1_dmpcy*inv_robot_lu_U_1_1;
+    phi[26 * stride] = Gamma_1_dmpcy;
     double Gamma_0_dmpcy = -Gamma_1_dmpcy - Gamma_2_dmpcy + f_platform_x_dmpcy;
+    phi[2 * stride] = Gamma_0_dmpcy;
     double f_platform_x_dmpcz = R_0_2*t208 + R_1_2*t205 + R_2_2*t203;
     double f_platform_z_dmpcz = R_0_2*t210 + R_1_2*t209 + R_2_2*t212;
     double n_platform_x_dmpcz = R_1_2*f_platform_z_dmp - R_2_2*Y_ddot;
@@ -3745,10 +3765,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dmpcz = F_rX_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_3_1 - Gamma_fwd_2_dmpcz*robot_lu_L_3_2 - dq1_drX*f_platform_x_dmpcz;
     double Gamma_fwd_4_dmpcz = F_rZ_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_4_1 - Gamma_fwd_2_dmpcz*robot_lu_L_4_2 - Gamma_fwd_3_dmpcz*robot_lu_L_4_3 - dq1_drZ*f_platform_x_dmpcz;
     double Gamma_4_dmpcz = Gamma_fwd_4_dmpcz*inv_robot_lu_U_4_4;
+    phi[99 * stride] = Gamma_4_dmpcz;
     double Gamma_3_dmpcz = -Gamma_4_dmpcz*t196 + Gamma_fwd_3_dmpcz*inv_robot_lu_U_3_3;
+    phi[75 * stride] = Gamma_3_dmpcz;
     double Gamma_2_dmpcz = -Gamma_3_dmpcz*t197 - Gamma_4_dmpcz*t198 + Gamma_fwd_2_dmpcz*inv_robot_lu_U_2_2;
+    phi[51 * stride] = Gamma_2_dmpcz;
     double Gamma_1_dmpcz = -Gamma_2_dmpcz*t199 - Gamma_3_dmpcz*t200 - Gamma_4_dmpcz*t201 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1;
+    phi[27 * stride] = Gamma_1_dmpcz;
     double Gamma_0_dmpcz = -Gamma_1_dmpcz - Gamma_2_dmpcz + f_platform_x_dmpcz;
+    phi[3 * stride] = Gamma_0_dmpcz;
     double t217 = omega_body_x*omega_body_z;
     double momentum_rate_body_y_dIpxx = t217;
     double t218 = omega_body_x*omega_body_y;
@@ -3766,10 +3791,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIpxx = -F_Y_dIpxx*robot_lu_L_3_1 + F_rX_dIpxx - Gamma_fwd_2_dIpxx*robot_lu_L_3_2;
     double Gamma_fwd_4_dIpxx = -F_Y_dIpxx*robot_lu_L_4_1 + F_rZ_dIpxx - Gamma_fwd_2_dIpxx*robot_lu_L_4_2 - Gamma_fwd_3_dIpxx*robot_lu_L_4_3;
     double Gamma_4_dIpxx = Gamma_fwd_4_dIpxx*inv_robot_lu_U_4_4;
+    phi[100 * stride] = Gamma_4_dIpxx;
     double Gamma_3_dIpxx = -Gamma_4_dIpxx*t196 + Gamma_fwd_3_dIpxx*inv_robot_lu_U_3_3;
+    phi[76 * stride] = Gamma_3_dIpxx;
     double Gamma_2_dIpxx = -Gamma_3_dIpxx*t197 - Gamma_4_dIpxx*t198 + Gamma_fwd_2_dIpxx*inv_robot_lu_U_2_2;
+    phi[52 * stride] = Gamma_2_dIpxx;
     double Gamma_1_dIpxx = F_Y_dIpxx*inv_robot_lu_U_1_1 - Gamma_2_dIpxx*t199 - Gamma_3_dIpxx*t200 - Gamma_4_dIpxx*t201;
+    phi[28 * stride] = Gamma_1_dIpxx;
     double Gamma_0_dIpxx = -Gamma_1_dIpxx - Gamma_2_dIpxx;
+    phi[4 * stride] = Gamma_0_dIpxx;
     double t219 = omega_body_y*omega_body_z;
     double momentum_rate_body_x_dIpyy = -t219;
     double momentum_rate_body_z_dIpyy = t218;
@@ -3786,10 +3816,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIpyy = -F_Y_dIpyy*robot_lu_L_3_1 + F_rX_dIpyy - Gamma_fwd_2_dIpyy*robot_lu_L_3_2;
     double Gamma_fwd_4_dIpyy = -F_Y_dIpyy*robot_lu_L_4_1 + F_rZ_dIpyy - Gamma_fwd_2_dIpyy*robot_lu_L_4_2 - Gamma_fwd_3_dIpyy*robot_lu_L_4_3;
     double Gamma_4_dIpyy = Gamma_fwd_4_dIpyy*inv_robot_lu_U_4_4;
+    phi[101 * stride] = Gamma_4_dIpyy;
     double Gamma_3_dIpyy = -Gamma_4_dIpyy*t196 + Gamma_fwd_3_dIpyy*inv_robot_lu_U_3_3;
+    phi[77 * stride] = Gamma_3_dIpyy;
     double Gamma_2_dIpyy = -Gamma_3_dIpyy*t197 - Gamma_4_dIpyy*t198 + Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2;
+    phi[53 * stride] = Gamma_2_dIpyy;
     double Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t199 - Gamma_3_dIpyy*t200 - Gamma_4_dIpyy*t201;
+    phi[29 * stride] = Gamma_1_dIpyy;
     double Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy;
+    phi[5 * stride] = Gamma_0_dIpyy;
     double momentum_rate_body_x_dIpzz = t219;
     double momentum_rate_body_y_dIpzz = -t217;
     double n_platform_x_dIpzz = R_0_0*momentum_rate_body_x_dIpzz + R_0_1*momentum_rate_body_y_dIpzz + R_0_2*alpha_body_z;
@@ -3805,10 +3840,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIpzz = -F_Y_dIpzz*robot_lu_L_3_1 + F_rX_dIpzz - Gamma_fwd_2_dIpzz*robot_lu_L_3_2;
     double Gamma_fwd_4_dIpzz = -F_Y_dIpzz*robot_lu_L_4_1 + F_rZ_dIpzz - Gamma_fwd_2_dIpzz*robot_lu_L_4_2 - Gamma_fwd_3_dIpzz*robot_lu_L_4_3;
     double Gamma_4_dIpzz = Gamma_fwd_4_dIpzz*inv_robot_lu_U_4_4;
+    phi[102 * stride] = Gamma_4_dIpzz;
     double Gamma_3_dIpzz = -Gamma_4_dIpzz*t196 + Gamma_fwd_3_dIpzz*inv_robot_lu_U_3_3;
+    phi[78 * stride] = Gamma_3_dIpzz;
     double Gamma_2_dIpzz = -Gamma_3_dIpzz*t197 - Gamma_4_dIpzz*t198 + Gamma_fwd_2_dIpzz*inv_robot_lu_U_2_2;
+    phi[54 * stride] = Gamma_2_dIpzz;
     double Gamma_1_dIpzz = F_Y_dIpzz*inv_robot_lu_U_1_1 - Gamma_2_dIpzz*t199 - Gamma_3_dIpzz*t200 - Gamma_4_dIpzz*t201;
+    phi[30 * stride] = Gamma_1_dIpzz;
     double Gamma_0_dIpzz = -Gamma_1_dIpzz - Gamma_2_dIpzz;
+    phi[6 * stride] = Gamma_0_dIpzz;
     double t220 = 0.545*cphi_F;
     double H_F_s_dms = phi_ddot_F*t220 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F;
     double t221 = cphi_F*u_F_x;
@@ -3833,10 +3873,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dms = F_rX_dms - Gamma_fwd_1_dms*robot_lu_L_3_1 - Gamma_fwd_2_dms*robot_lu_L_3_2 - H_F_s_dms*dq1_drX;
     double Gamma_fwd_4_dms = F_rZ_dms - Gamma_fwd_1_dms*robot_lu_L_4_1 - Gamma_fwd_2_dms*robot_lu_L_4_2 - Gamma_fwd_3_dms*robot_lu_L_4_3 - H_F_s_dms*dq1_drZ;
     double Gamma_4_dms = Gamma_fwd_4_dms*inv_robot_lu_U_4_4;
+    phi[103 * stride] = Gamma_4_dms;
     double Gamma_3_dms = -Gamma_4_dms*t196 + Gamma_fwd_3_dms*inv_robot_lu_U_3_3;
+    phi[79 * stride] = Gamma_3_dms;
     double Gamma_2_dms = -Gamma_3_dms*t197 - Gamma_4_dms*t198 + Gamma_fwd_2_dms*inv_robot_lu_U_2_2;
+    phi[55 * stride] = Gamma_2_dms;
     double Gamma_1_dms = -Gamma_2_dms*t199 - Gamma_3_dms*t200 - Gamma_4_dms*t201 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1;
+    phi[31 * stride] = Gamma_1_dms;
     double Gamma_0_dms = -Gamma_1_dms - Gamma_2_dms + H_F_s_dms;
+    phi[7 * stride] = Gamma_0_dms;
     double H_F_phi_dIsxx = t222;
     double t225 = 2.0*t224;
     double H_F_theta_dIsxx = t223 - t225;
@@ -3855,10 +3900,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIsxx = -F_Y_dIsxx*robot_lu_L_3_1 + F_rX_dIsxx - Gamma_fwd_2_dIsxx*robot_lu_L_3_2;
     double Gamma_fwd_4_dIsxx = -F_Y_dIsxx*robot_lu_L_4_1 + F_rZ_dIsxx - Gamma_fwd_2_dIsxx*robot_lu_L_4_2 - Gamma_fwd_3_dIsxx*robot_lu_L_4_3;
     double Gamma_4_dIsxx = Gamma_fwd_4_dIsxx*inv_robot_lu_U_4_4;
+    phi[104 * stride] = Gamma_4_dIsxx;
     double Gamma_3_dIsxx = -Gamma_4_dIsxx*t196 + Gamma_fwd_3_dIsxx*inv_robot_lu_U_3_3;
+    phi[80 * stride] = Gamma_3_dIsxx;
     double Gamma_2_dIsxx = -Gamma_3_dIsxx*t197 - Gamma_4_dIsxx*t198 + Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2;
+    phi[56 * stride] = Gamma_2_dIsxx;
     double Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t199 - Gamma_3_dIsxx*t200 - Gamma_4_dIsxx*t201;
+    phi[32 * stride] = Gamma_1_dIsxx;
     double Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx;
+    phi[8 * stride] = Gamma_0_dIsxx;
     double f_leg_F_z_dIsyy = inv_leg_jac_F_1_2*phi_ddot_F;
     double f_leg_F_y_dIsyy = inv_leg_jac_F_1_1*phi_ddot_F;
     double total_moment_x_dIsyy = -f_leg_F_y_dIsyy*r_F_z + f_leg_F_z_dIsyy*r_F_y;
@@ -3874,10 +3924,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIsyy = -F_Y_dIsyy*robot_lu_L_3_1 + F_rX_dIsyy - Gamma_fwd_2_dIsyy*robot_lu_L_3_2;
     double Gamma_fwd_4_dIsyy = -F_Y_dIsyy*robot_lu_L_4_1 + F_rZ_dIsyy - Gamma_fwd_2_dIsyy*robot_lu_L_4_2 - Gamma_fwd_3_dIsyy*robot_lu_L_4_3;
     double Gamma_4_dIsyy = Gamma_fwd_4_dIsyy*inv_robot_lu_U_4_4;
+    phi[105 * stride] = Gamma_4_dIsyy;
     double Gamma_3_dIsyy = -Gamma_4_dIsyy*t196 + Gamma_fwd_3_dIsyy*inv_robot_lu_U_3_3;
+    phi[81 * stride] = Gamma_3_dIsyy;
     double Gamma_2_dIsyy = -Gamma_3_dIsyy*t197 - Gamma_4_dIsyy*t198 + Gamma_fwd_2_dIsyy*inv_robot_lu_U_2_2;
+    phi[57 * stride] = Gamma_2_dIsyy;
     double Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t199 - Gamma_3_dIsyy*t200 - Gamma_4_dIsyy*t201;
+    phi[33 * stride] = Gamma_1_dIsyy;
     double Gamma_0_dIsyy = -Gamma_1_dIsyy - Gamma_2_dIsyy;
+    phi[9 * stride] = Gamma_0_dIsyy;
     double H_F_phi_dIszz = -t222;
     double H_F_theta_dIszz = -t223 + t225 + theta_ddot_F;
     double f_leg_F_z_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + H_F_theta_dIszz*inv_leg_jac_F_2_2;
@@ -3895,10 +3950,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIszz = -F_Y_dIszz*robot_lu_L_3_1 + F_rX_dIszz - Gamma_fwd_2_dIszz*robot_lu_L_3_2;
     double Gamma_fwd_4_dIszz = -F_Y_dIszz*robot_lu_L_4_1 + F_rZ_dIszz - Gamma_fwd_2_dIszz*robot_lu_L_4_2 - Gamma_fwd_3_dIszz*robot_lu_L_4_3;
     double Gamma_4_dIszz = Gamma_fwd_4_dIszz*inv_robot_lu_U_4_4;
+    phi[106 * stride] = Gamma_4_dIszz;
     double Gamma_3_dIszz = -Gamma_4_dIszz*t196 + Gamma_fwd_3_dIszz*inv_robot_lu_U_3_3;
+    phi[82 * stride] = Gamma_3_dIszz;
     double Gamma_2_dIszz = -Gamma_3_dIszz*t197 - Gamma_4_dIszz*t198 + Gamma_fwd_2_dIszz*inv_robot_lu_U_2_2;
+    phi[58 * stride] = Gamma_2_dIszz;
     double Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t199 - Gamma_3_dIszz*t200 - Gamma_4_dIszz*t201;
+    phi[34 * stride] = Gamma_1_dIszz;
     double Gamma_0_dIszz = -Gamma_1_dIszz - Gamma_2_dIszz;
+    phi[10 * stride] = Gamma_0_dIszz;
     double t226 = 0.625*cphi_E;
     double H_E_s_dml = phi_ddot_E*t226 - 0.625*(phi_dot_E*phi_dot_E)*u_E_x + s_ddot_E;
     double t227 = 0.625*cphi_A;
@@ -3946,10 +4006,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dml = F_rX_dml - Gamma_fwd_1_dml*robot_lu_L_3_1 - Gamma_fwd_2_dml*robot_lu_L_3_2 - dq1_drX*total_force_x_dml;
     double Gamma_fwd_4_dml = F_rZ_dml - Gamma_fwd_1_dml*robot_lu_L_4_1 - Gamma_fwd_2_dml*robot_lu_L_4_2 - Gamma_fwd_3_dml*robot_lu_L_4_3 - dq1_drZ*total_force_x_dml;
     double Gamma_4_dml = Gamma_fwd_4_dml*inv_robot_lu_U_4_4;
+    phi[107 * stride] = Gamma_4_dml;
     double Gamma_3_dml = -Gamma_4_dml*t196 + Gamma_fwd_3_dml*inv_robot_lu_U_3_3;
+    phi[83 * stride] = Gamma_3_dml;
     double Gamma_2_dml = -Gamma_3_dml*t197 - Gamma_4_dml*t198 + Gamma_fwd_2_dml*inv_robot_lu_U_2_2;
+    phi[59 * stride] = Gamma_2_dml;
     double Gamma_1_dml = -Gamma_2_dml*t199 - Gamma_3_dml*t200 - Gamma_4_dml*t201 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1;
+    phi[35 * stride] = Gamma_1_dml;
     double Gamma_0_dml = -Gamma_1_dml - Gamma_2_dml + total_force_x_dml;
+    phi[11 * stride] = Gamma_0_dml;
     double H_A_phi_dIlxx = t230;
     double t241 = 2.0*t232;
     double H_A_theta_dIlxx = t231 - t241;
@@ -3980,10 +4045,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIlxx = -F_Y_dIlxx*robot_lu_L_3_1 + F_rX_dIlxx - Gamma_fwd_2_dIlxx*robot_lu_L_3_2;
     double Gamma_fwd_4_dIlxx = -F_Y_dIlxx*robot_lu_L_4_1 + F_rZ_dIlxx - Gamma_fwd_2_dIlxx*robot_lu_L_4_2 - Gamma_fwd_3_dIlxx*robot_lu_L_4_3;
     double Gamma_4_dIlxx = Gamma_fwd_4_dIlxx*inv_robot_lu_U_4_4;
+    phi[108 * stride] = Gamma_4_dIlxx;
     double Gamma_3_dIlxx = -Gamma_4_dIlxx*t196 + Gamma_fwd_3_dIlxx*inv_robot_lu_U_3_3;
+    phi[84 * stride] = Gamma_3_dIlxx;
     double Gamma_2_dIlxx = -Gamma_3_dIlxx*t197 - Gamma_4_dIlxx*t198 + Gamma_fwd_2_dIlxx*inv_robot_lu_U_2_2;
+    phi[60 * stride] = Gamma_2_dIlxx;
     double Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t199 - Gamma_3_dIlxx*t200 - Gamma_4_dIlxx*t201;
+    phi[36 * stride] = Gamma_1_dIlxx;
     double Gamma_0_dIlxx = -Gamma_1_dIlxx - Gamma_2_dIlxx;
+    phi[12 * stride] = Gamma_0_dIlxx;
     double f_leg_A_z_dIlyy = inv_leg_jac_A_1_2*phi_ddot_A;
     double f_leg_C_z_dIlyy = inv_leg_jac_C_1_2*phi_ddot_C;
     double f_leg_E_z_dIlyy = inv_leg_jac_E_1_2*phi_ddot_E;
@@ -4005,10 +4075,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIlyy = -F_Y_dIlyy*robot_lu_L_3_1 + F_rX_dIlyy - Gamma_fwd_2_dIlyy*robot_lu_L_3_2;
     double Gamma_fwd_4_dIlyy = -F_Y_dIlyy*robot_lu_L_4_1 + F_rZ_dIlyy - Gamma_fwd_2_dIlyy*robot_lu_L_4_2 - Gamma_fwd_3_dIlyy*robot_lu_L_4_3;
     double Gamma_4_dIlyy = Gamma_fwd_4_dIlyy*inv_robot_lu_U_4_4;
+    phi[109 * stride] = Gamma_4_dIlyy;
     double Gamma_3_dIlyy = -Gamma_4_dIlyy*t196 + Gamma_fwd_3_dIlyy*inv_robot_lu_U_3_3;
+    phi[85 * stride] = Gamma_3_dIlyy;
     double Gamma_2_dIlyy = -Gamma_3_dIlyy*t197 - Gamma_4_dIlyy*t198 + Gamma_fwd_2_dIlyy*inv_robot_lu_U_2_2;
+    phi[61 * stride] = Gamma_2_dIlyy;
     double Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t199 - Gamma_3_dIlyy*t200 - Gamma_4_dIlyy*t201;
+    phi[37 * stride] = Gamma_1_dIlyy;
     double Gamma_0_dIlyy = -Gamma_1_dIlyy - Gamma_2_dIlyy;
+    phi[13 * stride] = Gamma_0_dIlyy;
     double H_A_phi_dIlzz = -t230;
     double H_A_theta_dIlzz = -t231 + t241 + theta_ddot_A;
     double f_leg_A_z_dIlzz = H_A_phi_dIlzz*inv_leg_jac_A_1_2 + H_A_theta_dIlzz*inv_leg_jac_A_2_2;
@@ -4036,10 +4111,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dIlzz = -F_Y_dIlzz*robot_lu_L_3_1 + F_rX_dIlzz - Gamma_fwd_2_dIlzz*robot_lu_L_3_2;
     double Gamma_fwd_4_dIlzz = -F_Y_dIlzz*robot_lu_L_4_1 + F_rZ_dIlzz - Gamma_fwd_2_dIlzz*robot_lu_L_4_2 - Gamma_fwd_3_dIlzz*robot_lu_L_4_3;
     double Gamma_4_dIlzz = Gamma_fwd_4_dIlzz*inv_robot_lu_U_4_4;
+    phi[110 * stride] = Gamma_4_dIlzz;
     double Gamma_3_dIlzz = -Gamma_4_dIlzz*t196 + Gamma_fwd_3_dIlzz*inv_robot_lu_U_3_3;
+    phi[86 * stride] = Gamma_3_dIlzz;
     double Gamma_2_dIlzz = -Gamma_3_dIlzz*t197 - Gamma_4_dIlzz*t198 + Gamma_fwd_2_dIlzz*inv_robot_lu_U_2_2;
+    phi[62 * stride] = Gamma_2_dIlzz;
     double Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t199 - Gamma_3_dIlzz*t200 - Gamma_4_dIlzz*t201;
+    phi[38 * stride] = Gamma_1_dIlzz;
     double Gamma_0_dIlzz = -Gamma_1_dIlzz - Gamma_2_dIlzz;
+    phi[14 * stride] = Gamma_0_dIlzz;
     double t244 = 0.5*length_B;
     double t245 = cphi_B*t244;
     double t246 = ell_dot_B*phi_dot_B;
@@ -4107,10 +4187,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dmt = F_rX_dmt - Gamma_fwd_1_dmt*robot_lu_L_3_1 - Gamma_fwd_2_dmt*robot_lu_L_3_2 - dq1_drX*total_force_x_dmt;
     double Gamma_fwd_4_dmt = F_rZ_dmt - Gamma_fwd_1_dmt*robot_lu_L_4_1 - Gamma_fwd_2_dmt*robot_lu_L_4_2 - Gamma_fwd_3_dmt*robot_lu_L_4_3 - dq1_drZ*total_force_x_dmt;
     double Gamma_4_dmt = Gamma_fwd_4_dmt*inv_robot_lu_U_4_4;
+    phi[111 * stride] = Gamma_4_dmt;
     double Gamma_3_dmt = -Gamma_4_dmt*t196 + Gamma_fwd_3_dmt*inv_robot_lu_U_3_3;
+    phi[87 * stride] = Gamma_3_dmt;
     double Gamma_2_dmt = -Gamma_3_dmt*t197 - Gamma_4_dmt*t198 + Gamma_fwd_2_dmt*inv_robot_lu_U_2_2;
+    phi[63 * stride] = Gamma_2_dmt;
     double Gamma_1_dmt = -Gamma_2_dmt*t199 - Gamma_3_dmt*t200 - Gamma_4_dmt*t201 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1;
+    phi[39 * stride] = Gamma_1_dmt;
     double Gamma_0_dmt = -Gamma_1_dmt - Gamma_2_dmt + total_force_x_dmt;
+    phi[15 * stride] = Gamma_0_dmt;
     double H_B_phi_dItxx = t252;
     double f_leg_B_x_dItxx = H_B_phi_dItxx*inv_leg_jac_B_0_0;
     double H_D_phi_dItxx = t265;
@@ -4146,10 +4231,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dItxx = F_rX_dItxx - Gamma_fwd_1_dItxx*robot_lu_L_3_1 - Gamma_fwd_2_dItxx*robot_lu_L_3_2 - dq1_drX*total_force_x_dItxx;
     double Gamma_fwd_4_dItxx = F_rZ_dItxx - Gamma_fwd_1_dItxx*robot_lu_L_4_1 - Gamma_fwd_2_dItxx*robot_lu_L_4_2 - Gamma_fwd_3_dItxx*robot_lu_L_4_3 - dq1_drZ*total_force_x_dItxx;
     double Gamma_4_dItxx = Gamma_fwd_4_dItxx*inv_robot_lu_U_4_4;
+    phi[112 * stride] = Gamma_4_dItxx;
     double Gamma_3_dItxx = -Gamma_4_dItxx*t196 + Gamma_fwd_3_dItxx*inv_robot_lu_U_3_3;
+    phi[88 * stride] = Gamma_3_dItxx;
     double Gamma_2_dItxx = -Gamma_3_dItxx*t197 - Gamma_4_dItxx*t198 + Gamma_fwd_2_dItxx*inv_robot_lu_U_2_2;
+    phi[64 * stride] = Gamma_2_dItxx;
     double Gamma_1_dItxx = -Gamma_2_dItxx*t199 - Gamma_3_dItxx*t200 - Gamma_4_dItxx*t201 + Gamma_fwd_1_dItxx*inv_robot_lu_U_1_1;
+    phi[40 * stride] = Gamma_1_dItxx;
     double Gamma_0_dItxx = -Gamma_1_dItxx - Gamma_2_dItxx + total_force_x_dItxx;
+    phi[16 * stride] = Gamma_0_dItxx;
     double f_leg_B_x_dItyy = inv_leg_jac_B_0_0*phi_ddot_B;
     double f_leg_D_x_dItyy = inv_leg_jac_D_0_0*phi_ddot_D;
     double f_leg_A_x_dItyy = -f_leg_B_x_dItyy;
@@ -4179,10 +4269,15 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dItyy = F_rX_dItyy - Gamma_fwd_1_dItyy*robot_lu_L_3_1 - Gamma_fwd_2_dItyy*robot_lu_L_3_2 - dq1_drX*total_force_x_dItyy;
     double Gamma_fwd_4_dItyy = F_rZ_dItyy - Gamma_fwd_1_dItyy*robot_lu_L_4_1 - Gamma_fwd_2_dItyy*robot_lu_L_4_2 - Gamma_fwd_3_dItyy*robot_lu_L_4_3 - dq1_drZ*total_force_x_dItyy;
     double Gamma_4_dItyy = Gamma_fwd_4_dItyy*inv_robot_lu_U_4_4;
+    phi[113 * stride] = Gamma_4_dItyy;
     double Gamma_3_dItyy = -Gamma_4_dItyy*t196 + Gamma_fwd_3_dItyy*inv_robot_lu_U_3_3;
+    phi[89 * stride] = Gamma_3_dItyy;
     double Gamma_2_dItyy = -Gamma_3_dItyy*t197 - Gamma_4_dItyy*t198 + Gamma_fwd_2_dItyy*inv_robot_lu_U_2_2;
+    phi[65 * stride] = Gamma_2_dItyy;
     double Gamma_1_dItyy = -Gamma_2_dItyy*t199 - Gamma_3_dItyy*t200 - Gamma_4_dItyy*t201 + Gamma_fwd_1_dItyy*inv_robot_lu_U_1_1;
+    phi[41 * stride] = Gamma_1_dItyy;
     double Gamma_0_dItyy = -Gamma_1_dItyy - Gamma_2_dItyy + total_force_x_dItyy;
+    phi[17 * stride] = Gamma_0_dItyy;
     double H_B_phi_dItzz = -t252;
     double f_leg_B_x_dItzz = H_B_phi_dItzz*inv_leg_jac_B_0_0;
     double H_D_phi_dItzz = -t265;
@@ -4216,132 +4311,37 @@ GTAU_BODY double gantry5_regressor_tail(const int early, const double unit, doub
     double Gamma_fwd_3_dItzz = F_rX_dItzz - Gamma_fwd_1_dItzz*robot_lu_L_3_1 - Gamma_fwd_2_dItzz*robot_lu_L_3_2 - dq1_drX*total_force_x_dItzz;
     double Gamma_fwd_4_dItzz = F_rZ_dItzz - Gamma_fwd_1_dItzz*robot_lu_L_4_1 - Gamma_fwd_2_dItzz*robot_lu_L_4_2 - Gamma_fwd_3_dItzz*robot_lu_L_4_3 - dq1_drZ*total_force_x_dItzz;
     double Gamma_4_dItzz = Gamma_fwd_4_dItzz*inv_robot_lu_U_4_4;
+    phi[114 * stride] = Gamma_4_dItzz;
     double Gamma_3_dItzz = -Gamma_4_dItzz*t196 + Gamma_fwd_3_dItzz*inv_robot_lu_U_3_3;
+    phi[90 * stride] = Gamma_3_dItzz;
     double Gamma_2_dItzz = -Gamma_3_dItzz*t197 - Gamma_4_dItzz*t198 + Gamma_fwd_2_dItzz*inv_robot_lu_U_2_2;
+    phi[66 * stride] = Gamma_2_dItzz;
     double Gamma_1_dItzz = -Gamma_2_dItzz*t199 - Gamma_3_dItzz*t200 - Gamma_4_dItzz*t201 + Gamma_fwd_1_dItzz*inv_robot_lu_U_1_1;
+    phi[42 * stride] = Gamma_1_dItzz;
     double Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz + total_force_x_dItzz;
-
-    /* -- outputs -- */
-    phi[0 * stride] = Gamma_0_dmp;
-    phi[1 * stride] = Gamma_0_dmpcx;
-    phi[2 * stride] = Gamma_0_dmpcy;
-    phi[3 * stride] = Gamma_0_dmpcz;
-    phi[4 * stride] = Gamma_0_dIpxx;
-    phi[5 * stride] = Gamma_0_dIpyy;
-    phi[6 * stride] = Gamma_0_dIpzz;
-    phi[7 * stride] = Gamma_0_dms;
-    phi[8 * stride] = Gamma_0_dIsxx;
-    phi[9 * stride] = Gamma_0_dIsyy;
-    phi[10 * stride] = Gamma_0_dIszz;
-    phi[11 * stride] = Gamma_0_dml;
-    phi[12 * stride] = Gamma_0_dIlxx;
-    phi[13 * stride] = Gamma_0_dIlyy;
-    phi[14 * stride] = Gamma_0_dIlzz;
-    phi[15 * stride] = Gamma_0_dmt;
-    phi[16 * stride] = Gamma_0_dItxx;
-    phi[17 * stride] = Gamma_0_dItyy;
     phi[18 * stride] = Gamma_0_dItzz;
-    phi[19 * stride] = s_ddot_F;
+
+    /* -- outputs not stored where computed -- */
     phi[20 * stride] = 0.0;
     phi[21 * stride] = 0.0;
     phi[22 * stride] = 0.0;
     phi[23 * stride] = 0.0;
-    phi[24 * stride] = Gamma_1_dmp;
-    phi[25 * stride] = Gamma_1_dmpcx;
-    phi[26 * stride] = Gamma_1_dmpcy;
-    phi[27 * stride] = Gamma_1_dmpcz;
-    phi[28 * stride] = Gamma_1_dIpxx;
-    phi[29 * stride] = Gamma_1_dIpyy;
-    phi[30 * stride] = Gamma_1_dIpzz;
-    phi[31 * stride] = Gamma_1_dms;
-    phi[32 * stride] = Gamma_1_dIsxx;
-    phi[33 * stride] = Gamma_1_dIsyy;
-    phi[34 * stride] = Gamma_1_dIszz;
-    phi[35 * stride] = Gamma_1_dml;
-    phi[36 * stride] = Gamma_1_dIlxx;
-    phi[37 * stride] = Gamma_1_dIlyy;
-    phi[38 * stride] = Gamma_1_dIlzz;
-    phi[39 * stride] = Gamma_1_dmt;
-    phi[40 * stride] = Gamma_1_dItxx;
-    phi[41 * stride] = Gamma_1_dItyy;
-    phi[42 * stride] = Gamma_1_dItzz;
     phi[43 * stride] = 0.0;
-    phi[44 * stride] = s_ddot_A;
     phi[45 * stride] = 0.0;
     phi[46 * stride] = 0.0;
     phi[47 * stride] = 0.0;
-    phi[48 * stride] = Gamma_2_dmp;
-    phi[49 * stride] = Gamma_2_dmpcx;
-    phi[50 * stride] = Gamma_2_dmpcy;
-    phi[51 * stride] = Gamma_2_dmpcz;
-    phi[52 * stride] = Gamma_2_dIpxx;
-    phi[53 * stride] = Gamma_2_dIpyy;
-    phi[54 * stride] = Gamma_2_dIpzz;
-    phi[55 * stride] = Gamma_2_dms;
-    phi[56 * stride] = Gamma_2_dIsxx;
-    phi[57 * stride] = Gamma_2_dIsyy;
-    phi[58 * stride] = Gamma_2_dIszz;
-    phi[59 * stride] = Gamma_2_dml;
-    phi[60 * stride] = Gamma_2_dIlxx;
-    phi[61 * stride] = Gamma_2_dIlyy;
-    phi[62 * stride] = Gamma_2_dIlzz;
-    phi[63 * stride] = Gamma_2_dmt;
-    phi[64 * stride] = Gamma_2_dItxx;
-    phi[65 * stride] = Gamma_2_dItyy;
-    phi[66 * stride] = Gamma_2_dItzz;
     phi[67 * stride] = 0.0;
     phi[68 * stride] = 0.0;
-    phi[69 * stride] = s_ddot_C;
     phi[70 * stride] = 0.0;
     phi[71 * stride] = 0.0;
-    phi[72 * stride] = Gamma_3_dmp;
-    phi[73 * stride] = Gamma_3_dmpcx;
-    phi[74 * stride] = Gamma_3_dmpcy;
-    phi[75 * stride] = Gamma_3_dmpcz;
-    phi[76 * stride] = Gamma_3_dIpxx;
-    phi[77 * stride] = Gamma_3_dIpyy;
-    phi[78 * stride] = Gamma_3_dIpzz;
-    phi[79 * stride] = Gamma_3_dms;
-    phi[80 * stride] = Gamma_3_dIsxx;
-    phi[81 * stride] = Gamma_3_dIsyy;
-    phi[82 * stride] = Gamma_3_dIszz;
-    phi[83 * stride] = Gamma_3_dml;
-    phi[84 * stride] = Gamma_3_dIlxx;
-    phi[85 * stride] = Gamma_3_dIlyy;
-    phi[86 * stride] = Gamma_3_dIlzz;
-    phi[87 * stride] = Gamma_3_dmt;
-    phi[88 * stride] = Gamma_3_dItxx;
-    phi[89 * stride] = Gamma_3_dItyy;
-    phi[90 * stride] = Gamma_3_dItzz;
     phi[91 * stride] = 0.0;
     phi[92 * stride] = 0.0;
     phi[93 * stride] = 0.0;
-    phi[94 * stride] = ell_ddot_B;
     phi[95 * stride] = 0.0;
-    phi[96 * stride] = Gamma_4_dmp;
-    phi[97 * stride] = Gamma_4_dmpcx;
-    phi[98 * stride] = Gamma_4_dmpcy;
-    phi[99 * stride] = Gamma_4_dmpcz;
-    phi[100 * stride] = Gamma_4_dIpxx;
-    phi[101 * stride] = Gamma_4_dIpyy;
-    phi[102 * stride] = Gamma_4_dIpzz;
-    phi[103 * stride] = Gamma_4_dms;
-    phi[104 * stride] = Gamma_4_dIsxx;
-    phi[105 * stride] = Gamma_4_dIsyy;
-    phi[106 * stride] = Gamma_4_dIszz;
-    phi[107 * stride] = Gamma_4_dml;
-    phi[108 * stride] = Gamma_4_dIlxx;
-    phi[109 * stride] = Gamma_4_dIlyy;
-    phi[110 * stride] = Gamma_4_dIlzz;
-    phi[111 * stride] = Gamma_4_dmt;
-    phi[112 * stride] = Gamma_4_dItxx;
-    phi[113 * stride] = Gamma_4_dItyy;
-    phi[114 * stride] = Gamma_4_dItzz;
     phi[115 * stride] = 0.0;
     phi[116 * stride] = 0.0;
     phi[117 * stride] = 0.0;
     phi[118 * stride] = 0.0;
-    phi[119 * stride] = ell_ddot_D;
     return code;
 }
 
@@ -4618,7 +4618,8 @@ GTAU_BODY double gantry5_regressor_barycentric_root(const int early, const doubl
  * gantry5_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double X_ddot, double Y_ddot, double Z_ddot, double rX_ddot, double rZ_ddot, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT phi, const size_t stride)
 {
@@ -5117,6 +5118,7 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double t161 = Y_ddot - omega_x*w_x_r_A_z - omega_x_dot*r_A_z + omega_z*w_x_r_A_x + omega_z_dot*r_A_x - velocity_product_A_y;
     double t162 = Z_ddot + omega_x*w_x_r_A_y + omega_x_dot*r_A_y - omega_y*w_x_r_A_x - omega_y_dot*r_A_x - velocity_product_A_z;
     double s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t161 + inv_leg_jac_A_0_2*t162 + omega_y*w_x_r_A_z + omega_y_dot*r_A_z - omega_z*w_x_r_A_y - omega_z_dot*r_A_y - velocity_product_A_x;
+    phi[186 * stride] = s_ddot_A;
     double phi_ddot_A = inv_leg_jac_A_1_1*t161 + inv_leg_jac_A_1_2*t162;
     double theta_ddot_A = inv_leg_jac_A_2_1*t161 + inv_leg_jac_A_2_2*t162;
     double t163 = (phi_dot_C*phi_dot_C);
@@ -5128,6 +5130,7 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double t166 = -omega_x_dot*r_C_z + omega_z_dot*r_C_x + t154 - velocity_product_C_y;
     double t167 = omega_x_dot*r_C_y - omega_y_dot*r_C_x + t155 - velocity_product_C_z;
     double s_ddot_C = inv_leg_jac_C_0_1*t166 + inv_leg_jac_C_0_2*t167 + omega_y_dot*r_C_z - omega_z_dot*r_C_y + t156 - velocity_product_C_x;
+    phi[282 * stride] = s_ddot_C;
     double phi_ddot_C = inv_leg_jac_C_1_1*t166 + inv_leg_jac_C_1_2*t167;
     double theta_ddot_C = inv_leg_jac_C_2_1*t166 + inv_leg_jac_C_2_2*t167;
     double t168 = (phi_dot_E*phi_dot_E);
@@ -5150,6 +5153,7 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double t176 = Y_ddot - omega_x*w_x_r_F_z - omega_x_dot*r_F_z + omega_z*w_x_r_F_x + omega_z_dot*r_F_x - velocity_product_F_y;
     double t177 = Z_ddot + omega_x*w_x_r_F_y + omega_x_dot*r_F_y - omega_y*w_x_r_F_x - omega_y_dot*r_F_x - velocity_product_F_z;
     double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t176 + inv_leg_jac_F_0_2*t177 + omega_y*w_x_r_F_z + omega_y_dot*r_F_z - omega_z*w_x_r_F_y - omega_z_dot*r_F_y - velocity_product_F_x;
+    phi[90 * stride] = s_ddot_F;
     double phi_ddot_F = inv_leg_jac_F_1_1*t176 + inv_leg_jac_F_1_2*t177;
     double theta_ddot_F = inv_leg_jac_F_2_1*t176 + inv_leg_jac_F_2_2*t177;
     double t178 = 2.0*ell_dot_B*phi_dot_B;
@@ -5167,6 +5171,7 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double phi_ddot_B = inv_leg_jac_B_0_0*t186 + inv_leg_jac_B_0_1*t183 + inv_leg_jac_B_0_2*t184;
     double theta_ddot_B = inv_leg_jac_B_1_1*t183 + inv_leg_jac_B_1_2*t184;
     double ell_ddot_B = t183*u_B_y + t184*u_B_z + t186*u_B_x;
+    phi[378 * stride] = ell_ddot_B;
     double t187 = 2.0*ell_dot_D*phi_dot_D;
     double t188 = length_D*(phi_dot_D*phi_dot_D);
     double velocity_product_D_x = cphi_D*t187 - t188*u_D_x;
@@ -5181,6 +5186,7 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double phi_ddot_D = inv_leg_jac_D_0_0*t194 + inv_leg_jac_D_0_1*t192 + inv_leg_jac_D_0_2*t193;
     double theta_ddot_D = inv_leg_jac_D_1_1*t192 + inv_leg_jac_D_1_2*t193;
     double ell_ddot_D = t192*u_D_y + t193*u_D_z + t194*u_D_x;
+    phi[474 * stride] = ell_ddot_D;
 
     /* -- platform_wrench -- */
     double omega_body_x = R_0_0*omega_x + R_1_0*omega_y + R_2_0*omega_z;
@@ -5197,16 +5203,21 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double Gamma_fwd_3_dmp = -Gamma_fwd_1_dmp*robot_lu_L_3_1 - Gamma_fwd_2_dmp*robot_lu_L_3_2 - X_ddot*dq1_drX;
     double Gamma_fwd_4_dmp = -Gamma_fwd_1_dmp*robot_lu_L_4_1 - Gamma_fwd_2_dmp*robot_lu_L_4_2 - Gamma_fwd_3_dmp*robot_lu_L_4_3 - X_ddot*dq1_drZ;
     double Gamma_4_dmp = Gamma_fwd_4_dmp*inv_robot_lu_U_4_4;
+    phi[380 * stride] = Gamma_4_dmp;
     double t195 = inv_robot_lu_U_3_3*robot_lu_U_3_4;
     double Gamma_3_dmp = -Gamma_4_dmp*t195 + Gamma_fwd_3_dmp*inv_robot_lu_U_3_3;
+    phi[285 * stride] = Gamma_3_dmp;
     double t196 = inv_robot_lu_U_2_2*robot_lu_U_2_3;
     double t197 = inv_robot_lu_U_2_2*robot_lu_U_2_4;
     double Gamma_2_dmp = -Gamma_3_dmp*t196 - Gamma_4_dmp*t197 + Gamma_fwd_2_dmp*inv_robot_lu_U_2_2;
+    phi[190 * stride] = Gamma_2_dmp;
     double t198 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
     double t199 = dq4_dY*inv_robot_lu_U_1_1;
     double t200 = dq5_dY*inv_robot_lu_U_1_1;
     double Gamma_1_dmp = -Gamma_2_dmp*t198 - Gamma_3_dmp*t199 - Gamma_4_dmp*t200 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1;
+    phi[95 * stride] = Gamma_1_dmp;
     double Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot;
+    phi[0 * stride] = Gamma_0_dmp;
     double t201 = omega_x*omega_z;
     double t202 = omega_y_dot + t201;
     double t203 = omega_x*omega_y;
@@ -5253,10 +5264,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double Gamma_fwd_3_dIpxx = -F_Y_dIpxx*robot_lu_L_3_1 + F_rX_dIpxx - Gamma_fwd_2_dIpxx*robot_lu_L_3_2;
     double Gamma_fwd_4_dIpxx = -F_Y_dIpxx*robot_lu_L_4_1 + F_rZ_dIpxx - Gamma_fwd_2_dIpxx*robot_lu_L_4_2 - Gamma_fwd_3_dIpxx*robot_lu_L_4_3;
     double Gamma_4_dIpxx = Gamma_fwd_4_dIpxx*inv_robot_lu_U_4_4;
+    phi[384 * stride] = Gamma_4_dIpxx;
     double Gamma_3_dIpxx = -Gamma_4_dIpxx*t195 + Gamma_fwd_3_dIpxx*inv_robot_lu_U_3_3;
+    phi[289 * stride] = Gamma_3_dIpxx;
     double Gamma_2_dIpxx = -Gamma_3_dIpxx*t196 - Gamma_4_dIpxx*t197 + Gamma_fwd_2_dIpxx*inv_robot_lu_U_2_2;
+    phi[194 * stride] = Gamma_2_dIpxx;
     double Gamma_1_dIpxx = F_Y_dIpxx*inv_robot_lu_U_1_1 - Gamma_2_dIpxx*t198 - Gamma_3_dIpxx*t199 - Gamma_4_dIpxx*t200;
+    phi[99 * stride] = Gamma_1_dIpxx;
     double Gamma_0_dIpxx = -Gamma_1_dIpxx - Gamma_2_dIpxx;
+    phi[4 * stride] = Gamma_0_dIpxx;
     double t217 = omega_body_y*omega_body_z;
     double momentum_rate_body_x_dIpyy = -t217;
     double momentum_rate_body_z_dIpyy = t216;
@@ -5273,10 +5289,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double Gamma_fwd_3_dIpyy = -F_Y_dIpyy*robot_lu_L_3_1 + F_rX_dIpyy - Gamma_fwd_2_dIpyy*robot_lu_L_3_2;
     double Gamma_fwd_4_dIpyy = -F_Y_dIpyy*robot_lu_L_4_1 + F_rZ_dIpyy - Gamma_fwd_2_dIpyy*robot_lu_L_4_2 - Gamma_fwd_3_dIpyy*robot_lu_L_4_3;
     double Gamma_4_dIpyy = Gamma_fwd_4_dIpyy*inv_robot_lu_U_4_4;
+    phi[387 * stride] = Gamma_4_dIpyy;
     double Gamma_3_dIpyy = -Gamma_4_dIpyy*t195 + Gamma_fwd_3_dIpyy*inv_robot_lu_U_3_3;
+    phi[292 * stride] = Gamma_3_dIpyy;
     double Gamma_2_dIpyy = -Gamma_3_dIpyy*t196 - Gamma_4_dIpyy*t197 + Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2;
+    phi[197 * stride] = Gamma_2_dIpyy;
     double Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t198 - Gamma_3_dIpyy*t199 - Gamma_4_dIpyy*t200;
+    phi[102 * stride] = Gamma_1_dIpyy;
     double Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy;
+    phi[7 * stride] = Gamma_0_dIpyy;
     double momentum_rate_body_x_dIpzz = t217;
     double momentum_rate_body_y_dIpzz = -t215;
     double n_platform_x_dIpzz = R_0_0*momentum_rate_body_x_dIpzz + R_0_1*momentum_rate_body_y_dIpzz + R_0_2*alpha_body_z;
@@ -5292,10 +5313,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double Gamma_fwd_3_dIpzz = -F_Y_dIpzz*robot_lu_L_3_1 + F_rX_dIpzz - Gamma_fwd_2_dIpzz*robot_lu_L_3_2;
     double Gamma_fwd_4_dIpzz = -F_Y_dIpzz*robot_lu_L_4_1 + F_rZ_dIpzz - Gamma_fwd_2_dIpzz*robot_lu_L_4_2 - Gamma_fwd_3_dIpzz*robot_lu_L_4_3;
     double Gamma_4_dIpzz = Gamma_fwd_4_dIpzz*inv_robot_lu_U_4_4;
+    phi[389 * stride] = Gamma_4_dIpzz;
     double Gamma_3_dIpzz = -Gamma_4_dIpzz*t195 + Gamma_fwd_3_dIpzz*inv_robot_lu_U_3_3;
+    phi[294 * stride] = Gamma_3_dIpzz;
     double Gamma_2_dIpzz = -Gamma_3_dIpzz*t196 - Gamma_4_dIpzz*t197 + Gamma_fwd_2_dIpzz*inv_robot_lu_U_2_2;
+    phi[199 * stride] = Gamma_2_dIpzz;
     double Gamma_1_dIpzz = F_Y_dIpzz*inv_robot_lu_U_1_1 - Gamma_2_dIpzz*t198 - Gamma_3_dIpzz*t199 - Gamma_4_dIpzz*t200;
+    phi[104 * stride] = Gamma_1_dIpzz;
     double Gamma_0_dIpzz = -Gamma_1_dIpzz - Gamma_2_dIpzz;
+    phi[9 * stride] = Gamma_0_dIpzz;
     double t218 = (theta_dot_F*theta_dot_F);
     double t219 = cphi_F*u_F_x;
     double t220 = t218*t219;
@@ -5320,10 +5346,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double Gamma_fwd_3_dIsxx = -F_Y_dIsxx*robot_lu_L_3_1 + F_rX_dIsxx - Gamma_fwd_2_dIsxx*robot_lu_L_3_2;
     double Gamma_fwd_4_dIsxx = -F_Y_dIsxx*robot_lu_L_4_1 + F_rZ_dIsxx - Gamma_fwd_2_dIsxx*robot_lu_L_4_2 - Gamma_fwd_3_dIsxx*robot_lu_L_4_3;
     double Gamma_4_dIsxx = Gamma_fwd_4_dIsxx*inv_robot_lu_U_4_4;
+    phi[464 * stride] = Gamma_4_dIsxx;
     double Gamma_3_dIsxx = -Gamma_4_dIsxx*t195 + Gamma_fwd_3_dIsxx*inv_robot_lu_U_3_3;
+    phi[369 * stride] = Gamma_3_dIsxx;
     double Gamma_2_dIsxx = -Gamma_3_dIsxx*t196 - Gamma_4_dIsxx*t197 + Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2;
+    phi[274 * stride] = Gamma_2_dIsxx;
     double Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t198 - Gamma_3_dIsxx*t199 - Gamma_4_dIsxx*t200;
+    phi[179 * stride] = Gamma_1_dIsxx;
     double Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx;
+    phi[84 * stride] = Gamma_0_dIsxx;
     double H_F_phi_dIszz = -t220;
     double t225 = (theta_dot_A*theta_dot_A);
     double t226 = cphi_A*u_A_x;
@@ -5413,10 +5444,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dplatform_mx = bary_F_rX_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dplatform_mx*robot_lu_L_3_2 - dq1_drX*f_platform_x_dmpcx;
     double bary_Gamma_fwd_4_dplatform_mx = bary_F_rZ_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dplatform_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dplatform_mx*robot_lu_L_4_3 - dq1_drZ*f_platform_x_dmpcx;
     double bary_Gamma_4_dplatform_mx = bary_Gamma_fwd_4_dplatform_mx*inv_robot_lu_U_4_4;
+    phi[381 * stride] = bary_Gamma_4_dplatform_mx;
     double bary_Gamma_3_dplatform_mx = -bary_Gamma_4_dplatform_mx*t195 + bary_Gamma_fwd_3_dplatform_mx*inv_robot_lu_U_3_3;
+    phi[286 * stride] = bary_Gamma_3_dplatform_mx;
     double bary_Gamma_2_dplatform_mx = -bary_Gamma_3_dplatform_mx*t196 - bary_Gamma_4_dplatform_mx*t197 + bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2;
+    phi[191 * stride] = bary_Gamma_2_dplatform_mx;
     double bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t198 - bary_Gamma_3_dplatform_mx*t199 - bary_Gamma_4_dplatform_mx*t200 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1;
+    phi[96 * stride] = bary_Gamma_1_dplatform_mx;
     double bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx;
+    phi[1 * stride] = bary_Gamma_0_dplatform_mx;
     double bary_n_platform_y_dplatform_my = -R_0_1*f_platform_z_dmp + R_2_1*X_ddot;
     double bary_F_xi_rY_dplatform_my = axis_rY_x*n_platform_x_dmpcy + axis_rY_y*bary_n_platform_y_dplatform_my + axis_rY_z*n_platform_z_dmpcy;
     double bary_F_Z_dplatform_my = bary_F_xi_rY_dplatform_my*rY_dZ + f_platform_z_dmpcy;
@@ -5429,10 +5465,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dplatform_my = bary_F_rX_dplatform_my - bary_Gamma_fwd_1_dplatform_my*robot_lu_L_3_1 - bary_Gamma_fwd_2_dplatform_my*robot_lu_L_3_2 - dq1_drX*f_platform_x_dmpcy;
     double bary_Gamma_fwd_4_dplatform_my = bary_F_rZ_dplatform_my - bary_Gamma_fwd_1_dplatform_my*robot_lu_L_4_1 - bary_Gamma_fwd_2_dplatform_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dplatform_my*robot_lu_L_4_3 - dq1_drZ*f_platform_x_dmpcy;
     double bary_Gamma_4_dplatform_my = bary_Gamma_fwd_4_dplatform_my*inv_robot_lu_U_4_4;
+    phi[382 * stride] = bary_Gamma_4_dplatform_my;
     double bary_Gamma_3_dplatform_my = -bary_Gamma_4_dplatform_my*t195 + bary_Gamma_fwd_3_dplatform_my*inv_robot_lu_U_3_3;
+    phi[287 * stride] = bary_Gamma_3_dplatform_my;
     double bary_Gamma_2_dplatform_my = -bary_Gamma_3_dplatform_my*t196 - bary_Gamma_4_dplatform_my*t197 + bary_Gamma_fwd_2_dplatform_my*inv_robot_lu_U_2_2;
+    phi[192 * stride] = bary_Gamma_2_dplatform_my;
     double bary_Gamma_1_dplatform_my = -bary_Gamma_2_dplatform_my*t198 - bary_Gamma_3_dplatform_my*t199 - bary_Gamma_4_dplatform_my*t200 + bary_Gamma_fwd_1_dplatform_my*inv_robot_lu_U_1_1;
+    phi[97 * stride] = bary_Gamma_1_dplatform_my;
     double bary_Gamma_0_dplatform_my = -bary_Gamma_1_dplatform_my - bary_Gamma_2_dplatform_my + f_platform_x_dmpcy;
+    phi[2 * stride] = bary_Gamma_0_dplatform_my;
     double bary_n_platform_y_dplatform_mz = -R_0_2*f_platform_z_dmp + R_2_2*X_ddot;
     double bary_F_xi_rY_dplatform_mz = axis_rY_x*n_platform_x_dmpcz + axis_rY_y*bary_n_platform_y_dplatform_mz + axis_rY_z*n_platform_z_dmpcz;
     double bary_F_Z_dplatform_mz = bary_F_xi_rY_dplatform_mz*rY_dZ + f_platform_z_dmpcz;
@@ -5445,10 +5486,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dplatform_mz = bary_F_rX_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dplatform_mz*robot_lu_L_3_2 - dq1_drX*f_platform_x_dmpcz;
     double bary_Gamma_fwd_4_dplatform_mz = bary_F_rZ_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dplatform_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dplatform_mz*robot_lu_L_4_3 - dq1_drZ*f_platform_x_dmpcz;
     double bary_Gamma_4_dplatform_mz = bary_Gamma_fwd_4_dplatform_mz*inv_robot_lu_U_4_4;
+    phi[383 * stride] = bary_Gamma_4_dplatform_mz;
     double bary_Gamma_3_dplatform_mz = -bary_Gamma_4_dplatform_mz*t195 + bary_Gamma_fwd_3_dplatform_mz*inv_robot_lu_U_3_3;
+    phi[288 * stride] = bary_Gamma_3_dplatform_mz;
     double bary_Gamma_2_dplatform_mz = -bary_Gamma_3_dplatform_mz*t196 - bary_Gamma_4_dplatform_mz*t197 + bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2;
+    phi[193 * stride] = bary_Gamma_2_dplatform_mz;
     double bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t198 - bary_Gamma_3_dplatform_mz*t199 - bary_Gamma_4_dplatform_mz*t200 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1;
+    phi[98 * stride] = bary_Gamma_1_dplatform_mz;
     double bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz;
+    phi[3 * stride] = bary_Gamma_0_dplatform_mz;
     double bary_momentum_rate_body_x_dplatform_Ixy = alpha_body_y + momentum_rate_body_y_dIpzz;
     double bary_momentum_rate_body_y_dplatform_Ixy = alpha_body_x + momentum_rate_body_x_dIpzz;
     double t260 = (omega_body_x*omega_body_x);
@@ -5467,10 +5513,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dplatform_Ixy = -bary_F_Y_dplatform_Ixy*robot_lu_L_3_1 + bary_F_rX_dplatform_Ixy - bary_Gamma_fwd_2_dplatform_Ixy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dplatform_Ixy = -bary_F_Y_dplatform_Ixy*robot_lu_L_4_1 + bary_F_rZ_dplatform_Ixy - bary_Gamma_fwd_2_dplatform_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dplatform_Ixy*robot_lu_L_4_3;
     double bary_Gamma_4_dplatform_Ixy = bary_Gamma_fwd_4_dplatform_Ixy*inv_robot_lu_U_4_4;
+    phi[385 * stride] = bary_Gamma_4_dplatform_Ixy;
     double bary_Gamma_3_dplatform_Ixy = -bary_Gamma_4_dplatform_Ixy*t195 + bary_Gamma_fwd_3_dplatform_Ixy*inv_robot_lu_U_3_3;
+    phi[290 * stride] = bary_Gamma_3_dplatform_Ixy;
     double bary_Gamma_2_dplatform_Ixy = -bary_Gamma_3_dplatform_Ixy*t196 - bary_Gamma_4_dplatform_Ixy*t197 + bary_Gamma_fwd_2_dplatform_Ixy*inv_robot_lu_U_2_2;
+    phi[195 * stride] = bary_Gamma_2_dplatform_Ixy;
     double bary_Gamma_1_dplatform_Ixy = bary_F_Y_dplatform_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dplatform_Ixy*t198 - bary_Gamma_3_dplatform_Ixy*t199 - bary_Gamma_4_dplatform_Ixy*t200;
+    phi[100 * stride] = bary_Gamma_1_dplatform_Ixy;
     double bary_Gamma_0_dplatform_Ixy = -bary_Gamma_1_dplatform_Ixy - bary_Gamma_2_dplatform_Ixy;
+    phi[5 * stride] = bary_Gamma_0_dplatform_Ixy;
     double bary_momentum_rate_body_x_dplatform_Ixz = alpha_body_z + momentum_rate_body_z_dIpyy;
     double t262 = -(omega_body_z*omega_body_z);
     double bary_momentum_rate_body_y_dplatform_Ixz = -t260 - t262;
@@ -5488,10 +5539,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dplatform_Ixz = -bary_F_Y_dplatform_Ixz*robot_lu_L_3_1 + bary_F_rX_dplatform_Ixz - bary_Gamma_fwd_2_dplatform_Ixz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dplatform_Ixz = -bary_F_Y_dplatform_Ixz*robot_lu_L_4_1 + bary_F_rZ_dplatform_Ixz - bary_Gamma_fwd_2_dplatform_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dplatform_Ixz*robot_lu_L_4_3;
     double bary_Gamma_4_dplatform_Ixz = bary_Gamma_fwd_4_dplatform_Ixz*inv_robot_lu_U_4_4;
+    phi[386 * stride] = bary_Gamma_4_dplatform_Ixz;
     double bary_Gamma_3_dplatform_Ixz = -bary_Gamma_4_dplatform_Ixz*t195 + bary_Gamma_fwd_3_dplatform_Ixz*inv_robot_lu_U_3_3;
+    phi[291 * stride] = bary_Gamma_3_dplatform_Ixz;
     double bary_Gamma_2_dplatform_Ixz = -bary_Gamma_3_dplatform_Ixz*t196 - bary_Gamma_4_dplatform_Ixz*t197 + bary_Gamma_fwd_2_dplatform_Ixz*inv_robot_lu_U_2_2;
+    phi[196 * stride] = bary_Gamma_2_dplatform_Ixz;
     double bary_Gamma_1_dplatform_Ixz = bary_F_Y_dplatform_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dplatform_Ixz*t198 - bary_Gamma_3_dplatform_Ixz*t199 - bary_Gamma_4_dplatform_Ixz*t200;
+    phi[101 * stride] = bary_Gamma_1_dplatform_Ixz;
     double bary_Gamma_0_dplatform_Ixz = -bary_Gamma_1_dplatform_Ixz - bary_Gamma_2_dplatform_Ixz;
+    phi[6 * stride] = bary_Gamma_0_dplatform_Ixz;
     double bary_momentum_rate_body_x_dplatform_Iyz = t261 + t262;
     double bary_momentum_rate_body_y_dplatform_Iyz = alpha_body_z + momentum_rate_body_z_dIpxx;
     double bary_momentum_rate_body_z_dplatform_Iyz = alpha_body_y + momentum_rate_body_y_dIpxx;
@@ -5508,10 +5564,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dplatform_Iyz = -bary_F_Y_dplatform_Iyz*robot_lu_L_3_1 + bary_F_rX_dplatform_Iyz - bary_Gamma_fwd_2_dplatform_Iyz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dplatform_Iyz = -bary_F_Y_dplatform_Iyz*robot_lu_L_4_1 + bary_F_rZ_dplatform_Iyz - bary_Gamma_fwd_2_dplatform_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dplatform_Iyz*robot_lu_L_4_3;
     double bary_Gamma_4_dplatform_Iyz = bary_Gamma_fwd_4_dplatform_Iyz*inv_robot_lu_U_4_4;
+    phi[388 * stride] = bary_Gamma_4_dplatform_Iyz;
     double bary_Gamma_3_dplatform_Iyz = -bary_Gamma_4_dplatform_Iyz*t195 + bary_Gamma_fwd_3_dplatform_Iyz*inv_robot_lu_U_3_3;
+    phi[293 * stride] = bary_Gamma_3_dplatform_Iyz;
     double bary_Gamma_2_dplatform_Iyz = -bary_Gamma_3_dplatform_Iyz*t196 - bary_Gamma_4_dplatform_Iyz*t197 + bary_Gamma_fwd_2_dplatform_Iyz*inv_robot_lu_U_2_2;
+    phi[198 * stride] = bary_Gamma_2_dplatform_Iyz;
     double bary_Gamma_1_dplatform_Iyz = bary_F_Y_dplatform_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dplatform_Iyz*t198 - bary_Gamma_3_dplatform_Iyz*t199 - bary_Gamma_4_dplatform_Iyz*t200;
+    phi[103 * stride] = bary_Gamma_1_dplatform_Iyz;
     double bary_Gamma_0_dplatform_Iyz = -bary_Gamma_1_dplatform_Iyz - bary_Gamma_2_dplatform_Iyz;
+    phi[8 * stride] = bary_Gamma_0_dplatform_Iyz;
     double bary_f_leg_A_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A;
     double bary_f_leg_A_y_dA_m = inv_leg_jac_A_0_1*s_ddot_A;
     double bary_total_moment_x_dA_m = -bary_f_leg_A_y_dA_m*r_A_z + bary_f_leg_A_z_dA_m*r_A_y;
@@ -5528,10 +5589,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_m = bary_F_rX_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_3_1 - bary_Gamma_fwd_2_dA_m*robot_lu_L_3_2 - dq1_drX*s_ddot_A;
     double bary_Gamma_fwd_4_dA_m = bary_F_rZ_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_4_1 - bary_Gamma_fwd_2_dA_m*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_m*robot_lu_L_4_3 - dq1_drZ*s_ddot_A;
     double bary_Gamma_4_dA_m = bary_Gamma_fwd_4_dA_m*inv_robot_lu_U_4_4;
+    phi[390 * stride] = bary_Gamma_4_dA_m;
+    phi[400 * stride] = bary_Gamma_4_dA_m;
     double bary_Gamma_3_dA_m = -bary_Gamma_4_dA_m*t195 + bary_Gamma_fwd_3_dA_m*inv_robot_lu_U_3_3;
+    phi[295 * stride] = bary_Gamma_3_dA_m;
+    phi[305 * stride] = bary_Gamma_3_dA_m;
     double bary_Gamma_2_dA_m = -bary_Gamma_3_dA_m*t196 - bary_Gamma_4_dA_m*t197 + bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2;
+    phi[200 * stride] = bary_Gamma_2_dA_m;
+    phi[210 * stride] = bary_Gamma_2_dA_m;
     double bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t198 - bary_Gamma_3_dA_m*t199 - bary_Gamma_4_dA_m*t200 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1;
+    phi[105 * stride] = bary_Gamma_1_dA_m;
+    phi[115 * stride] = bary_Gamma_1_dA_m;
     double bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A;
+    phi[10 * stride] = bary_Gamma_0_dA_m;
+    phi[20 * stride] = bary_Gamma_0_dA_m;
     double t263 = (phi_dot_A*phi_dot_A);
     double t264 = (u_A_y*u_A_y);
     double t265 = (inv_cphi_A*inv_cphi_A)*u_A_x;
@@ -5560,10 +5631,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_mx = bary_F_rX_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dA_mx*robot_lu_L_3_2 - bary_H_A_s_dA_mx*dq1_drX;
     double bary_Gamma_fwd_4_dA_mx = bary_F_rZ_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dA_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_mx*robot_lu_L_4_3 - bary_H_A_s_dA_mx*dq1_drZ;
     double bary_Gamma_4_dA_mx = bary_Gamma_fwd_4_dA_mx*inv_robot_lu_U_4_4;
+    phi[391 * stride] = bary_Gamma_4_dA_mx;
     double bary_Gamma_3_dA_mx = -bary_Gamma_4_dA_mx*t195 + bary_Gamma_fwd_3_dA_mx*inv_robot_lu_U_3_3;
+    phi[296 * stride] = bary_Gamma_3_dA_mx;
     double bary_Gamma_2_dA_mx = -bary_Gamma_3_dA_mx*t196 - bary_Gamma_4_dA_mx*t197 + bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2;
+    phi[201 * stride] = bary_Gamma_2_dA_mx;
     double bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t198 - bary_Gamma_3_dA_mx*t199 - bary_Gamma_4_dA_mx*t200 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1;
+    phi[106 * stride] = bary_Gamma_1_dA_mx;
     double bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_A_s_dA_mx;
+    phi[11 * stride] = bary_Gamma_0_dA_mx;
     double t272 = inv_cphi_A*t269;
     double bary_H_A_theta_dA_my = t272;
     double bary_f_leg_A_z_dA_my = bary_H_A_theta_dA_my*inv_leg_jac_A_2_2;
@@ -5581,10 +5657,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_my = -bary_F_Y_dA_my*robot_lu_L_3_1 + bary_F_rX_dA_my - bary_Gamma_fwd_2_dA_my*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_my = -bary_F_Y_dA_my*robot_lu_L_4_1 + bary_F_rZ_dA_my - bary_Gamma_fwd_2_dA_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_my*robot_lu_L_4_3;
     double bary_Gamma_4_dA_my = bary_Gamma_fwd_4_dA_my*inv_robot_lu_U_4_4;
+    phi[392 * stride] = bary_Gamma_4_dA_my;
     double bary_Gamma_3_dA_my = -bary_Gamma_4_dA_my*t195 + bary_Gamma_fwd_3_dA_my*inv_robot_lu_U_3_3;
+    phi[297 * stride] = bary_Gamma_3_dA_my;
     double bary_Gamma_2_dA_my = -bary_Gamma_3_dA_my*t196 - bary_Gamma_4_dA_my*t197 + bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2;
+    phi[202 * stride] = bary_Gamma_2_dA_my;
     double bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t198 - bary_Gamma_3_dA_my*t199 - bary_Gamma_4_dA_my*t200;
+    phi[107 * stride] = bary_Gamma_1_dA_my;
     double bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my;
+    phi[12 * stride] = bary_Gamma_0_dA_my;
     double t273 = inv_cphi_A*phi_ddot_A;
     double bary_H_A_s_dA_mz = -t263*u_A_x + t264*t273 + t267*t273;
     double t274 = inv_cphi_A*s_ddot_A;
@@ -5606,10 +5687,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_mz = bary_F_rX_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dA_mz*robot_lu_L_3_2 - bary_H_A_s_dA_mz*dq1_drX;
     double bary_Gamma_fwd_4_dA_mz = bary_F_rZ_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dA_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_mz*robot_lu_L_4_3 - bary_H_A_s_dA_mz*dq1_drZ;
     double bary_Gamma_4_dA_mz = bary_Gamma_fwd_4_dA_mz*inv_robot_lu_U_4_4;
+    phi[393 * stride] = bary_Gamma_4_dA_mz;
     double bary_Gamma_3_dA_mz = -bary_Gamma_4_dA_mz*t195 + bary_Gamma_fwd_3_dA_mz*inv_robot_lu_U_3_3;
+    phi[298 * stride] = bary_Gamma_3_dA_mz;
     double bary_Gamma_2_dA_mz = -bary_Gamma_3_dA_mz*t196 - bary_Gamma_4_dA_mz*t197 + bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2;
+    phi[203 * stride] = bary_Gamma_2_dA_mz;
     double bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t198 - bary_Gamma_3_dA_mz*t199 - bary_Gamma_4_dA_mz*t200 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1;
+    phi[108 * stride] = bary_Gamma_1_dA_mz;
     double bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_A_s_dA_mz;
+    phi[13 * stride] = bary_Gamma_0_dA_mz;
     double bary_total_moment_x_dA_Ixx = -f_leg_A_y_dIlxx*r_A_z + f_leg_A_z_dIlxx*r_A_y;
     double bary_total_moment_y_dA_Ixx = -f_leg_A_z_dIlxx*r_A_x;
     double bary_total_moment_z_dA_Ixx = f_leg_A_y_dIlxx*r_A_x;
@@ -5623,10 +5709,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_3_1 + bary_F_rX_dA_Ixx - bary_Gamma_fwd_2_dA_Ixx*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_4_1 + bary_F_rZ_dA_Ixx - bary_Gamma_fwd_2_dA_Ixx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_Ixx*robot_lu_L_4_3;
     double bary_Gamma_4_dA_Ixx = bary_Gamma_fwd_4_dA_Ixx*inv_robot_lu_U_4_4;
+    phi[394 * stride] = bary_Gamma_4_dA_Ixx;
     double bary_Gamma_3_dA_Ixx = -bary_Gamma_4_dA_Ixx*t195 + bary_Gamma_fwd_3_dA_Ixx*inv_robot_lu_U_3_3;
+    phi[299 * stride] = bary_Gamma_3_dA_Ixx;
     double bary_Gamma_2_dA_Ixx = -bary_Gamma_3_dA_Ixx*t196 - bary_Gamma_4_dA_Ixx*t197 + bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2;
+    phi[204 * stride] = bary_Gamma_2_dA_Ixx;
     double bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t198 - bary_Gamma_3_dA_Ixx*t199 - bary_Gamma_4_dA_Ixx*t200;
+    phi[109 * stride] = bary_Gamma_1_dA_Ixx;
     double bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx;
+    phi[14 * stride] = bary_Gamma_0_dA_Ixx;
     double t275 = inv_cphi_A*theta_ddot_A;
     double bary_H_A_phi_dA_Ixy = t264*t275 + t267*t275;
     double bary_f_leg_A_z_dA_Ixy = bary_H_A_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_A_s_dA_mz*inv_leg_jac_A_2_2;
@@ -5644,10 +5735,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_3_1 + bary_F_rX_dA_Ixy - bary_Gamma_fwd_2_dA_Ixy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_4_1 + bary_F_rZ_dA_Ixy - bary_Gamma_fwd_2_dA_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_Ixy*robot_lu_L_4_3;
     double bary_Gamma_4_dA_Ixy = bary_Gamma_fwd_4_dA_Ixy*inv_robot_lu_U_4_4;
+    phi[395 * stride] = bary_Gamma_4_dA_Ixy;
     double bary_Gamma_3_dA_Ixy = -bary_Gamma_4_dA_Ixy*t195 + bary_Gamma_fwd_3_dA_Ixy*inv_robot_lu_U_3_3;
+    phi[300 * stride] = bary_Gamma_3_dA_Ixy;
     double bary_Gamma_2_dA_Ixy = -bary_Gamma_3_dA_Ixy*t196 - bary_Gamma_4_dA_Ixy*t197 + bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2;
+    phi[205 * stride] = bary_Gamma_2_dA_Ixy;
     double bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t198 - bary_Gamma_3_dA_Ixy*t199 - bary_Gamma_4_dA_Ixy*t200;
+    phi[110 * stride] = bary_Gamma_1_dA_Ixy;
     double bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy;
+    phi[15 * stride] = bary_Gamma_0_dA_Ixy;
     double bary_H_A_phi_dA_Ixz = -2.0*t225*t228 + t225;
     double bary_H_A_theta_dA_Ixz = 2.0*t226*theta_ddot_A + 4.0*t228*t229 - t230;
     double bary_f_leg_A_z_dA_Ixz = bary_H_A_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_A_theta_dA_Ixz*inv_leg_jac_A_2_2;
@@ -5665,10 +5761,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_3_1 + bary_F_rX_dA_Ixz - bary_Gamma_fwd_2_dA_Ixz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_4_1 + bary_F_rZ_dA_Ixz - bary_Gamma_fwd_2_dA_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_Ixz*robot_lu_L_4_3;
     double bary_Gamma_4_dA_Ixz = bary_Gamma_fwd_4_dA_Ixz*inv_robot_lu_U_4_4;
+    phi[396 * stride] = bary_Gamma_4_dA_Ixz;
     double bary_Gamma_3_dA_Ixz = -bary_Gamma_4_dA_Ixz*t195 + bary_Gamma_fwd_3_dA_Ixz*inv_robot_lu_U_3_3;
+    phi[301 * stride] = bary_Gamma_3_dA_Ixz;
     double bary_Gamma_2_dA_Ixz = -bary_Gamma_3_dA_Ixz*t196 - bary_Gamma_4_dA_Ixz*t197 + bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2;
+    phi[206 * stride] = bary_Gamma_2_dA_Ixz;
     double bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t198 - bary_Gamma_3_dA_Ixz*t199 - bary_Gamma_4_dA_Ixz*t200;
+    phi[111 * stride] = bary_Gamma_1_dA_Ixz;
     double bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz;
+    phi[16 * stride] = bary_Gamma_0_dA_Ixz;
     double t276 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A;
     double bary_H_A_phi_dA_Iyy = 2.0*t264*t267*t276 + t276*(u_A_y*u_A_y*u_A_y*u_A_y) + t276*(u_A_z*u_A_z*u_A_z*u_A_z);
     double bary_f_leg_A_z_dA_Iyy = bary_H_A_phi_dA_Iyy*inv_leg_jac_A_1_2;
@@ -5686,10 +5787,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_3_1 + bary_F_rX_dA_Iyy - bary_Gamma_fwd_2_dA_Iyy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_4_1 + bary_F_rZ_dA_Iyy - bary_Gamma_fwd_2_dA_Iyy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_Iyy*robot_lu_L_4_3;
     double bary_Gamma_4_dA_Iyy = bary_Gamma_fwd_4_dA_Iyy*inv_robot_lu_U_4_4;
+    phi[397 * stride] = bary_Gamma_4_dA_Iyy;
     double bary_Gamma_3_dA_Iyy = -bary_Gamma_4_dA_Iyy*t195 + bary_Gamma_fwd_3_dA_Iyy*inv_robot_lu_U_3_3;
+    phi[302 * stride] = bary_Gamma_3_dA_Iyy;
     double bary_Gamma_2_dA_Iyy = -bary_Gamma_3_dA_Iyy*t196 - bary_Gamma_4_dA_Iyy*t197 + bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2;
+    phi[207 * stride] = bary_Gamma_2_dA_Iyy;
     double bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t198 - bary_Gamma_3_dA_Iyy*t199 - bary_Gamma_4_dA_Iyy*t200;
+    phi[112 * stride] = bary_Gamma_1_dA_Iyy;
     double bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy;
+    phi[17 * stride] = bary_Gamma_0_dA_Iyy;
     double t277 = t265*theta_ddot_A;
     double bary_H_A_phi_dA_Iyz = t264*t277 + t267*t277;
     double bary_H_A_theta_dA_Iyz = t268;
@@ -5708,10 +5814,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_3_1 + bary_F_rX_dA_Iyz - bary_Gamma_fwd_2_dA_Iyz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_4_1 + bary_F_rZ_dA_Iyz - bary_Gamma_fwd_2_dA_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_Iyz*robot_lu_L_4_3;
     double bary_Gamma_4_dA_Iyz = bary_Gamma_fwd_4_dA_Iyz*inv_robot_lu_U_4_4;
+    phi[398 * stride] = bary_Gamma_4_dA_Iyz;
     double bary_Gamma_3_dA_Iyz = -bary_Gamma_4_dA_Iyz*t195 + bary_Gamma_fwd_3_dA_Iyz*inv_robot_lu_U_3_3;
+    phi[303 * stride] = bary_Gamma_3_dA_Iyz;
     double bary_Gamma_2_dA_Iyz = -bary_Gamma_3_dA_Iyz*t196 - bary_Gamma_4_dA_Iyz*t197 + bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2;
+    phi[208 * stride] = bary_Gamma_2_dA_Iyz;
     double bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t198 - bary_Gamma_3_dA_Iyz*t199 - bary_Gamma_4_dA_Iyz*t200;
+    phi[113 * stride] = bary_Gamma_1_dA_Iyz;
     double bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz;
+    phi[18 * stride] = bary_Gamma_0_dA_Iyz;
     double bary_H_A_theta_dA_Izz = t231 + theta_ddot_A*(u_A_x*u_A_x);
     double bary_f_leg_A_z_dA_Izz = H_A_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_A_theta_dA_Izz*inv_leg_jac_A_2_2;
     double bary_f_leg_A_y_dA_Izz = H_A_phi_dIlzz*inv_leg_jac_A_1_1 + bary_H_A_theta_dA_Izz*inv_leg_jac_A_2_1;
@@ -5728,10 +5839,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_3_1 + bary_F_rX_dA_Izz - bary_Gamma_fwd_2_dA_Izz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_4_1 + bary_F_rZ_dA_Izz - bary_Gamma_fwd_2_dA_Izz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dA_Izz*robot_lu_L_4_3;
     double bary_Gamma_4_dA_Izz = bary_Gamma_fwd_4_dA_Izz*inv_robot_lu_U_4_4;
+    phi[399 * stride] = bary_Gamma_4_dA_Izz;
     double bary_Gamma_3_dA_Izz = -bary_Gamma_4_dA_Izz*t195 + bary_Gamma_fwd_3_dA_Izz*inv_robot_lu_U_3_3;
+    phi[304 * stride] = bary_Gamma_3_dA_Izz;
     double bary_Gamma_2_dA_Izz = -bary_Gamma_3_dA_Izz*t196 - bary_Gamma_4_dA_Izz*t197 + bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2;
+    phi[209 * stride] = bary_Gamma_2_dA_Izz;
     double bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t198 - bary_Gamma_3_dA_Izz*t199 - bary_Gamma_4_dA_Izz*t200;
+    phi[114 * stride] = bary_Gamma_1_dA_Izz;
     double bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz;
+    phi[19 * stride] = bary_Gamma_0_dA_Izz;
     double t278 = 9.81*u_B_z;
     double t279 = (u_B_y*u_B_y);
     double t280 = (inv_cphi_B*inv_cphi_B);
@@ -5774,10 +5890,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_mx = bary_F_rX_dB_tube_mx - bary_Gamma_fwd_1_dB_tube_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_mx*robot_lu_L_3_2 - bary_total_force_x_dB_tube_mx*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_mx = bary_F_rZ_dB_tube_mx - bary_Gamma_fwd_1_dB_tube_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_mx*robot_lu_L_4_3 - bary_total_force_x_dB_tube_mx*dq1_drZ;
     double bary_Gamma_4_dB_tube_mx = bary_Gamma_fwd_4_dB_tube_mx*inv_robot_lu_U_4_4;
+    phi[401 * stride] = bary_Gamma_4_dB_tube_mx;
     double bary_Gamma_3_dB_tube_mx = -bary_Gamma_4_dB_tube_mx*t195 + bary_Gamma_fwd_3_dB_tube_mx*inv_robot_lu_U_3_3;
+    phi[306 * stride] = bary_Gamma_3_dB_tube_mx;
     double bary_Gamma_2_dB_tube_mx = -bary_Gamma_3_dB_tube_mx*t196 - bary_Gamma_4_dB_tube_mx*t197 + bary_Gamma_fwd_2_dB_tube_mx*inv_robot_lu_U_2_2;
+    phi[211 * stride] = bary_Gamma_2_dB_tube_mx;
     double bary_Gamma_1_dB_tube_mx = -bary_Gamma_2_dB_tube_mx*t198 - bary_Gamma_3_dB_tube_mx*t199 - bary_Gamma_4_dB_tube_mx*t200 + bary_Gamma_fwd_1_dB_tube_mx*inv_robot_lu_U_1_1;
+    phi[116 * stride] = bary_Gamma_1_dB_tube_mx;
     double bary_Gamma_0_dB_tube_mx = -bary_Gamma_1_dB_tube_mx - bary_Gamma_2_dB_tube_mx + bary_total_force_x_dB_tube_mx;
+    phi[21 * stride] = bary_Gamma_0_dB_tube_mx;
     double t294 = inv_cphi_B*t278;
     double bary_H_B_theta_dB_tube_my = t294;
     double bary_f_leg_B_z_dB_tube_my = bary_H_B_theta_dB_tube_my*inv_leg_jac_B_1_2;
@@ -5795,10 +5916,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_my = -bary_F_Y_dB_tube_my*robot_lu_L_3_1 + bary_F_rX_dB_tube_my - bary_Gamma_fwd_2_dB_tube_my*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dB_tube_my = -bary_F_Y_dB_tube_my*robot_lu_L_4_1 + bary_F_rZ_dB_tube_my - bary_Gamma_fwd_2_dB_tube_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_my*robot_lu_L_4_3;
     double bary_Gamma_4_dB_tube_my = bary_Gamma_fwd_4_dB_tube_my*inv_robot_lu_U_4_4;
+    phi[402 * stride] = bary_Gamma_4_dB_tube_my;
     double bary_Gamma_3_dB_tube_my = -bary_Gamma_4_dB_tube_my*t195 + bary_Gamma_fwd_3_dB_tube_my*inv_robot_lu_U_3_3;
+    phi[307 * stride] = bary_Gamma_3_dB_tube_my;
     double bary_Gamma_2_dB_tube_my = -bary_Gamma_3_dB_tube_my*t196 - bary_Gamma_4_dB_tube_my*t197 + bary_Gamma_fwd_2_dB_tube_my*inv_robot_lu_U_2_2;
+    phi[212 * stride] = bary_Gamma_2_dB_tube_my;
     double bary_Gamma_1_dB_tube_my = bary_F_Y_dB_tube_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dB_tube_my*t198 - bary_Gamma_3_dB_tube_my*t199 - bary_Gamma_4_dB_tube_my*t200;
+    phi[117 * stride] = bary_Gamma_1_dB_tube_my;
     double bary_Gamma_0_dB_tube_my = -bary_Gamma_1_dB_tube_my - bary_Gamma_2_dB_tube_my;
+    phi[22 * stride] = bary_Gamma_0_dB_tube_my;
     double t295 = t294*u_B_x;
     double t296 = inv_cphi_B*s_ddot_A;
     double t297 = t279*t296 + t283*t296 - t295;
@@ -5831,10 +5957,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_mz = bary_F_rX_dB_tube_mz - bary_Gamma_fwd_1_dB_tube_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_mz*robot_lu_L_3_2 - bary_total_force_x_dB_tube_mz*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_mz = bary_F_rZ_dB_tube_mz - bary_Gamma_fwd_1_dB_tube_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_mz*robot_lu_L_4_3 - bary_total_force_x_dB_tube_mz*dq1_drZ;
     double bary_Gamma_4_dB_tube_mz = bary_Gamma_fwd_4_dB_tube_mz*inv_robot_lu_U_4_4;
+    phi[403 * stride] = bary_Gamma_4_dB_tube_mz;
     double bary_Gamma_3_dB_tube_mz = -bary_Gamma_4_dB_tube_mz*t195 + bary_Gamma_fwd_3_dB_tube_mz*inv_robot_lu_U_3_3;
+    phi[308 * stride] = bary_Gamma_3_dB_tube_mz;
     double bary_Gamma_2_dB_tube_mz = -bary_Gamma_3_dB_tube_mz*t196 - bary_Gamma_4_dB_tube_mz*t197 + bary_Gamma_fwd_2_dB_tube_mz*inv_robot_lu_U_2_2;
+    phi[213 * stride] = bary_Gamma_2_dB_tube_mz;
     double bary_Gamma_1_dB_tube_mz = -bary_Gamma_2_dB_tube_mz*t198 - bary_Gamma_3_dB_tube_mz*t199 - bary_Gamma_4_dB_tube_mz*t200 + bary_Gamma_fwd_1_dB_tube_mz*inv_robot_lu_U_1_1;
+    phi[118 * stride] = bary_Gamma_1_dB_tube_mz;
     double bary_Gamma_0_dB_tube_mz = -bary_Gamma_1_dB_tube_mz - bary_Gamma_2_dB_tube_mz + bary_total_force_x_dB_tube_mz;
+    phi[23 * stride] = bary_Gamma_0_dB_tube_mz;
     double bary_total_force_x_dB_tube_Ixx = f_leg_A_x_dItxx + f_leg_B_x_dItxx;
     double bary_total_force_z_dB_tube_Ixx = f_leg_A_z_dItxx + f_leg_B_z_dItxx;
     double bary_total_moment_x_dB_tube_Ixx = -f_leg_A_y_dItxx*r_A_z + f_leg_A_z_dItxx*r_A_y - f_leg_B_y_dItxx*r_B_z + f_leg_B_z_dItxx*r_B_y;
@@ -5852,10 +5983,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_Ixx = bary_F_rX_dB_tube_Ixx - bary_Gamma_fwd_1_dB_tube_Ixx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_Ixx*robot_lu_L_3_2 - bary_total_force_x_dB_tube_Ixx*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_Ixx = bary_F_rZ_dB_tube_Ixx - bary_Gamma_fwd_1_dB_tube_Ixx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_Ixx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_Ixx*robot_lu_L_4_3 - bary_total_force_x_dB_tube_Ixx*dq1_drZ;
     double bary_Gamma_4_dB_tube_Ixx = bary_Gamma_fwd_4_dB_tube_Ixx*inv_robot_lu_U_4_4;
+    phi[404 * stride] = bary_Gamma_4_dB_tube_Ixx;
+    phi[414 * stride] = bary_Gamma_4_dB_tube_Ixx;
     double bary_Gamma_3_dB_tube_Ixx = -bary_Gamma_4_dB_tube_Ixx*t195 + bary_Gamma_fwd_3_dB_tube_Ixx*inv_robot_lu_U_3_3;
+    phi[309 * stride] = bary_Gamma_3_dB_tube_Ixx;
+    phi[319 * stride] = bary_Gamma_3_dB_tube_Ixx;
     double bary_Gamma_2_dB_tube_Ixx = -bary_Gamma_3_dB_tube_Ixx*t196 - bary_Gamma_4_dB_tube_Ixx*t197 + bary_Gamma_fwd_2_dB_tube_Ixx*inv_robot_lu_U_2_2;
+    phi[214 * stride] = bary_Gamma_2_dB_tube_Ixx;
+    phi[224 * stride] = bary_Gamma_2_dB_tube_Ixx;
     double bary_Gamma_1_dB_tube_Ixx = -bary_Gamma_2_dB_tube_Ixx*t198 - bary_Gamma_3_dB_tube_Ixx*t199 - bary_Gamma_4_dB_tube_Ixx*t200 + bary_Gamma_fwd_1_dB_tube_Ixx*inv_robot_lu_U_1_1;
+    phi[119 * stride] = bary_Gamma_1_dB_tube_Ixx;
+    phi[129 * stride] = bary_Gamma_1_dB_tube_Ixx;
     double bary_Gamma_0_dB_tube_Ixx = -bary_Gamma_1_dB_tube_Ixx - bary_Gamma_2_dB_tube_Ixx + bary_total_force_x_dB_tube_Ixx;
+    phi[24 * stride] = bary_Gamma_0_dB_tube_Ixx;
+    phi[34 * stride] = bary_Gamma_0_dB_tube_Ixx;
     double t301 = inv_cphi_B*theta_ddot_B;
     double t302 = t279*t301;
     double t303 = t283*t301;
@@ -5883,10 +6024,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_Ixy = bary_F_rX_dB_tube_Ixy - bary_Gamma_fwd_1_dB_tube_Ixy*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_Ixy*robot_lu_L_3_2 - bary_total_force_x_dB_tube_Ixy*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_Ixy = bary_F_rZ_dB_tube_Ixy - bary_Gamma_fwd_1_dB_tube_Ixy*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_Ixy*robot_lu_L_4_3 - bary_total_force_x_dB_tube_Ixy*dq1_drZ;
     double bary_Gamma_4_dB_tube_Ixy = bary_Gamma_fwd_4_dB_tube_Ixy*inv_robot_lu_U_4_4;
+    phi[405 * stride] = bary_Gamma_4_dB_tube_Ixy;
+    phi[415 * stride] = bary_Gamma_4_dB_tube_Ixy;
     double bary_Gamma_3_dB_tube_Ixy = -bary_Gamma_4_dB_tube_Ixy*t195 + bary_Gamma_fwd_3_dB_tube_Ixy*inv_robot_lu_U_3_3;
+    phi[310 * stride] = bary_Gamma_3_dB_tube_Ixy;
+    phi[320 * stride] = bary_Gamma_3_dB_tube_Ixy;
     double bary_Gamma_2_dB_tube_Ixy = -bary_Gamma_3_dB_tube_Ixy*t196 - bary_Gamma_4_dB_tube_Ixy*t197 + bary_Gamma_fwd_2_dB_tube_Ixy*inv_robot_lu_U_2_2;
+    phi[215 * stride] = bary_Gamma_2_dB_tube_Ixy;
+    phi[225 * stride] = bary_Gamma_2_dB_tube_Ixy;
     double bary_Gamma_1_dB_tube_Ixy = -bary_Gamma_2_dB_tube_Ixy*t198 - bary_Gamma_3_dB_tube_Ixy*t199 - bary_Gamma_4_dB_tube_Ixy*t200 + bary_Gamma_fwd_1_dB_tube_Ixy*inv_robot_lu_U_1_1;
+    phi[120 * stride] = bary_Gamma_1_dB_tube_Ixy;
+    phi[130 * stride] = bary_Gamma_1_dB_tube_Ixy;
     double bary_Gamma_0_dB_tube_Ixy = -bary_Gamma_1_dB_tube_Ixy - bary_Gamma_2_dB_tube_Ixy + bary_total_force_x_dB_tube_Ixy;
+    phi[25 * stride] = bary_Gamma_0_dB_tube_Ixy;
+    phi[35 * stride] = bary_Gamma_0_dB_tube_Ixy;
     double t304 = t246*t252;
     double bary_H_B_phi_dB_tube_Ixz = t246 - 2.0*t304;
     double bary_f_leg_B_x_dB_tube_Ixz = bary_H_B_phi_dB_tube_Ixz*inv_leg_jac_B_0_0;
@@ -5917,10 +6068,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_Ixz = bary_F_rX_dB_tube_Ixz - bary_Gamma_fwd_1_dB_tube_Ixz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_Ixz*robot_lu_L_3_2 - bary_total_force_x_dB_tube_Ixz*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_Ixz = bary_F_rZ_dB_tube_Ixz - bary_Gamma_fwd_1_dB_tube_Ixz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_Ixz*robot_lu_L_4_3 - bary_total_force_x_dB_tube_Ixz*dq1_drZ;
     double bary_Gamma_4_dB_tube_Ixz = bary_Gamma_fwd_4_dB_tube_Ixz*inv_robot_lu_U_4_4;
+    phi[406 * stride] = bary_Gamma_4_dB_tube_Ixz;
+    phi[416 * stride] = bary_Gamma_4_dB_tube_Ixz;
     double bary_Gamma_3_dB_tube_Ixz = -bary_Gamma_4_dB_tube_Ixz*t195 + bary_Gamma_fwd_3_dB_tube_Ixz*inv_robot_lu_U_3_3;
+    phi[311 * stride] = bary_Gamma_3_dB_tube_Ixz;
+    phi[321 * stride] = bary_Gamma_3_dB_tube_Ixz;
     double bary_Gamma_2_dB_tube_Ixz = -bary_Gamma_3_dB_tube_Ixz*t196 - bary_Gamma_4_dB_tube_Ixz*t197 + bary_Gamma_fwd_2_dB_tube_Ixz*inv_robot_lu_U_2_2;
+    phi[216 * stride] = bary_Gamma_2_dB_tube_Ixz;
+    phi[226 * stride] = bary_Gamma_2_dB_tube_Ixz;
     double bary_Gamma_1_dB_tube_Ixz = -bary_Gamma_2_dB_tube_Ixz*t198 - bary_Gamma_3_dB_tube_Ixz*t199 - bary_Gamma_4_dB_tube_Ixz*t200 + bary_Gamma_fwd_1_dB_tube_Ixz*inv_robot_lu_U_1_1;
+    phi[121 * stride] = bary_Gamma_1_dB_tube_Ixz;
+    phi[131 * stride] = bary_Gamma_1_dB_tube_Ixz;
     double bary_Gamma_0_dB_tube_Ixz = -bary_Gamma_1_dB_tube_Ixz - bary_Gamma_2_dB_tube_Ixz + bary_total_force_x_dB_tube_Ixz;
+    phi[26 * stride] = bary_Gamma_0_dB_tube_Ixz;
+    phi[36 * stride] = bary_Gamma_0_dB_tube_Ixz;
     double t309 = (inv_cphi_B*inv_cphi_B*inv_cphi_B*inv_cphi_B);
     double t310 = phi_ddot_B*t309;
     double bary_H_B_phi_dB_tube_Iyy = 2.0*t283*t287*t309 + t310*(u_B_y*u_B_y*u_B_y*u_B_y) + t310*(u_B_z*u_B_z*u_B_z*u_B_z);
@@ -5947,10 +6108,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_Iyy = bary_F_rX_dB_tube_Iyy - bary_Gamma_fwd_1_dB_tube_Iyy*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_Iyy*robot_lu_L_3_2 - bary_total_force_x_dB_tube_Iyy*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_Iyy = bary_F_rZ_dB_tube_Iyy - bary_Gamma_fwd_1_dB_tube_Iyy*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_Iyy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_Iyy*robot_lu_L_4_3 - bary_total_force_x_dB_tube_Iyy*dq1_drZ;
     double bary_Gamma_4_dB_tube_Iyy = bary_Gamma_fwd_4_dB_tube_Iyy*inv_robot_lu_U_4_4;
+    phi[407 * stride] = bary_Gamma_4_dB_tube_Iyy;
+    phi[417 * stride] = bary_Gamma_4_dB_tube_Iyy;
     double bary_Gamma_3_dB_tube_Iyy = -bary_Gamma_4_dB_tube_Iyy*t195 + bary_Gamma_fwd_3_dB_tube_Iyy*inv_robot_lu_U_3_3;
+    phi[312 * stride] = bary_Gamma_3_dB_tube_Iyy;
+    phi[322 * stride] = bary_Gamma_3_dB_tube_Iyy;
     double bary_Gamma_2_dB_tube_Iyy = -bary_Gamma_3_dB_tube_Iyy*t196 - bary_Gamma_4_dB_tube_Iyy*t197 + bary_Gamma_fwd_2_dB_tube_Iyy*inv_robot_lu_U_2_2;
+    phi[217 * stride] = bary_Gamma_2_dB_tube_Iyy;
+    phi[227 * stride] = bary_Gamma_2_dB_tube_Iyy;
     double bary_Gamma_1_dB_tube_Iyy = -bary_Gamma_2_dB_tube_Iyy*t198 - bary_Gamma_3_dB_tube_Iyy*t199 - bary_Gamma_4_dB_tube_Iyy*t200 + bary_Gamma_fwd_1_dB_tube_Iyy*inv_robot_lu_U_1_1;
+    phi[122 * stride] = bary_Gamma_1_dB_tube_Iyy;
+    phi[132 * stride] = bary_Gamma_1_dB_tube_Iyy;
     double bary_Gamma_0_dB_tube_Iyy = -bary_Gamma_1_dB_tube_Iyy - bary_Gamma_2_dB_tube_Iyy + bary_total_force_x_dB_tube_Iyy;
+    phi[27 * stride] = bary_Gamma_0_dB_tube_Iyy;
+    phi[37 * stride] = bary_Gamma_0_dB_tube_Iyy;
     double t311 = t288*theta_ddot_B;
     double t312 = t279*t311;
     double t313 = t283*t311;
@@ -5979,10 +6150,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_Iyz = bary_F_rX_dB_tube_Iyz - bary_Gamma_fwd_1_dB_tube_Iyz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_Iyz*robot_lu_L_3_2 - bary_total_force_x_dB_tube_Iyz*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_Iyz = bary_F_rZ_dB_tube_Iyz - bary_Gamma_fwd_1_dB_tube_Iyz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_Iyz*robot_lu_L_4_3 - bary_total_force_x_dB_tube_Iyz*dq1_drZ;
     double bary_Gamma_4_dB_tube_Iyz = bary_Gamma_fwd_4_dB_tube_Iyz*inv_robot_lu_U_4_4;
+    phi[408 * stride] = bary_Gamma_4_dB_tube_Iyz;
+    phi[418 * stride] = bary_Gamma_4_dB_tube_Iyz;
     double bary_Gamma_3_dB_tube_Iyz = -bary_Gamma_4_dB_tube_Iyz*t195 + bary_Gamma_fwd_3_dB_tube_Iyz*inv_robot_lu_U_3_3;
+    phi[313 * stride] = bary_Gamma_3_dB_tube_Iyz;
+    phi[323 * stride] = bary_Gamma_3_dB_tube_Iyz;
     double bary_Gamma_2_dB_tube_Iyz = -bary_Gamma_3_dB_tube_Iyz*t196 - bary_Gamma_4_dB_tube_Iyz*t197 + bary_Gamma_fwd_2_dB_tube_Iyz*inv_robot_lu_U_2_2;
+    phi[218 * stride] = bary_Gamma_2_dB_tube_Iyz;
+    phi[228 * stride] = bary_Gamma_2_dB_tube_Iyz;
     double bary_Gamma_1_dB_tube_Iyz = -bary_Gamma_2_dB_tube_Iyz*t198 - bary_Gamma_3_dB_tube_Iyz*t199 - bary_Gamma_4_dB_tube_Iyz*t200 + bary_Gamma_fwd_1_dB_tube_Iyz*inv_robot_lu_U_1_1;
+    phi[123 * stride] = bary_Gamma_1_dB_tube_Iyz;
+    phi[133 * stride] = bary_Gamma_1_dB_tube_Iyz;
     double bary_Gamma_0_dB_tube_Iyz = -bary_Gamma_1_dB_tube_Iyz - bary_Gamma_2_dB_tube_Iyz + bary_total_force_x_dB_tube_Iyz;
+    phi[28 * stride] = bary_Gamma_0_dB_tube_Iyz;
+    phi[38 * stride] = bary_Gamma_0_dB_tube_Iyz;
     double bary_total_force_x_dB_tube_Izz = f_leg_A_x_dItzz + f_leg_B_x_dItzz;
     double t314 = (u_B_x*u_B_x);
     double bary_H_B_theta_dB_tube_Izz = t255 + t314*theta_ddot_B;
@@ -6004,10 +6185,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_tube_Izz = bary_F_rX_dB_tube_Izz - bary_Gamma_fwd_1_dB_tube_Izz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_tube_Izz*robot_lu_L_3_2 - bary_total_force_x_dB_tube_Izz*dq1_drX;
     double bary_Gamma_fwd_4_dB_tube_Izz = bary_F_rZ_dB_tube_Izz - bary_Gamma_fwd_1_dB_tube_Izz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_tube_Izz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_tube_Izz*robot_lu_L_4_3 - bary_total_force_x_dB_tube_Izz*dq1_drZ;
     double bary_Gamma_4_dB_tube_Izz = bary_Gamma_fwd_4_dB_tube_Izz*inv_robot_lu_U_4_4;
+    phi[409 * stride] = bary_Gamma_4_dB_tube_Izz;
+    phi[419 * stride] = bary_Gamma_4_dB_tube_Izz;
     double bary_Gamma_3_dB_tube_Izz = -bary_Gamma_4_dB_tube_Izz*t195 + bary_Gamma_fwd_3_dB_tube_Izz*inv_robot_lu_U_3_3;
+    phi[314 * stride] = bary_Gamma_3_dB_tube_Izz;
+    phi[324 * stride] = bary_Gamma_3_dB_tube_Izz;
     double bary_Gamma_2_dB_tube_Izz = -bary_Gamma_3_dB_tube_Izz*t196 - bary_Gamma_4_dB_tube_Izz*t197 + bary_Gamma_fwd_2_dB_tube_Izz*inv_robot_lu_U_2_2;
+    phi[219 * stride] = bary_Gamma_2_dB_tube_Izz;
+    phi[229 * stride] = bary_Gamma_2_dB_tube_Izz;
     double bary_Gamma_1_dB_tube_Izz = -bary_Gamma_2_dB_tube_Izz*t198 - bary_Gamma_3_dB_tube_Izz*t199 - bary_Gamma_4_dB_tube_Izz*t200 + bary_Gamma_fwd_1_dB_tube_Izz*inv_robot_lu_U_1_1;
+    phi[124 * stride] = bary_Gamma_1_dB_tube_Izz;
+    phi[134 * stride] = bary_Gamma_1_dB_tube_Izz;
     double bary_Gamma_0_dB_tube_Izz = -bary_Gamma_1_dB_tube_Izz - bary_Gamma_2_dB_tube_Izz + bary_total_force_x_dB_tube_Izz;
+    phi[29 * stride] = bary_Gamma_0_dB_tube_Izz;
+    phi[39 * stride] = bary_Gamma_0_dB_tube_Izz;
     double t315 = cphi_B*length_B;
     double t316 = ell_dot_B*t253;
     double t317 = ell_ddot_B*u_B_x;
@@ -6052,10 +6243,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_rod_m = bary_F_rX_dB_rod_m - bary_Gamma_fwd_1_dB_rod_m*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_rod_m*robot_lu_L_3_2 - bary_total_force_x_dB_rod_m*dq1_drX;
     double bary_Gamma_fwd_4_dB_rod_m = bary_F_rZ_dB_rod_m - bary_Gamma_fwd_1_dB_rod_m*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_rod_m*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_rod_m*robot_lu_L_4_3 - bary_total_force_x_dB_rod_m*dq1_drZ;
     double bary_Gamma_4_dB_rod_m = bary_Gamma_fwd_4_dB_rod_m*inv_robot_lu_U_4_4;
+    phi[410 * stride] = bary_Gamma_4_dB_rod_m;
     double bary_Gamma_3_dB_rod_m = -bary_Gamma_4_dB_rod_m*t195 + bary_Gamma_fwd_3_dB_rod_m*inv_robot_lu_U_3_3;
+    phi[315 * stride] = bary_Gamma_3_dB_rod_m;
     double bary_Gamma_2_dB_rod_m = -bary_Gamma_3_dB_rod_m*t196 - bary_Gamma_4_dB_rod_m*t197 + bary_Gamma_fwd_2_dB_rod_m*inv_robot_lu_U_2_2;
+    phi[220 * stride] = bary_Gamma_2_dB_rod_m;
     double bary_Gamma_1_dB_rod_m = -bary_Gamma_2_dB_rod_m*t198 - bary_Gamma_3_dB_rod_m*t199 - bary_Gamma_4_dB_rod_m*t200 + bary_Gamma_fwd_1_dB_rod_m*inv_robot_lu_U_1_1;
+    phi[125 * stride] = bary_Gamma_1_dB_rod_m;
     double bary_Gamma_0_dB_rod_m = -bary_Gamma_1_dB_rod_m - bary_Gamma_2_dB_rod_m + bary_total_force_x_dB_rod_m;
+    phi[30 * stride] = bary_Gamma_0_dB_rod_m;
     double t332 = t280*t325;
     double bary_H_B_phi_dB_rod_mx = 2.0*length_B*t246*t252 - t279*t332 - t283*t332 - t284 - t326 - t328;
     double bary_H_B_ell_dB_rod_mx = H_B_phi_dItxx - t287 - t290 - t323 - t324;
@@ -6085,10 +6281,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_rod_mx = bary_F_rX_dB_rod_mx - bary_Gamma_fwd_1_dB_rod_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_rod_mx*robot_lu_L_3_2 - bary_total_force_x_dB_rod_mx*dq1_drX;
     double bary_Gamma_fwd_4_dB_rod_mx = bary_F_rZ_dB_rod_mx - bary_Gamma_fwd_1_dB_rod_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_rod_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_rod_mx*robot_lu_L_4_3 - bary_total_force_x_dB_rod_mx*dq1_drZ;
     double bary_Gamma_4_dB_rod_mx = bary_Gamma_fwd_4_dB_rod_mx*inv_robot_lu_U_4_4;
+    phi[411 * stride] = bary_Gamma_4_dB_rod_mx;
     double bary_Gamma_3_dB_rod_mx = -bary_Gamma_4_dB_rod_mx*t195 + bary_Gamma_fwd_3_dB_rod_mx*inv_robot_lu_U_3_3;
+    phi[316 * stride] = bary_Gamma_3_dB_rod_mx;
     double bary_Gamma_2_dB_rod_mx = -bary_Gamma_3_dB_rod_mx*t196 - bary_Gamma_4_dB_rod_mx*t197 + bary_Gamma_fwd_2_dB_rod_mx*inv_robot_lu_U_2_2;
+    phi[221 * stride] = bary_Gamma_2_dB_rod_mx;
     double bary_Gamma_1_dB_rod_mx = -bary_Gamma_2_dB_rod_mx*t198 - bary_Gamma_3_dB_rod_mx*t199 - bary_Gamma_4_dB_rod_mx*t200 + bary_Gamma_fwd_1_dB_rod_mx*inv_robot_lu_U_1_1;
+    phi[126 * stride] = bary_Gamma_1_dB_rod_mx;
     double bary_Gamma_0_dB_rod_mx = -bary_Gamma_1_dB_rod_mx - bary_Gamma_2_dB_rod_mx + bary_total_force_x_dB_rod_mx;
+    phi[31 * stride] = bary_Gamma_0_dB_rod_mx;
     double bary_H_B_phi_dB_rod_my = -length_B*t312 - length_B*t313;
     double bary_f_leg_B_x_dB_rod_my = bary_H_B_phi_dB_rod_my*inv_leg_jac_B_0_0 + bary_H_B_phi_dB_tube_Ixy*u_B_x;
     double bary_f_leg_A_x_dB_rod_my = -bary_f_leg_B_x_dB_rod_my;
@@ -6114,10 +6315,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_rod_my = bary_F_rX_dB_rod_my - bary_Gamma_fwd_1_dB_rod_my*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_rod_my*robot_lu_L_3_2 - bary_total_force_x_dB_rod_my*dq1_drX;
     double bary_Gamma_fwd_4_dB_rod_my = bary_F_rZ_dB_rod_my - bary_Gamma_fwd_1_dB_rod_my*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_rod_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_rod_my*robot_lu_L_4_3 - bary_total_force_x_dB_rod_my*dq1_drZ;
     double bary_Gamma_4_dB_rod_my = bary_Gamma_fwd_4_dB_rod_my*inv_robot_lu_U_4_4;
+    phi[412 * stride] = bary_Gamma_4_dB_rod_my;
     double bary_Gamma_3_dB_rod_my = -bary_Gamma_4_dB_rod_my*t195 + bary_Gamma_fwd_3_dB_rod_my*inv_robot_lu_U_3_3;
+    phi[317 * stride] = bary_Gamma_3_dB_rod_my;
     double bary_Gamma_2_dB_rod_my = -bary_Gamma_3_dB_rod_my*t196 - bary_Gamma_4_dB_rod_my*t197 + bary_Gamma_fwd_2_dB_rod_my*inv_robot_lu_U_2_2;
+    phi[222 * stride] = bary_Gamma_2_dB_rod_my;
     double bary_Gamma_1_dB_rod_my = -bary_Gamma_2_dB_rod_my*t198 - bary_Gamma_3_dB_rod_my*t199 - bary_Gamma_4_dB_rod_my*t200 + bary_Gamma_fwd_1_dB_rod_my*inv_robot_lu_U_1_1;
+    phi[127 * stride] = bary_Gamma_1_dB_rod_my;
     double bary_Gamma_0_dB_rod_my = -bary_Gamma_1_dB_rod_my - bary_Gamma_2_dB_rod_my + bary_total_force_x_dB_rod_my;
+    phi[32 * stride] = bary_Gamma_0_dB_rod_my;
     double bary_H_B_phi_dB_rod_mz = t287*t330 + t290*t330 + t297 + t316 + t323*t330 + t324*t330 + t326*t333;
     double bary_H_B_ell_dB_rod_mz = -t285 - t304;
     double bary_f_leg_B_x_dB_rod_mz = bary_H_B_ell_dB_rod_mz*u_B_x + bary_H_B_phi_dB_rod_mz*inv_leg_jac_B_0_0;
@@ -6145,10 +6351,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dB_rod_mz = bary_F_rX_dB_rod_mz - bary_Gamma_fwd_1_dB_rod_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dB_rod_mz*robot_lu_L_3_2 - bary_total_force_x_dB_rod_mz*dq1_drX;
     double bary_Gamma_fwd_4_dB_rod_mz = bary_F_rZ_dB_rod_mz - bary_Gamma_fwd_1_dB_rod_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dB_rod_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dB_rod_mz*robot_lu_L_4_3 - bary_total_force_x_dB_rod_mz*dq1_drZ;
     double bary_Gamma_4_dB_rod_mz = bary_Gamma_fwd_4_dB_rod_mz*inv_robot_lu_U_4_4;
+    phi[413 * stride] = bary_Gamma_4_dB_rod_mz;
     double bary_Gamma_3_dB_rod_mz = -bary_Gamma_4_dB_rod_mz*t195 + bary_Gamma_fwd_3_dB_rod_mz*inv_robot_lu_U_3_3;
+    phi[318 * stride] = bary_Gamma_3_dB_rod_mz;
     double bary_Gamma_2_dB_rod_mz = -bary_Gamma_3_dB_rod_mz*t196 - bary_Gamma_4_dB_rod_mz*t197 + bary_Gamma_fwd_2_dB_rod_mz*inv_robot_lu_U_2_2;
+    phi[223 * stride] = bary_Gamma_2_dB_rod_mz;
     double bary_Gamma_1_dB_rod_mz = -bary_Gamma_2_dB_rod_mz*t198 - bary_Gamma_3_dB_rod_mz*t199 - bary_Gamma_4_dB_rod_mz*t200 + bary_Gamma_fwd_1_dB_rod_mz*inv_robot_lu_U_1_1;
+    phi[128 * stride] = bary_Gamma_1_dB_rod_mz;
     double bary_Gamma_0_dB_rod_mz = -bary_Gamma_1_dB_rod_mz - bary_Gamma_2_dB_rod_mz + bary_total_force_x_dB_rod_mz;
+    phi[33 * stride] = bary_Gamma_0_dB_rod_mz;
     double bary_f_leg_C_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C;
     double bary_f_leg_C_y_dC_m = inv_leg_jac_C_0_1*s_ddot_C;
     double bary_total_moment_x_dC_m = -bary_f_leg_C_y_dC_m*r_C_z + bary_f_leg_C_z_dC_m*r_C_y;
@@ -6165,10 +6376,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_m = bary_F_rX_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_3_1 - bary_Gamma_fwd_2_dC_m*robot_lu_L_3_2 - dq1_drX*s_ddot_C;
     double bary_Gamma_fwd_4_dC_m = bary_F_rZ_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_4_1 - bary_Gamma_fwd_2_dC_m*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_m*robot_lu_L_4_3 - dq1_drZ*s_ddot_C;
     double bary_Gamma_4_dC_m = bary_Gamma_fwd_4_dC_m*inv_robot_lu_U_4_4;
+    phi[420 * stride] = bary_Gamma_4_dC_m;
+    phi[430 * stride] = bary_Gamma_4_dC_m;
     double bary_Gamma_3_dC_m = -bary_Gamma_4_dC_m*t195 + bary_Gamma_fwd_3_dC_m*inv_robot_lu_U_3_3;
+    phi[325 * stride] = bary_Gamma_3_dC_m;
+    phi[335 * stride] = bary_Gamma_3_dC_m;
     double bary_Gamma_2_dC_m = -bary_Gamma_3_dC_m*t196 - bary_Gamma_4_dC_m*t197 + bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2;
+    phi[230 * stride] = bary_Gamma_2_dC_m;
+    phi[240 * stride] = bary_Gamma_2_dC_m;
     double bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t198 - bary_Gamma_3_dC_m*t199 - bary_Gamma_4_dC_m*t200 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1;
+    phi[135 * stride] = bary_Gamma_1_dC_m;
+    phi[145 * stride] = bary_Gamma_1_dC_m;
     double bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C;
+    phi[40 * stride] = bary_Gamma_0_dC_m;
+    phi[50 * stride] = bary_Gamma_0_dC_m;
     double t336 = (phi_dot_C*phi_dot_C);
     double t337 = (u_C_y*u_C_y);
     double t338 = (inv_cphi_C*inv_cphi_C)*u_C_x;
@@ -6197,10 +6418,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_mx = bary_F_rX_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dC_mx*robot_lu_L_3_2 - bary_H_C_s_dC_mx*dq1_drX;
     double bary_Gamma_fwd_4_dC_mx = bary_F_rZ_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dC_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_mx*robot_lu_L_4_3 - bary_H_C_s_dC_mx*dq1_drZ;
     double bary_Gamma_4_dC_mx = bary_Gamma_fwd_4_dC_mx*inv_robot_lu_U_4_4;
+    phi[421 * stride] = bary_Gamma_4_dC_mx;
     double bary_Gamma_3_dC_mx = -bary_Gamma_4_dC_mx*t195 + bary_Gamma_fwd_3_dC_mx*inv_robot_lu_U_3_3;
+    phi[326 * stride] = bary_Gamma_3_dC_mx;
     double bary_Gamma_2_dC_mx = -bary_Gamma_3_dC_mx*t196 - bary_Gamma_4_dC_mx*t197 + bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2;
+    phi[231 * stride] = bary_Gamma_2_dC_mx;
     double bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t198 - bary_Gamma_3_dC_mx*t199 - bary_Gamma_4_dC_mx*t200 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1;
+    phi[136 * stride] = bary_Gamma_1_dC_mx;
     double bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_C_s_dC_mx;
+    phi[41 * stride] = bary_Gamma_0_dC_mx;
     double t345 = inv_cphi_C*t342;
     double bary_H_C_theta_dC_my = t345;
     double bary_f_leg_C_z_dC_my = bary_H_C_theta_dC_my*inv_leg_jac_C_2_2;
@@ -6218,10 +6444,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_my = -bary_F_Y_dC_my*robot_lu_L_3_1 + bary_F_rX_dC_my - bary_Gamma_fwd_2_dC_my*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_my = -bary_F_Y_dC_my*robot_lu_L_4_1 + bary_F_rZ_dC_my - bary_Gamma_fwd_2_dC_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_my*robot_lu_L_4_3;
     double bary_Gamma_4_dC_my = bary_Gamma_fwd_4_dC_my*inv_robot_lu_U_4_4;
+    phi[422 * stride] = bary_Gamma_4_dC_my;
     double bary_Gamma_3_dC_my = -bary_Gamma_4_dC_my*t195 + bary_Gamma_fwd_3_dC_my*inv_robot_lu_U_3_3;
+    phi[327 * stride] = bary_Gamma_3_dC_my;
     double bary_Gamma_2_dC_my = -bary_Gamma_3_dC_my*t196 - bary_Gamma_4_dC_my*t197 + bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2;
+    phi[232 * stride] = bary_Gamma_2_dC_my;
     double bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t198 - bary_Gamma_3_dC_my*t199 - bary_Gamma_4_dC_my*t200;
+    phi[137 * stride] = bary_Gamma_1_dC_my;
     double bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my;
+    phi[42 * stride] = bary_Gamma_0_dC_my;
     double t346 = inv_cphi_C*phi_ddot_C;
     double bary_H_C_s_dC_mz = -t336*u_C_x + t337*t346 + t340*t346;
     double t347 = inv_cphi_C*s_ddot_C;
@@ -6243,10 +6474,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_mz = bary_F_rX_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dC_mz*robot_lu_L_3_2 - bary_H_C_s_dC_mz*dq1_drX;
     double bary_Gamma_fwd_4_dC_mz = bary_F_rZ_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dC_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_mz*robot_lu_L_4_3 - bary_H_C_s_dC_mz*dq1_drZ;
     double bary_Gamma_4_dC_mz = bary_Gamma_fwd_4_dC_mz*inv_robot_lu_U_4_4;
+    phi[423 * stride] = bary_Gamma_4_dC_mz;
     double bary_Gamma_3_dC_mz = -bary_Gamma_4_dC_mz*t195 + bary_Gamma_fwd_3_dC_mz*inv_robot_lu_U_3_3;
+    phi[328 * stride] = bary_Gamma_3_dC_mz;
     double bary_Gamma_2_dC_mz = -bary_Gamma_3_dC_mz*t196 - bary_Gamma_4_dC_mz*t197 + bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2;
+    phi[233 * stride] = bary_Gamma_2_dC_mz;
     double bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t198 - bary_Gamma_3_dC_mz*t199 - bary_Gamma_4_dC_mz*t200 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1;
+    phi[138 * stride] = bary_Gamma_1_dC_mz;
     double bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_C_s_dC_mz;
+    phi[43 * stride] = bary_Gamma_0_dC_mz;
     double bary_total_moment_x_dC_Ixx = -f_leg_C_y_dIlxx*r_C_z + f_leg_C_z_dIlxx*r_C_y;
     double bary_total_moment_y_dC_Ixx = -f_leg_C_z_dIlxx*r_C_x;
     double bary_total_moment_z_dC_Ixx = f_leg_C_y_dIlxx*r_C_x;
@@ -6260,10 +6496,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_3_1 + bary_F_rX_dC_Ixx - bary_Gamma_fwd_2_dC_Ixx*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_4_1 + bary_F_rZ_dC_Ixx - bary_Gamma_fwd_2_dC_Ixx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_Ixx*robot_lu_L_4_3;
     double bary_Gamma_4_dC_Ixx = bary_Gamma_fwd_4_dC_Ixx*inv_robot_lu_U_4_4;
+    phi[424 * stride] = bary_Gamma_4_dC_Ixx;
     double bary_Gamma_3_dC_Ixx = -bary_Gamma_4_dC_Ixx*t195 + bary_Gamma_fwd_3_dC_Ixx*inv_robot_lu_U_3_3;
+    phi[329 * stride] = bary_Gamma_3_dC_Ixx;
     double bary_Gamma_2_dC_Ixx = -bary_Gamma_3_dC_Ixx*t196 - bary_Gamma_4_dC_Ixx*t197 + bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2;
+    phi[234 * stride] = bary_Gamma_2_dC_Ixx;
     double bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t198 - bary_Gamma_3_dC_Ixx*t199 - bary_Gamma_4_dC_Ixx*t200;
+    phi[139 * stride] = bary_Gamma_1_dC_Ixx;
     double bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx;
+    phi[44 * stride] = bary_Gamma_0_dC_Ixx;
     double t348 = inv_cphi_C*theta_ddot_C;
     double bary_H_C_phi_dC_Ixy = t337*t348 + t340*t348;
     double bary_f_leg_C_z_dC_Ixy = bary_H_C_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_C_s_dC_mz*inv_leg_jac_C_2_2;
@@ -6281,10 +6522,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_3_1 + bary_F_rX_dC_Ixy - bary_Gamma_fwd_2_dC_Ixy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_4_1 + bary_F_rZ_dC_Ixy - bary_Gamma_fwd_2_dC_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_Ixy*robot_lu_L_4_3;
     double bary_Gamma_4_dC_Ixy = bary_Gamma_fwd_4_dC_Ixy*inv_robot_lu_U_4_4;
+    phi[425 * stride] = bary_Gamma_4_dC_Ixy;
     double bary_Gamma_3_dC_Ixy = -bary_Gamma_4_dC_Ixy*t195 + bary_Gamma_fwd_3_dC_Ixy*inv_robot_lu_U_3_3;
+    phi[330 * stride] = bary_Gamma_3_dC_Ixy;
     double bary_Gamma_2_dC_Ixy = -bary_Gamma_3_dC_Ixy*t196 - bary_Gamma_4_dC_Ixy*t197 + bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2;
+    phi[235 * stride] = bary_Gamma_2_dC_Ixy;
     double bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t198 - bary_Gamma_3_dC_Ixy*t199 - bary_Gamma_4_dC_Ixy*t200;
+    phi[140 * stride] = bary_Gamma_1_dC_Ixy;
     double bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy;
+    phi[45 * stride] = bary_Gamma_0_dC_Ixy;
     double bary_H_C_phi_dC_Ixz = -2.0*t232*t235 + t232;
     double bary_H_C_theta_dC_Ixz = 2.0*t233*theta_ddot_C + 4.0*t235*t236 - t237;
     double bary_f_leg_C_z_dC_Ixz = bary_H_C_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_C_theta_dC_Ixz*inv_leg_jac_C_2_2;
@@ -6302,10 +6548,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_3_1 + bary_F_rX_dC_Ixz - bary_Gamma_fwd_2_dC_Ixz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_4_1 + bary_F_rZ_dC_Ixz - bary_Gamma_fwd_2_dC_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_Ixz*robot_lu_L_4_3;
     double bary_Gamma_4_dC_Ixz = bary_Gamma_fwd_4_dC_Ixz*inv_robot_lu_U_4_4;
+    phi[426 * stride] = bary_Gamma_4_dC_Ixz;
     double bary_Gamma_3_dC_Ixz = -bary_Gamma_4_dC_Ixz*t195 + bary_Gamma_fwd_3_dC_Ixz*inv_robot_lu_U_3_3;
+    phi[331 * stride] = bary_Gamma_3_dC_Ixz;
     double bary_Gamma_2_dC_Ixz = -bary_Gamma_3_dC_Ixz*t196 - bary_Gamma_4_dC_Ixz*t197 + bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2;
+    phi[236 * stride] = bary_Gamma_2_dC_Ixz;
     double bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t198 - bary_Gamma_3_dC_Ixz*t199 - bary_Gamma_4_dC_Ixz*t200;
+    phi[141 * stride] = bary_Gamma_1_dC_Ixz;
     double bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz;
+    phi[46 * stride] = bary_Gamma_0_dC_Ixz;
     double t349 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C;
     double bary_H_C_phi_dC_Iyy = 2.0*t337*t340*t349 + t349*(u_C_y*u_C_y*u_C_y*u_C_y) + t349*(u_C_z*u_C_z*u_C_z*u_C_z);
     double bary_f_leg_C_z_dC_Iyy = bary_H_C_phi_dC_Iyy*inv_leg_jac_C_1_2;
@@ -6323,10 +6574,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_3_1 + bary_F_rX_dC_Iyy - bary_Gamma_fwd_2_dC_Iyy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_4_1 + bary_F_rZ_dC_Iyy - bary_Gamma_fwd_2_dC_Iyy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_Iyy*robot_lu_L_4_3;
     double bary_Gamma_4_dC_Iyy = bary_Gamma_fwd_4_dC_Iyy*inv_robot_lu_U_4_4;
+    phi[427 * stride] = bary_Gamma_4_dC_Iyy;
     double bary_Gamma_3_dC_Iyy = -bary_Gamma_4_dC_Iyy*t195 + bary_Gamma_fwd_3_dC_Iyy*inv_robot_lu_U_3_3;
+    phi[332 * stride] = bary_Gamma_3_dC_Iyy;
     double bary_Gamma_2_dC_Iyy = -bary_Gamma_3_dC_Iyy*t196 - bary_Gamma_4_dC_Iyy*t197 + bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2;
+    phi[237 * stride] = bary_Gamma_2_dC_Iyy;
     double bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t198 - bary_Gamma_3_dC_Iyy*t199 - bary_Gamma_4_dC_Iyy*t200;
+    phi[142 * stride] = bary_Gamma_1_dC_Iyy;
     double bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy;
+    phi[47 * stride] = bary_Gamma_0_dC_Iyy;
     double t350 = t338*theta_ddot_C;
     double bary_H_C_phi_dC_Iyz = t337*t350 + t340*t350;
     double bary_H_C_theta_dC_Iyz = t341;
@@ -6345,10 +6601,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_3_1 + bary_F_rX_dC_Iyz - bary_Gamma_fwd_2_dC_Iyz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_4_1 + bary_F_rZ_dC_Iyz - bary_Gamma_fwd_2_dC_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_Iyz*robot_lu_L_4_3;
     double bary_Gamma_4_dC_Iyz = bary_Gamma_fwd_4_dC_Iyz*inv_robot_lu_U_4_4;
+    phi[428 * stride] = bary_Gamma_4_dC_Iyz;
     double bary_Gamma_3_dC_Iyz = -bary_Gamma_4_dC_Iyz*t195 + bary_Gamma_fwd_3_dC_Iyz*inv_robot_lu_U_3_3;
+    phi[333 * stride] = bary_Gamma_3_dC_Iyz;
     double bary_Gamma_2_dC_Iyz = -bary_Gamma_3_dC_Iyz*t196 - bary_Gamma_4_dC_Iyz*t197 + bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2;
+    phi[238 * stride] = bary_Gamma_2_dC_Iyz;
     double bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t198 - bary_Gamma_3_dC_Iyz*t199 - bary_Gamma_4_dC_Iyz*t200;
+    phi[143 * stride] = bary_Gamma_1_dC_Iyz;
     double bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz;
+    phi[48 * stride] = bary_Gamma_0_dC_Iyz;
     double bary_H_C_theta_dC_Izz = t238 + theta_ddot_C*(u_C_x*u_C_x);
     double bary_f_leg_C_z_dC_Izz = H_C_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_C_theta_dC_Izz*inv_leg_jac_C_2_2;
     double bary_f_leg_C_y_dC_Izz = H_C_phi_dIlzz*inv_leg_jac_C_1_1 + bary_H_C_theta_dC_Izz*inv_leg_jac_C_2_1;
@@ -6365,10 +6626,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_3_1 + bary_F_rX_dC_Izz - bary_Gamma_fwd_2_dC_Izz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_4_1 + bary_F_rZ_dC_Izz - bary_Gamma_fwd_2_dC_Izz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dC_Izz*robot_lu_L_4_3;
     double bary_Gamma_4_dC_Izz = bary_Gamma_fwd_4_dC_Izz*inv_robot_lu_U_4_4;
+    phi[429 * stride] = bary_Gamma_4_dC_Izz;
     double bary_Gamma_3_dC_Izz = -bary_Gamma_4_dC_Izz*t195 + bary_Gamma_fwd_3_dC_Izz*inv_robot_lu_U_3_3;
+    phi[334 * stride] = bary_Gamma_3_dC_Izz;
     double bary_Gamma_2_dC_Izz = -bary_Gamma_3_dC_Izz*t196 - bary_Gamma_4_dC_Izz*t197 + bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2;
+    phi[239 * stride] = bary_Gamma_2_dC_Izz;
     double bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t198 - bary_Gamma_3_dC_Izz*t199 - bary_Gamma_4_dC_Izz*t200;
+    phi[144 * stride] = bary_Gamma_1_dC_Izz;
     double bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz;
+    phi[49 * stride] = bary_Gamma_0_dC_Izz;
     double t351 = 9.81*u_D_z;
     double t352 = (u_D_y*u_D_y);
     double t353 = (inv_cphi_D*inv_cphi_D);
@@ -6411,10 +6677,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_mx = bary_F_rX_dD_tube_mx - bary_Gamma_fwd_1_dD_tube_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_mx*robot_lu_L_3_2 - bary_total_force_x_dD_tube_mx*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_mx = bary_F_rZ_dD_tube_mx - bary_Gamma_fwd_1_dD_tube_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_mx*robot_lu_L_4_3 - bary_total_force_x_dD_tube_mx*dq1_drZ;
     double bary_Gamma_4_dD_tube_mx = bary_Gamma_fwd_4_dD_tube_mx*inv_robot_lu_U_4_4;
+    phi[431 * stride] = bary_Gamma_4_dD_tube_mx;
     double bary_Gamma_3_dD_tube_mx = -bary_Gamma_4_dD_tube_mx*t195 + bary_Gamma_fwd_3_dD_tube_mx*inv_robot_lu_U_3_3;
+    phi[336 * stride] = bary_Gamma_3_dD_tube_mx;
     double bary_Gamma_2_dD_tube_mx = -bary_Gamma_3_dD_tube_mx*t196 - bary_Gamma_4_dD_tube_mx*t197 + bary_Gamma_fwd_2_dD_tube_mx*inv_robot_lu_U_2_2;
+    phi[241 * stride] = bary_Gamma_2_dD_tube_mx;
     double bary_Gamma_1_dD_tube_mx = -bary_Gamma_2_dD_tube_mx*t198 - bary_Gamma_3_dD_tube_mx*t199 - bary_Gamma_4_dD_tube_mx*t200 + bary_Gamma_fwd_1_dD_tube_mx*inv_robot_lu_U_1_1;
+    phi[146 * stride] = bary_Gamma_1_dD_tube_mx;
     double bary_Gamma_0_dD_tube_mx = -bary_Gamma_1_dD_tube_mx - bary_Gamma_2_dD_tube_mx + bary_total_force_x_dD_tube_mx;
+    phi[51 * stride] = bary_Gamma_0_dD_tube_mx;
     double t367 = inv_cphi_D*t351;
     double bary_H_D_theta_dD_tube_my = t367;
     double bary_f_leg_D_z_dD_tube_my = bary_H_D_theta_dD_tube_my*inv_leg_jac_D_1_2;
@@ -6432,10 +6703,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_my = -bary_F_Y_dD_tube_my*robot_lu_L_3_1 + bary_F_rX_dD_tube_my - bary_Gamma_fwd_2_dD_tube_my*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dD_tube_my = -bary_F_Y_dD_tube_my*robot_lu_L_4_1 + bary_F_rZ_dD_tube_my - bary_Gamma_fwd_2_dD_tube_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_my*robot_lu_L_4_3;
     double bary_Gamma_4_dD_tube_my = bary_Gamma_fwd_4_dD_tube_my*inv_robot_lu_U_4_4;
+    phi[432 * stride] = bary_Gamma_4_dD_tube_my;
     double bary_Gamma_3_dD_tube_my = -bary_Gamma_4_dD_tube_my*t195 + bary_Gamma_fwd_3_dD_tube_my*inv_robot_lu_U_3_3;
+    phi[337 * stride] = bary_Gamma_3_dD_tube_my;
     double bary_Gamma_2_dD_tube_my = -bary_Gamma_3_dD_tube_my*t196 - bary_Gamma_4_dD_tube_my*t197 + bary_Gamma_fwd_2_dD_tube_my*inv_robot_lu_U_2_2;
+    phi[242 * stride] = bary_Gamma_2_dD_tube_my;
     double bary_Gamma_1_dD_tube_my = bary_F_Y_dD_tube_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dD_tube_my*t198 - bary_Gamma_3_dD_tube_my*t199 - bary_Gamma_4_dD_tube_my*t200;
+    phi[147 * stride] = bary_Gamma_1_dD_tube_my;
     double bary_Gamma_0_dD_tube_my = -bary_Gamma_1_dD_tube_my - bary_Gamma_2_dD_tube_my;
+    phi[52 * stride] = bary_Gamma_0_dD_tube_my;
     double t368 = t367*u_D_x;
     double t369 = inv_cphi_D*s_ddot_C;
     double t370 = t352*t369 + t356*t369 - t368;
@@ -6468,10 +6744,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_mz = bary_F_rX_dD_tube_mz - bary_Gamma_fwd_1_dD_tube_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_mz*robot_lu_L_3_2 - bary_total_force_x_dD_tube_mz*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_mz = bary_F_rZ_dD_tube_mz - bary_Gamma_fwd_1_dD_tube_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_mz*robot_lu_L_4_3 - bary_total_force_x_dD_tube_mz*dq1_drZ;
     double bary_Gamma_4_dD_tube_mz = bary_Gamma_fwd_4_dD_tube_mz*inv_robot_lu_U_4_4;
+    phi[433 * stride] = bary_Gamma_4_dD_tube_mz;
     double bary_Gamma_3_dD_tube_mz = -bary_Gamma_4_dD_tube_mz*t195 + bary_Gamma_fwd_3_dD_tube_mz*inv_robot_lu_U_3_3;
+    phi[338 * stride] = bary_Gamma_3_dD_tube_mz;
     double bary_Gamma_2_dD_tube_mz = -bary_Gamma_3_dD_tube_mz*t196 - bary_Gamma_4_dD_tube_mz*t197 + bary_Gamma_fwd_2_dD_tube_mz*inv_robot_lu_U_2_2;
+    phi[243 * stride] = bary_Gamma_2_dD_tube_mz;
     double bary_Gamma_1_dD_tube_mz = -bary_Gamma_2_dD_tube_mz*t198 - bary_Gamma_3_dD_tube_mz*t199 - bary_Gamma_4_dD_tube_mz*t200 + bary_Gamma_fwd_1_dD_tube_mz*inv_robot_lu_U_1_1;
+    phi[148 * stride] = bary_Gamma_1_dD_tube_mz;
     double bary_Gamma_0_dD_tube_mz = -bary_Gamma_1_dD_tube_mz - bary_Gamma_2_dD_tube_mz + bary_total_force_x_dD_tube_mz;
+    phi[53 * stride] = bary_Gamma_0_dD_tube_mz;
     double bary_total_force_x_dD_tube_Ixx = f_leg_C_x_dItxx + f_leg_D_x_dItxx;
     double bary_total_force_z_dD_tube_Ixx = f_leg_C_z_dItxx + f_leg_D_z_dItxx;
     double bary_total_moment_x_dD_tube_Ixx = -f_leg_C_y_dItxx*r_C_z + f_leg_C_z_dItxx*r_C_y - f_leg_D_y_dItxx*r_D_z + f_leg_D_z_dItxx*r_D_y;
@@ -6489,10 +6770,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_Ixx = bary_F_rX_dD_tube_Ixx - bary_Gamma_fwd_1_dD_tube_Ixx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_Ixx*robot_lu_L_3_2 - bary_total_force_x_dD_tube_Ixx*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_Ixx = bary_F_rZ_dD_tube_Ixx - bary_Gamma_fwd_1_dD_tube_Ixx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_Ixx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_Ixx*robot_lu_L_4_3 - bary_total_force_x_dD_tube_Ixx*dq1_drZ;
     double bary_Gamma_4_dD_tube_Ixx = bary_Gamma_fwd_4_dD_tube_Ixx*inv_robot_lu_U_4_4;
+    phi[434 * stride] = bary_Gamma_4_dD_tube_Ixx;
+    phi[444 * stride] = bary_Gamma_4_dD_tube_Ixx;
     double bary_Gamma_3_dD_tube_Ixx = -bary_Gamma_4_dD_tube_Ixx*t195 + bary_Gamma_fwd_3_dD_tube_Ixx*inv_robot_lu_U_3_3;
+    phi[339 * stride] = bary_Gamma_3_dD_tube_Ixx;
+    phi[349 * stride] = bary_Gamma_3_dD_tube_Ixx;
     double bary_Gamma_2_dD_tube_Ixx = -bary_Gamma_3_dD_tube_Ixx*t196 - bary_Gamma_4_dD_tube_Ixx*t197 + bary_Gamma_fwd_2_dD_tube_Ixx*inv_robot_lu_U_2_2;
+    phi[244 * stride] = bary_Gamma_2_dD_tube_Ixx;
+    phi[254 * stride] = bary_Gamma_2_dD_tube_Ixx;
     double bary_Gamma_1_dD_tube_Ixx = -bary_Gamma_2_dD_tube_Ixx*t198 - bary_Gamma_3_dD_tube_Ixx*t199 - bary_Gamma_4_dD_tube_Ixx*t200 + bary_Gamma_fwd_1_dD_tube_Ixx*inv_robot_lu_U_1_1;
+    phi[149 * stride] = bary_Gamma_1_dD_tube_Ixx;
+    phi[159 * stride] = bary_Gamma_1_dD_tube_Ixx;
     double bary_Gamma_0_dD_tube_Ixx = -bary_Gamma_1_dD_tube_Ixx - bary_Gamma_2_dD_tube_Ixx + bary_total_force_x_dD_tube_Ixx;
+    phi[54 * stride] = bary_Gamma_0_dD_tube_Ixx;
+    phi[64 * stride] = bary_Gamma_0_dD_tube_Ixx;
     double t374 = inv_cphi_D*theta_ddot_D;
     double t375 = t352*t374;
     double t376 = t356*t374;
@@ -6520,10 +6811,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_Ixy = bary_F_rX_dD_tube_Ixy - bary_Gamma_fwd_1_dD_tube_Ixy*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_Ixy*robot_lu_L_3_2 - bary_total_force_x_dD_tube_Ixy*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_Ixy = bary_F_rZ_dD_tube_Ixy - bary_Gamma_fwd_1_dD_tube_Ixy*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_Ixy*robot_lu_L_4_3 - bary_total_force_x_dD_tube_Ixy*dq1_drZ;
     double bary_Gamma_4_dD_tube_Ixy = bary_Gamma_fwd_4_dD_tube_Ixy*inv_robot_lu_U_4_4;
+    phi[435 * stride] = bary_Gamma_4_dD_tube_Ixy;
+    phi[445 * stride] = bary_Gamma_4_dD_tube_Ixy;
     double bary_Gamma_3_dD_tube_Ixy = -bary_Gamma_4_dD_tube_Ixy*t195 + bary_Gamma_fwd_3_dD_tube_Ixy*inv_robot_lu_U_3_3;
+    phi[340 * stride] = bary_Gamma_3_dD_tube_Ixy;
+    phi[350 * stride] = bary_Gamma_3_dD_tube_Ixy;
     double bary_Gamma_2_dD_tube_Ixy = -bary_Gamma_3_dD_tube_Ixy*t196 - bary_Gamma_4_dD_tube_Ixy*t197 + bary_Gamma_fwd_2_dD_tube_Ixy*inv_robot_lu_U_2_2;
+    phi[245 * stride] = bary_Gamma_2_dD_tube_Ixy;
+    phi[255 * stride] = bary_Gamma_2_dD_tube_Ixy;
     double bary_Gamma_1_dD_tube_Ixy = -bary_Gamma_2_dD_tube_Ixy*t198 - bary_Gamma_3_dD_tube_Ixy*t199 - bary_Gamma_4_dD_tube_Ixy*t200 + bary_Gamma_fwd_1_dD_tube_Ixy*inv_robot_lu_U_1_1;
+    phi[150 * stride] = bary_Gamma_1_dD_tube_Ixy;
+    phi[160 * stride] = bary_Gamma_1_dD_tube_Ixy;
     double bary_Gamma_0_dD_tube_Ixy = -bary_Gamma_1_dD_tube_Ixy - bary_Gamma_2_dD_tube_Ixy + bary_total_force_x_dD_tube_Ixy;
+    phi[55 * stride] = bary_Gamma_0_dD_tube_Ixy;
+    phi[65 * stride] = bary_Gamma_0_dD_tube_Ixy;
     double t377 = t249*t256;
     double bary_H_D_phi_dD_tube_Ixz = t249 - 2.0*t377;
     double bary_f_leg_D_x_dD_tube_Ixz = bary_H_D_phi_dD_tube_Ixz*inv_leg_jac_D_0_0;
@@ -6554,10 +6855,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_Ixz = bary_F_rX_dD_tube_Ixz - bary_Gamma_fwd_1_dD_tube_Ixz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_Ixz*robot_lu_L_3_2 - bary_total_force_x_dD_tube_Ixz*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_Ixz = bary_F_rZ_dD_tube_Ixz - bary_Gamma_fwd_1_dD_tube_Ixz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_Ixz*robot_lu_L_4_3 - bary_total_force_x_dD_tube_Ixz*dq1_drZ;
     double bary_Gamma_4_dD_tube_Ixz = bary_Gamma_fwd_4_dD_tube_Ixz*inv_robot_lu_U_4_4;
+    phi[436 * stride] = bary_Gamma_4_dD_tube_Ixz;
+    phi[446 * stride] = bary_Gamma_4_dD_tube_Ixz;
     double bary_Gamma_3_dD_tube_Ixz = -bary_Gamma_4_dD_tube_Ixz*t195 + bary_Gamma_fwd_3_dD_tube_Ixz*inv_robot_lu_U_3_3;
+    phi[341 * stride] = bary_Gamma_3_dD_tube_Ixz;
+    phi[351 * stride] = bary_Gamma_3_dD_tube_Ixz;
     double bary_Gamma_2_dD_tube_Ixz = -bary_Gamma_3_dD_tube_Ixz*t196 - bary_Gamma_4_dD_tube_Ixz*t197 + bary_Gamma_fwd_2_dD_tube_Ixz*inv_robot_lu_U_2_2;
+    phi[246 * stride] = bary_Gamma_2_dD_tube_Ixz;
+    phi[256 * stride] = bary_Gamma_2_dD_tube_Ixz;
     double bary_Gamma_1_dD_tube_Ixz = -bary_Gamma_2_dD_tube_Ixz*t198 - bary_Gamma_3_dD_tube_Ixz*t199 - bary_Gamma_4_dD_tube_Ixz*t200 + bary_Gamma_fwd_1_dD_tube_Ixz*inv_robot_lu_U_1_1;
+    phi[151 * stride] = bary_Gamma_1_dD_tube_Ixz;
+    phi[161 * stride] = bary_Gamma_1_dD_tube_Ixz;
     double bary_Gamma_0_dD_tube_Ixz = -bary_Gamma_1_dD_tube_Ixz - bary_Gamma_2_dD_tube_Ixz + bary_total_force_x_dD_tube_Ixz;
+    phi[56 * stride] = bary_Gamma_0_dD_tube_Ixz;
+    phi[66 * stride] = bary_Gamma_0_dD_tube_Ixz;
     double t382 = (inv_cphi_D*inv_cphi_D*inv_cphi_D*inv_cphi_D);
     double t383 = phi_ddot_D*t382;
     double bary_H_D_phi_dD_tube_Iyy = 2.0*t356*t360*t382 + t383*(u_D_y*u_D_y*u_D_y*u_D_y) + t383*(u_D_z*u_D_z*u_D_z*u_D_z);
@@ -6584,10 +6895,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_Iyy = bary_F_rX_dD_tube_Iyy - bary_Gamma_fwd_1_dD_tube_Iyy*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_Iyy*robot_lu_L_3_2 - bary_total_force_x_dD_tube_Iyy*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_Iyy = bary_F_rZ_dD_tube_Iyy - bary_Gamma_fwd_1_dD_tube_Iyy*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_Iyy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_Iyy*robot_lu_L_4_3 - bary_total_force_x_dD_tube_Iyy*dq1_drZ;
     double bary_Gamma_4_dD_tube_Iyy = bary_Gamma_fwd_4_dD_tube_Iyy*inv_robot_lu_U_4_4;
+    phi[437 * stride] = bary_Gamma_4_dD_tube_Iyy;
+    phi[447 * stride] = bary_Gamma_4_dD_tube_Iyy;
     double bary_Gamma_3_dD_tube_Iyy = -bary_Gamma_4_dD_tube_Iyy*t195 + bary_Gamma_fwd_3_dD_tube_Iyy*inv_robot_lu_U_3_3;
+    phi[342 * stride] = bary_Gamma_3_dD_tube_Iyy;
+    phi[352 * stride] = bary_Gamma_3_dD_tube_Iyy;
     double bary_Gamma_2_dD_tube_Iyy = -bary_Gamma_3_dD_tube_Iyy*t196 - bary_Gamma_4_dD_tube_Iyy*t197 + bary_Gamma_fwd_2_dD_tube_Iyy*inv_robot_lu_U_2_2;
+    phi[247 * stride] = bary_Gamma_2_dD_tube_Iyy;
+    phi[257 * stride] = bary_Gamma_2_dD_tube_Iyy;
     double bary_Gamma_1_dD_tube_Iyy = -bary_Gamma_2_dD_tube_Iyy*t198 - bary_Gamma_3_dD_tube_Iyy*t199 - bary_Gamma_4_dD_tube_Iyy*t200 + bary_Gamma_fwd_1_dD_tube_Iyy*inv_robot_lu_U_1_1;
+    phi[152 * stride] = bary_Gamma_1_dD_tube_Iyy;
+    phi[162 * stride] = bary_Gamma_1_dD_tube_Iyy;
     double bary_Gamma_0_dD_tube_Iyy = -bary_Gamma_1_dD_tube_Iyy - bary_Gamma_2_dD_tube_Iyy + bary_total_force_x_dD_tube_Iyy;
+    phi[57 * stride] = bary_Gamma_0_dD_tube_Iyy;
+    phi[67 * stride] = bary_Gamma_0_dD_tube_Iyy;
     double t384 = t361*theta_ddot_D;
     double t385 = t352*t384;
     double t386 = t356*t384;
@@ -6616,10 +6937,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_Iyz = bary_F_rX_dD_tube_Iyz - bary_Gamma_fwd_1_dD_tube_Iyz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_Iyz*robot_lu_L_3_2 - bary_total_force_x_dD_tube_Iyz*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_Iyz = bary_F_rZ_dD_tube_Iyz - bary_Gamma_fwd_1_dD_tube_Iyz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_Iyz*robot_lu_L_4_3 - bary_total_force_x_dD_tube_Iyz*dq1_drZ;
     double bary_Gamma_4_dD_tube_Iyz = bary_Gamma_fwd_4_dD_tube_Iyz*inv_robot_lu_U_4_4;
+    phi[438 * stride] = bary_Gamma_4_dD_tube_Iyz;
+    phi[448 * stride] = bary_Gamma_4_dD_tube_Iyz;
     double bary_Gamma_3_dD_tube_Iyz = -bary_Gamma_4_dD_tube_Iyz*t195 + bary_Gamma_fwd_3_dD_tube_Iyz*inv_robot_lu_U_3_3;
+    phi[343 * stride] = bary_Gamma_3_dD_tube_Iyz;
+    phi[353 * stride] = bary_Gamma_3_dD_tube_Iyz;
     double bary_Gamma_2_dD_tube_Iyz = -bary_Gamma_3_dD_tube_Iyz*t196 - bary_Gamma_4_dD_tube_Iyz*t197 + bary_Gamma_fwd_2_dD_tube_Iyz*inv_robot_lu_U_2_2;
+    phi[248 * stride] = bary_Gamma_2_dD_tube_Iyz;
+    phi[258 * stride] = bary_Gamma_2_dD_tube_Iyz;
     double bary_Gamma_1_dD_tube_Iyz = -bary_Gamma_2_dD_tube_Iyz*t198 - bary_Gamma_3_dD_tube_Iyz*t199 - bary_Gamma_4_dD_tube_Iyz*t200 + bary_Gamma_fwd_1_dD_tube_Iyz*inv_robot_lu_U_1_1;
+    phi[153 * stride] = bary_Gamma_1_dD_tube_Iyz;
+    phi[163 * stride] = bary_Gamma_1_dD_tube_Iyz;
     double bary_Gamma_0_dD_tube_Iyz = -bary_Gamma_1_dD_tube_Iyz - bary_Gamma_2_dD_tube_Iyz + bary_total_force_x_dD_tube_Iyz;
+    phi[58 * stride] = bary_Gamma_0_dD_tube_Iyz;
+    phi[68 * stride] = bary_Gamma_0_dD_tube_Iyz;
     double bary_total_force_x_dD_tube_Izz = f_leg_C_x_dItzz + f_leg_D_x_dItzz;
     double t387 = (u_D_x*u_D_x);
     double bary_H_D_theta_dD_tube_Izz = t259 + t387*theta_ddot_D;
@@ -6641,10 +6972,20 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_tube_Izz = bary_F_rX_dD_tube_Izz - bary_Gamma_fwd_1_dD_tube_Izz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_tube_Izz*robot_lu_L_3_2 - bary_total_force_x_dD_tube_Izz*dq1_drX;
     double bary_Gamma_fwd_4_dD_tube_Izz = bary_F_rZ_dD_tube_Izz - bary_Gamma_fwd_1_dD_tube_Izz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_tube_Izz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_tube_Izz*robot_lu_L_4_3 - bary_total_force_x_dD_tube_Izz*dq1_drZ;
     double bary_Gamma_4_dD_tube_Izz = bary_Gamma_fwd_4_dD_tube_Izz*inv_robot_lu_U_4_4;
+    phi[439 * stride] = bary_Gamma_4_dD_tube_Izz;
+    phi[449 * stride] = bary_Gamma_4_dD_tube_Izz;
     double bary_Gamma_3_dD_tube_Izz = -bary_Gamma_4_dD_tube_Izz*t195 + bary_Gamma_fwd_3_dD_tube_Izz*inv_robot_lu_U_3_3;
+    phi[344 * stride] = bary_Gamma_3_dD_tube_Izz;
+    phi[354 * stride] = bary_Gamma_3_dD_tube_Izz;
     double bary_Gamma_2_dD_tube_Izz = -bary_Gamma_3_dD_tube_Izz*t196 - bary_Gamma_4_dD_tube_Izz*t197 + bary_Gamma_fwd_2_dD_tube_Izz*inv_robot_lu_U_2_2;
+    phi[249 * stride] = bary_Gamma_2_dD_tube_Izz;
+    phi[259 * stride] = bary_Gamma_2_dD_tube_Izz;
     double bary_Gamma_1_dD_tube_Izz = -bary_Gamma_2_dD_tube_Izz*t198 - bary_Gamma_3_dD_tube_Izz*t199 - bary_Gamma_4_dD_tube_Izz*t200 + bary_Gamma_fwd_1_dD_tube_Izz*inv_robot_lu_U_1_1;
+    phi[154 * stride] = bary_Gamma_1_dD_tube_Izz;
+    phi[164 * stride] = bary_Gamma_1_dD_tube_Izz;
     double bary_Gamma_0_dD_tube_Izz = -bary_Gamma_1_dD_tube_Izz - bary_Gamma_2_dD_tube_Izz + bary_total_force_x_dD_tube_Izz;
+    phi[59 * stride] = bary_Gamma_0_dD_tube_Izz;
+    phi[69 * stride] = bary_Gamma_0_dD_tube_Izz;
     double t388 = cphi_D*length_D;
     double t389 = ell_dot_D*t257;
     double t390 = ell_ddot_D*u_D_x;
@@ -6689,10 +7030,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_rod_m = bary_F_rX_dD_rod_m - bary_Gamma_fwd_1_dD_rod_m*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_rod_m*robot_lu_L_3_2 - bary_total_force_x_dD_rod_m*dq1_drX;
     double bary_Gamma_fwd_4_dD_rod_m = bary_F_rZ_dD_rod_m - bary_Gamma_fwd_1_dD_rod_m*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_rod_m*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_rod_m*robot_lu_L_4_3 - bary_total_force_x_dD_rod_m*dq1_drZ;
     double bary_Gamma_4_dD_rod_m = bary_Gamma_fwd_4_dD_rod_m*inv_robot_lu_U_4_4;
+    phi[440 * stride] = bary_Gamma_4_dD_rod_m;
     double bary_Gamma_3_dD_rod_m = -bary_Gamma_4_dD_rod_m*t195 + bary_Gamma_fwd_3_dD_rod_m*inv_robot_lu_U_3_3;
+    phi[345 * stride] = bary_Gamma_3_dD_rod_m;
     double bary_Gamma_2_dD_rod_m = -bary_Gamma_3_dD_rod_m*t196 - bary_Gamma_4_dD_rod_m*t197 + bary_Gamma_fwd_2_dD_rod_m*inv_robot_lu_U_2_2;
+    phi[250 * stride] = bary_Gamma_2_dD_rod_m;
     double bary_Gamma_1_dD_rod_m = -bary_Gamma_2_dD_rod_m*t198 - bary_Gamma_3_dD_rod_m*t199 - bary_Gamma_4_dD_rod_m*t200 + bary_Gamma_fwd_1_dD_rod_m*inv_robot_lu_U_1_1;
+    phi[155 * stride] = bary_Gamma_1_dD_rod_m;
     double bary_Gamma_0_dD_rod_m = -bary_Gamma_1_dD_rod_m - bary_Gamma_2_dD_rod_m + bary_total_force_x_dD_rod_m;
+    phi[60 * stride] = bary_Gamma_0_dD_rod_m;
     double t405 = t353*t398;
     double bary_H_D_phi_dD_rod_mx = 2.0*length_D*t249*t256 - t352*t405 - t356*t405 - t357 - t399 - t401;
     double bary_H_D_ell_dD_rod_mx = H_D_phi_dItxx - t360 - t363 - t396 - t397;
@@ -6722,10 +7068,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_rod_mx = bary_F_rX_dD_rod_mx - bary_Gamma_fwd_1_dD_rod_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_rod_mx*robot_lu_L_3_2 - bary_total_force_x_dD_rod_mx*dq1_drX;
     double bary_Gamma_fwd_4_dD_rod_mx = bary_F_rZ_dD_rod_mx - bary_Gamma_fwd_1_dD_rod_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_rod_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_rod_mx*robot_lu_L_4_3 - bary_total_force_x_dD_rod_mx*dq1_drZ;
     double bary_Gamma_4_dD_rod_mx = bary_Gamma_fwd_4_dD_rod_mx*inv_robot_lu_U_4_4;
+    phi[441 * stride] = bary_Gamma_4_dD_rod_mx;
     double bary_Gamma_3_dD_rod_mx = -bary_Gamma_4_dD_rod_mx*t195 + bary_Gamma_fwd_3_dD_rod_mx*inv_robot_lu_U_3_3;
+    phi[346 * stride] = bary_Gamma_3_dD_rod_mx;
     double bary_Gamma_2_dD_rod_mx = -bary_Gamma_3_dD_rod_mx*t196 - bary_Gamma_4_dD_rod_mx*t197 + bary_Gamma_fwd_2_dD_rod_mx*inv_robot_lu_U_2_2;
+    phi[251 * stride] = bary_Gamma_2_dD_rod_mx;
     double bary_Gamma_1_dD_rod_mx = -bary_Gamma_2_dD_rod_mx*t198 - bary_Gamma_3_dD_rod_mx*t199 - bary_Gamma_4_dD_rod_mx*t200 + bary_Gamma_fwd_1_dD_rod_mx*inv_robot_lu_U_1_1;
+    phi[156 * stride] = bary_Gamma_1_dD_rod_mx;
     double bary_Gamma_0_dD_rod_mx = -bary_Gamma_1_dD_rod_mx - bary_Gamma_2_dD_rod_mx + bary_total_force_x_dD_rod_mx;
+    phi[61 * stride] = bary_Gamma_0_dD_rod_mx;
     double bary_H_D_phi_dD_rod_my = -length_D*t385 - length_D*t386;
     double bary_f_leg_D_x_dD_rod_my = bary_H_D_phi_dD_rod_my*inv_leg_jac_D_0_0 + bary_H_D_phi_dD_tube_Ixy*u_D_x;
     double bary_f_leg_C_x_dD_rod_my = -bary_f_leg_D_x_dD_rod_my;
@@ -6751,10 +7102,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_rod_my = bary_F_rX_dD_rod_my - bary_Gamma_fwd_1_dD_rod_my*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_rod_my*robot_lu_L_3_2 - bary_total_force_x_dD_rod_my*dq1_drX;
     double bary_Gamma_fwd_4_dD_rod_my = bary_F_rZ_dD_rod_my - bary_Gamma_fwd_1_dD_rod_my*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_rod_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_rod_my*robot_lu_L_4_3 - bary_total_force_x_dD_rod_my*dq1_drZ;
     double bary_Gamma_4_dD_rod_my = bary_Gamma_fwd_4_dD_rod_my*inv_robot_lu_U_4_4;
+    phi[442 * stride] = bary_Gamma_4_dD_rod_my;
     double bary_Gamma_3_dD_rod_my = -bary_Gamma_4_dD_rod_my*t195 + bary_Gamma_fwd_3_dD_rod_my*inv_robot_lu_U_3_3;
+    phi[347 * stride] = bary_Gamma_3_dD_rod_my;
     double bary_Gamma_2_dD_rod_my = -bary_Gamma_3_dD_rod_my*t196 - bary_Gamma_4_dD_rod_my*t197 + bary_Gamma_fwd_2_dD_rod_my*inv_robot_lu_U_2_2;
+    phi[252 * stride] = bary_Gamma_2_dD_rod_my;
     double bary_Gamma_1_dD_rod_my = -bary_Gamma_2_dD_rod_my*t198 - bary_Gamma_3_dD_rod_my*t199 - bary_Gamma_4_dD_rod_my*t200 + bary_Gamma_fwd_1_dD_rod_my*inv_robot_lu_U_1_1;
+    phi[157 * stride] = bary_Gamma_1_dD_rod_my;
     double bary_Gamma_0_dD_rod_my = -bary_Gamma_1_dD_rod_my - bary_Gamma_2_dD_rod_my + bary_total_force_x_dD_rod_my;
+    phi[62 * stride] = bary_Gamma_0_dD_rod_my;
     double bary_H_D_phi_dD_rod_mz = t360*t403 + t363*t403 + t370 + t389 + t396*t403 + t397*t403 + t399*t406;
     double bary_H_D_ell_dD_rod_mz = -t358 - t377;
     double bary_f_leg_D_x_dD_rod_mz = bary_H_D_ell_dD_rod_mz*u_D_x + bary_H_D_phi_dD_rod_mz*inv_leg_jac_D_0_0;
@@ -6782,10 +7138,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dD_rod_mz = bary_F_rX_dD_rod_mz - bary_Gamma_fwd_1_dD_rod_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dD_rod_mz*robot_lu_L_3_2 - bary_total_force_x_dD_rod_mz*dq1_drX;
     double bary_Gamma_fwd_4_dD_rod_mz = bary_F_rZ_dD_rod_mz - bary_Gamma_fwd_1_dD_rod_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dD_rod_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dD_rod_mz*robot_lu_L_4_3 - bary_total_force_x_dD_rod_mz*dq1_drZ;
     double bary_Gamma_4_dD_rod_mz = bary_Gamma_fwd_4_dD_rod_mz*inv_robot_lu_U_4_4;
+    phi[443 * stride] = bary_Gamma_4_dD_rod_mz;
     double bary_Gamma_3_dD_rod_mz = -bary_Gamma_4_dD_rod_mz*t195 + bary_Gamma_fwd_3_dD_rod_mz*inv_robot_lu_U_3_3;
+    phi[348 * stride] = bary_Gamma_3_dD_rod_mz;
     double bary_Gamma_2_dD_rod_mz = -bary_Gamma_3_dD_rod_mz*t196 - bary_Gamma_4_dD_rod_mz*t197 + bary_Gamma_fwd_2_dD_rod_mz*inv_robot_lu_U_2_2;
+    phi[253 * stride] = bary_Gamma_2_dD_rod_mz;
     double bary_Gamma_1_dD_rod_mz = -bary_Gamma_2_dD_rod_mz*t198 - bary_Gamma_3_dD_rod_mz*t199 - bary_Gamma_4_dD_rod_mz*t200 + bary_Gamma_fwd_1_dD_rod_mz*inv_robot_lu_U_1_1;
+    phi[158 * stride] = bary_Gamma_1_dD_rod_mz;
     double bary_Gamma_0_dD_rod_mz = -bary_Gamma_1_dD_rod_mz - bary_Gamma_2_dD_rod_mz + bary_total_force_x_dD_rod_mz;
+    phi[63 * stride] = bary_Gamma_0_dD_rod_mz;
     double bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E;
     double bary_f_leg_E_y_dE_m = inv_leg_jac_E_0_1*s_ddot_E;
     double bary_total_moment_x_dE_m = -bary_f_leg_E_y_dE_m*r_E_z + bary_f_leg_E_z_dE_m*r_E_y;
@@ -6802,10 +7163,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_m = bary_F_rX_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_3_1 - bary_Gamma_fwd_2_dE_m*robot_lu_L_3_2 - dq1_drX*s_ddot_E;
     double bary_Gamma_fwd_4_dE_m = bary_F_rZ_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_4_1 - bary_Gamma_fwd_2_dE_m*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_m*robot_lu_L_4_3 - dq1_drZ*s_ddot_E;
     double bary_Gamma_4_dE_m = bary_Gamma_fwd_4_dE_m*inv_robot_lu_U_4_4;
+    phi[450 * stride] = bary_Gamma_4_dE_m;
     double bary_Gamma_3_dE_m = -bary_Gamma_4_dE_m*t195 + bary_Gamma_fwd_3_dE_m*inv_robot_lu_U_3_3;
+    phi[355 * stride] = bary_Gamma_3_dE_m;
     double bary_Gamma_2_dE_m = -bary_Gamma_3_dE_m*t196 - bary_Gamma_4_dE_m*t197 + bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2;
+    phi[260 * stride] = bary_Gamma_2_dE_m;
     double bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t198 - bary_Gamma_3_dE_m*t199 - bary_Gamma_4_dE_m*t200 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1;
+    phi[165 * stride] = bary_Gamma_1_dE_m;
     double bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E;
+    phi[70 * stride] = bary_Gamma_0_dE_m;
     double t409 = (phi_dot_E*phi_dot_E);
     double t410 = (u_E_y*u_E_y);
     double t411 = (inv_cphi_E*inv_cphi_E)*u_E_x;
@@ -6834,10 +7200,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_mx = bary_F_rX_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dE_mx*robot_lu_L_3_2 - bary_H_E_s_dE_mx*dq1_drX;
     double bary_Gamma_fwd_4_dE_mx = bary_F_rZ_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dE_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_mx*robot_lu_L_4_3 - bary_H_E_s_dE_mx*dq1_drZ;
     double bary_Gamma_4_dE_mx = bary_Gamma_fwd_4_dE_mx*inv_robot_lu_U_4_4;
+    phi[451 * stride] = bary_Gamma_4_dE_mx;
     double bary_Gamma_3_dE_mx = -bary_Gamma_4_dE_mx*t195 + bary_Gamma_fwd_3_dE_mx*inv_robot_lu_U_3_3;
+    phi[356 * stride] = bary_Gamma_3_dE_mx;
     double bary_Gamma_2_dE_mx = -bary_Gamma_3_dE_mx*t196 - bary_Gamma_4_dE_mx*t197 + bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2;
+    phi[261 * stride] = bary_Gamma_2_dE_mx;
     double bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t198 - bary_Gamma_3_dE_mx*t199 - bary_Gamma_4_dE_mx*t200 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1;
+    phi[166 * stride] = bary_Gamma_1_dE_mx;
     double bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx;
+    phi[71 * stride] = bary_Gamma_0_dE_mx;
     double t418 = inv_cphi_E*t415;
     double bary_H_E_theta_dE_my = t418;
     double bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2;
@@ -6855,10 +7226,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_my = -bary_F_Y_dE_my*robot_lu_L_3_1 + bary_F_rX_dE_my - bary_Gamma_fwd_2_dE_my*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_my = -bary_F_Y_dE_my*robot_lu_L_4_1 + bary_F_rZ_dE_my - bary_Gamma_fwd_2_dE_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_my*robot_lu_L_4_3;
     double bary_Gamma_4_dE_my = bary_Gamma_fwd_4_dE_my*inv_robot_lu_U_4_4;
+    phi[452 * stride] = bary_Gamma_4_dE_my;
     double bary_Gamma_3_dE_my = -bary_Gamma_4_dE_my*t195 + bary_Gamma_fwd_3_dE_my*inv_robot_lu_U_3_3;
+    phi[357 * stride] = bary_Gamma_3_dE_my;
     double bary_Gamma_2_dE_my = -bary_Gamma_3_dE_my*t196 - bary_Gamma_4_dE_my*t197 + bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2;
+    phi[262 * stride] = bary_Gamma_2_dE_my;
     double bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t198 - bary_Gamma_3_dE_my*t199 - bary_Gamma_4_dE_my*t200;
+    phi[167 * stride] = bary_Gamma_1_dE_my;
     double bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my;
+    phi[72 * stride] = bary_Gamma_0_dE_my;
     double t419 = inv_cphi_E*phi_ddot_E;
     double bary_H_E_s_dE_mz = -t409*u_E_x + t410*t419 + t413*t419;
     double t420 = inv_cphi_E*s_ddot_E;
@@ -6880,10 +7256,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_mz = bary_F_rX_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dE_mz*robot_lu_L_3_2 - bary_H_E_s_dE_mz*dq1_drX;
     double bary_Gamma_fwd_4_dE_mz = bary_F_rZ_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dE_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_mz*robot_lu_L_4_3 - bary_H_E_s_dE_mz*dq1_drZ;
     double bary_Gamma_4_dE_mz = bary_Gamma_fwd_4_dE_mz*inv_robot_lu_U_4_4;
+    phi[453 * stride] = bary_Gamma_4_dE_mz;
     double bary_Gamma_3_dE_mz = -bary_Gamma_4_dE_mz*t195 + bary_Gamma_fwd_3_dE_mz*inv_robot_lu_U_3_3;
+    phi[358 * stride] = bary_Gamma_3_dE_mz;
     double bary_Gamma_2_dE_mz = -bary_Gamma_3_dE_mz*t196 - bary_Gamma_4_dE_mz*t197 + bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2;
+    phi[263 * stride] = bary_Gamma_2_dE_mz;
     double bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t198 - bary_Gamma_3_dE_mz*t199 - bary_Gamma_4_dE_mz*t200 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1;
+    phi[168 * stride] = bary_Gamma_1_dE_mz;
     double bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz;
+    phi[73 * stride] = bary_Gamma_0_dE_mz;
     double bary_total_moment_x_dE_Ixx = -f_leg_E_y_dIlxx*r_E_z + f_leg_E_z_dIlxx*r_E_y;
     double bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x;
     double bary_total_moment_z_dE_Ixx = f_leg_E_y_dIlxx*r_E_x;
@@ -6897,10 +7278,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_3_1 + bary_F_rX_dE_Ixx - bary_Gamma_fwd_2_dE_Ixx*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_4_1 + bary_F_rZ_dE_Ixx - bary_Gamma_fwd_2_dE_Ixx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_Ixx*robot_lu_L_4_3;
     double bary_Gamma_4_dE_Ixx = bary_Gamma_fwd_4_dE_Ixx*inv_robot_lu_U_4_4;
+    phi[454 * stride] = bary_Gamma_4_dE_Ixx;
     double bary_Gamma_3_dE_Ixx = -bary_Gamma_4_dE_Ixx*t195 + bary_Gamma_fwd_3_dE_Ixx*inv_robot_lu_U_3_3;
+    phi[359 * stride] = bary_Gamma_3_dE_Ixx;
     double bary_Gamma_2_dE_Ixx = -bary_Gamma_3_dE_Ixx*t196 - bary_Gamma_4_dE_Ixx*t197 + bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2;
+    phi[264 * stride] = bary_Gamma_2_dE_Ixx;
     double bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t198 - bary_Gamma_3_dE_Ixx*t199 - bary_Gamma_4_dE_Ixx*t200;
+    phi[169 * stride] = bary_Gamma_1_dE_Ixx;
     double bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx;
+    phi[74 * stride] = bary_Gamma_0_dE_Ixx;
     double t421 = inv_cphi_E*theta_ddot_E;
     double bary_H_E_phi_dE_Ixy = t410*t421 + t413*t421;
     double bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2;
@@ -6918,10 +7304,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_3_1 + bary_F_rX_dE_Ixy - bary_Gamma_fwd_2_dE_Ixy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_4_1 + bary_F_rZ_dE_Ixy - bary_Gamma_fwd_2_dE_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_Ixy*robot_lu_L_4_3;
     double bary_Gamma_4_dE_Ixy = bary_Gamma_fwd_4_dE_Ixy*inv_robot_lu_U_4_4;
+    phi[455 * stride] = bary_Gamma_4_dE_Ixy;
     double bary_Gamma_3_dE_Ixy = -bary_Gamma_4_dE_Ixy*t195 + bary_Gamma_fwd_3_dE_Ixy*inv_robot_lu_U_3_3;
+    phi[360 * stride] = bary_Gamma_3_dE_Ixy;
     double bary_Gamma_2_dE_Ixy = -bary_Gamma_3_dE_Ixy*t196 - bary_Gamma_4_dE_Ixy*t197 + bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2;
+    phi[265 * stride] = bary_Gamma_2_dE_Ixy;
     double bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t198 - bary_Gamma_3_dE_Ixy*t199 - bary_Gamma_4_dE_Ixy*t200;
+    phi[170 * stride] = bary_Gamma_1_dE_Ixy;
     double bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy;
+    phi[75 * stride] = bary_Gamma_0_dE_Ixy;
     double bary_H_E_phi_dE_Ixz = -2.0*t239*t242 + t239;
     double bary_H_E_theta_dE_Ixz = 2.0*t240*theta_ddot_E + 4.0*t242*t243 - t244;
     double bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2;
@@ -6939,10 +7330,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_3_1 + bary_F_rX_dE_Ixz - bary_Gamma_fwd_2_dE_Ixz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_4_1 + bary_F_rZ_dE_Ixz - bary_Gamma_fwd_2_dE_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_Ixz*robot_lu_L_4_3;
     double bary_Gamma_4_dE_Ixz = bary_Gamma_fwd_4_dE_Ixz*inv_robot_lu_U_4_4;
+    phi[456 * stride] = bary_Gamma_4_dE_Ixz;
     double bary_Gamma_3_dE_Ixz = -bary_Gamma_4_dE_Ixz*t195 + bary_Gamma_fwd_3_dE_Ixz*inv_robot_lu_U_3_3;
+    phi[361 * stride] = bary_Gamma_3_dE_Ixz;
     double bary_Gamma_2_dE_Ixz = -bary_Gamma_3_dE_Ixz*t196 - bary_Gamma_4_dE_Ixz*t197 + bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2;
+    phi[266 * stride] = bary_Gamma_2_dE_Ixz;
     double bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t198 - bary_Gamma_3_dE_Ixz*t199 - bary_Gamma_4_dE_Ixz*t200;
+    phi[171 * stride] = bary_Gamma_1_dE_Ixz;
     double bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz;
+    phi[76 * stride] = bary_Gamma_0_dE_Ixz;
     double t422 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E;
     double bary_H_E_phi_dE_Iyy = 2.0*t410*t413*t422 + t422*(u_E_y*u_E_y*u_E_y*u_E_y) + t422*(u_E_z*u_E_z*u_E_z*u_E_z);
     double bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2;
@@ -6960,10 +7356,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_3_1 + bary_F_rX_dE_Iyy - bary_Gamma_fwd_2_dE_Iyy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_4_1 + bary_F_rZ_dE_Iyy - bary_Gamma_fwd_2_dE_Iyy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_Iyy*robot_lu_L_4_3;
     double bary_Gamma_4_dE_Iyy = bary_Gamma_fwd_4_dE_Iyy*inv_robot_lu_U_4_4;
+    phi[457 * stride] = bary_Gamma_4_dE_Iyy;
     double bary_Gamma_3_dE_Iyy = -bary_Gamma_4_dE_Iyy*t195 + bary_Gamma_fwd_3_dE_Iyy*inv_robot_lu_U_3_3;
+    phi[362 * stride] = bary_Gamma_3_dE_Iyy;
     double bary_Gamma_2_dE_Iyy = -bary_Gamma_3_dE_Iyy*t196 - bary_Gamma_4_dE_Iyy*t197 + bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2;
+    phi[267 * stride] = bary_Gamma_2_dE_Iyy;
     double bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t198 - bary_Gamma_3_dE_Iyy*t199 - bary_Gamma_4_dE_Iyy*t200;
+    phi[172 * stride] = bary_Gamma_1_dE_Iyy;
     double bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy;
+    phi[77 * stride] = bary_Gamma_0_dE_Iyy;
     double t423 = t411*theta_ddot_E;
     double bary_H_E_phi_dE_Iyz = t410*t423 + t413*t423;
     double bary_H_E_theta_dE_Iyz = t414;
@@ -6982,10 +7383,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_3_1 + bary_F_rX_dE_Iyz - bary_Gamma_fwd_2_dE_Iyz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_4_1 + bary_F_rZ_dE_Iyz - bary_Gamma_fwd_2_dE_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_Iyz*robot_lu_L_4_3;
     double bary_Gamma_4_dE_Iyz = bary_Gamma_fwd_4_dE_Iyz*inv_robot_lu_U_4_4;
+    phi[458 * stride] = bary_Gamma_4_dE_Iyz;
     double bary_Gamma_3_dE_Iyz = -bary_Gamma_4_dE_Iyz*t195 + bary_Gamma_fwd_3_dE_Iyz*inv_robot_lu_U_3_3;
+    phi[363 * stride] = bary_Gamma_3_dE_Iyz;
     double bary_Gamma_2_dE_Iyz = -bary_Gamma_3_dE_Iyz*t196 - bary_Gamma_4_dE_Iyz*t197 + bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2;
+    phi[268 * stride] = bary_Gamma_2_dE_Iyz;
     double bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t198 - bary_Gamma_3_dE_Iyz*t199 - bary_Gamma_4_dE_Iyz*t200;
+    phi[173 * stride] = bary_Gamma_1_dE_Iyz;
     double bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz;
+    phi[78 * stride] = bary_Gamma_0_dE_Iyz;
     double bary_H_E_theta_dE_Izz = t245 + theta_ddot_E*(u_E_x*u_E_x);
     double bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2;
     double bary_f_leg_E_y_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_1 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_1;
@@ -7002,10 +7408,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_3_1 + bary_F_rX_dE_Izz - bary_Gamma_fwd_2_dE_Izz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_4_1 + bary_F_rZ_dE_Izz - bary_Gamma_fwd_2_dE_Izz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dE_Izz*robot_lu_L_4_3;
     double bary_Gamma_4_dE_Izz = bary_Gamma_fwd_4_dE_Izz*inv_robot_lu_U_4_4;
+    phi[459 * stride] = bary_Gamma_4_dE_Izz;
     double bary_Gamma_3_dE_Izz = -bary_Gamma_4_dE_Izz*t195 + bary_Gamma_fwd_3_dE_Izz*inv_robot_lu_U_3_3;
+    phi[364 * stride] = bary_Gamma_3_dE_Izz;
     double bary_Gamma_2_dE_Izz = -bary_Gamma_3_dE_Izz*t196 - bary_Gamma_4_dE_Izz*t197 + bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2;
+    phi[269 * stride] = bary_Gamma_2_dE_Izz;
     double bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t198 - bary_Gamma_3_dE_Izz*t199 - bary_Gamma_4_dE_Izz*t200;
+    phi[174 * stride] = bary_Gamma_1_dE_Izz;
     double bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz;
+    phi[79 * stride] = bary_Gamma_0_dE_Izz;
     double bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F;
     double bary_f_leg_F_y_dF_m = inv_leg_jac_F_0_1*s_ddot_F;
     double bary_total_moment_x_dF_m = -bary_f_leg_F_y_dF_m*r_F_z + bary_f_leg_F_z_dF_m*r_F_y;
@@ -7022,10 +7433,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_m = bary_F_rX_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_3_1 - bary_Gamma_fwd_2_dF_m*robot_lu_L_3_2 - dq1_drX*s_ddot_F;
     double bary_Gamma_fwd_4_dF_m = bary_F_rZ_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_4_1 - bary_Gamma_fwd_2_dF_m*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_m*robot_lu_L_4_3 - dq1_drZ*s_ddot_F;
     double bary_Gamma_4_dF_m = bary_Gamma_fwd_4_dF_m*inv_robot_lu_U_4_4;
+    phi[460 * stride] = bary_Gamma_4_dF_m;
     double bary_Gamma_3_dF_m = -bary_Gamma_4_dF_m*t195 + bary_Gamma_fwd_3_dF_m*inv_robot_lu_U_3_3;
+    phi[365 * stride] = bary_Gamma_3_dF_m;
     double bary_Gamma_2_dF_m = -bary_Gamma_3_dF_m*t196 - bary_Gamma_4_dF_m*t197 + bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2;
+    phi[270 * stride] = bary_Gamma_2_dF_m;
     double bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t198 - bary_Gamma_3_dF_m*t199 - bary_Gamma_4_dF_m*t200 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1;
+    phi[175 * stride] = bary_Gamma_1_dF_m;
     double bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F;
+    phi[80 * stride] = bary_Gamma_0_dF_m;
     double t424 = (phi_dot_F*phi_dot_F);
     double t425 = (u_F_y*u_F_y);
     double t426 = (inv_cphi_F*inv_cphi_F)*u_F_x;
@@ -7054,10 +7470,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_mx = bary_F_rX_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_3_1 - bary_Gamma_fwd_2_dF_mx*robot_lu_L_3_2 - bary_H_F_s_dF_mx*dq1_drX;
     double bary_Gamma_fwd_4_dF_mx = bary_F_rZ_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_4_1 - bary_Gamma_fwd_2_dF_mx*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_mx*robot_lu_L_4_3 - bary_H_F_s_dF_mx*dq1_drZ;
     double bary_Gamma_4_dF_mx = bary_Gamma_fwd_4_dF_mx*inv_robot_lu_U_4_4;
+    phi[461 * stride] = bary_Gamma_4_dF_mx;
     double bary_Gamma_3_dF_mx = -bary_Gamma_4_dF_mx*t195 + bary_Gamma_fwd_3_dF_mx*inv_robot_lu_U_3_3;
+    phi[366 * stride] = bary_Gamma_3_dF_mx;
     double bary_Gamma_2_dF_mx = -bary_Gamma_3_dF_mx*t196 - bary_Gamma_4_dF_mx*t197 + bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2;
+    phi[271 * stride] = bary_Gamma_2_dF_mx;
     double bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t198 - bary_Gamma_3_dF_mx*t199 - bary_Gamma_4_dF_mx*t200 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1;
+    phi[176 * stride] = bary_Gamma_1_dF_mx;
     double bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx;
+    phi[81 * stride] = bary_Gamma_0_dF_mx;
     double t433 = inv_cphi_F*t430;
     double bary_H_F_theta_dF_my = t433;
     double bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2;
@@ -7075,10 +7496,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_my = -bary_F_Y_dF_my*robot_lu_L_3_1 + bary_F_rX_dF_my - bary_Gamma_fwd_2_dF_my*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dF_my = -bary_F_Y_dF_my*robot_lu_L_4_1 + bary_F_rZ_dF_my - bary_Gamma_fwd_2_dF_my*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_my*robot_lu_L_4_3;
     double bary_Gamma_4_dF_my = bary_Gamma_fwd_4_dF_my*inv_robot_lu_U_4_4;
+    phi[462 * stride] = bary_Gamma_4_dF_my;
     double bary_Gamma_3_dF_my = -bary_Gamma_4_dF_my*t195 + bary_Gamma_fwd_3_dF_my*inv_robot_lu_U_3_3;
+    phi[367 * stride] = bary_Gamma_3_dF_my;
     double bary_Gamma_2_dF_my = -bary_Gamma_3_dF_my*t196 - bary_Gamma_4_dF_my*t197 + bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2;
+    phi[272 * stride] = bary_Gamma_2_dF_my;
     double bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t198 - bary_Gamma_3_dF_my*t199 - bary_Gamma_4_dF_my*t200;
+    phi[177 * stride] = bary_Gamma_1_dF_my;
     double bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my;
+    phi[82 * stride] = bary_Gamma_0_dF_my;
     double t434 = inv_cphi_F*phi_ddot_F;
     double bary_H_F_s_dF_mz = -t424*u_F_x + t425*t434 + t428*t434;
     double t435 = inv_cphi_F*s_ddot_F;
@@ -7100,10 +7526,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_mz = bary_F_rX_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_3_1 - bary_Gamma_fwd_2_dF_mz*robot_lu_L_3_2 - bary_H_F_s_dF_mz*dq1_drX;
     double bary_Gamma_fwd_4_dF_mz = bary_F_rZ_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_4_1 - bary_Gamma_fwd_2_dF_mz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_mz*robot_lu_L_4_3 - bary_H_F_s_dF_mz*dq1_drZ;
     double bary_Gamma_4_dF_mz = bary_Gamma_fwd_4_dF_mz*inv_robot_lu_U_4_4;
+    phi[463 * stride] = bary_Gamma_4_dF_mz;
     double bary_Gamma_3_dF_mz = -bary_Gamma_4_dF_mz*t195 + bary_Gamma_fwd_3_dF_mz*inv_robot_lu_U_3_3;
+    phi[368 * stride] = bary_Gamma_3_dF_mz;
     double bary_Gamma_2_dF_mz = -bary_Gamma_3_dF_mz*t196 - bary_Gamma_4_dF_mz*t197 + bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2;
+    phi[273 * stride] = bary_Gamma_2_dF_mz;
     double bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t198 - bary_Gamma_3_dF_mz*t199 - bary_Gamma_4_dF_mz*t200 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1;
+    phi[178 * stride] = bary_Gamma_1_dF_mz;
     double bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz;
+    phi[83 * stride] = bary_Gamma_0_dF_mz;
     double t436 = inv_cphi_F*theta_ddot_F;
     double bary_H_F_phi_dF_Ixy = t425*t436 + t428*t436;
     double bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2;
@@ -7121,10 +7552,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_3_1 + bary_F_rX_dF_Ixy - bary_Gamma_fwd_2_dF_Ixy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_4_1 + bary_F_rZ_dF_Ixy - bary_Gamma_fwd_2_dF_Ixy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_Ixy*robot_lu_L_4_3;
     double bary_Gamma_4_dF_Ixy = bary_Gamma_fwd_4_dF_Ixy*inv_robot_lu_U_4_4;
+    phi[465 * stride] = bary_Gamma_4_dF_Ixy;
     double bary_Gamma_3_dF_Ixy = -bary_Gamma_4_dF_Ixy*t195 + bary_Gamma_fwd_3_dF_Ixy*inv_robot_lu_U_3_3;
+    phi[370 * stride] = bary_Gamma_3_dF_Ixy;
     double bary_Gamma_2_dF_Ixy = -bary_Gamma_3_dF_Ixy*t196 - bary_Gamma_4_dF_Ixy*t197 + bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2;
+    phi[275 * stride] = bary_Gamma_2_dF_Ixy;
     double bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t198 - bary_Gamma_3_dF_Ixy*t199 - bary_Gamma_4_dF_Ixy*t200;
+    phi[180 * stride] = bary_Gamma_1_dF_Ixy;
     double bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy;
+    phi[85 * stride] = bary_Gamma_0_dF_Ixy;
     double bary_H_F_phi_dF_Ixz = -2.0*t218*t221 + t218;
     double bary_H_F_theta_dF_Ixz = 2.0*t219*theta_ddot_F + 4.0*t221*t222 - t223;
     double bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2;
@@ -7142,10 +7578,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_3_1 + bary_F_rX_dF_Ixz - bary_Gamma_fwd_2_dF_Ixz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_4_1 + bary_F_rZ_dF_Ixz - bary_Gamma_fwd_2_dF_Ixz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_Ixz*robot_lu_L_4_3;
     double bary_Gamma_4_dF_Ixz = bary_Gamma_fwd_4_dF_Ixz*inv_robot_lu_U_4_4;
+    phi[466 * stride] = bary_Gamma_4_dF_Ixz;
     double bary_Gamma_3_dF_Ixz = -bary_Gamma_4_dF_Ixz*t195 + bary_Gamma_fwd_3_dF_Ixz*inv_robot_lu_U_3_3;
+    phi[371 * stride] = bary_Gamma_3_dF_Ixz;
     double bary_Gamma_2_dF_Ixz = -bary_Gamma_3_dF_Ixz*t196 - bary_Gamma_4_dF_Ixz*t197 + bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2;
+    phi[276 * stride] = bary_Gamma_2_dF_Ixz;
     double bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t198 - bary_Gamma_3_dF_Ixz*t199 - bary_Gamma_4_dF_Ixz*t200;
+    phi[181 * stride] = bary_Gamma_1_dF_Ixz;
     double bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz;
+    phi[86 * stride] = bary_Gamma_0_dF_Ixz;
     double t437 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F;
     double bary_H_F_phi_dF_Iyy = 2.0*t425*t428*t437 + t437*(u_F_y*u_F_y*u_F_y*u_F_y) + t437*(u_F_z*u_F_z*u_F_z*u_F_z);
     double bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2;
@@ -7163,10 +7604,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_3_1 + bary_F_rX_dF_Iyy - bary_Gamma_fwd_2_dF_Iyy*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_4_1 + bary_F_rZ_dF_Iyy - bary_Gamma_fwd_2_dF_Iyy*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_Iyy*robot_lu_L_4_3;
     double bary_Gamma_4_dF_Iyy = bary_Gamma_fwd_4_dF_Iyy*inv_robot_lu_U_4_4;
+    phi[467 * stride] = bary_Gamma_4_dF_Iyy;
     double bary_Gamma_3_dF_Iyy = -bary_Gamma_4_dF_Iyy*t195 + bary_Gamma_fwd_3_dF_Iyy*inv_robot_lu_U_3_3;
+    phi[372 * stride] = bary_Gamma_3_dF_Iyy;
     double bary_Gamma_2_dF_Iyy = -bary_Gamma_3_dF_Iyy*t196 - bary_Gamma_4_dF_Iyy*t197 + bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2;
+    phi[277 * stride] = bary_Gamma_2_dF_Iyy;
     double bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t198 - bary_Gamma_3_dF_Iyy*t199 - bary_Gamma_4_dF_Iyy*t200;
+    phi[182 * stride] = bary_Gamma_1_dF_Iyy;
     double bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy;
+    phi[87 * stride] = bary_Gamma_0_dF_Iyy;
     double t438 = t426*theta_ddot_F;
     double bary_H_F_phi_dF_Iyz = t425*t438 + t428*t438;
     double bary_H_F_theta_dF_Iyz = t429;
@@ -7185,10 +7631,15 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_3_1 + bary_F_rX_dF_Iyz - bary_Gamma_fwd_2_dF_Iyz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_4_1 + bary_F_rZ_dF_Iyz - bary_Gamma_fwd_2_dF_Iyz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_Iyz*robot_lu_L_4_3;
     double bary_Gamma_4_dF_Iyz = bary_Gamma_fwd_4_dF_Iyz*inv_robot_lu_U_4_4;
+    phi[468 * stride] = bary_Gamma_4_dF_Iyz;
     double bary_Gamma_3_dF_Iyz = -bary_Gamma_4_dF_Iyz*t195 + bary_Gamma_fwd_3_dF_Iyz*inv_robot_lu_U_3_3;
+    phi[373 * stride] = bary_Gamma_3_dF_Iyz;
     double bary_Gamma_2_dF_Iyz = -bary_Gamma_3_dF_Iyz*t196 - bary_Gamma_4_dF_Iyz*t197 + bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2;
+    phi[278 * stride] = bary_Gamma_2_dF_Iyz;
     double bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t198 - bary_Gamma_3_dF_Iyz*t199 - bary_Gamma_4_dF_Iyz*t200;
+    phi[183 * stride] = bary_Gamma_1_dF_Iyz;
     double bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz;
+    phi[88 * stride] = bary_Gamma_0_dF_Iyz;
     double bary_H_F_theta_dF_Izz = t224 + theta_ddot_F*(u_F_x*u_F_x);
     double bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2;
     double bary_f_leg_F_y_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_1 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_1;
@@ -7205,487 +7656,37 @@ GTAU_BODY double gantry5_regressor_barycentric_tail(const int early, const doubl
     double bary_Gamma_fwd_3_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_3_1 + bary_F_rX_dF_Izz - bary_Gamma_fwd_2_dF_Izz*robot_lu_L_3_2;
     double bary_Gamma_fwd_4_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_4_1 + bary_F_rZ_dF_Izz - bary_Gamma_fwd_2_dF_Izz*robot_lu_L_4_2 - bary_Gamma_fwd_3_dF_Izz*robot_lu_L_4_3;
     double bary_Gamma_4_dF_Izz = bary_Gamma_fwd_4_dF_Izz*inv_robot_lu_U_4_4;
+    phi[469 * stride] = bary_Gamma_4_dF_Izz;
     double bary_Gamma_3_dF_Izz = -bary_Gamma_4_dF_Izz*t195 + bary_Gamma_fwd_3_dF_Izz*inv_robot_lu_U_3_3;
+    phi[374 * stride] = bary_Gamma_3_dF_Izz;
     double bary_Gamma_2_dF_Izz = -bary_Gamma_3_dF_Izz*t196 - bary_Gamma_4_dF_Izz*t197 + bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2;
+    phi[279 * stride] = bary_Gamma_2_dF_Izz;
     double bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t198 - bary_Gamma_3_dF_Izz*t199 - bary_Gamma_4_dF_Izz*t200;
+    phi[184 * stride] = bary_Gamma_1_dF_Izz;
     double bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz;
-
-    /* -- outputs -- */
-    phi[0 * stride] = Gamma_0_dmp;
-    phi[1 * stride] = bary_Gamma_0_dplatform_mx;
-    phi[2 * stride] = bary_Gamma_0_dplatform_my;
-    phi[3 * stride] = bary_Gamma_0_dplatform_mz;
-    phi[4 * stride] = Gamma_0_dIpxx;
-    phi[5 * stride] = bary_Gamma_0_dplatform_Ixy;
-    phi[6 * stride] = bary_Gamma_0_dplatform_Ixz;
-    phi[7 * stride] = Gamma_0_dIpyy;
-    phi[8 * stride] = bary_Gamma_0_dplatform_Iyz;
-    phi[9 * stride] = Gamma_0_dIpzz;
-    phi[10 * stride] = bary_Gamma_0_dA_m;
-    phi[11 * stride] = bary_Gamma_0_dA_mx;
-    phi[12 * stride] = bary_Gamma_0_dA_my;
-    phi[13 * stride] = bary_Gamma_0_dA_mz;
-    phi[14 * stride] = bary_Gamma_0_dA_Ixx;
-    phi[15 * stride] = bary_Gamma_0_dA_Ixy;
-    phi[16 * stride] = bary_Gamma_0_dA_Ixz;
-    phi[17 * stride] = bary_Gamma_0_dA_Iyy;
-    phi[18 * stride] = bary_Gamma_0_dA_Iyz;
-    phi[19 * stride] = bary_Gamma_0_dA_Izz;
-    phi[20 * stride] = bary_Gamma_0_dA_m;
-    phi[21 * stride] = bary_Gamma_0_dB_tube_mx;
-    phi[22 * stride] = bary_Gamma_0_dB_tube_my;
-    phi[23 * stride] = bary_Gamma_0_dB_tube_mz;
-    phi[24 * stride] = bary_Gamma_0_dB_tube_Ixx;
-    phi[25 * stride] = bary_Gamma_0_dB_tube_Ixy;
-    phi[26 * stride] = bary_Gamma_0_dB_tube_Ixz;
-    phi[27 * stride] = bary_Gamma_0_dB_tube_Iyy;
-    phi[28 * stride] = bary_Gamma_0_dB_tube_Iyz;
-    phi[29 * stride] = bary_Gamma_0_dB_tube_Izz;
-    phi[30 * stride] = bary_Gamma_0_dB_rod_m;
-    phi[31 * stride] = bary_Gamma_0_dB_rod_mx;
-    phi[32 * stride] = bary_Gamma_0_dB_rod_my;
-    phi[33 * stride] = bary_Gamma_0_dB_rod_mz;
-    phi[34 * stride] = bary_Gamma_0_dB_tube_Ixx;
-    phi[35 * stride] = bary_Gamma_0_dB_tube_Ixy;
-    phi[36 * stride] = bary_Gamma_0_dB_tube_Ixz;
-    phi[37 * stride] = bary_Gamma_0_dB_tube_Iyy;
-    phi[38 * stride] = bary_Gamma_0_dB_tube_Iyz;
-    phi[39 * stride] = bary_Gamma_0_dB_tube_Izz;
-    phi[40 * stride] = bary_Gamma_0_dC_m;
-    phi[41 * stride] = bary_Gamma_0_dC_mx;
-    phi[42 * stride] = bary_Gamma_0_dC_my;
-    phi[43 * stride] = bary_Gamma_0_dC_mz;
-    phi[44 * stride] = bary_Gamma_0_dC_Ixx;
-    phi[45 * stride] = bary_Gamma_0_dC_Ixy;
-    phi[46 * stride] = bary_Gamma_0_dC_Ixz;
-    phi[47 * stride] = bary_Gamma_0_dC_Iyy;
-    phi[48 * stride] = bary_Gamma_0_dC_Iyz;
-    phi[49 * stride] = bary_Gamma_0_dC_Izz;
-    phi[50 * stride] = bary_Gamma_0_dC_m;
-    phi[51 * stride] = bary_Gamma_0_dD_tube_mx;
-    phi[52 * stride] = bary_Gamma_0_dD_tube_my;
-    phi[53 * stride] = bary_Gamma_0_dD_tube_mz;
-    phi[54 * stride] = bary_Gamma_0_dD_tube_Ixx;
-    phi[55 * stride] = bary_Gamma_0_dD_tube_Ixy;
-    phi[56 * stride] = bary_Gamma_0_dD_tube_Ixz;
-    phi[57 * stride] = bary_Gamma_0_dD_tube_Iyy;
-    phi[58 * stride] = bary_Gamma_0_dD_tube_Iyz;
-    phi[59 * stride] = bary_Gamma_0_dD_tube_Izz;
-    phi[60 * stride] = bary_Gamma_0_dD_rod_m;
-    phi[61 * stride] = bary_Gamma_0_dD_rod_mx;
-    phi[62 * stride] = bary_Gamma_0_dD_rod_my;
-    phi[63 * stride] = bary_Gamma_0_dD_rod_mz;
-    phi[64 * stride] = bary_Gamma_0_dD_tube_Ixx;
-    phi[65 * stride] = bary_Gamma_0_dD_tube_Ixy;
-    phi[66 * stride] = bary_Gamma_0_dD_tube_Ixz;
-    phi[67 * stride] = bary_Gamma_0_dD_tube_Iyy;
-    phi[68 * stride] = bary_Gamma_0_dD_tube_Iyz;
-    phi[69 * stride] = bary_Gamma_0_dD_tube_Izz;
-    phi[70 * stride] = bary_Gamma_0_dE_m;
-    phi[71 * stride] = bary_Gamma_0_dE_mx;
-    phi[72 * stride] = bary_Gamma_0_dE_my;
-    phi[73 * stride] = bary_Gamma_0_dE_mz;
-    phi[74 * stride] = bary_Gamma_0_dE_Ixx;
-    phi[75 * stride] = bary_Gamma_0_dE_Ixy;
-    phi[76 * stride] = bary_Gamma_0_dE_Ixz;
-    phi[77 * stride] = bary_Gamma_0_dE_Iyy;
-    phi[78 * stride] = bary_Gamma_0_dE_Iyz;
-    phi[79 * stride] = bary_Gamma_0_dE_Izz;
-    phi[80 * stride] = bary_Gamma_0_dF_m;
-    phi[81 * stride] = bary_Gamma_0_dF_mx;
-    phi[82 * stride] = bary_Gamma_0_dF_my;
-    phi[83 * stride] = bary_Gamma_0_dF_mz;
-    phi[84 * stride] = Gamma_0_dIsxx;
-    phi[85 * stride] = bary_Gamma_0_dF_Ixy;
-    phi[86 * stride] = bary_Gamma_0_dF_Ixz;
-    phi[87 * stride] = bary_Gamma_0_dF_Iyy;
-    phi[88 * stride] = bary_Gamma_0_dF_Iyz;
     phi[89 * stride] = bary_Gamma_0_dF_Izz;
-    phi[90 * stride] = s_ddot_F;
+
+    /* -- outputs not stored where computed -- */
     phi[91 * stride] = 0.0;
     phi[92 * stride] = 0.0;
     phi[93 * stride] = 0.0;
     phi[94 * stride] = 0.0;
-    phi[95 * stride] = Gamma_1_dmp;
-    phi[96 * stride] = bary_Gamma_1_dplatform_mx;
-    phi[97 * stride] = bary_Gamma_1_dplatform_my;
-    phi[98 * stride] = bary_Gamma_1_dplatform_mz;
-    phi[99 * stride] = Gamma_1_dIpxx;
-    phi[100 * stride] = bary_Gamma_1_dplatform_Ixy;
-    phi[101 * stride] = bary_Gamma_1_dplatform_Ixz;
-    phi[102 * stride] = Gamma_1_dIpyy;
-    phi[103 * stride] = bary_Gamma_1_dplatform_Iyz;
-    phi[104 * stride] = Gamma_1_dIpzz;
-    phi[105 * stride] = bary_Gamma_1_dA_m;
-    phi[106 * stride] = bary_Gamma_1_dA_mx;
-    phi[107 * stride] = bary_Gamma_1_dA_my;
-    phi[108 * stride] = bary_Gamma_1_dA_mz;
-    phi[109 * stride] = bary_Gamma_1_dA_Ixx;
-    phi[110 * stride] = bary_Gamma_1_dA_Ixy;
-    phi[111 * stride] = bary_Gamma_1_dA_Ixz;
-    phi[112 * stride] = bary_Gamma_1_dA_Iyy;
-    phi[113 * stride] = bary_Gamma_1_dA_Iyz;
-    phi[114 * stride] = bary_Gamma_1_dA_Izz;
-    phi[115 * stride] = bary_Gamma_1_dA_m;
-    phi[116 * stride] = bary_Gamma_1_dB_tube_mx;
-    phi[117 * stride] = bary_Gamma_1_dB_tube_my;
-    phi[118 * stride] = bary_Gamma_1_dB_tube_mz;
-    phi[119 * stride] = bary_Gamma_1_dB_tube_Ixx;
-    phi[120 * stride] = bary_Gamma_1_dB_tube_Ixy;
-    phi[121 * stride] = bary_Gamma_1_dB_tube_Ixz;
-    phi[122 * stride] = bary_Gamma_1_dB_tube_Iyy;
-    phi[123 * stride] = bary_Gamma_1_dB_tube_Iyz;
-    phi[124 * stride] = bary_Gamma_1_dB_tube_Izz;
-    phi[125 * stride] = bary_Gamma_1_dB_rod_m;
-    phi[126 * stride] = bary_Gamma_1_dB_rod_mx;
-    phi[127 * stride] = bary_Gamma_1_dB_rod_my;
-    phi[128 * stride] = bary_Gamma_1_dB_rod_mz;
-    phi[129 * stride] = bary_Gamma_1_dB_tube_Ixx;
-    phi[130 * stride] = bary_Gamma_1_dB_tube_Ixy;
-    phi[131 * stride] = bary_Gamma_1_dB_tube_Ixz;
-    phi[132 * stride] = bary_Gamma_1_dB_tube_Iyy;
-    phi[133 * stride] = bary_Gamma_1_dB_tube_Iyz;
-    phi[134 * stride] = bary_Gamma_1_dB_tube_Izz;
-    phi[135 * stride] = bary_Gamma_1_dC_m;
-    phi[136 * stride] = bary_Gamma_1_dC_mx;
-    phi[137 * stride] = bary_Gamma_1_dC_my;
-    phi[138 * stride] = bary_Gamma_1_dC_mz;
-    phi[139 * stride] = bary_Gamma_1_dC_Ixx;
-    phi[140 * stride] = bary_Gamma_1_dC_Ixy;
-    phi[141 * stride] = bary_Gamma_1_dC_Ixz;
-    phi[142 * stride] = bary_Gamma_1_dC_Iyy;
-    phi[143 * stride] = bary_Gamma_1_dC_Iyz;
-    phi[144 * stride] = bary_Gamma_1_dC_Izz;
-    phi[145 * stride] = bary_Gamma_1_dC_m;
-    phi[146 * stride] = bary_Gamma_1_dD_tube_mx;
-    phi[147 * stride] = bary_Gamma_1_dD_tube_my;
-    phi[148 * stride] = bary_Gamma_1_dD_tube_mz;
-    phi[149 * stride] = bary_Gamma_1_dD_tube_Ixx;
-    phi[150 * stride] = bary_Gamma_1_dD_tube_Ixy;
-    phi[151 * stride] = bary_Gamma_1_dD_tube_Ixz;
-    phi[152 * stride] = bary_Gamma_1_dD_tube_Iyy;
-    phi[153 * stride] = bary_Gamma_1_dD_tube_Iyz;
-    phi[154 * stride] = bary_Gamma_1_dD_tube_Izz;
-    phi[155 * stride] = bary_Gamma_1_dD_rod_m;
-    phi[156 * stride] = bary_Gamma_1_dD_rod_mx;
-    phi[157 * stride] = bary_Gamma_1_dD_rod_my;
-    phi[158 * stride] = bary_Gamma_1_dD_rod_mz;
-    phi[159 * stride] = bary_Gamma_1_dD_tube_Ixx;
-    phi[160 * stride] = bary_Gamma_1_dD_tube_Ixy;
-    phi[161 * stride] = bary_Gamma_1_dD_tube_Ixz;
-    phi[162 * stride] = bary_Gamma_1_dD_tube_Iyy;
-    phi[163 * stride] = bary_Gamma_1_dD_tube_Iyz;
-    phi[164 * stride] = bary_Gamma_1_dD_tube_Izz;
-    phi[165 * stride] = bary_Gamma_1_dE_m;
-    phi[166 * stride] = bary_Gamma_1_dE_mx;
-    phi[167 * stride] = bary_Gamma_1_dE_my;
-    phi[168 * stride] = bary_Gamma_1_dE_mz;
-    phi[169 * stride] = bary_Gamma_1_dE_Ixx;
-    phi[170 * stride] = bary_Gamma_1_dE_Ixy;
-    phi[171 * stride] = bary_Gamma_1_dE_Ixz;
-    phi[172 * stride] = bary_Gamma_1_dE_Iyy;
-    phi[173 * stride] = bary_Gamma_1_dE_Iyz;
-    phi[174 * stride] = bary_Gamma_1_dE_Izz;
-    phi[175 * stride] = bary_Gamma_1_dF_m;
-    phi[176 * stride] = bary_Gamma_1_dF_mx;
-    phi[177 * stride] = bary_Gamma_1_dF_my;
-    phi[178 * stride] = bary_Gamma_1_dF_mz;
-    phi[179 * stride] = Gamma_1_dIsxx;
-    phi[180 * stride] = bary_Gamma_1_dF_Ixy;
-    phi[181 * stride] = bary_Gamma_1_dF_Ixz;
-    phi[182 * stride] = bary_Gamma_1_dF_Iyy;
-    phi[183 * stride] = bary_Gamma_1_dF_Iyz;
-    phi[184 * stride] = bary_Gamma_1_dF_Izz;
     phi[185 * stride] = 0.0;
-    phi[186 * stride] = s_ddot_A;
     phi[187 * stride] = 0.0;
     phi[188 * stride] = 0.0;
     phi[189 * stride] = 0.0;
-    phi[190 * stride] = Gamma_2_dmp;
-    phi[191 * stride] = bary_Gamma_2_dplatform_mx;
-    phi[192 * stride] = bary_Gamma_2_dplatform_my;
-    phi[193 * stride] = bary_Gamma_2_dplatform_mz;
-    phi[194 * stride] = Gamma_2_dIpxx;
-    phi[195 * stride] = bary_Gamma_2_dplatform_Ixy;
-    phi[196 * stride] = bary_Gamma_2_dplatform_Ixz;
-    phi[197 * stride] = Gamma_2_dIpyy;
-    phi[198 * stride] = bary_Gamma_2_dplatform_Iyz;
-    phi[199 * stride] = Gamma_2_dIpzz;
-    phi[200 * stride] = bary_Gamma_2_dA_m;
-    phi[201 * stride] = bary_Gamma_2_dA_mx;
-    phi[202 * stride] = bary_Gamma_2_dA_my;
-    phi[203 * stride] = bary_Gamma_2_dA_mz;
-    phi[204 * stride] = bary_Gamma_2_dA_Ixx;
-    phi[205 * stride] = bary_Gamma_2_dA_Ixy;
-    phi[206 * stride] = bary_Gamma_2_dA_Ixz;
-    phi[207 * stride] = bary_Gamma_2_dA_Iyy;
-    phi[208 * stride] = bary_Gamma_2_dA_Iyz;
-    phi[209 * stride] = bary_Gamma_2_dA_Izz;
-    phi[210 * stride] = bary_Gamma_2_dA_m;
-    phi[211 * stride] = bary_Gamma_2_dB_tube_mx;
-    phi[212 * stride] = bary_Gamma_2_dB_tube_my;
-    phi[213 * stride] = bary_Gamma_2_dB_tube_mz;
-    phi[214 * stride] = bary_Gamma_2_dB_tube_Ixx;
-    phi[215 * stride] = bary_Gamma_2_dB_tube_Ixy;
-    phi[216 * stride] = bary_Gamma_2_dB_tube_Ixz;
-    phi[217 * stride] = bary_Gamma_2_dB_tube_Iyy;
-    phi[218 * stride] = bary_Gamma_2_dB_tube_Iyz;
-    phi[219 * stride] = bary_Gamma_2_dB_tube_Izz;
-    phi[220 * stride] = bary_Gamma_2_dB_rod_m;
-    phi[221 * stride] = bary_Gamma_2_dB_rod_mx;
-    phi[222 * stride] = bary_Gamma_2_dB_rod_my;
-    phi[223 * stride] = bary_Gamma_2_dB_rod_mz;
-    phi[224 * stride] = bary_Gamma_2_dB_tube_Ixx;
-    phi[225 * stride] = bary_Gamma_2_dB_tube_Ixy;
-    phi[226 * stride] = bary_Gamma_2_dB_tube_Ixz;
-    phi[227 * stride] = bary_Gamma_2_dB_tube_Iyy;
-    phi[228 * stride] = bary_Gamma_2_dB_tube_Iyz;
-    phi[229 * stride] = bary_Gamma_2_dB_tube_Izz;
-    phi[230 * stride] = bary_Gamma_2_dC_m;
-    phi[231 * stride] = bary_Gamma_2_dC_mx;
-    phi[232 * stride] = bary_Gamma_2_dC_my;
-    phi[233 * stride] = bary_Gamma_2_dC_mz;
-    phi[234 * stride] = bary_Gamma_2_dC_Ixx;
-    phi[235 * stride] = bary_Gamma_2_dC_Ixy;
-    phi[236 * stride] = bary_Gamma_2_dC_Ixz;
-    phi[237 * stride] = bary_Gamma_2_dC_Iyy;
-    phi[238 * stride] = bary_Gamma_2_dC_Iyz;
-    phi[239 * stride] = bary_Gamma_2_dC_Izz;
-    phi[240 * stride] = bary_Gamma_2_dC_m;
-    phi[241 * stride] = bary_Gamma_2_dD_tube_mx;
-    phi[242 * stride] = bary_Gamma_2_dD_tube_my;
-    phi[243 * stride] = bary_Gamma_2_dD_tube_mz;
-    phi[244 * stride] = bary_Gamma_2_dD_tube_Ixx;
-    phi[245 * stride] = bary_Gamma_2_dD_tube_Ixy;
-    phi[246 * stride] = bary_Gamma_2_dD_tube_Ixz;
-    phi[247 * stride] = bary_Gamma_2_dD_tube_Iyy;
-    phi[248 * stride] = bary_Gamma_2_dD_tube_Iyz;
-    phi[249 * stride] = bary_Gamma_2_dD_tube_Izz;
-    phi[250 * stride] = bary_Gamma_2_dD_rod_m;
-    phi[251 * stride] = bary_Gamma_2_dD_rod_mx;
-    phi[252 * stride] = bary_Gamma_2_dD_rod_my;
-    phi[253 * stride] = bary_Gamma_2_dD_rod_mz;
-    phi[254 * stride] = bary_Gamma_2_dD_tube_Ixx;
-    phi[255 * stride] = bary_Gamma_2_dD_tube_Ixy;
-    phi[256 * stride] = bary_Gamma_2_dD_tube_Ixz;
-    phi[257 * stride] = bary_Gamma_2_dD_tube_Iyy;
-    phi[258 * stride] = bary_Gamma_2_dD_tube_Iyz;
-    phi[259 * stride] = bary_Gamma_2_dD_tube_Izz;
-    phi[260 * stride] = bary_Gamma_2_dE_m;
-    phi[261 * stride] = bary_Gamma_2_dE_mx;
-    phi[262 * stride] = bary_Gamma_2_dE_my;
-    phi[263 * stride] = bary_Gamma_2_dE_mz;
-    phi[264 * stride] = bary_Gamma_2_dE_Ixx;
-    phi[265 * stride] = bary_Gamma_2_dE_Ixy;
-    phi[266 * stride] = bary_Gamma_2_dE_Ixz;
-    phi[267 * stride] = bary_Gamma_2_dE_Iyy;
-    phi[268 * stride] = bary_Gamma_2_dE_Iyz;
-    phi[269 * stride] = bary_Gamma_2_dE_Izz;
-    phi[270 * stride] = bary_Gamma_2_dF_m;
-    phi[271 * stride] = bary_Gamma_2_dF_mx;
-    phi[272 * stride] = bary_Gamma_2_dF_my;
-    phi[273 * stride] = bary_Gamma_2_dF_mz;
-    phi[274 * stride] = Gamma_2_dIsxx;
-    phi[275 * stride] = bary_Gamma_2_dF_Ixy;
-    phi[276 * stride] = bary_Gamma_2_dF_Ixz;
-    phi[277 * stride] = bary_Gamma_2_dF_Iyy;
-    phi[278 * stride] = bary_Gamma_2_dF_Iyz;
-    phi[279 * stride] = bary_Gamma_2_dF_Izz;
     phi[280 * stride] = 0.0;
     phi[281 * stride] = 0.0;
-    phi[282 * stride] = s_ddot_C;
     phi[283 * stride] = 0.0;
     phi[284 * stride] = 0.0;
-    phi[285 * stride] = Gamma_3_dmp;
-    phi[286 * stride] = bary_Gamma_3_dplatform_mx;
-    phi[287 * stride] = bary_Gamma_3_dplatform_my;
-    phi[288 * stride] = bary_Gamma_3_dplatform_mz;
-    phi[289 * stride] = Gamma_3_dIpxx;
-    phi[290 * stride] = bary_Gamma_3_dplatform_Ixy;
-    phi[291 * stride] = bary_Gamma_3_dplatform_Ixz;
-    phi[292 * stride] = Gamma_3_dIpyy;
-    phi[293 * stride] = bary_Gamma_3_dplatform_Iyz;
-    phi[294 * stride] = Gamma_3_dIpzz;
-    phi[295 * stride] = bary_Gamma_3_dA_m;
-    phi[296 * stride] = bary_Gamma_3_dA_mx;
-    phi[297 * stride] = bary_Gamma_3_dA_my;
-    phi[298 * stride] = bary_Gamma_3_dA_mz;
-    phi[299 * stride] = bary_Gamma_3_dA_Ixx;
-    phi[300 * stride] = bary_Gamma_3_dA_Ixy;
-    phi[301 * stride] = bary_Gamma_3_dA_Ixz;
-    phi[302 * stride] = bary_Gamma_3_dA_Iyy;
-    phi[303 * stride] = bary_Gamma_3_dA_Iyz;
-    phi[304 * stride] = bary_Gamma_3_dA_Izz;
-    phi[305 * stride] = bary_Gamma_3_dA_m;
-    phi[306 * stride] = bary_Gamma_3_dB_tube_mx;
-    phi[307 * stride] = bary_Gamma_3_dB_tube_my;
-    phi[308 * stride] = bary_Gamma_3_dB_tube_mz;
-    phi[309 * stride] = bary_Gamma_3_dB_tube_Ixx;
-    phi[310 * stride] = bary_Gamma_3_dB_tube_Ixy;
-    phi[311 * stride] = bary_Gamma_3_dB_tube_Ixz;
-    phi[312 * stride] = bary_Gamma_3_dB_tube_Iyy;
-    phi[313 * stride] = bary_Gamma_3_dB_tube_Iyz;
-    phi[314 * stride] = bary_Gamma_3_dB_tube_Izz;
-    phi[315 * stride] = bary_Gamma_3_dB_rod_m;
-    phi[316 * stride] = bary_Gamma_3_dB_rod_mx;
-    phi[317 * stride] = bary_Gamma_3_dB_rod_my;
-    phi[318 * stride] = bary_Gamma_3_dB_rod_mz;
-    phi[319 * stride] = bary_Gamma_3_dB_tube_Ixx;
-    phi[320 * stride] = bary_Gamma_3_dB_tube_Ixy;
-    phi[321 * stride] = bary_Gamma_3_dB_tube_Ixz;
-    phi[322 * stride] = bary_Gamma_3_dB_tube_Iyy;
-    phi[323 * stride] = bary_Gamma_3_dB_tube_Iyz;
-    phi[324 * stride] = bary_Gamma_3_dB_tube_Izz;
-    phi[325 * stride] = bary_Gamma_3_dC_m;
-    phi[326 * stride] = bary_Gamma_3_dC_mx;
-    phi[327 * stride] = bary_Gamma_3_dC_my;
-    phi[328 * stride] = bary_Gamma_3_dC_mz;
-    phi[329 * stride] = bary_Gamma_3_dC_Ixx;
-    phi[330 * stride] = bary_Gamma_3_dC_Ixy;
-    phi[331 * stride] = bary_Gamma_3_dC_Ixz;
-    phi[332 * stride] = bary_Gamma_3_dC_Iyy;
-    phi[333 * stride] = bary_Gamma_3_dC_Iyz;
-    phi[334 * stride] = bary_Gamma_3_dC_Izz;
-    phi[335 * stride] = bary_Gamma_3_dC_m;
-    phi[336 * stride] = bary_Gamma_3_dD_tube_mx;
-    phi[337 * stride] = bary_Gamma_3_dD_tube_my;
-    phi[338 * stride] = bary_Gamma_3_dD_tube_mz;
-    phi[339 * stride] = bary_Gamma_3_dD_tube_Ixx;
-    phi[340 * stride] = bary_Gamma_3_dD_tube_Ixy;
-    phi[341 * stride] = bary_Gamma_3_dD_tube_Ixz;
-    phi[342 * stride] = bary_Gamma_3_dD_tube_Iyy;
-    phi[343 * stride] = bary_Gamma_3_dD_tube_Iyz;
-    phi[344 * stride] = bary_Gamma_3_dD_tube_Izz;
-    phi[345 * stride] = bary_Gamma_3_dD_rod_m;
-    phi[346 * stride] = bary_Gamma_3_dD_rod_mx;
-    phi[347 * stride] = bary_Gamma_3_dD_rod_my;
-    phi[348 * stride] = bary_Gamma_3_dD_rod_mz;
-    phi[349 * stride] = bary_Gamma_3_dD_tube_Ixx;
-    phi[350 * stride] = bary_Gamma_3_dD_tube_Ixy;
-    phi[351 * stride] = bary_Gamma_3_dD_tube_Ixz;
-    phi[352 * stride] = bary_Gamma_3_dD_tube_Iyy;
-    phi[353 * stride] = bary_Gamma_3_dD_tube_Iyz;
-    phi[354 * stride] = bary_Gamma_3_dD_tube_Izz;
-    phi[355 * stride] = bary_Gamma_3_dE_m;
-    phi[356 * stride] = bary_Gamma_3_dE_mx;
-    phi[357 * stride] = bary_Gamma_3_dE_my;
-    phi[358 * stride] = bary_Gamma_3_dE_mz;
-    phi[359 * stride] = bary_Gamma_3_dE_Ixx;
-    phi[360 * stride] = bary_Gamma_3_dE_Ixy;
-    phi[361 * stride] = bary_Gamma_3_dE_Ixz;
-    phi[362 * stride] = bary_Gamma_3_dE_Iyy;
-    phi[363 * stride] = bary_Gamma_3_dE_Iyz;
-    phi[364 * stride] = bary_Gamma_3_dE_Izz;
-    phi[365 * stride] = bary_Gamma_3_dF_m;
-    phi[366 * stride] = bary_Gamma_3_dF_mx;
-    phi[367 * stride] = bary_Gamma_3_dF_my;
-    phi[368 * stride] = bary_Gamma_3_dF_mz;
-    phi[369 * stride] = Gamma_3_dIsxx;
-    phi[370 * stride] = bary_Gamma_3_dF_Ixy;
-    phi[371 * stride] = bary_Gamma_3_dF_Ixz;
-    phi[372 * stride] = bary_Gamma_3_dF_Iyy;
-    phi[373 * stride] = bary_Gamma_3_dF_Iyz;
-    phi[374 * stride] = bary_Gamma_3_dF_Izz;
     phi[375 * stride] = 0.0;
     phi[376 * stride] = 0.0;
     phi[377 * stride] = 0.0;
-    phi[378 * stride] = ell_ddot_B;
     phi[379 * stride] = 0.0;
-    phi[380 * stride] = Gamma_4_dmp;
-    phi[381 * stride] = bary_Gamma_4_dplatform_mx;
-    phi[382 * stride] = bary_Gamma_4_dplatform_my;
-    phi[383 * stride] = bary_Gamma_4_dplatform_mz;
-    phi[384 * stride] = Gamma_4_dIpxx;
-    phi[385 * stride] = bary_Gamma_4_dplatform_Ixy;
-    phi[386 * stride] = bary_Gamma_4_dplatform_Ixz;
-    phi[387 * stride] = Gamma_4_dIpyy;
-    phi[388 * stride] = bary_Gamma_4_dplatform_Iyz;
-    phi[389 * stride] = Gamma_4_dIpzz;
-    phi[390 * stride] = bary_Gamma_4_dA_m;
-    phi[391 * stride] = bary_Gamma_4_dA_mx;
-    phi[392 * stride] = bary_Gamma_4_dA_my;
-    phi[393 * stride] = bary_Gamma_4_dA_mz;
-    phi[394 * stride] = bary_Gamma_4_dA_Ixx;
-    phi[395 * stride] = bary_Gamma_4_dA_Ixy;
-    phi[396 * stride] = bary_Gamma_4_dA_Ixz;
-    phi[397 * stride] = bary_Gamma_4_dA_Iyy;
-    phi[398 * stride] = bary_Gamma_4_dA_Iyz;
-    phi[399 * stride] = bary_Gamma_4_dA_Izz;
-    phi[400 * stride] = bary_Gamma_4_dA_m;
-    phi[401 * stride] = bary_Gamma_4_dB_tube_mx;
-    phi[402 * stride] = bary_Gamma_4_dB_tube_my;
-    phi[403 * stride] = bary_Gamma_4_dB_tube_mz;
-    phi[404 * stride] = bary_Gamma_4_dB_tube_Ixx;
-    phi[405 * stride] = bary_Gamma_4_dB_tube_Ixy;
-    phi[406 * stride] = bary_Gamma_4_dB_tube_Ixz;
-    phi[407 * stride] = bary_Gamma_4_dB_tube_Iyy;
-    phi[408 * stride] = bary_Gamma_4_dB_tube_Iyz;
-    phi[409 * stride] = bary_Gamma_4_dB_tube_Izz;
-    phi[410 * stride] = bary_Gamma_4_dB_rod_m;
-    phi[411 * stride] = bary_Gamma_4_dB_rod_mx;
-    phi[412 * stride] = bary_Gamma_4_dB_rod_my;
-    phi[413 * stride] = bary_Gamma_4_dB_rod_mz;
-    phi[414 * stride] = bary_Gamma_4_dB_tube_Ixx;
-    phi[415 * stride] = bary_Gamma_4_dB_tube_Ixy;
-    phi[416 * stride] = bary_Gamma_4_dB_tube_Ixz;
-    phi[417 * stride] = bary_Gamma_4_dB_tube_Iyy;
-    phi[418 * stride] = bary_Gamma_4_dB_tube_Iyz;
-    phi[419 * stride] = bary_Gamma_4_dB_tube_Izz;
-    phi[420 * stride] = bary_Gamma_4_dC_m;
-    phi[421 * stride] = bary_Gamma_4_dC_mx;
-    phi[422 * stride] = bary_Gamma_4_dC_my;
-    phi[423 * stride] = bary_Gamma_4_dC_mz;
-    phi[424 * stride] = bary_Gamma_4_dC_Ixx;
-    phi[425 * stride] = bary_Gamma_4_dC_Ixy;
-    phi[426 * stride] = bary_Gamma_4_dC_Ixz;
-    phi[427 * stride] = bary_Gamma_4_dC_Iyy;
-    phi[428 * stride] = bary_Gamma_4_dC_Iyz;
-    phi[429 * stride] = bary_Gamma_4_dC_Izz;
-    phi[430 * stride] = bary_Gamma_4_dC_m;
-    phi[431 * stride] = bary_Gamma_4_dD_tube_mx;
-    phi[432 * stride] = bary_Gamma_4_dD_tube_my;
-    phi[433 * stride] = bary_Gamma_4_dD_tube_mz;
-    phi[434 * stride] = bary_Gamma_4_dD_tube_Ixx;
-    phi[435 * stride] = bary_Gamma_4_dD_tube_Ixy;
-    phi[436 * stride] = bary_Gamma_4_dD_tube_Ixz;
-    phi[437 * stride] = bary_Gamma_4_dD_tube_Iyy;
-    phi[438 * stride] = bary_Gamma_4_dD_tube_Iyz;
-    phi[439 * stride] = bary_Gamma_4_dD_tube_Izz;
-    phi[440 * stride] = bary_Gamma_4_dD_rod_m;
-    phi[441 * stride] = bary_Gamma_4_dD_rod_mx;
-    phi[442 * stride] = bary_Gamma_4_dD_rod_my;
-    phi[443 * stride] = bary_Gamma_4_dD_rod_mz;
-    phi[444 * stride] = bary_Gamma_4_dD_tube_Ixx;
-    phi[445 * stride] = bary_Gamma_4_dD_tube_Ixy;
-    phi[446 * stride] = bary_Gamma_4_dD_tube_Ixz;
-    phi[447 * stride] = bary_Gamma_4_dD_tube_Iyy;
-    phi[448 * stride] = bary_Gamma_4_dD_tube_Iyz;
-    phi[449 * stride] = bary_Gamma_4_dD_tube_Izz;
-    phi[450 * stride] = bary_Gamma_4_dE_m;
-    phi[451 * stride] = bary_Gamma_4_dE_mx;
-    phi[452 * stride] = bary_Gamma_4_dE_my;
-    phi[453 * stride] = bary_Gamma_4_dE_mz;
-    phi[454 * stride] = bary_Gamma_4_dE_Ixx;
-    phi[455 * stride] = bary_Gamma_4_dE_Ixy;
-    phi[456 * stride] = bary_Gamma_4_dE_Ixz;
-    phi[457 * stride] = bary_Gamma_4_dE_Iyy;
-    phi[458 * stride] = bary_Gamma_4_dE_Iyz;
-    phi[459 * stride] = bary_Gamma_4_dE_Izz;
-    phi[460 * stride] = bary_Gamma_4_dF_m;
-    phi[461 * stride] = bary_Gamma_4_dF_mx;
-    phi[462 * stride] = bary_Gamma_4_dF_my;
-    phi[463 * stride] = bary_Gamma_4_dF_mz;
-    phi[464 * stride] = Gamma_4_dIsxx;
-    phi[465 * stride] = bary_Gamma_4_dF_Ixy;
-    phi[466 * stride] = bary_Gamma_4_dF_Ixz;
-    phi[467 * stride] = bary_Gamma_4_dF_Iyy;
-    phi[468 * stride] = bary_Gamma_4_dF_Iyz;
-    phi[469 * stride] = bary_Gamma_4_dF_Izz;
     phi[470 * stride] = 0.0;
     phi[471 * stride] = 0.0;
     phi[472 * stride] = 0.0;
     phi[473 * stride] = 0.0;
-    phi[474 * stride] = ell_ddot_D;
     return code;
 }
 
@@ -7962,7 +7963,8 @@ GTAU_BODY double gantry5_mass_matrix_root(const int early, const double unit, do
  * gantry5_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, const size_t stride)
 {
@@ -8416,6 +8418,8 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_2_dddY = ma2*s_ddot_A_dddY;
     double actuator_inertia_3_dddY = ma3*s_ddot_C_dddY;
     double F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY;
+    mass[1 * stride] = F_total_X_dddY;
+    mass[5 * stride] = F_total_X_dddY;
     double t199 = inv_leg_jac_B_1_1*r_B_x;
     double t200 = inv_leg_jac_B_1_2*r_B_x;
     double t201 = -inv_leg_jac_B_1_1*r_B_z + inv_leg_jac_B_1_2*r_B_y;
@@ -8484,6 +8488,7 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_4_dddY = ell_ddot_B_dddY*ma4;
     double actuator_inertia_5_dddY = ell_ddot_D_dddY*ma5;
     double F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY + actuator_inertia_4_dddY*dq4_dY + actuator_inertia_5_dddY*dq5_dY;
+    mass[6 * stride] = F_total_Y_dddY;
     double omega_x_dot_dddZ = -rY_dZ*s_rZ;
     double t220 = c_rZ*rY_dZ;
     double omega_y_dot_dddZ = c_rX*t220;
@@ -8536,6 +8541,8 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_2_dddZ = ma2*s_ddot_A_dddZ;
     double actuator_inertia_3_dddZ = ma3*s_ddot_C_dddZ;
     double F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ;
+    mass[2 * stride] = F_total_X_dddZ;
+    mass[10 * stride] = F_total_X_dddZ;
     double theta_ddot_B_dddZ = inv_leg_jac_B_1_2 + omega_x_dot_dddZ*t201 - omega_y_dot_dddZ*t200 + omega_z_dot_dddZ*t199;
     double H_B_theta_dddZ = t203*theta_ddot_B_dddZ;
     double f_leg_B_y_dddZ = H_B_ell_dddZ*u_B_y + H_B_phi_dddZ*inv_leg_jac_B_0_1 + H_B_theta_dddZ*inv_leg_jac_B_1_1;
@@ -8583,10 +8590,13 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_4_dddZ = ell_ddot_B_dddZ*ma4;
     double actuator_inertia_5_dddZ = ell_ddot_D_dddZ*ma5;
     double F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY + actuator_inertia_4_dddZ*dq4_dY + actuator_inertia_5_dddZ*dq5_dY;
+    mass[7 * stride] = F_total_Y_dddZ;
+    mass[11 * stride] = F_total_Y_dddZ;
     double f_platform_z_dddZ = -MS_x*omega_y_dot_dddZ + MS_y*omega_x_dot_dddZ + mp;
     double total_force_z_dddZ = f_leg_A_z_dddZ + f_leg_B_z_dddZ + f_leg_C_z_dddZ + f_leg_D_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ;
     double F_Z_dddZ = F_xi_rY_dddZ*rY_dZ + total_force_z_dddZ;
     double F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ + actuator_inertia_4_dddZ*dq4_dZ + actuator_inertia_5_dddZ*dq5_dZ;
+    mass[12 * stride] = F_total_Z_dddZ;
     double omega_x_dot_dddrX = -rY_drX*s_rZ + 1.0;
     double t237 = c_rZ*rY_drX;
     double omega_y_dot_dddrX = c_rX*t237;
@@ -8639,6 +8649,8 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_2_dddrX = ma2*s_ddot_A_dddrX;
     double actuator_inertia_3_dddrX = ma3*s_ddot_C_dddrX;
     double F_total_X_dddrX = actuator_inertia_1_dddrX + actuator_inertia_2_dddrX + actuator_inertia_3_dddrX + total_force_x_dddrX;
+    mass[3 * stride] = F_total_X_dddrX;
+    mass[15 * stride] = F_total_X_dddrX;
     double theta_ddot_B_dddrX = omega_x_dot_dddrX*t201 - omega_y_dot_dddrX*t200 + omega_z_dot_dddrX*t199;
     double H_B_theta_dddrX = t203*theta_ddot_B_dddrX;
     double f_leg_B_y_dddrX = H_B_ell_dddrX*u_B_y + H_B_phi_dddrX*inv_leg_jac_B_0_1 + H_B_theta_dddrX*inv_leg_jac_B_1_1;
@@ -8686,12 +8698,17 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_4_dddrX = ell_ddot_B_dddrX*ma4;
     double actuator_inertia_5_dddrX = ell_ddot_D_dddrX*ma5;
     double F_total_Y_dddrX = F_Y_dddrX + actuator_inertia_1_dddrX*dq1_dY + actuator_inertia_2_dddrX*dq2_dY + actuator_inertia_3_dddrX*dq3_dY + actuator_inertia_4_dddrX*dq4_dY + actuator_inertia_5_dddrX*dq5_dY;
+    mass[8 * stride] = F_total_Y_dddrX;
+    mass[16 * stride] = F_total_Y_dddrX;
     double f_platform_z_dddrX = -MS_x*omega_y_dot_dddrX + MS_y*omega_x_dot_dddrX;
     double total_force_z_dddrX = f_leg_A_z_dddrX + f_leg_B_z_dddrX + f_leg_C_z_dddrX + f_leg_D_z_dddrX + f_leg_E_z_dddrX + f_leg_F_z_dddrX + f_platform_z_dddrX;
     double F_Z_dddrX = F_xi_rY_dddrX*rY_dZ + total_force_z_dddrX;
     double F_total_Z_dddrX = F_Z_dddrX + actuator_inertia_1_dddrX*dq1_dZ + actuator_inertia_2_dddrX*dq2_dZ + actuator_inertia_3_dddrX*dq3_dZ + actuator_inertia_4_dddrX*dq4_dZ + actuator_inertia_5_dddrX*dq5_dZ;
+    mass[13 * stride] = F_total_Z_dddrX;
+    mass[17 * stride] = F_total_Z_dddrX;
     double F_rX_dddrX = F_xi_rY_dddrX*rY_drX + total_moment_x_dddrX;
     double F_total_rX_dddrX = F_rX_dddrX + actuator_inertia_1_dddrX*dq1_drX + actuator_inertia_2_dddrX*dq2_drX + actuator_inertia_3_dddrX*dq3_drX + actuator_inertia_4_dddrX*dq4_drX + actuator_inertia_5_dddrX*dq5_drX;
+    mass[18 * stride] = F_total_rX_dddrX;
     double omega_x_dot_dddrZ = -rY_drZ*s_rZ;
     double t254 = c_rZ*rY_drZ;
     double omega_y_dot_dddrZ = axis_rZ_y + c_rX*t254;
@@ -8744,6 +8761,8 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_2_dddrZ = ma2*s_ddot_A_dddrZ;
     double actuator_inertia_3_dddrZ = ma3*s_ddot_C_dddrZ;
     double F_total_X_dddrZ = actuator_inertia_1_dddrZ + actuator_inertia_2_dddrZ + actuator_inertia_3_dddrZ + total_force_x_dddrZ;
+    mass[4 * stride] = F_total_X_dddrZ;
+    mass[20 * stride] = F_total_X_dddrZ;
     double theta_ddot_B_dddrZ = omega_x_dot_dddrZ*t201 - omega_y_dot_dddrZ*t200 + omega_z_dot_dddrZ*t199;
     double H_B_theta_dddrZ = t203*theta_ddot_B_dddrZ;
     double f_leg_B_y_dddrZ = H_B_ell_dddrZ*u_B_y + H_B_phi_dddrZ*inv_leg_jac_B_0_1 + H_B_theta_dddrZ*inv_leg_jac_B_1_1;
@@ -8791,42 +8810,25 @@ GTAU_BODY double gantry5_mass_matrix_tail(const int early, const double unit, do
     double actuator_inertia_4_dddrZ = ell_ddot_B_dddrZ*ma4;
     double actuator_inertia_5_dddrZ = ell_ddot_D_dddrZ*ma5;
     double F_total_Y_dddrZ = F_Y_dddrZ + actuator_inertia_1_dddrZ*dq1_dY + actuator_inertia_2_dddrZ*dq2_dY + actuator_inertia_3_dddrZ*dq3_dY + actuator_inertia_4_dddrZ*dq4_dY + actuator_inertia_5_dddrZ*dq5_dY;
+    mass[9 * stride] = F_total_Y_dddrZ;
+    mass[21 * stride] = F_total_Y_dddrZ;
     double f_platform_z_dddrZ = -MS_x*omega_y_dot_dddrZ + MS_y*omega_x_dot_dddrZ;
     double total_force_z_dddrZ = f_leg_A_z_dddrZ + f_leg_B_z_dddrZ + f_leg_C_z_dddrZ + f_leg_D_z_dddrZ + f_leg_E_z_dddrZ + f_leg_F_z_dddrZ + f_platform_z_dddrZ;
     double F_Z_dddrZ = F_xi_rY_dddrZ*rY_dZ + total_force_z_dddrZ;
     double F_total_Z_dddrZ = F_Z_dddrZ + actuator_inertia_1_dddrZ*dq1_dZ + actuator_inertia_2_dddrZ*dq2_dZ + actuator_inertia_3_dddrZ*dq3_dZ + actuator_inertia_4_dddrZ*dq4_dZ + actuator_inertia_5_dddrZ*dq5_dZ;
+    mass[14 * stride] = F_total_Z_dddrZ;
+    mass[22 * stride] = F_total_Z_dddrZ;
     double F_rX_dddrZ = F_xi_rY_dddrZ*rY_drX + total_moment_x_dddrZ;
     double F_total_rX_dddrZ = F_rX_dddrZ + actuator_inertia_1_dddrZ*dq1_drX + actuator_inertia_2_dddrZ*dq2_drX + actuator_inertia_3_dddrZ*dq3_drX + actuator_inertia_4_dddrZ*dq4_drX + actuator_inertia_5_dddrZ*dq5_drX;
+    mass[19 * stride] = F_total_rX_dddrZ;
+    mass[23 * stride] = F_total_rX_dddrZ;
     double F_xi_rZ_dddrZ = axis_rZ_y*total_moment_y_dddrZ + c_rX*total_moment_z_dddrZ;
     double F_rZ_dddrZ = F_xi_rY_dddrZ*rY_drZ + F_xi_rZ_dddrZ;
     double F_total_rZ_dddrZ = F_rZ_dddrZ + actuator_inertia_1_dddrZ*dq1_drZ + actuator_inertia_2_dddrZ*dq2_drZ + actuator_inertia_3_dddrZ*dq3_drZ + actuator_inertia_4_dddrZ*dq4_drZ + actuator_inertia_5_dddrZ*dq5_drZ;
-
-    /* -- outputs -- */
-    mass[0 * stride] = F_total_X_dddX;
-    mass[1 * stride] = F_total_X_dddY;
-    mass[2 * stride] = F_total_X_dddZ;
-    mass[3 * stride] = F_total_X_dddrX;
-    mass[4 * stride] = F_total_X_dddrZ;
-    mass[5 * stride] = F_total_X_dddY;
-    mass[6 * stride] = F_total_Y_dddY;
-    mass[7 * stride] = F_total_Y_dddZ;
-    mass[8 * stride] = F_total_Y_dddrX;
-    mass[9 * stride] = F_total_Y_dddrZ;
-    mass[10 * stride] = F_total_X_dddZ;
-    mass[11 * stride] = F_total_Y_dddZ;
-    mass[12 * stride] = F_total_Z_dddZ;
-    mass[13 * stride] = F_total_Z_dddrX;
-    mass[14 * stride] = F_total_Z_dddrZ;
-    mass[15 * stride] = F_total_X_dddrX;
-    mass[16 * stride] = F_total_Y_dddrX;
-    mass[17 * stride] = F_total_Z_dddrX;
-    mass[18 * stride] = F_total_rX_dddrX;
-    mass[19 * stride] = F_total_rX_dddrZ;
-    mass[20 * stride] = F_total_X_dddrZ;
-    mass[21 * stride] = F_total_Y_dddrZ;
-    mass[22 * stride] = F_total_Z_dddrZ;
-    mass[23 * stride] = F_total_rX_dddrZ;
     mass[24 * stride] = F_total_rZ_dddrZ;
+
+    /* -- outputs not stored where computed -- */
+    mass[0 * stride] = F_total_X_dddX;
     return code;
 }
 
@@ -9117,7 +9119,8 @@ GTAU_BODY double gantry5_coriolis_matrix_root(const int early, const double unit
  * gantry5_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
@@ -10741,56 +10744,54 @@ GTAU_BODY double gantry5_coriolis_matrix_tail(const int early, const double unit
     double F_rZ_coast_dvrZ = F_xi_rY_coast_dvrZ*rY_drZ + F_xi_rZ_coast_dvrZ;
     double F_total_rZ_coast_dvrZ = F_rZ_coast_dvrZ + actuator_inertia_1_coast_dvrZ*dq1_drZ + actuator_inertia_2_coast_dvrZ*dq2_drZ + actuator_inertia_3_coast_dvrZ*dq3_drZ + actuator_inertia_4_coast_dvrZ*dq4_drZ + actuator_inertia_5_coast_dvrZ*dq5_drZ;
     double C_0_0 = 0.5*F_total_X_coast_dvX;
-    double C_0_1 = 0.5*F_total_X_coast_dvY;
-    double C_0_2 = 0.5*F_total_X_coast_dvZ;
-    double C_0_3 = 0.5*F_total_X_coast_dvrX;
-    double C_0_4 = 0.5*F_total_X_coast_dvrZ;
-    double C_1_0 = 0.5*F_total_Y_coast_dvX;
-    double C_1_1 = 0.5*F_total_Y_coast_dvY;
-    double C_1_2 = 0.5*F_total_Y_coast_dvZ;
-    double C_1_3 = 0.5*F_total_Y_coast_dvrX;
-    double C_1_4 = 0.5*F_total_Y_coast_dvrZ;
-    double C_2_0 = 0.5*F_total_Z_coast_dvX;
-    double C_2_1 = 0.5*F_total_Z_coast_dvY;
-    double C_2_2 = 0.5*F_total_Z_coast_dvZ;
-    double C_2_3 = 0.5*F_total_Z_coast_dvrX;
-    double C_2_4 = 0.5*F_total_Z_coast_dvrZ;
-    double C_3_0 = 0.5*F_total_rX_coast_dvX;
-    double C_3_1 = 0.5*F_total_rX_coast_dvY;
-    double C_3_2 = 0.5*F_total_rX_coast_dvZ;
-    double C_3_3 = 0.5*F_total_rX_coast_dvrX;
-    double C_3_4 = 0.5*F_total_rX_coast_dvrZ;
-    double C_4_0 = 0.5*F_total_rZ_coast_dvX;
-    double C_4_1 = 0.5*F_total_rZ_coast_dvY;
-    double C_4_2 = 0.5*F_total_rZ_coast_dvZ;
-    double C_4_3 = 0.5*F_total_rZ_coast_dvrX;
-    double C_4_4 = 0.5*F_total_rZ_coast_dvrZ;
-
-    /* -- outputs -- */
     coriolis[0 * stride] = C_0_0;
+    double C_0_1 = 0.5*F_total_X_coast_dvY;
     coriolis[1 * stride] = C_0_1;
+    double C_0_2 = 0.5*F_total_X_coast_dvZ;
     coriolis[2 * stride] = C_0_2;
+    double C_0_3 = 0.5*F_total_X_coast_dvrX;
     coriolis[3 * stride] = C_0_3;
+    double C_0_4 = 0.5*F_total_X_coast_dvrZ;
     coriolis[4 * stride] = C_0_4;
+    double C_1_0 = 0.5*F_total_Y_coast_dvX;
     coriolis[5 * stride] = C_1_0;
+    double C_1_1 = 0.5*F_total_Y_coast_dvY;
     coriolis[6 * stride] = C_1_1;
+    double C_1_2 = 0.5*F_total_Y_coast_dvZ;
     coriolis[7 * stride] = C_1_2;
+    double C_1_3 = 0.5*F_total_Y_coast_dvrX;
     coriolis[8 * stride] = C_1_3;
+    double C_1_4 = 0.5*F_total_Y_coast_dvrZ;
     coriolis[9 * stride] = C_1_4;
+    double C_2_0 = 0.5*F_total_Z_coast_dvX;
     coriolis[10 * stride] = C_2_0;
+    double C_2_1 = 0.5*F_total_Z_coast_dvY;
     coriolis[11 * stride] = C_2_1;
+    double C_2_2 = 0.5*F_total_Z_coast_dvZ;
     coriolis[12 * stride] = C_2_2;
+    double C_2_3 = 0.5*F_total_Z_coast_dvrX;
     coriolis[13 * stride] = C_2_3;
+    double C_2_4 = 0.5*F_total_Z_coast_dvrZ;
     coriolis[14 * stride] = C_2_4;
+    double C_3_0 = 0.5*F_total_rX_coast_dvX;
     coriolis[15 * stride] = C_3_0;
+    double C_3_1 = 0.5*F_total_rX_coast_dvY;
     coriolis[16 * stride] = C_3_1;
+    double C_3_2 = 0.5*F_total_rX_coast_dvZ;
     coriolis[17 * stride] = C_3_2;
+    double C_3_3 = 0.5*F_total_rX_coast_dvrX;
     coriolis[18 * stride] = C_3_3;
+    double C_3_4 = 0.5*F_total_rX_coast_dvrZ;
     coriolis[19 * stride] = C_3_4;
+    double C_4_0 = 0.5*F_total_rZ_coast_dvX;
     coriolis[20 * stride] = C_4_0;
+    double C_4_1 = 0.5*F_total_rZ_coast_dvY;
     coriolis[21 * stride] = C_4_1;
+    double C_4_2 = 0.5*F_total_rZ_coast_dvZ;
     coriolis[22 * stride] = C_4_2;
+    double C_4_3 = 0.5*F_total_rZ_coast_dvrX;
     coriolis[23 * stride] = C_4_3;
+    double C_4_4 = 0.5*F_total_rZ_coast_dvrZ;
     coriolis[24 * stride] = C_4_4;
     return code;
 }
@@ -11086,7 +11087,8 @@ GTAU_BODY double gantry5_gravity_root(const int early, const double unit, double
  * gantry5_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_gravity_tail(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcy, double mpcz, double ms, double ml, double mt, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT g, const size_t stride)
 {
@@ -11409,6 +11411,7 @@ GTAU_BODY double gantry5_gravity_tail(const int early, const double unit, double
 
     /* -- assembly -- */
     double total_force_x_rest = f_leg_A_x_rest + f_leg_B_x_rest + f_leg_C_x_rest + f_leg_D_x_rest;
+    g[0 * stride] = total_force_x_rest;
     double total_force_y_rest = f_leg_A_y_rest + f_leg_B_y_rest + f_leg_C_y_rest + f_leg_D_y_rest + f_leg_E_y_rest + f_leg_F_y_rest;
     double total_force_z_rest = f_leg_A_z_rest + f_leg_B_z_rest + f_leg_C_z_rest + f_leg_D_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest;
     double total_moment_x_rest = -f_leg_A_y_rest*r_A_z + f_leg_A_z_rest*r_A_y - f_leg_B_y_rest*r_B_z + f_leg_B_z_rest*r_B_y - f_leg_C_y_rest*r_C_z + f_leg_C_z_rest*r_C_y - f_leg_D_y_rest*r_D_z + f_leg_D_z_rest*r_D_y - f_leg_E_y_rest*r_E_z + f_leg_E_z_rest*r_E_y - f_leg_F_y_rest*r_F_z + f_leg_F_z_rest*r_F_y + n_platform_x_rest;
@@ -11417,15 +11420,12 @@ GTAU_BODY double gantry5_gravity_tail(const int early, const double unit, double
     double F_xi_rZ_rest = axis_rZ_y*total_moment_y_rest + c_rX*total_moment_z_rest;
     double F_xi_rY_rest = axis_rY_x*total_moment_x_rest + axis_rY_y*total_moment_y_rest + axis_rY_z*total_moment_z_rest;
     double F_Y_rest = F_xi_rY_rest*rY_dY + total_force_y_rest;
-    double F_Z_rest = F_xi_rY_rest*rY_dZ + total_force_z_rest;
-    double F_rX_rest = F_xi_rY_rest*rY_drX + total_moment_x_rest;
-    double F_rZ_rest = F_xi_rY_rest*rY_drZ + F_xi_rZ_rest;
-
-    /* -- outputs -- */
-    g[0 * stride] = total_force_x_rest;
     g[1 * stride] = F_Y_rest;
+    double F_Z_rest = F_xi_rY_rest*rY_dZ + total_force_z_rest;
     g[2 * stride] = F_Z_rest;
+    double F_rX_rest = F_xi_rY_rest*rY_drX + total_moment_x_rest;
     g[3 * stride] = F_rX_rest;
+    double F_rZ_rest = F_xi_rY_rest*rY_drZ + F_xi_rZ_rest;
     g[4 * stride] = F_rZ_rest;
     return code;
 }
@@ -11689,7 +11689,8 @@ GTAU_BODY double gantry5_dynamics_terms_root(const int early, const double unit,
  * gantry5_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
@@ -12257,6 +12258,8 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_dddY = ma2*s_ddot_A_dddY;
     double actuator_inertia_3_dddY = ma3*s_ddot_C_dddY;
     double F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY;
+    mass[1 * stride] = F_total_X_dddY;
+    mass[5 * stride] = F_total_X_dddY;
     double t229 = inv_leg_jac_B_1_1*r_B_x;
     double t230 = inv_leg_jac_B_1_2*r_B_x;
     double t231 = -inv_leg_jac_B_1_1*r_B_z + inv_leg_jac_B_1_2*r_B_y;
@@ -12325,6 +12328,7 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_4_dddY = ell_ddot_B_dddY*ma4;
     double actuator_inertia_5_dddY = ell_ddot_D_dddY*ma5;
     double F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY + actuator_inertia_4_dddY*dq4_dY + actuator_inertia_5_dddY*dq5_dY;
+    mass[6 * stride] = F_total_Y_dddY;
     double omega_x_dot_dddZ = -rY_dZ*s_rZ;
     double t250 = c_rZ*rY_dZ;
     double omega_y_dot_dddZ = c_rX*t250;
@@ -12377,6 +12381,8 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_dddZ = ma2*s_ddot_A_dddZ;
     double actuator_inertia_3_dddZ = ma3*s_ddot_C_dddZ;
     double F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ;
+    mass[2 * stride] = F_total_X_dddZ;
+    mass[10 * stride] = F_total_X_dddZ;
     double theta_ddot_B_dddZ = inv_leg_jac_B_1_2 + omega_x_dot_dddZ*t231 - omega_y_dot_dddZ*t230 + omega_z_dot_dddZ*t229;
     double H_B_theta_dddZ = t233*theta_ddot_B_dddZ;
     double f_leg_B_y_dddZ = H_B_ell_dddZ*u_B_y + H_B_phi_dddZ*inv_leg_jac_B_0_1 + H_B_theta_dddZ*inv_leg_jac_B_1_1;
@@ -12424,10 +12430,13 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_4_dddZ = ell_ddot_B_dddZ*ma4;
     double actuator_inertia_5_dddZ = ell_ddot_D_dddZ*ma5;
     double F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY + actuator_inertia_4_dddZ*dq4_dY + actuator_inertia_5_dddZ*dq5_dY;
+    mass[7 * stride] = F_total_Y_dddZ;
+    mass[11 * stride] = F_total_Y_dddZ;
     double f_platform_z_dddZ = -MS_x*omega_y_dot_dddZ + MS_y*omega_x_dot_dddZ + mp;
     double total_force_z_dddZ = f_leg_A_z_dddZ + f_leg_B_z_dddZ + f_leg_C_z_dddZ + f_leg_D_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ;
     double F_Z_dddZ = F_xi_rY_dddZ*rY_dZ + total_force_z_dddZ;
     double F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ + actuator_inertia_4_dddZ*dq4_dZ + actuator_inertia_5_dddZ*dq5_dZ;
+    mass[12 * stride] = F_total_Z_dddZ;
     double omega_x_dot_dddrX = -rY_drX*s_rZ + 1.0;
     double t267 = c_rZ*rY_drX;
     double omega_y_dot_dddrX = c_rX*t267;
@@ -12480,6 +12489,8 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_dddrX = ma2*s_ddot_A_dddrX;
     double actuator_inertia_3_dddrX = ma3*s_ddot_C_dddrX;
     double F_total_X_dddrX = actuator_inertia_1_dddrX + actuator_inertia_2_dddrX + actuator_inertia_3_dddrX + total_force_x_dddrX;
+    mass[3 * stride] = F_total_X_dddrX;
+    mass[15 * stride] = F_total_X_dddrX;
     double theta_ddot_B_dddrX = omega_x_dot_dddrX*t231 - omega_y_dot_dddrX*t230 + omega_z_dot_dddrX*t229;
     double H_B_theta_dddrX = t233*theta_ddot_B_dddrX;
     double f_leg_B_y_dddrX = H_B_ell_dddrX*u_B_y + H_B_phi_dddrX*inv_leg_jac_B_0_1 + H_B_theta_dddrX*inv_leg_jac_B_1_1;
@@ -12527,12 +12538,17 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_4_dddrX = ell_ddot_B_dddrX*ma4;
     double actuator_inertia_5_dddrX = ell_ddot_D_dddrX*ma5;
     double F_total_Y_dddrX = F_Y_dddrX + actuator_inertia_1_dddrX*dq1_dY + actuator_inertia_2_dddrX*dq2_dY + actuator_inertia_3_dddrX*dq3_dY + actuator_inertia_4_dddrX*dq4_dY + actuator_inertia_5_dddrX*dq5_dY;
+    mass[8 * stride] = F_total_Y_dddrX;
+    mass[16 * stride] = F_total_Y_dddrX;
     double f_platform_z_dddrX = -MS_x*omega_y_dot_dddrX + MS_y*omega_x_dot_dddrX;
     double total_force_z_dddrX = f_leg_A_z_dddrX + f_leg_B_z_dddrX + f_leg_C_z_dddrX + f_leg_D_z_dddrX + f_leg_E_z_dddrX + f_leg_F_z_dddrX + f_platform_z_dddrX;
     double F_Z_dddrX = F_xi_rY_dddrX*rY_dZ + total_force_z_dddrX;
     double F_total_Z_dddrX = F_Z_dddrX + actuator_inertia_1_dddrX*dq1_dZ + actuator_inertia_2_dddrX*dq2_dZ + actuator_inertia_3_dddrX*dq3_dZ + actuator_inertia_4_dddrX*dq4_dZ + actuator_inertia_5_dddrX*dq5_dZ;
+    mass[13 * stride] = F_total_Z_dddrX;
+    mass[17 * stride] = F_total_Z_dddrX;
     double F_rX_dddrX = F_xi_rY_dddrX*rY_drX + total_moment_x_dddrX;
     double F_total_rX_dddrX = F_rX_dddrX + actuator_inertia_1_dddrX*dq1_drX + actuator_inertia_2_dddrX*dq2_drX + actuator_inertia_3_dddrX*dq3_drX + actuator_inertia_4_dddrX*dq4_drX + actuator_inertia_5_dddrX*dq5_drX;
+    mass[18 * stride] = F_total_rX_dddrX;
     double omega_x_dot_dddrZ = -rY_drZ*s_rZ;
     double t284 = c_rZ*rY_drZ;
     double omega_y_dot_dddrZ = axis_rZ_y + c_rX*t284;
@@ -12585,6 +12601,8 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_2_dddrZ = ma2*s_ddot_A_dddrZ;
     double actuator_inertia_3_dddrZ = ma3*s_ddot_C_dddrZ;
     double F_total_X_dddrZ = actuator_inertia_1_dddrZ + actuator_inertia_2_dddrZ + actuator_inertia_3_dddrZ + total_force_x_dddrZ;
+    mass[4 * stride] = F_total_X_dddrZ;
+    mass[20 * stride] = F_total_X_dddrZ;
     double theta_ddot_B_dddrZ = omega_x_dot_dddrZ*t231 - omega_y_dot_dddrZ*t230 + omega_z_dot_dddrZ*t229;
     double H_B_theta_dddrZ = t233*theta_ddot_B_dddrZ;
     double f_leg_B_y_dddrZ = H_B_ell_dddrZ*u_B_y + H_B_phi_dddrZ*inv_leg_jac_B_0_1 + H_B_theta_dddrZ*inv_leg_jac_B_1_1;
@@ -12632,15 +12650,22 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double actuator_inertia_4_dddrZ = ell_ddot_B_dddrZ*ma4;
     double actuator_inertia_5_dddrZ = ell_ddot_D_dddrZ*ma5;
     double F_total_Y_dddrZ = F_Y_dddrZ + actuator_inertia_1_dddrZ*dq1_dY + actuator_inertia_2_dddrZ*dq2_dY + actuator_inertia_3_dddrZ*dq3_dY + actuator_inertia_4_dddrZ*dq4_dY + actuator_inertia_5_dddrZ*dq5_dY;
+    mass[9 * stride] = F_total_Y_dddrZ;
+    mass[21 * stride] = F_total_Y_dddrZ;
     double f_platform_z_dddrZ = -MS_x*omega_y_dot_dddrZ + MS_y*omega_x_dot_dddrZ;
     double total_force_z_dddrZ = f_leg_A_z_dddrZ + f_leg_B_z_dddrZ + f_leg_C_z_dddrZ + f_leg_D_z_dddrZ + f_leg_E_z_dddrZ + f_leg_F_z_dddrZ + f_platform_z_dddrZ;
     double F_Z_dddrZ = F_xi_rY_dddrZ*rY_dZ + total_force_z_dddrZ;
     double F_total_Z_dddrZ = F_Z_dddrZ + actuator_inertia_1_dddrZ*dq1_dZ + actuator_inertia_2_dddrZ*dq2_dZ + actuator_inertia_3_dddrZ*dq3_dZ + actuator_inertia_4_dddrZ*dq4_dZ + actuator_inertia_5_dddrZ*dq5_dZ;
+    mass[14 * stride] = F_total_Z_dddrZ;
+    mass[22 * stride] = F_total_Z_dddrZ;
     double F_rX_dddrZ = F_xi_rY_dddrZ*rY_drX + total_moment_x_dddrZ;
     double F_total_rX_dddrZ = F_rX_dddrZ + actuator_inertia_1_dddrZ*dq1_drX + actuator_inertia_2_dddrZ*dq2_drX + actuator_inertia_3_dddrZ*dq3_drX + actuator_inertia_4_dddrZ*dq4_drX + actuator_inertia_5_dddrZ*dq5_drX;
+    mass[19 * stride] = F_total_rX_dddrZ;
+    mass[23 * stride] = F_total_rX_dddrZ;
     double F_xi_rZ_dddrZ = axis_rZ_y*total_moment_y_dddrZ + c_rX*total_moment_z_dddrZ;
     double F_rZ_dddrZ = F_xi_rY_dddrZ*rY_drZ + F_xi_rZ_dddrZ;
     double F_total_rZ_dddrZ = F_rZ_dddrZ + actuator_inertia_1_dddrZ*dq1_drZ + actuator_inertia_2_dddrZ*dq2_drZ + actuator_inertia_3_dddrZ*dq3_drZ + actuator_inertia_4_dddrZ*dq4_drZ + actuator_inertia_5_dddrZ*dq5_drZ;
+    mass[24 * stride] = F_total_rZ_dddrZ;
 
     /* -- link_dynamics -- */
     double t301 = 6.13125*ml;
@@ -12688,6 +12713,7 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
 
     /* -- assembly -- */
     double total_force_x_rest = f_leg_A_x_rest + f_leg_B_x_rest + f_leg_C_x_rest + f_leg_D_x_rest;
+    gravity[0 * stride] = total_force_x_rest;
     double total_force_y_rest = f_leg_A_y_rest + f_leg_B_y_rest + f_leg_C_y_rest + f_leg_D_y_rest + f_leg_E_y_rest + f_leg_F_y_rest;
     double total_force_z_rest = f_leg_A_z_rest + f_leg_B_z_rest + f_leg_C_z_rest + f_leg_D_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest;
     double total_moment_x_rest = -f_leg_A_y_rest*r_A_z + f_leg_A_z_rest*r_A_y - f_leg_B_y_rest*r_B_z + f_leg_B_z_rest*r_B_y - f_leg_C_y_rest*r_C_z + f_leg_C_z_rest*r_C_y - f_leg_D_y_rest*r_D_z + f_leg_D_z_rest*r_D_y - f_leg_E_y_rest*r_E_z + f_leg_E_z_rest*r_E_y - f_leg_F_y_rest*r_F_z + f_leg_F_z_rest*r_F_y + n_platform_x_rest;
@@ -12696,9 +12722,13 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
     double F_xi_rZ_rest = axis_rZ_y*total_moment_y_rest + c_rX*total_moment_z_rest;
     double F_xi_rY_rest = axis_rY_x*total_moment_x_rest + axis_rY_y*total_moment_y_rest + axis_rY_z*total_moment_z_rest;
     double F_Y_rest = F_xi_rY_rest*rY_dY + total_force_y_rest;
+    gravity[1 * stride] = F_Y_rest;
     double F_Z_rest = F_xi_rY_rest*rY_dZ + total_force_z_rest;
+    gravity[2 * stride] = F_Z_rest;
     double F_rX_rest = F_xi_rY_rest*rY_drX + total_moment_x_rest;
+    gravity[3 * stride] = F_rX_rest;
     double F_rZ_rest = F_xi_rY_rest*rY_drZ + F_xi_rZ_rest;
+    gravity[4 * stride] = F_rZ_rest;
 
     /* -- accelerations -- */
     double t306 = X_dot - q3_dot;
@@ -12885,47 +12915,18 @@ GTAU_BODY double gantry5_dynamics_terms_tail(const int early, const double unit,
 
     /* -- standard_form -- */
     double velocity_force_X = F_total_X_coast - total_force_x_rest;
-    double velocity_force_Y = -F_Y_rest + F_total_Y_coast;
-    double velocity_force_Z = -F_Z_rest + F_total_Z_coast;
-    double velocity_force_rX = -F_rX_rest + F_total_rX_coast;
-    double velocity_force_rZ = -F_rZ_rest + F_total_rZ_coast;
-
-    /* -- outputs -- */
-    mass[0 * stride] = F_total_X_dddX;
-    mass[1 * stride] = F_total_X_dddY;
-    mass[2 * stride] = F_total_X_dddZ;
-    mass[3 * stride] = F_total_X_dddrX;
-    mass[4 * stride] = F_total_X_dddrZ;
-    mass[5 * stride] = F_total_X_dddY;
-    mass[6 * stride] = F_total_Y_dddY;
-    mass[7 * stride] = F_total_Y_dddZ;
-    mass[8 * stride] = F_total_Y_dddrX;
-    mass[9 * stride] = F_total_Y_dddrZ;
-    mass[10 * stride] = F_total_X_dddZ;
-    mass[11 * stride] = F_total_Y_dddZ;
-    mass[12 * stride] = F_total_Z_dddZ;
-    mass[13 * stride] = F_total_Z_dddrX;
-    mass[14 * stride] = F_total_Z_dddrZ;
-    mass[15 * stride] = F_total_X_dddrX;
-    mass[16 * stride] = F_total_Y_dddrX;
-    mass[17 * stride] = F_total_Z_dddrX;
-    mass[18 * stride] = F_total_rX_dddrX;
-    mass[19 * stride] = F_total_rX_dddrZ;
-    mass[20 * stride] = F_total_X_dddrZ;
-    mass[21 * stride] = F_total_Y_dddrZ;
-    mass[22 * stride] = F_total_Z_dddrZ;
-    mass[23 * stride] = F_total_rX_dddrZ;
-    mass[24 * stride] = F_total_rZ_dddrZ;
     velocity_force[0 * stride] = velocity_force_X;
+    double velocity_force_Y = -F_Y_rest + F_total_Y_coast;
     velocity_force[1 * stride] = velocity_force_Y;
+    double velocity_force_Z = -F_Z_rest + F_total_Z_coast;
     velocity_force[2 * stride] = velocity_force_Z;
+    double velocity_force_rX = -F_rX_rest + F_total_rX_coast;
     velocity_force[3 * stride] = velocity_force_rX;
+    double velocity_force_rZ = -F_rZ_rest + F_total_rZ_coast;
     velocity_force[4 * stride] = velocity_force_rZ;
-    gravity[0 * stride] = total_force_x_rest;
-    gravity[1 * stride] = F_Y_rest;
-    gravity[2 * stride] = F_Z_rest;
-    gravity[3 * stride] = F_rX_rest;
-    gravity[4 * stride] = F_rZ_rest;
+
+    /* -- outputs not stored where computed -- */
+    mass[0 * stride] = F_total_X_dddX;
     return code;
 }
 
@@ -13231,7 +13232,8 @@ GTAU_BODY double gantry5_actuator_dynamics_root(const int early, const double un
  * gantry5_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
@@ -14896,40 +14898,70 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, const double un
     double t606 = F_total_X_dddrX*dX_dq_0 + F_total_Y_dddrX*dY_dq_0 + F_total_Z_dddrX*dZ_dq_0 + F_total_rX_dddrX*drX_dq_0 + F_total_rX_dddrZ*drZ_dq_0;
     double t607 = F_total_X_dddrZ*dX_dq_0 + F_total_Y_dddrZ*dY_dq_0 + F_total_Z_dddrZ*dZ_dq_0 + F_total_rX_dddrZ*drX_dq_0 + F_total_rZ_dddrZ*drZ_dq_0;
     double Mq_0_0 = dX_dq_0*t603 + dY_dq_0*t604 + dZ_dq_0*t605 + drX_dq_0*t606 + drZ_dq_0*t607;
+    mass[0 * stride] = Mq_0_0;
     double Mq_0_1 = dX_dq_1*t603 + dY_dq_1*t604 + dZ_dq_1*t605 + drX_dq_1*t606 + drZ_dq_1*t607;
+    mass[1 * stride] = Mq_0_1;
+    mass[5 * stride] = Mq_0_1;
     double Mq_0_2 = dX_dq_2*t603 + dY_dq_2*t604 + dZ_dq_2*t605 + drX_dq_2*t606 + drZ_dq_2*t607;
+    mass[2 * stride] = Mq_0_2;
+    mass[10 * stride] = Mq_0_2;
     double Mq_0_3 = dX_dq_3*t603 + dY_dq_3*t604 + dZ_dq_3*t605 + drX_dq_3*t606 + drZ_dq_3*t607;
+    mass[3 * stride] = Mq_0_3;
+    mass[15 * stride] = Mq_0_3;
     double Mq_0_4 = dX_dq_4*t603 + dY_dq_4*t604 + dZ_dq_4*t605 + drX_dq_4*t606 + inv_robot_lu_U_4_4*t607;
+    mass[4 * stride] = Mq_0_4;
+    mass[20 * stride] = Mq_0_4;
     double t608 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1 + F_total_X_dddrX*drX_dq_1 + F_total_X_dddrZ*drZ_dq_1;
     double t609 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1 + F_total_Y_dddrX*drX_dq_1 + F_total_Y_dddrZ*drZ_dq_1;
     double t610 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1 + F_total_Z_dddrX*drX_dq_1 + F_total_Z_dddrZ*drZ_dq_1;
     double t611 = F_total_X_dddrX*dX_dq_1 + F_total_Y_dddrX*dY_dq_1 + F_total_Z_dddrX*dZ_dq_1 + F_total_rX_dddrX*drX_dq_1 + F_total_rX_dddrZ*drZ_dq_1;
     double t612 = F_total_X_dddrZ*dX_dq_1 + F_total_Y_dddrZ*dY_dq_1 + F_total_Z_dddrZ*dZ_dq_1 + F_total_rX_dddrZ*drX_dq_1 + F_total_rZ_dddrZ*drZ_dq_1;
     double Mq_1_1 = dX_dq_1*t608 + dY_dq_1*t609 + dZ_dq_1*t610 + drX_dq_1*t611 + drZ_dq_1*t612;
+    mass[6 * stride] = Mq_1_1;
     double Mq_1_2 = dX_dq_2*t608 + dY_dq_2*t609 + dZ_dq_2*t610 + drX_dq_2*t611 + drZ_dq_2*t612;
+    mass[7 * stride] = Mq_1_2;
+    mass[11 * stride] = Mq_1_2;
     double Mq_1_3 = dX_dq_3*t608 + dY_dq_3*t609 + dZ_dq_3*t610 + drX_dq_3*t611 + drZ_dq_3*t612;
+    mass[8 * stride] = Mq_1_3;
+    mass[16 * stride] = Mq_1_3;
     double Mq_1_4 = dX_dq_4*t608 + dY_dq_4*t609 + dZ_dq_4*t610 + drX_dq_4*t611 + inv_robot_lu_U_4_4*t612;
+    mass[9 * stride] = Mq_1_4;
+    mass[21 * stride] = Mq_1_4;
     double t613 = F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*dZ_dq_2 + F_total_X_dddrX*drX_dq_2 + F_total_X_dddrZ*drZ_dq_2;
     double t614 = F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*dZ_dq_2 + F_total_Y_dddrX*drX_dq_2 + F_total_Y_dddrZ*drZ_dq_2;
     double t615 = F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*dZ_dq_2 + F_total_Z_dddrX*drX_dq_2 + F_total_Z_dddrZ*drZ_dq_2;
     double t616 = F_total_X_dddrX*dX_dq_2 + F_total_Y_dddrX*dY_dq_2 + F_total_Z_dddrX*dZ_dq_2 + F_total_rX_dddrX*drX_dq_2 + F_total_rX_dddrZ*drZ_dq_2;
     double t617 = F_total_X_dddrZ*dX_dq_2 + F_total_Y_dddrZ*dY_dq_2 + F_total_Z_dddrZ*dZ_dq_2 + F_total_rX_dddrZ*drX_dq_2 + F_total_rZ_dddrZ*drZ_dq_2;
     double Mq_2_2 = dX_dq_2*t613 + dY_dq_2*t614 + dZ_dq_2*t615 + drX_dq_2*t616 + drZ_dq_2*t617;
+    mass[12 * stride] = Mq_2_2;
     double Mq_2_3 = dX_dq_3*t613 + dY_dq_3*t614 + dZ_dq_3*t615 + drX_dq_3*t616 + drZ_dq_3*t617;
+    mass[13 * stride] = Mq_2_3;
+    mass[17 * stride] = Mq_2_3;
     double Mq_2_4 = dX_dq_4*t613 + dY_dq_4*t614 + dZ_dq_4*t615 + drX_dq_4*t616 + inv_robot_lu_U_4_4*t617;
+    mass[14 * stride] = Mq_2_4;
+    mass[22 * stride] = Mq_2_4;
     double t618 = F_total_X_dddX*dX_dq_3 + F_total_X_dddY*dY_dq_3 + F_total_X_dddZ*dZ_dq_3 + F_total_X_dddrX*drX_dq_3 + F_total_X_dddrZ*drZ_dq_3;
     double t619 = F_total_X_dddY*dX_dq_3 + F_total_Y_dddY*dY_dq_3 + F_total_Y_dddZ*dZ_dq_3 + F_total_Y_dddrX*drX_dq_3 + F_total_Y_dddrZ*drZ_dq_3;
     double t620 = F_total_X_dddZ*dX_dq_3 + F_total_Y_dddZ*dY_dq_3 + F_total_Z_dddZ*dZ_dq_3 + F_total_Z_dddrX*drX_dq_3 + F_total_Z_dddrZ*drZ_dq_3;
     double t621 = F_total_X_dddrX*dX_dq_3 + F_total_Y_dddrX*dY_dq_3 + F_total_Z_dddrX*dZ_dq_3 + F_total_rX_dddrX*drX_dq_3 + F_total_rX_dddrZ*drZ_dq_3;
     double t622 = F_total_X_dddrZ*dX_dq_3 + F_total_Y_dddrZ*dY_dq_3 + F_total_Z_dddrZ*dZ_dq_3 + F_total_rX_dddrZ*drX_dq_3 + F_total_rZ_dddrZ*drZ_dq_3;
     double Mq_3_3 = dX_dq_3*t618 + dY_dq_3*t619 + dZ_dq_3*t620 + drX_dq_3*t621 + drZ_dq_3*t622;
+    mass[18 * stride] = Mq_3_3;
     double Mq_3_4 = dX_dq_4*t618 + dY_dq_4*t619 + dZ_dq_4*t620 + drX_dq_4*t621 + inv_robot_lu_U_4_4*t622;
+    mass[19 * stride] = Mq_3_4;
+    mass[23 * stride] = Mq_3_4;
     double Mq_4_4 = dX_dq_4*(F_total_X_dddX*dX_dq_4 + F_total_X_dddY*dY_dq_4 + F_total_X_dddZ*dZ_dq_4 + F_total_X_dddrX*drX_dq_4 + F_total_X_dddrZ*inv_robot_lu_U_4_4) + dY_dq_4*(F_total_X_dddY*dX_dq_4 + F_total_Y_dddY*dY_dq_4 + F_total_Y_dddZ*dZ_dq_4 + F_total_Y_dddrX*drX_dq_4 + F_total_Y_dddrZ*inv_robot_lu_U_4_4) + dZ_dq_4*(F_total_X_dddZ*dX_dq_4 + F_total_Y_dddZ*dY_dq_4 + F_total_Z_dddZ*dZ_dq_4 + F_total_Z_dddrX*drX_dq_4 + F_total_Z_dddrZ*inv_robot_lu_U_4_4) + drX_dq_4*(F_total_X_dddrX*dX_dq_4 + F_total_Y_dddrX*dY_dq_4 + F_total_Z_dddrX*dZ_dq_4 + F_total_rX_dddrX*drX_dq_4 + F_total_rX_dddrZ*inv_robot_lu_U_4_4) + inv_robot_lu_U_4_4*(F_total_X_dddrZ*dX_dq_4 + F_total_Y_dddrZ*dY_dq_4 + F_total_Z_dddrZ*dZ_dq_4 + F_total_rX_dddrZ*drX_dq_4 + F_total_rZ_dddrZ*inv_robot_lu_U_4_4);
+    mass[24 * stride] = Mq_4_4;
     double gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0 + F_rX_rest*drX_dq_0 + F_rZ_rest*drZ_dq_0 + dX_dq_0*total_force_x_rest;
+    gravity[0 * stride] = gq_0;
     double gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1 + F_rX_rest*drX_dq_1 + F_rZ_rest*drZ_dq_1 + dX_dq_1*total_force_x_rest;
+    gravity[1 * stride] = gq_1;
     double gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*dZ_dq_2 + F_rX_rest*drX_dq_2 + F_rZ_rest*drZ_dq_2 + dX_dq_2*total_force_x_rest;
+    gravity[2 * stride] = gq_2;
     double gq_3 = F_Y_rest*dY_dq_3 + F_Z_rest*dZ_dq_3 + F_rX_rest*drX_dq_3 + F_rZ_rest*drZ_dq_3 + dX_dq_3*total_force_x_rest;
+    gravity[3 * stride] = gq_3;
     double gq_4 = F_Y_rest*dY_dq_4 + F_Z_rest*dZ_dq_4 + F_rX_rest*drX_dq_4 + F_rZ_rest*inv_robot_lu_U_4_4 + dX_dq_4*total_force_x_rest;
+    gravity[4 * stride] = gq_4;
     double qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ + dq1_drX*rX_dot + dq1_drZ*rZ_dot;
     double qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ + dq2_drX*rX_dot + dq2_drZ*rZ_dot;
     double qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ + dq3_drX*rX_dot + dq3_drZ*rZ_dot;
@@ -14941,47 +14973,15 @@ GTAU_BODY double gantry5_actuator_dynamics_tail(const int early, const double un
     double t626 = qd_of_xd_0*(F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rX;
     double t627 = qd_of_xd_0*(F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot) + qd_of_xd_3*(F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot) + qd_of_xd_4*(F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot) + velocity_force_rZ;
     double cq_0 = dX_dq_0*t623 + dY_dq_0*t624 + dZ_dq_0*t625 + drX_dq_0*t626 + drZ_dq_0*t627;
-    double cq_1 = dX_dq_1*t623 + dY_dq_1*t624 + dZ_dq_1*t625 + drX_dq_1*t626 + drZ_dq_1*t627;
-    double cq_2 = dX_dq_2*t623 + dY_dq_2*t624 + dZ_dq_2*t625 + drX_dq_2*t626 + drZ_dq_2*t627;
-    double cq_3 = dX_dq_3*t623 + dY_dq_3*t624 + dZ_dq_3*t625 + drX_dq_3*t626 + drZ_dq_3*t627;
-    double cq_4 = dX_dq_4*t623 + dY_dq_4*t624 + dZ_dq_4*t625 + drX_dq_4*t626 + inv_robot_lu_U_4_4*t627;
-
-    /* -- outputs -- */
-    mass[0 * stride] = Mq_0_0;
-    mass[1 * stride] = Mq_0_1;
-    mass[2 * stride] = Mq_0_2;
-    mass[3 * stride] = Mq_0_3;
-    mass[4 * stride] = Mq_0_4;
-    mass[5 * stride] = Mq_0_1;
-    mass[6 * stride] = Mq_1_1;
-    mass[7 * stride] = Mq_1_2;
-    mass[8 * stride] = Mq_1_3;
-    mass[9 * stride] = Mq_1_4;
-    mass[10 * stride] = Mq_0_2;
-    mass[11 * stride] = Mq_1_2;
-    mass[12 * stride] = Mq_2_2;
-    mass[13 * stride] = Mq_2_3;
-    mass[14 * stride] = Mq_2_4;
-    mass[15 * stride] = Mq_0_3;
-    mass[16 * stride] = Mq_1_3;
-    mass[17 * stride] = Mq_2_3;
-    mass[18 * stride] = Mq_3_3;
-    mass[19 * stride] = Mq_3_4;
-    mass[20 * stride] = Mq_0_4;
-    mass[21 * stride] = Mq_1_4;
-    mass[22 * stride] = Mq_2_4;
-    mass[23 * stride] = Mq_3_4;
-    mass[24 * stride] = Mq_4_4;
     velocity_force[0 * stride] = cq_0;
+    double cq_1 = dX_dq_1*t623 + dY_dq_1*t624 + dZ_dq_1*t625 + drX_dq_1*t626 + drZ_dq_1*t627;
     velocity_force[1 * stride] = cq_1;
+    double cq_2 = dX_dq_2*t623 + dY_dq_2*t624 + dZ_dq_2*t625 + drX_dq_2*t626 + drZ_dq_2*t627;
     velocity_force[2 * stride] = cq_2;
+    double cq_3 = dX_dq_3*t623 + dY_dq_3*t624 + dZ_dq_3*t625 + drX_dq_3*t626 + drZ_dq_3*t627;
     velocity_force[3 * stride] = cq_3;
+    double cq_4 = dX_dq_4*t623 + dY_dq_4*t624 + dZ_dq_4*t625 + drX_dq_4*t626 + inv_robot_lu_U_4_4*t627;
     velocity_force[4 * stride] = cq_4;
-    gravity[0 * stride] = gq_0;
-    gravity[1 * stride] = gq_1;
-    gravity[2 * stride] = gq_2;
-    gravity[3 * stride] = gq_3;
-    gravity[4 * stride] = gq_4;
     return code;
 }
 
@@ -15287,7 +15287,8 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_root(const int early, const do
  * gantry5_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
@@ -17809,76 +17810,74 @@ GTAU_BODY double gantry5_actuator_coriolis_matrix_tail(const int early, const do
     double t935 = C_3_0*dX_dq_0 + C_3_1*dY_dq_0 + C_3_2*dZ_dq_0 + C_3_3*drX_dq_0 + C_3_4*drZ_dq_0 + F_total_X_dddrX*dX_dq_0_dot + F_total_Y_dddrX*dY_dq_0_dot + F_total_Z_dddrX*dZ_dq_0_dot + F_total_rX_dddrX*drX_dq_0_dot + F_total_rX_dddrZ*drZ_dq_0_dot;
     double t936 = C_4_0*dX_dq_0 + C_4_1*dY_dq_0 + C_4_2*dZ_dq_0 + C_4_3*drX_dq_0 + C_4_4*drZ_dq_0 + F_total_X_dddrZ*dX_dq_0_dot + F_total_Y_dddrZ*dY_dq_0_dot + F_total_Z_dddrZ*dZ_dq_0_dot + F_total_rX_dddrZ*drX_dq_0_dot + F_total_rZ_dddrZ*drZ_dq_0_dot;
     double Cq_0_0 = dX_dq_0*t932 + dY_dq_0*t933 + dZ_dq_0*t934 + drX_dq_0*t935 + drZ_dq_0*t936;
+    coriolis[0 * stride] = Cq_0_0;
     double t937 = C_0_0*dX_dq_1 + C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + C_0_3*drX_dq_1 + C_0_4*drZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot + F_total_X_dddrX*drX_dq_1_dot + F_total_X_dddrZ*drZ_dq_1_dot;
     double t938 = C_1_0*dX_dq_1 + C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + C_1_3*drX_dq_1 + C_1_4*drZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot + F_total_Y_dddrX*drX_dq_1_dot + F_total_Y_dddrZ*drZ_dq_1_dot;
     double t939 = C_2_0*dX_dq_1 + C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + C_2_3*drX_dq_1 + C_2_4*drZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot + F_total_Z_dddrX*drX_dq_1_dot + F_total_Z_dddrZ*drZ_dq_1_dot;
     double t940 = C_3_0*dX_dq_1 + C_3_1*dY_dq_1 + C_3_2*dZ_dq_1 + C_3_3*drX_dq_1 + C_3_4*drZ_dq_1 + F_total_X_dddrX*dX_dq_1_dot + F_total_Y_dddrX*dY_dq_1_dot + F_total_Z_dddrX*dZ_dq_1_dot + F_total_rX_dddrX*drX_dq_1_dot + F_total_rX_dddrZ*drZ_dq_1_dot;
     double t941 = C_4_0*dX_dq_1 + C_4_1*dY_dq_1 + C_4_2*dZ_dq_1 + C_4_3*drX_dq_1 + C_4_4*drZ_dq_1 + F_total_X_dddrZ*dX_dq_1_dot + F_total_Y_dddrZ*dY_dq_1_dot + F_total_Z_dddrZ*dZ_dq_1_dot + F_total_rX_dddrZ*drX_dq_1_dot + F_total_rZ_dddrZ*drZ_dq_1_dot;
     double Cq_0_1 = dX_dq_0*t937 + dY_dq_0*t938 + dZ_dq_0*t939 + drX_dq_0*t940 + drZ_dq_0*t941;
+    coriolis[1 * stride] = Cq_0_1;
     double t942 = C_0_0*dX_dq_2 + C_0_1*dY_dq_2 + C_0_2*dZ_dq_2 + C_0_3*drX_dq_2 + C_0_4*drZ_dq_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*dZ_dq_2_dot + F_total_X_dddrX*drX_dq_2_dot + F_total_X_dddrZ*drZ_dq_2_dot;
     double t943 = C_1_0*dX_dq_2 + C_1_1*dY_dq_2 + C_1_2*dZ_dq_2 + C_1_3*drX_dq_2 + C_1_4*drZ_dq_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*dZ_dq_2_dot + F_total_Y_dddrX*drX_dq_2_dot + F_total_Y_dddrZ*drZ_dq_2_dot;
     double t944 = C_2_0*dX_dq_2 + C_2_1*dY_dq_2 + C_2_2*dZ_dq_2 + C_2_3*drX_dq_2 + C_2_4*drZ_dq_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*dZ_dq_2_dot + F_total_Z_dddrX*drX_dq_2_dot + F_total_Z_dddrZ*drZ_dq_2_dot;
     double t945 = C_3_0*dX_dq_2 + C_3_1*dY_dq_2 + C_3_2*dZ_dq_2 + C_3_3*drX_dq_2 + C_3_4*drZ_dq_2 + F_total_X_dddrX*dX_dq_2_dot + F_total_Y_dddrX*dY_dq_2_dot + F_total_Z_dddrX*dZ_dq_2_dot + F_total_rX_dddrX*drX_dq_2_dot + F_total_rX_dddrZ*drZ_dq_2_dot;
     double t946 = C_4_0*dX_dq_2 + C_4_1*dY_dq_2 + C_4_2*dZ_dq_2 + C_4_3*drX_dq_2 + C_4_4*drZ_dq_2 + F_total_X_dddrZ*dX_dq_2_dot + F_total_Y_dddrZ*dY_dq_2_dot + F_total_Z_dddrZ*dZ_dq_2_dot + F_total_rX_dddrZ*drX_dq_2_dot + F_total_rZ_dddrZ*drZ_dq_2_dot;
     double Cq_0_2 = dX_dq_0*t942 + dY_dq_0*t943 + dZ_dq_0*t944 + drX_dq_0*t945 + drZ_dq_0*t946;
+    coriolis[2 * stride] = Cq_0_2;
     double t947 = C_0_0*dX_dq_3 + C_0_1*dY_dq_3 + C_0_2*dZ_dq_3 + C_0_3*drX_dq_3 + C_0_4*drZ_dq_3 + F_total_X_dddX*dX_dq_3_dot + F_total_X_dddY*dY_dq_3_dot + F_total_X_dddZ*dZ_dq_3_dot + F_total_X_dddrX*drX_dq_3_dot + F_total_X_dddrZ*drZ_dq_3_dot;
     double t948 = C_1_0*dX_dq_3 + C_1_1*dY_dq_3 + C_1_2*dZ_dq_3 + C_1_3*drX_dq_3 + C_1_4*drZ_dq_3 + F_total_X_dddY*dX_dq_3_dot + F_total_Y_dddY*dY_dq_3_dot + F_total_Y_dddZ*dZ_dq_3_dot + F_total_Y_dddrX*drX_dq_3_dot + F_total_Y_dddrZ*drZ_dq_3_dot;
     double t949 = C_2_0*dX_dq_3 + C_2_1*dY_dq_3 + C_2_2*dZ_dq_3 + C_2_3*drX_dq_3 + C_2_4*drZ_dq_3 + F_total_X_dddZ*dX_dq_3_dot + F_total_Y_dddZ*dY_dq_3_dot + F_total_Z_dddZ*dZ_dq_3_dot + F_total_Z_dddrX*drX_dq_3_dot + F_total_Z_dddrZ*drZ_dq_3_dot;
     double t950 = C_3_0*dX_dq_3 + C_3_1*dY_dq_3 + C_3_2*dZ_dq_3 + C_3_3*drX_dq_3 + C_3_4*drZ_dq_3 + F_total_X_dddrX*dX_dq_3_dot + F_total_Y_dddrX*dY_dq_3_dot + F_total_Z_dddrX*dZ_dq_3_dot + F_total_rX_dddrX*drX_dq_3_dot + F_total_rX_dddrZ*drZ_dq_3_dot;
     double t951 = C_4_0*dX_dq_3 + C_4_1*dY_dq_3 + C_4_2*dZ_dq_3 + C_4_3*drX_dq_3 + C_4_4*drZ_dq_3 + F_total_X_dddrZ*dX_dq_3_dot + F_total_Y_dddrZ*dY_dq_3_dot + F_total_Z_dddrZ*dZ_dq_3_dot + F_total_rX_dddrZ*drX_dq_3_dot + F_total_rZ_dddrZ*drZ_dq_3_dot;
     double Cq_0_3 = dX_dq_0*t947 + dY_dq_0*t948 + dZ_dq_0*t949 + drX_dq_0*t950 + drZ_dq_0*t951;
+    coriolis[3 * stride] = Cq_0_3;
     double t952 = C_0_0*dX_dq_4 + C_0_1*dY_dq_4 + C_0_2*dZ_dq_4 + C_0_3*drX_dq_4 + C_0_4*inv_robot_lu_U_4_4 + F_total_X_dddX*dX_dq_4_dot + F_total_X_dddY*dY_dq_4_dot + F_total_X_dddZ*dZ_dq_4_dot + F_total_X_dddrX*drX_dq_4_dot + F_total_X_dddrZ*inv_robot_lu_U_4_4_dot;
     double t953 = C_1_0*dX_dq_4 + C_1_1*dY_dq_4 + C_1_2*dZ_dq_4 + C_1_3*drX_dq_4 + C_1_4*inv_robot_lu_U_4_4 + F_total_X_dddY*dX_dq_4_dot + F_total_Y_dddY*dY_dq_4_dot + F_total_Y_dddZ*dZ_dq_4_dot + F_total_Y_dddrX*drX_dq_4_dot + F_total_Y_dddrZ*inv_robot_lu_U_4_4_dot;
     double t954 = C_2_0*dX_dq_4 + C_2_1*dY_dq_4 + C_2_2*dZ_dq_4 + C_2_3*drX_dq_4 + C_2_4*inv_robot_lu_U_4_4 + F_total_X_dddZ*dX_dq_4_dot + F_total_Y_dddZ*dY_dq_4_dot + F_total_Z_dddZ*dZ_dq_4_dot + F_total_Z_dddrX*drX_dq_4_dot + F_total_Z_dddrZ*inv_robot_lu_U_4_4_dot;
     double t955 = C_3_0*dX_dq_4 + C_3_1*dY_dq_4 + C_3_2*dZ_dq_4 + C_3_3*drX_dq_4 + C_3_4*inv_robot_lu_U_4_4 + F_total_X_dddrX*dX_dq_4_dot + F_total_Y_dddrX*dY_dq_4_dot + F_total_Z_dddrX*dZ_dq_4_dot + F_total_rX_dddrX*drX_dq_4_dot + F_total_rX_dddrZ*inv_robot_lu_U_4_4_dot;
     double t956 = C_4_0*dX_dq_4 + C_4_1*dY_dq_4 + C_4_2*dZ_dq_4 + C_4_3*drX_dq_4 + C_4_4*inv_robot_lu_U_4_4 + F_total_X_dddrZ*dX_dq_4_dot + F_total_Y_dddrZ*dY_dq_4_dot + F_total_Z_dddrZ*dZ_dq_4_dot + F_total_rX_dddrZ*drX_dq_4_dot + F_total_rZ_dddrZ*inv_robot_lu_U_4_4_dot;
     double Cq_0_4 = dX_dq_0*t952 + dY_dq_0*t953 + dZ_dq_0*t954 + drX_dq_0*t955 + drZ_dq_0*t956;
-    double Cq_1_0 = dX_dq_1*t932 + dY_dq_1*t933 + dZ_dq_1*t934 + drX_dq_1*t935 + drZ_dq_1*t936;
-    double Cq_1_1 = dX_dq_1*t937 + dY_dq_1*t938 + dZ_dq_1*t939 + drX_dq_1*t940 + drZ_dq_1*t941;
-    double Cq_1_2 = dX_dq_1*t942 + dY_dq_1*t943 + dZ_dq_1*t944 + drX_dq_1*t945 + drZ_dq_1*t946;
-    double Cq_1_3 = dX_dq_1*t947 + dY_dq_1*t948 + dZ_dq_1*t949 + drX_dq_1*t950 + drZ_dq_1*t951;
-    double Cq_1_4 = dX_dq_1*t952 + dY_dq_1*t953 + dZ_dq_1*t954 + drX_dq_1*t955 + drZ_dq_1*t956;
-    double Cq_2_0 = dX_dq_2*t932 + dY_dq_2*t933 + dZ_dq_2*t934 + drX_dq_2*t935 + drZ_dq_2*t936;
-    double Cq_2_1 = dX_dq_2*t937 + dY_dq_2*t938 + dZ_dq_2*t939 + drX_dq_2*t940 + drZ_dq_2*t941;
-    double Cq_2_2 = dX_dq_2*t942 + dY_dq_2*t943 + dZ_dq_2*t944 + drX_dq_2*t945 + drZ_dq_2*t946;
-    double Cq_2_3 = dX_dq_2*t947 + dY_dq_2*t948 + dZ_dq_2*t949 + drX_dq_2*t950 + drZ_dq_2*t951;
-    double Cq_2_4 = dX_dq_2*t952 + dY_dq_2*t953 + dZ_dq_2*t954 + drX_dq_2*t955 + drZ_dq_2*t956;
-    double Cq_3_0 = dX_dq_3*t932 + dY_dq_3*t933 + dZ_dq_3*t934 + drX_dq_3*t935 + drZ_dq_3*t936;
-    double Cq_3_1 = dX_dq_3*t937 + dY_dq_3*t938 + dZ_dq_3*t939 + drX_dq_3*t940 + drZ_dq_3*t941;
-    double Cq_3_2 = dX_dq_3*t942 + dY_dq_3*t943 + dZ_dq_3*t944 + drX_dq_3*t945 + drZ_dq_3*t946;
-    double Cq_3_3 = dX_dq_3*t947 + dY_dq_3*t948 + dZ_dq_3*t949 + drX_dq_3*t950 + drZ_dq_3*t951;
-    double Cq_3_4 = dX_dq_3*t952 + dY_dq_3*t953 + dZ_dq_3*t954 + drX_dq_3*t955 + drZ_dq_3*t956;
-    double Cq_4_0 = dX_dq_4*t932 + dY_dq_4*t933 + dZ_dq_4*t934 + drX_dq_4*t935 + inv_robot_lu_U_4_4*t936;
-    double Cq_4_1 = dX_dq_4*t937 + dY_dq_4*t938 + dZ_dq_4*t939 + drX_dq_4*t940 + inv_robot_lu_U_4_4*t941;
-    double Cq_4_2 = dX_dq_4*t942 + dY_dq_4*t943 + dZ_dq_4*t944 + drX_dq_4*t945 + inv_robot_lu_U_4_4*t946;
-    double Cq_4_3 = dX_dq_4*t947 + dY_dq_4*t948 + dZ_dq_4*t949 + drX_dq_4*t950 + inv_robot_lu_U_4_4*t951;
-    double Cq_4_4 = dX_dq_4*t952 + dY_dq_4*t953 + dZ_dq_4*t954 + drX_dq_4*t955 + inv_robot_lu_U_4_4*t956;
-
-    /* -- outputs -- */
-    coriolis[0 * stride] = Cq_0_0;
-    coriolis[1 * stride] = Cq_0_1;
-    coriolis[2 * stride] = Cq_0_2;
-    coriolis[3 * stride] = Cq_0_3;
     coriolis[4 * stride] = Cq_0_4;
+    double Cq_1_0 = dX_dq_1*t932 + dY_dq_1*t933 + dZ_dq_1*t934 + drX_dq_1*t935 + drZ_dq_1*t936;
     coriolis[5 * stride] = Cq_1_0;
+    double Cq_1_1 = dX_dq_1*t937 + dY_dq_1*t938 + dZ_dq_1*t939 + drX_dq_1*t940 + drZ_dq_1*t941;
     coriolis[6 * stride] = Cq_1_1;
+    double Cq_1_2 = dX_dq_1*t942 + dY_dq_1*t943 + dZ_dq_1*t944 + drX_dq_1*t945 + drZ_dq_1*t946;
     coriolis[7 * stride] = Cq_1_2;
+    double Cq_1_3 = dX_dq_1*t947 + dY_dq_1*t948 + dZ_dq_1*t949 + drX_dq_1*t950 + drZ_dq_1*t951;
     coriolis[8 * stride] = Cq_1_3;
+    double Cq_1_4 = dX_dq_1*t952 + dY_dq_1*t953 + dZ_dq_1*t954 + drX_dq_1*t955 + drZ_dq_1*t956;
     coriolis[9 * stride] = Cq_1_4;
+    double Cq_2_0 = dX_dq_2*t932 + dY_dq_2*t933 + dZ_dq_2*t934 + drX_dq_2*t935 + drZ_dq_2*t936;
     coriolis[10 * stride] = Cq_2_0;
+    double Cq_2_1 = dX_dq_2*t937 + dY_dq_2*t938 + dZ_dq_2*t939 + drX_dq_2*t940 + drZ_dq_2*t941;
     coriolis[11 * stride] = Cq_2_1;
+    double Cq_2_2 = dX_dq_2*t942 + dY_dq_2*t943 + dZ_dq_2*t944 + drX_dq_2*t945 + drZ_dq_2*t946;
     coriolis[12 * stride] = Cq_2_2;
+    double Cq_2_3 = dX_dq_2*t947 + dY_dq_2*t948 + dZ_dq_2*t949 + drX_dq_2*t950 + drZ_dq_2*t951;
     coriolis[13 * stride] = Cq_2_3;
+    double Cq_2_4 = dX_dq_2*t952 + dY_dq_2*t953 + dZ_dq_2*t954 + drX_dq_2*t955 + drZ_dq_2*t956;
     coriolis[14 * stride] = Cq_2_4;
+    double Cq_3_0 = dX_dq_3*t932 + dY_dq_3*t933 + dZ_dq_3*t934 + drX_dq_3*t935 + drZ_dq_3*t936;
     coriolis[15 * stride] = Cq_3_0;
+    double Cq_3_1 = dX_dq_3*t937 + dY_dq_3*t938 + dZ_dq_3*t939 + drX_dq_3*t940 + drZ_dq_3*t941;
     coriolis[16 * stride] = Cq_3_1;
+    double Cq_3_2 = dX_dq_3*t942 + dY_dq_3*t943 + dZ_dq_3*t944 + drX_dq_3*t945 + drZ_dq_3*t946;
     coriolis[17 * stride] = Cq_3_2;
+    double Cq_3_3 = dX_dq_3*t947 + dY_dq_3*t948 + dZ_dq_3*t949 + drX_dq_3*t950 + drZ_dq_3*t951;
     coriolis[18 * stride] = Cq_3_3;
+    double Cq_3_4 = dX_dq_3*t952 + dY_dq_3*t953 + dZ_dq_3*t954 + drX_dq_3*t955 + drZ_dq_3*t956;
     coriolis[19 * stride] = Cq_3_4;
+    double Cq_4_0 = dX_dq_4*t932 + dY_dq_4*t933 + dZ_dq_4*t934 + drX_dq_4*t935 + inv_robot_lu_U_4_4*t936;
     coriolis[20 * stride] = Cq_4_0;
+    double Cq_4_1 = dX_dq_4*t937 + dY_dq_4*t938 + dZ_dq_4*t939 + drX_dq_4*t940 + inv_robot_lu_U_4_4*t941;
     coriolis[21 * stride] = Cq_4_1;
+    double Cq_4_2 = dX_dq_4*t942 + dY_dq_4*t943 + dZ_dq_4*t944 + drX_dq_4*t945 + inv_robot_lu_U_4_4*t946;
     coriolis[22 * stride] = Cq_4_2;
+    double Cq_4_3 = dX_dq_4*t947 + dY_dq_4*t948 + dZ_dq_4*t949 + drX_dq_4*t950 + inv_robot_lu_U_4_4*t951;
     coriolis[23 * stride] = Cq_4_3;
+    double Cq_4_4 = dX_dq_4*t952 + dY_dq_4*t953 + dZ_dq_4*t954 + drX_dq_4*t955 + inv_robot_lu_U_4_4*t956;
     coriolis[24 * stride] = Cq_4_4;
     return code;
 }
@@ -18175,7 +18174,8 @@ GTAU_BODY double gantry5_forward_dynamics_root(const int early, const double uni
  * gantry5_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_forward_dynamics_tail(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double rX_dot, double rZ_dot, double mp, double mpcx, double mpcy, double mpcz, double Ipxx, double Ipyy, double Ipzz, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double ma4, double ma5, double tau1, double tau2, double tau3, double tau4, double tau5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xdd, const size_t stride)
 {
@@ -19430,17 +19430,15 @@ GTAU_BODY double gantry5_forward_dynamics_tail(const int early, const double uni
     double xdd_fwd_4 = -M_L_4_0*fd_rhs_0 - M_L_4_1*xdd_fwd_1 - M_L_4_2*xdd_fwd_2 - M_L_4_3*xdd_fwd_3 + fd_rhs_4;
     double inv_M_U_4_4 = (1.0/(M_U_4_4));
     double xdd_4 = inv_M_U_4_4*xdd_fwd_4;
-    double xdd_3 = inv_M_U_3_3*(-M_U_3_4*xdd_4 + xdd_fwd_3);
-    double xdd_2 = inv_M_U_2_2*(-M_U_2_3*xdd_3 - M_U_2_4*xdd_4 + xdd_fwd_2);
-    double xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 - M_U_1_3*xdd_3 - M_U_1_4*xdd_4 + xdd_fwd_1);
-    double xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 - F_total_X_dddrX*xdd_3 - F_total_X_dddrZ*xdd_4 + fd_rhs_0);
-
-    /* -- outputs -- */
-    xdd[0 * stride] = xdd_0;
-    xdd[1 * stride] = xdd_1;
-    xdd[2 * stride] = xdd_2;
-    xdd[3 * stride] = xdd_3;
     xdd[4 * stride] = xdd_4;
+    double xdd_3 = inv_M_U_3_3*(-M_U_3_4*xdd_4 + xdd_fwd_3);
+    xdd[3 * stride] = xdd_3;
+    double xdd_2 = inv_M_U_2_2*(-M_U_2_3*xdd_3 - M_U_2_4*xdd_4 + xdd_fwd_2);
+    xdd[2 * stride] = xdd_2;
+    double xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 - M_U_1_3*xdd_3 - M_U_1_4*xdd_4 + xdd_fwd_1);
+    xdd[1 * stride] = xdd_1;
+    double xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 - F_total_X_dddrX*xdd_3 - F_total_X_dddrZ*xdd_4 + fd_rhs_0);
+    xdd[0 * stride] = xdd_0;
     return code;
 }
 
@@ -19730,7 +19728,8 @@ GTAU_BODY double gantry5_joint_motion_root(const int early, const double unit, d
  * gantry5_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry5_joint_motion_tail(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qd4, double qd5, double qdd1, double qdd2, double qdd3, double qdd4, double qdd5, double c_rX, double c_rZ, double s_rX, double s_rZ, double ry_hc, double ry_k0, double ry_kc, double ry_ks, double ry_mc, double ry_ms, double ry_n0, double ry_nc, double ry_ns, double ry_root, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
@@ -20044,10 +20043,15 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, const double unit, d
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3 + dX_dq_3*qd4 + dX_dq_4*qd5;
+    xd[0 * stride] = X_rate;
     double Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3 + dY_dq_3*qd4 + dY_dq_4*qd5;
+    xd[1 * stride] = Y_rate;
     double Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + dZ_dq_2*qd3 + dZ_dq_3*qd4 + dZ_dq_4*qd5;
+    xd[2 * stride] = Z_rate;
     double rX_rate = drX_dq_0*qd1 + drX_dq_1*qd2 + drX_dq_2*qd3 + drX_dq_3*qd4 + drX_dq_4*qd5;
+    xd[3 * stride] = rX_rate;
     double rZ_rate = drZ_dq_0*qd1 + drZ_dq_1*qd2 + drZ_dq_2*qd3 + drZ_dq_3*qd4 + inv_robot_lu_U_4_4*qd5;
+    xd[4 * stride] = rZ_rate;
 
     /* -- joint_accelerations -- */
     double t111 = rZ_rate*s_rX;
@@ -20391,21 +20395,14 @@ GTAU_BODY double gantry5_joint_motion_tail(const int early, const double unit, d
     double t325 = qdd4 - qdd_bias4;
     double t326 = qdd5 - qdd_bias5;
     double X_accel = dX_dq_0*t322 + dX_dq_1*t323 + dX_dq_2*t324 + dX_dq_3*t325 + dX_dq_4*t326;
-    double Y_accel = dY_dq_0*t322 + dY_dq_1*t323 + dY_dq_2*t324 + dY_dq_3*t325 + dY_dq_4*t326;
-    double Z_accel = dZ_dq_0*t322 + dZ_dq_1*t323 + dZ_dq_2*t324 + dZ_dq_3*t325 + dZ_dq_4*t326;
-    double rX_accel = drX_dq_0*t322 + drX_dq_1*t323 + drX_dq_2*t324 + drX_dq_3*t325 + drX_dq_4*t326;
-    double rZ_accel = drZ_dq_0*t322 + drZ_dq_1*t323 + drZ_dq_2*t324 + drZ_dq_3*t325 + inv_robot_lu_U_4_4*t326;
-
-    /* -- outputs -- */
-    xd[0 * stride] = X_rate;
-    xd[1 * stride] = Y_rate;
-    xd[2 * stride] = Z_rate;
-    xd[3 * stride] = rX_rate;
-    xd[4 * stride] = rZ_rate;
     xdd[0 * stride] = X_accel;
+    double Y_accel = dY_dq_0*t322 + dY_dq_1*t323 + dY_dq_2*t324 + dY_dq_3*t325 + dY_dq_4*t326;
     xdd[1 * stride] = Y_accel;
+    double Z_accel = dZ_dq_0*t322 + dZ_dq_1*t323 + dZ_dq_2*t324 + dZ_dq_3*t325 + dZ_dq_4*t326;
     xdd[2 * stride] = Z_accel;
+    double rX_accel = drX_dq_0*t322 + drX_dq_1*t323 + drX_dq_2*t324 + drX_dq_3*t325 + drX_dq_4*t326;
     xdd[3 * stride] = rX_accel;
+    double rZ_accel = drZ_dq_0*t322 + drZ_dq_1*t323 + drZ_dq_2*t324 + drZ_dq_3*t325 + inv_robot_lu_U_4_4*t326;
     xdd[4 * stride] = rZ_accel;
     return code;
 }

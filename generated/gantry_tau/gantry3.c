@@ -866,7 +866,8 @@ size_t gantry3_jacobians_batch(size_t n, const double *GTAU_RESTRICT x, double *
  * gantry3_inverse_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT tau, const size_t stride)
 {
@@ -1255,12 +1256,10 @@ GTAU_BODY double gantry3_inverse_dynamics_statements(const int early, const doub
 
     /* -- actuator_inertia -- */
     double Gamma_total_0 = Gamma_0 + actuator_inertia_1;
-    double Gamma_total_1 = Gamma_1 + actuator_inertia_2;
-    double Gamma_total_2 = Gamma_2 + actuator_inertia_3;
-
-    /* -- outputs -- */
     tau[0 * stride] = Gamma_total_0;
+    double Gamma_total_1 = Gamma_1 + actuator_inertia_2;
     tau[1 * stride] = Gamma_total_1;
+    double Gamma_total_2 = Gamma_2 + actuator_inertia_3;
     tau[2 * stride] = Gamma_total_2;
     return code;
 }
@@ -1351,7 +1350,8 @@ size_t gantry3_inverse_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry3_regressor and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_regressor_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double *GTAU_RESTRICT phi, const size_t stride)
 {
@@ -1620,6 +1620,7 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double t40 = -Z_ddot;
     double t41 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t40 - velocity_product_A_z;
     double s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t39 + inv_leg_jac_A_0_2*t41 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x;
+    phi[42 * stride] = s_ddot_A;
     double phi_ddot_A = inv_leg_jac_A_1_1*t39 + inv_leg_jac_A_1_2*t41;
     double theta_ddot_A = inv_leg_jac_A_2_1*t39 + inv_leg_jac_A_2_2*t41;
     double t42 = (phi_dot_C*phi_dot_C);
@@ -1631,6 +1632,7 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double t45 = Y_ddot - velocity_product_C_y;
     double t46 = -rY_ddot*r_C_x - rY_dot*w_x_r_C_x - t40 - velocity_product_C_z;
     double s_ddot_C = X_ddot + inv_leg_jac_C_0_1*t45 + inv_leg_jac_C_0_2*t46 + rY_ddot*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x;
+    phi[65 * stride] = s_ddot_C;
     double phi_ddot_C = inv_leg_jac_C_1_1*t45 + inv_leg_jac_C_1_2*t46;
     double theta_ddot_C = inv_leg_jac_C_2_1*t45 + inv_leg_jac_C_2_2*t46;
     double t47 = (phi_dot_E*phi_dot_E);
@@ -1653,6 +1655,7 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double t55 = Y_ddot - velocity_product_F_y;
     double t56 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t40 - velocity_product_F_z;
     double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
+    phi[19 * stride] = s_ddot_F;
     double phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56;
     double theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56;
 
@@ -1662,9 +1665,12 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot;
     double Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp;
     double Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2;
+    phi[44 * stride] = Gamma_2_dmp;
     double t58 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
     double Gamma_1_dmp = -Gamma_2_dmp*t58 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1;
+    phi[22 * stride] = Gamma_1_dmp;
     double Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot;
+    phi[0 * stride] = Gamma_0_dmp;
     double MS_z_dmpcx = -s_rY;
     double t59 = (rY_dot*rY_dot);
     double t60 = c_rY*t59;
@@ -1678,8 +1684,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double Gamma_fwd_1_dmpcx = F_Y_dmpcx - dq1_dY*f_platform_x_dmpcx;
     double Gamma_fwd_2_dmpcx = F_Z_dmpcx - Gamma_fwd_1_dmpcx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx;
     double Gamma_2_dmpcx = Gamma_fwd_2_dmpcx*inv_robot_lu_U_2_2;
+    phi[45 * stride] = Gamma_2_dmpcx;
     double Gamma_1_dmpcx = -Gamma_2_dmpcx*t58 + Gamma_fwd_1_dmpcx*inv_robot_lu_U_1_1;
+    phi[23 * stride] = Gamma_1_dmpcx;
     double Gamma_0_dmpcx = -Gamma_1_dmpcx - Gamma_2_dmpcx + f_platform_x_dmpcx;
+    phi[1 * stride] = Gamma_0_dmpcx;
     double f_platform_x_dmpcz = -s_rY*t59 + t61;
     double f_platform_z_dmpcz = -rY_ddot*s_rY - t60;
     double n_platform_y_dmpcz = X_ddot*c_rY + s_rY*t62;
@@ -1688,14 +1697,20 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double Gamma_fwd_1_dmpcz = F_Y_dmpcz - dq1_dY*f_platform_x_dmpcz;
     double Gamma_fwd_2_dmpcz = F_Z_dmpcz - Gamma_fwd_1_dmpcz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz;
     double Gamma_2_dmpcz = Gamma_fwd_2_dmpcz*inv_robot_lu_U_2_2;
+    phi[47 * stride] = Gamma_2_dmpcz;
     double Gamma_1_dmpcz = -Gamma_2_dmpcz*t58 + Gamma_fwd_1_dmpcz*inv_robot_lu_U_1_1;
+    phi[25 * stride] = Gamma_1_dmpcz;
     double Gamma_0_dmpcz = -Gamma_1_dmpcz - Gamma_2_dmpcz + f_platform_x_dmpcz;
+    phi[3 * stride] = Gamma_0_dmpcz;
     double F_Z_dIpyy = rY_dZ*rY_ddot;
     double F_Y_dIpyy = rY_dY*rY_ddot;
     double Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy;
     double Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2;
+    phi[49 * stride] = Gamma_2_dIpyy;
     double Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t58;
+    phi[27 * stride] = Gamma_1_dIpyy;
     double Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy;
+    phi[5 * stride] = Gamma_0_dIpyy;
     double t63 = 0.545*cphi_F;
     double H_F_s_dms = phi_ddot_F*t63 - 0.545*(phi_dot_F*phi_dot_F)*u_F_x + s_ddot_F;
     double t64 = cphi_F*u_F_x;
@@ -1712,8 +1727,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double Gamma_fwd_1_dms = F_Y_dms - H_F_s_dms*dq1_dY;
     double Gamma_fwd_2_dms = F_Z_dms - Gamma_fwd_1_dms*robot_lu_L_2_1 - H_F_s_dms*dq1_dZ;
     double Gamma_2_dms = Gamma_fwd_2_dms*inv_robot_lu_U_2_2;
+    phi[51 * stride] = Gamma_2_dms;
     double Gamma_1_dms = -Gamma_2_dms*t58 + Gamma_fwd_1_dms*inv_robot_lu_U_1_1;
+    phi[29 * stride] = Gamma_1_dms;
     double Gamma_0_dms = -Gamma_1_dms - Gamma_2_dms + H_F_s_dms;
+    phi[7 * stride] = Gamma_0_dms;
     double H_F_phi_dIsxx = t65;
     double t68 = 2.0*t67;
     double H_F_theta_dIsxx = t66 - t68;
@@ -1724,8 +1742,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx;
     double Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx;
     double Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2;
+    phi[52 * stride] = Gamma_2_dIsxx;
     double Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t58;
+    phi[30 * stride] = Gamma_1_dIsxx;
     double Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx;
+    phi[8 * stride] = Gamma_0_dIsxx;
     double f_leg_F_z_dIsyy = inv_leg_jac_F_1_2*phi_ddot_F;
     double total_moment_y_dIsyy = -f_leg_F_z_dIsyy*r_F_x;
     double F_Z_dIsyy = f_leg_F_z_dIsyy + rY_dZ*total_moment_y_dIsyy;
@@ -1733,8 +1754,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dIsyy = f_leg_F_y_dIsyy + rY_dY*total_moment_y_dIsyy;
     double Gamma_fwd_2_dIsyy = -F_Y_dIsyy*robot_lu_L_2_1 + F_Z_dIsyy;
     double Gamma_2_dIsyy = Gamma_fwd_2_dIsyy*inv_robot_lu_U_2_2;
+    phi[53 * stride] = Gamma_2_dIsyy;
     double Gamma_1_dIsyy = F_Y_dIsyy*inv_robot_lu_U_1_1 - Gamma_2_dIsyy*t58;
+    phi[31 * stride] = Gamma_1_dIsyy;
     double Gamma_0_dIsyy = -Gamma_1_dIsyy - Gamma_2_dIsyy;
+    phi[9 * stride] = Gamma_0_dIsyy;
     double H_F_phi_dIszz = -t65;
     double H_F_theta_dIszz = -t66 + t68 + theta_ddot_F;
     double f_leg_F_z_dIszz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + H_F_theta_dIszz*inv_leg_jac_F_2_2;
@@ -1744,8 +1768,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dIszz = f_leg_F_y_dIszz + rY_dY*total_moment_y_dIszz;
     double Gamma_fwd_2_dIszz = -F_Y_dIszz*robot_lu_L_2_1 + F_Z_dIszz;
     double Gamma_2_dIszz = Gamma_fwd_2_dIszz*inv_robot_lu_U_2_2;
+    phi[54 * stride] = Gamma_2_dIszz;
     double Gamma_1_dIszz = F_Y_dIszz*inv_robot_lu_U_1_1 - Gamma_2_dIszz*t58;
+    phi[32 * stride] = Gamma_1_dIszz;
     double Gamma_0_dIszz = -Gamma_1_dIszz - Gamma_2_dIszz;
+    phi[10 * stride] = Gamma_0_dIszz;
     double t69 = 0.625*cphi_A;
     double H_AB_s_dml = phi_ddot_A*t69 - 0.625*(phi_dot_A*phi_dot_A)*u_A_x + s_ddot_A;
     double t70 = 0.625*cphi_C;
@@ -1790,8 +1817,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double Gamma_fwd_1_dml = F_Y_dml - dq1_dY*total_force_x_dml;
     double Gamma_fwd_2_dml = F_Z_dml - Gamma_fwd_1_dml*robot_lu_L_2_1 - dq1_dZ*total_force_x_dml;
     double Gamma_2_dml = Gamma_fwd_2_dml*inv_robot_lu_U_2_2;
+    phi[55 * stride] = Gamma_2_dml;
     double Gamma_1_dml = -Gamma_2_dml*t58 + Gamma_fwd_1_dml*inv_robot_lu_U_1_1;
+    phi[33 * stride] = Gamma_1_dml;
     double Gamma_0_dml = -Gamma_1_dml - Gamma_2_dml + total_force_x_dml;
+    phi[11 * stride] = Gamma_0_dml;
     double H_AB_phi_dIlxx = t74;
     double t89 = 2.0*t76;
     double H_AB_theta_dIlxx = t75 - t89;
@@ -1817,8 +1847,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dIlxx = rY_dY*total_moment_y_dIlxx + total_force_y_dIlxx;
     double Gamma_fwd_2_dIlxx = -F_Y_dIlxx*robot_lu_L_2_1 + F_Z_dIlxx;
     double Gamma_2_dIlxx = Gamma_fwd_2_dIlxx*inv_robot_lu_U_2_2;
+    phi[56 * stride] = Gamma_2_dIlxx;
     double Gamma_1_dIlxx = F_Y_dIlxx*inv_robot_lu_U_1_1 - Gamma_2_dIlxx*t58;
+    phi[34 * stride] = Gamma_1_dIlxx;
     double Gamma_0_dIlxx = -Gamma_1_dIlxx - Gamma_2_dIlxx;
+    phi[12 * stride] = Gamma_0_dIlxx;
     double f_leg_AB_z_dIlyy = inv_leg_jac_A_1_2*phi_ddot_A;
     double f_leg_CD_z_dIlyy = inv_leg_jac_C_1_2*phi_ddot_C;
     double f_leg_E_z_dIlyy = inv_leg_jac_E_1_2*phi_ddot_E;
@@ -1835,8 +1868,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dIlyy = rY_dY*total_moment_y_dIlyy + total_force_y_dIlyy;
     double Gamma_fwd_2_dIlyy = -F_Y_dIlyy*robot_lu_L_2_1 + F_Z_dIlyy;
     double Gamma_2_dIlyy = Gamma_fwd_2_dIlyy*inv_robot_lu_U_2_2;
+    phi[57 * stride] = Gamma_2_dIlyy;
     double Gamma_1_dIlyy = F_Y_dIlyy*inv_robot_lu_U_1_1 - Gamma_2_dIlyy*t58;
+    phi[35 * stride] = Gamma_1_dIlyy;
     double Gamma_0_dIlyy = -Gamma_1_dIlyy - Gamma_2_dIlyy;
+    phi[13 * stride] = Gamma_0_dIlyy;
     double H_AB_phi_dIlzz = -t74;
     double H_AB_theta_dIlzz = -t75 + t89 + theta_ddot_A;
     double f_leg_AB_z_dIlzz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + H_AB_theta_dIlzz*inv_leg_jac_A_2_2;
@@ -1859,8 +1895,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dIlzz = rY_dY*total_moment_y_dIlzz + total_force_y_dIlzz;
     double Gamma_fwd_2_dIlzz = -F_Y_dIlzz*robot_lu_L_2_1 + F_Z_dIlzz;
     double Gamma_2_dIlzz = Gamma_fwd_2_dIlzz*inv_robot_lu_U_2_2;
+    phi[58 * stride] = Gamma_2_dIlzz;
     double Gamma_1_dIlzz = F_Y_dIlzz*inv_robot_lu_U_1_1 - Gamma_2_dIlzz*t58;
+    phi[36 * stride] = Gamma_1_dIlzz;
     double Gamma_0_dIlzz = -Gamma_1_dIlzz - Gamma_2_dIlzz;
+    phi[14 * stride] = Gamma_0_dIlzz;
     double total_force_x_dmt = t72;
     double total_force_z_dmt = t86;
     double total_moment_y_dmt = t87;
@@ -1870,8 +1909,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double Gamma_fwd_1_dmt = F_Y_dmt - dq1_dY*total_force_x_dmt;
     double Gamma_fwd_2_dmt = F_Z_dmt - Gamma_fwd_1_dmt*robot_lu_L_2_1 - dq1_dZ*total_force_x_dmt;
     double Gamma_2_dmt = Gamma_fwd_2_dmt*inv_robot_lu_U_2_2;
+    phi[59 * stride] = Gamma_2_dmt;
     double Gamma_1_dmt = -Gamma_2_dmt*t58 + Gamma_fwd_1_dmt*inv_robot_lu_U_1_1;
+    phi[37 * stride] = Gamma_1_dmt;
     double Gamma_0_dmt = -Gamma_1_dmt - Gamma_2_dmt + total_force_x_dmt;
+    phi[15 * stride] = Gamma_0_dmt;
     double total_force_z_dItxx = t92;
     double total_moment_y_dItxx = -t93;
     double F_Z_dItxx = rY_dZ*total_moment_y_dItxx + total_force_z_dItxx;
@@ -1879,8 +1921,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dItxx = rY_dY*total_moment_y_dItxx + total_force_y_dItxx;
     double Gamma_fwd_2_dItxx = -F_Y_dItxx*robot_lu_L_2_1 + F_Z_dItxx;
     double Gamma_2_dItxx = Gamma_fwd_2_dItxx*inv_robot_lu_U_2_2;
+    phi[60 * stride] = Gamma_2_dItxx;
     double Gamma_1_dItxx = F_Y_dItxx*inv_robot_lu_U_1_1 - Gamma_2_dItxx*t58;
+    phi[38 * stride] = Gamma_1_dItxx;
     double Gamma_0_dItxx = -Gamma_1_dItxx - Gamma_2_dItxx;
+    phi[16 * stride] = Gamma_0_dItxx;
     double total_force_z_dItyy = t95;
     double total_moment_y_dItyy = -t96;
     double F_Z_dItyy = rY_dZ*total_moment_y_dItyy + total_force_z_dItyy;
@@ -1888,8 +1933,11 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dItyy = rY_dY*total_moment_y_dItyy + total_force_y_dItyy;
     double Gamma_fwd_2_dItyy = -F_Y_dItyy*robot_lu_L_2_1 + F_Z_dItyy;
     double Gamma_2_dItyy = Gamma_fwd_2_dItyy*inv_robot_lu_U_2_2;
+    phi[61 * stride] = Gamma_2_dItyy;
     double Gamma_1_dItyy = F_Y_dItyy*inv_robot_lu_U_1_1 - Gamma_2_dItyy*t58;
+    phi[39 * stride] = Gamma_1_dItyy;
     double Gamma_0_dItyy = -Gamma_1_dItyy - Gamma_2_dItyy;
+    phi[17 * stride] = Gamma_0_dItyy;
     double total_force_z_dItzz = t98;
     double total_moment_y_dItzz = -t99;
     double F_Z_dItzz = rY_dZ*total_moment_y_dItzz + total_force_z_dItzz;
@@ -1897,76 +1945,28 @@ GTAU_BODY double gantry3_regressor_statements(const int early, const double unit
     double F_Y_dItzz = rY_dY*total_moment_y_dItzz + total_force_y_dItzz;
     double Gamma_fwd_2_dItzz = -F_Y_dItzz*robot_lu_L_2_1 + F_Z_dItzz;
     double Gamma_2_dItzz = Gamma_fwd_2_dItzz*inv_robot_lu_U_2_2;
+    phi[62 * stride] = Gamma_2_dItzz;
     double Gamma_1_dItzz = F_Y_dItzz*inv_robot_lu_U_1_1 - Gamma_2_dItzz*t58;
+    phi[40 * stride] = Gamma_1_dItzz;
     double Gamma_0_dItzz = -Gamma_1_dItzz - Gamma_2_dItzz;
-
-    /* -- outputs -- */
-    phi[0 * stride] = Gamma_0_dmp;
-    phi[1 * stride] = Gamma_0_dmpcx;
-    phi[2 * stride] = 0.0;
-    phi[3 * stride] = Gamma_0_dmpcz;
-    phi[4 * stride] = 0.0;
-    phi[5 * stride] = Gamma_0_dIpyy;
-    phi[6 * stride] = 0.0;
-    phi[7 * stride] = Gamma_0_dms;
-    phi[8 * stride] = Gamma_0_dIsxx;
-    phi[9 * stride] = Gamma_0_dIsyy;
-    phi[10 * stride] = Gamma_0_dIszz;
-    phi[11 * stride] = Gamma_0_dml;
-    phi[12 * stride] = Gamma_0_dIlxx;
-    phi[13 * stride] = Gamma_0_dIlyy;
-    phi[14 * stride] = Gamma_0_dIlzz;
-    phi[15 * stride] = Gamma_0_dmt;
-    phi[16 * stride] = Gamma_0_dItxx;
-    phi[17 * stride] = Gamma_0_dItyy;
     phi[18 * stride] = Gamma_0_dItzz;
-    phi[19 * stride] = s_ddot_F;
+
+    /* -- outputs not stored where computed -- */
+    phi[2 * stride] = 0.0;
+    phi[4 * stride] = 0.0;
+    phi[6 * stride] = 0.0;
     phi[20 * stride] = 0.0;
     phi[21 * stride] = 0.0;
-    phi[22 * stride] = Gamma_1_dmp;
-    phi[23 * stride] = Gamma_1_dmpcx;
     phi[24 * stride] = 0.0;
-    phi[25 * stride] = Gamma_1_dmpcz;
     phi[26 * stride] = 0.0;
-    phi[27 * stride] = Gamma_1_dIpyy;
     phi[28 * stride] = 0.0;
-    phi[29 * stride] = Gamma_1_dms;
-    phi[30 * stride] = Gamma_1_dIsxx;
-    phi[31 * stride] = Gamma_1_dIsyy;
-    phi[32 * stride] = Gamma_1_dIszz;
-    phi[33 * stride] = Gamma_1_dml;
-    phi[34 * stride] = Gamma_1_dIlxx;
-    phi[35 * stride] = Gamma_1_dIlyy;
-    phi[36 * stride] = Gamma_1_dIlzz;
-    phi[37 * stride] = Gamma_1_dmt;
-    phi[38 * stride] = Gamma_1_dItxx;
-    phi[39 * stride] = Gamma_1_dItyy;
-    phi[40 * stride] = Gamma_1_dItzz;
     phi[41 * stride] = 0.0;
-    phi[42 * stride] = s_ddot_A;
     phi[43 * stride] = 0.0;
-    phi[44 * stride] = Gamma_2_dmp;
-    phi[45 * stride] = Gamma_2_dmpcx;
     phi[46 * stride] = 0.0;
-    phi[47 * stride] = Gamma_2_dmpcz;
     phi[48 * stride] = 0.0;
-    phi[49 * stride] = Gamma_2_dIpyy;
     phi[50 * stride] = 0.0;
-    phi[51 * stride] = Gamma_2_dms;
-    phi[52 * stride] = Gamma_2_dIsxx;
-    phi[53 * stride] = Gamma_2_dIsyy;
-    phi[54 * stride] = Gamma_2_dIszz;
-    phi[55 * stride] = Gamma_2_dml;
-    phi[56 * stride] = Gamma_2_dIlxx;
-    phi[57 * stride] = Gamma_2_dIlyy;
-    phi[58 * stride] = Gamma_2_dIlzz;
-    phi[59 * stride] = Gamma_2_dmt;
-    phi[60 * stride] = Gamma_2_dItxx;
-    phi[61 * stride] = Gamma_2_dItyy;
-    phi[62 * stride] = Gamma_2_dItzz;
     phi[63 * stride] = 0.0;
     phi[64 * stride] = 0.0;
-    phi[65 * stride] = s_ddot_C;
     return code;
 }
 
@@ -2050,7 +2050,8 @@ size_t gantry3_regressor_batch(size_t n, const double *GTAU_RESTRICT x, const do
  * gantry3_regressor_barycentric and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double X_ddot, double Y_ddot, double Z_ddot, double *GTAU_RESTRICT phi, const size_t stride)
 {
@@ -2319,6 +2320,7 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double t40 = -Z_ddot;
     double t41 = -rY_ddot*r_A_x - rY_dot*w_x_r_A_x - t40 - velocity_product_A_z;
     double s_ddot_A = X_ddot + inv_leg_jac_A_0_1*t39 + inv_leg_jac_A_0_2*t41 + rY_ddot*r_A_z + rY_dot*w_x_r_A_z - velocity_product_A_x;
+    phi[144 * stride] = s_ddot_A;
     double phi_ddot_A = inv_leg_jac_A_1_1*t39 + inv_leg_jac_A_1_2*t41;
     double theta_ddot_A = inv_leg_jac_A_2_1*t39 + inv_leg_jac_A_2_2*t41;
     double t42 = (phi_dot_C*phi_dot_C);
@@ -2330,6 +2332,7 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double t45 = Y_ddot - velocity_product_C_y;
     double t46 = -rY_ddot*r_C_x - rY_dot*w_x_r_C_x - t40 - velocity_product_C_z;
     double s_ddot_C = X_ddot + inv_leg_jac_C_0_1*t45 + inv_leg_jac_C_0_2*t46 + rY_ddot*r_C_z + rY_dot*w_x_r_C_z - velocity_product_C_x;
+    phi[218 * stride] = s_ddot_C;
     double phi_ddot_C = inv_leg_jac_C_1_1*t45 + inv_leg_jac_C_1_2*t46;
     double theta_ddot_C = inv_leg_jac_C_2_1*t45 + inv_leg_jac_C_2_2*t46;
     double t47 = (phi_dot_E*phi_dot_E);
@@ -2352,6 +2355,7 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double t55 = Y_ddot - velocity_product_F_y;
     double t56 = -rY_ddot*r_F_x - rY_dot*w_x_r_F_x - t40 - velocity_product_F_z;
     double s_ddot_F = X_ddot + inv_leg_jac_F_0_1*t55 + inv_leg_jac_F_0_2*t56 + rY_ddot*r_F_z + rY_dot*w_x_r_F_z - velocity_product_F_x;
+    phi[70 * stride] = s_ddot_F;
     double phi_ddot_F = inv_leg_jac_F_1_1*t55 + inv_leg_jac_F_1_2*t56;
     double theta_ddot_F = inv_leg_jac_F_2_1*t55 + inv_leg_jac_F_2_2*t56;
 
@@ -2360,9 +2364,12 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double Gamma_fwd_1_dmp = -X_ddot*dq1_dY + Y_ddot;
     double Gamma_fwd_2_dmp = -Gamma_fwd_1_dmp*robot_lu_L_2_1 - X_ddot*dq1_dZ + f_platform_z_dmp;
     double Gamma_2_dmp = Gamma_fwd_2_dmp*inv_robot_lu_U_2_2;
+    phi[146 * stride] = Gamma_2_dmp;
     double t57 = inv_robot_lu_U_1_1*robot_lu_U_1_2;
     double Gamma_1_dmp = -Gamma_2_dmp*t57 + Gamma_fwd_1_dmp*inv_robot_lu_U_1_1;
+    phi[73 * stride] = Gamma_1_dmp;
     double Gamma_0_dmp = -Gamma_1_dmp - Gamma_2_dmp + X_ddot;
+    phi[0 * stride] = Gamma_0_dmp;
     double MS_z_dmpcx = -s_rY;
     double t58 = (rY_dot*rY_dot);
     double t59 = c_rY*t58;
@@ -2375,8 +2382,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double F_Y_dIpyy = rY_dY*rY_ddot;
     double Gamma_fwd_2_dIpyy = -F_Y_dIpyy*robot_lu_L_2_1 + F_Z_dIpyy;
     double Gamma_2_dIpyy = Gamma_fwd_2_dIpyy*inv_robot_lu_U_2_2;
+    phi[153 * stride] = Gamma_2_dIpyy;
     double Gamma_1_dIpyy = F_Y_dIpyy*inv_robot_lu_U_1_1 - Gamma_2_dIpyy*t57;
+    phi[80 * stride] = Gamma_1_dIpyy;
     double Gamma_0_dIpyy = -Gamma_1_dIpyy - Gamma_2_dIpyy;
+    phi[7 * stride] = Gamma_0_dIpyy;
     double t61 = (theta_dot_F*theta_dot_F);
     double t62 = cphi_F*u_F_x;
     double t63 = t61*t62;
@@ -2393,8 +2403,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double F_Y_dIsxx = f_leg_F_y_dIsxx + rY_dY*total_moment_y_dIsxx;
     double Gamma_fwd_2_dIsxx = -F_Y_dIsxx*robot_lu_L_2_1 + F_Z_dIsxx;
     double Gamma_2_dIsxx = Gamma_fwd_2_dIsxx*inv_robot_lu_U_2_2;
+    phi[210 * stride] = Gamma_2_dIsxx;
     double Gamma_1_dIsxx = F_Y_dIsxx*inv_robot_lu_U_1_1 - Gamma_2_dIsxx*t57;
+    phi[137 * stride] = Gamma_1_dIsxx;
     double Gamma_0_dIsxx = -Gamma_1_dIsxx - Gamma_2_dIsxx;
+    phi[64 * stride] = Gamma_0_dIsxx;
     double H_F_phi_dIszz = -t63;
     double t68 = (theta_dot_A*theta_dot_A);
     double t69 = cphi_A*u_A_x;
@@ -2438,16 +2451,22 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dplatform_mx = bary_F_Y_dplatform_mx - dq1_dY*f_platform_x_dmpcx;
     double bary_Gamma_fwd_2_dplatform_mx = bary_F_Z_dplatform_mx - bary_Gamma_fwd_1_dplatform_mx*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcx;
     double bary_Gamma_2_dplatform_mx = bary_Gamma_fwd_2_dplatform_mx*inv_robot_lu_U_2_2;
+    phi[147 * stride] = bary_Gamma_2_dplatform_mx;
     double bary_Gamma_1_dplatform_mx = -bary_Gamma_2_dplatform_mx*t57 + bary_Gamma_fwd_1_dplatform_mx*inv_robot_lu_U_1_1;
+    phi[74 * stride] = bary_Gamma_1_dplatform_mx;
     double bary_Gamma_0_dplatform_mx = -bary_Gamma_1_dplatform_mx - bary_Gamma_2_dplatform_mx + f_platform_x_dmpcx;
+    phi[1 * stride] = bary_Gamma_0_dplatform_mx;
     double bary_n_platform_y_dplatform_mz = X_ddot*c_rY - f_platform_z_dmp*s_rY;
     double bary_F_Z_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dZ + f_platform_z_dmpcz;
     double bary_F_Y_dplatform_mz = bary_n_platform_y_dplatform_mz*rY_dY;
     double bary_Gamma_fwd_1_dplatform_mz = bary_F_Y_dplatform_mz - dq1_dY*f_platform_x_dmpcz;
     double bary_Gamma_fwd_2_dplatform_mz = bary_F_Z_dplatform_mz - bary_Gamma_fwd_1_dplatform_mz*robot_lu_L_2_1 - dq1_dZ*f_platform_x_dmpcz;
     double bary_Gamma_2_dplatform_mz = bary_Gamma_fwd_2_dplatform_mz*inv_robot_lu_U_2_2;
+    phi[149 * stride] = bary_Gamma_2_dplatform_mz;
     double bary_Gamma_1_dplatform_mz = -bary_Gamma_2_dplatform_mz*t57 + bary_Gamma_fwd_1_dplatform_mz*inv_robot_lu_U_1_1;
+    phi[76 * stride] = bary_Gamma_1_dplatform_mz;
     double bary_Gamma_0_dplatform_mz = -bary_Gamma_1_dplatform_mz - bary_Gamma_2_dplatform_mz + f_platform_x_dmpcz;
+    phi[3 * stride] = bary_Gamma_0_dplatform_mz;
     double bary_f_leg_AB_z_dA_m = inv_leg_jac_A_0_2*s_ddot_A;
     double bary_total_moment_y_dA_m = -bary_f_leg_AB_z_dA_m*r_A_x + r_A_z*s_ddot_A;
     double bary_F_Z_dA_m = bary_f_leg_AB_z_dA_m + bary_total_moment_y_dA_m*rY_dZ;
@@ -2456,8 +2475,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dA_m = bary_F_Y_dA_m - dq1_dY*s_ddot_A;
     double bary_Gamma_fwd_2_dA_m = bary_F_Z_dA_m - bary_Gamma_fwd_1_dA_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_A;
     double bary_Gamma_2_dA_m = bary_Gamma_fwd_2_dA_m*inv_robot_lu_U_2_2;
+    phi[156 * stride] = bary_Gamma_2_dA_m;
+    phi[166 * stride] = bary_Gamma_2_dA_m;
     double bary_Gamma_1_dA_m = -bary_Gamma_2_dA_m*t57 + bary_Gamma_fwd_1_dA_m*inv_robot_lu_U_1_1;
+    phi[83 * stride] = bary_Gamma_1_dA_m;
+    phi[93 * stride] = bary_Gamma_1_dA_m;
     double bary_Gamma_0_dA_m = -bary_Gamma_1_dA_m - bary_Gamma_2_dA_m + s_ddot_A;
+    phi[10 * stride] = bary_Gamma_0_dA_m;
+    phi[20 * stride] = bary_Gamma_0_dA_m;
     double t89 = (phi_dot_A*phi_dot_A);
     double t90 = (u_A_y*u_A_y);
     double t91 = (inv_cphi_A*inv_cphi_A)*u_A_x;
@@ -2478,8 +2503,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dA_mx = bary_F_Y_dA_mx - bary_H_AB_s_dA_mx*dq1_dY;
     double bary_Gamma_fwd_2_dA_mx = bary_F_Z_dA_mx - bary_Gamma_fwd_1_dA_mx*robot_lu_L_2_1 - bary_H_AB_s_dA_mx*dq1_dZ;
     double bary_Gamma_2_dA_mx = bary_Gamma_fwd_2_dA_mx*inv_robot_lu_U_2_2;
+    phi[157 * stride] = bary_Gamma_2_dA_mx;
+    phi[167 * stride] = bary_Gamma_2_dA_mx;
     double bary_Gamma_1_dA_mx = -bary_Gamma_2_dA_mx*t57 + bary_Gamma_fwd_1_dA_mx*inv_robot_lu_U_1_1;
+    phi[84 * stride] = bary_Gamma_1_dA_mx;
+    phi[94 * stride] = bary_Gamma_1_dA_mx;
     double bary_Gamma_0_dA_mx = -bary_Gamma_1_dA_mx - bary_Gamma_2_dA_mx + bary_H_AB_s_dA_mx;
+    phi[11 * stride] = bary_Gamma_0_dA_mx;
+    phi[21 * stride] = bary_Gamma_0_dA_mx;
     double t98 = inv_cphi_A*t95;
     double bary_H_AB_theta_dA_my = t98;
     double bary_f_leg_AB_z_dA_my = bary_H_AB_theta_dA_my*inv_leg_jac_A_2_2;
@@ -2489,8 +2520,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dA_my = bary_f_leg_AB_y_dA_my + bary_total_moment_y_dA_my*rY_dY;
     double bary_Gamma_fwd_2_dA_my = -bary_F_Y_dA_my*robot_lu_L_2_1 + bary_F_Z_dA_my;
     double bary_Gamma_2_dA_my = bary_Gamma_fwd_2_dA_my*inv_robot_lu_U_2_2;
+    phi[158 * stride] = bary_Gamma_2_dA_my;
+    phi[168 * stride] = bary_Gamma_2_dA_my;
     double bary_Gamma_1_dA_my = bary_F_Y_dA_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_my*t57;
+    phi[85 * stride] = bary_Gamma_1_dA_my;
+    phi[95 * stride] = bary_Gamma_1_dA_my;
     double bary_Gamma_0_dA_my = -bary_Gamma_1_dA_my - bary_Gamma_2_dA_my;
+    phi[12 * stride] = bary_Gamma_0_dA_my;
+    phi[22 * stride] = bary_Gamma_0_dA_my;
     double t99 = inv_cphi_A*phi_ddot_A;
     double bary_H_AB_s_dA_mz = -t89*u_A_x + t90*t99 + t93*t99;
     double t100 = inv_cphi_A*s_ddot_A;
@@ -2504,15 +2541,27 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dA_mz = bary_F_Y_dA_mz - bary_H_AB_s_dA_mz*dq1_dY;
     double bary_Gamma_fwd_2_dA_mz = bary_F_Z_dA_mz - bary_Gamma_fwd_1_dA_mz*robot_lu_L_2_1 - bary_H_AB_s_dA_mz*dq1_dZ;
     double bary_Gamma_2_dA_mz = bary_Gamma_fwd_2_dA_mz*inv_robot_lu_U_2_2;
+    phi[159 * stride] = bary_Gamma_2_dA_mz;
+    phi[169 * stride] = bary_Gamma_2_dA_mz;
     double bary_Gamma_1_dA_mz = -bary_Gamma_2_dA_mz*t57 + bary_Gamma_fwd_1_dA_mz*inv_robot_lu_U_1_1;
+    phi[86 * stride] = bary_Gamma_1_dA_mz;
+    phi[96 * stride] = bary_Gamma_1_dA_mz;
     double bary_Gamma_0_dA_mz = -bary_Gamma_1_dA_mz - bary_Gamma_2_dA_mz + bary_H_AB_s_dA_mz;
+    phi[13 * stride] = bary_Gamma_0_dA_mz;
+    phi[23 * stride] = bary_Gamma_0_dA_mz;
     double bary_total_moment_y_dA_Ixx = -f_leg_AB_z_dIlxx*r_A_x;
     double bary_F_Z_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dZ + f_leg_AB_z_dIlxx;
     double bary_F_Y_dA_Ixx = bary_total_moment_y_dA_Ixx*rY_dY + f_leg_AB_y_dIlxx;
     double bary_Gamma_fwd_2_dA_Ixx = -bary_F_Y_dA_Ixx*robot_lu_L_2_1 + bary_F_Z_dA_Ixx;
     double bary_Gamma_2_dA_Ixx = bary_Gamma_fwd_2_dA_Ixx*inv_robot_lu_U_2_2;
+    phi[160 * stride] = bary_Gamma_2_dA_Ixx;
+    phi[170 * stride] = bary_Gamma_2_dA_Ixx;
     double bary_Gamma_1_dA_Ixx = bary_F_Y_dA_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixx*t57;
+    phi[87 * stride] = bary_Gamma_1_dA_Ixx;
+    phi[97 * stride] = bary_Gamma_1_dA_Ixx;
     double bary_Gamma_0_dA_Ixx = -bary_Gamma_1_dA_Ixx - bary_Gamma_2_dA_Ixx;
+    phi[14 * stride] = bary_Gamma_0_dA_Ixx;
+    phi[24 * stride] = bary_Gamma_0_dA_Ixx;
     double t101 = inv_cphi_A*theta_ddot_A;
     double bary_H_AB_phi_dA_Ixy = t101*t90 + t101*t93;
     double bary_f_leg_AB_z_dA_Ixy = bary_H_AB_phi_dA_Ixy*inv_leg_jac_A_1_2 + bary_H_AB_s_dA_mz*inv_leg_jac_A_2_2;
@@ -2522,8 +2571,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dA_Ixy = bary_f_leg_AB_y_dA_Ixy + bary_total_moment_y_dA_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dA_Ixy = -bary_F_Y_dA_Ixy*robot_lu_L_2_1 + bary_F_Z_dA_Ixy;
     double bary_Gamma_2_dA_Ixy = bary_Gamma_fwd_2_dA_Ixy*inv_robot_lu_U_2_2;
+    phi[161 * stride] = bary_Gamma_2_dA_Ixy;
+    phi[171 * stride] = bary_Gamma_2_dA_Ixy;
     double bary_Gamma_1_dA_Ixy = bary_F_Y_dA_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixy*t57;
+    phi[88 * stride] = bary_Gamma_1_dA_Ixy;
+    phi[98 * stride] = bary_Gamma_1_dA_Ixy;
     double bary_Gamma_0_dA_Ixy = -bary_Gamma_1_dA_Ixy - bary_Gamma_2_dA_Ixy;
+    phi[15 * stride] = bary_Gamma_0_dA_Ixy;
+    phi[25 * stride] = bary_Gamma_0_dA_Ixy;
     double bary_H_AB_phi_dA_Ixz = -2.0*t68*t71 + t68;
     double bary_H_AB_theta_dA_Ixz = 2.0*t69*theta_ddot_A + 4.0*t71*t72 - t73;
     double bary_f_leg_AB_z_dA_Ixz = bary_H_AB_phi_dA_Ixz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Ixz*inv_leg_jac_A_2_2;
@@ -2533,8 +2588,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dA_Ixz = bary_f_leg_AB_y_dA_Ixz + bary_total_moment_y_dA_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dA_Ixz = -bary_F_Y_dA_Ixz*robot_lu_L_2_1 + bary_F_Z_dA_Ixz;
     double bary_Gamma_2_dA_Ixz = bary_Gamma_fwd_2_dA_Ixz*inv_robot_lu_U_2_2;
+    phi[162 * stride] = bary_Gamma_2_dA_Ixz;
+    phi[172 * stride] = bary_Gamma_2_dA_Ixz;
     double bary_Gamma_1_dA_Ixz = bary_F_Y_dA_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Ixz*t57;
+    phi[89 * stride] = bary_Gamma_1_dA_Ixz;
+    phi[99 * stride] = bary_Gamma_1_dA_Ixz;
     double bary_Gamma_0_dA_Ixz = -bary_Gamma_1_dA_Ixz - bary_Gamma_2_dA_Ixz;
+    phi[16 * stride] = bary_Gamma_0_dA_Ixz;
+    phi[26 * stride] = bary_Gamma_0_dA_Ixz;
     double t102 = (inv_cphi_A*inv_cphi_A*inv_cphi_A*inv_cphi_A)*phi_ddot_A;
     double bary_H_AB_phi_dA_Iyy = 2.0*t102*t90*t93 + t102*(u_A_y*u_A_y*u_A_y*u_A_y) + t102*(u_A_z*u_A_z*u_A_z*u_A_z);
     double bary_f_leg_AB_z_dA_Iyy = bary_H_AB_phi_dA_Iyy*inv_leg_jac_A_1_2;
@@ -2544,8 +2605,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dA_Iyy = bary_f_leg_AB_y_dA_Iyy + bary_total_moment_y_dA_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dA_Iyy = -bary_F_Y_dA_Iyy*robot_lu_L_2_1 + bary_F_Z_dA_Iyy;
     double bary_Gamma_2_dA_Iyy = bary_Gamma_fwd_2_dA_Iyy*inv_robot_lu_U_2_2;
+    phi[163 * stride] = bary_Gamma_2_dA_Iyy;
+    phi[173 * stride] = bary_Gamma_2_dA_Iyy;
     double bary_Gamma_1_dA_Iyy = bary_F_Y_dA_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyy*t57;
+    phi[90 * stride] = bary_Gamma_1_dA_Iyy;
+    phi[100 * stride] = bary_Gamma_1_dA_Iyy;
     double bary_Gamma_0_dA_Iyy = -bary_Gamma_1_dA_Iyy - bary_Gamma_2_dA_Iyy;
+    phi[17 * stride] = bary_Gamma_0_dA_Iyy;
+    phi[27 * stride] = bary_Gamma_0_dA_Iyy;
     double t103 = t91*theta_ddot_A;
     double bary_H_AB_phi_dA_Iyz = t103*t90 + t103*t93;
     double bary_H_AB_theta_dA_Iyz = t94;
@@ -2556,8 +2623,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dA_Iyz = bary_f_leg_AB_y_dA_Iyz + bary_total_moment_y_dA_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dA_Iyz = -bary_F_Y_dA_Iyz*robot_lu_L_2_1 + bary_F_Z_dA_Iyz;
     double bary_Gamma_2_dA_Iyz = bary_Gamma_fwd_2_dA_Iyz*inv_robot_lu_U_2_2;
+    phi[164 * stride] = bary_Gamma_2_dA_Iyz;
+    phi[174 * stride] = bary_Gamma_2_dA_Iyz;
     double bary_Gamma_1_dA_Iyz = bary_F_Y_dA_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Iyz*t57;
+    phi[91 * stride] = bary_Gamma_1_dA_Iyz;
+    phi[101 * stride] = bary_Gamma_1_dA_Iyz;
     double bary_Gamma_0_dA_Iyz = -bary_Gamma_1_dA_Iyz - bary_Gamma_2_dA_Iyz;
+    phi[18 * stride] = bary_Gamma_0_dA_Iyz;
+    phi[28 * stride] = bary_Gamma_0_dA_Iyz;
     double bary_H_AB_theta_dA_Izz = t74 + theta_ddot_A*(u_A_x*u_A_x);
     double bary_f_leg_AB_z_dA_Izz = H_AB_phi_dIlzz*inv_leg_jac_A_1_2 + bary_H_AB_theta_dA_Izz*inv_leg_jac_A_2_2;
     double bary_total_moment_y_dA_Izz = -bary_f_leg_AB_z_dA_Izz*r_A_x;
@@ -2566,8 +2639,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dA_Izz = bary_f_leg_AB_y_dA_Izz + bary_total_moment_y_dA_Izz*rY_dY;
     double bary_Gamma_fwd_2_dA_Izz = -bary_F_Y_dA_Izz*robot_lu_L_2_1 + bary_F_Z_dA_Izz;
     double bary_Gamma_2_dA_Izz = bary_Gamma_fwd_2_dA_Izz*inv_robot_lu_U_2_2;
+    phi[165 * stride] = bary_Gamma_2_dA_Izz;
+    phi[175 * stride] = bary_Gamma_2_dA_Izz;
     double bary_Gamma_1_dA_Izz = bary_F_Y_dA_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dA_Izz*t57;
+    phi[92 * stride] = bary_Gamma_1_dA_Izz;
+    phi[102 * stride] = bary_Gamma_1_dA_Izz;
     double bary_Gamma_0_dA_Izz = -bary_Gamma_1_dA_Izz - bary_Gamma_2_dA_Izz;
+    phi[19 * stride] = bary_Gamma_0_dA_Izz;
+    phi[29 * stride] = bary_Gamma_0_dA_Izz;
     double bary_f_leg_CD_z_dC_m = inv_leg_jac_C_0_2*s_ddot_C;
     double bary_total_moment_y_dC_m = -bary_f_leg_CD_z_dC_m*r_C_x + r_C_z*s_ddot_C;
     double bary_F_Z_dC_m = bary_f_leg_CD_z_dC_m + bary_total_moment_y_dC_m*rY_dZ;
@@ -2576,8 +2655,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dC_m = bary_F_Y_dC_m - dq1_dY*s_ddot_C;
     double bary_Gamma_fwd_2_dC_m = bary_F_Z_dC_m - bary_Gamma_fwd_1_dC_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_C;
     double bary_Gamma_2_dC_m = bary_Gamma_fwd_2_dC_m*inv_robot_lu_U_2_2;
+    phi[176 * stride] = bary_Gamma_2_dC_m;
+    phi[186 * stride] = bary_Gamma_2_dC_m;
     double bary_Gamma_1_dC_m = -bary_Gamma_2_dC_m*t57 + bary_Gamma_fwd_1_dC_m*inv_robot_lu_U_1_1;
+    phi[103 * stride] = bary_Gamma_1_dC_m;
+    phi[113 * stride] = bary_Gamma_1_dC_m;
     double bary_Gamma_0_dC_m = -bary_Gamma_1_dC_m - bary_Gamma_2_dC_m + s_ddot_C;
+    phi[30 * stride] = bary_Gamma_0_dC_m;
+    phi[40 * stride] = bary_Gamma_0_dC_m;
     double t104 = (phi_dot_C*phi_dot_C);
     double t105 = (u_C_y*u_C_y);
     double t106 = (inv_cphi_C*inv_cphi_C)*u_C_x;
@@ -2598,8 +2683,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dC_mx = bary_F_Y_dC_mx - bary_H_CD_s_dC_mx*dq1_dY;
     double bary_Gamma_fwd_2_dC_mx = bary_F_Z_dC_mx - bary_Gamma_fwd_1_dC_mx*robot_lu_L_2_1 - bary_H_CD_s_dC_mx*dq1_dZ;
     double bary_Gamma_2_dC_mx = bary_Gamma_fwd_2_dC_mx*inv_robot_lu_U_2_2;
+    phi[177 * stride] = bary_Gamma_2_dC_mx;
+    phi[187 * stride] = bary_Gamma_2_dC_mx;
     double bary_Gamma_1_dC_mx = -bary_Gamma_2_dC_mx*t57 + bary_Gamma_fwd_1_dC_mx*inv_robot_lu_U_1_1;
+    phi[104 * stride] = bary_Gamma_1_dC_mx;
+    phi[114 * stride] = bary_Gamma_1_dC_mx;
     double bary_Gamma_0_dC_mx = -bary_Gamma_1_dC_mx - bary_Gamma_2_dC_mx + bary_H_CD_s_dC_mx;
+    phi[31 * stride] = bary_Gamma_0_dC_mx;
+    phi[41 * stride] = bary_Gamma_0_dC_mx;
     double t113 = inv_cphi_C*t110;
     double bary_H_CD_theta_dC_my = t113;
     double bary_f_leg_CD_z_dC_my = bary_H_CD_theta_dC_my*inv_leg_jac_C_2_2;
@@ -2609,8 +2700,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dC_my = bary_f_leg_CD_y_dC_my + bary_total_moment_y_dC_my*rY_dY;
     double bary_Gamma_fwd_2_dC_my = -bary_F_Y_dC_my*robot_lu_L_2_1 + bary_F_Z_dC_my;
     double bary_Gamma_2_dC_my = bary_Gamma_fwd_2_dC_my*inv_robot_lu_U_2_2;
+    phi[178 * stride] = bary_Gamma_2_dC_my;
+    phi[188 * stride] = bary_Gamma_2_dC_my;
     double bary_Gamma_1_dC_my = bary_F_Y_dC_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_my*t57;
+    phi[105 * stride] = bary_Gamma_1_dC_my;
+    phi[115 * stride] = bary_Gamma_1_dC_my;
     double bary_Gamma_0_dC_my = -bary_Gamma_1_dC_my - bary_Gamma_2_dC_my;
+    phi[32 * stride] = bary_Gamma_0_dC_my;
+    phi[42 * stride] = bary_Gamma_0_dC_my;
     double t114 = inv_cphi_C*phi_ddot_C;
     double bary_H_CD_s_dC_mz = -t104*u_C_x + t105*t114 + t108*t114;
     double t115 = inv_cphi_C*s_ddot_C;
@@ -2624,15 +2721,27 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dC_mz = bary_F_Y_dC_mz - bary_H_CD_s_dC_mz*dq1_dY;
     double bary_Gamma_fwd_2_dC_mz = bary_F_Z_dC_mz - bary_Gamma_fwd_1_dC_mz*robot_lu_L_2_1 - bary_H_CD_s_dC_mz*dq1_dZ;
     double bary_Gamma_2_dC_mz = bary_Gamma_fwd_2_dC_mz*inv_robot_lu_U_2_2;
+    phi[179 * stride] = bary_Gamma_2_dC_mz;
+    phi[189 * stride] = bary_Gamma_2_dC_mz;
     double bary_Gamma_1_dC_mz = -bary_Gamma_2_dC_mz*t57 + bary_Gamma_fwd_1_dC_mz*inv_robot_lu_U_1_1;
+    phi[106 * stride] = bary_Gamma_1_dC_mz;
+    phi[116 * stride] = bary_Gamma_1_dC_mz;
     double bary_Gamma_0_dC_mz = -bary_Gamma_1_dC_mz - bary_Gamma_2_dC_mz + bary_H_CD_s_dC_mz;
+    phi[33 * stride] = bary_Gamma_0_dC_mz;
+    phi[43 * stride] = bary_Gamma_0_dC_mz;
     double bary_total_moment_y_dC_Ixx = -f_leg_CD_z_dIlxx*r_C_x;
     double bary_F_Z_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dZ + f_leg_CD_z_dIlxx;
     double bary_F_Y_dC_Ixx = bary_total_moment_y_dC_Ixx*rY_dY + f_leg_CD_y_dIlxx;
     double bary_Gamma_fwd_2_dC_Ixx = -bary_F_Y_dC_Ixx*robot_lu_L_2_1 + bary_F_Z_dC_Ixx;
     double bary_Gamma_2_dC_Ixx = bary_Gamma_fwd_2_dC_Ixx*inv_robot_lu_U_2_2;
+    phi[180 * stride] = bary_Gamma_2_dC_Ixx;
+    phi[190 * stride] = bary_Gamma_2_dC_Ixx;
     double bary_Gamma_1_dC_Ixx = bary_F_Y_dC_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixx*t57;
+    phi[107 * stride] = bary_Gamma_1_dC_Ixx;
+    phi[117 * stride] = bary_Gamma_1_dC_Ixx;
     double bary_Gamma_0_dC_Ixx = -bary_Gamma_1_dC_Ixx - bary_Gamma_2_dC_Ixx;
+    phi[34 * stride] = bary_Gamma_0_dC_Ixx;
+    phi[44 * stride] = bary_Gamma_0_dC_Ixx;
     double t116 = inv_cphi_C*theta_ddot_C;
     double bary_H_CD_phi_dC_Ixy = t105*t116 + t108*t116;
     double bary_f_leg_CD_z_dC_Ixy = bary_H_CD_phi_dC_Ixy*inv_leg_jac_C_1_2 + bary_H_CD_s_dC_mz*inv_leg_jac_C_2_2;
@@ -2642,8 +2751,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dC_Ixy = bary_f_leg_CD_y_dC_Ixy + bary_total_moment_y_dC_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dC_Ixy = -bary_F_Y_dC_Ixy*robot_lu_L_2_1 + bary_F_Z_dC_Ixy;
     double bary_Gamma_2_dC_Ixy = bary_Gamma_fwd_2_dC_Ixy*inv_robot_lu_U_2_2;
+    phi[181 * stride] = bary_Gamma_2_dC_Ixy;
+    phi[191 * stride] = bary_Gamma_2_dC_Ixy;
     double bary_Gamma_1_dC_Ixy = bary_F_Y_dC_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixy*t57;
+    phi[108 * stride] = bary_Gamma_1_dC_Ixy;
+    phi[118 * stride] = bary_Gamma_1_dC_Ixy;
     double bary_Gamma_0_dC_Ixy = -bary_Gamma_1_dC_Ixy - bary_Gamma_2_dC_Ixy;
+    phi[35 * stride] = bary_Gamma_0_dC_Ixy;
+    phi[45 * stride] = bary_Gamma_0_dC_Ixy;
     double bary_H_CD_phi_dC_Ixz = -2.0*t75*t78 + t75;
     double bary_H_CD_theta_dC_Ixz = 2.0*t76*theta_ddot_C + 4.0*t78*t79 - t80;
     double bary_f_leg_CD_z_dC_Ixz = bary_H_CD_phi_dC_Ixz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Ixz*inv_leg_jac_C_2_2;
@@ -2653,8 +2768,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dC_Ixz = bary_f_leg_CD_y_dC_Ixz + bary_total_moment_y_dC_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dC_Ixz = -bary_F_Y_dC_Ixz*robot_lu_L_2_1 + bary_F_Z_dC_Ixz;
     double bary_Gamma_2_dC_Ixz = bary_Gamma_fwd_2_dC_Ixz*inv_robot_lu_U_2_2;
+    phi[182 * stride] = bary_Gamma_2_dC_Ixz;
+    phi[192 * stride] = bary_Gamma_2_dC_Ixz;
     double bary_Gamma_1_dC_Ixz = bary_F_Y_dC_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Ixz*t57;
+    phi[109 * stride] = bary_Gamma_1_dC_Ixz;
+    phi[119 * stride] = bary_Gamma_1_dC_Ixz;
     double bary_Gamma_0_dC_Ixz = -bary_Gamma_1_dC_Ixz - bary_Gamma_2_dC_Ixz;
+    phi[36 * stride] = bary_Gamma_0_dC_Ixz;
+    phi[46 * stride] = bary_Gamma_0_dC_Ixz;
     double t117 = (u_C_y*u_C_y*u_C_y*u_C_y);
     double t118 = (inv_cphi_C*inv_cphi_C*inv_cphi_C*inv_cphi_C)*phi_ddot_C;
     double t119 = 2.0*t105;
@@ -2666,8 +2787,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dC_Iyy = bary_f_leg_CD_y_dC_Iyy + bary_total_moment_y_dC_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dC_Iyy = -bary_F_Y_dC_Iyy*robot_lu_L_2_1 + bary_F_Z_dC_Iyy;
     double bary_Gamma_2_dC_Iyy = bary_Gamma_fwd_2_dC_Iyy*inv_robot_lu_U_2_2;
+    phi[183 * stride] = bary_Gamma_2_dC_Iyy;
+    phi[193 * stride] = bary_Gamma_2_dC_Iyy;
     double bary_Gamma_1_dC_Iyy = bary_F_Y_dC_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyy*t57;
+    phi[110 * stride] = bary_Gamma_1_dC_Iyy;
+    phi[120 * stride] = bary_Gamma_1_dC_Iyy;
     double bary_Gamma_0_dC_Iyy = -bary_Gamma_1_dC_Iyy - bary_Gamma_2_dC_Iyy;
+    phi[37 * stride] = bary_Gamma_0_dC_Iyy;
+    phi[47 * stride] = bary_Gamma_0_dC_Iyy;
     double t120 = t106*theta_ddot_C;
     double bary_H_CD_phi_dC_Iyz = t105*t120 + t108*t120;
     double bary_H_CD_theta_dC_Iyz = t109;
@@ -2678,8 +2805,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dC_Iyz = bary_f_leg_CD_y_dC_Iyz + bary_total_moment_y_dC_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dC_Iyz = -bary_F_Y_dC_Iyz*robot_lu_L_2_1 + bary_F_Z_dC_Iyz;
     double bary_Gamma_2_dC_Iyz = bary_Gamma_fwd_2_dC_Iyz*inv_robot_lu_U_2_2;
+    phi[184 * stride] = bary_Gamma_2_dC_Iyz;
+    phi[194 * stride] = bary_Gamma_2_dC_Iyz;
     double bary_Gamma_1_dC_Iyz = bary_F_Y_dC_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Iyz*t57;
+    phi[111 * stride] = bary_Gamma_1_dC_Iyz;
+    phi[121 * stride] = bary_Gamma_1_dC_Iyz;
     double bary_Gamma_0_dC_Iyz = -bary_Gamma_1_dC_Iyz - bary_Gamma_2_dC_Iyz;
+    phi[38 * stride] = bary_Gamma_0_dC_Iyz;
+    phi[48 * stride] = bary_Gamma_0_dC_Iyz;
     double bary_H_CD_theta_dC_Izz = t81 + theta_ddot_C*(u_C_x*u_C_x);
     double bary_f_leg_CD_z_dC_Izz = H_CD_phi_dIlzz*inv_leg_jac_C_1_2 + bary_H_CD_theta_dC_Izz*inv_leg_jac_C_2_2;
     double bary_total_moment_y_dC_Izz = -bary_f_leg_CD_z_dC_Izz*r_C_x;
@@ -2688,8 +2821,14 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dC_Izz = bary_f_leg_CD_y_dC_Izz + bary_total_moment_y_dC_Izz*rY_dY;
     double bary_Gamma_fwd_2_dC_Izz = -bary_F_Y_dC_Izz*robot_lu_L_2_1 + bary_F_Z_dC_Izz;
     double bary_Gamma_2_dC_Izz = bary_Gamma_fwd_2_dC_Izz*inv_robot_lu_U_2_2;
+    phi[185 * stride] = bary_Gamma_2_dC_Izz;
+    phi[195 * stride] = bary_Gamma_2_dC_Izz;
     double bary_Gamma_1_dC_Izz = bary_F_Y_dC_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dC_Izz*t57;
+    phi[112 * stride] = bary_Gamma_1_dC_Izz;
+    phi[122 * stride] = bary_Gamma_1_dC_Izz;
     double bary_Gamma_0_dC_Izz = -bary_Gamma_1_dC_Izz - bary_Gamma_2_dC_Izz;
+    phi[39 * stride] = bary_Gamma_0_dC_Izz;
+    phi[49 * stride] = bary_Gamma_0_dC_Izz;
     double bary_f_leg_E_z_dE_m = inv_leg_jac_E_0_2*s_ddot_E;
     double bary_total_moment_y_dE_m = -bary_f_leg_E_z_dE_m*r_E_x + r_E_z*s_ddot_E;
     double bary_F_Z_dE_m = bary_f_leg_E_z_dE_m + bary_total_moment_y_dE_m*rY_dZ;
@@ -2698,8 +2837,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dE_m = bary_F_Y_dE_m - dq1_dY*s_ddot_E;
     double bary_Gamma_fwd_2_dE_m = bary_F_Z_dE_m - bary_Gamma_fwd_1_dE_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_E;
     double bary_Gamma_2_dE_m = bary_Gamma_fwd_2_dE_m*inv_robot_lu_U_2_2;
+    phi[196 * stride] = bary_Gamma_2_dE_m;
     double bary_Gamma_1_dE_m = -bary_Gamma_2_dE_m*t57 + bary_Gamma_fwd_1_dE_m*inv_robot_lu_U_1_1;
+    phi[123 * stride] = bary_Gamma_1_dE_m;
     double bary_Gamma_0_dE_m = -bary_Gamma_1_dE_m - bary_Gamma_2_dE_m + s_ddot_E;
+    phi[50 * stride] = bary_Gamma_0_dE_m;
     double t121 = (phi_dot_E*phi_dot_E);
     double t122 = (inv_cphi_E*inv_cphi_E)*u_E_x;
     double t123 = phi_ddot_E*t122;
@@ -2718,8 +2860,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dE_mx = bary_F_Y_dE_mx - bary_H_E_s_dE_mx*dq1_dY;
     double bary_Gamma_fwd_2_dE_mx = bary_F_Z_dE_mx - bary_Gamma_fwd_1_dE_mx*robot_lu_L_2_1 - bary_H_E_s_dE_mx*dq1_dZ;
     double bary_Gamma_2_dE_mx = bary_Gamma_fwd_2_dE_mx*inv_robot_lu_U_2_2;
+    phi[197 * stride] = bary_Gamma_2_dE_mx;
     double bary_Gamma_1_dE_mx = -bary_Gamma_2_dE_mx*t57 + bary_Gamma_fwd_1_dE_mx*inv_robot_lu_U_1_1;
+    phi[124 * stride] = bary_Gamma_1_dE_mx;
     double bary_Gamma_0_dE_mx = -bary_Gamma_1_dE_mx - bary_Gamma_2_dE_mx + bary_H_E_s_dE_mx;
+    phi[51 * stride] = bary_Gamma_0_dE_mx;
     double t128 = inv_cphi_E*t126;
     double bary_H_E_theta_dE_my = t128;
     double bary_f_leg_E_z_dE_my = bary_H_E_theta_dE_my*inv_leg_jac_E_2_2;
@@ -2729,8 +2874,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dE_my = bary_f_leg_E_y_dE_my + bary_total_moment_y_dE_my*rY_dY;
     double bary_Gamma_fwd_2_dE_my = -bary_F_Y_dE_my*robot_lu_L_2_1 + bary_F_Z_dE_my;
     double bary_Gamma_2_dE_my = bary_Gamma_fwd_2_dE_my*inv_robot_lu_U_2_2;
+    phi[198 * stride] = bary_Gamma_2_dE_my;
     double bary_Gamma_1_dE_my = bary_F_Y_dE_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_my*t57;
+    phi[125 * stride] = bary_Gamma_1_dE_my;
     double bary_Gamma_0_dE_my = -bary_Gamma_1_dE_my - bary_Gamma_2_dE_my;
+    phi[52 * stride] = bary_Gamma_0_dE_my;
     double t129 = inv_cphi_E*phi_ddot_E;
     double bary_H_E_s_dE_mz = t105*t129 - t121*u_E_x + t124*t129;
     double t130 = inv_cphi_E*s_ddot_E;
@@ -2743,15 +2891,21 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dE_mz = bary_F_Y_dE_mz - bary_H_E_s_dE_mz*dq1_dY;
     double bary_Gamma_fwd_2_dE_mz = bary_F_Z_dE_mz - bary_Gamma_fwd_1_dE_mz*robot_lu_L_2_1 - bary_H_E_s_dE_mz*dq1_dZ;
     double bary_Gamma_2_dE_mz = bary_Gamma_fwd_2_dE_mz*inv_robot_lu_U_2_2;
+    phi[199 * stride] = bary_Gamma_2_dE_mz;
     double bary_Gamma_1_dE_mz = -bary_Gamma_2_dE_mz*t57 + bary_Gamma_fwd_1_dE_mz*inv_robot_lu_U_1_1;
+    phi[126 * stride] = bary_Gamma_1_dE_mz;
     double bary_Gamma_0_dE_mz = -bary_Gamma_1_dE_mz - bary_Gamma_2_dE_mz + bary_H_E_s_dE_mz;
+    phi[53 * stride] = bary_Gamma_0_dE_mz;
     double bary_total_moment_y_dE_Ixx = -f_leg_E_z_dIlxx*r_E_x;
     double bary_F_Z_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dZ + f_leg_E_z_dIlxx;
     double bary_F_Y_dE_Ixx = bary_total_moment_y_dE_Ixx*rY_dY + f_leg_E_y_dIlxx;
     double bary_Gamma_fwd_2_dE_Ixx = -bary_F_Y_dE_Ixx*robot_lu_L_2_1 + bary_F_Z_dE_Ixx;
     double bary_Gamma_2_dE_Ixx = bary_Gamma_fwd_2_dE_Ixx*inv_robot_lu_U_2_2;
+    phi[200 * stride] = bary_Gamma_2_dE_Ixx;
     double bary_Gamma_1_dE_Ixx = bary_F_Y_dE_Ixx*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixx*t57;
+    phi[127 * stride] = bary_Gamma_1_dE_Ixx;
     double bary_Gamma_0_dE_Ixx = -bary_Gamma_1_dE_Ixx - bary_Gamma_2_dE_Ixx;
+    phi[54 * stride] = bary_Gamma_0_dE_Ixx;
     double t131 = inv_cphi_E*theta_ddot_E;
     double bary_H_E_phi_dE_Ixy = t105*t131 + t124*t131;
     double bary_f_leg_E_z_dE_Ixy = bary_H_E_phi_dE_Ixy*inv_leg_jac_E_1_2 + bary_H_E_s_dE_mz*inv_leg_jac_E_2_2;
@@ -2761,8 +2915,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dE_Ixy = bary_f_leg_E_y_dE_Ixy + bary_total_moment_y_dE_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dE_Ixy = -bary_F_Y_dE_Ixy*robot_lu_L_2_1 + bary_F_Z_dE_Ixy;
     double bary_Gamma_2_dE_Ixy = bary_Gamma_fwd_2_dE_Ixy*inv_robot_lu_U_2_2;
+    phi[201 * stride] = bary_Gamma_2_dE_Ixy;
     double bary_Gamma_1_dE_Ixy = bary_F_Y_dE_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixy*t57;
+    phi[128 * stride] = bary_Gamma_1_dE_Ixy;
     double bary_Gamma_0_dE_Ixy = -bary_Gamma_1_dE_Ixy - bary_Gamma_2_dE_Ixy;
+    phi[55 * stride] = bary_Gamma_0_dE_Ixy;
     double bary_H_E_phi_dE_Ixz = -2.0*t82*t85 + t82;
     double bary_H_E_theta_dE_Ixz = 2.0*t83*theta_ddot_E + 4.0*t85*t86 - t87;
     double bary_f_leg_E_z_dE_Ixz = bary_H_E_phi_dE_Ixz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Ixz*inv_leg_jac_E_2_2;
@@ -2772,8 +2929,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dE_Ixz = bary_f_leg_E_y_dE_Ixz + bary_total_moment_y_dE_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dE_Ixz = -bary_F_Y_dE_Ixz*robot_lu_L_2_1 + bary_F_Z_dE_Ixz;
     double bary_Gamma_2_dE_Ixz = bary_Gamma_fwd_2_dE_Ixz*inv_robot_lu_U_2_2;
+    phi[202 * stride] = bary_Gamma_2_dE_Ixz;
     double bary_Gamma_1_dE_Ixz = bary_F_Y_dE_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Ixz*t57;
+    phi[129 * stride] = bary_Gamma_1_dE_Ixz;
     double bary_Gamma_0_dE_Ixz = -bary_Gamma_1_dE_Ixz - bary_Gamma_2_dE_Ixz;
+    phi[56 * stride] = bary_Gamma_0_dE_Ixz;
     double t132 = (inv_cphi_E*inv_cphi_E*inv_cphi_E*inv_cphi_E)*phi_ddot_E;
     double bary_H_E_phi_dE_Iyy = t117*t132 + t119*t124*t132 + t132*(u_E_z*u_E_z*u_E_z*u_E_z);
     double bary_f_leg_E_z_dE_Iyy = bary_H_E_phi_dE_Iyy*inv_leg_jac_E_1_2;
@@ -2783,8 +2943,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dE_Iyy = bary_f_leg_E_y_dE_Iyy + bary_total_moment_y_dE_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dE_Iyy = -bary_F_Y_dE_Iyy*robot_lu_L_2_1 + bary_F_Z_dE_Iyy;
     double bary_Gamma_2_dE_Iyy = bary_Gamma_fwd_2_dE_Iyy*inv_robot_lu_U_2_2;
+    phi[203 * stride] = bary_Gamma_2_dE_Iyy;
     double bary_Gamma_1_dE_Iyy = bary_F_Y_dE_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyy*t57;
+    phi[130 * stride] = bary_Gamma_1_dE_Iyy;
     double bary_Gamma_0_dE_Iyy = -bary_Gamma_1_dE_Iyy - bary_Gamma_2_dE_Iyy;
+    phi[57 * stride] = bary_Gamma_0_dE_Iyy;
     double t133 = t122*theta_ddot_E;
     double bary_H_E_phi_dE_Iyz = t105*t133 + t124*t133;
     double bary_H_E_theta_dE_Iyz = t125;
@@ -2795,8 +2958,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dE_Iyz = bary_f_leg_E_y_dE_Iyz + bary_total_moment_y_dE_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dE_Iyz = -bary_F_Y_dE_Iyz*robot_lu_L_2_1 + bary_F_Z_dE_Iyz;
     double bary_Gamma_2_dE_Iyz = bary_Gamma_fwd_2_dE_Iyz*inv_robot_lu_U_2_2;
+    phi[204 * stride] = bary_Gamma_2_dE_Iyz;
     double bary_Gamma_1_dE_Iyz = bary_F_Y_dE_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Iyz*t57;
+    phi[131 * stride] = bary_Gamma_1_dE_Iyz;
     double bary_Gamma_0_dE_Iyz = -bary_Gamma_1_dE_Iyz - bary_Gamma_2_dE_Iyz;
+    phi[58 * stride] = bary_Gamma_0_dE_Iyz;
     double bary_H_E_theta_dE_Izz = t88 + theta_ddot_E*(u_E_x*u_E_x);
     double bary_f_leg_E_z_dE_Izz = H_E_phi_dIlzz*inv_leg_jac_E_1_2 + bary_H_E_theta_dE_Izz*inv_leg_jac_E_2_2;
     double bary_total_moment_y_dE_Izz = -bary_f_leg_E_z_dE_Izz*r_E_x;
@@ -2805,8 +2971,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dE_Izz = bary_f_leg_E_y_dE_Izz + bary_total_moment_y_dE_Izz*rY_dY;
     double bary_Gamma_fwd_2_dE_Izz = -bary_F_Y_dE_Izz*robot_lu_L_2_1 + bary_F_Z_dE_Izz;
     double bary_Gamma_2_dE_Izz = bary_Gamma_fwd_2_dE_Izz*inv_robot_lu_U_2_2;
+    phi[205 * stride] = bary_Gamma_2_dE_Izz;
     double bary_Gamma_1_dE_Izz = bary_F_Y_dE_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dE_Izz*t57;
+    phi[132 * stride] = bary_Gamma_1_dE_Izz;
     double bary_Gamma_0_dE_Izz = -bary_Gamma_1_dE_Izz - bary_Gamma_2_dE_Izz;
+    phi[59 * stride] = bary_Gamma_0_dE_Izz;
     double bary_f_leg_F_z_dF_m = inv_leg_jac_F_0_2*s_ddot_F;
     double bary_total_moment_y_dF_m = -bary_f_leg_F_z_dF_m*r_F_x + r_F_z*s_ddot_F;
     double bary_F_Z_dF_m = bary_f_leg_F_z_dF_m + bary_total_moment_y_dF_m*rY_dZ;
@@ -2815,8 +2984,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dF_m = bary_F_Y_dF_m - dq1_dY*s_ddot_F;
     double bary_Gamma_fwd_2_dF_m = bary_F_Z_dF_m - bary_Gamma_fwd_1_dF_m*robot_lu_L_2_1 - dq1_dZ*s_ddot_F;
     double bary_Gamma_2_dF_m = bary_Gamma_fwd_2_dF_m*inv_robot_lu_U_2_2;
+    phi[206 * stride] = bary_Gamma_2_dF_m;
     double bary_Gamma_1_dF_m = -bary_Gamma_2_dF_m*t57 + bary_Gamma_fwd_1_dF_m*inv_robot_lu_U_1_1;
+    phi[133 * stride] = bary_Gamma_1_dF_m;
     double bary_Gamma_0_dF_m = -bary_Gamma_1_dF_m - bary_Gamma_2_dF_m + s_ddot_F;
+    phi[60 * stride] = bary_Gamma_0_dF_m;
     double t134 = (phi_dot_F*phi_dot_F);
     double t135 = (u_F_y*u_F_y);
     double t136 = (inv_cphi_F*inv_cphi_F)*u_F_x;
@@ -2837,8 +3009,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dF_mx = bary_F_Y_dF_mx - bary_H_F_s_dF_mx*dq1_dY;
     double bary_Gamma_fwd_2_dF_mx = bary_F_Z_dF_mx - bary_Gamma_fwd_1_dF_mx*robot_lu_L_2_1 - bary_H_F_s_dF_mx*dq1_dZ;
     double bary_Gamma_2_dF_mx = bary_Gamma_fwd_2_dF_mx*inv_robot_lu_U_2_2;
+    phi[207 * stride] = bary_Gamma_2_dF_mx;
     double bary_Gamma_1_dF_mx = -bary_Gamma_2_dF_mx*t57 + bary_Gamma_fwd_1_dF_mx*inv_robot_lu_U_1_1;
+    phi[134 * stride] = bary_Gamma_1_dF_mx;
     double bary_Gamma_0_dF_mx = -bary_Gamma_1_dF_mx - bary_Gamma_2_dF_mx + bary_H_F_s_dF_mx;
+    phi[61 * stride] = bary_Gamma_0_dF_mx;
     double t143 = inv_cphi_F*t140;
     double bary_H_F_theta_dF_my = t143;
     double bary_f_leg_F_z_dF_my = bary_H_F_theta_dF_my*inv_leg_jac_F_2_2;
@@ -2848,8 +3023,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dF_my = bary_f_leg_F_y_dF_my + bary_total_moment_y_dF_my*rY_dY;
     double bary_Gamma_fwd_2_dF_my = -bary_F_Y_dF_my*robot_lu_L_2_1 + bary_F_Z_dF_my;
     double bary_Gamma_2_dF_my = bary_Gamma_fwd_2_dF_my*inv_robot_lu_U_2_2;
+    phi[208 * stride] = bary_Gamma_2_dF_my;
     double bary_Gamma_1_dF_my = bary_F_Y_dF_my*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_my*t57;
+    phi[135 * stride] = bary_Gamma_1_dF_my;
     double bary_Gamma_0_dF_my = -bary_Gamma_1_dF_my - bary_Gamma_2_dF_my;
+    phi[62 * stride] = bary_Gamma_0_dF_my;
     double t144 = inv_cphi_F*phi_ddot_F;
     double bary_H_F_s_dF_mz = -t134*u_F_x + t135*t144 + t138*t144;
     double t145 = inv_cphi_F*s_ddot_F;
@@ -2863,8 +3041,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_Gamma_fwd_1_dF_mz = bary_F_Y_dF_mz - bary_H_F_s_dF_mz*dq1_dY;
     double bary_Gamma_fwd_2_dF_mz = bary_F_Z_dF_mz - bary_Gamma_fwd_1_dF_mz*robot_lu_L_2_1 - bary_H_F_s_dF_mz*dq1_dZ;
     double bary_Gamma_2_dF_mz = bary_Gamma_fwd_2_dF_mz*inv_robot_lu_U_2_2;
+    phi[209 * stride] = bary_Gamma_2_dF_mz;
     double bary_Gamma_1_dF_mz = -bary_Gamma_2_dF_mz*t57 + bary_Gamma_fwd_1_dF_mz*inv_robot_lu_U_1_1;
+    phi[136 * stride] = bary_Gamma_1_dF_mz;
     double bary_Gamma_0_dF_mz = -bary_Gamma_1_dF_mz - bary_Gamma_2_dF_mz + bary_H_F_s_dF_mz;
+    phi[63 * stride] = bary_Gamma_0_dF_mz;
     double t146 = inv_cphi_F*theta_ddot_F;
     double bary_H_F_phi_dF_Ixy = t135*t146 + t138*t146;
     double bary_f_leg_F_z_dF_Ixy = bary_H_F_phi_dF_Ixy*inv_leg_jac_F_1_2 + bary_H_F_s_dF_mz*inv_leg_jac_F_2_2;
@@ -2874,8 +3055,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dF_Ixy = bary_f_leg_F_y_dF_Ixy + bary_total_moment_y_dF_Ixy*rY_dY;
     double bary_Gamma_fwd_2_dF_Ixy = -bary_F_Y_dF_Ixy*robot_lu_L_2_1 + bary_F_Z_dF_Ixy;
     double bary_Gamma_2_dF_Ixy = bary_Gamma_fwd_2_dF_Ixy*inv_robot_lu_U_2_2;
+    phi[211 * stride] = bary_Gamma_2_dF_Ixy;
     double bary_Gamma_1_dF_Ixy = bary_F_Y_dF_Ixy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixy*t57;
+    phi[138 * stride] = bary_Gamma_1_dF_Ixy;
     double bary_Gamma_0_dF_Ixy = -bary_Gamma_1_dF_Ixy - bary_Gamma_2_dF_Ixy;
+    phi[65 * stride] = bary_Gamma_0_dF_Ixy;
     double bary_H_F_phi_dF_Ixz = -2.0*t61*t64 + t61;
     double bary_H_F_theta_dF_Ixz = 2.0*t62*theta_ddot_F + 4.0*t64*t65 - t66;
     double bary_f_leg_F_z_dF_Ixz = bary_H_F_phi_dF_Ixz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Ixz*inv_leg_jac_F_2_2;
@@ -2885,8 +3069,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dF_Ixz = bary_f_leg_F_y_dF_Ixz + bary_total_moment_y_dF_Ixz*rY_dY;
     double bary_Gamma_fwd_2_dF_Ixz = -bary_F_Y_dF_Ixz*robot_lu_L_2_1 + bary_F_Z_dF_Ixz;
     double bary_Gamma_2_dF_Ixz = bary_Gamma_fwd_2_dF_Ixz*inv_robot_lu_U_2_2;
+    phi[212 * stride] = bary_Gamma_2_dF_Ixz;
     double bary_Gamma_1_dF_Ixz = bary_F_Y_dF_Ixz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Ixz*t57;
+    phi[139 * stride] = bary_Gamma_1_dF_Ixz;
     double bary_Gamma_0_dF_Ixz = -bary_Gamma_1_dF_Ixz - bary_Gamma_2_dF_Ixz;
+    phi[66 * stride] = bary_Gamma_0_dF_Ixz;
     double t147 = (inv_cphi_F*inv_cphi_F*inv_cphi_F*inv_cphi_F)*phi_ddot_F;
     double bary_H_F_phi_dF_Iyy = 2.0*t135*t138*t147 + t147*(u_F_y*u_F_y*u_F_y*u_F_y) + t147*(u_F_z*u_F_z*u_F_z*u_F_z);
     double bary_f_leg_F_z_dF_Iyy = bary_H_F_phi_dF_Iyy*inv_leg_jac_F_1_2;
@@ -2896,8 +3083,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dF_Iyy = bary_f_leg_F_y_dF_Iyy + bary_total_moment_y_dF_Iyy*rY_dY;
     double bary_Gamma_fwd_2_dF_Iyy = -bary_F_Y_dF_Iyy*robot_lu_L_2_1 + bary_F_Z_dF_Iyy;
     double bary_Gamma_2_dF_Iyy = bary_Gamma_fwd_2_dF_Iyy*inv_robot_lu_U_2_2;
+    phi[213 * stride] = bary_Gamma_2_dF_Iyy;
     double bary_Gamma_1_dF_Iyy = bary_F_Y_dF_Iyy*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyy*t57;
+    phi[140 * stride] = bary_Gamma_1_dF_Iyy;
     double bary_Gamma_0_dF_Iyy = -bary_Gamma_1_dF_Iyy - bary_Gamma_2_dF_Iyy;
+    phi[67 * stride] = bary_Gamma_0_dF_Iyy;
     double t148 = t136*theta_ddot_F;
     double bary_H_F_phi_dF_Iyz = t135*t148 + t138*t148;
     double bary_H_F_theta_dF_Iyz = t139;
@@ -2908,8 +3098,11 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dF_Iyz = bary_f_leg_F_y_dF_Iyz + bary_total_moment_y_dF_Iyz*rY_dY;
     double bary_Gamma_fwd_2_dF_Iyz = -bary_F_Y_dF_Iyz*robot_lu_L_2_1 + bary_F_Z_dF_Iyz;
     double bary_Gamma_2_dF_Iyz = bary_Gamma_fwd_2_dF_Iyz*inv_robot_lu_U_2_2;
+    phi[214 * stride] = bary_Gamma_2_dF_Iyz;
     double bary_Gamma_1_dF_Iyz = bary_F_Y_dF_Iyz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Iyz*t57;
+    phi[141 * stride] = bary_Gamma_1_dF_Iyz;
     double bary_Gamma_0_dF_Iyz = -bary_Gamma_1_dF_Iyz - bary_Gamma_2_dF_Iyz;
+    phi[68 * stride] = bary_Gamma_0_dF_Iyz;
     double bary_H_F_theta_dF_Izz = t67 + theta_ddot_F*(u_F_x*u_F_x);
     double bary_f_leg_F_z_dF_Izz = H_F_phi_dIszz*inv_leg_jac_F_1_2 + bary_H_F_theta_dF_Izz*inv_leg_jac_F_2_2;
     double bary_total_moment_y_dF_Izz = -bary_f_leg_F_z_dF_Izz*r_F_x;
@@ -2918,229 +3111,37 @@ GTAU_BODY double gantry3_regressor_barycentric_statements(const int early, const
     double bary_F_Y_dF_Izz = bary_f_leg_F_y_dF_Izz + bary_total_moment_y_dF_Izz*rY_dY;
     double bary_Gamma_fwd_2_dF_Izz = -bary_F_Y_dF_Izz*robot_lu_L_2_1 + bary_F_Z_dF_Izz;
     double bary_Gamma_2_dF_Izz = bary_Gamma_fwd_2_dF_Izz*inv_robot_lu_U_2_2;
+    phi[215 * stride] = bary_Gamma_2_dF_Izz;
     double bary_Gamma_1_dF_Izz = bary_F_Y_dF_Izz*inv_robot_lu_U_1_1 - bary_Gamma_2_dF_Izz*t57;
+    phi[142 * stride] = bary_Gamma_1_dF_Izz;
     double bary_Gamma_0_dF_Izz = -bary_Gamma_1_dF_Izz - bary_Gamma_2_dF_Izz;
+    phi[69 * stride] = bary_Gamma_0_dF_Izz;
 
-    /* -- outputs -- */
-    phi[0 * stride] = Gamma_0_dmp;
-    phi[1 * stride] = bary_Gamma_0_dplatform_mx;
+    /* -- outputs not stored where computed -- */
     phi[2 * stride] = 0.0;
-    phi[3 * stride] = bary_Gamma_0_dplatform_mz;
     phi[4 * stride] = 0.0;
     phi[5 * stride] = 0.0;
     phi[6 * stride] = 0.0;
-    phi[7 * stride] = Gamma_0_dIpyy;
     phi[8 * stride] = 0.0;
     phi[9 * stride] = 0.0;
-    phi[10 * stride] = bary_Gamma_0_dA_m;
-    phi[11 * stride] = bary_Gamma_0_dA_mx;
-    phi[12 * stride] = bary_Gamma_0_dA_my;
-    phi[13 * stride] = bary_Gamma_0_dA_mz;
-    phi[14 * stride] = bary_Gamma_0_dA_Ixx;
-    phi[15 * stride] = bary_Gamma_0_dA_Ixy;
-    phi[16 * stride] = bary_Gamma_0_dA_Ixz;
-    phi[17 * stride] = bary_Gamma_0_dA_Iyy;
-    phi[18 * stride] = bary_Gamma_0_dA_Iyz;
-    phi[19 * stride] = bary_Gamma_0_dA_Izz;
-    phi[20 * stride] = bary_Gamma_0_dA_m;
-    phi[21 * stride] = bary_Gamma_0_dA_mx;
-    phi[22 * stride] = bary_Gamma_0_dA_my;
-    phi[23 * stride] = bary_Gamma_0_dA_mz;
-    phi[24 * stride] = bary_Gamma_0_dA_Ixx;
-    phi[25 * stride] = bary_Gamma_0_dA_Ixy;
-    phi[26 * stride] = bary_Gamma_0_dA_Ixz;
-    phi[27 * stride] = bary_Gamma_0_dA_Iyy;
-    phi[28 * stride] = bary_Gamma_0_dA_Iyz;
-    phi[29 * stride] = bary_Gamma_0_dA_Izz;
-    phi[30 * stride] = bary_Gamma_0_dC_m;
-    phi[31 * stride] = bary_Gamma_0_dC_mx;
-    phi[32 * stride] = bary_Gamma_0_dC_my;
-    phi[33 * stride] = bary_Gamma_0_dC_mz;
-    phi[34 * stride] = bary_Gamma_0_dC_Ixx;
-    phi[35 * stride] = bary_Gamma_0_dC_Ixy;
-    phi[36 * stride] = bary_Gamma_0_dC_Ixz;
-    phi[37 * stride] = bary_Gamma_0_dC_Iyy;
-    phi[38 * stride] = bary_Gamma_0_dC_Iyz;
-    phi[39 * stride] = bary_Gamma_0_dC_Izz;
-    phi[40 * stride] = bary_Gamma_0_dC_m;
-    phi[41 * stride] = bary_Gamma_0_dC_mx;
-    phi[42 * stride] = bary_Gamma_0_dC_my;
-    phi[43 * stride] = bary_Gamma_0_dC_mz;
-    phi[44 * stride] = bary_Gamma_0_dC_Ixx;
-    phi[45 * stride] = bary_Gamma_0_dC_Ixy;
-    phi[46 * stride] = bary_Gamma_0_dC_Ixz;
-    phi[47 * stride] = bary_Gamma_0_dC_Iyy;
-    phi[48 * stride] = bary_Gamma_0_dC_Iyz;
-    phi[49 * stride] = bary_Gamma_0_dC_Izz;
-    phi[50 * stride] = bary_Gamma_0_dE_m;
-    phi[51 * stride] = bary_Gamma_0_dE_mx;
-    phi[52 * stride] = bary_Gamma_0_dE_my;
-    phi[53 * stride] = bary_Gamma_0_dE_mz;
-    phi[54 * stride] = bary_Gamma_0_dE_Ixx;
-    phi[55 * stride] = bary_Gamma_0_dE_Ixy;
-    phi[56 * stride] = bary_Gamma_0_dE_Ixz;
-    phi[57 * stride] = bary_Gamma_0_dE_Iyy;
-    phi[58 * stride] = bary_Gamma_0_dE_Iyz;
-    phi[59 * stride] = bary_Gamma_0_dE_Izz;
-    phi[60 * stride] = bary_Gamma_0_dF_m;
-    phi[61 * stride] = bary_Gamma_0_dF_mx;
-    phi[62 * stride] = bary_Gamma_0_dF_my;
-    phi[63 * stride] = bary_Gamma_0_dF_mz;
-    phi[64 * stride] = Gamma_0_dIsxx;
-    phi[65 * stride] = bary_Gamma_0_dF_Ixy;
-    phi[66 * stride] = bary_Gamma_0_dF_Ixz;
-    phi[67 * stride] = bary_Gamma_0_dF_Iyy;
-    phi[68 * stride] = bary_Gamma_0_dF_Iyz;
-    phi[69 * stride] = bary_Gamma_0_dF_Izz;
-    phi[70 * stride] = s_ddot_F;
     phi[71 * stride] = 0.0;
     phi[72 * stride] = 0.0;
-    phi[73 * stride] = Gamma_1_dmp;
-    phi[74 * stride] = bary_Gamma_1_dplatform_mx;
     phi[75 * stride] = 0.0;
-    phi[76 * stride] = bary_Gamma_1_dplatform_mz;
     phi[77 * stride] = 0.0;
     phi[78 * stride] = 0.0;
     phi[79 * stride] = 0.0;
-    phi[80 * stride] = Gamma_1_dIpyy;
     phi[81 * stride] = 0.0;
     phi[82 * stride] = 0.0;
-    phi[83 * stride] = bary_Gamma_1_dA_m;
-    phi[84 * stride] = bary_Gamma_1_dA_mx;
-    phi[85 * stride] = bary_Gamma_1_dA_my;
-    phi[86 * stride] = bary_Gamma_1_dA_mz;
-    phi[87 * stride] = bary_Gamma_1_dA_Ixx;
-    phi[88 * stride] = bary_Gamma_1_dA_Ixy;
-    phi[89 * stride] = bary_Gamma_1_dA_Ixz;
-    phi[90 * stride] = bary_Gamma_1_dA_Iyy;
-    phi[91 * stride] = bary_Gamma_1_dA_Iyz;
-    phi[92 * stride] = bary_Gamma_1_dA_Izz;
-    phi[93 * stride] = bary_Gamma_1_dA_m;
-    phi[94 * stride] = bary_Gamma_1_dA_mx;
-    phi[95 * stride] = bary_Gamma_1_dA_my;
-    phi[96 * stride] = bary_Gamma_1_dA_mz;
-    phi[97 * stride] = bary_Gamma_1_dA_Ixx;
-    phi[98 * stride] = bary_Gamma_1_dA_Ixy;
-    phi[99 * stride] = bary_Gamma_1_dA_Ixz;
-    phi[100 * stride] = bary_Gamma_1_dA_Iyy;
-    phi[101 * stride] = bary_Gamma_1_dA_Iyz;
-    phi[102 * stride] = bary_Gamma_1_dA_Izz;
-    phi[103 * stride] = bary_Gamma_1_dC_m;
-    phi[104 * stride] = bary_Gamma_1_dC_mx;
-    phi[105 * stride] = bary_Gamma_1_dC_my;
-    phi[106 * stride] = bary_Gamma_1_dC_mz;
-    phi[107 * stride] = bary_Gamma_1_dC_Ixx;
-    phi[108 * stride] = bary_Gamma_1_dC_Ixy;
-    phi[109 * stride] = bary_Gamma_1_dC_Ixz;
-    phi[110 * stride] = bary_Gamma_1_dC_Iyy;
-    phi[111 * stride] = bary_Gamma_1_dC_Iyz;
-    phi[112 * stride] = bary_Gamma_1_dC_Izz;
-    phi[113 * stride] = bary_Gamma_1_dC_m;
-    phi[114 * stride] = bary_Gamma_1_dC_mx;
-    phi[115 * stride] = bary_Gamma_1_dC_my;
-    phi[116 * stride] = bary_Gamma_1_dC_mz;
-    phi[117 * stride] = bary_Gamma_1_dC_Ixx;
-    phi[118 * stride] = bary_Gamma_1_dC_Ixy;
-    phi[119 * stride] = bary_Gamma_1_dC_Ixz;
-    phi[120 * stride] = bary_Gamma_1_dC_Iyy;
-    phi[121 * stride] = bary_Gamma_1_dC_Iyz;
-    phi[122 * stride] = bary_Gamma_1_dC_Izz;
-    phi[123 * stride] = bary_Gamma_1_dE_m;
-    phi[124 * stride] = bary_Gamma_1_dE_mx;
-    phi[125 * stride] = bary_Gamma_1_dE_my;
-    phi[126 * stride] = bary_Gamma_1_dE_mz;
-    phi[127 * stride] = bary_Gamma_1_dE_Ixx;
-    phi[128 * stride] = bary_Gamma_1_dE_Ixy;
-    phi[129 * stride] = bary_Gamma_1_dE_Ixz;
-    phi[130 * stride] = bary_Gamma_1_dE_Iyy;
-    phi[131 * stride] = bary_Gamma_1_dE_Iyz;
-    phi[132 * stride] = bary_Gamma_1_dE_Izz;
-    phi[133 * stride] = bary_Gamma_1_dF_m;
-    phi[134 * stride] = bary_Gamma_1_dF_mx;
-    phi[135 * stride] = bary_Gamma_1_dF_my;
-    phi[136 * stride] = bary_Gamma_1_dF_mz;
-    phi[137 * stride] = Gamma_1_dIsxx;
-    phi[138 * stride] = bary_Gamma_1_dF_Ixy;
-    phi[139 * stride] = bary_Gamma_1_dF_Ixz;
-    phi[140 * stride] = bary_Gamma_1_dF_Iyy;
-    phi[141 * stride] = bary_Gamma_1_dF_Iyz;
-    phi[142 * stride] = bary_Gamma_1_dF_Izz;
     phi[143 * stride] = 0.0;
-    phi[144 * stride] = s_ddot_A;
     phi[145 * stride] = 0.0;
-    phi[146 * stride] = Gamma_2_dmp;
-    phi[147 * stride] = bary_Gamma_2_dplatform_mx;
     phi[148 * stride] = 0.0;
-    phi[149 * stride] = bary_Gamma_2_dplatform_mz;
     phi[150 * stride] = 0.0;
     phi[151 * stride] = 0.0;
     phi[152 * stride] = 0.0;
-    phi[153 * stride] = Gamma_2_dIpyy;
     phi[154 * stride] = 0.0;
     phi[155 * stride] = 0.0;
-    phi[156 * stride] = bary_Gamma_2_dA_m;
-    phi[157 * stride] = bary_Gamma_2_dA_mx;
-    phi[158 * stride] = bary_Gamma_2_dA_my;
-    phi[159 * stride] = bary_Gamma_2_dA_mz;
-    phi[160 * stride] = bary_Gamma_2_dA_Ixx;
-    phi[161 * stride] = bary_Gamma_2_dA_Ixy;
-    phi[162 * stride] = bary_Gamma_2_dA_Ixz;
-    phi[163 * stride] = bary_Gamma_2_dA_Iyy;
-    phi[164 * stride] = bary_Gamma_2_dA_Iyz;
-    phi[165 * stride] = bary_Gamma_2_dA_Izz;
-    phi[166 * stride] = bary_Gamma_2_dA_m;
-    phi[167 * stride] = bary_Gamma_2_dA_mx;
-    phi[168 * stride] = bary_Gamma_2_dA_my;
-    phi[169 * stride] = bary_Gamma_2_dA_mz;
-    phi[170 * stride] = bary_Gamma_2_dA_Ixx;
-    phi[171 * stride] = bary_Gamma_2_dA_Ixy;
-    phi[172 * stride] = bary_Gamma_2_dA_Ixz;
-    phi[173 * stride] = bary_Gamma_2_dA_Iyy;
-    phi[174 * stride] = bary_Gamma_2_dA_Iyz;
-    phi[175 * stride] = bary_Gamma_2_dA_Izz;
-    phi[176 * stride] = bary_Gamma_2_dC_m;
-    phi[177 * stride] = bary_Gamma_2_dC_mx;
-    phi[178 * stride] = bary_Gamma_2_dC_my;
-    phi[179 * stride] = bary_Gamma_2_dC_mz;
-    phi[180 * stride] = bary_Gamma_2_dC_Ixx;
-    phi[181 * stride] = bary_Gamma_2_dC_Ixy;
-    phi[182 * stride] = bary_Gamma_2_dC_Ixz;
-    phi[183 * stride] = bary_Gamma_2_dC_Iyy;
-    phi[184 * stride] = bary_Gamma_2_dC_Iyz;
-    phi[185 * stride] = bary_Gamma_2_dC_Izz;
-    phi[186 * stride] = bary_Gamma_2_dC_m;
-    phi[187 * stride] = bary_Gamma_2_dC_mx;
-    phi[188 * stride] = bary_Gamma_2_dC_my;
-    phi[189 * stride] = bary_Gamma_2_dC_mz;
-    phi[190 * stride] = bary_Gamma_2_dC_Ixx;
-    phi[191 * stride] = bary_Gamma_2_dC_Ixy;
-    phi[192 * stride] = bary_Gamma_2_dC_Ixz;
-    phi[193 * stride] = bary_Gamma_2_dC_Iyy;
-    phi[194 * stride] = bary_Gamma_2_dC_Iyz;
-    phi[195 * stride] = bary_Gamma_2_dC_Izz;
-    phi[196 * stride] = bary_Gamma_2_dE_m;
-    phi[197 * stride] = bary_Gamma_2_dE_mx;
-    phi[198 * stride] = bary_Gamma_2_dE_my;
-    phi[199 * stride] = bary_Gamma_2_dE_mz;
-    phi[200 * stride] = bary_Gamma_2_dE_Ixx;
-    phi[201 * stride] = bary_Gamma_2_dE_Ixy;
-    phi[202 * stride] = bary_Gamma_2_dE_Ixz;
-    phi[203 * stride] = bary_Gamma_2_dE_Iyy;
-    phi[204 * stride] = bary_Gamma_2_dE_Iyz;
-    phi[205 * stride] = bary_Gamma_2_dE_Izz;
-    phi[206 * stride] = bary_Gamma_2_dF_m;
-    phi[207 * stride] = bary_Gamma_2_dF_mx;
-    phi[208 * stride] = bary_Gamma_2_dF_my;
-    phi[209 * stride] = bary_Gamma_2_dF_mz;
-    phi[210 * stride] = Gamma_2_dIsxx;
-    phi[211 * stride] = bary_Gamma_2_dF_Ixy;
-    phi[212 * stride] = bary_Gamma_2_dF_Ixz;
-    phi[213 * stride] = bary_Gamma_2_dF_Iyy;
-    phi[214 * stride] = bary_Gamma_2_dF_Iyz;
-    phi[215 * stride] = bary_Gamma_2_dF_Izz;
     phi[216 * stride] = 0.0;
     phi[217 * stride] = 0.0;
-    phi[218 * stride] = s_ddot_C;
     return code;
 }
 
@@ -3224,7 +3225,8 @@ size_t gantry3_regressor_barycentric_batch(size_t n, const double *GTAU_RESTRICT
  * gantry3_mass_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_mass_matrix_statements(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, const size_t stride)
 {
@@ -3470,6 +3472,8 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, const double un
     double actuator_inertia_2_dddY = dq2_dY*ma2;
     double actuator_inertia_3_dddY = dq3_dY*ma3;
     double F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY;
+    mass[1 * stride] = F_total_X_dddY;
+    mass[3 * stride] = F_total_X_dddY;
     double t55 = 0.625*cphi_A;
     double H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t40*t55;
     double theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t39;
@@ -3501,6 +3505,7 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, const double un
     double total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY;
     double F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY;
     double F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY;
+    mass[4 * stride] = F_total_Y_dddY;
     double t61 = rY_dZ*r_A_x;
     double phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t61 + inv_leg_jac_A_1_2;
     double t62 = K0_AB*dq2_dZ;
@@ -3524,6 +3529,8 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, const double un
     double actuator_inertia_2_dddZ = dq2_dZ*ma2;
     double actuator_inertia_3_dddZ = dq3_dZ*ma3;
     double F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ;
+    mass[2 * stride] = F_total_X_dddZ;
+    mass[6 * stride] = F_total_X_dddZ;
     double H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t55*t62;
     double theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t61 + inv_leg_jac_A_2_2;
     double H_AB_theta_dddZ = t56*theta_ddot_A_dddZ;
@@ -3550,21 +3557,16 @@ GTAU_BODY double gantry3_mass_matrix_statements(const int early, const double un
     double total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ;
     double F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ;
     double F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY;
+    mass[5 * stride] = F_total_Y_dddZ;
+    mass[7 * stride] = F_total_Y_dddZ;
     double f_platform_z_dddZ = -MS_x*rY_dZ + mp;
     double total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ;
     double F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ;
     double F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ;
-
-    /* -- outputs -- */
-    mass[0 * stride] = F_total_X_dddX;
-    mass[1 * stride] = F_total_X_dddY;
-    mass[2 * stride] = F_total_X_dddZ;
-    mass[3 * stride] = F_total_X_dddY;
-    mass[4 * stride] = F_total_Y_dddY;
-    mass[5 * stride] = F_total_Y_dddZ;
-    mass[6 * stride] = F_total_X_dddZ;
-    mass[7 * stride] = F_total_Y_dddZ;
     mass[8 * stride] = F_total_Z_dddZ;
+
+    /* -- outputs not stored where computed -- */
+    mass[0 * stride] = F_total_X_dddX;
     return code;
 }
 
@@ -3655,7 +3657,8 @@ size_t gantry3_mass_matrix_batch(size_t n, const double *GTAU_RESTRICT x, const 
  * gantry3_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
@@ -4202,22 +4205,22 @@ GTAU_BODY double gantry3_coriolis_matrix_statements(const int early, const doubl
     double F_Z_coast_dvZ = rY_dZ*total_moment_y_coast_dvZ + total_force_z_coast_dvZ;
     double F_total_Z_coast_dvZ = F_Z_coast_dvZ + actuator_inertia_1_coast_dvZ*dq1_dZ + actuator_inertia_2_coast_dvZ*dq2_dZ + actuator_inertia_3_coast_dvZ*dq3_dZ;
     double C_0_1 = 0.5*F_total_X_coast_dvY;
-    double C_0_2 = 0.5*F_total_X_coast_dvZ;
-    double C_1_1 = 0.5*F_total_Y_coast_dvY;
-    double C_1_2 = 0.5*F_total_Y_coast_dvZ;
-    double C_2_1 = 0.5*F_total_Z_coast_dvY;
-    double C_2_2 = 0.5*F_total_Z_coast_dvZ;
-
-    /* -- outputs -- */
-    coriolis[0 * stride] = 0.0;
     coriolis[1 * stride] = C_0_1;
+    double C_0_2 = 0.5*F_total_X_coast_dvZ;
     coriolis[2 * stride] = C_0_2;
-    coriolis[3 * stride] = 0.0;
+    double C_1_1 = 0.5*F_total_Y_coast_dvY;
     coriolis[4 * stride] = C_1_1;
+    double C_1_2 = 0.5*F_total_Y_coast_dvZ;
     coriolis[5 * stride] = C_1_2;
-    coriolis[6 * stride] = 0.0;
+    double C_2_1 = 0.5*F_total_Z_coast_dvY;
     coriolis[7 * stride] = C_2_1;
+    double C_2_2 = 0.5*F_total_Z_coast_dvZ;
     coriolis[8 * stride] = C_2_2;
+
+    /* -- outputs not stored where computed -- */
+    coriolis[0 * stride] = 0.0;
+    coriolis[3 * stride] = 0.0;
+    coriolis[6 * stride] = 0.0;
     return code;
 }
 
@@ -4309,7 +4312,8 @@ size_t gantry3_coriolis_matrix_batch(size_t n, const double *GTAU_RESTRICT x, co
  * gantry3_gravity and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_gravity_statements(const int early, const double unit, double code, double X, double Y, double Z, double mp, double mpcx, double mpcz, double ms, double ml, double mt, double *GTAU_RESTRICT g, const size_t stride)
 {
@@ -4513,12 +4517,12 @@ GTAU_BODY double gantry3_gravity_statements(const int early, const double unit, 
     double total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest;
     double total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest;
     double F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest;
-    double F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest;
-
-    /* -- outputs -- */
-    g[0 * stride] = 0.0;
     g[1 * stride] = F_Y_rest;
+    double F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest;
     g[2 * stride] = F_Z_rest;
+
+    /* -- outputs not stored where computed -- */
+    g[0 * stride] = 0.0;
     return code;
 }
 
@@ -4590,7 +4594,8 @@ size_t gantry3_gravity_batch(size_t n, const double *GTAU_RESTRICT x, const doub
  * gantry3_dynamics_terms and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
@@ -4893,6 +4898,8 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double
     double actuator_inertia_2_dddY = dq2_dY*ma2;
     double actuator_inertia_3_dddY = dq3_dY*ma3;
     double F_total_X_dddY = actuator_inertia_1_dddY + actuator_inertia_2_dddY + actuator_inertia_3_dddY + total_force_x_dddY;
+    mass[1 * stride] = F_total_X_dddY;
+    mass[3 * stride] = F_total_X_dddY;
     double t67 = 0.625*cphi_A;
     double H_AB_phi_dddY = K2_AB*phi_ddot_A_dddY + t52*t67;
     double theta_ddot_A_dddY = inv_leg_jac_A_2_1 - inv_leg_jac_A_2_2*t51;
@@ -4924,6 +4931,7 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double
     double total_moment_y_dddY = H_AB_s_dddY*r_A_z + H_CD_s_dddY*r_C_z + H_E_s_dddY*r_E_z + H_F_s_dddY*r_F_z - f_leg_AB_z_dddY*r_A_x - f_leg_CD_z_dddY*r_C_x - f_leg_E_z_dddY*r_E_x - f_leg_F_z_dddY*r_F_x + momentum_rate_body_y_dddY;
     double F_Y_dddY = rY_dY*total_moment_y_dddY + total_force_y_dddY;
     double F_total_Y_dddY = F_Y_dddY + actuator_inertia_1_dddY*dq1_dY + actuator_inertia_2_dddY*dq2_dY + actuator_inertia_3_dddY*dq3_dY;
+    mass[4 * stride] = F_total_Y_dddY;
     double t73 = rY_dZ*r_A_x;
     double phi_ddot_A_dddZ = -inv_leg_jac_A_1_2*t73 + inv_leg_jac_A_1_2;
     double t74 = K0_AB*dq2_dZ;
@@ -4947,6 +4955,8 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double
     double actuator_inertia_2_dddZ = dq2_dZ*ma2;
     double actuator_inertia_3_dddZ = dq3_dZ*ma3;
     double F_total_X_dddZ = actuator_inertia_1_dddZ + actuator_inertia_2_dddZ + actuator_inertia_3_dddZ + total_force_x_dddZ;
+    mass[2 * stride] = F_total_X_dddZ;
+    mass[6 * stride] = F_total_X_dddZ;
     double H_AB_phi_dddZ = K2_AB*phi_ddot_A_dddZ + t67*t74;
     double theta_ddot_A_dddZ = -inv_leg_jac_A_2_2*t73 + inv_leg_jac_A_2_2;
     double H_AB_theta_dddZ = t68*theta_ddot_A_dddZ;
@@ -4973,10 +4983,13 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double
     double total_moment_y_dddZ = H_AB_s_dddZ*r_A_z + H_CD_s_dddZ*r_C_z + H_E_s_dddZ*r_E_z + H_F_s_dddZ*r_F_z - f_leg_AB_z_dddZ*r_A_x - f_leg_CD_z_dddZ*r_C_x - f_leg_E_z_dddZ*r_E_x - f_leg_F_z_dddZ*r_F_x + n_platform_y_dddZ;
     double F_Y_dddZ = rY_dY*total_moment_y_dddZ + total_force_y_dddZ;
     double F_total_Y_dddZ = F_Y_dddZ + actuator_inertia_1_dddZ*dq1_dY + actuator_inertia_2_dddZ*dq2_dY + actuator_inertia_3_dddZ*dq3_dY;
+    mass[5 * stride] = F_total_Y_dddZ;
+    mass[7 * stride] = F_total_Y_dddZ;
     double f_platform_z_dddZ = -MS_x*rY_dZ + mp;
     double total_force_z_dddZ = f_leg_AB_z_dddZ + f_leg_CD_z_dddZ + f_leg_E_z_dddZ + f_leg_F_z_dddZ + f_platform_z_dddZ;
     double F_Z_dddZ = rY_dZ*total_moment_y_dddZ + total_force_z_dddZ;
     double F_total_Z_dddZ = F_Z_dddZ + actuator_inertia_1_dddZ*dq1_dZ + actuator_inertia_2_dddZ*dq2_dZ + actuator_inertia_3_dddZ*dq3_dZ;
+    mass[8 * stride] = F_total_Z_dddZ;
 
     /* -- link_dynamics -- */
     double t81 = 6.13125*K0_AB;
@@ -5010,7 +5023,9 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double
     double total_force_z_rest = f_leg_AB_z_rest + f_leg_CD_z_rest + f_leg_E_z_rest + f_leg_F_z_rest + f_platform_z_rest;
     double total_moment_y_rest = -f_leg_AB_z_rest*r_A_x - f_leg_CD_z_rest*r_C_x - f_leg_E_z_rest*r_E_x - f_leg_F_z_rest*r_F_x + n_platform_y_rest;
     double F_Y_rest = rY_dY*total_moment_y_rest + total_force_y_rest;
+    gravity[1 * stride] = F_Y_rest;
     double F_Z_rest = rY_dZ*total_moment_y_rest + total_force_z_rest;
+    gravity[2 * stride] = F_Z_rest;
 
     /* -- accelerations -- */
     double ry_reach_arg_ddot_coast = Y_dot*ry_reach_arg_dY_dot;
@@ -5092,29 +5107,19 @@ GTAU_BODY double gantry3_dynamics_terms_statements(const int early, const double
     double actuator_inertia_2_coast = ma2*s_ddot_A_coast;
     double actuator_inertia_3_coast = ma3*s_ddot_C_coast;
     double F_total_X_coast = actuator_inertia_1_coast + actuator_inertia_2_coast + actuator_inertia_3_coast + total_force_x_coast;
+    velocity_force[0 * stride] = F_total_X_coast;
     double F_total_Y_coast = F_Y_coast + actuator_inertia_1_coast*dq1_dY + actuator_inertia_2_coast*dq2_dY + actuator_inertia_3_coast*dq3_dY;
     double F_total_Z_coast = F_Z_coast + actuator_inertia_1_coast*dq1_dZ + actuator_inertia_2_coast*dq2_dZ + actuator_inertia_3_coast*dq3_dZ;
 
     /* -- standard_form -- */
     double velocity_force_Y = -F_Y_rest + F_total_Y_coast;
-    double velocity_force_Z = -F_Z_rest + F_total_Z_coast;
-
-    /* -- outputs -- */
-    mass[0 * stride] = F_total_X_dddX;
-    mass[1 * stride] = F_total_X_dddY;
-    mass[2 * stride] = F_total_X_dddZ;
-    mass[3 * stride] = F_total_X_dddY;
-    mass[4 * stride] = F_total_Y_dddY;
-    mass[5 * stride] = F_total_Y_dddZ;
-    mass[6 * stride] = F_total_X_dddZ;
-    mass[7 * stride] = F_total_Y_dddZ;
-    mass[8 * stride] = F_total_Z_dddZ;
-    velocity_force[0 * stride] = F_total_X_coast;
     velocity_force[1 * stride] = velocity_force_Y;
+    double velocity_force_Z = -F_Z_rest + F_total_Z_coast;
     velocity_force[2 * stride] = velocity_force_Z;
+
+    /* -- outputs not stored where computed -- */
+    mass[0 * stride] = F_total_X_dddX;
     gravity[0 * stride] = 0.0;
-    gravity[1 * stride] = F_Y_rest;
-    gravity[2 * stride] = F_Z_rest;
     return code;
 }
 
@@ -5213,7 +5218,8 @@ size_t gantry3_dynamics_terms_batch(size_t n, const double *GTAU_RESTRICT x, con
  * gantry3_actuator_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT mass, double *GTAU_RESTRICT velocity_force, double *GTAU_RESTRICT gravity, const size_t stride)
 {
@@ -5848,17 +5854,29 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, const dou
     double t123 = F_total_X_dddY*dX_dq_0 + F_total_Y_dddY*dY_dq_0 + F_total_Y_dddZ*dZ_dq_0;
     double t124 = F_total_X_dddZ*dX_dq_0 + F_total_Y_dddZ*dY_dq_0 + F_total_Z_dddZ*dZ_dq_0;
     double Mq_0_0 = dX_dq_0*t122 + dY_dq_0*t123 + dZ_dq_0*t124;
+    mass[0 * stride] = Mq_0_0;
     double Mq_0_1 = dX_dq_1*t122 + dY_dq_1*t123 + dZ_dq_1*t124;
+    mass[1 * stride] = Mq_0_1;
+    mass[3 * stride] = Mq_0_1;
     double Mq_0_2 = dX_dq_2*t122 + dY_dq_2*t123 + inv_robot_lu_U_2_2*t124;
+    mass[2 * stride] = Mq_0_2;
+    mass[6 * stride] = Mq_0_2;
     double t125 = F_total_X_dddX*dX_dq_1 + F_total_X_dddY*dY_dq_1 + F_total_X_dddZ*dZ_dq_1;
     double t126 = F_total_X_dddY*dX_dq_1 + F_total_Y_dddY*dY_dq_1 + F_total_Y_dddZ*dZ_dq_1;
     double t127 = F_total_X_dddZ*dX_dq_1 + F_total_Y_dddZ*dY_dq_1 + F_total_Z_dddZ*dZ_dq_1;
     double Mq_1_1 = dX_dq_1*t125 + dY_dq_1*t126 + dZ_dq_1*t127;
+    mass[4 * stride] = Mq_1_1;
     double Mq_1_2 = dX_dq_2*t125 + dY_dq_2*t126 + inv_robot_lu_U_2_2*t127;
+    mass[5 * stride] = Mq_1_2;
+    mass[7 * stride] = Mq_1_2;
     double Mq_2_2 = dX_dq_2*(F_total_X_dddX*dX_dq_2 + F_total_X_dddY*dY_dq_2 + F_total_X_dddZ*inv_robot_lu_U_2_2) + dY_dq_2*(F_total_X_dddY*dX_dq_2 + F_total_Y_dddY*dY_dq_2 + F_total_Y_dddZ*inv_robot_lu_U_2_2) + inv_robot_lu_U_2_2*(F_total_X_dddZ*dX_dq_2 + F_total_Y_dddZ*dY_dq_2 + F_total_Z_dddZ*inv_robot_lu_U_2_2);
+    mass[8 * stride] = Mq_2_2;
     double gq_0 = F_Y_rest*dY_dq_0 + F_Z_rest*dZ_dq_0;
+    gravity[0 * stride] = gq_0;
     double gq_1 = F_Y_rest*dY_dq_1 + F_Z_rest*dZ_dq_1;
+    gravity[1 * stride] = gq_1;
     double gq_2 = F_Y_rest*dY_dq_2 + F_Z_rest*inv_robot_lu_U_2_2;
+    gravity[2 * stride] = gq_2;
     double qd_of_xd_0 = X_dot + Y_dot*dq1_dY + Z_dot*dq1_dZ;
     double qd_of_xd_1 = X_dot + Y_dot*dq2_dY + Z_dot*dq2_dZ;
     double qd_of_xd_2 = X_dot + Y_dot*dq3_dY + Z_dot*dq3_dZ;
@@ -5866,25 +5884,11 @@ GTAU_BODY double gantry3_actuator_dynamics_statements(const int early, const dou
     double t129 = qd_of_xd_0*(F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Y;
     double t130 = qd_of_xd_0*(F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot) + qd_of_xd_1*(F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot) + qd_of_xd_2*(F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot) + velocity_force_Z;
     double cq_0 = dX_dq_0*t128 + dY_dq_0*t129 + dZ_dq_0*t130;
-    double cq_1 = dX_dq_1*t128 + dY_dq_1*t129 + dZ_dq_1*t130;
-    double cq_2 = dX_dq_2*t128 + dY_dq_2*t129 + inv_robot_lu_U_2_2*t130;
-
-    /* -- outputs -- */
-    mass[0 * stride] = Mq_0_0;
-    mass[1 * stride] = Mq_0_1;
-    mass[2 * stride] = Mq_0_2;
-    mass[3 * stride] = Mq_0_1;
-    mass[4 * stride] = Mq_1_1;
-    mass[5 * stride] = Mq_1_2;
-    mass[6 * stride] = Mq_0_2;
-    mass[7 * stride] = Mq_1_2;
-    mass[8 * stride] = Mq_2_2;
     velocity_force[0 * stride] = cq_0;
+    double cq_1 = dX_dq_1*t128 + dY_dq_1*t129 + dZ_dq_1*t130;
     velocity_force[1 * stride] = cq_1;
+    double cq_2 = dX_dq_2*t128 + dY_dq_2*t129 + inv_robot_lu_U_2_2*t130;
     velocity_force[2 * stride] = cq_2;
-    gravity[0 * stride] = gq_0;
-    gravity[1 * stride] = gq_1;
-    gravity[2 * stride] = gq_2;
     return code;
 }
 
@@ -5984,7 +5988,8 @@ size_t gantry3_actuator_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, 
  * gantry3_actuator_coriolis_matrix and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, const double unit, double code, double X, double Y, double Z, double X_dot, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double *GTAU_RESTRICT coriolis, const size_t stride)
 {
@@ -6767,30 +6772,28 @@ GTAU_BODY double gantry3_actuator_coriolis_matrix_statements(const int early, co
     double t212 = C_1_1*dY_dq_0 + C_1_2*dZ_dq_0 + F_total_X_dddY*dX_dq_0_dot + F_total_Y_dddY*dY_dq_0_dot + F_total_Y_dddZ*dZ_dq_0_dot;
     double t213 = C_2_1*dY_dq_0 + C_2_2*dZ_dq_0 + F_total_X_dddZ*dX_dq_0_dot + F_total_Y_dddZ*dY_dq_0_dot + F_total_Z_dddZ*dZ_dq_0_dot;
     double Cq_0_0 = dX_dq_0*t211 + dY_dq_0*t212 + dZ_dq_0*t213;
+    coriolis[0 * stride] = Cq_0_0;
     double t214 = C_0_1*dY_dq_1 + C_0_2*dZ_dq_1 + F_total_X_dddX*dX_dq_1_dot + F_total_X_dddY*dY_dq_1_dot + F_total_X_dddZ*dZ_dq_1_dot;
     double t215 = C_1_1*dY_dq_1 + C_1_2*dZ_dq_1 + F_total_X_dddY*dX_dq_1_dot + F_total_Y_dddY*dY_dq_1_dot + F_total_Y_dddZ*dZ_dq_1_dot;
     double t216 = C_2_1*dY_dq_1 + C_2_2*dZ_dq_1 + F_total_X_dddZ*dX_dq_1_dot + F_total_Y_dddZ*dY_dq_1_dot + F_total_Z_dddZ*dZ_dq_1_dot;
     double Cq_0_1 = dX_dq_0*t214 + dY_dq_0*t215 + dZ_dq_0*t216;
+    coriolis[1 * stride] = Cq_0_1;
     double t217 = C_0_1*dY_dq_2 + C_0_2*inv_robot_lu_U_2_2 + F_total_X_dddX*dX_dq_2_dot + F_total_X_dddY*dY_dq_2_dot + F_total_X_dddZ*inv_robot_lu_U_2_2_dot;
     double t218 = C_1_1*dY_dq_2 + C_1_2*inv_robot_lu_U_2_2 + F_total_X_dddY*dX_dq_2_dot + F_total_Y_dddY*dY_dq_2_dot + F_total_Y_dddZ*inv_robot_lu_U_2_2_dot;
     double t219 = C_2_1*dY_dq_2 + C_2_2*inv_robot_lu_U_2_2 + F_total_X_dddZ*dX_dq_2_dot + F_total_Y_dddZ*dY_dq_2_dot + F_total_Z_dddZ*inv_robot_lu_U_2_2_dot;
     double Cq_0_2 = dX_dq_0*t217 + dY_dq_0*t218 + dZ_dq_0*t219;
-    double Cq_1_0 = dX_dq_1*t211 + dY_dq_1*t212 + dZ_dq_1*t213;
-    double Cq_1_1 = dX_dq_1*t214 + dY_dq_1*t215 + dZ_dq_1*t216;
-    double Cq_1_2 = dX_dq_1*t217 + dY_dq_1*t218 + dZ_dq_1*t219;
-    double Cq_2_0 = dX_dq_2*t211 + dY_dq_2*t212 + inv_robot_lu_U_2_2*t213;
-    double Cq_2_1 = dX_dq_2*t214 + dY_dq_2*t215 + inv_robot_lu_U_2_2*t216;
-    double Cq_2_2 = dX_dq_2*t217 + dY_dq_2*t218 + inv_robot_lu_U_2_2*t219;
-
-    /* -- outputs -- */
-    coriolis[0 * stride] = Cq_0_0;
-    coriolis[1 * stride] = Cq_0_1;
     coriolis[2 * stride] = Cq_0_2;
+    double Cq_1_0 = dX_dq_1*t211 + dY_dq_1*t212 + dZ_dq_1*t213;
     coriolis[3 * stride] = Cq_1_0;
+    double Cq_1_1 = dX_dq_1*t214 + dY_dq_1*t215 + dZ_dq_1*t216;
     coriolis[4 * stride] = Cq_1_1;
+    double Cq_1_2 = dX_dq_1*t217 + dY_dq_1*t218 + dZ_dq_1*t219;
     coriolis[5 * stride] = Cq_1_2;
+    double Cq_2_0 = dX_dq_2*t211 + dY_dq_2*t212 + inv_robot_lu_U_2_2*t213;
     coriolis[6 * stride] = Cq_2_0;
+    double Cq_2_1 = dX_dq_2*t214 + dY_dq_2*t215 + inv_robot_lu_U_2_2*t216;
     coriolis[7 * stride] = Cq_2_1;
+    double Cq_2_2 = dX_dq_2*t217 + dY_dq_2*t218 + inv_robot_lu_U_2_2*t219;
     coriolis[8 * stride] = Cq_2_2;
     return code;
 }
@@ -6885,7 +6888,8 @@ size_t gantry3_actuator_coriolis_matrix_batch(size_t n, const double *GTAU_RESTR
  * gantry3_forward_dynamics and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_forward_dynamics_statements(const int early, const double unit, double code, double X, double Y, double Z, double Y_dot, double Z_dot, double mp, double mpcx, double mpcz, double Ipyy, double ms, double Isxx, double Isyy, double Iszz, double ml, double Ilxx, double Ilyy, double Ilzz, double mt, double Itxx, double Ityy, double Itzz, double ma1, double ma2, double ma3, double tau1, double tau2, double tau3, double *GTAU_RESTRICT xdd, const size_t stride)
 {
@@ -7417,13 +7421,11 @@ GTAU_BODY double gantry3_forward_dynamics_statements(const int early, const doub
     double xdd_fwd_2 = -M_L_2_0*fd_rhs_0 - M_L_2_1*xdd_fwd_1 + fd_rhs_2;
     double inv_M_U_2_2 = (1.0/(M_U_2_2));
     double xdd_2 = inv_M_U_2_2*xdd_fwd_2;
-    double xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1);
-    double xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0);
-
-    /* -- outputs -- */
-    xdd[0 * stride] = xdd_0;
-    xdd[1 * stride] = xdd_1;
     xdd[2 * stride] = xdd_2;
+    double xdd_1 = inv_M_U_1_1*(-M_U_1_2*xdd_2 + xdd_fwd_1);
+    xdd[1 * stride] = xdd_1;
+    double xdd_0 = inv_F_total_X_dddX*(-F_total_X_dddY*xdd_1 - F_total_X_dddZ*xdd_2 + fd_rhs_0);
+    xdd[0 * stride] = xdd_0;
     return code;
 }
 
@@ -7513,7 +7515,8 @@ size_t gantry3_forward_dynamics_batch(size_t n, const double *GTAU_RESTRICT x, c
  * gantry3_joint_motion and its block loop; code is the status so far. A failed check sets code
  * to its status (the first one failed): with early (the single-sample kernel) the function
  * returns it at once, else (the block loop, vectorized) it goes on with a safe value.
- * Writes entry i of each output at [i * stride]; returns the status.
+ * Writes entry i of each output at [i * stride], right after the statement that computes it
+ * where no check follows; returns the status.
  * unit is 1.0, the scale of the safe values (see GTAU_BODY). */
 GTAU_BODY double gantry3_joint_motion_statements(const int early, const double unit, double code, double X, double Y, double Z, double qd1, double qd2, double qd3, double qdd1, double qdd2, double qdd3, double *GTAU_RESTRICT xd, double *GTAU_RESTRICT xdd, const size_t stride)
 {
@@ -7663,8 +7666,11 @@ GTAU_BODY double gantry3_joint_motion_statements(const int early, const double u
 
     /* -- joint_rates -- */
     double X_rate = dX_dq_0*qd1 + dX_dq_1*qd2 + dX_dq_2*qd3;
+    xd[0 * stride] = X_rate;
     double Y_rate = dY_dq_0*qd1 + dY_dq_1*qd2 + dY_dq_2*qd3;
+    xd[1 * stride] = Y_rate;
     double Z_rate = dZ_dq_0*qd1 + dZ_dq_1*qd2 + inv_robot_lu_U_2_2*qd3;
+    xd[2 * stride] = Z_rate;
 
     /* -- joint_accelerations -- */
     double ry_reach_arg_jdot = Y_rate*ry_reach_arg_dY;
@@ -7751,15 +7757,10 @@ GTAU_BODY double gantry3_joint_motion_statements(const int early, const double u
     double t32 = qdd2 - qdd_bias2;
     double t33 = qdd3 - qdd_bias3;
     double X_accel = dX_dq_0*t31 + dX_dq_1*t32 + dX_dq_2*t33;
-    double Y_accel = dY_dq_0*t31 + dY_dq_1*t32 + dY_dq_2*t33;
-    double Z_accel = dZ_dq_0*t31 + dZ_dq_1*t32 + inv_robot_lu_U_2_2*t33;
-
-    /* -- outputs -- */
-    xd[0 * stride] = X_rate;
-    xd[1 * stride] = Y_rate;
-    xd[2 * stride] = Z_rate;
     xdd[0 * stride] = X_accel;
+    double Y_accel = dY_dq_0*t31 + dY_dq_1*t32 + dY_dq_2*t33;
     xdd[1 * stride] = Y_accel;
+    double Z_accel = dZ_dq_0*t31 + dZ_dq_1*t32 + inv_robot_lu_U_2_2*t33;
     xdd[2 * stride] = Z_accel;
     return code;
 }

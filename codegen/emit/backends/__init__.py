@@ -346,11 +346,13 @@ def _parts(
     a guard: else its status is the one it was given), ``parameters`` (the names of its function's
     arguments after the status flags: the inputs, then the live values), ``results`` (``stores``:
     the outputs; ``live``: the values it ``returns``) and whether it runs ``per_sample`` in the
-    block (else vectorized)."""
+    block (else vectorized); a ``stores`` part also where its stores go (``_store_placement``)."""
 
     def part(name: str, doc: str, statements: list, used: list[str], live: list[str], **rest: Any) -> dict[str, Any]:
         inputs = [load for load in kernel["loads"] if load["name"] in set(used)]
         parameters = [load["name"] for load in inputs] + live
+        if rest.get("results") == "stores":
+            rest["stores_after"], rest["stores_at_end"] = _store_placement(statements, kernel["stores"])
         return {
             "name": name,
             "doc": doc,
@@ -363,6 +365,8 @@ def _parts(
             "per_sample": False,
             "exact_beyond": [],
             "checks": any(st["kind"] == "guard" for st in statements),
+            "stores_after": {},
+            "stores_at_end": [],
         } | rest
 
     split, statements = kernel["split"], kernel["statements"]
@@ -440,6 +444,29 @@ def _parts(
             results="stores",
         ),
     ], live
+
+
+def _store_placement(
+    statements: list[dict[str, Any]], stores: list[dict[str, Any]]
+) -> tuple[dict[int, list[dict[str, Any]]], list[dict[str, Any]]]:
+    """Where the part holding ``statements`` writes its outputs: ``stores_after`` (by the index of
+    a statement, the stores of the values it sets last, when no check follows it: a failed check
+    leaves the outputs unwritten) and ``stores_at_end``, the rest (constants, inputs, and values
+    a later check could still fail). Stored as soon as computed, a value need not be held, in a
+    register or spilled, to the end of the statements (in the 3-DOF C regressor's block loop, 51
+    values: its batch took 1.05x as long with all its stores at the end)."""
+    checks = [k for k, st in enumerate(statements) if st["kind"] == "guard"]
+    last_check = checks[-1] if checks else -1
+    last = {st["target"]: k for k, st in enumerate(statements) if st["kind"] != "stage"}
+    after: dict[int, list[dict[str, Any]]] = {}
+    at_end = []
+    for store in stores:
+        k = last.get(store["code"], -1)
+        if k > last_check:
+            after.setdefault(k, []).append(store)
+        else:
+            at_end.append(store)
+    return after, at_end
 
 
 def _separate_calls(
