@@ -130,6 +130,32 @@ def test_single_sample_takes_the_compiled_path(machine, monkeypatch):
         machine.inverse_dynamics(x[0], xd[0], xdd[0], params=machine.params)
 
 
+def test_a_batch_never_reaches_the_compiled_single_sample_checks(machine, monkeypatch):
+    """A batch is refused by the fast path before its compiled checks: their refusal (the
+    ``TypeError`` of a fixed signature) takes Numba some 70 us to build, more than a small batch."""
+    x, xd, xdd, tau = _motion(machine, 4, seed=5)
+    expected = (
+        machine.inverse_dynamics(x, xd, xdd),
+        machine.inverse_kinematics(x),
+        machine.mass_matrix(x),
+        machine.forward_dynamics(x, xd, tau),
+    )
+    called = []
+    for name in ("finite1", "finite3", "finite4", "finite_matrix"):
+        monkeypatch.setattr(_serial, name, lambda *a, name=name: called.append(name) or False)
+    got = (
+        machine.inverse_dynamics(x, xd, xdd),
+        machine.inverse_kinematics(x),
+        machine.mass_matrix(x),
+        machine.forward_dynamics(x, xd, tau),
+    )
+    assert called == []
+    for a, b in zip(got, expected):
+        assert np.array_equal(a, b)
+    machine.inverse_dynamics(x[0], xd[0], xdd[0])  # one sample still takes them
+    assert called == ["finite3"]
+
+
 def test_other_inputs_give_the_same_results_without_new_compilations(gantry3):
     x, xd, xdd, tau = _motion(gantry3, 1, seed=6)
     x, xd, xdd, tau = x[0], xd[0], xdd[0], tau[0]

@@ -124,7 +124,11 @@ class SingleSample:
     docstring): each returns the result, or None for the general path to take over.
 
     ``module`` is the generated Numba module, ``n`` the degrees of freedom, ``theta`` the
-    nominal parameter vector (a private, writeable copy: never handed out)."""
+    nominal parameter vector (a private, writeable copy: never handed out).
+
+    A batch (``x`` not 1-D) is refused in Python before any compiled call: the compiled checks
+    would refuse it too, by their fixed signature, but Numba takes about 70 us to build that
+    ``TypeError`` (its message lists the signatures), more than a whole batch of a few samples."""
 
     def __init__(self, module, n: int, theta: np.ndarray) -> None:
         self.n = n
@@ -135,8 +139,8 @@ class SingleSample:
         self._forward_dynamics = module.forward_dynamics
 
     def inverse_dynamics(self, x, xd, xdd):
-        if not (type(x) is np.ndarray and type(xd) is np.ndarray and type(xdd) is np.ndarray):
-            return None
+        if not (type(x) is np.ndarray and type(xd) is np.ndarray and type(xdd) is np.ndarray) or x.ndim != 1:
+            return None  # a batch: see ``SingleSample``
         try:
             if not finite3(x, xd, xdd):
                 return None
@@ -149,7 +153,7 @@ class SingleSample:
 
     def inverse_kinematics(self, x):
         """(q, rY, phi, theta) or None."""
-        if type(x) is not np.ndarray:
+        if type(x) is not np.ndarray or x.ndim != 1:
             return None
         try:
             if not finite1(x):
@@ -162,7 +166,7 @@ class SingleSample:
         return (q, ry, phi, theta) if finite4(q, ry, phi, theta) else None
 
     def mass_matrix(self, x):
-        if type(x) is not np.ndarray:
+        if type(x) is not np.ndarray or x.ndim != 1:
             return None
         try:
             if not finite1(x):
@@ -175,7 +179,7 @@ class SingleSample:
         return mass if finite_matrix(mass) else None
 
     def forward_dynamics(self, x, xd, tau):
-        if not (type(x) is np.ndarray and type(xd) is np.ndarray and type(tau) is np.ndarray):
+        if not (type(x) is np.ndarray and type(xd) is np.ndarray and type(tau) is np.ndarray) or x.ndim != 1:
             return None
         try:
             if not finite3(x, xd, tau):

@@ -124,6 +124,18 @@ def _as_samples(name: str, value, n: int, check: bool = True) -> tuple[np.ndarra
     sample. (A read-only array, e.g. from ``np.load(..., mmap_mode="r")``, is copied: Numba would
     compile every kernel again for its read-only type.) Non-finite entries raise, unless
     ``check`` is False: then the caller passes ``name`` to ``_run``'s ``unchecked``."""
+    if (  # already the kernels' kind (the common batch): taken as it is, without numpy's conversions
+        type(value) is np.ndarray
+        and value.ndim == 2
+        and value.dtype == np.float64
+        and value.shape[1] == n
+        and value.shape[0] > 0
+        and value.flags.c_contiguous
+        and value.flags.writeable
+    ):
+        if check:
+            _require_finite(name, value)
+        return value, False
     array = _real_array(name, value, f"shape ({n},) or (N, {n}) with N >= 1")
     shape = array.shape
     single = array.ndim == 1
