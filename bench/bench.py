@@ -527,15 +527,90 @@ def bench_simd(machine, api_limit: float, issue_baseline: float, n: int = 1_000_
     )
     threads = numba.config.NUMBA_NUM_THREADS
     if threads > 1:
-        numba.set_num_threads(threads)
-        call = k.inverse_dynamics_batch
-        many, _ = median_time(lambda: call(*arguments["inverse_dynamics"]), runs)
-        report(
-            f"inverse_dynamics: {threads} threads over 1",
-            f"{raw / (many / n * 1e9):.2f}x",
-            goal(raw / (many / n * 1e9), 1.7),
-        )
+        report_thread_scaling(k.inverse_dynamics_batch, arguments["inverse_dynamics"], threads)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+@numba.njit(parallel=True)
+def _compute_only(seeds, out, iterations):
+    """``iterations`` multiply-adds per entry with nothing to load or store between them: scales
+    with threads as far as the host gives them time (a control for ``report_thread_scaling``)."""
+    for i in numba.prange(seeds.shape[0]):
+        s = seeds[i]
+        for _ in range(iterations):
+            s = s * 0.999 + 0.5
+        out[i] = s
+
+
+@numba.njit(parallel=True)
+def _traffic_only(x, xd, xdd, tau):
+    """The inverse dynamics' memory traffic with no work: x, xd, xdd read, tau written (a control
+    for ``report_thread_scaling``: the bandwidth the host gives it)."""
+    for i in numba.prange(x.shape[0]):
+        for c in range(x.shape[1]):
+            tau[i, c] = x[i, c] + xd[i, c] + xdd[i, c]
+
+
+def report_thread_scaling(kernel, args: tuple, threads: int, rounds: int = 3, runs: int = 7) -> None:
+    """The batch ``kernel``'s time on one thread over its time on ``threads`` (the target: the
+    issue's >= 1.7x), one-thread and many-thread runs interleaved (each pair under the same load
+    of the shared host), the median of ``rounds`` medians of ``runs``. With, timed in the same
+    runs, the controls that tell where a shortfall comes from: the same kernel on a cache-resident
+    block of the batch (called over and over for the same work), a compute-only loop of the same
+    duration, and the kernel's memory traffic alone (its bandwidth)."""
+    n = args[0].shape[0]
+    small = 16384  # 0.4-1.6 MB of inputs and outputs: within the L2 and L3
+    resident = [a[:small] if a.ndim and a.shape[0] == n else a for a in args]
+    seeds = np.linspace(0.0, 1.0, 200_000)
+    out = np.empty_like(seeds)
+    x, xd, xdd, _, tau, _ = args
+    _compute_only(seeds, out, 1)
+    _traffic_only(x, xd, xdd, tau)
+    kernel(*args)
+    numba.set_num_threads(1)
+    one, _ = median_time(lambda: kernel(*args), 3)
+    unit, _ = median_time(lambda: _compute_only(seeds, out, 100), 3)
+    iterations = max(1, round(100 * one / unit))  # the control takes as long as the kernel
+    calls = {
+        "batch": lambda: kernel(*args),
+        "resident": lambda: [kernel(*resident) for _ in range(n // small)],
+        "compute": lambda: _compute_only(seeds, out, iterations),
+        "traffic": lambda: _traffic_only(x, xd, xdd, tau),
+    }
+    ratios: dict[str, list[float]] = {label: [] for label in calls}
+    seconds: dict[tuple[str, int], list[float]] = {(label, t): [] for label in calls for t in (1, threads)}
+    for _ in range(rounds):
+        times: dict[tuple[str, int], list[float]] = {(label, t): [] for label in calls for t in (1, threads)}
+        for _ in range(runs):
+            for count in (1, threads):
+                numba.set_num_threads(count)
+                for label, function in calls.items():
+                    start = time.perf_counter()
+                    function()
+                    times[label, count].append(time.perf_counter() - start)
+        for label in calls:
+            ratios[label].append(statistics.median(times[label, 1]) / statistics.median(times[label, threads]))
+        for key, values in times.items():
+            seconds[key].extend(values)
+    numba.set_num_threads(threads)
+    ratio = {label: statistics.median(values) for label, values in ratios.items()}
+    per_round = ", ".join(f"{r:.2f}" for r in ratios["batch"])
+    report(
+        f"{kernel.__name__}: {threads} threads over 1 at N = {n:.0e}, median of {rounds} x {runs} interleaved",
+        f"{ratio['batch']:.2f}x",
+        f"{goal(ratio['batch'], 1.7)} (rounds: {per_round})",
+    )
+    report(f"... the same kernel on {small} cache-resident samples", f"{ratio['resident']:.2f}x", f"ideal {threads}.0x")
+    compute = f"{ratio['compute']:.2f}x"
+    report("... a compute-only loop of the same duration (the host's share of its threads)", compute, "")
+    traffic_bytes = x.nbytes + xd.nbytes + xdd.nbytes + tau.nbytes
+    bandwidth = {t: traffic_bytes / statistics.median(seconds["traffic", t]) / 1e9 for t in (1, threads)}
+    needed = (traffic_bytes + args[-1].nbytes) / statistics.median(seconds["batch", threads]) / 1e9
+    report(
+        f"... its memory traffic alone ({traffic_bytes / n:.0f} B per sample), 1 / {threads} threads",
+        f"{bandwidth[1]:.1f} / {bandwidth[threads]:.1f} GB/s",
+        f"the kernel on {threads} threads moves {needed:.1f} GB/s",
+    )
 
 
 def bench_standard_form(machine, n: int = 200_000, runs: int = 7) -> None:
