@@ -531,15 +531,23 @@ def bench_simd(machine, api_limit: float, issue_baseline: float, n: int = 1_000_
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
 
-@numba.njit(parallel=True)
+COMPUTE_LANES = 32
+"""Entries ``_compute_only`` updates side by side: 8 AVX2 (4 AVX-512) vectors, enough independent
+multiply-adds to keep the FMA units busy, as the blocked kernels do (one dependent chain per
+entry would leave them idle most of the time, and scale on a core shared with a neighbour)."""
+
+
+@numba.njit(parallel=True, fastmath={"contract"})
 def _compute_only(seeds, out, iterations):
-    """``iterations`` multiply-adds per entry with nothing to load or store between them: scales
-    with threads as far as the host gives them time (a control for ``report_thread_scaling``)."""
-    for i in numba.prange(seeds.shape[0]):
-        s = seeds[i]
+    """``iterations`` multiply-adds per entry, vectorized across ``COMPUTE_LANES`` entries, with
+    nothing to load or store between them: scales with threads as far as the host gives them
+    time (a control for ``report_thread_scaling``). ``seeds``' length: a multiple of the lanes."""
+    for b in numba.prange(seeds.shape[0] // COMPUTE_LANES):
+        lanes = seeds[b * COMPUTE_LANES : (b + 1) * COMPUTE_LANES].copy()
         for _ in range(iterations):
-            s = s * 0.999 + 0.5
-        out[i] = s
+            for j in range(COMPUTE_LANES):
+                lanes[j] = lanes[j] * 0.999 + 0.5
+        out[b * COMPUTE_LANES : (b + 1) * COMPUTE_LANES] = lanes
 
 
 @numba.njit(parallel=True)
@@ -602,7 +610,7 @@ def report_thread_scaling(kernel, args: tuple, threads: int, rounds: int = 3, ru
     )
     report(f"... the same kernel on {small} cache-resident samples", f"{ratio['resident']:.2f}x", f"ideal {threads}.0x")
     compute = f"{ratio['compute']:.2f}x"
-    report("... a compute-only loop of the same duration (the host's share of its threads)", compute, "")
+    report("... a vector multiply-add loop of the same duration (the host's share of its threads)", compute, "")
     traffic_bytes = x.nbytes + xd.nbytes + xdd.nbytes + tau.nbytes
     bandwidth = {t: traffic_bytes / statistics.median(seconds["traffic", t]) / 1e9 for t in (1, threads)}
     needed = (traffic_bytes + args[-1].nbytes) / statistics.median(seconds["batch", threads]) / 1e9
