@@ -564,14 +564,15 @@ def report_thread_scaling(kernel, args: tuple, threads: int, rounds: int = 3, ru
     issue's >= 1.7x), one-thread and many-thread runs interleaved (each pair under the same load
     of the shared host), the median of ``rounds`` medians of ``runs``. With, timed in the same
     runs, the controls that tell where a shortfall comes from: the same kernel on a cache-resident
-    block of the batch (called over and over for the same work), a compute-only loop of the same
-    duration, and the kernel's memory traffic alone (its bandwidth)."""
+    block of the batch (called over and over for the same work), a vector multiply-add loop of the
+    same duration, and the kernel's memory traffic alone (its bandwidth). ``args``: an inverse
+    dynamics batch's (x, xd, xdd, theta, tau, status)."""
     n = args[0].shape[0]
     small = 16384  # 0.4-1.6 MB of inputs and outputs: within the L2 and L3
     resident = [a[:small] if a.ndim and a.shape[0] == n else a for a in args]
     seeds = np.linspace(0.0, 1.0, 200_000)
     out = np.empty_like(seeds)
-    x, xd, xdd, _, tau, _ = args
+    x, xd, xdd, _, tau, status = args
     _compute_only(seeds, out, 1)
     _traffic_only(x, xd, xdd, tau)
     kernel(*args)
@@ -609,11 +610,11 @@ def report_thread_scaling(kernel, args: tuple, threads: int, rounds: int = 3, ru
         f"{goal(ratio['batch'], 1.7)} (rounds: {per_round})",
     )
     report(f"... the same kernel on {small} cache-resident samples", f"{ratio['resident']:.2f}x", f"ideal {threads}.0x")
-    compute = f"{ratio['compute']:.2f}x"
-    report("... a vector multiply-add loop of the same duration (the host's share of its threads)", compute, "")
+    control = "... a vector multiply-add loop of the same duration (the host's share of its threads)"
+    report(control, f"{ratio['compute']:.2f}x", "")
     traffic_bytes = x.nbytes + xd.nbytes + xdd.nbytes + tau.nbytes
     bandwidth = {t: traffic_bytes / statistics.median(seconds["traffic", t]) / 1e9 for t in (1, threads)}
-    needed = (traffic_bytes + args[-1].nbytes) / statistics.median(seconds["batch", threads]) / 1e9
+    needed = (traffic_bytes + status.nbytes) / statistics.median(seconds["batch", threads]) / 1e9
     report(
         f"... its memory traffic alone ({traffic_bytes / n:.0f} B per sample), 1 / {threads} threads",
         f"{bandwidth[1]:.1f} / {bandwidth[threads]:.1f} GB/s",
