@@ -403,9 +403,10 @@ THREE_DOF_ONLY = """
 import sys
 sys.path.insert(0, {root!r})
 from pathlib import Path
-from codegen.generate import Report, render_machine
+from codegen.generate import Report, derive_machine, emit
 from codegen.geometry import load_geometry
-render_machine(load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml"), "gantry3", Report())
+geometry = load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml")
+emit(derive_machine(geometry, "gantry3", Report()), "0" * 64, Report())
 """
 
 

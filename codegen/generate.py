@@ -12,7 +12,11 @@ regenerates into a temporary folder and diffs it against the committed one.
 from __future__ import annotations
 
 import difflib
+import glob
+import hashlib
 import importlib.metadata
+import json
+import math
 import os
 import shutil
 import sys
@@ -21,11 +25,20 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import sympy as sp
 
 from codegen import __version__, barycentric, calibration, six_coordinate
-from codegen.emit.backends import BACKENDS, BLOCK_STATUS, argument_context, render_manifest, shape_text
+from codegen.emit.backends import (
+    BACKENDS,
+    BLOCK_STATUS,
+    NOT_FINITE_INPUT,
+    NOT_FINITE_RESULT,
+    argument_context,
+    render_manifest,
+    shape_text,
+)
 from codegen.emit.lower import LoweredKernel, lower
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import (
@@ -42,6 +55,7 @@ from codegen.link_dynamics import BARYCENTRIC_FIELDS
 from codegen.machines import LINKS, MACHINES, Machine
 from codegen.ry_solver import RootInInterval
 from codegen.workspace_check import check_workspace
+from gtau_runtime import _files, _generated, _seal
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKOUT = (ROOT / "pyproject.toml").is_file() and (ROOT / "geometry").is_dir()
@@ -148,6 +162,7 @@ def _manifest_entry(geometry: Geometry, machine: Machine, lowered: list[LoweredK
         ],
         "barycentric": _barycentric_entry(geometry, machine),
         "status": {str(s["code"]): s["message"] for s in statuses(machine)},
+        "not_finite": {"input": NOT_FINITE_INPUT, "result": NOT_FINITE_RESULT},
         "limits": {"leg_condition": geometry.leg_condition, "robot_condition": geometry.robot_condition},
         "forward_kinematics": {
             "pose": list(machine.forward_kinematics.pose_names),
@@ -207,9 +222,19 @@ def _geometry_entry(geometry: Geometry) -> dict:
     } | ({"encoder_offsets": [float(v) for v in geometry.encoder_offsets]} if any(geometry.encoder_offsets) else {})
 
 
-def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[str, str], dict]:
-    """Derive, lower and render machine ``name`` of ``geometry``: (file name -> text, its
-    manifest entry)."""
+@dataclass
+class DerivedMachine:
+    """A machine derived and lowered, ready to emit: its kernels, the template context and its
+    manifest entry (which lists the files ``emit`` writes)."""
+
+    name: str
+    lowered: list[LoweredKernel]
+    context: dict
+    entry: dict
+
+
+def derive_machine(geometry: Geometry, name: str, report: Report) -> DerivedMachine:
+    """Derive and lower machine ``name`` of ``geometry``, with its manifest entry."""
     t0 = time.perf_counter()
     with stage_listener(lambda event, stage, seconds: report.notify(name, stage, seconds)):
         machine = MACHINES[name](geometry)
@@ -224,26 +249,44 @@ def render_machine(geometry: Geometry, name: str, report: Report) -> tuple[dict[
         lowered.append(lower(spec.graph or machine.model.graph, spec))
         report.rows.append((name, spec.name, lowered[-1].operations, time.perf_counter() - t1))
         report.notify(name, f"lower {spec.name}", report.rows[-1][3])
-    t2 = time.perf_counter()
-    report.notify(name, "emission")
+    fk = machine.forward_kinematics.context()
     context: dict[str, object] = {
         "header": _header(geometry),
         "geometry": _geometry_entry(geometry),
         "machine": _machine_context(geometry, machine),
-        "fk": machine.forward_kinematics.context(),
+        "fk": fk,
+        "not_finite_input": NOT_FINITE_INPUT,
+        "not_finite_result": NOT_FINITE_RESULT,
     }
     composites = _composite_context(lowered)
     context["composites"] = composites
-    context["solvers"] = _solver_context(composites)
+    context["solvers"] = _solver_context(composites, lowered, fk)
     context["uses_root"] = any(
         st.expr is not None and st.expr.has(RootInInterval) for k in lowered for st in k.statements
     )
+    files = sorted(file for backend in BACKENDS.values() for file in backend.file_names(name))
+    return DerivedMachine(name, lowered, context, _manifest_entry(geometry, machine, lowered, files))
+
+
+def emit(derived: DerivedMachine, manifest_sha256: str, report: Report) -> dict[str, str]:
+    """The files of a derived machine in every backend (file name -> sealed text), their headers
+    naming the manifest they belong to (``gtau_runtime._seal``)."""
+    t2 = time.perf_counter()
+    report.notify(derived.name, "emission")
+    context = dict(derived.context)
+    context["header"] = dict(derived.context["header"]) | {
+        "line3": _seal.header_line(manifest_sha256),
+        "manifest_sha256": manifest_sha256,
+    }
     files: dict[str, str] = {}
     for backend in BACKENDS.values():
-        files.update(backend.render(context, lowered))
-    report.stages.append((f"{name}: emission", time.perf_counter() - t2))
-    report.notify(name, "emission", report.stages[-1][1])
-    return files, _manifest_entry(geometry, machine, lowered, sorted(files))
+        for file, text in backend.render(context, derived.lowered).items():
+            files[file] = _seal.seal(text, _seal.style(file))
+    if sorted(files) != derived.entry["files"]:
+        raise ValueError(f"{derived.name}: the backends wrote {sorted(files)}, not the files the manifest lists")
+    report.stages.append((f"{derived.name}: emission", time.perf_counter() - t2))
+    report.notify(derived.name, "emission", report.stages[-1][1])
+    return files
 
 
 def _composite_context(kernels: list[LoweredKernel]) -> list[dict]:
@@ -266,23 +309,29 @@ def _composite_context(kernels: list[LoweredKernel]) -> list[dict]:
     return result
 
 
-def _solver_context(composites: list[dict]) -> list[dict]:
+def _solver_context(composites: list[dict], kernels: list[LoweredKernel], fk: dict) -> list[dict]:
     """The batched forward-kinematics functions: ``forward_kinematics`` and the composites, each
-    with its inputs (those shared by all samples apart) and outputs after the pose."""
+    with its inputs (those shared by all samples apart) and outputs after the pose, and ``sizes``,
+    the entries of one sample of each argument in call order (inputs, pose, outputs)."""
     outputs = [
-        {"name": name, "shape_text": shape_text(shape), "batch_shape_text": shape_text(("N", *shape))}
+        {
+            "name": name,
+            "shape_text": shape_text(shape),
+            "batch_shape_text": shape_text(("N", *shape)),
+            "size": math.prod(shape),
+        }
         for name, shape in SOLVER_OUTPUTS
     ]
-    solvers = [{"name": "forward_kinematics", "inputs": ["q"], "shared": [], "outputs": outputs}]
+    entries = {a.name: a.size for k in kernels for a in k.spec.inputs} | {name: fk["n"] for name in ("q", "qd", "qdd")}
+
+    def solver(name: str, inputs: list[str], shared: list[str], outputs: list[dict]) -> dict:
+        sizes = [{"size": entries[i], "shared": i in shared} for i in inputs] + [{"size": fk["m"], "shared": False}]
+        sizes += [{"size": o["size"], "shared": False} for o in outputs]
+        return {"name": name, "inputs": inputs, "shared": shared, "outputs": outputs, "sizes": sizes}
+
+    solvers = [solver("forward_kinematics", ["q"], [], outputs)]
     for c in composites:
-        solvers.append(
-            {
-                "name": c["name"],
-                "inputs": ["q", "qd", "qdd", *c["extra"]],
-                "shared": c["extra"],
-                "outputs": c["outputs"],
-            }
-        )
+        solvers.append(solver(c["name"], ["q", "qd", "qdd", *c["extra"]], c["extra"], c["outputs"]))
     return solvers
 
 
@@ -298,30 +347,40 @@ def machine_names(machines: Sequence[str] | None) -> list[str]:
 
 
 def render(geometry_path: Path, report: Report | None = None, machines: Sequence[str] | None = None) -> dict[str, str]:
-    """Derive, lower and render the machines of a geometry (all by default): file name -> text."""
+    """Derive, lower and render the machines of a geometry (all by default): file name -> text.
+    The manifest is rendered first: every other file names its sha256 and is sealed."""
     report = report if report is not None else Report()
     names = machine_names(machines)
     start = time.perf_counter()
     geometry = load_geometry(geometry_path)
     report.stages.append(("load and validate geometry", time.perf_counter() - start))
-    files: dict[str, str] = {}
-    manifest = {"generator": generator_versions(), "geometry": _geometry_entry(geometry), "machines": {}}
+    manifest: dict[str, Any] = {
+        "schema": {"name": _seal.SCHEMA, "version": _seal.SCHEMA_VERSION},
+        "generator": generator_versions(),
+        "geometry": _geometry_entry(geometry),
+        "machines": {},
+    }
     fallback = "gantry3" in names and six_coordinate.needed(geometry)
     if fallback:
         six_coordinate.check(geometry)
         report.workspace.append(f"gantry3: {six_coordinate.reason(geometry)}")
         names = [name for name in MACHINES if name in {*names, six_coordinate.KERNELS_OF} and name != "gantry3"]
-    for name in names:
-        machine_files, manifest["machines"][name] = render_machine(geometry, name, report)
-        files.update(machine_files)
+    derived = [derive_machine(geometry, name, report) for name in names]
+    for machine in derived:
+        manifest["machines"][machine.name] = machine.entry
     if fallback:
         five = manifest["machines"][six_coordinate.KERNELS_OF]
         manifest["machines"] = {"gantry3": six_coordinate.manifest_entry(geometry, five), **manifest["machines"]}
-    files["manifest.json"] = render_manifest(manifest)
+    manifest_text = render_manifest(manifest)
+    manifest_sha256 = hashlib.sha256(manifest_text.encode("utf-8")).hexdigest()
+    files: dict[str, str] = {}
+    for machine in derived:
+        files.update(emit(machine, manifest_sha256, report))
+    files["manifest.json"] = manifest_text
     start = time.perf_counter()
     for name in names:
         dof = len(manifest["machines"][name]["coordinates"])
-        found = check_workspace(name, files[f"{name}_numba.py"], geometry, dof)
+        found = check_workspace(name, files[f"{name}_numpy.py"], geometry, dof)
         report.workspace.append(found.summary())
         if not found.reachable:
             raise GeometryError(f"{geometry.path.name}: {found.summary()}; nothing to generate kernels for")
@@ -329,39 +388,126 @@ def render(geometry_path: Path, report: Report | None = None, machines: Sequence
     return files
 
 
+CACHE_FOLDER = "__pycache__"
+"""The one folder a kernel folder may hold besides its files: Python's bytecode and Numba's
+cache of its modules (``*.pyc``, ``*.nbi``, ``*.nbc``), which a replacement drops."""
+CACHE_SUFFIXES = (".pyc", ".nbi", ".nbc")
+STAGING_MARK = ".gtau-staging"
+"""The file that marks a folder ``write_folder`` stages or backs up (it holds the writer's
+process id): one whose writer is gone (a crash) is removed by the next write beside it."""
+
+
 def refuse_foreign_folder(folder: Path) -> None:
-    """A ValueError unless ``folder`` is absent, empty or a kernel folder (``manifest.json``):
-    generation replaces the whole folder, so it must never be pointed at anything else."""
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"out: {folder} is a file, not a kernel folder")
-    if folder.is_dir() and any(folder.iterdir()) and not (folder / "manifest.json").is_file():
+    """A ValueError unless ``folder`` is absent, empty or provably a kernel folder gtau wrote: a
+    readable manifest of a gtau kernel folder (this version's or an earlier one's) whose listed
+    files are exactly what the folder holds (besides its ``__pycache__`` of bytecode and Numba's
+    cache). Generation replaces the whole folder, so it must never be pointed at anything else."""
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise ValueError(f"out: {folder} is not a folder (a file or a link); give a new, empty or kernel folder")
+    if not folder.is_dir() or not any(folder.iterdir()):
+        return
+    listed = _listed_files(folder)
+    held, foreign = set(), []
+    for entry in sorted(folder.iterdir()):
+        if entry.name == CACHE_FOLDER and entry.is_dir() and not entry.is_symlink():
+            foreign += [f"{CACHE_FOLDER}/{e.name}" for e in entry.iterdir() if not _cache_file(e)]
+        elif entry.is_file() and not entry.is_symlink() and entry.name in listed:
+            held.add(entry.name)
+        else:
+            foreign.append(entry.name)
+    missing = sorted(listed - held)
+    if foreign or missing:
+        what = f"holds {', '.join(foreign[:5])}{' ...' if len(foreign) > 5 else ''}, which its manifest does not list"
         raise ValueError(
-            f"out: {folder} is not empty and holds no kernels (no manifest.json); "
-            "generation replaces the whole folder: give a new or a kernel folder"
+            f"out: {folder} {what if foreign else 'lacks files its manifest lists: ' + ', '.join(missing[:5])}; "
+            "generation replaces the whole folder: give a new, empty or kernel folder"
         )
 
 
+def _cache_file(entry: Path) -> bool:
+    return entry.is_file() and not entry.is_symlink() and entry.name.endswith(CACHE_SUFFIXES)
+
+
+def _listed_files(folder: Path) -> set[str]:
+    """The files a kernel folder's manifest lists (``manifest.json`` included), of this version's
+    schema or an earlier one's (whose manifests name the generator ``gtau_codegen``); a ValueError
+    when ``folder`` holds no such manifest."""
+    refuse = ValueError(
+        f"out: {folder} is not empty and holds no gtau kernel folder's manifest.json; "
+        "generation replaces the whole folder: give a new, empty or kernel folder"
+    )
+    try:
+        text = _files.read_text(folder / "manifest.json", "out", _generated.MAX_MANIFEST_BYTES)
+        _files.check_text(text, folder / "manifest.json", "out", "json")
+        data = json.loads(text)
+    except (ValueError, RecursionError):
+        raise refuse from None
+    ours = isinstance(data, dict) and (
+        data.get("schema") == {"name": _seal.SCHEMA, "version": _seal.SCHEMA_VERSION}
+        or (isinstance(data.get("generator"), dict) and "gtau_codegen" in data["generator"])
+    )
+    machines = data.get("machines") if ours else None
+    if not isinstance(machines, dict) or not machines:
+        raise refuse
+    listed = {"manifest.json"}
+    for entry in machines.values():
+        files = entry.get("files") if isinstance(entry, dict) else None
+        names = [f for f in files if isinstance(f, str)] if isinstance(files, list) else []
+        safe = all(map(_generated.SAFE_FILE.fullmatch, names))
+        if not isinstance(files, list) or len(names) != len(files) or not safe:
+            raise refuse
+        listed |= set(names)
+    return listed
+
+
+def _remove_abandoned(folder: Path) -> None:
+    """Remove the staging and backup folders of ``write_folder`` beside ``folder`` whose writer is
+    gone (a crash, a kill): marked by ``STAGING_MARK``, holding a process id no longer running."""
+    for candidate in folder.parent.glob(f".{glob.escape(folder.name)}-*"):
+        mark = candidate / STAGING_MARK
+        if candidate.is_symlink() or not candidate.is_dir() or not mark.is_file():
+            continue
+        try:
+            pid = int(mark.read_text(encoding="ascii").strip())
+            os.kill(pid, 0)  # signal 0: only whether the process exists
+            alive = True
+        except ProcessLookupError:
+            alive = False
+        except (OSError, ValueError):
+            continue  # not readable as ours, or a process of another user: left alone
+        if not alive:
+            shutil.rmtree(candidate, ignore_errors=True)
+
+
 def write_folder(files: dict[str, str], folder: Path) -> None:
-    """Replace ``folder`` by exactly ``files``, staged next to it and moved into place."""
+    """Replace ``folder`` by exactly ``files``, staged next to it and moved into place (the old
+    folder is renamed aside first, then removed). Staging and backup folders are marked
+    (``STAGING_MARK``) so that those a crash leaves are removed by a later write."""
     refuse_foreign_folder(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
+    _remove_abandoned(folder)
     staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(staging, 0o777 & ~umask)  # as a plain mkdir would (mkdtemp's is private)
+    backup = None
     try:
+        (staging / STAGING_MARK).write_text(str(os.getpid()), encoding="ascii")
         for name, text in sorted(files.items()):
             (staging / name).write_text(text, encoding="utf-8")
-        backup = folder.with_name(f".{folder.name}-old")
-        if backup.exists():
-            shutil.rmtree(backup)
+        (staging / STAGING_MARK).unlink()
         if folder.exists():
+            backup = folder.with_name(f".{folder.name}-old-{os.getpid()}-{staging.name[-8:]}")
             folder.rename(backup)
+            (backup / STAGING_MARK).write_text(str(os.getpid()), encoding="ascii")
         staging.rename(folder)
-        if backup.exists():
+        if backup is not None:
             shutil.rmtree(backup)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        if backup is not None and backup.exists() and not folder.exists():
+            (backup / STAGING_MARK).unlink(missing_ok=True)
+            backup.rename(folder)  # the old folder back in place
         raise
 
 

@@ -33,6 +33,9 @@ from pathlib import Path
 
 import sympy as sp
 
+from gtau_runtime import _files
+from gtau_runtime._files import short
+
 LINK_TRACKS = {"A": 2, "B": 2, "C": 3, "D": 3, "E": 3, "F": 1}
 """Link name -> the track (1, 2, 3) its carriage runs on."""
 
@@ -124,6 +127,38 @@ ENCODERS = 5
 """q1..q5: ``[encoders] offset`` lists 3 (carriages) or 5 (and the telescopic lengths) zeros."""
 
 
+MAX_GEOMETRY_BYTES = _files.MAX_GEOMETRY_BYTES
+"""Largest geometry file read (1 MiB; gtau's own are about 2 kB)."""
+
+# The magnitudes a geometry may hold (each bound inclusive). Each is far beyond any real machine
+# (a Gantry-Tau is a few metres across, its bodies weigh kilograms), and together they keep the
+# derivation finite: its constants are products of a few of these (m·g·l at most 1e12, an inertia
+# times a squared coordinate 1e18), far from the 1.8e308 at which a double overflows. Without them
+# a 1.7e308 kg·m² inertia generated kernels whose manifest held Infinity, and a 1e308 m link
+# failed 40 s into the derivation naming no field.
+MAX_COORDINATE = 1e3
+"""Largest |coordinate| (m): carriage and platform joints, workspace and search-bounds X, Y, Z."""
+MAX_ANGLE = 2 * math.pi
+"""Largest |angle| (rad) of a workspace or search bound: a full turn (beyond it a bound names
+the same orientations again)."""
+MAX_LENGTH = 1e3
+"""Longest link (m)."""
+MAX_MASS = 1e6
+"""Largest mass (kg): the platform, a link body, an actuator's reflected mass (ma1..ma5)."""
+MAX_FIRST_MOMENT = MAX_MASS * MAX_COORDINATE
+"""Largest |mpcx|, |mpcy|, |mpcz| (kg·m): the largest mass at the largest coordinate (1e9)."""
+MAX_INERTIA = MAX_MASS * MAX_LENGTH**2
+"""Largest moment of inertia (kg·m²): the largest mass all at the longest length from its centre
+of mass (1e12), so that every mass and size the bounds above allow has an inertia allowed too."""
+MAX_GRAVITY = 1e3
+"""Largest gravity (m/s², about 100 g)."""
+MAX_LIMIT = 1e15
+"""Largest ``[limits]`` condition number. A condition number c costs log10(c) digits of the 16 a
+double holds, so beyond 1/eps (about 4.5e15) every digit is lost and a larger limit refuses no
+more poses; the kernels compare squared condition numbers (at most 1e30 here; 1e155 squared
+overflowed to an OverflowError in the derivation)."""
+
+
 class GeometryError(ValueError):
     """A geometry file is malformed or describes a machine the pipeline cannot model."""
 
@@ -197,7 +232,7 @@ def _number(value: object, where: str, *, positive: bool = False, nonnegative: b
     """An exact ``Rational`` of a TOML number that round-trips to a finite, normal double (0 or
     at least ``sys.float_info.min`` in magnitude: neither overflows nor silently becomes 0)."""
     if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
-        raise GeometryError(f"{where}: expected a number, got {value!r}")
+        raise GeometryError(f"{where}: expected a number, got {short(value)}")
     if isinstance(value, Decimal) and not value.is_finite():
         raise GeometryError(f"{where}: must be finite, got {value}")
     try:
@@ -213,25 +248,52 @@ def _number(value: object, where: str, *, positive: bool = False, nonnegative: b
     return sp.Rational(str(value))
 
 
-def _vector(value: object, n: int, where: str) -> tuple:
+def _within(number: sp.Rational, bound: float, where: str, unit: str, why: str = "far beyond any real machine"):
+    """``number`` when its magnitude is at most ``bound`` (one of the ``MAX_...`` above), else a
+    GeometryError naming ``where``."""
+    if abs(float(number)) > bound:
+        unit = f" {unit}" if unit else ""
+        raise GeometryError(
+            f"{where}: {float(number):.6g}{unit} is out of range (at most {bound:.6g}{unit} in magnitude, {why})"
+        )
+    return number
+
+
+def _vector(value: object, n: int, where: str, bound: float = MAX_COORDINATE, unit: str = "m") -> tuple:
+    """A list of ``n`` numbers, each of magnitude at most ``bound`` (``unit``)."""
     if not isinstance(value, list) or len(value) != n:
-        raise GeometryError(f"{where}: expected a list of {n} numbers, got {value!r}")
-    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+        raise GeometryError(f"{where}: expected a list of {n} numbers, got {short(value)}")
+    return tuple(_within(_number(v, f"{where}[{i}]"), bound, f"{where}[{i}]", unit) for i, v in enumerate(value))
 
 
-def _table(data: dict, key: str, where: str) -> dict:
+def _bound_vector(value: object, axis: str, where: str) -> tuple:
+    """A ``[lower, upper]`` pair of workspace or search-bounds axis ``axis``: m, or rad for rx, ry, rz."""
+    if axis.startswith("r"):
+        return _vector(value, 2, where, MAX_ANGLE, "rad")
+    return _vector(value, 2, where)
+
+
+def _table(data: dict, key: str) -> dict:
+    """The top-level table ``key``."""
     if key not in data:
-        raise GeometryError(f"{where}: missing field '{key}'")
+        raise GeometryError(f"{key}: missing table [{key}]")
     value = data[key]
     if not isinstance(value, dict):
-        raise GeometryError(f"{where}.{key}: expected a table")
+        raise GeometryError(f"{key}: expected a table")
     return value
+
+
+_PLAIN_KEY = re.compile(r"[A-Za-z0-9_.+-]{1,40}")
+MAX_NAMED = 10
+"""Most unknown fields an error message lists (it counts the rest)."""
 
 
 def _reject_unknown(table: dict, known: set, where: str) -> None:
     unknown = sorted(set(table) - known)
     if unknown:
-        raise GeometryError(f"{where}: unknown field(s) {', '.join(unknown)}")
+        names = [k if _PLAIN_KEY.fullmatch(k) else short(k) for k in unknown[:MAX_NAMED]]
+        more = f" and {len(unknown) - MAX_NAMED} more" if len(unknown) > MAX_NAMED else ""
+        raise GeometryError(f"{where}: unknown field(s) {', '.join(names)}{more}")
 
 
 def _parse_link(name: str, data: dict) -> Link:
@@ -242,17 +304,17 @@ def _parse_link(name: str, data: dict) -> Link:
             raise GeometryError(f"{where}: missing field '{key}'")
     track = data["track"]
     if isinstance(track, bool) or not isinstance(track, int) or track != LINK_TRACKS[name]:
-        raise GeometryError(f"{where}.track: link {name} runs on track {LINK_TRACKS[name]}, got {track!r}")
+        raise GeometryError(f"{where}.track: link {name} runs on track {LINK_TRACKS[name]}, got {short(track)}")
     body = data["body"]
     if body not in BODY_PARAMETERS:
         known = ", ".join(sorted(BODY_PARAMETERS))
-        raise GeometryError(f"{where}.body: unknown body type {body!r} (known: {known})")
+        raise GeometryError(f"{where}.body: unknown body type {short(body)} (known: {known})")
     return Link(
         name=name,
         track=track,
         carriage=_vector(data["carriage"], 2, f"{where}.carriage"),
         platform=_vector(data["platform"], 3, f"{where}.platform"),
-        length=_number(data["length"], f"{where}.length", positive=True),
+        length=_within(_number(data["length"], f"{where}.length", positive=True), MAX_LENGTH, f"{where}.length", "m"),
         body=body,
         carriage_offset=_bounded(data.get("carriage_offset", 0), MAX_CARRIAGE_OFFSET, f"{where}.carriage_offset", "m"),
     )
@@ -277,7 +339,9 @@ def _as_built_tables(data: dict) -> tuple[tuple, tuple]:
     if "offset" in encoders:
         offsets = encoders["offset"]
         if not isinstance(offsets, list) or len(offsets) not in (3, ENCODERS):
-            raise GeometryError(f"encoders.offset: expected a list of 3 or {ENCODERS} numbers (q1..), got {offsets!r}")
+            raise GeometryError(
+                f"encoders.offset: expected a list of 3 or {ENCODERS} numbers (q1..), got {short(offsets)}"
+            )
         values = [_bounded(v, MAX_ENCODER_OFFSET, f"encoders.offset[{i}]", "m") for i, v in enumerate(offsets)]
         encoder_offsets = tuple(values + [sp.S.Zero] * (ENCODERS - len(values)))
     tracks = data.get("tracks", {})
@@ -288,42 +352,64 @@ def _as_built_tables(data: dict) -> tuple[tuple, tuple]:
     for key in ("yaw", "pitch"):
         values = tracks.get(key, [0, 0, 0])
         if not isinstance(values, list) or len(values) != 3:
-            raise GeometryError(f"tracks.{key}: expected a list of 3 numbers (tracks 1..3), got {values!r}")
+            raise GeometryError(f"tracks.{key}: expected a list of 3 numbers (tracks 1..3), got {short(values)}")
         angles[key] = [_bounded(v, MAX_TRACK_ANGLE, f"tracks.{key}[{i}]", "rad") for i, v in enumerate(values)]
     return encoder_offsets, tuple(zip(angles["yaw"], angles["pitch"]))
 
 
-def parse_geometry(text: str, path: Path) -> Geometry:
-    """Parse and validate geometry TOML ``text`` (read from ``path``)."""
+def _toml(text: str, path: Path) -> dict:
+    """The TOML table of ``text`` (read from ``path``), its numbers as exact ``Decimal``s. The text
+    is scanned first (``_files.check_text``: nesting and number lengths bounded, so neither the
+    parser's recursion nor Python's 4300-digit int limit nor SymPy fails on it), the parsed table's
+    depth after (dotted keys nest without brackets); each failure a GeometryError naming the file."""
+    try:
+        _files.check_text(text, path, "geometry", "toml")
+    except ValueError as err:
+        raise GeometryError(str(err)) from None
     try:
         data = tomllib.loads(text, parse_float=Decimal)
     except tomllib.TOMLDecodeError as err:
-        raise GeometryError(f"{path}: not valid TOML: {err}") from None
-    _reject_unknown(data, TOP_LEVEL_KEYS, str(path.name))
+        raise GeometryError(f"geometry: {path}: not valid TOML: {err}") from None
+    except (RecursionError, ValueError, MemoryError) as err:  # what the scan above should already have refused
+        raise GeometryError(f"geometry: {path}: cannot be read ({type(err).__name__}: {short(str(err))})") from None
+    if _files.nesting_depth(data) > _files.MAX_DEPTH:
+        raise GeometryError(
+            f"geometry: {path}: tables nested more than {_files.MAX_DEPTH} deep (dotted keys and [a.b] headers count)"
+        )
+    return data
+
+
+def parse_geometry(text: str, path: Path) -> Geometry:
+    """Parse and validate geometry TOML ``text`` (read from ``path``). A GeometryError names the
+    field (``inertial.ml: ...``), or the file for a file that is not TOML within gtau's bounds
+    (``geometry: <path>: line 3 (mp): ...``); ``load_geometry`` names the file in both."""
+    path = Path(path)
+    data = _toml(text, path)
+    _reject_unknown(data, TOP_LEVEL_KEYS, "top level")
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise GeometryError("name: missing or not a string")
     if not SAFE_NAME.fullmatch(name):
         raise GeometryError(
-            f"name: {name[:40]!r} may hold only letters, digits, spaces and . _ + - ( ), at most 80 characters "
+            f"name: {short(name)} may hold only letters, digits, spaces and . _ + - ( ), at most 80 characters "
             "(it is written into the generated code)"
         )
     if not SAFE_STEM.fullmatch(path.stem):
         raise GeometryError(
-            f"{path.name[:60]!r}: a geometry file's name may hold only letters, digits and _ . - (it names the folder "
-            "and modules of the generated code)"
+            f"file name {short(path.name)}: a geometry file's name may hold only letters, digits and _ . - (it names "
+            "the folder and modules of the generated code)"
         )
     if "gravity" not in data:
         raise GeometryError("gravity: missing field")
-    gravity = _number(data["gravity"], "gravity", nonnegative=True)
+    gravity = _within(_number(data["gravity"], "gravity", nonnegative=True), MAX_GRAVITY, "gravity", "m/s²")
 
-    workspace_table = _table(data, "workspace", "geometry")
+    workspace_table = _table(data, "workspace")
     _reject_unknown(workspace_table, set(WORKSPACE_AXES), "workspace")
     workspace = {}
     for axis in WORKSPACE_AXES:
         if axis not in workspace_table:
             raise GeometryError(f"workspace: missing field '{axis}'")
-        lo, hi = _vector(workspace_table[axis], 2, f"workspace.{axis}")
+        lo, hi = _bound_vector(workspace_table[axis], axis, f"workspace.{axis}")
         if not lo < hi:
             raise GeometryError(f"workspace.{axis}: lower bound {lo} must be below upper bound {hi}")
         workspace[axis] = (float(lo), float(hi))
@@ -331,7 +417,7 @@ def parse_geometry(text: str, path: Path) -> Geometry:
     search_bounds = _search_bounds(data.get("search_bounds", {}), workspace)
     limits = _limits(data.get("limits", {}))
 
-    links_table = _table(data, "links", "geometry")
+    links_table = _table(data, "links")
     _reject_unknown(links_table, set(LINK_TRACKS), "links")
     links = {}
     for link_name in LINK_TRACKS:
@@ -341,7 +427,7 @@ def parse_geometry(text: str, path: Path) -> Geometry:
             raise GeometryError(f"links.{link_name}: expected a table")
         links[link_name] = _parse_link(link_name, links_table[link_name])
 
-    inertial_table = _table(data, "inertial", "geometry")
+    inertial_table = _table(data, "inertial")
     _reject_unknown(inertial_table, set(INERTIAL_PARAMETERS) | set(ACTUATOR_PARAMETERS), "inertial")
     masses = {"mp", "ms", "ml", "mt"}
     first_moments = {"mpcx", "mpcy", "mpcz"}
@@ -349,14 +435,23 @@ def parse_geometry(text: str, path: Path) -> Geometry:
     for key in INERTIAL_PARAMETERS:
         if key not in inertial_table:
             raise GeometryError(f"inertial: missing field '{key}'")
-        inertial[key] = _number(
+        number = _number(
             inertial_table[key],
             f"inertial.{key}",
             positive=key in masses,
             nonnegative=key not in masses | first_moments,
         )
+        bound, unit = (
+            (MAX_MASS, "kg")
+            if key in masses
+            else (MAX_FIRST_MOMENT, "kg·m")
+            if key in first_moments
+            else (MAX_INERTIA, "kg·m²")
+        )
+        inertial[key] = _within(number, bound, f"inertial.{key}", unit)
     for key in ACTUATOR_PARAMETERS:
-        inertial[key] = _number(inertial_table.get(key, 0), f"inertial.{key}", nonnegative=True)
+        number = _number(inertial_table.get(key, 0), f"inertial.{key}", nonnegative=True)
+        inertial[key] = _within(number, MAX_MASS, f"inertial.{key}", "kg")
 
     encoder_offsets, track_angles = _as_built_tables(data)
     return Geometry(
@@ -375,7 +470,8 @@ def parse_geometry(text: str, path: Path) -> Geometry:
 
 
 def _limits(table: object) -> dict[str, float]:
-    """The optional ``[limits]`` table: the fields of ``LIMITS`` (each at least 10; defaults there)."""
+    """The optional ``[limits]`` table: the fields of ``LIMITS`` (each at least 10 and at most
+    ``MAX_LIMIT``; defaults there)."""
     if not isinstance(table, dict):
         raise GeometryError("limits: expected a table")
     _reject_unknown(table, set(LIMITS), "limits")
@@ -383,8 +479,10 @@ def _limits(table: object) -> dict[str, float]:
     for field in sorted(table):
         value = _number(table[field], f"limits.{field}", positive=True)
         if value < 10:
-            raise GeometryError(f"limits.{field}: must be at least 10, got {table[field]}")
-        limits[field] = float(value)
+            raise GeometryError(f"limits.{field}: must be at least 10, got {short(table[field])}")
+        limits[field] = float(
+            _within(value, MAX_LIMIT, f"limits.{field}", "", "beyond it every digit of a double is lost")
+        )
     return limits
 
 
@@ -396,7 +494,7 @@ def _search_bounds(table: object, workspace: dict[str, tuple[float, float]]) -> 
     bounds = dict(DEFAULT_SEARCH_BOUNDS)
     for axis in SEARCH_AXES:
         if axis in table:
-            lo, hi = _vector(table[axis], 2, f"search_bounds.{axis}")
+            lo, hi = _bound_vector(table[axis], axis, f"search_bounds.{axis}")
             if not lo < hi:
                 raise GeometryError(f"search_bounds.{axis}: lower bound {lo} must be below upper bound {hi}")
             bounds[axis] = (float(lo), float(hi))
@@ -408,13 +506,20 @@ def _search_bounds(table: object, workspace: dict[str, tuple[float, float]]) -> 
 
 
 def load_geometry(path: str | Path) -> Geometry:
-    """Read and validate the geometry file at ``path``; raises ``GeometryError``."""
+    """Read and validate the geometry file at ``path``: a regular file (a FIFO or a device is
+    refused, never opened) of at most ``MAX_GEOMETRY_BYTES``, UTF-8 TOML (``parse_geometry``).
+    Raises a one-line ``GeometryError`` naming the file and, where there is one, the field
+    (``geometry: <path>: inertial.ml: ...``), before any derivation work."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise GeometryError(f"{path}: cannot read geometry file: {err.strerror}") from None
-    return parse_geometry(raw.decode("utf-8"), path)
+        text = _files.read_text(path, "geometry", MAX_GEOMETRY_BYTES)
+    except ValueError as err:  # not a regular file, too large, unreadable, not UTF-8: it names the file
+        raise GeometryError(str(err)) from None
+    try:
+        return parse_geometry(text, path)
+    except GeometryError as err:
+        message, prefix = str(err), f"geometry: {path}: "
+        raise GeometryError(message if message.startswith(prefix) else prefix + message) from None
 
 
 def _translated_pair(geometry: Geometry, first: str, second: str) -> list[str]:

@@ -13,7 +13,7 @@ degree 3 in rY: a sextic in ``W = tan(rY/2)``. When C and E share a carriage joi
 mirror-symmetric on the platform, its third harmonic vanishes identically (checked
 symbolically here) and it is a quartic.
 
-The kernel finds the real root in ``W in [-1, 0]`` (rY in [-pi/2, 0]; the largest if several)
+The kernel finds the real root in ``W in (-1, 0]`` (rY in (-pi/2, 0]; the largest if several)
 with a Descartes-rule isolation (``templates/*``, helper ``root_in_interval``), polishes it by
 a Newton step on ``G`` itself (not the expanded polynomial) and reports a pose with no root
 as unreachable. rY's rates follow by implicit differentiation of the constraint pair
@@ -33,7 +33,9 @@ from codegen.rotations import rot_y
 
 c_sym, s_sym, u_sym, W_sym = sp.symbols("c s u W", real=True)
 LO, HI = sp.Integer(-1), sp.Integer(0)
-"""The root interval in W: rY in [-pi/2, 0]."""
+"""The root interval in W: rY in (-pi/2, 0] (``root_in_interval`` takes no root exactly at LO:
+there, rY = -pi/2, links C and E are degenerate, and whether the root rounds to it depends on
+where the backends fuse multiply-adds)."""
 
 
 GUESS_NEWTON_STEPS = {"closed form": 3, "workspace centre": 5}
@@ -197,7 +199,7 @@ def solve_ry(graph: Graph, geometry: Geometry, tcp: sp.Matrix, rotation_xz: sp.M
         root = graph.define(
             "ry_root",
             RootInInterval(LO, HI, guess, candidate, last_step, n, *coefficients, *descartes),
-            guard=("found", "no solution of the C/E constraints with rY in [-pi/2, 0] (unreachable pose)"),
+            guard=("found", "no solution of the C/E constraints with rY in (-pi/2, 0] (unreachable pose)"),
         )
 
         # one Newton step on G itself (not the expanded polynomial): the root to machine precision.

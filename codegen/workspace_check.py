@@ -2,9 +2,8 @@
 
 A box partly or wholly out of reach, or links too short to reach anything, would otherwise
 generate without a word and then refuse every pose. The check runs the generated inverse
-kinematics (the Numba module's single-sample ``ik``, as plain Python: nothing is compiled but
-the root-finding helper) at the box's corners and on a grid, and reports the poses it refuses
-with the kernel's own status messages.
+kinematics (the numpy module's ``ik_batch``: array expressions, nothing compiled) at the box's
+corners and on a grid, and reports the poses it refuses with the kernel's own status messages.
 """
 
 from __future__ import annotations
@@ -58,11 +57,12 @@ def workspace_poses(geometry: Geometry, dof: int) -> np.ndarray:
     return np.array(corners + grid, dtype=np.float64)
 
 
-def check_workspace(machine: str, numba_source: str, geometry: Geometry, dof: int) -> WorkspaceCheck:
-    """Run the generated ``ik`` of ``numba_source`` over ``workspace_poses``."""
+def check_workspace(machine: str, numpy_source: str, geometry: Geometry, dof: int) -> WorkspaceCheck:
+    """Run the generated ``ik_batch`` of the numpy module ``numpy_source`` over ``workspace_poses``
+    (array expressions: nothing to compile; its statuses are the Numba and C kernels')."""
     with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / f"{machine}_numba.py"
-        path.write_text(numba_source, encoding="utf-8")
+        path = Path(folder) / f"{machine}_numpy.py"
+        path.write_text(numpy_source, encoding="utf-8")
         name = f"gtau_workspace_check_{machine}"
         spec = importlib.util.spec_from_file_location(name, path)
         if spec is None or spec.loader is None:  # only for a path that is not a Python source file
@@ -71,14 +71,14 @@ def check_workspace(machine: str, numba_source: str, geometry: Geometry, dof: in
         sys.modules[name] = module
         try:
             spec.loader.exec_module(module)
-            ik = module.ik.py_func
             poses = workspace_poses(geometry, dof)
-            result = WorkspaceCheck(machine, len(poses))
-            q, ry, phi, theta = np.empty(dof), np.empty(1), np.empty(6), np.empty(6)
-            for pose in poses:
-                status = int(ik(np.ascontiguousarray(pose), q, ry, phi, theta))
-                if status != 0:
-                    result.refused.append((tuple(float(v) for v in pose), module.STATUS.get(status, str(status))))
+            n = len(poses)
+            status = np.zeros(n, dtype=np.int32)
+            module.ik_batch(poses, np.empty((n, dof)), np.empty((n, 1)), np.empty((n, 6)), np.empty((n, 6)), status)
+            result = WorkspaceCheck(machine, n)
+            for pose, code in zip(poses, status):
+                if code != 0:
+                    result.refused.append((tuple(float(v) for v in pose), module.STATUS.get(int(code), str(code))))
         finally:
             sys.modules.pop(name, None)
     return result

@@ -13,6 +13,7 @@ import inspect
 import math
 import re
 import subprocess
+import types
 
 import numba
 import numpy as np
@@ -136,6 +137,12 @@ def test_c_blocked_batches_equal_the_single_sample_c_kernel(cls) -> None:
         # a failed check leaves the single-sample kernel's outputs unwritten (gantry3.h)
         for e, a in zip(expected, spec["outputs"]):
             assert np.isnan(e[expected_status != 0]).all(), f"C {machine.machine}.{kernel}.{a['name']}: written"
+        flags = machine.model["not_finite"]
+        codes = types.SimpleNamespace(NOT_FINITE_INPUT=flags["input"], NOT_FINITE_RESULT=flags["result"])
+        batched = [v for v, a in zip(inputs, spec["inputs"]) if a["name"] not in spec["batch_shared"]]
+        probed = _probed(codes, expected_status, batched, expected)
+        np.testing.assert_array_equal(status, probed, err_msg=f"C {machine.machine}.{kernel}: statuses")
+        status[np.isin(status, (codes.NOT_FINITE_INPUT, codes.NOT_FINITE_RESULT))] = 0  # results kept
         _assert_equal(f"C {machine.machine}.{kernel}", spec, status, blocked, expected_status, expected)
 
 

@@ -15,7 +15,7 @@ import pytest
 from helpers import DEFAULT_GEOMETRY, ROOT, random_motion
 
 import gtau_runtime
-from gtau_runtime import _generated, cli
+from gtau_runtime import _generated, _seal, cli
 from gtau_runtime.c_package import CompileError, build_c_package
 
 GENERATED = ROOT / "generated" / "gantry_tau"
@@ -283,10 +283,11 @@ def test_a_broken_kernel_leaves_no_output(tmp_path, capsys):
     geometry = tmp_path / "gantry_tau.toml"
     shutil.copyfile(DEFAULT_GEOMETRY, geometry)
     kernels = tmp_path / "gantry_tau"  # beside the geometry file: where the runtime looks first
-    kernels.mkdir()
-    for name in ("manifest.json", "gantry3.c", "gantry3.h", "gantry5.h"):
-        shutil.copyfile(GENERATED / name, kernels / name)
-    (kernels / "gantry5.c").write_text('#include "gantry5.h"\nint gantry5_broken(void) { return no_such_name; }\n')
+    shutil.copytree(GENERATED, kernels, ignore=shutil.ignore_patterns("__pycache__"))
+    # a broken body under the real header, sealed: a file of the folder that does not compile
+    header = "".join((GENERATED / "gantry5.c").read_text().splitlines(keepends=True)[:3]) + " */\n"
+    broken = header + '#include "gantry5.h"\nint gantry5_broken(void) { return no_such_name; }\n'
+    (kernels / "gantry5.c").write_text(_seal.seal(broken, "c"))
     destination = tmp_path / "out"
     destination.mkdir()
     out = destination / "gantry_tau"

@@ -79,7 +79,7 @@ def test_root_isolation_known_cases(kernels):
     assert _root(kernels, [-0.7, -0.3, -0.31, 5.0]) == pytest.approx(-0.3, abs=1e-9)  # close roots
     assert np.isnan(_root(kernels, [0.3, 0.8, 2.5, -3.0]))  # none in [-1, 0]
     assert _root(kernels, [0.0, 0.8, 2.5, -3.0]) == 0.0  # at the upper end
-    assert _root(kernels, [-1.0, 0.8, 2.5, -3.0]) == -1.0  # at the lower end
+    assert np.isnan(_root(kernels, [-1.0, 0.8, 2.5, -3.0]))  # exactly at the lower end: none (half-open)
     assert _root(kernels, [-0.5, -0.5, 2.0, 3.0]) == pytest.approx(-0.5, abs=1e-6)  # a double root
     assert _root(kernels, [-0.3, 0.8, 2.5, -3.0], guess=-0.9) == pytest.approx(-0.3, abs=1e-9)  # bad guess
     assert _root(kernels, [-0.3, 0.2 + 1j, 0.2 - 1j, 4.0, -2.0, 6.0]) == pytest.approx(-0.3, abs=1e-9)  # sextic

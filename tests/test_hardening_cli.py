@@ -121,17 +121,20 @@ def test_a_failed_write_is_one_line_and_leaves_nothing(tmp_path, capsys, monkeyp
         code, _, err = run(capsys, "ik", poses_csv, "-o", output)
     else:  # RLIMIT_FSIZE in a fresh interpreter (Python ignores SIGXFSZ: the write fails with EFBIG)
         big = tables.write_table(tmp_path / "x.csv", task_columns(3000), cli.TASK_UNITS)
+        warm = tmp_path / "warm" / "q.csv"  # the kernels compiled and cached first: only the output is limited
+        warm.parent.mkdir()
         script = (
             "import resource, sys\n"
-            "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
             "from gtau_runtime import cli\n"
+            f"assert cli.main(['ik', {str(big)!r}, '-o', {str(warm)!r}]) == 0\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
             f"sys.exit(cli.main(['ik', {str(big)!r}, '-o', {str(output)!r}]))\n"
         )
         done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300)
         code, err = done.returncode, done.stderr
     reason = "No space left on device" if failure == "no-space" else "File too large"
     assert_one_line(code, err, f"gtau ik: error: {output}: cannot be written: {reason}")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "warm") == ["x.csv"]
 
 
 @pytest.mark.parametrize(
@@ -279,7 +282,8 @@ def test_the_start_is_checked_up_front(gantry3):
 
 # -- 4. no RuntimeWarning on degenerate data ----------------------------------------------------------
 def test_degenerate_data_raise_no_runtime_warning(tmp_path, capsys):
-    """Validation forces without spread: the fit is -inf % (reported), not a numpy warning."""
+    """Forces without spread, for validation or estimation: no numpy warning, and (issue 37) no
+    fit of -inf or nan % either: refused in one line naming the file, the forces carry no information."""
     m = gt.Gantry3()
     t = np.arange(0.0, 6.0, 2e-3)
     centre = [0.5 * sum(m.workspace[a]) for a in "xyz"]
@@ -296,6 +300,8 @@ def test_degenerate_data_raise_no_runtime_warning(tmp_path, capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         code, out, err = run(capsys, "identify", run_file, "--validate", still, "--method", "ols")
-        assert code == 0 and err == "" and "Validation fit" in out
+        assert_one_line(
+            code, err, f"--validate {still}: data: the measured forces of q1 are constant", "no information"
+        )
         code, out, err = run(capsys, "identify", still, "--method", "ols")
-        assert code == 0 and err == "" and "nan %" in out
+        assert_one_line(code, err, "data: still.csv: the measured forces of q1 are constant (0 N", "no information")

@@ -43,7 +43,11 @@ def test_a_hostile_name_is_refused_and_nothing_runs(tmp_path):
     )
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: name: ") and "Traceback" not in done.stderr
+    assert (
+        len(lines) == 1
+        and lines[0].startswith(f"error: geometry: {hostile}: name: ")
+        and "Traceback" not in done.stderr
+    )
     assert not sentinel.exists() and not out.exists()
 
 
@@ -177,7 +181,7 @@ def test_generated_code_never_holds_an_inf_or_nan_literal():
 # -- 4. an unreachable workspace ------------------------------------------------------------------------
 def test_an_unreachable_workspace_is_reported_with_the_kernels_reason():
     geometry = load_geometry(DEFAULT)
-    source = (ROOT / "generated" / "gantry_tau" / "gantry3_numba.py").read_text()
+    source = (ROOT / "generated" / "gantry_tau" / "gantry3_numpy.py").read_text()
     assert check_workspace("gantry3", source, geometry, 3).refused == []
     part = dataclasses.replace(geometry, workspace=geometry.workspace | {"z": (0.85, 1.9)})
     partly = check_workspace("gantry3", source, part, 3)
@@ -200,7 +204,7 @@ def test_identify_on_three_samples_names_what_is_missing():
 
     m = gt.Gantry3()
     x = np.array([[1.0, 0.3, 1.0], [1.1, 0.3, 1.0], [1.2, 0.3, 1.0]])
-    data = gid.simulate(m, x, np.full_like(x, 0.1), np.ones_like(x))
+    data = gid.simulate(m, x, np.full_like(x, 0.1), np.arange(1.0, 4.0)[:, None] * np.ones_like(x))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match=r"^data: 9 equations \(samples × actuators\) for \d+ base parameters"):

@@ -97,13 +97,6 @@ def test_the_threshold_picks_the_loop(gantry3, monkeypatch):
         gantry3.inverse_dynamics(x, xd, xdd)
 
 
-def test_old_kernels_without_serial_loops_still_run(gantry3, monkeypatch):
-    monkeypatch.delattr(gantry3._backend.module, "mass_matrix_serial")
-    assert gantry3._backend.batch_function("mass_matrix", 1) is gantry3._backend.module.mass_matrix_batch
-    x = random_motion(gantry3, 2, seed=4)[0]
-    assert gantry3.mass_matrix(x).shape == (2, 3, 3)
-
-
 def test_single_sample_takes_the_compiled_path(machine, monkeypatch):
     """With the common input (float64 ndarrays) no batch runs at all."""
     x, xd, xdd, tau = _motion(machine, 1, seed=5)

@@ -44,6 +44,8 @@ def _inputs(machine, numba_module, n: int, seed: int) -> dict[str, np.ndarray]:
     x[3] = [1.0, 0.3, 3.0, 0.0, 0.0][: machine.dof]  # far above the workspace
     x[7, 2] = -3.0  # far below
     x[11, 0] = math.nan
+    xd[17, 1] = math.nan  # passes every check: NOT_FINITE_INPUT where xd is an input
+    xdd[19] = 1.5e308  # overflows the dynamics: NOT_FINITE_RESULT
     q, ry, link_x = np.empty_like(x), np.empty((n, 1)), np.empty((n, 6))
     status = np.zeros(n, dtype=np.int32)
     numba_module.actuator_positions_serial(x, q, ry, link_x, status)
@@ -76,24 +78,46 @@ def _call(module, kernel: str, spec: dict, inputs: dict, n: int, serial: bool = 
     return outputs, status
 
 
+def _call_c(machine_c, kernel: str, spec: dict, inputs: dict, n: int):
+    """``_call`` of the C library's batch kernel (through the runtime's ctypes binding)."""
+    outputs = [np.full((n, *o["shape"]), SENTINEL) for o in spec["outputs"]]
+    status = np.full(n, -7, dtype=np.int32)
+    arrays = [np.ascontiguousarray(inputs.get(f"{kernel}.{a['name']}", inputs.get(a["name"]))) for a in spec["inputs"]]
+    machine_c._backend.run(kernel, arrays + outputs, status)
+    return outputs, status
+
+
 def test_every_kernel_equals_numba(pair):
-    """Every kernel of the manifest over 64 samples, some failing a domain check: the same
-    statuses (the first failed check per sample), the outputs of failed samples untouched, the
-    others equal to Numba to 1e-12 of their scale."""
+    """Every kernel of the manifest over 64 samples, some failing a domain check, one with a
+    non-finite input that passes them (xd), one whose results overflow (xdd): the same statuses in
+    numpy, Numba and C (the first failed check per sample, else NOT_FINITE_INPUT, else
+    NOT_FINITE_RESULT), the outputs of failed samples untouched, the others equal to Numba to
+    1e-12 of their scale."""
     machine, numba_module, numpy_module = pair
+    machine_c = CLASSES[machine.machine](geometry=machine.geometry_file, backend="c")
     n = 64
     inputs = _inputs(machine, numba_module, n, seed=41)
+    flagged = {code: 0 for code in machine.model["not_finite"].values()}
     for kernel, spec in machine.model["kernels"].items():
         expected, expected_status = _call(numba_module, kernel, spec, inputs, n, serial=True)
         outputs, status = _call(numpy_module, kernel, spec, inputs, n)
-        np.testing.assert_array_equal(status, expected_status, err_msg=kernel)
+        np.testing.assert_array_equal(status, expected_status, err_msg=f"{kernel}: numpy vs numba")
+        np.testing.assert_array_equal(_call_c(machine_c, kernel, spec, inputs, n)[1], status, err_msg=f"{kernel}: c")
+        for code in flagged:
+            flagged[code] += int((status == code).sum())
+        names = {a["name"] for a in spec["inputs"]}
+        if "xd" in names:
+            assert status[17] == machine.model["not_finite"]["input"], kernel
         ok = status == 0
-        assert ok.sum() >= n - 4, kernel
-        if any(a["name"] == "x" for a in spec["inputs"]):  # the unreachable and NaN poses fail
+        assert ok.sum() >= n - 5, kernel
+        if "x" in names:  # the unreachable and NaN poses fail
             assert (~ok).sum() >= 3, kernel
         for o, a, b in zip(spec["outputs"], outputs, expected):
-            assert (a[~ok] == SENTINEL).all(), f"{kernel}.{o['name']}: a failed sample's output was written"
-            assert _relative(a[ok], b[ok]) < TOLERANCE, f"{kernel}.{o['name']}: numpy vs numba"
+            passed = status == 0
+            failed = ~passed & ~np.isin(status, list(flagged))  # a flagged sample keeps its results
+            assert (a[failed] == SENTINEL).all(), f"{kernel}.{o['name']}: a failed sample's output was written"
+            assert _relative(a[passed], b[passed]) < TOLERANCE, f"{kernel}.{o['name']}: numpy vs numba"
+    assert all(flagged.values()), flagged  # both statuses occurred
 
 
 def test_single_sample_kernels(pair):

@@ -115,7 +115,7 @@ def test_generate_refuses_to_replace_a_folder_that_holds_no_kernels(tmp_path, ca
 
     (tmp_path / "notes.txt").write_text("mine")
     code = cli.main(["generate", "--out", str(tmp_path), "--machine", "gantry3"])
-    assert code == 2 and "holds no kernels (no manifest.json)" in capsys.readouterr().err
+    assert code == 2 and "holds no gtau kernel folder's manifest.json" in capsys.readouterr().err
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 

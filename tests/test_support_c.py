@@ -279,7 +279,7 @@ def test_root_special_cases(h):
     found = _root(h, _from_roots([0.8, 0.8, 0.3]), 0.0, 1.0)
     assert abs(found - 0.8) < 1e-6 or abs(found - 0.3) < 1e-10, found
     assert _root(h, _from_roots([0.5, -0.25]), -1.0, 0.5) == 0.5  # at hi: exactly hi
-    assert _root(h, _from_roots([-1.0, 3.0]), -1.0, 2.0) == -1.0  # only at lo: exactly lo
+    assert math.isnan(_root(h, _from_roots([-1.0, 3.0]), -1.0, 2.0))  # only at lo: none, (lo, hi] is half-open
     assert math.isnan(_root(h, _from_roots([3.0, -3.0]), -1.0, 2.0))  # both outside
     assert math.isnan(_root(h, [1.0, 0.0, 1.0], -5.0, 5.0))  # x^2 + 1: no real root
     one = _from_roots([0.3, 5.0])

@@ -8,6 +8,7 @@ All backends take the kernel's arguments in manifest order as C-contiguous float
 from __future__ import annotations
 
 import ctypes
+import threading
 from abc import ABC, abstractmethod
 from pathlib import Path
 
@@ -33,19 +34,47 @@ it the serial loop costs at most a few µs, and it never waits for the pool, whi
 machine may take ~8 ms to wake for a call of any size."""
 
 
+THREAD_SAFE_LAYERS = ("omp", "tbb")
+"""Numba's threading layers that take parallel calls from several threads at once. Its fallback,
+``workqueue`` (where neither an OpenMP nor a TBB runtime loads), does not: two threads entering
+a parallel region together abort the process (SIGABRT)."""
+_PARALLEL_LOCK = threading.Lock()
+_layer_thread_safe: bool | None = None
+"""Whether the threading layer Numba picked is in ``THREAD_SAFE_LAYERS``; None until the first
+parallel call, which picks it."""
+
+
+def run_parallel(function, *arguments) -> None:
+    """Call a parallel (``prange``) Numba kernel: directly under a thread-safe threading layer,
+    else one call at a time across threads (a lock around the parallel region), so that
+    concurrent batch calls from several threads never abort the process. Each call still uses
+    every thread of the pool."""
+    global _layer_thread_safe
+    if _layer_thread_safe:
+        function(*arguments)
+        return
+    with _PARALLEL_LOCK:
+        function(*arguments)
+        if _layer_thread_safe is None:
+            import numba
+
+            _layer_thread_safe = numba.threading_layer() in THREAD_SAFE_LAYERS
+
+
 class Backend(ABC):
     """What the machines call: a backend loads the kernels of ``machine`` in ``folder`` (its
     ``manifest`` entry describes them) and runs them over batches."""
 
     name: str
     checks_finite: frozenset[str] = frozenset()
-    """Kernels whose batches flag a sample's non-finite inputs and results in its status: where
-    every status is 0, the batch's inputs and results need no scan."""
+    """Kernels whose batches flag a sample's non-finite inputs and results in its status (every
+    kernel, in every backend): where every status is 0, the batch's inputs and results need no scan."""
     not_finite_result: int | None = None
     """The status of such a sample whose inputs are finite and a result is not."""
 
-    @abstractmethod
-    def __init__(self, folder: Path, machine: str, manifest: dict) -> None: ...
+    def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
+        self.checks_finite = frozenset(manifest["kernels"])
+        self.not_finite_result = int(manifest["not_finite"]["result"])
 
     @abstractmethod
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
@@ -64,29 +93,30 @@ class NumbaBackend(Backend):
     name = "numba"
 
     def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
+        super().__init__(folder, machine, manifest)
         self.module = _generated.load_numba_module(folder, machine)
         self.fk_chunk = int(manifest["forward_kinematics"]["chunk"])
-        self.checks_finite = frozenset(getattr(self.module, "CHECKS_FINITE", ()))  # older kernels: none
-        self.not_finite_result = getattr(self.module, "NOT_FINITE_RESULT", None)
 
     def batch_function(self, kernel: str, n: int):
-        """The loop that runs ``kernel`` over ``n`` samples (kernels generated before the serial
-        loops existed have only ``_batch``)."""
-        if n < PARALLEL_MIN_SAMPLES:
-            serial = getattr(self.module, f"{kernel}_serial", None)
-            if serial is not None:
-                return serial
-        return getattr(self.module, f"{kernel}_batch")
+        """The loop that runs ``kernel`` over ``n`` samples: ``<kernel>_serial`` (the calling
+        thread) below ``PARALLEL_MIN_SAMPLES``, else ``<kernel>_batch`` (the thread pool)."""
+        return getattr(self.module, f"{kernel}_serial" if n < PARALLEL_MIN_SAMPLES else f"{kernel}_batch")
 
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
-        self.batch_function(kernel, status.shape[0])(*arrays, status)
+        function = self.batch_function(kernel, status.shape[0])
+        if status.shape[0] < PARALLEL_MIN_SAMPLES:
+            function(*arrays, status)
+        else:
+            run_parallel(function, *arrays, status)
 
     def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
         """A forward-kinematics function (``forward_kinematics`` or a joint-space composite):
         up to one chunk (``FK_CHUNK`` samples, the unit the batch parallelizes) in the calling
         thread, more over the thread pool."""
-        serial = getattr(self.module, f"{function}_serial", None) if status.shape[0] <= self.fk_chunk else None
-        (serial or getattr(self.module, f"{function}_batch"))(*arrays, status, warm)
+        if status.shape[0] <= self.fk_chunk:
+            getattr(self.module, f"{function}_serial")(*arrays, status, warm)
+        else:
+            run_parallel(getattr(self.module, f"{function}_batch"), *arrays, status, warm)
 
 
 class CBackend(Backend):
@@ -95,8 +125,9 @@ class CBackend(Backend):
     name = "c"
 
     def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
+        super().__init__(folder, machine, manifest)
         self.library_path = _generated.build_c_library(folder, machine)
-        self.library = ctypes.CDLL(str(self.library_path))
+        self.library = _generated.load_c_library(folder, machine, self.library_path)
         self._batch = {}
         for kernel, spec in manifest["kernels"].items():
             n_args = len(spec["inputs"]) + len(spec["outputs"])
@@ -136,6 +167,7 @@ class NumpyBackend(Backend):
     name = "numpy"
 
     def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
+        super().__init__(folder, machine, manifest)
         self.module = _generated.load_numpy_module(folder, machine)
 
     def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
@@ -145,4 +177,8 @@ class NumpyBackend(Backend):
         getattr(self.module, f"{function}_batch")(*arrays, status, warm)
 
 
-BACKENDS: dict[str, type[Backend]] = {"numba": NumbaBackend, "c": CBackend, "numpy": NumpyBackend}
+BACKENDS: dict[str, type[Backend]] = {
+    "numba": NumbaBackend,
+    "c": CBackend,
+    "numpy": NumpyBackend,
+}

@@ -22,18 +22,24 @@ otherwise.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
+import importlib.machinery
 import importlib.util
 import json
 import os
+import re
 import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from types import ModuleType
+
+from gtau_runtime import _files, _seal
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 _CHECKOUT = PACKAGE_DIR.parents[1]
@@ -153,7 +159,8 @@ def build_root() -> Path:
 
 def geometry_path(geometry: str | Path | None) -> Path:
     """The one geometry file a ``geometry=`` argument names: a ``.toml`` path; a path without the
-    suffix (``.../gantry_tau`` means ``.../gantry_tau.toml``); or a bare name of a packaged
+    suffix (``.../gantry_tau`` means ``.../gantry_tau.toml``, also where ``gantry_tau/`` is the
+    kernel folder ``gtau generate`` wrote beside it); or a bare name of a packaged
     geometry (``"distinct_ce"``). Anything else is a ValueError naming what was looked for:
     kernels are never loaded without their geometry file's hash."""
     if geometry is None:
@@ -161,6 +168,8 @@ def geometry_path(geometry: str | Path | None) -> Path:
     if not isinstance(geometry, (str, os.PathLike)) or not str(geometry):
         raise ValueError(f"geometry: expected a geometry file path, got {geometry!r}")
     path = Path(geometry)
+    if path.suffix != ".toml" and path.is_dir() and path.with_name(path.name + ".toml").is_file():
+        return path.with_name(path.name + ".toml")  # gtau generate's layout: my_machine/ beside my_machine.toml
     if path.is_dir():
         raise ValueError(f"geometry: {path} is a folder; give a geometry file (.toml)")
     if path.suffix == ".toml":
@@ -177,10 +186,8 @@ def geometry_path(geometry: str | Path | None) -> Path:
 
 
 def sha256_of(geometry_file: Path) -> str:
-    try:
-        return hashlib.sha256(geometry_file.read_bytes()).hexdigest()
-    except OSError as err:
-        raise ValueError(f"geometry: cannot read {geometry_file}: {err.strerror}") from None
+    """The sha256 of a geometry file (a regular file of at most ``_files.MAX_GEOMETRY_BYTES``)."""
+    return hashlib.sha256(_files.read_bytes(geometry_file, "geometry", _files.MAX_GEOMETRY_BYTES)).hexdigest()
 
 
 def beside(geometry_file: Path) -> Path:
@@ -193,22 +200,135 @@ def generate_command(geometry_file: Path, out: Path) -> str:
     return shlex.join(["gtau", "generate", "--geometry", str(geometry_file), "--out", str(out)])
 
 
-def _manifest_at(folder: Path) -> dict | None:
+MAX_MANIFEST_BYTES = 64 * 2**20
+"""Largest ``manifest.json`` read (a committed one is about 0.2 MB)."""
+MAX_MODULE_BYTES = 256 * 2**20
+"""Largest generated module or C file read (the largest committed one is about 1.8 MB)."""
+SAFE_FILE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+"""What a file listed in a manifest may be called: a name in its folder, nothing outside it."""
+
+
+REGENERATE = "regenerate the folder with gtau generate"
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A kernel folder's ``manifest.json``, checked: ``data`` the parsed manifest, ``sha256`` its
+    bytes' (every generated file of the folder names it)."""
+
+    folder: Path
+    data: dict
+    sha256: str
+
+
+def read_manifest(folder: Path) -> Manifest:
+    """The manifest of kernel folder ``folder``, checked before anything is taken from it: a
+    regular file of bounded size and nesting, of our schema and version, its geometry's sha256,
+    its machines and their files well formed, and every file it lists present, sealed and naming
+    this manifest's sha256 in its header (``_seal``: a damaged manifest or file, or files of
+    another generation, are refused; about 20 ms for a folder of both machines, once per
+    manifest: a checked one is kept by its sha256). A ValueError saying what is wrong, naming
+    the file."""
+    path = folder / "manifest.json"
+    raw = _files.read_bytes(path, "kernels", MAX_MANIFEST_BYTES)
+    digest = hashlib.sha256(raw).hexdigest()
+    key = (str(path.resolve()), digest)
+    cached = _MANIFESTS.get(key)
+    if cached is not None and cached[1] == _stamps(folder, cached[0].data):
+        return cached[0]
     try:
-        return json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"kernels: {path} is damaged: not UTF-8 text") from None
+    _files.check_text(text, path, "kernels", "json")
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as err:
+        raise ValueError(f"kernels: {path} is damaged: not valid JSON ({_files.short(str(err))})") from None
+    _check_manifest_shape(data, path)
+    manifest = Manifest(folder, data, digest)
+    for machine, entry in data["machines"].items():
+        for name in entry["files"]:
+            file = folder / name
+            try:
+                whole = _files.read_bytes(file, "kernels", MAX_MODULE_BYTES)
+            except ValueError as err:
+                raise ValueError(f"kernels: {folder}: {machine}'s file {name} cannot be read ({err})") from None
+            problem = _seal.check(whole, data["geometry"]["sha256"], digest)
+            if problem is not None:
+                raise ValueError(f"kernels: {file} does not belong to its kernel folder: {problem}; {REGENERATE}")
+    _MANIFESTS[key] = (manifest, _stamps(folder, data))
+    return manifest
+
+
+_MANIFESTS: dict[tuple[str, str], tuple[Manifest, tuple]] = {}
+"""Checked manifests by (path, sha256 of their bytes), with the stamps of the files they list when
+they were checked: a regenerated folder, or any file of it changed since, is checked again."""
+
+
+def _stamps(folder: Path, data: dict) -> tuple:
+    """(name, mtime in ns, size, inode) of every file a manifest lists (None for a missing one)."""
+    stamps: list[tuple] = []
+    for name in sorted(listed_files(data) - {"manifest.json"}):
+        try:
+            info = os.stat(folder / name)
+            stamps.append((name, info.st_mtime_ns, info.st_size, info.st_ino))
+        except OSError:
+            stamps.append((name, None))
+    return tuple(stamps)
+
+
+def _check_manifest_shape(data: object, path: Path) -> None:
+    """A ValueError naming ``path`` and the field unless ``data`` has the shape of a manifest
+    of this version: what the loader takes from it before its files confirm it."""
+
+    def damaged(what: str) -> ValueError:
+        return ValueError(f"kernels: {path} is damaged or not a gtau kernel manifest: {what}")
+
+    if not isinstance(data, dict):
+        raise damaged(f"expected a JSON object, got {type(data).__name__}")
+    schema = data.get("schema")
+    if schema != {"name": _seal.SCHEMA, "version": _seal.SCHEMA_VERSION}:
+        if isinstance(data.get("generator"), dict) and "gtau_codegen" in data["generator"]:
+            raise ValueError(
+                f"kernels: {path} was written by an older gtau (kernel folder version "
+                f"{schema.get('version') if isinstance(schema, dict) else 1}, this one reads "
+                f"{_seal.SCHEMA_VERSION}); regenerate it with gtau generate"
+            )
+        raise damaged(f"schema is {_files.short(schema)}, expected {_seal.SCHEMA!r} version {_seal.SCHEMA_VERSION}")
+    geometry = data.get("geometry")
+    if not isinstance(geometry, dict) or not re.fullmatch(r"[0-9a-f]{64}", str(geometry.get("sha256"))):
+        raise damaged("geometry.sha256 is missing or not a sha256")
+    machines = data.get("machines")
+    if not isinstance(machines, dict) or not machines:
+        raise damaged("machines is missing, empty or not an object")
+    for machine, entry in machines.items():
+        if not isinstance(entry, dict):
+            raise damaged(f"machines.{_files.short(machine)} is not an object")
+        files = entry.get("files")
+        if not isinstance(files, list) or not all(isinstance(f, str) and SAFE_FILE.fullmatch(f) for f in files):
+            raise damaged(f"machines.{machine}.files is missing or not a list of file names")
+        if not files and entry.get("kernels_of") not in machines:
+            raise damaged(f"machines.{machine} has no files and names no machine whose kernels it uses")
+
+
+def listed_files(manifest: dict) -> set[str]:
+    """Every file a (checked) manifest lists, ``manifest.json`` included."""
+    return {"manifest.json", *(name for entry in manifest["machines"].values() for name in entry["files"])}
 
 
 def _why_not(folder: Path, machine: str | None, digest: str) -> str | None:
     """Why ``folder`` does not hold ``machine``'s kernels (any machine's when None) for a
     geometry file of sha256 ``digest``, or None when it does."""
-    manifest = _manifest_at(folder)
-    if manifest is None:
-        return f"{folder}: no kernels (no readable manifest.json)"
-    if manifest.get("geometry", {}).get("sha256") != digest:
+    if not (folder / "manifest.json").exists():
+        return f"{folder}: no kernels (no manifest.json)"
+    try:
+        manifest = read_manifest(folder).data
+    except ValueError as err:
+        return str(err).removeprefix("kernels: ")
+    if manifest["geometry"]["sha256"] != digest:
         return f"{folder}: generated from another version of the geometry file (sha256 differs)"
-    if machine is not None and machine not in manifest.get("machines", {}):
+    if machine is not None and machine not in manifest["machines"]:
         return f"{folder}: no kernels for {machine} (generated with --machine)"
     return None
 
@@ -265,36 +385,90 @@ def kernel_folder(geometry: str | Path | None, kernels: str | Path | None = None
     return find_kernels(geometry, None, kernels)
 
 
-@cache
 def load_manifest(folder: Path) -> dict:
-    return json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    """The checked manifest of kernel folder ``folder`` (``read_manifest``), as parsed."""
+    return read_manifest(folder).data
 
 
-@cache
+def kernel_file(folder: Path, name: str) -> bytes:
+    """The bytes of generated file ``name`` of kernel folder ``folder``, checked to belong to it:
+    sealed (not truncated or edited), and naming the folder's geometry and manifest
+    (``_seal.check``); a ValueError naming the file otherwise."""
+    manifest = read_manifest(folder)
+    data = _files.read_bytes(folder / name, "kernels", MAX_MODULE_BYTES)
+    problem = _seal.check(data, manifest.data["geometry"]["sha256"], manifest.sha256)
+    if problem is not None:
+        raise ValueError(f"kernels: {folder / name} does not belong to its kernel folder: {problem}; {REGENERATE}")
+    return data
+
+
 def load_numba_module(folder: Path, machine: str) -> ModuleType:
-    """Import ``<folder>/<machine>_numba.py`` (its njit functions compile lazily, cached)."""
+    """Import ``<folder>/<machine>_numba.py`` (its njit functions compile lazily, cached); an
+    ImportError naming numba where it cannot be imported."""
+    try:
+        import numba  # noqa: F401
+    except ImportError as err:
+        raise ImportError(
+            f"the Numba kernels need numba, which cannot be imported ({_files.short(str(err))}): pip install numba"
+        ) from None
     return _load_module(folder, machine, "numba")
 
 
-@cache
 def load_numpy_module(folder: Path, machine: str) -> ModuleType:
     """Import ``<folder>/<machine>_numpy.py`` (plain numpy: nothing to compile, no Numba)."""
     return _load_module(folder, machine, "numpy")
 
 
+_MODULES: dict[tuple[str, str], ModuleType] = {}
+"""Imported kernel modules by (path, sha256 of their text): a regenerated file is imported again."""
+
+
+class _VerifiedSource(importlib.machinery.SourceFileLoader):
+    """Imports a module file from the bytes that were checked (``kernel_file``), not from what
+    the file may hold by the time the import reads it; its bytecode cache is used as usual."""
+
+    def __init__(self, fullname: str, path: str, source: bytes) -> None:
+        super().__init__(fullname, path)
+        self._source = source
+
+    def get_data(self, path: str) -> bytes:
+        if path == self.path:
+            return self._source
+        return super().get_data(path)
+
+    def path_stats(self, path: str) -> dict:
+        stats = super().path_stats(path)
+        return {"mtime": stats["mtime"], "size": len(self._source)}
+
+
 def _load_module(folder: Path, machine: str, backend: str) -> ModuleType:
-    """Import the generated ``<folder>/<machine>_<backend>.py`` by path, under a name unique to
-    the folder (``numba``: the name the Numba module always had)."""
+    """Import the generated ``<folder>/<machine>_<backend>.py``, checked (``kernel_file``), under a
+    name unique to its folder and its text."""
     path = folder / f"{machine}_{backend}.py"
-    tag = hashlib.sha256(str(folder.resolve()).encode()).hexdigest()[:8]
+    source = kernel_file(folder, path.name)
+    digest = hashlib.sha256(source).hexdigest()
+    key = (str(path.resolve()), digest)
+    if key in _MODULES:
+        return _MODULES[key]
     suffix = "" if backend == "numba" else f"_{backend}"
-    name = f"gtau_generated_{folder.name}_{tag}_{machine}{suffix}".replace("-", "_").replace(".", "_")
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:  # only for a path that is not a Python source file
-        raise ImportError(f"cannot import {path}")
+    tag = hashlib.sha256(key[0].encode()).hexdigest()[:8]
+    name = f"gtau_generated_{folder.name}_{tag}_{digest[:12]}_{machine}{suffix}".replace("-", "_").replace(".", "_")
+    loader = _VerifiedSource(name, str(path), source)
+    spec = importlib.util.spec_from_file_location(name, path, loader=loader)
+    if spec is None:  # only for a path that is not a Python source file
+        raise ValueError(f"kernels: cannot import {path}")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
-    spec.loader.exec_module(module)
+    try:
+        loader.exec_module(module)
+    except ImportError as err:  # its support module is another version (solvers.SOURCE_SHA256)
+        sys.modules.pop(name, None)
+        raise ValueError(f"kernels: {path} cannot be imported: {_files.short(str(err))}") from None
+    except Exception as err:  # a sealed file that fails: never a traceback through the API
+        sys.modules.pop(name, None)
+        why = f"{type(err).__name__}: {_files.short(str(err))}"
+        raise ValueError(f"kernels: {path} cannot be imported: {why}") from None
+    _MODULES[key] = module
     return module
 
 
@@ -316,11 +490,15 @@ def build_c_library(folder: Path, machine: str) -> Path:
     """Compile ``<folder>/<machine>.c`` (with ``SUPPORT_DIR`` on the include path) into a shared
     library unless an identical build exists: the same source, headers, compiler and flags."""
     source = folder / f"{machine}.c"
-    header = folder / f"{machine}.h"
     cc = compiler()
     flags = c_flags(cc)
     digest = hashlib.sha256()
-    for part in (source.read_bytes(), header.read_bytes(), solvers_header(folder).read_bytes()):
+    sources = (
+        kernel_file(folder, source.name),
+        kernel_file(folder, f"{machine}.h"),
+        solvers_header(folder).read_bytes(),
+    )
+    for part in sources:
         digest.update(hashlib.sha256(part).digest())
     digest.update(" ".join((cc, *flags)).encode())
     out_dir = build_root() / "c" / folder.name
@@ -344,3 +522,22 @@ def build_c_library(folder: Path, machine: str) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return library
+
+
+def load_c_library(folder: Path, machine: str, library: Path) -> ctypes.CDLL:
+    """Load a compiled C library of ``machine``'s kernels in ``folder``, checked to be compiled
+    from that folder's sources: its ``<machine>_kernel_identity()`` must name the folder's geometry
+    and manifest sha256 (a ValueError naming the library otherwise)."""
+    try:
+        handle = ctypes.CDLL(str(library))
+        identity = getattr(handle, f"{machine}_kernel_identity")
+    except (OSError, AttributeError) as err:
+        why = _files.short(str(err))
+        raise ValueError(f"kernels: {library} cannot be loaded as {machine}'s C library: {why}") from None
+    identity.restype = ctypes.c_char_p
+    identity.argtypes = []
+    manifest = read_manifest(folder)
+    expected = f"{manifest.data['geometry']['sha256']} {manifest.sha256}"
+    if identity().decode("ascii", "replace") != expected:
+        raise ValueError(f"kernels: {library} was not compiled from {folder} (its identity names other kernels)")
+    return handle

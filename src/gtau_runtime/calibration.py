@@ -16,7 +16,6 @@ at the solution); the others are combinations of them, or have no effect, and ke
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from gtau_runtime.identification._inputs import describe, flag, positive_number, real_number, short, whole_number
 from gtau_runtime.identification.base import BaseParameters, base_parameters
+from gtau_runtime.identification.regression import check_model
 from gtau_runtime.machine import _as_samples
 
 if TYPE_CHECKING:
@@ -52,13 +53,14 @@ def nominal_parameters(model: GantryMachine) -> dict[str, float]:
 
 def parameter_vector(model: GantryMachine, params: Mapping[str, float] | None = None) -> np.ndarray:
     """The parameter vector (P,): the nominal values, overridden by name from ``params``."""
+    check_model(model)
     values = nominal_parameters(model)
+    if params is not None and not isinstance(params, Mapping):
+        raise ValueError(f"params: expected a mapping of calibration parameter names to values, got {describe(params)}")
     for name, value in (params or {}).items():
-        if name not in values:
-            raise ValueError(f"params: unknown calibration parameter {name!r} (see calibration.parameter_names)")
-        if not np.isfinite(value):
-            raise ValueError(f"params: {name} = {value!r} is not a finite number")
-        values[name] = float(value)
+        if not isinstance(name, str) or name not in values:
+            raise ValueError(f"params: unknown calibration parameter {short(name)} (see calibration.parameter_names)")
+        values[name] = real_number(f"params: {name}", value, "a finite number (m, rad)")
     return np.array(list(values.values()))
 
 
@@ -117,7 +119,8 @@ def seed_poses(model: GantryMachine, q: np.ndarray, geometry: np.ndarray) -> np.
     """Six-coordinate poses (N, 6) of the model's machine at the true positions q + offsets
     (its forward kinematics, which reads them with its own encoder offsets; NaN where it finds none)."""
     readings = q + geometry[offset_columns(model)] - model.encoder_offsets
-    result = model.forward_kinematics(readings, full=True, errors="mask")
+    with np.errstate(all="ignore"):  # the numpy backend's FK warns far outside the workspace: masked (NaN) rows
+        result = model.forward_kinematics(readings, full=True, errors="mask")
     x = np.atleast_2d(result.x)
     pose = np.zeros((x.shape[0], 6))
     pose[:, :3] = x[:, :3]
@@ -154,7 +157,8 @@ def solve_commands(model: GantryMachine, x: np.ndarray, geometry: np.ndarray) ->
     angles = free_angles(model)
     task = [POSE.index(a) for a in model.coordinates]
     offsets = offset_columns(model)
-    nominal, reached = model.inverse_kinematics(x, full=True, errors="mask")
+    with np.errstate(all="ignore"):  # (as in seed_poses) unreached samples are masked
+        nominal, reached = model.inverse_kinematics(x, full=True, errors="mask")
     start = np.full((x.shape[0], 6), np.nan)
     start[:, :n] = np.atleast_2d(nominal.q) + model.encoder_offsets - geometry[offsets]
     start[:, n:] = 0.0
@@ -303,13 +307,16 @@ def _known_values(model: GantryMachine, known, track_directions: bool) -> dict[s
     if known is None:
         known = {}
     if isinstance(known, str) or not isinstance(known, (Mapping, list, tuple, set, frozenset)):
-        raise ValueError(f"known: expected a mapping of parameter names to values, or a list of names, got {known!r}")
-    held = dict(known) if isinstance(known, Mapping) else {name: nominal.get(name, np.nan) for name in known}
+        raise ValueError(
+            f"known: expected a mapping of parameter names to values, or a list of names, got {describe(known)}"
+        )
+    names = list(known)
+    for name in names:
+        if not isinstance(name, str) or name not in nominal:
+            raise ValueError(f"known: unknown calibration parameter {short(name)} (see calibration.parameter_names)")
+    held = dict(known) if isinstance(known, Mapping) else {name: nominal[name] for name in names}
     for name, value in held.items():
-        if name not in nominal:
-            raise ValueError(f"known: unknown calibration parameter {name!r} (see calibration.parameter_names)")
-        if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value):
-            raise ValueError(f"known: {name} = {value!r} is not a finite number")
+        held[name] = real_number(f"known: {name}", value, "a finite number (m, rad)")
     if not track_directions:
         for name in nominal:
             if name.startswith("track"):
@@ -326,10 +333,9 @@ def _measurements(model, q, x, orientation, sigma, orientation_sigma) -> Measure
         orientation, _ = _as_samples("orientation", orientation, 3)
         if orientation.shape[0] != q.shape[0]:
             raise ValueError(f"orientation: {orientation.shape[0]} orientations for {q.shape[0]} readings q")
-    for name, value in (("sigma", sigma), ("orientation_sigma", orientation_sigma)):
-        if not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name}: expected a positive number (m, rad), got {value!r}")
-    return Measurements(q, tcp, orientation, float(sigma), float(orientation_sigma))
+    sigma = positive_number("sigma", sigma, "m, rad")
+    orientation_sigma = positive_number("orientation_sigma", orientation_sigma, "m, rad")
+    return Measurements(q, tcp, orientation, sigma, orientation_sigma)
 
 
 def calibrate(
@@ -359,14 +365,12 @@ def calibrate(
     Raises ValueError for a pose the nominal machine does not reach, a measurement farther than
     ``reach`` (m) from its nominal TCP, or poses too few or too alike to identify every
     combination the machine allows (see ``design_poses``)."""
+    check_model(model)
     data = _measurements(model, q, x, orientation, sigma, orientation_sigma)
     names = parameter_names(model)
-    for option, value in (("reach", reach), ("max_std", max_std)):
-        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0 and np.isfinite(value)):
-            raise ValueError(f"{option}: expected a positive number (m, rad), got {value!r}")
-    if not isinstance(track_directions, (bool, np.bool_)):
-        raise ValueError(f"track_directions: expected True or False, got {track_directions!r}")
-    held = _known_values(model, known, bool(track_directions))
+    reach = positive_number("reach", reach, "m")
+    max_std = positive_number("max_std", max_std, "m, rad")
+    held = _known_values(model, known, flag("track_directions", track_directions))
     theta0 = parameter_vector(model, held)
     free = [k for k, name in enumerate(names) if name not in held]
     pose, solved = solve_poses(model, data.q, theta0)
@@ -583,16 +587,39 @@ class CalibrationResult:
         """Write a geometry file of the as-built machine: the geometry file the model was generated
         from, its links' joints and lengths replaced by the calibrated ones, with the as-built
         fields ``links.<L>.carriage_offset`` (m), ``[encoders] offset`` (m, q1..qn) and ``[tracks]
-        yaw``, ``pitch`` (rad, tracks 1..3). Written whole or not at all. Returns the path."""
+        yaw``, ``pitch`` (rad, tracks 1..3), and its name followed by ``-as-built`` (once: a name
+        that has it already keeps it; the name cut short first where the whole would pass the 80
+        characters a geometry's name may have).
+        Every other field (``[metadata]`` and its quoted keys included) is kept as it was.
+
+        The text is read back before anything is written: parsed again, it must equal the data it
+        was written from, and, where ``codegen`` is installed (``gtau[codegen]``), it must load as
+        a geometry (``codegen.geometry.parse_geometry``). A ValueError naming the file and the
+        field otherwise, and no file is written. Written whole or not at all
+        (``tables.atomic_write``). Returns the path."""
         import tomllib
 
+        from gtau_runtime import _files, _toml
         from gtau_runtime.tables import atomic_write, check_output
 
-        check_output(path, None)
-        if self.model.geometry_file is None:
+        path = check_output(path, None)
+        source = self.model.geometry_file
+        if source is None:
             raise ValueError("write_geometry: the model was loaded without a geometry file to start from")
-        data = tomllib.loads(self.model.geometry_file.read_text(encoding="utf-8"))
-        data["name"] = f"{data.get('name', 'gantry-tau')}-as-built"
+        what = "write_geometry"
+        text = _files.read_text(source, what, _files.MAX_GEOMETRY_BYTES)
+        _files.check_text(text, source, what, "toml")
+        try:
+            data = tomllib.loads(text)
+        except (tomllib.TOMLDecodeError, RecursionError, ValueError) as err:
+            raise ValueError(f"{what}: {source}: not valid TOML: {err}") from None
+        if _files.nesting_depth(data) > _files.MAX_DEPTH:
+            raise ValueError(f"{what}: {source}: tables nested more than {_files.MAX_DEPTH} deep")
+        suffix, longest = "-as-built", 80  # the longest name a geometry may have (codegen.geometry.SAFE_NAME)
+        name = data.get("name", "gantry-tau")
+        if isinstance(name, str):  # an as-built file calibrated again keeps one suffix
+            name = name.removesuffix(suffix)[: longest - len(suffix)]
+        data["name"] = f"{name}{suffix}"
         p = self.params
         for link, table in data["links"].items():
             table["carriage"] = [p[f"{link}.cy"], p[f"{link}.cz"]]
@@ -605,45 +632,36 @@ class CalibrationResult:
             "yaw": [p[f"track{t}.yaw"] for t in (1, 2, 3)],
             "pitch": [p[f"track{t}.pitch"] for t in (1, 2, 3)],
         }
+        machine = _toml.string(str(self.model.machine))[1:-1]  # a comment line holds no control character
         header = (
-            f"# As-built geometry of the {self.model.machine} machine (gtau calibrate, {self.poses.shape[0]} poses):\n"
+            f"# As-built geometry of the {machine} machine (gtau calibrate, {self.poses.shape[0]} poses):\n"
             f"# TCP error {self.rms_before * 1e3:.3f} mm -> {self.rms_after * 1e6:.1f} µm RMS; started from "
-            f"{self.model.geometry_file.name}.\n"
+            f"{_toml.string(source.name)}.\n"
         )
-        text = header + toml_text(data)
+        try:
+            text = header + _toml.toml_text(data)
+        except ValueError as err:
+            raise ValueError(f"{what}: {path}: {err}") from None
+        _toml.read_back(text, data, path, what)
+        try:
+            from codegen.geometry import parse_geometry
+        except ImportError:  # codegen is gtau[codegen]: without it the text is checked as TOML only
+            pass
+        else:
+            try:
+                parse_geometry(text, path)
+            except ValueError as err:
+                raise ValueError(f"{what}: {path}: the geometry loader would refuse the file: {err}") from None
         return atomic_write(path, lambda stream: stream.write(text.encode("utf-8")))
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        if not np.isfinite(value):
-            raise ValueError(f"write_geometry: {value!r} cannot be written")
-        return repr(float(value)) if isinstance(value, float) else str(value)
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)  # a JSON string is a TOML basic string
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise ValueError(f"write_geometry: cannot write {type(value).__name__} {value!r}")
-
-
-def toml_text(data: Mapping, prefix: str = "") -> str:
-    """TOML text of nested tables of numbers, strings and arrays (the geometry file's shapes)."""
-    scalars = [(k, v) for k, v in data.items() if not isinstance(v, Mapping)]
-    tables = [(k, v) for k, v in data.items() if isinstance(v, Mapping)]
-    lines = [f"{k} = {_toml_value(v)}" for k, v in scalars]
-    text = "\n".join(lines) + ("\n" if lines else "")
-    for key, table in tables:
-        name = f"{prefix}{key}"
-        inner = toml_text(table, name + ".")
-        if any(not isinstance(v, Mapping) for v in table.values()) or not table:
-            text += f"\n[{name}]\n"
-        text += inner
-    return text
-
-
 # -- measurement design ---------------------------------------------------------------------
+MAX_CANDIDATES = 100_000
+"""Most candidate poses ``design_poses`` draws (each costs a Newton solve and a sensitivity)."""
+MAX_EXCHANGES = 1_000_000
+"""Most random exchanges ``design_poses`` tries (each costs one condition number)."""
+
+
 @dataclass(frozen=True)
 class PoseDesign:
     """Poses chosen by ``design_poses``: task coordinates ``x`` (n, dof), the nominal machine's
@@ -675,14 +693,27 @@ def design_poses(
     a tracker noise of ``noise`` (m per axis)."""
     from gtau_runtime.identification.excitation import scaled_condition
 
+    check_model(model)
     names = parameter_names(model)
-    held = _known_values(model, known, bool(track_directions))
+    held = _known_values(model, known, flag("track_directions", track_directions))
     theta = parameter_vector(model, held)
     free = [k for k, name in enumerate(names) if name not in held]
-    if not isinstance(n, int) or n < 1:
-        raise ValueError(f"n: expected a positive number of poses, got {n!r}")
-    if not (isinstance(noise, (int, float)) and noise > 0):
-        raise ValueError(f"noise: expected a positive tracker noise in m, got {noise!r}")
+    n = whole_number("n", n, "a positive number of poses", 1)
+    noise = positive_number("noise", noise, "m, the tracker noise per axis")
+    candidates = whole_number("candidates", candidates, f"a number of candidate poses from 1 to {MAX_CANDIDATES}", 1)
+    if candidates > MAX_CANDIDATES:
+        raise ValueError(
+            f"candidates: expected a number of candidate poses from 1 to {MAX_CANDIDATES}, got {candidates}"
+        )
+    exchanges = whole_number(
+        "exchanges", exchanges, f"a number of exchanges from 0 to {MAX_EXCHANGES}", 0, MAX_EXCHANGES
+    )
+    seed = whole_number("seed", seed, "a whole number >= 0", 0)
+    if n > candidates:
+        raise ValueError(
+            f"n: {n} poses cannot be chosen from {candidates} candidate poses: ask for at most {candidates}, or "
+            "more candidates="
+        )
     rng = np.random.default_rng(seed)
     pool = _design(model, candidates, rng)
     readings, solved = solve_commands(model, pool, theta)
@@ -692,6 +723,11 @@ def design_poses(
     rows = pose_sensitivity(model, readings, pose, theta)[:, :3][..., free]  # (C, 3, free)
     structure = base_parameters(rows.reshape(-1, len(free)), [names[k] for k in free])
     rows = rows[..., list(structure.base)]
+    if n > len(pool):
+        raise ValueError(
+            f"n: {n} poses cannot be chosen from the {len(pool)} of the {candidates} candidate poses the machine "
+            f"reaches: ask for at most {len(pool)}, or more candidates="
+        )
     if 3 * n < structure.rank:
         raise ValueError(
             f"n: {n} poses give {3 * n} measurements for {structure.rank} identifiable parameters; "
@@ -703,7 +739,7 @@ def design_poses(
 
     chosen = min((rng.choice(len(pool), n, replace=False) for _ in range(20)), key=condition)
     best = condition(chosen)
-    for _ in range(exchanges):
+    for _ in range(exchanges if n < len(pool) else 0):  # every candidate chosen: nothing to exchange
         trial = chosen.copy()
         outside = np.setdiff1d(np.arange(len(pool)), trial)
         trial[rng.integers(n)] = rng.choice(outside)

@@ -121,18 +121,27 @@ def _output(args, out: dict[str, np.ndarray], units: dict[str, str]) -> int:
     return 0
 
 
-def _read_parameters(path: str | None, option: str = "--params") -> dict[str, float] | None:
-    """``--params FILE`` (or ``option``): a TOML or JSON table name -> value (SI units); in TOML
-    the values may also sit in one table (``[known]``)."""
+def _read_parameters(path: str | None, option: str = "--params", max_bytes: int = 1 << 20) -> dict[str, float] | None:
+    """``--params FILE`` (or ``option``): a TOML (``.toml``) or JSON table name -> value (SI units);
+    in TOML the values may also sit in one table (``[known]``). The file is read through gtau's
+    bounded reader (``_files``: a regular file of at most ``max_bytes``, 1 MiB; UTF-8; nesting and
+    number lengths bounded before parsing); every error a ValueError naming ``option`` and the file."""
+    from gtau_runtime import _files
+
     if path is None:
         return None
     file = Path(path)
-    if not file.is_file():
+    if not file.exists():
         raise ValueError(f"{option}: no such file {file}")
+    syntax = "toml" if file.suffix == ".toml" else "json"
+    text = _files.read_text(file, option, max_bytes)
+    _files.check_text(text, file, option, syntax)
     try:
-        data = tomllib.loads(file.read_text()) if file.suffix == ".toml" else json.loads(file.read_text())
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"{option}: {file} is not valid {file.suffix[1:] or 'JSON'}: {err}") from None
+        data = tomllib.loads(text) if syntax == "toml" else json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{option}: {file} is not valid {syntax.upper()}: {err}") from None  # quotes no value
+    except (RecursionError, ValueError) as err:  # what check_text should already have refused
+        raise ValueError(f"{option}: {file} cannot be read ({type(err).__name__}: {err})") from None
     if isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict):
         data = next(iter(data.values()))
     numbers = isinstance(data, dict) and all(
@@ -140,6 +149,9 @@ def _read_parameters(path: str | None, option: str = "--params") -> dict[str, fl
     )
     if not numbers:
         raise ValueError(f"{option}: {file} must map parameter names to numbers")
+    for name, value in data.items():
+        if not np.isfinite(float(value)):
+            raise ValueError(f"{option}: {file}: {_files.short(str(name))} = {value!r} is not a finite number")
     return {str(k): float(v) for k, v in data.items()}
 
 
@@ -352,13 +364,17 @@ def _identification(args):
 
 def run_identify(args) -> int:
     """``gtau identify``: the Markdown identification report (and the fit on validation data)."""
-    with np.errstate(divide="ignore", invalid="ignore"):  # a fit of forces without spread: -inf or nan %
-        m, runs, validation, result = _identification(args)
-        text = result.report()
-        if validation is not None:
-            fits = ", ".join(f"{a} {v:.2f} %" for a, v in result.validate(validation).items())
-            where = f"last {args.holdout:.0%} of the samples" if args.holdout else f"{args.validate}"
-            text += f"\nValidation fit ({where}): {fits}\n"
+    m, runs, validation, result = _identification(args)
+    text = result.report()
+    if validation is not None:
+        try:  # e.g. validation forces without spread: no fit to compute, refused by name
+            fitted = result.validate(validation)
+        except ValueError as err:
+            option = f"--holdout {args.holdout:g}" if args.holdout else f"--validate {args.validate}"
+            raise ValueError(f"{option}: {err}") from None
+        fits = ", ".join(f"{a} {v:.2f} %" for a, v in fitted.items())
+        where = f"last {args.holdout:.0%} of the samples" if args.holdout else f"{args.validate}"
+        text += f"\nValidation fit ({where}): {fits}\n"
     if args.output:
         print(f"wrote {_written(args.output, lambda: write_text(args.output, text))}")
     else:
@@ -490,7 +506,7 @@ def run_workspace(args) -> int:
             f"gtau workspace: error: --workers must be 0 (in memory) or a number of workers, got {args.workers}"
         )
     for option, value in (("--rx", args.rx), ("--rz", args.rz)):
-        if not np.isfinite(value):
+        if not np.isfinite(float(value)):
             raise UsageError(f"gtau workspace: error: {option} must be a finite angle in rad, got {value}")
     limit = WORKSPACE_MAX_POINTS_CLUSTER if args.workers else WORKSPACE_MAX_POINTS
     if args.resolution**3 > limit:

@@ -71,7 +71,14 @@ Bodies that have no mass in gtau's model (a carriage without ``ma_i``) get ``MIN
 (1e-12 kg) and ``MINIMUM_INERTIA`` (1e-12 kg·m²): MuJoCo refuses moving bodies without them.
 Parameters MuJoCo refuses (zero link inertias, principal moments violating the triangle
 inequality, a platform whose inertia about its centre of mass is not positive definite) are a
-one-line ValueError naming ``params``; nothing is written then.
+one-line ValueError naming ``params`` (``load``, ``render``), or the file (``mjcf``); nothing is
+written then. ``mjcf`` reads its file back before it is renamed into place: MuJoCo must load the
+text read from the temporary file (``MjModel.from_xml_string``).
+
+The states (``mjcf_state``, ``task_state``, ``task_acceleration``) are checked: one state of the
+right length each (``qpos`` has ``nq`` entries, ``qvel`` and ``qacc`` ``nv``, in the order of
+``joint_names``), real and finite, a platform quaternion that is not zero; a result that would
+not be finite (rates beyond the float range) is a ValueError naming the argument.
 
 The picture needs an offscreen OpenGL context: set ``MUJOCO_GL=egl`` (or ``osmesa``) before
 mujoco is first imported (``picture`` and ``gtau export picture`` default it to ``egl``).
@@ -81,6 +88,7 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import struct
 import xml.etree.ElementTree as ET
 import zlib
@@ -91,7 +99,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gtau_runtime._extras import require
-from gtau_runtime.tables import atomic_write
+from gtau_runtime.tables import _name_max, atomic_write, check_output
 
 require("mujoco", "gtau_runtime.export", ("mujoco",))
 
@@ -460,15 +468,21 @@ def mjcf_string(model: GantryMachine, params: Mapping[str, float] | Sequence[flo
     return ET.tostring(mjcf_element(model, params), encoding="unicode") + "\n"
 
 
-def _compile(text: str) -> Any:
-    """``mujoco.MjModel`` of MJCF text; MuJoCo's refusal as a one-line ValueError."""
+def _compile(text: str, where: str = "params") -> Any:
+    """``mujoco.MjModel`` of MJCF text; MuJoCo's refusal as a one-line ValueError starting with
+    ``where`` (the argument or the file it would be written to)."""
     import mujoco  # type: ignore[import-untyped,import-not-found,unused-ignore]
 
     try:
         return mujoco.MjModel.from_xml_string(text)
     except (ValueError, mujoco.FatalError) as err:
         reason = " ".join(str(err).split())
-        raise ValueError(f"params: MuJoCo refuses the exported model: {reason}") from None
+        if where == "params":
+            raise ValueError(f"params: MuJoCo refuses the exported model: {reason}") from None
+        raise ValueError(
+            f"{where}: not written: MuJoCo refuses the exported model ({reason}); its parameters (params=) or "
+            "geometry make no model MuJoCo accepts"
+        ) from None
 
 
 def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> Any:
@@ -480,12 +494,39 @@ def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | N
 def mjcf(
     model: GantryMachine, path: str | os.PathLike, params: Mapping[str, float] | Sequence[float] | None = None
 ) -> Path:
-    """Write the MJCF model of ``model`` (see the module docstring) to ``path`` atomically
-    (``tables.atomic_write``) after MuJoCo has compiled it; returns the path. ``params``
-    overrides the nominal parameters by name (``model.params``: mp, ..., ma1..man) or gives all."""
+    """Write the MJCF model of ``model`` (see the module docstring) to ``path``, whole or not at
+    all; returns the path. ``params`` overrides the nominal parameters by name (``model.params``:
+    mp, ..., ma1..man) or gives all. The file is read back before it is renamed into place:
+    MuJoCo must load the text read from it (``MjModel.from_xml_string``), else a ValueError names
+    the file and nothing is written (``_write_loaded``)."""
+    path = check_output(Path(path), None)  # before the work: a path that cannot be written
     text = mjcf_string(model, params)
-    _compile(text)  # refused models are not written
-    return atomic_write(Path(path), lambda stream: stream.write(text.encode("utf-8")))
+    return _write_loaded(path, text.encode("utf-8"))
+
+
+def _write_loaded(path: Path, data: bytes) -> Path:
+    """``tables.atomic_write`` of MJCF ``data`` with a read-back: the temporary file beside
+    ``path``, once written and closed, is read again and compiled by MuJoCo (``_compile``) before
+    it is renamed over ``path``. On any failure the temporary file is removed and an existing
+    ``path`` stays as it was (a ValueError naming ``path`` when MuJoCo refuses the model)."""
+    path = check_output(path, None)
+    token = secrets.token_hex(6)
+    temporary = path.with_name(f".{path.name}.{token}.tmp")
+    if len(os.fsencode(temporary.name)) > _name_max(path.parent):  # a long name: a short temporary one
+        temporary = path.with_name(f".gtau-{token}.tmp")
+    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(descriptor, "wb") as stream:
+            stream.write(data)
+        back = temporary.read_bytes()
+        if back != data:
+            raise ValueError(f"{path}: not written: the file read back differs from what was written")
+        _compile(back.decode("utf-8"), str(path))
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    return path
 
 
 # -- state ----------------------------------------------------------------------------------------
@@ -530,6 +571,22 @@ def mjcf_state(model: GantryMachine, x, xd) -> tuple[np.ndarray, np.ndarray]:
     x, xd = _state(model, x, xd)
     ik = model.inverse_kinematics(x, full=True)
     jac = model.jacobians(x)
+    with np.errstate(all="ignore"):  # rates beyond the float range: refused below, by name
+        qpos, qvel = _joint_state(model, x, xd, ik, jac)
+    if not np.isfinite(qpos).all():
+        raise ValueError(f"x: the joint positions at {x.tolist()} are not finite")
+    if not np.isfinite(qvel).all():
+        raise ValueError(f"xd: {_short_list(xd)} gives joint rates beyond the float range")
+    return qpos, qvel
+
+
+def _short_list(values: np.ndarray) -> str:
+    """A vector for a message: its entries to 6 significant digits, on one line."""
+    return "[" + ", ".join(f"{float(v):.6g}" for v in np.ravel(values)[:8]) + (", ...]" if np.size(values) > 8 else "]")
+
+
+def _joint_state(model: GantryMachine, x: np.ndarray, xd: np.ndarray, ik, jac) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, qvel) of ``mjcf_state`` from the pose's inverse kinematics and Jacobians."""
     qd = jac.inverse_robot @ xd
     ryd = float(jac.ry_gradient @ xd)
     (rx, rz), (rxd, rzd) = model._tilt(x, xd)
@@ -574,36 +631,106 @@ def _platform_slices(model: GantryMachine) -> tuple[int, int]:
     return sum(sizes[kind][0] for _, kind in layout[:-1]), sum(sizes[kind][1] for _, kind in layout[:-1])
 
 
-def task_state(model: GantryMachine, qpos, qvel) -> tuple[np.ndarray, np.ndarray]:
-    """The task-space state (x (n,) m, rad; ẋ (n,) m/s, rad/s) of the exported model's state:
-    the platform's TCP position and velocity, and on the 5-DOF machine (rX, rZ) of its rotation
-    R = Rx(rX)·Rz(rZ)·Ry(rY) and their rates."""
-    i, j = _platform_slices(model)
-    qpos, qvel = np.asarray(qpos, dtype=float), np.asarray(qvel, dtype=float)
-    rotation = _rotation_of(qpos[i + 3 : i + 7])
+def state_sizes(model: GantryMachine) -> tuple[int, int]:
+    """(nq, nv): the lengths of the exported model's ``qpos`` and of ``qvel`` (and ``qacc``)."""
+    sizes = {"slide": (1, 1), "hinge": (1, 1), "free": (7, 6)}
+    layout = _layout(model)
+    return sum(sizes[kind][0] for _, kind in layout), sum(sizes[kind][1] for _, kind in layout)
+
+
+def _state_vector(name: str, value, size: int) -> np.ndarray:
+    """``value`` as a finite float64 vector of ``size`` entries, or a ValueError naming ``name``."""
+    from gtau_runtime.machine import _real_array
+
+    expected = f"one state of {size} entries (in the order of export.joint_names)"
+    array = _real_array(name, value, expected)
+    if array.shape != (size,):
+        raise ValueError(f"{name}: expected {expected}, got shape {array.shape}")
+    with np.errstate(over="ignore", invalid="ignore"):  # a long double beyond float64: inf, refused below
+        array = np.array(array, dtype=np.float64)
+    bad = ~np.isfinite(array)
+    if bad.any():
+        raise ValueError(f"{name}: entry {int(np.argmax(bad))} is not finite: {_short_list(array)}")
+    return array
+
+
+def _platform_rotation(model: GantryMachine, qpos: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """(R, rX, rZ) of the platform's quaternion in ``qpos`` (normalized), or a ValueError naming ``qpos``."""
+    i, _ = _platform_slices(model)
+    quat = qpos[i + 3 : i + 7]
+    largest = float(np.abs(quat).max())
+    if not largest > 0:
+        raise ValueError(f"qpos: the platform's quaternion (entries {i + 3}..{i + 6}) is zero: {_short_list(quat)}")
+    rotation = _rotation_of(quat / largest)  # scaled first: its norm does not overflow
     rx, rz, _ = platform_angles(rotation)
-    rates = np.linalg.solve(_angle_rate_matrix(rx, rz), rotation @ qvel[j + 3 : j + 6])
+    return rotation, rx, rz
+
+
+def _solve_rates(name: str, e: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """E⁻¹·b, finite, or a ValueError naming ``name`` (the argument whose size made it overflow, or
+    ``qpos`` where E is singular: rZ = ±90°, where the angles' rates are undefined)."""
+    with np.errstate(all="ignore"):
+        try:
+            out = np.linalg.solve(e, b)
+        except np.linalg.LinAlgError:
+            out = None
+    if out is None or abs(np.linalg.det(e)) < 1e-12:
+        raise ValueError("qpos: the platform's rotation has rZ = ±90° (R = Rx·Rz·Ry): the angles' rates are undefined")
+    if not np.isfinite(out).all():
+        raise ValueError(f"{name}: the platform's {_short_list(b)} gives angle rates beyond the float range")
+    return out
+
+
+def task_state(model: GantryMachine, qpos, qvel) -> tuple[np.ndarray, np.ndarray]:
+    """The task-space state (x (n,) m, rad; ẋ (n,) m/s, rad/s) of the exported model's state
+    ``qpos`` (nq,), ``qvel`` (nv,) (``state_sizes``; MuJoCo's ``data.qpos``, ``data.qvel``): the
+    platform's TCP position and velocity, and on the 5-DOF machine (rX, rZ) of its rotation
+    R = Rx(rX)·Rz(rZ)·Ry(rY) and their rates."""
+    nq, nv = state_sizes(model)
+    qpos, qvel = _state_vector("qpos", qpos, nq), _state_vector("qvel", qvel, nv)
+    i, j = _platform_slices(model)
+    if model.dof == 3:  # the TCP's position and velocity: the rotation's rates are no task coordinates
+        return qpos[i : i + 3].copy(), qvel[j : j + 3].copy()
+    rotation, rx, rz = _platform_rotation(model, qpos)
+    with np.errstate(all="ignore"):
+        omega = rotation @ qvel[j + 3 : j + 6]
+    if not np.isfinite(omega).all():
+        raise ValueError(f"qvel: the platform's angular velocity {_short_list(qvel[j + 3 : j + 6])} overflows")
+    rates = _solve_rates("qvel", _angle_rate_matrix(rx, rz), omega)
     x = np.array([*qpos[i : i + 3], rx, rz])
     xd = np.array([*qvel[j : j + 3], rates[0], rates[1]])
     return x[: model.dof], xd[: model.dof]
 
 
 def task_acceleration(model: GantryMachine, qpos, qvel, qacc) -> np.ndarray:
-    """ẍ (n,) in m/s², rad/s² of the exported model's acceleration ``qacc`` (MuJoCo's
-    ``data.qacc``) at its state: the TCP's acceleration (the free joint's linear part, world
-    frame) and on the 5-DOF machine (r̈X, r̈Z) from the angular acceleration α = R·ω̇_b:
-    r̈ = E⁻¹·(α − Ė·ṙ) with ω = E·(ṙX, ṙZ, ṙY)."""
+    """ẍ (n,) in m/s², rad/s² of the exported model's acceleration ``qacc`` (nv,) (MuJoCo's
+    ``data.qacc``) at its state ``qpos`` (nq,), ``qvel`` (nv,): the TCP's acceleration (the free
+    joint's linear part, world frame) and on the 5-DOF machine (r̈X, r̈Z) from the angular
+    acceleration α = R·ω̇_b: r̈ = E⁻¹·(α − Ė·ṙ) with ω = E·(ṙX, ṙZ, ṙY)."""
+    nq, nv = state_sizes(model)
+    qpos, qvel = _state_vector("qpos", qpos, nq), _state_vector("qvel", qvel, nv)
+    qacc = _state_vector("qacc", qacc, nv)
     i, j = _platform_slices(model)
-    qpos, qvel, qacc = (np.asarray(v, dtype=float) for v in (qpos, qvel, qacc))
-    rotation = _rotation_of(qpos[i + 3 : i + 7])
-    rx, rz, _ = platform_angles(rotation)
+    if model.dof == 3:
+        return qacc[j : j + 3].copy()
+    rotation, rx, rz = _platform_rotation(model, qpos)
     e = _angle_rate_matrix(rx, rz)
-    rxd, rzd, ryd = np.linalg.solve(e, rotation @ qvel[j + 3 : j + 6])
-    alpha = rotation @ qacc[j + 3 : j + 6]
-    omega_xz = rxd * e[:, 0] + rzd * e[:, 1]
-    e_dot_rate = rzd * np.cross(rxd * e[:, 0], e[:, 1]) + ryd * np.cross(omega_xz, e[:, 2])
-    angular = np.linalg.solve(e, alpha - e_dot_rate)
-    return np.array([*qacc[j : j + 3], angular[0], angular[1]])[: model.dof]
+    with np.errstate(all="ignore"):
+        omega = rotation @ qvel[j + 3 : j + 6]
+    if not np.isfinite(omega).all():
+        raise ValueError(f"qvel: the platform's angular velocity {_short_list(qvel[j + 3 : j + 6])} overflows")
+    rxd, rzd, ryd = _solve_rates("qvel", e, omega)
+    with np.errstate(all="ignore"):
+        alpha = rotation @ qacc[j + 3 : j + 6]
+        omega_xz = rxd * e[:, 0] + rzd * e[:, 1]
+        e_dot_rate = rzd * np.cross(rxd * e[:, 0], e[:, 1]) + ryd * np.cross(omega_xz, e[:, 2])
+        b = alpha - e_dot_rate
+    if not np.isfinite(b).all():
+        raise ValueError(
+            "qvel, qacc: the platform's angular motion overflows (rates or accelerations beyond any machine)"
+        )
+    angular = _solve_rates("qacc", e, b)
+    return np.array([*qacc[j : j + 3], angular[0], angular[1]])
 
 
 # -- picture --------------------------------------------------------------------------------------

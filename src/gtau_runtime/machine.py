@@ -271,13 +271,20 @@ class GantryMachine:
         return np.array(offsets[: self.dof], dtype=float)
 
     def carriage_joints(self, q) -> dict[str, np.ndarray]:
-        """World position (m) of each link's carriage joint for the actuator readings ``q`` (n,):
-        ``(q[track] + encoder offset + carriage_offset, Y, Z)``; on a drawing ``(q[track], Y, Z)``."""
-        q = np.asarray(q, dtype=float) + self.encoder_offsets
-        return {
-            name: np.array([q[link.track - 1] + link.carriage_offset, *link.carriage])
-            for name, link in self.link_geometry.items()
-        }
+        """World position (m) of each link's carriage joint for the actuator readings ``q`` (m):
+        ``(q[track] + encoder offset + carriage_offset, Y, Z)``; on a drawing ``(q[track], Y, Z)``.
+        One sample ``q`` (n,) gives a (3,) position per link, a batch (N, n) an (N, 3) array per
+        link. Anything else (None, a scalar, another shape, an empty batch, non-real or
+        non-finite entries) is a ValueError naming ``q`` (and the first bad sample)."""
+        q, single = _as_samples("q", q, self.dof)
+        true = q + self.encoder_offsets
+        out = {}
+        for name, link in self.link_geometry.items():
+            joint = np.empty((q.shape[0], 3))
+            joint[:, 0] = true[:, link.track - 1] + link.carriage_offset
+            joint[:, 1:] = link.carriage
+            out[name] = joint[0] if single else joint
+        return out
 
     def _tilt(self, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rX, rZ) (rad) of the platform at one state x (n,), xd (n,), and their rates (rad/s):

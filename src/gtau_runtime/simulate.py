@@ -24,7 +24,11 @@ mode, or outside the search bounds of the geometry (``m.model["forward_kinematic
 non-finite state. The pose named is one the simulation accepted: the new pose of an RK4 step
 when it lies within the search bounds but is not reachable; otherwise (a new state outside the
 bounds or not finite, a failing RK4 stage, a trial state of the adaptive integrator, which may
-lie far away) the last accepted state before it, the reason naming the offending value. The
+lie far away) the last accepted state before it, the reason naming the offending value: always
+a finite state the simulation reached (the start when the adaptive integrator's first trial
+states fail, e.g. its initial step size is NaN for rates or forces beyond the float range). The
+adaptive integrator's own failures (a step size below the spacing of the floats, Radau's LU of a
+non-finite Jacobian) are a ``ValueError`` naming the integrator and that last state. The
 start (x0, xd0) is checked up front: finite and real, reachable, inside the search bounds.
 Forces from the controller must be real: complex ones are refused (``ValueError`` naming the
 controller), never cut to their real part.
@@ -280,6 +284,21 @@ def _solver(integrator):
     raise ValueError(f"integrator: expected one of {', '.join(_SOLVERS)} (scipy.integrate), got {integrator!r}")
 
 
+def _trial(err: LeftWorkspace) -> str:
+    """Where the integrator's trial state that failed lay in time, for a message."""
+    return f"a trial state at t = {err.t:.6g} s" if np.isfinite(err.t) else "a trial state at a non-finite time"
+
+
+def _integrator_failure(err: Exception, name: str, where: str, t: float, x: np.ndarray) -> Exception:
+    """The error to raise for ``err`` from inside the integrator: ours (``simulate: ...``, the
+    controller's) as they are; scipy's own (e.g. Radau's LU of a non-finite Jacobian, when the
+    rates or forces overflow) as a ValueError naming the integrator and the last state it reached."""
+    if isinstance(err, ValueError) and str(err).startswith(("simulate: ", "controller: ")):
+        return err
+    reason = " ".join(str(err).split()) or type(err).__name__
+    return ValueError(f"simulate: the {name} integrator {where} t = {t:.6g} s, x = {np.round(x, 6).tolist()}: {reason}")
+
+
 def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, solver_class):
     n = machine.dof
     kernel = machine.numba_kernels.forward_dynamics
@@ -298,25 +317,38 @@ def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, at
         return np.concatenate([xd, xdd])
 
     # solve_ivp's loop (samples from each step's dense output), stepped here so that a failure
-    # inside a step is reported at the last accepted state, not at a trial stage
+    # inside a step is reported at the last accepted state, not at a trial stage; the solver's
+    # construction evaluates trial states too (its initial step size: NaN for huge rates or
+    # forces), so a failure there is reported at the start
     y = np.empty((t.size, 2 * n))
-    solver = solver_class(rhs, float(t[0]), np.concatenate([x0, xd0]), float(t[-1]), rtol=rtol, atol=atol)
+    t_accepted, x_accepted = float(t[0]), x0.copy()
+    name = getattr(solver_class, "__name__", "the")
+    try:
+        solver = solver_class(rhs, float(t[0]), np.concatenate([x0, xd0]), float(t[-1]), rtol=rtol, atol=atol)
+    except LeftWorkspace as err:
+        raise LeftWorkspace(t_accepted, x_accepted, f"during the first step ({_trial(err)}): {err.reason}") from None
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
+        raise _integrator_failure(err, name, "failed to start at", t_accepted, x_accepted) from None
     sampled = 0
     while solver.status == "running":
-        t_accepted, x_accepted = solver.t, solver.y[:n].copy()
         try:
             message = solver.step()
             if solver.status == "failed":
-                raise ValueError(f"simulate: the integrator stopped at t = {solver.t:.6g} s: {message}")
-            t_accepted, x_accepted = solver.t, solver.y[:n].copy()
+                raise ValueError(
+                    f"simulate: the integrator stopped after t = {t_accepted:.6g} s, x = "
+                    f"{np.round(x_accepted, 6).tolist()}: {message}"
+                )
+            if not (np.isfinite(solver.t) and np.isfinite(solver.y).all()):  # not a state to accept
+                raise LeftWorkspace(solver.t, solver.y[:n], "the state is not finite")
+            t_accepted, x_accepted = float(solver.t), solver.y[:n].copy()
             end = int(np.searchsorted(t, solver.t, side="right"))
             if end > sampled:  # the interpolant's extra stages (DOP853) may fail too
                 y[sampled:end] = solver.dense_output()(t[sampled:end]).T
                 sampled = end
         except LeftWorkspace as err:
-            raise LeftWorkspace(
-                t_accepted, x_accepted, f"during the next step (a trial state at t = {err.t:.6g} s): {err.reason}"
-            ) from None
+            raise LeftWorkspace(t_accepted, x_accepted, f"during the next step ({_trial(err)}): {err.reason}") from None
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
+            raise _integrator_failure(err, name, "failed after", t_accepted, x_accepted) from None
     x, xd = y[:, :n].copy(), y[:, n:].copy()
     tau = np.array([_forces(controller, ti, xi, vi, n) for ti, xi, vi in zip(t, x, xd)])
     return x, xd, tau

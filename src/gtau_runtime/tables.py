@@ -8,7 +8,8 @@ a silent factor of 1000. Without a unit, SI is assumed.
 * CSV: one header line, comma-separated numbers (read and written with pandas).
 * Parquet: the same column names (pandas with pyarrow).
 * NPZ: one array per column under its name without unit (SI), or a 2-D array ``q`` (N, n)
-  standing for the columns ``q1`` .. ``qn`` (also ``qd``, ``qdd``, ``tau``, ``x``).
+  standing for the columns ``q1`` .. ``qn`` (also ``qd``, ``qdd``, ``tau``), and ``x`` (N, 3) or
+  (N, 5) for ``X, Y, Z`` (, ``rX, rZ``), ``xd`` and ``xdd`` for their rates (``Xd``, ..., ``rZdd``).
 
 ``write_table`` writes to a temporary file next to the target and renames it into place: a
 failure leaves no half-written file, and the previous file (if any) untouched.
@@ -69,6 +70,8 @@ def read_table(path: str | Path) -> dict[str, tuple[np.ndarray, str | None]]:
     try:
         if path.is_dir():
             raise ValueError(f"{path}: is a directory, not a data file")
+        if path.exists() and not path.is_file():  # a FIFO would block the reader: never opened
+            raise ValueError(f"{path}: is not a regular file (a FIFO, socket or device), not a data file")
         if not path.is_file():
             raise ValueError(f"{path}: no such file")
     except OSError as err:  # e.g. a name longer than the file system allows
@@ -141,6 +144,11 @@ def _read_npz(path: Path) -> dict[str, tuple[np.ndarray, str | None]]:
             raise ValueError(f"{path}: array {key} is not numeric")
         if value.ndim == 1:
             columns = {key: value}
+        elif value.ndim == 2 and key in TASK_ARRAYS:
+            if value.shape[1] not in (3, len(TASK_COORDINATES)):
+                expected = "3 or 5: X, Y, Z[, rX, rZ]"
+                raise ValueError(f"{path}: array {key} has {value.shape[1]} columns (expected {expected})")
+            columns = {f"{a}{TASK_ARRAYS[key]}": value[:, i] for i, a in enumerate(TASK_COORDINATES[: value.shape[1]])}
         elif value.ndim == 2:
             columns = {f"{key}{i + 1}": value[:, i] for i in range(value.shape[1])}
         else:
@@ -150,6 +158,11 @@ def _read_npz(path: Path) -> dict[str, tuple[np.ndarray, str | None]]:
                 raise ValueError(f"{path}: column {name} appears more than once (array {key} repeats it)")
             table[name] = (column.astype(np.float64), None)
     return table
+
+
+TASK_COORDINATES = ("X", "Y", "Z", "rX", "rZ")
+TASK_ARRAYS = {"x": "", "xd": "d", "xdd": "dd"}
+"""2-D NPZ arrays of task coordinates, and the suffix of their columns' names."""
 
 
 def read_columns(

@@ -76,19 +76,35 @@ def argument_context(a: Argument, direction: str) -> dict:
     }
 
 
-def kernel_context(kernel: LoweredKernel, printer: Any, block_printer: Any | None = None) -> dict[str, Any]:
-    """Everything a template needs of one kernel, its math printed by ``printer`` (and each assign
-    statement's as a block loop evaluates it vectorized, ``block_code``: by ``block_printer``
-    where it calls one of its ``vector_functions``, else the same); a backend's ``arguments``
-    adds the argument formatting of its language."""
+def signature_context(kernel: LoweredKernel) -> dict[str, Any]:
+    """A kernel's name, documentation and arguments, without its math (what a backend that only
+    calls the kernels of another needs)."""
     spec = kernel.spec
-    shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
     args = [
         argument_context(a, direction)
         for direction, group in (("in", spec.inputs), ("out", spec.outputs))
         for a in group
     ]
     names = [a["name"] for a in args]
+    return {
+        "name": spec.name,
+        "doc": spec.doc,
+        "args": args,
+        "arguments": names,
+        "input_names": [a.name for a in spec.inputs],
+        "output_names": [a.name for a in spec.outputs],
+        "shared": [n for n in names if n in spec.batch_shared],
+        "batched": [n for n in names if n not in spec.batch_shared],
+    }
+
+
+def kernel_context(kernel: LoweredKernel, printer: Any, block_printer: Any | None = None) -> dict[str, Any]:
+    """Everything a template needs of one kernel (``signature_context``), its math printed by
+    ``printer`` (and each assign statement's as a block loop evaluates it vectorized,
+    ``block_code``: by ``block_printer`` where it calls one of its ``vector_functions``, else the
+    same); a backend's ``arguments`` adds the argument formatting of its language."""
+    spec = kernel.spec
+    shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
     statements: list[dict[str, object]] = []
     for st in kernel.statements:
         if st.kind == "stage":
@@ -125,12 +141,7 @@ def kernel_context(kernel: LoweredKernel, printer: Any, block_printer: Any | Non
                 }
             )
     return {
-        "name": spec.name,
-        "doc": spec.doc,
-        "args": args,
-        "arguments": names,
-        "shared": [n for n in names if n in spec.batch_shared],
-        "batched": [n for n in names if n not in spec.batch_shared],
+        **signature_context(kernel),
         "loads": [
             {"name": leaf, "source": arg, "index": _index(shapes[arg], i), "flat_index": i}
             for leaf, arg, i in kernel.loads
@@ -532,6 +543,13 @@ class Backend:
     (``kernel_context``'s ``block_code``)."""
     machine_context: Callable[[str], dict[str, Any]] = field(default=_no_arguments)
     """Fields of the file context in this language for a machine name (e.g. C's include guard)."""
+    prints_math: bool = True
+    """False for a backend whose files only call another backend's kernels (the native module):
+    its kernel contexts hold their signatures only (``signature_context``), nothing is printed."""
+
+    def file_names(self, machine: str) -> list[str]:
+        """The names of the files this backend writes for ``machine``."""
+        return [pattern.format(machine=machine) for pattern in self.files]
 
     def render(self, context: dict, kernels: list[LoweredKernel]) -> dict[str, str]:
         """The files of this backend for one machine: file name -> text."""
@@ -541,6 +559,9 @@ class Backend:
         ctx = dict(context)
         ctx["kernels"] = []
         for k in kernels:
+            if not self.prints_math:
+                ctx["kernels"].append(signature_context(k))
+                continue
             kernel = kernel_context(k, printer, self.block_printer() if self.block_printer else None)
             kernel.update(self.arguments(kernel))
             ctx["kernels"].append(kernel)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from codegen.emit.backends import NOT_FINITE_INPUT, NOT_FINITE_RESULT, Backend, FunctionsPart, block_layout
+from codegen.emit.backends import Backend, FunctionsPart, block_layout
 from codegen.emit.printers import NumbaBlockPrinter, NumbaPrinter
 
 FUNCTIONS_PART = FunctionsPart(frozenset(NumbaBlockPrinter.vector_functions), vectorized=True)
@@ -33,10 +33,6 @@ def _arguments(kernel: dict[str, Any]) -> dict[str, Any]:
     } | block_layout(kernel, probes=True, separate_call=True, distinct_results=True, functions_part=FUNCTIONS_PART)
 
 
-def _statuses(_: str) -> dict[str, Any]:
-    return {"not_finite_input": NOT_FINITE_INPUT, "not_finite_result": NOT_FINITE_RESULT}
-
-
 BACKEND = Backend(
     name="numba",
     printer=NumbaPrinter,
@@ -44,5 +40,4 @@ BACKEND = Backend(
     files={"{machine}_numba.py": "numba/kernels.py.jinja"},
     support=("solvers.py",),
     arguments=_arguments,
-    machine_context=_statuses,
 )

@@ -33,16 +33,20 @@ the least excited combination, instead of returning confident nonsense.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from gtau_runtime.identification._inputs import choice, describe, real_number, short, whole_number
 from gtau_runtime.identification.base import BaseParameters, base_parameters
 from gtau_runtime.identification.data import Experiment
 from gtau_runtime.identification.regression import (
     KINDS,
+    PARAMETERIZATIONS,
     Regression,
     actuator_mass_names,
+    check_model,
     friction_columns,
     friction_names,
     friction_terms,
@@ -97,9 +101,24 @@ def _inertia_tensor(values: list) -> list[list]:
 
 
 def fit(measured: np.ndarray, predicted: np.ndarray) -> np.ndarray:
-    """Eq. 6.15 per actuator: ``100·(1 − ‖y − ŷ‖/‖y − mean(y)‖)`` in %."""
+    """Eq. 6.15 per actuator: ``100·(1 − ‖y − ŷ‖/‖y − mean(y)‖)`` in %. Measured forces (N, n)
+    that are constant for an actuator carry no information to fit: a ValueError naming ``measured``."""
+    _informative("measured", measured)
     spread = np.linalg.norm(measured - measured.mean(axis=0), axis=0)
     return 100.0 * (1.0 - np.linalg.norm(measured - predicted, axis=0) / spread)
+
+
+def _informative(label: str, tau: np.ndarray, actuators: tuple[str, ...] | None = None) -> None:
+    """A ValueError starting with ``label`` when an actuator's forces (a column of ``tau``) are
+    constant: all zero, or one value throughout (no spread to identify or fit anything from)."""
+    constant = np.ptp(tau, axis=0) == 0
+    if constant.any():
+        i = int(np.argmax(constant))
+        name = actuators[i] if actuators else f"actuator {i + 1}"
+        raise ValueError(
+            f"{label}: the measured forces of {name} are constant ({float(tau[0, i]):.6g} N in all {tau.shape[0]} "
+            "samples): they carry no information to identify from (a recording without forces, or the wrong column?)"
+        )
 
 
 EXCITATION_LIMIT = 1e10
@@ -166,9 +185,11 @@ def structural_base(
     barycentric) over random motion of each kind of run in ``kinds``: connected, random
     workspace poses with random rates (~0.5 m/s) and accelerations (~5 m/s^2); disconnected,
     random actuator rates and accelerations. Parameters in ``known`` are left out (fixed)."""
-    unknown_kinds = [k for k in kinds if k not in KINDS]
-    if unknown_kinds or not kinds:
-        raise ValueError(f"kinds: expected some of {', '.join(KINDS)}, got {kinds!r}")
+    check_model(model)
+    if not isinstance(kinds, tuple) or not kinds or any(not isinstance(k, str) or k not in KINDS for k in kinds):
+        raise ValueError(f"kinds: expected a tuple of some of {', '.join(KINDS)}, got {describe(kinds)}")
+    samples = whole_number("samples", samples, "a whole number of samples >= 1", 1, 10**6)
+    seed = whole_number("seed", seed, "a whole number >= 0", 0)
     terms = friction_terms(friction)
     names = regression_names(model, terms, parameterization, tuple(kinds))
     rng = np.random.default_rng(seed)
@@ -283,7 +304,9 @@ class IdentificationResult:
                 raise ValueError("data: this result has no machine to build an experiment's regression")
             data = regression(self.model, data, "+".join(self.friction) or None, self.parameterization)
         if not isinstance(data, Regression):
-            raise ValueError("data: expected an Experiment or a Regression")
+            raise ValueError(f"data: expected an Experiment or a Regression, got {describe(data)}")
+        if data.dof != len(self.actuators):
+            raise ValueError(f"data: {data.dof} actuators, the estimate has {len(self.actuators)}")
         missing = [n for n in data.names if n not in self.names]
         if missing:
             raise ValueError(
@@ -306,6 +329,7 @@ class IdentificationResult:
     def validate(self, data) -> dict[str, float]:
         """Eq. 6.15 fit per actuator on other (held-out) data: an ``Experiment`` or a ``Regression``."""
         data = self._aligned(data)
+        _informative("data", data.tau, self.actuators)
         return dict(zip(self.actuators, fit(data.tau, self.predict(data)).tolist()))
 
     def report(self, truth: dict[str, float] | None = None) -> str:
@@ -531,17 +555,35 @@ def identify(
     parameters (19 of ``[inertial]`` and the actuator masses) or ``"barycentric"`` (ten per rigid
     body, no symmetry assumed, and the actuator masses; ``model.barycentric_params``).
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if not (np.isfinite(regularization) and regularization >= 0):
-        raise ValueError(f"regularization: expected a number >= 0, got {regularization}")
+    check_model(model)
+    method = choice("method", method, METHODS)
+    regularization = real_number(
+        "regularization",
+        regularization,
+        f"a non-negative number at most {MAX_REGULARIZATION:g}",
+        lambda v: 0.0 <= v <= MAX_REGULARIZATION,
+    )
+    choice("parameterization", parameterization, PARAMETERIZATIONS)
+    terms = friction_terms(friction)
+    if base is not None and not isinstance(base, BaseParameters):
+        raise ValueError(f"base: expected None or the BaseParameters of structural_base, got {describe(base)}")
     runs = _as_regressions(model, data, friction, parameterization, decimate)
+    for i, run in enumerate(runs):
+        if run.dof != model.dof:
+            raise ValueError(f"data: run {i + 1} has {run.dof} actuators, the machine has {model.dof}")
+        _informative(f"data: {run.name or f'run {i + 1}'}", run.tau, tuple(model.actuators))
     kinds = tuple(k for k in KINDS if any(r.kind == k for r in runs))
-    names = regression_names(model, friction_terms(friction), parameterization, kinds)
+    names = regression_names(model, terms, parameterization, kinds)
     fixed = _known(known, names)
     free = [k for k, n in enumerate(names) if n not in fixed]
+    if not free:
+        raise ValueError(
+            f"known: every parameter of the estimate ({len(names)}) is known: nothing is left to identify "
+            "(leave some out of known=, or compare the model with the data by IdentificationResult.validate)"
+        )
     fixed_index = [k for k, n in enumerate(names) if n in fixed]
     fixed_values = np.array([fixed[names[k]] for k in fixed_index])
+    nominal_values = _nominal(model, names, parameterization, nominal)
     if base is None:
         base = structural_base(model, friction, parameterization=parameterization, kinds=kinds, known=tuple(fixed))
     if list(base.names) != [names[k] for k in free]:
@@ -557,7 +599,6 @@ def identify(
         weights = [_weights(res, tau) for res, tau in zip(residuals, taus)]
         theta, covariance, residuals = _least_squares(blocks, taus, weights)
     std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
-    nominal_values = _nominal(model, names, parameterization, nominal)
     full = None
     margins: dict[str, float] = {}
     at_bound: tuple[str, ...] = ()
@@ -586,13 +627,20 @@ def identify(
         )
         for i, (r, res) in enumerate(zip(runs, residuals))
     ]
+    total_fit = fit(measured, measured - residual)
+    for label, values in [("all runs", total_fit)] + [(r.name, np.array(list(r.fit.values()))) for r in run_fits]:
+        if not np.isfinite(values).all() or not np.isfinite(theta).all():
+            raise ValueError(
+                f"data: the estimate does not fit {label} to a finite number ({short(values.tolist())} %): the known "
+                "values or the recording are out of any machine's range"
+            )
     return IdentificationResult(
         method=method,
         structure=base,
         friction=runs[0].friction,
         params=params,
         std=stds,
-        fit=dict(zip(actuators, fit(measured, measured - residual).tolist())),
+        fit=dict(zip(actuators, total_fit.tolist())),
         base_values=theta,
         base_std=std,
         covariance=covariance,
@@ -609,24 +657,57 @@ def identify(
     )
 
 
+MAX_REGULARIZATION = 1e12
+"""Largest ``regularization``: beyond it the estimate is the nominal values (and the convex
+problem's data would span more than the solver resolves)."""
+MAX_KNOWN = 1e6
+"""Largest |value| of a known parameter in SI units (kg, kg·m, kg·m², N·s/m, N): no machine's part."""
+
+
+def physical_range(name: str) -> tuple[float, float]:
+    """The values a known parameter may take (SI units): masses, the principal (diagonal)
+    inertias and the viscous and Coulomb friction are non-negative; every |value| is at most
+    ``MAX_KNOWN``."""
+    base = name.split("_disconnected")[0]
+    field = base.rsplit("_", 1)[-1] if "_" in base else base
+    non_negative = (
+        parameter_unit(name) == "kg"
+        or field in ("Ixx", "Iyy", "Izz")
+        or (field.startswith("I") and len(field) == 4 and field[2] == field[3])
+        or base.startswith(("Fv", "Fc"))
+    )
+    return (0.0 if non_negative else -MAX_KNOWN), MAX_KNOWN
+
+
 def _known(known: dict[str, float] | None, names: list[str]) -> dict[str, float]:
     if known is None:
         return {}
-    if not isinstance(known, dict):
-        raise ValueError(f"known: expected a mapping of parameter name -> value, got {type(known).__name__}")
-    unknown = sorted(set(known) - set(names))
+    if not isinstance(known, Mapping):
+        raise ValueError(f"known: expected a mapping of parameter name -> value, got {describe(known)}")
+    unknown = sorted({_key(k) for k in known if not isinstance(k, str) or k not in names})
     if unknown:
-        raise ValueError(f"known: unknown parameter(s) {', '.join(map(str, unknown))} (known are: {', '.join(names)})")
+        raise ValueError(f"known: unknown parameter(s) {', '.join(unknown)} (known are: {', '.join(names)})")
     out = {}
     for name in names:  # regression order
         if name in known:
-            value = known[name]
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-                raise ValueError(f"known.{name}: expected a number, got {value!r}")
-            if not np.isfinite(value):
-                raise ValueError(f"known.{name}: must be finite, got {value}")
-            out[name] = float(value)
+            low, high = physical_range(name)
+            unit = parameter_unit(name)
+            out[name] = real_number(
+                f"known.{name}",
+                known[name],
+                f"a number from {low:g} to {high:g} {unit}".rstrip(),
+                _between(low, high),
+            )
     return out
+
+
+def _key(name: object) -> str:
+    """A parameter name as given, for a message (shortened; a key that is no string by its repr)."""
+    return short(name)[1:-1] if isinstance(name, str) and short(name)[0] in "'\"" else short(name)
+
+
+def _between(low: float, high: float) -> Callable[[float], bool]:
+    return lambda value: low <= value <= high
 
 
 def _as_regressions(model, data, friction: str | None, parameterization: str, decimate) -> list[Regression]:
@@ -657,11 +738,19 @@ def _as_regressions(model, data, friction: str | None, parameterization: str, de
 def _nominal(model, names: list[str], parameterization: str, nominal: dict[str, float] | None) -> np.ndarray:
     values = dict.fromkeys(names, 0.0)
     values.update(model.params if parameterization == "named" else model.barycentric_params)
-    if nominal:
-        unknown = sorted(set(nominal) - set(values))
+    if nominal is not None:
+        if not isinstance(nominal, Mapping):
+            raise ValueError(f"nominal: expected a mapping of parameter name -> value, got {describe(nominal)}")
+        unknown = sorted({_key(k) for k in nominal if not isinstance(k, str) or k not in values})
         if unknown:
             raise ValueError(f"nominal: unknown parameter(s) {', '.join(unknown)}")
-        values.update(nominal)
+        for name, value in nominal.items():
+            values[name] = real_number(
+                f"nominal.{name}",
+                value,
+                f"a finite number of at most {MAX_KNOWN:g} in magnitude",
+                lambda v: abs(v) <= MAX_KNOWN,
+            )
     return np.array([values[n] for n in names])
 
 
@@ -702,7 +791,8 @@ def _physical(
     objective = cp.sum_squares(R @ cp.multiply(column_scale, theta) - Q.T @ b)
     if regularization > 0:  # inertial parameters only, each relative to its nominal size
         inertial = np.array([not n.startswith(("Fv", "Fc", "Fo")) for n in names])
-        scale = np.maximum(np.abs(nominal), 1e-3 * np.abs(nominal[inertial]).max())
+        scale = np.maximum(np.abs(nominal), 1e-3 * np.abs(nominal[inertial]).max(initial=0.0))
+        scale[scale == 0] = 1.0  # every nominal value 0: each relative to 1 in its unit
         weight = np.where(inertial, 1.0 / scale, 0.0)
         objective = objective + regularization * cp.sum_squares(cp.multiply(weight, theta - nominal))
     constraints = []

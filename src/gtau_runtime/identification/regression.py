@@ -30,7 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
-from gtau_runtime.identification.data import FILTER_ORDER, Experiment, settling_samples
+from gtau_runtime.identification._inputs import choice, describe, short, whole_number
+from gtau_runtime.identification.data import FILTER_ORDER, Experiment, settling_bound, settling_samples
+from gtau_runtime.machine import GantryMachine, _real_array
 
 COULOMB_VELOCITY = 1e-3
 """m/s: the width of the smooth sign of the Coulomb friction."""
@@ -43,9 +45,13 @@ DECIMATION_CUTOFF = 0.8
 
 def friction_terms(friction: str | None) -> tuple[str, ...]:
     """``None`` or terms joined by ``+`` (e.g. ``"coulomb+viscous"``) -> term names, fixed order."""
-    if friction is None or friction == "":
+    if friction is None or (isinstance(friction, str) and friction == ""):
         return ()
-    terms = [t.strip() for t in str(friction).split("+")]
+    if not isinstance(friction, str):
+        raise ValueError(
+            f"friction: expected None or terms joined by + ({', '.join(FRICTION_TERMS)}), got {describe(friction)}"
+        )
+    terms = [t.strip() for t in friction.split("+")]
     unknown = [t for t in terms if t not in FRICTION_TERMS]
     if unknown:
         raise ValueError(f"friction: unknown term(s) {', '.join(unknown)} (known: {', '.join(FRICTION_TERMS)})")
@@ -64,8 +70,7 @@ PARAMETERIZATIONS = ("named", "barycentric")
 
 def inertial_names(model, parameterization: str = "named") -> list[str]:
     """The machine's inertial parameters: named (``model.params``) or barycentric."""
-    if parameterization not in PARAMETERIZATIONS:
-        raise ValueError(f"parameterization: expected one of {', '.join(PARAMETERIZATIONS)}, got {parameterization!r}")
+    choice("parameterization", parameterization, PARAMETERIZATIONS)
     return list(model.params if parameterization == "named" else model.barycentric_params)
 
 
@@ -118,6 +123,26 @@ class Regression:
     name: str | None = None
     t: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        Y = _finite_array("Y", self.Y, 3)
+        tau = _finite_array("tau", self.tau, 2)
+        if tau.shape != Y.shape[:2]:
+            raise ValueError(f"Y, tau: expected shapes (N, n, P) and (N, n), got {Y.shape} and {tau.shape}")
+        if not isinstance(self.names, tuple) or len(self.names) != Y.shape[2]:
+            raise ValueError(
+                f"names: expected a tuple of {Y.shape[2]} column names (one per column of Y), got "
+                f"{describe(self.names)}"
+            )
+        if self.kind not in KINDS:
+            raise ValueError(f"kind: expected one of {', '.join(KINDS)}, got {describe(self.kind)}")
+        if self.t is not None:
+            t = _finite_array("t", self.t, 1)
+            if t.shape != (Y.shape[0],):
+                raise ValueError(f"t: expected shape ({Y.shape[0]},), one time per row, got {t.shape}")
+            object.__setattr__(self, "t", t)
+        object.__setattr__(self, "Y", Y)
+        object.__setattr__(self, "tau", tau)
+
     @property
     def dof(self) -> int:
         """Number of actuators n."""
@@ -128,8 +153,8 @@ class Regression:
         return self.tau.shape[0]
 
     def with_forces(self, tau: np.ndarray) -> Regression:
-        """The same regressor with other measured forces."""
-        tau = np.asarray(tau, dtype=np.float64)
+        """The same regressor with other measured forces (N, n)."""
+        tau = _finite_array("tau", tau, 2)
         if tau.shape != self.tau.shape:
             raise ValueError(f"tau: expected shape {self.tau.shape}, got {tau.shape}")
         return Regression(self.Y, tau, self.names, self.friction, self.parameterization, self.kind, self.name, self.t)
@@ -164,6 +189,9 @@ def regression(
     inside), for a disconnected one the actuator masses' columns ``q̈_i`` alone; then friction
     (the run's kind's). ``decimate``: parallel filtering and decimation by that factor (see the
     module docstring; needs ``data.t``)."""
+    check_model(model)
+    if not isinstance(data, Experiment):
+        raise ValueError(f"data: expected an Experiment (identification.Experiment), got {describe(data)}")
     terms = friction_terms(friction)
     kind = data.kind
     names = inertial_names(model, parameterization) + friction_names(terms, model.dof, kind)
@@ -183,8 +211,7 @@ def regression(
 def parallel_filter(data: Regression, decimate: int) -> Regression:
     """Filter Y and tau with one zero-phase Butterworth filter, drop its settling samples at both
     ends and keep every ``decimate``-th row (see the module docstring)."""
-    if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:
-        raise ValueError(f"decimate: expected a whole number >= 1, got {decimate!r}")
+    decimate = whole_number("decimate", decimate, "a whole number >= 1", 1)
     if decimate == 1:
         return data
     if data.t is None:
@@ -194,9 +221,14 @@ def parallel_filter(data: Regression, decimate: int) -> Regression:
     if np.abs(steps * rate - 1.0).max() > 1e-3:
         raise ValueError("decimate: the run's samples are not equally spaced")
     cutoff = DECIMATION_CUTOFF * 0.5 * rate / decimate
-    settle = settling_samples(rate, cutoff)
-    if data.samples <= 2 * settle + decimate:
-        raise ValueError(f"decimate: {data.samples} samples are too few (the filter settles over {settle} per end)")
+    for exact in (False, True):  # the bound first: a huge factor is refused before its filter is computed
+        settle = settling_samples(rate, cutoff) if exact else settling_bound(rate, cutoff)
+        if data.samples <= 2 * settle + decimate:
+            at_least = "" if exact else "at least "
+            raise ValueError(
+                f"decimate: {data.samples} samples are too few to decimate by {decimate} (the filter settles over "
+                f"{at_least}{settle} samples per end)"
+            )
     sos = scipy.signal.butter(FILTER_ORDER, cutoff, fs=rate, output="sos")
     Y = scipy.signal.sosfiltfilt(sos, data.Y, axis=0)
     tau = scipy.signal.sosfiltfilt(sos, data.tau, axis=0)
@@ -211,3 +243,29 @@ def parallel_filter(data: Regression, decimate: int) -> Regression:
         data.name,
         data.t[keep],
     )
+
+
+def check_model(model) -> None:
+    """A ValueError naming ``model`` unless it is a gtau machine (``gt.Gantry3``, ``gt.Gantry5``)."""
+    if not isinstance(model, GantryMachine):
+        raise ValueError(f"model: expected a gtau machine (gt.Gantry3, gt.Gantry5), got {describe(model)}")
+
+
+MAX_REGRESSION = 1e100
+"""Largest |entry| of a regression's Y and tau: their sums of squares over any number of rows stay finite."""
+
+
+def _finite_array(name: str, value, ndim: int) -> np.ndarray:
+    """``value`` as a float64 array of ``ndim`` dimensions, finite and within ``MAX_REGRESSION``."""
+    expected = f"a {ndim}-dimensional array, every dimension >= 1"
+    array = _real_array(name, value, expected)
+    if array.ndim != ndim or 0 in array.shape:
+        raise ValueError(f"{name}: expected {expected}, got shape {array.shape}")
+    with np.errstate(over="ignore", invalid="ignore"):  # a long double beyond float64: inf, refused below
+        array = np.asarray(array, dtype=np.float64)
+    rows = array.reshape(array.shape[0], -1)
+    bad = ~(np.isfinite(rows) & (np.abs(rows) <= MAX_REGRESSION)).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{name}: row {i} is not finite or beyond {MAX_REGRESSION:g}: {short(rows[i].tolist())}")
+    return array

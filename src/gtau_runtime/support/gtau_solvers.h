@@ -129,9 +129,9 @@ GTAU_SOLVER int gtau_descartes_count(int n, const double *c, double a, double b)
     return gtau_sign_changes(n, r);
 }
 
-/* The largest root in [lo, hi], by halving the interval until each piece holds one root (a
+/* The largest root in (lo, hi], by halving the interval until each piece holds one root (a
  * piece of width 1e-12, or a stack 126 pieces deep, that still counts several: its midpoint, a
- * multiple root); NaN when none. */
+ * multiple root); NaN when none (a root exactly at lo is not one: see gtau_root_in_interval). */
 GTAU_SOLVER double gtau_subdivided_root(int n, const double *c, double lo, double hi, double guess)
 {
     double stack[256], slope;
@@ -145,7 +145,7 @@ GTAU_SOLVER double gtau_subdivided_root(int n, const double *c, double lo, doubl
         const int changes = gtau_descartes_count(n, c, a, b);
         const double fa = gtau_polynomial(n, c, a, &slope);
         if (changes == 0) {
-            if (fa == 0.0) return a;
+            if (fa == 0.0 && a > lo) return a;
             continue;
         }
         if (changes == 1 && fa != 0.0)
@@ -161,7 +161,7 @@ GTAU_SOLVER double gtau_subdivided_root(int n, const double *c, double lo, doubl
     return GTAU_NAN;
 }
 
-/* The largest real root in [lo, hi] of P = c[0..n], NaN when there is none (units: those of
+/* The largest real root in (lo, hi] of P = c[0..n], NaN when there is none (units: those of
  * lo, hi; the rY solve passes W = tan(rY/2)). q[0..n] holds the coefficients of
  * (1 + t)^n P((lo + hi t)/(1 + t)), so q[0] = P(lo), q[n] = P(hi), and one sign change means
  * exactly one root inside. candidate (Newton's root, whose last step was last_step) is returned
@@ -169,18 +169,24 @@ GTAU_SOLVER double gtau_subdivided_root(int n, const double *c, double lo, doubl
  * (any value, NaN included) only speeds the search up. A root of odd multiplicity is found to
  * rounding; one of even multiplicity (P touches 0 without changing sign) only where rounding
  * makes P change sign or a piece of the subdivision ends on it, else the search goes on below
- * it. NaN coefficients give NaN or a point of the interval, never a crash. */
+ * it. NaN coefficients give NaN or a point of the interval, never a crash. A root at lo, or
+ * within GTAU_LOWER_END of the interval's width from it, is none: whether P(lo) rounds to zero,
+ * or to a small value of either sign, decides there between a root and none, and that depends on
+ * where a compiler fused multiply-adds (solvers.LOWER_END says why this margin). */
+#define GTAU_LOWER_END 1e-4
 GTAU_SOLVER double gtau_root_in_interval(int n, const double *c, const double *q, double lo, double hi, double guess,
                                          double candidate, double last_step)
 {
     const double f_lo = q[0], f_hi = q[n];
     const int changes = gtau_sign_changes(n, q);
-    if (changes == 1 && lo < candidate && candidate < hi && fabs(last_step) <= 1e-6 * (1.0 + fabs(candidate)))
+    const double lowest = lo + GTAU_LOWER_END * (hi - lo);
+    if (changes == 1 && lowest < candidate && candidate < hi && fabs(last_step) <= 1e-6 * (1.0 + fabs(candidate)))
         return candidate;
     if (f_hi == 0.0) return hi;
-    if (changes == 0) return f_lo == 0.0 ? lo : GTAU_NAN;
-    if (changes == 1 && f_lo != 0.0) return gtau_bracketed_root(n, c, lo, hi, f_lo, f_hi, guess);
-    return gtau_subdivided_root(n, c, lo, hi, guess);
+    if (changes == 0) return GTAU_NAN;
+    const double root = changes == 1 && f_lo != 0.0 ? gtau_bracketed_root(n, c, lo, hi, f_lo, f_hi, guess)
+                                                    : gtau_subdivided_root(n, c, lo, hi, guess);
+    return root > lowest ? root : GTAU_NAN;
 }
 
 /* -- linear systems ------------------------------------------------------------------------ */

@@ -206,6 +206,30 @@ if numba is not None:
         return numba_types.void(), codegen
 
 
+def require_float64(array, name):
+    """Refuse ``array`` unless it is a float64 ndarray (``name`` says which argument of which
+    kernel): a generated kernel's guard on every argument, since Numba would compile the kernel
+    anew for another dtype and write an int64 output converted (truncated), with status 0.
+    Compiled, the refusal is a ``TypingError`` when the call is compiled, and the guard costs
+    nothing at run time; as plain Python (the numpy backend), a ``TypeError``."""
+    if not (isinstance(array, np.ndarray) and array.dtype == np.float64):
+        dtype = getattr(array, "dtype", type(array).__name__)
+        raise TypeError(f"{name}: expected a float64 array, got {dtype}")
+
+
+if numba is not None:
+    from numba.core.errors import TypingError
+    from numba.extending import overload
+
+    @overload(require_float64)
+    def _require_float64_compiled(array, name):
+        """``require_float64`` at compile time: a TypingError for an argument of another type."""
+        if not (isinstance(array, numba_types.Array) and array.dtype == numba_types.float64):
+            what = getattr(name, "literal_value", "an argument")
+            raise TypingError(f"{what}: expected a float64 array, got {array}")
+        return lambda array, name: None
+
+
 # -- cos and sin that a block loop vectorizes ---------------------------------------------------
 
 VECTOR_TRIG_BOUND = 65536.0
@@ -389,7 +413,8 @@ def descartes_count(c, a, b):
 
 @_exact
 def subdivided_root(c, lo, hi, guess):
-    """Largest root in [lo, hi] by bisection of the interval until each piece holds one root."""
+    """Largest root in (lo, hi] by bisection of the interval until each piece holds one root (a
+    root exactly at lo is none, as in ``root_in_interval``)."""
     stack = np.empty(256)
     stack[0] = lo
     stack[1] = hi
@@ -403,7 +428,7 @@ def subdivided_root(c, lo, hi, guess):
         changes = descartes_count(c, a, b)
         fa = polynomial(c, a)[0]
         if changes == 0:
-            if fa == 0.0:
+            if fa == 0.0 and a > lo:
                 return a
             continue
         if changes == 1 and fa != 0.0:
@@ -421,23 +446,36 @@ def subdivided_root(c, lo, hi, guess):
 
 @_exact
 def root_in_interval(c, q, lo, hi, guess, candidate, last_step):
-    """Largest real root in [lo, hi] of sum_k c[k]·W^k, NaN if none. q holds the coefficients
+    """Largest real root in (lo, hi] of sum_k c[k]·W^k, NaN if none. q holds the coefficients
     of (1 + t)^n·P((lo + hi·t)/(1 + t)), so q[0] = P(lo) and q[n] = P(hi): one sign change
     means exactly one root inside. ``candidate`` (Newton's, whose last step was ``last_step``)
     is that root when it lies inside and the step was tiny; ``guess`` (any value, NaN included)
-    only speeds the search up."""
+    only speeds the search up. A root at lo, or within ``LOWER_END`` of it, is none (see there)."""
     f_lo = q[0]
     f_hi = q[len(q) - 1]
     changes = sign_changes(q)
-    if changes == 1 and lo < candidate < hi and abs(last_step) <= 1e-6 * (1.0 + abs(candidate)):
+    lowest = lo + LOWER_END * (hi - lo)
+    if changes == 1 and lowest < candidate < hi and abs(last_step) <= 1e-6 * (1.0 + abs(candidate)):
         return candidate
     if f_hi == 0.0:
         return hi
     if changes == 0:
-        return lo if f_lo == 0.0 else math.nan
+        return math.nan
     if changes == 1 and f_lo != 0.0:
-        return bracketed_root(c, lo, hi, f_lo, f_hi, guess)
-    return subdivided_root(c, lo, hi, guess)
+        root = bracketed_root(c, lo, hi, f_lo, f_hi, guess)
+    else:
+        root = subdivided_root(c, lo, hi, guess)
+    return root if root > lowest else math.nan
+
+
+LOWER_END = 1e-4
+"""``root_in_interval`` takes no root within this fraction of the interval's width from its lower
+end: there, whether the polynomial's value at lo rounds to zero, or to a small value of either
+sign, decides between a root and none, and that depends on where a backend fuses multiply-adds.
+A double root at lo (the rY solve has one at some poses on the search box's edge) moves by the
+square root of the rounding, and the search, which stops at Newton steps of 1e-6, finds it within
+about 2e-6: this margin holds both. For the rY solve it refuses rY within 2e-4 rad of -pi/2, a
+degenerate pose (links C and E) far outside any workspace (whose rY lie above -1.1 rad)."""
 
 
 # -- linear algebra -------------------------------------------------------------------------
@@ -898,7 +936,11 @@ def bind(namespace: dict, compile: bool = True) -> dict:
     for name, module in (("math", math), ("np", np)):
         if namespace.setdefault(name, module) is not module:
             raise ValueError(f"bind: the namespace's {name!r} is not the {module.__name__} module")
-    constants: dict[str, Any] = dict(_ROWS) | {"PI_2_PARTS": PI_2_PARTS, "ROUNDING_SHIFT": ROUNDING_SHIFT}
+    constants: dict[str, Any] = dict(_ROWS) | {
+        "PI_2_PARTS": PI_2_PARTS,
+        "ROUNDING_SHIFT": ROUNDING_SHIFT,
+        "LOWER_END": LOWER_END,
+    }
     problem = namespace.get("FK")
     if problem is not None:
         constants |= {"FK_M": int(problem.lower.shape[0]), "FK_N": int(problem.seeds.shape[1])}
