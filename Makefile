@@ -18,10 +18,9 @@ $(VENV)/.installed: pyproject.toml
 
 venv: $(VENV)/.installed
 
-## generate: regenerate generated/<geometry>/ from $(GEOMETRY) and templates/, then build its C library
+## generate: regenerate generated/<geometry>/ from $(GEOMETRY) and templates/ (skipped when up to date), then build its native modules
 generate: venv
-	$(PY) -m codegen generate --geometry $(GEOMETRY)
-	$(PY) -m gtau_runtime build-c --geometry $(GEOMETRY)
+	$(VENV)/bin/gtau generate --geometry $(GEOMETRY) $(if $(FORCE),--force)
 
 ## c-library: C libraries of $(GEOMETRY) to link (shared, static, headers, CMake and pkg-config files) in build/c-library/<geometry>/
 c-library: venv

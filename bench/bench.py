@@ -6,6 +6,7 @@ process and are quoted as ratios. Targets are checked here, never in the tests.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import shutil
@@ -121,6 +122,170 @@ def bench_compile(runs: int = 3) -> None:
         for name in results[0]:
             seconds = statistics.median(r[name] for r in results)
             report(f"{machine}().{name}: first call, compile included", f"{seconds:.1f} s")
+
+
+STARTUP_CALLS = {
+    "inverse_kinematics": "m.inverse_kinematics(x)",
+    "forward_kinematics": "m.forward_kinematics(m.inverse_kinematics(x))",
+    "inverse_dynamics": "m.inverse_dynamics(x, xd, xdd)",
+    "forward_dynamics": "m.forward_dynamics(x, xd, xdd)",
+    "mass_matrix": "m.mass_matrix(x)",
+    "regressor": "m.regressor(x, xd, xdd)",
+    "calibration residuals": (
+        "from gtau_runtime import calibration as c; q = m.inverse_kinematics(x); "
+        "c.constraints(m, q, np.zeros((len(x), 6)) + [1.0, 0.3, 1.0, 0.0, -0.5, 0.0], c.parameter_vector(m))"
+    ),
+}
+"""The public methods whose first call ``bench_startup`` times, each on 100 workspace samples."""
+STARTUP_SCRIPT = """
+import json, sys, time
+start = time.perf_counter()
+import numpy as np
+import gtau_runtime as gt
+m = getattr(gt, sys.argv[1])()
+rng = np.random.default_rng(0)
+x = np.column_stack([rng.uniform(*m.workspace[a], 100) for a in m.axes])
+xd, xdd = 0.1 * rng.standard_normal(x.shape), rng.standard_normal(x.shape)
+if sys.argv[2] == "one sample":
+    m.inverse_dynamics(x[0], xd[0], xdd[0])
+else:
+    exec(sys.argv[2])
+seconds = time.perf_counter() - start
+print(json.dumps({"seconds": seconds, "backend": m.backend_name, "numba": "numba" in sys.modules,
+                  "module": getattr(getattr(m._backend, "module", None), "__file__", "")}))
+"""
+
+
+def startup_environment(root: Path) -> tuple[str, dict]:
+    """(python, environment) of a fresh install of the wheel built from this checkout, in
+    ``root`` (a venv whose other packages are this checkout's .venv's, by a .pth line, so that
+    nothing is downloaded), with empty caches: no Numba cache, no gtau build folder."""
+    wheels = root / "wheel"
+    environment = {**os.environ, "CC": os.environ.get("CC") or shutil.which("clang") or "cc"}
+    start = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
+        check=True,
+        env=environment,
+        capture_output=True,
+    )
+    report("build the wheel (its native modules compiled)", f"{time.perf_counter() - start:.0f} s")
+    venv = root / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = str(venv / "bin" / "python")
+    site = subprocess.run(
+        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    ours = subprocess.run(
+        [sys.executable, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    (Path(site) / "dependencies.pth").write_text(ours + "\n")  # numpy, numba, scipy; not the editable gtau
+    (wheel,) = wheels.glob("gtau-*.whl")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "-q", str(wheel)],
+        check=True,
+        capture_output=True,
+    )
+    caches = {
+        "NUMBA_CACHE_DIR": str(root / "numba-cache"),
+        "XDG_CACHE_HOME": str(root / "cache"),
+        "GTAU_BUILD": str(root / "gtau-build"),
+    }
+    return python, {key: value for key, value in os.environ.items() if key != "PYTHONPATH"} | caches
+
+
+def bench_startup(runs: int = 3) -> None:
+    """Issue 38's first calls: a wheel installed into a fresh venv, then a fresh process with
+    empty caches per call (the first call of each public method, import included), and the warm
+    import plus the first one-sample call; then the edit loop's generation times."""
+    print(f"startup: a wheel installed, a fresh process each run, empty caches (median of {runs}):")
+    with tempfile.TemporaryDirectory() as folder:
+        python, environment = startup_environment(Path(folder))
+        for machine in ("Gantry3", "Gantry5"):
+            for name, call in STARTUP_CALLS.items():
+                results = []
+                for run in range(runs):
+                    caches = {
+                        key: f"{value}-{machine}-{name}-{run}"
+                        for key, value in environment.items()
+                        if key in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "GTAU_BUILD")
+                    }
+                    done = subprocess.run(
+                        [python, "-c", STARTUP_SCRIPT, machine, call],
+                        env=environment | caches,
+                        check=True,
+                        capture_output=True,
+                        text=True,
+                        cwd=folder,
+                    )
+                    results.append(json.loads(done.stdout))
+                seconds = statistics.median(r["seconds"] for r in results)
+                how = f"{results[0]['backend']}{', numba imported' if results[0]['numba'] else ''}"
+                report(
+                    f"{machine}().{name}: first call, empty caches ({how})", f"{seconds:.2f} s", target(seconds, 3.0)
+                )
+            results = [
+                json.loads(
+                    subprocess.run(
+                        [python, "-c", STARTUP_SCRIPT, machine, "one sample"],
+                        env=environment,
+                        check=True,
+                        capture_output=True,
+                        text=True,
+                        cwd=folder,
+                    ).stdout
+                )
+                for _ in range(max(runs, 5))
+            ]
+            seconds = statistics.median(r["seconds"] for r in results)
+            report(f"{machine}: import + first one-sample call, warm", f"{seconds:.3f} s", target(seconds, 0.3))
+    bench_edit_loop()
+
+
+def bench_edit_loop(runs: int = 3) -> None:
+    """``gtau generate`` after an edit (a fresh folder, nothing reused but what the geometry's
+    unchanged stages allow), the 3-DOF machine alone and both, native modules built; and
+    ``make generate`` of an unchanged geometry (its folder up to date)."""
+    gtau = str(Path(sys.executable).with_name("gtau"))
+    print(f"the edit loop (median of {runs}; the native modules built, into an empty build folder each run):")
+    for what, extra in (("gtau generate --machine gantry3", ["--machine", "gantry3"]), ("gtau generate, both", [])):
+        times = []
+        for _ in range(runs):
+            with tempfile.TemporaryDirectory() as folder:
+                geometry = Path(folder) / "mine.toml"
+                geometry.write_text((ROOT / "geometry" / "gantry_tau.toml").read_text().replace("1.09", "1.10", 1))
+                start = time.perf_counter()
+                subprocess.run(
+                    [gtau, "generate", "--geometry", str(geometry), *extra],
+                    check=True,
+                    capture_output=True,
+                    env={**os.environ, "GTAU_BUILD": str(Path(folder) / "build")},
+                )
+                times.append(time.perf_counter() - start)
+        seconds = statistics.median(times)
+        report(f"{what} after an edit", f"{seconds:.1f} s", target(seconds, 10.0 if extra else 30.0))
+    times = []
+    for _ in range(runs):
+        with tempfile.TemporaryDirectory() as folder:
+            start = time.perf_counter()
+            subprocess.run(
+                ["make", "generate"],
+                cwd=ROOT,
+                check=True,
+                capture_output=True,
+                env={**os.environ, "GTAU_BUILD": str(Path(folder) / "build")},
+            )
+            times.append(time.perf_counter() - start)
+    seconds = statistics.median(times)
+    report(
+        "make generate, an unchanged geometry (fresh clone: native built)", f"{seconds:.1f} s", target(seconds, 30.0)
+    )
 
 
 def bench_numba(machine, n: int, limit: float) -> float:
@@ -406,7 +571,7 @@ from pathlib import Path
 from codegen.generate import Report, derive_machine, emit
 from codegen.geometry import load_geometry
 geometry = load_geometry(Path({root!r}) / "geometry" / "gantry_tau.toml")
-emit(derive_machine(geometry, "gantry3", Report()), "0" * 64, Report())
+emit(derive_machine(geometry, "gantry3", Report()), Report())
 """
 
 
@@ -711,10 +876,43 @@ def single_call_median(function, runs: int) -> float:
     return statistics.median(times)
 
 
-def bench_single_sample(machines=None, runs: int = 20_000, limit: float = 5.0) -> None:
+def bench_bindings(runs: int = 20_000) -> None:
+    """Issue 38's candidates for calling the C kernels from Python, one sample of inverse
+    dynamics each, with nothing around the call (arrays made once): the native module's FASTCALL
+    entry point (its buffers checked, 301/302 checked), the C library through ctypes (argument
+    types declared once, pointers made once: the thinnest ctypes binding) and the Numba
+    dispatcher's call of the njit kernel (the earlier default's)."""
+    print(f"bindings: one-sample inverse dynamics, the raw call (median of {runs}):")
+    for cls in (gt.Gantry3, gt.Gantry5):
+        for name, call in binding_candidates(cls).items():
+            call()
+            value = single_call_median(call, runs) * 1e6
+            report(f"{cls.__name__}: {name}", f"{value:.2f} µs", "")
+
+
+def binding_candidates(cls) -> dict:
+    """``bench_bindings``'s calls of one machine: name -> a call of one sample's inverse dynamics."""
+    native, c = cls(), cls(backend="c")
+    x, xd, xdd = (v[0].copy() for v in workspace_motion(native, 1, seed=6))
+    theta, tau = native.parameter_vector(), np.empty(native.dof)
+    module, index = native._backend.module, native._backend.module.kernels().index("inverse_dynamics")
+    function = getattr(c._backend.library, f"{native.machine}_inverse_dynamics")
+    function.argtypes = [ctypes.c_void_p] * 5
+    function.restype = ctypes.c_int
+    pointers = [a.ctypes.data for a in (x, xd, xdd, theta, tau)]
+    kernel = native.numba_kernels.inverse_dynamics
+    return {
+        "native module (FASTCALL, buffers checked)": lambda: module.call(index, x, xd, xdd, theta, tau),
+        "C library through ctypes (pointers made once)": lambda: function(*pointers),
+        "Numba dispatcher (njit kernel from Python)": lambda: kernel(x, xd, xdd, theta, tau),
+    }
+
+
+def bench_single_sample(machines=None, runs: int = 20_000, limit: float = 2.5) -> None:
     """One sample (x of shape (n,), float64 ndarrays, nominal parameters) through the Python
-    API with its checks, default threads, Numba backend: median of ``runs`` calls each, next to
-    Pinocchio's ``rnea`` timed in this process (target <= 5 µs)."""
+    API with its checks, the default (native) backend: median of ``runs`` calls each, next to
+    Pinocchio's ``rnea`` timed in this process (issue 38's targets: <= 2.5 µs, forward
+    kinematics from a cold start <= 3 µs)."""
     machines = machines or (gt.Gantry3(), gt.Gantry5())
     print(f"one-sample calls from Python ({numba.config.NUMBA_NUM_THREADS} threads, median of {runs}):")
     bench_pinocchio(runs)
@@ -733,10 +931,13 @@ def bench_single_sample_calls(machine, runs: int, limit: float) -> None:
         "forward_dynamics(x, xd, tau)": lambda: machine.forward_dynamics(x, xd, tau),
         "mass_matrix(x)": lambda: machine.mass_matrix(x),
     }
+    q = machine.inverse_kinematics(x)
+    calls["forward_kinematics(q) (cold start)"] = lambda: machine.forward_kinematics(q)
     for name, call in calls.items():
         call()
         value = single_call_median(call, runs) * 1e6
-        report(f"{type(machine).__name__}().{name}: median", f"{value:.2f} µs", target(value, limit))
+        goal = 3.0 if name.startswith("forward_kinematics") else limit
+        report(f"{type(machine).__name__}().{name}: median", f"{value:.2f} µs", target(value, goal))
     listed = list(x)
     value = single_call_median(lambda: machine.inverse_dynamics(listed, xd, xdd), runs // 10) * 1e6
     report(f"{type(machine).__name__}().inverse_dynamics(list, ...) (general path)", f"{value:.1f} µs", "")
@@ -906,6 +1107,8 @@ def main() -> int:
     bench_compile()
     bench_generate_3dof()
     bench_generate()
+    bench_bindings()
+    bench_startup()
     missed = [r for r in RESULTS if "MISSED" in r[2]]
     print(f"{len(missed)} target(s) missed" if missed else "all targets met")
     return 0
@@ -958,6 +1161,36 @@ def calibration() -> int:
     return 0
 
 
+def startup() -> int:
+    """``python bench/bench.py startup``: issue 38's first-call and edit-loop figures alone."""
+    print(f"gtau startup bench on {os.cpu_count()} cores, {_cpu_name()}")
+    if "--first-calls" not in sys.argv:
+        bench_bindings()
+        bench_single_sample(runs=5_000)
+        for machine in (gt.Gantry3(), gt.Gantry5()):
+            bench_rk4(machine)
+    bench_startup()
+    missed = [r for r in RESULTS if "MISSED" in r[2]]
+    print(f"{len(missed)} target(s) missed" if missed else "all targets met")
+    return 0
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "an unknown CPU"
+
+
 if __name__ == "__main__":
-    commands = {"latency": latency, "calibration": calibration, "simd": simd, "compile": compile_time}
+    commands = {
+        "latency": latency,
+        "calibration": calibration,
+        "simd": simd,
+        "compile": compile_time,
+        "startup": startup,
+    }
     sys.exit(commands[sys.argv[1]]() if sys.argv[1:2] and sys.argv[1] in commands else main())

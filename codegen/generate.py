@@ -19,11 +19,14 @@ import json
 import math
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +38,7 @@ from codegen.emit.backends import (
     BLOCK_STATUS,
     NOT_FINITE_INPUT,
     NOT_FINITE_RESULT,
+    TEMPLATES,
     argument_context,
     render_manifest,
     shape_text,
@@ -97,6 +101,30 @@ def generator_versions() -> dict[str, str]:
         "sympy": importlib.metadata.version("sympy"),
         "jinja2": importlib.metadata.version("jinja2"),
     }
+
+
+SOURCE_RUNTIME_MODULES = ("_files.py", "_seal.py")
+"""The runtime's modules the generator's output depends on (bounded reading, the seals)."""
+
+
+@cache
+def sources_sha256() -> str:
+    """The sha256 of everything the generator reads besides the geometry and its pinned
+    libraries: its own modules, the templates and ``SOURCE_RUNTIME_MODULES``, by name relative to
+    their folder (the same in a checkout and an installed wheel). A kernel folder whose manifest
+    names it and the geometry's sha256 is up to date (``up_to_date``)."""
+    package = Path(__file__).resolve().parent
+    named = [(f"codegen/{p.relative_to(package)}", p) for p in package.rglob("*.py")]
+    named = [(name, p) for name, p in named if not name.startswith("codegen/templates/")]
+    named += [(f"templates/{p.relative_to(TEMPLATES)}", p) for p in TEMPLATES.rglob("*") if p.is_file()]
+    runtime = Path(_seal.__file__).resolve().parent
+    named += [(f"gtau_runtime/{name}", runtime / name) for name in SOURCE_RUNTIME_MODULES]
+    digest = hashlib.sha256()
+    for name, path in sorted(named):
+        if "__pycache__" in Path(name).parts:
+            continue
+        digest.update(f"{name}\0{hashlib.sha256(path.read_bytes()).hexdigest()}\n".encode())
+    return digest.hexdigest()
 
 
 def _header(geometry: Geometry) -> dict[str, str]:
@@ -268,25 +296,143 @@ def derive_machine(geometry: Geometry, name: str, report: Report) -> DerivedMach
     return DerivedMachine(name, lowered, context, _manifest_entry(geometry, machine, lowered, files))
 
 
-def emit(derived: DerivedMachine, manifest_sha256: str, report: Report) -> dict[str, str]:
-    """The files of a derived machine in every backend (file name -> sealed text), their headers
-    naming the manifest they belong to (``gtau_runtime._seal``)."""
+MANIFEST_PLACEHOLDER = hashlib.sha256(b"gtau: the manifest's sha256, once it is known").hexdigest()
+"""What the files of a machine name as their manifest's sha256 until every machine's manifest
+entry is known (the machines are derived side by side, ``render``): ``seal_files`` puts the real
+one in. Of the same length and alphabet, so no text is laid out differently."""
+
+
+def emit(derived: DerivedMachine, report: Report) -> dict[str, str]:
+    """The files of a derived machine in every backend (file name -> text, not sealed yet), their
+    headers naming ``MANIFEST_PLACEHOLDER`` as their manifest's sha256 (``seal_files``)."""
     t2 = time.perf_counter()
     report.notify(derived.name, "emission")
     context = dict(derived.context)
     context["header"] = dict(derived.context["header"]) | {
-        "line3": _seal.header_line(manifest_sha256),
-        "manifest_sha256": manifest_sha256,
+        "line3": _seal.header_line(MANIFEST_PLACEHOLDER),
+        "manifest_sha256": MANIFEST_PLACEHOLDER,
     }
     files: dict[str, str] = {}
     for backend in BACKENDS.values():
-        for file, text in backend.render(context, derived.lowered).items():
-            files[file] = _seal.seal(text, _seal.style(file))
+        files.update(backend.render(context, derived.lowered))
     if sorted(files) != derived.entry["files"]:
         raise ValueError(f"{derived.name}: the backends wrote {sorted(files)}, not the files the manifest lists")
     report.stages.append((f"{derived.name}: emission", time.perf_counter() - t2))
     report.notify(derived.name, "emission", report.stages[-1][1])
     return files
+
+
+def seal_files(files: dict[str, str], manifest_sha256: str) -> dict[str, str]:
+    """``emit``'s files naming their manifest (``manifest_sha256``), each sealed
+    (``gtau_runtime._seal``)."""
+    return {
+        file: _seal.seal(text.replace(MANIFEST_PLACEHOLDER, manifest_sha256), _seal.style(file))
+        for file, text in files.items()
+    }
+
+
+@dataclass
+class EmittedMachine:
+    """A machine's manifest entry and its files (``emit``), and what its derivation measured."""
+
+    name: str
+    entry: dict
+    files: dict[str, str]
+    report: Report
+
+
+def derive_and_emit(geometry_path: Path, name: str, report: Report | None = None) -> EmittedMachine:
+    """Derive, lower and emit machine ``name`` of the geometry at ``geometry_path`` (one process's
+    share of ``render``)."""
+    report = report if report is not None else Report()
+    derived = derive_machine(load_geometry(geometry_path), name, report)
+    return EmittedMachine(name, derived.entry, emit(derived, report), Report(report.rows, report.stages))
+
+
+def _emit_machines(geometry_path: Path, names: list[str], report: Report) -> list[EmittedMachine]:
+    """``derive_and_emit`` of each machine, side by side on the available cores: the last (the
+    largest) in this process, the others each in a fresh interpreter (``python -m
+    codegen.generate_worker``: nothing of this process's state is shared, and no user script is
+    imported again as ``multiprocessing`` would), whose steps reach ``report``'s live display
+    through its standard error."""
+    if len(names) == 1 or (os.cpu_count() or 1) == 1:
+        return [derive_and_emit(geometry_path, name, report) for name in names]
+    package_root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([package_root, *filter(None, [os.environ.get("PYTHONPATH")])]))
+    lock = threading.Lock()
+
+    def notify(machine: str, step: str, seconds: float | None = None) -> None:
+        with lock:
+            report.notify(machine, step, seconds)
+
+    workers = {
+        name: subprocess.Popen(
+            [sys.executable, "-m", "codegen.generate_worker", str(geometry_path), name],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=env,
+        )
+        for name in names[:-1]
+    }
+    listeners = {name: _StepListener(process, notify) for name, process in workers.items()}
+    try:
+        last = derive_and_emit(geometry_path, names[-1], Report(progress=notify))
+        emitted = {name: _worker_result(name, process, listeners[name]) for name, process in workers.items()}
+        emitted[names[-1]] = last
+    finally:
+        for process in workers.values():
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    for name in names:
+        report.rows.extend(emitted[name].report.rows)
+        report.stages.extend(emitted[name].report.stages)
+    return [emitted[name] for name in names]
+
+
+class _StepListener(threading.Thread):
+    """Reads a worker's standard error: its steps (``codegen.generate_worker``: one JSON line
+    each) go to ``notify``, anything else is kept for the error message."""
+
+    def __init__(self, process: subprocess.Popen, notify: Callable[[str, str, float | None], None]) -> None:
+        super().__init__(daemon=True)
+        self.process, self.notify = process, notify
+        self.other: list[str] = []
+        self.start()
+
+    def run(self) -> None:
+        assert self.process.stderr is not None
+        for raw in self.process.stderr:
+            line = raw.decode("utf-8", "replace")
+            try:
+                machine, step, seconds = json.loads(line)[STEP_KEY]
+            except (ValueError, TypeError, KeyError, IndexError):
+                self.other.append(line)
+                continue
+            self.notify(str(machine), str(step), None if seconds is None else float(seconds))
+
+
+STEP_KEY = "gtau generate step"
+"""The key of a worker's step lines on its standard error (``[machine, step, seconds or null]``)."""
+
+
+def _worker_result(name: str, process: subprocess.Popen, listener: _StepListener) -> EmittedMachine:
+    """What ``codegen.generate_worker`` printed for machine ``name``: its ``EmittedMachine``, or
+    the one-line error it met (raised here as a ValueError: GeometryError and friends)."""
+    assert process.stdout is not None
+    out = process.stdout.read()
+    process.wait()
+    listener.join()
+    try:
+        result = json.loads(out)
+    except ValueError:
+        err = "".join(listener.other)
+        raise RuntimeError(f"{name}: the worker process failed (exit {process.returncode}):\n{err}") from None
+    if "error" in result:
+        raise ValueError(result["error"])
+    rows = [tuple(row) for row in result["rows"]]
+    stages = [tuple(stage) for stage in result["stages"]]
+    return EmittedMachine(name, result["entry"], result["files"], Report(rows, stages))
 
 
 def _composite_context(kernels: list[LoweredKernel]) -> list[dict]:
@@ -356,7 +502,7 @@ def render(geometry_path: Path, report: Report | None = None, machines: Sequence
     report.stages.append(("load and validate geometry", time.perf_counter() - start))
     manifest: dict[str, Any] = {
         "schema": {"name": _seal.SCHEMA, "version": _seal.SCHEMA_VERSION},
-        "generator": generator_versions(),
+        "generator": generator_versions() | {"sources_sha256": sources_sha256()},
         "geometry": _geometry_entry(geometry),
         "machines": {},
     }
@@ -365,8 +511,8 @@ def render(geometry_path: Path, report: Report | None = None, machines: Sequence
         six_coordinate.check(geometry)
         report.workspace.append(f"gantry3: {six_coordinate.reason(geometry)}")
         names = [name for name in MACHINES if name in {*names, six_coordinate.KERNELS_OF} and name != "gantry3"]
-    derived = [derive_machine(geometry, name, report) for name in names]
-    for machine in derived:
+    emitted = _emit_machines(geometry.path, names, report)
+    for machine in emitted:
         manifest["machines"][machine.name] = machine.entry
     if fallback:
         five = manifest["machines"][six_coordinate.KERNELS_OF]
@@ -374,8 +520,8 @@ def render(geometry_path: Path, report: Report | None = None, machines: Sequence
     manifest_text = render_manifest(manifest)
     manifest_sha256 = hashlib.sha256(manifest_text.encode("utf-8")).hexdigest()
     files: dict[str, str] = {}
-    for machine in derived:
-        files.update(emit(machine, manifest_sha256, report))
+    for machine in emitted:
+        files.update(seal_files(machine.files, manifest_sha256))
     files["manifest.json"] = manifest_text
     start = time.perf_counter()
     for name in names:
@@ -511,6 +657,22 @@ def write_folder(files: dict[str, str], folder: Path) -> None:
         raise
 
 
+def up_to_date(geometry_path: Path, folder: Path, machines: Sequence[str] | None = None) -> bool:
+    """True when kernel folder ``folder`` is what ``generate`` would write: its manifest (checked,
+    with every file's seal: ``gtau_runtime._generated.read_manifest``) names this geometry's
+    sha256, these generator versions and sources (``sources_sha256``) and exactly ``machines``."""
+    try:
+        manifest = _generated.read_manifest(folder).data
+    except ValueError:  # missing, damaged or of another schema: regenerated (or refused) by generate
+        return False
+    geometry = load_geometry(geometry_path)
+    return (
+        manifest["geometry"].get("sha256") == geometry.sha256
+        and manifest.get("generator") == generator_versions() | {"sources_sha256": sources_sha256()}
+        and set(manifest["machines"]) == set(machine_names(machines))
+    )
+
+
 def generate(
     geometry_path: Path,
     out: Path,
@@ -518,14 +680,20 @@ def generate(
     report: Report | None = None,
     machines: Sequence[str] | None = None,
     folder: Path | None = None,
+    force: bool = False,
 ) -> Path:
     """Regenerate ``out/<geometry stem>/`` (or exactly ``folder`` when given: a self-contained
-    kernel folder) for ``machines`` (all by default); returns the folder. ``report`` collects
-    timings (and may carry a live ``progress`` display)."""
+    kernel folder) for ``machines`` (all by default); returns the folder. A folder already up to
+    date (``up_to_date``: same geometry, generator and sources) is left as it is unless ``force``.
+    ``report`` collects timings (and may carry a live ``progress`` display)."""
     report = report if report is not None else Report()
     start = time.perf_counter()
     folder = folder if folder is not None else out / Path(geometry_path).stem
-    refuse_foreign_folder(folder)  # before the minute of work
+    refuse_foreign_folder(folder)  # before the minute of work (and before calling it up to date)
+    if not force and up_to_date(Path(geometry_path), folder, machines):
+        if verbose:
+            print(f"{folder} is up to date with {geometry_path} and the generator (--force regenerates it)")
+        return folder
     files = render(geometry_path, report, machines)
     write_folder(files, folder)
     if verbose:
@@ -592,13 +760,15 @@ def main(argv: list[str] | None = None) -> int:
     gen.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, required=not CHECKOUT)
     gen.add_argument("--out", type=Path, default=DEFAULT_OUT, required=not CHECKOUT, help="parent of <geometry stem>/")
     gen.add_argument("--machine", choices=(*MACHINES, "all"), default="all")
+    gen.add_argument("--force", action="store_true", help="regenerate even when the folder is up to date")
     chk = sub.add_parser("check", help="fail with a diff when generated/ is stale")
     chk.add_argument("--geometry", type=Path, action="append", help="geometry file(s); default: geometry/*.toml")
     chk.add_argument("--out", type=Path, default=DEFAULT_OUT, required=not CHECKOUT)
     args = parser.parse_args(argv)
     try:
         if args.command == "generate":
-            generate(args.geometry, args.out, machines=None if args.machine == "all" else [args.machine])
+            machines = None if args.machine == "all" else [args.machine]
+            generate(args.geometry, args.out, machines=machines, force=args.force)
             return 0
         paths = args.geometry or committed_geometries(args.out, ROOT / "geometry")
         return check(paths, args.out)

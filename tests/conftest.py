@@ -5,6 +5,7 @@ before numpy and numba are first imported (by helpers, below) and inherited by s
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -55,6 +56,37 @@ import gtau_runtime as gt  # noqa: E402
 
 _DERIVED: dict = {}
 
+NUMBA_MODULES = ("tests/test_native.py", "tests/test_latency.py", "tests/test_batch_kernels.py")
+"""The modules whose tests compile the Numba kernels (each kernel's serial and parallel loops,
+its single-sample and blocked functions): minutes per machine and geometry, from an empty cache."""
+_VARIANT = re.compile(r"\[.*?(gantry[35])(?:-(gantry_tau|distinct_ce))?")
+
+
+def compile_scope(nodeid: str) -> str | None:
+    """The work unit of a test of ``NUMBA_MODULES``: the machine and geometry of its kernels
+    (``numba:gantry5-distinct_ce``; the default geometry's 3-DOF machine where the test names
+    none), so that each machine's Numba kernels compile in one pytest worker, once per run,
+    whichever module asks for them first (``pytest_xdist_make_scheduler``); None elsewhere."""
+    module = nodeid.split("::", 1)[0]
+    if module not in NUMBA_MODULES:
+        return None
+    found = _VARIANT.search(nodeid)
+    machine, geometry = (found.group(1), found.group(2) or "gantry_tau") if found else ("gantry3", "gantry_tau")
+    return f"numba:{machine}-{geometry}"
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """pyproject.toml's ``--dist loadscope`` (a module at a time), except that the tests of
+    ``NUMBA_MODULES`` go by ``compile_scope``: one worker compiles each machine's Numba kernels and
+    runs every test that uses them (a fresh clone compiles them once per run, not once per worker)."""
+    from xdist.scheduler import LoadScopeScheduling
+
+    class CompileOnce(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            return compile_scope(nodeid) or super()._split_scope(nodeid)
+
+    return CompileOnce(config, log)
+
 
 @pytest.hookimpl(trylast=True)  # after pytest's own reordering (by the session-scoped parameters)
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -86,7 +118,7 @@ def derived_gantry3():
 
 @pytest.fixture(scope="session", params=VARIANTS, ids=[f"{m}-{g}" for m, g in VARIANTS])
 def machine(request) -> gt.GantryMachine:
-    """Each machine on each committed geometry (Numba backend)."""
+    """Each machine on each committed geometry (the default backend: native)."""
     name, stem = request.param
     return CLASSES[name](geometry=geometry_file(stem))
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from helpers import random_motion, random_parameters, workspace_poses
 
+import gtau_runtime as gt
 from codegen.reference import lambdify_kernel
 
 TOLERANCE = 1e-12
@@ -27,14 +28,14 @@ def test_ik_and_jacobians(machine, machine_c, derived, motion):
         ("ik", lambda m: m.inverse_kinematics(x, full=True)._asdict()),
         ("jacobians", lambda m: vars(m.jacobians(x))),
     ):
-        numba_out, c_out = method(machine), method(machine_c)
+        native_out, c_out = method(machine), method(machine_c)
         reference = lambdify_kernel(derived, kernel)(x=x)
         rename = {"ry": "rY"}
         for name, value in reference.items():
             key = rename.get(name, name)
             value = value[:, 0] if name == "ry" else value
-            assert _relative(numba_out[key], value) < TOLERANCE, f"{kernel}.{name}: numba vs sympy"
-            assert _relative(c_out[key], numba_out[key]) < TOLERANCE, f"{kernel}.{name}: c vs numba"
+            assert _relative(native_out[key], value) < TOLERANCE, f"{kernel}.{name}: native vs sympy"
+            assert _relative(c_out[key], native_out[key]) < TOLERANCE, f"{kernel}.{name}: c vs native"
 
 
 def test_inverse_dynamics_and_regressor(machine, machine_c, derived, motion):
@@ -51,14 +52,12 @@ def test_inverse_dynamics_and_regressor(machine, machine_c, derived, motion):
 
 
 def test_barycentric_regressor(machine, machine_c, derived, motion):
-    """C against SymPy on every geometry; Numba too on the default one (its compilation of this
-    large kernel takes seconds, the other geometries add nothing the C check does not)."""
+    """C against SymPy, and the default (native) path against C, on every geometry."""
     x, xd, xdd = motion
     reference = lambdify_kernel(derived, "regressor_barycentric")(x=x, xd=xd, xdd=xdd)["phi"]
     phi = machine_c.regressor(x, xd, xdd, parameterization="barycentric")
     assert _relative(phi, reference) < TOLERANCE
-    if machine.folder.name == "gantry_tau":
-        assert _relative(machine.regressor(x, xd, xdd, parameterization="barycentric"), phi) < TOLERANCE
+    assert _relative(machine.regressor(x, xd, xdd, parameterization="barycentric"), phi) < TOLERANCE
 
 
 def test_numba_single_sample_kernels_are_callable_from_user_njit_code(gantry3):
@@ -93,8 +92,11 @@ def test_batch_status_marks_only_failed_samples(gantry3):
     assert kernels.STATUS[int(status[4])]
 
 
-def test_raw_numba_kernels_refuse_wrongly_shaped_arrays(machine):
-    """The unchecked fast path still never reads or writes out of bounds."""
+@pytest.mark.parametrize("cls", [gt.Gantry3, gt.Gantry5], ids=["gantry3", "gantry5"])
+def test_raw_numba_kernels_refuse_wrongly_shaped_arrays(cls):
+    """The unchecked fast path still never reads or writes out of bounds (the checks are the
+    templates', the same on every geometry: the default one's kernels)."""
+    machine = cls()
     kernels, n = machine.numba_kernels, machine.dof
     theta = machine.parameter_vector()
     with pytest.raises(ValueError, match=rf"inverse_dynamics: x must have shape \({n},\)"):

@@ -70,14 +70,14 @@ UNREACHABLE = {
 
 
 @pytest.mark.parametrize("case", sorted(UNREACHABLE))
-@pytest.mark.parametrize("backend", ["numba", "c"])
+@pytest.mark.parametrize("backend", ["native", "c"])
 def test_unreachable_pose_names_sample_and_reason(machine, machine_c, backend, case):
-    m = machine if backend == "numba" else machine_c
+    m = machine if backend == "native" else machine_c
     pose = UNREACHABLE[case] + [0.0] * (m.dof - 3)
     good = [1.0, 0.3, 1.0] + [0.05] * (m.dof - 3)
     x = np.tile(good, (6, 1))
     x[4] = pose
-    reasons = "|".join(re.escape(message) for code, message in m.numba_kernels.STATUS.items() if code)
+    reasons = "|".join(re.escape(m.status_message(code)) for code in m._status if code)
     with pytest.raises(ValueError, match=rf"^x: sample 4 cannot be handled: ({reasons})$"):
         m.inverse_kinematics(x)
     with pytest.raises(ValueError, match=r"^x: sample 4 cannot be handled"):

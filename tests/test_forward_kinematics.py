@@ -102,9 +102,14 @@ def test_single_sample_calls(machine, poses):
         assert np.abs(fk.x - x[i]).max() < ROUND_TRIP
 
 
+def _native_kernel(machine, name: str):
+    """The default path's checked single-sample call of kernel ``name``: ``(arrays...) -> status``."""
+    return machine._backend.single(name)
+
+
 def test_constraint_jacobian_matches_finite_differences(machine, poses):
     """The generated dr/dpose against central differences of the generated residuals."""
-    kernels = machine.numba_kernels
+    constraint_residuals = _native_kernel(machine, "constraint_residuals")
     ik = machine.inverse_kinematics(poses[:20], full=True)
     m = machine.dof + 1
     residual, jacobian = np.empty(6), np.empty((6, m))
@@ -112,14 +117,14 @@ def test_constraint_jacobian_matches_finite_differences(machine, poses):
     h = 1e-6
     for q, x, ry in zip(ik.q, poses, ik.rY):
         pose = np.append(x, ry)
-        kernels.constraint_residuals(q, pose, residual, jacobian)
+        assert constraint_residuals(q, pose, residual, jacobian) == 0
         assert np.abs(residual).max() < RESIDUAL
         numeric = np.empty((6, m))
         for j in range(m):
             step = np.zeros(m)
             step[j] = h
-            kernels.constraint_residuals(q, pose + step, plus, scratch)
-            kernels.constraint_residuals(q, pose - step, minus, scratch)
+            constraint_residuals(q, pose + step, plus, scratch)
+            constraint_residuals(q, pose - step, minus, scratch)
             numeric[:, j] = (plus - minus) / (2 * h)
         assert np.abs(numeric - jacobian).max() < 1e-8
 
@@ -127,13 +132,13 @@ def test_constraint_jacobian_matches_finite_differences(machine, poses):
 def test_constraint_residuals_measure_link_lengths(machine, poses):
     """Residuals at a perturbed pose equal |p_k - a_k|^2 - L_k^2 from the reference geometry."""
     geom = _reference_geometry(machine)
-    kernels = machine.numba_kernels
+    constraint_residuals = _native_kernel(machine, "constraint_residuals")
     rng = np.random.default_rng(5)
     ik = machine.inverse_kinematics(poses[:50], full=True)
     residual, jacobian = np.empty(6), np.empty((6, machine.dof + 1))
     for q, x, ry in zip(ik.q, poses, ik.rY):
         pose = np.append(x, ry) + 0.01 * rng.standard_normal(machine.dof + 1)
-        kernels.constraint_residuals(q, pose, residual, jacobian)
+        assert constraint_residuals(q, pose, residual, jacobian) == 0
         rx, rz = (pose[3], pose[4]) if machine.dof == 5 else (0.0, 0.0)
         rotation = mech.platform_rotation(np.array([rx]), np.array([pose[-1]]), np.array([rz]))[0]
         for k, name in enumerate(mech.LINKS):

@@ -87,3 +87,34 @@ def test_check_passes_when_every_file_matches(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(generate, "render", lambda path: files | {"gantry3.c": files["gantry3.c"] + "\n"})
     assert generate.check([geometry], ROOT / "generated") == 1
     assert "check-generated: 1 stale file(s)" in capsys.readouterr().out
+
+
+def test_an_up_to_date_folder_is_not_derived_again(tmp_path, monkeypatch):
+    """``generate`` leaves a folder whose manifest names this geometry's sha256, these generator
+    versions and sources (``sources_sha256``) and the machines asked for; anything else is derived
+    again (an edit of the geometry, a damaged file, other machines) or refused (a foreign file)."""
+    geometry = tmp_path / "gantry_tau.toml"
+    shutil.copy(ROOT / "geometry" / "gantry_tau.toml", geometry)
+    folder = tmp_path / "gantry_tau"
+    shutil.copytree(ROOT / "generated" / "gantry_tau", folder, ignore=shutil.ignore_patterns("__pycache__"))
+    derived = []
+    monkeypatch.setattr(generate, "render", lambda *args, **kwargs: derived.append(args) or {})
+    monkeypatch.setattr(generate, "write_folder", lambda files, where: None)
+    assert generate.up_to_date(geometry, folder)
+    assert generate.generate(geometry, tmp_path, verbose=False) == folder and derived == []
+    assert not generate.up_to_date(geometry, folder, ["gantry3"])  # a folder of both machines, one asked for
+    generate.generate(geometry, tmp_path, verbose=False, force=True)
+    assert len(derived) == 1
+    module = folder / "gantry3_numpy.py"
+    text = module.read_text()
+    module.write_text(text.replace("import", "import ", 1))
+    assert not generate.up_to_date(geometry, folder)  # its seal no longer holds
+    module.write_text(text)
+    assert generate.up_to_date(geometry, folder)
+    geometry.write_text(geometry.read_text().replace("length = 1.09", "length = 1.10", 1))
+    assert not generate.up_to_date(geometry, folder)
+    geometry.write_text((ROOT / "geometry" / "gantry_tau.toml").read_text())
+    (folder / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match=r"holds notes.txt, which its manifest does not list"):
+        generate.generate(geometry, tmp_path, verbose=False)
+    assert len(derived) == 1 and (folder / "notes.txt").read_text() == "mine"

@@ -313,7 +313,7 @@ THREADS = textwrap.dedent(
     import gtau_runtime as gt
     from helpers import random_motion
 
-    m = gt.Gantry3()
+    m = gt.Gantry3(backend="numba")  # its thread pool (the default, native batches run in the caller's thread)
     x, xd, xdd = random_motion(m, 256, seed=9)
     expected = m.inverse_dynamics(x[:63], xd[:63], xdd[:63])  # the serial loop, no thread pool
     expected = np.vstack([expected] + [m.inverse_dynamics(x[i:i + 63], xd[i:i + 63], xdd[i:i + 63])

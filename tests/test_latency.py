@@ -21,6 +21,20 @@ from gtau_runtime.machine import MASS_MATRIX_CONDITION_LIMIT
 N_LARGE = 4 * PARALLEL_MIN_SAMPLES  # a batch on the thread pool
 
 
+@pytest.fixture(scope="module")
+def numba_gantry3() -> gt.Gantry3:
+    """The Numba backend's single-sample path and loop switch (the default, native path's are in
+    tests/test_native.py)."""
+    return gt.Gantry3(backend="numba")
+
+
+@pytest.fixture(scope="module", params=[gt.Gantry3, gt.Gantry5], ids=["gantry3", "gantry5"])
+def numba_machine(request) -> gt.GantryMachine:
+    """Each machine on the default geometry, Numba backend: its serial and parallel loops are the
+    templates' (the same on every geometry; its kernels on every geometry are tests/test_native.py's)."""
+    return request.param(backend="numba")
+
+
 def _motion(machine, n, seed):
     x, xd, xdd = random_motion(machine, n, seed)
     tau = machine.inverse_dynamics(x, xd, xdd)
@@ -60,7 +74,8 @@ def test_single_samples_equal_the_batch(machine):
 @pytest.mark.parametrize(
     "kernel", ["inverse_dynamics", "ik", "jacobians", "mass_matrix", "forward_dynamics", "actuator_dynamics"]
 )
-def test_serial_and_parallel_loops_give_the_same_bits(machine, kernel):
+def test_serial_and_parallel_loops_give_the_same_bits(numba_machine, kernel):
+    machine = numba_machine
     x, xd, xdd, tau = _motion(machine, N_LARGE + 3, seed=2)
     given = {"x": x, "xd": xd, "xdd": xdd, "tau": tau, "theta": machine.parameter_vector()}
     spec = machine.model["kernels"][kernel]
@@ -77,7 +92,8 @@ def test_serial_and_parallel_loops_give_the_same_bits(machine, kernel):
         assert np.array_equal(a, b)
 
 
-def test_the_threshold_picks_the_loop(gantry3, monkeypatch):
+def test_the_threshold_picks_the_loop(numba_gantry3, monkeypatch):
+    gantry3 = numba_gantry3
     backend = gantry3._backend
     module = backend.module
     assert backend.batch_function("inverse_dynamics", 1) is module.inverse_dynamics_serial
@@ -123,9 +139,10 @@ def test_single_sample_takes_the_compiled_path(machine, monkeypatch):
         machine.inverse_dynamics(x[0], xd[0], xdd[0], params=machine.params)
 
 
-def test_a_batch_never_reaches_the_compiled_single_sample_checks(machine, monkeypatch):
-    """A batch is refused by the fast path before its compiled checks: their refusal (the
+def test_a_batch_never_reaches_the_compiled_single_sample_checks(numba_gantry3, monkeypatch):
+    """A batch is refused by the Numba fast path before its compiled checks: their refusal (the
     ``TypeError`` of a fixed signature) takes Numba some 70 us to build, more than a small batch."""
+    machine = numba_gantry3
     x, xd, xdd, tau = _motion(machine, 4, seed=5)
     expected = (
         machine.inverse_dynamics(x, xd, xdd),
@@ -149,7 +166,8 @@ def test_a_batch_never_reaches_the_compiled_single_sample_checks(machine, monkey
     assert called == ["finite3"]
 
 
-def test_other_inputs_give_the_same_results_without_new_compilations(gantry3):
+def test_other_inputs_give_the_same_results_without_new_compilations(numba_gantry3):
+    gantry3 = numba_gantry3
     x, xd, xdd, tau = _motion(gantry3, 1, seed=6)
     x, xd, xdd, tau = x[0], xd[0], xdd[0], tau[0]
     # the common input first: what it compiles (in a process that has not called these kernels
@@ -294,9 +312,10 @@ def test_params_on_the_general_path_still_apply(gantry3):
 
 
 @pytest.mark.parametrize("warm", [True, False])
-def test_forward_kinematics_serial_equals_the_batch_bit_for_bit(machine, warm):
+def test_forward_kinematics_serial_equals_the_batch_bit_for_bit(numba_machine, warm):
     """The serial solver loop runs the batch's chunks and rejoin pass in the calling thread: the
     same poses, residuals, iterations and flags, warm or cold, over more than one chunk."""
+    machine = numba_machine
     module = machine.numba_kernels
     x = workspace_poses(machine, module.FK_CHUNK + 40, seed=21)
     q = machine.inverse_kinematics(x)

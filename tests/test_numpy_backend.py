@@ -1,6 +1,6 @@
-"""The numpy backend (``<machine>_numpy.py``): the Numba module's kernels as numpy array
-expressions, the forward kinematics as plain Python; equal to Numba to rounding, and usable
-without Numba installed."""
+"""The numpy backend (``<machine>_numpy.py``): the kernels as numpy array expressions, the forward
+kinematics as plain Python; equal to the default (native) path's kernels to rounding (which equal
+Numba's: tests/test_native.py), and usable without Numba installed."""
 
 from __future__ import annotations
 
@@ -31,13 +31,13 @@ def _relative(a: np.ndarray, b: np.ndarray) -> float:
 
 @pytest.fixture(scope="module", params=DEFAULT, ids=[f"{m}-{g}" for m, g in DEFAULT])
 def pair(request):
-    """(Numba machine, its numba module, its numpy module) of each machine, default geometry."""
+    """(machine on the default, native backend, its numpy module) of each machine, default geometry."""
     name, stem = request.param
     machine = CLASSES[name](geometry=geometry_file(stem))
-    return machine, machine.numba_kernels, _generated.load_numpy_module(machine.folder, machine.machine)
+    return machine, _generated.load_numpy_module(machine.folder, machine.machine)
 
 
-def _inputs(machine, numba_module, n: int, seed: int) -> dict[str, np.ndarray]:
+def _inputs(machine, n: int, seed: int) -> dict[str, np.ndarray]:
     """Realistic inputs of every kernel argument name, a few samples unreachable or NaN."""
     rng = np.random.default_rng(seed)
     x, xd, xdd = random_motion(machine, n, seed)
@@ -48,7 +48,7 @@ def _inputs(machine, numba_module, n: int, seed: int) -> dict[str, np.ndarray]:
     xdd[19] = 1.5e308  # overflows the dynamics: NOT_FINITE_RESULT
     q, ry, link_x = np.empty_like(x), np.empty((n, 1)), np.empty((n, 6))
     status = np.zeros(n, dtype=np.int32)
-    numba_module.actuator_positions_serial(x, q, ry, link_x, status)
+    machine._backend.run("actuator_positions", [x, q, ry, link_x], status)
     q[status != 0] = q[0]
     pose = np.column_stack([x, ry]) + 1e-3 * rng.standard_normal((n, machine.dof + 1))
     pose[status != 0] = pose[0]
@@ -71,6 +71,7 @@ def _inputs(machine, numba_module, n: int, seed: int) -> dict[str, np.ndarray]:
 
 
 def _call(module, kernel: str, spec: dict, inputs: dict, n: int, serial: bool = False):
+    """``kernel``'s batch loop (``_serial`` or ``_batch``) of a generated module over ``inputs``."""
     outputs = [np.full((n, *o["shape"]), SENTINEL) for o in spec["outputs"]]
     status = np.full(n, -7, dtype=np.int32)
     function = getattr(module, f"{kernel}_serial" if serial else f"{kernel}_batch")
@@ -78,31 +79,32 @@ def _call(module, kernel: str, spec: dict, inputs: dict, n: int, serial: bool = 
     return outputs, status
 
 
-def _call_c(machine_c, kernel: str, spec: dict, inputs: dict, n: int):
-    """``_call`` of the C library's batch kernel (through the runtime's ctypes binding)."""
+def _call_backend(machine, kernel: str, spec: dict, inputs: dict, n: int):
+    """``_call`` through a machine's backend (the native module's batch, the C library's)."""
     outputs = [np.full((n, *o["shape"]), SENTINEL) for o in spec["outputs"]]
     status = np.full(n, -7, dtype=np.int32)
     arrays = [np.ascontiguousarray(inputs.get(f"{kernel}.{a['name']}", inputs.get(a["name"]))) for a in spec["inputs"]]
-    machine_c._backend.run(kernel, arrays + outputs, status)
+    machine._backend.run(kernel, arrays + outputs, status)
     return outputs, status
 
 
-def test_every_kernel_equals_numba(pair):
+def test_every_kernel_equals_native(pair):
     """Every kernel of the manifest over 64 samples, some failing a domain check, one with a
     non-finite input that passes them (xd), one whose results overflow (xdd): the same statuses in
     numpy, Numba and C (the first failed check per sample, else NOT_FINITE_INPUT, else
-    NOT_FINITE_RESULT), the outputs of failed samples untouched, the others equal to Numba to
-    1e-12 of their scale."""
-    machine, numba_module, numpy_module = pair
+    NOT_FINITE_RESULT), the outputs of failed samples untouched, the others equal to the native
+    module's to 1e-12 of their scale (whose statuses and results are Numba's: tests/test_native.py)."""
+    machine, numpy_module = pair
     machine_c = CLASSES[machine.machine](geometry=machine.geometry_file, backend="c")
     n = 64
-    inputs = _inputs(machine, numba_module, n, seed=41)
+    inputs = _inputs(machine, n, seed=41)
     flagged = {code: 0 for code in machine.model["not_finite"].values()}
     for kernel, spec in machine.model["kernels"].items():
-        expected, expected_status = _call(numba_module, kernel, spec, inputs, n, serial=True)
+        expected, expected_status = _call_backend(machine, kernel, spec, inputs, n)
         outputs, status = _call(numpy_module, kernel, spec, inputs, n)
-        np.testing.assert_array_equal(status, expected_status, err_msg=f"{kernel}: numpy vs numba")
-        np.testing.assert_array_equal(_call_c(machine_c, kernel, spec, inputs, n)[1], status, err_msg=f"{kernel}: c")
+        np.testing.assert_array_equal(status, expected_status, err_msg=f"{kernel}: numpy vs native")
+        c_status = _call_backend(machine_c, kernel, spec, inputs, n)[1]
+        np.testing.assert_array_equal(c_status, status, err_msg=f"{kernel}: c")
         for code in flagged:
             flagged[code] += int((status == code).sum())
         names = {a["name"] for a in spec["inputs"]}
@@ -116,23 +118,25 @@ def test_every_kernel_equals_numba(pair):
             passed = status == 0
             failed = ~passed & ~np.isin(status, list(flagged))  # a flagged sample keeps its results
             assert (a[failed] == SENTINEL).all(), f"{kernel}.{o['name']}: a failed sample's output was written"
-            assert _relative(a[passed], b[passed]) < TOLERANCE, f"{kernel}.{o['name']}: numpy vs numba"
+            assert _relative(a[passed], b[passed]) < TOLERANCE, f"{kernel}.{o['name']}: numpy vs native"
     assert all(flagged.values()), flagged  # both statuses occurred
 
 
 def test_single_sample_kernels(pair):
-    machine, numba_module, numpy_module = pair
+    machine, numpy_module = pair
+    native = machine._backend.module
+    index = native.kernels().index("inverse_dynamics")
     n = machine.dof
     x, xd, xdd = (a[0] for a in random_motion(machine, 1, seed=42))
     theta = machine.parameter_vector()
     tau, expected = np.full(n, SENTINEL), np.empty(n)
     assert numpy_module.inverse_dynamics(x, xd, xdd, theta, tau) == 0
-    assert numba_module.inverse_dynamics(x, xd, xdd, theta, expected) == 0
+    assert native.call(index, x, xd, xdd, theta, expected) == 0
     assert _relative(tau, expected) < TOLERANCE
     far = np.array([1.0, 0.3, 3.0, 0.0, 0.0][:n])
     tau[:] = SENTINEL
     code = numpy_module.inverse_dynamics(far, xd, xdd, theta, tau)
-    assert code == numba_module.inverse_dynamics(far, xd, xdd, theta, expected) != 0
+    assert code == native.call(index, far, xd, xdd, theta, expected) != 0
     assert code in numpy_module.STATUS and (tau == SENTINEL).all()
     with pytest.raises(ValueError, match=rf"inverse_dynamics: x must have shape \({n},\)"):
         numpy_module.inverse_dynamics(np.zeros(n + 1), xd, xdd, theta, tau)
@@ -154,27 +158,32 @@ FK_SAMPLES = 1100
 Python)."""
 
 
-def test_forward_kinematics_and_a_composite_equal_numba(pair):
+def test_forward_kinematics_and_a_composite_equal_native(pair):
     """Warm-started over more than one chunk: forward kinematics on gantry3, the joint-space
-    inverse dynamics on gantry5 (one of them each: pure Python takes ~15 ms a sample)."""
-    machine, numba_module, numpy_module = pair
+    inverse dynamics on gantry5 (one of them each: pure Python takes ~15 ms a sample), against
+    the native module's (the same chunks: ``gtau_fk_batch``)."""
+    machine, numpy_module = pair
     n = FK_SAMPLES
-    assert n > numba_module.FK_CHUNK == numpy_module.FK_CHUNK
+    assert n > machine.model["forward_kinematics"]["chunk"] == numpy_module.FK_CHUNK
     x = _trajectory(machine, n, seed=43)
     q = machine.inverse_kinematics(x)
     q[600] += 5.0  # unreachable: fails, the next sample starts cold
     results = []
-    for module in (numba_module, numpy_module):
+    rng = np.random.default_rng(44)
+    qd, qdd = 0.3 * rng.standard_normal(q.shape), 3.0 * rng.standard_normal(q.shape)
+    for module in ("native", numpy_module):
         pose = np.full((n, machine.dof + 1), math.nan)
         status = np.full(n, -7, dtype=np.int32)
         if machine.machine == "gantry3":
+            function, inputs = "forward_kinematics", [q]
             outputs = [np.full((n, 6), SENTINEL), np.full((n, 1), SENTINEL), np.full((n, 1), SENTINEL)]
-            module.forward_kinematics_batch(q, pose, *outputs, status, True)
         else:
-            rng = np.random.default_rng(44)
-            qd, qdd = 0.3 * rng.standard_normal(q.shape), 3.0 * rng.standard_normal(q.shape)
+            function, inputs = "inverse_dynamics_joint", [q, qd, qdd, machine.parameter_vector()]
             outputs = [np.full((n, machine.dof), SENTINEL)]
-            module.inverse_dynamics_joint_batch(q, qd, qdd, machine.parameter_vector(), pose, *outputs, status, True)
+        if module == "native":
+            machine._backend.run_solver(function, [*inputs, pose, *outputs], status, True)
+        else:
+            getattr(module, f"{function}_batch")(*inputs, pose, *outputs, status, True)
         results.append((pose, status, outputs))
     (pose, status, outputs), (pose_np, status_np, outputs_np) = results
     np.testing.assert_array_equal(status_np, status)
@@ -207,8 +216,9 @@ def test_machine_api_with_the_numpy_backend():
 
 
 def test_the_numpy_backend_runs_without_numba():
-    """In a process where ``import numba`` fails: the runtime and the numpy kernels of both
-    machines import and run (inverse kinematics, dynamics, forward kinematics)."""
+    """In a process where ``import numba`` fails: the runtime, the numpy kernels of both machines
+    (inverse kinematics, dynamics, forward kinematics) and the default native path run; only
+    ``backend="numba"`` is an ImportError naming numba."""
     code = textwrap.dedent(
         """
         import sys
@@ -234,8 +244,10 @@ def test_the_numpy_backend_runs_without_numba():
             m.inverse_dynamics(x, 0 * x, 0 * x)
             assert np.abs(m.forward_kinematics(q) - x).max() < 1e-9
             print(cls.__name__, f"{loaded:.3f}")
+        native, plain = gt.Gantry3(), gt.Gantry3(backend="numpy")  # the default, native path needs no numba
+        assert np.abs(native.inverse_kinematics(x[:3]) - plain.inverse_kinematics(x[:3])).max() < 1e-12
         try:
-            gt.Gantry3()
+            gt.Gantry3(backend="numba")
         except ImportError as err:
             assert "numba" in str(err)
         else:

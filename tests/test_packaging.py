@@ -159,12 +159,13 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     sources, dist, env, work = (tmp_path / name for name in ("src", "dist", "env", "work"))
     _copy_sources(sources)
     outside = _outside_env()
+    compiler = {"CC": os.environ.get("CC") or shutil.which("clang") or "cc"}  # Clang: native modules in 1/3 the time
     build = subprocess.Popen(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(dist), str(sources)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=outside,
+        env=outside | compiler,
     )
     venv.create(env, with_pip=True)
     _, stderr = build.communicate(timeout=900)
@@ -179,12 +180,15 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     )
     assert install.returncode == 0, install.stderr[-3000:]
 
-    m3, m5 = gt.Gantry3(), gt.Gantry5()
+    m3, m5 = gt.Gantry3(backend="numba"), gt.Gantry5(backend="numba")  # the reference: Numba's kernels
     motion3, motion5 = random_motion(m3, 4, seed=5), random_motion(m5, 4, seed=6)
+    q3 = m3.inverse_kinematics(motion3[0])
     expected = {
         "tau3": m3.inverse_dynamics(*motion3).tolist(),
         "q5": m5.inverse_kinematics(motion5[0]).tolist(),
-        "q3_default": m3.inverse_kinematics(motion3[0]).tolist(),
+        "q3_default": q3.tolist(),
+        "x3": m3.forward_kinematics(q3).tolist(),
+        "mass3": m3.mass_matrix(motion3[0][0]).tolist(),
     }
     work.mkdir()
     (work / "inputs.json").write_text(
@@ -207,8 +211,16 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         given = json.loads(Path("inputs.json").read_text())
         m3, m5 = gt.Gantry3(), gt.Gantry5()
         assert "site-packages" in str(m3.folder), m3.folder
-        np.testing.assert_allclose(m3.inverse_dynamics(*map(np.array, given["motion3"])), given["tau3"], rtol=1e-12)
+        motion3 = [np.array(a) for a in given["motion3"]]
+        np.testing.assert_allclose(m3.inverse_dynamics(*motion3), given["tau3"], rtol=1e-12)
         np.testing.assert_allclose(m5.inverse_kinematics(np.array(given["x5"])), given["q5"], rtol=1e-12)
+        np.testing.assert_allclose(m3.forward_kinematics(np.array(given["q3_default"])), given["x3"], rtol=1e-12)
+        np.testing.assert_allclose(m3.mass_matrix(motion3[0][0]), given["mass3"], rtol=1e-12)  # one sample
+        for m in (m3, m5):  # the wheel's prebuilt native modules, in the packaged kernel folder
+            module = Path(m._backend.module.__file__)
+            assert m._backend.name == "native" and module.parent == m.folder, module
+            assert module.name.startswith(f"gtau_native_{m.machine}_"), module
+        assert "numba" not in sys.modules, "the default path imported numba"
 
         for feature, extra in (("identify", "identify"), ("plots", "plot"), ("dask", "dask")):
             try:
@@ -220,11 +232,13 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         done = subprocess.run([bin / "gtau", "ik", "inputs.csv", "-o", "q.csv"], capture_output=True, text=True)
         assert done.returncode == 2 and "pip install 'gtau[io]'" in done.stderr, done.stderr
 
-        _, stderr = generating.communicate()
+        stdout, stderr = generating.communicate()
         assert generating.returncode == 0, stderr[-3000:]
+        assert "built 1 native module(s)" in stdout, stdout  # gtau generate builds the new geometry's
         manifest = json.loads(Path("my_kernels/manifest.json").read_text())
         assert list(manifest["machines"]) == ["gantry3"] and manifest["geometry"]["file"] == "my_machine.toml"
         mine = gt.Gantry3(geometry="my_machine.toml", kernels="my_kernels")
+        assert mine._backend.name == "native" and "numba" not in sys.modules
         x = np.array(given["motion3"][0])
         q, q_default = mine.inverse_kinematics(x), np.array(given["q3_default"])
         assert np.abs(q - q_default).max() > 1e-3, "the modified geometry's kernels equal the default ones"

@@ -2,7 +2,7 @@
 
 For any input (any shape, dtype, memory layout, Python lists, ragged lists, None, scalars, NaN,
 inf, huge, tiny and out-of-workspace values) every method of both machines either returns
-finite values that are equal between the Numba and C backends (``check``: to ``RTOL`` of the
+finite values that are equal between the native (default) and C backends (``check``: to ``RTOL`` of the
 size of the terms the kernel sums, through the conditioning of what it solves), or raises a
 ``ValueError`` whose message starts with the name of one of the call's arguments (``"x: ..."``,
 ``"xd, xdd: ..."``). No other exception, no warning, no NaN or inf in a result (except where
@@ -14,7 +14,7 @@ backends runs often) and mix in hostile values, layouts, dtypes and structures.
 The same examples on every run (``SETTINGS``): ``derandomize`` (each test's seed is a hash of
 its source), no example database, a bounded number of examples, and no constants collected
 from the local modules loaded (``independent_of_local_constants``). The file runs in about 30 s
-once Numba's caches are warm (the first run compiles the kernels: minutes).
+(the native modules and C libraries are compiled once per checkout, on first use).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import inspect
 import re
 import warnings
 
-import numba
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
@@ -34,7 +33,8 @@ from hypothesis.internal.conjecture import providers as hypothesis_providers
 import gtau_runtime as gt
 
 RTOL = 1e-12
-"""Numba against C (each fusing multiply-adds where its compiler chooses), relative to the size of the
+"""Native against C (two builds of the generated C, each fusing multiply-adds where its compiler
+and flags choose), relative to the size of the
 terms summed: README, "Numba = C (1e-12)" (about 4500 eps; the differences measured in 100000
 random examples stay below 30 eps of the sizes ``check`` compares to)."""
 VELOCITY_TERMS = 10.0
@@ -43,7 +43,7 @@ GRAVITY = 10.0
 """m/s^2: gravity terms are below about 10·|M|."""
 OVERFLOW = 1e300
 """Terms or results beyond this are at the end of the float range: an intermediate that overflows
-in C may stay finite in Numba's fused multiply-add (a rate of 1e154, squared), so one backend
+in one build may stay finite in the other's fused multiply-add (a rate of 1e154, squared), so one backend
 raises "non-finite" where the other returns ~1e307. Either outcome is accepted there."""
 RESIDUAL = 1e-12
 """Forward kinematics verifies every pose to loop-closure residuals below this (m^2)."""
@@ -80,24 +80,13 @@ def independent_of_local_constants():
     hypothesis_providers.CONSTANTS_CACHE.cache.clear()
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """The Numba kernels on one thread here: the batches are of 1 to 5 samples, where a parallel
-    launch costs more than the work, and on a loaded machine (2 cores, shared) milliseconds per
-    call. The results do not depend on it: the batch kernels split the work by sample (the
-    forward kinematics by chunks of FK_CHUNK samples), not by thread. test_backends.py and
-    test_forward_kinematics.py compare parallel batches of hundreds of samples."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
-
-
 @functools.cache
 def machines(dof: int) -> tuple[gt.GantryMachine, gt.GantryMachine]:
-    """(Numba, C) machine of the default geometry."""
+    """(native, C) machine of the default geometry: the runtime's default path (a CPython
+    extension module) and the C library through ctypes, the same generated C behind two
+    bindings and two compilers' flags (the kernels' agreement with Numba's is tests/test_native.py)."""
     cls = gt.Gantry3 if dof == 3 else gt.Gantry5
-    return cls(backend="numba"), cls(backend="c")
+    return cls(), cls(backend="c")
 
 
 # -- values --------------------------------------------------------------------------------------
@@ -139,7 +128,7 @@ def row_strategy(machine: gt.GantryMachine, kind: str, margin: float = 0.0) -> s
 
 
 def actuator_positions(dof: int, poses: np.ndarray) -> np.ndarray:
-    """q of poses (N, n) in the workspace (the Numba IK; the centre of the box where it fails)."""
+    """q of poses (N, n) in the workspace (the default backend's IK; the centre of the box where it fails)."""
     q, ok = machines(dof)[0].inverse_kinematics(poses, errors="mask")
     centre = [1.0, 0.3, 1.0, 0.0, 0.0][:dof]
     q[~ok] = machines(dof)[0].inverse_kinematics(np.array(centre))
@@ -448,7 +437,7 @@ def assert_close(name: str, a: np.ndarray, b: np.ndarray, scale: np.ndarray, rto
     bad = np.abs(a - b).max(axis=1, initial=0.0) > rtol * scale
     if bad.any():
         i = int(np.argmax(bad))
-        raise AssertionError(f"{name}: numba and c differ at sample {i}: {a[i].tolist()} vs {b[i].tolist()}")
+        raise AssertionError(f"{name}: native and c differ at sample {i}: {a[i].tolist()} vs {b[i].tolist()}")
 
 
 def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, terms=None) -> None:
@@ -465,8 +454,8 @@ def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, 
     RTOL is the backends' agreement on what they compute directly; each size says how far that
     agreement carries. Sizes beyond the float range (inf) leave nothing to compare; NaN sizes
     (0·inf) are ignored."""
-    numba_machine, c_machine = machines(dof)
-    (ok_a, a), (ok_b, b) = outcome(numba_machine, call), outcome(c_machine, call)
+    native_machine, c_machine = machines(dof)
+    (ok_a, a), (ok_b, b) = outcome(native_machine, call), outcome(c_machine, call)
     names_re = "|".join(re.escape(name) for name in names)
     event("result" if ok_a and ok_b else "ValueError" if not (ok_a or ok_b) else "one backend raised")
     if ok_a != ok_b and at_overflow(a if ok_b else b, b if ok_b else a, single_of, terms):
@@ -474,9 +463,9 @@ def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, 
         event("overflow boundary: one backend raised")
         return
     if not ok_a or not ok_b:
-        assert not ok_a and not ok_b, f"only one backend raised: numba {a!r}, c {b!r}"
+        assert not ok_a and not ok_b, f"only one backend raised: native {a!r}, c {b!r}"
         assert re.match(rf"^({names_re})(, ({names_re}))*: ", a), f"the error does not name an argument: {a!r}"
-        assert same_failure(a, b, numba_machine), f"the backends' messages differ: numba {a!r}, c {b!r}"
+        assert same_failure(a, b, native_machine), f"the backends' messages differ: native {a!r}, c {b!r}"
         return
     single = single_of()
     la, lb = leaves(a), leaves(b)
@@ -485,7 +474,7 @@ def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, 
         assert len({v.shape[:1] for _, v in la}) == 1 and la[0][1].ndim >= 1, "results of unequal batch sizes"
     ok = dict(la).get("ok")
     if ok is not None:
-        assert ok.dtype == bool and np.array_equal(ok, dict(lb)["ok"]), "numba and c disagree on ok"
+        assert ok.dtype == bool and np.array_equal(ok, dict(lb)["ok"]), "native and c disagree on ok"
         ok = _rows(ok, single)[:, 0]
     sizes = _sizes(terms)
     for (name, va), (_, vb) in zip(la, lb):
@@ -497,7 +486,7 @@ def check(dof: int, call, names: tuple[str, ...], single_of, nan_allowed=False, 
             assert va.dtype.kind == "i"  # (one more Newton step in about 1 sample in 2500)
             continue
         if va.dtype == bool:  # e.g. ForwardKinematics.ambiguous: compared where both found the pose
-            assert np.array_equal(va[rows], vb[rows]), f"{name}: numba and c differ"
+            assert np.array_equal(va[rows], vb[rows]), f"{name}: native and c differ"
             continue
         assert va.dtype == np.float64, f"{name}: dtype {va.dtype}"
         if name == "residual":
@@ -524,7 +513,7 @@ def at_overflow(message: str, result, single_of, terms) -> bool:
     largest = max(np.abs(_rows(v, single)[i]).max(initial=0.0) for _, v in leaves(result) if v.dtype.kind == "f")
     try:
         sizes = _sizes(terms)
-    except ValueError:  # the sizes are computed with the Numba backend, which may be the one that raised
+    except ValueError:  # the sizes are computed with the native backend, which may be the one that raised
         sizes = {}
     return largest >= OVERFLOW or any(np.asarray(size)[i] >= OVERFLOW for size in sizes.values() if np.ndim(size))
 
@@ -586,7 +575,7 @@ def motion_sizes(dof: int, x, xd=None, xdd=None) -> tuple[np.ndarray, np.ndarray
 
 
 def joint_sizes(dof: int, q, qd, qdd, warm: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The task motion (x, |xd|, |xdd|) of an actuator motion (the Numba backend's)."""
+    """The task motion (x, |xd|, |xdd|) of an actuator motion (the native backend's)."""
     x, xd, xdd = machines(dof)[0].task_motion(q, qd, qdd, warm_start=warm)
     return motion_sizes(dof, x, xd, xdd)
 
@@ -661,7 +650,7 @@ def test_condition_number(dof, data):
 
 def condition_size(dof: int, x) -> np.ndarray:
     """n·κ^2 (κ of dx/dq): the singular values move by at most ||δJ||_2 <= n·RTOL·σ_max, so
-    δκ/κ <= ||δJ||_2·(1/σ_min + 1/σ_max) ≈ n·RTOL·κ. κ: the Numba backend's result (NaN where
+    δκ/κ <= ||δJ||_2·(1/σ_min + 1/σ_max) ≈ n·RTOL·κ. κ: the native backend's result (NaN where
     the pose is unreachable: not compared)."""
     condition = np.atleast_1d(machines(dof)[0].condition_number(_poses(dof, x)))
     return dof * condition**2
@@ -776,7 +765,7 @@ def solve_size(dof: int, x, xd, tau, params) -> np.ndarray:
 
         |Δẍ|_∞ <= RTOL·√n·(F/λ_min + n·κ·|ẍ|_∞),  κ = λ_max/λ_min,
 
-    |ẍ| the Numba backend's result. (κ: about 2 on the 3-DOF machine and up to about 250 on
+    |ẍ| the native backend's result. (κ: about 2 on the 3-DOF machine and up to about 250 on
     the 5-DOF one (kg and kg·m^2) in the workspace with nominal parameters; up to the runtime's
     MASS_MATRIX_CONDITION_LIMIT with odd ones, where ẍ keeps few digits and so does the test.)"""
     poses, rate, _ = motion_sizes(dof, x, xd)
@@ -847,7 +836,7 @@ def actuator_sensitivity(dof: int, call, q) -> dict[str, np.ndarray]:
     about eps·Q (its backward error), so the backends' poses, and the results computed from them
     (task motion, joint-space dynamics), differ by about |∂y/∂q|·eps·Q. (Measured at 4000
     workspace samples: below 10·eps of this size, where up to 500·eps of |y| for the 5-DOF
-    joint-space results.) ∂y/∂q: central differences (STEP) of the Numba backend's
+    joint-space results.) ∂y/∂q: central differences (STEP) of the native backend's
     ``call(machine, q)``; inf for a sample without a result at q ± STEP (at the edge of the
     forward kinematics' domain, where the pose depends on q without bound)."""
     machine, poses = machines(dof)[0], _poses(dof, q)

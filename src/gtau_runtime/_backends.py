@@ -177,8 +177,41 @@ class NumpyBackend(Backend):
         getattr(self.module, f"{function}_batch")(*arrays, status, warm)
 
 
+class NativeBackend(Backend):
+    """Batch calls into the machine's native module (``gtau_runtime._native``: the C kernels
+    compiled once per geometry into a CPython extension module), in the calling thread with the
+    GIL released, so that several threads run their batches at once; no Numba."""
+
+    name = "native"
+
+    def __init__(self, folder: Path, machine: str, manifest: dict) -> None:
+        super().__init__(folder, machine, manifest)
+        from gtau_runtime import _native
+
+        self.module = _native.load(folder, machine)
+        self._kernels = {name: k for k, name in enumerate(self.module.kernels())}
+        self._solvers = {name: k for k, name in enumerate(self.module.solvers())}
+        missing = sorted(set(manifest["kernels"]) - set(self._kernels))
+        if missing:
+            raise ValueError(f"kernels: the native module of {folder} lacks {', '.join(missing)}")
+
+    def run(self, kernel: str, arrays: list[np.ndarray], status: np.ndarray) -> None:
+        self.module.batch(self._kernels[kernel], status.shape[0], *arrays, status)
+
+    def run_solver(self, function: str, arrays: list[np.ndarray], status: np.ndarray, warm: bool) -> None:
+        """A forward-kinematics function in the calling thread, in chunks joined as the Numba
+        batch joins its parallel ones (``gtau_fk_batch`` in ``gtau_solvers.h``): the C library's."""
+        self.module.solve(self._solvers[function], status.shape[0], *arrays, bool(warm), status)
+
+    def single(self, kernel: str):
+        """``kernel``'s checked single-sample call: ``(arrays...) -> status`` (inputs, outputs)."""
+        call, index = self.module.call, self._kernels[kernel]
+        return lambda *arrays: call(index, *arrays)
+
+
 BACKENDS: dict[str, type[Backend]] = {
     "numba": NumbaBackend,
     "c": CBackend,
     "numpy": NumpyBackend,
+    "native": NativeBackend,
 }

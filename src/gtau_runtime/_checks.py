@@ -4,6 +4,8 @@ LLVM vectorizes). Without Numba (the numpy backend alone) the same answers come 
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 CHUNK = 2048
@@ -44,16 +46,16 @@ _COMPILED: dict = {}
 
 
 def _compiled() -> dict:
-    """The two scans compiled by Numba (imported on first use: not by ``import gtau_runtime``), or
-    empty without Numba."""
+    """The two scans compiled by Numba once Numba is imported (by the Numba backend: the native
+    backend never imports it, and its batches flag non-finite values themselves, so that these
+    scans run only to name a failed sample), else empty: numpy's answers."""
     if "ready" not in _COMPILED:
-        try:
-            import numba
-        except ImportError:  # the numpy backend needs no Numba
-            pass
-        else:
-            _COMPILED["nonfinite"] = numba.njit(cache=True, nogil=True)(_first_nonfinite_flat)
-            _COMPILED["nonzero"] = numba.njit(cache=True, nogil=True)(_first_nonzero_flat)
+        if "numba" not in sys.modules:
+            return _COMPILED
+        import numba
+
+        _COMPILED["nonfinite"] = numba.njit(cache=True, nogil=True)(_first_nonfinite_flat)
+        _COMPILED["nonzero"] = numba.njit(cache=True, nogil=True)(_first_nonzero_flat)
         _COMPILED["ready"] = True
     return _COMPILED
 

@@ -210,18 +210,37 @@ def run_generate(args) -> int:
     machines = None if args.machine == "all" else [args.machine]
     report = generate.Report(progress=StageDisplay())
     start = time.perf_counter()
-    folder = generate.generate(geometry, out.parent, verbose=False, report=report, machines=machines, folder=out)
+    fresh = args.force or not generate.up_to_date(geometry, out, machines)
+    folder = generate.generate(
+        geometry, out.parent, verbose=False, report=report, machines=machines, folder=out, force=fresh
+    )
     total = time.perf_counter() - start
-    print(f"{'machine':<10s} {'kernel':<30s} {'operations':>10s} {'seconds':>8s}")
-    for machine, kernel, operations, seconds in report.rows:
-        print(f"{machine:<10s} {kernel:<30s} {operations:>10d} {seconds:>8.2f}")
-    kernels, operations = len(report.rows), sum(r[2] for r in report.rows)
-    print(f"{'total':<10s} {f'{kernels} kernels':<30s} {operations:>10d} {total:>8.2f}")
+    if fresh:
+        print(f"{'machine':<10s} {'kernel':<30s} {'operations':>10s} {'seconds':>8s}")
+        for machine, kernel, operations, seconds in report.rows:
+            print(f"{machine:<10s} {kernel:<30s} {operations:>10d} {seconds:>8.2f}")
+        kernels, operations = len(report.rows), sum(r[2] for r in report.rows)
+        print(f"{'total':<10s} {f'{kernels} kernels':<30s} {operations:>10d} {total:>8.2f}")
+    else:
+        print(f"{folder} is up to date with {geometry} and the generator: not derived again (--force does)")
+    if args.backend in ("native", "all"):
+        from gtau_runtime import _native
+
+        start = time.perf_counter()
+        built = _native.build_all(folder, progress=_progress)
+        names = ", ".join(p.name for p in built)
+        print(f"built {len(built)} native module(s) in {time.perf_counter() - start:.1f} s: {names}")
     if args.backend in ("c", "all"):
         for machine in _generated.load_manifest(folder)["machines"]:
             print(f"built {_generated.build_c_library(folder, machine)}")
-    print(f"generated {folder} from {geometry}")
+    print(f"{'generated' if fresh else 'ready'}: {folder} from {geometry}")
     return 0
+
+
+def _progress(message: str) -> None:
+    """A step of a long build on standard error, when it is a terminal."""
+    if sys.stderr.isatty():
+        print(f"  {message}", file=sys.stderr, flush=True)
 
 
 def run_check(args) -> int:
@@ -652,7 +671,10 @@ def _machine_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--machine", choices=MACHINES, default="gantry3", help="3-DOF or 5-DOF (default gantry3)")
     parser.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
     parser.add_argument(
-        "--backend", choices=("numba", "c", "numpy"), default="numba", help="kernel backend (default numba)"
+        "--backend",
+        choices=("native", "numba", "c", "numpy"),
+        default="native",
+        help="kernel backend (default native: the C kernels compiled once per geometry)",
     )
     parser.add_argument("--kernels", default=None, help="kernel folder (default: searched, see gtau generate)")
 
@@ -694,7 +716,14 @@ def build_parser() -> Parser:
     )
     p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to generate (all)")
     p.add_argument(
-        "--backend", choices=("numba", "c", "all"), default="numba", help="c, all: also build the C library (cached)"
+        "--backend",
+        choices=("native", "numba", "c", "all"),
+        default="native",
+        help="what to build after generating: native (default) the runtime's native modules, numba nothing "
+        "(its kernels compile on first use), c the C library, all both (each cached)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="derive and emit even when the kernel folder is up to date (skipped)"
     )
     p.set_defaults(run=run_generate)
 

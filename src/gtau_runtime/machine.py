@@ -200,11 +200,14 @@ class GantryMachine:
     machine: str = ""
 
     def __init__(
-        self, geometry: str | Path | None = None, backend: str = "numba", kernels: str | Path | None = None
+        self, geometry: str | Path | None = None, backend: str = "native", kernels: str | Path | None = None
     ) -> None:
         """Load the kernels generated for ``geometry`` (a geometry file; default the packaged
-        ``gantry_tau.toml``) and run them with ``backend``: ``"numba"``, ``"c"`` or ``"numpy"``
-        (array expressions, no Numba needed; its forward kinematics is plain Python, slow).
+        ``gantry_tau.toml``) and run them with ``backend``: ``"native"`` (the default: the C
+        kernels compiled once per geometry into an extension module, ``gtau_runtime._native``;
+        nothing compiles in the process), ``"numba"`` (the njit kernels, compiled on first use),
+        ``"c"`` (the C library through ctypes) or ``"numpy"`` (array expressions, no compiler
+        needed; its forward kinematics is plain Python, slow).
         ``kernels`` is the folder ``gtau generate --out`` wrote; without it the kernels are looked
         for beside the geometry file, then among the packaged ones (``gtau_runtime._generated``)."""
         folder, geometry_file = self._locate(geometry, backend, kernels)
@@ -323,6 +326,16 @@ class GantryMachine:
         """Inertial parameters, ordered as ``[inertial]`` and the regressor columns -> nominal value."""
         return dict(self._nominal)
 
+    def _step_kernels(self):
+        """(forward_dynamics, actuator_positions, rk4_step) that the simulator steps with: the
+        native module's checked single-sample calls and its compiled RK4 step on the native
+        backend; elsewhere the Numba module's single-sample kernels (its stepper compiled then)."""
+        if self.backend_name == "native":
+            backend = self._backend
+            return backend.single("forward_dynamics"), backend.single("actuator_positions"), backend.module.rk4_step
+        kernels = self.numba_kernels
+        return kernels.forward_dynamics, kernels.actuator_positions, None
+
     @property
     def numba_kernels(self):
         """The generated Numba module: njit single-sample kernels to call from your own njit code."""
@@ -395,12 +408,17 @@ class GantryMachine:
     # -- kernels ----------------------------------------------------------------------------
     @cached_property
     def _single(self):
-        """The single-sample fast path (``gtau_runtime._serial.SingleSample``) of the Numba
-        backend, None on the others: for one sample of float64 C-contiguous writeable ndarrays
+        """The single-sample fast path of the native backend (``gtau_runtime._native.NativeSingle``,
+        its checks in C) and of the Numba backend (``gtau_runtime._serial.SingleSample``, compiled),
+        None on the others: for one sample of float64 C-contiguous writeable ndarrays
         with the nominal parameters, the inputs' finiteness, the generated single-sample kernel
         and its outputs' checks run compiled, in the calling thread; for anything else, or
         whatever it finds wrong, it returns None and the general path (a batch of one, on the
         serial loop, see ``_backends.PARALLEL_MIN_SAMPLES``) gives the result or the error."""
+        if self.backend_name == "native":
+            from gtau_runtime import _native
+
+            return _native.NativeSingle(self._backend.module, self.dof, self.parameter_vector())
         if self.backend_name != "numba":
             return None
         from gtau_runtime import _serial
@@ -530,6 +548,18 @@ class GantryMachine:
         ``errors="mask"`` returns ``(x, ok)`` instead, x NaN where ``ok`` is False. ``full=True``
         returns a ``ForwardKinematics`` (rY, residuals, iterations, ``ok`` and ``ambiguous`` too).
         """
+        if (
+            guess is None
+            and full is False
+            and type(warm_start) is bool
+            and type(errors) is str
+            and errors == "raise"
+            and self._single
+        ):
+            fast = getattr(self._single, "forward_kinematics", None)  # the native backend's: one compiled call
+            x = fast(q) if fast is not None else None
+            if x is not None:
+                return x
         errors = _choice("errors", errors, ("raise", "mask"))
         full, warm_start = _flag("full", full), _flag("warm_start", warm_start)
         q, single = _as_samples("q", q, self.dof)
@@ -808,7 +838,7 @@ class Gantry3(GantryMachine):
 
     machine = "gantry3"
 
-    def __new__(cls, geometry: str | Path | None = None, backend: str = "numba", kernels: str | Path | None = None):
+    def __new__(cls, geometry: str | Path | None = None, backend: str = "native", kernels: str | Path | None = None):
         """An as-built geometry whose pairs are not exact has no 3-DOF kernels of its own: its
         machine is a ``six_coordinate.SixCoordinateGantry3`` (the 5-DOF kernels, B and D locked)."""
         if cls is Gantry3:

@@ -12,7 +12,8 @@ state (n,) each.
 
 * ``method="rk4"``: classical Runge–Kutta with the fixed ``step`` (s) and the controller's
   forces held over each step (a digital controller at the rate 1/step: zero-order hold). The
-  four stages of a step run in one compiled call (Numba).
+  four stages of a step run in one compiled call (the native module's ``rk4_step``; on the
+  Numba backend an njit stepper, the same step).
 * ``method="adaptive"``: a ``scipy.integrate`` solver (``integrator``: ``DOP853`` by default, or
   RK23, RK45, Radau, BDF, LSODA) with ``rtol``, ``atol``, stepped as ``solve_ivp`` does; the
   controller is evaluated at every stage (a continuous-time controller); the result is sampled
@@ -127,7 +128,7 @@ def _rk4_stepper(kernel, reachable):
 
 def _bounds(machine) -> tuple[np.ndarray, np.ndarray]:
     bounds = np.array(machine.model["forward_kinematics"]["search_bounds"][: machine.dof], dtype=float)
-    return bounds[:, 0], bounds[:, 1]
+    return np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1])
 
 
 def _state_problem(machine, x: np.ndarray, xd: np.ndarray, lower, upper) -> str | None:
@@ -231,8 +232,8 @@ def simulate(
 
 def _run_rk4(machine, controller, x0, xd0, t, h, theta, lower, upper):
     n = machine.dof
-    kernels = machine.numba_kernels
-    advance = _rk4_stepper(kernels.forward_dynamics, kernels.actuator_positions)
+    forward_dynamics, actuator_positions, native_step = machine._step_kernels()
+    advance = native_step or _rk4_stepper(forward_dynamics, actuator_positions)
     x = np.empty((t.size, n))
     xd = np.empty_like(x)
     tau = np.empty_like(x)
@@ -301,8 +302,7 @@ def _integrator_failure(err: Exception, name: str, where: str, t: float, x: np.n
 
 def _run_adaptive(machine, controller, x0, xd0, t, theta, lower, upper, rtol, atol, solver_class):
     n = machine.dof
-    kernel = machine.numba_kernels.forward_dynamics
-    reachable = machine.numba_kernels.actuator_positions
+    kernel, reachable, _ = machine._step_kernels()
 
     def rhs(time, state):
         x, xd = state[:n], state[n:]

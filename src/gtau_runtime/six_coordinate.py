@@ -54,7 +54,7 @@ class SixCoordinateGantry3(Gantry3):
 
     _single = None  # no single-sample fast path: every call maps onto the 5-DOF batch kernels
 
-    def __init__(self, geometry: str | Path | None = None, backend: str = "numba", kernels: str | Path | None = None):
+    def __init__(self, geometry: str | Path | None = None, backend: str = "native", kernels: str | Path | None = None):
         folder, _ = self._locate(geometry, backend, kernels)
         five = Gantry5(geometry, backend, kernels=folder)
         self.five = five
@@ -86,6 +86,9 @@ class SixCoordinateGantry3(Gantry3):
             f"{self.geometry_file.name}: the as-built 3-DOF machine has no single-sample kernels of its own "
             "(its pairs are not exact); call m.five.numba_kernels with q4, q5 = m.locked_readings"
         )
+
+    def _step_kernels(self):
+        return self.numba_kernels  # raises: no single-sample kernels of its own
 
     def _execute(self, kernel: str, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         if kernel != "calibration_residuals":

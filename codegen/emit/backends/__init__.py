@@ -1,4 +1,4 @@
-"""Backends: one config per target language (``numba.py``, ``c.py``, ``numpy.py``).
+"""Backends: one config per target language (``numba.py``, ``c.py``, ``native.py``, ``numpy.py``).
 
 As in SymForce's ``backends/<language>/``, a backend owns its printer (the math), its templates
 (the structure of each file), the support files its emitted code calls
@@ -580,9 +580,9 @@ def render_manifest(manifest: dict) -> str:
 
 
 def _backends() -> dict[str, Backend]:
-    from codegen.emit.backends import c, numba, numpy
+    from codegen.emit.backends import c, native, numba, numpy
 
-    return {b.name: b for b in (numba.BACKEND, c.BACKEND, numpy.BACKEND)}
+    return {b.name: b for b in (numba.BACKEND, c.BACKEND, native.BACKEND, numpy.BACKEND)}
 
 
 BACKENDS: dict[str, Backend] = _backends()

@@ -34,10 +34,10 @@ there, the automatic ramp lengthened until they hold.
 from __future__ import annotations
 
 import contextlib
+import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import numba
 import numpy as np
 import scipy.optimize
 
@@ -455,11 +455,17 @@ def optimize(
 
 @contextlib.contextmanager
 def _numba_threads(count: int | None):
-    """Run the Numba kernels of this thread on ``count`` threads (None: as configured)."""
+    """Run the Numba kernels of this thread on ``count`` threads (None: as configured). Where
+    numba is not imported (the default, native kernels run in the calling thread) nothing to set,
+    and numba is not imported for it."""
+    if count is None or "numba" not in sys.modules:
+        yield
+        return
+    import numba
+
     previous = numba.get_num_threads()
-    if count is not None:
-        # NUMBA_NUM_THREADS is set from the environment when numba.config loads: not in its types
-        numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    # NUMBA_NUM_THREADS is set from the environment when numba.config loads: not in its types
+    numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     try:
         yield
     finally:
