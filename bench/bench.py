@@ -1085,9 +1085,9 @@ def bench_calibration(runs: int = 5, poses: int = 60) -> None:
 def main() -> int:
     print(f"gtau bench on {os.cpu_count()} cores; Numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
     machines = (
-        (gt.Gantry3(), (35.0, 105.0), 150.0, 300.0, (1000.0, 5000.0, 100.0)),
+        (gt.Gantry3(), (30.0, 105.0), 150.0, 300.0, (1000.0, 5000.0, 100.0)),
         (gt.Gantry5(), (100.0, 336.0), 400.0, 800.0, (3000.0, None, None)),
-    )  # simd: the issue-18 API target and the issue's per-sample kernel, ns
+    )  # simd: the API target (issue 38: 30 and 100 ns) and issue 18's per-sample kernel, ns
     for machine, simd_limit, numba_limit, c_limit, fk_limits in machines:
         bench_operations(machine)
         bench_simd(machine, *simd_limit)

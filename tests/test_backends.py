@@ -76,7 +76,7 @@ def test_numba_single_sample_kernels_are_callable_from_user_njit_code(gantry3):
     theta = gantry3.parameter_vector()
     tau = np.empty_like(x)
     assert control_loop(x, xd, xdd, theta, tau) == 0
-    np.testing.assert_array_equal(tau, gantry3.inverse_dynamics(x, xd, xdd))
+    assert _relative(tau, gantry3.inverse_dynamics(x, xd, xdd)) < TOLERANCE  # the default, native path
     far = np.array([[1.0, 0.3, 3.0]])  # far above the workspace: unreachable
     assert control_loop(far, xd[:1], xdd[:1], theta, tau[:1]) == 1
 

@@ -262,9 +262,16 @@ def test_kernels_generated_for_the_as_built_geometry_are_the_calibrated_machine(
     if case.model.dof == 5:  # the same base set: the same minimum
         assert set(again.identifiable) == set(case.result.identifiable) and moved <= 1e-8
     else:  # the 3-DOF machine holds many combinations (max_std): from the as-built start its QR
-        # picks another, equally good base set (6 of 51 parameters swap), so the same fit, not bits
+        # picks another, equally good base set (6 of 51 parameters swap), so the same fit, not bits:
+        # the same residual, and the same error against the true TCP at the validation poses. (Where
+        # the two base sets extrapolate, their predictions differ by a few µm, with rounding: 2-4 µm
+        # between builds of the same kernels; the noise is 10 µm.)
         assert abs(again.rms_after - case.result.rms_after) <= 0.01 * case.result.rms_after
-        assert moved <= 0.2 * NOISE
+        after = rms(case.result.predict(readings) - case.validation.tcp)
+        again_after = rms(again.predict(readings) - case.validation.tcp)
+        print(f"validation TCP error {after * 1e6:.2f} µm, from the as-built start {again_after * 1e6:.2f} µm")
+        assert again_after <= TARGET and abs(again_after - after) <= 0.05 * after
+        assert moved <= NOISE
     mujoco = pytest.importorskip("mujoco")
     from gtau_runtime import export
 

@@ -33,12 +33,14 @@ EDIT = ("length = 1.09", "length = 1.10")
 RUN_ARTEFACTS = re.compile(
     r"__pycache__|^!! (\.hypothesis|\.pytest_cache|build/numba-cache)/"
     r"|^!! build/c/[^/]+/(lib[a-z0-9_]+-[0-9a-f]{16}|tmp[^/]*)\.so$"
+    r"|^!! build/native/[0-9a-f]{16}/(gtau_native_[a-z0-9_]+|tmp[^/]*)\.(cpython[^/]*\.)?(so|lock)$"
 )
 """Ignored files the test session itself writes into the checkout while the wheel test runs, in
 this process or in a parallel pytest worker (not compared): Numba's caches (next to the kernels,
 or a worker's in build/numba-cache/), Hypothesis's and pytest's, and the C libraries the
 checkout's runtime builds on first use (named by a hash, moved into place from a temporary
-file: ``_generated.build_c_library``). The wheel's runtime, run outside with an environment that
+file: ``_generated.build_c_library``), and so its native modules (``_native``, with their lock
+files). The wheel's runtime, run outside with an environment that
 names no folder of the checkout (``_outside_env``), writes none of them."""
 
 
