@@ -352,6 +352,9 @@ class NativeSingle:
 
 
 CONDITION_SHORTCUT = 1e11
-"""As ``_serial.CONDITION_SHORTCUT``: the single-sample forward dynamics accepts a mass matrix at
-once when an upper bound of its condition number is at most this; otherwise the general path's
-``numpy.linalg.eigvalsh`` decides."""
+"""The single-sample forward dynamics (native here, Numba's in ``_serial``) accepts a mass
+matrix at once when an upper bound of its condition number (``condition_bound``: Cholesky, at
+most n^1.5 times the true value) is at most this, a tenth of ``MASS_MATRIX_CONDITION_LIMIT``;
+otherwise (the bound larger, NaN, M not positive definite) the general path's
+``numpy.linalg.eigvalsh`` decides, so the limit applies exactly as for a batch. (At a condition
+number of 1e11 the bound's rounding is about 1e-5 relative, far from the factor of ten.)"""

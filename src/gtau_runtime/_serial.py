@@ -22,16 +22,10 @@ import numba
 import numpy as np
 from numba import types
 
+from gtau_runtime._native import CONDITION_SHORTCUT
+
 _VECTOR = types.Array(types.float64, 1, "C")
 _MATRIX = types.Array(types.float64, 2, "C")
-
-CONDITION_SHORTCUT = 1e11
-"""The single-sample forward dynamics accepts a mass matrix at once when an upper bound of its
-condition number (``condition_bound``: Cholesky, at most n^1.5 times the true value) is at most
-this, a tenth of ``MASS_MATRIX_CONDITION_LIMIT``; otherwise (the bound larger, NaN, M not
-positive definite) the general path's ``numpy.linalg.eigvalsh`` decides, so the limit applies
-exactly as for a batch. (At a condition number of 1e11 the bound's rounding is about 1e-5
-relative, far from the factor of ten.)"""
 
 
 def _checker(*signature):
