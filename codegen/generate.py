@@ -43,7 +43,7 @@ from codegen.emit.backends import (
     render_manifest,
     shape_text,
 )
-from codegen.emit.lower import LoweredKernel, lower
+from codegen.emit.lower import LoweredKernel, Step, lower_file
 from codegen.emit.printers import float_literal
 from codegen.forward_kinematics import (
     CHUNK,
@@ -73,13 +73,14 @@ DEFAULT_OUT = ROOT / "generated" if CHECKOUT else None
 class Report:
     """Timings (s) and operation counts of one generation, for the closing table."""
 
-    rows: list[tuple[str, str, int, float]] = field(default_factory=list)
+    rows: list[tuple[str, str, int, int]] = field(default_factory=list)
+    """(machine, kernel, operations, the steps it calls)."""
     stages: list[tuple[str, float]] = field(default_factory=list)
     workspace: list[str] = field(default_factory=list)
     """Per machine, what the generated IK makes of the ``[workspace]`` box (``workspace_check``)."""
     progress: Callable[[str, str, float | None], None] | None = None
     """Live display: called with (machine, step, None) when a step starts and (machine, step,
-    seconds) when it ends; steps are the derivation stages, each kernel's lowering, emission."""
+    seconds) when it ends; steps are the derivation stages, the lowering, emission."""
 
     def notify(self, machine: str, step: str, seconds: float | None = None) -> None:
         if self.progress is not None:
@@ -90,9 +91,9 @@ class Report:
             print(f"  {line}", file=sys.stderr if "unreachable" in line else stream)
         for stage, seconds in self.stages:
             print(f"  {stage:<72s} {seconds:7.2f} s", file=stream)
-        print(f"  {'machine':<10s} {'kernel':<22s} {'operations':>10s} {'seconds':>8s}", file=stream)
-        for machine, kernel, ops, seconds in self.rows:
-            print(f"  {machine:<10s} {kernel:<22s} {ops:>10d} {seconds:>8.2f}", file=stream)
+        print(f"  {'machine':<10s} {'kernel':<26s} {'operations':>10s} {'steps':>6s}", file=stream)
+        for machine, kernel, ops, steps in self.rows:
+            print(f"  {machine:<10s} {kernel:<26s} {ops:>10d} {steps:>6d}", file=stream)
 
 
 def generator_versions() -> dict[str, str]:
@@ -257,6 +258,7 @@ class DerivedMachine:
 
     name: str
     lowered: list[LoweredKernel]
+    steps: list[Step]
     context: dict
     entry: dict
 
@@ -270,13 +272,13 @@ def derive_machine(geometry: Geometry, name: str, report: Report) -> DerivedMach
     report.stages.append((f"{name}: derivation, rY by {method}", time.perf_counter() - t0))
     for stage, seconds in machine.model.graph.stage_seconds.items():
         report.stages.append((f"    {stage}", seconds))
-    lowered = []
-    for spec in machine.kernels:
-        t1 = time.perf_counter()
-        report.notify(name, f"lower {spec.name}")
-        lowered.append(lower(spec.graph or machine.model.graph, spec))
-        report.rows.append((name, spec.name, lowered[-1].operations, time.perf_counter() - t1))
-        report.notify(name, f"lower {spec.name}", report.rows[-1][3])
+    t1 = time.perf_counter()
+    report.notify(name, "lowering")
+    lowered, steps = lower_file([(spec.graph or machine.model.graph, spec) for spec in machine.kernels])
+    report.stages.append((f"{name}: lowering ({len(steps)} steps)", time.perf_counter() - t1))
+    report.notify(name, "lowering", report.stages[-1][1])
+    for kernel in lowered:
+        report.rows.append((name, kernel.spec.name, kernel.operations, len(kernel.steps)))
     fk = machine.forward_kinematics.context()
     context: dict[str, object] = {
         "header": _header(geometry),
@@ -293,7 +295,7 @@ def derive_machine(geometry: Geometry, name: str, report: Report) -> DerivedMach
         st.expr is not None and st.expr.has(RootInInterval) for k in lowered for st in k.statements
     )
     files = sorted(file for backend in BACKENDS.values() for file in backend.file_names(name))
-    return DerivedMachine(name, lowered, context, _manifest_entry(geometry, machine, lowered, files))
+    return DerivedMachine(name, lowered, steps, context, _manifest_entry(geometry, machine, lowered, files))
 
 
 MANIFEST_PLACEHOLDER = hashlib.sha256(b"gtau: the manifest's sha256, once it is known").hexdigest()
@@ -314,7 +316,7 @@ def emit(derived: DerivedMachine, report: Report) -> dict[str, str]:
     }
     files: dict[str, str] = {}
     for backend in BACKENDS.values():
-        files.update(backend.render(context, derived.lowered))
+        files.update(backend.render(context, derived.lowered, derived.steps))
     if sorted(files) != derived.entry["files"]:
         raise ValueError(f"{derived.name}: the backends wrote {sorted(files)}, not the files the manifest lists")
     report.stages.append((f"{derived.name}: emission", time.perf_counter() - t2))

@@ -191,6 +191,24 @@ def test_the_block_loop_is_vectorized() -> None:
         assert not re.search(r"\$_ZN(?!08NumbaEnv)\w*inverse_dynamics_statements", compiled)
 
 
+def _numba_source(module, function: str) -> str:
+    """The source of a generated Numba function with those of the steps it calls (the functions of
+    ``codegen.emit.lower``'s steps, named ``<stage>_<n>``), which hold its statements."""
+    text = inspect.getsource(getattr(module, function).py_func)
+    steps = sorted(set(re.findall(r"= (\w+_\d+)\(early", text)))
+    return "\n".join([text, *(inspect.getsource(getattr(module, step).py_func) for step in steps)])
+
+
+def _c_bodies(text: str, prefix: str) -> dict[str, str]:
+    """The bodies of a generated C source's ``GTAU_BODY`` functions by name (after ``prefix_``), each
+    with those of the steps it calls (``prefix_<stage>_<n>``)."""
+    bodies = dict(re.findall(rf"\nGTAU_BODY double {prefix}_(\w+)\(.*?\n\{{\n(.*?)\n\}}\n", text, flags=re.S))
+    return {
+        name: "\n".join([body, *(bodies[s] for s in sorted(set(re.findall(rf"= {prefix}_(\w+_\d+)\(", body))))])
+        for name, body in bodies.items()
+    }
+
+
 def test_only_the_rY_root_call_runs_per_sample() -> None:
     """In the 5-DOF Numba kernels the call of the rY root (the helper that loops per sample) is a
     part of its own, ``<kernel>_root``, which the block runs one sample at a time; the statements
@@ -201,13 +219,11 @@ def test_only_the_rY_root_call_runs_per_sample() -> None:
     split = [name for name in module.CHECKS_FINITE if hasattr(module, f"{name}_head")]  # those that find rY
     assert {"inverse_dynamics", "regressor", "mass_matrix", "forward_dynamics"} <= set(split)
     for name in split:
-        parts = {
-            part: inspect.getsource(getattr(module, f"{name}_{part}").py_func) for part in ("head", "root", "tail")
-        }
+        parts = {part: _numba_source(module, f"{name}_{part}") for part in ("head", "root", "tail")}
         calls = {part: text.count("root_in_interval(") for part, text in parts.items()}
         assert calls == {"head": 0, "root": 1, "tail": 0}, f"{name}: {calls}"
         assert not any(re.search(r"\b(cos|sin)\(", text) for text in parts.values()), name
-        functions = inspect.getsource(getattr(module, f"{name}_functions").py_func)
+        functions = _numba_source(module, f"{name}_functions")
         assert "vector_cos(" in functions and "vector_sin(" in functions, name
         block = inspect.getsource(getattr(module, f"{name}_block").py_func)
         per_sample = [line for line in block.splitlines() if "one sample at a time" in line]
@@ -316,7 +332,7 @@ def test_the_5dof_c_blocks_call_cos_and_sin_in_a_per_sample_part_of_their_own() 
     tail: two loops per sample, and no other blocked statements call cos or sin."""
     machine = gt.Gantry5(backend="numpy")
     text = (machine.folder / "gantry5.c").read_text(encoding="utf-8")
-    bodies = dict(re.findall(r"\nGTAU_BODY double gantry5_(\w+)\(.*?\n\{\n(.*?)\n\}\n", text, flags=re.S))
+    bodies = _c_bodies(text, "gantry5")
     for kernel in C_BLOCKED:
         assert re.search(r"\b(cos|sin)\(", bodies[f"{kernel}_functions"]), kernel
         for part in ("head", "root", "tail"):

@@ -216,7 +216,7 @@ def test_generate_shows_stages_and_a_table_and_matches_the_committed_kernels(tmp
     command = [sys.executable, "-m", "gtau_runtime.cli", "generate", "--out", str(out)]
     done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
-    for stage in ("inverse_kinematics", "link_dynamics", "regressor", "lower inverse_dynamics", "emission"):
+    for stage in ("inverse_kinematics", "link_dynamics", "regressor", "lowering", "emission"):
         assert f"gantry3  {stage}" in done.stderr and f"gantry5  {stage}" in done.stderr, stage
     committed = ROOT / "generated" / "gantry_tau"
     manifest = json.loads((committed / "manifest.json").read_text())

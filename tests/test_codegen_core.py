@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from codegen.emit.lower import lower
+from codegen.emit.lower import lower, lower_file
 from codegen.emit.printers import CPrinter, NumbaPrinter, float_literal
 from codegen.graph import Graph, Tangent
 from codegen.kernel import Argument, KernelSpec
@@ -127,6 +127,39 @@ def test_lowering_orders_stages_puts_guards_after_their_node_and_stores_the_outp
     assert lowered.operations == sum(lowered.stage_operations.values()) > 0
 
 
+def test_a_file_of_kernels_computes_each_value_once_in_steps_the_kernels_share():
+    """``lower_file``: two kernels that both need ``a`` and ``r`` (one of them also ``c``): every
+    value is assigned in exactly one step, the steps both need are called by both (the guard with
+    them), each kernel's statements are its steps' in order and define exactly the nodes it needs,
+    and a step returns what a later step or an output uses."""
+    graph, x, y, nodes = small_graph()
+    with graph.stage("second"):
+        d = graph.define("d", nodes["r"] * x + nodes["a"] ** 2 * y)
+    xy = (Argument.of("xy", [x, y], (2,), "inputs"),)
+    full = small_kernel(graph, x, y, nodes)
+    short = KernelSpec("short", "d only", xy, (Argument.of("out", [d], (1,), "d"),))
+    (k_full, k_short), steps = lower_file([(graph, full), (graph, short)])
+    assigned = [st.target for step in steps for st in step.statements if st.kind == "assign"]
+    assert len(assigned) == len(set(assigned))
+    by_name = {step.name: step for step in steps}
+    shared = [step for step in steps if step.kernels == ("small", "short")]
+    assert shared and {"a", "r"} <= {st.target for step in shared for st in step.statements}
+    assert any(st.kind == "guard" and st.target == "r" for step in shared for st in step.statements)
+    for kernel, outputs in ((k_full, [nodes["c"], nodes["a"]]), (k_short, [d])):
+        assert kernel.statements == tuple(st for name in kernel.steps for st in by_name[name].statements)
+        needed = {n.symbol.name for n in graph.dependencies(outputs)}
+        assert needed == {st.target for st in kernel.statements if st.kind == "assign"} & set(graph_names(graph))
+    step_of = {st.target: step.name for step in steps for st in step.statements if st.kind == "assign"}
+    for step in steps:
+        for name in step.inputs:
+            assert name in ("x", "y") or name in by_name[step_of[name]].returns
+    assert by_name[step_of["c"]].returns == ("c",) and by_name[step_of["d"]].returns == ("d",)
+
+
+def graph_names(graph: Graph) -> list[str]:
+    return [s.name for s in graph.nodes]
+
+
 def test_lowering_refuses_a_kernel_without_the_inputs_it_needs():
     graph, x, y, nodes = small_graph()
     with pytest.raises(ValueError, match="kernel small needs y, which are not among its inputs"):
@@ -233,8 +266,15 @@ def _split_kernel(cos_argument: str) -> dict:
         {"kind": "assign", "target": "y", "code": "r*c", "uses": ["c", "r"]},
         {"kind": "guard", "target": "y", "code": 1, "uses": ["y"]},
     ]
+    for k, st in enumerate(statements):  # the steps of lowering: before the call, the call, after it
+        st["step"] = "kinematics_1" if k < 4 else "kinematics_2" if k == 4 else "dynamics_1"
+    sizes = {
+        name: sum(st["step"] == name and st["kind"] != "stage" for st in statements)
+        for name in ("kinematics_1", "kinematics_2", "dynamics_1")
+    }
     call = {"index": 4, "head_returns": ["c", "p"], "inputs": ["p"], "live": ["p"]}
     return {
+        "step_contexts": {name: {"name": name, "size": size} for name, size in sizes.items()},
         "loads": [{"name": name, "source": "x", "flat_index": k} for k, name in enumerate("ab")],
         "statements": statements,
         "split": 5,

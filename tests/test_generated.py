@@ -70,7 +70,7 @@ def test_check_generated_under_a_fixed_hash_seed_finds_exactly_the_stale_line(tm
     )
     reported = done.stdout.split("-m codegen check\n", 1)[1].split("\ncheck-generated: ", 1)[0]
     assert reported == "".join(expected), reported[-3000:]
-    assert "-    const double reach_arg_F = " in reported and "+    const double reach_arg_F = " in reported
+    assert "-    double reach_arg_F = " in reported and "+    double reach_arg_F = " in reported
 
 
 def test_check_passes_when_every_file_matches(tmp_path, monkeypatch, capsys):

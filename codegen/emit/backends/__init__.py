@@ -23,7 +23,7 @@ import jinja2
 import numpy as np
 import sympy as sp
 
-from codegen.emit.lower import LoweredKernel
+from codegen.emit.lower import LoweredKernel, Statement, Step
 from codegen.emit.quoting import c_comment, c_string, py_comment, py_docstring
 from codegen.kernel import Argument
 
@@ -68,6 +68,7 @@ def argument_context(a: Argument, direction: str) -> dict:
     return {
         "name": a.name,
         "entries": [_index(a.shape, i) for i in range(a.size)],
+        "shape": list(a.shape),
         "shape_text": shape_text(a.shape),
         "batch_shape_text": "(" + ", ".join(["N", *(str(n) for n in a.shape)]) + ")",
         "doc": a.doc,
@@ -98,48 +99,102 @@ def signature_context(kernel: LoweredKernel) -> dict[str, Any]:
     }
 
 
-def kernel_context(kernel: LoweredKernel, printer: Any, block_printer: Any | None = None) -> dict[str, Any]:
+def _statement_context(st: Statement, printer: Any, block_printer: Any | None) -> dict[str, Any]:
+    """One statement printed (``kernel_context``)."""
+    if st.kind == "stage":
+        return {"kind": "stage", "target": st.target, "step": st.step}
+    if st.kind == "assign":
+        if st.expr is None:
+            raise ValueError(f"assign statement {st.target!r} of step {st.step} carries no expression")
+        code = block_code = printer.doprint(st.expr)
+        if block_printer is not None and any(
+            f.func.__name__ in block_printer.vector_functions for f in st.expr.atoms(sp.Function)
+        ):
+            block_code = block_printer.doprint(st.expr)
+        return {
+            "kind": "assign",
+            "target": st.target,
+            "code": code,
+            "block_code": block_code,
+            "uses": sorted(s.name for s in st.expr.free_symbols),
+            "step": st.step,
+        }
+    if st.guard is None:
+        raise ValueError(f"guard statement {st.target!r} of step {st.step} carries no guard")
+    return {
+        "kind": "guard",
+        "target": st.target,
+        "test": printer.guard_test(st.guard),
+        "mask": printer.guard_test(st.guard, branch_free=True),
+        "code": st.guard.code,
+        "safe": printer.doprint(sp.Rational(repr(st.guard.safe_value))),
+        "uses": [st.target],
+        "step": st.step,
+    }
+
+
+def step_context(step: Step, printer: Any, block_printer: Any | None = None) -> dict[str, Any]:
+    """A step (``codegen.emit.lower.Step``) printed: its statements, what it takes and returns,
+    whether it ``checks`` (has a guard), and ``vector``, whether a statement has a ``block_code``
+    of its own (then its function takes a flag choosing it)."""
+    statements = [_statement_context(st, printer, block_printer) for st in step.statements]
+    return {
+        "name": step.name,
+        "stages": list(step.stages),
+        "kernels": list(step.kernels),
+        "statements": statements,
+        "inputs": list(step.inputs),
+        "returns": list(step.returns),
+        "checks": step.checks,
+        "vector": any(st["kind"] == "assign" and st["block_code"] != st["code"] for st in statements),
+        "size": sum(st["kind"] != "stage" for st in statements),
+    }
+
+
+def step_calls(statements: list[dict[str, Any]], steps: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """``statements`` (a kernel's, or a part's of them) as the steps they run: each run of one
+    step's statements that is the whole step is a ``call`` of its function, a run that is part of
+    one (where a kernel's parts cut a step) ``inline``; each with its ``step`` (context), its
+    ``statements`` and where they are in ``statements`` (``first``, ``stop``)."""
+    runs: list[tuple[int, list[dict[str, Any]]]] = []
+    for k, st in enumerate(statements):
+        if runs and runs[-1][1][0]["step"] == st["step"]:
+            runs[-1][1].append(st)
+        else:
+            runs.append((k, [st]))
+    calls = []
+    for first, run in runs:
+        step = steps[run[0]["step"]]
+        whole = sum(st["kind"] != "stage" for st in run) == step["size"]
+        calls.append(
+            {
+                "kind": "call" if whole else "inline",
+                "step": step,
+                "statements": run,
+                "first": first,
+                "stop": first + len(run),
+            }
+        )
+    return calls
+
+
+def kernel_context(
+    kernel: LoweredKernel, printer: Any, steps: dict[str, dict[str, Any]] | None = None, block_printer: Any = None
+) -> dict[str, Any]:
     """Everything a template needs of one kernel (``signature_context``), its math printed by
     ``printer`` (and each assign statement's as a block loop evaluates it vectorized,
     ``block_code``: by ``block_printer`` where it calls one of its ``vector_functions``, else the
-    same); a backend's ``arguments`` adds the argument formatting of its language."""
+    same), taken from the printed ``steps`` (``step_context`` by name) where given, and the steps it
+    calls (``step_calls``); a backend's ``arguments`` adds the argument formatting of its language."""
     spec = kernel.spec
     shapes = {a.name: a.shape for a in spec.inputs + spec.outputs}
-    statements: list[dict[str, object]] = []
-    for st in kernel.statements:
-        if st.kind == "stage":
-            statements.append({"kind": "stage", "target": st.target})
-        elif st.kind == "assign":
-            if st.expr is None:
-                raise ValueError(f"assign statement {st.target!r} of {spec.name} carries no expression")
-            code = block_code = printer.doprint(st.expr)
-            if block_printer is not None and any(
-                f.func.__name__ in block_printer.vector_functions for f in st.expr.atoms(sp.Function)
-            ):
-                block_code = block_printer.doprint(st.expr)
-            statements.append(
-                {
-                    "kind": "assign",
-                    "target": st.target,
-                    "code": code,
-                    "block_code": block_code,
-                    "uses": sorted(s.name for s in st.expr.free_symbols),
-                }
-            )
-        else:
-            if st.guard is None:
-                raise ValueError(f"guard statement {st.target!r} of {spec.name} carries no guard")
-            statements.append(
-                {
-                    "kind": "guard",
-                    "target": st.target,
-                    "test": printer.guard_test(st.guard),
-                    "mask": printer.guard_test(st.guard, branch_free=True),
-                    "code": st.guard.code,
-                    "safe": printer.doprint(sp.Rational(repr(st.guard.safe_value))),
-                    "uses": [st.target],
-                }
-            )
+    if steps is None:
+        steps = {}
+        for st in kernel.statements:
+            steps.setdefault(st.step, {"statements": [], "size": 0})
+            steps[st.step]["statements"].append(_statement_context(st, printer, block_printer))
+            steps[st.step]["size"] += st.kind != "stage"
+    statements = [st for name in kernel.steps for st in steps[name]["statements"]]
     return {
         **signature_context(kernel),
         "loads": [
@@ -147,6 +202,8 @@ def kernel_context(kernel: LoweredKernel, printer: Any, block_printer: Any | Non
             for leaf, arg, i in kernel.loads
         ],
         "statements": statements,
+        "steps": step_calls(statements, steps),
+        "step_contexts": steps,
         "operations": kernel.operations,
         **_iterative_split(kernel),
         "stores": [
@@ -368,6 +425,7 @@ def _parts(
             "name": name,
             "doc": doc,
             "statements": statements,
+            "steps": step_calls(statements, kernel["step_contexts"]),
             "inputs": inputs,
             "live": live,
             "parameters": parameters,
@@ -551,20 +609,28 @@ class Backend:
         """The names of the files this backend writes for ``machine``."""
         return [pattern.format(machine=machine) for pattern in self.files]
 
-    def render(self, context: dict, kernels: list[LoweredKernel]) -> dict[str, str]:
-        """The files of this backend for one machine: file name -> text."""
+    def render(self, context: dict, kernels: list[LoweredKernel], steps: list[Step]) -> dict[str, str]:
+        """The files of this backend for one machine: file name -> text. ``steps`` are the
+        kernels' steps (``codegen.emit.lower.lower_file``): a function each, in file order, where a
+        kernel or a part of one calls it whole."""
         env = environment()
         printer = self.printer()
+        block_printer = self.block_printer() if self.block_printer else None
         machine = context["machine"]["name"]
         ctx = dict(context)
         ctx["kernels"] = []
+        printed = {s.name: step_context(s, printer, block_printer) for s in steps} if self.prints_math else {}
+        called: set[str] = set()
         for k in kernels:
             if not self.prints_math:
                 ctx["kernels"].append(signature_context(k))
                 continue
-            kernel = kernel_context(k, printer, self.block_printer() if self.block_printer else None)
+            kernel = kernel_context(k, printer, printed, block_printer)
             kernel.update(self.arguments(kernel))
+            runs = [c for part in kernel["parts"] for c in part["steps"]] if kernel.get("blocked") else kernel["steps"]
+            called |= {c["step"]["name"] for c in runs if c["kind"] == "call"}
             ctx["kernels"].append(kernel)
+        ctx["steps"] = [printed[s.name] for s in steps if s.name in called]
         ctx["support"] = {name: support_sha256(name) for name in self.support}
         ctx["prefix"] = machine
         ctx.update(self.machine_context(machine))
