@@ -1012,18 +1012,22 @@ def bench_threshold(machines=None, sizes=tuple(4**k for k in range(9)), runs: in
 
 def bench_excitation(runs: int = 2) -> None:
     """The excitation design with its defaults (5 s period, 5 harmonics, 3 starts), whole calls
-    (base parameters included); only two runs, each takes seconds (target <= 30 s)."""
+    (base parameters included), on both machines; only two runs, each takes seconds (target
+    <= 30 s each; issue 39: the 5-DOF one took 105 s)."""
     from gtau_runtime.identification import excitation
 
-    machine = gt.Gantry3()
-    print(f"{machine.machine}: excitation.optimize with its defaults (5 s period, 5 harmonics, 3 starts):")
-    centre = np.array([[0.5 * sum(machine.workspace[a]) for a in machine.axes]])
-    machine.regressor(centre, 0 * centre, 0 * centre)  # load the kernels
-    results = []
-    seconds, times = median_time(lambda: results.append(excitation.optimize(machine)), runs)
-    spread = f"[{min(times):.1f}..{max(times):.1f}]"
-    label = f"optimize(Gantry3()): median of {runs} {spread}, cond {results[-1].condition:.1f}"
-    report(label, f"{seconds:.1f} s", target(seconds, 30.0))
+    for machine in (gt.Gantry3(), gt.Gantry5()):
+        print(f"{machine.machine}: excitation.optimize with its defaults (5 s period, 5 harmonics, 3 starts):")
+        centre = np.array([[0.5 * sum(machine.workspace[a]) for a in machine.axes]])
+        machine.regressor(centre, 0 * centre, 0 * centre)  # load the kernels
+        results = []
+        seconds, times = median_time(
+            lambda machine=machine, results=results: results.append(excitation.optimize(machine)), runs
+        )
+        spread = f"[{min(times):.1f}..{max(times):.1f}]"
+        name = type(machine).__name__
+        label = f"optimize({name}()): median of {runs} {spread}, cond {results[-1].condition:.1f}"
+        report(label, f"{seconds:.1f} s", target(seconds, 30.0))
 
 
 def bench_generate_3dof() -> None:
@@ -1033,30 +1037,32 @@ def bench_generate_3dof() -> None:
     report("derive + lower + render gantry3: median of 3", f"{seconds:.1f} s", target(seconds, 30.0))
 
 
-def bench_identification(samples: int = 25_000, runs: int = 3) -> None:
-    """Identification from a recording (t, quantized q, noisy tau) of ``samples`` samples at 1 kHz:
-    rates by filtering, the joint-space regressor (forward kinematics inside), friction, and the
-    estimate; median of ``runs``. Target: a user waits seconds, not minutes."""
+def bench_identification(runs: int = 3) -> None:
+    """Identification from a recording (t, quantized q, noisy tau) at 1 kHz: rates by filtering,
+    the joint-space regressor (forward kinematics inside), friction, the estimate with its
+    Newey–West σ and the stability check (four more estimates); median of ``runs``, for 25 000
+    samples of the 3-DOF machine and 40 000 of the 5-DOF one (issue 39). Target: a user waits
+    seconds, not minutes."""
     from gtau_runtime import identification as gid
 
-    print(f"identification of a {samples}-sample recording (1 kHz, 1 µm encoders, 2 % noise), 3-DOF:")
-    m = gt.Gantry3()
-    t = np.arange(samples) * 1e-3
-    excitation = gid.excitation.optimize(m, seed=0)
-    x, xd, xdd = excitation.task(t)
-    truth = {**m.params, "ma1": 5.4, "ma2": 6.1, "ma3": 6.8}
-    friction = {f"Fv{i}": 25.0 for i in (1, 2, 3)} | {f"Fc{i}": 7.0 for i in (1, 2, 3)}
-    clean = gid.simulate(m, x, xd, xdd, truth, friction, noise=0.02, seed=1, t=t)
-    q = np.round(clean.q / 1e-6) * 1e-6
-    for method, limit in (("ols", 10.0), ("wls", 10.0), ("physical", 20.0)):
+    for m, samples in ((gt.Gantry3(), 25_000), (gt.Gantry5(), 40_000)):
+        print(f"identification of a {samples}-sample recording (1 kHz, 1 µm encoders, 2 % noise), {m.machine}:")
+        t = np.arange(samples) * 1e-3
+        excitation = gid.excitation.optimize(m, seed=0)
+        x, xd, xdd = excitation.task(t)
+        truth = {**m.params} | {f"ma{i}": 5.0 + 0.3 * i for i in range(1, m.dof + 1)}
+        friction = {f"Fv{i}": 25.0 for i in range(1, m.dof + 1)} | {f"Fc{i}": 7.0 for i in range(1, m.dof + 1)}
+        clean = gid.simulate(m, x, xd, xdd, truth, friction, noise=0.02, seed=1, t=t)
+        q = np.round(clean.q / 1e-6) * 1e-6
+        for method, limit in (("ols", 10.0), ("wls", 10.0), ("physical", 20.0)):
 
-        def run(method=method):
-            data = gid.Experiment.from_measurements(t, q, clean.tau)
-            return gid.identify(m, data, method=method, friction="coulomb+viscous+offset")
+            def run(method=method, m=m, t=t, q=q, tau=clean.tau):
+                data = gid.Experiment.from_measurements(t, q, tau)
+                return gid.identify(m, data, method=method, friction="coulomb+viscous+offset")
 
-        seconds, times = median_time(run, runs)
-        spread = f"[{min(times):.2f}..{max(times):.2f}]"
-        report(f"{method}: median of {runs} {spread}", f"{seconds:.2f} s", target(seconds, limit))
+            seconds, times = median_time(run, runs)
+            spread = f"[{min(times):.2f}..{max(times):.2f}]"
+            report(f"{method}: median of {runs} {spread}", f"{seconds:.2f} s", target(seconds, limit))
 
 
 def bench_calibration(runs: int = 5, poses: int = 60) -> None:
@@ -1153,6 +1159,17 @@ def latency() -> int:
     return 0
 
 
+def identification() -> int:
+    """``python bench/bench.py identification``: issue 39's figures alone (the excitation
+    design and the identification of both machines)."""
+    print(f"gtau identification bench on {os.cpu_count()} cores, {_cpu_name()}")
+    bench_excitation()
+    bench_identification()
+    missed = [r for r in RESULTS if "MISSED" in r[2]]
+    print(f"{len(missed)} target(s) missed" if missed else "all targets met")
+    return 0
+
+
 def calibration() -> int:
     """``python bench/bench.py calibration``: the calibration figure alone."""
     bench_calibration()
@@ -1189,6 +1206,7 @@ if __name__ == "__main__":
     commands = {
         "latency": latency,
         "calibration": calibration,
+        "identification": identification,
         "simd": simd,
         "compile": compile_time,
         "startup": startup,

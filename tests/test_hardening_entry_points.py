@@ -183,6 +183,35 @@ def test_numbers_as_strings_are_named(m, run, option):
             gid.Experiment.from_measurements(run.t, run.q, run.tau, **{option: "abc"})
 
 
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"covariance": "hac"}, r"^covariance: expected one of newey-west, classical, got str 'hac'"),
+        ({"stability": "yes"}, r"^stability: expected True or False, got str 'yes'"),
+        ({"coulomb_width": -1e-3}, r"^coulomb_width: expected a width from 0 to 1000 m/s, or 3 of them"),
+        ({"coulomb_width": [1e-3, 1e-3]}, r"^coulomb_width: expected a width from 0 to 1000 m/s, or 3 of them"),
+        ({"coulomb_width": float("nan")}, r"^coulomb_width: expected a width from 0 to 1000 m/s"),
+        ({"coulomb_width": "wide"}, r"^coulomb_width: expected a width in m/s, or 3 \(one per actuator\), got str"),
+    ],
+)
+def test_the_friction_model_and_sigma_options_are_checked(m, run, options, message):
+    """issue 39's options of ``identify``: a clear error naming the option."""
+    with pytest.raises(ValueError, match=message):
+        gt.identify(m, run, friction="coulomb+viscous", **options)
+
+
+def test_a_coulomb_width_for_a_built_regression_is_refused(m, run):
+    """A Regression has its friction columns already: another width cannot apply to it."""
+    built = gid.regression(m, run, "coulomb")
+    with pytest.raises(ValueError, match=r"^coulomb_width: run 1 is a Regression, built with its own width"):
+        gt.identify(m, built, friction="coulomb", coulomb_width=1e-4)
+
+
+def test_a_bad_velocity_noise_is_named(run):
+    with pytest.raises(ValueError, match=r"^velocity_noise: expected 3 finite non-negative m/s"):
+        gid.Experiment(run.q, run.qd, run.qdd, run.tau, velocity_noise=[1e-6, -1.0, 1e-6])
+
+
 def test_identify_without_a_machine(run):
     """``identify(None, ...)``: AttributeError."""
     with pytest.raises(

@@ -336,7 +336,9 @@ def test_identification_from_a_measured_file(tmp_path, excitation):
     path = tmp_path / "recording.csv"
     np.savetxt(path, np.column_stack([t, q, exact.tau]), delimiter=",", header=header, comments="", fmt="%.10g")
     measured = gid.load_experiment(path, 3)  # the filter's settling samples dropped at both ends
-    result = gid.identify(m, measured, friction=FRICTION, known=NO_CARRIAGES)
+    # simulate's Coulomb force is the model's smooth sign of width COULOMB_VELOCITY, not a true sign
+    width = gid.COULOMB_VELOCITY
+    result = gid.identify(m, measured, friction=FRICTION, known=NO_CARRIAGES, coulomb_width=width)
     same = exact.select(np.searchsorted(t, measured.t))
     reference = gid.identify(m, same, friction=FRICTION, known=NO_CARRIAGES)
     assert (np.abs(result.base_values - reference.base_values) < 0.2 * reference.base_std).all()

@@ -36,29 +36,9 @@ BARE_FRICTION |= {"Fo1": 3.0, "Fo2": -4.0, "Fo3": 2.5}  # the actuators alone ru
 
 
 def _truth(nominal: dict[str, float], seed: int = 12) -> dict[str, float]:
-    """Physically consistent parameters 5–20 % off nominal: each mass, each link type's inertia
-    across its axis (Ixx = Iyy, a slender link), each axial inertia; a platform whose tool puts
-    its centre of mass at (0.02, 0, -0.08) m from the TCP, inertia about the TCP by the
-    parallel-axis theorem; the carriage masses."""
-    rng = np.random.default_rng(seed)
-
-    def factor() -> float:
-        return 1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.20)
-
-    truth = dict(nominal)
-    for name in MASSES:
-        truth[name] = nominal[name] * factor()
-    for across in (("Isxx", "Isyy"), ("Ilxx", "Ilyy"), ("Itxx", "Ityy")):
-        f = factor()
-        truth.update({name: nominal[name] * f for name in across})
-    for axial in ("Iszz", "Ilzz", "Itzz"):
-        truth[axial] = nominal[axial] * factor()
-    c, mp = np.array([0.02, 0.0, -0.08]), truth["mp"]
-    about_com = np.diag([nominal["Ipxx"], nominal["Ipyy"], nominal["Ipzz"]]) * factor()
-    about_tcp = about_com + mp * (c @ c * np.eye(3) - np.outer(c, c))
-    truth.update(mpcx=mp * c[0], mpcy=mp * c[1], mpcz=mp * c[2])
-    truth.update(Ipxx=about_tcp[0, 0], Ipyy=about_tcp[1, 1], Ipzz=about_tcp[2, 2], **CARRIAGES)
-    return truth
+    """The machine's true parameters: 5–20 % off nominal, a tool, the carriages
+    (``recording.realistic_parameters``)."""
+    return rec.realistic_parameters(nominal, CARRIAGES, seed)
 
 
 class TaskPath:

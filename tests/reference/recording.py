@@ -363,6 +363,42 @@ def disconnected_record(
     return _recorded(t, q_exact, qd, qdd, masses * qdd, None, params, friction, rate, quantum, noise, seed)
 
 
+def redraw(recording: Recording, seed: int) -> Recording:
+    """Another recording of the same motion, as a second run of the machine gives it: fresh
+    force noise (``recording.noise`` of each actuator's RMS, seeded by ``seed``), and the
+    encoders' zero shifted by a random fraction of a quantum (another quantization pattern)."""
+    rng = np.random.default_rng(seed)
+    shift = rng.uniform(0.0, recording.quantum, recording.dof)
+    q, tau = _measure(recording.q_exact + shift, recording.tau_clean, recording.quantum, recording.noise, seed + 1)
+    return replace(recording, q=q - shift, tau=tau, seed=int(seed))
+
+
+def realistic_parameters(nominal: Mapping[str, float], actuators: Mapping[str, float], seed: int = 12) -> dict:
+    """Physically consistent parameters 5–20 % off ``nominal`` (the 19 named): each mass, each
+    link type's inertia across its axis (Ixx = Iyy, a slender link), each axial inertia; a
+    platform whose tool puts its centre of mass at (0.02, 0, -0.08) m from the TCP, inertia about
+    the TCP by the parallel-axis theorem; and the ``actuators``' masses (``ma1`` .., kg)."""
+    rng = np.random.default_rng(seed)
+
+    def factor() -> float:
+        return 1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.20)
+
+    truth = dict(nominal)
+    for name in ("mp", "ms", "ml", "mt"):
+        truth[name] = nominal[name] * factor()
+    for across in (("Isxx", "Isyy"), ("Ilxx", "Ilyy"), ("Itxx", "Ityy")):
+        f = factor()
+        truth.update({name: nominal[name] * f for name in across})
+    for axial in ("Iszz", "Ilzz", "Itzz"):
+        truth[axial] = nominal[axial] * factor()
+    c, mp = np.array([0.02, 0.0, -0.08]), truth["mp"]
+    about_com = np.diag([nominal["Ipxx"], nominal["Ipyy"], nominal["Ipzz"]]) * factor()
+    about_tcp = about_com + mp * (c @ c * np.eye(3) - np.outer(c, c))
+    truth.update(mpcx=mp * c[0], mpcy=mp * c[1], mpcz=mp * c[2])
+    truth.update(Ipxx=about_tcp[0, 0], Ipyy=about_tcp[1, 1], Ipzz=about_tcp[2, 2], **actuators)
+    return truth
+
+
 def cut(recording: Recording, start_s: float, stop_s: float) -> Recording:
     """The samples with start_s <= t < stop_s (s; to a millionth of a sample period), every
     per-sample array sliced alike; times are kept (not shifted to 0)."""

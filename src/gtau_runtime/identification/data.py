@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +91,13 @@ class Experiment:
     t: np.ndarray | None = None
     disconnected: bool = False
     name: str | None = None
+    velocity_noise: np.ndarray | None = None
+    """(n,) m/s: the standard deviation of the noise of ``qd``, where it is known (estimated from
+    the recording by ``from_measurements``, see ``velocity_noise``); it sets the width of the
+    Coulomb term's smooth sign (``regression.coulomb_width_of``)."""
+    source: Measurements | None = field(default=None, repr=False, compare=False)
+    """The measurements and options the rates were derived from (``from_measurements``): what
+    the identification's stability check derives them again from with another cutoff."""
 
     def __post_init__(self) -> None:
         q = _samples("q", self.q)
@@ -102,6 +109,19 @@ class Experiment:
         object.__setattr__(self, "disconnected", flag("disconnected", self.disconnected))
         if self.name is not None and not isinstance(self.name, str):
             raise ValueError(f"name: expected a string or None, got {describe(self.name)}")
+        if self.velocity_noise is not None:
+            noise = _real_array("velocity_noise", self.velocity_noise, f"({q.shape[1]},) m/s, one per actuator")
+            noise = np.asarray(noise, dtype=np.float64)
+            if noise.shape != (q.shape[1],) or not (np.isfinite(noise) & (noise >= 0) & (noise <= MAX_MAGNITUDE)).all():
+                raise ValueError(
+                    f"velocity_noise: expected {q.shape[1]} finite non-negative m/s (one per actuator), got "
+                    f"{short(noise.tolist())}"
+                )
+            object.__setattr__(self, "velocity_noise", noise)
+        if self.source is not None and not isinstance(self.source, Measurements):
+            raise ValueError(
+                f"source: expected None or the Measurements of from_measurements, got {describe(self.source)}"
+            )
 
     @property
     def samples(self) -> int:
@@ -114,17 +134,20 @@ class Experiment:
         return "disconnected" if self.disconnected else "connected"
 
     def _replace(self, **changes) -> Experiment:
-        fields = {k: getattr(self, k) for k in ("q", "qd", "qdd", "tau", "t", "disconnected", "name")}
+        names = ("q", "qd", "qdd", "tau", "t", "disconnected", "name", "velocity_noise", "source")
+        fields = {k: getattr(self, k) for k in names}
         return Experiment(**(fields | changes))
 
     def with_forces(self, tau: np.ndarray) -> Experiment:
         """The same motion with other forces (e.g. another noise realisation)."""
-        return self._replace(tau=tau)
+        return self._replace(tau=tau, source=None)
 
     def select(self, index) -> Experiment:
         """The samples ``index`` (a slice, mask or index array)."""
         t = None if self.t is None else self.t[index]
-        return self._replace(q=self.q[index], qd=self.qd[index], qdd=self.qdd[index], tau=self.tau[index], t=t)
+        return self._replace(
+            q=self.q[index], qd=self.qd[index], qdd=self.qdd[index], tau=self.tau[index], t=t, source=None
+        )
 
     def split(self, fraction: float) -> tuple[Experiment, Experiment]:
         """(first ``fraction`` of the samples, the rest): estimation and held-out validation."""
@@ -149,7 +172,8 @@ class Experiment:
         """Rates of measured q (see the module docstring): zero-phase Butterworth at ``cutoff`` Hz
         and central differences, the filter's settling samples dropped at both ends; or, with
         ``period`` (s), the average of the record's whole periods differentiated in the frequency
-        domain (harmonics up to ``cutoff``). ``filter_forces`` filters tau with q's filter."""
+        domain (harmonics up to ``cutoff``). ``filter_forces`` filters tau with q's filter. The
+        result knows its rates' noise (``velocity_noise``) and the measurements (``source``)."""
         q = _samples("q", q)
         tau = _samples("tau", tau, q.shape)
         t = _time(t, q.shape[0])
@@ -161,7 +185,9 @@ class Experiment:
         disconnected = flag("disconnected", disconnected)
         if period is not None:
             period = real_number("period", period, "a positive number of seconds", lambda v: v > 0)
-            return _periodic(t, q, tau, rate, cutoff, period, disconnected, name)
+        source = Measurements(t, q, tau, cutoff, filter_forces, period)
+        if period is not None:
+            return _periodic(t, q, tau, rate, cutoff, period, disconnected, name, source)
         settle = _check_settling(q.shape[0], rate, cutoff)
         sos = scipy.signal.butter(FILTER_ORDER, cutoff, fs=rate, output="sos")
         q_f = scipy.signal.sosfiltfilt(sos, q, axis=0)
@@ -169,7 +195,54 @@ class Experiment:
         qd = np.gradient(q_f, t, axis=0)
         qdd = np.gradient(qd, t, axis=0)
         kept = slice(settle, q.shape[0] - settle)
-        return cls(q_f[kept], qd[kept], qdd[kept], tau_f[kept], t[kept], disconnected, name)
+        noise = velocity_noise(q[kept] - q_f[kept], rate, cutoff)
+        return cls(q_f[kept], qd[kept], qdd[kept], tau_f[kept], t[kept], disconnected, name, noise, source)
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """What a recording measured, t (N,) s, q (N, n) m and tau (N, n) N, and the options its rates
+    were derived with (``Experiment.from_measurements``)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    tau: np.ndarray
+    cutoff: float
+    filter_forces: bool
+    period: float | None
+
+    def experiment(self, cutoff: float, disconnected: bool = False, name: str | None = None) -> Experiment:
+        """The experiment of these measurements with the rates derived at another ``cutoff`` (Hz)."""
+        return Experiment.from_measurements(
+            self.t, self.q, self.tau, cutoff, self.filter_forces, self.period, disconnected, name
+        )
+
+
+def velocity_noise(residual: np.ndarray, rate: float, cutoff: float) -> np.ndarray:
+    """(n,) m/s: the standard deviation of the noise in the rates of a recording filtered at
+    ``cutoff`` Hz (zero-phase Butterworth, then central differences), from ``residual`` = q
+    minus filtered q (N, n) m. The noise of q is taken as white: the residual holds the part of
+    it the filter removes, ‖δ − h‖² of its variance (h the zero-phase impulse response), and the
+    rates the part ‖D·h‖² (D the central difference at ``rate``); so
+    σ_q̇ = RMS(residual)·‖D·h‖/‖δ − h‖. Encoder quantization is such a noise where the axis moves
+    through several quanta per sample; where it stands still it adds nothing, which makes this
+    an upper estimate there."""
+    removed, rates = _noise_gains(float(rate), float(cutoff))
+    rms = np.sqrt(np.mean(residual**2, axis=0))
+    return rms * rates / removed
+
+
+@functools.lru_cache(maxsize=16)
+def _noise_gains(rate: float, cutoff: float) -> tuple[float, float]:
+    """(‖δ − h‖, ‖D·h‖) of the zero-phase filter at ``cutoff`` Hz and ``rate`` Hz (see ``velocity_noise``)."""
+    half = max(2 * settling_samples(rate, cutoff), 50)  # beyond sosfiltfilt's padding at any cutoff
+    pulse = np.zeros(2 * half + 1)
+    pulse[half] = 1.0
+    sos = scipy.signal.butter(FILTER_ORDER, cutoff, fs=rate, output="sos")
+    response = scipy.signal.sosfiltfilt(sos, pulse)
+    removed = float(np.linalg.norm(pulse - response))
+    rates = float(np.linalg.norm(np.gradient(response) * rate))
+    return removed, rates
 
 
 def settling_samples(rate: float, cutoff: float, order: int = FILTER_ORDER, tail: float = SETTLING_TAIL) -> int:
@@ -301,7 +374,7 @@ def _sample_rate(t: np.ndarray) -> float:
     return rate
 
 
-def _periodic(t, q, tau, rate, cutoff, period, disconnected, name) -> Experiment:
+def _periodic(t, q, tau, rate, cutoff, period, disconnected, name, source: Measurements) -> Experiment:
     """One averaged period, rates from the harmonics up to ``cutoff`` (see the module docstring)."""
     per_period = period * rate
     if not per_period <= q.shape[0]:  # also inf
@@ -327,7 +400,13 @@ def _periodic(t, q, tau, rate, cutoff, period, disconnected, name) -> Experiment
     q_band = np.fft.irfft(spectrum, n=samples, axis=0)
     qd = np.fft.irfft(iw * spectrum, n=samples, axis=0)
     qdd = np.fft.irfft(iw * iw * spectrum, n=samples, axis=0)
-    return Experiment(q_band, qd, qdd, tau_mean, t[:samples], disconnected, name)
+    # the noise of the averaged period: σ_q²/periods per sample, white; the harmonics kept carry
+    # 2/samples of it each, times ω² in the rates
+    residual = (q[:used].reshape(periods, samples, -1) - q_band[None]).reshape(used, -1)
+    sigma_q = np.sqrt(np.mean(residual**2, axis=0) / max(1.0 - keep.sum() * 2.0 / used, 0.5))
+    gain = np.sqrt(2.0 / samples * np.sum((2 * np.pi * frequency[keep]) ** 2))
+    noise = sigma_q / np.sqrt(periods) * gain
+    return Experiment(q_band, qd, qdd, tau_mean, t[:samples], disconnected, name, noise, source)
 
 
 MAX_MAGNITUDE = 1e12

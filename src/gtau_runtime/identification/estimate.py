@@ -1,8 +1,11 @@
 """Estimation: least squares on the base parameters, and physically consistent estimates.
 
-* ``ols``: θ_b = argmin ‖Y_b·θ_b − τ‖ over the stacked samples of every run; covariance
-  σ²·(Y_bᵀY_b)⁻¹ with σ² = ‖residual‖²/(rows − rank) (by the SVD of the column-scaled Y_b, never
-  an inverse of a singular matrix); σ and %σ = 100·σ/|θ| per base parameter.
+* ``ols``: θ_b = argmin ‖Y_b·θ_b − τ‖ over the stacked samples of every run (by the SVD of the
+  column-scaled Y_b, never an inverse of a singular matrix); σ and %σ = 100·σ/|θ| per base
+  parameter from the Newey–West covariance (``covariance.py``: residuals correlated in time, as
+  a filtered recording's are), or with ``covariance="classical"`` from σ²·(Y_bᵀY_b)⁻¹,
+  σ² = ‖residual‖²/(rows − rank). Both are reported; ``result.covariance_kind`` says which one
+  ``std``, ``base_std`` and ``identifiable`` use.
 * ``wls``: the same with the rows of each run and actuator weighted by 1/σ_ri, σ_ri the standard
   deviation of that run's and actuator's OLS residual (actuators differ in force scale and noise,
   runs in conditions); covariance (Y_bᵀ·W·Y_b)⁻¹.
@@ -25,7 +28,11 @@ What the data determine. The base parameters come from the machine's structure, 
 experiment: a column-pivoted QR of the regressor over random motion of every kind of run in the
 data (``structural_base``). A parameter is *identifiable* when it is a base parameter by itself
 (no other parameter regroups with it) and its %σ is below ``POOR_STD``; everything else is a
-combination, or too weakly excited, and is reported as such. Data that do not excite the base
+combination, or too weakly excited, and is reported as such. And it must be *stable*: the
+friction model has free choices — the width of the Coulomb term's smooth sign, the cutoff of
+the rates' filter — and a parameter whose estimate moves by more than ``STABILITY_LIMIT`` σ
+when they change within their range (``WIDTH_FACTORS``, ``CUTOFF_FACTORS``) is determined by
+those choices, not by the data (``result.shifts``). Data that do not excite the base
 parameters at all (a static, too short or degenerate recording) raise a ``ValueError`` naming
 the least excited combination, instead of returning confident nonsense.
 """
@@ -38,8 +45,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gtau_runtime.identification._inputs import choice, describe, real_number, short, whole_number
+from gtau_runtime.identification._inputs import choice, describe, flag, real_number, short, whole_number
 from gtau_runtime.identification.base import BaseParameters, base_parameters
+from gtau_runtime.identification.covariance import newey_west
 from gtau_runtime.identification.data import Experiment
 from gtau_runtime.identification.regression import (
     KINDS,
@@ -131,6 +139,16 @@ UNEXCITED = 1e-6
 motion is not excited by the recording (a machine at rest: only round-off in its rates)."""
 AT_BOUND = 1e-7
 """Relative distance of a physically consistent estimate to its bound that counts as "at bound"."""
+COVARIANCES = ("newey-west", "classical")
+WIDTH_FACTORS = (0.5, 2.0)
+"""The stability check's Coulomb widths, relative to each run's (the rates' noise is estimated
+to tens of %; a factor of 2 either way covers it with room)."""
+CUTOFF_FACTORS = (0.75, 1.5)
+"""The stability check's cutoffs of the rates' filter, relative to each run's (15 and 30 Hz for
+the default 20 Hz), for runs whose measurements are known (``Experiment.source``)."""
+STABILITY_LIMIT = 2.0
+"""σ (the covariance used) by which a parameter's estimate may move over the stability check's
+alternatives and still count as determined by the data."""
 
 
 def parameter_unit(name: str) -> str:
@@ -269,6 +287,21 @@ class IdentificationResult:
     friction at 0, a body's pseudo-inertia singular)."""
     model: object = None
     parameterization: str = "named"
+    covariance_kind: str = "newey-west"
+    """Which covariance ``std``, ``base_std`` and ``identifiable`` use: ``"newey-west"`` or ``"classical"``."""
+    classical_std: np.ndarray | None = None
+    """σ of each base parameter by the classical covariance σ²·(Y_bᵀWY_b)⁻¹ (independent residuals)."""
+    newey_west_std: np.ndarray | None = None
+    """σ of each base parameter by the Newey–West covariance."""
+    bandwidths: tuple[int, ...] = ()
+    """The Newey–West bandwidth (samples) of each run."""
+    shifts: np.ndarray | None = None
+    """Per base parameter: the largest move of its least-squares estimate over the stability
+    check's alternatives, in σ; None where not checked."""
+    alternatives: tuple[str, ...] = ()
+    """The stability check's alternatives (e.g. ``"Coulomb width x0.5"``)."""
+    coulomb_widths: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    """Run -> the Coulomb term's smooth-sign width (m/s) per actuator, where known."""
 
     @property
     def base(self) -> list[str]:
@@ -282,15 +315,26 @@ class IdentificationResult:
             return 100.0 * self.base_std / np.abs(self.base_values)
 
     @property
+    def unstable(self) -> tuple[str, ...]:
+        """Base parameters (expressions) whose estimate moved by more than ``STABILITY_LIMIT`` σ
+        over the stability check's alternatives."""
+        if self.shifts is None:
+            return ()
+        expressions = self.structure.expressions()
+        return tuple(expressions[k] for k in np.flatnonzero(~(self.shifts <= STABILITY_LIMIT)))
+
+    @property
     def identifiable(self) -> tuple[str, ...]:
         """The parameters the data determine alone: base parameters by themselves (nothing
-        regroups with them) whose %σ is below ``POOR_STD`` (known parameters are not identified)."""
+        regroups with them) whose %σ is below ``POOR_STD`` and whose estimate is stable over the
+        friction model's free choices (known parameters are not identified)."""
         alone = set(self.structure.identifiable_alone)
         relative = self.relative_std
+        stable = np.ones(len(relative), bool) if self.shifts is None else self.shifts <= STABILITY_LIMIT
         return tuple(
             self.structure.names[j]
             for k, j in enumerate(self.structure.base)
-            if self.structure.names[j] in alone and relative[k] < POOR_STD
+            if self.structure.names[j] in alone and relative[k] < POOR_STD and stable[k]
         )
 
     @property
@@ -348,8 +392,8 @@ class IdentificationResult:
                 sigmas = ", ".join(f"{a} {v:.3g} N" for a, v in run.sigma.items())
                 lines.append(f"| {run.name} | {run.kind} | {run.samples} | {fits} | {sigmas} |")
             lines.append("")
-        header = "| base parameter | unit | nominal | estimate | vs nominal | σ | %σ | status |"
-        rule = "|---|---|---:|---:|---:|---:|---:|---|"
+        header = "| base parameter | unit | nominal | estimate | vs nominal | σ | %σ | σ classical | status |"
+        rule = "|---|---|---:|---:|---:|---:|---:|---:|---|"
         if truth:
             header += " true | error % |"
             rule += "---:|---:|"
@@ -358,13 +402,17 @@ class IdentificationResult:
         nominal = self.nominal_base
         alone = set(self.structure.identifiable_alone)
         identified = set(self.identifiable)
+        unstable = set(self.unstable)
         relative = self.relative_std
+        classical = self.base_std if self.classical_std is None else self.classical_std
         for k, expression in enumerate(self.structure.expressions()):
             name = self.structure.names[self.structure.base[k]]
             involved = set(_involved(self.structure, k))
             bound = bool(involved & set(self.at_bound))
             if name in identified:
                 status = "identified"
+            elif name in alone and expression in unstable and relative[k] < POOR_STD and self.shifts is not None:
+                status = f"unstable (moves {self.shifts[k]:.3g} σ)"
             elif name in alone:
                 status = f"weak (%σ ≥ {POOR_STD:g})"
             else:
@@ -375,7 +423,7 @@ class IdentificationResult:
             percent = "—" if bound else _percent(relative[k])
             row = (
                 f"| {expression} | {parameter_unit(name)} | {nominal[k]:.6g} | {self.base_values[k]:.6g} | {deviation} "
-                f"| {self.base_std[k]:.3g} | {percent} | {status} |"
+                f"| {self.base_std[k]:.3g} | {percent} | {classical[k]:.3g} | {status} |"
             )
             if true_base is not None:  # (there are true values)
                 error = (
@@ -389,10 +437,31 @@ class IdentificationResult:
         lines.append("Fit (eq. 6.15): " + ", ".join(f"{a} {v:.2f} %" for a, v in self.fit.items()))
         lines.append("")
         lines.append(
-            "Identified alone (a base parameter by itself, %σ < {:g}): {}.".format(
+            "Identified alone (a base parameter by itself, %σ < {:g}, stable): {}.".format(
                 POOR_STD, ", ".join(self.identifiable) or "none"
             )
         )
+        lines.append("")
+        lines.append(self._sigma_note())
+        if self.coulomb_widths:
+            widths = "; ".join(
+                f"{run}: " + ", ".join(f"{1e6 * w:.3g}" for w in values) for run, values in self.coulomb_widths.items()
+            )
+            lines.append("")
+            lines.append(f"Coulomb smooth-sign width per actuator (µm/s): {widths}.")
+        lines.append("")
+        if self.shifts is None:
+            lines.append("Stability not checked (the runs were given as regressions, or stability=False).")
+        else:
+            moved = ", ".join(f"{e} ({self.shifts[self.base.index(e)]:.3g} σ)" for e in self.unstable)
+            lines.append(
+                f"Stability over {', '.join(self.alternatives)}: "
+                + (
+                    f"moved by more than {STABILITY_LIMIT:g} σ: {moved}."
+                    if moved
+                    else f"every estimate within {STABILITY_LIMIT:g} σ."
+                )
+            )
         weak = [k for k in range(self.structure.rank) if not relative[k] < POOR_STD]
         if weak:
             lines.append("")
@@ -428,6 +497,16 @@ class IdentificationResult:
                 + ", ".join(f"{b} {v:.3g}" for b, v in self.margins.items())
             )
         return "\n".join(lines) + "\n"
+
+    def _sigma_note(self) -> str:
+        """Which σ the report and ``identifiable`` use, and what the other one is."""
+        if self.covariance_kind == "classical":
+            return "σ: classical (used), σ²·(YᵀWY)⁻¹ for independent residuals; Newey–West not used."
+        lags = ", ".join(str(b) for b in self.bandwidths)
+        return (
+            f"σ: Newey–West (used), for residuals correlated in time (bandwidth {lags} samples per run); "
+            "σ classical: σ²·(YᵀWY)⁻¹, for independent residuals."
+        )
 
 
 def _percent(value: float) -> str:
@@ -479,20 +558,54 @@ def _stacked(blocks: list[np.ndarray], taus: list[np.ndarray], weights: list[np.
     return A, b
 
 
-def _least_squares(blocks: list[np.ndarray], taus: list[np.ndarray], weights: list[np.ndarray]):
-    """Weighted least squares over the stacked samples of every run, by the SVD of the
-    column-scaled system: (θ_b, covariance, residual (N_r, n) per run)."""
+def _tall_svd(A: np.ndarray, b: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(singular values s, Vᵀ, Uᵀ·b or None) of a tall A = U·diag(s)·Vᵀ, by the SVD of the R of
+    a QR of [A | b] (Householder, as stable as the SVD of A, and ~10 times faster for the
+    rows of a recording: the small R is all the SVD sees; the column of R beside A's is Qᵀb)."""
+    rows, columns = A.shape
+    if rows <= columns + 1:
+        U, s, Vt = np.linalg.svd(A, full_matrices=False)
+        return s, Vt, None if b is None else U.T @ b
+    R = np.asarray(np.linalg.qr(A if b is None else np.column_stack([A, b]), mode="r"))
+    U, s, Vt = np.linalg.svd(R[:columns, :columns])
+    return s, Vt, None if b is None else U.T @ R[:columns, columns]
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """A least-squares estimate: θ_b, the residual (N_r, n) of each run, its classical and
+    Newey–West covariances and the latter's bandwidth per run."""
+
+    theta: np.ndarray
+    residuals: list[np.ndarray]
+    classical: np.ndarray
+    newey_west: np.ndarray
+    bandwidths: tuple[int, ...]
+
+
+def _solution(blocks: list[np.ndarray], taus: list[np.ndarray], weights: list[np.ndarray]):
+    """(θ_b, column scale, singular values, Vᵀ) of the weighted least squares over the stacked
+    samples of every run, by the SVD of the column-scaled system."""
     A, b = _stacked(blocks, taus, weights)
     scale = np.linalg.norm(A, axis=0)
     scale[scale == 0] = 1.0
-    U, s, Vt = np.linalg.svd(A / scale, full_matrices=False)
-    theta = (Vt.T @ ((U.T @ b) / s)) / scale
+    s, Vt, projected = _tall_svd(A / scale, b)
+    assert projected is not None
+    return (Vt.T @ (projected / s)) / scale, scale, s, Vt
+
+
+def _least_squares(blocks: list[np.ndarray], taus: list[np.ndarray], weights: list[np.ndarray]) -> _Solve:
+    """Weighted least squares with its covariances (see ``_Solve``)."""
+    theta, scale, s, Vt = _solution(blocks, taus, weights)
     residuals = [tau - Y @ theta for Y, tau in zip(blocks, taus)]
-    dof = A.shape[0] - A.shape[1]
+    rows = sum(Y.shape[0] * Y.shape[1] for Y in blocks)
+    dof = rows - len(theta)
     weighted = sum(float(np.sum((r * w) ** 2)) for r, w in zip(residuals, weights))
     sigma2 = weighted / dof if dof > 0 else np.nan
-    covariance = sigma2 * ((Vt.T / s**2) @ Vt) / np.outer(scale, scale)
-    return theta, covariance, residuals
+    inverse = (Vt.T / s**2) @ Vt
+    classical = sigma2 * inverse / np.outer(scale, scale)
+    hac, lags = newey_west(blocks, residuals, weights, scale, inverse)
+    return _Solve(theta, residuals, classical, hac, tuple(lags))
 
 
 def _check_excitation(blocks: list[np.ndarray], base: BaseParameters) -> None:
@@ -517,7 +630,7 @@ def _check_excitation(blocks: list[np.ndarray], base: BaseParameters) -> None:
             f"data: these base parameters have no effect on the recorded forces: {', '.join(unseen)} — a static or "
             "unexcited recording (move every actuator, e.g. along gt.excitation.optimize), or fix them with known="
         )
-    _, s, Vt = np.linalg.svd(A / norms, full_matrices=False)
+    s, Vt, _ = _tall_svd(A / norms)
     condition = s[0] / s[-1] if s[-1] > 0 else np.inf
     if not condition < EXCITATION_LIMIT:
         weakest = np.argsort(-np.abs(Vt[-1]))[:3]
@@ -540,6 +653,9 @@ def identify(
     parameterization: str = "named",
     known: dict[str, float] | None = None,
     decimate: int | None = None,
+    covariance: str = "newey-west",
+    coulomb_width=None,
+    stability: bool = True,
 ) -> IdentificationResult:
     """Identify ``model``'s parameters from ``data``.
 
@@ -554,6 +670,11 @@ def identify(
     parameters, friction 0) apply to ``physical``. ``parameterization``: the ``"named"``
     parameters (19 of ``[inertial]`` and the actuator masses) or ``"barycentric"`` (ten per rigid
     body, no symmetry assumed, and the actuator masses; ``model.barycentric_params``).
+    ``covariance``: ``"newey-west"`` (residuals correlated in time) or ``"classical"``, the one
+    σ and ``identifiable`` use (both are reported). ``coulomb_width`` (m/s, one or one per
+    actuator): the Coulomb term's smooth-sign width for every experiment, by default from each
+    one's rates' noise (``regression``). ``stability``: check that each parameter's estimate
+    holds when the friction model's free choices change (see the module docstring).
     """
     check_model(model)
     method = choice("method", method, METHODS)
@@ -567,7 +688,9 @@ def identify(
     terms = friction_terms(friction)
     if base is not None and not isinstance(base, BaseParameters):
         raise ValueError(f"base: expected None or the BaseParameters of structural_base, got {describe(base)}")
-    runs = _as_regressions(model, data, friction, parameterization, decimate)
+    covariance_kind = choice("covariance", covariance, COVARIANCES)
+    stability = flag("stability", stability)
+    runs, sources = _as_regressions(model, data, friction, parameterization, decimate, coulomb_width)
     for i, run in enumerate(runs):
         if run.dof != model.dof:
             raise ValueError(f"data: run {i + 1} has {run.dof} actuators, the machine has {model.dof}")
@@ -588,17 +711,22 @@ def identify(
         base = structural_base(model, friction, parameterization=parameterization, kinds=kinds, known=tuple(fixed))
     if list(base.names) != [names[k] for k in free]:
         raise ValueError("base: computed for other parameters than this regression's")
-    full_blocks = [r.columns(names) for r in runs]
-    taus = [r.tau - (Y[..., fixed_index] @ fixed_values if fixed_index else 0.0) for r, Y in zip(runs, full_blocks)]
-    blocks = [base.reduce(Y[..., free]) for Y in full_blocks]
+    layout = _Layout(names, free, fixed_index, fixed_values, base)
+    full_blocks, blocks, taus = layout.system(runs)
     _check_excitation(blocks, base)
     ones = [np.ones(r.dof) for r in runs]
-    theta, covariance, residuals = _least_squares(blocks, taus, ones)
+    solve = _least_squares(blocks, taus, ones)
     weights = ones
     if method != "ols":
-        weights = [_weights(res, tau) for res, tau in zip(residuals, taus)]
-        theta, covariance, residuals = _least_squares(blocks, taus, weights)
-    std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+        weights = [_weights(res, tau) for res, tau in zip(solve.residuals, taus)]
+        solve = _least_squares(blocks, taus, weights)
+    theta, residuals = solve.theta, solve.residuals
+    cov = solve.newey_west if covariance_kind == "newey-west" else solve.classical
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    shifts, alternatives = None, ()
+    if stability:
+        options = (friction, parameterization, decimate, coulomb_width)
+        shifts, alternatives = _stability(model, runs, sources, options, layout, weights, theta, std)
     full = None
     margins: dict[str, float] = {}
     at_bound: tuple[str, ...] = ()
@@ -643,7 +771,7 @@ def identify(
         fit=dict(zip(actuators, total_fit.tolist())),
         base_values=theta,
         base_std=std,
-        covariance=covariance,
+        covariance=cov,
         actuators=actuators,
         full=full,
         margins=margins,
@@ -654,7 +782,83 @@ def identify(
         at_bound=at_bound,
         model=model,
         parameterization=parameterization,
+        covariance_kind=covariance_kind,
+        classical_std=np.sqrt(np.maximum(np.diag(solve.classical), 0.0)),
+        newey_west_std=np.sqrt(np.maximum(np.diag(solve.newey_west), 0.0)),
+        bandwidths=tuple(solve.bandwidths),
+        shifts=shifts,
+        alternatives=alternatives,
+        coulomb_widths={
+            r.name or f"run {i + 1}": tuple(r.coulomb_width.tolist())
+            for i, r in enumerate(runs)
+            if r.coulomb_width is not None and "coulomb" in r.friction
+        },
     )
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """How the runs' regressions make the estimate's system: every column ``names``, the
+    ``free`` ones (indices) reduced to the ``base`` parameters, the known ones (``fixed_index``,
+    ``fixed_values``) moved to the forces."""
+
+    names: list[str]
+    free: list[int]
+    fixed_index: list[int]
+    fixed_values: np.ndarray
+    base: BaseParameters
+
+    def system(self, runs: list[Regression]) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+        """(every column, the base columns, the forces less the known parameters' share) per run."""
+        full = [r.columns(self.names) for r in runs]
+        known = self.fixed_index
+        taus = [r.tau - (Y[..., known] @ self.fixed_values if known else 0.0) for r, Y in zip(runs, full)]
+        return full, [self.base.reduce(Y[..., self.free]) for Y in full], taus
+
+
+def _stability(model, runs, sources, options, layout: _Layout, weights, theta, std):
+    """(the largest move of each base parameter's estimate in σ, the alternatives) over the
+    friction model's free choices: each run's Coulomb width times ``WIDTH_FACTORS`` and, for runs
+    from measurements, the rates' cutoff times ``CUTOFF_FACTORS``; (None, ()) when no run can be
+    rebuilt (runs given as regressions)."""
+    friction, parameterization, decimate, width = options
+    coulomb = "coulomb" in friction_terms(friction)
+    shifts = np.zeros(len(theta))
+    alternatives = []
+    variants = [(f"Coulomb width x{f:g}", "width", f) for f in (WIDTH_FACTORS if coulomb else ())]
+    variants += [(f"rate filter cutoff x{f:g}", "cutoff", f) for f in CUTOFF_FACTORS]
+    for label, what, factor in variants:
+        rebuilt = [_rebuilt(model, run, source, what, factor, options) for run, source in zip(runs, sources)]
+        if all(new is run for new, run in zip(rebuilt, runs)):
+            continue
+        _, blocks, taus = layout.system(rebuilt)
+        moved = _solution(blocks, taus, weights)[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shifts = np.fmax(shifts, np.abs(moved - theta) / std)
+        alternatives.append(label)
+    if not alternatives:
+        return None, ()
+    return shifts, tuple(alternatives)
+
+
+def _rebuilt(model, run: Regression, source: Experiment | None, what: str, factor: float, options) -> Regression:
+    """``run`` again with its Coulomb width or its rates' cutoff times ``factor``; ``run`` itself
+    where it has no experiment to rebuild from (or the cutoff leaves the filter's range)."""
+    friction, parameterization, decimate, width = options
+    if source is None:
+        return run
+    if what == "width":
+        if run.coulomb_width is None:
+            return run
+        return regression(model, source, friction, parameterization, decimate, coulomb_width=run.coulomb_width * factor)
+    measurements = source.source
+    if measurements is None:
+        return run
+    try:
+        again = measurements.experiment(measurements.cutoff * factor, source.disconnected, source.name)
+    except ValueError:  # beyond Nyquist, or the record too short for the filter
+        return run
+    return regression(model, again, friction, parameterization, decimate, coulomb_width=width)
 
 
 MAX_REGULARIZATION = 1e12
@@ -710,8 +914,11 @@ def _between(low: float, high: float) -> Callable[[float], bool]:
     return lambda value: low <= value <= high
 
 
-def _as_regressions(model, data, friction: str | None, parameterization: str, decimate) -> list[Regression]:
-    """``data`` as a list of runs (see ``identify``)."""
+def _as_regressions(
+    model, data, friction: str | None, parameterization: str, decimate, width
+) -> tuple[list[Regression], list[Experiment | None]]:
+    """``data`` as a list of runs (see ``identify``), and the experiment each was built from
+    (None for a run given as a regression)."""
     if isinstance(data, (Experiment, Regression)):
         runs = [data]
     elif isinstance(data, (tuple, list)) and data and all(isinstance(d, (Experiment, Regression)) for d in data):
@@ -723,16 +930,21 @@ def _as_regressions(model, data, friction: str | None, parameterization: str, de
     else:
         raise ValueError("data: expected an Experiment, a Regression, (q, qd, qdd, tau), (t, q, tau) or a list of runs")
     out = []
-    for run in runs:
+    for i, run in enumerate(runs):
         if isinstance(run, Regression):
             if run.friction != friction_terms(friction):
                 raise ValueError(f"friction: the regression was built with {'+'.join(run.friction) or 'none'}")
             if run.parameterization != parameterization:
                 raise ValueError(f"parameterization: the regression was built with {run.parameterization!r}")
+            if width is not None:
+                raise ValueError(
+                    f"coulomb_width: run {i + 1} is a Regression, built with its own width"
+                    " (give the Experiment instead)"
+                )
             out.append(run if decimate is None else parallel_filter(run, decimate))
         else:
-            out.append(regression(model, run, friction, parameterization, decimate))
-    return out
+            out.append(regression(model, run, friction, parameterization, decimate, width))
+    return out, [run if isinstance(run, Experiment) else None for run in runs]
 
 
 def _nominal(model, names: list[str], parameterization: str, nominal: dict[str, float] | None) -> np.ndarray:

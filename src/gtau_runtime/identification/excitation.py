@@ -16,7 +16,7 @@ column scaling to unit norm (the condition number of the equilibrated regressor:
 of the parameters' units). scipy's L-BFGS-B minimises its logarithm from several random
 starts. Its gradient is the forward difference scipy would take itself (the same steps), but
 the 1 + 2·n·L candidates are evaluated together: one regressor batch (on one Numba thread, see
-``THREADS``), one stacked QR and the SVDs of the small triangular factors.
+``THREADS``), one stacked CholeskyQR2 and the SVDs of the small triangular factors.
 
 A run (``FourierTrajectory.run(periods, ramp)``) multiplies the periodic deviation from the
 centre by a window W(t): the septic smoothstep w(s) = 35s⁴ − 84s⁵ + 70s⁶ − 20s⁷ (w' = w'' = w'''
@@ -65,7 +65,7 @@ MAX_RAMP_PERIODS = 20
 PEAK_HEADROOM = 0.01
 """A trajectory without limits (built by hand) ramps within its steady peaks plus this share."""
 THREADS = 1
-"""Numba threads of the optimiser's regressor batches (a few thousand samples, about a millisecond
+"""Numba and BLAS threads of the optimiser's regressor batches and products (a few thousand samples, about a millisecond
 on one thread: too little work to share out; on a loaded 2-core machine the parallel launch
 waits for the busy core, several milliseconds per call). None: Numba's configured number."""
 
@@ -80,18 +80,52 @@ def scaled_condition(Y: np.ndarray) -> float:
 
 
 def _scaled_conditions(Y: np.ndarray) -> np.ndarray:
-    """``scaled_condition`` of each regressor Y[k] (rows x columns) of a stack (B, rows, columns):
-    from the triangular factor R of Y = Q·R, whose columns have the norms of Y's (Q orthonormal),
-    so that the SVD is of the small R·D."""
-    r = np.linalg.qr(Y, mode="r")
-    norms = np.sqrt(np.einsum("bij,bij->bj", r, r))
+    """``scaled_condition`` of each regressor Y[k] (rows x columns) of a stack (B, rows, columns),
+    from a triangular factor R of its column-scaled form Y·D = Q·R (Q orthonormal), so that the
+    SVD is of the small R. R by CholeskyQR2 (Fukaya et al. 2014: the Cholesky factor of the Gram
+    matrix, then once more of Q's; matrix products only, 3-5 times faster here than Householder
+    QR and as accurate while cond(Y·D) < 1e8); Householder for the candidates beyond
+    ``CHOLESKY_QR_LIMIT`` or whose Gram matrix is not positive definite in floating point."""
+    norms = np.sqrt(np.einsum("bij,bij->bj", Y, Y))
     ok = (norms > 0).all(axis=1)
     out = np.full(Y.shape[0], np.inf)
     if ok.any():
-        s = np.linalg.svd(r[ok] / norms[ok][:, None, :], compute_uv=False)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out[ok] = s[:, 0] / s[:, -1]
+        out[ok] = _conditions(Y[ok] / norms[ok][:, None, :])
     return np.where(np.isnan(out), np.inf, out)
+
+
+CHOLESKY_QR_LIMIT = 1e7
+"""Scaled condition number above which ``_scaled_conditions`` recomputes by Householder QR."""
+
+
+def _conditions(Y: np.ndarray) -> np.ndarray:
+    """Condition numbers of a stack of matrices (B, rows, columns) with nonzero columns."""
+    try:
+        r = _cholesky_qr2(Y)
+    except np.linalg.LinAlgError:  # some Gram matrix numerically singular: one at a time
+        return np.concatenate([_conditions(Y[k : k + 1]) for k in range(len(Y))]) if len(Y) > 1 else _householder(Y)
+    s = np.linalg.svd(r, compute_uv=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = s[:, 0] / s[:, -1]
+    beyond = ~(out <= CHOLESKY_QR_LIMIT)
+    if beyond.any():
+        out[beyond] = _householder(Y[beyond])
+    return out
+
+
+def _cholesky_qr2(Y: np.ndarray) -> np.ndarray:
+    """R (B, columns, columns) of Y = Q·R by CholeskyQR2 (a LinAlgError where it breaks down)."""
+    lower = np.linalg.cholesky(np.matmul(np.swapaxes(Y, 1, 2), Y))
+    q = np.matmul(Y, np.swapaxes(np.linalg.inv(lower), 1, 2))
+    again = np.linalg.cholesky(np.matmul(np.swapaxes(q, 1, 2), q))
+    return np.matmul(np.swapaxes(again, 1, 2), np.swapaxes(lower, 1, 2))
+
+
+def _householder(Y: np.ndarray) -> np.ndarray:
+    """Condition numbers by Householder QR and the SVD of R (any conditioning)."""
+    s = np.linalg.svd(np.linalg.qr(Y, mode="r"), compute_uv=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return s[:, 0] / s[:, -1]
 
 
 def smoothstep(s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -427,7 +461,7 @@ def optimize(
 
     rng = np.random.default_rng(seed)
     best = None
-    with _numba_threads(THREADS):
+    with _numba_threads(THREADS), _blas_threads(THREADS):
         for index in range(starts):
             start = rng.standard_normal(size)
             callback = None if progress is None else _reporter(progress, index, best[0] if best else np.inf)
@@ -470,6 +504,23 @@ def _numba_threads(count: int | None):
         yield
     finally:
         numba.set_num_threads(previous)
+
+
+@contextlib.contextmanager
+def _blas_threads(count: int | None):
+    """Run the BLAS and LAPACK calls (the stacked products of the candidates, a few MB each) on
+    ``count`` threads: on a loaded 2-core host a second BLAS thread waits for the busy core, and
+    the 5-DOF design took three times as long (threadpoolctl, of the ``identify`` extra; nothing
+    set without it or for None)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - installed with the identify extra
+        threadpool_limits = None
+    if count is None or threadpool_limits is None:
+        yield
+        return
+    with threadpool_limits(limits=count, user_api="blas"):
+        yield
 
 
 def _reporter(progress, index: int, earlier: float):

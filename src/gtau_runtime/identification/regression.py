@@ -1,10 +1,18 @@
 """The identification regression: inertial columns from the generated kernels, friction columns.
 
-    Γ_i = Φ_i(q, q̇, q̈)·θ + Fv_i·q̇_i + Fc_i·sgn_s(q̇_i) + Fo_i
+    Γ_i = Φ_i(q, q̇, q̈)·θ + Fv_i·q̇_i + Fc_i·sgn_w(q̇_i) + Fo_i
 
-with the smooth sign ``sgn_s(v) = tanh(v / COULOMB_VELOCITY)`` near zero velocity (a Coulomb
-force that changes direction over ±``COULOMB_VELOCITY``, not in one sample), and the offset
-``Fo_i`` a constant force (gravity compensation springs, sensor bias). Friction is per
+with the smooth sign ``sgn_w(v) = tanh(v / w_i)`` and the offset ``Fo_i`` a constant force
+(gravity compensation springs, sensor bias). The machine's Coulomb force has the sign of the
+*true* rate; the regression knows only the filtered rate, whose noise (σ_i, the experiment's
+``velocity_noise``, estimated from the recording) makes that sign uncertain where the axis
+moves slowly. The expected true sign given the filtered rate v is erf(v / (√2·σ_i)), which
+``tanh(v / w_i)`` matches in slope at 0 with ``w_i = √(π/2)·σ_i`` (``COULOMB_NOISE_WIDTHS``
+σ): that is the width. A width fixed beforehand does not hold: on the 5-DOF machine's slow
+telescopic actuators (a few µm/s of noise, 5-10 % of samples below 2 mm/s), 1 mm/s put Fv4 and
+Fv5 8-9 % low and Fc4, Fc5 2-3 % high, 8-17 σ off; the width from the noise (~5 µm/s) brings
+them within 0.3 %. Rates given without their noise (an ``Experiment`` of exact or externally
+derived rates) get ``COULOMB_VELOCITY``; ``coulomb_width`` sets the width explicitly. Friction is per
 actuator and its columns come after the inertial ones, named ``Fv1``, ``Fc1``, ``Fo1``, ...
 The inertial columns are the machine's named parameters (the 19 of ``[inertial]``, then the
 actuator masses ``ma1`` .. ``ma_n``) or, with ``parameterization="barycentric"``, the ten
@@ -35,7 +43,9 @@ from gtau_runtime.identification.data import FILTER_ORDER, Experiment, settling_
 from gtau_runtime.machine import GantryMachine, _real_array
 
 COULOMB_VELOCITY = 1e-3
-"""m/s: the width of the smooth sign of the Coulomb friction."""
+"""m/s: the width of the smooth sign of the Coulomb friction where the rates' noise is not known."""
+COULOMB_NOISE_WIDTHS = float(np.sqrt(np.pi / 2.0))
+"""The smooth sign's width in standard deviations of the rates' noise (see the module docstring)."""
 FRICTION_TERMS = {"viscous": "Fv", "coulomb": "Fc", "offset": "Fo"}
 KINDS = ("connected", "disconnected")
 """Kinds of run: with the Tau structure, or the actuators alone."""
@@ -91,15 +101,47 @@ def regression_names(
     return names
 
 
-def friction_columns(qd: np.ndarray, terms: tuple[str, ...]) -> np.ndarray:
-    """(N, n, len(terms)·n): friction regressor, block-diagonal per actuator."""
+def coulomb_width_of(data: Experiment, width=None) -> np.ndarray:
+    """(n,) m/s: the width of the Coulomb term's smooth sign for the experiment ``data``:
+    ``width`` (one number or one per actuator) where given, else ``COULOMB_NOISE_WIDTHS`` times
+    its rates' noise where it knows it, else ``COULOMB_VELOCITY``."""
+    dof = data.q.shape[1]
+    if width is None:
+        if data.velocity_noise is not None:
+            return COULOMB_NOISE_WIDTHS * data.velocity_noise
+        return np.full(dof, COULOMB_VELOCITY)
+    expected = f"a width in m/s, or {dof} (one per actuator)"
+    try:
+        values = _real_array("coulomb_width", width, expected)
+    except ValueError:
+        raise ValueError(f"coulomb_width: expected {expected}, got {describe(width)}") from None
+    values = np.broadcast_to(np.asarray(values, dtype=np.float64), (dof,)) if values.ndim == 0 else values
+    if values.shape != (dof,) or not (np.isfinite(values) & (values >= 0) & (values <= 1e3)).all():
+        raise ValueError(
+            f"coulomb_width: expected a width from 0 to 1000 m/s, or {dof} of them (one per actuator), got "
+            f"{short(np.asarray(width).tolist())}"
+        )
+    return np.array(values, dtype=np.float64)
+
+
+def smooth_sign(qd: np.ndarray, width) -> np.ndarray:
+    """tanh(q̇ / w) per actuator (w (n,) or a number, m/s); the plain sign where w is 0."""
+    width = np.broadcast_to(np.asarray(width, dtype=np.float64), qd.shape[-1:])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        smooth = np.tanh(qd / np.where(width > 0, width, 1.0))
+    return np.where(width > 0, smooth, np.sign(qd))
+
+
+def friction_columns(qd: np.ndarray, terms: tuple[str, ...], width=COULOMB_VELOCITY) -> np.ndarray:
+    """(N, n, len(terms)·n): friction regressor, block-diagonal per actuator; ``width`` (m/s, a
+    number or one per actuator) of the Coulomb term's smooth sign."""
     n_samples, dof = qd.shape
     out = np.zeros((n_samples, dof, len(terms) * dof))
     for k, term in enumerate(terms):
         if term == "viscous":
             value = qd
         elif term == "coulomb":
-            value = np.tanh(qd / COULOMB_VELOCITY)
+            value = smooth_sign(qd, width)
         else:
             value = np.ones_like(qd)
         for i in range(dof):
@@ -112,7 +154,8 @@ class Regression:
     """Stacked regression ``tau = Y·θ`` of one experiment: Y (N, n, P), tau (N, n), names (P).
 
     ``kind``: ``"connected"`` or ``"disconnected"``; ``name``: the run's label; ``t``: the times of
-    the rows (s) where known."""
+    the rows (s) where known; ``coulomb_width``: the width (m/s, per actuator) of the Coulomb
+    columns' smooth sign, where known; ``decimate``: the parallel filtering's factor (1: none)."""
 
     Y: np.ndarray
     tau: np.ndarray
@@ -122,6 +165,8 @@ class Regression:
     kind: str = "connected"
     name: str | None = None
     t: np.ndarray | None = None
+    coulomb_width: np.ndarray | None = None
+    decimate: int = 1
 
     def __post_init__(self) -> None:
         Y = _finite_array("Y", self.Y, 3)
@@ -142,6 +187,12 @@ class Regression:
             object.__setattr__(self, "t", t)
         object.__setattr__(self, "Y", Y)
         object.__setattr__(self, "tau", tau)
+        if self.coulomb_width is not None:
+            width = np.asarray(self.coulomb_width, dtype=np.float64)
+            if width.shape != (tau.shape[1],) or not (np.isfinite(width) & (width >= 0)).all():
+                raise ValueError(f"coulomb_width: expected {tau.shape[1]} widths >= 0 m/s, got {short(width.tolist())}")
+            object.__setattr__(self, "coulomb_width", width)
+        object.__setattr__(self, "decimate", whole_number("decimate", self.decimate, "a whole number >= 1", 1))
 
     @property
     def dof(self) -> int:
@@ -157,14 +208,16 @@ class Regression:
         tau = _finite_array("tau", tau, 2)
         if tau.shape != self.tau.shape:
             raise ValueError(f"tau: expected shape {self.tau.shape}, got {tau.shape}")
-        return Regression(self.Y, tau, self.names, self.friction, self.parameterization, self.kind, self.name, self.t)
+        return self._with(tau=tau)
+
+    def _with(self, **changes) -> Regression:
+        names = ("Y", "tau", "names", "friction", "parameterization", "kind", "name", "t", "coulomb_width", "decimate")
+        return Regression(**({k: getattr(self, k) for k in names} | changes))
 
     def select(self, index) -> Regression:
         """The rows ``index`` (a slice, mask or index array)."""
         t = None if self.t is None else self.t[index]
-        return Regression(
-            self.Y[index], self.tau[index], self.names, self.friction, self.parameterization, self.kind, self.name, t
-        )
+        return self._with(Y=self.Y[index], tau=self.tau[index], t=t)
 
     def columns(self, names) -> np.ndarray:
         """Y with its columns arranged as ``names`` (N, n, len(names)); a column this run does not
@@ -183,12 +236,14 @@ def regression(
     friction: str | None = None,
     parameterization: str = "named",
     decimate: int | None = None,
+    coulomb_width=None,
 ) -> Regression:
     """The regression of ``data`` for machine ``model`` (``Gantry3`` or ``Gantry5``): for a
     connected run the inertial columns by the joint-space regressor kernel (forward kinematics
     inside), for a disconnected one the actuator masses' columns ``q̈_i`` alone; then friction
     (the run's kind's). ``decimate``: parallel filtering and decimation by that factor (see the
-    module docstring; needs ``data.t``)."""
+    module docstring; needs ``data.t``). ``coulomb_width`` (m/s): the Coulomb term's smooth-sign
+    width, by default from the rates' noise (``coulomb_width``, the module docstring)."""
     check_model(model)
     if not isinstance(data, Experiment):
         raise ValueError(f"data: expected an Experiment (identification.Experiment), got {describe(data)}")
@@ -203,8 +258,9 @@ def regression(
             inertial[:, i, names.index(name)] = data.qdd[:, i]
     else:
         inertial = model.regressor_joint(data.q, data.qd, data.qdd, parameterization=parameterization)
-    Y = np.concatenate([inertial, friction_columns(data.qd, terms)], axis=2)
-    out = Regression(Y, data.tau, tuple(names), terms, parameterization, kind, data.name, data.t)
+    width = coulomb_width_of(data, coulomb_width)
+    Y = np.concatenate([inertial, friction_columns(data.qd, terms, width)], axis=2)
+    out = Regression(Y, data.tau, tuple(names), terms, parameterization, kind, data.name, data.t, width)
     return out if decimate is None else parallel_filter(out, decimate)
 
 
@@ -233,15 +289,8 @@ def parallel_filter(data: Regression, decimate: int) -> Regression:
     Y = scipy.signal.sosfiltfilt(sos, data.Y, axis=0)
     tau = scipy.signal.sosfiltfilt(sos, data.tau, axis=0)
     keep = slice(settle, data.samples - settle, decimate)
-    return Regression(
-        np.ascontiguousarray(Y[keep]),
-        np.ascontiguousarray(tau[keep]),
-        data.names,
-        data.friction,
-        data.parameterization,
-        data.kind,
-        data.name,
-        data.t[keep],
+    return data._with(
+        Y=np.ascontiguousarray(Y[keep]), tau=np.ascontiguousarray(tau[keep]), t=data.t[keep], decimate=decimate
     )
 
 
