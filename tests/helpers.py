@@ -70,3 +70,27 @@ def descartes_coefficients(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
         term = ck * P.polymul(P.polypow([lo, hi], k), P.polypow([1.0, 1.0], n - k))
         total[: len(term)] += term
     return total
+
+
+def noise_draws(machine: gt.GantryMachine, recording, truth: dict, friction: str, measured, draws: int = 20):
+    """z-scores (draws, claims) of the parameters the first draw claims identifiable, over
+    ``draws`` redrawn recordings of the reference's ``recording`` (``recording.redraw``: fresh
+    force noise, shifted quantization), each identified by WLS with ``friction`` from what
+    ``measured(recording)`` makes of it; ``truth`` holds every parameter's true value. The
+    stability check runs on the first draw only (it decides the claims)."""
+    try:
+        from reference import recording as rec
+    except ImportError:  # tests/ is a package
+        from tests.reference import recording as rec
+    from gtau_runtime import identification as gid
+
+    base = gid.structural_base(machine, friction)
+    claimed: tuple[str, ...] = ()
+    scores = []
+    for k in range(draws):
+        data = measured(rec.redraw(recording, 100 + k))
+        result = gid.identify(machine, data, method="wls", friction=friction, base=base, stability=k == 0)
+        claimed = claimed or result.identifiable
+        index = [result.base.index(n) for n in claimed]
+        scores.append((result.base_values[index] - np.array([truth[n] for n in claimed])) / result.base_std[index])
+    return np.array(scores)

@@ -4,6 +4,8 @@ dynamics (``simulate``), the estimate from the joint-space regressor: two routes
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -157,6 +159,8 @@ def test_report_lists_base_parameters_and_the_unseen_ones(setup):
     table = report.split("| base parameter |")[1].split("\n\n")[0]
     assert table.count("\n| ") == base.rank  # one row per base parameter
     assert "| mp | kg | 11.79 |" in table  # name, unit, nominal
+    for name in ("Fv1", "Fv2", "Fc3"):  # friction's nominal is 0, not the QR's round-off (issue 40)
+        assert re.search(rf"\| {name} \| {gid.parameter_unit(name)} \| 0 \| [-+.\de]+ \| — \|", table), name
     assert "| run 1 | connected | 10000 |" in report
     assert "not identifiable at all): mpcy, Ipxx, Ipzz" in report
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import noise_draws
 
 import gtau_runtime as gt
 from gtau_runtime import cli
@@ -216,6 +217,19 @@ def test_unknown_carriage_masses_are_told_honestly(gantry3, recordings):
     report = result.report()
     assert "The actuator masses ma1, ma2, ma3 regroup with the masses" in report
     assert "disconnected=True" in report
+
+
+def test_the_reported_sigma_holds_over_noise_draws(gantry3, recordings):
+    """Issue 39: 20 noise draws of the training recording (``helpers.noise_draws``), carriage
+    masses unknown: the z-scores of the claimed parameters spread by 0.8–1.25 and exceed 3 in at
+    most 1 % of the cases (the spread: the RMS of every z-score about the truth, 20 draws being
+    too few for one parameter's)."""
+    truth, made, period = recordings
+    z = noise_draws(gantry3, made["train"], truth | CONNECTED_FRICTION, FRICTION, _measured)
+    assert z.shape[1] >= 9  # friction and offsets of every actuator at least
+    spread = np.sqrt(np.mean(z**2))  # about the truth: a bias counts as spread
+    assert 0.8 < spread < 1.25, (spread, np.sqrt(np.mean(z**2, axis=0)).round(2))
+    assert np.mean(np.abs(z) > 3.0) <= 0.01, np.abs(z).max(axis=0)
 
 
 # -- acceptance 5 ---------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """Identification of the 5-DOF machine on recordings as it makes them (issue 39's acceptance),
-and Monte Carlo checks of the reported σ on both machines.
+and a Monte Carlo check of its reported σ (the 3-DOF one is in ``test_identification_realistic.py``).
 
 The data come from the independent reference mechanics (``tests/reference``; never the kernels
 under test): the 5-DOF machine at parameters 5–20 % off nominal with a tool on the platform,
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import noise_draws
 
 import gtau_runtime as gt
 from gtau_runtime import identification as gid
@@ -171,43 +172,13 @@ def test_nothing_known_claims_only_what_holds(gantry5, recordings5):
     assert "σ: Newey–West (used)" in report and "Coulomb smooth-sign width" in report
 
 
-def _monte_carlo(machine, recording, truth: dict[str, float], draws: int) -> np.ndarray:
-    """z-scores of the parameters the first draw claims, over ``draws`` redrawn recordings of
-    ``recording`` (fresh force noise, shifted quantization): (draws, claims)."""
-    base = gid.structural_base(machine, FRICTION)
-    claimed, scores = None, []
-    for k in range(draws):
-        data = _measured(rec.redraw(recording, 100 + k))
-        result = gid.identify(machine, data, method="wls", friction=FRICTION, base=base, stability=k == 0)
-        if claimed is None:
-            claimed = result.identifiable
-        index = [result.base.index(n) for n in claimed]
-        scores.append((result.base_values[index] - np.array([truth[n] for n in claimed])) / result.base_std[index])
-    return np.array(scores)
-
-
-@pytest.mark.parametrize("dof", [3, 5])
-def test_the_reported_sigma_holds_over_noise_draws(dof, gantry5, recordings5):
-    """20 noise draws of the realistic training recording (fresh force noise and quantization
-    each): the z-scores of the claimed parameters spread by 0.8–1.25 and exceed 3 in at most
-    1 % of the cases (the spread: the RMS of every z-score about the truth, 20 draws being too
-    few for one parameter's). 3-DOF: a realistic recording's multisine (``_multisine`` of the 5-DOF
-    machine's X, Y, Z), carriages unknown."""
-    if dof == 5:
-        machine, (truth, made) = gantry5, recordings5
-        recording, everything = made["train"], truth | CONNECTED_FRICTION
-    else:
-        machine = gt.Gantry3()
-        carriages = {k: ACTUATORS[k] for k in ("ma1", "ma2", "ma3")}
-        friction = {k: v for k, v in CONNECTED_FRICTION.items() if int(k[2:]) <= 3}
-        truth = rec.realistic_parameters(machine.params, carriages)
-        path = _multisine(gantry5, 7, 30.0)
-        xyz = rec.ramped_trajectory(path.x0[:3], path.amplitude[:3], path.frequency[:3], path.phase[:3], 1.0, 30.0)
-        recording = rec.record(mech.Geometry.load(), truth, xyz, 30.0, friction=friction, seed=7)
-        everything = truth | friction
-    z = _monte_carlo(machine, recording, everything, 20)
-    assert z.shape[1] >= 3 * dof  # every friction coefficient at least
+def test_the_reported_sigma_holds_over_noise_draws(gantry5, recordings5):
+    """20 noise draws of the realistic training recording (``helpers.noise_draws``): the
+    z-scores of the claimed parameters spread by 0.8–1.25 and exceed 3 in at most 1 % of the
+    cases (the 3-DOF machine's: ``test_identification_realistic.py``)."""
+    truth, made = recordings5
+    z = noise_draws(gantry5, made["train"], truth | CONNECTED_FRICTION, FRICTION, _measured)
+    assert z.shape[1] >= 15  # friction and offsets of every actuator at least
     spread = np.sqrt(np.mean(z**2))  # about the truth: a bias counts as spread
-    print(f"{dof}-DOF: {z.shape[1]} claims, z spread {spread:.3f}, |z| > 3 in {np.mean(np.abs(z) > 3):.2%}")
     assert 0.8 < spread < 1.25, (spread, np.sqrt(np.mean(z**2, axis=0)).round(2))
     assert np.mean(np.abs(z) > 3.0) <= 0.01, np.abs(z).max(axis=0)

@@ -10,6 +10,7 @@ result = gt.calibrate(m, q, x_tracker)  # kinematic calibration: the as-built ge
 """
 
 from gtau_runtime._generated import packaged_geometry
+from gtau_runtime.friction import Friction
 from gtau_runtime.machine import (
     ForwardKinematics,
     Gantry3,
@@ -19,10 +20,12 @@ from gtau_runtime.machine import (
     Jacobians,
     LinkGeometry,
 )
+from gtau_runtime.parameters import read_friction, read_params
 from gtau_runtime.trajectories import Trajectory, multisine
 
 __all__ = [
     "ForwardKinematics",
+    "Friction",
     "Gantry3",
     "Gantry5",
     "GantryMachine",
@@ -37,6 +40,8 @@ __all__ = [
     "identify",
     "multisine",
     "packaged_geometry",
+    "read_friction",
+    "read_params",
 ]
 __version__ = "0.1.0"
 

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gtau_runtime import _generated
+from gtau_runtime import _generated, parameters
 from gtau_runtime._extras import MissingExtra, require
 from gtau_runtime.tables import FORMATS, atomic_write, check_output, read_columns, vector_columns, write_table
 
@@ -142,7 +142,10 @@ def _read_parameters(path: str | None, option: str = "--params", max_bytes: int 
         raise ValueError(f"{option}: {file} is not valid {syntax.upper()}: {err}") from None  # quotes no value
     except (RecursionError, ValueError) as err:  # what check_text should already have refused
         raise ValueError(f"{option}: {file} cannot be read ({type(err).__name__}: {err})") from None
-    if isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict):
+    header = data.get("gtau") if isinstance(data, dict) else None
+    if isinstance(header, dict) and header.get("format") == parameters.FORMAT:  # gtau identify -o params.toml
+        data = data.get("params", {})
+    elif isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict):
         data = next(iter(data.values()))
     numbers = isinstance(data, dict) and all(
         isinstance(v, (int, float)) and not isinstance(v, bool) for v in data.values()
@@ -336,11 +339,15 @@ def run_id(args) -> int:
     task = [list(task_units(m.dof)), list(task_rate_units(m.dof, 1)), list(task_rate_units(m.dof, 2))]
     if all(n in columns for group in task for n in group):
         x, xd, xdd = (_stack(columns, group) for group in task)
-        tau = m.inverse_dynamics(x, xd, xdd, params=params, parameterization=args.parameterization)
+        tau = m.inverse_dynamics(
+            x, xd, xdd, params=params, parameterization=args.parameterization, friction=args.friction
+        )
     elif all(n in columns for group in joint for n in group):
         if args.parameterization != "named":
             raise ValueError("--parameterization barycentric needs the task motion columns (X.., Xd.., Xdd..)")
-        tau = m.inverse_dynamics_joint(*(_stack(columns, group) for group in joint), params=params)
+        tau = m.inverse_dynamics_joint(
+            *(_stack(columns, group) for group in joint), params=params, friction=args.friction
+        )
     else:
         wanted = ", ".join(task[0] + task[1] + task[2])
         raise ValueError(
@@ -381,6 +388,10 @@ def _identification(args):
     return m, runs, validation, result
 
 
+REPORT_SUFFIXES = (".md", ".txt")
+"""``gtau identify -o``: the suffixes of a report (a parameter file's: ``parameters.SUFFIXES``)."""
+
+
 def run_identify(args) -> int:
     """``gtau identify``: the Markdown identification report (and the fit on validation data)."""
     m, runs, validation, result = _identification(args)
@@ -394,7 +405,15 @@ def run_identify(args) -> int:
         fits = ", ".join(f"{a} {v:.2f} %" for a, v in fitted.items())
         where = f"last {args.holdout:.0%} of the samples" if args.holdout else f"{args.validate}"
         text += f"\nValidation fit ({where}): {fits}\n"
-    if args.output:
+    if args.output and Path(args.output).suffix.lower() in parameters.SUFFIXES:
+        sys.stdout.write(text)
+        print(f"wrote {_written(args.output, lambda: result.write(args.output))}")
+    elif args.output:
+        if Path(args.output).suffix.lower() not in REPORT_SUFFIXES:
+            raise ValueError(
+                f"-o: {args.output}: unknown suffix {Path(args.output).suffix or '(none)'!r}: a report is "
+                f"{', '.join(REPORT_SUFFIXES)}, a parameter file {', '.join(parameters.SUFFIXES)}"
+            )
         print(f"wrote {_written(args.output, lambda: write_text(args.output, text))}")
     else:
         sys.stdout.write(text)
@@ -759,11 +778,23 @@ def build_parser() -> Parser:
         if name == "id":
             p.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides)")
             p.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
+            p.add_argument(
+                "--friction",
+                default=None,
+                metavar="FILE",
+                help="add the actuators' friction: a parameter file (gtau identify -o params.toml) or Fv1.., Fc1..",
+            )
         p.set_defaults(run=run, formats=FORMATS)
 
     p = sub.add_parser("identify", help="identify the parameters from an experiment; Markdown report")
     _identification_options(p)
-    p.add_argument("-o", "--output", default=None, help="report file (default: standard output)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        help="report (.md, .txt) or parameter file (.toml, .json: estimates, σ, status, friction); "
+        "default: the report on standard output",
+    )
     _machine_options(p)
     p.set_defaults(run=run_identify)
 

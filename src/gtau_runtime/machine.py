@@ -20,6 +20,7 @@ import numpy as np
 
 from gtau_runtime import _checks, _generated
 from gtau_runtime._backends import BACKENDS
+from gtau_runtime.friction import Friction
 
 
 class InverseKinematics(NamedTuple):
@@ -373,6 +374,10 @@ class GantryMachine:
         theta = np.array(list(nominal.values()), dtype=np.float64)
         if params is None:
             return theta
+        if isinstance(params, (str, os.PathLike)):  # a parameter file (``result.write``)
+            from gtau_runtime.parameters import read_params
+
+            params = read_params(Path(params), "params")
         if isinstance(params, Mapping):
             index = {name: k for k, name in enumerate(nominal)}
             for key, value in params.items():
@@ -620,15 +625,32 @@ class GantryMachine:
         (value,) = outputs.values()
         return value
 
-    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True) -> np.ndarray:
+    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True, friction=None) -> np.ndarray:
         """Actuator forces Γ (N, n) in N for the actuator motion (q, qd, qdd), each (N, n) in m,
         m/s, m/s^2 (as measured by the encoders): forward kinematics, ``joint_motion``, then the
-        inverse dynamics, in one compiled call."""
+        inverse dynamics, in one compiled call; plus ``friction`` (``gtau_runtime.friction``) at qd."""
         inputs, single = self._joint_motion(q, qd, qdd)
         tau = self._joint_composite(
             "inverse_dynamics_joint", inputs, {"theta": self.parameter_vector(params)}, warm_start
         )
+        if friction is not None:
+            tau = tau + Friction.of(friction, self.dof).force(inputs["qd"])
         return tau[0] if single else tau
+
+    def _plus_friction(self, tau: np.ndarray, x, xd, friction) -> np.ndarray:
+        """``tau`` (of the motion x, ẋ) plus the actuators' ``friction`` at q̇ = J⁻¹·ẋ."""
+        model = Friction.of(friction, self.dof)
+        states, rates, single = self._state(x, xd)
+        qd = np.einsum("nij,nj->ni", self.jacobians(states).inverse_robot, rates)
+        return tau + (model.force(qd)[0] if single else model.force(qd))
+
+    def _against_friction(self, x, xd, tau, params, friction) -> np.ndarray:
+        """``forward_dynamics`` under the forces ``tau`` less the actuators' ``friction``."""
+        arrays, single = self._samples_of(("x", "xd", "tau"), (x, xd, tau))
+        qd = np.einsum("nij,nj->ni", self.jacobians(arrays["x"]).inverse_robot, arrays["xd"])
+        drag = Friction.of(friction, self.dof).force(qd)
+        xdd = self.forward_dynamics(arrays["x"], arrays["xd"], arrays["tau"] - drag, params)
+        return xdd[0] if single else xdd
 
     def regressor_joint(self, q, qd, qdd, warm_start: bool = True, parameterization: str = "named") -> np.ndarray:
         """Φ (N, n, P) with Γ = Φ @ θ for the actuator motion (q, qd, qdd); θ ordered as
@@ -697,11 +719,15 @@ class GantryMachine:
             cond[~np.isfinite(cond)] = np.nan  # a numerically singular Jacobian: no pose to speak of
         return float(cond[0]) if single else cond
 
-    def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named") -> np.ndarray:
+    def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named", friction=None) -> np.ndarray:
         """Actuator forces Γ (N, n) in N for the motion (x, xd, xdd), each (N, n) in SI units;
-        ``params`` overrides nominal inertial parameters by name (or gives all of them). With
-        ``parameterization="barycentric"`` the parameters are ``barycentric_params`` and Γ is
-        evaluated as Φ_b·θ_b by the barycentric regressor kernel."""
+        ``params`` overrides nominal inertial parameters by name (or gives all of them, or is a
+        parameter file). With ``parameterization="barycentric"`` the parameters are
+        ``barycentric_params`` and Γ is evaluated as Φ_b·θ_b by the barycentric regressor kernel.
+        ``friction`` (``gtau_runtime.friction``: a mapping, a parameter file or a ``Friction``)
+        adds the actuators' friction at q̇ = J⁻¹·ẋ: the feed-forward of an identified machine."""
+        if friction is not None:
+            return self._plus_friction(self.inverse_dynamics(x, xd, xdd, params, parameterization), x, xd, friction)
         if params is None and parameterization.__class__ is str and parameterization == "named" and self._single:
             tau = self._single.inverse_dynamics(x, xd, xdd)  # one float64 sample: see ``_single``
             if tau is not None:
@@ -785,11 +811,14 @@ class GantryMachine:
         out = self._dynamics(kernel, x, xd, params)
         return out["mass"], out["velocity_force"], out["gravity"]
 
-    def forward_dynamics(self, x, xd, tau, params=None) -> np.ndarray:
+    def forward_dynamics(self, x, xd, tau, params=None, friction=None) -> np.ndarray:
         """Task accelerations ẍ (N, n) in m/s^2, rad/s^2 of the state (x, ẋ) under actuator
-        forces tau (N, n) in N: M·ẍ = J^T·τ − C·ẋ − g. A sample whose M is numerically singular
-        (condition number above ``MASS_MATRIX_CONDITION_LIMIT``, e.g. of inconsistent ``params``)
-        raises a ValueError: its ẍ would be rounding noise."""
+        forces tau (N, n) in N: M·ẍ = J^T·(τ − F(q̇)) − C·ẋ − g, F the actuators' ``friction``
+        (``gtau_runtime.friction``; none by default) at q̇ = J⁻¹·ẋ. A sample whose M is
+        numerically singular (condition number above ``MASS_MATRIX_CONDITION_LIMIT``, e.g. of
+        inconsistent ``params``) raises a ValueError: its ẍ would be rounding noise."""
+        if friction is not None:
+            return self._against_friction(x, xd, tau, params, friction)
         if params is None and self._single is not None:
             xdd = self._single.forward_dynamics(x, xd, tau)  # one float64 sample: see ``_single``
             if xdd is not None:

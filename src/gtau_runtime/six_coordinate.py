@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gtau_runtime.friction import Friction
 from gtau_runtime.machine import (
     ForwardKinematics,
     Gantry3,
@@ -273,7 +274,9 @@ class SixCoordinateGantry3(Gantry3):
         return (x[0], xd[0], xdd[0]) if single else (x, xd, xdd)
 
     # -- dynamics -----------------------------------------------------------------------------
-    def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named") -> np.ndarray:
+    def inverse_dynamics(self, x, xd, xdd, params=None, parameterization: str = "named", friction=None) -> np.ndarray:
+        if friction is not None:
+            return self._plus_friction(self.inverse_dynamics(x, xd, xdd, params, parameterization), x, xd, friction)
         inputs, single = self._motion(x, xd, xdd)
         pose, rate, acceleration, _, _ = self._complete(inputs["x"], inputs["xd"], inputs["xdd"])
         if self._parameterization(parameterization) == "barycentric":
@@ -299,9 +302,11 @@ class SixCoordinateGantry3(Gantry3):
         rate, acceleration = (self._readings5(inputs[name]) * at_rest for name in ("qd", "qdd"))
         return self._readings5(inputs["q"]), rate, acceleration, single
 
-    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True) -> np.ndarray:
+    def inverse_dynamics_joint(self, q, qd, qdd, params=None, warm_start: bool = True, friction=None) -> np.ndarray:
         q5, qd5, qdd5, single = self._locked_motion(q, qd, qdd)
         tau = self.five.inverse_dynamics_joint(q5, qd5, qdd5, self._theta5(params), warm_start)[:, :3]
+        if friction is not None:
+            tau = tau + Friction.of(friction, self.dof).force(qd5[:, :3])
         return tau[0] if single else tau
 
     def regressor_joint(self, q, qd, qdd, warm_start: bool = True, parameterization: str = "named") -> np.ndarray:
@@ -381,7 +386,9 @@ class SixCoordinateGantry3(Gantry3):
         mass, velocity_force, gravity, _, single = self._terms(x, xd, params, space)
         return self._pick(mass, single), self._pick(velocity_force, single), self._pick(gravity, single)
 
-    def forward_dynamics(self, x, xd, tau, params=None) -> np.ndarray:
+    def forward_dynamics(self, x, xd, tau, params=None, friction=None) -> np.ndarray:
+        if friction is not None:
+            return self._against_friction(x, xd, tau, params, friction)
         arrays, single = self._samples_of(("x", "xd", "tau"), (x, xd, tau))
         mass, velocity_force, gravity, _, _ = self._terms(arrays["x"], arrays["xd"], params, "task")
         self._check_conditioning(mass)

@@ -24,6 +24,12 @@ ZERO_TOLERANCE = 1e-12
 """A column whose norm is below this times the largest column norm has no effect."""
 
 
+COMBINATION_TOLERANCE = 1e-10
+"""A coefficient of a base parameter's combination at most this in magnitude is the QR's
+round-off (1e-16 .. 1e-15 here), not a regrouping: it is 0, so that the values, the columns and
+the expressions of the base parameters agree (a friction term's nominal value is 0, not 3e-15)."""
+
+
 @dataclass(frozen=True)
 class BaseParameters:
     """The base parameters of a regressor with named columns.
@@ -48,7 +54,11 @@ class BaseParameters:
     @property
     def identifiable_alone(self) -> tuple[str, ...]:
         """Named parameters that are base parameters on their own (absorb nothing)."""
-        alone = np.all(np.abs(self.combination) <= 1e-10, axis=1) if self.dependent else np.ones(self.rank, bool)
+        alone = (
+            np.all(np.abs(self.combination) <= COMBINATION_TOLERANCE, axis=1)
+            if self.dependent
+            else np.ones(self.rank, bool)
+        )
         return tuple(self.names[j] for j, a in zip(self.base, alone) if a)
 
     @property
@@ -56,7 +66,7 @@ class BaseParameters:
         """Named parameters identifiable only within a combination."""
         involved = {self.names[j] for j in self.dependent}
         for row, j in enumerate(self.base):
-            if self.dependent and np.any(np.abs(self.combination[row]) > 1e-10):
+            if self.dependent and np.any(np.abs(self.combination[row]) > COMBINATION_TOLERANCE):
                 involved.add(self.names[j])
         return tuple(n for n in self.names if n in involved)
 
@@ -72,7 +82,7 @@ class BaseParameters:
             terms = [self.names[j]]
             for col, k in enumerate(self.dependent):
                 c = float(self.combination[row, col])
-                if abs(c) > 1e-10:
+                if abs(c) > COMBINATION_TOLERANCE:
                     terms.append(f"{'-' if c < 0 else '+'} {abs(c):.{digits}g}·{self.names[k]}")
             out.append(" ".join(terms))
         return out
@@ -116,6 +126,7 @@ def base_parameters(phi: np.ndarray, names: tuple[str, ...] | list[str]) -> Base
     dep_order = np.argsort(effective[dep_local])
     dependent = effective[dep_local][dep_order]
     combination = combination[:, dep_order]
+    combination[np.abs(combination) <= COMBINATION_TOLERANCE] = 0.0  # round-off, not a regrouping
     return BaseParameters(
         names=tuple(names),
         rank=rank,

@@ -42,11 +42,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from gtau_runtime.identification._inputs import choice, describe, flag, real_number, short, whole_number
-from gtau_runtime.identification.base import BaseParameters, base_parameters
+from gtau_runtime.identification.base import COMBINATION_TOLERANCE, BaseParameters, base_parameters
 from gtau_runtime.identification.covariance import newey_west
 from gtau_runtime.identification.data import Experiment
 from gtau_runtime.identification.regression import (
@@ -337,6 +338,49 @@ class IdentificationResult:
             if self.structure.names[j] in alone and relative[k] < POOR_STD and stable[k]
         )
 
+    def named_values(self) -> dict[str, float]:
+        """Every parameter of the estimate (``names``, known ones included) -> a value (SI), a
+        full set that gives the estimate's forces: the physical estimate's own values; for a
+        least-squares one, each parameter that regroups into a combination (or has no effect)
+        at its nominal value and each base parameter solved from its combination's estimate."""
+        if self.full is not None:
+            return dict(zip(self.names, self.full.tolist()))
+        values = dict(self.nominal) | dict(self.known)
+        structure = self.structure
+        theta = np.array([values.get(n, 0.0) for n in structure.names])
+        dependent = theta[list(structure.dependent)]
+        for k, j in enumerate(structure.base):
+            share = structure.combination[k] @ dependent if structure.dependent else 0.0
+            theta[j] = self.base_values[k] - share
+        values.update(zip(structure.names, theta.tolist()))
+        return {n: float(values[n]) for n in self.names}
+
+    def status_of(self) -> dict[str, str]:
+        """Every parameter -> what the data say of it: ``identified``, ``combination``, ``weak``,
+        ``unstable``, ``at bound``, ``known`` or ``no effect``."""
+        identified, unstable = set(self.identifiable), set(self.unstable)
+        out = {}
+        for name in self.names:
+            if name in self.known:
+                out[name] = "known"
+            elif name in self.at_bound:
+                out[name] = "at bound"
+            elif name in identified:
+                out[name] = "identified"
+            elif name in self.structure.no_effect:
+                out[name] = "no effect"
+            elif name in self.structure.in_combinations:
+                out[name] = "combination"
+            else:
+                out[name] = "unstable" if name in unstable else "weak"
+        return out
+
+    def write(self, path) -> Path:
+        """Write the estimate as a parameter file (``.toml`` or ``.json``: ``gtau_runtime.parameters``)."""
+        from gtau_runtime.parameters import write_params
+
+        return write_params(self, path)
+
     @property
     def nominal_base(self) -> np.ndarray:
         """The base parameters' values at the nominal parameters (friction 0)."""
@@ -519,7 +563,7 @@ def _involved(structure: BaseParameters, k: int) -> list[str]:
     """The named parameters in base parameter ``k``'s expression."""
     names = [structure.names[structure.base[k]]]
     for col, j in enumerate(structure.dependent):
-        if abs(structure.combination[k, col]) > 1e-10:
+        if abs(structure.combination[k, col]) > COMBINATION_TOLERANCE:
             names.append(structure.names[j])
     return names
 

@@ -38,12 +38,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
+from gtau_runtime.friction import COULOMB_VELOCITY, smooth_sign
 from gtau_runtime.identification._inputs import choice, describe, short, whole_number
 from gtau_runtime.identification.data import FILTER_ORDER, Experiment, settling_bound, settling_samples
 from gtau_runtime.machine import GantryMachine, _real_array
 
-COULOMB_VELOCITY = 1e-3
-"""m/s: the width of the smooth sign of the Coulomb friction where the rates' noise is not known."""
 COULOMB_NOISE_WIDTHS = float(np.sqrt(np.pi / 2.0))
 """The smooth sign's width in standard deviations of the rates' noise (see the module docstring)."""
 FRICTION_TERMS = {"viscous": "Fv", "coulomb": "Fc", "offset": "Fo"}
@@ -122,14 +121,6 @@ def coulomb_width_of(data: Experiment, width=None) -> np.ndarray:
             f"{short(np.asarray(width).tolist())}"
         )
     return np.array(values, dtype=np.float64)
-
-
-def smooth_sign(qd: np.ndarray, width) -> np.ndarray:
-    """tanh(q̇ / w) per actuator (w (n,) or a number, m/s); the plain sign where w is 0."""
-    width = np.broadcast_to(np.asarray(width, dtype=np.float64), qd.shape[-1:])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        smooth = np.tanh(qd / np.where(width > 0, width, 1.0))
-    return np.where(width > 0, smooth, np.sign(qd))
 
 
 def friction_columns(qd: np.ndarray, terms: tuple[str, ...], width=COULOMB_VELOCITY) -> np.ndarray:
