@@ -138,3 +138,64 @@ def test_the_command_line_writes_and_reads_parameter_files(identified, tmp_path,
     np.testing.assert_allclose(written[:, -3:], expected, rtol=1e-9, atol=1e-9)
     assert cli.main([*argv, str(known), "-o", str(tmp_path / "params.csv")]) == 2
     assert "unknown suffix '.csv'" in capsys.readouterr().err
+
+
+def test_simulated_friction_dissipates_what_the_power_balance_says():
+    """Gravity compensation from a moving start with friction in the plant: the kinetic energy
+    (the independent reference mechanics' own) falls by exactly the friction's work, ∫ F(q̇)·q̇ dt
+    (trapezoid over 0.5 ms samples of the adaptive run), to 1e-5 of it."""
+    from test_simulate import reference_energy, with_carriages
+
+    from gtau_runtime.simulate import simulate
+
+    m = gt.Gantry3()
+    params = with_carriages(m)
+    friction = {"Fv1": 30.0, "Fv2": 20.0, "Fv3": 25.0, "Fc1": 6.0, "Fc2": 9.0, "Fc3": 5.0, "coulomb_width": 0.05}
+    x0 = np.array([0.5 * sum(m.workspace[a]) for a in m.axes])
+
+    def controller(t, x, xd):
+        return m.gravity(x, space="actuator", params=params)
+
+    run = simulate(
+        m,
+        controller,
+        x0,
+        [0.25, -0.15, 0.1],
+        0.1,
+        5e-4,
+        method="adaptive",
+        rtol=1e-12,
+        atol=1e-13,
+        params=params,
+        friction=friction,
+    )
+    np.testing.assert_allclose(run.tau, [controller(t, x, v) for t, x, v in zip(run.t, run.x, run.xd)], atol=1e-9)
+    kinetic, _ = reference_energy(m, run.x, run.xd, params)
+    power = np.sum(gt.Friction.of(friction, 3).force(run.qd) * run.qd, axis=1)
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(run.t))])
+    assert work[-1] > 0.05 * kinetic[0]  # friction took a good share of the energy
+    assert np.abs((kinetic[0] - kinetic) - work).max() < 1e-5 * work[-1], np.abs((kinetic[0] - kinetic) - work).max()
+
+
+def test_computed_torque_tracks_better_with_the_identified_friction():
+    """A plant with friction under computed torque (RK4 at 1 kHz): the feed-forward with the same
+    friction (``inverse_dynamics(..., friction=)``) tracks a multisine more than 5 times closer
+    than the rigid-body model alone."""
+    from gtau_runtime.simulate import simulate
+
+    m = gt.Gantry3()
+    friction = {"Fv1": 30.0, "Fv2": 20.0, "Fv3": 25.0, "Fc1": 6.0, "Fc2": 9.0, "Fc3": 5.0}
+    t = np.arange(0.0, 1.0 + 1e-9, 1e-3)
+    centre = [0.5 * sum(m.workspace[a]) for a in m.axes]
+    path = gt.multisine(t, centre, (0.1, 0.05, 0.03))
+    errors = {}
+    for label, model_friction in (("with", friction), ("without", None)):
+
+        def controller(time, x, xd, model_friction=model_friction):
+            k = min(int(round(time * 1000)), len(t) - 1)
+            command = path.xdd[k] + 400.0 * (path.x[k] - x) + 40.0 * (path.xd[k] - xd)
+            return m.inverse_dynamics(x, xd, command, friction=model_friction)
+
+        run = simulate(m, controller, path.x[0], path.xd[0], 1.0, 1e-3, friction=friction)
+        errors[label] = np.sqrt(np.mean((run.x - path.x) ** 2))
+    assert errors["with"] < errors["without"] / 5, errors

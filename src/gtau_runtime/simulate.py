@@ -19,6 +19,13 @@ state (n,) each.
   controller is evaluated at every stage (a continuous-time controller); the result is sampled
   every ``step`` from the dense output.
 
+``friction`` (``gtau_runtime.friction``: a mapping, a parameter file or a ``Friction``) adds the
+actuators' friction F(q̇), the identification's model, to the plant: the forces that move it
+are the controller's minus F at q̇ = J⁻¹·ẋ. With ``rk4`` it is evaluated at the start of each
+step and held with the controller's forces (the friction a digital drive sees at its rate;
+bounded where the smooth Coulomb sign is steeper than the step resolves); with ``adaptive`` at
+every stage. ``Simulation.tau`` stays the controller's forces.
+
 The simulation stops with a ``ValueError`` naming the time and pose when the motion leaves the
 reachable workspace: a pose whose inverse kinematics has no solution in the machine's assembly
 mode, or outside the search bounds of the geometry (``m.model["forward_kinematics"]``), or a
@@ -196,10 +203,27 @@ def simulate(
     rtol: float = 1e-10,
     atol: float = 1e-12,
     integrator: str = "DOP853",
+    friction=None,
 ) -> Simulation:
     """Integrate ``machine`` (``Gantry3``/``Gantry5``) from (x0, xd0) for ``duration`` s under
-    ``controller`` (see the module docstring); samples every ``step`` s."""
+    ``controller`` (see the module docstring), with the actuators' ``friction`` if given;
+    samples every ``step`` s."""
     n = machine.dof
+    if friction is not None:
+        from gtau_runtime.friction import Friction
+
+        drag = Friction.of(friction, n)
+
+        def actuator_rates(x: np.ndarray, xd: np.ndarray) -> np.ndarray:
+            return machine.jacobians(x).inverse_robot @ xd
+
+        def plant_forces(t: float, x: np.ndarray, xd: np.ndarray) -> np.ndarray:
+            forces = _forces(controller, t, x, xd, n)
+            return forces - drag.force(actuator_rates(x, xd))
+
+        run = simulate(machine, plant_forces, x0, xd0, duration, step, method, params, rtol, atol, integrator)
+        qd = np.einsum("nij,nj->ni", machine.jacobians(run.x).inverse_robot, run.xd)
+        return Simulation(run.t, run.x, run.xd, run.q, run.qd, run.tau + drag.force(qd))
     x0 = _state_vector("x0", x0, n)
     xd0 = _state_vector("xd0", xd0, n)
     if not (np.isfinite(duration) and duration > 0):
