@@ -401,3 +401,16 @@ def test_a_model_mujoco_refuses_names_the_file_and_leaves_none(m, export, tmp_pa
         export.mjcf(m, target, params={"Isxx": 1.0, "Isyy": 0.01, "Iszz": 0.01})
     assert target.read_text() == "kept" and list(tmp_path.iterdir()) == [target]
     assert Path(export.mjcf(m, target)).read_text().startswith("<mujoco")
+
+
+def test_a_time_column_in_milliseconds_is_named_with_its_sample_rate(run):
+    """Issue 40: "cutoff: 20.0 Hz must lie below the Nyquist frequency 0.5 Hz" for t in ms; the
+    message says what the sample rate was and suggests the unit."""
+    t_ms = np.arange(run.q.shape[0]) * 1.0  # a 1 kHz recording's t written in ms
+    with pytest.raises(
+        ValueError,
+        match=r"^cutoff: 20.0 Hz must lie below the Nyquist frequency 0.5 Hz of the "
+        r"recording \(t steps of 1 s: a sample rate of 1 Hz; are t's values in ms\? They must be in s "
+        r"\(in ms this is a sample rate of 1000 Hz\)\)$",
+    ):
+        gid.Experiment.from_measurements(t_ms, run.q, run.tau)

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gtau_runtime import _generated, parameters
+from gtau_runtime import __version__, _generated, parameters
 from gtau_runtime._extras import MissingExtra, require
 from gtau_runtime.tables import FORMATS, atomic_write, check_output, read_columns, vector_columns, write_table
 
@@ -688,7 +688,7 @@ def run_export(args) -> int:
 # -- parser -------------------------------------------------------------------------------------------
 def _machine_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--machine", choices=MACHINES, default="gantry3", help="3-DOF or 5-DOF (default gantry3)")
-    parser.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
+    parser.add_argument("--geometry", default=None, help="geometry file (default: the packaged gantry_tau geometry)")
     parser.add_argument(
         "--backend",
         choices=("native", "numba", "c", "numpy"),
@@ -714,9 +714,19 @@ def _identification_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate", default=None, metavar="FILE", help="another recording: its fit is reported")
     parser.add_argument("--period", type=float, default=None, help="s: average whole periods of a periodic run")
     parser.add_argument("--decimate", type=int, default=None, help="parallel filtering and decimation by this factor")
-    parser.add_argument("--method", choices=("ols", "wls", "physical"), default="wls")
+    parser.add_argument(
+        "--method",
+        choices=("ols", "wls", "physical"),
+        default="wls",
+        help="least squares (ols), weighted per actuator (wls), or physically consistent (physical)",
+    )
     parser.add_argument("--friction", default=None, help="e.g. coulomb+viscous (terms: viscous, coulomb, offset)")
-    parser.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
+    parser.add_argument(
+        "--parameterization",
+        choices=("named", "barycentric"),
+        default="named",
+        help="the parameters: the 19 of [inertial] and ma1.. (named), or ten per rigid body (barycentric)",
+    )
     parser.add_argument("--regularization", type=float, default=0.0, help="toward nominal (physical only)")
     parser.add_argument("--cutoff", type=float, default=20.0, help="low-pass cutoff for q in Hz (default 20)")
     parser.add_argument("--holdout", type=float, default=0.0, help="fraction of the samples held out (0..1)")
@@ -726,14 +736,15 @@ def build_parser() -> Parser:
     """The argument parser of every command."""
     parser = Parser(prog="gtau", description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
     parser.epilog = "\n".join(__doc__.splitlines()[2:14])
+    parser.add_argument("--version", action="version", version=f"gtau {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     p = sub.add_parser("generate", help="derive and emit the kernels of a geometry into a kernel folder")
-    p.add_argument("--geometry", default=None, help="geometry file (default: the packaged gantry_tau.toml)")
+    p.add_argument("--geometry", default=None, help="geometry file (default: the packaged gantry_tau geometry)")
     p.add_argument(
         "--out", default=None, help="kernel folder, replaced as a whole (default: beside the geometry file, its name)"
     )
-    p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to generate (all)")
+    p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to generate")
     p.add_argument(
         "--backend",
         choices=("native", "numba", "c", "all"),
@@ -752,11 +763,11 @@ def build_parser() -> Parser:
     p.set_defaults(run=run_check)
 
     p = sub.add_parser("build-c", help="compile the C kernels: the runtime's cache, or with --out a library to link")
-    p.add_argument("--geometry", default=None, help="geometry file (default geometry/gantry_tau.toml)")
+    p.add_argument("--geometry", default=None, help="geometry file (default: the packaged gantry_tau geometry)")
     p.add_argument(
         "--out", default=None, metavar="DIR", help="write a library package (lib/, include/, CMake, pkg-config) to DIR"
     )
-    p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to build (all)")
+    p.add_argument("--machine", choices=(*MACHINES, "all"), default="all", help="the machines to build")
     p.add_argument("--kernels", default=None, help="kernel folder (default: searched, see gtau generate)")
     p.set_defaults(run=run_build_c)
 
@@ -777,7 +788,12 @@ def build_parser() -> Parser:
             p.add_argument("--cold", action="store_true", help="no warm start (unordered poses)")
         if name == "id":
             p.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides)")
-            p.add_argument("--parameterization", choices=("named", "barycentric"), default="named")
+            p.add_argument(
+                "--parameterization",
+                choices=("named", "barycentric"),
+                default="named",
+                help="how --params names the parameters: named ([inertial], ma1..) or barycentric",
+            )
             p.add_argument(
                 "--friction",
                 default=None,
@@ -786,7 +802,9 @@ def build_parser() -> Parser:
             )
         p.set_defaults(run=run, formats=FORMATS)
 
-    p = sub.add_parser("identify", help="identify the parameters from an experiment; Markdown report")
+    p = sub.add_parser(
+        "identify", help="identify the parameters from an experiment: a Markdown report or a parameter file"
+    )
     _identification_options(p)
     p.add_argument(
         "-o",
@@ -814,13 +832,13 @@ def build_parser() -> Parser:
     p = sub.add_parser("excite", help="optimize a periodic excitation trajectory (Fourier series)")
     p.add_argument("-o", "--output", required=True, help="trajectory table: t, q, qd, qdd, X.., Xd.., Xdd..")
     p.add_argument("--period", type=float, default=5.0, help="s (default 5)")
-    p.add_argument("--harmonics", type=int, default=5)
+    p.add_argument("--harmonics", type=int, default=5, help="harmonics of the Fourier series per axis")
     p.add_argument("--velocity", type=float, default=1.0, help="limit per task axis, m/s (default 1)")
     p.add_argument("--acceleration", type=float, default=10.0, help="limit per task axis, m/s^2 (default 10)")
     p.add_argument("--margin", type=float, default=0.03, help="inside the workspace box, m (default 0.03)")
     p.add_argument("--friction", default=None, help="friction columns in the regressor, e.g. coulomb+viscous")
     p.add_argument("--starts", type=int, default=3, help="random starts of the optimizer")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.add_argument("--rate", type=float, default=1000.0, help="output sample rate, Hz (default 1000)")
     p.add_argument(
         "--periods",
@@ -849,16 +867,16 @@ def build_parser() -> Parser:
         ("forces", "measured vs model actuator forces (thesis Fig. 6.2), the fit in the legend"),
         ("estimates", "identified base parameters with 95 %% confidence intervals"),
     ):
-        q = plot.add_parser(figure, help=help_text, description=help_text)
+        q = plot.add_parser(figure, help=help_text, description=help_text.replace("%%", "%"))
         _identification_options(q)
         q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
         _machine_options(q)
         q.set_defaults(run=run_plot, formats=PLOT_FORMATS)
     q = plot.add_parser("workspace", help="workspace cross-section coloured by the Jacobian's condition number")
     q.add_argument("-o", "--output", required=True, help="figure file (.png or .svg)")
-    q.add_argument("--plane", choices=("yz", "xz", "xy"), default="yz")
+    q.add_argument("--plane", choices=("yz", "xz", "xy"), default="yz", help="the cross-section's plane")
     q.add_argument("--at", type=float, default=None, help="the third coordinate (default: workspace middle)")
-    q.add_argument("--resolution", type=int, default=100)
+    q.add_argument("--resolution", type=int, default=100, help="grid points per axis")
     _machine_options(q)
     q.set_defaults(run=run_plot, formats=PLOT_FORMATS)
     q = plot.add_parser("machine", help="3-D drawing of the machine at a pose (thesis Fig. 3.1)")
@@ -882,7 +900,25 @@ def build_parser() -> Parser:
     q.add_argument("--height", type=int, default=720, help="pixels (default 720)")
     _machine_options(q)
     q.set_defaults(run=run_export, formats=(".png",))
+    _complete_help(parser)
     return parser
+
+
+def _complete_help(parser: argparse.ArgumentParser) -> None:
+    """Every command's description (its one-line help where it has none) and every option's
+    default in its help text (where the text does not say it already), through the subcommands."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {choice.dest: choice.help for choice in action._choices_actions}
+            for name, child in action.choices.items():
+                if child.description is None and helps.get(name):
+                    child.description = str(helps[name]).replace("%%", "%")
+                _complete_help(child)
+        elif action.option_strings and action.help not in (None, argparse.SUPPRESS):
+            default = action.default
+            shown = default not in (None, False, argparse.SUPPRESS) and not isinstance(default, bool)
+            if shown and "default" not in action.help:
+                action.help = f"{action.help} (default {default})"
 
 
 def main(argv: list[str] | None = None) -> int:

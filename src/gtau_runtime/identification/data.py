@@ -180,7 +180,14 @@ class Experiment:
         rate = _sample_rate(t)
         cutoff = real_number("cutoff", cutoff, "a positive number of Hz", lambda v: v > 0)
         if not cutoff < 0.5 * rate:
-            raise ValueError(f"cutoff: {cutoff} Hz must lie below the Nyquist frequency {0.5 * rate:g} Hz")
+            step = 1.0 / rate
+            hint = ""
+            if step >= 0.5 and abs(step - round(step)) < 1e-9 * step:  # whole steps of t: milliseconds?
+                hint = f"; are t's values in ms? They must be in s (in ms this is a sample rate of {1000 * rate:g} Hz)"
+            raise ValueError(
+                f"cutoff: {cutoff} Hz must lie below the Nyquist frequency {0.5 * rate:g} Hz of the recording "
+                f"(t steps of {step:g} s: a sample rate of {rate:g} Hz{hint})"
+            )
         filter_forces = flag("filter_forces", filter_forces)
         disconnected = flag("disconnected", disconnected)
         if period is not None:
