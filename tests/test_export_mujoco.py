@@ -329,3 +329,46 @@ def test_missing_mujoco_names_the_extra(monkeypatch, capsys, tmp_path):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "pip install 'gtau[mujoco]'" in err
     assert not list(tmp_path.iterdir())
+
+
+FRICTION = {"Fv1": 30.0, "Fv2": 20.0, "Fv3": 25.0, "Fc1": 6.0, "Fc2": 9.0, "Fc3": 5.0}
+
+
+def test_exported_dry_friction_holds_below_the_coulomb_level():
+    """Issue 40: the exported friction (``frictionloss`` = Fc): under gravity compensation plus a
+    constant force on carriage 1 below its Coulomb level (0.5 and 0.9 Fc1) the carriages stay at
+    rest (< 1 µm in 0.25 s of MuJoCo); at 3 Fc1 it slides (> 1 mm)."""
+    machine = gt.Gantry3()
+    mj_model = export.load(machine, friction=FRICTION)
+    home = np.array([0.5 * sum(machine.workspace[a]) for a in machine.axes])
+    joints = [mj_model.joint(f"q{i}").qposadr[0] for i in (1, 2, 3)]
+    moved = {}
+    for share in (0.5, 0.9, 3.0):
+        data = mujoco.MjData(mj_model)
+        data.qpos[:], data.qvel[:] = export.mjcf_state(machine, home, np.zeros(3))
+        start = data.qpos[joints].copy()
+        data.ctrl[:] = machine.gravity(home, space="actuator") + np.array([share * FRICTION["Fc1"], 0.0, 0.0])
+        for _ in range(500):
+            mujoco.mj_step(mj_model, data)
+        moved[share] = float(np.abs(data.qpos[joints] - start).max())
+    assert moved[0.5] < 1e-6 and moved[0.9] < 1e-6 and moved[3.0] > 1e-3, moved
+
+
+def test_exported_damping_is_the_viscous_friction():
+    """Issue 40: with the exported damping (Fv), mj_forward under gtau's inverse dynamics plus
+    its viscous friction (``inverse_dynamics(..., friction=)``) gives the commanded ẍ within 2 %;
+    leaving the friction out of the forces misses by more (the test can tell)."""
+    machine = gt.Gantry3()
+    viscous = {k: v for k, v in FRICTION.items() if k.startswith("Fv")}
+    mj_model = export.load(machine, friction=viscous)
+    x, xd, xdd = random_motion(machine, 40, seed=3)
+    worst = {}
+    for label, friction in (("with", viscous), ("without", None)):
+        tau = machine.inverse_dynamics(x, xd, xdd, friction=friction)
+        errors = []
+        for k in range(len(x)):
+            data = _at(machine, mj_model, x[k], xd[k], tau[k])
+            got = export.task_acceleration(machine, data.qpos, data.qvel, data.qacc)
+            errors.append(np.linalg.norm(got[:3] - xdd[k, :3]) / np.linalg.norm(xdd[k, :3]))
+        worst[label] = max(errors)
+    assert worst["with"] <= ACCELERATION_TOLERANCE < worst["without"], worst

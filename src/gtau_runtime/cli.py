@@ -665,7 +665,7 @@ def run_export(args) -> int:
     m = _machine(args)
     params = _read_parameters(args.params)
     if args.target == "mjcf":
-        path = _written(args.output, lambda: export.mjcf(m, args.output, params=params))
+        path = _written(args.output, lambda: export.mjcf(m, args.output, params=params, friction=args.friction))
         print(f"wrote {path}: {m.machine} on {m.geometry_name}, actuators {', '.join(m.actuators)}")
         return 0
     pose = None
@@ -890,6 +890,12 @@ def build_parser() -> Parser:
     q = targets.add_parser("mjcf", help="MJCF model (gtau_runtime.export): bodies, loop constraints, motors q1..qn")
     q.add_argument("-o", "--output", required=True, help="MJCF file (.xml)")
     q.add_argument("--params", default=None, help="TOML or JSON: parameter name -> value (overrides, ma1.. too)")
+    q.add_argument(
+        "--friction",
+        default=None,
+        metavar="FILE",
+        help="the actuated joints' damping (Fv) and frictionloss (Fc): a parameter file (gtau identify -o)",
+    )
     _machine_options(q)
     q.set_defaults(run=run_export, formats=(".xml",))
     q = targets.add_parser("picture", help="the exported machine rendered offscreen by MuJoCo (MUJOCO_GL=egl)")

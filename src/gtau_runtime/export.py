@@ -99,6 +99,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gtau_runtime._extras import require
+from gtau_runtime.friction import Friction
 from gtau_runtime.tables import _name_max, atomic_write, check_output
 
 require("mujoco", "gtau_runtime.export", ("mujoco",))
@@ -119,6 +120,10 @@ EQUALITY_SOLREF = (0.001, 1.0)
 """(time constant s, damping ratio) of every equality constraint."""
 EQUALITY_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 """MuJoCo's impedance (dmin, dmax, width, midpoint, power) of every equality constraint."""
+FRICTION_SOLREF = (0.001, 1.0)
+"""(time constant s, damping ratio) of the actuated joints' dry friction (``frictionloss``): as
+stiff as the loops (MuJoCo's default, 0.02 s, let a carriage under half its Coulomb force creep
+0.7 mm in 0.25 s)."""
 BODY_PARAMETERS = {
     "long": ("ml", "Ilxx", "Ilyy", "Ilzz"),
     "short": ("ms", "Isxx", "Isyy", "Iszz"),
@@ -262,11 +267,28 @@ def _actuator_mass(p: dict[str, float], i: int) -> float:
     return mass
 
 
-def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> ET.Element:
+def mjcf_element(
+    model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None, friction=None
+) -> ET.Element:
     """The MJCF model of ``model`` (``Gantry3``/``Gantry5``) with its parameters (nominal, overridden
     by ``params`` by name or as a full vector, as ``model.parameter_vector``), as an XML element
-    (see the module docstring). Bad parameters raise a one-line ValueError."""
+    (see the module docstring). ``friction`` (``gtau_runtime.friction``: a mapping, a parameter
+    file or a ``Friction``) sets the actuated joints' ``damping`` (Fv, N·s/m) and
+    ``frictionloss`` (Fc, N: MuJoCo's dry friction, a constraint, not the identification's smooth
+    sign); the offsets Fo are a measurement bias and are left out. Bad parameters raise a
+    one-line ValueError."""
     p = _parameters(model, params)
+    drag = Friction.of(friction if friction is not None else {}, model.dof)
+
+    def sliding(i: int) -> dict[str, str]:
+        """The friction attributes of actuated joint q{i}."""
+        out = {"damping": _num(float(drag.viscous[i - 1]))}
+        if drag.coulomb[i - 1] > 0:
+            out["frictionloss"] = _num(float(drag.coulomb[i - 1]))
+            out["solreffriction"] = _num(*FRICTION_SOLREF)
+            out["solimpfriction"] = _num(*EQUALITY_SOLIMP)
+        return out
+
     geometry = model.link_geometry
     gravity = float(model.manifest["geometry"]["gravity"])
     telescopic = set(model.telescopic_links)
@@ -363,7 +385,7 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
         zero = float(model.encoder_offsets[track - 1])  # the slide joint reads the encoder
         carriage = _sub(world, "body", name=f"carriage{track}", pos=_num(zero, 0.0, 0.0))
         _sub(carriage, "inertial", pos="0 0 0", mass=_num(max(ma, MINIMUM_MASS)), diaginertia=_TINY)
-        _sub(carriage, "joint", name=f"q{track}", type="slide", axis="1 0 0", damping="0")
+        _sub(carriage, "joint", name=f"q{track}", type="slide", axis="1 0 0", **sliding(track))
         names = [n for n, link in geometry.items() if link.track == track]
         ys = [geometry[n].carriage[0] for n in names]
         zs = [geometry[n].carriage[1] for n in names]
@@ -397,7 +419,15 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
                 )
                 rod = _sub(body, "body", name=f"{name}_rod", pos=_num(0, 0, model.encoder_offsets[index - 1]))
                 armature = _actuator_mass(p, index) - 0.5 * alpha * m
-                _sub(rod, "joint", name=f"q{index}", type="slide", axis="0 0 1", armature=_num(armature))
+                _sub(
+                    rod,
+                    "joint",
+                    name=f"q{index}",
+                    type="slide",
+                    axis="0 0 1",
+                    armature=_num(armature),
+                    **sliding(index),
+                )
                 _sub(rod, "inertial", pos=_num(0, 0, -0.5 * length), mass=_num(alpha * m), diaginertia=part)
                 _visual(
                     rod,
@@ -463,9 +493,11 @@ def mjcf_element(model: GantryMachine, params: Mapping[str, float] | Sequence[fl
     return root
 
 
-def mjcf_string(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> str:
-    """The MJCF text of ``mjcf_element(model, params)``."""
-    return ET.tostring(mjcf_element(model, params), encoding="unicode") + "\n"
+def mjcf_string(
+    model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None, friction=None
+) -> str:
+    """The MJCF text of ``mjcf_element(model, params, friction)``."""
+    return ET.tostring(mjcf_element(model, params, friction), encoding="unicode") + "\n"
 
 
 def _compile(text: str, where: str = "params") -> Any:
@@ -485,14 +517,18 @@ def _compile(text: str, where: str = "params") -> Any:
         ) from None
 
 
-def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None) -> Any:
-    """The exported model compiled by MuJoCo: a ``mujoco.MjModel``. A model MuJoCo refuses (e.g.
-    link inertias violating the triangle inequality) raises a one-line ValueError."""
-    return _compile(mjcf_string(model, params))
+def load(model: GantryMachine, params: Mapping[str, float] | Sequence[float] | None = None, friction=None) -> Any:
+    """The exported model compiled by MuJoCo: a ``mujoco.MjModel`` (``friction``: see
+    ``mjcf_element``). A model MuJoCo refuses (e.g. link inertias violating the triangle
+    inequality) raises a one-line ValueError."""
+    return _compile(mjcf_string(model, params, friction))
 
 
 def mjcf(
-    model: GantryMachine, path: str | os.PathLike, params: Mapping[str, float] | Sequence[float] | None = None
+    model: GantryMachine,
+    path: str | os.PathLike,
+    params: Mapping[str, float] | Sequence[float] | None = None,
+    friction=None,
 ) -> Path:
     """Write the MJCF model of ``model`` (see the module docstring) to ``path``, whole or not at
     all; returns the path. ``params`` overrides the nominal parameters by name (``model.params``:
@@ -500,7 +536,7 @@ def mjcf(
     MuJoCo must load the text read from it (``MjModel.from_xml_string``), else a ValueError names
     the file and nothing is written (``_write_loaded``)."""
     path = check_output(Path(path), None)  # before the work: a path that cannot be written
-    text = mjcf_string(model, params)
+    text = mjcf_string(model, params, friction)
     return _write_loaded(path, text.encode("utf-8"))
 
 
