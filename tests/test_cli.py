@@ -194,6 +194,25 @@ def test_plot_commands_write_figures(tmp_path, capsys, experiment_file, argv, su
     assert len(content) > 5000 and f"wrote {figure}" in out
 
 
+def test_workspace_names_the_best_pose_in_the_workspace_box(capsys):
+    """Issue 40: the best conditioned pose of the grid lay on the search bounds' edge (X = -1),
+    outside the workspace box, and was reported as the best pose without a word; now it says so,
+    and the best pose inside the box follows."""
+    m = gt.Gantry3()
+    code, out, _ = run(capsys, "workspace", "--resolution", "9")
+    assert code == 0
+    lines = {k.split(":")[0]: k for k in out.splitlines()}
+    overall = lines["best conditioned pose"]
+    pose = [float(v) for v in overall.split(":")[1].split("(")[0].split(",")]
+    box = [m.workspace[a] for a in m.axes]
+    inside = all(lo <= v <= hi for v, (lo, hi) in zip(pose, box))
+    assert overall.endswith("(outside the workspace box)") != inside, overall
+    best = [
+        float(v) for v in lines["best conditioned pose in the workspace box"].split(":")[1].split("(")[0].split(",")
+    ]
+    assert all(lo <= v <= hi for v, (lo, hi) in zip(best, box)), best
+
+
 def test_workspace_on_a_local_cluster_agrees(capsys):
     code, out, _ = run(capsys, "workspace", "--resolution", "6", "--workers", "2")
     _, memory, _ = run(capsys, "workspace", "--resolution", "6")

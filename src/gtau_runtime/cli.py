@@ -565,8 +565,19 @@ def run_workspace(args) -> int:
     best = x[reachable][int(np.argmin(c))] if c.size else None
     summary = (c.min(), f"{np.median(c):.3g}", c.max(), best) if c.size else None
     _print_workspace(
-        f"{len(x)} poses ({args.resolution} per axis over the search bounds)", int(reachable.sum()), len(x), summary
+        f"{len(x)} poses ({args.resolution} per axis over the search bounds)",
+        int(reachable.sum()),
+        len(x),
+        summary,
+        m,
     )
+    inside = reachable & _in_workspace_box(m, x)
+    if summary is not None and inside.any():
+        pose = x[inside][int(np.argmin(condition[inside]))]
+        print(
+            f"best conditioned pose in the workspace box: {', '.join(f'{v:.3f}' for v in pose)} "
+            f"(condition {condition[inside].min():.3g})"
+        )
     if args.output:
         out, units = {}, {}
         for i, (name, unit) in enumerate(task_units(m.dof).items()):
@@ -606,18 +617,26 @@ def _workspace_on_cluster(m, args) -> int:
         median = f"{stats.quantile(0.5):.3g} (histogram)"
         summary = (stats.condition_min, median, stats.condition_max, stats.best_pose)
     grid = f"{stats.points} poses ({args.resolution} per axis over the search bounds), {args.workers} workers"
-    _print_workspace(grid, stats.reachable, stats.points, summary)
+    _print_workspace(grid, stats.reachable, stats.points, summary, m)
     return 0
 
 
-def _print_workspace(grid: str, reachable: int, points: int, summary) -> None:
-    """The workspace summary; ``summary`` = (min, median text, max, best pose) of cond(dx/dq) or None."""
+def _in_workspace_box(m, x: np.ndarray) -> np.ndarray:
+    """(N,) whether each grid pose x (N, n) lies in the machine's ``[workspace]`` box."""
+    box = np.array([m.workspace[a] for a in m.axes])
+    return np.asarray(((x >= box[:, 0]) & (x <= box[:, 1])).all(axis=1))
+
+
+def _print_workspace(grid: str, reachable: int, points: int, summary, m) -> None:
+    """The workspace summary; ``summary`` = (min, median text, max, best pose) of cond(dx/dq) or
+    None. A best pose outside the ``[workspace]`` box (the grid spans the search bounds) says so."""
     print(f"grid: {grid}")
     print(f"reachable: {reachable} ({100.0 * reachable / points:.1f} %)")
     if summary is not None:
         low, median, high, best = summary
         print(f"condition number of dx/dq: min {low:.3g}, median {median}, max {high:.3g}")
-        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in best)}")
+        outside = "" if _in_workspace_box(m, np.asarray(best)[None, :])[0] else " (outside the workspace box)"
+        print(f"best conditioned pose: {', '.join(f'{v:.3f}' for v in best)}{outside}")
 
 
 # -- plots ------------------------------------------------------------------------------------------
