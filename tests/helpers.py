@@ -94,3 +94,12 @@ def noise_draws(machine: gt.GantryMachine, recording, truth: dict, friction: str
         index = [result.base.index(n) for n in claimed]
         scores.append((result.base_values[index] - np.array([truth[n] for n in claimed])) / result.base_std[index])
     return np.array(scores)
+
+
+def noise_ceiling(recording, experiment) -> np.ndarray:
+    """The fit (eq. 6.15) of a reference ``recording``'s true, noise-free forces on the samples
+    the ``experiment`` made of it kept: the best fit a model can reach on its noisy forces."""
+    from gtau_runtime import identification as gid
+
+    kept = np.searchsorted(recording.t, experiment.t)
+    return gid.fit(experiment.tau, recording.tau_clean[kept])

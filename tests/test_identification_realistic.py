@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import noise_draws
+from helpers import noise_ceiling, noise_draws
 
 import gtau_runtime as gt
 from gtau_runtime import cli
@@ -114,12 +114,6 @@ def _errors(result, truth: dict[str, float], names) -> dict[str, float]:
     return {n: result.params[n] / truth[n] - 1.0 for n in names}
 
 
-def _noise_ceiling(recording: rec.Recording, experiment: gid.Experiment) -> np.ndarray:
-    """The fit (eq. 6.15) of the true, noise-free forces on the samples the experiment kept."""
-    kept = np.searchsorted(recording.t, experiment.t)
-    return gid.fit(experiment.tau, recording.tau_clean[kept])
-
-
 # -- acceptance 1 ---------------------------------------------------------------------------------
 def test_known_carriage_masses(gantry3, recordings):
     """Carriage masses known (weighed): the four masses within 3 % (physical estimate), friction
@@ -132,7 +126,7 @@ def test_known_carriage_masses(gantry3, recordings):
     friction = _errors(result, CONNECTED_FRICTION, CONNECTED_FRICTION)
     assert max(map(abs, friction.values())) < 0.05, friction
     fits = np.array(list(result.validate(validation).values()))
-    ceiling = _noise_ceiling(made["validation"], validation)
+    ceiling = noise_ceiling(made["validation"], validation)
     assert (fits > ceiling - 2.0).all(), (fits, ceiling)
     assert (fits < ceiling + 0.5).all()  # no fit of the noise itself
     assert set(MASSES) <= set(result.identifiable) and not set(CARRIAGES) & set(result.identifiable)

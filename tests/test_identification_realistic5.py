@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import noise_draws
+from helpers import noise_ceiling, noise_draws
 
 import gtau_runtime as gt
 from gtau_runtime import identification as gid
@@ -122,8 +122,7 @@ def test_known_actuator_masses(gantry5, recordings5):
     friction = _errors(result, CONNECTED_FRICTION, SLIDING)
     assert max(map(abs, friction.values())) < 0.05, friction
     fits = np.array(list(result.validate(validation).values()))
-    kept = np.searchsorted(made["validation"].t, validation.t)
-    ceiling = gid.fit(validation.tau, made["validation"].tau_clean[kept])
+    ceiling = noise_ceiling(made["validation"], validation)
     assert (fits > ceiling - 1.0).all(), (fits, ceiling)
     assert (fits < ceiling + 0.5).all()  # no fit of the noise itself
 

@@ -36,10 +36,8 @@ line naming the file and leaves no partial file. Limits on the size of the work 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
-import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -121,41 +119,13 @@ def _output(args, out: dict[str, np.ndarray], units: dict[str, str]) -> int:
     return 0
 
 
-def _read_parameters(path: str | None, option: str = "--params", max_bytes: int = 1 << 20) -> dict[str, float] | None:
-    """``--params FILE`` (or ``option``): a TOML (``.toml``) or JSON table name -> value (SI units);
-    in TOML the values may also sit in one table (``[known]``). The file is read through gtau's
-    bounded reader (``_files``: a regular file of at most ``max_bytes``, 1 MiB; UTF-8; nesting and
-    number lengths bounded before parsing); every error a ValueError naming ``option`` and the file."""
-    from gtau_runtime import _files
-
+def _read_parameters(path: str | None, option: str = "--params") -> dict[str, float] | None:
+    """``--params FILE`` (or ``option``): a parameter file (``gtau identify -o params.toml``) or a
+    TOML (``.toml``) or JSON table name -> value (SI units), in TOML perhaps in one table
+    (``[known]``): ``parameters.read_params``, JSON for any suffix but ``.toml``."""
     if path is None:
         return None
-    file = Path(path)
-    if not file.exists():
-        raise ValueError(f"{option}: no such file {file}")
-    syntax = "toml" if file.suffix == ".toml" else "json"
-    text = _files.read_text(file, option, max_bytes)
-    _files.check_text(text, file, option, syntax)
-    try:
-        data = tomllib.loads(text) if syntax == "toml" else json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"{option}: {file} is not valid {syntax.upper()}: {err}") from None  # quotes no value
-    except (RecursionError, ValueError) as err:  # what check_text should already have refused
-        raise ValueError(f"{option}: {file} cannot be read ({type(err).__name__}: {err})") from None
-    header = data.get("gtau") if isinstance(data, dict) else None
-    if isinstance(header, dict) and header.get("format") == parameters.FORMAT:  # gtau identify -o params.toml
-        data = data.get("params", {})
-    elif isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict):
-        data = next(iter(data.values()))
-    numbers = isinstance(data, dict) and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in data.values()
-    )
-    if not numbers:
-        raise ValueError(f"{option}: {file} must map parameter names to numbers")
-    for name, value in data.items():
-        if not np.isfinite(float(value)):
-            raise ValueError(f"{option}: {file}: {_files.short(str(name))} = {value!r} is not a finite number")
-    return {str(k): float(v) for k, v in data.items()}
+    return parameters.read_params(path, option, suffix_checked=False)
 
 
 def write_text(path: str | Path, text: str) -> Path:

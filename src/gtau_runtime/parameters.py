@@ -91,62 +91,75 @@ def write_params(result, path: str | Path) -> Path:
     return atomic_write(path, lambda stream: stream.write(text.encode("utf-8")))
 
 
-def read_tables(path: str | Path, option: str = "path") -> dict:
-    """The tables of a parameter file (or of a plain TOML/JSON table of name = value), read
-    through gtau's bounded reader; every error a ValueError naming ``option`` and the file."""
-    suffix = _suffix(path, option)
+def read_tables(path: str | Path, option: str = "path", suffix_checked: bool = True) -> object:
+    """The parsed content of a parameter file, or of a plain TOML/JSON table of name = value: TOML
+    for ``.toml``, JSON for ``.json`` (with ``suffix_checked=False``, as the command line's
+    ``--params`` and ``--known``: JSON for any other suffix too), read through gtau's bounded
+    reader (``_files``: a regular file of at most ``MAX_BYTES``; UTF-8; nesting and number
+    lengths bounded before parsing); every error a ValueError naming ``option`` and the file."""
+    if suffix_checked:
+        _suffix(path, option)
     file = Path(path)
     if not file.exists():
         raise ValueError(f"{option}: no such file {file}")
-    syntax = suffix[1:]
+    syntax = "toml" if file.suffix == ".toml" else "json"
     text = _files.read_text(file, option, MAX_BYTES)
     _files.check_text(text, file, option, syntax)
     try:
-        data = tomllib.loads(text) if syntax == "toml" else json.loads(text)
+        return tomllib.loads(text) if syntax == "toml" else json.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"{option}: {file} is not valid {syntax.upper()}: {err}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{option}: {file} must hold a table of parameter names and numbers")
-    return data
+        raise ValueError(f"{option}: {file} is not valid {syntax.upper()}: {err}") from None  # quotes no value
+    except (RecursionError, ValueError) as err:  # what check_text should already have refused
+        raise ValueError(f"{option}: {file} cannot be read ({type(err).__name__}: {err})") from None
 
 
-def _numbers(table: object, option: str, file: str | Path, what: str) -> dict[str, float]:
-    if not isinstance(table, Mapping):
-        raise ValueError(f"{option}: {file}: [{what}] must be a table of parameter names and numbers")
-    out = {}
-    for name, value in table.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-            raise ValueError(f"{option}: {file}: {what}.{_files.short(str(name))} = {value!r} is not a finite number")
-        out[str(name)] = float(value)
-    return out
+def _ours(data: object) -> bool:
+    """Whether parsed ``data`` is a gtau parameter file (its ``[gtau]`` names the format)."""
+    header = data.get("gtau") if isinstance(data, dict) else None
+    return isinstance(header, Mapping) and header.get("format") == FORMAT
 
 
-def read_params(path: str | Path, option: str = "params") -> dict[str, float]:
+def _numbers(data: object, option: str, file: str | Path) -> dict[str, float]:
+    """``data`` as name -> finite number, or a ValueError naming ``option`` and the file."""
+    numbers = isinstance(data, Mapping) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in data.values()
+    )
+    if not numbers:
+        raise ValueError(f"{option}: {file} must map parameter names to numbers")
+    assert isinstance(data, Mapping)
+    for name, value in data.items():
+        if not math.isfinite(float(value)):
+            raise ValueError(f"{option}: {file}: {_files.short(str(name))} = {value!r} is not a finite number")
+    return {str(k): float(v) for k, v in data.items()}
+
+
+def read_params(path: str | Path, option: str = "params", suffix_checked: bool = True) -> dict[str, float]:
     """The inertial parameters of a parameter file (its ``[params]``), or of a plain table of
     name = value (a table of one table, such as ``[known]``, too): name -> value (SI)."""
-    data = read_tables(path, option)
-    header = data.get("gtau")
-    if isinstance(header, Mapping) and header.get("format") == FORMAT:
-        return _numbers(data.get("params", {}), option, path, "params")
-    if len(data) == 1 and isinstance(next(iter(data.values())), Mapping):
-        name, table = next(iter(data.items()))
-        return _numbers(table, option, path, name)
-    return _numbers(data, option, path, "params")
+    data = read_tables(path, option, suffix_checked)
+    if _ours(data):
+        assert isinstance(data, dict)
+        data = data.get("params", {})
+    elif isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict):
+        data = next(iter(data.values()))
+    return _numbers(data, option, path)
 
 
 def read_friction(path: str | Path, option: str = "friction") -> dict[str, object]:
     """The friction of a parameter file: its ``[friction]`` coefficients (name -> value) and,
     where the file names it, ``coulomb_width`` (m/s per actuator) from its ``[gtau]`` table; a
-    plain table of ``Fv1 = ..`` works too."""
+    plain table of ``Fv1 = ..`` (or one ``[friction]`` table) works too."""
     data = read_tables(path, option)
-    header = data.get("gtau")
-    if isinstance(header, Mapping) and header.get("format") == FORMAT:
-        out: dict[str, object] = dict(_numbers(data.get("friction", {}), option, path, "friction"))
+    if _ours(data):
+        assert isinstance(data, dict)
+        header = data["gtau"]
+        out: dict[str, object] = dict(_numbers(data.get("friction", {}), option, path))
         if "coulomb_width" in header:
             width = header["coulomb_width"]
             if not isinstance(width, list) or not all(isinstance(w, (int, float)) for w in width):
                 raise ValueError(f"{option}: {path}: gtau.coulomb_width must be a list of numbers (m/s)")
             out["coulomb_width"] = [float(w) for w in width]
         return out
-    table = data["friction"] if len(data) == 1 and isinstance(data.get("friction"), Mapping) else data
-    return dict(_numbers(table, option, path, "friction"))
+    if isinstance(data, dict) and len(data) == 1 and isinstance(data.get("friction"), dict):
+        data = data["friction"]
+    return dict(_numbers(data, option, path))
